@@ -181,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     run("ik", "IkNode._on_reference (IK, publishes reference/joints + reference/preview)", ik_ref)
     run("ik", "IkNode._on_joint_states (FK, publishes end_effector)", lambda: ik._on_joint_states(js))
     # ---- trajectory generator with a running circle
+    gen._on_end_effector(pt)  # play the ik: the generator starts a path where the end effector is
     accepted, message, _ = gen.start(PathRequest(shape="circle", revolutions=3.0))
     if not accepted:
         raise SystemExit(f"circle refused: {message}")

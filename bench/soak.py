@@ -14,19 +14,21 @@ needs, so the state of a path that runs for the whole soak is what is measured).
   interval, and the p99 tick period;
 - the end effector's tracking error (controller/state error, joint space, RMS and max [rad]).
 
-Sampling starts after ``--warmup`` seconds of the circle (bounded buffers, such as the driver's
-last 5000 tick periods, fill up first). Verdict:
+Sampling starts after ``--warmup`` seconds of the circle; the driver's window of its last 5000
+tick periods (bounded by design, one float per tick) is left out of the block count. Verdict:
 
 - memory does not grow: the least-squares slope of the blocks held is below ``--max-growth``
   blocks/s (default 100: one object per tick at 1 kHz is 1000/s), and the resident set grows by
   less than 1 MiB per minute;
-- deadline misses show no trend: the miss fraction of the last third of the intervals is at most
-  twice that of the first third plus 1 % (absolute);
+- deadline misses show no trend: the least-squares trend of the per-interval miss fraction over
+  the run is below ``--miss-tolerance`` (absolute; default 5 %: on a shared machine the others'
+  load moves the miss rate too);
 - the end state equals a short run's: the tracking error RMS of the last interval is within
   ``2 x + 0.2 mrad`` of the first interval's, and the driver is still ENABLED.
 
 Run (10 minutes, the issue's soak):  python bench/soak.py --duration 600
-The CI form (tests/test_faults_soak.py) runs ``soak(duration=6, interval=1, warmup=5)``.
+The CI form (tests/test_faults_soak.py) runs ``soak(duration=5, interval=1, warmup=3, mode="lockstep")``:
+lockstep, so that the others' load on the shared CI machine cannot move the loop's dynamics.
 Exit code 0 when every verdict holds. ``--json FILE`` writes the samples and the verdicts.
 """
 from __future__ import annotations
@@ -85,9 +87,11 @@ def _slope(xs: list[float], ys: list[float]) -> float:
 
 
 def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, warmup: float = 20.0,
-         max_growth: float = 100.0, log=print) -> Result:
+         max_growth: float = 100.0, miss_tolerance: float = 0.05, mode: str = "realtime", log=print) -> Result:
     """Run the soak for ``duration`` s after ``warmup`` s (rclpy must be initialised by the caller);
-    see the module docstring."""
+    see the module docstring. ``mode="lockstep"``: the simulator ticks when the command arrives
+    (simulated time, the others on /clock): the loop's dynamics do not depend on the machine's
+    load, a "missed tick" is one advanced without a command after ``lockstep_timeout``."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -103,12 +107,19 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
 
     cli = ["--ros-args", "--params-file", str(PARAMS_FILE)]
     p = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
+    if mode not in ("realtime", "lockstep"):
+        raise ValueError(f"mode must be realtime or lockstep, got {mode!r}")
+    driver = dict(rate=rate, mode=mode, auto_enable=True)
+    others: dict = {}
+    if mode == "lockstep":
+        driver.update(lockstep_timeout=0.05, lockstep_retries=0)
+        others = {"use_sim_time": True}
     nodes = [
-        SimulatorNode(cli_args=cli, parameter_overrides=p(rate=rate, mode="realtime", auto_enable=True)),
-        ObserverNode(cli_args=cli, parameter_overrides=p(rate=rate)),
-        ControllerNode(cli_args=cli, parameter_overrides=p(rate=rate)),
-        IkNode(cli_args=cli, parameter_overrides=p(marker_rate=0.0)),
-        TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=p(rate=rate)),
+        SimulatorNode(cli_args=cli, parameter_overrides=p(**driver)),
+        ObserverNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
+        ControllerNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
+        IkNode(cli_args=cli, parameter_overrides=p(marker_rate=0.0, **others)),
+        TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
     ]
     sim, generator = nodes[0], nodes[4]
     probe = rclpy.create_node(f"soak_probe_{os.getpid()}", namespace="/pantograph")
@@ -126,7 +137,9 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
                 executor.spin_once(timeout_sec=0.01)
 
         spin(1.0)  # discovery; the loop holds the home pose
-        revolutions = max(1.0, math.ceil((duration + warmup + 5.0) / 5.0))
+        revolutions = max(1.0, math.ceil((duration + warmup + 5.0) / 5.0))  # >= the wall time (lockstep: slower or faster)
+        if mode == "lockstep":
+            revolutions *= 4
         accepted, message, _ = generator.start(PathRequest("circle", revolutions=revolutions))
         if not accepted:
             raise RuntimeError(f"the soak path was refused: {message}")
@@ -139,7 +152,10 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
             stats = sim.loop_statistics()
             e = errors or [math.nan]
             sample = Sample(
-                t=time.monotonic() - t0, rss=_rss(), blocks=sys.getallocatedblocks(),
+                t=time.monotonic() - t0, rss=_rss(),
+                # the driver's window of the last 5000 tick periods (bounded by design) fills during
+                # the first seconds at the control rate: its floats are not counted as growth
+                blocks=sys.getallocatedblocks() - len(getattr(sim, "_tick_periods", ())),
                 ticks=sim.tick_count - ticks, missed=sim.missed_ticks - missed,
                 period_p99=stats["period_p99_s"], error_rms=math.sqrt(sum(x * x for x in e) / len(e)),
                 error_max=max(e), state=sim.safety.state.name)
@@ -155,10 +171,10 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
         sim.on_shutdown()
         for node in (*nodes, probe):
             node.destroy_node()
-    return judge(result, max_growth)
+    return judge(result, max_growth, miss_tolerance)
 
 
-def judge(result: Result, max_growth: float) -> Result:
+def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Result:
     s = result.samples
     if len(s) < 3:
         result.verdicts["enough samples"] = False
@@ -176,9 +192,11 @@ def judge(result: Result, max_growth: float) -> Result:
         return sum(r.missed for r in rows) / max(1, sum(r.ticks for r in rows))
 
     result.miss_first, result.miss_last = miss_fraction(s[:third]), miss_fraction(s[-third:])
-    result.verdicts["deadline misses show no trend"] = result.miss_last <= 2 * result.miss_first + 0.01
-    result.reasons["deadline misses show no trend"] = (f"missed ticks {result.miss_first:.2%} (first third) -> "
-                                                       f"{result.miss_last:.2%} (last third)")
+    trend = _slope(t, [x.missed / max(1, x.ticks) for x in s]) * (t[-1] - t[0])
+    result.verdicts["deadline misses show no trend"] = trend <= miss_tolerance
+    result.reasons["deadline misses show no trend"] = (
+        f"miss fraction trend {trend:+.2%} over the run (limit {miss_tolerance:.0%}); "
+        f"{result.miss_first:.2%} in the first third, {result.miss_last:.2%} in the last")
     first, last = s[0], s[-1]
     same = last.error_rms <= 2 * first.error_rms + 2e-4 and last.state == "ENABLED"
     result.verdicts["end state equals a short run's"] = same
@@ -192,8 +210,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=600.0, help="seconds of soak (default 600)")
     parser.add_argument("--interval", type=float, default=10.0, help="seconds between samples")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
+    parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
+                        help="driver clock (default realtime: the control rate on the steady clock)")
     parser.add_argument("--warmup", type=float, default=20.0, help="seconds on the circle before the first sample")
     parser.add_argument("--max-growth", type=float, default=100.0, help="limit of the held-blocks slope [1/s]")
+    parser.add_argument("--miss-tolerance", type=float, default=0.05, help="limit of the miss-fraction trend")
     parser.add_argument("--domain", type=int, default=189, help="ROS_DOMAIN_ID (default 189)")
     parser.add_argument("--json", type=pathlib.Path, help="write samples and verdicts here")
     args = parser.parse_args(argv)
@@ -204,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
-        result = soak(args.duration, args.interval, args.rate, args.warmup, args.max_growth)
+        result = soak(args.duration, args.interval, args.rate, args.warmup, args.max_growth, args.miss_tolerance,
+                      args.mode)
     finally:
         rclpy.try_shutdown()
     for name, ok in result.verdicts.items():

@@ -8,9 +8,18 @@ the observer node to switch. A design that is invalid or unstable is refused wit
 the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
 (it starts from the last command).
 
-Until a reference arrives the node answers with 0 V (mode ``idle``). A non-finite or malformed
-reference is dropped (the last valid one is held) and counted on /diagnostics; a repeated estimate
-stamp (the lockstep simulator asking again) is answered with the last command, unchanged.
+Until a reference arrives the node answers with 0 V (mode ``idle``). A non-finite, malformed or
+implausible (|angle| > pi rad, |velocity| > 1e3 rad/s) reference or estimate is dropped (the last
+valid reference is held) and counted on /diagnostics, as is a negative or older estimate stamp; a
+repeated estimate stamp (the lockstep simulator asking again) is answered with the last command,
+unchanged.
+
+No wind-up while the driver does not apply the commands. The estimate passes on the voltage the
+driver applied (``applied_voltage``, from joint_states): 0 V on both joints while the last command
+was not 0 means the motors are stopped (disabled, e-stopped, command watchdog), so the controller
+restarts from 0 V (``restarts_from_0V``) and resumes bumplessly when the driver powers the motors
+again. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
+stall) restarts it the same way (``restarts``).
 """
 from __future__ import annotations
 
@@ -24,19 +33,23 @@ from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResul
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.time import Time
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
 from pantograph_msgs.srv import ConfigureController
-from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS, NAMESPACE, describe, parameter_values, run_node
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, NAMESPACE, StampSequence, describe,
+                                                parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
                             check_names, split_design_parameters, summarize)
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
 from .observer_node import declare_model_parameters, model_from_parameters
+
+#: Largest plausible estimate / reference: beyond half a turn or 1000 rad/s a message is corrupted
+#: (the pantograph's joints stay within +-1.2 rad and below ~60 rad/s at 10 V).
+MAX_ANGLE = math.pi  # [rad]
+MAX_VELOCITY = 1e3  # [rad/s]
 
 #: ROS parameter -> (controller it belongs to, design key); 0 or [] means "the default design".
 DESIGN_PARAMETERS = {
@@ -122,11 +135,6 @@ class ControllerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)
-        # the MPC's offset-free estimator works on the measured angle (see mpc_runtime); the
-        # subscription is made only when an MPC is in charge (a message per tick costs CPU)
-        self._measured: tuple[int, list] | None = None
-        self._joint_states_sub = None
-        self._subscribe_measurement_if_needed()
         self.create_subscription(JointTrajectory, "reference/preview", self._on_preview, DEFAULT_QOS)
         self.create_service(ConfigureController, "controller/configure", self._on_configure)
         observer_node = self.get_parameter("observer_node").value
@@ -137,11 +145,12 @@ class ControllerNode(Node):
         self.preview = None  # latest reference/preview (for MPC)
         self._command = VoltageCommand()
         self._state = ControllerState()
-        self._last_stamp_ns = -1
+        self._stamps = StampSequence()
         self._last_u = np.zeros(2)
         self._started = False
         self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
-                         "dropped_references": 0, "saturated_ticks": 0, "switches": 0, "refused_configurations": 0}
+                         "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
+                         "switches": 0, "refused_configurations": 0}
         self.get_logger().info(f"controller up: {self.summary.text}")
 
     # ------------------------------------------------------------ configuration
@@ -230,19 +239,11 @@ class ControllerNode(Node):
     # ------------------------------------------------------------ loop
     def _on_reference(self, msg: JointReference) -> None:
         values = (*msg.position, *msg.velocity, *msg.acceleration)
-        if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        if len(values) != 6 or not all(math.isfinite(v) for v in values) or not plausible(msg.position, msg.velocity):
             self.counters["dropped_references"] += 1
             return
         self._reference = (np.array(msg.position, float), np.array(msg.velocity, float),
                            np.array(msg.acceleration, float))
-
-    def _subscribe_measurement_if_needed(self) -> None:
-        if self._joint_states_sub is None and getattr(self.controller, "uses_measurement", False):
-            self._joint_states_sub = self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
-
-    def _on_joint_states(self, msg: JointState) -> None:
-        if len(msg.position) == 2 and all(math.isfinite(v) for v in msg.position):
-            self._measured = (Time.from_msg(msg.header.stamp).nanoseconds, list(msg.position))
 
     def _on_preview(self, msg: JointTrajectory) -> None:
         self.preview = msg
@@ -257,19 +258,30 @@ class ControllerNode(Node):
 
     def _on_estimate(self, msg: StateEstimate) -> None:
         started = time.perf_counter()
-        stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
-        if stamp_ns == self._last_stamp_ns:
+        stamp = stamp_ns(msg.header.stamp)
+        order = self._stamps.classify(stamp)
+        if order == "repeat":
             self.counters["repeated_stamps"] += 1
             self.command_pub.publish(self._command)
             return
-        if stamp_ns < self._last_stamp_ns:
+        if order == "invalid":
             self.counters["dropped_old_stamps"] += 1
             return
         position, velocity = msg.position, msg.velocity
-        if len(position) != 2 or len(velocity) != 2 or not all(math.isfinite(v) for v in (*position, *velocity)):
+        if (len(position) != 2 or len(velocity) != 2 or not all(math.isfinite(v) for v in (*position, *velocity))
+                or not plausible(position, velocity)):
             self.counters["dropped_estimates"] += 1
             return
-        self._last_stamp_ns = stamp_ns
+        self._stamps.accept(stamp)
+        last_u = self._last_u
+        if order == "restart" and self._started:
+            self.counters["restarts"] += 1
+            self._restart_from_0V()
+        elif msg.has_measurement and self._started and (last_u[0] != 0.0 or last_u[1] != 0.0):
+            applied = msg.applied_voltage
+            if applied[0] == 0.0 and applied[1] == 0.0:
+                self.counters["restarts_from_0V"] += 1
+                self._restart_from_0V()
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -283,8 +295,8 @@ class ControllerNode(Node):
                 self.controller.reset(position, velocity, self._last_u)
                 self._started = True
             feedback = position
-            if getattr(self.controller, "uses_measurement", False) and self._measured and self._measured[0] == stamp_ns:
-                feedback = self._measured[1]
+            if msg.has_measurement and getattr(self.controller, "uses_measurement", False):
+                feedback = msg.measured_position
             u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
                           else ControllerState.MODE_RUNNING)
@@ -314,10 +326,15 @@ class ControllerNode(Node):
         self._pending = None
         controller.reset(position, velocity, self._last_u)
         self.settings, self.controller, self.summary = settings, controller, summary
-        self._subscribe_measurement_if_needed()
         self._started = self._reference is not None
         self.counters["switches"] += 1
         self.get_logger().info(f"controller switched: {summary.text}")
+
+    def _restart_from_0V(self) -> None:
+        """The driver applies 0 V (or the loop restarted): forget the state the controller built
+        up, so the next computation starts bumplessly from the 0 V really applied."""
+        self._started = False
+        self._last_u[:] = 0.0
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(
@@ -329,6 +346,12 @@ class ControllerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+
+def plausible(position, velocity) -> bool:
+    """Angles and velocities within what the linkage can do (MAX_ANGLE, MAX_VELOCITY)."""
+    return (abs(position[0]) <= MAX_ANGLE and abs(position[1]) <= MAX_ANGLE
+            and abs(velocity[0]) <= MAX_VELOCITY and abs(velocity[1]) <= MAX_VELOCITY)
 
 
 def rclpy_parameter(name: str, value):

@@ -7,7 +7,11 @@ be switched at run time (``ros2 param set``, or the controller's ``controller/co
 one starts from the current estimate. An invalid design is refused and the running one stays.
 
 A repeated stamp (the lockstep simulator asking again) is answered with the last estimate,
-unchanged; an older stamp or a non-finite measurement is dropped and counted on /diagnostics.
+unchanged; a negative or older stamp, a non-finite or implausible measurement (|angle| > pi rad,
+|voltage| > 100 V) is dropped and counted on /diagnostics. A stamp more than 1 s before or after
+the last one means the clock restarted (a new simulator, ROS time stepped) or the loop stalled: the
+observer re-initialises from that measurement (``restarts``). Each estimate passes on the encoder
+angle and the applied voltage of its joint_states (``measured_position``, ``applied_voltage``).
 """
 from __future__ import annotations
 
@@ -18,17 +22,21 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
-from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS, NAMESPACE, describe, parameter_values, run_node
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, NAMESPACE, StampSequence, describe,
+                                                parameter_values, run_node, stamp_ns)
 
 from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
 
 OBSERVER_PARAMETER_PREFIXES = ("derivative", "luenberger", "kalman")
+#: Largest plausible measurement: an encoder angle beyond half a turn or a voltage beyond the
+#: amplifier's reach means a corrupted message, not a pantograph (its joints stay within +-1.2 rad).
+MAX_ANGLE = math.pi  # [rad]
+MAX_VOLTAGE = 100.0  # [V]
 
 
 def declare_model_parameters(node: Node) -> None:
@@ -68,11 +76,13 @@ class ObserverNode(Node):
         self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._estimate = StateEstimate()
-        self._last_stamp_ns = -1
+        self._estimate.has_measurement = True
+        self._stamps = StampSequence()
         self._initialised = False
         self._pending_switch = None
         self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_nonfinite": 0,
-                         "dropped_malformed": 0, "switches": 0, "refused_configurations": 0}
+                         "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
+                         "refused_configurations": 0}
         self.get_logger().info(f"observer up: {self.settings.observer} at {self.settings.rate:.0f} Hz")
 
     # ------------------------------------------------------------ parameters
@@ -96,12 +106,13 @@ class ObserverNode(Node):
 
     # ------------------------------------------------------------ loop
     def _on_joint_states(self, msg: JointState) -> None:
-        stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
-        if stamp_ns == self._last_stamp_ns:
+        stamp = stamp_ns(msg.header.stamp)
+        order = self._stamps.classify(stamp)
+        if order == "repeat":
             self.counters["repeated_stamps"] += 1
             self.publisher.publish(self._estimate)
             return
-        if stamp_ns < self._last_stamp_ns:
+        if order == "invalid":
             self.counters["dropped_old_stamps"] += 1
             return
         if len(msg.position) != 2 or len(msg.effort) != 2:
@@ -109,9 +120,17 @@ class ObserverNode(Node):
             return
         position = msg.position
         effort = msg.effort
-        if not all(math.isfinite(v) for v in (*position, *effort)):
+        p0, p1 = position
+        e0, e1 = effort
+        if not all(math.isfinite(v) for v in (p0, p1, e0, e1)):
             self.counters["dropped_nonfinite"] += 1
             return
+        if abs(p0) > MAX_ANGLE or abs(p1) > MAX_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
+            self.counters["dropped_implausible"] += 1
+            return
+        if order == "restart" and self._initialised:
+            self.counters["restarts"] += 1
+            self._initialised = False
         if self._pending_switch is not None:
             self._switch()
         if not self._initialised:
@@ -119,7 +138,7 @@ class ObserverNode(Node):
             self._initialised = True
         else:
             out = self.observer.update(position, effort)
-        self._last_stamp_ns = stamp_ns
+        self._stamps.accept(stamp)
         self.counters["updates"] += 1
         est = self._estimate
         est.header.stamp = msg.header.stamp
@@ -127,6 +146,8 @@ class ObserverNode(Node):
         est.velocity = out.velocity.tolist()
         est.innovation = out.innovation.tolist()
         est.observer = self.settings.observer
+        est.measured_position = position
+        est.applied_voltage = effort
         self.publisher.publish(est)
 
     def _switch(self) -> None:

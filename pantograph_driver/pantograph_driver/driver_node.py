@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, describe, run_node
+from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, describe, run_node, stamp_ns
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
@@ -92,6 +92,7 @@ class ServoDriverNode(Node):
         self._tick_periods: list[float] = []
         self.missed_ticks = 0
         self.backend_errors = 0
+        self._rearm_card_watchdog = False
         self._closed = False
         self._lockstep_timeout = p["lockstep_timeout"]
         self._lockstep_retries = p["lockstep_retries"]
@@ -275,17 +276,19 @@ class ServoDriverNode(Node):
 
     def _backend_failed(self, exc: BackendError) -> None:
         self.backend_errors += 1
+        self._rearm_card_watchdog = True
         self.safety.fault(f"backend error: {exc}")
-        self.get_logger().error(f"backend error, outputs to 0 V, FAULT latched: {exc}")
+        # a persistent error (card unplugged) fails every tick: one line per second, not 1000
+        self.get_logger().error(f"backend error, outputs to 0 V, FAULT latched: {exc}", throttle_duration_sec=1.0)
         try:
             self.backend.write_voltages(np.zeros(2))
         except BackendError:
             pass
 
     def _on_command(self, msg: VoltageCommand) -> None:
-        stamp_ns = Time.from_msg(msg.header.stamp).nanoseconds
-        self.safety.submit_command(msg.voltage, stamp_ns * 1e-9)
-        if self.mode == "lockstep" and stamp_ns == self._last_stamp_ns:
+        ns = stamp_ns(msg.header.stamp)
+        self.safety.submit_command(msg.voltage, ns * 1e-9)
+        if self.mode == "lockstep" and ns == self._last_stamp_ns:
             self.tick()
 
     def _lockstep_watch(self) -> None:
@@ -317,14 +320,22 @@ class ServoDriverNode(Node):
     # ---------------------------------------------------------------- services
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         response.success = self.safety.enable(bool(request.data))
-        if response.success and request.data and self.backend.supports_watchdog and self._hardware_watchdog:
-            # after a fault the card's own watchdog may have expired: it refuses writes until re-armed
+        if (response.success and self._rearm_card_watchdog and self.backend.supports_watchdog
+                and self._hardware_watchdog):
+            # after a backend error the card's own watchdog may have expired: it refuses every write
+            # (even the 0 V of a disabled driver, which would latch FAULT again) until re-armed, so
+            # the first enable call after the fault -- the acknowledgement -- re-arms it
             try:
                 self.backend.arm_watchdog(self._hardware_watchdog)
+                self._rearm_card_watchdog = False
             except BackendError as exc:
-                self._backend_failed(exc)
-                response.success = False
-                response.message = f"refused: re-arming the card watchdog failed: {exc}"
+                if request.data:
+                    self._backend_failed(exc)
+                    response.success = False
+                    response.message = f"refused: re-arming the card watchdog failed: {exc}"
+                else:  # acknowledged (DISABLED, 0 V); enable true will try again and refuse
+                    self.get_logger().error(f"acknowledged, but re-arming the card watchdog failed: {exc}")
+                    response.message = f"safety state DISABLED; re-arming the card watchdog failed: {exc}"
                 return response
         response.message = (f"safety state {self.safety.state.name}" if response.success
                             else f"refused: {self.safety.last_refusal}")
@@ -372,7 +383,7 @@ class ServoDriverNode(Node):
         status = self.safety.status()
         level = {"ENABLED": DiagnosticStatus.OK, "DISABLED": DiagnosticStatus.OK,
                  "ESTOPPED": DiagnosticStatus.WARN, "FAULT": DiagnosticStatus.ERROR}[status["state"]]
-        values = {**{k: v for k, v in status.items()}, **self.loop_statistics()}
+        values = {**status, **self.loop_statistics(), **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",
@@ -384,6 +395,10 @@ class ServoDriverNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
+    def extra_diagnostics(self) -> dict[str, Any]:
+        """Key/values a subclass adds to /diagnostics (the simulator: its refused requests)."""
+        return {}
+
     def on_shutdown(self) -> None:
         """Motors to 0 V and release the backend (run_node calls this before destroying the node)."""
         if self._closed:
@@ -394,7 +409,10 @@ class ServoDriverNode(Node):
             self.backend.write_voltages(np.zeros(2))
         except BackendError:
             pass
-        self.backend.close()
+        try:
+            self.backend.close()
+        except BackendError as exc:  # e.g. the card unplugged: nothing more can be done for it
+            self.get_logger().error(f"closing the backend failed (outputs not confirmed at 0 V): {exc}")
 
 
 def main(args: list[str] | None = None) -> int:

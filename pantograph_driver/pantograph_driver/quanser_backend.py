@@ -441,7 +441,8 @@ class QuanserBackend(ServoBackend):
         if self._watchdog_running:
             self._call("HIL.watchdog_stop", "", card.watchdog_stop)
             self._watchdog_running = False
-        if self._watchdog_expired:
+        # ask the card too: an expiry may first show as a failed write (error -1145), not in reload
+        if self._watchdog_expired or self._call("HIL.watchdog_is_expired", "", card.watchdog_is_expired):
             self._call("HIL.watchdog_clear", "", card.watchdog_clear)
             self._watchdog_expired = False
         self._start_watchdog(float(timeout_s))

@@ -8,8 +8,10 @@ for the Quanser card alike:
 * **Validation** (``submit_command``): a command needs exactly two finite numbers
   and a finite stamp; it is rejected -- and counted with its reason -- if it is
   NaN/inf, the wrong size or type, stale (stamp older than ``max_command_age``
-  before the reference time), from the future (newer than ``max_command_age``
-  after it), older than the command already held, or if the layer is not ENABLED.
+  before the reference time), from the future (newer than the last tick -- a
+  command answers a tick that happened -- or, with an explicit ``now``, newer than
+  ``max_command_age`` after it), older than the command already held, or if the
+  layer is not ENABLED.
   The reference time is the ``now`` the caller passes, else the time of the last
   tick, i.e. the stamp of the newest ``joint_states`` the command can answer
   (DESIGN §4: ``cmd_voltage`` carries the stamp of the ``joint_states`` it answers).
@@ -17,8 +19,9 @@ for the Quanser card alike:
 * **Command watchdog**: the newest valid command is held (zero-order hold) for
   at most ``watchdog_periods - 1`` ticks without a new one; at the
   ``watchdog_periods``-th tick without a new command the output is 0 V and
-  ``watchdog_trips`` counts one trip. Not latching: the next valid command
-  resumes control (it is fresh by construction, since stale ones are rejected).
+  ``watchdog_trips`` counts one trip, and the held command is forgotten (so a
+  step back of ROS time cannot leave it blocking newer commands as "out of
+  order"). Not latching: the next valid command resumes control (it is fresh by construction, since stale ones are rejected).
 * **Clamp** to +/-``voltage_limit`` (<= 10 V, the motors' range, report §4.3),
   counted in ``clamped``.
 * **Slew limit**: the output moves by at most ``slew_rate * dt`` per tick from the
@@ -361,8 +364,12 @@ class SafetyLayer:
         if ref is not None:
             if s < ref - age:
                 raise _Reject("rejected_stale", f"stale command: stamp {s:.6f} s is {ref - s:.6f} s old (> {age} s)")
-            if s > ref + age:
-                raise _Reject("rejected_future", f"command stamp {s:.6f} s is {s - ref:.6f} s in the future (> {age} s)")
+            # against the last tick a command can only answer a tick that happened (s <= ref); an
+            # explicit ``now`` (another clock) allows the same tolerance both ways
+            ahead = age if now is not None else 0.0
+            if s > ref + ahead:
+                raise _Reject("rejected_future", f"command stamp {s:.6f} s is {s - ref:.6f} s after "
+                              + ("now" if now is not None else "the newest tick") + f" (> {ahead} s)")
         if self._have_cmd and s < self._cmd_stamp:
             raise _Reject(
                 "rejected_out_of_order",
@@ -422,8 +429,12 @@ class SafetyLayer:
             self._ticks_since_cmd += 1
             if self._ticks_since_cmd > cfg.watchdog_periods:
                 if not self._wd_expired:
-                    self._wd_expired = True
                     self.watchdog_trips += 1
+                    # forget the held command: if ROS time stepped back, its stamp would make every
+                    # new command "older than the held one" and control would never resume
+                    self._clear_command()
+                    self._wd_expired = True
+                    self._ticks_since_cmd = cfg.watchdog_periods + 1
                 return self._zero()
             if not self._have_cmd:
                 return self._zero()

@@ -22,7 +22,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -31,7 +30,7 @@ from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, NAMESPACE, describe, run_node
+from .node_support import DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, NAMESPACE, describe, run_node, stamp_ns
 from .trajectory_generator_node import declare_workspace_parameters
 
 FRAME = "pantograph_base"
@@ -74,7 +73,8 @@ class IkNode(Node):
         self._last_preview_t: float | None = None
         self._ee = PointStamped()
         self._ee.header.frame_id = FRAME
-        self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0}
+        self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0, "dropped_joint_states": 0,
+                         "refused_compute": 0}
         self.last_refusal = ""
 
     # ------------------------------------------------------------ IK with the workspace check
@@ -99,7 +99,7 @@ class IkNode(Node):
             self.get_logger().error(f"reference ({x:.4f}, {y:.4f}) m refused [{constraint}]: {message}",
                                     throttle_duration_sec=1.0)
             return
-        t = Time.from_msg(msg.header.stamp).nanoseconds * 1e-9
+        t = stamp_ns(msg.header.stamp) * 1e-9
         velocity, acceleration = self._feedforward(t, q)
         ref = self._reference
         ref.header.stamp = msg.header.stamp
@@ -136,7 +136,7 @@ class IkNode(Node):
         if not msg.poses:
             self._path_t = self._path_xy = None
             return
-        self._path_t = np.array([Time.from_msg(p.header.stamp).nanoseconds * 1e-9 for p in msg.poses])
+        self._path_t = np.array([stamp_ns(p.header.stamp) * 1e-9 for p in msg.poses])
         self._path_xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses])
 
     def _publish_preview(self, stamp, t: float, q: np.ndarray) -> None:
@@ -182,12 +182,18 @@ class IkNode(Node):
 
     # ------------------------------------------------------------ measured side
     def _on_joint_states(self, msg: JointState) -> None:
-        if len(msg.position) != 2 or not all(math.isfinite(v) for v in msg.position):
+        if len(msg.position) != 2:
+            self.counters["dropped_joint_states"] += 1
             return
         ta, tb = msg.position
+        # beyond half a turn (or NaN/inf) the message is corrupted, not a pose of the linkage
+        if not (abs(ta) <= math.pi and abs(tb) <= math.pi):
+            self.counters["dropped_joint_states"] += 1
+            return
         try:
             x, y = forward_kinematics(ta, tb, self.linkage)
-        except ValueError:
+        except ValueError:  # the linkage cannot close at these angles
+            self.counters["dropped_joint_states"] += 1
             return
         self._measured = np.array([ta, tb])
         ee = self._ee
@@ -216,6 +222,8 @@ class IkNode(Node):
     def _on_compute(self, request: ComputeIK.Request, response: ComputeIK.Response):
         q, constraint, message = self.solve(request.point.x, request.point.y)
         response.success = q is not None
+        if q is None:
+            self.counters["refused_compute"] += 1
         response.position = q.tolist() if q is not None else [0.0, 0.0]
         response.violated_constraint = constraint
         response.message = message or "inside the safe workspace"

@@ -176,3 +176,61 @@ def parameter_values(node: Node) -> dict:
 
 def all_finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def stamp_ns(stamp) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds.
+
+    ``rclpy.time.Time.from_msg`` raises for ``sec < 0`` (a valid int32 on the wire), which would
+    take a callback -- and in one process the whole stack -- down; this cannot raise, and the
+    callers refuse a negative result like any other out-of-order stamp.
+    """
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class StampSequence:
+    """Orders the stamps of one input stream (joint_states for the observer, state_estimate for
+    the controller): each stamp is classified against the last accepted one.
+
+    - ``"repeat"``: the same stamp again (the lockstep simulator asking again);
+    - ``"invalid"``: negative, or older than the last (out of order): drop it;
+    - ``"restart"``: take it, and re-initialise whatever assumed continuity. Either the stamp is
+      more than ``restart_gap`` older (the clock restarted: a new simulator, ROS time stepped back)
+      or newer (a stall, a clock step forward, a stray far-future stamp) than the last, or it is
+      the ``restart_run``-th older stamp in a row, each newer than the one before (a clock that
+      restarted less than ``restart_gap`` ago, e.g. a simulator restarted 0.8 s into its run, or
+      the genuine stream after a stray far-future stamp). A single out-of-order stamp is dropped;
+      a stray stamp can never stall the stream for more than ``restart_run`` messages;
+    - ``"next"``: the normal case.
+
+    ``accept(ns)`` records a stamp that was taken. No clock is consulted: in lockstep the stamps
+    are simulated time while the node's clock is the system's.
+    """
+
+    def __init__(self, restart_gap: float = 1.0, restart_run: int = 5) -> None:
+        self.restart_gap_ns = int(restart_gap * 1e9)
+        self.restart_run = restart_run
+        self.last_ns: int | None = None
+        self._old_run = 0
+        self._last_old_ns = -1
+
+    def classify(self, ns: int) -> str:
+        last = self.last_ns
+        if ns < 0:
+            return "invalid"
+        if last is None:
+            return "next"
+        if ns == last:
+            return "repeat"
+        if ns < last:
+            if last - ns > self.restart_gap_ns:
+                return "restart"
+            self._old_run = self._old_run + 1 if ns > self._last_old_ns else 1
+            self._last_old_ns = ns
+            return "restart" if self._old_run >= self.restart_run else "invalid"
+        return "restart" if ns - last > self.restart_gap_ns else "next"
+
+    def accept(self, ns: int) -> None:
+        self.last_ns = ns
+        self._old_run = 0
+        self._last_old_ns = -1

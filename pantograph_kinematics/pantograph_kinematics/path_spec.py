@@ -18,6 +18,16 @@ from .paths import PathLimits, Trajectory
 from .workspace import Workspace
 
 SHAPES = ("point", "polyline", "square", "circle", "lissajous", "path")
+#: Most samples a trajectory may have (1e6: 5000 s at the default 5 ms, ~16 MB of poses); a longer
+#: request is refused before anything is sampled instead of exhausting the memory.
+MAX_SAMPLES = 1_000_000
+#: Plausibility bounds of the request fields, in bar lengths L_b or SI units: anything beyond is
+#: far outside the workspace (which the workspace check would say less clearly) or the motors'
+#: reach (the node parameters max_velocity and max_acceleration have the same ranges).
+MAX_COORDINATE_BARS = 4.0  # |x|, |y| of waypoints and centre [L_b]
+MAX_SIZE_BARS = 2.0  # size [L_b]
+MAX_VELOCITY = 2.0  # [m/s]
+MAX_ACCELERATION = 50.0  # [m/s^2]
 
 
 @dataclass
@@ -42,6 +52,43 @@ def _finite(name: str, *values: float) -> None:
     for v in values:
         if not math.isfinite(float(v)):
             raise ValueError(f"{name} must be finite, got {v!r}")
+
+
+def _at_most(name: str, value: float, bound: float, unit: str) -> None:
+    if value > bound:
+        raise ValueError(f"{name} must be at most {bound:g} {unit}, got {value:g}")
+
+
+def _within(name: str, xy: Sequence[float], bound: float) -> None:
+    if any(abs(float(v)) > bound for v in xy):
+        raise ValueError(f"{name} ({xy[0]:g}, {xy[1]:g}) m is far outside the workspace (|x|, |y| <= {bound:.3f} m)")
+
+
+def _check_duration(request: PathRequest, start: np.ndarray, limits: PathLimits, sample_period: float) -> None:
+    """Refuse, before sampling, a request whose trajectory would have more than MAX_SAMPLES
+    samples (a lower bound of its duration: the path length at the speed limit, or the time its
+    revolutions or stamps take), naming the field that makes it so long."""
+    shape = request.shape
+    if shape in ("circle", "lissajous"):
+        rate = request.angular_rate or 1.25
+        if rate > 1e6:
+            raise ValueError(f"angular_rate must be at most 1e6 rad/s, got {rate:g}")
+        duration = 2.0 * math.pi * (request.revolutions or 1.0) / rate
+        field_name = "revolutions / angular_rate"
+    elif shape == "path":
+        times = [float(t) for t in request.path_times]
+        duration = (max(times) - min(times)) if times else 0.0
+        field_name = "the pose stamps (their span)"
+    else:
+        points = [start] + [np.asarray(w, dtype=float) for w in request.waypoints]
+        length = sum(float(np.hypot(*(b - a))) for a, b in zip(points, points[1:]))
+        if shape == "square":
+            length += 4.0 * (request.size or 0.025)
+        duration = length / limits.max_velocity
+        field_name = "max_velocity (the path length at that speed)"
+    if duration / sample_period > MAX_SAMPLES:
+        raise ValueError(f"path too long: {duration:.3g} s would take more than {MAX_SAMPLES} samples of "
+                         f"{sample_period:g} s; check {field_name}")
 
 
 def build_trajectory(
@@ -71,6 +118,14 @@ def build_trajectory(
                         ("max_acceleration", request.max_acceleration)):
         if value < 0:
             raise ValueError(f"{name} must be >= 0 (0 = default), got {value}")
+    bar = workspace.linkage.bar_length
+    _at_most("size", request.size, MAX_SIZE_BARS * bar, "m (2 bar lengths)")
+    _at_most("max_velocity", request.max_velocity, MAX_VELOCITY, "m/s")
+    _at_most("max_acceleration", request.max_acceleration, MAX_ACCELERATION, "m/s^2")
+    _within("center", request.center, MAX_COORDINATE_BARS * bar)
+    for waypoint in request.waypoints:
+        _finite("waypoint", *waypoint)
+        _within("waypoint", waypoint, MAX_COORDINATE_BARS * bar)
     limits = PathLimits(
         max_velocity=request.max_velocity or default_limits.max_velocity,
         max_acceleration=request.max_acceleration or default_limits.max_acceleration,
@@ -79,6 +134,7 @@ def build_trajectory(
     common = dict(workspace=workspace, sample_period=sample_period)
     center = None if not any(request.center) else tuple(float(c) for c in request.center)
     start_xy = np.asarray(start, dtype=float)
+    _check_duration(request, start_xy, limits, sample_period)
 
     if shape == "point":
         if len(request.waypoints) != 1:

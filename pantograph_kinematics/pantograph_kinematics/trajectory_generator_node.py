@@ -8,7 +8,14 @@ by the limits). Every path is validated against the safe workspace before it sta
 path is answered with the violated constraint and nothing is published. An accepted one is
 published once on ``path`` (transient local, poses stamped with the time each is due) and then
 streamed on ``reference/ee`` every 1/rate s until its end. Paths start where the reference is (or,
-before any, at the measured end effector), so the reference never jumps.
+before any, at the measured end effector), so the reference never jumps; before the first
+``end_effector`` message (the ik node not yet discovered) a path is refused.
+
+Timing: the path's clock t0 is set after the (slow, for long paths) building of the ``path``
+message, a little ahead of the time it is published (the reference holds the start point until
+t0), so the poses' stamps and the reference stream agree and the first reference is the start
+point. With ``use_sim_time`` a path requested before the first /clock is refused. A path longer
+than ``path_spec.MAX_SAMPLES`` samples is refused before it is sampled.
 """
 from __future__ import annotations
 
@@ -21,7 +28,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
-from rclpy.time import Time
+from builtin_interfaces.msg import Time as TimeMsg
 from std_srvs.srv import Trigger
 
 from pantograph_msgs.action import FollowPath
@@ -29,11 +36,15 @@ from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
 from .kinematics import Linkage
-from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, describe, run_node
+from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, describe, run_node, stamp_ns
 from .path_spec import PathRequest, build_trajectory
-from .paths import PathLimits, Trajectory, default_center, hold
+from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
 
+#: Fixed part of the lead of a path's t0 over its publishing [s] (TrajectoryGeneratorNode.start).
+PUBLISH_LEAD = 0.005
+#: Initial estimate of the time to stamp and publish one pose of ``path`` [s] (measured here: 6-8 us).
+POSE_COST = 12e-6
 WORKSPACE_PARAMETERS = ("lambda_min", "lambda_max", "alpha_min", "theta_a_min", "theta_a_max", "theta_b_min", "theta_b_max")
 
 
@@ -68,7 +79,7 @@ def request_from_spec(spec: PathSpec) -> PathRequest:
         max_velocity=spec.max_velocity,
         max_acceleration=spec.max_acceleration,
         stop_at_corners=spec.stop_at_corners,
-        path_times=[Time.from_msg(p.header.stamp).nanoseconds * 1e-9 for p in path.poses],
+        path_times=[stamp_ns(p.header.stamp) * 1e-9 for p in path.poses],
         path_xy=[(p.pose.position.x, p.pose.position.y) for p in path.poses],
     )
 
@@ -122,6 +133,7 @@ class TrajectoryGeneratorNode(Node):
         self.measured: np.ndarray | None = None
         self.last_reference: np.ndarray | None = None
         self._errors = ErrorStats()
+        self._pose_cost = POSE_COST
         self._reference_msg = PointStamped()
         self._reference_msg.header.frame_id = "pantograph_base"
         self._finished = threading.Event()
@@ -144,7 +156,9 @@ class TrajectoryGeneratorNode(Node):
         for point in (self.measured, self.last_reference):
             if point is not None:
                 return point
-        return np.asarray(default_center(self.workspace.linkage))
+        # starting anywhere else (say the workspace's centre) would be a jump of the reference
+        raise ValueError("no end_effector received yet, so where the path would start is unknown "
+                         "(is the ik node running and discovered?); try again in a moment")
 
     def clear(self) -> None:
         """Forget the path and the last reference (idle; nothing is published)."""
@@ -156,34 +170,62 @@ class TrajectoryGeneratorNode(Node):
     def start(self, request: PathRequest) -> tuple[bool, str, float]:
         """Validate and start a path; (accepted, message, duration). Refused: nothing changes."""
         try:
-            trajectory = build_trajectory(request, self._start_point(), self.workspace, self._limits(),
+            if self.get_parameter("use_sim_time").value and self.get_clock().now().nanoseconds == 0:
+                raise ValueError("no /clock received yet (use_sim_time is true): start the path once time runs")
+            start = self._start_point()
+            trajectory = build_trajectory(request, start, self.workspace, self._limits(),
                                           self.get_parameter("path_sample_period").value)
-        except ValueError as exc:
+            path = self._path_message(trajectory)
+        except (ValueError, MemoryError) as exc:
+            reason = str(exc) if isinstance(exc, ValueError) else "path too long: out of memory while sampling it"
             self.counters["refused"] += 1
-            self.last_refusal = str(exc)
-            self.get_logger().error(f"path refused: {exc}")
-            return False, f"refused: {exc}", 0.0
+            self.last_refusal = reason
+            self.get_logger().error(f"path refused: {reason}")
+            return False, f"refused: {reason}", 0.0
+        # t0 ahead by the time stamping and publishing the poses takes (rclpy converts each pose:
+        # ~7 us here), learnt from the previous paths with a margin
+        n = len(path.poses)
+        begin = self._now()
+        t0 = begin + PUBLISH_LEAD + self._pose_cost * n
+        self._stamp_path(path, trajectory, t0)
         with self._lock:
             self.trajectory = trajectory
-            self.t0 = self._now()
+            self.t0 = t0
             self._errors = ErrorStats()
             self._finished.clear()
-        self._publish_path(trajectory)
+        self.path_pub.publish(path)
+        end = self._now()
+        if n > 100 and end > begin:
+            self._pose_cost = max(POSE_COST, 1.5 * (end - begin) / n)
+        if end > t0:
+            self.get_logger().warning(f"the path was published {(end - t0) * 1e3:.1f} ms after its start time: "
+                                      "its first reference is that far into it")
         self.counters["accepted"] += 1
-        return True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s", trajectory.duration
+        return (True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s from "
+                f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
 
-    def _publish_path(self, trajectory: Trajectory) -> None:
+    @staticmethod
+    def _path_message(trajectory: Trajectory) -> Path:
+        """The ``path`` message of ``trajectory``, poses not yet stamped (building the pose objects
+        is what takes time: ~14 us each)."""
         msg = Path()
         msg.header.frame_id = "pantograph_base"
-        msg.header.stamp = Time(nanoseconds=int(self.t0 * 1e9)).to_msg()
-        for t, (x, y) in zip(trajectory.t, trajectory.xy):
+        for x, y in trajectory.xy.tolist():
             pose = PoseStamped()
             pose.header.frame_id = msg.header.frame_id
-            pose.header.stamp = Time(nanoseconds=int((self.t0 + float(t)) * 1e9)).to_msg()
-            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            pose.pose.position.x, pose.pose.position.y = x, y
             pose.pose.orientation.w = 1.0
             msg.poses.append(pose)
-        self.path_pub.publish(msg)
+        return msg
+
+    @staticmethod
+    def _stamp_path(msg: Path, trajectory: Trajectory, t0: float) -> None:
+        """Stamp the path with t0 and each pose with the time it is due (t0 + t)."""
+        t0_ns = round(t0 * 1e9)
+        msg.header.stamp = TimeMsg(sec=t0_ns // 1_000_000_000, nanosec=t0_ns % 1_000_000_000)
+        for pose, ns in zip(msg.poses, (t0_ns + np.round(trajectory.t * 1e9).astype(np.int64)).tolist()):
+            stamp = pose.header.stamp
+            stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
     def stop(self) -> str:
         """Hold the reference where it is now (the end effector comes to rest there)."""

@@ -16,3 +16,13 @@ float64[2] velocity
 float64[2] innovation
 # Name of the observer that produced the estimate (one of the OBSERVER_* constants).
 string observer
+
+# What the driver reported with the same stamp (joint_states), passed on so the controller needs no
+# subscription of its own: the encoder angle [rad] and the voltage applied from this stamp on [V]
+# (effort). Exactly 0 V on both joints while the controller commanded otherwise means the driver is
+# not applying its commands (disabled, e-stopped, watchdog): the controller restarts bumplessly
+# from 0 V instead of winding up. Valid only when has_measurement is true (our observer node always
+# fills them; another observer may leave them empty).
+bool has_measurement
+float64[2] measured_position
+float64[2] applied_voltage
