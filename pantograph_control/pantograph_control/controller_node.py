@@ -37,7 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
 from pantograph_msgs.srv import ConfigureController
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
@@ -46,10 +46,9 @@ from .controllers import OBSERVER_NAMES
 from .design import DesignError
 from .observer_node import declare_model_parameters, model_from_parameters
 
-#: Largest plausible estimate / reference: beyond half a turn or 1000 rad/s a message is corrupted
-#: (the pantograph's joints stay within +-1.2 rad and below ~60 rad/s at 10 V).
-MAX_ANGLE = math.pi  # [rad]
-MAX_VELOCITY = 1e3  # [rad/s]
+#: Largest plausible joint velocity in an estimate / reference [rad/s] (the joints stay below
+#: ~60 rad/s at 10 V); angles: node_support.MAX_JOINT_ANGLE.
+MAX_VELOCITY = 1e3
 
 #: ROS parameter -> (controller it belongs to, design key); 0 or [] means "the default design".
 DESIGN_PARAMETERS = {
@@ -349,8 +348,8 @@ class ControllerNode(Node):
 
 
 def plausible(position, velocity) -> bool:
-    """Angles and velocities within what the linkage can do (MAX_ANGLE, MAX_VELOCITY)."""
-    return (abs(position[0]) <= MAX_ANGLE and abs(position[1]) <= MAX_ANGLE
+    """Angles and velocities within what the linkage can do (MAX_JOINT_ANGLE, MAX_VELOCITY)."""
+    return (abs(position[0]) <= MAX_JOINT_ANGLE and abs(position[1]) <= MAX_JOINT_ANGLE
             and abs(velocity[0]) <= MAX_VELOCITY and abs(velocity[1]) <= MAX_VELOCITY)
 
 

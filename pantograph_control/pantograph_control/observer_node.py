@@ -25,7 +25,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
@@ -33,10 +33,8 @@ from .controllers import OBSERVER_NAMES
 from .design import DesignError
 
 OBSERVER_PARAMETER_PREFIXES = ("derivative", "luenberger", "kalman")
-#: Largest plausible measurement: an encoder angle beyond half a turn or a voltage beyond the
-#: amplifier's reach means a corrupted message, not a pantograph (its joints stay within +-1.2 rad).
-MAX_ANGLE = math.pi  # [rad]
-MAX_VOLTAGE = 100.0  # [V]
+#: Largest plausible applied voltage [V]: beyond the amplifier's reach a message is corrupted.
+MAX_VOLTAGE = 100.0
 
 
 def declare_model_parameters(node: Node) -> None:
@@ -125,7 +123,7 @@ class ObserverNode(Node):
         if not all(math.isfinite(v) for v in (p0, p1, e0, e1)):
             self.counters["dropped_nonfinite"] += 1
             return
-        if abs(p0) > MAX_ANGLE or abs(p1) > MAX_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
+        if abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
             self.counters["dropped_implausible"] += 1
             return
         if order == "restart" and self._initialised:

@@ -14,7 +14,6 @@
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -30,7 +29,8 @@ from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, NAMESPACE, describe, run_node, stamp_ns
+from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, describe,
+                           run_node, stamp_ns)
 from .trajectory_generator_node import declare_workspace_parameters
 
 FRAME = "pantograph_base"
@@ -186,8 +186,7 @@ class IkNode(Node):
             self.counters["dropped_joint_states"] += 1
             return
         ta, tb = msg.position
-        # beyond half a turn (or NaN/inf) the message is corrupted, not a pose of the linkage
-        if not (abs(ta) <= math.pi and abs(tb) <= math.pi):
+        if not (abs(ta) <= MAX_JOINT_ANGLE and abs(tb) <= MAX_JOINT_ANGLE):  # also NaN/inf
             self.counters["dropped_joint_states"] += 1
             return
         try:

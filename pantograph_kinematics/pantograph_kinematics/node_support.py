@@ -26,6 +26,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 NAMESPACE = "/pantograph"
 JOINT_NAMES = ("servo_a", "servo_b")
+#: Largest plausible joint angle in a message [rad]: beyond half a turn a message is corrupted, not
+#: a pose of the linkage (its joints stay within +-1.2 rad); the nodes drop and count such input.
+MAX_JOINT_ANGLE = math.pi
 
 #: Loop topics: joint_states, state_estimate, cmd_voltage, reference/joints, controller/state.
 #: Depth 100 (0.1 s at 1 kHz): a subscriber (the recorder) held up by a busy machine still gets
