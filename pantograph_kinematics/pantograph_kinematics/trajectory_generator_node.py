@@ -14,7 +14,8 @@ before any, at the measured end effector), so the reference never jumps; before 
 Timing: the path's clock t0 is set after the (slow, for long paths) building of the ``path``
 message, a little ahead of the time it is published (the reference holds the start point until
 t0), so the poses' stamps and the reference stream agree and the first reference is the start
-point. With ``use_sim_time`` a path requested before the first /clock is refused. A path longer
+point. If the first reference is due after t0 anyway (a loaded machine, a lagging /clock), t0 moves
+to it and the path is published again with the new stamps. With ``use_sim_time`` a path requested before the first /clock is refused. A path longer
 than ``path_spec.MAX_SAMPLES`` samples is refused before it is sampled.
 """
 from __future__ import annotations
@@ -134,6 +135,8 @@ class TrajectoryGeneratorNode(Node):
         self.last_reference: np.ndarray | None = None
         self._errors = ErrorStats()
         self._pose_cost = POSE_COST
+        self._path: Path | None = None  # the last path published (restamped if it starts late)
+        self._first_reference = False
         self._reference_msg = PointStamped()
         self._reference_msg.header.frame_id = "pantograph_base"
         self._finished = threading.Event()
@@ -191,15 +194,15 @@ class TrajectoryGeneratorNode(Node):
         with self._lock:
             self.trajectory = trajectory
             self.t0 = t0
+            self._path = path
+            self._first_reference = True
             self._errors = ErrorStats()
             self._finished.clear()
         self.path_pub.publish(path)
         end = self._now()
         if n > 100 and end > begin:
             self._pose_cost = max(POSE_COST, 1.5 * (end - begin) / n)
-        if end > t0:
-            self.get_logger().warning(f"the path was published {(end - t0) * 1e3:.1f} ms after its start time: "
-                                      "its first reference is that far into it")
+
         self.counters["accepted"] += 1
         return (True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s from "
                 f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
@@ -235,6 +238,7 @@ class TrajectoryGeneratorNode(Node):
             here = self.trajectory.position(self._now() - self.t0)
             self.trajectory = hold(here, workspace=self.workspace)
             self.t0 = self._now()
+            self._first_reference = False
             self._finished.set()
         self.counters["stopped"] += 1
         return f"stopped; holding ({here[0]:.4f}, {here[1]:.4f}) m"
@@ -256,11 +260,17 @@ class TrajectoryGeneratorNode(Node):
         self.measured = np.array([msg.point.x, msg.point.y])
 
     def _publish_reference(self) -> None:
+        late = 0.0
         with self._lock:
             trajectory = self.trajectory
             if trajectory is None:
                 return
             t = self._now() - self.t0
+            if self._first_reference:
+                self._first_reference = False
+                if t > 0.0:  # the lead was too short (or this node's /clock lagged): start now
+                    late, t = t, 0.0
+                    self.t0 += late
             xy = trajectory.position(t)
             if self.measured is not None and t >= 0:
                 self._errors.add(float(np.hypot(*(xy - self.measured))))
@@ -272,6 +282,10 @@ class TrajectoryGeneratorNode(Node):
         msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
         self.reference_pub.publish(msg)
         self.counters["published"] += 1
+        if late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
+            self.get_logger().warning(f"path started {late * 1e3:.1f} ms after its planned time: republishing it")
+            self._stamp_path(self._path, trajectory, self.t0)
+            self.path_pub.publish(self._path)
 
     async def _execute(self, goal_handle):
         result = FollowPath.Result()
