@@ -135,7 +135,7 @@ class TrajectoryGeneratorNode(Node):
         self.last_reference: np.ndarray | None = None
         self._errors = ErrorStats()
         self._pose_cost = POSE_COST
-        self._path: Path | None = None  # the last path published (restamped if it starts late)
+        self._path: Path | None = None  # the path just published, until its first reference
         self._first_reference = False
         self._reference_msg = PointStamped()
         self._reference_msg.header.frame_id = "pantograph_base"
@@ -239,6 +239,7 @@ class TrajectoryGeneratorNode(Node):
             self.trajectory = hold(here, workspace=self.workspace)
             self.t0 = self._now()
             self._first_reference = False
+            self._path = None
             self._finished.set()
         self.counters["stopped"] += 1
         return f"stopped; holding ({here[0]:.4f}, {here[1]:.4f}) m"
@@ -266,8 +267,10 @@ class TrajectoryGeneratorNode(Node):
             if trajectory is None:
                 return
             t = self._now() - self.t0
+            path = None
             if self._first_reference:
                 self._first_reference = False
+                path, self._path = self._path, None  # kept only until now: ~1 kB per pose
                 if t > 0.0:  # the lead was too short (or this node's /clock lagged): start now
                     late, t = t, 0.0
                     self.t0 += late
@@ -284,8 +287,8 @@ class TrajectoryGeneratorNode(Node):
         self.counters["published"] += 1
         if late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
             self.get_logger().warning(f"path started {late * 1e3:.1f} ms after its planned time: republishing it")
-            self._stamp_path(self._path, trajectory, self.t0)
-            self.path_pub.publish(self._path)
+            self._stamp_path(path, trajectory, self.t0)
+            self.path_pub.publish(path)
 
     async def _execute(self, goal_handle):
         result = FollowPath.Result()
