@@ -236,7 +236,10 @@ def proto_joints_ok(ws, ta: float, tb: float) -> bool:
     """Prototype of a scalar fast path for ``Workspace.check_joints`` (bench/_patches.py)."""
     import _patches
 
-    return _patches.proto_joints_ok(ws, ta, tb)
+    fn = getattr(_patches, "proto_joints_ok", None)
+    if fn is None:  # fix 1 landed: Workspace.check_joints has the scalar fast path itself
+        return not ws.check_joints(ta, tb)
+    return fn(ws, ta, tb)
 
 
 def check_proto_joints(n: int = 40000) -> tuple[int, int]:

@@ -9,10 +9,12 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import TYPE_CHECKING, Iterable, Sequence
 
-import control as ct
 import numpy as np
+
+if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib, ~30 MB)
+    import control as ct
 
 from .model import ServoModel
 
@@ -69,18 +71,21 @@ def margins(loop: ct.LTI) -> Margins:
     python-control's stability_margins returns inf / nan when a crossover does not exist; those
     are kept.  Only the crossovers are reported (not the stability/Nyquist margin).
     """
+    import control as ct  # lazy (see the imports)
     gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(loop)
     return Margins(float(gm), float(pm), float(wpc), float(wgc))
 
 
 def closed_loop_poles(loop: ct.LTI) -> np.ndarray:
     """Poles of feedback(L, 1), sorted by real part then imaginary part."""
+    import control as ct  # lazy (see the imports)
     p = np.asarray(ct.poles(ct.feedback(loop, 1)), dtype=complex)
     return p[np.lexsort((p.imag, p.real))]
 
 
 def sensitivity_functions(loop: ct.LTI) -> tuple[ct.LTI, ct.LTI]:
     """(S, T) = (1/(1+L), L/(1+L)) (report 5.4.2: disturbance and noise transfer functions)."""
+    import control as ct  # lazy (see the imports)
     s = ct.feedback(1, loop)
     t = ct.feedback(loop, 1)
     return ct.minreal(s, verbose=False), ct.minreal(t, verbose=False)
@@ -100,6 +105,7 @@ def derivative_filter_tf(cutoff: float = 50.0, damping: float = 0.9) -> ct.Trans
     ``cutoff`` wc in rad/s (the report says 50 rad/s in 5.4.2 and "50 Hz" in its appendix;
     DESIGN 6 errata: a parameter).
     """
+    import control as ct  # lazy (see the imports)
     if not (math.isfinite(cutoff) and cutoff > 0):
         raise ValueError(f"derivative filter cutoff must be > 0 rad/s, got {cutoff}")
     if not (math.isfinite(damping) and damping > 0):
@@ -115,6 +121,7 @@ def pv_open_loop(model: ServoModel, kp: float, kv: float, *, filter_cutoff: floa
     (delay-free, or with its delay as a Pade approximation of ``pade_order``).  For Kp > 0 its
     crossovers coincide with those of the loop broken at the plant input.
     """
+    import control as ct  # lazy (see the imports)
     p = model.pade_tf(pade_order) if pade_order else model.tf()
     d = ct.tf([1.0, 0.0], [1.0]) if filter_cutoff is None else derivative_filter_tf(filter_cutoff, filter_damping)
     loop = kp * ct.feedback(p, kv * d)
@@ -132,6 +139,7 @@ def state_feedback_open_loop(model: ServoModel, kx: Sequence[float], ki: float, 
     ``observer_gain`` (x_hat' = A x_hat + B u + L (y - C x_hat)), or [y, H(s) y] with the filtered
     derivative of cutoff ``derivative_cutoff``.  Returned with the negative-feedback convention.
     """
+    import control as ct  # lazy (see the imports)
     kx = np.asarray(kx, dtype=float).reshape(2)
     a, b, c, _ = model.matrices()
     plant = model.pade_tf(pade_order) if pade_order else model.tf()

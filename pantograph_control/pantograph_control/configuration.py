@@ -32,7 +32,8 @@ CONTROLLER_KEYS: dict[str, set[str]] = {
     "state_feedback_lq": {"r", "q", "kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband",
                           "bandwidth", "alpha"},
     MPC_NAME: {"horizon", "rate", "solver", "input_rate_weight", "tracking_weight", "soft_weight",
-               "output_min", "output_max", "dead_zone_compensation"},
+               "output_min", "output_max", "dead_zone_compensation", "friction_static", "friction_coulomb",
+               "friction_stribeck_velocity", "friction_smoothing", "preview_delay"},
 }
 #: Observer design keys per observer (configure requests give them with an ``observer_`` prefix).
 OBSERVER_KEYS: dict[str, set[str]] = {

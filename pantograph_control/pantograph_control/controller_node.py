@@ -66,7 +66,13 @@ DESIGN_PARAMETERS = {
     "mpc.output_min": ("mpc", "output_min"),
     "mpc.output_max": ("mpc", "output_max"),
     "mpc.dead_zone_compensation": ("mpc", "dead_zone_compensation"),
+    "mpc.friction_static": ("mpc", "friction_static"),
+    "mpc.friction_coulomb": ("mpc", "friction_coulomb"),
+    "mpc.friction_stribeck_velocity": ("mpc", "friction_stribeck_velocity"),
+    "mpc.friction_smoothing": ("mpc", "friction_smoothing"),
 }
+#: Design parameters whose 0 is a value ("off"), not "the default".
+ZERO_IS_A_VALUE = ("mpc.friction_static", "mpc.friction_coulomb")
 
 
 def design_params_from_values(values: dict, controller: str) -> dict:
@@ -80,7 +86,7 @@ def design_params_from_values(values: dict, controller: str) -> dict:
             if len(value) == 0 or all(v == 0 for v in value):
                 continue
             value = [float(v) for v in value]
-        elif value == 0 or value == "":
+        elif (value == 0 and name not in ZERO_IS_A_VALUE) or value == "":
             continue
         params[key] = value
     if controller == "pv" and ("kp" in params) != ("kv" in params):
@@ -121,6 +127,12 @@ class ControllerNode(Node):
         d("mpc.output_min", [0.0], describe("soft lower joint bounds [rad] (2 values; [0] = none; report 7.2.3: [-0.1, -0.5])"))
         d("mpc.output_max", [0.0], describe("soft upper joint bounds [rad] (2 values; [0] = none; report 7.2.3: [0.5, 0.1])"))
         d("mpc.dead_zone_compensation", 0.0, describe("break-away voltage added at rest [V]; 0 = off", 0.0, 2.0))
+        # friction feed-forward of the MPC (mpc_runtime.FrictionCompensation): the simulator's curve by
+        # default; on the bench identify it (the dead zone, report 4.2.5) or set friction_static 0
+        d("mpc.friction_static", 0.25, describe("MPC friction compensation at rest [V] (0 = off)", 0.0, 2.0))
+        d("mpc.friction_coulomb", 0.0, describe("MPC friction compensation above the Stribeck velocity [V]", 0.0, 2.0))
+        d("mpc.friction_stribeck_velocity", 0.1, describe("velocity where the friction reaches its Coulomb level [rad/s]", 1e-3, 10.0))
+        d("mpc.friction_smoothing", 0.02, describe("velocity band smoothing the friction's sign [rad/s]", 1e-4, 1.0))
 
         self.settings = self._settings()
         self.controller = build_linear_controller(self.settings)
@@ -134,7 +146,8 @@ class ControllerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)
-        self.create_subscription(JointTrajectory, "reference/preview", self._on_preview, DEFAULT_QOS)
+        self._preview_sub = None
+        self._subscribe_preview_if_needed()
         self.create_service(ConfigureController, "controller/configure", self._on_configure)
         observer_node = self.get_parameter("observer_node").value
         self._observer_client = self.create_client(SetParameters, f"{observer_node}/set_parameters")
@@ -244,6 +257,16 @@ class ControllerNode(Node):
         self._reference = (np.array(msg.position, float), np.array(msg.velocity, float),
                            np.array(msg.acceleration, float))
 
+    def _subscribe_preview_if_needed(self) -> None:
+        """reference/preview only while the controller in charge takes a preview (the MPC's
+        ``set_preview``): deserialising the 20-point JointTrajectory costs ~270 us a message
+        (BENCHMARKS.md hot spot 5b), for nothing with the linear controllers."""
+        # created once and kept after a switch away from the MPC: destroying a subscription under
+        # the EventsExecutor has been reported to crash (rclpy issue 1644), and switches are rare
+        if self._preview_sub is None and getattr(self.controller, "set_preview", None) is not None:
+            self._preview_sub = self.create_subscription(JointTrajectory, "reference/preview", self._on_preview,
+                                                         DEFAULT_QOS)
+
     def _on_preview(self, msg: JointTrajectory) -> None:
         self.preview = msg
         set_preview = getattr(self.controller, "set_preview", None)
@@ -251,7 +274,8 @@ class ControllerNode(Node):
             return
         times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
         try:
-            set_preview(times, np.array([p.positions for p in msg.points], dtype=float))
+            set_preview(times, np.array([p.positions for p in msg.points], dtype=float),
+                        stamp=stamp_ns(msg.header.stamp) * 1e-9)
         except ValueError:
             self.counters["dropped_references"] += 1
 
@@ -296,7 +320,11 @@ class ControllerNode(Node):
             feedback = position
             if msg.has_measurement and getattr(self.controller, "uses_measurement", False):
                 feedback = msg.measured_position
-            u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
+            if self._preview_sub is not None and hasattr(self.controller, "set_preview"):  # the MPC ages its preview
+                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity,
+                                            stamp=stamp * 1e-9)
+            else:
+                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
                           else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
@@ -325,6 +353,7 @@ class ControllerNode(Node):
         self._pending = None
         controller.reset(position, velocity, self._last_u)
         self.settings, self.controller, self.summary = settings, controller, summary
+        self._subscribe_preview_if_needed()
         self._started = self._reference is not None
         self.counters["switches"] += 1
         self.get_logger().info(f"controller switched: {summary.text}")

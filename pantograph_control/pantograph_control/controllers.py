@@ -123,9 +123,34 @@ def _num(name: str, value: Any, lo: float | None = None, lo_open: bool = False) 
 
 _INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", "velocity")
 
+#: Element types whose float() is exactly what storing them in a float64 array gives (the
+#: per-tick fast path of the input check; anything else takes the numpy path of old).
+_PLAIN = frozenset((float, int, np.float64))
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: the per-tick code works on float copies of the gains made at
+    construction, so an in-place change of the array would be silently ignored; refuse it."""
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _floats(a: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(v) for v in a.ravel())
+
 
 class _Base:
-    """Saturation, dead-zone compensation, feed-forward and bumpless offset shared by all."""
+    """Saturation, dead-zone compensation, feed-forward and bumpless offset shared by all.
+
+    The per-tick path (:meth:`compute`) is hand-written in Python floats, joint by joint, instead
+    of numpy ufuncs on (2,) arrays: each ufunc call costs ~1 us of dispatch for two multiplies, and
+    the laws took ~30 of them per tick (33 us; 2-4 us in floats, BENCHMARKS.md hot spot 4).  The
+    arithmetic is the same operations in the same order as the vectorised version
+    (test_controllers_floats.py checks it against a numpy reference).  The public arrays
+    (``saturated``, ``unsaturated``, ``error``, ``integrator``, the returned command) are still
+    updated in place every tick; the gains are read-only arrays (floats are cached from them).
+    """
 
     name = "base"
 
@@ -135,8 +160,10 @@ class _Base:
                  bumpless_time_constant: float = 0.05) -> None:
         self.ts = _num("ts", ts, 0.0, lo_open=True)
         ma, mb = as_joint_models(model)
-        self.gain_k = np.array([ma.gain, mb.gain])
-        self.tau = np.array([ma.time_constant, mb.time_constant])
+        self.gain_k = _readonly([ma.gain, mb.gain])
+        self.tau = _readonly([ma.time_constant, mb.time_constant])
+        self._gk = _floats(self.gain_k)
+        self._tau = _floats(self.tau)
         self.voltage_limit = _num("voltage_limit", voltage_limit, 0.0, lo_open=True)
         self.feedforward = bool(feedforward)
         self.dead_zone = _num("dead_zone", dead_zone, 0.0)
@@ -149,28 +176,29 @@ class _Base:
         self.unsaturated = np.zeros(2)  # output before clamping, after compensation (V)
         self.error = np.zeros(2)  # ref_position - position (rad)
         self._u = np.zeros(2)
-        self._offset = np.zeros(2)
-        self._pending: np.ndarray | None = None
+        self._off0 = self._off1 = 0.0  # bumpless offset (V) per joint
+        self._pending: tuple[float, float] | None = None
         self._offset_on = False
-        self._tmp = np.zeros(2)
-        self._mask = np.zeros(2)
-        self._in = np.zeros((5, 2))
-        self._rows = tuple(self._in[i] for i in range(5))
+        self._row = np.zeros(2)  # scratch of the slow input path
 
-    # -- hooks
-    def _law(self, r: np.ndarray, rv: np.ndarray, ra: np.ndarray, y: np.ndarray, v: np.ndarray,
-             out: np.ndarray) -> None:
+    # -- hooks (Python floats per joint)
+    def _law(self, e0: float, e1: float, rv0: float, rv1: float, y0: float, y1: float,
+             v0: float, v1: float) -> tuple[float, float]:
+        """The control law (V) before feed-forward, compensation and clamping."""
         raise NotImplementedError
 
-    def _post(self, r: np.ndarray, y: np.ndarray, u_sat: np.ndarray) -> None:
-        """After clamping (integrator update)."""
+    def _post(self, e0: float, e1: float, us0: float, us1: float, un0: float, un1: float,
+              s0: bool, s1: bool) -> None:
+        """After clamping (integrator update): us = clamped, un = unclamped output, s = saturated."""
 
-    def _bumpless(self, target: np.ndarray, law_now: np.ndarray) -> None:
-        """Make the first output equal ``target``: default a decaying offset."""
+    def _bumpless(self, t0: float, t1: float, u0: float, u1: float) -> tuple[float, float]:
+        """Make the first output equal the target t: default a decaying offset (returns the law)."""
         if self._decay > 0.0:
-            self._offset[:] = target - law_now
+            self._off0 = t0 - u0
+            self._off1 = t1 - u1
         else:
-            self._offset[:] = 0.0
+            self._off0 = self._off1 = 0.0
+        return u0, u1
 
     # -- interface
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
@@ -179,8 +207,9 @@ class _Base:
         _vec2("position", position)
         _vec2("velocity", velocity)
         lc = _vec2("last_command", last_command)
-        self._pending = np.clip(lc, -self.voltage_limit, self.voltage_limit)
-        self._offset[:] = 0.0
+        c = np.clip(lc, -self.voltage_limit, self.voltage_limit)
+        self._pending = (float(c[0]), float(c[1]))
+        self._off0 = self._off1 = 0.0
         self._offset_on = False
         self.saturated[:] = False
         self._reset_extra()
@@ -195,76 +224,129 @@ class _Base:
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],
                 velocity: Sequence[float]) -> np.ndarray:
-        r, rv, ra, y, v = self._inputs(ref_position, ref_velocity, ref_acceleration, position, velocity)
-        u = self._u
-        tmp = self._tmp
-        np.subtract(r, y, out=self.error)
-        self._law(r, rv, ra, y, v, u)
+        r0, r1, rv0, rv1, ra0, ra1, y0, y1, v0, v1 = self._inputs(
+            ref_position, ref_velocity, ref_acceleration, position, velocity)
+        e0 = r0 - y0
+        e1 = r1 - y1
+        u0, u1 = self._law(e0, e1, rv0, rv1, y0, y1, v0, v1)
         if self.feedforward:
-            np.multiply(self.tau, ra, out=tmp)
-            tmp += rv
-            tmp /= self.gain_k
-            u += tmp
+            tau, gk = self._tau, self._gk
+            u0 += (tau[0] * ra0 + rv0) / gk[0]
+            u1 += (tau[1] * ra1 + rv1) / gk[1]
         dz = self.dead_zone
         if self._pending is not None:
-            target = self._pending
+            t0, t1 = self._pending
             self._pending = None
-            comp = np.zeros(2)
+            c0 = c1 = 0.0
             if dz > 0.0:
-                on = (np.abs(self.error) > self.dead_zone_threshold) & (np.abs(target) >= dz)
-                comp = np.where(on, np.sign(target) * dz, 0.0)
-            self._bumpless(target - comp, u)  # sets the integrator (u updated) or the offset
-            u += self._offset
-            u += comp
-            self._offset_on = bool(np.any(self._offset != 0.0))
+                thr = self.dead_zone_threshold
+                if abs(e0) > thr and abs(t0) >= dz:
+                    c0 = dz if t0 > 0.0 else -dz
+                if abs(e1) > thr and abs(t1) >= dz:
+                    c1 = dz if t1 > 0.0 else -dz
+            u0, u1 = self._bumpless(t0 - c0, t1 - c1, u0, u1)  # sets the integrator or the offset
+            u0 = (u0 + self._off0) + c0
+            u1 = (u1 + self._off1) + c1
+            self._offset_on = self._off0 != 0.0 or self._off1 != 0.0
         else:
             if self._offset_on:
-                u += self._offset
+                u0 += self._off0
+                u1 += self._off1
             if dz > 0.0:
-                # u += sign(u) dz where |e| > threshold (preallocated buffers: no allocation)
-                np.abs(self.error, out=tmp)
-                np.greater(tmp, self.dead_zone_threshold, out=self._mask)
-                np.sign(u, out=tmp)
-                tmp *= self._mask
-                tmp *= dz
-                u += tmp
+                # u += sign(u) dz where |e| > threshold
+                thr = self.dead_zone_threshold
+                if abs(e0) > thr:
+                    if u0 > 0.0:
+                        u0 += dz
+                    elif u0 < 0.0:
+                        u0 -= dz
+                if abs(e1) > thr:
+                    if u1 > 0.0:
+                        u1 += dz
+                    elif u1 < 0.0:
+                        u1 -= dz
         if self._offset_on:
-            self._offset *= self._decay
-            if abs(self._offset[0]) + abs(self._offset[1]) < 1e-12:
-                self._offset[:] = 0.0
+            decay = self._decay
+            self._off0 *= decay
+            self._off1 *= decay
+            if abs(self._off0) + abs(self._off1) < 1e-12:
+                self._off0 = self._off1 = 0.0
                 self._offset_on = False
-        self.unsaturated[:] = u
         lim = self.voltage_limit
-        np.abs(u, out=tmp)
-        np.greater(tmp, lim, out=self.saturated)
-        np.minimum(u, lim, out=u)  # (np.clip has a slow Python wrapper)
-        np.maximum(u, -lim, out=u)
-        self._post(r, y, u)
-        return u
+        s0 = abs(u0) > lim
+        s1 = abs(u1) > lim
+        us0 = lim if u0 > lim else (-lim if u0 < -lim else u0)
+        us1 = lim if u1 > lim else (-lim if u1 < -lim else u1)
+        err, uns, sat, out = self.error, self.unsaturated, self.saturated, self._u
+        err[0] = e0
+        err[1] = e1
+        uns[0] = u0
+        uns[1] = u1
+        sat[0] = s0
+        sat[1] = s1
+        out[0] = us0
+        out[1] = us1
+        self._post(e0, e1, us0, us1, u0, u1, s0, s1)
+        return out
 
-    def _inputs(self, *values: Any) -> tuple[np.ndarray, ...]:
-        """Copy the five (2,) inputs into a scratch buffer and check them with one call.
+    def _inputs(self, *values: Any) -> tuple[float, ...]:
+        """The five (2,) inputs as ten Python floats (A, B of each), checked.
 
-        Raises ValueError naming the bad input (shape or non-finite); no state is touched.
+        Raises ValueError naming the bad input (shape, then non-finite, in argument order); no
+        state is touched.
         """
-        buf = self._in
-        for i, val in enumerate(values):
+        out: list[float] = []
+        plain = _PLAIN
+        i = 0
+        for val in values:
+            tv = type(val)
+            if tv is np.ndarray:
+                pair = val.tolist()  # (iterating an ndarray makes numpy scalars: 10x slower)
+            elif tv in plain:  # a scalar: the same value for both joints
+                a = float(val)
+                out.append(a)
+                out.append(a)
+                i += 1
+                continue
+            else:
+                pair = val
             try:
-                n = len(val)
-            except TypeError:  # a scalar: the same value for both joints
-                n = 2
-            try:
-                if n != 2:
-                    raise ValueError
-                buf[i] = val
+                a, b = pair
             except (TypeError, ValueError):
-                a = np.asarray(val, dtype=object)
-                raise ValueError(f"{_INPUT_NAMES[i]} must have shape (2,) (joint A, joint B), "
-                                 f"got {val!r} (shape {a.shape})") from None
-        if not np.isfinite(buf).all():
-            bad = int(np.flatnonzero(~np.isfinite(buf).all(axis=1))[0])
-            raise ValueError(f"{_INPUT_NAMES[bad]} must be finite, got {buf[bad].tolist()}")
-        return self._rows
+                a = b = None
+            if type(a) is not float or type(b) is not float:
+                if type(a) in plain and type(b) in plain:
+                    a = float(a)
+                    b = float(b)
+                else:
+                    a, b = self._slow_input(i, val)
+            out.append(a)
+            out.append(b)
+            i += 1
+        total = sum(out)
+        if not math.isfinite(total):  # (a finite sum proves every value finite)
+            for i in range(5):
+                a, b = out[2 * i], out[2 * i + 1]
+                if not (math.isfinite(a) and math.isfinite(b)):
+                    raise ValueError(f"{_INPUT_NAMES[i]} must be finite, got {[a, b]}")
+        return tuple(out)
+
+    def _slow_input(self, i: int, val: Any) -> tuple[float, float]:
+        """Anything but plain numbers / pairs of them: numpy's conversion, as the array path did."""
+        buf = self._row
+        try:
+            n = len(val)
+        except TypeError:  # a scalar: the same value for both joints
+            n = 2
+        try:
+            if n != 2:
+                raise ValueError
+            buf[:] = val
+        except (TypeError, ValueError):
+            a = np.asarray(val, dtype=object)
+            raise ValueError(f"{_INPUT_NAMES[i]} must have shape (2,) (joint A, joint B), "
+                             f"got {val!r} (shape {a.shape})") from None
+        return float(buf[0]), float(buf[1])
 
     @property
     def last_command(self) -> np.ndarray:
@@ -278,12 +360,14 @@ class PController(_Base):
 
     def __init__(self, kp: float | Sequence[float], ts: float, model=None, **kw: Any) -> None:
         super().__init__(ts, model, **kw)
-        self.kp = _gain2("kp", kp)
+        self.kp = _readonly(_gain2("kp", kp))
         if np.any(self.kp <= 0):
             raise DesignError(f"kp must be > 0 V/rad, got {self.kp.tolist()}")
+        self._kp = _floats(self.kp)
 
-    def _law(self, r, rv, ra, y, v, out):
-        np.multiply(self.kp, self.error, out=out)
+    def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
+        kp = self._kp
+        return kp[0] * e0, kp[1] * e1
 
 
 class PVController(_Base):
@@ -297,19 +381,18 @@ class PVController(_Base):
     def __init__(self, kp: float | Sequence[float], kv: float | Sequence[float], ts: float,
                  model=None, **kw: Any) -> None:
         super().__init__(ts, model, **kw)
-        self.kp = _gain2("kp", kp)
-        self.kv = _gain2("kv", kv)
+        self.kp = _readonly(_gain2("kp", kp))
+        self.kv = _readonly(_gain2("kv", kv))
         if np.any(self.kp <= 0):
             raise DesignError(f"kp must be > 0 V/rad, got {self.kp.tolist()}")
+        self._kp = _floats(self.kp)
+        self._kv = _floats(self.kv)
 
-    def _law(self, r, rv, ra, y, v, out):
-        np.multiply(self.kp, self.error, out=out)
+    def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
+        kp, kv = self._kp, self._kv
         if self.feedforward:
-            np.subtract(rv, v, out=self._tmp)
-        else:
-            np.negative(v, out=self._tmp)
-        self._tmp *= self.kv
-        out += self._tmp
+            return kp[0] * e0 + (rv0 - v0) * kv[0], kp[1] * e1 + (rv1 - v1) * kv[1]
+        return kp[0] * e0 + (-v0) * kv[0], kp[1] * e1 + (-v1) * kv[1]
 
 
 class StateFeedbackController(_Base):
@@ -325,6 +408,9 @@ class StateFeedbackController(_Base):
     its output is saturated and the error would push it further into saturation;
     'back_calculation' feeds (u_sat - u) back into the integrator with gain
     ``back_calculation_gain`` (1/s); 'none'.
+
+    ``integrator`` (rad s, (2,)) is the state: it is read at the start of every ``compute`` and
+    written back at its end, so setting it in place takes effect at the next call.
     """
 
     name = "state_feedback"
@@ -339,8 +425,8 @@ class StateFeedbackController(_Base):
             kx_arr = np.vstack([kx_arr, kx_arr])  # same gains on both joints
         if kx_arr.shape != (2, 2) or not np.isfinite(kx_arr).all():
             raise DesignError(f"kx must be [Kx1, Kx2] or per joint [[..], [..]] (finite), got {kx!r}")
-        self.kx = kx_arr  # rows: joints; columns: [V/rad, V s/rad]
-        self.ki = _gain2("ki", ki)
+        self.kx = _readonly(kx_arr)  # rows: joints; columns: [V/rad, V s/rad]
+        self.ki = _readonly(_gain2("ki", ki))
         if np.any(self.ki == 0):
             raise DesignError("ki must be non-zero (use 'p' or 'pv' for no integral action)")
         if reference_mode not in ("integral", "error"):
@@ -355,64 +441,67 @@ class StateFeedbackController(_Base):
         self.back_calculation_gain = _num("back_calculation_gain", back_calculation_gain, 0.0)
         self.integrator_deadband = _num("integrator_deadband", integrator_deadband, 0.0)
         self.integrator = np.zeros(2)  # xi (rad s)
-        self._k1 = self.kx[:, 0].copy()
-        self._k2 = self.kx[:, 1].copy()
-        self._neg_ki = -self.ki
-        self._pre = np.zeros(2)
-        self._e = np.zeros(2)
-        self._hold = np.zeros(2, dtype=bool)
+        self._k1 = _readonly(self.kx[:, 0])
+        self._k2 = _readonly(self.kx[:, 1])
+        self._neg_ki = _readonly(-self.ki)
+        self._k1f = _floats(self._k1)
+        self._k2f = _floats(self._k2)
+        self._kif = _floats(self.ki)
+        self._xi = [0.0, 0.0]  # the integrator during one compute
 
     def _reset_extra(self) -> None:
         self.integrator[:] = 0.0
 
-    def _law(self, r, rv, ra, y, v, out):
+    def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
+        k1, k2, ki = self._k1f, self._k2f, self._kif
+        xi = self._xi
+        xi[0], xi[1] = self.integrator.tolist()
         if self.reference_mode == "integral":
-            np.multiply(self._k1, y, out=out)
-            np.multiply(self._k2, v, out=self._tmp)
-            out += self._tmp
-            np.negative(out, out=out)
-        else:
-            np.multiply(self._k1, self.error, out=out)
-            np.subtract(rv, v, out=self._tmp) if self.feedforward else np.negative(v, out=self._tmp)
-            self._tmp *= self._k2
-            out += self._tmp
-        np.multiply(self.ki, self.integrator, out=self._tmp)
-        out -= self._tmp
+            return (-(k1[0] * y0 + k2[0] * v0) - ki[0] * xi[0],
+                    -(k1[1] * y1 + k2[1] * v1) - ki[1] * xi[1])
+        if self.feedforward:
+            return ((k1[0] * e0 + (rv0 - v0) * k2[0]) - ki[0] * xi[0],
+                    (k1[1] * e1 + (rv1 - v1) * k2[1]) - ki[1] * xi[1])
+        return ((k1[0] * e0 + (-v0) * k2[0]) - ki[0] * xi[0],
+                (k1[1] * e1 + (-v1) * k2[1]) - ki[1] * xi[1])
 
-    def _bumpless(self, target: np.ndarray, law_now: np.ndarray) -> None:
+    def _bumpless(self, t0, t1, u0, u1):
         # u = rest - Ki xi: choose xi so that u equals target now (exact; no decaying offset)
-        self.integrator += (law_now - target) / self.ki
-        self._offset[:] = 0.0
-        law_now[:] = target
+        xi, ki = self._xi, self._kif
+        xi[0] += (u0 - t0) / ki[0]
+        xi[1] += (u1 - t1) / ki[1]
+        self._off0 = self._off1 = 0.0
+        return t0, t1
 
-    def _post(self, r, y, u_sat):
-        e = self._e
-        e[:] = self.error
-        if self.integrator_deadband > 0.0:
-            np.abs(e, out=self._pre)
-            np.less(self._pre, self.integrator_deadband, out=self._hold)
-            e[self._hold] = 0.0
-        if self.anti_windup == "conditional":
+    def _post(self, e0, e1, us0, us1, un0, un1, s0, s1):
+        db = self.integrator_deadband
+        if db > 0.0:
+            if abs(e0) < db:
+                e0 = 0.0
+            if abs(e1) < db:
+                e1 = 0.0
+        xi, ts = self._xi, self.ts
+        aw = self.anti_windup
+        if aw == "conditional":
             # integrating e changes u by -Ki e ts: skip where saturated and that pushes further out
-            if self.saturated.any():
-                np.multiply(self._neg_ki, e, out=self._pre)
-                self._pre *= self.unsaturated
-                np.greater(self._pre, 0.0, out=self._hold)
-                self._hold &= self.saturated
-                e[self._hold] = 0.0
-            e *= self.ts
-            self.integrator += e
-        elif self.anti_windup == "back_calculation":
+            ki = self._kif
+            if s0 and (-ki[0] * e0) * un0 > 0.0:
+                e0 = 0.0
+            if s1 and (-ki[1] * e1) * un1 > 0.0:
+                e1 = 0.0
+            x0 = xi[0] + e0 * ts
+            x1 = xi[1] + e1 * ts
+        elif aw == "back_calculation":
             # u_i' = -Ki e + kb (u_sat - u): xi' = e - kb (u_sat - u) / Ki
-            np.subtract(u_sat, self.unsaturated, out=self._pre)
-            self._pre *= self.back_calculation_gain
-            self._pre /= self.ki
-            e -= self._pre
-            e *= self.ts
-            self.integrator += e
+            ki, kb = self._kif, self.back_calculation_gain
+            x0 = xi[0] + (e0 - ((us0 - un0) * kb) / ki[0]) * ts
+            x1 = xi[1] + (e1 - ((us1 - un1) * kb) / ki[1]) * ts
         else:
-            e *= self.ts
-            self.integrator += e
+            x0 = xi[0] + e0 * ts
+            x1 = xi[1] + e1 * ts
+        integ = self.integrator
+        integ[0] = x0
+        integ[1] = x1
 
 
 # ============================================================================ factories

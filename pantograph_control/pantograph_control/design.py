@@ -17,10 +17,12 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
-import control as ct
 import numpy as np
 import scipy.linalg
-import scipy.optimize
+
+# python-control (loads matplotlib, ~30 MB) and scipy.optimize (~20 MB) are imported inside the
+# functions that use them, so that importing this module (every node of the package does, via
+# ``configuration``) does not load them.
 
 from . import analysis
 from .analysis import Margins
@@ -290,6 +292,7 @@ def design_state_feedback_place(poles: Sequence[complex] = (-13.0, -15.0, -17.0)
     (-17, -40, -60) -> Kx = [117.6405, 2.7035], Ki = -1170.667 (K = 1.53, tau = 0.0439).
     ``method`` 'acker' (any multiplicities) or 'place' (python-control ``place``, distinct poles).
     """
+    import control as ct  # lazy (see the imports)
     m = _model(model)
     p = check_poles(poles, 3, "state feedback poles")
     if method not in ("acker", "place"):
@@ -310,6 +313,7 @@ def closed_loop_bandwidth(kx: Sequence[float], ki: float, model: ServoModel | No
     this gives 14.06).  Same definition as python-control's ``bandwidth`` (first frequency where
     |T| falls 3 dB below |T(0)|), evaluated directly (hand-written: it runs inside a root search).
     """
+    import scipy.optimize  # lazy (see the imports)
     m = _model(model)
     aa, ba = m.augmented_matrices()
     acl = aa - ba @ np.array([[float(kx[0]), float(kx[1]), float(ki)]])
@@ -403,6 +407,7 @@ def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFe
 
 
 def _lq_for_bandwidth_search(r: float, qm: np.ndarray, m: ServoModel, target: float) -> StateFeedbackDesign:
+    import scipy.optimize  # lazy (see the imports)
     aa, ba = m.augmented_matrices()
 
     def gap(alpha: float) -> float:
@@ -486,6 +491,7 @@ def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
 
     (-400, -100) -> L = [477.22, 29129.4] with tau = 0.0439 (report: [477.21, 29127]).
     """
+    import control as ct  # lazy (see the imports)
     m = _model(model)
     p = check_poles(poles, 2, "Luenberger observer poles")
     if method not in ("acker", "place"):
@@ -505,6 +511,7 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     -22.78); the report prints L = [854.9463, 10.7643], which no Q = 50 I / R = 1 combination on
     this model reproduces, so the runtime default Luenberger observer is the pole-placement one.
     """
+    import control as ct  # lazy (see the imports)
     m = _model(model)
     r = _finite("observer LQ weight R", r)
     if r <= 0:
@@ -524,6 +531,7 @@ def design_kalman(q: Any = 50.0, r: float = 0.1, model: ServoModel | None = None
     Q = 50 I2, R = 0.1 give L = [22.37, 0.2430] (poles -22.58 +/- 0.45j).  The runtime
     :class:`~pantograph_control.observers.KalmanObserver` uses the discrete filter (filterpy).
     """
+    import control as ct  # lazy (see the imports)
     m = _model(model)
     r = _finite("Kalman R", r)
     if r <= 0:

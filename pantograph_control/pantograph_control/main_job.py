@@ -11,7 +11,7 @@ ours), a bag of every topic, results.json and figures in the output folder.
 Experiments (../shared/reference/experiments.md): identification square waves (4.2), PV 25 deg
 step (5.3), the three end-effector points with PV (5.4), the six state-feedback + observer
 combinations to (3, 3) in (6.1-6.3), square (5.5) and circle (6.7) with KF + LQ, and with the MPC
-a 23.65 deg step (7.2.1) and the circle (7.2.2).
+a 23.65 deg step (7.2.1), the circle (7.2.2) and the 2.5 cm square (max corner error).
 """
 from __future__ import annotations
 
@@ -361,7 +361,8 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
 
     Errors are end-effector distances between reference/ee and end_effector at the reference's
     stamps; the RMS is taken over the second half (after the first revolution / lap), the maximum
-    over the whole path."""
+    over the whole path. For the MPC's square also the largest error near a corner
+    (:func:`corner_error`)."""
     from pantograph_kinematics import paths
     from pantograph_kinematics.kinematics import inverse_kinematics
     from pantograph_kinematics.path_spec import PathRequest
@@ -390,14 +391,33 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         err = np.hypot(ref[:, 1] - ex, ref[:, 2] - ey)
         second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0)
         rms = float(np.sqrt(np.mean(err[second_half] ** 2))) if np.any(second_half) else math.nan
-        target = 0.2e-3 if controller == "mpc" else None  # issue target for the MPC circle
-        return [Row(name, section, "RMS error after the first lap", report + (" (target <= 0.2)" if target else ""),
+        # issue 6 target for the MPC circle (the square's corners are reported, no target)
+        target = 0.2e-3 if controller == "mpc" and shape == "circle" else None
+        rows = [Row(name, section, "RMS error after the first lap", report + (" (target <= 0.2)" if target else ""),
                     rms * 1e3, "mm", None if target is None else rms <= target),
                 Row(name, section, "max error", report, float(err.max()) * 1e3, "mm")]
+        if shape == "square" and controller == "mpc":
+            rows.append(Row(name, section, "max corner error", report,
+                            corner_error(ref[:, 1:3], err, probe.xy) * 1e3, "mm"))
+        return rows
 
     duration = probe.duration * (1.0 if shape == "circle" else revolutions) + 0.4
     return Experiment(name, section, duration, start_pose=start_pose, controller=controller, observer=observer,
                       drive=drive, measure=measure)
+
+
+#: Half-width of the corner zone of the square: errors count as corner errors while the
+#: reference is within this distance of a corner (10 % of the 2.5 cm side) [m].
+CORNER_ZONE = 0.0025
+
+
+def corner_error(reference: np.ndarray, error: np.ndarray, path_xy: np.ndarray, zone: float = CORNER_ZONE) -> float:
+    """Largest end-effector error [m] while the reference (K, 2) is within ``zone`` of a corner of the
+    axis-aligned square spanned by ``path_xy`` (its bounding box); nan when never near one."""
+    lo, hi = path_xy.min(axis=0), path_xy.max(axis=0)
+    corners = np.array([(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])])
+    near = np.min(np.linalg.norm(reference[:, None, :] - corners[None, :, :], axis=2), axis=1) <= zone
+    return float(error[near].max()) if np.any(near) else math.nan
 
 
 def mpc_step() -> Experiment:
@@ -465,7 +485,8 @@ def experiments(include_mpc: bool = True) -> list[Experiment]:
     runs += [tracking("square", report="corners deviate"), tracking("circle")]
     if include_mpc:
         runs += [mpc_step(), tracking("circle", controller="mpc", section="7.2.2",
-                                      report="start-up oscillation, small errors")]
+                                      report="start-up oscillation, small errors"),
+                 tracking("square", controller="mpc", section="7.2.2", report="corners deviate (5.5, 6.7)")]
     return runs
 
 

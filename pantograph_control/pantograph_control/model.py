@@ -17,10 +17,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 import scipy.linalg
+
+if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib, ~30 MB)
+    import control as ct
 
 __all__ = [
     "ServoModel",
@@ -172,14 +175,17 @@ class ServoModel:
 
     def tf(self) -> ct.TransferFunction:
         """Delay-free position transfer function K / (s (tau s + 1)) [rad/V] (report 4.3)."""
+        import control as ct  # lazy (see the imports)
         return ct.tf([self.gain], [self.time_constant, 1.0, 0.0])
 
     def velocity_tf(self) -> ct.TransferFunction:
         """Delay-free speed transfer function K / (tau s + 1) [rad/s / V] (report 4.1)."""
+        import control as ct  # lazy (see the imports)
         return ct.tf([self.gain], [self.time_constant, 1.0])
 
     def pade(self, order: int = 1) -> ct.TransferFunction:
         """Pade approximation of e^{-d s} of the given order (1 for none when d = 0)."""
+        import control as ct  # lazy (see the imports)
         if not isinstance(order, (int, np.integer)) or order < 1:
             raise ValueError(f"pade order must be an integer >= 1, got {order!r}")
         if self.delay == 0.0:
@@ -196,6 +202,7 @@ class ServoModel:
 
     def state_space(self) -> ct.StateSpace:
         """(A, B, C, D) with x = [theta, omega] (report 6), delay-free."""
+        import control as ct  # lazy (see the imports)
         a, b, c, d = self.matrices()
         return ct.ss(a, b, c, d)
 
@@ -219,6 +226,7 @@ class ServoModel:
 
     def mimo_tf(self) -> ct.TransferFunction:
         """H(s) = diag(G, G): both joints, decoupled (report 4.3, 4.5.3)."""
+        import control as ct  # lazy (see the imports)
         g = self.tf()
         num = [[g.num[0][0], [0.0]], [[0.0], g.num[0][0]]]
         den = [[g.den[0][0], [1.0]], [[1.0], g.den[0][0]]]
@@ -243,6 +251,7 @@ class ServoModel:
         State [theta, omega, u[k-1], ..., u[k-m]], input the command u[k] computed at tick k,
         output theta.  With no delay this is python-control's ZOH ``c2d``.
         """
+        import control as ct  # lazy (see the imports)
         dm = self.discretize(ts, computation_delay, plant_delay)
         if dm.n_delay == 0 and not dm.fractional:
             return ct.c2d(self.state_space(), dm.ts, method="zoh")

@@ -21,7 +21,8 @@ Problem solved every tick, per joint j (report 7.1 with the report's 7.2 ingredi
   (``scipy.linalg.solve_discrete_are``) of the augmented model with the same stage cost
   (including the rate weight as a cross term on the delay state u_{k-1}). Without active
   constraints the MPC's first move therefore equals the infinite-horizon delay-aware LQ law
-  (checked by a test), which is also the fallback law ``lq_command``.
+  (checked by a test), which is also the fallback law (``lq_tracking_command`` along a preview
+  with the same feed-forward, ``lq_command`` towards a constant reference).
 * Exact penalty: a single slack per joint, as MATLAB's ECR (report 7.2), with a linear weight
   rho_1 (makes the penalty exact: no violation while a feasible trajectory exists and rho_1
   exceeds the constraint's multiplier) and a quadratic one rho_2 (keeps the QP strictly convex).
@@ -68,6 +69,12 @@ The plant (report 4.2.5) does not move at rest while |V| < 0.25 V. Measured:
 * ``deadzone_compensation_v`` (off by default) is a heuristic alternative: it raises a small
   command towards the target to the break-away voltage while the joint is at rest. It does not
   help with the Kalman estimate above, whose velocity reads 0.26 rad/s while the joint is stuck.
+* While tracking, the constant d_hat cannot follow the friction: it flips sign with the velocity
+  and, below the Stribeck velocity, falls with the speed (negative damping, which makes the linear
+  loop unstable there: the joints stick-slip at each velocity reversal of the 2 cm circle). The
+  runtime (``mpc_runtime.FrictionCompensation``) adds the friction voltage at the velocity this
+  MPC predicts for the interval its command acts over (``MpcResult.predicted_velocity``) and feeds
+  the MPC and the estimator the command without it; see mpc_runtime for the measurements.
 """
 
 from __future__ import annotations
@@ -762,11 +769,32 @@ class MpcController:
     def _lq(self, z0s: list[np.ndarray], pos: np.ndarray, vel: np.ndarray, uffs: list[np.ndarray]) -> np.ndarray:
         """Delay-aware LQ law v = uff_0 - K (z0 - z_ref) per joint, clipped (effective input)."""
         v = np.zeros(2)
+        ts = self.config.Ts
         for j, jq in enumerate(self._joints):
             nb = jq.nb
-            zref = np.concatenate([[pos[0, j], vel[0, j]], uffs[j][:nb][::-1]])
+            # the state is at t_k, the preview's first row at t_k + Ts: step back along it
+            zref = np.concatenate([[pos[0, j] - ts * vel[0, j], vel[0, j]], uffs[j][:nb][::-1]])
             v[j] = uffs[j][nb] - jq.k_lq @ (z0s[j] - zref)
         return np.clip(v, -self.config.clamp, self.config.clamp)
+
+    def lq_tracking_command(self, x0_estimate: Any, reference_preview: Any, reference_velocity: Any = None,
+                            input_disturbance_v: Any = None) -> np.ndarray:
+        """Delay-aware LQ law along a reference preview (the same feed-forward as :meth:`solve`:
+        uff from the preview's velocities, the delay states' references), with the internal delay
+        line as left by the last :meth:`solve` and an optional input disturbance (V) as in
+        :meth:`solve`; clipped to ±clamp (V). The fallback of a tick whose QP failed or overran:
+        unlike :meth:`lq_command` it does not lag a moving reference. Does not change state."""
+        x0 = np.asarray(x0_estimate, dtype=float)
+        if x0.shape != (2, 2) or not np.isfinite(x0).all():
+            raise ValueError("x0_estimate must be a finite (2, 2) array")
+        pos, vel = self._parse_reference(reference_preview, reference_velocity)
+        dist = np.zeros(2) if input_disturbance_v is None else _check_vec("input_disturbance_v", input_disturbance_v, 2)
+        clamp = self.config.clamp
+        z0s, uffs = [], []
+        for j, jq in enumerate(self._joints):
+            z0s.append(np.concatenate([x0[j], self._delay_line[: jq.nb, j] + dist[j]]))
+            uffs.append(np.clip(jq.ff @ vel[:, j], -clamp, clamp))
+        return np.clip(self._lq(z0s, pos, vel, uffs) - dist, -clamp, clamp)
 
     def lq_command(self, x0_estimate: Any, reference: Any, u_history: Any | None = None) -> np.ndarray:
         """Delay-aware LQ law (the MPC's terminal controller) towards a constant ``reference``

@@ -9,7 +9,15 @@ plant delay d is the model's.
 
 Reference preview: ``set_preview(times, positions)`` gives the coming joint references (from
 ``reference/preview``: seconds from the preview's stamp, rad); they are interpolated onto the MPC
-grid t_k + (i+1) Ts. Without a preview the reference is held constant (as the report's MPC did).
+grid t_k + (i+1) Ts, *measured from the preview's stamp*: the preview (and reference/joints) the
+node holds at tick k was stamped at an earlier tick (in the lockstep stack always t_{k-1}: the ik
+node answers the trajectory generator's reference of the previous tick), so row i is read at
+age + (i+1) Ts of the preview, age = ``stamp - preview stamp`` when both stamps are given, else
+``preview_delay`` (default one driver period) plus the driver ticks since the preview arrived.
+Measured: on the linear plant (no friction, no quantisation) the 2 cm circle's RMS error is
+0.024 mm with the preview read as if fresh (the 1 ms lag at 25 mm/s) and 0.0004 mm aligned. A
+preview older than its own horizon is ignored (constant reference). Without a preview the
+reference is held constant (as the report's MPC did).
 
 State: the measured angle (joint_states of the tick; the controller node passes it) feeds the
 MPC's offset-free estimator (mpc_estimator), which gives the velocity and a constant input
@@ -19,15 +27,47 @@ Kalman estimate (Q = 50 I, R = 0.1) as the measurement the step overshoots 5.5 %
 angle 0.2 % and settles in 96 ms. The observer node's estimate is used when no measurement of the
 same tick is at hand.
 
+Friction compensation (:class:`FrictionCompensation`, on by default): the joints of the 2 cm
+circle move at most 0.165 rad/s and reverse twice a lap, so they spend ~40 % of the time below
+the Stribeck velocity (0.1 rad/s), where the friction falls from the 0.25 V dead zone (report
+4.2.5) to 0 as the speed rises. That negative damping (-2.5 V s/rad) makes the linear loop
+unstable there (closed-loop spectral radius 1.19 with the friction slope, 0.97 without; no
+choice of the MPC and estimator weights got it below 1.16) and the joint stick-slips: 0.1-0.2 deg
+of error for ~0.2 s at each reversal, most of the circle's error. The constant disturbance
+estimate cannot follow a friction that flips sign with the velocity. Remedy: the command sent is
+u = u_mpc + V_f(w), V_f the plant's friction curve (sign(w) times static_v falling linearly to
+coulomb_v at stribeck_velocity), evaluated at the MPC's *predicted* joint velocity w at the middle
+of the interval over which this command acts (t_k + c + d + Ts/2, from the solution's
+predicted_velocity), so the friction is cancelled where and when it will act; the sign is smoothed
+over |w| < smoothing_velocity. The MPC's delay line and the estimator get the linear part
+u - V_f(w), so both keep seeing the friction-free model and the disturbance estimate only carries
+what the compensation misses. The feed-forward at the *reference* velocity instead made the
+circle worse (0.25 vs 0.20 mm): the joint does not move at the reference velocity while it
+stick-slips. Measured on the pure core (pantograph_sim plant, the main job's timing, 4 encoder
+phases): RMS after the first lap 0.195 -> 0.14 mm, 25 deg step unchanged (no velocity preview, the
+friction is only compensated once the predicted speed is low, near the target). The curve is the
+simulator's (report 4.2.5's dead zone with a Stribeck velocity of 0.1 rad/s, pantograph_sim.motor);
+a mismatch costs: stribeck_velocity 0.05 / 0.15 rad/s in the compensation gives 0.18 / 0.16 mm, a
+plant dead zone of 0.3 V (compensating 0.25) 0.20 mm. ``static_v = 0`` turns it off.
+
+Floor: the end-effector error is measured through the 4096-count encoders; quantising the
+reference itself already gives 0.096 mm RMS on this circle, so with a perfect joint motion the
+measured RMS cannot drop below ~0.1 mm.
+
 Fallback: when a solve fails, returns a non-finite value or exceeds its time budget, the MPC's
 delay-aware LQ law (its terminal controller, computed by the same object) answers that tick
-instead, ``fallback`` is set, and ``fallbacks`` counts it. The output is always finite and within
-the clamp.
+instead, along the same preview and with the same disturbance estimate (``lq_tracking_command``;
+without friction compensation), ``fallback`` is set, and ``fallbacks`` counts it. Measured in the
+main job on a loaded machine (two CPU hogs): ~1 % of the solves overran the 5 ms budget; the LQ
+towards the constant reference used before then kicked the joint (it lags a moving reference by
+~w Kv / Kp). When the estimate itself is unusable the LQ towards the constant reference (or 0 V)
+answers. The output is always finite and within the clamp.
 """
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, fields, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -49,6 +89,62 @@ MPC_PARAMETERS = {
     "dead_zone_compensation": "deadzone_compensation_v",
 }
 
+#: ROS/configure parameter name -> FrictionCompensation field (``friction_static`` 0 = off).
+FRICTION_PARAMETERS = {
+    "friction_static": "static_v",
+    "friction_coulomb": "coulomb_v",
+    "friction_stribeck_velocity": "stribeck_velocity",
+    "friction_smoothing": "smoothing_velocity",
+}
+
+#: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives.
+RUNTIME_PARAMETERS = ("preview_delay",)
+
+
+def _nonneg(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class FrictionCompensation:
+    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report 4.2.5;
+    the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25 V),
+    falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
+    velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
+    """
+
+    static_v: float = 0.25
+    coulomb_v: float = 0.0
+    stribeck_velocity: float = 0.1
+    smoothing_velocity: float = 0.02
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, _nonneg(f.name, getattr(self, f.name)))
+        if self.coulomb_v > self.static_v:
+            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v ({self.static_v} V)")
+        if self.smoothing_velocity <= 0:
+            raise ValueError(f"smoothing_velocity must be > 0 rad/s, got {self.smoothing_velocity}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.static_v > 0.0
+
+    def voltage(self, velocity: Any) -> np.ndarray:
+        """V_f(w) [V] for velocities ``w`` [rad/s] (array), the voltage friction takes away."""
+        w = np.asarray(velocity, dtype=float)
+        speed = np.abs(w)
+        if self.stribeck_velocity > 0:
+            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+        else:
+            fall = np.full_like(speed, self.static_v - self.coulomb_v)
+        return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
+
 
 class MpcRuntime:
     """See the module docstring. ``rate``: driver rate [Hz]; ``mpc_rate``: solve rate [Hz]."""
@@ -66,7 +162,7 @@ class MpcRuntime:
             raise DesignError(f"the driver rate {rate} Hz must be a whole multiple of the MPC rate {mpc_rate} Hz")
         self.decimation = int(round(decimation))
         self.ts = 1.0 / rate
-        fields: dict[str, Any] = {
+        mpc_fields: dict[str, Any] = {
             "Ts": self.decimation / rate,
             "gain": tuple(m.gain for m in models),
             "tau": tuple(m.time_constant for m in models),
@@ -76,26 +172,39 @@ class MpcRuntime:
             "position_lower": (None, None),  # no soft box unless asked (report 7.2.3 used one)
             "position_upper": (None, None),
         }
+        friction: dict[str, Any] = {}
+        self.preview_delay = 1.0 / rate
+        accepted = sorted([*MPC_PARAMETERS, *FRICTION_PARAMETERS, *RUNTIME_PARAMETERS])
         for key, value in (params or {}).items():
+            if key in FRICTION_PARAMETERS:
+                friction[FRICTION_PARAMETERS[key]] = value
+                continue
+            if key == "preview_delay":
+                try:
+                    self.preview_delay = _nonneg("preview_delay", value)
+                except ValueError as exc:
+                    raise DesignError(f"mpc: {exc}") from None
+                continue
             if key not in MPC_PARAMETERS:
-                raise DesignError(f"unknown MPC parameter {key!r}; accepted: {', '.join(sorted(MPC_PARAMETERS))}")
+                raise DesignError(f"unknown MPC parameter {key!r}; accepted: {', '.join(accepted)}")
             target = MPC_PARAMETERS[key]
             if target in ("position_lower", "position_upper"):
                 value = tuple(None if (v is None or not math.isfinite(v)) else float(v)
                               for v in (value if isinstance(value, (list, tuple)) else (value, value)))
             elif target == "N":
                 value = int(value)
-            fields[target] = value
+            mpc_fields[target] = value
         try:
-            self.config = MpcConfig(**fields)
+            self.friction = replace(FrictionCompensation(), **friction)
+            self.config = MpcConfig(**mpc_fields)
             self.mpc = MpcController(self.config)
             # offset-free MPC (mpc_estimator): velocity and a constant input disturbance estimated
             # from the observer's angle and the MPC's own commands, so that the static friction the
             # linear model lacks cannot leave the joint short of its reference
             self.estimator = OffsetFreeEstimator(OffsetFreeEstimatorConfig(
-                Ts=self.config.Ts, gain=fields["gain"], tau=fields["tau"], input_delay_s=fields["input_delay_s"],
-                computation_delay_s=fields["computation_delay_s"]))
-        except ValueError as exc:
+                Ts=self.config.Ts, gain=mpc_fields["gain"], tau=mpc_fields["tau"],
+                input_delay_s=mpc_fields["input_delay_s"], computation_delay_s=mpc_fields["computation_delay_s"]))
+        except (TypeError, ValueError) as exc:
             raise DesignError(f"mpc: {exc}") from None
         self.voltage_limit = float(voltage_limit)
         self.saturated = np.zeros(2, dtype=bool)
@@ -104,60 +213,110 @@ class MpcRuntime:
         self.solves = 0
         self.solve_time = 0.0
         self.last_status = ""
+        #: friction compensation added at the last solve [V] (0 on a fallback tick)
+        self.friction_voltage = np.zeros(2)
         self._u = np.zeros(2)
+        self._u_linear = np.zeros(2)  # command minus friction compensation: what the models see
         self._tick = 0
         self._preview_times: np.ndarray | None = None
         self._preview_positions: np.ndarray | None = None
-        self._grid = self.config.Ts * np.arange(1, self.config.N + 1)
+        self._preview_stamp: float | None = None
+        self._ticks_since_preview = 0
+        cfg = self.config
+        self._grid = cfg.Ts * np.arange(1, cfg.N + 1)
+        self._prediction_grid = cfg.Ts * np.arange(cfg.N + 1)
+        # the command of a solve acts over [c + d, c + d + Ts) after its tick: friction taken midway
+        self._action_time = np.array([cfg.computation_delay_s + d + 0.5 * cfg.Ts for d in cfg.input_delay_s])
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               last_command: Sequence[float] = (0.0, 0.0)) -> None:
         """Bumpless start: the delay line holds ``last_command``; the next tick solves."""
         self._u[:] = np.clip(np.asarray(last_command, float), -self.voltage_limit, self.voltage_limit)
+        self._u_linear[:] = self._u
+        self.friction_voltage[:] = 0.0
         self.mpc.reset(self._u)
         self.estimator.reset(np.asarray(position, float), self._u)
         self._tick = 0
 
-    def set_preview(self, times: np.ndarray, positions: np.ndarray) -> None:
-        """Coming references: ``times`` (K,) s from now, ``positions`` (K, 2) rad (finite, increasing)."""
+    def set_preview(self, times: np.ndarray, positions: np.ndarray, stamp: float | None = None) -> None:
+        """Coming references: ``times`` (K,) s from the preview's ``stamp`` [s] (finite, increasing),
+        ``positions`` (K, 2) rad. Without ``stamp`` (or without one in :meth:`compute`) the preview is
+        taken as ``preview_delay`` old now and ageing by one driver period per tick."""
         times = np.asarray(times, float)
         positions = np.asarray(positions, float)
         if times.ndim != 1 or positions.shape != (times.size, 2) or times.size == 0:
             raise ValueError(f"preview needs times (K,) and positions (K, 2), got {times.shape} and {positions.shape}")
         if not (np.isfinite(times).all() and np.isfinite(positions).all()) or np.any(np.diff(times) <= 0):
             raise ValueError("preview times must be finite and increasing, positions finite")
-        self._preview_times, self._preview_positions = times, positions
+        if stamp is not None and not math.isfinite(stamp):
+            raise ValueError(f"preview stamp must be finite, got {stamp!r}")
+        self._preview_times, self._preview_positions = times.copy(), positions.copy()
+        self._preview_stamp = None if stamp is None else float(stamp)
+        self._ticks_since_preview = 0
 
     def clear_preview(self) -> None:
-        self._preview_times = self._preview_positions = None
+        self._preview_times = self._preview_positions = self._preview_stamp = None
 
-    def _reference_rows(self, reference: np.ndarray) -> np.ndarray:
+    def preview_age(self, stamp: float | None = None) -> float:
+        """Age [s] of the held preview at the tick being computed (see the module docstring)."""
+        if stamp is not None and self._preview_stamp is not None:
+            return float(stamp) - self._preview_stamp
+        return self.preview_delay + self._ticks_since_preview * self.ts
+
+    def _reference_rows(self, reference: np.ndarray, stamp: float | None = None) -> np.ndarray:
+        """Joint references on the MPC grid t_k + (i+1) Ts, (N, 2); the constant ``reference``
+        without a usable preview."""
         if self._preview_times is None:
             return reference
         t, p = self._preview_times, self._preview_positions
-        return np.column_stack([np.interp(self._grid, t, p[:, j]) for j in range(2)])
+        age = self.preview_age(stamp)
+        if age > t[-1]:  # stale beyond its own horizon: hold the reference
+            return reference
+        age = max(age, 0.0)  # a stamp a little after the tick's (clock jitter): read it as fresh
+        if t.size > 1:  # continue the last step linearly for one preview period (the age), then hold
+            t = np.append(t, 2.0 * t[-1] - t[-2])
+            p = np.vstack([p, 2.0 * p[-1] - p[-2]])
+        grid = self._grid + age
+        return np.column_stack([np.interp(grid, t, p[:, j]) for j in range(2)])
 
-    def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity) -> np.ndarray:
-        """The command for this tick [V]: a new solve every ``decimation`` ticks, else the hold."""
+    def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity,
+                stamp: float | None = None) -> np.ndarray:
+        """The command for this tick [V]: a new solve every ``decimation`` ticks, else the hold.
+        ``stamp`` [s]: the tick's time, to age a preview stamped in :meth:`set_preview`."""
         if self._tick % self.decimation == 0:
             reference = np.asarray(ref_position, float)
             started = time.perf_counter()
+            friction = np.zeros(2)
             try:
-                x0, disturbance = self.estimator.update(position, self._u)
-                result = self.mpc.solve(x0, self._u, self._reference_rows(reference), input_disturbance_v=disturbance)
+                x0, disturbance = self.estimator.update(position, self._u_linear)
+                rows = self._reference_rows(reference, stamp)
+                result = self.mpc.solve(x0, self._u_linear, rows, input_disturbance_v=disturbance)
                 ok = bool(result.success) and np.all(np.isfinite(result.u))
-                u = result.u if ok else self.mpc.lq_command(x0, reference)
+                if ok:
+                    u = result.u
+                    if self.friction.enabled:
+                        w = [np.interp(self._action_time[j], self._prediction_grid, result.predicted_velocity[:, j])
+                             for j in range(2)]
+                        friction = self.friction.voltage(w)
+                else:  # the LQ law along the same preview, with the same disturbance estimate
+                    u = self.mpc.lq_tracking_command(x0, rows, input_disturbance_v=disturbance)
                 self.last_status = result.status
             except ValueError as exc:  # bad estimate or reference: LQ towards the reference
                 ok, self.last_status = False, f"solve refused: {exc}"
                 x0 = np.array([[position[0], velocity[0]], [position[1], velocity[1]]], dtype=float)
                 u = self.mpc.lq_command(x0, reference) if np.isfinite(x0).all() and np.isfinite(reference).all() \
                     else np.zeros(2)
+            if not np.all(np.isfinite(friction)):
+                friction[:] = 0.0
+            u = np.asarray(u, float) + friction
             self.solve_time = time.perf_counter() - started
             self.solves += 1
             self.fallback = not ok
             self.fallbacks += 0 if ok else 1
             np.clip(u, -self.voltage_limit, self.voltage_limit, out=self._u)
             self.saturated[:] = np.abs(u) >= self.voltage_limit - 1e-9
+            self.friction_voltage[:] = friction
+            self._u_linear[:] = self._u - friction
         self._tick += 1
+        self._ticks_since_preview += 1
         return self._u

@@ -17,7 +17,16 @@ The returned :class:`ObserverOutput` and its arrays are owned by the observer an
 the next ``update``/``reset`` (no allocation per step): copy them to keep them.
 
 Internally the two joints are one 4-state linear system ordered [theta_A, theta_B, omega_A,
-omega_B] (block diagonal), so position and velocity are views of one vector.
+omega_B] (block diagonal), so position and velocity are views of one vector.  The per-tick
+``update`` is hand-written in Python floats joint by joint (2x2 blocks) rather than numpy
+products on that 4-vector: every numpy call on such small arrays costs ~1 us of dispatch, and an
+update took 10-12 of them (BENCHMARKS.md hot spot 4; test_observers_floats.py checks the float
+code against the matrix form).  The filterpy path (``KalmanObserver(steady_state=False)``) keeps
+its matrices.
+
+Imports: python-control (which loads matplotlib, ~30 MB), ``scipy.signal`` (~50 MB) and filterpy
+are imported inside the functions that need them (Luenberger design, derivative discretisation,
+the propagated Kalman filter), so the default Kalman observer does not load them.
 """
 from __future__ import annotations
 
@@ -25,11 +34,8 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
-import control as ct
 import numpy as np
 import scipy.linalg
-import scipy.signal
-from filterpy.kalman import KalmanFilter
 
 from .design import DesignError, check_poles
 from .model import DelayedDiscreteModel, ServoModel, delayed_zoh
@@ -107,26 +113,55 @@ def _vec2(name: str, value: Sequence[float]) -> np.ndarray:
     return a
 
 
-def _load2(buf: np.ndarray, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> None:
-    """Copy the two (2,) inputs of ``update`` into ``buf`` (2, 2) and check them (one call).
+#: Element types whose float() is exactly what storing them in a float64 array gives.
+_PLAIN = frozenset((float, int, np.float64))
+
+
+def _pair(buf: np.ndarray, name: str, val) -> tuple[float, float]:
+    """One (2,) input of ``update`` as two Python floats (not checked for finiteness).
+
+    Plain numbers take a fast path; anything else is stored into ``buf`` (2,) as numpy does it.
+    Raises ValueError naming the input when it is not two numbers.
+    """
+    tv = type(val)
+    if tv in _PLAIN:
+        a = float(val)
+        return a, a
+    try:
+        a, b = val.tolist() if tv is np.ndarray else val  # (iterating an ndarray is 10x slower)
+    except (TypeError, ValueError):
+        a = b = None
+    if type(a) is float and type(b) is float:
+        return a, b
+    if type(a) in _PLAIN and type(b) in _PLAIN:
+        return float(a), float(b)
+    try:
+        n = len(val)
+    except TypeError:
+        n = 2
+    try:
+        if n != 2:
+            raise ValueError
+        buf[:] = val
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must have shape (2,) (joint A, joint B), got {val!r}") from None
+    return float(buf[0]), float(buf[1])
+
+
+def _load2(buf: np.ndarray, measured_position: Sequence[float],
+           applied_voltage: Sequence[float]) -> tuple[float, float, float, float]:
+    """The two (2,) inputs of ``update`` as (y_A, y_B, u_A, u_B) floats, checked.
 
     Raises ValueError naming the bad input; the observer's state is not touched.
     """
-    for i, (name, val) in enumerate((("measured_position", measured_position),
-                                     ("applied_voltage", applied_voltage))):
-        try:
-            n = len(val)
-        except TypeError:
-            n = 2
-        try:
-            if n != 2:
-                raise ValueError
-            buf[i] = val
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must have shape (2,) (joint A, joint B), got {val!r}") from None
-    if not np.isfinite(buf).all():
-        bad = "measured_position" if not np.isfinite(buf[0]).all() else "applied_voltage"
-        raise ValueError(f"{bad} must be finite, got {buf[0 if bad[0] == 'm' else 1].tolist()}")
+    y0, y1 = _pair(buf, "measured_position", measured_position)
+    u0, u1 = _pair(buf, "applied_voltage", applied_voltage)
+    if not math.isfinite(y0 + y1 + u0 + u1):  # (a finite sum proves every value finite)
+        if not (math.isfinite(y0) and math.isfinite(y1)):
+            raise ValueError(f"measured_position must be finite, got {[y0, y1]}")
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise ValueError(f"applied_voltage must be finite, got {[u0, u1]}")
+    return y0, y1, u0, u1
 
 
 def _interleave(blocks: Sequence[np.ndarray]) -> np.ndarray:
@@ -142,25 +177,38 @@ def _interleave(blocks: Sequence[np.ndarray]) -> np.ndarray:
 
 
 class _DelayLine:
-    """Ring buffer of applied voltages (2,) giving u[k-1-n] and u[k-2-n] (no allocation per step)."""
+    """Ring buffer of applied voltages (joint A, joint B) giving u[k-1-n] and u[k-2-n].
+
+    Python floats in two lists (read every tick by the float update); ``buf`` gives them as a
+    (n + 2, 2) array for inspection.
+    """
 
     def __init__(self, n_delay: int) -> None:
         self.n = int(n_delay)
         self.size = self.n + 2
-        self.buf = np.zeros((self.size, 2))
+        self._a = [0.0] * self.size
+        self._b = [0.0] * self.size
         self.ptr = 0  # slot of the newest entry u[k-1]
 
-    def fill(self, u: np.ndarray) -> None:
-        self.buf[:] = u
+    @property
+    def buf(self) -> np.ndarray:
+        """The ring as a (size, 2) array (a copy; slot ``ptr`` is the newest entry)."""
+        return np.column_stack([self._a, self._b])
 
-    def older(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u[k-1-n], u[k-2-n]) as views."""
+    def fill(self, u: Sequence[float]) -> None:
+        self._a = [float(u[0])] * self.size
+        self._b = [float(u[1])] * self.size
+
+    def older(self) -> tuple[float, float, float, float]:
+        """(u[k-1-n] of A, of B, u[k-2-n] of A, of B)."""
         i0 = (self.ptr - self.n) % self.size
-        return self.buf[i0], self.buf[(i0 - 1) % self.size]
+        i1 = (i0 - 1) % self.size
+        return self._a[i0], self._b[i0], self._a[i1], self._b[i1]
 
-    def push(self, u: np.ndarray) -> None:
-        self.ptr = (self.ptr + 1) % self.size
-        self.buf[self.ptr] = u
+    def push(self, ua: float, ub: float) -> None:
+        ptr = self.ptr = (self.ptr + 1) % self.size
+        self._a[ptr] = ua
+        self._b[ptr] = ub
 
 
 class _ModelBased:
@@ -194,13 +242,13 @@ class _ModelBased:
         self.gamma0 = _interleave([d.gamma0 for d in dms])  # (4, 2)
         self.gamma1 = _interleave([d.gamma1 for d in dms])  # (4, 2)
         self.fractional = bool(np.any(self.gamma1 != 0.0))
+        # per joint as floats for the update: (phi00, phi01, phi10, phi11), (g0_0, g0_1), (g1_0, g1_1)
+        self._phi_f = tuple(tuple(float(v) for v in d.phi.ravel()) for d in dms)
+        self._g0_f = tuple(tuple(float(v) for v in d.gamma0.ravel()) for d in dms)
+        self._g1_f = tuple(tuple(float(v) for v in d.gamma1.ravel()) for d in dms)
         self.delay_line = _DelayLine(dms[0].n_delay)
         self._x = np.zeros(4)
-        self._tmp = np.zeros(4)
-        self._tmp2 = np.zeros(4)
-        self._ueff0 = np.zeros(2)
-        self._ueff1 = np.zeros(2)
-        self._in = np.zeros((2, 2))
+        self._in = np.zeros(2)
         self.output = ObserverOutput(self._x[:2], self._x[2:], np.zeros(2))
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
@@ -219,18 +267,8 @@ class _ModelBased:
     def _reset_extra(self) -> None:
         pass
 
-    def _predict_into(self, out: np.ndarray) -> None:
-        """out = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n] (inputs after the dead-zone rule)."""
-        u0, u1 = self._inputs()
-        np.dot(self.phi, self._x, out=out)
-        np.dot(self.gamma0, u0, out=self._tmp2)
-        out += self._tmp2
-        if self.fractional:
-            np.dot(self.gamma1, u1, out=self._tmp2)
-            out += self._tmp2
-
-    def _inputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u[k-1-n], u[k-2-n]) as the model should see them.
+    def _inputs(self, om0: float, om1: float) -> tuple[float, float, float, float]:
+        """(u[k-1-n] A, B, u[k-2-n] A, B) as the model should see them (omega_hat = om0, om1).
 
         Static friction (report 4.2.5): a joint that is (nearly) at rest does not respond to a
         drive inside the dead zone.  Where |omega_hat| <= stiction_velocity and |u| <= dead_zone
@@ -238,21 +276,56 @@ class _ModelBased:
         motion K u and bias the estimate (by up to K/(tau (l1/tau + l2)) rad and K rad/s per
         volt of residual drive), which would stop an integrating controller short of the target.
         """
-        u0, u1 = self.delay_line.older()
-        if self.dead_zone <= 0.0:
-            return u0, u1
-        e0, e1 = self._ueff0, self._ueff1
-        e0[:] = u0
-        e1[:] = u1
+        a0, b0, a1, b1 = self.delay_line.older()
+        dz = self.dead_zone
+        if dz <= 0.0:
+            return a0, b0, a1, b1
+        vs = self.stiction_velocity
+        if abs(om0) <= vs:
+            if abs(a0) <= dz:
+                a0 = 0.0
+            if abs(a1) <= dz:
+                a1 = 0.0
+        if abs(om1) <= vs:
+            if abs(b0) <= dz:
+                b0 = 0.0
+            if abs(b1) <= dz:
+                b1 = 0.0
+        return a0, b0, a1, b1
+
+    def _fixed_gain_update(self, y0: float, y1: float, ua: float, ub: float,
+                           m_f: tuple[tuple[float, float], tuple[float, float]]) -> ObserverOutput:
+        """predict x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n]; correct x = x- + M (y - C x-).
+
+        Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j].
+        """
         x = self._x
-        dz, vs = self.dead_zone, self.stiction_velocity
-        for j in (0, 1):
-            if abs(x[2 + j]) <= vs:
-                if abs(e0[j]) <= dz:
-                    e0[j] = 0.0
-                if abs(e1[j]) <= dz:
-                    e1[j] = 0.0
-        return e0, e1
+        th0, th1, om0, om1 = x.tolist()
+        a0, b0, a1, b1 = self._inputs(om0, om1)
+        (p00, p01, p10, p11), (q00, q01, q10, q11) = self._phi_f
+        (g00, g01), (h00, h01) = self._g0_f
+        pth0 = p00 * th0 + p01 * om0 + g00 * a0
+        pom0 = p10 * th0 + p11 * om0 + g01 * a0
+        pth1 = q00 * th1 + q01 * om1 + h00 * b0
+        pom1 = q10 * th1 + q11 * om1 + h01 * b0
+        if self.fractional:
+            (g10, g11), (h10, h11) = self._g1_f
+            pth0 += g10 * a1
+            pom0 += g11 * a1
+            pth1 += h10 * b1
+            pom1 += h11 * b1
+        i0 = y0 - pth0
+        i1 = y1 - pth1
+        (m00, m01), (m10, m11) = m_f
+        x[0] = pth0 + m00 * i0
+        x[1] = pth1 + m10 * i1
+        x[2] = pom0 + m01 * i0
+        x[3] = pom1 + m11 * i1
+        inn = self.output.innovation
+        inn[0] = i0
+        inn[1] = i1
+        self.delay_line.push(ua, ub)
+        return self.output
 
 
 # ----------------------------------------------------------------------------- derivative
@@ -283,6 +356,8 @@ class DerivativeObserver:
             raise DesignError(f"derivative observer method must be 'tustin' or 'zoh', got {method!r}")
         if method == "tustin" and cutoff * self.ts >= 2.0:
             raise DesignError(f"derivative cutoff {cutoff} rad/s is beyond the Nyquist range at ts = {self.ts} s")
+        import scipy.signal  # lazy: ~50 MB, only this observer needs it
+
         self.cutoff, self.damping, self.method = cutoff, damping, method
         wc = cutoff
         a = np.array([[0.0, 1.0], [-wc * wc, -2.0 * damping * wc]])
@@ -296,10 +371,13 @@ class DerivativeObserver:
         self.b4 = _interleave([bd, bd])
         self.c4 = _interleave([cd, cd])  # (2, 4)
         self.d4 = _interleave([dd, dd])  # (2, 2)
-        self._z = np.zeros(4)
-        self._tmp = np.zeros(4)
-        self._tmp2 = np.zeros(2)
-        self._in = np.zeros((2, 2))
+        # the same as floats for the update (both joints share the filter)
+        self._a_f = tuple(float(v) for v in ad.ravel())
+        self._b_f = tuple(float(v) for v in bd.ravel())
+        self._c_f = tuple(float(v) for v in cd.ravel())
+        self._d_f = float(dd[0, 0])
+        self._z = [0.0, 0.0, 0.0, 0.0]  # filter state [z1_A, z1_B, z2_A, z2_B]
+        self._in = np.zeros(2)
         self._pos = np.zeros(2)
         self._vel = np.zeros(2)
         self.output = ObserverOutput(self._pos, self._vel, np.zeros(2))
@@ -314,29 +392,37 @@ class DerivativeObserver:
         v = _vec2("velocity", velocity)
         _vec2("voltage", voltage)
         # the filter state continues the last sample: the first update then differentiates from p
+        z = np.zeros(4)
         for j in range(2):
-            self._z[j::2] = self._zss * p[j] + self._zv * v[j]
+            z[j::2] = self._zss * p[j] + self._zv * v[j]
+        self._z = z.tolist()
         self._pos[:] = p
         self._vel[:] = v
         self.output.innovation[:] = 0.0
         return self.output
 
     def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
-        _load2(self._in, measured_position, applied_voltage)
-        y = self._in[0]
+        y0, y1, _u0, _u1 = _load2(self._in, measured_position, applied_voltage)
+        pos, vel = self._pos, self._vel
+        p0, p1 = pos.tolist()
+        w0, w1 = vel.tolist()
+        ts = self.ts
         inn = self.output.innovation
         # innovation: measured minus the constant-velocity prediction from the last estimate
-        np.multiply(self._vel, self.ts, out=inn)
-        inn += self._pos
-        np.subtract(y, inn, out=inn)
-        # output v = Cd z + Dd y ; state z <- Ad z + Bd y
-        np.dot(self.c4, self._z, out=self._vel)
-        np.dot(self.d4, y, out=self._tmp2)
-        self._vel += self._tmp2
-        np.dot(self.a4, self._z, out=self._tmp)
-        np.dot(self.b4, y, out=self._z)
-        self._z += self._tmp
-        self._pos[:] = y
+        inn[0] = y0 - (w0 * ts + p0)
+        inn[1] = y1 - (w1 * ts + p1)
+        # output v = Cd z + Dd y ; state z <- Ad z + Bd y  (per joint, 2x2 filter)
+        za0, zb0, za1, zb1 = self._z  # z1_A, z1_B, z2_A, z2_B
+        a00, a01, a10, a11 = self._a_f
+        b0, b1 = self._b_f
+        c0, c1 = self._c_f
+        d = self._d_f
+        vel[0] = (c0 * za0 + c1 * za1) + d * y0
+        vel[1] = (c0 * zb0 + c1 * zb1) + d * y1
+        self._z = [b0 * y0 + (a00 * za0 + a01 * za1), b0 * y1 + (a00 * zb0 + a01 * zb1),
+                   b1 * y0 + (a10 * za0 + a11 * za1), b1 * y1 + (a10 * zb0 + a11 * zb1)]
+        pos[0] = y0
+        pos[1] = y1
         return self.output
 
 
@@ -361,6 +447,8 @@ class LuenbergerObserver(_ModelBased):
                  poles: Sequence[complex] | None = (-400.0, -100.0), gain: Sequence[float] | None = None,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
                  stiction_velocity: float = 0.2) -> None:
+        import control as ct  # lazy: python-control loads matplotlib (~30 MB)
+
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity)
         if gain is not None:
             lg = np.asarray(gain, dtype=float).ravel()
@@ -384,18 +472,11 @@ class LuenbergerObserver(_ModelBased):
                 raise DesignError(f"Luenberger observer unstable in discrete time (|z| = {np.abs(eig).tolist()})")
         self.gain_discrete = np.hstack([m.ravel()[:, None] for m in ms])  # (2 states, 2 joints)
         self.m4 = _interleave(ms)  # (4, 2)
-        self._inn_tmp = np.zeros(4)
+        self._m_f = tuple((float(m[0, 0]), float(m[1, 0])) for m in ms)
 
     def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
-        _load2(self._in, measured_position, applied_voltage)
-        y, u = self._in[0], self._in[1]
-        self._predict_into(self._tmp)
-        inn = self.output.innovation
-        np.subtract(y, self._tmp[:2], out=inn)
-        np.dot(self.m4, inn, out=self._inn_tmp)
-        np.add(self._tmp, self._inn_tmp, out=self._x)
-        self.delay_line.push(u)
-        return self.output
+        y0, y1, u0, u1 = _load2(self._in, measured_position, applied_voltage)
+        return self._fixed_gain_update(y0, y1, u0, u1, self._m_f)
 
 
 # ----------------------------------------------------------------------------- Kalman
@@ -411,8 +492,9 @@ class KalmanObserver(_ModelBased):
 
     The initial covariance is the steady-state posterior (discrete Riccati equation), so the gain
     starts at its steady-state value.  ``steady_state=True`` keeps that gain fixed (a
-    Luenberger-type update, no covariance propagation: faster); otherwise filterpy propagates P.
-    ``dead_zone`` (V) / ``stiction_velocity`` (rad/s): see :meth:`_ModelBased._hold_stuck`.
+    Luenberger-type update, no covariance propagation: faster, and filterpy is not imported
+    until ``kf`` is read); otherwise filterpy propagates P.
+    ``dead_zone`` (V) / ``stiction_velocity`` (rad/s): see :meth:`_ModelBased._inputs`.
     """
 
     name = "kalman"
@@ -440,8 +522,6 @@ class KalmanObserver(_ModelBased):
         rd = r / self.ts if noise == "continuous" else r
         self.q_discrete = _interleave(qds)
         self.r_discrete = rd * np.eye(2)
-        h = np.zeros((2, 4))
-        h[0, 0] = h[1, 1] = 1.0
         # steady-state prior covariance and gain per joint (scipy DARE on the dual problem)
         p_prior = []
         p_post = []
@@ -457,6 +537,19 @@ class KalmanObserver(_ModelBased):
         self.p_post = _interleave(p_post)
         self.m4 = _interleave(ms)
         self.gain_discrete = np.hstack(ms)
+        self._m_f = tuple((float(m[0, 0]), float(m[1, 0])) for m in ms)
+        self._kf = None
+        if not self.steady_state:
+            self._kf = self._make_filter()
+        self._u = np.zeros((4, 1))
+        self._z = np.zeros((2, 1))
+
+    def _make_filter(self):
+        """filterpy's KalmanFilter on the interleaved 4-state model, at the steady-state P."""
+        from filterpy.kalman import KalmanFilter  # lazy: only the propagated filter needs it
+
+        h = np.zeros((2, 4))
+        h[0, 0] = h[1, 1] = 1.0
         kf = KalmanFilter(dim_x=4, dim_z=2, dim_u=4)
         kf.F = self.phi.copy()
         kf.B = np.hstack([self.gamma0, self.gamma1])
@@ -464,34 +557,41 @@ class KalmanObserver(_ModelBased):
         kf.Q = self.q_discrete.copy()
         kf.R = self.r_discrete.copy()
         kf.P = self.p_post.copy()
-        self.kf = kf
-        self._u = np.zeros((4, 1))
-        self._z = np.zeros((2, 1))
-        self._inn_tmp = np.zeros(4)
+        kf.x = self._x.reshape(4, 1).copy()
+        return kf
+
+    @property
+    def kf(self):
+        """The filterpy ``KalmanFilter`` (built on first use when ``steady_state``; it is not
+        stepped then)."""
+        if self._kf is None:
+            self._kf = self._make_filter()
+        return self._kf
 
     def _reset_extra(self) -> None:
-        self.kf.x = self._x.reshape(4, 1).copy()
-        self.kf.P = self.p_post.copy()
+        if self._kf is not None:
+            self._kf.x = self._x.reshape(4, 1).copy()
+            self._kf.P = self.p_post.copy()
 
     def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
-        _load2(self._in, measured_position, applied_voltage)
-        y, u = self._in[0], self._in[1]
-        inn = self.output.innovation
+        y0, y1, u0, u1 = _load2(self._in, measured_position, applied_voltage)
         if self.steady_state:
-            self._predict_into(self._tmp)
-            np.subtract(y, self._tmp[:2], out=inn)
-            np.dot(self.m4, inn, out=self._inn_tmp)
-            np.add(self._tmp, self._inn_tmp, out=self._x)
-        else:
-            u0, u1 = self._inputs()
-            self._u[:2, 0] = u0
-            self._u[2:, 0] = u1
-            self._z[:, 0] = y
-            self.kf.predict(u=self._u)
-            self.kf.update(self._z)
-            self._x[:] = self.kf.x[:, 0]
-            inn[:] = self.kf.y[:, 0]
-        self.delay_line.push(u)
+            return self._fixed_gain_update(y0, y1, u0, u1, self._m_f)
+        x = self._x
+        a0, b0, a1, b1 = self._inputs(float(x[2]), float(x[3]))
+        uu, zz = self._u, self._z
+        uu[0, 0] = a0
+        uu[1, 0] = b0
+        uu[2, 0] = a1
+        uu[3, 0] = b1
+        zz[0, 0] = y0
+        zz[1, 0] = y1
+        kf = self._kf
+        kf.predict(u=uu)
+        kf.update(zz)
+        x[:] = kf.x[:, 0]
+        self.output.innovation[:] = kf.y[:, 0]
+        self.delay_line.push(u0, u1)
         return self.output
 
     @property

@@ -1,0 +1,234 @@
+"""Tests of the MPC as the node's controller (pantograph_control.mpc_runtime): preview timing,
+friction compensation, LQ fallback; issue 6, report 7. Closed loops use the node's timing: the
+command answering tick k acts from tick k+1, the reference and preview are stamped one tick before
+the estimate they are used with (measured in the lockstep stack)."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_ROOT = os.path.dirname(os.path.dirname(_HERE))
+for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)
+
+from pantograph_control.design import DesignError  # noqa: E402
+from pantograph_control.model import ServoModel  # noqa: E402
+from pantograph_control.mpc import MpcController  # noqa: E402
+from pantograph_control.mpc_runtime import FrictionCompensation, MpcRuntime  # noqa: E402
+
+RATE = 1000.0
+DT = 1.0 / RATE
+PREVIEW = 0.005 * np.arange(1, 21)  # reference/preview points [s from its stamp] (ik node)
+CENTER = (0.1, -0.1)  # rad
+AMPLITUDE, OMEGA = 0.13, 1.25  # the 2 cm circle's joint motion: +-7.5 deg, 1.25 rad/s (0.16 rad/s peak)
+
+
+def runtime(**params) -> MpcRuntime:
+    """The node's MPC (1 kHz driver, 200 Hz MPC) without wall-clock fallbacks (deterministic)."""
+    rt = MpcRuntime([ServoModel(), ServoModel()], RATE, 200.0, 10.0, params)
+    rt.config = replace(rt.config, time_budget_s=10.0)
+    rt.mpc = MpcController(rt.config)
+    return rt
+
+
+def circle_joints(t):
+    """Joint references of a circle-like motion (each joint reverses once per half period)."""
+    t = np.asarray(t, dtype=float)
+    return np.stack([CENTER[0] + AMPLITUDE * np.cos(OMEGA * t), CENTER[1] + AMPLITUDE * np.sin(OMEGA * t)], -1)
+
+
+def closed_loop(rt: MpcRuntime, plant_config, t0=1.5, seconds=3.0, preview=True):
+    """Run ``rt`` on a pantograph_sim plant at 1 kHz along circle_joints from t0; returns
+    (t, true angles, references at t) with the plant starting at rest on the reference."""
+    from pantograph_sim.plant import PantographPlant
+
+    plant = PantographPlant(plant_config, dt=DT)
+    plant.reset(tuple(circle_joints(t0)))
+    rt.reset(plant.measure())
+    written = np.zeros(2)
+    cmd = np.zeros(2)
+    ts, true, ref = [], [], []
+    for k in range(int(round(seconds / DT))):
+        t = t0 + k * DT
+        if k > 0:
+            plant.step(written)
+        y = plant.measure()
+        written = cmd  # the command answering the previous tick acts from now on
+        t_ref = t - DT  # reference and preview of the previous tick
+        if preview and k % rt.decimation == 0:
+            rt.set_preview(PREVIEW, circle_joints(t_ref + PREVIEW))
+        cmd = np.array(rt.compute(circle_joints(t_ref), (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0)))
+        assert np.all(np.isfinite(cmd)) and np.all(np.abs(cmd) <= 10.0)
+        ts.append(t)
+        true.append(plant.position)
+        ref.append(circle_joints(t))
+    return np.array(ts), np.array(true), np.array(ref)
+
+
+def linear_plant():
+    from pantograph_sim.plant import MotorParameters, PlantConfig
+
+    motor = MotorParameters(dead_zone=0.0)  # 4.3 model with the 10 ms delay, no friction
+    return PlantConfig(motor_a=motor, motor_b=motor, quantise=False, configuration_dependent_tau=False)
+
+
+# --------------------------------------------------------------------------- friction curve
+def test_friction_curve_is_the_stribeck_dead_zone_and_odd():
+    f = FrictionCompensation()  # 0.25 V at rest -> 0 V at 0.1 rad/s, sign smoothed over 0.02 rad/s
+    w = np.array([0.0, 0.01, 0.02, 0.05, 0.1, 0.5])
+    expected = np.array([0.0, 0.5 * 0.225, 0.2, 0.125, 0.0, 0.0])
+    np.testing.assert_allclose(f.voltage(w), expected, atol=1e-12)
+    np.testing.assert_allclose(f.voltage(-w), -expected, atol=1e-12)
+    coulomb = FrictionCompensation(coulomb_v=0.05)
+    assert coulomb.voltage(1.0) == pytest.approx(0.05) and coulomb.voltage(-1.0) == pytest.approx(-0.05)
+    assert not FrictionCompensation(static_v=0.0).enabled
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(static_v=-0.1), "static_v"),
+    (dict(coulomb_v=0.3), "coulomb_v"),
+    (dict(smoothing_velocity=0.0), "smoothing_velocity"),
+    (dict(stribeck_velocity=float("nan")), "stribeck_velocity"),
+    (dict(static_v="high"), "static_v"),
+])
+def test_bad_friction_compensation_is_refused(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        FrictionCompensation(**kwargs)
+
+
+@pytest.mark.parametrize("params, word", [
+    ({"friction_static": -1.0}, "static_v"),
+    ({"friction_coulomb": 0.5}, "coulomb_v"),
+    ({"preview_delay": -0.001}, "preview_delay"),
+    ({"friction_speed": 0.1}, "friction_speed"),
+])
+def test_bad_runtime_parameters_are_refused_by_name(params, word):
+    with pytest.raises(DesignError, match=word):
+        MpcRuntime([ServoModel(), ServoModel()], RATE, 200.0, 10.0, params)
+
+
+# --------------------------------------------------------------------------- preview timing
+def test_preview_is_read_at_its_age():
+    rt = runtime()
+    slope = np.array([0.2, -0.1])  # rad/s: a ramp is interpolated exactly
+    rt.set_preview(PREVIEW, PREVIEW[:, None] * slope)
+    assert rt.preview_age() == pytest.approx(DT)  # default: one driver period old on arrival
+    rows = rt._reference_rows(np.zeros(2))
+    np.testing.assert_allclose(rows, (DT + rt.config.Ts * np.arange(1, 21))[:, None] * slope, atol=1e-12)
+    for _ in range(3):
+        rt.compute((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    assert rt.preview_age() == pytest.approx(4 * DT)  # ages a driver period per tick
+    rt.set_preview(PREVIEW, PREVIEW[:, None] * slope, stamp=10.0)
+    assert rt.preview_age(stamp=10.0025) == pytest.approx(0.0025)  # both stamps: their difference
+    # stale beyond its horizon: the constant reference
+    np.testing.assert_array_equal(rt._reference_rows(np.array([0.3, 0.4]), stamp=10.5), [0.3, 0.4])
+    with pytest.raises(ValueError, match="stamp"):
+        rt.set_preview(PREVIEW, PREVIEW[:, None] * slope, stamp=float("inf"))
+
+
+def test_aligned_preview_removes_the_tracking_lag_on_the_linear_plant():
+    """The reference of the previous tick read as if fresh lags by one driver period (report 7.2.2's
+    circle: 0.024 mm RMS); read at its age, the linear plant follows to within microradians."""
+    errors = {}
+    for delay in (0.0, DT):
+        t, true, ref = closed_loop(runtime(preview_delay=delay, friction_static=0.0), linear_plant(), seconds=1.5)
+        late = t >= t[0] + 0.5
+        errors[delay] = float(np.sqrt(np.mean((true[late] - ref[late]) ** 2)))
+    lag = AMPLITUDE * OMEGA * DT / math.sqrt(2.0)  # RMS of a 1 ms lag along the sinusoids, per joint
+    assert errors[0.0] == pytest.approx(lag, rel=0.3)
+    assert errors[DT] < 0.05 * errors[0.0]
+
+
+# --------------------------------------------------------------------------- friction compensation
+def test_friction_compensation_removes_the_stick_slip_at_velocity_reversals():
+    """pantograph_sim plant (dead zone / Stribeck friction, 10 ms delay, 4096-count encoder, tau
+    varying with the pose): each joint reverses twice in the window; compensating the friction at
+    the predicted velocity cuts the error (stick-slip of 0.1-0.2 deg without; measured RMS 0.044
+    -> 0.029 deg, max 0.23 -> 0.11 deg)."""
+    from pantograph_sim.plant import PlantConfig
+
+    stats = {}
+    for static in (0.0, 0.25):
+        t, true, ref = closed_loop(runtime(friction_static=static), PlantConfig(), seconds=5.2)
+        late = t >= t[0] + 0.5
+        err = np.abs(true[late] - ref[late])
+        stats[static] = (float(np.sqrt(np.mean(err ** 2))), float(err.max()))
+    (rms_off, max_off), (rms_on, max_on) = stats[0.0], stats[0.25]
+    assert rms_on < 0.8 * rms_off
+    assert max_on < 0.7 * max_off
+    assert rms_on < math.radians(0.04)
+
+
+def test_models_see_the_command_without_the_friction_compensation():
+    rt = runtime()
+    rt.reset((0.0, 0.0))
+    # a slow ramp: the predicted speed stays in the Stribeck band, so the compensation is active
+    slope = np.array([0.03, -0.03])
+    solves = []
+    for k in range(11):
+        if k % 5 == 0:
+            rt.set_preview(PREVIEW, (k * DT + PREVIEW)[:, None] * slope)
+        u = rt.compute(k * DT * slope, slope, (0.0, 0.0), k * DT * slope, slope)
+        if k % 5 == 0:
+            solves.append((u.copy(), rt.friction_voltage.copy(), rt.mpc.delay_line[0].copy()))
+    (_, _, _), (sent, friction, _), (_, _, line_after) = solves
+    assert np.all(np.abs(friction) > 0.05) and np.all(np.sign(friction) == np.sign(slope))
+    # the next solve shifted the linear part (sent - friction) into the MPC's delay line
+    np.testing.assert_allclose(line_after, sent - friction, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- fallback
+def test_fallback_is_the_lq_law_along_the_preview():
+    """Every solve over budget: each tick is answered by the delay-aware LQ law with the preview's
+    feed-forward, which still follows the circle (the constant-reference LQ lags it)."""
+    rt = runtime(friction_static=0.0)
+    rt.config = replace(rt.config, time_budget_s=1e-9)
+    rt.mpc = MpcController(rt.config)
+    t, true, ref = closed_loop(rt, linear_plant(), seconds=1.5)
+    assert rt.fallback and rt.fallbacks == rt.solves > 0
+    late = t >= t[0] + 0.5
+    rms = float(np.sqrt(np.mean((true[late] - ref[late]) ** 2)))
+    assert rms < 0.2 * AMPLITUDE * OMEGA * 0.005  # well below one MPC period of lag
+
+
+def test_lq_tracking_command_matches_the_unconstrained_mpc_on_a_steady_ramp():
+    from pantograph_control.mpc import MpcConfig
+    from pantograph_control.mpc_model import build_delayed_joint_model
+
+    cfg = MpcConfig(time_budget_s=10.0, position_lower=(None, None), position_upper=(None, None))
+    mpc = MpcController(cfg)
+    model = build_delayed_joint_model(1.53, 0.0439, cfg.Ts, cfg.computation_delay_s + 0.01)
+    z = np.zeros((2, model.nz))
+    u_prev = np.zeros(2)
+    w = np.array([0.1, -0.05])
+    for k in range(200):
+        t = k * cfg.Ts
+        ramp = (t + cfg.Ts * np.arange(1, 21))[:, None] * w
+        x0 = z[:, :2].copy()
+        res = mpc.solve(x0, u_prev, ramp)
+        lq = mpc.lq_tracking_command(x0, ramp)
+        for j in range(2):
+            z[j] = model.a @ z[j] + model.b[:, 0] * res.u[j]
+        u_prev = res.u
+    np.testing.assert_allclose(lq, res.u, atol=1e-6)
+    np.testing.assert_allclose(res.u, w / 1.53, atol=1e-6)  # the velocity feed-forward, no lag
+    assert not np.allclose(mpc.lq_command(x0, ramp[0]), res.u, atol=1e-3)
+
+
+# --------------------------------------------------------------------------- main job metric
+def test_corner_error_takes_the_largest_error_near_a_corner():
+    from pantograph_control.main_job import corner_error
+
+    square = np.array([[0.0, 0.0], [0.025, 0.0], [0.025, 0.025], [0.0, 0.025]])
+    reference = np.array([[0.0125, 0.0], [0.024, 0.001], [0.025, 0.0125], [0.001, 0.0245]])
+    error = np.array([5.0, 0.3, 7.0, 0.4]) * 1e-3
+    assert corner_error(reference, error, square) == pytest.approx(0.4e-3)
+    assert math.isnan(corner_error(reference[[0, 2]], error[[0, 2]], square))
