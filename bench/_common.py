@@ -264,3 +264,16 @@ def machine_shares(start: list[int], end: list[int] | None = None) -> str:
     d = [b - a for a, b in zip(start, end)]
     total = sum(d) or 1
     return f"{100 * (d[0] + d[1] + d[2] + d[5] + d[6]) / total:.0f} / {100 * d[7] / total:.0f}"
+
+
+def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
+    """Start a circle on an in-process TrajectoryGeneratorNode: it refuses until it has received
+    the ik's end_effector (discovery), so ask again, spinning ``spin()`` in between."""
+    from pantograph_kinematics.path_spec import PathRequest
+
+    deadline = time.monotonic() + timeout
+    while True:
+        accepted, message, _ = generator.start(PathRequest(shape="circle", revolutions=revolutions))
+        if accepted or "end_effector" not in message or time.monotonic() > deadline:
+            return accepted, message
+        spin()

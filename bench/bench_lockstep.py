@@ -86,7 +86,7 @@ def child_run(args: argparse.Namespace) -> dict:
         deadline = time.monotonic() + 20
         while sim.tick_count < 50 and time.monotonic() < deadline:
             spin()
-        accepted, message, _ = gen.start(PathRequest(shape="circle", revolutions=40.0))
+        accepted, message = C.start_circle(gen, spin, 40.0)
         if not accepted:
             raise RuntimeError(f"circle refused: {message}")
         t_end = time.monotonic() + args.warmup

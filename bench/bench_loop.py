@@ -259,7 +259,7 @@ def child_run(args: argparse.Namespace) -> dict:
             nodes.remove(client_node)
         else:
             generator = nodes[-1]
-            accepted, message, _ = generator.start(PathRequest(shape="circle", revolutions=revolutions))
+            accepted, message = C.start_circle(generator, spin, revolutions)
         if not accepted:
             raise RuntimeError(f"circle refused: {message}")
         t_end = time.monotonic() + args.warmup

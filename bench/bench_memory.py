@@ -92,7 +92,7 @@ def child_stack(args: argparse.Namespace) -> dict:
     t_end = time.monotonic() + 3.0
     while time.monotonic() < t_end:
         exe.spin_once(timeout_sec=0.05)
-    accepted, message, _ = gen.start(PathRequest(shape="circle", revolutions=revolutions))
+    accepted, message = C.start_circle(gen, lambda: exe.spin_once(timeout_sec=0.05), revolutions)
     print(f"READY {time.monotonic()}", flush=True)
     t_end = time.monotonic() + args.duration
     ticks0 = sim.tick_count
@@ -100,7 +100,7 @@ def child_stack(args: argparse.Namespace) -> dict:
         exe.spin_once(timeout_sec=0.05)
     out = {"after_import": after_import, "after_nodes": after_nodes, "end": C.proc_status(),
            "ticks": sim.tick_count - ticks0, "circle": accepted,
-           "generator_errors_len": len(gen._errors),
+           "generator_errors_count": gen._errors.count,  # running sums (constant memory)
            "driver_tick_periods_len": len(sim._tick_periods),
            "ik_history_len": len(nodes[3]._history)}
     for node in nodes:
@@ -277,8 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         samples = r["samples"]
         growth_rows.append((kind, f"{args.duration:g} s", " ".join(f"{m:.0f}" for _t, m in samples),
                             f"{samples[-1][1] - samples[0][1]:+.1f}" if samples else "n/a", C.fmt(r["slope"]),
-                            f"generator._errors {r['generator_errors_len']} floats "
-                            f"(~{r['generator_errors_len'] * 32 / 1e6:.2f} MB); driver._tick_periods "
+                            f"generator._errors: running sums over {r['generator_errors_count']} errors; "
+                            f"driver._tick_periods "
                             f"{r['driver_tick_periods_len']}; ik._history {r['ik_history_len']}"))
     if "processes" in runs:
         procs = run_processes(args)
