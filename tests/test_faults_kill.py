@@ -363,13 +363,13 @@ def recover(stack: Stack) -> None:
 
 
 def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.Response:
-    """Start a path; a restarted generator refuses until it has heard the ik's end_effector
-    (discovery between processes takes a moment): ask again then."""
+    """Start a path; a (re)started generator refuses until it has heard /clock and the ik's
+    end_effector (discovery between processes takes a moment): ask again then."""
     replies = []
 
     def accepted() -> bool:
         replies.append(m.call(StartTrajectory, "trajectory_generator/start", request))
-        if not replies[-1].success and "end_effector" in replies[-1].message:
+        if not replies[-1].success and ("end_effector" in replies[-1].message or "/clock" in replies[-1].message):
             time.sleep(0.1)
             return False
         return True
@@ -471,6 +471,8 @@ def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
         return len(error) > 10 and error.max() < RESUMED_ERROR
 
     wait_for(back, 15, "the tracking error to come back below 5 mm")
+    # the driver's /diagnostics (20 Hz) since the restart: at least one, all ENABLED
+    wait_for(lambda: m.driver_states_since(t_restart_wall), 10, "the driver's /diagnostics after the restart")
     states = m.driver_states_since(t_restart_wall)
     assert states == {"ENABLED"}, f"driver states after the restart: {states}: {m.driver('reason')}"
 
