@@ -49,7 +49,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from pantograph_msgs.msg import JointReference, StateEstimate, VoltageCommand
+from pantograph_msgs.msg import JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
 from ros_testing import executable, wait_for
@@ -149,13 +149,9 @@ class Monitor:
         sub(PointStamped, "reference/ee",
             lambda m: self.ref.append((ns(m.header.stamp), m.point.x, m.point.y, time.time_ns())), deep)
         self.controller_diag: dict[str, str] = {}  # the newest controller /diagnostics values
-        self.estimates: list[tuple[int, list, list, int]] = []  # (stamp, applied V, position, wall ns)
         self.joint_ref: list[int] = []  # wall ns of each reference/joints
         self.last_joint_ref: tuple[float, float] | None = None  # its angles [rad]
         sub(JointReference, "reference/joints", self._on_joint_ref, deep)
-        sub(StateEstimate, "state_estimate", lambda e: self.estimates.append(
-            (e.header.stamp.sec * 10 ** 9 + e.header.stamp.nanosec, list(e.applied_voltage), list(e.position),
-             time.time_ns())), deep)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
         from rclpy.experimental import EventsExecutor
 
@@ -483,11 +479,10 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int) -> None:
     wait_for(lambda: m.cmd and m.cmd[-1][3] > t_restart_wall, 8, "commands after the restart")
     cmd = m.array("cmd")
     first = cmd[cmd[:, 3] > t_restart_wall][0]
-    estimates = [e[:3] for e in m.estimates if e[3] > t_restart_wall][:3]
     assert np.abs(first[1:3]).max() <= BUMPLESS, (
         f"the first command after the restart is {first[1:3].round(2).tolist()} V, not bumpless from 0 V "
         f"(commands {cmd[cmd[:, 3] > t_restart_wall][:3, :3].tolist()}, before {cmd[cmd[:, 3] <= t_restart_wall][-2:, :3].tolist()}; "
-        f"first estimates {estimates}; controller {m.controller_diag})")
+        f"controller {m.controller_diag})")
     assert_tracking_resumes(m, t_restart_wall)
 
 
