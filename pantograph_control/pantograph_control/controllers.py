@@ -35,7 +35,7 @@ from . import analysis, design
 from .design import DesignError
 from .model import ServoModel
 from .observers import (DerivativeObserver, KalmanObserver, LuenbergerObserver, Observer,
-                        as_joint_models, _vec2)
+                        as_joint_models, _PLAIN, _vec2)
 
 __all__ = [
     "Controller",
@@ -123,9 +123,8 @@ def _num(name: str, value: Any, lo: float | None = None, lo_open: bool = False) 
 
 _INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", "velocity")
 
-#: Element types whose float() is exactly what storing them in a float64 array gives (the
-#: per-tick fast path of the input check; anything else takes the numpy path of old).
-_PLAIN = frozenset((float, int, np.float64))
+# _PLAIN (observers): element types whose float() is exactly what storing them in a float64 array
+# gives: the per-tick fast path of the input check; anything else takes the numpy path of old.
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
