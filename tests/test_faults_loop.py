@@ -105,8 +105,12 @@ def test_a_restarted_observer_resumes_bumpless(loop):
     loop.hold([0.3, -0.05])
     stopped = loop.ticks(100)  # the driver ticks every 20 ms without commands: its watchdog trips
     assert list(stopped[-1].effort) == [0.0, 0.0]
+    start = len(loop.states)
     loop.observer = loop.rig.add("observer", make_observer())
-    after = loop.ticks(500)
+    # 500 ticks with the loop closed again: until the new observer has matched the driver, the
+    # lockstep driver ticks on without commands (how long that takes depends on the machine's load)
+    loop.rig.spin_until(lambda: loop.observer.counters["updates"] >= 500, 30.0, "500 ticks of the restarted observer")
+    after = loop.states[start:]
     volts = first_powered(after)
     assert max(abs(v) for v in volts) <= BUMPLESS, f"first voltage after the observer's restart: {volts} V"
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason

@@ -4,7 +4,7 @@
 # SI units: m, rad, V, s. Angles of the safe workspace in rad (report section 3, DESIGN section 6).
 /**:
   ros__parameters:
-    rate: 1000.0             # loop rate of the driver, observer, controller, trajectory generator [Hz]
+    rate: 1000.0             # loop rate of the driver, observer, controller [Hz] (the trajectory generator: its own, below)
     bar_length: 0.1524       # linkage bar length L_b [m] (DESIGN 6: measure yours)
 
 /pantograph/simulator:
@@ -60,13 +60,24 @@
     voltage_limit: 10.0
     feedforward: true
     dead_zone_compensation: 0.15    # [V] against the 0.25 V static friction, beyond 0.3 deg of error
+    state_publish_rate: 0.0         # [Hz] controller/state by the state_estimate stamps (and on mode
+                                    # changes); 0 = every tick (the main job's MPC solve-time p99 and
+                                    # plots, the soak and the stack tests read every tick); 100 saves a
+                                    # message per tick at 1 kHz (cmd_voltage is still sent every tick)
 
 /pantograph/ik:
   ros__parameters:
     preview_horizon: 20
     preview_period: 0.005
+    max_step_gap: 0.025      # [s] a reference later than this after the previous one starts afresh
+                             # (no feed-forward): 5 periods of the generator's 200 Hz
+    end_effector_rate: 0.0   # [Hz] end_effector publishing rate by the joint_states stamps; 0 = on
+                             # every joint_states (the main job's tracking errors and the tests read
+                             # it at the loop rate); 100 saves a message per tick at 1 kHz
 
 /pantograph/trajectory_generator:
   ros__parameters:
+    rate: 200.0              # [Hz] reference/ee, its own rate below the loop's (BENCHMARKS fix 5a):
+                             # the ik's feed-forward comes from the timed path, the MPC preview is 200 Hz
     max_velocity: 0.1        # [m/s]
     max_acceleration: 1.0    # [m/s^2]

@@ -3,6 +3,12 @@
 Everything here wraps python-control (``stability_margins``, ``feedback``, ``poles``); the
 conventions are: an open loop ``L`` is the loop gain for *negative* unit feedback, gain margins
 are absolute (not dB) as the report prints them, phase margins in degrees, frequencies in rad/s.
+
+The run-time design path (controller node start-up and ``configure``) must not import
+python-control (it loads matplotlib; BENCHMARKS.md, memory), so the loops it checks also exist
+as numpy polynomials (``*_loop_polynomials``) with :func:`margins_of` (the polynomial margin
+method of python-control, ported in :mod:`.linear_design`); test_linear_design.py checks them
+against the python-control loops and ``stability_margins`` here, which stay the reference.
 """
 from __future__ import annotations
 
@@ -16,6 +22,7 @@ import numpy as np
 if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib, ~30 MB)
     import control as ct
 
+from . import linear_design as ld
 from .model import ServoModel
 
 __all__ = [
@@ -33,6 +40,10 @@ __all__ = [
     "derivative_filter_tf",
     "state_feedback_open_loop",
     "discrete_closed_loop_poles",
+    "margins_of",
+    "p_loop_polynomials",
+    "pv_loop_polynomials",
+    "state_feedback_loop_polynomials",
 ]
 
 #: Parameter factors of the sensitivity analysis (report 4.5.4).
@@ -74,6 +85,13 @@ def margins(loop: ct.LTI) -> Margins:
     import control as ct  # lazy (see the imports)
     gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(loop)
     return Margins(float(gm), float(pm), float(wpc), float(wgc))
+
+
+def margins_of(num: Sequence[float], den: Sequence[float]) -> Margins:
+    """:class:`Margins` of the loop num(s)/den(s) (numpy polynomials, highest power first) without
+    python-control: :func:`linear_design.margins`, equal to :func:`margins` of the same loop."""
+    num, den = ld.strip_common_origin(num, den)
+    return Margins(*ld.margins(num, den))
 
 
 def closed_loop_poles(loop: ct.LTI) -> np.ndarray:
@@ -167,6 +185,54 @@ def state_feedback_open_loop(model: ServoModel, kx: Sequence[float], ki: float, 
     return ct.minreal(ct.tf(comp) * plant, verbose=False)
 
 
+# ----------------------------------------------------------------------------- loops as polynomials
+# The same loops as above as (num, den) numpy polynomials, for the run-time design path (no
+# python-control; module docstring).  Delay-free unless ``pade_order`` is 1 (the only order the
+# designs use).
+def _plant_polynomials(model: ServoModel, pade_order: int | None) -> tuple[np.ndarray, np.ndarray]:
+    num, den = np.array([model.gain]), np.array([model.time_constant, 1.0, 0.0])
+    if pade_order:
+        if pade_order != 1:
+            raise ValueError(f"the polynomial loops take pade_order 1 or None, got {pade_order!r}")
+        pn, pd = ld.pade1(model.delay)
+        num, den = np.polymul(num, pn), np.polymul(den, pd)
+    return num, den
+
+
+def p_loop_polynomials(model: ServoModel, kp: float) -> tuple[np.ndarray, np.ndarray]:
+    """L(s) = Kp K / (s (tau s + 1)) (report 5.1), delay-free."""
+    num, den = _plant_polynomials(model, None)
+    return float(kp) * num, den
+
+
+def pv_loop_polynomials(model: ServoModel, kp: float, kv: float, *, filter_cutoff: float | None = None,
+                        filter_damping: float = 0.9,
+                        pade_order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pv_open_loop` as polynomials: Kp P / (1 + Kv D P), D = s or the filtered derivative."""
+    pn, pd = _plant_polynomials(model, pade_order)
+    if filter_cutoff is None:
+        dn, dd = np.array([1.0, 0.0]), np.array([1.0])
+    else:
+        if not (math.isfinite(filter_cutoff) and filter_cutoff > 0):
+            raise ValueError(f"derivative filter cutoff must be > 0 rad/s, got {filter_cutoff}")
+        if not (math.isfinite(filter_damping) and filter_damping > 0):
+            raise ValueError(f"derivative filter damping must be > 0, got {filter_damping}")
+        wc = float(filter_cutoff)
+        dn, dd = np.array([wc ** 2, 0.0]), np.array([1.0, 2.0 * filter_damping * wc, wc ** 2])
+    num, den = ld.feedback_tf(pn, pd, float(kv) * dn, dd)
+    return ld.strip_common_origin(float(kp) * num, den)
+
+
+def state_feedback_loop_polynomials(model: ServoModel, kx: Sequence[float],
+                                    ki: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`state_feedback_open_loop` with the full state, as polynomials (report 6):
+    Kx (sI - A)^-1 B - Ki K / s^2 / (tau s + 1) = K (Kx2 s^2 + Kx1 s - Ki) / (s^2 (tau s + 1))."""
+    k1, k2 = (float(v) for v in np.asarray(kx, dtype=float).reshape(2))
+    num = model.gain * np.array([k2, k1, -float(ki)])
+    den = np.array([model.time_constant, 1.0, 0.0, 0.0])
+    return ld.strip_common_origin(num, den)
+
+
 # ----------------------------------------------------------------------------- model analysis
 @dataclass(frozen=True)
 class SweepResult:
@@ -242,8 +308,7 @@ def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float]
     state is dropped (P / PV).
     """
     kx = np.asarray(kx, dtype=float).reshape(2)
-    dss = model.discrete_ss(ts, computation_delay, plant_delay)
-    a, b = np.asarray(dss.A), np.asarray(dss.B)
+    a, b, _c, _d = model.discrete_matrices(ts, computation_delay, plant_delay)  # (no python-control)
     n = a.shape[0]
     kfull = np.zeros((1, n))
     kfull[0, :2] = kx

@@ -8,6 +8,10 @@ the observer node to switch. A design that is invalid or unstable is refused wit
 the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
 (it starts from the last command).
 
+Between two references (the trajectory generator runs at its own rate, 200 Hz, below the loop's)
+the reference is carried forward to each estimate's stamp with its velocity and acceleration, for
+at most ``MAX_EXTRAPOLATION`` (20 ms); an older or unstamped reference is held as it is.
+
 Until a reference arrives the node answers with 0 V (mode ``idle``). A non-finite, malformed or
 implausible (|angle| > pi rad, |velocity| > 1e3 rad/s) reference or estimate is dropped (the last
 valid reference is held) and counted on /diagnostics, as is a negative or older estimate stamp; a
@@ -20,6 +24,15 @@ was not 0 means the motors are stopped (disabled, e-stopped, command watchdog), 
 restarts from 0 V (``restarts_from_0V``) and resumes bumplessly when the driver powers the motors
 again. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
 stall) restarts it the same way (``restarts``).
+
+``controller/state`` (monitoring: reference, estimate, error, command, saturation, solve time) is
+published on every tick by default (``state_publish_rate`` 0: the main job's MPC solve-time
+statistics and plots, the soak's error RMS and the stack tests read every tick).  A
+``state_publish_rate`` > 0 Hz publishes it at that rate by the state_estimate stamps (so lockstep
+runs stay deterministic; 100 Hz at a 1 kHz loop gives every 10th tick), and also whenever the mode
+changes (idle / running / fallback): one message less per tick on the hot path (BENCHMARKS.md fix
+5c).  cmd_voltage is published on every tick regardless; the counters (saturated ticks, ...) on
+/diagnostics count every tick.
 """
 from __future__ import annotations
 
@@ -49,6 +62,11 @@ from .observer_node import declare_model_parameters, model_from_parameters
 #: Largest plausible joint velocity in an estimate / reference [rad/s] (the joints stay below
 #: ~60 rad/s at 10 V); angles: node_support.MAX_JOINT_ANGLE.
 MAX_VELOCITY = 1e3
+
+#: Parameters applied without rebuilding the controller (no design depends on them).
+MONITORING_PARAMETERS = ("state_publish_rate",)
+#: Upper bound of ``state_publish_rate`` [Hz] (the ``rate`` parameter's).
+MAX_STATE_PUBLISH_RATE = 2000.0
 
 #: ROS parameter -> (controller it belongs to, design key); 0 or [] means "the default design".
 DESIGN_PARAMETERS = {
@@ -108,6 +126,8 @@ class ControllerNode(Node):
         d("observer_node", "observer", describe("name of the observer node to switch on configure", read_only=True))
         d("rate", 1000.0, describe("rate of state_estimate [Hz] (the driver's rate)", 10.0, 2000.0, read_only=True))
         d("executor", "events", describe("executor when run alone", read_only=True))
+        d("state_publish_rate", 0.0, describe("controller/state publishing rate [Hz] by the state_estimate stamps "
+                                              "(and on mode changes); 0 = every tick", 0.0, MAX_STATE_PUBLISH_RATE))
         d("voltage_limit", 10.0, describe("command bound [V]", 0.1, 10.0))
         d("feedforward", True, describe("feed-forward from the reference velocity and acceleration"))
         d("dead_zone_compensation", 0.15, describe("voltage added against static friction [V] (report 4.2.5: the dead zone is 0.25 V; 0 = off)", 0.0, 2.0))
@@ -134,6 +154,9 @@ class ControllerNode(Node):
         d("mpc.friction_stribeck_velocity", 0.1, describe("velocity where the friction reaches its Coulomb level [rad/s]", 1e-3, 10.0))
         d("mpc.friction_smoothing", 0.02, describe("velocity band smoothing the friction's sign [rad/s]", 1e-4, 1.0))
 
+        self._state_period_ns = state_period_ns(self.get_parameter("state_publish_rate").value)
+        self._last_state_ns: int | None = None  # stamp of the last controller/state published
+        self._last_state_mode = ""
         self.settings = self._settings()
         self.controller = build_linear_controller(self.settings)
         self.summary = summarize(self.controller, self.settings)
@@ -154,6 +177,7 @@ class ControllerNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._reference = None  # (position, velocity, acceleration) arrays
+        self._reference_stamp = 0  # its stamp [ns]
         self.preview = None  # latest reference/preview (for MPC)
         self._command = VoltageCommand()
         self._state = ControllerState()
@@ -188,6 +212,16 @@ class ControllerNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         if self._syncing_parameters:
             return SetParametersResult(successful=True)
+        monitoring = {p.name: p.value for p in params if p.name in MONITORING_PARAMETERS}
+        try:
+            period = state_period_ns(monitoring["state_publish_rate"]) if "state_publish_rate" in monitoring else None
+        except ValueError as exc:
+            self.counters["refused_configurations"] += 1
+            return SetParametersResult(successful=False, reason=str(exc))
+        if len(monitoring) == len(params):  # nothing the design depends on: no rebuild, no switch
+            if period is not None:
+                self._state_period_ns = period
+            return SetParametersResult(successful=True)
         try:
             settings = self._settings({p.name: p.value for p in params})
             controller, summary = self._build(settings)
@@ -195,6 +229,8 @@ class ControllerNode(Node):
             self.counters["refused_configurations"] += 1
             return SetParametersResult(successful=False, reason=str(exc))
         self._pending = (settings, controller, summary)
+        if period is not None:
+            self._state_period_ns = period
         return SetParametersResult(successful=True)
 
     def _on_configure(self, request: ConfigureController.Request, response: ConfigureController.Response):
@@ -256,6 +292,19 @@ class ControllerNode(Node):
             return
         self._reference = (np.array(msg.position, float), np.array(msg.velocity, float),
                            np.array(msg.acceleration, float))
+        self._reference_stamp = stamp_ns(msg.header.stamp)
+
+    def _reference_at(self, stamp: int) -> tuple:
+        """The reference carried forward to the estimate's stamp ``stamp`` [ns]: the trajectory
+        generator publishes at its own rate (200 Hz) below the loop's, so between two references
+        the position goes on with its velocity and acceleration (q + v dt + a dt^2 / 2, v + a dt).
+        A reference older than MAX_EXTRAPOLATION, newer than the estimate or unstamped (a user's
+        set-point) is used as it is."""
+        position, velocity, acceleration = self._reference
+        dt = (stamp - self._reference_stamp) * 1e-9
+        if not 0.0 < dt <= MAX_EXTRAPOLATION or self._reference_stamp <= 0:
+            return position, velocity, acceleration
+        return position + dt * (velocity + (0.5 * dt) * acceleration), velocity + dt * acceleration, acceleration
 
     def _subscribe_preview_if_needed(self) -> None:
         """reference/preview only while the controller in charge takes a preview (the MPC's
@@ -313,7 +362,7 @@ class ControllerNode(Node):
             state.mode = ControllerState.MODE_IDLE
             reference = np.asarray(position, float)
         else:
-            reference, ref_velocity, ref_acceleration = self._reference
+            reference, ref_velocity, ref_acceleration = self._reference_at(stamp)
             if not self._started:
                 self.controller.reset(position, velocity, self._last_u)
                 self._started = True
@@ -336,6 +385,8 @@ class ControllerNode(Node):
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
         if any(saturated):
             self.counters["saturated_ticks"] += 1
+        if not self._state_due(stamp, state.mode):
+            return
         state.header.stamp = msg.header.stamp
         state.controller = self.settings.controller
         state.observer = msg.observer or self.settings.observer
@@ -347,6 +398,21 @@ class ControllerNode(Node):
         state.saturated = saturated
         state.solve_time = getattr(self.controller, "solve_time", time.perf_counter() - started)
         self.state_pub.publish(state)
+
+    def _state_due(self, stamp: int, mode: str) -> bool:
+        """Whether the tick stamped ``stamp`` [ns] publishes controller/state: always with
+        ``state_publish_rate`` 0; else one period since the last published stamp, less half the
+        tick spacing (1 kHz and 100 Hz give exactly every 10th tick), a mode change, or a stamp
+        older than the last (a restarted clock).  Records the tick when it is due."""
+        period = self._state_period_ns
+        last = self._last_state_ns
+        if period and last is not None and mode == self._last_state_mode and stamp >= last:
+            spacing = round(1e9 / self.settings.rate)
+            if stamp - last < period - min(spacing, period) // 2:
+                return False
+        self._last_state_ns = stamp
+        self._last_state_mode = mode
+        return True
 
     def _switch(self, position, velocity) -> None:
         settings, controller, summary = self._pending
@@ -374,6 +440,26 @@ class ControllerNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+
+def state_period_ns(rate) -> int:
+    """controller/state period [ns] from ``state_publish_rate`` [Hz]; 0 = every tick.
+
+    ValueError naming the parameter for a non-number, NaN, a negative or a rate above
+    MAX_STATE_PUBLISH_RATE (the descriptor's range, checked again here: a NaN passes a range)."""
+    try:
+        value = float(rate)
+    except (TypeError, ValueError):
+        raise ValueError(f"state_publish_rate must be a number [Hz], got {rate!r}") from None
+    if not (math.isfinite(value) and 0.0 <= value <= MAX_STATE_PUBLISH_RATE):
+        raise ValueError(f"state_publish_rate must be in [0, {MAX_STATE_PUBLISH_RATE:g}] Hz (0 = every tick), "
+                         f"got {value}")
+    return round(1e9 / value) if value > 0.0 else 0
+
+
+#: Longest time a reference is carried forward with its velocity and acceleration [s]: 4 periods of
+#: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not extrapolated).
+MAX_EXTRAPOLATION = 0.02
 
 
 def plausible(position, velocity) -> bool:

@@ -2,7 +2,15 @@
 
 All designs are continuous-time, on the delay-free model x = [theta, omega] (as in the report);
 the discrete runtime cores (``observers``, ``controllers``) discretise them at the control rate.
-python-control does the numerics (``acker``/``place``, ``lqr``, ``lqe``, ``stability_margins``).
+
+Numerics: these designs run in the controller node at start-up and on every run-time
+``configure``, so they use :mod:`.linear_design` (numpy + scipy.linalg: Ackermann / the
+eigenvector ``place``, the Riccati ``lqr`` / ``lqe``, the polynomial margins, Brent's root
+search) and never import python-control (it loads matplotlib and scipy.signal, +80 MB: the
+node's 120 MB target, BENCHMARKS.md) or scipy.optimize (~20 MB).  python-control stays the
+reference: the python-control loops and ``stability_margins`` of :mod:`.analysis`, and
+test_linear_design.py checks these designs against ``acker`` / ``place`` / ``lqr`` / ``lqe`` /
+``stability_margins`` (gains 1e-9 relative).
 
 Sign conventions (report 6): the state feedback is u = -Kx x - Ki xi with xi' = r - y, so Ki < 0
 (the report prints Ki = -95.1167 for poles (-13, -15, -17)).  Observer gains L act as
@@ -20,11 +28,11 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.linalg
 
-# python-control (loads matplotlib, ~30 MB) and scipy.optimize (~20 MB) are imported inside the
-# functions that use them, so that importing this module (every node of the package does, via
-# ``configuration``) does not load them.
+# No python-control, scipy.signal or scipy.optimize here (module docstring): importing this
+# module (every node of the package does, via ``configuration``) and designing stay light.
 
 from . import analysis
+from . import linear_design as ld
 from .analysis import Margins
 from .model import ServoModel
 
@@ -180,10 +188,10 @@ def design_p(kp: float, model: ServoModel | None = None) -> PDesign:
     kp = _finite("kp", kp)
     if kp <= 0:
         raise DesignError(f"kp must be > 0 V/rad, got {kp}")
-    loop = kp * m.tf()
-    poles = analysis.closed_loop_poles(loop)
+    num, den = analysis.p_loop_polynomials(m, kp)
+    poles = ld.roots_sorted(np.polyadd(den, num))  # feedback(L, 1): tau s^2 + s + K Kp
     _require_stable(poles, "P design")
-    return PDesign(kp=kp, poles=poles, margins=analysis.margins(loop))
+    return PDesign(kp=kp, poles=poles, margins=analysis.margins_of(num, den))
 
 
 def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
@@ -196,7 +204,7 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
     kv = _finite("kv", kv)
     if kp <= 0:
         raise DesignError(f"kp must be > 0 V/rad, got {kp}")
-    loop = analysis.pv_open_loop(m, kp, kv)
+    loop = analysis.pv_loop_polynomials(m, kp, kv)
     # eq. 24: tau s^2 + (1 + K Kv) s + K Kp
     poles = _sorted(np.roots([m.time_constant, 1.0 + m.gain * kv, m.gain * kp]))
     _require_stable(poles, "PV design")
@@ -204,13 +212,13 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
         wn = math.sqrt(m.gain * kp / m.time_constant)
         zeta = (1.0 + m.gain * kv) / (2.0 * m.time_constant * wn)
     try:
-        lf = analysis.pv_open_loop(m, kp, kv, filter_cutoff=filter_cutoff,
-                                   filter_damping=filter_damping, pade_order=1 if m.delay > 0 else None)
-        mf = analysis.margins(lf)
+        lf = analysis.pv_loop_polynomials(m, kp, kv, filter_cutoff=filter_cutoff,
+                                          filter_damping=filter_damping, pade_order=1 if m.delay > 0 else None)
+        mf = analysis.margins_of(*lf)
     except ValueError as exc:
         raise DesignError(f"PV design: bad derivative filter: {exc}") from None
     return PVDesign(kp=kp, kv=kv, zeta=float(zeta), wn=float(wn), poles=poles,
-                    margins=analysis.margins(loop), margins_filtered=mf,
+                    margins=analysis.margins_of(*loop), margins_filtered=mf,
                     peak_time=peak_time, overshoot=overshoot)
 
 
@@ -278,8 +286,8 @@ def state_feedback_from_gains(kx: Sequence[float], ki: float, model: ServoModel 
     aa, ba = m.augmented_matrices()
     poles = _sorted(np.linalg.eigvals(aa - ba @ np.array([[kx_arr[0], kx_arr[1], ki]])))
     _require_stable(poles, f"state feedback ({method})")
-    loop = analysis.state_feedback_open_loop(m, kx_arr, ki)
-    return StateFeedbackDesign(kx=kx_arr, ki=ki, poles=poles, margins=analysis.margins(loop),
+    loop = analysis.state_feedback_loop_polynomials(m, kx_arr, ki)
+    return StateFeedbackDesign(kx=kx_arr, ki=ki, poles=poles, margins=analysis.margins_of(*loop),
                                method=method, q=q, r=r)
 
 
@@ -290,17 +298,17 @@ def design_state_feedback_place(poles: Sequence[complex] = (-13.0, -15.0, -17.0)
 
     (-13, -15, -17) -> Kx = [19.2529, 0.6376], Ki = -95.1167;
     (-17, -40, -60) -> Kx = [117.6405, 2.7035], Ki = -1170.667 (K = 1.53, tau = 0.0439).
-    ``method`` 'acker' (any multiplicities) or 'place' (python-control ``place``, distinct poles).
+    ``method`` 'acker' (any multiplicities) or 'place' (the eigenvector method of python-control's
+    ``place`` / scipy's ``place_poles``, distinct poles); both from :mod:`.linear_design`.
     """
-    import control as ct  # lazy (see the imports)
     m = _model(model)
     p = check_poles(poles, 3, "state feedback poles")
     if method not in ("acker", "place"):
         raise DesignError(f"pole placement method must be 'acker' or 'place', got {method!r}")
     aa, ba = m.augmented_matrices()
     try:
-        k = np.asarray(ct.acker(aa, ba, p) if method == "acker" else ct.place(aa, ba, p), dtype=float)
-    except Exception as exc:  # python-control raises ValueError / numpy LinAlgError
+        k = np.asarray(ld.acker(aa, ba, p) if method == "acker" else ld.place(aa, ba, p), dtype=float)
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"state feedback pole placement failed: {exc}") from None
     k = k.ravel()
     return state_feedback_from_gains(k[:2], k[2], m, method=method)
@@ -311,9 +319,9 @@ def closed_loop_bandwidth(kx: Sequence[float], ki: float, model: ServoModel | No
 
     The report's "cutoff frequency" of a closed loop (6.2.1: 14 rad/s for poles (-17, -40, -60);
     this gives 14.06).  Same definition as python-control's ``bandwidth`` (first frequency where
-    |T| falls 3 dB below |T(0)|), evaluated directly (hand-written: it runs inside a root search).
+    |T| falls 3 dB below |T(0)|), evaluated directly (hand-written: it runs inside a root search;
+    the bracketed root by :func:`linear_design.brentq`, scipy's Brent without scipy.optimize).
     """
-    import scipy.optimize  # lazy (see the imports)
     m = _model(model)
     aa, ba = m.augmented_matrices()
     acl = aa - ba @ np.array([[float(kx[0]), float(kx[1]), float(ki)]])
@@ -334,7 +342,7 @@ def closed_loop_bandwidth(kx: Sequence[float], ki: float, model: ServoModel | No
     i = int(below[0])
     if i == 0:
         return float(grid[0])
-    return float(scipy.optimize.brentq(lambda w: mag(w) - level, grid[i - 1], grid[i], xtol=1e-12, rtol=1e-12))
+    return float(ld.brentq(lambda w: mag(w) - level, grid[i - 1], grid[i], xtol=1e-12, rtol=1e-12))
 
 
 def _lq_gain(aa: np.ndarray, ba: np.ndarray, qm: np.ndarray, r: float, alpha: float) -> np.ndarray:
@@ -407,7 +415,6 @@ def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFe
 
 
 def _lq_for_bandwidth_search(r: float, qm: np.ndarray, m: ServoModel, target: float) -> StateFeedbackDesign:
-    import scipy.optimize  # lazy (see the imports)
     aa, ba = m.augmented_matrices()
 
     def gap(alpha: float) -> float:
@@ -421,7 +428,7 @@ def _lq_for_bandwidth_search(r: float, qm: np.ndarray, m: ServoModel, target: fl
         hi *= 2.0
         if hi > 1e4:
             raise DesignError(f"LQ design: bandwidth {target} rad/s not reachable")
-    alpha = scipy.optimize.brentq(gap, 0.0, hi, xtol=1e-9, rtol=1e-10)
+    alpha = ld.brentq(gap, 0.0, hi, xtol=1e-9, rtol=1e-10)
     return design_state_feedback_lq(r, qm, m, alpha=alpha)
 
 
@@ -491,15 +498,14 @@ def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
 
     (-400, -100) -> L = [477.22, 29129.4] with tau = 0.0439 (report: [477.21, 29127]).
     """
-    import control as ct  # lazy (see the imports)
     m = _model(model)
     p = check_poles(poles, 2, "Luenberger observer poles")
     if method not in ("acker", "place"):
         raise DesignError(f"pole placement method must be 'acker' or 'place', got {method!r}")
     a, _b, c, _d = m.matrices()
     try:
-        k = ct.acker(a.T, c.T, p) if method == "acker" else ct.place(a.T, c.T, p)
-    except Exception as exc:
+        k = ld.acker(a.T, c.T, p) if method == "acker" else ld.place(a.T, c.T, p)
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"Luenberger pole placement failed: {exc}") from None
     return observer_from_gain(np.asarray(k, dtype=float).ravel(), m, method=method)
 
@@ -511,7 +517,6 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     -22.78); the report prints L = [854.9463, 10.7643], which no Q = 50 I / R = 1 combination on
     this model reproduces, so the runtime default Luenberger observer is the pole-placement one.
     """
-    import control as ct  # lazy (see the imports)
     m = _model(model)
     r = _finite("observer LQ weight R", r)
     if r <= 0:
@@ -519,8 +524,8 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     qm = _weight_matrix(q, 2, "observer LQ weight Q")
     a, _b, c, _d = m.matrices()
     try:
-        k, _s, _e = ct.lqr(a.T, c.T, qm, np.array([[r]]))
-    except Exception as exc:
+        k = ld.lqr(a.T, c.T, qm, np.array([[r]]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"Luenberger LQ design failed: {exc}") from None
     return observer_from_gain(np.asarray(k, dtype=float).ravel(), m, method="lq", q=qm, r=r)
 
@@ -531,7 +536,6 @@ def design_kalman(q: Any = 50.0, r: float = 0.1, model: ServoModel | None = None
     Q = 50 I2, R = 0.1 give L = [22.37, 0.2430] (poles -22.58 +/- 0.45j).  The runtime
     :class:`~pantograph_control.observers.KalmanObserver` uses the discrete filter (filterpy).
     """
-    import control as ct  # lazy (see the imports)
     m = _model(model)
     r = _finite("Kalman R", r)
     if r <= 0:
@@ -539,8 +543,8 @@ def design_kalman(q: Any = 50.0, r: float = 0.1, model: ServoModel | None = None
     qm = _weight_matrix(q, 2, "Kalman Q")
     a, _b, c, _d = m.matrices()
     try:
-        lg, _p, _e = ct.lqe(a, np.eye(2), c, qm, np.array([[r]]))
-    except Exception as exc:
+        lg = ld.lqe(a, np.eye(2), c, qm, np.array([[r]]))
+    except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"Kalman design failed: {exc}") from None
     return observer_from_gain(np.asarray(lg, dtype=float).ravel(), m, method="kalman", q=qm, r=r,
                               name="kalman")

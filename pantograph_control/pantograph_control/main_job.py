@@ -128,7 +128,14 @@ class MainJob:
         # only the trajectory generator needs simulated time (its timer): the other nodes work on
         # message stamps, and each /clock subscription costs a callback per tick
         self.ik = IkNode(cli_args=self.cli)
-        self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(use_sim_time=True, rate=rate))
+        # the generator at its own rate from the YAML (200 Hz; the controller carries each reference
+        # forward to the loop's ticks), at most the loop's
+        import yaml
+
+        own = yaml.safe_load(self.params.read_text()).get("/pantograph/trajectory_generator", {})
+        generator_rate = min(float(own.get("ros__parameters", {}).get("rate", rate)), rate)
+        self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(use_sim_time=True,
+                                                                                           rate=generator_rate))
         self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
         self.data = Recorder(self.probe)
         from geometry_msgs.msg import PointStamped

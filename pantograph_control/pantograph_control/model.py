@@ -244,17 +244,18 @@ class ServoModel:
         total = (float(ts) if computation_delay else 0.0) + (self.delay if plant_delay else 0.0)
         return delayed_zoh(a, b, ts, total)
 
-    def discrete_ss(self, ts: float, computation_delay: bool = True,
-                    plant_delay: bool = True) -> ct.StateSpace:
-        """Discrete state space with the input delay as extra delay states.
+    def discrete_matrices(self, ts: float, computation_delay: bool = True,
+                          plant_delay: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C, D) of :meth:`discrete_ss` as numpy arrays, without python-control.
 
-        State [theta, omega, u[k-1], ..., u[k-m]], input the command u[k] computed at tick k,
-        output theta.  With no delay this is python-control's ZOH ``c2d``.
+        The run-time design check (``controllers._check_discrete``) uses this: python-control
+        loads matplotlib (BENCHMARKS.md, memory).  State [theta, omega, u[k-1], ..., u[k-m]],
+        input u[k], output theta; with no delay Phi, Gamma are the ZOH ``c2d`` (the same
+        expm of the augmented matrix as scipy.signal's ``cont2discrete``).
         """
-        import control as ct  # lazy (see the imports)
         dm = self.discretize(ts, computation_delay, plant_delay)
         if dm.n_delay == 0 and not dm.fractional:
-            return ct.c2d(self.state_space(), dm.ts, method="zoh")
+            return dm.phi, dm.gamma0, np.array([[1.0, 0.0]]), np.zeros((1, 1))
         # number of past inputs needed: u[k-n] (n >= 1) and u[k-n-1] when fractional
         m = dm.n_delay + (1 if dm.fractional else 0)
         nx = 2 + m
@@ -274,7 +275,22 @@ class ServoModel:
             a[2 + j, 2 + j - 1] = 1.0
         c = np.zeros((1, nx))
         c[0, 0] = 1.0
-        return ct.ss(a, b, c, np.zeros((1, 1)), dm.ts)
+        return a, b, c, np.zeros((1, 1))
+
+    def discrete_ss(self, ts: float, computation_delay: bool = True,
+                    plant_delay: bool = True) -> ct.StateSpace:
+        """Discrete state space with the input delay as extra delay states (python-control).
+
+        State [theta, omega, u[k-1], ..., u[k-m]], input the command u[k] computed at tick k,
+        output theta.  With no delay this is python-control's ZOH ``c2d``; the matrices are
+        :meth:`discrete_matrices`.
+        """
+        import control as ct  # lazy (see the imports)
+        dm = self.discretize(ts, computation_delay, plant_delay)
+        if dm.n_delay == 0 and not dm.fractional:
+            return ct.c2d(self.state_space(), dm.ts, method="zoh")
+        a, b, c, d = self.discrete_matrices(ts, computation_delay, plant_delay)
+        return ct.ss(a, b, c, d, dm.ts)
 
 
 #: Nominal model from the SRV02 data sheet as printed in report 4.1 (K 1.53, tau 0.043, no delay).

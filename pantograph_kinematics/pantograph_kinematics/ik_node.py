@@ -1,25 +1,35 @@
 """``ik`` node: end-effector references -> joint references; joint states -> end effector.
 
-- ``reference/ee`` (PointStamped, m) -> ``reference/joints`` (JointReference: IK angles, and the
-  velocity and acceleration feed-forward from backward differences over the stamps; a jump or a
-  gap in the stream counts as a new set point, with zero feed-forward). A point outside the safe
+- ``reference/ee`` (PointStamped, m) -> ``reference/joints`` (JointReference, one per reference:
+  IK angles, and the velocity and acceleration feed-forward at the reference's stamp from the
+  quadratic through the last three references; with two, the backward difference; while the
+  reference lies on the timed ``path``, centred differences along the path instead, which do not
+  lag at the generator's 200 Hz: streams.TimedPath; a jump or a gap in the stream counts as a new
+  set point, with zero feed-forward). A point outside the safe
   workspace (or NaN/inf) is refused with the violated constraint logged and counted, nothing is
   published, and the last safe reference stays in force.
 - ``reference/preview`` (JointTrajectory): the coming joint references for the MPC, sampled every
   ``preview_period`` s over ``preview_horizon`` steps from the timed ``path`` the trajectory
   generator follows (a constant reference when there is none).
-- ``joint_states`` -> ``end_effector`` (FK of the measured angles) and, at ``marker_rate``, the
-  linkage as visualization_msgs markers on ``linkage_markers`` (for RViz).
+- ``joint_states`` -> ``end_effector`` (FK of the measured angles), every joint_states or, with
+  ``end_effector_rate`` > 0, at that rate by the joint_states stamps (every message is still
+  checked and counted when unusable), and, at ``marker_rate``, the linkage as visualization_msgs
+  markers on ``linkage_markers`` (for RViz).
+
+The parameters read on the hot paths are cached; the parameter callbacks validate a change and
+update the cache.
 - service ``ik/compute``: a point -> angles, or success=false with the violated constraint.
 """
 from __future__ import annotations
 
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -31,9 +41,13 @@ from pantograph_msgs.srv import ComputeIK
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
 from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, describe,
                            run_node, stamp_ns)
+from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
 
 FRAME = "pantograph_base"
+
+#: Parameters read on the hot paths, cached in the node (see ``IkNode._cache_parameters``).
+CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed", "end_effector_rate")
 
 
 class IkNode(Node):
@@ -47,6 +61,8 @@ class IkNode(Node):
         d("max_step_gap", 0.01, describe("a reference later than this after the previous one is a new set point [s]", 1e-4, 10.0))
         d("max_joint_speed", 20.0, describe("faster implied joint motion is a set-point jump [rad/s]", 0.1, 1000.0))
         d("marker_rate", 20.0, describe("linkage marker rate [Hz] (0 = none)", 0.0, 100.0))
+        d("end_effector_rate", 0.0, describe("end_effector publishing rate [Hz], by the joint_states stamps "
+                                              "(0 = on every joint_states)", 0.0, 2000.0))
         d("executor", "events", describe("executor when run alone", read_only=True))
         self.workspace = declare_workspace_parameters(self)
         self.linkage = self.workspace.linkage
@@ -63,36 +79,84 @@ class IkNode(Node):
         marker_rate = self.get_parameter("marker_rate").value
         if marker_rate > 0:
             self.create_timer(1.0 / marker_rate, self._publish_markers)
-        self._history: list[tuple[float, np.ndarray]] = []  # (t, q) of the last accepted references
+        self._feedforward = JointFeedForward()
+        self._preview_due = StampDecimator()  # by the references' stamps [s]
+        self._end_effector_due = StampDecimator()  # by the joint_states stamps [ns]
         self._path_t: np.ndarray | None = None
         self._path_xy: np.ndarray | None = None
-        self._measured: np.ndarray | None = None
+        self._timed_path: TimedPath | None = None  # the same path, for the feed-forward
+        self._measured: tuple[float, float] | None = None  # the last usable joint_states angles [rad]
         self._reference = JointReference()
         self._preview: JointTrajectory | None = None
         self._preview_spacing = 0.0
-        self._last_preview_t: float | None = None
+        self._cache_parameters()
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(lambda _params: self._cache_parameters())
         self._ee = PointStamped()
         self._ee.header.frame_id = FRAME
         self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0, "dropped_joint_states": 0,
                          "refused_compute": 0}
         self.last_refusal = ""
 
+    # ------------------------------------------------------------ parameters
+    def _cache_parameters(self) -> None:
+        """Read the hot paths' parameters once (after every accepted change)."""
+        get = self.get_parameter
+        self._preview_horizon = int(get("preview_horizon").value)
+        self._preview_period = float(get("preview_period").value)
+        self._preview_steps = self._preview_period * np.arange(1, self._preview_horizon + 1)
+        self._preview_due.configure(self._preview_period)
+        self._feedforward.configure(get("max_step_gap").value, get("max_joint_speed").value)
+        rate = float(get("end_effector_rate").value)
+        self._ee_period_ns = round(1e9 / rate) if rate > 0.0 else 0
+        self._end_effector_due.configure(self._ee_period_ns)
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        """Validate a change of the cached parameters before rclpy applies it (the descriptors'
+        ranges and types are checked before this): the new values must configure the stream
+        helpers (finite, > 0); on a refusal nothing changes."""
+        values = {name: self.get_parameter(name).value for name in CACHED_PARAMETERS}
+        changed = False
+        for param in params:
+            if param.name in CACHED_PARAMETERS:
+                values[param.name], changed = param.value, True
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            horizon, period, rate = values["preview_horizon"], values["preview_period"], values["end_effector_rate"]
+            if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+                raise ValueError(f"preview_horizon must be an integer >= 1, got {horizon!r}")
+            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate < 0:
+                raise ValueError(f"end_effector_rate must be a finite rate >= 0 Hz, got {rate!r}")
+            JointFeedForward(values["max_step_gap"], values["max_joint_speed"])
+            StampDecimator(period)
+            if isinstance(period, bool) or not period > 0:
+                raise ValueError(f"preview_period must be > 0 s, got {period!r}")
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
     # ------------------------------------------------------------ IK with the workspace check
-    def solve(self, x: float, y: float) -> tuple[np.ndarray | None, str, str]:
-        """(angles, constraint, message): angles None when refused."""
+    def _solve_xy(self, x: float, y: float) -> tuple[tuple[float, float] | None, str, str]:
+        """((theta_a, theta_b) in rad as floats, constraint, message): angles None when refused."""
         violations = self.workspace.check_point(x, y)
         if violations:
             first = violations[0]
             return None, first.constraint, "; ".join(v.message for v in violations)
         ta, tb = inverse_kinematics_nan(x, y, self.linkage)
-        q = np.array([float(ta), float(tb)])
-        if not np.all(np.isfinite(q)):
+        ta, tb = float(ta), float(tb)
+        if not (math.isfinite(ta) and math.isfinite(tb)):
             return None, "unreachable", f"({x}, {y}) m is out of reach"
-        return q, "", ""
+        return (ta, tb), "", ""
+
+    def solve(self, x: float, y: float) -> tuple[np.ndarray | None, str, str]:
+        """(angles, constraint, message): angles (2,) rad, None when refused."""
+        q, constraint, message = self._solve_xy(x, y)
+        return (None if q is None else np.array(q)), constraint, message
 
     def _on_reference(self, msg: PointStamped) -> None:
         x, y = msg.point.x, msg.point.y
-        q, constraint, message = self.solve(x, y)
+        q, constraint, message = self._solve_xy(x, y)
         if q is None:
             self.counters["refused"] += 1
             self.last_refusal = message
@@ -100,54 +164,45 @@ class IkNode(Node):
                                     throttle_duration_sec=1.0)
             return
         t = stamp_ns(msg.header.stamp) * 1e-9
-        velocity, acceleration = self._feedforward(t, q)
+        qa, qb = q
+        va, vb, aa, ab = self._feedforward.update(t, qa, qb)  # streams.JointFeedForward
+        if self._timed_path is not None and self._feedforward.continuing:  # on the generator's path: centred differences
+            along = self._timed_path.feedforward(t, x, y)
+            if along is not None:
+                va, vb, aa, ab = along
         ref = self._reference
         ref.header.stamp = msg.header.stamp
-        ref.position = q.tolist()
-        ref.velocity = velocity.tolist()
-        ref.acceleration = acceleration.tolist()
+        ref.position = [qa, qb]
+        ref.velocity = [va, vb]
+        ref.acceleration = [aa, ab]
         self.joints_pub.publish(ref)
         self.counters["references"] += 1
         self._publish_preview(msg.header.stamp, t, q)
 
-    def _feedforward(self, t: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Backward differences over the last three references (rad/s, rad/s^2)."""
-        gap = self.get_parameter("max_step_gap").value
-        history = self._history
-        if history and (t - history[-1][0] > gap or t <= history[-1][0]):
-            history.clear()
-        history.append((t, q))
-        del history[:-3]
-        velocity = np.zeros(2)
-        acceleration = np.zeros(2)
-        if len(history) >= 2:
-            (t1, q1), (t2, q2) = history[-2], history[-1]
-            velocity = (q2 - q1) / (t2 - t1)
-            if np.max(np.abs(velocity)) > self.get_parameter("max_joint_speed").value:
-                history[:] = [(t, q)]  # a set-point jump: no feed-forward
-                return np.zeros(2), np.zeros(2)
-            if len(history) == 3:
-                t0, q0 = history[0]
-                v0 = (q1 - q0) / (t1 - t0)
-                acceleration = (velocity - v0) / (0.5 * (t2 - t0))
-        return velocity, acceleration
-
     def _on_path(self, msg: Path) -> None:
+        self._timed_path = None
         if not msg.poses:
             self._path_t = self._path_xy = None
             return
         self._path_t = np.array([stamp_ns(p.header.stamp) * 1e-9 for p in msg.poses])
         self._path_xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses])
+        try:
+            self._timed_path = TimedPath(self._path_t.tolist(), self._path_xy.tolist(), self.linkage)
+        except ValueError:  # fewer than 2 poses, or stamps not increasing: the stream's differences only
+            self._timed_path = None
 
-    def _publish_preview(self, stamp, t: float, q: np.ndarray) -> None:
+    def _publish_preview(self, stamp, t: float, q: tuple[float, float]) -> None:
         """The coming joint references, once per preview_period (the MPC's rate); the message and
-        its points are built once and only their positions change (this runs at the loop rate)."""
-        n = self.get_parameter("preview_horizon").value
-        period = self.get_parameter("preview_period").value
-        if self._last_preview_t is not None and 0.0 <= t - self._last_preview_t < period - 1e-9:
+        its points are built once and only their positions change (this runs per reference).
+
+        Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
+        less half the spacing of the references: a stream at or below the MPC's rate (the
+        generator's 200 Hz) gets a preview per reference even when its stamps jitter, a 1 kHz
+        stream one every 5th reference for a 5 ms period."""
+        if not self._preview_due.due(t):
             return
-        self._last_preview_t = t
-        times = t + period * np.arange(1, n + 1)
+        n, period = self._preview_horizon, self._preview_period
+        times = t + self._preview_steps
         future = None
         if self._path_t is not None and len(self._path_t) > 1 and self._path_t[0] <= t <= self._path_t[-1] + period * n:
             xs = np.interp(times, self._path_t, self._path_xy[:, 0])
@@ -159,7 +214,7 @@ class IkNode(Node):
         msg = self._preview_message(n, period)
         msg.header.stamp = stamp
         if future is None:
-            constant = q.tolist()
+            constant = [q[0], q[1]]
             for point in msg.points:
                 point.positions = constant
         else:
@@ -189,12 +244,14 @@ class IkNode(Node):
         if not (abs(ta) <= MAX_JOINT_ANGLE and abs(tb) <= MAX_JOINT_ANGLE):  # also NaN/inf
             self.counters["dropped_joint_states"] += 1
             return
-        try:
+        try:  # every message (scalar FK, ~2 us): an unusable one is counted whatever the rate
             x, y = forward_kinematics(ta, tb, self.linkage)
         except ValueError:  # the linkage cannot close at these angles
             self.counters["dropped_joint_states"] += 1
             return
-        self._measured = np.array([ta, tb])
+        self._measured = (ta, tb)
+        if self._ee_period_ns and not self._end_effector_due.due(stamp_ns(msg.header.stamp)):
+            return  # not due at end_effector_rate (streams.StampDecimator)
         ee = self._ee
         ee.header.stamp = msg.header.stamp
         ee.point.x, ee.point.y = float(x), float(y)

@@ -24,6 +24,7 @@ eight) ramp their parameter in and out so they start and end at rest.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional, Sequence, Tuple
 
@@ -99,10 +100,23 @@ class _Law:
             self.a = np.zeros(1)
             self.j = np.zeros(1)
             self.T = np.array([0.0, 0.0])
+        # Python-float copies for :meth:`position_at` (one sample: no numpy temporaries)
+        self._T_list = self.T.tolist()
+        self._phases_list = list(zip(self.p.tolist(), self.v.tolist(), self.a.tolist(), self.j.tolist()))
 
     @property
     def duration(self) -> float:
         return float(self.T[-1])
+
+    def position_at(self, tau: float) -> float:
+        """s(tau) at one time (s), in Python floats: the same arithmetic as :meth:`__call__`."""
+        T = self._T_list
+        tau = min(max(tau, 0.0), T[-1])
+        k = min(max(bisect_right(T, tau) - 1, 0), len(self._phases_list) - 1)
+        dt = tau - T[k]
+        p, v, a, j = self._phases_list[k]
+        s = p + dt * (v + dt * (0.5 * a + dt * j / 6.0))
+        return min(max(s, 0.0), self.distance)
 
     def __call__(self, tau: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         tau = np.clip(tau, 0.0, self.T[-1])
@@ -183,10 +197,16 @@ class _Line:
         delta = np.asarray(p1, dtype=float) - self.p0
         self.length = float(np.hypot(delta[0], delta[1]))
         self.u = delta / self.length if self.length > 0 else np.zeros(2)
+        self._p0x, self._p0y = self.p0.tolist()
+        self._ux, self._uy = self.u.tolist()
 
     def eval(self, s: np.ndarray):
         s = s[:, None]
         return self.p0 + s * self.u, np.broadcast_to(self.u, s.shape[:1] + (2,)), np.zeros(s.shape[:1] + (2,))
+
+    def point(self, s: float) -> Tuple[float, float]:
+        """Position (m) at arc length s (m), in Python floats."""
+        return self._p0x + s * self._ux, self._p0y + s * self._uy
 
 
 class _Arc:
@@ -198,6 +218,12 @@ class _Arc:
         self.phi0 = float(phi0)
         self.sign = float(sign)
         self.length = self.radius * abs(sweep)
+        self._cx, self._cy = self.center.tolist()
+
+    def point(self, s: float) -> Tuple[float, float]:
+        """Position (m) at arc length s (m), in Python floats."""
+        phi = self.phi0 + self.sign * s / self.radius
+        return self._cx + self.radius * math.cos(phi), self._cy + self.radius * math.sin(phi)
 
     def eval(self, s: np.ndarray):
         phi = self.phi0 + self.sign * s / self.radius
@@ -209,13 +235,24 @@ class _Arc:
 
 
 class _Parametric:
-    """Curve f(phi) with analytic first and second derivatives (phi is the law's s)."""
+    """Curve f(phi) with analytic first and second derivatives (phi is the law's s).
 
-    def __init__(self, f: Callable, f1: Callable, f2: Callable) -> None:
+    ``point`` (optional): f at one float phi as a pair of Python floats (the same formula in the
+    math module), for :meth:`Trajectory.position_xy`; without it, f is called on a 1-element array."""
+
+    def __init__(self, f: Callable, f1: Callable, f2: Callable,
+                 point: Optional[Callable[[float], Tuple[float, float]]] = None) -> None:
         self.f, self.f1, self.f2 = f, f1, f2
+        self._point = point
 
     def eval(self, s: np.ndarray):
         return self.f(s), self.f1(s), self.f2(s)
+
+    def point(self, s: float) -> Tuple[float, float]:
+        if self._point is not None:
+            return self._point(s)
+        x, y = self.f(np.array([s]))[0].tolist()
+        return x, y
 
 
 class _CurveSegment:
@@ -223,6 +260,10 @@ class _CurveSegment:
         self.curve = curve
         self.law = law
         self.duration = law.duration
+
+    def position_at(self, tau: float) -> Tuple[float, float]:
+        """Position (m) at time tau (s) into the segment, in Python floats."""
+        return self.curve.point(self.law.position_at(tau))
 
     def eval(self, tau: np.ndarray):
         s, sd, sdd = self.law(tau)
@@ -237,6 +278,23 @@ class _SplineSegment:
     def __init__(self, spline, duration: float) -> None:
         self.spline = spline
         self.duration = float(duration)
+        # the piecewise cubic's breakpoints and coefficients (scipy PPoly layout: c[k, i, axis]
+        # multiplies (tau - x[i])^(3 - k)) as Python floats, for position_at
+        self._x = spline.x.tolist()
+        c = spline.c
+        self._cx = [tuple(col) for col in c[:, :, 0].T.tolist()]
+        self._cy = [tuple(col) for col in c[:, :, 1].T.tolist()]
+
+    def position_at(self, tau: float) -> Tuple[float, float]:
+        """Position (m) at time tau (s), in Python floats: Horner on the spline's piece (scipy
+        sums the powers instead, so the two agree to rounding)."""
+        tau = min(max(tau, 0.0), self.duration)
+        x = self._x
+        i = min(max(bisect_right(x, tau) - 1, 0), len(self._cx) - 1)
+        dt = tau - x[i]
+        a0, a1, a2, a3 = self._cx[i]
+        b0, b1, b2, b3 = self._cy[i]
+        return ((a0 * dt + a1) * dt + a2) * dt + a3, ((b0 * dt + b1) * dt + b2) * dt + b3
 
     def eval(self, tau: np.ndarray):
         tau = np.clip(tau, 0.0, self.duration)
@@ -290,6 +348,13 @@ class Trajectory:
     _end_point: np.ndarray = field(default_factory=lambda: np.zeros(2), repr=False)
     _duration: float = field(default=0.0, repr=False)
 
+    def __post_init__(self) -> None:
+        # Python-float copies for position_xy (one sample per reference tick: no numpy temporaries)
+        self._starts_list = np.asarray(self._starts, dtype=float).tolist()
+        sx, sy = np.asarray(self._start_point, dtype=float).tolist()
+        ex, ey = np.asarray(self._end_point, dtype=float).tolist()
+        self._start_xy, self._end_xy = (sx, sy), (ex, ey)
+
     @property
     def duration(self) -> float:
         """Total time, s."""
@@ -335,11 +400,25 @@ class Trajectory:
             pos[inside], vel[inside], acc[inside] = pi, vi, ai
         return pos, vel, acc
 
+    def position_xy(self, t: float) -> Tuple[float, float]:
+        """Position (x, y) in m at time t (s) as two Python floats: the reference stream's hot path
+        (one sample per tick), without numpy temporaries. Equal to :meth:`sample_many`'s ``xy``
+        (the same formulas in the math module; agreement to 1e-12 m is tested); before 0 the start
+        point, from ``duration`` on the end point."""
+        t = float(t)
+        if t < 0.0:
+            return self._start_xy
+        if t >= self._duration:
+            return self._end_xy
+        starts = self._starts_list
+        k = min(max(bisect_right(starts, t) - 1, 0), len(self._segments) - 1)
+        return self._segments[k].position_at(t - starts[k])
+
     def position(self, t: float) -> np.ndarray:
         """Position (m), shape (2,), at time t (s), without the joint references: what a stream
-        of reference points needs, at a fraction of :meth:`sample`'s cost."""
-        pos, _, _ = self._cartesian(np.array([float(t)]))
-        return pos[0]
+        of reference points needs, at a fraction of :meth:`sample`'s cost (see
+        :meth:`position_xy` for the same as two floats)."""
+        return np.array(self.position_xy(t))
 
     def sample_many(self, times: object) -> TrajectorySample:
         """Exact samples at the given times (s), any shape flattened to (N,)."""
@@ -716,9 +795,15 @@ def circle(
         ph = phi0 + sgn * s
         return -r * np.stack([np.cos(ph), np.sin(ph)], axis=-1)
 
+    cx, cy = c.tolist()
+
+    def point(s: float) -> Tuple[float, float]:
+        ph = phi0 + sgn * s
+        return cx + r * math.cos(ph), cy + r * math.sin(ph)
+
     law = _shape_law(2.0 * math.pi * turns, w, accel, r, limits)
     start = c + r * np.array([math.cos(phi0), math.sin(phi0)])
-    return _build([_CurveSegment(_Parametric(f, f1, f2), law)], start, "circle", limits, workspace, sample_period)
+    return _build([_CurveSegment(_Parametric(f, f1, f2, point), law)], start, "circle", limits, workspace, sample_period)
 
 
 def lissajous(
@@ -777,9 +862,14 @@ def lissajous(
     def f2(s):
         return np.stack([-ax_ * fa * fa * np.sin(fa * s + ph), -ay_ * fb * fb * np.sin(fb * s)], axis=-1)
 
+    cx, cy = c.tolist()
+
+    def point(s: float) -> Tuple[float, float]:
+        return cx + ax_ * math.sin(fa * s + ph), cy + ay_ * math.sin(fb * s)
+
     law = _shape_law(2.0 * math.pi * n_periods, w, accel, k1, limits)
     start = c + np.array([ax_ * math.sin(ph), 0.0])
-    return _build([_CurveSegment(_Parametric(f, f1, f2), law)], start, "lissajous", limits, workspace, sample_period)
+    return _build([_CurveSegment(_Parametric(f, f1, f2, point), law)], start, "lissajous", limits, workspace, sample_period)
 
 
 def from_timed_points(

@@ -7,7 +7,13 @@ published on ``trajectory_generator/path_in`` (pose stamps give the timing; all-
 by the limits). Every path is validated against the safe workspace before it starts; a refused
 path is answered with the violated constraint and nothing is published. An accepted one is
 published once on ``path`` (transient local, poses stamped with the time each is due) and then
-streamed on ``reference/ee`` every 1/rate s until its end. Paths start where the reference is (or,
+streamed on ``reference/ee`` every 1/rate s until its end (the generator's own ``rate``: 200 Hz
+in pantograph.yaml, below the loop rate; the ik takes the feed-forward along ``path``).
+Each sample is the exact time law at that instant in Python floats (``Trajectory.position_xy``).
+The tracking error of ``follow_path`` is taken on each ``end_effector`` message, against the
+path at that message's stamp, so it does not depend on the rates of either stream (the node's
+clock instead when the stamp is more than ``STAMP_WINDOW`` away from it: another time base).
+Paths start where the reference is (or,
 before any, at the measured end effector), so the reference never jumps; before the first
 ``end_effector`` message (the ik node not yet discovered) a path is refused.
 
@@ -46,6 +52,9 @@ from .workspace import Workspace, WorkspaceLimits
 PUBLISH_LEAD = 0.005
 #: Initial estimate of the time to stamp and publish one pose of ``path`` [s] (measured here: 6-8 us).
 POSE_COST = 12e-6
+#: end_effector stamps further than this from the node's clock [s] are another time base (say a
+#: lockstep simulator while this node is not on use_sim_time): its error is taken at "now" instead.
+STAMP_WINDOW = 1.0
 WORKSPACE_PARAMETERS = ("lambda_min", "lambda_max", "alpha_min", "theta_a_min", "theta_a_max", "theta_b_min", "theta_b_max")
 
 
@@ -111,7 +120,8 @@ class TrajectoryGeneratorNode(Node):
     def __init__(self, node_name: str = "trajectory_generator", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         d = self.declare_parameter
-        d("rate", 1000.0, describe("reference/ee publishing rate [Hz]", 1.0, 2000.0, read_only=True))
+        d("rate", 1000.0, describe("reference/ee publishing rate [Hz] (the stack runs it at 200 Hz, below the loop "
+                                   "rate: pantograph.yaml)", 1.0, 2000.0, read_only=True))
         d("max_velocity", 0.1, describe("default end-effector speed limit [m/s]", 1e-4, 2.0))
         d("max_acceleration", 1.0, describe("default end-effector acceleration limit [m/s^2]", 1e-3, 50.0))
         d("path_sample_period", 0.005, describe("spacing of the poses published on path [s]", 1e-4, 1.0))
@@ -132,7 +142,7 @@ class TrajectoryGeneratorNode(Node):
         self.trajectory: Trajectory | None = None
         self.t0 = 0.0
         self.measured: np.ndarray | None = None
-        self.last_reference: np.ndarray | None = None
+        self.last_reference: tuple[float, float] | None = None  # (x, y) m of the last reference/ee
         self._errors = ErrorStats()
         self._pose_cost = POSE_COST
         self._path: Path | None = None  # the path just published, until its first reference
@@ -158,7 +168,7 @@ class TrajectoryGeneratorNode(Node):
             return self.trajectory.position(self._now() - self.t0)
         for point in (self.measured, self.last_reference):
             if point is not None:
-                return point
+                return np.array(point, dtype=float)
         # starting anywhere else (say the workspace's centre) would be a jump of the reference
         raise ValueError("no end_effector received yet, so where the path would start is unknown "
                          "(is the ik node running and discovered?); try again in a moment")
@@ -258,7 +268,18 @@ class TrajectoryGeneratorNode(Node):
         self.start(request_from_spec(spec))
 
     def _on_end_effector(self, msg: PointStamped) -> None:
-        self.measured = np.array([msg.point.x, msg.point.y])
+        x, y = msg.point.x, msg.point.y
+        self.measured = np.array([x, y])
+        with self._lock:
+            trajectory = self.trajectory
+            if trajectory is None or self._first_reference:  # idle, or t0 not final before the first reference
+                return
+            now = self._now()
+            at = stamp_ns(msg.header.stamp) * 1e-9
+            t = (at if abs(at - now) <= STAMP_WINDOW else now) - self.t0
+            if t >= 0.0:
+                rx, ry = trajectory.position_xy(t)
+                self._errors.add(math.hypot(rx - x, ry - y))
 
     def _publish_reference(self) -> None:
         late = 0.0
@@ -266,7 +287,8 @@ class TrajectoryGeneratorNode(Node):
             trajectory = self.trajectory
             if trajectory is None:
                 return
-            t = self._now() - self.t0
+            now = self.get_clock().now()
+            t = now.nanoseconds * 1e-9 - self.t0
             path = None
             if self._first_reference:
                 self._first_reference = False
@@ -274,15 +296,13 @@ class TrajectoryGeneratorNode(Node):
                 if t > 0.0:  # the lead was too short (or this node's /clock lagged): start now
                     late, t = t, 0.0
                     self.t0 += late
-            xy = trajectory.position(t)
-            if self.measured is not None and t >= 0:
-                self._errors.add(float(np.hypot(*(xy - self.measured))))
+            xy = trajectory.position_xy(t)
             if t > trajectory.duration:
                 self._finished.set()
         self.last_reference = xy
         msg = self._reference_msg
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.point.x, msg.point.y = float(xy[0]), float(xy[1])
+        msg.header.stamp = now.to_msg()
+        msg.point.x, msg.point.y = xy
         self.reference_pub.publish(msg)
         self.counters["published"] += 1
         if late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
@@ -319,8 +339,7 @@ class TrajectoryGeneratorNode(Node):
                 return result
             feedback.progress = my_trajectory.progress(t)
             feedback.tracking_error = errors.last
-            here = my_trajectory.sample(t).xy
-            feedback.reference.x, feedback.reference.y = float(here[0]), float(here[1])
+            feedback.reference.x, feedback.reference.y = my_trajectory.position_xy(t)
             goal_handle.publish_feedback(feedback)
             if self._finished.is_set() and t > duration:
                 result.success, result.message = True, f"followed {my_trajectory.kind} in {t:.3f} s"
