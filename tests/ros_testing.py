@@ -10,6 +10,7 @@ import os
 import pathlib
 import signal
 import subprocess
+import sys
 import time
 from typing import Callable
 
@@ -19,6 +20,52 @@ PACKAGES = ("pantograph_kinematics", "pantograph_sim", "pantograph_driver", "pan
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(110 + os.getpid() % 90))
+
+
+def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
+    """Remove the shared-memory files that SIGKILLed Fast DDS participants of this ROS domain
+    left in /dev/shm; return their names.
+
+    A participant killed while it held a shared-memory port leaves the port's files behind, and a
+    participant created later that opens one of them may wait forever in Fast DDS (seen: a node
+    hanging in ``SharedMemGlobal::open_port_internal`` before its first log line;
+    eProsima/Fast-DDS#1144, #5053). ``fastdds shm clean`` (Fast DDS's own tool) removes the ports
+    and segments whose lock files no live process holds; a port file without a lock file (opened by a
+    writer) is removed here when no live process has it mapped or open. Only this domain's ports
+    (7400 + 250 * domain + ...) are touched, so other users' participants are left alone."""
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0") if domain_id is None else domain_id)
+    shm = pathlib.Path("/dev/shm")
+    if not shm.is_dir():
+        return []
+    tool = pathlib.Path(sys.executable).parent / "fastdds"
+    if tool.exists():
+        subprocess.run([str(tool), "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=60,
+                       check=False)
+    in_use: set[str] = set()
+    for proc in pathlib.Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            in_use.update(line.split()[-1] for line in (proc / "maps").read_text().splitlines() if "/dev/shm/" in line)
+            in_use.update(os.readlink(fd) for fd in (proc / "fd").iterdir())
+        except OSError:  # gone, or not ours to read
+            continue
+    low, high = 7400 + 250 * domain, 7400 + 250 * (domain + 1)
+    removed = []
+    for path in shm.glob("fastrtps_port*"):
+        digits = path.name[len("fastrtps_port"):].split("_")[0]
+        if not digits.isdigit() or not low <= int(digits) < high or path.name.endswith(("_el", "_sl")):
+            continue
+        group = [path, shm / f"{path.name}_el", shm / f"{path.name}_sl", shm / f"sem.{path.name}_mutex"]
+        if any(str(f) in in_use for f in group):
+            continue
+        for f in group:
+            try:
+                f.unlink()
+                removed.append(f.name)
+            except FileNotFoundError:
+                pass
+    return removed
 
 
 def wait_for(condition: Callable[[], bool], timeout: float, what: str, spin: Callable[[], None] | None = None) -> None:

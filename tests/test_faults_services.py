@@ -256,6 +256,60 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
         rig.close()
 
 
+def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy_context):
+    """A restarted simulator sends /clock from 0 again: sampling the running path at now - t0 would
+    put the reference at the path's start (a jump of several cm). The path stops instead, the
+    reference holds where it was, the jump is counted and the follow_path goal is aborted with why."""
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from pantograph_kinematics.node_support import LOOP_QOS
+    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+
+    rig = Rig()
+    client = ActionClient(rig.probe, FollowPath, "follow_path")
+    try:
+        node = rig.add("generator", TrajectoryGeneratorNode(
+            cli_args=CLI, parameter_overrides=params(rate=250.0, use_sim_time=True)))
+        refs: list[PointStamped] = []
+        rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
+        clock = rig.probe.create_publisher(ClockMsg, "/clock", LOOP_QOS)
+        now = [20.0]
+
+        def ticking(condition):  # /clock advances 4 ms per 4 ms of wall time while waiting
+            def check() -> bool:
+                clock.publish(ClockMsg(clock=stamp_msg(int(now[0] * 1e9))))
+                now[0] += 0.004
+                rig.spin_for(0.004)
+                return condition()
+            return check
+
+        rig.spin_until(ticking(lambda: node.get_clock().now().nanoseconds > 0), 5.0, "/clock to reach the generator")
+        tell_end_effector(rig, node)
+        rig.spin_until(ticking(client.server_is_ready), 5.0, "follow_path")
+        sent = client.send_goal_async(FollowPath.Goal(spec=spec()))
+        rig.spin_until(ticking(sent.done), 10.0, "the goal response")
+        assert sent.result().accepted
+        result = sent.result().get_result_async()
+        start = node.trajectory.xy[0]
+        rig.spin_until(ticking(lambda: refs and np.hypot(refs[-1].point.x - start[0], refs[-1].point.y - start[1]) > 5e-3),
+                       20.0, "the path to move 5 mm from its start")
+        before = np.array([refs[-1].point.x, refs[-1].point.y])
+        n = len(refs)
+        now[0] = 0.0  # the restarted simulator's clock
+        rig.spin_until(ticking(lambda: len(refs) > n + 20), 10.0, "references after the jump")
+        after = np.array([[r.point.x, r.point.y] for r in refs[n:]])
+        moved = np.hypot(*(after - before).T).max()
+        assert moved < 1e-3, f"the reference moved {moved * 1e3:.1f} mm after ROS time jumped back"
+        assert node.counters["clock_jumps"] == 1
+        rig.spin_until(ticking(result.done), 10.0, "the follow_path result")
+        answer = result.result()
+        assert answer.status == GoalStatus.STATUS_ABORTED, answer.status
+        assert not answer.result.success and "jumped back" in answer.result.message, answer.result.message
+    finally:
+        client.destroy()
+        rig.close()
+
+
 # ------------------------------------------------------------------------------ controller/configure
 @pytest.fixture
 def loop_nodes(rclpy_context):

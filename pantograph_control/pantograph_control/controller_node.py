@@ -414,6 +414,11 @@ class ControllerNode(Node):
         self._last_state_mode = mode
         return True
 
+    @property
+    def has_reference(self) -> bool:
+        """Whether a reference/joints has been received (before it, the controller commands 0 V)."""
+        return self._reference is not None
+
     def _switch(self, position, velocity) -> None:
         settings, controller, summary = self._pending
         self._pending = None

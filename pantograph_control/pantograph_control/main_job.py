@@ -173,6 +173,13 @@ class MainJob:
         from pantograph_control.observer_node import ObserverNode
         from pantograph_control.open_loop_node import OpenLoopNode
 
+        # a fresh executor per experiment: events queued for the previous experiment's nodes die
+        # with their executor instead of reaching destroyed nodes
+        from pantograph_kinematics.node_support import make_executor
+
+        self.executor = make_executor("events")
+        for node in self.persistent_nodes():
+            self.executor.add_node(node)
         P = self.P
         if experiment.open_loop is not None:
             nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=True, **experiment.open_loop))]
@@ -184,17 +191,23 @@ class MainJob:
                                                                          controller=experiment.controller,
                                                                          observer=experiment.observer, **params)),
             ]
-        # a fresh executor per experiment: events queued for the previous experiment's nodes die
-        # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import make_executor
-
-        self.executor = make_executor("events")
-        for node in self.persistent_nodes() + nodes:
+        for node in nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
 
     def stop_nodes(self) -> None:
         if self.executor is not None:
+            # the path stops, and a few more ticks let every node take what is still queued for it
+            # (the generator's last references, in the ik's subscription): an EventsExecutor only
+            # learns of data that arrived while it spins, so the next experiment's executor would
+            # deliver them late, and its fresh controller would take the ik's answer as its first
+            # reference -- a jump back to this path (seen: 5-7 V and 13-21 mm at the start of the
+            # LQ circle, 4 mm at the MPC square's)
+            self.generator.clear()
+            t_end = self.now + 5 * self.sim.period
+            deadline = time.monotonic() + 2.0
+            while self.now < t_end and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.05)
             for node in self.persistent_nodes() + self.experiment_nodes:
                 self.executor.remove_node(node)
             self.executor.shutdown()
@@ -202,6 +215,12 @@ class MainJob:
         for node in self.experiment_nodes:
             node.destroy_node()
         self.experiment_nodes = []
+
+    def controller_has_reference(self) -> bool:
+        """Whether the experiment's controller node has received a reference/joints."""
+        from pantograph_control.controller_node import ControllerNode
+
+        return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
 
     def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
         while self.now < t_end:
@@ -221,16 +240,25 @@ class MainJob:
                 experiment.drive(self, t0, first=True)
             self.spin_until(t0 + experiment.duration,
                             drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
+            t1 = self.now
         finally:
             self.stop_nodes()
-        return experiment.measure(self, t0, self.now) if experiment.measure else []
+        return experiment.measure(self, t0, t1) if experiment.measure else []
 
     # ------------------------------------------------------------------ references
+    def stamp(self):
+        """The simulated time of the last tick as a message stamp (the stamps of joint_states;
+        the simulator's own clock is the wall clock)."""
+        from builtin_interfaces.msg import Time
+
+        ns = round(self.now * 1e9)
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
     def publish_joint_reference(self, position: tuple[float, float]) -> None:
         from pantograph_msgs.msg import JointReference
 
         msg = JointReference()
-        msg.header.stamp = self.sim.get_clock().now().to_msg()
+        msg.header.stamp = self.stamp()
         msg.position = [float(position[0]), float(position[1])]
         self.joint_ref_pub.publish(msg)
 
@@ -238,7 +266,7 @@ class MainJob:
         from geometry_msgs.msg import PointStamped
 
         msg = PointStamped()
-        msg.header.stamp = self.sim.get_clock().now().to_msg()
+        msg.header.stamp = self.stamp()
         msg.point.x, msg.point.y = float(x), float(y)
         self.ee_ref_pub.publish(msg)
 
@@ -381,8 +409,18 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
     holder: dict = {}
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
+        if "duration" in holder or now is None:
+            return
+        if not job.controller_has_reference():
+            # the experiment's fresh controller matches the ik's reference/joints ~0.1 s after it
+            # starts, and the references published before are lost (volatile QoS): hold at the
+            # path's start (once per tick) until it has one, then start the path
+            if holder.get("held") != now:
+                holder["held"] = now
+                job.publish_ee_reference(*probe.start)
+            return
         # start once the loop runs (the generator then starts at the measured end effector)
-        if "duration" not in holder and now is not None and now >= t0 + 0.05:
+        if now >= t0 + 0.05:
             accepted, message, duration = job.generator.start(request)
             if not accepted:
                 raise RuntimeError(f"{name}: {message}")

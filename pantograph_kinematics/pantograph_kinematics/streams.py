@@ -34,6 +34,12 @@ def _positive_finite(value: object, name: str) -> float:
     return v
 
 
+#: Joint acceleration above which a reference stream is taken for a set-point jump [rad/s^2]:
+#: ~3x what the SRV02 reaches at 10 V from rest (K / tau * 10 V = 1.53 / 0.044 * 10 ~ 350 rad/s^2,
+#: report 4.2); the generator's paths stay far below it (1 m/s^2 at the end effector).
+MAX_JOINT_ACCELERATION = 1000.0
+
+
 class JointFeedForward:
     """Velocity and acceleration feed-forward of a stream of joint references (2 joints).
 
@@ -45,8 +51,10 @@ class JointFeedForward:
     acceleration; with one: none.
 
     A reference more than ``max_step_gap`` s after the previous one, or not after it, starts
-    afresh (a new set point). One implying a joint speed above ``max_joint_speed`` rad/s is a
-    set-point jump: no feed-forward, and the stream starts afresh from it.
+    afresh (a new set point). One implying a joint speed above ``max_joint_speed`` rad/s, or an
+    acceleration above ``MAX_JOINT_ACCELERATION``, is a set-point jump: no feed-forward, and the
+    stream starts afresh from it (a new set point a few ms after another stream ended -- the main
+    job's next experiment -- would otherwise give tens of rad/s and thousands of rad/s^2).
     """
 
     def __init__(self, max_step_gap: float = 0.01, max_joint_speed: float = 20.0) -> None:
@@ -91,6 +99,9 @@ class JointFeedForward:
         half = 0.5 * (t - t0)
         aa = (va - (qa1 - qa0) / h0) / half
         ab = (vb - (qb1 - qb0) / h0) / half
+        if abs(aa) > MAX_JOINT_ACCELERATION or abs(ab) > MAX_JOINT_ACCELERATION:
+            history[:] = [(t, qa, qb)]  # a set-point jump: no feed-forward
+            return 0.0, 0.0, 0.0, 0.0
         return va + 0.5 * aa * h1, vb + 0.5 * ab * h1, aa, ab
 
 

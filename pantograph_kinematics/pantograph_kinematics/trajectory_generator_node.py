@@ -23,6 +23,10 @@ t0), so the poses' stamps and the reference stream agree and the first reference
 point. If the first reference is due after t0 anyway (a loaded machine, a lagging /clock), t0 moves
 to it and the path is published again with the new stamps. With ``use_sim_time`` a path requested before the first /clock is refused. A path longer
 than ``path_spec.MAX_SAMPLES`` samples is refused before it is sampled.
+
+If ROS time jumps back while a path runs (a restarted simulator: a new plant, its time from 0),
+the path's timeline is gone: the path stops and the reference holds where it was (counted as
+``clock_jumps``; a ``follow_path`` goal is aborted), instead of jumping to the path's start.
 """
 from __future__ import annotations
 
@@ -151,7 +155,9 @@ class TrajectoryGeneratorNode(Node):
         self._reference_msg.header.frame_id = "pantograph_base"
         self._finished = threading.Event()
         self._lock = threading.Lock()
-        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0}
+        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0, "clock_jumps": 0}
+        self._last_published = -math.inf  # ROS time of the last reference [s]
+        self._interrupted: tuple | None = None  # (the trajectory a clock jump stopped, why)
         self.last_refusal = ""
 
     # ------------------------------------------------------------ building paths
@@ -283,12 +289,26 @@ class TrajectoryGeneratorNode(Node):
 
     def _publish_reference(self) -> None:
         late = 0.0
+        jumped = 0.0
         with self._lock:
             trajectory = self.trajectory
             if trajectory is None:
                 return
             now = self.get_clock().now()
-            t = now.nanoseconds * 1e-9 - self.t0
+            now_s = now.nanoseconds * 1e-9
+            if now_s < self._last_published - 1e-3 and self.last_reference is not None:
+                # ROS time went back (a restarted simulator): sampling the path at now - t0 would
+                # put the reference at the path's start, a jump; hold the last reference instead
+                jumped = self._last_published - now_s
+                self._interrupted = (trajectory, f"aborted: ROS time jumped back by {jumped:.3f} s "
+                                                 "(a restarted simulator?); holding the last reference")
+                trajectory = self.trajectory = hold(np.asarray(self.last_reference, float), workspace=self.workspace)
+                self.t0 = now_s
+                self._first_reference = False
+                self._path = None
+                self._finished.set()
+            self._last_published = now_s
+            t = now_s - self.t0
             path = None
             if self._first_reference:
                 self._first_reference = False
@@ -305,6 +325,9 @@ class TrajectoryGeneratorNode(Node):
         msg.point.x, msg.point.y = xy
         self.reference_pub.publish(msg)
         self.counters["published"] += 1
+        if jumped:
+            self.counters["clock_jumps"] += 1
+            self.get_logger().warning(self._interrupted[1] + f" ({xy[0]:.4f}, {xy[1]:.4f}) m")
         if late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
             self.get_logger().warning(f"path started {late * 1e3:.1f} ms after its planned time: republishing it")
             self._stamp_path(path, trajectory, self.t0)
@@ -326,6 +349,12 @@ class TrajectoryGeneratorNode(Node):
                 replaced = self.trajectory is not my_trajectory and not self._finished.is_set()
                 t = self._now() - self.t0
                 errors = self._errors
+            interrupted = self._interrupted
+            if interrupted is not None and interrupted[0] is my_trajectory:
+                result.success, result.message = False, interrupted[1]
+                self._fill_errors(result, errors, t)
+                goal_handle.abort()
+                return result
             if goal_handle.is_cancel_requested:
                 self.stop()
                 result.success, result.message = False, "cancelled: holding where the reference was"

@@ -55,6 +55,18 @@ def test_feedforward_gap_old_stamp_and_jump_start_afresh():
     assert (va, vb, aa, ab) == (pytest.approx(1.0), pytest.approx(-2.0), 0.0, 0.0)
 
 
+def test_a_new_set_point_just_after_another_stream_is_a_jump_not_thousands_of_rad_per_s2():
+    """The main job's next experiment: a hold 7 ms after the previous path's last reference, at a
+    point 0.1 rad away (14 rad/s: under max_joint_speed), implies ~4000 rad/s^2 with the two
+    references before it: a set-point jump, not a feed-forward that throws the arm."""
+    ff = JointFeedForward(max_step_gap=0.025, max_joint_speed=20.0)
+    for k in range(3):
+        ff.update(3.39 + 0.005 * k, -0.08 + 0.001 * k, 0.0)
+    assert ff.update(3.407, 0.0, 0.0) == (0.0, 0.0, 0.0, 0.0)
+    va, vb, aa, ab = ff.update(3.412, 0.0005, 0.0)  # the new stream goes on from the hold
+    assert (va, aa) == (pytest.approx(0.1), 0.0)
+
+
 def test_feedforward_configure_refuses_bad_limits_and_keeps_the_old_ones():
     ff = JointFeedForward(0.02, 30.0)
     for bad in (0.0, -1.0, math.nan, math.inf, "0.1", True, None):

@@ -1,0 +1,737 @@
+"""SIGKILL of each node of the stack while a path runs (issue 9; RELIABILITY.md).
+
+The stack runs as separate processes, as ``bringup --processes --mode lockstep`` starts them
+(installed executables, the one parameter file, ``use_sim_time`` everywhere but the driver), plus
+the recorder. Lockstep makes the loop's dynamics independent of the machine's load: the simulator
+ticks when the command answering its newest ``joint_states`` arrives, or after
+``lockstep_timeout`` (50 ms) without one -- so with a node dead the simulation goes on, one tick
+per 50 ms, and the command watchdog counts those ticks as on hardware. All times below are
+simulated (the stamps), except the waits.
+
+Each test kills one node with SIGKILL while a circle is followed, checks what the driver does,
+restarts the node and checks how control resumes (RELIABILITY.md says which and why):
+
+- recorder: its bag recovers up to the last complete chunk (mcap's stream reader).
+- ik / trajectory_generator: the controller keeps the last reference (no watchdog trip), the end
+  effector holds there; after the restart the references resume / a new path starts where the end
+  effector is.
+- controller / observer: the commands stop; the driver applies 0 V from the
+  ``watchdog_periods + 1``-th tick after the last command on; after the restart control resumes
+  bumpless (the first command starts from the 0 V the driver applies), in the safe set.
+- driver: the restarted simulator (a new plant at home, simulated time from 0) is answered again
+  and control resumes bumpless.
+
+A restart must not wait for Python to import numpy/scipy/CasADi again (seconds on this machine),
+so every restarted node has a *warm spare*: a process started with the stack that loads the
+executable's console-script entry point (the ``main`` the installed script calls, with its module
+imports) and then blocks on stdin; the restart is one line on its stdin, after which it runs
+``main()`` with the executable's argv. A spare makes its ROS context and DDS participant before
+that line (with a hidden node that keeps it): a participant created right after SIGKILLs can hang in
+Fast DDS's shared memory (RELIABILITY.md), and a spare that is not ready in time is replaced.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from pantograph_msgs.msg import JointReference, VoltageCommand
+from pantograph_msgs.srv import ResetSimulation, StartTrajectory
+
+from ros_testing import clean_stale_fastdds_shm, executable, wait_for
+from test_faults_common import PARAMS_FILE
+
+RATE = 250.0
+PERIOD_NS = int(1e9 / RATE)
+WATCHDOG_PERIODS = 20  # pantograph.yaml
+SIM = {"use_sim_time": True}
+#: role -> (distribution, package, executable, node name, parameters over the YAML's)
+NODES = {
+    "recorder": ("pantograph-control", "pantograph_control", "recorder", "recorder", SIM),
+    "driver": ("pantograph-sim", "pantograph_sim", "simulator", "simulator",
+               {"mode": "lockstep", "lockstep_timeout": 0.05, "lockstep_retries": 0, "diagnostics_rate": 20.0}),
+    "observer": ("pantograph-control", "pantograph_control", "observer", "observer", SIM),
+    "controller": ("pantograph-control", "pantograph_control", "controller", "controller", SIM),
+    "ik": ("pantograph-kinematics", "pantograph_kinematics", "ik", "ik", SIM),
+    # path_sample_period 50 ms (the YAML: 5 ms): a `path` message 10x smaller, published 10x faster
+    "trajectory_generator": ("pantograph-kinematics", "pantograph_kinematics", "trajectory_generator",
+                             "trajectory_generator", {**SIM, "path_sample_period": 0.05}),
+}
+#: Roles restarted after their kill (the recorder is not: its bag is what is checked).
+RESTARTED = ("driver", "observer", "controller", "ik", "trajectory_generator")
+#: How every node process is started: the executable's console-script entry point (the ``main`` the
+#: installed script calls), run at once ("now") or, for a warm spare, after "go" on its stdin (its ROS
+#: context and DDS participant made beforehand, with a hidden node that keeps it); SIGUSR1 prints every
+#: thread's Python stack to its log (for a node that hangs).
+LAUNCHER = r"""
+import faulthandler, signal
+faulthandler.register(signal.SIGUSR1, all_threads=True)
+import importlib.metadata as md, sys
+dist, name, when = sys.argv[1], sys.argv[2], sys.argv[3]
+entry = next(e for e in md.distribution(dist).entry_points if e.group == "console_scripts" and e.name == name)
+main = entry.load()
+if when == "spare":
+    # the spare's DDS participant now, at the stack's start, not at the restart after a kill: a
+    # participant created after SIGKILLs can hang in Fast DDS's shared memory (RELIABILITY.md); the
+    # node's own rclpy.init then finds rclpy initialised (the same arguments) and is skipped
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=sys.argv[4:], signal_handler_options=SignalHandlerOptions.NO)
+    keeper = rclpy.create_node(f"_spare_{name}", start_parameter_services=False, enable_rosout=False)
+    rclpy.init = lambda *args, **kwargs: None
+    print("spare ready", flush=True)
+    if sys.stdin.readline().strip() != "go":
+        sys.exit(0)
+sys.argv = sys.argv[4:]
+sys.exit(main())
+"""
+MAX_TRACKING_ERROR = 0.01  # [m]: the precondition of a kill (on the circle, after its approach)
+RESUMED_ERROR = 0.005  # [m]: tracking is back after a restart when it stays below this for 0.25 s
+MAX_STEP = 1.0  # [V per tick]: the resumed voltage ramps (a jump would be the full state feedback at once,
+#                 several V for the error the path built up while the loop was down)
+RAMP_TICKS = 50  # the ticks after a restart the ramp is checked over
+HOLD = 0.005  # [m]: end effector to the last reference while the reference stream is dead
+
+
+def ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Child:
+    """One child process in its own session, its output in a log file."""
+
+    def __init__(self, argv: list[str], log: pathlib.Path, stdin: bool = False) -> None:
+        self.log_path = log
+        self.activated = False  # a spare told to run its node
+        self._log = open(log, "ab")
+        self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=os.environ.copy(),
+                                      stdin=subprocess.PIPE if stdin else None, start_new_session=True)
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def kill(self) -> None:
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, signal.SIGKILL)
+        self.popen.wait(timeout=10)
+
+    def stop(self) -> None:
+        if self.popen.stdin is not None and not self.activated and self.popen.poll() is None:
+            self.popen.stdin.close()  # an unused spare exits at the end of its input
+            try:
+                self.popen.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        self._log.close()
+
+
+class Monitor:
+    """The test's view of the running stack: the loop topics, spun in a background thread."""
+
+    def __init__(self) -> None:
+        self.node = rclpy.create_node(f"kill_probe_{os.getpid()}", namespace="/pantograph")
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self.joint: list[tuple] = []  # (stamp ns, p0, p1, e0, e1, wall ns)
+        self.cmd: list[tuple] = []  # (stamp ns, v0, v1, wall ns)
+        self.ref: list[tuple] = []  # (stamp ns, x, y, wall ns)
+        self.driver_diag: list[tuple] = []  # (wall ns, values)
+        self.generator_diag: list[int] = []  # wall ns of the generator's statuses (its ROS-time timer)
+        sub = self.node.create_subscription
+        sub(JointState, "joint_states",
+            lambda m: self.joint.append((ns(m.header.stamp), *m.position, *m.effort, time.time_ns())), deep)
+        sub(VoltageCommand, "cmd_voltage",
+            lambda m: self.cmd.append((ns(m.header.stamp), *m.voltage, time.time_ns())), deep)
+        sub(PointStamped, "reference/ee",
+            lambda m: self.ref.append((ns(m.header.stamp), m.point.x, m.point.y, time.time_ns())), deep)
+        self.controller_diag: dict[str, str] = {}  # the newest controller /diagnostics values
+        self.joint_ref: list[int] = []  # wall ns of each reference/joints
+        self.last_joint_ref: tuple[float, float] | None = None  # its angles [rad]
+        sub(JointReference, "reference/joints", self._on_joint_ref, deep)
+        sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
+        from rclpy.experimental import EventsExecutor
+
+        self.executor = EventsExecutor()
+        self.executor.add_node(self.node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._running:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def _on_joint_ref(self, msg: JointReference) -> None:
+        self.last_joint_ref = (msg.position[0], msg.position[1])
+        self.joint_ref.append(time.time_ns())
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if "servo driver" in status.name:
+                self.driver_diag.append((time.time_ns(), {kv.key: kv.value for kv in status.values}))
+            elif "trajectory generator" in status.name:
+                self.generator_diag.append(time.time_ns())
+            elif status.name.endswith(": controller"):
+                self.controller_diag = {kv.key: kv.value for kv in status.values}
+
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+        """Call a service; re-send every 3 s (a killed server stays in the graph for a while,
+        and a request sent before the client matched the restarted one is not delivered)."""
+        client = self.node.create_client(srv_type, name)
+        deadline = time.monotonic() + timeout
+        try:
+            while True:
+                wait_for(client.service_is_ready, timeout, f"service {name}")
+                future = client.call_async(request)
+                try:
+                    wait_for(future.done, min(3.0, max(deadline - time.monotonic(), 0.1)), f"the answer of {name}")
+                    return future.result()
+                except AssertionError:
+                    if time.monotonic() > deadline:
+                        raise
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=5)
+        self.executor.remove_node(self.node)
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+    # ---------------------------------------------------------------- views
+    def array(self, name: str) -> np.ndarray:
+        rows = list(getattr(self, name))
+        width = {"joint": 6}.get(name, 4)
+        return np.array(rows, dtype=float).reshape(-1, width)
+
+    def end_effector(self) -> np.ndarray:
+        """(stamp, x, y, wall) of the measured end effector: FK of joint_states (the ik, which
+        publishes end_effector, is one of the nodes killed)."""
+        from pantograph_kinematics.kinematics import forward_kinematics
+
+        js = self.since_clock_restart(self.array("joint"))
+        x, y = forward_kinematics(js[:, 1], js[:, 2], nan_on_invalid=True)
+        return np.column_stack([js[:, 0], x, y, js[:, 5]])
+
+    def sim_now(self) -> int:
+        """Simulated time of the newest joint_states [ns]."""
+        return int(self.joint[-1][0]) if self.joint else 0
+
+    @staticmethod
+    def since_clock_restart(rows: np.ndarray) -> np.ndarray:
+        """The rows after the last backward jump of the stamps (a restarted simulator)."""
+        back = np.nonzero(np.diff(rows[:, 0]) < -1e9)[0]
+        return rows[back[-1] + 1:] if len(back) else rows
+
+    def tracking_error(self, t_from: float, t_to: float) -> np.ndarray:
+        """|end effector - reference| [m] at the end-effector stamps in [t_from, t_to] (sim ns)."""
+        ee = self.end_effector()
+        ref = self.since_clock_restart(self.array("ref"))
+        ee = ee[(ee[:, 0] >= t_from) & (ee[:, 0] <= t_to)]
+        if len(ee) == 0 or len(ref) < 2:
+            return np.zeros(0)
+        rx = np.interp(ee[:, 0], ref[:, 0], ref[:, 1])
+        ry = np.interp(ee[:, 0], ref[:, 0], ref[:, 2])
+        return np.hypot(ee[:, 1] - rx, ee[:, 2] - ry)
+
+    def wait_sim(self, seconds: float, timeout: float = 30.0) -> None:
+        """Wait until ``seconds`` of simulated time have passed."""
+        target = self.sim_now() + seconds * 1e9
+        wait_for(lambda: self.sim_now() >= target, timeout, f"{seconds} s of simulated time")
+
+    def driver(self, key: str):
+        return self.driver_diag[-1][1].get(key) if self.driver_diag else None
+
+    def driver_report(self) -> str:
+        """The driver's newest /diagnostics (and how old it is) and its states over the last 5 s,
+        for failure messages."""
+        if not self.driver_diag:
+            return "no /diagnostics from the driver"
+        t, values = self.driver_diag[-1]
+        states = [(round((tt - t) * 1e-9, 2), v.get("state")) for tt, v in list(self.driver_diag) if tt > t - 5e9]
+        changes = [s for i, s in enumerate(states) if i == 0 or s[1] != states[i - 1][1]]
+        return (f"newest {(time.time_ns() - t) * 1e-9:.2f} s ago: {values}; states over the 5 s before it "
+                f"(s, state): {changes}; newest joint_states (stamp s, effort V): "
+                f"{[(round(j[0] * 1e-9, 3), j[3], j[4]) for j in self.joint[-3:]]}")
+
+    def driver_states_since(self, wall_ns: float) -> set[str]:
+        return {values["state"] for t, values in list(self.driver_diag) if t >= wall_ns}
+
+
+class Stack:
+    """The stack's processes, a warm spare per restarted node, and the monitor."""
+
+    def __init__(self, tmp: pathlib.Path) -> None:
+        self.tmp = tmp
+        self.bag = tmp / "bag"
+        self.path_end = 0  # simulated time the running path ends [ns]
+        self.children: dict[str, Child] = {}
+        self.dead: dict[str, Child] = {}
+        self.spares: dict[str, Child] = {}
+        self.generation = {role: 1 for role in NODES}  # the first process of each role logs to <role>.1.log
+        self.monitor = Monitor()
+
+    def start_nodes(self) -> None:
+        for role in NODES:
+            self.children[role] = Child(self.launcher(role, "now"), self.tmp / f"{role}.1.log")
+
+    def launcher(self, role: str, when: str) -> list[str]:
+        dist, _, exe, _, _ = NODES[role]
+        return [sys.executable, "-c", LAUNCHER, dist, exe, when, *self.argv(role)]
+
+    def stacks(self) -> str:
+        """Every running node's Python stacks (SIGUSR1) and the tail of its log."""
+        for child in self.children.values():
+            if child.popen.poll() is None:
+                os.kill(child.popen.pid, signal.SIGUSR1)
+        time.sleep(1.0)
+        return "\n".join(f"--- {role}:\n{child.output()[-4000:]}" for role, child in self.children.items())
+
+    def argv(self, role: str) -> list[str]:
+        """The executable with the YAML and, after it, a node-specific file of this test's values
+        (a ``-p`` on the command line loses against the YAML's node-specific entries)."""
+        _, package, exe, node, values = NODES[role]
+        overrides = self.tmp / f"{role}.yaml"
+        if not overrides.exists():  # written once: a starting node may be reading it
+            values = {"rate": RATE, **values, **({"path": str(self.bag)} if role == "recorder" else {})}
+            lines = [f"/pantograph/{node}:", "  ros__parameters:"]
+            lines += [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
+            overrides.write_text("\n".join(lines) + "\n")
+        return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
+                "--params-file", str(overrides)]
+
+    def _spare(self, role: str) -> Child:
+        self.generation[role] += 1
+        return Child(self.launcher(role, "spare"), self.tmp / f"{role}.{self.generation[role]}.log", stdin=True)
+
+    def start_spares(self) -> None:
+        for role in RESTARTED:
+            self.spares[role] = self._spare(role)
+
+    def kill(self, role: str) -> None:
+        self.children[role].kill()
+        self.dead[role] = self.children.pop(role)
+
+    def restart(self, role: str) -> None:
+        """The warm spare becomes the node (its main() runs now); a new spare is started."""
+        spare = self.spares.pop(role)
+        for attempt in range(3):
+            try:
+                wait_for(lambda: "spare ready" in spare.output(), 30, f"the spare {role} to be ready")
+                break
+            except AssertionError:
+                if attempt == 2:
+                    raise AssertionError(f"no spare {role} became ready:\n{spare.output()[-4000:]}") from None
+                # hung making its participant (RELIABILITY.md): its stacks into its log, then another
+                os.kill(spare.popen.pid, signal.SIGUSR1)
+                time.sleep(1.0)
+                spare.kill()
+                self.dead[f"{role} spare {attempt}"] = spare
+                clean_stale_fastdds_shm()
+                spare = self._spare(role)
+        spare.popen.stdin.write(b"go\n")
+        spare.popen.stdin.flush()
+        spare.activated = True
+        if role == "driver":  # judge the driver by the new process's /diagnostics only
+            self.monitor.driver_diag = []
+        self.children[role] = spare
+        self.spares[role] = self._spare(role)
+
+    def alive(self) -> None:
+        for role, child in self.children.items():
+            assert child.popen.poll() is None, f"{role} died:\n{child.output()[-3000:]}"
+
+    def close(self) -> None:
+        self.monitor.close()
+        for spare in self.spares.values():  # unused spares exit at the end of their input
+            if spare.popen.stdin is not None and spare.popen.poll() is None:
+                spare.popen.stdin.close()
+        if "driver" in self.children:  # the driver first (0 V), then the others together
+            self.children["driver"].stop()
+        for child in [c for r, c in self.children.items() if r != "driver"] + list(self.dead.values()):
+            if child.popen.poll() is None:
+                child.popen.send_signal(signal.SIGINT)
+        for child in [c for r, c in self.children.items() if r != "driver"] + list(self.dead.values()) \
+                + list(self.spares.values()):
+            child.stop()
+
+
+@pytest.fixture(scope="module")
+def stack(rclpy_context, tmp_path_factory):
+    clean_stale_fastdds_shm()  # what earlier kills of this domain left (none on a fresh machine)
+    s = Stack(tmp_path_factory.mktemp("kill"))
+    try:
+        # the spares first: their imports and participants load both cores for seconds, and a
+        # recorder starved meanwhile loses what the publishers' history no longer holds
+        s.start_spares()
+        for role, spare in s.spares.items():
+            wait_for(lambda: "spare ready" in spare.output(), 120, f"the spare {role}")
+        s.start_nodes()
+        try:
+            wait_for(lambda: len(s.monitor.cmd) > 50, 120, "the loop to run (cmd_voltage flowing)")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the nodes:\n{s.stacks()}") from None
+        yield s
+    finally:
+        s.close()
+
+
+@pytest.fixture(autouse=True)
+def stacks_on_failure(request, stack):
+    """After a failing test: every running node's Python stacks and log tail (SIGUSR1), printed
+    into the test's report (a node hanging in Fast DDS shows there; see RELIABILITY.md)."""
+    yield
+    report = getattr(request.node, "rep_call", None)
+    if report is not None and report.failed:
+        print(f"the nodes after the failure:\n{stack.stacks()}")
+
+
+# -------------------------------------------------------------------------------- helpers
+def recover(stack: Stack) -> None:
+    """After a test that left the stack broken (a failing test: see RELIABILITY.md): acknowledge,
+    put the plant at rest at the default centre, enable, and give the observer, the controller
+    and the generator fresh processes (their state is stale after the fault)."""
+    from pantograph_kinematics.kinematics import inverse_kinematics
+
+    m = stack.monitor
+    reset = ResetSimulation.Request(position=[float(a) for a in inverse_kinematics(0.1524, 0.1524)])
+    for srv, name, request in ((SetBool, "driver/enable", SetBool.Request(data=False)),
+                               (ResetSimulation, "sim/reset", reset),
+                               (SetBool, "driver/enable", SetBool.Request(data=True))):
+        reply = m.call(srv, name, request)
+        assert reply.success, reply.message
+    t_wall = time.time_ns()
+    for role in ("observer", "controller", "trajectory_generator"):
+        stack.kill(role)
+        stack.restart(role)
+    wait_for(lambda: m.cmd and m.cmd[-1][3] > t_wall, 60, "commands from the fresh controller")
+    wait_for(lambda: m.generator_diag and m.generator_diag[-1] > t_wall, 60, "the fresh generator's clock")
+
+
+def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.Response:
+    """Start a path; a (re)started generator refuses until it has heard /clock and the ik's
+    end_effector (discovery between processes takes a moment): ask again then."""
+    replies = []
+
+    def accepted() -> bool:
+        replies.append(m.call(StartTrajectory, "trajectory_generator/start", request))
+        if not replies[-1].success and ("end_effector" in replies[-1].message or "/clock" in replies[-1].message):
+            time.sleep(0.1)
+            return False
+        return True
+
+    wait_for(accepted, 20, "the generator to know the end effector")
+    assert replies[-1].success, replies[-1].message
+    return replies[-1]
+
+
+def ensure_tracking(stack: Stack) -> None:
+    """Precondition of every kill: the driver ENABLED, commands flowing, a circle tracked within
+    10 mm with >= 8 s of simulated time to go. A test that left the stack broken is cleaned up by
+    ``recover``."""
+    m = stack.monitor
+    for role in RESTARTED:  # a test that failed before its restart
+        if role not in stack.children:
+            stack.restart(role)
+    stack.alive()
+    now = m.sim_now()
+    error = m.tracking_error(now - 5e8, now)
+    tracked = len(error) > 0 and error.max() <= MAX_TRACKING_ERROR
+    commanding = bool(m.cmd) and m.cmd[-1][3] > time.time_ns() - 5e8
+    broken = m.driver("state") != "ENABLED" or (stack.path_end > 0 and not (tracked and commanding))
+    if broken:
+        recover(stack)
+    if broken or stack.path_end < m.sim_now() + 8e9:
+        request = StartTrajectory.Request()
+        request.spec.shape = "circle"
+        request.spec.revolutions = 8.0
+        reply = start_path(m, request)
+        stack.path_end = m.sim_now() + int(reply.duration * 1e9)
+
+    def tracking() -> bool:  # the approach to the circle done, the circle tracked
+        now = m.sim_now()
+        error = m.tracking_error(now - 5e8, now)
+        return len(error) > 20 and error.max() < MAX_TRACKING_ERROR and m.driver("state") == "ENABLED"
+
+    try:
+        wait_for(tracking, 30, "the stack to track the circle")
+    except AssertionError:
+        now = m.sim_now()
+        error = m.tracking_error(now - 5e8, now)
+        raise AssertionError(
+            "precondition: the stack does not track the circle before the kill "
+            f"(max error {error.max() if len(error) else math.nan:.4f} m, driver {m.driver('state')}: "
+            f"{m.driver_diag[-1][1] if m.driver_diag else None})") from None
+
+
+def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
+    """The commands stopped at the kill; every tick from the watchdog_periods + 1-th after the
+    last command on applied 0 V; the driver went on ticking and counted a watchdog trip."""
+    time.sleep(0.3)
+    cmd = m.since_clock_restart(m.array("cmd"))
+    last = cmd[np.argmax(cmd[:, 3])]  # the last command received
+    # the tick at which the driver got it: the newest joint_states the probe had by then (a lagging
+    # loop's command can arrive a few lockstep ticks after the tick it answers)
+    js = m.since_clock_restart(m.array("joint"))
+    arrival = max(last[0], js[js[:, 5] <= last[3] + 5e6][:, 0].max())
+    bound = arrival + (WATCHDOG_PERIODS + 2) * PERIOD_NS
+    wait_for(lambda: m.sim_now() > bound + 10 * PERIOD_NS, 30, "the driver to tick on without commands")
+    assert m.since_clock_restart(m.array("cmd"))[:, 3].max() == last[3], "commands after the kill"
+    js = m.since_clock_restart(m.array("joint"))
+    late = js[js[:, 0] >= bound]
+    assert np.all(late[:, 3:5] == 0.0), (
+        f"effort not 0 V from tick {WATCHDOG_PERIODS + 2} after the last command arrived on: "
+        f"{late[np.any(late[:, 3:5] != 0, axis=1)][:3, 3:5].tolist()}")
+    # (the zero-order hold until then is checked tick by tick in test_faults_driver.py: here the
+    # last command published may have reached a lockstep driver that had advanced past it)
+    try:
+        wait_for(lambda: int(m.driver("watchdog_trips")) > trips_before, 15, "a watchdog trip on /diagnostics")
+    except AssertionError:
+        raise AssertionError(f"no watchdog trip on /diagnostics within 15 s: {m.driver_report()}") from None
+
+
+def assert_holds_last_reference(m: Monitor) -> None:
+    """No watchdog trip: the controller keeps commanding, the end effector holds at the last
+    reference it had."""
+    trips = int(m.driver("watchdog_trips"))
+    commanded = m.since_clock_restart(m.array("cmd"))[:, 0].max()
+    m.wait_sim(0.6)
+    # lockstep: the simulated time runs on only while commands answer the ticks
+    assert m.since_clock_restart(m.array("cmd"))[:, 0].max() >= commanded + 5e8, "the controller stopped commanding"
+    assert int(m.driver("watchdog_trips")) == trips
+    # the reference the controller holds: the last reference/joints (under load the ik lags the
+    # generator, so the last reference/ee before the kill may be a few mm further on)
+    from pantograph_kinematics.kinematics import forward_kinematics
+
+    last = np.array(forward_kinematics(*m.last_joint_ref))
+    ee = m.end_effector()
+    held = ee[ee[:, 0] > m.sim_now() - 2e8, 1:3]
+    assert len(held) > 10
+    drift = np.hypot(*(held - last).T).max()
+    assert drift < HOLD, f"the end effector is {drift * 1e3:.1f} mm from the last reference"
+
+
+def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
+    """Tracking back below 5 mm (over 0.25 s of simulated time) after the restart, and the
+    driver ENABLED all the while (no e-stop)."""
+    def back() -> bool:
+        now = m.sim_now()
+        error = m.tracking_error(now - 2.5e8, now)
+        return len(error) > 10 and error.max() < RESUMED_ERROR
+
+    wait_for(back, 15, "the tracking error to come back below 5 mm")
+    # the driver's /diagnostics (20 Hz) since the restart: at least one, all ENABLED
+    wait_for(lambda: m.driver_states_since(t_restart_wall), 10, "the driver's /diagnostics after the restart")
+    states = m.driver_states_since(t_restart_wall)
+    assert states == {"ENABLED"}, f"driver states after the restart: {states}: {m.driver('reason')}"
+
+
+def assert_resumes_bumpless(m: Monitor, t_restart_wall: int) -> None:
+    """Commands again; the voltage the driver applies (joint_states effort) resumes from the 0 V it
+    applied while the loop was down, without a step: from the last 0-V tick on it changes by at most
+    MAX_STEP per tick over RAMP_TICKS ticks; no e-stop; tracking back within 5 mm.
+
+    Judged on the driver's applied voltage, not on the commands the probe receives: a restarted
+    controller's publisher matches the driver before it matches the probe, so the probe may miss
+    its first commands (and the ramp seen from the third command on looks like a step). The first
+    command after a restart is exactly 0 V (bumpless from the 0 V applied), so the first non-zero
+    voltage is already the ramp's second step."""
+    wait_for(lambda: m.cmd and m.cmd[-1][3] > t_restart_wall, 30, "commands after the restart")
+
+    def applied() -> np.ndarray:  # (stamp, e0, e1) from the last 0-V tick before a command is applied on
+        js = m.since_clock_restart(m.array("joint"))
+        js = js[js[:, 5] > t_restart_wall]
+        _, first = np.unique(js[:, 0], return_index=True)  # a repeated lockstep tick counts once
+        js = js[np.sort(first)]
+        on = np.nonzero(np.any(js[:, 3:5] != 0.0, axis=1))[0]
+        return js[max(on[0] - 1, 0):, [0, 3, 4]] if len(on) else np.zeros((0, 3))
+
+    wait_for(lambda: len(applied()) > RAMP_TICKS, 15, f"{RAMP_TICKS} ticks of applied voltage after the restart")
+    volts = applied()[:RAMP_TICKS + 1]
+    if np.any(volts[0, 1:3] != 0.0):  # the probe saw no 0-V tick first (a restarted driver's early
+        # ticks missed): the ramp went on for the ticks before the first one seen
+        volts = np.vstack([[0.0, 0.0, 0.0], volts])
+    # per tick since the voltage last changed: ticks the probe did not see, and ticks on which the
+    # driver held the last command (a lockstep tick that timed out waiting for a late command on a
+    # loaded machine), let the ramp go on meanwhile
+    changed = np.r_[True, np.any(np.diff(volts[:, 1:3], axis=0) != 0.0, axis=1)]
+    changed[-1] = True
+    volts = volts[changed]
+    gaps = np.maximum(np.round(np.diff(volts[:, 0]) / PERIOD_NS), 1.0)
+    steps = np.abs(np.diff(volts[:, 1:3], axis=0)).max(axis=1) / gaps
+    cmd = m.array("cmd")
+    context = (f"applied {volts[:5].round(3).tolist()}; commands after the restart "
+               f"{cmd[cmd[:, 3] > t_restart_wall][:3, :3].round(3).tolist()}; controller {m.controller_diag}")
+    assert steps.max() <= MAX_STEP, (
+        f"the applied voltage steps by {steps.max():.2f} V in one tick after the restart ({context})")
+    assert_tracking_resumes(m, t_restart_wall)
+
+
+# -------------------------------------------------------------------------------- tests
+def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
+    """MCAP without footer and summary: mcap's StreamReader yields every record up to the last
+    complete chunk (then EndOfFile at the torn one); rosbags cannot open it (no metadata.yaml)."""
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    from rclpy.serialization import deserialize_message
+
+    m = stack.monitor
+    ensure_tracking(stack)
+    # at least one complete chunk (1 MiB) on disk before the kill
+    wait_for(lambda: any(f.stat().st_size > 1.2 * 2 ** 20 for f in stack.bag.glob("*.mcap")), 180,
+             "the recorder's first chunk")
+    stack.kill("recorder")
+    t_kill = m.sim_now()
+    files = list(stack.bag.glob("*.mcap"))
+    assert len(files) == 1 and not (stack.bag / "metadata.yaml").exists()
+    size = files[0].stat().st_size
+    channels: dict[int, str] = {}
+    stamps: list[int] = []
+    torn = False
+    with open(files[0], "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and channels.get(record.channel_id) == "/pantograph/joint_states":
+                    stamps.append(ns(deserialize_message(record.data, JointState).header.stamp))
+        except (EndOfFile, struct.error):  # the torn end: inside a record header or inside its body
+            torn = True
+    assert torn, "the killed recorder's MCAP file has a footer"
+    recovered = np.unique(stamps)  # lockstep: a repeated tick is republished with its stamp
+    assert len(recovered) > RATE, "less than 1 s of joint_states recovered"
+    seen = np.unique(m.array("joint")[:, 0])
+    window = seen[(seen >= recovered[0]) & (seen <= recovered[-1])]
+    missing = np.setdiff1d(window, recovered)
+    # every joint_states up to the last chunk is there, except where the recorder was starved of
+    # CPU for longer than the publisher's history (LOOP_QOS depth 100 = 0.4 s at 250 Hz): with 12
+    # processes on 2 cores and other jobs beside them, one such stall lost 6 of ~3000 once and 18
+    # of 1582 (one run of 18 ticks) another time (RELIABILITY.md; zero loss without starvation:
+    # bench_recorder.py). Recovery after the kill is what is checked here: up to 1 % in stalls.
+    stalls = np.split(missing, np.nonzero(np.diff(missing) > 1.5 * PERIOD_NS)[0] + 1) if len(missing) else []
+    assert len(missing) <= 0.01 * len(window), (
+        f"{len(missing)} of {len(window)} joint_states the probe saw are missing from the recovered bag, in "
+        f"{len(stalls)} runs of {[len(r) for r in stalls]} ticks")
+    # the torn tail is at most about one chunk (rosbags closes a chunk at 1 MiB) of recording
+    seconds_per_byte = (t_kill - min(seen[0], recovered[0])) / size
+    assert recovered[-1] >= t_kill - 1.5 * 2 ** 20 * seconds_per_byte, "more than one chunk lost"
+    from rosbags.rosbag2 import Reader
+
+    with pytest.raises(Exception, match="metadata"):
+        Reader(stack.bag).open()
+
+
+def kill_and_hold(stack: Stack, role: str) -> None:
+    """Kill ``role`` while the circle is tracked; the controller holds the last reference."""
+    ensure_tracking(stack)
+    stack.kill(role)
+    assert_holds_last_reference(stack.monitor)
+
+
+def test_sigkill_ik_holds_then_resumes(stack):
+    m = stack.monitor
+    kill_and_hold(stack, "ik")
+    t_restart = time.time_ns()
+    stack.restart("ik")
+    wait_for(lambda: m.joint_ref and m.joint_ref[-1] > t_restart, 30, "reference/joints from the restarted ik")
+    assert_tracking_resumes(m, t_restart)
+
+
+@pytest.mark.parametrize("role", ["controller", "observer"])
+def test_sigkill_loop_node_gives_0V_within_the_watchdog_then_resumes_bumpless(stack, role):
+    m = stack.monitor
+    ensure_tracking(stack)
+    trips = int(m.driver("watchdog_trips"))
+    stack.kill(role)
+    assert_zero_volts_within_watchdog(m, trips)
+    t_restart = time.time_ns()
+    stack.restart(role)
+    assert_resumes_bumpless(m, t_restart)
+
+
+def test_sigkill_driver_then_restart_resumes_bumpless(stack):
+    """The restarted simulator starts a new plant at home with its time from 0: the observer and
+    the controller must answer it (not drop its stamps as old) and resume bumpless."""
+    m = stack.monitor
+    ensure_tracking(stack)
+    stack.kill("driver")
+    # no command after those in flight at the kill: the count stays put from 0.5 s after the kill
+    # on, and no command answers a tick after the last joint_states the probe saw (+ the few the
+    # kill may have cut off on their way to the probe but not to the observer)
+    time.sleep(0.5)
+    in_flight = len(m.cmd)
+    time.sleep(0.5)
+    assert len(m.cmd) == in_flight, f"{len(m.cmd) - in_flight} commands without a driver"
+    assert m.array("cmd")[:, 0].max() <= m.array("joint")[:, 0].max() + 5 * PERIOD_NS, "commands without a driver"
+    t_restart = time.time_ns()
+    stack.restart("driver")
+    try:
+        wait_for(lambda: m.joint[-1][5] > t_restart, 30, "joint_states from the restarted driver")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; the nodes:\n{stack.stacks()}") from None
+    assert_resumes_bumpless(m, t_restart)
+    stack.path_end = 0  # its clock restarted: the next test starts a new path
+
+
+def test_sigkill_trajectory_generator_holds_then_a_new_path_starts_where_it_is(stack):
+    m = stack.monitor
+    kill_and_hold(stack, "trajectory_generator")
+    # judged by the stamps, not by when the probe received them (on a loaded machine the probe lags
+    # the loop by a varying amount): the killed generator's last reference, long delivered by now
+    # (its hold took 0.6 s of simulated time), is the newest one until a new path starts
+    last_dead = m.since_clock_restart(m.array("ref"))[:, 0].max()
+
+    def published_since() -> int:
+        return int(np.count_nonzero(m.since_clock_restart(m.array("ref"))[:, 0] > last_dead))
+
+    stack.restart("trajectory_generator")
+    t_restart = time.time_ns()
+    # its /diagnostics come from a timer on its ROS clock: once one arrives, /clock reached it
+    wait_for(lambda: m.generator_diag and m.generator_diag[-1] > t_restart, 30,
+             "the restarted generator's clock (/clock) to run")
+    assert published_since() == 0, "the restarted generator published before a path"
+    request = StartTrajectory.Request()
+    request.spec.shape = "circle"
+    request.spec.revolutions = 6.0
+
+    def at_rest() -> bool:  # the generator knows the end effector through the ik, which may lag
+        ee = m.end_effector()
+        recent = ee[ee[:, 0] > m.sim_now() - 3e8, 1:3]
+        return len(recent) > 10 and float(np.ptp(recent, axis=0).max()) < 3e-4
+
+    wait_for(at_rest, 20, "the end effector to come to rest at the held reference")
+    here = m.end_effector()[-1, 1:3]
+    t_new = time.time_ns()
+    reply = start_path(m, request)
+    stack.path_end = m.sim_now() + int(reply.duration * 1e9)
+    wait_for(lambda: m.ref[-1][3] > t_new, 10, "the new path's references")
+    ref = m.array("ref")
+    first = ref[ref[:, 3] > t_new][0, 1:3]
+    planned = np.array([float(v) for v in reply.message.split("from (")[1].split(")")[0].split(",")])
+    assert np.hypot(*(first - planned)) < 1e-3, (
+        f"the first reference is {np.hypot(*(first - planned)) * 1e3:.1f} mm from the start the path was planned from")
+    assert np.hypot(*(first - here)) < HOLD, "the new path does not start where the end effector is"
