@@ -102,7 +102,7 @@ def child_stack(args: argparse.Namespace) -> dict:
            "ticks": sim.tick_count - ticks0, "circle": accepted,
            "generator_errors_count": gen._errors.count,  # running sums (constant memory)
            "driver_tick_periods_len": len(sim._tick_periods),
-           "ik_history_len": len(nodes[3]._history)}
+           "ik_history_len": len(nodes[3]._feedforward._history)}
     for node in nodes:
         exe.remove_node(node)
     exe.shutdown()
@@ -279,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
                             f"{samples[-1][1] - samples[0][1]:+.1f}" if samples else "n/a", C.fmt(r["slope"]),
                             f"generator._errors: running sums over {r['generator_errors_count']} errors; "
                             f"driver._tick_periods "
-                            f"{r['driver_tick_periods_len']}; ik._history {r['ik_history_len']}"))
+                            f"{r['driver_tick_periods_len']}; ik feed-forward history {r['ik_history_len']}"))
     if "processes" in runs:
         procs = run_processes(args)
         for role, st in procs.items():
