@@ -220,6 +220,26 @@ def c2d_zoh(a, b, ts: float) -> tuple[np.ndarray, np.ndarray]:
     return e[:n, :n], e[:n, n:]
 
 
+def c2d_bilinear(a, b, c, d, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(Ad, Bd, Cd, Dd) of the state-space system (A, B, C, D) by the bilinear (Tustin) transform
+    at ``ts`` (s): with M = I - A ts / 2, Ad = M^-1 (I + A ts / 2), Bd = M^-1 B ts,
+    Cd = C M^-1, Dd = D + C Bd / 2 -- scipy.signal's ``cont2discrete(method='bilinear')``
+    (generalised bilinear, alpha = 1/2), written out so the observer nodes need not import
+    scipy.signal (~50 MB)."""
+    a, b = _square(a, b)
+    c = np.atleast_2d(np.asarray(c, dtype=float))
+    d = np.atleast_2d(np.asarray(d, dtype=float))
+    if not (math.isfinite(ts) and ts > 0):
+        raise ValueError(f"ts must be > 0 s, got {ts}")
+    n = a.shape[0]
+    ima = np.eye(n) - 0.5 * ts * a
+    ad = np.linalg.solve(ima, np.eye(n) + 0.5 * ts * a)
+    bd = np.linalg.solve(ima, ts * b)
+    cd = np.linalg.solve(ima.T, c.T).T
+    dd = d + 0.5 * (c @ bd)
+    return ad, bd, cd, dd
+
+
 # ----------------------------------------------------------------------------- transfer functions
 def _poly(p) -> np.ndarray:
     p = np.atleast_1d(np.asarray(p, dtype=float))

@@ -24,9 +24,11 @@ update took 10-12 of them (BENCHMARKS.md hot spot 4; test_observers_floats.py ch
 code against the matrix form).  The filterpy path (``KalmanObserver(steady_state=False)``) keeps
 its matrices.
 
-Imports: python-control (which loads matplotlib, ~30 MB), ``scipy.signal`` (~50 MB) and filterpy
-are imported inside the functions that need them (Luenberger design, derivative discretisation,
-the propagated Kalman filter), so the default Kalman observer does not load them.
+Imports: the designs use ``linear_design`` (numpy + scipy.linalg: python-control's ``acker`` for the
+Luenberger gains, the ZOH and bilinear discretisations for the derivative observer, each checked
+against python-control / scipy.signal in test_linear_design.py), so no observer loads
+python-control (matplotlib, ~30 MB) or ``scipy.signal`` (~50 MB); filterpy is imported only by the
+propagated Kalman filter (``steady_state=False``).
 """
 from __future__ import annotations
 
@@ -356,7 +358,7 @@ class DerivativeObserver:
             raise DesignError(f"derivative observer method must be 'tustin' or 'zoh', got {method!r}")
         if method == "tustin" and cutoff * self.ts >= 2.0:
             raise DesignError(f"derivative cutoff {cutoff} rad/s is beyond the Nyquist range at ts = {self.ts} s")
-        import scipy.signal  # lazy: ~50 MB, only this observer needs it
+        from .linear_design import c2d_bilinear, c2d_zoh  # numpy + scipy.linalg (not scipy.signal, ~50 MB)
 
         self.cutoff, self.damping, self.method = cutoff, damping, method
         wc = cutoff
@@ -364,8 +366,10 @@ class DerivativeObserver:
         b = np.array([[0.0], [wc * wc]])
         c = np.array([[0.0, 1.0]])  # H(s) = wc^2 s / (...): output = z2 with z = [filtered y, its derivative]
         d = np.zeros((1, 1))
-        ad, bd, cd, dd, _ = scipy.signal.cont2discrete((a, b, c, d), self.ts,
-                                                       method="bilinear" if method == "tustin" else "zoh")
+        if method == "tustin":
+            ad, bd, cd, dd = c2d_bilinear(a, b, c, d, self.ts)
+        else:
+            (ad, bd), cd, dd = c2d_zoh(a, b, self.ts), c, d
         self._ad1, self._bd1, self._cd1, self._dd1 = ad, bd, cd, dd
         self.a4 = _interleave([ad, ad])
         self.b4 = _interleave([bd, bd])
@@ -447,7 +451,7 @@ class LuenbergerObserver(_ModelBased):
                  poles: Sequence[complex] | None = (-400.0, -100.0), gain: Sequence[float] | None = None,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
                  stiction_velocity: float = 0.2) -> None:
-        import control as ct  # lazy: python-control loads matplotlib (~30 MB)
+        from .linear_design import acker  # python-control's acker, without its import (matplotlib, ~30 MB)
 
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity)
         if gain is not None:
@@ -465,7 +469,7 @@ class LuenbergerObserver(_ModelBased):
         ms = []
         for dm in self.discrete:
             c = np.array([[1.0, 0.0]])
-            m = np.asarray(ct.acker(dm.phi.T, (c @ dm.phi).T, z), dtype=float).reshape(2)
+            m = np.asarray(acker(dm.phi.T, (c @ dm.phi).T, z), dtype=float).reshape(2)
             ms.append(m.reshape(2, 1))
             eig = np.linalg.eigvals(dm.phi - m.reshape(2, 1) @ c @ dm.phi)
             if not np.all(np.abs(eig) < 1.0) or not np.all(np.isfinite(m)):

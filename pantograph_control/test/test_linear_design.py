@@ -242,6 +242,45 @@ def test_c2d_and_discrete_model_equal_python_control():
                         np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
 
 
+def test_c2d_bilinear_equals_scipy_signal_cont2discrete():
+    import scipy.signal
+
+    rng = np.random.default_rng(49)
+    for _ in range(30):
+        n = int(rng.integers(1, 4))
+        a, b = rng.normal(0.0, 5.0, (n, n)), rng.normal(0.0, 1.0, (n, 1))
+        c, d = rng.normal(0.0, 1.0, (1, n)), rng.normal(0.0, 1.0, (1, 1))
+        ts = float(rng.uniform(1e-4, 0.05))
+        ref = scipy.signal.cont2discrete((a, b, c, d), ts, method="bilinear")[:4]
+        for light, r in zip(ld.c2d_bilinear(a, b, c, d, ts), ref):
+            np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="ts"):
+        ld.c2d_bilinear(np.eye(1), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), 0.0)
+
+
+def test_observer_designs_equal_their_python_control_and_scipy_signal_versions():
+    """The derivative observer's discrete filter (tustin and zoh) and the Luenberger gains equal
+    what scipy.signal.cont2discrete and python-control's acker give (they were built with those)."""
+    import scipy.signal
+
+    from pantograph_control.observers import DerivativeObserver, LuenbergerObserver
+
+    for method in ("tustin", "zoh"):
+        obs = DerivativeObserver(ts=0.001, cutoff=50.0, damping=0.9, method=method)
+        wc = 50.0
+        sys_ = (np.array([[0.0, 1.0], [-wc * wc, -1.8 * wc]]), np.array([[0.0], [wc * wc]]),
+                np.array([[0.0, 1.0]]), np.zeros((1, 1)))
+        ref = scipy.signal.cont2discrete(sys_, 0.001, method="bilinear" if method == "tustin" else "zoh")[:4]
+        for light, r in zip((obs._ad1, obs._bd1, obs._cd1, obs._dd1), ref):
+            np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
+    obs = LuenbergerObserver(ts=0.001, poles=(-400.0, -100.0))
+    z = np.exp(np.array([-400.0, -100.0]) * 0.001)
+    for joint, dm in enumerate(obs.discrete):
+        c = np.array([[1.0, 0.0]])
+        ref = np.asarray(ct.acker(dm.phi.T, (c @ dm.phi).T, z), dtype=float).reshape(2)
+        np.testing.assert_allclose(obs.gain_discrete[:, joint], ref, rtol=1e-9)
+
+
 def test_discrete_closed_loop_poles_equal_python_control_closed_loop():
     m = IDENTIFIED_MODEL
     d = design.design_state_feedback_place((-17.0, -40.0, -60.0), m)
@@ -330,6 +369,9 @@ def test_controller_run_time_design_path_does_not_load_python_control():
         "summarize(build_linear_controller(s), s)\n"
         "s = LoopSettings(controller='state_feedback_lq', controller_params={'r': 2.0, 'alpha': 5.0})\n"
         "summarize(build_linear_controller(s), s)\n"
+        "from pantograph_control.observers import DerivativeObserver, LuenbergerObserver\n"
+        "DerivativeObserver(ts=0.001, method='tustin'); DerivativeObserver(ts=0.001, method='zoh')\n"
+        "LuenbergerObserver(ts=0.001, poles=(-400.0, -100.0))\n"
         "heavy = ['control', 'matplotlib', 'scipy.signal', 'scipy.optimize']\n"
         "print(json.dumps([m for m in heavy if m in sys.modules]))\n"
     )

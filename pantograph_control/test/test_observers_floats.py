@@ -177,5 +177,7 @@ def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     loaded = json.loads(out.stdout.strip().splitlines()[-1])
     assert loaded["default"] == []
-    # and the lazy imports do happen where they are needed
-    assert "scipy.signal" in loaded["after"] and "filterpy" in loaded["after"]
+    # the derivative observer discretises with linear_design (no scipy.signal any more); filterpy
+    # is imported where it is needed, by the propagated Kalman filter
+    assert "scipy.signal" not in loaded["after"] and "control" not in loaded["after"]
+    assert "filterpy" in loaded["after"]
