@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.linalg
+
+from .linear_design import c2d_zoh  # (e^{A h}, int_0^h e^{A s} ds B): one block matrix exponential
 
 if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib, ~30 MB)
     import control as ct
@@ -111,16 +112,6 @@ def delay_split(delay: float, ts: float) -> tuple[int, float]:
     return int(n), max(r, 0.0)
 
 
-def _zoh_integrals(a: np.ndarray, b: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """(e^{A h}, int_0^h e^{A s} ds B) via one block matrix exponential (Van Loan)."""
-    n, m = b.shape
-    blk = np.zeros((n + m, n + m))
-    blk[:n, :n] = a * h
-    blk[:n, n:] = b * h
-    e = scipy.linalg.expm(blk)
-    return e[:n, :n], e[:n, n:]
-
-
 def delayed_zoh(a: np.ndarray, b: np.ndarray, ts: float, delay: float) -> DelayedDiscreteModel:
     """ZOH discretisation of x' = A x + B u(t - delay) at period ``ts``.
 
@@ -133,10 +124,10 @@ def delayed_zoh(a: np.ndarray, b: np.ndarray, ts: float, delay: float) -> Delaye
     ts = _check_positive("ts", ts)
     delay = _check_positive("delay", delay, allow_zero=True)
     n, r = delay_split(delay, ts)
-    phi, _ = _zoh_integrals(a, b, ts)
-    e_rest, g0 = _zoh_integrals(a, b, ts - r)
+    phi, _ = c2d_zoh(a, b, ts)
+    e_rest, g0 = c2d_zoh(a, b, ts - r)
     if r > 0.0:
-        _, g_r = _zoh_integrals(a, b, r)
+        _, g_r = c2d_zoh(a, b, r)
         g1 = e_rest @ g_r
     else:
         g1 = np.zeros_like(g0)
