@@ -173,13 +173,6 @@ class MainJob:
         from pantograph_control.observer_node import ObserverNode
         from pantograph_control.open_loop_node import OpenLoopNode
 
-        # a fresh executor per experiment: events queued for the previous experiment's nodes die
-        # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import make_executor
-
-        self.executor = make_executor("events")
-        for node in self.persistent_nodes():
-            self.executor.add_node(node)
         P = self.P
         if experiment.open_loop is not None:
             nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=True, **experiment.open_loop))]
@@ -191,7 +184,12 @@ class MainJob:
                                                                          controller=experiment.controller,
                                                                          observer=experiment.observer, **params)),
             ]
-        for node in nodes:
+        # a fresh executor per experiment: events queued for the previous experiment's nodes die
+        # with their executor instead of reaching destroyed nodes
+        from pantograph_kinematics.node_support import make_executor
+
+        self.executor = make_executor("events")
+        for node in self.persistent_nodes() + nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
 

@@ -251,14 +251,20 @@ class TrajectoryGeneratorNode(Node):
         with self._lock:
             if self.trajectory is None:
                 return "no path running"
-            here = self.trajectory.position(self._now() - self.t0)
-            self.trajectory = hold(here, workspace=self.workspace)
-            self.t0 = self._now()
-            self._first_reference = False
-            self._path = None
-            self._finished.set()
+            now = self._now()
+            here = self.trajectory.position(now - self.t0)
+            self._hold(here, now)
         self.counters["stopped"] += 1
         return f"stopped; holding ({here[0]:.4f}, {here[1]:.4f}) m"
+
+    def _hold(self, point, now: float) -> Trajectory:
+        """Replace the path by a hold at ``point`` (m) from ``now`` (s) on; with the lock held."""
+        self.trajectory = hold(np.asarray(point, float), workspace=self.workspace)
+        self.t0 = now
+        self._first_reference = False
+        self._path = None
+        self._finished.set()
+        return self.trajectory
 
     # ------------------------------------------------------------ interfaces
     def _on_start(self, request: StartTrajectory.Request, response: StartTrajectory.Response):
@@ -302,11 +308,7 @@ class TrajectoryGeneratorNode(Node):
                 jumped = self._last_published - now_s
                 self._interrupted = (trajectory, f"aborted: ROS time jumped back by {jumped:.3f} s "
                                                  "(a restarted simulator?); holding the last reference")
-                trajectory = self.trajectory = hold(np.asarray(self.last_reference, float), workspace=self.workspace)
-                self.t0 = now_s
-                self._first_reference = False
-                self._path = None
-                self._finished.set()
+                trajectory = self._hold(self.last_reference, now_s)
             self._last_published = now_s
             t = now_s - self.t0
             path = None
