@@ -2,7 +2,8 @@
 """Recorder throughput (issue 8): every stack topic at 1 kHz for N s, recorded == published.
 
 A publisher (its own process by default) publishes every topic of ``bag.STACK_TOPICS`` with the
-stack's QoS (node_support.LOOP_QOS / DEFAULT_QOS: reliable, keep last; ``path`` transient local, depth 1) and realistic
+stack's publisher QoS (node_support.STREAM_QOS, depth 1000; ``/diagnostics`` DEFAULT_QOS, depth 10;
+``path`` transient local, depth 1; all reliable, keep last) and realistic
 messages (JointState of 2 joints, a 20-point reference/preview, a 10-value DiagnosticArray, ...)
 at ``--rate`` (1 kHz) for ``--duration`` s, paced on the steady clock without skipping (a late
 tick publishes at once, so the count is exact; the achieved rate is reported). ``path`` goes out
@@ -46,7 +47,7 @@ def build_messages(depth: int | None = None):
     from trajectory_msgs.msg import JointTrajectoryPoint
 
     from pantograph_control.bag import STACK_TOPICS
-    from pantograph_kinematics.node_support import DEFAULT_QOS, LATCHED_QOS, LOOP_QOS
+    from pantograph_kinematics.node_support import DEFAULT_QOS, LATCHED_QOS, STREAM_QOS
 
     out = {}
     for topic, msgtype in STACK_TOPICS.items():
@@ -86,7 +87,7 @@ def build_messages(depth: int | None = None):
         elif name == "PointStamped":
             msg.header.frame_id = "pantograph_base"
             msg.point.x, msg.point.y = 0.15, 0.16
-        qos = LATCHED_QOS if topic == "/pantograph/path" else (LOOP_QOS if "diagnostics" not in topic else DEFAULT_QOS)
+        qos = LATCHED_QOS if topic == "/pantograph/path" else (STREAM_QOS if "diagnostics" not in topic else DEFAULT_QOS)
         if depth is not None and topic != "/pantograph/path":
             from rclpy.qos import QoSProfile
 
@@ -101,12 +102,15 @@ def stamp_of(msg):
 
 
 class Publisher:
-    def __init__(self, node, rate: float, path_rate: float, depth: int | None = None) -> None:
+    def __init__(self, node, rate: float, path_rate: float, depth: int | None = None,
+                 diagnostics_rate: float | None = None) -> None:
         self.node = node
         self.msgs = build_messages(depth)
         self.pubs = {t: node.create_publisher(cls, t, qos) for t, (cls, _m, qos) in self.msgs.items()}
         self.counts = {t: 0 for t in self.msgs}
-        self.path_every = max(1, int(round(rate / path_rate))) if path_rate > 0 else 0
+        every = lambda r: max(1, int(round(rate / r))) if r > 0 else 0  # noqa: E731
+        self.every = {"/pantograph/path": every(path_rate),
+                      "/diagnostics": every(diagnostics_rate) if diagnostics_rate is not None else 1}
         self.k = 0
 
     def matched(self) -> bool:
@@ -115,7 +119,8 @@ class Publisher:
     def publish_all(self) -> None:
         now = self.node.get_clock().now().to_msg()
         for topic, (_cls, msg, _q) in self.msgs.items():
-            if topic == "/pantograph/path" and (not self.path_every or self.k % self.path_every):
+            every = self.every.get(topic, 1)
+            if not every or self.k % every:
                 continue
             if topic == "/clock":
                 msg.clock = now
@@ -134,7 +139,7 @@ def child_publisher(args: argparse.Namespace) -> dict:
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("bench_recorder_publisher", namespace="/pantograph")
-    pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth)
+    pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth, args.diagnostics_rate)
     deadline = time.monotonic() + 30
     while not pub.matched():
         if time.monotonic() > deadline:
@@ -184,9 +189,24 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
+    stalls: list[float] = []
+
+    def stall() -> None:
+        # the recorder process stopped whole (all its threads, the middleware's too), as a machine
+        # that starves it does: what the publishers' history must cover
+        if not done.wait(args.stall_after) and recorder.poll() is None:
+            t = time.monotonic()
+            os.kill(recorder.pid, signal.SIGSTOP)
+            done.wait(args.stall)
+            os.kill(recorder.pid, signal.SIGCONT)
+            stalls.append(time.monotonic() - t)
+
+    if args.stall > 0:
+        threading.Thread(target=stall, daemon=True).start()
     try:
         pub_argv = [sys.executable, os.path.abspath(__file__), "--child-publisher", "--rate", str(args.rate),
                     "--duration", str(args.duration), "--path-rate", str(args.path_rate),
+                    "--diagnostics-rate", str(args.diagnostics_rate if args.diagnostics_rate is not None else args.rate),
                     "--domain", str(args.domain)] + (["--publisher-depth", str(args.publisher_depth)]
                                                      if args.publisher_depth else []) + (["--source"] if args.source else [])
         code, out, err = C.run_child(pub_argv, args.duration + 90)
@@ -214,6 +234,7 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
             recorder.kill()
             log, _ = recorder.communicate()
             log += f"\n[bench] recorder killed: not closed {60 + 3 * args.duration:.0f} s after SIGINT"
+    published["stalls"] = stalls
     published["recorder_log"] = log[-1500:]
     published["recorder_close_s"] = time.monotonic() - t_close
     published["recorder_returncode"] = recorder.returncode
@@ -234,7 +255,7 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
                             parameter_overrides=[Parameter("diagnostics_period", value=0.0)]
                             + ([Parameter("depth", value=args.recorder_depth)] if args.recorder_depth else []))
     node = rclpy.create_node("bench_recorder_publisher", namespace="/pantograph")
-    pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth)
+    pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth, args.diagnostics_rate)
     exe = make_executor("events")
     exe.add_node(recorder)
     exe.add_node(node)
@@ -287,12 +308,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1000.0, help="publish rate of every topic [Hz]")
     parser.add_argument("--duration", type=float, default=10.0, help="publishing time [s]")
     parser.add_argument("--path-rate", type=float, default=1.0, help="rate of the 1000-pose path topic [Hz]")
+    parser.add_argument("--diagnostics-rate", type=float, default=None,
+                        help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send ~1 Hz, depth 10)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     parser.add_argument("--inprocess", action="store_true", help="publisher and recorder in one process")
     parser.add_argument("--recorder-depth", type=int, default=None,
                         help="the recorder's subscription depth (its parameter depth; default 1000)")
     parser.add_argument("--publisher-depth", type=int, default=None,
-                        help="history depth of the bench publishers (default: the stack's QoS, node_support.LOOP_QOS)")
+                        help="history depth of the bench publishers but path's (default: the stack's, node_support.STREAM_QOS"
+                             " and DEFAULT_QOS)")
+    parser.add_argument("--stall", type=float, default=0.0,
+                        help="SIGSTOP the recorder process for this long [s] (starvation), then SIGCONT")
+    parser.add_argument("--stall-after", type=float, default=5.0,
+                        help="when the stall starts, after the publisher process started [s]")
     parser.add_argument("--keep", action="store_true", help="keep the bag (printed path)")
     parser.add_argument("--profile", action="store_true", help="cProfile (with --inprocess)")
     parser.add_argument("--child-publisher", action="store_true", help=argparse.SUPPRESS)
@@ -326,14 +354,21 @@ def main(argv: list[str] | None = None) -> int:
         total_pub = sum(result["counts"].values())
         mode = "publisher and recorder in one process (events)" if args.inprocess else \
             "publisher process -> recorder process (events)"
-        from pantograph_kinematics.node_support import LOOP_QOS
+        from pantograph_kinematics.node_support import DEFAULT_QOS, STREAM_QOS
 
-        depth = args.publisher_depth or LOOP_QOS.depth
-        print(f"- {mode}; {args.storage}; publisher depth {depth}{' (the stack QoS)' if depth == LOOP_QOS.depth else ''}, "
-              f"recorder depth {args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path {args.path_rate:g} Hz) for "
+        depth = (f"{args.publisher_depth}" if args.publisher_depth else
+                 f"{STREAM_QOS.depth} ({DEFAULT_QOS.depth} on /diagnostics: the stack's QoS)")
+        print(f"- {mode}; {args.storage}; publisher depth {depth}, "
+              f"recorder depth {args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path {args.path_rate:g} Hz"
+              f"{'' if args.diagnostics_rate is None else f', diagnostics {args.diagnostics_rate:g} Hz'}) for "
               f"{args.duration:g} s: publisher ticks {result['ticks']} in {result['wall']:.2f} s "
               f"(achieved {result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 period late), "
               f"{total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag {size_mb:.1f} MB")
+        if result.get("stalls"):
+            print(f"- the recorder process was stopped (SIGSTOP) for {result['stalls'][0]:.2f} s, "
+                  f"{args.stall_after:g} s after the publisher started")
+        elif args.stall > 0:
+            print("- **the stall did not happen** (the run ended first)")
         if "recorder_cpu_s" in result:
             recorded = sum(summary.get(t, {}).get("count", 0) for t in result["counts"])
             print(f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "

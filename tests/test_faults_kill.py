@@ -695,10 +695,12 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
     window = seen[(seen >= recovered[0]) & (seen <= recovered[-1])]
     missing = np.setdiff1d(window, recovered)
     # every joint_states up to the last chunk is there, except where the recorder was starved of
-    # CPU for longer than the publisher's history (LOOP_QOS depth 100 = 0.4 s at 250 Hz): with 12
-    # processes on 2 cores and other jobs beside them, one such stall lost 6 of ~3000 once and 18
-    # of 1582 (one run of 18 ticks) another time (RELIABILITY.md; zero loss without starvation:
-    # bench_recorder.py). Recovery after the kill is what is checked here: up to 1 % in stalls.
+    # CPU for longer than the publishers' history: with LOOP_QOS's depth 100 (0.4 s at 250 Hz,
+    # ~0.15 s of wall time in lockstep) as the publishers' history, 12 processes on 2 cores and
+    # other jobs beside them lost 6 of ~3000 once, one run of 18 ticks another time, and 92 of
+    # 1896 in CI; since the stream publishers keep STREAM_QOS's 1000 (4 s at 250 Hz) the stall
+    # must be ten times longer (RELIABILITY.md; test_recorder.py stops a recorder 0.3 s at 1 kHz
+    # and loses nothing). Recovery after the kill is what is checked here: up to 1 % in stalls.
     stalls = np.split(missing, np.nonzero(np.diff(missing) > 1.5 * PERIOD_NS)[0] + 1) if len(missing) else []
     assert len(missing) <= 0.01 * len(window), (
         f"{len(missing)} of {len(window)} joint_states the probe saw are missing from the recovered bag, in "

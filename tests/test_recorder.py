@@ -19,14 +19,13 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from pantograph_kinematics.node_support import STREAM_QOS
 from ros_testing import executable, wait_for
 
 RECORDER = str(executable("pantograph_control", "recorder"))
-#: The publishers keep a second of history at 1 kHz (the stack's loop topics keep 10 messages):
-#: measured here, a depth-10 publisher in a process starved for ~50 ms on this shared 2-core
-#: machine drops samples itself before sending them (the recorder then reports them lost, and
-#: the counts differ). That is the publisher's history, not the recorder, which is under test.
-LOOP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: The stack's stream publishers' QoS: a second of history at 1 kHz, which is what a reliable
+#: writer repairs a starved subscriber's gap from (a depth-10 publisher lost samples here).
+LOOP = STREAM_QOS
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -207,6 +206,40 @@ def test_recorded_counts_equal_published(test_node, start_process, tmp_path, sto
         check_with_mcap_library(bag, n)
     else:
         assert list(bag.glob("*.db3")), "sqlite3 storage writes a .db3 file"
+
+
+def test_a_recorder_process_stopped_for_0_3_s_loses_nothing(test_node, start_process, tmp_path):
+    """A machine that starves the recorder stops its whole process, middleware threads included
+    (SIGSTOP here): the stack's publishers keep 1 s of history (STREAM_QOS), so 0.3 s at 1 kHz
+    is repaired after SIGCONT and every message is in the bag (with LOOP_QOS's depth 100 as the
+    publishers' history, 80-100 of 1000 per topic were lost: bench_recorder.py --stall)."""
+    import os
+    import threading
+
+    bag = tmp_path / "bag"
+    pubs, path_pub = make_publishers(test_node)
+    path_pub.publish(Path(header=_header("map")))
+    process = start_recorder(start_process, bag)
+    wait_matched(test_node, [*pubs.values(), path_pub])
+    pid = process.popen.pid
+    stopped = threading.Event()
+
+    def stall() -> None:
+        os.kill(pid, signal.SIGSTOP)
+        stopped.set()
+        time.sleep(0.3)
+        os.kill(pid, signal.SIGCONT)
+
+    timer = threading.Timer(0.2, stall)
+    timer.start()
+    try:
+        publish_paced(pubs, 1000)
+    finally:
+        timer.join()
+        os.kill(pid, signal.SIGCONT)
+    assert stopped.is_set()
+    assert stop(process, signal.SIGINT) == 0, process.output()
+    check_bag(bag, 1000, "mcap", process.output())
 
 
 def test_sigterm_finalises_mcap_and_a_late_topic_is_discovered(test_node, start_process, tmp_path):

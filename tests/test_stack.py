@@ -186,3 +186,25 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     assert generator.trajectory is running, "a refused path replaced the running one"
     assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha", "theta")), \
         generator.last_refusal
+
+
+def test_every_stack_publisher_offers_the_contract_qos(harness):
+    """Each node's publisher on a recorded topic has the QoS bag.contract_qos names (its history is
+    what lets a starved recorder lose nothing: node_support.STREAM_QOS)."""
+    from pantograph_control.bag import STACK_TOPICS, STREAM_DEPTH, contract_qos
+    from pantograph_kinematics.node_support import STREAM_QOS
+
+    assert STREAM_DEPTH == STREAM_QOS.depth
+    seen: dict[str, list[str]] = {}
+    for name, node in harness.stack.nodes.items():
+        for pub in node.publishers:
+            topic = pub.topic_name
+            if topic not in STACK_TOPICS:
+                continue
+            contract = contract_qos(topic)
+            qos = pub.qos_profile
+            assert (qos.depth, qos.reliability.name, qos.durability.name) == (
+                contract.depth, contract.reliability.name, contract.durability.name), f"{name} on {topic}"
+            seen.setdefault(topic, []).append(name)
+    # every recorded topic has a publisher in the stack (the main job itself publishes nothing here)
+    assert set(seen) == set(STACK_TOPICS), f"not published by the stack: {set(STACK_TOPICS) - set(seen)}"

@@ -33,6 +33,7 @@ __all__ = [
     "interface_share_dir",
     "make_qos",
     "contract_qos",
+    "STREAM_DEPTH",
     "resolve_topic",
     "read_bag",
     "bag_summary",
@@ -57,6 +58,10 @@ STACK_TOPICS: dict[str, str] = {
 
 #: Topics published transient local (a late subscriber still gets the last message).
 LATCHED_TOPICS = frozenset({"/pantograph/path"})
+
+#: History depth of the stack's stream publishers: ``node_support.STREAM_QOS.depth`` (this module
+#: imports no rclpy; a test checks the two agree). ``/diagnostics`` keeps the default 10.
+STREAM_DEPTH = 1000
 
 #: Storage plugin names (as ``ros2 bag record -s`` spells them).
 STORAGES = ("mcap", "sqlite3")
@@ -163,10 +168,13 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 
 
 def contract_qos(topic: str):
-    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4): reliable, depth 10,
-    volatile; ``path`` transient local, depth 1."""
+    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4): reliable and volatile,
+    depth :data:`STREAM_DEPTH` on the stack's streams, 10 on ``/diagnostics`` and any other topic;
+    ``path`` transient local, depth 1."""
     if topic in LATCHED_TOPICS:
         return make_qos(durability="transient_local", depth=1)
+    if topic in STACK_TOPICS and topic != "/diagnostics":
+        return make_qos(depth=STREAM_DEPTH)
     return make_qos()
 
 

@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
 from pantograph_msgs.srv import ConfigureController
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
@@ -164,8 +164,8 @@ class ControllerNode(Node):
         self._syncing_parameters = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.command_pub = self.create_publisher(VoltageCommand, "cmd_voltage", LOOP_QOS)
-        self.state_pub = self.create_publisher(ControllerState, "controller/state", LOOP_QOS)
+        self.command_pub = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)
+        self.state_pub = self.create_publisher(ControllerState, "controller/state", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)

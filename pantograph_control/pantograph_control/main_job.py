@@ -141,10 +141,10 @@ class MainJob:
         from geometry_msgs.msg import PointStamped
 
         from pantograph_msgs.msg import JointReference
-        from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS
+        from pantograph_kinematics.node_support import STREAM_QOS
 
-        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", LOOP_QOS)
-        self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", DEFAULT_QOS)
+        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", STREAM_QOS)
+        self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.bag_recorder = None
         if record:
             from pantograph_control.recorder_node import RecorderNode

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
@@ -69,7 +69,7 @@ class ObserverNode(Node):
         self.observer = build_observer(self.settings)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self.publisher = self.create_publisher(StateEstimate, "state_estimate", LOOP_QOS)
+        self.publisher = self.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))

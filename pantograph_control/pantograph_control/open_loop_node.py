@@ -20,7 +20,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import LOOP_QOS, NAMESPACE, describe, run_node
+from pantograph_kinematics.node_support import LOOP_QOS, NAMESPACE, STREAM_QOS, describe, run_node
 
 PROFILES = ("square", "sine", "zero")
 
@@ -61,7 +61,7 @@ class OpenLoopNode(Node):
             raise ValueError(f"period must be > 0 s, got {list(values['period'])}")
         self.values = values
         self.t_start: float | None = None
-        self.publisher = self.create_publisher(VoltageCommand, "cmd_voltage", LOOP_QOS)
+        self.publisher = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
         self._command = VoltageCommand()
 

@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, describe, run_node, stamp_ns
+from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
@@ -98,9 +98,9 @@ class ServoDriverNode(Node):
         self._lockstep_retries = p["lockstep_retries"]
         self._lockstep_repeats = 0
 
-        self.joint_states_pub = self.create_publisher(JointState, "joint_states", LOOP_QOS)
+        self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", LOOP_QOS) if self.mode == "lockstep" else None
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", STREAM_QOS) if self.mode == "lockstep" else None
         self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, LOOP_QOS)
         self.create_service(SetBool, "driver/enable", self._on_enable)
         self.create_service(Trigger, "driver/estop", self._on_estop)

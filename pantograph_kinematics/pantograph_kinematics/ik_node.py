@@ -39,7 +39,7 @@ from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, describe,
+from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
                            run_node, stamp_ns)
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
@@ -66,9 +66,9 @@ class IkNode(Node):
         d("executor", "events", describe("executor when run alone", read_only=True))
         self.workspace = declare_workspace_parameters(self)
         self.linkage = self.workspace.linkage
-        self.joints_pub = self.create_publisher(JointReference, "reference/joints", LOOP_QOS)
-        self.preview_pub = self.create_publisher(JointTrajectory, "reference/preview", DEFAULT_QOS)
-        self.ee_pub = self.create_publisher(PointStamped, "end_effector", DEFAULT_QOS)
+        self.joints_pub = self.create_publisher(JointReference, "reference/joints", STREAM_QOS)
+        self.preview_pub = self.create_publisher(JointTrajectory, "reference/preview", STREAM_QOS)
+        self.ee_pub = self.create_publisher(PointStamped, "end_effector", STREAM_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "linkage_markers", DEFAULT_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "reference/ee", self._on_reference, DEFAULT_QOS)

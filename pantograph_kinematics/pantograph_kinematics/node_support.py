@@ -5,7 +5,10 @@ This is the one place with ROS imports that every node package uses. It lives in
 (DESIGN section 2: every other package of ours depends on it), so no sixth package is needed.
 
 QoS (DESIGN section 4): every topic is reliable, so a default ``ros2 topic echo`` or ``ros2 bag
-record`` sees everything; the loop topics keep a small depth; ``path`` is transient local.
+record`` sees everything. Publishers of the streams (the loop topics, ``/clock``, ``end_effector``,
+``reference/ee``, ``reference/preview``) keep one second of history (:data:`STREAM_QOS`), so a
+recorder starved of CPU for up to a second gets every message repaired; subscribers keep a smaller
+queue (:data:`LOOP_QOS`, :data:`DEFAULT_QOS`); ``path`` is transient local.
 
 Executor (DESIGN section 7): the EventsExecutor keeps 1 kHz loops in time here, but its ``spin()``
 without a timeout spins at 100 % CPU, runs no callback and ignores SIGTERM. ``spin_nodes`` spins it
@@ -30,16 +33,30 @@ JOINT_NAMES = ("servo_a", "servo_b")
 #: a pose of the linkage (its joints stay within +-1.2 rad); the nodes drop and count such input.
 MAX_JOINT_ANGLE = math.pi
 
-#: Loop topics: joint_states, state_estimate, cmd_voltage, reference/joints, controller/state.
-#: Depth 100 (0.1 s at 1 kHz): a subscriber (the recorder) held up by a busy machine still gets
-#: every sample; depth 10 lost samples at the publisher under load (measured).
+#: Publishers of every recorded stream: joint_states, state_estimate, cmd_voltage, reference/joints,
+#: controller/state, /clock, end_effector, reference/ee, reference/preview. A reliable writer
+#: repairs a subscriber's gap only from its history, so the history bounds how long the recorder
+#: (or any subscriber) may be starved -- its whole process stopped by a busy machine, middleware
+#: threads included -- without losing a message: depth 1000 = 1 s at 1 kHz, 4 s at 250 Hz.
+#: Measured (bench/bench_recorder.py --stall 0.5, every topic at 1 kHz): depth 100 lost 363 of
+#: 10 000 per topic, depth 1000 none. Keep-last never blocks the publisher.
+STREAM_QOS = QoSProfile(
+    depth=1000,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Subscriptions to the loop topics (joint_states, state_estimate, cmd_voltage, reference/joints,
+#: controller/state). Depth 100 (0.1 s at 1 kHz) of queue in the subscriber; depth 10 lost samples
+#: under load (measured).
 LOOP_QOS = QoSProfile(
     depth=100,
     history=HistoryPolicy.KEEP_LAST,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: Everything else that streams (end_effector, reference/ee, reference/preview, diagnostics).
+#: /diagnostics and linkage_markers (publishers and subscribers), and the subscriptions to
+#: end_effector, reference/ee and the generator's path_in.
 DEFAULT_QOS = QoSProfile(
     depth=10,
     history=HistoryPolicy.KEEP_LAST,

@@ -47,7 +47,7 @@ from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
 from .kinematics import Linkage
-from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, describe, run_node, stamp_ns
+from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
@@ -131,7 +131,7 @@ class TrajectoryGeneratorNode(Node):
         d("path_sample_period", 0.005, describe("spacing of the poses published on path [s]", 1e-4, 1.0))
         d("executor", "events", describe("executor when run alone", read_only=True))
         self.workspace = declare_workspace_parameters(self)
-        self.reference_pub = self.create_publisher(PointStamped, "reference/ee", DEFAULT_QOS)
+        self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "end_effector", self._on_end_effector, DEFAULT_QOS)
