@@ -96,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     obs = ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate))
     ctrl = ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate))
     ik = IkNode(cli_args=cli)
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=rate))
+    from pantograph_control.main_job import generator_rate_in
+
+    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE, rate)))
     nodes = [sim, obs, ctrl, ik, gen]
     exe = make_executor("events")
     for node in nodes:

@@ -2,8 +2,9 @@
 """Lockstep speed of the full pipeline over topics (issue 8): simulated seconds per wall second.
 
 The simulator in ``mode: lockstep`` advances one period as soon as the command answering the
-current tick arrives (DESIGN section 3), publishing ``/clock``; observer (Kalman), controller (LQ),
-ik and trajectory_generator run with ``rate`` = the tick rate, the generator streaming a circle
+current tick arrives (DESIGN section 3), publishing ``/clock``; observer (Kalman) and controller
+(LQ) run with ``rate`` = the tick rate, ik on message stamps, and trajectory_generator at its own
+rate from the YAML (200 Hz, at most the tick rate; ``--generator-rate``) streaming a circle
 (PathRequest('circle')) on ``use_sim_time`` (the other nodes work on message stamps), all in one
 process on one executor, as bringup and the main job run them (``lockstep_timeout`` 0.02 s,
 ``lockstep_retries`` 50). Each configuration runs in a fresh child process for ``--duration``
@@ -70,17 +71,24 @@ def child_run(args: argparse.Namespace) -> dict:
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="lockstep", auto_enable=True,
                                                             lockstep_timeout=0.02, lockstep_retries=50))
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(use_sim_time=True, rate=rate))
+    from pantograph_control.main_job import generator_rate_in
+
+    monitor = lambda name: {name: args.monitor_rate} if args.monitor_rate is not None else {}  # noqa: E731
+
+    # the generator at its own rate from the YAML (200 Hz), at most the loop's: as the main job runs it
+    generator_rate = args.generator_rate or generator_rate_in(C.PARAMS_FILE, rate)
+    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(use_sim_time=True, rate=generator_rate))
     # as bringup / main job: only the generator runs on /clock (the others work on message stamps)
     nodes = [sim,
              ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             IkNode(cli_args=cli),
+             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate, **monitor("state_publish_rate"))),
+             IkNode(cli_args=cli, parameter_overrides=P(**monitor("end_effector_rate"))),
              gen]
     exe = make_executor(kind)
     for node in nodes:
         exe.add_node(node)
-    result: dict = {"rate": rate, "executor": kind, "spin": args.spin}
+    result: dict = {"rate": rate, "executor": kind, "spin": args.spin, "generator_rate": generator_rate,
+                    "monitor_rate": nodes[2].get_parameter("state_publish_rate").value}
     spin = spin_function(exe, args.spin)
     try:
         deadline = time.monotonic() + 20
@@ -141,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as spin_nodes), "
                         "future (spin_until_future_complete(never, 0.05)); comma-separated for both")
     parser.add_argument("--patched", action="store_true", help="apply bench/_patches.py (the recommended fixes)")
+    parser.add_argument("--generator-rate", type=float, default=None,
+                        help="the trajectory generator's rate [Hz] (default: its own in the YAML, at most the loop's)")
+    parser.add_argument("--monitor-rate", type=float, default=None,
+                        help="the controller's state_publish_rate and the ik's end_effector_rate [Hz] "
+                             "(default: the YAML's, 100 Hz; 0 = every tick, as the main job runs)")
     parser.add_argument("--json", type=pathlib.Path)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
     parser.add_argument("--child-executor", help=argparse.SUPPRESS)
@@ -165,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
                               "--child-executor", kind, "--duration", str(args.duration), "--warmup",
                               str(args.warmup), "--domain", str(args.domain), "--spin", spin] \
                     + (["--source"] if args.source else []) + (["--profile"] if args.profile else []) \
-                    + (["--patched"] if args.patched else [])
+                    + (["--patched"] if args.patched else []) \
+                    + (["--generator-rate", str(args.generator_rate)] if args.generator_rate else []) \
+                    + (["--monitor-rate", str(args.monitor_rate)] if args.monitor_rate is not None else [])
                 code, out, err = C.run_child(argv_child, args.duration + 60)
                 line = next((l for l in out.splitlines() if l.startswith("RESULT ")), None)
                 why = f"no result within {args.duration + 60:.0f} s (child killed)\n" if code is None else ""
@@ -174,13 +189,14 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for r in results:
         if "error" in r:
-            rows.append((r["executor"], r["spin"], f"{r['rate']:g}", "error", "", "", "", "", "", ""))
+            rows.append((r["executor"], r["spin"], f"{r['rate']:g}", "", "", "error", "", "", "", "", "", ""))
             continue
         target = f"{r['speed'] / TARGET_SPEED:.2f}" if r["rate"] == 1000 else "-"
-        rows.append((r["executor"], r["spin"], f"{r['rate']:g}", f"{r['speed']:.2f}x", target, f"{r['cpu_speed']:.2f}x",
+        rows.append((r["executor"], r["spin"], f"{r['rate']:g}", f"{r['generator_rate']:g}",
+                     f"{r['monitor_rate']:g}" if r["monitor_rate"] else "every tick", f"{r['speed']:.2f}x", target, f"{r['cpu_speed']:.2f}x",
                      f"{r['us_per_tick']:.0f}", f"{r['simulated_s']:.2f} s in {r['wall_s']:.1f} s",
                      str(r["missed"]), r["machine"]))
-    print(C.table(("executor", "spin", "rate [Hz]", "sim s / wall s", "vs 2x (1 kHz)", "sim s / CPU s", "wall us per tick",
+    print(C.table(("executor", "spin", "rate [Hz]", "generator [Hz]", "controller/state, end_effector [Hz]", "sim s / wall s", "vs 2x (1 kHz)", "sim s / CPU s", "wall us per tick",
                    "simulated", "lockstep timeouts", "machine busy / steal [%]"), rows))
     for r in results:
         if "error" in r:

@@ -196,6 +196,11 @@ def child_run(args: argparse.Namespace) -> dict:
     nodes = []
     result: dict = {"mode": mode, "rate": rate, "patches": patches}
     revolutions = circle_revolutions(args.warmup + args.duration)
+    from pantograph_control.main_job import generator_rate_in
+
+    # the generator at its own rate from the YAML (200 Hz), at most the loop's, as the stack runs it
+    generator_rate = args.generator_rate or generator_rate_in(C.PARAMS_FILE, rate)
+    result["generator_rate"] = generator_rate
     try:
         driver = BenchDriver(node_name="simulator", cli_args=cli,
                              parameter_overrides=P(rate=rate, mode="realtime", auto_enable=True))
@@ -206,8 +211,8 @@ def child_run(args: argparse.Namespace) -> dict:
             ctrl = controller_parameters(args.controller, args.observer, rate)
             for role in ROLES:
                 extra = []
-                if role == "trajectory_generator" and args.generator_rate:
-                    extra = ["-p", f"rate:={args.generator_rate}"]
+                if role == "trajectory_generator":
+                    extra = ["-p", f"rate:={generator_rate}"]  # after the loop's rate:= below: wins
                 if role == "controller":
                     extra = [a for k, v in ctrl.items() for a in ("-p", f"{k}:={v}")]
                 elif role == "observer":
@@ -233,7 +238,7 @@ def child_run(args: argparse.Namespace) -> dict:
                       ControllerNode(cli_args=cli, parameter_overrides=[Parameter("rate", value=rate)] + [
                           Parameter(k, value=v) for k, v in ctrl.items()]),
                       IkNode(cli_args=cli),
-                      TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=args.generator_rate or rate))]
+                      TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate))]
         for node in nodes:
             exe.add_node(node)
         spin = lambda: exe.spin_once(timeout_sec=0.05)  # noqa: E731
@@ -390,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--observer", default="kalman")
     parser.add_argument("--generator-rate", type=float, default=0.0,
                         help="rate of the trajectory generator (reference/ee, hence ik's reference/joints) [Hz]; "
-                             "default: the tick rate, as the stack's one `rate` parameter sets it")
+                             "default: its own in the YAML (200 Hz), at most the tick rate, as the stack runs it")
     parser.add_argument("--patched", action="store_true",
                         help="apply bench/_patches.py (the recommended hot-spot fixes) in every node process")
     parser.add_argument("--json", type=pathlib.Path, help="also write the results here")
@@ -420,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
               + "; ".join(_patches.apply()) + ")\n")
     print(f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; observer {args.observer}, "
           f"controller {args.controller}, 2 cm circle at 1.25 rad/s"
-          f"{f', trajectory generator at {args.generator_rate:g} Hz' if args.generator_rate else ''}; targets: >= 99.9 % in time, "
+          f", trajectory generator at {f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, "
           f"p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
     results = []
     for mode in modes:

@@ -73,7 +73,9 @@ def child_stack(args: argparse.Namespace) -> dict:
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     after_import = C.proc_status()
     sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime", auto_enable=True))
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=rate))
+    from pantograph_control.main_job import generator_rate_in
+
+    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE, rate)))
     nodes = [sim, ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
              ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate)), IkNode(cli_args=cli), gen]
     recorder = None

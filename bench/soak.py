@@ -97,6 +97,7 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
     from rclpy.parameter import Parameter
 
     from pantograph_control.controller_node import ControllerNode
+    from pantograph_control.main_job import generator_rate_in
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
     from pantograph_kinematics.node_support import LOOP_QOS
@@ -119,7 +120,7 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
         ObserverNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
         ControllerNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
         IkNode(cli_args=cli, parameter_overrides=p(marker_rate=0.0, **others)),
-        TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
+        TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=p(rate=generator_rate_in(PARAMS_FILE, rate), **others)),
     ]
     sim, generator = nodes[0], nodes[4]
     probe = rclpy.create_node(f"soak_probe_{os.getpid()}", namespace="/pantograph")

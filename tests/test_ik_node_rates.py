@@ -37,15 +37,15 @@ def joint_states(node, ticks: int, period_ns: int = 1_000_000, position=(0.05, -
         node._on_joint_states(msg)
 
 
-def test_end_effector_on_every_joint_states_by_default_and_at_100_hz_when_set(ik):
-    assert ik.get_parameter("end_effector_rate").value == 0.0
-    joint_states(ik, 50)
-    assert len(ik.ee_pub.messages) == 50
-    assert ik.set_parameters([Parameter("end_effector_rate", value=100.0)])[0].successful
-    ik.ee_pub.messages.clear()
+def test_end_effector_at_100_hz_by_default_and_on_every_joint_states_at_rate_0(ik):
+    assert ik.get_parameter("end_effector_rate").value == 100.0  # the YAML's and the declared default
     joint_states(ik, 100)  # 1 kHz stamps: every 10th
     gaps = {b - a for a, b in zip(ik.ee_pub.messages, ik.ee_pub.messages[1:])}
     assert len(ik.ee_pub.messages) == 10 and gaps == {10_000_000}
+    assert ik.set_parameters([Parameter("end_effector_rate", value=0.0)])[0].successful
+    ik.ee_pub.messages.clear()
+    joint_states(ik, 50)
+    assert len(ik.ee_pub.messages) == 50
 
 
 def test_unusable_joint_states_are_counted_whatever_the_rate(ik):
@@ -62,5 +62,5 @@ def test_a_bad_hot_path_parameter_is_refused_and_the_cached_value_stays(ik, name
     result = ik.set_parameters([Parameter(name, value=value)])[0]
     assert not result.successful and result.reason
     assert ik.get_parameter(name).value == before
-    joint_states(ik, 20)  # the node still runs with the old value (every message at rate 0)
-    assert len(ik.ee_pub.messages) == 20
+    joint_states(ik, 100)  # the node still runs with the old values (100 Hz: every 10th at 1 kHz)
+    assert len(ik.ee_pub.messages) == 10

@@ -60,10 +60,10 @@
     voltage_limit: 10.0
     feedforward: true
     dead_zone_compensation: 0.15    # [V] against the 0.25 V static friction, beyond 0.3 deg of error
-    state_publish_rate: 0.0         # [Hz] controller/state by the state_estimate stamps (and on mode
-                                    # changes); 0 = every tick (the main job's MPC solve-time p99 and
-                                    # plots, the soak and the stack tests read every tick); 100 saves a
-                                    # message per tick at 1 kHz (cmd_voltage is still sent every tick)
+    state_publish_rate: 100.0       # [Hz] controller/state by the state_estimate stamps (and on mode
+                                    # changes): monitoring, as ros2_control's state_publish_rate;
+                                    # cmd_voltage still goes every tick. 0 = every tick (the main job
+                                    # sets it for its step metrics and MPC solve-time p99)
 
 /pantograph/ik:
   ros__parameters:
@@ -71,9 +71,9 @@
     preview_period: 0.005
     max_step_gap: 0.025      # [s] a reference later than this after the previous one starts afresh
                              # (no feed-forward): 5 periods of the generator's 200 Hz
-    end_effector_rate: 0.0   # [Hz] end_effector publishing rate by the joint_states stamps; 0 = on
-                             # every joint_states (the main job's tracking errors and the tests read
-                             # it at the loop rate); 100 saves a message per tick at 1 kHz
+    end_effector_rate: 100.0 # [Hz] end_effector publishing rate by the joint_states stamps
+                             # (monitoring; joint_states go every tick); 0 = on every joint_states
+                             # (the main job sets it for its tracking errors)
 
 /pantograph/trajectory_generator:
   ros__parameters:

@@ -26,13 +26,13 @@ again. A stamp more than 1 s before or after the last one (a restarted simulator
 stall) restarts it the same way (``restarts``).
 
 ``controller/state`` (monitoring: reference, estimate, error, command, saturation, solve time) is
-published on every tick by default (``state_publish_rate`` 0: the main job's MPC solve-time
-statistics and plots, the soak's error RMS and the stack tests read every tick).  A
-``state_publish_rate`` > 0 Hz publishes it at that rate by the state_estimate stamps (so lockstep
-runs stay deterministic; 100 Hz at a 1 kHz loop gives every 10th tick), and also whenever the mode
-changes (idle / running / fallback): one message less per tick on the hot path (BENCHMARKS.md fix
-5c).  cmd_voltage is published on every tick regardless; the counters (saturated ticks, ...) on
-/diagnostics count every tick.
+published at ``state_publish_rate`` (default 100 Hz, as ros2_control's controllers publish their
+state at a monitoring rate) by the state_estimate stamps (so lockstep runs stay deterministic;
+every 10th tick of a 1 kHz loop), and also whenever the mode changes (idle / running / fallback):
+one message less per tick on the hot path (BENCHMARKS.md fix 5c; lockstep at 1 kHz 1.9x -> 2.3x).
+``state_publish_rate`` 0 publishes it on every tick (the main job does, for its step metrics and
+MPC solve-time statistics). cmd_voltage is published on every tick regardless; the counters
+(saturated ticks, ...) on /diagnostics count every tick.
 """
 from __future__ import annotations
 
@@ -126,7 +126,7 @@ class ControllerNode(Node):
         d("observer_node", "observer", describe("name of the observer node to switch on configure", read_only=True))
         d("rate", 1000.0, describe("rate of state_estimate [Hz] (the driver's rate)", 10.0, 2000.0, read_only=True))
         d("executor", "events", describe("executor when run alone", read_only=True))
-        d("state_publish_rate", 0.0, describe("controller/state publishing rate [Hz] by the state_estimate stamps "
+        d("state_publish_rate", 100.0, describe("controller/state publishing rate [Hz] by the state_estimate stamps "
                                               "(and on mode changes); 0 = every tick", 0.0, MAX_STATE_PUBLISH_RATE))
         d("voltage_limit", 10.0, describe("command bound [V]", 0.1, 10.0))
         d("feedforward", True, describe("feed-forward from the reference velocity and acceleration"))

@@ -103,6 +103,15 @@ class Recorder:
         return data[::-1][last]
 
 
+def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
+    """The trajectory generator's own rate in the params file (200 Hz in pantograph.yaml; the
+    controller carries each reference forward to the loop's ticks), at most ``loop_rate`` [Hz]."""
+    import yaml
+
+    own = yaml.safe_load(params.read_text()).get("/pantograph/trajectory_generator", {})
+    return min(float(own.get("ros__parameters", {}).get("rate", loop_rate)), loop_rate)
+
+
 class MainJob:
     """The stack in one process; :meth:`run` runs one experiment."""
 
@@ -127,13 +136,10 @@ class MainJob:
             rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.02, lockstep_retries=50))
         # only the trajectory generator needs simulated time (its timer): the other nodes work on
         # message stamps, and each /clock subscription costs a callback per tick
-        self.ik = IkNode(cli_args=self.cli)
-        # the generator at its own rate from the YAML (200 Hz; the controller carries each reference
-        # forward to the loop's ticks), at most the loop's
-        import yaml
-
-        own = yaml.safe_load(self.params.read_text()).get("/pantograph/trajectory_generator", {})
-        generator_rate = min(float(own.get("ros__parameters", {}).get("rate", rate)), rate)
+        # end_effector and controller/state on every tick (the YAML's 100 Hz is for monitoring):
+        # the tracking errors, step metrics and solve-time statistics read every tick
+        self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(end_effector_rate=0.0))
+        generator_rate = generator_rate_in(self.params, rate)
         self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(use_sim_time=True,
                                                                                            rate=generator_rate))
         self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
@@ -180,7 +186,7 @@ class MainJob:
             params = dict(experiment.controller_params)
             nodes = [
                 ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
-                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
+                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, state_publish_rate=0.0,
                                                                          controller=experiment.controller,
                                                                          observer=experiment.observer, **params)),
             ]

@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 import rclpy
+from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import MAX_EXTRAPOLATION, ControllerNode
 from pantograph_msgs.msg import JointReference, StateEstimate
@@ -26,7 +27,8 @@ class Capture:
 def node():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    n = ControllerNode(context=ctx)
+    # controller/state on every tick (the default is 100 Hz): each estimate's reference is read
+    n = ControllerNode(context=ctx, parameter_overrides=[Parameter("state_publish_rate", value=0.0)])
     n.state_pub, n.command_pub = Capture(), Capture()
     yield n
     n.destroy_node()

@@ -53,10 +53,14 @@ def reference(node) -> None:
     node._on_reference(JointReference(position=[0.01, 0.0], velocity=[0.0, 0.0], acceleration=[0.0, 0.0]))
 
 
-def test_default_publishes_controller_state_every_tick(context):
+def test_default_is_100_hz_and_rate_0_publishes_controller_state_every_tick(context):
     node = make_node(context)
     try:
-        assert node.get_parameter("state_publish_rate").value == 0.0
+        assert node.get_parameter("state_publish_rate").value == 100.0
+    finally:
+        node.destroy_node()
+    node = make_node(context, state_publish_rate=0.0)
+    try:
         for k in range(50):
             tick(node, k)
         assert len(node.state_pub.messages) == len(node.command_pub.messages) == 50

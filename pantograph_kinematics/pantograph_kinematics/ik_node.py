@@ -11,9 +11,9 @@
 - ``reference/preview`` (JointTrajectory): the coming joint references for the MPC, sampled every
   ``preview_period`` s over ``preview_horizon`` steps from the timed ``path`` the trajectory
   generator follows (a constant reference when there is none).
-- ``joint_states`` -> ``end_effector`` (FK of the measured angles), every joint_states or, with
-  ``end_effector_rate`` > 0, at that rate by the joint_states stamps (every message is still
-  checked and counted when unusable), and, at ``marker_rate``, the linkage as visualization_msgs
+- ``joint_states`` -> ``end_effector`` (FK of the measured angles) at ``end_effector_rate``
+  (default 100 Hz, monitoring) by the joint_states stamps, or with 0 on every joint_states (every
+  message is still checked and counted when unusable), and, at ``marker_rate``, the linkage as visualization_msgs
   markers on ``linkage_markers`` (for RViz).
 
 The parameters read on the hot paths are cached; the parameter callbacks validate a change and
@@ -61,7 +61,7 @@ class IkNode(Node):
         d("max_step_gap", 0.01, describe("a reference later than this after the previous one is a new set point [s]", 1e-4, 10.0))
         d("max_joint_speed", 20.0, describe("faster implied joint motion is a set-point jump [rad/s]", 0.1, 1000.0))
         d("marker_rate", 20.0, describe("linkage marker rate [Hz] (0 = none)", 0.0, 100.0))
-        d("end_effector_rate", 0.0, describe("end_effector publishing rate [Hz], by the joint_states stamps "
+        d("end_effector_rate", 100.0, describe("end_effector publishing rate [Hz], by the joint_states stamps "
                                               "(0 = on every joint_states)", 0.0, 2000.0))
         d("executor", "events", describe("executor when run alone", read_only=True))
         self.workspace = declare_workspace_parameters(self)
