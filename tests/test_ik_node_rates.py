@@ -64,3 +64,32 @@ def test_a_bad_hot_path_parameter_is_refused_and_the_cached_value_stays(ik, name
     assert ik.get_parameter(name).value == before
     joint_states(ik, 100)  # the node still runs with the old values (100 Hz: every 10th at 1 kHz)
     assert len(ik.ee_pub.messages) == 10
+
+
+def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
+    """reference/preview (20 IK solutions and a 20-point message per reference) is skipped while
+    no one subscribes (the MPC controller and a recorder do); a subscriber gets it at once."""
+    from geometry_msgs.msg import PointStamped
+    from trajectory_msgs.msg import JointTrajectory
+
+    from ros_testing import wait_for
+
+    def reference(k: int) -> None:
+        msg = PointStamped()
+        msg.point.x, msg.point.y = 0.1524, 0.1524 + 1e-4 * k
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 5_000_000, 10**9)  # 200 Hz
+        ik._on_reference(msg)
+
+    for k in range(5):
+        reference(k)
+    assert ik.counters["references"] == 5 and ik.counters["previews"] == 0
+    received = []
+    test_node.create_subscription(JointTrajectory, "reference/preview", received.append, 10)
+    wait_for(lambda: ik.preview_pub.get_subscription_count() > 0, 10.0, "the preview subscription to match")
+    for k in range(5, 10):
+        reference(k)
+    assert ik.counters["previews"] == 5
+    import rclpy
+
+    wait_for(lambda: len(received) == 5, 10.0, "5 previews", spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
+    assert all(len(m.points) == ik.get_parameter("preview_horizon").value for m in received)

@@ -198,8 +198,12 @@ class IkNode(Node):
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
         generator's 200 Hz) gets a preview per reference even when its stamps jitter, a 1 kHz
-        stream one every 5th reference for a 5 ms period."""
-        if not self._preview_due.due(t):
+        stream one every 5th reference for a 5 ms period.
+
+        Nothing is computed while no one subscribes (the MPC controller and a recorder do): the 20
+        IK solutions and the 20-point message's conversion cost ~0.2 ms, a fifth of a 1 kHz tick,
+        on every reference (BENCHMARKS.md). The matched count is the middleware's (no graph query)."""
+        if not self.preview_pub.get_subscription_count() or not self._preview_due.due(t):
             return
         n, period = self._preview_horizon, self._preview_period
         times = t + self._preview_steps
