@@ -125,8 +125,11 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float, dri
     t0 = time.perf_counter()
     for k in range(n):
         if safety is not None:
-            # driver tick: the safety layer decides what is applied; ik solves the reference
-            safety.submit_command(u, k * period)
+            # driver tick: the safety layer decides what is applied; ik solves the reference. The
+            # command answers the previous tick, so it carries that tick's stamp (a command stamped
+            # after the newest tick is refused as from the future: the 8.8 deg of earlier runs)
+            if k and not safety.submit_command(u, (k - 1) * period):
+                raise RuntimeError(f"safety layer refused the command: {safety.last_rejection}")
             applied = safety.output(k * period, y)
             plant.step(applied)
             ra, rb = inverse_kinematics_nan(float(xr[k]), float(yr[k]))
