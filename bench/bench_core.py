@@ -27,7 +27,12 @@ import pathlib
 import sys
 import time
 
-import numpy as np
+# One BLAS thread (unless the caller sets it): the core works on 2-vectors and 3x3 matrices in one
+# thread, and OpenBLAS's idle worker threads spin after each call, which doubled the process CPU
+# time per tick (26.9 -> 13.8 us measured, Kalman + LQ) without changing the wall time (~73x).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver"):
@@ -473,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _snap = C.cpu_snapshot()
     print(C.header("Pure core (no ROS)", ros=False))
+    print(f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)\n")
     rows = []
     runs = [("kalman", "state_feedback_lq", False, None, "plant + observer + controller"),
             ("kalman", "state_feedback_lq", False, {"steady_state": True}, "same, Kalman steady_state=True"),
