@@ -435,7 +435,8 @@ def stacks_on_failure(request, stack):
 def recover(stack: Stack) -> None:
     """After a test that left the stack broken (a failing test: see RELIABILITY.md): acknowledge,
     put the plant at rest at the default centre, enable, and give the observer, the controller
-    and the generator fresh processes (their state is stale after the fault)."""
+    the generator and the ik fresh processes (their state is stale after the fault, or their data
+    did not flow after a restart)."""
     from pantograph_kinematics.kinematics import inverse_kinematics
 
     m = stack.monitor
@@ -446,8 +447,9 @@ def recover(stack: Stack) -> None:
         reply = m.call(srv, name, request)
         assert reply.success, reply.message
     t_wall = time.time_ns()
-    for role in ("observer", "controller", "trajectory_generator"):
-        stack.kill(role)
+    for role in ("observer", "controller", "trajectory_generator", "ik"):
+        if role in stack.children:
+            stack.kill(role)
         stack.restart(role)
     wait_for(lambda: m.cmd and m.cmd[-1][3] > t_wall, 60, "commands from the fresh controller")
     wait_for(lambda: m.generator_diag and m.generator_diag[-1] > t_wall, 60, "the fresh generator's clock")
@@ -652,7 +654,11 @@ def retried_once(test):
             return test(stack, *args, **kwargs)
         except AssertionError as first:
             print(f"first attempt failed, retried once:\n{first}\nthe nodes:\n{stack.stacks()}")
-            stack.path_end = 0  # a new path for the second attempt
+            # a fresh precondition: fresh processes for every node but the driver, a new path (a
+            # restarted node whose data never flowed passed ensure_tracking's checks once, as the
+            # driver stayed ENABLED, and failed the second attempt the same way: CI, 3b6a64d)
+            recover(stack)
+            stack.path_end = 0
             return test(stack, *args, **kwargs)
     return wrapper
 
