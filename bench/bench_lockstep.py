@@ -147,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=float, default=1.5)
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as spin_nodes), "
-                        "future (spin_until_future_complete(never, 0.05)); comma-separated for both")
+                        "future (spin_until_future_complete(never, 0.05): hangs with the EventsExecutor, measured on "
+                        "2026-12-15); comma-separated for both")
     parser.add_argument("--patched", action="store_true", help="apply bench/_patches.py (the recommended fixes)")
     parser.add_argument("--generator-rate", type=float, default=None,
                         help="the trajectory generator's rate [Hz] (default: its own in the YAML, at most the loop's)")

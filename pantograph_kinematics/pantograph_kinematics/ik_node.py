@@ -12,9 +12,9 @@
   ``preview_period`` s over ``preview_horizon`` steps from the timed ``path`` the trajectory
   generator follows (a constant reference when there is none).
 - ``joint_states`` -> ``end_effector`` (FK of the measured angles) at ``end_effector_rate``
-  (default 100 Hz, monitoring) by the joint_states stamps, or with 0 on every joint_states (every
-  message is still checked and counted when unusable), and, at ``marker_rate``, the linkage as visualization_msgs
-  markers on ``linkage_markers`` (for RViz).
+  (default 100 Hz, monitoring; 0 = on every joint_states) by the joint_states stamps, every
+  message still checked and counted when unusable; and, at ``marker_rate``, the linkage as
+  visualization_msgs markers on ``linkage_markers`` (for RViz).
 
 The parameters read on the hot paths are cached; the parameter callbacks validate a change and
 update the cache.
