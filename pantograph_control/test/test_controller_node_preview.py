@@ -3,7 +3,6 @@
 BENCHMARKS.md hot spot 5b: deserialising the 20-point preview costs ~270 us a message, for nothing
 with the linear controllers.  Needs rclpy and the message packages (source scripts/env.sh).
 """
-import os
 import time
 
 import pytest
@@ -14,16 +13,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pantograph_control.controller_node import ControllerNode
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 PREVIEW = "/pantograph/reference/preview"
 
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def preview_subscribed(node) -> bool:

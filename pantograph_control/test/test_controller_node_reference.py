@@ -2,17 +2,14 @@
 carried forward to each estimate's stamp with its velocity and acceleration; a stale, future or
 unstamped reference is held as it is (controller_node._reference_at, MAX_EXTRAPOLATION).  Needs
 rclpy and the message packages (source scripts/env.sh)."""
-import os
 
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import MAX_EXTRAPOLATION, ControllerNode
 from pantograph_msgs.msg import JointReference, StateEstimate
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 class Capture:
@@ -24,15 +21,12 @@ class Capture:
 
 
 @pytest.fixture
-def node():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+def node(context):
     # controller/state on every tick (the default is 100 Hz): each estimate's reference is read
-    n = ControllerNode(context=ctx, parameter_overrides=[Parameter("state_publish_rate", value=0.0)])
+    n = ControllerNode(context=context, parameter_overrides=[Parameter("state_publish_rate", value=0.0)])
     n.state_pub, n.command_pub = Capture(), Capture()
     yield n
     n.destroy_node()
-    rclpy.try_shutdown(context=ctx)
 
 
 def stamped(msg, ns: int):

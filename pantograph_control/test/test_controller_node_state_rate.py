@@ -1,21 +1,18 @@
 """controller node: ``state_publish_rate`` (controller/state at a monitoring rate, BENCHMARKS.md fix 5c).
 
-Default 0 = every tick (the main job's solve-time statistics need every tick); > 0 Hz publishes by
-the state_estimate stamps and on mode changes, cmd_voltage still every tick; a change is applied
+Default 100 Hz, 0 = every tick (the main job sets it: its solve-time statistics need every tick);
+> 0 Hz publishes by the state_estimate stamps and on mode changes, cmd_voltage still every tick; a change is applied
 without rebuilding the controller, and a bad value is refused with the reason.  Needs rclpy and
 the message packages (source scripts/env.sh).
 """
 import math
-import os
 
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import ControllerNode, state_period_ns
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 class Capture:
@@ -25,13 +22,6 @@ class Capture:
     def publish(self, msg):
         self.messages.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, getattr(msg, "mode", "")))
 
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def make_node(context, **overrides):

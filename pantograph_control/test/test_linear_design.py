@@ -6,12 +6,7 @@ memory target).  Here every light function is compared with python-control (and 
 for the root search): gains to 1e-9 relative, margins to 1e-6, over the report's designs and
 seeded random stable and unstable cases.
 """
-import json
 import math
-import os
-import pathlib
-import subprocess
-import sys
 
 import control as ct
 import numpy as np
@@ -351,11 +346,10 @@ def test_unstable_gains_and_bad_lq_weights_still_refused():
 
 
 # ------------------------------------------------------------------ no heavy imports on the run-time path
-def test_controller_run_time_design_path_does_not_load_python_control():
+def test_controller_run_time_design_path_does_not_load_python_control(fresh_python):
     """Every linear controller x observer built and summarised as the controller node does
     (start-up and configure), and the node module imported: no python-control, matplotlib,
     scipy.signal or scipy.optimize in sys.modules."""
-    root = pathlib.Path(__file__).resolve().parents[1]
     code = (
         "import sys, json\n"
         "import pantograph_control.controller_node\n"
@@ -375,9 +369,7 @@ def test_controller_run_time_design_path_does_not_load_python_control():
         "heavy = ['control', 'matplotlib', 'scipy.signal', 'scipy.optimize']\n"
         "print(json.dumps([m for m in heavy if m in sys.modules]))\n"
     )
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert fresh_python(code) == []
 
 
 def test_make_controller_gains_equal_python_control_designs():

@@ -12,11 +12,6 @@ observer's own public matrices (report 6.1-6.3):
 Random sequences of thousands of ticks with resets mid-run, per-joint models with a fractional
 delay, and voltages around the dead zone; agreement to 1e-12.
 """
-import json
-import os
-import pathlib
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -158,10 +153,9 @@ def test_input_forms_and_errors_of_update():
     np.testing.assert_array_equal(a.output.position, x)
 
 
-def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy():
+def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(fresh_python):
     """The observer node's run-time path (configuration -> default Kalman, steady state) stays light:
     python-control (+ matplotlib), scipy.signal and filterpy are imported only where needed."""
-    root = pathlib.Path(__file__).resolve().parents[1]
     code = (
         "import sys, json\n"
         "from pantograph_control.configuration import LoopSettings, build_observer\n"
@@ -173,9 +167,7 @@ def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(
         "KalmanObserver(0.001, steady_state=False)\n"
         "print(json.dumps({'default': before, 'after': [m for m in heavy if m in sys.modules]}))\n"
     )
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    loaded = json.loads(out.stdout.strip().splitlines()[-1])
+    loaded = fresh_python(code)
     assert loaded["default"] == []
     # the derivative observer discretises with linear_design (no scipy.signal any more); filterpy
     # is imported where it is needed, by the propagated Kalman filter
