@@ -266,14 +266,21 @@ def machine_shares(start: list[int], end: list[int] | None = None) -> str:
     return f"{100 * (d[0] + d[1] + d[2] + d[5] + d[6]) / total:.0f} / {100 * d[7] / total:.0f}"
 
 
-def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
-    """Start a circle on an in-process TrajectoryGeneratorNode: it refuses until it has received
-    the ik's end_effector (discovery), so ask again, spinning ``spin()`` in between."""
-    from pantograph_kinematics.path_spec import PathRequest
-
+def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tuple[bool, str]:
+    """``ask()`` -> (accepted, message) again while the generator refuses for want of the ik's
+    end_effector (discovery takes a moment), spinning ``spin()`` in between; the last answer."""
     deadline = time.monotonic() + timeout
     while True:
-        accepted, message, _ = generator.start(PathRequest(shape="circle", revolutions=revolutions))
+        accepted, message = ask()
         if accepted or "end_effector" not in message or time.monotonic() > deadline:
             return accepted, message
         spin()
+
+
+def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
+    """Start a circle on an in-process TrajectoryGeneratorNode (asked again until it knows the
+    end effector)."""
+    from pantograph_kinematics.path_spec import PathRequest
+
+    request = PathRequest(shape="circle", revolutions=revolutions)
+    return ask_until_it_knows_the_end_effector(lambda: generator.start(request)[:2], spin, timeout)

@@ -256,15 +256,13 @@ def child_run(args: argparse.Namespace) -> dict:
             wait_for(start_client.service_is_ready, 30.0, spin, "trajectory_generator/start")
             request = StartTrajectory.Request()
             request.spec = PathSpec(shape="circle", revolutions=revolutions)
-            deadline = time.monotonic() + 20.0
-            while True:  # refused until the generator has the ik's end_effector (discovery): ask again
+
+            def ask() -> tuple[bool, str]:
                 future = start_client.call_async(request)
                 wait_for(future.done, 10.0, spin, "the circle to start")
-                accepted, message = future.result().success, future.result().message
-                if accepted or "end_effector" not in message or time.monotonic() > deadline:
-                    break
-                for _ in range(4):
-                    spin()
+                return future.result().success, future.result().message
+
+            accepted, message = C.ask_until_it_knows_the_end_effector(ask, spin)
             exe.remove_node(client_node)
             client_node.destroy_node()
             nodes.remove(client_node)
