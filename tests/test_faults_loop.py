@@ -122,14 +122,15 @@ def test_a_restarted_simulator_is_answered_and_resumes_bumpless(loop):
     the controller must not drop its stamps as older than the old simulator's."""
     loop.rig.remove("sim")
     loop.rig.spin_for(0.1)
+    start = len(loop.states)  # from the new simulator's first tick on (the ramp starts there)
     loop.sim = loop.rig.add("sim", make_simulator())
     loop.rig.spin_for(0.5)
     assert loop.controller.counters["commands"] > 0
     commands = loop.controller.counters["commands"]
-    after = loop.ticks(100)
+    loop.ticks(100)
     assert loop.controller.counters["commands"] > commands + 50, (
         f"the controller does not answer the restarted simulator: {loop.controller.counters}, "
         f"observer {loop.observer.counters}")
-    volts = first_powered(after)
+    volts = first_powered(loop.states[start:])
     assert max(abs(v) for v in volts) <= BUMPLESS, f"first voltage after the simulator's restart: {volts} V"
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason

@@ -19,10 +19,11 @@ repeated estimate stamp (the lockstep simulator asking again) is answered with t
 unchanged.
 
 No wind-up while the driver does not apply the commands. The estimate passes on the voltage the
-driver applied (``applied_voltage``, from joint_states): 0 V on both joints while the last command
-was not 0 means the motors are stopped (disabled, e-stopped, command watchdog), so the controller
-restarts from 0 V (``restarts_from_0V``) and resumes bumplessly when the driver powers the motors
-again. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
+driver applied (``applied_voltage``, from joint_states): 0 V on both joints for ``STOP_DETECTION_TIME``
+(10 ms) while the controller commands a voltage means the motors are stopped (disabled, e-stopped,
+command watchdog), so the controller restarts from 0 V (``restarts_from_0V`` counts the stops) and
+resumes bumplessly when the driver powers the motors again. A shorter 0 V is a command that is late
+(real time: the applied voltage lags the command by a tick or more) and changes nothing. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
 stall) restarts it the same way (``restarts``).
 
 ``controller/state`` (monitoring: reference, estimate, error, command, saturation, solve time) is
@@ -184,6 +185,9 @@ class ControllerNode(Node):
         self._stamps = StampSequence()
         self._last_u = np.zeros(2)
         self._started = False
+        self._zero_since: int | None = None  # stamp [ns] since which 0 V is applied while commanding
+        self._answered_ns: int | None = None  # stamp of the last estimate answered with a command
+        self._stopped = False  # a stop of the motors is being ridden out (counted once)
         self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
                          "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
                          "switches": 0, "refused_configurations": 0}
@@ -345,15 +349,11 @@ class ControllerNode(Node):
             self.counters["dropped_estimates"] += 1
             return
         self._stamps.accept(stamp)
-        last_u = self._last_u
         if order == "restart" and self._started:
             self.counters["restarts"] += 1
             self._restart_from_0V()
-        elif msg.has_measurement and self._started and (last_u[0] != 0.0 or last_u[1] != 0.0):
-            applied = msg.applied_voltage
-            if applied[0] == 0.0 and applied[1] == 0.0:
-                self.counters["restarts_from_0V"] += 1
-                self._restart_from_0V()
+        elif msg.has_measurement and self._started and self._motors_stopped(stamp, msg.applied_voltage):
+            self._restart_from_0V()
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -371,7 +371,8 @@ class ControllerNode(Node):
                 feedback = msg.measured_position
             if self._preview_sub is not None and hasattr(self.controller, "set_preview"):  # the MPC ages its preview
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity,
-                                            stamp=stamp * 1e-9)
+                                            stamp=stamp * 1e-9,
+                                            applied_voltage=msg.applied_voltage if msg.has_measurement else None)
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
@@ -381,6 +382,7 @@ class ControllerNode(Node):
         command.header.stamp = msg.header.stamp
         command.voltage = self._last_u.tolist()
         self.command_pub.publish(command)
+        self._answered_ns = stamp
         self.counters["commands"] += 1
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
         if any(saturated):
@@ -429,6 +431,34 @@ class ControllerNode(Node):
         self.counters["switches"] += 1
         self.get_logger().info(f"controller switched: {summary.text}")
 
+    def _motors_stopped(self, stamp: int, applied) -> bool:
+        """Whether the driver has stopped powering the motors (disabled, e-stopped, command
+        watchdog) although this controller commands a voltage: 0 V applied on both joints for at
+        least STOP_DETECTION_TIME by the estimates' stamps (counted from the last command sent,
+        when the estimates stopped meanwhile) while the last command was not 0 V.
+        A shorter run of 0 V is the applied voltage lagging the command (a late or lost command,
+        the restart's own first 0 V still on its way): restarting then would reset the controller
+        on every tick the lag lasts. Counts one ``restarts_from_0V`` per stop; while the stop
+        lasts the controller is restarted again every STOP_DETECTION_TIME (no wind-up)."""
+        if applied[0] != 0.0 or applied[1] != 0.0:
+            self._zero_since = None
+            self._stopped = False
+            return False
+        last_u = self._last_u
+        if last_u[0] == 0.0 and last_u[1] == 0.0:
+            return False
+        if self._zero_since is None or stamp < self._zero_since:
+            # 0 V may have been applied since the last command this controller sent (estimates
+            # that stopped for a while: a restarted observer, a stalled process)
+            self._zero_since = min(stamp, self._answered_ns) if self._answered_ns is not None else stamp
+        if stamp - self._zero_since < STOP_DETECTION_NS:
+            return False
+        self._zero_since = stamp
+        if not self._stopped:
+            self._stopped = True
+            self.counters["restarts_from_0V"] += 1
+        return True
+
     def _restart_from_0V(self) -> None:
         """The driver applies 0 V (or the loop restarted): forget the state the controller built
         up, so the next computation starts bumplessly from the 0 V really applied."""
@@ -461,6 +491,13 @@ def state_period_ns(rate) -> int:
                          f"got {value}")
     return round(1e9 / value) if value > 0.0 else 0
 
+
+#: How long 0 V must be applied on both joints, while the controller commands a voltage, before
+#: the controller takes the motors as stopped by the driver and restarts from 0 V [s]: longer than
+#: the command latency real time brings (a late command shows as the previous 0 V for a few ticks),
+#: shorter than the driver's command watchdog (20 ms) so that a stop is not ridden out wound up.
+STOP_DETECTION_TIME = 0.01
+STOP_DETECTION_NS = round(STOP_DETECTION_TIME * 1e9)
 
 #: Longest time a reference is carried forward with its velocity and acceleration [s]: 4 periods of
 #: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not extrapolated).

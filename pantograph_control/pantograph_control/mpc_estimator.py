@@ -157,3 +157,111 @@ def _vec2(name: str, v: Any) -> np.ndarray:
     if a.size != 2 or not np.isfinite(a).all():
         raise ValueError(f"{name} must be 2 finite numbers, got {v!r}")
     return a
+
+
+class AppliedVoltageEstimator:
+    """The offset-free estimator of :class:`OffsetFreeEstimator` on the driver's ticks, fed with the
+    voltages the driver really applied (joint_states ``effort``), and its prediction over the dead time.
+
+    Why: in real time a command reaches the motors one or more ticks late, or not at all; an
+    estimator fed with the commands the MPC *sent* then believes a voltage acted that did not, and
+    the MPC plans from a wrong state. The applied voltage of every tick is known (the driver reports
+    it), and so is every voltage that acts on the motor during the next dead time D = c + d (c: one
+    driver tick until the next command is applied, d: the plant's transport delay): the MPC can plan
+    from the state predicted at t_k + D with no delay of its own, whatever the timing was
+    (a Smith predictor with the measured history, exact for the linear model).
+
+    Per joint, state [theta, omega, d_hat] (rad, rad/s, V); per driver tick ``tick`` (s)::
+
+        x_{i+1} = Phi x_i + Gamma_a (v_{i-m} + d_hat) + Gamma_b (v_{i-m-1} + d_hat)
+
+    v_i the voltage applied over [t_i, t_{i+1}) (less whatever the caller compensates outside the
+    linear model), d = m tick + delta. The correction (:meth:`correct`) is the steady-state Kalman
+    gain of ``config`` (its period ``config.Ts``, the MPC's: the tuning of OffsetFreeEstimator,
+    applied once per MPC period).
+    """
+
+    def __init__(self, config: OffsetFreeEstimatorConfig, tick: float):
+        self.config = config
+        self.tick = _pos("tick", tick)
+        self._gain = OffsetFreeEstimator(config).gains
+        self._f, self._gu, self._lag, self._delta = [], [], [], []
+        for j in range(2):
+            phi, ga, gb, m, delta = delayed_zoh(config.gain[j], config.tau[j], self.tick, config.input_delay_s[j])
+            f = np.zeros((3, 3))
+            f[:2, :2] = phi
+            f[:2, 2] = (ga + gb)[:, 0]
+            f[2, 2] = 1.0
+            self._f.append(f)
+            self._gu.append((ga[:, 0], gb[:, 0]))
+            self._lag.append(m)
+            self._delta.append(delta)
+        self._hist = np.zeros((max(self._lag) + 2, 2))  # applied voltages, newest first
+        self._s = np.zeros((2, 3))
+
+    @property
+    def prediction_ticks(self) -> tuple[int, int]:
+        """Driver ticks from t_k to the first instant the next command can act on each joint's
+        motor, less the sub-tick rest ``delay_rest`` (1 + m: the tick until the command is applied,
+        then the whole ticks of the plant delay)."""
+        return (1 + self._lag[0], 1 + self._lag[1])
+
+    @property
+    def delay_rest(self) -> tuple[float, float]:
+        """The plant delay's part below one tick per joint [s] (0 for a delay of whole ticks)."""
+        return (self._delta[0], self._delta[1])
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """d_hat (2,) [V]."""
+        return self._s[:, 2].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """(2, 2) rows [theta, omega] at the last tick (rad, rad/s)."""
+        return self._s[:, :2].copy()
+
+    def reset(self, position: Any, velocity: Any = (0.0, 0.0), applied: Any = (0.0, 0.0)) -> None:
+        """At ``position``, ``velocity`` (rad, rad/s), every voltage in flight ``applied`` (V), d_hat = 0."""
+        self._s[:] = 0.0
+        self._s[:, 0] = _vec2("position", position)
+        self._s[:, 1] = _vec2("velocity", velocity)
+        self._hist[:] = _vec2("applied", applied)
+
+    def _step(self, s: np.ndarray, hist: np.ndarray, applied: np.ndarray) -> None:
+        hist[1:] = hist[:-1]
+        hist[0] = applied
+        for j in range(2):
+            m = self._lag[j]
+            ga, gb = self._gu[j]
+            sj = self._f[j] @ s[j]
+            sj[:2] += ga * hist[m, j] + gb * hist[m + 1, j]
+            s[j] = sj
+
+    def advance(self, applied: Any, ticks: int = 1) -> None:
+        """Propagate over ``ticks`` driver ticks under ``applied`` (V, the voltage applied at the
+        start of the first of them, held: a tick whose joint_states were lost is taken to hold it)."""
+        u = _vec2("applied", applied)
+        for _ in range(max(1, int(ticks))):
+            self._step(self._s, self._hist, u)
+
+    def correct(self, measured_position: Any) -> None:
+        """Measurement update with the encoder angles of this tick (rad)."""
+        y = _vec2("measured_position", measured_position)
+        for j in range(2):
+            self._s[j] += self._gain[j] * (y[j] - self._s[j, 0])
+
+    def predict(self, applied_now: Any) -> np.ndarray:
+        """(2, 2) rows [theta, omega] predicted ``prediction_ticks`` ahead: the state the next
+        command starts to act on, from the voltages already applied and ``applied_now`` (V, applied
+        at this tick). Changes nothing."""
+        u = _vec2("applied_now", applied_now)
+        out = np.empty((2, 2))
+        for j in range(2):
+            s = self._s.copy()
+            hist = self._hist.copy()
+            self._step(s, hist, u)
+            for _ in range(self._lag[j]):  # inputs pushed now act only after the prediction
+                self._step(s, hist, u)
+            out[j] = s[j, :2]
+        return out

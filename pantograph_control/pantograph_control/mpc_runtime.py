@@ -75,7 +75,7 @@ import numpy as np
 from .design import DesignError
 from .model import ServoModel
 from .mpc import MpcConfig, MpcController
-from .mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig
+from .mpc_estimator import AppliedVoltageEstimator, OffsetFreeEstimatorConfig
 
 #: ROS/configure parameter name -> MpcConfig field.
 MPC_PARAMETERS = {
@@ -99,6 +99,12 @@ FRICTION_PARAMETERS = {
 
 #: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives.
 RUNTIME_PARAMETERS = ("preview_delay",)
+
+#: Most driver ticks one call may stand for (a longer gap of the stamps is a restart, the node's).
+MAX_TICK_GAP = 100
+#: Sent commands remembered to take the friction compensation out of an applied voltage (the
+#: command latency real time brings stays well below this many MPC periods).
+SENT_HISTORY = 8
 
 
 def _nonneg(name: str, value: Any) -> float:
@@ -162,12 +168,23 @@ class MpcRuntime:
             raise DesignError(f"the driver rate {rate} Hz must be a whole multiple of the MPC rate {mpc_rate} Hz")
         self.decimation = int(round(decimation))
         self.ts = 1.0 / rate
+        gain = tuple(m.gain for m in models)
+        tau = tuple(m.time_constant for m in models)
+        plant_delay = tuple(m.delay for m in models)
+        # the estimator on the driver's ticks, fed with the applied voltages; the MPC plans from its
+        # prediction over the dead time (whole ticks), so the MPC itself only keeps the sub-tick rest
+        try:
+            self.estimator = AppliedVoltageEstimator(OffsetFreeEstimatorConfig(
+                Ts=self.decimation / rate, gain=gain, tau=tau, input_delay_s=plant_delay,
+                computation_delay_s=1.0 / rate), tick=self.ts)
+        except (TypeError, ValueError) as exc:
+            raise DesignError(f"mpc: {exc}") from None
         mpc_fields: dict[str, Any] = {
             "Ts": self.decimation / rate,
-            "gain": tuple(m.gain for m in models),
-            "tau": tuple(m.time_constant for m in models),
-            "input_delay_s": tuple(m.delay for m in models),
-            "computation_delay_s": 1.0 / rate,
+            "gain": gain,
+            "tau": tau,
+            "input_delay_s": self.estimator.delay_rest,
+            "computation_delay_s": 0.0,
             "clamp": float(voltage_limit),
             "position_lower": (None, None),  # no soft box unless asked (report 7.2.3 used one)
             "position_upper": (None, None),
@@ -198,12 +215,6 @@ class MpcRuntime:
             self.friction = replace(FrictionCompensation(), **friction)
             self.config = MpcConfig(**mpc_fields)
             self.mpc = MpcController(self.config)
-            # offset-free MPC (mpc_estimator): velocity and a constant input disturbance estimated
-            # from the observer's angle and the MPC's own commands, so that the static friction the
-            # linear model lacks cannot leave the joint short of its reference
-            self.estimator = OffsetFreeEstimator(OffsetFreeEstimatorConfig(
-                Ts=self.config.Ts, gain=mpc_fields["gain"], tau=mpc_fields["tau"],
-                input_delay_s=mpc_fields["input_delay_s"], computation_delay_s=mpc_fields["computation_delay_s"]))
         except (TypeError, ValueError) as exc:
             raise DesignError(f"mpc: {exc}") from None
         self.voltage_limit = float(voltage_limit)
@@ -217,25 +228,36 @@ class MpcRuntime:
         self.friction_voltage = np.zeros(2)
         self._u = np.zeros(2)
         self._u_linear = np.zeros(2)  # command minus friction compensation: what the models see
+        self._applied = np.zeros(2)  # linear part of the voltage applied at the last tick [V]
+        self._sent: list[tuple[np.ndarray, np.ndarray]] = []  # recent (command, its friction part)
+        self._stamp: float | None = None  # the last tick's stamp [s]
+        self._since_solve = 0  # driver ticks since the last solve (decimation by stamps)
         self._tick = 0
         self._preview_times: np.ndarray | None = None
         self._preview_positions: np.ndarray | None = None
         self._preview_stamp: float | None = None
         self._ticks_since_preview = 0
         cfg = self.config
+        # the MPC's state is the one predicted at t_k + lead (the dead time in whole ticks): its
+        # rows are the references at t_k + lead + (i+1) Ts, per joint
+        self._lead = np.array(self.estimator.prediction_ticks, float) * self.ts
         self._grid = cfg.Ts * np.arange(1, cfg.N + 1)
         self._prediction_grid = cfg.Ts * np.arange(cfg.N + 1)
-        # the command of a solve acts over [c + d, c + d + Ts) after its tick: friction taken midway
-        self._action_time = np.array([cfg.computation_delay_s + d + 0.5 * cfg.Ts for d in cfg.input_delay_s])
+        # the command of a solve acts over [rest, rest + Ts) of the prediction: friction taken midway
+        self._action_time = np.array([d + 0.5 * cfg.Ts for d in cfg.input_delay_s])
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               last_command: Sequence[float] = (0.0, 0.0)) -> None:
         """Bumpless start: the delay line holds ``last_command``; the next tick solves."""
         self._u[:] = np.clip(np.asarray(last_command, float), -self.voltage_limit, self.voltage_limit)
         self._u_linear[:] = self._u
+        self._applied[:] = self._u
+        self._sent.clear()
         self.friction_voltage[:] = 0.0
         self.mpc.reset(self._u)
-        self.estimator.reset(np.asarray(position, float), self._u)
+        self.estimator.reset(np.asarray(position, float), np.asarray(velocity, float), self._u)
+        self._stamp = None
+        self._since_solve = 0
         self._tick = 0
 
     def set_preview(self, times: np.ndarray, positions: np.ndarray, stamp: float | None = None) -> None:
@@ -273,24 +295,37 @@ class MpcRuntime:
         if age > t[-1]:  # stale beyond its own horizon: hold the reference
             return reference
         age = max(age, 0.0)  # a stamp a little after the tick's (clock jitter): read it as fresh
-        if t.size > 1:  # continue the last step linearly for one preview period (the age), then hold
-            t = np.append(t, 2.0 * t[-1] - t[-2])
-            p = np.vstack([p, 2.0 * p[-1] - p[-2]])
-        grid = self._grid + age
-        return np.column_stack([np.interp(grid, t, p[:, j]) for j in range(2)])
+        end = self._grid[-1] + age + float(self._lead.max())
+        if t.size > 1 and end > t[-1]:  # continue the last step linearly to the grid's end (the preview
+            # covers its horizon from its stamp; the grid reaches the age and the dead time beyond)
+            slope = (p[-1] - p[-2]) / (t[-1] - t[-2])
+            p = np.vstack([p, p[-1] + (end - t[-1]) * slope])
+            t = np.append(t, end)
+        return np.column_stack([np.interp(self._grid + (age + self._lead[j]), t, p[:, j]) for j in range(2)])
 
     def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity,
-                stamp: float | None = None) -> np.ndarray:
-        """The command for this tick [V]: a new solve every ``decimation`` ticks, else the hold.
-        ``stamp`` [s]: the tick's time, to age a preview stamped in :meth:`set_preview`."""
-        if self._tick % self.decimation == 0:
+                stamp: float | None = None, applied_voltage=None) -> np.ndarray:
+        """The command for this tick [V]: a new solve every ``decimation`` driver ticks (counted by
+        the stamps when given), else the hold. ``position``: the measured angles of this tick
+        (rad); ``applied_voltage``: the voltage the driver applied at this tick (joint_states
+        ``effort``, V), without it the previous command is taken as applied on time; ``stamp`` [s]:
+        the tick's time, to count ticks and to age a preview stamped in :meth:`set_preview`."""
+        ticks = self._ticks_since(stamp)
+        if self._tick > 0:  # the ticks since the last call ran under the voltage applied at it
+            self.estimator.advance(self._applied, ticks)
+        self._applied[:] = self._linear_part(applied_voltage)
+        self._since_solve += ticks
+        if self._tick == 0 or self._since_solve >= self.decimation:
+            self._since_solve = 0
             reference = np.asarray(ref_position, float)
             started = time.perf_counter()
             friction = np.zeros(2)
             try:
-                x0, disturbance = self.estimator.update(position, self._u_linear)
+                self.estimator.correct(position)
+                disturbance = self.estimator.disturbance
+                x0 = self.estimator.predict(self._applied)
                 rows = self._reference_rows(reference, stamp)
-                result = self.mpc.solve(x0, self._u_linear, rows, input_disturbance_v=disturbance)
+                result = self.mpc.solve(x0, self._applied, rows, input_disturbance_v=disturbance)
                 ok = bool(result.success) and np.all(np.isfinite(result.u))
                 if ok:
                     u = result.u
@@ -317,6 +352,39 @@ class MpcRuntime:
             self.saturated[:] = np.abs(u) >= self.voltage_limit - 1e-9
             self.friction_voltage[:] = friction
             self._u_linear[:] = self._u - friction
+            self._remember(self._u, friction)
         self._tick += 1
         self._ticks_since_preview += 1
         return self._u
+
+    def _ticks_since(self, stamp: float | None) -> int:
+        """Driver ticks since the last call: 1 without stamps, else by the stamps (a tick whose
+        estimate was lost counts), at least 1 and at most MAX_TICK_GAP."""
+        if stamp is None:
+            return 1
+        last, self._stamp = self._stamp, float(stamp)
+        if last is None:
+            return 1
+        return int(min(max(round((stamp - last) / self.ts), 1), MAX_TICK_GAP))
+
+    def _remember(self, command: np.ndarray, friction: np.ndarray) -> None:
+        """Keep the last commands with their friction part, to take it out of an applied voltage."""
+        self._sent.append((command.copy(), friction.copy()))
+        del self._sent[:-SENT_HISTORY]
+
+    def _linear_part(self, applied_voltage) -> np.ndarray:
+        """The applied voltage (V) less the friction compensation it carries: the friction part of
+        the sent command it equals (the newest such, per joint), else the current one (a
+        slew-limited or clamped voltage). Without ``applied_voltage``: the last linear command."""
+        if applied_voltage is None:
+            return self._u_linear.copy()
+        applied = np.array(applied_voltage, dtype=float).reshape(-1)
+        if applied.shape != (2,) or not np.isfinite(applied).all():
+            return self._u_linear.copy()
+        out = applied - self.friction_voltage
+        for j in range(2):
+            for command, friction in reversed(self._sent):
+                if command[j] == applied[j]:
+                    out[j] = applied[j] - friction[j]
+                    break
+        return out

@@ -122,7 +122,10 @@ def test_preview_is_read_at_its_age():
     rt.set_preview(PREVIEW, PREVIEW[:, None] * slope)
     assert rt.preview_age() == pytest.approx(DT)  # default: one driver period old on arrival
     rows = rt._reference_rows(np.zeros(2))
-    np.testing.assert_allclose(rows, (DT + rt.config.Ts * np.arange(1, 21))[:, None] * slope, atol=1e-12)
+    # the MPC plans from the state predicted at t_k + c + d (one tick until the command is applied,
+    # the 10 ms plant delay): row i is the reference at that instant + (i + 1) Ts
+    lead = DT + 0.01
+    np.testing.assert_allclose(rows, (DT + lead + rt.config.Ts * np.arange(1, 21))[:, None] * slope, atol=1e-12)
     for _ in range(3):
         rt.compute((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     assert rt.preview_age() == pytest.approx(4 * DT)  # ages a driver period per tick
@@ -232,3 +235,44 @@ def test_corner_error_takes_the_largest_error_near_a_corner():
     error = np.array([5.0, 0.3, 7.0, 0.4]) * 1e-3
     assert corner_error(reference, error, square) == pytest.approx(0.4e-3)
     assert math.isnan(corner_error(reference[[0, 2]], error[[0, 2]], square))
+
+
+# --------------------------------------------------------------------------- late commands
+def late_step(latency: int, feed_applied: bool, seconds: float = 0.6):
+    """23.65 deg step of joint A on the pantograph_sim plant, the command answering tick k applied
+    only at tick k + 1 + ``latency``; the MPC is told the voltage applied at each tick (joint_states
+    ``effort``) or not. Returns the step metrics of joint A (true angle)."""
+    from pantograph_control.metrics import step_metrics
+    from pantograph_sim.plant import PantographPlant, PlantConfig
+
+    target = np.array([math.radians(23.65), 0.0])
+    rt = runtime()
+    plant = PantographPlant(PlantConfig(), dt=DT)
+    plant.reset((0.0, 0.0))
+    rt.reset(plant.measure())
+    in_flight = [np.zeros(2)] * (1 + latency)
+    applied = np.zeros(2)
+    angle = []
+    for k in range(int(round(seconds / DT))):
+        if k > 0:
+            plant.step(applied)
+        y = plant.measure()
+        applied = in_flight.pop(0)
+        extra = {"applied_voltage": applied} if feed_applied else {}
+        in_flight.append(rt.compute(target, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=k * DT, **extra).copy())
+        angle.append(plant.position[0])
+    return step_metrics(np.arange(len(angle)) * DT, np.array(angle), target[0], initial=0.0, t_step=0.0)
+
+
+def test_the_applied_voltage_keeps_the_mpc_accurate_when_commands_are_late():
+    """With every command two ticks late, the MPC that plans from the voltages really applied
+    (measured: 1 % settling 111 ms, 1.0 % overshoot, as good as on time: 107 ms, 0.25 %) beats the
+    one that takes its own commands as applied on time (152 ms, 2.3 %)."""
+    on_time = late_step(0, True)
+    fed = late_step(2, True)
+    blind = late_step(2, False)
+    assert fed.settling_time <= on_time.settling_time + 0.01
+    assert fed.overshoot <= 1.5
+    assert blind.settling_time >= fed.settling_time + 0.03
+    assert blind.overshoot >= 1.5 * fed.overshoot
+    assert abs(math.degrees(fed.steady_state_error)) <= 0.1
