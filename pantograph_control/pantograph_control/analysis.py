@@ -15,7 +15,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -321,3 +321,77 @@ def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float]
         acl[n, 0] = -ts
         acl[n, n] = 1.0
     return np.linalg.eigvals(acl)
+
+
+# ----------------------------------------------------------------------------- delay margin (numpy)
+@dataclass(frozen=True)
+class DelayMargin:
+    """How much more loop delay a design takes before it is unstable (report 4.5's margins with the
+    loop's own delay d + one sample, evaluated with the exact e^{-j w D}).
+
+    phase_margin: deg at the gain crossover ``crossover`` (rad/s) of the loop with the delay;
+    delay_margin: the extra delay [s] that uses that phase margin up, min over crossovers of
+    PM / w_c (0 when the loop is already unstable, inf without a crossover)."""
+
+    phase_margin: float
+    crossover: float
+    delay_margin: float
+
+
+#: Frequency grid of :func:`delay_margin` [rad/s] (log-spaced; crossovers are refined on it).
+_MARGIN_GRID = np.logspace(-1.0, 4.0, 4000)
+
+
+def delay_margin(compensator: Callable[[np.ndarray], np.ndarray], model: ServoModel,
+                 loop_delay: float) -> DelayMargin:
+    """The :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K / (s (tau s + 1))
+    without its delay, C the compensator's frequency response (``compensator(w)`` -> complex array,
+    negative-feedback convention), ``loop_delay`` [s] (plant delay + computation delay).
+
+    Numpy only (the controller node calls it; no python-control). Crossovers are found on a
+    log grid (0.1-10^4 rad/s) and refined linearly in log w."""
+    w = _MARGIN_GRID
+    s = 1j * w
+    loop = compensator(w) * model.gain / (s * (model.time_constant * s + 1.0)) * np.exp(-s * loop_delay)
+    with np.errstate(divide="ignore"):  # a zero compensator: no crossover
+        mag = np.log(np.abs(loop))
+    cross = np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:]))
+    if cross.size == 0:
+        return DelayMargin(math.inf, math.nan, math.inf)
+    best = DelayMargin(math.inf, math.nan, math.inf)
+    phase = np.unwrap(np.angle(loop))
+    for i in cross:
+        f = mag[i] / (mag[i] - mag[i + 1])
+        wc = float(np.exp(np.log(w[i]) + f * (np.log(w[i + 1]) - np.log(w[i]))))
+        ph = float(phase[i] + f * (phase[i + 1] - phase[i]))
+        pm = math.degrees(math.remainder(ph + math.pi, 2.0 * math.pi))
+        dm = max(math.radians(pm), 0.0) / wc
+        if dm < best.delay_margin:
+            best = DelayMargin(pm, wc, dm)
+    return best
+
+
+def filtered_derivative_response(w: np.ndarray, cutoff: float, damping: float = 0.9) -> np.ndarray:
+    """H(jw) of the filtered derivative wc^2 s / (s^2 + 2 zeta wc s + wc^2) (report 5.2, 5.4.2)."""
+    s = 1j * np.asarray(w, float)
+    return cutoff ** 2 * s / (s * s + 2.0 * damping * cutoff * s + cutoff ** 2)
+
+
+def observer_compensator_response(w: np.ndarray, model: ServoModel, kx: Sequence[float], ki: float | None,
+                                  observer_gain: Sequence[float]) -> np.ndarray:
+    """y -> -u of u = -Kx x_hat (- Ki xi, xi' = -y) with x_hat' = A x_hat + B u + L (y - C x_hat)
+    (as :func:`state_feedback_open_loop`; ``ki`` None: no integrator, the PV law on the estimate)."""
+    a, b, c, _ = model.matrices()
+    kx = np.asarray(kx, float).reshape(1, 2)
+    lg = np.asarray(observer_gain, float).reshape(2, 1)
+    if ki is None:
+        ac, bc, cc = a - b @ kx - lg @ c, lg, kx
+    else:
+        ac = np.zeros((3, 3))
+        ac[:2, :2] = a - b @ kx - lg @ c
+        ac[:2, 2:3] = -b * ki
+        bc = np.vstack([lg, [[-1.0]]])
+        cc = np.hstack([kx, [[ki]]])
+    w = np.asarray(w, float)
+    pencil = 1j * w[:, None, None] * np.eye(ac.shape[0]) - ac
+    return (cc @ np.linalg.solve(pencil, np.broadcast_to(bc, (len(w),) + bc.shape)))[:, 0, 0]

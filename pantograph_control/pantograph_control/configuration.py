@@ -200,3 +200,40 @@ def params_from_mapping(mapping: Mapping[str, Any], prefix: str) -> dict[str, An
                 value = value[0]
             out[key[len(prefix) + 1:]] = value
     return out
+
+
+def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,
+                      derivative_damping: float = 0.9):
+    """The :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the model's delay d
+    plus the one sample of computation delay, DESIGN section 3), or None for a controller without a
+    linear loop (the MPC). The observer is the controller's design observer with its default gains
+    (the observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of
+    the derivative observer (report 5.4.2)."""
+    from . import analysis
+
+    model = settings.models[0]
+    if hasattr(controller, "kx"):
+        kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
+    elif hasattr(controller, "kv"):
+        kx, ki = np.array([float(controller.kp[0]), float(controller.kv[0])]), None
+    elif hasattr(controller, "kp"):
+        kp = float(controller.kp[0])
+        return analysis.delay_margin(lambda w: np.full(len(w), kp, complex), model, model.delay + 1.0 / settings.rate)
+    else:
+        return None
+    observer = settings.observer
+    if observer == "derivative":
+        def compensator(w):
+            h = analysis.filtered_derivative_response(w, derivative_cutoff, derivative_damping)
+            c = kx[0] + kx[1] * h
+            return c if ki is None else c - ki / (1j * np.asarray(w, float))
+    else:
+        params = settings.observer_params
+        if observer == "luenberger":
+            gain = design.design_luenberger_place(params.get("poles", (-400.0, -100.0)), model=model).gain
+        else:
+            gain = design.design_kalman(params.get("q", 50.0), params.get("r", 0.1), model=model).gain
+
+        def compensator(w):
+            return analysis.observer_compensator_response(w, model, kx, ki, gain)
+    return analysis.delay_margin(compensator, model, model.delay + 1.0 / settings.rate)

@@ -37,6 +37,7 @@ MPC solve-time statistics). cmd_voltage is published on every tick regardless; t
 """
 from __future__ import annotations
 
+import collections
 import math
 import time
 
@@ -55,7 +56,7 @@ from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QO
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
-                            check_names, split_design_parameters, summarize)
+                            check_names, loop_delay_margin, split_design_parameters, summarize)
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
 from .observer_node import declare_model_parameters, model_from_parameters
@@ -161,6 +162,7 @@ class ControllerNode(Node):
         self.settings = self._settings()
         self.controller = build_linear_controller(self.settings)
         self.summary = summarize(self.controller, self.settings)
+        self.margin = loop_delay_margin(self.controller, self.settings)
         self._pending = None
         self._syncing_parameters = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -191,6 +193,13 @@ class ControllerNode(Node):
         self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
                          "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
                          "switches": 0, "refused_configurations": 0}
+        self._sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)  # (stamp ns, u_A, u_B)
+        self._last_applied = (0.0, 0.0)
+        self._latencies: list[int] = []  # extra command latency [ns] measured since the last diagnostics
+        self._window_counters = dict(self.counters)  # the counters at the last diagnostics
+        self._warning = ""  # the WARN condition logged last ("" = OK)
+        self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
+        self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
         self.get_logger().info(f"controller up: {self.summary.text}")
 
     # ------------------------------------------------------------ configuration
@@ -354,6 +363,8 @@ class ControllerNode(Node):
             self._restart_from_0V()
         elif msg.has_measurement and self._started and self._motors_stopped(stamp, msg.applied_voltage):
             self._restart_from_0V()
+        if msg.has_measurement:
+            self._measure_latency(stamp, msg.applied_voltage)
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -383,6 +394,7 @@ class ControllerNode(Node):
         command.voltage = self._last_u.tolist()
         self.command_pub.publish(command)
         self._answered_ns = stamp
+        self._sent.append((stamp, command.voltage[0], command.voltage[1]))
         self.counters["commands"] += 1
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
         if any(saturated):
@@ -426,6 +438,8 @@ class ControllerNode(Node):
         self._pending = None
         controller.reset(position, velocity, self._last_u)
         self.settings, self.controller, self.summary = settings, controller, summary
+        self.margin = loop_delay_margin(controller, settings)
+        self._last_solves = (0, 0)
         self._subscribe_preview_if_needed()
         self._started = self._reference is not None
         self.counters["switches"] += 1
@@ -459,18 +473,82 @@ class ControllerNode(Node):
             self.counters["restarts_from_0V"] += 1
         return True
 
+    def _measure_latency(self, stamp: int, applied) -> None:
+        """The loop's command latency, measured end to end: when the applied voltage (joint_states
+        ``effort``) changes to a value this controller sent, at the first tick that value was sent
+        (a change point of the commands, so that a held command is not matched late), the time from
+        that command's stamp to this tick, less the one tick the designs assume (DESIGN section 3),
+        is the extra latency [ns]. Slew-limited or clamped voltages match no command: not measured."""
+        a0, a1 = applied[0], applied[1]
+        if (a0, a1) == self._last_applied:
+            return
+        self._last_applied = (a0, a1)
+        sent = self._sent
+        for i in range(len(sent) - 1, 0, -1):
+            s_ns, u0, u1 = sent[i]
+            if u0 == a0 and u1 == a1:
+                _, p0, p1 = sent[i - 1]
+                if p0 != u0 or p1 != u1:
+                    self._latencies.append(stamp - s_ns - self._period_ns)
+                return
+
     def _restart_from_0V(self) -> None:
         """The driver applies 0 V (or the loop restarted): forget the state the controller built
         up, so the next computation starts bumplessly from the 0 V really applied."""
         self._started = False
         self._last_u[:] = 0.0
 
+    def loop_health(self) -> tuple[str, dict]:
+        """What went wrong since the last call (one diagnostics period) as a WARN text ("" when
+        nothing did) and the figures behind it: the command latency the loop measured against the
+        design's delay margin (PM / crossover of the loop with its own delay; the MPC: against its
+        period), motor stops, MPC fallbacks. Resets the window."""
+        counters, last = self.counters, self._window_counters
+        delta = {k: counters[k] - last.get(k, 0) for k in counters}
+        self._window_counters = dict(counters)
+        latencies, self._latencies = self._latencies, []
+        figures: dict = {"latency_samples": len(latencies)}
+        problems = []
+        if latencies:
+            p99 = float(np.percentile(latencies, 99)) * 1e-9
+            figures["latency_extra_median_ms"] = round(float(np.median(latencies)) * 1e-6, 3)
+            figures["latency_extra_p99_ms"] = round(p99 * 1e3, 3)
+            margin = self.margin
+            if margin is not None:
+                figures["delay_margin_ms"] = round(margin.delay_margin * 1e3, 3)
+                if p99 >= LATENCY_MARGIN_SHARE * margin.delay_margin:
+                    problems.append(f"command latency p99 {p99 * 1e3:.1f} ms beyond the designed one tick uses "
+                                    f"{100 * p99 / margin.delay_margin:.0f} % of the design's delay margin "
+                                    f"{margin.delay_margin * 1e3:.1f} ms (PM {margin.phase_margin:.1f} deg at "
+                                    f"{margin.crossover:.0f} rad/s)")
+            elif hasattr(self.controller, "mpc") and p99 >= self.controller.config.Ts:
+                problems.append(f"command latency p99 {p99 * 1e3:.1f} ms beyond the designed one tick exceeds "
+                                f"the MPC period {self.controller.config.Ts * 1e3:.1f} ms")
+        if delta["restarts_from_0V"]:
+            problems.append(f"the driver stopped the motors {delta['restarts_from_0V']} time(s) while commanding")
+        fallbacks = getattr(self.controller, "fallbacks", None)
+        if fallbacks is not None:
+            solves = self.controller.solves
+            prev_solves, prev_fallbacks = self._last_solves
+            self._last_solves = (solves, fallbacks)
+            n, f = solves - prev_solves, fallbacks - prev_fallbacks
+            if n > 0 and f > FALLBACK_SHARE * n:
+                problems.append(f"MPC fell back to its LQ law on {f} of {n} solves "
+                                f"({self.controller.last_status})")
+        return "; ".join(problems), figures
+
     def _publish_diagnostics(self) -> None:
+        warning, figures = self.loop_health()
+        if warning:
+            self.get_logger().warning(warning)
+        elif self._warning:
+            self.get_logger().info("control loop healthy again")
+        self._warning = warning
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
+            level=DiagnosticStatus.WARN if warning else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",
-            message=self.summary.text,
-            values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()],
+            message=f"{warning} ({self.summary.text})" if warning else self.summary.text,
+            values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures}.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -498,6 +576,15 @@ def state_period_ns(rate) -> int:
 #: shorter than the driver's command watchdog (20 ms) so that a stop is not ridden out wound up.
 STOP_DETECTION_TIME = 0.01
 STOP_DETECTION_NS = round(STOP_DETECTION_TIME * 1e9)
+
+#: Commands remembered to match the applied voltage with the command it came from (the latency
+#: measurement): 50 ticks, more than the driver's command age limit at 1 kHz.
+LATENCY_HISTORY = 50
+#: Share of the design's delay margin the measured extra latency (p99 over a diagnostics period)
+#: may take before the controller warns.
+LATENCY_MARGIN_SHARE = 0.5
+#: Share of MPC solves falling back to the LQ law (per diagnostics period) before it warns.
+FALLBACK_SHARE = 0.01
 
 #: Longest time a reference is carried forward with its velocity and acceleration [s]: 4 periods of
 #: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not extrapolated).
