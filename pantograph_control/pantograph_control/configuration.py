@@ -126,8 +126,9 @@ def build_linear_controller(settings: LoopSettings, name: str | None = None):
     if name == MPC_NAME:
         from .mpc_runtime import MpcRuntime
 
-        mpc_rate = float(params.pop("rate", 200.0))
-        return MpcRuntime(settings.models, settings.rate, mpc_rate, settings.voltage_limit, params)
+        mpc_rate = params.pop("rate", None)
+        return MpcRuntime(settings.models, settings.rate, None if mpc_rate is None else float(mpc_rate),
+                          settings.voltage_limit, params)
     params.update(_common(settings))
     if name.startswith("state_feedback"):
         params.setdefault("reference_mode", "error" if settings.feedforward else "integral")

@@ -142,7 +142,8 @@ class ControllerNode(Node):
         d("pv.overshoot", 0.2, describe("PV design overshoot [%] (report 5.2)", 0.001, 90.0))
         d("place.poles", [0.0], describe("state-feedback poles [rad/s] (3 values; [0] = report's per observer)"))
         d("lq.r", 0.0, describe("LQ input weight R (Q = I3); 0 = report's per observer", 0.0, 1e6))
-        d("mpc.rate", 200.0, describe("MPC solve rate [Hz] (a divisor of rate)", 1.0, 2000.0))
+        d("mpc.rate", 0.0, describe("MPC solve rate [Hz], a divisor of rate; 0 = rate over the whole ticks nearest "
+                                    "5 ms (200 Hz at 1 kHz, 250 Hz at 500 Hz)", 0.0, 2000.0))
         d("mpc.horizon", 20, describe("MPC horizon N [samples]", 2, 200, integer=True))
         d("mpc.solver", "", describe("CasADi conic plugin (daqp, qpoases, osqp, proxqp, highs); empty = default"))
         d("mpc.input_rate_weight", 0.0, describe("weight on input changes; 0 = default", 0.0, 1e6))

@@ -100,6 +100,16 @@ FRICTION_PARAMETERS = {
 #: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives.
 RUNTIME_PARAMETERS = ("preview_delay",)
 
+#: The MPC period the designs were tuned for [s] (report 7.2 ran 50 ms; 5 ms here, N = 20).
+MPC_PERIOD = 0.005
+
+
+def default_mpc_rate(rate: float) -> float:
+    """The MPC's solve rate [Hz] for a driver ``rate`` [Hz] when none is given: the driver rate over
+    the whole number of ticks nearest MPC_PERIOD (200 Hz at 1 kHz, 250 Hz at 500 Hz)."""
+    return rate / max(1, round(rate * MPC_PERIOD))
+
+
 #: Most driver ticks one call may stand for (a longer gap of the stamps is a restart, the node's).
 MAX_TICK_GAP = 100
 #: Sent commands remembered to take the friction compensation out of an applied voltage (the
@@ -153,14 +163,17 @@ class FrictionCompensation:
 
 
 class MpcRuntime:
-    """See the module docstring. ``rate``: driver rate [Hz]; ``mpc_rate``: solve rate [Hz]."""
+    """See the module docstring. ``rate``: driver rate [Hz]; ``mpc_rate``: solve rate [Hz], a divisor of
+    ``rate`` (None: :func:`default_mpc_rate`)."""
 
     name = "mpc"
     #: the node passes the measured angle (joint_states of the same tick) as ``position``
     uses_measurement = True
 
-    def __init__(self, models: Sequence[ServoModel], rate: float, mpc_rate: float = 200.0,
+    def __init__(self, models: Sequence[ServoModel], rate: float, mpc_rate: float | None = None,
                  voltage_limit: float = 10.0, params: Mapping[str, Any] | None = None) -> None:
+        if mpc_rate is None:
+            mpc_rate = default_mpc_rate(rate)
         if not (math.isfinite(rate) and rate > 0 and math.isfinite(mpc_rate) and 0 < mpc_rate <= rate):
             raise DesignError(f"mpc rate must be in (0, {rate}] Hz, got {mpc_rate}")
         decimation = rate / mpc_rate

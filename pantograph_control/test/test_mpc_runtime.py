@@ -276,3 +276,14 @@ def test_the_applied_voltage_keeps_the_mpc_accurate_when_commands_are_late():
     assert blind.settling_time >= fed.settling_time + 0.03
     assert blind.overshoot >= 1.5 * fed.overshoot
     assert abs(math.degrees(fed.steady_state_error)) <= 0.1
+
+
+@pytest.mark.parametrize("rate, mpc_rate", [(1000.0, 200.0), (500.0, 250.0), (250.0, 250.0), (2000.0, 200.0)])
+def test_the_default_mpc_rate_divides_the_loop_rate(rate, mpc_rate):
+    from pantograph_control.mpc_runtime import default_mpc_rate
+
+    assert default_mpc_rate(rate) == pytest.approx(mpc_rate)
+    rt = MpcRuntime([ServoModel(), ServoModel()], rate)
+    assert rt.config.Ts == pytest.approx(1.0 / mpc_rate)
+    with pytest.raises(DesignError, match="whole multiple"):
+        MpcRuntime([ServoModel(), ServoModel()], 500.0, 200.0)
