@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "main_job = pantograph_control.main_job:main",
+            "robustness = pantograph_control.robustness:main",
             "bringup = pantograph_control.bringup:main",
             "design = pantograph_control.design_cli:main",
             "open_loop = pantograph_control.open_loop_node:main",

@@ -115,7 +115,10 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
 class MainJob:
     """The stack in one process; :meth:`run` runs one experiment."""
 
-    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True) -> None:
+    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True,
+                 sim_overrides: dict | None = None) -> None:
+        """``sim_overrides``: further parameters of the simulator node by name (e.g. ``sim.gain``,
+        ``timing_faults.latency_ticks``): a mismatched plant or timing faults for every experiment."""
         import rclpy
         from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
@@ -133,7 +136,8 @@ class MainJob:
         P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
         self.P = P
         self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(
-            rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.02, lockstep_retries=50))
+            rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.02, lockstep_retries=50,
+            **(sim_overrides or {})))
         # only the trajectory generator needs simulated time (its timer): the other nodes work on
         # message stamps, and each /clock subscription costs a callback per tick
         # end_effector and controller/state on every tick (the YAML's 100 Hz is for monitoring):

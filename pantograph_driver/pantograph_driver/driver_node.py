@@ -17,6 +17,14 @@ Two clocks:
 
 Backend parameters are declared from the backend constructor's keyword arguments as
 ``<backend>.<argument>`` (for example ``sim.dead_zone``, ``quanser.amplifier_gain``).
+
+Timing faults (``timing_faults.*``: ``latency_ticks``, ``loss``, ``jitter``, ``jitter_ticks``,
+``stall_start`` [s of simulated time], ``stall_ticks``, ``seed``; all off by default;
+:mod:`pantograph_driver.timing_faults`) are a test tool of ``mode: lockstep`` with a simulated
+backend, refused otherwise (the real machine brings its own). The tick still advances as soon as
+the command answering the current tick arrives (deterministic), but the command is handed to the
+safety layer at the tick the fault model says, or never; ``effort`` stays the voltage applied.
+The injected faults are counted on /diagnostics (``timing_faults.*``).
 """
 from __future__ import annotations
 
@@ -42,6 +50,7 @@ from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE,
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
+from .timing_faults import TimingFaultConfig, TimingFaults
 
 MODES = ("realtime", "lockstep")
 #: Safety parameters that may change at run time (validated by SafetyConfig).
@@ -73,6 +82,7 @@ class ServoDriverNode(Node):
         self.mode = p["mode"]
         if self.mode == "lockstep" and not self.simulated:
             raise ValueError("mode 'lockstep' needs a simulated backend; the hardware runs in 'realtime'")
+        self.timing_faults = self._timing_faults()
         self.safety = SafetyLayer(self._safety_config())
         self.backend.open()
         # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time)
@@ -145,6 +155,14 @@ class ServoDriverNode(Node):
         declare("joint_max", [1.2, 1.2], describe("joint upper limits (servo_a, servo_b) [rad]"))
         declare("workspace_guard", True, describe("latch an e-stop when the pose leaves the safe workspace", read_only=True))
         declare("bar_length", 0.1524, describe("linkage bar length L_b [m] (workspace guard)", 0.01, 1.0, read_only=True))
+        fault = "timing fault (lockstep with a simulated backend only): "
+        declare("timing_faults.latency_ticks", 0, describe(fault + "extra latency of every command [ticks]", 0, 100, integer=True, read_only=True))
+        declare("timing_faults.loss", 0.0, describe(fault + "fraction of commands lost", 0.0, 1.0, read_only=True))
+        declare("timing_faults.jitter", 0.0, describe(fault + "fraction of commands jitter_ticks late", 0.0, 1.0, read_only=True))
+        declare("timing_faults.jitter_ticks", 1, describe(fault + "extra latency of a jittered command [ticks]", 1, 100, integer=True, read_only=True))
+        declare("timing_faults.stall_start", 0.0, describe(fault + "simulated time the controller stalls at [s]", 0.0, 1e9, read_only=True))
+        declare("timing_faults.stall_ticks", 0, describe(fault + "length of the stall [ticks] (0: none)", 0, 100000, integer=True, read_only=True))
+        declare("timing_faults.seed", 0, describe(fault + "seed of loss and jitter", read_only=True))
         names = ("backend", "rate", "mode", "lockstep_timeout", "lockstep_retries", "auto_enable", "arm_hardware_watchdog",
                  "velocity_filter_cutoff", "diagnostics_rate")
         values = {name: self.get_parameter(name).value for name in names}
@@ -173,6 +191,24 @@ class ServoDriverNode(Node):
                                            describe(f"{name} backend: {arg.name}", read_only=True)).value
             kwargs[arg.name] = tuple(value) if isinstance(arg.default, tuple) else value
         return make_backend(name, **kwargs)
+
+    def _timing_faults(self) -> TimingFaults | None:
+        """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing;
+        ValueError (naming the field) when invalid, or set outside lockstep with a simulated backend."""
+        values = {name: self.get_parameter(f"timing_faults.{name}").value
+                  for name in ("latency_ticks", "loss", "jitter", "jitter_ticks", "stall_start", "stall_ticks", "seed")}
+        for name in ("loss", "jitter", "stall_start"):
+            if isinstance(values[name], int) and not isinstance(values[name], bool):
+                values[name] = float(values[name])
+        config = TimingFaultConfig.from_mapping(values)
+        if not config.active:
+            return None
+        if self.mode != "lockstep" or not self.simulated:
+            raise ValueError(
+                "timing_faults.* are a test tool of mode 'lockstep' with a simulated backend "
+                f"(here mode {self.mode!r}, backend {self.backend.name!r}): the real machine brings its own; "
+                f"unset them ({', '.join(f'{k}={v}' for k, v in values.items())})")
+        return TimingFaults(config, self.period)
 
     def _safety_config(self, overrides: dict[str, Any] | None = None) -> SafetyConfig:
         values = {name: self.get_parameter(name).value for name in SAFETY_PARAMETERS}
@@ -225,6 +261,9 @@ class ServoDriverNode(Node):
             if self.tick_count > 0:
                 self.backend.advance(self.period)
             positions = self.backend.read_positions()
+            if self.timing_faults is not None:
+                for volts, stamp in self.timing_faults.due(self.tick_count):
+                    self.safety.submit_command(volts, stamp)
             volts = self.safety.output(now, positions)
             self.backend.write_voltages(volts)
             self.backend.kick_watchdog()
@@ -287,7 +326,13 @@ class ServoDriverNode(Node):
 
     def _on_command(self, msg: VoltageCommand) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self.safety.submit_command(msg.voltage, ns * 1e-9)
+        if self.timing_faults is None:
+            self.safety.submit_command(msg.voltage, ns * 1e-9)
+        elif ns <= self._last_stamp_ns and ns >= 0:
+            # through the faulty transport: the command answering tick k, applied when it says
+            self.timing_faults.submit(round(ns * 1e-9 / self.period), (list(msg.voltage), ns * 1e-9))
+        else:  # from the future or negative: the safety layer refuses and counts it as without faults
+            self.safety.submit_command(msg.voltage, ns * 1e-9)
         if self.mode == "lockstep" and ns == self._last_stamp_ns:
             self.tick()
 
@@ -383,7 +428,7 @@ class ServoDriverNode(Node):
         status = self.safety.status()
         level = {"ENABLED": DiagnosticStatus.OK, "DISABLED": DiagnosticStatus.OK,
                  "ESTOPPED": DiagnosticStatus.WARN, "FAULT": DiagnosticStatus.ERROR}[status["state"]]
-        values = {**status, **self.loop_statistics(), **self.extra_diagnostics()}
+        values = {**status, **self.loop_statistics(), **self.fault_statistics(), **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",
@@ -394,6 +439,12 @@ class ServoDriverNode(Node):
         array = DiagnosticArray(status=[diag])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+    def fault_statistics(self) -> dict[str, Any]:
+        """The injected timing faults (``timing_faults.*`` counters), empty when none are set."""
+        if self.timing_faults is None:
+            return {}
+        return {f"timing_faults.{k}": v for k, v in self.timing_faults.counters().items()}
 
     def extra_diagnostics(self) -> dict[str, Any]:
         """Key/values a subclass adds to /diagnostics (the simulator: its refused requests)."""

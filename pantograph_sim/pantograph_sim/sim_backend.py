@@ -15,14 +15,19 @@ from pantograph_driver.backend import BackendError, ServoBackend
 
 from .disturbance import Disturbance
 from .motor import MotorParameters
-from .plant import PantographPlant, PlantConfig
+from .plant import TAU_REDUCTION_AT_LIMIT, PantographPlant, PlantConfig
 
 
 class SimBackend(ServoBackend):
     """Both servos simulated by :class:`PantographPlant`; see the module docstring.
 
     Per-motor parameters come as (servo_a, servo_b) pairs: gain [rad/s/V], time_constant [s],
-    delay [s], dead_zone [V], asymmetry [-]. ``initial_position`` [rad] is the pose at open().
+    delay [s], dead_zone [V] (static friction at rest), asymmetry [-], coulomb_voltage [V] (friction
+    while moving, at most dead_zone), stribeck_velocity [rad/s] (where friction has fallen from
+    dead_zone to coulomb_voltage); see :class:`~pantograph_sim.motor.MotorParameters` (report 4.2.5,
+    4.4.2). ``tau_reduction_at_limit`` [-] is the plant's pose-dependent tau (Table 3, used while
+    ``configuration_dependent_tau``): tau falls by this fraction at 45 deg from home.
+    ``initial_position`` [rad] is the pose at open().
     """
 
     name = "sim"
@@ -36,24 +41,29 @@ class SimBackend(ServoBackend):
         delay: tuple[float, float] = (0.01, 0.01),
         dead_zone: tuple[float, float] = (0.25, 0.25),
         asymmetry: tuple[float, float] = (0.0, 0.0),
+        coulomb_voltage: tuple[float, float] = (0.0, 0.0),
+        stribeck_velocity: tuple[float, float] = (0.1, 0.1),
         voltage_limit: float = 10.0,
         encoder_counts: int = 4096,
         quantise: bool = True,
         measurement_noise_std: float = 0.0,
         coupling: float = 0.0,
         configuration_dependent_tau: bool = True,
+        tau_reduction_at_limit: float = TAU_REDUCTION_AT_LIMIT,
         seed: int = 0,
         initial_position: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         motors = [
             MotorParameters(gain=gain[i], time_constant=time_constant[i], delay=delay[i],
-                            dead_zone=dead_zone[i], voltage_limit=voltage_limit, asymmetry=asymmetry[i])
+                            dead_zone=dead_zone[i], voltage_limit=voltage_limit, asymmetry=asymmetry[i],
+                            coulomb_voltage=coulomb_voltage[i], stribeck_velocity=stribeck_velocity[i])
             for i in range(2)
         ]
         self.config = PlantConfig(
             motor_a=motors[0], motor_b=motors[1], encoder_counts=encoder_counts, quantise=quantise,
             measurement_noise_std=measurement_noise_std, coupling=coupling,
-            configuration_dependent_tau=configuration_dependent_tau, seed=seed,
+            configuration_dependent_tau=configuration_dependent_tau,
+            tau_reduction_at_limit=tau_reduction_at_limit, seed=seed,
         )
         self.period = float(period)
         self.initial_position = tuple(float(v) for v in initial_position)
