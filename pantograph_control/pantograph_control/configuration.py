@@ -65,6 +65,7 @@ class LoopSettings:
     models: tuple[ServoModel, ServoModel] = (ServoModel(), ServoModel())
     voltage_limit: float = 10.0
     feedforward: bool = True
+    delay_compensation: bool = True  # the node's dead-time predictor for the linear laws (model.DeadTimePredictor)
     dead_zone: float = 0.15
     dead_zone_threshold: float = math.radians(0.3)
     controller_params: dict[str, Any] = field(default_factory=dict)
@@ -205,21 +206,23 @@ def params_from_mapping(mapping: Mapping[str, Any], prefix: str) -> dict[str, An
 
 def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,
                       derivative_damping: float = 0.9):
-    """The :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the model's delay d
-    plus the one sample of computation delay, DESIGN section 3), or None for a controller without a
-    linear loop (the MPC). The observer is the controller's design observer with its default gains
+    """The :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one sample of
+    computation delay, DESIGN section 3, plus the model's delay d unless the dead-time predictor
+    takes it out: ``delay_compensation``), or None for a controller without a linear loop (the MPC). The observer is the controller's design observer with its default gains
     (the observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of
     the derivative observer (report 5.4.2)."""
     from . import analysis
 
     model = settings.models[0]
+    # with the dead-time predictor the law sees the plant as delay-free, one tick of computation left
+    loop_delay = 1.0 / settings.rate + (0.0 if settings.delay_compensation else model.delay)
     if hasattr(controller, "kx"):
         kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
     elif hasattr(controller, "kv"):
         kx, ki = np.array([float(controller.kp[0]), float(controller.kv[0])]), None
     elif hasattr(controller, "kp"):
         kp = float(controller.kp[0])
-        return analysis.delay_margin(lambda w: np.full(len(w), kp, complex), model, model.delay + 1.0 / settings.rate)
+        return analysis.delay_margin(lambda w: np.full(len(w), kp, complex), model, loop_delay)
     else:
         return None
     observer = settings.observer
@@ -237,4 +240,4 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
 
         def compensator(w):
             return analysis.observer_compensator_response(w, model, kx, ki, gain)
-    return analysis.delay_margin(compensator, model, model.delay + 1.0 / settings.rate)
+    return analysis.delay_margin(compensator, model, loop_delay)

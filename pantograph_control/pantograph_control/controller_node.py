@@ -59,6 +59,7 @@ from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, b
                             check_names, loop_delay_margin, split_design_parameters, summarize)
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
+from .model import DeadTimePredictor
 from .observer_node import declare_model_parameters, model_from_parameters
 
 #: Largest plausible joint velocity in an estimate / reference [rad/s] (the joints stay below
@@ -132,6 +133,9 @@ class ControllerNode(Node):
                                               "(and on mode changes); 0 = every tick", 0.0, MAX_STATE_PUBLISH_RATE))
         d("voltage_limit", 10.0, describe("command bound [V]", 0.1, 10.0))
         d("feedforward", True, describe("feed-forward from the reference velocity and acceleration"))
+        d("delay_compensation", True, describe("linear laws act on the state predicted over the loop's dead time (one "
+                                               "tick + model.delay) from the applied voltages, with the reference "
+                                               "there (a Smith predictor); false = on the current estimate"))
         d("dead_zone_compensation", 0.15, describe("voltage added against static friction [V] (report 4.2.5: the dead zone is 0.25 V; 0 = off)", 0.0, 2.0))
         d("dead_zone_threshold", math.radians(0.3), describe("error above which it is added [rad]", 0.0, 0.5))
         declare_model_parameters(self)
@@ -201,6 +205,8 @@ class ControllerNode(Node):
         self._warning = ""  # the WARN condition logged last ("" = OK)
         self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
         self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
+        self._pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
+        self._make_predictor()
         self.get_logger().info(f"controller up: {self.summary.text}")
 
     # ------------------------------------------------------------ configuration
@@ -214,7 +220,8 @@ class ControllerNode(Node):
         return LoopSettings(
             controller=controller, observer=observer, rate=float(values["rate"]),
             models=model_from_parameters(self, overrides), voltage_limit=float(values["voltage_limit"]),
-            feedforward=bool(values["feedforward"]), dead_zone=float(values["dead_zone_compensation"]),
+            feedforward=bool(values["feedforward"]), delay_compensation=bool(values["delay_compensation"]),
+            dead_zone=float(values["dead_zone_compensation"]),
             dead_zone_threshold=float(values["dead_zone_threshold"]),
             controller_params=design if design is not None else design_params_from_values(values, controller),
         )
@@ -366,6 +373,7 @@ class ControllerNode(Node):
             self._restart_from_0V()
         if msg.has_measurement:
             self._measure_latency(stamp, msg.applied_voltage)
+        self._push_applied(stamp, msg.applied_voltage if msg.has_measurement else self._last_u)
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -385,6 +393,9 @@ class ControllerNode(Node):
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity,
                                             stamp=stamp * 1e-9,
                                             applied_voltage=msg.applied_voltage if msg.has_measurement else None)
+            elif self._predictor is not None:  # the state and the reference when the command acts
+                predicted_position, predicted_velocity = self._predictor.predict(position, velocity)
+                u = self.controller.compute(*self._reference_ahead(stamp), predicted_position, predicted_velocity)
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
@@ -441,6 +452,7 @@ class ControllerNode(Node):
         self.settings, self.controller, self.summary = settings, controller, summary
         self.margin = loop_delay_margin(controller, settings)
         self._last_solves = (0, 0)
+        self._make_predictor()
         self._subscribe_preview_if_needed()
         self._started = self._reference is not None
         self.counters["switches"] += 1
@@ -492,6 +504,38 @@ class ControllerNode(Node):
                 if p0 != u0 or p1 != u1:
                     self._latencies.append(stamp - s_ns - self._period_ns)
                 return
+
+    def _make_predictor(self) -> None:
+        """The dead-time predictor of the linear laws (``delay_compensation``; the MPC predicts on
+        its own), its history of applied voltages carried over from the last one."""
+        old = getattr(self, "_predictor", None)
+        self._predictor = None
+        self._lead_ns = (0, 0)
+        if not self.settings.delay_compensation or hasattr(self.controller, "set_preview"):
+            return
+        self._predictor = DeadTimePredictor(self.settings.models, 1.0 / self.settings.rate)
+        self._lead_ns = tuple(round(lead * 1e9) for lead in self._predictor.lead)
+        if old is not None:
+            self._predictor._hist = old._hist
+
+    def _reference_ahead(self, stamp: int) -> tuple:
+        """The reference (position, velocity, acceleration) each joint is to be at when the command
+        computed now acts on it: carried forward to ``stamp`` + the predictor's lead."""
+        lead_a, lead_b = self._lead_ns
+        ahead = self._reference_at(stamp + lead_a)
+        if lead_b == lead_a:
+            return ahead
+        other = self._reference_at(stamp + lead_b)
+        return tuple(np.array([a[0], b[1]]) for a, b in zip(ahead, other))
+
+    def _push_applied(self, stamp: int, applied) -> None:
+        """The voltage the driver applied at this tick into the predictor's history (the ticks
+        since the last estimate by the stamps: a lost estimate held the voltage before it)."""
+        if self._predictor is None:
+            return
+        last, self._pushed_ns = self._pushed_ns, stamp
+        ticks = 1 if last is None or stamp <= last else min(round((stamp - last) / self._period_ns), MAX_PREDICTOR_GAP)
+        self._predictor.push(applied, ticks)
 
     def _restart_from_0V(self) -> None:
         """The driver applies 0 V (or the loop restarted): forget the state the controller built
@@ -577,6 +621,10 @@ def state_period_ns(rate) -> int:
 #: shorter than the driver's command watchdog (20 ms) so that a stop is not ridden out wound up.
 STOP_DETECTION_TIME = 0.01
 STOP_DETECTION_NS = round(STOP_DETECTION_TIME * 1e9)
+
+#: Most driver ticks one estimate may stand for in the predictor's history (a longer gap of the
+#: stamps is a stall: the whole history is then the last voltage).
+MAX_PREDICTOR_GAP = 100
 
 #: Commands remembered to match the applied voltage with the command it came from (the latency
 #: measurement): 50 ticks, more than the driver's command age limit at 1 kHz.

@@ -410,6 +410,13 @@ class StateFeedbackController(_Base):
 
     ``integrator`` (rad s, (2,)) is the state: it is read at the start of every ``compute`` and
     written back at its end, so setting it in place takes effect at the next call.
+
+    Reference jumps (``reference_mode='error'``): a reference that moves by more than
+    ``reference_jump`` (rad) from where its previous value and velocity put it (a set point
+    published by hand, not a timed path) would kick the output by Kx1 times the jump and overshoot
+    (25 deg: 12-27 % with the report's gains); the jump is taken into the integrator instead
+    (xi += Kx1 jump / Ki), so a set-point change is answered as in ``'integral'`` mode while a
+    smooth reference is still tracked with the full state error. 0 = off.
     """
 
     name = "state_feedback"
@@ -417,7 +424,7 @@ class StateFeedbackController(_Base):
     def __init__(self, kx: Sequence[float] | np.ndarray, ki: float | Sequence[float], ts: float,
                  model=None, *, reference_mode: str = "integral", anti_windup: str = "conditional",
                  back_calculation_gain: float = 20.0, integrator_deadband: float = 0.0,
-                 **kw: Any) -> None:
+                 reference_jump: float = math.radians(0.5), **kw: Any) -> None:
         super().__init__(ts, model, **kw)
         kx_arr = np.asarray(kx, dtype=float)
         if kx_arr.shape == (2,):
@@ -439,6 +446,8 @@ class StateFeedbackController(_Base):
         self.anti_windup = anti_windup
         self.back_calculation_gain = _num("back_calculation_gain", back_calculation_gain, 0.0)
         self.integrator_deadband = _num("integrator_deadband", integrator_deadband, 0.0)
+        self.reference_jump = _num("reference_jump", reference_jump, 0.0)
+        self._reference_prev: tuple[float, float, float, float] | None = None  # r_A, r_B, w_A, w_B
         self.integrator = np.zeros(2)  # xi (rad s)
         self._k1 = _readonly(self.kx[:, 0])
         self._k2 = _readonly(self.kx[:, 1])
@@ -450,6 +459,41 @@ class StateFeedbackController(_Base):
 
     def _reset_extra(self) -> None:
         self.integrator[:] = 0.0
+        self._reference_prev = None
+
+    def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
+              last_command: Sequence[float] = (0.0, 0.0)) -> None:
+        super().reset(position, velocity, last_command)
+        # until a reference comes, the loop holds where it is
+        self._reference_prev = (float(position[0]), float(position[1]), 0.0, 0.0)
+
+    def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
+                ref_acceleration: Sequence[float], position: Sequence[float],
+                velocity: Sequence[float]) -> np.ndarray:
+        if self.reference_mode == "error" and self.reference_jump > 0.0:
+            self._absorb_reference_jump(ref_position, ref_velocity)
+        return super().compute(ref_position, ref_velocity, ref_acceleration, position, velocity)
+
+    def _absorb_reference_jump(self, ref_position: Sequence[float], ref_velocity: Sequence[float]) -> None:
+        """Take a jump of the reference into the integrator (see the class docstring). Inputs that
+        are not two finite numbers each change nothing here (``compute`` refuses them)."""
+        try:
+            r0, r1 = float(ref_position[0]), float(ref_position[1])
+            w0, w1 = float(ref_velocity[0]), float(ref_velocity[1])
+        except (TypeError, ValueError, IndexError, KeyError):
+            return
+        if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(w0) and math.isfinite(w1)):
+            return
+        prev, self._reference_prev = self._reference_prev, (r0, r1, w0, w1)
+        if prev is None:
+            return
+        ts, thr = self.ts, self.reference_jump
+        d0 = r0 - (prev[0] + ts * prev[2])
+        d1 = r1 - (prev[1] + ts * prev[3])
+        if abs(d0) > thr:
+            self.integrator[0] += self._k1f[0] * d0 / self._kif[0]
+        if abs(d1) > thr:
+            self.integrator[1] += self._k1f[1] * d1 / self._kif[1]
 
     def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
         k1, k2, ki = self._k1f, self._k2f, self._kif
@@ -609,7 +653,7 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
         return PVController(kp, kv, ts, models, **p)
     # state feedback
     sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup", "back_calculation_gain",
-                         "integrator_deadband"}
+                         "integrator_deadband", "reference_jump"}
     if name == "state_feedback_place":
         p = _split_params(p, sf_keys | {"poles"}, "state_feedback_place controller")
     else:

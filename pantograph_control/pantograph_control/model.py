@@ -34,6 +34,7 @@ __all__ = [
     "IDENTIFIED_MODEL",
     "delay_split",
     "delayed_zoh",
+    "DeadTimePredictor",
 ]
 
 
@@ -288,3 +289,77 @@ class ServoModel:
 NOMINAL_MODEL = ServoModel(gain=1.53, time_constant=0.043, delay=0.0)
 #: Identified model of report 4.3.
 IDENTIFIED_MODEL = ServoModel()
+
+
+class DeadTimePredictor:
+    """The state of both joints when the next command starts to act on the motors (a Smith
+    predictor on the measured voltage history; report 4.3's model).
+
+    The command computed at tick k is applied from tick k+1 (DESIGN section 3) and reaches the
+    motor after the plant delay d = n ts + r: over [t_k, t_{k+1+n}) the motor is driven by voltages
+    already applied (joint_states ``effort`` of ticks k-n-1 .. k). From the estimate at t_k,
+    :meth:`predict` propagates each joint exactly (ZOH, :func:`delayed_zoh`) over those 1 + n ticks:
+
+        x(t_{k+1+n}) = Phi^{n+1} x_k + sum_j M_j u_{k-j},   j = 0 .. n+1
+
+    so that a state-feedback law acts on the state its command will meet, and the loop's delay
+    is only the tick of computation: the report's designs were made for the delay-free plant
+    (6.1-6.3) and lose their margin to the 10 ms (issue 14: Luenberger + placement 6.2 ms left).
+    :attr:`lead` [s] is how far ahead each joint is predicted (the reference is to be read there).
+    The voltages are the ones really applied, so a command that came late or not at all is
+    accounted for. Pure numpy; ``push`` and ``predict`` are hand-written in Python floats (numpy's
+    dispatch dominates on 2-vectors, as in the observers).
+    """
+
+    def __init__(self, models, ts: float) -> None:
+        ts = _check_positive("ts", ts)
+        self.ts = ts
+        self._phi, self._m, self._n = [], [], []
+        for model in models:
+            a, b, _, _ = model.matrices()
+            dm = delayed_zoh(a, b, ts, model.delay)
+            n = dm.n_delay
+            m = np.zeros((2, n + 2))
+            for i in range(n + 1):  # step i (t_{k+i} -> t_{k+i+1}) is driven by u_{k+i-n}, u_{k+i-n-1}
+                power = np.linalg.matrix_power(dm.phi, n - i)
+                m[:, n - i] += (power @ dm.gamma0)[:, 0]
+                m[:, n - i + 1] += (power @ dm.gamma1)[:, 0]
+            phi = np.linalg.matrix_power(dm.phi, n + 1)
+            self._phi.append(tuple(float(v) for v in phi.ravel()))
+            self._m.append((tuple(m[0]), tuple(m[1])))
+            self._n.append(n)
+        self.lead = tuple((n + 1) * ts for n in self._n)
+        self._hist = [[0.0, 0.0] for _ in range(max(self._n) + 2)]  # applied voltages, newest first
+
+    def reset(self, applied=(0.0, 0.0)) -> None:
+        """Every voltage in flight ``applied`` (V)."""
+        a, b = float(applied[0]), float(applied[1])
+        for row in self._hist:
+            row[0], row[1] = a, b
+
+    def push(self, applied, ticks: int = 1) -> None:
+        """The voltage applied at this tick (V), ``ticks`` driver ticks after the last push (the
+        ticks between took the last voltage held: their joint_states were lost)."""
+        hist = self._hist
+        last = hist[0]
+        for _ in range(max(1, int(ticks)) - 1):
+            hist.insert(0, [last[0], last[1]])
+        hist.insert(0, [float(applied[0]), float(applied[1])])
+        del hist[max(self._n) + 2:]
+
+    def predict(self, position, velocity) -> tuple[list[float], list[float]]:
+        """(position, velocity) of both joints ``lead`` ahead of the estimate (rad, rad/s)."""
+        pos, vel = [0.0, 0.0], [0.0, 0.0]
+        hist = self._hist
+        for j in range(2):
+            p00, p01, p10, p11 = self._phi[j]
+            m0, m1 = self._m[j]
+            x0, x1 = float(position[j]), float(velocity[j])
+            s0 = p00 * x0 + p01 * x1
+            s1 = p10 * x0 + p11 * x1
+            for i in range(len(m0)):
+                u = hist[i][j]
+                s0 += m0[i] * u
+                s1 += m1[i] * u
+            pos[j], vel[j] = s0, s1
+        return pos, vel

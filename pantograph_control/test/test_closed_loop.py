@@ -130,7 +130,9 @@ def test_anti_windup_limits_overshoot_on_a_saturating_step():
     ref = step_ref(1.0, -1.0)
 
     def overshoot(anti_windup):
-        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup, "reference_mode": "error"},
+        # the jump through the proportional path (reference_jump off), which is what saturates
+        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup, "reference_mode": "error",
+                                                        "reference_jump": 0.0},
                                ServoModel(), RATE, observer="luenberger")
         obs = make_observer("luenberger", {}, ServoModel(), RATE)
         t, pos, volts, _, _ = run_loop(ctrl, obs, ref, 0.8)
@@ -183,3 +185,20 @@ def test_switching_controller_mid_run_is_bumpless():
     # and the new loop still reaches the spec
     err = np.array([STEP, -STEP]) - pos
     assert np.abs(err[t >= 0.9]).max() <= SPEC
+
+
+def test_a_set_point_change_while_running_is_answered_without_the_proportional_kick():
+    """State feedback with the reference in the proportional path (the node's default with
+    feed-forward, reference_mode 'error'): a 25 deg step of a loop that was already holding kicks
+    the output by Kx1 times the jump (measured: 12 % overshoot, Luenberger + placement); the jump
+    taken into the integrator answers it as the report's structure does."""
+    def overshoot(jump):
+        ctrl = make_controller("state_feedback_place", {"reference_mode": "error", "feedforward": True,
+                                                        "reference_jump": jump},
+                               ServoModel(), RATE, observer="luenberger")
+        obs = make_observer("luenberger", {}, ServoModel(), RATE)
+        t, pos, volts, _, _ = run_loop(ctrl, obs, step_ref(), 1.0)
+        return step_metrics(t, pos[:, 0], STEP, initial=0.0, t_step=T_STEP).overshoot
+
+    assert overshoot(0.0) > 8.0
+    assert overshoot(math.radians(0.5)) < 2.0

@@ -22,9 +22,10 @@ class Capture:
         self.messages.append(msg)
 
 
-def make_node(context, controller="state_feedback_place", observer="luenberger"):
+def make_node(context, controller="state_feedback_place", observer="luenberger", delay_compensation=True):
     n = ControllerNode(context=context, parameter_overrides=[
-        Parameter("controller", value=controller), Parameter("observer", value=observer)])
+        Parameter("controller", value=controller), Parameter("observer", value=observer),
+        Parameter("delay_compensation", value=delay_compensation)])
     n.state_pub, n.command_pub, n.diagnostics_pub = Capture(), Capture(), Capture()
     return n
 
@@ -69,9 +70,10 @@ def test_commands_applied_on_time_measure_no_extra_latency_and_no_warning(node):
     assert node.counters["restarts_from_0V"] == 0
 
 
-def test_latency_beyond_half_the_delay_margin_warns_with_both_figures(node):
-    # pole placement (-17, -40, -60) with the Luenberger observer (-400, -100): PM 19.1 deg at
-    # 54 rad/s with the loop's own 11 ms, a delay margin of 6.2 ms (issue 14)
+def test_latency_beyond_half_the_delay_margin_warns_with_both_figures(context):
+    # pole placement (-17, -40, -60) with the Luenberger observer (-400, -100) on the current
+    # estimate: PM 19.1 deg at 54 rad/s with the loop's own 11 ms, a delay margin of 6.2 ms (issue 14)
+    node = make_node(context, delay_compensation=False)
     assert node.margin.delay_margin == pytest.approx(0.0062, abs=0.0003)
     run(node, 300, latency=4)
     node._publish_diagnostics()
@@ -86,6 +88,16 @@ def test_latency_beyond_half_the_delay_margin_warns_with_both_figures(node):
     # the next period without latency is healthy again
     run(node, 300, latency=0, start=300)
     assert node.loop_health()[0] == ""
+    node.destroy_node()
+
+
+def test_the_dead_time_predictor_widens_the_margin_the_same_latency_fits(node):
+    # the same design acting on the state predicted over the 11 ms: only the tick of computation is
+    # left in the loop, and the delay margin grows to 16 ms
+    assert node.margin.delay_margin == pytest.approx(0.0162, abs=0.0005)
+    run(node, 300, latency=4)
+    warning, figures = node.loop_health()
+    assert figures["latency_extra_p99_ms"] == pytest.approx(4.0) and warning == ""
 
 
 def test_the_same_latency_within_a_wider_margin_does_not_warn(context):

@@ -33,14 +33,26 @@ class Reference:
         self.offset = np.zeros(2)
         self.xi = np.zeros(2)
 
-    def reset(self, last_command):
+    def reset(self, last_command, position):
         self.pending = np.clip(np.asarray(last_command, float), -self.c.voltage_limit, self.c.voltage_limit)
         self.offset = np.zeros(2)
         self.xi = np.zeros(2)
+        self.previous = (np.asarray(position, float), np.zeros(2))  # reference and its velocity
+
+    def absorb_jump(self, r, rv):
+        """Error mode: a reference jump beyond reference_jump goes into the integrator."""
+        c = self.c
+        prev_r, prev_rv = self.previous
+        self.previous = (r, rv)
+        if self.kind != "sf" or c.reference_mode != "error" or c.reference_jump <= 0.0:
+            return
+        jump = r - (prev_r + c.ts * prev_rv)
+        self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump, c.kx[:, 0] * jump / c.ki, 0.0)
 
     def compute(self, r, rv, ra, y, v):
         c = self.c
         r, rv, ra, y, v = (np.asarray(a, float) for a in (r, rv, ra, y, v))
+        self.absorb_jump(r, rv)
         e = r - y
         vel_term = (rv - v) if c.feedforward else -v
         if self.kind == "p":
@@ -99,7 +111,7 @@ def run_against_reference(ctrl, steps=2000, seed=0):
             position, velocity = rng.normal(0.0, 0.2, 2), rng.normal(0.0, 1.0, 2)
             last = rng.uniform(-1.5, 1.5, 2) * ctrl.voltage_limit
             ctrl.reset(position, velocity, last)
-            ref.reset(last)
+            ref.reset(last, position)
             n_reset += 1
         r = rng.normal(0.0, 0.3, 2)
         # errors from well inside the dead-zone threshold (0.005 rad) to large ones

@@ -18,7 +18,7 @@ COMBOS = [("pv", "derivative"), ("state_feedback_place", "derivative"), ("state_
 @pytest.mark.parametrize("controller, observer", COMBOS)
 def test_phase_margin_with_the_loop_delay_matches_the_design_report(controller, observer):
     model = ServoModel()
-    settings = LoopSettings(controller=controller, observer=observer)
+    settings = LoopSettings(controller=controller, observer=observer, delay_compensation=False)
     ours = loop_delay_margin(build_linear_controller(settings), settings)
     pv = design.design_pv(0.3, 0.2, model, filter_cutoff=50.0)
     reference = analysis.margins(design_cli._combo_loop(controller, observer, model, 1000.0, pv, 50.0, True))
@@ -28,7 +28,7 @@ def test_phase_margin_with_the_loop_delay_matches_the_design_report(controller, 
 
 def test_the_delay_margin_is_the_delay_that_closes_the_phase_margin():
     model = ServoModel()
-    settings = LoopSettings(controller="state_feedback_place", observer="luenberger")
+    settings = LoopSettings(controller="state_feedback_place", observer="luenberger", delay_compensation=False)
     controller = build_linear_controller(settings)
     dm = loop_delay_margin(controller, settings)
     assert dm.phase_margin == pytest.approx(19.1, abs=0.3) and dm.crossover == pytest.approx(54.0, abs=1.0)
