@@ -9,11 +9,23 @@ position = encoder angle [rad], velocity = filtered difference [rad/s], effort =
 
 Two clocks:
 
-- ``mode: realtime``: a timer on the steady clock; stamps are ROS time.
+- ``mode: realtime``: a timer on the steady clock; stamps are ROS time. A simulated plant
+  advances by the whole periods elapsed on the steady clock since the last tick (several plant
+  steps under the held voltage, as real motors keep moving when a tick comes late; at most
+  ``max_catch_up_periods``, the time beyond is lost), so a late tick does not slow the simulated
+  plant down against the wall clock the references and stamps follow. Each period beyond the
+  first is a missed tick.
 - ``mode: lockstep`` (simulated backends only): the next tick runs as soon as the command that
   answers the current tick arrives, or after ``lockstep_timeout`` wall seconds without one (so the
   simulation never stalls); time is simulated, published on ``/clock``, so a closed loop over topics
   is deterministic and can run faster than real time.
+
+Whether the loop holds its rate (pantograph_kinematics.loop_health): over each second, more than
+1 % of the ticks due missed (real time only), or more than 1 % of the commands received late (the
+command answering tick k arriving after tick k+1 ran) or rejected while enabled, or any command
+watchdog trip, puts /diagnostics at WARN with the figures (e.g. ``missed 27 % of 1000 ticks in the
+last 1.0 s (period p99 4.5 ms)``) and logs a WARN (at most once per second while it lasts) and an
+INFO when it is over.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
 ``<backend>.<argument>`` (for example ``sim.dead_zone``, ``quanser.amplifier_gain``).
@@ -38,6 +50,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
+from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
@@ -91,6 +104,15 @@ class ServoDriverNode(Node):
         self._wall_last_tick = time.monotonic()
         self._tick_periods: list[float] = []
         self.missed_ticks = 0
+        self.plant_time_lost = 0.0  # [s] beyond max_catch_up_periods, never simulated
+        self._max_catch_up = p["max_catch_up_periods"]
+        self._rt_origin = 0.0  # steady time of tick 0 (real time) [s]
+        self._periods_done = 0  # plant periods advanced since tick 0 (real time)
+        self.commands_received = 0
+        self.bad_commands = 0  # late (answering a tick older than the last) or rejected while enabled
+        self.health = LoopHealth()
+        self._health_log = ThrottledReport(f"{self.get_name()} (servo driver)")
+        self._ticks_at_judge = 0
         self.backend_errors = 0
         self._rearm_card_watchdog = False
         self._closed = False
@@ -135,6 +157,9 @@ class ServoDriverNode(Node):
         declare("auto_enable", False, describe("enable the motors at start (else call driver/enable)", read_only=True))
         declare("arm_hardware_watchdog", True, describe("arm the card's own watchdog (0 V on expiry)", read_only=True))
         declare("velocity_filter_cutoff", 200.0, describe("cutoff of the joint_states velocity filter [rad/s]", 1.0, 1e4, read_only=True))
+        declare("max_catch_up_periods", 40, describe("realtime, simulated plant: most plant periods advanced in one late tick "
+                                                     "(40 = the card watchdog's time at the defaults)", 1, 100000,
+                                                     integer=True, read_only=True))
         declare("diagnostics_rate", 1.0, describe("/diagnostics publishing rate [Hz]", 0.1, 50.0, read_only=True))
         declare("executor", "events", describe("executor when run alone: 'events' or 'single_threaded'", read_only=True))
         declare("voltage_limit", HARD_VOLTAGE_LIMIT, describe("output clamp [V] (at most 10 V)", 0.1, HARD_VOLTAGE_LIMIT))
@@ -146,7 +171,7 @@ class ServoDriverNode(Node):
         declare("workspace_guard", True, describe("latch an e-stop when the pose leaves the safe workspace", read_only=True))
         declare("bar_length", 0.1524, describe("linkage bar length L_b [m] (workspace guard)", 0.01, 1.0, read_only=True))
         names = ("backend", "rate", "mode", "lockstep_timeout", "lockstep_retries", "auto_enable", "arm_hardware_watchdog",
-                 "velocity_filter_cutoff", "diagnostics_rate")
+                 "velocity_filter_cutoff", "diagnostics_rate", "max_catch_up_periods")
         values = {name: self.get_parameter(name).value for name in names}
         if values["mode"] not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {values['mode']!r}")
@@ -214,16 +239,22 @@ class ServoDriverNode(Node):
         if self._closed:
             return
         wall = time.monotonic()
+        steps = 1
         if self.tick_count > 0:
             self._tick_periods.append(wall - self._wall_last_tick)
-            if self.mode == "realtime" and wall - self._wall_last_tick > 1.5 * self.period:
-                self.missed_ticks += 1
+            if self.mode == "realtime":
+                steps = self._periods_due(wall)
+        elif self.mode == "realtime":
+            self._rt_origin, self._periods_done = wall, 0
         self._wall_last_tick = wall
         self._lockstep_repeats = 0
         now, ns = self._now()
         try:
             if self.tick_count > 0:
-                self.backend.advance(self.period)
+                # a late tick: the simulated plant moves on under the held voltage for every
+                # period that passed (the hardware does by itself: one advance is enough)
+                for _ in range(steps if self.simulated else 1):
+                    self.backend.advance(self.period)
             positions = self.backend.read_positions()
             volts = self.safety.output(now, positions)
             self.backend.write_voltages(volts)
@@ -244,6 +275,22 @@ class ServoDriverNode(Node):
         msg.velocity = self._velocity.tolist()
         msg.effort = self._applied.tolist()
         self.joint_states_pub.publish(msg)
+
+    def _periods_due(self, wall: float) -> int:
+        """Real time: the plant periods to advance at this tick (>= 1), from the steady time since
+        tick 0; the periods beyond the first count as missed ticks, those beyond
+        ``max_catch_up_periods`` are lost (not simulated; ``plant_time_lost``)."""
+        due = round((wall - self._rt_origin) / self.period) - self._periods_done
+        steps = max(1, due)
+        if steps > self._max_catch_up:
+            lost = steps - self._max_catch_up
+            self._rt_origin += lost * self.period
+            self.plant_time_lost += lost * self.period
+            steps = self._max_catch_up
+            self.missed_ticks += lost
+        self.missed_ticks += steps - 1
+        self._periods_done += steps
+        return steps
 
     def refresh(self) -> None:
         """Read the encoders again and publish this tick's joint_states anew (same stamp, no
@@ -287,7 +334,10 @@ class ServoDriverNode(Node):
 
     def _on_command(self, msg: VoltageCommand) -> None:
         ns = stamp_ns(msg.header.stamp)
-        self.safety.submit_command(msg.voltage, ns * 1e-9)
+        accepted = self.safety.submit_command(msg.voltage, ns * 1e-9)
+        self.commands_received += 1
+        if ns < self._last_stamp_ns or (not accepted and self.safety.state is SafetyState.ENABLED):
+            self.bad_commands += 1
         if self.mode == "lockstep" and ns == self._last_stamp_ns:
             self.tick()
 
@@ -368,6 +418,21 @@ class ServoDriverNode(Node):
         return response
 
     # ---------------------------------------------------------------- diagnostics
+    def judge_health(self, now: float | None = None):
+        """The loop's health over the last second (pantograph_kinematics.loop_health.Verdict);
+        called by publish_diagnostics, which logs it."""
+        now = time.monotonic() if now is None else now
+        new = self.tick_count - self._ticks_at_judge
+        self._ticks_at_judge = self.tick_count
+        window = self._tick_periods[-new:] if new > 0 else []
+        detail = f"period p99 {1e3 * float(np.percentile(window, 99)):.1f} ms" if window else ""
+        checks = []
+        if self.mode == "realtime":
+            checks.append(Share("missed", "ticks", self.missed_ticks, self.tick_count + self.missed_ticks, detail))
+        checks += [Share("late or rejected", "commands", self.bad_commands, self.commands_received),
+                   Event("command watchdog tripped", self.safety.watchdog_trips)]
+        return self.health.judge(now, checks)
+
     def loop_statistics(self) -> dict[str, float]:
         periods = np.asarray(self._tick_periods[-5000:]) if self._tick_periods else np.zeros(1)
         del self._tick_periods[:-5000]
@@ -377,18 +442,30 @@ class ServoDriverNode(Node):
             "period_median_s": float(np.median(periods)),
             "period_p99_s": float(np.percentile(periods, 99)),
             "backend_errors": self.backend_errors,
+            "plant_time_lost_s": round(self.plant_time_lost, 6),
+            "commands_received": self.commands_received,
+            "late_or_rejected_commands": self.bad_commands,
         }
 
     def publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        verdict = self.judge_health(now)
         status = self.safety.status()
         level = {"ENABLED": DiagnosticStatus.OK, "DISABLED": DiagnosticStatus.OK,
                  "ESTOPPED": DiagnosticStatus.WARN, "FAULT": DiagnosticStatus.ERROR}[status["state"]]
+        message = f"{status['state']}: {status['reason']}"
+        if verdict.warn:
+            level = max(level, DiagnosticStatus.WARN)
+            message += f"; {verdict.message}"
+        line = self._health_log.report(now, verdict)
+        if line is not None:
+            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
         values = {**status, **self.loop_statistics(), **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",
             hardware_id=self.backend.name,
-            message=f"{status['state']}: {status['reason']}",
+            message=message,
             values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],
         )
         array = DiagnosticArray(status=[diag])
