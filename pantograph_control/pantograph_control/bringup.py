@@ -9,7 +9,9 @@ the recorder with ``--record``) run in one process on one executor (default), or
 process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
 would start them. Ctrl-C (SIGINT) or SIGTERM stops everything cleanly, the motors first (0 V),
 the recorder last (the bag is finalised). If a node process dies, bringup says which, stops the
-others (motors first) and exits non-zero.
+others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
+ERROR status it sees (a node that cannot hold its rate, an e-stop, a fault), at most once per
+``DiagnosticsPrinter.interval`` per status unless its level changes, and once when it is OK again.
 """
 from __future__ import annotations
 
@@ -115,6 +117,48 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
     return specs
 
 
+# ------------------------------------------------------------------------------------ diagnostics
+class DiagnosticsPrinter:
+    """Prints the WARN / ERROR statuses of /diagnostics (see the module docstring); ``attach(node)``
+    subscribes, ``on_status(name, level, message, now)`` decides (returns the line printed or None)."""
+
+    interval = 5.0  # [s] between two prints of the same status at the same level
+    LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+    def __init__(self, out: Callable[[str], None] | None = None, prefix: str = "bringup") -> None:
+        self.out = out or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.prefix = prefix
+        self._last: dict[str, tuple[int, float]] = {}  # name -> (level, time printed)
+
+    def attach(self, node) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from pantograph_kinematics.node_support import DEFAULT_QOS
+
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DEFAULT_QOS)
+
+    def _on_diagnostics(self, msg) -> None:
+        now = time.monotonic()
+        for status in msg.status:
+            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+            self.on_status(status.name, level, status.message, now)
+
+    def on_status(self, name: str, level: int, message: str, now: float) -> str | None:
+        previous = self._last.get(name)
+        if level == 0:
+            if previous is None or previous[0] == 0:
+                return None
+            self._last[name] = (0, now)
+            line = f"{self.prefix}: OK again: {name}: {message}"
+        else:
+            if previous is not None and previous[0] == level and now - previous[1] < self.interval:
+                return None
+            self._last[name] = (level, now)
+            line = f"{self.prefix}: {self.LEVELS.get(level, level)}: {name}: {message}"
+        self.out(line)
+        return line
+
+
 # ------------------------------------------------------------------------------------ one process
 class InProcessStack:
     """All nodes in this process, on one executor; ``close()`` stops the motors first."""
@@ -132,6 +176,11 @@ class InProcessStack:
         except Exception:
             self.close()
             raise
+        import rclpy
+
+        self.printer = DiagnosticsPrinter()
+        self.nodes["bringup"] = rclpy.create_node("bringup", namespace="/pantograph")
+        self.printer.attach(self.nodes["bringup"])
 
     def spin(self, stop, until: Callable[[], bool] | None = None) -> None:
         from pantograph_kinematics.node_support import spin_nodes
@@ -209,12 +258,20 @@ def process_argv(spec: NodeSpec, params: pathlib.Path) -> list[str]:
 
 
 def run_processes(options: BringupOptions) -> int:
-    from pantograph_kinematics.node_support import StopFlag
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from pantograph_kinematics.node_support import StopFlag, make_executor
 
     stop = StopFlag()
     stop.install_signal_handlers()
     specs = node_specs(options)
     procs: dict[str, subprocess.Popen] = {}
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    listener = rclpy.create_node("bringup", namespace="/pantograph")
+    DiagnosticsPrinter().attach(listener)
+    executor = make_executor("single_threaded")
+    executor.add_node(listener)
     try:
         for spec in specs:
             procs[spec.role] = subprocess.Popen(process_argv(spec, options.params))
@@ -228,11 +285,15 @@ def run_processes(options: BringupOptions) -> int:
                     print(f"bringup: node '{role}' died (exit code {code}); stopping the others, motors first",
                           file=sys.stderr, flush=True)
                     return 2
-            time.sleep(0.05)
+            executor.spin_once(timeout_sec=0.05)
         print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
         return 0
     finally:
         stop_processes(procs)
+        executor.remove_node(listener)
+        executor.shutdown()
+        listener.destroy_node()
+        rclpy.try_shutdown()
 
 
 def stop_processes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> None:

@@ -436,10 +436,26 @@ class ControllerNode(Node):
         self._last_u[:] = 0.0
 
     def _publish_diagnostics(self) -> None:
+        # WARN (and a log line at most once per second, an INFO when over) when over the last
+        # second more than 1 % of the estimates came out of order, or more than 1 % of the
+        # commands restarted from 0 V (the driver did not apply them: the loop is being lost)
+        from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
+
+        if getattr(self, "_health", None) is None:
+            self._health = LoopHealth()
+            self._health_log = ThrottledReport(f"{self.get_name()} (controller)")
+        c = self.counters
+        now = time.monotonic()
+        verdict = self._health.judge(now, [
+            Share("out of order", "estimates", c["dropped_old_stamps"], c["commands"] + c["dropped_old_stamps"]),
+            Share("restarted from 0 V (commands not applied)", "commands", c["restarts_from_0V"], c["commands"])])
+        line = self._health_log.report(now, verdict)
+        if line is not None:
+            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
+            level=DiagnosticStatus.WARN if verdict.warn else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",
-            message=self.summary.text,
+            message=self.summary.text + (f"; {verdict.message}" if verdict.warn else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()],
         )
         array = DiagnosticArray(status=[status])

@@ -12,10 +12,16 @@ unchanged; a negative or older stamp, a non-finite or implausible measurement (|
 the last one means the clock restarted (a new simulator, ROS time stepped) or the loop stalled: the
 observer re-initialises from that measurement (``restarts``). Each estimate passes on the encoder
 angle and the applied voltage of its joint_states (``measured_position``, ``applied_voltage``).
+
+Whether it sees the driver's rate (pantograph_kinematics.loop_health): a stamp more than 1.5
+periods after the last counts the ticks in between as missing (``missing_samples``; the driver
+missed them or they were lost); over each second, more than 1 % missing or out of order puts
+/diagnostics at WARN with the figure, logged at most once per second, and an INFO when it is over.
 """
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -25,6 +31,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
+from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
@@ -80,7 +87,11 @@ class ObserverNode(Node):
         self._pending_switch = None
         self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_nonfinite": 0,
                          "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
-                         "refused_configurations": 0}
+                         "refused_configurations": 0, "missing_samples": 0}
+        self._gap_ns = round(1.5e9 / self.settings.rate)
+        self._period_ns = round(1e9 / self.settings.rate)
+        self.health = LoopHealth()
+        self._health_log = ThrottledReport(f"{self.get_name()} (observer)")
         self.get_logger().info(f"observer up: {self.settings.observer} at {self.settings.rate:.0f} Hz")
 
     # ------------------------------------------------------------ parameters
@@ -126,6 +137,9 @@ class ObserverNode(Node):
         if abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
             self.counters["dropped_implausible"] += 1
             return
+        last = self._stamps.last_ns
+        if order == "next" and last is not None and stamp - last > self._gap_ns:
+            self.counters["missing_samples"] += (stamp - last + self._period_ns // 2) // self._period_ns - 1
         if order == "restart" and self._initialised:
             self.counters["restarts"] += 1
             self._initialised = False
@@ -158,10 +172,20 @@ class ObserverNode(Node):
         self.get_logger().info(f"observer switched to {settings.observer}")
 
     def _publish_diagnostics(self) -> None:
+        c = self.counters
+        now = time.monotonic()
+        seen = c["updates"] + c["missing_samples"]
+        verdict = self.health.judge(now, [Share("missing", "joint_states", c["missing_samples"], seen),
+                                          Share("out of order", "joint_states", c["dropped_old_stamps"],
+                                                c["updates"] + c["dropped_old_stamps"])])
+        line = self._health_log.report(now, verdict)
+        if line is not None:
+            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self._initialised else DiagnosticStatus.WARN,
+            level=DiagnosticStatus.OK if self._initialised and not verdict.warn else DiagnosticStatus.WARN,
             name=f"{self.get_fully_qualified_name()}: observer",
-            message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)"),
+            message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)")
+            + (f"; {verdict.message}" if verdict.warn else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()],
         )
         array = DiagnosticArray(status=[status])
