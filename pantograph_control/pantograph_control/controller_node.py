@@ -450,8 +450,11 @@ class ControllerNode(Node):
             Share("out of order", "estimates", c["dropped_old_stamps"], c["commands"] + c["dropped_old_stamps"]),
             Share("restarted from 0 V (commands not applied)", "commands", c["restarts_from_0V"], c["commands"])])
         line = self._health_log.report(now, verdict)
-        if line is not None:
-            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
+        # one call site per severity: rclpy refuses another severity from the same line
+        if line is not None and line[0] == "warn":
+            self.get_logger().warning(line[1])
+        elif line is not None:
+            self.get_logger().info(line[1])
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if verdict.warn else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",

@@ -1,23 +1,38 @@
 """The main job (README's first command): the report's experiments on the simulated stack.
 
-Every node of the stack runs in this process on one EventsExecutor, with the simulator in
-lockstep (deterministic, faster than real time where the machine allows): the simulator, ik,
-trajectory_generator and the recorder for the whole job, and for each experiment a fresh observer
-and controller (or the open-loop voltage node for identification), configured as the report's
+Three modes, the same experiments and the same table (``--mode``, ``--processes``; ``--modes``
+runs several, each in a child process, and prints one table with a column per mode and the ratio
+of each figure to its lockstep value):
+
+- ``lockstep`` (default): every node of the stack in this process on one EventsExecutor, the
+  simulator in lockstep (deterministic, faster than real time where the machine allows; time is
+  the simulator's tick count);
+- ``realtime``: the same nodes in this process, the simulator on its steady-clock timer, as
+  ``bringup`` runs them; time comes from the joint_states stamps (ROS time);
+- ``processes`` (``--mode realtime --processes``): one process per node as ``ros2 run`` starts
+  them (bringup's process machinery, the YAML and the overrides as params files).
+
+The simulator, ik, trajectory_generator and the recorder run for the whole job (in processes mode
+the generator runs only for the path experiments), and for each experiment a fresh observer and
+controller (or the open-loop voltage node for identification), configured as the report's
 experiment was. References go over the real topics (reference/joints, reference/ee) and paths
-through the trajectory generator. At the end: one table (experiment, metric, the report's value,
-ours), a bag of every topic, results.json and figures in the output folder.
+through the trajectory generator; in real time the plant is reset with ``sim/reset`` and
+``driver/enable`` and paths start over ``trajectory_generator/start``. Every experiment is measured
+on its own stamp window. At the end: one table (experiment, metric, the report's value, ours), a
+bag of every topic, results.json and figures in the output folder (``OUT/<mode>/`` with ``--modes``).
 
 Experiments (../shared/reference/experiments.md): identification square waves (4.2), PV 25 deg
 step (5.3), the three end-effector points with PV (5.4), the six state-feedback + observer
-combinations to (3, 3) in (6.1-6.3), square (5.5) and circle (6.7) with KF + LQ, and with the MPC
-a 23.65 deg step (7.2.1), the circle (7.2.2) and the 2.5 cm square (max corner error).
+combinations to (3, 3) in (6.1-6.3), the disturbance rejection on the pure core (5.4.2, 6.6; the
+same in every mode), square (5.5) and circle (6.7) with KF + LQ, and with the MPC a 23.65 deg
+step (7.2.1), the circle (7.2.2) and the 2.5 cm square (max corner error).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import pathlib
 import sys
 import time
@@ -40,6 +55,7 @@ class Row:
     ours: float
     unit: str
     passed: bool | None = None  # against a spec, where the report gives one
+    mode_independent: bool = False  # a pure-core result (the same in every mode)
 
     def format_ours(self) -> str:
         if not math.isfinite(self.ours):
@@ -62,10 +78,13 @@ class Experiment:
     drive: Callable | None = None
     measure: Callable | None = None
     core: Callable | None = None  # a pure-core run (no nodes): () -> rows
+    uses_generator: bool = False  # follows a path of the trajectory generator
 
 
 class Recorder:
-    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder."""
+    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
+    the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
+    mode (whether the experiment's controller has a reference)."""
 
     def __init__(self, node) -> None:
         from geometry_msgs.msg import PointStamped
@@ -78,15 +97,26 @@ class Recorder:
         self.state: list[tuple] = []
         self.ee: list[tuple] = []
         self.ref_ee: list[tuple] = []
+        self.last_joint_ns = 0  # stamp of the newest joint_states [ns]
+        self.controller_mode = ""  # mode of the newest controller/state
+        self.controller_stamp = 0.0  # its stamp [s]
 
         def stamp(msg) -> float:
             return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-        node.create_subscription(JointState, "joint_states",
-                                 lambda m: self.joint.append((stamp(m), *m.position, *m.effort)), LOOP_QOS)
-        node.create_subscription(ControllerState, "controller/state",
-                                 lambda m: self.state.append((stamp(m), *m.reference, *m.position, *m.command, m.solve_time)),
-                                 LOOP_QOS)
+        def on_joint(m) -> None:
+            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            if ns > self.last_joint_ns:
+                self.last_joint_ns = ns
+            self.joint.append((ns * 1e-9, *m.position, *m.effort))
+
+        def on_state(m) -> None:
+            t = stamp(m)
+            self.controller_mode, self.controller_stamp = m.mode, t
+            self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
+
+        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS)
+        node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
         node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
                                  DEFAULT_QOS)
         node.create_subscription(PointStamped, "reference/ee",
@@ -112,45 +142,92 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
     return min(float(own.get("ros__parameters", {}).get("rate", loop_rate)), loop_rate)
 
 
-class MainJob:
-    """The stack in one process; :meth:`run` runs one experiment."""
+#: The main job's modes: name -> (driver mode, one process per node)
+MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
 
-    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True) -> None:
+
+class MainJob:
+    """The stack for one mode; :meth:`run` runs one experiment.
+
+    - ``lockstep`` (default): every node in this process on one EventsExecutor, the simulator in
+      lockstep; time is the simulator's tick count, the plant is reset and enabled and the
+      generator started by direct calls (deterministic).
+    - ``realtime``: the same nodes in this process, the simulator on its steady-clock timer (as
+      ``bringup`` runs them); time is the newest joint_states stamp (ROS time); the plant is reset
+      with ``sim/reset`` and ``driver/enable``, paths started over ``trajectory_generator/start``.
+    - ``processes``: one process per node as ``ros2 run`` (bringup's process machinery, the YAML
+      and the overrides as params files); the simulator and the ik for the whole job, a fresh
+      observer and controller process (or the open-loop node) per experiment, and a trajectory
+      generator process for the path experiments (so no held reference of the last path reaches
+      the next experiment's controller). This process keeps the probe and the bag recorder.
+    """
+
+    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True, mode: str = "lockstep") -> None:
         import rclpy
+        from geometry_msgs.msg import PointStamped
         from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
+        from pantograph_msgs.msg import JointReference
         from pantograph_control.bringup import default_params_file
-        from pantograph_kinematics.ik_node import IkNode
-        from pantograph_kinematics.node_support import NAMESPACE
-        from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-        from pantograph_sim.simulator_node import SimulatorNode
+        from pantograph_kinematics.node_support import NAMESPACE, STREAM_QOS, make_executor
 
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {tuple(MODES)}, got {mode!r}")
+        self.mode = mode
+        self.lockstep = mode == "lockstep"
+        self.processes = MODES[mode][1]
+        self.out = out
         self.rate = rate
+        self.period = 1.0 / rate
         self.params = default_params_file()
         self.cli = ["--ros-args", "--params-file", str(self.params)]
         P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
         self.P = P
-        self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(
-            rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.02, lockstep_retries=50))
-        # only the trajectory generator needs simulated time (its timer): the other nodes work on
-        # message stamps, and each /clock subscription costs a callback per tick
-        # end_effector and controller/state on every tick (the YAML's 100 Hz is for monitoring):
-        # the tracking errors, step metrics and solve-time statistics read every tick
-        self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(end_effector_rate=0.0))
-        generator_rate = generator_rate_in(self.params, rate)
-        self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(use_sim_time=True,
-                                                                                           rate=generator_rate))
+        self.generator_rate = generator_rate_in(self.params, rate)
+        self.procs: dict = {}  # role -> subprocess.Popen (processes mode)
+        self.experiment_procs: dict = {}
+        self.warnings: list[str] = []
+        self._proc_count = 0
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.sim = self.ik = self.generator = None
+        if not self.processes:
+            from pantograph_kinematics.ik_node import IkNode
+            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+            from pantograph_sim.simulator_node import SimulatorNode
+
+            if self.lockstep:
+                sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=50)
+            else:
+                sim = dict(mode="realtime")
+            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim))
+            self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
+            # in lockstep only the trajectory generator needs simulated time (its timer): the other
+            # nodes work on message stamps, and each /clock subscription costs a callback per tick
+            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(
+                use_sim_time=self.lockstep, rate=self.generator_rate))
+        else:
+            self._start_process("driver", {"rate": rate, "mode": "realtime", "auto_enable": True}, persistent=True)
+            self._start_process("ik", self.monitoring("end_effector_rate"), persistent=True)
         self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
         self.data = Recorder(self.probe)
-        from geometry_msgs.msg import PointStamped
-
-        from pantograph_msgs.msg import JointReference
-        from pantograph_kinematics.node_support import STREAM_QOS
-
         self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", STREAM_QOS)
         self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
+        if not self.lockstep:
+            from std_srvs.srv import SetBool
+
+            from pantograph_msgs.srv import ResetSimulation, StartTrajectory
+            from pantograph_control.bringup import DiagnosticsPrinter
+
+            self.reset_client = self.probe.create_client(ResetSimulation, "sim/reset")
+            self.enable_client = self.probe.create_client(SetBool, "driver/enable")
+            self.start_client = self.probe.create_client(StartTrajectory, "trajectory_generator/start")
+
+            def keep(line: str) -> None:
+                self.warnings.append(line)
+                print(line, file=sys.stderr, flush=True)
+
+            DiagnosticsPrinter(out=keep, prefix="main_job").attach(self.probe)
         self.bag_recorder = None
         if record:
             from pantograph_control.recorder_node import RecorderNode
@@ -158,35 +235,117 @@ class MainJob:
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
         self.experiment_nodes: list = []
+        if self.processes:
+            # no node of this process is ever destroyed before the end: one executor for the job
+            self.executor = make_executor("events")
+            for node in self.persistent_nodes():
+                self.executor.add_node(node)
+            self.wait_for(lambda: self.reset_client.service_is_ready() and self.enable_client.service_is_ready()
+                          and self.data.last_joint_ns > 0, 60.0, "the simulator process")
+
+    def monitoring(self, name: str) -> dict:
+        """In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
+        monitoring): the tracking errors, step metrics and solve-time statistics read every tick.
+        In real time the YAML's rates, so that the stack measured is the stack users run."""
+        return {name: 0.0} if self.lockstep else {}
 
     def persistent_nodes(self) -> list:
-        nodes = [self.sim, self.ik, self.generator, self.probe]
+        nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]
         return nodes + ([self.bag_recorder] if self.bag_recorder is not None else [])
 
     @property
     def now(self) -> float:
-        """Simulated time of the last tick [s]."""
-        return self.sim.tick_count * self.sim.period
+        """Time of the last tick [s]: simulated in lockstep, the newest joint_states stamp else."""
+        if self.lockstep:
+            return self.sim.tick_count * self.sim.period
+        return self.data.last_joint_ns * 1e-9
+
+    # ------------------------------------------------------------------ processes
+    def _start_process(self, role: str, overrides: dict, persistent: bool = False) -> None:
+        import subprocess
+
+        from pantograph_control.bringup import BringupOptions, NodeSpec, node_specs, process_argv
+
+        if role == "open_loop":
+            spec = NodeSpec("open_loop", "pantograph_control", "open_loop", "open_loop", None)
+        else:
+            spec = {s.role: s for s in node_specs(BringupOptions(mode="realtime"))}[role]
+            spec.overrides = {k: v for k, v in spec.overrides.items() if k != "mode"}
+        spec.overrides.update(overrides)
+        logs = self.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        self._proc_count += 1
+        log = open(logs / f"{self._proc_count:02d}_{role}.log", "w")
+        proc = subprocess.Popen(process_argv(spec, self.params), stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        (self.procs if persistent else self.experiment_procs)[role] = proc
+
+    def _check_processes(self) -> None:
+        for role, proc in {**self.procs, **self.experiment_procs}.items():
+            if proc.poll() is not None:
+                raise RuntimeError(f"node process {role} exited with {proc.returncode} (logs in {self.out / 'logs'})")
+
+    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for {what}")
+            self._check_processes()
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, request, what: str, timeout: float = 20.0):
+        """A service call, spinning this process's executor until the answer."""
+        self.wait_for(client.service_is_ready, timeout, f"service {client.srv_name}")
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f"the answer of {client.srv_name} ({what})")
+        return future.result()
 
     # ------------------------------------------------------------------ experiment plumbing
     def reset_plant(self, pose: tuple[float, float]) -> None:
-        self.sim.reset_plant(pose)
-        if not self.sim.safety.enable(True):
-            raise RuntimeError(f"simulator refused to enable at {pose}: {self.sim.safety.last_refusal}")
+        if self.lockstep:
+            self.sim.reset_plant(pose)
+            if not self.sim.safety.enable(True):
+                raise RuntimeError(f"simulator refused to enable at {pose}: {self.sim.safety.last_refusal}")
+            return
+        from std_srvs.srv import SetBool
+
+        from pantograph_msgs.srv import ResetSimulation
+
+        answer = self.call(self.reset_client, ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
+        if not answer.success:
+            raise RuntimeError(f"sim/reset refused {pose}: {answer.message}")
+        answer = self.call(self.enable_client, SetBool.Request(data=True), "enable")
+        if not answer.success:
+            raise RuntimeError(f"driver/enable refused at {pose}: {answer.message}")
+        # the experiment starts with the first tick after the enable
+        enabled_after = self.data.last_joint_ns
+        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0, "a tick after driver/enable")
+
+    def disable_plant(self) -> None:
+        """Real time: motors off at the end of an experiment (before its controller stops, so the
+        command watchdog does not trip)."""
+        from std_srvs.srv import SetBool
+
+        if not self.lockstep:
+            self.call(self.enable_client, SetBool.Request(data=False), "disable")
 
     def start_nodes(self, experiment: Experiment) -> None:
+        if self.processes:
+            self._start_experiment_processes(experiment)
+            return
         from pantograph_control.controller_node import ControllerNode
         from pantograph_control.observer_node import ObserverNode
         from pantograph_control.open_loop_node import OpenLoopNode
 
         P = self.P
         if experiment.open_loop is not None:
-            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=True, **experiment.open_loop))]
+            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep, **self.open_loop_params(experiment)))]
         else:
             params = dict(experiment.controller_params)
             nodes = [
                 ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
-                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, state_publish_rate=0.0,
+                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
+                                                                         **self.monitoring("state_publish_rate"),
                                                                          controller=experiment.controller,
                                                                          observer=experiment.observer, **params)),
             ]
@@ -199,7 +358,40 @@ class MainJob:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
 
+    def open_loop_params(self, experiment: Experiment) -> dict:
+        params = dict(experiment.open_loop)
+        if not self.lockstep:
+            # the profile starts at the first joint_states the node sees, before the plant is
+            # enabled: long enough to cover the experiment's window whatever the start-up took
+            params["duration"] = float(params.get("duration", experiment.duration)) + 60.0
+        return params
+
+    def _start_experiment_processes(self, experiment: Experiment) -> None:
+        ns = "/pantograph/"
+        started = self.now
+        if experiment.open_loop is not None:
+            self._start_process("open_loop", self.open_loop_params(experiment))
+            ready = lambda: self.probe.count_publishers(ns + "cmd_voltage") >= 1  # noqa: E731
+        else:
+            self._start_process("observer", {"rate": self.rate, "observer": experiment.observer})
+            self._start_process("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
+                                               "controller": experiment.controller, "observer": experiment.observer,
+                                               **experiment.controller_params})
+            # the controller answers (0 V, idle) once the observer's estimates reach it
+            ready = lambda: self.data.controller_stamp * 1e9 > started * 1e9 + 1  # noqa: E731
+        if experiment.uses_generator:
+            self._start_process("trajectory_generator", {"rate": self.generator_rate})
+            ready_loop = ready
+            ready = lambda: ready_loop() and self.start_client.service_is_ready()  # noqa: E731
+        self.wait_for(ready, 60.0, f"the node processes of {experiment.name}")
+
     def stop_nodes(self) -> None:
+        if self.processes:
+            from pantograph_control.bringup import stop_processes
+
+            stop_processes(self.experiment_procs)
+            self.experiment_procs = {}
+            return
         if self.executor is not None:
             # the path stops, and a few more ticks let every node take what is still queued for it
             # (the generator's last references, in the ik's subscription): an EventsExecutor only
@@ -208,7 +400,7 @@ class MainJob:
             # reference -- a jump back to this path (seen: 5-7 V and 13-21 mm at the start of the
             # LQ circle, 4 mm at the MPC square's)
             self.generator.clear()
-            t_end = self.now + 5 * self.sim.period
+            t_end = self.now + 5 * self.period
             deadline = time.monotonic() + 2.0
             while self.now < t_end and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.05)
@@ -221,41 +413,66 @@ class MainJob:
         self.experiment_nodes = []
 
     def controller_has_reference(self) -> bool:
-        """Whether the experiment's controller node has received a reference/joints."""
-        from pantograph_control.controller_node import ControllerNode
+        """Whether the experiment's controller has received a reference/joints (lockstep: the
+        node's own flag; real time: its controller/state says it runs)."""
+        if self.lockstep:
+            from pantograph_control.controller_node import ControllerNode
 
-        return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
+            return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
+        return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
+
+    def start_path(self, request) -> tuple[bool, str, float]:
+        """Start a path on the trajectory generator: a direct call in lockstep, the
+        ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
+        if self.lockstep:
+            return self.generator.start(request)
+        from pantograph_msgs.msg import PathSpec
+        from pantograph_msgs.srv import StartTrajectory
+
+        spec = PathSpec(shape=request.shape, revolutions=float(request.revolutions))
+        answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
+        return answer.success, answer.message, answer.duration
 
     def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
         while self.now < t_end:
             self.executor.spin_once(timeout_sec=0.05)
             if drive is not None:
                 drive(self, self.now)
+            if self.processes and not self.lockstep:
+                self._check_processes()
 
     def run(self, experiment: Experiment) -> list[Row]:
         if experiment.core is not None:
             return experiment.core()
-        self.generator.clear()
-        self.reset_plant(experiment.start_pose)
-        self.start_nodes(experiment)
-        t0 = self.now
+        if self.generator is not None:
+            self.generator.clear()
+        if self.lockstep:
+            self.reset_plant(experiment.start_pose)
+            self.start_nodes(experiment)
+        else:
+            # real time: the nodes first (building a design takes a while), then the plant
+            self.start_nodes(experiment)
+            self.reset_plant(experiment.start_pose)
+        t0 = self._t0 = self.now
         try:
             if experiment.drive is not None:
                 experiment.drive(self, t0, first=True)
             self.spin_until(t0 + experiment.duration,
                             drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
             t1 = self.now
+            self.disable_plant()
         finally:
             self.stop_nodes()
         return experiment.measure(self, t0, t1) if experiment.measure else []
 
+    _t0 = 0.0
+
     # ------------------------------------------------------------------ references
     def stamp(self):
-        """The simulated time of the last tick as a message stamp (the stamps of joint_states;
-        the simulator's own clock is the wall clock)."""
+        """The time of the last tick as a message stamp (the stamps of joint_states)."""
         from builtin_interfaces.msg import Time
 
-        ns = round(self.now * 1e9)
+        ns = round(self.now * 1e9) if self.lockstep else self.data.last_joint_ns
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def publish_joint_reference(self, position: tuple[float, float]) -> None:
@@ -277,8 +494,19 @@ class MainJob:
     def close(self) -> dict:
         import rclpy
 
-        self.stop_nodes()
-        self.sim.on_shutdown()
+        from pantograph_control.bringup import stop_processes
+
+        try:
+            self.stop_nodes()
+        finally:
+            if self.sim is not None:
+                self.sim.on_shutdown()
+            stop_processes(self.procs)
+            if self.processes and self.executor is not None:
+                for node in self.persistent_nodes():
+                    self.executor.remove_node(node)
+                self.executor.shutdown()
+                self.executor = None
         counts = {}
         if self.bag_recorder is not None:
             counts = self.bag_recorder.close()
@@ -425,7 +653,9 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
             return
         # start once the loop runs (the generator then starts at the measured end effector)
         if now >= t0 + 0.05:
-            accepted, message, duration = job.generator.start(request)
+            accepted, message, duration = job.start_path(request)
+            if not accepted and "end_effector" in message:
+                return  # a fresh generator process has not heard the ik yet: ask again next tick
             if not accepted:
                 raise RuntimeError(f"{name}: {message}")
             holder["duration"], holder["start"] = duration, now
@@ -452,7 +682,7 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
 
     duration = probe.duration * (1.0 if shape == "circle" else revolutions) + 0.4
     return Experiment(name, section, duration, start_pose=start_pose, controller=controller, observer=observer,
-                      drive=drive, measure=measure)
+                      drive=drive, measure=measure, uses_generator=True)
 
 
 #: Half-width of the corner zone of the square: errors count as corner errors while the
@@ -597,50 +827,189 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float]], out: path
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="main_job", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"), help="output folder (replaced)")
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
-    parser.add_argument("--only", help="run only experiments whose name contains this text")
-    parser.add_argument("--skip", help="skip experiments whose name contains this text")
-    parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
-    args = parser.parse_args(argv)
+def mode_name(mode: str, processes: bool) -> str:
+    """``--mode realtime --processes`` is the mode ``processes``."""
+    return "processes" if processes and mode == "realtime" else mode
+
+
+def run_mode(args: argparse.Namespace, mode: str) -> int:
+    """One mode in this process: the table, results.json, the bag and figures in ``args.out``."""
     import shutil
 
     if args.out.exists():
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
     runs = [e for e in experiments() if (not args.only or args.only in e.name)
-            and not (args.skip and args.skip in e.name)]
-    job = MainJob(args.out, rate=args.rate, record=not args.no_bag)
+            and not (args.skip and args.skip in e.name) and not (args.no_core and e.core is not None)]
+    started = time.monotonic()
+    load_start = os.getloadavg()
+    job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
     rows: list[Row] = []
     spans = []
-    started = time.monotonic()
     try:
         for k, experiment in enumerate(runs, 1):
             t_wall = time.monotonic()
-            t0 = job.now
-            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}) ...", end="", flush=True)
+            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
             new_rows = job.run(experiment)
+            for row in new_rows:
+                row.mode_independent = experiment.core is not None
             rows += new_rows
-            spans.append((experiment.name, t0, job.now))
+            if experiment.core is None:
+                spans.append((experiment.name, job._t0, job.now))
             print(f" {time.monotonic() - t_wall:.1f} s", flush=True)
     finally:
         counts = job.close()
     print()
     print(format_table(rows))
     figures = write_figures(job, spans, args.out / "figures")
-    summary = {"rows": [asdict(r) for r in rows], "bag": str(args.out / "bag") if not args.no_bag else None,
+    simulated = sum(t1 - t0 for _, t0, t1 in spans)
+    summary = {"mode": mode, "rate": args.rate, "rows": [asdict(r) for r in rows],
+               "bag": str(args.out / "bag") if not args.no_bag else None,
                "bag_counts": counts, "figures": [str(p) for p in figures],
-               "wall_time_s": time.monotonic() - started, "simulated_time_s": job.now}
+               "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,
+               "load_start": list(load_start), "load_end": list(os.getloadavg()),
+               "diagnostics_warnings": job.warnings,
+               "windows": [{"experiment": name, "t0": t0, "t1": t1} for name, t0, t1 in spans]}
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
-    print(f"\nsimulated {job.now:.1f} s in {summary['wall_time_s']:.1f} s wall; "
+    print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
           f"bag {summary['bag']} ({sum(counts.values()) if counts else 0} messages); "
-          f"{len(figures)} figures in {args.out / 'figures'}")
+          f"{len(figures)} figures in {args.out / 'figures'}; load {'/'.join(f'{v:.2f}' for v in os.getloadavg())}")
+    if job.warnings:
+        print(f"{len(job.warnings)} WARN/ERROR line(s) from /diagnostics (results.json: diagnostics_warnings)")
     failed = [r for r in rows if r.passed is False]
     if failed:
         print(f"{len(failed)} result(s) outside the report's spec", file=sys.stderr)
     return 0
+
+
+def ratio_text(value: float, base: float) -> str:
+    if not (math.isfinite(value) and math.isfinite(base)) or base == 0.0:
+        return "-"
+    return f"{value / base:.2f}"
+
+
+def combined_table(results: dict[str, dict]) -> str:
+    """One table over several modes: a column per mode and, beside each real-time mode, the
+    ratio of its figure to the lockstep one; mode-independent rows (the pure core) show once."""
+    modes = list(results)
+    base_mode = "lockstep" if "lockstep" in results else None
+    keyed: dict[tuple[str, str], dict[str, dict]] = {}
+    order: list[tuple[str, str]] = []
+    for mode in modes:
+        for row in results[mode]["rows"]:
+            key = (row["experiment"], row["metric"])
+            if key not in keyed:
+                keyed[key] = {}
+                order.append(key)
+            keyed[key][mode] = row
+    header = ["experiment", "section", "metric", "report", "unit"]
+    for mode in modes:
+        header.append(mode)
+        if base_mode and mode != base_mode:
+            header.append(f"{mode}/{base_mode}")
+    header.append("spec (" + " ".join(modes) + ")")
+    lines = [header]
+    for key in order:
+        by_mode = keyed[key]
+        first = next(iter(by_mode.values()))
+        line = [first["experiment"], first["section"], first["metric"], first["report"], first["unit"]]
+        independent = first.get("mode_independent", False)
+        specs = []
+        for mode in modes:
+            row = by_mode.get(mode)
+            value = row["ours"] if row else math.nan
+            if row is None and independent:
+                line.append("")  # shown once, in the mode that ran it
+            else:
+                line.append("n/a" if row is None or not math.isfinite(value) else f"{value:.4g}")
+            if base_mode and mode != base_mode:
+                base = by_mode.get(base_mode)
+                line.append("" if independent or row is None or base is None else ratio_text(value, base["ours"]))
+            if row is not None and row["passed"] is not None:
+                specs.append("ok" if row["passed"] else "FAIL")
+            elif row is not None:
+                specs.append("")
+        line.append(" ".join(s or "-" for s in specs) if any(specs) else "")
+        lines.append(line)
+    widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
+    out = []
+    for k, line in enumerate(lines):
+        out.append("  ".join(str(c).ljust(w) for c, w in zip(line, widths)).rstrip())
+        if k == 0:
+            out.append("  ".join("-" * w for w in widths))
+    return "\n".join(out)
+
+
+def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> int:
+    """Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
+    one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``."""
+    import shutil
+    import subprocess
+
+    if args.out.exists():
+        shutil.rmtree(args.out)
+    args.out.mkdir(parents=True)
+    domains = [int(d) for d in args.domain_ids.split(",")] if args.domain_ids else []
+    if domains and len(domains) != len(modes):
+        raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got {args.domain_ids}")
+    passthrough = []
+    for flag in ("only", "skip"):
+        if getattr(args, flag):
+            passthrough += [f"--{flag}", getattr(args, flag)]
+    passthrough += ["--rate", str(args.rate)] + (["--no-bag"] if args.no_bag else [])
+    results: dict[str, dict] = {}
+    codes = {}
+    for k, mode in enumerate(modes):
+        driver_mode, processes = MODES[mode]
+        child = [sys.executable, "-m", "pantograph_control.main_job", "--mode", driver_mode,
+                 *(["--processes"] if processes else []), "--out", str(args.out / mode), *passthrough] + (["--no-core"] if k > 0 or args.no_core else [])
+        env = dict(os.environ)
+        if domains:
+            env["ROS_DOMAIN_ID"] = str(domains[k])
+        print(f"=== main job, mode {mode} (ROS_DOMAIN_ID {env.get('ROS_DOMAIN_ID', '0')}, load "
+              f"{'/'.join(f'{v:.2f}' for v in os.getloadavg())}) ===", flush=True)
+        codes[mode] = subprocess.call(child, env=env)
+        path = args.out / mode / "results.json"
+        if path.is_file():
+            results[mode] = json.loads(path.read_text())
+        else:
+            print(f"mode {mode}: no results (exit code {codes[mode]})", file=sys.stderr)
+    print()
+    print(combined_table(results))
+    print()
+    for mode, r in results.items():
+        print(f"- {mode}: {r['experiment_time_s']:.1f} s of experiments in {r['wall_time_s']:.1f} s wall, load "
+              f"{'/'.join(f'{v:.2f}' for v in r['load_start'])} at start, "
+              f"{'/'.join(f'{v:.2f}' for v in r['load_end'])} at the end; "
+              f"{len(r['diagnostics_warnings'])} WARN/ERROR diagnostics lines")
+    (args.out / "results.json").write_text(json.dumps({"modes": results, "exit_codes": codes}, indent=2, default=str))
+    return 0 if all(c == 0 for c in codes.values()) else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="main_job", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"), help="output folder (replaced)")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep (deterministic, default) or realtime (the simulator on its timer)")
+    parser.add_argument("--processes", action="store_true", help="with --mode realtime: one process per node")
+    parser.add_argument("--modes", help="several modes in one run, comma-separated, of " + ", ".join(MODES)
+                        + ": one table with a column per mode and the ratios to lockstep; OUT/<mode>/ each")
+    parser.add_argument("--domain-ids", help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
+    parser.add_argument("--only", help="run only experiments whose name contains this text")
+    parser.add_argument("--skip", help="skip experiments whose name contains this text")
+    parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
+    parser.add_argument("--no-core", action="store_true", help="skip the pure-core experiments (mode independent)")
+    args = parser.parse_args(argv)
+    if args.processes and args.mode != "realtime":
+        parser.error("--processes needs --mode realtime (lockstep runs in one process)")
+    if args.modes:
+        modes = [m for m in args.modes.split(",") if m]
+        unknown = [m for m in modes if m not in MODES]
+        if unknown or not modes:
+            parser.error(f"unknown mode(s) {unknown}; choose from {', '.join(MODES)}")
+        return run_modes(args, modes, argv or [])
+    return run_mode(args, mode_name(args.mode, args.processes))
 
 
 if __name__ == "__main__":

@@ -179,8 +179,11 @@ class ObserverNode(Node):
                                           Share("out of order", "joint_states", c["dropped_old_stamps"],
                                                 c["updates"] + c["dropped_old_stamps"])])
         line = self._health_log.report(now, verdict)
-        if line is not None:
-            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
+        # one call site per severity: rclpy refuses another severity from the same line
+        if line is not None and line[0] == "warn":
+            self.get_logger().warning(line[1])
+        elif line is not None:
+            self.get_logger().info(line[1])
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if self._initialised and not verdict.warn else DiagnosticStatus.WARN,
             name=f"{self.get_fully_qualified_name()}: observer",

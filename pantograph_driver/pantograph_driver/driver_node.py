@@ -110,6 +110,7 @@ class ServoDriverNode(Node):
         self._periods_done = 0  # plant periods advanced since tick 0 (real time)
         self.commands_received = 0
         self.bad_commands = 0  # late (answering a tick older than the last) or rejected while enabled
+        self._last_command_ns = -1
         self.health = LoopHealth()
         self._health_log = ThrottledReport(f"{self.get_name()} (servo driver)")
         self._ticks_at_judge = 0
@@ -336,8 +337,12 @@ class ServoDriverNode(Node):
         ns = stamp_ns(msg.header.stamp)
         accepted = self.safety.submit_command(msg.voltage, ns * 1e-9)
         self.commands_received += 1
-        if ns < self._last_stamp_ns or (not accepted and self.safety.state is SafetyState.ENABLED):
+        # late: it answers a tick older than the last (a second copy of the held command, the
+        # answer to a lockstep repeat, is not)
+        if ((ns < self._last_stamp_ns and ns != self._last_command_ns)
+                or (not accepted and self.safety.state is SafetyState.ENABLED)):
             self.bad_commands += 1
+        self._last_command_ns = ns
         if self.mode == "lockstep" and ns == self._last_stamp_ns:
             self.tick()
 
@@ -458,8 +463,11 @@ class ServoDriverNode(Node):
             level = max(level, DiagnosticStatus.WARN)
             message += f"; {verdict.message}"
         line = self._health_log.report(now, verdict)
-        if line is not None:
-            (self.get_logger().warning if line[0] == "warn" else self.get_logger().info)(line[1])
+        # one call site per severity: rclpy refuses another severity from the same line
+        if line is not None and line[0] == "warn":
+            self.get_logger().warning(line[1])
+        elif line is not None:
+            self.get_logger().info(line[1])
         values = {**status, **self.loop_statistics(), **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,
