@@ -17,6 +17,7 @@
     max_command_age: 0.05    # [s]
     joint_min: [-1.2, -1.2]  # [rad]
     joint_max: [1.2, 1.2]    # [rad]
+    max_catch_up_periods: 40 # realtime: a late tick advances the plant by the periods elapsed, at most 40
     sim:
       gain: [1.53, 1.53]              # K [rad/(V s)] (report 4.3)
       time_constant: [0.0439, 0.0439] # tau [s]
