@@ -202,7 +202,11 @@ class ControllerNode(Node):
         self._last_applied = (0.0, 0.0)
         self._latencies: list[int] = []  # extra command latency [ns] measured since the last diagnostics
         self._window_counters = dict(self.counters)  # the counters at the last diagnostics
-        self._warning = ""  # the WARN condition logged last ("" = OK)
+        from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport, Verdict
+
+        self._health = LoopHealth()  # estimates out of order, motor stops: over the last second
+        self._health_log = ThrottledReport(f"{self.get_name()} (controller)")
+        self._verdict = Verdict(warn=False)  # the last judgement (the latency and MPC checks included)
         self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
         self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
         self._pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
@@ -543,17 +547,23 @@ class ControllerNode(Node):
         self._started = False
         self._last_u[:] = 0.0
 
-    def loop_health(self) -> tuple[str, dict]:
-        """What went wrong since the last call (one diagnostics period) as a WARN text ("" when
-        nothing did) and the figures behind it: the command latency the loop measured against the
-        design's delay margin (PM / crossover of the loop with its own delay; the MPC: against its
-        period), motor stops, MPC fallbacks. Resets the window."""
-        counters, last = self.counters, self._window_counters
-        delta = {k: counters[k] - last.get(k, 0) for k in counters}
-        self._window_counters = dict(counters)
+    def loop_health(self, now: float | None = None) -> tuple[str, dict]:
+        """What went wrong over the last diagnostics period (about a second) as a WARN text ("" when
+        nothing did) and the figures behind it: estimates out of order (more than 1 %), stops of the
+        motors by the driver, the command latency the loop measured against the design's delay
+        margin (PM / crossover of the loop with its own delay; the MPC: against its period), MPC
+        fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s] (default the
+        clock's). Each call starts the next period."""
+        from pantograph_kinematics.loop_health import Event, Share, Verdict
+
+        c = self.counters
+        now = time.monotonic() if now is None else now
+        verdict = self._health.judge(now, [
+            Share("out of order", "estimates", c["dropped_old_stamps"], c["commands"] + c["dropped_old_stamps"]),
+            Event("the driver stopped the motors while commanding", c["restarts_from_0V"])])
+        problems = list(verdict.problems)
         latencies, self._latencies = self._latencies, []
         figures: dict = {"latency_samples": len(latencies)}
-        problems = []
         if latencies:
             p99 = float(np.percentile(latencies, 99)) * 1e-9
             figures["latency_extra_median_ms"] = round(float(np.median(latencies)) * 1e-6, 3)
@@ -569,8 +579,6 @@ class ControllerNode(Node):
             elif hasattr(self.controller, "mpc") and p99 >= self.controller.config.Ts:
                 problems.append(f"command latency p99 {p99 * 1e3:.1f} ms beyond the designed one tick exceeds "
                                 f"the MPC period {self.controller.config.Ts * 1e3:.1f} ms")
-        if delta["restarts_from_0V"]:
-            problems.append(f"the driver stopped the motors {delta['restarts_from_0V']} time(s) while commanding")
         fallbacks = getattr(self.controller, "fallbacks", None)
         if fallbacks is not None:
             solves = self.controller.solves
@@ -580,19 +588,25 @@ class ControllerNode(Node):
             if n > 0 and f > FALLBACK_SHARE * n:
                 problems.append(f"MPC fell back to its LQ law on {f} of {n} solves "
                                 f"({self.controller.last_status})")
-        return "; ".join(problems), figures
+        warn = bool(problems)
+        self._verdict = Verdict(warn=warn, problems=problems, window=verdict.window, changed=warn != self._verdict.warn)
+        return self._verdict.message, figures
 
     def _publish_diagnostics(self) -> None:
-        warning, figures = self.loop_health()
-        if warning:
-            self.get_logger().warning(warning)
-        elif self._warning:
-            self.get_logger().info("control loop healthy again")
-        self._warning = warning
+        # WARN on /diagnostics with the figures, and a log line at most once per second while it
+        # lasts and an INFO when it is over (pantograph_kinematics.loop_health, as every node)
+        now = time.monotonic()
+        warning, figures = self.loop_health(now)
+        line = self._health_log.report(now, self._verdict)
+        # one call site per severity: rclpy refuses another severity from the same line
+        if line is not None and line[0] == "warn":
+            self.get_logger().warning(line[1])
+        elif line is not None:
+            self.get_logger().info(line[1])
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if warning else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",
-            message=f"{warning} ({self.summary.text})" if warning else self.summary.text,
+            message=self.summary.text + (f"; {warning}" if warning else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures}.items()],
         )
         array = DiagnosticArray(status=[status])

@@ -112,10 +112,11 @@ def test_the_same_latency_within_a_wider_margin_does_not_warn(context):
 
 def test_a_short_zero_is_a_late_command_a_long_one_a_stop_counted_once(node):
     ticks = round(STOP_DETECTION_TIME * 1e9 / TICK_NS)
+    node.loop_health(now=0.0)  # the start of the diagnostics period judged below
     run(node, 100, latency=0)
     run(node, 50, latency=0, start=100, zero_from=100, zero_ticks=ticks // 2)
     assert node.counters["restarts_from_0V"] == 0
     run(node, 200, latency=0, start=150, zero_from=150, zero_ticks=5 * ticks)
     assert node.counters["restarts_from_0V"] == 1
-    warning, _ = node.loop_health()
-    assert "stopped the motors 1 time" in warning
+    warning, _ = node.loop_health(now=1.0)
+    assert "the driver stopped the motors while commanding 1 time" in warning
