@@ -214,8 +214,10 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
     from . import analysis
 
     model = settings.models[0]
-    # with the dead-time predictor the law sees the plant as delay-free, one tick of computation left
-    loop_delay = 1.0 / settings.rate + (0.0 if settings.delay_compensation else model.delay)
+    # with the dead-time predictor (state feedback) the law sees the plant as delay-free, one tick of
+    # computation left
+    predicted = settings.delay_compensation and hasattr(controller, "integrator")
+    loop_delay = 1.0 / settings.rate + (0.0 if predicted else model.delay)
     if hasattr(controller, "kx"):
         kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
     elif hasattr(controller, "kv"):

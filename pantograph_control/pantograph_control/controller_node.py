@@ -91,6 +91,7 @@ DESIGN_PARAMETERS = {
     "mpc.friction_coulomb": ("mpc", "friction_coulomb"),
     "mpc.friction_stribeck_velocity": ("mpc", "friction_stribeck_velocity"),
     "mpc.friction_smoothing": ("mpc", "friction_smoothing"),
+    "mpc.time_budget": ("mpc", "time_budget"),
 }
 #: Design parameters whose 0 is a value ("off"), not "the default".
 ZERO_IS_A_VALUE = ("mpc.friction_static", "mpc.friction_coulomb")
@@ -133,9 +134,9 @@ class ControllerNode(Node):
                                               "(and on mode changes); 0 = every tick", 0.0, MAX_STATE_PUBLISH_RATE))
         d("voltage_limit", 10.0, describe("command bound [V]", 0.1, 10.0))
         d("feedforward", True, describe("feed-forward from the reference velocity and acceleration"))
-        d("delay_compensation", True, describe("linear laws act on the state predicted over the loop's dead time (one "
-                                               "tick + model.delay) from the applied voltages, with the reference "
-                                               "there (a Smith predictor); false = on the current estimate"))
+        d("delay_compensation", True, describe("state feedback acts on the state predicted over the loop's dead time "
+                                               "(one tick + model.delay) from the applied voltages, with the "
+                                               "reference there (a Smith predictor); false = on the current estimate"))
         d("dead_zone_compensation", 0.15, describe("voltage added against static friction [V] (report 4.2.5: the dead zone is 0.25 V; 0 = off)", 0.0, 2.0))
         d("dead_zone_threshold", math.radians(0.3), describe("error above which it is added [rad]", 0.0, 0.5))
         declare_model_parameters(self)
@@ -160,6 +161,9 @@ class ControllerNode(Node):
         d("mpc.friction_coulomb", 0.0, describe("MPC friction compensation above the Stribeck velocity [V]", 0.0, 2.0))
         d("mpc.friction_stribeck_velocity", 0.1, describe("velocity where the friction reaches its Coulomb level [rad/s]", 1e-3, 10.0))
         d("mpc.friction_smoothing", 0.02, describe("velocity band smoothing the friction's sign [rad/s]", 1e-4, 1.0))
+        d("mpc.time_budget", 0.0, describe("wall time a solve may take before the LQ law answers the tick [s]; "
+                                           "0 = the MPC period (a lockstep run, where time waits for the "
+                                           "solve, may set it large)", 0.0, 10.0))
 
         self._state_period_ns = state_period_ns(self.get_parameter("state_publish_rate").value)
         self._last_state_ns: int | None = None  # stamp of the last controller/state published
@@ -510,12 +514,15 @@ class ControllerNode(Node):
                 return
 
     def _make_predictor(self) -> None:
-        """The dead-time predictor of the linear laws (``delay_compensation``; the MPC predicts on
-        its own), its history of applied voltages carried over from the last one."""
+        """The dead-time predictor of the state-feedback laws (``delay_compensation``; report 6's
+        designs, made for the delay-free plant, with integral action), its history of applied
+        voltages carried over from the last one. P and PV (report 5) act on the current estimate:
+        without an integrator their final error is where the static friction stops them, and the
+        report's bench figures are for that; the MPC predicts on its own."""
         old = getattr(self, "_predictor", None)
         self._predictor = None
         self._lead_ns = (0, 0)
-        if not self.settings.delay_compensation or hasattr(self.controller, "set_preview"):
+        if not self.settings.delay_compensation or not hasattr(self.controller, "integrator"):
             return
         self._predictor = DeadTimePredictor(self.settings.models, 1.0 / self.settings.rate)
         self._lead_ns = tuple(round(lead * 1e9) for lead in self._predictor.lead)

@@ -254,6 +254,12 @@ class MainJob:
         In real time the YAML's rates, so that the stack measured is the stack users run."""
         return {name: 0.0} if self.lockstep else {}
 
+    def solve_budget(self) -> dict:
+        """In lockstep the MPC's solves have all the wall time they need (time waits for them: a
+        busy machine must not turn solves into LQ fallbacks and change the figures); in real time
+        the shipped budget, the MPC period."""
+        return {"mpc.time_budget": 10.0} if self.lockstep else {}
+
     def persistent_nodes(self) -> list:
         nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]
         return nodes + ([self.bag_recorder] if self.bag_recorder is not None else [])
@@ -351,6 +357,7 @@ class MainJob:
                 ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
                 ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
                                                                          **self.monitoring("state_publish_rate"),
+                                                                         **self.solve_budget(),
                                                                          controller=experiment.controller,
                                                                          observer=experiment.observer, **params)),
             ]

@@ -87,6 +87,7 @@ MPC_PARAMETERS = {
     "output_min": "position_lower",
     "output_max": "position_upper",
     "dead_zone_compensation": "deadzone_compensation_v",
+    "time_budget": "time_budget_s",
 }
 
 #: ROS/configure parameter name -> FrictionCompensation field (``friction_static`` 0 = off).
