@@ -148,7 +148,14 @@ class RobustnessJob(MainJob):
 
 
 def step_experiment(controller: str, observer: str) -> tuple[Experiment, np.ndarray]:
-    drive, target = joint_step(STEP_DEG)
+    """The 25 deg step on both joints from home; the reference is sent again on every tick until the
+    fresh controller has it (a reference published before its subscription matched is lost)."""
+    _, target = joint_step(STEP_DEG)
+
+    def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
+        if first or not job.controller_has_reference():
+            job.publish_joint_reference(target)
+
     return Experiment(f"step with {observer} + {controller}", "robustness", STEP_DURATION, controller=controller,
                       observer=observer, drive=drive), target
 
@@ -165,6 +172,7 @@ def run_one(job: RobustnessJob, condition: str, controller: str, observer: str, 
     result = Result(condition, controller, observer, experiment)
     wall = time.monotonic()
     safety_before, faults_before = job.sim.safety.counters, job.fault_counters()
+    missed_before = job.sim.missed_ticks
     job.controller_counters = {}
     if experiment == "step":
         exp, target = step_experiment(controller, observer)
@@ -191,6 +199,8 @@ def run_one(job: RobustnessJob, condition: str, controller: str, observer: str, 
                 result.max_error = row.ours
     result.state, result.reason = job.end_state
     result.driver = _diff(job.sim.safety.counters, safety_before)
+    if job.sim.missed_ticks > missed_before:  # ticks advanced without their command: not lockstep
+        result.driver["missed_ticks"] = job.sim.missed_ticks - missed_before
     result.controller_counters = {k: v for k, v in job.controller_counters.items() if v}
     result.faults = _diff(job.fault_counters(), faults_before)
     result.wall_s = time.monotonic() - wall
@@ -237,18 +247,19 @@ def select(runs: list[Run], only: list[str] | None) -> list[Run]:
 
 
 def run_all(runs: list[Run], rate: float = 1000.0, log=print) -> list[Result]:
-    """Run ``runs`` grouped by condition, one stack per condition (its simulator parameters are
-    read-only); the fault-free circle RMS is filled in as each faulted circle's reference."""
+    """Run ``runs``, each on a stack of its own (a fresh MainJob: its simulator parameters are
+    read-only, and a run then does not depend on the ones before it -- a fresh observer after a
+    circle on the same stack got no joint_states for ~30 s of wall time, the simulator advancing
+    without commands meanwhile); the fault-free circle RMS is filled in as each circle's reference."""
     results: list[Result] = []
-    for condition in dict.fromkeys(r.condition for r in runs):
-        job = RobustnessJob(CONDITIONS[condition][1], rate=rate)
+    for run in runs:
+        job = RobustnessJob(CONDITIONS[run.condition][1], rate=rate)
         try:
-            for run in [r for r in runs if r.condition == condition]:
-                result = run_one(job, run.condition, run.controller, run.observer, run.experiment)
-                results.append(result)
-                log(f"{result.key}: {summary(result)} ({result.wall_s:.1f} s)")
+            result = run_one(job, run.condition, run.controller, run.observer, run.experiment)
         finally:
             job.close()
+        results.append(result)
+        log(f"{result.key}: {summary(result)} ({result.wall_s:.1f} s)")
     reference = {(r.controller, r.observer): r.rms for r in results
                  if r.condition == "no fault" and r.experiment == "circle"}
     for r in results:
@@ -278,6 +289,8 @@ def _cell(r: Result | None) -> str:
     else:
         text = f"{r.rms:.2f}" + (f" ({r.rms / r.rms_reference:.2f}x)" if r.condition != "no fault"
                                  and math.isfinite(r.rms_reference) and r.rms_reference > 0 else "")
+    if r.driver.get("missed_ticks"):
+        text += f" ({r.driver['missed_ticks']} missed ticks)"
     if not r.stable:
         text += " **E-STOP**"
     elif not r.holds:
@@ -326,6 +339,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", action="append",
                         help="run only runs whose 'condition / controller + observer / experiment' contains this "
                              "text (repeatable: all must match), e.g. --only 'faults L=3' --only step")
+    parser.add_argument("--run", action="append", metavar="KEY",
+                        help="run exactly this run (repeatable), e.g. 'faults L=3 / MPC + kalman / step' (see --list)")
     parser.add_argument("--circles", choices=("faults", "all", "none"), default="faults",
                         help="circles under no fault and the fault mix (default), every condition, or none")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
@@ -334,6 +349,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="list the runs and exit")
     args = parser.parse_args(argv)
     runs = select(all_runs(args.circles), args.only)
+    if args.run:
+        known = {r.key: r for r in all_runs("all")}
+        unknown = [k for k in args.run if k not in known]
+        if unknown:
+            print(f"unknown run(s) {unknown}; see --list --circles all", file=sys.stderr)
+            return 2
+        wanted = {known[k] for k in args.run}
+        wanted |= {Run("no fault", r.controller, r.observer, "circle") for r in wanted
+                   if r.experiment == "circle" and r.condition != "no fault"}
+        runs = [r for r in all_runs("all") if r in wanted]  # grouped by condition, in table order
     if args.list:
         print("\n".join(r.key for r in runs))
         return 0

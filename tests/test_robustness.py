@@ -1,0 +1,81 @@
+"""Issue 14's acceptance criteria under timing faults and plant mismatch, in lockstep (seeded).
+
+The ``robustness`` executable (pantograph_control.robustness) runs the real nodes in one process on
+the lockstep simulator at the shipped default design; here it runs once, as a subprocess, the CI
+selection below, and each run is one test asserting the criteria: stable without e-stop (driver
+ENABLED, no limit trip), 25 deg step on both joints |e_ss| <= 0.5 deg and overshoot <= 10 %, circle
+RMS <= 1.5x the fault-free value of the same combination.
+
+What CI runs (about 100 s of wall time on a shared 2-core machine):
+
+- the step of every controller + observer (12) under the issue's fault mix at its worst latency:
+  commands 3 ticks late, 5 % lost, 10 % one more tick late (seed 14);
+- the step of every controller with the Kalman observer (the YAML's) on the mismatch extremes:
+  K -20 %, delay 20 ms, static friction 0.35 V, Coulomb friction while moving 0.15 V;
+- the circle of Kalman + MPC and Kalman + LQ under the fault mix at L = 3 (and, as their reference,
+  fault-free).
+
+The executable covers the rest (``robustness --out table.md``; the README's table): every
+combination under no fault, the fault mix at L = 1, 2, 3 (steps and circles) and all eleven
+mismatch variants (K +/- 20 %, tau -30 % / +30 % / pose-dependent, delay 3 / 20 ms, Coulomb
+0.15 V, static 0.35 V, asymmetry 10 %, the other lab's identification).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, summary
+
+FAULT_STEPS = [Run("faults L=3", c, o, "step") for c in CONTROLLERS for o in OBSERVERS]
+MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms", "static 0.35 V", "Coulomb 0.15 V")
+                  for c in CONTROLLERS]
+CIRCLES = [Run("faults L=3", c, "kalman", "circle") for c in ("state_feedback_lq", "mpc")]
+CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
+
+
+def run_id(run: Run) -> str:
+    return f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}".replace(" ", "").replace("%", "pc")
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory) -> dict[str, Result]:
+    out = tmp_path_factory.mktemp("robustness") / "results.json"
+    argv = [sys.executable, "-m", "pantograph_control.robustness", "--json", str(out)]
+    for run in CI_RUNS:
+        argv += ["--run", run.key]
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0 and out.exists(), f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}"
+    rows = json.loads(out.read_text())
+    fields = set(Result.__dataclass_fields__)
+    return {r["condition"] + " / " + SHORT[r["controller"]] + " + " + r["observer"] + " / " + r["experiment"]:
+            Result(**{k: v for k, v in r.items() if k in fields}) for r in rows}
+
+
+def check(results: dict[str, Result], run: Run) -> None:
+    assert run.key in results, f"{run.key} was not run"
+    r = results[run.key]
+    assert not r.failures(), (f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
+                              f"driver {r.driver}; faults {r.faults})")
+
+
+@pytest.mark.parametrize("run", FAULT_STEPS, ids=run_id)
+def test_step_under_the_fault_mix(results, run):
+    check(results, run)
+
+
+@pytest.mark.parametrize("run", MISMATCH_STEPS, ids=run_id)
+def test_step_on_a_mismatched_plant(results, run):
+    check(results, run)
+
+
+@pytest.mark.parametrize("run", CIRCLES, ids=run_id)
+def test_circle_under_the_fault_mix(results, run):
+    reference = results[f"no fault / {SHORT[run.controller]} + {run.observer} / circle"]
+    assert reference.stable and reference.rms > 0, f"the fault-free circle failed: {summary(reference)}"
+    check(results, run)
