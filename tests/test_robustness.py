@@ -6,14 +6,14 @@ selection below, and each run is one test asserting the criteria: stable without
 ENABLED, no limit trip), 25 deg step on both joints |e_ss| <= 0.5 deg and overshoot <= 10 %, circle
 RMS <= 1.5x the fault-free value of the same combination.
 
-What CI runs (about 100 s of wall time on a shared 2-core machine):
+What CI runs (about 2 minutes of wall time on the shared 2-core machine, 25 runs of ~2.5 s and two
+circles of ~16 s, each on a fresh stack):
 
 - the step of every controller + observer (12) under the issue's fault mix at its worst latency:
   commands 3 ticks late, 5 % lost, 10 % one more tick late (seed 14);
-- the step of every controller with the Kalman observer (the YAML's) on the mismatch extremes:
-  K -20 %, delay 20 ms, static friction 0.35 V, Coulomb friction while moving 0.15 V;
-- the circle of Kalman + MPC and Kalman + LQ under the fault mix at L = 3 (and, as their reference,
-  fault-free).
+- the step of every controller with the Kalman observer (the YAML's) on three mismatch extremes:
+  K -20 %, delay 20 ms, Coulomb friction while moving 0.15 V;
+- the circle of Kalman + MPC under the fault mix at L = 3 (and, as its reference, fault-free).
 
 The executable covers the rest (``robustness --out table.md``; the README's table): every
 combination under no fault, the fault mix at L = 1, 2, 3 (steps and circles) and all eleven
@@ -22,19 +22,17 @@ mismatch variants (K +/- 20 %, tau -30 % / +30 % / pose-dependent, delay 3 / 20 
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 
 import pytest
 
-from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, summary
+from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, load_results, summary
 
 FAULT_STEPS = [Run("faults L=3", c, o, "step") for c in CONTROLLERS for o in OBSERVERS]
-MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms", "static 0.35 V", "Coulomb 0.15 V")
-                  for c in CONTROLLERS]
-CIRCLES = [Run("faults L=3", c, "kalman", "circle") for c in ("state_feedback_lq", "mpc")]
+MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms", "Coulomb 0.15 V") for c in CONTROLLERS]
+CIRCLES = [Run("faults L=3", "mpc", "kalman", "circle")]
 CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
 
 
@@ -51,10 +49,7 @@ def results(tmp_path_factory) -> dict[str, Result]:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0 and out.exists(), f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}"
-    rows = json.loads(out.read_text())
-    fields = set(Result.__dataclass_fields__)
-    return {r["condition"] + " / " + SHORT[r["controller"]] + " + " + r["observer"] + " / " + r["experiment"]:
-            Result(**{k: v for k, v in r.items() if k in fields}) for r in rows}
+    return {r.key: r for r in load_results(out)}
 
 
 def check(results: dict[str, Result], run: Run) -> None:

@@ -107,7 +107,8 @@ class Result:
 
     def failures(self) -> list[str]:
         """What misses the criteria (empty: holds)."""
-        out = [] if self.stable else [f"e-stop ({self.state}: {self.reason})"]
+        reason = self.reason.split("workspace: ")[-1].split(" is above")[0].split(" is below")[0]
+        out = [] if self.stable else [f"e-stop ({self.state}: {reason})"]
         if self.experiment == "step":
             if not self.e_ss <= E_SS_MAX:
                 out.append(f"|e_ss| {self.e_ss:.2f} deg")
@@ -140,6 +141,8 @@ class RobustnessJob(MainJob):
         for node in self.experiment_nodes:
             if isinstance(node, ControllerNode):
                 self.controller_counters = dict(node.counters)
+                # the MPC's LQ fallback on a solve over its wall-clock budget (load-dependent)
+                self.controller_counters["mpc_fallbacks"] = int(getattr(node.controller, "fallbacks", 0))
         self.end_state = (self.sim.safety.state.name, self.sim.safety.reason)
         super().stop_nodes()
 
@@ -274,7 +277,8 @@ def summary(r: Result) -> str:
     else:
         text = f"RMS {r.rms:.3f} mm, max {r.max_error:.2f} mm"
     text += f", {r.state}"
-    extra = {k: r.controller_counters[k] for k in ("restarts_from_0V", "saturated_ticks") if k in r.controller_counters}
+    extra = {k: r.controller_counters[k] for k in ("restarts_from_0V", "saturated_ticks", "mpc_fallbacks")
+             if k in r.controller_counters}
     if extra:
         text += ", " + ", ".join(f"{k} {v}" for k, v in extra.items())
     return text
@@ -323,15 +327,23 @@ def markdown(results: list[Result]) -> str:
     failing = [r for r in results if not r.holds]
     if failing:
         out += ["**What fails, and the counters** (driver: safety-layer counters during the run; controller: "
-                "its /diagnostics counters)", "", "| run | fails | controller | driver |", "|---|---|---|---|"]
+                "its /diagnostics counters; after an e-stop the controller counts a restart from 0 V on every "
+                "tick, and the driver refuses every command as not enabled)", "", "| run | fails | controller | driver |", "|---|---|---|---|"]
         for r in failing:
             ctrl = ", ".join(f"{k} {v}" for k, v in r.controller_counters.items()
-                             if k in ("restarts_from_0V", "saturated_ticks", "restarts", "dropped_references"))
+                             if k in ("restarts_from_0V", "saturated_ticks", "mpc_fallbacks", "restarts", "dropped_references"))
             drv = ", ".join(f"{k} {v}" for k, v in r.driver.items()
                             if k not in ("ticks", "accepted") and not k.startswith("slew"))
-            out.append(f"| {r.key} | {'; '.join(r.failures())} | {ctrl} | {drv} |")
+            fails = "; ".join(r.failures()).replace("|", "\\|")
+            out.append(f"| {r.key} | {fails} | {ctrl} | {drv} |")
         out.append("")
     return "\n".join(out)
+
+
+def load_results(path: pathlib.Path) -> list[Result]:
+    """Results from a ``--json`` file."""
+    names = set(Result.__dataclass_fields__)
+    return [Result(**{k: v for k, v in row.items() if k in names}) for row in json.loads(path.read_text())]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -347,7 +359,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, help="write the markdown table here")
     parser.add_argument("--json", type=pathlib.Path, help="write every result here")
     parser.add_argument("--list", action="store_true", help="list the runs and exit")
+    parser.add_argument("--from-json", type=pathlib.Path, help="only print (and --out) the table of a --json file")
     args = parser.parse_args(argv)
+    if args.from_json:
+        table = markdown(load_results(args.from_json))
+        print(table)
+        if args.out:
+            args.out.write_text(table + "\n")
+        return 0
     runs = select(all_runs(args.circles), args.only)
     if args.run:
         known = {r.key: r for r in all_runs("all")}
