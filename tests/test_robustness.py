@@ -7,7 +7,7 @@ ENABLED, no limit trip), 25 deg step on both joints |e_ss| <= 0.5 deg and oversh
 RMS <= 1.5x the fault-free value of the same combination.
 
 What CI runs (25 steps of ~2.5 s and two circles of ~16 s, each on a fresh stack: 3 min of wall time
-measured on the shared 2-core machine at load average 8, about 2 min when it is quiet):
+measured on the shared 2-core machine at load average 8; not measured on a quiet one):
 
 - the step of every controller + observer (12) under the issue's fault mix at its worst latency:
   commands 3 ticks late, 5 % lost, 10 % one more tick late (seed 14);
