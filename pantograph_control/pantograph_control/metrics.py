@@ -1,4 +1,5 @@
-"""Step-response and tracking metrics (report 5, 6.4, 7.2: 1 % settling, overshoot, e_ss).
+"""Step-response and tracking metrics (report 5, 6.4, 7.2: 1 % settling, overshoot, e_ss), and
+the total variation of a command (issue 14.7: how much a voltage chatters).
 
 Angles in rad (any consistent unit works), times in s.
 """
@@ -10,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["StepMetrics", "TrackingMetrics", "step_metrics", "tracking_metrics"]
+__all__ = ["StepMetrics", "TrackingMetrics", "step_metrics", "tracking_metrics", "total_variation"]
 
 
 @dataclass(frozen=True)
@@ -133,3 +134,27 @@ def tracking_metrics(t: Sequence[float], y: Sequence[float], reference: Sequence
     e = ra[keep] - ya[keep]
     return TrackingMetrics(rms=float(np.sqrt(np.mean(e * e))), max=float(np.max(np.abs(e))),
                            samples=int(keep.sum()))
+
+
+def total_variation(t: Sequence[float], u, t_start: float | None = None) -> np.ndarray:
+    """Total variation of the command ``u`` per second [V/s]: sum |u[k] - u[k-1]| over the
+    samples with t >= t_start (default all) divided by their time span, per column.
+
+    ``u``: (N,) or (N, m) voltages [V] sampled at the times ``t`` (N,) [s], e.g. the applied
+    voltage of joint_states (``effort``). A constant command gives 0; a command that rises
+    smoothly by 1 V in 1 s gives 1 V/s; +/- 1 V alternating at 1 kHz gives 2000 V/s.
+    Returns an array of shape (m,) (shape () for 1-D ``u``).
+    """
+    ta = np.asarray(t, dtype=float).ravel()
+    ua = np.asarray(u, dtype=float)
+    if ua.shape[:1] != ta.shape:
+        raise ValueError(f"t and u must have the same length, got {ta.size} and {ua.shape[:1]}")
+    if not (np.isfinite(ta).all() and np.isfinite(ua).all()):
+        raise ValueError("t and u must be finite")
+    if ta.size > 1 and np.any(np.diff(ta) <= 0):
+        raise ValueError("t must be strictly increasing")
+    keep = np.ones(ta.size, bool) if t_start is None else ta >= float(t_start)
+    ta, ua = ta[keep], ua[keep]
+    if ta.size < 2:
+        raise ValueError("need at least two samples")
+    return np.abs(np.diff(ua, axis=0)).sum(axis=0) / (ta[-1] - ta[0])

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control.metrics import step_metrics, tracking_metrics
+from pantograph_control.metrics import step_metrics, total_variation, tracking_metrics
 
 
 def first_order(t, tau=0.1, gain=1.0):
@@ -76,3 +76,29 @@ def test_tracking_metrics():
     assert m2.samples < m.samples
     with pytest.raises(ValueError):
         tracking_metrics(t, y, r[:-1])
+
+
+def test_total_variation_per_second():
+    t = np.arange(1001) * 1e-3  # 1 s at 1 kHz
+    ramp = t.copy()  # 0 -> 1 V over 1 s
+    chatter = np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)  # +/- 1 V every tick
+    tv = total_variation(t, np.column_stack([ramp, chatter, np.full(t.size, 3.0)]))
+    assert tv.shape == (3,)
+    assert tv[0] == pytest.approx(1.0)
+    assert tv[1] == pytest.approx(2000.0)
+    assert tv[2] == 0.0
+    assert float(total_variation(t, ramp, t_start=0.5)) == pytest.approx(1.0)
+    # a sine of amplitude A at f Hz varies by 4 A per period
+    s = np.sin(2 * np.pi * 5.0 * t)
+    assert float(total_variation(t, s)) == pytest.approx(20.0, rel=1e-3)
+
+
+def test_total_variation_bad_input():
+    with pytest.raises(ValueError):
+        total_variation([0.0, 1.0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError):
+        total_variation([0.0, 0.0], [1.0, 2.0])
+    with pytest.raises(ValueError):
+        total_variation([0.0, 1.0], [1.0, math.nan])
+    with pytest.raises(ValueError):
+        total_variation([0.0, 1.0], [1.0, 2.0], t_start=0.5)

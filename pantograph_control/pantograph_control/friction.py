@@ -1,0 +1,76 @@
+"""Friction of a servo joint as an equivalent voltage, for feed-forward (report 4.2.5).
+
+The simulator's friction (pantograph_sim.motor) is a dead zone of 0.25 V at rest (report 4.2.5)
+falling along a Stribeck branch to the Coulomb level as the joint speeds up. The MPC
+(:mod:`pantograph_control.mpc_runtime`) and the state-feedback controllers
+(:mod:`pantograph_control.controllers`) add this curve to their command so that their linear
+models need not carry it. No ROS import, numpy only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FrictionCompensation", "nonneg"]
+
+
+def nonneg(name: str, value: Any) -> float:
+    """``value`` as a finite float >= 0 (ValueError naming ``name`` otherwise)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class FrictionCompensation:
+    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report 4.2.5;
+    the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25 V),
+    falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
+    velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
+    """
+
+    static_v: float = 0.25
+    coulomb_v: float = 0.0
+    stribeck_velocity: float = 0.1
+    smoothing_velocity: float = 0.02
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name, nonneg(f.name, getattr(self, f.name)))
+        if self.coulomb_v > self.static_v:
+            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v ({self.static_v} V)")
+        if self.smoothing_velocity <= 0:
+            raise ValueError(f"smoothing_velocity must be > 0 rad/s, got {self.smoothing_velocity}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.static_v > 0.0
+
+    def voltage(self, velocity: Any) -> np.ndarray:
+        """V_f(w) [V] for velocities ``w`` [rad/s] (array), the voltage friction takes away."""
+        w = np.asarray(velocity, dtype=float)
+        speed = np.abs(w)
+        if self.stribeck_velocity > 0:
+            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+        else:
+            fall = np.full_like(speed, self.static_v - self.coulomb_v)
+        return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
+
+    def voltage_at(self, w: float) -> float:
+        """:meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V] (a controller's
+        per-tick path: no numpy dispatch)."""
+        speed = abs(w)
+        drop = self.static_v - self.coulomb_v
+        if self.stribeck_velocity > 0:
+            fall = drop * min(speed / self.stribeck_velocity, 1.0)
+        else:
+            fall = drop
+        s = w / self.smoothing_velocity
+        s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+        return (self.static_v - fall) * s
