@@ -319,6 +319,16 @@ def joint_step(target_deg: tuple[float, float]):
     return drive, target
 
 
+def command_variation_row(job: MainJob, t0: float, t1: float, name: str, section: str) -> Row:
+    """The applied voltage's total variation (joint_states effort, joints A + B) per second over
+    [t0, t1] (issue 14.7: how much the command chatters)."""
+    from pantograph_control.metrics import total_variation
+
+    joint = Recorder.window(job.data.joint, t0, t1)
+    tv = float(total_variation(joint[:, 0], joint[:, 3:5]).sum()) if len(joint) > 1 else math.nan
+    return Row(name, section, "command total variation (A + B)", "", tv, "V/s")
+
+
 def identification(motor: int) -> Experiment:
     amplitude = [0.0, 0.0]
     amplitude[motor] = 1.0
@@ -448,6 +458,7 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         if shape == "square" and controller == "mpc":
             rows.append(Row(name, section, "max corner error", report,
                             corner_error(ref[:, 1:3], err, probe.xy) * 1e3, "mm"))
+        rows.append(command_variation_row(job, holder.get("start", t0), t1, name, section))
         return rows
 
     duration = probe.duration * (1.0 if shape == "circle" else revolutions) + 0.4
@@ -483,6 +494,7 @@ def mpc_step() -> Experiment:
                 row.report, row.passed = "0.26 (target <= 0.127)", row.ours <= 0.127
             elif row.metric.startswith("overshoot"):
                 row.report, row.passed = "< 0.5 (target <= 1)", row.ours <= 1.0
+        rows.append(command_variation_row(job, t0, t1, name, "7.2.1"))
         states = Recorder.window(job.data.state, t0, t1)
         if len(states):
             solve = states[:, 7] * 1e3

@@ -49,6 +49,17 @@ the ADMM / interior-point plugins (osqp, proxqp, highs) are 5-10x slower here ei
 A constraint coupling the joints (the safe workspace linearised along the path) would need
 ``split_joints=False``; the code supports both and a test checks they agree.
 
+Input rate
+----------
+The estimator sees the 4096-count encoder: each count (1.5 mrad) the angle moves makes the state
+estimate, and with the stiff position gain the command, jump by a few tenths of a volt at the
+next solve. That is what the command's chatter along the 2 cm circle is (+/- 0.5 V at every
+5 ms solve; the friction compensation adds under 10 % of it). The weight ``r_rate`` on the
+command's changes filters it: ``r_rate`` 1 with ``q_position`` 6e4 and ``q_velocity`` 6 (only
+the ratios set the gains) quiets the command 2.5x (total variation) with the circle's error
+within 0.2 mm and the 25 deg step within 1.5x the time-optimal bound without overshoot; more
+``r_rate`` trades circle error for quiet (the figures are in the commit that set them).
+
 Offset-free behaviour and the dead zone
 ---------------------------------------
 The plant (report 4.2.5) does not move at rest while |V| < 0.25 V. Measured:
@@ -185,14 +196,15 @@ class MpcConfig:
     input_delay_s: Any = 0.01  #: plant dead time d, s, per joint (report 4.3)
     computation_delay_s: float | None = None  #: estimate-to-actuation delay, s; None = one sample Ts
     clamp: float = 10.0  #: hard input bound |u| <= clamp, V (report 7.2)
-    q_position: Any = 3.0e4  #: tracking weight, V^2/rad^2
-    q_velocity: Any = 3.0  #: velocity tracking weight, V^2 s^2/rad^2
+    #: tracking weight, V^2/rad^2, with r_rate 1 (see "Input rate" in the module docstring)
+    q_position: Any = 6.0e4
+    q_velocity: Any = 6.0  #: velocity tracking weight, V^2 s^2/rad^2
     r_input: Any = 0.0  #: weight on u - uff, 1 (V^2/V^2)
-    r_rate: Any = 0.05  #: input-rate weight on (u_i - u_{i-1}), 1
+    r_rate: Any = 1.0  #: input-rate weight on (u_i - u_{i-1}), 1
     position_lower: Any = (-0.1, -0.5)  #: soft lower joint bound, rad (None = none); report 7.2.3
     position_upper: Any = (0.5, 0.1)  #: soft upper joint bound, rad (None = none); report 7.2.3
-    slack_linear: float = 1.0e5  #: exact-penalty weight rho_1 on eps, V^2/rad
-    slack_quadratic: float = 1.0e8  #: quadratic penalty rho_2 on eps^2, V^2/rad^2 (> 0)
+    slack_linear: float = 2.0e5  #: exact-penalty weight rho_1 on eps, V^2/rad (scales with q_position)
+    slack_quadratic: float = 2.0e8  #: quadratic penalty rho_2 on eps^2, V^2/rad^2 (> 0)
     solver: str = "daqp"  #: CasADi conic plugin
     solver_options: Mapping[str, Any] = field(default_factory=dict)  #: merged over the defaults
     split_joints: bool = True  #: two per-joint QPs (True) or one block-diagonal QP

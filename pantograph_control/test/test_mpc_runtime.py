@@ -157,7 +157,12 @@ def test_friction_compensation_removes_the_stick_slip_at_velocity_reversals():
 
     stats = {}
     for static in (0.0, 0.25):
-        t, true, ref = closed_loop(runtime(friction_static=static), PlantConfig(), seconds=5.2)
+        # the stiff weights this was measured with (r_rate 0.05, q 3e4 / 3): the default r_rate
+        # 1 smooths the stick-slip itself, which leaves less for the compensation to remove
+        rt = runtime(friction_static=static)
+        rt.config = replace(rt.config, r_rate=(0.05, 0.05), q_position=(3e4, 3e4), q_velocity=(3.0, 3.0))
+        rt.mpc = MpcController(rt.config)
+        t, true, ref = closed_loop(rt, PlantConfig(), seconds=5.2)
         late = t >= t[0] + 0.5
         err = np.abs(true[late] - ref[late])
         stats[static] = (float(np.sqrt(np.mean(err ** 2))), float(err.max()))
