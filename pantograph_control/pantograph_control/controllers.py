@@ -33,6 +33,7 @@ import numpy as np
 
 from . import analysis, design
 from .design import DesignError
+from .friction import FrictionCompensation
 from .model import ServoModel
 from .observers import (DerivativeObserver, KalmanObserver, LuenbergerObserver, Observer,
                         as_joint_models, _PLAIN, _vec2)
@@ -83,6 +84,11 @@ STICTION_DEFAULTS: dict[str, float] = {
 }
 #: Static-friction voltage the model-based observers assume by default (report 4.3: 0.25 V).
 OBSERVER_DEAD_ZONE = 0.25
+#: Friction the model-based observers' prediction takes off the applied voltage by default: the
+#: simulator's curve (report 4.2.5: 0.25 V at rest, falling to 0 at 0.1 rad/s), and a joint below
+#: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
+OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": 0.1,
+                                       "stiction_velocity": 0.02}
 DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
 
 
@@ -156,7 +162,8 @@ class _Base:
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None, *,
                  voltage_limit: float = 10.0, feedforward: bool = False,
                  dead_zone: float = 0.0, dead_zone_threshold: float = math.radians(0.1),
-                 bumpless_time_constant: float = 0.05) -> None:
+                 bumpless_time_constant: float = 0.05, feedforward_lead: float | Sequence[float] = 0.0,
+                 friction: FrictionCompensation | None = None) -> None:
         self.ts = _num("ts", ts, 0.0, lo_open=True)
         ma, mb = as_joint_models(model)
         self.gain_k = _readonly([ma.gain, mb.gain])
@@ -165,6 +172,15 @@ class _Base:
         self._tau = _floats(self.tau)
         self.voltage_limit = _num("voltage_limit", voltage_limit, 0.0, lo_open=True)
         self.feedforward = bool(feedforward)
+        lead = _gain2("feedforward_lead", feedforward_lead)
+        if np.any(lead < 0.0):
+            raise DesignError(f"feedforward_lead must be >= 0 s, got {lead.tolist()}")
+        self.feedforward_lead = _readonly(lead)
+        self._lead = _floats(self.feedforward_lead)
+        if friction is not None and not isinstance(friction, FrictionCompensation):
+            raise DesignError(f"friction must be a FrictionCompensation or None, got {friction!r}")
+        self.friction = friction if (friction is not None and friction.enabled and self.feedforward) else None
+        self.friction_voltage = np.zeros(2)  # friction feed-forward of the last call (V)
         self.dead_zone = _num("dead_zone", dead_zone, 0.0)
         if self.dead_zone >= self.voltage_limit:
             raise DesignError(f"dead_zone {self.dead_zone} V must be below voltage_limit {self.voltage_limit} V")
@@ -229,9 +245,26 @@ class _Base:
         e1 = r1 - y1
         u0, u1 = self._law(e0, e1, rv0, rv1, y0, y1, v0, v1)
         if self.feedforward:
-            tau, gk = self._tau, self._gk
-            u0 += (tau[0] * ra0 + rv0) / gk[0]
-            u1 += (tau[1] * ra1 + rv1) / gk[1]
+            tau, gk, lead = self._tau, self._gk, self._lead
+            # the reference velocity when this command acts on the motor (t + lead)
+            w0 = rv0 + ra0 * lead[0]
+            w1 = rv1 + ra1 * lead[1]
+            u0 += (tau[0] * ra0 + w0) / gk[0]
+            u1 += (tau[1] * ra1 + w1) / gk[1]
+            fr = self.friction
+            if fr is not None:
+                # friction where the joint will be then: the estimated velocity carried over the lead
+                # with the reference's acceleration (not the reference velocity: a joint that sticks
+                # does not move at it, and the friction's falling branch is negative damping)
+                w0 = v0 + ra0 * lead[0]
+                w1 = v1 + ra1 * lead[1]
+                f0 = fr.voltage_at(w0)
+                f1 = fr.voltage_at(w1)
+                fv = self.friction_voltage
+                fv[0] = f0
+                fv[1] = f1
+                u0 += f0
+                u1 += f1
         dz = self.dead_zone
         if self._pending is not None:
             t0, t1 = self._pending
@@ -516,7 +549,14 @@ def _split_params(params: Mapping[str, Any] | None, allowed: set[str], what: str
 
 
 _COMMON = {"voltage_limit", "feedforward", "dead_zone", "dead_zone_threshold", "bumpless_time_constant",
-           "check_discrete"}
+           "check_discrete", "feedforward_lead", "friction_static", "friction_coulomb", "friction_stribeck_velocity",
+           "friction_smoothing", "friction"}
+#: configure / ROS name -> FrictionCompensation field (the MPC's names, mpc_runtime.FRICTION_PARAMETERS)
+FRICTION_KEYS = {"friction_static": "static_v", "friction_coulomb": "coulomb_v",
+                 "friction_stribeck_velocity": "stribeck_velocity", "friction_smoothing": "smoothing_velocity"}
+#: Friction feed-forward of the linear controllers by default (with ``feedforward``): the simulator's
+#: curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s; ``friction_static`` 0 = off).
+FRICTION_DEFAULTS: dict[str, float] = {"friction_static": 0.25}
 
 
 def _per_joint(models: tuple[ServoModel, ServoModel], fn):
@@ -577,6 +617,19 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
         raise DesignError(f"unknown observer {obs!r}; valid: {', '.join(OBSERVER_NAMES)}")
     for key in ("dead_zone", "dead_zone_threshold"):
         p.setdefault(key, STICTION_DEFAULTS[key])
+    # P and PV stay the report's laws; the derivative observer's velocity lags ~2 zeta / cutoff (36 ms),
+    # longer than the compensation looks ahead, so with it the friction is not compensated by default
+    if name.startswith("state_feedback") and obs != "derivative":
+        for key, value in FRICTION_DEFAULTS.items():
+            p.setdefault(key, value)
+    p.setdefault("friction_static", 0.0)
+    friction_fields = {FRICTION_KEYS[k]: p.pop(k) for k in list(p) if k in FRICTION_KEYS}
+    try:
+        p["friction"] = FrictionCompensation(**friction_fields)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name}: {exc}") from None
+    if "feedforward_lead" not in p:
+        p["feedforward_lead"] = [ts + m.delay for m in models]
     if name == "p":
         p = _split_params(p, _COMMON | {"kp"}, "p controller")
         check = bool(p.pop("check_discrete", True))
@@ -682,8 +735,10 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
         return DerivativeObserver(ts, **p)
     if name == "luenberger":
         p = _split_params(params, {"poles", "gain", "method", "q", "r", "delay_compensation",
-                                   "dead_zone", "stiction_velocity"}, "luenberger observer")
-        p.setdefault("dead_zone", OBSERVER_DEAD_ZONE)
+                                   "dead_zone", "stiction_velocity", "friction_stribeck_velocity"},
+                          "luenberger observer")
+        for key, value in OBSERVER_FRICTION.items():
+            p.setdefault(key, value)
         method = p.pop("method", "place")
         if method not in ("place", "acker", "lq"):
             raise DesignError(f"luenberger method must be 'place' or 'lq', got {method!r}")
@@ -701,8 +756,9 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
             return LuenbergerObserver(ts, model, poles=None, gain=p.pop("gain"), **p)
         return LuenbergerObserver(ts, model, poles=p.pop("poles", (-400.0, -100.0)), **p)
     p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation",
-                               "dead_zone", "stiction_velocity"}, "kalman observer")
-    p.setdefault("dead_zone", OBSERVER_DEAD_ZONE)
+                               "dead_zone", "stiction_velocity", "friction_stribeck_velocity"}, "kalman observer")
+    for key, value in OBSERVER_FRICTION.items():
+        p.setdefault(key, value)
     # the filter starts at the steady-state covariance, so propagating P changes nothing
     # (1.5e-16 rad over a closed-loop run, bench/bench_core.py) and costs 2.5x the update
     p.setdefault("steady_state", True)

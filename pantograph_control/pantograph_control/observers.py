@@ -40,6 +40,7 @@ import numpy as np
 import scipy.linalg
 
 from .design import DesignError, check_poles
+from .friction import FrictionCompensation
 from .model import DelayedDiscreteModel, ServoModel, delayed_zoh
 
 __all__ = [
@@ -219,7 +220,7 @@ class _ModelBased:
     name = "model"
 
     def __init__(self, model, ts: float, delay_compensation: bool, dead_zone: float = 0.0,
-                 stiction_velocity: float = 0.2) -> None:
+                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
         self.models = as_joint_models(model)
         try:
             self.dead_zone = float(dead_zone)
@@ -231,6 +232,11 @@ class _ModelBased:
         if not (math.isfinite(self.stiction_velocity) and self.stiction_velocity >= 0):
             raise DesignError(f"stiction_velocity must be >= 0 rad/s, got {stiction_velocity}")
         self.ts = _check_ts(ts)
+        try:
+            self.friction = (FrictionCompensation(self.dead_zone, 0.0, friction_stribeck_velocity)
+                             if (self.dead_zone > 0.0 and friction_stribeck_velocity > 0.0) else None)
+        except (TypeError, ValueError) as exc:
+            raise DesignError(f"observer friction: {exc}") from None
         self.delay_compensation = bool(delay_compensation)
         dms: list[DelayedDiscreteModel] = []
         for m in self.models:
@@ -277,12 +283,34 @@ class _ModelBased:
         the model input is taken as 0; the linear model would otherwise predict a creeping
         motion K u and bias the estimate (by up to K/(tau (l1/tau + l2)) rad and K rad/s per
         volt of residual drive), which would stop an integrating controller short of the target.
+        With ``friction`` (a :class:`~pantograph_control.friction.FrictionCompensation`, from
+        ``friction_stribeck_velocity`` > 0) a moving joint's input is the drive less the friction
+        at the estimated velocity (the plant's Stribeck branch: 0.25 V at rest falling to 0 at
+        0.1 rad/s): without it a joint tracking slowly (the 2 cm circle's joints stay below
+        0.17 rad/s) on less than the dead zone is modelled as stuck, or as moving on the whole
+        drive, and the Kalman filter (velocity gain 0.24 s^-2) never corrects its velocity.
         """
         a0, b0, a1, b1 = self.delay_line.older()
         dz = self.dead_zone
         if dz <= 0.0:
             return a0, b0, a1, b1
         vs = self.stiction_velocity
+        fr = self.friction
+        if fr is not None:
+            # moving: the drive less the friction at the estimated velocity; at rest: stuck inside the dead zone
+            if abs(om0) <= vs and abs(a0) <= dz:
+                a0 = a1 = 0.0
+            else:
+                f = fr.voltage_at(om0)
+                a0 -= f
+                a1 -= f
+            if abs(om1) <= vs and abs(b0) <= dz:
+                b0 = b1 = 0.0
+            else:
+                f = fr.voltage_at(om1)
+                b0 -= f
+                b1 -= f
+            return a0, b0, a1, b1
         if abs(om0) <= vs:
             if abs(a0) <= dz:
                 a0 = 0.0
@@ -450,10 +478,10 @@ class LuenbergerObserver(_ModelBased):
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None,
                  poles: Sequence[complex] | None = (-400.0, -100.0), gain: Sequence[float] | None = None,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
-                 stiction_velocity: float = 0.2) -> None:
+                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
         from .linear_design import acker  # python-control's acker, without its import (matplotlib, ~30 MB)
 
-        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity)
+        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
         if gain is not None:
             lg = np.asarray(gain, dtype=float).ravel()
             if lg.shape != (2,) or not np.isfinite(lg).all():
@@ -507,8 +535,8 @@ class KalmanObserver(_ModelBased):
                  q: float | Sequence[float] | np.ndarray = 50.0, r: float = 0.1,
                  noise: str = "continuous", steady_state: bool = False,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
-                 stiction_velocity: float = 0.2) -> None:
-        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity)
+                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
+        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
         if noise not in ("continuous", "discrete"):
             raise DesignError(f"Kalman noise mapping must be 'continuous' or 'discrete', got {noise!r}")
         qc = _weight2(q, "Kalman Q")

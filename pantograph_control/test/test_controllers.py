@@ -223,3 +223,37 @@ def test_factory_refuses_designs_unstable_at_the_rate():
         make_controller("p", {}, rate=-5.0)
     with pytest.raises(DesignError, match="unknown observer"):
         make_controller("state_feedback_lq", {}, observer="magic")
+
+
+def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_velocity():
+    """u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
+    computation plus the plant delay), plus the friction curve at the estimated velocity carried
+    over the lead (friction.FrictionCompensation, the MPC's)."""
+    from pantograph_control.friction import FrictionCompensation
+
+    m = ServoModel()
+    lead = 0.001 + m.delay
+    c = make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error", "dead_zone": 0.0},
+                        m, 1000.0, observer="kalman")
+    assert c.feedforward_lead.tolist() == pytest.approx([lead, lead])
+    assert c.friction == FrictionCompensation()  # the simulator's curve by default
+    c.reset((0.0, 0.0), (0.05, -0.05), (0.0, 0.0))
+    c.compute((0.0, 0.0), (0.05, -0.05), (2.0, 2.0), (0.0, 0.0), (0.05, -0.05))  # (bumpless first tick)
+    u = c.compute((0.0, 0.0), (0.05, -0.05), (2.0, 2.0), (0.0, 0.0), (0.05, -0.05)).copy()
+    xi = c.integrator.copy()
+    w = np.array([0.05, -0.05]) + 2.0 * lead
+    expected_ff = (m.time_constant * 2.0 + w) / m.gain + FrictionCompensation().voltage(w)
+    law = -c.ki * xi  # (no position or velocity error)
+    np.testing.assert_allclose(u - law, expected_ff, atol=1e-9)
+    np.testing.assert_allclose(c.friction_voltage, FrictionCompensation().voltage(w))
+    # off: without feed-forward, with friction_static 0, for P / PV and with the derivative observer
+    assert make_controller("state_feedback_lq", {"feedforward": False}, m, 1000.0, observer="kalman").friction is None
+    assert make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error",
+                                                 "friction_static": 0.0}, m, 1000.0).friction is None
+    assert make_controller("pv", {"feedforward": True}, m, 1000.0).friction is None
+    assert make_controller("state_feedback_place", {"feedforward": True, "reference_mode": "error"}, m, 1000.0,
+                           observer="derivative").friction is None
+    with pytest.raises(DesignError, match="coulomb_v"):
+        make_controller("state_feedback_lq", {"friction_static": 0.1, "friction_coulomb": 0.2}, m, 1000.0)
+    with pytest.raises(DesignError, match="feedforward_lead"):
+        make_controller("state_feedback_lq", {"feedforward_lead": -0.01}, m, 1000.0)

@@ -52,7 +52,10 @@ class Reference:
         else:
             u = (c.kx[:, 0] * e + vel_term * c.kx[:, 1]) - c.ki * self.xi
         if c.feedforward:
-            u = u + (c.tau * ra + rv) / c.gain_k
+            lead = c.feedforward_lead
+            u = u + (c.tau * ra + (rv + ra * lead)) / c.gain_k
+            if c.friction is not None:  # friction at the estimated velocity carried over the lead
+                u = u + c.friction.voltage(v + ra * lead)
         dz = c.dead_zone
         if self.pending is not None:
             target, self.pending = self.pending, None
@@ -127,6 +130,15 @@ def _cases():
                 [10.0, 7.5], TS, MODELS, feedforward=ff, dead_zone=dz, **COMMON)
             yield f"pv dz={dz} ff={ff}", lambda dz=dz, ff=ff: PVController(
                 [15.46, 12.0], [0.535, 0.41], TS, MODELS, feedforward=ff, dead_zone=dz, **COMMON)
+    from pantograph_control.friction import FrictionCompensation
+    for kind in ("pv", "sf"):
+        yield f"{kind} ff lead + friction", lambda kind=kind: (
+            PVController([15.46, 12.0], [0.535, 0.41], TS, MODELS, feedforward=True, dead_zone=0.2,
+                         feedforward_lead=[0.011, 0.0115], friction=FrictionCompensation(0.25, 0.05), **COMMON)
+            if kind == "pv" else
+            StateFeedbackController([[117.6, 2.70], [50.1, 1.59]], [-1170.7, -344.9], TS, MODELS,
+                                    reference_mode="error", feedforward=True, dead_zone=0.2,
+                                    feedforward_lead=0.011, friction=FrictionCompensation(), **COMMON))
     yield "pv no bumpless offset", lambda: PVController(15.46, 0.535, TS, bumpless_time_constant=0.0,
                                                         dead_zone=0.2, **COMMON)
     for aw in ("conditional", "back_calculation", "none"):
