@@ -223,3 +223,40 @@ def test_factory():
         make_observer("derivative", {}, rate=0.0)
     with pytest.raises(DesignError, match="Nyquist"):
         make_observer("derivative", {"cutoff": 5000.0}, rate=1000.0)
+
+
+@pytest.mark.parametrize("name", ["kalman", "luenberger"])
+def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
+    """pantograph_sim plant (dead zone 0.25 V, Stribeck friction to 0 at 0.1 rad/s), a P loop on the
+    encoder dragging the joint along a 0.06 rad/s ramp (it stick-slips inside the Stribeck band, as
+    the 2 cm circle's joints do). With the friction taken off the applied voltage (the default)
+    the estimate stays closer than with the dead-zone rule alone (friction_stribeck_velocity 0,
+    stiction_velocity 0.2: the former default), which calls the crawling joint stuck."""
+    from pantograph_sim.plant import PantographPlant, PlantConfig
+
+    def estimate_errors(params):
+        """RMS position [rad] and velocity [rad/s] errors of joint A after 0.5 s."""
+        plant = PantographPlant(PlantConfig(), TS)
+        plant.reset((0.0, 0.0))
+        obs = make_observer(name, params, ServoModel(), 1000.0)
+        obs.reset((0.0, 0.0))
+        pos, vel = [], []
+        for k in range(4000):
+            t = k * TS
+            y = plant.measure()
+            r = 0.06 * t
+            u = np.array([0.06 / 1.53 + 30.0 * (r - y[0]), -(0.06 / 1.53 + 30.0 * (r + y[1]))])
+            out = obs.update(y, u)
+            if t >= 0.5:
+                pos.append(plant.position[0] - out.position[0])
+                vel.append(plant.velocity[0] - out.velocity[0])
+            plant.step(u)
+        return float(np.sqrt(np.mean(np.square(pos)))), float(np.sqrt(np.mean(np.square(vel))))
+
+    (p_with, v_with) = estimate_errors({})
+    (p_without, v_without) = estimate_errors({"friction_stribeck_velocity": 0.0, "stiction_velocity": 0.2})
+    # measured: Kalman 0.9 vs 2.1 mrad, 0.028 vs 0.061 rad/s; Luenberger 0.42 vs 0.42 mrad, 0.015 vs 0.027 rad/s
+    assert v_with < 0.65 * v_without, (v_with, v_without)
+    assert p_with < 1.1 * p_without, (p_with, p_without)
+    if name == "kalman":
+        assert p_with < 0.6 * p_without, (p_with, p_without)
