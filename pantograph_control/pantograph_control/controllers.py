@@ -89,7 +89,11 @@ OBSERVER_DEAD_ZONE = 0.25
 #: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
 OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": 0.1,
                                        "stiction_velocity": 0.02}
-DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
+#: Kalman: 20 rather than the report's 13 rad/s: its velocity gain 1.59 V s/rad is below the 2.5 V s/rad
+#: of negative damping on the simulator's Stribeck branch, and with the Kalman filter's slow velocity
+#: (gain 0.24 s^-2) the loop stick-slips along the 2 cm circle (1.4 mm RMS); 20 rad/s (Kx2 2.74, like the
+#: placement's) tracks it within 0.3 mm and settles the 25 deg step faster, PM 75 deg.
+DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 20.0}
 
 
 @runtime_checkable
