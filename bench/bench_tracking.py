@@ -21,6 +21,7 @@ over all of it. TV: the applied voltage's total variation per second, both joint
     .venv/bin/python bench/bench_tracking.py                          # the six SF pairs + MPC
     .venv/bin/python bench/bench_tracking.py --pairs state_feedback_lq:kalman mpc:kalman
     .venv/bin/python bench/bench_tracking.py --params '{"feedforward_lead": 0}'   # controller overrides
+    .venv/bin/python bench/bench_tracking.py --pairs mpc:kalman --no-budget --step  # deterministic MPC
 """
 from __future__ import annotations
 
@@ -50,8 +51,20 @@ MAX_EXTRAPOLATION = 0.02
 SF_PAIRS = [(c, o) for o in ("derivative", "luenberger", "kalman") for c in ("state_feedback_place", "state_feedback_lq")]
 
 
+def _without_budget(ctrl) -> None:
+    """The MPC without its wall-clock time budget (deterministic: a solve that overruns Ts on a loaded
+    machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does."""
+    from dataclasses import replace
+
+    from pantograph_control.mpc import MpcController
+
+    if hasattr(ctrl, "mpc"):
+        ctrl.config = replace(ctrl.config, time_budget_s=10.0)
+        ctrl.mpc = MpcController(ctrl.config)
+
+
 def run(controller: str, observer: str, params: dict | None = None, revolutions: float = 2.0,
-        plant_config=None, shape: str = "circle") -> dict:
+        plant_config=None, shape: str = "circle", budget: bool = True) -> dict:
     from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
     from pantograph_control.metrics import total_variation
     from pantograph_kinematics import paths
@@ -62,6 +75,8 @@ def run(controller: str, observer: str, params: dict | None = None, revolutions:
     settings = LoopSettings(controller=controller, observer=observer, rate=RATE,
                             controller_params=dict(params or {}))
     ctrl = build_linear_controller(settings)
+    if not budget:
+        _without_budget(ctrl)
     obs = build_observer(settings)
     ts = 1.0 / RATE
     hold = 0.2  # s at the start pose before the path starts, as the main job's hold
@@ -130,7 +145,7 @@ def run(controller: str, observer: str, params: dict | None = None, revolutions:
 
 
 def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict | None = None,
-         duration: float = 1.0, plant_config=None) -> dict:
+         duration: float = 1.0, plant_config=None, budget: bool = True) -> dict:
     """A joint step from rest at 0 to ``target_deg`` (the main job's MPC step 7.2.1: a constant
     reference/joints, no preview), same loop as :func:`run`; 1 % settling, overshoot and |e_ss|
     of joint A as the main job computes them (on the encoder angle)."""
@@ -140,6 +155,8 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
 
     settings = LoopSettings(controller=controller, observer=observer, rate=RATE, controller_params=dict(params or {}))
     ctrl = build_linear_controller(settings)
+    if not budget:
+        _without_budget(ctrl)
     obs = build_observer(settings)
     ts = 1.0 / RATE
     n = int(round(duration * RATE))
@@ -176,13 +193,20 @@ def main(argv=None) -> int:
     ap.add_argument("--params", default="{}", help="controller parameters (JSON) for every pair")
     ap.add_argument("--revolutions", type=float, default=2.0)
     ap.add_argument("--shape", default="circle", choices=("circle", "square"))
+    ap.add_argument("--no-budget", action="store_true", help="MPC without its time budget (deterministic)")
+    ap.add_argument("--step", action="store_true", help="also the 23.65 deg joint-A step of each pair")
     args = ap.parse_args(argv)
     pairs = [tuple(p.split(":")) for p in args.pairs] if args.pairs else SF_PAIRS + [("mpc", "kalman")]
     params = json.loads(args.params)
     print(f"{'controller':22s} {'observer':11s} {'RMS mm':>7s} {'max mm':>7s} {'TV V/s':>8s}")
     for c, o in pairs:
-        r = run(c, o, params, args.revolutions, shape=args.shape)
-        print(f"{c:22s} {o:11s} {r['rms_mm']:7.3f} {r['max_mm']:7.3f} {r['tv']:8.1f}   ({r['wall_s']:.1f} s)", flush=True)
+        r = run(c, o, params, args.revolutions, shape=args.shape, budget=not args.no_budget)
+        line = f"{c:22s} {o:11s} {r['rms_mm']:7.3f} {r['max_mm']:7.3f} {r['tv']:8.1f}"
+        if args.step:
+            s = step(c, o, params=params, budget=not args.no_budget)
+            line += (f"   step {s['settling_s'] * 1e3:.0f} ms {s['overshoot_pct']:.2f} % "
+                     f"{s['e_ss_deg']:.3f} deg TV {s['tv']:.1f}")
+        print(line + f"   ({r['wall_s']:.1f} s)", flush=True)
     return 0
 
 
