@@ -135,6 +135,10 @@ def build_linear_controller(settings: LoopSettings, name: str | None = None):
     params.update(_common(settings))
     if name.startswith("state_feedback"):
         params.setdefault("reference_mode", "error" if settings.feedforward else "integral")
+        if settings.delay_compensation and settings.observer in ("derivative", "luenberger"):
+            # the node hands over the state predicted over the dead time and the reference there
+            # (uses_prediction, model.DeadTimePredictor): the law must not lead again
+            params.setdefault("feedforward_lead", 0.0)
     params["feedforward"] = settings.feedforward
     return make_controller(name, params, settings.models, settings.rate, observer=settings.observer)
 
@@ -206,6 +210,21 @@ def params_from_mapping(mapping: Mapping[str, Any], prefix: str) -> dict[str, An
     return out
 
 
+def uses_prediction(controller, settings: LoopSettings) -> bool:
+    """Whether the controller node runs ``controller`` on the state predicted over the loop's dead
+    time (model.DeadTimePredictor, ``delay_compensation``): state feedback (report 6's designs, made
+    for the delay-free plant, with integral action) with the derivative or the Luenberger observer.
+
+    Not P and PV (report 5: without an integrator their final error is where the static friction
+    stops them, and the report's bench figures are for the current estimate), not the MPC (it
+    predicts on its own), and not with the Kalman observer: the report's Kalman filter barely
+    corrects its velocity (gain 0.24 s^-2), its estimate runs up to 0.7 deg ahead of a joint stuck
+    in the dead zone, and predicted on over 11 ms that keeps the command below break-away (measured
+    on the 2 cm circle: 0.30 -> 1.97 mm RMS with LQ, 0.32 -> 1.98 mm with placement)."""
+    return (settings.delay_compensation and hasattr(controller, "integrator")
+            and settings.observer in ("derivative", "luenberger"))
+
+
 def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,
                       derivative_damping: float = 0.9):
     """The :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one sample of
@@ -216,10 +235,8 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
     from . import analysis
 
     model = settings.models[0]
-    # with the dead-time predictor (state feedback) the law sees the plant as delay-free, one tick of
-    # computation left
-    predicted = settings.delay_compensation and hasattr(controller, "integrator")
-    loop_delay = 1.0 / settings.rate + (0.0 if predicted else model.delay)
+    # with the dead-time predictor the law sees the plant as delay-free, one tick of computation left
+    loop_delay = 1.0 / settings.rate + (0.0 if uses_prediction(controller, settings) else model.delay)
     if hasattr(controller, "kx"):
         kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
     elif hasattr(controller, "kv"):

@@ -56,9 +56,10 @@ from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QO
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
-                            check_names, loop_delay_margin, split_design_parameters, summarize)
+                            check_names, loop_delay_margin, split_design_parameters, summarize, uses_prediction)
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
+from .friction import without_compensation
 from .model import DeadTimePredictor
 from .observer_node import declare_model_parameters, model_from_parameters
 
@@ -214,6 +215,8 @@ class ControllerNode(Node):
         self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
         self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
         self._pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
+        # the last commands with the friction feed-forward they carry (the predictor's linear part)
+        self._friction_sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)
         self._make_predictor()
         self.get_logger().info(f"controller up: {self.summary.text}")
 
@@ -415,6 +418,9 @@ class ControllerNode(Node):
         self.command_pub.publish(command)
         self._answered_ns = stamp
         self._sent.append((stamp, command.voltage[0], command.voltage[1]))
+        friction = getattr(self.controller, "friction_voltage", None)
+        if self._predictor is not None and friction is not None:
+            self._friction_sent.append(((command.voltage[0], command.voltage[1]), (friction[0], friction[1])))
         self.counters["commands"] += 1
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
         if any(saturated):
@@ -514,15 +520,12 @@ class ControllerNode(Node):
                 return
 
     def _make_predictor(self) -> None:
-        """The dead-time predictor of the state-feedback laws (``delay_compensation``; report 6's
-        designs, made for the delay-free plant, with integral action), its history of applied
-        voltages carried over from the last one. P and PV (report 5) act on the current estimate:
-        without an integrator their final error is where the static friction stops them, and the
-        report's bench figures are for that; the MPC predicts on its own."""
+        """The dead-time predictor of the laws that take one (configuration.uses_prediction), its
+        history of applied voltages carried over from the last one."""
         old = getattr(self, "_predictor", None)
         self._predictor = None
         self._lead_ns = (0, 0)
-        if not self.settings.delay_compensation or not hasattr(self.controller, "integrator"):
+        if not uses_prediction(self.controller, self.settings):
             return
         self._predictor = DeadTimePredictor(self.settings.models, 1.0 / self.settings.rate)
         self._lead_ns = tuple(round(lead * 1e9) for lead in self._predictor.lead)
@@ -546,6 +549,11 @@ class ControllerNode(Node):
             return
         last, self._pushed_ns = self._pushed_ns, stamp
         ticks = 1 if last is None or stamp <= last else min(round((stamp - last) / self._period_ns), MAX_PREDICTOR_GAP)
+        # the linear model sees the voltage less the friction feed-forward it carries (the law
+        # adds that to cancel the friction the model lacks)
+        friction = getattr(self.controller, "friction_voltage", None)
+        if friction is not None and self._friction_sent:
+            applied = without_compensation(applied, self._friction_sent, friction)
         self._predictor.push(applied, ticks)
 
     def _restart_from_0V(self) -> None:

@@ -74,3 +74,18 @@ class FrictionCompensation:
         s = w / self.smoothing_velocity
         s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
         return (self.static_v - fall) * s
+
+
+def without_compensation(applied, sent, current) -> list[float]:
+    """The voltage ``applied`` to each joint (V) less the friction compensation it carries: the
+    friction part of the newest sent command it equals, per joint (``sent``: (command, friction)
+    pairs, oldest first), else ``current`` (a slew-limited or clamped voltage matches none). What a
+    linear model of the plant is to be fed with (the MPC's estimator, the dead-time predictor)."""
+    out = [float(applied[0]) - float(current[0]), float(applied[1]) - float(current[1])]
+    for j in range(2):
+        a = float(applied[j])
+        for command, friction in reversed(sent):
+            if command[j] == a:
+                out[j] = a - friction[j]
+                break
+    return out

@@ -73,7 +73,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .design import DesignError
-from .friction import FrictionCompensation, nonneg as _nonneg
+from .friction import FrictionCompensation, nonneg as _nonneg, without_compensation
 from .model import ServoModel
 from .mpc import MpcConfig, MpcController
 from .mpc_estimator import AppliedVoltageEstimator, OffsetFreeEstimatorConfig
@@ -343,18 +343,12 @@ class MpcRuntime:
         del self._sent[:-SENT_HISTORY]
 
     def _linear_part(self, applied_voltage) -> np.ndarray:
-        """The applied voltage (V) less the friction compensation it carries: the friction part of
-        the sent command it equals (the newest such, per joint), else the current one (a
-        slew-limited or clamped voltage). Without ``applied_voltage``: the last linear command."""
+        """The applied voltage (V) less the friction compensation it carries
+        (:func:`~pantograph_control.friction.without_compensation`). Without ``applied_voltage``: the
+        last linear command."""
         if applied_voltage is None:
             return self._u_linear.copy()
         applied = np.array(applied_voltage, dtype=float).reshape(-1)
         if applied.shape != (2,) or not np.isfinite(applied).all():
             return self._u_linear.copy()
-        out = applied - self.friction_voltage
-        for j in range(2):
-            for command, friction in reversed(self._sent):
-                if command[j] == applied[j]:
-                    out[j] = applied[j] - friction[j]
-                    break
-        return out
+        return np.array(without_compensation(applied, self._sent, self.friction_voltage))
