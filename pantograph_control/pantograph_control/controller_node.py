@@ -93,6 +93,8 @@ DESIGN_PARAMETERS = {
     "mpc.friction_stribeck_velocity": ("mpc", "friction_stribeck_velocity"),
     "mpc.friction_smoothing": ("mpc", "friction_smoothing"),
     "mpc.time_budget": ("mpc", "time_budget"),
+    "mpc.tracking_weight": ("mpc", "tracking_weight"),
+    "mpc.velocity_weight": ("mpc", "velocity_weight"),
 }
 #: Design parameters whose 0 is a value ("off"), not "the default".
 ZERO_IS_A_VALUE = ("mpc.friction_static", "mpc.friction_coulomb")
@@ -162,6 +164,15 @@ class ControllerNode(Node):
         d("mpc.friction_coulomb", 0.0, describe("MPC friction compensation above the Stribeck velocity [V]", 0.0, 2.0))
         d("mpc.friction_stribeck_velocity", 0.1, describe("velocity where the friction reaches its Coulomb level [rad/s]", 1e-3, 10.0))
         d("mpc.friction_smoothing", 0.02, describe("velocity band smoothing the friction's sign [rad/s]", 1e-4, 1.0))
+        d("mpc.tracking_weight", 0.0, describe("MPC weight on the joint-angle error [V^2/rad^2]; 0 = the design's "
+                                               "(6e4)", 0.0, 1e9))
+        # the MPC's velocity weight: 30 rather than the design's 6 (mpc.MpcConfig), so that the MPC
+        # holds a plant that is not its model (issue 14; pure core, 25 deg step: delay 3 ms 3.2 % ->
+        # 0.8 % overshoot and no limit cycle, tau -30 % 7.1 % -> 1.0 %); the design's weights give a
+        # faster step on the model itself (main job, 23.65 deg: 141 ms against ~110 ms)
+        d("mpc.velocity_weight", 30.0, describe("MPC weight on the joint-velocity error [V^2 s^2/rad^2]; 0 = the "
+                                                "design's (6, the faster step on an exact model); 30 holds a "
+                                                "plant 30 % faster or with a 3 ms delay", 0.0, 1e9))
         d("mpc.time_budget", 0.0, describe("wall time a solve may take before the LQ law answers the tick [s]; "
                                            "0 = the MPC period (a lockstep run, where time waits for the "
                                            "solve, may set it large)", 0.0, 10.0))

@@ -84,6 +84,7 @@ MPC_PARAMETERS = {
     "solver": "solver",
     "input_rate_weight": "r_rate",
     "tracking_weight": "q_position",
+    "velocity_weight": "q_velocity",
     "soft_weight": "slack_linear",
     "output_min": "position_lower",
     "output_max": "position_upper",
