@@ -409,10 +409,16 @@ class PController(_Base):
 class PVController(_Base):
     """u = Kp (r - y) - Kv omega (report 5.2, eq. 22); with feed-forward Kv (r_dot - omega) + u_ff.
 
-    omega comes from the observer (the report's filtered derivative, 50 rad/s, damping 0.9).
+    omega comes from the observer (the report's filtered derivative, 50 rad/s, damping 0.9); y is
+    the measured angle (``uses_measurement``: the node passes the encoder angle of the tick). With
+    no integral action the joint stops where the static friction holds it against Kp (r - y); a
+    model-based estimate that runs ahead of a stuck joint (the report's Kalman filter, 0.7 deg
+    with Coulomb friction) would stop it that much shorter (1.36 deg, issue 14).
     """
 
     name = "pv"
+    #: the node passes the measured angle (joint_states of the same tick) as ``position``
+    uses_measurement = True
 
     def __init__(self, kp: float | Sequence[float], kv: float | Sequence[float], ts: float,
                  model=None, **kw: Any) -> None:

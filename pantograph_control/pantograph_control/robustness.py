@@ -3,7 +3,7 @@
 The real nodes in one process on the lockstep simulator, as the main job runs them
 (:class:`~pantograph_control.main_job.MainJob`, deterministic and seeded), at the shipped default
 design (``pantograph.yaml``). For every controller (pv, state_feedback_place, state_feedback_lq,
-mpc) with every observer (derivative, luenberger, kalman): a 25 deg step on both joints and the
+mpc) with every observer (derivative, luenberger, kalman): a 25 deg step on both joints (A down, B up) and the
 report's circle (the main job's ``tracking("circle", ...)``, 2 revolutions, RMS end-effector error
 over the second), under each condition of :data:`CONDITIONS`:
 
@@ -46,7 +46,10 @@ FAULT_SEED = 14
 FAULT_MIX = {"timing_faults.loss": 0.05, "timing_faults.jitter": 0.10, "timing_faults.jitter_ticks": 1,
              "timing_faults.seed": FAULT_SEED}
 
-STEP_DEG = (25.0, 25.0)
+#: The 25 deg step, joint A down and joint B up from home: an overshoot of 10 % stays inside the
+#: safe workspace there (up from home on both joints leaves it at 8 %, lambda_B max, so a loop
+#: within the criterion could e-stop).
+STEP_DEG = (-25.0, 25.0)
 STEP_DURATION = 1.5  # [s] of simulated time
 OVERSHOOT_MAX = 10.0  # [%]
 E_SS_MAX = 0.5  # [deg]
