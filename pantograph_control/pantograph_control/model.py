@@ -315,6 +315,26 @@ class DeadTimePredictor:
         ts = _check_positive("ts", ts)
         self.ts = ts
         self._phi, self._m, self._n = [], [], []
+        for model, m in zip(models, self._m_arrays(models, ts)):
+            a, b, _, _ = model.matrices()
+            dm = delayed_zoh(a, b, ts, model.delay)
+            n = dm.n_delay
+            phi = np.linalg.matrix_power(dm.phi, n + 1)
+            self._phi.append(tuple(float(v) for v in phi.ravel()))
+            self._m.append((tuple(m[0]), tuple(m[1])))
+            self._n.append(n)
+        self.lead = tuple((n + 1) * ts for n in self._n)
+        #: per joint, the change of the prediction per volt added to every voltage in the window
+        #: (an input disturbance estimate, the MPC's): sum of M_j [rad/V, rad/s/V]
+        self.input_offset_gain = tuple((float(m[0].sum()), float(m[1].sum())) for m in self._m_arrays(models, ts))
+        # applied voltages, newest first (one row more than the prediction reads: the MPC's
+        # estimator propagates the tick that just ended from it)
+        self._hist = [[0.0, 0.0] for _ in range(max(self._n) + 3)]
+
+    @staticmethod
+    def _m_arrays(models, ts: float) -> list[np.ndarray]:
+        """Per joint the (2, n + 2) weights M of the voltages u_{k-j}, j = 0 .. n+1."""
+        out = []
         for model in models:
             a, b, _, _ = model.matrices()
             dm = delayed_zoh(a, b, ts, model.delay)
@@ -324,12 +344,13 @@ class DeadTimePredictor:
                 power = np.linalg.matrix_power(dm.phi, n - i)
                 m[:, n - i] += (power @ dm.gamma0)[:, 0]
                 m[:, n - i + 1] += (power @ dm.gamma1)[:, 0]
-            phi = np.linalg.matrix_power(dm.phi, n + 1)
-            self._phi.append(tuple(float(v) for v in phi.ravel()))
-            self._m.append((tuple(m[0]), tuple(m[1])))
-            self._n.append(n)
-        self.lead = tuple((n + 1) * ts for n in self._n)
-        self._hist = [[0.0, 0.0] for _ in range(max(self._n) + 2)]  # applied voltages, newest first
+            out.append(m)
+        return out
+
+    @property
+    def history(self) -> list[list[float]]:
+        """The applied voltages, newest first (rows [A, B], V); read only."""
+        return self._hist
 
     def reset(self, applied=(0.0, 0.0)) -> None:
         """Every voltage in flight ``applied`` (V)."""
@@ -345,7 +366,7 @@ class DeadTimePredictor:
         for _ in range(max(1, int(ticks)) - 1):
             hist.insert(0, [last[0], last[1]])
         hist.insert(0, [float(applied[0]), float(applied[1])])
-        del hist[max(self._n) + 2:]
+        del hist[max(self._n) + 3:]
 
     def predict(self, position, velocity) -> tuple[list[float], list[float]]:
         """(position, velocity) of both joints ``lead`` ahead of the estimate (rad, rad/s)."""

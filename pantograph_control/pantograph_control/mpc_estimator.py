@@ -169,7 +169,8 @@ class AppliedVoltageEstimator:
     it), and so is every voltage that acts on the motor during the next dead time D = c + d (c: one
     driver tick until the next command is applied, d: the plant's transport delay): the MPC can plan
     from the state predicted at t_k + D with no delay of its own, whatever the timing was
-    (a Smith predictor with the measured history, exact for the linear model).
+    (a Smith predictor with the measured history, exact for the linear model; the prediction is
+    :class:`pantograph_control.model.DeadTimePredictor`, whose history this estimator shares).
 
     Per joint, state [theta, omega, d_hat] (rad, rad/s, V); per driver tick ``tick`` (s)::
 
@@ -178,26 +179,28 @@ class AppliedVoltageEstimator:
     v_i the voltage applied over [t_i, t_{i+1}) (less whatever the caller compensates outside the
     linear model), d = m tick + delta. The correction (:meth:`correct`) is the steady-state Kalman
     gain of ``config`` (its period ``config.Ts``, the MPC's: the tuning of OffsetFreeEstimator,
-    applied once per MPC period).
+    applied once per MPC period). The per-tick propagation is hand-written in Python floats (numpy's
+    dispatch dominated it on these 3-vectors: 39 us a tick, now a few).
     """
 
     def __init__(self, config: OffsetFreeEstimatorConfig, tick: float):
+        from .model import DeadTimePredictor, ServoModel
+
         self.config = config
         self.tick = _pos("tick", tick)
-        self._gain = OffsetFreeEstimator(config).gains
-        self._f, self._gu, self._lag, self._delta = [], [], [], []
+        self._gain = [tuple(float(v) for v in k) for k in OffsetFreeEstimator(config).gains]
+        models = [ServoModel(config.gain[j], config.tau[j], config.input_delay_s[j]) for j in range(2)]
+        self.predictor = DeadTimePredictor(models, self.tick)
+        self._coef, self._lag, self._delta = [], [], []
         for j in range(2):
             phi, ga, gb, m, delta = delayed_zoh(config.gain[j], config.tau[j], self.tick, config.input_delay_s[j])
-            f = np.zeros((3, 3))
-            f[:2, :2] = phi
-            f[:2, 2] = (ga + gb)[:, 0]
-            f[2, 2] = 1.0
-            self._f.append(f)
-            self._gu.append((ga[:, 0], gb[:, 0]))
+            g = (ga + gb)[:, 0]
+            self._coef.append((float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),
+                               float(g[0]), float(g[1]), float(ga[0, 0]), float(ga[1, 0]),
+                               float(gb[0, 0]), float(gb[1, 0])))
             self._lag.append(m)
             self._delta.append(delta)
-        self._hist = np.zeros((max(self._lag) + 2, 2))  # applied voltages, newest first
-        self._s = np.zeros((2, 3))
+        self._s = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 
     @property
     def prediction_ticks(self) -> tuple[int, int]:
@@ -214,54 +217,56 @@ class AppliedVoltageEstimator:
     @property
     def disturbance(self) -> np.ndarray:
         """d_hat (2,) [V]."""
-        return self._s[:, 2].copy()
+        return np.array([self._s[0][2], self._s[1][2]])
 
     @property
     def state(self) -> np.ndarray:
         """(2, 2) rows [theta, omega] at the last tick (rad, rad/s)."""
-        return self._s[:, :2].copy()
+        return np.array([self._s[0][:2], self._s[1][:2]])
 
     def reset(self, position: Any, velocity: Any = (0.0, 0.0), applied: Any = (0.0, 0.0)) -> None:
-        """At ``position``, ``velocity`` (rad, rad/s), every voltage in flight ``applied`` (V), d_hat = 0."""
-        self._s[:] = 0.0
-        self._s[:, 0] = _vec2("position", position)
-        self._s[:, 1] = _vec2("velocity", velocity)
-        self._hist[:] = _vec2("applied", applied)
-
-    def _step(self, s: np.ndarray, hist: np.ndarray, applied: np.ndarray) -> None:
-        hist[1:] = hist[:-1]
-        hist[0] = applied
-        for j in range(2):
-            m = self._lag[j]
-            ga, gb = self._gu[j]
-            sj = self._f[j] @ s[j]
-            sj[:2] += ga * hist[m, j] + gb * hist[m + 1, j]
-            s[j] = sj
-
-    def advance(self, applied: Any, ticks: int = 1) -> None:
-        """Propagate over ``ticks`` driver ticks under ``applied`` (V, the voltage applied at the
-        start of the first of them, held: a tick whose joint_states were lost is taken to hold it)."""
+        """At ``position``, ``velocity`` (rad, rad/s), every voltage in flight ``applied`` (V), d_hat = 0;
+        the voltage applied at this tick is ``applied``."""
+        p = _vec2("position", position)
+        v = _vec2("velocity", velocity)
         u = _vec2("applied", applied)
-        for _ in range(max(1, int(ticks))):
-            self._step(self._s, self._hist, u)
+        self._s = [[float(p[0]), float(v[0]), 0.0], [float(p[1]), float(v[1]), 0.0]]
+        self.predictor.reset(u)
+
+    def advance(self, held: Any, applied: Any, ticks: int = 1) -> None:
+        """Propagate to this tick, ``ticks`` driver ticks after the last (their voltages ``held``, V,
+        the last one known: the joint_states between were lost), and take ``applied`` (V) as the
+        voltage applied at this tick."""
+        h = _vec2("held", held)
+        u = _vec2("applied", applied)
+        hist = self.predictor.history
+        for i in range(max(1, int(ticks))):
+            self.predictor.push(u if i == max(1, int(ticks)) - 1 else h)
+            for j in range(2):
+                # the interval that just ended was driven by v_{i-1-m} (and v_{i-2-m})
+                m = self._lag[j]
+                p00, p01, p10, p11, g0, g1, a0, a1, b0, b1 = self._coef[j]
+                s = self._s[j]
+                ua, ub = hist[m + 1][j], hist[m + 2][j]
+                th, om, dh = s
+                s[0] = p00 * th + p01 * om + g0 * dh + a0 * ua + b0 * ub
+                s[1] = p10 * th + p11 * om + g1 * dh + a1 * ua + b1 * ub
 
     def correct(self, measured_position: Any) -> None:
         """Measurement update with the encoder angles of this tick (rad)."""
         y = _vec2("measured_position", measured_position)
         for j in range(2):
-            self._s[j] += self._gain[j] * (y[j] - self._s[j, 0])
+            s, k = self._s[j], self._gain[j]
+            e = float(y[j]) - s[0]
+            s[0] += k[0] * e
+            s[1] += k[1] * e
+            s[2] += k[2] * e
 
-    def predict(self, applied_now: Any) -> np.ndarray:
+    def predict(self) -> np.ndarray:
         """(2, 2) rows [theta, omega] predicted ``prediction_ticks`` ahead: the state the next
-        command starts to act on, from the voltages already applied and ``applied_now`` (V, applied
-        at this tick). Changes nothing."""
-        u = _vec2("applied_now", applied_now)
-        out = np.empty((2, 2))
-        for j in range(2):
-            s = self._s.copy()
-            hist = self._hist.copy()
-            self._step(s, hist, u)
-            for _ in range(self._lag[j]):  # inputs pushed now act only after the prediction
-                self._step(s, hist, u)
-            out[j] = s[j, :2]
-        return out
+        command starts to act on, from the voltages already applied (this tick's included) and
+        d_hat. Changes nothing."""
+        s = self._s
+        pos, vel = self.predictor.predict((s[0][0], s[1][0]), (s[0][1], s[1][1]))
+        gain = self.predictor.input_offset_gain
+        return np.array([[pos[j] + gain[j][0] * s[j][2], vel[j] + gain[j][1] * s[j][2]] for j in range(2)])

@@ -282,9 +282,12 @@ class MpcRuntime:
         ``effort``, V), without it the previous command is taken as applied on time; ``stamp`` [s]:
         the tick's time, to count ticks and to age a preview stamped in :meth:`set_preview`."""
         ticks = self._ticks_since(stamp)
-        if self._tick > 0:  # the ticks since the last call ran under the voltage applied at it
-            self.estimator.advance(self._applied, ticks)
-        self._applied[:] = self._linear_part(applied_voltage)
+        applied = self._linear_part(applied_voltage)
+        if self._tick > 0:  # to this tick, the ticks between under the voltage applied at the last
+            self.estimator.advance(self._applied, applied, ticks)
+        else:
+            self.estimator.predictor.push(applied)
+        self._applied[:] = applied
         self._since_solve += ticks
         if self._tick == 0 or self._since_solve >= self.decimation:
             self._since_solve = 0
@@ -294,7 +297,7 @@ class MpcRuntime:
             try:
                 self.estimator.correct(position)
                 disturbance = self.estimator.disturbance
-                x0 = self.estimator.predict(self._applied)
+                x0 = self.estimator.predict()
                 rows = self._reference_rows(reference, stamp)
                 result = self.mpc.solve(x0, self._applied, rows, input_disturbance_v=disturbance)
                 ok = bool(result.success) and np.all(np.isfinite(result.u))
