@@ -52,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
 from pantograph_msgs.srv import ConfigureController
+from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
@@ -218,8 +219,6 @@ class ControllerNode(Node):
         self._last_applied = (0.0, 0.0)
         self._latencies: list[int] = []  # extra command latency [ns] measured since the last diagnostics
         self._window_counters = dict(self.counters)  # the counters at the last diagnostics
-        from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport, Verdict
-
         self._health = LoopHealth()  # estimates out of order, motor stops: over the last second
         self._health_log = ThrottledReport(f"{self.get_name()} (controller)")
         self._verdict = Verdict(warn=False)  # the last judgement (the latency and MPC checks included)
@@ -580,8 +579,6 @@ class ControllerNode(Node):
         margin (PM / crossover of the loop with its own delay; the MPC: against its period), MPC
         fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s] (default the
         clock's). Each call starts the next period."""
-        from pantograph_kinematics.loop_health import Event, Share, Verdict
-
         c = self.counters
         now = time.monotonic() if now is None else now
         verdict = self._health.judge(now, [

@@ -89,11 +89,11 @@ OBSERVER_DEAD_ZONE = 0.25
 #: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
 OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": 0.1,
                                        "stiction_velocity": 0.02}
-#: Kalman: 20 rather than the report's 13 rad/s: its velocity gain 1.59 V s/rad is below the 2.5 V s/rad
-#: of negative damping on the simulator's Stribeck branch, and with the Kalman filter's slow velocity
-#: (gain 0.24 s^-2) the loop stick-slips along the 2 cm circle (1.4 mm RMS); 20 rad/s (Kx2 2.74, like the
-#: placement's) tracks it within 0.3 mm and settles the 25 deg step faster, PM 75 deg.
-DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 20.0}
+#: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
+#: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
+#: process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 % with
+#: commands 3 ticks late (issue 14).
+DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
 
 
 @runtime_checkable
