@@ -42,7 +42,8 @@ CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
 KNOWN_MISSES = {
     "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman filter takes no "
                                        "dead-time prediction (configuration.uses_prediction)",
-    "faults L=3 / LQ + kalman / step": "overshoot 10.04 % (|e_ss| 0.45 deg): as above, at the 20 rad/s LQ design",
+    "Coulomb 0.15 V / LQ + kalman / step": "|e_ss| 0.83 deg: the report's Kalman filter's estimate runs ahead of a "
+                                           "joint held by Coulomb friction",
     "delay 20 ms / MPC + kalman / step": "overshoot 15.7 %: a plant delay twice the model's; mpc.velocity_weight 60 "
                                          "holds it (7.9 %, pure core) at 0.23 mm on the circle",
     "Coulomb 0.15 V / PV + kalman / step": "|e_ss| 0.65 deg: PV has no integral action against the Coulomb friction",
