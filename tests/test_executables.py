@@ -23,7 +23,7 @@ NODES = {
     "open_loop": ("/pantograph/open_loop", []),
 }
 #: Command-line tools (not nodes): they must answer --help with exit code 0.
-TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job"}
+TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job", "robustness"}
 #: The hardware driver: without the Quanser SDK it must refuse to start with a clear message.
 HARDWARE = {"driver"}
 
