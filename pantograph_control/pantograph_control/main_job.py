@@ -421,6 +421,19 @@ class MainJob:
             return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
         return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
 
+    def reference_unanswered(self, now: float | None) -> bool:
+        """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
+        controller does not run yet (a fresh process may not have matched the publisher when the
+        first one went out: volatile QoS loses it); at most every 10 ms. Lockstep: never."""
+        if self.lockstep or now is None or self.controller_has_reference():
+            return False
+        if now - self._last_republish < 0.01:
+            return False
+        self._last_republish = now
+        return True
+
+    _last_republish = 0.0
+
     def start_path(self, request) -> tuple[bool, str, float]:
         """Start a path on the trajectory generator: a direct call in lockstep, the
         ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
@@ -541,7 +554,7 @@ def joint_step(target_deg: tuple[float, float]):
     target = np.radians(target_deg)
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if first:
+        if first or job.reference_unanswered(now):
             job.publish_joint_reference(target)
 
     return drive, target
@@ -588,7 +601,7 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
     label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)" if params else "")
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if first:
+        if first or job.reference_unanswered(now):
             job.publish_ee_reference(x, y)
 
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
