@@ -669,6 +669,10 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
             accepted, message, duration = job.start_path(request)
             if not accepted and "end_effector" in message:
                 return  # a fresh generator process has not heard the ik yet: ask again next tick
+            if not accepted and not job.lockstep and now < t0 + 0.5:
+                # real time: the generator may still hold an end_effector from before sim/reset
+                # (the path would start where the plant was): ask again for half a second
+                return
             if not accepted:
                 raise RuntimeError(f"{name}: {message}")
             holder["duration"], holder["start"] = duration, now
@@ -859,11 +863,22 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
     rows: list[Row] = []
     spans = []
+    failures: list[str] = []
     try:
         for k, experiment in enumerate(runs, 1):
             t_wall = time.monotonic()
             print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
-            new_rows = job.run(experiment)
+            try:
+                new_rows = job.run(experiment)
+            except RuntimeError as exc:
+                if mode == "lockstep":
+                    raise
+                # real time: an experiment the loop lost (a refused path, a node that did not
+                # come up) is reported and the job goes on; its rows are missing (n/a)
+                print(f" FAILED: {exc}", flush=True)
+                job.warnings.append(f"main_job: experiment {experiment.name} failed: {exc}")
+                failures.append(experiment.name)
+                continue
             for row in new_rows:
                 row.mode_independent = experiment.core is not None
             rows += new_rows
@@ -882,6 +897,7 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
                "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,
                "load_start": list(load_start), "load_end": list(os.getloadavg()),
                "diagnostics_warnings": job.warnings,
+               "failed_experiments": failures,
                "windows": [{"experiment": name, "t0": t0, "t1": t1} for name, t0, t1 in spans]}
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
