@@ -433,6 +433,19 @@ class MainJob:
             return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
         return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
 
+    def reference_unanswered(self, now: float | None) -> bool:
+        """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
+        controller does not run yet (a fresh process may not have matched the publisher when the
+        first one went out: volatile QoS loses it); at most every 10 ms. Lockstep: never."""
+        if self.lockstep or now is None or self.controller_has_reference():
+            return False
+        if now - self._last_republish < 0.01:
+            return False
+        self._last_republish = now
+        return True
+
+    _last_republish = 0.0
+
     def start_path(self, request) -> tuple[bool, str, float]:
         """Start a path on the trajectory generator: a direct call in lockstep, the
         ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
@@ -553,7 +566,7 @@ def joint_step(target_deg: tuple[float, float]):
     target = np.radians(target_deg)
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if first:
+        if first or job.reference_unanswered(now):
             job.publish_joint_reference(target)
 
     return drive, target
@@ -610,7 +623,7 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
     label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)" if params else "")
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if first:
+        if first or job.reference_unanswered(now):
             job.publish_ee_reference(x, y)
 
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
@@ -678,6 +691,10 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
             accepted, message, duration = job.start_path(request)
             if not accepted and "end_effector" in message:
                 return  # a fresh generator process has not heard the ik yet: ask again next tick
+            if not accepted and not job.lockstep and now < t0 + 0.5:
+                # real time: the generator may still hold an end_effector from before sim/reset
+                # (the path would start where the plant was): ask again for half a second
+                return
             if not accepted:
                 raise RuntimeError(f"{name}: {message}")
             holder["duration"], holder["start"] = duration, now
@@ -872,11 +889,22 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
     rows: list[Row] = []
     spans = []
+    failures: list[str] = []
     try:
         for k, experiment in enumerate(runs, 1):
             t_wall = time.monotonic()
             print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
-            new_rows = job.run(experiment)
+            try:
+                new_rows = job.run(experiment)
+            except RuntimeError as exc:
+                if mode == "lockstep":
+                    raise
+                # real time: an experiment the loop lost (a refused path, a node that did not
+                # come up) is reported and the job goes on; its rows are missing (n/a)
+                print(f" FAILED: {exc}", flush=True)
+                job.warnings.append(f"main_job: experiment {experiment.name} failed: {exc}")
+                failures.append(experiment.name)
+                continue
             for row in new_rows:
                 row.mode_independent = experiment.core is not None
             rows += new_rows
@@ -895,6 +923,7 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
                "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,
                "load_start": list(load_start), "load_end": list(os.getloadavg()),
                "diagnostics_warnings": job.warnings,
+               "failed_experiments": failures,
                "windows": [{"experiment": name, "t0": t0, "t1": t1} for name, t0, t1 in spans]}
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
