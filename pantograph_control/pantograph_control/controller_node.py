@@ -155,7 +155,9 @@ class ControllerNode(Node):
                                     "5 ms (200 Hz at 1 kHz, 250 Hz at 500 Hz)", 0.0, 2000.0))
         d("mpc.horizon", 20, describe("MPC horizon N [samples]", 2, 200, integer=True))
         d("mpc.solver", "", describe("CasADi conic plugin (daqp, qpoases, osqp, proxqp, highs); empty = default"))
-        d("mpc.input_rate_weight", 0.0, describe("weight on input changes; 0 = default", 0.0, 1e6))
+        # 0.5 rather than the design's 1 (mpc.MpcConfig) beside the velocity weight 30 below: the 2 cm
+        # circle 0.221 -> 0.186 mm in the main job (lockstep), the command's variation 79 -> 100 V/s
+        d("mpc.input_rate_weight", 0.5, describe("MPC weight on input changes; 0 = the design's (1)", 0.0, 1e6))
         d("mpc.output_min", [0.0], describe("soft lower joint bounds [rad] (2 values; [0] = none; report 7.2.3: [-0.1, -0.5])"))
         d("mpc.output_max", [0.0], describe("soft upper joint bounds [rad] (2 values; [0] = none; report 7.2.3: [0.5, 0.1])"))
         d("mpc.dead_zone_compensation", 0.0, describe("break-away voltage added at rest [V]; 0 = off", 0.0, 2.0))
