@@ -813,17 +813,22 @@ def experiments(include_mpc: bool = True) -> list[Experiment]:
 
 
 # ---------------------------------------------------------------------------------- output
-def format_table(rows: list[Row]) -> str:
-    header = ("experiment", "section", "metric", "report", "ours", "unit", "spec")
-    lines = [header] + [(r.experiment, r.section, r.metric, r.report, r.format_ours(), r.unit,
-                         "" if r.passed is None else ("ok" if r.passed else "FAIL")) for r in rows]
-    widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
+def aligned(lines: list) -> str:
+    """Rows of cells (the first the header) as left-aligned text columns, a rule under the header."""
+    widths = [max(len(str(line[i])) for line in lines) for i in range(len(lines[0]))]
     out = []
     for k, line in enumerate(lines):
         out.append("  ".join(str(c).ljust(w) for c, w in zip(line, widths)).rstrip())
         if k == 0:
             out.append("  ".join("-" * w for w in widths))
     return "\n".join(out)
+
+
+def format_table(rows: list[Row]) -> str:
+    header = ("experiment", "section", "metric", "report", "ours", "unit", "spec")
+    lines = [header] + [(r.experiment, r.section, r.metric, r.report, r.format_ours(), r.unit,
+                         "" if r.passed is None else ("ok" if r.passed else "FAIL")) for r in rows]
+    return aligned(lines)
 
 
 def write_figures(job: MainJob, spans: list[tuple[str, float, float]], out: pathlib.Path) -> list[pathlib.Path]:
@@ -986,13 +991,7 @@ def combined_table(results: dict[str, dict]) -> str:
                 specs.append("")
         line.append(" ".join(s or "-" for s in specs) if any(specs) else "")
         lines.append(line)
-    widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
-    out = []
-    for k, line in enumerate(lines):
-        out.append("  ".join(str(c).ljust(w) for c, w in zip(line, widths)).rstrip())
-        if k == 0:
-            out.append("  ".join("-" * w for w in widths))
-    return "\n".join(out)
+    return aligned(lines)
 
 
 def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> int:
