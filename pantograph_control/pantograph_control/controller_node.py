@@ -217,7 +217,9 @@ class ControllerNode(Node):
         self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
                          "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
                          "switches": 0, "refused_configurations": 0}
-        self._sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)  # (stamp ns, u_A, u_B)
+        # the last commands: ((u_A, u_B), the friction feed-forward they carry, stamp ns) -- the latency
+        # measurement and the predictor's linear part (friction.without_compensation) read them
+        self._sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)
         self._last_applied = (0.0, 0.0)
         self._latencies: list[int] = []  # extra command latency [ns] measured since the last diagnostics
         self._window_counters = dict(self.counters)  # the counters at the last diagnostics
@@ -227,8 +229,6 @@ class ControllerNode(Node):
         self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
         self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
         self._pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
-        # the last commands with the friction feed-forward they carry (the predictor's linear part)
-        self._friction_sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)
         self._make_predictor()
         self.get_logger().info(f"controller up: {self.summary.text}")
 
@@ -429,10 +429,9 @@ class ControllerNode(Node):
         command.voltage = self._last_u.tolist()
         self.command_pub.publish(command)
         self._answered_ns = stamp
-        self._sent.append((stamp, command.voltage[0], command.voltage[1]))
         friction = getattr(self.controller, "friction_voltage", None)
-        if self._predictor is not None and friction is not None:
-            self._friction_sent.append(((command.voltage[0], command.voltage[1]), (friction[0], friction[1])))
+        self._sent.append(((command.voltage[0], command.voltage[1]),
+                           (0.0, 0.0) if friction is None else (friction[0], friction[1]), stamp))
         self.counters["commands"] += 1
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
         if any(saturated):
@@ -524,10 +523,9 @@ class ControllerNode(Node):
         self._last_applied = (a0, a1)
         sent = self._sent
         for i in range(len(sent) - 1, 0, -1):
-            s_ns, u0, u1 = sent[i]
-            if u0 == a0 and u1 == a1:
-                _, p0, p1 = sent[i - 1]
-                if p0 != u0 or p1 != u1:
+            u, _, s_ns = sent[i]
+            if u == (a0, a1):
+                if sent[i - 1][0] != u:
                     self._latencies.append(stamp - s_ns - self._period_ns)
                 return
 
@@ -564,8 +562,8 @@ class ControllerNode(Node):
         # the linear model sees the voltage less the friction feed-forward it carries (the law
         # adds that to cancel the friction the model lacks)
         friction = getattr(self.controller, "friction_voltage", None)
-        if friction is not None and self._friction_sent:
-            applied = without_compensation(applied, self._friction_sent, friction)
+        if friction is not None and self._sent:
+            applied = without_compensation(applied, self._sent, friction)
         self._predictor.push(applied, ticks)
 
     def _restart_from_0V(self) -> None:

@@ -78,13 +78,13 @@ class FrictionCompensation:
 
 def without_compensation(applied, sent, current) -> list[float]:
     """The voltage ``applied`` to each joint (V) less the friction compensation it carries: the
-    friction part of the newest sent command it equals, per joint (``sent``: (command, friction)
-    pairs, oldest first), else ``current`` (a slew-limited or clamped voltage matches none). What a
+    friction part of the newest sent command it equals, per joint (``sent``: (command, friction,
+    ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage matches none). What a
     linear model of the plant is to be fed with (the MPC's estimator, the dead-time predictor)."""
     out = [float(applied[0]) - float(current[0]), float(applied[1]) - float(current[1])]
     for j in range(2):
         a = float(applied[j])
-        for command, friction in reversed(sent):
+        for command, friction, *_ in reversed(sent):
             if command[j] == a:
                 out[j] = a - friction[j]
                 break
