@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE
+    from pantograph_kinematics.loop_codec import encode_joint_state, encode_state_estimate
     from pantograph_kinematics.node_support import JOINT_NAMES, make_executor
     from pantograph_kinematics.path_spec import PathRequest
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
@@ -138,16 +139,19 @@ def main(argv: list[str] | None = None) -> int:
     if sim.safety.state.name != "ENABLED":
         print(f"- warning: the driver left ENABLED during the tick timing ({sim.safety.state.name}: "
               f"{sim.safety.status().get('reason')}); its figure includes the violation path\n")
-    # ---- observer
-    js = JointState()
-    js.name = list(JOINT_NAMES)
-    js.position, js.velocity, js.effort = [0.01, -0.01], [0.0, 0.0], [0.3, -0.2]
+    # ---- observer: fed CDR bytes, as its raw subscription delivers them (encoded beforehand)
     stamp = {"ns": time.time_ns()}
 
+    def stamped_bytes(encode, *fields):
+        """An iterator of messages (CDR, as the raw subscriptions get them) 1 ms apart, from now on."""
+        first = stamp["ns"]
+        stamp["ns"] += 1_000_000 * (n + 200)
+        return iter([encode(first + k * 1_000_000, *fields) for k in range(n + 200)])
+
+    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0], [0.3, -0.2])
+
     def observer_cb():
-        stamp["ns"] += 1_000_000
-        js.header.stamp = Time(nanoseconds=stamp["ns"]).to_msg()
-        obs._on_joint_states(js)
+        obs._on_joint_states(next(joint_states))
 
     run("observer", "ObserverNode._on_joint_states (kalman, publishes state_estimate)", observer_cb)
     # ---- controller (with a reference)
@@ -156,13 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     ref = JointReference()
     ref.position, ref.velocity, ref.acceleration = [0.02, -0.02], [0.1, 0.1], [0.0, 0.0]
     ctrl._on_reference(ref)
-    est = StateEstimate()
-    est.position, est.velocity, est.innovation, est.observer = [0.01, -0.01], [0.0, 0.0], [0.0, 0.0], "kalman"
+    estimates = stamped_bytes(encode_state_estimate, [0.01, -0.01], [0.0, 0.0], [0.0, 0.0], "kalman", True,
+                              [0.01, -0.01], [0.3, -0.2])
 
     def controller_cb():
-        stamp["ns"] += 1_000_000
-        est.header.stamp = Time(nanoseconds=stamp["ns"]).to_msg()
-        ctrl._on_estimate(est)
+        ctrl._on_estimate(next(estimates))
 
     run("controller", "ControllerNode._on_estimate (LQ, publishes cmd_voltage + controller/state)", controller_cb)
     run("controller", "ControllerNode._on_reference", lambda: ctrl._on_reference(ref))
@@ -181,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         ik._on_reference(pt)
 
     run("ik", "IkNode._on_reference (IK, publishes reference/joints + reference/preview)", ik_ref)
-    run("ik", "IkNode._on_joint_states (FK, publishes end_effector)", lambda: ik._on_joint_states(js))
+    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0], [0.3, -0.2])
+    run("ik", "IkNode._on_joint_states (FK, publishes end_effector)", lambda: ik._on_joint_states(next(joint_states)))
     # ---- trajectory generator with a running circle
     gen._on_end_effector(pt)  # play the ik: the generator starts a path where the end effector is
     accepted, message, _ = gen.start(PathRequest(shape="circle", revolutions=3.0))
@@ -202,11 +205,25 @@ def main(argv: list[str] | None = None) -> int:
 
     run("trajectory_generator", "Trajectory.sample(t) (all fields, incl. joint_references)", sample_full)
     run("prototype", "Trajectory._cartesian([t]) (position only: what _publish_reference needs)", sample_xy)
-    # ---- publish costs and message construction
+    # ---- publish costs and message conversion: rclpy's message objects against the loop codec
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from pantograph_kinematics import loop_codec
+    from pantograph_msgs.msg import VoltageCommand
+
+    js = JointState(name=list(JOINT_NAMES), position=[0.01, -0.01], velocity=[0.0, 0.0], effort=[0.3, -0.2])
+    js.header.stamp = Time(nanoseconds=stamp["ns"]).to_msg()
+    est = deserialize_message(obs._estimate, StateEstimate)
+    cmd = deserialize_message(ctrl._command, VoltageCommand)
     pub_js = sim.joint_states_pub
-    run("rclpy", "publish JointState (2 joints, subscribers in-process)", lambda: pub_js.publish(js))
-    run("rclpy", "publish StateEstimate", lambda: obs.publisher.publish(obs._estimate))
-    run("rclpy", "publish VoltageCommand", lambda: ctrl.command_pub.publish(ctrl._command))
+    for name, msg, pub, decode in (("JointState", js, pub_js, loop_codec.decode_joint_state),
+                                   ("StateEstimate", est, obs.publisher, loop_codec.decode_state_estimate),
+                                   ("VoltageCommand", cmd, ctrl.command_pub, loop_codec.decode_voltage_command)):
+        raw = serialize_message(msg)
+        run("rclpy", f"publish {name} (a message object; subscribers in-process)", lambda: pub.publish(msg))
+        run("codec", f"publish {name} (CDR bytes, as the nodes do)", lambda: pub.publish(raw))
+        run("rclpy", f"deserialize_message({name})", lambda: deserialize_message(raw, type(msg)))
+        run("codec", f"loop_codec decode {name}", lambda: decode(raw))
     run("rclpy", "publish ControllerState", lambda: ctrl.state_pub.publish(ctrl._state))
     run("rclpy", "Time.from_msg(stamp).nanoseconds", lambda: Time.from_msg(js.header.stamp).nanoseconds)
     run("rclpy", "Time(nanoseconds=ns).to_msg()", lambda: Time(nanoseconds=stamp["ns"]).to_msg())

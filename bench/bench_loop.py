@@ -57,6 +57,7 @@ TARGET_P99_LATENCY_MS = 0.5
 def make_bench_driver_class():
     import numpy as np
 
+    from pantograph_kinematics.loop_codec import decode_voltage_command
     from pantograph_sim.simulator_node import SimulatorNode
 
     class TimedPublisher:
@@ -97,7 +98,7 @@ def make_bench_driver_class():
         def _on_command(self, msg) -> None:
             if self.bench_on:
                 self.bench_cmd_t.append(time.perf_counter_ns())
-                self.bench_cmd_stamp.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                self.bench_cmd_stamp.append(decode_voltage_command(msg).stamp_ns)  # CDR bytes (raw)
             super()._on_command(msg)
 
         def bench_start(self) -> None:

@@ -51,6 +51,7 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
+from pantograph_kinematics.loop_codec import CdrError, decode_state_estimate, encode_voltage_command
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
@@ -194,7 +195,8 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)
         self.state_pub = self.create_publisher(ControllerState, "controller/state", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS)
+        # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
+        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS, raw=True)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)
         self._preview_sub = None
         self._subscribe_preview_if_needed()
@@ -206,7 +208,7 @@ class ControllerNode(Node):
         self._reference = None  # (position, velocity, acceleration) arrays
         self._reference_stamp = 0  # its stamp [ns]
         self.preview = None  # latest reference/preview (for MPC)
-        self._command = VoltageCommand()
+        self._command = b""  # the last cmd_voltage published (CDR), answered again to a repeat
         self._state = ControllerState()
         self._stamps = StampSequence()
         self._last_u = np.zeros(2)
@@ -372,9 +374,15 @@ class ControllerNode(Node):
         except ValueError:
             self.counters["dropped_references"] += 1
 
-    def _on_estimate(self, msg: StateEstimate) -> None:
+    def _on_estimate(self, msg: bytes | StateEstimate) -> None:
+        """A state_estimate (CDR bytes from the raw subscription, or a message)."""
         started = time.perf_counter()
-        stamp = stamp_ns(msg.header.stamp)
+        try:
+            est = decode_state_estimate(msg)
+        except CdrError:
+            self.counters["dropped_estimates"] += 1
+            return
+        stamp = est.stamp_ns
         order = self._stamps.classify(stamp)
         if order == "repeat":
             self.counters["repeated_stamps"] += 1
@@ -383,20 +391,22 @@ class ControllerNode(Node):
         if order == "invalid":
             self.counters["dropped_old_stamps"] += 1
             return
-        position, velocity = msg.position, msg.velocity
-        if (len(position) != 2 or len(velocity) != 2 or not all(math.isfinite(v) for v in (*position, *velocity))
-                or not plausible(position, velocity)):
+        position, velocity = est.position, est.velocity  # checked as floats, then arrays for the laws
+        if not (all(math.isfinite(v) for v in (*position, *velocity)) and plausible(position, velocity)):
             self.counters["dropped_estimates"] += 1
             return
+        position, velocity = np.array(position), np.array(velocity)
+        has_measurement = est.has_measurement
+        applied = np.array(est.applied_voltage)
         self._stamps.accept(stamp)
         if order == "restart" and self._started:
             self.counters["restarts"] += 1
             self._restart_from_0V()
-        elif msg.has_measurement and self._started and self._motors_stopped(stamp, msg.applied_voltage):
+        elif has_measurement and self._started and self._motors_stopped(stamp, est.applied_voltage):
             self._restart_from_0V()
-        if msg.has_measurement:
-            self._measure_latency(stamp, msg.applied_voltage)
-        self._push_applied(stamp, msg.applied_voltage if msg.has_measurement else self._last_u)
+        if has_measurement:
+            self._measure_latency(stamp, est.applied_voltage)
+        self._push_applied(stamp, applied if has_measurement else self._last_u)
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -410,12 +420,12 @@ class ControllerNode(Node):
                 self.controller.reset(position, velocity, self._last_u)
                 self._started = True
             feedback = position
-            if msg.has_measurement and getattr(self.controller, "uses_measurement", False):
-                feedback = msg.measured_position
+            if has_measurement and getattr(self.controller, "uses_measurement", False):
+                feedback = np.array(est.measured_position)
             if self._preview_sub is not None and hasattr(self.controller, "set_preview"):  # the MPC ages its preview
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity,
                                             stamp=stamp * 1e-9,
-                                            applied_voltage=msg.applied_voltage if msg.has_measurement else None)
+                                            applied_voltage=applied if has_measurement else None)
             elif self._predictor is not None:  # the state and the reference when the command acts
                 predicted_position, predicted_velocity = self._predictor.predict(position, velocity)
                 u = self.controller.compute(*self._reference_ahead(stamp), predicted_position, predicted_velocity)
@@ -424,13 +434,12 @@ class ControllerNode(Node):
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
                           else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
-        command = self._command
-        command.header.stamp = msg.header.stamp
-        command.voltage = self._last_u.tolist()
-        self.command_pub.publish(command)
+        voltage = self._last_u.tolist()
+        self._command = encode_voltage_command(stamp, voltage)
+        self.command_pub.publish(self._command)
         self._answered_ns = stamp
         friction = getattr(self.controller, "friction_voltage", None)
-        self._sent.append(((command.voltage[0], command.voltage[1]),
+        self._sent.append(((voltage[0], voltage[1]),
                            (0.0, 0.0) if friction is None else (friction[0], friction[1]), stamp))
         self.counters["commands"] += 1
         saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
@@ -438,14 +447,14 @@ class ControllerNode(Node):
             self.counters["saturated_ticks"] += 1
         if not self._state_due(stamp, state.mode):
             return
-        state.header.stamp = msg.header.stamp
+        state.header.stamp.sec, state.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         state.controller = self.settings.controller
-        state.observer = msg.observer or self.settings.observer
+        state.observer = est.observer or self.settings.observer
         state.reference = reference.tolist()
         state.position = list(position)
         state.velocity = list(velocity)
         state.error = (reference - np.asarray(position)).tolist()
-        state.command = command.voltage
+        state.command = voltage
         state.saturated = saturated
         state.solve_time = getattr(self.controller, "solve_time", time.perf_counter() - started)
         self.state_pub.publish(state)

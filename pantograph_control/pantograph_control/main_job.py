@@ -91,6 +91,7 @@ class Recorder:
         from sensor_msgs.msg import JointState
 
         from pantograph_msgs.msg import ControllerState
+        from pantograph_kinematics.loop_codec import decode_joint_state
         from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS
 
         self.joint: list[tuple] = []
@@ -104,18 +105,18 @@ class Recorder:
         def stamp(msg) -> float:
             return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-        def on_joint(m) -> None:
-            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        def on_joint(raw: bytes) -> None:
+            ns, position, _velocity, effort = decode_joint_state(raw)
             if ns > self.last_joint_ns:
                 self.last_joint_ns = ns
-            self.joint.append((ns * 1e-9, *m.position, *m.effort))
+            self.joint.append((ns * 1e-9, *position, *effort))
 
         def on_state(m) -> None:
             t = stamp(m)
             self.controller_mode, self.controller_stamp = m.mode, t
             self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
 
-        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS)
+        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)  # loop_codec
         node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
         node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
                                  DEFAULT_QOS)

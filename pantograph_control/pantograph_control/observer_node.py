@@ -31,6 +31,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
+from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
@@ -78,10 +79,11 @@ class ObserverNode(Node):
 
         self.publisher = self.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
+        # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS, raw=True)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._estimate = StateEstimate()
-        self._estimate.has_measurement = True
+        self._estimate = b""  # the last state_estimate published (CDR), answered again to a repeat
+        self._estimated = ((0.0, 0.0), (0.0, 0.0))  # its position [rad] and velocity [rad/s]
         self._stamps = StampSequence()
         self._initialised = False
         self._pending_switch = None
@@ -114,8 +116,13 @@ class ObserverNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ loop
-    def _on_joint_states(self, msg: JointState) -> None:
-        stamp = stamp_ns(msg.header.stamp)
+    def _on_joint_states(self, msg: bytes | JointState) -> None:
+        """A joint_states (CDR bytes from the raw subscription, or a message)."""
+        try:
+            stamp, position, _velocity, effort = decode_joint_state(msg)
+        except CdrError:
+            self.counters["dropped_malformed"] += 1
+            return
         order = self._stamps.classify(stamp)
         if order == "repeat":
             self.counters["repeated_stamps"] += 1
@@ -124,11 +131,9 @@ class ObserverNode(Node):
         if order == "invalid":
             self.counters["dropped_old_stamps"] += 1
             return
-        if len(msg.position) != 2 or len(msg.effort) != 2:
+        if len(position) != 2 or len(effort) != 2:
             self.counters["dropped_malformed"] += 1
             return
-        position = msg.position
-        effort = msg.effort
         p0, p1 = position
         e0, e1 = effort
         if not all(math.isfinite(v) for v in (p0, p1, e0, e1)):
@@ -152,21 +157,16 @@ class ObserverNode(Node):
             out = self.observer.update(position, effort)
         self._stamps.accept(stamp)
         self.counters["updates"] += 1
-        est = self._estimate
-        est.header.stamp = msg.header.stamp
-        est.position = out.position.tolist()
-        est.velocity = out.velocity.tolist()
-        est.innovation = out.innovation.tolist()
-        est.observer = self.settings.observer
-        est.measured_position = position
-        est.applied_voltage = effort
-        self.publisher.publish(est)
+        self._estimated = (out.position.tolist(), out.velocity.tolist())
+        self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(), self.settings.observer,
+                                               True, position, effort)
+        self.publisher.publish(self._estimate)
 
     def _switch(self) -> None:
         settings, observer = self._pending_switch
         self._pending_switch = None
         if self._initialised:
-            observer.reset(np.asarray(self._estimate.position), np.asarray(self._estimate.velocity))
+            observer.reset(np.asarray(self._estimated[0]), np.asarray(self._estimated[1]))
         self.settings, self.observer = settings, observer
         self.counters["switches"] += 1
         self.get_logger().info(f"observer switched to {settings.observer}")

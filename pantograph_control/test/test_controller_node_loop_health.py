@@ -9,6 +9,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import STOP_DETECTION_TIME, ControllerNode
+from pantograph_kinematics.loop_codec import decode_voltage_command
 from pantograph_msgs.msg import JointReference, StateEstimate
 
 TICK_NS = 1_000_000  # 1 kHz
@@ -51,7 +52,7 @@ def run(node, ticks: int, latency: int, start: int = 0, zero_from: int | None = 
         msg = StateEstimate(position=[0.0, 0.0], velocity=[0.0, 0.0], measured_position=[0.0, 0.0],
                             applied_voltage=applied, has_measurement=True)
         node._on_estimate(stamped(msg, (k + 1) * TICK_NS))
-        commands[k] = list(node.command_pub.messages[-1].voltage)
+        commands[k] = list(decode_voltage_command(node.command_pub.messages[-1]).voltage)  # CDR bytes
 
 
 @pytest.fixture

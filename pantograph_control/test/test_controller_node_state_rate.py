@@ -11,6 +11,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import ControllerNode, state_period_ns
+from pantograph_kinematics.loop_codec import decode_voltage_command
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate
 
 
@@ -20,6 +21,9 @@ class Capture:
         self.messages = []
 
     def publish(self, msg):
+        if isinstance(msg, bytes):  # cmd_voltage goes out as CDR bytes
+            self.messages.append((decode_voltage_command(msg).stamp_ns, ""))
+            return
         self.messages.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, getattr(msg, "mode", "")))
 
 

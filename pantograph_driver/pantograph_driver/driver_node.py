@@ -58,6 +58,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
+from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
 
@@ -105,8 +106,8 @@ class ServoDriverNode(Node):
             self.backend.arm_watchdog(self._hardware_watchdog)
 
         self._velocity_alpha = 1.0 - math.exp(-p["velocity_filter_cutoff"] * self.period)
-        self._last_positions: np.ndarray | None = None
-        self._velocity = np.zeros(2)
+        self._last_positions: tuple[float, float] | None = None
+        self._velocity = [0.0, 0.0]  # [rad/s], low-passed backward difference
         self._applied = np.zeros(2)
         self.tick_count = 0
         self.sim_time = 0.0
@@ -134,14 +135,15 @@ class ServoDriverNode(Node):
         self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", STREAM_QOS) if self.mode == "lockstep" else None
-        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, LOOP_QOS)
+        # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
+        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, LOOP_QOS, raw=True)
         self.create_service(SetBool, "driver/enable", self._on_enable)
         self.create_service(Trigger, "driver/estop", self._on_estop)
         self.create_service(Trigger, "driver/zero_encoders", self._on_zero_encoders)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self._joint_state = JointState()
-        self._joint_state.name = list(JOINT_NAMES)
+        self._joint_state_writer = JointStateWriter(JOINT_NAMES)
+        self._joint_state = self._joint_state_writer.pack(0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "realtime":
             self.create_timer(self.period, self.tick, clock=steady)
@@ -306,15 +308,9 @@ class ServoDriverNode(Node):
         self._applied[:] = volts
         self.tick_count += 1
         self._last_stamp_ns = ns
-        stamp = Time(nanoseconds=ns).to_msg()
         if self.clock_pub is not None:
-            self.clock_pub.publish(ClockMsg(clock=stamp))
-        msg = self._joint_state
-        msg.header.stamp = stamp
-        msg.position = positions.tolist()
-        msg.velocity = self._velocity.tolist()
-        msg.effort = self._applied.tolist()
-        self.joint_states_pub.publish(msg)
+            self.clock_pub.publish(encode_clock(ns))
+        self._publish_joint_states(ns, positions)
 
     def _periods_due(self, wall: float) -> int:
         """Real time: the plant periods to advance at this tick (>= 1), from the steady time since
@@ -344,22 +340,25 @@ class ServoDriverNode(Node):
             self._backend_failed(exc)
             return
         self._last_positions = None
-        self._velocity[:] = 0.0
+        self._velocity = [0.0, 0.0]
         self._applied[:] = volts
-        msg = self._joint_state
-        msg.position = positions.tolist()
-        msg.velocity = self._velocity.tolist()
-        msg.effort = self._applied.tolist()
-        self.joint_states_pub.publish(msg)
+        self._publish_joint_states(max(self._last_stamp_ns, 0), positions)
+
+    def _publish_joint_states(self, ns: int, positions: np.ndarray) -> None:
+        """Publish (and keep, for a lockstep repeat) this tick's joint_states stamped ``ns``."""
+        self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(), self._velocity,
+                                                          self._applied.tolist())
+        self.joint_states_pub.publish(self._joint_state)
 
     def _update_velocity(self, positions: np.ndarray) -> None:
         # First-order low-pass of the backward difference (the observers do the real estimation).
-        if self._last_positions is None:
-            self._last_positions = np.array(positions, dtype=float)
+        p0, p1 = float(positions[0]), float(positions[1])
+        last = self._last_positions
+        self._last_positions = (p0, p1)
+        if last is None:
             return
-        raw = (positions - self._last_positions) / self.period
-        self._velocity += self._velocity_alpha * (raw - self._velocity)
-        self._last_positions[:] = positions
+        alpha, period, (v0, v1) = self._velocity_alpha, self.period, self._velocity
+        self._velocity = [v0 + alpha * ((p0 - last[0]) / period - v0), v1 + alpha * ((p1 - last[1]) / period - v1)]
 
     def _backend_failed(self, exc: BackendError) -> None:
         self.backend_errors += 1
@@ -372,17 +371,22 @@ class ServoDriverNode(Node):
         except BackendError:
             pass
 
-    def _on_command(self, msg: VoltageCommand) -> None:
-        ns = stamp_ns(msg.header.stamp)
+    def _on_command(self, msg: bytes | VoltageCommand) -> None:
+        """A cmd_voltage (CDR bytes from the raw subscription, or a message)."""
         self.commands_received += 1
+        try:
+            ns, voltage = decode_voltage_command(msg)
+        except CdrError:
+            self.bad_commands += 1
+            return
         if self.timing_faults is None:
-            accepted = self.safety.submit_command(msg.voltage, ns * 1e-9)
+            accepted = self.safety.submit_command(voltage, ns * 1e-9)
         elif ns <= self._last_stamp_ns and ns >= 0:
             # through the faulty transport: the command answering tick k, applied when it says
-            self.timing_faults.submit(round(ns * 1e-9 / self.period), (list(msg.voltage), ns * 1e-9))
+            self.timing_faults.submit(round(ns * 1e-9 / self.period), (list(voltage), ns * 1e-9))
             accepted = True
         else:  # from the future or negative: the safety layer refuses and counts it as without faults
-            accepted = self.safety.submit_command(msg.voltage, ns * 1e-9)
+            accepted = self.safety.submit_command(voltage, ns * 1e-9)
         # late: it answers a tick older than the last (a second copy of the held command, the
         # answer to a lockstep repeat, is not)
         if ((ns < self._last_stamp_ns and ns != self._last_command_ns)

@@ -38,6 +38,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
+from .loop_codec import CdrError, decode_joint_state
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
 from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
                            run_node, stamp_ns)
@@ -72,7 +73,8 @@ class IkNode(Node):
         self.marker_pub = self.create_publisher(MarkerArray, "linkage_markers", DEFAULT_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "reference/ee", self._on_reference, DEFAULT_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
+        # raw: joint_states is decoded by loop_codec, no Python message per tick
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS, raw=True)
         self.create_subscription(Path, "path", self._on_path, LATCHED_QOS)
         self.create_service(ComputeIK, "ik/compute", self._on_compute)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -240,11 +242,16 @@ class IkNode(Node):
         return self._preview
 
     # ------------------------------------------------------------ measured side
-    def _on_joint_states(self, msg: JointState) -> None:
-        if len(msg.position) != 2:
+    def _on_joint_states(self, msg: bytes | JointState) -> None:
+        """A joint_states (CDR bytes from the raw subscription, or a message)."""
+        try:
+            stamp, position, _velocity, _effort = decode_joint_state(msg)
+        except CdrError:
+            position = ()
+        if len(position) != 2:
             self.counters["dropped_joint_states"] += 1
             return
-        ta, tb = msg.position
+        ta, tb = position
         if not (abs(ta) <= MAX_JOINT_ANGLE and abs(tb) <= MAX_JOINT_ANGLE):  # also NaN/inf
             self.counters["dropped_joint_states"] += 1
             return
@@ -254,17 +261,17 @@ class IkNode(Node):
             self.counters["dropped_joint_states"] += 1
             return
         self._measured = (ta, tb)
-        if self._ee_period_ns and not self._end_effector_due.due(stamp_ns(msg.header.stamp)):
+        if self._ee_period_ns and not self._end_effector_due.due(stamp):
             return  # not due at end_effector_rate (streams.StampDecimator)
         ee = self._ee
-        ee.header.stamp = msg.header.stamp
+        ee.header.stamp.sec, ee.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         ee.point.x, ee.point.y = float(x), float(y)
         self.ee_pub.publish(ee)
         self.counters["end_effector"] += 1
 
     def _publish_markers(self) -> None:
-        if self._measured is None:
-            return
+        if self._measured is None or self.marker_pub.get_subscription_count() == 0:
+            return  # nothing to draw, or nobody (RViz, a recorder) to draw it for
         points = linkage_points(self._measured[0], self._measured[1], self.linkage)
         marker = Marker()
         marker.header.frame_id = FRAME
