@@ -54,7 +54,7 @@ from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, 
 from pantograph_kinematics.loop_codec import CdrError, decode_state_estimate, encode_voltage_command
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
@@ -196,7 +196,7 @@ class ControllerNode(Node):
         self.state_pub = self.create_publisher(ControllerState, "controller/state", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, LOOP_QOS, raw=True)
+        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL_QOS, raw=True)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)
         self._preview_sub = None
         self._subscribe_preview_if_needed()

@@ -33,7 +33,7 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
@@ -80,7 +80,7 @@ class ObserverNode(Node):
         self.publisher = self.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._estimate = b""  # the last state_estimate published (CDR), answered again to a repeat
         self._estimated = ((0.0, 0.0), (0.0, 0.0))  # its position [rad] and velocity [rad/s]

@@ -20,7 +20,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import LOOP_QOS, NAMESPACE, STREAM_QOS, describe, run_node
+from pantograph_kinematics.node_support import CONTROL_QOS, LOOP_QOS, NAMESPACE, STREAM_QOS, describe, run_node
 
 PROFILES = ("square", "sine", "zero")
 
@@ -62,7 +62,7 @@ class OpenLoopNode(Node):
         self.values = values
         self.t_start: float | None = None
         self.publisher = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS)
         self._command = VoltageCommand()
 
     def voltage(self, t: float) -> list[float]:

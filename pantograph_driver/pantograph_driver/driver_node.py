@@ -60,7 +60,7 @@ from std_srvs.srv import SetBool, Trigger
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
+from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
@@ -136,7 +136,7 @@ class ServoDriverNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", STREAM_QOS) if self.mode == "lockstep" else None
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, LOOP_QOS, raw=True)
+        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, CONTROL_QOS, raw=True)
         self.create_service(SetBool, "driver/enable", self._on_enable)
         self.create_service(Trigger, "driver/estop", self._on_estop)
         self.create_service(Trigger, "driver/zero_encoders", self._on_zero_encoders)

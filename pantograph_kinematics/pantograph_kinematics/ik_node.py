@@ -40,7 +40,7 @@ from pantograph_msgs.srv import ComputeIK
 
 from .loop_codec import CdrError, decode_joint_state
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import (DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
+from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
                            run_node, stamp_ns)
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
@@ -74,7 +74,7 @@ class IkNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "reference/ee", self._on_reference, DEFAULT_QOS)
         # raw: joint_states is decoded by loop_codec, no Python message per tick
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, LOOP_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
         self.create_subscription(Path, "path", self._on_path, LATCHED_QOS)
         self.create_service(ComputeIK, "ik/compute", self._on_compute)
         self.create_timer(1.0, self._publish_diagnostics)

@@ -55,6 +55,21 @@ LOOP_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: The nodes' own subscriptions to the per-tick streams (the observer's and the ik's joint_states,
+#: the controller's state_estimate, the driver's cmd_voltage): best effort, so a loop node takes
+#: what is there and never waits for the repair of an old sample, which is worth nothing to a
+#: control law (a stale command is refused by the driver anyway). The writers stay reliable (a
+#: recorder or ``ros2 topic echo`` subscribes reliably and gets everything). It also avoids a late
+#: joiner's wait: a reliable reader created while a writer with a long history (STREAM_QOS) is
+#: publishing got nothing until that history had turned over once (1000 samples; in lockstep, where
+#: the driver repeats a tick every 20 ms, 33-36 s in 5 of 17 main-job experiments, measured). In one
+#: process delivery is lossless either way.
+CONTROL_QOS = QoSProfile(
+    depth=100,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: /diagnostics and linkage_markers (publishers and subscribers), and the subscriptions to
 #: end_effector, reference/ee and the generator's path_in.
 DEFAULT_QOS = QoSProfile(
