@@ -40,7 +40,11 @@
     quanser:
       board_type: q2_usb
       board_identifier: "0"
-      amplifier_gain: 3.0   # VoltPAQ-X2 [V/V]
+      # amplifier_gain: required, no default: the VoltPAQ's gain switch [V/V] (Quanser's SRV02
+      #   setup uses 1, K_AMP = 1). Set it here (e.g. amplifier_gain: 1.0) or on the command line
+      #   (-p quanser.amplifier_gain:=1.0); README "Bench procedure".
+      voltage_signs: [-1.0, -1.0]  # stock SRV02 wiring: a positive DAC voltage decreases the count
+      encoder_signs: [1.0, 1.0]    # the encoder defines the angle; check both with driver --check-signs
 
 /pantograph/observer:
   ros__parameters:

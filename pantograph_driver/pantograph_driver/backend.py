@@ -87,6 +87,13 @@ class ServoBackend(abc.ABC):
     supports_watchdog: bool = False
     #: Joint names in the order of every array this backend takes or returns.
     joint_names: Tuple[str, str] = JOINT_NAMES
+    #: True if :meth:`exchange` writes and reads in one device call (the driver then writes the
+    #: voltage decided on the previous read and checks the new pose right after; see
+    #: :meth:`exchange`). False: the driver reads, decides, then writes, as a simulated plant needs.
+    combined_io: bool = False
+    #: Constructor arguments without a default that the driver must still declare as parameters
+    #: (``<backend>.<name>``), with their type: a required choice of the user (no silent default).
+    required_parameters: Dict[str, type] = {}
 
     @abc.abstractmethod
     def open(self) -> None:
@@ -134,6 +141,23 @@ class ServoBackend(abc.ABC):
 
     def kick_watchdog(self) -> None:
         """Reload the device watchdog (call once per tick). Default: no-op."""
+
+    def disarm_watchdog(self) -> None:
+        """Stop the device watchdog (it will not expire until armed again). Default: no-op."""
+
+    def exchange(self, volts: np.ndarray) -> np.ndarray:
+        """Write ``volts`` and read the joint angles, in one device call where :attr:`combined_io`.
+
+        The write and the read happen together, so the voltage written cannot depend on the angles
+        returned: the caller decides it on the previous read. Default: ``write_voltages`` then
+        ``read_positions`` (two calls).
+        """
+        self.write_voltages(volts)
+        return self.read_positions()
+
+    def diagnostics(self) -> Dict[str, Any]:
+        """Key/values for /diagnostics (e.g. the device's per-tick I/O cost). Default: none."""
+        return {}
 
     # Context-manager sugar: ``with make_backend("sim") as b: ...``
     def __enter__(self) -> "ServoBackend":

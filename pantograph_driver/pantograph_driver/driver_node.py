@@ -28,7 +28,21 @@ last 1.0 s (period p99 4.5 ms)``) and logs a WARN (at most once per second while
 INFO when it is over.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
-``<backend>.<argument>`` (for example ``sim.dead_zone``, ``quanser.amplifier_gain``).
+``<backend>.<argument>`` (for example ``sim.dead_zone``, ``quanser.amplifier_gain``); those the
+backend lists in ``required_parameters`` have no default (``quanser.amplifier_gain``: the user
+states the amplifier's gain switch).
+
+The card's own watchdog (``arm_hardware_watchdog``) is armed at the first tick, when the loop
+starts, not when the node is built: bringup builds the other nodes after this one before anything
+spins, longer than the watchdog's 40 ms. A backend whose one call writes and reads
+(``combined_io``: the Quanser card's ``HIL.read_write``) gets, at tick k, the voltage decided on
+the pose read at tick k-1, and the new pose is checked at once (0 V written in the same tick if it
+left the safe set); /diagnostics show the backend's I/O cost per tick (``backend.*``).
+
+``--check-signs`` (parameter ``check_signs``): before the loop starts, a small voltage pulse per
+joint checks that a positive voltage raises the angle and estimates the amplifier gain
+(:mod:`pantograph_driver.sign_check`); the result is printed, and if the signs disagree with the
+parameters ``driver/enable`` is refused for the life of the node.
 
 Timing faults (``timing_faults.*``: ``latency_ticks``, ``loss``, ``jitter``, ``jitter_ticks``,
 ``stall_start`` [s of simulated time], ``stall_ticks``, ``seed``; all off by default;
@@ -50,6 +64,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -63,6 +78,7 @@ from pantograph_kinematics.node_support import JOINT_NAMES, LOOP_QOS, NAMESPACE,
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
+from .sign_check import SignCheck, SignCheckConfig, run_sign_check
 from .timing_faults import TimingFaultConfig, TimingFaults
 
 MODES = ("realtime", "lockstep")
@@ -98,11 +114,20 @@ class ServoDriverNode(Node):
         self.timing_faults = self._timing_faults()
         self.safety = SafetyLayer(self._safety_config())
         self.backend.open()
-        # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time)
+        # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time);
+        # armed at the first tick (module docstring)
         self._hardware_watchdog = (self.get_parameter("watchdog_periods").value * self.period * 2.0
-                                   if p["arm_hardware_watchdog"] else 0.0)
-        if self._hardware_watchdog and self.backend.supports_watchdog:
-            self.backend.arm_watchdog(self._hardware_watchdog)
+                                   if p["arm_hardware_watchdog"] and self.backend.supports_watchdog else 0.0)
+        self._card_watchdog_armed = False
+        self._last_read: np.ndarray | None = None  # pose of the last tick (combined_io backends)
+        self.sign_check: SignCheck | None = None
+        self._sign_refusal: str | None = None
+        if p["check_signs"]:
+            try:
+                self._check_signs()
+            except BaseException:
+                self.backend.close()  # 0 V and the card released: the node is not built
+                raise
 
         self._velocity_alpha = 1.0 - math.exp(-p["velocity_filter_cutoff"] * self.period)
         self._last_positions: np.ndarray | None = None
@@ -127,6 +152,9 @@ class ServoDriverNode(Node):
         self.backend_errors = 0
         self._rearm_card_watchdog = False
         self._closed = False
+        self._io_calls_at_judge = 0
+        self._io_ticks_at_judge = 0
+        self._io_calls_per_tick = float("nan")
         self._lockstep_timeout = p["lockstep_timeout"]
         self._lockstep_retries = p["lockstep_retries"]
         self._lockstep_repeats = 0
@@ -166,7 +194,13 @@ class ServoDriverNode(Node):
         declare("lockstep_timeout", 0.2, describe("lockstep: tick anyway after this many wall seconds without a command [s]", 0.001, 10.0, read_only=True))
         declare("lockstep_retries", 10, describe("lockstep: repeats of an unanswered tick before advancing without a command", 0, 10000, integer=True, read_only=True))
         declare("auto_enable", False, describe("enable the motors at start (else call driver/enable)", read_only=True))
-        declare("arm_hardware_watchdog", True, describe("arm the card's own watchdog (0 V on expiry)", read_only=True))
+        declare("arm_hardware_watchdog", True, describe("arm the card's own watchdog (0 V on expiry) when the loop starts", read_only=True))
+        declare("check_signs", False, describe("before the loop: a voltage pulse per joint checks the signs and the "
+                                               "amplifier gain; enable refused if they disagree", read_only=True))
+        declare("sign_check.pulse_voltage", SignCheckConfig.pulse_voltage,
+                describe("sign check: motor voltage of each pulse [V]", 0.3, 3.0, read_only=True))
+        declare("sign_check.pulse_time", SignCheckConfig.pulse_time,
+                describe("sign check: longest pulse [s] (it ends early past 0.2 rad)", 0.02, 2.0, read_only=True))
         declare("velocity_filter_cutoff", 200.0, describe("cutoff of the joint_states velocity filter [rad/s]", 1.0, 1e4, read_only=True))
         declare("max_catch_up_periods", 40, describe("realtime, simulated plant: most plant periods advanced in one late tick "
                                                      "(40 = the card watchdog's time at the defaults)", 1, 100000,
@@ -190,7 +224,7 @@ class ServoDriverNode(Node):
         declare("timing_faults.stall_ticks", 0, describe(fault + "length of the stall [ticks] (0: none)", 0, 100000, integer=True, read_only=True))
         declare("timing_faults.seed", 0, describe(fault + "seed of loss and jitter", read_only=True))
         names = ("backend", "rate", "mode", "lockstep_timeout", "lockstep_retries", "auto_enable", "arm_hardware_watchdog",
-                 "velocity_filter_cutoff", "diagnostics_rate", "max_catch_up_periods")
+                 "velocity_filter_cutoff", "diagnostics_rate", "max_catch_up_periods", "check_signs")
         values = {name: self.get_parameter(name).value for name in names}
         if values["mode"] not in MODES:
             raise ValueError(f"parameter mode must be one of {MODES}, got {values['mode']!r}")
@@ -202,7 +236,18 @@ class ServoDriverNode(Node):
         if cls is None:
             return make_backend(name)
         kwargs: dict[str, Any] = {}
+        for arg_name, kind in getattr(cls, "required_parameters", {}).items():
+            # no default: declared by type, unset unless the user sets it (the backend says what to do)
+            ptype = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}[kind]
+            self.declare_parameter(f"{name}.{arg_name}", ptype,
+                                   describe(f"{name} backend: {arg_name} (required, no default)", read_only=True))
+            try:
+                kwargs[arg_name] = self.get_parameter(f"{name}.{arg_name}").value
+            except ParameterUninitializedException:
+                kwargs[arg_name] = None
         for arg in inspect.signature(cls).parameters.values():
+            if arg.name in kwargs:
+                continue
             if arg.default is inspect.Parameter.empty or arg.kind not in (arg.KEYWORD_ONLY, arg.POSITIONAL_OR_KEYWORD):
                 continue
             if arg.name == "period":  # a simulated plant steps at the driver's period
@@ -287,21 +332,34 @@ class ServoDriverNode(Node):
         self._lockstep_repeats = 0
         now, ns = self._now()
         try:
+            if self._hardware_watchdog and not self._card_watchdog_armed:
+                # the loop starts: arm the card watchdog now, right before the first write
+                self.backend.arm_watchdog(self._hardware_watchdog)
+                self._card_watchdog_armed = True
             if self.tick_count > 0:
                 # a late tick: the simulated plant moves on under the held voltage for every
                 # period that passed (the hardware does by itself: one advance is enough)
                 for _ in range(steps if self.simulated else 1):
                     self.backend.advance(self.period)
-            positions = self.backend.read_positions()
             if self.timing_faults is not None:
                 for volts, stamp in self.timing_faults.due(self.tick_count):
                     self.safety.submit_command(volts, stamp)
-            volts = self.safety.output(now, positions)
-            self.backend.write_voltages(volts)
+            if self.backend.combined_io and self._last_read is not None:
+                # one card call writes the voltage decided on the last pose and reads the new one
+                volts = self.safety.output(now, self._last_read)
+                positions = self.backend.exchange(volts)
+                if not self.safety.check_pose(positions):  # left the safe set: 0 V now, not next tick
+                    volts = np.zeros(2)
+                    self.backend.write_voltages(volts)
+            else:
+                positions = self.backend.read_positions()
+                volts = self.safety.output(now, positions)
+                self.backend.write_voltages(volts)
             self.backend.kick_watchdog()
         except BackendError as exc:
             self._backend_failed(exc)
             return
+        self._last_read = positions
         self._update_velocity(positions)
         self._applied[:] = volts
         self.tick_count += 1
@@ -343,6 +401,7 @@ class ServoDriverNode(Node):
         except BackendError as exc:
             self._backend_failed(exc)
             return
+        self._last_read = positions
         self._last_positions = None
         self._velocity[:] = 0.0
         self._applied[:] = volts
@@ -360,6 +419,37 @@ class ServoDriverNode(Node):
         raw = (positions - self._last_positions) / self.period
         self._velocity += self._velocity_alpha * (raw - self._velocity)
         self._last_positions[:] = positions
+
+    def _check_signs(self) -> None:
+        """The bench check of the signs and the gain, before the loop (module docstring)."""
+        config = SignCheckConfig(pulse_voltage=float(self.get_parameter("sign_check.pulse_voltage").value),
+                                 pulse_time=float(self.get_parameter("sign_check.pulse_time").value))
+        if self._hardware_watchdog:  # the card's watchdog guards the pulses too (reloaded each sample)
+            self.backend.arm_watchdog(self._hardware_watchdog)
+        try:
+            if self.simulated:  # a simulated plant moves only when advanced
+                clock = [0.0]
+
+                def sleep(dt: float) -> None:
+                    self.backend.advance(dt)
+                    clock[0] += dt
+
+                check = run_sign_check(self.backend, config, sleep=sleep, clock=lambda: clock[0])
+            else:
+                check = run_sign_check(self.backend, config)
+        finally:
+            if self._hardware_watchdog:  # armed again when the loop starts
+                self.backend.disarm_watchdog()
+        self.sign_check = check
+        self._sign_refusal = check.refusal()
+        print(check.report(), flush=True)
+        for warning in check.gain_warnings:
+            self.get_logger().warning(warning)
+        if self._sign_refusal:
+            self.get_logger().error(f"{self._sign_refusal}: driver/enable refused until the parameters are "
+                                    "corrected and the driver restarted")
+        else:
+            self.get_logger().info("sign check: signs agree with the parameters")
 
     def _backend_failed(self, exc: BackendError) -> None:
         self.backend_errors += 1
@@ -415,11 +505,17 @@ class ServoDriverNode(Node):
             return
         now, _ = self._now()
         self.safety.output(now, positions)  # so enable() sees the pose
-        if not self.safety.enable(True):
+        if self._sign_refusal:
+            self.get_logger().warning(f"auto_enable refused: {self._sign_refusal}")
+        elif not self.safety.enable(True):
             self.get_logger().warning(f"auto_enable refused: {self.safety.last_refusal}")
 
     # ---------------------------------------------------------------- services
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if request.data and self._sign_refusal:
+            response.success = False
+            response.message = f"refused: {self._sign_refusal}"
+            return response
         response.success = self.safety.enable(bool(request.data))
         if (response.success and self._rearm_card_watchdog and self.backend.supports_watchdog
                 and self._hardware_watchdog):
@@ -514,7 +610,8 @@ class ServoDriverNode(Node):
             self.get_logger().warning(line[1])
         elif line is not None:
             self.get_logger().info(line[1])
-        values = {**status, **self.loop_statistics(), **self.fault_statistics(), **self.extra_diagnostics()}
+        values = {**status, **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
+                  **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",
@@ -525,6 +622,24 @@ class ServoDriverNode(Node):
         array = DiagnosticArray(status=[diag])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+    def backend_statistics(self) -> dict[str, Any]:
+        """The backend's own figures as ``backend.*`` (the card: time of each per-tick call), the
+        card calls per tick since the last report, and the sign check's verdict."""
+        values = {f"backend.{k}": v for k, v in self.backend.diagnostics().items()}
+        calls = values.get("backend.io_calls")
+        if calls is not None:
+            ticks = self.tick_count - self._io_ticks_at_judge
+            if ticks > 0:
+                self._io_calls_per_tick = round((int(calls) - self._io_calls_at_judge) / ticks, 2)
+            self._io_calls_at_judge, self._io_ticks_at_judge = int(calls), self.tick_count
+            values["backend.io_calls_per_tick"] = self._io_calls_per_tick
+        if self.sign_check is not None:
+            values["sign_check"] = "agrees" if self._sign_refusal is None else self._sign_refusal
+            values["sign_check.implied_voltage_signs"] = list(self.sign_check.implied_voltage_signs)
+            values["sign_check.gain_ratios"] = [None if j.gain_ratio is None else round(j.gain_ratio, 3)
+                                                 for j in self.sign_check.joints]
+        return values
 
     def fault_statistics(self) -> dict[str, Any]:
         """The injected timing faults (``timing_faults.*`` counters), empty when none are set."""
@@ -553,7 +668,16 @@ class ServoDriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(lambda: ServoDriverNode("driver", default_backend="quanser"), args)
+    """``driver [--check-signs] [--ros-args ...]``: the servo driver with the Quanser backend."""
+    import sys
+
+    argv = list(sys.argv if args is None else args)
+    ros_start = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    check = "--check-signs" in argv[:ros_start]
+    if check:
+        argv.remove("--check-signs")
+    overrides = [Parameter("check_signs", value=True)] if check else []
+    return run_node(lambda: ServoDriverNode("driver", default_backend="quanser", parameter_overrides=overrides), argv)
 
 
 if __name__ == "__main__":

@@ -1,20 +1,30 @@
 """Quanser Q2-USB backend through Quanser's Python HIL API (DESIGN §7; issue 4).
 
-Hardware chain per servo (SRV02 + VoltPAQ-X2 amplifier + Q2-USB card):
+Hardware chain per servo (SRV02 + VoltPAQ amplifier + Q2-USB card):
 
-* analog output channel -> amplifier (gain ``amplifier_gain`` V/V, 3 for the
-  VoltPAQ-X2) -> motor. So DAC volts = motor volts / amplifier gain.
+* analog output channel -> amplifier (gain ``amplifier_gain`` V/V: the VoltPAQ's
+  gain switch; Quanser's SRV02 setup scripts use 1, ``K_AMP = 1``) -> motor.
+  So DAC volts = motor volts / amplifier gain. There is no default: a wrong gain
+  scales the plant, so the user states it (``quanser.amplifier_gain``).
 * quadrature encoder (1024 lines, X4 decoding -> 4096 counts/rev, report §4.1;
   one count = 0.0879 deg, DESIGN §5) -> encoder channel. rad = counts * 2 pi / 4096.
+* signs: on a stock SRV02 a positive DAC voltage decreases the encoder count
+  (Quanser's SRV-02 position-control example for the ``q2_usb``,
+  quanser_sdk_examples ``python/hardware/position_control_example``, applies
+  ``voltage = -gain * (command - position)``), so the defaults are
+  ``encoder_signs = (1, 1)`` (the encoder defines the angle) and
+  ``voltage_signs = (-1, -1)``: a positive motor voltage of ours then raises the
+  angle (K > 0 in every design). :mod:`pantograph_driver.sign_check` checks this
+  on the bench.
 
 The vendor module ``quanser.hardware`` ships with the Quanser SDK and is not on
-PyPI; it is imported lazily inside :meth:`QuanserBackend.open`, so this module
-imports (and its tests run) without it.
+PyPI (the Q2-USB is supported by the SDK for Windows and by QUARC; the SDK for
+Linux supports other Quanser devices, not the Q2-USB); it is imported lazily
+inside :meth:`QuanserBackend.open`, so this module imports (and its tests run)
+without it. Nothing here is specific to an operating system.
 
 Vendor API used, with the documented signatures (Quanser "Python HIL API",
-https://docs.quanser.com/quarc/documentation/python/hardware/ -- pages
-"Functions/Immediate IO/read_functions", ".../write_functions",
-"Functions/Configuration", "Functions/Watchdog/watchdog.html"; the same text is
+https://docs.quanser.com/quarc/documentation/python/hardware/; the same text is
 in the docstrings of the SDK's ``quanser/hardware/hil.py``, which passes the
 arrays to C through ``cffi.from_buffer``, so the dtypes below matter: a wrong
 dtype is silently reinterpreted, not converted)::
@@ -23,6 +33,10 @@ dtype is silently reinterpreted, not converted)::
     card.open(card_type: str, card_identifier: str)
     card.write_analog(channels uint32[], num_channels, buffer float64[])
     card.read_encoder(channels uint32[], num_channels, buffer int32[])
+    card.read_write(ai_ch, n, enc_ch uint32[], n, di_ch, n, oi_ch, n,
+                    ao_ch uint32[], n, pwm_ch, n, do_ch, n, oo_ch, n,
+                    ai_buf, enc_buf int32[], di_buf, oi_buf,
+                    ao_buf float64[], pwm_buf, do_buf, oo_buf)  # unused: None, 0 / None
     card.set_encoder_counts(channels uint32[], num_channels, buffer int32[])
     card.set_encoder_quadrature_mode(channels uint32[], num_channels,
                                      modes int32[] of EncoderQuadratureMode)
@@ -30,27 +44,42 @@ dtype is silently reinterpreted, not converted)::
                                               voltages float64[])
     card.watchdog_start(timeout: float seconds)
     card.watchdog_reload() -> bool   # False if it had already expired
+    card.watchdog_is_expired() -> bool
     card.watchdog_clear()            # leave the "expired" protected state
-    card.watchdog_stop()
+    card.watchdog_stop()             # does not clear an expired state
     card.close()
-    HILError(...).get_error_message()   # every call raises HILError on failure
+    HILError(code).get_error_message()   # every call raises HILError on failure
+
+Per tick the driver makes two card calls: :meth:`QuanserBackend.exchange`
+(``read_write``: the encoders in, the analog outputs out, one USB round trip
+instead of ``read_encoder`` + ``write_analog``) and :meth:`kick_watchdog`
+(``watchdog_reload``). Their cost is measured (:meth:`QuanserBackend.diagnostics`,
+on /diagnostics as ``backend.*``).
+
+The card watchdog is armed by the driver when its loop starts
+(:meth:`arm_watchdog`), not by :meth:`open`, which instead stops and clears one a
+crashed process may have left expired (as QUARC's generated start-up code and
+mahi-daq do).
 
 Not run on hardware here (no card on the development machines): the whole
-module is tested against a recording fake of the API above
-(``test/fake_quanser.py``). What a bench session must still confirm is listed
-in :data:`NOT_VERIFIED_ON_HARDWARE`.
+module is tested against a fake of the API above (``test/fake_quanser.py``)
+that uses the SDK's error codes and watchdog semantics. What a bench session
+must still confirm is listed in :data:`NOT_VERIFIED_ON_HARDWARE`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, List, Optional, Sequence, Tuple
+import time
+from collections import deque
+from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .backend import BackendError, ServoBackend
 
-__all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIMIT"]
+__all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIMIT", "QERR_HIL_WATCHDOG_CLEAR",
+           "STOCK_VOLTAGE_SIGNS", "AMPLIFIER_GAIN_HELP"]
 
 #: The motors' rated input range (report §4.3: |V| <= 10 V). The backend never
 #: sends more than this to the motor, whatever the driver asks.
@@ -60,12 +89,29 @@ _DAC_RANGE = 10.0
 #: hil.h: ENCODER_QUADRATURE_4X = 4 (used if the SDK does not export the enum).
 _QUADRATURE_4X = 4
 
+#: quanser.common.ErrorCode.HIL_WATCHDOG_CLEAR (the API returns it negated): what
+#: ``watchdog_clear`` gives on a card whose watchdog had not expired; QUARC's generated
+#: start-up code ignores exactly it (``result != -QERR_HIL_WATCHDOG_CLEAR``).
+QERR_HIL_WATCHDOG_CLEAR = 599
+#: voltage_signs that make K > 0 on a stock SRV02 with encoder_signs (1, 1) (module doc).
+STOCK_VOLTAGE_SIGNS: Tuple[float, float] = (-1.0, -1.0)
+#: What to tell a user who has not set the gain.
+AMPLIFIER_GAIN_HELP = (
+    "set quanser.amplifier_gain to the position of the VoltPAQ amplifier's gain switch [V/V] "
+    "(Quanser's SRV02 setup uses 1: K_AMP = 1; check the switch on the front panel), e.g. "
+    "--ros-args -p quanser.amplifier_gain:=1.0; the sign check (driver --check-signs) estimates it"
+)
+#: I/O calls timed for diagnostics (the last this many of each kind).
+_IO_WINDOW = 2000
+
 #: For the README: what the fake cannot prove.
 NOT_VERIFIED_ON_HARDWARE: Tuple[str, ...] = (
     "that the Q2-USB accepts watchdog_set_analog_expiration_state(0 V) and really drives 0 V on expiry",
-    "the sign of each encoder and of each motor (encoder_signs / voltage_signs) on the real wiring",
+    "the error code a write gets after the watchdog expired, and that watchdog_clear on a card that had "
+    "not expired gives -QERR_HIL_WATCHDOG_CLEAR (what QUARC's generated code ignores)",
+    "the sign of each encoder and of each motor on the real wiring (the driver's --check-signs measures it)",
     "the exact vendor error codes/messages for an unplugged card",
-    "read/write latency of the immediate I/O calls at 1 kHz over USB",
+    "the time of read_write and watchdog_reload over USB at 1 kHz (measured on /diagnostics as backend.*)",
 )
 
 
@@ -130,24 +176,25 @@ class QuanserBackend(ServoBackend):
     counts_per_rev:
         Encoder counts per output-shaft revolution in X4 mode (SRV02: 4096).
     amplifier_gain:
-        Amplifier gain in V/V (VoltPAQ-X2: 3). DAC volts = motor volts / gain.
+        Amplifier gain in V/V: the VoltPAQ's gain switch (Quanser's SRV02 convention: 1).
+        DAC volts = motor volts / gain. Required before :meth:`open` (None: not chosen).
     encoder_signs, voltage_signs:
         +1/-1 per joint, to make positive angle and positive voltage agree with
         the kinematics' convention on the real wiring (K > 0 in every design).
+        Defaults: stock SRV02 wiring (module doc).
     dac_limit:
         Clamp of the DAC output in V (card range +/-10 V).
     motor_voltage_limit:
         Last-line clamp of the motor voltage in V (<= 10 V). Together with
         ``dac_limit`` the DAC is clamped to ``min(dac_limit, motor_voltage_limit / gain)``.
-    watchdog_timeout:
-        Card watchdog timeout in s, armed by :meth:`open`; if the driver does
-        not call :meth:`kick_watchdog` within it, the card sets 0 V itself.
     zero_on_open:
         Zero both encoders in :meth:`open` (the pose at start-up is (0, 0) rad).
     """
 
     name = "quanser"
     supports_watchdog = True
+    combined_io = True
+    required_parameters = {"amplifier_gain": float}
 
     def __init__(
         self,
@@ -156,11 +203,10 @@ class QuanserBackend(ServoBackend):
         encoder_channels: Sequence[int] = (0, 1),
         analog_channels: Sequence[int] = (0, 1),
         counts_per_rev: int = 4096,
-        amplifier_gain: float = 3.0,
+        amplifier_gain: Optional[float] = None,
         encoder_signs: Sequence[float] = (1, 1),
         dac_limit: float = 10.0,
-        watchdog_timeout: float = 0.1,
-        voltage_signs: Sequence[float] = (1, 1),
+        voltage_signs: Sequence[float] = STOCK_VOLTAGE_SIGNS,
         motor_voltage_limit: float = HARD_MOTOR_VOLTAGE_LIMIT,
         zero_on_open: bool = True,
     ) -> None:
@@ -175,24 +221,25 @@ class QuanserBackend(ServoBackend):
         self._enc_ch = _check_channels("encoder_channels", encoder_channels)
         self._ao_ch = _check_channels("analog_channels", analog_channels)
         self.counts_per_rev = int(counts_per_rev)
-        self.amplifier_gain = _check_positive("amplifier_gain", amplifier_gain)
+        self.amplifier_gain: Optional[float] = (
+            None if amplifier_gain is None else _check_positive("amplifier_gain", amplifier_gain))
         self._enc_sign = _check_signs("encoder_signs", encoder_signs)
         self._volt_sign = _check_signs("voltage_signs", voltage_signs)
         self.dac_limit = _check_positive("dac_limit", dac_limit, _DAC_RANGE)
         self.motor_voltage_limit = _check_positive(
             "motor_voltage_limit", motor_voltage_limit, HARD_MOTOR_VOLTAGE_LIMIT
         )
-        self.watchdog_timeout = _check_positive("watchdog_timeout", watchdog_timeout)
+        self.watchdog_timeout: Optional[float] = None  # set by arm_watchdog
         self.zero_on_open = bool(zero_on_open)
 
-        #: Effective DAC clamp in V.
-        self.dac_clamp = min(self.dac_limit, self.motor_voltage_limit / self.amplifier_gain)
         # rad per count, with the sign of each encoder folded in.
         self._rad_per_count = self._enc_sign * (2.0 * math.pi / self.counts_per_rev)
-        # DAC volts per motor volt, with the sign of each motor folded in.
-        self._dac_per_volt = self._volt_sign / self.amplifier_gain
-
-        self._volt_per_dac = self._volt_sign * self.amplifier_gain
+        # gain-dependent factors: set by _set_gain (open() refuses to run without a gain)
+        self.dac_clamp = 0.0
+        self._dac_per_volt = np.zeros(2)
+        self._volt_per_dac = np.zeros(2)
+        if self.amplifier_gain is not None:
+            self._set_gain(self.amplifier_gain)
 
         # Preallocated buffers in the dtypes the C API expects (see module doc).
         self._counts = np.zeros(2, dtype=np.int32)
@@ -204,11 +251,32 @@ class QuanserBackend(ServoBackend):
         self._hil_error: Tuple[type, ...] = ()
         self._watchdog_running = False
         self._watchdog_expired = False
+        #: What open() found of a watchdog left behind: "expired, cleared" / "none" / ...
+        self.stale_watchdog = "not opened"
         #: Motor volts and DAC volts last written (for diagnostics).
         self.last_motor_volts = np.zeros(2)
         self.last_dac_volts = np.zeros(2)
         #: Number of writes whose DAC value had to be clamped.
         self.dac_clamped = 0
+        #: Durations [s] of the per-tick card calls, by call (diagnostics).
+        self._io_times: Dict[str, Deque[float]] = {}
+        self.io_calls = 0
+
+    def _set_gain(self, gain: float) -> None:
+        self.amplifier_gain = gain
+        #: Effective DAC clamp in V.
+        self.dac_clamp = min(self.dac_limit, self.motor_voltage_limit / gain)
+        # DAC volts per motor volt, with the sign of each motor folded in.
+        self._dac_per_volt = self._volt_sign / gain
+        self._volt_per_dac = self._volt_sign * gain
+
+    @property
+    def encoder_signs(self) -> Tuple[float, float]:
+        return tuple(float(s) for s in self._enc_sign)  # type: ignore[return-value]
+
+    @property
+    def voltage_signs(self) -> Tuple[float, float]:
+        return tuple(float(s) for s in self._volt_sign)  # type: ignore[return-value]
 
     # ------------------------------------------------------------------ #
     @property
@@ -272,13 +340,29 @@ class QuanserBackend(ServoBackend):
             self._try_zero_outputs()
             raise
 
+    def _timed(self, call: str, detail: str, fn: Callable[[], Any]) -> Any:
+        """:meth:`_call` of a per-tick card call, its duration kept for :meth:`diagnostics`."""
+        start = time.perf_counter()
+        try:
+            return self._call(call, detail, fn)
+        finally:
+            times = self._io_times.get(call)
+            if times is None:
+                times = self._io_times[call] = deque(maxlen=_IO_WINDOW)
+            times.append(time.perf_counter() - start)
+            self.io_calls += 1
+
     # ------------------------------------------------------------------ #
     def open(self) -> None:
-        """Open the card, 0 V, X4 quadrature, zero the encoders, arm the watchdog.
+        """Open the card, clear a watchdog left expired, 0 V, X4 quadrature, zero the encoders.
 
-        Raises :class:`BackendError` if the SDK is missing, the card cannot be
-        opened or configured. On a configuration failure the card is set to
-        0 V and closed again. Calling ``open()`` on an open backend does nothing.
+        The card watchdog is not armed here: the driver arms it when its loop starts
+        (:meth:`arm_watchdog`), so that building the rest of the stack after open() cannot let
+        it expire before the first tick.
+
+        Raises :class:`BackendError` if the SDK is missing, the amplifier gain was not chosen, the
+        card cannot be opened or configured. On a configuration failure the card is set to 0 V
+        and closed again. Calling ``open()`` on an open backend does nothing.
         """
         if self._card is not None:
             return
@@ -288,10 +372,13 @@ class QuanserBackend(ServoBackend):
             raise BackendError(
                 "Quanser SDK (quanser.hardware) is not installed: "
                 f"{exc}. Install the Quanser SDK and its Python packages "
-                "(https://docs.quanser.com/quarc/documentation/python/installation.html), "
+                "(the Q2-USB needs the Quanser SDK for Windows or QUARC: "
+                "https://github.com/quanser/quanser_sdk_win64), "
                 "or run the driver with backend 'sim'.",
                 call="import quanser.hardware",
             ) from exc
+        if self.amplifier_gain is None:
+            raise BackendError(f"the amplifier gain is not set: {AMPLIFIER_GAIN_HELP}", call="configuration")
         try:
             from quanser.hardware import EncoderQuadratureMode  # type: ignore[import-not-found]
 
@@ -318,8 +405,9 @@ class QuanserBackend(ServoBackend):
         self._watchdog_expired = False
         ch = self.encoder_channels
         try:
+            self._clear_stale_watchdog(HILError)
             # Make sure the motors get 0 V before anything else (as the vendor's
-            # SRV02 example does).
+            # SRV02 example does); an expired watchdog would refuse it, hence after the clear.
             self._call("HIL.write_analog", f"channels {list(self.analog_channels)}, 0 V",
                        lambda: card.write_analog(self._ao_ch, 2, self._zeros_f64))
             modes = np.array([x4, x4], dtype=np.int32)
@@ -328,10 +416,31 @@ class QuanserBackend(ServoBackend):
             if self.zero_on_open:
                 self._call("HIL.set_encoder_counts", f"channels {list(ch)}, 0",
                            lambda: card.set_encoder_counts(self._enc_ch, 2, self._zeros_i32))
-            self._start_watchdog(self.watchdog_timeout)
         except BaseException:
             self._release_after_failure()
             raise
+
+    def _clear_stale_watchdog(self, hil_error: type) -> None:
+        """Stop and clear a watchdog another (crashed) process left on the card.
+
+        As mahi-daq does on open (stop, then clear, both "precautionary, ok if fails") and as
+        QUARC's generated start-up code does for the clear (``hil_watchdog_clear``, ignoring
+        ``-QERR_HIL_WATCHDOG_CLEAR``): a stop that fails is ignored; a clear that fails with
+        ``-QERR_HIL_WATCHDOG_CLEAR`` means nothing had expired; any other error fails open().
+        """
+        card = self._card
+        try:
+            card.watchdog_stop()
+        except hil_error:
+            pass  # nothing was running, or this card cannot stop it: the clear below decides
+        try:
+            card.watchdog_clear()
+        except hil_error as exc:
+            if _vendor_text(exc)[1] == -QERR_HIL_WATCHDOG_CLEAR:
+                self.stale_watchdog = "none (nothing had expired)"
+                return
+            raise self._vendor_error("HIL.watchdog_clear", "on open, after a possible crash", exc) from exc
+        self.stale_watchdog = "expired, cleared on open"
 
     def _release_after_failure(self) -> None:
         card, self._card = self._card, None
@@ -393,9 +502,27 @@ class QuanserBackend(ServoBackend):
         """Joint angles in rad from the encoder counts (counts * sign * 2 pi / counts_per_rev)."""
         self._require_open("read_positions")
         card = self._card
-        self._call("HIL.read_encoder", f"channels {list(self.encoder_channels)}",
-                   lambda: card.read_encoder(self._enc_ch, 2, self._counts))
+        self._timed("HIL.read_encoder", f"channels {list(self.encoder_channels)}",
+                    lambda: card.read_encoder(self._enc_ch, 2, self._counts))
         return self._counts * self._rad_per_count
+
+    def _to_dac(self, volts: Any, what: str) -> None:
+        """Motor volts -> ``self._dac`` (sign, gain, clamp); bad input: 0 V written, ValueError."""
+        v = np.asarray(volts, dtype=np.float64) if _numeric(volts) else None
+        if v is None or v.shape != (2,) or not np.all(np.isfinite(v)):
+            zero_failure = self._try_zero_outputs()
+            note = "" if zero_failure is None else f" (and 0 V failed: {zero_failure})"
+            raise ValueError(
+                f"{what}: need 2 finite motor voltages in V, got {volts!r}; wrote 0 V instead{note}"
+            )
+        np.multiply(v, self._dac_per_volt, out=self._dac)
+        if np.any(np.abs(self._dac) > self.dac_clamp):
+            np.clip(self._dac, -self.dac_clamp, self.dac_clamp, out=self._dac)
+            self.dac_clamped += 1
+
+    def _written(self) -> None:
+        np.copyto(self.last_dac_volts, self._dac)
+        np.multiply(self._dac, self._volt_per_dac, out=self.last_motor_volts)
 
     def write_voltages(self, volts: np.ndarray) -> None:
         """Write motor volts: DAC = clamp(volts * sign / gain, +/- dac_clamp).
@@ -404,23 +531,30 @@ class QuanserBackend(ServoBackend):
         :class:`ValueError` is raised.
         """
         self._require_open("write_voltages")
-        v = np.asarray(volts, dtype=np.float64)
-        if v.shape != (2,) or not np.all(np.isfinite(v)):
-            zero_failure = self._try_zero_outputs()
-            note = "" if zero_failure is None else f" (and 0 V failed: {zero_failure})"
-            raise ValueError(
-                f"write_voltages: need 2 finite motor voltages in V, got {volts!r}; wrote 0 V instead{note}"
-            )
-        np.multiply(v, self._dac_per_volt, out=self._dac)
-        if np.any(np.abs(self._dac) > self.dac_clamp):
-            np.clip(self._dac, -self.dac_clamp, self.dac_clamp, out=self._dac)
-            self.dac_clamped += 1
+        self._to_dac(volts, "write_voltages")
         card = self._card
-        self._call("HIL.write_analog",
-                   f"channels {list(self.analog_channels)}, DAC {self._dac.tolist()} V",
-                   lambda: card.write_analog(self._ao_ch, 2, self._dac))
-        np.copyto(self.last_dac_volts, self._dac)
-        np.multiply(self._dac, self._volt_per_dac, out=self.last_motor_volts)
+        self._timed("HIL.write_analog",
+                    f"channels {list(self.analog_channels)}, DAC {self._dac.tolist()} V",
+                    lambda: card.write_analog(self._ao_ch, 2, self._dac))
+        self._written()
+
+    def exchange(self, volts: np.ndarray) -> np.ndarray:
+        """One ``HIL.read_write``: read both encoders, then write the motor volts (as
+        :meth:`write_voltages`); returns the joint angles read. One USB round trip for what
+        ``read_encoder`` + ``write_analog`` did in two."""
+        self._require_open("exchange")
+        self._to_dac(volts, "exchange")
+        card = self._card
+        enc, ao, counts, dac = self._enc_ch, self._ao_ch, self._counts, self._dac
+        self._timed("HIL.read_write",
+                    f"encoders {list(self.encoder_channels)} in, analog {list(self.analog_channels)} "
+                    f"out DAC {dac.tolist()} V",
+                    lambda: card.read_write(None, 0, enc, 2, None, 0, None, 0,
+                                            ao, 2, None, 0, None, 0, None, 0,
+                                            None, counts, None, None,
+                                            dac, None, None, None))
+        self._written()
+        return counts * self._rad_per_count
 
     def zero_encoders(self) -> None:
         """Set both encoder counters to 0 (the current pose becomes (0, 0) rad)."""
@@ -441,12 +575,19 @@ class QuanserBackend(ServoBackend):
         if self._watchdog_running:
             self._call("HIL.watchdog_stop", "", card.watchdog_stop)
             self._watchdog_running = False
-        # ask the card too: an expiry may first show as a failed write (error -1145), not in reload
+        # ask the card too: an expiry may first show as a failed write, not in reload
         if self._watchdog_expired or self._call("HIL.watchdog_is_expired", "", card.watchdog_is_expired):
             self._call("HIL.watchdog_clear", "", card.watchdog_clear)
             self._watchdog_expired = False
         self._start_watchdog(float(timeout_s))
         self.watchdog_timeout = float(timeout_s)
+
+    def disarm_watchdog(self) -> None:
+        """Stop the card watchdog (an expired state stays until :meth:`arm_watchdog` clears it)."""
+        self._require_open("disarm_watchdog")
+        if self._watchdog_running:
+            self._call("HIL.watchdog_stop", "", self._card.watchdog_stop)
+            self._watchdog_running = False
 
     def kick_watchdog(self) -> None:
         """Reload the card watchdog; call once per tick.
@@ -458,7 +599,7 @@ class QuanserBackend(ServoBackend):
         if not self._watchdog_running:
             return
         card = self._card
-        reloaded = self._call("HIL.watchdog_reload", "", card.watchdog_reload)
+        reloaded = self._timed("HIL.watchdog_reload", "", card.watchdog_reload)
         if not reloaded:
             self._watchdog_expired = True
             raise BackendError(
@@ -467,3 +608,30 @@ class QuanserBackend(ServoBackend):
                 "until the watchdog is re-armed",
                 call="HIL.watchdog_reload",
             )
+
+    def diagnostics(self) -> Dict[str, Any]:
+        """The card's per-tick I/O cost: per call, median / p99 / max in us over the last
+        calls, and the total number of card calls (the driver divides by its ticks)."""
+        out: Dict[str, Any] = {"io_calls": self.io_calls, "dac_clamped": self.dac_clamped,
+                               "amplifier_gain": self.amplifier_gain,
+                               "voltage_signs": list(self.voltage_signs),
+                               "encoder_signs": list(self.encoder_signs),
+                               "stale_watchdog": self.stale_watchdog}
+        for call, times in self._io_times.items():
+            if not times:
+                continue
+            a = np.fromiter(times, dtype=float) * 1e6
+            key = call.replace("HIL.", "io_")
+            out[f"{key}_us_median"] = round(float(np.median(a)), 1)
+            out[f"{key}_us_p99"] = round(float(np.percentile(a, 99)), 1)
+            out[f"{key}_us_max"] = round(float(a.max()), 1)
+        return out
+
+
+def _numeric(volts: Any) -> bool:
+    """True if ``volts`` can be read as a float array without raising (strings, None cannot)."""
+    try:
+        np.asarray(volts, dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return True

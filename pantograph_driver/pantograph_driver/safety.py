@@ -473,6 +473,37 @@ class SafetyLayer:
             out[1] = t1
             return self._view
 
+    def check_pose(self, positions: Any) -> bool:
+        """Check a pose read after this tick's voltage was written, without counting a tick.
+
+        For a backend whose single card call writes the voltage :meth:`output` decided on the
+        previous pose and reads the new one (``HIL.read_write``): a new pose outside the joint
+        limits or the safe workspace while ENABLED latches ESTOPPED, as :meth:`output` would have,
+        a non-finite one latches FAULT. Returns False when the voltage just written must be
+        replaced by 0 V now (the caller writes it), True otherwise.
+        """
+        try:
+            if len(positions) != 2:
+                raise ValueError
+            p0 = float(positions[0])
+            p1 = float(positions[1])
+        except (TypeError, ValueError, IndexError):
+            raise ValueError(f"check_pose: positions must be 2 joint angles in rad, got {positions!r}") from None
+        with self._lock:
+            if not (math.isfinite(p0) and math.isfinite(p1)):
+                self._pos = None
+                if self._state is not SafetyState.FAULT:
+                    self._latch(SafetyState.FAULT, f"non-finite joint position ({p0}, {p1}) from the backend")
+                return False
+            self._pos = (p0, p1)
+            was_enabled = self._state is SafetyState.ENABLED
+            violations = self._check(self._cfg, p0, p1)  # a guard that raises latches FAULT
+            self._violations = violations
+            if violations and self._state is SafetyState.ENABLED:
+                self.limit_trips += 1
+                self._latch(SafetyState.ESTOPPED, "left the safe set: " + "; ".join(violations))
+            return not (was_enabled and self._state is not SafetyState.ENABLED)
+
     def _check(self, cfg: SafetyConfig, p0: float, p1: float) -> Tuple[str, ...]:
         jmin = cfg.joint_min
         jmax = cfg.joint_max

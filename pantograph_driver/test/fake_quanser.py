@@ -15,8 +15,31 @@ instead of converting it, so the fake raises ``TypeError`` unless channels are
 uint32, counts int32, voltages float64 and modes int32, and ``num_channels``
 matches the arrays.
 
-The error codes and messages below are made up for the fake (the real QERR_*
-values were not checked); only their shape (negative code + message) matters.
+Error codes are the SDK's own (``quanser.common.ErrorCode`` in
+``quanser/common/enumerations.py``; the C API returns ``-QERR_<NAME>`` and the
+Python binding raises ``HILError(result)`` with that negative number, so
+``error_code`` is negative), with the SDK's own message text. Two are not in the
+SDK's table and are marked ``FAKE_ONLY_``: an injected failure, and the refusal of
+a write after the watchdog expired (the HIL documentation says such a write "will
+not succeed until the software has ... cleared the watchdog mode", but names no
+code; the fake's number is outside the table so that no test can come to depend
+on a meaning it does not have).
+
+Watchdog semantics (Python HIL API docstrings of ``watchdog_*`` and the HIL C
+API's "Watchdog" page): once expired, the card has set the expiration states and
+refuses output writes (``write_analog``, ``read_write``) until ``watchdog_clear``;
+``watchdog_stop`` does not clear that state; ``watchdog_reload`` returns False
+after an expiry. The expired state belongs to the card, so it survives
+``close()`` and a new ``open()`` (a process that crashed leaves it behind).
+``watchdog_clear`` on a card whose watchdog has not expired fails with
+``-QERR_HIL_WATCHDOG_CLEAR`` (599): QUARC's generated start-up code calls
+``hil_watchdog_clear`` and ignores exactly that code
+(``if (result < 0 && result != -QERR_HIL_WATCHDOG_CLEAR)``).
+
+Optional motors (:meth:`FakeBoard.attach_motors`): each encoder then follows its
+analog output through an integrator with a dead zone (speed = K * amplifier gain *
+(DAC volts less the dead zone)), advanced by :meth:`FakeBoard.advance` on the
+fake's own clock (``board.time``), so a bench check can be tested without waiting.
 
 Usage::
 
@@ -32,28 +55,47 @@ import array
 import math
 import sys
 import types
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-# Fake error codes (negative, like the real API's return codes).
-ERR_CARD_NOT_FOUND = -1062
-ERR_INVALID_CARD_HANDLE = -1063
-ERR_DEVICE_REMOVED = -1135
-ERR_WATCHDOG_EXPIRED = -1145
-ERR_INJECTED = -1200
+# quanser.common.ErrorCode values (positive in the table; the API reports them negated).
+QERR_OUT_OF_RANGE = 3                 # "A value is outside the valid range."
+QERR_INVALID_ARGUMENT = 4             # "One of the arguments is invalid."
+QERR_INVALID_CARD_HANDLE = 88         # "The given t_card handle is not a valid card. ..."
+QERR_BOARD_NOT_FOUND = 108            # "An operating system specific kernel-level driver for the specified card could not be found. ..."
+QERR_HIL_WATCHDOG_CLEAR = 599         # "The hil_watchdog_clear function is not supported by this particular card."
+QERR_DEVICE_NOT_CONNECTED = 1029      # "The device is not connected. ..."
+QERR_BOARD_ALREADY_OPEN = 1073        # "The HIL board is already opened by another process. ..."
+
+ERR_CARD_NOT_FOUND = -QERR_BOARD_NOT_FOUND
+ERR_INVALID_CARD_HANDLE = -QERR_INVALID_CARD_HANDLE
+ERR_DEVICE_REMOVED = -QERR_DEVICE_NOT_CONNECTED
+ERR_WATCHDOG_NOT_EXPIRED = -QERR_HIL_WATCHDOG_CLEAR
+ERR_OUT_OF_RANGE = -QERR_OUT_OF_RANGE
+ERR_INVALID_ARGUMENT = -QERR_INVALID_ARGUMENT
+#: Not in the SDK's table (see the module docstring).
+FAKE_ONLY_WRITE_AFTER_EXPIRY = -100001
+FAKE_ONLY_INJECTED = -100002
+ERR_INJECTED = FAKE_ONLY_INJECTED
+ERR_WATCHDOG_EXPIRED = FAKE_ONLY_WRITE_AFTER_EXPIRY
 
 MESSAGES = {
-    ERR_CARD_NOT_FOUND: "The specified board could not be found.",
-    ERR_INVALID_CARD_HANDLE: "Invalid card handle.",
-    ERR_DEVICE_REMOVED: "The device has been removed.",
-    ERR_WATCHDOG_EXPIRED: "The watchdog timer has expired.",
-    ERR_INJECTED: "Injected failure.",
+    ERR_CARD_NOT_FOUND: "An operating system specific kernel-level driver for the specified card could not be found. "
+                        "The card or driver may not be installed.",
+    ERR_INVALID_CARD_HANDLE: "The given t_card handle is not a valid card.",
+    ERR_DEVICE_REMOVED: "The device is not connected. If the device was connected then somehow that connection "
+                        "has been lost.",
+    ERR_WATCHDOG_NOT_EXPIRED: "The hil_watchdog_clear function is not supported by this particular card.",
+    ERR_OUT_OF_RANGE: "A value is outside the valid range.",
+    ERR_INVALID_ARGUMENT: "One of the arguments is invalid.",
+    FAKE_ONLY_WRITE_AFTER_EXPIRY: "fake HIL: the watchdog expired; outputs are refused until watchdog_clear.",
+    FAKE_ONLY_INJECTED: "Injected failure.",
 }
 
 
 class HILError(Exception):
-    """Fake of quanser.hardware.HILError: a code and ``get_error_message()``."""
+    """Fake of quanser.hardware.HILError: a (negative) code and ``get_error_message()``."""
 
     def __init__(self, error_code: int, message: Optional[str] = None) -> None:
         self.error_code = error_code
@@ -115,6 +157,9 @@ class FakeBoard:
         self._failures: Dict[str, List[Any]] = {}
         self.open_count = 0
         self.close_count = 0
+        #: the fake's clock [s], advanced only by advance()
+        self.time = 0.0
+        self._motors: Optional[Dict[str, Any]] = None
 
     # --- test controls -------------------------------------------------- #
     def fail(self, method: str, times: Optional[int] = 1, code: int = ERR_INJECTED,
@@ -134,12 +179,40 @@ class FakeBoard:
         for ch, value in self.expiration_state.items():
             self.analog[ch] = value
 
+    def crashed_process_left_expired_watchdog(self) -> None:
+        """The state a card is in after a process died with its watchdog armed: expired, outputs
+        at the expiration state (0 V), the handle gone."""
+        self.expiration_state = {ch: 0.0 for ch in range(len(self.analog))}
+        self.watchdog_running = True
+        self.expire_watchdog()
+        self.is_open = False
+
+    def attach_motors(self, speed_per_dac_volt: Sequence[float], dead_zone_dac: Sequence[float] = (0.0, 0.0),
+                      counts_per_rev: int = 4096) -> None:
+        """Encoder j moves at ``speed_per_dac_volt[j]`` rad/s per DAC volt on analog channel j
+        beyond ``dead_zone_dac[j]`` (the sign says which way: Quanser's SRV02 example implies
+        negative, a positive voltage decreasing the count). Advanced by :meth:`advance`."""
+        self._motors = {"k": [float(v) for v in speed_per_dac_volt], "dz": [float(v) for v in dead_zone_dac],
+                        "cpr": int(counts_per_rev), "angle": [c * 2 * math.pi / counts_per_rev for c in self.counts]}
+
+    def advance(self, dt: float) -> None:
+        """Let ``dt`` seconds pass on the fake's clock (the motors move under the held outputs)."""
+        self.time += dt
+        if self._motors is None:
+            return
+        m = self._motors
+        for j, (k, dz) in enumerate(zip(m["k"], m["dz"])):
+            v = self.analog[j]
+            drive = math.copysign(max(abs(v) - dz, 0.0), v)
+            m["angle"][j] += k * drive * dt
+            self.counts[j] = int(math.floor(m["angle"][j] * m["cpr"] / (2 * math.pi)))
+
     def names(self) -> List[str]:
         return [name for name, _ in self.calls]
 
     def writes(self) -> List[List[float]]:
-        """Every buffer passed to write_analog, in order."""
-        return [args["buffer"] for name, args in self.calls if name == "write_analog"]
+        """Every analog buffer written (write_analog and read_write), in order."""
+        return [args["buffer"] for name, args in self.calls if name in ("write_analog", "read_write")]
 
     # --- internals ------------------------------------------------------ #
     def _enter(self, name: str, **args: Any) -> None:
@@ -155,6 +228,12 @@ class FakeBoard:
                     del self._failures[name]
             raise HILError(code, message)
 
+    def _set_counts(self, channels: List[int], values: List[int]) -> None:
+        for c, value in zip(channels, values):
+            self.counts[c] = value
+            if self._motors is not None and c < len(self._motors["angle"]):
+                self._motors["angle"][c] = value * 2 * math.pi / self._motors["cpr"]
+
 
 def _channels_and_buffer(name: str, channels: Any, num_channels: Any, buffer: Any,
                          kind: str, limit: int) -> Tuple[List[int], List[Any]]:
@@ -165,8 +244,13 @@ def _channels_and_buffer(name: str, channels: Any, num_channels: Any, buffer: An
     if num_channels != len(ch) or len(buf) != num_channels:
         raise TypeError(f"fake HIL: num_channels={num_channels} but {len(ch)} channels and {len(buf)} values")
     if any(c >= limit for c in ch):
-        raise HILError(-1001, f"fake HIL: channel out of range in {ch}")
+        raise HILError(ERR_OUT_OF_RANGE, f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: channel in {ch})")
     return ch, buf
+
+
+def _none_pair(name: str, channels: Any, num: Any, buffer: Any) -> None:
+    if channels is not None or buffer is not None or num != 0:
+        raise TypeError(f"fake HIL: read_write: the fake supports no {name} channels (None, 0, None expected)")
 
 
 def make_hil_class(board: FakeBoard) -> type:
@@ -199,7 +283,8 @@ def make_hil_class(board: FakeBoard) -> type:
             self._card = None
             board.is_open = False
             board.close_count += 1
-            board.watchdog_running = False
+            if not board.watchdog_expired:
+                board.watchdog_running = False
 
         def is_valid(self) -> bool:
             return self._card is not None
@@ -215,8 +300,7 @@ def make_hil_class(board: FakeBoard) -> type:
             ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32", len(board.counts))
             board._enter("set_encoder_counts", channels=ch, buffer=buf)
             self._need_card()
-            for c, value in zip(ch, buf):
-                board.counts[c] = value
+            board._set_counts(ch, buf)
 
         def set_encoder_quadrature_mode(self, channels: Any, num_channels: int, modes: Any) -> None:
             ch, buf = _channels_and_buffer("modes", channels, num_channels, modes, "int32", len(board.counts))
@@ -224,19 +308,56 @@ def make_hil_class(board: FakeBoard) -> type:
             self._need_card()
             for c, mode in zip(ch, buf):
                 if mode not in (0, 1, 2, 4):
-                    raise HILError(-1002, f"fake HIL: invalid quadrature mode {mode}")
+                    raise HILError(ERR_INVALID_ARGUMENT)
                 board.quadrature[c] = mode
+
+        def _write(self, ch: List[int], buf: List[float]) -> None:
+            if board.watchdog_expired:
+                raise HILError(FAKE_ONLY_WRITE_AFTER_EXPIRY)
+            for value in buf:
+                if not math.isfinite(value) or abs(value) > 10.0:
+                    raise HILError(ERR_OUT_OF_RANGE, f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: analog value {value})")
+            for c, value in zip(ch, buf):
+                board.analog[c] = value
 
         def write_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
             ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "float64", len(board.analog))
             board._enter("write_analog", channels=ch, buffer=buf)
             self._need_card()
-            if board.watchdog_expired:
-                raise HILError(ERR_WATCHDOG_EXPIRED)
-            for c, value in zip(ch, buf):
-                if not math.isfinite(value) or abs(value) > 10.0:
-                    raise HILError(-1003, f"fake HIL: analog value {value} out of the +/-10 V range")
-                board.analog[c] = value
+            self._write(ch, buf)
+
+        def read_write(self,
+                       analog_input_channels: Any, num_analog_input_channels: int,
+                       encoder_input_channels: Any, num_encoder_input_channels: int,
+                       digital_input_channels: Any, num_digital_input_channels: int,
+                       other_input_channels: Any, num_other_input_channels: int,
+                       analog_output_channels: Any, num_analog_output_channels: int,
+                       pwm_output_channels: Any, num_pwm_output_channels: int,
+                       digital_output_channels: Any, num_digital_output_channels: int,
+                       other_output_channels: Any, num_other_output_channels: int,
+                       analog_input_buffer: Any, encoder_input_buffer: Any,
+                       digital_input_buffer: Any, other_input_buffer: Any,
+                       analog_output_buffer: Any, pwm_output_buffer: Any,
+                       digital_output_buffer: Any, other_output_buffer: Any) -> None:
+            """hil.py's ``HIL.read_write``: 24 arguments, channel arrays then buffers; unused
+            kinds as (None, 0) and a None buffer. The fake supports encoder inputs and analog
+            outputs; the read comes first, then the write (the SDK: "The write operation occurs
+            immediately following the read operation")."""
+            _none_pair("analog input", analog_input_channels, num_analog_input_channels, analog_input_buffer)
+            _none_pair("digital input", digital_input_channels, num_digital_input_channels, digital_input_buffer)
+            _none_pair("other input", other_input_channels, num_other_input_channels, other_input_buffer)
+            _none_pair("PWM output", pwm_output_channels, num_pwm_output_channels, pwm_output_buffer)
+            _none_pair("digital output", digital_output_channels, num_digital_output_channels, digital_output_buffer)
+            _none_pair("other output", other_output_channels, num_other_output_channels, other_output_buffer)
+            enc, _ = _channels_and_buffer("encoder_input_buffer", encoder_input_channels, num_encoder_input_channels,
+                                          encoder_input_buffer, "int32", len(board.counts))
+            ao, buf = _channels_and_buffer("analog_output_buffer", analog_output_channels, num_analog_output_channels,
+                                           analog_output_buffer, "float64", len(board.analog))
+            board._enter("read_write", channels=ao, buffer=buf, encoder_channels=enc)
+            self._need_card()
+            for i, c in enumerate(enc):
+                encoder_input_buffer[i] = board.counts[c]
+            self._write(ao, buf)
 
         def watchdog_set_analog_expiration_state(self, channels: Any, num_channels: int, voltages: Any) -> None:
             ch, buf = _channels_and_buffer("voltages", channels, num_channels, voltages, "float64",
@@ -266,12 +387,14 @@ def make_hil_class(board: FakeBoard) -> type:
         def watchdog_clear(self) -> None:
             board._enter("watchdog_clear")
             self._need_card()
+            if not board.watchdog_expired:
+                raise HILError(ERR_WATCHDOG_NOT_EXPIRED)
             board.watchdog_expired = False
 
         def watchdog_stop(self) -> None:
             board._enter("watchdog_stop")
             self._need_card()
-            board.watchdog_running = False
+            board.watchdog_running = False  # an expired state stays until watchdog_clear
 
     return HIL
 

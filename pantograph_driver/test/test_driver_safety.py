@@ -465,3 +465,37 @@ def test_random_garbage_never_exceeds_the_clamp_or_the_slew_limit():
     assert nonzero > 500  # the test really drove the motors, not only zeros
     assert s.rejected_nonfinite > 0 and s.rejected_wrong_size > 0 and s.rejected_stale > 0
     assert s.clamped > 0 and s.slew_limited > 0 and s.limit_trips > 0
+
+
+# --------------------------------------------------------------------------- check_pose
+def test_check_pose_latches_estop_without_counting_a_tick():
+    """For a backend whose one call writes the voltage decided on the previous pose and reads the
+    new one: the new pose is checked at once, as output() would check it."""
+    layer = SafetyLayer(SafetyConfig(period=0.001, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2)))
+    layer.output(0.0, [0.0, 0.0])
+    assert layer.enable(True)
+    ticks = layer.ticks
+    assert layer.check_pose([0.1, -0.1]) is True and layer.state is SafetyState.ENABLED
+    assert layer.check_pose([1.3, 0.0]) is False
+    assert layer.state is SafetyState.ESTOPPED and "joint limit" in layer.reason
+    assert layer.ticks == ticks and layer.limit_trips == 1
+    assert layer.check_pose([1.3, 0.0]) is True  # already latched: 0 V was written at the trip
+    with pytest.raises(ValueError, match="check_pose"):
+        layer.check_pose([1.0])
+
+
+def test_check_pose_non_finite_latches_fault():
+    layer = SafetyLayer(SafetyConfig(period=0.001))
+    assert layer.check_pose([float("nan"), 0.0]) is False
+    assert layer.state is SafetyState.FAULT
+
+
+def test_check_pose_guard_that_raises_stops_the_motors():
+    def broken(a, b):
+        raise RuntimeError("boom")
+
+    layer = SafetyLayer(SafetyConfig(period=0.001))
+    layer.output(0.0, [0.0, 0.0])
+    assert layer.enable(True)
+    layer.reconfigure(SafetyConfig(period=0.001, workspace_guard=broken))
+    assert layer.check_pose([0.0, 0.0]) is False and layer.state is SafetyState.FAULT
