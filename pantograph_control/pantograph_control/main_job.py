@@ -79,6 +79,8 @@ class Experiment:
     measure: Callable | None = None
     core: Callable | None = None  # a pure-core run (no nodes): () -> rows
     uses_generator: bool = False  # follows a path of the trajectory generator
+    bar_length: float | None = None  # the linkage's L_b [m] its IK (targets, path start) assumes
+    target: tuple[float, float] | None = None  # joint target [rad] of an end-effector point
 
 
 class Recorder:
@@ -140,6 +142,24 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
 
     own = yaml.safe_load(params.read_text()).get("/pantograph/trajectory_generator", {})
     return min(float(own.get("ros__parameters", {}).get("rate", loop_rate)), loop_rate)
+
+
+def bar_length_in(params: pathlib.Path) -> float:
+    """The linkage bar length L_b [m] of the params file (``/**: bar_length``, which every node
+    reads): the main job's IK targets, safe workspace and end-effector errors assume it."""
+    import yaml
+
+    common = yaml.safe_load(params.read_text()).get("/**", {}).get("ros__parameters", {})
+    from pantograph_kinematics.kinematics import DEFAULT_LINKAGE
+
+    return float(common.get("bar_length", DEFAULT_LINKAGE.bar_length))
+
+
+def bar_length_note(bar_length: float, params: pathlib.Path) -> str:
+    """One line naming the bar length the experiments assume (printed with the table)."""
+    return (f"bar length L_b = {bar_length:.4f} m ({bar_length / 0.0254:.2f} in, bar_length in {params.name}): "
+            "the experiments' IK targets, safe workspace and end-effector errors assume it "
+            "(0.1524 m puts the report's test points in the safe set; README 'Bar length')")
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
@@ -615,11 +635,12 @@ def pv_step() -> Experiment:
 
 def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: str = "derivative",
              name: str | None = None, report: dict | None = None, section: str = "5.4",
-             params: dict | None = None) -> Experiment:
-    from pantograph_kinematics.kinematics import inches_to_m, inverse_kinematics
+             params: dict | None = None, bar_length: float | None = None) -> Experiment:
+    from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inches_to_m, inverse_kinematics
 
+    linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
     x, y = inches_to_m(point_in[0]), inches_to_m(point_in[1])
-    target = np.array(inverse_kinematics(x, y))
+    target = np.array(inverse_kinematics(x, y, linkage))
     label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)" if params else "")
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
@@ -634,7 +655,8 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
         return [r for r in rows if "overshoot" not in r.metric or section != "5.4"]
 
     return Experiment(label, section, 2.0, controller=controller, observer=observer, drive=drive, measure=measure,
-                      controller_params=dict(params or {}))
+                      controller_params=dict(params or {}), bar_length=linkage.bar_length,
+                      target=(float(target[0]), float(target[1])))
 
 
 STATE_FEEDBACK_REPORT = {
@@ -647,18 +669,18 @@ STATE_FEEDBACK_REPORT = {
 }
 
 
-def state_feedback(controller: str, observer: str) -> Experiment:
+def state_feedback(controller: str, observer: str, bar_length: float | None = None) -> Experiment:
     short = {"state_feedback_place": "PP", "state_feedback_lq": "LQ"}[controller]
     name = f"{observer} + {short} to (3, 3) in"
     exp = ee_point((3.0, 3.0), controller, observer, name=name, section="6.1-6.3",
-                   report={"settling": STATE_FEEDBACK_REPORT[(controller, observer)]})
+                   report={"settling": STATE_FEEDBACK_REPORT[(controller, observer)]}, bar_length=bar_length)
     inner = exp.measure
     exp.measure = lambda job, t0, t1: [r for r in inner(job, t0, t1) if "final angle" not in r.metric]
     return exp
 
 
 def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = "kalman", section: str = "6.7",
-             report: str = "almost perfect", revolutions: float = 2.0) -> Experiment:
+             report: str = "almost perfect", revolutions: float = 2.0, bar_length: float | None = None) -> Experiment:
     """A path from the trajectory generator, started where the path starts (no approach move).
 
     Errors are end-effector distances between reference/ee and end_effector at the reference's
@@ -666,12 +688,13 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
     over the whole path. For the MPC's square also the largest error near a corner
     (:func:`corner_error`)."""
     from pantograph_kinematics import paths
-    from pantograph_kinematics.kinematics import inverse_kinematics
+    from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
     from pantograph_kinematics.path_spec import PathRequest
 
+    linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
     request = PathRequest(shape=shape, revolutions=revolutions)
     probe = paths.circle(revolutions=revolutions) if shape == "circle" else paths.square()
-    start_pose = tuple(float(v) for v in inverse_kinematics(*probe.start))
+    start_pose = tuple(float(v) for v in inverse_kinematics(*probe.start, linkage))
     name = f"{shape} with {observer} + {controller}".replace("state_feedback_lq", "LQ")
     holder: dict = {}
 
@@ -722,7 +745,7 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
 
     duration = probe.duration * (1.0 if shape == "circle" else revolutions) + 0.4
     return Experiment(name, section, duration, start_pose=start_pose, controller=controller, observer=observer,
-                      drive=drive, measure=measure, uses_generator=True)
+                      drive=drive, measure=measure, uses_generator=True, bar_length=linkage.bar_length)
 
 
 #: Half-width of the corner zone of the square: errors count as corner errors while the
@@ -794,21 +817,25 @@ def disturbance_rejection(controller: str, observer: str, section: str, report: 
     return Experiment(name, section, 0.0, core=core)
 
 
-def experiments(include_mpc: bool = True) -> list[Experiment]:
+def experiments(include_mpc: bool = True, bar_length: float | None = None) -> list[Experiment]:
+    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None: the default
+    0.1524 m; the main job passes the params file's, :func:`bar_length_in`)."""
+    L = bar_length
     runs = [identification(0), identification(1), pv_step()]
     # PV as the report ran it (no dead-zone compensation): on the far points the P action alone
     # stalls 0.5-0.7 deg short against the 0.25 V static friction, as the bench did on servo B at
     # (2, 4); the compensation (controller parameter dead_zone_compensation) makes PV hunt instead
-    runs += [ee_point(p) for p in ((5.5, 2.0), (3.0, 3.0), (2.0, 4.0))]
-    runs += [state_feedback(c, o) for o in ("derivative", "luenberger", "kalman")
+    runs += [ee_point(p, bar_length=L) for p in ((5.5, 2.0), (3.0, 3.0), (2.0, 4.0))]
+    runs += [state_feedback(c, o, bar_length=L) for o in ("derivative", "luenberger", "kalman")
              for c in ("state_feedback_place", "state_feedback_lq")]
     runs += [disturbance_rejection("pv", "derivative", "5.4.2", ("4 pred., 5-7.5 meas.", "18 pred., ~1 meas.")),
              disturbance_rejection("state_feedback_lq", "kalman", "6.6", ("~4", "< 1"))]
-    runs += [tracking("square", report="corners deviate"), tracking("circle")]
+    runs += [tracking("square", report="corners deviate", bar_length=L), tracking("circle", bar_length=L)]
     if include_mpc:
         runs += [mpc_step(), tracking("circle", controller="mpc", section="7.2.2",
-                                      report="start-up oscillation, small errors"),
-                 tracking("square", controller="mpc", section="7.2.2", report="corners deviate (5.5, 6.7)")]
+                                      report="start-up oscillation, small errors", bar_length=L),
+                 tracking("square", controller="mpc", section="7.2.2", report="corners deviate (5.5, 6.7)",
+                          bar_length=L)]
     return runs
 
 
@@ -887,7 +914,11 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     if args.out.exists():
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
-    runs = [e for e in experiments() if (not args.only or args.only in e.name)
+    from pantograph_control.bringup import default_params_file
+
+    params_file = default_params_file()
+    bar_length = bar_length_in(params_file)
+    runs = [e for e in experiments(bar_length=bar_length) if (not args.only or args.only in e.name)
             and not (args.skip and args.skip in e.name) and not (args.no_core and e.core is not None)]
     started = time.monotonic()
     load_start = os.getloadavg()
@@ -919,10 +950,11 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     finally:
         counts = job.close()
     print()
+    print(bar_length_note(bar_length, params_file))
     print(format_table(rows))
     figures = write_figures(job, spans, args.out / "figures")
     simulated = sum(t1 - t0 for _, t0, t1 in spans)
-    summary = {"mode": mode, "rate": args.rate, "rows": [asdict(r) for r in rows],
+    summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length, "rows": [asdict(r) for r in rows],
                "bag": str(args.out / "bag") if not args.no_bag else None,
                "bag_counts": counts, "figures": [str(p) for p in figures],
                "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,

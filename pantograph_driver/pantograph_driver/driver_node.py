@@ -430,9 +430,10 @@ class ServoDriverNode(Node):
             if self.simulated:  # a simulated plant moves only when advanced
                 clock = [0.0]
 
-                def sleep(dt: float) -> None:
-                    self.backend.advance(dt)
-                    clock[0] += dt
+                def sleep(dt: float) -> None:  # whole plant periods
+                    for _ in range(max(1, round(dt / self.period))):
+                        self.backend.advance(self.period)
+                        clock[0] += self.period
 
                 check = run_sign_check(self.backend, config, sleep=sleep, clock=lambda: clock[0])
             else:

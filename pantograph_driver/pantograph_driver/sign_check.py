@@ -135,8 +135,9 @@ class SignCheck:
         return "sign check disagrees with the parameters: " + "; ".join(parts)
 
     def report(self) -> str:
+        gain = "n/a (simulated plant)" if self.amplifier_gain is None else f"{self.amplifier_gain:g} V/V"
         lines = [f"sign check: {self.config.pulse_voltage:g} V pulses of at most {self.config.pulse_time:g} s, "
-                 f"amplifier_gain {self.amplifier_gain}"]
+                 f"amplifier_gain {gain}"]
         for j in self.joints:
             implied = "did not move" if j.implied_voltage_sign is None else f"implies voltage sign {j.implied_voltage_sign:+.0f}"
             ratio = "" if j.gain_ratio is None else f", speed {j.speed:+.3g} rad/s: gain {j.gain_ratio:.2f} x configured"

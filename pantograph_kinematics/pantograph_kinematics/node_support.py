@@ -100,11 +100,15 @@ class StopFlag:
         return self._event.is_set()
 
     def install_signal_handlers(self) -> None:
-        """Make SIGINT and SIGTERM set the flag (only possible from the main thread)."""
+        """Make SIGINT and SIGTERM (and on Windows SIGBREAK, Ctrl-Break) set the flag (only possible
+        from the main thread). Python accepts SIGINT and SIGTERM on Windows too, so a driver host
+        on Windows (the Q2-USB's SDK) stops the same way."""
         if threading.current_thread() is not threading.main_thread():
             return
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda signum, _frame: self.set(signal.Signals(signum).name))
+        for name in ("SIGINT", "SIGTERM", "SIGBREAK"):
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                signal.signal(sig, lambda signum, _frame: self.set(signal.Signals(signum).name))
 
 
 def spin_nodes(
