@@ -93,10 +93,21 @@ def read_bag(bag: pathlib.Path):
     return counts, np.array(stamps)
 
 
+def params_with_gain(tmp_path: pathlib.Path, gain: float = 1.0) -> pathlib.Path:
+    """pantograph.yaml with the amplifier gain the hardware driver requires (it has no default)."""
+    import yaml
+
+    params = yaml.safe_load(PARAMS_FILE.read_text())
+    params["/pantograph/driver"]["ros__parameters"].setdefault("quanser", {})["amplifier_gain"] = gain
+    path = tmp_path / "pantograph_with_gain.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
 def run_bringup_and_stop(start_process, tmp_path, sig: int, *options: str):
     bag = tmp_path / "bag"
     proc = start_process(str(executable("pantograph_control", "bringup")), "--plant", "quanser",
-                         "--record", str(bag), *options)
+                         "--params", str(params_with_gain(tmp_path)), "--record", str(bag), *options)
     rig = Rig()
     seen: list[int] = []
     powered: list[bool] = []
@@ -128,7 +139,7 @@ def run_bringup_and_stop(start_process, tmp_path, sig: int, *options: str):
 
 def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, seen: np.ndarray, output: str) -> None:
     card = card_log(log)
-    writes = [(t, buf) for t, name, buf in card["calls"] if name == "write_analog"]
+    writes = [(t, buf) for t, name, buf in card["calls"] if name in ("write_analog", "read_write")]
     assert any(any(v != 0.0 for v in buf) for t, buf in writes if t < t_signal), "the motors were never powered"
     t_zero, last = writes[-1]
     assert last == [0.0, 0.0] and card["analog"] == [0.0, 0.0], f"the card's last write is {last}"
