@@ -189,6 +189,23 @@ def test_card_watchdog_is_armed_when_the_loop_starts_not_when_the_node_is_built(
         rig.close()
 
 
+def test_arming_the_card_watchdog_fails_at_the_first_tick_gives_FAULT_once(rclpy_context, board):
+    board.fail("watchdog_start", times=None)
+    rig = Rig()
+    try:
+        ctl = FakeController(rig)
+        ctl.voltage = VOLTS
+        driver = make_driver(rig, auto_enable=True)
+        assert_fault_reported(rig, driver, "watchdog_start")
+        rig.spin_for(0.2)  # 50 ticks
+        assert board.names().count("watchdog_start") == 1, "arming retried every tick"
+        assert board.analog == [0.0, 0.0]
+        board._failures.clear()
+        assert_recovers(rig, ctl, board)  # the acknowledgement re-arms it
+    finally:
+        rig.close()
+
+
 def test_a_watchdog_left_expired_by_a_crash_is_cleared_at_start(rclpy_context, board):
     board.crashed_process_left_expired_watchdog()
     rig = Rig()

@@ -333,9 +333,10 @@ class ServoDriverNode(Node):
         now, ns = self._now()
         try:
             if self._hardware_watchdog and not self._card_watchdog_armed:
-                # the loop starts: arm the card watchdog now, right before the first write
-                self.backend.arm_watchdog(self._hardware_watchdog)
+                # the loop starts: arm the card watchdog now, right before the first write (tried
+                # once: after a failure the FAULT's acknowledgement, driver/enable, re-arms it)
                 self._card_watchdog_armed = True
+                self.backend.arm_watchdog(self._hardware_watchdog)
             if self.tick_count > 0:
                 # a late tick: the simulated plant moves on under the held voltage for every
                 # period that passed (the hardware does by itself: one advance is enough)
