@@ -12,6 +12,11 @@
    driver's safety output, and the MPC solve (``pantograph_control.mpc.MpcController``, if it
    imports).
 
+Since issue 15 the plant, the observers and the linear laws have a compiled kernel (C extensions
+``pantograph_sim._cplant`` and ``pantograph_control._ccore``, bit-for-bit equal to the Python
+reference): the closed-loop table and the per-call costs give each with the compiled kernel and
+with the Python reference (``use_reference()``), in the same run; ``--core`` picks one.
+
 No rclpy import. Run:
 
     .venv/bin/python bench/bench_core.py                 # ~30 s
@@ -82,14 +87,30 @@ def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, floa
     return float(np.median(samples)), float(np.percentile(samples, 99)), float(samples.max()), cpu
 
 
-def make_pair(observer: str, controller: str, rate: float, observer_params: dict | None = None):
+def make_pair(observer: str, controller: str, rate: float, observer_params: dict | None = None,
+              compiled: bool = True):
     """Observer and controller exactly as the nodes build them (configuration.LoopSettings with the
-    node defaults: feed-forward on, reference_mode 'error', no dead-zone compensation)."""
+    node defaults: feed-forward on, reference_mode 'error', no dead-zone compensation); with
+    ``compiled`` False both run the Python reference."""
     from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
 
     settings = LoopSettings(controller=controller, observer=observer, rate=rate,
                             observer_params=dict(observer_params or {}))
-    return build_observer(settings), build_linear_controller(settings)
+    obs, ctrl = build_observer(settings), build_linear_controller(settings)
+    if not compiled:
+        reference(obs, ctrl)
+    return obs, ctrl
+
+
+def reference(*parts) -> None:
+    """Switch each part (plant, observer, controller) to its Python reference."""
+    for part in parts:
+        if hasattr(part, "use_reference"):
+            part.use_reference()
+
+
+def is_compiled(*parts) -> bool:
+    return all(getattr(p, "compiled", False) for p in parts)
 
 
 def make_safety(rate: float):
@@ -102,15 +123,21 @@ def make_safety(rate: float):
 
 # ----------------------------------------------------------------------------- closed loop
 def closed_loop(observer: str, controller: str, rate: float, seconds: float, driver_side: bool = False,
-                observer_params: dict | None = None, profiler=None) -> dict:
-    """Simulate ``seconds`` of the loop; returns sim/wall speed and the tracking error."""
+                observer_params: dict | None = None, profiler=None, compiled: bool = True) -> dict:
+    """Simulate ``seconds`` of the loop; returns sim/wall speed and the tracking error.
+
+    The loop records the measurement of each tick (``ys[k] = y``) and computes the tracking error
+    after it (it computed it per tick in numpy scalars before issue 15: ~1 us of harness per tick,
+    as much as the compiled loop itself)."""
     from pantograph_kinematics.kinematics import inverse_kinematics_nan
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     t, (xr, yr), q, qd, qdd = circle_joint_reference(rate, seconds)
     plant = PantographPlant(PlantConfig(), 1.0 / rate)
     plant.reset((float(q[0, 0]), float(q[0, 1])))
-    obs, ctrl = make_pair(observer, controller, rate, observer_params)
+    obs, ctrl = make_pair(observer, controller, rate, observer_params, compiled)
+    if not compiled:
+        reference(plant)
     y = plant.measure()
     est = obs.reset(y)
     ctrl.reset(est.position, est.velocity, np.zeros(2))
@@ -122,7 +149,8 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float, dri
             raise RuntimeError(f"safety layer refused to enable: {safety.last_refusal}")
     u = np.zeros(2)
     n = len(t) - 3
-    err = np.empty(n)
+    ys = np.empty((n, 2))
+    us = np.empty((n, 2))
     period = 1.0 / rate
     if profiler is not None:
         profiler.enable()
@@ -145,46 +173,63 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float, dri
         y = plant.measure()
         est = obs.update(y, u)
         u = ctrl.compute(ref, qd[k], qdd[k], est.position, est.velocity)
-        err[k] = abs(y[0] - q[k, 0]) + abs(y[1] - q[k, 1])
+        ys[k] = y
+        us[k] = u
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     if profiler is not None:
         profiler.disable()
+    err = np.abs(ys - q[:n]).sum(axis=1)
     return {"speed": seconds / wall, "wall": wall, "us_per_tick": 1e6 * wall / n,
             "cpu_speed": seconds / cpu, "cpu_us_per_tick": 1e6 * cpu / n,
-            "final_err_deg": math.degrees(float(np.mean(err[-int(rate):]))) / 2}
+            "final_err_deg": math.degrees(float(np.mean(err[-int(rate):]))) / 2,
+            "compiled": is_compiled(plant, obs, ctrl), "ys": ys, "us": us}
 
 
 # ----------------------------------------------------------------------------- components
-def component_costs(rate: float, n: int) -> list[tuple]:
-    from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_controller, make_observer
-    from pantograph_kinematics.kinematics import forward_kinematics, inverse_kinematics, inverse_kinematics_nan
-    from pantograph_kinematics.workspace import Workspace
+def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
+    """Per-call costs of the parts with a compiled kernel, for each of ``cores`` (True = compiled)."""
+    from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_observer
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     rows = []
-    plant = PantographPlant(PlantConfig(), 1.0 / rate)
-    plant.reset((0.1, -0.1))
     volts = np.array([1.5, -1.2])
-    rows.append(("plant", "step (2 motors, delay, dead zone)", *time_calls(lambda: plant.step(volts), n)))
-    rows.append(("plant", "measure (encoder quantisation)", *time_calls(plant.measure, n)))
     y = np.array([0.1, -0.1])
-    for name in OBSERVER_NAMES:
-        obs = make_observer(name, None, None, rate)
-        obs.reset(y)
-        state = {"k": 0}
+    for compiled in cores:
+        tag = "compiled" if compiled else "Python reference"
+        plant = PantographPlant(PlantConfig(), 1.0 / rate, compiled=compiled)
+        plant.reset((0.1, -0.1))
+        rows.append(("plant", f"step (2 motors, delay, dead zone) [{tag}]", *time_calls(lambda: plant.step(volts), n)))
+        rows.append(("plant", f"measure (encoder quantisation) [{tag}]", *time_calls(plant.measure, n)))
+        for name in OBSERVER_NAMES:
+            obs = make_observer(name, None, None, rate)
+            if not compiled:
+                reference(obs)
+            obs.reset(y)
+            state = {"k": 0}
 
-        def upd(obs=obs, state=state):
-            state["k"] += 1
-            obs.update((0.1 + 1e-4 * (state["k"] % 7), -0.1), volts)
+            def upd(obs=obs, state=state):
+                state["k"] += 1
+                obs.update((0.1 + 1e-4 * (state["k"] % 7), -0.1), volts)
 
-        rows.append(("observer", f"{name}.update", *time_calls(upd, n)))
-    for name in CONTROLLER_NAMES:
-        _o, ctrl = make_pair("kalman", name, rate)  # as the controller node builds it
-        ctrl.reset(y, (0.0, 0.0), np.zeros(2))
-        ref, rv, ra = np.array([0.12, -0.08]), np.array([0.1, 0.1]), np.zeros(2)
-        vel = np.array([0.05, -0.02])
-        rows.append(("controller", f"{name}.compute", *time_calls(lambda c=ctrl: c.compute(ref, rv, ra, y, vel), n)))
+            rows.append(("observer", f"{name}.update [{tag}]", *time_calls(upd, n)))
+        for name in CONTROLLER_NAMES:
+            _o, ctrl = make_pair("kalman", name, rate, compiled=compiled)  # as the controller node builds it
+            ctrl.reset(y, (0.0, 0.0), np.zeros(2))
+            ref, rv, ra = np.array([0.12, -0.08]), np.array([0.1, 0.1]), np.zeros(2)
+            vel = np.array([0.05, -0.02])
+            rows.append(("controller", f"{name}.compute [{tag}]",
+                         *time_calls(lambda c=ctrl: c.compute(ref, rv, ra, y, vel), n)))
+    return rows
+
+
+def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)) -> list[tuple]:
+    from pantograph_kinematics.kinematics import forward_kinematics, inverse_kinematics, inverse_kinematics_nan
+    from pantograph_kinematics.workspace import Workspace
+
+    rows = core_costs(rate, n, cores)
+    y = np.array([0.1, -0.1])
+    volts = np.array([1.5, -1.2])
     rows.append(("kinematics", "inverse_kinematics (scalar)", *time_calls(lambda: inverse_kinematics(0.16, 0.15), n)))
     rows.append(("kinematics", "inverse_kinematics_nan (scalar, ik node)",
                  *time_calls(lambda: inverse_kinematics_nan(0.16, 0.15), n)))
@@ -362,7 +407,8 @@ def proto_closed_loop(rate: float, seconds: float) -> dict:
         th, om = pk.update(y, u)
         u = pc.compute(ql[k], qdl[k], qddl[k], th, om)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"speed": seconds / wall, "cpu_speed": seconds / cpu, "cpu_us_per_tick": 1e6 * cpu / n}
+    return {"speed": seconds / wall, "cpu_speed": seconds / cpu, "cpu_us_per_tick": 1e6 * cpu / n,
+            "plant": "compiled plant, Python prototypes" if plant.compiled else "Python"}
 
 
 def kalman_proto_difference(rate: float, seconds: float = 2.0) -> float:
@@ -475,7 +521,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per closed-loop run")
     parser.add_argument("--calls", type=int, default=5000, help="calls per component timing")
     parser.add_argument("--profile", action="store_true", help="cProfile the kalman + LQ (+ driver side) loop")
+    parser.add_argument("--core", choices=("both", "compiled", "python"), default="both",
+                        help="the compiled kernels, the Python reference, or both (default) in this run")
     args = parser.parse_args(argv)
+    cores = {"both": (True, False), "compiled": (True,), "python": (False,)}[args.core]
     _snap = C.cpu_snapshot()
     print(C.header("Pure core (no ROS)", ros=False))
     print(f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)\n")
@@ -486,22 +535,34 @@ def main(argv: list[str] | None = None) -> int:
             ("derivative", "pv", False, None, "plant + observer + controller"),
             ("derivative", "p", False, None, "plant + observer + controller"),
             ("kalman", "state_feedback_lq", True, None, "+ driver safety layer (workspace guard) + IK per tick")]
+    agreement = []
     for observer, controller, driver_side, oparams, what in runs:
-        r = closed_loop(observer, controller, args.rate, args.duration, driver_side, oparams)
-        rows.append((f"{observer} + {controller}", what, f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x",
-                     f"{r['speed']:.1f}x", f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", f"{r['final_err_deg']:.3f}"))
+        results = {}
+        for compiled in cores:
+            r = closed_loop(observer, controller, args.rate, args.duration, driver_side, oparams, compiled=compiled)
+            results[compiled] = r
+            rows.append((f"{observer} + {controller}", what, "compiled" if r["compiled"] else "Python",
+                         f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x",
+                         f"{r['speed']:.1f}x", f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", f"{r['final_err_deg']:.3f}"))
+        if len(results) == 2:
+            a, b = results[True], results[False]
+            agreement.append((f"{observer} + {controller}" + (" (driver side)" if driver_side else ""),
+                              float(max(np.abs(a["ys"] - b["ys"]).max(), np.abs(a["us"] - b["us"]).max()))))
     r = proto_closed_loop(args.rate, args.duration)
     rows.append(("prototype kalman + LQ", "plant + float Kalman (steady state) + float LQ (bench prototypes)",
-                 f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x", f"{r['speed']:.1f}x",
+                 r["plant"], f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x", f"{r['speed']:.1f}x",
                  f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", "-"))
     print(f"### Closed loop at {args.rate:g} Hz, {args.duration:g} simulated s per run (2 cm circle)\n")
     print("CPU = process CPU time (what an idle core would give); wall = elapsed, includes time the scheduler "
           "gave to other processes on this shared machine.\n")
-    print(C.table(("pair", "what runs per tick", "CPU us per tick", "sim s / CPU s", "sim s / wall s",
+    print(C.table(("pair", "what runs per tick", "core", "CPU us per tick", "sim s / CPU s", "sim s / wall s",
                    "CPU speed / target 200x", "mean joint |e| last 1 s [deg]"), rows))
+    if agreement:
+        print("\ncompiled vs Python reference, same run, max |difference| of every tick's measurement and command: "
+              + "; ".join(f"{name} {d:.1e}" for name, d in agreement))
     print()
     print(f"### Per-call cost ({args.calls} calls each; MPC fewer), microseconds\n")
-    comp = component_costs(args.rate, args.calls) + prototype_rows(args.rate, args.calls)
+    comp = component_costs(args.rate, args.calls, cores) + prototype_rows(args.rate, args.calls)
     print(C.table(("part", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]", "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in comp]))
     bad, total = check_proto_joints()

@@ -36,7 +36,7 @@ from .design import DesignError
 from .friction import FrictionCompensation
 from .model import ServoModel
 from .observers import (DerivativeObserver, KalmanObserver, LuenbergerObserver, Observer,
-                        as_joint_models, _PLAIN, _vec2)
+                        as_joint_models, _PLAIN, _ccore, _vec2, _want_compiled)
 
 __all__ = [
     "Controller",
@@ -162,12 +162,14 @@ class _Base:
     """
 
     name = "base"
+    _core = None  # the compiled kernel (``_ccore.ControllerCore``) while attached
 
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None, *,
                  voltage_limit: float = 10.0, feedforward: bool = False,
                  dead_zone: float = 0.0, dead_zone_threshold: float = math.radians(0.1),
                  bumpless_time_constant: float = 0.05, feedforward_lead: float | Sequence[float] = 0.0,
-                 friction: FrictionCompensation | None = None) -> None:
+                 friction: FrictionCompensation | None = None, compiled: bool | None = None) -> None:
+        self._compiled_wanted = compiled  # attached by the subclass once its gains are set
         self.ts = _num("ts", ts, 0.0, lo_open=True)
         ma, mb = as_joint_models(model)
         self.gain_k = _readonly([ma.gain, mb.gain])
@@ -199,6 +201,56 @@ class _Base:
         self._pending: tuple[float, float] | None = None
         self._offset_on = False
         self._row = np.zeros(2)  # scratch of the slow input path
+
+    # -- compiled kernel (_ccore.c: the same arithmetic on the gains computed here, bit for bit)
+    @property
+    def compiled(self) -> bool:
+        """Whether ``compute`` runs in the compiled kernel."""
+        return self._core is not None
+
+    def _maybe_attach_core(self) -> None:
+        if _want_compiled(self._compiled_wanted):
+            law, coefficients = self._core_law()
+            fr = self.friction
+            friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
+            base = (self.ts, self._gk, self._tau, self._lead, self.feedforward, friction, self.dead_zone,
+                    self.dead_zone_threshold, self._decay, self.voltage_limit)
+            integrator = getattr(self, "integrator", None)
+            arrays = (self.error, self.unsaturated, self.saturated, self._u, self.friction_voltage,
+                      np.zeros(2) if integrator is None else integrator)
+            self._core = _ccore.ControllerCore(self, law, base, coefficients, arrays)
+            self._core_push()
+            self.compute = self._core.compute  # instance attribute: the per-tick call goes straight to C
+
+    def _core_law(self) -> tuple[str, tuple]:
+        raise NotImplementedError
+
+    def use_reference(self) -> None:
+        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        if self._core is not None:
+            self._core_pull()
+            self._core = None
+            del self.compute
+
+    def _core_push(self) -> None:
+        if self._core is not None:
+            self._core.set_state(self._pending, self._off0, self._off1, self._offset_on,
+                                 getattr(self, "_reference_prev", None))
+
+    def _core_pull(self) -> None:
+        if self._core is not None:
+            self._pending, self._off0, self._off1, self._offset_on, prev = self._core.get_state()
+            if hasattr(self, "_reference_prev"):
+                self._reference_prev = prev
+
+    def _compute_reference(self, *args: Any) -> np.ndarray:
+        """The kernel's slow path (unusual or non-finite inputs): the Python reference on the
+        kernel's state, which is handed back afterwards (also when the reference raises)."""
+        self._core_pull()
+        try:
+            return type(self).compute(self, *args)
+        finally:
+            self._core_push()
 
     # -- hooks (Python floats per joint)
     def _law(self, e0: float, e1: float, rv0: float, rv1: float, y0: float, y1: float,
@@ -232,6 +284,7 @@ class _Base:
         self._offset_on = False
         self.saturated[:] = False
         self._reset_extra()
+        self._core_push()
 
     def _reset_extra(self) -> None:
         pass
@@ -400,6 +453,10 @@ class PController(_Base):
         if np.any(self.kp <= 0):
             raise DesignError(f"kp must be > 0 V/rad, got {self.kp.tolist()}")
         self._kp = _floats(self.kp)
+        self._maybe_attach_core()
+
+    def _core_law(self):
+        return "p", (self._kp,)
 
     def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
         kp = self._kp
@@ -429,6 +486,10 @@ class PVController(_Base):
             raise DesignError(f"kp must be > 0 V/rad, got {self.kp.tolist()}")
         self._kp = _floats(self.kp)
         self._kv = _floats(self.kv)
+        self._maybe_attach_core()
+
+    def _core_law(self):
+        return "pv", (self._kp, self._kv)
 
     def _law(self, e0, e1, rv0, rv1, y0, y1, v0, v1):
         kp, kv = self._kp, self._kv
@@ -499,6 +560,12 @@ class StateFeedbackController(_Base):
         self._k2f = _floats(self._k2)
         self._kif = _floats(self.ki)
         self._xi = [0.0, 0.0]  # the integrator during one compute
+        self._maybe_attach_core()
+
+    def _core_law(self):
+        aw = ("conditional", "back_calculation", "none").index(self.anti_windup)
+        return "sf", (self._k1f, self._k2f, self._kif, self.reference_mode == "integral", aw,
+                      self.back_calculation_gain, self.integrator_deadband, self.reference_jump)
 
     def _reset_extra(self) -> None:
         self.integrator[:] = 0.0
@@ -509,6 +576,7 @@ class StateFeedbackController(_Base):
         super().reset(position, velocity, last_command)
         # until a reference comes, the loop holds where it is
         self._reference_prev = (float(position[0]), float(position[1]), 0.0, 0.0)
+        self._core_push()
 
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],

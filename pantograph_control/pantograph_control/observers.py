@@ -33,6 +33,7 @@ propagated Kalman filter (``steady_state=False``).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
@@ -42,6 +43,26 @@ import scipy.linalg
 from .design import DesignError, check_poles
 from .friction import FrictionCompensation
 from .model import DelayedDiscreteModel, ServoModel, delayed_zoh
+
+try:  # the compiled per-tick kernels (_ccore.c), built by setup.py; the Python code is the reference
+    from . import _ccore
+except ImportError:  # a source tree without the build: the reference only
+    _ccore = None
+
+
+def compiled_core_available() -> bool:
+    """Whether the compiled observer/controller kernels are built and not switched off by the
+    environment (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere)."""
+    return _ccore is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
+
+
+def _want_compiled(compiled: bool | None) -> bool:
+    if compiled is None:
+        return compiled_core_available()
+    if compiled and _ccore is None:
+        raise RuntimeError("the compiled core (pantograph_control._ccore) is not built")
+    return bool(compiled)
+
 
 __all__ = [
     "ObserverOutput",
@@ -192,10 +213,22 @@ class _DelayLine:
         self._a = [0.0] * self.size
         self._b = [0.0] * self.size
         self.ptr = 0  # slot of the newest entry u[k-1]
+        self.core = None  # the compiled kernel holding the ring while attached
+
+    def sync_from_core(self) -> None:
+        """The compiled kernel's ring -> these lists (while a kernel is attached)."""
+        if self.core is not None:
+            self._a, self._b, self.ptr = self.core.get_state()
+
+    def sync_to_core(self) -> None:
+        """These lists -> the compiled kernel's ring."""
+        if self.core is not None:
+            self.core.set_state(self._a, self._b, self.ptr)
 
     @property
     def buf(self) -> np.ndarray:
         """The ring as a (size, 2) array (a copy; slot ``ptr`` is the newest entry)."""
+        self.sync_from_core()
         return np.column_stack([self._a, self._b])
 
     def fill(self, u: Sequence[float]) -> None:
@@ -214,10 +247,45 @@ class _DelayLine:
         self._b[ptr] = ub
 
 
-class _ModelBased:
+class _Compiled:
+    """Attach / detach the compiled kernel of an observer (``_ccore.ObserverCore``): while attached,
+    ``update`` is the kernel's (an instance attribute) and it writes the estimate into the same
+    arrays; ``_core_kind``/``_core_coefficients``/``_core_arrays`` say what it evaluates."""
+
+    _core = None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether ``update`` runs in the compiled kernel."""
+        return self._core is not None
+
+    def _attach_core(self) -> None:
+        core = _ccore.ObserverCore(self, self.output, self._core_kind, self._core_coefficients(),
+                                   self._core_arrays())
+        self._core = core
+        self._core_attached(core)
+        self.update = core.update
+
+    def _core_attached(self, core) -> None:
+        pass
+
+    def use_reference(self) -> None:
+        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        if self._core is not None:
+            self._core_detach()
+            self._core = None
+            del self.update
+
+    def _load_inputs(self, measured_position, applied_voltage) -> tuple[float, float, float, float]:
+        """The kernel's slow path for unusual inputs (the reference's conversion and errors)."""
+        return _load2(self._in, measured_position, applied_voltage)
+
+
+class _ModelBased(_Compiled):
     """Shared plumbing of the model-based observers: discrete model, delay line, output buffers."""
 
     name = "model"
+    _core_kind = "fixed_gain"
 
     def __init__(self, model, ts: float, delay_compensation: bool, dead_zone: float = 0.0,
                  stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
@@ -267,13 +335,34 @@ class _ModelBased:
         u = _vec2("voltage", voltage)
         self._x[:2] = p
         self._x[2:] = v
+        self.delay_line.sync_from_core()  # (the ring's slot pointer moved on in the kernel)
         self.delay_line.fill(u)
+        self.delay_line.sync_to_core()
         self.output.innovation[:] = 0.0
         self._reset_extra()
         return self.output
 
     def _reset_extra(self) -> None:
         pass
+
+    def _core_coefficients(self) -> tuple:
+        """What the fixed-gain kernel evaluates (gains and matrices computed by the design here)."""
+        fr = self.friction
+        friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
+        return (self._phi_f[0], self._phi_f[1], self._g0_f[0], self._g0_f[1], self._g1_f[0], self._g1_f[1],
+                self.fractional, self._m_f[0], self._m_f[1], self.dead_zone, self.stiction_velocity, friction,
+                self.delay_line.n)
+
+    def _core_arrays(self) -> tuple:
+        return (self._x, self.output.innovation)
+
+    def _core_attached(self, core) -> None:
+        self.delay_line.core = core
+        self.delay_line.sync_to_core()
+
+    def _core_detach(self) -> None:
+        self.delay_line.sync_from_core()
+        self.delay_line.core = None
 
     def _inputs(self, om0: float, om1: float) -> tuple[float, float, float, float]:
         """(u[k-1-n] A, B, u[k-2-n] A, B) as the model should see them (omega_hat = om0, om1).
@@ -359,7 +448,7 @@ class _ModelBased:
 
 
 # ----------------------------------------------------------------------------- derivative
-class DerivativeObserver:
+class DerivativeObserver(_Compiled):
     """Velocity from a filtered derivative of the measured angle (report 6.1, 5.2 appendix).
 
     omega_hat = H(s) y with H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2): cutoff ``cutoff`` wc
@@ -369,9 +458,10 @@ class DerivativeObserver:
     """
 
     name = "derivative"
+    _core_kind = "derivative"
 
     def __init__(self, ts: float, cutoff: float = 50.0, damping: float = 0.9,
-                 method: str = "tustin") -> None:
+                 method: str = "tustin", compiled: bool | None = None) -> None:
         self.ts = _check_ts(ts)
         try:
             cutoff = float(cutoff)
@@ -417,6 +507,20 @@ class DerivativeObserver:
         self._zss = np.linalg.solve(np.eye(2) - ad, bd).ravel()
         # direction to add an initial velocity v0: least-norm dz with Cd dz = v0
         self._zv = np.linalg.pinv(cd).ravel()
+        if _want_compiled(compiled):
+            self._attach_core()
+
+    def _core_coefficients(self) -> tuple:
+        return (self.ts, self._a_f, self._b_f, self._c_f, self._d_f)
+
+    def _core_arrays(self) -> tuple:
+        return (self._pos, self._vel, self.output.innovation)
+
+    def _core_attached(self, core) -> None:
+        core.set_state(self._z)
+
+    def _core_detach(self) -> None:
+        self._z = self._core.get_state()
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               voltage: Sequence[float] = (0.0, 0.0)) -> ObserverOutput:
@@ -428,6 +532,8 @@ class DerivativeObserver:
         for j in range(2):
             z[j::2] = self._zss * p[j] + self._zv * v[j]
         self._z = z.tolist()
+        if self._core is not None:
+            self._core.set_state(self._z)
         self._pos[:] = p
         self._vel[:] = v
         self.output.innovation[:] = 0.0
@@ -478,7 +584,8 @@ class LuenbergerObserver(_ModelBased):
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None,
                  poles: Sequence[complex] | None = (-400.0, -100.0), gain: Sequence[float] | None = None,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
-                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
+                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
+                 compiled: bool | None = None) -> None:
         from .linear_design import acker  # python-control's acker, without its import (matplotlib, ~30 MB)
 
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
@@ -505,6 +612,8 @@ class LuenbergerObserver(_ModelBased):
         self.gain_discrete = np.hstack([m.ravel()[:, None] for m in ms])  # (2 states, 2 joints)
         self.m4 = _interleave(ms)  # (4, 2)
         self._m_f = tuple((float(m[0, 0]), float(m[1, 0])) for m in ms)
+        if _want_compiled(compiled):
+            self._attach_core()
 
     def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
         y0, y1, u0, u1 = _load2(self._in, measured_position, applied_voltage)
@@ -535,7 +644,8 @@ class KalmanObserver(_ModelBased):
                  q: float | Sequence[float] | np.ndarray = 50.0, r: float = 0.1,
                  noise: str = "continuous", steady_state: bool = False,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
-                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0) -> None:
+                 stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
+                 compiled: bool | None = None) -> None:
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
         if noise not in ("continuous", "discrete"):
             raise DesignError(f"Kalman noise mapping must be 'continuous' or 'discrete', got {noise!r}")
@@ -575,6 +685,9 @@ class KalmanObserver(_ModelBased):
             self._kf = self._make_filter()
         self._u = np.zeros((4, 1))
         self._z = np.zeros((2, 1))
+        # the compiled kernel runs the fixed-gain update (steady_state); filterpy's propagation stays Python
+        if self.steady_state and _want_compiled(compiled):
+            self._attach_core()
 
     def _make_filter(self):
         """filterpy's KalmanFilter on the interleaved 4-state model, at the steady-state P."""

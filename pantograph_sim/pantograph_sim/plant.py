@@ -22,6 +22,7 @@ over [t, t + dt); the motor sees it delayed by d.
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -58,6 +59,17 @@ ENCODER_RESOLUTION = 2.0 * math.pi / report_data.ENCODER_COUNTS_PER_REV  # rad (
 TAU_REDUCTION_AT_LIMIT = 0.165
 
 _NOISE_BLOCK = 1024  # measurement-noise samples drawn per block (counter-based, see _noise_at)
+
+try:  # the compiled per-tick kernel (_cplant.c), built by setup.py; the Python code is the reference
+    from . import _cplant
+except ImportError:  # a source tree without the build: the reference only
+    _cplant = None
+
+
+def compiled_core_available() -> bool:
+    """Whether the compiled plant kernel is built and not switched off by the environment
+    (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere)."""
+    return _cplant is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
 
 @dataclass(frozen=True)
@@ -162,11 +174,17 @@ class PantographPlant:
     Args:
         config: plant configuration (default ``PlantConfig()``: the bench).
         dt: step [s] over which each command is held (zero-order hold), > 0.
+        compiled: run ``step``/``measure`` in the compiled kernel (``_cplant.c``: the same
+            arithmetic on the coefficients computed here, bit for bit); None (default) = when it is
+            built and ``PANTOGRAPH_PURE_PYTHON_CORE`` is not set; False = the Python reference.
 
     State after construction: both motors at rest at angle 0, time 0, command history 0 V.
     """
 
-    def __init__(self, config: PlantConfig | None = None, dt: float = 0.001) -> None:
+    _core = None  # the compiled kernel (holds the dynamic state while attached)
+
+    def __init__(self, config: PlantConfig | None = None, dt: float = 0.001,
+                 compiled: bool | None = None) -> None:
         cfg = PlantConfig() if config is None else config
         if not isinstance(cfg, PlantConfig):
             raise ValueError(f"config must be a PlantConfig, got {cfg!r}")
@@ -196,6 +214,72 @@ class PantographPlant:
         self._dist_t0 = 0.0
         self._noise_std = cfg.measurement_noise_std
         self.reset()
+        if compiled is None:
+            compiled = compiled_core_available()
+        if compiled:
+            if _cplant is None:
+                raise RuntimeError("the compiled plant kernel (pantograph_sim._cplant) is not built")
+            self._attach_core()
+
+    # ------------------------------------------------------------------ compiled kernel
+    @property
+    def compiled(self) -> bool:
+        """Whether ``step``/``measure`` run in the compiled kernel."""
+        return self._core is not None
+
+    def _core_coefficients(self) -> tuple:
+        """Everything the kernel evaluates, computed here (one model: no constant lives in C)."""
+        def motor(c: MotorConstants) -> tuple:
+            return (c.k_pos, c.k_neg, c.v_static, c.v_kinetic, c.w_s, c.slope, c.tau0)
+
+        return (self._dt, self._lim_a, self._lim_b, self._coupling, self._cfg_tau, self._tau_r,
+                self._inv_lim2, self._res, self._quantise, self._ma, self._mb, motor(self._ca),
+                motor(self._cb), self._base_schedule)
+
+    def _attach_core(self) -> None:
+        core = _cplant.PlantCore(self, self._core_coefficients())
+        self._core = core
+        self._push()
+        self._push_disturbance()
+        self.step = core.step  # instance attributes: the per-tick calls go straight to C
+        self.measure = core.measure
+
+    def use_reference(self) -> None:
+        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        if self._core is not None:
+            self._pull()
+            self._core = None
+            del self.step, self.measure
+
+    def _push(self) -> None:
+        """Python state -> kernel (after reset / zero_encoders)."""
+        if self._core is not None:
+            self._core.set_state(self._tha, self._wa, self._mode_a, self._sg_a, self._thb, self._wb,
+                                 self._mode_b, self._sg_b, self._k, self._offset_a, self._offset_b,
+                                 list(self._hist_a), list(self._hist_b))
+
+    def _pull(self) -> None:
+        """Kernel state -> Python attributes (before anything but step/measure reads them)."""
+        if self._core is not None:
+            (self._tha, self._wa, self._mode_a, self._sg_a, self._thb, self._wb, self._mode_b,
+             self._sg_b, self._k, self._offset_a, self._offset_b, ha, hb) = self._core.get_state()
+            self._hist_a = deque(ha, maxlen=self._ma + 2)
+            self._hist_b = deque(hb, maxlen=self._mb + 2)
+
+    def _push_disturbance(self) -> None:
+        if self._core is not None:
+            d = self._disturbance
+
+            def sines(ss: tuple) -> list:
+                return [(x.frequency, x.amplitude[0], x.amplitude[1], x.phase[0], x.phase[1]) for x in ss]
+
+            self._core.set_disturbance(self._dist_has_input, self._dist_t0, d.input_step_time,
+                                       d.input_step[0], d.input_step[1], sines(d.input_sines),
+                                       sines(d.output_sines), sines(d.measurement_sines), self._noise_std)
+
+    def _parse_voltage(self, voltage: Any) -> tuple[float, float]:
+        """The kernel's slow path for an unusual ``voltage`` (the reference's parser and errors)."""
+        return _parse_pair("voltage", voltage)
 
     # ------------------------------------------------------------------ configuration helpers
     def _schedule_from_cuts(self, cuts: list[float]) -> list[tuple[Any, ...]]:
@@ -240,26 +324,31 @@ class PantographPlant:
     @property
     def time(self) -> float:
         """Plant time [s] (number of steps since reset times dt)."""
+        self._pull()
         return self._k * self._dt
 
     @property
     def steps(self) -> int:
         """Number of steps since reset."""
+        self._pull()
         return self._k
 
     @property
     def position(self) -> np.ndarray:
         """True load-shaft angles (theta_A, theta_B) [rad]."""
+        self._pull()
         return np.array((self._tha, self._thb))
 
     @property
     def velocity(self) -> np.ndarray:
         """True angular velocities [rad/s]."""
+        self._pull()
         return np.array((self._wa, self._wb))
 
     @property
     def output(self) -> np.ndarray:
         """Plant output y = theta + output disturbance [rad] (unquantised, noise-free; 5.4.2)."""
+        self._pull()
         oa, ob = self._output_dist(self.time)
         return np.array((self._tha + oa, self._thb + ob))
 
@@ -267,16 +356,19 @@ class PantographPlant:
     def applied_voltage(self) -> np.ndarray:
         """Voltage reaching each motor at the end of the last step [V]: the command delayed by d
         and saturated (disturbances excluded). 0 before the first command has arrived."""
+        self._pull()
         return np.array((self._hist_a[-1 - self._ma], self._hist_b[-1 - self._mb]))
 
     @property
     def stuck(self) -> tuple[bool, bool]:
         """Whether each motor is held by static friction (velocity exactly 0)."""
+        self._pull()
         return self._mode_a == STUCK, self._mode_b == STUCK
 
     @property
     def time_constants(self) -> np.ndarray:
         """tau of each motor [s] in the current configuration (Table 3 if enabled)."""
+        self._pull()
         return np.array(self._taus())
 
     @property
@@ -319,10 +411,15 @@ class PantographPlant:
         self._noise_block: list[list[float]] = []
         if self._disturbance.start_time is None:
             self._dist_t0 = 0.0
+        if self._core is not None:
+            self._push()
+            self._push_disturbance()
 
     def zero_encoders(self) -> None:
         """Set both encoder counts to 0 at the current angles (as HIL set_encoder_counts does)."""
+        self._pull()
         self._offset_a, self._offset_b = self._tha, self._thb
+        self._push()
 
     def set_disturbance(self, disturbance: Disturbance | None = None, **fields: Any) -> None:
         """Inject a disturbance: a :class:`Disturbance`, or its fields as keywords.
@@ -339,10 +436,12 @@ class PantographPlant:
                 raise ValueError(f"bad disturbance field: {exc}") from None
         if not isinstance(disturbance, Disturbance):
             raise ValueError(f"disturbance must be a Disturbance, got {disturbance!r}")
+        self._pull()
         self._disturbance = disturbance
         self._dist_has_input = disturbance.has_input
         self._dist_t0 = self.time if disturbance.start_time is None else disturbance.start_time
         self._noise_std = math.hypot(self._config.measurement_noise_std, disturbance.noise_std)
+        self._push_disturbance()
 
     def clear_disturbance(self) -> None:
         """Remove every injected disturbance and the extra noise."""
@@ -527,7 +626,10 @@ def simulate_open_loop(plant: PantographPlant, voltages: Any) -> tuple[np.ndarra
     rows = u.tolist()
     for k in range(n):
         plant.step(rows[k])
-        pos[k + 1] = (plant._tha, plant._thb)
+        if plant._core is not None:
+            pos[k + 1] = plant.position
+        else:
+            pos[k + 1] = (plant._tha, plant._thb)
         meas[k + 1] = plant.measure()
     return pos, meas
 
