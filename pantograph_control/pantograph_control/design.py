@@ -21,7 +21,11 @@ is invalid raises :class:`DesignError` (a ``ValueError``) naming the problem.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
+import pathlib
+import tempfile
 from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
@@ -398,16 +402,99 @@ def design_state_feedback_lq(r: float = 10.0, q: Sequence[Sequence[float]] | Non
 
 
 _ALPHA_CACHE: dict[tuple, float] = {}
+#: Bumped when the bandwidth search changes: entries of an older search are not used.
+_ALPHA_CACHE_VERSION = 1
+
+
+def alpha_cache_file() -> pathlib.Path | None:
+    """The file that keeps the LQ bandwidth searches' results between processes (issue 15: the search
+    was ~0.2 s of every node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
+    ``${XDG_CACHE_HOME:-~/.cache}/pantograph/lq_bandwidth_alpha.json``; None (no file) when
+    ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty."""
+    env = os.environ.get("PANTOGRAPH_DESIGN_CACHE")
+    if env is not None:
+        return None if env.strip().lower() in ("", "0", "off", "false", "no") else pathlib.Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return pathlib.Path(base) / "pantograph" / "lq_bandwidth_alpha.json"
+
+
+def _alpha_key(r: float, qm: np.ndarray, m: ServoModel, target: float) -> str:
+    # repr of floats round-trips exactly: the same inputs give the same key, any change another one
+    return repr((_ALPHA_CACHE_VERSION, r, qm.tolist(), m, target))
+
+
+def _read_alpha_file(path: pathlib.Path) -> dict[str, str]:
+    try:
+        data = json.loads(path.read_text())
+        return data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _stored_alpha(key: str) -> float | None:
+    path = alpha_cache_file()
+    if path is None:
+        return None
+    value = _read_alpha_file(path).get(key)
+    try:
+        return float.fromhex(value) if isinstance(value, str) else None
+    except ValueError:
+        return None
+
+
+def _store_alpha(key: str, alpha: float) -> None:
+    """Add one result to the file (atomically: a temporary file renamed over it); errors are ignored
+    (a read-only home only costs the search next time)."""
+    path = alpha_cache_file()
+    if path is None:
+        return
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        data = _read_alpha_file(path)
+        if len(data) >= 256:
+            data = {}
+        data[key] = float(alpha).hex()
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=0, sort_keys=True)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFeedbackDesign:
+    """The LQ design whose closed loop has ``target`` bandwidth: the alpha of the root search, kept
+    in this process and in :func:`alpha_cache_file` under a key of every input and the search's
+    version (exact: stored as float.hex), so a stored alpha gives the search's design to the last
+    bit. It is used only when its design's bandwidth is the target within 1e-6 rad/s (a damaged
+    file cannot give another design): otherwise the search runs again."""
     if target <= 0:
         raise DesignError(f"LQ bandwidth must be > 0 rad/s, got {target}")
     qm = _weight_matrix(q, 3, "LQ weight Q")
     key = (r, qm.tobytes(), m, target)
-    if key in _ALPHA_CACHE:  # the root search costs ~30 ms; designs are rebuilt on every configure
+    if key in _ALPHA_CACHE:  # the root search costs ~0.2 s; designs are rebuilt on every configure
         return design_state_feedback_lq(r, qm, m, alpha=_ALPHA_CACHE[key])
-    d = _lq_for_bandwidth_search(r, qm, m, target)
+    file_key = _alpha_key(r, qm, m, target)
+    alpha = _stored_alpha(file_key)
+    d = None
+    if alpha is not None and alpha >= 0.0:
+        try:
+            d = design_state_feedback_lq(r, qm, m, alpha=alpha)
+            if not abs(closed_loop_bandwidth(d.kx, d.ki, m) - target) <= 1e-6:
+                d = None
+        except DesignError:
+            d = None
+    if d is None:
+        d = _lq_for_bandwidth_search(r, qm, m, target)
+        _store_alpha(file_key, d.alpha)
     if len(_ALPHA_CACHE) > 256:
         _ALPHA_CACHE.clear()
     _ALPHA_CACHE[key] = d.alpha

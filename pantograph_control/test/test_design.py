@@ -205,3 +205,35 @@ def test_as_dict_is_json():
     for d in (design.design_pv(), design.design_p(3.0), design.design_state_feedback_lq(5.0),
               design.design_kalman()):
         json.dumps(d.as_dict(), allow_nan=True)
+
+
+def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypatch):
+    """The bandwidth search's alpha is stored (issue 15: start-up) and gives the same design to the
+    last bit; a damaged entry is not used."""
+    import json
+
+    from pantograph_control import design as dz
+
+    path = tmp_path / "alpha.json"
+    monkeypatch.setenv("PANTOGRAPH_DESIGN_CACHE", str(path))
+    m = ServoModel()
+    dz._ALPHA_CACHE.clear()
+    first = dz.design_state_feedback_lq(5.0, None, m, bandwidth=13.0)
+    stored = json.loads(path.read_text())
+    assert len(stored) == 1 and float.fromhex(next(iter(stored.values()))) == first.alpha
+    dz._ALPHA_CACHE.clear()  # a new process: from the file
+    calls = []
+    monkeypatch.setattr(dz, "_lq_for_bandwidth_search", lambda *a: calls.append(a) or first)
+    again = dz.design_state_feedback_lq(5.0, None, m, bandwidth=13.0)
+    assert not calls
+    assert np.array_equal(again.kx, first.kx) and again.ki == first.ki and again.alpha == first.alpha
+    # a damaged value (another alpha) is refused: the search runs
+    key = next(iter(stored))
+    path.write_text(json.dumps({key: (first.alpha * 1.5).hex()}))
+    dz._ALPHA_CACHE.clear()
+    dz.design_state_feedback_lq(5.0, None, m, bandwidth=13.0)
+    assert len(calls) == 1
+    # PANTOGRAPH_DESIGN_CACHE=0: no file
+    monkeypatch.setenv("PANTOGRAPH_DESIGN_CACHE", "0")
+    assert dz.alpha_cache_file() is None
+    dz._ALPHA_CACHE.clear()

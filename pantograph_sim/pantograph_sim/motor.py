@@ -33,7 +33,6 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from . import report_data
 
@@ -197,6 +196,8 @@ def zoh_matrices(gain: float, time_constant: float, dt: float) -> tuple[np.ndarr
     m = np.zeros((3, 3))
     m[:2, :2] = a
     m[:2, 2:] = b
+    import scipy.linalg  # lazy: importing it costs ~0.3 s and ~15 MB; only the fixed-tau plant and analysis need it
+
     e = scipy.linalg.expm(m * dt)
     return e[:2, :2].copy(), e[:2, 2].copy()
 
