@@ -40,10 +40,21 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver"):
-    _p = str(ROOT / _pkg)
-    if _p not in sys.path:
-        sys.path.insert(0, _p)
+# The install space (source scripts/env.sh: it holds the compiled kernels, built by colcon) unless
+# --source is given or the packages are not importable from it; the source tree has no compiled
+# kernels unless built in place (python setup.py build_ext --inplace), so it measures the reference.
+_SOURCE = "--source" in sys.argv
+try:
+    import importlib.util as _ilu
+
+    _installed = _ilu.find_spec("pantograph_sim") is not None and _ilu.find_spec("pantograph_control") is not None
+except (ImportError, ValueError):
+    _installed = False
+if _SOURCE or not _installed:
+    for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver"):
+        _p = str(ROOT / _pkg)
+        if _p not in sys.path:
+            sys.path.insert(0, _p)
 sys.path.insert(0, str(ROOT / "bench"))
 
 import _common as C  # noqa: E402
@@ -523,11 +534,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true", help="cProfile the kalman + LQ (+ driver side) loop")
     parser.add_argument("--core", choices=("both", "compiled", "python"), default="both",
                         help="the compiled kernels, the Python reference, or both (default) in this run")
+    parser.add_argument("--source", action="store_true", help="measure the source tree instead of install/")
     args = parser.parse_args(argv)
     cores = {"both": (True, False), "compiled": (True,), "python": (False,)}[args.core]
+    from pantograph_control.observers import compiled_core_available
+    from pantograph_sim import plant as _plant
+
+    note = ""
+    if True in cores and not (compiled_core_available() and _plant.compiled_core_available()):
+        note = ("- the compiled kernels are not built here (or PANTOGRAPH_PURE_PYTHON_CORE is set): "
+                "Python reference only\n")
+        cores = (False,)
     _snap = C.cpu_snapshot()
     print(C.header("Pure core (no ROS)", ros=False))
-    print(f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)\n")
+    print(f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)")
+    import pantograph_sim
+
+    print(f"- code measured: {pathlib.Path(pantograph_sim.__file__).parents[1]}\n{note}")
     rows = []
     runs = [("kalman", "state_feedback_lq", False, None, "plant + observer + controller"),
             ("kalman", "state_feedback_lq", False, {"steady_state": True}, "same, Kalman steady_state=True"),
