@@ -9,7 +9,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/pantograph.yaml"]),
+        ("share/" + package_name + "/config", ["config/pantograph.yaml", "config/fastdds_discovery.xml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -296,7 +296,8 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
         before = np.array([refs[-1].point.x, refs[-1].point.y])
         n = len(refs)
         now[0] = 0.0  # the restarted simulator's clock
-        rig.spin_until(ticking(lambda: len(refs) > n + 20), 10.0, "references after the jump")
+        # the hold is published for hold_time (0.05 s: ~12 references at 250 Hz), then nothing
+        rig.spin_until(ticking(lambda: len(refs) > n + 5), 10.0, "references after the jump")
         after = np.array([[r.point.x, r.point.y] for r in refs[n:]])
         moved = np.hypot(*(after - before).T).max()
         assert moved < 1e-3, f"the reference moved {moved * 1e3:.1f} mm after ROS time jumped back"

@@ -15,6 +15,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from pantograph_kinematics.text import plain
+
 from . import design
 from .controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_controller, make_observer
 from .design import DesignError
@@ -193,7 +195,7 @@ def models_from(gain: Sequence[float], time_constant: Sequence[float], delay: Se
     """Per-joint models from parameter pairs (ValueError naming a bad value)."""
     for name, pair in (("gain", gain), ("time_constant", time_constant), ("delay", delay)):
         if len(pair) != 2:
-            raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got {list(pair)}")
+            raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got {plain(pair)}")
     return tuple(ServoModel(float(gain[i]), float(time_constant[i]), float(delay[i])) for i in range(2))  # type: ignore[return-value]
 
 
@@ -262,3 +264,16 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
         def compensator(w):
             return analysis.observer_compensator_response(w, model, kx, ki, gain)
     return analysis.delay_margin(compensator, model, loop_delay)
+
+
+def observer_in_parameter_event(event, node_name: str) -> str | None:
+    """The ``observer`` value that a /parameter_events message (rcl_interfaces/ParameterEvent, read
+    by its fields) reports for the node ``node_name`` (fully qualified), or None when the event is
+    about another node or does not set that parameter to a string. The controller follows the
+    observer node with it: one source of truth for which observer runs."""
+    if getattr(event, "node", None) != node_name:
+        return None
+    for parameter in list(event.new_parameters) + list(event.changed_parameters):
+        if parameter.name == "observer" and parameter.value.type == 4:  # ParameterType.PARAMETER_STRING
+            return parameter.value.string_value
+    return None

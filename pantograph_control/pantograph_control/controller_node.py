@@ -3,8 +3,11 @@
 Each state_estimate (stamp t_k) is answered with a VoltageCommand stamped t_k, which the driver
 applies at tick k+1 (DESIGN section 3). The controller (``p``, ``pv``, ``state_feedback_place``,
 ``state_feedback_lq``, ``mpc``) and the observer whose defaults it designs for are parameters; they
-change at run time with ``ros2 param set`` or the ``controller/configure`` service, which also asks
-the observer node to switch. A design that is invalid or unstable is refused with the reason and
+change at run time with ``ros2 param set`` or the ``controller/configure`` service. Which observer
+runs has one source of truth, the observer node: a change of the controller's ``observer`` (by
+either way) asks the observer node to switch (refused there: the controller goes back to the one it
+runs, with an ERROR), and a change of the observer node's ``observer`` (``ros2 param set
+/pantograph/observer observer ...``, seen on /parameter_events) redesigns the controller for it. A design that is invalid or unstable is refused with the reason and
 the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
 (it starts from the last command).
 
@@ -44,6 +47,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterEvent
 from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
@@ -57,7 +61,8 @@ from pantograph_kinematics.node_support import (DEFAULT_QOS, LOOP_QOS, STREAM_QO
                                                 parameter_values, run_node, stamp_ns)
 
 from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
-                            check_names, loop_delay_margin, split_design_parameters, summarize, uses_prediction)
+                            check_names, loop_delay_margin, observer_in_parameter_event, split_design_parameters,
+                            summarize, uses_prediction)
 from .controllers import OBSERVER_NAMES
 from .design import DesignError
 from .friction import without_compensation
@@ -201,6 +206,9 @@ class ControllerNode(Node):
         self.create_service(ConfigureController, "controller/configure", self._on_configure)
         observer_node = self.get_parameter("observer_node").value
         self._observer_client = self.create_client(SetParameters, f"{observer_node}/set_parameters")
+        self._observer_fqn = f"{self.get_namespace().rstrip('/')}/{observer_node}"
+        self._following_observer = False  # a change that follows the observer node: not sent back
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, DEFAULT_QOS)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._reference = None  # (position, velocity, acceleration) arrays
@@ -275,6 +283,9 @@ class ControllerNode(Node):
         self._pending = (settings, controller, summary)
         if period is not None:
             self._state_period_ns = period
+        observer = next((p.value for p in params if p.name == "observer"), None)
+        if observer is not None and not self._following_observer and observer != self.get_parameter("observer").value:
+            self._request_observer(observer, {}, previous=self.get_parameter("observer").value)
         return SetParametersResult(successful=True)
 
     def _on_configure(self, request: ConfigureController.Request, response: ConfigureController.Response):
@@ -310,8 +321,26 @@ class ControllerNode(Node):
         response.phase_margin = summary.phase_margin
         return response
 
-    def _request_observer(self, observer: str, params: dict) -> None:
-        """Ask the observer node (asynchronously) to switch; its own validation has the last word."""
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        """The observer node switched its observer (``ros2 param set`` on it, or our request): the
+        controller's design follows it (one source of truth for which observer runs)."""
+        observer = observer_in_parameter_event(event, self._observer_fqn)
+        if observer is None or observer == self.get_parameter("observer").value:
+            return
+        self._following_observer = True
+        try:
+            result = self.set_parameters([rclpy_parameter("observer", observer)])[0]
+        finally:
+            self._following_observer = False
+        if result.successful:
+            self.get_logger().info(f"the observer node runs {observer}: controller redesigned for it")
+        else:
+            self.get_logger().error(f"the observer node runs {observer}, but the controller cannot be designed for it "
+                                    f"(it stays designed for {self.get_parameter('observer').value}): {result.reason}")
+
+    def _request_observer(self, observer: str, params: dict, previous: str | None = None) -> None:
+        """Ask the observer node (asynchronously) to switch; its own validation has the last word
+        (refused, and ``previous`` given: the controller goes back to ``previous``)."""
         prefix = observer
         request = SetParameters.Request()
         request.parameters = [parameter_msg("observer", observer)] + [
@@ -320,13 +349,20 @@ class ControllerNode(Node):
             self.get_logger().warning("observer node not reachable: its observer was not switched")
             return
         future = self._observer_client.call_async(request)
-        future.add_done_callback(self._observer_switched)
+        future.add_done_callback(lambda done: self._observer_switched(done, previous))
 
-    def _observer_switched(self, future) -> None:
+    def _observer_switched(self, future, previous: str | None = None) -> None:
         results = future.result().results if future.result() else []
         refused = [r.reason for r in results if not r.successful]
         if refused:
-            self.get_logger().error(f"observer node refused the switch: {'; '.join(refused)}")
+            back = f"; the controller goes back to {previous}" if previous else ""
+            self.get_logger().error(f"observer node refused the switch: {'; '.join(refused)}{back}")
+            if previous:
+                self._following_observer = True
+                try:
+                    self.set_parameters([rclpy_parameter("observer", previous)])
+                finally:
+                    self._following_observer = False
 
     # ------------------------------------------------------------ loop
     def _on_reference(self, msg: JointReference) -> None:

@@ -26,6 +26,8 @@ from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
+
+from pantograph_kinematics.text import plain
 import scipy.linalg
 
 # No python-control, scipy.signal or scipy.optimize here (module docstring): importing this
@@ -95,7 +97,7 @@ def check_poles(poles: Sequence[complex] | np.ndarray, n: int, what: str) -> np.
     except (TypeError, ValueError):
         raise DesignError(f"{what}: poles must be numbers, got {poles!r}") from None
     if p.size != n:
-        raise DesignError(f"{what}: expected {n} poles, got {p.size} ({list(poles)})")
+        raise DesignError(f"{what}: expected {n} poles, got {p.size} ({plain(poles)})")
     if not np.all(np.isfinite(p)):
         raise DesignError(f"{what}: poles must be finite, got {p.tolist()}")
     if np.any(p.real >= 0):

@@ -41,6 +41,8 @@ from typing import Callable
 
 import numpy as np
 
+from pantograph_kinematics.text import plain
+
 DEG = math.pi / 180.0
 
 
@@ -122,15 +124,40 @@ class Recorder:
         node.create_subscription(PointStamped, "reference/ee",
                                  lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)), DEFAULT_QOS)
 
+    STREAMS = ("joint", "state", "ee", "ref_ee")
+
+    def mark(self) -> dict[str, int]:
+        """How many messages each stream holds now: where an experiment's data begin or end."""
+        return {name: len(getattr(self, name)) for name in self.STREAMS}
+
+    def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> "Segment":
+        """The messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
+        until = until or self.mark()
+        return Segment(**{name: getattr(self, name)[since[name]:until[name]] for name in self.STREAMS})
+
     @staticmethod
     def window(rows: list[tuple], t0: float, t1: float) -> np.ndarray:
         data = np.asarray(rows, dtype=float) if rows else np.zeros((0, 1))
         if data.size == 0:
             return data
-        data = data[(data[:, 0] >= t0) & (data[:, 0] <= t1)]
+        # after t0: the message stamped t0 is the reset's republication of the tick before the
+        # experiment (and a late copy of the previous experiment's last tick has that stamp too)
+        data = data[(data[:, 0] > t0) & (data[:, 0] <= t1)]
         # a repeated stamp (the simulator republishing a tick) keeps its last message
         _, last = np.unique(data[::-1, 0], return_index=True)
         return data[::-1][last]
+
+
+@dataclass
+class Segment:
+    """One experiment's copies of the loop topics (Recorder.segment): only what arrived while the
+    experiment ran, so that its figures and metrics hold nothing of the experiments around it (the
+    next experiment's sim/reset republishes the last tick's stamp with the new start pose)."""
+
+    joint: list = field(default_factory=list)
+    state: list = field(default_factory=list)
+    ee: list = field(default_factory=list)
+    ref_ee: list = field(default_factory=list)
 
 
 def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
@@ -200,7 +227,11 @@ class MainJob:
             from pantograph_sim.simulator_node import SimulatorNode
 
             if self.lockstep:
-                sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=50)
+                # a tick whose command does not come is asked for again every 20 ms for up to 200 s
+                # before the plant advances without it: a tick advanced without its command changes the
+                # figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in 0.502
+                # s instead of 0.486 s), a slow delivery only costs wall time
+                sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
             else:
                 sim = dict(mode="realtime")
             self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
@@ -316,7 +347,7 @@ class MainJob:
         if self.lockstep:
             self.sim.reset_plant(pose)
             if not self.sim.safety.enable(True):
-                raise RuntimeError(f"simulator refused to enable at {pose}: {self.sim.safety.last_refusal}")
+                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: {self.sim.safety.last_refusal}")
             return
         from std_srvs.srv import SetBool
 
@@ -324,10 +355,10 @@ class MainJob:
 
         answer = self.call(self.reset_client, ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
         if not answer.success:
-            raise RuntimeError(f"sim/reset refused {pose}: {answer.message}")
+            raise RuntimeError(f"sim/reset refused {plain(pose)}: {answer.message}")
         answer = self.call(self.enable_client, SetBool.Request(data=True), "enable")
         if not answer.success:
-            raise RuntimeError(f"driver/enable refused at {pose}: {answer.message}")
+            raise RuntimeError(f"driver/enable refused at {plain(pose)}: {answer.message}")
         # the experiment starts with the first tick after the enable
         enabled_after = self.data.last_joint_ns
         self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0, "a tick after driver/enable")
@@ -467,30 +498,90 @@ class MainJob:
                 self._check_processes()
 
     def run(self, experiment: Experiment) -> list[Row]:
+        """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
+        reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
+        matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
+        then the plant is reset and the experiment starts at that tick. Its data are the messages
+        received while it ran (``self.segment``), within its stamps [t0, t1]."""
         if experiment.core is not None:
             return experiment.core()
-        if self.generator is not None:
-            self.generator.clear()
+        self.reset_persistent_nodes()
+        self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
         if self.lockstep:
-            self.reset_plant(experiment.start_pose)
-            self.start_nodes(experiment)
-        else:
-            # real time: the nodes first (building a design takes a while), then the plant
-            self.start_nodes(experiment)
-            self.reset_plant(experiment.start_pose)
+            self.wait_until_matched()
+        self.reset_plant(experiment.start_pose)
         t0 = self._t0 = self.now
+        since = self.data.mark()
         try:
             if experiment.drive is not None:
                 experiment.drive(self, t0, first=True)
             self.spin_until(t0 + experiment.duration,
                             drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
-            t1 = self.now
+            t1 = self._t1 = self.now
             self.disable_plant()
         finally:
             self.stop_nodes()
+        # after stop_nodes: its last spins deliver what is still queued for this process (the last
+        # ticks' messages); the window [t0, t1] cuts the ticks it ran beyond t1
+        self.segment = self.data.segment(since)
         return experiment.measure(self, t0, t1) if experiment.measure else []
 
+    def reset_persistent_nodes(self) -> None:
+        """The nodes that live for the whole job back to a fresh node's state: the ik (no path, no
+        feed-forward history, decimators restarted) and the trajectory generator (a fresh node once
+        it has published; with --processes each path experiment has a generator process of its own). The simulator's plant, its noise and its timing faults restart with
+        reset_plant.
+
+        Why a fresh generator: after a path of more than 1000 references (its reference/ee
+        writer's history full: the 10 s LQ circle at 200 Hz) the generator's writer, kept, slowed
+        the whole process's loop (lockstep: the next experiment's PV step took 36 s of wall time
+        instead of 2-4 s, and 19 of its ticks advanced without a command, so its figures changed:
+        settling 0.486 -> 0.502 s). A new node removed it; the cause inside Fast DDS is not pinned
+        down (the MPC step after 10 s of other experiments is still slow: the lockstep retries keep
+        its figures)."""
+        if self.ik is not None:
+            self.ik.reset()
+        if self.generator is not None and self.generator.counters["published"]:
+            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+
+            self.generator.destroy_node()
+            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=self.P(
+                use_sim_time=self.lockstep, rate=self.generator_rate))
+
+    def wait_until_matched(self, timeout: float = 30.0) -> None:
+        """Lockstep: wait (without spinning: no tick runs) until every publisher of this process's
+        nodes is matched with every compatible subscription of theirs on its topic. A fresh node's
+        endpoints match asynchronously; a reference published before the controller's subscription
+        matched was lost, so the step started when a later one came (seen: 16 ticks late after the
+        LQ circle, the MPC step's settling 137 -> 160 ms)."""
+        from rclpy.qos import QoSCompatibility, qos_check_compatible
+
+        nodes = self.persistent_nodes() + self.experiment_nodes
+        subscriptions: dict[str, list] = {}
+        for node in nodes:
+            for sub in node.subscriptions:
+                subscriptions.setdefault(sub.topic_name, []).append(sub.qos_profile)
+        expected = []
+        for node in nodes:
+            for pub in node.publishers:
+                n = sum(1 for qos in subscriptions.get(pub.topic_name, ())
+                        if qos_check_compatible(pub.qos_profile, qos)[0] != QoSCompatibility.ERROR)
+                if n:
+                    expected.append((pub, n))
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = [f"{pub.topic_name} ({pub.get_subscription_count()} of {n})" for pub, n in expected
+                       if pub.get_subscription_count() < n]
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's topics: "
+                                   + ", ".join(missing))
+            time.sleep(0.002)
+
     _t0 = 0.0
+    _t1 = 0.0
+    segment = Segment()
 
     # ------------------------------------------------------------------ references
     def stamp(self):
@@ -547,7 +638,7 @@ def step_rows(job: MainJob, t0: float, t1: float, name: str, section: str, targe
     """Step metrics per joint from controller/state (reference columns 1-2, estimate 3-4)."""
     from pantograph_control.metrics import step_metrics
 
-    joint = Recorder.window(job.data.joint, t0, t1)
+    joint = Recorder.window(job.segment.joint, t0, t1)
     rows = []
     for j in joints:
         m = step_metrics(joint[:, 0], joint[:, 1 + j], float(target[j]), t_step=t0, final_window=0.2)
@@ -577,7 +668,7 @@ def command_variation_row(job: MainJob, t0: float, t1: float, name: str, section
     [t0, t1] (issue 14.7: how much the command chatters)."""
     from pantograph_control.metrics import total_variation
 
-    joint = Recorder.window(job.data.joint, t0, t1)
+    joint = Recorder.window(job.segment.joint, t0, t1)
     tv = float(total_variation(joint[:, 0], joint[:, 3:5]).sum()) if len(joint) > 1 else math.nan
     return Row(name, section, "command total variation (A + B)", "", tv, "V/s")
 
@@ -589,7 +680,7 @@ def identification(motor: int) -> Experiment:
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
         from pantograph_control.identify import identify_square_wave
 
-        data = Recorder.window(job.data.joint, t0, t1)
+        data = Recorder.window(job.segment.joint, t0, t1)
         t, angle, volts = data[:, 0], data[:, 1 + motor], data[:, 3 + motor]
         fit = identify_square_wave(t, volts, angle)
         gain, tau, delay = fit[0], fit[1], fit[2]
@@ -628,7 +719,7 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
 
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
         rows = step_rows(job, t0, t1, label, section, target, report or {"e_ss": "small error"})
-        ee = Recorder.window(job.data.ee, t1 - 0.2, t1)
+        ee = Recorder.window(job.segment.ee, t1 - 0.2, t1)
         error = float(np.mean(np.hypot(ee[:, 1] - x, ee[:, 2] - y))) if len(ee) else math.nan
         rows.append(Row(label, section, "end-effector error at the end", "small", error * 1e3, "mm"))
         return [r for r in rows if "overshoot" not in r.metric or section != "5.4"]
@@ -700,8 +791,8 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
             holder["duration"], holder["start"] = duration, now
 
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
-        ref = Recorder.window(job.data.ref_ee, t0, t1)
-        ee = Recorder.window(job.data.ee, t0, t1)
+        ref = Recorder.window(job.segment.ref_ee, t0, t1)
+        ee = Recorder.window(job.segment.ee, t0, t1)
         if len(ref) < 10 or len(ee) < 10:
             return [Row(name, section, "RMS end-effector error", report, math.nan, "mm")]
         ex = np.interp(ref[:, 0], ee[:, 0], ee[:, 1])
@@ -756,7 +847,7 @@ def mpc_step() -> Experiment:
             elif row.metric.startswith("overshoot"):
                 row.report, row.passed = "< 0.5 (target <= 1)", row.ours <= 1.0
         rows.append(command_variation_row(job, t0, t1, name, "7.2.1"))
-        states = Recorder.window(job.data.state, t0, t1)
+        states = Recorder.window(job.segment.state, t0, t1)
         if len(states):
             solve = states[:, 7] * 1e3
             rows.append(Row(name, "7.2.1", "solve time median / p99", "(20 Hz, N = 3)",
@@ -831,8 +922,9 @@ def format_table(rows: list[Row]) -> str:
     return aligned(lines)
 
 
-def write_figures(job: MainJob, spans: list[tuple[str, float, float]], out: pathlib.Path) -> list[pathlib.Path]:
-    """One figure per experiment: joint angles (and references), voltages; XY for paths."""
+def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], out: pathlib.Path) -> list[pathlib.Path]:
+    """One figure per experiment (name, t0, t1, its Segment): joint angles (and references),
+    voltages; XY for paths. Each shows its own experiment's messages only."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -840,11 +932,11 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float]], out: path
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, t0, t1 in spans:
-        joint = Recorder.window(job.data.joint, t0, t1)
-        state = Recorder.window(job.data.state, t0, t1)
-        ref_ee = Recorder.window(job.data.ref_ee, t0, t1)
-        ee = Recorder.window(job.data.ee, t0, t1)
+    for name, t0, t1, data in spans:
+        joint = Recorder.window(data.joint, t0, t1)
+        state = Recorder.window(data.state, t0, t1)
+        ref_ee = Recorder.window(data.ref_ee, t0, t1)
+        ee = Recorder.window(data.ee, t0, t1)
         if len(joint) == 0:
             continue
         panels = 3 if len(ref_ee) > 10 else 2
@@ -880,6 +972,14 @@ def mode_name(mode: str, processes: bool) -> str:
     return "processes" if processes and mode == "realtime" else mode
 
 
+def selected(runs: list[Experiment], only: list[str] | None, skip: list[str] | None,
+             no_core: bool = False) -> list[Experiment]:
+    """The experiments whose name contains one of ``only`` (all when none) and none of ``skip``,
+    in the main job's order."""
+    return [e for e in runs if (not only or any(text in e.name for text in only))
+            and not any(text in e.name for text in skip or ()) and not (no_core and e.core is not None)]
+
+
 def run_mode(args: argparse.Namespace, mode: str) -> int:
     """One mode in this process: the table, results.json, the bag and figures in ``args.out``."""
     import shutil
@@ -887,8 +987,7 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     if args.out.exists():
         shutil.rmtree(args.out)
     args.out.mkdir(parents=True)
-    runs = [e for e in experiments() if (not args.only or args.only in e.name)
-            and not (args.skip and args.skip in e.name) and not (args.no_core and e.core is not None)]
+    runs = selected(experiments(), args.only, args.skip, args.no_core)
     started = time.monotonic()
     load_start = os.getloadavg()
     job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
@@ -914,14 +1013,14 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
                 row.mode_independent = experiment.core is not None
             rows += new_rows
             if experiment.core is None:
-                spans.append((experiment.name, job._t0, job.now))
+                spans.append((experiment.name, job._t0, job._t1, job.segment))
             print(f" {time.monotonic() - t_wall:.1f} s", flush=True)
     finally:
         counts = job.close()
     print()
     print(format_table(rows))
     figures = write_figures(job, spans, args.out / "figures")
-    simulated = sum(t1 - t0 for _, t0, t1 in spans)
+    simulated = sum(t1 - t0 for _, t0, t1, _ in spans)
     summary = {"mode": mode, "rate": args.rate, "rows": [asdict(r) for r in rows],
                "bag": str(args.out / "bag") if not args.no_bag else None,
                "bag_counts": counts, "figures": [str(p) for p in figures],
@@ -929,7 +1028,7 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
                "load_start": list(load_start), "load_end": list(os.getloadavg()),
                "diagnostics_warnings": job.warnings,
                "failed_experiments": failures,
-               "windows": [{"experiment": name, "t0": t0, "t1": t1} for name, t0, t1 in spans]}
+               "windows": [{"experiment": name, "t0": t0, "t1": t1} for name, t0, t1, _ in spans]}
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
           f"bag {summary['bag']} ({sum(counts.values()) if counts else 0} messages); "
@@ -1008,8 +1107,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
         raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got {args.domain_ids}")
     passthrough = []
     for flag in ("only", "skip"):
-        if getattr(args, flag):
-            passthrough += [f"--{flag}", getattr(args, flag)]
+        for text in getattr(args, flag) or ():
+            passthrough += [f"--{flag}", text]
     passthrough += ["--rate", str(args.rate)] + (["--no-bag"] if args.no_bag else [])
     results: dict[str, dict] = {}
     codes = {}
@@ -1050,8 +1149,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modes", help="several modes in one run, comma-separated, of " + ", ".join(MODES)
                         + ": one table with a column per mode and the ratios to lockstep; OUT/<mode>/ each")
     parser.add_argument("--domain-ids", help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
-    parser.add_argument("--only", help="run only experiments whose name contains this text")
-    parser.add_argument("--skip", help="skip experiments whose name contains this text")
+    parser.add_argument("--only", action="append", metavar="TEXT",
+                        help="run only experiments whose name contains this text (repeatable: any of them)")
+    parser.add_argument("--skip", action="append", metavar="TEXT",
+                        help="skip experiments whose name contains this text (repeatable)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
     parser.add_argument("--no-core", action="store_true", help="skip the pure-core experiments (mode independent)")
     args = parser.parse_args(argv)

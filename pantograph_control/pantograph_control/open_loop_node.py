@@ -20,7 +20,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import LOOP_QOS, NAMESPACE, STREAM_QOS, describe, run_node
+from pantograph_kinematics.node_support import LOOP_QOS, NAMESPACE, STREAM_QOS, describe, plain, run_node
 
 PROFILES = ("square", "sine", "zero")
 
@@ -54,11 +54,11 @@ class OpenLoopNode(Node):
         for name in ("amplitude", "period", "omega"):
             pair = values[name]
             if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-                raise ValueError(f"{name} needs two finite values (servo_a, servo_b), got {list(pair)}")
+                raise ValueError(f"{name} needs two finite values (servo_a, servo_b), got {plain(pair)}")
         if any(abs(a) > 10.0 for a in values["amplitude"]):
-            raise ValueError(f"amplitude must be within 10 V, got {list(values['amplitude'])}")
+            raise ValueError(f"amplitude must be within 10 V, got {plain(values['amplitude'])}")
         if any(p <= 0 for p in values["period"]):
-            raise ValueError(f"period must be > 0 s, got {list(values['period'])}")
+            raise ValueError(f"period must be > 0 s, got {plain(values['period'])}")
         self.values = values
         self.t_start: float | None = None
         self.publisher = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)

@@ -182,9 +182,9 @@ def run_one(job: RobustnessJob, condition: str, controller: str, observer: str, 
     job.controller_counters = {}
     if experiment == "step":
         exp, target = step_experiment(controller, observer)
-        t0 = job.now
         job.run(exp)
-        data = Recorder.window(job.data.joint, t0, job.now)
+        t0 = job._t0
+        data = Recorder.window(job.segment.joint, t0, job._t1)
         os_, ess = [], []
         for j in (0, 1):
             try:

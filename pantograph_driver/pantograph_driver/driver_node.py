@@ -97,6 +97,7 @@ class ServoDriverNode(Node):
             raise ValueError("mode 'lockstep' needs a simulated backend; the hardware runs in 'realtime'")
         self.timing_faults = self._timing_faults()
         self.safety = SafetyLayer(self._safety_config())
+        self.safety.on_event = self._log_safety_event
         self.backend.open()
         # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time)
         self._hardware_watchdog = (self.get_parameter("watchdog_periods").value * self.period * 2.0
@@ -415,8 +416,19 @@ class ServoDriverNode(Node):
             return
         now, _ = self._now()
         self.safety.output(now, positions)  # so enable() sees the pose
-        if not self.safety.enable(True):
-            self.get_logger().warning(f"auto_enable refused: {self.safety.last_refusal}")
+        self.safety.enable(True)  # a refusal is logged by _log_safety_event
+
+    def _log_safety_event(self, kind: str, reason: str) -> None:
+        """One log line per safety event (SafetyLayer.on_event): an e-stop or fault latched, an
+        enable refused, the command watchdog's 0 V at WARN with the reason; an acknowledgement at INFO."""
+        if kind == "acknowledged":
+            self.get_logger().info(f"safety: {reason}; motors disabled")
+        elif kind == "watchdog":
+            self.get_logger().warning(f"command watchdog tripped: {reason}")
+        elif kind == "enable refused":
+            self.get_logger().warning(f"enable refused: {reason}")
+        else:
+            self.get_logger().warning(f"{kind} latched, motors at 0 V: {reason}")
 
     # ---------------------------------------------------------------- services
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:

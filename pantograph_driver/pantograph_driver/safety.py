@@ -258,6 +258,12 @@ class SafetyLayer:
         self._violations: Tuple[str, ...] = ()
         self.last_rejection = ""
         self.last_refusal = ""
+        #: called as ``on_event(kind, reason)`` once per safety event, outside the layer's lock:
+        #: kind ``ESTOPPED`` / ``FAULT`` (latched), ``enable refused``, ``watchdog`` (the command
+        #: watchdog gave 0 V), ``acknowledged`` (a latch cleared by enable(False)). The driver node
+        #: logs them (WARN; the acknowledgement INFO), as ros2_control's controllers log theirs.
+        self.on_event: Optional[Callable[[str, str], None]] = None
+        self._events: list = []
         for name in _COUNTERS:
             setattr(self, name, 0)
 
@@ -379,6 +385,21 @@ class SafetyLayer:
 
     # ------------------------------------------------------------------ #
     def output(self, now: float, positions: Any) -> np.ndarray:
+        """Safe motor voltages (see :meth:`_output`); the events of the tick go to ``on_event``."""
+        out = self._output(now, positions)
+        if self._events:
+            self._emit()
+        return out
+
+    def _emit(self) -> None:
+        """Hand the queued events to ``on_event`` (outside the lock: the listener may call back)."""
+        with self._lock:
+            events, self._events = self._events, []
+        if self.on_event is not None:
+            for kind, reason in events:
+                self.on_event(kind, reason)
+
+    def _output(self, now: float, positions: Any) -> np.ndarray:
         """Safe motor voltages (V, shape (2,)) for the tick at time ``now`` (s).
 
         ``positions`` are the joint angles just read (rad, servo_a/servo_b); they
@@ -430,6 +451,8 @@ class SafetyLayer:
             if self._ticks_since_cmd > cfg.watchdog_periods:
                 if not self._wd_expired:
                     self.watchdog_trips += 1
+                    self._events.append(("watchdog", f"no valid command for {cfg.watchdog_periods} ticks: 0 V "
+                                                      "until the next one"))
                     # forget the held command: if ROS time stepped back, its stamp would make every
                     # new command "older than the held one" and control would never resume
                     self._clear_command()
@@ -514,6 +537,7 @@ class SafetyLayer:
     def _latch(self, state: SafetyState, reason: str) -> None:
         self._state = state
         self._reason = reason
+        self._events.append((state.name, reason))
         if state is SafetyState.ESTOPPED:
             self.estops += 1
         elif state is SafetyState.FAULT:
@@ -523,6 +547,13 @@ class SafetyLayer:
 
     # ------------------------------------------------------------------ #
     def enable(self, on: bool) -> bool:
+        """See :meth:`_enable`; a refusal and an acknowledgement go to ``on_event``."""
+        done = self._enable(on)
+        if self._events:
+            self._emit()
+        return done
+
+    def _enable(self, on: bool) -> bool:
         """``enable(True)``: DISABLED -> ENABLED; ``enable(False)``: any -> DISABLED.
 
         ``enable(False)`` also acknowledges a latched e-stop or fault. Returns
@@ -534,6 +565,7 @@ class SafetyLayer:
             if not on:
                 if self._state in (SafetyState.ESTOPPED, SafetyState.FAULT):
                     self._reason = f"acknowledged {self._state.name}: {self._reason}"
+                    self._events.append(("acknowledged", self._reason))
                 elif self._state is SafetyState.ENABLED:
                     self._reason = "disabled"
                 self._state = SafetyState.DISABLED
@@ -547,6 +579,7 @@ class SafetyLayer:
                 self.last_refusal = (
                     f"{self._state.name} is latched ({self._reason}); acknowledge with enable(False) first"
                 )
+                self._events.append(("enable refused", self.last_refusal))
                 return False
             if self._violations:
                 self.enable_refused += 1
@@ -554,6 +587,7 @@ class SafetyLayer:
                     "pose outside the safe set: " + "; ".join(self._violations)
                     + " -- move it back with the motors unpowered, then enable"
                 )
+                self._events.append(("enable refused", self.last_refusal))
                 return False
             self._state = SafetyState.ENABLED
             self._reason = "enabled"
@@ -575,6 +609,7 @@ class SafetyLayer:
                 self.estops += 1
                 return
             self._latch(SafetyState.ESTOPPED, str(reason))
+        self._emit()
 
     def fault(self, reason: str) -> None:
         """Latch FAULT (0 V), e.g. on a :class:`~pantograph_driver.backend.BackendError`."""
@@ -583,6 +618,7 @@ class SafetyLayer:
                 self.faults += 1
                 return
             self._latch(SafetyState.FAULT, str(reason))
+        self._emit()
 
     # ------------------------------------------------------------------ #
     def status(self) -> Dict[str, Any]:

@@ -126,7 +126,18 @@ class TimingFaults:
         self._queue: dict[int, list[tuple[int, int, Any]]] = {}
         self._arrivals = 0
         self._last_answered = -1
+        self._origin = 0  # the tick the fault sequence counts from (restart)
         self.commands = self.lost = self.jittered = self.stalled = self.delayed = self.delivered = 0
+
+    def restart(self, origin: int) -> None:
+        """Start the fault sequence again at tick ``origin`` (a reset plant): the faults of tick
+        origin + i are those of tick i of a fresh model (``stall_start`` counts from it too), and
+        the commands still queued are dropped (they answer ticks before the reset). Counters kept."""
+        if isinstance(origin, bool) or not isinstance(origin, (int, np.integer)) or origin < 0:
+            raise ValueError(f"origin must be a tick >= 0, got {origin!r}")
+        self._origin = int(origin)
+        self._queue.clear()
+        self._last_answered = -1
 
     # ---------------------------------------------------------------- fate
     def _uniforms(self, k: int) -> tuple[float, float]:
@@ -139,16 +150,18 @@ class TimingFaults:
 
     def stalled_tick(self, k: int) -> bool:
         """Whether tick k falls in the stall (its command comes in the burst)."""
-        return self._stall_first <= k < self._stall_end
+        return self._stall_first <= k - self._origin < self._stall_end
 
     def fate(self, k: int) -> int | None:
         """The tick from which the command answering tick k is applied, or None if it is lost."""
         if k < 0:
             raise ValueError(f"tick must be >= 0, got {k}")
         c = self.config
+        if k < self._origin:  # answers a tick before the restart: never applied
+            return None
         if self.stalled_tick(k):
-            return self._stall_end + 1 + c.latency_ticks
-        u_loss, u_jitter = self._uniforms(k) if (c.loss or c.jitter) else (1.0, 1.0)
+            return self._origin + self._stall_end + 1 + c.latency_ticks
+        u_loss, u_jitter = self._uniforms(k - self._origin) if (c.loss or c.jitter) else (1.0, 1.0)
         if u_loss < c.loss:
             return None
         extra = c.jitter_ticks if u_jitter < c.jitter else 0

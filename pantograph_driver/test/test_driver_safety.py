@@ -465,3 +465,42 @@ def test_random_garbage_never_exceeds_the_clamp_or_the_slew_limit():
     assert nonzero > 500  # the test really drove the motors, not only zeros
     assert s.rejected_nonfinite > 0 and s.rejected_wrong_size > 0 and s.rejected_stale > 0
     assert s.clamped > 0 and s.slew_limited > 0 and s.limit_trips > 0
+
+
+# ------------------------------------------------------------------ events (logged once each by the node)
+def test_every_safety_event_is_reported_once_with_its_reason():
+    """An e-stop, a limit trip, a refused enable, a watchdog trip and an acknowledgement each reach
+    ``on_event`` exactly once, with the reason (the driver node logs them: issue 3)."""
+    events = []
+    s = layer(watchdog_periods=3, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2))
+    s.on_event = lambda kind, reason: events.append((kind, reason))
+    s.submit_command([1.0, 1.0], 0.0)
+    for k in range(6):  # one command, then silence: the watchdog trips once, not on every tick
+        s.output(k * T, HOME)
+    assert events == [("watchdog", events[0][1])] and "3 ticks" in events[0][1], events
+    events.clear()
+    s.estop("operator pressed the button")
+    s.estop("again")  # already latched: no second event
+    assert events == [("ESTOPPED", "operator pressed the button")]
+    assert not s.enable(True)
+    assert events[-1][0] == "enable refused" and "ESTOPPED is latched" in events[-1][1]
+    assert s.enable(False)
+    assert events[-1] == ("acknowledged", "acknowledged ESTOPPED: operator pressed the button")
+    events.clear()
+    assert s.enable(True)
+    assert events == [], "a plain enable is not an event"
+    s.output(7 * T, np.array([1.5, 0.0]))  # beyond the default joint limit: latched by the tick
+    assert [kind for kind, _ in events] == ["ESTOPPED"] and "joint limit" in events[0][1]
+    s.output(8 * T, np.array([1.5, 0.0]))
+    assert len(events) == 1, "a latched trip is reported once, not on every tick"
+    s.fault("card unplugged")
+    assert events[-1] == ("FAULT", "card unplugged")
+
+
+def test_a_listener_may_call_back_into_the_layer():
+    """on_event runs outside the layer's lock (the node reads the status in its log line)."""
+    s = layer()
+    seen = []
+    s.on_event = lambda kind, reason: seen.append(s.status()["state"])
+    s.estop("test")
+    assert seen == ["ESTOPPED"]

@@ -115,3 +115,23 @@ def test_unknown_field_and_bad_period_are_refused():
         TimingFaults(TimingFaultConfig(), 0.0)
     with pytest.raises(ValueError, match="tick"):
         TimingFaults(TimingFaultConfig(), PERIOD).fate(-1)
+
+
+def test_restart_repeats_the_fault_sequence_from_the_reset_tick():
+    """A reset plant restarts the faults (sim/reset): the ticks after ``restart(origin)`` get the
+    faults a fresh model gives from tick 0, stall included, and the queue is dropped."""
+    config = TimingFaultConfig(latency_ticks=1, loss=0.3, jitter=0.3, jitter_ticks=2, stall_start=0.01,
+                               stall_ticks=5, seed=7)
+    fresh = TimingFaults(config, 0.001)
+    expected = [fresh.fate(k) for k in range(200)]
+    used = TimingFaults(config, 0.001)
+    for k in range(1234):
+        used.submit(k, k)
+    assert used.pending() > 0
+    used.restart(1234)
+    assert used.pending() == 0
+    shifted = [used.fate(1234 + k) for k in range(200)]
+    assert shifted == [None if f is None else f + 1234 for f in expected]
+    assert used.fate(1000) is None, "a command answering a tick before the restart is never applied"
+    with pytest.raises(ValueError):
+        used.restart(-1)

@@ -98,6 +98,18 @@ class IkNode(Node):
                          "refused_compute": 0}
         self.last_refusal = ""
 
+    def reset(self) -> None:
+        """Back to a fresh node's state (counters kept): no path, no feed-forward history, the
+        decimators restarted, nothing measured; the main job calls it before each experiment, so
+        that what one does does not depend on the paths before it."""
+        self._feedforward = JointFeedForward()
+        self._preview_due = StampDecimator()
+        self._end_effector_due = StampDecimator()
+        self._path_t = self._path_xy = None
+        self._timed_path = None
+        self._measured = None
+        self._cache_parameters()
+
     # ------------------------------------------------------------ parameters
     def _cache_parameters(self) -> None:
         """Read the hot paths' parameters once (after every accepted change)."""

@@ -27,6 +27,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .text import plain  # noqa: F401  (re-exported for the nodes)
+
 NAMESPACE = "/pantograph"
 JOINT_NAMES = ("servo_a", "servo_b")
 #: Largest plausible joint angle in a message [rad]: beyond half a turn a message is corrupted, not

@@ -9,6 +9,13 @@ path is answered with the violated constraint and nothing is published. An accep
 published once on ``path`` (transient local, poses stamped with the time each is due) and then
 streamed on ``reference/ee`` every 1/rate s until its end (the generator's own ``rate``: 200 Hz
 in pantograph.yaml, below the loop rate; the ik takes the feed-forward along ``path``).
+
+The generator publishes only while it has something to say: after a path's end, a ``stop``, a
+cancelled ``follow_path`` goal or a clock jump, it publishes the point where the reference came to
+rest for ``hold_time`` (0.05 s: the ik's feed-forward comes to rest with it) and then nothing. The
+controller holds the last reference it received (it needs no stream), so a point published by hand
+on ``reference/ee`` (``ros2 topic pub --once``) is followed as on a fresh stack until the next path
+starts, and the next path starts at the measured end effector.
 Each sample is the exact time law at that instant in Python floats (``Trajectory.position_xy``).
 The tracking error of ``follow_path`` is taken on each ``end_effector`` message, against the
 path at that message's stamp, so it does not depend on the rates of either stream (the node's
@@ -129,6 +136,8 @@ class TrajectoryGeneratorNode(Node):
         d("max_velocity", 0.1, describe("default end-effector speed limit [m/s]", 1e-4, 2.0))
         d("max_acceleration", 1.0, describe("default end-effector acceleration limit [m/s^2]", 1e-3, 50.0))
         d("path_sample_period", 0.005, describe("spacing of the poses published on path [s]", 1e-4, 1.0))
+        d("hold_time", 0.05, describe("after a path's end or a stop the rest point is published this long [s], then "
+                                      "nothing: a reference published by hand is then followed", 0.0, 10.0))
         d("executor", "events", describe("executor when run alone", read_only=True))
         self.workspace = declare_workspace_parameters(self)
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
@@ -157,12 +166,17 @@ class TrajectoryGeneratorNode(Node):
         self._lock = threading.Lock()
         self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0, "clock_jumps": 0}
         self._last_published = -math.inf  # ROS time of the last reference [s]
+        self._quiet_from = math.inf  # ROS time from which nothing is published [s] (end or stop + hold_time)
+        self._quiet = True  # idle: nothing is published until the next path
         self._interrupted: tuple | None = None  # (the trajectory a clock jump stopped, why)
         self.last_refusal = ""
 
     # ------------------------------------------------------------ building paths
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _hold_time(self) -> float:
+        return float(self.get_parameter("hold_time").value)
 
     def _limits(self) -> PathLimits:
         return PathLimits(self.get_parameter("max_velocity").value, self.get_parameter("max_acceleration").value)
@@ -185,6 +199,7 @@ class TrajectoryGeneratorNode(Node):
             self.trajectory = None
             self.last_reference = None
             self._finished.set()
+            self._quiet = True
 
     def start(self, request: PathRequest) -> tuple[bool, str, float]:
         """Validate and start a path; (accepted, message, duration). Refused: nothing changes."""
@@ -214,6 +229,8 @@ class TrajectoryGeneratorNode(Node):
             self._first_reference = True
             self._errors = ErrorStats()
             self._finished.clear()
+            self._quiet = False
+            self._quiet_from = t0 + trajectory.duration + self._hold_time()
         self.path_pub.publish(path)
         end = self._now()
         if n > 100 and end > begin:
@@ -247,7 +264,8 @@ class TrajectoryGeneratorNode(Node):
             stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
     def stop(self) -> str:
-        """Hold the reference where it is now (the end effector comes to rest there)."""
+        """Hold the reference where it is now (the end effector comes to rest there): published for
+        ``hold_time``, then nothing (the controller holds it)."""
         with self._lock:
             if self.trajectory is None:
                 return "no path running"
@@ -258,9 +276,12 @@ class TrajectoryGeneratorNode(Node):
         return f"stopped; holding ({here[0]:.4f}, {here[1]:.4f}) m"
 
     def _hold(self, point, now: float) -> Trajectory:
-        """Replace the path by a hold at ``point`` (m) from ``now`` (s) on; with the lock held."""
+        """Replace the path by a hold at ``point`` (m) from ``now`` (s) on, published for
+        ``hold_time``; with the lock held."""
         self.trajectory = hold(np.asarray(point, float), workspace=self.workspace)
         self.t0 = now
+        self._quiet = False
+        self._quiet_from = now + self._hold_time()
         self._first_reference = False
         self._path = None
         self._finished.set()
@@ -298,7 +319,7 @@ class TrajectoryGeneratorNode(Node):
         jumped = 0.0
         with self._lock:
             trajectory = self.trajectory
-            if trajectory is None:
+            if trajectory is None or self._quiet:
                 return
             now = self.get_clock().now()
             now_s = now.nanoseconds * 1e-9
@@ -309,6 +330,13 @@ class TrajectoryGeneratorNode(Node):
                 self._interrupted = (trajectory, f"aborted: ROS time jumped back by {jumped:.3f} s "
                                                  "(a restarted simulator?); holding the last reference")
                 trajectory = self._hold(self.last_reference, now_s)
+            elif now_s > self._quiet_from and not self._first_reference:
+                # the path ended (or was stopped) hold_time ago: the reference is at rest and the
+                # controller holds it; from now on nothing is published (a hand-published reference
+                # is not overwritten) until the next path
+                self._quiet = True
+                self._finished.set()
+                return
             self._last_published = now_s
             t = now_s - self.t0
             path = None
@@ -318,6 +346,7 @@ class TrajectoryGeneratorNode(Node):
                 if t > 0.0:  # the lead was too short (or this node's /clock lagged): start now
                     late, t = t, 0.0
                     self.t0 += late
+                    self._quiet_from += late
             xy = trajectory.position_xy(t)
             if t > trajectory.duration:
                 self._finished.set()
@@ -400,7 +429,7 @@ class TrajectoryGeneratorNode(Node):
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: trajectory generator",
-            message=("following " + self.trajectory.kind) if self.trajectory is not None else "idle",
+            message=("idle" if self.trajectory is None or self._quiet else "following " + self.trajectory.kind),
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
             + [KeyValue(key="last_refusal", value=self.last_refusal)],
         )

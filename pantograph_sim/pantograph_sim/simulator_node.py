@@ -17,7 +17,7 @@ import math
 
 from pantograph_msgs.srv import ResetSimulation, SetDisturbance
 from pantograph_driver.driver_node import ServoDriverNode
-from pantograph_kinematics.node_support import run_node
+from pantograph_kinematics.node_support import plain, run_node
 
 from .disturbance import Disturbance, Sinusoid
 
@@ -79,16 +79,20 @@ class SimulatorNode(ServoDriverNode):
 
     def reset_plant(self, position) -> None:
         """Motors at rest at ``position`` [rad] within the joint limits; the driver is disabled
-        (ValueError if invalid, and nothing changes)."""
+        (ValueError if invalid, and nothing changes). The plant restarts as a fresh one (its noise
+        from its seed, friction at rest, 0 V in its delay line) and so do the timing faults (their
+        ticks count from this one), so that a run after a reset repeats whatever ran before."""
         position = tuple(float(v) for v in position)
         if len(position) != 2 or not all(math.isfinite(v) for v in position):
-            raise ValueError(f"position must be two finite angles [rad], got {list(position)}")
+            raise ValueError(f"position must be two finite angles [rad], got {plain(position)}")
         low, high = self.safety.config.joint_min, self.safety.config.joint_max
         for joint, (v, lo, hi) in enumerate(zip(position, low, high)):
             if not lo <= v <= hi:
                 raise ValueError(f"position[{joint}] = {v} rad is outside the joint limits [{lo}, {hi}] rad")
         self.safety.enable(False)
         self.backend.reset(position)
+        if self.timing_faults is not None:
+            self.timing_faults.restart(self.tick_count)
         self.refresh()
 
     def _on_reset(self, request: ResetSimulation.Request, response: ResetSimulation.Response):
@@ -99,7 +103,7 @@ class SimulatorNode(ServoDriverNode):
             response.success, response.message = False, f"refused: {exc}"
             return response
         response.success = True
-        response.message = f"plant at rest at {list(request.position)} rad; driver disabled: call driver/enable"
+        response.message = f"plant at rest at {plain(request.position)} rad; driver disabled: call driver/enable"
         return response
 
     def _on_set_disturbance(self, request: SetDisturbance.Request, response: SetDisturbance.Response):

@@ -1,0 +1,15 @@
+"""Numbers as a person reads them (pure Python, no ROS import)."""
+from __future__ import annotations
+
+__all__ = ["plain"]
+
+
+def plain(value):
+    """``value`` with numpy scalars and arrays (also inside lists and tuples) as plain Python
+    numbers and lists, for text a person reads: ``[0.1, 0.1]``, not ``[np.float64(0.1), ...]``
+    (numpy 2's repr), in service replies, refusals and log lines."""
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return value.tolist()
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":  # also array.array (message fields)
+        return [plain(v) for v in value]
+    return value
