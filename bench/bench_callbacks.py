@@ -257,6 +257,16 @@ def main(argv: list[str] | None = None) -> int:
         ik.preview_pub.publish(cached)
 
     run("prototype", f"reference/preview from a cached message (positions only) + publish", cached_preview)
+    times_ns = [round(period * (i + 1) * 1e9) for i in range(horizon)]
+    rows_future = future.tolist()
+    run("codec", f"reference/preview as CDR bytes, as the ik does ({horizon} points): encode + publish",
+        lambda: ik.preview_pub.publish(loop_codec.encode_joint_trajectory(stamp["ns"], JOINT_NAMES, times_ns,
+                                                                          rows_future)))
+    raw_preview = serialize_message(preview)
+    run("rclpy", f"deserialize_message(JointTrajectory) ({horizon} points)",
+        lambda: deserialize_message(raw_preview, JointTrajectory))
+    run("codec", f"loop_codec decode JointTrajectory ({horizon} points)",
+        lambda: loop_codec.decode_joint_trajectory(raw_preview))
 
     print(f"- rate {rate:g} Hz (budget per tick {1e3 / rate:.2f} ms on one core); {n} calls each; {C.machine_state(_snap)}\n")
     print(C.table(("node", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]", "wall max [us]"),

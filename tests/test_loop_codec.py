@@ -97,3 +97,34 @@ def test_truncated_or_corrupt_bytes_are_refused(decode, good):
     if decode is codec.decode_joint_state:
         with pytest.raises(codec.CdrError):
             decode(huge_count)
+
+
+@pytest.mark.parametrize("case", range(20))
+def test_joint_trajectory_matches_rclpy_both_ways(case):
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    names = ["servo_a", "servo_b"] if case == 0 else RNG.sample(TEXTS, RNG.randrange(0, 3))
+    n_points, n_pos = (20, 2) if case == 0 else (RNG.randrange(0, 5), RNG.randrange(0, 3))
+    times_ns = sorted(RNG.randrange(0, 3 * 10**9) for _ in range(n_points))
+    rows = [_floats(n_pos) for _ in range(n_points)]
+    stamp, frame = _stamp(), RNG.choice(TEXTS)
+    msg = _header(JointTrajectory(joint_names=names), stamp, frame)
+    for t_ns, row in zip(times_ns, rows):
+        sec, nsec = divmod(t_ns, 10**9)
+        msg.points.append(JointTrajectoryPoint(positions=row, time_from_start=Duration(sec=sec, nanosec=nsec)))
+
+    ours = codec.encode_joint_trajectory(stamp, names, times_ns, rows, frame_id=frame)
+    assert deserialize_message(ours, JointTrajectory) == msg
+    expected = (stamp, tuple(names), tuple(t * 1e-9 for t in times_ns), tuple(map(tuple, rows)))
+    decoded = codec.decode_joint_trajectory(ours)
+    assert decoded.stamp_ns == stamp and decoded.joint_names == tuple(names) and decoded.positions == expected[3]
+    assert decoded.times == pytest.approx(expected[2], abs=1e-12)
+    # a writer that also fills velocities, accelerations and effort: skipped, positions read
+    for point in msg.points:
+        point.velocities, point.accelerations, point.effort = _floats(n_pos), _floats(1), []
+    assert codec.decode_joint_trajectory(serialize_message(msg)) == decoded
+    assert codec.decode_joint_trajectory(msg) == decoded
+    if n_points:  # our bytes end with the last point's time_from_start (rclpy's buffer may be longer)
+        with pytest.raises(codec.CdrError):
+            codec.decode_joint_trajectory(ours[:-1])

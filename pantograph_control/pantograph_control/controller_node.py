@@ -55,7 +55,8 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
-from pantograph_kinematics.loop_codec import CdrError, decode_state_estimate, encode_voltage_command
+from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory, decode_state_estimate,
+                                              encode_voltage_command)
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
@@ -395,18 +396,24 @@ class ControllerNode(Node):
         # created once and kept after a switch away from the MPC: destroying a subscription under
         # the EventsExecutor has been reported to crash (rclpy issue 1644), and switches are rare
         if self._preview_sub is None and getattr(self.controller, "set_preview", None) is not None:
+            # raw: decoded by loop_codec
             self._preview_sub = self.create_subscription(JointTrajectory, "reference/preview", self._on_preview,
-                                                         DEFAULT_QOS)
+                                                         DEFAULT_QOS, raw=True)
 
-    def _on_preview(self, msg: JointTrajectory) -> None:
-        self.preview = msg
-        set_preview = getattr(self.controller, "set_preview", None)
-        if set_preview is None or not msg.points:
-            return
-        times = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
+    def _on_preview(self, msg: bytes | JointTrajectory) -> None:
+        """A reference/preview (CDR bytes from the raw subscription, or a message)."""
         try:
-            set_preview(times, np.array([p.positions for p in msg.points], dtype=float),
-                        stamp=stamp_ns(msg.header.stamp) * 1e-9)
+            preview = decode_joint_trajectory(msg)
+        except CdrError:
+            self.counters["dropped_references"] += 1
+            return
+        self.preview = preview
+        set_preview = getattr(self.controller, "set_preview", None)
+        if set_preview is None or not preview.times:
+            return
+        try:
+            set_preview(np.array(preview.times), np.array(preview.positions, dtype=float),
+                        stamp=preview.stamp_ns * 1e-9)
         except ValueError:
             self.counters["dropped_references"] += 1
 

@@ -25,20 +25,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
-from .loop_codec import CdrError, decode_joint_state
+from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
                            run_node, stamp_ns)
@@ -89,7 +88,7 @@ class IkNode(Node):
         self._timed_path: TimedPath | None = None  # the same path, for the feed-forward
         self._measured: tuple[float, float] | None = None  # the last usable joint_states angles [rad]
         self._reference = JointReference()
-        self._preview: JointTrajectory | None = None
+        self._preview: tuple[int, ...] | None = None  # the preview's time_from_start [ns]
         self._preview_spacing = 0.0
         self._cache_parameters()
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -206,8 +205,8 @@ class IkNode(Node):
             self._timed_path = None
 
     def _publish_preview(self, stamp, t: float, q: tuple[float, float]) -> None:
-        """The coming joint references, once per preview_period (the MPC's rate); the message and
-        its points are built once and only their positions change (this runs per reference).
+        """The coming joint references, once per preview_period (the MPC's rate), as CDR bytes
+        (loop_codec; this runs per reference).
 
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
@@ -229,28 +228,17 @@ class IkNode(Node):
             future = np.column_stack([ta, tb])
             if not np.all(np.isfinite(future)):
                 future = None
-        msg = self._preview_message(n, period)
-        msg.header.stamp = stamp
-        if future is None:
-            constant = [q[0], q[1]]
-            for point in msg.points:
-                point.positions = constant
-        else:
-            for point, row in zip(msg.points, future.tolist()):
-                point.positions = row
-        self.preview_pub.publish(msg)
+        rows = [[q[0], q[1]]] * n if future is None else future.tolist()
+        # CDR bytes (loop_codec): the 20-point message through rclpy's objects cost ~0.2 ms a preview
+        self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES, self._preview_times_ns(n, period),
+                                                         rows))
         self.counters["previews"] += 1
 
-    def _preview_message(self, n: int, period: float) -> JointTrajectory:
-        if self._preview is None or len(self._preview.points) != n or self._preview_spacing != period:
-            msg = JointTrajectory()
-            msg.joint_names = list(JOINT_NAMES)
-            for i in range(n):
-                point = JointTrajectoryPoint()
-                dt = period * (i + 1)
-                point.time_from_start = Duration(sec=int(dt), nanosec=int(round((dt - int(dt)) * 1e9)))
-                msg.points.append(point)
-            self._preview, self._preview_spacing = msg, period
+    def _preview_times_ns(self, n: int, period: float) -> tuple[int, ...]:
+        """``time_from_start`` of the preview's points [ns]: (i + 1) periods, i < n (kept)."""
+        if self._preview is None or len(self._preview) != n or self._preview_spacing != period:
+            self._preview = tuple(round(period * (i + 1) * 1e9) for i in range(n))
+            self._preview_spacing = period
         return self._preview
 
     # ------------------------------------------------------------ measured side

@@ -3,7 +3,8 @@
 The three messages every tick carries (DESIGN section 4): ``sensor_msgs/JointState``
 (joint_states), ``pantograph_msgs/StateEstimate`` (state_estimate) and
 ``pantograph_msgs/VoltageCommand`` (cmd_voltage), plus ``rosgraph_msgs/Clock`` (/clock in
-lockstep). Nodes subscribe to them with ``raw=True`` and publish the bytes built here, so no
+lockstep) and the MPC's ``trajectory_msgs/JointTrajectory`` (reference/preview, 20 points at
+200 Hz: ~270 us a message through rclpy's objects). Nodes subscribe to them with ``raw=True`` and publish the bytes built here, so no
 Python message object is built on the hot path; on the wire and for every other subscriber
 (``ros2 topic echo``, the recorder, a bag) they are the same CDR messages as rclpy's.
 
@@ -320,3 +321,97 @@ def decode_voltage_command(raw: bytes | Any) -> CommandSample:
     if not _is_plain_le(raw):
         return decode_voltage_command(_fallback(raw, "pantograph_msgs.msg", "VoltageCommand"))
     return _decode(raw, _parse_command, "VoltageCommand")
+
+
+# ------------------------------------------------------------------------- reference/preview
+class TrajectorySample(NamedTuple):
+    """What the controller reads of a ``trajectory_msgs/JointTrajectory`` (reference/preview):
+    stamp [ns], joint names, each point's ``time_from_start`` [s] and positions [rad]."""
+
+    stamp_ns: int
+    joint_names: tuple[str, ...]
+    times: tuple[float, ...]
+    positions: tuple[tuple[float, ...], ...]
+
+
+@functools.lru_cache(maxsize=16)
+def _trajectory_struct(frame_id: str, names: tuple[str, ...], n_points: int, n_positions: int) -> struct.Struct:
+    part, off = _string_field(frame_id, 8)
+    pad = _pad(off, 4)
+    fmt, off = "<4siI" + part + f"{pad}xI", off + pad + 4  # the frame id, the name count
+    for name in names:
+        part, off = _string_field(name, off)
+        fmt += part
+    pad = _pad(off, 4)
+    fmt, off = fmt + f"{pad}xI", off + pad + 4  # the point count
+    for _ in range(n_points):
+        part, off = _doubles_field(n_positions, off, sequence=True)  # positions
+        fmt += part
+        for _ in range(3):  # velocities, accelerations, effort: empty
+            part, off = _doubles_field(0, off, sequence=True)
+            fmt += part
+        pad = _pad(off, 4)
+        fmt, off = fmt + f"{pad}xiI", off + pad + 8  # time_from_start (Duration)
+    return struct.Struct(fmt)
+
+
+def encode_joint_trajectory(stamp_ns: int, joint_names: Sequence[str], times_ns: Sequence[int],
+                            positions: Sequence[Sequence[float]], frame_id: str = "") -> bytes:
+    """CDR bytes of a ``trajectory_msgs/JointTrajectory`` whose points carry positions [rad] and
+    ``time_from_start`` (``times_ns`` [ns], non-negative) only."""
+    names = tuple(joint_names)
+    n_positions = len(positions[0]) if len(positions) else 0
+    if len(times_ns) != len(positions) or any(len(row) != n_positions for row in positions):
+        raise ValueError("one time per point and the same number of positions in every point")
+    s = _trajectory_struct(frame_id, names, len(positions), n_positions)
+    args: list[Any] = [_CDR_LE, *_stamp_split(stamp_ns), len(frame_id.encode()) + 1, frame_id.encode(), len(names)]
+    for name in names:
+        args += (len(name.encode()) + 1, name.encode())
+    args.append(len(positions))
+    for t_ns, row in zip(times_ns, positions):
+        args += (n_positions, *row, 0, 0, 0, *divmod(int(t_ns), _NS))
+    return s.pack(*args)
+
+
+_DURATION = struct.Struct("<iI")
+
+
+def _parse_trajectory(raw: bytes) -> TrajectorySample:
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    off = _after_string(raw, 8)
+    off += _pad(off, 4)
+    (n_names,) = _U32.unpack_from(raw, off + 4)
+    off += 4
+    if 4 * n_names > len(raw):
+        raise CdrError(f"{n_names} joint names in a {len(raw)}-byte message")
+    names = []
+    for _ in range(n_names):
+        name, off = _read_string(raw, off)
+        names.append(name)
+    off += _pad(off, 4)
+    (n_points,) = _U32.unpack_from(raw, off + 4)
+    off += 4
+    if 20 * n_points > len(raw):
+        raise CdrError(f"{n_points} trajectory points in a {len(raw)}-byte message")
+    times, positions = [], []
+    for _ in range(n_points):
+        row, off = _read_doubles(raw, off)
+        for _ in range(3):  # velocities, accelerations, effort
+            _values, off = _read_doubles(raw, off)
+        off += _pad(off, 4)
+        t_sec, t_nsec = _DURATION.unpack_from(raw, off + 4)
+        off += 8
+        times.append(t_sec + t_nsec * 1e-9)
+        positions.append(row)
+    return TrajectorySample(sec * _NS + nanosec, tuple(names), tuple(times), tuple(positions))
+
+
+def decode_joint_trajectory(raw: bytes | Any) -> TrajectorySample:
+    """The :class:`TrajectorySample` of CDR bytes (or of a ``trajectory_msgs/JointTrajectory``)."""
+    if not isinstance(raw, (bytes, bytearray, memoryview)):
+        return TrajectorySample(_stamp_of(raw), tuple(raw.joint_names),
+                                tuple(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in raw.points),
+                                tuple(tuple(p.positions) for p in raw.points))
+    if not _is_plain_le(raw):
+        return decode_joint_trajectory(_fallback(raw, "trajectory_msgs.msg", "JointTrajectory"))
+    return _decode(raw, _parse_trajectory, "JointTrajectory")
