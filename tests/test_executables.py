@@ -7,6 +7,7 @@ import ast
 import tempfile
 import subprocess
 import sys
+import uuid
 
 import pytest
 
@@ -61,7 +62,12 @@ NODE_CASES = [(p, n) for p, n in DECLARED if n in NODES]
 @pytest.mark.parametrize("package,name", NODE_CASES, ids=[n for _, n in NODE_CASES])
 def test_node_starts_and_stops_on_sigint(package, name, test_node, start_process):
     node_name, extra = NODES[name]
-    proc = start_process(str(executable(package, name)), "--ros-args", *extra)
+    # a name of this run's own (``-r __node:=``): a node of that name left in the graph by an
+    # earlier process (its participant not yet gone) must not pass for this one; seen once: the
+    # SIGINT reached the trajectory generator while it was still importing rclpy.action
+    unique = f"{node_name.rsplit('/', 1)[1]}_{uuid.uuid4().hex[:8]}"
+    node_name = f"{node_name.rsplit('/', 1)[0]}/{unique}"
+    proc = start_process(str(executable(package, name)), "--ros-args", *extra, "-r", f"__node:={unique}")
 
     def node_listed() -> bool:
         assert proc.popen.poll() is None, f"{name} exited early:\n{proc.output()}"
