@@ -43,6 +43,11 @@ from .design import DesignError
 OBSERVER_PARAMETER_PREFIXES = ("derivative", "luenberger", "kalman")
 #: Largest plausible applied voltage [V]: beyond the amplifier's reach a message is corrupted.
 MAX_VOLTAGE = 100.0
+#: The voltage [V] whose no-load speed (gain x V), doubled, bounds how far a joint can move between
+#: two samples: the amplifier's +/-10 V. A measured jump beyond it (plus JUMP_MARGIN [rad]) is the
+#: plant moved or the encoders re-zeroed, not motion: the observer starts again at the new angles.
+VOLTAGE_FOR_SPEED_BOUND = 10.0
+JUMP_MARGIN = 0.02
 
 
 def declare_model_parameters(node: Node) -> None:
@@ -89,7 +94,8 @@ class ObserverNode(Node):
         self._pending_switch = None
         self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_nonfinite": 0,
                          "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
-                         "refused_configurations": 0, "missing_samples": 0}
+                         "refused_configurations": 0, "missing_samples": 0, "reinitialised": 0}
+        self._measured: tuple[float, float] | None = None  # the last angles taken [rad]
         self._gap_ns = round(1.5e9 / self.settings.rate)
         self._period_ns = round(1e9 / self.settings.rate)
         self.health = LoopHealth()
@@ -153,14 +159,31 @@ class ObserverNode(Node):
         if not self._initialised:
             out = self.observer.reset(position)
             self._initialised = True
+        elif self._impossible_jump(stamp, p0, p1):
+            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders):
+            # start again there, at rest, instead of reading the jump as a velocity
+            self.counters["reinitialised"] += 1
+            out = self.observer.reset(position)
         else:
             out = self.observer.update(position, effort)
+        self._measured = (p0, p1)
         self._stamps.accept(stamp)
         self.counters["updates"] += 1
         self._estimated = (out.position.tolist(), out.velocity.tolist())
         self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(), self.settings.observer,
                                                True, position, effort)
         self.publisher.publish(self._estimate)
+
+    def _impossible_jump(self, stamp: int, p0: float, p1: float) -> bool:
+        """Whether the angles moved further since the last sample than the motors can: twice the
+        no-load speed (gain x VOLTAGE_FOR_SPEED_BOUND) over the time between the stamps, plus
+        JUMP_MARGIN for quantisation and noise."""
+        last, last_ns = self._measured, self._stamps.last_ns
+        if last is None or last_ns is None:
+            return False
+        dt = max(stamp - last_ns, self._period_ns) * 1e-9
+        bound = [2.0 * m.gain * VOLTAGE_FOR_SPEED_BOUND * dt + JUMP_MARGIN for m in self.settings.models]
+        return abs(p0 - last[0]) > bound[0] or abs(p1 - last[1]) > bound[1]
 
     def _switch(self) -> None:
         settings, observer = self._pending_switch
