@@ -86,6 +86,16 @@ HARD_VOLTAGE_LIMIT = 10.0
 WorkspaceGuard = Callable[[float, float], Sequence[str]]
 
 
+def _pose_pair(caller: str, positions: Any) -> Tuple[float, float]:
+    """Two joint angles [rad] as floats; ValueError naming ``caller`` otherwise."""
+    try:
+        if len(positions) != 2:
+            raise ValueError
+        return float(positions[0]), float(positions[1])
+    except (TypeError, ValueError, IndexError):
+        raise ValueError(f"{caller}: positions must be 2 joint angles in rad, got {positions!r}") from None
+
+
 class SafetyState(enum.Enum):
     """Driver output state. Only ENABLED ever produces a non-zero voltage."""
 
@@ -411,13 +421,7 @@ class SafetyLayer:
         now = float(now)
         if not math.isfinite(now):
             raise ValueError(f"output: now must be a finite time in s, got {now!r}")
-        try:
-            if len(positions) != 2:
-                raise ValueError
-            p0 = float(positions[0])
-            p1 = float(positions[1])
-        except (TypeError, ValueError, IndexError):
-            raise ValueError(f"output: positions must be 2 joint angles in rad, got {positions!r}") from None
+        p0, p1 = _pose_pair("output", positions)
 
         with self._lock:
             cfg = self._cfg
@@ -430,20 +434,7 @@ class SafetyLayer:
                     dt = measured
             self._last_now = now
 
-            if not (math.isfinite(p0) and math.isfinite(p1)):
-                self._pos = None
-                if self._state is not SafetyState.FAULT:
-                    self._latch(SafetyState.FAULT, f"non-finite joint position ({p0}, {p1}) from the backend")
-                return self._zero()
-            self._pos = (p0, p1)
-            violations = self._check(cfg, p0, p1)
-            self._violations = violations
-            state = self._state
-            if violations and state is SafetyState.ENABLED:
-                self.limit_trips += 1
-                self._latch(SafetyState.ESTOPPED, "left the safe set: " + "; ".join(violations))
-                return self._zero()
-            if state is not SafetyState.ENABLED:
+            if not self._take_pose(cfg, p0, p1):
                 return self._zero()
 
             # Command watchdog: the N-th tick without a new valid command gives 0 V.
@@ -505,27 +496,30 @@ class SafetyLayer:
         a non-finite one latches FAULT. Returns False when the voltage just written must be
         replaced by 0 V now (the caller writes it), True otherwise.
         """
-        try:
-            if len(positions) != 2:
-                raise ValueError
-            p0 = float(positions[0])
-            p1 = float(positions[1])
-        except (TypeError, ValueError, IndexError):
-            raise ValueError(f"check_pose: positions must be 2 joint angles in rad, got {positions!r}") from None
+        p0, p1 = _pose_pair("check_pose", positions)
         with self._lock:
-            if not (math.isfinite(p0) and math.isfinite(p1)):
-                self._pos = None
-                if self._state is not SafetyState.FAULT:
-                    self._latch(SafetyState.FAULT, f"non-finite joint position ({p0}, {p1}) from the backend")
-                return False
-            self._pos = (p0, p1)
             was_enabled = self._state is SafetyState.ENABLED
-            violations = self._check(self._cfg, p0, p1)  # a guard that raises latches FAULT
-            self._violations = violations
-            if violations and self._state is SafetyState.ENABLED:
-                self.limit_trips += 1
-                self._latch(SafetyState.ESTOPPED, "left the safe set: " + "; ".join(violations))
-            return not (was_enabled and self._state is not SafetyState.ENABLED)
+            enabled = self._take_pose(self._cfg, p0, p1)
+            if self._pos is None:  # non-finite: FAULT latched
+                return False
+            return enabled or not was_enabled
+
+    def _take_pose(self, cfg: SafetyConfig, p0: float, p1: float) -> bool:
+        """Record the joint angles just read (lock held) and latch what they call for: FAULT for a
+        non-finite pose, ESTOPPED for one outside the joint limits or the workspace guard while
+        ENABLED (a guard that raises latches FAULT). Returns whether the motors may be driven."""
+        if not (math.isfinite(p0) and math.isfinite(p1)):
+            self._pos = None
+            if self._state is not SafetyState.FAULT:
+                self._latch(SafetyState.FAULT, f"non-finite joint position ({p0}, {p1}) from the backend")
+            return False
+        self._pos = (p0, p1)
+        violations = self._check(cfg, p0, p1)
+        self._violations = violations
+        if violations and self._state is SafetyState.ENABLED:
+            self.limit_trips += 1
+            self._latch(SafetyState.ESTOPPED, "left the safe set: " + "; ".join(violations))
+        return self._state is SafetyState.ENABLED
 
     def _check(self, cfg: SafetyConfig, p0: float, p1: float) -> Tuple[str, ...]:
         jmin = cfg.joint_min
