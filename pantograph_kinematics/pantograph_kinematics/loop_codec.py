@@ -100,15 +100,41 @@ def _stamp_split(stamp_ns: int) -> tuple[int, int]:
     return sec, nanosec
 
 
+def _text_args(text: str) -> tuple[int, bytes]:
+    """The struct arguments of a CDR string: its length with the NUL, its bytes."""
+    data = text.encode()
+    return len(data) + 1, data
+
+
+def _header_field(frame_id: str, names: tuple[str, ...] | None = None) -> tuple[str, int]:
+    """struct format of the encapsulation and a ``std_msgs/Header`` (stamp, frame id), then, when
+    ``names`` is given, a string sequence (the joint names of JointState and JointTrajectory);
+    returns the format and the payload offset after it. Packed with :func:`_header_args`."""
+    part, off = _string_field(frame_id, 8)
+    fmt = "<4siI" + part
+    if names is not None:
+        pad = _pad(off, 4)
+        fmt, off = fmt + f"{pad}xI", off + pad + 4  # the name count
+        for name in names:
+            part, off = _string_field(name, off)
+            fmt += part
+    return fmt, off
+
+
+def _header_args(frame_id: str, names: tuple[str, ...] | None = None) -> tuple[Any, ...]:
+    """The struct arguments of :func:`_header_field` after the encapsulation and the stamp."""
+    args: list[Any] = [*_text_args(frame_id)]
+    if names is not None:
+        args.append(len(names))
+        for name in names:
+            args += _text_args(name)
+    return tuple(args)
+
+
 # ------------------------------------------------------------------------------------- encoders
 @functools.lru_cache(maxsize=64)
 def _joint_state_struct(frame_id: str, names: tuple[str, ...], n_pos: int, n_vel: int, n_eff: int) -> struct.Struct:
-    part, off = _string_field(frame_id, 8)
-    pad = _pad(off, 4)
-    fmt, off = "<4siI" + part + f"{pad}xI", off + pad + 4  # the frame id, the name count
-    for name in names:
-        part, off = _string_field(name, off)
-        fmt += part
+    fmt, off = _header_field(frame_id, names)
     for count in (n_pos, n_vel, n_eff):
         part, off = _doubles_field(count, off, sequence=True)
         fmt += part
@@ -124,10 +150,7 @@ class JointStateWriter:
         names = tuple(names)
         self._lengths = lengths or (len(names),) * 3
         self._struct = _joint_state_struct(frame_id, names, *self._lengths)
-        head: list[Any] = [len(frame_id.encode()) + 1, frame_id.encode(), len(names)]
-        for name in names:
-            head += (len(name.encode()) + 1, name.encode())
-        self._head = tuple(head)
+        self._head = _header_args(frame_id, names)
 
     def pack(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
              effort: Sequence[float]) -> bytes:
@@ -148,8 +171,7 @@ def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[f
 
 @functools.lru_cache(maxsize=16)
 def _estimate_struct(frame_id: str, observer: str) -> struct.Struct:
-    fmt, off = _string_field(frame_id, 8)
-    fmt = "<4siI" + fmt
+    fmt, off = _header_field(frame_id)
     for _ in range(3):
         part, off = _doubles_field(2, off, sequence=False)
         fmt += part
@@ -167,22 +189,20 @@ def encode_state_estimate(stamp_ns: int, position: Sequence[float], velocity: Se
                           frame_id: str = "") -> bytes:
     """CDR bytes of a ``pantograph_msgs/StateEstimate`` (each array exactly 2 long)."""
     s = _estimate_struct(frame_id, observer)
-    return s.pack(_CDR_LE, *_stamp_split(stamp_ns), len(frame_id.encode()) + 1, frame_id.encode(),
-                  *position, *velocity, *innovation, len(observer.encode()) + 1, observer.encode(),
-                  bool(has_measurement), *measured_position, *applied_voltage)
+    return s.pack(_CDR_LE, *_stamp_split(stamp_ns), *_text_args(frame_id), *position, *velocity, *innovation,
+                  *_text_args(observer), bool(has_measurement), *measured_position, *applied_voltage)
 
 
 @functools.lru_cache(maxsize=4)
 def _command_struct(frame_id: str) -> struct.Struct:
-    fmt, off = _string_field(frame_id, 8)
+    fmt, off = _header_field(frame_id)
     part, off = _doubles_field(2, off, sequence=False)
-    return struct.Struct("<4siI" + fmt + part)
+    return struct.Struct(fmt + part)
 
 
 def encode_voltage_command(stamp_ns: int, voltage: Sequence[float], frame_id: str = "") -> bytes:
     """CDR bytes of a ``pantograph_msgs/VoltageCommand`` (2 voltages [V])."""
-    return _command_struct(frame_id).pack(_CDR_LE, *_stamp_split(stamp_ns), len(frame_id.encode()) + 1,
-                                          frame_id.encode(), *voltage)
+    return _command_struct(frame_id).pack(_CDR_LE, *_stamp_split(stamp_ns), *_text_args(frame_id), *voltage)
 
 
 _CLOCK = struct.Struct("<4siI")
@@ -232,11 +252,35 @@ def _read_doubles(raw: bytes, off: int, count: int | None = None) -> tuple[tuple
     return _doubles_struct(count).unpack_from(raw, off + 4), off + 8 * count
 
 
-def _decode(raw: bytes, parse, msg_type_name: str):
+def _read_names(raw: bytes, off: int, keep: bool = True) -> tuple[tuple[str, ...], int]:
+    """A string sequence (joint names) at payload ``off`` and the offset after it; with ``keep``
+    False the names are skipped, not decoded (joint_states on the hot path), and () returned."""
+    off += _pad(off, 4)
+    (count,) = _U32.unpack_from(raw, off + 4)
+    off += 4
+    if 4 * count > len(raw):
+        raise CdrError(f"{count} joint names in a {len(raw)}-byte message")
+    names = []
+    for _ in range(count):
+        if keep:
+            name, off = _read_string(raw, off)
+            names.append(name)
+        else:
+            off = _after_string(raw, off)
+    return tuple(names), off
+
+
+def _decode(raw: bytes | Any, parse, of_message, module: str, name: str):
+    """What a decoder returns for ``raw``: CDR bytes by ``parse`` (plain CDR, little endian), other
+    encodings through rclpy's deserialiser, and a message object by ``of_message``."""
+    if not isinstance(raw, (bytes, bytearray, memoryview)):
+        return of_message(raw)
+    if not _is_plain_le(raw):
+        return of_message(_fallback(raw, module, name))
     try:
         return parse(raw)
     except (struct.error, UnicodeDecodeError, IndexError) as exc:
-        raise CdrError(f"not a {msg_type_name}: {exc}") from None
+        raise CdrError(f"not a {name}: {exc}") from None
 
 
 def _fallback(raw: bytes, module: str, name: str):
@@ -258,14 +302,7 @@ def _stamp_of(msg: Any) -> int:
 
 def _parse_joint_state(raw: bytes) -> JointSample:
     sec, nanosec = _STAMP.unpack_from(raw, 4)
-    off = _after_string(raw, 8)
-    off += _pad(off, 4)
-    (n_names,) = _U32.unpack_from(raw, off + 4)
-    off += 4
-    if 4 * n_names > len(raw):
-        raise CdrError(f"{n_names} joint names in a {len(raw)}-byte message")
-    for _ in range(n_names):
-        off = _after_string(raw, off)
+    _names, off = _read_names(raw, _after_string(raw, 8), keep=False)
     position, off = _read_doubles(raw, off)
     velocity, off = _read_doubles(raw, off)
     effort, off = _read_doubles(raw, off)
@@ -275,11 +312,11 @@ def _parse_joint_state(raw: bytes) -> JointSample:
 def decode_joint_state(raw: bytes | Any) -> JointSample:
     """The :class:`JointSample` of CDR bytes (or of a ``sensor_msgs/JointState``); raises
     :class:`CdrError` for bytes that are not one."""
-    if not isinstance(raw, (bytes, bytearray, memoryview)):
-        return JointSample(_stamp_of(raw), tuple(raw.position), tuple(raw.velocity), tuple(raw.effort))
-    if not _is_plain_le(raw):
-        return decode_joint_state(_fallback(raw, "sensor_msgs.msg", "JointState"))
-    return _decode(raw, _parse_joint_state, "JointState")
+    return _decode(raw, _parse_joint_state, _joint_state_of, "sensor_msgs.msg", "JointState")
+
+
+def _joint_state_of(msg: Any) -> JointSample:
+    return JointSample(_stamp_of(msg), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
 
 
 def _parse_estimate(raw: bytes) -> EstimateSample:
@@ -298,13 +335,13 @@ def _parse_estimate(raw: bytes) -> EstimateSample:
 
 def decode_state_estimate(raw: bytes | Any) -> EstimateSample:
     """The :class:`EstimateSample` of CDR bytes (or of a ``pantograph_msgs/StateEstimate``)."""
-    if not isinstance(raw, (bytes, bytearray, memoryview)):
-        return EstimateSample(_stamp_of(raw), tuple(raw.position), tuple(raw.velocity), tuple(raw.innovation),
-                              raw.observer, bool(raw.has_measurement), tuple(raw.measured_position),
-                              tuple(raw.applied_voltage))
-    if not _is_plain_le(raw):
-        return decode_state_estimate(_fallback(raw, "pantograph_msgs.msg", "StateEstimate"))
-    return _decode(raw, _parse_estimate, "StateEstimate")
+    return _decode(raw, _parse_estimate, _estimate_of, "pantograph_msgs.msg", "StateEstimate")
+
+
+def _estimate_of(msg: Any) -> EstimateSample:
+    return EstimateSample(_stamp_of(msg), tuple(msg.position), tuple(msg.velocity), tuple(msg.innovation),
+                          msg.observer, bool(msg.has_measurement), tuple(msg.measured_position),
+                          tuple(msg.applied_voltage))
 
 
 def _parse_command(raw: bytes) -> CommandSample:
@@ -316,11 +353,8 @@ def _parse_command(raw: bytes) -> CommandSample:
 
 def decode_voltage_command(raw: bytes | Any) -> CommandSample:
     """The :class:`CommandSample` of CDR bytes (or of a ``pantograph_msgs/VoltageCommand``)."""
-    if not isinstance(raw, (bytes, bytearray, memoryview)):
-        return CommandSample(_stamp_of(raw), tuple(raw.voltage))
-    if not _is_plain_le(raw):
-        return decode_voltage_command(_fallback(raw, "pantograph_msgs.msg", "VoltageCommand"))
-    return _decode(raw, _parse_command, "VoltageCommand")
+    return _decode(raw, _parse_command, lambda msg: CommandSample(_stamp_of(msg), tuple(msg.voltage)),
+                   "pantograph_msgs.msg", "VoltageCommand")
 
 
 # ------------------------------------------------------------------------- reference/preview
@@ -336,12 +370,7 @@ class TrajectorySample(NamedTuple):
 
 @functools.lru_cache(maxsize=16)
 def _trajectory_struct(frame_id: str, names: tuple[str, ...], n_points: int, n_positions: int) -> struct.Struct:
-    part, off = _string_field(frame_id, 8)
-    pad = _pad(off, 4)
-    fmt, off = "<4siI" + part + f"{pad}xI", off + pad + 4  # the frame id, the name count
-    for name in names:
-        part, off = _string_field(name, off)
-        fmt += part
+    fmt, off = _header_field(frame_id, names)
     pad = _pad(off, 4)
     fmt, off = fmt + f"{pad}xI", off + pad + 4  # the point count
     for _ in range(n_points):
@@ -364,10 +393,7 @@ def encode_joint_trajectory(stamp_ns: int, joint_names: Sequence[str], times_ns:
     if len(times_ns) != len(positions) or any(len(row) != n_positions for row in positions):
         raise ValueError("one time per point and the same number of positions in every point")
     s = _trajectory_struct(frame_id, names, len(positions), n_positions)
-    args: list[Any] = [_CDR_LE, *_stamp_split(stamp_ns), len(frame_id.encode()) + 1, frame_id.encode(), len(names)]
-    for name in names:
-        args += (len(name.encode()) + 1, name.encode())
-    args.append(len(positions))
+    args: list[Any] = [_CDR_LE, *_stamp_split(stamp_ns), *_header_args(frame_id, names), len(positions)]
     for t_ns, row in zip(times_ns, positions):
         args += (n_positions, *row, 0, 0, 0, *divmod(int(t_ns), _NS))
     return s.pack(*args)
@@ -378,16 +404,7 @@ _DURATION = struct.Struct("<iI")
 
 def _parse_trajectory(raw: bytes) -> TrajectorySample:
     sec, nanosec = _STAMP.unpack_from(raw, 4)
-    off = _after_string(raw, 8)
-    off += _pad(off, 4)
-    (n_names,) = _U32.unpack_from(raw, off + 4)
-    off += 4
-    if 4 * n_names > len(raw):
-        raise CdrError(f"{n_names} joint names in a {len(raw)}-byte message")
-    names = []
-    for _ in range(n_names):
-        name, off = _read_string(raw, off)
-        names.append(name)
+    names, off = _read_names(raw, _after_string(raw, 8))
     off += _pad(off, 4)
     (n_points,) = _U32.unpack_from(raw, off + 4)
     off += 4
@@ -403,15 +420,15 @@ def _parse_trajectory(raw: bytes) -> TrajectorySample:
         off += 8
         times.append(t_sec + t_nsec * 1e-9)
         positions.append(row)
-    return TrajectorySample(sec * _NS + nanosec, tuple(names), tuple(times), tuple(positions))
+    return TrajectorySample(sec * _NS + nanosec, names, tuple(times), tuple(positions))
 
 
 def decode_joint_trajectory(raw: bytes | Any) -> TrajectorySample:
     """The :class:`TrajectorySample` of CDR bytes (or of a ``trajectory_msgs/JointTrajectory``)."""
-    if not isinstance(raw, (bytes, bytearray, memoryview)):
-        return TrajectorySample(_stamp_of(raw), tuple(raw.joint_names),
-                                tuple(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in raw.points),
-                                tuple(tuple(p.positions) for p in raw.points))
-    if not _is_plain_le(raw):
-        return decode_joint_trajectory(_fallback(raw, "trajectory_msgs.msg", "JointTrajectory"))
-    return _decode(raw, _parse_trajectory, "JointTrajectory")
+    return _decode(raw, _parse_trajectory, _trajectory_of, "trajectory_msgs.msg", "JointTrajectory")
+
+
+def _trajectory_of(msg: Any) -> TrajectorySample:
+    return TrajectorySample(_stamp_of(msg), tuple(msg.joint_names),
+                            tuple(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points),
+                            tuple(tuple(p.positions) for p in msg.points))
