@@ -256,8 +256,10 @@ def main(argv: list[str] | None = None) -> int:
             point.positions = row
         ik.preview_pub.publish(cached)
 
-    run("prototype", f"reference/preview from a cached message (positions only) + publish", cached_preview)
-    times_ns = [round(period * (i + 1) * 1e9) for i in range(horizon)]
+    run("prototype", "reference/preview from a cached message (positions only) + publish", cached_preview)
+    from pantograph_kinematics.ik_node import preview_times_ns
+
+    times_ns = preview_times_ns(horizon, period)
     rows_future = future.tolist()
     run("codec", f"reference/preview as CDR bytes, as the ik does ({horizon} points): encode + publish",
         lambda: ik.preview_pub.publish(loop_codec.encode_joint_trajectory(stamp["ns"], JOINT_NAMES, times_ns,

@@ -33,8 +33,8 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
-                                                parameter_values, run_node, stamp_ns)
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+                                                parameter_values, run_node)
 
 from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
 from .controllers import OBSERVER_NAMES

@@ -20,7 +20,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import CONTROL_QOS, LOOP_QOS, NAMESPACE, STREAM_QOS, describe, plain, run_node
+from pantograph_kinematics.node_support import CONTROL_QOS, NAMESPACE, STREAM_QOS, describe, plain, run_node
 
 PROFILES = ("square", "sine", "zero")
 

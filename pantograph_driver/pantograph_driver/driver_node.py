@@ -67,7 +67,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -75,7 +74,7 @@ from std_srvs.srv import SetBool, Trigger
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, LOOP_QOS, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, stamp_ns
+from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState

@@ -22,6 +22,7 @@ update the cache.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -39,7 +40,7 @@ from pantograph_msgs.srv import ComputeIK
 
 from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
+from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
                            run_node, stamp_ns)
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
@@ -48,6 +49,12 @@ FRAME = "pantograph_base"
 
 #: Parameters read on the hot paths, cached in the node (see ``IkNode._cache_parameters``).
 CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed", "end_effector_rate")
+
+
+@functools.lru_cache(maxsize=8)
+def preview_times_ns(n: int, period: float) -> tuple[int, ...]:
+    """``time_from_start`` of reference/preview's ``n`` points [ns]: (i + 1) periods [s], i < n."""
+    return tuple(round(period * (i + 1) * 1e9) for i in range(n))
 
 
 class IkNode(Node):
@@ -88,8 +95,6 @@ class IkNode(Node):
         self._timed_path: TimedPath | None = None  # the same path, for the feed-forward
         self._measured: tuple[float, float] | None = None  # the last usable joint_states angles [rad]
         self._reference = JointReference()
-        self._preview: tuple[int, ...] | None = None  # the preview's time_from_start [ns]
-        self._preview_spacing = 0.0
         self._cache_parameters()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(lambda _params: self._cache_parameters())
@@ -230,16 +235,10 @@ class IkNode(Node):
                 future = None
         rows = [[q[0], q[1]]] * n if future is None else future.tolist()
         # CDR bytes (loop_codec): the 20-point message through rclpy's objects cost ~0.2 ms a preview
-        self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES, self._preview_times_ns(n, period),
+        self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES, preview_times_ns(n, period),
                                                          rows))
         self.counters["previews"] += 1
 
-    def _preview_times_ns(self, n: int, period: float) -> tuple[int, ...]:
-        """``time_from_start`` of the preview's points [ns]: (i + 1) periods, i < n (kept)."""
-        if self._preview is None or len(self._preview) != n or self._preview_spacing != period:
-            self._preview = tuple(round(period * (i + 1) * 1e9) for i in range(n))
-            self._preview_spacing = period
-        return self._preview
 
     # ------------------------------------------------------------ measured side
     def _on_joint_states(self, msg: bytes | JointState) -> None:
