@@ -17,17 +17,14 @@ process left expired is cleared on open, one ``read_write`` plus one ``watchdog_
 """
 from __future__ import annotations
 
-import sys
 
 import pytest
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
-from ros_testing import ROOT
 from test_faults_common import CLI, FakeController, Rig, params
 
-sys.path.insert(0, str(ROOT / "pantograph_driver" / "test"))
-import fake_quanser  # noqa: E402  (the recording fake of quanser.hardware)
+import fake_quanser  # the recording fake of quanser.hardware (pantograph_driver/test, pytest.ini)
 
 GAIN = 3.0  # amplifier gain [V/V] given to the driver (pantograph.yaml has none: a required choice)
 SIGN = -1.0  # stock voltage_signs (pantograph.yaml): DAC = -motor volts / gain

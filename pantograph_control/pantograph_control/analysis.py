@@ -5,7 +5,7 @@ conventions are: an open loop ``L`` is the loop gain for *negative* unit feedbac
 are absolute (not dB) as the report prints them, phase margins in degrees, frequencies in rad/s.
 
 The run-time design path (controller node start-up and ``configure``) must not import
-python-control (it loads matplotlib; BENCHMARKS.md, memory), so the loops it checks also exist
+python-control (it loads matplotlib, ~30 MB), so the loops it checks also exist
 as numpy polynomials (``*_loop_polynomials``) with :func:`margins_of` (the polynomial margin
 method of python-control, ported in :mod:`.linear_design`); test_linear_design.py checks them
 against the python-control loops and ``stability_margins`` here, which stay the reference.

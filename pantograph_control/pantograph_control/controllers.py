@@ -92,7 +92,7 @@ OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "frictio
 #: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
 #: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
 #: process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 % with
-#: commands 3 ticks late (issue 14).
+#: commands 3 ticks late.
 DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
 
 
@@ -153,8 +153,8 @@ class _Base:
     """Saturation, dead-zone compensation, feed-forward and bumpless offset shared by all.
 
     The per-tick path (:meth:`compute`) is hand-written in Python floats, joint by joint, instead
-    of numpy ufuncs on (2,) arrays: each ufunc call costs ~1 us of dispatch for two multiplies, and
-    the laws took ~30 of them per tick (33 us; 2-4 us in floats, BENCHMARKS.md hot spot 4).  The
+    of numpy ufuncs on (2,) arrays: each ufunc call costs about a microsecond of dispatch for two
+    multiplies, more than the arithmetic.  The
     arithmetic is the same operations in the same order as the vectorised version
     (test_controllers_floats.py checks it against a numpy reference).  The public arrays
     (``saturated``, ``unsaturated``, ``error``, ``integrator``, the returned command) are still
@@ -470,7 +470,7 @@ class PVController(_Base):
     the measured angle (``uses_measurement``: the node passes the encoder angle of the tick). With
     no integral action the joint stops where the static friction holds it against Kp (r - y); a
     model-based estimate that runs ahead of a stuck joint (the report's Kalman filter, 0.7 deg
-    with Coulomb friction) would stop it that much shorter (1.36 deg, issue 14).
+    with Coulomb friction) would stop it that much shorter.
     """
 
     name = "pv"

@@ -6,8 +6,8 @@ the discrete runtime cores (``observers``, ``controllers``) discretise them at t
 Numerics: these designs run in the controller node at start-up and on every run-time
 ``configure``, so they use :mod:`.linear_design` (numpy + scipy.linalg: Ackermann / the
 eigenvector ``place``, the Riccati ``lqr`` / ``lqe``, the polynomial margins, Brent's root
-search) and never import python-control (it loads matplotlib and scipy.signal, +80 MB: the
-node's 120 MB target, BENCHMARKS.md) or scipy.optimize (~20 MB).  python-control stays the
+search) and never import python-control (it loads matplotlib and scipy.signal, +80 MB) or
+scipy.optimize (~20 MB).  python-control stays the
 reference: the python-control loops and ``stability_margins`` of :mod:`.analysis`, and
 test_linear_design.py checks these designs against ``acker`` / ``place`` / ``lqr`` / ``lqe`` /
 ``stability_margins`` (gains 1e-9 relative).
@@ -409,8 +409,8 @@ _ALPHA_CACHE_VERSION = 1
 
 
 def alpha_cache_file() -> pathlib.Path | None:
-    """The file that keeps the LQ bandwidth searches' results between processes (issue 15: the search
-    was ~0.2 s of every node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
+    """The file that keeps the LQ bandwidth searches' results between processes (a search takes
+    a noticeable part of a node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
     ``${XDG_CACHE_HOME:-~/.cache}/pantograph/lq_bandwidth_alpha.json``; None (no file) when
     ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty."""
     env = os.environ.get("PANTOGRAPH_DESIGN_CACHE")

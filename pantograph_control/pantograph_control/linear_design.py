@@ -1,6 +1,6 @@
 """Light linear-design numerics: numpy + scipy.linalg only (no python-control, no scipy.signal).
 
-Why this module exists (BENCHMARKS.md issue 8, memory target: each node alone < 120 MB): the
+Why this module exists (memory: each node alone stays under 120 MB): the
 controller node designs its controller at start-up and on every run-time ``configure`` /
 parameter change.  python-control imports matplotlib and scipy.signal (+80 MB together) and
 scipy.optimize costs another ~20 MB; ``scipy.linalg`` (Riccati solvers, ``expm``) is already

@@ -41,51 +41,31 @@ One problem or two
 ------------------
 The model is decoupled per joint (report 4.2.4: coupling within 5 %) and the soft constraints
 are per-joint boxes, so the two-joint QP is block diagonal. ``split_joints=True`` (default)
-solves two QPs of N+1 variables instead of one of 2N+2. Measured in closed loop
-(bench/bench_mpc_solvers.py, 2000 solves, N = 20, daqp): median 0.14 ms / p99 0.17 ms split
-against 0.16 / 0.26 ms joint; dense active-set work grows ~cubically with the variables, which
-outweighs the second call (a buffered CasADi call costs ~10 us). qpoases shows the same order;
-the ADMM / interior-point plugins (osqp, proxqp, highs) are 5-10x slower here either way.
-A constraint coupling the joints (the safe workspace linearised along the path) would need
-``split_joints=False``; the code supports both and a test checks they agree.
+solves two QPs of N+1 variables instead of one of 2N+2 (dense active-set work grows about
+cubically with the variables). A constraint coupling the joints (the safe workspace linearised
+along the path) needs ``split_joints=False``; both forms give the same answer (tested).
 
 Input rate
 ----------
-The estimator sees the 4096-count encoder: each count (1.5 mrad) the angle moves makes the state
-estimate, and with the stiff position gain the command, jump by a few tenths of a volt at the
-next solve. That is what the command's chatter along the 2 cm circle is (+/- 0.5 V at every
-5 ms solve; the friction compensation adds under 10 % of it). The weight ``r_rate`` on the
-command's changes filters it: ``r_rate`` 1 with ``q_position`` 6e4 and ``q_velocity`` 6 (only
-the ratios set the gains) quiets the command 2.5x (total variation) with the circle's error
-within 0.2 mm and the 25 deg step within 1.5x the time-optimal bound without overshoot; more
-``r_rate`` trades circle error for quiet (the figures are in the commit that set them).
+Each encoder count (1.5 mrad) the angle moves changes the state estimate, and with the stiff
+position gain the command, by a few tenths of a volt at the next solve. The weight ``r_rate`` on
+the command's changes filters that chatter; only the ratios of ``q_position``, ``q_velocity``
+and ``r_rate`` set the gains, and more ``r_rate`` trades tracking error for a quieter command.
 
-Offset-free behaviour and the dead zone
----------------------------------------
-The plant (report 4.2.5) does not move at rest while |V| < 0.25 V. Measured:
-
-* With the true state the stiff MPC (position gain ``lq_gain[j][0]`` ~ 280 V/rad) leaves at most
-  0.25 V / 280 V/rad ~ 0.05 deg; 25 deg steps stop 0.005-0.03 deg from the target.
-* With the report's Kalman filter (6.3, Q = 50, R = 0.1; ``observers.KalmanObserver``) the
-  joint stops ~1 deg short: the filter's model believes the sub-break-away command still moves
-  the joint (estimate 0.6 deg ahead of the truth, 0.26 rad/s while stuck), so the MPC keeps
-  the command below 0.25 V. Faster Kalman tunings only shrink this to ~0.2 deg.
-* Remedy, implemented: offset-free MPC (Pannocchia & Rawlings 2003). An input-disturbance
-  estimate d_hat (``mpc_estimator.OffsetFreeEstimator``: Kalman filter on [theta, omega, d]
-  fed with the measured angle and this MPC's own command history) is passed as
-  ``solve(..., input_disturbance_v=d_hat)``; the MPC plans the effective input u + d_hat, which
-  is integral action on the measured angle. Result on the simulator (bench): 25 deg step
-  settling ~121 ms, overshoot ~0.6 %, |e_ss| < 0.05 deg (also for 3-15 deg steps); the 2 cm
-  circle improves too (friction at the velocity reversals is partly absorbed by d_hat).
-* ``deadzone_compensation_v`` (off by default) is a heuristic alternative: it raises a small
-  command towards the target to the break-away voltage while the joint is at rest. It does not
-  help with the Kalman estimate above, whose velocity reads 0.26 rad/s while the joint is stuck.
-* While tracking, the constant d_hat cannot follow the friction: it flips sign with the velocity
-  and, below the Stribeck velocity, falls with the speed (negative damping, which makes the linear
-  loop unstable there: the joints stick-slip at each velocity reversal of the 2 cm circle). The
-  runtime (``mpc_runtime.FrictionCompensation``) adds the friction voltage at the velocity this
-  MPC predicts for the interval its command acts over (``MpcResult.predicted_velocity``) and feeds
-  the MPC and the estimator the command without it; see mpc_runtime for the measurements.
+Offset-free behaviour and friction
+----------------------------------
+The plant (report 4.2.5) does not move at rest while |V| < 0.25 V. A state observer whose model
+has no dead zone believes a sub-break-away command still moves the joint, so a plain MPC stops
+short of the target. Offset-free MPC (Pannocchia & Rawlings 2003) removes that offset: an
+input-disturbance estimate d_hat (``mpc_estimator.OffsetFreeEstimator``, a Kalman filter on
+[theta, omega, d] fed with the measured angle and the applied command) is passed as
+``solve(..., input_disturbance_v=d_hat)`` and the MPC plans the effective input u + d_hat, which
+is integral action on the measured angle. While tracking, a constant d_hat cannot follow the
+friction (it flips sign with the velocity), so the runtime (``mpc_runtime.FrictionCompensation``)
+adds the friction voltage at the velocity this MPC predicts for the interval its command acts
+over (``MpcResult.predicted_velocity``) and feeds the MPC and the estimator the command without
+it. ``deadzone_compensation_v`` (off by default) raises a small command towards the target to the
+break-away voltage while the joint is at rest.
 """
 
 from __future__ import annotations

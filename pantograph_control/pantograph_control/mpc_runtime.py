@@ -5,63 +5,41 @@ controller node drives every tick (``reset``, ``compute``, ``saturated``): the M
 ``decimation`` ticks of the driver's rate (its own period Ts = decimation / rate) and the command
 is held in between, which is what its zero-order-hold model assumes. The computation delay in the
 prediction model is one driver period (the command answering tick k acts from tick k+1) and the
-plant delay d is the model's.
+plant delay d is the model's. Units: rad, rad/s, V, s.
 
 Reference preview: ``set_preview(times, positions)`` gives the coming joint references (from
 ``reference/preview``: seconds from the preview's stamp, rad); they are interpolated onto the MPC
-grid t_k + (i+1) Ts, *measured from the preview's stamp*: the preview (and reference/joints) the
-node holds at tick k was stamped at an earlier tick (in the lockstep stack always t_{k-1}: the ik
-node answers the trajectory generator's reference of the previous tick), so row i is read at
-age + (i+1) Ts of the preview, age = ``stamp - preview stamp`` when both stamps are given, else
-``preview_delay`` (default one driver period) plus the driver ticks since the preview arrived.
-Measured: on the linear plant (no friction, no quantisation) the 2 cm circle's RMS error is
-0.024 mm with the preview read as if fresh (the 1 ms lag at 25 mm/s) and 0.0004 mm aligned. A
-preview older than its own horizon is ignored (constant reference). Without a preview the
-reference is held constant (as the report's MPC did).
+grid t_k + (i+1) Ts measured from the preview's stamp. The preview the node holds at tick k was
+stamped at an earlier tick (the ik node answers the trajectory generator's reference of the
+previous tick), so row i is read at age + (i+1) Ts of the preview, age = ``stamp - preview
+stamp`` when both stamps are given, else ``preview_delay`` (default one driver period) plus the
+driver ticks since the preview arrived. A preview older than its own horizon is ignored
+(constant reference). Without a preview the reference is held constant (as the report's MPC did).
 
 State: the measured angle (joint_states of the tick; the controller node passes it) feeds the
 MPC's offset-free estimator (mpc_estimator), which gives the velocity and a constant input
 disturbance that the MPC plans around (integral action against the static friction the linear
-model lacks). Measured on the simulated bench (25 deg step, 1 kHz, MPC 200 Hz): with the report's
-Kalman estimate (Q = 50 I, R = 0.1) as the measurement the step overshoots 5.5 %; with the encoder
-angle 0.2 % and settles in 96 ms. The observer node's estimate is used when no measurement of the
-same tick is at hand.
+model lacks). The observer node's estimate is used when no measurement of the same tick is at
+hand.
 
-Friction compensation (:class:`FrictionCompensation`, on by default): the joints of the 2 cm
-circle move at most 0.165 rad/s and reverse twice a lap, so they spend ~40 % of the time below
-the Stribeck velocity (0.1 rad/s), where the friction falls from the 0.25 V dead zone (report
-4.2.5) to 0 as the speed rises. That negative damping (-2.5 V s/rad) makes the linear loop
-unstable there (closed-loop spectral radius 1.19 with the friction slope, 0.97 without; no
-choice of the MPC and estimator weights got it below 1.16) and the joint stick-slips: 0.1-0.2 deg
-of error for ~0.2 s at each reversal, most of the circle's error. The constant disturbance
-estimate cannot follow a friction that flips sign with the velocity. Remedy: the command sent is
-u = u_mpc + V_f(w), V_f the plant's friction curve (sign(w) times static_v falling linearly to
-coulomb_v at stribeck_velocity), evaluated at the MPC's *predicted* joint velocity w at the middle
-of the interval over which this command acts (t_k + c + d + Ts/2, from the solution's
-predicted_velocity), so the friction is cancelled where and when it will act; the sign is smoothed
-over |w| < smoothing_velocity. The MPC's delay line and the estimator get the linear part
-u - V_f(w), so both keep seeing the friction-free model and the disturbance estimate only carries
-what the compensation misses. The feed-forward at the *reference* velocity instead made the
-circle worse (0.25 vs 0.20 mm): the joint does not move at the reference velocity while it
-stick-slips. Measured on the pure core (pantograph_sim plant, the main job's timing, 4 encoder
-phases): RMS after the first lap 0.195 -> 0.14 mm, 25 deg step unchanged (no velocity preview, the
-friction is only compensated once the predicted speed is low, near the target). The curve is the
-simulator's (report 4.2.5's dead zone with a Stribeck velocity of 0.1 rad/s, pantograph_sim.motor);
-a mismatch costs: stribeck_velocity 0.05 / 0.15 rad/s in the compensation gives 0.18 / 0.16 mm, a
-plant dead zone of 0.3 V (compensating 0.25) 0.20 mm. ``static_v = 0`` turns it off.
-
-Floor: the end-effector error is measured through the 4096-count encoders; quantising the
-reference itself already gives 0.096 mm RMS on this circle, so with a perfect joint motion the
-measured RMS cannot drop below ~0.1 mm.
+Friction compensation (:class:`FrictionCompensation`, on by default): below the Stribeck
+velocity the plant's friction falls from the 0.25 V dead zone (report 4.2.5) to the Coulomb level
+as the speed rises; that negative damping makes the linear loop unstable at the velocity
+reversals of a path and the joint stick-slips, which a constant disturbance estimate cannot
+follow. The command sent is u = u_mpc + V_f(w), V_f the friction curve (sign(w) times static_v
+falling linearly to coulomb_v at stribeck_velocity), evaluated at the MPC's *predicted* joint
+velocity w at the middle of the interval over which this command acts (t_k + c + d + Ts/2, from
+the solution's predicted_velocity), so the friction is cancelled where and when it will act; the
+sign is smoothed over |w| < smoothing_velocity. The MPC's delay line and the estimator get the
+linear part u - V_f(w), so both keep seeing the friction-free model and the disturbance estimate
+only carries what the compensation misses. ``static_v = 0`` turns it off.
 
 Fallback: when a solve fails, returns a non-finite value or exceeds its time budget, the MPC's
 delay-aware LQ law (its terminal controller, computed by the same object) answers that tick
 instead, along the same preview and with the same disturbance estimate (``lq_tracking_command``;
-without friction compensation), ``fallback`` is set, and ``fallbacks`` counts it. Measured in the
-main job on a loaded machine (two CPU hogs): ~1 % of the solves overran the 5 ms budget; the LQ
-towards the constant reference used before then kicked the joint (it lags a moving reference by
-~w Kv / Kp). When the estimate itself is unusable the LQ towards the constant reference (or 0 V)
-answers. The output is always finite and within the clamp.
+without friction compensation), ``fallback`` is set, and ``fallbacks`` counts it. When the
+estimate itself is unusable the LQ towards the constant reference (or 0 V) answers. The output
+is always finite and within the clamp.
 """
 from __future__ import annotations
 

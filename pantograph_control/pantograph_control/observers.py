@@ -19,9 +19,9 @@ the next ``update``/``reset`` (no allocation per step): copy them to keep them.
 Internally the two joints are one 4-state linear system ordered [theta_A, theta_B, omega_A,
 omega_B] (block diagonal), so position and velocity are views of one vector.  The per-tick
 ``update`` is hand-written in Python floats joint by joint (2x2 blocks) rather than numpy
-products on that 4-vector: every numpy call on such small arrays costs ~1 us of dispatch, and an
-update took 10-12 of them (BENCHMARKS.md hot spot 4; test_observers_floats.py checks the float
-code against the matrix form).  The filterpy path (``KalmanObserver(steady_state=False)``) keeps
+products on that 4-vector: every numpy call on such small arrays costs about a microsecond of
+dispatch, more than its arithmetic (test_observers_floats.py checks the float code against the
+matrix form).  The filterpy path (``KalmanObserver(steady_state=False)``) keeps
 its matrices.
 
 Imports: the designs use ``linear_design`` (numpy + scipy.linalg: python-control's ``acker`` for the

@@ -3,8 +3,7 @@
 The rosbag2 recorder (``ros2 bag record``) is not on PyPI, so this node does its job with
 ``rosbags``: every recorded topic has an rclpy subscription with ``raw=True``, whose CDR bytes go
 unchanged into a :class:`pantograph_control.bag.BagWriter` (rosbag2 format 9, MCAP by default,
-sqlite3 with ``storage:=sqlite3``); nothing is deserialised on the hot path (about 8 us per message
-measured for the write). The bag carries each type's full message definition and RIHS01 hash from a
+sqlite3 with ``storage:=sqlite3``); nothing is deserialised on the hot path. The bag carries each type's full message definition and RIHS01 hash from a
 Jazzy typestore with our interfaces registered from their installed text, and the QoS the
 publishers offer (read from the graph when a topic's first message arrives), so a real
 ``ros2 bag info`` / ``ros2 bag play`` accepts it.

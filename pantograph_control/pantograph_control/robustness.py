@@ -1,4 +1,4 @@
-"""``robustness``: every controller + observer under timing faults and plant mismatch (issue 14).
+"""``robustness``: every controller + observer under timing faults and plant mismatch.
 
 The real nodes in one process on the lockstep simulator, as the main job runs them
 (:class:`~pantograph_control.main_job.MainJob`, deterministic and seeded), at the shipped default
@@ -15,7 +15,7 @@ over the second), under each condition of :data:`CONDITIONS`:
   moving 0.15 V, static friction 0.35 V, gain asymmetry 10 %, and the other lab's identification
   (K 1.74, tau 0.0435 s, delay 3.5 ms, Coulomb 0.13 V; DESIGN section 6).
 
-Criteria (issue 14, items 3-4): stable without e-stop (the driver still ENABLED at the end, no
+Criteria: stable without e-stop (the driver still ENABLED at the end, no
 limit trip), step |e_ss| <= 0.5 deg and overshoot <= 10 % on both joints, and under timing faults
 the circle's RMS error <= 1.5x the fault-free value of the same combination. Output: a markdown
 table (``--out``), the raw figures as JSON (``--json``); ``--only`` selects runs by text.

@@ -1,4 +1,4 @@
-"""Servo backend interface and factory (DESIGN §2, §3; issue 4).
+"""Servo backend interface and factory (DESIGN §2, §3).
 
 The servo driver node owns the loop clock and talks to exactly one backend: the
 simulated plant (``pantograph_sim``) or the Quanser Q2-USB card (``quanser``).

@@ -1,4 +1,4 @@
-"""Quanser Q2-USB backend through Quanser's Python HIL API (DESIGN §7; issue 4).
+"""Quanser Q2-USB backend through Quanser's Python HIL API (DESIGN §7).
 
 Hardware chain per servo (SRV02 + VoltPAQ amplifier + Q2-USB card):
 

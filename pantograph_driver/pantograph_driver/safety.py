@@ -1,4 +1,4 @@
-"""The servo driver's safety layer, identical for every backend (issue 4; DESIGN §3, §4).
+"""The servo driver's safety layer, identical for every backend (DESIGN §3, §4).
 
 Every tick the driver hands the newest command to :meth:`SafetyLayer.submit_command`
 (when one arrives) and asks :meth:`SafetyLayer.output` for the voltage to write.

@@ -1,6 +1,6 @@
 """Seeded, deterministic timing faults between the controller and the driver (pure core, no ROS).
 
-A test tool for the lockstep simulator (issue 14, item 2): it models how the commands reach the
+A test tool for the lockstep simulator: it models how the commands reach the
 driver. Normally the command answering tick k (stamped t_k) is applied from tick k + 1 (DESIGN
 section 3). With faults, the command answering tick k is handed to the safety layer at
 

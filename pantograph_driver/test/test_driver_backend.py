@@ -1,22 +1,14 @@
 """ServoBackend interface and the make_backend factory."""
 
 import math
-import pathlib
 import sys
 import types
 
 import numpy as np
 import pytest
 
-# See test_driver_quanser_backend.py: undo pytest's importlib-mode namespace stand-in.
-_HERE = pathlib.Path(__file__).resolve().parent
-if getattr(sys.modules.get("pantograph_driver"), "__file__", "") is None:
-    del sys.modules["pantograph_driver"]
-if str(_HERE.parent) not in sys.path:
-    sys.path.append(str(_HERE.parent))
-
-from pantograph_driver import backend as backend_mod  # noqa: E402
-from pantograph_driver.backend import (  # noqa: E402
+from pantograph_driver import backend as backend_mod
+from pantograph_driver.backend import (
     JOINT_NAMES,
     BackendError,
     ServoBackend,

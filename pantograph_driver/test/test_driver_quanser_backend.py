@@ -7,30 +7,16 @@ DAC values are easy to read; the stock defaults have their own tests.
 """
 
 import math
-import pathlib
 import sys
 
+import fake_quanser
 import numpy as np
 import pytest
+from fake_quanser import FakeBoard
 
-# pytest runs with --import-mode=importlib (pytest.ini): it registers the outer
-# directory pantograph_driver/ as a namespace package named "pantograph_driver",
-# which hides the real package, and it does not put this directory on sys.path.
-# Drop the stand-in, make the source tree importable (after any configured path),
-# and add this directory for the fake HIL module that lives next to this file.
-_HERE = pathlib.Path(__file__).resolve().parent
-if getattr(sys.modules.get("pantograph_driver"), "__file__", "") is None:
-    del sys.modules["pantograph_driver"]
-for _p in (str(_HERE.parent),):
-    if _p not in sys.path:
-        sys.path.append(_p)
-if str(_HERE) not in sys.path:
-    sys.path.insert(0, str(_HERE))
-
-import fake_quanser  # noqa: E402
-from fake_quanser import FakeBoard  # noqa: E402
-from pantograph_driver.backend import BackendError, make_backend  # noqa: E402
-from pantograph_driver.quanser_backend import QuanserBackend  # noqa: E402
+from pantograph_driver.backend import BackendError, make_backend
+from pantograph_driver.quanser_backend import QuanserBackend
+from pantograph_driver.sign_check import SignCheckConfig, run_sign_check
 
 
 @pytest.fixture
@@ -509,7 +495,6 @@ def test_diagnostics_report_the_cost_of_each_per_tick_call(board, opened):
 
 
 # --------------------------------------------------------------------------- sign check
-from pantograph_driver.sign_check import SignCheckConfig, run_sign_check  # noqa: E402
 
 
 def stock_motors(board, true_gain: float = 1.0) -> None:

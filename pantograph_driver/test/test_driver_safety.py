@@ -1,20 +1,11 @@
 """The driver's safety layer: every rule of pantograph_driver.safety."""
 
 import math
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-# See test_driver_quanser_backend.py: undo pytest's importlib-mode namespace stand-in.
-_HERE = pathlib.Path(__file__).resolve().parent
-if getattr(sys.modules.get("pantograph_driver"), "__file__", "") is None:
-    del sys.modules["pantograph_driver"]
-if str(_HERE.parent) not in sys.path:
-    sys.path.append(str(_HERE.parent))
-
-from pantograph_driver.safety import (  # noqa: E402
+from pantograph_driver.safety import (
     HARD_VOLTAGE_LIMIT,
     SafetyConfig,
     SafetyLayer,

@@ -219,8 +219,8 @@ class IkNode(Node):
         stream one every 5th reference for a 5 ms period.
 
         Nothing is computed while no one subscribes (the MPC controller and a recorder do): the 20
-        IK solutions and the 20-point message's conversion cost ~0.2 ms, a fifth of a 1 kHz tick,
-        on every reference (BENCHMARKS.md). The matched count is the middleware's (no graph query)."""
+        IK solutions and the 20-point message cost a good part of a 1 kHz tick on every
+        reference. The matched count is the middleware's (no graph query)."""
         if not self.preview_pub.get_subscription_count() or not self._preview_due.due(t):
             return
         n, period = self._preview_horizon, self._preview_period

@@ -9,9 +9,9 @@ Python message object is built on the hot path; on the wire and for every other 
 (``ros2 topic echo``, the recorder, a bag) they are the same CDR messages as rclpy's.
 
 Written by hand because no library does this fast enough: rclpy's conversion between CDR and a
-Python message costs 34-47 us per message on the machines this runs on (the message classes'
-``__init__`` and checked setters), rosbags' 9-22 us; these fixed layouts pack and unpack with one
-``struct`` call each (1-2 us). The format is plain CDR, little endian (encapsulation ``00 01``),
+Python message costs tens of microseconds per message (the message classes' ``__init__`` and
+checked setters), more than the loop's own work per message; these fixed layouts pack and unpack
+with one ``struct`` call each. The format is plain CDR, little endian (encapsulation ``00 01``),
 as Fast DDS and Cyclone DDS write ROS 2 messages: primitives aligned to their size relative to the
 payload (after the 4-byte encapsulation header), strings as uint32 length (with the NUL) + bytes,
 sequences as uint32 count + elements (no alignment for an empty sequence). Anything else (big

@@ -92,7 +92,7 @@ EXECUTORS = ("events", "single_threaded")
 
 
 def make_executor(kind: str = "events"):
-    """Return an executor by name: ``events`` (default, measured best) or ``single_threaded``."""
+    """Return an executor by name: ``events`` (default, the lighter per tick) or ``single_threaded``."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 

@@ -12,7 +12,7 @@ decimation of a stream by its stamps.
   ``preview_period``). By the stamps, not a clock, so lockstep runs stay deterministic.
 
 Python floats throughout: these run once per message at up to 1 kHz, where numpy on 2-vectors
-costs ~1 us per operation (BENCHMARKS.md, section 3).
+costs about a microsecond of dispatch per operation.
 """
 from __future__ import annotations
 

@@ -1,27 +1,23 @@
 """Motor parameters from the report (4.1-4.3, Tables 1-3) and the linear model (4.5)."""
 
 import math
-import pathlib
-import sys
 
-# pytest runs with --import-mode=importlib (pytest.ini), which registers the outer directory
-# pantograph_sim/ as a namespace package "pantograph_sim" hiding the real one: drop the stand-in
-# and make the source tree importable (after any configured path, e.g. an install space).
-if getattr(sys.modules.get("pantograph_sim"), "__file__", "") is None:
-    sys.modules.pop("pantograph_sim", None)
-if str(pathlib.Path(__file__).resolve().parents[1]) not in sys.path:
-    sys.path.append(str(pathlib.Path(__file__).resolve().parents[1]))
+import control
+import numpy as np
+import pytest
+import scipy.linalg
 
-import control  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import scipy.linalg  # noqa: E402
-
-from pantograph_sim import (TAU_REDUCTION_AT_LIMIT, MotorParameters,  # noqa: E402
-                            PlantConfig, SRV02Datasheet, identified_motor_parameters,
-                            nominal_motor_parameters, zoh_matrices)
-from pantograph_sim import report_data  # noqa: E402
-from pantograph_sim.motor import phi12  # noqa: E402
+from pantograph_sim import (
+    TAU_REDUCTION_AT_LIMIT,
+    MotorParameters,
+    PlantConfig,
+    SRV02Datasheet,
+    identified_motor_parameters,
+    nominal_motor_parameters,
+    report_data,
+    zoh_matrices,
+)
+from pantograph_sim.motor import phi12
 
 
 def test_nominal_model_from_srv02_datasheet_reproduces_report_4_1():

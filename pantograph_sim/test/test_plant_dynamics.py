@@ -1,21 +1,18 @@
 """Plant dynamics: exact ZOH, delay, saturation, asymmetry, coupling, configuration tau."""
 
 import math
-import pathlib
-import sys
 
-if getattr(sys.modules.get("pantograph_sim"), "__file__", "") is None:  # see test_motor_model.py
-    sys.modules.pop("pantograph_sim", None)
-if str(pathlib.Path(__file__).resolve().parents[1]) not in sys.path:
-    sys.path.append(str(pathlib.Path(__file__).resolve().parents[1]))
+import control
+import numpy as np
+import pytest
 
-import control  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from pantograph_sim import (MotorParameters, PantographPlant, PlantConfig,  # noqa: E402
-                            simulate_open_loop)
-from pantograph_sim import report_data  # noqa: E402
+from pantograph_sim import (
+    MotorParameters,
+    PantographPlant,
+    PlantConfig,
+    report_data,
+    simulate_open_loop,
+)
 
 K, TAU = 1.53, 0.0439
 

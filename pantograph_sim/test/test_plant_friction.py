@@ -1,18 +1,17 @@
 """Dead zone / static friction (report 4.2.5, 5.1, 5.4.1): no start below 0.25 V, real sticking."""
 
-import pathlib
-import sys
 
-if getattr(sys.modules.get("pantograph_sim"), "__file__", "") is None:  # see test_motor_model.py
-    sys.modules.pop("pantograph_sim", None)
-if str(pathlib.Path(__file__).resolve().parents[1]) not in sys.path:
-    sys.path.append(str(pathlib.Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from pantograph_sim import (ENCODER_RESOLUTION, MotorParameters, PantographPlant,  # noqa: E402
-                            PlantConfig, simulate_open_loop)
+from pantograph_sim import (
+    ENCODER_RESOLUTION,
+    MotorParameters,
+    PantographPlant,
+    PlantConfig,
+    simulate_open_loop,
+)
 
 DT = 1e-3
 

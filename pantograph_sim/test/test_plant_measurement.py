@@ -1,19 +1,19 @@
 """Encoder, noise, determinism, disturbances (5.4.2) and input validation of the plant."""
 
 import math
-import pathlib
-import sys
 
-if getattr(sys.modules.get("pantograph_sim"), "__file__", "") is None:  # see test_motor_model.py
-    sys.modules.pop("pantograph_sim", None)
-if str(pathlib.Path(__file__).resolve().parents[1]) not in sys.path:
-    sys.path.append(str(pathlib.Path(__file__).resolve().parents[1]))
+import numpy as np
+import pytest
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from pantograph_sim import (ENCODER_RESOLUTION, Disturbance, MotorParameters,  # noqa: E402
-                            PantographPlant, PlantConfig, Sinusoid, simulate_open_loop)
+from pantograph_sim import (
+    ENCODER_RESOLUTION,
+    Disturbance,
+    MotorParameters,
+    PantographPlant,
+    PlantConfig,
+    Sinusoid,
+    simulate_open_loop,
+)
 
 DT = 1e-3
 K, TAU = 1.53, 0.0439
