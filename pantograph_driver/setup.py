@@ -23,5 +23,8 @@ setup(
         "console_scripts": [
             "driver = pantograph_driver.driver_node:main",
         ],
+        "pantograph.backends": [
+            "quanser = pantograph_driver.quanser_backend:QuanserBackend",
+        ],
     },
 )

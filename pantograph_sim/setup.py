@@ -37,5 +37,8 @@ setup(
         "console_scripts": [
             "simulator = pantograph_sim.simulator_node:main",
         ],
+        "pantograph.backends": [
+            "sim = pantograph_sim.sim_backend:SimBackend",
+        ],
     },
 )

@@ -17,6 +17,7 @@ import abc
 import importlib
 import inspect
 import math
+from importlib.metadata import entry_points
 from typing import Any, Dict, Optional, Tuple, Type, Union
 
 import numpy as np
@@ -172,16 +173,29 @@ class ServoBackend(abc.ABC):
 # Registry / factory
 # --------------------------------------------------------------------------- #
 
-# name -> "dotted.module:ClassName" (imported lazily) or an already imported class.
-_REGISTRY: Dict[str, Union[str, Type[ServoBackend]]] = {
-    "quanser": "pantograph_driver.quanser_backend:QuanserBackend",
-    "sim": "pantograph_sim.sim_backend:SimBackend",
-}
+#: The entry-point group through which packages register backends (our pluginlib): an entry
+#: ``name = package.module:ClassName`` in a package's setup.py; the driver package registers
+#: ``quanser``, the simulator package ``sim``.
+ENTRY_POINT_GROUP = "pantograph.backends"
+
+# name -> "dotted.module:ClassName" (imported lazily) or an already imported class; filled from
+# the installed entry points on first use, then by register_backend.
+_REGISTRY: Dict[str, Union[str, Type[ServoBackend]]] = {}
+_LOADED = False
+
+
+def _registry() -> Dict[str, Union[str, Type[ServoBackend]]]:
+    global _LOADED
+    if not _LOADED:
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            _REGISTRY.setdefault(ep.name, ep.value)
+        _LOADED = True
+    return _REGISTRY
 
 
 def available_backends() -> Tuple[str, ...]:
     """Names :func:`make_backend` accepts (their modules are not imported)."""
-    return tuple(sorted(_REGISTRY))
+    return tuple(sorted(_registry()))
 
 
 def register_backend(name: str, target: Union[str, Type[ServoBackend]]) -> None:
@@ -201,11 +215,11 @@ def register_backend(name: str, target: Union[str, Type[ServoBackend]]) -> None:
         raise ValueError(
             f"register_backend: target must be a dotted path or a ServoBackend subclass, got {target!r}"
         )
-    _REGISTRY[name] = target
+    _registry()[name] = target
 
 
 def _resolve(name: str) -> Type[ServoBackend]:
-    target = _REGISTRY[name]
+    target = _registry()[name]
     if isinstance(target, type):
         return target
     module_name, class_name = target.split(":")
@@ -234,10 +248,11 @@ def _resolve(name: str) -> Type[ServoBackend]:
 def make_backend(name: str, **params: Any) -> ServoBackend:
     """Build the backend called ``name`` with keyword ``params`` (not opened).
 
-    ``'quanser'`` -> :class:`pantograph_driver.quanser_backend.QuanserBackend`;
-    ``'sim'`` -> ``pantograph_sim.sim_backend.SimBackend``. The implementation
-    module is imported only here, so the driver package never needs the
-    simulator or the Quanser SDK unless that backend is chosen.
+    The names are the installed ``pantograph.backends`` entry points (``quanser``
+    from this package, ``sim`` from pantograph_sim) and those given to
+    :func:`register_backend`. The implementation module is imported only here,
+    so the driver package never needs the simulator or the Quanser SDK unless
+    that backend is chosen.
 
     Raises
     ------
@@ -246,7 +261,7 @@ def make_backend(name: str, **params: Any) -> ServoBackend:
     BackendError
         The implementation module cannot be imported or is not a backend.
     """
-    if name not in _REGISTRY:
+    if name not in _registry():
         raise ValueError(
             f"unknown backend {name!r}; known backends: {', '.join(available_backends())}"
         )

@@ -52,7 +52,7 @@ class Minimal(ServoBackend):
 
 @pytest.fixture
 def registry(monkeypatch):
-    monkeypatch.setattr(backend_mod, "_REGISTRY", dict(backend_mod._REGISTRY))
+    monkeypatch.setattr(backend_mod, "_REGISTRY", dict(backend_mod._registry()))
     return backend_mod._REGISTRY
 
 
@@ -149,3 +149,16 @@ def test_register_backend(registry):
     with pytest.raises(ValueError):
         register_backend("", Minimal)
     assert "bad" not in available_backends()
+
+
+def test_backends_come_from_the_installed_entry_points():
+    # The driver names no backend it does not own: 'sim' is registered by pantograph_sim's
+    # setup.py (entry-point group pantograph.backends), 'quanser' by this package's.
+    from importlib.metadata import entry_points
+    eps = {ep.name: ep for ep in entry_points(group=backend_mod.ENTRY_POINT_GROUP)}
+    assert eps["sim"].value == "pantograph_sim.sim_backend:SimBackend"
+    assert eps["sim"].dist.name.replace("-", "_") == "pantograph_sim"
+    assert eps["quanser"].dist.name.replace("-", "_") == "pantograph_driver"
+    assert set(eps) <= set(available_backends())
+    assert not any(isinstance(t, str) and t.startswith("pantograph_sim") and n != "sim"
+                   for n, t in backend_mod._registry().items())
