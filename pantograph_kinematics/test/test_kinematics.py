@@ -5,20 +5,22 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_kinematics.kinematics import (
-    DEFAULT_LINKAGE,
-    Linkage,
+from pantograph_kinematics.differential import (
     cartesian_acceleration,
     cartesian_velocity,
     condition_number,
-    forward_kinematics,
-    inches_to_m,
-    inverse_kinematics,
-    inverse_kinematics_nan,
     jacobian,
     joint_acceleration,
     joint_references,
     joint_velocity,
+)
+from pantograph_kinematics.kinematics import (
+    DEFAULT_LINKAGE,
+    Linkage,
+    forward_kinematics,
+    inches_to_m,
+    inverse_kinematics,
+    inverse_kinematics_nan,
     linkage_angles,
     linkage_points,
     m_to_inches,

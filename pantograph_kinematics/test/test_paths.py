@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_kinematics.kinematics import Linkage, forward_kinematics, inverse_kinematics, joint_velocity
+from pantograph_kinematics.differential import joint_velocity
+from pantograph_kinematics.kinematics import Linkage, forward_kinematics, inverse_kinematics
 from pantograph_kinematics.paths import (
     PathLimits,
     Trajectory,

@@ -14,7 +14,7 @@ and ``|a| <= max_acceleration`` (Euclidean norms of the Cartesian vectors), and 
 against a :class:`~pantograph_kinematics.workspace.Workspace` on a dense time grid before a
 generator returns it; a violation raises ValueError naming the constraint, the sample and
 its time. Joint references (q, qd, qdd) come from the inverse kinematics, ``J^-1`` and the
-``J_dot q_dot`` correction (:func:`~pantograph_kinematics.kinematics.joint_references`).
+``J_dot q_dot`` correction (:func:`~pantograph_kinematics.differential.joint_references`).
 
 Time laws: rest-to-rest moves use the time-optimal trapezoidal velocity profile (closed
 form, hand-written because the profile must be evaluated analytically and vectorised at

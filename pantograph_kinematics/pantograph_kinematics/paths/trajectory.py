@@ -9,7 +9,8 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from ..kinematics import DEFAULT_LINKAGE, Linkage, joint_references
+from ..differential import joint_references
+from ..kinematics import DEFAULT_LINKAGE, Linkage
 from ..workspace import Workspace, format_violations
 from .time_law import PathLimits, _positive
 
