@@ -191,7 +191,6 @@ def profile_table(profiler, top: int = 20) -> str:
     for func, (cc, nc, tt, ct, _callers) in stats.stats.items():
         entries.append((ct, tt, nc, func))
     entries.sort(reverse=True)
-    total = max((e[0] for e in entries), default=1.0)
     for ct, tt, nc, (filename, line, name) in entries[:top]:
         short = filename
         for marker in ("site-packages/", "/work/main/"):

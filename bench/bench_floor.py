@@ -215,14 +215,14 @@ def main(argv: list[str] | None = None) -> int:
             code, out, err = C.run_child([sys.executable, os.path.abspath(__file__), "--child-mode", mode,
                                           "--child-rate", str(rate), "--duration", str(args.duration),
                                           "--domain", str(args.domain)], args.duration + 90)
-            line = next((l for l in out.splitlines() if l.startswith("RESULT ")), None)
+            line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
             if line is None:
                 rows.append((mode, f"{rate:g}", "error: " + (err or "timeout")[-200:].replace("\n", " "), *[""] * 6))
                 continue
             r = json.loads(line[7:])
-            p, l = r["period"], r["latency"]
+            p, lat = r["period"], r["latency"]
             rows.append((mode, f"{rate:g}", f"{r['rate_achieved']:.1f}", " / ".join(C.fmt(v) for v in p),
-                         str(r["long_periods"]), " / ".join(C.fmt(v) for v in l),
+                         str(r["long_periods"]), " / ".join(C.fmt(v) for v in lat),
                          f"{100 * r['in_time_fraction']:.2f} %", f"{r['cpu']:.2f}", r["machine"]))
     print(C.table(("mode", "rate [Hz]", "achieved [Hz]", "period median / p99 / max [ms]", "periods > 1.5 T",
                    "latency median / p99 / max [ms]", "in time", "CPU of the tick process [cores]",

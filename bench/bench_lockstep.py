@@ -57,7 +57,6 @@ def child_run(args: argparse.Namespace) -> dict:
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
     from pantograph_kinematics.node_support import make_executor
-    from pantograph_kinematics.path_spec import PathRequest
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_sim.simulator_node import SimulatorNode
 
@@ -183,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                     + (["--generator-rate", str(args.generator_rate)] if args.generator_rate else []) \
                     + (["--monitor-rate", str(args.monitor_rate)] if args.monitor_rate is not None else [])
                 code, out, err = C.run_child(argv_child, args.duration + 60)
-                line = next((l for l in out.splitlines() if l.startswith("RESULT ")), None)
+                line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
                 why = f"no result within {args.duration + 60:.0f} s (child killed)\n" if code is None else ""
                 results.append(json.loads(line[7:]) if line else
                                {"rate": rate, "executor": kind, "spin": spin, "error": why + (err or out)[-2000:]})

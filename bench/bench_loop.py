@@ -180,7 +180,6 @@ def child_run(args: argparse.Namespace) -> dict:
     from rclpy.signals import SignalHandlerOptions
 
     from pantograph_kinematics.node_support import make_executor
-    from pantograph_kinematics.path_spec import PathRequest
 
     mode, rate = args.child_mode, float(args.child_rate)
     period = 1.0 / rate

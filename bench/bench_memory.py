@@ -61,7 +61,6 @@ def child_stack(args: argparse.Namespace) -> dict:
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
     from pantograph_kinematics.node_support import StopFlag, make_executor
-    from pantograph_kinematics.path_spec import PathRequest
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_sim.simulator_node import SimulatorNode
 
@@ -163,7 +162,7 @@ def run_stack(kind: str, args: argparse.Namespace) -> dict:
         time.sleep(0.05)
     proc.wait()
     err = proc.stderr.read()
-    result = next((json.loads(l[7:]) for l in lines if l.startswith("RESULT ")), None)
+    result = next((json.loads(s[7:]) for s in lines if s.startswith("RESULT ")), None)
     if result is None:
         return {"kind": kind, "error": err[-2000:]}
     result.update({"kind": kind, "samples": samples, "slope": slope_mb_per_min(samples)})
@@ -261,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     if "baseline" in runs:
         code, out, err = C.run_child([sys.executable, os.path.abspath(__file__), "--child", "baseline",
                                       "--domain", str(args.domain)], 60)
-        r = next((json.loads(l[7:]) for l in out.splitlines() if l.startswith("RESULT ")), {})
+        r = next((json.loads(s[7:]) for s in out.splitlines() if s.startswith("RESULT ")), {})
         rows.append(("baseline: Python + rclpy + 1 empty node", "1", C.fmt(r.get("VmHWM")), C.fmt(r.get("VmRSS")),
                      "-", "-"))
     for kind in ("stack", "stack+recorder"):

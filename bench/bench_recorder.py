@@ -210,7 +210,7 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
                     "--domain", str(args.domain)] + (["--publisher-depth", str(args.publisher_depth)]
                                                      if args.publisher_depth else []) + (["--source"] if args.source else [])
         code, out, err = C.run_child(pub_argv, args.duration + 90)
-        line = next((l for l in out.splitlines() if l.startswith("RESULT ")), None)
+        line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
         if line is None:
             raise SystemExit(f"publisher failed:\n{err[-3000:]}")
         published = json.loads(line[7:])

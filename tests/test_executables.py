@@ -6,12 +6,11 @@ from __future__ import annotations
 import ast
 import tempfile
 import subprocess
-import sys
 import uuid
 
 import pytest
 
-from ros_testing import INSTALL, PACKAGES, ROOT, executable, wait_for
+from ros_testing import PACKAGES, ROOT, executable, wait_for
 
 #: Executables that are ROS nodes: name -> (node name in the graph, extra --ros-args).
 NODES = {

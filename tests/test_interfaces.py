@@ -3,8 +3,6 @@ serialisation; a message published in one process is received in another."""
 from __future__ import annotations
 
 import importlib
-import math
-import pathlib
 import sys
 
 import numpy as np

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 

@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState

@@ -558,7 +558,7 @@ def format_table(analysis: Analysis) -> str:
              + ", ".join(f"{k.rsplit('/pantograph/', 1)[-1]} {v}" for k, v in sorted(analysis.counts.items()))]
     if analysis.steps:
         t0 = analysis.window[0]
-        lines += ["", f"steps (t from the window start; rise, peak, 1 % settling from the step)",
+        lines += ["", "steps (t from the window start; rise, peak, 1 % settling from the step)",
                   f"{'joint':<9}{'t [s]':>9}{'from':>8}{'to [deg]':>9}{'rise':>8}{'peak t':>8}"
                   f"{'settle':>8}{'OS [%]':>8}{'e_ss [deg]':>11}"]
         for s in analysis.steps:

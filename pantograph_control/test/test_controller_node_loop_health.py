@@ -4,7 +4,6 @@ for STOP_DETECTION_TIME while commanding) from a command that is only late. The 
 are called directly with estimates whose applied voltage is the node's own commands delayed by a
 chosen number of ticks, as a driver with that latency would report them."""
 
-import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 

@@ -5,7 +5,6 @@ with the linear controllers.  Needs rclpy and the message packages (source scrip
 """
 import time
 
-import pytest
 import rclpy
 import rclpy.executors
 from rclpy.parameter import Parameter

@@ -93,7 +93,7 @@ def test_conditional_anti_windup_freezes_integrator_when_saturated():
     n = StateFeedbackController([117.64, 2.7035], -1170.7, TS, anti_windup="none")
     for _ in range(200):
         uc = c.compute(r, Z, Z, y, Z)
-        un = n.compute(r, Z, Z, y, Z)
+        n.compute(r, Z, Z, y, Z)
     assert uc[0] == 10.0 and c.saturated[0]
     # integral mode: u rises through the integrator until it saturates (10 V / 1170.7), then freezes
     assert c.integrator[0] <= 10.0 / 1170.7 + TS * 3.0 + 1e-12
