@@ -172,33 +172,6 @@ def test_observer_refuses_a_huge_position(rclpy_context):
     assert refusals == 1
 
 
-def test_observer_survives_a_negative_stamp(rclpy_context):
-    h = make_observer()
-    try:
-        h.feed("joint_states", [joint_states(0), joint_states(1)])
-        msg = joint_states(2)
-        msg.header.stamp.sec = -1
-        survives(h, "joint_states", msg, "joint_states stamped sec=-1")
-        h.feed("joint_states", [joint_states(2)])
-        assert h.refusals() == 1
-    finally:
-        h.close()
-
-
-def test_observer_is_not_stalled_by_one_stamp_from_the_far_future(rclpy_context):
-    """One joint_states stamped an hour ahead (a stray publisher) must not make every genuine one
-    after it "old": the loop would stop for an hour."""
-    h = make_observer()
-    try:
-        h.feed("joint_states", [joint_states(k) for k in range(3)] + [joint_states(3 + HOUR_TICKS)])
-        h.feed("joint_states", [joint_states(k) for k in range(3, 8)])
-        h.drain()
-        assert all(T0_NS + k * PERIOD_NS in h.outputs for k in range(3, 8)), (
-            "the genuine joint_states after a far-future stamp are dropped as old")
-    finally:
-        h.close()
-
-
 # ------------------------------------------------------------------------------ controller
 def make_controller():
     from pantograph_control.controller_node import ControllerNode
@@ -279,27 +252,40 @@ def test_controller_refuses_huge_values(rclpy_context, bad):
     assert refusals == 1
 
 
-def test_controller_survives_a_negative_stamp(rclpy_context):
-    h = make_controller()
+# The loop nodes' input of each tick: the observer's joint_states, the controller's estimates.
+LOOP_INPUTS = {
+    "observer": (lambda: make_observer(), "joint_states", lambda k: joint_states(k)),
+    "controller": (lambda: make_controller(), "state_estimate", lambda k: estimate(k)),
+}
+
+
+@pytest.mark.parametrize("node", sorted(LOOP_INPUTS))
+def test_loop_node_survives_a_negative_stamp(rclpy_context, node):
+    make, topic, message = LOOP_INPUTS[node]
+    h = make()
     try:
-        h.feed("state_estimate", [estimate(0), estimate(1)])
-        msg = estimate(2)
+        h.feed(topic, [message(0), message(1)])
+        msg = message(2)
         msg.header.stamp.sec = -1
-        survives(h, "state_estimate", msg, "state_estimate stamped sec=-1")
-        h.feed("state_estimate", [estimate(2)])
+        survives(h, topic, msg, f"{topic} stamped sec=-1")
+        h.feed(topic, [message(2)])
         assert h.refusals() == 1
     finally:
         h.close()
 
 
-def test_controller_is_not_stalled_by_one_estimate_from_the_far_future(rclpy_context):
-    h = make_controller()
+@pytest.mark.parametrize("node", sorted(LOOP_INPUTS))
+def test_loop_node_is_not_stalled_by_one_stamp_from_the_far_future(rclpy_context, node):
+    """One input stamped an hour ahead (a stray publisher) must not make every genuine one after
+    it "old": the loop would stop for an hour."""
+    make, topic, message = LOOP_INPUTS[node]
+    h = make()
     try:
-        h.feed("state_estimate", [estimate(k) for k in range(3)] + [estimate(3 + HOUR_TICKS)])
-        h.feed("state_estimate", [estimate(k) for k in range(3, 8)])
+        h.feed(topic, [message(k) for k in range(3)] + [message(3 + HOUR_TICKS)])
+        h.feed(topic, [message(k) for k in range(3, 8)])
         h.drain()
         assert all(T0_NS + k * PERIOD_NS in h.outputs for k in range(3, 8)), (
-            "the genuine estimates after a far-future stamp are dropped as old")
+            f"the genuine {topic} after a far-future stamp are dropped as old")
     finally:
         h.close()
 
