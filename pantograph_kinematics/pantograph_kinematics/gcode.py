@@ -98,10 +98,6 @@ class _Word:
     column: int
 
 
-def _fmt_code(letter: str, text: str) -> str:
-    return f"{letter}{text}"
-
-
 def _lex(line: str, lineno: int) -> Tuple[List[_Word], bool]:
     """Words of one line (comments removed); the flag is True for a lone ``%``."""
     words: List[_Word] = []

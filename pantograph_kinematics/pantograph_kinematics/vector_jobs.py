@@ -38,7 +38,6 @@ import numpy as np
 
 from .job import (
     BLEND,
-    Arc,
     Blend,
     Item,
     Job,

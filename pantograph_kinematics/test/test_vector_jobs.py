@@ -7,7 +7,7 @@ import ezdxf
 import numpy as np
 import pytest
 
-from pantograph_kinematics.job import Arc, JobError, Line, ToolEvent
+from pantograph_kinematics.job import Arc, JobError, Line
 from pantograph_kinematics.vector_jobs import VectorOptions, ellipse_steps, flatten_cubic, parse_dxf, parse_svg
 
 PX = 0.0254 / 96  # m per CSS px
