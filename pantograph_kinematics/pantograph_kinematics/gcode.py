@@ -237,6 +237,8 @@ class _Interpreter:
                            ("; arc turns (G2/G3 P) are not supported" if motion in (20, 30) else ""))
         if "Q" in values and not (path and path[0] == 640):
             raise JobError(at("Q"), "Q is only used with G64")
+        if dwell and path and path[0] == 640:
+            raise JobError(at(path[1]), "G4 and G64 on one line would share P: put them on separate lines")
         if dwell and axis_words:
             raise JobError(at(axis_words[0]), "axis words on a G4 (dwell) line")
         # F

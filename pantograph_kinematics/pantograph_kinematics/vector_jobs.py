@@ -11,7 +11,8 @@ Units: m in the job, m/s feeds.
 * DXF (``ezdxf``, text DXF): ``LINE``, ``ARC``, ``CIRCLE``, ``LWPOLYLINE`` (with bulges) and
   ``SPLINE`` of the model space, in file order; any other entity is refused with its handle.
   Lengths from ``$INSUNITS`` (in, ft, mm, cm, m; unitless is read as ``dxf_unitless`` m,
-  default mm).
+  default mm). Z is ignored: the drawing is projected onto XY; an ARC, CIRCLE or LWPOLYLINE in
+  a plane tilted out of XY is refused, one seen from below (extrusion -Z) is mirrored correctly.
 
 Circular arcs stay exact :class:`~pantograph_kinematics.job.Arc` (a circle under a uniform
 transform, an SVG ``A`` with rx = ry, DXF ARC/CIRCLE/bulges; never the libraries' display
@@ -293,7 +294,8 @@ def parse_dxf(data, options: Optional[VectorOptions] = None, name: str = "") -> 
         src = Source(element=f"{kind} #{e.dxf.handle}")
         if kind not in _DXF_TYPES:
             raise JobError(src, f"unsupported DXF entity {kind} (read: {', '.join(_DXF_TYPES)})")
-        extrusion = tuple(e.dxf.get("extrusion", (0.0, 0.0, 1.0)))
+        extrusion = tuple(e.dxf.get("extrusion", (0.0, 0.0, 1.0))) if kind in ("ARC", "CIRCLE", "LWPOLYLINE") \
+            else (0.0, 0.0, 1.0)  # LINE and SPLINE are in world coordinates
         if abs(extrusion[0]) > 1e-12 or abs(extrusion[1]) > 1e-12:
             raise JobError(src, f"entity not in the XY plane (extrusion {extrusion})")
         flip = extrusion[2] < 0  # OCS with -Z: x mirrored, arcs run clockwise in the WCS

@@ -233,6 +233,7 @@ def test_bad_arcs_are_refused(text, line, column, words):
     ("G1 X1 F60\nG4\n", 2, 1, ("needs P",)),
     ("G1 X1 F60\nG4 P-1\n", 2, 4, ("must be >= 0",)),
     ("G1 X1 F60\nG4 P1 X5\n", 2, 7, ("axis words on a G4",)),
+    ("G1 X1 F60\nG4 G64 P1\n", 2, 4, ("share P",)),
     ("G1 X1 F60 P5\n", 1, 11, ("P is only used",)),
     ("G1 X1 F60 Q5\n", 1, 11, ("Q is only used",)),
     ("G64 Q0.1\n", 1, 5, ("needs P",)),

@@ -229,6 +229,7 @@ def test_dxf_spline_flattened_within_tolerance():
 @pytest.mark.parametrize("build,words", [
     (lambda m: (m.add_line((0, 0), (1, 0)), m.add_text("hi")), ("element TEXT #", "unsupported DXF entity")),
     (lambda m: m.add_ellipse((0, 0), (10, 0, 0), 0.5), ("ELLIPSE",)),
+    (lambda m: m.add_circle((0, 0), 5, dxfattribs={"extrusion": (1, 0, 0)}), ("CIRCLE #", "not in the XY plane")),
     (lambda m: None, ("empty job",)),
 ])
 def test_bad_dxf_refused(build, words):
