@@ -11,6 +11,9 @@ except ImportError:  # numpy is in requirements.lock; without it the package is 
 ext_modules = [] if _include is None else [
     Extension("pantograph_control._ccore", ["pantograph_control/_ccore.c"], include_dirs=_include,
               extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"]),
+    # the MPC's per-solve kernel (pantograph_control/_cmpc.c; mpc.py's numpy form is the reference)
+    Extension("pantograph_control._cmpc", ["pantograph_control/_cmpc.c"], include_dirs=_include,
+              extra_compile_args=["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"]),
 ]
 
 package_name = "pantograph_control"

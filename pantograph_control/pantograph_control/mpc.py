@@ -91,6 +91,7 @@ The plant (report 4.2.5) does not move at rest while |V| < 0.25 V. Measured:
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -101,6 +102,21 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from .mpc_model import build_delayed_joint_model
+
+try:  # the compiled per-solve kernel (_cmpc.c), built by setup.py; the numpy form is the reference
+    from . import _cmpc
+except ImportError:  # a source tree without the build
+    _cmpc = None
+
+
+def _want_kernel(compiled: bool | None) -> bool:
+    """Whether to use the compiled kernel: ``compiled`` None = when built and not switched off by
+    ``PANTOGRAPH_PURE_PYTHON_CORE=1`` (as the observers' and controllers' compiled core)."""
+    if compiled is None:
+        return _cmpc is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
+    if compiled and _cmpc is None:
+        raise RuntimeError("the compiled MPC kernel (pantograph_control._cmpc) is not built")
+    return bool(compiled)
 
 __all__ = ["MpcConfig", "MpcResult", "MpcController", "SOLVERS", "available_solvers"]
 
@@ -209,6 +225,9 @@ class MpcConfig:
     solver_options: Mapping[str, Any] = field(default_factory=dict)  #: merged over the defaults
     split_joints: bool = True  #: two per-joint QPs (True) or one block-diagonal QP
     warm_start: bool = True  #: pass the shifted previous solution (and multipliers)
+    #: take the unconstrained minimiser (one product with a gain built once) when it keeps every
+    #: bound, and call the QP solver only when it does not (the same optimum: see "Per-solve cost")
+    explicit_unconstrained: bool = True
     time_budget_s: float | None = None  #: solve() wall-time limit, s; None = Ts
     #: Heuristic break-away voltage (V, 0 = off): while a joint is at rest (|omega| below
     #: ``rest_velocity_rad_s``) with a position error above ``deadzone_error_threshold_rad`` and a
@@ -290,7 +309,7 @@ class MpcConfig:
             set_(name, float(v))
         if self.deadzone_compensation_v >= self.clamp:
             raise ValueError(f"deadzone_compensation_v must be < clamp ({self.clamp} V)")
-        for name in ("split_joints", "warm_start"):
+        for name in ("split_joints", "warm_start", "explicit_unconstrained"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool")
         for j in range(2):
@@ -513,6 +532,18 @@ class _Qp:
             xo += jq.nv
             ao += jq.na
         self.warm_valid = False
+        # The warm start's shift as (destination, source) views, built once: the plan moved one
+        # step earlier, its last step repeated; the soft rows' multipliers likewise per step.
+        x, lam_x, lam_a = self.out["x"], self.out["lam_x"], self.out["lam_a"]
+        self._shift = [(self.x0, x), (self.lam_x0, lam_x)]
+        for (_, jq), xs, as_ in zip(self.joints, self.x_slices, self.a_slices):
+            s, e = xs.start, xs.stop
+            self._shift += [(self.x0[s : e - 1], x[s + 1 : e]), (self.lam_x0[s : e - 1], lam_x[s + 1 : e])]
+            k, s, e = jq.rows_per_step, as_.start, as_.stop
+            if k and jq.na > k:
+                self._shift += [(self.lam_a0[s : e - k], lam_a[s + k : e]), (self.lam_a0[e - k : e], lam_a[e - k : e])]
+            elif jq.na:
+                self._shift.append((self.lam_a0[s:e], lam_a[s:e]))
 
     def reset_warm(self) -> None:
         self.x0[:] = 0.0
@@ -533,29 +564,109 @@ class _Qp:
                 st = "solver failed"
             self.reset_warm()
             return False, st
-        x = self.out["x"]
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(self.out["x"]).all():
             self.reset_warm()
             return False, "non-finite solution"
         if warm:  # shift the plan one step for the next tick (the last step is repeated)
-            lam_x, lam_a = self.out["lam_x"], self.out["lam_a"]
-            self.x0[:] = x
-            self.lam_x0[:] = lam_x
-            for (_, jq), xs, as_ in zip(self.joints, self.x_slices, self.a_slices):
-                u = x[xs]
-                self.x0[xs][:-1] = u[1:]
-                lu = lam_x[xs]
-                self.lam_x0[xs][:-1] = lu[1:]
-                k = jq.rows_per_step
-                la = lam_a[as_]
-                dst = self.lam_a0[as_]
-                if k and jq.na > k:
-                    dst[:-k] = la[k:]
-                    dst[-k:] = la[-k:]
-                else:
-                    dst[:] = la
+            for dst, src in self._shift:
+                np.copyto(dst, src)
             self.warm_valid = True
         return True, "ok"
+
+
+class _Stacked:
+    """The per-solve maps of :class:`_JointQp` for both joints as a few products on one work
+    vector, built once (the affine maps are those of :meth:`MpcController._solve_reference`).
+
+    Work vector ``w``::
+
+        [pos (N, 2) | vel (N, 2) | uff_0 (nb_0 + N) | uff_1 (nb_1 + N) | 1 | z0_0 | z0_1 | v_0 (N) | v_1 (N)]
+
+    with the reference rows (row-major, joints as columns), the feed-forward inputs, a constant 1
+    (for the slack's linear weight), the initial augmented states and the planned effective inputs.
+    Per solve: ``uff = clip(F vel)``; each QP's linear term ``g = G_q w[:z_end]``; the
+    unconstrained plan of every joint ``v = K w[:z_end]`` (K = -H_vv^-1 G: H is block diagonal in
+    the joints and in (v, eps)); the predictions ``P w[z_start:]``.
+    """
+
+    def __init__(self, cfg: MpcConfig, joints: list[_JointQp], qps: list[_Qp]):
+        n = cfg.N
+        self.n = n
+        o = 4 * n
+        self.uff = []
+        for jq in joints:
+            self.uff.append(slice(o, o + jq.nb + n))
+            o += jq.nb + n
+        self.one = o
+        o += 1
+        self.z_start = o
+        self.z = []
+        for jq in joints:
+            self.z.append(slice(o, o + jq.nz))
+            o += jq.nz
+        self.z_end = o
+        self.v = []
+        for _ in joints:
+            self.v.append(slice(o, o + n))
+            o += n
+        self.w = w = np.zeros(o)
+        w[self.one] = 1.0
+        self.pos = w[: 2 * n].reshape(n, 2)
+        self.vel = w[2 * n : 4 * n].reshape(n, 2)
+        self.vel_flat = w[2 * n : 4 * n]
+        self.uff_all = w[self.uff[0].start : self.one]
+        self.g_in = w[: self.z_end]
+        self.p_in = w[self.z_start :]
+        self.v_flat = w[self.v[0].start :]
+        self.v_all = self.v_flat.reshape(2, n)  # row j = v_j
+        self.dev = np.zeros((2, n))  # scratch: |v - dist|
+        self.has_soft = any(jq.has_slack for jq in joints)
+        self.z_views = [w[zs] for zs in self.z]
+        self.z_delay = [w[zs.start + 2 : zs.stop] for zs in self.z]
+        self.uff_views = [w[us] for us in self.uff]
+        u0 = self.uff[0].start
+        self.f = np.zeros((self.one - u0, 2 * n))
+        self.p_pos = np.zeros((2 * n, o - self.z_start))
+        self.p_vel = np.zeros((2 * n, o - self.z_start))
+        self.k = np.zeros((2 * n, self.z_end))
+        for j, jq in enumerate(joints):
+            self.f[self.uff[j].start - u0 : self.uff[j].stop - u0, j::2] = jq.ff
+            zc = slice(self.z[j].start - self.z_start, self.z[j].stop - self.z_start)
+            vc = slice(self.v[j].start - self.z_start, self.v[j].stop - self.z_start)
+            self.p_pos[j::2, zc], self.p_pos[j::2, vc] = jq.sx_th, jq.su_th
+            self.p_vel[j::2, zc], self.p_vel[j::2, vc] = jq.sx_om, jq.su_om
+        # per QP: G (its g rows) and the soft rows' bounds as maps of w[:z_end]
+        self.g_mats, self.soft = [], []
+        for qp in qps:
+            g = np.zeros((qp.nv, self.z_end))
+            lo_idx, lo_mat, hi_idx, hi_mat = [], [], [], []
+            for (j, jq), xs, as_ in zip(qp.joints, qp.x_slices, qp.a_slices):
+                r = g[xs]
+                r[:, self.z[j]] = jq.gz
+                r[:, j : 2 * n : 2] = jq.gp
+                r[:, 2 * n + j : 4 * n : 2] = jq.gv
+                r[:, self.uff[j]] = jq.gf
+                if jq.has_slack:
+                    g[xs.stop, self.one] = cfg.slack_linear
+                # unconstrained plan of this joint: eps = 0 (its bound eps >= 0 is then active
+                # with multiplier slack_linear >= 0 while no soft row is)
+                self.k[j * n : (j + 1) * n] = -np.linalg.solve(jq.h[: jq.n, : jq.n], r)
+                for rows, bound, idx, mat in ((jq.lo_rows, jq.lower, lo_idx, lo_mat), (jq.hi_rows, jq.upper, hi_idx, hi_mat)):
+                    for row in rows:  # bound - tz z0
+                        m = np.zeros(self.z_end)
+                        m[self.z[j]] = -jq.tz[row]
+                        m[self.one] = bound
+                        idx.append(as_.start + row)
+                        mat.append(m)
+            self.g_mats.append(g)
+            self.soft.append(tuple((np.array(i, dtype=int), np.array(m).reshape(-1, self.z_end))
+                                   for i, m in ((lo_idx, lo_mat), (hi_idx, hi_mat))))
+        # the soft rows of each joint on the predicted angles (steps i = 1..N): rows i - 1 of
+        # the plan's predicted positions that a bound applies to
+        self.soft_steps = []
+        for jq in joints:
+            steps = [i for i in range(n) if np.any(np.abs(jq.su_th[i]) > 1e-14)] if jq.has_slack else []
+            self.soft_steps.append(np.array(steps, dtype=int))
 
 
 class MpcController:
@@ -565,7 +676,7 @@ class MpcController:
     each joint), the command actually sent at the previous tick, and the reference preview.
     """
 
-    def __init__(self, config: MpcConfig | None = None):
+    def __init__(self, config: MpcConfig | None = None, compiled: bool | None = None):
         cfg = MpcConfig() if config is None else config
         if not isinstance(cfg, MpcConfig):
             raise ValueError(f"config must be an MpcConfig, got {type(cfg).__name__}")
@@ -577,10 +688,16 @@ class MpcController:
             self._qps = [_Qp(cfg, [(0, self._joints[0])]), _Qp(cfg, [(1, self._joints[1])])]
         else:
             self._qps = [_Qp(cfg, [(0, self._joints[0]), (1, self._joints[1])])]
+        self._stk = stk = _Stacked(cfg, self._joints, self._qps)
         self._m_buf = max(jq.nb for jq in self._joints)
         self._delay_line = np.zeros((self._m_buf, 2))  # newest first: u_{k-1}, u_{k-2}, ...
-        self._dist = np.zeros(2)
+        self._dist = np.zeros(2)  # the input disturbance of the last solve, V (updated in place)
         self._set_input_bounds(self._dist)
+        self._kernel = None
+        if _want_kernel(compiled) and cfg.explicit_unconstrained and not stk.has_soft:
+            self._kernel = _cmpc.MpcKernel(
+                cfg.N, (self._joints[0].nb, self._joints[1].nb), self._m_buf, cfg.clamp,
+                (stk.w, self._delay_line, self._dist, self._joints[0].grad, stk.f, stk.k, stk.p_pos, stk.p_vel))
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -624,6 +741,12 @@ class MpcController:
             for (j, jq), xs in zip(qp.joints, qp.x_slices):
                 qp.lbx[xs] = -clamp + dist[j]
                 qp.ubx[xs] = clamp + dist[j]
+        self._bounds_dist = (float(dist[0]), float(dist[1]))
+
+    def _sync_bounds(self) -> None:
+        """The QPs' input bounds for the current disturbance (the kernel updates it in place)."""
+        if (self._dist[0], self._dist[1]) != self._bounds_dist:
+            self._set_input_bounds(self._dist)
 
     def _parse_reference(self, reference_preview: Any, reference_velocity: Any) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities on the preview grid t_k + (i+1) Ts, each (N, 2)."""
@@ -667,6 +790,179 @@ class MpcController:
         """
         t_start = time.perf_counter()
         cfg = self.config
+        n, clamp = cfg.N, cfg.clamp
+        stk = self._stk
+        flags = None
+        if self._kernel is not None and reference_velocity is None and u_history is None:
+            pp, pv, u_seq = np.empty(2 * n + 2), np.empty(2 * n + 2), np.empty((n, 2))
+            flags = self._kernel.solve(x0_estimate, u_prev, reference_preview, input_disturbance_v, pp, pv, u_seq)
+        if flags is None:  # the numpy form (also: the kernel's unusual inputs and their errors)
+            x0, free = self._prepare(x0_estimate, u_prev, reference_preview, reference_velocity, u_history,
+                                     input_disturbance_v)
+        else:
+            x0, free = x0_estimate, (bool(flags & 1), bool(flags & 2))
+        dist = self._dist
+        slack = np.zeros(2)
+        if flags == 7:  # the kernel wrote the plan, the predictions and the commands
+            success, status = True, "ok"
+            for qp in self._qps:
+                if qp.warm_valid:
+                    qp.reset_warm()
+        else:
+            success, status = self._finish(x0, free, slack)
+            pp, pv = np.empty(2 * n + 2), np.empty(2 * n + 2)
+            pp[0], pp[1], pv[0], pv[1] = x0[0, 0], x0[1, 0], x0[0, 1], x0[1, 1]
+            np.matmul(stk.p_pos, stk.p_in, out=pp[2:])
+            np.matmul(stk.p_vel, stk.p_in, out=pv[2:])
+            u_seq = np.empty((n, 2))
+            np.subtract(stk.v_all.T, dist, out=u_seq)
+            np.clip(u_seq, -clamp, clamp, out=u_seq)
+        u_out = u_seq[0].copy()
+        if success and cfg.deadzone_compensation_v > 0.0:
+            u_out = self._deadzone_comp(u_out, x0, stk.pos)
+        if not (math.isfinite(u_out[0]) and math.isfinite(u_out[1])):  # cannot happen (inputs checked)
+            u_out[:] = 0.0
+            success, status = False, "non-finite command"
+        elapsed = time.perf_counter() - t_start
+        if success and elapsed > cfg.time_budget_s:
+            success = False
+            status = f"time budget exceeded ({elapsed * 1e3:.3f} ms > {cfg.time_budget_s * 1e3:.3f} ms)"
+        return MpcResult(
+            u=u_out,
+            success=success,
+            status=status,
+            solve_time_s=elapsed,
+            u_sequence=u_seq,
+            predicted_position=pp.reshape(n + 1, 2),
+            predicted_velocity=pv.reshape(n + 1, 2),
+            slack=slack,
+        )
+
+    def _prepare(self, x0_estimate, u_prev, reference_preview, reference_velocity, u_history, input_disturbance_v):
+        """The numpy form of the kernel's part of :meth:`solve`: check the inputs (ValueError, no
+        state changed), shift the delay line, write the work vector and, with
+        ``explicit_unconstrained``, the unconstrained plan. Returns (x0, which joints' plans keep
+        their bounds)."""
+        cfg = self.config
+        n, clamp = cfg.N, cfg.clamp
+        stk = self._stk
+        x0 = np.asarray(x0_estimate, dtype=float)
+        if x0.shape != (2, 2):
+            raise ValueError(f"x0_estimate must have shape (2, 2) (joint x [theta, omega]), got {x0.shape}")
+        if not np.isfinite(x0).all():
+            raise ValueError("x0_estimate must be finite")
+        up = _check_vec("u_prev", u_prev, 2)
+        _preview("reference_preview", reference_preview, n, out=stk.pos)
+        if reference_velocity is None:
+            np.matmul(self._joints[0].grad, stk.pos, out=stk.vel)  # same grid for both joints
+        else:
+            _preview("reference_velocity", reference_velocity, n, out=stk.vel)
+        hist = None if u_history is None else self._check_history(u_history, up)
+        dist = self._dist if input_disturbance_v is None else _check_vec("input_disturbance_v", input_disturbance_v, 2)
+        # ---- all inputs valid: state changes from here on.
+        line = self._delay_line
+        if hist is not None:
+            line[:] = hist
+        else:
+            line[1:] = line[:-1]
+            line[0] = up
+        self._dist[:] = dist
+        dist = self._dist
+        # The decision variables are the effective motor inputs v = u + dist (dist = 0 unless a
+        # disturbance estimate is given); the command is u = v - dist.
+        for j, jq in enumerate(self._joints):
+            z = stk.z_views[j]
+            z[0], z[1] = x0[j, 0], x0[j, 1]
+            np.add(line[: jq.nb, j], dist[j], out=stk.z_delay[j])
+        np.matmul(stk.f, stk.vel_flat, out=stk.uff_all)
+        np.clip(stk.uff_all, -clamp, clamp, out=stk.uff_all)
+        free = (False, False)
+        if cfg.explicit_unconstrained:
+            np.matmul(stk.k, stk.g_in, out=stk.v_flat)
+            np.subtract(stk.v_all, dist[:, None], out=stk.dev)
+            np.abs(stk.dev, out=stk.dev)
+            worst = stk.dev.max(axis=1)
+            free = (bool(worst[0] <= clamp), bool(worst[1] <= clamp))
+            if stk.has_soft and (free[0] or free[1]):
+                th = stk.p_pos @ stk.p_in
+                free = tuple(free[j] and self._keeps_soft_box(j, th[j::2]) for j in range(2))
+        return x0, free
+
+    def _finish(self, x0: np.ndarray, free: tuple[bool, bool], slack: np.ndarray) -> tuple[bool, str]:
+        """The QPs of the joints whose unconstrained plan leaves a bound, on the work vector; the
+        plan clipped, or the LQ law's when a QP fails. Returns (success, status); ``slack`` (2,) is
+        written."""
+        cfg = self.config
+        stk = self._stk
+        dist = self._dist
+        v = stk.v_all  # (2, N), row j = joint j's plan
+        success = True
+        statuses = []
+        for qi, qp in enumerate(self._qps):
+            if all(free[j] for j, _ in qp.joints):  # the unconstrained plan is the QP's optimum
+                if qp.warm_valid:
+                    qp.reset_warm()
+                continue
+            np.matmul(stk.g_mats[qi], stk.g_in, out=qp.g)
+            (lo_idx, lo_mat), (hi_idx, hi_mat) = stk.soft[qi]
+            if lo_idx.size:
+                qp.lba[lo_idx] = lo_mat @ stk.g_in
+            if hi_idx.size:
+                qp.uba[hi_idx] = hi_mat @ stk.g_in
+            self._sync_bounds()
+            ok, st = qp.run(cfg.warm_start)
+            success &= ok
+            statuses.append(st)
+            if ok:
+                x = qp.out["x"]
+                for (j, jq), xs, ei in zip(qp.joints, qp.x_slices, qp.eps_index):
+                    v[j] = x[xs]
+                    slack[j] = max(0.0, float(x[ei])) if ei is not None else 0.0
+        if success:
+            np.clip(v, (dist - cfg.clamp)[:, None], (dist + cfg.clamp)[:, None], out=v)
+            return True, "ok"
+        v[:] = (self._lq(stk.z_views, stk.pos, stk.vel, stk.uff_views) + dist)[:, None]
+        slack[:] = 0.0
+        return False, "; ".join(s for s in statuses if s != "ok")
+
+    def _keeps_soft_box(self, j: int, theta: np.ndarray) -> bool:
+        """Whether joint ``j``'s predicted angles ``theta`` (t_k + Ts .. t_k + N Ts, rad) keep its
+        soft box on the steps the decision influences (then the optimal slack is 0)."""
+        jq = self._joints[j]
+        steps = self._stk.soft_steps[j]
+        if not steps.size:
+            return True
+        th = theta[steps]
+        return bool((jq.lower is None or th.min() >= jq.lower) and (jq.upper is None or th.max() <= jq.upper))
+
+    def _check_history(self, u_history: Any, up: np.ndarray) -> np.ndarray:
+        """``u_history`` as a finite (M, 2) array whose first row is ``up`` (ValueError otherwise)."""
+        try:
+            hist = np.array(u_history, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"u_history must be a numeric (M, 2) array with M = {self._m_buf}") from None
+        if hist.shape != (self._m_buf, 2) or not np.isfinite(hist).all():
+            raise ValueError(f"u_history must be a finite (M, 2) array with M = {self._m_buf}, got {hist.shape}")
+        if not np.allclose(hist[0], up):
+            raise ValueError("u_prev must equal the first row of u_history")
+        return hist
+
+    def _solve_reference(
+        self,
+        x0_estimate: Any,
+        u_prev: Any,
+        reference_preview: Any,
+        reference_velocity: Any = None,
+        *,
+        u_history: Any = None,
+        input_disturbance_v: Any = None,
+    ) -> MpcResult:
+        """The direct form of :meth:`solve` (same arguments and result): per-joint products, new
+        arrays per call and the QP solver on every call. The test reference of the stacked form;
+        both share the state (delay line, warm start, disturbance bounds).
+        """
+        t_start = time.perf_counter()
+        cfg = self.config
         n = cfg.N
         x0 = np.asarray(x0_estimate, dtype=float)
         if x0.shape != (2, 2):
@@ -676,24 +972,16 @@ class MpcController:
         up = _check_vec("u_prev", u_prev, 2)
         pos, vel = self._parse_reference(reference_preview, reference_velocity)
         if u_history is not None:
-            try:
-                hist = np.array(u_history, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"u_history must be a numeric (M, 2) array with M = {self._m_buf}") from None
-            if hist.shape != (self._m_buf, 2) or not np.isfinite(hist).all():
-                raise ValueError(f"u_history must be a finite (M, 2) array with M = {self._m_buf}, got {hist.shape}")
-            if not np.allclose(hist[0], up):
-                raise ValueError("u_prev must equal the first row of u_history")
-            line = hist
+            line = self._check_history(u_history, up)
         else:
             line = np.empty_like(self._delay_line)
             line[0] = up
             line[1:] = self._delay_line[:-1]
         dist = self._dist if input_disturbance_v is None else _check_vec("input_disturbance_v", input_disturbance_v, 2)
         # ---- all inputs valid: state changes from here on.
-        self._delay_line = line
+        self._delay_line[:] = line
         if not np.array_equal(dist, self._dist):
-            self._dist = dist.copy()
+            self._dist[:] = dist
             self._set_input_bounds(dist)
 
         # The decision variables are the effective motor inputs v = u + dist (dist = 0 unless a
@@ -723,6 +1011,7 @@ class MpcController:
                         qp.lba[jq.lo_rows + as_.start] = jq.lower - th_free[jq.lo_rows]
                     if jq.upper is not None:
                         qp.uba[jq.hi_rows + as_.start] = jq.upper - th_free[jq.hi_rows]
+            self._sync_bounds()
             ok, st = qp.run(cfg.warm_start)
             success &= ok
             statuses.append(st)
@@ -838,8 +1127,9 @@ def _check_vec(name: str, value: Any, size: int) -> np.ndarray:
     return arr
 
 
-def _preview(name: str, value: Any, n: int) -> np.ndarray:
-    """(rows, 2) or (2,) -> (n, 2): truncated, or padded by holding the last row."""
+def _preview(name: str, value: Any, n: int, out: np.ndarray | None = None) -> np.ndarray:
+    """(rows, 2) or (2,) -> (n, 2): truncated, or padded by holding the last row; written into
+    ``out`` (n, 2) when given (left as it was when the value is refused)."""
     try:
         ref = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -852,8 +1142,12 @@ def _preview(name: str, value: Any, n: int) -> np.ndarray:
         raise ValueError(f"{name} must be finite")
     rows = ref.shape[0]
     if rows >= n:
-        return ref[:n].copy()
-    out = np.empty((n, 2))
+        if out is None:
+            return ref[:n].copy()
+        out[:] = ref[:n]
+        return out
+    if out is None:
+        out = np.empty((n, 2))
     out[:rows] = ref
     out[rows:] = ref[-1]
     return out

@@ -149,14 +149,25 @@ class OffsetFreeEstimator:
         return self._s[:, :2].copy(), self._s[:, 2].copy()
 
 
-def _vec2(name: str, v: Any) -> np.ndarray:
-    try:
-        a = np.array(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric, got {v!r}") from None
-    if a.size != 2 or not np.isfinite(a).all():
+def _vec2(name: str, v: Any) -> tuple[float, float]:
+    """``v`` as two finite floats (ValueError otherwise); a (2,) array or a pair of numbers
+    without numpy's dispatch (the per-tick path)."""
+    if (type(v) is np.ndarray and v.shape == (2,) and v.dtype == float) or (type(v) in (tuple, list) and len(v) == 2):
+        try:
+            a, b = float(v[0]), float(v[1])
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be numeric, got {v!r}") from None
+    else:
+        try:
+            arr = np.array(v, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be numeric, got {v!r}") from None
+        if arr.size != 2:
+            raise ValueError(f"{name} must be 2 finite numbers, got {v!r}")
+        a, b = float(arr[0]), float(arr[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
         raise ValueError(f"{name} must be 2 finite numbers, got {v!r}")
-    return a
+    return a, b
 
 
 class AppliedVoltageEstimator:

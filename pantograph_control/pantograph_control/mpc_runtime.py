@@ -200,7 +200,7 @@ class MpcRuntime:
         self._u = np.zeros(2)
         self._u_linear = np.zeros(2)  # command minus friction compensation: what the models see
         self._applied = np.zeros(2)  # linear part of the voltage applied at the last tick [V]
-        self._sent: list[tuple[np.ndarray, np.ndarray]] = []  # recent (command, its friction part)
+        self._sent: list[tuple[tuple[float, float], tuple[float, float]]] = []  # recent (command, its friction part)
         self._stamp: float | None = None  # the last tick's stamp [s]
         self._since_solve = 0  # driver ticks since the last solve (decimation by stamps)
         self._tick = 0
@@ -208,14 +208,23 @@ class MpcRuntime:
         self._preview_positions: np.ndarray | None = None
         self._preview_stamp: float | None = None
         self._ticks_since_preview = 0
+        # the preview with one more point (its last step continued to the grid's end), per joint
+        # contiguous, and that step's slope: kept from set_preview for _reference_rows
+        self._ext_times = np.zeros(0)
+        self._ext_positions = np.zeros((2, 0))
+        self._ext_slope = (0.0, 0.0)
         cfg = self.config
         # the MPC's state is the one predicted at t_k + lead (the dead time in whole ticks): its
         # rows are the references at t_k + lead + (i+1) Ts, per joint
         self._lead = np.array(self.estimator.prediction_ticks, float) * self.ts
         self._grid = cfg.Ts * np.arange(1, cfg.N + 1)
+        self._grid_end = float(self._grid[-1])
+        self._lead_max = float(self._lead.max())
+        self._lead_j = (float(self._lead[0]), float(self._lead[1]))
         self._prediction_grid = cfg.Ts * np.arange(cfg.N + 1)
         # the command of a solve acts over [rest, rest + Ts) of the prediction: friction taken midway
         self._action_time = np.array([d + 0.5 * cfg.Ts for d in cfg.input_delay_s])
+        self._action_time_j = (float(self._action_time[0]), float(self._action_time[1]))
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               last_command: Sequence[float] = (0.0, 0.0)) -> None:
@@ -239,13 +248,23 @@ class MpcRuntime:
         positions = np.asarray(positions, float)
         if times.ndim != 1 or positions.shape != (times.size, 2) or times.size == 0:
             raise ValueError(f"preview needs times (K,) and positions (K, 2), got {times.shape} and {positions.shape}")
-        if not (np.isfinite(times).all() and np.isfinite(positions).all()) or np.any(np.diff(times) <= 0):
+        k = times.size
+        if not (np.isfinite(times).all() and np.isfinite(positions).all()) or (k > 1 and (times[1:] <= times[:-1]).any()):
             raise ValueError("preview times must be finite and increasing, positions finite")
         if stamp is not None and not math.isfinite(stamp):
             raise ValueError(f"preview stamp must be finite, got {stamp!r}")
         self._preview_times, self._preview_positions = times.copy(), positions.copy()
         self._preview_stamp = None if stamp is None else float(stamp)
         self._ticks_since_preview = 0
+        if self._ext_times.size != k + 1:
+            self._ext_times = np.empty(k + 1)
+            self._ext_positions = np.empty((2, k + 1))
+        self._ext_times[:k] = times
+        self._ext_positions[:, :k] = positions.T
+        if k > 1:
+            dt = float(times[-1]) - float(times[-2])
+            self._ext_slope = ((float(positions[-1, 0]) - float(positions[-2, 0])) / dt,
+                               (float(positions[-1, 1]) - float(positions[-2, 1])) / dt)
 
     def clear_preview(self) -> None:
         self._preview_times = self._preview_positions = self._preview_stamp = None
@@ -266,13 +285,20 @@ class MpcRuntime:
         if age > t[-1]:  # stale beyond its own horizon: hold the reference
             return reference
         age = max(age, 0.0)  # a stamp a little after the tick's (clock jitter): read it as fresh
-        end = self._grid[-1] + age + float(self._lead.max())
-        if t.size > 1 and end > t[-1]:  # continue the last step linearly to the grid's end (the preview
+        end = self._grid_end + age + self._lead_max
+        k = t.size
+        t_last = float(t[-1])
+        tx, px = self._ext_times, self._ext_positions
+        if k > 1 and end > t_last:  # continue the last step linearly to the grid's end (the preview
             # covers its horizon from its stamp; the grid reaches the age and the dead time beyond)
-            slope = (p[-1] - p[-2]) / (t[-1] - t[-2])
-            p = np.vstack([p, p[-1] + (end - t[-1]) * slope])
-            t = np.append(t, end)
-        return np.column_stack([np.interp(self._grid + (age + self._lead[j]), t, p[:, j]) for j in range(2)])
+            for j in range(2):
+                px[j, k] = float(p[-1, j]) + (end - t_last) * self._ext_slope[j]
+            tx[k] = end
+            k += 1
+        rows = np.empty((self._grid.size, 2))
+        for j in range(2):
+            rows[:, j] = np.interp(self._grid + (age + self._lead_j[j]), tx[:k], px[j, :k])
+        return rows
 
     def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity,
                 stamp: float | None = None, applied_voltage=None) -> np.ndarray:
@@ -293,20 +319,20 @@ class MpcRuntime:
             self._since_solve = 0
             reference = np.asarray(ref_position, float)
             started = time.perf_counter()
-            friction = np.zeros(2)
+            f0 = f1 = 0.0  # friction compensation [V]
             try:
                 self.estimator.correct(position)
                 disturbance = self.estimator.disturbance
                 x0 = self.estimator.predict()
                 rows = self._reference_rows(reference, stamp)
                 result = self.mpc.solve(x0, self._applied, rows, input_disturbance_v=disturbance)
-                ok = bool(result.success) and np.all(np.isfinite(result.u))
+                u = result.u
+                ok = bool(result.success) and math.isfinite(u[0]) and math.isfinite(u[1])
                 if ok:
-                    u = result.u
                     if self.friction.enabled:
-                        w = [np.interp(self._action_time[j], self._prediction_grid, result.predicted_velocity[:, j])
-                             for j in range(2)]
-                        friction = self.friction.voltage(w)
+                        pv, grid = result.predicted_velocity, self._prediction_grid
+                        f0 = self.friction.voltage_at(float(np.interp(self._action_time_j[0], grid, pv[:, 0])))
+                        f1 = self.friction.voltage_at(float(np.interp(self._action_time_j[1], grid, pv[:, 1])))
                 else:  # the LQ law along the same preview, with the same disturbance estimate
                     u = self.mpc.lq_tracking_command(x0, rows, input_disturbance_v=disturbance)
                 self.last_status = result.status
@@ -315,18 +341,20 @@ class MpcRuntime:
                 x0 = np.array([[position[0], velocity[0]], [position[1], velocity[1]]], dtype=float)
                 u = self.mpc.lq_command(x0, reference) if np.isfinite(x0).all() and np.isfinite(reference).all() \
                     else np.zeros(2)
-            if not np.all(np.isfinite(friction)):
-                friction[:] = 0.0
-            u = np.asarray(u, float) + friction
+            if not (math.isfinite(f0) and math.isfinite(f1)):
+                f0 = f1 = 0.0
+            u0, u1 = float(u[0]) + f0, float(u[1]) + f1
             self.solve_time = time.perf_counter() - started
             self.solves += 1
             self.fallback = not ok
             self.fallbacks += 0 if ok else 1
-            np.clip(u, -self.voltage_limit, self.voltage_limit, out=self._u)
-            self.saturated[:] = np.abs(u) >= self.voltage_limit - 1e-9
-            self.friction_voltage[:] = friction
-            self._u_linear[:] = self._u - friction
-            self._remember(self._u, friction)
+            lim = self.voltage_limit
+            c0, c1 = min(max(u0, -lim), lim), min(max(u1, -lim), lim)  # np.clip's order
+            self._u[0], self._u[1] = c0, c1
+            self.saturated[0], self.saturated[1] = abs(u0) >= lim - 1e-9, abs(u1) >= lim - 1e-9
+            self.friction_voltage[0], self.friction_voltage[1] = f0, f1
+            self._u_linear[0], self._u_linear[1] = c0 - f0, c1 - f1
+            self._remember((c0, c1), (f0, f1))
         self._tick += 1
         self._ticks_since_preview += 1
         return self._u
@@ -341,9 +369,9 @@ class MpcRuntime:
             return 1
         return int(min(max(round((stamp - last) / self.ts), 1), MAX_TICK_GAP))
 
-    def _remember(self, command: np.ndarray, friction: np.ndarray) -> None:
-        """Keep the last commands with their friction part, to take it out of an applied voltage."""
-        self._sent.append((command.copy(), friction.copy()))
+    def _remember(self, command: tuple[float, float], friction: tuple[float, float]) -> None:
+        """Keep the last commands with their friction part (V), to take it out of an applied voltage."""
+        self._sent.append((command, friction))
         del self._sent[:-SENT_HISTORY]
 
     def _linear_part(self, applied_voltage) -> np.ndarray:
@@ -351,8 +379,16 @@ class MpcRuntime:
         (:func:`~pantograph_control.friction.without_compensation`). Without ``applied_voltage``: the
         last linear command."""
         if applied_voltage is None:
-            return self._u_linear.copy()
-        applied = np.array(applied_voltage, dtype=float).reshape(-1)
-        if applied.shape != (2,) or not np.isfinite(applied).all():
-            return self._u_linear.copy()
-        return np.array(without_compensation(applied, self._sent, self.friction_voltage))
+            return [float(self._u_linear[0]), float(self._u_linear[1])]
+        if isinstance(applied_voltage, np.ndarray) and applied_voltage.shape == (2,) and applied_voltage.dtype == float:
+            applied = (float(applied_voltage[0]), float(applied_voltage[1]))
+        else:
+            try:
+                applied = tuple(float(v) for v in np.array(applied_voltage, dtype=float).reshape(-1))
+            except (TypeError, ValueError):
+                applied = ()
+            if len(applied) != 2:
+                return [float(self._u_linear[0]), float(self._u_linear[1])]
+        if not (math.isfinite(applied[0]) and math.isfinite(applied[1])):
+            return [float(self._u_linear[0]), float(self._u_linear[1])]
+        return without_compensation(applied, self._sent, (float(self.friction_voltage[0]), float(self.friction_voltage[1])))
