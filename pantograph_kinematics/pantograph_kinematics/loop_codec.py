@@ -404,12 +404,25 @@ _DURATION = struct.Struct("<iI")
 
 def _parse_trajectory(raw: bytes) -> TrajectorySample:
     sec, nanosec = _STAMP.unpack_from(raw, 4)
-    names, off = _read_names(raw, _after_string(raw, 8))
+    frame_id, off = _read_string(raw, 8)
+    names, off = _read_names(raw, off)
     off += _pad(off, 4)
     (n_points,) = _U32.unpack_from(raw, off + 4)
     off += 4
     if 20 * n_points > len(raw):
         raise CdrError(f"{n_points} trajectory points in a {len(raw)}-byte message")
+    if n_points:  # the layout encode_joint_trajectory writes (positions and times only): one unpack
+        (n_positions,) = _U32.unpack_from(raw, off + _pad(off, 4) + 4)
+        if 8 * n_positions <= len(raw):
+            s = _trajectory_struct(frame_id, names, n_points, n_positions)
+            if s.size == len(raw):
+                values = s.unpack(raw)
+                head, step = 7 + 2 * len(names), n_positions + 6
+                points = [values[i:i + step] for i in range(head, head + step * n_points, step)]
+                if all(p[0] == n_positions and p[-5] == p[-4] == p[-3] == 0 for p in points):
+                    return TrajectorySample(sec * _NS + nanosec, names,
+                                            tuple(p[-2] + p[-1] * 1e-9 for p in points),
+                                            tuple(p[1:1 + n_positions] for p in points))
     times, positions = [], []
     for _ in range(n_points):
         row, off = _read_doubles(raw, off)
