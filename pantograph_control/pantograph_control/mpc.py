@@ -49,6 +49,20 @@ the ADMM / interior-point plugins (osqp, proxqp, highs) are 5-10x slower here ei
 A constraint coupling the joints (the safe workspace linearised along the path) would need
 ``split_joints=False``; the code supports both and a test checks they agree.
 
+Per-solve cost
+--------------
+Everything that changes per solve is an affine map of the inputs except the clip of the
+feed-forward, so the maps of both joints are stacked once (``_Stacked``: one work vector, a few
+matrices) and a solve forms only vectors. H is constant and block diagonal (joints; inputs and
+slack), so the unconstrained minimiser of every joint is one product with K = -H_vv^-1 G (slack
+0). When it keeps every bound (|v - d_hat| <= clamp and the soft box on the influenced steps) it
+*is* the QP's optimum (KKT: no constraint active, the slack's bound eps >= 0 active with
+multiplier rho_1 >= 0), and the QP solver is called only for the joints whose plan does not
+(``explicit_unconstrained``; off = the solver every time, as the solver benchmark needs). The
+vector part runs in a compiled kernel (``_cmpc.c``) when built and there is no soft box; the numpy
+form is the same products, and ``_solve_reference`` (per-joint products, the solver every call)
+is kept as the test reference (pantograph_control/test/test_mpc_fast.py: within 1e-9).
+
 Input rate
 ----------
 The estimator sees the 4096-count encoder: each count (1.5 mrad) the angle moves makes the state
