@@ -178,7 +178,9 @@ def solver_table(solvers, horizons, n_solves, layouts):
     for solver in solvers:
         for n in horizons:
             for split in layouts:
-                cfg = MpcConfig(N=n, solver=solver, split_joints=split, time_budget_s=1.0)
+                # the solver on every solve (not only when the unconstrained plan leaves a bound)
+                cfg = MpcConfig(N=n, solver=solver, split_joints=split, time_budget_s=1.0,
+                                explicit_unconstrained=False)
                 run = closed_loop(cfg, timing_reference, n_solves * cfg.Ts)
                 tt = run["times"][5:] * 1e3  # skip the first few (allocation)
                 cc = run["cpu"][5:] * 1e3
