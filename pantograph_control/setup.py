@@ -24,6 +24,7 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", ["config/pantograph.yaml", "config/fastdds_discovery.xml"]),
     ],
+    package_data={package_name: ["parameters/*.yaml"]},
     install_requires=["setuptools"],
     ext_modules=ext_modules,
     zip_safe=False,
@@ -46,6 +47,20 @@ setup(
             "recorder = pantograph_control.recorder_node:main",
             "analyze = pantograph_control.analyze:main",
             "identify = pantograph_control.identify:main",
+        ],
+        # the report's controllers and observers, registered as any package registers its own
+        # (pantograph_control.plugins): the name is what the nodes' controller / observer select
+        "pantograph.controllers": [
+            "p = pantograph_control.builtin_plugins:P",
+            "pv = pantograph_control.builtin_plugins:PV",
+            "state_feedback_place = pantograph_control.builtin_plugins:StateFeedbackPlace",
+            "state_feedback_lq = pantograph_control.builtin_plugins:StateFeedbackLQ",
+            "mpc = pantograph_control.builtin_plugins:MPC",
+        ],
+        "pantograph.observers": [
+            "derivative = pantograph_control.builtin_plugins:Derivative",
+            "luenberger = pantograph_control.builtin_plugins:Luenberger",
+            "kalman = pantograph_control.builtin_plugins:Kalman",
         ],
     },
 )

@@ -393,8 +393,8 @@ def set_parameter(rig: Rig, node: str, name: str, value) -> list:
 BAD_PARAMETERS = [
     ("controller", "controller", "pid", {}),
     ("controller", "observer", "particle_filter", {}),
-    ("controller", "place.poles", [13.0, -15.0, -17.0], {"controller": "state_feedback_place"}),
-    ("controller", "place.poles", [-13.0, -15.0], {"controller": "state_feedback_place"}),
+    ("controller", "place.kalman.poles", [13.0, -15.0, -17.0], {"controller": "state_feedback_place"}),
+    ("controller", "place.kalman.poles", [-13.0, -15.0], {"controller": "state_feedback_place"}),
     ("observer", "observer", "particle_filter", {}),
     ("observer", "luenberger.poles", [400.0, -100.0], {"observer": "luenberger"}),
     ("observer", "luenberger.poles", [-400.0], {"observer": "luenberger"}),
@@ -416,7 +416,7 @@ def test_bad_parameters_in_use_are_refused_counted_and_change_nothing(loop_nodes
     assert refusal_total(rig.diagnostics(node)[0]) == before + 1
 
 
-@pytest.mark.parametrize("node,name", [("controller", "lq.r"), ("controller", "pv.peak_time"), ("controller", "p.kp"),
+@pytest.mark.parametrize("node,name", [("controller", "lq.kalman.r"), ("controller", "pv.peak_time"), ("controller", "p.kp"),
                                        ("observer", "kalman.q"), ("observer", "derivative.cutoff")])
 def test_nonfinite_parameters_are_refused_by_their_range(loop_nodes, node, name):
     """Refused by rclpy's descriptor range before the node sees them (so not counted by it)."""

@@ -1,9 +1,9 @@
 """Run-time configuration of the controller and observer nodes, without ROS (report 5, 6, 7).
 
-The nodes keep their settings as ROS parameters (flat names such as ``lq.r`` or
-``place.poles``) and receive ``controller/configure`` requests as (name, values) pairs. This module
-turns both into the keyword arguments of :func:`controllers.make_controller` /
-:func:`controllers.make_observer`, builds the design (raising :class:`DesignError` with a clear
+The nodes keep their settings as ROS parameters (flat names such as ``lq.kalman.r`` or
+``place.kalman.poles``, declared from the plugins' schemas) and receive ``controller/configure``
+requests as (name, values) pairs. This module routes both to the controller and observer plugins
+(:mod:`pantograph_control.plugins`), builds the design (raising :class:`DesignError` with a clear
 message when it is invalid or unstable, so the running one stays in charge) and summarises it
 (gains, continuous closed-loop poles, phase margin) for the configure response and the logs.
 """
@@ -18,33 +18,21 @@ import numpy as np
 from pantograph_kinematics.text import plain
 
 from . import design
-from .controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_controller, make_observer
+from . import plugins
 from .design import DesignError
 from .model import ServoModel
 
 MPC_NAME = "mpc"
-ALL_CONTROLLERS = CONTROLLER_NAMES + (MPC_NAME,)
 
-#: Controller design keys accepted per controller (besides the common ones).
-CONTROLLER_KEYS: dict[str, set[str]] = {
-    "p": {"kp"},
-    "pv": {"kp", "kv", "peak_time", "overshoot"},
-    "state_feedback_place": {"poles", "kx", "ki", "method", "anti_windup", "back_calculation_gain",
-                             "integrator_deadband", "feedforward_lead", "friction_static", "friction_coulomb",
-                             "friction_stribeck_velocity", "friction_smoothing"},
-    "state_feedback_lq": {"r", "q", "kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband",
-                          "bandwidth", "alpha", "feedforward_lead", "friction_static", "friction_coulomb",
-                          "friction_stribeck_velocity", "friction_smoothing"},
-    MPC_NAME: {"horizon", "rate", "solver", "input_rate_weight", "tracking_weight", "soft_weight",
-               "output_min", "output_max", "dead_zone_compensation", "friction_static", "friction_coulomb",
-               "friction_stribeck_velocity", "friction_smoothing", "preview_delay"},
-}
-#: Observer design keys per observer (configure requests give them with an ``observer_`` prefix).
-OBSERVER_KEYS: dict[str, set[str]] = {
-    "derivative": {"cutoff", "damping"},
-    "luenberger": {"poles", "method", "q", "r"},
-    "kalman": {"q", "r"},
-}
+
+def controller_names() -> tuple[str, ...]:
+    """The installed controller plugins (entry-point group ``pantograph.controllers``)."""
+    return plugins.available(plugins.CONTROLLER_GROUP)
+
+
+def observer_names() -> tuple[str, ...]:
+    """The installed observer plugins (entry-point group ``pantograph.observers``)."""
+    return plugins.available(plugins.OBSERVER_GROUP)
 
 
 @dataclass(frozen=True)
@@ -99,55 +87,37 @@ def split_design_parameters(
     for name, values in pairs:
         if name.startswith("observer_"):
             key = name[len("observer_"):]
-            if key not in OBSERVER_KEYS[observer]:
-                accepted = ", ".join(sorted("observer_" + k for k in OBSERVER_KEYS[observer]))
+            keys = plugins.observer_plugin(observer).accepted_keys()
+            if key not in keys:
+                accepted = ", ".join(sorted("observer_" + k for k in keys))
                 raise DesignError(f"unknown parameter {name!r} for observer {observer!r}; accepted: {accepted}")
             obs[key] = _value(values)
         else:
-            if name not in CONTROLLER_KEYS[controller]:
-                accepted = ", ".join(sorted(CONTROLLER_KEYS[controller]))
+            keys = plugins.controller_plugin(controller).accepted_keys()
+            if name not in keys:
+                accepted = ", ".join(sorted(keys))
                 raise DesignError(f"unknown parameter {name!r} for controller {controller!r}; accepted: {accepted}")
             ctrl[name] = _value(values)
     return ctrl, obs
 
 
 def check_names(controller: str, observer: str) -> None:
-    if controller not in ALL_CONTROLLERS:
-        raise DesignError(f"unknown controller {controller!r}; valid: {', '.join(ALL_CONTROLLERS)}")
-    if observer not in OBSERVER_NAMES:
-        raise DesignError(f"unknown observer {observer!r}; valid: {', '.join(OBSERVER_NAMES)}")
+    """DesignError (:class:`~pantograph_control.plugins.UnknownPlugin`) naming the installed
+    plugins when ``controller`` or ``observer`` is none of them."""
+    plugins.controller_plugin(controller)
+    plugins.observer_plugin(observer)
 
 
-def _common(settings: LoopSettings) -> dict[str, Any]:
-    common: dict[str, Any] = {"voltage_limit": settings.voltage_limit, "dead_zone": settings.dead_zone,
-                              "dead_zone_threshold": settings.dead_zone_threshold}
-    return common
-
-
-def build_linear_controller(settings: LoopSettings, name: str | None = None):
-    """The controller of ``settings``: P / PV / state feedback, or the MPC (DesignError when invalid)."""
-    name = name or settings.controller
-    params = dict(settings.controller_params) if name == settings.controller else {}
-    if name == MPC_NAME:
-        from .mpc_runtime import MpcRuntime
-
-        mpc_rate = params.pop("rate", None)
-        return MpcRuntime(settings.models, settings.rate, None if mpc_rate is None else float(mpc_rate),
-                          settings.voltage_limit, params)
-    params.update(_common(settings))
-    if name.startswith("state_feedback"):
-        params.setdefault("reference_mode", "error" if settings.feedforward else "integral")
-        if settings.delay_compensation and settings.observer in ("derivative", "luenberger"):
-            # the node hands over the state predicted over the dead time and the reference there
-            # (uses_prediction, model.DeadTimePredictor): the law must not lead again
-            params.setdefault("feedforward_lead", 0.0)
-    params["feedforward"] = settings.feedforward
-    return make_controller(name, params, settings.models, settings.rate, observer=settings.observer)
+def build_linear_controller(settings: LoopSettings):
+    """The controller of ``settings`` from its plugin, with ``settings.controller_params`` as its
+    design (DesignError when invalid or unknown)."""
+    return plugins.controller_plugin(settings.controller).configure(dict(settings.controller_params), settings)
 
 
 def build_observer(settings: LoopSettings):
+    """The observer of ``settings`` from its plugin, with ``settings.observer_params`` as its design."""
     check_names(settings.controller, settings.observer)
-    return make_observer(settings.observer, settings.observer_params, settings.models, settings.rate)
+    return plugins.observer_plugin(settings.observer).configure(dict(settings.observer_params), settings)
 
 
 def summarize(controller, settings: LoopSettings) -> DesignSummary:
@@ -197,19 +167,6 @@ def models_from(gain: Sequence[float], time_constant: Sequence[float], delay: Se
         if len(pair) != 2:
             raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got {plain(pair)}")
     return tuple(ServoModel(float(gain[i]), float(time_constant[i]), float(delay[i])) for i in range(2))  # type: ignore[return-value]
-
-
-def params_from_mapping(mapping: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-    """``{'lq.r': 5.0, 'lq.q': []}`` with prefix ``lq`` -> ``{'r': 5.0}`` (empty lists and 0 = default)."""
-    out = {}
-    for key, value in mapping.items():
-        if key.startswith(prefix + "."):
-            if isinstance(value, (list, tuple)) and len(value) == 0:
-                continue
-            if isinstance(value, (list, tuple)) and len(value) == 1:
-                value = value[0]
-            out[key[len(prefix) + 1:]] = value
-    return out
 
 
 def uses_prediction(controller, settings: LoopSettings) -> bool:

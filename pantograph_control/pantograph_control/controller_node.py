@@ -59,17 +59,19 @@ from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory,
                                               encode_voltage_command)
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
                                                 parameter_values, run_node, stamp_ns)
+from pantograph_kinematics.parameter_schema import declare
 
-from .configuration import (ALL_CONTROLLERS, LoopSettings, as_settings_update, build_linear_controller, build_observer,
+from . import plugins
+from .configuration import (LoopSettings, as_settings_update, build_linear_controller, build_observer,
                             check_names, loop_delay_margin, observer_in_parameter_event, split_design_parameters,
                             summarize, uses_prediction)
-from .controllers import OBSERVER_NAMES
 from .design import DesignError
 from .friction import without_compensation
 from .model import DeadTimePredictor
-from .observer_node import declare_model_parameters, model_from_parameters
+from .node_schemas import RENAMED_CONTROLLER, controller_node_schema, declare_renamed, plugin_values, refusals
+from .observer_node import model_from_parameters
 
 #: Largest plausible joint velocity in an estimate / reference [rad/s] (the joints stay below
 #: ~60 rad/s at 10 V); angles: node_support.MAX_JOINT_ANGLE.
@@ -80,112 +82,16 @@ MONITORING_PARAMETERS = ("state_publish_rate",)
 #: Upper bound of ``state_publish_rate`` [Hz] (the ``rate`` parameter's).
 MAX_STATE_PUBLISH_RATE = 2000.0
 
-#: ROS parameter -> (controller it belongs to, design key); 0 or [] means "the default design".
-DESIGN_PARAMETERS = {
-    "p.kp": ("p", "kp"),
-    "pv.kp": ("pv", "kp"),
-    "pv.kv": ("pv", "kv"),
-    "pv.peak_time": ("pv", "peak_time"),
-    "pv.overshoot": ("pv", "overshoot"),
-    "place.poles": ("state_feedback_place", "poles"),
-    "lq.r": ("state_feedback_lq", "r"),
-    "mpc.rate": ("mpc", "rate"),
-    "mpc.horizon": ("mpc", "horizon"),
-    "mpc.solver": ("mpc", "solver"),
-    "mpc.input_rate_weight": ("mpc", "input_rate_weight"),
-    "mpc.output_min": ("mpc", "output_min"),
-    "mpc.output_max": ("mpc", "output_max"),
-    "mpc.dead_zone_compensation": ("mpc", "dead_zone_compensation"),
-    "mpc.friction_static": ("mpc", "friction_static"),
-    "mpc.friction_coulomb": ("mpc", "friction_coulomb"),
-    "mpc.friction_stribeck_velocity": ("mpc", "friction_stribeck_velocity"),
-    "mpc.friction_smoothing": ("mpc", "friction_smoothing"),
-    "mpc.time_budget": ("mpc", "time_budget"),
-    "mpc.tracking_weight": ("mpc", "tracking_weight"),
-    "mpc.velocity_weight": ("mpc", "velocity_weight"),
-}
-#: Design parameters whose 0 is a value ("off"), not "the default".
-ZERO_IS_A_VALUE = ("mpc.friction_static", "mpc.friction_coulomb")
-
-
-def design_params_from_values(values: dict, controller: str) -> dict:
-    """The design keys of ``controller`` from flat ROS parameter values (0 / [] = default)."""
-    params = {}
-    for name, (owner, key) in DESIGN_PARAMETERS.items():
-        value = values.get(name)
-        if owner != controller or value is None:
-            continue
-        if isinstance(value, (list, tuple)):
-            if len(value) == 0 or all(v == 0 for v in value):
-                continue
-            value = [float(v) for v in value]
-        elif (value == 0 and name not in ZERO_IS_A_VALUE) or value == "":
-            continue
-        params[key] = value
-    if controller == "pv" and ("kp" in params) != ("kv" in params):
-        raise DesignError("pv.kp and pv.kv must be given together (or both 0 for the peak_time/overshoot design)")
-    if controller == "pv" and "kp" in params:
-        params.pop("peak_time", None)
-        params.pop("overshoot", None)
-    return params
-
-
 class ControllerNode(Node):
     """See the module docstring."""
 
     def __init__(self, node_name: str = "controller", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        d = self.declare_parameter
-        d("controller", "state_feedback_lq", describe(f"controller: one of {', '.join(ALL_CONTROLLERS)}"))
-        d("observer", "kalman", describe(f"observer the design is for: one of {', '.join(OBSERVER_NAMES)}"))
-        d("observer_node", "observer", describe("name of the observer node to switch on configure", read_only=True))
-        d("rate", 1000.0, describe("rate of state_estimate [Hz] (the driver's rate)", 10.0, 2000.0, read_only=True))
-        d("executor", "events", describe("executor when run alone", read_only=True))
-        d("state_publish_rate", 100.0, describe("controller/state publishing rate [Hz] by the state_estimate stamps "
-                                              "(and on mode changes); 0 = every tick", 0.0, MAX_STATE_PUBLISH_RATE))
-        d("voltage_limit", 10.0, describe("command bound [V]", 0.1, 10.0))
-        d("feedforward", True, describe("feed-forward from the reference velocity and acceleration"))
-        d("delay_compensation", True, describe("state feedback acts on the state predicted over the loop's dead time "
-                                               "(one tick + model.delay) from the applied voltages, with the "
-                                               "reference there (a Smith predictor); false = on the current estimate"))
-        d("dead_zone_compensation", 0.15, describe("voltage added against static friction [V] (report 4.2.5: the dead zone is 0.25 V; 0 = off)", 0.0, 2.0))
-        d("dead_zone_threshold", math.radians(0.3), describe("error above which it is added [rad]", 0.0, 0.5))
-        declare_model_parameters(self)
-        d("p.kp", 10.0, describe("P gain [V/rad] (report 5.1)", 0.0, 1000.0))
-        d("pv.kp", 0.0, describe("PV position gain [V/rad]; 0 = design from peak_time/overshoot", 0.0, 1000.0))
-        d("pv.kv", 0.0, describe("PV velocity gain [V s/rad]; 0 = design from peak_time/overshoot", 0.0, 100.0))
-        d("pv.peak_time", 0.3, describe("PV design peak time [s] (report 5.2)", 0.01, 10.0))
-        d("pv.overshoot", 0.2, describe("PV design overshoot [%] (report 5.2)", 0.001, 90.0))
-        d("place.poles", [0.0], describe("state-feedback poles [rad/s] (3 values; [0] = report's per observer)"))
-        d("lq.r", 0.0, describe("LQ input weight R (Q = I3); 0 = report's per observer", 0.0, 1e6))
-        d("mpc.rate", 0.0, describe("MPC solve rate [Hz], a divisor of rate; 0 = rate over the whole ticks nearest "
-                                    "5 ms (200 Hz at 1 kHz, 250 Hz at 500 Hz)", 0.0, 2000.0))
-        d("mpc.horizon", 20, describe("MPC horizon N [samples]", 2, 200, integer=True))
-        d("mpc.solver", "", describe("CasADi conic plugin (daqp, qpoases, osqp, proxqp, highs); empty = default"))
-        # 0.5 rather than the design's 1 (mpc.MpcConfig) beside the velocity weight 30 below: the 2 cm
-        # circle 0.221 -> 0.186 mm in the main job (lockstep), the command's variation 79 -> 100 V/s
-        d("mpc.input_rate_weight", 0.5, describe("MPC weight on input changes; 0 = the design's (1)", 0.0, 1e6))
-        d("mpc.output_min", [0.0], describe("soft lower joint bounds [rad] (2 values; [0] = none; report 7.2.3: [-0.1, -0.5])"))
-        d("mpc.output_max", [0.0], describe("soft upper joint bounds [rad] (2 values; [0] = none; report 7.2.3: [0.5, 0.1])"))
-        d("mpc.dead_zone_compensation", 0.0, describe("break-away voltage added at rest [V]; 0 = off", 0.0, 2.0))
-        # friction feed-forward of the MPC (mpc_runtime.FrictionCompensation): the simulator's curve by
-        # default; on the bench identify it (the dead zone, report 4.2.5) or set friction_static 0
-        d("mpc.friction_static", 0.25, describe("MPC friction compensation at rest [V] (0 = off)", 0.0, 2.0))
-        d("mpc.friction_coulomb", 0.0, describe("MPC friction compensation above the Stribeck velocity [V]", 0.0, 2.0))
-        d("mpc.friction_stribeck_velocity", 0.1, describe("velocity where the friction reaches its Coulomb level [rad/s]", 1e-3, 10.0))
-        d("mpc.friction_smoothing", 0.02, describe("velocity band smoothing the friction's sign [rad/s]", 1e-4, 1.0))
-        d("mpc.tracking_weight", 0.0, describe("MPC weight on the joint-angle error [V^2/rad^2]; 0 = the design's "
-                                               "(6e4)", 0.0, 1e9))
-        # the MPC's velocity weight: 30 rather than the design's 6 (mpc.MpcConfig), so that the MPC
-        # holds a plant that is not its model (issue 14; pure core, 25 deg step: delay 3 ms 3.2 % ->
-        # 0.8 % overshoot and no limit cycle, tau -30 % 7.1 % -> 1.0 %); the design's weights give a
-        # faster step on the model itself (main job, 23.65 deg: 141 ms against ~110 ms)
-        d("mpc.velocity_weight", 30.0, describe("MPC weight on the joint-velocity error [V^2 s^2/rad^2]; 0 = the "
-                                                "design's (6, the faster step on an exact model); 30 holds a "
-                                                "plant 30 % faster or with a 3 ms delay", 0.0, 1e9))
-        d("mpc.time_budget", 0.0, describe("wall time a solve may take before the LQ law answers the tick [s]; "
-                                           "0 = the MPC period (a lockstep run, where time waits for the "
-                                           "solve, may set it large)", 0.0, 10.0))
+        # every parameter from the schemas: the node's, the model's, each controller plugin's
+        # under its prefix (parameters/*.yaml; node_schemas)
+        self.schema = controller_node_schema()
+        declare(self, self.schema)
+        declare_renamed(self, RENAMED_CONTROLLER)
 
         self._state_period_ns = state_period_ns(self.get_parameter("state_publish_rate").value)
         self._last_state_ns: int | None = None  # stamp of the last controller/state published
@@ -248,17 +154,22 @@ class ControllerNode(Node):
         return {**parameter_values(self), **(overrides or {})}
 
     def _settings(self, overrides: dict | None = None, design: dict | None = None) -> LoopSettings:
+        """The loop settings of the parameters (with ``overrides``); the design is the controller
+        plugin's from its parameters, or ``design`` (a configure request's)."""
         values = self._values(overrides)
         controller, observer = values["controller"], values["observer"]
         check_names(controller, observer)
-        return LoopSettings(
+        settings = LoopSettings(
             controller=controller, observer=observer, rate=float(values["rate"]),
             models=model_from_parameters(self, overrides), voltage_limit=float(values["voltage_limit"]),
             feedforward=bool(values["feedforward"]), delay_compensation=bool(values["delay_compensation"]),
             dead_zone=float(values["dead_zone_compensation"]),
             dead_zone_threshold=float(values["dead_zone_threshold"]),
-            controller_params=design if design is not None else design_params_from_values(values, controller),
         )
+        plugin = plugins.controller_plugin(controller)
+        settings.controller_params = (dict(design) if design is not None
+                                      else plugin.design(plugin_values(values, plugin.prefix), settings))
+        return settings
 
     def _build(self, settings: LoopSettings):
         controller = build_linear_controller(settings)
@@ -267,6 +178,10 @@ class ControllerNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         if self._syncing_parameters:
             return SetParametersResult(successful=True)
+        refused = refusals(self.schema, ((p.name, p.value) for p in params), RENAMED_CONTROLLER)
+        if refused:
+            self.counters["refused_configurations"] += 1
+            return SetParametersResult(successful=False, reason="; ".join(refused))
         monitoring = {p.name: p.value for p in params if p.name in MONITORING_PARAMETERS}
         try:
             period = state_period_ns(monitoring["state_publish_rate"]) if "state_publish_rate" in monitoring else None
@@ -344,7 +259,10 @@ class ControllerNode(Node):
     def _request_observer(self, observer: str, params: dict, previous: str | None = None) -> None:
         """Ask the observer node (asynchronously) to switch; its own validation has the last word
         (refused, and ``previous`` given: the controller goes back to ``previous``)."""
-        prefix = observer
+        try:
+            prefix = plugins.observer_plugin(observer).prefix
+        except DesignError:
+            prefix = observer
         request = SetParameters.Request()
         request.parameters = [parameter_msg("observer", observer)] + [
             parameter_msg(f"{prefix}.{key}", value) for key, value in params.items()]

@@ -722,10 +722,17 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
     :data:`STICTION_DEFAULTS`.  ``observer`` (or params['observer']) picks the report's defaults for the state-feedback
     designs (default 'kalman').  The designs are checked continuous (closed-loop poles) and, unless
     check_discrete is False, sampled at ``rate`` with the loop delays.  Any problem raises
-    :class:`DesignError` naming it.
+    :class:`DesignError` naming it.  The controller node builds them through their plugins
+    (:mod:`pantograph_control.builtin_plugins`), which call the same builders.
     """
     if not isinstance(name, str) or name not in CONTROLLER_NAMES:
         raise DesignError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLER_NAMES)}")
+    return _BUILDERS[name](name, params, model, rate, observer)
+
+
+def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float, observer: str | None):
+    """What every linear law shares: the models, the period, the observer the defaults are for,
+    the stiction and friction defaults and the feed-forward lead."""
     if not isinstance(params, (Mapping, type(None))):
         raise DesignError(f"controller parameters must be a mapping, got {type(params).__name__}")
     models = as_joint_models(model)
@@ -752,37 +759,54 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
         raise DesignError(f"{name}: {exc}") from None
     if "feedforward_lead" not in p:
         p["feedforward_lead"] = [ts + m.delay for m in models]
-    if name == "p":
-        p = _split_params(p, _COMMON | {"kp"}, "p controller")
-        check = bool(p.pop("check_discrete", True))
-        kp = _gain2("kp", p.pop("kp", 10.0))
+    return models, ts, p, obs
+
+
+def build_p(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
+            observer: str | None = None) -> "PController":
+    """The P controller (report 5.1): kp [V/rad] (default 10)."""
+    models, ts, p, _ = _prepare(name, params, model, rate, observer)
+    p = _split_params(p, _COMMON | {"kp"}, "p controller")
+    check = bool(p.pop("check_discrete", True))
+    kp = _gain2("kp", p.pop("kp", 10.0))
+    for j, m in enumerate(models):
+        design.design_p(float(kp[j]), m)
+    if check:
+        _check_discrete(models, ts, np.column_stack([kp, np.zeros(2)]), np.zeros(2), "P controller")
+    return PController(kp, ts, models, **p)
+
+
+def build_pv(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
+             observer: str | None = None) -> "PVController":
+    """The PV controller (report 5.2): kp, kv, or peak_time and overshoot (default 0.3 s, 0.2 %)."""
+    models, ts, p, _ = _prepare(name, params, model, rate, observer)
+    # (the derivative filter of the report's PV is the 'derivative' observer's cutoff)
+    p = _split_params(p, _COMMON | {"kp", "kv", "peak_time", "overshoot"}, "pv controller")
+    check = bool(p.pop("check_discrete", True))
+    if ("kp" in p) != ("kv" in p):
+        raise DesignError("pv controller: give both kp and kv, or neither (then peak_time/overshoot)")
+    if "kp" in p:
+        if "peak_time" in p or "overshoot" in p:
+            raise DesignError("pv controller: give either kp/kv or peak_time/overshoot, not both")
+        kp, kv = _gain2("kp", p.pop("kp")), _gain2("kv", p.pop("kv"))
         for j, m in enumerate(models):
-            design.design_p(float(kp[j]), m)
-        if check:
-            _check_discrete(models, ts, np.column_stack([kp, np.zeros(2)]), np.zeros(2), "P controller")
-        return PController(kp, ts, models, **p)
-    if name == "pv":
-        # (the derivative filter of the report's PV is the 'derivative' observer's cutoff)
-        p = _split_params(p, _COMMON | {"kp", "kv", "peak_time", "overshoot"}, "pv controller")
-        check = bool(p.pop("check_discrete", True))
-        if ("kp" in p) != ("kv" in p):
-            raise DesignError("pv controller: give both kp and kv, or neither (then peak_time/overshoot)")
-        if "kp" in p:
-            if "peak_time" in p or "overshoot" in p:
-                raise DesignError("pv controller: give either kp/kv or peak_time/overshoot, not both")
-            kp, kv = _gain2("kp", p.pop("kp")), _gain2("kv", p.pop("kv"))
-            for j, m in enumerate(models):
-                design.pv_from_gains(float(kp[j]), float(kv[j]), m)
-        else:
-            tp = p.pop("peak_time", 0.3)
-            po = p.pop("overshoot", 0.2)
-            ds = _per_joint(models, lambda m: design.design_pv(tp, po, m))
-            kp = np.array([d.kp for d in ds])
-            kv = np.array([d.kv for d in ds])
-        if check:
-            _check_discrete(models, ts, np.column_stack([kp, kv]), np.zeros(2), "PV controller")
-        return PVController(kp, kv, ts, models, **p)
-    # state feedback
+            design.pv_from_gains(float(kp[j]), float(kv[j]), m)
+    else:
+        tp = p.pop("peak_time", 0.3)
+        po = p.pop("overshoot", 0.2)
+        ds = _per_joint(models, lambda m: design.design_pv(tp, po, m))
+        kp = np.array([d.kp for d in ds])
+        kv = np.array([d.kv for d in ds])
+    if check:
+        _check_discrete(models, ts, np.column_stack([kp, kv]), np.zeros(2), "PV controller")
+    return PVController(kp, kv, ts, models, **p)
+
+
+def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
+                         observer: str | None = None) -> "StateFeedbackController":
+    """State feedback with integral action (report 6): by pole placement
+    (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given gains kx, ki."""
+    models, ts, p, obs = _prepare(name, params, model, rate, observer)
     sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup", "back_calculation_gain",
                          "integrator_deadband", "reference_jump"}
     if name == "state_feedback_place":
@@ -838,6 +862,11 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
     return ctrl
 
 
+
+_BUILDERS = {"p": build_p, "pv": build_pv, "state_feedback_place": build_state_feedback,
+             "state_feedback_lq": build_state_feedback}
+
+
 def make_observer(name: str, params: Mapping[str, Any] | None = None,
                   model: ServoModel | Sequence[ServoModel] | None = None, rate: float = 1000.0) -> Observer:
     """Build an observer by name (:data:`OBSERVER_NAMES`) at ``rate`` (Hz).
@@ -851,32 +880,43 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
     """
     if not isinstance(name, str) or name not in OBSERVER_NAMES:
         raise DesignError(f"unknown observer {name!r}; valid: {', '.join(OBSERVER_NAMES)}")
+    return _OBSERVER_BUILDERS[name](params, model, rate)
+
+
+def build_derivative(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
+    """The filtered-derivative observer: cutoff [rad/s], damping, method."""
+    p = _split_params(params, {"cutoff", "damping", "method"}, "derivative observer")
+    return DerivativeObserver(_rate(rate), **p)
+
+
+def build_luenberger(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
+    """The Luenberger observer: poles, gain, or method 'lq' with q and r (report 6.2)."""
     ts = _rate(rate)
-    if name == "derivative":
-        p = _split_params(params, {"cutoff", "damping", "method"}, "derivative observer")
-        return DerivativeObserver(ts, **p)
-    if name == "luenberger":
-        p = _split_params(params, {"poles", "gain", "method", "q", "r", "delay_compensation",
-                                   "dead_zone", "stiction_velocity", "friction_stribeck_velocity"},
-                          "luenberger observer")
-        for key, value in OBSERVER_FRICTION.items():
-            p.setdefault(key, value)
-        method = p.pop("method", "place")
-        if method not in ("place", "acker", "lq"):
-            raise DesignError(f"luenberger method must be 'place' or 'lq', got {method!r}")
-        if method == "lq":
-            if "poles" in p or "gain" in p:
-                raise DesignError("luenberger method 'lq' takes q and r, not poles or gain")
-            m0 = as_joint_models(model)[0]
-            d = design.design_luenberger_lq(p.pop("q", 50.0), p.pop("r", 1.0), m0)
-            return LuenbergerObserver(ts, model, poles=None, gain=d.gain, **p)
-        if "q" in p or "r" in p:
-            raise DesignError("luenberger q and r need method='lq'")
-        if "gain" in p:
-            if "poles" in p:
-                raise DesignError("luenberger: give poles or gain, not both")
-            return LuenbergerObserver(ts, model, poles=None, gain=p.pop("gain"), **p)
-        return LuenbergerObserver(ts, model, poles=p.pop("poles", (-400.0, -100.0)), **p)
+    p = _split_params(params, {"poles", "gain", "method", "q", "r", "delay_compensation",
+                               "dead_zone", "stiction_velocity", "friction_stribeck_velocity"},
+                      "luenberger observer")
+    for key, value in OBSERVER_FRICTION.items():
+        p.setdefault(key, value)
+    method = p.pop("method", "place")
+    if method not in ("place", "acker", "lq"):
+        raise DesignError(f"luenberger method must be 'place' or 'lq', got {method!r}")
+    if method == "lq":
+        if "poles" in p or "gain" in p:
+            raise DesignError("luenberger method 'lq' takes q and r, not poles or gain")
+        m0 = as_joint_models(model)[0]
+        d = design.design_luenberger_lq(p.pop("q", 50.0), p.pop("r", 1.0), m0)
+        return LuenbergerObserver(ts, model, poles=None, gain=d.gain, **p)
+    if "q" in p or "r" in p:
+        raise DesignError("luenberger q and r need method='lq'")
+    if "gain" in p:
+        if "poles" in p:
+            raise DesignError("luenberger: give poles or gain, not both")
+        return LuenbergerObserver(ts, model, poles=None, gain=p.pop("gain"), **p)
+    return LuenbergerObserver(ts, model, poles=p.pop("poles", (-400.0, -100.0)), **p)
+
+
+def build_kalman(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
+    """The Kalman observer (report 6.3): q, r, noise, steady_state, delay_compensation."""
     p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation",
                                "dead_zone", "stiction_velocity", "friction_stribeck_velocity"}, "kalman observer")
     for key, value in OBSERVER_FRICTION.items():
@@ -884,4 +924,7 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
     # the filter starts at the steady-state covariance, so propagating P changes nothing
     # (1.5e-16 rad over a closed-loop run, bench/bench_core.py) and costs 2.5x the update
     p.setdefault("steady_state", True)
-    return KalmanObserver(ts, model, **p)
+    return KalmanObserver(_rate(rate), model, **p)
+
+
+_OBSERVER_BUILDERS = {"derivative": build_derivative, "luenberger": build_luenberger, "kalman": build_kalman}

@@ -33,14 +33,14 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence, describe,
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
                                                 parameter_values, run_node)
+from pantograph_kinematics.parameter_schema import declare
 
-from .configuration import LoopSettings, build_observer, models_from, params_from_mapping
-from .controllers import OBSERVER_NAMES
+from . import plugins
+from .configuration import LoopSettings, build_observer, models_from
 from .design import DesignError
-
-OBSERVER_PARAMETER_PREFIXES = ("derivative", "luenberger", "kalman")
+from .node_schemas import observer_node_schema, plugin_values, refusals
 #: Largest plausible applied voltage [V]: beyond the amplifier's reach a message is corrupted.
 MAX_VOLTAGE = 100.0
 #: The voltage [V] whose no-load speed (gain x V), doubled, bounds how far a joint can move between
@@ -48,13 +48,6 @@ MAX_VOLTAGE = 100.0
 #: plant moved or the encoders re-zeroed, not motion: the observer starts again at the new angles.
 VOLTAGE_FOR_SPEED_BOUND = 10.0
 JUMP_MARGIN = 0.02
-
-
-def declare_model_parameters(node: Node) -> None:
-    """``model.gain``, ``model.time_constant``, ``model.delay`` per joint (report 4.3 defaults)."""
-    node.declare_parameter("model.gain", [1.53, 1.53], describe("K per joint [rad/(V s)] (report 4.3)"))
-    node.declare_parameter("model.time_constant", [0.0439, 0.0439], describe("tau per joint [s] (report 4.3)"))
-    node.declare_parameter("model.delay", [0.01, 0.01], describe("input delay d per joint [s] (report 4.3)"))
 
 
 def model_from_parameters(node: Node, overrides: dict | None = None):
@@ -68,15 +61,10 @@ class ObserverNode(Node):
 
     def __init__(self, node_name: str = "observer", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        self.declare_parameter("observer", "kalman", describe(f"observer: one of {', '.join(OBSERVER_NAMES)}"))
-        self.declare_parameter("rate", 1000.0, describe("rate of joint_states [Hz] (the driver's rate)", 10.0, 2000.0, read_only=True))
-        self.declare_parameter("executor", "events", describe("executor when run alone", read_only=True))
-        declare_model_parameters(self)
-        self.declare_parameter("derivative.cutoff", 50.0, describe("filtered-derivative cutoff [rad/s] (report 5.4.2)", 1.0, 5000.0))
-        self.declare_parameter("derivative.damping", 0.9, describe("filtered-derivative damping (report 5.2)", 0.1, 2.0))
-        self.declare_parameter("luenberger.poles", [-400.0, -100.0], describe("Luenberger poles [rad/s] (report 6.2.1)"))
-        self.declare_parameter("kalman.q", 50.0, describe("Kalman process noise intensity Q = q I2 (report 6.3)", 1e-9, 1e9))
-        self.declare_parameter("kalman.r", 0.1, describe("Kalman measurement noise R (report 6.3)", 1e-12, 1e9))
+        # every parameter from the schemas: the node's, the model's, each observer plugin's under
+        # its prefix (parameters/*.yaml; node_schemas)
+        self.schema = observer_node_schema()
+        declare(self, self.schema)
 
         self.settings = self._settings()
         self.observer = build_observer(self.settings)
@@ -105,12 +93,17 @@ class ObserverNode(Node):
     # ------------------------------------------------------------ parameters
     def _settings(self, overrides: dict | None = None) -> LoopSettings:
         values = {**parameter_values(self), **(overrides or {})}
-        name = values["observer"]
-        params = params_from_mapping(values, name) if name in OBSERVER_PARAMETER_PREFIXES else {}
-        return LoopSettings(observer=name, rate=float(values["rate"]), models=model_from_parameters(self, overrides),
-                            observer_params=params)
+        plugin = plugins.observer_plugin(values["observer"])
+        settings = LoopSettings(observer=values["observer"], rate=float(values["rate"]),
+                                models=model_from_parameters(self, overrides))
+        settings.observer_params = plugin.design(plugin_values(values, plugin.prefix), settings)
+        return settings
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        refused = refusals(self.schema, ((p.name, p.value) for p in params))
+        if refused:
+            self.counters["refused_configurations"] += 1
+            return SetParametersResult(successful=False, reason="; ".join(refused))
         overrides = {p.name: p.value for p in params}
         try:
             settings = self._settings(overrides)

@@ -100,9 +100,11 @@ def test_runtime_change_applies_without_rebuilding_and_bad_values_are_refused(co
         for bad in (-1.0, 5000.0, math.nan, math.inf):
             result = node.set_parameters([Parameter("state_publish_rate", value=bad)])[0]
             assert not result.successful
-        # (rclpy checks the descriptor's range first; the callback checks again and names the rule)
+        # (rclpy checks the descriptor's range first; the callback checks the schema and names the rule)
         result = node._on_set_parameters([Parameter("state_publish_rate", value=math.nan)])
-        assert not result.successful and "state_publish_rate must be in [0, 2000] Hz" in result.reason
+        assert not result.successful and "state_publish_rate must be finite" in result.reason
+        result = node._on_set_parameters([Parameter("state_publish_rate", value=5000.0)])
+        assert not result.successful and "state_publish_rate must be in [0, 2000]" in result.reason
         assert node._state_period_ns == 20_000_000
         assert node.get_parameter("state_publish_rate").value == 50.0
         assert node.set_parameters([Parameter("state_publish_rate", value=0.0)])[0].successful

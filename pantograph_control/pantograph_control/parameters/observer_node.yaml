@@ -1,0 +1,21 @@
+# Parameters of the observer node (pantograph_control/observer_node.py), in
+# generate_parameter_library's format (pantograph_kinematics/parameter_schema.py). The observers'
+# own parameters are in their plugins' schemas (derivative.yaml, luenberger.yaml, kalman.yaml);
+# model.* is model.yaml, shared with the controller node.
+observer_node:
+  observer:
+    type: string
+    default_value: kalman
+    description: "observer plugin in charge (entry-point group pantograph.observers; ours: derivative, luenberger, kalman)"
+  rate:
+    type: double
+    default_value: 1000.0
+    description: "rate of joint_states [Hz] (the driver's rate)"
+    read_only: true
+    validation:
+      bounds<>: [10.0, 2000.0]
+  executor:
+    type: string
+    default_value: events
+    description: "executor when run alone"
+    read_only: true

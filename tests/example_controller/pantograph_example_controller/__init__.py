@@ -1,0 +1,1 @@
+"""An example controller plugin (README "Write your own controller")."""

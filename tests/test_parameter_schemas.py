@@ -1,0 +1,154 @@
+"""Parameters from one schema per node (issue 16, item 4): the schema format and its validation,
+the README's tables and the shipped pantograph.yaml against the schemas, the plugins' defaults
+against the pure-core designs, and the controller and observer nodes declaring and validating from
+them (renamed parameters refused with the new name)."""
+from __future__ import annotations
+
+import math
+import pathlib
+
+import pytest
+import yaml
+
+from pantograph_kinematics.parameter_schema import Schema, SchemaError
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _flatten(mapping, prefix=""):
+    for key, value in mapping.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            yield from _flatten(value, name + ".")
+        else:
+            yield name, value
+
+
+def schemas():
+    from pantograph_control.node_schemas import controller_node_schema, observer_node_schema
+
+    return {"/pantograph/controller": controller_node_schema("pantograph_control"),
+            "/pantograph/observer": observer_node_schema("pantograph_control")}
+
+
+# ------------------------------------------------------------------------------ the format
+SCHEMA = """
+node:
+  gain: {type: double, default_value: 1.0, description: "a gain", validation: {bounds<>: [0.0, 2.0]}}
+  mode: {type: string, default_value: a, validation: {one_of<>: [[a, b]]}}
+  pair: {type: double_array, default_value: [1.0, 2.0], validation: {fixed_size<>: [2], element_bounds<>: [0.0, 5.0]}}
+  group:
+    count: {type: int, default_value: 3, read_only: true, validation: {gt_eq<>: [1]}}
+"""
+
+
+def test_a_schema_names_its_parameters_by_their_path_and_validates_each_rule():
+    schema = Schema.from_yaml(SCHEMA, "plugin")
+    assert [s.name for s in schema] == ["plugin.gain", "plugin.mode", "plugin.pair", "plugin.group.count"]
+    assert schema.defaults()["plugin.group.count"] == 3 and schema.specs["plugin.group.count"].read_only
+    assert schema.check("plugin.gain", 1.5) is None
+    bad = {"plugin.gain": (2.5, "must be in [0, 2]"), "plugin.mode": ("c", "must be one of a, b"),
+           "plugin.pair": ([1.0], "must have 2 values"), "plugin.group.count": (0, "must be >= 1")}
+    for name, (value, reason) in bad.items():
+        assert reason in schema.check(name, value) and name in schema.check(name, value)
+    assert "values must be in [0, 5]" in schema.check("plugin.pair", [1.0, 9.0])
+    assert "must be finite" in schema.check("plugin.gain", math.nan)
+    assert "must be a double" in schema.check("plugin.gain", "x")
+    assert "unknown parameter" in schema.check("plugin.nothing", 1.0)
+
+
+@pytest.mark.parametrize("text,reason", [
+    ("n: {x: {type: float, default_value: 1.0}}", "type must be one of"),
+    ("n: {x: {type: double}}", "default_value is required"),
+    ("n: {x: {type: double, default_value: 1.0, validation: {between<>: [0, 1]}}}", "unknown validator"),
+    ("n: {x: {type: double, default_value: 5.0, validation: {bounds<>: [0, 1]}}}", "default_value of x must be in"),
+    ("n: {x: {type: double, default_value: 1.0, color: red}}", "unknown keys"),
+])
+def test_a_malformed_schema_is_refused_when_loaded(text, reason):
+    with pytest.raises(SchemaError, match=reason):
+        Schema.from_yaml(text)
+
+
+# ------------------------------------------------------------------------------ README and YAML
+def test_the_readme_tables_are_the_schemas():
+    from pantograph_control.node_schemas import readme_tables, render_readme
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert render_readme(text, readme_tables()) == text, \
+        "README parameter tables differ from the schemas: python -m pantograph_control.node_schemas README.md"
+
+
+def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
+    shipped = yaml.safe_load((ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
+    by_node = schemas()
+    checked = 0
+    for node, schema in by_node.items():
+        for name, value in _flatten(shipped[node]["ros__parameters"]):
+            assert name in schema, f"{node}: {name} is in pantograph.yaml but in no schema"
+            assert schema.check(name, value) is None, schema.check(name, value)
+            checked += 1
+        # the keys for every node: validated where the node declares them
+        for name, value in _flatten(shipped["/**"]["ros__parameters"]):
+            if name in schema:
+                assert schema.check(name, value) is None, schema.check(name, value)
+    assert checked >= 10
+
+
+# ------------------------------------------------------------------------------ plugins
+def test_the_reports_controllers_and_observers_are_plugins_whose_defaults_are_the_designs():
+    from pantograph_control import controllers, plugins
+    from pantograph_control.mpc import MpcConfig
+
+    assert {"p", "pv", "state_feedback_place", "state_feedback_lq", "mpc"} <= set(plugins.available(plugins.CONTROLLER_GROUP))
+    assert {"derivative", "luenberger", "kalman"} <= set(plugins.available(plugins.OBSERVER_GROUP))
+    d = schemas()["/pantograph/controller"].defaults()
+    for obs in controllers.OBSERVER_NAMES:
+        assert d[f"lq.{obs}.r"] == controllers.DEFAULT_LQ_R[obs]
+        assert tuple(d[f"place.{obs}.poles"]) == controllers.DEFAULT_STATE_FEEDBACK_POLES[obs]
+    assert MpcConfig().q_position == (d["mpc.tracking_weight"],) * 2 and d["mpc.solver"] == MpcConfig().solver
+    with pytest.raises(plugins.UnknownPlugin, match="available: .*kalman"):
+        plugins.observer_plugin("particle_filter")
+
+
+# ------------------------------------------------------------------------------ the nodes
+def test_the_nodes_declare_every_schema_parameter_with_its_description_and_range(rclpy_context):
+    from pantograph_control.controller_node import ControllerNode
+    from pantograph_control.observer_node import ObserverNode
+
+    for node_type, key in ((ControllerNode, "/pantograph/controller"), (ObserverNode, "/pantograph/observer")):
+        node = node_type()
+        try:
+            for spec in schemas()[key]:
+                assert node.has_parameter(spec.name), spec.name
+                descriptor = node.describe_parameter(spec.name)
+                assert descriptor.description == spec.description and descriptor.read_only == spec.read_only
+                if spec.bounds() and spec.type == "double":
+                    assert descriptor.floating_point_range[0].to_value == spec.bounds()[1]
+        finally:
+            node.destroy_node()
+
+
+@pytest.mark.parametrize("old,new", [("lq.r", "lq.kalman.r"), ("place.poles", "place.kalman.poles")])
+def test_a_renamed_parameter_is_refused_with_its_new_name(rclpy_context, old, new):
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.controller_node import ControllerNode
+
+    with pytest.raises(ValueError, match=f"{old} was renamed: use .*{new}"):
+        ControllerNode(parameter_overrides=[Parameter(old, value=5.0 if old == "lq.r" else [-1.0, -2.0, -3.0])])
+    node = ControllerNode()
+    try:
+        result = node.set_parameters([Parameter(old, value=3.0)])[0]
+        assert not result.successful and new in result.reason
+        assert node.set_parameters([Parameter(new, value=node.get_parameter(new).value)])[0].successful
+    finally:
+        node.destroy_node()
+
+
+def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
+    from rclpy.parameter import Parameter
+
+    from pantograph_control.observer_node import ObserverNode
+
+    with pytest.raises(ValueError, match="luenberger.poles must have 2 values"):
+        ObserverNode(parameter_overrides=[Parameter("luenberger.poles", value=[-400.0, -100.0, -50.0])])
