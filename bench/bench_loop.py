@@ -158,10 +158,11 @@ def circle_revolutions(seconds: float, angular_rate: float = 1.25) -> float:
 
 
 def controller_parameters(controller: str, observer: str, rate: float) -> dict:
-    """Controller / observer overrides; the MPC solves at rate / round(rate / 200) (a divisor of the rate)."""
+    """Controller / observer overrides; the MPC solves at rate / round(rate / 200) (a divisor of the
+    rate: its default ``mpc.period`` 5 ms)."""
     out = {"controller": controller, "observer": observer}
     if controller == "mpc":
-        out["mpc.rate"] = rate / max(1, round(rate / 200.0))
+        out["mpc.period"] = 0.005
     return out
 
 

@@ -33,9 +33,15 @@ def declared_executables() -> list[tuple[str, str]]:
     found = []
     for package in PACKAGES:
         tree = ast.parse((ROOT / package / "setup.py").read_text())
+        # the console_scripts of entry_points (the other groups are plugins, not executables)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and " = " in node.value and ":" in node.value:
-                found.append((package, node.value.split(" = ")[0].strip()))
+            if not isinstance(node, ast.Dict):
+                continue
+            for key, value in zip(node.keys, node.values):
+                if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                    for item in ast.walk(value):
+                        if isinstance(item, ast.Constant) and isinstance(item.value, str) and " = " in item.value:
+                            found.append((package, item.value.split(" = ")[0].strip()))
     return found
 
 

@@ -25,10 +25,11 @@ def _flatten(mapping, prefix=""):
 
 
 def schemas():
-    from pantograph_control.node_schemas import controller_node_schema, observer_node_schema
+    from pantograph_control.node_schemas import controller_node_schema, observer_node_schema, open_loop_node_schema
 
     return {"/pantograph/controller": controller_node_schema("pantograph_control"),
-            "/pantograph/observer": observer_node_schema("pantograph_control")}
+            "/pantograph/observer": observer_node_schema("pantograph_control"),
+            "/pantograph/open_loop": open_loop_node_schema()}
 
 
 # ------------------------------------------------------------------------------ the format
@@ -83,7 +84,7 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
     by_node = schemas()
     checked = 0
     for node, schema in by_node.items():
-        for name, value in _flatten(shipped[node]["ros__parameters"]):
+        for name, value in _flatten(shipped.get(node, {}).get("ros__parameters", {})):
             assert name in schema, f"{node}: {name} is in pantograph.yaml but in no schema"
             assert schema.check(name, value) is None, schema.check(name, value)
             checked += 1
@@ -114,8 +115,10 @@ def test_the_reports_controllers_and_observers_are_plugins_whose_defaults_are_th
 def test_the_nodes_declare_every_schema_parameter_with_its_description_and_range(rclpy_context):
     from pantograph_control.controller_node import ControllerNode
     from pantograph_control.observer_node import ObserverNode
+    from pantograph_control.open_loop_node import OpenLoopNode
 
-    for node_type, key in ((ControllerNode, "/pantograph/controller"), (ObserverNode, "/pantograph/observer")):
+    for node_type, key in ((ControllerNode, "/pantograph/controller"), (ObserverNode, "/pantograph/observer"),
+                           (OpenLoopNode, "/pantograph/open_loop")):
         node = node_type()
         try:
             for spec in schemas()[key]:
@@ -150,5 +153,11 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
 
     from pantograph_control.observer_node import ObserverNode
 
+    from pantograph_control.open_loop_node import OpenLoopNode
+
     with pytest.raises(ValueError, match="luenberger.poles must have 2 values"):
         ObserverNode(parameter_overrides=[Parameter("luenberger.poles", value=[-400.0, -100.0, -50.0])])
+    with pytest.raises(ValueError, match=r"amplitude values must be in \[-10, 10\]"):
+        OpenLoopNode(parameter_overrides=[Parameter("amplitude", value=[12.0, 0.0])])
+    with pytest.raises(ValueError, match="profile must be one of square, sine, zero"):
+        OpenLoopNode(parameter_overrides=[Parameter("profile", value="triangle")])

@@ -117,14 +117,16 @@ class MPC(ControllerPlugin):
                              "soft_weight", "output_min", "output_max", "dead_zone_compensation", "friction_static",
                              "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing", "preview_delay",
                              "time_budget"})
-    #: parameters whose 0 leaves the runtime's own choice (the loop rate's, the MPC period)
-    _ZERO_FOLLOWS = ("rate", "time_budget")
+    #: parameters whose 0 leaves the runtime's own choice (the MPC period)
+    _ZERO_FOLLOWS = ("time_budget",)
 
     def __init__(self) -> None:
         self.parameters = _schema_text("mpc")
 
     def design(self, values, loop):
-        out = {k: v for k, v in values.items() if k not in ("soft_bounds", "output_min", "output_max")}
+        out = {k: v for k, v in values.items() if k not in ("period", "soft_bounds", "output_min", "output_max")}
+        if "period" in values:  # the solve rate: the loop rate over the whole ticks nearest the period
+            out["rate"] = loop.rate / max(1, round(loop.rate * values["period"]))
         for key in self._ZERO_FOLLOWS:
             if out.get(key) == 0:
                 out.pop(key)

@@ -1,9 +1,12 @@
 """``controller`` node: state_estimate + reference/joints -> cmd_voltage and controller/state.
 
 Each state_estimate (stamp t_k) is answered with a VoltageCommand stamped t_k, which the driver
-applies at tick k+1 (DESIGN section 3). The controller (``p``, ``pv``, ``state_feedback_place``,
-``state_feedback_lq``, ``mpc``) and the observer whose defaults it designs for are parameters; they
-change at run time with ``ros2 param set`` or the ``controller/configure`` service. Which observer
+applies at tick k+1 (DESIGN section 3). The controller (a plugin, :mod:`pantograph_control.plugins`:
+ours are ``p``, ``pv``, ``state_feedback_place``, ``state_feedback_lq``, ``mpc``) and the observer
+whose defaults it designs for are parameters; they change at run time with ``ros2 param set`` or the
+``controller/configure`` service. Every parameter is declared from the schemas
+(:mod:`pantograph_control.node_schemas`: the node's, the model's, each installed controller
+plugin's under its prefix), and a value that fails them is refused with the reason. Which observer
 runs has one source of truth, the observer node: a change of the controller's ``observer`` (by
 either way) asks the observer node to switch (refused there: the controller goes back to the one it
 runs, with an ERROR), and a change of the observer node's ``observer`` (``ros2 param set

@@ -20,6 +20,7 @@ RENAMED_CONTROLLER: dict[str, str] = {
     "lq.r": "lq.<observer>.r (lq.derivative.r, lq.luenberger.r, lq.kalman.r: the report's R per observer)",
     "place.poles": ("place.<observer>.poles (place.derivative.poles, place.luenberger.poles, "
                     "place.kalman.poles: the report's poles per observer)"),
+    "mpc.rate": "mpc.period (the solve period [s], rounded to whole ticks of the loop; 0.005 = 200 Hz at 1 kHz)",
 }
 
 
@@ -37,6 +38,11 @@ def controller_node_schema(package: str | None = None) -> Schema:
 def observer_node_schema(package: str | None = None) -> Schema:
     """The observer node's parameters: its own, the model's, every observer plugin's."""
     return _own("observer_node").merged(_own("model"), *plugins.plugin_schemas(plugins.OBSERVER_GROUP, package))
+
+
+def open_loop_node_schema() -> Schema:
+    """The open_loop node's parameters."""
+    return _own("open_loop_node")
 
 
 def plugin_values(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
@@ -80,7 +86,8 @@ def declare_renamed(node, renamed: Mapping[str, str]) -> None:
 #: rewrites them; tests/test_parameter_schemas.py checks them).
 def readme_tables() -> dict[str, str]:
     return {"controller": controller_node_schema(__package__).markdown_table(),
-            "observer": observer_node_schema(__package__).markdown_table()}
+            "observer": observer_node_schema(__package__).markdown_table(),
+            "open_loop": open_loop_node_schema().markdown_table()}
 
 
 def render_readme(text: str, tables: Mapping[str, str]) -> str:
@@ -104,9 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("readme")
     args = parser.parse_args(argv)
     with open(args.readme, encoding="utf-8") as f:
-        text = f.read()
+        text = render_readme(f.read(), readme_tables())  # before the file is opened for writing
     with open(args.readme, "w", encoding="utf-8") as f:
-        f.write(render_readme(text, readme_tables()))
+        f.write(text)
     return 0
 
 

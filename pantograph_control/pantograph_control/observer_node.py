@@ -2,8 +2,9 @@
 
 Each joint_states message (stamp t_k; position = encoder angle, effort = the voltage applied from
 t_k on) updates the selected observer, and the estimate is published with the same stamp. The
-observer is chosen by the ``observer`` parameter (``derivative``, ``luenberger``, ``kalman``) and can
-be switched at run time (``ros2 param set``, or the controller's ``controller/configure``); the new
+observer is chosen by the ``observer`` parameter (a plugin, :mod:`pantograph_control.plugins`: ours
+are ``derivative``, ``luenberger``, ``kalman``; the parameters are declared and validated from the
+schemas of :mod:`pantograph_control.node_schemas`) and can be switched at run time (``ros2 param set``, or the controller's ``controller/configure``); the new
 one starts from the current estimate. An invalid design is refused and the running one stays.
 
 A repeated stamp (the lockstep simulator asking again) is answered with the last estimate,

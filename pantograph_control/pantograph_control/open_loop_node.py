@@ -20,9 +20,10 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import CONTROL_QOS, NAMESPACE, STREAM_QOS, describe, plain, run_node
+from pantograph_kinematics.node_support import CONTROL_QOS, NAMESPACE, STREAM_QOS, run_node
+from pantograph_kinematics.parameter_schema import declare
 
-PROFILES = ("square", "sine", "zero")
+from .node_schemas import open_loop_node_schema
 
 
 def profile_voltage(profile: str, t: float, amplitude: float, period: float, omega: float, duration: float) -> float:
@@ -41,24 +42,9 @@ class OpenLoopNode(Node):
 
     def __init__(self, node_name: str = "open_loop", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        d = self.declare_parameter
-        d("profile", "square", describe(f"voltage profile: one of {', '.join(PROFILES)}", read_only=True))
-        d("amplitude", [1.0, 0.0], describe("amplitude per joint [V] (|V| <= 10)", read_only=True))
-        d("period", [0.5, 0.5], describe("square-wave period per joint [s]", read_only=True))
-        d("omega", [1.53, 1.53], describe("sine angular frequency per joint [rad/s]", read_only=True))
-        d("duration", 4.0, describe("length of the experiment [s]; 0 V afterwards", 0.0, 3600.0, read_only=True))
-        d("executor", "events", describe("executor when run alone", read_only=True))
-        values = {name: self.get_parameter(name).value for name in ("profile", "amplitude", "period", "omega", "duration")}
-        if values["profile"] not in PROFILES:
-            raise ValueError(f"profile must be one of {PROFILES}, got {values['profile']!r}")
-        for name in ("amplitude", "period", "omega"):
-            pair = values[name]
-            if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-                raise ValueError(f"{name} needs two finite values (servo_a, servo_b), got {plain(pair)}")
-        if any(abs(a) > 10.0 for a in values["amplitude"]):
-            raise ValueError(f"amplitude must be within 10 V, got {plain(values['amplitude'])}")
-        if any(p <= 0 for p in values["period"]):
-            raise ValueError(f"period must be > 0 s, got {plain(values['period'])}")
+        # every parameter from the schema (parameters/open_loop_node.yaml): declared, and refused
+        # at start-up with the reason when a value fails its validation
+        values = declare(self, open_loop_node_schema())
         self.values = values
         self.t_start: float | None = None
         self.publisher = self.create_publisher(VoltageCommand, "cmd_voltage", STREAM_QOS)

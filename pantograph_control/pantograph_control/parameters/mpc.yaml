@@ -1,11 +1,11 @@
 # Model predictive control (report 7.2), plugin "mpc", parameters under mpc.
 mpc:
-  rate:
+  period:
     type: double
-    default_value: 0.0
-    description: "solve rate [Hz], a divisor of rate; 0 = rate over the whole ticks nearest 5 ms (200 Hz at 1 kHz, 250 Hz at 500 Hz)"
+    default_value: 0.005
+    description: "solve period [s], rounded to whole ticks of the loop (5 ms: 200 Hz at 1 kHz, 250 Hz at 500 Hz)"
     validation:
-      bounds<>: [0.0, 2000.0]
+      bounds<>: [0.0005, 1.0]
   horizon:
     type: int
     default_value: 20
