@@ -4,6 +4,7 @@ cleanly on SIGINT; a command-line tool answers --help."""
 from __future__ import annotations
 
 import ast
+import configparser
 import tempfile
 import subprocess
 import uuid
@@ -29,10 +30,16 @@ HARDWARE = {"driver"}
 
 
 def declared_executables() -> list[tuple[str, str]]:
+    """(package, name) of every console script a package declares, in setup.cfg
+    (``[options.entry_points]``) or in setup.py's ``entry_points`` (the other entry-point groups
+    are plugins, not executables)."""
     found = []
     for package in PACKAGES:
+        cfg = configparser.ConfigParser()
+        cfg.read(ROOT / package / "setup.cfg")
+        scripts = cfg.get("options.entry_points", "console_scripts", fallback="")
+        found += [(package, line.split("=")[0].strip()) for line in scripts.splitlines() if "=" in line]
         tree = ast.parse((ROOT / package / "setup.py").read_text())
-        # the console_scripts of entry_points (the other groups are plugins, not executables)
         for node in ast.walk(tree):
             if not isinstance(node, ast.Dict):
                 continue
@@ -49,6 +56,8 @@ DECLARED = declared_executables()
 
 def test_every_executable_is_classified():
     names = {name for _, name in DECLARED}
+    # every package's executables are found, wherever they are declared
+    assert {"ik", "trajectory_generator", "driver", "simulator", "controller", "bringup"} <= names
     assert names, "no executable declared"
     unknown = names - set(NODES) - TOOLS - HARDWARE
     assert not unknown, f"executables without a start-up test: {unknown}"
