@@ -67,3 +67,25 @@ def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, 
             except subprocess.TimeoutExpired:
                 os.killpg(bringup.pid, signal.SIGKILL)
         log.close()
+
+
+def test_only_starts_one_hosts_share_and_refuses_unknown_roles(capsys):
+    """``bringup --only``: the roles named (the recorder among them records without --record), in
+    the stack's order; an unknown, repeated or empty role list is an error naming the known roles."""
+    import pytest
+
+    from pantograph_control.bringup import ONLY_ROLES, node_specs, parse_args
+
+    options = parse_args(["--only", "recorder,driver"])
+    assert [s.role for s in node_specs(options)] == ["driver", "recorder"]
+    options = parse_args(["--only", "observer, controller,ik,trajectory_generator", "--processes"])
+    assert [s.role for s in node_specs(options)] == ["observer", "controller", "ik", "trajectory_generator"]
+    assert [s.role for s in node_specs(parse_args([]))] == list(ONLY_ROLES[:-1])  # no --only: the whole stack
+    for bad, why in (("driver,plotter", "unknown role 'plotter'"), ("driver,driver", "more than once"),
+                     (",", "at least one role")):
+        with pytest.raises(SystemExit) as exit_info:
+            parse_args(["--only", bad])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert why in err, err
+        assert "trajectory_generator" in err or why == "more than once", err

@@ -2,7 +2,7 @@
 
     bringup [--plant sim|quanser] [--controller NAME] [--observer NAME] [--params FILE]
             [--mode realtime|lockstep] [--processes] [--record [BAG]] [--storage mcap|sqlite3]
-            [--executor events|single_threaded] [--duration SECONDS]
+            [--executor events|single_threaded] [--duration SECONDS] [--only ROLE,ROLE,...]
 
 The five nodes (servo driver or simulator, observer, controller, ik, trajectory_generator, and
 the recorder with ``--record``) run in one process on one executor (default), or each in its own
@@ -12,6 +12,11 @@ the recorder last (the bag is finalised). If a node process dies, bringup says w
 others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
 ERROR status it sees (a node that cannot hold its rate, an e-stop, a fault), at most once per
 ``DiagnosticsPrinter.interval`` per status unless its level changes, and once when it is OK again.
+
+``--only`` starts one host's share of the stack (README, "Two hosts"): e.g. ``--only
+driver,recorder`` beside the card and ``--only observer,controller,ik,trajectory_generator`` on the
+other machine (the roles of :data:`ROLES` and ``recorder``; ``recorder`` in it records without
+``--record``). An unknown role is refused with the list of the known ones.
 """
 from __future__ import annotations
 
@@ -26,6 +31,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 ROLES = ("driver", "observer", "controller", "ik", "trajectory_generator")
+#: What ``--only`` accepts: the stack's roles and the recorder.
+ONLY_ROLES = ROLES + ("recorder",)
 
 
 @dataclass
@@ -65,6 +72,22 @@ class BringupOptions:
     storage: str = "mcap"
     executor: str = "events"
     duration: float | None = None
+    only: tuple[str, ...] | None = None  # the roles to start (None: all; see parse_only)
+
+
+def parse_only(text: str) -> tuple[str, ...]:
+    """``--only`` text (comma-separated roles) -> the roles; ValueError naming an unknown or
+    repeated one, or an empty list."""
+    roles = tuple(r.strip() for r in text.split(",") if r.strip())
+    if not roles:
+        raise ValueError(f"--only needs at least one role of {', '.join(ONLY_ROLES)}")
+    for role in roles:
+        if role not in ONLY_ROLES:
+            raise ValueError(f"unknown role {role!r} in --only; choose from {', '.join(ONLY_ROLES)}")
+    repeated = sorted({r for r in roles if roles.count(r) > 1})
+    if repeated:
+        raise ValueError(f"--only names {', '.join(repeated)} more than once")
+    return roles
 
 
 def node_specs(options: BringupOptions) -> list[NodeSpec]:
@@ -108,12 +131,14 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
                          factory("pantograph_kinematics.trajectory_generator_node", "TrajectoryGeneratorNode"),
                          dict(sim_time))
     specs = [driver, observer, controller, ik, generator]
-    if options.record is not None:
+    if options.record is not None or (options.only is not None and "recorder" in options.only):
         overrides = {"storage": options.storage, **sim_time}
         if options.record:
             overrides["path"] = options.record
         specs.append(NodeSpec("recorder", "pantograph_control", "recorder", "recorder",
                               factory("pantograph_control.recorder_node", "RecorderNode"), overrides))
+    if options.only is not None:
+        specs = [spec for spec in specs if spec.role in options.only]
     return specs
 
 
@@ -323,10 +348,18 @@ def parse_args(argv: list[str] | None) -> BringupOptions:
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     parser.add_argument("--executor", choices=("events", "single_threaded"), default="events")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument("--only", metavar="ROLES",
+                        help=f"start only these roles, comma-separated, of {','.join(ONLY_ROLES)} "
+                             "(one host's share: e.g. driver,recorder beside the card)")
     args = parser.parse_args(argv)
     options = BringupOptions(plant=args.plant, controller=args.controller, observer=args.observer,
                              mode=args.mode, processes=args.processes, record=args.record, storage=args.storage,
                              executor=args.executor, duration=args.duration)
+    if args.only is not None:
+        try:
+            options.only = parse_only(args.only)
+        except ValueError as exc:
+            parser.error(str(exc))
     if args.params is not None:
         options.params = args.params
     if not options.params.is_file():

@@ -51,6 +51,11 @@ backend, refused otherwise (the real machine brings its own). The tick still adv
 the command answering the current tick arrives (deterministic), but the command is handed to the
 safety layer at the tick the fault model says, or never; ``effort`` stays the voltage applied.
 The injected faults are counted on /diagnostics (``timing_faults.*``).
+
+One writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): when two
+writers answer the same ticks with different voltages, every command is refused and the motors
+get 0 V until one is left (``writer_timeout`` after the last second answer); logged at WARN once
+per conflict (INFO when over), on /diagnostics at WARN with the writers' node names.
 """
 from __future__ import annotations
 
@@ -77,6 +82,7 @@ from pantograph_kinematics.loop_health import Event, LoopHealth, Share, Throttle
 from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
+from .command_writers import WriterGuard
 from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
 from .sign_check import SignCheck, SignCheckConfig, run_sign_check
 from .timing_faults import TimingFaultConfig, TimingFaults
@@ -114,6 +120,7 @@ class ServoDriverNode(Node):
         self.timing_faults = self._timing_faults()
         self.safety = SafetyLayer(self._safety_config())
         self.safety.on_event = self._log_safety_event
+        self.writer_guard = WriterGuard(timeout=float(self.get_parameter("writer_timeout").value))
         self.backend.open()
         # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time);
         # armed at the first tick (module docstring)
@@ -213,6 +220,8 @@ class ServoDriverNode(Node):
         declare("slew_rate", 5000.0, describe("output slew-rate limit [V/s] (5 V per ms)", 1.0, 1e6))
         declare("watchdog_periods", 20, describe("0 V after this many periods without a valid command", 1, 10000, integer=True))
         declare("max_command_age", 0.05, describe("reject commands older than this [s]", 0.0005, 10.0))
+        declare("writer_timeout", 0.2, describe("two writers on cmd_voltage: 0 V until no second answer to a tick "
+                                                "came for this long [s]", 0.001, 10.0, read_only=True))
         declare("joint_min", [-1.2, -1.2], describe("joint lower limits (servo_a, servo_b) [rad]"))
         declare("joint_max", [1.2, 1.2], describe("joint upper limits (servo_a, servo_b) [rad]"))
         declare("workspace_guard", True, describe("latch an e-stop when the pose leaves the safe workspace", read_only=True))
@@ -471,6 +480,11 @@ class ServoDriverNode(Node):
         except CdrError:
             self.bad_commands += 1
             return
+        guard = self.writer_guard
+        evidence = guard.observe(ns, voltage, self._last_stamp_ns,
+                                 round(self.safety.config.max_command_age * 1e9))
+        if evidence or guard.active:
+            self._on_writer_event(guard.update(time.monotonic(), evidence, self._cmd_voltage_writers, ns))
         if self.timing_faults is None:
             accepted = self.safety.submit_command(voltage, ns * 1e-9)
         elif ns <= self._last_stamp_ns and ns >= 0:
@@ -487,6 +501,23 @@ class ServoDriverNode(Node):
         self._last_command_ns = ns
         if self.mode == "lockstep" and ns == self._last_stamp_ns:
             self.tick()
+
+    def _cmd_voltage_writers(self) -> list[str]:
+        """The graph's publishers of cmd_voltage, by node name."""
+        infos = self.get_publishers_info_by_topic(self.resolve_topic_name("cmd_voltage"))
+        return sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
+
+    def _on_writer_event(self, event: tuple[str, str] | None) -> None:
+        """A conflict of writers starts (0 V, commands refused; WARN) or ends (INFO)."""
+        if event is None:
+            return
+        kind, reason = event
+        if kind == "conflict":
+            self.safety.inhibit(reason)
+            self.get_logger().warning(f"command writers: {reason}")
+        else:
+            self.safety.inhibit(None)
+            self.get_logger().info(f"command writers: {reason}")
 
     def _lockstep_watch(self) -> None:
         """No answer for lockstep_timeout: publish the same tick again (the observer and the
@@ -614,6 +645,8 @@ class ServoDriverNode(Node):
 
     def publish_diagnostics(self) -> None:
         now = time.monotonic()
+        if self.writer_guard.active:  # over also when no command comes at all
+            self._on_writer_event(self.writer_guard.update(now, False, self._cmd_voltage_writers))
         verdict = self.judge_health(now)
         status = self.safety.status()
         level = {"ENABLED": DiagnosticStatus.OK, "DISABLED": DiagnosticStatus.OK,
@@ -622,13 +655,16 @@ class ServoDriverNode(Node):
         if verdict.warn:
             level = max(level, DiagnosticStatus.WARN)
             message += f"; {verdict.message}"
+        if self.writer_guard.active:
+            level = max(level, DiagnosticStatus.WARN)
+            message += f"; {self.writer_guard.reason}"
         line = self._health_log.report(now, verdict)
         # one call site per severity: rclpy refuses another severity from the same line
         if line is not None and line[0] == "warn":
             self.get_logger().warning(line[1])
         elif line is not None:
             self.get_logger().info(line[1])
-        values = {**status, **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
+        values = {**status, **self.writer_guard.status(), **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
                   **self.extra_diagnostics()}
         diag = DiagnosticStatus(
             level=level,

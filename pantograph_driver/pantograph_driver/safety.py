@@ -33,6 +33,10 @@ for the Quanser card alike:
   against ``joint_min``/``joint_max`` and the optional ``workspace_guard``
   (the lead wires ``pantograph_kinematics``' workspace check here). Leaving the
   safe set while ENABLED latches an e-stop with the violated constraint as reason.
+* **One writer at a time** (:meth:`inhibit`, the driver's
+  :mod:`pantograph_driver.command_writers` rule): while inhibited with a reason every command is
+  refused (``rejected_conflict``) and the output is 0 V; not a latch (the state stays), lifting it
+  lets the next valid command act (the held command is discarded both ways).
 * **E-stop / fault latch**: :meth:`estop` (and a limit violation) latch ESTOPPED,
   :meth:`fault` (backend error, non-finite position, a guard that raises) latches
   FAULT; both give 0 V and refuse :meth:`enable` (True) until acknowledged.
@@ -217,6 +221,7 @@ _COUNTERS = (
     "rejected_future",
     "rejected_out_of_order",
     "rejected_not_enabled",
+    "rejected_conflict",
     "watchdog_trips",
     "clamped",
     "slew_limited",
@@ -238,7 +243,7 @@ class SafetyLayer:
     Counters (plain ints, also in :meth:`status`): ``accepted``,
     ``rejected_nonfinite``, ``rejected_wrong_size``, ``rejected_invalid``
     (non-numeric), ``rejected_stale``, ``rejected_future``,
-    ``rejected_out_of_order``, ``rejected_not_enabled``, ``watchdog_trips``,
+    ``rejected_out_of_order``, ``rejected_not_enabled``, ``rejected_conflict``, ``watchdog_trips``,
     ``clamped``, ``slew_limited`` (ticks where the clamp / slew limit acted),
     ``limit_trips``, ``estops``, ``faults``, ``enable_refused``, ``ticks``.
     """
@@ -266,6 +271,7 @@ class SafetyLayer:
         self._last_now: Optional[float] = None
         self._pos: Optional[Tuple[float, float]] = None
         self._violations: Tuple[str, ...] = ()
+        self._inhibited: Optional[str] = None
         self.last_rejection = ""
         self.last_refusal = ""
         #: called as ``on_event(kind, reason)`` once per safety event, outside the layer's lock:
@@ -375,6 +381,8 @@ class SafetyLayer:
             raise _Reject("rejected_nonfinite", f"non-finite command stamp {s}")
         if self._state is not SafetyState.ENABLED:
             raise _Reject("rejected_not_enabled", f"command ignored: driver is {self._state.name}")
+        if self._inhibited is not None:
+            raise _Reject("rejected_conflict", f"command refused: {self._inhibited}")
         ref = float(now) if now is not None else self._last_now
         age = self._cfg.max_command_age
         if ref is not None:
@@ -435,6 +443,8 @@ class SafetyLayer:
             self._last_now = now
 
             if not self._take_pose(cfg, p0, p1):
+                return self._zero()
+            if self._inhibited is not None:
                 return self._zero()
 
             # Command watchdog: the N-th tick without a new valid command gives 0 V.
@@ -620,6 +630,26 @@ class SafetyLayer:
             self._zero()
             return True
 
+    def inhibit(self, reason: Optional[str]) -> None:
+        """Refuse every command and output 0 V while ``reason`` (a str) is set; ``None`` lifts it.
+
+        For more than one writer on cmd_voltage (module docstring). The state is unchanged; the
+        held command is discarded when the inhibition starts and when it is lifted, so only a
+        command submitted afterwards acts.
+        """
+        if reason is not None and not isinstance(reason, str):
+            raise ValueError(f"inhibit: reason must be a str or None, got {reason!r}")
+        with self._lock:
+            self._inhibited = reason
+            self._clear_command()
+            if reason is not None:
+                self._zero()
+
+    @property
+    def inhibited(self) -> Optional[str]:
+        """The reason commands are refused (more than one writer), or None."""
+        return self._inhibited
+
     def reset(self) -> None:
         """Acknowledge a latched e-stop/fault: same as ``enable(False)``."""
         self.enable(False)
@@ -663,6 +693,7 @@ class SafetyLayer:
                 "violations": list(self._violations),
                 "last_rejection": self.last_rejection,
                 "last_refusal": self.last_refusal,
+                "inhibited": self._inhibited or "",
                 "voltage_limit": cfg.voltage_limit,
                 "slew_rate": cfg.slew_rate,
                 "watchdog_periods": cfg.watchdog_periods,

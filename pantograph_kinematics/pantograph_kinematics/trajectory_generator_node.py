@@ -34,6 +34,14 @@ than ``path_spec.MAX_SAMPLES`` samples is refused before it is sampled.
 If ROS time jumps back while a path runs (a restarted simulator: a new plant, its time from 0),
 the path's timeline is gone: the path stops and the reference holds where it was (counted as
 ``clock_jumps``; a ``follow_path`` goal is aborted), instead of jumping to the path's start.
+
+If no ``joint_states`` arrives for ``measurement_timeout`` seconds of node time while a path runs
+(the driver, or the network between it and this node, is down: the driver has long applied 0 V
+by its watchdog), the path stops and the reference holds where the end effector was last
+measured (counted as ``measurement_losses``; a ``follow_path`` goal is aborted with the reason),
+so nothing moves when the measurements come back but the small way back to that point, until the
+next path. With ``use_sim_time`` node time stops with the simulator's /clock, so a dead simulator
+is a clock jump at its restart instead.
 """
 from __future__ import annotations
 
@@ -54,7 +62,9 @@ from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
 from .kinematics import Linkage
-from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
+from sensor_msgs.msg import JointState
+
+from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
@@ -139,11 +149,15 @@ class TrajectoryGeneratorNode(Node):
         d("hold_time", 0.05, describe("after a path's end or a stop the rest point is published this long [s], then "
                                       "nothing: a reference published by hand is then followed", 0.0, 10.0))
         d("executor", "events", describe("executor when run alone", read_only=True))
+        d("measurement_timeout", 0.5, describe("a path stops (holding where the end effector was last measured) when "
+                                               "no joint_states came for this long [s]; 0 = never", 0.0, 60.0))
         self.workspace = declare_workspace_parameters(self)
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "end_effector", self._on_end_effector, DEFAULT_QOS)
+        # raw, and only counted: whether the measurements still come (not decoded)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
         self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
         self.create_service(Trigger, "trajectory_generator/stop", self._on_stop)
@@ -164,7 +178,11 @@ class TrajectoryGeneratorNode(Node):
         self._reference_msg.header.frame_id = "pantograph_base"
         self._finished = threading.Event()
         self._lock = threading.Lock()
-        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0, "clock_jumps": 0}
+        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0, "clock_jumps": 0,
+                         "measurement_losses": 0}
+        self._joint_states = 0  # joint_states received
+        self._joint_states_seen = -1  # the count at the last reference
+        self._measured_at = -math.inf  # node time the count last changed [s]
         self._last_published = -math.inf  # ROS time of the last reference [s]
         self._quiet_from = math.inf  # ROS time from which nothing is published [s] (end or stop + hold_time)
         self._quiet = True  # idle: nothing is published until the next path
@@ -314,16 +332,38 @@ class TrajectoryGeneratorNode(Node):
                 rx, ry = trajectory.position_xy(t)
                 self._errors.add(math.hypot(rx - x, ry - y))
 
+    def _on_joint_states(self, _msg: bytes) -> None:
+        self._joint_states += 1
+
+    def _measurement_lost(self, now_s: float) -> float:
+        """Seconds without joint_states if more than ``measurement_timeout`` (while a path runs,
+        the lock held), else 0."""
+        if self._joint_states != self._joint_states_seen:
+            self._joint_states_seen = self._joint_states
+            self._measured_at = now_s
+            return 0.0
+        timeout = self.get_parameter("measurement_timeout").value
+        quiet = now_s - max(self._measured_at, self.t0)  # a path's start gives it the timeout again
+        return quiet if 0.0 < timeout < quiet and not self._finished.is_set() else 0.0
+
     def _publish_reference(self) -> None:
         late = 0.0
         jumped = 0.0
+        lost = 0.0
         with self._lock:
             trajectory = self.trajectory
             if trajectory is None or self._quiet:
                 return
             now = self.get_clock().now()
             now_s = now.nanoseconds * 1e-9
-            if now_s < self._last_published - 1e-3 and self.last_reference is not None:
+            lost = self._measurement_lost(now_s)
+            if lost and self.last_reference is not None:
+                point = self.measured if self.measured is not None else self.last_reference
+                self._interrupted = (trajectory, f"aborted: no joint_states for {lost:.2f} s (the driver or the "
+                                                 "network to it is down); holding where the end effector was "
+                                                 f"last measured ({point[0]:.4f}, {point[1]:.4f}) m")
+                trajectory = self._hold(point, now_s)
+            elif now_s < self._last_published - 1e-3 and self.last_reference is not None:
                 # ROS time went back (a restarted simulator): sampling the path at now - t0 would
                 # put the reference at the path's start, a jump; hold the last reference instead
                 jumped = self._last_published - now_s
@@ -356,6 +396,9 @@ class TrajectoryGeneratorNode(Node):
         msg.point.x, msg.point.y = xy
         self.reference_pub.publish(msg)
         self.counters["published"] += 1
+        if lost:
+            self.counters["measurement_losses"] += 1
+            self.get_logger().warning(self._interrupted[1])
         if jumped:
             self.counters["clock_jumps"] += 1
             self.get_logger().warning(self._interrupted[1] + f" ({xy[0]:.4f}, {xy[1]:.4f}) m")

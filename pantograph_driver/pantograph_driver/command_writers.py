@@ -1,0 +1,130 @@
+"""One writer of ``cmd_voltage`` at a time (issue 18, item 4): the rule and its bookkeeping.
+
+Two controllers (a second one started in another terminal or on another host, the open-loop
+node beside a controller) both answer every ``joint_states``: two loops fight over the motors.
+The driver cannot tell which one is meant (the first may be a forgotten terminal, the second the
+one the user wants), so it refuses both:
+
+* **Evidence**: one tick answered by two commands with different voltages (the same stamp: each
+  command carries the stamp of the ``joint_states`` it answers, DESIGN section 4). One writer
+  answers a tick once (a lockstep repeat is answered with the same voltages), so a second,
+  different answer can only come from a second writer. Only commands that could still act count:
+  stamped within ``max_command_age`` of the newest tick and not after it (older or newer ones are
+  rejected by the safety layer anyway, and never drive the motors).
+* **Confirmation**: the ROS graph lists at least two publishers of ``cmd_voltage`` (their node
+  names go into the reason). A killed writer's endpoint lingers in the graph until its lease
+  expires, so the graph alone is not evidence: a restarted controller is not a second writer.
+* **While in conflict** every command is refused and the motors get 0 V (the safety layer's
+  ``inhibit``; not a latch, the state stays).
+* **Over** when no evidence came for ``timeout`` seconds (one writer left, or both silent): the
+  next valid command acts again. The controller that is left has seen 0 V applied for longer
+  than its stop detection and restarts from 0 V, so the resumption is bumpless.
+
+What counts as a writer: any publisher of ``cmd_voltage`` -- a controller, the ``open_loop``
+node, a test's or a user's script. A command typed with ``ros2 topic pub`` carries a stamp that
+answers no tick (0, or the time it was typed) and is refused as stale or from the future before
+it could conflict; the driver's ``--check-signs`` pulses run before the loop starts and write to
+the backend directly, not on ``cmd_voltage``.
+
+Times are the caller's steady clock in s; stamps in ns. Pure Python, no ROS import.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Callable, Optional, Sequence, Tuple
+
+__all__ = ["WriterGuard"]
+
+#: Ticks whose answers are remembered (the stamps within max_command_age at any rate up to 2 kHz
+#: and the defaults need far fewer; a bound on the memory).
+MEMORY = 256
+
+
+class WriterGuard:
+    """Detects two writers answering the same ticks; see the module docstring.
+
+    ``timeout`` [s]: a conflict is over this long after its last evidence.
+    ``graph_interval`` [s]: the least time between two looks at the graph while not in conflict.
+    """
+
+    def __init__(self, timeout: float = 0.2, graph_interval: float = 0.05) -> None:
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) \
+                or timeout <= 0.0:
+            raise ValueError(f"WriterGuard.timeout must be a finite time > 0 s, got {timeout!r}")
+        self.timeout = float(timeout)
+        self.graph_interval = float(graph_interval)
+        self._answers: "OrderedDict[int, Tuple[float, ...]]" = OrderedDict()
+        self._last_evidence = -math.inf
+        self._last_graph = -math.inf
+        self.active = False
+        self.reason = ""
+        self.conflicts = 0  # conflict events (each logged once)
+        self.evidence = 0  # second, different answers to a tick seen
+        self.unconfirmed = 0  # evidence while the graph listed fewer than two writers
+        self.writers: Tuple[str, ...] = ()  # the graph's writers at the last look
+
+    def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int, max_age_ns: int) -> bool:
+        """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``;
+        ``newest_ns`` is the newest tick's stamp, ``max_age_ns`` the safety layer's
+        ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
+        already answered (evidence)."""
+        if stamp_ns > newest_ns or stamp_ns < newest_ns - max_age_ns:
+            return False  # refused by the safety layer as from the future or stale: cannot act
+        answer = tuple(voltage)
+        if not all(math.isfinite(v) for v in answer):
+            return False  # refused by the safety layer as non-finite: cannot act
+        answers = self._answers
+        seen = answers.get(stamp_ns)
+        if seen is None:
+            answers[stamp_ns] = answer
+            oldest = newest_ns - max_age_ns
+            while answers and (len(answers) > MEMORY or next(iter(answers)) < oldest):
+                answers.popitem(last=False)
+            return False
+        if seen == answer:
+            return False  # the same answer again (a lockstep repeat)
+        self.evidence += 1
+        return True
+
+    def update(self, now: float, evidence: bool, writers: Callable[[], Sequence[str]],
+               stamp_ns: Optional[int] = None) -> Optional[Tuple[str, str]]:
+        """Advance the rule at steady time ``now`` [s]; ``writers()`` lists the graph's publishers
+        of cmd_voltage (called only on evidence outside a conflict, at most every
+        ``graph_interval``). Returns ``("conflict", reason)`` when a conflict starts,
+        ``("conflict over", reason)`` when it ends, else None."""
+        if evidence:
+            if self.active:
+                self._last_evidence = now
+            elif now - self._last_graph >= self.graph_interval:
+                self._last_graph = now
+                names = tuple(writers())
+                self.writers = names
+                if len(names) >= 2:
+                    self._last_evidence = now
+                    self.active = True
+                    self.conflicts += 1
+                    tick = "" if stamp_ns is None else f" stamped {stamp_ns * 1e-9:.6f} s"
+                    self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) answer the same "
+                                   f"ticks with different voltages (the tick{tick}): motors at 0 V, every command "
+                                   f"refused until only one is left")
+                    return "conflict", self.reason
+                self.unconfirmed += 1
+            else:
+                self.unconfirmed += 1
+        if self.active and now - self._last_evidence > self.timeout:
+            self.active = False
+            over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): commands "
+                    f"accepted again (was: {self.reason})")
+            self.reason = ""
+            return "conflict over", over
+        return None
+
+    def reset(self) -> None:
+        """Forget the answers (the driver's time restarted: a new simulated plant)."""
+        self._answers.clear()
+
+    def status(self) -> dict:
+        """Diagnostics: ``writer_conflict`` (the reason, empty when none), the counters."""
+        return {"writer_conflict": self.reason, "writer_conflicts": self.conflicts,
+                "writer_conflict_evidence": self.evidence, "cmd_voltage_writers": list(self.writers)}
