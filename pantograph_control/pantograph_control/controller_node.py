@@ -29,6 +29,13 @@ resumes bumplessly when the driver powers the motors again. A shorter 0 V is a c
 (real time: the applied voltage lags the command by a tick or more) and changes nothing. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
 stall) restarts it the same way (``restarts``).
 
+After a gap in the estimates of more than ``ESTIMATE_GAP`` (0.25 s: the measurements stopped, say
+the network to the driver was down, and the driver applied 0 V meanwhile) the reference held from
+before is stale: the controller holds where the joints are (``stale_references``) until the next
+reference arrives (at once while a path runs; the trajectory generator sets one where the end
+effector is when the measurements come back after it stopped a path for their loss), instead of
+driving the plant to a point set before the gap.
+
 ``controller/state`` (monitoring: reference, estimate, error, command, saturation, solve time) is
 published at ``state_publish_rate`` (default 100 Hz, as ros2_control's controllers publish their
 state at a monitoring rate) by the state_estimate stamps (so lockstep runs stay deterministic;
@@ -227,7 +234,7 @@ class ControllerNode(Node):
         self._stopped = False  # a stop of the motors is being ridden out (counted once)
         self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
                          "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
-                         "switches": 0, "refused_configurations": 0}
+                         "stale_references": 0, "switches": 0, "refused_configurations": 0}
         # the last commands: ((u_A, u_B), the friction feed-forward they carry, stamp ns) -- the latency
         # measurement and the predictor's linear part (friction.without_compensation) read them
         self._sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)
@@ -441,7 +448,14 @@ class ControllerNode(Node):
         position, velocity = np.array(position), np.array(velocity)
         has_measurement = est.has_measurement
         applied = np.array(est.applied_voltage)
+        previous = self._stamps.last_ns
         self._stamps.accept(stamp)
+        if (order != "restart" and previous is not None and stamp - previous > ESTIMATE_GAP * 1e9
+                and self._reference is not None):
+            self.counters["stale_references"] += 1
+            self._reference = (position.copy(), np.zeros(2), np.zeros(2))
+            self._reference_stamp = 0  # held as it is
+            self._restart_from_0V()
         if order == "restart" and self._started:
             self.counters["restarts"] += 1
             self._restart_from_0V()
@@ -727,6 +741,8 @@ FALLBACK_SHARE = 0.01
 #: Longest time a reference is carried forward with its velocity and acceleration [s]: 4 periods of
 #: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not extrapolated).
 MAX_EXTRAPOLATION = 0.02
+#: A gap between two estimates [s] after which the reference held from before is stale (module docstring).
+ESTIMATE_GAP = 0.25
 
 
 def plausible(position, velocity) -> bool:

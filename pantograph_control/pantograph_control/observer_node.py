@@ -10,7 +10,11 @@ A repeated stamp (the lockstep simulator asking again) is answered with the last
 unchanged; a negative or older stamp, a non-finite or implausible measurement (|angle| > pi rad,
 |voltage| > 100 V) is dropped and counted on /diagnostics. A stamp more than 1 s before or after
 the last one means the clock restarted (a new simulator, ROS time stepped) or the loop stalled: the
-observer re-initialises from that measurement (``restarts``). Each estimate passes on the encoder
+observer re-initialises from that measurement (``restarts``). A gap of more than ``MEASUREMENT_GAP``
+(0.25 s: the link to the driver was down, longer than the driver's command watchdog, so the
+motors had 0 V meanwhile) re-initialises it too, at the new angles and at rest
+(``reinitialised``): the filter would otherwise take the gap for one tick and keep the velocity
+the joints had before it. Each estimate passes on the encoder
 angle and the applied voltage of its joint_states (``measured_position``, ``applied_voltage``).
 
 Whether it sees the driver's rate (pantograph_kinematics.loop_health): a stamp more than 1.5
@@ -48,6 +52,9 @@ MAX_VOLTAGE = 100.0
 #: plant moved or the encoders re-zeroed, not motion: the observer starts again at the new angles.
 VOLTAGE_FOR_SPEED_BOUND = 10.0
 JUMP_MARGIN = 0.02
+#: A gap between two joint_states beyond which the observer starts again at the new angles [s]
+#: (longer than the driver's command watchdog at the stack's rates: 20 ms at 1 kHz, 80 ms at 250 Hz).
+MEASUREMENT_GAP = 0.25
 
 
 def declare_model_parameters(node: Node) -> None:
@@ -159,9 +166,10 @@ class ObserverNode(Node):
         if not self._initialised:
             out = self.observer.reset(position)
             self._initialised = True
-        elif self._impossible_jump(stamp, p0, p1):
-            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders):
-            # start again there, at rest, instead of reading the jump as a velocity
+        elif self._impossible_jump(stamp, p0, p1) or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9):
+            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or the
+            # measurements stopped for longer than the watchdog: start again there, at rest, instead
+            # of reading the jump as a velocity or the gap as one tick
             self.counters["reinitialised"] += 1
             out = self.observer.reset(position)
         else:

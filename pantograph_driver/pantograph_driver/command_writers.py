@@ -16,7 +16,8 @@ one the user wants), so it refuses both:
   expires, so the graph alone is not evidence: a restarted controller is not a second writer.
 * **While in conflict** every command is refused and the motors get 0 V (the safety layer's
   ``inhibit``; not a latch, the state stays).
-* **Over** when no evidence came for ``timeout`` seconds (one writer left, or both silent): the
+* **Over** when no second answer (while in conflict: with the same voltages too) came for
+  ``timeout`` seconds (one writer left, or both silent): the
   next valid command acts again. The controller that is left has seen 0 V applied for longer
   than its stop detection and restarts from 0 V, so the resumption is bumpless.
 
@@ -68,7 +69,9 @@ class WriterGuard:
         """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``;
         ``newest_ns`` is the newest tick's stamp, ``max_age_ns`` the safety layer's
         ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
-        already answered (evidence)."""
+        already answered (evidence). While a conflict lasts, any second answer is evidence, the
+        same voltages too: two writers in the same state answer alike (two controllers restarted
+        from 0 V on the same tick) and are still two."""
         if stamp_ns > newest_ns or stamp_ns < newest_ns - max_age_ns:
             return False  # refused by the safety layer as from the future or stale: cannot act
         answer = tuple(voltage)
@@ -82,7 +85,7 @@ class WriterGuard:
             while answers and (len(answers) > MEMORY or next(iter(answers)) < oldest):
                 answers.popitem(last=False)
             return False
-        if seen == answer:
+        if seen == answer and not self.active:
             return False  # the same answer again (a lockstep repeat)
         self.evidence += 1
         return True

@@ -29,6 +29,16 @@ def test_a_lockstep_repeat_with_the_same_answer_is_no_evidence():
     assert g.evidence == 0
 
 
+def test_in_a_conflict_a_second_answer_with_the_same_voltages_is_evidence_too():
+    g = WriterGuard(graph_interval=0.0)
+    assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
+    assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
+    g.update(0.0, True, two_writers)
+    assert g.active
+    assert not g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)
+    assert g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)  # both restarted from 0 V: still two
+
+
 def test_a_second_different_answer_to_a_tick_is_evidence():
     g = WriterGuard()
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)

@@ -38,9 +38,10 @@ the path's timeline is gone: the path stops and the reference holds where it was
 If no ``joint_states`` arrives for ``measurement_timeout`` seconds of node time while a path runs
 (the driver, or the network between it and this node, is down: the driver has long applied 0 V
 by its watchdog), the path stops and the reference holds where the end effector was last
-measured (counted as ``measurement_losses``; a ``follow_path`` goal is aborted with the reason),
-so nothing moves when the measurements come back but the small way back to that point, until the
-next path. With ``use_sim_time`` node time stops with the simulator's /clock, so a dead simulator
+measured (counted as ``measurement_losses``; a ``follow_path`` goal is aborted with the reason).
+The plant went on for the driver's watchdog time after that measurement (the last command held),
+so when the measurements come back (the first ``end_effector`` after the loss) the reference is
+set to where the end effector is then: nothing moves until the next path. With ``use_sim_time`` node time stops with the simulator's /clock, so a dead simulator
 is a clock jump at its restart instead.
 """
 from __future__ import annotations
@@ -183,6 +184,7 @@ class TrajectoryGeneratorNode(Node):
         self._joint_states = 0  # joint_states received
         self._joint_states_seen = -1  # the count at the last reference
         self._measured_at = -math.inf  # node time the count last changed [s]
+        self._rehold = False  # measurements lost: hold where the end effector is when they are back
         self._last_published = -math.inf  # ROS time of the last reference [s]
         self._quiet_from = math.inf  # ROS time from which nothing is published [s] (end or stop + hold_time)
         self._quiet = True  # idle: nothing is published until the next path
@@ -241,6 +243,7 @@ class TrajectoryGeneratorNode(Node):
         t0 = begin + PUBLISH_LEAD + self._pose_cost * n
         self._stamp_path(path, trajectory, t0)
         with self._lock:
+            self._rehold = False
             self.trajectory = trajectory
             self.t0 = t0
             self._path = path
@@ -321,6 +324,12 @@ class TrajectoryGeneratorNode(Node):
     def _on_end_effector(self, msg: PointStamped) -> None:
         x, y = msg.point.x, msg.point.y
         self.measured = np.array([x, y])
+        if self._rehold:
+            with self._lock:
+                self._rehold = False
+                self._hold(self.measured, self._now())
+            self.get_logger().info(f"measurements back: holding where the end effector is ({x:.4f}, {y:.4f}) m")
+            return
         with self._lock:
             trajectory = self.trajectory
             if trajectory is None or self._first_reference:  # idle, or t0 not final before the first reference
@@ -363,6 +372,7 @@ class TrajectoryGeneratorNode(Node):
                                                  "network to it is down); holding where the end effector was "
                                                  f"last measured ({point[0]:.4f}, {point[1]:.4f}) m")
                 trajectory = self._hold(point, now_s)
+                self._rehold = True
             elif now_s < self._last_published - 1e-3 and self.last_reference is not None:
                 # ROS time went back (a restarted simulator): sampling the path at now - t0 would
                 # put the reference at the path's start, a jump; hold the last reference instead
