@@ -221,6 +221,7 @@ def child_run(args: argparse.Namespace) -> dict:
                 argv = C.node_command(role, ["--params-file", str(C.PARAMS_FILE), "-p", f"rate:={rate}",
                                              "-p", f"executor:={args.process_executor}", *extra], args.source,
                                         patched=args.patched)
+                argv = args.node_prefix.split() + argv  # bench_hosts.py: the nodes on the other host
                 procs[role] = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             from pantograph_msgs.msg import PathSpec
             from pantograph_msgs.srv import StartTrajectory
@@ -328,14 +329,18 @@ def child_run(args: argparse.Namespace) -> dict:
 
 
 # =============================================================================== parent side
-def run_child(mode: str, rate: float, args: argparse.Namespace) -> dict:
-    argv = [sys.executable, os.path.abspath(__file__), "--child-mode", mode, "--child-rate", str(rate),
+def run_child(mode: str, rate: float, args: argparse.Namespace, wrap: tuple[str, ...] = (),
+              node_prefix: str = "") -> dict:
+    """One configuration in a child process; ``wrap`` prefixes the child's command and
+    ``node_prefix`` its node processes' (bench_hosts.py: ``ip netns exec``, discovery SUBNET)."""
+    argv = [*wrap, sys.executable, os.path.abspath(__file__), "--child-mode", mode, "--child-rate", str(rate),
             "--duration", str(args.duration), "--warmup", str(args.warmup), "--domain", str(args.domain),
             "--process-executor", args.process_executor, "--controller", args.controller,
             "--observer", args.observer, "--generator-rate", str(args.generator_rate)]
     argv += ["--source"] if args.source else []
     argv += ["--profile"] if args.profile else []
     argv += ["--patched"] if args.patched else []
+    argv += ["--node-prefix", node_prefix, "--subnet"] if wrap or node_prefix else []
     timeout = args.duration + args.warmup + 120
     code, out, err = C.run_child(argv, timeout)
     for line in out.splitlines():
@@ -405,9 +410,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="apply bench/_patches.py (the recommended hot-spot fixes) in every node process")
     parser.add_argument("--json", type=pathlib.Path, help="also write the results here")
     parser.add_argument("--child-mode", help=argparse.SUPPRESS)
+    parser.add_argument("--node-prefix", default="", help=argparse.SUPPRESS)
+    parser.add_argument("--subnet", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     C.setup_environment(args)
+    if args.subnet:  # bench_hosts.py: inside its own network namespaces only
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     if args.child_mode:
         result = child_run(args)
         print("RESULT " + json.dumps(result))
