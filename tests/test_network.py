@@ -185,6 +185,7 @@ def rig(tmp_path_factory):
         for role in NODES:
             r.start(role)
         wait_for(lambda: r.a.array("cmd").shape[0] > 50, 120, "the loop to run across the link (cmd_voltage on host A)")
+        wait_for(lambda: r.a.driver("state") is not None, 30, "the driver's /diagnostics on host A")
         yield r
     finally:
         r.close()

@@ -8,9 +8,11 @@ one the user wants), so it refuses both:
 * **Evidence**: one tick answered by two commands with different voltages (the same stamp: each
   command carries the stamp of the ``joint_states`` it answers, DESIGN section 4). One writer
   answers a tick once (a lockstep repeat is answered with the same voltages), so a second,
-  different answer can only come from a second writer. Only commands that could still act count:
-  stamped within ``max_command_age`` of the newest tick and not after it (older or newer ones are
-  rejected by the safety layer anyway, and never drive the motors).
+  different answer can only come from a second writer. To start a conflict only commands that
+  could still act count: stamped within ``max_command_age`` of the newest tick and not after it
+  (older or newer ones are rejected by the safety layer anyway, and never drive the motors). While
+  it lasts, a second answer to any tick of the last ``HISTORY`` second counts, a late one too (on
+  a loaded machine or network one writer's commands may all come late; it is still there).
 * **Confirmation**: the ROS graph lists at least two publishers of ``cmd_voltage`` (their node
   names go into the reason). A killed writer's endpoint lingers in the graph until its lease
   expires, so the graph alone is not evidence: a restarted controller is not a second writer.
@@ -37,9 +39,10 @@ from typing import Callable, Optional, Sequence, Tuple
 
 __all__ = ["WriterGuard"]
 
-#: Ticks whose answers are remembered (the stamps within max_command_age at any rate up to 2 kHz
-#: and the defaults need far fewer; a bound on the memory).
-MEMORY = 256
+#: Ticks whose answers are remembered, at most (a bound on the memory: 1 s at 2 kHz).
+MEMORY = 2048
+#: How far back [ns] a second answer counts while a conflict lasts.
+HISTORY = 1_000_000_000
 
 
 class WriterGuard:
@@ -49,7 +52,7 @@ class WriterGuard:
     ``graph_interval`` [s]: the least time between two looks at the graph while not in conflict.
     """
 
-    def __init__(self, timeout: float = 0.2, graph_interval: float = 0.05) -> None:
+    def __init__(self, timeout: float = 0.5, graph_interval: float = 0.05) -> None:
         if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) \
                 or timeout <= 0.0:
             raise ValueError(f"WriterGuard.timeout must be a finite time > 0 s, got {timeout!r}")
@@ -72,7 +75,7 @@ class WriterGuard:
         already answered (evidence). While a conflict lasts, any second answer is evidence, the
         same voltages too: two writers in the same state answer alike (two controllers restarted
         from 0 V on the same tick) and are still two."""
-        if stamp_ns > newest_ns or stamp_ns < newest_ns - max_age_ns:
+        if stamp_ns > newest_ns or (stamp_ns < newest_ns - max_age_ns and not self.active):
             return False  # refused by the safety layer as from the future or stale: cannot act
         answer = tuple(voltage)
         if not all(math.isfinite(v) for v in answer):
@@ -81,7 +84,7 @@ class WriterGuard:
         seen = answers.get(stamp_ns)
         if seen is None:
             answers[stamp_ns] = answer
-            oldest = newest_ns - max_age_ns
+            oldest = newest_ns - max(max_age_ns, HISTORY)
             while answers and (len(answers) > MEMORY or next(iter(answers)) < oldest):
                 answers.popitem(last=False)
             return False

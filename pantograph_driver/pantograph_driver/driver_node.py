@@ -220,7 +220,7 @@ class ServoDriverNode(Node):
         declare("slew_rate", 5000.0, describe("output slew-rate limit [V/s] (5 V per ms)", 1.0, 1e6))
         declare("watchdog_periods", 20, describe("0 V after this many periods without a valid command", 1, 10000, integer=True))
         declare("max_command_age", 0.05, describe("reject commands older than this [s]", 0.0005, 10.0))
-        declare("writer_timeout", 0.2, describe("two writers on cmd_voltage: 0 V until no second answer to a tick "
+        declare("writer_timeout", 0.5, describe("two writers on cmd_voltage: 0 V until no second answer to a tick "
                                                 "came for this long [s]", 0.001, 10.0, read_only=True))
         declare("joint_min", [-1.2, -1.2], describe("joint lower limits (servo_a, servo_b) [rad]"))
         declare("joint_max", [1.2, 1.2], describe("joint upper limits (servo_a, servo_b) [rad]"))

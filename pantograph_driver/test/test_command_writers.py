@@ -39,6 +39,14 @@ def test_in_a_conflict_a_second_answer_with_the_same_voltages_is_evidence_too():
     assert g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)  # both restarted from 0 V: still two
 
 
+def test_in_a_conflict_a_late_second_answer_is_evidence_too():
+    g = WriterGuard(graph_interval=0.0)
+    assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
+    assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
+    g.update(0.0, True, two_writers)
+    assert g.observe(5 * MS, (3.0, 3.0), 5 * MS + 2 * AGE, AGE)  # 100 ms late: one writer lags, still two
+
+
 def test_a_second_different_answer_to_a_tick_is_evidence():
     g = WriterGuard()
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
