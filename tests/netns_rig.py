@@ -130,10 +130,6 @@ class TwoHosts:
         """Take the link between the hosts down (both ends lose carrier) or up again."""
         _ip("-n", self.ns["a"], "link", "set", self.dev["a"], "up" if up else "down")
 
-    def link_is_up(self) -> bool:
-        out = _ip("-n", self.ns["a"], "-o", "link", "show", self.dev["a"], check=False).stdout
-        return "state UP" in out or ",UP" in out and "NO-CARRIER" not in out
-
     def close(self) -> None:
         """Stop what runs in the namespaces (SIGINT, then SIGKILL) and delete them."""
         for proc in self.processes:

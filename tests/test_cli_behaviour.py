@@ -84,6 +84,48 @@ def test_after_stop_the_generator_holds_briefly_then_publishes_nothing(generator
     rig.spin_until(lambda: len(refs) > n + 5, 5.0, "the new path's references")
 
 
+# ------------------------------------------------------------------ issue 18: the measurements stop
+def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is_when_they_are_back(generator):
+    """No joint_states for measurement_timeout (0.5 s) while a path runs (the driver or the network
+    to it down): the path stops, the reference holds at the last measured end effector and the
+    generator falls silent; the first end_effector after the measurements come back sets the
+    reference there (once), and nothing more is published until a new path."""
+    from geometry_msgs.msg import Point
+    from sensor_msgs.msg import JointState
+
+    from pantograph_kinematics.node_support import CONTROL_QOS
+
+    rig, node, refs = generator
+    joint_pub = rig.probe.create_publisher(JointState, "joint_states", CONTROL_QOS)
+    ee_pub = rig.probe.create_publisher(PointStamped, "end_effector", DEFAULT_QOS)
+    measuring = [True]
+
+    def measure() -> None:
+        if measuring[0]:
+            joint_pub.publish(JointState(name=["servo_a", "servo_b"], position=[0.0, 0.0], effort=[0.0, 0.0]))
+
+    rig.probe.create_timer(0.004, measure)
+    rig.spin_until(lambda: node._joint_states > 5, 10.0, "the generator to count joint_states")
+    spec = PathSpec(shape=PathSpec.SHAPE_CIRCLE, revolutions=5.0)
+    reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=spec))
+    assert reply.success, reply.message
+    rig.spin_for(1.0)  # measurements come: the path goes on
+    assert node.counters["measurement_losses"] == 0 and not node._finished.is_set()
+    measuring[0] = False
+    rig.spin_until(lambda: node.counters["measurement_losses"] == 1, 5.0, "the generator to notice the loss")
+    assert "no joint_states" in node._interrupted[1]
+    silent_after(rig, node, refs)
+    assert (refs[-1].point.x, refs[-1].point.y) == (C, C), "not held at the last measured end effector"
+    # the measurements come back elsewhere (the plant went on for the watchdog time)
+    here = PointStamped(point=Point(x=C + 0.004, y=C - 0.003))
+    n = len(refs)
+    measuring[0] = True
+    rig.spin_until(lambda: ee_pub.publish(here) or len(refs) > n, 5.0, "the hold where the end effector is")
+    silent_after(rig, node, refs)
+    assert abs(refs[-1].point.x - here.point.x) < 1e-12 and abs(refs[-1].point.y - here.point.y) < 1e-12
+    assert node.counters["measurement_losses"] == 1
+
+
 # ------------------------------------------------------------------ item 2: one source of truth for the observer
 @pytest.fixture
 def loop_nodes(rclpy_context):
@@ -224,44 +266,3 @@ def test_each_experiments_data_end_with_it(main_job_runs):
     assert np.hypot(*(joint[-1, 1:3] - np.asarray(next_start))) > math.radians(1.0), (
         "the circle's last sample is the next experiment's start pose")
 
-
-# ------------------------------------------------------------------ issue 18: the measurements stop
-def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is_when_they_are_back(generator):
-    """No joint_states for measurement_timeout (0.5 s) while a path runs (the driver or the network
-    to it down): the path stops, the reference holds at the last measured end effector and the
-    generator falls silent; the first end_effector after the measurements come back sets the
-    reference there (once), and nothing more is published until a new path."""
-    from geometry_msgs.msg import Point
-    from sensor_msgs.msg import JointState
-
-    from pantograph_kinematics.node_support import CONTROL_QOS
-
-    rig, node, refs = generator
-    joint_pub = rig.probe.create_publisher(JointState, "joint_states", CONTROL_QOS)
-    ee_pub = rig.probe.create_publisher(PointStamped, "end_effector", DEFAULT_QOS)
-    measuring = [True]
-
-    def measure() -> None:
-        if measuring[0]:
-            joint_pub.publish(JointState(name=["servo_a", "servo_b"], position=[0.0, 0.0], effort=[0.0, 0.0]))
-
-    rig.probe.create_timer(0.004, measure)
-    rig.spin_until(lambda: node._joint_states > 5, 10.0, "the generator to count joint_states")
-    spec = PathSpec(shape=PathSpec.SHAPE_CIRCLE, revolutions=5.0)
-    reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=spec))
-    assert reply.success, reply.message
-    rig.spin_for(1.0)  # measurements come: the path goes on
-    assert node.counters["measurement_losses"] == 0 and not node._finished.is_set()
-    measuring[0] = False
-    rig.spin_until(lambda: node.counters["measurement_losses"] == 1, 5.0, "the generator to notice the loss")
-    assert "no joint_states" in node._interrupted[1]
-    silent_after(rig, node, refs)
-    assert (refs[-1].point.x, refs[-1].point.y) == (C, C), "not held at the last measured end effector"
-    # the measurements come back elsewhere (the plant went on for the watchdog time)
-    here = PointStamped(point=Point(x=C + 0.004, y=C - 0.003))
-    n = len(refs)
-    measuring[0] = True
-    rig.spin_until(lambda: ee_pub.publish(here) or len(refs) > n, 5.0, "the hold where the end effector is")
-    silent_after(rig, node, refs)
-    assert abs(refs[-1].point.x - here.point.x) < 1e-12 and abs(refs[-1].point.y - here.point.y) < 1e-12
-    assert node.counters["measurement_losses"] == 1

@@ -138,10 +138,10 @@ class Rig:
         return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
                 "--params-file", str(overrides)]
 
-    def start(self, role: str, name: str | None = None) -> subprocess.Popen:
+    def start(self, role: str, name: str | None = None, host: str | None = None) -> subprocess.Popen:
         name = name or role
         self.logs[name] = open(self.tmp / f"{name}.log", "wb")
-        self.procs[name] = self.hosts.start(NODES[role][0], self.argv(role), self.logs[name])
+        self.procs[name] = self.hosts.start(host or NODES[role][0], self.argv(role), self.logs[name])
         return self.procs[name]
 
     def log(self, name: str) -> str:
@@ -501,8 +501,7 @@ def test_a_second_controller_is_refused_until_it_is_gone(rig):
     conflicts = int(rig.a.driver("writer_conflicts"))
     warns = rig.log("driver").count("command writers:")
     normal = normal_step(rig)
-    rig.procs["controller_2"] = rig.hosts.start("a", rig.argv("controller"), open(rig.tmp / "controller_2.log", "wb"))
-    rig.logs["controller_2"] = open(rig.tmp / "controller_2.log", "ab")
+    rig.start("controller", name="controller_2", host="a")  # another terminal, on the driver's host
     wait_for(lambda: rig.a.driver("writer_conflict"), 60, "the driver to report two writers")
     t_conflict = time.time_ns()
     reason = rig.a.driver("writer_conflict")
