@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>pantograph_msgs</exec_depend>
+  <exec_depend>pantograph_common</exec_depend>
   <exec_depend>pantograph_kinematics</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -15,6 +15,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from pantograph_common import report
 from pantograph_kinematics.text import plain
 
 from . import design
@@ -67,7 +68,7 @@ class LoopSettings:
     observer: str = "kalman"
     rate: float = 1000.0
     models: tuple[ServoModel, ServoModel] = (ServoModel(), ServoModel())
-    voltage_limit: float = 10.0
+    voltage_limit: float = report.VOLTAGE_LIMIT_V
     feedforward: bool = True
     delay_compensation: bool = True  # the node's dead-time predictor for the linear laws (model.DeadTimePredictor)
     dead_zone: float = 0.15

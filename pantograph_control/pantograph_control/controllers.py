@@ -31,6 +31,8 @@ from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from pantograph_common import report
+
 from . import analysis, design
 from .design import DesignError
 from .friction import FrictionCompensation
@@ -83,11 +85,11 @@ STICTION_DEFAULTS: dict[str, float] = {
     "integrator_deadband": math.radians(0.3),
 }
 #: Static-friction voltage the model-based observers assume by default (report 4.3: 0.25 V).
-OBSERVER_DEAD_ZONE = 0.25
+OBSERVER_DEAD_ZONE = report.DEAD_ZONE_V
 #: Friction the model-based observers' prediction takes off the applied voltage by default: the
 #: simulator's curve (report 4.2.5: 0.25 V at rest, falling to 0 at 0.1 rad/s), and a joint below
 #: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
-OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": 0.1,
+OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": report.STRIBECK_VELOCITY,
                                        "stiction_velocity": 0.02}
 #: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
 #: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
@@ -165,7 +167,7 @@ class _Base:
     _core = None  # the compiled kernel (``_ccore.ControllerCore``) while attached
 
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None, *,
-                 voltage_limit: float = 10.0, feedforward: bool = False,
+                 voltage_limit: float = report.VOLTAGE_LIMIT_V, feedforward: bool = False,
                  dead_zone: float = 0.0, dead_zone_threshold: float = math.radians(0.1),
                  bumpless_time_constant: float = 0.05, feedforward_lead: float | Sequence[float] = 0.0,
                  friction: FrictionCompensation | None = None, compiled: bool | None = None) -> None:
@@ -678,7 +680,7 @@ FRICTION_KEYS = {"friction_static": "static_v", "friction_coulomb": "coulomb_v",
                  "friction_stribeck_velocity": "stribeck_velocity", "friction_smoothing": "smoothing_velocity"}
 #: Friction feed-forward of the linear controllers by default (with ``feedforward``): the simulator's
 #: curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s; ``friction_static`` 0 = off).
-FRICTION_DEFAULTS: dict[str, float] = {"friction_static": 0.25}
+FRICTION_DEFAULTS: dict[str, float] = {"friction_static": report.DEAD_ZONE_V}
 
 
 def _per_joint(models: tuple[ServoModel, ServoModel], fn):

@@ -303,7 +303,7 @@ def design_state_feedback_place(poles: Sequence[complex] = (-13.0, -15.0, -17.0)
     """Pole placement on the integral-augmented model (report 6.1.1, 6.2.1; MATLAB ``acker``).
 
     (-13, -15, -17) -> Kx = [19.2529, 0.6376], Ki = -95.1167;
-    (-17, -40, -60) -> Kx = [117.6405, 2.7035], Ki = -1170.667 (K = 1.53, tau = 0.0439).
+    (-17, -40, -60) -> Kx = [117.6405, 2.7035], Ki = -1170.667 (the identified model of 4.3).
     ``method`` 'acker' (any multiplicities) or 'place' (the eigenvector method of python-control's
     ``place`` / scipy's ``place_poles``, distinct poles); both from :mod:`.linear_design`.
     """
@@ -585,7 +585,7 @@ def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
                             model: ServoModel | None = None, method: str = "acker") -> ObserverDesign:
     """Luenberger observer by pole placement on (A', C') (report 6.2.1).
 
-    (-400, -100) -> L = [477.22, 29129.4] with tau = 0.0439 (report: [477.21, 29127]).
+    (-400, -100) -> L = [477.22, 29129.4] with the identified tau of 4.3 (report: [477.21, 29127]).
     """
     m = _model(model)
     p = check_poles(poles, 2, "Luenberger observer poles")

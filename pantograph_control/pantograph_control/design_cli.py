@@ -16,6 +16,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from pantograph_common import report
+
 from . import analysis, design
 from .controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R, DEFAULT_STATE_FEEDBACK_POLES,
                           make_observer)
@@ -175,7 +177,7 @@ def format_report(rep: dict[str, Any]) -> str:
     pm = a["pade1"]["margins"]
     num = " ".join(f"{v:.4g}" for v in a["pade1"]["num"])
     den = " ".join(f"{v:.4g}" for v in a["pade1"]["den"])
-    L.append(f"{'4.5.2 Pade(1) num / den':44s} [{num}] / [{den}]{'':4s} [-1.53 306] / [0.0439 9.78 200 0]")
+    L.append(f"{'4.5.2 Pade(1) num / den':44s} [{num}] / [{den}]{'':4s} [-1.53 306] / [{report.TIME_CONSTANT} 9.78 200 0]")
     L.append(f"{'4.5.2 Pade(1) PM / GM':44s} {pm['phase_margin_deg']:.2f} deg / {pm['gain_margin']:.2f}{'':27s} 85.292 deg / 68.88")
     sw = a["sweep"]
     if sw is not None:
@@ -255,10 +257,10 @@ def _clean(o: Any) -> Any:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="design", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--gain", type=float, default=1.53, help="K [rad/(V s)] (default 1.53)")
-    ap.add_argument("--time-constant", "--tau", dest="tau", type=float, default=0.0439,
-                    help="tau [s] (default 0.0439)")
-    ap.add_argument("--delay", type=float, default=0.01, help="plant delay d [s] (default 0.01)")
+    ap.add_argument("--gain", type=float, default=report.GAIN, help=f"K [rad/(V s)] (default {report.GAIN})")
+    ap.add_argument("--time-constant", "--tau", dest="tau", type=float, default=report.TIME_CONSTANT,
+                    help=f"tau [s] (default {report.TIME_CONSTANT})")
+    ap.add_argument("--delay", type=float, default=report.DELAY, help=f"plant delay d [s] (default {report.DELAY})")
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz] (default 1000)")
     ap.add_argument("--derivative-cutoff", type=float, default=50.0,
                     help="derivative filter cutoff [rad/s] (default 50)")

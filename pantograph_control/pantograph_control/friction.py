@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from pantograph_common import report
+
 __all__ = ["FrictionCompensation", "nonneg"]
 
 
@@ -35,9 +37,9 @@ class FrictionCompensation:
     velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
     """
 
-    static_v: float = 0.25
+    static_v: float = report.DEAD_ZONE_V
     coulomb_v: float = 0.0
-    stribeck_velocity: float = 0.1
+    stribeck_velocity: float = report.STRIBECK_VELOCITY
     smoothing_velocity: float = 0.02
 
     def __post_init__(self) -> None:

@@ -47,6 +47,8 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT, VOLTAGE_LIMIT_V
+
 __all__ = [
     "DERIVATIVE_SAMPLES",
     "SquareWaveFit",
@@ -136,9 +138,9 @@ def sine(amplitude: float, omega: float, duration: float, rate: float = 1000.0,
     return t, amplitude * np.sin(omega * t + phase)
 
 
-def sine_amplitude(omega: float, angle_amplitude: float = 0.1, gain: float = 1.53,
-                   time_constant: float = 0.0439, min_voltage: float = 0.5,
-                   max_voltage: float = 10.0) -> float:
+def sine_amplitude(omega: float, angle_amplitude: float = 0.1, gain: float = GAIN,
+                   time_constant: float = TIME_CONSTANT, min_voltage: float = 0.5,
+                   max_voltage: float = VOLTAGE_LIMIT_V) -> float:
     """Voltage amplitude [V] giving an angle amplitude ``angle_amplitude`` [rad] at ``omega``
     [rad/s] by the model |G(jw)| = K / (w sqrt(1 + (w tau)^2)), clamped to [min_voltage,
     max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier)."""
@@ -414,8 +416,8 @@ def frequency_point(t, voltage, angle, omega: float) -> tuple[float, float]:
     return point.gain, point.phase
 
 
-def model_response(omega, gain: float = 1.53, time_constant: float = 0.0439,
-                   delay: float = 0.01) -> np.ndarray:
+def model_response(omega, gain: float = GAIN, time_constant: float = TIME_CONSTANT,
+                   delay: float = DELAY) -> np.ndarray:
     """G(jw) = K e^{-j w d} / (j w (j w tau + 1)) at ``omega`` [rad/s] (complex array).
 
     Evaluated directly (exact delay) rather than with python-control's rational Pade form."""
@@ -424,7 +426,7 @@ def model_response(omega, gain: float = 1.53, time_constant: float = 0.0439,
     return gain * np.exp(-s * delay) / (s * (time_constant * s + 1.0))
 
 
-def model_phase(omega, time_constant: float = 0.0439, delay: float = 0.01) -> np.ndarray:
+def model_phase(omega, time_constant: float = TIME_CONSTANT, delay: float = DELAY) -> np.ndarray:
     """Unwrapped phase of G(jw) [rad]: -pi/2 - atan(w tau) - w d."""
     w = np.asarray(omega, dtype=float)
     return -0.5 * np.pi - np.arctan(w * time_constant) - w * delay
@@ -588,8 +590,8 @@ def _closed_loop_mask(state, js) -> np.ndarray | None:
     return mask
 
 
-def plot_bode(points: Sequence[dict], path, gain: float = 1.53, time_constant: float = 0.0439,
-              delay: float = 0.01, title: str = "") -> pathlib.Path:
+def plot_bode(points: Sequence[dict], path, gain: float = GAIN, time_constant: float = TIME_CONSTANT,
+              delay: float = DELAY, title: str = "") -> pathlib.Path:
     """PNG of the model's Bode diagram (magnitude dB, phase deg) with the measured ``points``
     (dicts with omega, gain, phase [rad]) drawn over it (report Fig. 19)."""
     import matplotlib
@@ -661,7 +663,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures = []
     for name in result["joint_names"]:
         pts = [p for p in result["sine"] if p["motor"] == name]
-        model = result["models"].get(name, {"K": 1.53, "tau": 0.0439, "d": 0.01})
+        model = result["models"].get(name, {"K": GAIN, "tau": TIME_CONSTANT, "d": DELAY})
         if pts:
             figures.append(str(plot_bode(pts, out / f"bode_{name}.png", model["K"], model["tau"],
                                          model["d"], title=f"{name}: frequency validation")))
@@ -688,7 +690,7 @@ def _format(result: dict) -> str:
         lines.append("frequency points (report 4.4.2; detrended, cut to whole periods, FFT)")
         lines.append(f"{'motor':<10}{'w [rad/s]':>10}{'gain dB':>9}{'model dB':>9}{'phase':>9}{'model':>9}")
         for p in result["sine"]:
-            m = result["models"].get(p["motor"], {"K": 1.53, "tau": 0.0439, "d": 0.01})
+            m = result["models"].get(p["motor"], {"K": GAIN, "tau": TIME_CONSTANT, "d": DELAY})
             g = model_response(p["omega"], m["K"], m["tau"], m["d"])
             ph = math.degrees(float(model_phase(p["omega"], m["tau"], m["d"])))
             lines.append(f"{p['motor']:<10}{p['omega']:>10.3f}{p['gain_db']:>9.2f}"

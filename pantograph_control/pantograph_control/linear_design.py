@@ -13,8 +13,7 @@ What is library numerics and what is hand-written (and why):
 
 * :func:`lqr` / :func:`lqe`: ``scipy.linalg.solve_continuous_are``, exactly what python-control's
   ``lqr`` / ``lqe`` call when slycot is not installed (it is not here);
-* :func:`c2d_zoh`: ``scipy.linalg.expm`` of the augmented matrix [[A, B], [0, 0]] Ts (Van Loan),
-  the formula of ``scipy.signal.cont2discrete(method='zoh')`` that python-control's ``c2d`` uses;
+* the ZOH discretisation is ``pantograph_common.model.zoh`` (the plant model's, written once);
 * :func:`acker`: hand-written port of python-control's ``place_acker`` (Ackermann's formula,
   K = e_n' C^-1 phi(A)); no light library has it;
 * :func:`place`: hand-written port of the single-input branch of ``scipy.signal.place_poles``
@@ -41,7 +40,6 @@ __all__ = [
     "place",
     "lqr",
     "lqe",
-    "c2d_zoh",
     "margins",
     "feedback_tf",
     "strip_common_origin",
@@ -201,23 +199,6 @@ def lqe(a, g, c, qn, rn) -> np.ndarray:
     rm = np.atleast_2d(np.asarray(rn, dtype=float))
     p = scipy.linalg.solve_continuous_are(a.T, c.T, g @ qm @ g.T, rm)
     return np.linalg.solve(rm, c @ p).T
-
-
-def c2d_zoh(a, b, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gamma) of x' = A x + B u sampled with a zero-order hold at ``ts`` (s).
-
-    expm([[A, B], [0, 0]] ts) (Van Loan), the formula of scipy.signal's ``cont2discrete``
-    (python-control ``c2d(method='zoh')``), without importing scipy.signal (~50 MB).
-    """
-    a, b = _square(a, b)
-    if not (math.isfinite(ts) and ts > 0):
-        raise ValueError(f"ts must be > 0 s, got {ts}")
-    n, m = b.shape
-    blk = np.zeros((n + m, n + m))
-    blk[:n, :n] = a * ts
-    blk[:n, n:] = b * ts
-    e = scipy.linalg.expm(blk)
-    return e[:n, :n], e[:n, n:]
 
 
 def c2d_bilinear(a, b, c, d, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -41,6 +41,7 @@ from typing import Callable
 
 import numpy as np
 
+from pantograph_common import report as report_numbers
 from pantograph_kinematics.text import plain
 
 DEG = math.pi / 180.0
@@ -706,7 +707,7 @@ def identification(motor: int) -> Experiment:
         fit = identify_square_wave(t, volts, angle)
         gain, tau, delay = fit[0], fit[1], fit[2]
         label = "AB"[motor]
-        reported = {0: ("1.534", "0.0439"), 1: ("1.535", "0.0437")}[motor]
+        reported = tuple(f"{v:g}" for v in (report_numbers.IDENTIFIED_A, report_numbers.IDENTIFIED_B)[motor][:2])
         return [
             Row("identification", "4.2", f"K_{label}", reported[0], gain, "rad/(V s)"),
             Row("identification", "4.2", f"tau_{label}", reported[1], tau, "s"),

@@ -10,7 +10,7 @@ Problem solved every tick, per joint j (report 7.1 with the report's 7.2 ingredi
                             + (z_N - z_N^ref)' P (z_N - z_N^ref)
                             + rho_1 eps + rho_2 eps^2                      (exact penalty, "ECR")
     s.t.  z_{i+1} = A z_i + B u_i      (ZOH model with computation delay + plant delay d as
-                                        delay states, see ``mpc_model``)
+                                        delay states, pantograph_common.model)
           -clamp <= u_i <= clamp                       (hard, report 7.2: |u| <= 10 V)
           lo - eps <= th_i <= hi + eps,  eps >= 0      (soft joint range, report 7.2.3)
 
@@ -100,7 +100,8 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .mpc_model import build_delayed_joint_model
+from pantograph_common import report
+from pantograph_common.model import JointModel
 
 __all__ = ["MpcConfig", "MpcResult", "MpcController", "SOLVERS", "available_solvers"]
 
@@ -184,18 +185,17 @@ def _pair(name: str, value: Any, *, allow_none: bool = False) -> tuple:
 class MpcConfig:
     """MPC configuration (SI units). Scalars apply to both joints; pairs are (joint A, joint B).
 
-    Defaults: identified model of report 4.3 (K = 1.53 rad/(V s), tau = 0.0439 s, d = 0.01 s),
-    |u| <= 10 V, joint box of report 7.2.3, N = 20 at Ts = 5 ms (200 Hz), weights tuned for the
+    Defaults: identified model of report 4.3 (pantograph_common.report), |u| <= 10 V, joint box of report 7.2.3, N = 20 at Ts = 5 ms (200 Hz), weights tuned for the
     25 deg step target (DESIGN §5: near the 84.7 ms time-optimal bound, no overshoot).
     """
 
     N: int = 20  #: prediction (= control) horizon, samples
     Ts: float = 0.005  #: MPC period, s
-    gain: Any = 1.53  #: K, rad/(V s), per joint
-    tau: Any = 0.0439  #: mechanical time constant, s, per joint
-    input_delay_s: Any = 0.01  #: plant dead time d, s, per joint (report 4.3)
+    gain: Any = report.GAIN  #: K, rad/(V s), per joint
+    tau: Any = report.TIME_CONSTANT  #: mechanical time constant, s, per joint
+    input_delay_s: Any = report.DELAY  #: plant dead time d, s, per joint (report 4.3)
     computation_delay_s: float | None = None  #: estimate-to-actuation delay, s; None = one sample Ts
-    clamp: float = 10.0  #: hard input bound |u| <= clamp, V (report 7.2)
+    clamp: float = report.VOLTAGE_LIMIT_V  #: hard input bound |u| <= clamp, V (report 7.2)
     #: tracking weight, V^2/rad^2, with r_rate 1 (see "Input rate" in the module docstring)
     q_position: Any = 6.0e4
     q_velocity: Any = 6.0  #: velocity tracking weight, V^2 s^2/rad^2
@@ -356,7 +356,7 @@ class _JointQp:
     def __init__(self, cfg: MpcConfig, j: int):
         n, ts = cfg.N, cfg.Ts
         dead = cfg.computation_delay_s + cfg.input_delay_s[j]
-        self.model = mdl = build_delayed_joint_model(cfg.gain[j], cfg.tau[j], ts, dead)
+        self.model = mdl = JointModel(cfg.gain[j], cfg.tau[j], 0.0).delayed(ts, dead).delay_states(min_buffer=1)
         a, b, nz, nb = mdl.a, mdl.b, mdl.nz, mdl.n_buffer
         self.n, self.nz, self.nb = n, nz, nb
         # Prediction z_i = A^i z0 + sum_{l<i} A^{i-1-l} B u_l, i = 1..N, stacked.

@@ -16,17 +16,14 @@ model misses (friction, gain error, load). The MPC then plans the *effective* in
 (``MpcController.solve(..., input_disturbance_v=d_hat)``), which is integral action on the
 measured angle: a remaining error raises the command until the joint breaks away.
 
-Model per joint, with the MPC's dead time D = c + d (``mpc_model``)::
+Model per joint, with the MPC's dead time D = c + d (pantograph_common.model's delayed ZOH)::
 
     x_{k+1} = Phi x_k + Gamma_a (u_{k-m} + d_k) + Gamma_b (u_{k-m-1} + d_k)
     d_{k+1} = d_k + w_d,            y_k = theta_k + v_k
 
 ``u`` are the commands the MPC sent (its own delay line), so the estimator's timing is exactly the
 MPC's. The gain is the steady-state Kalman gain (``scipy.linalg.solve_discrete_are``); the
-measurement noise default is the encoder quantisation variance (2 pi / 4096)^2 / 12.
-
-NOTE: this is deliberately separate from ``pantograph_control.observers`` (another helper's) and
-built from plain numbers like the MPC; it can be folded into that module later.
+measurement noise default is the encoder quantisation variance (resolution^2 / 12).
 """
 
 from __future__ import annotations
@@ -38,11 +35,10 @@ from typing import Any
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from .mpc_model import delayed_zoh
+from pantograph_common import report
+from pantograph_common.model import JointModel, PlantModel
 
 __all__ = ["OffsetFreeEstimatorConfig", "OffsetFreeEstimator"]
-
-_ENCODER_RES = 2.0 * math.pi / 4096.0
 
 
 def _pos(name: str, v: Any, *, allow_zero: bool = False) -> float:
@@ -66,13 +62,13 @@ class OffsetFreeEstimatorConfig:
     """
 
     Ts: float = 0.005
-    gain: Any = 1.53
-    tau: Any = 0.0439
-    input_delay_s: Any = 0.01
+    gain: Any = report.GAIN
+    tau: Any = report.TIME_CONSTANT
+    input_delay_s: Any = report.DELAY
     computation_delay_s: float | None = None  # None = Ts (as MpcConfig)
     q_velocity: float = 3.0e-3
     q_disturbance: float = 1.0e-4
-    r_position: float = _ENCODER_RES**2 / 12.0
+    r_position: float = PlantModel().quantisation_variance
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
@@ -101,7 +97,8 @@ class OffsetFreeEstimator:
         self._f, self._gu, self._lag, self._gain = [], [], [], []
         for j in range(2):
             dead = cfg.computation_delay_s + cfg.input_delay_s[j]
-            phi, ga, gb, m, _ = delayed_zoh(cfg.gain[j], cfg.tau[j], cfg.Ts, dead)
+            dm = JointModel(cfg.gain[j], cfg.tau[j], 0.0).delayed(cfg.Ts, dead)
+            phi, ga, gb, m = dm.phi, dm.gamma0, dm.gamma1, dm.n_delay
             f = np.zeros((3, 3))
             f[:2, :2] = phi
             f[:2, 2] = (ga + gb)[:, 0]
@@ -193,7 +190,8 @@ class AppliedVoltageEstimator:
         self.predictor = DeadTimePredictor(models, self.tick)
         self._coef, self._lag, self._delta = [], [], []
         for j in range(2):
-            phi, ga, gb, m, delta = delayed_zoh(config.gain[j], config.tau[j], self.tick, config.input_delay_s[j])
+            dm = models[j].delayed(self.tick, config.input_delay_s[j])
+            phi, ga, gb, m, delta = dm.phi, dm.gamma0, dm.gamma1, dm.n_delay, dm.remainder
             g = (ga + gb)[:, 0]
             self._coef.append((float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),
                                float(g[0]), float(g[1]), float(ga[0, 0]), float(ga[1, 0]),

@@ -72,6 +72,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from pantograph_common import report
+
 from .design import DesignError
 from .friction import FrictionCompensation, nonneg as _nonneg, without_compensation
 from .model import ServoModel
@@ -129,7 +131,7 @@ class MpcRuntime:
     uses_measurement = True
 
     def __init__(self, models: Sequence[ServoModel], rate: float, mpc_rate: float | None = None,
-                 voltage_limit: float = 10.0, params: Mapping[str, Any] | None = None) -> None:
+                 voltage_limit: float = report.VOLTAGE_LIMIT_V, params: Mapping[str, Any] | None = None) -> None:
         if mpc_rate is None:
             mpc_rate = default_mpc_rate(rate)
         if not (math.isfinite(rate) and rate > 0 and math.isfinite(mpc_rate) and 0 < mpc_rate <= rate):

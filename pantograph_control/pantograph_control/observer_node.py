@@ -30,6 +30,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from pantograph_common import report
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
@@ -52,9 +53,9 @@ JUMP_MARGIN = 0.02
 
 def declare_model_parameters(node: Node) -> None:
     """``model.gain``, ``model.time_constant``, ``model.delay`` per joint (report 4.3 defaults)."""
-    node.declare_parameter("model.gain", [1.53, 1.53], describe("K per joint [rad/(V s)] (report 4.3)"))
-    node.declare_parameter("model.time_constant", [0.0439, 0.0439], describe("tau per joint [s] (report 4.3)"))
-    node.declare_parameter("model.delay", [0.01, 0.01], describe("input delay d per joint [s] (report 4.3)"))
+    node.declare_parameter("model.gain", [report.GAIN] * 2, describe("K per joint [rad/(V s)] (report 4.3)"))
+    node.declare_parameter("model.time_constant", [report.TIME_CONSTANT] * 2, describe("tau per joint [s] (report 4.3)"))
+    node.declare_parameter("model.delay", [report.DELAY] * 2, describe("input delay d per joint [s] (report 4.3)"))
 
 
 def model_from_parameters(node: Node, overrides: dict | None = None):

@@ -42,7 +42,7 @@ import scipy.linalg
 
 from .design import DesignError, check_poles
 from .friction import FrictionCompensation
-from .model import DelayedDiscreteModel, ServoModel, delayed_zoh
+from .model import DelayedDiscreteModel, ServoModel
 
 try:  # the compiled per-tick kernels (_ccore.c), built by setup.py; the Python code is the reference
     from . import _ccore
@@ -308,8 +308,7 @@ class _ModelBased(_Compiled):
         self.delay_compensation = bool(delay_compensation)
         dms: list[DelayedDiscreteModel] = []
         for m in self.models:
-            a, b, _c, _d = m.matrices()
-            dms.append(delayed_zoh(a, b, self.ts, m.delay if self.delay_compensation else 0.0))
+            dms.append(m.delayed(self.ts, m.delay if self.delay_compensation else 0.0))
         if dms[0].n_delay != dms[1].n_delay:
             raise DesignError("both joints' delays must span the same number of samples "
                               f"({dms[0].n_delay} vs {dms[1].n_delay} at ts = {self.ts} s)")
@@ -476,7 +475,9 @@ class DerivativeObserver(_Compiled):
             raise DesignError(f"derivative observer method must be 'tustin' or 'zoh', got {method!r}")
         if method == "tustin" and cutoff * self.ts >= 2.0:
             raise DesignError(f"derivative cutoff {cutoff} rad/s is beyond the Nyquist range at ts = {self.ts} s")
-        from .linear_design import c2d_bilinear, c2d_zoh  # numpy + scipy.linalg (not scipy.signal, ~50 MB)
+        from pantograph_common.model import zoh
+
+        from .linear_design import c2d_bilinear  # numpy + scipy.linalg (not scipy.signal, ~50 MB)
 
         self.cutoff, self.damping, self.method = cutoff, damping, method
         wc = cutoff
@@ -487,7 +488,7 @@ class DerivativeObserver(_Compiled):
         if method == "tustin":
             ad, bd, cd, dd = c2d_bilinear(a, b, c, d, self.ts)
         else:
-            (ad, bd), cd, dd = c2d_zoh(a, b, self.ts), c, d
+            (ad, bd), cd, dd = zoh(a, b, self.ts), c, d
         self._ad1, self._bd1, self._cd1, self._dd1 = ad, bd, cd, dd
         self.a4 = _interleave([ad, ad])
         self.b4 = _interleave([bd, bd])

@@ -7,7 +7,7 @@ mpc) with every observer (derivative, luenberger, kalman): a 25 deg step on both
 report's circle (the main job's ``tracking("circle", ...)``, 2 revolutions, RMS end-effector error
 over the second), under each condition of :data:`CONDITIONS`:
 
-* no fault (the bench of the report: K 1.53, tau 0.0439 s, delay 10 ms, dead zone 0.25 V);
+* no fault (the bench of the report 4.3, pantograph_common.report: K, tau, 10 ms delay, dead zone);
 * the issue's fault mix (``timing_faults.*`` of the simulator): commands 1, 2 or 3 ticks late,
   5 % of commands lost and 10 % one extra tick late (seed 14);
 * each plant mismatch of the issue (``sim.*``): K +/- 20 %, tau -30 % / +30 %, tau pose-dependent
@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from pantograph_common import report
 from pantograph_control.main_job import DEG, Experiment, MainJob, Recorder, joint_step, tracking
 
 CONTROLLERS = ("pv", "state_feedback_place", "state_feedback_lq", "mpc")
@@ -39,7 +40,7 @@ OBSERVERS = ("derivative", "luenberger", "kalman")
 SHORT = {"pv": "PV", "state_feedback_place": "PP", "state_feedback_lq": "LQ", "mpc": "MPC"}
 
 #: The bench's plant (the simulator's defaults, report 4.3).
-K0, TAU0 = 1.53, 0.0439
+K0, TAU0 = report.GAIN, report.TIME_CONSTANT
 #: Seed of the random timing faults.
 FAULT_SEED = 14
 #: The issue's fault mix besides the fixed latency: 5 % lost, 10 % one extra tick late.

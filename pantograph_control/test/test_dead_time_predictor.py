@@ -3,7 +3,7 @@ already applied, against the linear plant itself (report 4.3's model, exact ZOH)
 import numpy as np
 import pytest
 
-from pantograph_control.model import DeadTimePredictor, ServoModel, delayed_zoh
+from pantograph_control.model import DeadTimePredictor, ServoModel
 
 TS = 0.001
 
@@ -11,8 +11,7 @@ TS = 0.001
 def simulate(model: ServoModel, voltages: np.ndarray) -> np.ndarray:
     """States [theta, omega] at every tick of the delayed linear plant under ``voltages`` (applied
     at each tick, ZOH), from rest."""
-    a, b, _, _ = model.matrices()
-    dm = delayed_zoh(a, b, TS, model.delay)
+    dm = model.delayed(TS, model.delay)
     x = np.zeros(2)
     out = [x.copy()]
     for k in range(1, len(voltages) + 1):

@@ -18,6 +18,7 @@ from pantograph_control import linear_design as ld
 from pantograph_control.controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R, DEFAULT_STATE_FEEDBACK_POLES,
                                             OBSERVER_NAMES)
 from pantograph_control.design import DesignError
+from pantograph_common.model import zoh
 from pantograph_control.model import IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel
 
 GAIN_RTOL = 1e-9
@@ -225,14 +226,14 @@ def test_c2d_and_discrete_model_equal_python_control():
         a, b = rng.normal(0.0, 5.0, (n, n)), rng.normal(0.0, 1.0, (n, 1))
         ts = float(rng.uniform(1e-4, 0.05))
         ref = ct.c2d(ct.ss(a, b, np.eye(n), np.zeros((n, 1))), ts, method="zoh")
-        phi, gam = ld.c2d_zoh(a, b, ts)
+        phi, gam = zoh(a, b, ts)
         np.testing.assert_allclose(phi, ref.A, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(gam, ref.B, rtol=1e-12, atol=1e-14)
     for m in MODELS:
         for ts in (0.001, 0.002, 0.004, 0.0033):
             for cd in (True, False):
                 for pd in (True, False):
-                    ref = m.discrete_ss(ts, cd, pd)
+                    ref = m.discrete_ss(ts, cd, pd) if (cd or pd) else ct.c2d(m.state_space(), ts, "zoh")
                     for light, r in zip(m.discrete_matrices(ts, cd, pd), (ref.A, ref.B, ref.C, ref.D)):
                         np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
 

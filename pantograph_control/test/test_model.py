@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from pantograph_control.model import (IDENTIFIED_MODEL, NOMINAL_MODEL, SRV02Parameters, ServoModel,
-                                      delay_split, delayed_zoh)
+from pantograph_common.model import split_delay
+from pantograph_common.report import SRV02Datasheet
+from pantograph_control.model import IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel, delayed_zoh
 
 
 def test_defaults_are_the_identified_model():
@@ -25,10 +26,10 @@ def test_validation(kw):
 
 
 def test_srv02_nominal_model():
-    p = SRV02Parameters()
+    p = SRV02Datasheet()
     assert p.a_m == pytest.approx(0.1284, abs=5e-5)
     assert p.b_tot == pytest.approx(0.084, abs=5e-4)
-    m = p.servo_model()
+    m = ServoModel.from_datasheet(p)
     assert m.gain == pytest.approx(1.53, abs=5e-3)
     assert m.time_constant == pytest.approx(0.043, abs=5e-4)
     assert NOMINAL_MODEL.pole == pytest.approx(-23.256, abs=1e-3)
@@ -65,9 +66,10 @@ def test_mimo_is_diagonal():
 
 
 def test_delay_split():
-    assert delay_split(0.011, 0.001) == (11, 0.0)
-    n, r = delay_split(0.0115, 0.001)
-    assert n == 11 and r == pytest.approx(0.0005)
+    assert split_delay(0.011, 0.001) == (11, 0.0)
+    assert split_delay(0.015, 0.005) == (3, 0.0)  # 2.9999999999999996 samples
+    n, f = split_delay(0.0115, 0.001)
+    assert n == 11 and f == pytest.approx(0.5)
 
 
 def test_discretize_without_delay_equals_c2d():

@@ -1,4 +1,5 @@
-"""Tests of the MPC core (pantograph_control.mpc, mpc_model, mpc_estimator); issue 6, report 7."""
+"""Tests of the MPC core (pantograph_control.mpc, mpc_estimator, and the delay-state model of
+pantograph_common.model they use); issue 6, report 7."""
 
 from __future__ import annotations
 
@@ -19,11 +20,16 @@ for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
 
 from pantograph_control.mpc import MpcConfig, MpcController, available_solvers  # noqa: E402
 from pantograph_control.mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig  # noqa: E402
-from pantograph_control.mpc_model import build_delayed_joint_model, delayed_zoh  # noqa: E402
+from pantograph_common.model import JointModel  # noqa: E402
 
 K, TAU, D = 1.53, 0.0439, 0.01  # report 4.3
 STEP = math.radians(25.0)
 BIG_BUDGET = 10.0  # s: no time-budget failures in functional tests (no timing assertions)
+
+
+def build_delayed_joint_model(gain, tau, ts, dead_time):
+    """The MPC's prediction model of one joint: delayed ZOH with u[k-1] always kept."""
+    return JointModel(gain, tau, 0.0).delayed(ts, dead_time).delay_states(min_buffer=1)
 
 
 def cfg(**kw) -> MpcConfig:
@@ -177,9 +183,9 @@ def test_delay_samples_and_first_influenced_step():
     assert (m.delay_samples, m.n_buffer, m.first_influenced_step, m.delay_fraction_s) == (3, 3, 4, 0.0)
     m = build_delayed_joint_model(K, TAU, 0.005, 0.011)
     assert (m.delay_samples, m.n_buffer) == (2, 3) and m.delay_fraction_s == pytest.approx(0.001)
-    phi, ga, gb, _, _ = delayed_zoh(K, TAU, 0.005, 0.011)
-    _, g_full, _, _, _ = delayed_zoh(K, TAU, 0.005, 0.0)
-    np.testing.assert_allclose(ga + gb, g_full, rtol=1e-12)  # the split keeps the full ZOH gain
+    dm = JointModel(K, TAU, 0.0).delayed(0.005, 0.011)
+    g_full = JointModel(K, TAU, 0.0).delayed(0.005, 0.0).gamma0
+    np.testing.assert_allclose(dm.gamma0 + dm.gamma1, g_full, rtol=1e-12)  # the split keeps the full ZOH gain
 
 
 @pytest.mark.parametrize("comp_delay", [None, 0.001])

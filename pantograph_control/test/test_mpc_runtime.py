@@ -209,11 +209,11 @@ def test_fallback_is_the_lq_law_along_the_preview():
 
 def test_lq_tracking_command_matches_the_unconstrained_mpc_on_a_steady_ramp():
     from pantograph_control.mpc import MpcConfig
-    from pantograph_control.mpc_model import build_delayed_joint_model
+    from pantograph_common.model import JointModel
 
     cfg = MpcConfig(time_budget_s=10.0, position_lower=(None, None), position_upper=(None, None))
     mpc = MpcController(cfg)
-    model = build_delayed_joint_model(1.53, 0.0439, cfg.Ts, cfg.computation_delay_s + 0.01)
+    model = JointModel(1.53, 0.0439, 0.0).delayed(cfg.Ts, cfg.computation_delay_s + 0.01).delay_states(min_buffer=1)
     z = np.zeros((2, model.nz))
     u_prev = np.zeros(2)
     w = np.array([0.1, -0.05])

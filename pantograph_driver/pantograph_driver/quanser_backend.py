@@ -76,6 +76,8 @@ from typing import Any, Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from pantograph_common import report
+
 from .backend import BackendError, ServoBackend
 
 __all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIMIT", "QERR_HIL_WATCHDOG_CLEAR",
@@ -202,7 +204,7 @@ class QuanserBackend(ServoBackend):
         board_identifier: str = "0",
         encoder_channels: Sequence[int] = (0, 1),
         analog_channels: Sequence[int] = (0, 1),
-        counts_per_rev: int = 4096,
+        counts_per_rev: int = report.ENCODER_COUNTS_PER_REV,
         amplifier_gain: Optional[float] = None,
         encoder_signs: Sequence[float] = (1, 1),
         dac_limit: float = 10.0,

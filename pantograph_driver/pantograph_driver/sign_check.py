@@ -29,6 +29,8 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from pantograph_common import report
+
 from .backend import JOINT_NAMES, ServoBackend
 
 __all__ = ["JointPulse", "SignCheck", "SignCheckConfig", "run_sign_check", "GAIN_WARN_RATIO"]
@@ -46,8 +48,8 @@ class SignCheckConfig:
     sample_period: float = 0.002     #: [s] encoder reads (and card watchdog reloads) during the pulse
     max_excursion: float = 0.2       #: [rad] the pulse ends early past this
     min_excursion: float = 0.005     #: [rad] less than this (5.7 counts) is "did not move"
-    nominal_gain: float = 1.53       #: K [rad/(V s)] (report 4.3)
-    dead_zone: float = 0.25          #: [V] static friction at rest (report 4.2.5)
+    nominal_gain: float = report.GAIN       #: K [rad/(V s)] (report 4.3)
+    dead_zone: float = report.DEAD_ZONE_V   #: [V] static friction at rest (report 4.2.5)
 
     def __post_init__(self) -> None:
         for name in ("pulse_voltage", "pulse_time", "sample_period", "max_excursion", "min_excursion",

@@ -4,24 +4,19 @@ The ROS parts (simulator backend, node) live in their own modules and are not im
 """
 
 from .disturbance import Disturbance, Sinusoid
-from .motor import (MotorParameters, continuous_model, identified_motor_parameters,
-                    nominal_motor_parameters, zoh_matrices)
+from .motor import MotorParameters, identified_motor_parameters, nominal_motor_parameters
 from .plant import (ENCODER_RESOLUTION, TAU_REDUCTION_AT_LIMIT, PantographPlant, PlantConfig,
                     simulate_open_loop)
-from .report_data import SRV02Datasheet
 
 __all__ = [
     "Disturbance",
     "Sinusoid",
     "MotorParameters",
-    "continuous_model",
     "identified_motor_parameters",
     "nominal_motor_parameters",
-    "zoh_matrices",
     "ENCODER_RESOLUTION",
     "TAU_REDUCTION_AT_LIMIT",
     "PantographPlant",
     "PlantConfig",
     "simulate_open_loop",
-    "SRV02Datasheet",
 ]

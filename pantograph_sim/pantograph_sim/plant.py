@@ -29,11 +29,12 @@ from typing import Any
 
 import numpy as np
 
-from . import report_data
+from pantograph_common import report
+from pantograph_common.model import JointModel, check_real as _check_real, split_delay, zoh
+
 from .disturbance import Disturbance, Sinusoid, sum_sines
-from .motor import (STUCK, MotorConstants, MotorParameters, _check_real, advance,
-                    continuous_model, identified_motor_parameters, initial_mode,
-                    nominal_motor_parameters, zoh_matrices)
+from .motor import (STUCK, MotorConstants, MotorParameters, advance,
+                    identified_motor_parameters, initial_mode, nominal_motor_parameters)
 
 __all__ = [
     "MotorParameters",
@@ -44,16 +45,14 @@ __all__ = [
     "simulate_open_loop",
     "nominal_motor_parameters",
     "identified_motor_parameters",
-    "zoh_matrices",
-    "continuous_model",
     "TAU_REDUCTION_AT_LIMIT",
     "ENCODER_RESOLUTION",
 ]
 
-ENCODER_RESOLUTION = 2.0 * math.pi / report_data.ENCODER_COUNTS_PER_REV  # rad (0.0879 deg)
+ENCODER_RESOLUTION = report.ENCODER_RESOLUTION  # rad (0.0879 deg)
 
 # Table 3: tau at the limit configurations (a motor at +/-45 deg, or (-30, 30) deg) falls to
-# 0.034-0.039 s from 0.0439 s. Least-squares fit of tau/tau0 = 1 - r s with
+# 0.034-0.039 s from the 4.3 value. Least-squares fit of tau/tau0 = 1 - r s with
 # s = min(1, (theta_A^2 + theta_B^2) / (45 deg)^2) over the six rows (tau0 of the working motor
 # from Tables 1-2): r = 0.165 ("about -15 %").
 TAU_REDUCTION_AT_LIMIT = 0.165
@@ -98,7 +97,7 @@ class PlantConfig:
 
     motor_a: MotorParameters = field(default_factory=MotorParameters)
     motor_b: MotorParameters = field(default_factory=MotorParameters)
-    encoder_counts: int = report_data.ENCODER_COUNTS_PER_REV
+    encoder_counts: int = report.ENCODER_COUNTS_PER_REV
     quantise: bool = True
     measurement_noise_std: float = 0.0
     coupling: float = 0.0
@@ -158,16 +157,6 @@ class PlantConfig:
                        motor_b=replace(self.motor_b, **changes))
 
 
-def _delay_split(delay: float, dt: float) -> tuple[int, float]:
-    """Delay = (m + f) dt with integer m >= 0 and 0 <= f < 1 (f snapped to 0 near a multiple)."""
-    r = delay / dt
-    m = round(r)
-    if abs(r - m) <= 1e-9 * max(1.0, r):
-        return int(m), 0.0
-    m = math.floor(r)
-    return int(m), r - m
-
-
 class PantographPlant:
     """Simulation of both servos of the pantograph (report 4, 5.4.1, 5.4.2).
 
@@ -195,8 +184,8 @@ class PantographPlant:
         self._cb = MotorConstants(cfg.motor_b)
         self._lim_a = cfg.motor_a.voltage_limit
         self._lim_b = cfg.motor_b.voltage_limit
-        self._ma, self._fa = _delay_split(cfg.motor_a.delay, dt)
-        self._mb, self._fb = _delay_split(cfg.motor_b.delay, dt)
+        self._ma, self._fa = split_delay(cfg.motor_a.delay, dt)
+        self._mb, self._fb = split_delay(cfg.motor_b.delay, dt)
         self._coupling = cfg.coupling
         self._cfg_tau = cfg.configuration_dependent_tau and cfg.tau_reduction_at_limit > 0.0
         self._tau_r = cfg.tau_reduction_at_limit
@@ -302,9 +291,9 @@ class PantographPlant:
         key = (tau, h)
         c = self._coef_cache.get(key)
         if c is None:
-            _, gam = zoh_matrices(1.0, tau, h)
+            _, gam = zoh(*JointModel(1.0, tau, 0.0).continuous(), h)
             # Gamma = K [phi2, phi1] / tau with K = 1 (see motor.py): recover phi1, phi2.
-            c = (float(gam[1]) * tau, float(gam[0]) * tau)
+            c = (float(gam[1, 0]) * tau, float(gam[0, 0]) * tau)
             if len(self._coef_cache) > 256:
                 self._coef_cache.clear()
             self._coef_cache[key] = c

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from pantograph_common import report
 from pantograph_driver.backend import BackendError, ServoBackend
 
 from .disturbance import Disturbance
@@ -36,15 +37,15 @@ class SimBackend(ServoBackend):
     def __init__(
         self,
         period: float = 0.002,
-        gain: tuple[float, float] = (1.53, 1.53),
-        time_constant: tuple[float, float] = (0.0439, 0.0439),
-        delay: tuple[float, float] = (0.01, 0.01),
-        dead_zone: tuple[float, float] = (0.25, 0.25),
+        gain: tuple[float, float] = (report.GAIN, report.GAIN),
+        time_constant: tuple[float, float] = (report.TIME_CONSTANT, report.TIME_CONSTANT),
+        delay: tuple[float, float] = (report.DELAY, report.DELAY),
+        dead_zone: tuple[float, float] = (report.DEAD_ZONE_V, report.DEAD_ZONE_V),
         asymmetry: tuple[float, float] = (0.0, 0.0),
-        coulomb_voltage: tuple[float, float] = (0.0, 0.0),
-        stribeck_velocity: tuple[float, float] = (0.1, 0.1),
-        voltage_limit: float = 10.0,
-        encoder_counts: int = 4096,
+        coulomb_voltage: tuple[float, float] = (report.COULOMB_VOLTAGE_V, report.COULOMB_VOLTAGE_V),
+        stribeck_velocity: tuple[float, float] = (report.STRIBECK_VELOCITY, report.STRIBECK_VELOCITY),
+        voltage_limit: float = report.VOLTAGE_LIMIT_V,
+        encoder_counts: int = report.ENCODER_COUNTS_PER_REV,
         quantise: bool = True,
         measurement_noise_std: float = 0.0,
         coupling: float = 0.0,

@@ -17,10 +17,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import scipy.linalg  # noqa: E402
 
+from pantograph_common import report as report_data  # noqa: E402
+from pantograph_common.model import JointModel, zoh  # noqa: E402
+from pantograph_common.report import SRV02Datasheet  # noqa: E402
 from pantograph_sim import (TAU_REDUCTION_AT_LIMIT, MotorParameters,  # noqa: E402
-                            PlantConfig, SRV02Datasheet, identified_motor_parameters,
-                            nominal_motor_parameters, zoh_matrices)
-from pantograph_sim import report_data  # noqa: E402
+                            PlantConfig, identified_motor_parameters,
+                            nominal_motor_parameters)
 from pantograph_sim.motor import phi12  # noqa: E402
 
 
@@ -96,7 +98,8 @@ def test_motor_parameters_validation(kwargs, word):
 
 def test_zoh_matrices_match_python_control_and_closed_form():
     for dt in (1e-4, 1e-3, 2e-3, 0.05, 0.3):
-        phi, gam = zoh_matrices(1.53, 0.0439, dt)
+        phi, gam = zoh(*JointModel(1.53, 0.0439).continuous(), dt)
+        gam = gam[:, 0]
         sysd = control.c2d(control.ss([[0, 1], [0, -1 / 0.0439]], [[0], [1.53 / 0.0439]],
                                       np.eye(2), np.zeros((2, 1))), dt, "zoh")
         np.testing.assert_allclose(phi, sysd.A, rtol=1e-12, atol=1e-15)

@@ -15,7 +15,7 @@ import pytest  # noqa: E402
 
 from pantograph_sim import (MotorParameters, PantographPlant, PlantConfig,  # noqa: E402
                             simulate_open_loop)
-from pantograph_sim import report_data  # noqa: E402
+from pantograph_common import report as report_data  # noqa: E402
 
 K, TAU = 1.53, 0.0439
 

@@ -1,26 +1,56 @@
-"""Numbers of the lab report that the plant model is built from (pure data, no ROS).
+"""The lab report's numbers that the model, the designs and the simulator are built from.
 
-Source: ``reference/pantograph_lab_report.txt``; section and table numbers are the
-report's. Units: V, s, rad/s/V, deg where a column says so.
+Pure data, no ROS. Source: ``reference/pantograph_lab_report.txt``; section and table numbers are
+the report's. Units: V, s, rad, rad/s/V; deg where a column says so. Every other module takes
+these values from here (directly or through :mod:`pantograph_common.model`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 __all__ = [
+    "GAIN",
+    "TIME_CONSTANT",
+    "DELAY",
+    "FINAL_MODEL",
+    "NOMINAL_MODEL",
+    "IDENTIFIED_A",
+    "IDENTIFIED_B",
+    "DEAD_ZONE_V",
+    "COULOMB_VOLTAGE_V",
+    "STRIBECK_VELOCITY",
+    "VOLTAGE_LIMIT_V",
+    "ENCODER_COUNTS_PER_REV",
+    "ENCODER_RESOLUTION",
     "SRV02Datasheet",
     "TABLE_1_MOTOR_A",
     "TABLE_2_MOTOR_B",
     "TABLE_3_LIMIT_CONFIGURATIONS",
     "TABLE_4_BOTH_MOTORS",
-    "IDENTIFIED_A",
-    "IDENTIFIED_B",
-    "FINAL_MODEL",
-    "DEAD_ZONE_V",
-    "VOLTAGE_LIMIT_V",
-    "ENCODER_COUNTS_PER_REV",
 ]
+
+# Final identified model (4.3): G(s) = K e^{-d s} / (s (tau s + 1)).
+GAIN = 1.53                 #: K [rad/(V s)] (4.3)
+TIME_CONSTANT = 0.0439      #: tau [s] (4.3)
+DELAY = 0.01                #: input delay d [s] (4.2.2-4.3)
+FINAL_MODEL = (GAIN, TIME_CONSTANT, DELAY)
+#: Nominal model as printed in 4.1 (K, tau rounded from the data sheet; no delay).
+NOMINAL_MODEL = (1.53, 0.043, 0.0)
+# Averages the report sets from Tables 1-2 (K rad/s/V, tau s, d s).
+IDENTIFIED_A = (1.534, TIME_CONSTANT, DELAY)
+IDENTIFIED_B = (1.535, 0.0437, DELAY)
+
+DEAD_ZONE_V = 0.25          #: 4.2.5: no start from rest for |V| < 0.25 V (static friction)
+#: Kinetic friction at speed as a voltage [V]: Tables 1-2 give the same K from 0.6 V to 1.5 V.
+COULOMB_VOLTAGE_V = 0.0
+#: Speed [rad/s] at which friction has fallen from the dead zone to the Coulomb level (the
+#: simulator's Stribeck curve; chosen, not reported: closed loops then stop short as on the bench).
+STRIBECK_VELOCITY = 0.1
+VOLTAGE_LIMIT_V = 10.0      #: 4.3 / 7.2: |V| <= 10 V (amplifier)
+ENCODER_COUNTS_PER_REV = 4096   #: 4.1: 1024 lines, X4 decoding
+ENCODER_RESOLUTION = 2.0 * math.pi / ENCODER_COUNTS_PER_REV   #: one count [rad] (0.0879 deg)
 
 
 @dataclass(frozen=True)
@@ -43,13 +73,13 @@ class SRV02Datasheet:
 
     @property
     def a_m(self) -> float:
-        """A_m = K_g eta_g k_t eta_m / R_m [N m/V] (report 4.1)."""
+        """A_m = K_g eta_g k_t eta_m / R_m [N m/V] (report 4.1: 0.1284)."""
         return (self.gear_ratio * self.gearbox_efficiency * self.torque_constant
                 * self.motor_efficiency / self.armature_resistance)
 
     @property
     def b_tot(self) -> float:
-        """B_tot = B_eq + K_g^2 eta_g k_t eta_m k_m / R_m [N m s/rad] (report 4.1)."""
+        """B_tot = B_eq + K_g^2 eta_g k_t eta_m k_m / R_m [N m s/rad] (report 4.1: 0.084)."""
         return self.viscous_damping + (self.gear_ratio ** 2 * self.gearbox_efficiency
                                        * self.torque_constant * self.motor_efficiency
                                        * self.back_emf_constant / self.armature_resistance)
@@ -103,12 +133,3 @@ TABLE_4_BOTH_MOTORS: tuple[tuple[float, ...], ...] = (
     (0.6, 1.2, 1.538, 0.0431, 0.01, 1.533, 0.0439, 0.01),
     (1.2, 0.6, 1.543, 0.0429, 0.01, 1.541, 0.0437, 0.01),
 )
-
-# Averages the report sets from Tables 1-2 (K rad/s/V, tau s, d s).
-IDENTIFIED_A = (1.534, 0.0439, 0.01)
-IDENTIFIED_B = (1.535, 0.0437, 0.01)
-# Final identified model (4.3): G(s) = 1.53 e^{-0.01 s} / (s (0.0439 s + 1)).
-FINAL_MODEL = (1.53, 0.0439, 0.01)
-DEAD_ZONE_V = 0.25          # 4.2.5: no start from rest for |V| < 0.25 V
-VOLTAGE_LIMIT_V = 10.0      # 4.3 / 7.2: |V| <= 10 V
-ENCODER_COUNTS_PER_REV = 4096
