@@ -28,11 +28,12 @@ import time
 import numpy as np
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics"):
+for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_common"):
     _p = os.path.join(_ROOT, _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
+from pantograph_common.loop import SubStepped, run_loop  # noqa: E402
 from pantograph_control.mpc import MpcConfig, MpcController, available_solvers  # noqa: E402
 from pantograph_control.mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig  # noqa: E402
 from pantograph_kinematics.kinematics import forward_kinematics, inverse_kinematics  # noqa: E402
@@ -117,19 +118,17 @@ def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, pl
 
         est = KalmanObserver(ts)
         est.reset(x_init)
-    u_prev = np.zeros(2)
     steps = int(round(duration / ts))
     t_out = np.empty(steps)
-    pos = np.empty((steps, 2))
     sub_pos = []
     us = np.empty((steps, 2))
     times = np.empty(steps)
     cpu = np.empty(steps)
-    fails = 0
+    fails = [0]
     statuses = {}
-    for k in range(steps):
+
+    def law(k, y, u_prev):  # u_prev: the voltage applied over this tick (one-sample delay)
         t = k * ts
-        y = plant.measure()
         dist = None
         if estimator == "offset-free":
             x, dist = est.update(y, u_prev)
@@ -147,16 +146,16 @@ def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, pl
         if res.success:
             u = res.u
         else:
-            fails += 1
+            fails[0] += 1
             statuses[res.status] = statuses.get(res.status, 0) + 1
             u = mpc.lq_command(x, ref_fn(np.array([t]))[0])  # the node's fallback
-        for _ in range(sub):  # the driver applies the previous tick's command (one-sample delay)
-            plant.step(u_prev)
-            sub_pos.append(plant.position)
-        u_prev = np.array(u, dtype=float)
         t_out[k] = t + ts
-        pos[k] = plant.position
-        us[k] = u_prev
+        us[k] = u
+        return u
+
+    run_loop(SubStepped(plant, sub, lambda p: sub_pos.append(p.position)), law, steps, finish=True)
+    pos = np.array(sub_pos)[sub - 1::sub]  # at the end of each tick
+    fails = fails[0]
     return dict(t=t_out, pos=pos, u=us, times=times, cpu=cpu, fails=fails, statuses=statuses,
                 sub_t=pdt * np.arange(1, len(sub_pos) + 1), sub_pos=np.array(sub_pos))
 

@@ -38,10 +38,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver"):
+for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver",
+             "pantograph_common"):
     _p = str(ROOT / _pkg)
     if _p not in sys.path:
         sys.path.insert(0, _p)
+
+from pantograph_common.loop import observer_controller_law, run_loop  # noqa: E402
 
 RATE = 1000.0
 GENERATOR_RATE = 200.0
@@ -61,6 +64,11 @@ def _without_budget(ctrl) -> None:
     if hasattr(ctrl, "mpc"):
         ctrl.config = replace(ctrl.config, time_budget_s=10.0)
         ctrl.mpc = MpcController(ctrl.config)
+
+
+def _slew_limited(command, applied):
+    """The driver's output: the newest command within +/- 10 V, moved at most SLEW per tick."""
+    return applied + np.clip(np.clip(command, -10.0, 10.0) - applied, -SLEW, SLEW)
 
 
 def run(controller: str, observer: str, params: dict | None = None, revolutions: float = 2.0,
@@ -95,39 +103,35 @@ def run(controller: str, observer: str, params: dict | None = None, revolutions:
     uses_measurement = getattr(ctrl, "uses_measurement", False)
     has_preview = hasattr(ctrl, "set_preview")
     preview_steps = PREVIEW_PERIOD * np.arange(1, PREVIEW_POINTS + 1)
-    cmd = np.zeros(2)
-    applied = np.zeros(2)
     meas = np.zeros((n, 2))
     true = np.zeros((n, 2))
     est = np.zeros((n, 2))
     volts = np.zeros((n, 2))
-    last_gen = -1.0
-    started = time.perf_counter()
-    for k in range(n):
+    last_gen = [-1.0]
+
+    def law(k, y, applied):
         t = t_all[k]
-        if k > 0:
-            plant.step(applied)
-        y = plant.measure()
-        applied = applied + np.clip(np.clip(cmd, -10.0, 10.0) - applied, -SLEW, SLEW)
         out = obs.update(y, applied)
         tg = t_gen[k]
-        if has_preview and tg != last_gen:
+        if has_preview and tg != last_gen[0]:
             future = traj.sample_many(tg - hold + preview_steps).q
             ctrl.set_preview(preview_steps, future, stamp=tg)
-        last_gen = tg
+        last_gen[0] = tg
         dt = t - tg
         rq, rv, ra = gen.q[k], gen.qd[k], gen.qdd[k]
         if 0.0 < dt <= MAX_EXTRAPOLATION:
             rq, rv = rq + dt * (rv + 0.5 * dt * ra), rv + dt * ra
         feedback = y if uses_measurement else out.position
-        if has_preview:
-            cmd = np.array(ctrl.compute(rq, rv, ra, feedback, out.velocity, stamp=t))
-        else:
-            cmd = np.array(ctrl.compute(rq, rv, ra, feedback, out.velocity))
         meas[k] = y
         true[k] = plant.position
         est[k] = out.position
         volts[k] = applied
+        if has_preview:
+            return ctrl.compute(rq, rv, ra, feedback, out.velocity, stamp=t)
+        return ctrl.compute(rq, rv, ra, feedback, out.velocity)
+
+    started = time.perf_counter()
+    run_loop(plant, law, n, actuate=_slew_limited)
     wall = time.perf_counter() - started
     ex, ey = forward_kinematics(meas[:, 0], meas[:, 1])
     err = np.hypot(samples.xy[:, 0] - ex, samples.xy[:, 1] - ey)
@@ -165,22 +169,16 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
     plant.reset((0.0, 0.0))
     obs.reset((0.0, 0.0), (0.0, 0.0))
     ctrl.reset((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
-    uses_measurement = getattr(ctrl, "uses_measurement", False)
-    cmd = np.zeros(2)
-    applied = np.zeros(2)
     meas = np.zeros((n, 2))
     volts = np.zeros((n, 2))
     z = np.zeros(2)
-    for k in range(n):
-        if k > 0:
-            plant.step(applied)
-        y = plant.measure()
-        applied = applied + np.clip(np.clip(cmd, -10.0, 10.0) - applied, -SLEW, SLEW)
-        out = obs.update(y, applied)
-        feedback = y if uses_measurement else out.position
-        cmd = np.array(ctrl.compute(target, z, z, feedback, out.velocity))
+
+    def record(k, y, applied, command):
         meas[k] = y
         volts[k] = applied
+
+    run_loop(plant, observer_controller_law(obs, ctrl, lambda k: (target, z, z)), n,
+             actuate=_slew_limited, on_tick=record)
     t = np.arange(n) * ts
     m = step_metrics(t, meas[:, 0], float(target[0]), t_step=0.0, final_window=0.2)
     return {"settling_s": m.settling_time, "overshoot_pct": m.overshoot,

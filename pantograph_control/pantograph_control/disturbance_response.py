@@ -7,8 +7,9 @@ sensitivity S = 1/(1+L) at 0.5 rad/s and the complementary sensitivity T = L/(1+
 
 - :func:`predicted` evaluates |S(j w_d)| and |T(j w_n)| of the continuous loop (python-control,
   analysis.pv_open_loop / state_feedback_open_loop with the report's filter or observer gain).
-- :func:`measured` runs the discrete loop on the simulated bench (pantograph_sim's plant with its
-  dead zone, delay and quantisation; the stack's observer and controller at ``rate``), holding
+- :func:`measured` runs the stack's discrete loop (pantograph_common.loop, one tick of computation
+  delay) on the simulated bench (pantograph_sim's plant with its dead zone, delay and
+  quantisation; the stack's observer and controller at ``rate``), holding
   both joints at 0, and fits sinusoids at the two frequencies: the disturbance's share of the
   measured angle (what S predicts) and the noise's share of the true angle (what T predicts).
 """
@@ -18,6 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from pantograph_common.loop import observer_controller_law, run_loop
 
 from . import analysis, design
 from .configuration import LoopSettings, build_linear_controller, build_observer
@@ -84,18 +87,17 @@ def measured(controller: str, observer: str, amplitude: float = 0.02, rate: floa
     obs.reset(y)
     ctrl.reset(y, (0.0, 0.0), (0.0, 0.0))
     zero = np.zeros(2)
-    u = np.zeros(2)
     steps = int(round(periods * 2 * math.pi / DISTURBANCE_FREQUENCY * rate))
     measured_angle = np.empty(steps)
     true_angle = np.empty(steps)
-    for k in range(steps):
-        plant.step(u)
-        y = plant.measure()
-        est = obs.update(y, u)
-        u = ctrl.compute(zero, zero, zero, est.position, est.velocity).copy()
+
+    def record(k, y, applied, command):
         measured_angle[k] = y[0]
         true_angle[k] = plant.position[0]
-    t = dt * np.arange(1, steps + 1)
+
+    law = observer_controller_law(obs, ctrl, lambda k: (zero, zero, zero))
+    run_loop(plant, law, steps, on_tick=record)
+    t = dt * np.arange(steps)
     # the disturbance is in the measured angle; S says how much of it stays there
     disturbance_share = sine_amplitude(t, measured_angle, DISTURBANCE_FREQUENCY) / amplitude
     noise_share = sine_amplitude(t, true_angle, NOISE_FREQUENCY) / amplitude

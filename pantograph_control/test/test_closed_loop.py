@@ -1,9 +1,7 @@
 """Closed loop on the simulator's plant core (pantograph_sim.plant): report 5.2-5.3 and 6.1-6.4.
 
-The loop mimics the servo driver (DESIGN section 3): at tick k the plant has advanced one period
-under the voltage applied at k-1, the encoders are read, the newest command (computed at k-1) is
-applied and reported as the effort, the observer updates, and the controller computes the command
-that is applied at k+1 (one sample of computation delay).  1 kHz, dead zone on (the plant's
+The loop is the servo driver's (DESIGN section 3, pantograph_common.loop.run_loop: one sample of
+computation delay).  1 kHz, dead zone on (the plant's
 default bench: 0.25 V static friction, 10 ms delay, encoder quantisation, 10 V limit).
 """
 import math
@@ -21,6 +19,7 @@ except ImportError:  # source tree without the sim package on the path (or only 
     sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "pantograph_sim")))
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
+from pantograph_common.loop import clip_to, run_loop as run_loop_core
 from pantograph_control.controllers import make_controller, make_observer
 from pantograph_control.design_cli import COMBINATIONS
 from pantograph_control.metrics import step_metrics
@@ -52,28 +51,26 @@ def run_loop(controller, observer, ref_fn, duration, plant=None, start=(0.0, 0.0
     n = int(round(duration / TS))
     observer.reset(start, (0.0, 0.0))
     controller.reset(start, (0.0, 0.0), (0.0, 0.0))
-    cmd = np.zeros(2)
-    applied = np.zeros(2)
     pos = np.zeros((n, 2))
     volts = np.zeros((n, 2))
     est = np.zeros((n, 2))
     z = np.zeros(2)
-    for k in range(n):
-        if k > 0:
-            plant.step(applied)
-        y = plant.measure()
-        applied = np.clip(cmd, -10.0, 10.0)
-        out = observer.update(y, applied)
+    parts = [controller, observer]
+
+    def law(k, y, applied):
+        out = parts[1].update(y, applied)
         if on_tick is not None:
             switched = on_tick(k, out, applied)
             if switched is not None:
-                controller, observer = switched
-                out = observer.update(y, applied)
-        cmd = controller.compute(ref_fn(k * TS), z, z, out.position, out.velocity).copy()
+                parts[:] = switched
+                out = parts[1].update(y, applied)
         pos[k] = plant.position
         volts[k] = applied
         est[k] = out.position
-    return np.arange(n) * TS, pos, volts, est, controller
+        return parts[0].compute(ref_fn(k * TS), z, z, out.position, out.velocity)
+
+    run_loop_core(plant, law, n, actuate=clip_to(10.0))
+    return np.arange(n) * TS, pos, volts, est, parts[0]
 
 
 def step_ref(a=STEP, b=-STEP):

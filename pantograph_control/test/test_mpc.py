@@ -20,6 +20,7 @@ for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
 
 from pantograph_control.mpc import MpcConfig, MpcController, available_solvers  # noqa: E402
 from pantograph_control.mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig  # noqa: E402
+from pantograph_common.loop import SubStepped, run_loop  # noqa: E402
 from pantograph_common.model import JointModel  # noqa: E402
 
 K, TAU, D = 1.53, 0.0439, 0.01  # report 4.3
@@ -77,21 +78,35 @@ class TinyPlant:
             self.x[j] = xn
 
 
+class Recorder:
+    """(t, theta) after every plant sub-step of an MPC loop at period ``ts`` on a plant at ``dt``."""
+
+    def __init__(self, ts, dt, position=lambda p: p.x[:, 0].copy()):
+        self.ts, self.dt, self.sub, self.position = ts, dt, int(round(ts / dt)), position
+        self.t, self.th = [], []
+
+    def __call__(self, plant):
+        i = len(self.t)
+        self.t.append((i // self.sub) * self.ts + (i % self.sub + 1) * self.dt)
+        self.th.append(self.position(plant))
+
+
+def true_state(plant):
+    return plant.x.copy()
+
+
 def run_tiny_step(mpc: MpcController, target, seconds=0.5, plant_dt=0.001, dead_zone=0.25):
     ts = mpc.config.Ts
-    plant = TinyPlant(dt=plant_dt, dead_zone=dead_zone)
-    sub = int(round(ts / plant_dt))
-    u_prev = np.zeros(2)
-    t_hist, th_hist, results = [], [], []
-    for k in range(int(round(seconds / ts))):
-        res = mpc.solve(plant.x.copy(), u_prev, target)
-        results.append(res)
-        for s in range(sub):  # the command of the previous tick is applied now (DESIGN §3)
-            plant.step(u_prev)
-            t_hist.append(k * ts + (s + 1) * plant_dt)
-            th_hist.append(plant.x[:, 0].copy())
-        u_prev = res.u.copy()
-    return np.array(t_hist), np.array(th_hist), results
+    rec = Recorder(ts, plant_dt)
+    plant = SubStepped(TinyPlant(dt=plant_dt, dead_zone=dead_zone), rec.sub, rec, true_state)
+    results = []
+
+    def solve(k, x, u_prev):
+        results.append(mpc.solve(x, u_prev, target))
+        return results[-1].u
+
+    run_loop(plant, solve, int(round(seconds / ts)), finish=True)  # the loop at the MPC rate
+    return np.array(rec.t), np.array(rec.th), results
 
 
 def step_metrics(t, y, target):
@@ -270,18 +285,18 @@ def test_only_one_sided_bound_is_used():
 def test_warm_start_gives_the_same_answers_as_cold_start():
     warm = MpcController(cfg(warm_start=True))
     cold = MpcController(cfg(warm_start=False))
-    plant = TinyPlant(dead_zone=0.0)
-    u_prev = np.zeros(2)
-    for k in range(60):
+    plant = SubStepped(TinyPlant(dead_zone=0.0), 5, measure=true_state)
+
+    def solve(k, x, u_prev):
         ref = np.array([STEP, -STEP]) if k < 30 else np.array([0.6, -0.6])
-        rw = warm.solve(plant.x.copy(), u_prev, ref)
-        rc = cold.solve(plant.x.copy(), u_prev, ref)
+        rw = warm.solve(x, u_prev, ref)
+        rc = cold.solve(x, u_prev, ref)
         assert rw.success and rc.success
         np.testing.assert_allclose(rw.u_sequence, rc.u_sequence, atol=1e-6)
         np.testing.assert_allclose(rw.slack, rc.slack, atol=1e-7)
-        for _ in range(5):
-            plant.step(u_prev)
-        u_prev = rw.u
+        return rw.u
+
+    run_loop(plant, solve, 60, finish=True)
 
 
 def test_split_and_joint_layouts_agree():
@@ -384,18 +399,17 @@ def test_constant_reference_forms_are_equivalent_and_preview_is_used():
 
 def test_ramp_is_tracked_without_lag_thanks_to_preview():
     ts, v = 0.005, 0.5  # rad/s
-    plant = TinyPlant(dead_zone=0.0)
+    rec = Recorder(ts, 0.001)
+    plant = SubStepped(TinyPlant(dead_zone=0.0), 5, rec, true_state)
     mpc = MpcController(cfg())
-    u_prev = np.zeros(2)
-    errs = []
-    for k in range(120):
+
+    def solve(k, x, u_prev):
         t = k * ts
         preview = v * (t + ts * np.arange(1, 21))[:, None] * np.array([1.0, -1.0])
-        res = mpc.solve(plant.x.copy(), u_prev, preview)
-        for _ in range(5):
-            plant.step(u_prev)
-        u_prev = res.u
-        errs.append(plant.x[0, 0] - v * (t + ts))
+        return mpc.solve(x, u_prev, preview).u
+
+    u_prev = run_loop(plant, solve, 120, finish=True)
+    errs = [rec.th[5 * k + 4][0] - v * (k * ts + ts) for k in range(120)]  # at t_{k+1}
     assert abs(np.mean(errs[-40:])) < 1e-4  # rad: no steady ramp lag
     assert u_prev[0] == pytest.approx(v / K, rel=0.02)  # feed-forward u = w / K
 
@@ -423,18 +437,17 @@ def test_closed_loop_step_on_the_simulator_plant_with_offset_free_estimator():
     plant = PantographPlant(PlantConfig(), dt=0.001)
     mpc = MpcController(c)
     est = OffsetFreeEstimator(OffsetFreeEstimatorConfig())
-    u_prev = np.zeros(2)
-    t, th = [], []
-    for k in range(160):
-        x, d = est.update(plant.measure(), u_prev)
+    rec = Recorder(c.Ts, 0.001, position=lambda p: p.position)
+    loop_plant = SubStepped(plant, 5, rec)
+
+    def solve(k, y, u_prev):
+        x, d = est.update(y, u_prev)
         res = mpc.solve(x, u_prev, [STEP, -STEP], input_disturbance_v=d)
         assert res.success
-        for s in range(5):
-            plant.step(u_prev)
-            t.append(k * c.Ts + (s + 1) * 0.001)
-            th.append(plant.position)
-        u_prev = res.u
-    t, th = np.array(t), np.array(th)
+        return res.u
+
+    run_loop(loop_plant, solve, 160, finish=True)
+    t, th = np.array(rec.t), np.array(rec.th)
     for j, target in ((0, STEP), (1, -STEP)):
         settle, overshoot, e_ss = step_metrics(t, th[:, j], target)
         assert settle <= 0.127 and overshoot <= 0.01 and e_ss <= 0.1

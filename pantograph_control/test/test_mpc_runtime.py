@@ -19,6 +19,7 @@ for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
+from pantograph_common.loop import run_loop  # noqa: E402
 from pantograph_control.design import DesignError  # noqa: E402
 from pantograph_control.model import ServoModel  # noqa: E402
 from pantograph_control.mpc import MpcController  # noqa: E402
@@ -53,15 +54,10 @@ def closed_loop(rt: MpcRuntime, plant_config, t0=1.5, seconds=3.0, preview=True)
     plant = PantographPlant(plant_config, dt=DT)
     plant.reset(tuple(circle_joints(t0)))
     rt.reset(plant.measure())
-    written = np.zeros(2)
-    cmd = np.zeros(2)
     ts, true, ref = [], [], []
-    for k in range(int(round(seconds / DT))):
+
+    def law(k, y, written):  # written: the command answering the previous tick, acting from now on
         t = t0 + k * DT
-        if k > 0:
-            plant.step(written)
-        y = plant.measure()
-        written = cmd  # the command answering the previous tick acts from now on
         t_ref = t - DT  # reference and preview of the previous tick
         if preview and k % rt.decimation == 0:
             rt.set_preview(PREVIEW, circle_joints(t_ref + PREVIEW))
@@ -70,6 +66,9 @@ def closed_loop(rt: MpcRuntime, plant_config, t0=1.5, seconds=3.0, preview=True)
         ts.append(t)
         true.append(plant.position)
         ref.append(circle_joints(t))
+        return cmd
+
+    run_loop(plant, law, int(round(seconds / DT)))
     return np.array(ts), np.array(true), np.array(ref)
 
 
@@ -255,17 +254,19 @@ def late_step(latency: int, feed_applied: bool, seconds: float = 0.6):
     plant = PantographPlant(PlantConfig(), dt=DT)
     plant.reset((0.0, 0.0))
     rt.reset(plant.measure())
-    in_flight = [np.zeros(2)] * (1 + latency)
-    applied = np.zeros(2)
+    in_flight = [np.zeros(2)] * latency
     angle = []
-    for k in range(int(round(seconds / DT))):
-        if k > 0:
-            plant.step(applied)
-        y = plant.measure()
-        applied = in_flight.pop(0)
+
+    def late(command, applied):  # the command answering tick k acts from tick k + 1 + latency
+        in_flight.append(command)
+        return in_flight.pop(0)
+
+    def law(k, y, applied):
         extra = {"applied_voltage": applied} if feed_applied else {}
-        in_flight.append(rt.compute(target, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=k * DT, **extra).copy())
         angle.append(plant.position[0])
+        return rt.compute(target, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=k * DT, **extra)
+
+    run_loop(plant, law, int(round(seconds / DT)), actuate=late)
     return step_metrics(np.arange(len(angle)) * DT, np.array(angle), target[0], initial=0.0, t_step=0.0)
 
 
