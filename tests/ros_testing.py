@@ -16,7 +16,7 @@ from typing import Callable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "install"
-PACKAGES = ("pantograph_kinematics", "pantograph_sim", "pantograph_driver", "pantograph_control")
+PACKAGES = ("pantograph_common", "pantograph_kinematics", "pantograph_sim", "pantograph_driver", "pantograph_control")
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(110 + os.getpid() % 90))

@@ -41,6 +41,7 @@ if TYPE_CHECKING:  # python-control is imported where it is used (it loads matpl
 
 __all__ = [
     "check_real",
+    "state_matrices",
     "zoh",
     "split_delay",
     "DelayedDiscreteModel",
@@ -72,11 +73,9 @@ def check_real(name: str, value: Any, *, low: float | None = None, high: float |
 
 
 # ------------------------------------------------------------------------------ discretisation
-def zoh(a, b, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gamma) = (e^{A h}, int_0^h e^{A s} ds B) of x' = A x + B u held over ``h`` [s].
-
-    expm([[A, B], [0, 0]] h) (Van Loan), as scipy.signal's ``cont2discrete(method='zoh')``.
-    """
+def state_matrices(a, b) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of x' = A x + B u as float arrays (B as columns), or ValueError: A square, B with
+    as many rows, both finite."""
     a = np.atleast_2d(np.asarray(a, dtype=float))
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
         raise ValueError(f"A must be square, got shape {a.shape}")
@@ -87,6 +86,15 @@ def zoh(a, b, h: float) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"B must have {a.shape[0]} rows, got shape {b.shape}")
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         raise ValueError("A and B must be finite")
+    return a, b
+
+
+def zoh(a, b, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) = (e^{A h}, int_0^h e^{A s} ds B) of x' = A x + B u held over ``h`` [s].
+
+    expm([[A, B], [0, 0]] h) (Van Loan), as scipy.signal's ``cont2discrete(method='zoh')``.
+    """
+    a, b = state_matrices(a, b)
     if not (isinstance(h, (int, float, np.integer, np.floating)) and math.isfinite(h) and h > 0):
         raise ValueError(f"ts must be > 0 s, got {h!r}")
     n, m = b.shape

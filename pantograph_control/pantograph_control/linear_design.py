@@ -34,6 +34,8 @@ from typing import Callable, Sequence
 import numpy as np
 import scipy.linalg
 
+from pantograph_common.model import state_matrices as _square
+
 __all__ = [
     "ctrb",
     "acker",
@@ -59,20 +61,6 @@ def ctrb(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for k in range(1, n):
         out[:, k * m:(k + 1) * m] = a @ out[:, (k - 1) * m:k * m]
     return out
-
-
-def _square(a, b) -> tuple[np.ndarray, np.ndarray]:
-    a = np.atleast_2d(np.asarray(a, dtype=float))
-    if a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise ValueError(f"A must be square, got shape {a.shape}")
-    b = np.asarray(b, dtype=float)
-    if b.ndim < 2:
-        b = b.reshape(a.shape[0], -1)
-    if b.shape[0] != a.shape[0]:
-        raise ValueError(f"B must have {a.shape[0]} rows, got shape {b.shape}")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise ValueError("A and B must be finite")
-    return a, b
 
 
 def acker(a, b, poles) -> np.ndarray:
