@@ -1,6 +1,7 @@
 """The plant model of the pantograph's two SRV02 joints (report 4.1-4.5, 6), written once.
 
-Pure numpy / scipy.linalg, no ROS (python-control is imported lazily by the analysis methods).
+Pure numpy (scipy.linalg for the matrix exponential and python-control for the analysis methods
+are imported where they are used), no ROS.
 Units: rad, rad/s, V, s.
 
 Each joint (:class:`JointModel`) is the identified voltage-to-angle model of report 4.3 with the
@@ -32,7 +33,6 @@ from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
 
 from . import report
 
@@ -101,6 +101,8 @@ def zoh(a, b, h: float) -> tuple[np.ndarray, np.ndarray]:
     blk = np.zeros((n + m, n + m))
     blk[:n, :n] = a * h
     blk[:n, n:] = b * h
+    import scipy.linalg  # lazy: ~0.3 s and ~15 MB, which the simulator with varying tau never needs
+
     e = scipy.linalg.expm(blk)
     return e[:n, :n], e[:n, n:]
 
