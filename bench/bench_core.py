@@ -397,7 +397,6 @@ class ProtoKalmanSteady:
 
 def proto_closed_loop(rate: float, seconds: float) -> dict:
     """plant + ProtoKalmanSteady + ProtoStateFeedbackLQ: the pure-core speed the float rewrites give."""
-    from pantograph_control.controllers import make_controller, make_observer
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     t, _xy, q, qd, qdd = circle_joint_reference(rate, seconds)
@@ -450,7 +449,7 @@ def kalman_proto_difference(rate: float, seconds: float = 2.0) -> float:
 
 def prototype_rows(rate: float, n: int) -> list[tuple]:
     """Timings of the prototypes next to the code they would replace."""
-    from pantograph_control.controllers import make_controller, make_observer
+    from pantograph_control.controllers import make_observer
     from pantograph_kinematics.workspace import Workspace
 
     rows = []
@@ -503,7 +502,6 @@ def kalman_steady_state_difference(rate: float, seconds: float = 2.0) -> float:
 
 def controller_proto_difference(rate: float, seconds: float = 2.0) -> float:
     """Max |u_numpy - u_floats| [V] of the LQ prototype against the real controller (circle)."""
-    from pantograph_control.controllers import make_controller, make_observer
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     t, _xy, q, qd, qdd = circle_joint_reference(rate, seconds)

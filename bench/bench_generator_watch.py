@@ -7,7 +7,7 @@ LOCALHOST)."""
 import os
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "71")
-import sys, time, threading
+import time, threading
 import rclpy
 from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState

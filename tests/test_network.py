@@ -423,7 +423,6 @@ def test_link_flapping_no_estop_storm_no_stuck_node_memory_flat(rig):
     before = rss()
     latched = (int(rig.a.driver("estops")), int(rig.a.driver("faults")))
     warns_before = rig.log("driver").count("[WARN]")
-    t0 = time.time_ns()
     for _ in range(10):  # down / up every 0.5 s for 10 s
         rig.hosts.link(False)
         time.sleep(0.5)
@@ -454,7 +453,6 @@ def test_partition_longer_than_the_path_aborts_the_goal_and_nothing_moves_after(
     t = rig.b.send(op="follow", spec={"shape": "circle", "revolutions": 0.3})
     assert rig.b.answer("follow", t)["accepted"]
     time.sleep(0.5)
-    t_down = time.time_ns()
     rig.hosts.link(False)
     result = rig.b.answer("result", t, timeout=10)
     t_abort = [w for w, a in rig.b.answers if a.get("op") == "result" and w >= t][0]

@@ -13,8 +13,7 @@ What is library numerics and what is hand-written (and why):
 
 * :func:`lqr` / :func:`lqe`: ``scipy.linalg.solve_continuous_are``, exactly what python-control's
   ``lqr`` / ``lqe`` call when slycot is not installed (it is not here);
-* :func:`c2d_zoh`: ``scipy.linalg.expm`` of the augmented matrix [[A, B], [0, 0]] Ts (Van Loan),
-  the formula of ``scipy.signal.cont2discrete(method='zoh')`` that python-control's ``c2d`` uses;
+* the ZOH discretisation is ``pantograph_common.model.zoh`` (the plant model's, written once);
 * :func:`acker`: hand-written port of python-control's ``place_acker`` (Ackermann's formula,
   K = e_n' C^-1 phi(A)); no light library has it;
 * :func:`place`: hand-written port of the single-input branch of ``scipy.signal.place_poles``
@@ -35,13 +34,14 @@ from typing import Callable, Sequence
 import numpy as np
 import scipy.linalg
 
+from pantograph_common.model import state_matrices as _square
+
 __all__ = [
     "ctrb",
     "acker",
     "place",
     "lqr",
     "lqe",
-    "c2d_zoh",
     "margins",
     "feedback_tf",
     "strip_common_origin",
@@ -61,20 +61,6 @@ def ctrb(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for k in range(1, n):
         out[:, k * m:(k + 1) * m] = a @ out[:, (k - 1) * m:k * m]
     return out
-
-
-def _square(a, b) -> tuple[np.ndarray, np.ndarray]:
-    a = np.atleast_2d(np.asarray(a, dtype=float))
-    if a.ndim != 2 or a.shape[0] != a.shape[1]:
-        raise ValueError(f"A must be square, got shape {a.shape}")
-    b = np.asarray(b, dtype=float)
-    if b.ndim < 2:
-        b = b.reshape(a.shape[0], -1)
-    if b.shape[0] != a.shape[0]:
-        raise ValueError(f"B must have {a.shape[0]} rows, got shape {b.shape}")
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-        raise ValueError("A and B must be finite")
-    return a, b
 
 
 def acker(a, b, poles) -> np.ndarray:
@@ -201,23 +187,6 @@ def lqe(a, g, c, qn, rn) -> np.ndarray:
     rm = np.atleast_2d(np.asarray(rn, dtype=float))
     p = scipy.linalg.solve_continuous_are(a.T, c.T, g @ qm @ g.T, rm)
     return np.linalg.solve(rm, c @ p).T
-
-
-def c2d_zoh(a, b, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gamma) of x' = A x + B u sampled with a zero-order hold at ``ts`` (s).
-
-    expm([[A, B], [0, 0]] ts) (Van Loan), the formula of scipy.signal's ``cont2discrete``
-    (python-control ``c2d(method='zoh')``), without importing scipy.signal (~50 MB).
-    """
-    a, b = _square(a, b)
-    if not (math.isfinite(ts) and ts > 0):
-        raise ValueError(f"ts must be > 0 s, got {ts}")
-    n, m = b.shape
-    blk = np.zeros((n + m, n + m))
-    blk[:n, :n] = a * ts
-    blk[:n, n:] = b * ts
-    e = scipy.linalg.expm(blk)
-    return e[:n, :n], e[:n, n:]
 
 
 def c2d_bilinear(a, b, c, d, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
