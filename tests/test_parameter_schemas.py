@@ -95,6 +95,22 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
     assert checked >= 10
 
 
+def test_the_model_schema_and_the_shipped_yaml_carry_the_reports_model():
+    """The servo model's defaults are written in the nodes' schema and, for the simulated plant, in
+    pantograph.yaml (YAML, for a person and for ``ros2 param``); pantograph_common.report is where
+    the numbers live: both must say the same as report 4.3."""
+    from pantograph_common import report
+
+    want = {"gain": report.GAIN, "time_constant": report.TIME_CONSTANT, "delay": report.DELAY}
+    model = yaml.safe_load((ROOT / "pantograph_control/pantograph_control/parameters/model.yaml")
+                           .read_text(encoding="utf-8"))["model"]["model"]
+    shipped = yaml.safe_load((ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
+    simulated = shipped["/pantograph/simulator"]["ros__parameters"]["sim"]  # the simulated plant
+    for key, value in want.items():
+        assert model[key]["default_value"] == [value, value], key
+        assert simulated[key] == [value, value], key
+
+
 # ------------------------------------------------------------------------------ plugins
 def test_the_reports_controllers_and_observers_are_plugins_whose_defaults_are_the_designs():
     from pantograph_control import controllers, plugins
