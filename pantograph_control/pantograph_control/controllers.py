@@ -121,16 +121,7 @@ def _gain2(name: str, value: Any) -> np.ndarray:
                           f"(joint A, joint B), got {value!r}") from None
 
 
-def _num(name: str, value: Any, lo: float | None = None, lo_open: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise DesignError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise DesignError(f"{name} must be finite, got {v}")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise DesignError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {v}")
-    return v
+_num = design.design_number
 
 
 _INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", "velocity")

@@ -31,6 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from pantograph_common.model import check_real
 from pantograph_kinematics.text import plain
 import scipy.linalg
 
@@ -84,14 +85,17 @@ REPORT: dict[str, dict[str, Any]] = {
 }
 
 
-def _finite(name: str, value: Any) -> float:
+def design_number(name: str, value: Any, lo: float | None = None, lo_open: bool = False) -> float:
+    """``value`` as a finite float (>= or > ``lo`` when given), or DesignError naming ``name``
+    (the model's ``check_real``, raised as the designs' error)."""
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise DesignError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise DesignError(f"{name} must be finite, got {v}")
-    return v
+        return check_real(name, value, low=lo, low_open=lo_open)
+    except ValueError as exc:
+        raise DesignError(str(exc)) from None
+
+
+def _finite(name: str, value: Any) -> float:
+    return design_number(name, value)
 
 
 def check_poles(poles: Sequence[complex] | np.ndarray, n: int, what: str) -> np.ndarray:
