@@ -27,7 +27,8 @@ before any, at the measured end effector), so the reference never jumps; before 
 Timing: the path's clock t0 is set after the (slow, for long paths) building of the ``path``
 message, a little ahead of the time it is published (the reference holds the start point until
 t0), so the poses' stamps and the reference stream agree and the first reference is the start
-point. If the first reference is due after t0 anyway (a loaded machine, a lagging /clock), t0 moves
+point. The reference timer restarts at each accepted path: the stream's instants are the request's
+time plus whole periods, wherever the timer stood before. If the first reference is due after t0 anyway (a loaded machine, a lagging /clock), t0 moves
 to it and the path is published again with the new stamps. With ``use_sim_time`` a path requested before the first /clock is refused. A path longer
 than ``path_spec.MAX_SAMPLES`` samples is refused before it is sampled.
 
@@ -54,7 +55,7 @@ from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
 from .kinematics import Linkage
-from .node_support import DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
+from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
@@ -143,14 +144,17 @@ class TrajectoryGeneratorNode(Node):
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.create_subscription(PointStamped, "end_effector", self._on_end_effector, DEFAULT_QOS)
+        # best effort, as the loop nodes take the per-tick streams: only the newest one counts, and a
+        # reliable reader created while the ik's writer (history 1000) publishes got nothing until
+        # that history had turned over once (node_support.CONTROL_QOS)
+        self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS)
         self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
         self.create_service(Trigger, "trajectory_generator/stop", self._on_stop)
         self._action = ActionServer(self, FollowPath, "follow_path", execute_callback=self._execute,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _goal: CancelResponse.ACCEPT)
-        self.create_timer(1.0 / self.get_parameter("rate").value, self._publish_reference)
+        self._reference_timer = self.create_timer(1.0 / self.get_parameter("rate").value, self._publish_reference)
         self.create_timer(1.0, self._publish_diagnostics)
         self.trajectory: Trajectory | None = None
         self.t0 = 0.0
@@ -220,6 +224,9 @@ class TrajectoryGeneratorNode(Node):
         # ~7 us here), learnt from the previous paths with a margin
         n = len(path.poses)
         begin = self._now()
+        # the stream's instants from the request on (begin + k / rate), so the times at which the
+        # path is sampled do not depend on the timer's phase when the request came
+        self._reference_timer.reset()
         t0 = begin + PUBLISH_LEAD + self._pose_cost * n
         self._stamp_path(path, trajectory, t0)
         with self._lock:
