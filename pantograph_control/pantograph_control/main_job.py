@@ -85,6 +85,11 @@ class Experiment:
     target: tuple[float, float] | None = None  # joint target [rad] of an end-effector point
 
 
+#: Stamps and times closer than this are the same instant [s] (far below a tick; above the float
+#: rounding of whole-ns stamps and tick times at any absolute time of a run).
+SAME_INSTANT = 1e-7
+
+
 class Recorder:
     """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
     the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
@@ -144,8 +149,11 @@ class Recorder:
         if data.size == 0:
             return data
         # after t0: the message stamped t0 is the reset's republication of the tick before the
-        # experiment (and a late copy of the previous experiment's last tick has that stamp too)
-        data = data[(data[:, 0] > t0) & (data[:, 0] <= t1)]
+        # experiment (and a late copy of the previous experiment's last tick has that stamp too).
+        # A stamp within SAME_INSTANT of a bound is at the bound: stamps are whole ns, bounds are
+        # tick counts times the period, and the two round apart by 1e-15 s at some absolute times
+        t = data[:, 0]
+        data = data[(t > t0 + SAME_INSTANT) & (t <= t1 + SAME_INSTANT)]
         # a repeated stamp (the simulator republishing a tick) keeps its last message
         _, last = np.unique(data[::-1, 0], return_index=True)
         return data[::-1][last]
@@ -292,6 +300,7 @@ class MainJob:
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
         self.experiment_nodes: list = []
+        self._executor_nodes: list = []  # the nodes in self.executor
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
             self.executor = make_executor("events")
@@ -322,6 +331,12 @@ class MainJob:
         if self.lockstep:
             return self.sim.tick_count * self.sim.period
         return self.data.last_joint_ns * 1e-9
+
+    def reached(self, t: float) -> bool:
+        """Whether the last tick is at or after ``t`` [s]. Half a period early counts: in lockstep
+        time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
+        absolute times (so what happens at it would depend on what ran before)."""
+        return self.now >= t - 0.5 * self.period
 
     # ------------------------------------------------------------------ processes
     def _start_process(self, role: str, overrides: dict, persistent: bool = False) -> None:
@@ -417,10 +432,38 @@ class MainJob:
         # with their executor instead of reaching destroyed nodes
         from pantograph_kinematics.node_support import make_executor
 
+        # lockstep: the simulator joins when the plant is reset (start_loop): no tick runs before
         self.executor = make_executor("events")
-        for node in self.persistent_nodes() + nodes:
+        self._executor_nodes = [n for n in self.persistent_nodes() + nodes if not (self.lockstep and n is self.sim)]
+        for node in self._executor_nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
+
+    def start_loop(self, experiment: Experiment) -> float:
+        """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
+
+        Lockstep: the first reference is published and delivered to the experiment's controller
+        first, while the simulator is not in the executor (no tick, no lockstep repeat of the last
+        one can run), then the simulator joins, the plant is reset and its tick goes out. Topics give
+        no order between two streams: with the reference published after the reset's tick, the fresh
+        controller could take it before or after that tick's estimate, and the experiment started a
+        tick earlier or later."""
+        if not self.lockstep:
+            self.reset_plant(experiment.start_pose)
+            t0 = self.now
+            if experiment.drive is not None:
+                experiment.drive(self, t0, first=True)
+            return t0
+        t0 = self.now  # the reset publishes the last tick again: the time stays
+        if experiment.drive is not None:
+            experiment.drive(self, t0, first=True)
+            if experiment.controller is not None:
+                self.wait_for(self.controller_has_reference, 30.0,
+                              f"the first reference of {experiment.name} at its controller")
+        self.executor.add_node(self.sim)
+        self._executor_nodes.append(self.sim)
+        self.reset_plant(experiment.start_pose)
+        return t0
 
     def open_loop_params(self, experiment: Experiment) -> dict:
         params = dict(experiment.open_loop)
@@ -466,10 +509,11 @@ class MainJob:
             self.generator.clear()
             t_end = self.now + 5 * self.period
             deadline = time.monotonic() + 2.0
-            while self.now < t_end and time.monotonic() < deadline:
+            while not self.reached(t_end) and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.05)
-            for node in self.persistent_nodes() + self.experiment_nodes:
+            for node in self._executor_nodes:
                 self.executor.remove_node(node)
+            self._executor_nodes = []
             self.executor.shutdown()
             self.executor = None
         for node in self.experiment_nodes:
@@ -511,7 +555,7 @@ class MainJob:
         return answer.success, answer.message, answer.duration
 
     def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
-        while self.now < t_end:
+        while not self.reached(t_end):
             self.executor.spin_once(timeout_sec=0.05)
             if drive is not None:
                 drive(self, self.now)
@@ -522,20 +566,18 @@ class MainJob:
         """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
         reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
         matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
-        then the plant is reset and the experiment starts at that tick. Its data are the messages
+        then the first reference reaches the controller and the plant is reset (:meth:`start_loop`);
+        the experiment starts at that tick. Its data are the messages
         received while it ran (``self.segment``), within its stamps [t0, t1]."""
         if experiment.core is not None:
             return experiment.core()
         self.reset_persistent_nodes()
         self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
-        if self.lockstep:
-            self.wait_until_matched()
-        self.reset_plant(experiment.start_pose)
-        t0 = self._t0 = self.now
         since = self.data.mark()
         try:
-            if experiment.drive is not None:
-                experiment.drive(self, t0, first=True)
+            if self.lockstep:
+                self.wait_until_matched()
+            t0 = self._t0 = self.start_loop(experiment)
             self.spin_until(t0 + experiment.duration,
                             drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
             t1 = self._t1 = self.now
@@ -571,7 +613,8 @@ class MainJob:
 
     def wait_until_matched(self, timeout: float = 30.0) -> None:
         """Lockstep: wait (without spinning: no tick runs) until every publisher of this process's
-        nodes is matched with every compatible subscription of theirs on its topic. A fresh node's
+        nodes is matched with every compatible subscription of theirs on its topic, and every
+        subscription with every compatible publisher (each side learns of a match on its own). A fresh node's
         endpoints match asynchronously; a reference published before the controller's subscription
         matched was lost, so the step started when a later one came (seen: 16 ticks late after the
         LQ circle, the MPC step's settling 137 -> 160 ms)."""
@@ -589,10 +632,21 @@ class MainJob:
                         if qos_check_compatible(pub.qos_profile, qos)[0] != QoSCompatibility.ERROR)
                 if n:
                     expected.append((pub, n))
+        publishers: dict[str, list] = {}
+        for node in nodes:
+            for pub in node.publishers:
+                publishers.setdefault(pub.topic_name, []).append(pub.qos_profile)
+        for node in nodes:
+            for sub in node.subscriptions:
+                n = sum(1 for qos in publishers.get(sub.topic_name, ())
+                        if qos_check_compatible(qos, sub.qos_profile)[0] != QoSCompatibility.ERROR)
+                if n:
+                    expected.append((sub, n))
+        count = lambda endpoint: (endpoint.get_subscription_count() if hasattr(endpoint, "get_subscription_count")  # noqa: E731
+                                  else endpoint.get_publisher_count())
         deadline = time.monotonic() + timeout
         while True:
-            missing = [f"{pub.topic_name} ({pub.get_subscription_count()} of {n})" for pub, n in expected
-                       if pub.get_subscription_count() < n]
+            missing = [f"{e.topic_name} ({count(e)} of {n})" for e, n in expected if count(e) < n]
             if not missing:
                 return
             if time.monotonic() > deadline:
@@ -791,8 +845,10 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
     holder: dict = {}
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if "duration" in holder or now is None:
+        if "duration" in holder:
             return
+        if now is None:  # the first call, at t0
+            now = t0
         if not job.controller_has_reference():
             # the experiment's fresh controller matches the ik's reference/joints ~0.1 s after it
             # starts, and the references published before are lost (volatile QoS): hold at the
@@ -802,11 +858,11 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
                 job.publish_ee_reference(*probe.start)
             return
         # start once the loop runs (the generator then starts at the measured end effector)
-        if now >= t0 + 0.05:
+        if job.reached(t0 + 0.05):
             accepted, message, duration = job.start_path(request)
             if not accepted and "end_effector" in message:
                 return  # a fresh generator process has not heard the ik yet: ask again next tick
-            if not accepted and not job.lockstep and now < t0 + 0.5:
+            if not accepted and not job.lockstep and not job.reached(t0 + 0.5):
                 # real time: the generator may still hold an end_effector from before sim/reset
                 # (the path would start where the plant was): ask again for half a second
                 return
@@ -822,7 +878,7 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         ex = np.interp(ref[:, 0], ee[:, 0], ee[:, 1])
         ey = np.interp(ref[:, 0], ee[:, 0], ee[:, 2])
         err = np.hypot(ref[:, 1] - ex, ref[:, 2] - ey)
-        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0)
+        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0) - SAME_INSTANT
         rms = float(np.sqrt(np.mean(err[second_half] ** 2))) if np.any(second_half) else math.nan
         # issue 6 target for the MPC circle (the square's corners are reported, no target)
         target = 0.2e-3 if controller == "mpc" and shape == "circle" else None
