@@ -160,7 +160,9 @@ def test_estop_refused_enable_and_acknowledgement_are_logged_once_each(rclpy_con
 @pytest.fixture(scope="module")
 def main_job_runs(tmp_path_factory):
     """In lockstep on one stack each, as the main job runs them: the PV step alone and after the LQ
-    circle (10 s of simulated time); the LQ square then the MPC step, and the other way round.
+    circle (10 s of simulated time); the LQ square then the MPC step, and the other way round; a
+    quarter of the MPC circle twice (the second after 1.7 s of the first: its generator is a fresh
+    node, its start 1-4 ticks off the first's phase of the generator's 200 Hz timer).
     Each run's rows and data."""
     import rclpy
 
@@ -168,12 +170,17 @@ def main_job_runs(tmp_path_factory):
 
     rclpy.try_shutdown()  # MainJob initialises rclpy itself
     runs = {}
+    def short_mpc_circle():
+        return mj.tracking("circle", controller="mpc", section="7.2.2", report="", revolutions=0.25)
+
     for key, names in (("alone", ["PV step"]), ("after", ["circle with kalman + LQ", "PV step"]),
                        ("square first", ["square with kalman + LQ", "MPC step"]),
-                       ("mpc first", ["MPC step", "square with kalman + LQ"])):
-        job = mj.MainJob(pathlib.Path(tmp_path_factory.mktemp(key)), record=False)
+                       ("mpc first", ["MPC step", "square with kalman + LQ"]),
+                       ("mpc circle twice", [short_mpc_circle, short_mpc_circle])):
+        job = mj.MainJob(pathlib.Path(tmp_path_factory.mktemp(key.replace(" ", "_"))), record=False)
         try:
-            chosen = [mj.selected(mj.experiments(), [name], None)[0] for name in names]  # in this order
+            chosen = [name() if callable(name) else mj.selected(mj.experiments(), [name], None)[0]
+                      for name in names]  # in this order
             runs[key] = []
             for experiment in chosen:
                 rows = job.run(experiment)
@@ -196,11 +203,17 @@ def same_figures(alone: dict, after: dict, what: str) -> None:
 
 
 @pytest.mark.parametrize("first, then, index", [("alone", "after", 0), ("mpc first", "square first", 0),
-                                                ("square first", "mpc first", 0)])
+                                                ("square first", "mpc first", 0),
+                                                ("mpc circle twice", "mpc circle twice", 0)])
 def test_an_experiment_gives_the_same_figures_alone_and_after_another(main_job_runs, first, then, index):
     """Issue 6: in lockstep an experiment's figures do not depend on what ran before it. Before the
     fix the PV step after the LQ circle settled in 0.502 s instead of 0.486 s (19 of its ticks
-    advanced without a command) and the MPC step after it in 0.160 s instead of 0.137 s."""
+    advanced without a command) and the MPC step after it in 0.160 s instead of 0.137 s. The MPC
+    circle (0.205 mm RMS alone, 0.232 mm in the full main job) depended on the phase of the
+    generator's timer against its start, on a fresh generator's reliable end_effector reader
+    (nothing for ~1000 ticks: the path started up to 1 s late), on t0 + 0.05 s rounding below the
+    tick 50 ms later at some absolute times, and on whether the first reference or the reset's
+    tick reached the fresh controller first."""
     name, alone, *_ = main_job_runs[first][index]
     after_name, after, *_ = main_job_runs[then][1]
     assert name == after_name

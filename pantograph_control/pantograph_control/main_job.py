@@ -265,6 +265,8 @@ class MainJob:
                 sim = dict(mode="realtime")
             self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
                                                                                **(sim_overrides or {})))
+            if self.lockstep:
+                self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
             self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
@@ -300,7 +302,6 @@ class MainJob:
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
         self.experiment_nodes: list = []
-        self._executor_nodes: list = []  # the nodes in self.executor
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
             self.executor = make_executor("events")
@@ -432,10 +433,8 @@ class MainJob:
         # with their executor instead of reaching destroyed nodes
         from pantograph_kinematics.node_support import make_executor
 
-        # lockstep: the simulator joins when the plant is reset (start_loop): no tick runs before
         self.executor = make_executor("events")
-        self._executor_nodes = [n for n in self.persistent_nodes() + nodes if not (self.lockstep and n is self.sim)]
-        for node in self._executor_nodes:
+        for node in self.persistent_nodes() + nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
 
@@ -443,8 +442,8 @@ class MainJob:
         """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
 
         Lockstep: the first reference is published and delivered to the experiment's controller
-        first, while the simulator is not in the executor (no tick, no lockstep repeat of the last
-        one can run), then the simulator joins, the plant is reset and its tick goes out. Topics give
+        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the last
+        one can run), then the simulator is released, the plant is reset and its tick goes out. Topics give
         no order between two streams: with the reference published after the reset's tick, the fresh
         controller could take it before or after that tick's estimate, and the experiment started a
         tick earlier or later."""
@@ -460,8 +459,7 @@ class MainJob:
             if experiment.controller is not None:
                 self.wait_for(self.controller_has_reference, 30.0,
                               f"the first reference of {experiment.name} at its controller")
-        self.executor.add_node(self.sim)
-        self._executor_nodes.append(self.sim)
+        self.sim.hold_lockstep(False)
         self.reset_plant(experiment.start_pose)
         return t0
 
@@ -511,14 +509,38 @@ class MainJob:
             deadline = time.monotonic() + 2.0
             while not self.reached(t_end) and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.05)
-            for node in self._executor_nodes:
+            if self.lockstep:
+                self.drain()
+            for node in self.persistent_nodes() + self.experiment_nodes:
                 self.executor.remove_node(node)
-            self._executor_nodes = []
             self.executor.shutdown()
             self.executor = None
         for node in self.experiment_nodes:
             node.destroy_node()
         self.experiment_nodes = []
+
+    def drain(self, timeout: float = 2.0) -> None:
+        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
+        has been delivered: its joint_states and end_effector here, the command answering it at the
+        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
+        A message still in flight when the executor is shut down stays unread in its reader, and a
+        reader with a queue (the ik's joint_states, this process's recorder) then lags one message
+        behind for the rest of the job: the recorded data of each later experiment lost its last
+        ticks, one more per experiment."""
+        self.sim.hold_lockstep(True)
+        last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
+        answered = bool(self.experiment_nodes)
+        deadline = time.monotonic() + timeout
+        idle = 0
+        while time.monotonic() < deadline:
+            started = time.monotonic()
+            self.executor.spin_once(timeout_sec=0.01)
+            idle = idle + 1 if time.monotonic() - started >= 0.009 else 0
+            delivered = (self.data.last_joint_ns >= last and self.data.ee
+                         and self.data.ee[-1][0] >= last * 1e-9 - SAME_INSTANT
+                         and (not answered or self.sim.last_command_ns >= last))
+            if delivered and idle >= 2:
+                return
 
     def controller_has_reference(self) -> bool:
         """Whether the experiment's controller has received a reference/joints (lockstep: the
@@ -756,7 +778,8 @@ def identification(motor: int) -> Experiment:
         from pantograph_control.identify import identify_square_wave
 
         data = Recorder.window(job.segment.joint, t0, t1)
-        t, angle, volts = data[:, 0], data[:, 1 + motor], data[:, 3 + motor]
+        # the fit on the experiment's own time: on absolute stamps its result moved by 1e-8 with t0
+        t, angle, volts = data[:, 0] - t0, data[:, 1 + motor], data[:, 3 + motor]
         fit = identify_square_wave(t, volts, angle)
         gain, tau, delay = fit[0], fit[1], fit[2]
         label = "AB"[motor]

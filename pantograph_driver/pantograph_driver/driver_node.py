@@ -159,6 +159,7 @@ class ServoDriverNode(Node):
         self._lockstep_timeout = p["lockstep_timeout"]
         self._lockstep_retries = p["lockstep_retries"]
         self._lockstep_repeats = 0
+        self._lockstep_held = False
 
         self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
@@ -485,15 +486,28 @@ class ServoDriverNode(Node):
                 or (not accepted and self.safety.state is SafetyState.ENABLED)):
             self.bad_commands += 1
         self._last_command_ns = ns
-        if self.mode == "lockstep" and ns == self._last_stamp_ns:
+        if self.mode == "lockstep" and ns == self._last_stamp_ns and not self._lockstep_held:
             self.tick()
+
+    @property
+    def last_command_ns(self) -> int:
+        """Stamp of the last cmd_voltage received [ns] (-1 before any)."""
+        return self._last_command_ns
+
+    def hold_lockstep(self, held: bool) -> None:
+        """Lockstep: while held, the command answering the last tick is taken (the safety layer
+        holds it) but no tick follows, and the watch neither repeats nor advances a tick: the loop
+        stops between two ticks, and what is in flight can be delivered before nodes are changed
+        (the main job between experiments). Released, the loop goes on at the next answer."""
+        self._lockstep_held = bool(held)
+        self._wall_last_tick = time.monotonic()
 
     def _lockstep_watch(self) -> None:
         """No answer for lockstep_timeout: publish the same tick again (the observer and the
         controller answer a repeated stamp with their last output, unchanged), and after
         lockstep_retries repeats advance anyway, so a dead controller never stalls the simulation
         (the command watchdog then brings the motors to 0 V)."""
-        if time.monotonic() - self._wall_last_tick < self._lockstep_timeout:
+        if self._lockstep_held or time.monotonic() - self._wall_last_tick < self._lockstep_timeout:
             return
         self._lockstep_repeats += 1
         if self._lockstep_repeats <= self._lockstep_retries:
