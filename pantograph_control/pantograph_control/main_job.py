@@ -334,10 +334,10 @@ class MainJob:
         return self.data.last_joint_ns * 1e-9
 
     def reached(self, t: float) -> bool:
-        """Whether the last tick is at or after ``t`` [s]. Half a period early counts: in lockstep
+        """Whether the last tick is at or after ``t`` [s]. In lockstep half a period early counts:
         time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
         absolute times (so what happens at it would depend on what ran before)."""
-        return self.now >= t - 0.5 * self.period
+        return self.now >= (t - 0.5 * self.period if self.lockstep else t)
 
     # ------------------------------------------------------------------ processes
     def _start_process(self, role: str, overrides: dict, persistent: bool = False) -> None:
