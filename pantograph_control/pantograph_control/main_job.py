@@ -86,6 +86,11 @@ class Experiment:
     target: tuple[float, float] | None = None  # joint target [rad] of an end-effector point
 
 
+#: Stamps and times closer than this are the same instant [s] (far below a tick; above the float
+#: rounding of whole-ns stamps and tick times at any absolute time of a run).
+SAME_INSTANT = 1e-7
+
+
 class Recorder:
     """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
     the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
@@ -145,8 +150,11 @@ class Recorder:
         if data.size == 0:
             return data
         # after t0: the message stamped t0 is the reset's republication of the tick before the
-        # experiment (and a late copy of the previous experiment's last tick has that stamp too)
-        data = data[(data[:, 0] > t0) & (data[:, 0] <= t1)]
+        # experiment (and a late copy of the previous experiment's last tick has that stamp too).
+        # A stamp within SAME_INSTANT of a bound is at the bound: stamps are whole ns, bounds are
+        # tick counts times the period, and the two round apart by 1e-15 s at some absolute times
+        t = data[:, 0]
+        data = data[(t > t0 + SAME_INSTANT) & (t <= t1 + SAME_INSTANT)]
         # a repeated stamp (the simulator republishing a tick) keeps its last message
         _, last = np.unique(data[::-1, 0], return_index=True)
         return data[::-1][last]
@@ -258,6 +266,8 @@ class MainJob:
                 sim = dict(mode="realtime")
             self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
                                                                                **(sim_overrides or {})))
+            if self.lockstep:
+                self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
             self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
@@ -323,6 +333,12 @@ class MainJob:
         if self.lockstep:
             return self.sim.tick_count * self.sim.period
         return self.data.last_joint_ns * 1e-9
+
+    def reached(self, t: float) -> bool:
+        """Whether the last tick is at or after ``t`` [s]. In lockstep half a period early counts:
+        time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
+        absolute times (so what happens at it would depend on what ran before)."""
+        return self.now >= (t - 0.5 * self.period if self.lockstep else t)
 
     # ------------------------------------------------------------------ processes
     def _start_process(self, role: str, overrides: dict, persistent: bool = False) -> None:
@@ -423,6 +439,31 @@ class MainJob:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
 
+    def start_loop(self, experiment: Experiment) -> float:
+        """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
+
+        Lockstep: the first reference is published and delivered to the experiment's controller
+        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the last
+        one can run), then the simulator is released, the plant is reset and its tick goes out. Topics give
+        no order between two streams: with the reference published after the reset's tick, the fresh
+        controller could take it before or after that tick's estimate, and the experiment started a
+        tick earlier or later."""
+        if not self.lockstep:
+            self.reset_plant(experiment.start_pose)
+            t0 = self.now
+            if experiment.drive is not None:
+                experiment.drive(self, t0, first=True)
+            return t0
+        t0 = self.now  # the reset publishes the last tick again: the time stays
+        if experiment.drive is not None:
+            experiment.drive(self, t0, first=True)
+            if experiment.controller is not None:
+                self.wait_for(self.controller_has_reference, 30.0,
+                              f"the first reference of {experiment.name} at its controller")
+        self.sim.hold_lockstep(False)
+        self.reset_plant(experiment.start_pose)
+        return t0
+
     def open_loop_params(self, experiment: Experiment) -> dict:
         params = dict(experiment.open_loop)
         if not self.lockstep:
@@ -467,8 +508,10 @@ class MainJob:
             self.generator.clear()
             t_end = self.now + 5 * self.period
             deadline = time.monotonic() + 2.0
-            while self.now < t_end and time.monotonic() < deadline:
+            while not self.reached(t_end) and time.monotonic() < deadline:
                 self.executor.spin_once(timeout_sec=0.05)
+            if self.lockstep:
+                self.drain()
             for node in self.persistent_nodes() + self.experiment_nodes:
                 self.executor.remove_node(node)
             self.executor.shutdown()
@@ -476,6 +519,29 @@ class MainJob:
         for node in self.experiment_nodes:
             node.destroy_node()
         self.experiment_nodes = []
+
+    def drain(self, timeout: float = 2.0) -> None:
+        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
+        has been delivered: its joint_states and end_effector here, the command answering it at the
+        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
+        A message still in flight when the executor is shut down stays unread in its reader, and a
+        reader with a queue (the ik's joint_states, this process's recorder) then lags one message
+        behind for the rest of the job: the recorded data of each later experiment lost its last
+        ticks, one more per experiment."""
+        self.sim.hold_lockstep(True)
+        last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
+        answered = bool(self.experiment_nodes)
+        deadline = time.monotonic() + timeout
+        idle = 0
+        while time.monotonic() < deadline:
+            started = time.monotonic()
+            self.executor.spin_once(timeout_sec=0.01)
+            idle = idle + 1 if time.monotonic() - started >= 0.009 else 0
+            delivered = (self.data.last_joint_ns >= last and self.data.ee
+                         and self.data.ee[-1][0] >= last * 1e-9 - SAME_INSTANT
+                         and (not answered or self.sim.last_command_ns >= last))
+            if delivered and idle >= 2:
+                return
 
     def controller_has_reference(self) -> bool:
         """Whether the experiment's controller has received a reference/joints (lockstep: the
@@ -512,7 +578,7 @@ class MainJob:
         return answer.success, answer.message, answer.duration
 
     def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
-        while self.now < t_end:
+        while not self.reached(t_end):
             self.executor.spin_once(timeout_sec=0.05)
             if drive is not None:
                 drive(self, self.now)
@@ -523,20 +589,18 @@ class MainJob:
         """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
         reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
         matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
-        then the plant is reset and the experiment starts at that tick. Its data are the messages
+        then the first reference reaches the controller and the plant is reset (:meth:`start_loop`);
+        the experiment starts at that tick. Its data are the messages
         received while it ran (``self.segment``), within its stamps [t0, t1]."""
         if experiment.core is not None:
             return experiment.core()
         self.reset_persistent_nodes()
         self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
-        if self.lockstep:
-            self.wait_until_matched()
-        self.reset_plant(experiment.start_pose)
-        t0 = self._t0 = self.now
         since = self.data.mark()
         try:
-            if experiment.drive is not None:
-                experiment.drive(self, t0, first=True)
+            if self.lockstep:
+                self.wait_until_matched()
+            t0 = self._t0 = self.start_loop(experiment)
             self.spin_until(t0 + experiment.duration,
                             drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
             t1 = self._t1 = self.now
@@ -572,7 +636,8 @@ class MainJob:
 
     def wait_until_matched(self, timeout: float = 30.0) -> None:
         """Lockstep: wait (without spinning: no tick runs) until every publisher of this process's
-        nodes is matched with every compatible subscription of theirs on its topic. A fresh node's
+        nodes is matched with every compatible subscription of theirs on its topic, and every
+        subscription with every compatible publisher (each side learns of a match on its own). A fresh node's
         endpoints match asynchronously; a reference published before the controller's subscription
         matched was lost, so the step started when a later one came (seen: 16 ticks late after the
         LQ circle, the MPC step's settling 137 -> 160 ms)."""
@@ -590,10 +655,21 @@ class MainJob:
                         if qos_check_compatible(pub.qos_profile, qos)[0] != QoSCompatibility.ERROR)
                 if n:
                     expected.append((pub, n))
+        publishers: dict[str, list] = {}
+        for node in nodes:
+            for pub in node.publishers:
+                publishers.setdefault(pub.topic_name, []).append(pub.qos_profile)
+        for node in nodes:
+            for sub in node.subscriptions:
+                n = sum(1 for qos in publishers.get(sub.topic_name, ())
+                        if qos_check_compatible(qos, sub.qos_profile)[0] != QoSCompatibility.ERROR)
+                if n:
+                    expected.append((sub, n))
+        count = lambda endpoint: (endpoint.get_subscription_count() if hasattr(endpoint, "get_subscription_count")  # noqa: E731
+                                  else endpoint.get_publisher_count())
         deadline = time.monotonic() + timeout
         while True:
-            missing = [f"{pub.topic_name} ({pub.get_subscription_count()} of {n})" for pub, n in expected
-                       if pub.get_subscription_count() < n]
+            missing = [f"{e.topic_name} ({count(e)} of {n})" for e, n in expected if count(e) < n]
             if not missing:
                 return
             if time.monotonic() > deadline:
@@ -703,7 +779,8 @@ def identification(motor: int) -> Experiment:
         from pantograph_control.identify import identify_square_wave
 
         data = Recorder.window(job.segment.joint, t0, t1)
-        t, angle, volts = data[:, 0], data[:, 1 + motor], data[:, 3 + motor]
+        # the fit on the experiment's own time: on absolute stamps its result moved by 1e-8 with t0
+        t, angle, volts = data[:, 0] - t0, data[:, 1 + motor], data[:, 3 + motor]
         fit = identify_square_wave(t, volts, angle)
         gain, tau, delay = fit[0], fit[1], fit[2]
         label = "AB"[motor]
@@ -792,8 +869,10 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
     holder: dict = {}
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
-        if "duration" in holder or now is None:
+        if "duration" in holder:
             return
+        if now is None:  # the first call, at t0
+            now = t0
         if not job.controller_has_reference():
             # the experiment's fresh controller matches the ik's reference/joints ~0.1 s after it
             # starts, and the references published before are lost (volatile QoS): hold at the
@@ -803,11 +882,11 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
                 job.publish_ee_reference(*probe.start)
             return
         # start once the loop runs (the generator then starts at the measured end effector)
-        if now >= t0 + 0.05:
+        if job.reached(t0 + 0.05):
             accepted, message, duration = job.start_path(request)
             if not accepted and "end_effector" in message:
                 return  # a fresh generator process has not heard the ik yet: ask again next tick
-            if not accepted and not job.lockstep and now < t0 + 0.5:
+            if not accepted and not job.lockstep and not job.reached(t0 + 0.5):
                 # real time: the generator may still hold an end_effector from before sim/reset
                 # (the path would start where the plant was): ask again for half a second
                 return
@@ -823,7 +902,7 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         ex = np.interp(ref[:, 0], ee[:, 0], ee[:, 1])
         ey = np.interp(ref[:, 0], ee[:, 0], ee[:, 2])
         err = np.hypot(ref[:, 1] - ex, ref[:, 2] - ey)
-        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0)
+        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0) - SAME_INSTANT
         rms = float(np.sqrt(np.mean(err[second_half] ** 2))) if np.any(second_half) else math.nan
         # issue 6 target for the MPC circle (the square's corners are reported, no target)
         target = 0.2e-3 if controller == "mpc" and shape == "circle" else None
