@@ -150,13 +150,13 @@ def test_arc_radius_form_short_and_long():
     # from (0,10) to (10,0): R > 0 the 90 deg arc, R < 0 the 270 deg arc
     (s,) = motions("G0 X0 Y10\nG2 X10 Y0 R10 F600\n")
     assert s.center == pytest.approx((0.0, 0.0), abs=1e-12) and s.sweep == pytest.approx(-math.pi / 2)
-    (l,) = motions("G0 X0 Y10\nG2 X10 Y0 R-10 F600\n")
-    assert l.center == pytest.approx((0.010, 0.010), abs=1e-12) and l.sweep == pytest.approx(-1.5 * math.pi)
+    (big,) = motions("G0 X0 Y10\nG2 X10 Y0 R-10 F600\n")
+    assert big.center == pytest.approx((0.010, 0.010), abs=1e-12) and big.sweep == pytest.approx(-1.5 * math.pi)
     (s3,) = motions("G0 X0 Y10\nG3 X10 Y0 R10 F600\n")
     assert s3.center == pytest.approx((0.010, 0.010), abs=1e-12) and s3.sweep == pytest.approx(math.pi / 2)
     (l3,) = motions("G0 X0 Y10\nG3 X10 Y0 R-10 F600\n")
     assert l3.center == pytest.approx((0.0, 0.0), abs=1e-12) and l3.sweep == pytest.approx(1.5 * math.pi)
-    for a in (s, l, s3, l3):
+    for a in (s, big, s3, l3):
         assert_arc_consistent(a)
     # a half circle: chord = 2 R
     (h,) = motions("G0 X-15 Y30\nG3 X-15 Y0 R15 F600\n")

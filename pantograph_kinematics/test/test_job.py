@@ -62,8 +62,8 @@ def test_sample_spacing_ends_and_items():
 def test_transform_is_a_similarity_and_keeps_arcs():
     job = Job((line((0, 0), (0.01, 0)), arc((0.01, 0), (0.01, 0.01), (0.01, 0.005), True)), (0.0, 0.0))
     t = job.transformed(2.0, math.pi / 2, (1.0, 2.0))
-    l, a = t.motions
-    assert l.end == pytest.approx((1.0, 2.02))
+    seg, a = t.motions
+    assert seg.end == pytest.approx((1.0, 2.02))
     assert isinstance(a, Arc) and a.radius == pytest.approx(0.01) and a.sweep == pytest.approx(math.pi)
     assert a.center == pytest.approx((0.99, 2.02))
     np.testing.assert_allclose(a.points(np.array([0.0, a.length])), [a.start, a.end], atol=1e-12)

@@ -196,10 +196,10 @@ def test_dxf_lwpolyline_bulges_are_exact_arcs():
     b = math.tan(math.radians(90) / 4)  # a quarter circle
     job = parse_dxf(dxf_text(lambda m: m.add_lwpolyline([(0, 0, b), (10, 10, 0), (20, 10, -1.0), (30, 10, 0)],
                                                         format="xyb")))
-    q, l, half = job.motions
+    q, straight, half = job.motions
     assert isinstance(q, Arc) and q.center == pytest.approx((0.0, 0.010), abs=1e-12)  # CCW from (0,0) to (10,10)
     assert q.sweep == pytest.approx(math.pi / 2) and q.radius == pytest.approx(0.010)
-    assert isinstance(l, Line) and l.length == pytest.approx(0.010)
+    assert isinstance(straight, Line) and straight.length == pytest.approx(0.010)
     assert isinstance(half, Arc) and half.sweep == pytest.approx(-math.pi)  # negative bulge: clockwise
     assert half.center == pytest.approx((0.025, 0.010), abs=1e-12)
 
