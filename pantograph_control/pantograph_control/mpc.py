@@ -379,8 +379,8 @@ class _JointQp:
         self.sx = np.vstack(apows[1:])
         self.su = np.zeros((n * nz, n))
         for i in range(n):
-            for j in range(i + 1):
-                self.su[i * nz : (i + 1) * nz, j] = (apows[i - j] @ b)[:, 0]
+            for col in range(i + 1):
+                self.su[i * nz : (i + 1) * nz, col] = (apows[i - col] @ b)[:, 0]
         self.sx_th, self.su_th = self.sx[0::nz], self.su[0::nz]
         self.sx_om, self.su_om = self.sx[1::nz], self.su[1::nz]
         # Stage cost and Riccati terminal weight (rate weight = cross term on z[2] = u_{k-1}).
@@ -415,8 +415,8 @@ class _JointQp:
         for i in range(n):
             zp[i * nz, i] = 1.0
             zv[i * nz + 1, i] = 1.0
-        for j in range(nb):  # terminal delay states reference u_{N-1-j}
-            zf[(n - 1) * nz + 2 + j, nb + n - 1 - j] = 1.0
+        for d in range(nb):  # terminal delay states reference u_{N-1-d}
+            zf[(n - 1) * nz + 2 + d, nb + n - 1 - d] = 1.0
         e2 = np.zeros(nz)
         e2[2] = 1.0
         self.gz = w @ self.sx - 2.0 * rdu * np.outer(dmat.T[:, 0], e2)

@@ -5,25 +5,17 @@ computation delay).  1 kHz, dead zone on (the plant's
 default bench: 0.25 V static friction, 10 ms delay, encoder quantisation, 10 V limit).
 """
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-try:
-    from pantograph_sim.plant import PantographPlant, PlantConfig
-except ImportError:  # source tree without the sim package on the path (or only its folder seen)
-    for _name in [m for m in sys.modules if m == "pantograph_sim" or m.startswith("pantograph_sim.")]:
-        del sys.modules[_name]
-    sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "pantograph_sim")))
-    from pantograph_sim.plant import PantographPlant, PlantConfig
-
-from pantograph_common.loop import clip_to, run_loop as run_loop_core
+from pantograph_common.loop import clip_to
+from pantograph_common.loop import run_loop as run_loop_core
 from pantograph_control.controllers import make_controller, make_observer
 from pantograph_control.design_cli import COMBINATIONS
 from pantograph_control.metrics import step_metrics
 from pantograph_control.model import ServoModel
+from pantograph_sim.plant import PantographPlant, PlantConfig
 
 RATE = 1000.0
 TS = 1.0 / RATE

@@ -4,24 +4,16 @@ pantograph_common.model they use); issue 6, report 7."""
 from __future__ import annotations
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 import scipy.signal
 from scipy.linalg import solve_discrete_are
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-_ROOT = os.path.dirname(os.path.dirname(_HERE))
-for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
-    if _p not in sys.path:
-        sys.path.insert(0, _p)
-
-from pantograph_control.mpc import MpcConfig, MpcController, available_solvers  # noqa: E402
-from pantograph_control.mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig  # noqa: E402
-from pantograph_common.loop import SubStepped, run_loop  # noqa: E402
-from pantograph_common.model import JointModel  # noqa: E402
+from pantograph_common.loop import SubStepped, run_loop
+from pantograph_common.model import JointModel
+from pantograph_control.mpc import MpcConfig, MpcController, available_solvers
+from pantograph_control.mpc_estimator import OffsetFreeEstimator, OffsetFreeEstimatorConfig
 
 K, TAU, D = 1.53, 0.0439, 0.01  # report 4.3
 STEP = math.radians(25.0)

@@ -6,24 +6,16 @@ the estimate they are used with (measured in the lockstep stack)."""
 from __future__ import annotations
 
 import math
-import os
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-_ROOT = os.path.dirname(os.path.dirname(_HERE))
-for _p in (os.path.dirname(_HERE), os.path.join(_ROOT, "pantograph_sim")):
-    if _p not in sys.path:
-        sys.path.insert(0, _p)
-
-from pantograph_common.loop import run_loop  # noqa: E402
-from pantograph_control.design import DesignError  # noqa: E402
-from pantograph_control.model import ServoModel  # noqa: E402
-from pantograph_control.mpc import MpcController  # noqa: E402
-from pantograph_control.mpc_runtime import FrictionCompensation, MpcRuntime  # noqa: E402
+from pantograph_common.loop import run_loop
+from pantograph_control.design import DesignError
+from pantograph_control.model import ServoModel
+from pantograph_control.mpc import MpcController
+from pantograph_control.mpc_runtime import FrictionCompensation, MpcRuntime
 
 RATE = 1000.0
 DT = 1.0 / RATE
@@ -207,8 +199,8 @@ def test_fallback_is_the_lq_law_along_the_preview():
 
 
 def test_lq_tracking_command_matches_the_unconstrained_mpc_on_a_steady_ramp():
-    from pantograph_control.mpc import MpcConfig
     from pantograph_common.model import JointModel
+    from pantograph_control.mpc import MpcConfig
 
     cfg = MpcConfig(time_budget_s=10.0, position_lower=(None, None), position_upper=(None, None))
     mpc = MpcController(cfg)
