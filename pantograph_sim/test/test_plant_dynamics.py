@@ -6,13 +6,8 @@ import control
 import numpy as np
 import pytest
 
-from pantograph_sim import (
-    MotorParameters,
-    PantographPlant,
-    PlantConfig,
-    report_data,
-    simulate_open_loop,
-)
+from pantograph_common import report as report_data
+from pantograph_sim import MotorParameters, PantographPlant, PlantConfig, simulate_open_loop
 
 K, TAU = 1.53, 0.0439
 
