@@ -274,6 +274,76 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
     return pieces, events, max_dev
 
 
+
+class _PlannedSegment:
+    """The whole planned motion as one trajectory segment: constant-s'' phases over the job's
+    exact lines and arcs (and dwells at rest). Phase k starts at ``t0[k]`` (s) on piece
+    ``piece[k]`` at arc length ``s0[k]`` (m) with speed ``v0[k]`` (m/s) and s'' ``a[k]``
+    (m/s^2). Pieces: ``kind`` 0 line (``p0`` + s ``u``) or 1 arc (``center``, ``radius``, angle
+    ``phi0`` + ``sign`` s / radius). Vectorised over times; :meth:`position_at` in Python floats."""
+
+    def __init__(self, curves, t0, piece, s0, v0, a, lengths, duration):
+        self.duration = float(duration)
+        self.t0 = np.asarray(t0, dtype=float)
+        self.piece = np.asarray(piece, dtype=int)
+        self.s0 = np.asarray(s0, dtype=float)
+        self.v0 = np.asarray(v0, dtype=float)
+        self.a = np.asarray(a, dtype=float)
+        self.smax = np.asarray(lengths, dtype=float)[self.piece]
+        n = len(curves)
+        self.kind = np.zeros(n, dtype=int)
+        self.p0 = np.zeros((n, 2))
+        self.u = np.zeros((n, 2))
+        self.center = np.zeros((n, 2))
+        self.radius = np.ones(n)
+        self.phi0 = np.zeros(n)
+        self.sign = np.ones(n)
+        for i, c in enumerate(curves):
+            if isinstance(c, _Arc):
+                self.kind[i] = 1
+                self.center[i], self.radius[i], self.phi0[i], self.sign[i] = c.center, c.radius, c.phi0, c.sign
+            else:
+                self.p0[i], self.u[i] = c.p0, c.u
+        self._curves = list(curves)
+        self._t0_list = self.t0.tolist()
+        self._rows = list(zip(self.piece.tolist(), self.s0.tolist(), self.v0.tolist(), self.a.tolist(),
+                              self.smax.tolist()))
+
+    def position_at(self, tau: float) -> Tuple[float, float]:
+        from bisect import bisect_right
+        tau = min(max(tau, 0.0), self.duration)
+        k = min(max(bisect_right(self._t0_list, tau) - 1, 0), len(self._rows) - 1)
+        pc, s0, v0, a, smax = self._rows[k]
+        dt = tau - self._t0_list[k]
+        s = min(max(s0 + dt * (v0 + 0.5 * a * dt), 0.0), smax)
+        return self._curves[pc].point(s)
+
+    def eval(self, tau: np.ndarray):
+        tau = np.clip(np.asarray(tau, dtype=float), 0.0, self.duration)
+        k = np.clip(np.searchsorted(self.t0, tau, side="right") - 1, 0, self.t0.size - 1)
+        dt = tau - self.t0[k]
+        v0, a = self.v0[k], self.a[k]
+        s = np.clip(self.s0[k] + dt * (v0 + 0.5 * a * dt), 0.0, self.smax[k])
+        sd = v0 + a * dt
+        pc = self.piece[k]
+        arc = self.kind[pc] == 1
+        # lines
+        pos = self.p0[pc] + s[:, None] * self.u[pc]
+        d1 = self.u[pc].copy()
+        d2 = np.zeros_like(pos)
+        if np.any(arc):
+            R = self.radius[pc[arc]]
+            sg = self.sign[pc[arc]]
+            phi = self.phi0[pc[arc]] + sg * s[arc] / R
+            c, sn = np.cos(phi), np.sin(phi)
+            pos[arc] = self.center[pc[arc]] + R[:, None] * np.stack([c, sn], -1)
+            d1[arc] = sg[:, None] * np.stack([-sn, c], -1)
+            d2[arc] = -np.stack([c, sn], -1) / R[:, None]
+        vel = d1 * sd[:, None]
+        acc = d2 * (sd * sd)[:, None] + d1 * a[:, None]
+        return pos, vel, acc
+
+
 # ------------------------------------------------------------------------------ the plan
 def _check_model(model) -> Tuple[JointModel, JointModel]:
     if isinstance(model, PlantModel):
@@ -326,7 +396,7 @@ def _bounds(p: np.ndarray, pp: np.ndarray, joints, U: float, ds: float):
 def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override: float = 1.0,
              grid_spacing: float = 5e-4, default_blend_tolerance: float = 1e-4,
              workspace: Optional[Workspace] = None, sample_period: float = 0.01,
-             max_refinements: int = 30, refine_factor: float = 0.8) -> JobPlan:
+             max_refinements: int = 30, refine_factor: float = 0.9) -> JobPlan:
     """The time-optimal plan of ``job`` (module docstring) for the plant ``model``
     (:class:`PlantModel`, or one :class:`JointModel` for both joints; default the identified
     model). ``voltage_margin`` V kept free below each joint's voltage limit for the feedback;
@@ -421,6 +491,11 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     zhi_c = np.where(pos_p, hi * inv, lo * inv)
     zx = -g * inv  # slope in x of both
     zlo_c, zhi_c, zx = zlo_c.tolist(), zhi_c.tolist(), zx.tolist()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_r = 1.0 / p_r
+        zlo_r = np.where(p_r > 0, lo_r * inv_r, hi_r * inv_r).tolist()
+        zhi_r = np.where(p_r > 0, hi_r * inv_r, lo_r * inv_r).tolist()
+        zx_r = (-(pp_r * tau) * inv_r).tolist()
     t0, t1 = float(tau[0]), float(tau[1])
     if abs(t0 - t1) > 1e-12 * max(t0, t1):
         raise ValueError("plan_job needs both joints' time constants equal (the z = tau s'' + s' form); "
@@ -439,6 +514,20 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                 zh = min(zh, b + sl * x)
         return (zl - r) / tau_s, (zh - r) / tau_s
 
+    def z_right(k: int, y: float) -> Tuple[float, float]:
+        zl, zh = -math.inf, math.inf
+        for j in (0, 1):
+            a, b, sl = zlo_r[k][j], zhi_r[k][j], zx_r[k][j]
+            if math.isfinite(sl) and math.isfinite(a):
+                zl = max(zl, a + sl * y)
+                zh = min(zh, b + sl * y)
+        return zl, zh
+
+    def right_ok(k: int, a: float, y: float) -> bool:
+        zl, zh = z_right(k, y)
+        z = tau_s * a + math.sqrt(max(y, 0.0))
+        return zl - 1e-9 * abs(zl) <= z <= zh + 1e-9 * abs(zh)
+
     def passes(nm):
         # backward pass: controllable sets K_k (largest x at node k from which the end is reachable)
         Kc = [0.0] * (n_int + 1)
@@ -452,15 +541,42 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                 lo_x, _ = a_range(k, xb)
                 if xb + two_ds * lo_x > target:
                     xb = _largest_controllable(target, two_ds, tau_s, zlo_c[k], zx[k], xb)
+                # the deceleration must also be admissible at the right node (arriving at target)
+                zl_r, _ = z_right(k, target)
+                a_lo_r = (zl_r - math.sqrt(target)) / tau_s
+                if math.isfinite(a_lo_r):
+                    xb = min(xb, target - two_ds * a_lo_r)
             Kc[k] = max(xb, 0.0)
         # forward pass: the largest admissible s'' that stays controllable
         x = [0.0] * (n_int + 1)
         acc = [0.0] * n_int
         for k in range(n_int):
             two_ds = 2.0 * ds_list[k]
-            _, a_hi = a_range(k, x[k])
+            a_lo, a_hi = a_range(k, x[k])
             a = min(a_hi, (Kc[k + 1] - x[k]) / two_ds)
             xn = x[k] + two_ds * a
+            if xn > 0.0 and not right_ok(k, a, xn):
+                # not admissible at the right node: the largest admissible a below (a scan of
+                # [a_floor, a], then bisection between the first admissible value and the one above)
+                a_floor = max(a_lo, -x[k] / two_ds)
+                prev = a
+                found = None
+                for i in range(1, 33):
+                    cand = a - (a - a_floor) * i / 32.0
+                    if right_ok(k, cand, x[k] + two_ds * cand):
+                        found = cand
+                        break
+                    prev = cand
+                if found is not None:
+                    good, bad_a = found, prev
+                    for _ in range(30):
+                        mid = 0.5 * (good + bad_a)
+                        if right_ok(k, mid, x[k] + two_ds * mid):
+                            good = mid
+                        else:
+                            bad_a = mid
+                    a = good
+                    xn = x[k] + two_ds * a
             if xn < 0.0:
                 xn = 0.0
                 a = -x[k] / two_ds
@@ -472,8 +588,10 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     # the interval they are checked again at its right node (where s' has changed: back-EMF),
     # and where one is violated the faster node's bound is lowered and the passes rerun.
     nm_work = node_max.copy()
+    n_passes = 0
     for _ in range(max_refinements):
         xs, sdd = passes(nm_work.tolist())
+        n_passes += 1
         kw = p_r * (tau_s * sdd + np.sqrt(np.maximum(xs[1:], 0.0)))[:, None] + (tau * pp_r) * xs[1:, None]
         tol = 1e-6 * (hi_r - lo_r)
         bad = np.any((kw > hi_r + tol) | (kw < lo_r - tol), axis=1)
@@ -491,37 +609,56 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     # lower bound: envelope of mvc and the reach from each stop with the largest acceleration
     lower = _lower_bound(node_max, lengths, p, pp, lo, hi, tau_s, x_mvc, x_mvc_r)
 
-    # build the trajectory: one curve segment per piece with constant-s'' phases
+    # the timeline: motion phases of the grid, dwells inserted (at rest) where the job has them
     t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-    segments = []
+    curves = [pc.curve for pc in pieces]
+    ph_t, ph_piece, ph_s0, ph_v0, ph_a, ph_len = [], [], [], [], [], []
     intervals: List[SourceInterval] = []
     timed: List[TimedEvent] = []
-    first = 0
+    t_shift = 0.0
     ev_iter = 0
-    t_shift = 0.0  # dwells inserted into the timeline
-    seg_times = []
-    for kp, pc in enumerate(pieces):
+    first = 0
+    lengths_pc = [pc.curve.length for pc in pieces]
+
+    def events_before(kp, t_here, t_shift, ev_iter):
         while ev_iter < len(ev_after) and ev_after[ev_iter][0] == kp:
-            t_here = (t_nodes[first] if kp > 0 else 0.0) + t_shift
             _, ii, it = ev_after[ev_iter]
-            t_here, t_shift = _add_event(segments, timed, t_here, t_shift, ii, it, pieces, kp)
+            if isinstance(it, Dwell):
+                at = max(kp - 1, 0)
+                s_at = lengths_pc[at] if kp > 0 else 0.0
+                ph_t.append(np.array([t_here]))
+                ph_piece.append(np.array([at]))
+                ph_s0.append(np.array([s_at]))
+                ph_v0.append(np.zeros(1))
+                ph_a.append(np.zeros(1))
+                timed.append(TimedEvent(t_here, ii, "dwell", it, float(it.seconds)))
+                t_here += float(it.seconds)
+                t_shift += float(it.seconds)
+            else:
+                timed.append(TimedEvent(t_here, ii, "tool" if isinstance(it, ToolEvent) else "stop", it))
             ev_iter += 1
-        last = ends_at[kp]
-        sl = slice(first, last)
-        law = _Law(dt[sl], s0l[sl], sd[first:last], sdd[sl], np.zeros(last - first), pc.curve.length)
-        segments.append(_CurveSegment(pc.curve, law))
+        return t_shift, ev_iter
+
+    for kp, pc in enumerate(pieces):
+        t_shift, ev_iter = events_before(kp, float(t_nodes[first] + t_shift), t_shift, ev_iter)
+        last = int(ends_at[kp])
+        ph_t.append(t_nodes[first:last] + t_shift)
+        ph_piece.append(np.full(last - first, kp))
+        ph_s0.append(s0l[first:last])
+        ph_v0.append(sd[first:last])
+        ph_a.append(sdd[first:last])
         ta, tb = float(t_nodes[first] + t_shift), float(t_nodes[last] + t_shift)
-        seg_times.append((ta, tb))
         if intervals and intervals[-1].item == pc.item:
             iv = intervals[-1]
             intervals[-1] = SourceInterval(iv.t_start, tb, iv.item, iv.source)
         else:
             intervals.append(SourceInterval(ta, tb, pc.item, pc.source))
         first = last
-    while ev_iter < len(ev_after):
-        _, ii, it = ev_after[ev_iter]
-        _, t_shift = _add_event(segments, timed, float(t_nodes[-1] + t_shift), t_shift, ii, it, pieces, len(pieces))
-        ev_iter += 1
+    t_shift, ev_iter = events_before(len(pieces), float(t_nodes[-1] + t_shift), t_shift, ev_iter)
+    total = float(t_nodes[-1] + t_shift)
+    segment = _PlannedSegment(curves, np.concatenate(ph_t), np.concatenate(ph_piece), np.concatenate(ph_s0),
+                              np.concatenate(ph_v0), np.concatenate(ph_a), lengths_pc, total)
+    segments = [segment]
     vmax = float(np.max(sd)) if sd.size else 0.0
     a_cart = _peak_cartesian_acceleration(pieces, seg, s0l, sd, sdd)
     limits = PathLimits(max_velocity=max(vmax, 1e-6), max_acceleration=max(a_cart, 1e-6))
@@ -532,19 +669,6 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                    cycle_time=float(traj.duration), lower_bound=float(lower + dwell_total),
                    voltage_bound=float(U), s=s_nodes, sd=sd, sdd=sdd, t=t_nodes,
                    segments=tuple(pc.curve for pc in pieces), corner_deviation=float(corner_dev))
-
-
-def _add_event(segments, timed, t_here, t_shift, item, it, pieces, kp):
-    if isinstance(it, Dwell):
-        where = pieces[kp - 1].curve if kp > 0 else pieces[0].curve
-        pt = where.eval(np.array([where.length if kp > 0 else 0.0]))[0][0]
-        law = _Law([it.seconds], [0.0], [0.0], [0.0], [0.0], 0.0)
-        segments.append(_CurveSegment(_Line(pt, pt), law))
-        timed.append(TimedEvent(t_here, item, "dwell", it, float(it.seconds)))
-        return t_here, t_shift + float(it.seconds)
-    kind = "tool" if isinstance(it, ToolEvent) else "stop"
-    timed.append(TimedEvent(t_here, item, kind, it))
-    return t_here, t_shift
 
 
 def _first_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
