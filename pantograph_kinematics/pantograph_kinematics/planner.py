@@ -353,12 +353,24 @@ def _check_model(model) -> Tuple[JointModel, JointModel]:
     raise ValueError(f"model must be a PlantModel or JointModel, got {type(model).__name__}")
 
 
+#: Largest turn of the tangent (rad) within one grid interval on an arc: the joint derivatives
+#: change with the direction, so a small blend arc needs many intervals although it is short.
+ARC_ANGLE_STEP = 0.02
+
+
+def _intervals(curve, ds: float) -> int:
+    n = max(2, int(math.ceil(curve.length / ds)))
+    if isinstance(curve, _Arc):
+        n = max(n, int(math.ceil(curve.length / curve.radius / ARC_ANGLE_STEP)))
+    return n
+
+
 def _grid(pieces: Sequence[_Piece], ds: float):
     """Grid points per piece: (piece index per interval, s within piece at both ends, global s)."""
     seg_idx, s_loc0, s_loc1 = [], [], []
     for k, pc in enumerate(pieces):
         L = pc.curve.length
-        n = max(2, int(math.ceil(L / ds)))
+        n = _intervals(pc.curve, ds)
         e = np.linspace(0.0, L, n + 1)
         seg_idx.append(np.full(n, k))
         s_loc0.append(e[:-1])
@@ -469,7 +481,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     node_max[-1] = x_mvc_r[-1]
     node_max[1:-1] = np.minimum(node_max[1:-1], x_mvc_r[:-1])
     # stops
-    ends_at = np.cumsum([max(2, int(math.ceil(pc.curve.length / grid_spacing))) for pc in pieces])
+    ends_at = np.cumsum([_intervals(pc.curve, grid_spacing) for pc in pieces])
     node_max[0] = 0.0
     node_max[-1] = 0.0
     for k, pc in enumerate(pieces):
@@ -523,10 +535,33 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                 zh = min(zh, b + sl * y)
         return zl, zh
 
+    # inside an interval (s'' constant, s'^2 linear in s) s' = sqrt(s'^2) is concave: the
+    # back-EMF term bulges above the chord between the two ends (at most a quarter of its end
+    # value from rest), so the bound is also checked at 1/4 and 1/2 of the interval with the
+    # joint derivatives interpolated linearly between its ends and the tighter friction band
+    kw_l = [(pl_, gl_) for pl_, gl_ in zip(p.tolist(), (pp * tau).tolist())]
+    kw_r = [(pr_, gr_) for pr_, gr_ in zip(p_r.tolist(), (pp_r * tau).tolist())]
+    band = list(zip(np.maximum(lo, lo_r).tolist(), np.minimum(hi, hi_r).tolist()))
+
     def right_ok(k: int, a: float, y: float) -> bool:
         zl, zh = z_right(k, y)
         z = tau_s * a + math.sqrt(max(y, 0.0))
-        return zl - 1e-9 * abs(zl) <= z <= zh + 1e-9 * abs(zh)
+        if not (zl - 1e-9 * abs(zl) <= z <= zh + 1e-9 * abs(zh)):
+            return False
+        (p0_, g0_), (p1_, g1_) = kw_l[k], kw_r[k]
+        lo_b, hi_b = band[k]
+        x0 = y - 2.0 * ds_list[k] * a
+        for frac in (0.25, 0.5):
+            pj = [p0_[j] + frac * (p1_[j] - p0_[j]) for j in (0, 1)]
+            gj = [g0_[j] + frac * (g1_[j] - g0_[j]) for j in (0, 1)]
+            xm = max(x0 + frac * (y - x0), 0.0)
+            zm = tau_s * a + math.sqrt(xm)
+            for j in (0, 1):
+                kw = pj[j] * zm + gj[j] * xm
+                tol = 1e-9 * (hi_b[j] - lo_b[j])
+                if kw > hi_b[j] + tol or kw < lo_b[j] - tol:
+                    return False
+        return True
 
     def passes(nm):
         # backward pass: controllable sets K_k (largest x at node k from which the end is reachable)
