@@ -86,9 +86,9 @@ class JobPlan:
     """A planned job. ``trajectory``: what the trajectory generator runs (dwells are held in it);
     ``events``: tool events, dwells and stops at their times; ``intervals``: source line per time
     interval; ``cycle_time`` s (= trajectory.duration); ``lower_bound`` s: no profile within the
-    same voltage, friction and feed limits on the same path can be faster (the time along the
-    pointwise upper bound of every feasible s': the maximum velocity curve, the feed and the
-    reach from every stop under the largest acceleration the voltage allows at each point).
+    same voltage, friction and feed limits on the same path can be faster (the time along a
+    pointwise upper bound of every feasible s': the maximum velocity curve, the feed, and the
+    reach from and to every stop under the extreme s'' the voltage allows in each interval).
     Grid arrays (N,): ``s`` m, ``sd`` m/s (s'), ``sdd`` (N-1,) m/s^2 per interval, ``t`` s.
     ``voltage_bound`` V: the planned |u| limit; ``segments``: the planned lines/arcs."""
 
@@ -619,6 +619,38 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             acc[k] = a
         return np.array(x), np.array(acc)
 
+    def a_right(k: int, y: float) -> Tuple[float, float]:
+        zl, zh = z_right(k, y)
+        r = math.sqrt(y) if y > 0 else 0.0
+        return (zl - r) / tau_s, (zh - r) / tau_s
+
+    def envelope_time(nm) -> float:
+        """The plan's lower bound on the cycle time: the time along E(s), an upper bound of every
+        feasible s'^2 -- the maximum velocity curve with the feed bound (nm, zero at the stops),
+        and the reach forward from each stop (backward to each stop) under the largest (smallest)
+        s'' the voltage allows at either end of each interval, for s'^2 at both ends of the step
+        (the comparison principle: a profile that touched E would have to grow faster than E)."""
+        fwd = list(nm)
+        for k in range(n_int):
+            e = fwd[k]
+            two_ds = 2.0 * ds_list[k]
+            a = max(a_range(k, e)[1], a_right(k, min(e, nm[k + 1]))[1])
+            e1 = min(e + two_ds * max(a, 0.0), nm[k + 1])
+            a = max(a, a_range(k, min(e1, nm[k]))[1], a_right(k, e1)[1])
+            fwd[k + 1] = min(fwd[k + 1], e + two_ds * max(a, 0.0))
+        bwd = list(nm)
+        for k in range(n_int - 1, -1, -1):
+            e = bwd[k + 1]
+            two_ds = 2.0 * ds_list[k]
+            a = min(a_right(k, e)[0], a_range(k, min(e, nm[k]))[0])
+            e0 = min(e - two_ds * min(a, 0.0), nm[k])
+            a = min(a, a_range(k, e0)[0], a_right(k, min(e0, nm[k + 1]))[0])
+            bwd[k] = min(bwd[k], e - two_ds * min(a, 0.0))
+        # within an interval s'' <= the bound used for the step, so s'^2 stays below the chord
+        # of E: at least the constant-s'' time 2 ds / (sqrt(E_k) + sqrt(E_k+1))
+        env = np.sqrt(np.maximum(np.minimum(np.array(fwd), np.array(bwd)), 0.0))
+        return float(np.sum(2.0 * lengths / np.maximum(env[:-1] + env[1:], 1e-300)))
+
     # The constraints hold at each interval's left node by construction; with s'' constant over
     # the interval they are checked again at its right node (where s' has changed: back-EMF),
     # and where one is violated the faster node's bound is lowered and the passes rerun.
@@ -642,7 +674,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         raise JobError(Source(), "planner could not start an interval from rest (grid too coarse)")
     dt = 2.0 * lengths / denom
     # lower bound: envelope of mvc and the reach from each stop with the largest acceleration
-    lower = _lower_bound(node_max, lengths, p, pp, lo, hi, tau_s, x_mvc, x_mvc_r)
+    lower = envelope_time(node_max.tolist())
 
     # the timeline: motion phases of the grid, dwells inserted (at rest) where the job has them
     t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
@@ -747,45 +779,6 @@ def _largest_controllable(target, two_ds, tau, zlo, zx, xmax) -> float:
         r = (-B + math.sqrt(max(disc, 0.0))) / (2 * A)
         best = min(best, r * r)
     return best
-
-
-def _lower_bound(node_max, lengths, p, pp, lo, hi, tau, x_mvc, x_mvc_r) -> float:
-    """Time along the envelope E(s) >= every feasible s'^2: min of the maximum velocity curve
-    with the feed bound, and the reach forward from each stop (backward to each stop) with the
-    largest s'' (smallest) the voltage allows at the point for any admissible speed."""
-    n = lengths.size
-    # largest / smallest s'' over x in [0, mvc] at each interval's left node: a_hi(x) is concave
-    g = pp * tau
-    xs = x_mvc[:, None] * np.linspace(0.0, 1.0, 9)[None, :]
-    r = np.sqrt(xs)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / p
-    pos_p = p > 0
-    zlo_c = np.where(pos_p, lo * inv, hi * inv)
-    zhi_c = np.where(pos_p, hi * inv, lo * inv)
-    zx = -g * inv
-    zl = np.max(zlo_c[:, None, :] + zx[:, None, :] * xs[:, :, None], axis=2)
-    zh = np.min(zhi_c[:, None, :] + zx[:, None, :] * xs[:, :, None], axis=2)
-    a_sup = np.max((zh - r) / tau, axis=1)
-    a_inf = np.min((zl - r) / tau, axis=1)
-    # margins for the sampling of x (a_hi concave: the sampled max is within a grid cell's slope)
-    a_sup = a_sup * 1.05 + 1e-9
-    a_inf = a_inf * 1.05 - 1e-9
-    env = node_max.copy()
-    env[1:-1] = np.where(env[1:-1] == 0.0, 0.0, np.maximum(env[1:-1], 0.0))
-    env = np.minimum(env, np.inf)
-    fwd = env.copy()
-    for k in range(n):
-        fwd[k + 1] = min(fwd[k + 1], fwd[k] + 2.0 * lengths[k] * max(a_sup[k], 0.0))
-    bwd = env.copy()
-    for k in range(n - 1, -1, -1):
-        bwd[k] = min(bwd[k], bwd[k + 1] - 2.0 * lengths[k] * min(a_inf[k], 0.0))
-    e = np.minimum(fwd, bwd)
-    # time over an interval with x between e_k and e_{k+1}: any profile below the envelope takes
-    # at least ds / sqrt(max of the envelope over the interval)
-    emax = np.maximum(e[:-1], e[1:])
-    with np.errstate(divide="ignore"):
-        return float(np.sum(lengths / np.sqrt(np.maximum(emax, _X_TINY))))
 
 
 def _peak_cartesian_acceleration(pieces, seg, s0l, sd, sdd) -> float:

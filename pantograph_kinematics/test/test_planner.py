@@ -235,8 +235,9 @@ def _casadi_time(job_curve_points, model, U, n):
 @pytest.mark.parametrize("shape", ["line", "arc"])
 def test_lower_bound_against_independent_time_optimal_solution(shape):
     """The plan's lower bound and its cycle time against CasADi/IPOPT on the same small path
-    (one voltage-limited rapid, rest to rest): bound <= optimum (+0.5 %: the two grids differ)
-    and the plan within 2 % of the optimum."""
+    (one voltage-limited rapid, rest to rest): optimum x 0.95 <= bound <= optimum x 1.005 (the
+    two grids differ: 120 intervals here, 0.5 mm in the plan) and the plan within 2 % of the
+    optimum (measured: bound 2.2 % / 1.4 % below, plan 0.4 % / 0.2 % above, line / arc)."""
     c = np.array([0.1778, 0.1778])
     if shape == "line":
         job = _polyline_job(c + np.array([[-0.015, -0.01], [0.015, 0.01]]), EXACT_STOP, rapid=True)
@@ -261,7 +262,7 @@ def test_lower_bound_against_independent_time_optimal_solution(shape):
         d2 = -np.stack([np.cos(phi), np.sin(phi)], -1) / r
     plan = plan_job(job)
     t_opt = _casadi_time((pos, d1, d2, L / n), MODEL, plan.voltage_bound, n)
-    assert plan.lower_bound <= t_opt * 1.005
+    assert t_opt * 0.95 <= plan.lower_bound <= t_opt * 1.005
     assert plan.cycle_time <= t_opt * 1.02
     assert plan.cycle_time >= t_opt * 0.98
 
