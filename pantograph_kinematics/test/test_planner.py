@@ -52,7 +52,9 @@ def test_voltage_bound_on_shipped_jobs(shipped, name):
 @pytest.mark.parametrize("name", [p.name for p in JOBS])
 def test_cycle_time_within_10_percent_of_own_lower_bound(shipped, name):
     _, plan = shipped[name]
-    assert 0.0 < plan.lower_bound <= plan.cycle_time <= 1.10 * plan.lower_bound
+    # the bound is <= the cycle time up to rounding (a feed-limited plan runs along the envelope)
+    assert 0.0 < plan.lower_bound <= plan.cycle_time * (1 + 1e-9)
+    assert plan.cycle_time <= 1.10 * plan.lower_bound
 
 
 @pytest.mark.parametrize("name", [p.name for p in JOBS])
@@ -183,7 +185,8 @@ def test_voltage_bound_and_lower_bound_on_random_jobs(seed):
     plan = plan_job(job, model, voltage_margin=margin)
     assert plan.voltage_bound == pytest.approx(10.0 - margin)
     assert _u_max(plan, model) <= plan.voltage_bound + U_TOL
-    assert plan.lower_bound <= plan.cycle_time <= 1.10 * plan.lower_bound
+    assert plan.lower_bound <= plan.cycle_time * (1 + 1e-9)
+    assert plan.cycle_time <= 1.10 * plan.lower_bound
     dwell = sum(it.seconds for it in job.items if isinstance(it, Dwell))
     assert sum(e.duration for e in plan.events if e.kind == "dwell") == pytest.approx(dwell)
 
