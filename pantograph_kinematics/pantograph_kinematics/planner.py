@@ -382,10 +382,14 @@ def _eval_curves(pieces, seg_idx, s_loc):
     pos = np.empty((s_loc.size, 2))
     d1 = np.empty_like(pos)
     d2 = np.empty_like(pos)
-    for k in np.unique(seg_idx):
-        sel = seg_idx == k
-        p_, a_, b_ = pieces[k].curve.eval(s_loc[sel])
-        pos[sel], d1[sel], d2[sel] = p_, a_, b_
+    # seg_idx is sorted (pieces in order): one slice per piece
+    ks = np.arange(len(pieces))
+    lo_i = np.searchsorted(seg_idx, ks, side="left")
+    hi_i = np.searchsorted(seg_idx, ks, side="right")
+    for k, a0, a1 in zip(ks.tolist(), lo_i.tolist(), hi_i.tolist()):
+        if a1 > a0:
+            p_, a_, b_ = pieces[k].curve.eval(s_loc[a0:a1])
+            pos[a0:a1], d1[a0:a1], d2[a0:a1] = p_, a_, b_
     return pos, d1, d2
 
 
