@@ -46,10 +46,9 @@ import numpy as np
 from pantograph_common.model import JointModel, PlantModel, check_real
 
 from .differential import joint_references
-from .job import Arc, Dwell, Job, JobError, Line, ProgramStop, Source, ToolEvent
-from .kinematics import Linkage
-from .paths.curves import _Arc, _CurveSegment, _Line
-from .paths.time_law import PathLimits, _Law
+from .job import Arc, Dwell, Job, JobError, Line, Source, ToolEvent
+from .paths.curves import _Arc, _Line
+from .paths.time_law import PathLimits
 from .paths.trajectory import Trajectory, _build
 from .workspace import Workspace
 
@@ -213,7 +212,7 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
         blends: List[Optional[_Piece]] = [None] * len(run)
         stop: List[bool] = [True] * len(run)
         for k in range(len(run) - 1):
-            (ia, ma), (ib, mb) = run[k], run[k + 1]
+            (_ia, ma), (ib, mb) = run[k], run[k + 1]
             ta, tb = _tangent_end(ma), mb.tangent(0.0)
             theta = _turn(ta, tb)
             feed_a = math.inf if ma.rapid else ma.feed * feed_override
@@ -518,7 +517,6 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                          f"got {t0} and {t1} s")
     tau_s = t0
     ds_list = lengths.tolist()
-    nm = node_max.tolist()
 
     def a_range(k: int, x: float) -> Tuple[float, float]:
         r = math.sqrt(x) if x > 0 else 0.0
@@ -671,7 +669,6 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         k_bad = np.nonzero(bad)[0]
         node = np.where(xs[k_bad] >= xs[k_bad + 1], k_bad, k_bad + 1)
         nm_work[node] = np.minimum(nm_work[node], refine_factor * xs[node])
-    x = xs
     sd = np.sqrt(np.maximum(xs, 0.0))
     denom = sd[:-1] + sd[1:]
     if np.any(denom <= 0):
@@ -683,7 +680,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     # the timeline: motion phases of the grid, dwells inserted (at rest) where the job has them
     t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
     curves = [pc.curve for pc in pieces]
-    ph_t, ph_piece, ph_s0, ph_v0, ph_a, ph_len = [], [], [], [], [], []
+    ph_t, ph_piece, ph_s0, ph_v0, ph_a = [], [], [], [], []
     intervals: List[SourceInterval] = []
     timed: List[TimedEvent] = []
     t_shift = 0.0
