@@ -17,10 +17,12 @@ s' <= F x feed_override on feed moves (G0 rapids: the voltage limit only).
 Method: an own phase-plane look-ahead in the TOPP-RA form (Pham & Pham 2018: a backward pass
 of controllable sets, then a greedy forward pass) on a grid in s with piecewise-constant s''.
 Hand-written rather than the ``toppra`` package because the back-EMF term q' s' is not linear
-in (s'', s'^2), which toppra needs; here it is exact: with z = tau s'' + s' both joints'
-constraints are linear in (z, x = s'^2), so at each (s, x) the admissible s'' interval, the
-maximum velocity curve (linear in x, closed form) and the controllable sets (roots of a
-quadratic in s') are computed exactly, without linearising.
+in (s'', s'^2), which toppra needs; here it is exact: with z_j = tau_j s'' + s' joint j's
+constraint is linear in (z_j, x = s'^2), so at each (s, x) the admissible s'' interval, the
+maximum velocity curve (closed form: a quadratic in s', linear in x when both tau are equal)
+and the controllable sets (roots of a quadratic in s') are computed exactly, without
+linearising. s'' is constant over each grid interval and the bound is checked at both of its
+ends, a quarter and the middle.
 
 Corners (job.Blend): a corner that is not tangent-continuous between two lines of G64 P is
 rounded by a tangent circular arc whose distance from the corner is <= P (P None: the
@@ -393,8 +395,9 @@ def _eval_curves(pieces, seg_idx, s_loc):
 
 
 def _bounds(p: np.ndarray, pp: np.ndarray, joints, U: float, ds: float):
-    """Per point and joint: coefficients (p, tau pp) and the bounds [lo, hi] on K w where
-    w = tau (p s'' + pp s'^2) + p s' must satisfy lo <= K... (in V times K)."""
+    """Per point and joint: tau (s) and the bounds [lo, hi] (V times K) on
+    tau (p s'' + pp s'^2) + p s' that keep |u| <= U for every friction level in [0, dead_zone]
+    (the friction's sign is the joint velocity's where it cannot change within ``ds``)."""
     K = np.array([j.gain for j in joints])
     tau = np.array([j.time_constant for j in joints])
     f = np.array([j.dead_zone for j in joints])
@@ -495,8 +498,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             node_max[ends_at[k_piece - 1]] = 0.0
     node_max = np.maximum(node_max, 0.0)
 
-    # per interval: z-interval bounds as linear functions of x: z in [zl0 + zl1 x, ...] per joint
-    # joint j: lo_j <= p_j z + g_j x <= hi_j (z = tau s'' + s')
+    # per interval and joint j: lo_j <= p_j z_j + g_j x <= hi_j with z_j = tau_j s'' + s',
+    # x = s'^2, g_j = tau_j q''_j: z_j in [zlo_j + zx_j x, zhi_j + zx_j x]
     g = pp * tau
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / p
@@ -511,31 +514,27 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         zlo_r = np.where(p_r > 0, lo_r * inv_r, hi_r * inv_r).tolist()
         zhi_r = np.where(p_r > 0, hi_r * inv_r, lo_r * inv_r).tolist()
         zx_r = (-(pp_r * tau) * inv_r).tolist()
-    t0, t1 = float(tau[0]), float(tau[1])
-    if abs(t0 - t1) > 1e-12 * max(t0, t1):
-        raise ValueError("plan_job needs both joints' time constants equal (the z = tau s'' + s' form); "
-                         f"got {t0} and {t1} s")
-    tau_s = t0
+    tau_l = [float(tau[0]), float(tau[1])]
     ds_list = lengths.tolist()
 
-    def a_range(k: int, x: float) -> Tuple[float, float]:
+    def _a_bounds(zlo_k, zhi_k, zx_k, x: float) -> Tuple[float, float]:
+        # joint j: tau_j s'' + s' in [zlo_j + zx_j x, zhi_j + zx_j x] (x = s'^2)
         r = math.sqrt(x) if x > 0 else 0.0
-        zl, zh = -math.inf, math.inf
+        al, ah = -math.inf, math.inf
         for j in (0, 1):
-            a, b, sl = zlo_c[k][j], zhi_c[k][j], zx[k][j]
+            a, b, sl = zlo_k[j], zhi_k[j], zx_k[j]
             if math.isfinite(sl) and math.isfinite(a):
-                zl = max(zl, a + sl * x)
-                zh = min(zh, b + sl * x)
-        return (zl - r) / tau_s, (zh - r) / tau_s
+                al = max(al, (a + sl * x - r) / tau_l[j])
+                ah = min(ah, (b + sl * x - r) / tau_l[j])
+        return al, ah
 
-    def z_right(k: int, y: float) -> Tuple[float, float]:
-        zl, zh = -math.inf, math.inf
-        for j in (0, 1):
-            a, b, sl = zlo_r[k][j], zhi_r[k][j], zx_r[k][j]
-            if math.isfinite(sl) and math.isfinite(a):
-                zl = max(zl, a + sl * y)
-                zh = min(zh, b + sl * y)
-        return zl, zh
+    def a_range(k: int, x: float) -> Tuple[float, float]:
+        """Admissible s'' at the left node of interval k for s'^2 = x."""
+        return _a_bounds(zlo_c[k], zhi_c[k], zx[k], x)
+
+    def a_right(k: int, y: float) -> Tuple[float, float]:
+        """Admissible s'' at the right node of interval k (its own curve) for s'^2 = y."""
+        return _a_bounds(zlo_r[k], zhi_r[k], zx_r[k], y)
 
     # inside an interval (s'' constant, s'^2 linear in s) s' = sqrt(s'^2) is concave: the
     # back-EMF term bulges above the chord between the two ends (at most a quarter of its end
@@ -546,9 +545,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     band = list(zip(np.maximum(lo, lo_r).tolist(), np.minimum(hi, hi_r).tolist()))
 
     def right_ok(k: int, a: float, y: float) -> bool:
-        zl, zh = z_right(k, y)
-        z = tau_s * a + math.sqrt(max(y, 0.0))
-        if not (zl - 1e-9 * abs(zl) <= z <= zh + 1e-9 * abs(zh)):
+        al, ah = a_right(k, y)
+        if not (al - 1e-9 * abs(al) - 1e-12 <= a <= ah + 1e-9 * abs(ah) + 1e-12):
             return False
         (p0_, g0_), (p1_, g1_) = kw_l[k], kw_r[k]
         lo_b, hi_b = band[k]
@@ -557,9 +555,9 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             pj = [p0_[j] + frac * (p1_[j] - p0_[j]) for j in (0, 1)]
             gj = [g0_[j] + frac * (g1_[j] - g0_[j]) for j in (0, 1)]
             xm = max(x0 + frac * (y - x0), 0.0)
-            zm = tau_s * a + math.sqrt(xm)
+            rm = math.sqrt(xm)
             for j in (0, 1):
-                kw = pj[j] * zm + gj[j] * xm
+                kw = pj[j] * (tau_l[j] * a + rm) + gj[j] * xm
                 tol = 1e-9 * (hi_b[j] - lo_b[j])
                 if kw > hi_b[j] + tol or kw < lo_b[j] - tol:
                     return False
@@ -577,10 +575,9 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             if xb > 0.0:
                 lo_x, _ = a_range(k, xb)
                 if xb + two_ds * lo_x > target:
-                    xb = _largest_controllable(target, two_ds, tau_s, zlo_c[k], zx[k], xb)
+                    xb = _largest_controllable(target, two_ds, tau_l, zlo_c[k], zx[k], xb)
                 # the deceleration must also be admissible at the right node (arriving at target)
-                zl_r, _ = z_right(k, target)
-                a_lo_r = (zl_r - math.sqrt(target)) / tau_s
+                a_lo_r, _ = a_right(k, target)
                 if math.isfinite(a_lo_r):
                     xb = min(xb, target - two_ds * a_lo_r)
             Kc[k] = max(xb, 0.0)
@@ -621,11 +618,6 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             acc[k] = a
         return np.array(x), np.array(acc)
 
-    def a_right(k: int, y: float) -> Tuple[float, float]:
-        zl, zh = z_right(k, y)
-        r = math.sqrt(y) if y > 0 else 0.0
-        return (zl - r) / tau_s, (zh - r) / tau_s
-
     def envelope_time(nm) -> float:
         """The plan's lower bound on the cycle time: the time along E(s), an upper bound of every
         feasible s'^2 -- the maximum velocity curve with the feed bound (nm, zero at the stops),
@@ -661,7 +653,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     for _ in range(max_refinements):
         xs, sdd = passes(nm_work.tolist())
         n_passes += 1
-        kw = p_r * (tau_s * sdd + np.sqrt(np.maximum(xs[1:], 0.0)))[:, None] + (tau * pp_r) * xs[1:, None]
+        kw = p_r * (tau[None, :] * sdd[:, None] + np.sqrt(np.maximum(xs[1:], 0.0))[:, None]) + (tau * pp_r) * xs[1:, None]
         tol = 1e-6 * (hi_r - lo_r)
         bad = np.any((kw > hi_r + tol) | (kw < lo_r - tol), axis=1)
         if not np.any(bad):
@@ -759,13 +751,14 @@ def _first_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 def _largest_controllable(target, two_ds, tau, zlo, zx, xmax) -> float:
-    """Largest x in [0, xmax] with x + two_ds a_lo(x) <= target, a_lo = (max_j(zlo_j + zx_j x) - sqrt x) / tau.
+    """Largest x in [0, xmax] with x + two_ds a_lo(x) <= target, where
+    a_lo = max_j (zlo_j + zx_j x - sqrt x) / tau_j.
 
-    Each h_j(x) = x + (two_ds/tau)(zlo_j + zx_j x - sqrt x) is convex with h_j(0) <= target, so
-    the answer is the smallest of the upper roots of h_j = target (a quadratic in sqrt x)."""
+    Each h_j(x) = x + (two_ds/tau_j)(zlo_j + zx_j x - sqrt x) is convex with h_j(0) <= target,
+    so the answer is the smallest of the upper roots of h_j = target (a quadratic in sqrt x)."""
     best = xmax
-    c_ = two_ds / tau
     for j in (0, 1):
+        c_ = two_ds / tau[j]
         a0, sl = zlo[j], zx[j]
         if not (math.isfinite(a0) and math.isfinite(sl)):
             continue

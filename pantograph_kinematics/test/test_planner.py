@@ -179,7 +179,8 @@ def _random_job(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_voltage_bound_and_lower_bound_on_random_jobs(seed):
     job = _random_job(seed)
-    joints = (JointModel(gain=1.53 * (1 + 0.05 * seed)), JointModel(gain=1.45, dead_zone=0.1 * seed))
+    joints = (JointModel(gain=1.53 * (1 + 0.05 * seed)),
+              JointModel(gain=1.45, time_constant=0.0439 * (1 + 0.05 * (seed - 2)), dead_zone=0.1 * seed))
     model = PlantModel(joints=joints)
     margin = [2.0, 1.0, 3.0][seed % 3]
     plan = plan_job(job, model, voltage_margin=margin)
