@@ -420,8 +420,11 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     model). ``voltage_margin`` V kept free below each joint's voltage limit for the feedback;
     ``feed_override`` in [0, 1.5] scales every programmed F (not the rapids); ``grid_spacing`` m
     of the phase-plane grid (at least two intervals per curve); ``default_blend_tolerance`` m:
-    the corner tolerance of G64 without P. Raises ValueError / JobError for bad arguments, an
-    empty job, or a path through a singular configuration."""
+    the corner tolerance of G64 without P; ``workspace`` (default the safe workspace) and
+    ``sample_period`` s go to the :class:`Trajectory`. Where the bound fails at an interval's
+    end after the passes, the faster node's bound is multiplied by ``refine_factor`` and the
+    passes rerun, at most ``max_refinements`` times. Raises ValueError / JobError for bad
+    arguments, an empty job, a path through a singular configuration, or a bound not kept."""
     if model is None:
         model = PlantModel()
     joints = _check_model(model)
@@ -429,6 +432,9 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     feed_override = check_real("feed_override", feed_override, low=0.0, high=1.5, low_open=True)
     grid_spacing = check_real("grid_spacing", grid_spacing, low=0.0, low_open=True)
     default_blend_tolerance = check_real("default_blend_tolerance", default_blend_tolerance, low=0.0)
+    if isinstance(max_refinements, bool) or not isinstance(max_refinements, int) or max_refinements < 1:
+        raise ValueError(f"max_refinements must be an integer >= 1, got {max_refinements!r}")
+    refine_factor = check_real("refine_factor", refine_factor, low=0.0, high=1.0, low_open=True, high_open=True)
     if not isinstance(job, Job):
         raise ValueError(f"job must be a Job, got {type(job).__name__}")
     U = min(j.voltage_limit for j in joints) - voltage_margin
@@ -649,10 +655,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     # the interval they are checked again at its right node (where s' has changed: back-EMF),
     # and where one is violated the faster node's bound is lowered and the passes rerun.
     nm_work = node_max.copy()
-    n_passes = 0
     for _ in range(max_refinements):
         xs, sdd = passes(nm_work.tolist())
-        n_passes += 1
         kw = p_r * (tau[None, :] * sdd[:, None] + np.sqrt(np.maximum(xs[1:], 0.0))[:, None]) + (tau * pp_r) * xs[1:, None]
         tol = 1e-6 * (hi_r - lo_r)
         bad = np.any((kw > hi_r + tol) | (kw < lo_r - tol), axis=1)
@@ -661,6 +665,10 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         k_bad = np.nonzero(bad)[0]
         node = np.where(xs[k_bad] >= xs[k_bad + 1], k_bad, k_bad + 1)
         nm_work[node] = np.minimum(nm_work[node], refine_factor * xs[node])
+    else:
+        k = int(np.nonzero(bad)[0][0])
+        raise JobError(pieces[int(seg[k])].source, f"planner could not keep |u| <= {U:g} V at the end of grid "
+                       f"interval {k} after {max_refinements} refinements (try a finer grid_spacing)")
     sd = np.sqrt(np.maximum(xs, 0.0))
     denom = sd[:-1] + sd[1:]
     if np.any(denom <= 0):

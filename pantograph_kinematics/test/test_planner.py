@@ -312,6 +312,10 @@ def test_bad_arguments_are_refused():
         plan_job(job, feed_override=0.0)
     with pytest.raises(ValueError, match="voltage"):
         plan_job(job, voltage_margin=10.0)
+    with pytest.raises(ValueError, match="max_refinements"):
+        plan_job(job, max_refinements=0)
+    with pytest.raises(ValueError, match="refine_factor"):
+        plan_job(job, refine_factor=1.0)
     with pytest.raises(ValueError, match="model"):
         plan_job(job, model="identified")
     with pytest.raises(JobError, match="no motion"):
