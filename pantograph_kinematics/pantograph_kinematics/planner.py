@@ -90,7 +90,8 @@ class JobPlan:
     same voltage, friction and feed limits on the same path can be faster (the time along a
     pointwise upper bound of every feasible s': the maximum velocity curve, the feed, and the
     reach from and to every stop under the extreme s'' the voltage allows in each interval).
-    Grid arrays (N,): ``s`` m, ``sd`` m/s (s'), ``sdd`` (N-1,) m/s^2 per interval, ``t`` s.
+    Grid arrays (N,): ``s`` m, ``sd`` m/s (s'), ``sdd`` (N-1,) m/s^2 per interval, ``t`` s
+    (motion time: the trajectory's time less the dwells before the node).
     ``voltage_bound`` V: the planned |u| limit; ``segments``: the planned lines/arcs."""
 
     trajectory: Trajectory
