@@ -811,9 +811,17 @@ class MpcController:
             u_seq = np.empty((n, 2))
             np.subtract(stk.v_all.T, dist, out=u_seq)
             np.clip(u_seq, -clamp, clamp, out=u_seq)
+        return self._result(u_seq, success, status, t_start, x0, stk.pos,
+                            pp.reshape(n + 1, 2), pv.reshape(n + 1, 2), slack)
+
+    def _result(self, u_seq, success, status, t_start, x0, pos, pred_pos, pred_vel, slack) -> MpcResult:
+        """The result of a solve (both forms): the first planned command, with the dead-zone
+        compensation when on; never a non-finite command; a solve over the time budget is a
+        failure."""
+        cfg = self.config
         u_out = u_seq[0].copy()
         if success and cfg.deadzone_compensation_v > 0.0:
-            u_out = self._deadzone_comp(u_out, x0, stk.pos)
+            u_out = self._deadzone_comp(u_out, x0, pos)
         if not (math.isfinite(u_out[0]) and math.isfinite(u_out[1])):  # cannot happen (inputs checked)
             u_out[:] = 0.0
             success, status = False, "non-finite command"
@@ -827,8 +835,8 @@ class MpcController:
             status=status,
             solve_time_s=elapsed,
             u_sequence=u_seq,
-            predicted_position=pp.reshape(n + 1, 2),
-            predicted_velocity=pv.reshape(n + 1, 2),
+            predicted_position=pred_pos,
+            predicted_velocity=pred_vel,
             slack=slack,
         )
 
@@ -1028,26 +1036,7 @@ class MpcController:
             pred_pos[1:, j] = jq.sx_th @ z0s[j] + jq.su_th @ v_seq[:, j]
             pred_vel[1:, j] = jq.sx_om @ z0s[j] + jq.su_om @ v_seq[:, j]
         u_seq = np.clip(v_seq - dist, -cfg.clamp, cfg.clamp)
-        u_out = u_seq[0].copy()
-        if success and cfg.deadzone_compensation_v > 0.0:
-            u_out = self._deadzone_comp(u_out, x0, pos)
-        if not np.isfinite(u_out).all():  # cannot happen (inputs checked); never send NaN
-            u_out[:] = 0.0
-            success, status = False, "non-finite command"
-        elapsed = time.perf_counter() - t_start
-        if success and elapsed > cfg.time_budget_s:
-            success = False
-            status = f"time budget exceeded ({elapsed * 1e3:.3f} ms > {cfg.time_budget_s * 1e3:.3f} ms)"
-        return MpcResult(
-            u=u_out,
-            success=success,
-            status=status,
-            solve_time_s=elapsed,
-            u_sequence=u_seq,
-            predicted_position=pred_pos,
-            predicted_velocity=pred_vel,
-            slack=slack,
-        )
+        return self._result(u_seq, success, status, t_start, x0, pos, pred_pos, pred_vel, slack)
 
     def _deadzone_comp(self, u: np.ndarray, x0: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """At rest with an error left, raise a too-small command towards the target to the
