@@ -13,9 +13,12 @@ one the user wants), so it refuses both:
   (older or newer ones are rejected by the safety layer anyway, and never drive the motors). While
   it lasts, a second answer to any tick of the last ``HISTORY`` second counts, a late one too (on
   a loaded machine or network one writer's commands may all come late; it is still there).
-* **Confirmation**: the ROS graph lists at least two publishers of ``cmd_voltage`` (their node
-  names go into the reason). A killed writer's endpoint lingers in the graph until its lease
-  expires, so the graph alone is not evidence: a restarted controller is not a second writer.
+* **Confirmation**: evidence on ``CONFIRM_TICKS`` different ticks within ``HISTORY``, and the ROS
+  graph lists at least two publishers of ``cmd_voltage`` (their node names go into the reason). A
+  killed writer's endpoint lingers in the graph until its lease expires, and the tick it answered
+  last may be answered again by the controller restarted in its place (a lockstep driver repeats
+  a tick whose answer came late): a restarted controller is not a second writer, while a second
+  one answers every tick and confirms itself within a few ticks.
 * **While in conflict** every command is refused and the motors get 0 V (the safety layer's
   ``inhibit``; not a latch, the state stays).
 * **Over** when no second answer (while in conflict: with the same voltages too) came for
@@ -41,8 +44,11 @@ __all__ = ["WriterGuard"]
 
 #: Ticks whose answers are remembered, at most (a bound on the memory: 1 s at 2 kHz).
 MEMORY = 2048
-#: How far back [ns] a second answer counts while a conflict lasts.
+#: How far back [ns] a second answer counts while a conflict lasts, and the window in which
+#: ``CONFIRM_TICKS`` ticks with evidence start one.
 HISTORY = 1_000_000_000
+#: Different ticks with evidence that start a conflict (a killed writer leaves at most one).
+CONFIRM_TICKS = 3
 
 
 class WriterGuard:
@@ -61,6 +67,7 @@ class WriterGuard:
         self._answers: "OrderedDict[int, Tuple[float, ...]]" = OrderedDict()
         self._last_evidence = -math.inf
         self._last_graph = -math.inf
+        self._evidence_ticks: "OrderedDict[int, None]" = OrderedDict()  # stamps [ns] with evidence
         self.active = False
         self.reason = ""
         self.conflicts = 0  # conflict events (each logged once)
@@ -97,11 +104,14 @@ class WriterGuard:
                stamp_ns: Optional[int] = None) -> Optional[Tuple[str, str]]:
         """Advance the rule at steady time ``now`` [s]; ``writers()`` lists the graph's publishers
         of cmd_voltage (called only on evidence outside a conflict, at most every
-        ``graph_interval``). Returns ``("conflict", reason)`` when a conflict starts,
-        ``("conflict over", reason)`` when it ends, else None."""
+        ``graph_interval``) and ``stamp_ns`` is the evidence's tick (None: a tick of its own).
+        Returns ``("conflict", reason)`` when a conflict starts, ``("conflict over", reason)`` when
+        it ends, else None."""
         if evidence:
             if self.active:
                 self._last_evidence = now
+            elif not self._confirmed(stamp_ns):
+                self.unconfirmed += 1
             elif now - self._last_graph >= self.graph_interval:
                 self._last_graph = now
                 names = tuple(writers())
@@ -120,15 +130,29 @@ class WriterGuard:
                 self.unconfirmed += 1
         if self.active and now - self._last_evidence > self.timeout:
             self.active = False
+            self._evidence_ticks.clear()  # a new conflict is confirmed afresh
             over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): commands "
                     f"accepted again (was: {self.reason})")
             self.reason = ""
             return "conflict over", over
         return None
 
+    def _confirmed(self, stamp_ns: Optional[int]) -> bool:
+        """Record a tick with evidence; whether ``CONFIRM_TICKS`` different ticks within
+        ``HISTORY`` of this one had evidence."""
+        ticks = self._evidence_ticks
+        if stamp_ns is None:  # no stamp given: a tick of its own, after the newest recorded
+            stamp_ns = (next(reversed(ticks)) + 1) if ticks else 0
+        ticks[stamp_ns] = None
+        ticks.move_to_end(stamp_ns)
+        while ticks and (len(ticks) > MEMORY or next(iter(ticks)) < stamp_ns - HISTORY):
+            ticks.popitem(last=False)
+        return sum(1 for t in ticks if abs(t - stamp_ns) <= HISTORY) >= CONFIRM_TICKS
+
     def reset(self) -> None:
         """Forget the answers (the driver's time restarted: a new simulated plant)."""
         self._answers.clear()
+        self._evidence_ticks.clear()
 
     def status(self) -> dict:
         """Diagnostics: ``writer_conflict`` (the reason, empty when none), the counters."""

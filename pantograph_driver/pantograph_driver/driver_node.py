@@ -375,6 +375,8 @@ class ServoDriverNode(Node):
         self._update_velocity(positions)
         self._applied[:] = volts
         self.tick_count += 1
+        if ns < self._last_stamp_ns:  # the time restarted (sim/reset): the answers remembered are another run's
+            self.writer_guard.reset()
         self._last_stamp_ns = ns
         if self.clock_pub is not None:
             self.clock_pub.publish(encode_clock(ns))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from pantograph_driver.command_writers import WriterGuard
+from pantograph_driver.command_writers import CONFIRM_TICKS, HISTORY, WriterGuard
 from pantograph_driver.safety import SafetyConfig, SafetyLayer, SafetyState
 
 MS = 1_000_000  # ns
@@ -13,6 +13,14 @@ AGE = 50 * MS  # max_command_age
 
 def two_writers():
     return ["/pantograph/controller", "/pantograph/controller"]
+
+
+def confirm(g: WriterGuard, now: float, writers, first_tick: int = 0):
+    """Evidence on CONFIRM_TICKS ticks (1 ms apart) at steady time ``now``: the last update's result."""
+    result = None
+    for k in range(CONFIRM_TICKS):
+        result = g.update(now, True, writers, (first_tick + k) * MS)
+    return result
 
 
 def test_one_writer_answering_each_tick_once_is_no_evidence():
@@ -33,7 +41,7 @@ def test_in_a_conflict_a_second_answer_with_the_same_voltages_is_evidence_too():
     g = WriterGuard(graph_interval=0.0)
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
     assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
-    g.update(0.0, True, two_writers)
+    confirm(g, 0.0, two_writers)
     assert g.active
     assert not g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)
     assert g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)  # both restarted from 0 V: still two
@@ -43,7 +51,7 @@ def test_in_a_conflict_a_late_second_answer_is_evidence_too():
     g = WriterGuard(graph_interval=0.0)
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
     assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
-    g.update(0.0, True, two_writers)
+    confirm(g, 0.0, two_writers)
     assert g.observe(5 * MS, (3.0, 3.0), 5 * MS + 2 * AGE, AGE)  # 100 ms late: one writer lags, still two
 
 
@@ -72,8 +80,8 @@ def test_nonfinite_answers_are_no_evidence():
 
 def test_conflict_needs_two_writers_in_the_graph_and_names_them():
     g = WriterGuard(timeout=0.2, graph_interval=0.0)
-    assert g.update(0.0, True, lambda: ["/pantograph/controller"]) is None  # a lingering single writer
-    assert not g.active and g.unconfirmed == 1
+    assert confirm(g, 0.0, lambda: ["/pantograph/controller"]) is None  # a lingering single writer
+    assert not g.active and g.unconfirmed == CONFIRM_TICKS
     kind, reason = g.update(0.01, True, lambda: ["/pantograph/controller", "/pantograph/open_loop"], 7 * MS)
     assert kind == "conflict" and g.active and g.conflicts == 1
     assert "2 writers" in reason and "/pantograph/open_loop" in reason and "0 V" in reason
@@ -88,7 +96,7 @@ def test_conflict_is_one_event_while_evidence_goes_on_and_ends_after_the_timeout
         calls.append(1)
         return two_writers()
 
-    assert g.update(0.0, True, writers)[0] == "conflict"
+    assert confirm(g, 0.0, writers)[0] == "conflict"
     for k in range(1, 100):  # evidence every ms: no new event, the graph is not asked again
         assert g.update(k * 1e-3, True, writers) is None
     assert len(calls) == 1 and g.conflicts == 1
@@ -96,7 +104,7 @@ def test_conflict_is_one_event_while_evidence_goes_on_and_ends_after_the_timeout
     kind, reason = g.update(0.099 + 0.21, False, writers)
     assert kind == "conflict over" and not g.active and "one writer" in reason
     assert g.status()["writer_conflict"] == ""
-    assert g.update(0.5, True, writers)[0] == "conflict"  # a new conflict is a new event
+    assert confirm(g, 0.5, writers, first_tick=500)[0] == "conflict"  # a new conflict is a new event
     assert g.conflicts == 2
 
 
@@ -109,8 +117,41 @@ def test_the_graph_is_asked_at_most_every_graph_interval():
         return ["/pantograph/controller"]
 
     for k in range(100):
-        g.update(k * 1e-3, True, one)
-    assert len(calls) == 2  # at 0 and 0.05 s
+        g.update(k * 1e-3, True, one, k * MS)
+    assert len(calls) == 2  # at 0.002 s (the third tick with evidence) and 0.052 s
+
+
+def test_a_restarted_writer_answering_the_killed_ones_last_tick_is_no_conflict():
+    """The controller restarted after a kill answers the tick its killed predecessor answered
+    last (a lockstep repeat), while the killed one's endpoint still lingers in the graph."""
+    g = WriterGuard(graph_interval=0.0)
+    for k in range(10):  # the killed controller's last answers
+        assert not g.observe(k * MS, (1.0, 1.0), k * MS, AGE)
+    evidence = g.observe(9 * MS, (0.0, 0.0), 9 * MS, AGE)  # the restarted one, from 0 V
+    assert evidence
+    assert g.update(0.0, evidence, two_writers, 9 * MS) is None and not g.active
+    for k in range(10, 100):  # then it alone answers every tick
+        assert not g.observe(k * MS, (0.1, 0.1), k * MS, AGE)
+    assert not g.active and g.unconfirmed == 1
+
+
+def test_evidence_ticks_further_apart_than_the_history_start_no_conflict():
+    g = WriterGuard(graph_interval=0.0)
+    for k in range(2 * CONFIRM_TICKS):
+        assert g.update(k * 0.01, True, two_writers, k * 2 * HISTORY) is None
+    assert not g.active
+
+
+def test_a_restarted_time_forgets_the_answers_of_the_run_before():
+    """After sim/reset the stamps start again from 0: the new run's answers are no evidence
+    against the old run's (the driver calls reset when its time goes back)."""
+    g = WriterGuard()
+    for k in range(50):
+        g.observe(k * MS, (1.0, 1.0), k * MS, AGE)
+    g.reset()
+    for k in range(50):
+        assert not g.observe(k * MS, (2.0, 2.0), k * MS, AGE)
+    assert g.evidence == 0
 
 
 def test_bad_timeout_is_refused():
