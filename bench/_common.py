@@ -81,13 +81,10 @@ def stale_install_files() -> list[str]:
     return stale
 
 
-def node_command(role: str, ros_args: Sequence[str], use_source: bool, patched: bool = False) -> list[str]:
-    """argv of one node in its own process: the installed executable, or ``python -m`` with --source;
-    with ``patched`` through bench/_patched_node.py (the bench patches applied first)."""
+def node_command(role: str, ros_args: Sequence[str], use_source: bool) -> list[str]:
+    """argv of one node in its own process: the installed executable, or ``python -m`` with --source."""
     module, package, exe = NODE_MODULES[role]
-    if patched:
-        head = [sys.executable, str(pathlib.Path(__file__).resolve().parent / "_patched_node.py"), module]
-    elif use_source:
+    if use_source:
         head = [sys.executable, "-m", module]
     else:
         head = [str(ROOT / "install" / package / "lib" / package / exe)]

@@ -54,13 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--calls", type=int, default=3000)
     parser.add_argument("--profile", action="store_true", help="cProfile each callback run")
-    parser.add_argument("--patched", action="store_true", help="apply bench/_patches.py (the recommended fixes)")
     args = parser.parse_args(argv)
     C.setup_environment(args)
-    if args.patched:
-        import _patches
-
-        _patches.apply()
 
     import numpy as np
     import rclpy
@@ -85,10 +80,6 @@ def main(argv: list[str] | None = None) -> int:
 
     _snap = C.cpu_snapshot()
     print(C.header("Hot callbacks called directly (no executor)"))
-    if args.patched:
-        import _patches
-
-        print("- **patched**: " + "; ".join(_patches.APPLIED) + "\n")
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     rate = args.rate
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]

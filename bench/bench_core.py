@@ -296,27 +296,6 @@ def mpc_costs(n: int) -> list[tuple]:
 
 
 # ----------------------------------------------------------------------------- prototypes
-def proto_joints_ok(ws, ta: float, tb: float) -> bool:
-    """Prototype of a scalar fast path for ``Workspace.check_joints`` (bench/_patches.py)."""
-    import _patches
-
-    fn = getattr(_patches, "proto_joints_ok", None)
-    if fn is None:  # fix 1 landed: Workspace.check_joints has the scalar fast path itself
-        return not ws.check_joints(ta, tb)
-    return fn(ws, ta, tb)
-
-
-def check_proto_joints(n: int = 40000) -> tuple[int, int]:
-    """(disagreements, samples) of the prototype against check_joints on random joint angles."""
-    from pantograph_kinematics.workspace import Workspace
-
-    ws = Workspace()
-    rng = np.random.default_rng(1)
-    q = rng.uniform(-1.7, 1.7, size=(n, 2))
-    bad = sum(1 for a, b in q if proto_joints_ok(ws, float(a), float(b)) != (not ws.check_joints(float(a), float(b))))
-    return bad, n
-
-
 class ProtoStateFeedbackLQ:
     """Prototype of ``StateFeedbackController.compute`` (reference_mode 'error', feed-forward,
     dead-zone compensation, conditional anti-windup: the node's default) in Python floats per
@@ -450,12 +429,7 @@ def kalman_proto_difference(rate: float, seconds: float = 2.0) -> float:
 def prototype_rows(rate: float, n: int) -> list[tuple]:
     """Timings of the prototypes next to the code they would replace."""
     from pantograph_control.controllers import make_observer
-    from pantograph_kinematics.workspace import Workspace
-
     rows = []
-    ws = Workspace()
-    rows.append(("prototype", "scalar check_joints fast path (bench: proto_joints_ok)",
-                 *time_calls(lambda: proto_joints_ok(ws, 0.1, -0.1), n)))
     obs = make_observer("kalman", {"steady_state": True}, None, rate)
     obs.reset((0.1, -0.1))
     volts = np.array([1.5, -1.2])
@@ -586,9 +560,7 @@ def main(argv: list[str] | None = None) -> int:
     comp = component_costs(args.rate, args.calls, cores) + prototype_rows(args.rate, args.calls)
     print(C.table(("part", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]", "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in comp]))
-    bad, total = check_proto_joints()
-    print(f"\nprototype checks: scalar check_joints fast path disagrees with Workspace.check_joints on {bad} of "
-          f"{total} random joint pairs; Kalman steady_state=True vs filterpy propagation: max state difference "
+    print(f"\nprototype checks: Kalman steady_state=True vs filterpy propagation: max state difference "
           f"{kalman_steady_state_difference(args.rate):.2e} over a 2 s closed-loop circle; float LQ prototype vs "
           f"StateFeedbackController: max command difference {controller_proto_difference(args.rate):.2e} V; float Kalman "
           f"prototype vs KalmanObserver(steady_state=True): max state difference {kalman_proto_difference(args.rate):.2e}")

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     C.setup_environment(args)
     child = argparse.Namespace(duration=args.duration, warmup=args.warmup, domain=args.domain,
                                process_executor="events", controller="state_feedback_lq", observer="kalman",
-                               generator_rate=0.0, source=args.source, profile=False, patched=False)
+                               generator_rate=0.0, source=args.source, profile=False)
     print(C.header("The loop over two hosts (network namespaces) beside one host"))
     print(f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; Kalman + LQ, "
           "2 cm circle; every node in its own process (events executor); two hosts: driver in namespace A, "

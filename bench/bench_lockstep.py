@@ -61,10 +61,6 @@ def child_run(args: argparse.Namespace) -> dict:
     from pantograph_sim.simulator_node import SimulatorNode
 
     rate, kind = float(args.child_rate), args.child_executor
-    if args.patched:
-        import _patches
-
-        _patches.apply()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
@@ -148,7 +144,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as spin_nodes), "
                         "future (spin_until_future_complete(never, 0.05): hangs with the EventsExecutor, measured on "
                         "2026-12-15); comma-separated for both")
-    parser.add_argument("--patched", action="store_true", help="apply bench/_patches.py (the recommended fixes)")
     parser.add_argument("--generator-rate", type=float, default=None,
                         help="the trajectory generator's rate [Hz] (default: its own in the YAML, at most the loop's)")
     parser.add_argument("--monitor-rate", type=float, default=None,
@@ -164,10 +159,6 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     _snap = C.cpu_snapshot()
     print(C.header("Lockstep pipeline (full stack over topics, one process)"))
-    if args.patched:
-        import _patches
-
-        print("- **patched**: " + "; ".join(_patches.apply()) + "\n")
     if not args.source and C.stale_install_files():
         print(f"- warning: install/ differs from the source tree in {', '.join(C.stale_install_files())}\n")
     results = []
@@ -178,7 +169,6 @@ def main(argv: list[str] | None = None) -> int:
                               "--child-executor", kind, "--duration", str(args.duration), "--warmup",
                               str(args.warmup), "--domain", str(args.domain), "--spin", spin] \
                     + (["--source"] if args.source else []) + (["--profile"] if args.profile else []) \
-                    + (["--patched"] if args.patched else []) \
                     + (["--generator-rate", str(args.generator_rate)] if args.generator_rate else []) \
                     + (["--monitor-rate", str(args.monitor_rate)] if args.monitor_rate is not None else [])
                 code, out, err = C.run_child(argv_child, args.duration + 60)

@@ -184,18 +184,13 @@ def child_run(args: argparse.Namespace) -> dict:
 
     mode, rate = args.child_mode, float(args.child_rate)
     period = 1.0 / rate
-    patches = []
-    if args.patched:
-        import _patches
-
-        patches = _patches.apply()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     BenchDriver = make_bench_driver_class()
     procs: dict[str, subprocess.Popen] = {}
     nodes = []
-    result: dict = {"mode": mode, "rate": rate, "patches": patches}
+    result: dict = {"mode": mode, "rate": rate}
     revolutions = circle_revolutions(args.warmup + args.duration)
     from pantograph_control.main_job import generator_rate_in
 
@@ -219,8 +214,7 @@ def child_run(args: argparse.Namespace) -> dict:
                 elif role == "observer":
                     extra = ["-p", f"observer:={args.observer}"]
                 argv = C.node_command(role, ["--params-file", str(C.PARAMS_FILE), "-p", f"rate:={rate}",
-                                             "-p", f"executor:={args.process_executor}", *extra], args.source,
-                                        patched=args.patched)
+                                             "-p", f"executor:={args.process_executor}", *extra], args.source)
                 argv = args.node_prefix.split() + argv  # bench_hosts.py: the nodes on the other host
                 procs[role] = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
             from pantograph_msgs.msg import PathSpec
@@ -339,7 +333,6 @@ def run_child(mode: str, rate: float, args: argparse.Namespace, wrap: tuple[str,
             "--observer", args.observer, "--generator-rate", str(args.generator_rate)]
     argv += ["--source"] if args.source else []
     argv += ["--profile"] if args.profile else []
-    argv += ["--patched"] if args.patched else []
     argv += ["--node-prefix", node_prefix, "--subnet"] if wrap or node_prefix else []
     timeout = args.duration + args.warmup + 120
     code, out, err = C.run_child(argv, timeout)
@@ -406,8 +399,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generator-rate", type=float, default=0.0,
                         help="rate of the trajectory generator (reference/ee, hence ik's reference/joints) [Hz]; "
                              "default: its own in the YAML (200 Hz), at most the tick rate, as the stack runs it")
-    parser.add_argument("--patched", action="store_true",
-                        help="apply bench/_patches.py (the recommended hot-spot fixes) in every node process")
     parser.add_argument("--json", type=pathlib.Path, help="also write the results here")
     parser.add_argument("--child-mode", help=argparse.SUPPRESS)
     parser.add_argument("--node-prefix", default="", help=argparse.SUPPRESS)
@@ -432,11 +423,6 @@ def main(argv: list[str] | None = None) -> int:
         stale = C.stale_install_files()
         if stale:
             print(f"- warning: install/ differs from the source tree in {', '.join(stale)} (rebuild, or --source)\n")
-    if args.patched:
-        import _patches
-
-        print("- **patched**: bench/_patches.py applied in every node process (emulates the recommended fixes: "
-              + "; ".join(_patches.apply()) + ")\n")
     print(f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; observer {args.observer}, "
           f"controller {args.controller}, 2 cm circle at 1.25 rad/s"
           f", trajectory generator at {f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, "
