@@ -42,6 +42,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 
 import numpy as np
 import pytest
@@ -52,7 +53,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from pantograph_msgs.msg import JointReference, VoltageCommand
+from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
 from ros_testing import clean_stale_fastdds_shm, executable, wait_for
@@ -186,8 +187,13 @@ class Monitor:
             lambda m: self.ref.append((ns(m.header.stamp), m.point.x, m.point.y, time.time_ns())), deep)
         self.controller_diag: dict[str, str] = {}  # the newest controller /diagnostics values
         self.joint_ref: list[int] = []  # wall ns of each reference/joints
-        self.last_joint_ref: tuple[float, float] | None = None  # its angles [rad]
+        self.joint_refs: list[tuple] = []  # (stamp ns, angle a, angle b [rad]) of each reference/joints
         sub(JointReference, "reference/joints", self._on_joint_ref, deep)
+        self.held: list[tuple] = []  # (stamp ns, reference a, reference b [rad]) from controller/state
+        sub(ControllerState, "controller/state",
+            lambda m: self.held.append((ns(m.header.stamp), *m.reference)), deep)
+        self._clients: dict[str, object] = {}  # one per service, kept (see call)
+        self.spin_errors: list[str] = []  # what the spin thread caught (printed with a failure)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
         from rclpy.experimental import EventsExecutor
 
@@ -198,11 +204,18 @@ class Monitor:
         self._thread.start()
 
     def _spin(self) -> None:
+        """Spin until closed. An exception in one callback or event is recorded and spinning goes
+        on: a dead spin thread would leave the probe deaf (no simulated time, no /diagnostics) for
+        every later case of the module, which then fail for it."""
         while self._running:
-            self.executor.spin_once(timeout_sec=0.02)
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # noqa: BLE001 -- recorded, printed with the failing test's report
+                self.spin_errors.append(traceback.format_exc())
+                del self.spin_errors[:-100]
 
     def _on_joint_ref(self, msg: JointReference) -> None:
-        self.last_joint_ref = (msg.position[0], msg.position[1])
+        self.joint_refs.append((ns(msg.header.stamp), msg.position[0], msg.position[1]))
         self.joint_ref.append(time.time_ns())
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -216,21 +229,25 @@ class Monitor:
 
     def call(self, srv_type, name: str, request, timeout: float = 30.0):
         """Call a service; re-send every 3 s (a killed server stays in the graph for a while,
-        and a request sent before the client matched the restarted one is not delivered)."""
-        client = self.node.create_client(srv_type, name)
+        and a request sent before the client matched the restarted one is not delivered).
+
+        One client per service for the module, never destroyed while the spin thread runs: the
+        EventsExecutor raises InvalidHandle on an event (a late answer to a re-sent request) for
+        a client destroyed meanwhile, and its spin thread died of that."""
+        client = self._clients.get(name)
+        if client is None:
+            client = self._clients[name] = self.node.create_client(srv_type, name)
         deadline = time.monotonic() + timeout
-        try:
-            while True:
-                wait_for(client.service_is_ready, timeout, f"service {name}")
-                future = client.call_async(request)
-                try:
-                    wait_for(future.done, min(3.0, max(deadline - time.monotonic(), 0.1)), f"the answer of {name}")
-                    return future.result()
-                except AssertionError:
-                    if time.monotonic() > deadline:
-                        raise
-        finally:
-            self.node.destroy_client(client)
+        while True:
+            wait_for(client.service_is_ready, timeout, f"service {name}")
+            future = client.call_async(request)
+            try:
+                wait_for(future.done, min(3.0, max(deadline - time.monotonic(), 0.1)), f"the answer of {name}")
+                return future.result()
+            except AssertionError:
+                client.remove_pending_request(future)
+                if time.monotonic() > deadline:
+                    raise
 
     def close(self) -> None:
         self._running = False
@@ -326,7 +343,9 @@ class Stack:
             if child.popen.poll() is None:
                 os.kill(child.popen.pid, signal.SIGUSR1)
         time.sleep(1.0)
-        return "\n".join(f"--- {role}:\n{child.output()[-4000:]}" for role, child in self.children.items())
+        errors = self.monitor.spin_errors
+        probe = f"--- the probe's spin thread caught {len(errors)} exceptions" + (f", the last:\n{errors[-1]}" if errors else "")
+        return "\n".join([*(f"--- {role}:\n{child.output()[-4000:]}" for role, child in self.children.items()), probe])
 
     def argv(self, role: str) -> list[str]:
         """The executable with the YAML and, after it, a node-specific file of this test's values
@@ -546,25 +565,39 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
         raise AssertionError(f"no watchdog trip on /diagnostics within 15 s: {m.driver_report()}") from None
 
 
-def assert_holds_last_reference(m: Monitor) -> None:
-    """No watchdog trip: the controller keeps commanding, the end effector holds at the last
-    reference it had."""
+def assert_holds_last_reference(m: Monitor, t_kill: int) -> None:
+    """No watchdog trip: the controller keeps commanding and holds one reference, one of the
+    last reference/joints it was sent before the kill at simulated time ``t_kill`` [ns], and the
+    end effector holds there."""
     trips = int(m.driver("watchdog_trips"))
     commanded = m.since_clock_restart(m.array("cmd"))[:, 0].max()
     m.wait_sim(0.6)
     # lockstep: the simulated time runs on only while commands answer the ticks
     assert m.since_clock_restart(m.array("cmd"))[:, 0].max() >= commanded + 5e8, "the controller stopped commanding"
     assert int(m.driver("watchdog_trips")) == trips
-    # the reference the controller holds: the last reference/joints (under load the ik lags the
-    # generator, so the last reference/ee before the kill may be a few mm further on)
     from pantograph_kinematics.kinematics import forward_kinematics
 
-    last = np.array(forward_kinematics(*m.last_joint_ref))
+    # the reference the controller holds, as it reports it on controller/state: judged there, not
+    # against the probe's last reference/joints (a starved probe's reliable reader loses what the
+    # killed ik had not yet delivered to it: 5.4 mm, 0.2 s of the circle, in CI)
+    window = m.sim_now() - 2e8
+    held = m.since_clock_restart(np.array(list(m.held), dtype=float).reshape(-1, 3))
+    held = held[held[:, 0] > window]
+    assert len(held) > 10, f"{len(held)} controller/state in the last 0.2 s of simulated time"
+    held_xy = np.column_stack(forward_kinematics(held[:, 1], held[:, 2]))
+    spread = np.hypot(*(held_xy - held_xy[0]).T).max()
+    assert spread < 1e-4, f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead"
+    sent = m.since_clock_restart(np.array(list(m.joint_refs), dtype=float).reshape(-1, 3))
+    sent = sent[(sent[:, 0] > t_kill - 1e9) & (sent[:, 0] <= t_kill + 1e8)]  # stamps: the ik's estimate time
+    assert len(sent), "no reference/joints in the simulated second before the kill"
+    sent_xy = np.column_stack(forward_kinematics(sent[:, 1], sent[:, 2]))
+    apart = np.hypot(*(sent_xy - held_xy[0]).T).min()
+    assert apart < 1e-4, f"the held reference is {apart * 1e3:.2f} mm from every reference/joints before the kill"
     ee = m.end_effector()
-    held = ee[ee[:, 0] > m.sim_now() - 2e8, 1:3]
-    assert len(held) > 10
-    drift = np.hypot(*(held - last).T).max()
-    assert drift < HOLD, f"the end effector is {drift * 1e3:.1f} mm from the last reference"
+    ee = ee[ee[:, 0] > window, 1:3]
+    assert len(ee) > 10
+    drift = np.hypot(*(ee - held_xy[0]).T).max()
+    assert drift < HOLD, f"the end effector is {drift * 1e3:.1f} mm from the held reference"
 
 
 def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
@@ -723,8 +756,9 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
 def kill_and_hold(stack: Stack, role: str) -> None:
     """Kill ``role`` while the circle is tracked; the controller holds the last reference."""
     ensure_tracking(stack)
+    t_kill = stack.monitor.sim_now()
     stack.kill(role)
-    assert_holds_last_reference(stack.monitor)
+    assert_holds_last_reference(stack.monitor, t_kill)
 
 
 @retried_once

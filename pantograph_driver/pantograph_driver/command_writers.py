@@ -12,7 +12,9 @@ one the user wants), so it refuses both:
   could still act count: stamped within ``max_command_age`` of the newest tick and not after it
   (older or newer ones are rejected by the safety layer anyway, and never drive the motors). While
   it lasts, a second answer to any tick of the last ``HISTORY`` second counts, a late one too (on
-  a loaded machine or network one writer's commands may all come late; it is still there).
+  a loaded machine or network one writer's commands may all come late; it is still there), and
+  so do answers alike beyond one per time the driver published the tick (a lockstep repeat is
+  answered again by the one writer: that alone must not keep a conflict going).
 * **Confirmation**: evidence on ``CONFIRM_TICKS`` different ticks within ``HISTORY``, and the ROS
   graph lists at least two publishers of ``cmd_voltage`` (their node names go into the reason). A
   killed writer's endpoint lingers in the graph until its lease expires, and the tick it answered
@@ -64,40 +66,56 @@ class WriterGuard:
             raise ValueError(f"WriterGuard.timeout must be a finite time > 0 s, got {timeout!r}")
         self.timeout = float(timeout)
         self.graph_interval = float(graph_interval)
-        self._answers: "OrderedDict[int, Tuple[float, ...]]" = OrderedDict()
+        self._answers: "OrderedDict[int, list]" = OrderedDict()  # stamp -> [first answer, answers]
         self._last_evidence = -math.inf
         self._last_graph = -math.inf
         self._evidence_ticks: "OrderedDict[int, None]" = OrderedDict()  # stamps [ns] with evidence
+        self._publications: "OrderedDict[int, int]" = OrderedDict()  # times each tick was published
         self.active = False
         self.reason = ""
         self.conflicts = 0  # conflict events (each logged once)
         self.evidence = 0  # second, different answers to a tick seen
         self.unconfirmed = 0  # evidence while the graph listed fewer than two writers
         self.writers: Tuple[str, ...] = ()  # the graph's writers at the last look
+        self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None  # (stamp, first, second)
+
+    def published(self, stamp_ns: int) -> None:
+        """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat):
+        one writer answers each publication, so as many answers alike are no evidence."""
+        publications = self._publications
+        publications[stamp_ns] = publications.get(stamp_ns, 0) + 1
+        while len(publications) > MEMORY:
+            publications.popitem(last=False)
 
     def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int, max_age_ns: int) -> bool:
         """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``;
         ``newest_ns`` is the newest tick's stamp, ``max_age_ns`` the safety layer's
         ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
-        already answered (evidence). While a conflict lasts, any second answer is evidence, the
-        same voltages too: two writers in the same state answer alike (two controllers restarted
-        from 0 V on the same tick) and are still two."""
+        already answered (evidence). While a conflict lasts, answers alike beyond one per
+        publication of the tick (``published``) are evidence too: two writers in the same state
+        answer alike (two controllers restarted from 0 V on the same tick) and are still two."""
         if stamp_ns > newest_ns or (stamp_ns < newest_ns - max_age_ns and not self.active):
             return False  # refused by the safety layer as from the future or stale: cannot act
         answer = tuple(voltage)
         if not all(math.isfinite(v) for v in answer):
             return False  # refused by the safety layer as non-finite: cannot act
         answers = self._answers
-        seen = answers.get(stamp_ns)
-        if seen is None:
-            answers[stamp_ns] = answer
+        record = answers.get(stamp_ns)
+        if record is None:
+            answers[stamp_ns] = [answer, 1]
             oldest = newest_ns - max(max_age_ns, HISTORY)
             while answers and (len(answers) > MEMORY or next(iter(answers)) < oldest):
                 answers.popitem(last=False)
             return False
-        if seen == answer and not self.active:
-            return False  # the same answer again (a lockstep repeat)
+        seen = record[0]
+        record[1] += 1
+        if seen == answer:
+            if not self.active:
+                return False  # the same answer again (a lockstep repeat)
+            if record[1] <= self._publications.get(stamp_ns, 1):
+                return False  # one answer per time the tick was published: one writer's repeats
         self.evidence += 1
+        self.last_evidence = (stamp_ns, seen, answer)
         return True
 
     def update(self, now: float, evidence: bool, writers: Callable[[], Sequence[str]],
@@ -121,6 +139,9 @@ class WriterGuard:
                     self.active = True
                     self.conflicts += 1
                     tick = "" if stamp_ns is None else f" stamped {stamp_ns * 1e-9:.6f} s"
+                    if self.last_evidence is not None and self.last_evidence[0] == stamp_ns:
+                        first, second = (", ".join(f"{v:.3f}" for v in a) for a in self.last_evidence[1:])
+                        tick += f" answered ({first}) V and ({second}) V"
                     self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) answer the same "
                                    f"ticks with different voltages (the tick{tick}): motors at 0 V, every command "
                                    f"refused until only one is left")
@@ -153,6 +174,7 @@ class WriterGuard:
         """Forget the answers (the driver's time restarted: a new simulated plant)."""
         self._answers.clear()
         self._evidence_ticks.clear()
+        self._publications.clear()
 
     def status(self) -> dict:
         """Diagnostics: ``writer_conflict`` (the reason, empty when none), the counters."""

@@ -420,6 +420,7 @@ class ServoDriverNode(Node):
         self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(), self._velocity,
                                                           self._applied.tolist())
         self.joint_states_pub.publish(self._joint_state)
+        self.writer_guard.published(ns)
 
     def _update_velocity(self, positions: np.ndarray) -> None:
         # First-order low-pass of the backward difference (the observers do the real estimation).
@@ -545,6 +546,7 @@ class ServoDriverNode(Node):
         if self._lockstep_repeats <= self._lockstep_retries:
             self._wall_last_tick = time.monotonic()
             self.joint_states_pub.publish(self._joint_state)
+            self.writer_guard.published(self._last_stamp_ns)
         else:
             self.missed_ticks += 1
             self.tick()

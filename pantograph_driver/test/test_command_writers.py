@@ -47,6 +47,19 @@ def test_in_a_conflict_a_second_answer_with_the_same_voltages_is_evidence_too():
     assert g.observe(6 * MS, (0.0, 0.0), 6 * MS, AGE)  # both restarted from 0 V: still two
 
 
+def test_in_a_conflict_one_answer_per_publication_of_a_repeated_tick_is_no_evidence():
+    """Lockstep: the driver published tick 6 ms twice (a repeat); the one writer answers each."""
+    g = WriterGuard(graph_interval=0.0)
+    assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
+    assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
+    confirm(g, 0.0, two_writers)
+    g.published(6 * MS)
+    g.published(6 * MS)
+    assert not g.observe(6 * MS, (0.5, 0.5), 6 * MS, AGE)
+    assert not g.observe(6 * MS, (0.5, 0.5), 6 * MS, AGE)  # the answer to the repeat
+    assert g.observe(6 * MS, (0.5, 0.5), 6 * MS, AGE)  # a third answer alike: a second writer
+
+
 def test_in_a_conflict_a_late_second_answer_is_evidence_too():
     g = WriterGuard(graph_interval=0.0)
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
