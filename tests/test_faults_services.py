@@ -111,10 +111,13 @@ ENORMOUS_SPECS = {
 
 @pytest.fixture
 def generator(rclpy_context):
+    """A generator alone: no driver, so no joint_states; its measurement timeout is off (on a
+    loaded machine the cases took longer than its 0.5 s and the running path stopped under them;
+    the timeout is tested in test_cli_behaviour.py)."""
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
-    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0)))
+    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0, measurement_timeout=0.0)))
     tell_end_effector(rig, node)
     refs: list[PointStamped] = []
     rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
@@ -207,7 +210,7 @@ def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
 
     rig = Rig()
     try:
-        node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0)))
+        node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0, measurement_timeout=0.0)))
         tell_end_effector(rig, node)
         refs: list[PointStamped] = []
         rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)

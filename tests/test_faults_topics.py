@@ -367,7 +367,8 @@ def test_ik_survives_a_negative_reference_stamp(rclpy_context):
 def make_generator():
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
-    return Harness("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=RATE)),
+    # alone, no joint_states: the measurement timeout off (tested in test_cli_behaviour.py)
+    return Harness("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=RATE, measurement_timeout=0.0)),
                    PointStamped, "reference/ee", DEFAULT_QOS)
 
 

@@ -26,10 +26,17 @@ def _flatten(mapping, prefix=""):
 
 def schemas():
     from pantograph_control.node_schemas import controller_node_schema, observer_node_schema, open_loop_node_schema
+    from pantograph_driver.driver_node import driver_node_schema
 
     return {"/pantograph/controller": controller_node_schema("pantograph_control"),
             "/pantograph/observer": observer_node_schema("pantograph_control"),
-            "/pantograph/open_loop": open_loop_node_schema()}
+            "/pantograph/open_loop": open_loop_node_schema(),
+            "/pantograph/driver": driver_node_schema(),
+            "/pantograph/simulator": driver_node_schema("sim")}
+
+
+#: Parameters a node declares from its backend's constructor (not in its schema).
+BACKEND_PREFIXES = {"/pantograph/driver": ("quanser.",), "/pantograph/simulator": ("sim.",)}
 
 
 # ------------------------------------------------------------------------------ the format
@@ -85,6 +92,8 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
     checked = 0
     for node, schema in by_node.items():
         for name, value in _flatten(shipped.get(node, {}).get("ros__parameters", {})):
+            if name.startswith(BACKEND_PREFIXES.get(node, ())):
+                continue
             assert name in schema, f"{node}: {name} is in pantograph.yaml but in no schema"
             assert schema.check(name, value) is None, schema.check(name, value)
             checked += 1
@@ -177,3 +186,42 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
         OpenLoopNode(parameter_overrides=[Parameter("amplitude", value=[12.0, 0.0])])
     with pytest.raises(ValueError, match="profile must be one of square, sine, zero"):
         OpenLoopNode(parameter_overrides=[Parameter("profile", value="triangle")])
+
+
+def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_simulator_defaults_to_sim():
+    """The driver's YAML says what the code's constants say: the hard voltage limit, the sign
+    check's pulse, the linkage's bar length; the simulator is the same schema with backend sim."""
+    from pantograph_driver.driver_node import driver_node_schema
+    from pantograph_driver.safety import HARD_VOLTAGE_LIMIT
+    from pantograph_driver.sign_check import SignCheckConfig
+    from pantograph_kinematics.kinematics import Linkage
+
+    d = driver_node_schema().defaults()
+    assert d["voltage_limit"] == HARD_VOLTAGE_LIMIT
+    assert driver_node_schema().specs["voltage_limit"].bounds() == (0.1, HARD_VOLTAGE_LIMIT)
+    assert (d["sign_check.pulse_voltage"], d["sign_check.pulse_time"]) == (SignCheckConfig.pulse_voltage,
+                                                                            SignCheckConfig.pulse_time)
+    assert d["bar_length"] == Linkage().bar_length
+    assert d["backend"] == "quanser" and driver_node_schema("sim").defaults()["backend"] == "sim"
+
+
+def test_the_driver_refuses_a_bad_parameter_set_with_the_schemas_reason_and_keeps_the_value(rclpy_context):
+    from rclpy.parameter import Parameter
+
+    from pantograph_sim.simulator_node import SimulatorNode
+
+    node = SimulatorNode(parameter_overrides=[Parameter("mode", value="lockstep")])
+    try:
+        before = node.get_parameter("voltage_limit").value
+        for bad in (math.nan, 11.0, 0.0):
+            result = node.set_parameters([Parameter("voltage_limit", value=bad)])[0]
+            assert not result.successful and "voltage_limit" in result.reason, (bad, result.reason)
+        result = node.set_parameters([Parameter("joint_min", value=[-1.0])])[0]
+        assert not result.successful and "joint_min" in result.reason
+        assert node.get_parameter("voltage_limit").value == before
+        assert node.set_parameters([Parameter("voltage_limit", value=6.0)])[0].successful
+        assert node.safety.config.voltage_limit == 6.0
+        with pytest.raises(ValueError, match="mode"):
+            SimulatorNode(node_name="simulator_bad", parameter_overrides=[Parameter("mode", value="fast")])
+    finally:
+        node.destroy_node()

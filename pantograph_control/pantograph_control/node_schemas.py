@@ -85,9 +85,12 @@ def declare_renamed(node, renamed: Mapping[str, str]) -> None:
 #: ``<!-- parameters: NAME -->`` and ``<!-- /parameters -->`` (``python -m pantograph_control.node_schemas README.md``
 #: rewrites them; tests/test_parameter_schemas.py checks them).
 def readme_tables() -> dict[str, str]:
+    from pantograph_driver.driver_node import driver_node_schema
+
     return {"controller": controller_node_schema(__package__).markdown_table(),
             "observer": observer_node_schema(__package__).markdown_table(),
-            "open_loop": open_loop_node_schema().markdown_table()}
+            "open_loop": open_loop_node_schema().markdown_table(),
+            "driver": driver_node_schema().markdown_table()}
 
 
 def render_readme(text: str, tables: Mapping[str, str]) -> str:

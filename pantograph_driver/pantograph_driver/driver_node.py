@@ -59,9 +59,11 @@ per conflict (INFO when over), on /diagnostics at WARN with the writers' node na
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 import time
+from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -79,10 +81,11 @@ from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
+from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .command_writers import WriterGuard
-from .safety import HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyLayer, SafetyState
+from .safety import SafetyConfig, SafetyLayer, SafetyState
 from .sign_check import SignCheck, SignCheckConfig, run_sign_check
 from .timing_faults import TimingFaultConfig, TimingFaults
 
@@ -102,6 +105,15 @@ def workspace_guard(bar_length: float):
         return [v.message for v in workspace.check_joints(theta_a, theta_b)]
 
     return guard
+
+
+def driver_node_schema(default_backend: str = "quanser") -> Schema:
+    """The driver's parameters (``parameters/driver_node.yaml``), ``backend`` defaulting to
+    ``default_backend`` (the simulator's: ``sim``)."""
+    text = resources.files(__package__).joinpath("parameters", "driver_node.yaml").read_text(encoding="utf-8")
+    schema = Schema.from_yaml(text)
+    schema.specs["backend"] = dataclasses.replace(schema.specs["backend"], default=default_backend)
+    return schema
 
 
 class ServoDriverNode(Node):
@@ -196,50 +208,11 @@ class ServoDriverNode(Node):
 
     # ---------------------------------------------------------------- parameters
     def _declare_loop_parameters(self, default_backend: str) -> dict[str, Any]:
-        declare = self.declare_parameter
-        declare("backend", default_backend, describe("servo backend: 'sim' or 'quanser'", read_only=True))
-        declare("rate", 1000.0, describe("loop rate [Hz]", 10.0, 2000.0, read_only=True))
-        declare("mode", "realtime", describe("'realtime' (steady-clock timer) or 'lockstep' (sim only)", read_only=True))
-        declare("lockstep_timeout", 0.2, describe("lockstep: tick anyway after this many wall seconds without a command [s]", 0.001, 10.0, read_only=True))
-        declare("lockstep_retries", 10, describe("lockstep: repeats of an unanswered tick before advancing without a command", 0, 10000, integer=True, read_only=True))
-        declare("auto_enable", False, describe("enable the motors at start (else call driver/enable)", read_only=True))
-        declare("arm_hardware_watchdog", True, describe("arm the card's own watchdog (0 V on expiry) when the loop starts", read_only=True))
-        declare("check_signs", False, describe("before the loop: a voltage pulse per joint checks the signs and the "
-                                               "amplifier gain; enable refused if they disagree", read_only=True))
-        declare("sign_check.pulse_voltage", SignCheckConfig.pulse_voltage,
-                describe("sign check: motor voltage of each pulse [V]", 0.3, 3.0, read_only=True))
-        declare("sign_check.pulse_time", SignCheckConfig.pulse_time,
-                describe("sign check: longest pulse [s] (it ends early past 0.2 rad)", 0.02, 2.0, read_only=True))
-        declare("velocity_filter_cutoff", 200.0, describe("cutoff of the joint_states velocity filter [rad/s]", 1.0, 1e4, read_only=True))
-        declare("max_catch_up_periods", 40, describe("realtime, simulated plant: most plant periods advanced in one late tick "
-                                                     "(40 = the card watchdog's time at the defaults)", 1, 100000,
-                                                     integer=True, read_only=True))
-        declare("diagnostics_rate", 1.0, describe("/diagnostics publishing rate [Hz]", 0.1, 50.0, read_only=True))
-        declare("executor", "events", describe("executor when run alone: 'events' or 'single_threaded'", read_only=True))
-        declare("voltage_limit", HARD_VOLTAGE_LIMIT, describe("output clamp [V] (at most 10 V)", 0.1, HARD_VOLTAGE_LIMIT))
-        declare("slew_rate", 5000.0, describe("output slew-rate limit [V/s] (5 V per ms)", 1.0, 1e6))
-        declare("watchdog_periods", 20, describe("0 V after this many periods without a valid command", 1, 10000, integer=True))
-        declare("max_command_age", 0.05, describe("reject commands older than this [s]", 0.0005, 10.0))
-        declare("writer_timeout", 0.5, describe("two writers on cmd_voltage: 0 V until no second answer to a tick "
-                                                "came for this long [s]", 0.001, 10.0, read_only=True))
-        declare("joint_min", [-1.2, -1.2], describe("joint lower limits (servo_a, servo_b) [rad]"))
-        declare("joint_max", [1.2, 1.2], describe("joint upper limits (servo_a, servo_b) [rad]"))
-        declare("workspace_guard", True, describe("latch an e-stop when the pose leaves the safe workspace", read_only=True))
-        declare("bar_length", 0.1524, describe("linkage bar length L_b [m] (workspace guard)", 0.01, 1.0, read_only=True))
-        fault = "timing fault (lockstep with a simulated backend only): "
-        declare("timing_faults.latency_ticks", 0, describe(fault + "extra latency of every command [ticks]", 0, 100, integer=True, read_only=True))
-        declare("timing_faults.loss", 0.0, describe(fault + "fraction of commands lost", 0.0, 1.0, read_only=True))
-        declare("timing_faults.jitter", 0.0, describe(fault + "fraction of commands jitter_ticks late", 0.0, 1.0, read_only=True))
-        declare("timing_faults.jitter_ticks", 1, describe(fault + "extra latency of a jittered command [ticks]", 1, 100, integer=True, read_only=True))
-        declare("timing_faults.stall_start", 0.0, describe(fault + "simulated time the controller stalls at [s]", 0.0, 1e9, read_only=True))
-        declare("timing_faults.stall_ticks", 0, describe(fault + "length of the stall [ticks] (0: none)", 0, 100000, integer=True, read_only=True))
-        declare("timing_faults.seed", 0, describe(fault + "seed of loss and jitter", read_only=True))
-        names = ("backend", "rate", "mode", "lockstep_timeout", "lockstep_retries", "auto_enable", "arm_hardware_watchdog",
-                 "velocity_filter_cutoff", "diagnostics_rate", "max_catch_up_periods", "check_signs")
-        values = {name: self.get_parameter(name).value for name in names}
-        if values["mode"] not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {values['mode']!r}")
-        return values
+        """Declare the schema's parameters (parameters/driver_node.yaml), ``backend`` defaulting to
+        ``default_backend``; ValueError with every reason when an override fails its validation."""
+        schema = driver_node_schema(default_backend)
+        self._schema = schema
+        return declare_schema(self, schema)
 
     def _make_backend(self, name: str) -> ServoBackend:
         """Build the backend, its constructor's keyword arguments declared as parameters."""
@@ -308,6 +281,9 @@ class ServoDriverNode(Node):
         )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        if problems:
+            return SetParametersResult(successful=False, reason="; ".join(problems))
         overrides = {p.name: p.value for p in params if p.name in SAFETY_PARAMETERS}
         if not overrides:
             return SetParametersResult(successful=True)
