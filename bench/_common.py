@@ -280,3 +280,24 @@ def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> 
 
     request = PathRequest(shape="circle", revolutions=revolutions)
     return ask_until_it_knows_the_end_effector(lambda: generator.start(request)[:2], spin, timeout)
+
+
+def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, float]:
+    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
+    time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
+    processes is not in it, so it is the stable figure on a shared machine)."""
+    import numpy as np
+
+    for _ in range(warmup):
+        fn()
+    samples = np.empty(n)
+    clock = time.perf_counter_ns
+    cpu0 = time.thread_time_ns()
+    for i in range(n):
+        t0 = clock()
+        fn()
+        samples[i] = clock() - t0
+    cpu = (time.thread_time_ns() - cpu0) * 1e-3 / n
+    samples *= 1e-3
+    return float(np.median(samples)), float(np.percentile(samples, 99)), float(samples.max()), cpu
+

@@ -28,26 +28,6 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
 
-def time_calls(fn, n: int, warmup: int = 100) -> tuple[float, float, float, float]:
-    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
-    time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
-    processes is not in it, so it is the stable figure on a shared machine)."""
-    import numpy as np
-
-    for _ in range(warmup):
-        fn()
-    samples = np.empty(n)
-    clock = time.perf_counter_ns
-    cpu0 = time.thread_time_ns()
-    for i in range(n):
-        t0 = clock()
-        fn()
-        samples[i] = clock() - t0
-    cpu = (time.thread_time_ns() - cpu0) * 1e-3 / n
-    samples *= 1e-3
-    return float(np.median(samples)), float(np.percentile(samples, 99)), float(samples.max()), cpu
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     C.add_common_arguments(parser, default_domain=185)
@@ -114,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                 fn()
             prof.disable()
             profiles.append((f"{part}: {what}", prof))
-        rows.append((part, what, *time_calls(fn, n)))
+        rows.append((part, what, *C.time_calls(fn, n)))
 
     # ---- driver tick (sim backend step, safety with the workspace guard, joint_states publish)
     clock = {"k": 0}

@@ -78,26 +78,6 @@ def circle_joint_reference(rate: float, seconds: float, radius: float = 0.02, om
     return t, (x, y), q, qd, qdd
 
 
-def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, float]:
-    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
-    time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
-    processes is not in it, so it is the stable figure on a shared machine)."""
-    import numpy as np
-
-    for _ in range(warmup):
-        fn()
-    samples = np.empty(n)
-    clock = time.perf_counter_ns
-    cpu0 = time.thread_time_ns()
-    for i in range(n):
-        t0 = clock()
-        fn()
-        samples[i] = clock() - t0
-    cpu = (time.thread_time_ns() - cpu0) * 1e-3 / n
-    samples *= 1e-3
-    return float(np.median(samples)), float(np.percentile(samples, 99)), float(samples.max()), cpu
-
-
 def make_pair(observer: str, controller: str, rate: float, observer_params: dict | None = None,
               compiled: bool = True):
     """Observer and controller exactly as the nodes build them (configuration.LoopSettings with the
@@ -210,8 +190,8 @@ def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
         tag = "compiled" if compiled else "Python reference"
         plant = PantographPlant(PlantConfig(), 1.0 / rate, compiled=compiled)
         plant.reset((0.1, -0.1))
-        rows.append(("plant", f"step (2 motors, delay, dead zone) [{tag}]", *time_calls(lambda: plant.step(volts), n)))
-        rows.append(("plant", f"measure (encoder quantisation) [{tag}]", *time_calls(plant.measure, n)))
+        rows.append(("plant", f"step (2 motors, delay, dead zone) [{tag}]", *C.time_calls(lambda: plant.step(volts), n)))
+        rows.append(("plant", f"measure (encoder quantisation) [{tag}]", *C.time_calls(plant.measure, n)))
         for name in OBSERVER_NAMES:
             obs = make_observer(name, None, None, rate)
             if not compiled:
@@ -223,14 +203,14 @@ def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
                 state["k"] += 1
                 obs.update((0.1 + 1e-4 * (state["k"] % 7), -0.1), volts)
 
-            rows.append(("observer", f"{name}.update [{tag}]", *time_calls(upd, n)))
+            rows.append(("observer", f"{name}.update [{tag}]", *C.time_calls(upd, n)))
         for name in CONTROLLER_NAMES:
             _o, ctrl = make_pair("kalman", name, rate, compiled=compiled)  # as the controller node builds it
             ctrl.reset(y, (0.0, 0.0), np.zeros(2))
             ref, rv, ra = np.array([0.12, -0.08]), np.array([0.1, 0.1]), np.zeros(2)
             vel = np.array([0.05, -0.02])
             rows.append(("controller", f"{name}.compute [{tag}]",
-                         *time_calls(lambda c=ctrl: c.compute(ref, rv, ra, y, vel), n)))
+                         *C.time_calls(lambda c=ctrl: c.compute(ref, rv, ra, y, vel), n)))
     return rows
 
 
@@ -241,16 +221,16 @@ def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)
     rows = core_costs(rate, n, cores)
     y = np.array([0.1, -0.1])
     volts = np.array([1.5, -1.2])
-    rows.append(("kinematics", "inverse_kinematics (scalar)", *time_calls(lambda: inverse_kinematics(0.16, 0.15), n)))
+    rows.append(("kinematics", "inverse_kinematics (scalar)", *C.time_calls(lambda: inverse_kinematics(0.16, 0.15), n)))
     rows.append(("kinematics", "inverse_kinematics_nan (scalar, ik node)",
-                 *time_calls(lambda: inverse_kinematics_nan(0.16, 0.15), n)))
-    rows.append(("kinematics", "forward_kinematics (scalar)", *time_calls(lambda: forward_kinematics(0.1, -0.1), n)))
+                 *C.time_calls(lambda: inverse_kinematics_nan(0.16, 0.15), n)))
+    rows.append(("kinematics", "forward_kinematics (scalar)", *C.time_calls(lambda: forward_kinematics(0.1, -0.1), n)))
     xs = np.linspace(0.14, 0.17, 20)
     rows.append(("kinematics", "inverse_kinematics_nan (20-point preview)",
-                 *time_calls(lambda: inverse_kinematics_nan(xs, xs * 0 + 0.15), n)))
+                 *C.time_calls(lambda: inverse_kinematics_nan(xs, xs * 0 + 0.15), n)))
     ws = Workspace()
-    rows.append(("workspace", "check_point (ik node, inside)", *time_calls(lambda: ws.check_point(0.16, 0.15), n)))
-    rows.append(("workspace", "check_joints (driver guard, inside)", *time_calls(lambda: ws.check_joints(0.1, -0.1), n)))
+    rows.append(("workspace", "check_point (ik node, inside)", *C.time_calls(lambda: ws.check_point(0.16, 0.15), n)))
+    rows.append(("workspace", "check_joints (driver guard, inside)", *C.time_calls(lambda: ws.check_joints(0.1, -0.1), n)))
     safety = make_safety(rate)
     safety.output(0.0, y)
     safety.enable(True)
@@ -261,7 +241,7 @@ def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)
         safety.submit_command(volts, clock["t"])
         safety.output(clock["t"], y)
 
-    rows.append(("driver", "safety submit_command + output (with workspace guard)", *time_calls(safe_tick, n)))
+    rows.append(("driver", "safety submit_command + output (with workspace guard)", *C.time_calls(safe_tick, n)))
     rows += mpc_costs(max(200, n // 10))
     return rows
 
@@ -291,7 +271,7 @@ def mpc_costs(n: int) -> list[tuple]:
             state["u"] = np.asarray(res.u, dtype=float)
 
         rows.append(("mpc", f"MpcController.solve N={horizon} ({mpc.config.solver}, Ts={mpc.config.Ts * 1e3:g} ms)",
-                     *time_calls(solve, n, warmup=50)))
+                     *C.time_calls(solve, n, warmup=50)))
     return rows
 
 
@@ -434,16 +414,16 @@ def prototype_rows(rate: float, n: int) -> list[tuple]:
     obs.reset((0.1, -0.1))
     volts = np.array([1.5, -1.2])
     rows.append(("prototype", "kalman.update with steady_state=True (existing option)",
-                 *time_calls(lambda: obs.update((0.1, -0.1), volts), n)))
+                 *C.time_calls(lambda: obs.update((0.1, -0.1), volts), n)))
     _obs, ctrl = make_pair("kalman", "state_feedback_lq", rate)
     ctrl.reset((0.1, -0.1), (0.0, 0.0), np.zeros(2))
     proto = ProtoStateFeedbackLQ(ctrl)
     ref, rv, ra, y, vel = (0.12, -0.08), (0.1, 0.1), (0.0, 0.0), (0.1, -0.1), (0.05, -0.02)
     rows.append(("prototype", "state_feedback_lq.compute in Python floats (bench: ProtoStateFeedbackLQ)",
-                 *time_calls(lambda: proto.compute(ref, rv, ra, y, vel), n)))
+                 *C.time_calls(lambda: proto.compute(ref, rv, ra, y, vel), n)))
     pk = ProtoKalmanSteady(obs)
     rows.append(("prototype", "kalman steady-state update in Python floats (bench: ProtoKalmanSteady)",
-                 *time_calls(lambda: pk.update(y, (1.5, -1.2)), n)))
+                 *C.time_calls(lambda: pk.update(y, (1.5, -1.2)), n)))
     return rows
 
 

@@ -81,6 +81,30 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str, spin: Cal
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def wait_quietly(condition: Callable[[], bool], timeout: float) -> bool:
+    """Poll ``condition`` for up to ``timeout`` s; whether it became true (no failure)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.05)
+    return bool(condition())
+
+
+def voltage_steps(rows, period_ns: float):
+    """Per-tick change of the applied voltage [V per tick] of (stamp, e0, e1) rows, ticks
+    ``period_ns`` apart: each change divided by the ticks since the voltage last changed (ticks the
+    probe did not see, and ticks on which the driver held the last command -- a lockstep tick that
+    timed out waiting for a late command on a loaded machine -- let a ramp go on meanwhile)."""
+    import numpy as np
+
+    changed = np.r_[True, np.any(np.diff(rows[:, 1:3], axis=0) != 0.0, axis=1)]
+    changed[-1] = True
+    rows = rows[changed]
+    gaps = np.maximum(np.round(np.diff(rows[:, 0]) / period_ns), 1.0)
+    return np.abs(np.diff(rows[:, 1:3], axis=0)).max(axis=1) / gaps
+
+
 
 class Process:
     """A node executable run as a child process, stopped with SIGINT at teardown."""
@@ -114,3 +138,69 @@ class Process:
 def executable(package: str, name: str) -> pathlib.Path:
     """Path of an installed executable, as ``ros2 run package name`` would find it."""
     return INSTALL / package / "lib" / package / name
+
+
+def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict | None = None,
+                           observer: dict | None = None, simulator: dict | None = None, check=None):
+    """The closed loop over real topics in one process (simulator in lockstep, observer,
+    controller; ``test_node`` publishes a 25/-15 deg reference/joints before the first tick, so
+    every run starts alike), run for ``ticks`` ticks at ``rate`` [Hz] with the nodes' parameter
+    overrides; ``check(sim)`` runs before the nodes are destroyed. Returns one row per tick (a
+    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a, b)."""
+    import math
+
+    import numpy as np
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pantograph_control.controller_node import ControllerNode
+    from pantograph_control.observer_node import ObserverNode
+    from pantograph_kinematics.node_support import LOOP_QOS, make_executor
+    from pantograph_msgs.msg import JointReference
+    from pantograph_sim.simulator_node import SimulatorNode
+
+    def P(**kw):
+        return [Parameter(k, value=v) for k, v in kw.items()]
+
+    controller_node = ControllerNode(parameter_overrides=P(rate=rate, **(controller or {})))
+    observer_node = ObserverNode(parameter_overrides=P(rate=rate, **(observer or {})))
+    samples: list[tuple] = []
+    sub = test_node.create_subscription(
+        JointState, "joint_states",
+        lambda m: samples.append((m.header.stamp.sec, m.header.stamp.nanosec, *m.position, *m.velocity, *m.effort)),
+        LOOP_QOS)
+    pub = test_node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
+    executor = make_executor("events")
+    for node in (controller_node, observer_node, test_node):
+        executor.add_node(node)
+
+    def spin() -> None:
+        executor.spin_once(timeout_sec=0.05)
+
+    sim = None
+    try:
+        wait_for(lambda: pub.get_subscription_count() > 0, 10.0, "controller subscription", spin=spin)
+        pub.publish(JointReference(position=[math.radians(25.0), math.radians(-15.0)]))
+        wait_for(lambda: controller_node._reference is not None, 10.0, "the reference at the controller", spin=spin)
+        sim = SimulatorNode(parameter_overrides=P(rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.05,
+                                                  lockstep_retries=1000, **(simulator or {})))
+        executor.add_node(sim)
+        wait_for(lambda: sim.tick_count >= ticks + 5 and len(samples) >= ticks + 5, 120.0, f"{ticks} lockstep ticks",
+                 spin=spin)
+        assert sim.missed_ticks == 0, "a tick advanced without its command: the run is not lockstep"
+        if check is not None:
+            check(sim)
+    finally:
+        for node in (controller_node, observer_node, test_node) + ((sim,) if sim is not None else ()):
+            executor.remove_node(node)
+        executor.shutdown()
+        test_node.destroy_subscription(sub)
+        test_node.destroy_publisher(pub)
+        for node in (controller_node, observer_node):
+            node.destroy_node()
+        if sim is not None:
+            sim.on_shutdown()
+            sim.destroy_node()
+    data = np.array(samples, dtype=float)
+    _, last = np.unique((data[::-1, 0] * 1e9 + data[::-1, 1]), return_index=True)
+    return data[::-1][last][:ticks]

@@ -56,7 +56,7 @@ from std_srvs.srv import SetBool
 from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
-from ros_testing import clean_stale_fastdds_shm, executable, wait_for
+from ros_testing import clean_stale_fastdds_shm, executable, voltage_steps, wait_for, wait_quietly
 from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
@@ -120,16 +120,6 @@ HOLD = 0.005  # [m]: end effector to the last reference while the reference stre
 
 def ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def _wait_quietly(condition, timeout: float) -> bool:
-    """Poll ``condition`` for up to ``timeout`` s; whether it became true."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return bool(condition())
 
 
 class Child:
@@ -381,12 +371,12 @@ class Stack:
         removed, and another spare takes its place (3 attempts)."""
         spare = self.spares.pop(role)
         for attempt in range(3):
-            ready = "spare ready" in spare.output() or _wait_quietly(lambda: "spare ready" in spare.output(), 30)
+            ready = "spare ready" in spare.output() or wait_quietly(lambda: "spare ready" in spare.output(), 30)
             if ready:
                 spare.popen.stdin.write(b"go\n")
                 spare.popen.stdin.flush()
                 spare.activated = True
-                if _wait_quietly(lambda: "node spinning" in spare.output(), 20):
+                if wait_quietly(lambda: "node spinning" in spare.output(), 20):
                     break
             if attempt == 2:
                 raise AssertionError(f"the {role} did not come up in 3 attempts:\n{spare.output()[-4000:]}")
@@ -615,18 +605,6 @@ def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
     assert states == {"ENABLED"}, f"driver states after the restart: {states}: {m.driver('reason')}"
 
 
-def voltage_steps(rows: np.ndarray) -> np.ndarray:
-    """Per-tick change of the applied voltage [V per tick] of (stamp, e0, e1) rows: each change
-    divided by the ticks since the voltage last changed (ticks the probe did not see, and ticks on
-    which the driver held the last command -- a lockstep tick that timed out waiting for a late
-    command on a loaded machine -- let a ramp go on meanwhile)."""
-    changed = np.r_[True, np.any(np.diff(rows[:, 1:3], axis=0) != 0.0, axis=1)]
-    changed[-1] = True
-    rows = rows[changed]
-    gaps = np.maximum(np.round(np.diff(rows[:, 0]) / PERIOD_NS), 1.0)
-    return np.abs(np.diff(rows[:, 1:3], axis=0)).max(axis=1) / gaps
-
-
 def normal_voltage_step(m: Monitor) -> float:
     """The largest per-tick voltage change of the running loop over the last 0.5 s (simulated) of
     joint_states, the window in which the tracking was just checked: what tracking with encoder
@@ -635,7 +613,7 @@ def normal_voltage_step(m: Monitor) -> float:
     _, first = np.unique(js[:, 0], return_index=True)
     js = js[np.sort(first)]
     recent = js[js[:, 0] >= js[-1, 0] - 5e8][:, [0, 3, 4]]
-    return float(voltage_steps(recent).max()) if len(recent) > 2 else 0.0
+    return float(voltage_steps(recent, PERIOD_NS).max()) if len(recent) > 2 else 0.0
 
 
 def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float) -> None:
@@ -665,7 +643,7 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     if np.any(volts[0, 1:3] != 0.0):  # the probe saw no 0-V tick first (a restarted driver's early
         # ticks missed): the ramp went on for the ticks before the first one seen
         volts = np.vstack([[0.0, 0.0, 0.0], volts])
-    steps = voltage_steps(volts)
+    steps = voltage_steps(volts, PERIOD_NS)
     bound = max(MAX_STEP, 1.25 * normal_step)
     cmd = m.array("cmd")
     context = (f"applied {volts[:5].round(3).tolist()}; steps {steps.round(2).tolist()}; the running loop's "

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from netns_rig import TwoHosts, remove_leftovers, unavailable
-from ros_testing import executable, wait_for
+from ros_testing import executable, voltage_steps, wait_for, wait_quietly
 from test_faults_common import PARAMS_FILE
 
 pytestmark = pytest.mark.network
@@ -265,19 +265,10 @@ def applied(rows: np.ndarray) -> np.ndarray:
     return rows[np.sort(first)][:, [0, 3, 4]]
 
 
-def voltage_steps(rows: np.ndarray) -> np.ndarray:
-    """Per-tick change of the applied voltage of (stamp, e0, e1) rows (as the kill suite's)."""
-    changed = np.r_[True, np.any(np.diff(rows[:, 1:3], axis=0) != 0.0, axis=1)]
-    changed[-1] = True
-    rows = rows[changed]
-    gaps = np.maximum(np.round(np.diff(rows[:, 0]) / PERIOD_NS), 1.0)
-    return np.abs(np.diff(rows[:, 1:3], axis=0)).max(axis=1) / gaps
-
-
 def normal_step(rig: Rig) -> float:
     js = applied(rig.a.array("joint"))
     recent = js[js[:, 0] >= js[-1, 0] - 5e8]
-    return float(voltage_steps(recent).max()) if len(recent) > 2 else 0.0
+    return float(voltage_steps(recent, PERIOD_NS).max()) if len(recent) > 2 else 0.0
 
 
 def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
@@ -322,21 +313,12 @@ def resumed_bumpless(rig: Rig, t_ns: float, normal: float) -> None:
         on = np.flatnonzero(np.any(rows[:, 1:3] != 0.0, axis=1))
         return rows[max(on[0] - 1, 0):] if len(on) else np.zeros((0, 3))
 
-    if not _wait_quietly(lambda: len(ramp()) > RAMP_TICKS, 3.0):
+    if not wait_quietly(lambda: len(ramp()) > RAMP_TICKS, 3.0):
         return
     volts = ramp()[:RAMP_TICKS + 1]
-    steps = voltage_steps(volts)
+    steps = voltage_steps(volts, PERIOD_NS)
     bound = max(MAX_STEP, 1.25 * normal)
     assert steps.max() <= bound, f"the applied voltage jumps by {steps.max():.2f} V ({volts[:5].round(3).tolist()})"
-
-
-def _wait_quietly(condition, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return bool(condition())
 
 
 def commands_back(rig: Rig, t_up_ns: float) -> float:

@@ -19,14 +19,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from pantograph_msgs.msg import JointReference, VoltageCommand
-from pantograph_control.controller_node import ControllerNode
-from pantograph_control.observer_node import ObserverNode
+from pantograph_msgs.msg import VoltageCommand
 from pantograph_driver.driver_node import ServoDriverNode
 from pantograph_driver.timing_faults import TimingFaultConfig, TimingFaults
 from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS, make_executor
 from pantograph_sim.simulator_node import SimulatorNode
-from ros_testing import wait_for
+from ros_testing import lockstep_step_response, wait_for
 
 RATE = 1000.0
 
@@ -128,42 +126,11 @@ def test_lost_jittered_and_stalled_commands_leave_the_older_command_held(test_no
 
 
 def closed_loop(test_node, ticks: int, fault_params: dict) -> np.ndarray:
-    controller = ControllerNode(parameter_overrides=P(rate=RATE, controller="state_feedback_lq", observer="kalman"))
-    observer = ObserverNode(parameter_overrides=P(rate=RATE, observer="kalman"))
-    samples: list[tuple] = []
-    sub = test_node.create_subscription(JointState, "joint_states",
-                                        lambda m: samples.append((m.header.stamp.sec, m.header.stamp.nanosec,
-                                                                  *m.position, *m.velocity, *m.effort)), LOOP_QOS)
-    pub = test_node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
-    executor = make_executor("events")
-    for node in (controller, observer, test_node):
-        executor.add_node(node)
-    wait_for(lambda: pub.get_subscription_count() > 0, 10.0, "controller subscription",
-             spin=lambda: executor.spin_once(timeout_sec=0.05))
-    pub.publish(JointReference(position=[math.radians(25.0), math.radians(-15.0)]))
-    wait_for(lambda: controller._reference is not None, 10.0, "the reference at the controller",
-             spin=lambda: executor.spin_once(timeout_sec=0.05))
-    sim = SimulatorNode(parameter_overrides=P(rate=RATE, mode="lockstep", auto_enable=True, lockstep_timeout=0.05,
-                                              lockstep_retries=1000, **faults(**fault_params)))
-    executor.add_node(sim)
-    try:
-        wait_for(lambda: sim.tick_count >= ticks + 5 and len(samples) >= ticks + 5, 120.0, f"{ticks} lockstep ticks",
-                 spin=lambda: executor.spin_once(timeout_sec=0.05))
-        assert sim.missed_ticks == 0
+    def faults_acted(sim) -> None:
         assert sim.timing_faults.lost > 0 and sim.timing_faults.jittered > 0
-    finally:
-        for node in (controller, observer, test_node, sim):
-            executor.remove_node(node)
-        executor.shutdown()
-        test_node.destroy_subscription(sub)
-        test_node.destroy_publisher(pub)
-        for node in (controller, observer):
-            node.destroy_node()
-        sim.on_shutdown()
-        sim.destroy_node()
-    data = np.array(samples, dtype=float)
-    _, last = np.unique((data[::-1, 0] * 1e9 + data[::-1, 1]), return_index=True)
-    return data[::-1][last][:ticks]
+
+    return lockstep_step_response(test_node, RATE, ticks, controller=dict(controller="state_feedback_lq", observer="kalman"),
+                                  observer=dict(observer="kalman"), simulator=faults(**fault_params), check=faults_acted)
 
 
 def test_closed_loop_with_faults_is_reproducible_for_a_seed(test_node):
