@@ -27,12 +27,14 @@ def _flatten(mapping, prefix=""):
 def schemas():
     from pantograph_control.node_schemas import controller_node_schema, observer_node_schema, open_loop_node_schema
     from pantograph_driver.driver_node import driver_node_schema
+    from pantograph_kinematics.ik_node import ik_node_schema
 
     return {"/pantograph/controller": controller_node_schema("pantograph_control"),
             "/pantograph/observer": observer_node_schema("pantograph_control"),
             "/pantograph/open_loop": open_loop_node_schema(),
             "/pantograph/driver": driver_node_schema(),
-            "/pantograph/simulator": driver_node_schema("sim")}
+            "/pantograph/simulator": driver_node_schema("sim"),
+            "/pantograph/ik": ik_node_schema()}
 
 
 #: Parameters a node declares from its backend's constructor (not in its schema).
@@ -225,3 +227,17 @@ def test_the_driver_refuses_a_bad_parameter_set_with_the_schemas_reason_and_keep
             SimulatorNode(node_name="simulator_bad", parameter_overrides=[Parameter("mode", value="fast")])
     finally:
         node.destroy_node()
+
+
+def test_the_workspace_schema_carries_the_workspace_limits_defaults():
+    from pantograph_kinematics.ik_node import ik_node_schema
+    from pantograph_kinematics.kinematics import Linkage
+    from pantograph_kinematics.workspace import WorkspaceLimits
+
+    d, limits = ik_node_schema().defaults(), WorkspaceLimits()
+    assert d["bar_length"] == Linkage().bar_length
+    want = {"lambda_min": limits.lambda_a_min, "lambda_max": limits.lambda_a_max, "alpha_min": limits.alpha_min,
+            "theta_a_min": limits.theta_a_min, "theta_a_max": limits.theta_a_max,
+            "theta_b_min": limits.theta_b_min, "theta_b_max": limits.theta_b_max}
+    for name, value in want.items():
+        assert d[name] == pytest.approx(value, rel=1e-15), name

@@ -8,10 +8,9 @@ value with the new name (``RENAMED``), so an old params file or ``ros2 param set
 """
 from __future__ import annotations
 
-from importlib import resources
 from typing import Any, Iterable, Mapping
 
-from pantograph_kinematics.parameter_schema import Schema
+from pantograph_kinematics.parameter_schema import Schema, package_schema
 
 from . import plugins
 
@@ -25,8 +24,7 @@ RENAMED_CONTROLLER: dict[str, str] = {
 
 
 def _own(name: str, prefix: str = "") -> Schema:
-    text = resources.files(__package__).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
-    return Schema.from_yaml(text, prefix)
+    return package_schema(__package__, name, prefix)
 
 
 def controller_node_schema(package: str | None = None) -> Schema:
@@ -86,11 +84,13 @@ def declare_renamed(node, renamed: Mapping[str, str]) -> None:
 #: rewrites them; tests/test_parameter_schemas.py checks them).
 def readme_tables() -> dict[str, str]:
     from pantograph_driver.driver_node import driver_node_schema
+    from pantograph_kinematics.ik_node import ik_node_schema
 
     return {"controller": controller_node_schema(__package__).markdown_table(),
             "observer": observer_node_schema(__package__).markdown_table(),
             "open_loop": open_loop_node_schema().markdown_table(),
-            "driver": driver_node_schema().markdown_table()}
+            "driver": driver_node_schema().markdown_table(),
+            "ik": ik_node_schema().markdown_table()}
 
 
 def render_readme(text: str, tables: Mapping[str, str]) -> str:

@@ -63,7 +63,6 @@ import dataclasses
 import inspect
 import math
 import time
-from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -81,7 +80,7 @@ from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
-from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema
+from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
 from .command_writers import WriterGuard
@@ -110,8 +109,7 @@ def workspace_guard(bar_length: float):
 def driver_node_schema(default_backend: str = "quanser") -> Schema:
     """The driver's parameters (``parameters/driver_node.yaml``), ``backend`` defaulting to
     ``default_backend`` (the simulator's: ``sim``)."""
-    text = resources.files(__package__).joinpath("parameters", "driver_node.yaml").read_text(encoding="utf-8")
-    schema = Schema.from_yaml(text)
+    schema = package_schema(__package__, "driver_node")
     schema.specs["backend"] = dataclasses.replace(schema.specs["backend"], default=default_backend)
     return schema
 

@@ -40,8 +40,9 @@ from pantograph_msgs.srv import ComputeIK
 
 from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, describe,
+from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS,
                            run_node, stamp_ns)
+from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
 
@@ -57,20 +58,18 @@ def preview_times_ns(n: int, period: float) -> tuple[int, ...]:
     return tuple(round(period * (i + 1) * 1e9) for i in range(n))
 
 
+def ik_node_schema() -> Schema:
+    """The ik's parameters: its own (``parameters/ik_node.yaml``) and the workspace's."""
+    return package_schema(__package__, "ik_node").merged(package_schema(__package__, "workspace"))
+
+
 class IkNode(Node):
     """See the module docstring."""
 
     def __init__(self, node_name: str = "ik", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        d = self.declare_parameter
-        d("preview_horizon", 20, describe("reference/preview length [samples]", 1, 1000, integer=True))
-        d("preview_period", 0.005, describe("reference/preview spacing [s] (the MPC period)", 1e-4, 1.0))
-        d("max_step_gap", 0.01, describe("a reference later than this after the previous one is a new set point [s]", 1e-4, 10.0))
-        d("max_joint_speed", 20.0, describe("faster implied joint motion is a set-point jump [rad/s]", 0.1, 1000.0))
-        d("marker_rate", 20.0, describe("linkage marker rate [Hz] (0 = none)", 0.0, 100.0))
-        d("end_effector_rate", 100.0, describe("end_effector publishing rate [Hz], by the joint_states stamps "
-                                              "(0 = on every joint_states)", 0.0, 2000.0))
-        d("executor", "events", describe("executor when run alone", read_only=True))
+        self._schema = ik_node_schema()
+        declare_schema(self, package_schema(__package__, "ik_node"))  # its own, then the workspace's
         self.workspace = declare_workspace_parameters(self)
         self.linkage = self.workspace.linkage
         self.joints_pub = self.create_publisher(JointReference, "reference/joints", STREAM_QOS)
@@ -133,6 +132,9 @@ class IkNode(Node):
         """Validate a change of the cached parameters before rclpy applies it (the descriptors'
         ranges and types are checked before this): the new values must configure the stream
         helpers (finite, > 0); on a refusal nothing changes."""
+        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        if problems:
+            return SetParametersResult(successful=False, reason="; ".join(problems))
         values = {name: self.get_parameter(name).value for name in CACHED_PARAMETERS}
         changed = False
         for param in params:

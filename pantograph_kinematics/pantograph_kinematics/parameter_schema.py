@@ -276,6 +276,14 @@ def _spec(name: str, raw: Mapping[str, Any]) -> ParameterSpec:
     return spec
 
 
+def package_schema(package: str, name: str, prefix: str = "") -> Schema:
+    """The schema ``<package>/parameters/<name>.yaml`` (installed as package data)."""
+    from importlib import resources
+
+    text = resources.files(package).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
+    return Schema.from_yaml(text, prefix)
+
+
 # ------------------------------------------------------------ ROS side
 def descriptor(spec: ParameterSpec):
     """The rcl_interfaces ParameterDescriptor of ``spec`` (description with the validation, range

@@ -66,6 +66,7 @@ from pantograph_msgs.srv import StartTrajectory
 
 from .kinematics import Linkage
 from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
+from .parameter_schema import declare as declare_schema, package_schema
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
@@ -81,16 +82,9 @@ WORKSPACE_PARAMETERS = ("lambda_min", "lambda_max", "alpha_min", "theta_a_min", 
 
 
 def declare_workspace_parameters(node: Node) -> Workspace:
-    """Bar length and safe-workspace limits as parameters (report 3, DESIGN 6); the Workspace."""
-    d = node.declare_parameter
-    d("bar_length", 0.1524, describe("linkage bar length L_b [m] (DESIGN 6)", 0.01, 1.0, read_only=True))
-    d("lambda_min", math.radians(10.0), describe("lambda_A, lambda_B lower bound [rad] (report 3)", 0.0, math.pi, read_only=True))
-    d("lambda_max", math.radians(150.0), describe("lambda_A, lambda_B upper bound [rad] (report 3)", 0.0, math.pi, read_only=True))
-    d("alpha_min", math.radians(20.0), describe("alpha lower bound [rad] (report 3, DESIGN 6)", 0.0, math.pi / 2, read_only=True))
-    for joint in ("a", "b"):
-        d(f"theta_{joint}_min", -math.pi / 2, describe(f"theta_{joint} lower limit [rad]", -math.pi, math.pi, read_only=True))
-        d(f"theta_{joint}_max", math.pi / 2, describe(f"theta_{joint} upper limit [rad]", -math.pi, math.pi, read_only=True))
-    v = {name: node.get_parameter(name).value for name in ("bar_length",) + WORKSPACE_PARAMETERS}
+    """Bar length and safe-workspace limits as parameters (report 3, DESIGN 6; the schema
+    ``parameters/workspace.yaml``); the Workspace."""
+    v = declare_schema(node, package_schema(__package__, "workspace"))
     limits = WorkspaceLimits(
         lambda_a_min=v["lambda_min"], lambda_a_max=v["lambda_max"], lambda_b_min=v["lambda_min"],
         lambda_b_max=v["lambda_max"], alpha_min=v["alpha_min"], theta_a_min=v["theta_a_min"],
