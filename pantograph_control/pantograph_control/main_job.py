@@ -474,6 +474,14 @@ class MainJob:
 
     def _start_experiment_processes(self, experiment: Experiment) -> None:
         ns = "/pantograph/"
+        # the previous experiment's node processes gone from the graph first (what they sent has
+        # been taken meanwhile), then its controller/state forgotten: the readiness below must be
+        # the new controller's answer, not a late one of the old (a fresh controller whose estimates
+        # never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at load 15)
+        writers = ("cmd_voltage", "controller/state", "state_estimate")
+        self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
+                      "the previous experiment's node processes to leave the graph")
+        self.data.controller_mode, self.data.controller_stamp = "", 0.0
         started = self.now
         if experiment.open_loop is not None:
             self._start_process("open_loop", self.open_loop_params(experiment))
