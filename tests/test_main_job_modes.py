@@ -18,7 +18,7 @@ import pytest
 
 
 def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_once():
-    from pantograph_control.main_job import combined_table
+    from pantograph_control.results_table import combined_table
 
     def row(experiment, metric, ours, passed=None, core=False):
         return {"experiment": experiment, "section": "5.3", "metric": metric, "report": "r", "ours": ours,

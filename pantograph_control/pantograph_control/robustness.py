@@ -33,7 +33,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from pantograph_common import report
-from pantograph_control.main_job import DEG, Experiment, MainJob, Recorder, joint_step, tracking
+from pantograph_control.experiments import DEG, Experiment, joint_step, tracking
+from pantograph_control.main_job import MainJob, Recorder
 
 CONTROLLERS = ("pv", "state_feedback_place", "state_feedback_lq", "mpc")
 OBSERVERS = ("derivative", "luenberger", "kalman")

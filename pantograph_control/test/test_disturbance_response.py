@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pantograph_control import disturbance_response as dr
-from pantograph_control.main_job import DISTURBANCE_TOLERANCE, NOISE_FACTOR
+from pantograph_control.experiments import DISTURBANCE_TOLERANCE, NOISE_FACTOR
 
 
 def test_sine_amplitude_recovers_a_known_component():

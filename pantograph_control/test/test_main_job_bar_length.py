@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from pantograph_control.bringup import default_params_file
-from pantograph_control.main_job import bar_length_in, bar_length_note, experiments
+from pantograph_control.experiments import experiments
+from pantograph_control.main_job import bar_length_in, bar_length_note
 from pantograph_kinematics.kinematics import Linkage, inches_to_m, inverse_kinematics
 from pantograph_kinematics.workspace import Workspace
 

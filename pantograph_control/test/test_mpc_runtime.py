@@ -224,7 +224,7 @@ def test_lq_tracking_command_matches_the_unconstrained_mpc_on_a_steady_ramp():
 
 # --------------------------------------------------------------------------- main job metric
 def test_corner_error_takes_the_largest_error_near_a_corner():
-    from pantograph_control.main_job import corner_error
+    from pantograph_control.experiments import corner_error
 
     square = np.array([[0.0, 0.0], [0.025, 0.0], [0.025, 0.025], [0.0, 0.025]])
     reference = np.array([[0.0125, 0.0], [0.024, 0.001], [0.025, 0.0125], [0.001, 0.0245]])
