@@ -208,30 +208,36 @@ def main_job_runs(tmp_path_factory):
     Each run's rows and data."""
     import rclpy
 
+    from pantograph_control import experiments as ex
     from pantograph_control import main_job as mj
 
     rclpy.try_shutdown()  # MainJob initialises rclpy itself
     runs = {}
     def short_mpc_circle():
-        return mj.tracking("circle", controller="mpc", section="7.2.2", report="", revolutions=0.25)
+        return ex.tracking("circle", controller="mpc", section="7.2.2", report="", revolutions=0.25)
 
-    for key, names in (("alone", ["PV step"]), ("after", ["circle with kalman + LQ", "PV step"]),
-                       ("square first", ["square with kalman + LQ", "MPC step"]),
-                       ("mpc first", ["MPC step", "square with kalman + LQ"]),
-                       ("mpc circle twice", [short_mpc_circle, short_mpc_circle])):
-        job = mj.MainJob(pathlib.Path(tmp_path_factory.mktemp(key.replace(" ", "_"))), record=False)
-        try:
-            chosen = [name() if callable(name) else mj.selected(mj.experiments(), [name], None)[0]
-                      for name in names]  # in this order
-            runs[key] = []
-            for experiment in chosen:
-                rows = job.run(experiment)
-                runs[key].append((experiment.name, {r.metric: r.ours for r in rows}, job._t0, job._t1, job.segment,
-                                  experiment.start_pose))
-        finally:
-            job.close()
-    yield runs
-    rclpy.init()  # the session's context, for the tests after these
+    try:
+        for key, names in (("alone", ["PV step"]), ("after", ["circle with kalman + LQ", "PV step"]),
+                           ("square first", ["square with kalman + LQ", "MPC step"]),
+                           ("mpc first", ["MPC step", "square with kalman + LQ"]),
+                           ("mpc circle twice", [short_mpc_circle, short_mpc_circle])):
+            job = mj.MainJob(pathlib.Path(tmp_path_factory.mktemp(key.replace(" ", "_"))), record=False)
+            try:
+                chosen = [name() if callable(name) else mj.selected(ex.experiments(), [name], None)[0]
+                          for name in names]  # in this order
+                runs[key] = []
+                for experiment in chosen:
+                    rows = job.run(experiment)
+                    runs[key].append((experiment.name, {r.metric: r.ours for r in rows}, job._t0, job._t1,
+                                      job.segment, experiment.start_pose))
+            finally:
+                job.close()
+        yield runs
+    finally:
+        # the session's context again for the tests after these, whatever happened here (a failure
+        # that left rclpy shut down failed ~150 later tests with NotInitializedException)
+        rclpy.try_shutdown()
+        rclpy.init()
 
 
 def same_figures(alone: dict, after: dict, what: str) -> None:
