@@ -53,6 +53,23 @@ static inline double friction_at(const Friction *f, double w)
     return (f->static_v - fall) * s;
 }
 
+/* FrictionCompensation.toward_at */
+static inline double friction_toward(const Friction *f, double w, double direction, double smoothing)
+{
+    double speed = fabs(w);
+    double drop = f->static_v - f->coulomb_v;
+    double fall;
+    if (f->stribeck_velocity > 0) {
+        double r = speed / f->stribeck_velocity;
+        fall = drop * ((1.0 < r) ? 1.0 : r); /* min(r, 1.0) */
+    } else {
+        fall = drop;
+    }
+    double s = direction / smoothing;
+    s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
+    return (f->static_v - fall) * s;
+}
+
 static int load_friction(PyObject *o, Friction *f)
 {
     if (o == Py_None) {
@@ -456,7 +473,7 @@ typedef struct {
     PyObject *owner, *out_obj, *arrays;
     int law;
     /* _Base */
-    double ts, gk[2], tau[2], lead[2], dead_zone, dz_thr, decay, lim;
+    double ts, gk[2], tau[2], lead[2], dead_zone, dz_thr, decay, lim, track_smoothing;
     int feedforward;
     Friction fr;
     double *err, *uns, *out, *fv, *integ;
@@ -495,7 +512,7 @@ static void ControllerCore_dealloc(ControllerCore *self)
 /* ControllerCore(owner, law, base, law_coefficients, (error, unsaturated, saturated, out,
  *                friction_voltage, integrator|None))
  * base = (ts, gk2, tau2, lead2, feedforward, friction|None, dead_zone, dead_zone_threshold, decay,
- *         voltage_limit); law "p": (kp2); "pv": (kp2, kv2); "sf": (k1_2, k2_2, ki2, integral_mode,
+ *         voltage_limit, tracking_direction_smoothing); law "p": (kp2); "pv": (kp2, kv2); "sf": (k1_2, k2_2, ki2, integral_mode,
  *         anti_windup, back_calculation_gain, integrator_deadband, reference_jump) */
 static int ControllerCore_init(ControllerCore *self, PyObject *args, PyObject *kwds)
 {
@@ -504,8 +521,8 @@ static int ControllerCore_init(ControllerCore *self, PyObject *args, PyObject *k
     int ff;
     if (!PyArg_ParseTuple(args, "OsOOO!", &owner, &law, &base, &lawc, &PyTuple_Type, &arrays))
         return -1;
-    if (!PyArg_ParseTuple(base, "dOOOpOdddd", &self->ts, &gk, &tau, &lead, &ff, &fr, &self->dead_zone,
-                          &self->dz_thr, &self->decay, &self->lim))
+    if (!PyArg_ParseTuple(base, "dOOOpOddddd", &self->ts, &gk, &tau, &lead, &ff, &fr, &self->dead_zone,
+                          &self->dz_thr, &self->decay, &self->lim, &self->track_smoothing))
         return -1;
     if (parse_floats(gk, self->gk, 2) || parse_floats(tau, self->tau, 2) || parse_floats(lead, self->lead, 2) ||
         load_friction(fr, &self->fr))
@@ -690,10 +707,11 @@ static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *a
         u0 += (tau[0] * ra0 + w0) / gk[0];
         u1 += (tau[1] * ra1 + w1) / gk[1];
         if (self->fr.on) {
-            w0 = v0 + ra0 * lead[0];
-            w1 = v1 + ra1 * lead[1];
-            double f0 = friction_at(&self->fr, w0);
-            double f1 = friction_at(&self->fr, w1);
+            double q0 = v0 + ra0 * lead[0];
+            double q1 = v1 + ra1 * lead[1];
+            double sm = self->track_smoothing;
+            double f0 = w0 == 0.0 ? friction_at(&self->fr, q0) : friction_toward(&self->fr, q0, w0, sm);
+            double f1 = w1 == 0.0 ? friction_at(&self->fr, q1) : friction_toward(&self->fr, q1, w1, sm);
             self->fv[0] = f0;
             self->fv[1] = f1;
             u0 += f0;

@@ -84,6 +84,10 @@ STICTION_DEFAULTS: dict[str, float] = {
     "dead_zone_threshold": math.radians(0.3),
     "integrator_deadband": math.radians(0.3),
 }
+#: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
+#: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
+#: (0.2 rad/s^2) 25 ms.
+TRACKING_DIRECTION_SMOOTHING = 0.005
 #: Static-friction voltage the model-based observers assume by default (report 4.3: 0.25 V).
 OBSERVER_DEAD_ZONE = report.DEAD_ZONE_V
 #: Friction the model-based observers' prediction takes off the applied voltage by default: the
@@ -207,7 +211,7 @@ class _Base:
             fr = self.friction
             friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
             base = (self.ts, self._gk, self._tau, self._lead, self.feedforward, friction, self.dead_zone,
-                    self.dead_zone_threshold, self._decay, self.voltage_limit)
+                    self.dead_zone_threshold, self._decay, self.voltage_limit, TRACKING_DIRECTION_SMOOTHING)
             integrator = getattr(self, "integrator", None)
             arrays = (self.error, self.unsaturated, self.saturated, self._u, self.friction_voltage,
                       np.zeros(2) if integrator is None else integrator)
@@ -305,11 +309,14 @@ class _Base:
             if fr is not None:
                 # friction where the joint will be then: the estimated velocity carried over the lead
                 # with the reference's acceleration (not the reference velocity: a joint that sticks
-                # does not move at it, and the friction's falling branch is negative damping)
-                w0 = v0 + ra0 * lead[0]
-                w1 = v1 + ra1 * lead[1]
-                f0 = fr.voltage_at(w0)
-                f1 = fr.voltage_at(w1)
+                # does not move at it, and the friction's falling branch is negative damping). While
+                # the reference moves, in the direction it moves (w0, w1 above: its velocity then),
+                # the full static friction when the joint is at rest (break-away at reversals)
+                q0 = v0 + ra0 * lead[0]
+                q1 = v1 + ra1 * lead[1]
+                sm = TRACKING_DIRECTION_SMOOTHING
+                f0 = fr.voltage_at(q0) if w0 == 0.0 else fr.toward_at(q0, w0, sm)
+                f1 = fr.voltage_at(q1) if w1 == 0.0 else fr.toward_at(q1, w1, sm)
                 fv = self.friction_voltage
                 fv[0] = f0
                 fv[1] = f1

@@ -77,6 +77,32 @@ class FrictionCompensation:
         s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
         return (self.static_v - fall) * s
 
+    def toward(self, velocity: Any, direction: Any, smoothing: float) -> np.ndarray:
+        """:meth:`toward_at` of arrays of velocities and directions [rad/s] (V)."""
+        speed = np.abs(np.asarray(velocity, dtype=float))
+        if self.stribeck_velocity > 0:
+            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+        else:
+            fall = np.full_like(speed, self.static_v - self.coulomb_v)
+        return (self.static_v - fall) * np.clip(np.asarray(direction, dtype=float) / smoothing, -1.0, 1.0)
+
+    def toward_at(self, w: float, direction: float, smoothing: float) -> float:
+        """The friction a joint at velocity ``w`` [rad/s] must overcome to move in the direction of
+        ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at ``|w|`` (the full
+        ``static_v`` at rest, the break-away), its sign that of ``direction``, smoothed linearly over
+        ``|direction| < smoothing`` [rad/s]. A tracking law's compensation: at a velocity reversal
+        of its reference it drives the joint through the static friction in the new direction at
+        once, where :meth:`voltage_at` of a joint at rest gives 0 V."""
+        speed = abs(w)
+        drop = self.static_v - self.coulomb_v
+        if self.stribeck_velocity > 0:
+            fall = drop * min(speed / self.stribeck_velocity, 1.0)
+        else:
+            fall = drop
+        s = direction / smoothing
+        s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+        return (self.static_v - fall) * s
+
 
 def without_compensation(applied, sent, current) -> list[float]:
     """The voltage ``applied`` to each joint (V) less the friction compensation it carries: the

@@ -225,6 +225,36 @@ def test_factory_refuses_designs_unstable_at_the_rate():
         make_controller("state_feedback_lq", {}, observer="magic")
 
 
+@pytest.mark.parametrize("reference_code", [False, True], ids=["kernel", "python"])
+def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(reference_code):
+    """While the reference moves, the friction compensation has the sign of the reference's velocity
+    when the command acts and the curve's magnitude at the estimated velocity: a joint at rest gets
+    the full static friction (break-away at a velocity reversal, where the curve at rest gives 0 V);
+    at a set point (reference velocity 0) it is the curve at the estimated velocity, as before."""
+    from pantograph_control.controllers import TRACKING_DIRECTION_SMOOTHING
+    from pantograph_control.friction import FrictionCompensation
+
+    m = ServoModel()
+    fr = FrictionCompensation()
+    c = make_controller("state_feedback_lq", {"dead_zone": 0.0, "feedforward": True, "reference_mode": "error"},
+                        m, 1000.0, observer="kalman")
+    if reference_code:
+        c.use_reference()
+    c.reset((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    zero = (0.0, 0.0)
+    # joint A at rest, its reference just reversed to +0.01 rad/s; joint B at rest, reference -0.05
+    c.compute(zero, (0.01, -0.05), zero, zero, zero)
+    assert c.friction_voltage.tolist() == pytest.approx([fr.static_v, -fr.static_v])
+    assert fr.voltage_at(0.0) == 0.0  # what the curve at the estimated velocity gave
+    # within the smoothing of the direction: a share of it; moving joints: the curve's magnitude there
+    c.compute(zero, (0.5 * TRACKING_DIRECTION_SMOOTHING, 0.03), zero, zero, (0.04, -0.03))
+    assert c.friction_voltage[0] == pytest.approx(0.5 * abs(fr.voltage_at(0.04)))
+    assert c.friction_voltage[1] == pytest.approx(abs(fr.voltage_at(0.03)))  # the reference's sign
+    # a set point: the curve at the estimated velocity carried over the lead (0 V at rest)
+    c.compute(zero, zero, zero, zero, (0.04, 0.0))
+    assert c.friction_voltage.tolist() == pytest.approx([fr.voltage_at(0.04), 0.0])
+
+
 def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_velocity():
     """u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
     computation plus the plant delay), plus the friction curve at the estimated velocity carried

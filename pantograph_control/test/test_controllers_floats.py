@@ -66,8 +66,13 @@ class Reference:
         if c.feedforward:
             lead = c.feedforward_lead
             u = u + (c.tau * ra + (rv + ra * lead)) / c.gain_k
-            if c.friction is not None:  # friction at the estimated velocity carried over the lead
-                u = u + c.friction.voltage(v + ra * lead)
+            if c.friction is not None:  # friction at the estimated velocity carried over the lead,
+                # in the direction of the reference's velocity then while that is not 0
+                from pantograph_control.controllers import TRACKING_DIRECTION_SMOOTHING
+
+                w, q = v + ra * lead, rv + ra * lead
+                u = u + np.where(q == 0.0, c.friction.voltage(w),
+                                 c.friction.toward(w, q, TRACKING_DIRECTION_SMOOTHING))
         dz = c.dead_zone
         if self.pending is not None:
             target, self.pending = self.pending, None
