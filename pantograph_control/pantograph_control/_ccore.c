@@ -479,7 +479,7 @@ typedef struct {
     double *err, *uns, *out, *fv, *integ;
     npy_bool *sat;
     /* laws */
-    double kp[2], kv[2], k1[2], k2[2], ki[2], kb, db, ref_jump;
+    double kp[2], kv[2], k1[2], k2[2], ki[2], kb, db, ref_jump, dbt;
     int integral_mode, aw;
     /* state */
     int has_pending, offset_on, has_prev;
@@ -513,7 +513,8 @@ static void ControllerCore_dealloc(ControllerCore *self)
  *                friction_voltage, integrator|None))
  * base = (ts, gk2, tau2, lead2, feedforward, friction|None, dead_zone, dead_zone_threshold, decay,
  *         voltage_limit, tracking_direction_smoothing); law "p": (kp2); "pv": (kp2, kv2); "sf": (k1_2, k2_2, ki2, integral_mode,
- *         anti_windup, back_calculation_gain, integrator_deadband, reference_jump) */
+ *         anti_windup, back_calculation_gain, integrator_deadband, reference_jump,
+ *         integrator_deadband_tracking) */
 static int ControllerCore_init(ControllerCore *self, PyObject *args, PyObject *kwds)
 {
     PyObject *owner, *base, *lawc, *arrays, *gk, *tau, *lead, *fr;
@@ -542,8 +543,8 @@ static int ControllerCore_init(ControllerCore *self, PyObject *args, PyObject *k
         PyObject *k1, *k2, *ki;
         int integral;
         self->law = LAW_SF;
-        if (!PyArg_ParseTuple(lawc, "OOOpiddd", &k1, &k2, &ki, &integral, &self->aw, &self->kb, &self->db,
-                              &self->ref_jump) ||
+        if (!PyArg_ParseTuple(lawc, "OOOpidddd", &k1, &k2, &ki, &integral, &self->aw, &self->kb, &self->db,
+                              &self->ref_jump, &self->dbt) ||
             parse_floats(k1, self->k1, 2) || parse_floats(k2, self->k2, 2) || parse_floats(ki, self->ki, 2))
             return -1;
         self->integral_mode = integral;
@@ -789,12 +790,13 @@ static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *a
     self->out[0] = us0;
     self->out[1] = us1;
     if (self->law == LAW_SF) { /* StateFeedbackController._post */
-        double db = self->db, ts = self->ts, x0, x1;
+        double db = self->db, dbt = self->dbt, ts = self->ts, x0, x1;
         const double *ki = self->ki;
-        if (db > 0.0) {
-            if (fabs(e0) < db)
+        if (db > 0.0 || dbt > 0.0) { /* the set point's deadband, or the one while the reference moves */
+            int m0 = rv0 != 0.0 || ra0 != 0.0, m1 = rv1 != 0.0 || ra1 != 0.0;
+            if (fabs(e0) < (m0 ? dbt : db))
                 e0 = 0.0;
-            if (fabs(e1) < db)
+            if (fabs(e1) < (m1 ? dbt : db))
                 e1 = 0.0;
         }
         if (self->aw == AW_CONDITIONAL) {

@@ -24,7 +24,8 @@ def _schema_text(name: str) -> str:
 
 #: Design keys ``controller/configure`` accepts per controller (its parameters' and the builders'
 #: other options: given gains, anti-windup, friction compensation, ...).
-_STATE_FEEDBACK_KEYS = {"kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband", "feedforward_lead",
+_STATE_FEEDBACK_KEYS = {"kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband",
+                        "integrator_deadband_tracking", "feedforward_lead",
                         "friction_static", "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing"}
 
 

@@ -84,6 +84,14 @@ STICTION_DEFAULTS: dict[str, float] = {
     "dead_zone_threshold": math.radians(0.3),
     "integrator_deadband": math.radians(0.3),
 }
+#: Integrator deadband while the reference moves (``integrator_deadband_tracking``), per observer
+#: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
+#: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
+#: error last fell below it, a stale offset the position error then balances (1-2 mrad on the 2 cm
+#: circle). Luenberger: integrated in full. Kalman: the deadband kept (its estimate runs ahead of a
+#: joint stuck in the friction, and integrating that error made the circle worse: 1.30 -> 1.59 mm
+#: RMS with LQ); derivative: kept (no friction compensation there, not measured).
+TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": None}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
 #: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
 #: (0.2 rad/s^2) 25 ms.
@@ -198,6 +206,7 @@ class _Base:
         self._pending: tuple[float, float] | None = None
         self._offset_on = False
         self._row = np.zeros(2)  # scratch of the slow input path
+        self._moving = (False, False)  # per joint: the reference of the last call moves (velocity or acceleration)
 
     # -- compiled kernel (_ccore.c: the same arithmetic on the gains computed here, bit for bit)
     @property
@@ -297,6 +306,7 @@ class _Base:
             ref_position, ref_velocity, ref_acceleration, position, velocity)
         e0 = r0 - y0
         e1 = r1 - y1
+        self._moving = (rv0 != 0.0 or ra0 != 0.0, rv1 != 0.0 or ra1 != 0.0)
         u0, u1 = self._law(e0, e1, rv0, rv1, y0, y1, v0, v1)
         if self.feedforward:
             tau, gk, lead = self._tau, self._gk, self._lead
@@ -528,6 +538,7 @@ class StateFeedbackController(_Base):
     def __init__(self, kx: Sequence[float] | np.ndarray, ki: float | Sequence[float], ts: float,
                  model=None, *, reference_mode: str = "integral", anti_windup: str = "conditional",
                  back_calculation_gain: float = 20.0, integrator_deadband: float = 0.0,
+                 integrator_deadband_tracking: float | None = None,
                  reference_jump: float = math.radians(0.5), **kw: Any) -> None:
         super().__init__(ts, model, **kw)
         kx_arr = np.asarray(kx, dtype=float)
@@ -550,6 +561,8 @@ class StateFeedbackController(_Base):
         self.anti_windup = anti_windup
         self.back_calculation_gain = _num("back_calculation_gain", back_calculation_gain, 0.0)
         self.integrator_deadband = _num("integrator_deadband", integrator_deadband, 0.0)
+        self.integrator_deadband_tracking = (self.integrator_deadband if integrator_deadband_tracking is None else
+                                             _num("integrator_deadband_tracking", integrator_deadband_tracking, 0.0))
         self.reference_jump = _num("reference_jump", reference_jump, 0.0)
         self._reference_prev: tuple[float, float, float, float] | None = None  # r_A, r_B, w_A, w_B
         self.integrator = np.zeros(2)  # xi (rad s)
@@ -565,7 +578,8 @@ class StateFeedbackController(_Base):
     def _core_law(self):
         aw = ("conditional", "back_calculation", "none").index(self.anti_windup)
         return "sf", (self._k1f, self._k2f, self._kif, self.reference_mode == "integral", aw,
-                      self.back_calculation_gain, self.integrator_deadband, self.reference_jump)
+                      self.back_calculation_gain, self.integrator_deadband, self.reference_jump,
+                      self.integrator_deadband_tracking)
 
     def _reset_extra(self) -> None:
         self.integrator[:] = 0.0
@@ -628,11 +642,12 @@ class StateFeedbackController(_Base):
         return t0, t1
 
     def _post(self, e0, e1, us0, us1, un0, un1, s0, s1):
-        db = self.integrator_deadband
-        if db > 0.0:
-            if abs(e0) < db:
+        db, dbt = self.integrator_deadband, self.integrator_deadband_tracking
+        moving = self._moving
+        if db > 0.0 or dbt > 0.0:  # the deadband at a set point, or the one while the reference moves
+            if abs(e0) < (dbt if moving[0] else db):
                 e0 = 0.0
-            if abs(e1) < db:
+            if abs(e1) < (dbt if moving[1] else db):
                 e1 = 0.0
         xi, ts = self._xi, self.ts
         aw = self.anti_windup
@@ -808,13 +823,14 @@ def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None
     (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given gains kx, ki."""
     models, ts, p, obs = _prepare(name, params, model, rate, observer)
     sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup", "back_calculation_gain",
-                         "integrator_deadband", "reference_jump"}
+                         "integrator_deadband", "integrator_deadband_tracking", "reference_jump"}
     if name == "state_feedback_place":
         p = _split_params(p, sf_keys | {"poles"}, "state_feedback_place controller")
     else:
         p = _split_params(p, sf_keys | {"q", "r", "alpha", "bandwidth"}, "state_feedback_lq controller")
     check = bool(p.pop("check_discrete", True))
     p.setdefault("integrator_deadband", STICTION_DEFAULTS["integrator_deadband"])
+    p.setdefault("integrator_deadband_tracking", TRACKING_INTEGRATOR_DEADBAND[obs])
     runtime = {k: v for k, v in p.items() if k not in {"kx", "ki", "method", "poles", "q", "r", "alpha", "bandwidth"}}
     StateFeedbackController([1.0, 1.0], -1.0, ts, models, **runtime)  # cheap check of the runtime options first
     if "kx" in p or "ki" in p:

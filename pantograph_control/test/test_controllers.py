@@ -255,6 +255,32 @@ def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(
     assert c.friction_voltage.tolist() == pytest.approx([fr.voltage_at(0.04), 0.0])
 
 
+def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_while_tracking():
+    """The integrator deadband (0.3 deg, STICTION_DEFAULTS) holds at a set point; while the reference
+    moves it is ``integrator_deadband_tracking``: 0 with the Luenberger observer (the error is
+    integrated in full along a path), the deadband itself with the Kalman filter."""
+    from pantograph_control.controllers import STICTION_DEFAULTS
+
+    small = 0.5 * STICTION_DEFAULTS["integrator_deadband"]
+    zero = (0.0, 0.0)
+    for observer, integrates in (("luenberger", True), ("kalman", False)):
+        c = make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error"},
+                            ServoModel(), 1000.0, observer=observer)
+        assert c.integrator_deadband == pytest.approx(STICTION_DEFAULTS["integrator_deadband"])
+        c.reset(zero, zero, zero)
+        c.compute((small, small), zero, zero, zero, zero)  # (bumpless first tick)
+        held = c.integrator.copy()
+        c.compute((small, small), zero, zero, zero, zero)  # a set point: held on both joints
+        assert c.integrator.tolist() == held.tolist()
+        c.compute((small, small), (0.1, 0.0), zero, zero, zero)  # joint A's reference moves
+        assert bool(c.integrator[0] > held[0]) is integrates
+        assert c.integrator[1] == held[1]
+    c = make_controller("state_feedback_lq", {"integrator_deadband_tracking": 0.01}, ServoModel(), 1000.0)
+    assert c.integrator_deadband_tracking == 0.01
+    with pytest.raises(DesignError, match="integrator_deadband_tracking"):
+        make_controller("state_feedback_lq", {"integrator_deadband_tracking": -1.0}, ServoModel(), 1000.0)
+
+
 def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_velocity():
     """u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
     computation plus the plant delay), plus the friction curve at the estimated velocity carried

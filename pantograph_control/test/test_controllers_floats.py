@@ -97,7 +97,9 @@ class Reference:
         saturated = np.abs(u) > lim
         u_sat = np.clip(u, -lim, lim)
         if self.kind == "sf":
-            ei = np.where(np.abs(e) < c.integrator_deadband, 0.0, e) if c.integrator_deadband > 0 else e
+            # the deadband at a set point, or the one while the reference moves (velocity or acceleration)
+            db = np.where((rv != 0.0) | (ra != 0.0), c.integrator_deadband_tracking, c.integrator_deadband)
+            ei = np.where(np.abs(e) < db, 0.0, e)
             if c.anti_windup == "conditional":
                 ei = np.where(saturated & ((-c.ki * ei) * u > 0.0), 0.0, ei)
                 self.xi = self.xi + ei * c.ts
@@ -125,6 +127,10 @@ def run_against_reference(ctrl, steps=2000, seed=0):
         # errors from well inside the dead-zone threshold (0.005 rad) to large ones
         y = r - rng.normal(0.0, 1.0, 2) * 10.0 ** rng.uniform(-4.0, 0.0, 2)
         rv, ra, v = rng.normal(0.0, 2.0, 2), rng.normal(0.0, 20.0, 2), rng.normal(0.0, 2.0, 2)
+        if k % 3 == 0:  # a set point on both joints (no reference velocity or acceleration), or on A alone
+            rv[:], ra[:] = 0.0, 0.0
+        elif k % 7 == 1:
+            rv[0], ra[0] = 0.0, 0.0
         u = ctrl.compute(r, rv, ra, y, v)
         u_ref, sat_ref, unsat_ref, e_ref = ref.compute(r, rv, ra, y, v)
         np.testing.assert_array_equal(ctrl.saturated, sat_ref)
@@ -160,11 +166,12 @@ def _cases():
                                                         dead_zone=0.2, **COMMON)
     for aw in ("conditional", "back_calculation", "none"):
         for mode, ff in (("integral", False), ("error", False), ("error", True)):
-            for db in (0.0, 0.003):
-                yield f"sf {aw} {mode} ff={ff} db={db}", lambda aw=aw, mode=mode, ff=ff, db=db: \
+            for db, dbt in ((0.0, None), (0.003, None), (0.003, 0.0), (0.0, 0.002)):
+                yield f"sf {aw} {mode} ff={ff} db={db} dbt={dbt}", lambda aw=aw, mode=mode, ff=ff, db=db, dbt=dbt: \
                     StateFeedbackController([[117.64, 2.7035], [95.0, 2.1]], [-1170.7, -900.0], TS, MODELS,
                                             reference_mode=mode, anti_windup=aw, feedforward=ff,
-                                            integrator_deadband=db, dead_zone=0.2, **COMMON)
+                                            integrator_deadband=db, integrator_deadband_tracking=dbt,
+                                            dead_zone=0.2, **COMMON)
     # the factory designs as the nodes build them (report defaults, stiction handling on)
     for name in ("state_feedback_place", "state_feedback_lq"):
         yield f"{name} (factory)", lambda name=name: make_controller(
