@@ -20,6 +20,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/ResetSimulation.srv"
   "srv/SetDisturbance.srv"
   "action/FollowPath.action"
+  "action/ExecuteJob.action"
   DEPENDENCIES std_msgs geometry_msgs nav_msgs
 )
 

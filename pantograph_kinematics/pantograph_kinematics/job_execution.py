@@ -45,7 +45,6 @@ from .job import EXACT_STOP, FORMATS, Arc, Job, JobError, Line, ProgramStop, Sou
 from .job_input import parse_job
 from .placement import PLACEMENT_MODES, Placement, place_job
 from .planner import TANGENT_TOLERANCE, JobPlan, contour_error, joint_voltages, plan_job
-from .paths.time_law import PathLimits
 from .paths.trajectory import Trajectory, _build
 from .workspace import Workspace
 
@@ -246,14 +245,13 @@ class _MappedSegment:
 @dataclass(eq=False)
 class Phase:
     """What the generator runs: ``trajectory`` along ``plan`` under ``tmap`` (``kind``: approach,
-    run, stop, resume). ``final``: whether the job is done when it ends (False: a pause, or
-    the next phase follows)."""
+    run, stop, resume); ``is_job``: on the job's plan (False: the approach's)."""
 
     kind: str
     plan: JobPlan
     tmap: TimeMap
     trajectory: Trajectory
-    is_job: bool  # on the job's plan (not the approach)
+    is_job: bool
 
     def tau(self, t: float) -> float:
         return self.tmap.tau(t)

@@ -44,6 +44,18 @@ The plant went on for the driver's watchdog time after that measurement (the las
 so when the measurements come back (the first ``end_effector`` after the loss) the reference is
 set to where the end effector is then: nothing moves until the next path. With ``use_sim_time`` node time stops with the simulator's /clock, so a dead simulator
 is a clock jump at its restart instead.
+
+CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob; issue 17 item 3) are wired here to the pure
+core :mod:`~pantograph_kinematics.job_execution`: the goal is checked, parsed, placed and planned
+in a worker thread (the executor goes on), a refusal names the line and column and nothing
+moves; then each phase of the job (the approach, the plan between program stops, a stop along
+the path, a resume) runs as any other path (``path``, ``reference/ee``), a stop spliced onto the
+moving reference at the instant it is computed (no lead, no hold). The reference timer hands the
+phase time to the job (its tool events go out on ``tool`` and ``tool/pen``), ``end_effector``
+gives the contour-error samples and ``controller/state`` (decoded only during a job) the
+saturation. Feedback and the checks for cancel, pause, replacement and the phase's end run every
+``JOB_FEEDBACK_PERIOD`` of node time. ``execute_job/pause`` (std_srvs/SetBool) pauses (true) and
+resumes (false). Another path, another job or a ``stop`` aborts the running job (tool off, pen up).
 """
 from __future__ import annotations
 
@@ -58,12 +70,18 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from builtin_interfaces.msg import Time as TimeMsg
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
 
-from pantograph_msgs.action import FollowPath
-from pantograph_msgs.msg import PathSpec
+from pantograph_common.model import PlantModel
+
+from pantograph_msgs.action import ExecuteJob, FollowPath
+from pantograph_msgs.msg import ControllerState, PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
+from .job import JobError
+from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepare_job
 from .kinematics import Linkage
 from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
 from .path_spec import PathRequest, build_trajectory
@@ -193,6 +211,21 @@ class TrajectoryGeneratorNode(Node):
         self._quiet = True  # idle: nothing is published until the next path
         self._interrupted: tuple | None = None  # (the trajectory a clock jump stopped, why)
         self.last_refusal = ""
+        self._splice = False  # the running path continues a moving reference (no late start)
+        # CNC jobs (execute_job): the job's tool outputs, the one job running, the planner's model
+        self._job: _JobRun | None = None
+        self._model = PlantModel()
+        self.tool_pub = self.create_publisher(Bool, "tool", LATCHED_QOS)
+        self.pen_pub = self.create_publisher(Bool, "tool/pen", LATCHED_QOS)
+        self._tool_state = {"spindle": None, "pen": None}
+        self._publish_tool("spindle", False)
+        self._publish_tool("pen", False)
+        # raw, decoded only while a job runs: whether the command was saturated
+        self.create_subscription(ControllerState, "controller/state", self._on_controller_state, CONTROL_QOS, raw=True)
+        self.create_service(SetBool, "execute_job/pause", self._on_pause)
+        self._job_action = ActionServer(self, ExecuteJob, "execute_job", execute_callback=self._execute_job,
+                                        goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                        cancel_callback=lambda _goal: CancelResponse.ACCEPT)
 
     # ------------------------------------------------------------ building paths
     def _now(self) -> float:
@@ -239,16 +272,28 @@ class TrajectoryGeneratorNode(Node):
             self.last_refusal = reason
             self.get_logger().error(f"path refused: {reason}")
             return False, f"refused: {reason}", 0.0
+        self._run(trajectory, path)
+        return (True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s from "
+                f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
+
+    def _run(self, trajectory: Trajectory, path: Path, splice_t0: float | None = None) -> None:
+        """Follow ``trajectory`` (validated) from now on, published once on ``path``.
+        ``splice_t0`` (node time, s): its time 0 is that instant, exactly (it continues a moving
+        reference: no lead, no late start); else t0 leads the publishing (module docstring)."""
         # t0 ahead by the time stamping and publishing the poses takes (rclpy converts each pose:
         # ~7 us here), learnt from the previous paths with a margin
         n = len(path.poses)
         begin = self._now()
         # the stream's instants from the request on (begin + k / rate), so the times at which the
         # path is sampled do not depend on the timer's phase when the request came
-        self._reference_timer.reset()
-        t0 = begin + PUBLISH_LEAD + self._pose_cost * n
+        if splice_t0 is None:
+            self._reference_timer.reset()
+            t0 = begin + PUBLISH_LEAD + self._pose_cost * n
+        else:
+            t0 = splice_t0
         self._stamp_path(path, trajectory, t0)
         with self._lock:
+            self._splice = splice_t0 is not None
             self._rehold = False
             self.trajectory = trajectory
             self.t0 = t0
@@ -262,10 +307,7 @@ class TrajectoryGeneratorNode(Node):
         end = self._now()
         if n > 100 and end > begin:
             self._pose_cost = max(POSE_COST, 1.5 * (end - begin) / n)
-
         self.counters["accepted"] += 1
-        return (True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s from "
-                f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
 
     @staticmethod
     def _path_message(trajectory: Trajectory) -> Path:
@@ -346,6 +388,9 @@ class TrajectoryGeneratorNode(Node):
             if t >= 0.0:
                 rx, ry = trajectory.position_xy(t)
                 self._errors.add(math.hypot(rx - x, ry - y))
+            job = self._job
+            if job is not None and trajectory is job.trajectory and job.phase.is_job:
+                job.samples.append((x, y, job.phase.tau(t)))
 
     def _on_joint_states(self, _msg: bytes) -> None:
         self._joint_states += 1
@@ -399,7 +444,7 @@ class TrajectoryGeneratorNode(Node):
             if self._first_reference:
                 self._first_reference = False
                 path, self._path = self._path, None  # kept only until now: ~1 kB per pose
-                if t > 0.0:  # the lead was too short (or this node's /clock lagged): start now
+                if t > 0.0 and not self._splice:  # the lead was too short (or this node's /clock lagged): start now
                     late, t = t, 0.0
                     self.t0 += late
                     self._quiet_from += late
@@ -407,6 +452,9 @@ class TrajectoryGeneratorNode(Node):
             if t > trajectory.duration:
                 self._finished.set()
         self.last_reference = xy
+        job = self._job
+        if job is not None and trajectory is job.trajectory:
+            self._job_tick(job, t)
         msg = self._reference_msg
         msg.header.stamp = now.to_msg()
         msg.point.x, msg.point.y = xy
@@ -472,6 +520,229 @@ class TrajectoryGeneratorNode(Node):
         result.max_error = errors.max
         result.duration = float(t)
 
+    # ------------------------------------------------------------ CNC jobs (execute_job)
+    def _publish_tool(self, output: str, on: bool) -> None:
+        """Publish a tool output (``spindle``: M3 on / M5 off on ``tool``; ``pen``: down / up on
+        ``tool/pen``) when it changes."""
+        if self._tool_state.get(output) is on:
+            return
+        self._tool_state[output] = on
+        (self.tool_pub if output == "spindle" else self.pen_pub).publish(Bool(data=bool(on)))
+
+    def _job_tick(self, job: _JobRun, t: float) -> None:
+        """On each reference of a job's phase at phase time ``t`` (s): its tool events now due."""
+        phase = job.phase
+        if phase is not None and phase.is_job:
+            for event in job.execution.due_events(phase.tau(t)):
+                self._publish_tool(event.output, event.on)
+
+    def _on_controller_state(self, raw: bytes) -> None:
+        job = self._job
+        if job is None or job.phase is None or not job.phase.is_job or job.state == "paused":
+            return
+        msg = deserialize_message(raw, ControllerState)
+        job.saturation.append((stamp_ns(msg.header.stamp) * 1e-9, bool(msg.saturated[0] or msg.saturated[1])))
+
+    def _start_phase(self, job: _JobRun, phase: Phase, splice_t0: float | None = None) -> None:
+        """Run ``phase`` (a splice continues the moving reference at ``splice_t0``)."""
+        self._run(phase.trajectory, self._path_message(phase.trajectory), splice_t0)
+        with self._lock:
+            job.phase, job.trajectory, job.t0 = phase, phase.trajectory, self.t0
+        if phase.is_job and job.job_start is None:
+            job.job_start = self.t0
+        if job.paused_at is not None:
+            job.paused_total += self.t0 - job.paused_at
+            job.paused_at = None
+
+    def _stop_job_phase(self, job: _JobRun, state: str) -> str:
+        """Decelerate the running phase along its path (re-planned from where it is now)."""
+        with self._lock:
+            now = self._now()
+            phase, t = job.phase, now - job.t0
+        stop = job.execution.stop(phase, t)
+        job.state = state
+        self._start_phase(job, stop, splice_t0=now)
+        return f"stopping along the path within {stop.trajectory.duration:.3f} s"
+
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        job = self._job
+        response.success = False
+        if job is None:
+            response.message = "no job running"
+        elif request.data:
+            if job.state in ("running",) and job.phase is not None and job.phase.is_job:
+                response.success, response.message = True, "pausing: " + self._stop_job_phase(job, "pausing")
+            else:
+                response.message = f"cannot pause while {job.state}"
+        elif job.state == "paused":
+            phase = job.execution.resume(job.stop_tau)
+            job.state = "running"
+            self._start_phase(job, phase)
+            response.success, response.message = True, f"resumed at {job.execution.progress(job.stop_tau):.1%}"
+        else:
+            response.message = f"not paused ({job.state})"
+        return response
+
+    def _settled(self, job: _JobRun, waited: float) -> bool:
+        """Whether the end effector is within ``APPROACH_SETTLE`` of the job's start (in position,
+        as a CNC waits after a rapid before it draws), or ``APPROACH_SETTLE_TIME`` has passed."""
+        start = job.execution.job.start
+        here = self.measured
+        near = here is not None and math.hypot(here[0] - start[0], here[1] - start[1]) <= APPROACH_SETTLE
+        return near or waited >= APPROACH_SETTLE_TIME
+
+    def _drain_samples(self, job: _JobRun) -> None:
+        samples, job.samples = job.samples, []
+        if samples:
+            arr = np.array(samples)
+            job.execution.add_samples(arr[:, :2], arr[:, 2])
+        saturation, job.saturation = job.saturation, []
+        for stamp, saturated in saturation:
+            job.execution.add_saturation(stamp, saturated)
+
+    def _job_result(self, job: _JobRun, result, success: bool, message: str, end: float):
+        self._drain_samples(job)
+        ex = job.execution
+        cycle = (end - job.job_start - job.paused_total) if job.job_start is not None else 0.0
+        fig = ex.figures(cycle)
+        result.success, result.message = success, message
+        result.cycle_time = fig.cycle_time
+        result.lower_bound = ex.plan.lower_bound
+        result.planned_cycle_time = ex.plan.cycle_time
+        result.contour_error_rms, result.contour_error_p95 = fig.contour_error_rms, fig.contour_error_p95
+        result.contour_error_max, result.samples = fig.contour_error_max, fig.samples
+        result.saturation_time, result.corner_deviation = fig.saturation_time, fig.corner_deviation
+        result.planned_corner_deviation = ex.plan.corner_deviation
+        placed = ex.prepared
+        result.scale, result.rotation = placed.scale, placed.rotation
+        result.offset.x, result.offset.y = placed.translation
+        if not success:  # the tool off and up when the job does not end as programmed
+            self._publish_tool("spindle", False)
+            self._publish_tool("pen", False)
+        if self._job is job:
+            self._job = None
+        return result
+
+    async def _in_worker(self, function):
+        """Run ``function`` in a thread (planning takes ~1 s per 1000 motions) while the executor
+        goes on; its result, or its exception raised here."""
+        out: dict = {}
+
+        def work() -> None:
+            try:
+                out["value"] = function()
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                out["error"] = exc
+
+        worker = threading.Thread(target=work, name="execute_job planner", daemon=True)
+        worker.start()
+        while worker.is_alive():
+            await self._sleep(JOB_FEEDBACK_PERIOD)
+        if "error" in out:
+            raise out["error"]
+        return out["value"]
+
+    async def _execute_job(self, goal_handle):
+        result = ExecuteJob.Result()
+        req = goal_handle.request
+        sample_period = self.get_parameter("path_sample_period").value
+        try:
+            goal = make_goal(req.text, req.file, req.format, req.placement, req.scale, req.rotation,
+                             (req.offset.x, req.offset.y), req.margin, req.feed_override, req.path_tolerance)
+            prepared = await self._in_worker(lambda: prepare_job(goal, self.workspace, self._model, sample_period))
+            if self.get_parameter("use_sim_time").value and self.get_clock().now().nanoseconds == 0:
+                raise JobError(None, "no /clock received yet (use_sim_time is true): send the job once time runs")
+            try:
+                start = self._start_point()
+            except ValueError as exc:
+                raise JobError(None, str(exc)) from exc
+            approach = approach_plan(start, prepared.job.start, self.workspace, self._model, sample_period)
+        except (JobError, ValueError, MemoryError) as exc:
+            source = getattr(exc, "source", None)
+            reason = str(exc) if not isinstance(exc, MemoryError) else "job too large: out of memory"
+            result.success, result.message = False, f"refused: {reason}"
+            if source is not None:
+                result.error_line, result.error_column = source.line or 0, source.column or 0
+                result.error_element = source.element or ""
+            self.counters["refused"] += 1
+            self.last_refusal = reason
+            self.get_logger().error(f"job refused: {reason}")
+            goal_handle.abort()
+            return result
+        job = _JobRun(JobExecution(prepared, approach, self._model, sample_period))
+        self._job = job  # a job running before sees its path replaced and aborts
+        first = job.execution.first_phase()
+        job.state = "approach" if not first.is_job else "running"
+        self._start_phase(job, first)
+        plan = job.execution.plan
+        self.get_logger().info(f"job {prepared.job.name}: {len(prepared.job.motions)} motions, planned "
+                               f"{plan.cycle_time:.3f} s (lower bound {plan.lower_bound:.3f} s)")
+        feedback = ExecuteJob.Feedback()
+        while True:
+            await self._sleep(JOB_FEEDBACK_PERIOD)
+            with self._lock:
+                now = self._now()
+                replaced = self._job is not job or self.trajectory is not job.trajectory
+                t = now - job.t0
+            interrupted = self._interrupted
+            if interrupted is not None and interrupted[0] is job.trajectory:
+                goal_handle.abort()
+                return self._job_result(job, result, False, interrupted[1], now)
+            if replaced:
+                goal_handle.abort()
+                return self._job_result(job, result, False, "aborted: another path, another job or "
+                                        "trajectory_generator/stop took over", now)
+            if goal_handle.is_cancel_requested and not job.cancelling:
+                job.cancelling = True
+                if job.state == "paused":
+                    goal_handle.canceled()
+                    return self._job_result(job, result, False, "cancelled while paused (at rest on the path)", now)
+                self._stop_job_phase(job, "stopping")
+                continue
+            phase = job.phase
+            self._drain_samples(job)
+            tau = phase.tau(t)
+            ended = t >= phase.trajectory.duration and job.state != "paused"
+            if ended:
+                end = job.t0 + phase.trajectory.duration
+                if job.cancelling:
+                    goal_handle.canceled()
+                    return self._job_result(job, result, False, "cancelled: decelerated along the path and stopped "
+                                            f"on it at {job.execution.progress(tau):.1%}", end)
+                if phase.kind == "stop":  # a pause came to rest
+                    job.stop_tau, job.state, job.paused_at = tau, "paused", end
+                    if tau >= plan.cycle_time:
+                        job.state = "running"
+                else:
+                    if not phase.is_job and not self._settled(job, now - end):
+                        continue  # the end effector is still coming to rest at the job's start
+                    nxt, why = job.execution.next_phase(phase)
+                    if nxt is not None:
+                        job.state = "running"
+                        self._start_phase(job, nxt)
+                        continue
+                    if why == "done":
+                        for event in job.execution.due_events(math.inf):
+                            self._publish_tool(event.output, event.on)
+                        goal_handle.succeed()
+                        fig_msg = f"job done in {end - job.job_start - job.paused_total:.3f} s"
+                        return self._job_result(job, result, True, fig_msg, end)
+                    job.stop_tau, job.state, job.paused_at = tau, "paused", end  # a program stop (M0/M1)
+                    self.get_logger().info(f"program stop at {job.execution.source(tau)}: paused; resume with "
+                                           "execute_job/pause false")
+                if job.state != "paused" and tau >= plan.cycle_time:  # a pause that ended at the job's end
+                    goal_handle.succeed()
+                    return self._job_result(job, result, True, "job done", end)
+            source = job.execution.source(tau) if phase.is_job else None
+            feedback.line = int(source.line or 0) if source is not None else 0
+            feedback.n = int(source.n) if source is not None and source.n is not None else -1
+            feedback.element = (source.element or "") if source is not None else ""
+            feedback.phase = job.state
+            feedback.progress = job.execution.progress(tau) if phase.is_job else 0.0
+            feedback.contour_error = job.execution.last_error if phase.is_job else math.nan
+            feedback.reference.x, feedback.reference.y = phase.trajectory.position_xy(t)
+            goal_handle.publish_feedback(feedback)
+
     async def _sleep(self, seconds: float) -> None:
         """Await ``seconds`` of node time without blocking the executor."""
         from rclpy.task import Future
@@ -495,6 +766,34 @@ class TrajectoryGeneratorNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
+
+
+#: Period of execute_job's feedback and of its checks (cancel, pause, phase end) [s of node time].
+JOB_FEEDBACK_PERIOD = 0.02
+#: After the approach the job starts once the end effector is this near its start [m] (about one
+#: encoder count at the tip), or after APPROACH_SETTLE_TIME [s] whatever it is.
+APPROACH_SETTLE = 0.3e-3
+APPROACH_SETTLE_TIME = 1.0
+
+
+class _JobRun:
+    """One execute_job goal's run: the pure :class:`JobExecution`, the phase the generator runs
+    (``phase``, ``trajectory``, its node-time start ``t0``), and what the callbacks collect for
+    it (end-effector samples as (x, y, plan time), controller/state saturation)."""
+
+    def __init__(self, execution: JobExecution) -> None:
+        self.execution = execution
+        self.phase: Phase | None = None
+        self.trajectory: Trajectory | None = None
+        self.t0 = 0.0
+        self.samples: list = []
+        self.saturation: list = []
+        self.state = "approach"  # approach, running, stopping, pausing, paused
+        self.cancelling = False
+        self.job_start: float | None = None  # node time the job's first motion started [s]
+        self.paused_at: float | None = None
+        self.paused_total = 0.0
+        self.stop_tau = 0.0  # plan time where the last stop came to rest [s]
 
 
 def main(args: list[str] | None = None) -> int:
