@@ -23,7 +23,8 @@ parsing, placement and planning are :mod:`job_input`, :mod:`placement` and :mod:
   :data:`RAMP_VOLTAGE_TOLERANCE` under the planner's own voltage model
   (:func:`~pantograph_kinematics.planner.joint_voltages`).
 * :class:`JobExecution` holds a job's plan and the state of its run: the phases in order (the
-  plan is cut at its program stops M0/M1: the job pauses there at rest until resumed), the tool
+  plan is cut at its program stops M0/M1, where the job pauses at rest until resumed, and at its
+  tool-down events, where it waits at rest until the end effector is in position), the tool
   events due at a plan time, progress and source line, and the measurements: contour error
   (:func:`~pantograph_kinematics.planner.contour_error`: distance to the programmed lines and
   exact arcs, not to the time-indexed reference), the time in voltage saturation, and the
@@ -363,7 +364,14 @@ class JobExecution:
         self.sample_period = sample_period
         stops = sorted({e.t for e in self.plan.events if e.kind == "stop" and isinstance(e.event, ProgramStop)
                         and 0.0 < e.t < self.plan.cycle_time})
-        self.breaks = [0.0] + stops + [self.plan.cycle_time]  # the run phases: planned rests between them
+        # the tool goes down (pen down, spindle on) only once the end effector is in position
+        settles = sorted({e.t for e in self.plan.events if e.kind == "tool" and e.event.on
+                          and 0.0 < e.t < self.plan.cycle_time} - set(stops))
+        self.program_stops = set(stops)
+        self.settle_points = set(settles)
+        self._released = set()  # settle points whose events may go out
+        # the run phases, between planned rests: program stops and in-position waits
+        self.breaks = [0.0] + sorted(set(stops) | set(settles)) + [self.plan.cycle_time]
         self.chunk = 0
         self.tool_events = [e for e in self.plan.events if e.kind == "tool"]
         self._next_event = 0
@@ -390,7 +398,9 @@ class JobExecution:
 
     def next_phase(self, ended: Phase) -> Tuple[Optional[Phase], str]:
         """After ``ended`` came to its end: (the next phase, "") to go on, (None, "paused") at a
-        program stop M0/M1 or after a pause's stop, (None, "done") at the job's end."""
+        program stop M0/M1 or after a pause's stop, (None, "settle") before a tool-down event
+        (the caller waits until the end effector is in position at :meth:`rest_point`, then
+        calls :meth:`resume`), (None, "done") at the job's end."""
         if not ended.is_job:
             return self._run_chunk(), ""
         if ended.kind == "stop":
@@ -399,7 +409,13 @@ class JobExecution:
         if tau >= self.plan.cycle_time:
             return None, "done"
         self.chunk += 1
+        if tau in self.settle_points:
+            return None, "settle"
         return None, "paused"  # a program stop: resume() starts the next part
+
+    def rest_point(self, tau: float) -> Tuple[float, float]:
+        """Where the plan is at plan time ``tau`` (s), m."""
+        return self.plan.trajectory.position_xy(tau)
 
     def stop(self, phase: Phase, t: float) -> Phase:
         """The stop along the path from phase time t (s) of the running ``phase``."""
@@ -411,6 +427,7 @@ class JobExecution:
         on to the next planned program stop or the end."""
         while self.chunk + 1 < len(self.breaks) - 1 and at_tau >= self.breaks[self.chunk + 1] - 1e-12:
             self.chunk += 1
+        self._released.add(self.breaks[self.chunk])
         end = self.breaks[self.chunk + 1]
         if at_tau <= self.breaks[self.chunk] + 1e-12:
             return self._run_chunk()
@@ -418,10 +435,14 @@ class JobExecution:
 
     # plan time
     def due_events(self, tau: float) -> list:
-        """The tool events planned at or before plan time ``tau`` (s) not yet returned, in order."""
+        """The tool events planned at or before plan time ``tau`` (s) not yet returned, in order
+        (those at an in-position wait only once :meth:`resume` has gone on from it)."""
         self.tau_reached = max(self.tau_reached, tau)
         out = []
-        while self._next_event < len(self.tool_events) and self.tool_events[self._next_event].t <= tau + 1e-9:
+        while self._next_event < len(self.tool_events):
+            t = self.tool_events[self._next_event].t
+            if t > tau + 1e-9 or (t in self.settle_points and t not in self._released):
+                break
             out.append(self.tool_events[self._next_event].event)
             self._next_event += 1
         return out

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 
@@ -102,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt, a cancel
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started with SIGINT ignored (a script's &)
     node = rclpy.create_node("run_job", namespace=NAMESPACE)
     drawn: list = []
     stamps: list = []
@@ -137,8 +139,8 @@ def main(argv: list[str] | None = None) -> int:
                 sys.stdout.write(f"\r{_bar(f.progress)} {f.progress:6.1%} {f.phase:9s} {where:18.18s} "
                                  f"contour {_mm(f.contour_error):>10s}")
                 sys.stdout.flush()
-            elif f.progress >= shown["last"] + 0.1:
-                shown["last"] = f.progress
+            elif f.progress >= shown["last"] + 0.1 or f.phase != shown.get("phase"):
+                shown["last"], shown["phase"] = f.progress, f.phase
                 print(f"{f.progress:6.1%} {f.phase} {where} contour {_mm(f.contour_error)}", flush=True)
 
         sent = client.send_goal_async(goal, feedback_callback=on_feedback)

@@ -583,10 +583,10 @@ class TrajectoryGeneratorNode(Node):
             response.message = f"not paused ({job.state})"
         return response
 
-    def _settled(self, job: _JobRun, waited: float) -> bool:
-        """Whether the end effector is within ``APPROACH_SETTLE`` of the job's start (in position,
-        as a CNC waits after a rapid before it draws), or ``APPROACH_SETTLE_TIME`` has passed."""
-        start = job.execution.job.start
+    def _settled(self, start, waited: float) -> bool:
+        """Whether the end effector is within ``APPROACH_SETTLE`` of ``start`` (m: in position,
+        as a CNC waits after a rapid before the tool goes down), or ``APPROACH_SETTLE_TIME`` has
+        passed."""
         here = self.measured
         near = here is not None and math.hypot(here[0] - start[0], here[1] - start[1]) <= APPROACH_SETTLE
         return near or waited >= APPROACH_SETTLE_TIME
@@ -702,7 +702,11 @@ class TrajectoryGeneratorNode(Node):
             phase = job.phase
             self._drain_samples(job)
             tau = phase.tau(t)
-            ended = t >= phase.trajectory.duration and job.state != "paused"
+            ended = t >= phase.trajectory.duration and job.state not in ("paused", "settling")
+            if job.state == "settling" and self._settled(job.execution.rest_point(job.stop_tau), now - job.settle_since):
+                job.state = "running"
+                self._start_phase(job, job.execution.resume(job.stop_tau))
+                continue
             if ended:
                 end = job.t0 + phase.trajectory.duration
                 if job.cancelling:
@@ -714,7 +718,7 @@ class TrajectoryGeneratorNode(Node):
                     if tau >= plan.cycle_time:
                         job.state = "running"
                 else:
-                    if not phase.is_job and not self._settled(job, now - end):
+                    if not phase.is_job and not self._settled(job.execution.job.start, now - end):
                         continue  # the end effector is still coming to rest at the job's start
                     nxt, why = job.execution.next_phase(phase)
                     if nxt is not None:
@@ -727,7 +731,11 @@ class TrajectoryGeneratorNode(Node):
                         goal_handle.succeed()
                         fig_msg = f"job done in {end - job.job_start - job.paused_total:.3f} s"
                         return self._job_result(job, result, True, fig_msg, end)
-                    job.stop_tau, job.state, job.paused_at = tau, "paused", end  # a program stop (M0/M1)
+                    job.stop_tau = tau
+                    if why == "settle":  # the tool goes down once the end effector is in position (a
+                        job.state, job.settle_since = "settling", end  # part of the cycle time)
+                        continue
+                    job.state, job.paused_at = "paused", end  # a program stop (M0/M1)
                     self.get_logger().info(f"program stop at {job.execution.source(tau)}: paused; resume with "
                                            "execute_job/pause false")
                 if job.state != "paused" and tau >= plan.cycle_time:  # a pause that ended at the job's end
@@ -788,11 +796,12 @@ class _JobRun:
         self.t0 = 0.0
         self.samples: list = []
         self.saturation: list = []
-        self.state = "approach"  # approach, running, stopping, pausing, paused
+        self.state = "approach"  # approach, running, settling, stopping, pausing, paused
         self.cancelling = False
         self.job_start: float | None = None  # node time the job's first motion started [s]
         self.paused_at: float | None = None
         self.paused_total = 0.0
+        self.settle_since = 0.0  # node time an in-position wait began [s]
         self.stop_tau = 0.0  # plan time where the last stop came to rest [s]
 
 

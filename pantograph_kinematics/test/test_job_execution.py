@@ -152,3 +152,20 @@ def test_figures_measure_the_distance_to_the_programmed_path(star):
 def test_run_phase_is_the_plan_itself(star):
     phase = run_phase(star.plan, 0.0, star.plan.cycle_time)
     assert phase.trajectory is star.plan.trajectory and phase.tau(1.0) == 1.0
+
+
+def test_the_tool_goes_down_only_after_an_in_position_wait():
+    text = "G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\nG0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n"
+    prep = prepare_job(make_goal(text=text, **SMALL))
+    ex = JobExecution(prep, None)
+    down = [e.t for e in prep.plan.events if e.kind == "tool" and e.event.on]
+    assert len(down) == 2 and down[0] == 0.0 and ex.breaks == [0.0, down[1], prep.plan.cycle_time]
+    first = ex.first_phase()
+    assert [(e.output, e.on) for e in ex.due_events(first.tmap.tau_max)] == [("pen", True), ("pen", False)]
+    assert ex.next_phase(first) == (None, "settle")
+    np.testing.assert_allclose(ex.rest_point(down[1]), prep.job.motions[1].end, atol=1e-9)  # after the travel
+    assert ex.due_events(down[1]) == []  # held until the wait is over
+    second = ex.resume(down[1])
+    assert second.kind == "run" and second.tmap.tau_min == down[1]
+    assert [(e.output, e.on) for e in ex.due_events(down[1])] == [("pen", True)]
+    assert ex.next_phase(second) == (None, "done")
