@@ -389,7 +389,10 @@ class TrajectoryGeneratorNode(Node):
                 rx, ry = trajectory.position_xy(t)
                 self._errors.add(math.hypot(rx - x, ry - y))
             job = self._job
-            if job is not None and trajectory is job.trajectory and job.phase.is_job:
+            # not after a run's end (at a planned rest: the in-position wait before the tool goes
+            # down, whose plan time is already the next drawn motion's)
+            if (job is not None and trajectory is job.trajectory and job.phase.is_job
+                    and not (t > trajectory.duration and job.phase.kind != "stop")):
                 job.samples.append((x, y, job.phase.tau(t)))
 
     def _on_joint_states(self, _msg: bytes) -> None:
