@@ -24,7 +24,7 @@ NODES = {
     "open_loop": ("/pantograph/open_loop", []),
 }
 #: Command-line tools (not nodes): they must answer --help with exit code 0.
-TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job", "robustness"}
+TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job", "robustness", "run_job"}
 #: The hardware driver: without the Quanser SDK it must refuse to start with a clear message.
 HARDWARE = {"driver"}
 

@@ -720,9 +720,8 @@ class TrajectoryGeneratorNode(Node):
                     job.stop_tau, job.state, job.paused_at = tau, "paused", end
                     if tau >= plan.cycle_time:
                         job.state = "running"
-                else:
-                    if not phase.is_job and not self._settled(job.execution.job.start, now - end):
-                        continue  # the end effector is still coming to rest at the job's start
+                elif phase.is_job or self._settled(job.execution.job.start, now - end):
+                    # (after the approach: once the end effector is in position at the job's start)
                     nxt, why = job.execution.next_phase(phase)
                     if nxt is not None:
                         job.state = "running"
@@ -737,11 +736,11 @@ class TrajectoryGeneratorNode(Node):
                     job.stop_tau = tau
                     if why == "settle":  # the tool goes down once the end effector is in position (a
                         job.state, job.settle_since = "settling", end  # part of the cycle time)
-                        continue
-                    job.state, job.paused_at = "paused", end  # a program stop (M0/M1)
-                    self.get_logger().info(f"program stop at {job.execution.source(tau)}: paused; resume with "
-                                           "execute_job/pause false")
-                if job.state != "paused" and tau >= plan.cycle_time:  # a pause that ended at the job's end
+                    else:
+                        job.state, job.paused_at = "paused", end  # a program stop (M0/M1)
+                        self.get_logger().info(f"program stop at {job.execution.source(tau)}: paused; resume "
+                                               "with execute_job/pause false")
+                if phase.kind == "stop" and job.state != "paused":  # a pause that came to rest at the job's end
                     goal_handle.succeed()
                     return self._job_result(job, result, True, "job done", end)
             source = job.execution.source(tau) if phase.is_job else None
