@@ -114,7 +114,10 @@ def generator(rclpy_context):
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
-    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0)))
+    # no driver here: without measurement_timeout 0 the circle stops 0.5 s after its start (no
+    # joint_states), and the refusals below must find it running however long they take
+    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(
+        rate=250.0, measurement_timeout=0.0)))
     tell_end_effector(rig, node)
     refs: list[PointStamped] = []
     rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
