@@ -19,9 +19,8 @@ driver ticks since the preview arrived. A preview older than its own horizon is 
 State: the measured angle (joint_states of the tick; the controller node passes it) feeds the
 MPC's offset-free estimator (mpc_estimator), which gives the velocity and a constant input
 disturbance that the MPC plans around (integral action against the static friction the linear
-model lacks). It is corrected every driver tick, with the encoder reading taken as a band of one
-count (``encoder_resolution``, :class:`~pantograph_control.mpc_estimator.AppliedVoltageEstimator`).
-The observer node's estimate is used when no measurement of the same tick is at hand.
+model lacks). The observer node's estimate is used when no measurement of the same tick is at
+hand.
 
 Friction compensation (:class:`FrictionCompensation`, on by default): below the Stribeck
 velocity the plant's friction falls from the 0.25 V dead zone (report 4.2.5) to the Coulomb level
@@ -57,7 +56,7 @@ from .design import DesignError
 from .friction import FrictionCompensation, nonneg as _nonneg, without_compensation
 from .model import ServoModel
 from .mpc import MpcConfig, MpcController
-from .mpc_estimator import AppliedVoltageEstimator, tick_config
+from .mpc_estimator import AppliedVoltageEstimator, OffsetFreeEstimatorConfig
 
 #: ROS/configure parameter name -> MpcConfig field.
 MPC_PARAMETERS = {
@@ -81,9 +80,8 @@ FRICTION_PARAMETERS = {
     "friction_smoothing": "smoothing_velocity",
 }
 
-#: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives;
-#: ``encoder_resolution`` [rad], one count of the encoder (the estimator's reading band; 0 = none).
-RUNTIME_PARAMETERS = ("preview_delay", "encoder_resolution")
+#: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives.
+RUNTIME_PARAMETERS = ("preview_delay",)
 
 #: The MPC period the designs were tuned for [s] (report 7.2 ran 50 ms; 5 ms here, N = 20).
 MPC_PERIOD = 0.005
@@ -124,15 +122,12 @@ class MpcRuntime:
         gain = tuple(m.gain for m in models)
         tau = tuple(m.time_constant for m in models)
         plant_delay = tuple(m.delay for m in models)
-        params = dict(params or {})
-        resolution = params.pop("encoder_resolution", report.ENCODER_RESOLUTION)
-        # the estimator on the driver's ticks, fed with the applied voltages and corrected with every
-        # reading; the MPC plans from its prediction over the dead time (whole ticks), so the MPC
-        # itself only keeps the sub-tick rest
+        # the estimator on the driver's ticks, fed with the applied voltages; the MPC plans from its
+        # prediction over the dead time (whole ticks), so the MPC itself only keeps the sub-tick rest
         try:
-            resolution = _nonneg("encoder_resolution", resolution)
-            self.estimator = AppliedVoltageEstimator(tick_config(gain, tau, plant_delay, self.ts, resolution),
-                                                     tick=self.ts, resolution=resolution)
+            self.estimator = AppliedVoltageEstimator(OffsetFreeEstimatorConfig(
+                Ts=self.decimation / rate, gain=gain, tau=tau, input_delay_s=plant_delay,
+                computation_delay_s=1.0 / rate), tick=self.ts)
         except (TypeError, ValueError) as exc:
             raise DesignError(f"mpc: {exc}") from None
         mpc_fields: dict[str, Any] = {
@@ -148,7 +143,7 @@ class MpcRuntime:
         friction: dict[str, Any] = {}
         self.preview_delay = 1.0 / rate
         accepted = sorted([*MPC_PARAMETERS, *FRICTION_PARAMETERS, *RUNTIME_PARAMETERS])
-        for key, value in params.items():
+        for key, value in (params or {}).items():
             if key in FRICTION_PARAMETERS:
                 friction[FRICTION_PARAMETERS[key]] = value
                 continue
@@ -300,12 +295,7 @@ class MpcRuntime:
             self.estimator.predictor.push(applied)
         self._applied[:] = applied
         self._since_solve += ticks
-        if not (self._tick == 0 or self._since_solve >= self.decimation):
-            try:  # every reading corrects the estimate (a solve tick's, below)
-                self.estimator.correct(position)
-            except ValueError:  # no usable reading at this tick: the prediction stands
-                pass
-        else:
+        if self._tick == 0 or self._since_solve >= self.decimation:
             self._since_solve = 0
             reference = np.asarray(ref_position, float)
             started = time.perf_counter()
