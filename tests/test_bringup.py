@@ -34,11 +34,14 @@ def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, 
         pid = int(re.search(r"controller \(pid (\d+)\)", open(log.name).read()).group(1))
         wait_for(lambda: pub.get_subscription_count() > 0 and len(efforts) > 100, 90.0,
                  "the controller and joint_states", spin=spin)
-        # a far reference keeps the commands away from 0 V
-        for _ in range(5):
+        # a far reference keeps the commands away from 0 V; sent until it acts (volatile: a copy
+        # published before the controller's reader matched ours is lost, and the subscriber counted
+        # above may be the recorder's)
+        def publish_and_spin() -> None:
             pub.publish(JointReference(position=[0.6, -0.6]))
             spin()
-        wait_for(lambda: efforts and abs(efforts[-1][1]) > 1.0, 30.0, "a non-zero command", spin=spin)
+
+        wait_for(lambda: efforts and abs(efforts[-1][1]) > 1.0, 30.0, "a non-zero command", spin=publish_and_spin)
         os.kill(pid, signal.SIGKILL)
         killed = time.time()  # joint_states stamps are ROS (system) time in realtime mode
         wait_for(lambda: bringup.poll() is not None, 60.0, "bringup to exit", spin=spin)
