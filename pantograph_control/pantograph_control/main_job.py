@@ -707,11 +707,12 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
             print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
             try:
                 new_rows = job.run(experiment)
-            except RuntimeError as exc:
+            except (RuntimeError, ValueError) as exc:
                 if mode == "lockstep":
                     raise
                 # real time: an experiment the loop lost (a refused path, a node that did not
-                # come up) is reported and the job goes on; its rows are missing (n/a)
+                # come up, data its measurement cannot use: an identification whose square wave
+                # never reached the plant) is reported and the job goes on; its rows are missing
                 print(f" FAILED: {exc}", flush=True)
                 job.warnings.append(f"main_job: experiment {experiment.name} failed: {exc}")
                 failures.append(experiment.name)
