@@ -537,8 +537,14 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
         nonzero = np.nonzero(np.any(rows[:, 1:3] != 0.0, axis=1))[0]
         return len(rows) - (nonzero[-1] + 1 if len(nonzero) else 0)
 
-    wait_for(lambda: zeros_at_end(applied()) >= 10, 30, "the driver to apply 0 V on 10 ticks in a row")
-    rows = applied()
+    seen: dict[str, np.ndarray] = {}
+
+    def ten_zero_ticks() -> bool:  # the rows judged are the ones that met it (ticks go on arriving)
+        seen["rows"] = applied()
+        return zeros_at_end(seen["rows"]) >= 10
+
+    wait_for(ten_zero_ticks, 30, "the driver to apply 0 V on 10 ticks in a row")
+    rows = seen["rows"]
     z = len(rows) - zeros_at_end(rows)  # the first tick of 0 V
     held = rows[z - 1, 1:3]
     r = z - 1
