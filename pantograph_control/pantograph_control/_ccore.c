@@ -36,23 +36,6 @@ typedef struct {
     double static_v, coulomb_v, stribeck_velocity, smoothing_velocity;
 } Friction;
 
-/* FrictionCompensation.voltage_at */
-static inline double friction_at(const Friction *f, double w)
-{
-    double speed = fabs(w);
-    double drop = f->static_v - f->coulomb_v;
-    double fall;
-    if (f->stribeck_velocity > 0) {
-        double r = speed / f->stribeck_velocity;
-        fall = drop * ((1.0 < r) ? 1.0 : r); /* min(r, 1.0) */
-    } else {
-        fall = drop;
-    }
-    double s = w / f->smoothing_velocity;
-    s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
-    return (f->static_v - fall) * s;
-}
-
 /* FrictionCompensation.toward_at */
 static inline double friction_toward(const Friction *f, double w, double direction, double smoothing)
 {
@@ -65,6 +48,12 @@ static inline double friction_toward(const Friction *f, double w, double directi
     } else {
         fall = drop;
     }
+
+/* FrictionCompensation.voltage_at: the curve at w in the direction of w */
+static inline double friction_at(const Friction *f, double w)
+{
+    return friction_toward(f, w, w, f->smoothing_velocity);
+}
     double s = direction / smoothing;
     s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
     return (f->static_v - fall) * s;

@@ -67,15 +67,7 @@ class FrictionCompensation:
     def voltage_at(self, w: float) -> float:
         """:meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V] (a controller's
         per-tick path: no numpy dispatch)."""
-        speed = abs(w)
-        drop = self.static_v - self.coulomb_v
-        if self.stribeck_velocity > 0:
-            fall = drop * min(speed / self.stribeck_velocity, 1.0)
-        else:
-            fall = drop
-        s = w / self.smoothing_velocity
-        s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-        return (self.static_v - fall) * s
+        return self.toward_at(w, w, self.smoothing_velocity)
 
     def toward(self, velocity: Any, direction: Any, smoothing: float) -> np.ndarray:
         """:meth:`toward_at` of arrays of velocities and directions [rad/s] (V)."""
