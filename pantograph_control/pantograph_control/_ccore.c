@@ -48,15 +48,15 @@ static inline double friction_toward(const Friction *f, double w, double directi
     } else {
         fall = drop;
     }
+    double s = direction / smoothing;
+    s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
+    return (f->static_v - fall) * s;
+}
 
 /* FrictionCompensation.voltage_at: the curve at w in the direction of w */
 static inline double friction_at(const Friction *f, double w)
 {
     return friction_toward(f, w, w, f->smoothing_velocity);
-}
-    double s = direction / smoothing;
-    s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
-    return (f->static_v - fall) * s;
 }
 
 static int load_friction(PyObject *o, Friction *f)
