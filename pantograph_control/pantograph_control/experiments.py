@@ -87,6 +87,7 @@ class Experiment:
     uses_generator: bool = False  # follows a path of the trajectory generator
     bar_length: float | None = None  # the linkage's L_b [m] its IK (targets, path start) assumes
     target: tuple[float, float] | None = None  # joint target [rad] of an end-effector point
+    done: Callable | None = None  # (job) -> True: it ended before ``duration`` (its upper bound)
 
 
 def step_rows(job: MainJob, t0: float, t1: float, name: str, section: str, target: np.ndarray,
@@ -366,4 +367,7 @@ def experiments(include_mpc: bool = True, bar_length: float | None = None) -> li
                                       report="start-up oscillation, small errors", bar_length=L),
                  tracking("square", controller="mpc", section="7.2.2", report="corners deviate (5.5, 6.7)",
                           bar_length=L)]
+    from pantograph_control.cnc_experiments import cnc_experiments  # it builds on this module's types
+
+    runs += cnc_experiments(bar_length=L)
     return runs

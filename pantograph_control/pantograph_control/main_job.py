@@ -517,8 +517,8 @@ class MainJob:
         answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
         return answer.success, answer.message, answer.duration
 
-    def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
-        while not self.reached(t_end):
+    def spin_until(self, t_end: float, drive: Callable | None = None, done: Callable | None = None) -> None:
+        while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
             if drive is not None:
                 drive(self, self.now)
@@ -542,7 +542,8 @@ class MainJob:
                 self.wait_until_matched()
             t0 = self._t0 = self.start_loop(experiment)
             self.spin_until(t0 + experiment.duration,
-                            drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
+                            drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None,
+                            done=experiment.done)
             t1 = self._t1 = self.now
             self.disable_plant()
         finally:

@@ -1,0 +1,151 @@
+"""The main job's CNC section (issue 17 item 5): jobs of ``pantograph_kinematics/jobs`` drawn
+through the trajectory generator's ``execute_job`` action (pantograph_msgs/ExecuteJob) on the
+stack with its shipped controller, scored by what the action reports: the contour error (distance
+of the end effector to the programmed path while the tool is down) RMS / max, the cycle time
+against the planner's own lower bound, the corner deviation against the blend tolerance, and the
+time in voltage saturation. A figure per job: the programmed path against the drawn one, and the
+contour error over time (``run_job``'s figure).
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from pantograph_control.experiments import Experiment, Row, window
+
+if TYPE_CHECKING:
+    from pantograph_control.main_job import MainJob
+
+#: Targets at F1500 (25 mm/s, the report's circle speed; issue 17 item 5) [m].
+CONTOUR_RMS_TARGET = 0.10e-3
+CONTOUR_MAX_TARGET = 0.30e-3
+#: Cycle time at most this times the planner's own lower bound.
+CYCLE_TIME_TARGET = 1.10
+#: Corner deviation at most the blend tolerance plus this [m].
+CORNER_MARGIN = 0.1e-3
+#: Simulated time the experiment gives the job at most beyond its planned cycle time (the goal's
+#: planning, which the generator does while the clock runs, the settling in position before the
+#: tool goes down, the result); the experiment ends when the result comes [s].
+SLACK = 15.0
+
+
+def jobs_dir() -> pathlib.Path:
+    """The job files shipped with pantograph_kinematics (its share/ in the install space, the
+    source tree's jobs/ otherwise)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        shared = pathlib.Path(get_package_share_directory("pantograph_kinematics")) / "jobs"
+        if shared.is_dir():
+            return shared
+    except (ImportError, LookupError, ValueError):
+        pass
+    import pantograph_kinematics
+
+    return pathlib.Path(pantograph_kinematics.__file__).resolve().parent.parent / "jobs"
+
+
+def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
+    """Draw the job ``file_name`` (in :func:`jobs_dir`) placed by ``fit`` at its programmed feeds,
+    with the stack's shipped controller and observer, starting where the job starts."""
+    from pantograph_kinematics.job_execution import make_goal, prepare_job
+    from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
+
+    path = jobs_dir() / file_name
+    linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
+    prepared = prepare_job(make_goal(file=str(path)))  # what the generator will plan: its duration
+    start = prepared.job.start
+    start_pose = tuple(float(v) for v in inverse_kinematics(*start, linkage))
+    name = f"CNC job {file_name}"
+    state: dict = {}
+
+    def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
+        if "sent" in state:
+            return
+        if not job.controller_has_reference():
+            job.publish_ee_reference(*start)  # hold at the job's start until the loop runs
+            return
+        if not job.reached(t0 + 0.05):
+            return
+        from pantograph_msgs.action import ExecuteJob
+        from rclpy.action import ActionClient
+
+        client = state.get("client") or ActionClient(job.probe, ExecuteJob, "execute_job")
+        state["client"] = client
+        if not client.server_is_ready():
+            return
+        goal = ExecuteJob.Goal(file=str(path), placement="fit")  # format from the extension
+        state["sent"] = client.send_goal_async(goal)
+
+    def result():
+        sent = state.get("sent")
+        if sent is None or not sent.done() or not sent.result().accepted:
+            return None
+        if "result" not in state:
+            state["result"] = sent.result().get_result_async()
+        future = state["result"]
+        return future.result().result if future.done() else None
+
+    def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
+        r = result()
+        client = state.pop("client", None)
+        if client is not None:
+            client.destroy()
+        rows = job_rows(name, r)
+        if r is not None and r.success:
+            write_contour_figure(job, prepared.goal, r, t0, t1, name)
+        return rows
+
+    return Experiment(name, "CNC", prepared.plan.cycle_time + SLACK, start_pose=start_pose,
+                      done=lambda job: result() is not None, drive=drive, measure=measure, uses_generator=True,
+                      bar_length=linkage.bar_length)
+
+
+def job_rows(name: str, r) -> list[Row]:
+    """The table's rows of one job from its ExecuteJob result ``r`` (None: no result came), each
+    judged against issue 17's target."""
+    section = "CNC"
+    if r is None or not r.success:
+        why = "no result within the experiment" if r is None else r.message
+        return [Row(name, section, f"contour error RMS ({why})", "<= 0.10 (issue 17)", math.nan, "mm", False)]
+    corner_bound = r.planned_corner_deviation + CORNER_MARGIN
+    return [
+        Row(name, section, "contour error RMS", "<= 0.10 (issue 17)", r.contour_error_rms * 1e3, "mm",
+            r.contour_error_rms <= CONTOUR_RMS_TARGET),
+        Row(name, section, "contour error max", "<= 0.30 (issue 17)", r.contour_error_max * 1e3, "mm",
+            r.contour_error_max <= CONTOUR_MAX_TARGET),
+        Row(name, section, "cycle time / planner's lower bound", "<= 1.10 (issue 17)",
+            r.cycle_time / r.lower_bound if r.lower_bound > 0 else math.nan, "",
+            r.lower_bound > 0 and r.cycle_time <= CYCLE_TIME_TARGET * r.lower_bound),
+        Row(name, section, "corner deviation", f"<= P + 0.1 = {corner_bound * 1e3:.2f} (issue 17; P: the plan's)",
+            r.corner_deviation * 1e3, "mm", r.corner_deviation <= corner_bound),
+        Row(name, section, "time in voltage saturation", "", r.saturation_time, "s"),
+    ]
+
+
+def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str) -> None:
+    """``run_job``'s figure of one job: the programmed path as the generator placed it (the
+    result's placement) against the end effector the main job received during the job."""
+    from pantograph_kinematics.job import detect_format, read_job_text
+    from pantograph_kinematics.job_input import parse_job
+    from pantograph_kinematics.planner import contour_error
+    from pantograph_kinematics.run_job import write_figure
+
+    placed = parse_job(read_job_text(goal.file), detect_format(goal.file), name=goal.file)
+    placed = placed.transformed(r.scale, r.rotation, (r.offset.x, r.offset.y))
+    ee = window(job.segment.ee, t0, t1)
+    drawn = ee[:, 1:3] if len(ee) else np.zeros((0, 2))
+    errors = contour_error(drawn, placed) if len(drawn) else np.zeros(0)
+    out = job.out / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
+    write_figure(str(out / f"{slug}_contour.png"), placed, drawn, ee[:, 0] if len(ee) else [], errors,
+                 f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm (tool down)")
+
+
+def cnc_experiments(bar_length: float | None = None) -> list[Experiment]:
+    """The CNC section: one G-code drawing and one SVG (issue 17 item 5)."""
+    return [cnc_job("star.ngc", bar_length), cnc_job("logo.svg", bar_length)]
