@@ -2,6 +2,7 @@
 watchdog time, and bringup names the node that died and exits non-zero."""
 from __future__ import annotations
 
+import math
 import os
 import re
 import signal
@@ -17,6 +18,8 @@ from pantograph_kinematics.node_support import LOOP_QOS
 from ros_testing import executable, wait_for
 
 WATCHDOG_PERIODS = 20  # pantograph.yaml
+REFERENCE_AMPLITUDE = 0.25  # [rad]: joints (a, -a) within the driver's safe set
+REFERENCE_FREQUENCY = 1.5  # [Hz]: 2.4 rad/s at the zero crossings, about 1.5 V of the feed-forward alone
 
 
 def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, tmp_path):
@@ -34,14 +37,23 @@ def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, 
         pid = int(re.search(r"controller \(pid (\d+)\)", open(log.name).read()).group(1))
         wait_for(lambda: pub.get_subscription_count() > 0 and len(efforts) > 100, 90.0,
                  "the controller and joint_states", spin=spin)
-        # a far reference keeps the commands away from 0 V; sent until it acts (volatile: a copy
-        # published before the controller's reader matched ours is lost, and the subscriber counted
-        # above may be the recorder's)
+        # a moving reference inside the safe set keeps the commands away from 0 V (a far step is
+        # over in 0.3 s, or leaves the safe set: [0.6, -0.6] e-stopped the driver at lambda_A 150 deg
+        # when a loaded machine delayed the first joint_states here); sent on every spin (volatile:
+        # a copy published before the controller's reader matched ours is lost, and the subscriber
+        # counted above may be the recorder's)
+        started = time.monotonic()
+
         def publish_and_spin() -> None:
-            pub.publish(JointReference(position=[0.6, -0.6]))
+            a = REFERENCE_AMPLITUDE * math.sin(2.0 * math.pi * REFERENCE_FREQUENCY * (time.monotonic() - started))
+            pub.publish(JointReference(position=[a, -a]))
             spin()
 
-        wait_for(lambda: efforts and abs(efforts[-1][1]) > 1.0, 30.0, "a non-zero command", spin=publish_and_spin)
+        try:
+            wait_for(lambda: efforts and abs(efforts[-1][1]) > 1.0, 30.0, "a non-zero command", spin=publish_and_spin)
+        except AssertionError as exc:  # what the stack said (a loop that cannot hold its rate says so)
+            raise AssertionError(f"{exc}; last joint_states efforts {efforts[-3:]}; bringup's output:\n"
+                                 f"{open(log.name).read()[-6000:]}") from None
         os.kill(pid, signal.SIGKILL)
         killed = time.time()  # joint_states stamps are ROS (system) time in realtime mode
         wait_for(lambda: bringup.poll() is not None, 60.0, "bringup to exit", spin=spin)
