@@ -231,7 +231,10 @@ def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> N
     def accepted() -> bool:
         t = rig.b.send(op="start", spec={"shape": "circle", "revolutions": revolutions})
         reply = rig.b.answer("start", t)
-        if not reply["success"] and "end_effector" in reply["message"]:
+        if not reply["success"] and ("end_effector" in reply["message"] or reply["message"] == "service not available"):
+            # the generator has not heard the ik yet, or the probe's client has not (re)discovered
+            # the service: a loaded machine after a recovery (CI); a generator that is gone fails
+            # the wait below
             time.sleep(0.2)
             return False
         assert reply["success"], reply
