@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>pantograph_msgs</exec_depend>
+  <build_depend>pantograph_common</build_depend>  <!-- the kernels' shared C header -->
   <exec_depend>pantograph_common</exec_depend>
   <exec_depend>pantograph_driver</exec_depend>
   <exec_depend>pantograph_kinematics</exec_depend>

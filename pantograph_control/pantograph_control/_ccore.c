@@ -29,6 +29,7 @@
 #include <math.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
+#include <pantograph_common/fast_pair.h>
 
 /* ------------------------------------------------------------------ shared helpers */
 typedef struct {
@@ -68,46 +69,6 @@ static int load_friction(PyObject *o, Friction *f)
     f->on = 1;
     return PyArg_ParseTuple(o, "dddd", &f->static_v, &f->coulomb_v, &f->stribeck_velocity,
                             &f->smoothing_velocity) ? 0 : -1;
-}
-
-/* A (2,) float64 ndarray, a tuple/list of two exact floats, or an exact float (both joints): 1 if
- * so, 0 if the caller should take the Python path. */
-static inline int fast_pair(PyObject *o, double *a, double *b)
-{
-    if (PyArray_CheckExact(o)) {
-        PyArrayObject *arr = (PyArrayObject *)o;
-        if (PyArray_NDIM(arr) == 1 && PyArray_DIM(arr, 0) == 2 && PyArray_TYPE(arr) == NPY_DOUBLE) {
-            char *p = PyArray_BYTES(arr);
-            npy_intp s = PyArray_STRIDE(arr, 0);
-            *a = *(double *)p;
-            *b = *(double *)(p + s);
-            return 1;
-        }
-        return 0;
-    }
-    if (PyTuple_CheckExact(o) && PyTuple_GET_SIZE(o) == 2) {
-        PyObject *x = PyTuple_GET_ITEM(o, 0), *y = PyTuple_GET_ITEM(o, 1);
-        if (PyFloat_CheckExact(x) && PyFloat_CheckExact(y)) {
-            *a = PyFloat_AS_DOUBLE(x);
-            *b = PyFloat_AS_DOUBLE(y);
-            return 1;
-        }
-        return 0;
-    }
-    if (PyList_CheckExact(o) && PyList_GET_SIZE(o) == 2) {
-        PyObject *x = PyList_GET_ITEM(o, 0), *y = PyList_GET_ITEM(o, 1);
-        if (PyFloat_CheckExact(x) && PyFloat_CheckExact(y)) {
-            *a = PyFloat_AS_DOUBLE(x);
-            *b = PyFloat_AS_DOUBLE(y);
-            return 1;
-        }
-        return 0;
-    }
-    if (PyFloat_CheckExact(o)) {
-        *a = *b = PyFloat_AS_DOUBLE(o);
-        return 1;
-    }
-    return 0;
 }
 
 /* the data of a contiguous float64 (or bool) array of n elements the kernel writes into */
@@ -313,7 +274,8 @@ static PyObject *ObserverCore_get_state(ObserverCore *self, PyObject *unused)
 
 static int observer_inputs(ObserverCore *self, PyObject *y, PyObject *u, double *v)
 {
-    if (fast_pair(y, &v[0], &v[1]) && fast_pair(u, &v[2], &v[3]) && isfinite(v[0] + v[1] + v[2] + v[3]))
+    if (fast_pair_or_scalar(y, &v[0], &v[1]) && fast_pair_or_scalar(u, &v[2], &v[3]) &&
+        isfinite(v[0] + v[1] + v[2] + v[3]))
         return 0;
     PyObject *r = PyObject_CallMethod(self->owner, "_load_inputs", "OO", y, u);
     if (!r)
@@ -628,7 +590,7 @@ static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *a
     double in[10];
     int fast = nargs == 5;
     for (int i = 0; fast && i < 5; i++)
-        fast = fast_pair(args[i], &in[2 * i], &in[2 * i + 1]);
+        fast = fast_pair_or_scalar(args[i], &in[2 * i], &in[2 * i + 1]);
     if (fast) {
         double total = 0.0; /* (a finite sum proves every value finite, as in the reference) */
         for (int i = 0; i < 10; i++)

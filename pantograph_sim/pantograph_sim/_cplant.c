@@ -28,6 +28,7 @@
 #include <math.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
+#include <pantograph_common/fast_pair.h>
 
 #define STUCK 0
 #define BAND 1
@@ -195,41 +196,6 @@ static int as_int(PyObject *o, int *v)
     if (x == -1 && PyErr_Occurred())
         return -1;
     *v = (int)x;
-    return 0;
-}
-
-/* A (2,) float64 ndarray, or a tuple/list of two exact floats, as two doubles: 1 if so, 0 if the
- * caller should take the Python path. */
-static inline int fast_pair(PyObject *o, double *a, double *b)
-{
-    if (PyArray_CheckExact(o)) {
-        PyArrayObject *arr = (PyArrayObject *)o;
-        if (PyArray_NDIM(arr) == 1 && PyArray_DIM(arr, 0) == 2 && PyArray_TYPE(arr) == NPY_DOUBLE) {
-            char *p = PyArray_BYTES(arr);
-            npy_intp s = PyArray_STRIDE(arr, 0);
-            *a = *(double *)p;
-            *b = *(double *)(p + s);
-            return 1;
-        }
-        return 0;
-    }
-    if (PyTuple_CheckExact(o) && PyTuple_GET_SIZE(o) == 2) {
-        PyObject *x = PyTuple_GET_ITEM(o, 0), *y = PyTuple_GET_ITEM(o, 1);
-        if (PyFloat_CheckExact(x) && PyFloat_CheckExact(y)) {
-            *a = PyFloat_AS_DOUBLE(x);
-            *b = PyFloat_AS_DOUBLE(y);
-            return 1;
-        }
-        return 0;
-    }
-    if (PyList_CheckExact(o) && PyList_GET_SIZE(o) == 2) {
-        PyObject *x = PyList_GET_ITEM(o, 0), *y = PyList_GET_ITEM(o, 1);
-        if (PyFloat_CheckExact(x) && PyFloat_CheckExact(y)) {
-            *a = PyFloat_AS_DOUBLE(x);
-            *b = PyFloat_AS_DOUBLE(y);
-            return 1;
-        }
-    }
     return 0;
 }
 
