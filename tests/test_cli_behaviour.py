@@ -245,8 +245,11 @@ def same_figures(alone: dict, after: dict, what: str) -> None:
     for metric in alone:
         if metric.startswith("solve time"):  # wall time of the MPC's solves: the machine's, not the loop's
             continue
-        # equal but for the rounding of t - t0 at another absolute time (stamps are whole ns)
-        assert math.isclose(alone[metric], after[metric], rel_tol=1e-9, abs_tol=1e-12), (
+        # equal but for the rounding of t - t0 at another absolute time (stamps are whole ns); the sum
+        # of |du| over the MPC circle's ~12000 ticks carries that rounding a little further (the MPC's
+        # estimator runs on its model between encoder counts: 2.5e-9 relative measured)
+        tol = 1e-7 if metric.startswith("command total variation") else 1e-9
+        assert math.isclose(alone[metric], after[metric], rel_tol=tol, abs_tol=1e-12), (
             f"{what}, {metric}: {alone[metric]} first, {after[metric]} after another")
 
 

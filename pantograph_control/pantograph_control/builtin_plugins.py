@@ -117,7 +117,7 @@ class MPC(ControllerPlugin):
     design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight", "velocity_weight",
                              "soft_weight", "output_min", "output_max", "dead_zone_compensation", "friction_static",
                              "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing", "preview_delay",
-                             "time_budget"})
+                             "encoder_resolution", "time_budget"})
     #: parameters whose 0 leaves the runtime's own choice (the MPC period)
     _ZERO_FOLLOWS = ("time_budget",)
 

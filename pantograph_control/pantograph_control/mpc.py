@@ -61,10 +61,12 @@ is kept as the test reference (pantograph_control/test/test_mpc_fast.py: within 
 
 Input rate
 ----------
-Each encoder count (1.5 mrad) the angle moves changes the state estimate, and with the stiff
-position gain the command, by a few tenths of a volt at the next solve. The weight ``r_rate`` on
-the command's changes filters that chatter; only the ratios of ``q_position``, ``q_velocity``
-and ``r_rate`` set the gains, and more ``r_rate`` trades tracking error for a quieter command.
+Taken as the angle itself, each encoder count (1.5 mrad) the angle moves would change the state
+estimate, and with the stiff position and velocity gains the command, by a few tenths of a volt;
+the runtime's estimator therefore takes a reading as a band of one count
+(``mpc_estimator.AppliedVoltageEstimator``). The weight ``r_rate`` on the command's changes
+filters what is left; only the ratios of ``q_position``, ``q_velocity`` and ``r_rate`` set the
+gains, and more ``r_rate`` trades tracking error for a quieter command.
 
 Offset-free behaviour and friction
 ----------------------------------

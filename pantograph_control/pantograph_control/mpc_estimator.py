@@ -38,7 +38,7 @@ from scipy.linalg import solve_discrete_are
 from pantograph_common import report
 from pantograph_common.model import JointModel, PlantModel
 
-__all__ = ["OffsetFreeEstimatorConfig", "OffsetFreeEstimator"]
+__all__ = ["OffsetFreeEstimatorConfig", "OffsetFreeEstimator", "AppliedVoltageEstimator", "tick_config"]
 
 
 def _pos(name: str, v: Any, *, allow_zero: bool = False) -> float:
@@ -167,6 +167,35 @@ def _vec2(name: str, v: Any) -> tuple[float, float]:
     return a, b
 
 
+#: Process noise of the offset-free estimator as densities (OffsetFreeEstimatorConfig's defaults
+#: per 5 ms sample over 5 ms): velocity [rad^2/s^3], input disturbance [V^2/s].
+Q_VELOCITY_DENSITY = 3.0e-3 / 0.005
+Q_DISTURBANCE_DENSITY = 1.0e-4 / 0.005
+#: Measurement noise per tick with a quantised reading (the band innovation of
+#: AppliedVoltageEstimator): a standard deviation of 0.074 count [rad^2 per count^2]. Smaller (a
+#: stiffer correction) follows the plant more closely where the stamps count the ticks exactly
+#: (lockstep) but turns a real-time tick counted one off the plant's into a jump of the command.
+BAND_R_PER_COUNT2 = 0.0055
+
+
+def tick_config(gain: Any, tau: Any, input_delay_s: Any, tick: float,
+                resolution: float = report.ENCODER_RESOLUTION) -> OffsetFreeEstimatorConfig:
+    """The estimator's configuration for corrections every driver ``tick`` [s] (computation delay
+    one tick): the process noise of :data:`Q_VELOCITY_DENSITY` and :data:`Q_DISTURBANCE_DENSITY`
+    over a tick; the measurement noise (resolution [rad] BAND_R_PER_COUNT2)^2 for the band
+    innovation of a quantised reading, or with ``resolution`` 0 the encoder's quantisation variance
+    over 5 ms spread over the tick (the white-noise model's tuning at the MPC period)."""
+    tick = _pos("tick", tick)
+    resolution = _pos("resolution", resolution, allow_zero=True)
+    if resolution > 0.0:
+        r = BAND_R_PER_COUNT2 * resolution ** 2
+    else:
+        r = PlantModel().quantisation_variance * 0.005 / tick
+    return OffsetFreeEstimatorConfig(Ts=tick, gain=gain, tau=tau, input_delay_s=input_delay_s,
+                                     computation_delay_s=tick, q_velocity=Q_VELOCITY_DENSITY * tick,
+                                     q_disturbance=Q_DISTURBANCE_DENSITY * tick, r_position=r)
+
+
 class AppliedVoltageEstimator:
     """The offset-free estimator of :class:`OffsetFreeEstimator` on the driver's ticks, fed with the
     voltages the driver really applied (joint_states ``effort``), and its prediction over the dead time.
@@ -185,17 +214,29 @@ class AppliedVoltageEstimator:
         x_{i+1} = Phi x_i + Gamma_a (v_{i-m} + d_hat) + Gamma_b (v_{i-m-1} + d_hat)
 
     v_i the voltage applied over [t_i, t_{i+1}) (less whatever the caller compensates outside the
-    linear model), d = m tick + delta. The correction (:meth:`correct`) is the steady-state Kalman
-    gain of ``config`` (its period ``config.Ts``, the MPC's: the tuning of OffsetFreeEstimator,
-    applied once per MPC period). The per-tick propagation is hand-written in Python floats (numpy's
-    dispatch dominated it on these 3-vectors: 39 us a tick, now a few).
+    linear model), d = m tick + delta. The correction (:meth:`correct`, every driver tick) is the
+    steady-state Kalman gain of ``config``, whose period ``config.Ts`` is the tick
+    (:func:`tick_config` gives it). The per-tick propagation is hand-written in Python floats
+    (numpy's dispatch dominated it on these 3-vectors: 39 us a tick, now a few).
+
+    Quantised encoder (``resolution`` [rad] > 0, one count): a reading y says that the angle lies
+    within y +/- resolution / 2 (the simulator rounds to the nearest count), not that it equals y.
+    The innovation is the distance by which the predicted angle lies outside that band (0 inside
+    it): while the joint moves, the band's edge moves past the angle exactly when a count arrives,
+    so the corrections carry the edge's timing instead of a sawtooth of +/- half a count, which
+    the MPC's stiff position and velocity gains would turn into a command chattering at the count
+    rate. ``resolution`` 0: the reading is taken as the angle (white noise ``r_position``).
     """
 
-    def __init__(self, config: OffsetFreeEstimatorConfig, tick: float):
+    def __init__(self, config: OffsetFreeEstimatorConfig, tick: float, resolution: float = 0.0):
         from .model import DeadTimePredictor, ServoModel
 
         self.config = config
         self.tick = _pos("tick", tick)
+        if abs(config.Ts - self.tick) > 1e-12 * self.tick:
+            raise ValueError(f"config.Ts ({config.Ts} s) must be the tick ({self.tick} s): the correction runs every tick")
+        self.resolution = _pos("resolution", resolution, allow_zero=True)
+        self._half_band = 0.5 * self.resolution
         self._gain = [tuple(float(v) for v in k) for k in OffsetFreeEstimator(config).gains]
         models = [ServoModel(config.gain[j], config.tau[j], config.input_delay_s[j]) for j in range(2)]
         self.predictor = DeadTimePredictor(models, self.tick)
@@ -262,11 +303,15 @@ class AppliedVoltageEstimator:
                 s[1] = p10 * th + p11 * om + g1 * dh + a1 * ua + b1 * ub
 
     def correct(self, measured_position: Any) -> None:
-        """Measurement update with the encoder angles of this tick (rad)."""
+        """Measurement update with the encoder angles of this tick (rad); with ``resolution`` the
+        innovation is the predicted angle's distance outside the reading's band (class docstring)."""
         y = _vec2("measured_position", measured_position)
+        half = self._half_band
         for j in range(2):
             s, k = self._s[j], self._gain[j]
             e = float(y[j]) - s[0]
+            if half > 0.0:
+                e = e - half if e > half else (e + half if e < -half else 0.0)
             s[0] += k[0] * e
             s[1] += k[1] * e
             s[2] += k[2] * e

@@ -19,8 +19,9 @@ driver ticks since the preview arrived. A preview older than its own horizon is 
 State: the measured angle (joint_states of the tick; the controller node passes it) feeds the
 MPC's offset-free estimator (mpc_estimator), which gives the velocity and a constant input
 disturbance that the MPC plans around (integral action against the static friction the linear
-model lacks). The observer node's estimate is used when no measurement of the same tick is at
-hand.
+model lacks). It is corrected every driver tick, with the encoder reading taken as a band of one
+count (``encoder_resolution``, :class:`~pantograph_control.mpc_estimator.AppliedVoltageEstimator`).
+The observer node's estimate is used when no measurement of the same tick is at hand.
 
 Friction compensation (:class:`FrictionCompensation`, on by default): below the Stribeck
 velocity the plant's friction falls from the 0.25 V dead zone (report 4.2.5) to the Coulomb level
@@ -56,7 +57,7 @@ from .design import DesignError
 from .friction import FrictionCompensation, nonneg as _nonneg, without_compensation
 from .model import ServoModel
 from .mpc import MpcConfig, MpcController
-from .mpc_estimator import AppliedVoltageEstimator, OffsetFreeEstimatorConfig
+from .mpc_estimator import AppliedVoltageEstimator, tick_config
 
 #: ROS/configure parameter name -> MpcConfig field.
 MPC_PARAMETERS = {
@@ -80,8 +81,9 @@ FRICTION_PARAMETERS = {
     "friction_smoothing": "smoothing_velocity",
 }
 
-#: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives.
-RUNTIME_PARAMETERS = ("preview_delay",)
+#: Other runtime parameters: ``preview_delay`` [s], the assumed age of a preview when it arrives;
+#: ``encoder_resolution`` [rad], one count of the encoder (the estimator's reading band; 0 = none).
+RUNTIME_PARAMETERS = ("preview_delay", "encoder_resolution")
 
 #: The MPC period the designs were tuned for [s] (report 7.2 ran 50 ms; 5 ms here, N = 20).
 MPC_PERIOD = 0.005
@@ -122,12 +124,15 @@ class MpcRuntime:
         gain = tuple(m.gain for m in models)
         tau = tuple(m.time_constant for m in models)
         plant_delay = tuple(m.delay for m in models)
-        # the estimator on the driver's ticks, fed with the applied voltages; the MPC plans from its
-        # prediction over the dead time (whole ticks), so the MPC itself only keeps the sub-tick rest
+        params = dict(params or {})
+        resolution = params.pop("encoder_resolution", report.ENCODER_RESOLUTION)
+        # the estimator on the driver's ticks, fed with the applied voltages and corrected with every
+        # reading; the MPC plans from its prediction over the dead time (whole ticks), so the MPC
+        # itself only keeps the sub-tick rest
         try:
-            self.estimator = AppliedVoltageEstimator(OffsetFreeEstimatorConfig(
-                Ts=self.decimation / rate, gain=gain, tau=tau, input_delay_s=plant_delay,
-                computation_delay_s=1.0 / rate), tick=self.ts)
+            resolution = _nonneg("encoder_resolution", resolution)
+            self.estimator = AppliedVoltageEstimator(tick_config(gain, tau, plant_delay, self.ts, resolution),
+                                                     tick=self.ts, resolution=resolution)
         except (TypeError, ValueError) as exc:
             raise DesignError(f"mpc: {exc}") from None
         mpc_fields: dict[str, Any] = {
@@ -143,7 +148,7 @@ class MpcRuntime:
         friction: dict[str, Any] = {}
         self.preview_delay = 1.0 / rate
         accepted = sorted([*MPC_PARAMETERS, *FRICTION_PARAMETERS, *RUNTIME_PARAMETERS])
-        for key, value in (params or {}).items():
+        for key, value in params.items():
             if key in FRICTION_PARAMETERS:
                 friction[FRICTION_PARAMETERS[key]] = value
                 continue
@@ -181,7 +186,8 @@ class MpcRuntime:
         self._u_linear = np.zeros(2)  # command minus friction compensation: what the models see
         self._applied = np.zeros(2)  # linear part of the voltage applied at the last tick [V]
         self._sent: list[tuple[tuple[float, float], tuple[float, float]]] = []  # recent (command, its friction part)
-        self._stamp: float | None = None  # the last tick's stamp [s]
+        self._stamp: float | None = None  # the tick grid's origin [s] (_ticks_since)
+        self._done = 0  # driver ticks counted on that grid
         self._since_solve = 0  # driver ticks since the last solve (decimation by stamps)
         self._tick = 0
         self._preview_times: np.ndarray | None = None
@@ -295,7 +301,12 @@ class MpcRuntime:
             self.estimator.predictor.push(applied)
         self._applied[:] = applied
         self._since_solve += ticks
-        if self._tick == 0 or self._since_solve >= self.decimation:
+        if not (self._tick == 0 or self._since_solve >= self.decimation):
+            try:  # every reading corrects the estimate (a solve tick's, below)
+                self.estimator.correct(position)
+            except ValueError:  # no usable reading at this tick: the prediction stands
+                pass
+        else:
             self._since_solve = 0
             reference = np.asarray(ref_position, float)
             started = time.perf_counter()
@@ -341,13 +352,29 @@ class MpcRuntime:
 
     def _ticks_since(self, stamp: float | None) -> int:
         """Driver ticks since the last call: 1 without stamps, else by the stamps (a tick whose
-        estimate was lost counts), at least 1 and at most MAX_TICK_GAP."""
+        estimate was lost counts), at least 1 and at most MAX_TICK_GAP.
+
+        The ticks are counted as the real-time driver counts its plant's periods (driver_node
+        ``_periods_due``): each stamp is rounded on the grid of whole periods from the first stamp
+        (``_stamp``), and a tick stands for at least one period; ``_done`` are the periods counted.
+        A real-time tick, and its stamp, comes late by a fraction of a period: rounding the
+        difference of two successive stamps instead counts a late tick followed by a prompt one as
+        2 + 0 -> 1 periods where the driver simulated 2 + 1 or 1 + 1, and the estimator, corrected
+        every tick, then runs a tick off the plant. A stamp beyond MAX_TICK_GAP ticks from the
+        grid, or before it (the time went back), starts a new grid."""
         if stamp is None:
             return 1
-        last, self._stamp = self._stamp, float(stamp)
-        if last is None:
+        s = float(stamp)
+        if self._stamp is None:
+            self._stamp, self._done = s, 0
             return 1
-        return int(min(max(round((stamp - last) / self.ts), 1), MAX_TICK_GAP))
+        idx = round((s - self._stamp) / self.ts)
+        if not -MAX_TICK_GAP <= idx - self._done <= MAX_TICK_GAP:
+            self._stamp, self._done = s, 0
+            return MAX_TICK_GAP if idx > self._done else 1
+        ticks = max(1, idx - self._done)
+        self._done += ticks
+        return ticks
 
     def _remember(self, command: tuple[float, float], friction: tuple[float, float]) -> None:
         """Keep the last commands with their friction part (V), to take it out of an applied voltage."""

@@ -178,7 +178,10 @@ def test_runtime_commands_agree_with_the_reference_solve_in_closed_loop(kernel):
             out.append(cmd)
         return np.array(out)
 
-    params = {"input_rate_weight": 0.5, "velocity_weight": 30.0, "time_budget": 10.0}
+    # encoder_resolution 0: with the estimator's reading band the estimate runs on the model between
+    # counts, and the loop then grows a rounding difference of the two forms at the friction band's
+    # rate (measured: 1e-14 V at tick 5, 1e-9 V at tick 415), which says nothing about the forms
+    params = {"input_rate_weight": 0.5, "velocity_weight": 30.0, "time_budget": 10.0, "encoder_resolution": 0.0}
     fast = MpcRuntime([ServoModel(), ServoModel()], 1000.0, None, 10.0, dict(params))
     fast.mpc = MpcController(fast.config, compiled=kernel)
     slow = MpcRuntime([ServoModel(), ServoModel()], 1000.0, None, 10.0, dict(params))

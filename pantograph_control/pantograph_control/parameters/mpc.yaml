@@ -82,6 +82,12 @@ mpc:
     description: "velocity band smoothing the friction's sign [rad/s]"
     validation:
       bounds<>: [0.0001, 1.0]
+  encoder_resolution:
+    type: double
+    default_value: 0.0015339807878856412
+    description: "one encoder count [rad] (2 pi / 4096, the SRV02's): the MPC's estimator takes a reading as the angle within +/- half a count; 0 = as the angle itself"
+    validation:
+      bounds<>: [0.0, 0.1]
   time_budget:
     type: double
     default_value: 0.0
