@@ -312,11 +312,10 @@ def test_a_reading_corrects_the_estimate_only_by_its_distance_outside_the_count(
 def test_the_count_band_quiets_the_command_along_the_circle():
     """The pantograph_sim plant (4096-count encoder, friction, pose-dependent tau) along
     circle_joints with the shipped weights: the estimator that takes a reading as a band of one
-    count, against the same estimator taking it as the angle; and with the stamps of late ticks."""
+    count, against the same estimator taking it as the angle."""
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
-    def circle(late=0.0, **params):
-        rng = np.random.default_rng(7)
+    def circle(**params):
         rt = runtime(input_rate_weight=0.5, velocity_weight=30.0, tracking_weight=6e4, **params)
         t0 = 1.5
         plant = PantographPlant(PlantConfig(), dt=DT)
@@ -329,7 +328,7 @@ def test_the_count_band_quiets_the_command_along_the_circle():
             if k % rt.decimation == 0:
                 rt.set_preview(PREVIEW, circle_joints(t_ref + PREVIEW))
             cmd = np.array(rt.compute(circle_joints(t_ref), (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0),
-                                      stamp=(k + late * rng.random()) * DT, applied_voltage=written))
+                                      stamp=k * DT, applied_voltage=written))
             cmds.append(cmd)
             err.append(plant.position - circle_joints(t0 + k * DT))
             return cmd
@@ -343,11 +342,48 @@ def test_the_count_band_quiets_the_command_along_the_circle():
     assert tv_band < 0.6 * tv_white
     assert rms_band <= rms_white
     assert rms_band < math.radians(0.05)
-    # real-time stamps, each tick late by up to 0.45 of a period: the ticks are counted as the
-    # plant's periods (test_late_stamps_count_the_periods_as_the_driver_does), the command stays quiet
-    tv_late, rms_late = circle(late=0.45)
-    assert tv_late < 1.1 * tv_band
-    assert rms_late < math.radians(0.05)
+
+
+def test_the_count_band_stays_quiet_on_late_real_time_ticks():
+    """The circle of test_the_count_band_quiets_the_command_along_the_circle with the real-time
+    driver's timing: 30 % of the ticks late by up to 0.95 of a period (stamped when they ran), the
+    plant advanced by the periods due since the first tick, at least one per tick
+    (driver_node._periods_due). Counted as the driver counts them, the ticks keep the estimator on
+    the plant: the command and the error stay near the punctual loop's (rounding the differences of
+    the stamps instead measured 38.5 against 21.9 V/s and twice the error)."""
+    from pantograph_sim.plant import PantographPlant, PlantConfig
+
+    def circle(late):
+        rng = np.random.default_rng(7)
+        rt = runtime(input_rate_weight=0.5, velocity_weight=30.0, tracking_weight=6e4)
+        t0 = 1.5
+        plant = PantographPlant(PlantConfig(), dt=DT)
+        plant.reset(tuple(circle_joints(t0)))
+        rt.reset(plant.measure())
+        cmds, err = [], []
+        done, cmd, applied = 0, np.zeros(2), np.zeros(2)
+        for i in range(3000):
+            wall = (i + (rng.uniform(0.0, late) if rng.random() < 0.3 else 0.0)) * DT
+            if i > 0:
+                for _ in range(max(1, round(wall / DT) - done)):
+                    plant.step(applied)
+                    done += 1
+            y = plant.measure()
+            applied = cmd
+            t_ref = t0 + (done - 1) * DT
+            if i % rt.decimation == 0:
+                rt.set_preview(PREVIEW, circle_joints(t_ref + PREVIEW))
+            cmd = np.array(rt.compute(circle_joints(t_ref), (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0),
+                                      stamp=wall, applied_voltage=applied))
+            cmds.append(cmd)
+            err.append(plant.position - circle_joints(t0 + done * DT))
+        c, e = np.array(cmds[500:]), np.array(err[500:])
+        return np.abs(np.diff(c, axis=0)).sum() / (len(c) * DT), float(np.sqrt(np.mean(e ** 2)))
+
+    tv_punctual, rms_punctual = circle(0.0)
+    tv_late, rms_late = circle(0.95)
+    assert tv_late < 1.25 * tv_punctual
+    assert rms_late < 1.25 * rms_punctual
 
 
 @pytest.mark.parametrize("stamps_ms, periods", [
