@@ -182,7 +182,7 @@ def tick_config(gain: Any, tau: Any, input_delay_s: Any, tick: float,
                 resolution: float = report.ENCODER_RESOLUTION) -> OffsetFreeEstimatorConfig:
     """The estimator's configuration for corrections every driver ``tick`` [s] (computation delay
     one tick): the process noise of :data:`Q_VELOCITY_DENSITY` and :data:`Q_DISTURBANCE_DENSITY`
-    over a tick; the measurement noise (resolution [rad] BAND_R_PER_COUNT2)^2 for the band
+    over a tick; the measurement noise BAND_R_PER_COUNT2 resolution^2 [rad^2] for the band
     innovation of a quantised reading, or with ``resolution`` 0 the encoder's quantisation variance
     over 5 ms spread over the tick (the white-noise model's tuning at the MPC period)."""
     tick = _pos("tick", tick)
