@@ -1,0 +1,67 @@
+"""In-memory copies of the loop topics that the main job measures its experiments on
+(joint_states, controller/state, end_effector, reference/ee), next to the rosbag recorder.
+
+Times in s (message stamps), angles in rad, voltages in V, positions in m.
+"""
+from __future__ import annotations
+
+from pantograph_control.experiments import Segment, window
+
+
+class Recorder:
+    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
+    the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
+    mode (whether the experiment's controller has a reference)."""
+
+    def __init__(self, node) -> None:
+        from geometry_msgs.msg import PointStamped
+        from sensor_msgs.msg import JointState
+
+        from pantograph_msgs.msg import ControllerState
+        from pantograph_kinematics.loop_codec import decode_joint_state
+        from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS
+
+        self.joint: list[tuple] = []
+        self.state: list[tuple] = []
+        self.ee: list[tuple] = []
+        self.ref_ee: list[tuple] = []
+        self.last_joint_ns = 0  # stamp of the newest joint_states [ns]
+        self.controller_mode = ""  # mode of the newest controller/state
+        self.controller_stamp = 0.0  # its stamp [s]
+
+        def stamp(msg) -> float:
+            return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+        def on_joint(raw: bytes) -> None:
+            ns, position, _velocity, effort = decode_joint_state(raw)
+            if ns > self.last_joint_ns:
+                self.last_joint_ns = ns
+            self.joint.append((ns * 1e-9, *position, *effort))
+
+        def on_state(m) -> None:
+            t = stamp(m)
+            self.controller_mode, self.controller_stamp = m.mode, t
+            self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
+
+        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)  # loop_codec
+        node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
+        node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
+                                 DEFAULT_QOS)
+        node.create_subscription(PointStamped, "reference/ee",
+                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)), DEFAULT_QOS)
+
+    STREAMS = ("joint", "state", "ee", "ref_ee")
+
+    def mark(self) -> dict[str, int]:
+        """How many messages each stream holds now: where an experiment's data begin or end."""
+        return {name: len(getattr(self, name)) for name in self.STREAMS}
+
+    def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> Segment:
+        """The messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
+        until = until or self.mark()
+        return Segment(**{name: getattr(self, name)[since[name]:until[name]] for name in self.STREAMS})
+
+    window = staticmethod(window)
+
+
+__all__ = ["Recorder"]

@@ -1,0 +1,495 @@
+"""The main job's stack for one mode (lockstep, realtime, processes) and the running of one
+experiment on it: :class:`MainJob` (:mod:`pantograph_control.main_job` is its command line).
+
+Times in s, angles in rad, voltages in V, positions in m.
+"""
+from __future__ import annotations
+
+import pathlib
+import sys
+import time
+from typing import Callable
+
+from pantograph_control.endpoint_matching import expected_matches, unmatched_endpoints
+from pantograph_control.experiments import SAME_INSTANT, Experiment, Row, Segment
+from pantograph_control.loop_capture import Recorder
+from pantograph_control.node_processes import NodeProcesses
+from pantograph_control.params_file import generator_rate_in
+from pantograph_kinematics.text import plain
+
+
+#: The main job's modes: name -> (driver mode, one process per node)
+MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
+
+
+class MainJob:
+    """The stack for one mode; :meth:`run` runs one experiment.
+
+    - ``lockstep`` (default): every node in this process on one EventsExecutor, the simulator in
+      lockstep; time is the simulator's tick count, the plant is reset and enabled and the
+      generator started by direct calls (deterministic).
+    - ``realtime``: the same nodes in this process, the simulator on its steady-clock timer (as
+      ``bringup`` runs them); time is the newest joint_states stamp (ROS time); the plant is reset
+      with ``sim/reset`` and ``driver/enable``, paths started over ``trajectory_generator/start``.
+    - ``processes``: one process per node as ``ros2 run`` (bringup's process machinery, the YAML
+      and the overrides as params files); the simulator and the ik for the whole job, a fresh
+      observer and controller process (or the open-loop node) per experiment, and a trajectory
+      generator process for the path experiments (so no held reference of the last path reaches
+      the next experiment's controller). This process keeps the probe and the bag recorder.
+    """
+
+    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True, mode: str = "lockstep",
+                 sim_overrides: dict | None = None) -> None:
+        """``sim_overrides``: further parameters of the simulator node by name (e.g. ``sim.gain``,
+        ``timing_faults.latency_ticks``): a mismatched plant or timing faults for every experiment."""
+        import rclpy
+        from geometry_msgs.msg import PointStamped
+        from rclpy.parameter import Parameter
+        from rclpy.signals import SignalHandlerOptions
+
+        from pantograph_msgs.msg import JointReference
+        from pantograph_control.bringup import default_params_file
+        from pantograph_kinematics.node_support import NAMESPACE, STREAM_QOS, make_executor
+
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {tuple(MODES)}, got {mode!r}")
+        self.mode = mode
+        self.lockstep = mode == "lockstep"
+        self.processes = MODES[mode][1]
+        self.out = out
+        self.rate = rate
+        self.period = 1.0 / rate
+        self.params = default_params_file()
+        self.cli = ["--ros-args", "--params-file", str(self.params)]
+        P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
+        self.P = P
+        self.generator_rate = generator_rate_in(self.params, rate)
+        self.node_procs = NodeProcesses(self.params, out / "logs")  # processes mode
+        self.warnings: list[str] = []
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.sim = self.ik = self.generator = None
+        if not self.processes:
+            from pantograph_kinematics.ik_node import IkNode
+            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+            from pantograph_sim.simulator_node import SimulatorNode
+
+            if self.lockstep:
+                # a tick whose command does not come is asked for again every 20 ms for up to 200 s
+                # before the plant advances without it: a tick advanced without its command changes the
+                # figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in 0.502
+                # s instead of 0.486 s), a slow delivery only costs wall time
+                sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
+            else:
+                sim = dict(mode="realtime")
+            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
+                                                                               **(sim_overrides or {})))
+            if self.lockstep:
+                self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
+            self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
+            # in lockstep only the trajectory generator needs simulated time (its timer): the other
+            # nodes work on message stamps, and each /clock subscription costs a callback per tick
+            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(
+                use_sim_time=self.lockstep, rate=self.generator_rate))
+        else:
+            self.node_procs.start("driver", {"rate": rate, "mode": "realtime", "auto_enable": True, **(sim_overrides or {})},
+                                persistent=True)
+            self.node_procs.start("ik", self.monitoring("end_effector_rate"), persistent=True)
+        self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
+        self.data = Recorder(self.probe)
+        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", STREAM_QOS)
+        self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
+        if not self.lockstep:
+            from std_srvs.srv import SetBool
+
+            from pantograph_msgs.srv import ResetSimulation, StartTrajectory
+            from pantograph_control.bringup import DiagnosticsPrinter
+
+            self.reset_client = self.probe.create_client(ResetSimulation, "sim/reset")
+            self.enable_client = self.probe.create_client(SetBool, "driver/enable")
+            self.start_client = self.probe.create_client(StartTrajectory, "trajectory_generator/start")
+
+            def keep(line: str) -> None:
+                self.warnings.append(line)
+                print(line, file=sys.stderr, flush=True)
+
+            DiagnosticsPrinter(out=keep, prefix="main_job").attach(self.probe)
+        self.bag_recorder = None
+        if record:
+            from pantograph_control.recorder_node import RecorderNode
+
+            self.bag_recorder = RecorderNode(path=str(out / "bag"))
+        self.executor = None
+        self.experiment_nodes: list = []
+        if self.processes:
+            # no node of this process is ever destroyed before the end: one executor for the job
+            self.executor = make_executor("events")
+            for node in self.persistent_nodes():
+                self.executor.add_node(node)
+            self.wait_for(lambda: self.reset_client.service_is_ready() and self.enable_client.service_is_ready()
+                          and self.data.last_joint_ns > 0, 60.0, "the simulator process")
+
+    def monitoring(self, name: str) -> dict:
+        """In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
+        monitoring): the tracking errors, step metrics and solve-time statistics read every tick.
+        In real time the YAML's rates, so that the stack measured is the stack users run."""
+        return {name: 0.0} if self.lockstep else {}
+
+    def solve_budget(self) -> dict:
+        """In lockstep the MPC's solves have all the wall time they need (time waits for them: a
+        busy machine must not turn solves into LQ fallbacks and change the figures); in real time
+        the shipped budget, the MPC period."""
+        return {"mpc.time_budget": 10.0} if self.lockstep else {}
+
+    def persistent_nodes(self) -> list:
+        nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]
+        return nodes + ([self.bag_recorder] if self.bag_recorder is not None else [])
+
+    @property
+    def now(self) -> float:
+        """Time of the last tick [s]: simulated in lockstep, the newest joint_states stamp else."""
+        if self.lockstep:
+            return self.sim.tick_count * self.sim.period
+        return self.data.last_joint_ns * 1e-9
+
+    def reached(self, t: float) -> bool:
+        """Whether the last tick is at or after ``t`` [s]. In lockstep half a period early counts:
+        time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
+        absolute times (so what happens at it would depend on what ran before)."""
+        return self.now >= (t - 0.5 * self.period if self.lockstep else t)
+
+    # ------------------------------------------------------------------ processes
+    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for {what}")
+            self.node_procs.check()
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, client, request, what: str, timeout: float = 20.0):
+        """A service call, spinning this process's executor until the answer."""
+        self.wait_for(client.service_is_ready, timeout, f"service {client.srv_name}")
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f"the answer of {client.srv_name} ({what})")
+        return future.result()
+
+    # ------------------------------------------------------------------ experiment plumbing
+    def reset_plant(self, pose: tuple[float, float]) -> None:
+        if self.lockstep:
+            self.sim.reset_plant(pose)
+            if not self.sim.safety.enable(True):
+                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: {self.sim.safety.last_refusal}")
+            return
+        from std_srvs.srv import SetBool
+
+        from pantograph_msgs.srv import ResetSimulation
+
+        answer = self.call(self.reset_client, ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
+        if not answer.success:
+            raise RuntimeError(f"sim/reset refused {plain(pose)}: {answer.message}")
+        answer = self.call(self.enable_client, SetBool.Request(data=True), "enable")
+        if not answer.success:
+            raise RuntimeError(f"driver/enable refused at {plain(pose)}: {answer.message}")
+        # the experiment starts with the first tick after the enable
+        enabled_after = self.data.last_joint_ns
+        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0, "a tick after driver/enable")
+
+    def disable_plant(self) -> None:
+        """Real time: motors off at the end of an experiment (before its controller stops, so the
+        command watchdog does not trip)."""
+        from std_srvs.srv import SetBool
+
+        if not self.lockstep:
+            self.call(self.enable_client, SetBool.Request(data=False), "disable")
+
+    def start_nodes(self, experiment: Experiment) -> None:
+        if self.processes:
+            self._start_experiment_processes(experiment)
+            return
+        from pantograph_control.controller_node import ControllerNode
+        from pantograph_control.observer_node import ObserverNode
+        from pantograph_control.open_loop_node import OpenLoopNode
+
+        P = self.P
+        if experiment.open_loop is not None:
+            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep, **self.open_loop_params(experiment)))]
+        else:
+            params = dict(experiment.controller_params)
+            nodes = [
+                ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
+                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
+                                                                         **self.monitoring("state_publish_rate"),
+                                                                         **self.solve_budget(),
+                                                                         controller=experiment.controller,
+                                                                         observer=experiment.observer, **params)),
+            ]
+        # a fresh executor per experiment: events queued for the previous experiment's nodes die
+        # with their executor instead of reaching destroyed nodes
+        from pantograph_kinematics.node_support import make_executor
+
+        self.executor = make_executor("events")
+        for node in self.persistent_nodes() + nodes:
+            self.executor.add_node(node)
+        self.experiment_nodes = nodes
+
+    def start_loop(self, experiment: Experiment) -> float:
+        """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
+
+        Lockstep: the first reference is published and delivered to the experiment's controller
+        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the last
+        one can run), then the simulator is released, the plant is reset and its tick goes out. Topics give
+        no order between two streams: with the reference published after the reset's tick, the fresh
+        controller could take it before or after that tick's estimate, and the experiment started a
+        tick earlier or later."""
+        if not self.lockstep:
+            self.reset_plant(experiment.start_pose)
+            t0 = self.now
+            if experiment.drive is not None:
+                experiment.drive(self, t0, first=True)
+            return t0
+        t0 = self.now  # the reset publishes the last tick again: the time stays
+        if experiment.drive is not None:
+            experiment.drive(self, t0, first=True)
+            if experiment.controller is not None:
+                self.wait_for(self.controller_has_reference, 30.0,
+                              f"the first reference of {experiment.name} at its controller")
+        self.sim.hold_lockstep(False)
+        self.reset_plant(experiment.start_pose)
+        return t0
+
+    def open_loop_params(self, experiment: Experiment) -> dict:
+        params = dict(experiment.open_loop)
+        if not self.lockstep:
+            # the profile starts at the first joint_states the node sees, before the plant is
+            # enabled: long enough to cover the experiment's window whatever the start-up took
+            params["duration"] = float(params.get("duration", experiment.duration)) + 60.0
+        return params
+
+    def _start_experiment_processes(self, experiment: Experiment) -> None:
+        ns = "/pantograph/"
+        # the previous experiment's node processes gone from the graph first (what they sent has
+        # been taken meanwhile), then its controller/state forgotten: the readiness below must be
+        # the new controller's answer, not a late one of the old (a fresh controller whose estimates
+        # never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at load 15)
+        writers = ("cmd_voltage", "controller/state", "state_estimate")
+        self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
+                      "the previous experiment's node processes to leave the graph")
+        self.data.controller_mode, self.data.controller_stamp = "", 0.0
+        started = self.now
+        if experiment.open_loop is not None:
+            self.node_procs.start("open_loop", self.open_loop_params(experiment))
+            ready = lambda: self.probe.count_publishers(ns + "cmd_voltage") >= 1  # noqa: E731
+        else:
+            self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
+            self.node_procs.start("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
+                                               "controller": experiment.controller, "observer": experiment.observer,
+                                               **experiment.controller_params})
+            # the controller answers (0 V, idle) once the observer's estimates reach it
+            ready = lambda: self.data.controller_stamp * 1e9 > started * 1e9 + 1  # noqa: E731
+        if experiment.uses_generator:
+            self.node_procs.start("trajectory_generator", {"rate": self.generator_rate})
+            ready_loop = ready
+            ready = lambda: ready_loop() and self.start_client.service_is_ready()  # noqa: E731
+        self.wait_for(ready, 60.0, f"the node processes of {experiment.name}")
+
+    def stop_nodes(self) -> None:
+        if self.processes:
+            self.node_procs.stop_experiment()
+            return
+        if self.executor is not None:
+            # the path stops, and a few more ticks let every node take what is still queued for it
+            # (the generator's last references, in the ik's subscription): an EventsExecutor only
+            # learns of data that arrived while it spins, so the next experiment's executor would
+            # deliver them late, and its fresh controller would take the ik's answer as its first
+            # reference -- a jump back to this path (seen: 5-7 V and 13-21 mm at the start of the
+            # LQ circle, 4 mm at the MPC square's)
+            self.generator.clear()
+            t_end = self.now + 5 * self.period
+            deadline = time.monotonic() + 2.0
+            while not self.reached(t_end) and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.05)
+            if self.lockstep:
+                self.drain()
+            for node in self.persistent_nodes() + self.experiment_nodes:
+                self.executor.remove_node(node)
+            self.executor.shutdown()
+            self.executor = None
+        for node in self.experiment_nodes:
+            node.destroy_node()
+        self.experiment_nodes = []
+
+    def drain(self, timeout: float = 2.0) -> None:
+        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
+        has been delivered: its joint_states and end_effector here, the command answering it at the
+        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
+        A message still in flight when the executor is shut down stays unread in its reader, and a
+        reader with a queue (the ik's joint_states, this process's recorder) then lags one message
+        behind for the rest of the job: the recorded data of each later experiment lost its last
+        ticks, one more per experiment."""
+        self.sim.hold_lockstep(True)
+        last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
+        answered = bool(self.experiment_nodes)
+        deadline = time.monotonic() + timeout
+        idle = 0
+        while time.monotonic() < deadline:
+            started = time.monotonic()
+            self.executor.spin_once(timeout_sec=0.01)
+            idle = idle + 1 if time.monotonic() - started >= 0.009 else 0
+            delivered = (self.data.last_joint_ns >= last and self.data.ee
+                         and self.data.ee[-1][0] >= last * 1e-9 - SAME_INSTANT
+                         and (not answered or self.sim.last_command_ns >= last))
+            if delivered and idle >= 2:
+                return
+
+    def controller_has_reference(self) -> bool:
+        """Whether the experiment's controller has received a reference/joints (lockstep: the
+        node's own flag; real time: its controller/state says it runs)."""
+        if self.lockstep:
+            from pantograph_control.controller_node import ControllerNode
+
+            return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
+        return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
+
+    def reference_unanswered(self, now: float | None) -> bool:
+        """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
+        controller does not run yet (a fresh process may not have matched the publisher when the
+        first one went out: volatile QoS loses it); at most every 10 ms. Lockstep: never."""
+        if self.lockstep or now is None or self.controller_has_reference():
+            return False
+        if now - self._last_republish < 0.01:
+            return False
+        self._last_republish = now
+        return True
+
+    _last_republish = 0.0
+
+    def start_path(self, request) -> tuple[bool, str, float]:
+        """Start a path on the trajectory generator: a direct call in lockstep, the
+        ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
+        if self.lockstep:
+            return self.generator.start(request)
+        from pantograph_msgs.msg import PathSpec
+        from pantograph_msgs.srv import StartTrajectory
+
+        spec = PathSpec(shape=request.shape, revolutions=float(request.revolutions))
+        answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
+        return answer.success, answer.message, answer.duration
+
+    def spin_until(self, t_end: float, drive: Callable | None = None) -> None:
+        while not self.reached(t_end):
+            self.executor.spin_once(timeout_sec=0.05)
+            if drive is not None:
+                drive(self, self.now)
+            if self.processes and not self.lockstep:
+                self.node_procs.check()
+
+    def run(self, experiment: Experiment) -> list[Row]:
+        """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
+        reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
+        matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
+        then the first reference reaches the controller and the plant is reset (:meth:`start_loop`);
+        the experiment starts at that tick. Its data are the messages
+        received while it ran (``self.segment``), within its stamps [t0, t1]."""
+        if experiment.core is not None:
+            return experiment.core()
+        self.reset_persistent_nodes()
+        self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
+        since = self.data.mark()
+        try:
+            if self.lockstep:
+                self.wait_until_matched()
+            t0 = self._t0 = self.start_loop(experiment)
+            self.spin_until(t0 + experiment.duration,
+                            drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None)
+            t1 = self._t1 = self.now
+            self.disable_plant()
+        finally:
+            self.stop_nodes()
+        # after stop_nodes: its last spins deliver what is still queued for this process (the last
+        # ticks' messages); the window [t0, t1] cuts the ticks it ran beyond t1
+        self.segment = self.data.segment(since)
+        return experiment.measure(self, t0, t1) if experiment.measure else []
+
+    def reset_persistent_nodes(self) -> None:
+        """The nodes that live for the whole job back to a fresh node's state: the ik (no path, no
+        feed-forward history, decimators restarted) and the trajectory generator (a fresh node once
+        it has published: a kept generator whose reference/ee writer's history is full slows the
+        whole process's loop; with --processes each path experiment has a generator process of its
+        own). The simulator's plant, its noise and its timing faults restart with reset_plant."""
+        if self.ik is not None:
+            self.ik.reset()
+        if self.generator is not None and self.generator.counters["published"]:
+            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+
+            self.generator.destroy_node()
+            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=self.P(
+                use_sim_time=self.lockstep, rate=self.generator_rate))
+
+    def wait_until_matched(self, timeout: float = 30.0) -> None:
+        """Lockstep: wait (without spinning: no tick runs) until the endpoints of this process's
+        nodes have matched each other (:func:`~pantograph_control.endpoint_matching.expected_matches`).
+        A fresh node's endpoints match asynchronously, and a reference published before the
+        controller's subscription matched is lost."""
+        expected = expected_matches(self.persistent_nodes() + self.experiment_nodes)
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = unmatched_endpoints(expected)
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's topics: "
+                                   + ", ".join(missing))
+            time.sleep(0.002)
+
+    _t0 = 0.0
+    _t1 = 0.0
+    segment = Segment()
+
+    # ------------------------------------------------------------------ references
+    def stamp(self):
+        """The time of the last tick as a message stamp (the stamps of joint_states)."""
+        from builtin_interfaces.msg import Time
+
+        ns = round(self.now * 1e9) if self.lockstep else self.data.last_joint_ns
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def publish_joint_reference(self, position: tuple[float, float]) -> None:
+        from pantograph_msgs.msg import JointReference
+
+        msg = JointReference()
+        msg.header.stamp = self.stamp()
+        msg.position = [float(position[0]), float(position[1])]
+        self.joint_ref_pub.publish(msg)
+
+    def publish_ee_reference(self, x: float, y: float) -> None:
+        from geometry_msgs.msg import PointStamped
+
+        msg = PointStamped()
+        msg.header.stamp = self.stamp()
+        msg.point.x, msg.point.y = float(x), float(y)
+        self.ee_ref_pub.publish(msg)
+
+    def close(self) -> dict:
+        import rclpy
+
+        try:
+            self.stop_nodes()
+        finally:
+            if self.sim is not None:
+                self.sim.on_shutdown()
+            self.node_procs.stop_all()
+            if self.processes and self.executor is not None:
+                for node in self.persistent_nodes():
+                    self.executor.remove_node(node)
+                self.executor.shutdown()
+                self.executor = None
+        counts = {}
+        if self.bag_recorder is not None:
+            counts = self.bag_recorder.close()
+        for node in self.persistent_nodes():
+            node.destroy_node()
+        rclpy.try_shutdown()
+        return counts
+
+
+__all__ = ["MODES", "MainJob"]

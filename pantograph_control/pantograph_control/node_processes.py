@@ -1,0 +1,60 @@
+"""The node processes of the main job's ``processes`` mode: one process per node as ``ros2 run``
+starts them (bringup's process machinery, the params file and the overrides as params files),
+each logging to ``<out>/logs/NN_<role>.log``."""
+from __future__ import annotations
+
+import pathlib
+import subprocess
+
+
+class NodeProcesses:
+    """The job's node processes: ``persistent`` ones for the whole job (``procs``) and those of
+    the running experiment (``experiment_procs``), role -> subprocess.Popen."""
+
+    def __init__(self, params: pathlib.Path, logs: pathlib.Path) -> None:
+        self.params = params
+        self.logs = logs
+        self.procs: dict = {}
+        self.experiment_procs: dict = {}
+        self._count = 0
+
+    def start(self, role: str, overrides: dict, persistent: bool = False) -> None:
+        """Start the node of ``role`` (a bringup role, or ``open_loop``) with ``overrides``."""
+        from pantograph_control.bringup import BringupOptions, NodeSpec, node_specs, process_argv
+
+        if role == "open_loop":
+            spec = NodeSpec("open_loop", "pantograph_control", "open_loop", "open_loop", None)
+        else:
+            spec = {s.role: s for s in node_specs(BringupOptions(mode="realtime"))}[role]
+            spec.overrides = {k: v for k, v in spec.overrides.items() if k != "mode"}
+        spec.overrides.update(overrides)
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self._count += 1
+        log = open(self.logs / f"{self._count:02d}_{role}.log", "w")
+        proc = subprocess.Popen(process_argv(spec, self.params), stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        (self.procs if persistent else self.experiment_procs)[role] = proc
+
+    def check(self) -> None:
+        """Raise RuntimeError if any node process has exited."""
+        for role, proc in {**self.procs, **self.experiment_procs}.items():
+            if proc.poll() is not None:
+                raise RuntimeError(f"node process {role} exited with {proc.returncode} (logs in {self.logs})")
+
+    def stop_experiment(self) -> None:
+        """Stop the running experiment's node processes."""
+        from pantograph_control.bringup import stop_processes
+
+        stop_processes(self.experiment_procs)
+        self.experiment_procs = {}
+
+    def stop_all(self) -> None:
+        """Stop the experiment's node processes, then the persistent ones."""
+        from pantograph_control.bringup import stop_processes
+
+        self.stop_experiment()
+        stop_processes(self.procs)
+        self.procs = {}
+
+
+__all__ = ["NodeProcesses"]
