@@ -7,61 +7,32 @@ joint-limit/workspace violation), writes it, and publishes ``joint_states`` stam
 position = encoder angle [rad], velocity = filtered difference [rad/s], effort = applied voltage
 [V]. The controller answers with a command stamped t_k, applied at tick k+1.
 
-Two clocks:
+Two clocks (:mod:`pantograph_driver.loop_timing`): ``mode: realtime``, a timer on the steady
+clock, stamps in ROS time; ``mode: lockstep`` (simulated backends only), the next tick as soon
+as the command answering the current one arrives, time simulated and published on ``/clock``.
+The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the combined
+read/write of the Quanser card are :mod:`pantograph_driver.servo_io`'s.
 
-- ``mode: realtime``: a timer on the steady clock; stamps are ROS time. A simulated plant
-  advances by the whole periods elapsed on the steady clock since the last tick (several plant
-  steps under the held voltage, as real motors keep moving when a tick comes late; at most
-  ``max_catch_up_periods``, the time beyond is lost), so a late tick does not slow the simulated
-  plant down against the wall clock the references and stamps follow. Each period beyond the
-  first is a missed tick.
-- ``mode: lockstep`` (simulated backends only): the next tick runs as soon as the command that
-  answers the current tick arrives, or after ``lockstep_timeout`` wall seconds without one (so the
-  simulation never stalls); time is simulated, published on ``/clock``, so a closed loop over topics
-  is deterministic and can run faster than real time.
-
-Whether the loop holds its rate (pantograph_kinematics.loop_health): over each second, more than
-1 % of the ticks due missed (real time only), or more than 1 % of the commands received late (the
-command answering tick k arriving after tick k+1 ran) or rejected while enabled, or any command
-watchdog trip, puts /diagnostics at WARN with the figures (e.g. ``missed 27 % of 1000 ticks in the
-last 1.0 s (period p99 4.5 ms)``) and logs a WARN (at most once per second while it lasts) and an
-INFO when it is over.
+Whether the loop holds its rate, and what /diagnostics show: :mod:`pantograph_driver.driver_diagnostics`.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
-``<backend>.<argument>`` (for example ``sim.dead_zone``, ``quanser.amplifier_gain``); those the
-backend lists in ``required_parameters`` have no default (``quanser.amplifier_gain``: the user
-states the amplifier's gain switch).
+``<backend>.<argument>`` (:mod:`pantograph_driver.backend_arguments`; for example
+``sim.dead_zone``, ``quanser.amplifier_gain``); those the backend lists in
+``required_parameters`` have no default.
 
-The card's own watchdog (``arm_hardware_watchdog``) is armed at the first tick, when the loop
-starts, not when the node is built: bringup builds the other nodes after this one before anything
-spins, longer than the watchdog's 40 ms. A backend whose one call writes and reads
-(``combined_io``: the Quanser card's ``HIL.read_write``) gets, at tick k, the voltage decided on
-the pose read at tick k-1, and the new pose is checked at once (0 V written in the same tick if it
-left the safe set); /diagnostics show the backend's I/O cost per tick (``backend.*``).
+``--check-signs`` (parameter ``check_signs``): before the loop starts, the bench check of the
+signs and the amplifier gain (:mod:`pantograph_driver.sign_check`); if the signs disagree with
+the parameters ``driver/enable`` is refused for the life of the node.
 
-``--check-signs`` (parameter ``check_signs``): before the loop starts, a small voltage pulse per
-joint checks that a positive voltage raises the angle and estimates the amplifier gain
-(:mod:`pantograph_driver.sign_check`); the result is printed, and if the signs disagree with the
-parameters ``driver/enable`` is refused for the life of the node.
-
-Timing faults (``timing_faults.*``: ``latency_ticks``, ``loss``, ``jitter``, ``jitter_ticks``,
-``stall_start`` [s of simulated time], ``stall_ticks``, ``seed``; all off by default;
-:mod:`pantograph_driver.timing_faults`) are a test tool of ``mode: lockstep`` with a simulated
-backend, refused otherwise (the real machine brings its own). The tick still advances as soon as
-the command answering the current tick arrives (deterministic), but the command is handed to the
-safety layer at the tick the fault model says, or never; ``effort`` stays the voltage applied.
-The injected faults are counted on /diagnostics (``timing_faults.*``).
-
-One writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): when two
-writers answer the same ticks with different voltages, every command is refused and the motors
-get 0 V until one is left (``writer_timeout`` after the last second answer); logged at WARN once
-per conflict (INFO when over), on /diagnostics at WARN with the writers' node names.
+Timing faults (``timing_faults.*``, :mod:`pantograph_driver.timing_faults`) are a test tool of
+``mode: lockstep`` with a simulated backend, refused otherwise; counted on /diagnostics. One
+writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): while two writers
+answer the same ticks with different voltages, every command is refused and the motors get 0 V;
+logged at WARN once per conflict (INFO when over), on /diagnostics at WARN.
 """
 from __future__ import annotations
 
 import dataclasses
-import inspect
-import math
 import time
 from typing import Any
 
@@ -78,32 +49,21 @@ from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
-from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
+from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport
 from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
 from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
+from .backend_arguments import backend_arguments
+from .command_intake import CommandIntake
 from .command_writers import WriterGuard
-from .safety import SafetyConfig, SafetyLayer, SafetyState
-from .sign_check import SignCheck, SignCheckConfig, run_sign_check
-from .timing_faults import TimingFaultConfig, TimingFaults
-
-MODES = ("realtime", "lockstep")
-#: Safety parameters that may change at run time (validated by SafetyConfig).
-SAFETY_PARAMETERS = ("voltage_limit", "slew_rate", "watchdog_periods", "max_command_age", "joint_min", "joint_max")
-
-
-def workspace_guard(bar_length: float):
-    """The safe-workspace check of pantograph_kinematics as a safety-layer guard (angles -> reasons)."""
-    from pantograph_kinematics.kinematics import Linkage
-    from pantograph_kinematics.workspace import Workspace
-
-    workspace = Workspace(Linkage(bar_length=bar_length))
-
-    def guard(theta_a: float, theta_b: float) -> list[str]:
-        return [v.message for v in workspace.check_joints(theta_a, theta_b)]
-
-    return guard
+from .driver_diagnostics import IoCallRate, driver_summary, health_checks, sign_check_values
+from .safety import SafetyConfig, SafetyLayer
+from .safety_config import SAFETY_PARAMETERS, workspace_guard
+from .loop_timing import TickClock, VelocityFilter, period_p99_detail, period_statistics
+from .servo_io import ServoIO
+from .sign_check import SignCheck, SignCheckConfig
+from .timing_faults import FIELDS as TIMING_FAULT_FIELDS, TimingFaults, driver_timing_faults
 
 
 def driver_node_schema(default_backend: str = "quanser") -> Schema:
@@ -119,7 +79,9 @@ class ServoDriverNode(Node):
 
     def __init__(self, node_name: str = "driver", default_backend: str = "quanser", **kwargs: Any) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        p = self._declare_loop_parameters(default_backend)
+        # the schema's parameters (parameters/driver_node.yaml); ValueError with every reason
+        self._schema = driver_node_schema(default_backend)
+        p = declare_schema(self, self._schema)
         self.period = 1.0 / p["rate"]
         self.backend: ServoBackend = self._make_backend(p["backend"])
         self.simulated = bool(getattr(self.backend, "simulated", False))
@@ -133,10 +95,9 @@ class ServoDriverNode(Node):
         self.backend.open()
         # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time);
         # armed at the first tick (module docstring)
-        self._hardware_watchdog = (self.get_parameter("watchdog_periods").value * self.period * 2.0
-                                   if p["arm_hardware_watchdog"] and self.backend.supports_watchdog else 0.0)
-        self._card_watchdog_armed = False
-        self._last_read: np.ndarray | None = None  # pose of the last tick (combined_io backends)
+        hardware_watchdog = (self.get_parameter("watchdog_periods").value * self.period * 2.0
+                             if p["arm_hardware_watchdog"] and self.backend.supports_watchdog else 0.0)
+        self.io = ServoIO(self.backend, self.safety, self.period, hardware_watchdog, self._log_backend_error)
         self.sign_check: SignCheck | None = None
         self._sign_refusal: str | None = None
         if p["check_signs"]:
@@ -146,36 +107,17 @@ class ServoDriverNode(Node):
                 self.backend.close()  # 0 V and the card released: the node is not built
                 raise
 
-        self._velocity_alpha = 1.0 - math.exp(-p["velocity_filter_cutoff"] * self.period)
-        self._last_positions: tuple[float, float] | None = None
-        self._velocity = [0.0, 0.0]  # [rad/s], low-passed backward difference
-        self._applied = np.zeros(2)
+        self.velocity = VelocityFilter(p["velocity_filter_cutoff"], self.period)
         self.tick_count = 0
-        self.sim_time = 0.0
         self._last_stamp_ns = -1
-        self._wall_last_tick = time.monotonic()
-        self._tick_periods: list[float] = []
-        self.missed_ticks = 0
-        self.plant_time_lost = 0.0  # [s] beyond max_catch_up_periods, never simulated
-        self._max_catch_up = p["max_catch_up_periods"]
-        self._rt_origin = 0.0  # steady time of tick 0 (real time) [s]
-        self._periods_done = 0  # plant periods advanced since tick 0 (real time)
-        self.commands_received = 0
-        self.bad_commands = 0  # late (answering a tick older than the last) or rejected while enabled
-        self._last_command_ns = -1
+        self.clock = TickClock(self.period, self.mode == "realtime", p["max_catch_up_periods"], p["lockstep_timeout"],
+                               p["lockstep_retries"], time.monotonic())
+        self.commands = CommandIntake(self.safety, self.period, self.timing_faults)
         self.health = LoopHealth()
         self._health_log = ThrottledReport(f"{self.get_name()} (servo driver)")
         self._ticks_at_judge = 0
-        self.backend_errors = 0
-        self._rearm_card_watchdog = False
         self._closed = False
-        self._io_calls_at_judge = 0
-        self._io_ticks_at_judge = 0
-        self._io_calls_per_tick = float("nan")
-        self._lockstep_timeout = p["lockstep_timeout"]
-        self._lockstep_retries = p["lockstep_retries"]
-        self._lockstep_repeats = 0
-        self._lockstep_held = False
+        self._io_rate = IoCallRate()
 
         self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
@@ -205,20 +147,14 @@ class ServoDriverNode(Node):
             self.tick()  # tick 0: the first joint_states, which the controller answers
 
     # ---------------------------------------------------------------- parameters
-    def _declare_loop_parameters(self, default_backend: str) -> dict[str, Any]:
-        """Declare the schema's parameters (parameters/driver_node.yaml), ``backend`` defaulting to
-        ``default_backend``; ValueError with every reason when an override fails its validation."""
-        schema = driver_node_schema(default_backend)
-        self._schema = schema
-        return declare_schema(self, schema)
-
     def _make_backend(self, name: str) -> ServoBackend:
         """Build the backend, its constructor's keyword arguments declared as parameters."""
         cls = _resolve(name) if name in ("sim", "quanser") else None
         if cls is None:
             return make_backend(name)
+        required, optional = backend_arguments(cls)
         kwargs: dict[str, Any] = {}
-        for arg_name, kind in getattr(cls, "required_parameters", {}).items():
+        for arg_name, kind in required.items():
             # no default: declared by type, unset unless the user sets it (the backend says what to do)
             ptype = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}[kind]
             self.declare_parameter(f"{name}.{arg_name}", ptype,
@@ -227,56 +163,26 @@ class ServoDriverNode(Node):
                 kwargs[arg_name] = self.get_parameter(f"{name}.{arg_name}").value
             except ParameterUninitializedException:
                 kwargs[arg_name] = None
-        for arg in inspect.signature(cls).parameters.values():
-            if arg.name in kwargs:
-                continue
-            if arg.default is inspect.Parameter.empty or arg.kind not in (arg.KEYWORD_ONLY, arg.POSITIONAL_OR_KEYWORD):
-                continue
-            if arg.name == "period":  # a simulated plant steps at the driver's period
+        for arg_name, default, as_tuple in optional:
+            if arg_name == "period":
                 kwargs["period"] = self.period
                 continue
-            default = list(arg.default) if isinstance(arg.default, tuple) else arg.default
-            if default is None or (isinstance(default, list) and not default):
-                continue
-            if isinstance(default, list):
-                default = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in default]
-            value = self.declare_parameter(f"{name}.{arg.name}", default,
-                                           describe(f"{name} backend: {arg.name}", read_only=True)).value
-            kwargs[arg.name] = tuple(value) if isinstance(arg.default, tuple) else value
+            value = self.declare_parameter(f"{name}.{arg_name}", default,
+                                           describe(f"{name} backend: {arg_name}", read_only=True)).value
+            kwargs[arg_name] = tuple(value) if as_tuple else value
         return make_backend(name, **kwargs)
 
     def _timing_faults(self) -> TimingFaults | None:
         """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing;
         ValueError (naming the field) when invalid, or set outside lockstep with a simulated backend."""
-        values = {name: self.get_parameter(f"timing_faults.{name}").value
-                  for name in ("latency_ticks", "loss", "jitter", "jitter_ticks", "stall_start", "stall_ticks", "seed")}
-        for name in ("loss", "jitter", "stall_start"):
-            if isinstance(values[name], int) and not isinstance(values[name], bool):
-                values[name] = float(values[name])
-        config = TimingFaultConfig.from_mapping(values)
-        if not config.active:
-            return None
-        if self.mode != "lockstep" or not self.simulated:
-            raise ValueError(
-                "timing_faults.* are a test tool of mode 'lockstep' with a simulated backend "
-                f"(here mode {self.mode!r}, backend {self.backend.name!r}): the real machine brings its own; "
-                f"unset them ({', '.join(f'{k}={v}' for k, v in values.items())})")
-        return TimingFaults(config, self.period)
+        values = {name: self.get_parameter(f"timing_faults.{name}").value for name in TIMING_FAULT_FIELDS}
+        return driver_timing_faults(values, self.period, self.mode, self.simulated, self.backend.name)
 
     def _safety_config(self, overrides: dict[str, Any] | None = None) -> SafetyConfig:
         values = {name: self.get_parameter(name).value for name in SAFETY_PARAMETERS}
         values.update(overrides or {})
         guard = workspace_guard(self.get_parameter("bar_length").value) if self.get_parameter("workspace_guard").value else None
-        return SafetyConfig(
-            voltage_limit=float(values["voltage_limit"]),
-            slew_rate=float(values["slew_rate"]),
-            watchdog_periods=int(values["watchdog_periods"]),
-            max_command_age=float(values["max_command_age"]),
-            period=self.period,
-            joint_min=tuple(values["joint_min"]),
-            joint_max=tuple(values["joint_max"]),
-            workspace_guard=guard,
-        )
+        return SafetyConfig.from_parameters(values, self.period, guard)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
@@ -305,49 +211,13 @@ class ServoDriverNode(Node):
         """One period: advance, read, apply the safe command, publish joint_states."""
         if self._closed:
             return
-        wall = time.monotonic()
-        steps = 1
-        if self.tick_count > 0:
-            self._tick_periods.append(wall - self._wall_last_tick)
-            if self.mode == "realtime":
-                steps = self._periods_due(wall)
-        elif self.mode == "realtime":
-            self._rt_origin, self._periods_done = wall, 0
-        self._wall_last_tick = wall
-        self._lockstep_repeats = 0
+        steps = self.clock.begin_tick(time.monotonic(), self.tick_count == 0)
         now, ns = self._now()
-        try:
-            if self._hardware_watchdog and not self._card_watchdog_armed:
-                # the loop starts: arm the card watchdog now, right before the first write (tried
-                # once: after a failure the FAULT's acknowledgement, driver/enable, re-arms it)
-                self._card_watchdog_armed = True
-                self.backend.arm_watchdog(self._hardware_watchdog)
-            if self.tick_count > 0:
-                # a late tick: the simulated plant moves on under the held voltage for every
-                # period that passed (the hardware does by itself: one advance is enough)
-                for _ in range(steps if self.simulated else 1):
-                    self.backend.advance(self.period)
-            if self.timing_faults is not None:
-                for volts, stamp in self.timing_faults.due(self.tick_count):
-                    self.safety.submit_command(volts, stamp)
-            if self.backend.combined_io and self._last_read is not None:
-                # one card call writes the voltage decided on the last pose and reads the new one
-                volts = self.safety.output(now, self._last_read)
-                positions = self.backend.exchange(volts)
-                if not self.safety.check_pose(positions):  # left the safe set: 0 V now, not next tick
-                    volts = np.zeros(2)
-                    self.backend.write_voltages(volts)
-            else:
-                positions = self.backend.read_positions()
-                volts = self.safety.output(now, positions)
-                self.backend.write_voltages(volts)
-            self.backend.kick_watchdog()
-        except BackendError as exc:
-            self._backend_failed(exc)
+        positions = self.io.tick(now, steps, self.tick_count == 0,
+                                 self._submit_due_commands if self.timing_faults is not None else None)
+        if positions is None:
             return
-        self._last_read = positions
-        self._update_velocity(positions)
-        self._applied[:] = volts
+        self.velocity.update(positions)
         self.tick_count += 1
         if ns < self._last_stamp_ns:  # the time restarted (sim/reset): the answers remembered are another run's
             self.writer_guard.reset()
@@ -356,77 +226,48 @@ class ServoDriverNode(Node):
             self.clock_pub.publish(encode_clock(ns))
         self._publish_joint_states(ns, positions)
 
-    def _periods_due(self, wall: float) -> int:
-        """Real time: the plant periods to advance at this tick (>= 1), from the steady time since
-        tick 0; the periods beyond the first count as missed ticks, those beyond
-        ``max_catch_up_periods`` are lost (not simulated; ``plant_time_lost``)."""
-        due = round((wall - self._rt_origin) / self.period) - self._periods_done
-        steps = max(1, due)
-        if steps > self._max_catch_up:
-            lost = steps - self._max_catch_up
-            self._rt_origin += lost * self.period
-            self.plant_time_lost += lost * self.period
-            steps = self._max_catch_up
-            self.missed_ticks += lost
-        self.missed_ticks += steps - 1
-        self._periods_done += steps
-        return steps
+    def _submit_due_commands(self) -> None:
+        """Timing faults: the commands their model delivers at this tick, to the safety layer."""
+        for volts, stamp in self.timing_faults.due(self.tick_count):
+            self.safety.submit_command(volts, stamp)
+
+    @property
+    def missed_ticks(self) -> int:
+        """Ticks missed: periods beyond the first at a late real-time tick, lockstep ticks advanced
+        without their command."""
+        return self.clock.missed
+
+    @property
+    def plant_time_lost(self) -> float:
+        """Real time: plant time [s] beyond max_catch_up_periods, never simulated."""
+        return self.clock.time_lost
+
+    @property
+    def _tick_periods(self) -> list[float]:
+        return self.clock.periods
 
     def refresh(self) -> None:
         """Read the encoders again and publish this tick's joint_states anew (same stamp, no
         advance), e.g. after the simulated plant was reset; the safety layer sees the new pose."""
         now = self._last_stamp_ns * 1e-9 if self._last_stamp_ns >= 0 else self._now()[0]
-        try:
-            positions = self.backend.read_positions()
-            volts = self.safety.output(now, positions)
-            self.backend.write_voltages(volts)
-        except BackendError as exc:
-            self._backend_failed(exc)
+        positions = self.io.refresh(now)
+        if positions is None:
             return
-        self._last_read = positions
-        self._last_positions = None
-        self._velocity = [0.0, 0.0]
-        self._applied[:] = volts
+        self.velocity.reset()
         self._publish_joint_states(max(self._last_stamp_ns, 0), positions)
 
     def _publish_joint_states(self, ns: int, positions: np.ndarray) -> None:
         """Publish (and keep, for a lockstep repeat) this tick's joint_states stamped ``ns``."""
-        self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(), self._velocity,
-                                                          self._applied.tolist())
+        self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(), self.velocity.value,
+                                                          self.io.applied.tolist())
         self.joint_states_pub.publish(self._joint_state)
         self.writer_guard.published(ns)
-
-    def _update_velocity(self, positions: np.ndarray) -> None:
-        # First-order low-pass of the backward difference (the observers do the real estimation).
-        p0, p1 = float(positions[0]), float(positions[1])
-        last = self._last_positions
-        self._last_positions = (p0, p1)
-        if last is None:
-            return
-        alpha, period, (v0, v1) = self._velocity_alpha, self.period, self._velocity
-        self._velocity = [v0 + alpha * ((p0 - last[0]) / period - v0), v1 + alpha * ((p1 - last[1]) / period - v1)]
 
     def _check_signs(self) -> None:
         """The bench check of the signs and the gain, before the loop (module docstring)."""
         config = SignCheckConfig(pulse_voltage=float(self.get_parameter("sign_check.pulse_voltage").value),
                                  pulse_time=float(self.get_parameter("sign_check.pulse_time").value))
-        if self._hardware_watchdog:  # the card's watchdog guards the pulses too (reloaded each sample)
-            self.backend.arm_watchdog(self._hardware_watchdog)
-        try:
-            if self.simulated:  # a simulated plant moves only when advanced
-                clock = [0.0]
-
-                def sleep(dt: float) -> None:  # whole plant periods
-                    for _ in range(max(1, round(dt / self.period))):
-                        self.backend.advance(self.period)
-                        clock[0] += self.period
-
-                check = run_sign_check(self.backend, config, sleep=sleep, clock=lambda: clock[0])
-            else:
-                check = run_sign_check(self.backend, config)
-        finally:
-            if self._hardware_watchdog:  # armed again when the loop starts
-                self.backend.disarm_watchdog()
+        check = self.io.check_signs(config)
         self.sign_check = check
         self._sign_refusal = check.refusal()
         print(check.report(), flush=True)
@@ -438,45 +279,30 @@ class ServoDriverNode(Node):
         else:
             self.get_logger().info("sign check: signs agree with the parameters")
 
-    def _backend_failed(self, exc: BackendError) -> None:
-        self.backend_errors += 1
-        self._rearm_card_watchdog = True
-        self.safety.fault(f"backend error: {exc}")
+    def _log_backend_error(self, exc: BackendError) -> None:
         # a persistent error (card unplugged) fails every tick: one line per second, not 1000
         self.get_logger().error(f"backend error, outputs to 0 V, FAULT latched: {exc}", throttle_duration_sec=1.0)
-        try:
-            self.backend.write_voltages(np.zeros(2))
-        except BackendError:
-            pass
+
+    @property
+    def backend_errors(self) -> int:
+        """Backend errors since the start (each latched FAULT)."""
+        return self.io.errors
 
     def _on_command(self, msg: bytes | VoltageCommand) -> None:
         """A cmd_voltage (CDR bytes from the raw subscription, or a message)."""
-        self.commands_received += 1
+        self.commands.received += 1
         try:
             ns, voltage = decode_voltage_command(msg)
         except CdrError:
-            self.bad_commands += 1
+            self.commands.bad += 1
             return
         guard = self.writer_guard
         evidence = guard.observe(ns, voltage, self._last_stamp_ns,
                                  round(self.safety.config.max_command_age * 1e9))
         if evidence or guard.active:
             self._on_writer_event(guard.update(time.monotonic(), evidence, self._cmd_voltage_writers, ns))
-        if self.timing_faults is None:
-            accepted = self.safety.submit_command(voltage, ns * 1e-9)
-        elif ns <= self._last_stamp_ns and ns >= 0:
-            # through the faulty transport: the command answering tick k, applied when it says
-            self.timing_faults.submit(round(ns * 1e-9 / self.period), (list(voltage), ns * 1e-9))
-            accepted = True
-        else:  # from the future or negative: the safety layer refuses and counts it as without faults
-            accepted = self.safety.submit_command(voltage, ns * 1e-9)
-        # late: it answers a tick older than the last (a second copy of the held command, the
-        # answer to a lockstep repeat, is not)
-        if ((ns < self._last_stamp_ns and ns != self._last_command_ns)
-                or (not accepted and self.safety.state is SafetyState.ENABLED)):
-            self.bad_commands += 1
-        self._last_command_ns = ns
-        if self.mode == "lockstep" and ns == self._last_stamp_ns and not self._lockstep_held:
+        self.commands.take(ns, voltage, self._last_stamp_ns)
+        if self.mode == "lockstep" and ns == self._last_stamp_ns and not self.clock.pacer.held:
             self.tick()
 
     def _cmd_voltage_writers(self) -> list[str]:
@@ -499,40 +325,30 @@ class ServoDriverNode(Node):
     @property
     def last_command_ns(self) -> int:
         """Stamp of the last cmd_voltage received [ns] (-1 before any)."""
-        return self._last_command_ns
+        return self.commands.last_ns
 
     def hold_lockstep(self, held: bool) -> None:
         """Lockstep: while held, the command answering the last tick is taken (the safety layer
         holds it) but no tick follows, and the watch neither repeats nor advances a tick: the loop
         stops between two ticks, and what is in flight can be delivered before nodes are changed
         (the main job between experiments). Released, the loop goes on at the next answer."""
-        self._lockstep_held = bool(held)
-        self._wall_last_tick = time.monotonic()
+        self.clock.hold(held, time.monotonic())
 
     def _lockstep_watch(self) -> None:
         """No answer for lockstep_timeout: publish the same tick again (the observer and the
         controller answer a repeated stamp with their last output, unchanged), and after
         lockstep_retries repeats advance anyway, so a dead controller never stalls the simulation
         (the command watchdog then brings the motors to 0 V)."""
-        if self._lockstep_held or time.monotonic() - self._wall_last_tick < self._lockstep_timeout:
-            return
-        self._lockstep_repeats += 1
-        if self._lockstep_repeats <= self._lockstep_retries:
-            self._wall_last_tick = time.monotonic()
+        action = self.clock.watch(time.monotonic())
+        if action == "repeat":
             self.joint_states_pub.publish(self._joint_state)
             self.writer_guard.published(self._last_stamp_ns)
-        else:
-            self.missed_ticks += 1
+        elif action == "advance":
             self.tick()
 
     def _first_read_then_enable(self) -> None:
-        try:
-            positions = self.backend.read_positions()
-        except BackendError as exc:
-            self._backend_failed(exc)
+        if not self.io.show_pose(self._now()[0]):  # so enable() sees the pose
             return
-        now, _ = self._now()
-        self.safety.output(now, positions)  # so enable() sees the pose
         if self._sign_refusal:
             self.get_logger().warning(f"auto_enable refused: {self._sign_refusal}")
         else:
@@ -543,12 +359,9 @@ class ServoDriverNode(Node):
         enable refused, the command watchdog's 0 V at WARN with the reason; an acknowledgement at INFO."""
         if kind == "acknowledged":
             self.get_logger().info(f"safety: {reason}; motors disabled")
-        elif kind == "watchdog":
-            self.get_logger().warning(f"command watchdog tripped: {reason}")
-        elif kind == "enable refused":
-            self.get_logger().warning(f"enable refused: {reason}")
         else:
-            self.get_logger().warning(f"{kind} latched, motors at 0 V: {reason}")
+            what = {"watchdog": "command watchdog tripped", "enable refused": "enable refused"}
+            self.get_logger().warning(f"{what.get(kind, f'{kind} latched, motors at 0 V')}: {reason}")
 
     # ---------------------------------------------------------------- services
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -557,17 +370,12 @@ class ServoDriverNode(Node):
             response.message = f"refused: {self._sign_refusal}"
             return response
         response.success = self.safety.enable(bool(request.data))
-        if (response.success and self._rearm_card_watchdog and self.backend.supports_watchdog
-                and self._hardware_watchdog):
-            # after a backend error the card's own watchdog may have expired: it refuses every write
-            # (even the 0 V of a disabled driver, which would latch FAULT again) until re-armed, so
-            # the first enable call after the fault -- the acknowledgement -- re-arms it
-            try:
-                self.backend.arm_watchdog(self._hardware_watchdog)
-                self._rearm_card_watchdog = False
+        if response.success:
+            try:  # the first enable call after a fault (the acknowledgement) re-arms the card watchdog
+                self.io.rearm_if_needed()
             except BackendError as exc:
                 if request.data:
-                    self._backend_failed(exc)
+                    self.io.failed(exc)
                     response.success = False
                     response.message = f"refused: re-arming the card watchdog failed: {exc}"
                 else:  # acknowledged (DISABLED, 0 V); enable true will try again and refuse
@@ -580,26 +388,17 @@ class ServoDriverNode(Node):
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.safety.estop("e-stop requested on driver/estop")
-        try:
-            self.backend.write_voltages(np.zeros(2))
-        except BackendError as exc:
-            self._backend_failed(exc)
+        self.io.zero_volts()
         response.success = True
         response.message = "ESTOPPED: 0 V; acknowledge with driver/enable false, then enable true"
         return response
 
     def _on_zero_encoders(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.safety.state is SafetyState.ENABLED:
-            response.success = False
-            response.message = "refused while enabled: disable the motors first (driver/enable false)"
+        refusal = self.io.zero_encoders()
+        if refusal is not None:
+            response.success, response.message = False, refusal
             return response
-        try:
-            self.backend.zero_encoders()
-        except BackendError as exc:
-            response.success = False
-            response.message = f"zero_encoders failed: {exc}"
-            return response
-        self._last_positions = None
+        self.velocity.forget_pose()
         response.success = True
         response.message = "encoders zeroed: the current pose reads (0, 0) rad"
         return response
@@ -611,27 +410,20 @@ class ServoDriverNode(Node):
         now = time.monotonic() if now is None else now
         new = self.tick_count - self._ticks_at_judge
         self._ticks_at_judge = self.tick_count
-        window = self._tick_periods[-new:] if new > 0 else []
-        detail = f"period p99 {1e3 * float(np.percentile(window, 99)):.1f} ms" if window else ""
-        checks = []
-        if self.mode == "realtime":
-            checks.append(Share("missed", "ticks", self.missed_ticks, self.tick_count + self.missed_ticks, detail))
-        checks += [Share("late or rejected", "commands", self.bad_commands, self.commands_received),
-                   Event("command watchdog tripped", self.safety.watchdog_trips)]
+        checks = health_checks(self.mode == "realtime", self.tick_count, self.missed_ticks, self.commands.bad,
+                               self.commands.received, self.safety.watchdog_trips,
+                               period_p99_detail(self._tick_periods, new))
         return self.health.judge(now, checks)
 
     def loop_statistics(self) -> dict[str, float]:
-        periods = np.asarray(self._tick_periods[-5000:]) if self._tick_periods else np.zeros(1)
-        del self._tick_periods[:-5000]
         return {
             "ticks": self.tick_count,
             "missed_ticks": self.missed_ticks,
-            "period_median_s": float(np.median(periods)),
-            "period_p99_s": float(np.percentile(periods, 99)),
+            **period_statistics(self._tick_periods),
             "backend_errors": self.backend_errors,
             "plant_time_lost_s": round(self.plant_time_lost, 6),
-            "commands_received": self.commands_received,
-            "late_or_rejected_commands": self.bad_commands,
+            "commands_received": self.commands.received,
+            "late_or_rejected_commands": self.commands.bad,
         }
 
     def publish_diagnostics(self) -> None:
@@ -640,15 +432,7 @@ class ServoDriverNode(Node):
             self._on_writer_event(self.writer_guard.update(now, False, self._cmd_voltage_writers))
         verdict = self.judge_health(now)
         status = self.safety.status()
-        level = {"ENABLED": DiagnosticStatus.OK, "DISABLED": DiagnosticStatus.OK,
-                 "ESTOPPED": DiagnosticStatus.WARN, "FAULT": DiagnosticStatus.ERROR}[status["state"]]
-        message = f"{status['state']}: {status['reason']}"
-        if verdict.warn:
-            level = max(level, DiagnosticStatus.WARN)
-            message += f"; {verdict.message}"
-        if self.writer_guard.active:
-            level = max(level, DiagnosticStatus.WARN)
-            message += f"; {self.writer_guard.reason}"
+        level, message = driver_summary(status, verdict, self.writer_guard)
         line = self._health_log.report(now, verdict)
         # one call site per severity: rclpy refuses another severity from the same line
         if line is not None and line[0] == "warn":
@@ -658,7 +442,7 @@ class ServoDriverNode(Node):
         values = {**status, **self.writer_guard.status(), **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
                   **self.extra_diagnostics()}
         diag = DiagnosticStatus(
-            level=level,
+            level=bytes([level]),
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",
             hardware_id=self.backend.name,
             message=message,
@@ -671,20 +455,8 @@ class ServoDriverNode(Node):
     def backend_statistics(self) -> dict[str, Any]:
         """The backend's own figures as ``backend.*`` (the card: time of each per-tick call), the
         card calls per tick since the last report, and the sign check's verdict."""
-        values = {f"backend.{k}": v for k, v in self.backend.diagnostics().items()}
-        calls = values.get("backend.io_calls")
-        if calls is not None:
-            ticks = self.tick_count - self._io_ticks_at_judge
-            if ticks > 0:
-                self._io_calls_per_tick = round((int(calls) - self._io_calls_at_judge) / ticks, 2)
-            self._io_calls_at_judge, self._io_ticks_at_judge = int(calls), self.tick_count
-            values["backend.io_calls_per_tick"] = self._io_calls_per_tick
-        if self.sign_check is not None:
-            values["sign_check"] = "agrees" if self._sign_refusal is None else self._sign_refusal
-            values["sign_check.implied_voltage_signs"] = list(self.sign_check.implied_voltage_signs)
-            values["sign_check.gain_ratios"] = [None if j.gain_ratio is None else round(j.gain_ratio, 3)
-                                                 for j in self.sign_check.joints]
-        return values
+        return {**self._io_rate.values(self.backend.diagnostics(), self.tick_count),
+                **sign_check_values(self.sign_check, self._sign_refusal)}
 
     def fault_statistics(self) -> dict[str, Any]:
         """The injected timing faults (``timing_faults.*`` counters), empty when none are set."""
@@ -703,11 +475,7 @@ class ServoDriverNode(Node):
         self._closed = True
         self.safety.enable(False)
         try:
-            self.backend.write_voltages(np.zeros(2))
-        except BackendError:
-            pass
-        try:
-            self.backend.close()
+            self.io.close()
         except BackendError as exc:  # e.g. the card unplugged: nothing more can be done for it
             self.get_logger().error(f"closing the backend failed (outputs not confirmed at 0 V): {exc}")
 

@@ -1,21 +1,15 @@
-"""The servo driver's safety layer, identical for every backend (DESIGN §3, §4).
+"""The servo driver's safety layer, identical for every backend (DESIGN §3, §4); its
+configuration is :mod:`pantograph_driver.safety_config`'s.
 
 Every tick the driver hands the newest command to :meth:`SafetyLayer.submit_command`
 (when one arrives) and asks :meth:`SafetyLayer.output` for the voltage to write.
 Nothing else ever reaches the backend, so these rules hold for the simulator and
 for the Quanser card alike:
 
-* **Validation** (``submit_command``): a command needs exactly two finite numbers
-  and a finite stamp; it is rejected -- and counted with its reason -- if it is
-  NaN/inf, the wrong size or type, stale (stamp older than ``max_command_age``
-  before the reference time), from the future (newer than the last tick -- a
-  command answers a tick that happened -- or, with an explicit ``now``, newer than
-  ``max_command_age`` after it), older than the command already held, or if the
-  layer is not ENABLED.
-  The reference time is the ``now`` the caller passes, else the time of the last
-  tick, i.e. the stamp of the newest ``joint_states`` the command can answer
-  (DESIGN §4: ``cmd_voltage`` carries the stamp of the ``joint_states`` it answers).
-  A rejected command changes nothing; the previously held command stays.
+* **Validation** (``submit_command``, :mod:`pantograph_driver.command_validation`): a command
+  needs two finite numbers and a finite stamp, neither stale nor from the future nor older than
+  the command held, and an ENABLED layer; a rejected one is counted with its reason and changes
+  nothing.
 * **Command watchdog**: the newest valid command is held (zero-order hold) for
   at most ``watchdog_periods - 1`` ticks without a new one; at the
   ``watchdog_periods``-th tick without a new command the output is 0 V and
@@ -67,13 +61,15 @@ interleave with a tick. Pure Python, no ROS import.
 
 from __future__ import annotations
 
-import enum
 import math
 import threading
-from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
+
+from .command_validation import CommandRejected, validate_command
+from .safety_config import (HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyState, WorkspaceGuard, _pose_pair,
+                            pose_violations)
 
 __all__ = [
     "HARD_VOLTAGE_LIMIT",
@@ -83,158 +79,12 @@ __all__ = [
     "WorkspaceGuard",
 ]
 
-#: The motors' rated range (report §4.3, |V| <= 10 V); no configuration may exceed it.
-HARD_VOLTAGE_LIMIT = 10.0
-
-#: ``guard(theta_a, theta_b) -> list of violation messages`` (empty = inside), angles in rad.
-WorkspaceGuard = Callable[[float, float], Sequence[str]]
-
-
-def _pose_pair(caller: str, positions: Any) -> Tuple[float, float]:
-    """Two joint angles [rad] as floats; ValueError naming ``caller`` otherwise."""
-    try:
-        if len(positions) != 2:
-            raise ValueError
-        return float(positions[0]), float(positions[1])
-    except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{caller}: positions must be 2 joint angles in rad, got {positions!r}") from None
-
-
-class SafetyState(enum.Enum):
-    """Driver output state. Only ENABLED ever produces a non-zero voltage."""
-
-    DISABLED = "DISABLED"
-    ENABLED = "ENABLED"
-    ESTOPPED = "ESTOPPED"
-    FAULT = "FAULT"
-
-
-def _finite_number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"SafetyConfig.{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"SafetyConfig.{name} must be finite, got {value!r}")
-    return value
-
-
-def _pair(name: str, value: Any) -> Tuple[float, float]:
-    try:
-        items = tuple(value)
-    except TypeError:
-        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got {value!r}") from None
-    if len(items) != 2:
-        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got {value!r}")
-    return (_finite_number(name, items[0]), _finite_number(name, items[1]))
-
-
-@dataclass(frozen=True)
-class SafetyConfig:
-    """Safety parameters (SI units). Invalid values raise ``ValueError`` naming the field.
-
-    Attributes
-    ----------
-    voltage_limit:
-        Output clamp in V, 0 < limit <= 10 (:data:`HARD_VOLTAGE_LIMIT`).
-    slew_rate:
-        Maximum rate of change of the output in V/s (> 0; ``math.inf`` = no limit).
-    watchdog_periods:
-        Integer N >= 1: the N-th consecutive tick without a new valid command
-        outputs 0 V.
-    max_command_age:
-        Stale/future command rejection window in s (>= ``period``).
-    period:
-        Nominal tick period of the driver in s (the slew limit's largest ``dt``,
-        and the unit of the watchdog time ``watchdog_periods * period``).
-    joint_min, joint_max:
-        Joint limits (servo_a, servo_b) in rad. The defaults (+/- pi/2) are a
-        sanity bound only: set the bench's real limits.
-    workspace_guard:
-        Optional ``guard(theta_a, theta_b) -> list[str]`` of violated constraints
-        (e.g. pantograph_kinematics' workspace check); called every tick.
-    """
-
-    voltage_limit: float = HARD_VOLTAGE_LIMIT
-    slew_rate: float = 2000.0
-    watchdog_periods: int = 10
-    max_command_age: float = 0.05
-    period: float = 0.001
-    joint_min: Tuple[float, float] = (-math.pi / 2, -math.pi / 2)
-    joint_max: Tuple[float, float] = (math.pi / 2, math.pi / 2)
-    workspace_guard: Optional[WorkspaceGuard] = field(default=None, compare=False)
-
-    def __post_init__(self) -> None:
-        limit = _finite_number("voltage_limit", self.voltage_limit)
-        if not 0.0 < limit <= HARD_VOLTAGE_LIMIT:
-            raise ValueError(
-                f"SafetyConfig.voltage_limit must be in (0, {HARD_VOLTAGE_LIMIT}] V, got {self.voltage_limit!r}"
-            )
-        if isinstance(self.slew_rate, bool) or not isinstance(self.slew_rate, (int, float, np.integer, np.floating)):
-            raise ValueError(f"SafetyConfig.slew_rate must be a number in V/s, got {self.slew_rate!r}")
-        slew = float(self.slew_rate)
-        if math.isnan(slew) or slew <= 0.0:
-            raise ValueError(f"SafetyConfig.slew_rate must be > 0 V/s (inf = unlimited), got {self.slew_rate!r}")
-        n = self.watchdog_periods
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-            raise ValueError(f"SafetyConfig.watchdog_periods must be an integer >= 1, got {n!r}")
-        period = _finite_number("period", self.period)
-        if period <= 0.0:
-            raise ValueError(f"SafetyConfig.period must be > 0 s, got {self.period!r}")
-        age = _finite_number("max_command_age", self.max_command_age)
-        if age < period:
-            raise ValueError(
-                f"SafetyConfig.max_command_age must be >= period ({period} s): a command answers the "
-                f"previous tick, got {self.max_command_age!r}"
-            )
-        jmin = _pair("joint_min", self.joint_min)
-        jmax = _pair("joint_max", self.joint_max)
-        for i, joint in enumerate(("servo_a", "servo_b")):
-            if not jmin[i] < jmax[i]:
-                raise ValueError(
-                    f"SafetyConfig.joint_min must be below joint_max for {joint}: {jmin[i]} >= {jmax[i]} rad"
-                )
-        if self.workspace_guard is not None and not callable(self.workspace_guard):
-            raise ValueError(f"SafetyConfig.workspace_guard must be callable or None, got {self.workspace_guard!r}")
-        for name, value in (
-            ("voltage_limit", limit),
-            ("slew_rate", slew),
-            ("watchdog_periods", int(n)),
-            ("period", period),
-            ("max_command_age", age),
-            ("joint_min", jmin),
-            ("joint_max", jmax),
-        ):
-            object.__setattr__(self, name, value)
-
-    @property
-    def watchdog_time(self) -> float:
-        """Nominal command-watchdog time in s (``watchdog_periods * period``)."""
-        return self.watchdog_periods * self.period
-
-
 _COUNTERS = (
-    "accepted",
-    "rejected_nonfinite",
-    "rejected_wrong_size",
-    "rejected_invalid",
-    "rejected_stale",
-    "rejected_future",
-    "rejected_out_of_order",
-    "rejected_not_enabled",
-    "rejected_conflict",
-    "watchdog_trips",
-    "clamped",
-    "slew_limited",
-    "limit_trips",
-    "estops",
-    "faults",
-    "enable_refused",
-    "ticks",
+    "accepted", "rejected_nonfinite", "rejected_wrong_size", "rejected_invalid", "rejected_stale",
+    "rejected_future", "rejected_out_of_order", "rejected_not_enabled", "rejected_conflict", "watchdog_trips",
+    "clamped", "slew_limited", "limit_trips", "estops", "faults", "enable_refused", "ticks",
 )
 
-
-class _Reject(Exception):
-    """Internal: a command failed validation (counter name, message)."""
 
 
 class SafetyLayer:
@@ -337,8 +187,10 @@ class SafetyLayer:
                 raise ValueError(f"submit_command: now must be a finite time in s, got {now!r}")
         with self._lock:
             try:
-                v0, v1, s = self._validate(volts, stamp, now)
-            except _Reject as rej:
+                v0, v1, s = validate_command(volts, stamp, now, state=self._state, inhibited=self._inhibited,
+                                             last_now=self._last_now, max_age=self._cfg.max_command_age,
+                                             held_stamp=self._cmd_stamp if self._have_cmd else None)
+            except CommandRejected as rej:
                 counter, message = rej.args
                 setattr(self, counter, getattr(self, counter) + 1)
                 self.last_rejection = message
@@ -351,55 +203,6 @@ class SafetyLayer:
             self._wd_expired = False
             self.accepted += 1
             return True
-
-    def _validate(self, volts: Any, stamp: Any, now: Optional[float]) -> Tuple[float, float, float]:
-        if isinstance(volts, (str, bytes, bytearray, dict)):
-            raise _Reject("rejected_invalid", f"command is not a pair of numbers: {type(volts).__name__}")
-        if isinstance(volts, np.ndarray):
-            if volts.shape != (2,):
-                raise _Reject("rejected_wrong_size", f"command has shape {volts.shape}, expected (2,)")
-            if volts.dtype.kind not in "biuf":
-                raise _Reject("rejected_invalid", f"command has dtype {volts.dtype}, expected real numbers")
-        try:
-            n = len(volts)
-        except TypeError:
-            raise _Reject("rejected_wrong_size", f"command is not a sequence of 2 voltages: {volts!r}") from None
-        if n != 2:
-            raise _Reject("rejected_wrong_size", f"command has {n} voltages, expected 2")
-        try:
-            v0 = float(volts[0])
-            v1 = float(volts[1])
-        except (TypeError, ValueError, IndexError, KeyError):
-            raise _Reject("rejected_invalid", "command elements are not real numbers") from None
-        try:
-            s = float(stamp)
-        except (TypeError, ValueError):
-            raise _Reject("rejected_invalid", f"command stamp is not a number: {stamp!r}") from None
-        if not (math.isfinite(v0) and math.isfinite(v1)):
-            raise _Reject("rejected_nonfinite", f"non-finite command voltage ({v0}, {v1})")
-        if not math.isfinite(s):
-            raise _Reject("rejected_nonfinite", f"non-finite command stamp {s}")
-        if self._state is not SafetyState.ENABLED:
-            raise _Reject("rejected_not_enabled", f"command ignored: driver is {self._state.name}")
-        if self._inhibited is not None:
-            raise _Reject("rejected_conflict", f"command refused: {self._inhibited}")
-        ref = float(now) if now is not None else self._last_now
-        age = self._cfg.max_command_age
-        if ref is not None:
-            if s < ref - age:
-                raise _Reject("rejected_stale", f"stale command: stamp {s:.6f} s is {ref - s:.6f} s old (> {age} s)")
-            # against the last tick a command can only answer a tick that happened (s <= ref); an
-            # explicit ``now`` (another clock) allows the same tolerance both ways
-            ahead = age if now is not None else 0.0
-            if s > ref + ahead:
-                raise _Reject("rejected_future", f"command stamp {s:.6f} s is {s - ref:.6f} s after "
-                              + ("now" if now is not None else "the newest tick") + f" (> {ahead} s)")
-        if self._have_cmd and s < self._cmd_stamp:
-            raise _Reject(
-                "rejected_out_of_order",
-                f"command stamp {s:.6f} s is older than the held command's {self._cmd_stamp:.6f} s",
-            )
-        return v0, v1, s
 
     # ------------------------------------------------------------------ #
     def output(self, now: float, positions: Any) -> np.ndarray:
@@ -532,26 +335,10 @@ class SafetyLayer:
         return self._state is SafetyState.ENABLED
 
     def _check(self, cfg: SafetyConfig, p0: float, p1: float) -> Tuple[str, ...]:
-        jmin = cfg.joint_min
-        jmax = cfg.joint_max
-        found = None
-        if p0 < jmin[0] or p0 > jmax[0]:
-            found = [f"joint limit: servo_a at {p0:.4f} rad outside [{jmin[0]:.4f}, {jmax[0]:.4f}]"]
-        if p1 < jmin[1] or p1 > jmax[1]:
-            msg = f"joint limit: servo_b at {p1:.4f} rad outside [{jmin[1]:.4f}, {jmax[1]:.4f}]"
-            found = [msg] if found is None else found + [msg]
-        guard = cfg.workspace_guard
-        if guard is not None:
-            try:
-                msgs = guard(p0, p1)
-            except Exception as exc:  # a broken guard must stop the motors, not the driver
-                if self._state is not SafetyState.FAULT:
-                    self._latch(SafetyState.FAULT, f"workspace guard raised {type(exc).__name__}: {exc}")
-                msgs = [f"workspace guard failed: {exc}"]
-            if msgs:
-                extra = [f"workspace: {m}" for m in msgs]
-                found = extra if found is None else found + extra
-        return tuple(found) if found else ()
+        violations, error = pose_violations(cfg, p0, p1)
+        if error is not None and self._state is not SafetyState.FAULT:
+            self._latch(SafetyState.FAULT, f"workspace guard raised {type(error).__name__}: {error}")
+        return violations
 
     def _zero(self) -> np.ndarray:
         self._o0 = 0.0

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TimingFaultConfig", "TimingFaults", "FIELDS"]
+__all__ = ["TimingFaultConfig", "TimingFaults", "FIELDS", "driver_timing_faults"]
 
 #: The configuration fields, in the order of the driver's ``timing_faults.*`` parameters.
 FIELDS = ("latency_ticks", "loss", "jitter", "jitter_ticks", "stall_start", "stall_ticks", "seed")
@@ -209,3 +209,23 @@ class TimingFaults:
         return {"commands": self.commands, "lost": self.lost, "jittered": self.jittered,
                 "stalled": self.stalled, "delayed": self.delayed, "delivered": self.delivered,
                 "pending": self.pending()}
+
+
+def driver_timing_faults(values: dict[str, Any], period: float, mode: str, simulated: bool,
+                         backend: str) -> TimingFaults | None:
+    """The fault model of the driver's ``timing_faults.*`` parameters (``values`` by field; whole
+    numbers of the real fields taken as floats), None when they inject nothing; ValueError (naming
+    the field) when invalid, or set outside ``mode`` lockstep with a ``simulated`` backend."""
+    values = dict(values)
+    for name in ("loss", "jitter", "stall_start"):
+        if isinstance(values[name], int) and not isinstance(values[name], bool):
+            values[name] = float(values[name])
+    config = TimingFaultConfig.from_mapping(values)
+    if not config.active:
+        return None
+    if mode != "lockstep" or not simulated:
+        raise ValueError(
+            "timing_faults.* are a test tool of mode 'lockstep' with a simulated backend "
+            f"(here mode {mode!r}, backend {backend!r}): the real machine brings its own; "
+            f"unset them ({', '.join(f'{k}={v}' for k, v in values.items())})")
+    return TimingFaults(config, period)

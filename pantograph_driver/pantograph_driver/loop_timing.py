@@ -1,0 +1,169 @@
+"""The servo driver's clocks and per-tick bookkeeping (pure core, no ROS): the real-time
+catch-up of a simulated plant, the lockstep pacing, the joint velocity filter and the statistics
+of the tick periods. Units: s, rad, rad/s.
+
+- Real time: a simulated plant advances by the whole periods elapsed on the steady clock since
+  tick 0 (several plant steps under the held voltage, as real motors keep moving when a tick comes
+  late; at most ``max_catch_up_periods``, the time beyond is lost), so a late tick does not slow
+  the simulated plant down against the wall clock the references and stamps follow. Each period
+  beyond the first is a missed tick.
+- Lockstep: the next tick runs as soon as the command answering the current tick arrives; after
+  ``lockstep_timeout`` wall seconds without one the same tick is published again (the observer and
+  the controller answer a repeated stamp with their last output, unchanged), and after
+  ``lockstep_retries`` repeats the tick advances anyway, so a dead controller never stalls the
+  simulation (the command watchdog then brings the motors to 0 V).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: How many of the latest tick periods the statistics keep.
+PERIOD_HISTORY = 5000
+
+
+class RealtimeCatchUp:
+    """Real time: the plant periods a tick advances, from the steady time since tick 0 [s]."""
+
+    def __init__(self, period: float, max_catch_up: int) -> None:
+        self.period = period
+        self.max_catch_up = max_catch_up
+        self.origin = 0.0  # steady time of tick 0 [s]
+        self.done = 0  # plant periods advanced since tick 0
+
+    def start(self, wall: float) -> None:
+        """Tick 0 runs at steady time ``wall`` [s]."""
+        self.origin, self.done = wall, 0
+
+    def due(self, wall: float) -> tuple[int, int, float]:
+        """(plant periods to advance at this tick (>= 1), ticks missed, plant time lost [s]): the
+        periods beyond the first are missed, those beyond ``max_catch_up`` are lost (not simulated)."""
+        due = round((wall - self.origin) / self.period) - self.done
+        steps = max(1, due)
+        missed, lost_time = 0, 0.0
+        if steps > self.max_catch_up:
+            lost = steps - self.max_catch_up
+            self.origin += lost * self.period
+            lost_time = lost * self.period
+            steps = self.max_catch_up
+            missed += lost
+        missed += steps - 1
+        self.done += steps
+        return steps, missed, lost_time
+
+
+class LockstepPacer:
+    """Lockstep: whether an unanswered tick is published again or advanced without its command."""
+
+    def __init__(self, timeout: float, retries: int) -> None:
+        self.timeout = timeout
+        self.retries = retries
+        self.repeats = 0
+        self.held = False
+
+    def ticked(self) -> None:
+        """A tick ran: no repeat of it yet."""
+        self.repeats = 0
+
+    def watch(self, idle: float) -> str | None:
+        """After ``idle`` wall seconds without a tick: ``"repeat"`` (publish the same tick again),
+        ``"advance"`` (tick without the command) or None (wait; also while held)."""
+        if self.held or idle < self.timeout:
+            return None
+        self.repeats += 1
+        return "repeat" if self.repeats <= self.retries else "advance"
+
+
+class TickClock:
+    """The wall-clock side of the driver's ticks: the periods between them [s] (``periods``, the
+    latest :data:`PERIOD_HISTORY` kept by :func:`period_statistics`), the ticks missed, the plant
+    time lost [s], the real-time catch-up and the lockstep pacing."""
+
+    def __init__(self, period: float, realtime: bool, max_catch_up: int, lockstep_timeout: float,
+                 lockstep_retries: int, wall: float) -> None:
+        self.realtime = realtime
+        self.catch_up = RealtimeCatchUp(period, max_catch_up)
+        self.pacer = LockstepPacer(lockstep_timeout, lockstep_retries)
+        self.last_tick = wall  # steady time of the last tick (or of the last repeat or hold) [s]
+        self.periods: list[float] = []
+        self.missed = 0
+        self.time_lost = 0.0  # [s] beyond max_catch_up_periods, never simulated
+
+    def begin_tick(self, wall: float, first: bool) -> int:
+        """A tick starts at steady time ``wall`` [s]: the plant periods it advances (>= 1)."""
+        steps = 1
+        if not first:
+            self.periods.append(wall - self.last_tick)
+            if self.realtime:
+                steps, missed, lost = self.catch_up.due(wall)
+                self.missed += missed
+                self.time_lost += lost
+        elif self.realtime:
+            self.catch_up.start(wall)
+        self.last_tick = wall
+        self.pacer.ticked()
+        return steps
+
+    def hold(self, held: bool, wall: float) -> None:
+        """Lockstep: hold the loop between two ticks (or release it) at steady time ``wall`` [s]."""
+        self.pacer.held = bool(held)
+        self.last_tick = wall
+
+    def watch(self, wall: float) -> str | None:
+        """Lockstep, at steady time ``wall`` [s]: ``"repeat"`` the last tick, ``"advance"`` without
+        its command (a missed tick), or None (:class:`LockstepPacer`)."""
+        action = self.pacer.watch(wall - self.last_tick)
+        if action == "repeat":
+            self.last_tick = wall
+        elif action == "advance":
+            self.missed += 1
+        return action
+
+
+class VelocityFilter:
+    """Joint velocities [rad/s]: a first-order low-pass (cutoff [rad/s]) of the backward
+    difference of the encoder angles (the observers do the real estimation)."""
+
+    def __init__(self, cutoff: float, period: float) -> None:
+        self.alpha = 1.0 - math.exp(-cutoff * period)
+        self.period = period
+        self.last: tuple[float, float] | None = None
+        self.value = [0.0, 0.0]
+
+    def forget_pose(self) -> None:
+        """The next angles start a new difference (the encoders were zeroed or the plant reset)."""
+        self.last = None
+
+    def reset(self) -> None:
+        """Velocities to 0 and the pose forgotten."""
+        self.last = None
+        self.value = [0.0, 0.0]
+
+    def update(self, positions) -> None:
+        """Take the angles [rad] of a new tick."""
+        p0, p1 = float(positions[0]), float(positions[1])
+        last = self.last
+        self.last = (p0, p1)
+        if last is None:
+            return
+        alpha, period, (v0, v1) = self.alpha, self.period, self.value
+        self.value = [v0 + alpha * ((p0 - last[0]) / period - v0), v1 + alpha * ((p1 - last[1]) / period - v1)]
+
+
+def period_statistics(periods: list[float]) -> dict[str, float]:
+    """Median and 99th percentile [s] of the latest :data:`PERIOD_HISTORY` tick periods; drops the
+    older ones from ``periods`` (in place)."""
+    window = np.asarray(periods[-PERIOD_HISTORY:]) if periods else np.zeros(1)
+    del periods[:-PERIOD_HISTORY]
+    return {"period_median_s": float(np.median(window)), "period_p99_s": float(np.percentile(window, 99))}
+
+
+def period_p99_detail(periods: list[float], new: int) -> str:
+    """``"period p99 X ms"`` over the last ``new`` tick periods, "" when there are none."""
+    window = periods[-new:] if new > 0 else []
+    return f"period p99 {1e3 * float(np.percentile(window, 99)):.1f} ms" if window else ""
+
+
+__all__ = ["LockstepPacer", "PERIOD_HISTORY", "RealtimeCatchUp", "TickClock", "VelocityFilter", "period_p99_detail",
+           "period_statistics"]
