@@ -212,7 +212,7 @@ def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypa
     last bit; a damaged entry is not used."""
     import json
 
-    from pantograph_control import design as dz
+    from pantograph_control import state_feedback_design as dz
 
     path = tmp_path / "alpha.json"
     monkeypatch.setenv("PANTOGRAPH_DESIGN_CACHE", str(path))

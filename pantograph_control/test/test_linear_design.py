@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from pantograph_control import analysis, design
+from pantograph_control import analysis, design, state_feedback_design
 from pantograph_control import linear_design as ld
 from pantograph_control.controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R, DEFAULT_STATE_FEEDBACK_POLES,
                                             OBSERVER_NAMES)
@@ -121,7 +121,7 @@ def test_default_lq_designs_equal_python_control(observer):
     python-control's lqr of (A_a + alpha I, B_a, I3, R)."""
     m = IDENTIFIED_MODEL
     r, bw = DEFAULT_LQ_R[observer], DEFAULT_LQ_BANDWIDTH[observer]
-    d = design._lq_for_bandwidth_search(r, np.eye(3), m, bw)
+    d = state_feedback_design._lq_for_bandwidth_search(r, np.eye(3), m, bw)
     aa, ba = m.augmented_matrices()
 
     def bandwidth_ref(kx, ki):
