@@ -27,10 +27,8 @@ Units in the returned values: rad, m, V, s; the printed table uses deg and mm.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import pathlib
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -38,8 +36,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .analysis_figures import write_figures
 from .bag import TopicData, read_bag
-from .metrics import StepMetrics, TrackingMetrics, step_metrics, tracking_metrics
+from .bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
+from .metrics import TrackingMetrics
+from .record_metrics import (Step, StepResult, VoltageUsage, _clean, _tracking, ee_tracking, find_steps,
+                             joint_steps, voltage_usage, zoh)
 
 __all__ = [
     "ProgressBar",
@@ -67,199 +69,6 @@ CONTROLLER_STATE = "/pantograph/controller/state"
 END_EFFECTOR = "/pantograph/end_effector"
 PATH = "/pantograph/path"
 TOPICS = (JOINT_STATES, REFERENCE_JOINTS, REFERENCE_EE, CMD_VOLTAGE, CONTROLLER_STATE, END_EFFECTOR, PATH)
-
-
-# ----------------------------------------------------------------------------- progress
-class ProgressBar:
-    """A plain progress bar on stderr, ``label [#####-----]  50 % (n/total)``.
-
-    Called as ``bar(done, total)``; draws only when ``total >= min_total`` (long bags), redraws at
-    most once per percent. :meth:`close` ends the line.
-    """
-
-    def __init__(self, label: str, stream=None, min_total: int = 20000, width: int = 30) -> None:
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.min_total = int(min_total)
-        self.width = int(width)
-        self._last = -1
-        self._drawn = False
-
-    def __call__(self, done: int, total: int) -> None:
-        if total < self.min_total or total <= 0:
-            return
-        pct = int(100 * done / total)
-        if pct == self._last:
-            return
-        self._last = pct
-        filled = int(self.width * done / total)
-        self.stream.write(f"\r{self.label} [{'#' * filled}{'-' * (self.width - filled)}] "
-                          f"{pct:3d} % ({done}/{total})")
-        self.stream.flush()
-        self._drawn = True
-
-    def close(self) -> None:
-        if self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._drawn = False
-
-
-# ----------------------------------------------------------------------------- signal helpers
-def zoh(t_src, v_src, t_query) -> np.ndarray:
-    """Zero-order hold: the last value of ``v_src`` at or before each ``t_query`` (NaN before the
-    first sample). ``v_src`` (N,) or (N, k); ``t_src`` increasing."""
-    ts = np.asarray(t_src, dtype=float).ravel()
-    vs = np.asarray(v_src, dtype=float)
-    tq = np.asarray(t_query, dtype=float).ravel()
-    if vs.shape[0] != ts.size:
-        raise ValueError(f"t_src and v_src must have the same length, got {ts.size} and {vs.shape[0]}")
-    idx = np.searchsorted(ts, tq, side="right") - 1
-    out = np.full((tq.size,) + vs.shape[1:], np.nan)
-    ok = idx >= 0
-    if ts.size:
-        out[ok] = vs[idx[ok]]
-    return out
-
-
-@dataclass(frozen=True)
-class Step:
-    """One step of a reference: from ``r_from`` to ``r_to`` [rad], starting at ``t_step`` (when
-    the reference left r_from) and analysed until ``t_end`` (the end of the hold at r_to) [s];
-    ``t_reached``: when the reference arrived at r_to (= t_step for an instantaneous step)."""
-
-    t_step: float
-    t_reached: float
-    t_end: float
-    r_from: float
-    r_to: float
-
-
-def find_steps(t, r, min_step: float = 0.005, min_hold: float = 0.2, max_transition: float = 2.0,
-               tol: float = 1e-7, y=None) -> list[Step]:
-    """Steps of the reference ``r`` sampled at ``t`` (see the module docstring).
-
-    min_step [rad]: smallest change counted as a step; min_hold [s]: how long each level must be
-    held; max_transition [s]: longest ramp between the holds still counted as a step; tol [rad]:
-    sample-to-sample change below which the reference counts as held. NaN samples (no reference
-    yet) are skipped; the first hold, if the reference starts there, counts as a step from the
-    measured ``y`` at its start when ``y`` is given and differs by ``min_step``.
-    """
-    ta = np.asarray(t, dtype=float).ravel()
-    ra = np.asarray(r, dtype=float).ravel()
-    if ta.size != ra.size:
-        raise ValueError(f"t and r must have the same length, got {ta.size} and {ra.size}")
-    for name, v in (("min_step", min_step), ("min_hold", min_hold), ("max_transition", max_transition)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be > 0, got {v!r}")
-    finite = np.isfinite(ra)
-    if not finite.any():
-        return []
-    first = int(np.argmax(finite))
-    # runs of a held reference: [start, stop) index ranges
-    n = ra.size
-    d = np.abs(np.diff(ra))
-    same = np.concatenate([[False], d <= tol]) & finite & np.concatenate([[False], finite[:-1]])
-    starts = np.flatnonzero(finite & ~same)
-    breaks = np.append(np.flatnonzero(~same), n)
-    stops = breaks[np.searchsorted(breaks, starts, side="right")]
-    runs = list(zip(starts.tolist(), stops.tolist()))
-    holds = [(a, b) for a, b in runs if ta[b - 1] - ta[a] >= min_hold]
-    steps: list[Step] = []
-    prev: tuple[int, int] | None = None
-    for a, b in holds:
-        if prev is None:
-            if a == first and y is not None:
-                y0 = float(np.asarray(y, dtype=float).ravel()[a])
-                if math.isfinite(y0) and abs(ra[a] - y0) >= min_step:
-                    steps.append(Step(float(ta[a]), float(ta[a]), float(ta[b - 1]), y0, float(ra[a])))
-        else:
-            pa, pb = prev
-            leave = pb  # first sample after the previous hold
-            if abs(ra[a] - ra[pa]) >= min_step and ta[a] - ta[pb - 1] <= max_transition + 1e-12:
-                steps.append(Step(float(ta[leave]) if leave < n else float(ta[-1]), float(ta[a]),
-                                  float(ta[b - 1]), float(ra[pa]), float(ra[a])))
-        prev = (a, b)
-    return steps
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """A step of one joint (index, name) and its metrics (angles in rad, times in s)."""
-
-    joint: int
-    name: str
-    step: Step
-    metrics: StepMetrics
-
-    def as_dict(self) -> dict:
-        return {"joint": self.name, **_clean(asdict(self.step)), **self.metrics.as_dict()}
-
-
-def joint_steps(t, y, r, joint: int = 0, name: str = "", band: float = 0.01,
-                **find_kwargs: Any) -> list[StepResult]:
-    """Step metrics (1 % band by default) of every step of reference ``r`` answered by ``y``."""
-    ta = np.asarray(t, dtype=float).ravel()
-    ya = np.asarray(y, dtype=float).ravel()
-    out = []
-    for s in find_steps(ta, r, y=ya, **find_kwargs):
-        sel = (ta >= s.t_step) & (ta <= s.t_end)
-        if sel.sum() < 3:
-            continue
-        duration = s.t_end - s.t_step
-        m = step_metrics(ta[sel], ya[sel], s.r_to, t_step=s.t_step, band=band,
-                         final_window=min(0.1, 0.25 * duration))
-        out.append(StepResult(joint, name or f"joint{joint}", s, m))
-    return out
-
-
-@dataclass(frozen=True)
-class VoltageUsage:
-    """Voltage use of one joint [V]: max |V|, RMS, mean |V|, share of samples at the limit (0..1)."""
-
-    max_abs: float
-    rms: float
-    mean_abs: float
-    at_limit: float
-    samples: int
-
-
-def voltage_usage(v, limit: float = 10.0) -> VoltageUsage:
-    """Voltage statistics of a (N,) voltage record; ``limit`` [V] is the amplifier bound."""
-    va = np.asarray(v, dtype=float).ravel()
-    va = va[np.isfinite(va)]
-    if va.size == 0:
-        raise ValueError("no voltage sample")
-    if not (math.isfinite(limit) and limit > 0):
-        raise ValueError(f"limit must be > 0 V, got {limit!r}")
-    a = np.abs(va)
-    return VoltageUsage(float(a.max()), float(np.sqrt(np.mean(va * va))), float(a.mean()),
-                        float(np.mean(a >= limit * (1 - 1e-6))), int(va.size))
-
-
-def ee_tracking(theta, ref_xy, bar_length: float = 0.1524) -> tuple[np.ndarray, np.ndarray]:
-    """(xy (N, 2) [m], error norm (N,) [m]) of the end effector: FK of the angles ``theta``
-    (N, 2) [rad] against ``ref_xy`` (N, 2) [m] (NaN where either is missing)."""
-    from pantograph_kinematics.kinematics import Linkage, forward_kinematics
-
-    th = np.asarray(theta, dtype=float)
-    ref = np.asarray(ref_xy, dtype=float)
-    if th.ndim != 2 or th.shape[1] != 2 or ref.shape != th.shape:
-        raise ValueError(f"theta and ref_xy must both have shape (N, 2), got {th.shape} and {ref.shape}")
-    ok = np.all(np.isfinite(th), axis=1)
-    xy = np.full(th.shape, np.nan)
-    if ok.any():
-        x, y = forward_kinematics(th[ok, 0], th[ok, 1], Linkage(bar_length=bar_length), nan_on_invalid=True)
-        xy[ok, 0], xy[ok, 1] = x, y
-    return xy, np.hypot(ref[:, 0] - xy[:, 0], ref[:, 1] - xy[:, 1])
-
-
-def _tracking(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> TrackingMetrics | None:
-    ok = np.isfinite(r) & np.isfinite(y)
-    if ok.sum() < 2:
-        return None
-    return tracking_metrics(t[ok], y[ok], r[ok])
-
 
 # ----------------------------------------------------------------------------- analysis
 @dataclass
@@ -293,20 +102,6 @@ class Analysis:
         })
 
 
-def _clean(obj):
-    """JSON-safe: non-finite floats -> None, numpy scalars -> Python."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
 def _aligned_time(data: TopicData, js: TopicData) -> np.ndarray:
     """Times of ``data``'s messages on the joint_states clock (module docstring)."""
     stamps = data.stamp
@@ -324,8 +119,6 @@ def _sorted(t: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
     order = np.argsort(t, kind="stable")
     return (t[order], *(v[order] for v in values))
 
-
-TIME_BASES = ("stamp", "ticks")
 
 
 def analyze_data(data: Mapping[str, TopicData], start: float | None = None, end: float | None = None,
@@ -455,95 +248,6 @@ def analyze_bag(path, start: float | None = None, end: float | None = None, prog
     return analyze_data(data, start, end, **kwargs)
 
 
-# ----------------------------------------------------------------------------- figures
-def _stride(n: int, limit: int = 20000) -> int:
-    return max(1, n // limit)
-
-
-def write_figures(analysis: Analysis, out_dir, prefix: str = "") -> list[pathlib.Path]:
-    """PNG figures of the report's kinds in ``out_dir``: joints (angles vs reference), xy (path vs
-    reference), voltages, errors. Returns the files written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    s = analysis.series
-    t = s["t"]
-    k = _stride(t.size)
-    tt = t[::k] - t[0]
-    names = analysis.joint_names
-    files = []
-
-    def save(fig, name):
-        fig.tight_layout()
-        path = out / f"{prefix}{name}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        files.append(path)
-
-    nj = s["position"].shape[1]
-    fig, axes = plt.subplots(nj, 1, sharex=True, figsize=(8, 2.6 * nj), squeeze=False)
-    for j in range(nj):
-        ax = axes[j, 0]
-        ax.plot(tt, np.degrees(s["position"][::k, j]), label="measured")
-        ax.plot(tt, np.degrees(s["reference"][::k, j]), "--", label="reference")
-        ax.set_ylabel(f"{names[j]} [deg]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
-    axes[-1, 0].set_xlabel(f"time [s] from {t[0]:.3f}")
-    axes[0, 0].set_title("joint angles vs reference")
-    save(fig, "joints")
-
-    fig, ax = plt.subplots(figsize=(6, 6))
-    if s["path"].size:
-        ax.plot(s["path"][:, 0] * 1e3, s["path"][:, 1] * 1e3, ":", color="0.5", label="path")
-    if np.isfinite(s["ee_ref"]).any():
-        ax.plot(s["ee_ref"][::k, 0] * 1e3, s["ee_ref"][::k, 1] * 1e3, "--", label="reference")
-    ax.plot(s["ee"][::k, 0] * 1e3, s["ee"][::k, 1] * 1e3, label="measured (FK)")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("end-effector path vs reference")
-    save(fig, "xy")
-
-    fig, axes = plt.subplots(nj, 1, sharex=True, figsize=(8, 2.4 * nj), squeeze=False)
-    lim = float(s["voltage_limit"])
-    for j in range(nj):
-        ax = axes[j, 0]
-        if np.isfinite(s["voltage_cmd"][:, j]).any():
-            ax.plot(tt, s["voltage_cmd"][::k, j], label="commanded")
-        if np.isfinite(s["voltage_applied"][:, j]).any():
-            ax.plot(tt, s["voltage_applied"][::k, j], "--", label="applied")
-        for sign in (-1, 1):
-            ax.axhline(sign * lim, color="0.6", lw=0.8)
-        ax.set_ylabel(f"{names[j]} [V]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
-    axes[-1, 0].set_xlabel(f"time [s] from {t[0]:.3f}")
-    axes[0, 0].set_title("motor voltages")
-    save(fig, "voltages")
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
-    for j in range(nj):
-        ax1.plot(tt, np.degrees(s["reference"][::k, j] - s["position"][::k, j]), label=names[j])
-    ax1.set_ylabel("joint error [deg]")
-    ax1.grid(alpha=0.3)
-    ax1.legend(fontsize=8)
-    err = np.hypot(s["ee_ref"][::k, 0] - s["ee"][::k, 0], s["ee_ref"][::k, 1] - s["ee"][::k, 1])
-    ax2.plot(tt, err * 1e3, color="C2")
-    ax2.set_ylabel("end-effector error [mm]")
-    ax2.set_xlabel(f"time [s] from {t[0]:.3f}")
-    ax2.grid(alpha=0.3)
-    ax1.set_title("tracking errors")
-    save(fig, "errors")
-    return files
-
-
 # ----------------------------------------------------------------------------- table
 def _f(v: float | None, fmt: str, scale: float = 1.0) -> str:
     if v is None or not math.isfinite(v):
@@ -591,22 +295,15 @@ def format_table(analysis: Analysis) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``analyze <bag> [--out DIR] [--json FILE] [--start S] [--end S]``."""
-    parser = argparse.ArgumentParser(
-        prog="analyze",
-        description="Step metrics, tracking errors, voltage use and the report's figures from a "
-                    "bag of the pantograph stack.")
-    parser.add_argument("bag", type=pathlib.Path, help="rosbag2 directory (MCAP or sqlite3)")
-    parser.add_argument("--out", type=pathlib.Path, default=None,
-                        help="folder for the PNG figures (default: <bag>_analysis)")
-    parser.add_argument("--json", type=pathlib.Path, default=None, help="write the results as JSON")
+    parser = bag_argument_parser(
+        "analyze", "Step metrics, tracking errors, voltage use and the report's figures from a bag of the "
+        "pantograph stack.", "folder for the PNG figures (default: <bag>_analysis)")
     parser.add_argument("--start", type=float, default=None, help="window start [s, joint_states clock]")
     parser.add_argument("--end", type=float, default=None, help="window end [s]")
     parser.add_argument("--bar-length", type=float, default=0.1524, help="L_b [m] for the FK")
     parser.add_argument("--voltage-limit", type=float, default=10.0, help="amplifier limit [V]")
     parser.add_argument("--min-step", type=float, default=0.005, help="smallest reference step [rad]")
-    parser.add_argument("--time", choices=TIME_BASES, default="stamp",
-                        help="time axis: header stamps (default; hardware, lockstep simulator) or "
-                             "ticks (the simulator in real-time mode)")
+    add_time_argument(parser)
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)

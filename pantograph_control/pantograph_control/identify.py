@@ -9,7 +9,6 @@ the voltage through K e^{-d s} / (tau s + 1).  Units: rad, rad/s, V, s.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import pathlib
@@ -20,6 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT
+from pantograph_control.bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
 from pantograph_control.frequency_response import (FrequencyPoint, frequency_point, frequency_point_detail,
                                                    model_phase, model_response)
 from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, sine, sine_amplitude, square_wave,
@@ -132,9 +132,6 @@ def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> 
     return sorted(found, key=lambda e: (e.start, e.motor))
 
 
-TIME_BASES = ("stamp", "ticks")
-
-
 def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp") -> dict:
     """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied
     voltage; position = encoder angle), identified. Returns a dict with ``square`` (per
@@ -242,24 +239,16 @@ def plot_bode(points: Sequence[dict], path, gain: float = GAIN, time_constant: f
 
 
 def _progress_printer(label: str):
-    from .analyze import ProgressBar
-
     return ProgressBar(label)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``identify <bag> [--out DIR] [--json FILE]``: K, tau, d per motor and Bode points."""
-    parser = argparse.ArgumentParser(
-        prog="identify",
-        description="Identify K, tau, d per motor from open-loop square-wave experiments (report "
-                    "4.2) and frequency-response points from sine experiments (4.4.2) in a bag.")
-    parser.add_argument("bag", type=pathlib.Path, help="rosbag2 directory (MCAP or sqlite3)")
-    parser.add_argument("--out", type=pathlib.Path, default=None,
-                        help="folder for the Bode figures (default: <bag>_identify)")
-    parser.add_argument("--json", type=pathlib.Path, default=None, help="write the results as JSON")
-    parser.add_argument("--time", choices=TIME_BASES, default="stamp",
-                        help="time axis: header stamps (default; hardware, lockstep simulator) or "
-                             "ticks (the simulator in real-time mode)")
+    parser = bag_argument_parser(
+        "identify", "Identify K, tau, d per motor from open-loop square-wave experiments (report 4.2) and "
+        "frequency-response points from sine experiments (4.4.2) in a bag.",
+        "folder for the Bode figures (default: <bag>_identify)")
+    add_time_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     bar = None if args.no_progress else _progress_printer("reading bag")
