@@ -36,6 +36,18 @@ def _finite(name: str, value: Any) -> float:
     return design_number(name, value)
 
 
+def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
+    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``:
+    e.g. `` [V/rad, V s/rad]``)."""
+    try:
+        pair = np.asarray(value, dtype=float).reshape(2)
+    except (TypeError, ValueError):
+        raise DesignError(f"{name} must be 2 numbers{unit}, got {value!r}") from None
+    if not np.all(np.isfinite(pair)):
+        raise DesignError(f"{name} must be finite, got {pair.tolist()}")
+    return pair
+
+
 def check_poles(poles: Sequence[complex] | np.ndarray, n: int, what: str) -> np.ndarray:
     """Validate a set of desired continuous-time poles: n finite values, Re < 0, conjugate pairs."""
     try:

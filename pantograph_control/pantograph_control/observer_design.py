@@ -13,7 +13,7 @@ import numpy as np
 from . import linear_design as ld
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted, _weight_matrix,
-                            check_poles)
+                            check_poles, gain_pair)
 
 # No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
 # importing this module and designing stay light.
@@ -47,12 +47,7 @@ def observer_from_gain(gain: Sequence[float], model: ServoModel | None = None, m
                        q: np.ndarray | None = None, r: float | None = None,
                        name: str = "luenberger") -> ObserverDesign:
     m = _model(model)
-    try:
-        lg = np.asarray(gain, dtype=float).reshape(2)
-    except (TypeError, ValueError):
-        raise DesignError(f"observer gain must be 2 numbers, got {gain!r}") from None
-    if not np.all(np.isfinite(lg)):
-        raise DesignError(f"observer gain must be finite, got {lg.tolist()}")
+    lg = gain_pair("observer gain", gain)
     a, _b, c, _d = m.matrices()
     poles = _sorted(np.linalg.eigvals(a - lg.reshape(2, 1) @ c))
     _require_stable(poles, f"{name} observer ({method})")
@@ -77,6 +72,14 @@ def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
     return observer_from_gain(np.asarray(k, dtype=float).ravel(), m, method=method)
 
 
+def _weights(q: Any, r: Any, q_name: str, r_name: str, r_rule: str) -> tuple[np.ndarray, float]:
+    """The 2x2 weight Q and the weight R > 0 of an observer design, or DesignError."""
+    r = _finite(r_name, r)
+    if r <= 0:
+        raise DesignError(f"{r_rule}, got {r}")
+    return _weight_matrix(q, 2, q_name), r
+
+
 def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None = None) -> ObserverDesign:
     """Luenberger gain by LQ duality: L' = lqr(A', C', Q, R) (report 6.2.2: Q = 50 I, R = 1).
 
@@ -85,10 +88,7 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     this model reproduces, so the runtime default Luenberger observer is the pole-placement one.
     """
     m = _model(model)
-    r = _finite("observer LQ weight R", r)
-    if r <= 0:
-        raise DesignError(f"observer LQ weight R must be > 0, got {r}")
-    qm = _weight_matrix(q, 2, "observer LQ weight Q")
+    qm, r = _weights(q, r, "observer LQ weight Q", "observer LQ weight R", "observer LQ weight R must be > 0")
     a, _b, c, _d = m.matrices()
     try:
         k = ld.lqr(a.T, c.T, qm, np.array([[r]]))
@@ -104,10 +104,7 @@ def design_kalman(q: Any = 50.0, r: float = 0.1, model: ServoModel | None = None
     :class:`~pantograph_control.observers.KalmanObserver` uses the discrete filter (filterpy).
     """
     m = _model(model)
-    r = _finite("Kalman R", r)
-    if r <= 0:
-        raise DesignError(f"Kalman measurement noise R must be > 0 rad^2, got {r}")
-    qm = _weight_matrix(q, 2, "Kalman Q")
+    qm, r = _weights(q, r, "Kalman Q", "Kalman R", "Kalman measurement noise R must be > 0 rad^2")
     a, _b, c, _d = m.matrices()
     try:
         lg = ld.lqe(a, np.eye(2), c, qm, np.array([[r]]))

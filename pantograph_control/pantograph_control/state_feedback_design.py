@@ -22,7 +22,7 @@ from . import linear_design as ld
 from .analysis import Margins
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted, _weight_matrix,
-                            check_poles)
+                            check_poles, gain_pair)
 
 # No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
 # importing this module and designing stay light.
@@ -66,12 +66,7 @@ def state_feedback_from_gains(kx: Sequence[float], ki: float, model: ServoModel 
                               r: float | None = None) -> StateFeedbackDesign:
     """Wrap and check given gains (finite, closed loop stable)."""
     m = _model(model)
-    try:
-        kx_arr = np.asarray(kx, dtype=float).reshape(2)
-    except (TypeError, ValueError):
-        raise DesignError(f"kx must be 2 numbers [V/rad, V s/rad], got {kx!r}") from None
-    if not np.all(np.isfinite(kx_arr)):
-        raise DesignError(f"kx must be finite, got {kx_arr.tolist()}")
+    kx_arr = gain_pair("kx", kx, " [V/rad, V s/rad]")
     ki = _finite("ki", ki)
     aa, ba = m.augmented_matrices()
     poles = _sorted(np.linalg.eigvals(aa - ba @ np.array([[kx_arr[0], kx_arr[1], ki]])))
