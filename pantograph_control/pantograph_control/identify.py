@@ -1,53 +1,30 @@
-"""Model identification of the SRV02 servos (report 4.2 and 4.4.2) and its command ``identify``.
+"""Model identification of the SRV02 servos (report 4.2 and 4.4.2) from a bag, and its command
+``identify``: the open-loop experiments found in the record, each identified by
+:mod:`pantograph_control.square_wave_fit` (K, tau, d from square waves, 4.2.2-4.2.3) or
+:mod:`pantograph_control.frequency_response` (Bode points from sines, 4.4.2); the excitations are
+:mod:`pantograph_control.identification_signals`'. This module re-exports their names.
 
 Model (report 4.2): G(s) = Theta(s) / V(s) = K e^{-d s} / (s (tau s + 1)), i.e. the speed answers
 the voltage through K e^{-d s} / (tau s + 1).  Units: rad, rad/s, V, s.
-
-**Time domain, square waves (4.2.2-4.2.3).**  The experiment is an open-loop voltage square wave
-(:func:`square_wave`), one motor at a time, the other at rest.  Every edge of the wave is a voltage
-step, and the speed answers it as a first-order step response delayed by d.  As in the report the
-speed is the approximated derivative over the last 10 samples,
-``w[k] = (theta[k] - theta[k-10]) / (t[k] - t[k-10])``.  :func:`fit_square_wave` then
-
-1. takes the report's graphical estimates at each edge as the starting point: K from the settled
-   speed divided by the voltage, tau from the 63 % crossing of the speed change, d by a coarse
-   search;
-2. refines (K, tau, d) by least squares (``scipy.optimize.least_squares``) over the whole record:
-   the model's 10-sample derivative is computed in closed form for the recorded zero-order-held
-   voltage (each edge contributes K dV H(t - t_edge - d) to the angle, with
-   H(s) = s - tau (1 - e^{-s/tau}) for s > 0) and compared sample by sample with the measured one.
-   The closed form applies to the model exactly the same 10-sample filter as to the measurement,
-   so its lag and smoothing do not bias tau or d, and the encoder quantisation averages out over
-   all edges.  An initial speed (decaying with tau) is estimated as a nuisance parameter.
-
-**Frequency domain, sines (4.4.2).**  :func:`frequency_point` takes a sine experiment
-(:func:`sine`), skips the start-up transient, *cuts bilaterally* to a whole number of periods
-(from the first to the last upward zero crossing of the input that enclose whole periods, so the
-FFT sees no jump at the ends), *detrends* the angle (the dead zone and asymmetric friction make it
-drift), and takes the FFT bin of the input frequency of angle and voltage: gain |Y/U| and phase
-arg(Y/U).  The trend is fitted together with the sine (least squares on 1, t, cos wt, sin wt)
-and only the trend removed: a plain linear detrend of a window of M periods would also remove
-up to 0.61/M^2 of the sine's own amplitude (its correlation with t; 15 % for two periods).  The half-sample delay of the
-zero-order hold is taken out so the point compares with G(jw) directly.
-
-Voltage convention (DESIGN 3): sample k of the voltage is the one held from t_k to t_{k+1}
-(``joint_states.effort`` at stamp t_k, or row k of :func:`pantograph_sim.plant.simulate_open_loop`),
-and sample k of the angle was measured at t_k, before that voltage acted.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import pathlib
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT, VOLTAGE_LIMIT_V
+from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT
+from pantograph_control.bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
+from pantograph_control.frequency_response import (FrequencyPoint, frequency_point, frequency_point_detail,
+                                                   model_phase, model_response)
+from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, sine, sine_amplitude, square_wave,
+                                                       window_derivative)
+from pantograph_control.square_wave_fit import SquareWaveFit, fit_square_wave, identify_square_wave
 
 __all__ = [
     "DERIVATIVE_SAMPLES",
@@ -69,367 +46,6 @@ __all__ = [
     "plot_bode",
     "main",
 ]
-
-#: Samples of the approximated derivative of the speed (report 4.2.2: "the last 10 samples").
-DERIVATIVE_SAMPLES = 10
-
-
-# ----------------------------------------------------------------------------- experiments
-def _positive(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return v
-
-
-def _time_axis(duration: float, rate: float) -> np.ndarray:
-    duration = _positive("duration", duration)
-    rate = _positive("rate", rate)
-    n = int(round(duration * rate))
-    if n < 1:
-        raise ValueError(f"duration {duration} s at {rate} Hz gives no sample")
-    return np.arange(n) / rate
-
-
-def square_wave(amplitude: float, period: float, duration: float, rate: float = 1000.0,
-                offset: float = 0.0, centered: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Open-loop voltage square wave (report 4.2.2): ``offset + amplitude`` for the first half
-    period, ``offset - amplitude`` for the second, and so on.
-
-    amplitude [V] (the report used 0.6, 1 and 1.5 V), period [s], duration [s], rate [Hz] (the
-    control rate).  ``centered``: the first level lasts a quarter period only, so that the arm
-    swings about its starting angle (about +/- K amplitude period / 4) instead of moving away
-    from it (0 .. K amplitude period / 2).  Returns (t, v): sample times from 0 [s] and the
-    voltage to hold from each sample to the next [V].  A half period should last at least 5 tau
-    (0.22 s) for the speed to settle.
-    """
-    amplitude = _positive("amplitude", amplitude)
-    period = _positive("period", period)
-    if not math.isfinite(offset):
-        raise ValueError(f"offset must be finite, got {offset!r}")
-    t = _time_axis(duration, rate)
-    if period < 2.0 / float(rate):
-        raise ValueError(f"period {period} s is shorter than two samples at {rate} Hz")
-    # half-period index by integer sample counting (no float round-off at the edges)
-    shifted = t + (0.25 * period if centered else 0.0)
-    half = np.floor(shifted / (0.5 * period) + 1e-9).astype(np.int64)
-    v = np.where(half % 2 == 0, amplitude, -amplitude) + float(offset)
-    return t, v
-
-
-def sine(amplitude: float, omega: float, duration: float, rate: float = 1000.0,
-         phase: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Open-loop voltage sine ``amplitude sin(omega t + phase)`` (report 4.4).
-
-    amplitude [V], omega [rad/s], duration [s] (whole periods are not required: the analysis cuts
-    them), rate [Hz]. Returns (t, v) as :func:`square_wave`. Starting at phase 0 from rest the
-    angle swings between 0 and about twice its amplitude (use :func:`sine_amplitude`).
-    """
-    amplitude = _positive("amplitude", amplitude)
-    omega = _positive("omega", omega)
-    if not math.isfinite(phase):
-        raise ValueError(f"phase must be finite, got {phase!r}")
-    t = _time_axis(duration, rate)
-    if omega >= math.pi * float(rate):
-        raise ValueError(f"omega {omega} rad/s is above the Nyquist frequency of {rate} Hz")
-    return t, amplitude * np.sin(omega * t + phase)
-
-
-def sine_amplitude(omega: float, angle_amplitude: float = 0.1, gain: float = GAIN,
-                   time_constant: float = TIME_CONSTANT, min_voltage: float = 0.5,
-                   max_voltage: float = VOLTAGE_LIMIT_V) -> float:
-    """Voltage amplitude [V] giving an angle amplitude ``angle_amplitude`` [rad] at ``omega``
-    [rad/s] by the model |G(jw)| = K / (w sqrt(1 + (w tau)^2)), clamped to [min_voltage,
-    max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier)."""
-    omega = _positive("omega", omega)
-    angle_amplitude = _positive("angle_amplitude", angle_amplitude)
-    mag = _positive("gain", gain) / (omega * math.hypot(1.0, omega * _positive("time_constant",
-                                                                                time_constant)))
-    return float(min(max(angle_amplitude / mag, min_voltage), max_voltage))
-
-
-# ----------------------------------------------------------------------------- input checks
-def _signals(t, voltage, angle, min_samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    ta = np.asarray(t, dtype=float).ravel()
-    va = np.asarray(voltage, dtype=float).ravel()
-    ya = np.asarray(angle, dtype=float).ravel()
-    if not (ta.size == va.size == ya.size):
-        raise ValueError(f"t, voltage and angle must have the same length, got {ta.size}, "
-                         f"{va.size} and {ya.size}")
-    if ta.size < min_samples:
-        raise ValueError(f"need at least {min_samples} samples, got {ta.size}")
-    for name, arr in (("t", ta), ("voltage", va), ("angle", ya)):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite (NaN/inf found)")
-    if np.any(np.diff(ta) <= 0):
-        raise ValueError("t must be strictly increasing")
-    return ta, va, ya
-
-
-def window_derivative(t, angle, samples: int = DERIVATIVE_SAMPLES) -> np.ndarray:
-    """Speed [rad/s] as the derivative over the last ``samples`` samples (report 4.2.2):
-    ``(angle[k] - angle[k - n]) / (t[k] - t[k - n])``; NaN for the first n samples."""
-    ta = np.asarray(t, dtype=float).ravel()
-    ya = np.asarray(angle, dtype=float).ravel()
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
-    if ta.size != ya.size:
-        raise ValueError(f"t and angle must have the same length, got {ta.size} and {ya.size}")
-    w = np.full(ta.size, np.nan)
-    if ta.size > samples:
-        w[samples:] = (ya[samples:] - ya[:-samples]) / (ta[samples:] - ta[:-samples])
-    return w
-
-
-# ----------------------------------------------------------------------------- square waves
-@dataclass(frozen=True)
-class SquareWaveFit:
-    """Result of :func:`fit_square_wave`.
-
-    gain K [rad/(V s)], time_constant tau [s], delay d [s]: the least-squares fit; ``classical``:
-    the report's graphical estimates (K, tau, d) averaged over the edges; rms_residual: RMS of
-    the speed residual [rad/s]; edges: voltage edges used; initial_speed [rad/s] (nuisance).
-    """
-
-    gain: float
-    time_constant: float
-    delay: float
-    classical: tuple[float, float, float]
-    rms_residual: float
-    edges: int
-    initial_speed: float = 0.0
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(indices, steps) of the voltage changes; the first sample counts as a change from 0 V."""
-    du = np.diff(u, prepend=0.0)
-    scale = max(1.0, float(np.max(np.abs(u))))
-    idx = np.flatnonzero(np.abs(du) > 1e-9 * scale)
-    return idx, du[idx]
-
-
-def _h_integral(s: np.ndarray, tau: float) -> np.ndarray:
-    """H(s) = integral of the unit first-order step response: s - tau (1 - e^{-s/tau}), 0 for s<0."""
-    sp = np.maximum(s, 0.0)
-    return sp + tau * np.expm1(-sp / tau)
-
-
-def _model_angle(t: np.ndarray, t_edges: np.ndarray, du: np.ndarray, gain: float, tau: float,
-                 delay: float, w0: float) -> np.ndarray:
-    """Angle of the model minus its initial value for ZOH steps du at t_edges [rad]."""
-    rel = t - t[0]
-    theta = w0 * tau * -np.expm1(-rel / tau)
-    for te, step in zip(t_edges, du):
-        theta = theta + gain * step * _h_integral(t - te - delay, tau)
-    return theta
-
-
-def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: np.ndarray,
-               n: int) -> tuple[float, float, float]:
-    """The report's graphical estimates (4.2.2), (K, t63, d): K = settled speed / voltage, t63 =
-    time from the edge to 63 % of the speed change (less the half-window lag of the 10-sample
-    derivative), d = time from the first edge from rest to the first encoder change. Medians over
-    the edges; NaN where an estimate is not possible."""
-    bounds = list(idx) + [t.size]
-    gains, t63s = [], []
-    for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
-        if b - a < 4 * n:
-            continue
-        level = u[a]
-        seg = w[a:b]
-        tail = seg[int(0.8 * seg.size):]
-        tail = tail[np.isfinite(tail)]
-        if abs(level) < 1e-9 or tail.size == 0:
-            continue
-        w_end = float(np.mean(tail))
-        gains.append(w_end / level)
-        before = w[a - 1] if a >= 1 and np.isfinite(w[a - 1]) else 0.0
-        target = before + 0.632 * (w_end - before)
-        sign = 1.0 if w_end >= before else -1.0
-        cross = np.flatnonzero(sign * (seg - target) >= 0)
-        if cross.size:
-            k63 = a + int(cross[0])
-            t63s.append(t[k63] - t[a] - 0.5 * (t[k63] - t[max(k63 - n, 0)]))
-    delay = math.nan
-    steps = np.abs(np.diff(y))
-    count = float(np.min(steps[steps > 0])) if np.any(steps > 0) else 0.0
-    for a in idx:
-        if a >= 1 and abs(u[a - 1]) < 1e-9 and abs(u[a]) > 0:
-            moved = np.flatnonzero(np.abs(y[a:] - y[a]) > 0.5 * count)
-            if moved.size:
-                delay = float(t[a + int(moved[0])] - t[a])
-            break
-    k = float(np.median(gains)) if gains else math.nan
-    t63 = float(np.median(t63s)) if t63s else math.nan
-    return k, t63, delay
-
-
-def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMPLES,
-                    max_delay: float = 0.1) -> SquareWaveFit:
-    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2; method
-    in the module docstring).
-
-    t [s] strictly increasing, voltage [V] (sample k held over [t_k, t_{k+1})), angle [rad]
-    measured at t_k. The record should start at rest. ``max_delay`` bounds d [s]. Raises
-    ValueError on bad input or when the voltage has no edge.
-    """
-    ta, u, y = _signals(t, voltage, angle, min_samples=4 * max(derivative_samples, 5))
-    n = int(derivative_samples)
-    w = window_derivative(ta, y, n)
-    idx, du = _edges(u)
-    if idx.size == 0 or not np.any(np.abs(u) > 0):
-        raise ValueError("the voltage never changes: not a square-wave experiment")
-    dt = float(np.median(np.diff(ta)))
-    k_cl, t63, d_cl = _classical(ta, u, y, w, idx, n)
-    k0 = k_cl if math.isfinite(k_cl) and k_cl > 0 else 1.0
-    tau0 = t63 if math.isfinite(t63) and t63 > dt else 0.05
-    t_edges = ta[idx]
-    valid = np.isfinite(w)
-    wv = w[valid]
-    lo = np.arange(ta.size)[valid] - n  # index of the sample n back
-    hi = np.arange(ta.size)[valid]
-    span = ta[hi] - ta[lo]
-
-    def residual(p: np.ndarray) -> np.ndarray:
-        gain, tau, delay, w0 = p
-        theta = _model_angle(ta, t_edges, du, gain, tau, delay, w0)
-        return (theta[hi] - theta[lo]) / span - wv
-
-    # the delay by a coarse search at the classical K, tau (the 63 % crossing contains it)
-    delays = np.arange(0.0, max_delay + 0.5 * dt, max(dt, max_delay / 50))
-    costs = []
-    for d in delays:
-        tau_d = max(tau0 - d, dt)
-        costs.append(float(np.sum(residual(np.array([k0, tau_d, d, 0.0])) ** 2)))
-    d0 = float(delays[int(np.argmin(costs))])
-    p0 = np.array([abs(k0) if k0 else 1.0, max(tau0 - d0, dt), d0, 0.0])
-    bounds = ([1e-6, dt / 20.0, 0.0, -np.inf], [np.inf, 10.0, max_delay, np.inf])
-    p0 = np.clip(p0, np.array(bounds[0]) + 1e-12, np.array(bounds[1]) - 1e-12)
-    sol = least_squares(residual, p0, bounds=bounds, x_scale=[1.0, 0.01, 0.01, 1.0],
-                        method="trf")
-    gain, tau, delay, w0 = (float(v) for v in sol.x)
-    classical = (k_cl, t63 - d_cl if math.isfinite(d_cl) else t63, d_cl)
-    return SquareWaveFit(gain=gain, time_constant=tau, delay=delay, classical=classical,
-                         rms_residual=float(np.sqrt(np.mean(sol.fun ** 2))), edges=int(idx.size),
-                         initial_speed=w0)
-
-
-def identify_square_wave(t, voltage, angle) -> tuple[float, float, float]:
-    """(K [rad/(V s)], tau [s], d [s]) from a square-wave experiment (see :func:`fit_square_wave`)."""
-    fit = fit_square_wave(t, voltage, angle)
-    return fit.gain, fit.time_constant, fit.delay
-
-
-# ----------------------------------------------------------------------------- sines
-@dataclass(frozen=True)
-class FrequencyPoint:
-    """One validation point (report 4.4.2): omega [rad/s], gain [rad/V], phase [rad] in
-    (-2 pi, 0], periods used, and the window [t_start, t_end) [s]."""
-
-    omega: float
-    gain: float
-    phase: float
-    periods: int
-    t_start: float
-    t_end: float
-
-    @property
-    def gain_db(self) -> float:
-        return 20.0 * math.log10(self.gain)
-
-    @property
-    def phase_deg(self) -> float:
-        return math.degrees(self.phase)
-
-    def as_dict(self) -> dict:
-        return {**asdict(self), "gain_db": self.gain_db, "phase_deg": self.phase_deg}
-
-
-def _uniform(t: np.ndarray, *signals: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Signals on a uniform grid (linear interpolation) when the stamps jitter by > 25 %."""
-    d = np.diff(t)
-    dt = float(np.median(d))
-    if np.max(np.abs(d - dt)) <= 0.25 * dt:
-        return (t, *signals)
-    grid = t[0] + dt * np.arange(int((t[-1] - t[0]) / dt) + 1)
-    return (grid, *(np.interp(grid, t, s) for s in signals))
-
-
-def frequency_point_detail(t, voltage, angle, omega: float, settle: float = 0.25,
-                           zoh: bool = True) -> FrequencyPoint:
-    """:func:`frequency_point` with the window and the number of periods used."""
-    ta, u, y = _signals(t, voltage, angle, min_samples=16)
-    omega = _positive("omega", omega)
-    if not math.isfinite(settle) or settle < 0:
-        raise ValueError(f"settle must be >= 0 s, got {settle!r}")
-    ta, u, y = _uniform(ta, u, y)
-    dt = float(np.median(np.diff(ta)))
-    if omega * dt >= math.pi:
-        raise ValueError(f"omega {omega} rad/s is above the Nyquist frequency of the samples")
-    period = 2.0 * math.pi / omega
-    keep = ta >= ta[0] + settle
-    ta, u, y = ta[keep], u[keep], y[keep]
-    uc = u - 0.5 * (np.max(u) + np.min(u))  # about the sine's centre line
-    up = np.flatnonzero((uc[:-1] < 0.0) & (uc[1:] >= 0.0)) + 1  # upward zero crossings
-    if up.size < 2:
-        raise ValueError(f"fewer than two whole periods of {omega} rad/s after {settle} s of "
-                         "settling")
-    i0 = int(up[0])
-    periods = int(math.floor((ta[up[-1]] - ta[i0]) / period + 0.5))
-    if periods < 1:
-        raise ValueError(f"the record holds no whole period of {omega} rad/s after settling")
-    # the crossing closest to `periods` whole periods after the first (bilateral cut)
-    i1 = int(up[np.argmin(np.abs(ta[up] - (ta[i0] + periods * period)))])
-    tw, uw, yw = ta[i0:i1], u[i0:i1], y[i0:i1]
-    # detrend: fit 1, t, cos, sin together and remove only the trend (module docstring)
-    s = tw - tw[0]
-    basis = np.column_stack([np.ones_like(s), s, np.cos(omega * s), np.sin(omega * s)])
-    coef_y, *_ = np.linalg.lstsq(basis, yw, rcond=None)
-    yd = yw - basis[:, :2] @ coef_y[:2]
-    ud = uw - np.mean(uw)
-    # FFT of the cut window; whole periods put omega on bin `periods`
-    Y = np.fft.rfft(yd)
-    U = np.fft.rfft(ud)
-    h = Y[periods] / U[periods]
-    if zoh:
-        # the held input's fundamental is delayed by half a sample and scaled by sinc
-        x = 0.5 * omega * dt
-        h = h / (np.exp(-1j * x) * (math.sin(x) / x))
-    phase = float(np.angle(h))
-    if phase > 0.0:
-        phase -= 2.0 * math.pi
-    return FrequencyPoint(omega=omega, gain=float(abs(h)), phase=phase, periods=periods,
-                          t_start=float(tw[0]), t_end=float(ta[i1]))
-
-
-def frequency_point(t, voltage, angle, omega: float) -> tuple[float, float]:
-    """(gain [rad/V], phase [rad]) of the voltage-to-angle response at ``omega`` [rad/s] from a
-    sine experiment (report 4.4.2: detrend, bilateral cut to whole periods, FFT; see the module
-    docstring). The phase is in (-2 pi, 0]."""
-    point = frequency_point_detail(t, voltage, angle, omega)
-    return point.gain, point.phase
-
-
-def model_response(omega, gain: float = GAIN, time_constant: float = TIME_CONSTANT,
-                   delay: float = DELAY) -> np.ndarray:
-    """G(jw) = K e^{-j w d} / (j w (j w tau + 1)) at ``omega`` [rad/s] (complex array).
-
-    Evaluated directly (exact delay) rather than with python-control's rational Pade form."""
-    w = np.asarray(omega, dtype=float)
-    s = 1j * w
-    return gain * np.exp(-s * delay) / (s * (time_constant * s + 1.0))
-
-
-def model_phase(omega, time_constant: float = TIME_CONSTANT, delay: float = DELAY) -> np.ndarray:
-    """Unwrapped phase of G(jw) [rad]: -pi/2 - atan(w tau) - w d."""
-    w = np.asarray(omega, dtype=float)
-    return -0.5 * np.pi - np.arctan(w * time_constant) - w * delay
 
 
 # ----------------------------------------------------------------------------- bags
@@ -514,9 +130,6 @@ def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> 
             if kind != "other":
                 found.append(Experiment(kind, motor, a, b, amp, omega, period))
     return sorted(found, key=lambda e: (e.start, e.motor))
-
-
-TIME_BASES = ("stamp", "ticks")
 
 
 def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp") -> dict:
@@ -626,24 +239,16 @@ def plot_bode(points: Sequence[dict], path, gain: float = GAIN, time_constant: f
 
 
 def _progress_printer(label: str):
-    from .analyze import ProgressBar
-
     return ProgressBar(label)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``identify <bag> [--out DIR] [--json FILE]``: K, tau, d per motor and Bode points."""
-    parser = argparse.ArgumentParser(
-        prog="identify",
-        description="Identify K, tau, d per motor from open-loop square-wave experiments (report "
-                    "4.2) and frequency-response points from sine experiments (4.4.2) in a bag.")
-    parser.add_argument("bag", type=pathlib.Path, help="rosbag2 directory (MCAP or sqlite3)")
-    parser.add_argument("--out", type=pathlib.Path, default=None,
-                        help="folder for the Bode figures (default: <bag>_identify)")
-    parser.add_argument("--json", type=pathlib.Path, default=None, help="write the results as JSON")
-    parser.add_argument("--time", choices=TIME_BASES, default="stamp",
-                        help="time axis: header stamps (default; hardware, lockstep simulator) or "
-                             "ticks (the simulator in real-time mode)")
+    parser = bag_argument_parser(
+        "identify", "Identify K, tau, d per motor from open-loop square-wave experiments (report 4.2) and "
+        "frequency-response points from sine experiments (4.4.2) in a bag.",
+        "folder for the Bode figures (default: <bag>_identify)")
+    add_time_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     bar = None if args.no_progress else _progress_printer("reading bag")
