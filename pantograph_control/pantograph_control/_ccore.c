@@ -156,6 +156,7 @@ typedef struct {
     double *pos, *vel;
     /* fixed gain */
     double phi[2][4], g0[2][2], g1[2][2], m[2][2], dead_zone, stiction_velocity;
+    double mb[2][2], band_velocity; /* the Kalman band gain (KalmanObserver band_gain); 0 = off */
     int fractional, n, size, ptr;
     Friction fr;
     double *ring_a, *ring_b;
@@ -189,7 +190,8 @@ static void ObserverCore_dealloc(ObserverCore *self)
 
 /* ObserverCore(owner, output, "derivative", (ts, a4, b2, c2, d), (pos, vel, innovation))
  * ObserverCore(owner, output, "fixed_gain", (phi_a4, phi_b4, g0_a2, g0_b2, g1_a2, g1_b2,
- *              fractional, m_a2, m_b2, dead_zone, stiction_velocity, friction|None, n_delay),
+ *              fractional, m_a2, m_b2, dead_zone, stiction_velocity, friction|None, n_delay,
+ *              band_m_a2, band_m_b2, band_velocity),
  *              (x4, innovation)) */
 static int ObserverCore_init(ObserverCore *self, PyObject *args, PyObject *kwds)
 {
@@ -213,11 +215,14 @@ static int ObserverCore_init(ObserverCore *self, PyObject *args, PyObject *kwds)
             !(self->inn = array_data(PyTuple_GET_ITEM(arrays, 2), 2, NPY_DOUBLE)))
             return -1;
     } else if (strcmp(kind, "fixed_gain") == 0) {
-        PyObject *pa, *pb, *g0a, *g0b, *g1a, *g1b, *ma, *mb, *fr;
+        PyObject *pa, *pb, *g0a, *g0b, *g1a, *g1b, *ma, *mb, *fr, *mba, *mbb;
         int fractional;
         self->kind = OBS_FIXED_GAIN;
-        if (!PyArg_ParseTuple(coef, "OOOOOOpOOddOi", &pa, &pb, &g0a, &g0b, &g1a, &g1b, &fractional, &ma, &mb,
-                              &self->dead_zone, &self->stiction_velocity, &fr, &self->n))
+        if (!PyArg_ParseTuple(coef, "OOOOOOpOOddOiOOd", &pa, &pb, &g0a, &g0b, &g1a, &g1b, &fractional, &ma, &mb,
+                              &self->dead_zone, &self->stiction_velocity, &fr, &self->n, &mba, &mbb,
+                              &self->band_velocity))
+            return -1;
+        if (parse_floats(mba, self->mb[0], 2) || parse_floats(mbb, self->mb[1], 2))
             return -1;
         if (parse_floats(pa, self->phi[0], 4) || parse_floats(pb, self->phi[1], 4) ||
             parse_floats(g0a, self->g0[0], 2) || parse_floats(g0b, self->g0[1], 2) ||
@@ -414,10 +419,18 @@ static PyObject *ObserverCore_update(ObserverCore *self, PyObject *const *args, 
             pom1 += h1[1] * b1;
         }
         double i0 = y0 - pth0, i1 = y1 - pth1;
-        x[0] = pth0 + self->m[0][0] * i0;
-        x[1] = pth1 + self->m[1][0] * i1;
-        x[2] = pom0 + self->m[0][1] * i0;
-        x[3] = pom1 + self->m[1][1] * i1;
+        const double *ma = self->m[0], *mb = self->m[1];
+        double bv = self->band_velocity;
+        if (bv > 0.0) {
+            if (fabs(om0) < bv)
+                ma = self->mb[0];
+            if (fabs(om1) < bv)
+                mb = self->mb[1];
+        }
+        x[0] = pth0 + ma[0] * i0;
+        x[1] = pth1 + mb[0] * i1;
+        x[2] = pom0 + ma[1] * i0;
+        x[3] = pom1 + mb[1] * i1;
         self->inn[0] = i0;
         self->inn[1] = i1;
         int ptr = self->ptr = (self->ptr + 1) % self->size;

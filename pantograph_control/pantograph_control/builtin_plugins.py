@@ -180,5 +180,5 @@ class Kalman(_BuiltinObserver):
 
     builder = staticmethod(controllers.build_kalman)
     law = "kalman"
-    keys = ("q", "r")
+    keys = ("q", "r", "band_gain", "band_velocity")
     design_keys = frozenset(keys)

@@ -103,6 +103,12 @@ OBSERVER_DEAD_ZONE = report.DEAD_ZONE_V
 #: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
 OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": report.STRIBECK_VELOCITY,
                                        "stiction_velocity": 0.02}
+#: The Kalman observer's second gain on the friction's Stribeck branch (observers.KalmanObserver
+#: ``band_gain``) by default: with the report's single gain (poles near -22.6 rad/s) the friction-aware
+#: prediction's error grows on that branch (+64 rad/s) and the estimate ran up to 8 mrad and 0.3 rad/s
+#: ahead of a joint stuck at the 2 cm circle's velocity reversals (Kalman + LQ 1.34 mm RMS, the
+#: friction feed-forward, which reads the estimated speed, then too small to break the joint away).
+KALMAN_BAND_GAIN = True
 #: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
 #: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
 #: process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 % with
@@ -932,14 +938,19 @@ def build_luenberger(params: Mapping[str, Any] | None, model=None, rate: float =
 
 
 def build_kalman(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
-    """The Kalman observer (report 6.3): q, r, noise, steady_state, delay_compensation."""
-    p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation",
+    """The Kalman observer (report 6.3): q, r, noise, steady_state, delay_compensation, band_gain,
+    band_velocity. ``band_gain`` defaults to on (:data:`KALMAN_BAND_GAIN`) where it applies: the
+    steady-state filter with the friction model."""
+    p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation", "band_gain", "band_velocity",
                                "dead_zone", "stiction_velocity", "friction_stribeck_velocity"}, "kalman observer")
     for key, value in OBSERVER_FRICTION.items():
         p.setdefault(key, value)
     # the filter starts at the steady-state covariance, so propagating P changes nothing
     # (1.5e-16 rad over a closed-loop run, bench/bench_core.py) and costs 2.5x the update
     p.setdefault("steady_state", True)
+    if "band_gain" not in p:
+        p["band_gain"] = (KALMAN_BAND_GAIN and bool(p["steady_state"]) and float(p["dead_zone"]) > 0.0
+                          and float(p["friction_stribeck_velocity"]) > 0.0)
     return KalmanObserver(_rate(rate), model, **p)
 
 

@@ -322,6 +322,9 @@ class _ModelBased(_Compiled):
         self._g0_f = tuple(tuple(float(v) for v in d.gamma0.ravel()) for d in dms)
         self._g1_f = tuple(tuple(float(v) for v in d.gamma1.ravel()) for d in dms)
         self.delay_line = _DelayLine(dms[0].n_delay)
+        # the gain of the friction model's Stribeck band (KalmanObserver band_gain): off unless set
+        self.band_velocity = 0.0
+        self._mb_f: tuple[tuple[float, float], tuple[float, float]] | None = None
         self._x = np.zeros(4)
         self._in = np.zeros(2)
         self.output = ObserverOutput(self._x[:2], self._x[2:], np.zeros(2))
@@ -348,9 +351,10 @@ class _ModelBased(_Compiled):
         """What the fixed-gain kernel evaluates (gains and matrices computed by the design here)."""
         fr = self.friction
         friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
+        band = self._m_f if self._mb_f is None else self._mb_f
         return (self._phi_f[0], self._phi_f[1], self._g0_f[0], self._g0_f[1], self._g1_f[0], self._g1_f[1],
                 self.fractional, self._m_f[0], self._m_f[1], self.dead_zone, self.stiction_velocity, friction,
-                self.delay_line.n)
+                self.delay_line.n, band[0], band[1], self.band_velocity)
 
     def _core_arrays(self) -> tuple:
         return (self._x, self.output.innovation)
@@ -415,7 +419,8 @@ class _ModelBased(_Compiled):
                            m_f: tuple[tuple[float, float], tuple[float, float]]) -> ObserverOutput:
         """predict x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n]; correct x = x- + M (y - C x-).
 
-        Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j].
+        Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j], or
+        the band gain of joint j where its last estimated speed is below ``band_velocity`` (> 0).
         """
         x = self._x
         th0, th1, om0, om1 = x.tolist()
@@ -435,6 +440,13 @@ class _ModelBased(_Compiled):
         i0 = y0 - pth0
         i1 = y1 - pth1
         (m00, m01), (m10, m11) = m_f
+        bv = self.band_velocity
+        if bv > 0.0:
+            (b00, b01), (b10, b11) = self._mb_f
+            if abs(om0) < bv:
+                m00, m01 = b00, b01
+            if abs(om1) < bv:
+                m10, m11 = b10, b11
         x[0] = pth0 + m00 * i0
         x[1] = pth1 + m10 * i1
         x[2] = pom0 + m01 * i0
@@ -637,6 +649,16 @@ class KalmanObserver(_ModelBased):
     Luenberger-type update, no covariance propagation: faster, and filterpy is not imported
     until ``kf`` is read); otherwise filterpy propagates P.
     ``dead_zone`` (V) / ``stiction_velocity`` (rad/s): see :meth:`_ModelBased._inputs`.
+
+    ``band_gain`` (steady-state form with the friction model, ``friction_stribeck_velocity`` > 0):
+    a second steady-state gain, for the model linearised on the friction's Stribeck branch, used
+    for a joint whose estimated speed is below ``band_velocity`` [rad/s] (default 1.5 times the
+    Stribeck velocity: the band and a margin for the estimate's own error) -- the report's Q and R
+    on the model the filter predicts with there, as an extended Kalman filter would linearise it.
+    On that branch friction falls with speed (slope (static - Coulomb) / Stribeck velocity, 2.5 V
+    s/rad), so tau omega' = K (u - V_f(omega)) - omega has the pole (K slope - 1) / tau (+64 rad/s
+    with report 4.3's model): an estimation error grows there faster than the report's gain
+    (poles near -22.6 rad/s) corrects it, and the estimate runs away from a joint that sticks.
     """
 
     name = "kalman"
@@ -646,8 +668,11 @@ class KalmanObserver(_ModelBased):
                  noise: str = "continuous", steady_state: bool = False,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
                  stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
+                 band_gain: bool = False, band_velocity: float | None = None,
                  compiled: bool | None = None) -> None:
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
+        if not isinstance(band_gain, (bool, np.bool_)):
+            raise DesignError(f"Kalman band_gain must be true or false, got {band_gain!r}")
         if noise not in ("continuous", "discrete"):
             raise DesignError(f"Kalman noise mapping must be 'continuous' or 'discrete', got {noise!r}")
         qc = _weight2(q, "Kalman Q")
@@ -681,6 +706,10 @@ class KalmanObserver(_ModelBased):
         self.m4 = _interleave(ms)
         self.gain_discrete = np.hstack(ms)
         self._m_f = tuple((float(m[0, 0]), float(m[1, 0])) for m in ms)
+        self.band_gain = bool(band_gain)
+        self.gain_band = None  # (2 states, 2 joints) with band_gain
+        if self.band_gain:  # (band_velocity is not used without it)
+            self._design_band_gain(qc, rd, band_velocity)
         self._kf = None
         if not self.steady_state:
             self._kf = self._make_filter()
@@ -689,6 +718,38 @@ class KalmanObserver(_ModelBased):
         # the compiled kernel runs the fixed-gain update (steady_state); filterpy's propagation stays Python
         if self.steady_state and _want_compiled(compiled):
             self._attach_core()
+
+    def _design_band_gain(self, qc: np.ndarray, rd: float, band_velocity: float | None) -> None:
+        """The steady-state gain of the model linearised on the Stribeck branch (class docstring)."""
+        fr = self.friction
+        if not self.steady_state:
+            raise DesignError("Kalman band_gain needs steady_state (a fixed-gain update)")
+        if fr is None or fr.stribeck_velocity <= 0.0:
+            raise DesignError("Kalman band_gain needs the friction model (dead_zone > 0 and "
+                              "friction_stribeck_velocity > 0)")
+        bv = 1.5 * fr.stribeck_velocity if band_velocity is None else band_velocity
+        try:
+            bv = float(bv)
+        except (TypeError, ValueError):
+            raise DesignError(f"Kalman band_velocity must be a number, got {band_velocity!r}") from None
+        if not (math.isfinite(bv) and bv > 0.0):
+            raise DesignError(f"Kalman band_velocity must be > 0 rad/s, got {band_velocity!r}")
+        from pantograph_common.model import zoh
+
+        slope = (fr.static_v - fr.coulomb_v) / fr.stribeck_velocity  # -dV_f/d|omega| [V s/rad]
+        c = np.array([[1.0, 0.0]])
+        ms = []
+        for m in self.models:
+            a, b, _c, _d = m.matrices()
+            a_band = np.array(a, dtype=float)
+            a_band[1, 1] = (m.gain * slope - 1.0) / m.time_constant
+            phi_band, _ = zoh(a_band, np.asarray(b, float), self.ts)
+            qd = _van_loan_q(a_band, qc, self.ts) if self.noise == "continuous" else qc
+            p = scipy.linalg.solve_discrete_are(phi_band.T, c.T, qd, np.array([[rd]]))
+            ms.append(p @ c.T / (c @ p @ c.T + rd))
+        self.gain_band = np.hstack(ms)
+        self._mb_f = tuple((float(m_j[0, 0]), float(m_j[1, 0])) for m_j in ms)
+        self.band_velocity = bv
 
     def _make_filter(self):
         """filterpy's KalmanFilter on the interleaved 4-state model, at the steady-state P."""

@@ -260,3 +260,60 @@ def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
     assert p_with < 1.1 * p_without, (p_with, p_without)
     if name == "kalman":
         assert p_with < 0.6 * p_without, (p_with, p_without)
+
+
+def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity():
+    """One update from the same state with band_gain on and off: the prediction is the same, the
+    correction differs by (M_band - M) innovation on a joint whose estimated speed is below
+    band_velocity (joint A: 0.05 rad/s) and not at all on the other (joint B: 0.5 rad/s)."""
+    on = make_observer("kalman", {"band_gain": True}, ServoModel(), 1000.0)
+    off = make_observer("kalman", {"band_gain": False}, ServoModel(), 1000.0)
+    assert on.band_gain and not off.band_gain
+    assert on.band_velocity == pytest.approx(0.15)
+    # the band's gain is far larger: the model's error grows there (pole (K slope - 1) / tau > 0)
+    assert on.gain_band[1, 0] > 20.0 * on.gain_discrete[1, 0]
+    for obs in (on, off):
+        obs.reset((0.1, -0.1), (0.05, 0.5), (1.0, 1.0))
+    a = on.update((0.101, -0.099), (1.0, 1.0)).copy()
+    b = off.update((0.101, -0.099), (1.0, 1.0)).copy()
+    np.testing.assert_allclose(a.innovation, b.innovation, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a.position[0] - b.position[0],
+                               (on.gain_band[0, 0] - on.gain_discrete[0, 0]) * a.innovation[0], rtol=1e-9)
+    np.testing.assert_allclose(a.velocity[0] - b.velocity[0],
+                               (on.gain_band[1, 0] - on.gain_discrete[1, 0]) * a.innovation[0], rtol=1e-9)
+    assert a.position[1] == b.position[1] and a.velocity[1] == b.velocity[1]
+
+
+def test_kalman_band_gain_follows_a_joint_that_sticks():
+    """A joint stuck at 0 (encoder constant) under 0.1 V while the estimate starts at 0.08 rad/s: the
+    friction model sees the joint moving (hardly any friction at that speed), and with the report's
+    single gain the estimate keeps moving for 50 ms (0.05 rad/s left); with the band gain it stops."""
+    speeds = {}
+    for band in (True, False):
+        obs = make_observer("kalman", {"band_gain": band}, ServoModel(), 1000.0)
+        obs.reset((0.0, 0.0), (0.08, 0.08), (0.1, 0.1))
+        for _ in range(50):
+            out = obs.update((0.0, 0.0), (0.1, 0.1))
+        speeds[band] = abs(float(out.velocity[0]))
+    assert speeds[False] > 0.04, speeds
+    assert speeds[True] < 0.005, speeds
+
+
+@pytest.mark.parametrize("params,text", [
+    ({"band_gain": True, "steady_state": False}, "steady_state"),
+    ({"band_gain": True, "dead_zone": 0.0}, "friction model"),
+    ({"band_gain": True, "friction_stribeck_velocity": 0.0}, "friction model"),
+    ({"band_gain": True, "band_velocity": 0.0}, "band_velocity"),
+    ({"band_gain": True, "band_velocity": float("nan")}, "band_velocity"),
+    ({"band_gain": "yes"}, "band_gain"),
+])
+def test_kalman_band_gain_refuses_what_it_cannot_do(params, text):
+    with pytest.raises(DesignError, match=text):
+        make_observer("kalman", params, ServoModel(), 1000.0)
+
+
+def test_kalman_band_gain_defaults_on_only_where_it_applies():
+    assert make_observer("kalman", {}, ServoModel(), 1000.0).band_gain
+    assert not make_observer("kalman", {"steady_state": False}, ServoModel(), 1000.0).band_gain
+    assert not make_observer("kalman", {"dead_zone": 0.0}, ServoModel(), 1000.0).band_gain
+    assert not KalmanObserver(TS).band_gain  # the class itself: the report's filter
