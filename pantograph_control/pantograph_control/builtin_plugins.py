@@ -78,7 +78,7 @@ class _StateFeedback(_LinearPlugin):
 
     def loop_options(self, params, loop):
         params.setdefault("reference_mode", "error" if loop.feedforward else "integral")
-        if loop.delay_compensation and loop.observer in ("derivative", "luenberger"):
+        if loop.delay_compensation and (self.law, loop.observer) in controllers.PREDICTED_PAIRS:
             # the node hands over the state predicted over the dead time and the reference there
             # (configuration.uses_prediction, model.DeadTimePredictor): the law must not lead again
             params.setdefault("feedforward_lead", 0.0)

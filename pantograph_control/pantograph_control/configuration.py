@@ -173,7 +173,9 @@ def models_from(gain: Sequence[float], time_constant: Sequence[float], delay: Se
 def uses_prediction(controller, settings: LoopSettings) -> bool:
     """Whether the controller node runs ``controller`` on the state predicted over the loop's dead
     time (model.DeadTimePredictor, ``delay_compensation``): state feedback (report 6's designs, made
-    for the delay-free plant, with integral action) with the derivative or the Luenberger observer.
+    for the delay-free plant, with integral action) with the derivative observer, and placement
+    with the Luenberger observer (controllers.PREDICTED_PAIRS: not LQ + Luenberger, whose design keeps
+    its margin without it and tracks the circle better so).
 
     Not P and PV (report 5: without an integrator their final error is where the static friction
     stops them, and the report's bench figures are for the current estimate), not the MPC (it
@@ -181,8 +183,10 @@ def uses_prediction(controller, settings: LoopSettings) -> bool:
     corrects its velocity (gain 0.24 s^-2), its estimate runs up to 0.7 deg ahead of a joint stuck
     in the dead zone, and predicted on over 11 ms that keeps the command below break-away (measured
     on the 2 cm circle: 0.30 -> 1.97 mm RMS with LQ, 0.32 -> 1.98 mm with placement)."""
+    from .controllers import PREDICTED_PAIRS
+
     return (settings.delay_compensation and hasattr(controller, "integrator")
-            and settings.observer in ("derivative", "luenberger"))
+            and (settings.controller, settings.observer) in PREDICTED_PAIRS)
 
 
 def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,

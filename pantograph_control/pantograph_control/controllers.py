@@ -88,10 +88,10 @@ STICTION_DEFAULTS: dict[str, float] = {
 #: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
 #: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
 #: error last fell below it, a stale offset the position error then balances (1-2 mrad on the 2 cm
-#: circle). Luenberger: integrated in full. Kalman: the deadband kept (its estimate runs ahead of a
-#: joint stuck in the friction, and integrating that error made the circle worse: 1.30 -> 1.59 mm
-#: RMS with LQ); derivative: kept (no friction compensation there, not measured).
-TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": None}
+#: circle). Luenberger and Kalman: integrated in full (the Kalman observer's band gain keeps its
+#: estimate on a joint stuck in the friction, KALMAN_BAND_GAIN); derivative: kept (no friction
+#: compensation there, not measured).
+TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": 0.0}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
 #: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
 #: (0.2 rad/s^2) 25 ms.
@@ -109,6 +109,15 @@ OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "frictio
 #: ahead of a joint stuck at the 2 cm circle's velocity reversals (Kalman + LQ 1.34 mm RMS, the
 #: friction feed-forward, which reads the estimated speed, then too small to break the joint away).
 KALMAN_BAND_GAIN = True
+#: The state-feedback law + observer pairs that act on the state predicted over the loop's dead time
+#: (the controller node's model.DeadTimePredictor, ``delay_compensation``; configuration.uses_prediction).
+#: Not LQ + Luenberger: its design keeps PM 38 deg and 18 ms of extra delay margin without it (the
+#: shipped Luenberger + placement: 50 deg and 16 ms with it), and on the 2 cm circle the predictor,
+#: a linear model fed with the voltage less the friction feed-forward, runs ahead of a joint that
+#: sticks at the reversals (0.32 mm RMS with it, 0.15 mm without, pure core). Not Kalman: see
+#: configuration.uses_prediction.
+PREDICTED_PAIRS: frozenset[tuple[str, str]] = frozenset({
+    ("state_feedback_place", "derivative"), ("state_feedback_lq", "derivative"), ("state_feedback_place", "luenberger")})
 #: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
 #: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
 #: process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 % with
