@@ -179,10 +179,11 @@ def uses_prediction(controller, settings: LoopSettings) -> bool:
 
     Not P and PV (report 5: without an integrator their final error is where the static friction
     stops them, and the report's bench figures are for the current estimate), not the MPC (it
-    predicts on its own), and not with the Kalman observer: the report's Kalman filter barely
-    corrects its velocity (gain 0.24 s^-2), its estimate runs up to 0.7 deg ahead of a joint stuck
-    in the dead zone, and predicted on over 11 ms that keeps the command below break-away (measured
-    on the 2 cm circle: 0.30 -> 1.97 mm RMS with LQ, 0.32 -> 1.98 mm with placement)."""
+    predicts on its own), and not with the Kalman observer: with the report's single gain
+    (``kalman.band_gain`` false) its velocity is barely corrected (gain 0.24 s^-2), its estimate
+    runs ahead of a joint stuck in the dead zone, and predicted on over 11 ms that keeps the command
+    below break-away; with the band gain the law tracks the 2 cm circle as well or better without
+    the prediction."""
     from .controllers import PREDICTED_PAIRS
 
     return (settings.delay_compensation and hasattr(controller, "integrator")
