@@ -68,11 +68,15 @@ def predicted(controller: str, observer: str, model: ServoModel | None = None) -
 
 
 def measured(controller: str, observer: str, amplitude: float = 0.02, rate: float = 1000.0,
-             periods: int = 2, seed: int = 0, dead_zone_compensation: float = 0.0) -> Attenuation:
+             periods: int = 2, seed: int = 0, dead_zone_compensation: float = 0.0,
+             observer_params: dict | None = None) -> Attenuation:
     """Run the loop on the simulated bench with the 5.4.2 disturbance and noise; fit the shares.
 
     The dead-zone compensation is off by default, as in the report's experiment: it switches
     with the sign of an error that the noise keeps crossing, and so adds a 50 rad/s square wave.
+    ``observer_params`` default to the filter :func:`predicted` is for: the Kalman observer with
+    the report's single gain (``band_gain`` off; the band gain, a faster observer at low speed,
+    lets more of the 50 rad/s noise through).
     """
     from pantograph_sim.disturbance import Disturbance
     from pantograph_sim.plant import PantographPlant, PlantConfig
@@ -80,7 +84,10 @@ def measured(controller: str, observer: str, amplitude: float = 0.02, rate: floa
     dt = 1.0 / rate
     plant = PantographPlant(PlantConfig(seed=seed), dt)
     plant.set_disturbance(Disturbance.report_5_4_2(amplitude=amplitude))
-    settings = LoopSettings(controller=controller, observer=observer, rate=rate, dead_zone=dead_zone_compensation)
+    if observer_params is None:
+        observer_params = {"band_gain": False} if observer == "kalman" else {}
+    settings = LoopSettings(controller=controller, observer=observer, rate=rate, dead_zone=dead_zone_compensation,
+                            observer_params=dict(observer_params))
     ctrl = build_linear_controller(settings)
     obs = build_observer(settings)
     y = plant.measure()
