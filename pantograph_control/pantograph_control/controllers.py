@@ -88,10 +88,10 @@ STICTION_DEFAULTS: dict[str, float] = {
 #: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
 #: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
 #: error last fell below it, a stale offset the position error then balances (1-2 mrad on the 2 cm
-#: circle). Luenberger and Kalman: integrated in full (the Kalman observer's band gain keeps its
-#: estimate on a joint stuck in the friction, KALMAN_BAND_GAIN); derivative: kept (no friction
-#: compensation there, not measured).
-TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": 0.0}
+#: circle). Luenberger: integrated in full. Kalman: the deadband kept (with the report's single gain
+#: its estimate runs ahead of a joint stuck in the friction, and integrating that error made the
+#: circle worse); derivative: kept (no friction compensation there, not measured).
+TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": None}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
 #: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
 #: (0.2 rad/s^2) 25 ms.
