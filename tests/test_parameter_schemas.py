@@ -27,14 +27,18 @@ def _flatten(mapping, prefix=""):
 def schemas():
     from pantograph_control.node_schemas import controller_node_schema, observer_node_schema, open_loop_node_schema
     from pantograph_driver.driver_node import driver_node_schema
+    from pantograph_control.recorder_node import recorder_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema
+    from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
 
     return {"/pantograph/controller": controller_node_schema("pantograph_control"),
             "/pantograph/observer": observer_node_schema("pantograph_control"),
             "/pantograph/open_loop": open_loop_node_schema(),
             "/pantograph/driver": driver_node_schema(),
             "/pantograph/simulator": driver_node_schema("sim"),
-            "/pantograph/ik": ik_node_schema()}
+            "/pantograph/ik": ik_node_schema(),
+            "/pantograph/trajectory_generator": trajectory_generator_node_schema(),
+            "/pantograph/recorder": recorder_node_schema()}
 
 
 #: Parameters a node declares from its backend's constructor (not in its schema).
@@ -104,6 +108,7 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
             if name in schema:
                 assert schema.check(name, value) is None, schema.check(name, value)
     assert checked >= 10
+    assert {"rate", "max_velocity"} <= set(dict(_flatten(shipped["/pantograph/trajectory_generator"]["ros__parameters"])))
 
 
 def test_the_model_schema_and_the_shipped_yaml_carry_the_reports_model():
@@ -241,3 +246,93 @@ def test_the_workspace_schema_carries_the_workspace_limits_defaults():
             "theta_b_min": limits.theta_b_min, "theta_b_max": limits.theta_b_max}
     for name, value in want.items():
         assert d[name] == pytest.approx(value, rel=1e-15), name
+
+
+# ------------------------------------------------------------------------------ generator and recorder
+def test_the_generator_and_recorder_schemas_carry_the_codes_constants():
+    """The recorder's default topics and storages are bag.STACK_TOPICS and bag.STORAGES; the
+    generator's default path limits are PathLimits'."""
+    from pantograph_control.bag import STACK_TOPICS, STORAGES
+    from pantograph_control.recorder_node import recorder_node_schema
+    from pantograph_kinematics.paths import PathLimits
+    from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
+
+    recorder = recorder_node_schema()
+    assert recorder.defaults()["topics"] == list(STACK_TOPICS)
+    assert dict(recorder.specs["storage"].validation)["one_of"] == (list(STORAGES),)
+    assert all(spec.read_only for spec in recorder)  # read once, when the bag is opened
+    d = trajectory_generator_node_schema().defaults()
+    assert (d["max_velocity"], d["max_acceleration"]) == (PathLimits().max_velocity, PathLimits().max_acceleration)
+
+
+def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason(rclpy_context):
+    from rclpy.parameter import Parameter
+
+    from pantograph_kinematics.trajectory_generator_node import (TrajectoryGeneratorNode,
+                                                                 trajectory_generator_node_schema)
+
+    node = TrajectoryGeneratorNode()
+    try:
+        assert node._check_parameters([Parameter("max_velocity", value=math.nan)]).reason == \
+            "max_velocity must be finite, got nan"  # the schema's check, behind rclpy's range
+        for spec in trajectory_generator_node_schema():
+            descriptor = node.describe_parameter(spec.name)
+            assert descriptor.description == spec.description and descriptor.read_only == spec.read_only, spec.name
+            assert node.get_parameter(spec.name).value == spec.default, spec.name
+        before = {name: node.get_parameter(name).value for name in ("max_velocity", "hold_time", "job.approach_tolerance")}
+        bad = [("max_velocity", math.nan, "max_velocity"),
+               ("max_velocity", 5.0, "max_velocity"),
+               ("hold_time", -1.0, "hold_time"),
+               ("job.approach_tolerance", 0.5, "job.approach_tolerance"),
+               ("rate", 100.0, "read-only"),
+               ("lambda_min", 0.3, "read-only")]
+        for name, value, reason in bad:
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and reason in result.reason, (name, value, result.reason)
+        # one bad value in a batch refuses the whole batch
+        result = node.set_parameters_atomically([Parameter("max_velocity", value=0.2),
+                                                 Parameter("hold_time", value=math.inf)])
+        assert not result.successful and "hold_time" in result.reason
+        assert {name: node.get_parameter(name).value for name in before} == before
+        assert node.get_parameter("rate").value == 1000.0
+        assert node.set_parameters([Parameter("max_velocity", value=0.2)])[0].successful
+        assert node._limits().max_velocity == 0.2  # read where it is used: the next path's limit
+    finally:
+        node.destroy_node()
+    from rclpy.exceptions import InvalidParameterValueException  # rclpy's range, from the schema's bounds
+
+    with pytest.raises(InvalidParameterValueException, match="measurement_timeout out of range"):
+        TrajectoryGeneratorNode(parameter_overrides=[Parameter("measurement_timeout", value=-1.0)])
+    with pytest.raises(ValueError, match="executor must be one of events, single_threaded"):
+        TrajectoryGeneratorNode(parameter_overrides=[Parameter("executor", value="multi")])
+
+
+def test_the_recorder_declares_its_schema_and_refuses_bad_values_with_the_reason(rclpy_context, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from rclpy.exceptions import InvalidParameterValueException
+
+    from pantograph_control.recorder_node import RecorderNode, recorder_node_schema
+
+    node = RecorderNode(path=str(tmp_path / "bag"), topics=["joint_states"], storage="sqlite3",
+                        parameter_overrides=[Parameter("depth", value=50)])
+    try:
+        for spec in recorder_node_schema():
+            descriptor = node.describe_parameter(spec.name)
+            assert descriptor.description == spec.description and descriptor.read_only, spec.name
+        # the keyword arguments are the node's parameters, as a params file's would be
+        assert node.get_parameter("path").value == str(tmp_path / "bag")
+        assert list(node.get_parameter("topics").value) == ["joint_states"]
+        assert node.get_parameter("storage").value == "sqlite3" and node.depth == 50
+        result = node.set_parameters([Parameter("depth", value=10)])[0]
+        assert not result.successful and "read-only" in result.reason
+        assert node.get_parameter("depth").value == 50
+    finally:
+        node.destroy_node()
+    for kwargs, reason in (({"storage": "zip"}, "storage must be one of mcap, sqlite3"),
+                           ({"parameter_overrides": [Parameter("depth", value=0)]}, "depth out of range"),
+                           ({"parameter_overrides": [Parameter("discovery_period", value=math.nan)]},
+                            "discovery_period out of range")):
+        with pytest.raises((ValueError, InvalidParameterValueException), match=reason):
+            RecorderNode(path=str(tmp_path / "refused"), **kwargs)
+        assert not (tmp_path / "refused").exists()  # nothing was created

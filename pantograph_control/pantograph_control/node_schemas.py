@@ -85,12 +85,17 @@ def declare_renamed(node, renamed: Mapping[str, str]) -> None:
 def readme_tables() -> dict[str, str]:
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema
+    from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
+
+    from .recorder_node import recorder_node_schema
 
     return {"controller": controller_node_schema(__package__).markdown_table(),
             "observer": observer_node_schema(__package__).markdown_table(),
             "open_loop": open_loop_node_schema().markdown_table(),
             "driver": driver_node_schema().markdown_table(),
-            "ik": ik_node_schema().markdown_table()}
+            "ik": ik_node_schema().markdown_table(),
+            "trajectory_generator": trajectory_generator_node_schema().markdown_table(),
+            "recorder": recorder_node_schema().markdown_table()}
 
 
 def render_readme(text: str, tables: Mapping[str, str]) -> str:

@@ -13,12 +13,8 @@ Lossless at the control rate: subscriptions are reliable with a deep queue (``de
 (:meth:`RecorderNode.close`, called by ``run_node`` on SIGINT and SIGTERM) the messages still
 queued in the middleware are taken and written before the bag is finalised.
 
-Parameters: ``path`` (bag directory, default ``rosbag2_<date>-<time>`` in the working directory),
-``storage`` (``mcap`` | ``sqlite3``), ``topics`` (default: every stack topic; relative names are
-in ``/pantograph``), ``record_all`` (also every other topic that appears), ``depth``,
-``discovery_period`` (s between graph scans for topics not yet subscribed),
-``diagnostics_period`` (s between ``/diagnostics`` statuses: per topic the messages written, the
-publishers matched and the messages the middleware reported lost), ``executor``.
+Parameters: the schema ``parameters/recorder_node.yaml`` (README "Node parameters"), all
+read-only (read once, when the bag is opened).
 Topics whose type is known (:data:`pantograph_control.bag.STACK_TOPICS`) are subscribed at once;
 others when they appear in the graph. Messages are stamped with the node's clock at reception
 (system time, or ``/clock`` with ``use_sim_time``), as ``ros2 bag record`` does.
@@ -35,13 +31,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pantograph_kinematics.node_support import DEFAULT_QOS, NAMESPACE, describe, run_node
+from pantograph_kinematics.node_support import DEFAULT_QOS, NAMESPACE, run_node
+from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
 
-from .bag import STACK_TOPICS, STORAGES, BagWriter, contract_qos, make_typestore, resolve_topic
+from .bag import STACK_TOPICS, BagWriter, contract_qos, make_typestore, resolve_topic
 
-__all__ = ["RecorderNode", "DEFAULT_TOPICS", "default_bag_path", "main"]
+__all__ = ["RecorderNode", "DEFAULT_TOPICS", "default_bag_path", "recorder_node_schema", "main"]
 
 #: Topics recorded by default: every topic of the stack (DESIGN section 4).
 DEFAULT_TOPICS: tuple[str, ...] = tuple(STACK_TOPICS)
@@ -52,6 +50,11 @@ IGNORED_WITH_ALL = frozenset({"/rosout", "/parameter_events"})
 def default_bag_path() -> str:
     """``rosbag2_YYYY_MM_DD-HH_MM_SS`` (the name ``ros2 bag record`` picks)."""
     return datetime.datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
+
+
+def recorder_node_schema() -> Schema:
+    """The recorder's parameters (``parameters/recorder_node.yaml``)."""
+    return package_schema(__package__, "recorder_node")
 
 
 def _message_class(msgtype: str):
@@ -89,7 +92,7 @@ class RecorderNode(Node):
     """The recorder; see the module docstring.
 
     Keyword arguments override the parameters (for embedding, e.g. in bringup): ``path``,
-    ``topics``, ``storage``, ``record_all``. In-process use: spin it in any executor, then call
+    ``topics``, ``storage``, ``record_all`` (validated by the schema as any override). In-process use: spin it in any executor, then call
     :meth:`close` (after the executor stopped spinning it) to finalise the bag; :attr:`counts` gives
     the messages written per topic.
     """
@@ -97,34 +100,20 @@ class RecorderNode(Node):
     def __init__(self, path: str | None = None, topics: Sequence[str] | None = None,
                  storage: str | None = None, record_all: bool | None = None,
                  node_name: str = "recorder", **kwargs: Any) -> None:
+        given = {"path": path, "topics": list(topics) if topics is not None else None, "storage": storage,
+                 "record_all": record_all}
+        kinds = {"path": Parameter.Type.STRING, "topics": Parameter.Type.STRING_ARRAY,
+                 "storage": Parameter.Type.STRING, "record_all": Parameter.Type.BOOL}
+        overrides = [Parameter(name, kinds[name], value) for name, value in given.items() if value is not None]
+        kwargs["parameter_overrides"] = list(kwargs.get("parameter_overrides") or ()) + overrides
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        self.declare_parameter("path", "", describe("bag directory (created; must not exist); "
-                                                   "empty: rosbag2_<date>-<time>", read_only=True))
-        self.declare_parameter("storage", "mcap", describe("storage plugin: mcap | sqlite3",
-                                                           read_only=True))
-        self.declare_parameter("topics", list(DEFAULT_TOPICS),
-                               describe("topics to record (relative names are in /pantograph)",
-                                        read_only=True))
-        self.declare_parameter("record_all", False,
-                               describe("also record every other topic that appears", read_only=True))
-        self.declare_parameter("depth", 1000, describe("subscription queue depth [messages]", 1,
-                                                       1_000_000, integer=True, read_only=True))
-        self.declare_parameter("discovery_period", 0.5,
-                               describe("period of the graph scan for new topics [s]", 0.05, 60.0,
-                                        read_only=True))
-        self.declare_parameter("diagnostics_period", 1.0,
-                               describe("period of the /diagnostics status [s]; 0: none", 0.0,
-                                        60.0, read_only=True))
-        self.declare_parameter("executor", "events", describe("events | single_threaded",
-                                                              read_only=True))
+        values = declare_schema(self, recorder_node_schema())  # ValueError with the reasons
         param = self.get_parameter
-        storage = storage if storage is not None else param("storage").value
-        if storage not in STORAGES:
-            raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
-        path = path if path is not None else (param("path").value or default_bag_path())
-        topic_list = list(topics) if topics is not None else list(param("topics").value)
-        self.record_all = bool(param("record_all").value if record_all is None else record_all)
-        self.depth = int(param("depth").value)
+        storage = values["storage"]
+        path = values["path"] or default_bag_path()
+        topic_list = list(values["topics"])
+        self.record_all = bool(values["record_all"])
+        self.depth = int(values["depth"])
         self.typestore = make_typestore()
         self.topics = list(dict.fromkeys(resolve_topic(t, NAMESPACE) for t in topic_list))
         if not self.topics and not self.record_all:

@@ -54,7 +54,7 @@ moving reference at the instant it is computed (no lead, no hold). The reference
 phase time to the job (its tool events go out on ``tool`` and ``tool/pen``), ``end_effector``
 gives the contour-error samples and ``controller/state`` (decoded only during a job) the
 saturation. Feedback and the checks for cancel, pause, replacement and the phase's end run every
-``JOB_FEEDBACK_PERIOD`` of node time. ``execute_job/pause`` (std_srvs/SetBool) pauses (true) and
+``job.feedback_period`` of node time. ``execute_job/pause`` (std_srvs/SetBool) pauses (true) and
 resumes (false). Another path, another job or a ``stop`` aborts the running job (tool off, pen up).
 """
 from __future__ import annotations
@@ -66,6 +66,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, PoseStamped
 from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
 from builtin_interfaces.msg import Time as TimeMsg
@@ -83,8 +84,8 @@ from pantograph_msgs.srv import StartTrajectory
 from .job import JobError
 from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepare_job
 from .kinematics import Linkage
-from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, describe, run_node, stamp_ns
-from .parameter_schema import declare as declare_schema, package_schema
+from .node_support import CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, run_node, stamp_ns
+from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory, hold
 from .workspace import Workspace, WorkspaceLimits
@@ -128,6 +129,12 @@ def request_from_spec(spec: PathSpec) -> PathRequest:
     )
 
 
+def trajectory_generator_node_schema() -> Schema:
+    """The generator's parameters: its own (``parameters/trajectory_generator_node.yaml``) and the
+    workspace's."""
+    return package_schema(__package__, "trajectory_generator_node").merged(package_schema(__package__, "workspace"))
+
+
 class ErrorStats:
     """Running RMS, maximum and last tracking error [m] (constant memory at any rate)."""
 
@@ -153,17 +160,8 @@ class TrajectoryGeneratorNode(Node):
 
     def __init__(self, node_name: str = "trajectory_generator", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
-        d = self.declare_parameter
-        d("rate", 1000.0, describe("reference/ee publishing rate [Hz] (the stack runs it at 200 Hz, below the loop "
-                                   "rate: pantograph.yaml)", 1.0, 2000.0, read_only=True))
-        d("max_velocity", 0.1, describe("default end-effector speed limit [m/s]", 1e-4, 2.0))
-        d("max_acceleration", 1.0, describe("default end-effector acceleration limit [m/s^2]", 1e-3, 50.0))
-        d("path_sample_period", 0.005, describe("spacing of the poses published on path [s]", 1e-4, 1.0))
-        d("hold_time", 0.05, describe("after a path's end or a stop the rest point is published this long [s], then "
-                                      "nothing: a reference published by hand is then followed", 0.0, 10.0))
-        d("executor", "events", describe("executor when run alone", read_only=True))
-        d("measurement_timeout", 0.5, describe("a path stops (holding where the end effector was last measured) when "
-                                               "no joint_states came for this long [s]; 0 = never", 0.0, 60.0))
+        self._schema = trajectory_generator_node_schema()
+        declare_schema(self, package_schema(__package__, "trajectory_generator_node"))  # then the workspace's
         self.workspace = declare_workspace_parameters(self)
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
@@ -182,6 +180,7 @@ class TrajectoryGeneratorNode(Node):
                                     cancel_callback=lambda _goal: CancelResponse.ACCEPT)
         self._reference_timer = self.create_timer(1.0 / self.get_parameter("rate").value, self._publish_reference)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.trajectory: Trajectory | None = None
         self.t0 = 0.0
         self.measured: np.ndarray | None = None
@@ -220,6 +219,12 @@ class TrajectoryGeneratorNode(Node):
         self._job_action = ActionServer(self, ExecuteJob, "execute_job", execute_callback=self._execute_job,
                                         goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                         cancel_callback=lambda _goal: CancelResponse.ACCEPT)
+
+    def _check_parameters(self, params) -> SetParametersResult:
+        """Refuse a change the schema refuses, with the reason (nothing changes); the values are
+        read where they are used, so an accepted one applies from the next path, job or check."""
+        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        return SetParametersResult(successful=not problems, reason="; ".join(problems))
 
     # ------------------------------------------------------------ building paths
     def _now(self) -> float:
@@ -581,12 +586,13 @@ class TrajectoryGeneratorNode(Node):
         return response
 
     def _settled(self, start, waited: float) -> bool:
-        """Whether the end effector is within ``APPROACH_SETTLE`` of ``start`` (m: in position,
-        as a CNC waits after a rapid before the tool goes down), or ``APPROACH_SETTLE_TIME`` has
-        passed."""
+        """Whether the end effector is within ``job.approach_tolerance`` of ``start`` (m: in
+        position, as a CNC waits after a rapid before the tool goes down), or
+        ``job.approach_timeout`` has passed."""
         here = self.measured
-        near = here is not None and math.hypot(here[0] - start[0], here[1] - start[1]) <= APPROACH_SETTLE
-        return near or waited >= APPROACH_SETTLE_TIME
+        near = (here is not None and math.hypot(here[0] - start[0], here[1] - start[1])
+                <= self.get_parameter("job.approach_tolerance").value)
+        return near or waited >= self.get_parameter("job.approach_timeout").value
 
     def _drain_samples(self, job: _JobRun) -> None:
         samples, job.samples = job.samples, []
@@ -634,7 +640,7 @@ class TrajectoryGeneratorNode(Node):
         worker = threading.Thread(target=work, name="execute_job planner", daemon=True)
         worker.start()
         while worker.is_alive():
-            await self._sleep(JOB_FEEDBACK_PERIOD)
+            await self._sleep(self.get_parameter("job.feedback_period").value)
         if "error" in out:
             raise out["error"]
         return out["value"]
@@ -676,7 +682,7 @@ class TrajectoryGeneratorNode(Node):
                                f"{plan.cycle_time:.3f} s (lower bound {plan.lower_bound:.3f} s)")
         feedback = ExecuteJob.Feedback()
         while True:
-            await self._sleep(JOB_FEEDBACK_PERIOD)
+            await self._sleep(self.get_parameter("job.feedback_period").value)
             with self._lock:
                 now = self._now()
                 replaced = self._job is not job or self.trajectory is not job.trajectory
@@ -770,14 +776,6 @@ class TrajectoryGeneratorNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
-
-
-#: Period of execute_job's feedback and of its checks (cancel, pause, phase end) [s of node time].
-JOB_FEEDBACK_PERIOD = 0.02
-#: After the approach the job starts once the end effector is this near its start [m] (about one
-#: encoder count at the tip), or after APPROACH_SETTLE_TIME [s] whatever it is.
-APPROACH_SETTLE = 0.3e-3
-APPROACH_SETTLE_TIME = 1.0
 
 
 class _JobRun:
