@@ -38,7 +38,7 @@ def generator(rclpy_context):
 
 def silent_after(rig: Rig, node, refs: list) -> list:
     """Wait until the generator says it is idle, then spin as long again: no reference may come."""
-    rig.spin_until(lambda: node._quiet, 20.0, "the generator to fall silent")
+    rig.spin_until(lambda: node.follower.quiet, 20.0, "the generator to fall silent")
     n = len(refs)
     rig.spin_for(0.3)  # 75 periods at 250 Hz
     assert len(refs) == n, f"{len(refs) - n} references/ee after the generator went idle"
@@ -105,15 +105,15 @@ def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is
             joint_pub.publish(JointState(name=["servo_a", "servo_b"], position=[0.0, 0.0], effort=[0.0, 0.0]))
 
     rig.probe.create_timer(0.004, measure)
-    rig.spin_until(lambda: node._joint_states > 5, 10.0, "the generator to count joint_states")
+    rig.spin_until(lambda: node.follower.joint_states > 5, 10.0, "the generator to count joint_states")
     spec = PathSpec(shape=PathSpec.SHAPE_CIRCLE, revolutions=5.0)
     reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=spec))
     assert reply.success, reply.message
     rig.spin_for(1.0)  # measurements come: the path goes on
-    assert node.counters["measurement_losses"] == 0 and not node._finished.is_set()
+    assert node.counters["measurement_losses"] == 0 and not node.follower.finished.is_set()
     measuring[0] = False
     rig.spin_until(lambda: node.counters["measurement_losses"] == 1, 5.0, "the generator to notice the loss")
-    assert "no joint_states" in node._interrupted[1]
+    assert "no joint_states" in node.follower.interrupted[1]
     silent_after(rig, node, refs)
     assert (refs[-1].point.x, refs[-1].point.y) == (C, C), "not held at the last measured end effector"
     # the measurements come back elsewhere (the plant went on for the watchdog time)

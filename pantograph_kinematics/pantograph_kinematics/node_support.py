@@ -186,6 +186,39 @@ def _executor_parameter(node: Node) -> str:
     return "events"
 
 
+async def sleep_for(node: Node, seconds: float) -> None:
+    """Await ``seconds`` of ``node``'s time without blocking the executor (in an action's coroutine)."""
+    from rclpy.task import Future
+
+    future = Future()
+    timer = node.create_timer(seconds, lambda: future.done() or future.set_result(True))
+    try:
+        await future
+    finally:
+        timer.cancel()
+        node.destroy_timer(timer)
+
+
+async def in_thread(node: Node, function: Callable[[], object], poll: float, name: str = "worker"):
+    """Run ``function`` in a thread while the executor goes on (polled every ``poll`` s of node
+    time); its result, or its exception raised here."""
+    out: dict = {}
+
+    def work() -> None:
+        try:
+            out["value"] = function()
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller
+            out["error"] = exc
+
+    worker = threading.Thread(target=work, name=name, daemon=True)
+    worker.start()
+    while worker.is_alive():
+        await sleep_for(node, poll)
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
 def float_range(low: float, high: float, step: float = 0.0) -> FloatingPointRange:
     return FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))
 
