@@ -92,9 +92,9 @@ class RecorderNode(Node):
     """The recorder; see the module docstring.
 
     Keyword arguments override the parameters (for embedding, e.g. in bringup): ``path``,
-    ``topics``, ``storage``, ``record_all`` (validated by the schema as any override). In-process use: spin it in any executor, then call
-    :meth:`close` (after the executor stopped spinning it) to finalise the bag; :attr:`counts` gives
-    the messages written per topic.
+    ``topics``, ``storage``, ``record_all`` (validated by the schema as any override). In-process
+    use: spin it in any executor, then call :meth:`close` (after the executor stopped spinning it)
+    to finalise the bag; :attr:`counts` gives the messages written per topic.
     """
 
     def __init__(self, path: str | None = None, topics: Sequence[str] | None = None,
