@@ -161,8 +161,14 @@ class PathFollower:
         self._quiet_from = t0 + trajectory.duration + hold_time
 
     def hold(self, point, now: float, hold_time: float) -> Trajectory:
-        """Replace the path by a hold at ``point`` (m) from ``now`` (s), given for ``hold_time``."""
-        self.trajectory = hold(np.asarray(point, float), workspace=self.workspace)
+        """Replace the path by a hold at ``point`` (m) from ``now`` (s), given for ``hold_time``;
+        at the last reference instead when ``point`` (a measured one) is outside the safe workspace."""
+        try:
+            self.trajectory = hold(np.asarray(point, float), workspace=self.workspace)
+        except ValueError:  # the plant left the safe set (the driver's e-stop): the reference stays
+            if self.last_reference is None:
+                raise
+            self.trajectory = hold(np.asarray(self.last_reference, float), workspace=self.workspace)
         self.t0 = now
         self.quiet = False
         self._quiet_from = now + hold_time
@@ -180,22 +186,21 @@ class PathFollower:
         return here
 
     def on_end_effector(self, x: float, y: float, stamp: float, now: float, hold_time: float):
-        """A measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t): ``held`` when
-        it ended a measurement loss (the reference now holds there); ``t`` the path time at which
-        its tracking error was taken (None when none was)."""
+        """A measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t): ``held`` the
+        point (m) the reference now holds when it ended a measurement loss (else None); ``t`` the
+        path time at which its tracking error was taken (None when none was)."""
         self.measured = np.array([x, y])
         if self._rehold:
             self._rehold = False
-            self.hold(self.measured, now, hold_time)
-            return True, None
+            return self.hold(self.measured, now, hold_time).position_xy(0.0), None
         trajectory = self.trajectory
         if trajectory is None or self._first_reference:  # idle, or t0 not final before the first tick
-            return False, None
+            return None, None
         t = (stamp if abs(stamp - now) <= STAMP_WINDOW else now) - self.t0
         if t >= 0.0:
             rx, ry = trajectory.position_xy(t)
             self.errors.add(math.hypot(rx - x, ry - y))
-        return False, t
+        return None, t
 
     def _measurement_lost(self, now: float, timeout: float) -> float:
         """Seconds without joint_states if more than ``timeout`` (0: never) while a path runs, else 0."""
@@ -215,10 +220,13 @@ class PathFollower:
         jumped = 0.0
         if lost and self.last_reference is not None:
             point = self.measured if self.measured is not None else self.last_reference
-            self.interrupted = (trajectory, f"aborted: no joint_states for {lost:.2f} s (the driver or the "
-                                            "network to it is down); holding where the end effector was "
-                                            f"last measured ({point[0]:.4f}, {point[1]:.4f}) m")
-            trajectory = self.hold(point, now, hold_time)
+            interrupted, trajectory = trajectory, self.hold(point, now, hold_time)
+            held = trajectory.position_xy(0.0)
+            where = ("where the end effector was last measured" if np.allclose(held, point, rtol=0.0, atol=1e-12)
+                     else "the last reference (the end effector was last measured outside the safe workspace)")
+            self.interrupted = (interrupted, f"aborted: no joint_states for {lost:.2f} s (the driver or the "
+                                             f"network to it is down); holding {where} ({held[0]:.4f}, "
+                                             f"{held[1]:.4f}) m")
             self._rehold = True
         elif now < self._last_published - 1e-3 and self.last_reference is not None:
             # a path sampled at now - t0 would put the reference at its start: hold the last one

@@ -261,7 +261,7 @@ class TrajectoryGeneratorNode(Node):
             if t is not None and job is not None:
                 job.add_sample(self.follower.trajectory, t, x, y)
         if held:
-            self.get_logger().info(f"measurements back: holding where the end effector is ({x:.4f}, {y:.4f}) m")
+            self.get_logger().info(f"measurements back: holding ({held[0]:.4f}, {held[1]:.4f}) m, measured ({x:.4f}, {y:.4f}) m")
 
     def _on_joint_states(self, _msg: bytes) -> None:
         self.follower.joint_states += 1

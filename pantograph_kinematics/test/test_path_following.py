@@ -83,17 +83,17 @@ def test_no_joint_states_for_the_timeout_holds_where_the_end_effector_was_then_w
     assert tick.lost == pytest.approx(0.6) and tick.xy == pytest.approx((0.151, 0.16))
     assert f.interrupted[0] is trajectory and "no joint_states" in f.interrupted[1]
     held, t = f.on_end_effector(0.152, 0.16, stamp=10.7, now=10.7, hold_time=HOLD)
-    assert held and t is None and f.tick(10.71, 0.5, HOLD).xy == pytest.approx((0.152, 0.16))
+    assert held == pytest.approx((0.152, 0.16)) and t is None and f.tick(10.71, 0.5, HOLD).xy == pytest.approx(held)
     assert PathFollower(Workspace())._measurement_lost(100.0, 0.0) == 0.0  # timeout 0: never
 
 
 def test_the_tracking_error_is_taken_at_the_measurements_stamp_or_now_for_another_time_base():
     f, trajectory = follower_on_a_line()
-    assert f.on_end_effector(*A, stamp=10.0, now=10.0, hold_time=HOLD) == (False, None)  # t0 not final yet
+    assert f.on_end_effector(*A, stamp=10.0, now=10.0, hold_time=HOLD) == (None, None)  # t0 not final yet
     f.tick(10.0, 0.0, HOLD)
     t = trajectory.duration / 2
     x, y = trajectory.position_xy(t)
-    assert f.on_end_effector(x, y + 1e-3, stamp=10.0 + t, now=10.0 + t + 0.01, hold_time=HOLD) == (False, pytest.approx(t))
+    assert f.on_end_effector(x, y + 1e-3, stamp=10.0 + t, now=10.0 + t + 0.01, hold_time=HOLD) == (None, pytest.approx(t))
     assert f.errors.last == pytest.approx(1e-3, rel=1e-9)
     _, t_now = f.on_end_effector(x, y, stamp=10.0 + t + 2 * STAMP_WINDOW, now=10.0 + t, hold_time=HOLD)
     assert t_now == pytest.approx(t) and f.errors.count == 2
@@ -105,3 +105,16 @@ def test_error_stats_are_the_rms_max_and_last():
     for e in (3.0, 4.0, 1.0):
         stats.add(e)
     assert stats.rms == pytest.approx(math.sqrt(26.0 / 3.0)) and stats.max == 4.0 and stats.last == 1.0
+
+
+def test_a_measured_point_outside_the_safe_workspace_is_not_held_the_last_reference_stays():
+    f, trajectory = follower_on_a_line()
+    f.joint_states = 1
+    f.tick(10.0, 0.5, HOLD)
+    last = f.tick(10.1, 0.5, HOLD).xy
+    outside = (0.191761, 0.0595183)  # alpha 14 deg < 20 deg (a plant the driver e-stopped)
+    f.on_end_effector(*outside, stamp=10.1, now=10.1, hold_time=HOLD)
+    tick = f.tick(10.7, 0.5, HOLD)
+    assert tick.lost and tick.xy == pytest.approx(last) and "outside the safe workspace" in f.interrupted[1]
+    held, _ = f.on_end_effector(*outside, stamp=10.8, now=10.8, hold_time=HOLD)  # measurements back
+    assert held == pytest.approx(last) and f.tick(10.81, 0.5, HOLD).xy == pytest.approx(last)
