@@ -28,14 +28,12 @@ STACK_TOPICS: dict[str, str] = {
     "/pantograph/end_effector": "geometry_msgs/msg/PointStamped",
     "/pantograph/path": "nav_msgs/msg/Path",
     "/pantograph/controller/state": "pantograph_msgs/msg/ControllerState",
-    "/pantograph/tool": "std_msgs/msg/Bool",
-    "/pantograph/tool/pen": "std_msgs/msg/Bool",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/clock": "rosgraph_msgs/msg/Clock",
 }
 
 #: Topics published transient local (a late subscriber still gets the last message).
-LATCHED_TOPICS = frozenset({"/pantograph/path", "/pantograph/tool", "/pantograph/tool/pen"})
+LATCHED_TOPICS = frozenset({"/pantograph/path"})
 
 #: History depth of the stack's stream publishers: ``node_support.STREAM_QOS.depth`` (this module
 #: imports no rclpy; a test checks the two agree). ``/diagnostics`` keeps the default 10.
@@ -148,7 +146,7 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 def contract_qos(topic: str):
     """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4): reliable and volatile,
     depth :data:`STREAM_DEPTH` on the stack's streams, 10 on ``/diagnostics`` and any other topic;
-    ``path`` and the CNC job's ``tool`` and ``tool/pen`` transient local, depth 1."""
+    ``path`` transient local, depth 1."""
     if topic in LATCHED_TOPICS:
         return make_qos(durability="transient_local", depth=1)
     if topic in STACK_TOPICS and topic != "/diagnostics":

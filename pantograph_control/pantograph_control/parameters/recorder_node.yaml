@@ -26,8 +26,6 @@ recorder_node:
       - /pantograph/end_effector
       - /pantograph/path
       - /pantograph/controller/state
-      - /pantograph/tool
-      - /pantograph/tool/pen
       - /diagnostics
       - /clock
     description: "topics to record (relative names are in /pantograph; default: every stack topic, DESIGN 4); topics of a type the stack does not name are subscribed when they appear"
