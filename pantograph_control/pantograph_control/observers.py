@@ -40,7 +40,7 @@ from typing import Protocol, Sequence, runtime_checkable
 import numpy as np
 import scipy.linalg
 
-from .design import DesignError, check_poles
+from .design import DesignError, check_poles, design_number
 from .friction import FrictionCompensation
 from .model import DelayedDiscreteModel, ServoModel
 
@@ -727,13 +727,9 @@ class KalmanObserver(_ModelBased):
         if fr is None or fr.stribeck_velocity <= 0.0:
             raise DesignError("Kalman band_gain needs the friction model (dead_zone > 0 and "
                               "friction_stribeck_velocity > 0)")
-        bv = 1.5 * fr.stribeck_velocity if band_velocity is None else band_velocity
-        try:
-            bv = float(bv)
-        except (TypeError, ValueError):
-            raise DesignError(f"Kalman band_velocity must be a number, got {band_velocity!r}") from None
-        if not (math.isfinite(bv) and bv > 0.0):
-            raise DesignError(f"Kalman band_velocity must be > 0 rad/s, got {band_velocity!r}")
+        bv = design_number("Kalman band_velocity [rad/s]",
+                           1.5 * fr.stribeck_velocity if band_velocity is None else band_velocity,
+                           lo=0.0, lo_open=True)
         from pantograph_common.model import zoh
 
         slope = (fr.static_v - fr.coulomb_v) / fr.stribeck_velocity  # -dV_f/d|omega| [V s/rad]
