@@ -2,7 +2,8 @@
 
     netns_probe.py OUT
 
-Writes, one line per event, to OUT (flushed at once; ``wall`` = time.time_ns()):
+Writes, one line per event, to OUT (flushed every ``FLUSH_PERIOD``, 10 ms; ``wall`` =
+time.time_ns() at reception):
 
     J stamp p0 p1 e0 e1 wall           joint_states (position [rad], effort = applied voltage [V])
     C stamp v0 v1 wall                 cmd_voltage as it reaches this host
@@ -28,13 +29,17 @@ import sys
 import threading
 import time
 
+#: How often the output is flushed [s]: a line per message flushed at once cost the two probes
+#: 30-50 % of a core each at 250 Hz (measured with top), starving the rig's own nodes.
+FLUSH_PERIOD = 0.01
+
 
 def main() -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Point, PointStamped
     from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
@@ -43,12 +48,20 @@ def main() -> int:
     from pantograph_msgs.srv import ResetSimulation, StartTrajectory
     from std_srvs.srv import SetBool
 
-    out = open(sys.argv[1], "a", buffering=1)
+    out = open(sys.argv[1], "a", buffering=1 << 16)
     lock = threading.Lock()
+    flushed = [time.monotonic()]
+
+    def flush(now: float) -> None:
+        if now - flushed[0] >= FLUSH_PERIOD:
+            with lock:
+                out.flush()
+            flushed[0] = now
 
     def write(line: str) -> None:
         with lock:
             out.write(line + "\n")
+        flush(time.monotonic())
 
     rclpy.init()
     node = rclpy.create_node(f"netns_probe_{sys.argv[1].split('/')[-1].split('.')[0]}", namespace="/pantograph")
@@ -162,12 +175,14 @@ def main() -> int:
                     requests.append(json.loads(line))
 
     threading.Thread(target=read_stdin, daemon=True).start()
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     executor.add_node(node)
     write(f"A {time.time_ns()} " + json.dumps({"op": "ready"}))
+    out.flush()
     try:
         while rclpy.ok():
-            executor.spin_once(timeout_sec=0.02)
+            executor.spin_once(timeout_sec=FLUSH_PERIOD)
+            flush(time.monotonic())
             with lock:
                 pending, requests[:] = list(requests), []
             for request in pending:

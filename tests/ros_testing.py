@@ -106,6 +106,27 @@ def voltage_steps(rows, period_ns: float):
 
 
 
+def held_before_zero(rows, last_command_ns: float) -> tuple[int, int]:
+    """(r, z) of (stamp, e0, e1) rows, one per driver tick in order, that end in a run of 0 V: z
+    is the first tick of that run, r the first tick on which the driver held the voltage it applied
+    just before it (the last command). r is the start of the run of equal voltages before z, but not
+    earlier than the first tick stamped after ``last_command_ns`` (the stamp of the last command the
+    probe saw, which the driver applies from the next tick on): a loop at rest commands bit-equal
+    voltages for many ticks before its commands stop, and those ticks are not a hold."""
+    import numpy as np
+
+    nonzero = np.flatnonzero(np.any(rows[:, 1:3] != 0.0, axis=1))
+    z = int(nonzero[-1] + 1) if len(nonzero) else 0
+    if z == 0:
+        return 0, 0
+    held = rows[z - 1, 1:3]
+    r = z - 1
+    while r > 0 and np.array_equal(rows[r - 1, 1:3], held):
+        r -= 1
+    after = int(np.searchsorted(rows[:, 0], last_command_ns, side="right"))
+    return max(r, min(after, z - 1)), z
+
+
 class Process:
     """A node executable run as a child process, stopped with SIGINT at teardown."""
 

@@ -56,7 +56,8 @@ from std_srvs.srv import SetBool
 from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
-from ros_testing import clean_stale_fastdds_shm, executable, voltage_steps, wait_for, wait_quietly
+from ros_testing import (clean_stale_fastdds_shm, executable, held_before_zero, voltage_steps, wait_for,
+                         wait_quietly)
 from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
@@ -183,6 +184,7 @@ class Monitor:
         sub(ControllerState, "controller/state",
             lambda m: self.held.append((ns(m.header.stamp), *m.reference)), deep)
         self._clients: dict[str, object] = {}  # one per service, kept (see call)
+        self._arrays: dict[str, tuple[int, np.ndarray]] = {}  # name -> (rows converted, array): see array
         self.spin_errors: list[str] = []  # what the spin thread caught (printed with a failure)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
         from rclpy.experimental import EventsExecutor
@@ -248,9 +250,20 @@ class Monitor:
 
     # ---------------------------------------------------------------- views
     def array(self, name: str) -> np.ndarray:
-        rows = list(getattr(self, name))
+        """The rows of ``name`` received so far as a float array, converted incrementally: the
+        whole list converted on every poll of a wait cost the test process a growing share of a
+        core (tens of thousands of rows), CPU the stack in lockstep beside it lacked."""
+        rows = getattr(self, name)
         width = {"joint": 6}.get(name, 4)
-        return np.array(rows, dtype=float).reshape(-1, width)
+        done, converted = self._arrays.get(name, (0, np.zeros((0, width))))
+        n = len(rows)
+        if n < done:  # the list was replaced
+            done, converted = 0, np.zeros((0, width))
+        if n > done:
+            converted = np.concatenate([converted, np.array(rows[done:n], dtype=float).reshape(-1, width)])
+            converted.flags.writeable = False  # shared by the callers: none may change it
+            self._arrays[name] = (n, converted)
+        return converted
 
     def end_effector(self) -> np.ndarray:
         """(stamp, x, y, wall) of the measured end effector: FK of joint_states (the ik, which
@@ -523,7 +536,8 @@ def ensure_tracking(stack: Stack) -> None:
 def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
     """The commands stopped at the kill: the driver held the last one for at most
     ``watchdog_periods`` ticks, then applied 0 V on every tick, went on ticking and counted a
-    watchdog trip.
+    watchdog trip. The hold starts at the tick after the last command the probe saw, or later where
+    the applied voltage changed after it (:func:`ros_testing.held_before_zero`).
 
     Judged on the driver's applied voltage (joint_states effort) and its stamps, not on the
     commands the probe received: a probe starved of CPU for longer than the publishers' history can
@@ -545,11 +559,8 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
 
     wait_for(ten_zero_ticks, 30, "the driver to apply 0 V on 10 ticks in a row")
     rows = seen["rows"]
-    z = len(rows) - zeros_at_end(rows)  # the first tick of 0 V
+    r, z = held_before_zero(rows, m.since_clock_restart(m.array("cmd"))[:, 0].max())
     held = rows[z - 1, 1:3]
-    r = z - 1
-    while r > 0 and np.array_equal(rows[r - 1, 1:3], held):
-        r -= 1
     hold_ticks = int(round((rows[z, 0] - rows[r, 0]) / PERIOD_NS))
     assert hold_ticks <= WATCHDOG_PERIODS + 1, (
         f"the last command {held.round(3).tolist()} V was held for {hold_ticks} ticks before 0 V "

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from netns_rig import TwoHosts, remove_leftovers, unavailable
-from ros_testing import executable, voltage_steps, wait_for, wait_quietly
+from ros_testing import executable, held_before_zero, voltage_steps, wait_for, wait_quietly
 from test_faults_common import PARAMS_FILE
 
 pytestmark = pytest.mark.network
@@ -276,7 +276,8 @@ def normal_step(rig: Rig) -> float:
 
 def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
     """After the link went down at ``t_down_ns``: the last command that crossed it is held for
-    at most WATCHDOG_PERIODS ticks (the hold of the kill suite: a run of equal voltages), every
+    at most WATCHDOG_PERIODS ticks (the hold of the kill suite:
+    :func:`ros_testing.held_before_zero`), every
     later tick is 0 V, and the driver goes on ticking. (``ip link set down`` takes effect some ms
     after it is called on a loaded machine: judged from the last command applied, not the call.)"""
     def zeros_at_end() -> int:
@@ -287,13 +288,11 @@ def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
 
     wait_for(lambda: zeros_at_end() > 30, 15, "30 ticks at 0 V on host A after the link went down")
     rows = applied(rig.a.array("joint"))
-    z = len(rows) - zeros_at_end()  # the first tick of the 0 V that lasts
+    cmd = rig.a.array("cmd")
+    r, z = held_before_zero(rows, cmd[:, 0].max() if len(cmd) else -1.0)  # z: the 0 V that lasts
     if z == 0 or rows[z - 1, 0] <= t_down_ns:
         return  # 0 V on every tick since the link went down
     held = rows[z - 1, 1:3]
-    r = z - 1
-    while r > 0 and np.array_equal(rows[r - 1, 1:3], held):
-        r -= 1
     # the driver's ticks (joint_states), not periods: on a starved machine a late tick skips periods
     hold_ticks = z - r
     assert hold_ticks <= WATCHDOG_PERIODS + 1, (
