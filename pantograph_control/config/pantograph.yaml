@@ -4,7 +4,8 @@
 # SI units: m, rad, V, s. Angles of the safe workspace in rad (report section 3, DESIGN section 6).
 /**:
   ros__parameters:
-    rate: 1000.0             # loop rate of the driver, observer, controller [Hz] (the trajectory generator: its own, below)
+    rate: 500.0              # loop rate of the driver, observer, controller [Hz] (the trajectory generator: its own,
+                             # below): 1 kHz does not hold in real time on a 2-vCPU machine (BENCHMARKS.md)
     bar_length: 0.1524       # linkage bar length L_b [m] (DESIGN 6: measure yours)
 
 /pantograph/simulator:
@@ -12,8 +13,8 @@
     mode: realtime           # realtime (steady-clock timer) or lockstep (deterministic, /clock)
     auto_enable: true        # the simulator starts enabled
     voltage_limit: 10.0      # [V]
-    slew_rate: 5000.0        # [V/s]: 5 V per 1 ms tick (the MPC's full swing in 2 ticks)
-    watchdog_periods: 20     # 0 V after 20 periods (20 ms at 1 kHz) without a command
+    slew_rate: 5000.0        # [V/s]: 10 V per 2 ms tick (the MPC's full swing in 2 ticks)
+    watchdog_periods: 20     # 0 V after 20 periods (40 ms at 500 Hz) without a command
     max_command_age: 0.05    # [s]
     joint_min: [-1.2, -1.2]  # [rad]
     joint_max: [1.2, 1.2]    # [rad]

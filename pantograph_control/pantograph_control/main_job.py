@@ -40,7 +40,7 @@ from dataclasses import asdict
 from pantograph_control.experiments import Experiment, Row, experiments
 from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_stack import MODES, MainJob
-from pantograph_control.params_file import bar_length_in, bar_length_note, generator_rate_in
+from pantograph_control.params_file import bar_length_in, bar_length_note, generator_rate_in, loop_rate_in
 from pantograph_control.results_table import combined_table, format_table, write_figures
 
 __all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in", "main",
@@ -176,7 +176,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="main_job", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"), help="output folder (replaced)")
-    parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
+    parser.add_argument("--rate", type=float, default=None,
+                        help="control rate [Hz] (default: the params file's rate, 500 Hz in pantograph.yaml)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                         help="lockstep (deterministic, default) or realtime (the simulator on its timer)")
     parser.add_argument("--processes", action="store_true", help="with --mode realtime: one process per node")
@@ -190,6 +191,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
     parser.add_argument("--no-core", action="store_true", help="skip the pure-core experiments (mode independent)")
     args = parser.parse_args(argv)
+    if args.rate is None:
+        from pantograph_control.bringup import default_params_file
+
+        args.rate = loop_rate_in(default_params_file())
+    if not (args.rate > 0 and args.rate < float("inf")):
+        parser.error(f"--rate must be a positive number of Hz, got {args.rate}")
     if args.processes and args.mode != "realtime":
         parser.error("--processes needs --mode realtime (lockstep runs in one process)")
     if args.modes:

@@ -14,6 +14,15 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
     return min(float(own.get("ros__parameters", {}).get("rate", loop_rate)), loop_rate)
 
 
+def loop_rate_in(params: pathlib.Path) -> float:
+    """The loop rate of the driver, observer and controller in the params file (``/**: rate``,
+    500 Hz in pantograph.yaml) [Hz]; 1000 Hz where the file sets none (the nodes' declared default)."""
+    import yaml
+
+    common = yaml.safe_load(params.read_text()).get("/**", {}).get("ros__parameters", {})
+    return float(common.get("rate", 1000.0))
+
+
 def bar_length_in(params: pathlib.Path) -> float:
     """The linkage bar length L_b [m] of the params file (``/**: bar_length``, which every node
     reads): the main job's IK targets, safe workspace and end-effector errors assume it."""
@@ -32,4 +41,4 @@ def bar_length_note(bar_length: float, params: pathlib.Path) -> str:
             "(0.1524 m puts the report's test points in the safe set; README 'Bar length')")
 
 
-__all__ = ["bar_length_in", "bar_length_note", "generator_rate_in"]
+__all__ = ["bar_length_in", "bar_length_note", "generator_rate_in", "loop_rate_in"]
