@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -93,3 +94,60 @@ def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
 
     wait_for(lambda: len(received) == 5, 10.0, "5 previews", spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
     assert all(len(m.points) == ik.get_parameter("preview_horizon").value for m in received)
+
+
+class PreviewCapture:
+    """Stands in for reference/preview's publisher: one subscriber, the CDR bytes kept."""
+
+    def __init__(self) -> None:
+        self.messages: list[bytes] = []
+
+    def get_subscription_count(self) -> int:
+        return 1
+
+    def publish(self, raw: bytes) -> None:
+        self.messages.append(raw)
+
+
+def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(ik):
+    """A path whose start came late (the generator republishes it with its true start right after)
+    is stamped ahead of the reference stream meanwhile: previewing it showed the MPC a reference up
+    to the lateness ahead (+/-10 V at a path's start in real time on a starved machine). Off the
+    path, the preview holds the reference; on it, it previews the path."""
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from nav_msgs.msg import Path
+
+    from pantograph_kinematics import paths
+    from pantograph_kinematics.loop_codec import decode_joint_trajectory
+
+    ik.preview_pub = PreviewCapture()
+    trajectory = paths.circle(revolutions=1.0, sample_period=0.005)
+    t0 = 10.0
+    path = Path()
+    for t, (x, y) in zip(trajectory.t, trajectory.xy):
+        pose = PoseStamped()
+        pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(round((t0 + t) * 1e9), 10**9)
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        path.poses.append(pose)
+    ik._on_path(path)
+
+    def preview_at(t: float, late: float) -> tuple:
+        """The preview answering the reference stamped t0 + t of a stream ``late`` s behind the path."""
+        msg = PointStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round((t0 + t) * 1e9), 10**9)
+        msg.point.x, msg.point.y = (float(v) for v in trajectory.position_xy(max(t - late, 0.0)))
+        before = len(ik.preview_pub.messages)
+        ik._on_reference(msg)
+        assert len(ik.preview_pub.messages) == before + 1
+        return decode_joint_trajectory(ik.preview_pub.messages[-1]).positions
+
+    # 0.1 s late on the circle: every row is the reference itself, held
+    late = preview_at(1.0, 0.1)
+    assert len(set(late)) == 1
+    q_now = trajectory.sample_many(np.array([0.9])).q[0]
+    np.testing.assert_allclose(late[0], q_now, atol=1e-9)
+    # on time: the rows are the path's, moving on
+    on_time = np.array(preview_at(1.5, 0.0))
+    expected = trajectory.sample_many(1.5 + np.array(ik._preview_steps)).q
+    np.testing.assert_allclose(on_time, expected, atol=1e-6)
+    assert np.ptp(on_time, axis=0).max() > 1e-3

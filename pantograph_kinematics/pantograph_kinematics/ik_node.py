@@ -197,7 +197,7 @@ class IkNode(Node):
         ref.acceleration = [aa, ab]
         self.joints_pub.publish(ref)
         self.counters["references"] += 1
-        self._publish_preview(msg.header.stamp, t, q)
+        self._publish_preview(msg.header.stamp, t, q, x, y)
 
     def _on_path(self, msg: Path) -> None:
         self._timed_path = None
@@ -211,9 +211,13 @@ class IkNode(Node):
         except ValueError:  # fewer than 2 poses, or stamps not increasing: the stream's differences only
             self._timed_path = None
 
-    def _publish_preview(self, stamp, t: float, q: tuple[float, float]) -> None:
+    def _publish_preview(self, stamp, t: float, q: tuple[float, float], x: float, y: float) -> None:
         """The coming joint references, once per preview_period (the MPC's rate), as CDR bytes
-        (loop_codec; this runs per reference).
+        (loop_codec; this runs per reference): the path's, while the reference (x, y) m stamped
+        ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q`` held. A path
+        whose start came late is stamped ahead of the reference stream until the generator
+        republishes it: previewing it then showed the MPC a reference up to the lateness ahead (in
+        real time on a starved machine, +/-10 V at the path's start and at its first corner).
 
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
@@ -228,7 +232,8 @@ class IkNode(Node):
         n, period = self._preview_horizon, self._preview_period
         times = t + self._preview_steps
         future = None
-        if self._path_t is not None and len(self._path_t) > 1 and self._path_t[0] <= t <= self._path_t[-1] + period * n:
+        if (self._path_t is not None and len(self._path_t) > 1 and self._path_t[0] <= t <= self._path_t[-1] + period * n
+                and self._timed_path is not None and self._timed_path.follows(t, x, y)):
             xs = np.interp(times, self._path_t, self._path_xy[:, 0])
             ys = np.interp(times, self._path_t, self._path_xy[:, 1])
             ta, tb = inverse_kinematics_nan(xs, ys, self.linkage)

@@ -146,12 +146,19 @@ class TimedPath:
         f = (t - times[i]) / (times[i + 1] - times[i])
         return self.x[i] + f * (self.x[i + 1] - self.x[i]), self.y[i] + f * (self.y[i + 1] - self.y[i])
 
+    def follows(self, t: float, x: float, y: float) -> bool:
+        """Whether the reference (x, y) m stamped t s is where the path is at t (within
+        ``tolerance`` on each axis): a path whose start came late (its stamps ahead of the stream
+        until the generator republishes it) or a reference held elsewhere does not."""
+        px, py = self.position(t)
+        return abs(px - x) <= self.tolerance and abs(py - y) <= self.tolerance
+
     def feedforward(self, t: float, x: float, y: float) -> Optional[Tuple[float, float, float, float]]:
         """(va, vb, aa, ab) rad/s, rad/s^2 at time t for the reference (x, y) m; None when the
         reference is not on the path at t (or the IK fails near it)."""
-        px, py = self.position(t)
-        if abs(px - x) > self.tolerance or abs(py - y) > self.tolerance:
+        if not self.follows(t, x, y):
             return None
+        px, py = self.position(t)
         h = self.h
         linkage = self.linkage
         qa0, qb0 = inverse_kinematics_nan(px, py, linkage)
