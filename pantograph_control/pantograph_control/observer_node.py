@@ -92,6 +92,7 @@ class ObserverNode(Node):
                          "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
                          "refused_configurations": 0, "missing_samples": 0, "reinitialised": 0}
         self._measured: tuple[float, float] | None = None  # the last angles taken [rad]
+        self._measured_speed = (0.0, 0.0)  # |difference| of the last two angles taken / their dt [rad/s]
         self._gap_ns = round(1.5e9 / self.settings.rate)
         self._period_ns = round(1e9 / self.settings.rate)
         self.health = LoopHealth()
@@ -131,10 +132,12 @@ class ObserverNode(Node):
             self.counters["dropped_malformed"] += 1
             return
         order = self._stamps.classify(stamp)
-        if order == "repeat":
+        if order == "repeat" and (self._measured is None or tuple(position) == self._measured):
             self.counters["repeated_stamps"] += 1
             self.publisher.publish(self._estimate)
             return
+        # a repeated stamp with other angles is the driver reading its encoders again after the plant
+        # was moved (sim/reset) or re-zeroed (``refresh``): the observer starts again there, below
         if order == "invalid":
             self.counters["dropped_old_stamps"] += 1
             return
@@ -157,10 +160,12 @@ class ObserverNode(Node):
             self._initialised = False
         if self._pending_switch is not None:
             self._switch()
+        reinit = True
         if not self._initialised:
             out = self.observer.reset(position)
             self._initialised = True
-        elif self._impossible_jump(stamp, p0, p1) or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9):
+        elif (order == "repeat" or self._impossible_jump(stamp, p0, p1)
+              or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9)):
             # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or the
             # measurements stopped for longer than the watchdog: start again there, at rest, instead
             # of reading the jump as a velocity or the gap as one tick
@@ -168,6 +173,12 @@ class ObserverNode(Node):
             out = self.observer.reset(position)
         else:
             out = self.observer.update(position, effort)
+            reinit = False
+        if not reinit and self._measured is not None and last is not None and stamp > last:
+            dt = (stamp - last) * 1e-9
+            self._measured_speed = (abs(p0 - self._measured[0]) / dt, abs(p1 - self._measured[1]) / dt)
+        else:
+            self._measured_speed = (0.0, 0.0)
         self._measured = (p0, p1)
         self._stamps.accept(stamp)
         self.counters["updates"] += 1
@@ -177,15 +188,25 @@ class ObserverNode(Node):
         self.publisher.publish(self._estimate)
 
     def _impossible_jump(self, stamp: int, p0: float, p1: float) -> bool:
-        """Whether the angles moved further since the last sample than the motors can: twice the
-        no-load speed (gain x VOLTAGE_FOR_SPEED_BOUND) over the time between the stamps, plus
-        JUMP_MARGIN for quantisation and noise."""
+        """Whether the angles moved further since the last sample than the motors can, each joint
+        from its speed |v| (the estimate's, or the last two samples' where larger): twice the lesser of the no-load speed (gain K x
+        VOLTAGE_FOR_SPEED_BOUND) over the time dt between the stamps and what the first-order motor
+        (report 4.3) reaches from |v| at that voltage, |v| dt + (K V + |v|) dt^2 / (2 tau); plus
+        JUMP_MARGIN for quantisation and noise. From rest the second bound is the one that counts
+        over a few missed ticks: a plant moved by sim/reset while the observer missed joint_states
+        (a starved process) is not read as motion."""
         last, last_ns = self._measured, self._stamps.last_ns
         if last is None or last_ns is None:
             return False
         dt = max(stamp - last_ns, self._period_ns) * 1e-9
-        bound = [2.0 * m.gain * VOLTAGE_FOR_SPEED_BOUND * dt + JUMP_MARGIN for m in self.settings.models]
-        return abs(p0 - last[0]) > bound[0] or abs(p1 - last[1]) > bound[1]
+        # the estimate's speed, or the measured one where it is larger (an estimate fed voltages
+        # that do not explain the motion lags it)
+        speeds = [max(abs(e), d) for e, d in zip(self._estimated[1], self._measured_speed)]
+        for moved, speed, m in zip((p0 - last[0], p1 - last[1]), speeds, self.settings.models):
+            reach = speed * dt + 0.5 * (m.gain * VOLTAGE_FOR_SPEED_BOUND + speed) / m.time_constant * dt * dt
+            if abs(moved) > 2.0 * min(m.gain * VOLTAGE_FOR_SPEED_BOUND * dt, reach) + JUMP_MARGIN:
+                return True
+        return False
 
     def _switch(self) -> None:
         settings, observer = self._pending_switch

@@ -54,3 +54,42 @@ def test_fast_real_motion_and_a_gap_in_the_stamps_are_not_a_jump(context):
         assert node.counters["reinitialised"] == 0
     finally:
         node.destroy_node()
+
+
+@pytest.mark.parametrize("observer", ["derivative", "luenberger", "kalman"])
+def test_a_plant_moved_while_samples_were_missed_restarts_the_observer(context, observer):
+    """At rest, 0.13 rad in 11 ms (10 joint_states missed by a starved observer) is within twice
+    the no-load speed's reach (0.34 rad) but not within what the motor reaches from rest (0.04 rad):
+    a plant moved by sim/reset, not motion (real time under a CPU quota, the main job's circle: the
+    Kalman estimate ran at -2.5 rad/s towards the new pose and the MPC answered with +/-10 V)."""
+    node = ObserverNode(context=context, parameter_overrides=[Parameter("observer", value=observer)])
+    try:
+        node.publisher = Capture()
+        feed(node, [(0.0, 0.0)] * 200)
+        node._on_joint_states(WRITER.pack(211 * TICK_NS, (0.0087, -0.1316), (0.0, 0.0), (0.0, 0.0)))
+        assert node.counters["reinitialised"] == 1
+        assert node.publisher.estimates[-1].velocity == pytest.approx((0.0, 0.0), abs=1e-9)
+        assert node.publisher.estimates[-1].position[1] == pytest.approx(-0.1316, abs=1e-3)
+    finally:
+        node.destroy_node()
+
+
+def test_the_same_tick_read_again_with_other_angles_restarts_the_observer_there(context):
+    """The driver's refresh after sim/reset or driver/zero_encoders publishes the last tick's
+    joint_states again with the new angles: the observer starts there at once (a lockstep repeat,
+    the same angles, is answered with the last estimate)."""
+    node = ObserverNode(context=context, parameter_overrides=[Parameter("observer", value="kalman")])
+    try:
+        node.publisher = Capture()
+        feed(node, [(0.0, 0.0)] * 200)
+        node._on_joint_states(WRITER.pack(200 * TICK_NS, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+        assert node.counters["repeated_stamps"] == 1 and node.counters["reinitialised"] == 0
+        node._on_joint_states(WRITER.pack(200 * TICK_NS, (0.05, -0.05), (0.0, 0.0), (0.0, 0.0)))
+        assert node.counters["reinitialised"] == 1
+        last = node.publisher.estimates[-1]
+        assert last.stamp_ns == 200 * TICK_NS
+        assert last.position == pytest.approx((0.05, -0.05), abs=1e-9)
+        feed(node, [(0.05, -0.05)] * 5, first_tick=201)  # and goes on from there, at rest
+        assert max(abs(v) for e in node.publisher.estimates[-5:] for v in e.velocity) < 1e-6
+    finally:
+        node.destroy_node()
