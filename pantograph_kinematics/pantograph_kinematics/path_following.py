@@ -14,8 +14,9 @@ is followed until the next path starts.
 Timing: a path's time origin t0 leads the publishing of its ``path`` message by ``PUBLISH_LEAD``
 plus the learnt cost of stamping its poses (:meth:`PathFollower.origin`), so the poses' stamps and
 the reference stream agree and the first reference is the start point; if the first tick comes
-after t0 anyway (a loaded machine, a lagging /clock), t0 moves to it (``Tick.late``: the path is
-stamped and published again). A splice (a CNC job's stop) continues the moving reference at its
+after t0 anyway (a loaded machine, a lagging /clock), or the first tick after t0 comes more than
+``START_TOLERANCE`` after it (the process stalled after a tick before t0), t0 moves to that tick
+(``Tick.late``: the path is stamped and published again). A splice (a CNC job's stop) continues the moving reference at its
 own t0, with no lead and no late start.
 
 Interruptions, each with the reason in ``PathFollower.interrupted`` for the action that runs the path:
@@ -45,6 +46,11 @@ from .workspace import Workspace
 
 #: Fixed part of the lead of a path's t0 over its publishing [s].
 PUBLISH_LEAD = 0.005
+#: The first tick after a path's t0 may come this late after it [s] (two periods of the
+#: generator's 200 Hz) when a tick came before t0; later, the process stalled in between (seen in
+#: real time: 116 ms, a 13 mrad step of the reference from rest answered with +/-10 V) and t0 moves
+#: to that tick, as for a late first tick.
+START_TOLERANCE = 0.01
 #: Initial estimate of the time to stamp and publish one pose of ``path`` [s].
 POSE_COST = 12e-6
 #: end_effector stamps further than this from the node's clock [s] are another time base (say a
@@ -105,7 +111,8 @@ class PathFollower:
         self.interrupted: Optional[tuple] = None  # (the trajectory an interruption stopped, why)
         self.joint_states = 0  # joint_states received
         self._path: Any = None  # the path message just published, until its first reference
-        self._first_reference = False
+        self._first_reference = False  # until the path's first tick after its t0 (or its first tick)
+        self._ticked_before_start: Optional[bool] = None  # a tick of the path came before its t0
         self._splice = False  # the running path continues a moving reference (no late start)
         self._rehold = False  # measurements lost: hold where the end effector is when they are back
         self._joint_states_seen = -1  # the count at the last tick
@@ -155,6 +162,7 @@ class PathFollower:
         self.t0 = t0
         self._path = path
         self._first_reference = True
+        self._ticked_before_start = None  # no tick of this path yet
         self.errors = ErrorStats()
         self.finished.clear()
         self.quiet = False
@@ -244,13 +252,22 @@ class PathFollower:
         self._last_published = now
         t = now - self.t0
         path, late = None, 0.0
-        if self._first_reference:
+        if self._first_reference and (t >= 0.0 or self._splice or self._ticked_before_start is None):
+            # the path's first tick, or its first at or after t0 (the start point is held before it)
+            first_tick = self._ticked_before_start is None
             self._first_reference = False
             path, self._path = self._path, None  # kept only until now: ~1 kB per pose
-            if t > 0.0 and not self._splice:  # the lead was too short (or the /clock lagged): start now
+            if not self._splice and t > (0.0 if first_tick else START_TOLERANCE):
+                # the lead was too short, the /clock lagged, or the process stalled between a tick
+                # before t0 and the first after it: start now instead of jumping into the path
                 late, t = t, 0.0
                 self.t0 += late
                 self._quiet_from += late
+            elif t < 0.0 and not self._splice:  # before t0: wait for the first tick after it
+                self._first_reference = True
+                self._path = path
+                path = None
+            self._ticked_before_start = True
         xy = trajectory.position_xy(t)
         if t > trajectory.duration:
             self.finished.set()

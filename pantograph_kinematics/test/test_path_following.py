@@ -35,7 +35,9 @@ def test_a_path_starts_at_the_measured_end_effector_and_none_before_it():
 def test_the_stream_follows_the_path_then_holds_its_end_for_hold_time_then_says_nothing():
     f, trajectory = follower_on_a_line()
     first = f.tick(10.0 - 1e-3, 0.0, HOLD)  # before t0: the start point, on time (no late start)
-    assert first.late == 0.0 and first.path == "path message" and first.xy == pytest.approx(A)
+    assert first.late == 0.0 and first.path is None and first.xy == pytest.approx(A)
+    started = f.tick(10.0 + 4e-3, 0.0, HOLD)  # the first tick after t0, within START_TOLERANCE
+    assert started.late == 0.0 and started.path == "path message" and started.t == pytest.approx(4e-3)
     mid = f.tick(10.0 + trajectory.duration / 2, 0.0, HOLD)
     assert mid.path is None and mid.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
     end = 10.0 + trajectory.duration
@@ -53,6 +55,19 @@ def test_a_late_first_tick_moves_t0_and_hands_the_path_back_but_a_splice_keeps_i
     f.begin(trajectory, 10.0, None, HOLD, splice=True)
     tick = f.tick(10.02, 0.0, HOLD)
     assert tick.late == 0.0 and tick.t == pytest.approx(0.02) and f.t0 == 10.0
+
+
+def test_a_stall_between_a_tick_before_t0_and_the_first_after_it_moves_t0_to_that_tick():
+    """Real time: a tick before t0 (the lead), then the process stalls; the first tick after t0
+    comes 116 ms after it. Without the move the reference would jump 116 ms into the path from rest."""
+    f, trajectory = follower_on_a_line()
+    assert f.tick(10.0 - 1e-3, 0.0, HOLD).late == 0.0
+    tick = f.tick(10.116, 0.0, HOLD)
+    assert tick.late == pytest.approx(0.116) and tick.t == 0.0 and f.t0 == pytest.approx(10.116)
+    assert tick.path == "path message" and tick.xy == pytest.approx(A)
+    # and only once: later ticks follow the moved timeline, however sparse
+    later = f.tick(10.116 + trajectory.duration / 2, 0.0, HOLD)
+    assert later.late == 0.0 and later.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
 
 
 def test_a_stop_holds_where_the_reference_is():
