@@ -42,6 +42,50 @@ def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_o
     assert noise[5:] == ["2", "ok"]  # mode independent: once, no ratio
 
 
+def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_ones_queued():
+    """The previous experiment's controller's last commands, taken late (queued in the job's process
+    while it stopped that controller), are stamped after the newest joint_states the job had taken
+    but before the new processes' launch: they do not make the new processes ready."""
+    from pantograph_control.node_processes import FirstAnswer
+
+    ms = 1_000_000
+    newest_joint_taken = 1000 * ms  # the job's "now" when the old rule took its start
+    old_answers = [1002 * ms, 1100 * ms, 1500 * ms]  # the old controller's, up to its exit
+    launched = 1700 * ms  # after the old processes exited
+    watch = FirstAnswer()
+    watch.launch(launched)
+    for stamp in old_answers:
+        assert stamp > newest_joint_taken  # what fooled "a stamp after the job's now"
+        watch.command(stamp)
+        assert not watch.ready
+    watch.command(launched + 2 * ms)  # the new controller answers a tick after its launch
+    assert watch.ready
+
+
+def test_processes_start_not_on_a_publisher_seen_but_on_its_first_command():
+    """A node's cmd_voltage publisher is on the graph before the node answers any joint_states: the
+    new processes are ready at their first command stamped at or after the launch, and an answer
+    to the previous launch does not carry over to the next."""
+    from pantograph_control.node_processes import FirstAnswer
+
+    watch = FirstAnswer()
+    assert not watch.ready  # nothing launched
+    watch.command(5)
+    assert not watch.ready
+    watch.launch(10)
+    assert not watch.ready  # launched, publisher or not: no command yet
+    watch.command(9)
+    assert not watch.ready
+    watch.command(10)
+    assert watch.ready  # a command answering the tick stamped at the launch instant
+    watch.command(3)  # an older stamp taken late changes nothing
+    assert watch.ready
+    watch.launch(20)  # the next experiment
+    assert not watch.ready
+    watch.command(25)
+    assert watch.ready
+
+
 @pytest.mark.parametrize("modes", ["lockstep,realtime,processes"])
 def test_every_mode_runs_the_experiment_on_its_own_stamp_window(tmp_path, modes):
     out = tmp_path / "results"

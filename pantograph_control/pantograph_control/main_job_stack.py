@@ -13,7 +13,7 @@ from typing import Callable
 from pantograph_control.endpoint_matching import expected_matches, unmatched_endpoints
 from pantograph_control.experiments import SAME_INSTANT, Experiment, Row, Segment
 from pantograph_control.loop_capture import Recorder
-from pantograph_control.node_processes import NodeProcesses
+from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
 from pantograph_kinematics.text import plain
 
@@ -113,6 +113,15 @@ class MainJob:
                 print(line, file=sys.stderr, flush=True)
 
             DiagnosticsPrinter(out=keep, prefix="main_job").attach(self.probe)
+        self.first_answer = FirstAnswer()  # processes mode: whether the experiment's processes answer
+        if self.processes:
+            from pantograph_msgs.msg import VoltageCommand
+            from pantograph_kinematics.loop_codec import decode_voltage_command
+            from pantograph_kinematics.node_support import CONTROL_QOS
+
+            self.probe.create_subscription(VoltageCommand, "cmd_voltage",
+                                           lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
+                                           CONTROL_QOS, raw=True)
         self.bag_recorder = None
         if record:
             from pantograph_control.recorder_node import RecorderNode
@@ -275,17 +284,21 @@ class MainJob:
         self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
                       "the previous experiment's node processes to leave the graph")
         self.data.controller_mode, self.data.controller_stamp = "", 0.0
-        started = self.now
+        # ready at the first command of the new processes: one stamped at or after their launch (ROS
+        # time, as the driver stamps its ticks; the controller answers 0 V, idle, once the observer's
+        # estimates reach it). A controller/state stamped after the newest joint_states taken here is
+        # no such answer (the old controller's last ones, queued while stop_experiment blocked, are
+        # newer than that), nor is a cmd_voltage publisher on the graph (a node has one before it
+        # answers a tick).
+        self.first_answer.launch(self.probe.get_clock().now().nanoseconds)
         if experiment.open_loop is not None:
             self.node_procs.start("open_loop", self.open_loop_params(experiment))
-            ready = lambda: self.probe.count_publishers(ns + "cmd_voltage") >= 1  # noqa: E731
         else:
             self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
             self.node_procs.start("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
                                                "controller": experiment.controller, "observer": experiment.observer,
                                                **experiment.controller_params})
-            # the controller answers (0 V, idle) once the observer's estimates reach it
-            ready = lambda: self.data.controller_stamp * 1e9 > started * 1e9 + 1  # noqa: E731
+        ready = lambda: self.first_answer.ready  # noqa: E731
         if experiment.uses_generator:
             self.node_procs.start("trajectory_generator", {"rate": self.generator_rate})
             ready_loop = ready

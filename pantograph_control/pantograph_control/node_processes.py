@@ -7,6 +7,36 @@ import pathlib
 import subprocess
 
 
+class FirstAnswer:
+    """Whether an experiment's node processes answer yet (the processes mode): a cmd_voltage
+    stamped at or after the instant they were launched (``launched``, ROS time [ns]).
+
+    The driver stamps joint_states with ROS time, and the controller and the open-loop node stamp
+    each command with the joint_states (through the estimate) it answers, so a command stamped at or
+    after the launch answers a tick that came after it: it cannot come from the previous
+    experiment's processes, which had exited before, even when it is taken late (queued while this
+    process did not spin); and a publisher seen on the graph is not an answer (a node publishes
+    nothing until it spins). :meth:`command` takes every cmd_voltage stamp [ns]; :attr:`ready`."""
+
+    def __init__(self) -> None:
+        self.launched: int | None = None
+        self.newest = -1  # stamp of the newest cmd_voltage taken [ns]
+
+    def launch(self, now_ns: int) -> None:
+        """The experiment's node processes are being started at ``now_ns`` (ROS time [ns])."""
+        self.launched = int(now_ns)
+
+    def command(self, stamp_ns: int) -> None:
+        """A cmd_voltage stamped ``stamp_ns`` [ns] was taken."""
+        if stamp_ns > self.newest:
+            self.newest = stamp_ns
+
+    @property
+    def ready(self) -> bool:
+        """Whether a command stamped at or after the launch has been taken."""
+        return self.launched is not None and self.newest >= self.launched
+
+
 class NodeProcesses:
     """The job's node processes: ``persistent`` ones for the whole job (``procs``) and those of
     the running experiment (``experiment_procs``), role -> subprocess.Popen."""
@@ -57,4 +87,4 @@ class NodeProcesses:
         self.procs = {}
 
 
-__all__ = ["NodeProcesses"]
+__all__ = ["FirstAnswer", "NodeProcesses"]
