@@ -62,6 +62,12 @@ from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
 PERIOD_NS = int(1e9 / RATE)
+#: The kill suite's own ROS domain (its nodes, spares and probe): a node SIGKILLed while it held a
+#: Fast DDS shared-memory port's mutex leaves it locked, and a participant of the same domain that
+#: publishes through that port later blocks for ever (seen: pytest's main thread in
+#: ``SharedMemManager::Port::regenerate_port`` after this module, with no child left). The ports
+#: are per domain, so the rest of the suite never shares one with a killed process.
+KILL_DOMAIN = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 101) % 232
 WATCHDOG_PERIODS = 20  # pantograph.yaml
 SIM = {"use_sim_time": True}
 #: role -> (distribution, package, executable, node name, parameters over the YAML's)
@@ -130,7 +136,8 @@ class Child:
         self.log_path = log
         self.activated = False  # a spare told to run its node
         self._log = open(log, "ab")
-        self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=os.environ.copy(),
+        self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                      env={**os.environ, "ROS_DOMAIN_ID": str(KILL_DOMAIN)},
                                       stdin=subprocess.PIPE if stdin else None, start_new_session=True)
 
     def output(self) -> str:
@@ -162,7 +169,9 @@ class Monitor:
     """The test's view of the running stack: the loop topics, spun in a background thread."""
 
     def __init__(self) -> None:
-        self.node = rclpy.create_node(f"kill_probe_{os.getpid()}", namespace="/pantograph")
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=KILL_DOMAIN)
+        self.node = rclpy.create_node(f"kill_probe_{os.getpid()}", namespace="/pantograph", context=self.context)
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.joint: list[tuple] = []  # (stamp ns, p0, p1, e0, e1, wall ns)
         self.cmd: list[tuple] = []  # (stamp ns, v0, v1, wall ns)
@@ -189,7 +198,7 @@ class Monitor:
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
         from rclpy.experimental import EventsExecutor
 
-        self.executor = EventsExecutor()
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._running = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -247,6 +256,7 @@ class Monitor:
         self.executor.remove_node(self.node)
         self.executor.shutdown()
         self.node.destroy_node()
+        self.context.try_shutdown()
 
     # ---------------------------------------------------------------- views
     def array(self, name: str) -> np.ndarray:
@@ -397,7 +407,7 @@ class Stack:
             time.sleep(1.0)
             spare.kill()
             self.dead[f"{role} attempt {attempt + 1}"] = spare
-            clean_stale_fastdds_shm()
+            clean_stale_fastdds_shm(KILL_DOMAIN)
             spare = self._spare(role)
         if role == "driver":  # judge the driver by the new process's /diagnostics only
             self.monitor.driver_diag = []
@@ -425,7 +435,7 @@ class Stack:
 
 @pytest.fixture(scope="module")
 def stack(rclpy_context, tmp_path_factory):
-    clean_stale_fastdds_shm()  # what earlier kills of this domain left (none on a fresh machine)
+    clean_stale_fastdds_shm(KILL_DOMAIN)  # what earlier kills of this domain left (none on a fresh machine)
     s = Stack(tmp_path_factory.mktemp("kill"))
     try:
         # the spares first: their imports and participants load both cores for seconds, and a
