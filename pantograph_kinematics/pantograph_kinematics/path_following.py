@@ -112,7 +112,7 @@ class PathFollower:
         self.joint_states = 0  # joint_states received
         self._path: Any = None  # the path message just published, until its first reference
         self._first_reference = False  # until the path's first tick after its t0 (or its first tick)
-        self._ticked_before_start: Optional[bool] = None  # a tick of the path came before its t0
+        self._ticked_before_start = False  # a tick of the path came before its t0
         self._splice = False  # the running path continues a moving reference (no late start)
         self._rehold = False  # measurements lost: hold where the end effector is when they are back
         self._joint_states_seen = -1  # the count at the last tick
@@ -162,7 +162,7 @@ class PathFollower:
         self.t0 = t0
         self._path = path
         self._first_reference = True
-        self._ticked_before_start = None  # no tick of this path yet
+        self._ticked_before_start = False
         self.errors = ErrorStats()
         self.finished.clear()
         self.quiet = False
@@ -252,22 +252,17 @@ class PathFollower:
         self._last_published = now
         t = now - self.t0
         path, late = None, 0.0
-        if self._first_reference and (t >= 0.0 or self._splice or self._ticked_before_start is None):
-            # the path's first tick, or its first at or after t0 (the start point is held before it)
-            first_tick = self._ticked_before_start is None
+        if self._first_reference and t < 0.0 and not self._splice:
+            self._ticked_before_start = True  # before t0: the start point; wait for the first tick after it
+        elif self._first_reference:  # the path's first tick at or after t0 (a splice: its first tick)
             self._first_reference = False
             path, self._path = self._path, None  # kept only until now: ~1 kB per pose
-            if not self._splice and t > (0.0 if first_tick else START_TOLERANCE):
+            if not self._splice and t > (START_TOLERANCE if self._ticked_before_start else 0.0):
                 # the lead was too short, the /clock lagged, or the process stalled between a tick
                 # before t0 and the first after it: start now instead of jumping into the path
                 late, t = t, 0.0
                 self.t0 += late
                 self._quiet_from += late
-            elif t < 0.0 and not self._splice:  # before t0: wait for the first tick after it
-                self._first_reference = True
-                self._path = path
-                path = None
-            self._ticked_before_start = True
         xy = trajectory.position_xy(t)
         if t > trajectory.duration:
             self.finished.set()
