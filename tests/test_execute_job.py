@@ -42,15 +42,20 @@ class JobHarness:
         self.references: list[PointStamped] = []
         self.end_effector: list[PointStamped] = []
         self.tool: list[bool] = []
+        self.tool_at: list[int] = []  # len(end_effector) when each tool message came
         self.pen: list[bool] = []
         self.node.create_subscription(JointState, "joint_states", self.joint_states.append, LOOP_QOS)
         self.node.create_subscription(PointStamped, "reference/ee", self.references.append, LOOP_QOS)
         self.node.create_subscription(PointStamped, "end_effector", self.end_effector.append, CONTROL_QOS)
-        self.node.create_subscription(Bool, "tool", lambda m: self.tool.append(m.data), LATCHED_QOS)
+        self.node.create_subscription(Bool, "tool", self._on_tool, LATCHED_QOS)
         self.node.create_subscription(Bool, "tool/pen", lambda m: self.pen.append(m.data), LATCHED_QOS)
         self.client = ActionClient(self.node, ExecuteJob, "execute_job")
         wait_for(self.client.server_is_ready, 20.0, "execute_job server", spin=self.spin)
         self.spin_ticks(50)
+
+    def _on_tool(self, msg: Bool) -> None:
+        self.tool.append(msg.data)
+        self.tool_at.append(len(self.end_effector))
 
     def spin(self) -> None:
         self.executor.spin_once(timeout_sec=0.05)
@@ -133,8 +138,8 @@ def test_a_gcode_job_runs_to_its_end_with_real_figures(harness):
     h = harness
     feedback: list = []
     h.tool.clear()
+    h.tool_at.clear()
     h.pen.clear()
-    first_ee = len(h.end_effector)
     outcome = h.result(h.send(goal("star.ngc", **SMALL_FAST), feedback))
     r = outcome.result
     assert r.success, r.message
@@ -152,11 +157,10 @@ def test_a_gcode_job_runs_to_its_end_with_real_figures(harness):
     assert r.corner_deviation < 3e-3
     planned = prepared("star.ngc", **SMALL_FAST)
     job = planned.job
-    measured = xy(h.end_effector[first_ee:])
-    # the same figure taken here from this node's own end_effector samples (the tool-down part of
-    # the job: from where the approach ends to where the tool goes up), against the programmed path
-    start = np.argmin(np.hypot(*(measured - np.array(job.start)).T) > 3e-4)
-    here = contour_error(measured[start:], job)
+    # the same figure taken here from this node's own end_effector samples while the tool was
+    # down (from the first tool-on to the last tool-off message), against the programmed path
+    on, off = h.tool.index(True), len(h.tool) - 1 - h.tool[::-1].index(False)
+    here = contour_error(xy(h.end_effector[h.tool_at[on]:h.tool_at[off]]), job)
     assert np.sqrt(np.mean(here ** 2)) == pytest.approx(r.contour_error_rms, rel=0.25)
     assert r.contour_error_max <= np.max(here) + 1e-12  # the job's samples are a part of these
     h.spin_ticks(300)  # the end effector comes to rest at the job's end (within the controller's

@@ -40,6 +40,7 @@ from pantograph_msgs.srv import ComputeIK
 
 from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
+from .path_codec import decode_path
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS,
                            run_node, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
@@ -80,7 +81,7 @@ class IkNode(Node):
         self.create_subscription(PointStamped, "reference/ee", self._on_reference, DEFAULT_QOS)
         # raw: joint_states is decoded by loop_codec, no Python message per tick
         self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
-        self.create_subscription(Path, "path", self._on_path, LATCHED_QOS)
+        self.create_subscription(Path, "path", self._on_path, LATCHED_QOS, raw=True)
         self.create_service(ComputeIK, "ik/compute", self._on_compute)
         self.create_timer(1.0, self._publish_diagnostics)
         marker_rate = self.get_parameter("marker_rate").value
@@ -199,13 +200,19 @@ class IkNode(Node):
         self.counters["references"] += 1
         self._publish_preview(msg.header.stamp, t, q, x, y)
 
-    def _on_path(self, msg: Path) -> None:
+    def _on_path(self, msg: bytes | Path) -> None:
         self._timed_path = None
-        if not msg.poses:
+        try:
+            path = decode_path(msg)
+        except CdrError as exc:
+            self.get_logger().error(f"path dropped: {exc}")
             self._path_t = self._path_xy = None
             return
-        self._path_t = np.array([stamp_ns(p.header.stamp) * 1e-9 for p in msg.poses])
-        self._path_xy = np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses])
+        if not len(path.stamps_ns):
+            self._path_t = self._path_xy = None
+            return
+        self._path_t = path.stamps_ns * 1e-9
+        self._path_xy = path.xy
         try:
             self._timed_path = TimedPath(self._path_t.tolist(), self._path_xy.tolist(), self.linkage)
         except ValueError:  # fewer than 2 poses, or stamps not increasing: the stream's differences only

@@ -16,6 +16,7 @@ with ``spin_once(timeout_sec=...)`` in a loop and stops on SIGINT/SIGTERM explic
 """
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import sys
@@ -102,6 +103,19 @@ def make_executor(kind: str = "events"):
     raise ValueError(f"unknown executor {kind!r}; choose one of {EXECUTORS}")
 
 
+def freeze_garbage_collector() -> None:
+    """Collect once, then exempt every object alive now from the cyclic garbage collector.
+
+    A full collection walks every tracked object: after the imports of SciPy, python-control and
+    CasADi and a stack's nodes that is hundreds of thousands, and a collection stalls the process
+    (its control loop) for 20-90 ms at a random tick (measured in a one-process stack at 500 Hz).
+    Called once the nodes are built, before they spin: later collections only walk what the loop
+    allocates since. Objects alive now are still freed by reference counting when released; only
+    reference cycles among them stay (``gc.freeze``)."""
+    gc.collect()
+    gc.freeze()
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by anyone) to end ``spin_nodes``."""
 
@@ -134,8 +148,10 @@ def spin_nodes(
     stop: StopFlag | None = None,
     until: Callable[[], bool] | None = None,
     period: float = 0.05,
+    background: Sequence[Node] = (),
 ) -> None:
-    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down.
+    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down;
+    ``background`` nodes meanwhile on an executor of their own in a thread (:class:`BackgroundSpinner`).
 
     ``spin_once`` with a timeout avoids the EventsExecutor ``spin()`` trap (module docstring).
     """
@@ -143,13 +159,69 @@ def spin_nodes(
     for node in nodes:
         exe.add_node(node)
     stop = stop or StopFlag()
+    spinner = BackgroundSpinner(background, executor, period, name="background") if background else None
+    freeze_garbage_collector()
     try:
+        if spinner is not None:
+            spinner.start()
         while rclpy.ok() and not stop.is_set() and not (until and until()):
             exe.spin_once(timeout_sec=period)
+            if spinner is not None and not spinner.running:
+                break  # its thread died: stop() below raises what it raised
     finally:
+        if spinner is not None:
+            spinner.stop()
         for node in nodes:
             exe.remove_node(node)
         exe.shutdown()
+
+
+class BackgroundSpinner:
+    """Nodes spun on an executor of their own in a thread of this process (``start``/``stop``).
+
+    A one-process stack runs its loop nodes (driver or simulator, observer, controller) so, apart
+    from the nodes whose callbacks take long at times: planning and publishing a path, a bag's
+    writes. On one executor every such callback stalls the loop for as long as it takes (a path
+    start 30-50 ms, a bag chunk 7 ms: missed ticks and a joint stuck in its static friction); on
+    two, the loop thread waits at most the interpreter's switch interval for the GIL."""
+
+    def __init__(self, nodes: Sequence[Node], executor: str = "events", period: float = 0.05,
+                 name: str = "loop") -> None:
+        self.nodes = list(nodes)
+        self._period = period
+        self._executor = make_executor(executor)
+        for node in self.nodes:
+            self._executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self.error: BaseException | None = None
+
+    def _spin(self) -> None:
+        try:
+            while rclpy.ok() and not self._stop.is_set():
+                self._executor.spin_once(timeout_sec=self._period)
+        except BaseException as exc:  # noqa: BLE001 - handed to whoever stops the spinner
+            self.error = exc
+
+    def start(self) -> "BackgroundSpinner":
+        self._thread.start()
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop spinning (after the callback running now) and release the nodes; raises what the
+        thread raised, if anything."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+        for node in self.nodes:
+            self._executor.remove_node(node)
+        self._executor.shutdown()
+        if self.error is not None:
+            raise self.error
 
 
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:

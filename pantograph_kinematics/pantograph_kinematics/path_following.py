@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -81,14 +81,13 @@ class ErrorStats:
 @dataclass
 class Tick:
     """What one tick of the stream publishes: the reference ``xy`` (m) at path time ``t`` (s) of
-    ``trajectory``; ``path`` (the caller's message) to stamp and publish again when the path
-    started ``late`` (s) after its t0; ``lost`` (s without joint_states) or ``jumped`` (s ROS time
+    ``trajectory``; the path is to be stamped and published again when it started ``late`` (s)
+    after its t0; ``lost`` (s without joint_states) or ``jumped`` (s ROS time
     went back) when the path was just interrupted."""
 
     xy: tuple
     t: float
     trajectory: Trajectory
-    path: Any = None
     late: float = 0.0
     lost: float = 0.0
     jumped: float = 0.0
@@ -110,7 +109,6 @@ class PathFollower:
         self.quiet = True  # idle: nothing is published until the next path
         self.interrupted: Optional[tuple] = None  # (the trajectory an interruption stopped, why)
         self.joint_states = 0  # joint_states received
-        self._path: Any = None  # the path message just published, until its first reference
         self._first_reference = False  # until the path's first tick after its t0 (or its first tick)
         self._ticked_before_start = False  # a tick of the path came before its t0
         self._splice = False  # the running path continues a moving reference (no late start)
@@ -153,14 +151,12 @@ class PathFollower:
         if poses > 100 and seconds > 0.0:
             self.pose_cost = max(POSE_COST, 1.5 * seconds / poses)
 
-    def begin(self, trajectory: Trajectory, t0: float, path: Any, hold_time: float, splice: bool = False) -> None:
-        """Follow ``trajectory`` (validated) from ``t0`` (s) on; ``path`` is the caller's message,
-        handed back by the first tick if it must be published again."""
+    def begin(self, trajectory: Trajectory, t0: float, hold_time: float, splice: bool = False) -> None:
+        """Follow ``trajectory`` (validated) from ``t0`` (s) on."""
         self._splice = splice
         self._rehold = False
         self.trajectory = trajectory
         self.t0 = t0
-        self._path = path
         self._first_reference = True
         self._ticked_before_start = False
         self.errors = ErrorStats()
@@ -251,12 +247,11 @@ class PathFollower:
             lost = 0.0
         self._last_published = now
         t = now - self.t0
-        path, late = None, 0.0
+        late = 0.0
         if self._first_reference and t < 0.0 and not self._splice:
             self._ticked_before_start = True  # before t0: the start point; wait for the first tick after it
         elif self._first_reference:  # the path's first tick at or after t0 (a splice: its first tick)
             self._first_reference = False
-            path, self._path = self._path, None  # kept only until now: ~1 kB per pose
             if not self._splice and t > (START_TOLERANCE if self._ticked_before_start else 0.0):
                 # the lead was too short, the /clock lagged, or the process stalled between a tick
                 # before t0 and the first after it: start now instead of jumping into the path
@@ -267,4 +262,4 @@ class PathFollower:
         if t > trajectory.duration:
             self.finished.set()
         self.last_reference = xy
-        return Tick(xy, t, trajectory, path, late, lost, jumped)
+        return Tick(xy, t, trajectory, late, lost, jumped)

@@ -29,9 +29,8 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, PoseStamped
+from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -54,6 +53,7 @@ from .kinematics import Linkage
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, in_thread, run_node,
                            sleep_for, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
+from .path_codec import encode_path
 from .path_following import ErrorStats, PathFollower
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory
@@ -90,27 +90,11 @@ def request_from_spec(spec: PathSpec) -> PathRequest:
         path_xy=[(p.pose.position.x, p.pose.position.y) for p in path.poses])
 
 
-def path_message(trajectory: Trajectory) -> Path:
-    """The ``path`` message of ``trajectory``, poses not yet stamped (building the pose objects
-    is what takes time: ~14 us each)."""
-    msg = Path()
-    msg.header.frame_id = FRAME
-    for x, y in trajectory.xy.tolist():
-        pose = PoseStamped()
-        pose.header.frame_id = FRAME
-        pose.pose.position.x, pose.pose.position.y = x, y
-        pose.pose.orientation.w = 1.0
-        msg.poses.append(pose)
-    return msg
-
-
-def stamp_path(msg: Path, trajectory: Trajectory, t0: float) -> None:
-    """Stamp the path with t0 (s) and each pose with the time it is due (t0 + t)."""
+def path_bytes(trajectory: Trajectory, t0: float) -> bytes:
+    """The ``path`` message of ``trajectory`` as CDR bytes, stamped t0 (s), each pose with the time
+    it is due (t0 + t); built by :mod:`.path_codec` (rclpy's pose objects cost ~0.1 s a path)."""
     t0_ns = round(t0 * 1e9)
-    msg.header.stamp = TimeMsg(sec=t0_ns // 1_000_000_000, nanosec=t0_ns % 1_000_000_000)
-    for pose, ns in zip(msg.poses, (t0_ns + np.round(trajectory.t * 1e9).astype(np.int64)).tolist()):
-        stamp = pose.header.stamp
-        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return encode_path(t0_ns, t0_ns + np.round(trajectory.t * 1e9).astype(np.int64), trajectory.xy, FRAME)
 
 
 class TrajectoryGeneratorNode(Node):
@@ -205,31 +189,30 @@ class TrajectoryGeneratorNode(Node):
             start = self._start_point()
             trajectory = build_trajectory(request, start, self.workspace, self._limits(),
                                           self._values["path_sample_period"])
-            path = path_message(trajectory)
         except (ValueError, MemoryError) as exc:
             reason = str(exc) if isinstance(exc, ValueError) else "path too long: out of memory while sampling it"
             self.counters["refused"] += 1
             self.last_refusal = reason
             self.get_logger().error(f"path refused: {reason}")
             return False, f"refused: {reason}", 0.0
-        self._run(trajectory, path)
+        self._run(trajectory)
         return (True, f"following a {trajectory.kind} of {trajectory.duration:.3f} s from "
                 f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
 
-    def _run(self, trajectory: Trajectory, path: Path, splice_t0: float | None = None) -> None:
+    def _run(self, trajectory: Trajectory, splice_t0: float | None = None) -> None:
         """Follow ``trajectory`` (validated) from now on, published once on ``path``;
         ``splice_t0`` (node time, s): its time 0 is that instant, exactly (no lead)."""
         begin = self._now()
         if splice_t0 is None:  # the stream's instants from the request on (begin + k / rate)
             self._reference_timer.reset()
-            t0 = self.follower.origin(begin, len(path.poses))
+            t0 = self.follower.origin(begin, len(trajectory.t))
         else:
             t0 = splice_t0
-        stamp_path(path, trajectory, t0)
+        path = path_bytes(trajectory, t0)
         with self._lock:
-            self.follower.begin(trajectory, t0, path, self._values["hold_time"], splice=splice_t0 is not None)
+            self.follower.begin(trajectory, t0, self._values["hold_time"], splice=splice_t0 is not None)
         self.path_pub.publish(path)
-        self.follower.learn_pose_cost(len(path.poses), self._now() - begin)
+        self.follower.learn_pose_cost(len(trajectory.t), self._now() - begin)
         self.counters["accepted"] += 1
 
     def stop(self) -> str:
@@ -292,8 +275,7 @@ class TrajectoryGeneratorNode(Node):
             self.get_logger().warning(self.follower.interrupted[1] + f" ({tick.xy[0]:.4f}, {tick.xy[1]:.4f}) m")
         if tick.late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
             self.get_logger().warning(f"path started {tick.late * 1e3:.1f} ms after its planned time: republishing it")
-            stamp_path(tick.path, tick.trajectory, self.follower.t0)
-            self.path_pub.publish(tick.path)
+            self.path_pub.publish(path_bytes(tick.trajectory, self.follower.t0))
 
     async def _execute(self, goal_handle):
         result = FollowPath.Result()
@@ -354,7 +336,7 @@ class TrajectoryGeneratorNode(Node):
 
     def _start_phase(self, job: JobRun, phase: Phase, splice_t0: float | None = None) -> None:
         """Run ``phase`` (a splice continues the moving reference at ``splice_t0``)."""
-        self._run(phase.trajectory, path_message(phase.trajectory), splice_t0)
+        self._run(phase.trajectory, splice_t0)
         with self._lock:
             job.began(phase, self.follower.t0)
 

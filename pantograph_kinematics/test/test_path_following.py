@@ -18,7 +18,7 @@ def follower_on_a_line(t0=10.0):
     f = PathFollower(Workspace())
     f.on_end_effector(*A, stamp=t0 - 1.0, now=t0 - 1.0, hold_time=HOLD)
     trajectory = point_to_point(f.start_point(t0 - 1.0), B, PathLimits(0.01, 0.1))  # 1.1 s
-    f.begin(trajectory, t0, "path message", HOLD)
+    f.begin(trajectory, t0, HOLD)
     return f, trajectory
 
 
@@ -35,24 +35,24 @@ def test_a_path_starts_at_the_measured_end_effector_and_none_before_it():
 def test_the_stream_follows_the_path_then_holds_its_end_for_hold_time_then_says_nothing():
     f, trajectory = follower_on_a_line()
     first = f.tick(10.0 - 1e-3, 0.0, HOLD)  # before t0: the start point, on time (no late start)
-    assert first.late == 0.0 and first.path is None and first.xy == pytest.approx(A)
+    assert first.late == 0.0 and first.xy == pytest.approx(A)
     started = f.tick(10.0 + 4e-3, 0.0, HOLD)  # the first tick after t0, within START_TOLERANCE
-    assert started.late == 0.0 and started.path == "path message" and started.t == pytest.approx(4e-3)
+    assert started.late == 0.0 and started.t == pytest.approx(4e-3)
     mid = f.tick(10.0 + trajectory.duration / 2, 0.0, HOLD)
-    assert mid.path is None and mid.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
+    assert mid.late == 0.0 and mid.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
     end = 10.0 + trajectory.duration
     assert f.tick(end + HOLD / 2, 0.0, HOLD).xy == pytest.approx(B) and f.finished.is_set()
     assert f.tick(end + 2 * HOLD, 0.0, HOLD) is None and f.quiet and not f.active
     np.testing.assert_allclose(f.start_point(end + 3 * HOLD), A)  # idle: the measured end effector
 
 
-def test_a_late_first_tick_moves_t0_and_hands_the_path_back_but_a_splice_keeps_its_t0():
+def test_a_late_first_tick_moves_t0_but_a_splice_keeps_its_t0():
     f, _ = follower_on_a_line()
     tick = f.tick(10.02, 0.0, HOLD)
     assert tick.late == pytest.approx(0.02) and tick.t == 0.0 and f.t0 == pytest.approx(10.02)
-    assert tick.path == "path message" and tick.xy == pytest.approx(A)
+    assert tick.xy == pytest.approx(A)
     f, trajectory = follower_on_a_line()
-    f.begin(trajectory, 10.0, None, HOLD, splice=True)
+    f.begin(trajectory, 10.0, HOLD, splice=True)
     tick = f.tick(10.02, 0.0, HOLD)
     assert tick.late == 0.0 and tick.t == pytest.approx(0.02) and f.t0 == 10.0
 
@@ -64,7 +64,7 @@ def test_a_stall_between_a_tick_before_t0_and_the_first_after_it_moves_t0_to_tha
     assert f.tick(10.0 - 1e-3, 0.0, HOLD).late == 0.0
     tick = f.tick(10.116, 0.0, HOLD)
     assert tick.late == pytest.approx(0.116) and tick.t == 0.0 and f.t0 == pytest.approx(10.116)
-    assert tick.path == "path message" and tick.xy == pytest.approx(A)
+    assert tick.xy == pytest.approx(A)
     # and only once: later ticks follow the moved timeline, however sparse
     later = f.tick(10.116 + trajectory.duration / 2, 0.0, HOLD)
     assert later.late == 0.0 and later.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
