@@ -5,8 +5,8 @@
             [--executor events|single_threaded] [--duration SECONDS] [--only ROLE,ROLE,...]
 
 The five nodes (servo driver or simulator, observer, controller, ik, trajectory_generator, and
-the recorder with ``--record``) run in one process (default: the loop's three nodes on the main
-thread, the others on a second executor in a thread), or each in its own process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
+the recorder with ``--record``) run in one process on one executor (default), or each in its own
+process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
 would start them. Ctrl-C (SIGINT) or SIGTERM stops everything cleanly, the motors first (0 V),
 the recorder last (the bag is finalised). If a node process dies, bringup says which, stops the
 others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
@@ -31,10 +31,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 ROLES = ("driver", "observer", "controller", "ik", "trajectory_generator")
-#: The roles of the control loop: in one process they spin on the main thread, every other node
-#: (ik, trajectory generator, recorder, bringup's listener) on a second executor in a thread, so
-#: that a path's planning or a bag's write does not stall a tick.
-LOOP_ROLES = ("driver", "observer", "controller")
 #: What ``--only`` accepts: the stack's roles and the recorder.
 ONLY_ROLES = ROLES + ("recorder",)
 
@@ -190,8 +186,7 @@ class DiagnosticsPrinter:
 
 # ------------------------------------------------------------------------------------ one process
 class InProcessStack:
-    """All nodes in this process: the loop's (:data:`LOOP_ROLES`) on one executor, the others on
-    a second one in a thread; ``close()`` stops the motors first."""
+    """All nodes in this process, on one executor; ``close()`` stops the motors first."""
 
     def __init__(self, options: BringupOptions) -> None:
         from rclpy.parameter import Parameter
@@ -215,9 +210,7 @@ class InProcessStack:
     def spin(self, stop, until: Callable[[], bool] | None = None) -> None:
         from pantograph_kinematics.node_support import spin_nodes
 
-        loop = [node for role, node in self.nodes.items() if role in LOOP_ROLES]
-        others = [node for role, node in self.nodes.items() if role not in LOOP_ROLES]
-        spin_nodes(loop, executor=self.options.executor, stop=stop, until=until, background=others)
+        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop, until=until)
 
     def close(self) -> None:
         """Motors to 0 V first, then every other node; the recorder last (bag finalised)."""
@@ -245,10 +238,8 @@ def run_in_process(options: BringupOptions) -> int:
     stack = None
     try:
         stack = InProcessStack(options)
-        loop = [role for role in stack.nodes if role in LOOP_ROLES]
-        others = [role for role in stack.nodes if role not in LOOP_ROLES]
-        print(f"bringup: {', '.join(loop)} running in one process ({options.executor} executor), "
-              f"{', '.join(others)} on a second thread; Ctrl-C stops", flush=True)
+        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor); Ctrl-C stops",
+              flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         stack.spin(stop, until=(lambda: time.monotonic() >= deadline) if deadline else None)
         print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
@@ -352,7 +343,7 @@ def parse_args(argv: list[str] | None) -> BringupOptions:
     parser.add_argument("--observer", help="observer (derivative, luenberger, kalman)")
     parser.add_argument("--params", type=pathlib.Path, default=None, help="parameter YAML (default: the installed pantograph.yaml)")
     parser.add_argument("--mode", choices=("realtime", "lockstep"), help="driver clock (lockstep: sim only)")
-    parser.add_argument("--processes", action="store_true", help="one process per node instead of all in this one")
+    parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
     parser.add_argument("--record", nargs="?", const="", default=None, metavar="BAG", help="record every topic to a bag")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     parser.add_argument("--executor", choices=("events", "single_threaded"), default="events")

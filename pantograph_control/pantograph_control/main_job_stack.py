@@ -128,8 +128,6 @@ class MainJob:
 
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
-        self.loop_spinner = None  # real time, one process: the loop's nodes on their own thread
-        self._executor_nodes: list = []
         self.experiment_nodes: list = []
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
@@ -236,18 +234,13 @@ class MainJob:
             ]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import BackgroundSpinner, freeze_garbage_collector, make_executor
+        from pantograph_kinematics.node_support import freeze_garbage_collector, make_executor
 
-        # real time: the loop's nodes on a thread of their own, as bringup runs them (the path's
-        # planning, the recorder's writes and this job's own work then do not stall the loop)
-        loop = [] if self.lockstep else [self.sim] + nodes
         self.executor = make_executor("events")
-        self._executor_nodes = [node for node in self.persistent_nodes() + nodes if node not in loop]
-        for node in self._executor_nodes:
+        for node in self.persistent_nodes() + nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
         freeze_garbage_collector()
-        self.loop_spinner = BackgroundSpinner(loop, name="loop").start() if loop else None
 
     def start_loop(self, experiment: Experiment) -> float:
         """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
@@ -331,10 +324,7 @@ class MainJob:
                 self.executor.spin_once(timeout_sec=0.05)
             if self.lockstep:
                 self.drain()
-            if self.loop_spinner is not None:
-                self.loop_spinner.stop()
-                self.loop_spinner = None
-            for node in self._executor_nodes:
+            for node in self.persistent_nodes() + self.experiment_nodes:
                 self.executor.remove_node(node)
             self.executor.shutdown()
             self.executor = None

@@ -148,10 +148,8 @@ def spin_nodes(
     stop: StopFlag | None = None,
     until: Callable[[], bool] | None = None,
     period: float = 0.05,
-    background: Sequence[Node] = (),
 ) -> None:
-    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down;
-    ``background`` nodes meanwhile on an executor of their own in a thread (:class:`BackgroundSpinner`).
+    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down.
 
     ``spin_once`` with a timeout avoids the EventsExecutor ``spin()`` trap (module docstring).
     """
@@ -159,69 +157,14 @@ def spin_nodes(
     for node in nodes:
         exe.add_node(node)
     stop = stop or StopFlag()
-    spinner = BackgroundSpinner(background, executor, period, name="background") if background else None
     freeze_garbage_collector()
     try:
-        if spinner is not None:
-            spinner.start()
         while rclpy.ok() and not stop.is_set() and not (until and until()):
             exe.spin_once(timeout_sec=period)
-            if spinner is not None and not spinner.running:
-                break  # its thread died: stop() below raises what it raised
     finally:
-        if spinner is not None:
-            spinner.stop()
         for node in nodes:
             exe.remove_node(node)
         exe.shutdown()
-
-
-class BackgroundSpinner:
-    """Nodes spun on an executor of their own in a thread of this process (``start``/``stop``).
-
-    A one-process stack runs its loop nodes (driver or simulator, observer, controller) so, apart
-    from the nodes whose callbacks take long at times: planning and publishing a path, a bag's
-    writes. On one executor every such callback stalls the loop for as long as it takes (a path
-    start 30-50 ms, a bag chunk 7 ms: missed ticks and a joint stuck in its static friction); on
-    two, the loop thread waits at most the interpreter's switch interval for the GIL."""
-
-    def __init__(self, nodes: Sequence[Node], executor: str = "events", period: float = 0.05,
-                 name: str = "loop") -> None:
-        self.nodes = list(nodes)
-        self._period = period
-        self._executor = make_executor(executor)
-        for node in self.nodes:
-            self._executor.add_node(node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
-        self.error: BaseException | None = None
-
-    def _spin(self) -> None:
-        try:
-            while rclpy.ok() and not self._stop.is_set():
-                self._executor.spin_once(timeout_sec=self._period)
-        except BaseException as exc:  # noqa: BLE001 - handed to whoever stops the spinner
-            self.error = exc
-
-    def start(self) -> "BackgroundSpinner":
-        self._thread.start()
-        return self
-
-    @property
-    def running(self) -> bool:
-        return self._thread.is_alive()
-
-    def stop(self, timeout: float = 5.0) -> None:
-        """Stop spinning (after the callback running now) and release the nodes; raises what the
-        thread raised, if anything."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-        for node in self.nodes:
-            self._executor.remove_node(node)
-        self._executor.shutdown()
-        if self.error is not None:
-            raise self.error
 
 
 def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
