@@ -2,6 +2,7 @@
 watchdog time, and bringup names the node that died and exits non-zero."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -15,23 +16,53 @@ from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import JointReference
 from pantograph_kinematics.node_support import LOOP_QOS
-from ros_testing import executable, wait_for
+from ros_testing import clean_stale_fastdds_shm, executable, wait_for
 
 WATCHDOG_PERIODS = 20  # pantograph.yaml
 REFERENCE_AMPLITUDE = 0.25  # [rad]: joints (a, -a) within the driver's safe set
 REFERENCE_FREQUENCY = 1.5  # [Hz]: 2.4 rad/s at the zero crossings, about 1.5 V of the feed-forward alone
+#: This test's own ROS domain (bringup's nodes and the probe): a node SIGKILLed while it held a Fast
+#: DDS shared-memory port's mutex blocks every later writer to that port for ever (the kill suite's
+#: KILL_DOMAIN, RELIABILITY 23); the ports are per domain, so the rest of the suite never meets it.
+KILL_DOMAIN = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 103) % 232
 
 
-def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, tmp_path):
+@contextlib.contextmanager
+def probe_in_kill_domain():
+    """A node on an rclpy context of its own in KILL_DOMAIN, and a function spinning it once."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=KILL_DOMAIN)
+    node = rclpy.create_node(f"bringup_kill_probe_{os.getpid()}", namespace="/pantograph", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield node, lambda timeout=0.02: executor.spin_once(timeout_sec=timeout)
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        clean_stale_fastdds_shm(KILL_DOMAIN)
+
+
+def test_killing_the_controller_stops_the_motors_and_bringup_says_so(tmp_path):
+    with probe_in_kill_domain() as (test_node, spin_once):
+        _kill_the_controller(test_node, spin_once, tmp_path)
+
+
+def _kill_the_controller(test_node, spin_once, tmp_path):
     log = open(tmp_path / "bringup.log", "w+")
     bringup = subprocess.Popen([str(executable("pantograph_control", "bringup")), "--processes"],
-                               stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy(), start_new_session=True)
+                               stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "ROS_DOMAIN_ID": str(KILL_DOMAIN)},
+                               start_new_session=True)
     efforts: list[tuple[float, float, float]] = []
     test_node.create_subscription(JointState, "joint_states",
                                   lambda m: efforts.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, *m.effort)),
                                   LOOP_QOS)
     pub = test_node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
-    spin = lambda: rclpy.spin_once(test_node, timeout_sec=0.02)  # noqa: E731
+    spin = spin_once
     try:
         wait_for(lambda: "running" in open(log.name).read(), 60.0, "bringup started")
         pid = int(re.search(r"controller \(pid (\d+)\)", open(log.name).read()).group(1))
@@ -58,7 +89,7 @@ def test_killing_the_controller_stops_the_motors_and_bringup_says_so(test_node, 
         killed = time.time()  # joint_states stamps are ROS (system) time in realtime mode
         wait_for(lambda: bringup.poll() is not None, 60.0, "bringup to exit", spin=spin)
         for _ in range(200):  # drain what the driver published before it stopped
-            rclpy.spin_once(test_node, timeout_sec=0.0)
+            spin_once(0.0)
         output = open(log.name).read()
         assert bringup.returncode != 0
         assert "node 'controller' died" in output, output

@@ -84,6 +84,9 @@ NODES = {
 }
 #: Roles restarted after their kill (the recorder is not: its bag is what is checked).
 RESTARTED = ("driver", "observer", "controller", "ik", "trajectory_generator")
+#: joint_states silence after which ``recover`` takes the driver for wedged [ns] (the lockstep
+#: driver ticks on its own within lockstep_timeout when no command comes)
+DRIVER_SILENCE_NS = 2_000_000_000
 #: How every node process is started: the executable's console-script entry point (the ``main`` the
 #: installed script calls), run at once ("now") or, for a warm spare, after "go" on its stdin (its ROS
 #: context and DDS participant made beforehand, with a hidden node that keeps it); SIGUSR1 prints every
@@ -472,6 +475,17 @@ def recover(stack: Stack) -> None:
     from pantograph_kinematics.kinematics import inverse_kinematics
 
     m = stack.monitor
+    # a driver that ticks no more is wedged in a publish (a Fast DDS shared-memory port whose lock
+    # a SIGKILLed node held: RELIABILITY 25; CI at 1a24c3c, its stacks in publisher.publish): it
+    # cannot answer the services below, so it gets a fresh process first
+    if not m.joint or m.joint[-1][5] < time.time_ns() - DRIVER_SILENCE_NS:
+        print(f"recover: no joint_states for {(time.time_ns() - (m.joint[-1][5] if m.joint else 0)) * 1e-9:.1f} s: "
+              f"a fresh driver process\n{stack.stacks()}")
+        if "driver" in stack.children:
+            stack.kill("driver")
+        stack.restart("driver")
+        t_restart = time.time_ns()
+        wait_for(lambda: m.joint and m.joint[-1][5] > t_restart, 60, "joint_states from the fresh driver")
     reset = ResetSimulation.Request(position=[float(a) for a in inverse_kinematics(0.1524, 0.1524)])
     for srv, name, request in ((SetBool, "driver/enable", SetBool.Request(data=False)),
                                (ResetSimulation, "sim/reset", reset),
