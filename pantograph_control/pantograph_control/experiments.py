@@ -88,6 +88,10 @@ class Experiment:
     bar_length: float | None = None  # the linkage's L_b [m] its IK (targets, path start) assumes
     target: tuple[float, float] | None = None  # joint target [rad] of an end-effector point
     done: Callable | None = None  # (job) -> True: it ended before ``duration`` (its upper bound)
+    #: the topic its set points go on, "joints" (reference/joints) or "ee" (reference/ee, through
+    #: the ik): with --processes t0 waits until the fresh controller has matched the set points'
+    #: writers (:meth:`MainJob.wait_until_set_points_reach`)
+    set_point: str | None = None
 
 
 def step_rows(job: MainJob, t0: float, t1: float, name: str, section: str, target: np.ndarray,
@@ -159,7 +163,8 @@ def pv_step() -> Experiment:
     drive, target = joint_step((25.0, 25.0))
     report = {"settling": "~0.2 (sim)", "final_A": "24.69 (bench)", "final_B": "24.52 (bench)", "overshoot": "0 (bench)"}
     return Experiment("PV step 25 deg", "5.3", 1.5, controller="pv", observer="derivative", drive=drive,
-                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3", target, report))
+                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3", target, report),
+                      set_point="joints")
 
 
 def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: str = "derivative",
@@ -185,7 +190,7 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
 
     return Experiment(label, section, 2.0, controller=controller, observer=observer, drive=drive, measure=measure,
                       controller_params=dict(params or {}), bar_length=linkage.bar_length,
-                      target=(float(target[0]), float(target[1])))
+                      target=(float(target[0]), float(target[1])), set_point="ee")
 
 
 STATE_FEEDBACK_REPORT = {
@@ -317,7 +322,8 @@ def mpc_step() -> Experiment:
                             float(np.median(solve)), f"ms (p99 {np.percentile(solve, 99):.3f})"))
         return rows
 
-    return Experiment(name, "7.2.1", 1.0, controller="mpc", observer="kalman", drive=drive, measure=measure)
+    return Experiment(name, "7.2.1", 1.0, controller="mpc", observer="kalman", drive=drive, measure=measure,
+                      set_point="joints")
 
 
 #: Tolerances between measured and predicted rejection (stated in the README): the continuous

@@ -129,6 +129,7 @@ class MainJob:
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
         self.experiment_nodes: list = []
+        self._set_point_readers = 0  # processes mode: reference/joints readers matched before an experiment's nodes
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
             self.executor = make_executor("events")
@@ -253,6 +254,7 @@ class MainJob:
         tick earlier or later."""
         if not self.lockstep:
             self.reset_plant(experiment.start_pose)
+            self.wait_until_set_points_reach(experiment)
             t0 = self.now
             if experiment.drive is not None:
                 experiment.drive(self, t0, first=True)
@@ -266,6 +268,22 @@ class MainJob:
         self.sim.hold_lockstep(False)
         self.reset_plant(experiment.start_pose)
         return t0
+
+    def wait_until_set_points_reach(self, experiment: Experiment, timeout: float = 30.0) -> None:
+        """Processes mode, a set-point experiment: wait until this process's reference/joints writer has
+        matched the experiment's fresh controller (one more matched subscription than before its
+        nodes started), then 50 ms more for the other side of the match and the ik's writer. A
+        controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
+        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
+        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
+        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
+        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %)."""
+        if not self.processes or experiment.set_point is None or experiment.controller is None:
+            return
+        self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > self._set_point_readers, timeout,
+                      f"the controller of {experiment.name} to match the set points' writer")
+        settle = time.monotonic() + 0.05
+        self.wait_for(lambda: time.monotonic() >= settle, timeout, "the match's other side")
 
     def open_loop_params(self, experiment: Experiment) -> dict:
         params = dict(experiment.open_loop)
@@ -285,6 +303,7 @@ class MainJob:
         self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
                       "the previous experiment's node processes to leave the graph")
         self.data.controller_mode, self.data.controller_stamp = "", 0.0
+        self._set_point_readers = self.joint_ref_pub.get_subscription_count()
         # ready at the first command of the new processes: one stamped at or after their launch (ROS
         # time, as the driver stamps its ticks; the controller answers 0 V, idle, once the observer's
         # estimates reach it). A controller/state stamped after the newest joint_states taken here is
