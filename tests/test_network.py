@@ -307,7 +307,10 @@ def resumed_bumpless(rig: Rig, t_ns: float, normal: float) -> None:
     criterion). A loop that holds a point at rest may stay at 0 V (inside the dead zone): then
     there is nothing to jump."""
     accepted = int(rig.a.driver("accepted"))
-    wait_for(lambda: int(rig.a.driver("accepted")) > accepted + 20, 10, "the driver to accept commands again")
+    try:
+        wait_for(lambda: int(rig.a.driver("accepted")) > accepted + 20, 10, "the driver to accept commands again")
+    except AssertionError as exc:  # what the driver says of the commands it refuses (RELIABILITY 26)
+        raise AssertionError(f"{exc}; the driver's last status: {rig.a.driver()}") from None
 
     def ramp() -> np.ndarray:
         rows = applied(rig.a.array("joint"))
