@@ -206,9 +206,8 @@ class IkNode(Node):
             path = decode_path(msg)
         except CdrError as exc:
             self.get_logger().error(f"path dropped: {exc}")
-            self._path_t = self._path_xy = None
-            return
-        if not len(path.stamps_ns):
+            path = None
+        if path is None or not len(path.stamps_ns):
             self._path_t = self._path_xy = None
             return
         self._path_t = path.stamps_ns * 1e-9

@@ -22,11 +22,14 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 
 from .loop_codec import (_CDR_LE, _NS, _STAMP, _U32, CdrError, _decode, _header_args, _header_field, _pad,
-                         _read_string, _stamp_of, _stamp_split, _string_field, _text_args)
+                         _read_doubles, _read_string, _stamp_of, _stamp_split, _string_field, _text_args)
 
 __all__ = ["PathSample", "encode_path", "decode_path"]
 
-_POSE = struct.Struct("<7d")  # position x, y, z; orientation x, y, z, w
+#: Values :func:`_path_struct` unpacks before the first pose (encapsulation, stamp (2), frame id
+#: (length, bytes), pose count) and per pose (stamp (2), frame id (length, bytes), position (3),
+#: orientation (4)).
+_HEAD_VALUES, _POSE_VALUES = 6, 11
 
 
 class PathSample(NamedTuple):
@@ -82,23 +85,17 @@ def _parse_path(raw: bytes) -> PathSample:
     pose_frame, _ = _read_string(raw, off + _pad(off, 4) + 8)
     s = _path_struct(frame_id, pose_frame, n_poses)
     if s.size == len(raw):  # the generator's layout (one frame id): one unpack
-        values = s.unpack(raw)
-        head = 5  # encapsulation, stamp (2), frame id (length, bytes)
-        step = 11  # stamp (2), frame id (length, bytes), 7 doubles
-        lengths, frames = values[head + 3::step], values[head + 4::step]
-        if all(n == lengths[0] for n in lengths) and all(f == frames[0] for f in frames):
-            stamps = np.array(values[head + 1::step], dtype=np.int64) * _NS + np.array(values[head + 2::step],
-                                                                                          dtype=np.int64)
-            xy = np.column_stack((values[head + 5::step], values[head + 6::step]))
-            return PathSample(sec * _NS + nanosec, frame_id, stamps, xy)
+        poses = s.unpack(raw)[_HEAD_VALUES:]
+        field = lambda k: poses[k::_POSE_VALUES]  # noqa: E731 - the k-th value of every pose
+        if len(set(field(2))) == 1 and len(set(field(3))) == 1:  # one frame id for every pose
+            stamps = np.array(field(0), dtype=np.int64) * _NS + np.array(field(1), dtype=np.int64)
+            return PathSample(sec * _NS + nanosec, frame_id, stamps, np.column_stack((field(4), field(5))))
     stamps_list, xy_list = [], []
     for _ in range(n_poses):
         off += _pad(off, 4)
         p_sec, p_nanosec = _STAMP.unpack_from(raw, off + 4)
         _frame, off = _read_string(raw, off + 8)
-        off += _pad(off, 8)
-        x, y, *_rest = _POSE.unpack_from(raw, off + 4)
-        off += 56
+        (x, y, *_rest), off = _read_doubles(raw, off, 7)  # position, orientation
         stamps_list.append(p_sec * _NS + p_nanosec)
         xy_list.append((x, y))
     return PathSample(sec * _NS + nanosec, frame_id, np.array(stamps_list, dtype=np.int64),
