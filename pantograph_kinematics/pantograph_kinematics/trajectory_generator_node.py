@@ -53,7 +53,8 @@ from .kinematics import Linkage
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, in_thread, run_node,
                            sleep_for, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
-from .path_codec import encode_path
+from .loop_codec import CdrError
+from .path_codec import decode_path, encode_path
 from .path_following import ErrorStats, PathFollower
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory
@@ -122,7 +123,8 @@ class TrajectoryGeneratorNode(Node):
         self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS)
         # raw, and only counted: whether the measurements still come (not decoded)
         self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
-        self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS)
+        # raw: a user's path is read by path_codec (rclpy's pose objects cost ~60-90 ms a 1000-pose path)
+        self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS, raw=True)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
         self.create_service(Trigger, "trajectory_generator/stop", self._on_stop)
         self._action = ActionServer(self, FollowPath, "follow_path", execute_callback=self._execute,
@@ -232,8 +234,16 @@ class TrajectoryGeneratorNode(Node):
         response.success, response.message = True, self.stop()
         return response
 
-    def _on_path_in(self, msg: Path) -> None:
-        self.start(request_from_spec(PathSpec(shape=PathSpec.SHAPE_PATH, path=msg)))
+    def _on_path_in(self, msg: bytes | Path) -> None:
+        try:
+            path = decode_path(msg)
+        except CdrError as exc:
+            self.counters["refused"] += 1
+            self.last_refusal = f"path_in unreadable: {exc}"
+            self.get_logger().error(f"path refused: {self.last_refusal}")
+            return
+        self.start(PathRequest(shape=PathSpec.SHAPE_PATH, path_times=(path.stamps_ns * 1e-9).tolist(),
+                               path_xy=path.xy.tolist()))
 
     def _on_end_effector(self, msg: PointStamped) -> None:
         x, y = msg.point.x, msg.point.y
