@@ -22,6 +22,17 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(110 + os.getpid() % 90))
 
 
+def domain_apart(offset: int) -> int:
+    """A ROS domain of its own for a test that SIGKILLs nodes: the run's ROS_DOMAIN_ID + ``offset``.
+
+    A node SIGKILLed while it held a Fast DDS shared-memory port's mutex leaves it locked, and a
+    participant of the same domain that later publishes through that port blocks for ever (seen:
+    pytest's main thread in ``SharedMemManager::Port::regenerate_port`` after the kill suite, with no
+    child left; RELIABILITY 23, 25). The ports are per domain, so in a domain apart such a test's
+    kills never reach the rest of the suite."""
+    return (int(os.environ.get("ROS_DOMAIN_ID", "0")) + offset) % 232
+
+
 def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
     """Remove the shared-memory files that SIGKILLed Fast DDS participants of this ROS domain
     left in /dev/shm; return their names.

@@ -16,15 +16,13 @@ from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import JointReference
 from pantograph_kinematics.node_support import LOOP_QOS
-from ros_testing import clean_stale_fastdds_shm, executable, wait_for
+from ros_testing import clean_stale_fastdds_shm, domain_apart, executable, wait_for
 
 WATCHDOG_PERIODS = 20  # pantograph.yaml
 REFERENCE_AMPLITUDE = 0.25  # [rad]: joints (a, -a) within the driver's safe set
 REFERENCE_FREQUENCY = 1.5  # [Hz]: 2.4 rad/s at the zero crossings, about 1.5 V of the feed-forward alone
-#: This test's own ROS domain (bringup's nodes and the probe): a node SIGKILLed while it held a Fast
-#: DDS shared-memory port's mutex blocks every later writer to that port for ever (the kill suite's
-#: KILL_DOMAIN, RELIABILITY 23); the ports are per domain, so the rest of the suite never meets it.
-KILL_DOMAIN = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 103) % 232
+#: This test's own ROS domain (bringup's nodes and the probe: ``ros_testing.domain_apart``)
+KILL_DOMAIN = domain_apart(103)
 
 
 @contextlib.contextmanager

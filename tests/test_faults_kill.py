@@ -56,18 +56,14 @@ from std_srvs.srv import SetBool
 from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
-from ros_testing import (clean_stale_fastdds_shm, executable, held_before_zero, voltage_steps, wait_for,
+from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, held_before_zero, voltage_steps, wait_for,
                          wait_quietly)
 from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
 PERIOD_NS = int(1e9 / RATE)
-#: The kill suite's own ROS domain (its nodes, spares and probe): a node SIGKILLed while it held a
-#: Fast DDS shared-memory port's mutex leaves it locked, and a participant of the same domain that
-#: publishes through that port later blocks for ever (seen: pytest's main thread in
-#: ``SharedMemManager::Port::regenerate_port`` after this module, with no child left). The ports
-#: are per domain, so the rest of the suite never shares one with a killed process.
-KILL_DOMAIN = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 101) % 232
+#: The kill suite's own ROS domain (its nodes, spares and probe: ``ros_testing.domain_apart``)
+KILL_DOMAIN = domain_apart(101)
 WATCHDOG_PERIODS = 20  # pantograph.yaml
 SIM = {"use_sim_time": True}
 #: role -> (distribution, package, executable, node name, parameters over the YAML's)
