@@ -65,7 +65,10 @@ def main() -> int:
 
     rclpy.init()
     node = rclpy.create_node(f"netns_probe_{sys.argv[1].split('/')[-1].split('.')[0]}", namespace="/pantograph")
-    best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    # the streams reliable with a deep queue: a probe the machine starves (it runs at normal priority
+    # beside the loop's SCHED_FIFO nodes) catches up from the writers' one second of history instead
+    # of losing the ticks a test judges
+    stream = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     ns = lambda st: st.sec * 1_000_000_000 + st.nanosec  # noqa: E731
     recent: list[tuple[int, float]] = []  # (stamp, wall s) of the joint_states received
@@ -97,10 +100,10 @@ def main() -> int:
                 values["_message"] = status.message
                 write(f"D {time.time_ns()} {level} " + json.dumps(values))
 
-    node.create_subscription(JointState, "joint_states", on_joint, best_effort)
+    node.create_subscription(JointState, "joint_states", on_joint, stream)
     node.create_subscription(VoltageCommand, "cmd_voltage",
                              lambda m: write(f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} {float(m.voltage[1])!r} {time.time_ns()}"),
-                             best_effort)
+                             stream)
     node.create_subscription(PointStamped, "reference/ee",
                              lambda m: write(f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
                              reliable)

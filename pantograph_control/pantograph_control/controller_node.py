@@ -617,7 +617,8 @@ class ControllerNode(Node):
             level=DiagnosticStatus.WARN if warning else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",
             message=self.summary.text + (f"; {warning}" if warning else ""),
-            values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures}.items()],
+            values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures,
+                                                              "scheduling": getattr(self, "scheduling", "normal")}.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

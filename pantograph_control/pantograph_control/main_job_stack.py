@@ -129,6 +129,7 @@ class MainJob:
             self.bag_recorder = RecorderNode(path=str(out / "bag"))
         self.executor = None
         self.experiment_nodes: list = []
+        self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
         self._set_point_readers = 0  # processes mode: reference/joints readers matched before an experiment's nodes
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
@@ -235,13 +236,18 @@ class MainJob:
             ]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import freeze_garbage_collector, make_executor
+        from pantograph_kinematics.node_support import apply_thread_priority, freeze_garbage_collector, make_executor
 
         self.executor = make_executor("events")
         for node in self.persistent_nodes() + nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
         freeze_garbage_collector()
+        if self.scheduling is None:  # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
+            self.scheduling = apply_thread_priority(self.persistent_nodes() + nodes)
+        elif self.scheduling.applied:
+            for node in nodes:
+                node.scheduling = self.scheduling.text
 
     def start_loop(self, experiment: Experiment) -> float:
         """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
@@ -506,9 +512,13 @@ class MainJob:
     def close(self) -> dict:
         import rclpy
 
+        from pantograph_kinematics.realtime_scheduling import set_normal
+
         try:
             self.stop_nodes()
         finally:
+            if self.scheduling is not None and self.scheduling.applied:
+                set_normal()  # what follows the experiments (tables, plots) runs at normal priority
             if self.sim is not None:
                 self.sim.on_shutdown()
             self.node_procs.stop_all()

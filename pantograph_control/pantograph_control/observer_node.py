@@ -235,7 +235,8 @@ class ObserverNode(Node):
             name=f"{self.get_fully_qualified_name()}: observer",
             message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)")
             + (f"; {verdict.message}" if verdict.warn else ""),
-            values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()],
+            values=[KeyValue(key=k, value=str(v)) for k, v in
+                    {**self.counters, "scheduling": getattr(self, "scheduling", "normal")}.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

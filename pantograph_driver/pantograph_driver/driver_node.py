@@ -440,7 +440,7 @@ class ServoDriverNode(Node):
         elif line is not None:
             self.get_logger().info(line[1])
         values = {**status, **self.writer_guard.status(), **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
-                  **self.extra_diagnostics()}
+                  **self.extra_diagnostics(), "scheduling": getattr(self, "scheduling", "normal")}
         diag = DiagnosticStatus(
             level=bytes([level]),
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",

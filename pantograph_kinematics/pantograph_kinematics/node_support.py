@@ -28,6 +28,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .realtime_scheduling import Scheduling, set_fifo_priority
 from .text import plain  # noqa: F401  (re-exported for the nodes)
 
 NAMESPACE = "/pantograph"
@@ -116,6 +117,33 @@ def freeze_garbage_collector() -> None:
     gc.freeze()
 
 
+def on_simulated_time(node: Node) -> bool:
+    """Whether ``node`` runs on simulated time: ``use_sim_time``, or the lockstep simulator."""
+    return bool((node.has_parameter("use_sim_time") and node.get_parameter("use_sim_time").value)
+                or (node.has_parameter("mode") and node.get_parameter("mode").value == "lockstep"))
+
+
+def apply_thread_priority(nodes: Sequence[Node]) -> Scheduling | None:
+    """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`):
+    the highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for
+    it, or where one runs on simulated time (lockstep runs as fast as it can: at SCHED_FIFO it would
+    take the CPU from everything else, its recorder among them). Logged by the first node that
+    asks (INFO, or WARN with the remedy when refused); each such node keeps the outcome in
+    ``scheduling`` (its /diagnostics show it)."""
+    asking = [n for n in nodes if n.has_parameter("thread_priority") and n.get_parameter("thread_priority").value]
+    if not asking or any(on_simulated_time(n) for n in nodes):
+        return None
+    result = set_fifo_priority(max(int(n.get_parameter("thread_priority").value) for n in asking))
+    for node in asking:
+        node.scheduling = result.text
+    logger = asking[0].get_logger()
+    if result.applied:
+        logger.info(f"real-time scheduling: {result.text}")
+    else:
+        logger.warning(f"real-time scheduling: {result.text}; the loop competes with every other process for the CPU")
+    return result
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by anyone) to end ``spin_nodes``."""
 
@@ -158,6 +186,7 @@ def spin_nodes(
         exe.add_node(node)
     stop = stop or StopFlag()
     freeze_garbage_collector()
+    apply_thread_priority(nodes)
     try:
         while rclpy.ok() and not stop.is_set() and not (until and until()):
             exe.spin_once(timeout_sec=period)

@@ -89,6 +89,13 @@ driver_node:
     read_only: true
     validation:
       bounds<>: [0.1, 50.0]
+  thread_priority:
+    type: int
+    default_value: 50
+    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
+    read_only: true
+    validation:
+      bounds<>: [0, 99]
   executor:
     type: string
     default_value: events
