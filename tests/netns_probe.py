@@ -1,6 +1,12 @@
 """The test's eyes and hands on one "host" of tests/netns_rig.py (a process in a namespace).
 
-    netns_probe.py OUT
+    netns_probe.py OUT [--reliable-joint-states]
+
+``--reliable-joint-states`` on the driver's host: joint_states subscribed reliably with a deep
+queue, so a probe the machine starves (it runs at normal priority beside the loop's SCHED_FIFO
+nodes) catches up from the driver's one-second history instead of losing the ticks a test judges.
+Not across the link: a reliable reader there makes the writer repair the whole partition's
+history when the link comes back (a burst that took the loop's own joint_states with it).
 
 Writes, one line per event, to OUT (flushed every ``FLUSH_PERIOD``, 10 ms; ``wall`` =
 time.time_ns() at reception):
@@ -65,10 +71,9 @@ def main() -> int:
 
     rclpy.init()
     node = rclpy.create_node(f"netns_probe_{sys.argv[1].split('/')[-1].split('.')[0]}", namespace="/pantograph")
-    # the streams reliable with a deep queue: a probe the machine starves (it runs at normal priority
-    # beside the loop's SCHED_FIFO nodes) catches up from the writers' one second of history instead
-    # of losing the ticks a test judges
-    stream = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    joint_qos = (QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+                 if "--reliable-joint-states" in sys.argv[2:] else best_effort)  # module docstring
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     ns = lambda st: st.sec * 1_000_000_000 + st.nanosec  # noqa: E731
     recent: list[tuple[int, float]] = []  # (stamp, wall s) of the joint_states received
@@ -100,10 +105,10 @@ def main() -> int:
                 values["_message"] = status.message
                 write(f"D {time.time_ns()} {level} " + json.dumps(values))
 
-    node.create_subscription(JointState, "joint_states", on_joint, stream)
+    node.create_subscription(JointState, "joint_states", on_joint, joint_qos)
     node.create_subscription(VoltageCommand, "cmd_voltage",
                              lambda m: write(f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} {float(m.voltage[1])!r} {time.time_ns()}"),
-                             stream)
+                             best_effort)
     node.create_subscription(PointStamped, "reference/ee",
                              lambda m: write(f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
                              reliable)

@@ -252,6 +252,36 @@ def test_controller_refuses_huge_values(rclpy_context, bad):
     assert refusals == 1
 
 
+@pytest.mark.parametrize("gap", [0.5, 3.0], ids=["0.5s", "3s-counted-as-a-restart"])
+def test_after_an_estimate_gap_the_controller_holds_where_the_joints_are(rclpy_context, gap):
+    """A gap in the estimates longer than ESTIMATE_GAP (the network to the driver down; beyond 1 s
+    the stamps' jump also counts as a restart): the reference from before is stale, the controller
+    holds the joints where the first estimate after the gap has them and starts from 0 V, instead
+    of driving the plant back to a set point it had before the gap."""
+    from pantograph_control.controller_node import ESTIMATE_GAP
+
+    assert gap > ESTIMATE_GAP
+    h = make_controller()
+    try:
+        h.feed("reference/joints", [reference(position=(0.35, 0.15))],
+               until=lambda: h.node._reference is not None)
+        rest = [0.30, 0.25]
+        before = [estimate(k, position=rest, velocity=[0.0, 0.0]) for k in range(5)]
+        after_k = 5 + round(gap / (PERIOD_NS * 1e-9))
+        after = [estimate(k, position=rest, velocity=[0.0, 0.0]) for k in range(after_k, after_k + 5)]
+        h.feed("state_estimate", before + after)
+        h.drain()
+        ticks = sorted(h.outputs)
+        pushing = np.abs(h.outputs[ticks[4]].voltage).max()
+        held = [np.abs(h.outputs[t].voltage).max() for t in ticks[5:]]
+        assert pushing > 0.5, "the set point before the gap should drive the joints"
+        assert list(h.node._reference[0]) == rest, "the reference from before the gap is still in force"
+        assert h.node.counters["stale_references"] == 1
+        assert max(held) < 0.2, f"after the gap the controller still drives the joints: {held} V"
+    finally:
+        h.close()
+
+
 # The loop nodes' input of each tick: the observer's joint_states, the controller's estimates.
 LOOP_INPUTS = {
     "observer": (lambda: make_observer(), "joint_states", lambda k: joint_states(k)),

@@ -60,7 +60,8 @@ class Probe:
         self.path = tmp / f"probe_{host}.txt"
         self.path.touch()
         self.log = open(tmp / f"probe_{host}.log", "wb")
-        self.proc = hosts.start(host, [sys.executable, str(PROBE), str(self.path)], self.log, stdin=subprocess.PIPE)
+        argv = [sys.executable, str(PROBE), str(self.path)] + (["--reliable-joint-states"] if host == NODES["driver"][0] else [])
+        self.proc = hosts.start(host, argv, self.log, stdin=subprocess.PIPE)
         self._offset = 0
         self.joint: list[tuple] = []  # (stamp, p0, p1, e0, e1, wall)
         self.cmd: list[tuple] = []  # (stamp, v0, v1, wall)

@@ -33,8 +33,8 @@ resumes bumplessly when the driver powers the motors again. A shorter 0 V is a c
 stall) restarts it the same way (``restarts``).
 
 After a gap in the estimates of more than ``ESTIMATE_GAP`` (0.25 s: the measurements stopped, say
-the network to the driver was down, and the driver applied 0 V meanwhile) the reference held from
-before is stale: the controller holds where the joints are (``stale_references``) until the next
+the network to the driver was down, and the driver applied 0 V meanwhile; also a gap beyond 1 s,
+which counts as a restart as well) the reference held from before is stale: the controller holds where the joints are (``stale_references``) until the next
 reference arrives (at once while a path runs; the trajectory generator sets one where the end
 effector is when the measurements come back after it stopped a path for their loss), instead of
 driving the plant to a point set before the gap.
@@ -371,16 +371,17 @@ class ControllerNode(Node):
         applied = np.array(est.applied_voltage)
         previous = self._stamps.last_ns
         self._stamps.accept(stamp)
-        if (order != "restart" and previous is not None and stamp - previous > ESTIMATE_GAP * 1e9
-                and self._reference is not None):
+        if order == "restart" and self._started:
+            self.counters["restarts"] += 1
+            self._restart_from_0V()
+        if previous is not None and stamp - previous > ESTIMATE_GAP * 1e9 and self._reference is not None:
+            # also a gap long enough to count as a restart (a partition of more than 1 s): the
+            # reference from before it is stale either way
             self.counters["stale_references"] += 1
             self._reference = (position.copy(), np.zeros(2), np.zeros(2))
             self._reference_stamp = 0  # held as it is
             self._restart_from_0V()
-        if order == "restart" and self._started:
-            self.counters["restarts"] += 1
-            self._restart_from_0V()
-        elif has_measurement and self._started and self._motors_stopped(stamp, est.applied_voltage):
+        elif order != "restart" and has_measurement and self._started and self._motors_stopped(stamp, est.applied_voltage):
             self._restart_from_0V()
         if has_measurement:
             self._measure_latency(stamp, est.applied_voltage)

@@ -113,6 +113,7 @@ class PathFollower:
         self._ticked_before_start = False  # a tick of the path came before its t0
         self._splice = False  # the running path continues a moving reference (no late start)
         self._rehold = False  # measurements lost: hold where the end effector is when they are back
+        self._hold_unpublished = False  # a hold set between ticks: published at least once
         self._joint_states_seen = -1  # the count at the last tick
         self._measured_at = -math.inf  # time the count last changed [s]
         self._last_published = -math.inf  # time of the last reference [s]
@@ -177,6 +178,7 @@ class PathFollower:
         self.quiet = False
         self._quiet_from = now + hold_time
         self._first_reference = False
+        self._hold_unpublished = True
         self._path = None
         self.finished.set()
         return self.trajectory
@@ -238,13 +240,15 @@ class PathFollower:
             self.interrupted = (trajectory, f"aborted: ROS time jumped back by {jumped:.3f} s "
                                             "(a restarted simulator?); holding the last reference")
             trajectory = self.hold(self.last_reference, now, hold_time)
-        elif now > self._quiet_from and not self._first_reference:
-            # at rest for hold_time: the controller holds it; nothing until the next path
+        elif now > self._quiet_from and not self._first_reference and not self._hold_unpublished:
+            # at rest for hold_time: the controller holds it; nothing until the next path (a hold
+            # whose time passed before a tick came, the process starved, still goes out once)
             self.quiet = True
             self.finished.set()
             return None
         else:
             lost = 0.0
+        self._hold_unpublished = False
         self._last_published = now
         t = now - self.t0
         late = 0.0
