@@ -6,6 +6,7 @@ conditions, never for fixed sleeps.
 """
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import signal
@@ -165,6 +166,15 @@ class Process:
             os.killpg(self.popen.pid, signal.SIGKILL)
             self.popen.wait(timeout=5)
         self._log.close()
+
+
+def write_node_parameters(path: pathlib.Path, node: str, values: dict) -> pathlib.Path:
+    """A params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists), to pass
+    after the stack's YAML: a ``-p`` on the command line loses against the YAML's node-specific
+    entries. ``path``, written."""
+    lines = [f"/pantograph/{node}:", "  ros__parameters:"] + [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
 
 def executable(package: str, name: str) -> pathlib.Path:

@@ -32,7 +32,6 @@ Fast DDS's shared memory (RELIABILITY.md), and a spare that is not ready in time
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import pathlib
@@ -57,7 +56,7 @@ from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
 from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, held_before_zero, voltage_steps, wait_for,
-                         wait_quietly)
+                         wait_quietly, write_node_parameters)
 from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
@@ -366,9 +365,7 @@ class Stack:
         overrides = self.tmp / f"{role}.yaml"
         if not overrides.exists():  # written once: a starting node may be reading it
             values = {"rate": RATE, **values, **({"path": str(self.bag)} if role == "recorder" else {})}
-            lines = [f"/pantograph/{node}:", "  ros__parameters:"]
-            lines += [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
-            overrides.write_text("\n".join(lines) + "\n")
+            write_node_parameters(overrides, node, values)
         return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
                 "--params-file", str(overrides)]
 

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from netns_rig import TwoHosts, remove_leftovers, unavailable
-from ros_testing import executable, held_before_zero, voltage_steps, wait_for, wait_quietly
+from ros_testing import executable, held_before_zero, voltage_steps, wait_for, wait_quietly, write_node_parameters
 from test_faults_common import PARAMS_FILE
 
 pytestmark = pytest.mark.network
@@ -133,9 +133,7 @@ class Rig:
         _, package, exe, node, values = NODES[role]
         values = {"rate": RATE, **values, **(node_values or {}),
                   **({"path": str(self.bag)} if role == "recorder" else {})}
-        overrides = self.tmp / f"{role}.yaml"
-        lines = [f"/pantograph/{node}:", "  ros__parameters:"] + [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
-        overrides.write_text("\n".join(lines) + "\n")
+        overrides = write_node_parameters(self.tmp / f"{role}.yaml", node, values)
         return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
                 "--params-file", str(overrides)]
 

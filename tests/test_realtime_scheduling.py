@@ -13,7 +13,7 @@ import time
 import pytest
 
 from pantograph_kinematics import realtime_scheduling as rs
-from ros_testing import Process, executable, wait_for
+from ros_testing import Process, executable, wait_for, write_node_parameters
 from test_faults_common import PARAMS_FILE
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="SCHED_FIFO is Linux's")
@@ -111,10 +111,8 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
 # ------------------------------------------------------------------------------------ nodes
 def start_simulator(tmp_path, name: str, **values) -> Process:
     """The simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
-    overrides = tmp_path / f"{name}.yaml"
-    values = {"rate": 100.0, "auto_enable": False, **values}
-    overrides.write_text("/pantograph/simulator:\n  ros__parameters:\n"
-                         + "".join(f"    {k}: {v!r}\n".replace("'", '"') for k, v in values.items()))
+    overrides = write_node_parameters(tmp_path / f"{name}.yaml", "simulator",
+                                      {"rate": 100.0, "auto_enable": False, **values})
     argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file", str(PARAMS_FILE),
             "--params-file", str(overrides)]
     return Process(argv, tmp_path / f"{name}.log")

@@ -70,7 +70,7 @@ from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory,
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, run_node, stamp_ns)
+                                                parameter_values, run_node, scheduling_of, stamp_ns)
 from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
@@ -619,7 +619,7 @@ class ControllerNode(Node):
             name=f"{self.get_fully_qualified_name()}: controller",
             message=self.summary.text + (f"; {warning}" if warning else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures,
-                                                              "scheduling": getattr(self, "scheduling", "normal")}.items()],
+                                                              "scheduling": scheduling_of(self)}.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

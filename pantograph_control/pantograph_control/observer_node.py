@@ -39,7 +39,7 @@ from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, run_node)
+                                                parameter_values, run_node, scheduling_of)
 from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
@@ -236,7 +236,7 @@ class ObserverNode(Node):
             message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)")
             + (f"; {verdict.message}" if verdict.warn else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in
-                    {**self.counters, "scheduling": getattr(self, "scheduling", "normal")}.items()],
+                    {**self.counters, "scheduling": scheduling_of(self)}.items()],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -50,7 +50,7 @@ from std_srvs.srv import SetBool, Trigger
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport
-from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node
+from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, scheduling_of
 from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
 
 from .backend import BackendError, ServoBackend, _resolve, make_backend
@@ -440,7 +440,7 @@ class ServoDriverNode(Node):
         elif line is not None:
             self.get_logger().info(line[1])
         values = {**status, **self.writer_guard.status(), **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
-                  **self.extra_diagnostics(), "scheduling": getattr(self, "scheduling", "normal")}
+                  **self.extra_diagnostics(), "scheduling": scheduling_of(self)}
         diag = DiagnosticStatus(
             level=bytes([level]),
             name=f"{self.get_fully_qualified_name()}: servo driver ({self.backend.name})",

@@ -123,6 +123,11 @@ def on_simulated_time(node: Node) -> bool:
                 or (node.has_parameter("mode") and node.get_parameter("mode").value == "lockstep"))
 
 
+def scheduling_of(node: Node) -> str:
+    """What :func:`apply_thread_priority` gave ``node``'s process, for its /diagnostics."""
+    return getattr(node, "scheduling", "normal")
+
+
 def apply_thread_priority(nodes: Sequence[Node]) -> Scheduling | None:
     """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`):
     the highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for

@@ -6,8 +6,7 @@ normal scheduler). Once the nodes are built (their imports and designs run at no
 every thread of the process gets SCHED_FIFO at that priority: the executor's and the DDS
 middleware's receive threads, which deliver the loop's messages. A burst of other work on the
 machine (another node starting, a command-line tool, a planning job, a test harness) then waits
-for the loop's callbacks instead of delaying its ticks: on two shared cores such a burst held the
-commands 100-160 ms late and e-stopped the loop (RELIABILITY.md, "Starved loop").
+for the loop's callbacks instead of delaying its ticks (RELIABILITY.md, item 27).
 
 Linux keeps 5 % of each CPU for normal processes (``kernel.sched_rt_runtime_us``), so a loop
 that runs away cannot lock the machine. Where real-time scheduling is refused (not root and no
