@@ -48,6 +48,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
+from rcl_interfaces.srv import GetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
@@ -216,6 +217,18 @@ class Monitor:
     def _on_joint_ref(self, msg: JointReference) -> None:
         self.joint_refs.append((ns(msg.header.stamp), msg.position[0], msg.position[1]))
         self.joint_ref.append(time.time_ns())
+
+    def sync(self) -> float:
+        """Wait until the probe has taken every joint_states the driver published before it answers
+        a request; the wall time it took [s]. A starved probe's spin thread lags the stack (a
+        backlog of the loop's topics, which its depth-5000 readers keep): its newest joint_states,
+        its ``sim_now``, is then that far behind the simulated time (5 s, 1.4 s of wall time, seen
+        with both cores loaded beside the lockstep stack). The answer of the driver's
+        get_parameters comes through the same transport, after the joint_states published before
+        it. (A marker the probe sends itself does not: Fast DDS hands it over within the process.)"""
+        started = time.monotonic()
+        self.call(GetParameters, "simulator/get_parameters", GetParameters.Request())
+        return time.monotonic() - started
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -589,13 +602,39 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
         raise AssertionError(f"no watchdog trip on /diagnostics within 15 s: {m.driver_report()}") from None
 
 
-def assert_holds_last_reference(m: Monitor, t_kill: int) -> None:
+def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
+    """For a failure message: the last reference/joints the probe received and every change of the
+    reference the controller reported from 0.1 s before the kill, as (simulated s after the
+    probe's view of the kill, x, y [mm]), with the controller's /diagnostics."""
+    from pantograph_kinematics.kinematics import forward_kinematics
+
+    t_before, t_after = kill
+
+    def rows(name: str) -> np.ndarray:
+        a = m.since_clock_restart(np.array(list(getattr(m, name)), dtype=float).reshape(-1, 3))
+        xy = np.column_stack(forward_kinematics(a[:, 1], a[:, 2])) * 1e3
+        return np.column_stack([(a[:, 0] - t_before) * 1e-9, xy]).round(3)
+
+    refs = rows("joint_refs")
+    held = rows("held")
+    held = held[held[:, 0] > -0.1]
+    changes = held[np.r_[True, np.hypot(*np.diff(held[:, 1:], axis=0).T) > 1e-3]] if len(held) else held
+    return (f"killed between {(t_after - t_before) * 1e-9:.3f} s of simulated time, the probe now "
+            f"{(m.sim_now() - t_before) * 1e-9:.3f} s after; last reference/joints {refs[-3:].tolist()}; "
+            f"controller/state reference changes {changes[:12].tolist()} ({len(changes)}); "
+            f"controller {m.controller_diag}")
+
+
+def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     """No watchdog trip: the controller keeps commanding and holds one reference, one of the
-    last reference/joints it was sent before the kill at simulated time ``t_kill`` [ns], and the
-    end effector holds there."""
+    last reference/joints it was sent before the kill, and the end effector holds there. ``kill``:
+    the simulated times [ns] the probe was at, caught up (``Monitor.sync``), just before and just
+    after the kill."""
+    t_before, t_after = kill
     trips = int(m.driver("watchdog_trips"))
     commanded = m.since_clock_restart(m.array("cmd"))[:, 0].max()
     m.wait_sim(0.6)
+    m.sync()  # the window below by the simulated time now, not by a lagging view of it
     # lockstep: the simulated time runs on only while commands answer the ticks
     assert m.since_clock_restart(m.array("cmd"))[:, 0].max() >= commanded + 5e8, "the controller stopped commanding"
     assert int(m.driver("watchdog_trips")) == trips
@@ -605,12 +644,14 @@ def assert_holds_last_reference(m: Monitor, t_kill: int) -> None:
     # against the probe's last reference/joints (a starved probe's reliable reader loses what the
     # killed ik had not yet delivered to it: 5.4 mm, 0.2 s of the circle, in CI)
     window = m.sim_now() - 2e8
+    assert window > t_after, "less than 0.2 s of simulated time after the kill"
     held = m.since_clock_restart(np.array(list(m.held), dtype=float).reshape(-1, 3))
     held = held[held[:, 0] > window]
     assert len(held) > 10, f"{len(held)} controller/state in the last 0.2 s of simulated time"
     held_xy = np.column_stack(forward_kinematics(held[:, 1], held[:, 2]))
     spread = np.hypot(*(held_xy - held_xy[0]).T).max()
-    assert spread < 1e-4, f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead"
+    assert spread < 1e-4, (f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead; "
+                           f"{reference_timeline(m, kill)}")
     # what the controller was following before the kill: the reference/joints the probe received
     # and the references the controller reported on controller/state (carried forward by at most
     # MAX_EXTRAPOLATION, 20 ms: 0.5 mm on the circle), stamped in the simulated second before it
@@ -618,12 +659,13 @@ def assert_holds_last_reference(m: Monitor, t_kill: int) -> None:
     before = []
     for rows in (m.joint_refs, m.held):
         rows = m.since_clock_restart(np.array(list(rows), dtype=float).reshape(-1, 3))
-        before.append(rows[(rows[:, 0] > t_kill - 1e9) & (rows[:, 0] <= t_kill + 1e8)])
+        before.append(rows[(rows[:, 0] > t_before - 1e9) & (rows[:, 0] <= t_after + 1e8)])
     before = np.concatenate(before)
     assert len(before), "neither reference/joints nor controller/state in the simulated second before the kill"
     before_xy = np.column_stack(forward_kinematics(before[:, 1], before[:, 2]))
     apart = np.hypot(*(before_xy - held_xy[0]).T).min()
-    assert apart < 1e-3, f"the held reference is {apart * 1e3:.2f} mm from every reference followed before the kill"
+    assert apart < 1e-3, (f"the held reference is {apart * 1e3:.2f} mm from every reference followed before the "
+                          f"kill; {reference_timeline(m, kill)}")
     ee = m.end_effector()
     ee = ee[ee[:, 0] > window, 1:3]
     assert len(ee) > 10
@@ -775,9 +817,12 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
 def kill_and_hold(stack: Stack, role: str) -> None:
     """Kill ``role`` while the circle is tracked; the controller holds the last reference."""
     ensure_tracking(stack)
-    t_kill = stack.monitor.sim_now()
+    m = stack.monitor
+    m.sync()  # the probe may lag the lockstep stack by seconds of simulated time
+    t_before = m.sim_now()
     stack.kill(role)
-    assert_holds_last_reference(stack.monitor, t_kill)
+    m.sync()
+    assert_holds_last_reference(m, (t_before, m.sim_now()))
 
 
 @retried_once
