@@ -108,6 +108,62 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
         assert rest.startswith(f"[({os.SCHED_OTHER}, 0)] [{os.SCHED_OTHER}]") and "thread_priority 0" in rest, out
 
 
+def test_the_realtime_budget_is_read_from_the_kernel_settings(tmp_path):
+    (tmp_path / "sched_rt_period_us").write_text("1000000\n")
+    (tmp_path / "sched_rt_runtime_us").write_text("950000\n")
+    assert rs.realtime_budget(str(tmp_path)) == pytest.approx(0.95)
+    (tmp_path / "sched_rt_runtime_us").write_text("-1\n")  # unlimited: no budget to keep to
+    assert rs.realtime_budget(str(tmp_path)) is None
+    assert rs.realtime_budget(str(tmp_path / "absent")) is None
+
+
+def test_the_budget_watch_reports_the_first_second_beyond_the_margin():
+    watch = rs.BudgetWatch(0.95)  # the limit: 0.8 x 0.95 = 0.76 CPUs
+    assert watch.due(0.0) and watch.update(10.0, 0.0) is None  # the first window starts
+    assert not watch.due(0.5)
+    assert watch.update(10.9, 0.5) is None  # 0.9 CPUs, but the window has not run out
+    assert watch.update(10.7, 1.0) is None  # 0.70 CPUs over the second: inside
+    assert watch.due(2.0)
+    assert watch.update(11.5, 2.0) == pytest.approx(0.8)  # 0.80 CPUs: beyond the margin
+    assert watch.update(11.6, 3.0) is None  # a quiet second again
+
+
+def test_giving_up_goes_back_to_the_normal_scheduler_and_says_why(monkeypatch):
+    calls = []
+    monkeypatch.setattr(os, "sched_setscheduler", lambda tid, policy, param: calls.append(policy))
+    fifo = rs.Scheduling(50, True, threads=3)
+    given_up = fifo.give_up(0.97, 0.95)
+    assert calls and set(calls) == {os.SCHED_OTHER}
+    assert not given_up.applied
+    assert given_up.text.startswith("normal: SCHED_FIFO 50 given up (the process took 0.97 of a CPU over 1 s")
+    assert "95% of each CPU" in given_up.text and "bringup --processes" in given_up.text
+
+
+def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
+    """The kernel stops real-time threads that used their budget (95 % of each second) for the rest
+    of the second: a process busy on one CPU at SCHED_FIFO gives it up within about a second
+    (where SCHED_FIFO is permitted and the kernel has a budget; else it never had it)."""
+    out = run_child("""
+        import os, time
+        from pantograph_kinematics.node_support import ProcessScheduling
+        from pantograph_kinematics.realtime_scheduling import realtime_budget, set_fifo_priority
+        scheduling = ProcessScheduling(set_fifo_priority(1), [])
+        before = os.sched_getscheduler(0)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and scheduling.applied:
+            sum(range(1000))
+            scheduling.poll()
+        print(before, os.sched_getscheduler(0), realtime_budget() is not None, time.monotonic() < end)
+        print(scheduling.text)""")
+    first, text = out.strip().split("\n")
+    before, after, budgeted, early = first.split()
+    if before != str(os.SCHED_FIFO) or budgeted != "True":
+        assert after == before and "given up" not in text, out
+        return
+    assert after == str(os.SCHED_OTHER) and early == "True", out
+    assert text.startswith("normal: SCHED_FIFO 1 given up (the process took"), text
+
+
 # ------------------------------------------------------------------------------------ nodes
 def start_simulator(tmp_path, name: str, **values) -> Process:
     """The simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""

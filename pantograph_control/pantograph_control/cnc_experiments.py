@@ -66,7 +66,12 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
         if "sent" in state:
             return
         if not job.controller_has_reference():
-            job.publish_ee_reference(*start)  # hold at the job's start until the loop runs
+            # hold at the job's start until the loop runs: once, then at most every 10 ms (in one
+            # process each publish queues events for the ik and the recorder: one per call of drive,
+            # after every event, grew the queue faster than it drained and held the simulator's
+            # timer back for 29 s once)
+            if first or job.reference_unanswered(now):
+                job.publish_ee_reference(*start)
             return
         if not job.reached(t0 + 0.05):
             return

@@ -245,9 +245,8 @@ class MainJob:
         freeze_garbage_collector()
         if self.scheduling is None:  # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
             self.scheduling = apply_thread_priority(self.persistent_nodes() + nodes)
-        elif self.scheduling.applied:
-            for node in nodes:
-                node.scheduling = self.scheduling.text
+        else:
+            self.scheduling.adopt(nodes)
 
     def start_loop(self, experiment: Experiment) -> float:
         """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
@@ -417,6 +416,8 @@ class MainJob:
     def spin_until(self, t_end: float, drive: Callable | None = None, done: Callable | None = None) -> None:
         while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
+            if self.scheduling is not None:
+                self.scheduling.poll()
             if drive is not None:
                 drive(self, self.now)
             if self.processes and not self.lockstep:
@@ -512,13 +513,11 @@ class MainJob:
     def close(self) -> dict:
         import rclpy
 
-        from pantograph_kinematics.realtime_scheduling import set_normal
-
         try:
             self.stop_nodes()
         finally:
-            if self.scheduling is not None and self.scheduling.applied:
-                set_normal()  # what follows the experiments (tables, plots) runs at normal priority
+            if self.scheduling is not None:
+                self.scheduling.release()  # what follows the experiments (tables, plots) runs at normal priority
             if self.sim is not None:
                 self.sim.on_shutdown()
             self.node_procs.stop_all()

@@ -21,6 +21,7 @@ import math
 import signal
 import sys
 import threading
+import time
 from typing import Callable, Iterable, Sequence
 
 import rclpy
@@ -28,7 +29,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .realtime_scheduling import Scheduling, set_fifo_priority
+from .realtime_scheduling import BudgetWatch, Scheduling, process_cpu_time, realtime_budget, set_fifo_priority, set_normal
 from .text import plain  # noqa: F401  (re-exported for the nodes)
 
 NAMESPACE = "/pantograph"
@@ -128,25 +129,79 @@ def scheduling_of(node: Node) -> str:
     return getattr(node, "scheduling", "normal")
 
 
-def apply_thread_priority(nodes: Sequence[Node]) -> Scheduling | None:
+class ProcessScheduling:
+    """This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch on
+    the kernel's real-time budget (:class:`~pantograph_kinematics.realtime_scheduling.BudgetWatch`):
+    the spin loops call :meth:`poll`; once the process takes too much CPU for SCHED_FIFO it goes back
+    to the normal scheduler, with a WARN and the figure, for good. Every node that asked keeps the
+    current outcome's text in ``scheduling`` (its /diagnostics show it)."""
+
+    def __init__(self, result: Scheduling, nodes: Sequence[Node]) -> None:
+        self.result = result
+        self._first = list(nodes)
+        self.nodes = list(nodes)
+        self.budget = realtime_budget() if result.applied else None
+        self._watch = BudgetWatch(self.budget) if self.budget is not None else None
+        self._show()
+
+    @property
+    def applied(self) -> bool:
+        return self.result.applied
+
+    @property
+    def text(self) -> str:
+        return self.result.text
+
+    def adopt(self, nodes: Sequence[Node]) -> None:
+        """Nodes built later in this process show the outcome too (the main job's, per experiment:
+        those of the experiment before are gone)."""
+        self.nodes = self._first + list(nodes)
+        self._show()
+
+    def _show(self) -> None:
+        for node in self.nodes:
+            node.scheduling = self.result.text
+
+    def poll(self, now: float | None = None) -> None:
+        """At most one check a second of the process's CPU share; cheap otherwise."""
+        if self._watch is None:
+            return
+        now = time.monotonic() if now is None else now
+        if not self._watch.due(now):
+            return
+        share = self._watch.update(process_cpu_time(), now)
+        if share is None:
+            return
+        self.result = self.result.give_up(share, self.budget)
+        self._watch = None
+        self._show()
+        if self.nodes:
+            self.nodes[0].get_logger().warning(f"real-time scheduling: {self.result.text}")
+
+    def release(self) -> None:
+        """The normal scheduler again (what follows runs without real-time priority)."""
+        if self.result.applied:
+            set_normal()
+        self._watch = None
+
+
+def apply_thread_priority(nodes: Sequence[Node]) -> ProcessScheduling | None:
     """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`):
     the highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for
     it, or where one runs on simulated time (lockstep runs as fast as it can: at SCHED_FIFO it would
     take the CPU from everything else, its recorder among them). Logged by the first node that
-    asks (INFO, or WARN with the remedy when refused); each such node keeps the outcome in
-    ``scheduling`` (its /diagnostics show it)."""
+    asks (INFO, or WARN with the remedy when refused); the spin loop keeps polling the result
+    (:meth:`ProcessScheduling.poll`)."""
     asking = [n for n in nodes if n.has_parameter("thread_priority") and n.get_parameter("thread_priority").value]
     if not asking or any(on_simulated_time(n) for n in nodes):
         return None
     result = set_fifo_priority(max(int(n.get_parameter("thread_priority").value) for n in asking))
-    for node in asking:
-        node.scheduling = result.text
     logger = asking[0].get_logger()
     if result.applied:
         logger.info(f"real-time scheduling: {result.text}")
     else:
         logger.warning(f"real-time scheduling: {result.text}; the loop competes with every other process for the CPU")
-    return result
+    return ProcessScheduling(result, asking)
 
 
 class StopFlag:
@@ -191,10 +246,12 @@ def spin_nodes(
         exe.add_node(node)
     stop = stop or StopFlag()
     freeze_garbage_collector()
-    apply_thread_priority(nodes)
+    scheduling = apply_thread_priority(nodes)
     try:
         while rclpy.ok() and not stop.is_set() and not (until and until()):
             exe.spin_once(timeout_sec=period)
+            if scheduling is not None:
+                scheduling.poll()
     finally:
         for node in nodes:
             exe.remove_node(node)
