@@ -132,3 +132,33 @@ def test_only_starts_one_hosts_share_and_refuses_unknown_roles(capsys):
         err = capsys.readouterr().err
         assert why in err, err
         assert "trajectory_generator" in err or why == "more than once", err
+
+
+def test_one_process_real_time_records_in_a_process_beside_it_and_finalises_the_bag(tmp_path):
+    """``bringup --record`` in one process, real time: the recorder runs in a child process of its
+    own (not on the loop's thread), and the bag it leaves is finalised with the loop's topics."""
+    from rosbags.rosbag2 import Reader
+
+    bag = tmp_path / "bag"
+    log = open(tmp_path / "bringup.log", "w+")
+    bringup = subprocess.Popen([str(executable("pantograph_control", "bringup")), "--record", str(bag), "--duration", "8"],
+                               stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                               env={**os.environ, "ROS_DOMAIN_ID": str(domain_apart(104))})
+    try:
+        wait_for(lambda: "running in one process" in open(log.name).read(), 60.0, "bringup started")
+        output = open(log.name).read()
+        match = re.search(r"recorder \(pid (\d+)\) beside it", output)
+        assert match, output
+        recorder = int(match.group(1))
+        assert recorder != bringup.pid
+        with open(f"/proc/{recorder}/stat") as f:
+            assert int(f.read().rsplit(")", 1)[1].split()[1]) == bringup.pid, "the recorder is not bringup's child"
+        assert bringup.wait(timeout=60) == 0, open(log.name).read()[-3000:]
+    finally:
+        if bringup.poll() is None:
+            os.killpg(bringup.pid, signal.SIGKILL)
+            bringup.wait()
+        log.close()
+    with Reader(bag) as reader:  # metadata.yaml written: the recorder was stopped cleanly
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get("/pantograph/joint_states", 0) > 100, counts

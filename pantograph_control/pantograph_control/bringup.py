@@ -5,8 +5,8 @@
             [--executor events|single_threaded] [--duration SECONDS] [--only ROLE,ROLE,...]
 
 The five nodes (servo driver or simulator, observer, controller, ik, trajectory_generator, and
-the recorder with ``--record``) run in one process on one executor (default), or each in its own
-process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
+the recorder with ``--record``) run in one process on one executor (default; in real time the
+recorder in a process of its own beside it), or each in its own process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
 would start them. Ctrl-C (SIGINT) or SIGTERM stops everything cleanly, the motors first (0 V),
 the recorder last (the bag is finalised). If a node process dies, bringup says which, stops the
 others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
@@ -186,16 +186,25 @@ class DiagnosticsPrinter:
 
 # ------------------------------------------------------------------------------------ one process
 class InProcessStack:
-    """All nodes in this process, on one executor; ``close()`` stops the motors first."""
+    """All nodes in this process, on one executor; ``close()`` stops the motors first.
+
+    In real time the recorder runs in a process of its own (``recorder_process``): its bag writes
+    and the deliveries to it took a share of the one thread the loop runs on (the one-process
+    stack at 500 Hz missed 8-33 % of its ticks with it, 3-5 % with the recorder beside it: BENCHMARKS.md);
+    in lockstep it stays in, where the loop waits for it anyway."""
 
     def __init__(self, options: BringupOptions) -> None:
         from rclpy.parameter import Parameter
 
         self.options = options
         self.nodes = {}
+        self.recorder_process: subprocess.Popen | None = None
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         try:
             for spec in node_specs(options):
+                if spec.role == "recorder" and options.mode != "lockstep":
+                    self.recorder_process = subprocess.Popen(process_argv(spec, options.params))
+                    continue
                 overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
                 self.nodes[spec.role] = spec.factory(cli_args=cli_args, parameter_overrides=overrides)
         except Exception:
@@ -208,9 +217,17 @@ class InProcessStack:
         self.printer.attach(self.nodes["bringup"])
 
     def spin(self, stop, until: Callable[[], bool] | None = None) -> None:
+        """Spin until ``stop``, ``until()`` or the recorder process dies (``recorder_died``)."""
         from pantograph_kinematics.node_support import spin_nodes
 
-        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop, until=until)
+        def ended() -> bool:
+            return bool(until and until()) or self.recorder_died() is not None
+
+        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop, until=ended)
+
+    def recorder_died(self) -> int | None:
+        """The exit code of the recorder process if it ended, else None."""
+        return None if self.recorder_process is None else self.recorder_process.poll()
 
     def close(self) -> None:
         """Motors to 0 V first, then every other node; the recorder last (bag finalised)."""
@@ -224,6 +241,8 @@ class InProcessStack:
                     getattr(node, hook)()
                     break
             node.destroy_node()
+        if self.recorder_process is not None:
+            stop_processes({"recorder": self.recorder_process})
 
 
 def run_in_process(options: BringupOptions) -> int:
@@ -238,10 +257,17 @@ def run_in_process(options: BringupOptions) -> int:
     stack = None
     try:
         stack = InProcessStack(options)
-        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor); Ctrl-C stops",
-              flush=True)
+        beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it" if stack.recorder_process is not None
+                  else "")
+        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor){beside}; "
+              "Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         stack.spin(stop, until=(lambda: time.monotonic() >= deadline) if deadline else None)
+        code = stack.recorder_died()
+        if code is not None:
+            print(f"bringup: node 'recorder' died (exit code {code}); stopping the others, motors first",
+                  file=sys.stderr, flush=True)
+            return 2
         print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
         return 0
     except (ValueError, RuntimeError) as exc:

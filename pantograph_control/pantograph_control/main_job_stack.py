@@ -19,6 +19,9 @@ from pantograph_kinematics.text import plain
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
+#: Real time: wall time [s] the main job's spin loop runs events between two checks of the experiment
+#: (half a tick at the default 500 Hz).
+SPIN_SLICE = 0.001
 MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
 
 
@@ -35,7 +38,10 @@ class MainJob:
       and the overrides as params files); the simulator and the ik for the whole job, a fresh
       observer and controller process (or the open-loop node) per experiment, and a trajectory
       generator process for the path experiments (so no held reference of the last path reaches
-      the next experiment's controller). This process keeps the probe and the bag recorder.
+      the next experiment's controller). This process keeps the probe.
+
+    The bag: in lockstep the recorder node in this process; in real time a recorder process beside
+    the stack, as bringup runs it (its writes took a share of the one-process loop's thread).
     """
 
     def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True, mode: str = "lockstep",
@@ -122,11 +128,15 @@ class MainJob:
             self.probe.create_subscription(VoltageCommand, "cmd_voltage",
                                            lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
                                            CONTROL_QOS, raw=True)
-        self.bag_recorder = None
-        if record:
+        self.bag_recorder = None  # lockstep: the recorder node in this process
+        self.bag = out / "bag" if record else None
+        if record and self.lockstep:
             from pantograph_control.recorder_node import RecorderNode
 
-            self.bag_recorder = RecorderNode(path=str(out / "bag"))
+            self.bag_recorder = RecorderNode(path=str(self.bag))
+        elif record:  # real time: beside the stack, as bringup records (InProcessStack)
+            self.node_procs.start("recorder", {"path": str(self.bag)}, persistent=True)
+            self.wait_for_recorder()
         self.executor = None
         self.experiment_nodes: list = []
         self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
@@ -150,6 +160,17 @@ class MainJob:
         busy machine must not turn solves into LQ fallbacks and change the figures); in real time
         the shipped budget, the MPC period."""
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
+
+    def wait_for_recorder(self, timeout: float = 60.0) -> None:
+        """Real time: until the recorder process subscribes to joint_states (the first experiment's
+        messages are then in the bag); its other topics it takes as they appear."""
+        topic = self.probe.resolve_topic_name("joint_states")
+        deadline = time.monotonic() + timeout
+        while not any(i.node_name == "recorder" for i in self.probe.get_subscriptions_info_by_topic(topic)):
+            self.node_procs.check()
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for the recorder process to subscribe")
+            time.sleep(0.05)
 
     def persistent_nodes(self) -> list:
         nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]
@@ -414,8 +435,16 @@ class MainJob:
         return answer.success, answer.message, answer.duration
 
     def spin_until(self, t_end: float, drive: Callable | None = None, done: Callable | None = None) -> None:
+        """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events: in
+        lockstep after every event (its runs are deterministic by that order), in real time after
+        the events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
+        lock, the clock, the set-points) took an eighth of the one-process stack's thread."""
         while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
+            if not self.lockstep:
+                slice_end = time.monotonic() + SPIN_SLICE
+                while (left := slice_end - time.monotonic()) > 0:
+                    self.executor.spin_once(timeout_sec=left)
             if self.scheduling is not None:
                 self.scheduling.poll()
             if drive is not None:
@@ -529,6 +558,11 @@ class MainJob:
         counts = {}
         if self.bag_recorder is not None:
             counts = self.bag_recorder.close()
+        elif self.bag is not None and (self.bag / "metadata.yaml").exists():  # the recorder process's
+            from rosbags.rosbag2 import Reader
+
+            with Reader(self.bag) as reader:
+                counts = {c.topic: c.msgcount for c in reader.connections}
         for node in self.persistent_nodes():
             node.destroy_node()
         rclpy.try_shutdown()

@@ -49,11 +49,11 @@ class NodeProcesses:
         self._count = 0
 
     def start(self, role: str, overrides: dict, persistent: bool = False) -> None:
-        """Start the node of ``role`` (a bringup role, or ``open_loop``) with ``overrides``."""
+        """Start the node of ``role`` (a bringup role, ``open_loop`` or ``recorder``) with ``overrides``."""
         from pantograph_control.bringup import BringupOptions, NodeSpec, node_specs, process_argv
 
-        if role == "open_loop":
-            spec = NodeSpec("open_loop", "pantograph_control", "open_loop", "open_loop", None)
+        if role in ("open_loop", "recorder"):
+            spec = NodeSpec(role, "pantograph_control", role, role, None)
         else:
             spec = {s.role: s for s in node_specs(BringupOptions(mode="realtime"))}[role]
             spec.overrides = {k: v for k, v in spec.overrides.items() if k != "mode"}
