@@ -200,21 +200,26 @@ class InProcessStack:
         self.nodes = {}
         self.recorder_process: subprocess.Popen | None = None
         cli_args = ["--ros-args", "--params-file", str(options.params)]
+        specs = node_specs(options)
         try:
-            for spec in node_specs(options):
+            for spec in specs:  # the recorder process first: its start overlaps the nodes' designs
                 if spec.role == "recorder" and options.mode != "lockstep":
                     self.recorder_process = subprocess.Popen(process_argv(spec, options.params))
+            for spec in specs:
+                if spec.role == "recorder" and self.recorder_process is not None:
                     continue
                 overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
                 self.nodes[spec.role] = spec.factory(cli_args=cli_args, parameter_overrides=overrides)
+            import rclpy
+
+            self.printer = DiagnosticsPrinter()
+            self.nodes["bringup"] = rclpy.create_node("bringup", namespace="/pantograph")
+            self.printer.attach(self.nodes["bringup"])
+            if self.recorder_process is not None:  # nothing the loop publishes goes unrecorded
+                wait_for_recorder(self.nodes["bringup"], self.recorder_process)
         except Exception:
             self.close()
             raise
-        import rclpy
-
-        self.printer = DiagnosticsPrinter()
-        self.nodes["bringup"] = rclpy.create_node("bringup", namespace="/pantograph")
-        self.printer.attach(self.nodes["bringup"])
 
     def spin(self, stop, until: Callable[[], bool] | None = None) -> None:
         """Spin until ``stop``, ``until()`` or the recorder process dies (``recorder_died``)."""
@@ -243,6 +248,20 @@ class InProcessStack:
             node.destroy_node()
         if self.recorder_process is not None:
             stop_processes({"recorder": self.recorder_process})
+
+
+def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph; the
+    recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
+    if it exits or does not in ``timeout`` [s]."""
+    topic = node.resolve_topic_name("joint_states")
+    deadline = time.monotonic() + timeout
+    while not any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic)):
+        if process.poll() is not None:
+            raise RuntimeError(f"the recorder process exited with {process.returncode} before recording")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the recorder process did not subscribe to {topic} in {timeout:.0f} s")
+        time.sleep(0.05)
 
 
 def run_in_process(options: BringupOptions) -> int:

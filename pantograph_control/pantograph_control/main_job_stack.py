@@ -135,8 +135,10 @@ class MainJob:
 
             self.bag_recorder = RecorderNode(path=str(self.bag))
         elif record:  # real time: beside the stack, as bringup records (InProcessStack)
+            from pantograph_control.bringup import wait_for_recorder
+
             self.node_procs.start("recorder", {"path": str(self.bag)}, persistent=True)
-            self.wait_for_recorder()
+            wait_for_recorder(self.probe, self.node_procs.procs["recorder"])
         self.executor = None
         self.experiment_nodes: list = []
         self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
@@ -160,17 +162,6 @@ class MainJob:
         busy machine must not turn solves into LQ fallbacks and change the figures); in real time
         the shipped budget, the MPC period."""
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
-
-    def wait_for_recorder(self, timeout: float = 60.0) -> None:
-        """Real time: until the recorder process subscribes to joint_states (the first experiment's
-        messages are then in the bag); its other topics it takes as they appear."""
-        topic = self.probe.resolve_topic_name("joint_states")
-        deadline = time.monotonic() + timeout
-        while not any(i.node_name == "recorder" for i in self.probe.get_subscriptions_info_by_topic(topic)):
-            self.node_procs.check()
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for the recorder process to subscribe")
-            time.sleep(0.05)
 
     def persistent_nodes(self) -> list:
         nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]

@@ -42,7 +42,7 @@ open_loop_node:
   thread_priority:
     type: int
     default_value: 50
-    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
+    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
     read_only: true
     validation:
       bounds<>: [0, 99]
