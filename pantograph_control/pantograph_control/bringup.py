@@ -235,19 +235,23 @@ class InProcessStack:
         return None if self.recorder_process is None else self.recorder_process.poll()
 
     def close(self) -> None:
-        """Motors to 0 V first, then every other node; the recorder last (bag finalised)."""
+        """Motors to 0 V first, then every other node; the recorder last (bag finalised). A
+        recorder process gets everything the nodes published before it is stopped (their writers
+        wait for its acknowledgements), and the nodes are destroyed after it: a writer destroyed
+        first takes what it had not yet delivered with it (CI of f307a17: the bag ended 45 ms
+        before the signal)."""
         order = ["driver"] + [r for r in self.nodes if r not in ("driver", "recorder")] + ["recorder"]
-        for role in order:
-            node = self.nodes.pop(role, None)
-            if node is None:
-                continue
+        nodes = [self.nodes.pop(role) for role in order if role in self.nodes]
+        for node in nodes:
             for hook in ("on_shutdown", "close"):
                 if hasattr(node, hook):
                     getattr(node, hook)()
                     break
-            node.destroy_node()
         if self.recorder_process is not None:
+            wait_for_acknowledgements(nodes)
             stop_processes({"recorder": self.recorder_process})
+        for node in nodes:
+            node.destroy_node()
 
 
 def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -262,6 +266,20 @@ def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) ->
         if time.monotonic() > deadline:
             raise RuntimeError(f"the recorder process did not subscribe to {topic} in {timeout:.0f} s")
         time.sleep(0.05)
+
+
+def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> bool:
+    """Until every reliable reader (a recorder process) has acknowledged what the publishers of
+    ``nodes`` sent, at most ``timeout`` [s] in all; whether they all did."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + timeout
+    done = True
+    for node in nodes:
+        for publisher in list(node.publishers):
+            left = max(deadline - time.monotonic(), 0.0)
+            done = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
+    return done
 
 
 def run_in_process(options: BringupOptions) -> int:

@@ -540,6 +540,10 @@ class MainJob:
                 self.scheduling.release()  # what follows the experiments (tables, plots) runs at normal priority
             if self.sim is not None:
                 self.sim.on_shutdown()
+            if self.bag is not None and self.bag_recorder is None:  # the recorder process has it all
+                from pantograph_control.bringup import wait_for_acknowledgements
+
+                wait_for_acknowledgements(self.persistent_nodes())
             self.node_procs.stop_all()
             if self.processes and self.executor is not None:
                 for node in self.persistent_nodes():
