@@ -136,14 +136,17 @@ def test_only_starts_one_hosts_share_and_refuses_unknown_roles(capsys):
 
 def test_one_process_real_time_records_in_a_process_beside_it_and_finalises_the_bag(tmp_path):
     """``bringup --record`` in one process, real time: the recorder runs in a child process of its
-    own (not on the loop's thread), and the bag it leaves is finalised with the loop's topics."""
+    own (not on the loop's thread), the bag it leaves is finalised with the loop's topics, and no
+    parameter file is left behind."""
     from rosbags.rosbag2 import Reader
 
     bag = tmp_path / "bag"
+    scratch = tmp_path / "tmp"  # bringup's temporary folder: the recorder's parameters, removed at the end
+    scratch.mkdir()
     log = open(tmp_path / "bringup.log", "w+")
     bringup = subprocess.Popen([str(executable("pantograph_control", "bringup")), "--record", str(bag), "--duration", "8"],
                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                               env={**os.environ, "ROS_DOMAIN_ID": str(domain_apart(104))})
+                               env={**os.environ, "ROS_DOMAIN_ID": str(domain_apart(104)), "TMPDIR": str(scratch)})
     try:
         wait_for(lambda: "running in one process" in open(log.name).read(), 60.0, "bringup started")
         output = open(log.name).read()
@@ -159,6 +162,7 @@ def test_one_process_real_time_records_in_a_process_beside_it_and_finalises_the_
             os.killpg(bringup.pid, signal.SIGKILL)
             bringup.wait()
         log.close()
+    assert not list(scratch.iterdir()), "bringup left its temporary files"
     with Reader(bag) as reader:  # metadata.yaml written: the recorder was stopped cleanly
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts.get("/pantograph/joint_states", 0) > 100, counts

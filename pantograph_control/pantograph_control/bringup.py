@@ -26,6 +26,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -199,12 +200,13 @@ class InProcessStack:
         self.options = options
         self.nodes = {}
         self.recorder_process: subprocess.Popen | None = None
+        self._files = tempfile.TemporaryDirectory(prefix="bringup_")  # the recorder process's parameters
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
         try:
             for spec in specs:  # the recorder process first: its start overlaps the nodes' designs
                 if spec.role == "recorder" and options.mode != "lockstep":
-                    self.recorder_process = subprocess.Popen(process_argv(spec, options.params))
+                    self.recorder_process = subprocess.Popen(process_argv(spec, options.params, self._files.name))
             for spec in specs:
                 if spec.role == "recorder" and self.recorder_process is not None:
                     continue
@@ -252,6 +254,7 @@ class InProcessStack:
             stop_processes({"recorder": self.recorder_process})
         for node in nodes:
             node.destroy_node()
+        self._files.cleanup()
 
 
 def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -326,19 +329,21 @@ def install_prefix() -> pathlib.Path:
     return pathlib.Path(os.environ.get("PANTOGRAPH_INSTALL", "install")).resolve()
 
 
-def process_argv(spec: NodeSpec, params: pathlib.Path) -> list[str]:
+def process_argv(spec: NodeSpec, params: pathlib.Path, folder: pathlib.Path | str | None = None) -> list[str]:
     """The command line of one node process: the shared YAML, then the options' overrides as a
     second, node-specific params file (a ``-p key:=value`` would lose against the YAML's
-    node-specific entries, so ``--mode`` or ``--controller`` would be ignored)."""
+    node-specific entries, so ``--mode`` or ``--controller`` would be ignored), written in
+    ``folder`` (whoever starts the processes owns it and removes it; default: the system's
+    temporary folder, left there)."""
     import json
-    import tempfile
 
     argv = [str(install_prefix() / spec.package / "lib" / spec.package / spec.executable),
             "--ros-args", "--params-file", str(params)]
     if spec.overrides:
-        # JSON is YAML: one file per node, in the system's temporary folder
+        # JSON is YAML: one file per node
         content = {f"/pantograph/{spec.node_name}": {"ros__parameters": dict(spec.overrides)}}
-        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_", suffix=".yaml", delete=False)
+        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_", suffix=".yaml", delete=False,
+                                             dir=folder)
         with handle:
             json.dump(content, handle)
         argv += ["--params-file", handle.name]
@@ -360,9 +365,10 @@ def run_processes(options: BringupOptions) -> int:
     DiagnosticsPrinter().attach(listener)
     executor = make_executor("single_threaded")
     executor.add_node(listener)
+    files = tempfile.TemporaryDirectory(prefix="bringup_")  # the node processes' parameters
     try:
         for spec in specs:
-            procs[spec.role] = subprocess.Popen(process_argv(spec, options.params))
+            procs[spec.role] = subprocess.Popen(process_argv(spec, options.params, files.name))
         print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; Ctrl-C stops",
               flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
@@ -378,6 +384,7 @@ def run_processes(options: BringupOptions) -> int:
         return 0
     finally:
         stop_processes(procs)
+        files.cleanup()
         executor.remove_node(listener)
         executor.shutdown()
         listener.destroy_node()

@@ -1,6 +1,7 @@
 """The node processes of the main job's ``processes`` mode: one process per node as ``ros2 run``
 starts them (bringup's process machinery, the params file and the overrides as params files),
-each logging to ``<out>/logs/NN_<role>.log``."""
+each logging to ``<out>/logs/NN_<role>.log``, its parameter overrides beside it
+(``bringup_<node>_*.yaml``)."""
 from __future__ import annotations
 
 import pathlib
@@ -61,7 +62,7 @@ class NodeProcesses:
         self.logs.mkdir(parents=True, exist_ok=True)
         self._count += 1
         log = open(self.logs / f"{self._count:02d}_{role}.log", "w")
-        proc = subprocess.Popen(process_argv(spec, self.params), stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(process_argv(spec, self.params, self.logs), stdout=log, stderr=subprocess.STDOUT)
         log.close()
         (self.procs if persistent else self.experiment_procs)[role] = proc
 
