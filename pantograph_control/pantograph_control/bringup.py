@@ -203,12 +203,12 @@ class InProcessStack:
         self._files = tempfile.TemporaryDirectory(prefix="bringup_")  # the recorder process's parameters
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
+        beside = None if options.mode == "lockstep" else next((s for s in specs if s.role == "recorder"), None)
         try:
-            for spec in specs:  # the recorder process first: its start overlaps the nodes' designs
-                if spec.role == "recorder" and options.mode != "lockstep":
-                    self.recorder_process = subprocess.Popen(process_argv(spec, options.params, self._files.name))
+            if beside is not None:  # the recorder process first: its start overlaps the nodes' designs
+                self.recorder_process = subprocess.Popen(process_argv(beside, options.params, self._files.name))
             for spec in specs:
-                if spec.role == "recorder" and self.recorder_process is not None:
+                if spec is beside:
                     continue
                 overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
                 self.nodes[spec.role] = spec.factory(cli_args=cli_args, parameter_overrides=overrides)

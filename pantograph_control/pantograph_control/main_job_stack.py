@@ -19,10 +19,10 @@ from pantograph_kinematics.text import plain
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
+MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
 #: Real time: wall time [s] the main job's spin loop runs events between two checks of the experiment
 #: (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
-MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
 
 
 class MainJob:
@@ -554,10 +554,9 @@ class MainJob:
         if self.bag_recorder is not None:
             counts = self.bag_recorder.close()
         elif self.bag is not None and (self.bag / "metadata.yaml").exists():  # the recorder process's
-            from rosbags.rosbag2 import Reader
+            from pantograph_control.bag_reader import bag_summary
 
-            with Reader(self.bag) as reader:
-                counts = {c.topic: c.msgcount for c in reader.connections}
+            counts = {topic: entry["count"] for topic, entry in bag_summary(self.bag).items()}
         for node in self.persistent_nodes():
             node.destroy_node()
         rclpy.try_shutdown()
