@@ -96,20 +96,25 @@ class LoopHealth:
 
 class ThrottledReport:
     """Turns verdicts into log lines: a WARN at most once per ``interval`` seconds while a problem
-    lasts, and an INFO when it is over. ``report(now, verdict)`` returns (level, text) or None."""
+    lasts, and an INFO when it is over, no sooner than ``interval`` after the last WARN (a rate at
+    the threshold, judged bad and good by turns, gives a line or two per interval, not one per
+    judgement: an rclpy log line costs ~0.5 ms of CPU here). ``report(now, verdict)`` returns
+    (level, text) or None."""
 
     def __init__(self, what: str, interval: float = 1.0) -> None:
         self.what = what
         self.interval = float(interval)
         self._last_warn: float | None = None
+        self._warned = False  # a WARN was logged and its INFO not yet
 
     def report(self, now: float, verdict: Verdict) -> tuple[str, str] | None:
+        due = self._last_warn is None or now - self._last_warn >= self.interval - 1e-3
         if verdict.warn:
-            if verdict.changed or self._last_warn is None or now - self._last_warn >= self.interval - 1e-3:
-                self._last_warn = now
-                return "warn", f"{self.what} cannot hold its rate: {verdict.message}"
-            return None
-        if verdict.changed:
-            self._last_warn = None
+            if not due:
+                return None
+            self._last_warn, self._warned = now, True
+            return "warn", f"{self.what} cannot hold its rate: {verdict.message}"
+        if self._warned and due:
+            self._warned = False
             return "info", f"{self.what} holds its rate again"
         return None

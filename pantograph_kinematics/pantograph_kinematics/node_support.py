@@ -12,7 +12,7 @@ queue (:data:`LOOP_QOS`, :data:`DEFAULT_QOS`); ``path`` is transient local.
 
 Executor (DESIGN section 7): the EventsExecutor keeps 1 kHz loops in time here, but its ``spin()``
 without a timeout spins at 100 % CPU, runs no callback and ignores SIGTERM. ``spin_nodes`` spins it
-with ``spin_once(timeout_sec=...)`` in a loop and stops on SIGINT/SIGTERM explicitly.
+for a slice at a time (:func:`spin_for`) in a loop and stops on SIGINT/SIGTERM explicitly.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 from .realtime_scheduling import BudgetWatch, Scheduling, process_cpu_time, realtime_budget, set_fifo_priority, set_normal
 from .text import plain  # noqa: F401  (re-exported for the nodes)
@@ -71,6 +72,14 @@ LOOP_QOS = QoSProfile(
 #: process delivery is lossless either way.
 CONTROL_QOS = QoSProfile(
     depth=100,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: A stream a node only watches for whether it still comes (:class:`PolledSubscription`): the
+#: newest sample only, best effort as :data:`CONTROL_QOS`.
+WATCH_QOS = QoSProfile(
+    depth=1,
     history=HistoryPolicy.KEEP_LAST,
     reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
@@ -230,6 +239,15 @@ class StopFlag:
                 signal.signal(sig, lambda signum, _frame: self.set(signal.Signals(signum).name))
 
 
+def spin_for(executor, seconds: float) -> None:
+    """Dispatch every event of ``executor`` for ``seconds`` of wall time, in one call.
+
+    ``spin_once`` returns after each event, and the Python around each return (a caller's checks,
+    rclpy's ``Context.ok``) costs more per event than a small callback; a future that never
+    completes makes ``spin_until_future_complete`` spin the whole span (the EventsExecutor in C++)."""
+    executor.spin_until_future_complete(Future(), timeout_sec=seconds)
+
+
 def spin_nodes(
     nodes: Sequence[Node],
     executor: str = "events",
@@ -237,9 +255,10 @@ def spin_nodes(
     until: Callable[[], bool] | None = None,
     period: float = 0.05,
 ) -> None:
-    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down.
+    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down
+    (checked every ``period`` s).
 
-    ``spin_once`` with a timeout avoids the EventsExecutor ``spin()`` trap (module docstring).
+    A timeout on every spin avoids the EventsExecutor ``spin()`` trap (module docstring).
     """
     exe = make_executor(executor)
     for node in nodes:
@@ -249,10 +268,15 @@ def spin_nodes(
     scheduling = apply_thread_priority(nodes)
     try:
         while rclpy.ok() and not stop.is_set() and not (until and until()):
-            exe.spin_once(timeout_sec=period)
+            spin_for(exe, period)
             if scheduling is not None:
                 scheduling.poll()
     finally:
+        # the teardown that follows (the nodes' shutdown hooks, DDS entities, the context) runs
+        # at normal priority: at SCHED_FIFO, Fast DDS's teardown waiting on another process's
+        # shared-memory port could keep that process from the CPU it needs to answer
+        if scheduling is not None:
+            scheduling.release()
         for node in nodes:
             exe.remove_node(node)
         exe.shutdown()
@@ -290,6 +314,43 @@ def _executor_parameter(node: Node) -> str:
     if node.has_parameter("executor"):
         return node.get_parameter("executor").value
     return "events"
+
+
+class PolledSubscription:
+    """A subscription that no executor dispatches: its node takes from it at its own pace.
+
+    For a node that only needs to know whether a stream still comes (the generator's watch on
+    ``joint_states``): a callback per message costs an executor event per message however little
+    it does, at 1 kHz more than the node's own work. rclpy has no public take (rclcpp has
+    ``Subscription::take``), so this makes rclpy's own subscription handle and takes raw CDR with
+    the call its executors use (``Executor._take_subscription``); the subscription is not in the
+    node's list, so no executor sees it. Keep-last with depth 1 by default: the reader holds at most
+    the newest sample between takes. Destroy it before its node (:meth:`destroy`)."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # imports the type support
+        self.msg_type = msg_type
+        with node.handle:
+            self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.topic_name = self._handle.get_topic_name()
+
+    def take_all(self) -> int:
+        """How many messages came since the last call (at most the depth: older ones are gone)."""
+        taken = 0
+        with self._handle:
+            while self._handle.take_message(self.msg_type, True) is not None:
+                taken += 1
+        return taken
+
+    def get_publisher_count(self) -> int:
+        with self._handle:
+            return self._handle.get_publisher_count()
+
+    def destroy(self) -> None:
+        self._handle.destroy_when_not_in_use()
 
 
 async def sleep_for(node: Node, seconds: float) -> None:

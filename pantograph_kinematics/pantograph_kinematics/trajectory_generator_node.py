@@ -14,7 +14,7 @@ published once on ``path`` (transient local, poses stamped with the time each is
 streamed on ``reference/ee`` every 1/rate s (the reference timer restarts at each path), then the
 rest point for ``hold_time``, then nothing. ``trajectory_generator/stop`` holds where the
 reference is. With ``use_sim_time`` a path requested before the first /clock is refused.
-``joint_states`` are only counted (``measurement_timeout``).
+``joint_states`` are only watched, at the reference's rate (``measurement_timeout``).
 
 CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob): the goal is parsed, placed and planned in
 a worker thread (the executor goes on), a refusal names the line and column and nothing moves;
@@ -50,8 +50,8 @@ from .job import JobError
 from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepare_job
 from .job_run import JobRun
 from .kinematics import Linkage
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, in_thread, run_node,
-                           sleep_for, stamp_ns)
+from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, WATCH_QOS,
+                           PolledSubscription, in_thread, run_node, sleep_for, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .loop_codec import CdrError
 from .path_codec import decode_path, encode_path
@@ -121,8 +121,9 @@ class TrajectoryGeneratorNode(Node):
         # reliable reader created while the ik's writer (history 1000) publishes got nothing until
         # that history had turned over once (node_support.CONTROL_QOS)
         self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS)
-        # raw, and only counted: whether the measurements still come (not decoded)
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
+        # whether the measurements still come: taken at the reference's rate, never dispatched (a
+        # callback per joint_states, at the loop's rate, cost more than the generator's own work)
+        self._joint_states = PolledSubscription(self, JointState, "joint_states", WATCH_QOS)
         # raw: a user's path is read by path_codec (rclpy's pose objects cost ~60-90 ms a 1000-pose path)
         self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS, raw=True)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
@@ -142,8 +143,8 @@ class TrajectoryGeneratorNode(Node):
         self._tool_state = {"spindle": None, "pen": None}
         self._publish_tool("spindle", False)
         self._publish_tool("pen", False)
-        # raw, decoded only while a job runs: whether the command was saturated
-        self.create_subscription(ControllerState, "controller/state", self._on_controller_state, CONTROL_QOS, raw=True)
+        # whether the command was saturated: subscribed (raw) only while a job runs (_set_job)
+        self._saturation_sub = None
         self.create_service(SetBool, "execute_job/pause", self._on_pause)
         self._job_action = ActionServer(self, ExecuteJob, "execute_job", execute_callback=self._execute_job,
                                         goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -256,10 +257,9 @@ class TrajectoryGeneratorNode(Node):
         if held:
             self.get_logger().info(f"measurements back: holding ({held[0]:.4f}, {held[1]:.4f}) m, measured ({x:.4f}, {y:.4f}) m")
 
-    def _on_joint_states(self, _msg: bytes) -> None:
-        self.follower.joint_states += 1
-
     def _publish_reference(self) -> None:
+        if self._joint_states.take_all():
+            self.follower.joint_states += 1
         if not self.follower.active:
             return
         now = self.get_clock().now()
@@ -337,6 +337,20 @@ class TrajectoryGeneratorNode(Node):
         self._tool_state[output] = on
         (self.tool_pub if output == "spindle" else self.pen_pub).publish(Bool(data=bool(on)))
 
+    def _set_job(self, job: JobRun | None) -> None:
+        """The running job (None: none), and controller/state subscribed only while there is one."""
+        self._job = job
+        if job is not None and self._saturation_sub is None:
+            self._saturation_sub = self.create_subscription(ControllerState, "controller/state",
+                                                            self._on_controller_state, CONTROL_QOS, raw=True)
+        elif job is None and self._saturation_sub is not None:
+            self.destroy_subscription(self._saturation_sub)
+            self._saturation_sub = None
+
+    def destroy_node(self) -> None:
+        self._joint_states.destroy()
+        super().destroy_node()
+
     def _on_controller_state(self, raw: bytes) -> None:
         job = self._job
         if job is None or not job.wants_saturation():
@@ -387,7 +401,7 @@ class TrajectoryGeneratorNode(Node):
             self._publish_tool("spindle", False)
             self._publish_tool("pen", False)
         if self._job is job:
-            self._job = None
+            self._set_job(None)
         return result
 
     async def _prepare_job(self, req):
@@ -424,7 +438,7 @@ class TrajectoryGeneratorNode(Node):
             goal_handle.abort()
             return result
         job = JobRun(execution)
-        self._job = job  # a job running before sees its path replaced and aborts
+        self._set_job(job)  # a job running before sees its path replaced and aborts
         first = execution.first_phase()
         job.state = "approach" if not first.is_job else "running"
         self._start_phase(job, first)

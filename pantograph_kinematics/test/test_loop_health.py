@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport
+from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 
 
 def test_a_share_above_the_threshold_over_the_last_window_warns_with_the_figure():
@@ -57,3 +57,30 @@ def test_the_report_warns_at_most_once_per_interval_and_says_when_it_is_over():
     assert all(b - a >= 1.0 - 1e-9 for a, b in zip(warns, warns[1:])) and len(warns) >= 2
     assert "driver cannot hold its rate: missed" in lines[0][2]
     assert lines[-1][1:] == ("info", "driver holds its rate again")
+
+
+def test_a_rate_at_the_threshold_judged_bad_and_good_by_turns_gives_a_line_or_two_per_interval():
+    """The driver judges at 20 Hz: a verdict flapping at every judgement must not log each turn."""
+    log = ThrottledReport("driver")
+    lines = []
+    for k in range(60):  # 3 s, judged every 0.05 s, bad and good by turns
+        t = 0.05 * k
+        line = log.report(t, Verdict(warn=k % 2 == 0, problems=["missed 2 % of 50 ticks"], changed=True))
+        if line:
+            lines.append((t, *line))
+    assert 3 <= len(lines) <= 6, lines
+    warns = [t for t, level, _ in lines if level == "warn"]
+    assert all(b - a >= 1.0 - 1e-9 for a, b in zip(warns, warns[1:]))
+    infos = [t for t, level, _ in lines if level == "info"]
+    assert all(any(0.999 <= i - w for w in warns if w < i) for i in infos), "an INFO sooner than 1 s after its WARN"
+    assert lines[0][1] == "warn"
+
+
+def test_the_info_comes_once_the_interval_since_the_warn_has_passed():
+    log = ThrottledReport("driver")
+    bad, good = Verdict(warn=True, problems=["missed 5 %"], changed=True), Verdict(warn=False, changed=True)
+    assert log.report(0.0, bad)[0] == "warn"
+    assert log.report(0.4, good) is None  # good again, but only 0.4 s after the WARN
+    assert log.report(0.8, Verdict(warn=False)) is None
+    assert log.report(1.0, Verdict(warn=False)) == ("info", "driver holds its rate again")
+    assert log.report(1.5, Verdict(warn=False)) is None  # once
