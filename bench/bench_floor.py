@@ -134,7 +134,7 @@ def child(args: argparse.Namespace) -> dict:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import freeze_garbage_collector, make_executor, spin_for
+    from pantograph_kinematics.node_support import SliceSpinner, freeze_garbage_collector, make_executor
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     rate, mode = float(args.child_rate), args.child_mode
@@ -144,13 +144,14 @@ def child(args: argparse.Namespace) -> dict:
     for n in nodes:
         exe.add_node(n)
     freeze_garbage_collector()  # as node_support.spin_nodes does once a process's nodes are built
+    spin = SliceSpinner(exe, nodes[0], 0.05).spin  # as spin_nodes spins
     procs = []
     try:
         if "tick" not in which:  # a relay process: spin until SIGINT
             stop = {"v": False}
             signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("v", True))
             while not stop["v"]:
-                spin_for(exe, 0.05)
+                spin()
             return {}
         if mode == "processes":
             for relay in ("relay_a", "relay_b"):
@@ -160,18 +161,18 @@ def child(args: argparse.Namespace) -> dict:
         tick = nodes[0]
         deadline = time.monotonic() + 30
         while not (tick.count_subscribers("/pantograph/joint_states") and tick.count_publishers("/pantograph/cmd_voltage")):
-            spin_for(exe, 0.05)
+            spin()
             if time.monotonic() > deadline:
                 raise RuntimeError("relays not connected within 30 s")
         t_end = time.monotonic() + 1.0
         while time.monotonic() < t_end:
-            spin_for(exe, 0.05)
+            spin()
         snap = C.cpu_snapshot()
         cpu0 = time.process_time()
         tick.on = True
         t0 = time.monotonic()
         while time.monotonic() < t0 + args.duration:
-            spin_for(exe, 0.05)
+            spin()
         tick.on = False
         out = stats(tick, 1.0 / rate)
         out.update({"mode": mode, "rate": rate, "cpu": (time.process_time() - cpu0) / args.duration,

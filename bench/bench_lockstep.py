@@ -34,12 +34,18 @@ import _common as C  # noqa: E402
 TARGET_SPEED = 2.0  # x real time at 1 kHz (issue 8)
 
 
-def spin_function(exe, how: str, period: float = 0.05):
-    """One turn of the executor loop: ``once`` = spin_once(timeout) as node_support.spin_nodes does;
-    ``future`` = spin_until_future_complete on a future that never completes, with the same timeout
-    (the executor then runs every ready event in one call instead of one per call)."""
+def spin_function(exe, how: str, node, period: float = 0.05):
+    """One turn of the executor loop: ``once`` = spin_once(timeout), as the main job spins in
+    lockstep; ``slice`` = every event of a 50 ms slice in one call, as node_support.spin_nodes
+    (bringup) spins (``SliceSpinner``: a timer on ``node`` ends the slice); ``future`` =
+    spin_until_future_complete on a future that never completes, with the timeout alone (it never
+    returns here: the EventsExecutor checks the deadline only when its queue is empty)."""
     if how == "once":
         return lambda: exe.spin_once(timeout_sec=period)
+    if how == "slice":
+        from pantograph_kinematics.node_support import SliceSpinner
+
+        return SliceSpinner(exe, node, period).spin
     if how == "future":
         from rclpy.task import Future
 
@@ -84,7 +90,7 @@ def child_run(args: argparse.Namespace) -> dict:
         exe.add_node(node)
     result: dict = {"rate": rate, "executor": kind, "spin": args.spin, "generator_rate": generator_rate,
                     "monitor_rate": nodes[2].get_parameter("state_publish_rate").value}
-    spin = spin_function(exe, args.spin)
+    spin = spin_function(exe, args.spin, sim)
     try:
         deadline = time.monotonic() + 20
         while sim.tick_count < 50 and time.monotonic() < deadline:
@@ -141,9 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=6.0, help="measured wall seconds per configuration")
     parser.add_argument("--warmup", type=float, default=1.5)
     parser.add_argument("--profile", action="store_true")
-    parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as spin_nodes), "
-                        "future (spin_until_future_complete(never, 0.05): hangs with the EventsExecutor, measured on "
-                        "2026-12-15); comma-separated for both")
+    parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as the main job), "
+                        "slice (50 ms slices, as spin_nodes), future (spin_until_future_complete(never, 0.05): "
+                        "never returns with the EventsExecutor); comma-separated for several")
     parser.add_argument("--generator-rate", type=float, default=None,
                         help="the trajectory generator's rate [Hz] (default: its own in the YAML, at most the loop's)")
     parser.add_argument("--monitor-rate", type=float, default=None,

@@ -10,7 +10,7 @@ enough revolutions for the whole run), so ik, the preview and the feed-forward a
 Modes (each configuration runs in a fresh child process of this script):
 
 - ``events`` / ``single_threaded``: all five nodes in one process on that executor (spun with
-  50 ms slices in a loop (``node_support.spin_for``), as ``node_support.spin_nodes`` does);
+  50 ms slices in a loop (``node_support.SliceSpinner``), as ``node_support.spin_nodes`` does);
 - ``processes``: the driver in this script's child process (EventsExecutor), the four other nodes
   each in its own process (``install/<pkg>/lib/<pkg>/<exe>``, or ``python -m`` with --source),
   each on its ``executor`` parameter (default events; ``--process-executor``).
@@ -180,7 +180,7 @@ def child_run(args: argparse.Namespace) -> dict:
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import freeze_garbage_collector, make_executor, spin_for
+    from pantograph_kinematics.node_support import SliceSpinner, freeze_garbage_collector, make_executor
 
     mode, rate = args.child_mode, float(args.child_rate)
     period = 1.0 / rate
@@ -238,7 +238,7 @@ def child_run(args: argparse.Namespace) -> dict:
         for node in nodes:
             exe.add_node(node)
         freeze_garbage_collector()  # as node_support.spin_nodes does once a process's nodes are built
-        spin = lambda: spin_for(exe, 0.05)  # noqa: E731
+        spin = SliceSpinner(exe, driver, 0.05).spin
         ns = "/pantograph/"
         wait_for(lambda: (driver.count_publishers(ns + "cmd_voltage") >= 1
                           and driver.count_subscribers(ns + "joint_states") >= 2

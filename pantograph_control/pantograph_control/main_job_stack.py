@@ -430,12 +430,12 @@ class MainJob:
         lockstep after every event (its runs are deterministic by that order), in real time after
         the events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
         lock, the clock, the set-points) took an eighth of the one-process stack's thread."""
-        from pantograph_kinematics.node_support import spin_for
-
         while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
             if not self.lockstep:
-                spin_for(self.executor, SPIN_SLICE)
+                slice_end = time.monotonic() + SPIN_SLICE
+                while (left := slice_end - time.monotonic()) > 0:
+                    self.executor.spin_once(timeout_sec=left)
             if self.scheduling is not None:
                 self.scheduling.poll()
             if drive is not None:

@@ -12,7 +12,7 @@ queue (:data:`LOOP_QOS`, :data:`DEFAULT_QOS`); ``path`` is transient local.
 
 Executor (DESIGN section 7): the EventsExecutor keeps 1 kHz loops in time here, but its ``spin()``
 without a timeout spins at 100 % CPU, runs no callback and ignores SIGTERM. ``spin_nodes`` spins it
-for a slice at a time (:func:`spin_for`) in a loop and stops on SIGINT/SIGTERM explicitly.
+a slice at a time (:class:`SliceSpinner`) in a loop and stops on SIGINT/SIGTERM explicitly.
 """
 from __future__ import annotations
 
@@ -239,13 +239,38 @@ class StopFlag:
                 signal.signal(sig, lambda signum, _frame: self.set(signal.Signals(signum).name))
 
 
-def spin_for(executor, seconds: float) -> None:
-    """Dispatch every event of ``executor`` for ``seconds`` of wall time, in one call.
+class SliceSpinner:
+    """Spins an executor a slice of ``period`` seconds at a time, every event of the slice in one
+    call (:meth:`spin`).
 
-    ``spin_once`` returns after each event, and the Python around each return (a caller's checks,
-    rclpy's ``Context.ok``) costs more per event than a small callback; a future that never
-    completes makes ``spin_until_future_complete`` spin the whole span (the EventsExecutor in C++)."""
-    executor.spin_until_future_complete(Future(), timeout_sec=seconds)
+    ``spin_once`` returns after each event, and the Python around each return (the caller's checks,
+    rclpy's ``Context.ok``) costs more per event than a small callback.
+    ``spin_until_future_complete`` runs many events in one call, but its timeout alone does not end
+    it: the EventsExecutor looks at the deadline only when its queue is empty (rclpy 7.1,
+    ``EventsQueue::RunUntil``), and a queue that never empties (lockstep; real time beyond the CPU)
+    would keep it forever. So a steady-clock timer on ``node`` completes each slice's future: the
+    executor stops after the event at hand. Call :meth:`destroy` before the node goes."""
+
+    def __init__(self, executor, node: Node, period: float) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self.executor = executor
+        self.period = float(period)
+        self._node = node
+        self._future = Future()
+        self._timer = node.create_timer(self.period, self._end_slice, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _end_slice(self) -> None:
+        if not self._future.done():
+            self._future.set_result(True)
+
+    def spin(self) -> None:
+        """One slice: until the timer's next call (the timeout ends it when nothing is ready)."""
+        self._future = Future()
+        self.executor.spin_until_future_complete(self._future, timeout_sec=self.period)
+
+    def destroy(self) -> None:
+        self._node.destroy_timer(self._timer)
 
 
 def spin_nodes(
@@ -266,12 +291,14 @@ def spin_nodes(
     stop = stop or StopFlag()
     freeze_garbage_collector()
     scheduling = apply_thread_priority(nodes)
+    spinner = SliceSpinner(exe, nodes[0], period)
     try:
         while rclpy.ok() and not stop.is_set() and not (until and until()):
-            spin_for(exe, period)
+            spinner.spin()
             if scheduling is not None:
                 scheduling.poll()
     finally:
+        spinner.destroy()
         # the teardown that follows (the nodes' shutdown hooks, DDS entities, the context) runs
         # at normal priority: at SCHED_FIFO, Fast DDS's teardown waiting on another process's
         # shared-memory port could keep that process from the CPU it needs to answer
