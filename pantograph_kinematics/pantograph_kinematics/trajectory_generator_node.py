@@ -20,9 +20,9 @@ CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob): the goal is parsed, plac
 a worker thread (the executor goes on), a refusal names the line and column and nothing moves;
 each phase then runs as any other path, a stop spliced onto the moving reference. The job's tool
 events go out on ``tool`` and ``tool/pen``, ``end_effector`` gives the contour-error samples and
-``controller/state`` (decoded only during a job) the saturation. ``execute_job/pause``
-(std_srvs/SetBool) pauses (true) and resumes (false). Another path, another job or a ``stop``
-aborts the running job (tool off, pen up).
+``controller/state`` (subscribed from the first job on, decoded only during one) the saturation.
+``execute_job/pause`` (std_srvs/SetBool) pauses (true) and resumes (false). Another path, another
+job or a ``stop`` aborts the running job (tool off, pen up).
 """
 from __future__ import annotations
 
@@ -143,7 +143,7 @@ class TrajectoryGeneratorNode(Node):
         self._tool_state = {"spindle": None, "pen": None}
         self._publish_tool("spindle", False)
         self._publish_tool("pen", False)
-        # whether the command was saturated: subscribed (raw) only while a job runs (_set_job)
+        # whether the command was saturated: subscribed (raw) once a job runs (_set_job)
         self._saturation_sub = None
         self.create_service(SetBool, "execute_job/pause", self._on_pause)
         self._job_action = ActionServer(self, ExecuteJob, "execute_job", execute_callback=self._execute_job,
@@ -338,14 +338,13 @@ class TrajectoryGeneratorNode(Node):
         (self.tool_pub if output == "spindle" else self.pen_pub).publish(Bool(data=bool(on)))
 
     def _set_job(self, job: JobRun | None) -> None:
-        """The running job (None: none), and controller/state subscribed only while there is one."""
+        """The running job (None: none); controller/state is subscribed from the first job on
+        (kept after it, as the controller keeps its preview subscription: destroying a subscription
+        under the EventsExecutor has been reported to crash, rclpy issue 1644)."""
         self._job = job
         if job is not None and self._saturation_sub is None:
             self._saturation_sub = self.create_subscription(ControllerState, "controller/state",
                                                             self._on_controller_state, CONTROL_QOS, raw=True)
-        elif job is None and self._saturation_sub is not None:
-            self.destroy_subscription(self._saturation_sub)
-            self._saturation_sub = None
 
     def destroy_node(self) -> None:
         self._joint_states.destroy()
