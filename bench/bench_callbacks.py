@@ -116,8 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     def stamped_bytes(encode, *fields):
         """An iterator of messages (CDR, as the raw subscriptions get them) 1 ms apart, from now on."""
         first = stamp["ns"]
-        stamp["ns"] += 1_000_000 * (n + 200)
-        return iter([encode(first + k * 1_000_000, *fields) for k in range(n + 200)])
+        count = n + 200 + (min(n, 1000) if args.profile else 0)  # the profiled calls come first
+        stamp["ns"] += 1_000_000 * count
+        return iter([encode(first + k * 1_000_000, *fields) for k in range(count)])
 
     joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0], [0.3, -0.2])
 
