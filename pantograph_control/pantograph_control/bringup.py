@@ -250,7 +250,7 @@ class InProcessStack:
                     getattr(node, hook)()
                     break
         if self.recorder_process is not None:
-            wait_for_acknowledgements(nodes)
+            report_unacknowledged("bringup", wait_for_acknowledgements(nodes))
             stop_processes({"recorder": self.recorder_process})
         for node in nodes:
             node.destroy_node()
@@ -271,18 +271,27 @@ def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) ->
         time.sleep(0.05)
 
 
-def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> bool:
+def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
     """Until every reliable reader (a recorder process) has acknowledged what the publishers of
-    ``nodes`` sent, at most ``timeout`` [s] in all; whether they all did."""
+    ``nodes`` sent, at most ``timeout`` [s] in all; the topics whose readers had not by then
+    (sorted; empty: all had)."""
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout
-    done = True
+    missing = set()
     for node in nodes:
         for publisher in list(node.publishers):
             left = max(deadline - time.monotonic(), 0.0)
-            done = publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))) and done
-    return done
+            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                missing.add(publisher.topic_name)
+    return sorted(missing)
+
+
+def report_unacknowledged(who: str, missing: list[str], timeout: float = 2.0) -> None:
+    """Say on stderr which topics the recorder had not acknowledged at the stop (``missing``)."""
+    if missing:
+        print(f"{who}: WARN: the recorder had not acknowledged everything on {', '.join(missing)} "
+              f"{timeout:g} s after the stop: the bag may lack their last messages", file=sys.stderr, flush=True)
 
 
 def run_in_process(options: BringupOptions) -> int:
