@@ -57,9 +57,8 @@ def test_a_reader_that_stops_acknowledging_is_named_and_one_that_keeps_up_is_not
         os.kill(proc.pid, signal.SIGSTOP)  # a recorder stopped by a busy machine, or hung
         for k in range(5):
             publisher.publish(Float64(data=float(k)))
-        missing = wait_for_acknowledgements([test_node], timeout=0.5)
+        missing = report_unacknowledged("bringup", [test_node], timeout=0.5)
         assert topic in missing
-        report_unacknowledged("bringup", missing, 0.5)
         err = capsys.readouterr().err
         assert "bringup: WARN: the recorder had not acknowledged" in err and topic in err
     finally:
@@ -69,5 +68,5 @@ def test_a_reader_that_stops_acknowledging_is_named_and_one_that_keeps_up_is_not
 
 
 def test_nothing_is_said_when_every_reader_acknowledged(capsys):
-    report_unacknowledged("bringup", [])
+    assert report_unacknowledged("bringup", []) == []
     assert capsys.readouterr().err == ""

@@ -250,7 +250,7 @@ class InProcessStack:
                     getattr(node, hook)()
                     break
         if self.recorder_process is not None:
-            report_unacknowledged("bringup", wait_for_acknowledgements(nodes))
+            report_unacknowledged("bringup", nodes)
             stop_processes({"recorder": self.recorder_process})
         for node in nodes:
             node.destroy_node()
@@ -287,11 +287,14 @@ def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
     return sorted(missing)
 
 
-def report_unacknowledged(who: str, missing: list[str], timeout: float = 2.0) -> None:
-    """Say on stderr which topics the recorder had not acknowledged at the stop (``missing``)."""
+def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
+    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``: the program)
+    naming the topics the recorder had not acknowledged; those topics."""
+    missing = wait_for_acknowledgements(nodes, timeout)
     if missing:
         print(f"{who}: WARN: the recorder had not acknowledged everything on {', '.join(missing)} "
               f"{timeout:g} s after the stop: the bag may lack their last messages", file=sys.stderr, flush=True)
+    return missing
 
 
 def run_in_process(options: BringupOptions) -> int:

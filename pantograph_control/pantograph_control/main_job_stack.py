@@ -541,9 +541,9 @@ class MainJob:
             if self.sim is not None:
                 self.sim.on_shutdown()
             if self.bag is not None and self.bag_recorder is None:  # the recorder process has it all
-                from pantograph_control.bringup import report_unacknowledged, wait_for_acknowledgements
+                from pantograph_control.bringup import report_unacknowledged
 
-                report_unacknowledged("main_job", wait_for_acknowledgements(self.persistent_nodes()))
+                report_unacknowledged("main_job", self.persistent_nodes())
             self.node_procs.stop_all()
             if self.processes and self.executor is not None:
                 for node in self.persistent_nodes():

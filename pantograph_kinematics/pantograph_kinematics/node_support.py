@@ -351,8 +351,8 @@ class PolledSubscription:
     it does, at 1 kHz more than the node's own work. rclpy has no public take (rclcpp has
     ``Subscription::take``), so this makes rclpy's own subscription handle and takes raw CDR with
     the call its executors use (``Executor._take_subscription``); the subscription is not in the
-    node's list, so no executor sees it. Keep-last with depth 1 by default: the reader holds at most
-    the newest sample between takes. Destroy it before its node (:meth:`destroy`)."""
+    node's list, so no executor sees it. With :data:`WATCH_QOS` (keep-last, depth 1) the reader
+    holds at most the newest sample between takes. Destroy it before its node (:meth:`destroy`)."""
 
     def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -382,8 +382,6 @@ class PolledSubscription:
 
 async def sleep_for(node: Node, seconds: float) -> None:
     """Await ``seconds`` of ``node``'s time without blocking the executor (in an action's coroutine)."""
-    from rclpy.task import Future
-
     future = Future()
     timer = node.create_timer(seconds, lambda: future.done() or future.set_result(True))
     try:
