@@ -245,14 +245,12 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
                 holder["held"] = now
                 job.publish_ee_reference(*probe.start)
             return
-        # start once the loop runs (the generator then starts at the measured end effector); in
-        # real time a refused start is asked again at most every 10 ms (each call a service round
-        # trip and an ERROR line of the generator's: once per 1 ms slice, 95 of them in 0.36 s
-        # took CPU from the loop's processes)
+        # start once the loop runs (the generator then starts at the measured end effector); a
+        # refused start is asked again (each a service round trip and an ERROR line of the
+        # generator's)
         if job.reached(t0 + 0.05):
-            if not job.lockstep and now - holder.get("asked", -math.inf) < 0.01:
+            if not job.repeat_due("path start", now):
                 return
-            holder["asked"] = now
             accepted, message, duration = job.start_path(request)
             if not accepted and "end_effector" in message:
                 return  # a fresh generator process has not heard the ik yet: ask again next tick

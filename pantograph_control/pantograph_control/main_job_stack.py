@@ -5,6 +5,7 @@ Times in s, angles in rad, voltages in V, positions in m.
 """
 from __future__ import annotations
 
+import math
 import pathlib
 import sys
 import time
@@ -23,6 +24,9 @@ MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "proc
 #: Real time: wall time [s] the main job's spin loop runs events between two checks of the experiment
 #: (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
+#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a set-point
+#: until the controller answers, a path start until the generator accepts it).
+REPEAT_INTERVAL = 0.01
 
 
 class MainJob:
@@ -72,6 +76,7 @@ class MainJob:
         self.generator_rate = generator_rate_in(self.params, rate)
         self.node_procs = NodeProcesses(self.params, out / "logs")  # processes mode
         self.warnings: list[str] = []
+        self._last_repeat: dict[str, float] = {}  # repeat_due: when each request last went out [s]
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.sim = self.ik = self.generator = None
         if not self.processes:
@@ -403,15 +408,21 @@ class MainJob:
     def reference_unanswered(self, now: float | None) -> bool:
         """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
         controller does not run yet (a fresh process may not have matched the publisher when the
-        first one went out: volatile QoS loses it); at most every 10 ms. Lockstep: never."""
+        first one went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never."""
         if self.lockstep or now is None or self.controller_has_reference():
             return False
-        if now - self._last_republish < 0.01:
-            return False
-        self._last_republish = now
-        return True
+        return self.repeat_due("set-point", now)
 
-    _last_republish = 0.0
+    def repeat_due(self, what: str, now: float) -> bool:
+        """Whether a request repeated until it is answered (``what``: a set-point, a path start)
+        may go out again at ``now`` [s]: always in lockstep, at most every REPEAT_INTERVAL in real
+        time (once per spin slice, each a publish or a service round trip, took the loop's CPU)."""
+        if self.lockstep:
+            return True
+        if now - self._last_repeat.get(what, -math.inf) < REPEAT_INTERVAL:
+            return False
+        self._last_repeat[what] = now
+        return True
 
     def start_path(self, request) -> tuple[bool, str, float]:
         """Start a path on the trajectory generator: a direct call in lockstep, the
@@ -453,6 +464,7 @@ class MainJob:
         if experiment.core is not None:
             return experiment.core()
         self.reset_persistent_nodes()
+        self._last_repeat.clear()  # each experiment's requests from its start
         self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
         since = self.data.mark()
         try:
