@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Tuple, Union
+from typing import Callable, NamedTuple, Tuple, Union
 
 import numpy as np
 
@@ -140,6 +140,36 @@ def _first_index(mask: np.ndarray) -> Tuple[int, ...]:
     return tuple(int(i) for i in idx)
 
 
+def _scalar_pair(a: float, b: float, what: str, name_a: str, name_b: str,
+                 nan_on_invalid: bool) -> Tuple[float, float]:
+    """Return ``(float(a), float(b))`` if both are finite.
+
+    Otherwise return ``(nan, nan)`` when ``nan_on_invalid``, else raise ValueError naming
+    ``what`` and both values.
+    """
+    af = float(a)
+    bf = float(b)
+    if math.isfinite(af) and math.isfinite(bf):
+        return af, bf
+    if nan_on_invalid:
+        return math.nan, math.nan
+    raise ValueError(f"{what} must be finite, got {name_a}={af!r}, {name_b}={bf!r}")
+
+
+def _nan_where_bad(bad: np.ndarray, u: np.ndarray, v: np.ndarray, nan_on_invalid: bool,
+                   describe: Callable[[Tuple[int, ...]], str]) -> Tuple[np.ndarray, np.ndarray]:
+    """Return ``(u, v)`` with NaN where ``bad`` holds.
+
+    Unless ``nan_on_invalid``, any bad entry raises ValueError with ``describe(first bad
+    index)`` instead.
+    """
+    if not np.any(bad):
+        return u, v
+    if not nan_on_invalid:
+        raise ValueError(describe(_first_index(bad)))
+    return np.where(bad, np.nan, u), np.where(bad, np.nan, v)
+
+
 def _check_linkage(linkage: Linkage) -> float:
     if not isinstance(linkage, Linkage):
         raise ValueError(f"linkage must be a Linkage, got {type(linkage).__name__}")
@@ -168,12 +198,9 @@ def forward_kinematics(
     """
     L = _check_linkage(linkage)
     if _is_scalar(theta_a, theta_b):
-        ta = float(theta_a)
-        tb = float(theta_b)
-        if not (math.isfinite(ta) and math.isfinite(tb)):
-            if nan_on_invalid:
-                return math.nan, math.nan
-            raise ValueError(f"joint angles must be finite, got theta_a={ta!r}, theta_b={tb!r}")
+        ta, tb = _scalar_pair(theta_a, theta_b, "joint angles", "theta_a", "theta_b", nan_on_invalid)
+        if math.isnan(ta):
+            return math.nan, math.nan
         cx = L * math.cos(ta)
         cy = L * math.sin(ta)
         dx = L * (2.0 - math.sin(tb))
@@ -202,17 +229,11 @@ def forward_kinematics(
         ang = np.arccos(np.minimum(c, 1.0)) + np.arctan2(ey, ex)
         x = cx + L * np.cos(ang)
         y = cy + L * np.sin(ang)
-    if np.any(bad):
-        if not nan_on_invalid:
-            i = _first_index(bad)
-            raise ValueError(
-                f"forward kinematics undefined at {int(bad.sum())} of {bad.size} entries "
-                f"(first at index {i}: theta_a={float(ta[i])!r}, theta_b={float(tb[i])!r}): "
-                "angles not finite or linkage cannot close (|CD| > 2 L_b)"
-            )
-        x = np.where(bad, np.nan, x)
-        y = np.where(bad, np.nan, y)
-    return x, y
+    return _nan_where_bad(bad, x, y, nan_on_invalid, lambda i: (
+        f"forward kinematics undefined at {int(bad.sum())} of {bad.size} entries "
+        f"(first at index {i}: theta_a={float(ta[i])!r}, theta_b={float(tb[i])!r}): "
+        "angles not finite or linkage cannot close (|CD| > 2 L_b)"
+    ))
 
 
 # ----------------------------------------------------------------------------------------
@@ -259,12 +280,9 @@ def inverse_kinematics(
     """
     L = _check_linkage(linkage)
     if _is_scalar(x, y):
-        xf = float(x)
-        yf = float(y)
-        if not (math.isfinite(xf) and math.isfinite(yf)):
-            if nan_on_invalid:
-                return math.nan, math.nan
-            raise ValueError(f"end-effector position must be finite, got x={xf!r}, y={yf!r}")
+        xf, yf = _scalar_pair(x, y, "end-effector position", "x", "y", nan_on_invalid)
+        if math.isnan(xf):
+            return math.nan, math.nan
         two_l2 = 2.0 * L * L
         bx = 2.0 * L - xf
         ca = 1.0 - (xf * xf + yf * yf) / two_l2
@@ -286,17 +304,11 @@ def inverse_kinematics(
 
     xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
     ta, tb, _, _, _, _, bad = _ik_arrays(xa, ya, L)
-    if np.any(bad):
-        if not nan_on_invalid:
-            i = _first_index(bad)
-            raise ValueError(
-                f"inverse kinematics undefined at {int(bad.sum())} of {bad.size} points "
-                f"(first at index {i}: x={float(xa[i])!r}, y={float(ya[i])!r} m): "
-                f"not finite or out of reach (|AE| or |BE| > 2 L_b = {2.0 * L:.6g} m)"
-            )
-        ta = np.where(bad, np.nan, ta)
-        tb = np.where(bad, np.nan, tb)
-    return ta, tb
+    return _nan_where_bad(bad, ta, tb, nan_on_invalid, lambda i: (
+        f"inverse kinematics undefined at {int(bad.sum())} of {bad.size} points "
+        f"(first at index {i}: x={float(xa[i])!r}, y={float(ya[i])!r} m): "
+        f"not finite or out of reach (|AE| or |BE| > 2 L_b = {2.0 * L:.6g} m)"
+    ))
 
 
 def inverse_kinematics_nan(x: ArrayLike, y: ArrayLike, linkage: Linkage = DEFAULT_LINKAGE):

@@ -57,6 +57,31 @@ _ANGLE_RULES: Tuple[Tuple[str, str, str, bool, str], ...] = (
 )
 
 
+def instance_or_default(value: object, cls: type, name: str):
+    """Return ``value``, or ``cls()`` for None; ValueError if it is not a ``cls``."""
+    if value is None:
+        value = cls()
+    if not isinstance(value, cls):
+        raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    return value
+
+
+def xy_array(value: object, name: str, items: str = "points in m", item: str = "point") -> np.ndarray:
+    """Return ``value`` as a float array of shape (N, 2), N >= 1 (values not checked).
+
+    ValueError names ``name`` and, in its words, the ``items`` of the array and one ``item``.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an (N, 2) array of {items}") from exc
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
+    if arr.shape[0] < 1:
+        raise ValueError(f"{name} must hold at least one {item}")
+    return arr
+
+
 class Workspace:
     """Safe workspace for a linkage and a set of limits.
 
@@ -68,12 +93,8 @@ class Workspace:
     def __init__(self, linkage: Linkage = DEFAULT_LINKAGE, limits: Optional[WorkspaceLimits] = None) -> None:
         if not isinstance(linkage, Linkage):
             raise ValueError(f"linkage must be a Linkage, got {type(linkage).__name__}")
-        if limits is None:
-            limits = WorkspaceLimits()
-        if not isinstance(limits, WorkspaceLimits):
-            raise ValueError(f"limits must be a WorkspaceLimits, got {type(limits).__name__}")
         self._linkage = linkage
-        self._limits = limits
+        self._limits = instance_or_default(limits, WorkspaceLimits, "limits")
 
     @property
     def linkage(self) -> Linkage:
@@ -234,22 +255,7 @@ class Workspace:
         lam_b = math.acos(cb)
         ta = math.atan2(y, x) - 0.5 * (math.pi - lam_a)
         tb = math.atan2(bx, y) - 0.5 * (math.pi - lam_b)
-        lim = self._limits
-        if not (lim.theta_a_min <= ta <= lim.theta_a_max and lim.theta_b_min <= tb <= lim.theta_b_max):
-            return False
-        cx, cy = L * math.cos(ta), L * math.sin(ta)
-        dx, dy = L * (2.0 - math.sin(tb)), L * math.cos(tb)
-        # signed angles exactly as angles_from_points
-        cdx, cdy, cex, cey = dx - cx, dy - cy, x - cx, y - cy
-        alpha = math.atan2(cdx * cey - cdy * cex, cdx * cex + cdy * cey)
-        lam_a_s = math.atan2(cex * (-cy) - cey * (-cx), cex * (-cx) + cey * (-cy))
-        dex, dey, dbx, dby = x - dx, y - dy, 2.0 * L - dx, -dy
-        lam_b_s = math.atan2(dex * dby - dey * dbx, dex * dbx + dey * dby)
-        return (
-            lim.lambda_a_min <= lam_a_s <= lim.lambda_a_max
-            and lim.lambda_b_min <= lam_b_s <= lim.lambda_b_max
-            and alpha >= lim.alpha_min
-        )
+        return self._scalar_angles_ok(ta, tb, x, y)
 
     def check_point(self, x: float, y: float) -> List[Violation]:
         """Violations for one end-effector position (m); empty list = inside the safe workspace."""
@@ -279,11 +285,20 @@ class Workspace:
         words the violation. Signed angles as in :func:`angles_from_points`."""
         if not (math.isfinite(ta) and math.isfinite(tb)):
             return False
-        lim = self._limits
-        if not (lim.theta_a_min <= ta <= lim.theta_a_max and lim.theta_b_min <= tb <= lim.theta_b_max):
-            return False
         x, y = forward_kinematics(ta, tb, self._linkage, nan_on_invalid=True)
         if not (math.isfinite(x) and math.isfinite(y)):
+            return False
+        return self._scalar_angles_ok(ta, tb, x, y)
+
+    def _scalar_angles_ok(self, ta: float, tb: float, x: float, y: float) -> bool:
+        """Return True when joints (rad) and the pose E = (x, y) (m) they give meet every limit.
+
+        The joint limits, then the signed angles alpha, lambda_A, lambda_B computed exactly as
+        :func:`angles_from_points` does, with the math module only (one sample).
+        """
+        lim = self._limits
+        if not (lim.theta_a_min <= ta <= lim.theta_a_max
+                and lim.theta_b_min <= tb <= lim.theta_b_max):
             return False
         length = self._linkage.bar_length
         cx, cy = length * math.cos(ta), length * math.sin(ta)
@@ -293,20 +308,13 @@ class Workspace:
         lambda_a = math.atan2(cex * (-cy) - cey * (-cx), cex * (-cx) + cey * (-cy))
         dex, dey, dbx, dby = x - dx, y - dy, 2.0 * length - dx, -dy
         lambda_b = math.atan2(dex * dby - dey * dbx, dex * dbx + dey * dby)
-        return (lim.lambda_a_min <= lambda_a <= lim.lambda_a_max and lim.lambda_b_min <= lambda_b <= lim.lambda_b_max
+        return (lim.lambda_a_min <= lambda_a <= lim.lambda_a_max
+                and lim.lambda_b_min <= lambda_b <= lim.lambda_b_max
                 and alpha >= lim.alpha_min)
 
     @staticmethod
     def _path_array(xy: object, name: str) -> np.ndarray:
-        try:
-            arr = np.asarray(xy, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name} must be an (N, 2) array of numbers") from exc
-        if arr.ndim != 2 or arr.shape[1] != 2:
-            raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
-        if arr.shape[0] == 0:
-            raise ValueError(f"{name} must hold at least one sample")
-        return arr
+        return xy_array(xy, name, "numbers", "sample")
 
     def check_path(self, xy: object, times: Optional[object] = None) -> List[Violation]:
         """Violations along a path of end-effector positions, shape (N, 2) in m (vectorised).

@@ -16,7 +16,7 @@ import argparse
 import math
 import os
 import sys
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -52,6 +52,19 @@ def _shapes(ws: Workspace) -> List[tuple]:
         except ValueError:
             pass  # a shape that does not fit this linkage is simply not drawn
     return out
+
+
+def _save(plt, fig, ax, labels: Tuple[str, str, str], path: str) -> str:
+    """Label (x label, y label, title), grid and legend ``ax``, write ``fig`` to ``path``."""
+    xlabel, ylabel, title = labels
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Optional[float] = None) -> List[str]:
@@ -98,15 +111,8 @@ def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Op
     for (label, xy), style in zip(shapes, _SHAPE_STYLES):
         ax.plot(xy[:, 0], xy[:, 1], style, lw=1.2, label=label)
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"Safe workspace (blue), L_b = {L:.4f} m")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
-    path = os.path.join(out_dir, "workspace_cartesian.png")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    files.append(path)
+    files.append(_save(plt, fig, ax, ("x [m]", "y [m]", f"Safe workspace (blue), L_b = {L:.4f} m"),
+                       os.path.join(out_dir, "workspace_cartesian.png")))
 
     # ---------------- joint space (Figure 8 right / 9a)
     span = math.radians(1.0)
@@ -128,15 +134,8 @@ def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Op
     for (label, xy), style in zip(shapes, _SHAPE_STYLES):
         qa, qb = inverse_kinematics(xy[:, 0], xy[:, 1], linkage)
         ax.plot(np.degrees(qa), np.degrees(qb), style, lw=1.2, label=label)
-    ax.set_xlabel("theta_a [deg]")
-    ax.set_ylabel("theta_b [deg]")
-    ax.set_title("Safe joint set (blue)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
-    path = os.path.join(out_dir, "workspace_joints.png")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    files.append(path)
+    files.append(_save(plt, fig, ax, ("theta_a [deg]", "theta_b [deg]", "Safe joint set (blue)"),
+                       os.path.join(out_dir, "workspace_joints.png")))
     return files
 
 

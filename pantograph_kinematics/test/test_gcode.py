@@ -184,6 +184,8 @@ def test_arc_end_within_tolerance_is_made_exact():
     assert_arc_consistent(b)
 
 
+# ------------------------------------------------------------------ refusals (bad arcs first)
+
 @pytest.mark.parametrize("text,line,column,words", [
     ("G0 X10 Y0\nG3 X0 Y10.01 I-10 J0 F600\n", 2, 14, ("not on the arc's circle",)),
     ("G0 X10 Y0\nG3 X0 Y0 I-4 J0 F600\n", 2, 10, ("not on the arc's circle",)),
@@ -197,14 +199,7 @@ def test_arc_end_within_tolerance_is_made_exact():
     ("G0 X0 Y0\nG90.1 G2 X10 Y0 I5 F600\n", 2, 17, ("both I and J",)),
     ("G0 X0 Y0\nG2 I5 F600\n", 2, 1, ("needs X and/or Y",)),
     ("G0 X0 Y0\nG2 X0 Y0 I5 P2 F600\n", 2, 13, ("turns",)),
-])
-def test_bad_arcs_are_refused(text, line, column, words):
-    refused(text, line, column, *words)
-
-
-# ------------------------------------------------------------------ refusals
-
-@pytest.mark.parametrize("text,line,column,words", [
+    # ------------------------------------------------------------------ other refusals
     ("G1 X1 F60\nG38.2 X5\n", 2, 1, ("unsupported code G38.2",)),
     ("G1 X1 F60\nG81 X5\n", 2, 1, ("unsupported code G81",)),
     ("G1 X1 F60\nG1 X2 M6\n", 2, 7, ("unsupported code M6",)),

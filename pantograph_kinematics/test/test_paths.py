@@ -8,18 +8,8 @@ import pytest
 from pantograph_kinematics.differential import joint_velocity
 from pantograph_kinematics.kinematics import Linkage, forward_kinematics, inverse_kinematics
 from pantograph_kinematics.paths import (
-    PathLimits,
-    Trajectory,
-    circle,
-    concatenate,
-    default_center,
-    from_timed_points,
-    hold,
-    lissajous,
-    point_to_point,
-    polyline,
-    square,
-    with_approach,
+    PathLimits, Trajectory, circle, concatenate, default_center, from_timed_points, hold, lissajous,
+    point_to_point, polyline, square, with_approach,
 )
 from pantograph_kinematics.workspace import CONSTRAINTS, Workspace
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..differential import joint_references
 from ..kinematics import DEFAULT_LINKAGE, Linkage
-from ..workspace import Workspace, format_violations
+from ..workspace import Workspace, format_violations, instance_or_default, xy_array
 from .time_law import PathLimits, _positive
 
 Point = Tuple[float, float]
@@ -224,14 +224,7 @@ def _point(value: object, name: str) -> np.ndarray:
 
 
 def _points(value: object, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an (N, 2) array of points in m") from exc
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (N, 2), got {arr.shape}")
-    if arr.shape[0] < 1:
-        raise ValueError(f"{name} must hold at least one point")
+    arr = xy_array(value, name)
     bad = ~np.all(np.isfinite(arr), axis=1)
     if np.any(bad):
         i = int(np.argmax(bad))
@@ -240,14 +233,8 @@ def _points(value: object, name: str) -> np.ndarray:
 
 
 def _setup(limits: Optional[PathLimits], workspace: Optional[Workspace], sample_period: float):
-    if limits is None:
-        limits = PathLimits()
-    if not isinstance(limits, PathLimits):
-        raise ValueError(f"limits must be a PathLimits, got {type(limits).__name__}")
-    if workspace is None:
-        workspace = Workspace()
-    if not isinstance(workspace, Workspace):
-        raise ValueError(f"workspace must be a Workspace, got {type(workspace).__name__}")
+    limits = instance_or_default(limits, PathLimits, "limits")
+    workspace = instance_or_default(workspace, Workspace, "workspace")
     sample_period = _positive(sample_period, "sample_period")
     return limits, workspace, sample_period
 
