@@ -1,5 +1,7 @@
-"""pantograph_kinematics: linkage geometry, safe workspace and Cartesian path timing for the
-2-DOF Quanser pantograph (pure Python core, no ROS import; the ROS nodes live beside it).
+"""pantograph_kinematics.
+
+Linkage geometry, safe workspace and Cartesian path timing for the 2-DOF Quanser pantograph (pure
+Python core, no ROS import; the ROS nodes live beside it).
 
 Modules: :mod:`.kinematics` (FK, IK, linkage points), :mod:`.differential`
 (Jacobian, velocity and acceleration maps, joint references), :mod:`.workspace` (safe workspace

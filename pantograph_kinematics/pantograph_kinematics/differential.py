@@ -1,5 +1,7 @@
-"""Differential kinematics of the pantograph: Jacobian, velocity and acceleration maps, and the
-joint references (q, qd, qdd) of a Cartesian motion (report section 2; SI units).
+"""Differential kinematics of the pantograph.
+
+Jacobian, velocity and acceleration maps, and the joint references (q, qd, qdd) of a Cartesian
+motion (report section 2; SI units).
 
 The maps come from differentiating the loop-closure constraints ``|E - C|^2 = L_b^2`` and
 ``|E - D|^2 = L_b^2`` (closed form, see :func:`jacobian`), which is cheaper and better
@@ -100,7 +102,10 @@ def condition_number(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = 
 
 
 def cartesian_velocity(theta: object, theta_dot: object, linkage: Linkage = DEFAULT_LINKAGE) -> np.ndarray:
-    """End-effector velocity (m/s), shape (..., 2), from angles (rad) and rates (rad/s), each (..., 2)."""
+    """End-effector velocity (m/s), shape (..., 2), from angles (rad) and rates (rad/s).
+
+    Each (..., 2).
+    """
     ta, tb = _split_pair(theta, "theta")
     J = jacobian(ta, tb, linkage)
     qd = np.asarray(theta_dot, dtype=float)
@@ -136,9 +141,12 @@ def _joint_accels(ta, tb, vx, vy, ax, ay, qda, qdb, terms, what):
 
 
 def joint_velocity(theta: object, xy_velocity: object, linkage: Linkage = DEFAULT_LINKAGE) -> np.ndarray:
-    """Joint rates (rad/s), shape (..., 2), that give the end-effector velocity xy_velocity
-    (m/s, (..., 2)) at angles theta (rad, (..., 2)): ``q_dot = J^-1 x_dot`` in the closed form
-    ``q_dot = [u.x_dot / n_a, w.x_dot / n_b]``. Raises ValueError at a singular configuration."""
+    """Joint rates (rad/s), shape (..., 2).
+
+    That give the end-effector velocity xy_velocity (m/s, (..., 2)) at angles theta (rad, (...,
+    2)): ``q_dot = J^-1 x_dot`` in the closed form ``q_dot = [u.x_dot / n_a, w.x_dot / n_b]``.
+    Raises ValueError at a singular configuration.
+    """
     L = _check_linkage(linkage)
     ta, tb = _split_pair(theta, "theta")
     vx, vy = _split_pair(xy_velocity, "xy_velocity")
@@ -150,10 +158,12 @@ def joint_velocity(theta: object, xy_velocity: object, linkage: Linkage = DEFAUL
 def joint_acceleration(
     theta: object, theta_dot: object, xy_acceleration: object, linkage: Linkage = DEFAULT_LINKAGE
 ) -> np.ndarray:
-    """Joint accelerations (rad/s^2), shape (..., 2), for the feed-forward:
+    """Joint accelerations (rad/s^2), shape (..., 2), for the feed-forward.
+
     ``q_ddot = J^-1 (x_ddot - J_dot q_dot)``, with J_dot q_dot in closed form from the second
-    derivative of the loop-closure constraints. theta (rad), theta_dot (rad/s) and
-    xy_acceleration (m/s^2) have shape (..., 2)."""
+    derivative of the loop-closure constraints. theta (rad), theta_dot (rad/s) and xy_acceleration
+    (m/s^2) have shape (..., 2).
+    """
     L = _check_linkage(linkage)
     ta, tb = _split_pair(theta, "theta")
     qda, qdb = _split_pair(theta_dot, "theta_dot")
@@ -168,8 +178,10 @@ def joint_acceleration(
 def cartesian_acceleration(
     theta: object, theta_dot: object, theta_ddot: object, linkage: Linkage = DEFAULT_LINKAGE
 ) -> np.ndarray:
-    """End-effector acceleration (m/s^2), (..., 2): ``x_ddot = J q_ddot + J_dot q_dot``
-    (the inverse of :func:`joint_acceleration`)."""
+    """End-effector acceleration (m/s^2), (..., 2).
+
+    ``x_ddot = J q_ddot + J_dot q_dot`` (the inverse of :func:`joint_acceleration`).
+    """
     L = _check_linkage(linkage)
     ta, tb = _split_pair(theta, "theta")
     qda, qdb = _split_pair(theta_dot, "theta_dot")
@@ -192,9 +204,11 @@ def cartesian_acceleration(
 def joint_references(
     xy: object, xy_velocity: object, xy_acceleration: object, linkage: Linkage = DEFAULT_LINKAGE
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Joint position, velocity and acceleration references (rad, rad/s, rad/s^2), each
-    (..., 2), from Cartesian ones (m, m/s, m/s^2), each (..., 2), in one pass (IK, then
-    J^-1 and the J_dot correction). Raises ValueError for unreachable / singular samples."""
+    """Joint position, velocity and acceleration references (rad, rad/s, rad/s^2), each (..., 2).
+
+    From Cartesian ones (m, m/s, m/s^2), each (..., 2), in one pass (IK, then J^-1 and the J_dot
+    correction). Raises ValueError for unreachable / singular samples.
+    """
     L = _check_linkage(linkage)
     ex, ey = _split_pair(xy, "xy")
     vx, vy = _split_pair(xy_velocity, "xy_velocity")

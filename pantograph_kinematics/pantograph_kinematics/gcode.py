@@ -80,9 +80,12 @@ _M_CODES: Dict[int, str] = {0: "stop", 1: "stop", 2: "stop", 30: "stop", 3: "too
 
 @dataclass(frozen=True)
 class GcodeOptions:
-    """Interpretation settings. ``z_down`` (m): the tool is down where Z <= z_down.
-    ``arc_abs_tolerance_mm`` / ``arc_abs_tolerance_in``: allowed end-radius mismatch in G21 /
-    G20 (LinuxCNC's 0.002 mm / 0.0002 in), plus ``arc_rel_tolerance`` x radius."""
+    """Interpretation settings.
+
+    ``z_down`` (m): the tool is down where Z <= z_down. ``arc_abs_tolerance_mm`` /
+    ``arc_abs_tolerance_in``: allowed end-radius mismatch in G21 / G20 (LinuxCNC's 0.002 mm /
+    0.0002 in), plus ``arc_rel_tolerance`` x radius.
+    """
 
     z_down: float = 0.0
     arc_abs_tolerance_mm: float = 0.002
@@ -362,7 +365,8 @@ class _Interpreter:
                                       f"distance to the end point ({half / self.unit:.6g})")
             h = math.sqrt(max(r * r - half * half, 0.0))
             ux, uy = (end[0] - start[0]) / chord, (end[1] - start[1]) / chord
-            side = 1.0 if (ccw != (r < 0)) else -1.0  # centre left of the chord for a short CCW arc
+            # centre left of the chord for a short CCW arc
+            side = 1.0 if (ccw != (r < 0)) else -1.0
             mx, my = 0.5 * (start[0] + end[0]), 0.5 * (start[1] + end[1])
             center = (mx - side * h * uy, my + side * h * ux)
             return make_arc(start, end, center, ccw, False, **kw)
@@ -412,7 +416,8 @@ class _Interpreter:
 
 def parse_gcode(text, options: Optional[GcodeOptions] = None, name: str = "") -> Job:
     """Interpret G-code (str, or bytes checked by :func:`~pantograph_kinematics.job.decode_job_bytes`)
-    into a :class:`Job` in m, or raise :class:`JobError` naming the line and column."""
+    into a :class:`Job` in m, or raise :class:`JobError` naming the line and column.
+    """
     if isinstance(text, (bytes, bytearray)):
         text = decode_job_bytes(bytes(text))
     elif not isinstance(text, str):

@@ -50,8 +50,11 @@ _EXTENSIONS = {
 
 @dataclass(frozen=True)
 class Source:
-    """Where an item or an error comes from: a G-code line and column (1-based), or an SVG/DXF
-    element (its id, or tag and position), and the G-code ``N`` word if the line had one."""
+    """Where an item or an error comes from.
+
+    A G-code line and column (1-based), or an SVG/DXF element (its id, or tag and position), and
+    the G-code ``N`` word if the line had one.
+    """
 
     line: Optional[int] = None
     column: Optional[int] = None
@@ -70,14 +73,17 @@ class Source:
 
 
 class JobError(ValueError):
-    """A job that cannot be run. ``source`` says where (line/column or element), ``reason``
-    what, ``constraint`` the violated workspace constraint (placement); ``str()`` is
-    ``"<source>: <reason>"``."""
+    """A job that cannot be run.
+
+    ``source`` says where (line/column or element), ``reason`` what, ``constraint`` the violated
+    workspace constraint (placement); ``str()`` is ``"<source>: <reason>"``.
+    """
 
     def __init__(self, source: Optional[Source], reason: str, constraint: Optional[str] = None) -> None:
         self.source = source if source is not None else Source()
         self.reason = reason
-        self.constraint = constraint  # the violated workspace constraint, for a job that does not fit
+        # the violated workspace constraint, for a job that does not fit
+        self.constraint = constraint
         super().__init__(f"{self.source}: {reason}")
 
 
@@ -88,7 +94,8 @@ class Blend:
     ``mode``: ``"exact_stop"`` (G61: stop at the end of the motion), ``"exact_path"`` (G61.1:
     follow the programmed corner exactly, without a stop if the plan allows) or ``"blend"``
     (G64: round the corner within ``p`` m of it; ``p`` None = as fast as possible, the
-    planner's choice; ``q`` m: consecutive motions within ``q`` of a line may be merged)."""
+    planner's choice; ``q`` m: consecutive motions within ``q`` of a line may be merged).
+    """
 
     mode: str = "blend"
     p: Optional[float] = None
@@ -145,9 +152,12 @@ class Line:
 
 @dataclass(frozen=True)
 class Arc:
-    """Exact circular arc: ``center`` (m), ``radius`` (m), ``start_angle`` (rad, of the start
-    point seen from the centre) and signed ``sweep`` (rad, > 0 counter-clockwise, |sweep| <= 2 pi;
-    2 pi is a full circle). ``start`` and ``end`` are the end points (m)."""
+    """Exact circular arc: ``center`` (m), ``radius`` (m).
+
+    ``start_angle`` (rad, of the start point seen from the centre) and signed ``sweep`` (rad, > 0
+    counter-clockwise, |sweep| <= 2 pi; 2 pi is a full circle). ``start`` and ``end`` are the end
+    points (m).
+    """
 
     start: Point
     end: Point
@@ -185,8 +195,10 @@ class Arc:
 
 @dataclass(frozen=True)
 class ToolEvent:
-    """A tool output switched between motions: ``output`` "spindle" (M3 on / M5 off) or "pen"
-    (tool down / up)."""
+    """A tool output switched between motions.
+
+    ``output`` "spindle" (M3 on / M5 off) or "pen" (tool down / up).
+    """
 
     output: str
     on: bool
@@ -215,9 +227,11 @@ Item = Union[Line, Arc, ToolEvent, Dwell, ProgramStop]
 
 @dataclass(frozen=True)
 class JobSamples:
-    """Points along a job's motions: ``xy`` (N, 2) m; ``item`` (N,) the index in
-    :attr:`Job.items` of the motion each point lies on; ``tool_down`` (N,) bool; ``s`` (N,) arc
-    length from the job's start (m)."""
+    """Points along a job's motions: ``xy`` (N, 2) m.
+
+    ``item`` (N,) the index in :attr:`Job.items` of the motion each point lies on; ``tool_down``
+    (N,) bool; ``s`` (N,) arc length from the job's start (m).
+    """
 
     xy: np.ndarray
     item: np.ndarray
@@ -227,8 +241,11 @@ class JobSamples:
 
 @dataclass(frozen=True)
 class Job:
-    """An ordered job (see the module docstring). ``format``: gcode, svg or dxf; ``name``: the
-    file or a label; ``start``: where the first motion starts (m)."""
+    """An ordered job (see the module docstring).
+
+    ``format``: gcode, svg or dxf; ``name``: the file or a label; ``start``: where the first motion
+    starts (m).
+    """
 
     items: Tuple[Item, ...]
     start: Point
@@ -285,8 +302,10 @@ class Job:
         return (min(xs), min(ys), max(xs), max(ys))
 
     def sample(self, spacing: float = 1e-4) -> JobSamples:
-        """Points along every motion at most ``spacing`` m apart (arc length), each motion's
-        end points included."""
+        """Points along every motion at most ``spacing`` m apart (arc length).
+
+        Each motion's end points included.
+        """
         if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
             raise ValueError(f"spacing must be a positive length in m, got {spacing!r}")
         xy = [np.array([self.start], dtype=float)]
@@ -312,7 +331,8 @@ class Job:
     def transformed(self, scale: float = 1.0, rotation: float = 0.0, translation: Point = (0.0, 0.0)) -> "Job":
         """The job mapped by p -> scale R(rotation) p + translation (scale > 0, rotation rad,
         translation m). Arcs stay exact arcs with the same direction; feeds, dwells and blend
-        tolerances (tool-space quantities) are unchanged."""
+        tolerances (tool-space quantities) are unchanged.
+        """
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be finite and > 0, got {scale!r}")
         if not math.isfinite(rotation) or not all(math.isfinite(t) for t in translation):
@@ -336,8 +356,10 @@ class Job:
 
 def make_arc(start: Point, end: Point, center: Point, ccw: bool, full: bool, *, tool_down: bool, rapid: bool,
              feed: Optional[float], blend: Blend, source: Source) -> Arc:
-    """An :class:`Arc` from its end points, centre and direction (the radius is the start's;
-    ``full``: a whole circle, start = end)."""
+    """An :class:`Arc` from its end points.
+
+    Centre and direction (the radius is the start's; ``full``: a whole circle, start = end).
+    """
     r = math.hypot(start[0] - center[0], start[1] - center[1])
     a0 = math.atan2(start[1] - center[1], start[0] - center[0])
     two_pi = 2.0 * math.pi
@@ -355,7 +377,7 @@ def make_arc(start: Point, end: Point, center: Point, ccw: bool, full: bool, *, 
 
 
 def detect_format(name: str) -> str:
-    """gcode / svg / dxf from a file name's extension."""
+    """Gcode / svg / dxf from a file name's extension."""
     ext = os.path.splitext(name)[1].lower()
     if ext not in _EXTENSIONS:
         raise JobError(Source(), f"cannot tell the format of {name!r} from its extension "
@@ -364,8 +386,10 @@ def detect_format(name: str) -> str:
 
 
 def decode_job_bytes(data: bytes, max_bytes: int = MAX_JOB_BYTES) -> str:
-    """Job bytes as text (UTF-8, a BOM allowed), refusing too large, empty, NUL-containing
-    or non-UTF-8 input with the line and column of the first bad byte."""
+    """Job bytes as text (UTF-8, a BOM allowed), refusing too large, empty.
+
+    NUL-containing or non-UTF-8 input with the line and column of the first bad byte.
+    """
     if len(data) > max_bytes:
         raise JobError(Source(), f"job is {len(data)} bytes, larger than the limit of {max_bytes} bytes")
     if not data.strip():

@@ -1,6 +1,8 @@
-"""Executing a planned CNC job: goal checking, the approach, phases on the plan's time axis, the
-stop along the path, tool events and the measured figures (issue 17 items 3 and 4). The goal and
-its preparation are :mod:`.job_goal`'s, the phases :mod:`.job_phases`', re-exported here.
+"""Executing a planned CNC job.
+
+Goal checking, the approach, phases on the plan's time axis, the stop along the path, tool events
+and the measured figures (issue 17 items 3 and 4). The goal and its preparation are
+:mod:`.job_goal`'s, the phases :mod:`.job_phases`', re-exported here.
 
 Pure Python/numpy, no ROS import. Units: m, s, V. The ``execute_job`` action of the
 trajectory generator (``trajectory_generator_node``) is a thin wiring of this module; the
@@ -85,10 +87,12 @@ def _segment_distance(points: np.ndarray, polyline: np.ndarray, rows: int = 64) 
 
 
 class JobExecution:
-    """The state of one job's run (module docstring). The caller (the node) asks for the
-    phases in order (:meth:`first_phase`, :meth:`next_phase`, :meth:`stop`, :meth:`resume`), tells
-    it the plan time reached (:meth:`due_events`), and feeds it the measurements
-    (:meth:`add_samples`, :meth:`add_saturation`)."""
+    """The state of one job's run (module docstring).
+
+    The caller (the node) asks for the phases in order (:meth:`first_phase`, :meth:`next_phase`,
+    :meth:`stop`, :meth:`resume`), tells it the plan time reached (:meth:`due_events`), and feeds
+    it the measurements (:meth:`add_samples`, :meth:`add_saturation`).
+    """
 
     def __init__(self, prepared: PreparedJob, approach: Optional[JobPlan], model=None,
                  sample_period: float = 0.005) -> None:
@@ -133,10 +137,13 @@ class JobExecution:
         return run_phase(self.plan, self.breaks[self.chunk], self.breaks[self.chunk + 1], True, self.sample_period)
 
     def next_phase(self, ended: Phase) -> Tuple[Optional[Phase], str]:
-        """After ``ended`` came to its end: (the next phase, "") to go on, (None, "paused") at a
-        program stop M0/M1 or after a pause's stop, (None, "settle") before a tool-down event
-        (the caller waits until the end effector is in position at :meth:`rest_point`, then
-        calls :meth:`resume`), (None, "done") at the job's end."""
+        """After ``ended`` came to its end.
+
+        (the next phase, "") to go on, (None, "paused") at a program stop M0/M1 or after a pause's
+        stop, (None, "settle") before a tool-down event (the caller waits until the end effector is
+        in position at :meth:`rest_point`, then calls :meth:`resume`), (None, "done") at the job's
+        end.
+        """
         if not ended.is_job:
             return self._run_chunk(), ""
         if ended.kind == "stop":
@@ -160,7 +167,8 @@ class JobExecution:
 
     def resume(self, at_tau: float) -> Phase:
         """From rest at plan time ``at_tau`` (s: where the pause's stop ended, or a program stop)
-        on to the next planned program stop or the end."""
+        on to the next planned program stop or the end.
+        """
         while self.chunk + 1 < len(self.breaks) - 1 and at_tau >= self.breaks[self.chunk + 1] - 1e-12:
             self.chunk += 1
         self._released.add(self.breaks[self.chunk])
@@ -171,8 +179,10 @@ class JobExecution:
 
     # plan time
     def due_events(self, tau: float) -> list:
-        """The tool events planned at or before plan time ``tau`` (s) not yet returned, in order
-        (those at an in-position wait only once :meth:`resume` has gone on from it)."""
+        """The tool events planned at or before plan time ``tau`` (s) not yet returned.
+
+        In order (those at an in-position wait only once :meth:`resume` has gone on from it).
+        """
         self.tau_reached = max(self.tau_reached, tau)
         out = []
         while self._next_event < len(self.tool_events):
@@ -200,8 +210,10 @@ class JobExecution:
 
     # measurements
     def add_samples(self, xy: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """End-effector samples (N, 2) m measured at plan times ``tau`` (N,) s: their contour
-        errors (N,) m, kept for the figures."""
+        """End-effector samples (N, 2) m measured at plan times ``tau`` (N,) s.
+
+        Their contour errors (N,) m, kept for the figures.
+        """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         if xy.shape[0] == 0:
             return np.zeros(0)
@@ -213,8 +225,10 @@ class JobExecution:
         return err
 
     def add_saturation(self, stamp: float, saturated: bool) -> None:
-        """One controller/state sample (stamp s, whether any joint was saturated): the interval
-        since the previous sample counts as saturated when this one is."""
+        """One controller/state sample (stamp s, whether any joint was saturated).
+
+        The interval since the previous sample counts as saturated when this one is.
+        """
         if self._sat_last is not None and saturated and stamp > self._sat_last:
             self._sat_time += stamp - self._sat_last
         self._sat_last = stamp
@@ -225,7 +239,8 @@ class JobExecution:
 
     def corners(self, tau_max: float) -> np.ndarray:
         """Programmed corners (K, 2) m between consecutive drawn motions reached by plan time
-        ``tau_max`` (s) whose tangent turns by more than :data:`CORNER_TURN`."""
+        ``tau_max`` (s) whose tangent turns by more than :data:`CORNER_TURN`.
+        """
         ends = {}
         for iv in self.plan.intervals:
             ends[iv.item] = iv.t_end

@@ -1,9 +1,11 @@
-"""A CNC job goal and its preparation (issue 17 item 3): :func:`make_goal` checks the goal's
-fields (format, placement, feed override in percent, path tolerance) and :func:`prepare_job`
-parses, places and plans the job, or raises :class:`~pantograph_kinematics.job.JobError` naming
-the line and column (or element): nothing is returned and nothing moves. The path tolerance
-bounds every blended corner: a G64 P larger than it (or G64 without P) is planned with it.
-:func:`approach_plan` plans the tool-up rapid from where the end effector is to the job's start.
+"""A CNC job goal and its preparation (issue 17 item 3).
+
+:func:`make_goal` checks the goal's fields (format, placement, feed override in percent, path
+tolerance) and :func:`prepare_job` parses, places and plans the job, or raises
+:class:`~pantograph_kinematics.job.JobError` naming the line and column (or element): nothing is
+returned and nothing moves. The path tolerance bounds every blended corner: a G64 P larger than it
+(or G64 without P) is planned with it. :func:`approach_plan` plans the tool-up rapid from where the
+end effector is to the job's start.
 
 Pure Python/numpy, no ROS import. Units: m, s.
 """
@@ -33,8 +35,11 @@ APPROACH_MIN_LENGTH = 1e-6
 
 @dataclass(frozen=True)
 class JobGoal:
-    """A checked job goal: the text (or, empty, ``file`` to read), ``format`` (gcode, svg, dxf or
-    auto), ``placement``, ``feed_override`` (a fraction, (0, 1.5]) and ``path_tolerance`` m."""
+    """A checked job goal: the text (or, empty, ``file`` to read).
+
+    ``format`` (gcode, svg, dxf or auto), ``placement``, ``feed_override`` (a fraction, (0, 1.5])
+    and ``path_tolerance`` m.
+    """
 
     text: str
     file: str
@@ -49,7 +54,8 @@ def make_goal(text: str = "", file: str = "", format: str = "", placement: str =
               feed_override: float = 0.0, path_tolerance: float = 0.0) -> JobGoal:
     """A :class:`JobGoal` from the action's fields (their conventions: empty format = auto, empty
     placement = fit, scale 0 = 1, feed_override in percent with 0 = 100, path_tolerance 0 = the
-    default); :class:`JobError` naming the field if one is bad."""
+    default); :class:`JobError` naming the field if one is bad.
+    """
     fmt = (format or "auto").strip().lower()
     if fmt not in FORMATS + ("auto",):
         raise JobError(Source(), f"unknown format {format!r} (known: auto, {', '.join(FORMATS)})")
@@ -80,7 +86,8 @@ def make_goal(text: str = "", file: str = "", format: str = "", placement: str =
 
 def limit_blends(job: Job, tolerance: float) -> Job:
     """``job`` with every G64 corner tolerance P at most ``tolerance`` m (None, the planner's
-    choice, becomes ``tolerance``)."""
+    choice, becomes ``tolerance``).
+    """
     items = []
     for it in job.items:
         if isinstance(it, (Line, Arc)) and it.blend.mode == "blend":
@@ -92,8 +99,10 @@ def limit_blends(job: Job, tolerance: float) -> Job:
 
 @dataclass(frozen=True)
 class PreparedJob:
-    """A goal's job placed in the workspace (``job``, blends limited to the goal's tolerance),
-    its ``plan``, and the placement's ``scale``, ``rotation``, ``translation``."""
+    """A goal's job placed in the workspace (``job``, blends limited to the goal's tolerance).
+
+    Its ``plan``, and the placement's ``scale``, ``rotation``, ``translation``.
+    """
 
     goal: JobGoal
     job: Job
@@ -105,8 +114,10 @@ class PreparedJob:
 
 def prepare_job(goal: JobGoal, workspace: Optional[Workspace] = None, model: Optional[PlantModel] = None,
                 sample_period: float = 0.005, voltage_margin: float = 2.0) -> PreparedJob:
-    """Read, parse, place and plan ``goal``'s job; :class:`JobError` (where, and what) if any step
-    refuses it."""
+    """Read, parse, place and plan ``goal``'s job.
+
+    :class:`JobError` (where, and what) if any step refuses it.
+    """
     ws = workspace or Workspace()
     if goal.text:
         fmt = "gcode" if goal.format == "auto" else goal.format
@@ -131,8 +142,10 @@ def prepare_job(goal: JobGoal, workspace: Optional[Workspace] = None, model: Opt
 def approach_plan(start: Sequence[float], target: Sequence[float], workspace: Optional[Workspace] = None,
                   model: Optional[PlantModel] = None, sample_period: float = 0.005,
                   voltage_margin: float = 2.0) -> Optional[JobPlan]:
-    """The plan of the tool-up rapid from ``start`` to ``target`` (m); None when they coincide;
-    :class:`JobError` (element "approach") if the straight line leaves the safe workspace."""
+    """The plan of the tool-up rapid from ``start`` to ``target`` (m); None when they coincide.
+
+    :class:`JobError` (element "approach") if the straight line leaves the safe workspace.
+    """
     a = (float(start[0]), float(start[1]))
     b = (float(target[0]), float(target[1]))
     if math.hypot(b[0] - a[0], b[1] - a[1]) < APPROACH_MIN_LENGTH:

@@ -33,7 +33,8 @@ def parse_job(text, format: str, name: str = "", gcode_options: Optional[GcodeOp
 
 def load_job(path: str, format: Optional[str] = None, max_bytes: int = MAX_JOB_BYTES, **options) -> Job:
     """A job from a file; ``format`` from the extension when not given (.ngc .nc .gcode .tap
-    .gc .cnc, .svg, .dxf); ``options``: ``gcode_options``, ``vector_options``."""
+    .gc .cnc, .svg, .dxf); ``options``: ``gcode_options``, ``vector_options``.
+    """
     fmt = format or detect_format(path)
     return parse_job(read_job_text(path, max_bytes), fmt, name=path, **options)
 

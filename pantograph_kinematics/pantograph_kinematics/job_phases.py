@@ -1,9 +1,10 @@
-"""The phases of a CNC job's run (issue 17 item 3): a :class:`Phase` is a
-:class:`~pantograph_kinematics.paths.Trajectory` that runs along a plan under a time map tau(t)
-(:class:`TimeMap`, piecewise quadratic: tau' = r, the rate, changes linearly): a run phase (the
-plan itself), the stop (r falls linearly to 0 over T, re-planned from the state where the cancel
-found it) and the resume (r rises linearly from 0 over T, then 1). T is the shortest of
-:data:`RAMP_TIMES` whose commands stay within the plan's voltage bound plus
+"""The phases of a CNC job's run (issue 17 item 3).
+
+A :class:`Phase` is a :class:`~pantograph_kinematics.paths.Trajectory` that runs along a plan under
+a time map tau(t) (:class:`TimeMap`, piecewise quadratic: tau' = r, the rate, changes linearly): a
+run phase (the plan itself), the stop (r falls linearly to 0 over T, re-planned from the state
+where the cancel found it) and the resume (r rises linearly from 0 over T, then 1). T is the
+shortest of :data:`RAMP_TIMES` whose commands stay within the plan's voltage bound plus
 :data:`RAMP_VOLTAGE_TOLERANCE` under the planner's voltage model.
 
 Pure Python/numpy, no ROS import. Units: m, s, V.
@@ -34,9 +35,12 @@ RAMP_CHECK_POINTS = 200
 
 
 class TimeMap:
-    """tau(t) on [0, duration]: piece k from ``t[k]`` with tau ``tau[k]``, rate ``r[k]`` and rate
-    change ``a[k]`` (1/s): tau = tau_k + r_k dt + a_k dt^2 / 2, tau' = r_k + a_k dt. tau is held
-    in [tau_min, tau_max] (the phase's part of the plan)."""
+    """tau(t) on [0, duration].
+
+    Piece k from ``t[k]`` with tau ``tau[k]``, rate ``r[k]`` and rate change ``a[k]`` (1/s): tau =
+    tau_k + r_k dt + a_k dt^2 / 2, tau' = r_k + a_k dt. tau is held in [tau_min, tau_max] (the
+    phase's part of the plan).
+    """
 
     def __init__(self, t, tau, r, a, duration: float, tau_min: float, tau_max: float) -> None:
         self.t = [float(v) for v in t]
@@ -92,8 +96,11 @@ class _MappedSegment:
 
 @dataclass(eq=False)
 class Phase:
-    """What the generator runs: ``trajectory`` along ``plan`` under ``tmap`` (``kind``: approach,
-    run, stop, resume); ``is_job``: on the job's plan (False: the approach's)."""
+    """What the generator runs.
+
+    ``trajectory`` along ``plan`` under ``tmap`` (``kind``: approach, run, stop, resume);
+    ``is_job``: on the job's plan (False: the approach's).
+    """
 
     kind: str
     plan: JobPlan
@@ -135,7 +142,8 @@ def stop_phase(plan: JobPlan, tau: float, rate: float, tau_max: float, is_job: b
                sample_period: float = 0.005) -> Phase:
     """Decelerate along ``plan`` from plan time ``tau`` (s) at rate ``rate`` (tau', 1 at the plan's
     own timing) to rest: tau' falls linearly to 0 over the shortest feasible ramp of
-    :data:`RAMP_TIMES` (held at ``tau_max``, a planned rest, if it comes first)."""
+    :data:`RAMP_TIMES` (held at ``tau_max``, a planned rest, if it comes first).
+    """
     rate = max(float(rate), 0.0)
     phase = None
     for T in RAMP_TIMES:
@@ -149,11 +157,13 @@ def stop_phase(plan: JobPlan, tau: float, rate: float, tau_max: float, is_job: b
 def resume_phase(plan: JobPlan, tau: float, tau_max: float, model=None, sample_period: float = 0.005) -> Phase:
     """From rest at plan time ``tau`` (s) back onto the plan and on to ``tau_max`` (a planned
     rest): tau' rises linearly from 0 to 1 over the shortest feasible ramp of :data:`RAMP_TIMES`,
-    then the plan at its own timing."""
+    then the plan at its own timing.
+    """
     phase = None
     for T in RAMP_TIMES:
         ramp_end = tau + 0.5 * T
-        if ramp_end >= tau_max:  # the ramp alone reaches the rest: tau'' = 2 (tau_max - tau) / T^2 ...
+        # the ramp alone reaches the rest: tau'' = 2 (tau_max - tau) / T^2 ...
+        if ramp_end >= tau_max:
             T_end = math.sqrt(2.0 * (tau_max - tau) * T)
             tmap = TimeMap([0.0], [tau], [0.0], [1.0 / T], T_end, tau, tau_max)
         else:

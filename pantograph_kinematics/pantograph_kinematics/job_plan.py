@@ -1,5 +1,6 @@
-"""The plan of a CNC job as :func:`~pantograph_kinematics.planner.plan_job` returns it: the
-timed events, the source line per time interval and the :class:`JobPlan` (issue 17 item 2).
+"""The plan of a CNC job as :func:`~pantograph_kinematics.planner.plan_job` returns it.
+
+The timed events, the source line per time interval and the :class:`JobPlan` (issue 17 item 2).
 
 Pure Python/numpy, no ROS import. Units: m, m/s, m/s^2, s, V.
 """
@@ -16,9 +17,11 @@ from .paths.trajectory import Trajectory
 
 @dataclass(frozen=True)
 class TimedEvent:
-    """Something that happens at time ``t`` (s) of the plan: a tool event, a dwell (``duration``
-    s at rest from ``t``) or a program stop (the trajectory is at rest at ``t``; the executor
-    pauses there). ``item``: the index in :attr:`Job.items`."""
+    """Something that happens at time ``t`` (s) of the plan.
+
+    A tool event, a dwell (``duration`` s at rest from ``t``) or a program stop (the trajectory is
+    at rest at ``t``; the executor pauses there). ``item``: the index in :attr:`Job.items`.
+    """
 
     t: float
     item: int
@@ -39,15 +42,18 @@ class SourceInterval:
 
 @dataclass(eq=False)
 class JobPlan:
-    """A planned job. ``trajectory``: what the trajectory generator runs (dwells are held in it);
-    ``events``: tool events, dwells and stops at their times; ``intervals``: source line per time
-    interval; ``cycle_time`` s (= trajectory.duration); ``lower_bound`` s: no profile within the
-    same voltage, friction and feed limits on the same path can be faster (the time along a
-    pointwise upper bound of every feasible s': the maximum velocity curve, the feed, and the
-    reach from and to every stop under the extreme s'' the voltage allows in each interval).
-    Grid arrays (N,): ``s`` m, ``sd`` m/s (s'), ``sdd`` (N-1,) m/s^2 per interval, ``t`` s
-    (motion time: the trajectory's time less the dwells before the node).
-    ``voltage_bound`` V: the planned |u| limit; ``segments``: the planned lines/arcs."""
+    """A planned job.
+
+    ``trajectory``: what the trajectory generator runs (dwells are held in it); ``events``: tool
+    events, dwells and stops at their times; ``intervals``: source line per time interval;
+    ``cycle_time`` s (= trajectory.duration); ``lower_bound`` s: no profile within the same
+    voltage, friction and feed limits on the same path can be faster (the time along a pointwise
+    upper bound of every feasible s': the maximum velocity curve, the feed, and the reach from and
+    to every stop under the extreme s'' the voltage allows in each interval). Grid arrays (N,):
+    ``s`` m, ``sd`` m/s (s'), ``sdd`` (N-1,) m/s^2 per interval, ``t`` s (motion time: the
+    trajectory's time less the dwells before the node). ``voltage_bound`` V: the planned |u| limit;
+    ``segments``: the planned lines/arcs.
+    """
 
     trajectory: Trajectory
     events: Tuple[TimedEvent, ...]

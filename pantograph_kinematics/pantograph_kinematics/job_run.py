@@ -25,17 +25,22 @@ from .paths import Trajectory
 
 
 def in_position(here, point, waited: float, tolerance: float, timeout: float) -> bool:
-    """Whether ``here`` (m, or None: not measured) is within ``tolerance`` (m) of ``point``, or
-    ``waited`` (s) has reached ``timeout`` (s)."""
+    """Whether ``here`` (m, or None: not measured) is within ``tolerance`` (m) of ``point``.
+
+    Or ``waited`` (s) has reached ``timeout`` (s).
+    """
     near = here is not None and math.hypot(here[0] - point[0], here[1] - point[1]) <= tolerance
     return near or waited >= timeout
 
 
 @dataclass
 class Step:
-    """What :meth:`JobRun.advance` says comes next: ``start`` (run ``phase``), ``done`` (success),
-    ``canceled`` (the stop of a cancel came to rest), or ``feedback`` (go on; ``log``: a line to
-    log). ``events``: tool events to publish first; ``end``: node time the run ended [s]."""
+    """What :meth:`JobRun.advance` says comes next.
+
+    ``start`` (run ``phase``), ``done`` (success), ``canceled`` (the stop of a cancel came to
+    rest), or ``feedback`` (go on; ``log``: a line to log). ``events``: tool events to publish
+    first; ``end``: node time the run ended [s].
+    """
 
     kind: str
     phase: Optional[Phase] = None
@@ -65,9 +70,11 @@ class JobRun:
 
     # ------------------------------------------------------------ what the callbacks give
     def add_sample(self, trajectory: Trajectory, t: float, x: float, y: float) -> None:
-        """An end-effector sample (m) at time ``t`` (s) of the streamed ``trajectory``: kept while
-        it is this job's drawn phase (not after a run's end, at a planned rest: the in-position
-        wait, whose plan time is already the next drawn motion's)."""
+        """An end-effector sample (m) at time ``t`` (s) of the streamed ``trajectory``.
+
+        Kept while it is this job's drawn phase (not after a run's end, at a planned rest: the
+        in-position wait, whose plan time is already the next drawn motion's).
+        """
         phase = self.phase
         if (trajectory is self.trajectory and phase is not None and phase.is_job
                 and not (t > trajectory.duration and phase.kind != "stop")):
@@ -148,7 +155,8 @@ class JobRun:
             else:
                 self.state, self.paused_at = "paused", end  # a program stop (M0/M1)
                 log = f"program stop at {execution.source(tau)}: paused; resume with execute_job/pause false"
-        if phase.kind == "stop" and self.state != "paused":  # a pause that came to rest at the job's end
+        # a pause that came to rest at the job's end
+        if phase.kind == "stop" and self.state != "paused":
             return Step("done", message="job done", end=end)
         return Step("feedback", log=log)
 
@@ -168,8 +176,11 @@ class JobRun:
                 "reference": phase.trajectory.position_xy(t)}
 
     def outcome(self, end: float) -> dict:
-        """The result's figures for a run that ended at node time ``end`` (s): cycle time, plan,
-        contour error, saturation, corner deviation, placement (``offset`` as (x, y) m)."""
+        """The result's figures for a run that ended at node time ``end`` (s).
+
+        Cycle time, plan, contour error, saturation, corner deviation, placement (``offset`` as (x,
+        y) m).
+        """
         self.drain()
         ex = self.execution
         cycle = (end - self.job_start - self.paused_total) if self.job_start is not None else 0.0

@@ -368,8 +368,11 @@ def linkage_points(
     *,
     nan_on_invalid: bool = False,
 ) -> LinkagePoints:
-    """Positions (m) of joints A, B, C, D and E for given servo angles (rad), e.g. for RViz
-    markers. Each field has shape (..., 2). Same error policy as :func:`forward_kinematics`."""
+    """Positions (m) of joints A, B, C, D and E for given servo angles (rad).
+
+    E.g. for RViz markers. Each field has shape (..., 2). Same error policy as
+    :func:`forward_kinematics`.
+    """
     L = _check_linkage(linkage)
     ta, tb = np.broadcast_arrays(np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float))
     x, y = forward_kinematics(ta, tb, linkage, nan_on_invalid=nan_on_invalid)

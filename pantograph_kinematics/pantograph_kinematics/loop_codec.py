@@ -2,11 +2,11 @@
 
 The three messages every tick carries (DESIGN section 4): ``sensor_msgs/JointState``
 (joint_states), ``pantograph_msgs/StateEstimate`` (state_estimate) and
-``pantograph_msgs/VoltageCommand`` (cmd_voltage), plus ``rosgraph_msgs/Clock`` (/clock in
-lockstep) and the MPC's ``trajectory_msgs/JointTrajectory`` (reference/preview, 20 points at
-200 Hz: ~270 us a message through rclpy's objects). Nodes subscribe to them with ``raw=True`` and publish the bytes built here, so no
-Python message object is built on the hot path; on the wire and for every other subscriber
-(``ros2 topic echo``, the recorder, a bag) they are the same CDR messages as rclpy's.
+``pantograph_msgs/VoltageCommand`` (cmd_voltage), plus ``rosgraph_msgs/Clock`` (/clock in lockstep)
+and the MPC's ``trajectory_msgs/JointTrajectory`` (reference/preview, 20 points at 200 Hz: ~270 us
+a message through rclpy's objects). Nodes subscribe to them with ``raw=True`` and publish the bytes
+built here, so no Python message object is built on the hot path; on the wire and for every other
+subscriber (``ros2 topic echo``, the recorder, a bag) they are the same CDR messages as rclpy's.
 
 Written by hand because no library does this fast enough: rclpy's conversion between CDR and a
 Python message costs tens of microseconds per message (the message classes' ``__init__`` and
@@ -35,8 +35,11 @@ _NS = 1_000_000_000
 
 
 class JointSample(NamedTuple):
-    """What a node reads of a ``sensor_msgs/JointState``: stamp [ns], angles [rad], velocities
-    [rad/s], applied voltages [V] (the driver's ``effort``), each as long as the message says."""
+    """What a node reads of a ``sensor_msgs/JointState``.
+
+    Stamp [ns], angles [rad], velocities [rad/s], applied voltages [V] (the driver's ``effort``),
+    each as long as the message says.
+    """
 
     stamp_ns: int
     position: tuple[float, ...]
@@ -75,16 +78,19 @@ def _pad(offset: int, size: int) -> int:
 
 
 def _string_field(text: str, offset: int) -> tuple[str, int]:
-    """struct format of a CDR string at payload ``offset`` (padding, length, bytes + NUL) and the
-    offset after it; the length and the bytes are packed as arguments ``len, bytes``."""
+    """Struct format of a CDR string at payload ``offset`` (padding, length, bytes + NUL) and the
+    offset after it; the length and the bytes are packed as arguments ``len, bytes``.
+    """
     pad = _pad(offset, 4)
     n = len(text.encode()) + 1
     return f"{pad}xI{n}s", offset + pad + 4 + n
 
 
 def _doubles_field(count: int, offset: int, sequence: bool) -> tuple[str, int]:
-    """struct format of ``count`` float64 at ``offset``: a sequence (uint32 count first) or a fixed
-    array; returns the format and the offset after it."""
+    """Struct format of ``count`` float64 at ``offset``.
+
+    A sequence (uint32 count first) or a fixed array; returns the format and the offset after it.
+    """
     fmt = ""
     if sequence:
         pad = _pad(offset, 4)
@@ -107,9 +113,11 @@ def _text_args(text: str) -> tuple[int, bytes]:
 
 
 def _header_field(frame_id: str, names: tuple[str, ...] | None = None) -> tuple[str, int]:
-    """struct format of the encapsulation and a ``std_msgs/Header`` (stamp, frame id), then, when
-    ``names`` is given, a string sequence (the joint names of JointState and JointTrajectory);
-    returns the format and the payload offset after it. Packed with :func:`_header_args`."""
+    """Struct format of the encapsulation and a ``std_msgs/Header`` (stamp, frame id), then.
+
+    When ``names`` is given, a string sequence (the joint names of JointState and JointTrajectory);
+    returns the format and the payload offset after it. Packed with :func:`_header_args`.
+    """
     part, off = _string_field(frame_id, 8)
     fmt = "<4siI" + part
     if names is not None:
@@ -142,9 +150,11 @@ def _joint_state_struct(frame_id: str, names: tuple[str, ...], n_pos: int, n_vel
 
 
 class JointStateWriter:
-    """Packs ``sensor_msgs/JointState`` messages of fixed joint names, frame and array lengths
-    (one position, velocity and effort per joint unless ``lengths`` says otherwise) with one
-    ``struct`` call: the driver's per-tick message."""
+    """Packs ``sensor_msgs/JointState`` messages of fixed joint names.
+
+    Frame and array lengths (one position, velocity and effort per joint unless ``lengths`` says
+    otherwise) with one ``struct`` call: the driver's per-tick message.
+    """
 
     def __init__(self, names: Sequence[str], frame_id: str = "", lengths: tuple[int, int, int] | None = None) -> None:
         names = tuple(names)
@@ -154,8 +164,10 @@ class JointStateWriter:
 
     def pack(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
              effort: Sequence[float]) -> bytes:
-        """CDR bytes of the message stamped ``stamp_ns`` [ns]; raises struct.error for arrays of
-        other lengths than the writer's."""
+        """CDR bytes of the message stamped ``stamp_ns`` [ns].
+
+        Raises struct.error for arrays of other lengths than the writer's.
+        """
         sec, nanosec = divmod(stamp_ns, _NS)
         n_pos, n_vel, n_eff = self._lengths
         return self._struct.pack(_CDR_LE, sec, nanosec, *self._head, n_pos, *position, n_vel, *velocity,
@@ -253,8 +265,11 @@ def _read_doubles(raw: bytes, off: int, count: int | None = None) -> tuple[tuple
 
 
 def _read_names(raw: bytes, off: int, keep: bool = True) -> tuple[tuple[str, ...], int]:
-    """A string sequence (joint names) at payload ``off`` and the offset after it; with ``keep``
-    False the names are skipped, not decoded (joint_states on the hot path), and () returned."""
+    """A string sequence (joint names) at payload ``off`` and the offset after it.
+
+    With ``keep`` False the names are skipped, not decoded (joint_states on the hot path), and ()
+    returned.
+    """
     off += _pad(off, 4)
     (count,) = _U32.unpack_from(raw, off + 4)
     off += 4
@@ -271,8 +286,11 @@ def _read_names(raw: bytes, off: int, keep: bool = True) -> tuple[tuple[str, ...
 
 
 def _decode(raw: bytes | Any, parse, of_message, module: str, name: str):
-    """What a decoder returns for ``raw``: CDR bytes by ``parse`` (plain CDR, little endian), other
-    encodings through rclpy's deserialiser, and a message object by ``of_message``."""
+    """What a decoder returns for ``raw``.
+
+    CDR bytes by ``parse`` (plain CDR, little endian), other encodings through rclpy's
+    deserialiser, and a message object by ``of_message``.
+    """
     if not isinstance(raw, (bytes, bytearray, memoryview)):
         return of_message(raw)
     if not _is_plain_le(raw):
@@ -310,8 +328,10 @@ def _parse_joint_state(raw: bytes) -> JointSample:
 
 
 def decode_joint_state(raw: bytes | Any) -> JointSample:
-    """The :class:`JointSample` of CDR bytes (or of a ``sensor_msgs/JointState``); raises
-    :class:`CdrError` for bytes that are not one."""
+    """The :class:`JointSample` of CDR bytes (or of a ``sensor_msgs/JointState``).
+
+    Raises :class:`CdrError` for bytes that are not one.
+    """
     return _decode(raw, _parse_joint_state, _joint_state_of, "sensor_msgs.msg", "JointState")
 
 
@@ -359,8 +379,10 @@ def decode_voltage_command(raw: bytes | Any) -> CommandSample:
 
 # ------------------------------------------------------------------------- reference/preview
 class TrajectorySample(NamedTuple):
-    """What the controller reads of a ``trajectory_msgs/JointTrajectory`` (reference/preview):
-    stamp [ns], joint names, each point's ``time_from_start`` [s] and positions [rad]."""
+    """What the controller reads of a ``trajectory_msgs/JointTrajectory`` (reference/preview).
+
+    Stamp [ns], joint names, each point's ``time_from_start`` [s] and positions [rad].
+    """
 
     stamp_ns: int
     joint_names: tuple[str, ...]
@@ -387,7 +409,8 @@ def _trajectory_struct(frame_id: str, names: tuple[str, ...], n_points: int, n_p
 def encode_joint_trajectory(stamp_ns: int, joint_names: Sequence[str], times_ns: Sequence[int],
                             positions: Sequence[Sequence[float]], frame_id: str = "") -> bytes:
     """CDR bytes of a ``trajectory_msgs/JointTrajectory`` whose points carry positions [rad] and
-    ``time_from_start`` (``times_ns`` [ns], non-negative) only."""
+    ``time_from_start`` (``times_ns`` [ns], non-negative) only.
+    """
     names = tuple(joint_names)
     n_positions = len(positions[0]) if len(positions) else 0
     if len(times_ns) != len(positions) or any(len(row) != n_positions for row in positions):
@@ -411,7 +434,8 @@ def _parse_trajectory(raw: bytes) -> TrajectorySample:
     off += 4
     if 20 * n_points > len(raw):
         raise CdrError(f"{n_points} trajectory points in a {len(raw)}-byte message")
-    if n_points:  # the layout encode_joint_trajectory writes (positions and times only): one unpack
+    # the layout encode_joint_trajectory writes (positions and times only): one unpack
+    if n_points:
         (n_positions,) = _U32.unpack_from(raw, off + _pad(off, 4) + 4)
         if 8 * n_positions <= len(raw):
             s = _trajectory_struct(frame_id, names, n_points, n_positions)

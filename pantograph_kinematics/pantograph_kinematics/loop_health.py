@@ -15,7 +15,10 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True)
 class Share:
-    """``bad`` events out of ``total`` (both cumulative counts); ``detail`` is appended to the text."""
+    """``bad`` events out of ``total`` (both cumulative counts).
+
+    ``detail`` is appended to the text.
+    """
 
     label: str  # e.g. "missed"
     noun: str  # e.g. "ticks"
@@ -95,11 +98,13 @@ class LoopHealth:
 
 
 class ThrottledReport:
-    """Turns verdicts into log lines: a WARN at most once per ``interval`` seconds while a problem
-    lasts, and an INFO when it is over, no sooner than ``interval`` after the last WARN (a rate at
-    the threshold, judged bad and good by turns, gives a line or two per interval, not one per
-    judgement: an rclpy log line costs ~0.5 ms of CPU here). ``report(now, verdict)`` returns
-    (level, text) or None."""
+    """Turns verdicts into log lines.
+
+    A WARN at most once per ``interval`` seconds while a problem lasts, and an INFO when it is
+    over, no sooner than ``interval`` after the last WARN (a rate at the threshold, judged bad and
+    good by turns, gives a line or two per interval, not one per judgement: an rclpy log line costs
+    ~0.5 ms of CPU here). ``report(now, verdict)`` returns (level, text) or None.
+    """
 
     def __init__(self, what: str, interval: float = 1.0) -> None:
         self.what = what

@@ -127,8 +127,11 @@ VALIDATORS = ("bounds", "lt", "gt", "lt_eq", "gt_eq", "one_of", "fixed_size", "s
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One parameter of a schema: its dotted ``name``, ``type`` (TYPES), ``default``, ``description``,
-    ``read_only`` and ``validation`` ((validator, args) pairs)."""
+    """One parameter of a schema.
+
+    Its dotted ``name``, ``type`` (TYPES), ``default``, ``description``, ``read_only`` and
+    ``validation`` ((validator, args) pairs).
+    """
 
     name: str
     type: str
@@ -174,8 +177,10 @@ class Schema:
     # ------------------------------------------------------------ loading
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any], prefix: str = "") -> "Schema":
-        """A schema from the parsed YAML: ``{namespace: {parameters...}}``; ``prefix`` is put before
-        every name (a plugin's parameters under its prefix)."""
+        """A schema from the parsed YAML: ``{namespace: {parameters...}}``.
+
+        ``prefix`` is put before every name (a plugin's parameters under its prefix).
+        """
         if not isinstance(mapping, Mapping) or len(mapping) != 1:
             raise SchemaError("a schema has one top-level key, its namespace")
         (namespace, body), = mapping.items()
@@ -287,7 +292,8 @@ def package_schema(package: str, name: str, prefix: str = "") -> Schema:
 # ------------------------------------------------------------ ROS side
 def descriptor(spec: ParameterSpec):
     """The rcl_interfaces ParameterDescriptor of ``spec`` (description with the validation, range
-    for ``bounds<>``, read_only)."""
+    for ``bounds<>``, read_only).
+    """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
     text = spec.validation_text()
@@ -304,7 +310,8 @@ def descriptor(spec: ParameterSpec):
 def declare(node, schema: Schema) -> dict[str, Any]:
     """Declare every parameter of ``schema`` on ``node`` (overrides from the command line or a
     params file apply) and return the values; ValueError with every reason when an override fails
-    the validation (the node then does not start)."""
+    the validation (the node then does not start).
+    """
     from rclpy.parameter import Parameter
 
     for spec in schema:

@@ -33,8 +33,11 @@ _HEAD_VALUES, _POSE_VALUES = 6, 11
 
 
 class PathSample(NamedTuple):
-    """What the ik reads of a ``nav_msgs/Path``: the path's stamp [ns] and frame, each pose's
-    stamp [ns] (int64, shape (N,)) and position [m] (shape (N, 2))."""
+    """What the ik reads of a ``nav_msgs/Path``.
+
+    The path's stamp [ns] and frame, each pose's stamp [ns] (int64, shape (N,)) and position [m]
+    (shape (N, 2)).
+    """
 
     stamp_ns: int
     frame_id: str
@@ -59,7 +62,8 @@ def _path_struct(frame_id: str, pose_frame_id: str, n_poses: int) -> struct.Stru
 def encode_path(stamp_ns: int, stamps_ns: Sequence[int], xy: Sequence[Sequence[float]], frame_id: str) -> bytes:
     """CDR bytes of a ``nav_msgs/Path`` stamped ``stamp_ns`` whose poses (frame ``frame_id``,
     stamps ``stamps_ns`` [ns], positions ``xy`` [m], z = 0, identity orientation) are the
-    trajectory's samples."""
+    trajectory's samples.
+    """
     stamps = [int(v) for v in stamps_ns]
     points = np.asarray(xy, dtype=float).reshape(-1, 2).tolist()
     if len(stamps) != len(points):

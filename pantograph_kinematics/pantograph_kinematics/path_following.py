@@ -1,6 +1,7 @@
-"""The reference stream of the trajectory generator (no ROS): which path runs, where the reference
-is at each tick, and when the stream stops (report 5.5, 6.7; the node ``trajectory_generator``
-wires it to its timer and topics).
+"""The reference stream of the trajectory generator (no ROS).
+
+Which path runs, where the reference is at each tick, and when the stream stops (report 5.5, 6.7;
+the node ``trajectory_generator`` wires it to its timer and topics).
 
 Each sample is the exact time law at that instant in Python floats (``Trajectory.position_xy``).
 Paths start where the reference is (or, before any, at the measured end effector), so the
@@ -16,13 +17,14 @@ plus the learnt cost of stamping its poses (:meth:`PathFollower.origin`), so the
 the reference stream agree and the first reference is the start point; if the first tick comes
 after t0 anyway (a loaded machine, a lagging /clock), or the first tick after t0 comes more than
 ``START_TOLERANCE`` after it (the process stalled after a tick before t0), t0 moves to that tick
-(``Tick.late``: the path is stamped and published again). A splice (a CNC job's stop) continues the moving reference at its
-own t0, with no lead and no late start.
+(``Tick.late``: the path is stamped and published again). A splice (a CNC job's stop) continues the
+moving reference at its own t0, with no lead and no late start.
 
-Interruptions, each with the reason in ``PathFollower.interrupted`` for the action that runs the path:
+Interruptions, each with the reason in ``PathFollower.interrupted`` for the action that runs the
+path:
 
-- ROS time going back (a restarted simulator: a new plant, its time from 0): the path's timeline
-  is gone; the reference holds where it was (``Tick.jumped``) instead of jumping to the path's start.
+- ROS time going back (a restarted simulator: a new plant, its time from 0): the path's timeline is
+  gone; the reference holds where it was (``Tick.jumped``) instead of jumping to the path's start.
 - No ``joint_states`` for ``measurement_timeout`` seconds while a path runs (the driver, or the
   network to it, is down; the driver has long applied 0 V by its watchdog): the reference holds
   where the end effector was last measured (``Tick.lost``); when measurements come back (the first
@@ -80,10 +82,12 @@ class ErrorStats:
 
 @dataclass
 class Tick:
-    """What one tick of the stream publishes: the reference ``xy`` (m) at path time ``t`` (s) of
-    ``trajectory``; the path is to be stamped and published again when it started ``late`` (s)
-    after its t0; ``lost`` (s without joint_states) or ``jumped`` (s ROS time
-    went back) when the path was just interrupted."""
+    """What one tick of the stream publishes.
+
+    The reference ``xy`` (m) at path time ``t`` (s) of ``trajectory``; the path is to be stamped
+    and published again when it started ``late`` (s) after its t0; ``lost`` (s without
+    joint_states) or ``jumped`` (s ROS time went back) when the path was just interrupted.
+    """
 
     xy: tuple
     t: float
@@ -94,8 +98,10 @@ class Tick:
 
 
 class PathFollower:
-    """The path the stream follows and its state; see the module docstring. The caller serialises
-    the calls (the node holds its lock around them)."""
+    """The path the stream follows and its state; see the module docstring.
+
+    The caller serialises the calls (the node holds its lock around them).
+    """
 
     def __init__(self, workspace: Workspace) -> None:
         self.workspace = workspace
@@ -109,10 +115,12 @@ class PathFollower:
         self.quiet = True  # idle: nothing is published until the next path
         self.interrupted: Optional[tuple] = None  # (the trajectory an interruption stopped, why)
         self.joint_states = 0  # joint_states received
-        self._first_reference = False  # until the path's first tick after its t0 (or its first tick)
+        # until the path's first tick after its t0 (or its first tick)
+        self._first_reference = False
         self._ticked_before_start = False  # a tick of the path came before its t0
         self._splice = False  # the running path continues a moving reference (no late start)
-        self._rehold = False  # measurements lost: hold where the end effector is when they are back
+        # measurements lost: hold where the end effector is when they are back
+        self._rehold = False
         self._hold_unpublished = False  # a hold set between ticks: published at least once
         self._joint_states_seen = -1  # the count at the last tick
         self._measured_at = -math.inf  # time the count last changed [s]
@@ -125,8 +133,11 @@ class PathFollower:
         return self.trajectory is not None and not self.quiet
 
     def start_point(self, now: float) -> np.ndarray:
-        """Where a new path starts: the running path's reference at ``now`` (s); when idle, the
-        measured end effector (else the last reference). ValueError before any of them."""
+        """Where a new path starts: the running path's reference at ``now`` (s).
+
+        When idle, the measured end effector (else the last reference). ValueError before any of
+        them.
+        """
         if self.trajectory is not None and not self.finished.is_set():
             return self.trajectory.position(now - self.t0)
         for point in (self.measured, self.last_reference):
@@ -166,11 +177,15 @@ class PathFollower:
         self._quiet_from = t0 + trajectory.duration + hold_time
 
     def hold(self, point, now: float, hold_time: float) -> Trajectory:
-        """Replace the path by a hold at ``point`` (m) from ``now`` (s), given for ``hold_time``;
-        at the last reference instead when ``point`` (a measured one) is outside the safe workspace."""
+        """Replace the path by a hold at ``point`` (m) from ``now`` (s), given for ``hold_time``.
+
+        At the last reference instead when ``point`` (a measured one) is outside the safe
+        workspace.
+        """
         try:
             self.trajectory = hold(np.asarray(point, float), workspace=self.workspace)
-        except ValueError:  # the plant left the safe set (the driver's e-stop): the reference stays
+        # the plant left the safe set (the driver's e-stop): the reference stays
+        except ValueError:
             if self.last_reference is None:
                 raise
             self.trajectory = hold(np.asarray(self.last_reference, float), workspace=self.workspace)
@@ -192,15 +207,18 @@ class PathFollower:
         return here
 
     def on_end_effector(self, x: float, y: float, stamp: float, now: float, hold_time: float):
-        """A measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t): ``held`` the
-        point (m) the reference now holds when it ended a measurement loss (else None); ``t`` the
-        path time at which its tracking error was taken (None when none was)."""
+        """A measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t).
+
+        ``held`` the point (m) the reference now holds when it ended a measurement loss (else
+        None); ``t`` the path time at which its tracking error was taken (None when none was).
+        """
         self.measured = np.array([x, y])
         if self._rehold:
             self._rehold = False
             return self.hold(self.measured, now, hold_time).position_xy(0.0), None
         trajectory = self.trajectory
-        if trajectory is None or self._first_reference:  # idle, or t0 not final before the first tick
+        # idle, or t0 not final before the first tick
+        if trajectory is None or self._first_reference:
             return None, None
         t = (stamp if abs(stamp - now) <= STAMP_WINDOW else now) - self.t0
         if t >= 0.0:
@@ -209,7 +227,10 @@ class PathFollower:
         return None, t
 
     def _measurement_lost(self, now: float, timeout: float) -> float:
-        """Seconds without joint_states if more than ``timeout`` (0: never) while a path runs, else 0."""
+        """Seconds without joint_states if more than ``timeout`` (0: never) while a path runs.
+
+        Else 0.
+        """
         if self.joint_states != self._joint_states_seen:
             self._joint_states_seen = self.joint_states
             self._measured_at = now
@@ -253,8 +274,10 @@ class PathFollower:
         t = now - self.t0
         late = 0.0
         if self._first_reference and t < 0.0 and not self._splice:
-            self._ticked_before_start = True  # before t0: the start point; wait for the first tick after it
-        elif self._first_reference:  # the path's first tick at or after t0 (a splice: its first tick)
+            # before t0: the start point; wait for the first tick after it
+            self._ticked_before_start = True
+        # the path's first tick at or after t0 (a splice: its first tick)
+        elif self._first_reference:
             self._first_reference = False
             if not self._splice and t > (START_TOLERANCE if self._ticked_before_start else 0.0):
                 # the lead was too short, the /clock lagged, or the process stalled between a tick

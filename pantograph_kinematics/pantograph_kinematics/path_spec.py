@@ -65,9 +65,12 @@ def _within(name: str, xy: Sequence[float], bound: float) -> None:
 
 
 def _check_duration(request: PathRequest, start: np.ndarray, limits: PathLimits, sample_period: float) -> None:
-    """Refuse, before sampling, a request whose trajectory would have more than MAX_SAMPLES
-    samples (a lower bound of its duration: the path length at the speed limit, or the time its
-    revolutions or stamps take), naming the field that makes it so long."""
+    """Refuse, before sampling.
+
+    A request whose trajectory would have more than MAX_SAMPLES samples (a lower bound of its
+    duration: the path length at the speed limit, or the time its revolutions or stamps take),
+    naming the field that makes it so long.
+    """
     shape = request.shape
     if shape in ("circle", "lissajous"):
         rate = request.angular_rate or 1.25

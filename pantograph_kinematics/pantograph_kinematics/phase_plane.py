@@ -1,6 +1,8 @@
-"""The phase-plane grid of the feed planner (issue 17 item 2): grid points in s per planned
-curve, the curves' derivatives on it, and the bounds the joints' voltage model puts on
-(s'', s'^2) at each point, with the exact root helpers of the backward and forward passes.
+"""The phase-plane grid of the feed planner (issue 17 item 2).
+
+Grid points in s per planned curve, the curves' derivatives on it, and the bounds the joints'
+voltage model puts on (s'', s'^2) at each point, with the exact root helpers of the backward and
+forward passes.
 
 Model (report 4.3, :class:`pantograph_common.model.JointModel`): tau q_ddot + q_dot = K u per
 joint. Pure Python/numpy, no ROS import. Units: m, m/s, m/s^2, rad, V, s.
@@ -68,7 +70,8 @@ def _eval_curves(pieces, seg_idx, s_loc):
 def _bounds(p: np.ndarray, pp: np.ndarray, joints, U: float, ds: float):
     """Per point and joint: tau (s) and the bounds [lo, hi] (V times K) on
     tau (p s'' + pp s'^2) + p s' that keep |u| <= U for every friction level in [0, dead_zone]
-    (the friction's sign is the joint velocity's where it cannot change within ``ds``)."""
+    (the friction's sign is the joint velocity's where it cannot change within ``ds``).
+    """
     K = np.array([j.gain for j in joints])
     tau = np.array([j.time_constant for j in joints])
     f = np.array([j.dead_zone for j in joints])
@@ -83,8 +86,10 @@ def _bounds(p: np.ndarray, pp: np.ndarray, joints, U: float, ds: float):
 
 
 def _first_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Smallest r >= 0 at which a r^2 + b r + c turns positive, given c <= 0 (feasible at
-    r = 0); inf where it stays <= 0 for all r >= 0 (vectorised, cancellation-free forms)."""
+    """Smallest r >= 0 at which a r^2 + b r + c turns positive, given c <= 0 (feasible at r = 0).
+
+    Inf where it stays <= 0 for all r >= 0 (vectorised, cancellation-free forms).
+    """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         disc = b * b - 4.0 * a * c
         sq = np.sqrt(np.maximum(disc, 0.0))
@@ -102,11 +107,13 @@ def _first_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 
 def _largest_controllable(target, two_ds, tau, zlo, zx, xmax) -> float:
-    """Largest x in [0, xmax] with x + two_ds a_lo(x) <= target, where
-    a_lo = max_j (zlo_j + zx_j x - sqrt x) / tau_j.
+    """Largest x in [0, xmax] with x + two_ds a_lo(x) <= target.
+
+    Where a_lo = max_j (zlo_j + zx_j x - sqrt x) / tau_j.
 
     Each h_j(x) = x + (two_ds/tau_j)(zlo_j + zx_j x - sqrt x) is convex with h_j(0) <= target,
-    so the answer is the smallest of the upper roots of h_j = target (a quadratic in sqrt x)."""
+    so the answer is the smallest of the upper roots of h_j = target (a quadratic in sqrt x).
+    """
     best = xmax
     for j in (0, 1):
         c_ = two_ds / tau[j]

@@ -116,16 +116,19 @@ def _largest_square(linkage, limits, resolution: float) -> Square:
 
 def largest_safe_square(workspace: Optional[Workspace] = None, resolution: float = 1e-3) -> Square:
     """The largest axis-aligned square (to about ``resolution`` m in position, 2 um in size)
-    whose border lies in the safe workspace, its border checked at 0.2 mm."""
+    whose border lies in the safe workspace, its border checked at 0.2 mm.
+    """
     ws = workspace or Workspace()
     return _largest_square(ws.linkage, ws.limits, float(resolution))
 
 
 @dataclass(frozen=True)
 class Placement:
-    """How to place a job (see the module docstring): ``mode`` fit / center / explicit;
+    """How to place a job (see the module docstring): ``mode`` fit / center / explicit.
+
     ``scale`` (center, explicit); ``rotation`` rad; ``translation`` m (explicit); ``margin`` m
-    (fit: kept free inside the square on each side)."""
+    (fit: kept free inside the square on each side).
+    """
 
     mode: str = "fit"
     scale: float = 1.0
@@ -149,7 +152,8 @@ class Placement:
 @dataclass(frozen=True)
 class PlacedJob:
     """A job in the workspace frame and the transform that put it there
-    (p_workspace = scale R(rotation) p_job + translation)."""
+    (p_workspace = scale R(rotation) p_job + translation).
+    """
 
     job: Job
     scale: float
@@ -161,7 +165,8 @@ class PlacedJob:
 def check_job(job: Job, workspace: Optional[Workspace] = None, spacing: float = 2e-4) -> None:
     """Raise :class:`JobError` (with ``constraint``) if any motion of ``job`` leaves the safe
     workspace, checked at points ``spacing`` m apart; the error names the line or element of the
-    first sample outside."""
+    first sample outside.
+    """
     ws = workspace or Workspace()
     if job.length / spacing > MAX_CHECK_SAMPLES:
         raise JobError(None, f"job is {job.length:.3f} m long, too long to check at {spacing * 1e3:g} mm "
@@ -190,8 +195,10 @@ def _margin(v) -> str:
 
 def place_job(job: Job, workspace: Optional[Workspace] = None, placement: Optional[Placement] = None,
               spacing: float = 2e-4) -> PlacedJob:
-    """``job`` placed in the workspace as ``placement`` says and checked along its path;
-    :class:`JobError` if it does not fit (nothing is returned then)."""
+    """``job`` placed in the workspace as ``placement`` says and checked along its path.
+
+    :class:`JobError` if it does not fit (nothing is returned then).
+    """
     ws = workspace or Workspace()
     pl = placement or Placement()
     square = largest_safe_square(ws)

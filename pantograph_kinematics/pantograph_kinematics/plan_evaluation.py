@@ -20,7 +20,8 @@ from .phase_plane import _check_model
 def joint_voltages(plan_or_traj, times, model=None, friction_level: Optional[Sequence[float]] = None) -> np.ndarray:
     """The commands u (N, 2) V that the model needs to follow the plan's trajectory at ``times``
     (s): u_j = (tau qdd_j + qd_j) / K + sign(qd_j) f_j with f_j = ``friction_level`` (V per joint;
-    default each joint's dead zone, the friction curve's largest value)."""
+    default each joint's dead zone, the friction curve's largest value).
+    """
     traj = plan_or_traj.trajectory if isinstance(plan_or_traj, JobPlan) else plan_or_traj
     joints = _check_model(model if model is not None else PlantModel())
     smp = traj.sample_many(times)
@@ -31,9 +32,11 @@ def joint_voltages(plan_or_traj, times, model=None, friction_level: Optional[Seq
 
 
 def contour_error(points, job: Job, *, tool_down_only: bool = False, chunk: int = 4096) -> np.ndarray:
-    """Distance (m), shape (N,), from each point (N, 2) m to the programmed path of ``job``: the
-    nearest point on any of its lines and exact arcs (``tool_down_only``: the drawn motions
-    only). Vectorised over points; memory O(chunk)."""
+    """Distance (m), shape (N,), from each point (N, 2) m to the programmed path of ``job``.
+
+    The nearest point on any of its lines and exact arcs (``tool_down_only``: the drawn motions
+    only). Vectorised over points; memory O(chunk).
+    """
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"points must have shape (N, 2), got {pts.shape}")

@@ -1,5 +1,7 @@
-"""The curves a CNC job is planned along (issue 17 item 2): the job's lines and exact arcs in
-order, with corner blends and G64 Q merging, and the planned motion as one trajectory segment.
+"""The curves a CNC job is planned along (issue 17 item 2).
+
+The job's lines and exact arcs in order, with corner blends and G64 Q merging, and the planned
+motion as one trajectory segment.
 
 Corners (job.Blend): a corner that is not tangent-continuous between two lines of G64 P is
 rounded by a tangent circular arc whose distance from the corner is <= P (P None: the
@@ -27,8 +29,10 @@ TANGENT_TOLERANCE = 1e-6
 
 @dataclass
 class _Piece:
-    """One planned curve: a line or arc (paths.curves), the job item it comes from, its feed
-    bound (m/s, inf for rapids), and whether the plan must stop at its end."""
+    """One planned curve: a line or arc (paths.curves), the job item it comes from.
+
+    Its feed bound (m/s, inf for rapids), and whether the plan must stop at its end.
+    """
 
     curve: object
     item: int
@@ -132,7 +136,8 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
             if p <= 0.0 or theta >= math.pi - 1e-6:
                 continue
             half = 0.5 * theta
-            # radius whose arc midpoint is p from the corner; tangent points within half of each line
+            # radius whose arc midpoint is p from the corner; tangent points within half of each
+            # line
             R = p / (1.0 / math.cos(half) - 1.0)
             d = R * math.tan(half)
             la = float(np.hypot(*(ends[k] - starts[k])))
@@ -181,11 +186,14 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
 
 
 class _PlannedSegment:
-    """The whole planned motion as one trajectory segment: constant-s'' phases over the job's
-    exact lines and arcs (and dwells at rest). Phase k starts at ``t0[k]`` (s) on piece
-    ``piece[k]`` at arc length ``s0[k]`` (m) with speed ``v0[k]`` (m/s) and s'' ``a[k]``
-    (m/s^2). Pieces: ``kind`` 0 line (``p0`` + s ``u``) or 1 arc (``center``, ``radius``, angle
-    ``phi0`` + ``sign`` s / radius). Vectorised over times; :meth:`position_at` in Python floats."""
+    """The whole planned motion as one trajectory segment.
+
+    Constant-s'' phases over the job's exact lines and arcs (and dwells at rest). Phase k starts at
+    ``t0[k]`` (s) on piece ``piece[k]`` at arc length ``s0[k]`` (m) with speed ``v0[k]`` (m/s) and
+    s'' ``a[k]`` (m/s^2). Pieces: ``kind`` 0 line (``p0`` + s ``u``) or 1 arc (``center``,
+    ``radius``, angle ``phi0`` + ``sign`` s / radius). Vectorised over times; :meth:`position_at`
+    in Python floats.
+    """
 
     def __init__(self, curves, t0, piece, s0, v0, a, lengths, duration):
         self.duration = float(duration)

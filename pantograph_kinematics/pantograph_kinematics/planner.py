@@ -68,7 +68,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     ``sample_period`` s go to the :class:`Trajectory`. Where the bound fails at an interval's
     end after the passes, the faster node's bound is multiplied by ``refine_factor`` and the
     passes rerun, at most ``max_refinements`` times. Raises ValueError / JobError for bad
-    arguments, an empty job, a path through a singular configuration, or a bound not kept."""
+    arguments, an empty job, a path through a singular configuration, or a bound not kept.
+    """
     if model is None:
         model = PlantModel()
     joints = _check_model(model)
@@ -214,7 +215,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         return True
 
     def passes(nm):
-        # backward pass: controllable sets K_k (largest x at node k from which the end is reachable)
+        # backward pass: controllable sets K_k (largest x at node k from which the end is
+        # reachable)
         Kc = [0.0] * (n_int + 1)
         Kc[n_int] = nm[n_int]
         for k in range(n_int - 1, -1, -1):
@@ -241,7 +243,8 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
             xn = x[k] + two_ds * a
             if xn > 0.0 and not right_ok(k, a, xn):
                 # not admissible at the right node: the largest admissible a below (a scan of
-                # [a_floor, a], then bisection between the first admissible value and the one above)
+                # [a_floor, a], then bisection between the first admissible value and the one
+                # above)
                 a_floor = max(a_lo, -x[k] / two_ds)
                 prev = a
                 found = None
@@ -269,11 +272,14 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         return np.array(x), np.array(acc)
 
     def envelope_time(nm) -> float:
-        """The plan's lower bound on the cycle time: the time along E(s), an upper bound of every
-        feasible s'^2 -- the maximum velocity curve with the feed bound (nm, zero at the stops),
-        and the reach forward from each stop (backward to each stop) under the largest (smallest)
-        s'' the voltage allows at either end of each interval, for s'^2 at both ends of the step
-        (the comparison principle: a profile that touched E would have to grow faster than E)."""
+        """The plan's lower bound on the cycle time.
+
+        The time along E(s), an upper bound of every feasible s'^2 -- the maximum velocity curve
+        with the feed bound (nm, zero at the stops), and the reach forward from each stop (backward
+        to each stop) under the largest (smallest) s'' the voltage allows at either end of each
+        interval, for s'^2 at both ends of the step (the comparison principle: a profile that
+        touched E would have to grow faster than E).
+        """
         fwd = list(nm)
         for k in range(n_int):
             e = fwd[k]

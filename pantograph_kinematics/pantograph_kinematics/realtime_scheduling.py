@@ -47,7 +47,8 @@ BUDGET_REMEDY = ("run the loop's nodes as separate processes (bringup --processe
 
 def realtime_budget(proc: str = "/proc/sys/kernel") -> float | None:
     """The share of each CPU that real-time threads may take per period (``sched_rt_runtime_us``
-    / ``sched_rt_period_us``, 0.95 by default); None when unlimited (-1) or unknown."""
+    / ``sched_rt_period_us``, 0.95 by default); None when unlimited (-1) or unknown.
+    """
     try:
         with open(f"{proc}/sched_rt_runtime_us") as f:
             runtime = int(f.read())
@@ -59,9 +60,11 @@ def realtime_budget(proc: str = "/proc/sys/kernel") -> float | None:
 
 
 class BudgetWatch:
-    """Whether a SCHED_FIFO process stays short of the kernel's real-time budget: fed the process's
-    CPU time and a monotonic time [s], it measures the CPU share (in CPUs) over each ``window``
-    [s] and reports the first window above ``margin`` x ``budget``."""
+    """Whether a SCHED_FIFO process stays short of the kernel's real-time budget.
+
+    Fed the process's CPU time and a monotonic time [s], it measures the CPU share (in CPUs) over
+    each ``window`` [s] and reports the first window above ``margin`` x ``budget``.
+    """
 
     def __init__(self, budget: float, margin: float = BUDGET_MARGIN, window: float = 1.0) -> None:
         self.limit = margin * budget
@@ -73,8 +76,10 @@ class BudgetWatch:
         return self._start is None or wall - self._start[1] >= self.window
 
     def update(self, cpu: float, wall: float) -> float | None:
-        """The CPU share of the window that ended at ``wall`` when above the limit, else None
-        (also while the window runs)."""
+        """The CPU share of the window that ended at ``wall`` when above the limit.
+
+        Else None (also while the window runs).
+        """
         if self._start is None:
             self._start = (cpu, wall)
             return None
@@ -115,7 +120,8 @@ class Scheduling:
 
     def give_up(self, share: float, budget: float) -> Scheduling:
         """Back to the normal scheduler (every thread) for taking ``share`` CPUs over a second
-        against the kernel's ``budget``; the outcome."""
+        against the kernel's ``budget``; the outcome.
+        """
         set_normal()
         why = (f"the process took {share:.2f} of a CPU over 1 s, beyond {BUDGET_MARGIN:.0%} of the kernel's "
                f"real-time budget ({budget:.0%} of each CPU), where the kernel would stop every real-time "
@@ -143,7 +149,8 @@ def set_fifo_priority(priority: int, threads: Iterable[int] | None = None) -> Sc
     """SCHED_FIFO at ``priority`` for ``threads`` (default: every thread of this process).
 
     All or nothing: if any thread is refused, those already set go back to the normal scheduler,
-    so the process never runs half real-time. A thread that ended meanwhile is skipped."""
+    so the process never runs half real-time. A thread that ended meanwhile is skipped.
+    """
     priority = check_priority(priority)
     if priority == 0:
         return Scheduling(0, False)

@@ -47,7 +47,8 @@ def _mm(value: float) -> str:
 
 def write_figure(path: str, job, drawn, times, errors, title: str) -> None:
     """The programmed path of ``job`` (tool down solid, travels dashed) against the ``drawn``
-    points (N, 2) m, and the contour error (m) over ``times`` (s)."""
+    points (N, 2) m, and the contour error (m) over ``times`` (s).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -102,8 +103,10 @@ def main(argv: list[str] | None = None) -> int:
 
     from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)  # Ctrl-C: KeyboardInterrupt, a cancel
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started with SIGINT ignored (a script's &)
+    # Ctrl-C: KeyboardInterrupt, a cancel
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    # also when started with SIGINT ignored (a script's &)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     node = rclpy.create_node("run_job", namespace=NAMESPACE)
     drawn: list = []
     stamps: list = []

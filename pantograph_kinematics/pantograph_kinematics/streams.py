@@ -1,5 +1,6 @@
-"""Pure helpers of the ik node's streams (no ROS): feed-forward from a reference stream, and
-decimation of a stream by its stamps.
+"""Pure helpers of the ik node's streams (no ROS).
+
+Feed-forward from a reference stream, and decimation of a stream by its stamps.
 
 - :class:`JointFeedForward`: joint velocity and acceleration (rad/s, rad/s^2) at the stamp of each
   joint reference, from the last three references of the stream (the ik node's
@@ -58,7 +59,8 @@ class JointFeedForward:
     """
 
     def __init__(self, max_step_gap: float = 0.01, max_joint_speed: float = 20.0) -> None:
-        self._history: list[Tuple[float, float, float]] = []  # (t, theta_a, theta_b) of the last references
+        # (t, theta_a, theta_b) of the last references
+        self._history: list[Tuple[float, float, float]] = []
         self.configure(max_step_gap, max_joint_speed)
 
     def configure(self, max_step_gap: float, max_joint_speed: float) -> None:
@@ -106,8 +108,9 @@ class JointFeedForward:
 
 
 class TimedPath:
-    """A timed end-effector path (pose stamps in s, positions in m), linearly interpolated and
-    held at its end points, and the joint feed-forward along it.
+    """A timed end-effector path (pose stamps in s, positions in m).
+
+    Linearly interpolated and held at its end points, and the joint feed-forward along it.
 
     :meth:`feedforward` gives the joint velocity and acceleration at time t by central
     differences of the IK over one pose spacing h on either side:
@@ -149,13 +152,16 @@ class TimedPath:
     def follows(self, t: float, x: float, y: float) -> bool:
         """Whether the reference (x, y) m stamped t s is where the path is at t (within
         ``tolerance`` on each axis): a path whose start came late (its stamps ahead of the stream
-        until the generator republishes it) or a reference held elsewhere does not."""
+        until the generator republishes it) or a reference held elsewhere does not.
+        """
         px, py = self.position(t)
         return abs(px - x) <= self.tolerance and abs(py - y) <= self.tolerance
 
     def feedforward(self, t: float, x: float, y: float) -> Optional[Tuple[float, float, float, float]]:
-        """(va, vb, aa, ab) rad/s, rad/s^2 at time t for the reference (x, y) m; None when the
-        reference is not on the path at t (or the IK fails near it)."""
+        """(va, vb, aa, ab) rad/s, rad/s^2 at time t for the reference (x, y) m.
+
+        None when the reference is not on the path at t (or the IK fails near it).
+        """
         if not self.follows(t, x, y):
             return None
         px, py = self.position(t)
@@ -190,8 +196,10 @@ class StampDecimator:
         self._previous: Optional[Number] = None  # the last stamp offered
 
     def configure(self, period: Optional[Number]) -> None:
-        """Set the period (the stamps' unit; 0 or None = every message); ValueError if negative
-        or not finite, nothing changed then."""
+        """Set the period (the stamps' unit; 0 or None = every message).
+
+        ValueError if negative or not finite, nothing changed then.
+        """
         if period is None:
             period = 0
         if isinstance(period, bool) or not isinstance(period, (int, float)) or not math.isfinite(period) or period < 0:

@@ -7,9 +7,11 @@ __all__ = ["plain"]
 def plain(value):
     """``value`` with numpy scalars and arrays (also inside lists and tuples) as plain Python
     numbers and lists, for text a person reads: ``[0.1, 0.1]``, not ``[np.float64(0.1), ...]``
-    (numpy 2's repr), in service replies, refusals and log lines."""
+    (numpy 2's repr), in service replies, refusals and log lines.
+    """
     if hasattr(value, "tolist"):  # numpy arrays and scalars
         return value.tolist()
-    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":  # also array.array (message fields)
+    # also array.array (message fields)
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
         return [plain(v) for v in value]
     return value

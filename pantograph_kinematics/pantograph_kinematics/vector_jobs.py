@@ -57,9 +57,11 @@ _JOIN = 1e-7  # m: figures whose ends are closer are drawn without lifting the t
 
 @dataclass(frozen=True)
 class VectorOptions:
-    """``feed`` (m/s, default 0.025 = F1500 mm/min) of the drawn motions; ``blend`` their
-    path-control mode; ``tolerance`` (m) of the flattening; ``ppi`` of an SVG px;
-    ``dxf_unitless`` (m per drawing unit) when a DXF has no $INSUNITS."""
+    """``feed`` (m/s, default 0.025 = F1500 mm/min) of the drawn motions.
+
+    ``blend`` their path-control mode; ``tolerance`` (m) of the flattening; ``ppi`` of an SVG px;
+    ``dxf_unitless`` (m per drawing unit) when a DXF has no $INSUNITS.
+    """
 
     feed: float = 0.025
     blend: Blend = BLEND
@@ -80,7 +82,8 @@ class VectorOptions:
 def flatten_cubic(p0, p1, p2, p3, tolerance: float, _depth: int = 0) -> List[Point]:
     """Points (after ``p0``, ending with ``p3``) of lines within ``tolerance`` of the cubic
     Bezier p0..p3 (de Casteljau subdivision until both inner control points are within the
-    tolerance of the chord; the curve lies in the control points' convex hull)."""
+    tolerance of the chord; the curve lies in the control points' convex hull).
+    """
     p0, p1, p2, p3 = (np.asarray(p, dtype=float) for p in (p0, p1, p2, p3))
     chord = p3 - p0
     L = math.hypot(chord[0], chord[1])
@@ -104,7 +107,8 @@ def ellipse_steps(sigma_max: float, sigma_min: float, sweep_t: float, tolerance:
     """Number of equal parameter steps over ``sweep_t`` (rad of the ellipse parameter) whose
     chords stay within ``tolerance`` of an ellipse with semi-axes sigma_max >= sigma_min: each
     chord is at most sigma_max dt long and deviates at most chord^2 / (8 rho_min),
-    rho_min = sigma_min^2 / sigma_max."""
+    rho_min = sigma_min^2 / sigma_max.
+    """
     rho_min = sigma_min * sigma_min / sigma_max
     max_chord = math.sqrt(8.0 * tolerance * rho_min)
     return max(1, int(math.ceil(sigma_max * abs(sweep_t) / max_chord)))
@@ -183,8 +187,10 @@ def _arc_dir(center, a, b, mid) -> bool:
 # SVG
 
 def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> Job:
-    """An SVG document (str or bytes) as a :class:`Job`, or :class:`JobError` naming the
-    element (or the line and column of malformed XML)."""
+    """An SVG document (str or bytes) as a :class:`Job`.
+
+    Or :class:`JobError` naming the element (or the line and column of malformed XML).
+    """
     import svgelements as se  # imported here: only SVG jobs need it
     from xml.etree.ElementTree import ParseError
 

@@ -1,5 +1,6 @@
-"""Safe workspace of the pantograph (report section 3, with the DESIGN section 6 errata); its
-limits and violations are :mod:`.workspace_limits`' (re-exported here).
+"""Safe workspace of the pantograph (report section 3, with the DESIGN section 6 errata).
+
+Its limits and violations are :mod:`.workspace_limits`' (re-exported here).
 
 Pure Python/numpy, no ROS import. Angles in rad, lengths in m.
 
@@ -164,7 +165,7 @@ class Workspace:
         }
 
     def _masks(self, qty: Dict[str, np.ndarray]) -> Dict[str, Tuple[np.ndarray, np.ndarray, float]]:
-        """constraint -> (fail mask, value array, limit)."""
+        """Constraint -> (fail mask, value array, limit)."""
         lim = self._limits
         out: Dict[str, Tuple[np.ndarray, np.ndarray, float]] = {}
         finite = qty["finite"]
@@ -240,8 +241,10 @@ class Workspace:
             raise ValueError(f"{what} must be two real numbers, got {x!r}, {y!r}") from exc
 
     def _scalar_ok(self, x: float, y: float) -> bool:
-        """Fast scalar test (math module, a few microseconds) for the common all-safe case;
-        anything that fails is re-evaluated by the array code, which words the violations."""
+        """Fast scalar test (math module, a few microseconds) for the common all-safe case.
+
+        Anything that fails is re-evaluated by the array code, which words the violations.
+        """
         if not (math.isfinite(x) and math.isfinite(y)):
             return False
         L = self._linkage.bar_length
@@ -269,7 +272,8 @@ class Workspace:
         """Violations for one pair of servo angles (rad); empty list = safe configuration.
 
         Also catches angles that cannot close the linkage (``unreachable``) and the other
-        assembly modes (negative signed lambda or alpha)."""
+        assembly modes (negative signed lambda or alpha).
+        """
         ta, tb = self._point_args(theta_a, theta_b, "check_joints: theta_a, theta_b")
         if self._scalar_joints_ok(ta, tb):
             return []
@@ -282,7 +286,8 @@ class Workspace:
         The joint-space twin of :meth:`_scalar_ok`, hand-written because the driver's workspace
         guard calls :meth:`check_joints` every tick (at 1 kHz) and numpy's per-call overhead on
         one sample dominated the tick (measured in bench/). False: the array code decides and
-        words the violation. Signed angles as in :func:`angles_from_points`."""
+        words the violation. Signed angles as in :func:`angles_from_points`.
+        """
         if not (math.isfinite(ta) and math.isfinite(tb)):
             return False
         x, y = forward_kinematics(ta, tb, self._linkage, nan_on_invalid=True)
@@ -321,7 +326,8 @@ class Workspace:
 
         One :class:`Violation` per failed constraint, for its *first* failing sample, with
         the number of failing samples in ``count``. If ``times`` (N,) in s is given, the
-        messages also give the time of that sample."""
+        messages also give the time of that sample.
+        """
         arr = self._path_array(xy, "check_path: xy")
         t = None
         if times is not None:
@@ -365,8 +371,11 @@ class Workspace:
         return not self.check_point(x, y)
 
     def margins(self, x: object, y: object) -> Dict[str, np.ndarray]:
-        """Signed margin (rad) of every angle constraint at points (m): > 0 inside, < 0
-        violated, NaN where unreachable / not finite. Handy for plots and for choosing shapes."""
+        """Signed margin (rad) of every angle constraint at points (m).
+
+        > 0 inside, < 0 violated, NaN where unreachable / not finite. Handy for plots and for
+        choosing shapes.
+        """
         xa, ya = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
         qty = self._quantities_from_xy(xa, ya)
         out: Dict[str, np.ndarray] = {}
@@ -385,7 +394,8 @@ class Workspace:
     def grid(self, resolution: float = 1e-3) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sample a box containing everything reachable with spacing ``resolution`` (m).
 
-        Returns (X, Y, inside) meshgrid arrays. For plots and brute-force checks."""
+        Returns (X, Y, inside) meshgrid arrays. For plots and brute-force checks.
+        """
         if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
             raise ValueError(f"resolution must be a positive length in m, got {resolution!r}")
         L = self._linkage.bar_length
@@ -403,7 +413,8 @@ def home_pose(linkage: Linkage = DEFAULT_LINKAGE) -> Tuple[Tuple[float, float], 
 def report_test_points() -> np.ndarray:
     """The three end-effector targets of report 5.4, (5.5, 2), (3, 3), (2, 4) in, in m, (3, 2).
 
-    They are given in the report's frame (origin at servo A), independent of L_b."""
+    They are given in the report's frame (origin at servo A), independent of L_b.
+    """
     return np.array([(5.5, 2.0), (3.0, 3.0), (2.0, 4.0)]) * 0.0254
 
 

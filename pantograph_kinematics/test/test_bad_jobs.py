@@ -1,5 +1,8 @@
-"""Bad jobs (issue 17 item 6): a clear error with line and column (or element), and nothing
-returned -- from files, through the one entry point :func:`load_placed_job`."""
+"""Bad jobs (issue 17 item 6).
+
+A clear error with line and column (or element), and nothing returned -- from files, through the
+one entry point :func:`load_placed_job`.
+"""
 
 import os
 

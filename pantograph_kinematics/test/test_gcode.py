@@ -46,7 +46,8 @@ def test_lines_modal_words_feed_and_units():
     assert job.start == (0.0, 0.0)
     np.testing.assert_allclose([m[0].end, m[1].end, m[2].end, m[3].end],
                                [(0.010, 0), (0.010, 0.005), (0.010, 0.020), (0, 0)], atol=1e-15)
-    assert m[1].feed == pytest.approx(0.010) and m[2].feed == pytest.approx(0.010)  # 600 mm/min = 10 mm/s
+    # 600 mm/min = 10 mm/s
+    assert m[1].feed == pytest.approx(0.010) and m[2].feed == pytest.approx(0.010)
     assert not m[2].rapid and m[3].rapid and m[3].feed is None
     assert [x.source.line for x in m] == [2, 3, 4, 5]  # the modal lines are not dropped
 

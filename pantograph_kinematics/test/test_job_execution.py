@@ -1,6 +1,8 @@
-"""The pure core of the execute_job action (issue 17 items 3, 4): goal checks, the stop along the
-path and the resume (on the programmed path, continuous, within the voltage bound), program
-stops, tool events, and the measured figures. No ROS."""
+"""The pure core of the execute_job action (issue 17 items 3, 4).
+
+Goal checks, the stop along the path and the resume (on the programmed path, continuous, within the
+voltage bound), program stops, tool events, and the measured figures. No ROS.
+"""
 
 import math
 import pathlib
@@ -72,9 +74,11 @@ def test_stop_decelerates_on_the_path_from_where_it_is(star, t_cancel):
     assert np.hypot(*tr.sample(tr.duration).xy_velocity) < 1e-9  # at rest at the end
     t = np.linspace(0.0, tr.duration, 400)
     s = tr.sample_many(t)
-    assert np.max(contour_error(s.xy, star.job)) <= plan.corner_deviation + 1e-9  # on the programmed path
+    # on the programmed path
+    assert np.max(contour_error(s.xy, star.job)) <= plan.corner_deviation + 1e-9
     speed = np.hypot(*s.xy_velocity.T)
-    assert np.all(np.diff(speed) <= 1e-9 + 1e-3 * speed[:-1])  # slows down, never up (straight edges)
+    # slows down, never up (straight edges)
+    assert np.all(np.diff(speed) <= 1e-9 + 1e-3 * speed[:-1])
     u = joint_voltages(tr, t)
     assert np.max(np.abs(u)) <= plan.voltage_bound + RAMP_VOLTAGE_TOLERANCE
     assert tr.duration <= 0.1  # the plan runs at F, far below the voltage limit: a short ramp
@@ -163,7 +167,8 @@ def test_the_tool_goes_down_only_after_an_in_position_wait():
     first = ex.first_phase()
     assert [(e.output, e.on) for e in ex.due_events(first.tmap.tau_max)] == [("pen", True), ("pen", False)]
     assert ex.next_phase(first) == (None, "settle")
-    np.testing.assert_allclose(ex.rest_point(down[1]), prep.job.motions[1].end, atol=1e-9)  # after the travel
+    # after the travel
+    np.testing.assert_allclose(ex.rest_point(down[1]), prep.job.motions[1].end, atol=1e-9)
     assert ex.due_events(down[1]) == []  # held until the wait is over
     second = ex.resume(down[1])
     assert second.kind == "run" and second.tmap.tau_min == down[1]

@@ -1,5 +1,8 @@
-"""One CNC job's run as the execute_job action drives it (job_run, no ROS): the in-position wait
-before the tool goes down, program stops, a pause, a cancel, and the result's figures."""
+"""One CNC job's run as the execute_job action drives it (job_run, no ROS).
+
+The in-position wait before the tool goes down, program stops, a pause, a cancel, and the result's
+figures.
+"""
 import math
 
 import pytest

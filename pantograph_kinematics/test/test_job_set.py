@@ -1,5 +1,8 @@
-"""The shipped test set of jobs (pantograph_kinematics/jobs, issue 17 item 5): each parsed,
-placed and checked against hand-computed geometry (end points, arc centres and sweeps, lengths)."""
+"""The shipped test set of jobs (pantograph_kinematics/jobs, issue 17 item 5).
+
+Each parsed, placed and checked against hand-computed geometry (end points, arc centres and sweeps,
+lengths).
+"""
 
 import math
 from pathlib import Path
@@ -94,7 +97,8 @@ def test_arcs_both_forms():
 def test_text_in_inches_and_mm():
     job = load_job(str(JOBS / "text.ngc"))
     c1, n1, n2, n3, c2 = drawn(job)
-    assert isinstance(c1, Arc) and c1.center == pytest.approx((0.4 * IN, 0.4 * IN), abs=1e-6)  # 5-decimal end points
+    # 5-decimal end points
+    assert isinstance(c1, Arc) and c1.center == pytest.approx((0.4 * IN, 0.4 * IN), abs=1e-6)
     assert c1.radius == pytest.approx(0.4 * IN, rel=1e-5) and c1.sweep == pytest.approx(-1.5 * math.pi, abs=1e-4)
     assert c1.feed == pytest.approx(60 * IN / 60)
     assert c1.blend.p == pytest.approx(0.004 * IN)
@@ -121,7 +125,8 @@ def test_svg_logo():
     assert sum(m.length for m in frame) == pytest.approx((2 * 96 + 2 * 56 + 2 * math.pi * 8) * k, rel=REL)
     wave_arc = next(m for m in by["'wave'"] if isinstance(m, Arc))
     assert wave_arc.center == pytest.approx((60 * k, -70 * k), rel=REL) and abs(wave_arc.sweep) == pytest.approx(math.pi)
-    # the heart's vertices lie on its Beziers (translate(80 40) scale(1.5)), within the 0.01 mm tolerance
+    # the heart's vertices lie on its Beziers (translate(80 40) scale(1.5)), within the 0.01 mm
+    # tolerance
     heart = np.array([m.end for m in by["'heart'"] if m.tool_down])
 
     def cubic(p, t):

@@ -22,7 +22,8 @@ def test_a_share_above_the_threshold_over_the_last_window_warns_with_the_figure(
 def test_an_event_in_the_window_warns_and_the_window_tolerates_timer_jitter():
     health = LoopHealth()
     health.judge(0.0, [Event("command watchdog tripped", 0)])
-    verdict = health.judge(0.95, [Event("command watchdog tripped", 2)])  # 5 % early: the same window
+    # 5 % early: the same window
+    verdict = health.judge(0.95, [Event("command watchdog tripped", 2)])
     assert verdict.message == "command watchdog tripped 2 times in the last 0.9 s"
     assert not health.judge(1.9, [Event("command watchdog tripped", 2)]).warn
 

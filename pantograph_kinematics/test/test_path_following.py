@@ -1,6 +1,8 @@
-"""The trajectory generator's reference stream (path_following, no ROS): the start point, the late
-start, the hold after a path's end and a stop, the interruptions (ROS time going back, no
-joint_states) and the tracking error at the measurements' stamps."""
+"""The trajectory generator's reference stream (path_following, no ROS).
+
+The start point, the late start, the hold after a path's end and a stop, the interruptions (ROS
+time going back, no joint_states) and the tracking error at the measurements' stamps.
+"""
 import math
 
 import numpy as np
@@ -58,8 +60,11 @@ def test_a_late_first_tick_moves_t0_but_a_splice_keeps_its_t0():
 
 
 def test_a_stall_between_a_tick_before_t0_and_the_first_after_it_moves_t0_to_that_tick():
-    """Real time: a tick before t0 (the lead), then the process stalls; the first tick after t0
-    comes 116 ms after it. Without the move the reference would jump 116 ms into the path from rest."""
+    """Real time: a tick before t0 (the lead), then the process stalls.
+
+    The first tick after t0 comes 116 ms after it. Without the move the reference would jump 116 ms
+    into the path from rest.
+    """
     f, trajectory = follower_on_a_line()
     assert f.tick(10.0 - 1e-3, 0.0, HOLD).late == 0.0
     tick = f.tick(10.116, 0.0, HOLD)
@@ -104,7 +109,8 @@ def test_no_joint_states_for_the_timeout_holds_where_the_end_effector_was_then_w
 
 def test_the_tracking_error_is_taken_at_the_measurements_stamp_or_now_for_another_time_base():
     f, trajectory = follower_on_a_line()
-    assert f.on_end_effector(*A, stamp=10.0, now=10.0, hold_time=HOLD) == (None, None)  # t0 not final yet
+    # t0 not final yet
+    assert f.on_end_effector(*A, stamp=10.0, now=10.0, hold_time=HOLD) == (None, None)
     f.tick(10.0, 0.0, HOLD)
     t = trajectory.duration / 2
     x, y = trajectory.position_xy(t)
@@ -131,5 +137,6 @@ def test_a_measured_point_outside_the_safe_workspace_is_not_held_the_last_refere
     f.on_end_effector(*outside, stamp=10.1, now=10.1, hold_time=HOLD)
     tick = f.tick(10.7, 0.5, HOLD)
     assert tick.lost and tick.xy == pytest.approx(last) and "outside the safe workspace" in f.interrupted[1]
-    held, _ = f.on_end_effector(*outside, stamp=10.8, now=10.8, hold_time=HOLD)  # measurements back
+    # measurements back
+    held, _ = f.on_end_effector(*outside, stamp=10.8, now=10.8, hold_time=HOLD)
     assert held == pytest.approx(last) and f.tick(10.81, 0.5, HOLD).xy == pytest.approx(last)

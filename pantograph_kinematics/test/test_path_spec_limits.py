@@ -1,5 +1,8 @@
-"""build_trajectory refuses, before sampling anything, requests too long to sample and values far
-beyond the workspace or the motors, naming the field (issue 9, RELIABILITY.md bugs 9 and 10)."""
+"""build_trajectory refuses, before sampling anything.
+
+Requests too long to sample and values far beyond the workspace or the motors, naming the field
+(issue 9, RELIABILITY.md bugs 9 and 10).
+"""
 import pytest
 
 from pantograph_kinematics.kinematics import Linkage

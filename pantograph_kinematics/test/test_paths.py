@@ -58,8 +58,10 @@ def assert_common(tr: Trajectory, limits: PathLimits = LIM, near_limit: bool = T
 
 
 def assert_derivatives_consistent(tr: Trajectory, n: int = 20001):
-    """Velocity is the derivative of position, acceleration of velocity, qdd of qd (central
-    differences; the few samples straddling an acceleration step are excluded)."""
+    """Velocity is the derivative of position, acceleration of velocity.
+
+    Qdd of qd (central differences; the few samples straddling an acceleration step are excluded).
+    """
     t = np.linspace(0.0, tr.duration, n)
     h = t[1] - t[0]
     s = tr.sample_many(t)

@@ -1,5 +1,8 @@
-"""Placing jobs in the safe workspace (issue 17 item 1): largest safe square, fit / center /
-explicit, the check along the sampled path, refusals naming the constraint and the line."""
+"""Placing jobs in the safe workspace (issue 17 item 1).
+
+Largest safe square, fit / center / explicit, the check along the sampled path, refusals naming the
+constraint and the line.
+"""
 
 import math
 

@@ -1,6 +1,9 @@
-"""The job planner (issue 17 item 2): voltage bound along the plan, cycle time against the plan's
-own lower bound, exact stops and blends, feed bound, the trajectory it hands to the stack, and
-the contour-error helper (item 4). Pure core, no ROS."""
+"""The job planner (issue 17 item 2).
+
+Voltage bound along the plan, cycle time against the plan's own lower bound, exact stops and
+blends, feed bound, the trajectory it hands to the stack, and the contour-error helper (item 4).
+Pure core, no ROS.
+"""
 
 import math
 import pathlib
@@ -203,9 +206,11 @@ def test_voltage_constraint_is_active():
 
 
 def _casadi_time(job_curve_points, model, U, n):
-    """Time-optimal rest-to-rest traversal of a sampled path by direct transcription (IPOPT):
-    variables s' at n+1 nodes, s'' constant per interval, the voltage model at both ends of each
-    interval for friction levels 0 and the dead zone."""
+    """Time-optimal rest-to-rest traversal of a sampled path by direct transcription (IPOPT).
+
+    Variables s' at n+1 nodes, s'' constant per interval, the voltage model at both ends of each
+    interval for friction levels 0 and the dead zone.
+    """
     ca = pytest.importorskip("casadi")
     from pantograph_kinematics.differential import joint_references
 
@@ -241,7 +246,8 @@ def test_lower_bound_against_independent_time_optimal_solution(shape):
     """The plan's lower bound and its cycle time against CasADi/IPOPT on the same small path
     (one voltage-limited rapid, rest to rest): optimum x 0.95 <= bound <= optimum x 1.005 (the
     two grids differ: 120 intervals here, 0.5 mm in the plan) and the plan within 2 % of the
-    optimum (measured: bound 2.2 % / 1.4 % below, plan 0.4 % / 0.2 % above, line / arc)."""
+    optimum (measured: bound 2.2 % / 1.4 % below, plan 0.4 % / 0.2 % above, line / arc).
+    """
     c = np.array([0.1778, 0.1778])
     if shape == "line":
         job = _polyline_job(c + np.array([[-0.015, -0.01], [0.015, 0.01]]), EXACT_STOP, rapid=True)

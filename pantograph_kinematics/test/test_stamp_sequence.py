@@ -1,5 +1,8 @@
-"""StampSequence and stamp_ns (node_support): the ordering rules the observer and the controller
-apply to their input stamps (issue 9, RELIABILITY.md bugs 1 and 2)."""
+"""StampSequence and stamp_ns (node_support).
+
+The ordering rules the observer and the controller apply to their input stamps (issue 9,
+RELIABILITY.md bugs 1 and 2).
+"""
 from builtin_interfaces.msg import Time
 
 from pantograph_kinematics.node_support import StampSequence, stamp_ns

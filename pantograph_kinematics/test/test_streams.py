@@ -14,7 +14,7 @@ def feed(ff: JointFeedForward, times, qa, qb):
 
 @pytest.mark.parametrize("rate", [1000.0, 200.0])
 def test_feedforward_is_exact_for_a_quadratic_stream_at_its_stamps(rate):
-    """v and a at the stamp of each reference (not half a step earlier), at 1 kHz and 200 Hz."""
+    """V and a at the stamp of each reference (not half a step earlier), at 1 kHz and 200 Hz."""
     t = 3.0 + np.arange(12) / rate
     qa = 0.1 + 0.4 * (t - 3.0) + 1.5 * (t - 3.0) ** 2
     qb = -0.2 - 0.7 * (t - 3.0) - 0.8 * (t - 3.0) ** 2
@@ -46,7 +46,8 @@ def test_feedforward_gap_old_stamp_and_jump_start_afresh():
     ff = JointFeedForward(max_step_gap=0.01, max_joint_speed=20.0)
     for k in range(3):
         ff.update(1.0 + 0.001 * k, 0.001 * k, 0.0)
-    assert ff.update(1.0 + 0.002 + 0.0101, 0.0, 0.0) == (0.0, 0.0, 0.0, 0.0)  # a gap: a new set point
+    # a gap: a new set point
+    assert ff.update(1.0 + 0.002 + 0.0101, 0.0, 0.0) == (0.0, 0.0, 0.0, 0.0)
     assert ff.update(1.03, 0.0, 0.0) == (0.0, 0.0, 0.0, 0.0)  # and again, 17.9 ms later
     assert ff.update(1.031, 0.001, 0.0)[0] == pytest.approx(1.0)
     assert ff.update(1.031, 0.5, 0.0) == (0.0, 0.0, 0.0, 0.0)  # the same stamp again: afresh
@@ -56,9 +57,12 @@ def test_feedforward_gap_old_stamp_and_jump_start_afresh():
 
 
 def test_a_new_set_point_just_after_another_stream_is_a_jump_not_thousands_of_rad_per_s2():
-    """The main job's next experiment: a hold 7 ms after the previous path's last reference, at a
-    point 0.1 rad away (14 rad/s: under max_joint_speed), implies ~4000 rad/s^2 with the two
-    references before it: a set-point jump, not a feed-forward that throws the arm."""
+    """The main job's next experiment.
+
+    A hold 7 ms after the previous path's last reference, at a point 0.1 rad away (14 rad/s: under
+    max_joint_speed), implies ~4000 rad/s^2 with the two references before it: a set-point jump,
+    not a feed-forward that throws the arm.
+    """
     ff = JointFeedForward(max_step_gap=0.025, max_joint_speed=20.0)
     for k in range(3):
         ff.update(3.39 + 0.005 * k, -0.08 + 0.001 * k, 0.0)

@@ -72,7 +72,8 @@ def test_svg_physical_units_viewbox_and_y_up():
                         'width="100mm" height="50mm" viewBox="0 0 50 25"'))
     lines = [m for m in job.motions if m.tool_down]
     assert lines[0].length == pytest.approx(0.100, rel=REL)  # 50 user units = 100 mm
-    assert lines[1].end[1] == pytest.approx(-0.020, rel=REL)  # y down in SVG -> up in the job, flipped
+    # y down in SVG -> up in the job, flipped
+    assert lines[1].end[1] == pytest.approx(-0.020, rel=REL)
     assert str(lines[0].source) == "element 'l'"
     assert str(lines[1].source) == "element <line> #2"
     # without width/height a user unit is a CSS px
@@ -89,7 +90,8 @@ def test_svg_circle_is_exact_arcs_under_a_similarity_transform():
     for a in arcs:
         assert a.center == pytest.approx((cx, cy), rel=REL)
         assert a.radius == pytest.approx(0.005, rel=REL)
-    assert sum(a.sweep for a in arcs) == pytest.approx(-2 * math.pi)  # SVG's clockwise stays as seen
+    # SVG's clockwise stays as seen
+    assert sum(a.sweep for a in arcs) == pytest.approx(-2 * math.pi)
     assert job.drawn_length == pytest.approx(2 * math.pi * 0.005, rel=REL)
 
 
@@ -136,7 +138,8 @@ def test_svg_figures_get_travels_and_pen_events():
     job = parse_svg(svg('<line x1="0" y1="0" x2="10" y2="0"/><line x1="10" y1="0" x2="10" y2="10"/>'
                         '<line x1="50" y1="0" x2="60" y2="0"/>'), VectorOptions(feed=0.05))
     kinds = [(type(i).__name__, getattr(i, "on", None), getattr(i, "tool_down", None)) for i in job.items]
-    assert kinds == [("ToolEvent", True, None), ("Line", None, True), ("Line", None, True),  # joined, no lift
+    # joined, no lift
+    assert kinds == [("ToolEvent", True, None), ("Line", None, True), ("Line", None, True),
                      ("ToolEvent", False, None), ("Line", None, False), ("ToolEvent", True, None),
                      ("Line", None, True), ("ToolEvent", False, None)]
     travel = job.items[4]
@@ -197,10 +200,12 @@ def test_dxf_lwpolyline_bulges_are_exact_arcs():
     job = parse_dxf(dxf_text(lambda m: m.add_lwpolyline([(0, 0, b), (10, 10, 0), (20, 10, -1.0), (30, 10, 0)],
                                                         format="xyb")))
     q, straight, half = job.motions
-    assert isinstance(q, Arc) and q.center == pytest.approx((0.0, 0.010), abs=1e-12)  # CCW from (0,0) to (10,10)
+    # CCW from (0,0) to (10,10)
+    assert isinstance(q, Arc) and q.center == pytest.approx((0.0, 0.010), abs=1e-12)
     assert q.sweep == pytest.approx(math.pi / 2) and q.radius == pytest.approx(0.010)
     assert isinstance(straight, Line) and straight.length == pytest.approx(0.010)
-    assert isinstance(half, Arc) and half.sweep == pytest.approx(-math.pi)  # negative bulge: clockwise
+    # negative bulge: clockwise
+    assert isinstance(half, Arc) and half.sweep == pytest.approx(-math.pi)
     assert half.center == pytest.approx((0.025, 0.010), abs=1e-12)
 
 

@@ -35,7 +35,7 @@ def _report_ik(x, y, Lb):
 
 
 def _report_alpha_side(ta, tb, x, y, Lb):
-    """alpha by eq. 2 and the side of E relative to C->D (working configuration: left)."""
+    """Alpha by eq. 2 and the side of E relative to C->D (working configuration: left)."""
     cx, cy = Lb * np.cos(ta), Lb * np.sin(ta)
     dx, dy = 2 * Lb - Lb * np.sin(tb), Lb * np.cos(tb)
     with np.errstate(invalid="ignore"):
@@ -45,7 +45,7 @@ def _report_alpha_side(ta, tb, x, y, Lb):
 
 
 def _nanmin0(a, axis=0):
-    """min over axis 0 ignoring NaN (NaN only where every entry is NaN), without warnings."""
+    """Min over axis 0 ignoring NaN (NaN only where every entry is NaN), without warnings."""
     return np.min(np.where(np.isnan(a), np.inf, a), axis=axis)
 
 

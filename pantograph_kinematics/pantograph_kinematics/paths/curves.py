@@ -1,5 +1,6 @@
 """Geometric curves of a path (line, circular arc, parametric shape) and the timed segments
-built from a curve and a time law or from a cubic spline. Units: m, s."""
+built from a curve and a time law or from a cubic spline. Units: m, s.
+"""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ class _Parametric:
     """Curve f(phi) with analytic first and second derivatives (phi is the law's s).
 
     ``point`` (optional): f at one float phi as a pair of Python floats (the same formula in the
-    math module), for :meth:`Trajectory.position_xy`; without it, f is called on a 1-element array."""
+    math module), for :meth:`Trajectory.position_xy`; without it, f is called on a 1-element array.
+    """
 
     def __init__(self, f: Callable, f1: Callable, f2: Callable,
                  point: Optional[Callable[[float], Tuple[float, float]]] = None) -> None:
@@ -110,8 +112,10 @@ class _SplineSegment:
         self._cy = [tuple(col) for col in c[:, :, 1].T.tolist()]
 
     def position_at(self, tau: float) -> Tuple[float, float]:
-        """Position (m) at time tau (s), in Python floats: Horner on the spline's piece (scipy
-        sums the powers instead, so the two agree to rounding)."""
+        """Position (m) at time tau (s), in Python floats.
+
+        Horner on the spline's piece (scipy sums the powers instead, so the two agree to rounding).
+        """
         tau = min(max(tau, 0.0), self.duration)
         x = self._x
         i = min(max(bisect_right(x, tau) - 1, 0), len(self._cx) - 1)

@@ -1,5 +1,8 @@
-"""Trajectory generators: hold, point-to-point, polyline, the report's square (5.5), circle (6.7)
-and Lissajous figure, timed points, concatenation and approach moves. Units: m, m/s, rad, s."""
+"""Trajectory generators.
+
+Hold, point-to-point, polyline, the report's square (5.5), circle (6.7) and Lissajous figure, timed
+points, concatenation and approach moves. Units: m, m/s, rad, s.
+"""
 
 from __future__ import annotations
 
@@ -48,8 +51,11 @@ def point_to_point(
     workspace: Optional[Workspace] = None,
     sample_period: float = 0.01,
 ) -> Trajectory:
-    """Straight line from ``start`` to ``goal`` (m), rest to rest, time-optimal for the limits
-    (trapezoidal speed, or jerk-limited via ruckig when ``limits.max_jerk`` is set)."""
+    """Straight line from ``start`` to ``goal`` (m), rest to rest.
+
+    Time-optimal for the limits (trapezoidal speed, or jerk-limited via ruckig when
+    ``limits.max_jerk`` is set).
+    """
     limits, workspace, sample_period = _setup(limits, workspace, sample_period)
     a = _point(start, "start")
     b = _point(goal, "goal")
@@ -76,7 +82,8 @@ def _blended_segments(points: np.ndarray, limits: PathLimits, blend_radius: floa
     Each arc's tangent points stay within half of each adjacent segment (the radius shrinks
     if needed); a full reversal (cusp) is a stop. Speeds: arcs are run at constant speed
     <= min(v_max, sqrt(a_max R)) (centripetal bound), lines with trapezoids between their
-    end speeds; the end speeds come from the usual forward/backward pass."""
+    end speeds; the end speeds come from the usual forward/backward pass.
+    """
     vmax, amax = limits.max_velocity, limits.max_acceleration
     # drop interior points where the direction does not change
     pts = [points[0]]
@@ -169,7 +176,8 @@ def polyline(
     ``stop_at_corners=True``: straight segments, each rest to rest (the path is exactly the
     polyline). ``False``: corners are rounded by tangent arcs of radius ``blend_radius`` (m,
     reduced where segments are short) and passed without stopping, at a speed the centripetal
-    acceleration allows; reversals still stop. Consecutive duplicate waypoints are ignored."""
+    acceleration allows; reversals still stop. Consecutive duplicate waypoints are ignored.
+    """
     limits, workspace, sample_period = _setup(limits, workspace, sample_period)
     pts = _dedupe(_points(waypoints, "waypoints"))
     if not isinstance(stop_at_corners, (bool, np.bool_)):
@@ -199,7 +207,8 @@ def square(
     """Axis-aligned square of side ``side`` (m; report 5.5 uses 2.5 cm) around ``center``
     (m; default :func:`default_center`), run counter-clockwise ``laps`` times. It starts and
     ends at the middle of the bottom side, so with ``stop_at_corners=False`` every corner is
-    rounded (radius ``blend_radius``) and passed without stopping."""
+    rounded (radius ``blend_radius``) and passed without stopping.
+    """
     limits, workspace, sample_period = _setup(limits, workspace, sample_period)
     c = _point(default_center(workspace.linkage) if center is None else center, "center")
     h = 0.5 * _positive(side, "side")
@@ -230,13 +239,15 @@ def circle(
     workspace: Optional[Workspace] = None,
     sample_period: float = 0.01,
 ) -> Trajectory:
-    """Circle of ``radius`` (m; 2 cm default, experiments.md) around ``center`` (m), run at
-    ``angular_rate`` rad/s (report 6.7: 1.25 rad/s) for ``revolutions`` turns, starting at
+    """Circle of ``radius`` (m; 2 cm default, experiments.md) around ``center`` (m).
+
+    Run at ``angular_rate`` rad/s (report 6.7: 1.25 rad/s) for ``revolutions`` turns, starting at
     angle ``start_angle`` (rad). The angle ramps up from rest and down to rest within the
-    revolutions, with the largest angular acceleration the limits allow:
-    ``r phi_dd <= sqrt(a_max^2 - (r w^2)^2)``. ``angular_rate=None``: as fast as the limits
-    allow (half the acceleration budget for the centripetal part). Raises ValueError if the
-    rate needs more than ``max_velocity`` (r w) or ``max_acceleration`` (r w^2)."""
+    revolutions, with the largest angular acceleration the limits allow: ``r phi_dd <= sqrt(a_max^2
+    - (r w^2)^2)``. ``angular_rate=None``: as fast as the limits allow (half the acceleration
+    budget for the centripetal part). Raises ValueError if the rate needs more than
+    ``max_velocity`` (r w) or ``max_acceleration`` (r w^2).
+    """
     limits, workspace, sample_period = _setup(limits, workspace, sample_period)
     c = _point(default_center(workspace.linkage) if center is None else center, "center")
     r = _positive(radius, "radius")
@@ -298,12 +309,14 @@ def lissajous(
     workspace: Optional[Workspace] = None,
     sample_period: float = 0.01,
 ) -> Trajectory:
-    """Lissajous curve ``x = c_x + A_x sin(a phi + phase)``, ``y = c_y + A_y sin(b phi)``
-    with ``(a, b) = frequency_ratio`` (positive integers; (1, 2) is the figure eight, like
-    report Figure 53), phi from 0 to ``2 pi periods``. phi runs at ``angular_rate`` rad/s,
-    ramped from and to rest. Bounds used: |f'| <= K1 = hypot(a A_x, b A_y),
-    |f''| <= K2 = hypot(a^2 A_x, b^2 A_y); K1 w <= v_max and K2 w^2 < a_max are required, and
-    the ramp uses phi_dd = (a_max - K2 w^2) / K1. ``angular_rate=None``: as fast as allowed."""
+    """Lissajous curve ``x = c_x + A_x sin(a phi + phase)``.
+
+    ``y = c_y + A_y sin(b phi)`` with ``(a, b) = frequency_ratio`` (positive integers; (1, 2) is
+    the figure eight, like report Figure 53), phi from 0 to ``2 pi periods``. phi runs at
+    ``angular_rate`` rad/s, ramped from and to rest. Bounds used: |f'| <= K1 = hypot(a A_x, b A_y),
+    |f''| <= K2 = hypot(a^2 A_x, b^2 A_y); K1 w <= v_max and K2 w^2 < a_max are required, and the
+    ramp uses phi_dd = (a_max - K2 w^2) / K1. ``angular_rate=None``: as fast as allowed.
+    """
     limits, workspace, sample_period = _setup(limits, workspace, sample_period)
     c = _point(default_center(workspace.linkage) if center is None else center, "center")
     ax_ = _positive(amplitude_x, "amplitude_x")
@@ -361,8 +374,10 @@ def from_timed_points(
     workspace: Optional[Workspace] = None,
     sample_period: float = 0.01,
 ) -> Trajectory:
-    """Trajectory through user-given poses, e.g. a nav_msgs/Path (``times`` = the pose header
-    stamps in s, (N,); ``xy`` = positions in m, (N, 2)).
+    """Trajectory through user-given poses.
+
+    E.g. a nav_msgs/Path (``times`` = the pose header stamps in s, (N,); ``xy`` = positions in m,
+    (N, 2)).
 
     * N >= 1; all values finite; stamps strictly increasing (no duplicates), measured from
       the first stamp (an absolute ROS time is fine).
@@ -423,9 +438,11 @@ def from_timed_points(
 
 
 def concatenate(trajectories: Sequence[Trajectory], *, tolerance: float = 1e-9) -> Trajectory:
-    """Join trajectories end to start (each ends and starts at rest, so the result is
-    continuous); their end and start points must agree within ``tolerance`` m. The result
-    uses the first one's limits, workspace and sample period, and is validated again."""
+    """Join trajectories end to start (each ends and starts at rest, so the result is continuous).
+
+    Their end and start points must agree within ``tolerance`` m. The result uses the first one's
+    limits, workspace and sample period, and is validated again.
+    """
     trajs = list(trajectories)
     if not trajs:
         raise ValueError("concatenate needs at least one trajectory")
@@ -446,7 +463,8 @@ def concatenate(trajectories: Sequence[Trajectory], *, tolerance: float = 1e-9) 
 
 def with_approach(start: object, trajectory: Trajectory, limits: Optional[PathLimits] = None) -> Trajectory:
     """Prepend a straight rest-to-rest move from ``start`` (m, e.g. the current end-effector
-    position) to the trajectory's first point (nothing is added if they coincide)."""
+    position) to the trajectory's first point (nothing is added if they coincide).
+    """
     if not isinstance(trajectory, Trajectory):
         raise ValueError(f"trajectory must be a Trajectory, got {type(trajectory).__name__}")
     p = _point(start, "start")

@@ -1,5 +1,6 @@
 """Cartesian path limits and the analytic time laws along a path (rest-to-rest trapezoid,
-jerk-limited profile by ruckig, cruise). Units: m, m/s, m/s^2, m/s^3, s."""
+jerk-limited profile by ruckig, cruise). Units: m, m/s, m/s^2, m/s^3, s.
+"""
 
 from __future__ import annotations
 
@@ -53,8 +54,11 @@ class PathLimits:
 # ----------------------------------------------------------------------------------------
 
 class _Law:
-    """Piecewise-polynomial path parameter s(tau) on [0, duration]; phase k starts at T[k]
-    with state (p, v, a) and constant jerk j: s = p + v dt + a dt^2/2 + j dt^3/6."""
+    """Piecewise-polynomial path parameter s(tau) on [0, duration].
+
+    Phase k starts at T[k] with state (p, v, a) and constant jerk j: s = p + v dt + a dt^2/2 + j
+    dt^3/6.
+    """
 
     def __init__(self, durations: Sequence[float], p: Sequence[float], v: Sequence[float], a: Sequence[float], j: Sequence[float], distance: float) -> None:
         d = np.asarray(durations, dtype=float)
@@ -116,7 +120,8 @@ def _phases(v0: float, spec: Sequence[Tuple[float, float]], distance: float) -> 
 
 def _law_trapezoid(distance: float, v_start: float, v_end: float, vmax: float, amax: float) -> _Law:
     """Time-optimal acceleration-limited law over ``distance`` from speed v_start to v_end
-    (both <= vmax and compatible: |v_end^2 - v_start^2| <= 2 amax distance)."""
+    (both <= vmax and compatible: |v_end^2 - v_start^2| <= 2 amax distance).
+    """
     if distance <= 0.0:
         return _Law([], [], [], [], [], 0.0)
     vp = min(vmax, math.sqrt(amax * distance + 0.5 * (v_start * v_start + v_end * v_end)))

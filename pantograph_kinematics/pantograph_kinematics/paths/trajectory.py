@@ -1,5 +1,8 @@
-"""A validated, timed end-effector trajectory (:class:`Trajectory`), its assembly from segments
-with the dense workspace check, and the input checks shared by the generators. Units: m, s."""
+"""A validated, timed end-effector trajectory (:class:`Trajectory`).
+
+Its assembly from segments with the dense workspace check, and the input checks shared by the
+generators. Units: m, s.
+"""
 
 from __future__ import annotations
 
@@ -26,9 +29,11 @@ _VALIDATION_STEP = 2e-4  # m: spacing of the dense workspace check along the pat
 
 @dataclass(frozen=True)
 class TrajectorySample:
-    """State of a trajectory at time(s) t (s). Cartesian: xy (m), xy_velocity (m/s),
-    xy_acceleration (m/s^2); joint: q (rad), qd (rad/s), qdd (rad/s^2). Shape (2,) for one
-    time, (N, 2) for N times (t then has shape (N,))."""
+    """State of a trajectory at time(s) t (s).
+
+    Cartesian: xy (m), xy_velocity (m/s), xy_acceleration (m/s^2); joint: q (rad), qd (rad/s), qdd
+    (rad/s^2). Shape (2,) for one time, (N, 2) for N times (t then has shape (N,)).
+    """
 
     t: object
     xy: np.ndarray
@@ -120,10 +125,12 @@ class Trajectory:
         return pos, vel, acc
 
     def position_xy(self, t: float) -> Tuple[float, float]:
-        """Position (x, y) in m at time t (s) as two Python floats: the reference stream's hot path
-        (one sample per tick), without numpy temporaries. Equal to :meth:`sample_many`'s ``xy``
-        (the same formulas in the math module; agreement to 1e-12 m is tested); before 0 the start
-        point, from ``duration`` on the end point."""
+        """Position (x, y) in m at time t (s) as two Python floats.
+
+        The reference stream's hot path (one sample per tick), without numpy temporaries. Equal to
+        :meth:`sample_many`'s ``xy`` (the same formulas in the math module; agreement to 1e-12 m is
+        tested); before 0 the start point, from ``duration`` on the end point.
+        """
         t = float(t)
         if t < 0.0:
             return self._start_xy
@@ -134,9 +141,11 @@ class Trajectory:
         return self._segments[k].position_at(t - starts[k])
 
     def position(self, t: float) -> np.ndarray:
-        """Position (m), shape (2,), at time t (s), without the joint references: what a stream
-        of reference points needs, at a fraction of :meth:`sample`'s cost (see
-        :meth:`position_xy` for the same as two floats)."""
+        """Position (m), shape (2,), at time t (s), without the joint references.
+
+        What a stream of reference points needs, at a fraction of :meth:`sample`'s cost (see
+        :meth:`position_xy` for the same as two floats).
+        """
         return np.array(self.position_xy(t))
 
     def sample_many(self, times: object) -> TrajectorySample:
@@ -244,7 +253,8 @@ def default_center(linkage: Linkage = DEFAULT_LINKAGE) -> Point:
 
     It is the isotropic point of the linkage (Jacobian L_b [[0, -1], [1, 0]], condition
     number 1, lambda_A = lambda_B = 90 deg, alpha = 45 deg), the most central spot of the
-    safe workspace for the default limits, and where the servos are decoupled."""
+    safe workspace for the default limits, and where the servos are decoupled.
+    """
     return linkage.home
 
 
