@@ -33,7 +33,9 @@ def _split_pair(value: object, name: str) -> Tuple[np.ndarray, np.ndarray]:
     return arr[..., 0], arr[..., 1]
 
 
-def _loop_terms(theta_a: np.ndarray, theta_b: np.ndarray, ex: np.ndarray, ey: np.ndarray, L: float):
+def _loop_terms(
+    theta_a: np.ndarray, theta_b: np.ndarray, ex: np.ndarray, ey: np.ndarray, L: float
+):
     """Vectors of the loop-closure constraints for given angles and end-effector position.
 
     u = E - C, w = E - D; n_a = C x u (= u . rot90(C - A)), n_b = (D - B) x w, so that the
@@ -54,10 +56,15 @@ def _loop_terms(theta_a: np.ndarray, theta_b: np.ndarray, ex: np.ndarray, ey: np
 
 def _raise_singular(mask: np.ndarray, what: str) -> None:
     i = _first_index(mask) if mask.ndim else ()
-    raise ValueError(f"{what}: singular or invalid configuration at {int(np.sum(mask))} entries (first at index {i})")
+    raise ValueError(
+        f"{what}: singular or invalid configuration at {int(np.sum(mask))} entries (first at "
+        f"index {i})"
+    )
 
 
-def jacobian(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_LINKAGE) -> np.ndarray:
+def jacobian(
+    theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_LINKAGE
+) -> np.ndarray:
     """Analytic Jacobian d(x, y)/d(theta_a, theta_b) in m/rad, shape (..., 2, 2).
 
     From the loop-closure constraints u.(E_dot - C_dot) = 0, w.(E_dot - D_dot) = 0 with
@@ -67,7 +74,9 @@ def jacobian(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_
     (report section 3). Raises ValueError where the forward kinematics is undefined.
     """
     L = _check_linkage(linkage)
-    ta, tb = np.broadcast_arrays(np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float))
+    ta, tb = np.broadcast_arrays(
+        np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float)
+    )
     ex, ey = forward_kinematics(ta, tb, linkage)
     _, _, _, _, ux, uy, wx, wy, n_a, n_b = _loop_terms(ta, tb, ex, ey, L)
     det = ux * wy - uy * wx
@@ -82,7 +91,9 @@ def jacobian(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_
     return J
 
 
-def condition_number(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_LINKAGE) -> ArrayLike:
+def condition_number(
+    theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = DEFAULT_LINKAGE
+) -> ArrayLike:
     """2-norm condition number sigma_max / sigma_min of :func:`jacobian` (inf if singular).
 
     Closed form for 2x2 matrices (vectorised): sigma^2 = (F +- sqrt(F^2 - 4 det^2)) / 2 with
@@ -101,7 +112,9 @@ def condition_number(theta_a: ArrayLike, theta_b: ArrayLike, linkage: Linkage = 
     return cond
 
 
-def cartesian_velocity(theta: object, theta_dot: object, linkage: Linkage = DEFAULT_LINKAGE) -> np.ndarray:
+def cartesian_velocity(
+    theta: object, theta_dot: object, linkage: Linkage = DEFAULT_LINKAGE
+) -> np.ndarray:
     """End-effector velocity (m/s), shape (..., 2), from angles (rad) and rates (rad/s).
 
     Each (..., 2).
@@ -140,7 +153,9 @@ def _joint_accels(ta, tb, vx, vy, ax, ay, qda, qdb, terms, what):
     return qdda, qddb
 
 
-def joint_velocity(theta: object, xy_velocity: object, linkage: Linkage = DEFAULT_LINKAGE) -> np.ndarray:
+def joint_velocity(
+    theta: object, xy_velocity: object, linkage: Linkage = DEFAULT_LINKAGE
+) -> np.ndarray:
     """Joint rates (rad/s), shape (..., 2).
 
     That give the end-effector velocity xy_velocity (m/s, (..., 2)) at angles theta (rad, (...,
@@ -170,8 +185,13 @@ def joint_acceleration(
     ax, ay = _split_pair(xy_acceleration, "xy_acceleration")
     ex, ey = forward_kinematics(ta, tb, linkage)
     terms = _loop_terms(ta, tb, ex, ey, L)
-    v = cartesian_velocity(np.stack(np.broadcast_arrays(ta, tb), -1), np.stack(np.broadcast_arrays(qda, qdb), -1), linkage)
-    qdda, qddb = _joint_accels(ta, tb, v[..., 0], v[..., 1], ax, ay, qda, qdb, terms, "joint_acceleration")
+    v = cartesian_velocity(
+        np.stack(np.broadcast_arrays(ta, tb), -1), np.stack(np.broadcast_arrays(qda, qdb), -1),
+        linkage,
+    )
+    qdda, qddb = _joint_accels(
+        ta, tb, v[..., 0], v[..., 1], ax, ay, qda, qdb, terms, "joint_acceleration"
+    )
     return np.stack(np.broadcast_arrays(qdda, qddb), axis=-1)
 
 
@@ -188,7 +208,10 @@ def cartesian_acceleration(
     qdda, qddb = _split_pair(theta_ddot, "theta_ddot")
     ex, ey = forward_kinematics(ta, tb, linkage)
     cx, cy, dbx, dby, ux, uy, wx, wy, n_a, n_b = _loop_terms(ta, tb, ex, ey, L)
-    v = cartesian_velocity(np.stack(np.broadcast_arrays(ta, tb), -1), np.stack(np.broadcast_arrays(qda, qdb), -1), linkage)
+    v = cartesian_velocity(
+        np.stack(np.broadcast_arrays(ta, tb), -1), np.stack(np.broadcast_arrays(qda, qdb), -1),
+        linkage,
+    )
     vx, vy = v[..., 0], v[..., 1]
     rel_a = (vx + qda * cy) ** 2 + (vy - qda * cx) ** 2
     rel_b = (vx + qdb * dby) ** 2 + (vy - qdb * dbx) ** 2

@@ -1,9 +1,8 @@
 """G-code interpreter for the 2-axis pantograph: text -> :class:`~pantograph_kinematics.job.Job`.
 
-Pure Python, no ROS import. Our own, small, fully tested interpreter: the Python packages
-checked before writing it do not do: ``gcodeparser`` 0.3.0 silently drops modal lines
-(``X20 Y5`` after a ``G1``) and reads ``G91.1`` as ``G91``; ``pygcode`` is GPL-3 and unmaintained
-since 2018. Semantics follow LinuxCNC (RS274/NGC); GRBL's list is the ceiling.
+Pure Python, no ROS import. Our own, small, fully tested interpreter: it refuses what it does
+not read instead of dropping it. Semantics follow LinuxCNC (RS274/NGC); GRBL's list is the
+ceiling. Lengths in m once read (G20 inches and G21 mm at the input), angles in rad.
 
 The subset, and nothing else (any other word or code is refused with its line and column, and
 no job is returned):
@@ -132,7 +131,8 @@ def _lex(line: str, lineno: int) -> Tuple[List[_Word], bool]:
                 j += 1
             m = _NUMBER.match(line, j)
             if letter not in _LETTERS:
-                raise JobError(Source(lineno, i + 1), f"unsupported word '{letter}' (this interpreter reads "
+                raise JobError(Source(lineno, i + 1), f"unsupported word '{letter}' (this "
+                                                      f"interpreter reads "
                                                       f"N G M F X Y Z I J R P Q only)")
             if not m:
                 raise JobError(Source(lineno, i + 1), f"'{letter}' is not followed by a number")
@@ -142,7 +142,9 @@ def _lex(line: str, lineno: int) -> Tuple[List[_Word], bool]:
             raise JobError(Source(lineno, i + 1), f"unexpected character {ch!r}")
     if percent is not None:
         if words:
-            raise JobError(Source(lineno, percent + 1), "'%' is only allowed alone on a line (file delimiter)")
+            raise JobError(
+                Source(lineno, percent + 1), "'%' is only allowed alone on a line (file delimiter)"
+            )
         return words, True
     return words, False
 
@@ -188,7 +190,9 @@ class _Interpreter:
         if words[0].letter == "N":
             w = words.pop(0)
             if w.value != int(w.value) or w.value < 0:
-                raise JobError(Source(lineno, w.column), f"line number N{w.text} must be a whole number >= 0")
+                raise JobError(
+                    Source(lineno, w.column), f"line number N{w.text} must be a whole number >= 0"
+                )
             n_value = int(w.value)
         src = Source(lineno, words[0].column if words else 1, n=n_value)
         groups: Dict[str, Tuple[int, _Word]] = {}
@@ -200,16 +204,25 @@ class _Interpreter:
             if w.letter in "GM":
                 table = _G_CODES if w.letter == "G" else _M_CODES
                 k = _code_key(w)
-                if k is None or (w.letter == "M" and k % 10) or (k // (10 if w.letter == "M" else 1)) not in table:
+                if (
+                    k is None
+                    or (w.letter == "M" and k % 10)
+                    or (k // (10 if w.letter == "M" else 1)) not in table
+                ):
                     raise JobError(s, f"unsupported code {_code_text(w)}")
                 key = k if w.letter == "G" else k // 10
                 group = table[key] if w.letter == "G" else "m_" + table[key]
                 if group in groups:
                     other = groups[group][1]
-                    raise JobError(s, f"{_code_text(w)} and {_code_text(other)} (column {other.column}) are in the "
+                    raise JobError(s, f"{_code_text(w)} and {_code_text(other)} (column "
+                                      f"{other.column}) are in the "
                                       f"same modal group on one line")
                 if w.letter == "G" and key in (180, 190):
-                    raise JobError(s, f"{_code_text(w)}: only the XY plane (G17) is supported on this 2-axis machine")
+                    raise JobError(
+                        s,
+                        f"{_code_text(w)}: only the XY plane (G17) is supported on this 2-axis "
+                        f"machine",
+                    )
                 groups[group] = (key, w)
             else:
                 if w.letter in values:
@@ -236,12 +249,17 @@ class _Interpreter:
         path = groups.get("path")
         # word usage
         if "P" in values and not (dwell or (path and path[0] == 640)):
-            raise JobError(at("P"), "P is only used with G4 (dwell) or G64 (blend tolerance)" +
-                           ("; arc turns (G2/G3 P) are not supported" if motion in (20, 30) else ""))
+            raise JobError(
+                at("P"),
+                "P is only used with G4 (dwell) or G64 (blend tolerance)"
+                + ("; arc turns (G2/G3 P) are not supported" if motion in (20, 30) else ""),
+            )
         if "Q" in values and not (path and path[0] == 640):
             raise JobError(at("Q"), "Q is only used with G64")
         if dwell and path and path[0] == 640:
-            raise JobError(at(path[1]), "G4 and G64 on one line would share P: put them on separate lines")
+            raise JobError(
+                at(path[1]), "G4 and G64 on one line would share P: put them on separate lines"
+            )
         if dwell and axis_words:
             raise JobError(at(axis_words[0]), "axis words on a G4 (dwell) line")
         # F
@@ -300,7 +318,9 @@ class _Interpreter:
         if arc_words and active not in (20, 30):
             raise JobError(at(arc_words[0]), f"{arc_words[0].letter} is only used with G2/G3 arcs")
         if axis_words and active is None:
-            raise JobError(at(axis_words[0]), "axis word with no motion mode in effect (G0, G1, G2, G3)")
+            raise JobError(
+                at(axis_words[0]), "axis word with no motion mode in effect (G0, G1, G2, G3)"
+            )
         if active is not None and (axis_words or motion in (20, 30)):
             self._move(active, values, at, src if motion_word is None else at(motion_word[1]))
         # M0 / M1 / M2 / M30
@@ -325,7 +345,9 @@ class _Interpreter:
     def _move(self, mode: int, values, at, src: Source) -> None:
         x, y, z = self._target(values)
         if mode in (20, 30) and not any(k in values for k in "XY"):
-            raise JobError(src, f"G{mode // 10} needs X and/or Y (a full circle repeats the start point)")
+            raise JobError(
+                src, f"G{mode // 10} needs X and/or Y (a full circle repeats the start point)"
+            )
         if mode != 0 and self.feed is None:
             raise JobError(src, f"G{mode // 10} with no feed rate: set F first")
         if z is not None:
@@ -345,10 +367,16 @@ class _Interpreter:
         self.x, self.y = x, y
 
     def _arc(self, ccw: bool, start, end, values, at, src: Source):
-        abs_tol = (self.opt.arc_abs_tolerance_mm * MM if self.unit == MM else self.opt.arc_abs_tolerance_in * INCH)
+        abs_tol = (
+            self.opt.arc_abs_tolerance_mm * MM
+            if self.unit == MM
+            else self.opt.arc_abs_tolerance_in * INCH
+        )
         chord = math.hypot(end[0] - start[0], end[1] - start[1])
         same = chord <= MIN_SEGMENT_LENGTH
-        kw = dict(tool_down=self.tool_down, rapid=False, feed=self.feed, blend=self.blend, source=src)
+        kw = dict(
+            tool_down=self.tool_down, rapid=False, feed=self.feed, blend=self.blend, source=src
+        )
         if "R" in values:
             if "I" in values or "J" in values:
                 raise JobError(at("R"), "an arc takes either R or I/J, not both")
@@ -357,11 +385,14 @@ class _Interpreter:
             if r == 0:
                 raise JobError(at(w), "arc radius R is 0")
             if same:
-                raise JobError(at(w), "R-form arc with its end point at its start: a full circle needs I/J")
+                raise JobError(
+                    at(w), "R-form arc with its end point at its start: a full circle needs I/J"
+                )
             half = 0.5 * chord
             excess = half - abs(r)
             if excess > abs_tol + self.opt.arc_rel_tolerance * abs(r):
-                raise JobError(at(w), f"arc radius R{w.text} ({abs(r) / self.unit:.6g}) is smaller than half the "
+                raise JobError(at(w), f"arc radius R{w.text} ({abs(r) / self.unit:.6g}) is "
+                                      f"smaller than half the "
                                       f"distance to the end point ({half / self.unit:.6g})")
             h = math.sqrt(max(r * r - half * half, 0.0))
             ux, uy = (end[0] - start[0]) / chord, (end[1] - start[1]) / chord
@@ -375,7 +406,9 @@ class _Interpreter:
         first = values.get("I") or values.get("J")
         if self.arc_absolute:
             if "I" not in values or "J" not in values:
-                raise JobError(at(first), "in G90.1 (absolute arc centre) an arc needs both I and J")
+                raise JobError(
+                    at(first), "in G90.1 (absolute arc centre) an arc needs both I and J"
+                )
             center = (self._length(values["I"]), self._length(values["J"]))
         else:
             ci = self._length(values["I"]) if "I" in values else 0.0
@@ -388,8 +421,10 @@ class _Interpreter:
         tol = abs_tol + self.opt.arc_rel_tolerance * r0
         if abs(r1 - r0) > tol:
             raise JobError(at(first), f"arc end point is not on the arc's circle: radius at start "
-                                      f"{r0 / self.unit:.6g}, at end {r1 / self.unit:.6g} (difference "
-                                      f"{abs(r1 - r0) / self.unit:.6g} > tolerance {tol / self.unit:.6g})")
+                                      f"{r0 / self.unit:.6g}, at end {r1 / self.unit:.6g} "
+                                      f"(difference "
+                                      f"{abs(r1 - r0) / self.unit:.6g} > tolerance "
+                                      f"{tol / self.unit:.6g})")
         if same:
             return make_arc(start, start, center, ccw, True, **kw)
         # move the centre onto the perpendicular bisector so the arc passes through both points
@@ -415,8 +450,10 @@ class _Interpreter:
 
 
 def parse_gcode(text, options: Optional[GcodeOptions] = None, name: str = "") -> Job:
-    """Interpret G-code (str, or bytes checked by :func:`~pantograph_kinematics.job.decode_job_bytes`)
-    into a :class:`Job` in m, or raise :class:`JobError` naming the line and column.
+    """Interpret G-code as a :class:`Job` in m.
+
+    The text is a str, or bytes checked by :func:`~pantograph_kinematics.job.decode_job_bytes`;
+    raise :class:`JobError` naming the line and column.
     """
     if isinstance(text, (bytes, bytearray)):
         text = decode_job_bytes(bytes(text))

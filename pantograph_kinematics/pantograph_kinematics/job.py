@@ -43,8 +43,8 @@ MIN_SEGMENT_LENGTH = 1e-9
 
 FORMATS = ("gcode", "svg", "dxf")
 _EXTENSIONS = {
-    ".gcode": "gcode", ".nc": "gcode", ".ngc": "gcode", ".tap": "gcode", ".gc": "gcode", ".cnc": "gcode",
-    ".svg": "svg", ".dxf": "dxf",
+    ".gcode": "gcode", ".nc": "gcode", ".ngc": "gcode", ".tap": "gcode", ".gc": "gcode",
+    ".cnc": "gcode", ".svg": "svg", ".dxf": "dxf",
 }
 
 
@@ -79,7 +79,9 @@ class JobError(ValueError):
     workspace constraint (placement); ``str()`` is ``"<source>: <reason>"``.
     """
 
-    def __init__(self, source: Optional[Source], reason: str, constraint: Optional[str] = None) -> None:
+    def __init__(
+        self, source: Optional[Source], reason: str, constraint: Optional[str] = None
+    ) -> None:
         self.source = source if source is not None else Source()
         self.reason = reason
         # the violated workspace constraint, for a job that does not fit
@@ -103,7 +105,9 @@ class Blend:
 
     def __post_init__(self) -> None:
         if self.mode not in ("exact_stop", "exact_path", "blend"):
-            raise ValueError(f"Blend.mode must be exact_stop, exact_path or blend, got {self.mode!r}")
+            raise ValueError(
+                f"Blend.mode must be exact_stop, exact_path or blend, got {self.mode!r}"
+            )
         for name in ("p", "q"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0.0):
@@ -180,8 +184,17 @@ class Arc:
         return self.radius * abs(self.sweep)
 
     def points(self, s: np.ndarray) -> np.ndarray:
-        phi = self.start_angle + math.copysign(1.0, self.sweep) * np.asarray(s, dtype=float) / self.radius
-        return np.stack([self.center[0] + self.radius * np.cos(phi), self.center[1] + self.radius * np.sin(phi)], -1)
+        phi = (
+            self.start_angle
+            + math.copysign(1.0, self.sweep) * np.asarray(s, dtype=float) / self.radius
+        )
+        return np.stack(
+            [
+                self.center[0] + self.radius * np.cos(phi),
+                self.center[1] + self.radius * np.sin(phi),
+            ],
+            -1,
+        )
 
     def tangent(self, s: float = 0.0) -> Point:
         sg = math.copysign(1.0, self.sweep)
@@ -189,8 +202,10 @@ class Arc:
         return (-sg * math.sin(phi), sg * math.cos(phi))
 
     def _mapped(self, f, scale: float, rotation: float) -> "Arc":
-        return replace(self, start=f(self.start), end=f(self.end), center=f(self.center), radius=self.radius * scale,
-                       start_angle=self.start_angle + rotation)
+        return replace(
+            self, start=f(self.start), end=f(self.end), center=f(self.center),
+            radius=self.radius * scale, start_angle=self.start_angle + rotation,
+        )
 
 
 @dataclass(frozen=True)
@@ -258,7 +273,10 @@ class Job:
         for it in self.items:
             if isinstance(it, (Line, Arc)):
                 if math.hypot(it.start[0] - pos[0], it.start[1] - pos[1]) > 1e-9:
-                    raise ValueError(f"{it.source}: motion starts at {it.start}, not where the previous one ended {pos}")
+                    raise ValueError(
+                        f"{it.source}: motion starts at {it.start}, not where the previous one "
+                        f"ended {pos}"
+                    )
                 pos = it.end
 
     @property
@@ -326,12 +344,17 @@ class Job:
             s0 += L
         first = next((i for i, it in enumerate(self.items) if isinstance(it, (Line, Arc))), -1)
         idx[0][0] = first
-        return JobSamples(np.concatenate(xy), np.concatenate(idx), np.concatenate(down), np.concatenate(s_all))
+        return JobSamples(
+            np.concatenate(xy), np.concatenate(idx), np.concatenate(down), np.concatenate(s_all)
+        )
 
-    def transformed(self, scale: float = 1.0, rotation: float = 0.0, translation: Point = (0.0, 0.0)) -> "Job":
-        """The job mapped by p -> scale R(rotation) p + translation (scale > 0, rotation rad,
-        translation m). Arcs stay exact arcs with the same direction; feeds, dwells and blend
-        tolerances (tool-space quantities) are unchanged.
+    def transformed(
+        self, scale: float = 1.0, rotation: float = 0.0, translation: Point = (0.0, 0.0)
+    ) -> "Job":
+        """Return the job mapped by p -> scale R(rotation) p + translation.
+
+        scale > 0, rotation rad, translation m. Arcs stay exact arcs with the same direction;
+        feeds, dwells and blend tolerances (tool-space quantities) are unchanged.
         """
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be finite and > 0, got {scale!r}")
@@ -354,11 +377,13 @@ class Job:
         return Job(tuple(items), f(self.start), self.format, self.name)
 
 
-def make_arc(start: Point, end: Point, center: Point, ccw: bool, full: bool, *, tool_down: bool, rapid: bool,
-             feed: Optional[float], blend: Blend, source: Source) -> Arc:
-    """An :class:`Arc` from its end points.
+def make_arc(
+    start: Point, end: Point, center: Point, ccw: bool, full: bool, *, tool_down: bool,
+    rapid: bool, feed: Optional[float], blend: Blend, source: Source,
+) -> Arc:
+    """Return an :class:`Arc` from its end points, centre and direction.
 
-    Centre and direction (the radius is the start's; ``full``: a whole circle, start = end).
+    The radius is the start's; ``full``: a whole circle, start = end.
     """
     r = math.hypot(start[0] - center[0], start[1] - center[1])
     a0 = math.atan2(start[1] - center[1], start[0] - center[0])
@@ -373,7 +398,9 @@ def make_arc(start: Point, end: Point, center: Point, ccw: bool, full: bool, *, 
             sweep = two_pi
     if not ccw:
         sweep = -sweep
-    return Arc(_pt(start), _pt(end), _pt(center), r, a0, sweep, tool_down, rapid, feed, blend, source)
+    return Arc(
+        _pt(start), _pt(end), _pt(center), r, a0, sweep, tool_down, rapid, feed, blend, source
+    )
 
 
 def detect_format(name: str) -> str:
@@ -391,7 +418,9 @@ def decode_job_bytes(data: bytes, max_bytes: int = MAX_JOB_BYTES) -> str:
     NUL-containing or non-UTF-8 input with the line and column of the first bad byte.
     """
     if len(data) > max_bytes:
-        raise JobError(Source(), f"job is {len(data)} bytes, larger than the limit of {max_bytes} bytes")
+        raise JobError(
+            Source(), f"job is {len(data)} bytes, larger than the limit of {max_bytes} bytes"
+        )
     if not data.strip():
         raise JobError(Source(), "empty job")
     bad = data.find(b"\x00")
@@ -403,30 +432,38 @@ def decode_job_bytes(data: bytes, max_bytes: int = MAX_JOB_BYTES) -> str:
     if bad >= 0:
         line = data.count(b"\n", 0, bad) + 1
         col = bad - (data.rfind(b"\n", 0, bad) + 1) + 1
-        raise JobError(Source(line, col), f"binary content (byte 0x{data[bad]:02x}): not a text job")
+        raise JobError(
+            Source(line, col), f"binary content (byte 0x{data[bad]:02x}): not a text job"
+        )
     for i, ch in enumerate(text):
         if ch < " " and ch not in "\t\r\n\f\v":
             line = text.count("\n", 0, i) + 1
             col = i - (text.rfind("\n", 0, i) + 1) + 1
-            raise JobError(Source(line, col), f"binary content (control character 0x{ord(ch):02x}): not a text job")
+            raise JobError(
+                Source(line, col),
+                f"binary content (control character 0x{ord(ch):02x}): not a text job",
+            )
     return text
 
 
 def read_job_text(path: str, max_bytes: int = MAX_JOB_BYTES) -> str:
-    """A job file's text; its size is checked (os.stat) before anything is read."""
+    """Return a job file's text; its size is checked (os.stat) before anything is read."""
     try:
         size = os.stat(path).st_size
     except OSError as exc:
         raise JobError(Source(), f"cannot read job file {path!r}: {exc.strerror}") from exc
     if size > max_bytes:
-        raise JobError(Source(), f"job file {path!r} is {size} bytes, larger than the limit of {max_bytes} bytes")
+        raise JobError(
+            Source(),
+            f"job file {path!r} is {size} bytes, larger than the limit of {max_bytes} bytes",
+        )
     with open(path, "rb") as fh:
         data = fh.read(max_bytes + 1)
     return decode_job_bytes(data, max_bytes)
 
 
 __all__ = [
-    "Arc", "BLEND", "Blend", "Dwell", "EXACT_PATH", "EXACT_STOP", "FORMATS", "Item", "Job", "JobError",
-    "JobSamples", "Line", "MAX_JOB_BYTES", "Motion", "ProgramStop", "Source", "ToolEvent", "decode_job_bytes",
-    "detect_format", "make_arc", "read_job_text",
+    "Arc", "BLEND", "Blend", "Dwell", "EXACT_PATH", "EXACT_STOP", "FORMATS", "Item", "Job",
+    "JobError", "JobSamples", "Line", "MAX_JOB_BYTES", "Motion", "ProgramStop", "Source",
+    "ToolEvent", "decode_job_bytes", "detect_format", "make_arc", "read_job_text",
 ]

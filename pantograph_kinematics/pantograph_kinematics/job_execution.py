@@ -45,10 +45,14 @@ import numpy as np
 
 
 from .job import Arc, Line, ProgramStop, Source
-from .job_goal import (APPROACH_MIN_LENGTH, DEFAULT_PATH_TOLERANCE, JobGoal, PreparedJob, approach_plan,
-                       limit_blends, make_goal, prepare_job)
-from .job_phases import (RAMP_CHECK_POINTS, RAMP_TIMES, RAMP_VOLTAGE_TOLERANCE, Phase, TimeMap, resume_phase,
-                         run_phase, stop_phase)
+from .job_goal import (
+    APPROACH_MIN_LENGTH, DEFAULT_PATH_TOLERANCE, JobGoal, PreparedJob, approach_plan, limit_blends,
+    make_goal, prepare_job,
+)
+from .job_phases import (
+    RAMP_CHECK_POINTS, RAMP_TIMES, RAMP_VOLTAGE_TOLERANCE, Phase, TimeMap, resume_phase, run_phase,
+    stop_phase,
+)
 from .planner import TANGENT_TOLERANCE, JobPlan, contour_error
 
 #: Turn (rad) above which a junction of two drawn motions counts as a corner for the corner
@@ -102,8 +106,15 @@ class JobExecution:
         self.approach = approach
         self.model = model
         self.sample_period = sample_period
-        stops = sorted({e.t for e in self.plan.events if e.kind == "stop" and isinstance(e.event, ProgramStop)
-                        and 0.0 < e.t < self.plan.cycle_time})
+        stops = sorted(
+            {
+                e.t
+                for e in self.plan.events
+                if e.kind == "stop"
+                and isinstance(e.event, ProgramStop)
+                and 0.0 < e.t < self.plan.cycle_time
+            }
+        )
         # the tool goes down (pen down, spindle on) only once the end effector is in position
         settles = sorted({e.t for e in self.plan.events if e.kind == "tool" and e.event.on
                           and 0.0 < e.t < self.plan.cycle_time} - set(stops))
@@ -128,13 +139,22 @@ class JobExecution:
 
     # phases
     def first_phase(self) -> Phase:
-        """The approach (if the end effector is not at the job's start), else the first run phase."""
+        """Return the first phase: the approach, or the first run phase.
+
+        The approach when the end effector is not at the job's start, else the first run phase.
+        """
         if self.approach is not None:
-            return run_phase(self.approach, 0.0, self.approach.cycle_time, is_job=False, sample_period=self.sample_period)
+            return run_phase(
+                self.approach, 0.0, self.approach.cycle_time, is_job=False,
+                sample_period=self.sample_period,
+            )
         return self._run_chunk()
 
     def _run_chunk(self) -> Phase:
-        return run_phase(self.plan, self.breaks[self.chunk], self.breaks[self.chunk + 1], True, self.sample_period)
+        return run_phase(
+            self.plan, self.breaks[self.chunk], self.breaks[self.chunk + 1], True,
+            self.sample_period,
+        )
 
     def next_phase(self, ended: Phase) -> Tuple[Optional[Phase], str]:
         """After ``ended`` came to its end.
@@ -161,15 +181,20 @@ class JobExecution:
         return self.plan.trajectory.position_xy(tau)
 
     def stop(self, phase: Phase, t: float) -> Phase:
-        """The stop along the path from phase time t (s) of the running ``phase``."""
+        """Return the stop along the path from phase time t (s) of the running ``phase``."""
         tau, rate, _ = phase.tmap.state(t)
-        return stop_phase(phase.plan, tau, rate, phase.tmap.tau_max, phase.is_job, self.model, self.sample_period)
+        return stop_phase(
+            phase.plan, tau, rate, phase.tmap.tau_max, phase.is_job, self.model, self.sample_period
+        )
 
     def resume(self, at_tau: float) -> Phase:
-        """From rest at plan time ``at_tau`` (s: where the pause's stop ended, or a program stop)
-        on to the next planned program stop or the end.
+        """Return the phase from rest at ``at_tau`` on to the next program stop or the end.
+
+        ``at_tau`` (s) is the plan time where the pause's stop ended, or a program stop.
         """
-        while self.chunk + 1 < len(self.breaks) - 1 and at_tau >= self.breaks[self.chunk + 1] - 1e-12:
+        while (
+            self.chunk + 1 < len(self.breaks) - 1 and at_tau >= self.breaks[self.chunk + 1] - 1e-12
+        ):
             self.chunk += 1
         self._released.add(self.breaks[self.chunk])
         end = self.breaks[self.chunk + 1]
@@ -179,7 +204,7 @@ class JobExecution:
 
     # plan time
     def due_events(self, tau: float) -> list:
-        """The tool events planned at or before plan time ``tau`` (s) not yet returned.
+        """Return the tool events planned at or before plan time ``tau`` (s) not yet returned.
 
         In order (those at an in-position wait only once :meth:`resume` has gone on from it).
         """
@@ -197,16 +222,20 @@ class JobExecution:
         return min(max(tau / self.plan.cycle_time, 0.0), 1.0) if self.plan.cycle_time > 0 else 1.0
 
     def source(self, tau: float) -> Optional[Source]:
-        """The source (line/element) of what is drawn at plan time ``tau``."""
+        """Return the source (line/element) of what is drawn at plan time ``tau``."""
         k = bisect_right(self._iv_starts, tau) - 1
         if 0 <= k < len(self.plan.intervals):
             return self.plan.intervals[k].source
         return None
 
     def _tool_down(self, tau: np.ndarray) -> np.ndarray:
-        k = np.clip(np.searchsorted(self._iv_starts, tau, side="right") - 1, 0, len(self._iv_starts) - 1)
+        k = np.clip(
+            np.searchsorted(self._iv_starts, tau, side="right") - 1, 0, len(self._iv_starts) - 1
+        )
         items = np.array([iv.item for iv in self.plan.intervals])[k]
-        return np.array([bool(getattr(self.job.items[i], "tool_down", False)) for i in items.tolist()])
+        return np.array(
+            [bool(getattr(self.job.items[i], "tool_down", False)) for i in items.tolist()]
+        )
 
     # measurements
     def add_samples(self, xy: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -238,7 +267,9 @@ class JobExecution:
         return np.concatenate(self._xy) if self._xy else np.zeros((0, 2))
 
     def corners(self, tau_max: float) -> np.ndarray:
-        """Programmed corners (K, 2) m between consecutive drawn motions reached by plan time
+        """Return the sharp corners of the drawn path up to plan time ``tau_max``.
+
+        Programmed corners (K, 2) m between consecutive drawn motions reached by plan time
         ``tau_max`` (s) whose tangent turns by more than :data:`CORNER_TURN`.
         """
         ends = {}
@@ -275,6 +306,9 @@ class JobExecution:
         return JobFigures(float(cycle_time), rms, p95, mx, int(drawn.size), sat, dev)
 
 
-__all__ = ["APPROACH_MIN_LENGTH", "RAMP_CHECK_POINTS", "RAMP_VOLTAGE_TOLERANCE", "DEFAULT_PATH_TOLERANCE", "JobExecution", "JobFigures", "JobGoal", "Phase", "PreparedJob", "RAMP_TIMES",
-           "TimeMap", "approach_plan", "limit_blends", "make_goal", "prepare_job", "resume_phase", "run_phase",
-           "stop_phase"]
+__all__ = [
+    "APPROACH_MIN_LENGTH", "RAMP_CHECK_POINTS", "RAMP_VOLTAGE_TOLERANCE", "DEFAULT_PATH_TOLERANCE",
+    "JobExecution", "JobFigures", "JobGoal", "Phase", "PreparedJob", "RAMP_TIMES", "TimeMap",
+    "approach_plan", "limit_blends", "make_goal", "prepare_job", "resume_phase", "run_phase",
+    "stop_phase",
+]

@@ -18,14 +18,18 @@ from typing import Optional, Sequence, Tuple
 
 from pantograph_common.model import PlantModel
 
-from .job import EXACT_STOP, FORMATS, Arc, Job, JobError, Line, Source, read_job_text, detect_format
+from .job import (
+    EXACT_STOP, FORMATS, Arc, Job, JobError, Line, Source, read_job_text, detect_format,
+)
 from .job_input import parse_job
 from .placement import PLACEMENT_MODES, Placement, place_job
 from .planner import JobPlan, plan_job
 from .workspace import Workspace
 
-__all__ = ["APPROACH_MIN_LENGTH", "DEFAULT_PATH_TOLERANCE", "JobGoal", "PreparedJob", "approach_plan",
-           "limit_blends", "make_goal", "prepare_job"]
+__all__ = [
+    "APPROACH_MIN_LENGTH", "DEFAULT_PATH_TOLERANCE", "JobGoal", "PreparedJob", "approach_plan",
+    "limit_blends", "make_goal", "prepare_job",
+]
 
 #: Path tolerance of a goal that gives none [m] (the planner's default corner tolerance).
 DEFAULT_PATH_TOLERANCE = 1e-4
@@ -49,12 +53,16 @@ class JobGoal:
     path_tolerance: float
 
 
-def make_goal(text: str = "", file: str = "", format: str = "", placement: str = "", scale: float = 0.0,
-              rotation: float = 0.0, offset: Tuple[float, float] = (0.0, 0.0), margin: float = 0.0,
-              feed_override: float = 0.0, path_tolerance: float = 0.0) -> JobGoal:
-    """A :class:`JobGoal` from the action's fields (their conventions: empty format = auto, empty
-    placement = fit, scale 0 = 1, feed_override in percent with 0 = 100, path_tolerance 0 = the
-    default); :class:`JobError` naming the field if one is bad.
+def make_goal(
+    text: str = "", file: str = "", format: str = "", placement: str = "", scale: float = 0.0,
+    rotation: float = 0.0, offset: Tuple[float, float] = (0.0, 0.0), margin: float = 0.0,
+    feed_override: float = 0.0, path_tolerance: float = 0.0,
+) -> JobGoal:
+    """Return a :class:`JobGoal` from the action's fields.
+
+    Their conventions: empty format = auto, empty placement = fit, scale 0 = 1, feed_override in
+    percent with 0 = 100, path_tolerance 0 = the default; :class:`JobError` naming the field if one
+    is bad.
     """
     fmt = (format or "auto").strip().lower()
     if fmt not in FORMATS + ("auto",):
@@ -63,15 +71,26 @@ def make_goal(text: str = "", file: str = "", format: str = "", placement: str =
         raise JobError(Source(), "the goal has neither a job text nor a file")
     mode = (placement or "fit").strip().lower()
     if mode not in PLACEMENT_MODES:
-        raise JobError(Source(), f"unknown placement {placement!r} (known: {', '.join(PLACEMENT_MODES)})")
-    for name, value in (("scale", scale), ("rotation", rotation), ("margin", margin), ("feed_override", feed_override),
-                        ("path_tolerance", path_tolerance), ("offset.x", offset[0]), ("offset.y", offset[1])):
+        raise JobError(
+            Source(), f"unknown placement {placement!r} (known: {', '.join(PLACEMENT_MODES)})"
+        )
+    for name, value in (
+        ("scale", scale), ("rotation", rotation), ("margin", margin),
+        ("feed_override", feed_override), ("path_tolerance", path_tolerance),
+        ("offset.x", offset[0]), ("offset.y", offset[1]),
+    ):
         if not math.isfinite(value):
             raise JobError(Source(), f"{name} must be finite, got {value!r}")
     if not 0.0 <= feed_override <= 150.0:
-        raise JobError(Source(), f"feed_override must be in (0, 150] % (0 = 100 %), got {feed_override:g} %")
+        raise JobError(
+            Source(), f"feed_override must be in (0, 150] % (0 = 100 %), got {feed_override:g} %"
+        )
     if path_tolerance < 0.0:
-        raise JobError(Source(), f"path_tolerance must be >= 0 m (0 = {DEFAULT_PATH_TOLERANCE} m), got {path_tolerance!r}")
+        raise JobError(
+            Source(),
+            f"path_tolerance must be >= 0 m (0 = {DEFAULT_PATH_TOLERANCE} m), got "
+            f"{path_tolerance!r}",
+        )
     if scale < 0.0:
         raise JobError(Source(), f"scale must be > 0 (0 = 1), got {scale!r}")
     try:
@@ -85,8 +104,9 @@ def make_goal(text: str = "", file: str = "", format: str = "", placement: str =
 
 
 def limit_blends(job: Job, tolerance: float) -> Job:
-    """``job`` with every G64 corner tolerance P at most ``tolerance`` m (None, the planner's
-    choice, becomes ``tolerance``).
+    """Return ``job`` with every G64 corner tolerance P at most ``tolerance`` m.
+
+    None, the planner's choice, becomes ``tolerance``.
     """
     items = []
     for it in job.items:
@@ -112,8 +132,10 @@ class PreparedJob:
     translation: Tuple[float, float]
 
 
-def prepare_job(goal: JobGoal, workspace: Optional[Workspace] = None, model: Optional[PlantModel] = None,
-                sample_period: float = 0.005, voltage_margin: float = 2.0) -> PreparedJob:
+def prepare_job(
+    goal: JobGoal, workspace: Optional[Workspace] = None, model: Optional[PlantModel] = None,
+    sample_period: float = 0.005, voltage_margin: float = 2.0,
+) -> PreparedJob:
     """Read, parse, place and plan ``goal``'s job.
 
     :class:`JobError` (where, and what) if any step refuses it.
@@ -130,8 +152,10 @@ def prepare_job(goal: JobGoal, workspace: Optional[Workspace] = None, model: Opt
     placed = place_job(job, ws, goal.placement)
     limited = limit_blends(placed.job, goal.path_tolerance)
     try:
-        plan = plan_job(limited, model, voltage_margin=voltage_margin, feed_override=goal.feed_override,
-                        default_blend_tolerance=goal.path_tolerance, workspace=ws, sample_period=sample_period)
+        plan = plan_job(
+            limited, model, voltage_margin=voltage_margin, feed_override=goal.feed_override,
+            default_blend_tolerance=goal.path_tolerance, workspace=ws, sample_period=sample_period,
+        )
     except JobError:
         raise
     except ValueError as exc:  # the planned trajectory's own workspace check
@@ -139,10 +163,13 @@ def prepare_job(goal: JobGoal, workspace: Optional[Workspace] = None, model: Opt
     return PreparedJob(goal, limited, plan, placed.scale, placed.rotation, placed.translation)
 
 
-def approach_plan(start: Sequence[float], target: Sequence[float], workspace: Optional[Workspace] = None,
-                  model: Optional[PlantModel] = None, sample_period: float = 0.005,
-                  voltage_margin: float = 2.0) -> Optional[JobPlan]:
-    """The plan of the tool-up rapid from ``start`` to ``target`` (m); None when they coincide.
+def approach_plan(
+    start: Sequence[float], target: Sequence[float], workspace: Optional[Workspace] = None,
+    model: Optional[PlantModel] = None, sample_period: float = 0.005, voltage_margin: float = 2.0,
+) -> Optional[JobPlan]:
+    """Return the plan of the tool-up rapid from ``start`` to ``target`` (m).
+
+    None when they coincide.
 
     :class:`JobError` (element "approach") if the straight line leaves the safe workspace.
     """
@@ -156,9 +183,13 @@ def approach_plan(start: Sequence[float], target: Sequence[float], workspace: Op
     violations = ws.check_path(Job((line,), a).sample(2e-4).xy)
     if violations:
         v = violations[0]
-        raise JobError(where, f"the straight approach from ({a[0]:.4f}, {a[1]:.4f}) m to the job's start "
-                              f"({b[0]:.4f}, {b[1]:.4f}) m leaves the safe workspace ({v.constraint}); move the end "
+        raise JobError(where, f"the straight approach from ({a[0]:.4f}, {a[1]:.4f}) m to the "
+                              f"job's start "
+                              f"({b[0]:.4f}, {b[1]:.4f}) m leaves the safe workspace "
+                              f"({v.constraint}); move the end "
                               "effector nearer first", constraint=v.constraint)
-    return plan_job(Job((line,), a, name="approach"), model, voltage_margin=voltage_margin, workspace=ws,
-                    sample_period=sample_period)
+    return plan_job(
+        Job((line,), a, name="approach"), model, voltage_margin=voltage_margin, workspace=ws,
+        sample_period=sample_period,
+    )
 

@@ -11,7 +11,9 @@ from __future__ import annotations
 from typing import Optional
 
 from .gcode import GcodeOptions, parse_gcode
-from .job import FORMATS, MAX_JOB_BYTES, Job, JobError, Source, decode_job_bytes, detect_format, read_job_text
+from .job import (
+    FORMATS, MAX_JOB_BYTES, Job, JobError, Source, decode_job_bytes, detect_format, read_job_text,
+)
 from .placement import PlacedJob, Placement, place_job
 from .vector_jobs import VectorOptions, parse_dxf, parse_svg
 from .workspace import Workspace
@@ -19,7 +21,7 @@ from .workspace import Workspace
 
 def parse_job(text, format: str, name: str = "", gcode_options: Optional[GcodeOptions] = None,
               vector_options: Optional[VectorOptions] = None) -> Job:
-    """A job from its text (str or bytes) in ``format`` (gcode, svg, dxf)."""
+    """Return a job from its text (str or bytes) in ``format`` (gcode, svg, dxf)."""
     if format not in FORMATS:
         raise JobError(Source(), f"unknown job format {format!r} (known: {', '.join(FORMATS)})")
     if isinstance(text, (bytes, bytearray)):
@@ -31,9 +33,13 @@ def parse_job(text, format: str, name: str = "", gcode_options: Optional[GcodeOp
     return parse_dxf(text, vector_options, name)
 
 
-def load_job(path: str, format: Optional[str] = None, max_bytes: int = MAX_JOB_BYTES, **options) -> Job:
-    """A job from a file; ``format`` from the extension when not given (.ngc .nc .gcode .tap
-    .gc .cnc, .svg, .dxf); ``options``: ``gcode_options``, ``vector_options``.
+def load_job(
+    path: str, format: Optional[str] = None, max_bytes: int = MAX_JOB_BYTES, **options
+) -> Job:
+    """Return a job from a file.
+
+    ``format`` from the extension when not given (.ngc .nc .gcode .tap .gc .cnc, .svg, .dxf);
+    ``options``: ``gcode_options``, ``vector_options``.
     """
     fmt = format or detect_format(path)
     return parse_job(read_job_text(path, max_bytes), fmt, name=path, **options)

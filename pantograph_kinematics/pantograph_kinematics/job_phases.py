@@ -23,7 +23,10 @@ from pantograph_common.model import PlantModel
 from .planner import JobPlan, joint_voltages
 from .paths.trajectory import Trajectory, _build
 
-__all__ = ["Phase", "RAMP_TIMES", "RAMP_VOLTAGE_TOLERANCE", "TimeMap", "resume_phase", "run_phase", "stop_phase"]
+__all__ = [
+    "Phase", "RAMP_TIMES", "RAMP_VOLTAGE_TOLERANCE", "TimeMap", "resume_phase", "run_phase",
+    "stop_phase",
+]
 
 #: Ramp durations tried for a stop or a resume, shortest first [s].
 RAMP_TIMES = tuple(0.02 * 2.0 ** k for k in range(9))  # 0.02 ... 5.12 s
@@ -44,7 +47,9 @@ class TimeMap:
 
     def __init__(self, t, tau, r, a, duration: float, tau_min: float, tau_max: float) -> None:
         self.t = [float(v) for v in t]
-        self.rows = list(zip([float(v) for v in tau], [float(v) for v in r], [float(v) for v in a]))
+        self.rows = list(
+            zip([float(v) for v in tau], [float(v) for v in r], [float(v) for v in a])
+        )
         self.duration = float(duration)
         self.tau_min, self.tau_max = float(tau_min), float(tau_max)
         self._t = np.asarray(self.t)
@@ -114,16 +119,21 @@ class Phase:
 
 def _phase(kind: str, plan: JobPlan, tmap: TimeMap, is_job: bool, sample_period: float) -> Phase:
     base = plan.trajectory
-    if (tmap.duration == base.duration and len(tmap.rows) == 1 and tmap.rows[0] == (0.0, 1.0, 0.0)):
+    if tmap.duration == base.duration and len(tmap.rows) == 1 and tmap.rows[0] == (0.0, 1.0, 0.0):
         traj = base  # the plan itself
     else:
         start = np.array(base.position_xy(tmap.tau(0.0)))
-        traj = _build([_MappedSegment(base, tmap)], start, f"job {kind}", base.limits, base.workspace, sample_period)
+        traj = _build(
+            [_MappedSegment(base, tmap)], start, f"job {kind}", base.limits, base.workspace,
+            sample_period,
+        )
     return Phase(kind, plan, tmap, traj, is_job)
 
 
-def run_phase(plan: JobPlan, tau0: float, tau1: float, is_job: bool = True, sample_period: float = 0.005) -> Phase:
-    """The plan from tau0 to tau1 (s, the plan at rest at both) at its own timing."""
+def run_phase(
+    plan: JobPlan, tau0: float, tau1: float, is_job: bool = True, sample_period: float = 0.005
+) -> Phase:
+    """Return the plan from tau0 to tau1 (s, the plan at rest at both) at its own timing."""
     tmap = TimeMap([0.0], [tau0], [1.0], [0.0], tau1 - tau0, tau0, tau1)
     return _phase("run" if is_job else "approach", plan, tmap, is_job, sample_period)
 
@@ -133,16 +143,20 @@ def _ramp_ok(phase: Phase, model, bound: float) -> bool:
     times = np.linspace(0.0, phase.trajectory.duration, n)
     joints = (model or PlantModel()).joints
     f = [j.dead_zone for j in joints]
-    u = max(float(np.max(np.abs(joint_voltages(phase.trajectory, times, model, friction_level=lv))))
-            for lv in (f, [0.0, 0.0]))
+    u = max(
+        float(np.max(np.abs(joint_voltages(phase.trajectory, times, model, friction_level=lv))))
+        for lv in (f, [0.0, 0.0])
+    )
     return u <= bound + RAMP_VOLTAGE_TOLERANCE
 
 
 def stop_phase(plan: JobPlan, tau: float, rate: float, tau_max: float, is_job: bool, model=None,
                sample_period: float = 0.005) -> Phase:
-    """Decelerate along ``plan`` from plan time ``tau`` (s) at rate ``rate`` (tau', 1 at the plan's
-    own timing) to rest: tau' falls linearly to 0 over the shortest feasible ramp of
-    :data:`RAMP_TIMES` (held at ``tau_max``, a planned rest, if it comes first).
+    """Decelerate along ``plan`` from plan time ``tau`` (s) to rest.
+
+    The rate ``rate`` is tau' (1 at the plan's own timing): tau' falls linearly to 0 over the
+    shortest feasible ramp of :data:`RAMP_TIMES` (held at ``tau_max``, a planned rest, if it comes
+    first).
     """
     rate = max(float(rate), 0.0)
     phase = None
@@ -154,10 +168,13 @@ def stop_phase(plan: JobPlan, tau: float, rate: float, tau_max: float, is_job: b
     return phase
 
 
-def resume_phase(plan: JobPlan, tau: float, tau_max: float, model=None, sample_period: float = 0.005) -> Phase:
-    """From rest at plan time ``tau`` (s) back onto the plan and on to ``tau_max`` (a planned
-    rest): tau' rises linearly from 0 to 1 over the shortest feasible ramp of :data:`RAMP_TIMES`,
-    then the plan at its own timing.
+def resume_phase(
+    plan: JobPlan, tau: float, tau_max: float, model=None, sample_period: float = 0.005
+) -> Phase:
+    """Return the phase from rest at plan time ``tau`` (s) back onto the plan.
+
+    On to ``tau_max`` (a planned rest): tau' rises linearly from 0 to 1 over the shortest feasible
+    ramp of :data:`RAMP_TIMES`, then the plan at its own timing.
     """
     phase = None
     for T in RAMP_TIMES:
@@ -167,8 +184,10 @@ def resume_phase(plan: JobPlan, tau: float, tau_max: float, model=None, sample_p
             T_end = math.sqrt(2.0 * (tau_max - tau) * T)
             tmap = TimeMap([0.0], [tau], [0.0], [1.0 / T], T_end, tau, tau_max)
         else:
-            tmap = TimeMap([0.0, T], [tau, ramp_end], [0.0, 1.0], [1.0 / T, 0.0], T + (tau_max - ramp_end), tau,
-                           tau_max)
+            tmap = TimeMap(
+                [0.0, T], [tau, ramp_end], [0.0, 1.0], [1.0 / T, 0.0], T + (tau_max - ramp_end),
+                tau, tau_max,
+            )
         phase = _phase("resume", plan, tmap, True, sample_period)
         if _ramp_ok(phase, model, plan.voltage_bound):
             break

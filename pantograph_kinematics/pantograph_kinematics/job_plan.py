@@ -69,7 +69,7 @@ class JobPlan:
     corner_deviation: float = 0.0
 
     def source_at(self, t: float) -> Optional[SourceInterval]:
-        """The interval drawn at time t (s), None outside any motion."""
+        """Return the interval drawn at time t (s), None outside any motion."""
         starts = [iv.t_start for iv in self.intervals]
         k = int(np.searchsorted(starts, t, side="right")) - 1
         if 0 <= k < len(self.intervals) and t <= self.intervals[k].t_end:

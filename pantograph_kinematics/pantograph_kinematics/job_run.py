@@ -70,7 +70,7 @@ class JobRun:
 
     # ------------------------------------------------------------ what the callbacks give
     def add_sample(self, trajectory: Trajectory, t: float, x: float, y: float) -> None:
-        """An end-effector sample (m) at time ``t`` (s) of the streamed ``trajectory``.
+        """Return an end-effector sample (m) at time ``t`` (s) of the streamed ``trajectory``.
 
         Kept while it is this job's drawn phase (not after a run's end, at a planned rest: the
         in-position wait, whose plan time is already the next drawn motion's).
@@ -84,9 +84,11 @@ class JobRun:
         return self.phase is not None and self.phase.is_job and self.state != "paused"
 
     def due_events(self, t: float) -> list:
-        """The tool events due at phase time ``t`` (s) of a drawn phase."""
+        """Return the tool events due at phase time ``t`` (s) of a drawn phase."""
         phase = self.phase
-        return self.execution.due_events(phase.tau(t)) if phase is not None and phase.is_job else []
+        return (
+            self.execution.due_events(phase.tau(t)) if phase is not None and phase.is_job else []
+        )
 
     def drain(self) -> None:
         """Hand what the callbacks collected to the execution."""
@@ -109,17 +111,20 @@ class JobRun:
             self.paused_at = None
 
     def stop(self, now: float, state: str) -> Phase:
-        """The deceleration along the path from where the phase is at ``now`` (s)."""
+        """Return the deceleration along the path from where the phase is at ``now`` (s)."""
         self.state = state
         return self.execution.stop(self.phase, now - self.t0)
 
     def resume(self) -> Phase:
-        """The phase that goes on from the last rest."""
+        """Return the phase that goes on from the last rest."""
         self.state = "running"
         return self.execution.resume(self.stop_tau)
 
     def advance(self, now: float, here, tolerance: float, timeout: float) -> Step:
-        """What comes next at node time ``now`` (s), the end effector at ``here`` (m or None)."""
+        """Return what comes next at node time ``now`` (s).
+
+        The end effector at ``here`` (m or None).
+        """
         phase = self.phase
         t = now - self.t0
         self.drain()
@@ -147,14 +152,18 @@ class JobRun:
                 self.state = "running"
                 return Step("start", nxt)
             if why == "done":
-                return Step("done", message=f"job done in {end - self.job_start - self.paused_total:.3f} s",
-                            end=end, events=list(execution.due_events(math.inf)))
+                return Step(
+                    "done",
+                    message=f"job done in {end - self.job_start - self.paused_total:.3f} s",
+                    end=end, events=list(execution.due_events(math.inf)),
+                )
             self.stop_tau = tau
             if why == "settle":  # the tool goes down once the end effector is in position
                 self.state, self.settle_since = "settling", end  # (a part of the cycle time)
             else:
                 self.state, self.paused_at = "paused", end  # a program stop (M0/M1)
-                log = f"program stop at {execution.source(tau)}: paused; resume with execute_job/pause false"
+                log = (f"program stop at {execution.source(tau)}: paused; "
+                       "resume with execute_job/pause false")
         # a pause that came to rest at the job's end
         if phase.kind == "stop" and self.state != "paused":
             return Step("done", message="job done", end=end)
@@ -162,7 +171,7 @@ class JobRun:
 
     # ------------------------------------------------------------ the action's fields
     def feedback(self, now: float) -> dict:
-        """The feedback fields at node time ``now`` (s)."""
+        """Return the feedback fields at node time ``now`` (s)."""
         phase = self.phase
         t = now - self.t0
         tau = phase.tau(t)
@@ -176,7 +185,7 @@ class JobRun:
                 "reference": phase.trajectory.position_xy(t)}
 
     def outcome(self, end: float) -> dict:
-        """The result's figures for a run that ended at node time ``end`` (s).
+        """Return the result's figures for a run that ended at node time ``end`` (s).
 
         Cycle time, plan, contour error, saturation, corner deviation, placement (``offset`` as (x,
         y) m).
@@ -186,9 +195,12 @@ class JobRun:
         cycle = (end - self.job_start - self.paused_total) if self.job_start is not None else 0.0
         fig = ex.figures(cycle)
         placed = ex.prepared
-        return {"cycle_time": fig.cycle_time, "lower_bound": ex.plan.lower_bound,
-                "planned_cycle_time": ex.plan.cycle_time, "contour_error_rms": fig.contour_error_rms,
-                "contour_error_p95": fig.contour_error_p95, "contour_error_max": fig.contour_error_max,
-                "samples": fig.samples, "saturation_time": fig.saturation_time,
-                "corner_deviation": fig.corner_deviation, "planned_corner_deviation": ex.plan.corner_deviation,
-                "scale": placed.scale, "rotation": placed.rotation, "offset": tuple(placed.translation)}
+        return {
+            "cycle_time": fig.cycle_time, "lower_bound": ex.plan.lower_bound,
+            "planned_cycle_time": ex.plan.cycle_time, "contour_error_rms": fig.contour_error_rms,
+            "contour_error_p95": fig.contour_error_p95, "contour_error_max": fig.contour_error_max,
+            "samples": fig.samples, "saturation_time": fig.saturation_time,
+            "corner_deviation": fig.corner_deviation,
+            "planned_corner_deviation": ex.plan.corner_deviation, "scale": placed.scale,
+            "rotation": placed.rotation, "offset": tuple(placed.translation),
+        }

@@ -198,7 +198,9 @@ def forward_kinematics(
     """
     L = _check_linkage(linkage)
     if _is_scalar(theta_a, theta_b):
-        ta, tb = _scalar_pair(theta_a, theta_b, "joint angles", "theta_a", "theta_b", nan_on_invalid)
+        ta, tb = _scalar_pair(
+            theta_a, theta_b, "joint angles", "theta_a", "theta_b", nan_on_invalid
+        )
         if math.isnan(ta):
             return math.nan, math.nan
         cx = L * math.cos(ta)
@@ -218,7 +220,9 @@ def forward_kinematics(
         ang = math.acos(min(c, 1.0)) + math.atan2(ey, ex)
         return cx + L * math.cos(ang), cy + L * math.sin(ang)
 
-    ta, tb = np.broadcast_arrays(np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float))
+    ta, tb = np.broadcast_arrays(
+        np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float)
+    )
     with np.errstate(invalid="ignore"):
         cx = L * np.cos(ta)
         cy = L * np.sin(ta)
@@ -333,7 +337,9 @@ def _signed_angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
-def angles_from_points(C: np.ndarray, D: np.ndarray, E: np.ndarray, linkage: Linkage = DEFAULT_LINKAGE) -> LinkageAngles:
+def angles_from_points(
+    C: np.ndarray, D: np.ndarray, E: np.ndarray, linkage: Linkage = DEFAULT_LINKAGE
+) -> LinkageAngles:
     """Signed intermediate angles from joint positions C, D, E (arrays (..., 2), m).
 
     See :class:`LinkageAngles` for the sign conventions. Used by the workspace check so that
@@ -374,7 +380,9 @@ def linkage_points(
     :func:`forward_kinematics`.
     """
     L = _check_linkage(linkage)
-    ta, tb = np.broadcast_arrays(np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float))
+    ta, tb = np.broadcast_arrays(
+        np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float)
+    )
     x, y = forward_kinematics(ta, tb, linkage, nan_on_invalid=nan_on_invalid)
     C, D = _cd(ta, tb, L)
     E = np.stack([x, y], axis=-1)

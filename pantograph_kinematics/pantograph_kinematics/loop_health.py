@@ -59,7 +59,9 @@ class LoopHealth:
 
     def __init__(self, window: float = 1.0, threshold: float = 0.01) -> None:
         if not window > 0.0 or not 0.0 <= threshold < 1.0:
-            raise ValueError(f"window must be > 0 s and threshold in [0, 1), got {window}, {threshold}")
+            raise ValueError(
+                f"window must be > 0 s and threshold in [0, 1), got {window}, {threshold}"
+            )
         self.window = float(window)
         self.threshold = float(threshold)
         self._history: deque[tuple[float, dict[str, tuple[int, int]]]] = deque()
@@ -85,12 +87,16 @@ class LoopHealth:
                 if isinstance(c, Share):
                     bad, total = c.bad - old[0], c.total - old[1]
                     if total > 0 and bad > self.threshold * total:
-                        text = f"{c.label} {100.0 * bad / total:.0f} % of {total} {c.noun} in the last {span:.1f} s"
+                        text = (f"{c.label} {100.0 * bad / total:.0f} % of {total} {c.noun} "
+                                f"in the last {span:.1f} s")
                         problems.append(text + (f" ({c.detail})" if c.detail else ""))
                 else:
                     count = c.count - old[0]
                     if count > 0:
-                        problems.append(f"{c.text} {count} time{'s' if count > 1 else ''} in the last {span:.1f} s")
+                        problems.append(
+                            f"{c.text} {count} time{'s' if count > 1 else ''} in the last "
+                            f"{span:.1f} s"
+                        )
         warn = bool(problems)
         verdict = Verdict(warn=warn, problems=problems, window=span, changed=warn != self.warn)
         self.warn = warn

@@ -36,8 +36,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
-TYPES = ("bool", "int", "double", "string", "bool_array", "int_array", "double_array", "string_array")
-LEAF_KEYS = {"type", "default_value", "description", "read_only", "validation", "additional_constraints"}
+TYPES = (
+    "bool", "int", "double", "string", "bool_array", "int_array", "double_array", "string_array",
+)
+LEAF_KEYS = {
+    "type", "default_value", "description", "read_only", "validation", "additional_constraints",
+}
 
 
 class SchemaError(ValueError):
@@ -45,7 +49,11 @@ class SchemaError(ValueError):
 
 
 def _is_seq(value: Any) -> bool:
-    return not isinstance(value, (str, bytes)) and isinstance(value, Sequence) or type(value).__name__ == "array"
+    return (
+        not isinstance(value, (str, bytes))
+        and isinstance(value, Sequence)
+        or type(value).__name__ == "array"
+    )
 
 
 def _type_error(kind: str, value: Any) -> str | None:
@@ -90,12 +98,17 @@ def _check_validator(name: str, args: list, value: Any) -> str | None:
         return None if lo <= value <= hi else f"must be in [{_plain(lo)}, {_plain(hi)}]"
     if name in ("lt", "gt", "lt_eq", "gt_eq"):
         (limit,) = args
-        ok = {"lt": value < limit, "gt": value > limit, "lt_eq": value <= limit, "gt_eq": value >= limit}[name]
+        ok = {
+            "lt": value < limit, "gt": value > limit, "lt_eq": value <= limit,
+            "gt_eq": value >= limit,
+        }[name]
         sign = {"lt": "<", "gt": ">", "lt_eq": "<=", "gt_eq": ">="}[name]
         return None if ok else f"must be {sign} {_plain(limit)}"
     if name == "one_of":
         (choices,) = args
-        return None if value in choices else f"must be one of {', '.join(_plain(c) for c in choices)}"
+        return (
+            None if value in choices else f"must be one of {', '.join(_plain(c) for c in choices)}"
+        )
     if name == "fixed_size":
         (n,) = args
         return None if len(value) == n else f"must have {n} values, got {len(value)}"
@@ -111,7 +124,11 @@ def _check_validator(name: str, args: list, value: Any) -> str | None:
         return None if len(set(value)) == len(value) else "must not repeat a value"
     if name == "element_bounds":
         lo, hi = args
-        return None if all(lo <= v <= hi for v in value) else f"values must be in [{_plain(lo)}, {_plain(hi)}]"
+        return (
+            None
+            if all(lo <= v <= hi for v in value)
+            else f"values must be in [{_plain(lo)}, {_plain(hi)}]"
+        )
     if name == "lower_element_bounds":
         (lo,) = args
         return None if all(v >= lo for v in value) else f"values must be >= {_plain(lo)}"
@@ -121,8 +138,10 @@ def _check_validator(name: str, args: list, value: Any) -> str | None:
     raise SchemaError(f"unknown validator {name}<>")
 
 
-VALIDATORS = ("bounds", "lt", "gt", "lt_eq", "gt_eq", "one_of", "fixed_size", "size_gt", "size_lt",
-              "not_empty", "unique", "element_bounds", "lower_element_bounds", "upper_element_bounds")
+VALIDATORS = (
+    "bounds", "lt", "gt", "lt_eq", "gt_eq", "one_of", "fixed_size", "size_gt", "size_lt",
+    "not_empty", "unique", "element_bounds", "lower_element_bounds", "upper_element_bounds",
+)
 
 
 @dataclass(frozen=True)
@@ -145,13 +164,15 @@ class ParameterSpec:
         reason = _type_error(self.type, value)
         if reason is None:
             for validator, args in self.validation:
-                reason = _check_validator(validator, list(args), list(value) if _is_seq(value) else value)
+                reason = _check_validator(
+                    validator, list(args), list(value) if _is_seq(value) else value
+                )
                 if reason is not None:
                     break
         return None if reason is None else f"{self.name} {reason}"
 
     def validation_text(self) -> str:
-        """The validation as the schema writes it, e.g. ``bounds<0.1, 10>``."""
+        """Return the validation as the schema writes it, e.g. ``bounds<0.1, 10>``."""
         out = []
         for validator, args in self.validation:
             out.append(f"{validator}<{', '.join(_plain(a) for a in args)}>")
@@ -160,7 +181,7 @@ class ParameterSpec:
         return "; ".join(out)
 
     def bounds(self) -> tuple[float, float] | None:
-        """(low, high) when the validation bounds the value on both sides (for the ROS descriptor)."""
+        """(low, high) when the validation bounds the value on both sides (ROS descriptor)."""
         for validator, args in self.validation:
             if validator == "bounds":
                 return float(args[0]), float(args[1])
@@ -177,7 +198,7 @@ class Schema:
     # ------------------------------------------------------------ loading
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any], prefix: str = "") -> "Schema":
-        """A schema from the parsed YAML: ``{namespace: {parameters...}}``.
+        """Return a schema from the parsed YAML: ``{namespace: {parameters...}}``.
 
         ``prefix`` is put before every name (a plugin's parameters under its prefix).
         """
@@ -215,7 +236,10 @@ class Schema:
         self.specs[spec.name] = spec
 
     def merged(self, *others: "Schema") -> "Schema":
-        """This schema with the parameters of ``others`` (a name in two of them is an error)."""
+        """Return this schema with the parameters of ``others``.
+
+        A name in two of them is an error.
+        """
         out = Schema(self.namespace, dict(self.specs))
         for other in others:
             for spec in other.specs.values():
@@ -240,16 +264,23 @@ class Schema:
         return spec.check(value)
 
     def check_all(self, values: Mapping[str, Any] | Iterable[tuple[str, Any]]) -> list[str]:
-        """The reasons each of ``values`` (name -> value) is refused; empty when all pass."""
+        """Return why each of ``values`` (name -> value) is refused; empty when all pass."""
         items = values.items() if isinstance(values, Mapping) else values
         return [r for r in (self.check(n, v) for n, v in items) if r is not None]
 
     def markdown_table(self) -> str:
-        """The README's table of these parameters (name, type, default, validation, description)."""
-        lines = ["| parameter | type | default | validation | description |", "|---|---|---|---|---|"]
+        """Return the README's table of these parameters.
+
+        Columns: name, type, default, validation, description.
+        """
+        lines = [
+            "| parameter | type | default | validation | description |",
+            "|---|---|---|---|---|",
+        ]
         for spec in self.specs.values():
             default = _plain(spec.default)
-            lines.append(f"| `{spec.name}` | {spec.type} | `{default}` | {spec.validation_text()} | "
+            lines.append(f"| `{spec.name}` | {spec.type} | `{default}` | "
+                         f"{spec.validation_text()} | "
                          f"{spec.description} |")
         return "\n".join(lines)
 
@@ -266,7 +297,10 @@ def _spec(name: str, raw: Mapping[str, Any]) -> ParameterSpec:
     validation = []
     for key, args in (raw.get("validation") or {}).items():
         if not (isinstance(key, str) and key.endswith("<>") and key[:-2] in VALIDATORS):
-            raise SchemaError(f"{name}: unknown validator {key!r}; known: {', '.join(v + '<>' for v in VALIDATORS)}")
+            raise SchemaError(
+                f"{name}: unknown validator {key!r}; known: "
+                f"{', '.join(v + '<>' for v in VALIDATORS)}"
+            )
         validation.append((key[:-2], tuple(args if isinstance(args, list) else [args])))
     default = raw["default_value"]
     if kind == "double" and isinstance(default, int):
@@ -282,17 +316,20 @@ def _spec(name: str, raw: Mapping[str, Any]) -> ParameterSpec:
 
 
 def package_schema(package: str, name: str, prefix: str = "") -> Schema:
-    """The schema ``<package>/parameters/<name>.yaml`` (installed as package data)."""
+    """Return the schema ``<package>/parameters/<name>.yaml`` (installed as package data)."""
     from importlib import resources
 
-    text = resources.files(package).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
+    text = (
+        resources.files(package).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
+    )
     return Schema.from_yaml(text, prefix)
 
 
 # ------------------------------------------------------------ ROS side
 def descriptor(spec: ParameterSpec):
-    """The rcl_interfaces ParameterDescriptor of ``spec`` (description with the validation, range
-    for ``bounds<>``, read_only).
+    """Return the rcl_interfaces ParameterDescriptor of ``spec``.
+
+    Description with the validation, range for ``bounds<>``, read_only.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
@@ -301,16 +338,21 @@ def descriptor(spec: ParameterSpec):
                             additional_constraints=text)
     bounds = spec.bounds()
     if bounds is not None and spec.type == "double":
-        d.floating_point_range = [FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+        d.floating_point_range = [
+            FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)
+        ]
     elif bounds is not None and spec.type == "int":
-        d.integer_range = [IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+        d.integer_range = [
+            IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)
+        ]
     return d
 
 
 def declare(node, schema: Schema) -> dict[str, Any]:
-    """Declare every parameter of ``schema`` on ``node`` (overrides from the command line or a
-    params file apply) and return the values; ValueError with every reason when an override fails
-    the validation (the node then does not start).
+    """Declare every parameter of ``schema`` on ``node`` and return the values.
+
+    Overrides from the command line or a params file apply; ValueError with every reason when an
+    override fails the validation (the node then does not start).
     """
     from rclpy.parameter import Parameter
 
@@ -318,9 +360,11 @@ def declare(node, schema: Schema) -> dict[str, Any]:
         default = spec.default
         if spec.type.endswith("_array") and not default:
             # an empty list has no type for rclpy: declare it by its type
-            default = {"bool_array": Parameter.Type.BOOL_ARRAY, "int_array": Parameter.Type.INTEGER_ARRAY,
-                       "double_array": Parameter.Type.DOUBLE_ARRAY,
-                       "string_array": Parameter.Type.STRING_ARRAY}[spec.type]
+            default = {
+                "bool_array": Parameter.Type.BOOL_ARRAY, "int_array": Parameter.Type.INTEGER_ARRAY,
+                "double_array": Parameter.Type.DOUBLE_ARRAY,
+                "string_array": Parameter.Type.STRING_ARRAY,
+            }[spec.type]
         node.declare_parameter(spec.name, default, descriptor(spec))
     values = {spec.name: node.get_parameter(spec.name).value for spec in schema}
     problems = schema.check_all(values)

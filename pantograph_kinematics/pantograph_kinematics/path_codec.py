@@ -1,14 +1,12 @@
 """CDR encoding and decoding of ``nav_msgs/Path``, the trajectory generator's ``path`` topic.
 
 A path carries one ``geometry_msgs/PoseStamped`` per sample of the trajectory (a thousand for the
-report's 10 s circle at the default 10 ms sample period). Through rclpy's message objects a pose
-costs tens of microseconds to build, serialise and deserialise each, so publishing one path took
-the process that publishes and the one that subscribes (the ik) 100-250 ms: in a one-process
-stack that is a stall of the whole control loop at every path start. Written by hand for the same
-reason as :mod:`.loop_codec` (whose layout rules and helpers it uses): no library packs CDR this
-fast. Encoding is one ``struct`` call; decoding one ``struct`` call for the layout the generator
-writes (one frame id for every pose) and a walk pose by pose otherwise. Tests compare both
-directions with ``rclpy.serialization``.
+report's 10 s circle at the default 10 ms sample period). Through rclpy's message objects each
+pose is built, serialised and deserialised one by one, which in a one-process stack stalls the
+control loop at every path start. Written by hand for the same reason as :mod:`.loop_codec`, with
+the layout rules and helpers of :mod:`.cdr`. Encoding is one ``struct`` call; decoding one
+``struct`` call for the layout the generator writes (one frame id for every pose) and a walk pose
+by pose otherwise. Tests compare both directions with ``rclpy.serialization``.
 
 The generator's poses have z = 0 and the identity orientation; decoding returns the stamps and
 the (x, y) positions only (what the ik reads), in ns and m.
@@ -21,8 +19,10 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from .loop_codec import (_CDR_LE, _NS, _STAMP, _U32, CdrError, _decode, _header_args, _header_field, _pad,
-                         _read_doubles, _read_string, _stamp_of, _stamp_split, _string_field, _text_args)
+from .cdr import (
+    _CDR_LE, _NS, _STAMP, _U32, CdrError, _decode, _header_args, _header_field, _pad,
+    _read_doubles, _read_string, _stamp_of, _stamp_split, _string_field, _text_args,
+)
 
 __all__ = ["PathSample", "encode_path", "decode_path"]
 
@@ -59,10 +59,13 @@ def _path_struct(frame_id: str, pose_frame_id: str, n_poses: int) -> struct.Stru
     return struct.Struct(fmt)
 
 
-def encode_path(stamp_ns: int, stamps_ns: Sequence[int], xy: Sequence[Sequence[float]], frame_id: str) -> bytes:
-    """CDR bytes of a ``nav_msgs/Path`` stamped ``stamp_ns`` whose poses (frame ``frame_id``,
-    stamps ``stamps_ns`` [ns], positions ``xy`` [m], z = 0, identity orientation) are the
-    trajectory's samples.
+def encode_path(
+    stamp_ns: int, stamps_ns: Sequence[int], xy: Sequence[Sequence[float]], frame_id: str
+) -> bytes:
+    """Return the CDR bytes of a ``nav_msgs/Path`` of the trajectory's samples.
+
+    Stamped ``stamp_ns``; its poses have frame ``frame_id``, stamps ``stamps_ns`` [ns], positions
+    ``xy`` [m], z = 0 and identity orientation.
     """
     stamps = [int(v) for v in stamps_ns]
     points = np.asarray(xy, dtype=float).reshape(-1, 2).tolist()
@@ -85,7 +88,9 @@ def _parse_path(raw: bytes) -> PathSample:
     if 68 * n_poses > len(raw):
         raise CdrError(f"{n_poses} poses in a {len(raw)}-byte message")
     if n_poses == 0:
-        return PathSample(sec * _NS + nanosec, frame_id, np.zeros(0, dtype=np.int64), np.zeros((0, 2)))
+        return PathSample(
+            sec * _NS + nanosec, frame_id, np.zeros(0, dtype=np.int64), np.zeros((0, 2))
+        )
     pose_frame, _ = _read_string(raw, off + _pad(off, 4) + 8)
     s = _path_struct(frame_id, pose_frame, n_poses)
     if s.size == len(raw):  # the generator's layout (one frame id): one unpack
@@ -93,7 +98,9 @@ def _parse_path(raw: bytes) -> PathSample:
         field = lambda k: poses[k::_POSE_VALUES]  # noqa: E731 - the k-th value of every pose
         if len(set(field(2))) == 1 and len(set(field(3))) == 1:  # one frame id for every pose
             stamps = np.array(field(0), dtype=np.int64) * _NS + np.array(field(1), dtype=np.int64)
-            return PathSample(sec * _NS + nanosec, frame_id, stamps, np.column_stack((field(4), field(5))))
+            return PathSample(
+                sec * _NS + nanosec, frame_id, stamps, np.column_stack((field(4), field(5)))
+            )
     stamps_list, xy_list = [], []
     for _ in range(n_poses):
         off += _pad(off, 4)
@@ -107,11 +114,16 @@ def _parse_path(raw: bytes) -> PathSample:
 
 
 def _path_of(msg: Any) -> PathSample:
-    return PathSample(_stamp_of(msg), msg.header.frame_id,
-                      np.array([_stamp_of(p) for p in msg.poses], dtype=np.int64),
-                      np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], dtype=float).reshape(-1, 2))
+    return PathSample(
+        _stamp_of(msg),
+        msg.header.frame_id,
+        np.array([_stamp_of(p) for p in msg.poses], dtype=np.int64),
+        np.array([(p.pose.position.x, p.pose.position.y) for p in msg.poses], dtype=float).reshape(
+            -1, 2
+        ),
+    )
 
 
 def decode_path(raw: bytes | Any) -> PathSample:
-    """The :class:`PathSample` of CDR bytes (or of a ``nav_msgs/Path``)."""
+    """Return the :class:`PathSample` of CDR bytes (or of a ``nav_msgs/Path``)."""
     return _decode(raw, _parse_path, _path_of, "nav_msgs.msg", "Path")

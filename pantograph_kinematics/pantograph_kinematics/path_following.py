@@ -155,7 +155,10 @@ class PathFollower:
         self.quiet = True
 
     def origin(self, now: float, poses: int) -> float:
-        """The t0 (s) of a path of ``poses`` poses requested at ``now``: ahead of its publishing."""
+        """Return the t0 (s) of a path of ``poses`` poses requested at ``now``.
+
+        Ahead of its publishing.
+        """
         return now + PUBLISH_LEAD + self.pose_cost * poses
 
     def learn_pose_cost(self, poses: int, seconds: float) -> None:
@@ -163,7 +166,9 @@ class PathFollower:
         if poses > 100 and seconds > 0.0:
             self.pose_cost = max(POSE_COST, 1.5 * seconds / poses)
 
-    def begin(self, trajectory: Trajectory, t0: float, hold_time: float, splice: bool = False) -> None:
+    def begin(
+        self, trajectory: Trajectory, t0: float, hold_time: float, splice: bool = False
+    ) -> None:
         """Follow ``trajectory`` (validated) from ``t0`` (s) on."""
         self._splice = splice
         self._rehold = False
@@ -188,7 +193,9 @@ class PathFollower:
         except ValueError:
             if self.last_reference is None:
                 raise
-            self.trajectory = hold(np.asarray(self.last_reference, float), workspace=self.workspace)
+            self.trajectory = hold(
+                np.asarray(self.last_reference, float), workspace=self.workspace
+            )
         self.t0 = now
         self.quiet = False
         self._quiet_from = now + hold_time
@@ -207,7 +214,7 @@ class PathFollower:
         return here
 
     def on_end_effector(self, x: float, y: float, stamp: float, now: float, hold_time: float):
-        """A measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t).
+        """Return a measured end effector (m) stamped ``stamp`` at ``now`` (s): (held, t).
 
         ``held`` the point (m) the reference now holds when it ended a measurement loss (else
         None); ``t`` the path time at which its tracking error was taken (None when none was).
@@ -239,7 +246,7 @@ class PathFollower:
         return quiet if 0.0 < timeout < quiet and not self.finished.is_set() else 0.0
 
     def tick(self, now: float, timeout: float, hold_time: float) -> Optional[Tick]:
-        """The reference to publish at ``now`` (s), or None (idle, or the hold has ended)."""
+        """Return the reference to publish at ``now`` (s), or None (idle, or the hold ended)."""
         trajectory = self.trajectory
         if trajectory is None or self.quiet:
             return None
@@ -249,10 +256,16 @@ class PathFollower:
             point = self.measured if self.measured is not None else self.last_reference
             interrupted, trajectory = trajectory, self.hold(point, now, hold_time)
             held = trajectory.position_xy(0.0)
-            where = ("where the end effector was last measured" if np.allclose(held, point, rtol=0.0, atol=1e-12)
-                     else "the last reference (the end effector was last measured outside the safe workspace)")
-            self.interrupted = (interrupted, f"aborted: no joint_states for {lost:.2f} s (the driver or the "
-                                             f"network to it is down); holding {where} ({held[0]:.4f}, "
+            where = (
+                "where the end effector was last measured"
+                if np.allclose(held, point, rtol=0.0, atol=1e-12)
+                else "the last reference (the end effector was last measured outside the safe "
+                     "workspace)"
+            )
+            self.interrupted = (interrupted, f"aborted: no joint_states for {lost:.2f} s (the "
+                                             f"driver or the "
+                                             f"network to it is down); holding {where} "
+                                             f"({held[0]:.4f}, "
                                              f"{held[1]:.4f}) m")
             self._rehold = True
         elif now < self._last_published - 1e-3 and self.last_reference is not None:

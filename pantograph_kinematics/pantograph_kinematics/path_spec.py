@@ -61,10 +61,15 @@ def _at_most(name: str, value: float, bound: float, unit: str) -> None:
 
 def _within(name: str, xy: Sequence[float], bound: float) -> None:
     if any(abs(float(v)) > bound for v in xy):
-        raise ValueError(f"{name} ({xy[0]:g}, {xy[1]:g}) m is far outside the workspace (|x|, |y| <= {bound:.3f} m)")
+        raise ValueError(
+            f"{name} ({xy[0]:g}, {xy[1]:g}) m is far outside the workspace (|x|, |y| <= "
+            f"{bound:.3f} m)"
+        )
 
 
-def _check_duration(request: PathRequest, start: np.ndarray, limits: PathLimits, sample_period: float) -> None:
+def _check_duration(
+    request: PathRequest, start: np.ndarray, limits: PathLimits, sample_period: float
+) -> None:
     """Refuse, before sampling.
 
     A request whose trajectory would have more than MAX_SAMPLES samples (a lower bound of its
@@ -90,7 +95,8 @@ def _check_duration(request: PathRequest, start: np.ndarray, limits: PathLimits,
         duration = length / limits.max_velocity
         field_name = "max_velocity (the path length at that speed)"
     if duration / sample_period > MAX_SAMPLES:
-        raise ValueError(f"path too long: {duration:.3g} s would take more than {MAX_SAMPLES} samples of "
+        raise ValueError(f"path too long: {duration:.3g} s would take more than {MAX_SAMPLES} "
+                         f"samples of "
                          f"{sample_period:g} s; check {field_name}")
 
 
@@ -101,7 +107,9 @@ def build_trajectory(
     default_limits: PathLimits,
     sample_period: float = 0.01,
 ) -> Trajectory:
-    """The trajectory of ``request``, starting from ``start`` (m) where the shape needs a start.
+    """Return the trajectory of ``request``.
+
+    Starting from ``start`` (m) where the shape needs a start.
 
     Shapes that do not begin at ``start`` (square, circle, Lissajous, a user path) are preceded
     by a point-to-point approach from ``start`` to their first point, so the reference never
@@ -116,9 +124,11 @@ def build_trajectory(
     _finite("max_velocity/max_acceleration", request.max_velocity, request.max_acceleration)
     _finite("center", *request.center)
     _finite("start", *start)
-    for name, value in (("size", request.size), ("angular_rate", request.angular_rate),
-                        ("revolutions", request.revolutions), ("max_velocity", request.max_velocity),
-                        ("max_acceleration", request.max_acceleration)):
+    for name, value in (
+        ("size", request.size), ("angular_rate", request.angular_rate),
+        ("revolutions", request.revolutions), ("max_velocity", request.max_velocity),
+        ("max_acceleration", request.max_acceleration),
+    ):
         if value < 0:
             raise ValueError(f"{name} must be >= 0 (0 = default), got {value}")
     bar = workspace.linkage.bar_length
@@ -141,7 +151,9 @@ def build_trajectory(
 
     if shape == "point":
         if len(request.waypoints) != 1:
-            raise ValueError(f"shape 'point' needs exactly one waypoint, got {len(request.waypoints)}")
+            raise ValueError(
+                f"shape 'point' needs exactly one waypoint, got {len(request.waypoints)}"
+            )
         return paths.point_to_point(start_xy, request.waypoints[0], limits, **common)
     if shape == "polyline":
         if len(request.waypoints) < 1:
@@ -149,14 +161,19 @@ def build_trajectory(
         points = np.vstack([start_xy, np.asarray(request.waypoints, dtype=float)])
         return paths.polyline(points, limits, stop_at_corners=request.stop_at_corners, **common)
     if shape == "square":
-        body = paths.square(center, request.size or 0.025, limits, stop_at_corners=request.stop_at_corners, **common)
+        body = paths.square(
+            center, request.size or 0.025, limits, stop_at_corners=request.stop_at_corners,
+            **common,
+        )
     elif shape == "circle":
         body = paths.circle(center, request.size or 0.02, request.angular_rate or 1.25,
                             request.revolutions or 1.0, limits, **common)
     elif shape == "lissajous":
         amplitude = request.size or 0.03
-        body = paths.lissajous(center, amplitude, amplitude / 2.0, angular_rate=request.angular_rate or 1.25,
-                               periods=request.revolutions or 1.0, limits=limits, **common)
+        body = paths.lissajous(
+            center, amplitude, amplitude / 2.0, angular_rate=request.angular_rate or 1.25,
+            periods=request.revolutions or 1.0, limits=limits, **common,
+        )
     else:  # "path"
         if len(request.path_xy) == 0:
             raise ValueError("shape 'path' needs at least one pose in path")
@@ -165,5 +182,7 @@ def build_trajectory(
         if np.all(times == times[0]) and len(times) > 1:
             body = paths.polyline(xy, limits, stop_at_corners=request.stop_at_corners, **common)
         else:
-            body = paths.from_timed_points(times, xy, limits, stop_at_corners=request.stop_at_corners, **common)
+            body = paths.from_timed_points(
+                times, xy, limits, stop_at_corners=request.stop_at_corners, **common
+            )
     return paths.with_approach(start_xy, body, limits)

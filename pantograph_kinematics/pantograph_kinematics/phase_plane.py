@@ -68,9 +68,11 @@ def _eval_curves(pieces, seg_idx, s_loc):
 
 
 def _bounds(p: np.ndarray, pp: np.ndarray, joints, U: float, ds: float):
-    """Per point and joint: tau (s) and the bounds [lo, hi] (V times K) on
-    tau (p s'' + pp s'^2) + p s' that keep |u| <= U for every friction level in [0, dead_zone]
-    (the friction's sign is the joint velocity's where it cannot change within ``ds``).
+    """Return, per point and joint, tau (s) and the voltage bounds [lo, hi].
+
+    The bounds (V times K) are on tau (p s'' + pp s'^2) + p s' and keep |u| <= U for every friction
+    level in [0, dead_zone] (the friction's sign is the joint velocity's where it cannot change
+    within ``ds``).
     """
     K = np.array([j.gain for j in joints])
     tau = np.array([j.time_constant for j in joints])

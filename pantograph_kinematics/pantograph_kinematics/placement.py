@@ -115,8 +115,9 @@ def _largest_square(linkage, limits, resolution: float) -> Square:
 
 
 def largest_safe_square(workspace: Optional[Workspace] = None, resolution: float = 1e-3) -> Square:
-    """The largest axis-aligned square (to about ``resolution`` m in position, 2 um in size)
-    whose border lies in the safe workspace, its border checked at 0.2 mm.
+    """Return the largest axis-aligned square whose border lies in the safe workspace.
+
+    To about ``resolution`` m in position, 2 um in size; its border checked at 0.2 mm.
     """
     ws = workspace or Workspace()
     return _largest_square(ws.linkage, ws.limits, float(resolution))
@@ -138,21 +139,28 @@ class Placement:
 
     def __post_init__(self) -> None:
         if self.mode not in PLACEMENT_MODES:
-            raise ValueError(f"placement mode must be one of {', '.join(PLACEMENT_MODES)}, got {self.mode!r}")
+            raise ValueError(
+                f"placement mode must be one of {', '.join(PLACEMENT_MODES)}, got {self.mode!r}"
+            )
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise ValueError(f"placement scale must be finite and > 0, got {self.scale!r}")
         if not math.isfinite(self.rotation):
             raise ValueError(f"placement rotation must be finite, got {self.rotation!r}")
-        if len(self.translation) != 2 or not all(math.isfinite(float(v)) for v in self.translation):
-            raise ValueError(f"placement translation must be two finite numbers (m), got {self.translation!r}")
+        if len(self.translation) != 2 or not all(
+            math.isfinite(float(v)) for v in self.translation
+        ):
+            raise ValueError(
+                f"placement translation must be two finite numbers (m), got {self.translation!r}"
+            )
         if not (math.isfinite(self.margin) and self.margin >= 0):
             raise ValueError(f"placement margin must be >= 0 m, got {self.margin!r}")
 
 
 @dataclass(frozen=True)
 class PlacedJob:
-    """A job in the workspace frame and the transform that put it there
-    (p_workspace = scale R(rotation) p_job + translation).
+    """A job in the workspace frame and the transform that put it there.
+
+    p_workspace = scale R(rotation) p_job + translation.
     """
 
     job: Job
@@ -163,13 +171,15 @@ class PlacedJob:
 
 
 def check_job(job: Job, workspace: Optional[Workspace] = None, spacing: float = 2e-4) -> None:
-    """Raise :class:`JobError` (with ``constraint``) if any motion of ``job`` leaves the safe
-    workspace, checked at points ``spacing`` m apart; the error names the line or element of the
-    first sample outside.
+    """Raise :class:`JobError` if any motion of ``job`` leaves the safe workspace.
+
+    Checked at points ``spacing`` m apart; the error (with ``constraint``) names the line or
+    element of the first sample outside.
     """
     ws = workspace or Workspace()
     if job.length / spacing > MAX_CHECK_SAMPLES:
-        raise JobError(None, f"job is {job.length:.3f} m long, too long to check at {spacing * 1e3:g} mm "
+        raise JobError(None, f"job is {job.length:.3f} m long, too long to check at "
+                             f"{spacing * 1e3:g} mm "
                              f"(more than {MAX_CHECK_SAMPLES} samples)")
     samples = job.sample(spacing)
     violations = ws.check_path(samples.xy)
@@ -180,7 +190,8 @@ def check_job(job: Job, workspace: Optional[Workspace] = None, spacing: float = 
     x, y = samples.xy[first.index]
     others = sorted({v.constraint for v in violations} - {first.constraint})
     more = f" (also violated: {', '.join(others)})" if others else ""
-    raise JobError(item.source, f"the placed job leaves the safe workspace at x = {x * 1e3:.3f} mm, "
+    raise JobError(item.source, f"the placed job leaves the safe workspace at x = {x * 1e3:.3f} "
+                                f"mm, "
                                 f"y = {y * 1e3:.3f} mm: {first.constraint} violated by "
                                 f"{_margin(first)}{more}", constraint=first.constraint)
 
@@ -193,8 +204,10 @@ def _margin(v) -> str:
     return f"{math.degrees(v.margin):.3f} deg"
 
 
-def place_job(job: Job, workspace: Optional[Workspace] = None, placement: Optional[Placement] = None,
-              spacing: float = 2e-4) -> PlacedJob:
+def place_job(
+    job: Job, workspace: Optional[Workspace] = None, placement: Optional[Placement] = None,
+    spacing: float = 2e-4,
+) -> PlacedJob:
     """``job`` placed in the workspace as ``placement`` says and checked along its path.
 
     :class:`JobError` if it does not fit (nothing is returned then).
@@ -210,7 +223,8 @@ def place_job(job: Job, workspace: Optional[Workspace] = None, placement: Option
         if pl.mode == "fit":
             room = square.side - 2.0 * pl.margin
             if room <= 0:
-                raise JobError(None, f"margin {pl.margin * 1e3:.3f} mm leaves no room in the largest safe square "
+                raise JobError(None, f"margin {pl.margin * 1e3:.3f} mm leaves no room in the "
+                                     f"largest safe square "
                                      f"(side {square.side * 1e3:.3f} mm)", constraint="margin")
             s = room / size if size > 0 else 1.0
         else:

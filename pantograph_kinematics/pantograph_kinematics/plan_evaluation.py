@@ -1,5 +1,7 @@
-"""What a planned CNC job asks of the plant and how far points lie from its programmed path
-(issue 17 items 2 and 4): the joint voltages along a plan, the contour error.
+"""What a planned CNC job asks of the plant and how far points lie from its path.
+
+The joint voltages along a plan, the contour error (distance to the programmed path; issue 17 items
+2 and 4).
 
 Model (report 4.3): u_j = (tau qdd_j + qd_j) / K + sign(qd_j) f_j. Pure Python/numpy, no ROS
 import. Units: m, rad, V, s.
@@ -17,9 +19,12 @@ from .job import Arc, Job, Line
 from .job_plan import JobPlan
 from .phase_plane import _check_model
 
-def joint_voltages(plan_or_traj, times, model=None, friction_level: Optional[Sequence[float]] = None) -> np.ndarray:
-    """The commands u (N, 2) V that the model needs to follow the plan's trajectory at ``times``
-    (s): u_j = (tau qdd_j + qd_j) / K + sign(qd_j) f_j with f_j = ``friction_level`` (V per joint;
+def joint_voltages(
+    plan_or_traj, times, model=None, friction_level: Optional[Sequence[float]] = None
+) -> np.ndarray:
+    """Return the commands u (N, 2) V the model needs to follow the plan at ``times`` (s).
+
+    u_j = (tau qdd_j + qd_j) / K + sign(qd_j) f_j with f_j = ``friction_level`` (V per joint;
     default each joint's dead zone, the friction curve's largest value).
     """
     traj = plan_or_traj.trajectory if isinstance(plan_or_traj, JobPlan) else plan_or_traj
@@ -27,11 +32,16 @@ def joint_voltages(plan_or_traj, times, model=None, friction_level: Optional[Seq
     smp = traj.sample_many(times)
     K = np.array([j.gain for j in joints])
     tau = np.array([j.time_constant for j in joints])
-    f = np.array(friction_level if friction_level is not None else [j.dead_zone for j in joints], dtype=float)
+    f = np.array(
+        friction_level if friction_level is not None else [j.dead_zone for j in joints],
+        dtype=float,
+    )
     return (tau * smp.qdd + smp.qd) / K + np.sign(smp.qd) * f
 
 
-def contour_error(points, job: Job, *, tool_down_only: bool = False, chunk: int = 4096) -> np.ndarray:
+def contour_error(
+    points, job: Job, *, tool_down_only: bool = False, chunk: int = 4096
+) -> np.ndarray:
     """Distance (m), shape (N,), from each point (N, 2) m to the programmed path of ``job``.
 
     The nearest point on any of its lines and exact arcs (``tool_down_only``: the drawn motions
@@ -64,8 +74,15 @@ def contour_error(points, job: Job, *, tool_down_only: bool = False, chunk: int 
         P = pts[i:i + step]
         best = np.full(P.shape[0], np.inf)
         if lines:
-            t = np.clip(((P[:, None, 0] - A[None, :, 0]) * AB[None, :, 0]
-                         + (P[:, None, 1] - A[None, :, 1]) * AB[None, :, 1]) / L2[None, :], 0.0, 1.0)
+            t = np.clip(
+                (
+                    (P[:, None, 0] - A[None, :, 0]) * AB[None, :, 0]
+                    + (P[:, None, 1] - A[None, :, 1]) * AB[None, :, 1]
+                )
+                / L2[None, :],
+                0.0,
+                1.0,
+            )
             dx = P[:, None, 0] - (A[None, :, 0] + t * AB[None, :, 0])
             dy = P[:, None, 1] - (A[None, :, 1] + t * AB[None, :, 1])
             best = np.minimum(best, np.min(np.hypot(dx, dy), axis=1))

@@ -55,7 +55,10 @@ def _turn(t0, t1) -> float:
 
 
 def _merge_collinear(run: List[Tuple[int, Line]], q: float) -> List[Tuple[int, Line]]:
-    """G64 Q: greedily merge consecutive lines whose intermediate vertices lie within q of the chord."""
+    """Merge consecutive lines (G64 Q) whose inner vertices lie within q of the chord.
+
+    Greedy: each merged run is as long as it can be.
+    """
     out: List[Tuple[int, Line]] = []
     k = 0
     while k < len(run):
@@ -82,8 +85,10 @@ def _merge_collinear(run: List[Tuple[int, Line]], q: float) -> List[Tuple[int, L
     return out
 
 
-def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[_Piece], List[Tuple[int, object]], float]:
-    """The planned curves in order and, per non-motion item, the piece index it follows."""
+def _pieces(
+    job: Job, feed_override: float, default_blend: float
+) -> Tuple[List[_Piece], List[Tuple[int, object]], float]:
+    """Return the planned curves in order and, per non-motion item, the piece index it follows."""
     # group motions into runs between non-motion items; Q-merge lines inside a run
     runs: List[List[Tuple[int, object]]] = [[]]
     after: List[Tuple[int, int, object]] = []  # (run index, item index, item)
@@ -101,9 +106,14 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
             it = run[k][1]
             if isinstance(it, Line) and it.blend.mode == "blend" and it.blend.q:
                 m = k
-                while (m + 1 < len(run) and isinstance(run[m + 1][1], Line) and run[m + 1][1].blend.mode == "blend"
-                       and run[m + 1][1].feed == it.feed and run[m + 1][1].rapid == it.rapid
-                       and run[m + 1][1].tool_down == it.tool_down):
+                while (
+                    m + 1 < len(run)
+                    and isinstance(run[m + 1][1], Line)
+                    and run[m + 1][1].blend.mode == "blend"
+                    and run[m + 1][1].feed == it.feed
+                    and run[m + 1][1].rapid == it.rapid
+                    and run[m + 1][1].tool_down == it.tool_down
+                ):
                     m += 1
                 out += _merge_collinear(run[k:m + 1], it.blend.q)
                 k = m + 1
@@ -170,11 +180,15 @@ def _pieces(job: Job, feed_override: float, default_blend: float) -> Tuple[List[
                 curve = _Line(starts[k], ends[k])
                 kind = "line"
             else:
-                curve = _Arc(m.center, m.radius, m.start_angle, math.copysign(1.0, m.sweep), m.sweep)
+                curve = _Arc(
+                    m.center, m.radius, m.start_angle, math.copysign(1.0, m.sweep), m.sweep
+                )
                 kind = "arc"
             last = k == len(run) - 1
             if curve.length > 1e-12:
-                pieces.append(_Piece(curve, i, m.source, vmax, stop[k] or last, kind, starts[k], ends[k]))
+                pieces.append(
+                    _Piece(curve, i, m.source, vmax, stop[k] or last, kind, starts[k], ends[k])
+                )
             elif pieces and (stop[k] or last):
                 pieces[-1].stop_after = True
             if blends[k] is not None:
@@ -214,13 +228,19 @@ class _PlannedSegment:
         for i, c in enumerate(curves):
             if isinstance(c, _Arc):
                 self.kind[i] = 1
-                self.center[i], self.radius[i], self.phi0[i], self.sign[i] = c.center, c.radius, c.phi0, c.sign
+                self.center[i], self.radius[i], self.phi0[i], self.sign[i] = (
+                    c.center, c.radius, c.phi0, c.sign,
+                )
             else:
                 self.p0[i], self.u[i] = c.p0, c.u
         self._curves = list(curves)
         self._t0_list = self.t0.tolist()
-        self._rows = list(zip(self.piece.tolist(), self.s0.tolist(), self.v0.tolist(), self.a.tolist(),
-                              self.smax.tolist()))
+        self._rows = list(
+            zip(
+                self.piece.tolist(), self.s0.tolist(), self.v0.tolist(), self.a.tolist(),
+                self.smax.tolist(),
+            )
+        )
 
     def position_at(self, tau: float) -> Tuple[float, float]:
         from bisect import bisect_right

@@ -59,16 +59,18 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
              grid_spacing: float = 5e-4, default_blend_tolerance: float = 1e-4,
              workspace: Optional[Workspace] = None, sample_period: float = 0.01,
              max_refinements: int = 30, refine_factor: float = 0.9) -> JobPlan:
-    """The time-optimal plan of ``job`` (module docstring) for the plant ``model``
-    (:class:`PlantModel`, or one :class:`JointModel` for both joints; default the identified
-    model). ``voltage_margin`` V kept free below each joint's voltage limit for the feedback;
-    ``feed_override`` in [0, 1.5] scales every programmed F (not the rapids); ``grid_spacing`` m
-    of the phase-plane grid (at least two intervals per curve); ``default_blend_tolerance`` m:
-    the corner tolerance of G64 without P; ``workspace`` (default the safe workspace) and
-    ``sample_period`` s go to the :class:`Trajectory`. Where the bound fails at an interval's
-    end after the passes, the faster node's bound is multiplied by ``refine_factor`` and the
-    passes rerun, at most ``max_refinements`` times. Raises ValueError / JobError for bad
-    arguments, an empty job, a path through a singular configuration, or a bound not kept.
+    """Return the time-optimal plan of ``job`` (module docstring) for the plant ``model``.
+
+    ``model`` is a :class:`PlantModel`, or one :class:`JointModel` for both joints; default the
+    identified model. ``voltage_margin`` V kept free below each joint's voltage limit for the
+    feedback; ``feed_override`` in [0, 1.5] scales every programmed F (not the rapids);
+    ``grid_spacing`` m of the phase-plane grid (at least two intervals per curve);
+    ``default_blend_tolerance`` m: the corner tolerance of G64 without P; ``workspace`` (default
+    the safe workspace) and ``sample_period`` s go to the :class:`Trajectory`. Where the bound
+    fails at an interval's end after the passes, the faster node's bound is multiplied by
+    ``refine_factor`` and the passes rerun, at most ``max_refinements`` times. Raises ValueError /
+    JobError for bad arguments, an empty job, a path through a singular configuration, or a bound
+    not kept.
     """
     if model is None:
         model = PlantModel()
@@ -76,15 +78,26 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     voltage_margin = check_real("voltage_margin", voltage_margin, low=0.0)
     feed_override = check_real("feed_override", feed_override, low=0.0, high=1.5, low_open=True)
     grid_spacing = check_real("grid_spacing", grid_spacing, low=0.0, low_open=True)
-    default_blend_tolerance = check_real("default_blend_tolerance", default_blend_tolerance, low=0.0)
-    if isinstance(max_refinements, bool) or not isinstance(max_refinements, int) or max_refinements < 1:
+    default_blend_tolerance = check_real(
+        "default_blend_tolerance", default_blend_tolerance, low=0.0
+    )
+    if (
+        isinstance(max_refinements, bool)
+        or not isinstance(max_refinements, int)
+        or max_refinements < 1
+    ):
         raise ValueError(f"max_refinements must be an integer >= 1, got {max_refinements!r}")
-    refine_factor = check_real("refine_factor", refine_factor, low=0.0, high=1.0, low_open=True, high_open=True)
+    refine_factor = check_real(
+        "refine_factor", refine_factor, low=0.0, high=1.0, low_open=True, high_open=True
+    )
     if not isinstance(job, Job):
         raise ValueError(f"job must be a Job, got {type(job).__name__}")
     U = min(j.voltage_limit for j in joints) - voltage_margin
     if U <= 0:
-        raise ValueError(f"voltage_margin {voltage_margin} V leaves no voltage (limit {min(j.voltage_limit for j in joints)} V)")
+        raise ValueError(
+            f"voltage_margin {voltage_margin} V leaves no voltage (limit "
+            f"{min(j.voltage_limit for j in joints)} V)"
+        )
     ws = workspace or Workspace()
     if not job.motions:
         raise JobError(Source(), "job has no motion to plan")
@@ -272,7 +285,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         return np.array(x), np.array(acc)
 
     def envelope_time(nm) -> float:
-        """The plan's lower bound on the cycle time.
+        """Return the plan's lower bound on the cycle time.
 
         The time along E(s), an upper bound of every feasible s'^2 -- the maximum velocity curve
         with the feed bound (nm, zero at the stops), and the reach forward from each stop (backward
@@ -307,7 +320,10 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
     nm_work = node_max.copy()
     for _ in range(max_refinements):
         xs, sdd = passes(nm_work.tolist())
-        kw = p_r * (tau[None, :] * sdd[:, None] + np.sqrt(np.maximum(xs[1:], 0.0))[:, None]) + (tau * pp_r) * xs[1:, None]
+        kw = (
+            p_r * (tau[None, :] * sdd[:, None] + np.sqrt(np.maximum(xs[1:], 0.0))[:, None])
+            + (tau * pp_r) * xs[1:, None]
+        )
         tol = 1e-6 * (hi_r - lo_r)
         bad = np.any((kw > hi_r + tol) | (kw < lo_r - tol), axis=1)
         if not np.any(bad):
@@ -317,8 +333,10 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         nm_work[node] = np.minimum(nm_work[node], refine_factor * xs[node])
     else:
         k = int(np.nonzero(bad)[0][0])
-        raise JobError(pieces[int(seg[k])].source, f"planner could not keep |u| <= {U:g} V at the end of grid "
-                       f"interval {k} after {max_refinements} refinements (try a finer grid_spacing)")
+        raise JobError(pieces[int(seg[k])].source, f"planner could not keep |u| <= {U:g} V at "
+                                                   f"the end of grid "
+                       f"interval {k} after {max_refinements} refinements (try a finer "
+                       f"grid_spacing)")
     sd = np.sqrt(np.maximum(xs, 0.0))
     denom = sd[:-1] + sd[1:]
     if np.any(denom <= 0):
@@ -353,7 +371,9 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
                 t_here += float(it.seconds)
                 t_shift += float(it.seconds)
             else:
-                timed.append(TimedEvent(t_here, ii, "tool" if isinstance(it, ToolEvent) else "stop", it))
+                timed.append(
+                    TimedEvent(t_here, ii, "tool" if isinstance(it, ToolEvent) else "stop", it)
+                )
             ev_iter += 1
         return t_shift, ev_iter
 
@@ -374,8 +394,10 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         first = last
     t_shift, ev_iter = events_before(len(pieces), float(t_nodes[-1] + t_shift), t_shift, ev_iter)
     total = float(t_nodes[-1] + t_shift)
-    segment = _PlannedSegment(curves, np.concatenate(ph_t), np.concatenate(ph_piece), np.concatenate(ph_s0),
-                              np.concatenate(ph_v0), np.concatenate(ph_a), lengths_pc, total)
+    segment = _PlannedSegment(
+        curves, np.concatenate(ph_t), np.concatenate(ph_piece), np.concatenate(ph_s0),
+        np.concatenate(ph_v0), np.concatenate(ph_a), lengths_pc, total,
+    )
     segments = [segment]
     vmax = float(np.max(sd)) if sd.size else 0.0
     a_cart = _peak_cartesian_acceleration(pieces, seg, s0l, sd, sdd)
@@ -390,5 +412,7 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
 
 
 
-__all__ = ["JobPlan", "SourceInterval", "TimedEvent", "TANGENT_TOLERANCE", "contour_error", "joint_voltages",
-           "plan_job"]
+__all__ = [
+    "JobPlan", "SourceInterval", "TimedEvent", "TANGENT_TOLERANCE", "contour_error",
+    "joint_voltages", "plan_job",
+]

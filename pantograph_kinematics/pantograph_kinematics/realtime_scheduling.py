@@ -33,7 +33,8 @@ from typing import Iterable
 MIN_PRIORITY, MAX_PRIORITY = 1, 99
 #: What to do where SCHED_FIFO is refused.
 REMEDY = ("allow real-time scheduling (root or CAP_SYS_NICE; an 'rtprio' limit in "
-          "/etc/security/limits.conf for a user; cpu.rt_runtime_us in a cpu cgroup) or set thread_priority 0")
+          "/etc/security/limits.conf for a user; cpu.rt_runtime_us in a cpu cgroup) or set "
+          "thread_priority 0")
 
 
 #: The share of the kernel's real-time budget a SCHED_FIFO process may take (its CPU over a second,
@@ -41,13 +42,16 @@ REMEDY = ("allow real-time scheduling (root or CAP_SYS_NICE; an 'rtprio' limit i
 #: would stop it.
 BUDGET_MARGIN = 0.8
 #: What to do where the process takes too much of the budget.
-BUDGET_REMEDY = ("run the loop's nodes as separate processes (bringup --processes), lower the rate, or raise "
+BUDGET_REMEDY = ("run the loop's nodes as separate processes (bringup --processes), lower the "
+                 "rate, or raise "
                  "kernel.sched_rt_runtime_us")
 
 
 def realtime_budget(proc: str = "/proc/sys/kernel") -> float | None:
-    """The share of each CPU that real-time threads may take per period (``sched_rt_runtime_us``
-    / ``sched_rt_period_us``, 0.95 by default); None when unlimited (-1) or unknown.
+    """Return the share of each CPU that real-time threads may take per period.
+
+    ``sched_rt_runtime_us`` / ``sched_rt_period_us``, 0.95 by default; None when unlimited (-1) or
+    unknown.
     """
     try:
         with open(f"{proc}/sched_rt_runtime_us") as f:
@@ -72,11 +76,14 @@ class BudgetWatch:
         self._start: tuple[float, float] | None = None  # (cpu s, wall s) at the window's start
 
     def due(self, wall: float) -> bool:
-        """Whether the window has run out at ``wall`` (or not begun): :meth:`update` is to be fed."""
+        """Whether the window has run out at ``wall`` (or not begun).
+
+        Then :meth:`update` is to be fed.
+        """
         return self._start is None or wall - self._start[1] >= self.window
 
     def update(self, cpu: float, wall: float) -> float | None:
-        """The CPU share of the window that ended at ``wall`` when above the limit.
+        """Return the CPU share of the window that ended at ``wall`` when above the limit.
 
         Else None (also while the window runs).
         """
@@ -99,7 +106,10 @@ def process_cpu_time() -> float:
 
 @dataclass(frozen=True)
 class Scheduling:
-    """What a process got: ``priority`` asked for, ``applied`` on ``threads`` threads, or why not."""
+    """What a process got.
+
+    ``priority`` asked for, ``applied`` on ``threads`` threads, or why not.
+    """
 
     priority: int
     applied: bool
@@ -119,20 +129,28 @@ class Scheduling:
         return f"normal: SCHED_FIFO {self.priority} refused ({self.reason})"
 
     def give_up(self, share: float, budget: float) -> Scheduling:
-        """Back to the normal scheduler (every thread) for taking ``share`` CPUs over a second
-        against the kernel's ``budget``; the outcome.
+        """Return to the normal scheduler (every thread) and report the outcome.
+
+        The outcome of taking ``share`` CPUs over a second against the kernel's ``budget``.
         """
         set_normal()
-        why = (f"the process took {share:.2f} of a CPU over 1 s, beyond {BUDGET_MARGIN:.0%} of the kernel's "
-               f"real-time budget ({budget:.0%} of each CPU), where the kernel would stop every real-time "
+        why = (f"the process took {share:.2f} of a CPU over 1 s, beyond {BUDGET_MARGIN:.0%} of "
+               f"the kernel's "
+               f"real-time budget ({budget:.0%} of each CPU), where the kernel would stop every "
+               f"real-time "
                f"thread for the rest of each second; {BUDGET_REMEDY}")
         return Scheduling(self.priority, False, self.threads, self.reason, why)
 
 
 def check_priority(priority: int) -> int:
     """``priority`` as an int in [0, 99] (0: the normal scheduler), or ValueError naming it."""
-    if isinstance(priority, bool) or not isinstance(priority, int) or not 0 <= priority <= MAX_PRIORITY:
-        raise ValueError(f"thread_priority must be an integer in [0, {MAX_PRIORITY}] (0 = the normal "
+    if (
+        isinstance(priority, bool)
+        or not isinstance(priority, int)
+        or not 0 <= priority <= MAX_PRIORITY
+    ):
+        raise ValueError(f"thread_priority must be an integer in [0, {MAX_PRIORITY}] (0 = the "
+                         f"normal "
                          f"scheduler), got {priority!r}")
     return priority
 
@@ -170,7 +188,7 @@ def set_fifo_priority(priority: int, threads: Iterable[int] | None = None) -> Sc
 
 
 def set_normal(threads: Iterable[int] | None = None) -> None:
-    """The normal scheduler (SCHED_OTHER) again for ``threads`` (default: every thread)."""
+    """Restore the normal scheduler (SCHED_OTHER) for ``threads`` (default: every thread)."""
     if not hasattr(os, "sched_setscheduler"):
         return
     for tid in process_threads() if threads is None else threads:

@@ -24,15 +24,28 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="job file (G-code, SVG or DXF)")
     p.add_argument("--format", default="auto", choices=("auto", "gcode", "svg", "dxf"))
     p.add_argument("--placement", default="fit", choices=("fit", "center", "explicit"))
-    p.add_argument("--scale", type=float, default=0.0, help="uniform scale (center, explicit); 0 = 1")
-    p.add_argument("--rotation", type=float, default=0.0, help="rotation [deg] about the job's origin")
+    p.add_argument(
+        "--scale", type=float, default=0.0, help="uniform scale (center, explicit); 0 = 1"
+    )
+    p.add_argument(
+        "--rotation", type=float, default=0.0, help="rotation [deg] about the job's origin"
+    )
     p.add_argument("--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
                    help="translation [m] (explicit)")
-    p.add_argument("--margin", type=float, default=0.0, help="free border in the safe square [m] (fit)")
+    p.add_argument(
+        "--margin", type=float, default=0.0, help="free border in the safe square [m] (fit)"
+    )
     p.add_argument("--feed", type=float, default=100.0, help="feed override [%%], (0, 150]")
-    p.add_argument("--tolerance", type=float, default=0.0, help="path tolerance at the tip [m]; 0 = default")
-    p.add_argument("--figure", default=None, help="figure path (default: FILE's name + .png in the current directory)")
-    p.add_argument("--timeout", type=float, default=600.0, help="give up after this long without a result [s]")
+    p.add_argument(
+        "--tolerance", type=float, default=0.0, help="path tolerance at the tip [m]; 0 = default"
+    )
+    p.add_argument(
+        "--figure", default=None,
+        help="figure path (default: FILE's name + .png in the current directory)",
+    )
+    p.add_argument(
+        "--timeout", type=float, default=600.0, help="give up after this long without a result [s]"
+    )
     return p
 
 
@@ -46,8 +59,9 @@ def _mm(value: float) -> str:
 
 
 def write_figure(path: str, job, drawn, times, errors, title: str) -> None:
-    """The programmed path of ``job`` (tool down solid, travels dashed) against the ``drawn``
-    points (N, 2) m, and the contour error (m) over ``times`` (s).
+    """Draw the programmed path of ``job`` against the ``drawn`` points and the contour error.
+
+    Tool down solid, travels dashed; ``drawn`` (N, 2) m; the contour error (m) over ``times`` (s).
     """
     import matplotlib
 
@@ -58,10 +72,15 @@ def write_figure(path: str, job, drawn, times, errors, title: str) -> None:
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1.2, 1]})
     for m in job.motions:
         pts = m.points(np.linspace(0.0, m.length, max(2, int(m.length / 2e-4) + 1))) * 1e3
-        ax.plot(pts[:, 0], pts[:, 1], "-" if m.tool_down else ":", color="0.3" if m.tool_down else "0.7", lw=1.2)
+        ax.plot(
+            pts[:, 0], pts[:, 1], "-" if m.tool_down else ":",
+            color="0.3" if m.tool_down else "0.7", lw=1.2,
+        )
     if len(drawn):
         d = np.asarray(drawn) * 1e3
-        ax.plot(d[:, 0], d[:, 1], "-", color="tab:red", lw=0.8, alpha=0.8, label="drawn (end_effector)")
+        ax.plot(
+            d[:, 0], d[:, 1], "-", color="tab:red", lw=0.8, alpha=0.8, label="drawn (end_effector)"
+        )
     ax.plot([], [], "-", color="0.3", label="programmed (tool down)")
     ax.plot([], [], ":", color="0.7", label="programmed travel")
     ax.set_aspect("equal")
@@ -125,12 +144,18 @@ def main(argv: list[str] | None = None) -> int:
         deadline = time.monotonic() + 30.0
         while not client.server_is_ready():
             if time.monotonic() > deadline:
-                print("run_job: no execute_job server (is the stack running, on this ROS_DOMAIN_ID?)", file=sys.stderr)
+                print(
+                    "run_job: no execute_job server (is the stack running, on this "
+                    "ROS_DOMAIN_ID?)",
+                    file=sys.stderr,
+                )
                 return 1
             rclpy.spin_once(node, timeout_sec=0.1)
-        goal = ExecuteJob.Goal(text=text, format=fmt, placement=args.placement, scale=args.scale,
-                               rotation=math.radians(args.rotation), margin=args.margin, feed_override=args.feed,
-                               path_tolerance=args.tolerance)
+        goal = ExecuteJob.Goal(
+            text=text, format=fmt, placement=args.placement, scale=args.scale,
+            rotation=math.radians(args.rotation), margin=args.margin, feed_override=args.feed,
+            path_tolerance=args.tolerance,
+        )
         goal.offset.x, goal.offset.y = args.offset
         shown = {"last": -1.0}
 
@@ -139,12 +164,16 @@ def main(argv: list[str] | None = None) -> int:
             recording["on"] = f.phase != "approach"
             where = f"line {f.line}" if f.line else (f.element or "-")
             if tty:
-                sys.stdout.write(f"\r{_bar(f.progress)} {f.progress:6.1%} {f.phase:9s} {where:18.18s} "
+                sys.stdout.write(f"\r{_bar(f.progress)} {f.progress:6.1%} {f.phase:9s} "
+                                 f"{where:18.18s} "
                                  f"contour {_mm(f.contour_error):>10s}")
                 sys.stdout.flush()
             elif f.progress >= shown["last"] + 0.1 or f.phase != shown.get("phase"):
                 shown["last"], shown["phase"] = f.progress, f.phase
-                print(f"{f.progress:6.1%} {f.phase} {where} contour {_mm(f.contour_error)}", flush=True)
+                print(
+                    f"{f.progress:6.1%} {f.phase} {where} contour {_mm(f.contour_error)}",
+                    flush=True,
+                )
 
         sent = client.send_goal_async(goal, feedback_callback=on_feedback)
         while not sent.done():
@@ -174,21 +203,35 @@ def main(argv: list[str] | None = None) -> int:
         print(r.message)
         if r.message.startswith("refused"):
             return 1
-        print(f"cycle time      {r.cycle_time:.3f} s (planned {r.planned_cycle_time:.3f} s, lower bound "
+        print(f"cycle time      {r.cycle_time:.3f} s (planned {r.planned_cycle_time:.3f} s, "
+              f"lower bound "
               f"{r.lower_bound:.3f} s)")
-        print(f"contour error   RMS {_mm(r.contour_error_rms)}, p95 {_mm(r.contour_error_p95)}, max "
+        print(f"contour error   RMS {_mm(r.contour_error_rms)}, p95 {_mm(r.contour_error_p95)}, "
+              f"max "
               f"{_mm(r.contour_error_max)} ({r.samples} samples, tool down)")
-        sat = "n/a (no controller/state)" if not math.isfinite(r.saturation_time) else f"{r.saturation_time:.3f} s"
+        sat = (
+            "n/a (no controller/state)"
+            if not math.isfinite(r.saturation_time)
+            else f"{r.saturation_time:.3f} s"
+        )
         print(f"saturation      {sat}")
-        print(f"corner dev.     {_mm(r.corner_deviation)} (planned {_mm(r.planned_corner_deviation)})")
+        print(
+            f"corner dev.     {_mm(r.corner_deviation)} (planned "
+            f"{_mm(r.planned_corner_deviation)})"
+        )
         status = 0 if r.success else 1
         # the figure: the job placed as the generator placed it, against the drawn samples
-        job = parse_job(text, fmt, name=args.file).transformed(r.scale, r.rotation, (r.offset.x, r.offset.y))
+        job = parse_job(text, fmt, name=args.file).transformed(
+            r.scale, r.rotation, (r.offset.x, r.offset.y)
+        )
         xy = np.array(drawn).reshape(-1, 2)
         errors = contour_error(xy, job) if len(xy) else np.zeros(0)
         figure = args.figure or os.path.splitext(os.path.basename(args.file))[0] + ".png"
-        write_figure(figure, job, xy, stamps, errors,
-                     f"{os.path.basename(args.file)}: {r.cycle_time:.2f} s, contour RMS {_mm(r.contour_error_rms)}")
+        write_figure(
+            figure, job, xy, stamps, errors,
+            f"{os.path.basename(args.file)}: {r.cycle_time:.2f} s, contour RMS "
+            f"{_mm(r.contour_error_rms)}",
+        )
         print(f"figure          {figure}")
         return status
     finally:

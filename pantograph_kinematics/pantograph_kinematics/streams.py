@@ -12,8 +12,8 @@ Feed-forward from a reference stream, and decimation of a stream by its stamps.
   ``end_effector`` at ``end_effector_rate`` and its ``reference/preview`` once per
   ``preview_period``). By the stamps, not a clock, so lockstep runs stay deterministic.
 
-Python floats throughout: these run once per message at up to 1 kHz, where numpy on 2-vectors
-costs about a microsecond of dispatch per operation.
+Python floats throughout: these run once per message at up to 1 kHz, where numpy's per-call
+dispatch on 2-vectors outweighs the arithmetic.
 """
 from __future__ import annotations
 
@@ -122,11 +122,16 @@ class TimedPath:
     the stream's own differences (:class:`JointFeedForward`).
     """
 
-    def __init__(self, times: Sequence[float], xy: Sequence[Tuple[float, float]], linkage: Linkage = DEFAULT_LINKAGE,
-                 tolerance: float = 2e-5) -> None:
+    def __init__(
+        self, times: Sequence[float], xy: Sequence[Tuple[float, float]],
+        linkage: Linkage = DEFAULT_LINKAGE, tolerance: float = 2e-5,
+    ) -> None:
         t = [float(v) for v in times]
         if len(t) < 2 or len(xy) != len(t):
-            raise ValueError(f"a timed path needs >= 2 poses and one stamp each, got {len(t)} stamps, {len(xy)} poses")
+            raise ValueError(
+                f"a timed path needs >= 2 poses and one stamp each, got {len(t)} stamps, "
+                f"{len(xy)} poses"
+            )
         if not all(math.isfinite(v) for v in t) or any(b <= a for a, b in zip(t, t[1:])):
             raise ValueError("path stamps must be finite and strictly increasing")
         self.t = t
@@ -147,17 +152,22 @@ class TimedPath:
             return self.x[-1], self.y[-1]
         i = bisect_right(times, t) - 1
         f = (t - times[i]) / (times[i + 1] - times[i])
-        return self.x[i] + f * (self.x[i + 1] - self.x[i]), self.y[i] + f * (self.y[i + 1] - self.y[i])
+        return self.x[i] + f * (self.x[i + 1] - self.x[i]), self.y[i] + f * (
+            self.y[i + 1] - self.y[i]
+        )
 
     def follows(self, t: float, x: float, y: float) -> bool:
-        """Whether the reference (x, y) m stamped t s is where the path is at t (within
-        ``tolerance`` on each axis): a path whose start came late (its stamps ahead of the stream
-        until the generator republishes it) or a reference held elsewhere does not.
+        """Return whether the reference (x, y) m stamped t s is where the path is at t.
+
+        Within ``tolerance`` on each axis: a path whose start came late (its stamps ahead of the
+        stream until the generator republishes it) or a reference held elsewhere does not.
         """
         px, py = self.position(t)
         return abs(px - x) <= self.tolerance and abs(py - y) <= self.tolerance
 
-    def feedforward(self, t: float, x: float, y: float) -> Optional[Tuple[float, float, float, float]]:
+    def feedforward(
+        self, t: float, x: float, y: float
+    ) -> Optional[Tuple[float, float, float, float]]:
         """(va, vb, aa, ab) rad/s, rad/s^2 at time t for the reference (x, y) m.
 
         None when the reference is not on the path at t (or the IK fails near it).
@@ -202,7 +212,12 @@ class StampDecimator:
         """
         if period is None:
             period = 0
-        if isinstance(period, bool) or not isinstance(period, (int, float)) or not math.isfinite(period) or period < 0:
+        if (
+            isinstance(period, bool)
+            or not isinstance(period, (int, float))
+            or not math.isfinite(period)
+            or period < 0
+        ):
             raise ValueError(f"period must be a finite number >= 0, got {period!r}")
         self.period = period
 

@@ -5,9 +5,10 @@ __all__ = ["plain"]
 
 
 def plain(value):
-    """``value`` with numpy scalars and arrays (also inside lists and tuples) as plain Python
-    numbers and lists, for text a person reads: ``[0.1, 0.1]``, not ``[np.float64(0.1), ...]``
-    (numpy 2's repr), in service replies, refusals and log lines.
+    """Return ``value`` with numpy scalars and arrays as plain Python numbers and lists.
+
+    Also inside lists and tuples, for text a person reads: ``[0.1, 0.1]``, not ``[np.float64(0.1),
+    ...]`` (numpy 2's repr), in service replies, refusals and log lines.
     """
     if hasattr(value, "tolist"):  # numpy arrays and scalars
         return value.tolist()

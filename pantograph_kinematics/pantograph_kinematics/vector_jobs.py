@@ -72,7 +72,12 @@ class VectorOptions:
     def __post_init__(self) -> None:
         for name in ("feed", "tolerance", "ppi", "dxf_unitless"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v <= 0
+            ):
                 raise ValueError(f"VectorOptions.{name} must be finite and > 0, got {v!r}")
 
 
@@ -80,9 +85,11 @@ class VectorOptions:
 # flattening with a guaranteed bound
 
 def flatten_cubic(p0, p1, p2, p3, tolerance: float, _depth: int = 0) -> List[Point]:
-    """Points (after ``p0``, ending with ``p3``) of lines within ``tolerance`` of the cubic
-    Bezier p0..p3 (de Casteljau subdivision until both inner control points are within the
-    tolerance of the chord; the curve lies in the control points' convex hull).
+    """Return the points of lines within ``tolerance`` of the cubic Bezier p0..p3.
+
+    The points come after ``p0`` and end with ``p3`` (de Casteljau subdivision until both inner
+    control points are within the tolerance of the chord; the curve lies in the control points'
+    convex hull).
     """
     p0, p1, p2, p3 = (np.asarray(p, dtype=float) for p in (p0, p1, p2, p3))
     chord = p3 - p0
@@ -100,14 +107,17 @@ def flatten_cubic(p0, p1, p2, p3, tolerance: float, _depth: int = 0) -> List[Poi
     q0, q1, q2 = 0.5 * (p0 + p1), 0.5 * (p1 + p2), 0.5 * (p2 + p3)
     r0, r1 = 0.5 * (q0 + q1), 0.5 * (q1 + q2)
     m = 0.5 * (r0 + r1)
-    return flatten_cubic(p0, q0, r0, m, tolerance, _depth + 1) + flatten_cubic(m, r1, q2, p3, tolerance, _depth + 1)
+    return flatten_cubic(p0, q0, r0, m, tolerance, _depth + 1) + flatten_cubic(
+        m, r1, q2, p3, tolerance, _depth + 1
+    )
 
 
 def ellipse_steps(sigma_max: float, sigma_min: float, sweep_t: float, tolerance: float) -> int:
-    """Number of equal parameter steps over ``sweep_t`` (rad of the ellipse parameter) whose
-    chords stay within ``tolerance`` of an ellipse with semi-axes sigma_max >= sigma_min: each
-    chord is at most sigma_max dt long and deviates at most chord^2 / (8 rho_min),
-    rho_min = sigma_min^2 / sigma_max.
+    """Return the number of equal parameter steps over ``sweep_t`` within ``tolerance``.
+
+    ``sweep_t`` in rad of the ellipse parameter: the chords stay within ``tolerance`` of an ellipse
+    with semi-axes sigma_max >= sigma_min: each chord is at most sigma_max dt long and deviates at
+    most chord^2 / (8 rho_min), rho_min = sigma_min^2 / sigma_max.
     """
     rho_min = sigma_min * sigma_min / sigma_max
     max_chord = math.sqrt(8.0 * tolerance * rho_min)
@@ -161,8 +171,12 @@ class _Figures:
         self._travel_to(a, src)
         start = self.pos
         end = start if full else b
-        self.items.append(make_arc(start, end, center, ccw, full, tool_down=True, rapid=False, feed=self.opt.feed,
-                                   blend=self.opt.blend, source=src))
+        self.items.append(
+            make_arc(
+                start, end, center, ccw, full, tool_down=True, rapid=False, feed=self.opt.feed,
+                blend=self.opt.blend, source=src,
+            )
+        )
         self.pos = end
 
     def job(self, what: str) -> Job:
@@ -175,7 +189,10 @@ class _Figures:
 
 
 def _arc_dir(center, a, b, mid) -> bool:
-    """True when the arc from a to b through mid (all seen from center) runs counter-clockwise."""
+    """Return True when the arc from a to b through mid runs counter-clockwise.
+
+    All three are seen from center.
+    """
     a0 = math.atan2(a[1] - center[1], a[0] - center[0])
     a1 = math.atan2(b[1] - center[1], b[0] - center[0])
     am = math.atan2(mid[1] - center[1], mid[0] - center[0])
@@ -187,7 +204,7 @@ def _arc_dir(center, a, b, mid) -> bool:
 # SVG
 
 def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> Job:
-    """An SVG document (str or bytes) as a :class:`Job`.
+    """Return an SVG document (str or bytes) as a :class:`Job`.
 
     Or :class:`JobError` naming the element (or the line and column of malformed XML).
     """
@@ -195,12 +212,16 @@ def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> 
     from xml.etree.ElementTree import ParseError
 
     opt = options or VectorOptions()
-    text = decode_job_bytes(data if isinstance(data, (bytes, bytearray)) else str(data).encode("utf-8"))
+    text = decode_job_bytes(
+        data if isinstance(data, (bytes, bytearray)) else str(data).encode("utf-8")
+    )
     try:
         doc = se.SVG.parse(io.StringIO(text), reify=True, ppi=opt.ppi)
     except ParseError as exc:
         line, col = getattr(exc, "position", (None, None))
-        raise JobError(Source(line, None if col is None else col + 1), f"not a valid SVG (XML): {exc}") from None
+        raise JobError(
+            Source(line, None if col is None else col + 1), f"not a valid SVG (XML): {exc}"
+        ) from None
     except Exception as exc:  # svgelements raises plain exceptions on malformed attributes
         raise JobError(Source(), f"not a valid SVG: {type(exc).__name__}: {exc}") from None
     if not isinstance(doc, se.SVG):
@@ -217,10 +238,16 @@ def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> 
         if isinstance(el, (se.SVG, se.Group)) or not isinstance(el, (se.Shape, se.Text, se.Image)):
             continue
         count += 1
-        tag = el.values.get("tag", type(el).__name__.lower()) if hasattr(el, "values") else type(el).__name__.lower()
+        tag = (
+            el.values.get("tag", type(el).__name__.lower())
+            if hasattr(el, "values")
+            else type(el).__name__.lower()
+        )
         src = Source(element=(f"'{el.id}'" if getattr(el, "id", None) else f"<{tag}> #{count}"))
         if isinstance(el, (se.Text, se.Image)):
-            raise JobError(src, f"<{tag}> elements cannot be drawn: convert text and images to paths")
+            raise JobError(
+                src, f"<{tag}> elements cannot be drawn: convert text and images to paths"
+            )
         try:
             path = el if isinstance(el, se.Path) else se.Path(el)
             segments = list(path.segments())
@@ -234,17 +261,24 @@ def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> 
                 fig.line(a, b, src)
             elif isinstance(seg, se.Arc):
                 c = np.array([seg.center.x, seg.center.y])
-                M = np.array([[seg.prx.x - c[0], seg.pry.x - c[0]], [seg.prx.y - c[1], seg.pry.y - c[1]]])
+                M = np.array(
+                    [[seg.prx.x - c[0], seg.pry.x - c[0]], [seg.prx.y - c[1], seg.pry.y - c[1]]]
+                )
                 sv = np.linalg.svd(M, compute_uv=False)
                 if sv[1] <= 0:
                     fig.line(a, b, src)
                 elif sv[0] - sv[1] <= 1e-9 * sv[0]:
                     center = to_m(c)
-                    full = math.hypot(b[0] - a[0], b[1] - a[1]) <= MIN_SEGMENT_LENGTH and abs(seg.sweep) > math.pi
+                    full = (
+                        math.hypot(b[0] - a[0], b[1] - a[1]) <= MIN_SEGMENT_LENGTH
+                        and abs(seg.sweep) > math.pi
+                    )
                     mid = to_m(seg.point(0.5))
                     if full:
                         q = to_m(seg.point(0.25))
-                        fig.arc(a, a, center, _arc_dir(center, a, to_m(seg.point(0.5)), q), True, src)
+                        fig.arc(
+                            a, a, center, _arc_dir(center, a, to_m(seg.point(0.5)), q), True, src
+                        )
                     else:
                         fig.arc(a, b, center, _arc_dir(center, a, b, mid), False, src)
                 else:
@@ -256,7 +290,10 @@ def parse_svg(data, options: Optional[VectorOptions] = None, name: str = "") -> 
                     q0, q1, q2 = (np.array([p.x, p.y]) for p in (seg.start, seg.control, seg.end))
                     ctrl = (q0, q0 + 2.0 / 3.0 * (q1 - q0), q2 + 2.0 / 3.0 * (q1 - q2), q2)
                 else:
-                    ctrl = tuple(np.array([p.x, p.y]) for p in (seg.start, seg.control1, seg.control2, seg.end))
+                    ctrl = tuple(
+                        np.array([p.x, p.y])
+                        for p in (seg.start, seg.control1, seg.control2, seg.end)
+                    )
                 pts = flatten_cubic(*ctrl, tol_px)
                 fig.polyline([a] + [to_m(p) for p in pts[:-1]] + [b], src)
             else:
@@ -272,12 +309,17 @@ _DXF_TYPES = ("LINE", "ARC", "CIRCLE", "LWPOLYLINE", "SPLINE")
 
 
 def parse_dxf(data, options: Optional[VectorOptions] = None, name: str = "") -> Job:
-    """A text DXF (str or bytes) as a :class:`Job`, or :class:`JobError` naming the entity."""
+    """Return a text DXF (str or bytes) as a :class:`Job`.
+
+    Or raise :class:`JobError` naming the entity.
+    """
     import ezdxf  # imported here: only DXF jobs need it
     from ezdxf.math import bulge_to_arc
 
     opt = options or VectorOptions()
-    text = decode_job_bytes(data if isinstance(data, (bytes, bytearray)) else str(data).encode("utf-8"))
+    text = decode_job_bytes(
+        data if isinstance(data, (bytes, bytearray)) else str(data).encode("utf-8")
+    )
     try:
         doc = ezdxf.read(io.StringIO(text))
     except Exception as exc:  # DXFStructureError, DXFVersionError, ValueError on bad tags
@@ -288,7 +330,10 @@ def parse_dxf(data, options: Optional[VectorOptions] = None, name: str = "") -> 
     elif code in _DXF_UNITS:
         unit = _DXF_UNITS[code]
     else:
-        raise JobError(Source(), f"unsupported DXF drawing unit $INSUNITS = {code} (in, ft, mm, cm, m are read)")
+        raise JobError(
+            Source(),
+            f"unsupported DXF drawing unit $INSUNITS = {code} (in, ft, mm, cm, m are read)",
+        )
     tol = opt.tolerance / unit
     fig = _Figures(opt, "dxf", name)
 
@@ -300,8 +345,11 @@ def parse_dxf(data, options: Optional[VectorOptions] = None, name: str = "") -> 
         src = Source(element=f"{kind} #{e.dxf.handle}")
         if kind not in _DXF_TYPES:
             raise JobError(src, f"unsupported DXF entity {kind} (read: {', '.join(_DXF_TYPES)})")
-        extrusion = tuple(e.dxf.get("extrusion", (0.0, 0.0, 1.0))) if kind in ("ARC", "CIRCLE", "LWPOLYLINE") \
-            else (0.0, 0.0, 1.0)  # LINE and SPLINE are in world coordinates
+        extrusion = (
+            tuple(e.dxf.get("extrusion", (0.0, 0.0, 1.0)))
+            if kind in ("ARC", "CIRCLE", "LWPOLYLINE")
+            else (0.0, 0.0, 1.0)
+        )  # LINE and SPLINE are in world coordinates
         if abs(extrusion[0]) > 1e-12 or abs(extrusion[1]) > 1e-12:
             raise JobError(src, f"entity not in the XY plane (extrusion {extrusion})")
         flip = extrusion[2] < 0  # OCS with -Z: x mirrored, arcs run clockwise in the WCS

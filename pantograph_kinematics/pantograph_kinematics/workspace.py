@@ -67,7 +67,9 @@ def instance_or_default(value: object, cls: type, name: str):
     return value
 
 
-def xy_array(value: object, name: str, items: str = "points in m", item: str = "point") -> np.ndarray:
+def xy_array(
+    value: object, name: str, items: str = "points in m", item: str = "point"
+) -> np.ndarray:
     """Return ``value`` as a float array of shape (N, 2), N >= 1 (values not checked).
 
     ValueError names ``name`` and, in its words, the ``items`` of the array and one ``item``.
@@ -91,7 +93,9 @@ class Workspace:
     (NaN, inf, unreachable are reported as violations); malformed *shapes* raise ValueError.
     """
 
-    def __init__(self, linkage: Linkage = DEFAULT_LINKAGE, limits: Optional[WorkspaceLimits] = None) -> None:
+    def __init__(
+        self, linkage: Linkage = DEFAULT_LINKAGE, limits: Optional[WorkspaceLimits] = None
+    ) -> None:
         if not isinstance(linkage, Linkage):
             raise ValueError(f"linkage must be a Linkage, got {type(linkage).__name__}")
         self._linkage = linkage
@@ -164,7 +168,9 @@ class Workspace:
             "y": tb,
         }
 
-    def _masks(self, qty: Dict[str, np.ndarray]) -> Dict[str, Tuple[np.ndarray, np.ndarray, float]]:
+    def _masks(
+        self, qty: Dict[str, np.ndarray]
+    ) -> Dict[str, Tuple[np.ndarray, np.ndarray, float]]:
         """Constraint -> (fail mask, value array, limit)."""
         lim = self._limits
         out: Dict[str, Tuple[np.ndarray, np.ndarray, float]] = {}
@@ -181,7 +187,8 @@ class Workspace:
         return out
 
     def _describe(
-        self, constraint: str, where: str, value: float, limit: float, margin: float, count: int, total: int, joint_space: bool
+        self, constraint: str, where: str, value: float, limit: float, margin: float, count: int,
+        total: int, joint_space: bool,
     ) -> str:
         many = f" ({count} of {total} samples)" if total > 1 else ""
         if constraint == "not_finite":
@@ -198,7 +205,8 @@ class Workspace:
         rule = next(r for r in _ANGLE_RULES if r[0] == constraint)
         word = "below" if rule[3] else "above"
         return (
-            f"{constraint}: {rule[4]} = {_fmt(value, True)} is {word} the limit {_fmt(limit, True)} "
+            f"{constraint}: {rule[4]} = {_fmt(value, True)} is {word} the limit "
+            f"{_fmt(limit, True)} "
             f"by {_fmt(margin, True)} at {where}{many}"
         )
 
@@ -278,10 +286,14 @@ class Workspace:
         if self._scalar_joints_ok(ta, tb):
             return []
         qty = self._quantities_from_joints(np.array([ta]), np.array([tb]))
-        return self._violations(qty, lambda i: f"joints (theta_a = {ta:.6g} rad, theta_b = {tb:.6g} rad)", True)
+        return self._violations(
+            qty, lambda i: f"joints (theta_a = {ta:.6g} rad, theta_b = {tb:.6g} rad)", True
+        )
 
     def _scalar_joints_ok(self, ta: float, tb: float) -> bool:
-        """True when the servo angles (rad) satisfy every constraint, with the math module only.
+        """Return True when the servo angles (rad) satisfy every constraint.
+
+        With the math module only.
 
         The joint-space twin of :meth:`_scalar_ok`, hand-written because the driver's workspace
         guard calls :meth:`check_joints` every tick (at 1 kHz) and numpy's per-call overhead on
@@ -333,7 +345,9 @@ class Workspace:
         if times is not None:
             t = np.asarray(times, dtype=float).reshape(-1)
             if t.shape[0] != arr.shape[0]:
-                raise ValueError(f"check_path: times has {t.shape[0]} entries for {arr.shape[0]} samples")
+                raise ValueError(
+                    f"check_path: times has {t.shape[0]} entries for {arr.shape[0]} samples"
+                )
         qty = self._quantities_from_xy(arr[:, 0], arr[:, 1])
 
         def where(i: int) -> str:
@@ -347,7 +361,9 @@ class Workspace:
         arr = self._path_array(q, "check_joint_path: q")
         qty = self._quantities_from_joints(arr[:, 0], arr[:, 1])
         return self._violations(
-            qty, lambda i: f"sample {i} (theta_a = {arr[i, 0]:.6g} rad, theta_b = {arr[i, 1]:.6g} rad)", True
+            qty,
+            lambda i: f"sample {i} (theta_a = {arr[i, 0]:.6g} rad, theta_b = {arr[i, 1]:.6g} rad)",
+            True,
         )
 
     def _ok(self, qty: Dict[str, np.ndarray]) -> np.ndarray:
@@ -363,11 +379,13 @@ class Workspace:
 
     def contains_joints(self, theta_a: object, theta_b: object) -> np.ndarray:
         """Boolean array: True where the servo angles (rad) are a safe configuration."""
-        ta, tb = np.broadcast_arrays(np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float))
+        ta, tb = np.broadcast_arrays(
+            np.asarray(theta_a, dtype=float), np.asarray(theta_b, dtype=float)
+        )
         return self._ok(self._quantities_from_joints(ta, tb))
 
     def is_safe(self, x: float, y: float) -> bool:
-        """True if the point (m) is in the safe workspace."""
+        """Return True if the point (m) is in the safe workspace."""
         return not self.check_point(x, y)
 
     def margins(self, x: object, y: object) -> Dict[str, np.ndarray]:
@@ -396,7 +414,9 @@ class Workspace:
 
         Returns (X, Y, inside) meshgrid arrays. For plots and brute-force checks.
         """
-        if not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
+        if not (
+            isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0
+        ):
             raise ValueError(f"resolution must be a positive length in m, got {resolution!r}")
         L = self._linkage.bar_length
         xs = np.arange(-2.0 * L, 4.0 * L + resolution, resolution)
@@ -405,13 +425,17 @@ class Workspace:
         return X, Y, self.contains(X, Y)
 
 
-def home_pose(linkage: Linkage = DEFAULT_LINKAGE) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+def home_pose(
+    linkage: Linkage = DEFAULT_LINKAGE,
+) -> Tuple[Tuple[float, float], Tuple[float, float]]:
     """((theta_a, theta_b) rad, (x, y) m) of the home pose of report Figure 5."""
     return HOME_JOINTS, forward_kinematics(HOME_JOINTS[0], HOME_JOINTS[1], linkage)
 
 
 def report_test_points() -> np.ndarray:
-    """The three end-effector targets of report 5.4, (5.5, 2), (3, 3), (2, 4) in, in m, (3, 2).
+    """Return the three end-effector targets of report 5.4, (5.5, 2), (3, 3), (2, 4) in, in m.
+
+    (3, 2).
 
     They are given in the report's frame (origin at servo A), independent of L_b.
     """

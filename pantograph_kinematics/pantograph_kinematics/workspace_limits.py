@@ -1,6 +1,8 @@
-"""The limits of the pantograph's safe workspace and what a violation of them says (report
-section 3, with the DESIGN section 6 errata; :class:`~pantograph_kinematics.workspace.Workspace`
-checks them). Pure Python/numpy, no ROS import. Angles in rad, lengths in m.
+"""The limits of the pantograph's safe workspace and what a violation of them says.
+
+Report section 3, with the DESIGN section 6 errata;
+:class:`~pantograph_kinematics.workspace.Workspace` checks them. Pure Python/numpy, no ROS import.
+Angles in rad, lengths in m.
 """
 
 from __future__ import annotations
@@ -52,8 +54,12 @@ class WorkspaceLimits:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ValueError(f"WorkspaceLimits.{f.name} must be a real number in rad, got {value!r}")
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
+                raise ValueError(
+                    f"WorkspaceLimits.{f.name} must be a real number in rad, got {value!r}"
+                )
             value = float(value)
             if not math.isfinite(value):
                 raise ValueError(f"WorkspaceLimits.{f.name} must be finite, got {value!r}")
@@ -74,11 +80,13 @@ class WorkspaceLimits:
                     f"got [{lo!r}, {hi!r}]"
                 )
         if not (0.0 < self.alpha_min < 0.5 * math.pi):
-            raise ValueError(f"WorkspaceLimits.alpha_min must be in (0, pi/2) rad, got {self.alpha_min!r}")
+            raise ValueError(
+                f"WorkspaceLimits.alpha_min must be in (0, pi/2) rad, got {self.alpha_min!r}"
+            )
 
     @classmethod
     def from_degrees(cls, **kwargs: float) -> "WorkspaceLimits":
-        """Same fields, given in degrees (e.g. ``from_degrees(alpha_min=25)``)."""
+        """Build from the same fields, given in degrees (e.g. ``from_degrees(alpha_min=25)``)."""
         return cls(**{k: float(v) * _DEG for k, v in kwargs.items()})
 
 

@@ -67,7 +67,9 @@ def _save(plt, fig, ax, labels: Tuple[str, str, str], path: str) -> str:
     return path
 
 
-def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Optional[float] = None) -> List[str]:
+def draw(
+    linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Optional[float] = None
+) -> List[str]:
     """Write the two PNG maps into ``out_dir`` and return their paths."""
     import matplotlib
 
@@ -121,7 +123,9 @@ def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Op
     TA, TB = np.meshgrid(ta, tb)
     ok = ws.contains_joints(TA, TB)
     fig, ax = plt.subplots(figsize=(7, 6.5))
-    ax.contourf(np.degrees(TA), np.degrees(TB), ok.astype(float), levels=[0.5, 1.5], colors=["#9ec5ff"])
+    ax.contourf(
+        np.degrees(TA), np.degrees(TB), ok.astype(float), levels=[0.5, 1.5], colors=["#9ec5ff"]
+    )
     box = np.array([
         [limits.theta_a_min, limits.theta_b_min], [limits.theta_a_max, limits.theta_b_min],
         [limits.theta_a_max, limits.theta_b_max], [limits.theta_a_min, limits.theta_b_max],
@@ -142,14 +146,23 @@ def draw(linkage: Linkage, limits: WorkspaceLimits, out_dir: str, resolution: Op
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(
         prog="workspace_map",
-        description="Draw the pantograph's safe workspace and joint-space map (report Figures 8-9) to PNG.",
+        description="Draw the pantograph's safe workspace and joint-space map (report Figures "
+                    "8-9) to PNG.",
     )
-    parser.add_argument("--bar-length", type=float, default=Linkage().bar_length, help="L_b in m (default 0.1524)")
+    parser.add_argument(
+        "--bar-length", type=float, default=Linkage().bar_length, help="L_b in m (default 0.1524)"
+    )
     parser.add_argument("--out", default=".", help="output directory (created if missing)")
-    parser.add_argument("--resolution", type=float, default=None, help="Cartesian grid step in m (default L_b/300)")
+    parser.add_argument(
+        "--resolution", type=float, default=None, help="Cartesian grid step in m (default L_b/300)"
+    )
     for side in ("a", "b"):
-        parser.add_argument(f"--theta-{side}-min", type=float, default=-90.0, help=f"theta_{side} lower limit, deg")
-        parser.add_argument(f"--theta-{side}-max", type=float, default=90.0, help=f"theta_{side} upper limit, deg")
+        parser.add_argument(
+            f"--theta-{side}-min", type=float, default=-90.0, help=f"theta_{side} lower limit, deg"
+        )
+        parser.add_argument(
+            f"--theta-{side}-max", type=float, default=90.0, help=f"theta_{side} upper limit, deg"
+        )
     args = parser.parse_args(argv)
     try:
         linkage = Linkage(args.bar_length)
@@ -157,7 +170,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             theta_a_min=args.theta_a_min, theta_a_max=args.theta_a_max,
             theta_b_min=args.theta_b_min, theta_b_max=args.theta_b_max,
         )
-        if args.resolution is not None and not (math.isfinite(args.resolution) and args.resolution > 0):
+        if args.resolution is not None and not (
+            math.isfinite(args.resolution) and args.resolution > 0
+        ):
             raise ValueError(f"--resolution must be a positive length in m, got {args.resolution}")
     except ValueError as exc:
         parser.error(str(exc))

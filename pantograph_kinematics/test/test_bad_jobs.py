@@ -82,9 +82,14 @@ def test_binary_junk_as_svg_and_dxf(tmp_path):
 
 
 def test_bad_svg_and_dxf_files(tmp_path):
-    e = refused(write(tmp_path, "a.svg", '<svg xmlns="http://www.w3.org/2000/svg">\n<path d="M 0 0 L 1 1"\n'))
+    e = refused(
+        write(
+            tmp_path, "a.svg", '<svg xmlns="http://www.w3.org/2000/svg">\n<path d="M 0 0 L 1 1"\n'
+        )
+    )
     assert e.source.line is not None and "not a valid SVG" in str(e)
-    e = refused(write(tmp_path, "b.svg", '<svg xmlns="http://www.w3.org/2000/svg"><image id="photo" '
+    e = refused(write(tmp_path, "b.svg", '<svg xmlns="http://www.w3.org/2000/svg"><image '
+                                         'id="photo" '
                                          'href="x.png" width="10" height="10"/></svg>'))
     assert e.source.element == "'photo'"
     e = refused(write(tmp_path, "a.dxf", "0\nSECTION\n2\nENTITIES\n0\nENDSEC\n0\nEOF\n"))

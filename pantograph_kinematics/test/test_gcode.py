@@ -33,8 +33,12 @@ def assert_arc_consistent(a: Arc):
     np.testing.assert_allclose(p[0], a.start, atol=1e-12)
     np.testing.assert_allclose(p[1], a.end, atol=1e-12)
     assert a.length == pytest.approx(a.radius * abs(a.sweep))
-    assert math.hypot(a.start[0] - a.center[0], a.start[1] - a.center[1]) == pytest.approx(a.radius, abs=1e-12)
-    assert math.hypot(a.end[0] - a.center[0], a.end[1] - a.center[1]) == pytest.approx(a.radius, abs=1e-12)
+    assert math.hypot(a.start[0] - a.center[0], a.start[1] - a.center[1]) == pytest.approx(
+        a.radius, abs=1e-12
+    )
+    assert math.hypot(a.end[0] - a.center[0], a.end[1] - a.center[1]) == pytest.approx(
+        a.radius, abs=1e-12
+    )
 
 
 # ------------------------------------------------------------------ lines, modal words, units
@@ -67,7 +71,9 @@ def test_inches_incremental_and_line_numbers():
 
 
 def test_comments_spaces_case_and_percent():
-    job = parse_gcode("%\n(header) g1 x 1.5 y-.5 f +120 ; trailing\n( only a comment )\n;full line\n\n%\n")
+    job = parse_gcode(
+        "%\n(header) g1 x 1.5 y-.5 f +120 ; trailing\n( only a comment )\n;full line\n\n%\n"
+    )
     (m,) = job.motions
     np.testing.assert_allclose(m.end, (1.5e-3, -0.5e-3), atol=1e-15)
     assert m.feed == pytest.approx(2e-3)
@@ -83,11 +89,13 @@ def test_leading_rapids_position_the_start():
 
 def test_z_maps_to_tool_up_down_and_spindle_events():
     job = parse_gcode("G0 X1 Y1 Z5\nM3\nG1 Z-1 F60\nG1 X2\nG0 Z2\nG0 X3\nG1 X4 Z0\nM5\n")
-    kinds = [(type(i).__name__, getattr(i, "output", None), getattr(i, "on", None)) for i in job.items]
+    kinds = [
+        (type(i).__name__, getattr(i, "output", None), getattr(i, "on", None)) for i in job.items
+    ]
     assert kinds == [
         ("ToolEvent", "spindle", True), ("ToolEvent", "pen", True), ("Line", None, None),
-        ("ToolEvent", "pen", False), ("Line", None, None), ("ToolEvent", "pen", True), ("Line", None, None),
-        ("ToolEvent", "spindle", False),
+        ("ToolEvent", "pen", False), ("Line", None, None), ("ToolEvent", "pen", True),
+        ("Line", None, None), ("ToolEvent", "spindle", False),
     ]
     lines = job.motions
     assert [x.tool_down for x in lines] == [True, False, True]  # Z <= 0 down (Z0 too), Z > 0 up
@@ -111,7 +119,9 @@ def test_blending_modes():
     assert m[0].blend.mode == "blend" and m[0].blend.p is None  # LinuxCNC's default G64
     assert m[1].blend.mode == "exact_stop"
     assert m[2].blend.mode == "exact_path"
-    assert (m[3].blend.mode, m[3].blend.p, m[3].blend.q) == ("blend", pytest.approx(5e-5), pytest.approx(1e-5))
+    assert (m[3].blend.mode, m[3].blend.p, m[3].blend.q) == (
+        "blend", pytest.approx(5e-5), pytest.approx(1e-5),
+    )
     assert m[4].blend.p is None
     assert m[5].blend.p == pytest.approx(0.001 * INCH)
 
@@ -150,26 +160,40 @@ def test_arc_cw_and_full_circle():
 def test_arc_radius_form_short_and_long():
     # from (0,10) to (10,0): R > 0 the 90 deg arc, R < 0 the 270 deg arc
     (s,) = motions("G0 X0 Y10\nG2 X10 Y0 R10 F600\n")
-    assert s.center == pytest.approx((0.0, 0.0), abs=1e-12) and s.sweep == pytest.approx(-math.pi / 2)
+    assert s.center == pytest.approx((0.0, 0.0), abs=1e-12) and s.sweep == pytest.approx(
+        -math.pi / 2
+    )
     (big,) = motions("G0 X0 Y10\nG2 X10 Y0 R-10 F600\n")
-    assert big.center == pytest.approx((0.010, 0.010), abs=1e-12) and big.sweep == pytest.approx(-1.5 * math.pi)
+    assert big.center == pytest.approx((0.010, 0.010), abs=1e-12) and big.sweep == pytest.approx(
+        -1.5 * math.pi
+    )
     (s3,) = motions("G0 X0 Y10\nG3 X10 Y0 R10 F600\n")
-    assert s3.center == pytest.approx((0.010, 0.010), abs=1e-12) and s3.sweep == pytest.approx(math.pi / 2)
+    assert s3.center == pytest.approx((0.010, 0.010), abs=1e-12) and s3.sweep == pytest.approx(
+        math.pi / 2
+    )
     (l3,) = motions("G0 X0 Y10\nG3 X10 Y0 R-10 F600\n")
-    assert l3.center == pytest.approx((0.0, 0.0), abs=1e-12) and l3.sweep == pytest.approx(1.5 * math.pi)
+    assert l3.center == pytest.approx((0.0, 0.0), abs=1e-12) and l3.sweep == pytest.approx(
+        1.5 * math.pi
+    )
     for a in (s, big, s3, l3):
         assert_arc_consistent(a)
     # a half circle: chord = 2 R
     (h,) = motions("G0 X-15 Y30\nG3 X-15 Y0 R15 F600\n")
-    assert h.center == pytest.approx((-0.015, 0.015), abs=1e-12) and h.sweep == pytest.approx(math.pi)
+    assert h.center == pytest.approx((-0.015, 0.015), abs=1e-12) and h.sweep == pytest.approx(
+        math.pi
+    )
 
 
 def test_arc_distance_modes():
     # G91.1 (default): I J from the start, even in G90; G90.1: absolute centre, even in G91
     (a,) = motions("G0 X40 Y15\nG90.1 G3 X50 Y5 I50 J15 F60\n")
-    assert a.center == pytest.approx((0.050, 0.015), abs=1e-12) and a.sweep == pytest.approx(math.pi / 2)
+    assert a.center == pytest.approx((0.050, 0.015), abs=1e-12) and a.sweep == pytest.approx(
+        math.pi / 2
+    )
     (b,) = motions("G0 X40 Y15\nG91 G90.1 G3 X10 Y-10 I50 J15 F60\n")
-    assert b.end == pytest.approx((0.050, 0.005), abs=1e-12) and b.center == pytest.approx((0.050, 0.015))
+    assert b.end == pytest.approx((0.050, 0.005), abs=1e-12) and b.center == pytest.approx(
+        (0.050, 0.015)
+    )
     (c,) = motions("G0 X40 Y15\nG90.1\nG91.1 G3 X50 Y5 I10 J0 F60\n")
     assert c.center == pytest.approx((0.050, 0.015), abs=1e-12)
 

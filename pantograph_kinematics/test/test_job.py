@@ -11,15 +11,23 @@ SRC = Source(line=1)
 
 
 def arc(start, end, center, ccw, full=False):
-    return make_arc(start, end, center, ccw, full, tool_down=True, rapid=False, feed=0.01, blend=BLEND, source=SRC)
+    return make_arc(
+        start, end, center, ccw, full, tool_down=True, rapid=False, feed=0.01, blend=BLEND,
+        source=SRC,
+    )
 
 
 def line(a, b, down=True):
     return Line(a, b, down, False, 0.01, BLEND, SRC)
 
 
-@pytest.mark.parametrize("ccw,full,sweep", [(True, False, math.pi / 2), (False, False, -1.5 * math.pi),
-                                            (True, True, 2 * math.pi), (False, True, -2 * math.pi)])
+@pytest.mark.parametrize(
+    "ccw,full,sweep",
+    [
+        (True, False, math.pi / 2), (False, False, -1.5 * math.pi), (True, True, 2 * math.pi),
+        (False, True, -2 * math.pi),
+    ],
+)
 def test_make_arc_sweeps(ccw, full, sweep):
     end = (1.0, 0.0) if full else (0.0, 1.0)
     a = arc((1.0, 0.0), end, (0.0, 0.0), ccw, full)
@@ -44,8 +52,10 @@ def test_bounds_include_the_arc_extremes():
 
 
 def test_sample_spacing_ends_and_items():
-    items = (ToolEvent("pen", True, SRC), line((0, 0), (0.01, 0)), arc((0.01, 0), (0.01, 0.01), (0.01, 0.005), True),
-             ToolEvent("pen", False, SRC))
+    items = (
+        ToolEvent("pen", True, SRC), line((0, 0), (0.01, 0)),
+        arc((0.01, 0), (0.01, 0.01), (0.01, 0.005), True), ToolEvent("pen", False, SRC),
+    )
     job = Job(items, (0.0, 0.0))
     s = job.sample(1e-3)
     assert np.max(np.linalg.norm(np.diff(s.xy, axis=0), axis=1)) <= 1e-3 + 1e-12
@@ -60,11 +70,17 @@ def test_sample_spacing_ends_and_items():
 
 
 def test_transform_is_a_similarity_and_keeps_arcs():
-    job = Job((line((0, 0), (0.01, 0)), arc((0.01, 0), (0.01, 0.01), (0.01, 0.005), True)), (0.0, 0.0))
+    job = Job(
+        (line((0, 0), (0.01, 0)), arc((0.01, 0), (0.01, 0.01), (0.01, 0.005), True)), (0.0, 0.0)
+    )
     t = job.transformed(2.0, math.pi / 2, (1.0, 2.0))
     seg, a = t.motions
     assert seg.end == pytest.approx((1.0, 2.02))
-    assert isinstance(a, Arc) and a.radius == pytest.approx(0.01) and a.sweep == pytest.approx(math.pi)
+    assert (
+        isinstance(a, Arc)
+        and a.radius == pytest.approx(0.01)
+        and a.sweep == pytest.approx(math.pi)
+    )
     assert a.center == pytest.approx((0.99, 2.02))
     np.testing.assert_allclose(a.points(np.array([0.0, a.length])), [a.start, a.end], atol=1e-12)
     assert t.length == pytest.approx(2 * job.length)

@@ -12,8 +12,8 @@ import pytest
 
 from pantograph_kinematics.job import JobError
 from pantograph_kinematics.job_execution import (
-    RAMP_VOLTAGE_TOLERANCE, JobExecution, approach_plan, limit_blends, make_goal, prepare_job, resume_phase,
-    run_phase, stop_phase,
+    RAMP_VOLTAGE_TOLERANCE, JobExecution, approach_plan, limit_blends, make_goal, prepare_job,
+    resume_phase, run_phase, stop_phase,
 )
 from pantograph_kinematics.planner import contour_error, joint_voltages
 
@@ -43,7 +43,12 @@ def test_bad_goal_fields_are_refused_naming_the_field(fields, words):
 
 def test_goal_defaults():
     g = make_goal(text="G1 X1")
-    assert g.format == "auto" and g.placement.mode == "fit" and g.feed_override == 1.0 and g.path_tolerance == 1e-4
+    assert (
+        g.format == "auto"
+        and g.placement.mode == "fit"
+        and g.feed_override == 1.0
+        and g.path_tolerance == 1e-4
+    )
     assert make_goal(text="G1 X1", feed_override=150.0).feed_override == 1.5
 
 
@@ -114,7 +119,9 @@ def test_program_stops_split_the_run_and_tool_events_come_in_order():
     assert second.kind == "run" and second.tmap.tau_max == pytest.approx(prep.plan.cycle_time)
     assert ex.next_phase(second) == (None, "done")
     events = ex.due_events(math.inf)
-    assert [(e.output, e.on) for e in events] == [("spindle", True), ("pen", True), ("pen", False), ("spindle", False)]
+    assert [(e.output, e.on) for e in events] == [
+        ("spindle", True), ("pen", True), ("pen", False), ("spindle", False),
+    ]
     assert ex.due_events(math.inf) == []
 
 
@@ -159,13 +166,17 @@ def test_run_phase_is_the_plan_itself(star):
 
 
 def test_the_tool_goes_down_only_after_an_in_position_wait():
-    text = "G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\nG0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n"
+    text = ("G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\n"
+            "G0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n")
     prep = prepare_job(make_goal(text=text, **SMALL))
     ex = JobExecution(prep, None)
     down = [e.t for e in prep.plan.events if e.kind == "tool" and e.event.on]
     assert len(down) == 2 and down[0] == 0.0 and ex.breaks == [0.0, down[1], prep.plan.cycle_time]
     first = ex.first_phase()
-    assert [(e.output, e.on) for e in ex.due_events(first.tmap.tau_max)] == [("pen", True), ("pen", False)]
+    assert [(e.output, e.on) for e in ex.due_events(first.tmap.tau_max)] == [
+        ("pen", True),
+        ("pen", False),
+    ]
     assert ex.next_phase(first) == (None, "settle")
     # after the travel
     np.testing.assert_allclose(ex.rest_point(down[1]), prep.job.motions[1].end, atol=1e-9)

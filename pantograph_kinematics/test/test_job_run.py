@@ -12,7 +12,9 @@ from pantograph_kinematics.job_run import JobRun, in_position
 
 SMALL = dict(placement="center", scale=0.5)
 TOL, TIMEOUT = 3e-4, 1.0
-SETTLE = "G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\nG0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n"
+SETTLE = (
+    "G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\nG0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n"
+)
 STOP = "G21 G90\nG0 X0 Y0\nM3\nG1 Z-1 F600\nG1 X10 F1200\nM0\nG1 Y10\nG0 Z1\nM5\nM2\n"
 
 
@@ -40,7 +42,9 @@ def test_the_tool_goes_down_after_the_in_position_wait_and_the_job_ends_done():
     assert run.job_start == 100.0
     assert run.advance(100.01, None, TOL, TIMEOUT).kind == "feedback"
     end = at_end(run)
-    assert run.advance(end + 0.01, None, TOL, TIMEOUT).kind == "feedback" and run.state == "settling"
+    assert (
+        run.advance(end + 0.01, None, TOL, TIMEOUT).kind == "feedback" and run.state == "settling"
+    )
     rest = run.execution.rest_point(run.stop_tau)
     far = (rest[0] + 1e-3, rest[1])
     assert run.advance(end + 0.5, far, TOL, TIMEOUT).kind == "feedback"  # not in position yet
@@ -48,7 +52,11 @@ def test_the_tool_goes_down_after_the_in_position_wait_and_the_job_ends_done():
     assert step.kind == "start" and step.phase.kind == "run" and run.state == "running"
     run.began(step.phase, end + 0.6)
     step = run.advance(at_end(run) + 0.01, None, TOL, TIMEOUT)
-    assert step.kind == "done" and step.end == pytest.approx(at_end(run)) and "job done in" in step.message
+    assert (
+        step.kind == "done"
+        and step.end == pytest.approx(at_end(run))
+        and "job done in" in step.message
+    )
     # every event not yet due by the stream's ticks (none ran here) comes with the end, in order
     assert [(e.output, e.on) for e in step.events] == [("pen", True), ("pen", False)] * 2
 
@@ -84,4 +92,6 @@ def test_a_cancel_decelerates_and_ends_cancelled_with_the_figures():
     assert out["cycle_time"] == pytest.approx(step.end - 100.0) and out["samples"] <= 1
     assert out["planned_cycle_time"] == run.execution.plan.cycle_time and len(out["offset"]) == 2
     fb = run.feedback(step.end)
-    assert fb["phase"] == "stopping" and not math.isnan(fb["progress"]) and len(fb["reference"]) == 2
+    assert (
+        fb["phase"] == "stopping" and not math.isnan(fb["progress"]) and len(fb["reference"]) == 2
+    )

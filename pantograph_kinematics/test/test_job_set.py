@@ -23,7 +23,7 @@ REL = 1e-6  # svgelements' mm constant (0.5 ppm)
 
 
 def mapped(placed, p):
-    """A job-frame point (m) in the workspace frame of a placed job."""
+    """Return a job-frame point (m) in the workspace frame of a placed job."""
     c, s = math.cos(placed.rotation), math.sin(placed.rotation)
     return (placed.scale * (c * p[0] - s * p[1]) + placed.translation[0],
             placed.scale * (s * p[0] + c * p[1]) + placed.translation[1])
@@ -56,7 +56,9 @@ def test_star():
     assert len(lines) == 10 and all(isinstance(m, Line) for m in lines)
     assert job.start == pytest.approx((0.0, 0.040))
     for i, m in enumerate(lines):
-        assert m.end == pytest.approx((verts[(i + 1) % 10][0] * MM, verts[(i + 1) % 10][1] * MM), abs=1e-7)
+        assert m.end == pytest.approx(
+            (verts[(i + 1) % 10][0] * MM, verts[(i + 1) % 10][1] * MM), abs=1e-7
+        )
         assert m.feed == pytest.approx(0.025)  # F1500
         assert m.blend.mode == "blend" and m.blend.p == pytest.approx(0.05 * MM)
     edge = math.sqrt(40 ** 2 + 16 ** 2 - 2 * 40 * 16 * math.cos(math.radians(36))) * MM
@@ -99,7 +101,9 @@ def test_text_in_inches_and_mm():
     c1, n1, n2, n3, c2 = drawn(job)
     # 5-decimal end points
     assert isinstance(c1, Arc) and c1.center == pytest.approx((0.4 * IN, 0.4 * IN), abs=1e-6)
-    assert c1.radius == pytest.approx(0.4 * IN, rel=1e-5) and c1.sweep == pytest.approx(-1.5 * math.pi, abs=1e-4)
+    assert c1.radius == pytest.approx(0.4 * IN, rel=1e-5) and c1.sweep == pytest.approx(
+        -1.5 * math.pi, abs=1e-4
+    )
     assert c1.feed == pytest.approx(60 * IN / 60)
     assert c1.blend.p == pytest.approx(0.004 * IN)
     assert (n1.start, n1.end) == (pytest.approx((0.025, 0.0)), pytest.approx((0.025, 0.020)))
@@ -117,14 +121,20 @@ def test_svg_logo():
     for m in job.motions:
         by.setdefault(m.source.element, []).append(m)
     ring = [m for m in by["'ring'"] if m.tool_down]
-    assert all(isinstance(a, Arc) for a in ring) and sum(a.sweep for a in ring) == pytest.approx(-2 * math.pi)
+    assert all(isinstance(a, Arc) for a in ring) and sum(a.sweep for a in ring) == pytest.approx(
+        -2 * math.pi
+    )
     assert ring[0].center == pytest.approx((30 * k, -40 * k), rel=REL)
     assert ring[0].radius == pytest.approx(20 * k, rel=REL)
     frame = [m for m in by["'frame'"] if m.tool_down]
     assert sum(isinstance(m, Arc) for m in frame) == 4
-    assert sum(m.length for m in frame) == pytest.approx((2 * 96 + 2 * 56 + 2 * math.pi * 8) * k, rel=REL)
+    assert sum(m.length for m in frame) == pytest.approx(
+        (2 * 96 + 2 * 56 + 2 * math.pi * 8) * k, rel=REL
+    )
     wave_arc = next(m for m in by["'wave'"] if isinstance(m, Arc))
-    assert wave_arc.center == pytest.approx((60 * k, -70 * k), rel=REL) and abs(wave_arc.sweep) == pytest.approx(math.pi)
+    assert wave_arc.center == pytest.approx((60 * k, -70 * k), rel=REL) and abs(
+        wave_arc.sweep
+    ) == pytest.approx(math.pi)
     # the heart's vertices lie on its Beziers (translate(80 40) scale(1.5)), within the 0.01 mm
     # tolerance
     heart = np.array([m.end for m in by["'heart'"] if m.tool_down])
@@ -132,15 +142,27 @@ def test_svg_logo():
     def cubic(p, t):
         p = [np.array(q, float) for q in p]
         t = t[:, None]
-        return (1 - t) ** 3 * p[0] + 3 * (1 - t) ** 2 * t * p[1] + 3 * (1 - t) * t ** 2 * p[2] + t ** 3 * p[3]
+        return (
+            (1 - t) ** 3 * p[0]
+            + 3 * (1 - t) ** 2 * t * p[1]
+            + 3 * (1 - t) * t**2 * p[2]
+            + t**3 * p[3]
+        )
 
     t = np.linspace(0, 1, 20001)
     curve = np.concatenate([cubic([(0, 10), (-20, -5), (-10, -20), (0, -8)], t),
                             cubic([(0, -8), (10, -20), (20, -5), (0, 10)], t)])
     curve = np.stack([(80 + 1.5 * curve[:, 0]) * k, -(40 + 1.5 * curve[:, 1]) * k], -1)
     a, b = curve[:-1], curve[1:]  # distance of each vertex to the curve as a fine polyline
-    u = np.clip(np.einsum("nmk,mk->nm", heart[:, None] - a[None], b - a) / np.maximum(np.sum((b - a) ** 2, axis=1), 1e-300), 0, 1)
-    d = np.min(np.linalg.norm(heart[:, None] - (a[None] + u[..., None] * (b - a)[None]), axis=2), axis=1)
+    u = np.clip(
+        np.einsum("nmk,mk->nm", heart[:, None] - a[None], b - a)
+        / np.maximum(np.sum((b - a) ** 2, axis=1), 1e-300),
+        0,
+        1,
+    )
+    d = np.min(
+        np.linalg.norm(heart[:, None] - (a[None] + u[..., None] * (b - a)[None]), axis=2), axis=1
+    )
     assert d.max() < 1e-7  # the vertices are on the curve (the chords are within 0.01 mm)
 
 
@@ -155,7 +177,9 @@ def test_dxf_part():
     assert len(corners) == 4 and all(a.sweep == pytest.approx(math.pi / 2) for a in corners)
     assert [a.center for a in corners] == [pytest.approx((x * MM, y * MM), abs=1e-12)
                                            for x, y in ((45, 5), (45, 25), (5, 25), (5, 5))]
-    assert sum(m.length for m in outline) == pytest.approx((2 * 40 + 2 * 20 + 2 * math.pi * 5) * MM)
+    assert sum(m.length for m in outline) == pytest.approx(
+        (2 * 40 + 2 * 20 + 2 * math.pi * 5) * MM
+    )
     (hole,) = by["CIRCLE"]
     assert hole.center == pytest.approx((0.012, 0.015)) and hole.radius == pytest.approx(0.004)
     (moon,) = by["ARC"]
@@ -165,4 +189,6 @@ def test_dxf_part():
     spline = np.array([by["SPLINE"][0].start] + [m.end for m in by["SPLINE"]])
     for p in [(20, 6), (25, 10), (30, 4), (38, 8)]:  # the fit points are on the flattened groove
         assert np.min(np.linalg.norm(spline - np.array(p) * MM, axis=1)) < 0.1 * MM
-    assert spline[0] == pytest.approx((0.020, 0.006)) and spline[-1] == pytest.approx((0.038, 0.008))
+    assert spline[0] == pytest.approx((0.020, 0.006)) and spline[-1] == pytest.approx(
+        (0.038, 0.008)
+    )

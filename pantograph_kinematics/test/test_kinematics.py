@@ -59,7 +59,9 @@ def test_home_pose_geometry():
     assert math.degrees(ang.beta) == pytest.approx(45.0)
     assert math.degrees(ang.lambda_a) == pytest.approx(90.0)
     assert math.degrees(ang.lambda_b) == pytest.approx(90.0)
-    np.testing.assert_allclose(jacobian(0.0, 0.0), L * np.array([[0.0, -1.0], [1.0, 0.0]]), atol=1e-15)
+    np.testing.assert_allclose(
+        jacobian(0.0, 0.0), L * np.array([[0.0, -1.0], [1.0, 0.0]]), atol=1e-15
+    )
     assert condition_number(0.0, 0.0) == pytest.approx(1.0)
 
 
@@ -172,7 +174,9 @@ def test_velocity_maps_are_inverse(safe_joints):
     q = safe_joints[::11]
     qd = rng.normal(size=q.shape)
     v = cartesian_velocity(q, qd)
-    np.testing.assert_allclose(v, np.einsum("nij,nj->ni", jacobian(q[:, 0], q[:, 1]), qd), atol=1e-15)
+    np.testing.assert_allclose(
+        v, np.einsum("nij,nj->ni", jacobian(q[:, 0], q[:, 1]), qd), atol=1e-15
+    )
     np.testing.assert_allclose(joint_velocity(q, v), qd, rtol=1e-8, atol=1e-10)
 
 

@@ -1,4 +1,4 @@
-"""loop_health: shares and events judged over a sliding one-second window, and the throttled log."""
+"""loop_health: shares and events over a sliding one-second window, and the throttled log."""
 from __future__ import annotations
 
 import pytest
@@ -30,8 +30,12 @@ def test_an_event_in_the_window_warns_and_the_window_tolerates_timer_jitter():
 
 def test_several_problems_are_reported_together():
     health = LoopHealth()
-    health.judge(0.0, [Share("missed", "ticks", 0, 0), Share("late or rejected", "commands", 0, 0)])
-    verdict = health.judge(1.0, [Share("missed", "ticks", 50, 1000), Share("late or rejected", "commands", 30, 950)])
+    health.judge(
+        0.0, [Share("missed", "ticks", 0, 0), Share("late or rejected", "commands", 0, 0)]
+    )
+    verdict = health.judge(
+        1.0, [Share("missed", "ticks", 50, 1000), Share("late or rejected", "commands", 30, 950)]
+    )
     assert verdict.problems == ["missed 5 % of 1000 ticks in the last 1.0 s",
                                 "late or rejected 3 % of 950 commands in the last 1.0 s"]
 
@@ -66,20 +70,27 @@ def test_a_rate_at_the_threshold_judged_bad_and_good_by_turns_gives_a_line_or_tw
     lines = []
     for k in range(60):  # 3 s, judged every 0.05 s, bad and good by turns
         t = 0.05 * k
-        line = log.report(t, Verdict(warn=k % 2 == 0, problems=["missed 2 % of 50 ticks"], changed=True))
+        line = log.report(
+            t, Verdict(warn=k % 2 == 0, problems=["missed 2 % of 50 ticks"], changed=True)
+        )
         if line:
             lines.append((t, *line))
     assert 3 <= len(lines) <= 6, lines
     warns = [t for t, level, _ in lines if level == "warn"]
     assert all(b - a >= 1.0 - 1e-9 for a, b in zip(warns, warns[1:]))
     infos = [t for t, level, _ in lines if level == "info"]
-    assert all(any(0.999 <= i - w for w in warns if w < i) for i in infos), "an INFO sooner than 1 s after its WARN"
+    assert all(
+        any(0.999 <= i - w for w in warns if w < i) for i in infos
+    ), "an INFO sooner than 1 s after its WARN"
     assert lines[0][1] == "warn"
 
 
 def test_the_info_comes_once_the_interval_since_the_warn_has_passed():
     log = ThrottledReport("driver")
-    bad, good = Verdict(warn=True, problems=["missed 5 %"], changed=True), Verdict(warn=False, changed=True)
+    bad, good = (
+        Verdict(warn=True, problems=["missed 5 %"], changed=True),
+        Verdict(warn=False, changed=True),
+    )
     assert log.report(0.0, bad)[0] == "warn"
     assert log.report(0.4, good) is None  # good again, but only 0.4 s after the WARN
     assert log.report(0.8, Verdict(warn=False)) is None

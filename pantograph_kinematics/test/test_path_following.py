@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_kinematics.path_following import PUBLISH_LEAD, STAMP_WINDOW, ErrorStats, PathFollower
+from pantograph_kinematics.path_following import (
+    PUBLISH_LEAD, STAMP_WINDOW, ErrorStats, PathFollower,
+)
 from pantograph_kinematics.paths import PathLimits, point_to_point
 from pantograph_kinematics.workspace import Workspace
 
@@ -41,7 +43,9 @@ def test_the_stream_follows_the_path_then_holds_its_end_for_hold_time_then_says_
     started = f.tick(10.0 + 4e-3, 0.0, HOLD)  # the first tick after t0, within START_TOLERANCE
     assert started.late == 0.0 and started.t == pytest.approx(4e-3)
     mid = f.tick(10.0 + trajectory.duration / 2, 0.0, HOLD)
-    assert mid.late == 0.0 and mid.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
+    assert mid.late == 0.0 and mid.xy == pytest.approx(
+        trajectory.position_xy(trajectory.duration / 2)
+    )
     end = 10.0 + trajectory.duration
     assert f.tick(end + HOLD / 2, 0.0, HOLD).xy == pytest.approx(B) and f.finished.is_set()
     assert f.tick(end + 2 * HOLD, 0.0, HOLD) is None and f.quiet and not f.active
@@ -72,7 +76,9 @@ def test_a_stall_between_a_tick_before_t0_and_the_first_after_it_moves_t0_to_tha
     assert tick.xy == pytest.approx(A)
     # and only once: later ticks follow the moved timeline, however sparse
     later = f.tick(10.116 + trajectory.duration / 2, 0.0, HOLD)
-    assert later.late == 0.0 and later.xy == pytest.approx(trajectory.position_xy(trajectory.duration / 2))
+    assert later.late == 0.0 and later.xy == pytest.approx(
+        trajectory.position_xy(trajectory.duration / 2)
+    )
 
 
 def test_a_stop_holds_where_the_reference_is():
@@ -80,7 +86,9 @@ def test_a_stop_holds_where_the_reference_is():
     f.tick(10.0, 0.0, HOLD)
     here = f.stop(10.0 + trajectory.duration / 3, HOLD)
     np.testing.assert_allclose(here, trajectory.position(trajectory.duration / 3))
-    assert f.tick(10.0 + trajectory.duration / 3 + 0.01, 0.0, HOLD).xy == pytest.approx(tuple(here))
+    assert f.tick(10.0 + trajectory.duration / 3 + 0.01, 0.0, HOLD).xy == pytest.approx(
+        tuple(here)
+    )
     assert PathFollower(Workspace()).stop(0.0, HOLD) is None
 
 
@@ -89,11 +97,13 @@ def test_time_going_back_holds_the_last_reference_instead_of_jumping_to_the_star
     f.tick(10.0, 0.0, HOLD)
     last = f.tick(10.0 + trajectory.duration / 2, 0.0, HOLD).xy
     tick = f.tick(0.5, 0.0, HOLD)  # a restarted simulator's clock
-    assert tick.jumped == pytest.approx(9.5 + trajectory.duration / 2) and tick.xy == pytest.approx(last)
+    assert tick.jumped == pytest.approx(
+        9.5 + trajectory.duration / 2
+    ) and tick.xy == pytest.approx(last)
     assert f.interrupted[0] is trajectory and "jumped back" in f.interrupted[1]
 
 
-def test_no_joint_states_for_the_timeout_holds_where_the_end_effector_was_then_where_it_is_when_back():
+def test_no_joint_states_holds_where_the_end_effector_was_then_where_it_is_when_back():
     f, trajectory = follower_on_a_line()
     f.joint_states = 1
     f.tick(10.0, 0.5, HOLD)
@@ -103,7 +113,11 @@ def test_no_joint_states_for_the_timeout_holds_where_the_end_effector_was_then_w
     assert tick.lost == pytest.approx(0.6) and tick.xy == pytest.approx((0.151, 0.16))
     assert f.interrupted[0] is trajectory and "no joint_states" in f.interrupted[1]
     held, t = f.on_end_effector(0.152, 0.16, stamp=10.7, now=10.7, hold_time=HOLD)
-    assert held == pytest.approx((0.152, 0.16)) and t is None and f.tick(10.71, 0.5, HOLD).xy == pytest.approx(held)
+    assert (
+        held == pytest.approx((0.152, 0.16))
+        and t is None
+        and f.tick(10.71, 0.5, HOLD).xy == pytest.approx(held)
+    )
     assert PathFollower(Workspace())._measurement_lost(100.0, 0.0) == 0.0  # timeout 0: never
 
 
@@ -114,9 +128,14 @@ def test_the_tracking_error_is_taken_at_the_measurements_stamp_or_now_for_anothe
     f.tick(10.0, 0.0, HOLD)
     t = trajectory.duration / 2
     x, y = trajectory.position_xy(t)
-    assert f.on_end_effector(x, y + 1e-3, stamp=10.0 + t, now=10.0 + t + 0.01, hold_time=HOLD) == (None, pytest.approx(t))
+    assert f.on_end_effector(x, y + 1e-3, stamp=10.0 + t, now=10.0 + t + 0.01, hold_time=HOLD) == (
+        None,
+        pytest.approx(t),
+    )
     assert f.errors.last == pytest.approx(1e-3, rel=1e-9)
-    _, t_now = f.on_end_effector(x, y, stamp=10.0 + t + 2 * STAMP_WINDOW, now=10.0 + t, hold_time=HOLD)
+    _, t_now = f.on_end_effector(
+        x, y, stamp=10.0 + t + 2 * STAMP_WINDOW, now=10.0 + t, hold_time=HOLD
+    )
     assert t_now == pytest.approx(t) and f.errors.count == 2
 
 
@@ -125,7 +144,11 @@ def test_error_stats_are_the_rms_max_and_last():
     assert math.isnan(stats.rms) and math.isnan(stats.max)
     for e in (3.0, 4.0, 1.0):
         stats.add(e)
-    assert stats.rms == pytest.approx(math.sqrt(26.0 / 3.0)) and stats.max == 4.0 and stats.last == 1.0
+    assert (
+        stats.rms == pytest.approx(math.sqrt(26.0 / 3.0))
+        and stats.max == 4.0
+        and stats.last == 1.0
+    )
 
 
 def test_a_measured_point_outside_the_safe_workspace_is_not_held_the_last_reference_stays():
@@ -136,7 +159,11 @@ def test_a_measured_point_outside_the_safe_workspace_is_not_held_the_last_refere
     outside = (0.191761, 0.0595183)  # alpha 14 deg < 20 deg (a plant the driver e-stopped)
     f.on_end_effector(*outside, stamp=10.1, now=10.1, hold_time=HOLD)
     tick = f.tick(10.7, 0.5, HOLD)
-    assert tick.lost and tick.xy == pytest.approx(last) and "outside the safe workspace" in f.interrupted[1]
+    assert (
+        tick.lost
+        and tick.xy == pytest.approx(last)
+        and "outside the safe workspace" in f.interrupted[1]
+    )
     # measurements back
     held, _ = f.on_end_effector(*outside, stamp=10.8, now=10.8, hold_time=HOLD)
     assert held == pytest.approx(last) and f.tick(10.81, 0.5, HOLD).xy == pytest.approx(last)

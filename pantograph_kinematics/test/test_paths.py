@@ -8,8 +8,8 @@ import pytest
 from pantograph_kinematics.differential import joint_velocity
 from pantograph_kinematics.kinematics import Linkage, forward_kinematics, inverse_kinematics
 from pantograph_kinematics.paths import (
-    PathLimits, Trajectory, circle, concatenate, default_center, from_timed_points, hold, lissajous,
-    point_to_point, polyline, square, with_approach,
+    PathLimits, Trajectory, circle, concatenate, default_center, from_timed_points, hold,
+    lissajous, point_to_point, polyline, square, with_approach,
 )
 from pantograph_kinematics.workspace import CONSTRAINTS, Workspace
 
@@ -32,8 +32,10 @@ def assert_common(tr: Trajectory, limits: PathLimits = LIM, near_limit: bool = T
     if near_limit:  # the time law actually uses the limits (not trivially slow)
         assert max(speed.max() / limits.max_velocity, acc.max() / limits.max_acceleration) > 0.5
     # start and end at rest, stored and sampled
-    for v in (tr.xy_velocity[0], tr.xy_velocity[-1], tr.sample(0.0).xy_velocity, tr.sample(tr.duration).xy_velocity,
-              tr.qd[0], tr.qd[-1]):
+    for v in (
+        tr.xy_velocity[0], tr.xy_velocity[-1], tr.sample(0.0).xy_velocity,
+        tr.sample(tr.duration).xy_velocity, tr.qd[0], tr.qd[-1],
+    ):
         np.testing.assert_allclose(v, 0.0, atol=1e-12)
     after = tr.sample(tr.duration + 3.0)
     np.testing.assert_allclose(after.xy, tr.end, atol=1e-15)
@@ -257,7 +259,9 @@ def _curve_distance(p, f, f1, f2, periods=1.0):
     """Distance of points to a parametric curve: dense search, then Newton on phi."""
     grid = np.linspace(0, 2 * np.pi * periods, 20001)
     cg = f(grid)
-    phi = grid[np.argmin(np.hypot(cg[None, :, 0] - p[:, None, 0], cg[None, :, 1] - p[:, None, 1]), axis=1)]
+    phi = grid[
+        np.argmin(np.hypot(cg[None, :, 0] - p[:, None, 0], cg[None, :, 1] - p[:, None, 1]), axis=1)
+    ]
     for _ in range(8):
         r = f(phi) - p
         d1, d2 = f1(phi), f2(phi)
@@ -341,7 +345,10 @@ def test_refused_bad_inputs():
         square(C, 0.0)
     with pytest.raises(ValueError, match="laps"):
         square(C, laps=0)
-    for kwargs in ({"max_velocity": 0.0}, {"max_acceleration": -1.0}, {"max_velocity": np.nan}, {"max_jerk": 0.0}):
+    for kwargs in (
+        {"max_velocity": 0.0}, {"max_acceleration": -1.0}, {"max_velocity": np.nan},
+        {"max_jerk": 0.0},
+    ):
         with pytest.raises(ValueError, match="PathLimits"):
             PathLimits(**kwargs)
     with pytest.raises(ValueError, match="sample_period"):
@@ -411,12 +418,18 @@ def test_with_approach_and_concatenate():
     tr = with_approach(start, shape)
     s = assert_common(tr)
     np.testing.assert_allclose(tr.start, start)
-    assert tr.duration == pytest.approx(shape.duration + point_to_point(start, shape.start, LIM).duration)
-    np.testing.assert_allclose(tr.sample(tr.duration - 1.0).xy, shape.sample(shape.duration - 1.0).xy, atol=1e-12)
+    assert tr.duration == pytest.approx(
+        shape.duration + point_to_point(start, shape.start, LIM).duration
+    )
+    np.testing.assert_allclose(
+        tr.sample(tr.duration - 1.0).xy, shape.sample(shape.duration - 1.0).xy, atol=1e-12
+    )
     assert with_approach(shape.start, shape) is shape
     with pytest.raises(ValueError, match="starts"):
         concatenate([shape, point_to_point(C, C + 0.01, LIM)])
-    back = concatenate([point_to_point(C, shape.start, LIM), shape, point_to_point(shape.end, C, LIM)])
+    back = concatenate(
+        [point_to_point(C, shape.start, LIM), shape, point_to_point(shape.end, C, LIM)]
+    )
     assert back.kind == "point_to_point+circle+point_to_point"
     assert np.max(np.hypot(*(s.xy[1:] - s.xy[:-1]).T)) < 1e-3  # continuous
 

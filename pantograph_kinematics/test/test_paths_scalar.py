@@ -14,21 +14,29 @@ def trajectories():
     lim = PathLimits(max_velocity=0.1, max_acceleration=1.0)
     jerk = PathLimits(max_velocity=0.1, max_acceleration=1.0, max_jerk=30.0)
     square_blend = paths.square(stop_at_corners=False, laps=2)
-    timed = paths.from_timed_points([10.0, 10.5, 11.0, 11.6, 12.0],
-                                    C + np.array([(0.0, 0.0), (0.008, -0.004), (0.01, 0.006), (-0.004, 0.008), (0.0, 0.0)]))
+    timed = paths.from_timed_points(
+        [10.0, 10.5, 11.0, 11.6, 12.0],
+        C + np.array([(0.0, 0.0), (0.008, -0.004), (0.01, 0.006), (-0.004, 0.008), (0.0, 0.0)]),
+    )
     return {
         "circle": paths.circle(revolutions=2.0),
-        "circle clockwise, start angle": paths.circle(C, 0.015, 1.0, 1.5, lim, start_angle=0.7, clockwise=True),
+        "circle clockwise, start angle": paths.circle(
+            C, 0.015, 1.0, 1.5, lim, start_angle=0.7, clockwise=True
+        ),
         "circle, jerk limited": paths.circle(C, 0.02, 1.25, 1.0, jerk),
         "lissajous": paths.lissajous(),
         "lissajous (2, 3), phase": paths.lissajous(C, 0.02, 0.01, (2, 3), 0.4, 0.8, 1.0),
         "square, stops": paths.square(),
         "square, blended corners": square_blend,
-        "polyline, blended": paths.polyline(C + np.array([(0, 0), (0.01, 0), (0.01, 0.01), (0.0, 0.0)]), lim, False),
+        "polyline, blended": paths.polyline(
+            C + np.array([(0, 0), (0.01, 0), (0.01, 0.01), (0.0, 0.0)]), lim, False
+        ),
         "point to point": paths.point_to_point(C, C + (0.02, -0.01)),
         "point to point, jerk limited": paths.point_to_point(C, C + (0.02, -0.01), jerk),
         "timed spline": timed,
-        "concatenated": paths.concatenate([paths.point_to_point(C + (0.02, 0.0), C), paths.circle(C + (-0.02, 0.0))]),
+        "concatenated": paths.concatenate(
+            [paths.point_to_point(C + (0.02, 0.0), C), paths.circle(C + (-0.02, 0.0))]
+        ),
         "with approach": paths.with_approach(C + (0.01, 0.01), paths.circle()),
         "hold": paths.hold(C),
     }

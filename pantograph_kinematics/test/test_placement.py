@@ -11,7 +11,9 @@ import pytest
 
 from pantograph_kinematics.gcode import parse_gcode
 from pantograph_kinematics.job import Arc, JobError
-from pantograph_kinematics.placement import Placement, Square, check_job, largest_safe_square, place_job
+from pantograph_kinematics.placement import (
+    Placement, Square, check_job, largest_safe_square, place_job,
+)
 from pantograph_kinematics.workspace import Workspace, WorkspaceLimits
 
 WS = Workspace()
@@ -69,15 +71,21 @@ def test_explicit_placement_checks_the_path_not_the_bounding_box():
     sq = largest_safe_square(WS)
     r = 0.070  # a circle of 70 mm radius fits; the corners of its bounding box do not
     job = parse_gcode(f"G0 X{r * 1e3} Y0\nG1 Z-1 F1500\nG2 X{r * 1e3} Y0 I{-r * 1e3} J0\n")
-    assert not all(WS.is_safe(sq.center[0] + sx * r, sq.center[1] + sy * r) for sx in (-1, 1) for sy in (-1, 1))
+    assert not all(
+        WS.is_safe(sq.center[0] + sx * r, sq.center[1] + sy * r)
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+    )
     placed = place_job(job, WS, Placement("explicit", translation=sq.center))
     assert placed.job.motions[0].center == pytest.approx(sq.center)
     # 10 mm more radius leaves the workspace: refused, naming the constraint and the line
     job = parse_gcode("G0 X80 Y0\nG1 Z-1 F1500\nG2 X80 Y0 I-80 J0\n")
     with pytest.raises(JobError) as exc:
         place_job(job, WS, Placement("explicit", translation=sq.center))
-    assert exc.value.constraint in ("lambda_a_min", "lambda_a_max", "lambda_b_min", "lambda_b_max", "alpha_min",
-                                    "theta_a_min", "theta_a_max", "theta_b_min", "theta_b_max", "unreachable")
+    assert exc.value.constraint in (
+        "lambda_a_min", "lambda_a_max", "lambda_b_min", "lambda_b_max", "alpha_min", "theta_a_min",
+        "theta_a_max", "theta_b_min", "theta_b_max", "unreachable",
+    )
     assert exc.value.source.line == 3
     assert exc.value.constraint in str(exc.value) and "leaves the safe workspace" in str(exc.value)
 
@@ -106,8 +114,10 @@ def test_center_with_a_scale_too_large_is_refused():
 def test_margin_too_large_and_bad_placement_values():
     with pytest.raises(JobError, match="no room"):
         place_job(parse_gcode(SQUARE_JOB), WS, Placement("fit", margin=1.0))
-    for kw in (dict(mode="stretch"), dict(scale=0.0), dict(scale=float("nan")), dict(rotation=float("inf")),
-               dict(translation=(0.0, float("nan"))), dict(margin=-1e-3)):
+    for kw in (
+        dict(mode="stretch"), dict(scale=0.0), dict(scale=float("nan")),
+        dict(rotation=float("inf")), dict(translation=(0.0, float("nan"))), dict(margin=-1e-3),
+    ):
         with pytest.raises(ValueError):
             Placement(**kw)
 

@@ -13,7 +13,8 @@ import pytest
 
 from pantograph_common.model import JointModel, PlantModel
 from pantograph_kinematics.job import (
-    BLEND, EXACT_PATH, EXACT_STOP, Arc, Blend, Dwell, Job, JobError, Line, Source, ToolEvent, make_arc,
+    BLEND, EXACT_PATH, EXACT_STOP, Arc, Blend, Dwell, Job, JobError, Line, Source, ToolEvent,
+    make_arc,
 )
 from pantograph_kinematics.job_input import load_placed_job
 from pantograph_kinematics.planner import contour_error, joint_voltages, plan_job
@@ -33,12 +34,16 @@ def _dense_times(plan, n=60000):
 def _u_max(plan, model=MODEL):
     t = _dense_times(plan)
     f = [j.dead_zone for j in model.joints]
-    return max(np.max(np.abs(joint_voltages(plan, t, model, friction_level=lv))) for lv in (f, [0.0, 0.0]))
+    return max(
+        np.max(np.abs(joint_voltages(plan, t, model, friction_level=lv))) for lv in (f, [0.0, 0.0])
+    )
 
 
 @pytest.fixture(scope="module")
 def shipped():
-    return {p.name: (load_placed_job(str(p)).job, plan_job(load_placed_job(str(p)).job)) for p in JOBS}
+    return {
+        p.name: (load_placed_job(str(p)).job, plan_job(load_placed_job(str(p)).job)) for p in JOBS
+    }
 
 
 def test_shipped_jobs_exist():
@@ -110,13 +115,20 @@ def test_exact_stop_at_g61_corners(shipped):
 def _polyline_job(points, blend, feed=0.05, rapid=False):
     items = []
     for a, b in zip(points[:-1], points[1:]):
-        items.append(Line(tuple(a), tuple(b), True, rapid, None if rapid else feed, blend, Source(len(items) + 1)))
+        items.append(
+            Line(
+                tuple(a), tuple(b), True, rapid, None if rapid else feed, blend,
+                Source(len(items) + 1),
+            )
+        )
     return Job(tuple(items), tuple(points[0]))
 
 
 def test_g64_blend_within_p_and_faster_than_exact_path():
     c = np.array([0.1778, 0.1778])
-    pts = c + np.array([[-0.02, -0.02], [0.02, -0.02], [0.02, 0.02], [-0.02, 0.02], [-0.02, -0.01]])
+    pts = c + np.array(
+        [[-0.02, -0.02], [0.02, -0.02], [0.02, 0.02], [-0.02, 0.02], [-0.02, -0.01]]
+    )
     P = 2e-4
     blended = plan_job(_polyline_job(pts, Blend("blend", p=P)))
     exact = plan_job(_polyline_job(pts, EXACT_PATH))
@@ -155,7 +167,9 @@ def _random_job(seed):
     items = [ToolEvent("pen", True, Source(1))]
     start = tuple(pos)
     for i in range(12):
-        blend = [EXACT_STOP, EXACT_PATH, BLEND, Blend("blend", p=float(rng.uniform(0, 5e-4)))][rng.integers(4)]
+        blend = [EXACT_STOP, EXACT_PATH, BLEND, Blend("blend", p=float(rng.uniform(0, 5e-4)))][
+            rng.integers(4)
+        ]
         rapid = bool(rng.random() < 0.2)
         feed = None if rapid else float(rng.uniform(0.005, 0.2))
         if rng.random() < 0.5:
@@ -171,8 +185,12 @@ def _random_job(seed):
             sweep = float(rng.uniform(0.3, 2 * np.pi) * rng.choice([-1, 1]))
             end = center + r * np.array([np.cos(a0 + sweep), np.sin(a0 + sweep)])
             nxt = end
-            items.append(make_arc(tuple(pos), tuple(end), tuple(center), sweep > 0, False, tool_down=True,
-                                  rapid=rapid, feed=feed, blend=blend, source=Source(i + 2)))
+            items.append(
+                make_arc(
+                    tuple(pos), tuple(end), tuple(center), sweep > 0, False, tool_down=True,
+                    rapid=rapid, feed=feed, blend=blend, source=Source(i + 2),
+                )
+            )
         if rng.random() < 0.15:
             items.append(Dwell(float(rng.uniform(0.0, 0.3)), Source(i + 2)))
         pos = np.array(items[-1].end) if isinstance(items[-1], (Line, Arc)) else np.array(nxt)
@@ -182,8 +200,12 @@ def _random_job(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_voltage_bound_and_lower_bound_on_random_jobs(seed):
     job = _random_job(seed)
-    joints = (JointModel(gain=1.53 * (1 + 0.05 * seed)),
-              JointModel(gain=1.45, time_constant=0.0439 * (1 + 0.05 * (seed - 2)), dead_zone=0.1 * seed))
+    joints = (
+        JointModel(gain=1.53 * (1 + 0.05 * seed)),
+        JointModel(
+            gain=1.45, time_constant=0.0439 * (1 + 0.05 * (seed - 2)), dead_zone=0.1 * seed
+        ),
+    )
     model = PlantModel(joints=joints)
     margin = [2.0, 1.0, 3.0][seed % 3]
     plan = plan_job(job, model, voltage_margin=margin)
@@ -230,7 +252,9 @@ def _casadi_time(job_curve_points, model, U, n):
         T = T + 2 * ds / (v[i] + v[i + 1] + 1e-9)
         for node in (i, i + 1):
             for j in range(2):
-                w = (tau[j] * (p[node, j] * a + pp[node, j] * v[node] ** 2) + p[node, j] * v[node]) / K[j]
+                w = (
+                    tau[j] * (p[node, j] * a + pp[node, j] * v[node] ** 2) + p[node, j] * v[node]
+                ) / K[j]
                 sg = float(np.sign(p[node, j]))
                 for lv in (0.0, f[j]):
                     opti.subject_to(opti.bounded(-U, w + sg * lv, U))
@@ -243,10 +267,11 @@ def _casadi_time(job_curve_points, model, U, n):
 
 @pytest.mark.parametrize("shape", ["line", "arc"])
 def test_lower_bound_against_independent_time_optimal_solution(shape):
-    """The plan's lower bound and its cycle time against CasADi/IPOPT on the same small path
-    (one voltage-limited rapid, rest to rest): optimum x 0.95 <= bound <= optimum x 1.005 (the
-    two grids differ: 120 intervals here, 0.5 mm in the plan) and the plan within 2 % of the
-    optimum (measured: bound 2.2 % / 1.4 % below, plan 0.4 % / 0.2 % above, line / arc).
+    """Check the plan's lower bound and cycle time against CasADi/IPOPT on a small path.
+
+    One voltage-limited rapid, rest to rest: optimum x 0.95 <= bound <= optimum x 1.005 (the two
+    grids differ: 120 intervals here, 0.5 mm in the plan) and the plan within 2 % of the optimum
+    (measured: bound 2.2 % / 1.4 % below, plan 0.4 % / 0.2 % above, line / arc).
     """
     c = np.array([0.1778, 0.1778])
     if shape == "line":
@@ -260,8 +285,10 @@ def test_lower_bound_against_independent_time_optimal_solution(shape):
         d2 = np.zeros_like(pos)
     else:
         r = 0.012
-        arc = make_arc((c[0] + r, c[1]), (c[0], c[1] + r), tuple(c), True, False, tool_down=True, rapid=True,
-                       feed=None, blend=EXACT_STOP, source=Source(1))
+        arc = make_arc(
+            (c[0] + r, c[1]), (c[0], c[1] + r), tuple(c), True, False, tool_down=True, rapid=True,
+            feed=None, blend=EXACT_STOP, source=Source(1),
+        )
         job = Job((arc,), arc.start)
         L = arc.length
         n = 120
@@ -290,8 +317,10 @@ def test_contour_error_exact_against_dense_sampling():
     # points on the path are at distance 0; a point at the centre of a full circle at its radius
     on = job.sample(1e-3).xy
     assert np.max(contour_error(on, job)) <= 1e-12
-    circ = make_arc((0.2, 0.17), (0.2, 0.17), (0.19, 0.17), True, True, tool_down=True, rapid=False, feed=0.01,
-                    blend=BLEND, source=Source(1))
+    circ = make_arc(
+        (0.2, 0.17), (0.2, 0.17), (0.19, 0.17), True, True, tool_down=True, rapid=False, feed=0.01,
+        blend=BLEND, source=Source(1),
+    )
     cj = Job((circ,), circ.start)
     assert contour_error(np.array([[0.19, 0.17]]), cj)[0] == pytest.approx(0.01)
     assert contour_error(np.array([[0.19, 0.195]]), cj)[0] == pytest.approx(0.015)
@@ -299,8 +328,10 @@ def test_contour_error_exact_against_dense_sampling():
 
 def test_contour_error_tool_down_only_and_bad_input():
     c = (0.1778, 0.1778)
-    items = (Line(c, (c[0] + 0.01, c[1]), False, True, None, BLEND, Source(1)),
-             Line((c[0] + 0.01, c[1]), (c[0] + 0.01, c[1] + 0.01), True, False, 0.01, BLEND, Source(2)))
+    items = (
+        Line(c, (c[0] + 0.01, c[1]), False, True, None, BLEND, Source(1)),
+        Line((c[0] + 0.01, c[1]), (c[0] + 0.01, c[1] + 0.01), True, False, 0.01, BLEND, Source(2)),
+    )
     job = Job(items, c)
     q = np.array([[c[0] + 0.005, c[1] + 0.001]])
     assert contour_error(q, job)[0] == pytest.approx(0.001)

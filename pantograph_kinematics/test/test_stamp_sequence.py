@@ -27,7 +27,9 @@ def test_stamp_ns_takes_negative_seconds_without_raising():
 
 def test_normal_repeat_and_single_out_of_order_stamps():
     seq = StampSequence()
-    assert feed(seq, [0, MS, MS, 2 * MS, MS, 3 * MS]) == ["next", "next", "repeat", "next", "invalid", "next"]
+    assert feed(seq, [0, MS, MS, 2 * MS, MS, 3 * MS]) == [
+        "next", "next", "repeat", "next", "invalid", "next",
+    ]
     assert seq.last_ns == 3 * MS
 
 

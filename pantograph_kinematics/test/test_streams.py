@@ -21,7 +21,9 @@ def test_feedforward_is_exact_for_a_quadratic_stream_at_its_stamps(rate):
     out = feed(JointFeedForward(max_step_gap=0.025), t, qa, qb)
     np.testing.assert_array_equal(out[0], 0.0)
     # two references: the backward difference, no acceleration
-    np.testing.assert_allclose(out[1, :2], [(qa[1] - qa[0]) * rate, (qb[1] - qb[0]) * rate], rtol=1e-9)
+    np.testing.assert_allclose(
+        out[1, :2], [(qa[1] - qa[0]) * rate, (qb[1] - qb[0]) * rate], rtol=1e-9
+    )
     np.testing.assert_array_equal(out[1, 2:], 0.0)
     # from three on: the exact derivatives at the stamp
     np.testing.assert_allclose(out[2:, 0], 0.4 + 3.0 * (t[2:] - 3.0), atol=1e-7)
@@ -147,7 +149,9 @@ def test_timed_path_holds_its_end_points_and_refuses_references_off_the_path():
     assert path.position(t0 - 5.0) == tuple(tr.xy[0].tolist())
     assert path.position(t0 + tr.duration + 5.0) == tuple(tr.xy[-1].tolist())
     # at rest after the end: no feed-forward
-    np.testing.assert_allclose(path.feedforward(t0 + tr.duration + 1.0, *tr.xy[-1]), 0.0, atol=1e-12)
+    np.testing.assert_allclose(
+        path.feedforward(t0 + tr.duration + 1.0, *tr.xy[-1]), 0.0, atol=1e-12
+    )
     x, y = tr.position_xy(1.0)
     assert path.feedforward(t0 + 1.0, x + 1e-4, y) is None  # a reference from elsewhere
     assert path.feedforward(t0 + 1.0, x, y) is not None

@@ -1,4 +1,4 @@
-"""SVG and DXF jobs (issue 17 item 1): units, transforms, exact arcs, flattening within tolerance."""
+"""SVG and DXF jobs: units, transforms, exact arcs, flattening within tolerance."""
 
 import io
 import math
@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from pantograph_kinematics.job import Arc, JobError, Line
-from pantograph_kinematics.vector_jobs import VectorOptions, ellipse_steps, flatten_cubic, parse_dxf, parse_svg
+from pantograph_kinematics.vector_jobs import (
+    VectorOptions, ellipse_steps, flatten_cubic, parse_dxf, parse_svg,
+)
 
 PX = 0.0254 / 96  # m per CSS px
 REL = 1e-6  # svgelements' mm -> px constant is 3.7795296 (96 / 25.4 = 3.7795276): 0.5 ppm
@@ -52,8 +54,14 @@ def test_flatten_cubic_stays_within_tolerance(seed):
     true = bezier(ctrl, np.linspace(0, 1, 4001))
     assert dist_to_polyline(true, pts).max() <= tol
     # and not needlessly fine: within 4x of a uniform grid that just meets the tolerance
-    assert len(pts) < 4 * max(8, int(np.ceil(np.sum(np.linalg.norm(np.diff(true, axis=0), axis=1)) /
-                                              math.sqrt(8 * tol * 0.002))))
+    assert len(pts) < 4 * max(
+        8,
+        int(
+            np.ceil(
+                np.sum(np.linalg.norm(np.diff(true, axis=0), axis=1)) / math.sqrt(8 * tol * 0.002)
+            )
+        ),
+    )
 
 
 def test_ellipse_steps_bound():
@@ -68,8 +76,12 @@ def test_ellipse_steps_bound():
 # ------------------------------------------------------------------ SVG
 
 def test_svg_physical_units_viewbox_and_y_up():
-    job = parse_svg(svg('<line id="l" x1="0" y1="0" x2="50" y2="0"/><line x1="0" y1="0" x2="0" y2="10"/>',
-                        'width="100mm" height="50mm" viewBox="0 0 50 25"'))
+    job = parse_svg(
+        svg(
+            '<line id="l" x1="0" y1="0" x2="50" y2="0"/><line x1="0" y1="0" x2="0" y2="10"/>',
+            'width="100mm" height="50mm" viewBox="0 0 50 25"',
+        )
+    )
     lines = [m for m in job.motions if m.tool_down]
     assert lines[0].length == pytest.approx(0.100, rel=REL)  # 50 user units = 100 mm
     # y down in SVG -> up in the job, flipped
@@ -82,7 +94,9 @@ def test_svg_physical_units_viewbox_and_y_up():
 
 
 def test_svg_circle_is_exact_arcs_under_a_similarity_transform():
-    job = parse_svg(svg('<g transform="translate(10 5) rotate(30)"><circle id="c" cx="20" cy="0" r="5"/></g>'))
+    job = parse_svg(
+        svg('<g transform="translate(10 5) rotate(30)"><circle id="c" cx="20" cy="0" r="5"/></g>')
+    )
     arcs = [m for m in job.motions if isinstance(m, Arc)]
     assert len(arcs) == len(job.motions) == 4
     cx = (10 + 20 * math.cos(math.radians(30))) * 1e-3
@@ -99,7 +113,9 @@ def test_svg_path_arc_command_exact_and_rect_corners():
     job = parse_svg(svg('<path d="M 10 10 A 5 5 0 0 1 20 10"/>'))
     (a,) = job.motions
     assert isinstance(a, Arc)
-    assert a.center == pytest.approx((0.015, -0.010), rel=REL) and abs(a.sweep) == pytest.approx(math.pi)
+    assert a.center == pytest.approx((0.015, -0.010), rel=REL) and abs(a.sweep) == pytest.approx(
+        math.pi
+    )
     # sweep-flag 1 in y-down runs clockwise on screen: through the top (y = 5 in SVG -> -5 mm)
     mid = a.points(np.array([a.length / 2]))[0]
     assert mid == pytest.approx((0.015, -0.005), rel=REL)
@@ -111,12 +127,17 @@ def test_svg_path_arc_command_exact_and_rect_corners():
 
 def test_svg_ellipse_and_nonuniform_scale_flattened_within_tolerance():
     tol = 1e-5
-    job = parse_svg(svg('<g transform="scale(2 1)"><circle cx="20" cy="20" r="10"/></g>'), VectorOptions(tolerance=tol))
+    job = parse_svg(
+        svg('<g transform="scale(2 1)"><circle cx="20" cy="20" r="10"/></g>'),
+        VectorOptions(tolerance=tol),
+    )
     poly = polyline_of(job)
     t = np.linspace(0, 2 * math.pi, 20001)
     true = np.stack([0.040 + 0.020 * np.cos(t), -0.020 + 0.010 * np.sin(t)], -1)
     assert dist_to_polyline(true, poly).max() <= tol * (1 + 1e-3)
-    job = parse_svg(svg('<ellipse cx="50" cy="20" rx="30" ry="10"/>'), VectorOptions(tolerance=tol))
+    job = parse_svg(
+        svg('<ellipse cx="50" cy="20" rx="30" ry="10"/>'), VectorOptions(tolerance=tol)
+    )
     poly = polyline_of(job)
     true = np.stack([0.050 + 0.030 * np.cos(t), -0.020 + 0.010 * np.sin(t)], -1)
     assert dist_to_polyline(true, poly).max() <= tol * (1 + 1e-3)
@@ -124,7 +145,9 @@ def test_svg_ellipse_and_nonuniform_scale_flattened_within_tolerance():
 
 def test_svg_beziers_flattened_within_tolerance():
     tol = 1e-5
-    job = parse_svg(svg('<path d="M 0 0 C 0 20 30 20 30 0 Q 45 -15 60 0"/>'), VectorOptions(tolerance=tol))
+    job = parse_svg(
+        svg('<path d="M 0 0 C 0 20 30 20 30 0 Q 45 -15 60 0"/>'), VectorOptions(tolerance=tol)
+    )
     poly = polyline_of(job)
     c = bezier([(0, 0), (0, -20e-3), (30e-3, -20e-3), (30e-3, 0)], np.linspace(0, 1, 4001))
     q0, q1, q2 = np.array([30e-3, 0]), np.array([45e-3, 15e-3]), np.array([60e-3, 0])
@@ -135,9 +158,13 @@ def test_svg_beziers_flattened_within_tolerance():
 
 
 def test_svg_figures_get_travels_and_pen_events():
-    job = parse_svg(svg('<line x1="0" y1="0" x2="10" y2="0"/><line x1="10" y1="0" x2="10" y2="10"/>'
+    job = parse_svg(svg('<line x1="0" y1="0" x2="10" y2="0"/><line x1="10" y1="0" x2="10" '
+                        'y2="10"/>'
                         '<line x1="50" y1="0" x2="60" y2="0"/>'), VectorOptions(feed=0.05))
-    kinds = [(type(i).__name__, getattr(i, "on", None), getattr(i, "tool_down", None)) for i in job.items]
+    kinds = [
+        (type(i).__name__, getattr(i, "on", None), getattr(i, "tool_down", None))
+        for i in job.items
+    ]
     # joined, no lift
     assert kinds == [("ToolEvent", True, None), ("Line", None, True), ("Line", None, True),
                      ("ToolEvent", False, None), ("Line", None, False), ("ToolEvent", True, None),
@@ -174,11 +201,19 @@ def dxf_text(build, units=4):
 
 
 def test_dxf_line_arc_circle_exact():
-    text = dxf_text(lambda m: (m.add_line((0, 0), (10, 0)), m.add_arc((10, 5), 5, -90, 90), m.add_circle((30, 30), 3)))
+    text = dxf_text(
+        lambda m: (
+            m.add_line((0, 0), (10, 0)), m.add_arc((10, 5), 5, -90, 90), m.add_circle((30, 30), 3),
+        )
+    )
     job = parse_dxf(text)
     line, arc, travel, circle = job.motions
     assert line.end == pytest.approx((0.010, 0.0))
-    assert isinstance(arc, Arc) and arc.center == pytest.approx((0.010, 0.005)) and arc.radius == pytest.approx(0.005)
+    assert (
+        isinstance(arc, Arc)
+        and arc.center == pytest.approx((0.010, 0.005))
+        and arc.radius == pytest.approx(0.005)
+    )
     assert arc.sweep == pytest.approx(math.pi) and arc.end == pytest.approx((0.010, 0.010))
     assert travel.rapid and not travel.tool_down
     assert circle.sweep == pytest.approx(2 * math.pi) and circle.radius == pytest.approx(0.003)
@@ -197,8 +232,13 @@ def test_dxf_units_inch():
 
 def test_dxf_lwpolyline_bulges_are_exact_arcs():
     b = math.tan(math.radians(90) / 4)  # a quarter circle
-    job = parse_dxf(dxf_text(lambda m: m.add_lwpolyline([(0, 0, b), (10, 10, 0), (20, 10, -1.0), (30, 10, 0)],
-                                                        format="xyb")))
+    job = parse_dxf(
+        dxf_text(
+            lambda m: m.add_lwpolyline(
+                [(0, 0, b), (10, 10, 0), (20, 10, -1.0), (30, 10, 0)], format="xyb"
+            )
+        )
+    )
     q, straight, half = job.motions
     # CCW from (0,0) to (10,10)
     assert isinstance(q, Arc) and q.center == pytest.approx((0.0, 0.010), abs=1e-12)
@@ -210,7 +250,9 @@ def test_dxf_lwpolyline_bulges_are_exact_arcs():
 
 
 def test_dxf_mirrored_ocs_arc_runs_clockwise():
-    job = parse_dxf(dxf_text(lambda m: m.add_arc((0, 5), 5, 90, 270, dxfattribs={"extrusion": (0, 0, -1)})))
+    job = parse_dxf(
+        dxf_text(lambda m: m.add_arc((0, 5), 5, 90, 270, dxfattribs={"extrusion": (0, 0, -1)}))
+    )
     (a,) = job.motions
     # OCS x is mirrored: centre (0, 5), from (0, 10) clockwise through (5, 5) to (0, 0)
     assert a.center == pytest.approx((0.0, 0.005), abs=1e-12)
@@ -231,12 +273,21 @@ def test_dxf_spline_flattened_within_tolerance():
         assert dist_to_polyline(np.array([p]) * 1e-3, poly)[0] <= tol
 
 
-@pytest.mark.parametrize("build,words", [
-    (lambda m: (m.add_line((0, 0), (1, 0)), m.add_text("hi")), ("element TEXT #", "unsupported DXF entity")),
-    (lambda m: m.add_ellipse((0, 0), (10, 0, 0), 0.5), ("ELLIPSE",)),
-    (lambda m: m.add_circle((0, 0), 5, dxfattribs={"extrusion": (1, 0, 0)}), ("CIRCLE #", "not in the XY plane")),
-    (lambda m: None, ("empty job",)),
-])
+@pytest.mark.parametrize(
+    "build,words",
+    [
+        (
+            lambda m: (m.add_line((0, 0), (1, 0)), m.add_text("hi")),
+            ("element TEXT #", "unsupported DXF entity"),
+        ),
+        (lambda m: m.add_ellipse((0, 0), (10, 0, 0), 0.5), ("ELLIPSE",)),
+        (
+            lambda m: m.add_circle((0, 0), 5, dxfattribs={"extrusion": (1, 0, 0)}),
+            ("CIRCLE #", "not in the XY plane"),
+        ),
+        (lambda m: None, ("empty job",)),
+    ],
+)
 def test_bad_dxf_refused(build, words):
     with pytest.raises(JobError) as exc:
         parse_dxf(dxf_text(build))
@@ -244,8 +295,13 @@ def test_bad_dxf_refused(build, words):
         assert w in str(exc.value)
 
 
-@pytest.mark.parametrize("text", ["0\nSECTION\n2\nENTITIES\n0\nLINE\n10\nnot a number\n", "hello world\n",
-                                  "0\nSECTION\n2\nHEADER\n"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "0\nSECTION\n2\nENTITIES\n0\nLINE\n10\nnot a number\n", "hello world\n",
+        "0\nSECTION\n2\nHEADER\n",
+    ],
+)
 def test_malformed_dxf_refused(text):
     with pytest.raises(JobError, match="not a valid DXF|empty job"):
         parse_dxf(text)

@@ -39,7 +39,9 @@ def _report_alpha_side(ta, tb, x, y, Lb):
     cx, cy = Lb * np.cos(ta), Lb * np.sin(ta)
     dx, dy = 2 * Lb - Lb * np.sin(tb), Lb * np.cos(tb)
     with np.errstate(invalid="ignore"):
-        alpha = np.arccos(np.sqrt((2 - np.sin(tb) - np.cos(ta)) ** 2 + (np.cos(tb) - np.sin(ta)) ** 2) / 2)
+        alpha = np.arccos(
+            np.sqrt((2 - np.sin(tb) - np.cos(ta)) ** 2 + (np.cos(tb) - np.sin(ta)) ** 2) / 2
+        )
     left = (dx - cx) * (y - cy) - (dy - cy) * (x - cx) > 0
     return alpha, left
 
@@ -60,10 +62,18 @@ def _brute_force_xy(X, Y, Lb, lim):
             & (ta >= lim.theta_a_min) & (ta <= lim.theta_a_max)
             & (tb >= lim.theta_b_min) & (tb <= lim.theta_b_max)
         )
-    margin = _nanmin0(np.abs(np.stack([
-        la - lim.lambda_a_min, la - lim.lambda_a_max, lb - lim.lambda_b_min, lb - lim.lambda_b_max,
-        alpha - lim.alpha_min, ta - lim.theta_a_min, ta - lim.theta_a_max, tb - lim.theta_b_min, tb - lim.theta_b_max,
-    ])), axis=0)
+    margin = _nanmin0(
+        np.abs(
+            np.stack(
+                [
+                    la - lim.lambda_a_min, la - lim.lambda_a_max, lb - lim.lambda_b_min,
+                    lb - lim.lambda_b_max, alpha - lim.alpha_min, ta - lim.theta_a_min,
+                    ta - lim.theta_a_max, tb - lim.theta_b_min, tb - lim.theta_b_max,
+                ]
+            )
+        ),
+        axis=0,
+    )
     return ok, margin
 
 
@@ -96,8 +106,16 @@ def test_joint_check_agrees_with_brute_force():
         # the working configuration of Figure 7: the IK of that E gives back the angles
         same_mode = (np.abs(ta2 - TA) < 1e-9) & (np.abs(tb2 - TB) < 1e-9)
         ok = (
-            same_mode & (la >= D10) & (la <= D150) & (lb >= D10) & (lb <= D150) & (alpha >= D20)
-            & (TA >= lim.theta_a_min) & (TA <= lim.theta_a_max) & (TB >= lim.theta_b_min) & (TB <= lim.theta_b_max)
+            same_mode
+            & (la >= D10)
+            & (la <= D150)
+            & (lb >= D10)
+            & (lb <= D150)
+            & (alpha >= D20)
+            & (TA >= lim.theta_a_min)
+            & (TA <= lim.theta_a_max)
+            & (TB >= lim.theta_b_min)
+            & (TB <= lim.theta_b_max)
         )
         margin = _nanmin0(np.abs(np.stack([la - D10, la - D150, lb - D10, lb - D150, alpha - D20,
                                             TA - lim.theta_a_min, TA - lim.theta_a_max,
@@ -131,7 +149,9 @@ def test_corrected_report_inequalities_agree():
     k3 = (2 * math.cos(D20)) ** 2
     with np.errstate(invalid="ignore"):
         ok = (r2 <= k1) & (q2 <= k1 - 4) & (p2 <= k3) & (r2 >= k4) & (q2 >= k4 - 4) & left
-        band = _nanmin0(np.abs(np.stack([r2 - k1, q2 - k1 + 4, p2 - k3, r2 - k4, q2 - k4 + 4])), axis=0)
+        band = _nanmin0(
+            np.abs(np.stack([r2 - k1, q2 - k1 + 4, p2 - k3, r2 - k4, q2 - k4 + 4])), axis=0
+        )
     decided = ~(band < 1e-9)
     np.testing.assert_array_equal(ws.contains(X, Y)[decided], ok[decided])
     # the report's printed eq. 16 (>= 3.53) would reject the home pose: p^2 = 2 there
@@ -204,7 +224,9 @@ def test_violation_values_and_margins():
 
 
 def test_joint_limits_and_assembly_mode():
-    lim = WorkspaceLimits.from_degrees(theta_a_min=-30, theta_a_max=30, theta_b_min=-30, theta_b_max=30)
+    lim = WorkspaceLimits.from_degrees(
+        theta_a_min=-30, theta_a_max=30, theta_b_min=-30, theta_b_max=30
+    )
     ws = Workspace(limits=lim)
     names = [v.constraint for v in ws.check_joints(math.radians(-35), 0.0)]
     assert "theta_a_min" in names

@@ -16,7 +16,13 @@ def test_main_writes_both_maps(tmp_path, capsys):
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10000
 
 
-@pytest.mark.parametrize("args", [["--bar-length", "-1"], ["--bar-length", "nan"], ["--theta-a-min", "50", "--theta-a-max", "10"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--bar-length", "-1"], ["--bar-length", "nan"],
+        ["--theta-a-min", "50", "--theta-a-max", "10"],
+    ],
+)
 def test_main_refuses_bad_arguments(tmp_path, args):
     with pytest.raises(SystemExit) as exc:
         main(args + ["--out", str(tmp_path)])

@@ -26,16 +26,15 @@ eight) ramp their parameter in and out so they start and end at rest.
 
 from .curves import _Parametric  # noqa: F401  (tests check its scalar fast path)
 from .generators import (
-    circle,
     concatenate,
     from_timed_points,
     hold,
-    lissajous,
     point_to_point,
     polyline,
     square,
     with_approach,
 )
+from .shapes import circle, lissajous
 from .time_law import PathLimits
 from .trajectory import Point, Trajectory, TrajectorySample, default_center
 

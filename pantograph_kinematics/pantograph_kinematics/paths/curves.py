@@ -1,5 +1,7 @@
-"""Geometric curves of a path (line, circular arc, parametric shape) and the timed segments
-built from a curve and a time law or from a cubic spline. Units: m, s.
+"""Geometric curves of a path and the timed segments built from them.
+
+Curves: line, circular arc, parametric shape; segments: a curve and a time law, or a cubic spline.
+Units: m, s.
 """
 
 from __future__ import annotations
@@ -27,7 +29,10 @@ class _Line:
 
     def eval(self, s: np.ndarray):
         s = s[:, None]
-        return self.p0 + s * self.u, np.broadcast_to(self.u, s.shape[:1] + (2,)), np.zeros(s.shape[:1] + (2,))
+        return (
+            self.p0 + s * self.u, np.broadcast_to(self.u, s.shape[:1] + (2,)),
+            np.zeros(s.shape[:1] + (2,)),
+        )
 
     def point(self, s: float) -> Tuple[float, float]:
         """Position (m) at arc length s (m), in Python floats."""
@@ -37,7 +42,9 @@ class _Line:
 class _Arc:
     """Circular arc parametrised by arc length s: angle phi0 + sign s / radius."""
 
-    def __init__(self, center: np.ndarray, radius: float, phi0: float, sign: float, sweep: float) -> None:
+    def __init__(
+        self, center: np.ndarray, radius: float, phi0: float, sign: float, sweep: float
+    ) -> None:
         self.center = np.asarray(center, dtype=float)
         self.radius = float(radius)
         self.phi0 = float(phi0)

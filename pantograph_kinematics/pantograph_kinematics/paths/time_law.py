@@ -1,5 +1,7 @@
-"""Cartesian path limits and the analytic time laws along a path (rest-to-rest trapezoid,
-jerk-limited profile by ruckig, cruise). Units: m, m/s, m/s^2, m/s^3, s.
+"""Cartesian path limits and the analytic time laws along a path.
+
+Laws: rest-to-rest trapezoid, jerk-limited profile by ruckig, cruise. Units: m, m/s, m/s^2, m/s^3,
+s.
 """
 
 from __future__ import annotations
@@ -44,9 +46,16 @@ class PathLimits:
     max_jerk: Optional[float] = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "max_velocity", _positive(self.max_velocity, "PathLimits.max_velocity"))
-        object.__setattr__(self, "max_acceleration", _positive(self.max_acceleration, "PathLimits.max_acceleration"))
-        object.__setattr__(self, "max_jerk", _positive(self.max_jerk, "PathLimits.max_jerk", allow_none=True))
+        object.__setattr__(
+            self, "max_velocity", _positive(self.max_velocity, "PathLimits.max_velocity")
+        )
+        object.__setattr__(
+            self, "max_acceleration",
+            _positive(self.max_acceleration, "PathLimits.max_acceleration"),
+        )
+        object.__setattr__(
+            self, "max_jerk", _positive(self.max_jerk, "PathLimits.max_jerk", allow_none=True)
+        )
 
 
 # ----------------------------------------------------------------------------------------
@@ -60,7 +69,10 @@ class _Law:
     dt^3/6.
     """
 
-    def __init__(self, durations: Sequence[float], p: Sequence[float], v: Sequence[float], a: Sequence[float], j: Sequence[float], distance: float) -> None:
+    def __init__(
+        self, durations: Sequence[float], p: Sequence[float], v: Sequence[float],
+        a: Sequence[float], j: Sequence[float], distance: float,
+    ) -> None:
         d = np.asarray(durations, dtype=float)
         keep = d > 0.0
         self.T = np.concatenate([[0.0], np.cumsum(d[keep])])
@@ -77,7 +89,9 @@ class _Law:
             self.T = np.array([0.0, 0.0])
         # Python-float copies for :meth:`position_at` (one sample: no numpy temporaries)
         self._T_list = self.T.tolist()
-        self._phases_list = list(zip(self.p.tolist(), self.v.tolist(), self.a.tolist(), self.j.tolist()))
+        self._phases_list = list(
+            zip(self.p.tolist(), self.v.tolist(), self.a.tolist(), self.j.tolist())
+        )
 
     @property
     def duration(self) -> float:
@@ -118,9 +132,13 @@ def _phases(v0: float, spec: Sequence[Tuple[float, float]], distance: float) -> 
     return _Law(durs, ps, vs, acs, [0.0] * len(durs), distance)
 
 
-def _law_trapezoid(distance: float, v_start: float, v_end: float, vmax: float, amax: float) -> _Law:
-    """Time-optimal acceleration-limited law over ``distance`` from speed v_start to v_end
-    (both <= vmax and compatible: |v_end^2 - v_start^2| <= 2 amax distance).
+def _law_trapezoid(
+    distance: float, v_start: float, v_end: float, vmax: float, amax: float
+) -> _Law:
+    """Return the time-optimal acceleration-limited law over ``distance``.
+
+    From speed v_start to v_end, both <= vmax and compatible: |v_end^2 - v_start^2| <= 2 amax
+    distance.
     """
     if distance <= 0.0:
         return _Law([], [], [], [], [], 0.0)
@@ -129,7 +147,10 @@ def _law_trapezoid(distance: float, v_start: float, v_end: float, vmax: float, a
     d1 = (vp * vp - v_start * v_start) / (2.0 * amax)
     d3 = (vp * vp - v_end * v_end) / (2.0 * amax)
     dc = max(distance - d1 - d3, 0.0)
-    spec = [((vp - v_start) / amax, amax), (dc / vp if vp > 0 else 0.0, 0.0), ((vp - v_end) / amax, -amax)]
+    spec = [
+        ((vp - v_start) / amax, amax), (dc / vp if vp > 0 else 0.0, 0.0),
+        ((vp - v_end) / amax, -amax),
+    ]
     return _phases(v_start, spec, distance)
 
 

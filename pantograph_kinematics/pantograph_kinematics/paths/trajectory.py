@@ -113,7 +113,9 @@ class Trajectory:
         inside = ~(before | after)
         if np.any(inside):
             ti = times[inside]
-            k = np.clip(np.searchsorted(self._starts, ti, side="right") - 1, 0, len(self._segments) - 1)
+            k = np.clip(
+                np.searchsorted(self._starts, ti, side="right") - 1, 0, len(self._segments) - 1
+            )
             pi = np.empty((ti.shape[0], 2))
             vi = np.empty_like(pi)
             ai = np.empty_like(pi)
@@ -155,7 +157,9 @@ class Trajectory:
             raise ValueError("sample times must be finite")
         pos, vel, acc = self._cartesian(t)
         q, qd, qdd = joint_references(pos, vel, acc, self.workspace.linkage)
-        return TrajectorySample(t=t, xy=pos, xy_velocity=vel, xy_acceleration=acc, q=q, qd=qd, qdd=qdd)
+        return TrajectorySample(
+            t=t, xy=pos, xy_velocity=vel, xy_acceleration=acc, q=q, qd=qd, qdd=qdd
+        )
 
     def sample(self, t: float) -> TrajectorySample:
         """Exact sample at time t (s); times beyond the end are clamped (end point at rest)."""
@@ -194,10 +198,11 @@ def _build(
     else:
         end_point = np.asarray(start_point, dtype=float)
     traj = Trajectory(
-        t=np.zeros(0), xy=np.zeros((0, 2)), xy_velocity=np.zeros((0, 2)), xy_acceleration=np.zeros((0, 2)),
-        q=np.zeros((0, 2)), qd=np.zeros((0, 2)), qdd=np.zeros((0, 2)),
-        kind=kind, limits=limits, workspace=workspace, sample_period=sample_period,
-        _segments=tuple(segments), _starts=starts[:-1], _start_point=np.asarray(start_point, dtype=float).copy(),
+        t=np.zeros(0), xy=np.zeros((0, 2)), xy_velocity=np.zeros((0, 2)),
+        xy_acceleration=np.zeros((0, 2)), q=np.zeros((0, 2)), qd=np.zeros((0, 2)),
+        qdd=np.zeros((0, 2)), kind=kind, limits=limits, workspace=workspace,
+        sample_period=sample_period, _segments=tuple(segments), _starts=starts[:-1],
+        _start_point=np.asarray(start_point, dtype=float).copy(),
         _end_point=np.asarray(end_point, dtype=float).copy(), _duration=duration,
     )
     # dense check: every segment boundary plus a grid fine enough in space
@@ -207,11 +212,15 @@ def _build(
     pos, _, _ = traj._cartesian(t_check)
     violations = workspace.check_path(pos, times=t_check)
     if violations:
-        raise ValueError(f"{kind}: path leaves the safe workspace: {format_violations(violations)}")
+        raise ValueError(
+            f"{kind}: path leaves the safe workspace: {format_violations(violations)}"
+        )
     t = np.arange(0.0, duration, sample_period) if duration > 0 else np.zeros(0)
     t = np.concatenate([t, [duration]])
     s = traj.sample_many(t)
-    traj.t, traj.xy, traj.xy_velocity, traj.xy_acceleration = s.t, s.xy, s.xy_velocity, s.xy_acceleration
+    traj.t, traj.xy, traj.xy_velocity, traj.xy_acceleration = (
+        s.t, s.xy, s.xy_velocity, s.xy_acceleration,
+    )
     traj.q, traj.qd, traj.qdd = s.q, s.qd, s.qdd
     return traj
 
@@ -249,7 +258,7 @@ def _setup(limits: Optional[PathLimits], workspace: Optional[Workspace], sample_
 
 
 def default_center(linkage: Linkage = DEFAULT_LINKAGE) -> Point:
-    """Default centre (m) for shapes: the home pose (L_b, L_b), theta_a = theta_b = 0.
+    """Return the default centre (m) for shapes: the home pose (L_b, L_b), theta_a = theta_b = 0.
 
     It is the isotropic point of the linkage (Jacobian L_b [[0, -1], [1, 0]], condition
     number 1, lambda_A = lambda_B = 90 deg, alpha = 45 deg), the most central spot of the
