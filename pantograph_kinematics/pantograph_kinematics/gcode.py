@@ -131,9 +131,9 @@ def _lex(line: str, lineno: int) -> Tuple[List[_Word], bool]:
                 j += 1
             m = _NUMBER.match(line, j)
             if letter not in _LETTERS:
-                raise JobError(Source(lineno, i + 1), f"unsupported word '{letter}' (this "
-                                                      f"interpreter reads "
-                                                      f"N G M F X Y Z I J R P Q only)")
+                raise JobError(Source(lineno, i + 1),
+                               f"unsupported word '{letter}' (this interpreter reads "
+                               "N G M F X Y Z I J R P Q only)")
             if not m:
                 raise JobError(Source(lineno, i + 1), f"'{letter}' is not followed by a number")
             words.append(_Word(letter, float(m.group(0)), m.group(0), i + 1))
@@ -215,13 +215,12 @@ class _Interpreter:
                 if group in groups:
                     other = groups[group][1]
                     raise JobError(s, f"{_code_text(w)} and {_code_text(other)} (column "
-                                      f"{other.column}) are in the "
-                                      f"same modal group on one line")
+                                      f"{other.column}) are in the same modal group on one line")
                 if w.letter == "G" and key in (180, 190):
                     raise JobError(
                         s,
-                        f"{_code_text(w)}: only the XY plane (G17) is supported on this 2-axis "
-                        f"machine",
+                        f"{_code_text(w)}: only the XY plane (G17) is supported on this "
+                        "2-axis machine",
                     )
                 groups[group] = (key, w)
             else:
@@ -392,8 +391,8 @@ class _Interpreter:
             excess = half - abs(r)
             if excess > abs_tol + self.opt.arc_rel_tolerance * abs(r):
                 raise JobError(at(w), f"arc radius R{w.text} ({abs(r) / self.unit:.6g}) is "
-                                      f"smaller than half the "
-                                      f"distance to the end point ({half / self.unit:.6g})")
+                                      f"smaller than half the distance to the end point "
+                                      f"({half / self.unit:.6g})")
             h = math.sqrt(max(r * r - half * half, 0.0))
             ux, uy = (end[0] - start[0]) / chord, (end[1] - start[1]) / chord
             # centre left of the chord for a short CCW arc
@@ -422,8 +421,7 @@ class _Interpreter:
         if abs(r1 - r0) > tol:
             raise JobError(at(first), f"arc end point is not on the arc's circle: radius at start "
                                       f"{r0 / self.unit:.6g}, at end {r1 / self.unit:.6g} "
-                                      f"(difference "
-                                      f"{abs(r1 - r0) / self.unit:.6g} > tolerance "
+                                      f"(difference {abs(r1 - r0) / self.unit:.6g} > tolerance "
                                       f"{tol / self.unit:.6g})")
         if same:
             return make_arc(start, start, center, ccw, True, **kw)

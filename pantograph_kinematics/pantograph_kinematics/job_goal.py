@@ -184,10 +184,9 @@ def approach_plan(
     if violations:
         v = violations[0]
         raise JobError(where, f"the straight approach from ({a[0]:.4f}, {a[1]:.4f}) m to the "
-                              f"job's start "
-                              f"({b[0]:.4f}, {b[1]:.4f}) m leaves the safe workspace "
-                              f"({v.constraint}); move the end "
-                              "effector nearer first", constraint=v.constraint)
+                              f"job's start ({b[0]:.4f}, {b[1]:.4f}) m leaves the safe workspace "
+                              f"({v.constraint}); move the end effector nearer first",
+                       constraint=v.constraint)
     return plan_job(
         Job((line,), a, name="approach"), model, voltage_margin=voltage_margin, workspace=ws,
         sample_period=sample_period,

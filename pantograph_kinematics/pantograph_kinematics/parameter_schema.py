@@ -280,8 +280,7 @@ class Schema:
         for spec in self.specs.values():
             default = _plain(spec.default)
             lines.append(f"| `{spec.name}` | {spec.type} | `{default}` | "
-                         f"{spec.validation_text()} | "
-                         f"{spec.description} |")
+                         f"{spec.validation_text()} | {spec.description} |")
         return "\n".join(lines)
 
 

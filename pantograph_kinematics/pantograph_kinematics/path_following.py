@@ -263,10 +263,8 @@ class PathFollower:
                      "workspace)"
             )
             self.interrupted = (interrupted, f"aborted: no joint_states for {lost:.2f} s (the "
-                                             f"driver or the "
-                                             f"network to it is down); holding {where} "
-                                             f"({held[0]:.4f}, "
-                                             f"{held[1]:.4f}) m")
+                                             "driver or the network to it is down); holding "
+                                             f"{where} ({held[0]:.4f}, {held[1]:.4f}) m")
             self._rehold = True
         elif now < self._last_published - 1e-3 and self.last_reference is not None:
             # a path sampled at now - t0 would put the reference at its start: hold the last one

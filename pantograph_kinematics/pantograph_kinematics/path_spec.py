@@ -96,8 +96,7 @@ def _check_duration(
         field_name = "max_velocity (the path length at that speed)"
     if duration / sample_period > MAX_SAMPLES:
         raise ValueError(f"path too long: {duration:.3g} s would take more than {MAX_SAMPLES} "
-                         f"samples of "
-                         f"{sample_period:g} s; check {field_name}")
+                         f"samples of {sample_period:g} s; check {field_name}")
 
 
 def build_trajectory(

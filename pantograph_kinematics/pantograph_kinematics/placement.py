@@ -179,8 +179,7 @@ def check_job(job: Job, workspace: Optional[Workspace] = None, spacing: float = 
     ws = workspace or Workspace()
     if job.length / spacing > MAX_CHECK_SAMPLES:
         raise JobError(None, f"job is {job.length:.3f} m long, too long to check at "
-                             f"{spacing * 1e3:g} mm "
-                             f"(more than {MAX_CHECK_SAMPLES} samples)")
+                             f"{spacing * 1e3:g} mm (more than {MAX_CHECK_SAMPLES} samples)")
     samples = job.sample(spacing)
     violations = ws.check_path(samples.xy)
     if not violations:
@@ -191,8 +190,7 @@ def check_job(job: Job, workspace: Optional[Workspace] = None, spacing: float = 
     others = sorted({v.constraint for v in violations} - {first.constraint})
     more = f" (also violated: {', '.join(others)})" if others else ""
     raise JobError(item.source, f"the placed job leaves the safe workspace at x = {x * 1e3:.3f} "
-                                f"mm, "
-                                f"y = {y * 1e3:.3f} mm: {first.constraint} violated by "
+                                f"mm, y = {y * 1e3:.3f} mm: {first.constraint} violated by "
                                 f"{_margin(first)}{more}", constraint=first.constraint)
 
 
@@ -224,8 +222,8 @@ def place_job(
             room = square.side - 2.0 * pl.margin
             if room <= 0:
                 raise JobError(None, f"margin {pl.margin * 1e3:.3f} mm leaves no room in the "
-                                     f"largest safe square "
-                                     f"(side {square.side * 1e3:.3f} mm)", constraint="margin")
+                                     f"largest safe square (side {square.side * 1e3:.3f} mm)",
+                               constraint="margin")
             s = room / size if size > 0 else 1.0
         else:
             s = pl.scale

@@ -333,10 +333,9 @@ def plan_job(job: Job, model=None, *, voltage_margin: float = 2.0, feed_override
         nm_work[node] = np.minimum(nm_work[node], refine_factor * xs[node])
     else:
         k = int(np.nonzero(bad)[0][0])
-        raise JobError(pieces[int(seg[k])].source, f"planner could not keep |u| <= {U:g} V at "
-                                                   f"the end of grid "
-                       f"interval {k} after {max_refinements} refinements (try a finer "
-                       f"grid_spacing)")
+        raise JobError(pieces[int(seg[k])].source,
+                       f"planner could not keep |u| <= {U:g} V at the end of grid interval {k} "
+                       f"after {max_refinements} refinements (try a finer grid_spacing)")
     sd = np.sqrt(np.maximum(xs, 0.0))
     denom = sd[:-1] + sd[1:]
     if np.any(denom <= 0):

@@ -43,8 +43,7 @@ REMEDY = ("allow real-time scheduling (root or CAP_SYS_NICE; an 'rtprio' limit i
 BUDGET_MARGIN = 0.8
 #: What to do where the process takes too much of the budget.
 BUDGET_REMEDY = ("run the loop's nodes as separate processes (bringup --processes), lower the "
-                 "rate, or raise "
-                 "kernel.sched_rt_runtime_us")
+                 "rate, or raise kernel.sched_rt_runtime_us")
 
 
 def realtime_budget(proc: str = "/proc/sys/kernel") -> float | None:
@@ -135,10 +134,8 @@ class Scheduling:
         """
         set_normal()
         why = (f"the process took {share:.2f} of a CPU over 1 s, beyond {BUDGET_MARGIN:.0%} of "
-               f"the kernel's "
-               f"real-time budget ({budget:.0%} of each CPU), where the kernel would stop every "
-               f"real-time "
-               f"thread for the rest of each second; {BUDGET_REMEDY}")
+               f"the kernel's real-time budget ({budget:.0%} of each CPU), where the kernel would "
+               f"stop every real-time thread for the rest of each second; {BUDGET_REMEDY}")
         return Scheduling(self.priority, False, self.threads, self.reason, why)
 
 
@@ -150,8 +147,7 @@ def check_priority(priority: int) -> int:
         or not 0 <= priority <= MAX_PRIORITY
     ):
         raise ValueError(f"thread_priority must be an integer in [0, {MAX_PRIORITY}] (0 = the "
-                         f"normal "
-                         f"scheduler), got {priority!r}")
+                         f"normal scheduler), got {priority!r}")
     return priority
 
 

@@ -165,8 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             where = f"line {f.line}" if f.line else (f.element or "-")
             if tty:
                 sys.stdout.write(f"\r{_bar(f.progress)} {f.progress:6.1%} {f.phase:9s} "
-                                 f"{where:18.18s} "
-                                 f"contour {_mm(f.contour_error):>10s}")
+                                 f"{where:18.18s} contour {_mm(f.contour_error):>10s}")
                 sys.stdout.flush()
             elif f.progress >= shown["last"] + 0.1 or f.phase != shown.get("phase"):
                 shown["last"], shown["phase"] = f.progress, f.phase
@@ -204,11 +203,9 @@ def main(argv: list[str] | None = None) -> int:
         if r.message.startswith("refused"):
             return 1
         print(f"cycle time      {r.cycle_time:.3f} s (planned {r.planned_cycle_time:.3f} s, "
-              f"lower bound "
-              f"{r.lower_bound:.3f} s)")
+              f"lower bound {r.lower_bound:.3f} s)")
         print(f"contour error   RMS {_mm(r.contour_error_rms)}, p95 {_mm(r.contour_error_p95)}, "
-              f"max "
-              f"{_mm(r.contour_error_max)} ({r.samples} samples, tool down)")
+              f"max {_mm(r.contour_error_max)} ({r.samples} samples, tool down)")
         sat = (
             "n/a (no controller/state)"
             if not math.isfinite(r.saturation_time)

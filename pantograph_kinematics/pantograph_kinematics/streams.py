@@ -212,12 +212,8 @@ class StampDecimator:
         """
         if period is None:
             period = 0
-        if (
-            isinstance(period, bool)
-            or not isinstance(period, (int, float))
-            or not math.isfinite(period)
-            or period < 0
-        ):
+        if (isinstance(period, bool) or not isinstance(period, (int, float))
+                or not math.isfinite(period) or period < 0):
             raise ValueError(f"period must be a finite number >= 0, got {period!r}")
         self.period = period
 

@@ -206,8 +206,7 @@ class Workspace:
         word = "below" if rule[3] else "above"
         return (
             f"{constraint}: {rule[4]} = {_fmt(value, True)} is {word} the limit "
-            f"{_fmt(limit, True)} "
-            f"by {_fmt(margin, True)} at {where}{many}"
+            f"{_fmt(limit, True)} by {_fmt(margin, True)} at {where}{many}"
         )
 
     def _violations(
@@ -249,7 +248,7 @@ class Workspace:
             raise ValueError(f"{what} must be two real numbers, got {x!r}, {y!r}") from exc
 
     def _scalar_ok(self, x: float, y: float) -> bool:
-        """Fast scalar test (math module, a few microseconds) for the common all-safe case.
+        """Fast scalar test (math module only) for the common all-safe case.
 
         Anything that fails is re-evaluated by the array code, which words the violations.
         """
@@ -291,14 +290,12 @@ class Workspace:
         )
 
     def _scalar_joints_ok(self, ta: float, tb: float) -> bool:
-        """Return True when the servo angles (rad) satisfy every constraint.
-
-        With the math module only.
+        """Return True when the servo angles (rad) satisfy every constraint (math module only).
 
         The joint-space twin of :meth:`_scalar_ok`, hand-written because the driver's workspace
-        guard calls :meth:`check_joints` every tick (at 1 kHz) and numpy's per-call overhead on
-        one sample dominated the tick (measured in bench/). False: the array code decides and
-        words the violation. Signed angles as in :func:`angles_from_points`.
+        guard calls :meth:`check_joints` every tick (at 1 kHz), where numpy's per-call overhead on
+        one sample would dominate the tick. False: the array code decides and words the
+        violation. Signed angles as in :func:`angles_from_points`.
         """
         if not (math.isfinite(ta) and math.isfinite(tb)):
             return False

@@ -188,12 +188,8 @@ def polyline(
     pts = _dedupe(_points(waypoints, "waypoints"))
     if not isinstance(stop_at_corners, (bool, np.bool_)):
         raise ValueError(f"stop_at_corners must be a bool, got {stop_at_corners!r}")
-    if (
-        isinstance(blend_radius, bool)
-        or not isinstance(blend_radius, (int, float))
-        or not math.isfinite(blend_radius)
-        or blend_radius < 0
-    ):
+    if (isinstance(blend_radius, bool) or not isinstance(blend_radius, (int, float))
+            or not math.isfinite(blend_radius) or blend_radius < 0):
         raise ValueError(f"blend_radius must be a finite length >= 0 m, got {blend_radius!r}")
     if pts.shape[0] == 1:
         segs: List = []
@@ -284,8 +280,8 @@ def from_timed_points(
         i = int(np.argmax(dt <= 0.0))
         what = "duplicate stamp" if dt[i] == 0.0 else "stamps go backwards"
         raise ValueError(f"times: {what} at poses {i} and {i + 1} (t = {t[i]:.9g} s, "
-                         f"{t[i + 1]:.9g} s); "
-                         "stamps must strictly increase (or all be zero for an untimed path)")
+                         f"{t[i + 1]:.9g} s); stamps must strictly increase (or all be zero "
+                         "for an untimed path)")
     from scipy.interpolate import CubicSpline
 
     rel = t - t[0]
@@ -305,10 +301,9 @@ def from_timed_points(
             k = int(np.argmax(over))
             seg = min(k // (per_piece + 1), pts.shape[0] - 2)
             raise ValueError(
-                f"{name}: the timed path needs {values[k]:.6g} {unit} > {name} {bound:.6g} "
-                f"{unit} at "
-                f"t = {dense[k]:.4f} s (between poses {seg} and {seg + 1}); stretch the stamps "
-                f"or raise the limit"
+                f"{name}: the timed path needs {values[k]:.6g} {unit} > {name} {bound:.6g} {unit} "
+                f"at t = {dense[k]:.4f} s (between poses {seg} and {seg + 1}); stretch the stamps "
+                "or raise the limit"
             )
     return _build(
         [_SplineSegment(spline, float(rel[-1]))], pts[0], "path", limits, workspace, sample_period

@@ -22,6 +22,22 @@ def _shape_law(total: float, rate: float, accel: float, k1: float, limits: PathL
     return _law_rest_to_rest(total, rate, accel, jmax)
 
 
+def _check_rate(what: str, speed: Tuple[str, float], acceleration: Tuple[str, float],
+                limits: PathLimits) -> None:
+    """Raise ValueError if a shape's rate needs more speed (m/s) or acceleration (m/s^2).
+
+    ``speed`` and ``acceleration`` are (words for the message, value); the speed may exceed
+    ``max_velocity`` by a relative 1e-12, the acceleration must stay below ``max_acceleration``.
+    """
+    vmax, amax = limits.max_velocity, limits.max_acceleration
+    if speed[1] > vmax * (1 + 1e-12):
+        raise ValueError(f"{what} needs {speed[0]} {speed[1]:.6g} m/s > "
+                         f"max_velocity {vmax:.6g} m/s")
+    if acceleration[1] >= amax:
+        raise ValueError(f"{what} needs {acceleration[0]} {acceleration[1]:.6g} m/s^2 >= "
+                         f"max_acceleration {amax:.6g} m/s^2")
+
+
 def circle(
     center: Optional[object] = None,
     radius: float = 0.02,
@@ -54,17 +70,8 @@ def circle(
         w = min(vmax / r, math.sqrt(0.5 * amax / r))
     else:
         w = _positive(angular_rate, "angular_rate")
-    if r * w > vmax * (1 + 1e-12):
-        raise ValueError(
-            f"circle: angular_rate {w:.6g} rad/s at radius {r:.6g} m needs speed {r * w:.6g} m/s "
-            f"> max_velocity {vmax:.6g} m/s"
-        )
-    if r * w * w >= amax:
-        raise ValueError(
-            f"circle: angular_rate {w:.6g} rad/s at radius {r:.6g} m needs centripetal "
-            f"acceleration "
-            f"{r * w * w:.6g} m/s^2 >= max_acceleration {amax:.6g} m/s^2"
-        )
+    _check_rate(f"circle: angular_rate {w:.6g} rad/s at radius {r:.6g} m", ("speed", r * w),
+                ("centripetal acceleration", r * w * w), limits)
     accel = math.sqrt(amax * amax - (r * w * w) ** 2) / r
     sgn = -1.0 if clockwise else 1.0
     phi0 = float(start_angle)
@@ -141,17 +148,8 @@ def lissajous(
         if angular_rate is None
         else _positive(angular_rate, "angular_rate")
     )
-    if k1 * w > vmax * (1 + 1e-12):
-        raise ValueError(
-            f"lissajous: angular_rate {w:.6g} rad/s needs speed up to {k1 * w:.6g} m/s > "
-            f"max_velocity {vmax:.6g} m/s"
-        )
-    if k2 * w * w >= amax:
-        raise ValueError(
-            f"lissajous: angular_rate {w:.6g} rad/s needs acceleration up to {k2 * w * w:.6g} "
-            f"m/s^2 "
-            f">= max_acceleration {amax:.6g} m/s^2"
-        )
+    _check_rate(f"lissajous: angular_rate {w:.6g} rad/s", ("speed up to", k1 * w),
+                ("acceleration up to", k2 * w * w), limits)
     accel = (amax - k2 * w * w) / k1
 
     def f(s):

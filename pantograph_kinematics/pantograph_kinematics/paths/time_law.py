@@ -1,7 +1,7 @@
 """Cartesian path limits and the analytic time laws along a path.
 
-Laws: rest-to-rest trapezoid, jerk-limited profile by ruckig, cruise. Units: m, m/s, m/s^2, m/s^3,
-s.
+Laws: rest-to-rest trapezoid, jerk-limited profile by ruckig, cruise.
+Units: m, m/s, m/s^2, m/s^3, s.
 """
 
 from __future__ import annotations
