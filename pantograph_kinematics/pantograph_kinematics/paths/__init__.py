@@ -1,7 +1,8 @@
 """Cartesian path generation and timing for the pantograph end effector.
 
 Modules: :mod:`.time_law` (limits and time laws), :mod:`.curves` (curves and timed segments),
-:mod:`.trajectory` (the validated :class:`Trajectory`), :mod:`.generators` (the shapes).
+:mod:`.trajectory` (the validated :class:`Trajectory`), :mod:`.generators` (the generators),
+:mod:`.shapes` (circle and Lissajous figure).
 
 Pure Python/numpy, no ROS import. Units: m, m/s, m/s^2, rad, s.
 
