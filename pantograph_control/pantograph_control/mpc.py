@@ -102,12 +102,16 @@ class MpcController:
         if _want_kernel(compiled) and cfg.explicit_unconstrained and not stk.has_soft:
             self._kernel = _cmpc.MpcKernel(
                 cfg.N, (self._joints[0].nb, self._joints[1].nb), self._m_buf, cfg.clamp,
-                (stk.w, self._delay_line, self._dist, self._joints[0].grad, stk.f, stk.k, stk.p_pos, stk.p_vel))
+                (stk.w, self._delay_line, self._dist, self._joints[0].grad, stk.f, stk.k,
+                 stk.p_pos, stk.p_vel))
 
     # ------------------------------------------------------------------ inspection
     @property
     def delay_line(self) -> np.ndarray:
-        """Commands still in the delay line, newest first (u_{k-1}, u_{k-2}, ..), (M, 2), V; a copy."""
+        """Commands still in the delay line, newest first (u_{k-1}, u_{k-2}, ..), (M, 2), V.
+
+        A copy.
+        """
         return self._delay_line.copy()
 
     @property
@@ -117,7 +121,10 @@ class MpcController:
 
     @property
     def lq_gain(self) -> list[np.ndarray]:
-        """Delay-aware LQ gain per joint on z = [theta, omega, u_{k-1}, ..] (u = -K z about the reference)."""
+        """Delay-aware LQ gain per joint on z = [theta, omega, u_{k-1}, ..].
+
+        u = -K z about the reference.
+        """
         return [jq.k_lq.copy() for jq in self._joints]
 
     @property
@@ -126,7 +133,7 @@ class MpcController:
         return [jq.p.copy() for jq in self._joints]
 
     def augmented_model(self, joint: int) -> tuple[np.ndarray, np.ndarray]:
-        """(A, B) of the augmented delay-state model of ``joint`` (0 = A, 1 = B)."""
+        """Return (A, B) of the augmented delay-state model of ``joint`` (0 = A, 1 = B)."""
         if joint not in (0, 1):
             raise ValueError(f"joint must be 0 or 1, got {joint!r}")
         m = self._joints[joint].model
@@ -149,7 +156,7 @@ class MpcController:
         self._bounds_dist = (float(dist[0]), float(dist[1]))
 
     def _sync_bounds(self) -> None:
-        """The QPs' input bounds for the current disturbance (the kernel updates it in place)."""
+        """Set the QPs' input bounds for the current disturbance (the kernel updates it)."""
         if (self._dist[0], self._dist[1]) != self._bounds_dist:
             self._set_input_bounds(self._dist)
 
@@ -226,10 +233,12 @@ class MpcController:
         flags = None
         if self._kernel is not None and reference_velocity is None and u_history is None:
             pp, pv, u_seq = np.empty(2 * n + 2), np.empty(2 * n + 2), np.empty((n, 2))
-            flags = self._kernel.solve(x0_estimate, u_prev, reference_preview, input_disturbance_v, pp, pv, u_seq)
+            flags = self._kernel.solve(
+                x0_estimate, u_prev, reference_preview, input_disturbance_v, pp, pv, u_seq
+            )
         if flags is None:  # the numpy form (also: the kernel's unusual inputs and their errors)
-            x0, free = self._prepare(x0_estimate, u_prev, reference_preview, reference_velocity, u_history,
-                                     input_disturbance_v)
+            x0, free = self._prepare(x0_estimate, u_prev, reference_preview, reference_velocity,
+                                     u_history, input_disturbance_v)
         else:
             x0, free = x0_estimate, (bool(flags & 1), bool(flags & 2))
         dist = self._dist
@@ -251,21 +260,28 @@ class MpcController:
         return self._result(u_seq, success, status, t_start, x0, stk.pos,
                             pp.reshape(n + 1, 2), pv.reshape(n + 1, 2), slack)
 
-    def _result(self, u_seq, success, status, t_start, x0, pos, pred_pos, pred_vel, slack) -> MpcResult:
-        """The result of a solve (both forms): the first planned command, with the dead-zone
-        compensation when on; never a non-finite command; a solve over the time budget is a
-        failure."""
+    def _result(
+        self, u_seq, success, status, t_start, x0, pos, pred_pos, pred_vel, slack
+    ) -> MpcResult:
+        """Return the result of a solve (both forms).
+
+        The command is the first planned one, with the dead-zone compensation when on; never a
+        non-finite command; a solve over the time budget is a failure.
+        """
         cfg = self.config
         u_out = u_seq[0].copy()
         if success and cfg.deadzone_compensation_v > 0.0:
             u_out = self._deadzone_comp(u_out, x0, pos)
-        if not (math.isfinite(u_out[0]) and math.isfinite(u_out[1])):  # cannot happen (inputs checked)
+        # cannot happen (inputs checked)
+        if not (math.isfinite(u_out[0]) and math.isfinite(u_out[1])):
             u_out[:] = 0.0
             success, status = False, "non-finite command"
         elapsed = time.perf_counter() - t_start
         if success and elapsed > cfg.time_budget_s:
             success = False
-            status = f"time budget exceeded ({elapsed * 1e3:.3f} ms > {cfg.time_budget_s * 1e3:.3f} ms)"
+            status = (
+                f"time budget exceeded ({elapsed * 1e3:.3f} ms > {cfg.time_budget_s * 1e3:.3f} ms)"
+            )
         return MpcResult(
             u=u_out,
             success=success,
@@ -277,11 +293,14 @@ class MpcController:
             slack=slack,
         )
 
-    def _prepare(self, x0_estimate, u_prev, reference_preview, reference_velocity, u_history, input_disturbance_v):
-        """The numpy form of the kernel's part of :meth:`solve`: check the inputs (ValueError, no
-        state changed), shift the delay line, write the work vector and, with
-        ``explicit_unconstrained``, the unconstrained plan. Returns (x0, which joints' plans keep
-        their bounds)."""
+    def _prepare(self, x0_estimate, u_prev, reference_preview, reference_velocity, u_history,
+                 input_disturbance_v):
+        """Do the kernel's part of :meth:`solve` in numpy.
+
+        Check the inputs (ValueError, no state changed), shift the delay line, write the work
+        vector and, with ``explicit_unconstrained``, the unconstrained plan. Return (x0, which
+        joints' plans keep their bounds).
+        """
         cfg = self.config
         clamp = cfg.clamp
         stk = self._stk
@@ -317,10 +336,14 @@ class MpcController:
                 free = tuple(free[j] and self._keeps_soft_box(j, th[j::2]) for j in range(2))
         return x0, free
 
-    def _finish(self, x0: np.ndarray, free: tuple[bool, bool], slack: np.ndarray) -> tuple[bool, str]:
-        """The QPs of the joints whose unconstrained plan leaves a bound, on the work vector; the
-        plan clipped, or the LQ law's when a QP fails. Returns (success, status); ``slack`` (2,) is
-        written."""
+    def _finish(
+        self, x0: np.ndarray, free: tuple[bool, bool], slack: np.ndarray
+    ) -> tuple[bool, str]:
+        """Solve the QPs of the joints whose unconstrained plan leaves a bound, on the work vector.
+
+        The plan is clipped, or the LQ law's when a QP fails. Return (success, status); ``slack``
+        (2,) is written.
+        """
         cfg = self.config
         stk = self._stk
         dist = self._dist
@@ -349,23 +372,34 @@ class MpcController:
         return False, "; ".join(s for s in statuses if s != "ok")
 
     def _keeps_soft_box(self, j: int, theta: np.ndarray) -> bool:
-        """Whether joint ``j``'s predicted angles ``theta`` (t_k + Ts .. t_k + N Ts, rad) keep its
-        soft box on the steps the decision influences (then the optimal slack is 0)."""
+        """Tell whether joint ``j``'s predicted angles ``theta`` keep its soft box.
+
+        ``theta`` on t_k + Ts .. t_k + N Ts, rad; only the steps the decision influences count
+        (when they keep it, the optimal slack is 0).
+        """
         jq = self._joints[j]
         steps = self._stk.soft_steps[j]
         if not steps.size:
             return True
         th = theta[steps]
-        return bool((jq.lower is None or th.min() >= jq.lower) and (jq.upper is None or th.max() <= jq.upper))
+        return bool((jq.lower is None or th.min() >= jq.lower)
+                    and (jq.upper is None or th.max() <= jq.upper))
 
     def _check_history(self, u_history: Any, up: np.ndarray) -> np.ndarray:
-        """``u_history`` as a finite (M, 2) array whose first row is ``up`` (ValueError otherwise)."""
+        """Return ``u_history`` as a finite (M, 2) array whose first row is ``up``.
+
+        ValueError otherwise.
+        """
         try:
             hist = np.array(u_history, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"u_history must be a numeric (M, 2) array with M = {self._m_buf}") from None
+            raise ValueError(
+                f"u_history must be a numeric (M, 2) array with M = {self._m_buf}"
+            ) from None
         if hist.shape != (self._m_buf, 2) or not np.isfinite(hist).all():
-            raise ValueError(f"u_history must be a finite (M, 2) array with M = {self._m_buf}, got {hist.shape}")
+            raise ValueError(
+                f"u_history must be a finite (M, 2) array with M = {self._m_buf}, got {hist.shape}"
+            )
         if not np.allclose(hist[0], up):
             raise ValueError("u_prev must equal the first row of u_history")
         return hist
@@ -389,18 +423,25 @@ class MpcController:
     _solve_reference = solve_reference
 
     def _deadzone_comp(self, u: np.ndarray, x0: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """At rest with an error left, raise a too-small command towards the target to the
-        break-away voltage (report 4.2.5: |V| < 0.25 V does not move a joint at rest)."""
+        """Raise a too-small command at rest towards the target to the break-away voltage.
+
+        Only with an error left (report 4.2.5: |V| < 0.25 V does not move a joint at rest).
+        """
         cfg = self.config
         out = u.copy()
         for j in range(2):
             err = pos[0, j] - x0[j, 0]
-            if abs(x0[j, 1]) < cfg.rest_velocity_rad_s and abs(err) > cfg.deadzone_error_threshold_rad:
+            if (
+                abs(x0[j, 1]) < cfg.rest_velocity_rad_s
+                and abs(err) > cfg.deadzone_error_threshold_rad
+            ):
                 if out[j] * err >= 0.0 and abs(out[j]) < cfg.deadzone_compensation_v:
                     out[j] = math.copysign(cfg.deadzone_compensation_v, err)
         return out
 
-    def _lq(self, z0s: list[np.ndarray], pos: np.ndarray, vel: np.ndarray, uffs: list[np.ndarray]) -> np.ndarray:
+    def _lq(
+        self, z0s: list[np.ndarray], pos: np.ndarray, vel: np.ndarray, uffs: list[np.ndarray]
+    ) -> np.ndarray:
         """Delay-aware LQ law v = uff_0 - K (z0 - z_ref) per joint, clipped (effective input)."""
         v = np.zeros(2)
         ts = self.config.Ts
@@ -411,18 +452,23 @@ class MpcController:
             v[j] = uffs[j][nb] - jq.k_lq @ (z0s[j] - zref)
         return np.clip(v, -self.config.clamp, self.config.clamp)
 
-    def lq_tracking_command(self, x0_estimate: Any, reference_preview: Any, reference_velocity: Any = None,
+    def lq_tracking_command(self, x0_estimate: Any, reference_preview: Any,
+                            reference_velocity: Any = None,
                             input_disturbance_v: Any = None) -> np.ndarray:
-        """Delay-aware LQ law along a reference preview (the same feed-forward as :meth:`solve`:
-        uff from the preview's velocities, the delay states' references), with the internal delay
-        line as left by the last :meth:`solve` and an optional input disturbance (V) as in
-        :meth:`solve`; clipped to ±clamp (V). The fallback of a tick whose QP failed or overran:
-        unlike :meth:`lq_command` it does not lag a moving reference. Does not change state."""
+        """Return the delay-aware LQ law along a reference preview, clipped to ±clamp (V).
+
+        The same feed-forward as :meth:`solve` (uff from the preview's velocities, the delay
+        states' references), with the internal delay line as left by the last :meth:`solve` and an
+        optional input disturbance (V) as in :meth:`solve`. The fallback of a tick whose QP failed
+        or overran: unlike :meth:`lq_command` it does not lag a moving reference. Does not change
+        state.
+        """
         x0 = np.asarray(x0_estimate, dtype=float)
         if x0.shape != (2, 2) or not np.isfinite(x0).all():
             raise ValueError("x0_estimate must be a finite (2, 2) array")
         pos, vel = self._parse_reference(reference_preview, reference_velocity)
-        dist = np.zeros(2) if input_disturbance_v is None else _check_vec("input_disturbance_v", input_disturbance_v, 2)
+        dist = np.zeros(2) if input_disturbance_v is None else _check_vec(
+            "input_disturbance_v", input_disturbance_v, 2)
         clamp = self.config.clamp
         z0s, uffs = [], []
         for j, jq in enumerate(self._joints):
@@ -430,10 +476,13 @@ class MpcController:
             uffs.append(np.clip(jq.ff @ vel[:, j], -clamp, clamp))
         return np.clip(self._lq(z0s, pos, vel, uffs) - dist, -clamp, clamp)
 
-    def lq_command(self, x0_estimate: Any, reference: Any, u_history: Any | None = None) -> np.ndarray:
-        """Delay-aware LQ law (the MPC's terminal controller) towards a constant ``reference``
-        (2,) rad, clipped to ±clamp (V). Uses the internal delay line unless ``u_history``
-        (M, 2, newest first) is given. Does not change state.
+    def lq_command(
+        self, x0_estimate: Any, reference: Any, u_history: Any | None = None
+    ) -> np.ndarray:
+        """Return the delay-aware LQ law towards a constant ``reference`` (2,) rad.
+
+        The MPC's terminal controller, clipped to ±clamp (V). Uses the internal delay line unless
+        ``u_history`` (M, 2, newest first) is given. Does not change state.
         """
         x0 = np.asarray(x0_estimate, dtype=float)
         if x0.shape != (2, 2) or not np.isfinite(x0).all():

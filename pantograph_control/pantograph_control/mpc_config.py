@@ -57,8 +57,9 @@ def _pair(name: str, value: Any, *, allow_none: bool = False) -> tuple:
 class MpcConfig:
     """MPC configuration (SI units). Scalars apply to both joints; pairs are (joint A, joint B).
 
-    Defaults: identified model of report 4.3 (pantograph_common.report), |u| <= 10 V, joint box of report 7.2.3, N = 20 at Ts = 5 ms (200 Hz), weights tuned for the
-    25 deg step target (DESIGN §5: near the 84.7 ms time-optimal bound, no overshoot).
+    Defaults: identified model of report 4.3 (pantograph_common.report), |u| <= 10 V, joint box
+    of report 7.2.3, N = 20 at Ts = 5 ms (200 Hz), weights tuned for the 25 deg step target
+    (DESIGN §5: near the 84.7 ms time-optimal bound, no overshoot).
     """
 
     N: int = 20  #: prediction (= control) horizon, samples
@@ -66,7 +67,8 @@ class MpcConfig:
     gain: Any = report.GAIN  #: K, rad/(V s), per joint
     tau: Any = report.TIME_CONSTANT  #: mechanical time constant, s, per joint
     input_delay_s: Any = report.DELAY  #: plant dead time d, s, per joint (report 4.3)
-    computation_delay_s: float | None = None  #: estimate-to-actuation delay, s; None = one sample Ts
+    #: estimate-to-actuation delay, s; None = one sample Ts
+    computation_delay_s: float | None = None
     clamp: float = report.VOLTAGE_LIMIT_V  #: hard input bound |u| <= clamp, V (report 7.2)
     #: tracking weight, V^2/rad^2, with r_rate 1 (see "Input rate" in the module docstring)
     q_position: Any = 6.0e4
@@ -75,20 +77,23 @@ class MpcConfig:
     r_rate: Any = 1.0  #: input-rate weight on (u_i - u_{i-1}), 1
     position_lower: Any = (-0.1, -0.5)  #: soft lower joint bound, rad (None = none); report 7.2.3
     position_upper: Any = (0.5, 0.1)  #: soft upper joint bound, rad (None = none); report 7.2.3
-    slack_linear: float = 2.0e5  #: exact-penalty weight rho_1 on eps, V^2/rad (scales with q_position)
+    #: exact-penalty weight rho_1 on eps, V^2/rad (scales with q_position)
+    slack_linear: float = 2.0e5
     slack_quadratic: float = 2.0e8  #: quadratic penalty rho_2 on eps^2, V^2/rad^2 (> 0)
     solver: str = "daqp"  #: CasADi conic plugin
     solver_options: Mapping[str, Any] = field(default_factory=dict)  #: merged over the defaults
     split_joints: bool = True  #: two per-joint QPs (True) or one block-diagonal QP
     warm_start: bool = True  #: pass the shifted previous solution (and multipliers)
     #: take the unconstrained minimiser (one product with a gain built once) when it keeps every
-    #: bound, and call the QP solver only when it does not (the same optimum: see "Per-solve cost")
+    #: bound, and call the QP solver only when it does not (the same optimum: see "Per-solve
+    #: cost" in :mod:`pantograph_control.mpc`)
     explicit_unconstrained: bool = True
     time_budget_s: float | None = None  #: solve() wall-time limit, s; None = Ts
     #: Heuristic break-away voltage (V, 0 = off): while a joint is at rest (|omega| below
     #: ``rest_velocity_rad_s``) with a position error above ``deadzone_error_threshold_rad`` and a
     #: command towards the target smaller than this, the command is raised to it (report 4.2.5).
-    #: Prefer the offset-free estimator (module docstring): this relies on the velocity estimate.
+    #: Prefer the offset-free estimator (:mod:`pantograph_control.mpc`): this relies on the
+    #: velocity estimate.
     deadzone_compensation_v: float = 0.0
     deadzone_error_threshold_rad: float = 0.0012  #: rad (about 0.07 deg)
     rest_velocity_rad_s: float = 0.02  #: rad/s
@@ -102,7 +107,12 @@ class MpcConfig:
         set_("N", int(self.N))
         for name in ("Ts", "clamp"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+            if (
+                not isinstance(v, (int, float))
+                or isinstance(v, bool)
+                or not math.isfinite(v)
+                or v <= 0
+            ):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
             set_(name, float(v))
         for name in ("gain", "tau"):
@@ -126,41 +136,59 @@ class MpcConfig:
                 raise ValueError(f"{name} must be >= 0, got {vals}")
             set_(name, vals)
         if any(q <= 0 for q in self.q_position):
-            raise ValueError(f"q_position must be > 0 (the joint must be tracked), got {self.q_position}")
+            raise ValueError(
+                f"q_position must be > 0 (the joint must be tracked), got {self.q_position}"
+            )
         for j in range(2):
             if self.r_input[j] + self.r_rate[j] <= 0:
-                raise ValueError(
-                    f"r_input + r_rate must be > 0 for joint {j} (the Riccati equation needs R > 0)"
-                )
+                raise ValueError(f"r_input + r_rate must be > 0 for joint {j}"
+                                 " (the Riccati equation needs R > 0)")
         lo = _pair("position_lower", self.position_lower, allow_none=True)
         hi = _pair("position_upper", self.position_upper, allow_none=True)
         for j in range(2):
             if lo[j] is not None and hi[j] is not None and lo[j] >= hi[j]:
-                raise ValueError(f"position_lower[{j}]={lo[j]} must be < position_upper[{j}]={hi[j]}")
+                raise ValueError(
+                    f"position_lower[{j}]={lo[j]} must be < position_upper[{j}]={hi[j]}"
+                )
         set_("position_lower", lo)
         set_("position_upper", hi)
         for name in ("slack_linear", "slack_quadratic"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+            if (
+                not isinstance(v, (int, float))
+                or isinstance(v, bool)
+                or not math.isfinite(v)
+                or v < 0
+            ):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
             set_(name, float(v))
         if self.slack_quadratic <= 0:
-            raise ValueError(
-                "slack_quadratic must be > 0 (keeps the QP strictly convex for the dense active-set solvers)"
-            )
+            raise ValueError("slack_quadratic must be > 0 (keeps the QP strictly convex for the"
+                             " dense active-set solvers)")
         if not isinstance(self.solver, str) or self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         if not isinstance(self.solver_options, Mapping):
-            raise ValueError(f"solver_options must be a mapping, got {type(self.solver_options).__name__}")
+            raise ValueError(
+                f"solver_options must be a mapping, got {type(self.solver_options).__name__}"
+            )
         tb = self.time_budget_s
         if tb is None:
             tb = self.Ts
         if not isinstance(tb, (int, float)) or isinstance(tb, bool) or not (tb > 0):
             raise ValueError(f"time_budget_s must be > 0 (or None for Ts), got {tb!r}")
         set_("time_budget_s", float(tb))
-        for name in ("deadzone_compensation_v", "deadzone_error_threshold_rad", "rest_velocity_rad_s"):
+        for name in (
+            "deadzone_compensation_v",
+            "deadzone_error_threshold_rad",
+            "rest_velocity_rad_s",
+        ):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+            if (
+                not isinstance(v, (int, float))
+                or isinstance(v, bool)
+                or not math.isfinite(v)
+                or v < 0
+            ):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
             set_(name, float(v))
         if self.deadzone_compensation_v >= self.clamp:
@@ -173,8 +201,8 @@ class MpcConfig:
             m = int(math.floor(dead / self.Ts + 1e-9))
             if self.N < m + 2:
                 raise ValueError(
-                    f"N={self.N} too short for the dead time of joint {j} ({dead:.4f} s = {m} samples);"
-                    f" need N >= {m + 2}"
+                    f"N={self.N} too short for the dead time of joint {j}"
+                    f" ({dead:.4f} s = {m} samples); need N >= {m + 2}"
                 )
 
 
@@ -212,8 +240,10 @@ def _check_vec(name: str, value: Any, size: int) -> np.ndarray:
 
 
 def _preview(name: str, value: Any, n: int, out: np.ndarray | None = None) -> np.ndarray:
-    """(rows, 2) or (2,) -> (n, 2): truncated, or padded by holding the last row; written into
-    ``out`` (n, 2) when given (left as it was when the value is refused)."""
+    """Return a preview (rows, 2) or (2,) as (n, 2): truncated, or padded with its last row.
+
+    Written into ``out`` (n, 2) when given (left as it was when the value is refused).
+    """
     try:
         ref = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

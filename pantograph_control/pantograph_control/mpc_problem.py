@@ -82,13 +82,18 @@ def _interp_matrix(t_query: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
 
 
 class _JointQp:
-    """Condensed QP data of one joint; everything per tick is an affine map of
-    (z0, reference positions, reference velocities, feed-forward inputs)."""
+    """Condensed QP data of one joint.
+
+    Everything per tick is an affine map of (z0, reference positions, reference velocities,
+    feed-forward inputs).
+    """
 
     def __init__(self, cfg: MpcConfig, j: int):
         n, ts = cfg.N, cfg.Ts
         dead = cfg.computation_delay_s + cfg.input_delay_s[j]
-        self.model = mdl = JointModel(cfg.gain[j], cfg.tau[j], 0.0).delayed(ts, dead).delay_states(min_buffer=1)
+        self.model = mdl = (
+            JointModel(cfg.gain[j], cfg.tau[j], 0.0).delayed(ts, dead).delay_states(min_buffer=1)
+        )
         a, b, nz, nb = mdl.a, mdl.b, mdl.nz, mdl.n_buffer
         self.n, self.nz, self.nb = n, nz, nb
         # Prediction z_i = A^i z0 + sum_{l<i} A^{i-1-l} B u_l, i = 1..N, stacked.
@@ -168,16 +173,19 @@ class _JointQp:
         self.lo_rows = np.flatnonzero(self.lo_mask)
         self.hi_rows = np.flatnonzero(~self.lo_mask)
         self.na = self.a.shape[0]
-        self.rows_per_step = (self.lower is not None) + (self.upper is not None) if self.has_slack else 0
+        self.rows_per_step = (
+            (self.lower is not None) + (self.upper is not None) if self.has_slack else 0
+        )
 
 
 class _Stacked:
-    """The per-solve maps of :class:`_JointQp` for both joints as a few products on one work
-    vector, built once (the affine maps are those of :meth:`MpcController._solve_reference`).
+    """The per-solve maps of :class:`_JointQp` for both joints as a few products on one vector.
 
-    Work vector ``w``::
+    Built once; the affine maps are those of :func:`~pantograph_control.mpc_reference.
+    solve_reference`. Work vector ``w``::
 
-        [pos (N, 2) | vel (N, 2) | uff_0 (nb_0 + N) | uff_1 (nb_1 + N) | 1 | z0_0 | z0_1 | v_0 (N) | v_1 (N)]
+        [pos (N, 2) | vel (N, 2) | uff_0 (nb_0 + N) | uff_1 (nb_1 + N) | 1 | z0_0 | z0_1
+         | v_0 (N) | v_1 (N)]
 
     with the reference rows (row-major, joints as columns), the feed-forward inputs, a constant 1
     (for the slack's linear weight), the initial augmented states and the planned effective inputs.
@@ -248,7 +256,10 @@ class _Stacked:
                 # unconstrained plan of this joint: eps = 0 (its bound eps >= 0 is then active
                 # with multiplier slack_linear >= 0 while no soft row is)
                 self.k[j * n : (j + 1) * n] = -np.linalg.solve(jq.h[: jq.n, : jq.n], r)
-                for rows, bound, idx, mat in ((jq.lo_rows, jq.lower, lo_idx, lo_mat), (jq.hi_rows, jq.upper, hi_idx, hi_mat)):
+                for rows, bound, idx, mat in (
+                    (jq.lo_rows, jq.lower, lo_idx, lo_mat),
+                    (jq.hi_rows, jq.upper, hi_idx, hi_mat),
+                ):
                     for row in rows:  # bound - tz z0
                         m = np.zeros(self.z_end)
                         m[self.z[j]] = -jq.tz[row]
@@ -262,5 +273,9 @@ class _Stacked:
         # the plan's predicted positions that a bound applies to
         self.soft_steps = []
         for jq in joints:
-            steps = [i for i in range(n) if np.any(np.abs(jq.su_th[i]) > 1e-14)] if jq.has_slack else []
+            steps = (
+                [i for i in range(n) if np.any(np.abs(jq.su_th[i]) > 1e-14)]
+                if jq.has_slack
+                else []
+            )
             self.soft_steps.append(np.array(steps, dtype=int))

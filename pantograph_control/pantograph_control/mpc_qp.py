@@ -101,7 +101,9 @@ class _Qp:
         h_dm = ca.DM(h)
         a_dm = ca.DM(a) if self.na else ca.DM(0, self.nv)
         try:
-            self.solver = ca.conic("mpc_qp", cfg.solver, {"h": h_dm.sparsity(), "a": a_dm.sparsity()}, opts)
+            self.solver = ca.conic(
+                "mpc_qp", cfg.solver, {"h": h_dm.sparsity(), "a": a_dm.sparsity()}, opts
+            )
         except RuntimeError as exc:  # bad option, or a plugin that does not load
             raise ValueError(f"cannot create CasADi conic solver {cfg.solver!r}: {exc}") from None
         self._buf, self._eval = self.solver.buffer()
@@ -118,14 +120,17 @@ class _Qp:
         self.lam_a0 = np.zeros(self.na)
         bound = {
             "h": self.h_nz, "g": self.g, "a": self.a_nz, "lba": self.lba, "uba": self.uba,
-            "lbx": self.lbx, "ubx": self.ubx, "x0": self.x0, "lam_x0": self.lam_x0, "lam_a0": self.lam_a0,
+            "lbx": self.lbx, "ubx": self.ubx, "x0": self.x0, "lam_x0": self.lam_x0,
+            "lam_a0": self.lam_a0,
         }  # fmt: skip
         self._keep = []
         for i, name in enumerate(names):
             arr = bound.get(name, np.zeros(self.solver.nnz_in(i)))
             self._keep.append(arr)
             self._buf.set_arg(i, memoryview(arr))
-        self.out = {name: np.zeros(self.solver.nnz_out(i)) for i, name in enumerate(self.solver.name_out())}
+        self.out = {
+            name: np.zeros(self.solver.nnz_out(i)) for i, name in enumerate(self.solver.name_out())
+        }
         for i, name in enumerate(self.solver.name_out()):
             self._buf.set_res(i, memoryview(self.out[name]))
         # Slices of each joint in x and in the constraint rows.
@@ -152,10 +157,16 @@ class _Qp:
         self._shift = [(self.x0, x), (self.lam_x0, lam_x)]
         for (_, jq), xs, as_ in zip(self.joints, self.x_slices, self.a_slices):
             s, e = xs.start, xs.stop
-            self._shift += [(self.x0[s : e - 1], x[s + 1 : e]), (self.lam_x0[s : e - 1], lam_x[s + 1 : e])]
+            self._shift += [
+                (self.x0[s : e - 1], x[s + 1 : e]),
+                (self.lam_x0[s : e - 1], lam_x[s + 1 : e]),
+            ]
             k, s, e = jq.rows_per_step, as_.start, as_.stop
             if k and jq.na > k:
-                self._shift += [(self.lam_a0[s : e - k], lam_a[s + k : e]), (self.lam_a0[e - k : e], lam_a[e - k : e])]
+                self._shift += [
+                    (self.lam_a0[s : e - k], lam_a[s + k : e]),
+                    (self.lam_a0[e - k : e], lam_a[e - k : e]),
+                ]
             elif jq.na:
                 self._shift.append((self.lam_a0[s:e], lam_a[s:e]))
 
