@@ -4,9 +4,8 @@ Pure numpy / scipy, no ROS. Units: rad, rad/s, V, s.
 
 Why: a model-based observer (the report's Kalman filter, 6.3) assumes every volt moves the joint.
 At rest the plant's static friction swallows |V| < 0.25 V (4.2.5), so near the target such an
-observer believes the joint still creeps towards the reference (it did here: estimate 0.6 deg
-ahead of the true angle, 0.26 rad/s estimated while stuck), the MPC then keeps its command below
-the break-away voltage, and the joint stays ~1 deg short: the report's own observation (6.4,
+observer believes the joint still creeps towards the reference, the MPC then keeps its command
+below the break-away voltage, and the joint stays short: the report's own observation (6.4,
 "when we are near convergence we face a problem in state estimation").
 
 The textbook remedy is offset-free MPC (Pannocchia & Rawlings 2003; Maeder, Borrelli & Morari
@@ -38,7 +37,12 @@ from scipy.linalg import solve_discrete_are
 from pantograph_common import report
 from pantograph_common.model import JointModel, PlantModel
 
-__all__ = ["OffsetFreeEstimatorConfig", "OffsetFreeEstimator", "AppliedVoltageEstimator", "tick_config"]
+__all__ = [
+    "OffsetFreeEstimatorConfig",
+    "OffsetFreeEstimator",
+    "AppliedVoltageEstimator",
+    "tick_config",
+]
 
 
 def _pos(name: str, v: Any, *, allow_zero: bool = False) -> float:
@@ -46,19 +50,21 @@ def _pos(name: str, v: Any, *, allow_zero: bool = False) -> float:
         raise ValueError(f"{name} must be a number, got {v!r}")
     f = float(v)
     if not math.isfinite(f) or f < 0 or (f == 0 and not allow_zero):
-        raise ValueError(f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {v!r}")
+        raise ValueError(
+            f"{name} must be a finite number {'>=' if allow_zero else '>'} 0, got {v!r}"
+        )
     return f
 
 
 @dataclass(frozen=True)
 class OffsetFreeEstimatorConfig:
-    """Model (per joint pairs or scalars, as in :class:`~pantograph_control.mpc.MpcConfig`) and noise.
+    """Model and noise of the offset-free estimator.
 
+    Model per joint as pairs or scalars, as in :class:`~pantograph_control.mpc.MpcConfig`.
     ``q_velocity`` (rad^2/s^2 per sample) and ``q_disturbance`` (V^2 per sample) are the process
     noise variances, ``r_position`` (rad^2) the measurement noise variance (default: the encoder
-    quantisation). Defaults chosen in bench/bench_mpc_solvers.py over 3-25 deg steps and the 2 cm
-    circle on the simulator: faster velocity / disturbance tracking helps the circle but makes the
-    stiff MPC dither at rest (stick-slip on one encoder count); slower leaves 0.1-0.2 deg.
+    quantisation). Faster velocity / disturbance tracking helps a path but makes the stiff MPC
+    dither at rest (stick-slip on one encoder count); slower leaves an offset.
     """
 
     Ts: float = 0.005
@@ -86,13 +92,18 @@ class OffsetFreeEstimatorConfig:
 
 
 class OffsetFreeEstimator:
-    """Steady-state Kalman filter on [theta, omega, d] per joint, fed with the measured angles
-    and the commands sent (see module docstring). ``update`` is called once per MPC tick."""
+    """Steady-state Kalman filter on [theta, omega, d] per joint.
+
+    Fed with the measured angles and the commands sent (see module docstring). ``update`` is
+    called once per MPC tick.
+    """
 
     def __init__(self, config: OffsetFreeEstimatorConfig | None = None):
         cfg = OffsetFreeEstimatorConfig() if config is None else config
         if not isinstance(cfg, OffsetFreeEstimatorConfig):
-            raise ValueError(f"config must be an OffsetFreeEstimatorConfig, got {type(cfg).__name__}")
+            raise ValueError(
+                f"config must be an OffsetFreeEstimatorConfig, got {type(cfg).__name__}"
+            )
         self.config = cfg
         self._f, self._gu, self._lag, self._gain = [], [], [], []
         for j in range(2):
@@ -129,8 +140,11 @@ class OffsetFreeEstimator:
         self._hist[:] = u
 
     def update(self, measured_position: Any, u_prev: Any) -> tuple[np.ndarray, np.ndarray]:
-        """One tick: ``u_prev`` (V) is the command sent at the previous tick, ``measured_position``
-        (rad) the encoder angles now. Returns (x (2, 2) rows [theta, omega], d_hat (2,) V)."""
+        """Run one tick and return (x (2, 2) rows [theta, omega], d_hat (2,) V).
+
+        ``u_prev`` (V) is the command sent at the previous tick, ``measured_position`` (rad) the
+        encoder angles now.
+        """
         y = _vec2("measured_position", measured_position)
         u = _vec2("u_prev", u_prev)
         self._hist[1:] = self._hist[:-1].copy()
@@ -147,9 +161,13 @@ class OffsetFreeEstimator:
 
 
 def _vec2(name: str, v: Any) -> tuple[float, float]:
-    """``v`` as two finite floats (ValueError otherwise); a (2,) array or a pair of numbers
-    without numpy's dispatch (the per-tick path)."""
-    if (type(v) is np.ndarray and v.shape == (2,) and v.dtype == float) or (type(v) in (tuple, list) and len(v) == 2):
+    """Return ``v`` as two finite floats (ValueError otherwise).
+
+    A (2,) array or a pair of numbers without numpy's dispatch (the per-tick path).
+    """
+    if (type(v) is np.ndarray and v.shape == (2,) and v.dtype == float) or (
+        type(v) in (tuple, list) and len(v) == 2
+    ):
         try:
             a, b = float(v[0]), float(v[1])
         except (TypeError, ValueError):
@@ -180,11 +198,14 @@ BAND_R_PER_COUNT2 = 0.0055
 
 def tick_config(gain: Any, tau: Any, input_delay_s: Any, tick: float,
                 resolution: float = report.ENCODER_RESOLUTION) -> OffsetFreeEstimatorConfig:
-    """The estimator's configuration for corrections every driver ``tick`` [s] (computation delay
-    one tick): the process noise of :data:`Q_VELOCITY_DENSITY` and :data:`Q_DISTURBANCE_DENSITY`
-    over a tick; the measurement noise BAND_R_PER_COUNT2 resolution^2 [rad^2] for the band
-    innovation of a quantised reading, or with ``resolution`` 0 the encoder's quantisation variance
-    over 5 ms spread over the tick (the white-noise model's tuning at the MPC period)."""
+    """Return the estimator's configuration for corrections every driver ``tick`` [s].
+
+    Computation delay one tick; the process noise of :data:`Q_VELOCITY_DENSITY` and
+    :data:`Q_DISTURBANCE_DENSITY` over a tick; the measurement noise BAND_R_PER_COUNT2
+    resolution^2 [rad^2] for the band innovation of a quantised reading, or with ``resolution`` 0
+    the encoder's quantisation variance over 5 ms spread over the tick (the white-noise model's
+    tuning at the MPC period).
+    """
     tick = _pos("tick", tick)
     resolution = _pos("resolution", resolution, allow_zero=True)
     if resolution > 0.0:
@@ -192,20 +213,22 @@ def tick_config(gain: Any, tau: Any, input_delay_s: Any, tick: float,
     else:
         r = PlantModel().quantisation_variance * 0.005 / tick
     return OffsetFreeEstimatorConfig(Ts=tick, gain=gain, tau=tau, input_delay_s=input_delay_s,
-                                     computation_delay_s=tick, q_velocity=Q_VELOCITY_DENSITY * tick,
+                                     computation_delay_s=tick,
+                                     q_velocity=Q_VELOCITY_DENSITY * tick,
                                      q_disturbance=Q_DISTURBANCE_DENSITY * tick, r_position=r)
 
 
 class AppliedVoltageEstimator:
-    """The offset-free estimator of :class:`OffsetFreeEstimator` on the driver's ticks, fed with the
-    voltages the driver really applied (joint_states ``effort``), and its prediction over the dead time.
+    """The offset-free estimator of :class:`OffsetFreeEstimator` on the driver's ticks.
 
-    Why: in real time a command reaches the motors one or more ticks late, or not at all; an
-    estimator fed with the commands the MPC *sent* then believes a voltage acted that did not, and
-    the MPC plans from a wrong state. The applied voltage of every tick is known (the driver reports
-    it), and so is every voltage that acts on the motor during the next dead time D = c + d (c: one
-    driver tick until the next command is applied, d: the plant's transport delay): the MPC can plan
-    from the state predicted at t_k + D with no delay of its own, whatever the timing was
+    It is fed with the voltages the driver really applied (joint_states ``effort``) and predicts
+    over the dead time. Why: in real time a command reaches the motors one or more ticks late, or
+    not at all; an estimator fed with the commands the MPC *sent* then believes a voltage acted
+    that did not, and the MPC plans from a wrong state. The applied voltage of every tick is known
+    (the driver reports it), and so is every voltage that acts on the motor during the next dead
+    time D = c + d (c: one driver tick until the next command is applied, d: the plant's transport
+    delay): the MPC can plan from the state predicted at t_k + D with no delay of its own,
+    whatever the timing was
     (a Smith predictor with the measured history, exact for the linear model; the prediction is
     :class:`pantograph_control.model.DeadTimePredictor`, whose history this estimator shares).
 
@@ -217,7 +240,7 @@ class AppliedVoltageEstimator:
     linear model), d = m tick + delta. The correction (:meth:`correct`, every driver tick) is the
     steady-state Kalman gain of ``config``, whose period ``config.Ts`` is the tick
     (:func:`tick_config` gives it). The per-tick propagation is hand-written in Python floats
-    (numpy's dispatch dominated it on these 3-vectors: 39 us a tick, now a few).
+    (numpy's dispatch would dominate it on these 3-vectors).
 
     Quantised encoder (``resolution`` [rad] > 0, one count): a reading y says that the angle lies
     within y +/- resolution / 2 (the simulator rounds to the nearest count), not that it equals y.
@@ -234,29 +257,34 @@ class AppliedVoltageEstimator:
         self.config = config
         self.tick = _pos("tick", tick)
         if abs(config.Ts - self.tick) > 1e-12 * self.tick:
-            raise ValueError(f"config.Ts ({config.Ts} s) must be the tick ({self.tick} s): the correction runs every tick")
+            raise ValueError(f"config.Ts ({config.Ts} s) must be the tick ({self.tick} s):"
+                             " the correction runs every tick")
         self.resolution = _pos("resolution", resolution, allow_zero=True)
         self._half_band = 0.5 * self.resolution
         self._gain = [tuple(float(v) for v in k) for k in OffsetFreeEstimator(config).gains]
-        models = [ServoModel(config.gain[j], config.tau[j], config.input_delay_s[j]) for j in range(2)]
+        models = [
+            ServoModel(config.gain[j], config.tau[j], config.input_delay_s[j]) for j in range(2)
+        ]
         self.predictor = DeadTimePredictor(models, self.tick)
         self._coef, self._lag, self._delta = [], [], []
         for j in range(2):
             dm = models[j].delayed(self.tick, config.input_delay_s[j])
             phi, ga, gb, m, delta = dm.phi, dm.gamma0, dm.gamma1, dm.n_delay, dm.remainder
             g = (ga + gb)[:, 0]
-            self._coef.append((float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),
-                               float(g[0]), float(g[1]), float(ga[0, 0]), float(ga[1, 0]),
-                               float(gb[0, 0]), float(gb[1, 0])))
+            self._coef.append((float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]),
+                               float(phi[1, 1]), float(g[0]), float(g[1]), float(ga[0, 0]),
+                               float(ga[1, 0]), float(gb[0, 0]), float(gb[1, 0])))
             self._lag.append(m)
             self._delta.append(delta)
         self._s = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 
     @property
     def prediction_ticks(self) -> tuple[int, int]:
-        """Driver ticks from t_k to the first instant the next command can act on each joint's
-        motor, less the sub-tick rest ``delay_rest`` (1 + m: the tick until the command is applied,
-        then the whole ticks of the plant delay)."""
+        """Driver ticks from t_k to the first instant the next command can act on each motor.
+
+        Less the sub-tick rest ``delay_rest`` (1 + m: the tick until the command is applied, then
+        the whole ticks of the plant delay).
+        """
         return (1 + self._lag[0], 1 + self._lag[1])
 
     @property
@@ -275,8 +303,10 @@ class AppliedVoltageEstimator:
         return np.array([self._s[0][:2], self._s[1][:2]])
 
     def reset(self, position: Any, velocity: Any = (0.0, 0.0), applied: Any = (0.0, 0.0)) -> None:
-        """At ``position``, ``velocity`` (rad, rad/s), every voltage in flight ``applied`` (V), d_hat = 0;
-        the voltage applied at this tick is ``applied``."""
+        """Restart at ``position``, ``velocity`` (rad, rad/s), with d_hat = 0.
+
+        Every voltage in flight, and the voltage applied at this tick, is ``applied`` (V).
+        """
         p = _vec2("position", position)
         v = _vec2("velocity", velocity)
         u = _vec2("applied", applied)
@@ -284,9 +314,11 @@ class AppliedVoltageEstimator:
         self.predictor.reset(u)
 
     def advance(self, held: Any, applied: Any, ticks: int = 1) -> None:
-        """Propagate to this tick, ``ticks`` driver ticks after the last (their voltages ``held``, V,
-        the last one known: the joint_states between were lost), and take ``applied`` (V) as the
-        voltage applied at this tick."""
+        """Propagate to this tick, ``ticks`` driver ticks after the last.
+
+        Their voltages are ``held`` (V, the last one known: the joint_states between were lost);
+        ``applied`` (V) is taken as the voltage applied at this tick.
+        """
         h = _vec2("held", held)
         u = _vec2("applied", applied)
         hist = self.predictor.history
@@ -303,8 +335,11 @@ class AppliedVoltageEstimator:
                 s[1] = p10 * th + p11 * om + g1 * dh + a1 * ua + b1 * ub
 
     def correct(self, measured_position: Any) -> None:
-        """Measurement update with the encoder angles of this tick (rad); with ``resolution`` the
-        innovation is the predicted angle's distance outside the reading's band (class docstring)."""
+        """Correct the estimate with the encoder angles of this tick (rad).
+
+        With ``resolution`` the innovation is the predicted angle's distance outside the reading's
+        band (class docstring).
+        """
         y = _vec2("measured_position", measured_position)
         half = self._half_band
         for j in range(2):
@@ -317,10 +352,14 @@ class AppliedVoltageEstimator:
             s[2] += k[2] * e
 
     def predict(self) -> np.ndarray:
-        """(2, 2) rows [theta, omega] predicted ``prediction_ticks`` ahead: the state the next
-        command starts to act on, from the voltages already applied (this tick's included) and
-        d_hat. Changes nothing."""
+        """Return (2, 2) rows [theta, omega] predicted ``prediction_ticks`` ahead.
+
+        The state the next command starts to act on, from the voltages already applied (this
+        tick's included) and d_hat. Changes nothing.
+        """
         s = self._s
         pos, vel = self.predictor.predict((s[0][0], s[1][0]), (s[0][1], s[1][1]))
         gain = self.predictor.input_offset_gain
-        return np.array([[pos[j] + gain[j][0] * s[j][2], vel[j] + gain[j][1] * s[j][2]] for j in range(2)])
+        return np.array(
+            [[pos[j] + gain[j][0] * s[j][2], vel[j] + gain[j][1] * s[j][2]] for j in range(2)]
+        )

@@ -1,7 +1,7 @@
 """The MPC as a controller of the node's loop: multi-rate, previewed, with LQ fallback (report 7).
 
-:class:`MpcRuntime` gives :class:`pantograph_control.mpc.MpcController` the controller interface the
-controller node drives every tick (``reset``, ``compute``, ``saturated``): the MPC solves every
+:class:`MpcRuntime` gives :class:`pantograph_control.mpc.MpcController` the controller interface
+the controller node drives every tick (``reset``, ``compute``, ``saturated``): the MPC solves every
 ``decimation`` ticks of the driver's rate (its own period Ts = decimation / rate) and the command
 is held in between, which is what its zero-order-hold model assumes. The computation delay in the
 prediction model is one driver period (the command answering tick k acts from tick k+1) and the
@@ -90,8 +90,11 @@ MPC_PERIOD = 0.005
 
 
 def default_mpc_rate(rate: float) -> float:
-    """The MPC's solve rate [Hz] for a driver ``rate`` [Hz] when none is given: the driver rate over
-    the whole number of ticks nearest MPC_PERIOD (200 Hz at 1 kHz, 250 Hz at 500 Hz)."""
+    """Return the MPC's solve rate [Hz] for a driver ``rate`` [Hz] when none is given.
+
+    The driver rate over the whole number of ticks nearest MPC_PERIOD (200 Hz at 1 kHz, 250 Hz at
+    500 Hz).
+    """
     return rate / max(1, round(rate * MPC_PERIOD))
 
 
@@ -103,22 +106,30 @@ SENT_HISTORY = 8
 
 
 class MpcRuntime:
-    """See the module docstring. ``rate``: driver rate [Hz]; ``mpc_rate``: solve rate [Hz], a divisor of
-    ``rate`` (None: :func:`default_mpc_rate`)."""
+    """The MPC as a controller of the node's loop (see the module docstring).
+
+    ``rate``: driver rate [Hz]; ``mpc_rate``: solve rate [Hz], a divisor of ``rate`` (None:
+    :func:`default_mpc_rate`).
+    """
 
     name = "mpc"
     #: the node passes the measured angle (joint_states of the same tick) as ``position``
     uses_measurement = True
 
     def __init__(self, models: Sequence[ServoModel], rate: float, mpc_rate: float | None = None,
-                 voltage_limit: float = report.VOLTAGE_LIMIT_V, params: Mapping[str, Any] | None = None) -> None:
+                 voltage_limit: float = report.VOLTAGE_LIMIT_V,
+                 params: Mapping[str, Any] | None = None) -> None:
         if mpc_rate is None:
             mpc_rate = default_mpc_rate(rate)
-        if not (math.isfinite(rate) and rate > 0 and math.isfinite(mpc_rate) and 0 < mpc_rate <= rate):
+        if not (
+            math.isfinite(rate) and rate > 0 and math.isfinite(mpc_rate) and 0 < mpc_rate <= rate
+        ):
             raise DesignError(f"mpc rate must be in (0, {rate}] Hz, got {mpc_rate}")
         decimation = rate / mpc_rate
         if abs(decimation - round(decimation)) > 1e-9:
-            raise DesignError(f"the driver rate {rate} Hz must be a whole multiple of the MPC rate {mpc_rate} Hz")
+            raise DesignError(
+                f"the driver rate {rate} Hz must be a whole multiple of the MPC rate {mpc_rate} Hz"
+            )
         self.decimation = int(round(decimation))
         self.ts = 1.0 / rate
         gain = tuple(m.gain for m in models)
@@ -126,13 +137,14 @@ class MpcRuntime:
         plant_delay = tuple(m.delay for m in models)
         params = dict(params or {})
         resolution = params.pop("encoder_resolution", report.ENCODER_RESOLUTION)
-        # the estimator on the driver's ticks, fed with the applied voltages and corrected with every
-        # reading; the MPC plans from its prediction over the dead time (whole ticks), so the MPC
-        # itself only keeps the sub-tick rest
+        # the estimator on the driver's ticks, fed with the applied voltages and corrected with
+        # every reading; the MPC plans from its prediction over the dead time (whole ticks), so the
+        # MPC itself only keeps the sub-tick rest
         try:
             resolution = _nonneg("encoder_resolution", resolution)
-            self.estimator = AppliedVoltageEstimator(tick_config(gain, tau, plant_delay, self.ts, resolution),
-                                                     tick=self.ts, resolution=resolution)
+            self.estimator = AppliedVoltageEstimator(
+                tick_config(gain, tau, plant_delay, self.ts, resolution), tick=self.ts,
+                resolution=resolution)
         except (TypeError, ValueError) as exc:
             raise DesignError(f"mpc: {exc}") from None
         mpc_fields: dict[str, Any] = {
@@ -159,11 +171,15 @@ class MpcRuntime:
                     raise DesignError(f"mpc: {exc}") from None
                 continue
             if key not in MPC_PARAMETERS:
-                raise DesignError(f"unknown MPC parameter {key!r}; accepted: {', '.join(accepted)}")
+                raise DesignError(
+                    f"unknown MPC parameter {key!r}; accepted: {', '.join(accepted)}"
+                )
             target = MPC_PARAMETERS[key]
             if target in ("position_lower", "position_upper"):
-                value = tuple(None if (v is None or not math.isfinite(v)) else float(v)
-                              for v in (value if isinstance(value, (list, tuple)) else (value, value)))
+                value = tuple(
+                    None if (v is None or not math.isfinite(v)) else float(v)
+                    for v in (value if isinstance(value, (list, tuple)) else (value, value))
+                )
             elif target == "N":
                 value = int(value)
             mpc_fields[target] = value
@@ -185,7 +201,8 @@ class MpcRuntime:
         self._u = np.zeros(2)
         self._u_linear = np.zeros(2)  # command minus friction compensation: what the models see
         self._applied = np.zeros(2)  # linear part of the voltage applied at the last tick [V]
-        self._sent: list[tuple[tuple[float, float], tuple[float, float]]] = []  # recent (command, its friction part)
+        # recent (command, its friction part)
+        self._sent: list[tuple[tuple[float, float], tuple[float, float]]] = []
         self._stamp: float | None = None  # the tick grid's origin [s] (_ticks_since)
         self._done = 0  # driver ticks counted on that grid
         self._since_solve = 0  # driver ticks since the last solve (decimation by stamps)
@@ -208,14 +225,17 @@ class MpcRuntime:
         self._lead_max = float(self._lead.max())
         self._lead_j = (float(self._lead[0]), float(self._lead[1]))
         self._prediction_grid = cfg.Ts * np.arange(cfg.N + 1)
-        # the command of a solve acts over [rest, rest + Ts) of the prediction: friction taken midway
+        # the command of a solve acts over [rest, rest + Ts) of the prediction: friction taken
+        # midway
         self._action_time = np.array([d + 0.5 * cfg.Ts for d in cfg.input_delay_s])
         self._action_time_j = (float(self._action_time[0]), float(self._action_time[1]))
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               last_command: Sequence[float] = (0.0, 0.0)) -> None:
         """Bumpless start: the delay line holds ``last_command``; the next tick solves."""
-        self._u[:] = np.clip(np.asarray(last_command, float), -self.voltage_limit, self.voltage_limit)
+        self._u[:] = np.clip(
+            np.asarray(last_command, float), -self.voltage_limit, self.voltage_limit
+        )
         self._u_linear[:] = self._u
         self._applied[:] = self._u
         self._sent.clear()
@@ -226,16 +246,24 @@ class MpcRuntime:
         self._since_solve = 0
         self._tick = 0
 
-    def set_preview(self, times: np.ndarray, positions: np.ndarray, stamp: float | None = None) -> None:
-        """Coming references: ``times`` (K,) s from the preview's ``stamp`` [s] (finite, increasing),
-        ``positions`` (K, 2) rad. Without ``stamp`` (or without one in :meth:`compute`) the preview is
-        taken as ``preview_delay`` old now and ageing by one driver period per tick."""
+    def set_preview(
+        self, times: np.ndarray, positions: np.ndarray, stamp: float | None = None
+    ) -> None:
+        """Take the coming references.
+
+        ``times`` (K,) s from the preview's ``stamp`` [s] (finite, increasing), ``positions``
+        (K, 2) rad. Without ``stamp`` (or without one in :meth:`compute`) the preview is taken as
+        ``preview_delay`` old now and ageing by one driver period per tick.
+        """
         times = np.asarray(times, float)
         positions = np.asarray(positions, float)
         if times.ndim != 1 or positions.shape != (times.size, 2) or times.size == 0:
-            raise ValueError(f"preview needs times (K,) and positions (K, 2), got {times.shape} and {positions.shape}")
+            raise ValueError(f"preview needs times (K,) and positions (K, 2), got {times.shape}"
+                             f" and {positions.shape}")
         k = times.size
-        if not (np.isfinite(times).all() and np.isfinite(positions).all()) or (k > 1 and (times[1:] <= times[:-1]).any()):
+        if not (np.isfinite(times).all() and np.isfinite(positions).all()) or (
+            k > 1 and (times[1:] <= times[:-1]).any()
+        ):
             raise ValueError("preview times must be finite and increasing, positions finite")
         if stamp is not None and not math.isfinite(stamp):
             raise ValueError(f"preview stamp must be finite, got {stamp!r}")
@@ -262,8 +290,10 @@ class MpcRuntime:
         return self.preview_delay + self._ticks_since_preview * self.ts
 
     def _reference_rows(self, reference: np.ndarray, stamp: float | None = None) -> np.ndarray:
-        """Joint references on the MPC grid t_k + (i+1) Ts, (N, 2); the constant ``reference``
-        without a usable preview."""
+        """Return the joint references on the MPC grid t_k + (i+1) Ts, (N, 2).
+
+        The constant ``reference`` without a usable preview.
+        """
         if self._preview_times is None:
             return reference
         t, p = self._preview_times, self._preview_positions
@@ -275,8 +305,9 @@ class MpcRuntime:
         k = t.size
         t_last = float(t[-1])
         tx, px = self._ext_times, self._ext_positions
-        if k > 1 and end > t_last:  # continue the last step linearly to the grid's end (the preview
-            # covers its horizon from its stamp; the grid reaches the age and the dead time beyond)
+        # continue the last step linearly to the grid's end (the preview covers its horizon from
+        # its stamp; the grid reaches the age and the dead time beyond)
+        if k > 1 and end > t_last:
             for j in range(2):
                 px[j, k] = float(p[-1, j]) + (end - t_last) * self._ext_slope[j]
             tx[k] = end
@@ -288,11 +319,14 @@ class MpcRuntime:
 
     def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity,
                 stamp: float | None = None, applied_voltage=None) -> np.ndarray:
-        """The command for this tick [V]: a new solve every ``decimation`` driver ticks (counted by
-        the stamps when given), else the hold. ``position``: the measured angles of this tick
+        """Return the command for this tick [V].
+
+        A new solve every ``decimation`` driver ticks (counted by the stamps when given), else the
+        hold. ``position``: the measured angles of this tick
         (rad); ``applied_voltage``: the voltage the driver applied at this tick (joint_states
         ``effort``, V), without it the previous command is taken as applied on time; ``stamp`` [s]:
-        the tick's time, to count ticks and to age a preview stamped in :meth:`set_preview`."""
+        the tick's time, to count ticks and to age a preview stamped in :meth:`set_preview`.
+        """
         ticks = self._ticks_since(stamp)
         applied = self._linear_part(applied_voltage)
         if self._tick > 0:  # to this tick, the ticks between under the voltage applied at the last
@@ -322,16 +356,25 @@ class MpcRuntime:
                 if ok:
                     if self.friction.enabled:
                         pv, grid = result.predicted_velocity, self._prediction_grid
-                        f0 = self.friction.voltage_at(float(np.interp(self._action_time_j[0], grid, pv[:, 0])))
-                        f1 = self.friction.voltage_at(float(np.interp(self._action_time_j[1], grid, pv[:, 1])))
+                        f0 = self.friction.voltage_at(
+                            float(np.interp(self._action_time_j[0], grid, pv[:, 0]))
+                        )
+                        f1 = self.friction.voltage_at(
+                            float(np.interp(self._action_time_j[1], grid, pv[:, 1]))
+                        )
                 else:  # the LQ law along the same preview, with the same disturbance estimate
                     u = self.mpc.lq_tracking_command(x0, rows, input_disturbance_v=disturbance)
                 self.last_status = result.status
             except ValueError as exc:  # bad estimate or reference: LQ towards the reference
                 ok, self.last_status = False, f"solve refused: {exc}"
-                x0 = np.array([[position[0], velocity[0]], [position[1], velocity[1]]], dtype=float)
-                u = self.mpc.lq_command(x0, reference) if np.isfinite(x0).all() and np.isfinite(reference).all() \
+                x0 = np.array(
+                    [[position[0], velocity[0]], [position[1], velocity[1]]], dtype=float
+                )
+                u = (
+                    self.mpc.lq_command(x0, reference)
+                    if np.isfinite(x0).all() and np.isfinite(reference).all()
                     else np.zeros(2)
+                )
             if not (math.isfinite(f0) and math.isfinite(f1)):
                 f0 = f1 = 0.0
             u0, u1 = float(u[0]) + f0, float(u[1]) + f1
@@ -351,8 +394,10 @@ class MpcRuntime:
         return self._u
 
     def _ticks_since(self, stamp: float | None) -> int:
-        """Driver ticks since the last call: 1 without stamps, else by the stamps (a tick whose
-        estimate was lost counts), at least 1 and at most MAX_TICK_GAP.
+        """Return the driver ticks since the last call.
+
+        1 without stamps, else by the stamps (a tick whose estimate was lost counts), at least 1
+        and at most MAX_TICK_GAP.
 
         The ticks are counted as the real-time driver counts its plant's periods (driver_node
         ``_periods_due``): each stamp is rounded on the grid of whole periods from the first stamp
@@ -361,7 +406,8 @@ class MpcRuntime:
         difference of two successive stamps instead counts a late tick followed by a prompt one as
         2 + 0 -> 1 periods where the driver simulated 2 + 1 or 1 + 1, and the estimator, corrected
         every tick, then runs a tick off the plant. A stamp beyond MAX_TICK_GAP ticks from the
-        grid, or before it (the time went back), starts a new grid."""
+        grid, or before it (the time went back), starts a new grid.
+        """
         if stamp is None:
             return 1
         s = float(stamp)
@@ -377,25 +423,38 @@ class MpcRuntime:
         return ticks
 
     def _remember(self, command: tuple[float, float], friction: tuple[float, float]) -> None:
-        """Keep the last commands with their friction part (V), to take it out of an applied voltage."""
+        """Keep the last commands with their friction part (V).
+
+        To take it out of an applied voltage.
+        """
         self._sent.append((command, friction))
         del self._sent[:-SENT_HISTORY]
 
     def _linear_part(self, applied_voltage) -> np.ndarray:
-        """The applied voltage (V) less the friction compensation it carries
-        (:func:`~pantograph_control.friction.without_compensation`). Without ``applied_voltage``: the
-        last linear command."""
+        """Return the applied voltage (V) less the friction compensation it carries.
+
+        :func:`~pantograph_control.friction.without_compensation`; without ``applied_voltage``: the
+        last linear command.
+        """
         if applied_voltage is None:
             return [float(self._u_linear[0]), float(self._u_linear[1])]
-        if isinstance(applied_voltage, np.ndarray) and applied_voltage.shape == (2,) and applied_voltage.dtype == float:
+        if (
+            isinstance(applied_voltage, np.ndarray)
+            and applied_voltage.shape == (2,)
+            and applied_voltage.dtype == float
+        ):
             applied = (float(applied_voltage[0]), float(applied_voltage[1]))
         else:
             try:
-                applied = tuple(float(v) for v in np.array(applied_voltage, dtype=float).reshape(-1))
+                applied = tuple(
+                    float(v) for v in np.array(applied_voltage, dtype=float).reshape(-1)
+                )
             except (TypeError, ValueError):
                 applied = ()
             if len(applied) != 2:
                 return [float(self._u_linear[0]), float(self._u_linear[1])]
         if not (math.isfinite(applied[0]) and math.isfinite(applied[1])):
             return [float(self._u_linear[0]), float(self._u_linear[1])]
-        return without_compensation(applied, self._sent, (float(self.friction_voltage[0]), float(self.friction_voltage[1])))
+        return without_compensation(
+            applied, self._sent, (float(self.friction_voltage[0]), float(self.friction_voltage[1]))
+        )
