@@ -1,5 +1,8 @@
-"""Tests of the MPC core (pantograph_control.mpc, mpc_estimator, and the delay-state model of
-pantograph_common.model they use); issue 6, report 7."""
+"""Tests of the MPC core (report 7).
+
+pantograph_control.mpc, mpc_estimator, and the delay-state model of pantograph_common.model they
+use.
+"""
 
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ BIG_BUDGET = 10.0  # s: no time-budget failures in functional tests (no timing a
 
 
 def build_delayed_joint_model(gain, tau, ts, dead_time):
-    """The MPC's prediction model of one joint: delayed ZOH with u[k-1] always kept."""
+    """Return the MPC's prediction model of one joint: delayed ZOH with u[k-1] always kept."""
     return JointModel(gain, tau, 0.0).delayed(ts, dead_time).delay_states(min_buffer=1)
 
 
@@ -32,10 +35,13 @@ def cfg(**kw) -> MpcConfig:
 
 # --------------------------------------------------------------------------- helpers
 def continuous_response(x0, u_of_t, t_end, dt=1e-4):
-    """Independent reference: lsim of K/(s(tau s+1)) (python-free of our matrices) on a fine ZOH grid.
+    """Independent reference: lsim of K/(s(tau s+1)) (free of our matrices) on a fine ZOH grid.
 
-    ``u_of_t(t)`` is the voltage reaching the motor at time t (delays already applied)."""
-    sys_ = scipy.signal.StateSpace([[0, 1], [0, -1 / TAU]], [[0], [K / TAU]], [[1, 0], [0, 1]], [[0], [0]])
+    ``u_of_t(t)`` is the voltage reaching the motor at time t (delays already applied).
+    """
+    sys_ = scipy.signal.StateSpace(
+        [[0, 1], [0, -1 / TAU]], [[0], [K / TAU]], [[1, 0], [0, 1]], [[0], [0]]
+    )
     t = np.arange(0.0, t_end + dt / 2, dt)
     u = np.array([u_of_t(tt + dt / 2) for tt in t])  # value held over [t, t + dt)
     _, y, _ = scipy.signal.lsim(sys_, u, t, X0=x0, interp=False)
@@ -43,9 +49,11 @@ def continuous_response(x0, u_of_t, t_end, dt=1e-4):
 
 
 class TinyPlant:
-    """Exact-ZOH two-joint plant (sub-step dt) with input delay and a static-friction dead zone
-    at rest (report 4.2.5): a joint at rest stays put while |V| <= dead_zone, and a joint whose
-    speed reverses within a sub-step under |V| <= dead_zone stops."""
+    """Exact-ZOH two-joint plant (sub-step dt) with input delay and a static-friction dead zone.
+
+    At rest (report 4.2.5) a joint stays put while |V| <= dead_zone, and a joint whose speed
+    reverses within a sub-step under |V| <= dead_zone stops.
+    """
 
     def __init__(self, dt=0.001, delay=D, dead_zone=0.25):
         a = np.array([[0, 1], [0, -1 / TAU]])
@@ -71,7 +79,10 @@ class TinyPlant:
 
 
 class Recorder:
-    """(t, theta) after every plant sub-step of an MPC loop at period ``ts`` on a plant at ``dt``."""
+    """Record (t, theta) after every plant sub-step of an MPC loop at period ``ts``.
+
+    The plant runs at ``dt``.
+    """
 
     def __init__(self, ts, dt, position=lambda p: p.x[:, 0].copy()):
         self.ts, self.dt, self.sub, self.position = ts, dt, int(round(ts / dt)), position
@@ -154,7 +165,11 @@ def test_config_defaults_and_normalisation():
     c = MpcConfig()
     assert c.N >= 20 and c.Ts == 0.005 and c.clamp == 10.0
     assert c.computation_delay_s == c.Ts and c.time_budget_s == c.Ts
-    assert c.gain == (1.53, 1.53) and c.position_lower == (-0.1, -0.5) and c.position_upper == (0.5, 0.1)
+    assert (
+        c.gain == (1.53, 1.53)
+        and c.position_lower == (-0.1, -0.5)
+        and c.position_upper == (0.5, 0.1)
+    )
     assert "daqp" in available_solvers()
 
 
@@ -187,17 +202,29 @@ def test_delayed_model_matches_continuous_simulation(dead_time):
 
 def test_delay_samples_and_first_influenced_step():
     m = build_delayed_joint_model(K, TAU, 0.005, 0.015)
-    assert (m.delay_samples, m.n_buffer, m.first_influenced_step, m.delay_fraction_s) == (3, 3, 4, 0.0)
+    assert (m.delay_samples, m.n_buffer, m.first_influenced_step, m.delay_fraction_s) == (
+        3,
+        3,
+        4,
+        0.0,
+    )
     m = build_delayed_joint_model(K, TAU, 0.005, 0.011)
     assert (m.delay_samples, m.n_buffer) == (2, 3) and m.delay_fraction_s == pytest.approx(0.001)
     dm = JointModel(K, TAU, 0.0).delayed(0.005, 0.011)
     g_full = JointModel(K, TAU, 0.0).delayed(0.005, 0.0).gamma0
-    np.testing.assert_allclose(dm.gamma0 + dm.gamma1, g_full, rtol=1e-12)  # the split keeps the full ZOH gain
+    # the split keeps the full ZOH gain
+    np.testing.assert_allclose(dm.gamma0 + dm.gamma1, g_full, rtol=1e-12)
 
 
 @pytest.mark.parametrize("comp_delay", [None, 0.001])
 def test_mpc_prediction_matches_forward_simulation_of_the_delayed_model(comp_delay):
-    mpc = MpcController(cfg(computation_delay_s=comp_delay, position_lower=(None, None), position_upper=(None, None)))
+    mpc = MpcController(
+        cfg(
+            computation_delay_s=comp_delay,
+            position_lower=(None, None),
+            position_upper=(None, None),
+        )
+    )
     c = mpc.config
     hist = np.array([[2.0, -1.0], [1.0, 0.5], [-0.5, 3.0]])[: mpc.delay_line.shape[0]]
     x0 = np.array([[0.05, 0.3], [-0.1, -0.2]])
@@ -256,7 +283,11 @@ def test_soft_joint_box_is_kept_up_to_the_softness():
     def final_excess(**kw):
         _, th, res = run_tiny_step(MpcController(cfg(**kw)), outside, seconds=0.6, dead_zone=0.0)
         tail = th[-100:]
-        return max(tail[:, 0].max() - 0.5, -0.5 - tail[:, 1].min()), max(th[:, 0].max() - 0.5, 0.0), res
+        return (
+            max(tail[:, 0].max() - 0.5, -0.5 - tail[:, 1].min()),
+            max(th[:, 0].max() - 0.5, 0.0),
+            res,
+        )
 
     hard, peak, res = final_excess()
     assert 0.0 <= peak < 0.005 and hard < 0.002  # default: nearly hard (a fraction of a degree)
@@ -273,7 +304,7 @@ def test_only_one_sided_bound_is_used():
     assert th[-1, 0] < 0.502 and th[-1, 1] < -0.69
 
 
-# --------------------------------------------------------------------------- warm start, layouts, solvers
+# ------------------------------------------------------------------ warm start, layouts, solvers
 def test_warm_start_gives_the_same_answers_as_cold_start():
     warm = MpcController(cfg(warm_start=True))
     cold = MpcController(cfg(warm_start=False))
@@ -307,7 +338,8 @@ def test_every_loadable_solver_finds_the_same_optimum(solver):
     mpc = MpcController(cfg(N=10, solver=solver))
     x0 = np.array([[0.1, 0.0], [-0.05, 0.2]])
     hist = np.array([[1.0, -1.0], [0.5, 0.0], [0.0, 0.0]])
-    for ref in (np.array([0.2, -0.1]), np.array([0.7, -0.7])):  # unconstrained-ish, soft box active
+    # unconstrained-ish, soft box active
+    for ref in (np.array([0.2, -0.1]), np.array([0.7, -0.7])):
         r0 = ref_mpc.solve(x0, hist[0], ref, u_history=hist)
         r1 = mpc.solve(x0, hist[0], ref, u_history=hist)
         assert r0.success and r1.success, r1.status
@@ -358,7 +390,7 @@ def test_bad_solve_input_raises_and_changes_no_state(x0, u_prev, ref, word):
     np.testing.assert_array_equal(mpc.delay_line, line)
 
 
-# --------------------------------------------------------------------------- delay line and preview
+# --------------------------------------------------------------------------- delay line, preview
 def test_delay_line_tracks_the_commands_sent():
     mpc = MpcController(cfg())
     x0 = np.zeros((2, 2))
@@ -369,7 +401,9 @@ def test_delay_line_tracks_the_commands_sent():
     np.testing.assert_array_equal(mpc.delay_line, np.full((3, 2), 0.5))
     # Commands in flight matter: the same state with 10 V on its way needs a braking plan.
     a = MpcController(cfg()).solve(x0, [0, 0], [0.05, 0.0], u_history=np.zeros((3, 2)))
-    b = MpcController(cfg()).solve(x0, [10, 0], [0.05, 0.0], u_history=np.array([[10, 0], [10, 0], [10, 0]]))
+    b = MpcController(cfg()).solve(
+        x0, [10, 0], [0.05, 0.0], u_history=np.array([[10, 0], [10, 0], [10, 0]])
+    )
     assert a.u[0] > 5.0 and b.u[0] < 0.0
 
 
@@ -421,8 +455,11 @@ def test_closed_loop_25_deg_step_meets_targets_on_exact_zoh_plant(split):
 
 
 def test_closed_loop_step_on_the_simulator_plant_with_offset_free_estimator():
-    """pantograph_sim plant (dead zone + Stribeck friction, delay, 4096-count encoder, tau varying
-    with the configuration), measured angle only -> offset-free estimator -> MPC."""
+    """Run the pantograph_sim plant, measured angle only -> offset-free estimator -> MPC.
+
+    The plant has a dead zone + Stribeck friction, a delay, a 4096-count encoder and tau varying
+    with the configuration.
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     c = cfg()
@@ -492,7 +529,7 @@ def test_input_disturbance_is_compensated_in_the_command():
 
 
 def test_deadzone_compensation_raises_a_small_command_at_rest_only():
-    """Heuristic option: at rest 0.01 rad short, the command is lifted to the break-away voltage."""
+    """Heuristic option: at rest 0.01 rad short, the command is lifted to break-away voltage."""
     hist = np.zeros((3, 2))
     at_rest = np.array([[0.29, 0.0], [0.0, 0.0]])
     plain = MpcController(cfg()).solve(at_rest, [0, 0], [0.2901, 0.0], u_history=hist)

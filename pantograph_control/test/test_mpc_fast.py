@@ -1,7 +1,10 @@
-"""The MPC's fast forms against their references (issue 14 item 5): the compiled kernel
-(``_cmpc``) and the stacked numpy form of ``MpcController.solve`` against the per-joint form
-``_solve_reference``, and the runtime's per-tick helpers against the numpy code they replace.
-Same inputs, same sequence of calls: every result within 1e-9 (the products sum in another order)."""
+"""The MPC's fast forms against their references.
+
+The compiled kernel (``_cmpc``) and the stacked numpy form of ``MpcController.solve`` against the
+per-joint form ``_solve_reference``, and the runtime's per-tick helpers against the numpy code
+they replace. Same inputs, same sequence of calls: every result within 1e-9 (the products sum in
+another order).
+"""
 
 from __future__ import annotations
 
@@ -31,17 +34,24 @@ CONFIGS = [
 KERNEL = [False] if PURE else [False, True]
 
 
-@pytest.mark.skipif(PURE, reason="PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off")
+@pytest.mark.skipif(
+    PURE, reason="PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off"
+)
 def test_the_kernel_is_built_and_used_by_the_node_s_mpc():
-    assert mpc_module._cmpc is not None, "pantograph_control._cmpc is not built (colcon build runs setup.py)"
+    assert (
+        mpc_module._cmpc is not None
+    ), "pantograph_control._cmpc is not built (colcon build runs setup.py)"
     rt = MpcRuntime([ServoModel(), ServoModel()], 1000.0)
     assert rt.mpc._kernel is not None
     assert MpcController(MpcConfig(**NO_BOX), compiled=False)._kernel is None
 
 
 def inputs(seed: int, k: int):
-    """A sequence of solve inputs: small errors (unconstrained plans), steps that saturate, a soft
-    box that binds, changing disturbances, constant references and short previews."""
+    """Yield a sequence of solve inputs.
+
+    Small errors (unconstrained plans), steps that saturate, a soft box that binds, changing
+    disturbances, constant references and short previews.
+    """
     rng = np.random.default_rng(seed)
     for i in range(k):
         x0 = np.array([[0.1, 0.0], [-0.1, 0.0]]) + 0.01 * rng.standard_normal((2, 2))
@@ -54,8 +64,13 @@ def inputs(seed: int, k: int):
         yield x0, ref, dist
 
 
-def compare(a: MpcController, b: MpcController, seed: int = 0, k: int = 250, **solve_kwargs) -> int:
-    """Feed a.solve and b._solve_reference the same inputs; returns how many solves had no bound active."""
+def compare(
+    a: MpcController, b: MpcController, seed: int = 0, k: int = 250, **solve_kwargs
+) -> int:
+    """Feed a.solve and b._solve_reference the same inputs.
+
+    Return how many solves had no bound active.
+    """
     up_a = up_b = np.zeros(2)
     unconstrained = 0
     for x0, ref, dist in inputs(seed, k):
@@ -63,9 +78,13 @@ def compare(a: MpcController, b: MpcController, seed: int = 0, k: int = 250, **s
         rb = b._solve_reference(x0, up_b, ref, input_disturbance_v=dist, **solve_kwargs)
         assert ra.success == rb.success and ra.status == rb.status
         for f in FIELDS:
-            np.testing.assert_allclose(getattr(ra, f), getattr(rb, f), rtol=0, atol=1e-9, err_msg=f)
+            np.testing.assert_allclose(
+                getattr(ra, f), getattr(rb, f), rtol=0, atol=1e-9, err_msg=f
+            )
         np.testing.assert_allclose(a.delay_line, b.delay_line, rtol=0, atol=1e-9)
-        unconstrained += bool(np.abs(ra.u_sequence).max() < a.config.clamp - 1e-6 and ra.slack.max() == 0.0)
+        unconstrained += bool(
+            np.abs(ra.u_sequence).max() < a.config.clamp - 1e-6 and ra.slack.max() == 0.0
+        )
         up_a, up_b = ra.u, rb.u
     return unconstrained
 
@@ -75,7 +94,9 @@ def compare(a: MpcController, b: MpcController, seed: int = 0, k: int = 250, **s
 def test_fast_solve_agrees_with_the_per_joint_reference(kw, kernel):
     cfg = MpcConfig(time_budget_s=10.0, **kw)
     a = MpcController(cfg, compiled=kernel)
-    assert (a._kernel is not None) == (kernel and cfg.explicit_unconstrained and cfg.position_lower == (None, None))
+    assert (a._kernel is not None) == (
+        kernel and cfg.explicit_unconstrained and cfg.position_lower == (None, None)
+    )
     free = compare(a, MpcController(cfg))
     assert 100 < free < 250  # both the unconstrained plan and the QP solver were exercised
 
@@ -106,8 +127,12 @@ def test_fast_solve_agrees_with_history_velocity_and_list_inputs(kernel):
 ])
 def test_fast_solve_refuses_what_the_reference_refuses_and_changes_nothing(bad, word, kernel):
     mpc = MpcController(MpcConfig(**NO_BOX), compiled=kernel)
-    good = dict(x0_estimate=np.zeros((2, 2)), u_prev=np.array([1.0, -1.0]), reference_preview=np.array([0.1, -0.1]),
-                input_disturbance_v=np.array([0.1, 0.2]))
+    good = dict(
+        x0_estimate=np.zeros((2, 2)),
+        u_prev=np.array([1.0, -1.0]),
+        reference_preview=np.array([0.1, -0.1]),
+        input_disturbance_v=np.array([0.1, 0.2]),
+    )
     first = mpc.solve(**good)
     line = mpc.delay_line
     with pytest.raises(ValueError, match=word):
@@ -119,7 +144,10 @@ def test_fast_solve_refuses_what_the_reference_refuses_and_changes_nothing(bad, 
 
 # --------------------------------------------------------------------------- the runtime's helpers
 def reference_rows_reference(rt: MpcRuntime, reference, stamp):
-    """MpcRuntime._reference_rows as it was written in numpy (np.vstack / np.append / column_stack)."""
+    """Compute MpcRuntime._reference_rows as it was written in numpy.
+
+    With np.vstack / np.append / column_stack.
+    """
     if rt._preview_times is None:
         return reference
     t, p = rt._preview_times, rt._preview_positions
@@ -132,7 +160,9 @@ def reference_rows_reference(rt: MpcRuntime, reference, stamp):
         slope = (p[-1] - p[-2]) / (t[-1] - t[-2])
         p = np.vstack([p, p[-1] + (end - t[-1]) * slope])
         t = np.append(t, end)
-    return np.column_stack([np.interp(rt._grid + (age + rt._lead[j]), t, p[:, j]) for j in range(2)])
+    return np.column_stack(
+        [np.interp(rt._grid + (age + rt._lead[j]), t, p[:, j]) for j in range(2)]
+    )
 
 
 def test_reference_rows_are_bit_identical_to_the_numpy_form():
@@ -143,8 +173,10 @@ def test_reference_rows_are_bit_identical_to_the_numpy_form():
         positions = rng.standard_normal((k, 2))
         rt.set_preview(times, positions, stamp=10.0)
         for stamp in (9.999, 10.0, 10.0037, 10.0 + 0.5 * times[-1], 10.0 + times[-1] + 1e-3):
-            np.testing.assert_array_equal(rt._reference_rows(np.array([0.3, 0.4]), stamp),
-                                          reference_rows_reference(rt, np.array([0.3, 0.4]), stamp))
+            np.testing.assert_array_equal(
+                rt._reference_rows(np.array([0.3, 0.4]), stamp),
+                reference_rows_reference(rt, np.array([0.3, 0.4]), stamp),
+            )
 
 
 def test_friction_at_a_velocity_is_bit_identical_to_the_array_form():
@@ -155,13 +187,17 @@ def test_friction_at_a_velocity_is_bit_identical_to_the_array_form():
 
 @pytest.mark.parametrize("kernel", KERNEL)
 def test_runtime_commands_agree_with_the_reference_solve_in_closed_loop(kernel):
-    """The node's MPC (1 kHz, 200 Hz solves, friction compensation) on the simulator's plant along
-    a circle-like joint motion: the commands of the fast forms and of _solve_reference agree."""
+    """The node's MPC on the simulator's plant along a circle-like joint motion.
+
+    1 kHz, 200 Hz solves, friction compensation: the commands of the fast forms and of
+    _solve_reference agree.
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     def run(rt):
         plant = PantographPlant(PlantConfig(), dt=1e-3)
-        ref = lambda t: np.stack([0.1 + 0.13 * np.cos(1.25 * t), -0.1 + 0.13 * np.sin(1.25 * t)], -1)  # noqa: E731
+        ref = lambda t: np.stack(  # noqa: E731
+            [0.1 + 0.13 * np.cos(1.25 * t), -0.1 + 0.13 * np.sin(1.25 * t)], -1)
         plant.reset(tuple(ref(1.5)))
         rt.reset(plant.measure())
         written, cmd, out = np.zeros(2), np.zeros(2), []
@@ -174,14 +210,30 @@ def test_runtime_commands_agree_with_the_reference_solve_in_closed_loop(kernel):
             written = cmd
             if k % rt.decimation == 0:
                 rt.set_preview(grid, ref(t - 1e-3 + grid), stamp=k * 1e-3 - 1e-3)
-            cmd = np.array(rt.compute(ref(t - 1e-3), (0, 0), (0, 0), y, (0, 0), stamp=k * 1e-3, applied_voltage=written))
+            cmd = np.array(
+                rt.compute(
+                    ref(t - 1e-3),
+                    (0, 0),
+                    (0, 0),
+                    y,
+                    (0, 0),
+                    stamp=k * 1e-3,
+                    applied_voltage=written,
+                )
+            )
             out.append(cmd)
         return np.array(out)
 
-    # encoder_resolution 0: with the estimator's reading band the estimate runs on the model between
-    # counts, and the loop then grows a rounding difference of the two forms at the friction band's
-    # rate (measured: 1e-14 V at tick 5, 1e-9 V at tick 415), which says nothing about the forms
-    params = {"input_rate_weight": 0.5, "velocity_weight": 30.0, "time_budget": 10.0, "encoder_resolution": 0.0}
+    # encoder_resolution 0: with the estimator's reading band the estimate runs on the model
+    # between counts, and the loop then grows a rounding difference of the two forms at the
+    # friction band's rate (measured: 1e-14 V at tick 5, 1e-9 V at tick 415), which says nothing
+    # about the forms
+    params = {
+        "input_rate_weight": 0.5,
+        "velocity_weight": 30.0,
+        "time_budget": 10.0,
+        "encoder_resolution": 0.0,
+    }
     fast = MpcRuntime([ServoModel(), ServoModel()], 1000.0, None, 10.0, dict(params))
     fast.mpc = MpcController(fast.config, compiled=kernel)
     slow = MpcRuntime([ServoModel(), ServoModel()], 1000.0, None, 10.0, dict(params))

@@ -1,7 +1,9 @@
-"""Tests of the MPC as the node's controller (pantograph_control.mpc_runtime): preview timing,
-friction compensation, LQ fallback; issue 6, report 7. Closed loops use the node's timing: the
+"""Tests of the MPC as the node's controller (pantograph_control.mpc_runtime; report 7).
+
+Preview timing, friction compensation, LQ fallback. Closed loops use the node's timing: the
 command answering tick k acts from tick k+1, the reference and preview are stamped one tick before
-the estimate they are used with (measured in the lockstep stack)."""
+the estimate they are used with (measured in the lockstep stack).
+"""
 
 from __future__ import annotations
 
@@ -21,11 +23,12 @@ RATE = 1000.0
 DT = 1.0 / RATE
 PREVIEW = 0.005 * np.arange(1, 21)  # reference/preview points [s from its stamp] (ik node)
 CENTER = (0.1, -0.1)  # rad
-AMPLITUDE, OMEGA = 0.13, 1.25  # the 2 cm circle's joint motion: +-7.5 deg, 1.25 rad/s (0.16 rad/s peak)
+# the 2 cm circle's joint motion: +-7.5 deg, 1.25 rad/s (0.16 rad/s peak)
+AMPLITUDE, OMEGA = 0.13, 1.25
 
 
 def runtime(**params) -> MpcRuntime:
-    """The node's MPC (1 kHz driver, 200 Hz MPC) without wall-clock fallbacks (deterministic)."""
+    """Return the node's MPC (1 kHz driver, 200 Hz MPC) without wall-clock fallbacks."""
     rt = MpcRuntime([ServoModel(), ServoModel()], RATE, 200.0, 10.0, params)
     rt.config = replace(rt.config, time_budget_s=10.0)
     rt.mpc = MpcController(rt.config)
@@ -35,12 +38,16 @@ def runtime(**params) -> MpcRuntime:
 def circle_joints(t):
     """Joint references of a circle-like motion (each joint reverses once per half period)."""
     t = np.asarray(t, dtype=float)
-    return np.stack([CENTER[0] + AMPLITUDE * np.cos(OMEGA * t), CENTER[1] + AMPLITUDE * np.sin(OMEGA * t)], -1)
+    return np.stack(
+        [CENTER[0] + AMPLITUDE * np.cos(OMEGA * t), CENTER[1] + AMPLITUDE * np.sin(OMEGA * t)], -1
+    )
 
 
 def closed_loop(rt: MpcRuntime, plant_config, t0=1.5, seconds=3.0, preview=True):
-    """Run ``rt`` on a pantograph_sim plant at 1 kHz along circle_joints from t0; returns
-    (t, true angles, references at t) with the plant starting at rest on the reference."""
+    """Run ``rt`` on a pantograph_sim plant at 1 kHz along circle_joints from t0.
+
+    Return (t, true angles, references at t) with the plant starting at rest on the reference.
+    """
     from pantograph_sim.plant import PantographPlant
 
     plant = PantographPlant(plant_config, dt=DT)
@@ -68,7 +75,9 @@ def linear_plant():
     from pantograph_sim.plant import MotorParameters, PlantConfig
 
     motor = MotorParameters(dead_zone=0.0)  # 4.3 model with the 10 ms delay, no friction
-    return PlantConfig(motor_a=motor, motor_b=motor, quantise=False, configuration_dependent_tau=False)
+    return PlantConfig(
+        motor_a=motor, motor_b=motor, quantise=False, configuration_dependent_tau=False
+    )
 
 
 # --------------------------------------------------------------------------- friction curve
@@ -79,7 +88,9 @@ def test_friction_curve_is_the_stribeck_dead_zone_and_odd():
     np.testing.assert_allclose(f.voltage(w), expected, atol=1e-12)
     np.testing.assert_allclose(f.voltage(-w), -expected, atol=1e-12)
     coulomb = FrictionCompensation(coulomb_v=0.05)
-    assert coulomb.voltage(1.0) == pytest.approx(0.05) and coulomb.voltage(-1.0) == pytest.approx(-0.05)
+    assert coulomb.voltage(1.0) == pytest.approx(0.05) and coulomb.voltage(-1.0) == pytest.approx(
+        -0.05
+    )
     assert not FrictionCompensation(static_v=0.0).enabled
 
 
@@ -116,7 +127,9 @@ def test_preview_is_read_at_its_age():
     # the MPC plans from the state predicted at t_k + c + d (one tick until the command is applied,
     # the 10 ms plant delay): row i is the reference at that instant + (i + 1) Ts
     lead = DT + 0.01
-    np.testing.assert_allclose(rows, (DT + lead + rt.config.Ts * np.arange(1, 21))[:, None] * slope, atol=1e-12)
+    np.testing.assert_allclose(
+        rows, (DT + lead + rt.config.Ts * np.arange(1, 21))[:, None] * slope, atol=1e-12
+    )
     for _ in range(3):
         rt.compute((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     assert rt.preview_age() == pytest.approx(4 * DT)  # ages a driver period per tick
@@ -129,24 +142,32 @@ def test_preview_is_read_at_its_age():
 
 
 def test_aligned_preview_removes_the_tracking_lag_on_the_linear_plant():
-    """The reference of the previous tick read as if fresh lags by one driver period (report 7.2.2's
-    circle: 0.024 mm RMS); read at its age, the linear plant follows to within microradians."""
+    """The reference of the previous tick read as if fresh lags by one driver period.
+
+    Report 7.2.2's circle: 0.024 mm RMS; read at its age, the linear plant follows to within
+    microradians.
+    """
     errors = {}
     for delay in (0.0, DT):
-        t, true, ref = closed_loop(runtime(preview_delay=delay, friction_static=0.0), linear_plant(), seconds=1.5)
+        t, true, ref = closed_loop(
+            runtime(preview_delay=delay, friction_static=0.0), linear_plant(), seconds=1.5
+        )
         late = t >= t[0] + 0.5
         errors[delay] = float(np.sqrt(np.mean((true[late] - ref[late]) ** 2)))
-    lag = AMPLITUDE * OMEGA * DT / math.sqrt(2.0)  # RMS of a 1 ms lag along the sinusoids, per joint
+    lag = AMPLITUDE * OMEGA * DT / math.sqrt(2.0)  # RMS of a 1 ms lag along the sinusoids
     assert errors[0.0] == pytest.approx(lag, rel=0.3)
     assert errors[DT] < 0.05 * errors[0.0]
 
 
 # --------------------------------------------------------------------------- friction compensation
 def test_friction_compensation_removes_the_stick_slip_at_velocity_reversals():
-    """pantograph_sim plant (dead zone / Stribeck friction, 10 ms delay, 4096-count encoder, tau
+    """Friction compensation at the predicted velocity cuts the error at the reversals.
+
+    pantograph_sim plant (dead zone / Stribeck friction, 10 ms delay, 4096-count encoder, tau
     varying with the pose): each joint reverses twice in the window; compensating the friction at
     the predicted velocity cuts the error (stick-slip of 0.1-0.2 deg without; measured RMS 0.055
-    -> 0.034 deg, max 0.22 -> 0.16 deg)."""
+    -> 0.034 deg, max 0.22 -> 0.16 deg).
+    """
     from pantograph_sim.plant import PlantConfig
 
     stats = {}
@@ -154,7 +175,9 @@ def test_friction_compensation_removes_the_stick_slip_at_velocity_reversals():
         # the stiff weights this was measured with (r_rate 0.05, q 3e4 / 3): the default r_rate
         # 1 smooths the stick-slip itself, which leaves less for the compensation to remove
         rt = runtime(friction_static=static)
-        rt.config = replace(rt.config, r_rate=(0.05, 0.05), q_position=(3e4, 3e4), q_velocity=(3.0, 3.0))
+        rt.config = replace(
+            rt.config, r_rate=(0.05, 0.05), q_position=(3e4, 3e4), q_velocity=(3.0, 3.0)
+        )
         rt.mpc = MpcController(rt.config)
         t, true, ref = closed_loop(rt, PlantConfig(), seconds=5.2)
         late = t >= t[0] + 0.5
@@ -186,8 +209,11 @@ def test_models_see_the_command_without_the_friction_compensation():
 
 # --------------------------------------------------------------------------- fallback
 def test_fallback_is_the_lq_law_along_the_preview():
-    """Every solve over budget: each tick is answered by the delay-aware LQ law with the preview's
-    feed-forward, which still follows the circle (the constant-reference LQ lags it)."""
+    """Every solve over budget: each tick is answered by the delay-aware LQ law.
+
+    With the preview's feed-forward it still follows the circle (the constant-reference LQ lags
+    it).
+    """
     rt = runtime(friction_static=0.0)
     rt.config = replace(rt.config, time_budget_s=1e-9)
     rt.mpc = MpcController(rt.config)
@@ -204,7 +230,11 @@ def test_lq_tracking_command_matches_the_unconstrained_mpc_on_a_steady_ramp():
 
     cfg = MpcConfig(time_budget_s=10.0, position_lower=(None, None), position_upper=(None, None))
     mpc = MpcController(cfg)
-    model = JointModel(1.53, 0.0439, 0.0).delayed(cfg.Ts, cfg.computation_delay_s + 0.01).delay_states(min_buffer=1)
+    model = (
+        JointModel(1.53, 0.0439, 0.0)
+        .delayed(cfg.Ts, cfg.computation_delay_s + 0.01)
+        .delay_states(min_buffer=1)
+    )
     z = np.zeros((2, model.nz))
     u_prev = np.zeros(2)
     w = np.array([0.1, -0.05])
@@ -235,9 +265,12 @@ def test_corner_error_takes_the_largest_error_near_a_corner():
 
 # --------------------------------------------------------------------------- late commands
 def late_step(latency: int, feed_applied: bool, seconds: float = 0.6):
-    """23.65 deg step of joint A on the pantograph_sim plant, the command answering tick k applied
-    only at tick k + 1 + ``latency``; the MPC is told the voltage applied at each tick (joint_states
-    ``effort``) or not. Returns the step metrics of joint A (true angle)."""
+    """Run a 23.65 deg step of joint A on the pantograph_sim plant with late commands.
+
+    The command answering tick k is applied only at tick k + 1 + ``latency``; the MPC is told the
+    voltage applied at each tick (joint_states ``effort``) or not. Return the step metrics of
+    joint A (true angle).
+    """
     from pantograph_control.metrics import step_metrics
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
@@ -259,24 +292,32 @@ def late_step(latency: int, feed_applied: bool, seconds: float = 0.6):
         return rt.compute(target, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=k * DT, **extra)
 
     run_loop(plant, law, int(round(seconds / DT)), actuate=late)
-    return step_metrics(np.arange(len(angle)) * DT, np.array(angle), target[0], initial=0.0, t_step=0.0)
+    return step_metrics(
+        np.arange(len(angle)) * DT, np.array(angle), target[0], initial=0.0, t_step=0.0
+    )
 
 
 def test_the_applied_voltage_keeps_the_mpc_accurate_when_commands_are_late():
-    """With every command two ticks late, the MPC that plans from the voltages really applied
-    (measured: 1 % settling 116 ms, 0.7 % overshoot, within 10 ms of on time: 106 ms, 0.5 %) beats
-    the one that takes its own commands as applied on time (162 ms, 2.5 %)."""
+    """With every command two ticks late, planning from the applied voltages wins.
+
+    The MPC that plans from the voltages really applied (measured: 1 % settling 116 ms, 0.7 %
+    overshoot, within 10 ms of on time: 106 ms, 0.5 %) beats the one that takes its own commands
+    as applied on time (162 ms, 2.5 %).
+    """
     on_time = late_step(0, True)
     fed = late_step(2, True)
     blind = late_step(2, False)
-    assert fed.settling_time <= on_time.settling_time + 0.01 + 1e-9  # settling times are whole ticks
+    # settling times are whole ticks
+    assert fed.settling_time <= on_time.settling_time + 0.01 + 1e-9
     assert fed.overshoot <= 1.5
     assert blind.settling_time >= fed.settling_time + 0.03
     assert blind.overshoot >= 1.5 * fed.overshoot
     assert abs(math.degrees(fed.steady_state_error)) <= 0.1
 
 
-@pytest.mark.parametrize("rate, mpc_rate", [(1000.0, 200.0), (500.0, 250.0), (250.0, 250.0), (2000.0, 200.0)])
+@pytest.mark.parametrize(
+    "rate, mpc_rate", [(1000.0, 200.0), (500.0, 250.0), (250.0, 250.0), (2000.0, 200.0)]
+)
 def test_the_default_mpc_rate_divides_the_loop_rate(rate, mpc_rate):
     from pantograph_control.mpc_runtime import default_mpc_rate
 
@@ -298,7 +339,9 @@ def test_a_reading_corrects_the_estimate_only_by_its_distance_outside_the_count(
     np.testing.assert_array_equal(est.state, np.zeros((2, 2)))
     np.testing.assert_array_equal(est.disturbance, np.zeros(2))
     est.correct((1.0 * q, -1.0 * q))  # half a count beyond: corrected as a reading of q / 2
-    white = AppliedVoltageEstimator(tick_config(1.53, 0.0439, 0.01, DT, q), tick=DT, resolution=0.0)
+    white = AppliedVoltageEstimator(
+        tick_config(1.53, 0.0439, 0.01, DT, q), tick=DT, resolution=0.0
+    )
     white.reset((0.0, 0.0))
     white.correct((0.5 * q, -0.5 * q))
     np.testing.assert_allclose(est.state, white.state, rtol=0, atol=1e-15)
@@ -310,9 +353,12 @@ def test_a_reading_corrects_the_estimate_only_by_its_distance_outside_the_count(
 
 
 def test_the_count_band_quiets_the_command_along_the_circle():
-    """The pantograph_sim plant (4096-count encoder, friction, pose-dependent tau) along
+    """A reading taken as a band of one count quiets the command along the circle.
+
+    The pantograph_sim plant (4096-count encoder, friction, pose-dependent tau) along
     circle_joints with the shipped weights: the estimator that takes a reading as a band of one
-    count, against the same estimator taking it as the angle."""
+    count, against the same estimator taking it as the angle.
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     def circle(**params):
@@ -345,12 +391,15 @@ def test_the_count_band_quiets_the_command_along_the_circle():
 
 
 def test_the_count_band_stays_quiet_on_late_real_time_ticks():
-    """The circle of test_the_count_band_quiets_the_command_along_the_circle with the real-time
+    """The count band's circle with the real-time driver's timing.
+
+    The circle of test_the_count_band_quiets_the_command_along_the_circle with the real-time
     driver's timing: 30 % of the ticks late by up to 0.95 of a period (stamped when they ran), the
     plant advanced by the periods due since the first tick, at least one per tick
     (driver_node._periods_due). Counted as the driver counts them, the ticks keep the estimator on
     the plant: the command and the error stay near the punctual loop's (rounding the differences of
-    the stamps instead measured 38.5 against 21.9 V/s and twice the error)."""
+    the stamps instead measured 38.5 against 21.9 V/s and twice the error).
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     def circle(late):
@@ -389,15 +438,20 @@ def test_the_count_band_stays_quiet_on_late_real_time_ticks():
 @pytest.mark.parametrize("stamps_ms, periods", [
     ((0.0, 1.0, 2.0, 3.0), (1, 1, 1)),
     ((0.0, 1.4, 2.45, 3.05, 4.0), (1, 1, 1, 1)),  # late by < half a period: one period each
-    ((0.0, 1.6, 3.4, 4.0), (2, 1, 1)),  # late by more: the driver rounds its periods up, then 1 each
+    # late by more: the driver rounds its periods up, then 1 each
+    ((0.0, 1.6, 3.4, 4.0), (2, 1, 1)),
     ((0.0, 3.2, 4.1, 6.0), (3, 1, 2)),  # missed ticks
     ((0.0, 1.0, 0.5), (1, 1)),  # before the last: still one period (a new grid)
     ((0.0, 1.0, 1000.0), (1, 100)),  # a gap beyond MAX_TICK_GAP
 ])
 def test_late_stamps_count_the_periods_as_the_driver_does(stamps_ms, periods):
-    """The real-time driver advances its plant by the periods due from its first tick, at least one
+    """The MPC counts the driver's ticks from the stamps as the real-time driver does.
+
+    The real-time driver advances its plant by the periods due from its first tick, at least one
     per tick (driver_node._periods_due); the MPC counts them the same way from the stamps, not by
-    rounding the difference of two stamps (1.6 then 3.4 ms would be 2 + 2 against the plant's 2 + 1)."""
+    rounding the difference of two stamps (1.6 then 3.4 ms would be 2 + 2 against the plant's
+    2 + 1).
+    """
     rt = runtime()
     assert rt._ticks_since(stamps_ms[0] * 1e-3) == 1
     assert tuple(rt._ticks_since(s * 1e-3) for s in stamps_ms[1:]) == periods
