@@ -282,16 +282,9 @@ class MpcController:
             status = (
                 f"time budget exceeded ({elapsed * 1e3:.3f} ms > {cfg.time_budget_s * 1e3:.3f} ms)"
             )
-        return MpcResult(
-            u=u_out,
-            success=success,
-            status=status,
-            solve_time_s=elapsed,
-            u_sequence=u_seq,
-            predicted_position=pred_pos,
-            predicted_velocity=pred_vel,
-            slack=slack,
-        )
+        return MpcResult(u=u_out, success=success, status=status, solve_time_s=elapsed,
+                         u_sequence=u_seq, predicted_position=pred_pos,
+                         predicted_velocity=pred_vel, slack=slack)
 
     def _prepare(self, x0_estimate, u_prev, reference_preview, reference_velocity, u_history,
                  input_disturbance_v):

@@ -53,6 +53,18 @@ def _pair(name: str, value: Any, *, allow_none: bool = False) -> tuple:
     return tuple(out)
 
 
+def _finite(name: str, v: Any, *, positive: bool) -> float:
+    """Return ``v`` as a float if it is a finite number > 0 (``positive``) or >= 0.
+
+    ValueError otherwise.
+    """
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or (
+            v <= 0 if positive else v < 0):
+        bound = ">" if positive else ">="
+        raise ValueError(f"{name} must be a finite number {bound} 0, got {v!r}")
+    return float(v)
+
+
 @dataclass(frozen=True)
 class MpcConfig:
     """MPC configuration (SI units). Scalars apply to both joints; pairs are (joint A, joint B).
@@ -106,15 +118,7 @@ class MpcConfig:
             raise ValueError(f"N must be >= 2, got {self.N}")
         set_("N", int(self.N))
         for name in ("Ts", "clamp"):
-            v = getattr(self, name)
-            if (
-                not isinstance(v, (int, float))
-                or isinstance(v, bool)
-                or not math.isfinite(v)
-                or v <= 0
-            ):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-            set_(name, float(v))
+            set_(name, _finite(name, getattr(self, name), positive=True))
         for name in ("gain", "tau"):
             vals = _pair(name, getattr(self, name))
             if any(v <= 0 for v in vals):
@@ -127,9 +131,7 @@ class MpcConfig:
         c = self.computation_delay_s
         if c is None:
             c = self.Ts
-        if not isinstance(c, (int, float)) or isinstance(c, bool) or not math.isfinite(c) or c < 0:
-            raise ValueError(f"computation_delay_s must be a finite number >= 0, got {c!r}")
-        set_("computation_delay_s", float(c))
+        set_("computation_delay_s", _finite("computation_delay_s", c, positive=False))
         for name in ("q_position", "q_velocity", "r_input", "r_rate"):
             vals = _pair(name, getattr(self, name))
             if any(v < 0 for v in vals):
@@ -153,15 +155,7 @@ class MpcConfig:
         set_("position_lower", lo)
         set_("position_upper", hi)
         for name in ("slack_linear", "slack_quadratic"):
-            v = getattr(self, name)
-            if (
-                not isinstance(v, (int, float))
-                or isinstance(v, bool)
-                or not math.isfinite(v)
-                or v < 0
-            ):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-            set_(name, float(v))
+            set_(name, _finite(name, getattr(self, name), positive=False))
         if self.slack_quadratic <= 0:
             raise ValueError("slack_quadratic must be > 0 (keeps the QP strictly convex for the"
                              " dense active-set solvers)")
@@ -177,20 +171,9 @@ class MpcConfig:
         if not isinstance(tb, (int, float)) or isinstance(tb, bool) or not (tb > 0):
             raise ValueError(f"time_budget_s must be > 0 (or None for Ts), got {tb!r}")
         set_("time_budget_s", float(tb))
-        for name in (
-            "deadzone_compensation_v",
-            "deadzone_error_threshold_rad",
-            "rest_velocity_rad_s",
-        ):
-            v = getattr(self, name)
-            if (
-                not isinstance(v, (int, float))
-                or isinstance(v, bool)
-                or not math.isfinite(v)
-                or v < 0
-            ):
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-            set_(name, float(v))
+        for name in ("deadzone_compensation_v", "deadzone_error_threshold_rad",
+                     "rest_velocity_rad_s"):
+            set_(name, _finite(name, getattr(self, name), positive=False))
         if self.deadzone_compensation_v >= self.clamp:
             raise ValueError(f"deadzone_compensation_v must be < clamp ({self.clamp} V)")
         for name in ("split_joints", "warm_start", "explicit_unconstrained"):
