@@ -4,7 +4,7 @@ registered in ``setup.py`` like any other package's.
 
 Each plugin's parameters are its schema in ``parameters/<name>.yaml`` (generate_parameter_library
 format); :meth:`design` turns their values into the design keys of the pure-core builders
-(:mod:`pantograph_control.controllers`, :mod:`pantograph_control.mpc_runtime`), and
+(:mod:`pantograph_control.law_factories`, :mod:`pantograph_control.mpc_runtime`), and
 :meth:`configure` builds the law for the loop (models, rate, voltage limit, observer). Designs that
 depend on the observer (report 6.1-6.3) have one parameter per observer, named by it
 (``place.kalman.poles``, ``lq.luenberger.r``).
@@ -14,7 +14,7 @@ from __future__ import annotations
 from importlib import resources
 from typing import Any, Mapping
 
-from . import controllers
+from . import controller_defaults, law_factories
 from .plugins import ControllerPlugin, ObserverPlugin
 
 
@@ -33,7 +33,7 @@ class _LinearPlugin(ControllerPlugin):
     """P, PV, state feedback: the node's common options (voltage limit, dead-zone compensation,
     feed-forward) are passed to the builder with the design."""
 
-    builder = staticmethod(controllers.build_p)
+    builder = staticmethod(law_factories.build_p)
     law = "p"
 
     def __init__(self) -> None:
@@ -63,7 +63,7 @@ class P(_LinearPlugin):
 class PV(_LinearPlugin):
     """Position-velocity control (report 5.2), from the specification or from given gains."""
 
-    builder = staticmethod(controllers.build_pv)
+    builder = staticmethod(law_factories.build_pv)
     law = "pv"
     design_keys = frozenset({"kp", "kv", "peak_time", "overshoot"})
 
@@ -74,11 +74,11 @@ class PV(_LinearPlugin):
 
 
 class _StateFeedback(_LinearPlugin):
-    builder = staticmethod(controllers.build_state_feedback)
+    builder = staticmethod(law_factories.build_state_feedback)
 
     def loop_options(self, params, loop):
         params.setdefault("reference_mode", "error" if loop.feedforward else "integral")
-        if loop.delay_compensation and (self.law, loop.observer) in controllers.PREDICTED_PAIRS:
+        if loop.delay_compensation and (self.law, loop.observer) in controller_defaults.PREDICTED_PAIRS:
             # the node hands over the state predicted over the dead time and the reference there
             # (configuration.uses_prediction, model.DeadTimePredictor): the law must not lead again
             params.setdefault("feedforward_lead", 0.0)
@@ -145,7 +145,7 @@ class MPC(ControllerPlugin):
 
 
 class _BuiltinObserver(ObserverPlugin):
-    builder = staticmethod(controllers.build_derivative)
+    builder = staticmethod(law_factories.build_derivative)
     keys: tuple[str, ...] = ()
 
     def __init__(self) -> None:
@@ -169,7 +169,7 @@ class Derivative(_BuiltinObserver):
 class Luenberger(_BuiltinObserver):
     """Luenberger observer of the delayed servo model (report 6.2)."""
 
-    builder = staticmethod(controllers.build_luenberger)
+    builder = staticmethod(law_factories.build_luenberger)
     law = "luenberger"
     keys = ("poles",)
     design_keys = frozenset({"poles", "method", "q", "r"})
@@ -178,7 +178,7 @@ class Luenberger(_BuiltinObserver):
 class Kalman(_BuiltinObserver):
     """Steady-state Kalman observer of the delayed servo model (report 6.3)."""
 
-    builder = staticmethod(controllers.build_kalman)
+    builder = staticmethod(law_factories.build_kalman)
     law = "kalman"
     keys = ("q", "r", "band_gain", "band_velocity")
     design_keys = frozenset(keys)

@@ -14,19 +14,16 @@ import numpy as np
 
 from pantograph_common.report import GAIN, TIME_CONSTANT, VOLTAGE_LIMIT_V
 
+from .law_common import positive_number
+
 __all__ = ["DERIVATIVE_SAMPLES", "sine", "sine_amplitude", "square_wave", "window_derivative"]
 
 #: Samples of the approximated derivative of the speed (report 4.2.2: "the last 10 samples").
 DERIVATIVE_SAMPLES = 10
 
+
 def _positive(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return v
+    return positive_number(name, value, bound="finite and > 0")
 
 
 def _time_axis(duration: float, rate: float) -> np.ndarray:

@@ -24,16 +24,16 @@ T_STEP = 0.02
 DURATION = 1.2
 SPEC = math.radians(0.5)
 
-# report's results (simulation / bench) per combination, for the printed table
-REPORT_RESULTS = {
-    ("pv", "derivative"): "settling ~0.2 s (sim); bench final 24.69/24.52 deg, e_ss < 0.5 deg",
-    ("state_feedback_place", "derivative"): "1 % settling ~0.6 s",
-    ("state_feedback_lq", "derivative"): "1 % settling ~0.45 s",
-    ("state_feedback_place", "luenberger"): "1 % settling ~0.4 s, small oscillations",
-    ("state_feedback_lq", "luenberger"): "1 % settling ~0.4 s, no oscillation",
-    ("state_feedback_place", "kalman"): "1 % settling ~0.4 s",
-    ("state_feedback_lq", "kalman"): "1 % settling ~0.4 s, smoothest",
-}
+# report's results (simulation / bench) per combination, in COMBINATIONS' order, for the table
+REPORT_RESULTS = dict(zip(COMBINATIONS, (
+    "settling ~0.2 s (sim); bench final 24.69/24.52 deg, e_ss < 0.5 deg",  # PV, derivative
+    "1 % settling ~0.6 s",  # derivative: placement, LQ
+    "1 % settling ~0.45 s",
+    "1 % settling ~0.4 s, small oscillations",  # Luenberger: placement, LQ
+    "1 % settling ~0.4 s, no oscillation",
+    "1 % settling ~0.4 s",  # Kalman: placement, LQ
+    "1 % settling ~0.4 s, smoothest",
+), strict=True))
 
 
 def run_loop(controller, observer, ref_fn, duration, plant=None, start=(0.0, 0.0), on_tick=None):
