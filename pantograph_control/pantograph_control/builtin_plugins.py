@@ -19,19 +19,22 @@ from .plugins import ControllerPlugin, ObserverPlugin
 
 
 def _schema_text(name: str) -> str:
-    return resources.files(__package__).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
+    return resources.files(__package__).joinpath("parameters",
+                                                 f"{name}.yaml").read_text(encoding="utf-8")
 
 
 #: Design keys ``controller/configure`` accepts per controller (its parameters' and the builders'
 #: other options: given gains, anti-windup, friction compensation, ...).
 _STATE_FEEDBACK_KEYS = {"kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband",
                         "integrator_deadband_tracking", "feedforward_lead",
-                        "friction_static", "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing"}
+                        "friction_static", "friction_coulomb", "friction_stribeck_velocity",
+                        "friction_smoothing"}
 
 
 class _LinearPlugin(ControllerPlugin):
     """P, PV, state feedback: the node's common options (voltage limit, dead-zone compensation,
-    feed-forward) are passed to the builder with the design."""
+    feed-forward) are passed to the builder with the design.
+    """
 
     builder = staticmethod(law_factories.build_p)
     law = "p"
@@ -78,7 +81,8 @@ class _StateFeedback(_LinearPlugin):
 
     def loop_options(self, params, loop):
         params.setdefault("reference_mode", "error" if loop.feedforward else "integral")
-        if loop.delay_compensation and (self.law, loop.observer) in controller_defaults.PREDICTED_PAIRS:
+        if loop.delay_compensation and (self.law,
+                                        loop.observer) in controller_defaults.PREDICTED_PAIRS:
             # the node hands over the state predicted over the dead time and the reference there
             # (configuration.uses_prediction, model.DeadTimePredictor): the law must not lead again
             params.setdefault("feedforward_lead", 0.0)
@@ -112,11 +116,15 @@ class StateFeedbackLQ(_StateFeedback):
 
 class MPC(ControllerPlugin):
     """Model predictive control (report 7.2) with its offset-free estimator and friction
-    feed-forward (:class:`~pantograph_control.mpc_runtime.MpcRuntime`)."""
+    feed-forward (:class:`~pantograph_control.mpc_runtime.MpcRuntime`).
+    """
 
-    design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight", "velocity_weight",
-                             "soft_weight", "output_min", "output_max", "dead_zone_compensation", "friction_static",
-                             "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing", "preview_delay",
+    design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight",
+                             "velocity_weight",
+                             "soft_weight", "output_min", "output_max", "dead_zone_compensation",
+                             "friction_static",
+                             "friction_coulomb", "friction_stribeck_velocity",
+                             "friction_smoothing", "preview_delay",
                              "encoder_resolution", "time_budget"})
     #: parameters whose 0 leaves the runtime's own choice (the MPC period)
     _ZERO_FOLLOWS = ("time_budget",)
@@ -125,8 +133,10 @@ class MPC(ControllerPlugin):
         self.parameters = _schema_text("mpc")
 
     def design(self, values, loop):
-        out = {k: v for k, v in values.items() if k not in ("period", "soft_bounds", "output_min", "output_max")}
-        if "period" in values:  # the solve rate: the loop rate over the whole ticks nearest the period
+        out = {k: v for k, v in values.items() if k not in ("period", "soft_bounds", "output_min",
+                                                            "output_max")}
+        # the solve rate: the loop rate over the whole ticks nearest the period
+        if "period" in values:
             out["rate"] = loop.rate / max(1, round(loop.rate * values["period"]))
         for key in self._ZERO_FOLLOWS:
             if out.get(key) == 0:

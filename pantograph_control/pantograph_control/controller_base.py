@@ -66,7 +66,8 @@ def _gain2(name: str, value: Any) -> np.ndarray:
         return _vec2(name, value)
     except (TypeError, ValueError) as exc:
         msg = str(exc)
-        raise DesignError(msg if msg.startswith(name) else f"{name} must be a number or two numbers "
+        raise DesignError(msg if msg.startswith(name)
+                          else f"{name} must be a number or two numbers "
                           f"(joint A, joint B), got {value!r}") from None
 
 
@@ -81,7 +82,8 @@ _INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     """A read-only copy: the per-tick code works on float copies of the gains made at
-    construction, so an in-place change of the array would be silently ignored; refuse it."""
+    construction, so an in-place change of the array would be silently ignored; refuse it.
+    """
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
@@ -109,8 +111,10 @@ class _Base:
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None, *,
                  voltage_limit: float = report.VOLTAGE_LIMIT_V, feedforward: bool = False,
                  dead_zone: float = 0.0, dead_zone_threshold: float = math.radians(0.1),
-                 bumpless_time_constant: float = 0.05, feedforward_lead: float | Sequence[float] = 0.0,
-                 friction: FrictionCompensation | None = None, compiled: bool | None = None) -> None:
+                 bumpless_time_constant: float = 0.05,
+                 feedforward_lead: float | Sequence[float] = 0.0,
+                 friction: FrictionCompensation | None = None,
+                 compiled: bool | None = None) -> None:
         self._compiled_wanted = compiled  # attached by the subclass once its gains are set
         self.ts = _num("ts", ts, 0.0, lo_open=True)
         ma, mb = as_joint_models(model)
@@ -127,7 +131,8 @@ class _Base:
         self._lead = _floats(self.feedforward_lead)
         if friction is not None and not isinstance(friction, FrictionCompensation):
             raise DesignError(f"friction must be a FrictionCompensation or None, got {friction!r}")
-        self.friction = friction if (friction is not None and friction.enabled and self.feedforward) else None
+        self.friction = friction if (friction is not None and friction.enabled
+                                     and self.feedforward) else None
         self.friction_voltage = np.zeros(2)  # friction feed-forward of the last call (V)
         self.dead_zone = _num("dead_zone", dead_zone, 0.0)
         if self.dead_zone >= self.voltage_limit:
@@ -143,7 +148,8 @@ class _Base:
         self._pending: tuple[float, float] | None = None
         self._offset_on = False
         self._row = np.zeros(2)  # scratch of the slow input path
-        self._moving = (False, False)  # per joint: the reference of the last call moves (velocity or acceleration)
+        # per joint: the reference of the last call moves (velocity or acceleration)
+        self._moving = (False, False)
 
     # -- compiled kernel (_ccore.c: the same arithmetic on the gains computed here, bit for bit)
     @property
@@ -155,15 +161,19 @@ class _Base:
         if _want_compiled(self._compiled_wanted):
             law, coefficients = self._core_law()
             fr = self.friction
-            friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
-            base = (self.ts, self._gk, self._tau, self._lead, self.feedforward, friction, self.dead_zone,
-                    self.dead_zone_threshold, self._decay, self.voltage_limit, TRACKING_DIRECTION_SMOOTHING)
+            friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity,
+                                                fr.smoothing_velocity)
+            base = (self.ts, self._gk, self._tau, self._lead, self.feedforward, friction,
+                    self.dead_zone,
+                    self.dead_zone_threshold, self._decay, self.voltage_limit,
+                    TRACKING_DIRECTION_SMOOTHING)
             integrator = getattr(self, "integrator", None)
             arrays = (self.error, self.unsaturated, self.saturated, self._u, self.friction_voltage,
                       np.zeros(2) if integrator is None else integrator)
             self._core = _ccore.ControllerCore(self, law, base, coefficients, arrays)
             self._core_push()
-            self.compute = self._core.compute  # instance attribute: the per-tick call goes straight to C
+            # instance attribute: the per-tick call goes straight to C
+            self.compute = self._core.compute
 
     def _core_law(self) -> tuple[str, tuple]:
         raise NotImplementedError
@@ -188,7 +198,8 @@ class _Base:
 
     def _compute_reference(self, *args: Any) -> np.ndarray:
         """The kernel's slow path (unusual or non-finite inputs): the Python reference on the
-        kernel's state, which is handed back afterwards (also when the reference raises)."""
+        kernel's state, which is handed back afterwards (also when the reference raises).
+        """
         self._core_pull()
         try:
             return type(self).compute(self, *args)
@@ -232,9 +243,11 @@ class _Base:
     def _reset_extra(self) -> None:
         pass
 
-    def feedforward_voltage(self, ref_velocity: np.ndarray, ref_acceleration: np.ndarray) -> np.ndarray:
+    def feedforward_voltage(self, ref_velocity: np.ndarray,
+                            ref_acceleration: np.ndarray) -> np.ndarray:
         """u_ff = (tau acc + vel) / K (V), the inverse of K/(s (tau s + 1)) (new array)."""
-        return (self.tau * np.asarray(ref_acceleration, float) + np.asarray(ref_velocity, float)) / self.gain_k
+        return (self.tau * np.asarray(ref_acceleration, float) + np.asarray(ref_velocity,
+                                                                            float)) / self.gain_k
 
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],
@@ -254,11 +267,12 @@ class _Base:
             u1 += (tau[1] * ra1 + w1) / gk[1]
             fr = self.friction
             if fr is not None:
-                # friction where the joint will be then: the estimated velocity carried over the lead
-                # with the reference's acceleration (not the reference velocity: a joint that sticks
-                # does not move at it, and the friction's falling branch is negative damping). While
-                # the reference moves, in the direction it moves (w0, w1 above: its velocity then),
-                # the full static friction when the joint is at rest (break-away at reversals)
+                # friction where the joint will be then: the estimated velocity carried over the
+                # lead with the reference's acceleration (not the reference velocity: a joint that
+                # sticks does not move at it, and the friction's falling branch is negative
+                # damping). While the reference moves, in the direction it moves (w0, w1 above: its
+                # velocity then), the full static friction when the joint is at rest (break-away at
+                # reversals)
                 q0 = v0 + ra0 * lead[0]
                 q1 = v1 + ra1 * lead[1]
                 sm = TRACKING_DIRECTION_SMOOTHING

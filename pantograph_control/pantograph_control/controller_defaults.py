@@ -41,10 +41,11 @@ STICTION_DEFAULTS: dict[str, float] = {
 #: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
 #: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
 #: error last fell below it, a stale offset the position error then balances (1-2 mrad on the 2 cm
-#: circle). Luenberger: integrated in full. Kalman: the deadband kept (with the report's single gain
-#: its estimate runs ahead of a joint stuck in the friction, and integrating that error made the
-#: circle worse); derivative: kept (no friction compensation there, not measured).
-TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0, "kalman": None}
+#: circle). Luenberger: integrated in full. Kalman: the deadband kept (with the report's single
+#: gain its estimate runs ahead of a joint stuck in the friction, and integrating that error made
+#: the circle worse); derivative: kept (no friction compensation there, not measured).
+TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0,
+                                                         "kalman": None}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
 #: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
 #: (0.2 rad/s^2) 25 ms.
@@ -53,32 +54,39 @@ TRACKING_DIRECTION_SMOOTHING = 0.005
 OBSERVER_DEAD_ZONE = report.DEAD_ZONE_V
 #: Friction the model-based observers' prediction takes off the applied voltage by default: the
 #: simulator's curve (report 4.2.5: 0.25 V at rest, falling to 0 at 0.1 rad/s), and a joint below
-#: ``stiction_velocity`` with a drive inside the dead zone is held (see observers._ModelBased._inputs).
-OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE, "friction_stribeck_velocity": report.STRIBECK_VELOCITY,
+#: ``stiction_velocity`` with a drive inside the dead zone is held (see
+#: observer_base._ModelBased._inputs).
+OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE,
+                                       "friction_stribeck_velocity": report.STRIBECK_VELOCITY,
                                        "stiction_velocity": 0.02}
-#: The Kalman observer's second gain on the friction's Stribeck branch (observers.KalmanObserver
-#: ``band_gain``) by default: with the report's single gain (poles near -22.6 rad/s) the friction-aware
-#: prediction's error grows on that branch (+64 rad/s) and the estimate ran up to 8 mrad and 0.3 rad/s
-#: ahead of a joint stuck at the 2 cm circle's velocity reversals (Kalman + LQ 1.34 mm RMS, the
-#: friction feed-forward, which reads the estimated speed, then too small to break the joint away).
+#: The Kalman observer's second gain on the friction's Stribeck branch (kalman_observer.KalmanObserver
+#: ``band_gain``) by default: with the report's single gain (poles near -22.6 rad/s) the
+#: friction-aware prediction's error grows on that branch (+64 rad/s) and the estimate ran up to 8
+#: mrad and 0.3 rad/s ahead of a joint stuck at the 2 cm circle's velocity reversals (Kalman + LQ
+#: 1.34 mm RMS, the friction feed-forward, which reads the estimated speed, then too small to break
+#: the joint away).
 KALMAN_BAND_GAIN = True
-#: The state-feedback law + observer pairs that act on the state predicted over the loop's dead time
-#: (the controller node's model.DeadTimePredictor, ``delay_compensation``; configuration.uses_prediction).
-#: Not LQ + Luenberger: its design keeps PM 38 deg and 18 ms of extra delay margin without it (the
-#: shipped Luenberger + placement: 50 deg and 16 ms with it), and on the 2 cm circle the predictor,
-#: a linear model fed with the voltage less the friction feed-forward, runs ahead of a joint that
-#: sticks at the reversals (0.32 mm RMS with it, 0.15 mm without, pure core). Not Kalman: see
-#: configuration.uses_prediction.
+#: The state-feedback law + observer pairs that act on the state predicted over the loop's dead
+#: time (the controller node's model.DeadTimePredictor, ``delay_compensation``;
+#: configuration.uses_prediction). Not LQ + Luenberger: its design keeps PM 38 deg and 18 ms of
+#: extra delay margin without it (the shipped Luenberger + placement: 50 deg and 16 ms with it),
+#: and on the 2 cm circle the predictor, a linear model fed with the voltage less the friction
+#: feed-forward, runs ahead of a joint that sticks at the reversals (0.32 mm RMS with it, 0.15 mm
+#: without, pure core). Not Kalman: see configuration.uses_prediction.
 PREDICTED_PAIRS: frozenset[tuple[str, str]] = frozenset({
-    ("state_feedback_place", "derivative"), ("state_feedback_lq", "derivative"), ("state_feedback_place", "luenberger")})
-#: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4 mm,
-#: stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine (one
-#: process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 % with
-#: commands 3 ticks late.
+    ("state_feedback_place", "derivative"), ("state_feedback_lq", "derivative"),
+    ("state_feedback_place", "luenberger")})
+#: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4
+#: mm, stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine
+#: (one process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 %
+#: with commands 3 ticks late.
 DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
-#: configure / ROS name -> FrictionCompensation field (the MPC's names, mpc_runtime.FRICTION_PARAMETERS)
+#: configure / ROS name -> FrictionCompensation field (the MPC's names,
+#: mpc_runtime.FRICTION_PARAMETERS)
 FRICTION_KEYS = {"friction_static": "static_v", "friction_coulomb": "coulomb_v",
-                 "friction_stribeck_velocity": "stribeck_velocity", "friction_smoothing": "smoothing_velocity"}
-#: Friction feed-forward of the linear controllers by default (with ``feedforward``): the simulator's
-#: curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s; ``friction_static`` 0 = off).
+                 "friction_stribeck_velocity": "stribeck_velocity",
+                 "friction_smoothing": "smoothing_velocity"}
+#: Friction feed-forward of the linear controllers by default (with ``feedforward``): the
+#: simulator's curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s; ``friction_static`` 0
+#: = off).
 FRICTION_DEFAULTS: dict[str, float] = {"friction_static": report.DEAD_ZONE_V}

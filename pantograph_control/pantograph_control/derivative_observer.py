@@ -51,7 +51,8 @@ class DerivativeObserver(_Compiled):
         wc = cutoff
         a = np.array([[0.0, 1.0], [-wc * wc, -2.0 * damping * wc]])
         b = np.array([[0.0], [wc * wc]])
-        c = np.array([[0.0, 1.0]])  # H(s) = wc^2 s / (...): output = z2 with z = [filtered y, its derivative]
+        # H(s) = wc^2 s / (...): output = z2 with z = [filtered y, its derivative]
+        c = np.array([[0.0, 1.0]])
         d = np.zeros((1, 1))
         if method == "tustin":
             ad, bd, cd, dd = c2d_bilinear(a, b, c, d, self.ts)
@@ -108,7 +109,8 @@ class DerivativeObserver(_Compiled):
         self.output.innovation[:] = 0.0
         return self.output
 
-    def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
+    def update(self, measured_position: Sequence[float],
+               applied_voltage: Sequence[float]) -> ObserverOutput:
         y0, y1, _u0, _u1 = _load2(self._in, measured_position, applied_voltage)
         pos, vel = self._pos, self._vel
         p0, p1 = pos.tolist()

@@ -84,7 +84,8 @@ def sine_amplitude(omega: float, angle_amplitude: float = 0.1, gain: float = GAI
                    max_voltage: float = VOLTAGE_LIMIT_V) -> float:
     """Voltage amplitude [V] giving an angle amplitude ``angle_amplitude`` [rad] at ``omega``
     [rad/s] by the model |G(jw)| = K / (w sqrt(1 + (w tau)^2)), clamped to [min_voltage,
-    max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier)."""
+    max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier).
+    """
     omega = _positive("omega", omega)
     angle_amplitude = _positive("angle_amplitude", angle_amplitude)
     mag = _positive("gain", gain) / (omega * math.hypot(1.0, omega * _positive("time_constant",
@@ -111,7 +112,8 @@ def _signals(t, voltage, angle, min_samples: int) -> tuple[np.ndarray, np.ndarra
 
 def window_derivative(t, angle, samples: int = DERIVATIVE_SAMPLES) -> np.ndarray:
     """Speed [rad/s] as the derivative over the last ``samples`` samples (report 4.2.2):
-    ``(angle[k] - angle[k - n]) / (t[k] - t[k - n])``; NaN for the first n samples."""
+    ``(angle[k] - angle[k - n]) / (t[k] - t[k - n])``; NaN for the first n samples.
+    """
     ta = np.asarray(t, dtype=float).ravel()
     ya = np.asarray(angle, dtype=float).ravel()
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:

@@ -55,7 +55,8 @@ class KalmanObserver(_ModelBased):
                  stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
                  band_gain: bool = False, band_velocity: float | None = None,
                  compiled: bool | None = None) -> None:
-        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
+        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity,
+                         friction_stribeck_velocity)
         if not isinstance(band_gain, (bool, np.bool_)):
             raise DesignError(f"Kalman band_gain must be true or false, got {band_gain!r}")
         if noise not in ("continuous", "discrete"):
@@ -95,7 +96,8 @@ class KalmanObserver(_ModelBased):
             self._kf = self._make_filter()
         self._u = np.zeros((4, 1))
         self._z = np.zeros((2, 1))
-        # the compiled kernel runs the fixed-gain update (steady_state); filterpy's propagation stays Python
+        # the compiled kernel runs the fixed-gain update (steady_state); filterpy's propagation
+        # stays Python
         if self.steady_state and _want_compiled(compiled):
             self._attach_core()
 
@@ -128,7 +130,7 @@ class KalmanObserver(_ModelBased):
         self.band_velocity = bv
 
     def _make_filter(self):
-        """filterpy's KalmanFilter on the interleaved 4-state model, at the steady-state P."""
+        """Filterpy's KalmanFilter on the interleaved 4-state model, at the steady-state P."""
         from filterpy.kalman import KalmanFilter  # lazy: only the propagated filter needs it
 
         h = np.zeros((2, 4))
@@ -146,7 +148,8 @@ class KalmanObserver(_ModelBased):
     @property
     def kf(self):
         """The filterpy ``KalmanFilter`` (built on first use when ``steady_state``; it is not
-        stepped then)."""
+        stepped then).
+        """
         if self._kf is None:
             self._kf = self._make_filter()
         return self._kf
@@ -156,7 +159,8 @@ class KalmanObserver(_ModelBased):
             self._kf.x = self._x.reshape(4, 1).copy()
             self._kf.P = self.p_post.copy()
 
-    def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
+    def update(self, measured_position: Sequence[float],
+               applied_voltage: Sequence[float]) -> ObserverOutput:
         y0, y1, u0, u1 = _load2(self._in, measured_position, applied_voltage)
         if self.steady_state:
             return self._fixed_gain_update(y0, y1, u0, u1, self._m_f)

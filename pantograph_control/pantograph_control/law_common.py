@@ -16,7 +16,8 @@ import numpy as np
 from .design_checks import DesignError
 from .model import ServoModel
 
-try:  # the compiled per-tick kernels (_ccore.c), built by setup.py; the Python code is the reference
+# the compiled per-tick kernels (_ccore.c), built by setup.py; the Python code is the reference
+try:
     from . import _ccore
 except ImportError:  # a source tree without the build: the reference only
     _ccore = None
@@ -24,7 +25,8 @@ except ImportError:  # a source tree without the build: the reference only
 
 def compiled_core_available() -> bool:
     """Whether the compiled observer/controller kernels are built and not switched off by the
-    environment (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere)."""
+    environment (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere).
+    """
     return _ccore is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
 
@@ -53,7 +55,8 @@ def positive_number(name: str, value: Any, error: type[Exception] = ValueError, 
     return v
 
 
-def as_joint_models(model: ServoModel | Sequence[ServoModel] | None) -> tuple[ServoModel, ServoModel]:
+def as_joint_models(model: ServoModel | Sequence[ServoModel] | None) -> tuple[ServoModel,
+                                                                              ServoModel]:
     """One model for both joints, or one per joint (A, B)."""
     if model is None:
         return ServoModel(), ServoModel()

@@ -30,7 +30,8 @@ __all__ = ["make_controller", "make_observer", "build_p", "build_pv", "build_sta
            "build_derivative", "build_luenberger", "build_kalman"]
 
 
-def _split_params(params: Mapping[str, Any] | None, allowed: set[str], what: str) -> dict[str, Any]:
+def _split_params(params: Mapping[str, Any] | None, allowed: set[str],
+                  what: str) -> dict[str, Any]:
     if params is None:
         return {}
     if not isinstance(params, Mapping):
@@ -41,9 +42,10 @@ def _split_params(params: Mapping[str, Any] | None, allowed: set[str], what: str
     return dict(params)
 
 
-_COMMON = {"voltage_limit", "feedforward", "dead_zone", "dead_zone_threshold", "bumpless_time_constant",
-           "check_discrete", "feedforward_lead", "friction_static", "friction_coulomb", "friction_stribeck_velocity",
-           "friction_smoothing", "friction"}
+_COMMON = {"voltage_limit", "feedforward", "dead_zone", "dead_zone_threshold",
+           "bumpless_time_constant",
+           "check_discrete", "feedforward_lead", "friction_static", "friction_coulomb",
+           "friction_stribeck_velocity", "friction_smoothing", "friction"}
 
 
 def _per_joint(models: tuple[ServoModel, ServoModel], fn):
@@ -57,8 +59,8 @@ def _rate(rate: float) -> float:
     return 1.0 / r
 
 
-def _check_discrete(models: tuple[ServoModel, ServoModel], ts: float, kx: np.ndarray, ki: np.ndarray,
-                    what: str) -> None:
+def _check_discrete(models: tuple[ServoModel, ServoModel], ts: float, kx: np.ndarray,
+                    ki: np.ndarray, what: str) -> None:
     """Refuse gains whose sampled loop (computation + plant delay, exact state) is unstable."""
     for j, m in enumerate(models):
         z = analysis.discrete_closed_loop_poles(m, ts, kx[j], float(ki[j]))
@@ -95,9 +97,11 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
     return _BUILDERS[name](name, params, model, rate, observer)
 
 
-def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float, observer: str | None):
+def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float,
+             observer: str | None):
     """What every linear law shares: the models, the period, the observer the defaults are for,
-    the stiction and friction defaults and the feed-forward lead."""
+    the stiction and friction defaults and the feed-forward lead.
+    """
     if not isinstance(params, (Mapping, type(None))):
         raise DesignError(f"controller parameters must be a mapping, got {type(params).__name__}")
     models = as_joint_models(model)
@@ -111,8 +115,9 @@ def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float, ob
         raise DesignError(f"unknown observer {obs!r}; valid: {', '.join(OBSERVER_NAMES)}")
     for key in ("dead_zone", "dead_zone_threshold"):
         p.setdefault(key, STICTION_DEFAULTS[key])
-    # P and PV stay the report's laws; the derivative observer's velocity lags ~2 zeta / cutoff (36 ms),
-    # longer than the compensation looks ahead, so with it the friction is not compensated by default
+    # P and PV stay the report's laws; the derivative observer's velocity lags ~2 zeta / cutoff (36
+    # ms), longer than the compensation looks ahead, so with it the friction is not compensated by
+    # default
     if name.startswith("state_feedback") and obs != "derivative":
         for key, value in FRICTION_DEFAULTS.items():
             p.setdefault(key, value)
@@ -137,7 +142,8 @@ def build_p(name: str, params: Mapping[str, Any] | None, model=None, rate: float
     for j, m in enumerate(models):
         design.design_p(float(kp[j]), m)
     if check:
-        _check_discrete(models, ts, np.column_stack([kp, np.zeros(2)]), np.zeros(2), "P controller")
+        _check_discrete(models, ts, np.column_stack([kp, np.zeros(2)]), np.zeros(2),
+                        "P controller")
     return PController(kp, ts, models, **p)
 
 
@@ -167,22 +173,28 @@ def build_pv(name: str, params: Mapping[str, Any] | None, model=None, rate: floa
     return PVController(kp, kv, ts, models, **p)
 
 
-def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
+def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None,
+                         rate: float = 1000.0,
                          observer: str | None = None) -> "StateFeedbackController":
     """State feedback with integral action (report 6): by pole placement
-    (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given gains kx, ki."""
+    (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given gains kx, ki.
+    """
     models, ts, p, obs = _prepare(name, params, model, rate, observer)
-    sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup", "back_calculation_gain",
+    sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup",
+                         "back_calculation_gain",
                          "integrator_deadband", "integrator_deadband_tracking", "reference_jump"}
     if name == "state_feedback_place":
         p = _split_params(p, sf_keys | {"poles"}, "state_feedback_place controller")
     else:
-        p = _split_params(p, sf_keys | {"q", "r", "alpha", "bandwidth"}, "state_feedback_lq controller")
+        p = _split_params(p, sf_keys | {"q", "r", "alpha", "bandwidth"},
+                          "state_feedback_lq controller")
     check = bool(p.pop("check_discrete", True))
     p.setdefault("integrator_deadband", STICTION_DEFAULTS["integrator_deadband"])
     p.setdefault("integrator_deadband_tracking", TRACKING_INTEGRATOR_DEADBAND[obs])
-    runtime = {k: v for k, v in p.items() if k not in {"kx", "ki", "method", "poles", "q", "r", "alpha", "bandwidth"}}
-    StateFeedbackController([1.0, 1.0], -1.0, ts, models, **runtime)  # cheap check of the runtime options first
+    runtime = {k: v for k, v in p.items() if k not in {"kx", "ki", "method", "poles", "q", "r",
+                                                       "alpha", "bandwidth"}}
+    # cheap check of the runtime options first
+    StateFeedbackController([1.0, 1.0], -1.0, ts, models, **runtime)
     if "kx" in p or "ki" in p:
         if "kx" not in p or "ki" not in p:
             raise DesignError(f"{name}: give both kx and ki, or neither")
@@ -203,7 +215,8 @@ def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None
     elif name == "state_feedback_place":
         poles = p.pop("poles", DEFAULT_STATE_FEEDBACK_POLES[obs])
         method = p.pop("method", "acker")
-        ds = _per_joint(models, lambda m: design.design_state_feedback_place(poles, m, method=method))
+        ds = _per_joint(models, lambda m: design.design_state_feedback_place(poles, m,
+                                                                             method=method))
         kx = np.vstack([d.kx for d in ds])
         ki = np.array([d.ki for d in ds])
     else:
@@ -218,7 +231,8 @@ def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None
         else:
             alpha, bw = 0.0, p.pop("bandwidth", DEFAULT_LQ_BANDWIDTH[obs])
             bw = None if bw in (None, 0, 0.0) else bw
-        ds = _per_joint(models, lambda m: design.design_state_feedback_lq(r, q, m, alpha=alpha, bandwidth=bw))
+        ds = _per_joint(models, lambda m: design.design_state_feedback_lq(r, q, m, alpha=alpha,
+                                                                          bandwidth=bw))
         kx = np.vstack([d.kx for d in ds])
         ki = np.array([d.ki for d in ds])
     if check:
@@ -234,7 +248,8 @@ _BUILDERS = {"p": build_p, "pv": build_pv, "state_feedback_place": build_state_f
 
 
 def make_observer(name: str, params: Mapping[str, Any] | None = None,
-                  model: ServoModel | Sequence[ServoModel] | None = None, rate: float = 1000.0) -> Observer:
+                  model: ServoModel | Sequence[ServoModel] | None = None,
+                  rate: float = 1000.0) -> Observer:
     """Build an observer by name (:data:`OBSERVER_NAMES`) at ``rate`` (Hz).
 
     * 'derivative': cutoff (rad/s, default 50), damping (0.9), method ('tustin' | 'zoh');
@@ -249,13 +264,15 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
     return _OBSERVER_BUILDERS[name](params, model, rate)
 
 
-def build_derivative(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
+def build_derivative(params: Mapping[str, Any] | None, model=None,
+                     rate: float = 1000.0) -> Observer:
     """The filtered-derivative observer: cutoff [rad/s], damping, method."""
     p = _split_params(params, {"cutoff", "damping", "method"}, "derivative observer")
     return DerivativeObserver(_rate(rate), **p)
 
 
-def build_luenberger(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
+def build_luenberger(params: Mapping[str, Any] | None, model=None,
+                     rate: float = 1000.0) -> Observer:
     """The Luenberger observer: poles, gain, or method 'lq' with q and r (report 6.2)."""
     ts = _rate(rate)
     p = _split_params(params, {"poles", "gain", "method", "q", "r", "delay_compensation",
@@ -284,18 +301,23 @@ def build_luenberger(params: Mapping[str, Any] | None, model=None, rate: float =
 def build_kalman(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
     """The Kalman observer (report 6.3): q, r, noise, steady_state, delay_compensation, band_gain,
     band_velocity. ``band_gain`` defaults to on (:data:`KALMAN_BAND_GAIN`) where it applies: the
-    steady-state filter with the friction model."""
-    p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation", "band_gain", "band_velocity",
-                               "dead_zone", "stiction_velocity", "friction_stribeck_velocity"}, "kalman observer")
+    steady-state filter with the friction model.
+    """
+    p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation",
+                               "band_gain", "band_velocity",
+                               "dead_zone", "stiction_velocity", "friction_stribeck_velocity"},
+                      "kalman observer")
     for key, value in OBSERVER_FRICTION.items():
         p.setdefault(key, value)
     # the filter starts at the steady-state covariance, so propagating P changes nothing
     # (1.5e-16 rad over a closed-loop run, bench/bench_core.py) and costs 2.5x the update
     p.setdefault("steady_state", True)
     if "band_gain" not in p:
-        p["band_gain"] = (KALMAN_BAND_GAIN and bool(p["steady_state"]) and float(p["dead_zone"]) > 0.0
+        p["band_gain"] = (KALMAN_BAND_GAIN and bool(p["steady_state"])
+                          and float(p["dead_zone"]) > 0.0
                           and float(p["friction_stribeck_velocity"]) > 0.0)
     return KalmanObserver(_rate(rate), model, **p)
 
 
-_OBSERVER_BUILDERS = {"derivative": build_derivative, "luenberger": build_luenberger, "kalman": build_kalman}
+_OBSERVER_BUILDERS = {"derivative": build_derivative, "luenberger": build_luenberger,
+                      "kalman": build_kalman}

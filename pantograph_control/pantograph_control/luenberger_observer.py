@@ -32,13 +32,16 @@ class LuenbergerObserver(_ModelBased):
     name = "luenberger"
 
     def __init__(self, ts: float, model: ServoModel | Sequence[ServoModel] | None = None,
-                 poles: Sequence[complex] | None = (-400.0, -100.0), gain: Sequence[float] | None = None,
+                 poles: Sequence[complex] | None = (-400.0, -100.0),
+                 gain: Sequence[float] | None = None,
                  delay_compensation: bool = True, dead_zone: float = 0.0,
                  stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
                  compiled: bool | None = None) -> None:
-        from .linear_design import acker  # python-control's acker, without its import (matplotlib, ~30 MB)
+        # python-control's acker, without its import (matplotlib, ~30 MB)
+        from .linear_design import acker
 
-        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity, friction_stribeck_velocity)
+        super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity,
+                         friction_stribeck_velocity)
         if gain is not None:
             lg = np.asarray(gain, dtype=float).ravel()
             if lg.shape != (2,) or not np.isfinite(lg).all():
@@ -65,7 +68,8 @@ class LuenbergerObserver(_ModelBased):
         if _want_compiled(compiled):
             self._attach_core()
 
-    def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput:
+    def update(self, measured_position: Sequence[float],
+               applied_voltage: Sequence[float]) -> ObserverOutput:
         y0, y1, u0, u1 = _load2(self._in, measured_position, applied_voltage)
         return self._fixed_gain_update(y0, y1, u0, u1, self._m_f)
 

@@ -59,9 +59,11 @@ class Observer(Protocol):
     name: str
     ts: float
 
-    def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0)) -> ObserverOutput: ...
+    def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0,
+                                                                            0.0)) -> ObserverOutput: ...
 
-    def update(self, measured_position: Sequence[float], applied_voltage: Sequence[float]) -> ObserverOutput: ...
+    def update(self, measured_position: Sequence[float],
+               applied_voltage: Sequence[float]) -> ObserverOutput: ...
 
 
 def _interleave(blocks: Sequence[np.ndarray]) -> np.ndarray:
@@ -148,7 +150,8 @@ class _DelayLine:
 class _Compiled:
     """Attach / detach the compiled kernel of an observer (``_ccore.ObserverCore``): while attached,
     ``update`` is the kernel's (an instance attribute) and it writes the estimate into the same
-    arrays; ``_core_kind``/``_core_coefficients``/``_core_arrays`` say what it evaluates."""
+    arrays; ``_core_kind``/``_core_coefficients``/``_core_arrays`` say what it evaluates.
+    """
 
     _core = None
 
@@ -174,7 +177,8 @@ class _Compiled:
             self._core = None
             del self.update
 
-    def _load_inputs(self, measured_position, applied_voltage) -> tuple[float, float, float, float]:
+    def _load_inputs(self, measured_position, applied_voltage) -> tuple[float, float,
+                                                                        float, float]:
         """The kernel's slow path for unusual inputs (the reference's conversion and errors)."""
         return _load2(self._in, measured_position, applied_voltage)
 
@@ -200,7 +204,8 @@ class _ModelBased(_Compiled):
         self.ts = _check_ts(ts)
         try:
             self.friction = (FrictionCompensation(self.dead_zone, 0.0, friction_stribeck_velocity)
-                             if (self.dead_zone > 0.0 and friction_stribeck_velocity > 0.0) else None)
+                             if (self.dead_zone > 0.0
+                                 and friction_stribeck_velocity > 0.0) else None)
         except (TypeError, ValueError) as exc:
             raise DesignError(f"observer friction: {exc}") from None
         self.delay_compensation = bool(delay_compensation)
@@ -215,7 +220,8 @@ class _ModelBased(_Compiled):
         self.gamma0 = _interleave([d.gamma0 for d in dms])  # (4, 2)
         self.gamma1 = _interleave([d.gamma1 for d in dms])  # (4, 2)
         self.fractional = bool(np.any(self.gamma1 != 0.0))
-        # per joint as floats for the update: (phi00, phi01, phi10, phi11), (g0_0, g0_1), (g1_0, g1_1)
+        # per joint as floats for the update: (phi00, phi01, phi10, phi11), (g0_0, g0_1), (g1_0,
+        # g1_1)
         self._phi_f = tuple(tuple(float(v) for v in d.phi.ravel()) for d in dms)
         self._g0_f = tuple(tuple(float(v) for v in d.gamma0.ravel()) for d in dms)
         self._g1_f = tuple(tuple(float(v) for v in d.gamma1.ravel()) for d in dms)
@@ -248,10 +254,13 @@ class _ModelBased(_Compiled):
     def _core_coefficients(self) -> tuple:
         """What the fixed-gain kernel evaluates (gains and matrices computed by the design here)."""
         fr = self.friction
-        friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity, fr.smoothing_velocity)
+        friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity,
+                                            fr.smoothing_velocity)
         band = self._m_f if self._mb_f is None else self._mb_f
-        return (self._phi_f[0], self._phi_f[1], self._g0_f[0], self._g0_f[1], self._g1_f[0], self._g1_f[1],
-                self.fractional, self._m_f[0], self._m_f[1], self.dead_zone, self.stiction_velocity, friction,
+        return (self._phi_f[0], self._phi_f[1], self._g0_f[0], self._g0_f[1], self._g1_f[0],
+                self._g1_f[1],
+                self.fractional, self._m_f[0], self._m_f[1], self.dead_zone,
+                self.stiction_velocity, friction,
                 self.delay_line.n, band[0], band[1], self.band_velocity)
 
     def _core_arrays(self) -> tuple:
@@ -292,7 +301,7 @@ class _ModelBased(_Compiled):
 
     def _fixed_gain_update(self, y0: float, y1: float, ua: float, ub: float,
                            m_f: tuple[tuple[float, float], tuple[float, float]]) -> ObserverOutput:
-        """predict x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n]; correct x = x- + M (y - C x-).
+        """Predict x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n]; correct x = x- + M (y - C x-).
 
         Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j], or
         the band gain of joint j where its last estimated speed is below ``band_velocity`` (> 0).

@@ -58,7 +58,8 @@ class UnknownPlugin(DesignError):
 
 class Plugin:
     """Base of a controller or observer plugin (see the module docstring). Subclasses set
-    ``parameters`` and implement ``configure``."""
+    ``parameters`` and implement ``configure``.
+    """
 
     name: str = ""
     prefix: str = ""
@@ -148,7 +149,8 @@ def observer_plugin(name: Any) -> ObserverPlugin:
 
 def plugin_schemas(group: str, package: str | None = None) -> list[Schema]:
     """The parameter schemas of every installed plugin of ``group`` (of the Python ``package``
-    only, when given). A plugin that fails to load is left out here; selecting it gives the reason."""
+    only, when given). A plugin that fails to load is left out here; selecting it gives the reason.
+    """
     out = []
     for name, ep in sorted(_entry_points(group).items()):
         if package is not None and not ep.value.startswith(package + "."):

@@ -67,8 +67,10 @@ class StateFeedbackController(_Base):
         self.anti_windup = anti_windup
         self.back_calculation_gain = _num("back_calculation_gain", back_calculation_gain, 0.0)
         self.integrator_deadband = _num("integrator_deadband", integrator_deadband, 0.0)
-        self.integrator_deadband_tracking = (self.integrator_deadband if integrator_deadband_tracking is None else
-                                             _num("integrator_deadband_tracking", integrator_deadband_tracking, 0.0))
+        self.integrator_deadband_tracking = (self.integrator_deadband
+                                             if integrator_deadband_tracking is None else
+                                             _num("integrator_deadband_tracking",
+                                                  integrator_deadband_tracking, 0.0))
         self.reference_jump = _num("reference_jump", reference_jump, 0.0)
         self._reference_prev: tuple[float, float, float, float] | None = None  # r_A, r_B, w_A, w_B
         self.integrator = np.zeros(2)  # xi (rad s)
@@ -105,15 +107,18 @@ class StateFeedbackController(_Base):
             self._absorb_reference_jump(ref_position, ref_velocity)
         return super().compute(ref_position, ref_velocity, ref_acceleration, position, velocity)
 
-    def _absorb_reference_jump(self, ref_position: Sequence[float], ref_velocity: Sequence[float]) -> None:
+    def _absorb_reference_jump(self, ref_position: Sequence[float],
+                               ref_velocity: Sequence[float]) -> None:
         """Take a jump of the reference into the integrator (see the class docstring). Inputs that
-        are not two finite numbers each change nothing here (``compute`` refuses them)."""
+        are not two finite numbers each change nothing here (``compute`` refuses them).
+        """
         try:
             r0, r1 = float(ref_position[0]), float(ref_position[1])
             w0, w1 = float(ref_velocity[0]), float(ref_velocity[1])
         except (TypeError, ValueError, IndexError, KeyError):
             return
-        if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(w0) and math.isfinite(w1)):
+        if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(w0)
+                and math.isfinite(w1)):
             return
         prev, self._reference_prev = self._reference_prev, (r0, r1, w0, w1)
         if prev is None:
@@ -150,7 +155,8 @@ class StateFeedbackController(_Base):
     def _post(self, e0, e1, us0, us1, un0, un1, s0, s1):
         db, dbt = self.integrator_deadband, self.integrator_deadband_tracking
         moving = self._moving
-        if db > 0.0 or dbt > 0.0:  # the deadband at a set point, or the one while the reference moves
+        # the deadband at a set point, or the one while the reference moves
+        if db > 0.0 or dbt > 0.0:
             if abs(e0) < (dbt if moving[0] else db):
                 e0 = 0.0
             if abs(e1) < (dbt if moving[1] else db):

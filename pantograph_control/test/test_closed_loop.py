@@ -115,12 +115,14 @@ def test_print_step_metrics_table(step_results, capsys):
 
 def test_anti_windup_limits_overshoot_on_a_saturating_step():
     """57 deg step with the reference in the proportional path (reference_mode 'error'): the
-    output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %."""
+    output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %.
+    """
     ref = step_ref(1.0, -1.0)
 
     def overshoot(anti_windup):
         # the jump through the proportional path (reference_jump off), which is what saturates
-        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup, "reference_mode": "error",
+        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup,
+                                                        "reference_mode": "error",
                                                         "reference_jump": 0.0},
                                ServoModel(), RATE, observer="luenberger")
         obs = make_observer("luenberger", {}, ServoModel(), RATE)
@@ -180,9 +182,11 @@ def test_a_set_point_change_while_running_is_answered_without_the_proportional_k
     """State feedback with the reference in the proportional path (the node's default with
     feed-forward, reference_mode 'error'): a 25 deg step of a loop that was already holding kicks
     the output by Kx1 times the jump (measured: 12 % overshoot, Luenberger + placement); the jump
-    taken into the integrator answers it as the report's structure does."""
+    taken into the integrator answers it as the report's structure does.
+    """
     def overshoot(jump):
-        ctrl = make_controller("state_feedback_place", {"reference_mode": "error", "feedforward": True,
+        ctrl = make_controller("state_feedback_place", {"reference_mode": "error",
+                                                        "feedforward": True,
                                                         "reference_jump": jump},
                                ServoModel(), RATE, observer="luenberger")
         obs = make_observer("luenberger", {}, ServoModel(), RATE)

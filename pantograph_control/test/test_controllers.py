@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from pantograph_control.controllers import (CONTROLLER_NAMES, DEFAULT_LQ_BANDWIDTH, OBSERVER_NAMES,
-                                            STICTION_DEFAULTS, Controller, PController, PVController,
-                                            StateFeedbackController, make_controller)
+                                            STICTION_DEFAULTS, Controller, PController,
+                                            PVController, StateFeedbackController, make_controller)
 from pantograph_control.design import DesignError, closed_loop_bandwidth
 from pantograph_control.model import ServoModel
 
@@ -55,7 +55,8 @@ def test_state_feedback_law_integral_mode():
 
 
 def test_state_feedback_error_mode_and_feedforward_need():
-    c = StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error", feedforward=True)
+    c = StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error",
+                                feedforward=True)
     u = c.compute((0.1, 0.0), (1.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
     assert u[0] == pytest.approx(19.25 * 0.1 + 0.6376 * 1.0 + 1.0 / 1.53)
     with pytest.raises(DesignError, match="feedforward"):
@@ -72,7 +73,8 @@ def test_feedforward_removes_ramp_tracking_error():
     dm = m.discretize(TS, computation_delay=False, plant_delay=False)
 
     def run(ff):
-        c = StateFeedbackController([117.64, 2.7035], -1170.7, TS, m, reference_mode="error", feedforward=ff)
+        c = StateFeedbackController([117.64, 2.7035], -1170.7, TS, m, reference_mode="error",
+                                    feedforward=ff)
         x = np.zeros((2, 2))
         errs = []
         for k in range(1500):
@@ -95,7 +97,8 @@ def test_conditional_anti_windup_freezes_integrator_when_saturated():
         uc = c.compute(r, Z, Z, y, Z)
         n.compute(r, Z, Z, y, Z)
     assert uc[0] == 10.0 and c.saturated[0]
-    # integral mode: u rises through the integrator until it saturates (10 V / 1170.7), then freezes
+    # integral mode: u rises through the integrator until it saturates (10 V / 1170.7), then
+    # freezes
     assert c.integrator[0] <= 10.0 / 1170.7 + TS * 3.0 + 1e-12
     assert n.integrator[0] == pytest.approx(200 * TS * 3.0)
     # the unsaturated joint integrates normally in both
@@ -130,7 +133,8 @@ def test_bumpless_reset_state_feedback():
     assert np.abs(u2 - u).max() < 2.0  # continues smoothly from there (no jump to the fresh law)
 
 
-@pytest.mark.parametrize("make", [lambda: PController(10.0, TS), lambda: PVController(15.46, 0.535, TS)])
+@pytest.mark.parametrize("make", [lambda: PController(10.0, TS), lambda: PVController(15.46,
+                                                                                      0.535, TS)])
 def test_bumpless_reset_without_integrator_decays(make):
     c = make()
     c.reset((0.0, 0.0), Z, last_command=(3.0, -3.0))
@@ -175,7 +179,9 @@ def test_factory_defaults_follow_the_report():
     np.testing.assert_allclose(lu.ki, [-1170.667, -1170.667], atol=1e-3)
     for obs in OBSERVER_NAMES:
         lq = make_controller("state_feedback_lq", {}, observer=obs)
-        assert closed_loop_bandwidth(lq.kx[0], lq.ki[0]) == pytest.approx(DEFAULT_LQ_BANDWIDTH[obs], rel=1e-6)
+        assert closed_loop_bandwidth(lq.kx[0],
+                                     lq.ki[0]) == pytest.approx(DEFAULT_LQ_BANDWIDTH[obs],
+                                                                rel=1e-6)
         assert lq.name == "state_feedback_lq"
     plain = make_controller("state_feedback_lq", {"bandwidth": 0, "r": 10.0})
     np.testing.assert_allclose(plain.kx[0], [0.76015, 0.10192], atol=1e-5)
@@ -184,7 +190,8 @@ def test_factory_defaults_follow_the_report():
     assert pv.dead_zone == STICTION_DEFAULTS["dead_zone"]
     bare = make_controller("pv", {"kp": 15.5, "kv": 0.535, "dead_zone": 0.0})
     assert bare.dead_zone == 0.0 and bare.kp[0] == 15.5
-    sf = make_controller("state_feedback_place", {"kx": [19.25, 0.6376], "ki": -95.12}, observer="derivative")
+    sf = make_controller("state_feedback_place", {"kx": [19.25, 0.6376], "ki": -95.12},
+                         observer="derivative")
     assert sf.integrator_deadband == STICTION_DEFAULTS["integrator_deadband"]
     p = make_controller("p", {"kp": [3.0, 10.0]}, model=(ServoModel(), ServoModel(gain=1.54)))
     np.testing.assert_allclose(p.kp, [3.0, 10.0])
@@ -217,7 +224,8 @@ def test_factory_refuses_designs_unstable_at_the_rate():
     make_controller("state_feedback_place", {"poles": (-17, -40, -60)}, rate=1000.0)
     with pytest.raises(DesignError, match="unstable at 20 Hz"):
         make_controller("state_feedback_place", {"poles": (-17, -40, -60)}, rate=20.0)
-    c = make_controller("state_feedback_place", {"poles": (-17, -40, -60), "check_discrete": False}, rate=20.0)
+    c = make_controller("state_feedback_place", {"poles": (-17, -40, -60),
+                                                 "check_discrete": False}, rate=20.0)
     assert c.ts == pytest.approx(0.05)
     with pytest.raises(DesignError, match="rate"):
         make_controller("p", {}, rate=-5.0)
@@ -230,13 +238,15 @@ def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(
     """While the reference moves, the friction compensation has the sign of the reference's velocity
     when the command acts and the curve's magnitude at the estimated velocity: a joint at rest gets
     the full static friction (break-away at a velocity reversal, where the curve at rest gives 0 V);
-    at a set point (reference velocity 0) it is the curve at the estimated velocity, as before."""
+    at a set point (reference velocity 0) it is the curve at the estimated velocity, as before.
+    """
     from pantograph_control.controllers import TRACKING_DIRECTION_SMOOTHING
     from pantograph_control.friction import FrictionCompensation
 
     m = ServoModel()
     fr = FrictionCompensation()
-    c = make_controller("state_feedback_lq", {"dead_zone": 0.0, "feedforward": True, "reference_mode": "error"},
+    c = make_controller("state_feedback_lq", {"dead_zone": 0.0, "feedforward": True,
+                                              "reference_mode": "error"},
                         m, 1000.0, observer="kalman")
     if reference_code:
         c.use_reference()
@@ -246,7 +256,8 @@ def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(
     c.compute(zero, (0.01, -0.05), zero, zero, zero)
     assert c.friction_voltage.tolist() == pytest.approx([fr.static_v, -fr.static_v])
     assert fr.voltage_at(0.0) == 0.0  # what the curve at the estimated velocity gave
-    # within the smoothing of the direction: a share of it; moving joints: the curve's magnitude there
+    # within the smoothing of the direction: a share of it; moving joints: the curve's magnitude
+    # there
     c.compute(zero, (0.5 * TRACKING_DIRECTION_SMOOTHING, 0.03), zero, zero, (0.04, -0.03))
     assert c.friction_voltage[0] == pytest.approx(0.5 * abs(fr.voltage_at(0.04)))
     assert c.friction_voltage[1] == pytest.approx(abs(fr.voltage_at(0.03)))  # the reference's sign
@@ -258,7 +269,8 @@ def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(
 def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_while_tracking():
     """The integrator deadband (0.3 deg, STICTION_DEFAULTS) holds at a set point; while the reference
     moves it is ``integrator_deadband_tracking``: 0 with the Luenberger observer (the error is
-    integrated in full along a path), the deadband itself with the Kalman and derivative observers."""
+    integrated in full along a path), the deadband itself with the Kalman and derivative observers.
+    """
     from pantograph_control.controllers import STICTION_DEFAULTS
 
     small = 0.5 * STICTION_DEFAULTS["integrator_deadband"]
@@ -275,26 +287,31 @@ def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_
         c.compute((small, small), (0.1, 0.0), zero, zero, zero)  # joint A's reference moves
         assert bool(c.integrator[0] > held[0]) is integrates
         assert c.integrator[1] == held[1]
-    c = make_controller("state_feedback_lq", {"integrator_deadband_tracking": 0.01}, ServoModel(), 1000.0)
+    c = make_controller("state_feedback_lq", {"integrator_deadband_tracking": 0.01},
+                        ServoModel(), 1000.0)
     assert c.integrator_deadband_tracking == 0.01
     with pytest.raises(DesignError, match="integrator_deadband_tracking"):
-        make_controller("state_feedback_lq", {"integrator_deadband_tracking": -1.0}, ServoModel(), 1000.0)
+        make_controller("state_feedback_lq", {"integrator_deadband_tracking": -1.0},
+                        ServoModel(), 1000.0)
 
 
 def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_velocity():
     """u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
     computation plus the plant delay), plus the friction curve at the estimated velocity carried
-    over the lead (friction.FrictionCompensation, the MPC's)."""
+    over the lead (friction.FrictionCompensation, the MPC's).
+    """
     from pantograph_control.friction import FrictionCompensation
 
     m = ServoModel()
     lead = 0.001 + m.delay
-    c = make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error", "dead_zone": 0.0},
+    c = make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error",
+                                              "dead_zone": 0.0},
                         m, 1000.0, observer="kalman")
     assert c.feedforward_lead.tolist() == pytest.approx([lead, lead])
     assert c.friction == FrictionCompensation()  # the simulator's curve by default
     c.reset((0.0, 0.0), (0.05, -0.05), (0.0, 0.0))
-    c.compute((0.0, 0.0), (0.05, -0.05), (2.0, 2.0), (0.0, 0.0), (0.05, -0.05))  # (bumpless first tick)
+    # (bumpless first tick)
+    c.compute((0.0, 0.0), (0.05, -0.05), (2.0, 2.0), (0.0, 0.0), (0.05, -0.05))
     u = c.compute((0.0, 0.0), (0.05, -0.05), (2.0, 2.0), (0.0, 0.0), (0.05, -0.05)).copy()
     xi = c.integrator.copy()
     w = np.array([0.05, -0.05]) + 2.0 * lead
@@ -302,14 +319,19 @@ def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_
     law = -c.ki * xi  # (no position or velocity error)
     np.testing.assert_allclose(u - law, expected_ff, atol=1e-9)
     np.testing.assert_allclose(c.friction_voltage, FrictionCompensation().voltage(w))
-    # off: without feed-forward, with friction_static 0, for P / PV and with the derivative observer
-    assert make_controller("state_feedback_lq", {"feedforward": False}, m, 1000.0, observer="kalman").friction is None
+    # off: without feed-forward, with friction_static 0, for P / PV and with the derivative
+    # observer
+    assert make_controller("state_feedback_lq", {"feedforward": False}, m, 1000.0,
+                           observer="kalman").friction is None
     assert make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error",
-                                                 "friction_static": 0.0}, m, 1000.0).friction is None
+                                                 "friction_static": 0.0}, m,
+                           1000.0).friction is None
     assert make_controller("pv", {"feedforward": True}, m, 1000.0).friction is None
-    assert make_controller("state_feedback_place", {"feedforward": True, "reference_mode": "error"}, m, 1000.0,
+    assert make_controller("state_feedback_place", {"feedforward": True,
+                                                    "reference_mode": "error"}, m, 1000.0,
                            observer="derivative").friction is None
     with pytest.raises(DesignError, match="coulomb_v"):
-        make_controller("state_feedback_lq", {"friction_static": 0.1, "friction_coulomb": 0.2}, m, 1000.0)
+        make_controller("state_feedback_lq", {"friction_static": 0.1,
+                                              "friction_coulomb": 0.2}, m, 1000.0)
     with pytest.raises(DesignError, match="feedforward_lead"):
         make_controller("state_feedback_lq", {"feedforward_lead": -0.01}, m, 1000.0)

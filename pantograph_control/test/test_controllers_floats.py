@@ -27,14 +27,16 @@ class Reference:
 
     def __init__(self, c):
         self.c = c
-        self.kind = "sf" if isinstance(c, StateFeedbackController) else ("pv" if isinstance(c, PVController) else "p")
+        self.kind = "sf" if isinstance(c, StateFeedbackController) else ("pv" if isinstance(c,
+                                                                                            PVController) else "p")
         self.decay = math.exp(-c.ts / c.bumpless_time_constant) if c.bumpless_time_constant > 0 else 0.0
         self.pending = None
         self.offset = np.zeros(2)
         self.xi = np.zeros(2)
 
     def reset(self, last_command, position):
-        self.pending = np.clip(np.asarray(last_command, float), -self.c.voltage_limit, self.c.voltage_limit)
+        self.pending = np.clip(np.asarray(last_command, float), -self.c.voltage_limit,
+                               self.c.voltage_limit)
         self.offset = np.zeros(2)
         self.xi = np.zeros(2)
         self.previous = (np.asarray(position, float), np.zeros(2))  # reference and its velocity
@@ -47,7 +49,8 @@ class Reference:
         if self.kind != "sf" or c.reference_mode != "error" or c.reference_jump <= 0.0:
             return
         jump = r - (prev_r + c.ts * prev_rv)
-        self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump, c.kx[:, 0] * jump / c.ki, 0.0)
+        self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump, c.kx[:,
+                                                                           0] * jump / c.ki, 0.0)
 
     def compute(self, r, rv, ra, y, v):
         c = self.c
@@ -97,8 +100,10 @@ class Reference:
         saturated = np.abs(u) > lim
         u_sat = np.clip(u, -lim, lim)
         if self.kind == "sf":
-            # the deadband at a set point, or the one while the reference moves (velocity or acceleration)
-            db = np.where((rv != 0.0) | (ra != 0.0), c.integrator_deadband_tracking, c.integrator_deadband)
+            # the deadband at a set point, or the one while the reference moves (velocity or
+            # acceleration)
+            db = np.where((rv != 0.0) | (ra != 0.0), c.integrator_deadband_tracking,
+                          c.integrator_deadband)
             ei = np.where(np.abs(e) < db, 0.0, e)
             if c.anti_windup == "conditional":
                 ei = np.where(saturated & ((-c.ki * ei) * u > 0.0), 0.0, ei)
@@ -127,7 +132,8 @@ def run_against_reference(ctrl, steps=2000, seed=0):
         # errors from well inside the dead-zone threshold (0.005 rad) to large ones
         y = r - rng.normal(0.0, 1.0, 2) * 10.0 ** rng.uniform(-4.0, 0.0, 2)
         rv, ra, v = rng.normal(0.0, 2.0, 2), rng.normal(0.0, 20.0, 2), rng.normal(0.0, 2.0, 2)
-        if k % 3 == 0:  # a set point on both joints (no reference velocity or acceleration), or on A alone
+        # a set point on both joints (no reference velocity or acceleration), or on A alone
+        if k % 3 == 0:
             rv[:], ra[:] = 0.0, 0.0
         elif k % 7 == 1:
             rv[0], ra[0] = 0.0, 0.0
@@ -157,20 +163,26 @@ def _cases():
     for kind in ("pv", "sf"):
         yield f"{kind} ff lead + friction", lambda kind=kind: (
             PVController([15.46, 12.0], [0.535, 0.41], TS, MODELS, feedforward=True, dead_zone=0.2,
-                         feedforward_lead=[0.011, 0.0115], friction=FrictionCompensation(0.25, 0.05), **COMMON)
+                         feedforward_lead=[0.011, 0.0115], friction=FrictionCompensation(0.25,
+                                                                                         0.05),
+                         **COMMON)
             if kind == "pv" else
             StateFeedbackController([[117.6, 2.70], [50.1, 1.59]], [-1170.7, -344.9], TS, MODELS,
                                     reference_mode="error", feedforward=True, dead_zone=0.2,
-                                    feedforward_lead=0.011, friction=FrictionCompensation(), **COMMON))
-    yield "pv no bumpless offset", lambda: PVController(15.46, 0.535, TS, bumpless_time_constant=0.0,
+                                    feedforward_lead=0.011,
+                                    friction=FrictionCompensation(), **COMMON))
+    yield "pv no bumpless offset", lambda: PVController(15.46, 0.535, TS,
+                                                        bumpless_time_constant=0.0,
                                                         dead_zone=0.2, **COMMON)
     for aw in ("conditional", "back_calculation", "none"):
         for mode, ff in (("integral", False), ("error", False), ("error", True)):
             for db, dbt in ((0.0, None), (0.003, None), (0.003, 0.0), (0.0, 0.002)):
                 yield f"sf {aw} {mode} ff={ff} db={db} dbt={dbt}", lambda aw=aw, mode=mode, ff=ff, db=db, dbt=dbt: \
-                    StateFeedbackController([[117.64, 2.7035], [95.0, 2.1]], [-1170.7, -900.0], TS, MODELS,
+                    StateFeedbackController([[117.64, 2.7035], [95.0, 2.1]], [-1170.7,
+                                                                              -900.0], TS, MODELS,
                                             reference_mode=mode, anti_windup=aw, feedforward=ff,
-                                            integrator_deadband=db, integrator_deadband_tracking=dbt,
+                                            integrator_deadband=db,
+                                            integrator_deadband_tracking=dbt,
                                             dead_zone=0.2, **COMMON)
     # the factory designs as the nodes build them (report defaults, stiction handling on)
     for name in ("state_feedback_place", "state_feedback_lq"):
@@ -193,10 +205,10 @@ def test_float_code_equals_numpy_reference(make):
 
 def test_input_types_give_the_same_command():
     """ndarray, list, tuple, array('d'), float32 arrays and scalars are read as before."""
-    base = StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error", feedforward=True,
-                                   dead_zone=0.15)
-    others = [StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error", feedforward=True,
-                                      dead_zone=0.15) for _ in range(5)]
+    base = StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error",
+                                   feedforward=True, dead_zone=0.15)
+    others = [StateFeedbackController([19.25, 0.6376], -95.12, TS, reference_mode="error",
+                                      feedforward=True, dead_zone=0.15) for _ in range(5)]
     rng = np.random.default_rng(3)
     for _ in range(200):
         vals = [rng.normal(0.0, 0.5, 2) for _ in range(5)]
@@ -207,7 +219,8 @@ def test_input_types_give_the_same_command():
             [tuple(v.tolist()) for v in vals],
             [array.array("d", v.tolist()) for v in vals],
             [vals[0], vals[1], 0.7, vals[3], vals[4]],
-            [vals[0], vals[1], np.float64(0.7), vals[3], [np.float64(vals[4][0]), float(vals[4][1])]],
+            [vals[0], vals[1], np.float64(0.7), vals[3], [np.float64(vals[4][0]),
+                                                          float(vals[4][1])]],
         ]
         for ctrl, form in zip(others, forms):
             np.testing.assert_array_equal(ctrl.compute(*form), u)
@@ -240,7 +253,8 @@ def test_gains_are_read_only_and_the_integrator_is_live():
     c = StateFeedbackController([19.25, 0.6376], -95.12, TS)
     for gain in (c.kx, c.ki, c.tau, c.gain_k):
         with pytest.raises(ValueError):
-            gain[0] = 1.0  # cached as floats: an in-place change would be ignored, so it is refused
+            # cached as floats: an in-place change would be ignored, so it is refused
+            gain[0] = 1.0
     c.integrator[:] = [0.01, -0.02]  # the integrator array is the state (read at every call)
     u = c.compute((0.0, 0.0), (0, 0), (0, 0), (0.0, 0.0), (0, 0))
     np.testing.assert_allclose(u, [95.12 * 0.01, -95.12 * 0.02], rtol=1e-15)

@@ -1,5 +1,6 @@
 """model.DeadTimePredictor: the state of each joint when the next command acts, from the voltages
-already applied, against the linear plant itself (report 4.3's model, exact ZOH)."""
+already applied, against the linear plant itself (report 4.3's model, exact ZOH).
+"""
 import numpy as np
 import pytest
 
@@ -10,7 +11,8 @@ TS = 0.001
 
 def simulate(model: ServoModel, voltages: np.ndarray) -> np.ndarray:
     """States [theta, omega] at every tick of the delayed linear plant under ``voltages`` (applied
-    at each tick, ZOH), from rest."""
+    at each tick, ZOH), from rest.
+    """
     dm = model.delayed(TS, model.delay)
     x = np.zeros(2)
     out = [x.copy()]

@@ -23,7 +23,8 @@ def simulate(u_fn, n, model=ServoModel(), x0=((0.0, 0.0), (0.0, 0.0)), sub=1):
     dsys = ct.c2d(model.state_space(), h, "zoh")
     a, b = np.asarray(dsys.A), np.asarray(dsys.B)[:, 0]
     nd = round(model.delay / h)
-    x = np.array(x0, float)  # x0 = (positions (2,), velocities (2,)): rows theta, omega; columns joints
+    # x0 = (positions (2,), velocities (2,)): rows theta, omega; columns joints
+    x = np.array(x0, float)
     us = np.array([u_fn(k) for k in range(n)])
     fine_u = np.repeat(us, sub, axis=0)
     y = np.zeros((n, 2))
@@ -39,7 +40,8 @@ def simulate(u_fn, n, model=ServoModel(), x0=((0.0, 0.0), (0.0, 0.0)), sub=1):
 
 def u_test(k):
     t = k * TS
-    return np.array([1.5 * np.sin(2 * np.pi * 1.2 * t) + 0.5, np.sign(np.sin(2 * np.pi * 2.0 * t))])
+    return np.array([1.5 * np.sin(2 * np.pi * 1.2 * t) + 0.5,
+                     np.sign(np.sin(2 * np.pi * 2.0 * t))])
 
 
 def run(obs, y, u, reset_pos=(0.0, 0.0), reset_vel=(0.0, 0.0)):
@@ -150,7 +152,8 @@ def test_kalman_filterpy_and_steady_state_agree():
 
 
 def test_joints_are_independent_and_per_joint_models():
-    ma, mb = ServoModel(gain=1.534, time_constant=0.0439), ServoModel(gain=1.535, time_constant=0.0437)
+    ma, mb = ServoModel(gain=1.534, time_constant=0.0439), ServoModel(gain=1.535,
+                                                                      time_constant=0.0437)
     obs = LuenbergerObserver(TS, model=(ma, mb))
     assert not np.allclose(obs.discrete[0].phi, obs.discrete[1].phi)
     obs.reset((0.0, 0.0))
@@ -204,7 +207,8 @@ def test_output_buffers_are_reused():
 
 
 def test_factory():
-    assert isinstance(make_observer("derivative", {"cutoff": 30.0}, rate=500.0), DerivativeObserver)
+    assert isinstance(make_observer("derivative", {"cutoff": 30.0}, rate=500.0),
+                      DerivativeObserver)
     lu = make_observer("luenberger", {}, rate=1000.0)
     assert isinstance(lu, LuenbergerObserver) and lu.dead_zone == 0.25
     lq = make_observer("luenberger", {"method": "lq", "q": 50.0, "r": 1.0})
@@ -231,7 +235,8 @@ def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
     encoder dragging the joint along a 0.06 rad/s ramp (it stick-slips inside the Stribeck band, as
     the 2 cm circle's joints do). With the friction taken off the applied voltage (the default)
     the estimate stays closer than with the dead-zone rule alone (friction_stribeck_velocity 0,
-    stiction_velocity 0.2: the former default), which calls the crawling joint stuck."""
+    stiction_velocity 0.2: the former default), which calls the crawling joint stuck.
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     def estimate_errors(params):
@@ -254,8 +259,10 @@ def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
         return float(np.sqrt(np.mean(np.square(pos)))), float(np.sqrt(np.mean(np.square(vel))))
 
     (p_with, v_with) = estimate_errors({})
-    (p_without, v_without) = estimate_errors({"friction_stribeck_velocity": 0.0, "stiction_velocity": 0.2})
-    # measured: Kalman 0.9 vs 2.1 mrad, 0.028 vs 0.061 rad/s; Luenberger 0.42 vs 0.42 mrad, 0.015 vs 0.027 rad/s
+    (p_without, v_without) = estimate_errors({"friction_stribeck_velocity": 0.0,
+                                              "stiction_velocity": 0.2})
+    # measured: Kalman 0.9 vs 2.1 mrad, 0.028 vs 0.061 rad/s; Luenberger 0.42 vs 0.42 mrad, 0.015
+    # vs 0.027 rad/s
     assert v_with < 0.65 * v_without, (v_with, v_without)
     assert p_with < 1.1 * p_without, (p_with, p_without)
     if name == "kalman":
@@ -265,7 +272,8 @@ def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
 def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity():
     """One update from the same state with band_gain on and off: the prediction is the same, the
     correction differs by (M_band - M) innovation on a joint whose estimated speed is below
-    band_velocity (joint A: 0.05 rad/s) and not at all on the other (joint B: 0.5 rad/s)."""
+    band_velocity (joint A: 0.05 rad/s) and not at all on the other (joint B: 0.5 rad/s).
+    """
     on = make_observer("kalman", {"band_gain": True}, ServoModel(), 1000.0)
     off = make_observer("kalman", {"band_gain": False}, ServoModel(), 1000.0)
     assert on.band_gain and not off.band_gain
@@ -278,16 +286,21 @@ def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity()
     b = off.update((0.101, -0.099), (1.0, 1.0)).copy()
     np.testing.assert_allclose(a.innovation, b.innovation, rtol=0, atol=1e-15)
     np.testing.assert_allclose(a.position[0] - b.position[0],
-                               (on.gain_band[0, 0] - on.gain_discrete[0, 0]) * a.innovation[0], rtol=1e-9)
+                               (on.gain_band[0, 0] - on.gain_discrete[0,
+                                                                      0]) * a.innovation[0],
+                               rtol=1e-9)
     np.testing.assert_allclose(a.velocity[0] - b.velocity[0],
-                               (on.gain_band[1, 0] - on.gain_discrete[1, 0]) * a.innovation[0], rtol=1e-9)
+                               (on.gain_band[1, 0] - on.gain_discrete[1,
+                                                                      0]) * a.innovation[0],
+                               rtol=1e-9)
     assert a.position[1] == b.position[1] and a.velocity[1] == b.velocity[1]
 
 
 def test_kalman_band_gain_follows_a_joint_that_sticks():
     """A joint stuck at 0 (encoder constant) under 0.1 V while the estimate starts at 0.08 rad/s: the
     friction model sees the joint moving (hardly any friction at that speed), and with the report's
-    single gain the estimate keeps moving for 50 ms (0.05 rad/s left); with the band gain it stops."""
+    single gain the estimate keeps moving for 50 ms (0.05 rad/s left); with the band gain it stops.
+    """
     speeds = {}
     for band in (True, False):
         obs = make_observer("kalman", {"band_gain": band}, ServoModel(), 1000.0)

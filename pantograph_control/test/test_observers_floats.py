@@ -53,7 +53,8 @@ class MatrixReference:
     def update(self, y, u):
         n = self.o.delay_line.n
         u0, u1 = self.hist[-1 - n].copy(), self.hist[-2 - n].copy()
-        if self.o.dead_zone > 0:  # a joint at rest does not respond to a drive inside the dead zone
+        # a joint at rest does not respond to a drive inside the dead zone
+        if self.o.dead_zone > 0:
             rest = np.abs(self.x[2:]) <= self.o.stiction_velocity
             u0[rest & (np.abs(u0) <= self.o.dead_zone)] = 0.0
             u1[rest & (np.abs(u1) <= self.o.dead_zone)] = 0.0
@@ -100,7 +101,8 @@ def run_against_reference(obs, ref, steps=4000, seed=0):
             ref.reset(position, velocity)
             y = position.copy()
         # voltages from inside the 0.25 V dead zone to several volts; a slowly moving angle
-        u = rng.normal(0.0, 1.0, 2) * 10.0 ** rng.uniform(-2.0, 0.7, 2) if k % 50 < 40 else np.zeros(2)
+        u = rng.normal(0.0, 1.0, 2) * 10.0 ** rng.uniform(-2.0, 0.7,
+                                                          2) if k % 50 < 40 else np.zeros(2)
         y = y + rng.normal(0.0, 2e-4, 2)
         out = obs.update(y, u)
         p_ref, v_ref, i_ref = ref.update(y, u)
@@ -111,15 +113,20 @@ def run_against_reference(obs, ref, steps=4000, seed=0):
 
 CASES = {
     "derivative tustin": lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS)),
-    "derivative zoh": lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS, 80.0, 0.7, "zoh")),
+    "derivative zoh": lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS, 80.0,
+                                                                                         0.7,
+                                                                                         "zoh")),
     "luenberger": lambda: (lambda o: (o, MatrixReference(o)))(LuenbergerObserver(TS)),
-    "luenberger dead zone, per-joint fractional delay": lambda: (lambda o: (o, MatrixReference(o)))(
+    "luenberger dead zone, per-joint fractional delay": lambda: (lambda o: (o,
+                                                                            MatrixReference(o)))(
         LuenbergerObserver(TS, FRACTIONAL, dead_zone=0.25)),
     "kalman steady state, dead zone": lambda: (lambda o: (o, MatrixReference(o)))(
         KalmanObserver(TS, steady_state=True, dead_zone=0.25)),
-    "kalman steady state, dead zone, per-joint fractional delay": lambda: (lambda o: (o, MatrixReference(o)))(
+    "kalman steady state, dead zone, per-joint fractional delay": lambda: (lambda o: (o,
+                                                                                      MatrixReference(o)))(
         KalmanObserver(TS, FRACTIONAL, steady_state=True, dead_zone=0.25)),
-    "kalman filterpy, dead zone, per-joint fractional delay": lambda: (lambda o: (o, MatrixReference(o, True)))(
+    "kalman filterpy, dead zone, per-joint fractional delay": lambda: (lambda o: (o,
+                                                                                  MatrixReference(o, True)))(
         KalmanObserver(TS, FRACTIONAL, steady_state=False, dead_zone=0.25, q=80.0, r=0.05)),
 }
 
@@ -155,7 +162,8 @@ def test_input_forms_and_errors_of_update():
 
 def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(fresh_python):
     """The observer node's run-time path (configuration -> default Kalman, steady state) stays light:
-    python-control (+ matplotlib), scipy.signal and filterpy are imported only where needed."""
+    python-control (+ matplotlib), scipy.signal and filterpy are imported only where needed.
+    """
     code = (
         "import sys, json\n"
         "from pantograph_control.configuration import LoopSettings, build_observer\n"
