@@ -1,6 +1,7 @@
-"""The report's controllers (P, PV, state feedback by pole placement and by LQ, MPC) and observers
-(filtered derivative, Luenberger, Kalman) as plugins (:mod:`pantograph_control.plugins`),
-registered in ``setup.py`` like any other package's.
+"""The report's controllers and observers as plugins (:mod:`pantograph_control.plugins`).
+
+The controllers P, PV, state feedback by pole placement and by LQ, MPC, and the observers
+filtered derivative, Luenberger, Kalman, registered in ``setup.cfg`` like any other package's.
 
 Each plugin's parameters are its schema in ``parameters/<name>.yaml`` (generate_parameter_library
 format); :meth:`design` turns their values into the design keys of the pure-core builders
@@ -32,8 +33,10 @@ _STATE_FEEDBACK_KEYS = {"kx", "ki", "anti_windup", "back_calculation_gain", "int
 
 
 class _LinearPlugin(ControllerPlugin):
-    """P, PV, state feedback: the node's common options (voltage limit, dead-zone compensation,
-    feed-forward) are passed to the builder with the design.
+    """P, PV, state feedback: the linear laws.
+
+    The node's common options (voltage limit, dead-zone compensation, feed-forward) are passed to
+    the builder with the design.
     """
 
     builder = staticmethod(law_factories.build_p)
@@ -115,8 +118,10 @@ class StateFeedbackLQ(_StateFeedback):
 
 
 class MPC(ControllerPlugin):
-    """Model predictive control (report 7.2) with its offset-free estimator and friction
-    feed-forward (:class:`~pantograph_control.mpc_runtime.MpcRuntime`).
+    """Model predictive control (report 7.2).
+
+    With its offset-free estimator and friction feed-forward
+    (:class:`~pantograph_control.mpc_runtime.MpcRuntime`).
     """
 
     design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight",
@@ -142,7 +147,8 @@ class MPC(ControllerPlugin):
             if out.get(key) == 0:
                 out.pop(key)
         if values.get("soft_bounds"):
-            out["output_min"], out["output_max"] = list(values["output_min"]), list(values["output_max"])
+            out["output_min"] = list(values["output_min"])
+            out["output_max"] = list(values["output_max"])
         return out
 
     def configure(self, design, loop):

@@ -1,5 +1,4 @@
-"""The discrete-time joint controllers' interface and shared base, for both joints at once
-(report 5.1, 5.2, 6.1-6.3).
+"""The joint controllers' interface and shared base, for both joints (report 5.1, 5.2, 6.1-6.3).
 
 Common interface :class:`Controller`::
 
@@ -81,8 +80,10 @@ _INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", 
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
-    """A read-only copy: the per-tick code works on float copies of the gains made at
-    construction, so an in-place change of the array would be silently ignored; refuse it.
+    """Return a read-only copy of ``a``.
+
+    The per-tick code works on float copies of the gains made at construction, so an in-place
+    change of the array would be silently ignored; refuse it.
     """
     a = np.array(a, dtype=float)
     a.setflags(write=False)
@@ -136,10 +137,12 @@ class _Base:
         self.friction_voltage = np.zeros(2)  # friction feed-forward of the last call (V)
         self.dead_zone = _num("dead_zone", dead_zone, 0.0)
         if self.dead_zone >= self.voltage_limit:
-            raise DesignError(f"dead_zone {self.dead_zone} V must be below voltage_limit {self.voltage_limit} V")
+            raise DesignError(f"dead_zone {self.dead_zone} V must be below voltage_limit "
+                              f"{self.voltage_limit} V")
         self.dead_zone_threshold = _num("dead_zone_threshold", dead_zone_threshold, 0.0)
         self.bumpless_time_constant = _num("bumpless_time_constant", bumpless_time_constant, 0.0)
-        self._decay = math.exp(-self.ts / self.bumpless_time_constant) if self.bumpless_time_constant > 0 else 0.0
+        self._decay = (math.exp(-self.ts / self.bumpless_time_constant)
+                       if self.bumpless_time_constant > 0 else 0.0)
         self.saturated = np.zeros(2, dtype=bool)
         self.unsaturated = np.zeros(2)  # output before clamping, after compensation (V)
         self.error = np.zeros(2)  # ref_position - position (rad)
@@ -179,7 +182,7 @@ class _Base:
         raise NotImplementedError
 
     def use_reference(self) -> None:
-        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        """Detach the compiled kernel (its state carried over): then the Python reference runs."""
         if self._core is not None:
             self._core_pull()
             self._core = None
@@ -197,8 +200,10 @@ class _Base:
                 self._reference_prev = prev
 
     def _compute_reference(self, *args: Any) -> np.ndarray:
-        """The kernel's slow path (unusual or non-finite inputs): the Python reference on the
-        kernel's state, which is handed back afterwards (also when the reference raises).
+        """Run the Python reference on the kernel's state: the kernel's slow path.
+
+        For unusual or non-finite inputs; the state is handed back afterwards (also when the
+        reference raises).
         """
         self._core_pull()
         try:
@@ -209,15 +214,15 @@ class _Base:
     # -- hooks (Python floats per joint)
     def _law(self, e0: float, e1: float, rv0: float, rv1: float, y0: float, y1: float,
              v0: float, v1: float) -> tuple[float, float]:
-        """The control law (V) before feed-forward, compensation and clamping."""
+        """Return the control law (V) before feed-forward, compensation and clamping."""
         raise NotImplementedError
 
     def _post(self, e0: float, e1: float, us0: float, us1: float, un0: float, un1: float,
               s0: bool, s1: bool) -> None:
-        """After clamping (integrator update): us = clamped, un = unclamped output, s = saturated."""
+        """Update after clamping (the integrator): us clamped, un unclamped output, s saturated."""
 
     def _bumpless(self, t0: float, t1: float, u0: float, u1: float) -> tuple[float, float]:
-        """Make the first output equal the target t: default a decaying offset (returns the law)."""
+        """Make the first output equal the target t (here: a decaying offset); return the law."""
         if self._decay > 0.0:
             self._off0 = t0 - u0
             self._off1 = t1 - u1
@@ -340,7 +345,7 @@ class _Base:
         return out
 
     def _inputs(self, *values: Any) -> tuple[float, ...]:
-        """The five (2,) inputs as ten Python floats (A, B of each), checked.
+        """Return the five (2,) inputs as ten Python floats (A, B of each), checked.
 
         Raises ValueError naming the bad input (shape, then non-finite, in argument order); no
         state is touched.
@@ -382,7 +387,7 @@ class _Base:
         return tuple(out)
 
     def _slow_input(self, i: int, val: Any) -> tuple[float, float]:
-        """Anything but plain numbers / pairs of them: numpy's conversion, as the array path did."""
+        """Convert anything but plain numbers / pairs of them as numpy does (the array path)."""
         pair = stored_pair(self._row, val)
         if pair is None:
             a = np.asarray(val, dtype=object)

@@ -1,7 +1,8 @@
-"""The linear controllers' names and defaults (report 5.1-5.2, 6.1-6.3): the state-feedback
-designs per observer (poles in rad/s, LQ weights, bandwidths in rad/s), the stiction and friction
-compensation (V, rad, rad/s) and the observers' friction model, read by the factories
-(:mod:`~pantograph_control.law_factories`), the plugins and the configuration.
+"""The linear controllers' and observers' names and defaults (report 5.1-5.2, 6.1-6.3).
+
+The state-feedback designs per observer (poles in rad/s, LQ weights, bandwidths in rad/s), the
+stiction and friction compensation (V, rad, rad/s) and the observers' friction model, read by the
+factories (:mod:`~pantograph_control.law_factories`), the plugins and the configuration.
 """
 from __future__ import annotations
 
@@ -59,12 +60,12 @@ OBSERVER_DEAD_ZONE = report.DEAD_ZONE_V
 OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE,
                                        "friction_stribeck_velocity": report.STRIBECK_VELOCITY,
                                        "stiction_velocity": 0.02}
-#: The Kalman observer's second gain on the friction's Stribeck branch (kalman_observer.KalmanObserver
-#: ``band_gain``) by default: with the report's single gain (poles near -22.6 rad/s) the
-#: friction-aware prediction's error grows on that branch (+64 rad/s) and the estimate ran up to 8
-#: mrad and 0.3 rad/s ahead of a joint stuck at the 2 cm circle's velocity reversals (Kalman + LQ
-#: 1.34 mm RMS, the friction feed-forward, which reads the estimated speed, then too small to break
-#: the joint away).
+#: The Kalman observer's second gain on the friction's Stribeck branch
+#: (kalman_observer.KalmanObserver ``band_gain``) by default: with the report's single gain (poles
+#: near -22.6 rad/s) the friction-aware prediction's error grows on that branch (+64 rad/s) and the
+#: estimate ran up to 8 mrad and 0.3 rad/s ahead of a joint stuck at the 2 cm circle's velocity
+#: reversals (Kalman + LQ 1.34 mm RMS, the friction feed-forward, which reads the estimated speed,
+#: then too small to break the joint away).
 KALMAN_BAND_GAIN = True
 #: The state-feedback law + observer pairs that act on the state predicted over the loop's dead
 #: time (the controller node's model.DeadTimePredictor, ``delay_compensation``;

@@ -1,13 +1,12 @@
-"""The discrete-time joint controllers for both joints at once (report 5.1, 5.2, 6.1-6.3), by
-the names they had here.
+"""The joint controllers for both joints at once (report 5.1, 5.2, 6.1-6.3), re-exported.
 
-Each part lives in its own module: the interface and the shared base (saturation, dead-zone
-compensation, feed-forward, bumpless reset) in :mod:`~pantograph_control.controller_base`, P and
-PV in :mod:`~pantograph_control.pv_controllers`, state feedback with integral action in
-:mod:`~pantograph_control.state_feedback_controller`, the names and defaults in
-:mod:`~pantograph_control.controller_defaults`, and the builders by name (:func:`make_controller`,
-:func:`make_observer`) in :mod:`~pantograph_control.law_factories`. References in rad, rad/s,
-rad/s^2, commands in V, rates in Hz.
+The names are the ones this module always had; each part lives in its own module: the interface and
+the shared base (saturation, dead-zone compensation, feed-forward, bumpless reset) in
+:mod:`~pantograph_control.controller_base`, P and PV in :mod:`~pantograph_control.pv_controllers`,
+state feedback with integral action in :mod:`~pantograph_control.state_feedback_controller`, the
+names and defaults in :mod:`~pantograph_control.controller_defaults`, and the builders by name
+(:func:`make_controller`, :func:`make_observer`) in :mod:`~pantograph_control.law_factories`.
+References in rad, rad/s, rad/s^2, commands in V, rates in Hz.
 """
 from __future__ import annotations
 

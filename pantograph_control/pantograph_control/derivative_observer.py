@@ -1,5 +1,7 @@
-"""The filtered-derivative observer (report 6.1, 5.2 appendix): the velocity of each joint from
-the measured angle (rad) through wc^2 s / (s^2 + 2 zeta wc s + wc^2), at the period ``ts`` (s).
+"""The filtered-derivative observer (report 6.1, 5.2 appendix).
+
+The velocity (rad/s) of each joint from the measured angle (rad) through
+wc^2 s / (s^2 + 2 zeta wc s + wc^2) (cutoff wc in rad/s), at the period ``ts`` (s).
 """
 from __future__ import annotations
 
@@ -40,9 +42,11 @@ class DerivativeObserver(_Compiled):
         if not (math.isfinite(damping) and damping > 0):
             raise DesignError(f"derivative observer damping must be > 0, got {damping}")
         if method not in ("tustin", "zoh"):
-            raise DesignError(f"derivative observer method must be 'tustin' or 'zoh', got {method!r}")
+            raise DesignError("derivative observer method must be 'tustin' or 'zoh', "
+                              f"got {method!r}")
         if method == "tustin" and cutoff * self.ts >= 2.0:
-            raise DesignError(f"derivative cutoff {cutoff} rad/s is beyond the Nyquist range at ts = {self.ts} s")
+            raise DesignError(f"derivative cutoff {cutoff} rad/s is beyond the Nyquist range at "
+                              f"ts = {self.ts} s")
         from pantograph_common.model import zoh
 
         from .linear_design import c2d_bilinear  # numpy + scipy.linalg (not scipy.signal, ~50 MB)

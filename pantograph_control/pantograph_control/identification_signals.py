@@ -1,10 +1,12 @@
-"""The signals of the SRV02 identification (report 4.2 and 4.4.2): the open-loop excitations
-(voltage square waves and sines), the check of recorded (t, voltage, angle) signals and the
-report's approximated derivative of the angle. Units: rad, rad/s, V, s.
+"""The signals of the SRV02 identification (report 4.2 and 4.4.2).
+
+The open-loop excitations (voltage square waves and sines), the check of recorded (t, voltage,
+angle) signals and the report's approximated derivative of the angle. Units: rad, rad/s, V, s.
 
 Voltage convention (DESIGN 3): sample k of the voltage is the one held from t_k to t_{k+1}
-(``joint_states.effort`` at stamp t_k, or row k of :func:`pantograph_sim.plant.simulate_open_loop`),
-and sample k of the angle was measured at t_k, before that voltage acted.
+(``joint_states.effort`` at stamp t_k, or row k of
+:func:`pantograph_sim.plant.simulate_open_loop`), and sample k of the angle was measured at t_k,
+before that voltage acted.
 """
 from __future__ import annotations
 
@@ -37,8 +39,10 @@ def _time_axis(duration: float, rate: float) -> np.ndarray:
 
 def square_wave(amplitude: float, period: float, duration: float, rate: float = 1000.0,
                 offset: float = 0.0, centered: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Open-loop voltage square wave (report 4.2.2): ``offset + amplitude`` for the first half
-    period, ``offset - amplitude`` for the second, and so on.
+    """Open-loop voltage square wave (report 4.2.2).
+
+    ``offset + amplitude`` for the first half period, ``offset - amplitude`` for the second, and
+    so on.
 
     amplitude [V] (the report used 0.6, 1 and 1.5 V), period [s], duration [s], rate [Hz] (the
     control rate).  ``centered``: the first level lasts a quarter period only, so that the arm
@@ -82,9 +86,10 @@ def sine(amplitude: float, omega: float, duration: float, rate: float = 1000.0,
 def sine_amplitude(omega: float, angle_amplitude: float = 0.1, gain: float = GAIN,
                    time_constant: float = TIME_CONSTANT, min_voltage: float = 0.5,
                    max_voltage: float = VOLTAGE_LIMIT_V) -> float:
-    """Voltage amplitude [V] giving an angle amplitude ``angle_amplitude`` [rad] at ``omega``
-    [rad/s] by the model |G(jw)| = K / (w sqrt(1 + (w tau)^2)), clamped to [min_voltage,
-    max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier).
+    """Voltage amplitude [V] giving the angle amplitude ``angle_amplitude`` [rad] at ``omega``.
+
+    ``omega`` in rad/s, by the model |G(jw)| = K / (w sqrt(1 + (w tau)^2)), clamped to
+    [min_voltage, max_voltage] (well above the 0.25 V dead zone, within the 10 V amplifier).
     """
     omega = _positive("omega", omega)
     angle_amplitude = _positive("angle_amplitude", angle_amplitude)
@@ -111,7 +116,8 @@ def _signals(t, voltage, angle, min_samples: int) -> tuple[np.ndarray, np.ndarra
 
 
 def window_derivative(t, angle, samples: int = DERIVATIVE_SAMPLES) -> np.ndarray:
-    """Speed [rad/s] as the derivative over the last ``samples`` samples (report 4.2.2):
+    """Speed [rad/s] as the derivative over the last ``samples`` samples (report 4.2.2).
+
     ``(angle[k] - angle[k - n]) / (t[k] - t[k - n])``; NaN for the first n samples.
     """
     ta = np.asarray(t, dtype=float).ravel()

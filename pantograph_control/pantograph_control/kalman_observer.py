@@ -1,5 +1,7 @@
-"""The Kalman observer (report 6.3): the Kalman filter on the delayed discrete model of each joint
-(rad, rad/s, V), with a steady-state fixed-gain form and filterpy's propagated one.
+"""The Kalman observer (report 6.3).
+
+The Kalman filter on the delayed discrete model of each joint (rad, rad/s, V), with a
+steady-state fixed-gain form and filterpy's propagated one.
 
 The propagated filter (``steady_state=False``) imports filterpy when it is built; the
 steady-state design uses scipy.linalg only.
@@ -60,7 +62,8 @@ class KalmanObserver(_ModelBased):
         if not isinstance(band_gain, (bool, np.bool_)):
             raise DesignError(f"Kalman band_gain must be true or false, got {band_gain!r}")
         if noise not in ("continuous", "discrete"):
-            raise DesignError(f"Kalman noise mapping must be 'continuous' or 'discrete', got {noise!r}")
+            raise DesignError("Kalman noise mapping must be 'continuous' or 'discrete', "
+                              f"got {noise!r}")
         qc = _weight2(q, "Kalman Q")
         r = positive_number("Kalman R", r, DesignError, shown=lambda v: str(float(v)))
         self.q, self.r, self.noise, self.steady_state = qc, r, noise, bool(steady_state)
@@ -102,7 +105,10 @@ class KalmanObserver(_ModelBased):
             self._attach_core()
 
     def _design_band_gain(self, qc: np.ndarray, rd: float, band_velocity: float | None) -> None:
-        """The steady-state gain of the model linearised on the Stribeck branch (class docstring)."""
+        """Design the steady-state gain of the model linearised on the Stribeck branch.
+
+        See the class docstring.
+        """
         fr = self.friction
         if not self.steady_state:
             raise DesignError("Kalman band_gain needs steady_state (a fixed-gain update)")
@@ -147,8 +153,9 @@ class KalmanObserver(_ModelBased):
 
     @property
     def kf(self):
-        """The filterpy ``KalmanFilter`` (built on first use when ``steady_state``; it is not
-        stepped then).
+        """The filterpy ``KalmanFilter``.
+
+        Built on first use when ``steady_state`` (it is not stepped then).
         """
         if self._kf is None:
             self._kf = self._make_filter()

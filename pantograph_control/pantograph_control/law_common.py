@@ -24,8 +24,10 @@ except ImportError:  # a source tree without the build: the reference only
 
 
 def compiled_core_available() -> bool:
-    """Whether the compiled observer/controller kernels are built and not switched off by the
-    environment (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere).
+    """Tell whether the compiled observer/controller kernels are built and switched on.
+
+    The environment switches them off: ``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python
+    reference everywhere.
     """
     return _ccore is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
@@ -65,7 +67,8 @@ def as_joint_models(model: ServoModel | Sequence[ServoModel] | None) -> tuple[Se
     try:
         ms = tuple(model)
     except TypeError:
-        raise DesignError(f"model must be a ServoModel or two of them, got {type(model).__name__}") from None
+        raise DesignError("model must be a ServoModel or two of them, "
+                          f"got {type(model).__name__}") from None
     if len(ms) != 2 or not all(isinstance(m, ServoModel) for m in ms):
         raise DesignError("model must be a ServoModel or a pair (joint A, joint B) of ServoModel")
     return ms[0], ms[1]
@@ -83,7 +86,8 @@ def _vec2(name: str, value: Sequence[float]) -> np.ndarray:
         if a.ndim == 0:
             a = np.full(2, float(a))
         else:
-            raise ValueError(f"{name} must have shape (2,) (joint A, joint B), got shape {a.shape}")
+            raise ValueError(f"{name} must have shape (2,) (joint A, joint B), "
+                             f"got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite, got {a.tolist()}")
     return a
@@ -139,7 +143,7 @@ def _pair(buf: np.ndarray, name: str, val) -> tuple[float, float]:
 
 def _load2(buf: np.ndarray, measured_position: Sequence[float],
            applied_voltage: Sequence[float]) -> tuple[float, float, float, float]:
-    """The two (2,) inputs of ``update`` as (y_A, y_B, u_A, u_B) floats, checked.
+    """Return the two (2,) inputs of ``update`` as (y_A, y_B, u_A, u_B) floats, checked.
 
     Raises ValueError naming the bad input; the observer's state is not touched.
     """

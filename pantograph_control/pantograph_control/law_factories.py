@@ -1,7 +1,8 @@
-"""The controllers' and observers' builders by name (report 5.1-5.2, 6.1-6.3): parameters in,
-checked designs out (:func:`make_controller`, :func:`make_observer` and the per-law builders the
-plugins call). Rates in Hz, gains and poles as the laws take them, :class:`DesignError` naming
-any problem.
+"""The controllers' and observers' builders by name (report 5.1-5.2, 6.1-6.3).
+
+Parameters in, checked designs out (:func:`make_controller`, :func:`make_observer` and the
+per-law builders the plugins call). Rates in Hz, gains and poles as the laws take them,
+:class:`DesignError` naming any problem.
 """
 from __future__ import annotations
 
@@ -65,8 +66,9 @@ def _check_discrete(models: tuple[ServoModel, ServoModel], ts: float, kx: np.nda
     for j, m in enumerate(models):
         z = analysis.discrete_closed_loop_poles(m, ts, kx[j], float(ki[j]))
         if not np.all(np.abs(z) < 1.0):
-            raise DesignError(f"{what}: unstable at {1.0 / ts:g} Hz with the one-sample computation delay "
-                              f"and the {m.delay * 1e3:g} ms plant delay (max |z| = {np.abs(z).max():.4f})")
+            raise DesignError(f"{what}: unstable at {1.0 / ts:g} Hz with the one-sample "
+                              f"computation delay and the {m.delay * 1e3:g} ms plant delay "
+                              f"(max |z| = {np.abs(z).max():.4f})")
 
 
 def make_controller(name: str, params: Mapping[str, Any] | None = None,
@@ -78,18 +80,20 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
     bumpless_time_constant, check_discrete):
 
     * 'p': kp (V/rad, default 10);
-    * 'pv': kp, kv (V/rad, V s/rad) or peak_time, overshoot (s, %) (default 0.3 s, 0.2 %: report 5.2);
+    * 'pv': kp, kv (V/rad, V s/rad) or peak_time, overshoot (s, %) (default 0.3 s, 0.2 %:
+      report 5.2);
     * 'state_feedback_place': poles (3 rad/s values; default per ``observer`` as report 6.1-6.3)
       or kx, ki; method ('acker' | 'place'); reference_mode; anti_windup; back_calculation_gain;
     * 'state_feedback_lq': r (default per observer: 10 / 1 / 5), q (default I3), and either
       bandwidth (closed-loop r -> y, rad/s; default per observer 6 / 10 / 13, the report's "cutoff
-      frequency"; 0 for the plain LQ design) or alpha (degree of stability, rad/s; 0 = the plain LQ design); and the above.
+      frequency"; 0 for the plain LQ design) or alpha (degree of stability, rad/s; 0 = the plain
+      LQ design); and the above.
 
     dead_zone, dead_zone_threshold and (state feedback) integrator_deadband default to
-    :data:`STICTION_DEFAULTS`.  ``observer`` (or params['observer']) picks the report's defaults for the state-feedback
-    designs (default 'kalman').  The designs are checked continuous (closed-loop poles) and, unless
-    check_discrete is False, sampled at ``rate`` with the loop delays.  Any problem raises
-    :class:`DesignError` naming it.  The controller node builds them through their plugins
+    :data:`STICTION_DEFAULTS`.  ``observer`` (or params['observer']) picks the report's defaults
+    for the state-feedback designs (default 'kalman').  The designs are checked continuous
+    (closed-loop poles) and, unless check_discrete is False, sampled at ``rate`` with the loop
+    delays.  Any problem raises :class:`DesignError` naming it.  The controller node builds them through their plugins
     (:mod:`pantograph_control.builtin_plugins`), which call the same builders.
     """
     if not isinstance(name, str) or name not in CONTROLLER_NAMES:
@@ -99,8 +103,10 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
 
 def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float,
              observer: str | None):
-    """What every linear law shares: the models, the period, the observer the defaults are for,
-    the stiction and friction defaults and the feed-forward lead.
+    """Return what every linear law shares.
+
+    The models, the period, the observer the defaults are for, the stiction and friction defaults
+    and the feed-forward lead.
     """
     if not isinstance(params, (Mapping, type(None))):
         raise DesignError(f"controller parameters must be a mapping, got {type(params).__name__}")
@@ -134,7 +140,7 @@ def _prepare(name: str, params: Mapping[str, Any] | None, model, rate: float,
 
 def build_p(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
             observer: str | None = None) -> "PController":
-    """The P controller (report 5.1): kp [V/rad] (default 10)."""
+    """Build the P controller (report 5.1): kp [V/rad] (default 10)."""
     models, ts, p, _ = _prepare(name, params, model, rate, observer)
     p = _split_params(p, _COMMON | {"kp"}, "p controller")
     check = bool(p.pop("check_discrete", True))
@@ -149,13 +155,17 @@ def build_p(name: str, params: Mapping[str, Any] | None, model=None, rate: float
 
 def build_pv(name: str, params: Mapping[str, Any] | None, model=None, rate: float = 1000.0,
              observer: str | None = None) -> "PVController":
-    """The PV controller (report 5.2): kp, kv, or peak_time and overshoot (default 0.3 s, 0.2 %)."""
+    """Build the PV controller (report 5.2): kp, kv, or peak_time and overshoot.
+
+    Default: peak_time 0.3 s, overshoot 0.2 %.
+    """
     models, ts, p, _ = _prepare(name, params, model, rate, observer)
     # (the derivative filter of the report's PV is the 'derivative' observer's cutoff)
     p = _split_params(p, _COMMON | {"kp", "kv", "peak_time", "overshoot"}, "pv controller")
     check = bool(p.pop("check_discrete", True))
     if ("kp" in p) != ("kv" in p):
-        raise DesignError("pv controller: give both kp and kv, or neither (then peak_time/overshoot)")
+        raise DesignError("pv controller: give both kp and kv, or neither "
+                          "(then peak_time/overshoot)")
     if "kp" in p:
         if "peak_time" in p or "overshoot" in p:
             raise DesignError("pv controller: give either kp/kv or peak_time/overshoot, not both")
@@ -176,8 +186,10 @@ def build_pv(name: str, params: Mapping[str, Any] | None, model=None, rate: floa
 def build_state_feedback(name: str, params: Mapping[str, Any] | None, model=None,
                          rate: float = 1000.0,
                          observer: str | None = None) -> "StateFeedbackController":
-    """State feedback with integral action (report 6): by pole placement
-    (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given gains kx, ki.
+    """Build state feedback with integral action (report 6).
+
+    By pole placement (``state_feedback_place``) or LQ (``state_feedback_lq``), or from given
+    gains kx, ki.
     """
     models, ts, p, obs = _prepare(name, params, model, rate, observer)
     sf_keys = _COMMON | {"kx", "ki", "method", "reference_mode", "anti_windup",
@@ -266,14 +278,14 @@ def make_observer(name: str, params: Mapping[str, Any] | None = None,
 
 def build_derivative(params: Mapping[str, Any] | None, model=None,
                      rate: float = 1000.0) -> Observer:
-    """The filtered-derivative observer: cutoff [rad/s], damping, method."""
+    """Build the filtered-derivative observer: cutoff [rad/s], damping, method."""
     p = _split_params(params, {"cutoff", "damping", "method"}, "derivative observer")
     return DerivativeObserver(_rate(rate), **p)
 
 
 def build_luenberger(params: Mapping[str, Any] | None, model=None,
                      rate: float = 1000.0) -> Observer:
-    """The Luenberger observer: poles, gain, or method 'lq' with q and r (report 6.2)."""
+    """Build the Luenberger observer: poles, gain, or method 'lq' with q and r (report 6.2)."""
     ts = _rate(rate)
     p = _split_params(params, {"poles", "gain", "method", "q", "r", "delay_compensation",
                                "dead_zone", "stiction_velocity", "friction_stribeck_velocity"},
@@ -299,8 +311,10 @@ def build_luenberger(params: Mapping[str, Any] | None, model=None,
 
 
 def build_kalman(params: Mapping[str, Any] | None, model=None, rate: float = 1000.0) -> Observer:
-    """The Kalman observer (report 6.3): q, r, noise, steady_state, delay_compensation, band_gain,
-    band_velocity. ``band_gain`` defaults to on (:data:`KALMAN_BAND_GAIN`) where it applies: the
+    """Build the Kalman observer (report 6.3).
+
+    Parameters: q, r, noise, steady_state, delay_compensation, band_gain, band_velocity.
+    ``band_gain`` defaults to on (:data:`KALMAN_BAND_GAIN`) where it applies: the
     steady-state filter with the friction model.
     """
     p = _split_params(params, {"q", "r", "noise", "steady_state", "delay_compensation",

@@ -1,5 +1,7 @@
-"""The Luenberger observer (report 6.2): the model-based current estimator with a fixed gain
-placed from continuous poles (rad/s), on the delayed discrete model of each joint (rad, rad/s, V).
+"""The Luenberger observer (report 6.2).
+
+The model-based current estimator with a fixed gain placed from continuous poles (rad/s), on the
+delayed discrete model of each joint (rad, rad/s, V).
 """
 from __future__ import annotations
 
@@ -49,7 +51,8 @@ class LuenbergerObserver(_ModelBased):
             a, _b, c, _d = self.models[0].matrices()
             cont = np.linalg.eigvals(a - lg.reshape(2, 1) @ c)
             if np.any(cont.real >= 0):
-                raise DesignError(f"Luenberger gain {lg.tolist()} gives unstable observer poles {cont.tolist()}")
+                raise DesignError(f"Luenberger gain {lg.tolist()} gives unstable observer poles "
+                                  f"{cont.tolist()}")
             poles = cont
         cont_poles = check_poles(poles, 2, "Luenberger observer poles")
         self.continuous_poles = cont_poles
@@ -61,7 +64,8 @@ class LuenbergerObserver(_ModelBased):
             ms.append(m.reshape(2, 1))
             eig = np.linalg.eigvals(dm.phi - m.reshape(2, 1) @ c @ dm.phi)
             if not np.all(np.abs(eig) < 1.0) or not np.all(np.isfinite(m)):
-                raise DesignError(f"Luenberger observer unstable in discrete time (|z| = {np.abs(eig).tolist()})")
+                raise DesignError("Luenberger observer unstable in discrete time "
+                                  f"(|z| = {np.abs(eig).tolist()})")
         self.gain_discrete = np.hstack([m.ravel()[:, None] for m in ms])  # (2 states, 2 joints)
         self.m4 = _interleave(ms)  # (4, 2)
         self._m_f = tuple((float(m[0, 0]), float(m[1, 0])) for m in ms)

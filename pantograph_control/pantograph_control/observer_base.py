@@ -1,5 +1,7 @@
-"""The observers' shared parts (report 6.1-6.3): the estimate and the interface, the ring of
-applied voltages, the compiled kernel's attachment and the model-based observers' base.
+"""The observers' shared parts (report 6.1-6.3).
+
+The estimate and the interface, the ring of applied voltages, the compiled kernel's attachment
+and the model-based observers' base.
 
 Every observer estimates x = [theta, omega] (rad, rad/s) of joint A and joint B from the
 measured encoder angles and the applied voltages (V), at a fixed period ``ts`` (s), behind the
@@ -41,7 +43,7 @@ __all__ = ["ObserverOutput", "Observer"]
 
 @dataclass
 class ObserverOutput:
-    """Estimate for both joints: position (rad, (2,)), velocity (rad/s, (2,)), innovation (rad, (2,)).
+    """Estimate for both joints: position (rad), velocity (rad/s), innovation (rad), each (2,).
 
     innovation = measured position - predicted position (before the correction).
     """
@@ -59,8 +61,8 @@ class Observer(Protocol):
     name: str
     ts: float
 
-    def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0,
-                                                                            0.0)) -> ObserverOutput: ...
+    def reset(self, position: Sequence[float],
+              velocity: Sequence[float] = (0.0, 0.0)) -> ObserverOutput: ...
 
     def update(self, measured_position: Sequence[float],
                applied_voltage: Sequence[float]) -> ObserverOutput: ...
@@ -116,12 +118,12 @@ class _DelayLine:
         self.core = None  # the compiled kernel holding the ring while attached
 
     def sync_from_core(self) -> None:
-        """The compiled kernel's ring -> these lists (while a kernel is attached)."""
+        """Copy the compiled kernel's ring into these lists (while a kernel is attached)."""
         if self.core is not None:
             self._a, self._b, self.ptr = self.core.get_state()
 
     def sync_to_core(self) -> None:
-        """These lists -> the compiled kernel's ring."""
+        """Copy these lists into the compiled kernel's ring."""
         if self.core is not None:
             self.core.set_state(self._a, self._b, self.ptr)
 
@@ -148,9 +150,11 @@ class _DelayLine:
 
 
 class _Compiled:
-    """Attach / detach the compiled kernel of an observer (``_ccore.ObserverCore``): while attached,
-    ``update`` is the kernel's (an instance attribute) and it writes the estimate into the same
-    arrays; ``_core_kind``/``_core_coefficients``/``_core_arrays`` say what it evaluates.
+    """Attach / detach the compiled kernel of an observer (``_ccore.ObserverCore``).
+
+    While attached, ``update`` is the kernel's (an instance attribute) and it writes the estimate
+    into the same arrays; ``_core_kind``/``_core_coefficients``/``_core_arrays`` say what it
+    evaluates.
     """
 
     _core = None
@@ -171,7 +175,7 @@ class _Compiled:
         pass
 
     def use_reference(self) -> None:
-        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        """Detach the compiled kernel (its state carried over): then the Python reference runs."""
         if self._core is not None:
             self._core_detach()
             self._core = None
@@ -179,7 +183,7 @@ class _Compiled:
 
     def _load_inputs(self, measured_position, applied_voltage) -> tuple[float, float,
                                                                         float, float]:
-        """The kernel's slow path for unusual inputs (the reference's conversion and errors)."""
+        """Load unusual inputs for the kernel: the reference's conversion and errors."""
         return _load2(self._in, measured_position, applied_voltage)
 
 
@@ -235,7 +239,7 @@ class _ModelBased(_Compiled):
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0),
               voltage: Sequence[float] = (0.0, 0.0)) -> ObserverOutput:
-        """Start from x = [position, velocity]; the voltage history is filled with ``voltage`` (V)."""
+        """Start from x = [position, velocity]; fill the voltage history with ``voltage`` (V)."""
         p = _vec2("position", position)
         v = _vec2("velocity", velocity)
         u = _vec2("voltage", voltage)
@@ -252,7 +256,7 @@ class _ModelBased(_Compiled):
         pass
 
     def _core_coefficients(self) -> tuple:
-        """What the fixed-gain kernel evaluates (gains and matrices computed by the design here)."""
+        """Return what the fixed-gain kernel evaluates (the gains and matrices designed here)."""
         fr = self.friction
         friction = None if fr is None else (fr.static_v, fr.coulomb_v, fr.stribeck_velocity,
                                             fr.smoothing_velocity)
@@ -303,8 +307,9 @@ class _ModelBased(_Compiled):
                            m_f: tuple[tuple[float, float], tuple[float, float]]) -> ObserverOutput:
         """Predict x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n]; correct x = x- + M (y - C x-).
 
-        Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j], or
-        the band gain of joint j where its last estimated speed is below ``band_velocity`` (> 0).
+        Per joint j in floats: the 2x2 block of Phi, the 2-vectors Gamma0, Gamma1 and M = m_f[j],
+        or the band gain of joint j where its last estimated speed is below ``band_velocity`` (>
+        0).
         """
         x = self._x
         th0, th1, om0, om1 = x.tolist()

@@ -25,8 +25,8 @@ A plugin class has:
 * ``configure(design, loop)``: the law (a controller: ``reset(position, velocity, last_command)``
   and ``compute(ref_position, ref_velocity, ref_acceleration, position, velocity) -> u [V] (2,)``;
   an observer: ``reset(position, velocity=None)`` and ``update(position, voltage)``, both returning
-  an estimate with ``position``, ``velocity``, ``innovation`` (2,)), or :class:`DesignError` with the
-  reason (the running law then stays in charge). ``loop`` is a
+  an estimate with ``position``, ``velocity``, ``innovation`` (2,)), or :class:`DesignError` with
+  the reason (the running law then stays in charge). ``loop`` is a
   :class:`~pantograph_control.configuration.LoopSettings`: the models (``loop.models``, one
   :class:`~pantograph_control.model.ServoModel` per joint), the rate [Hz], the voltage limit [V],
   the observer the design is for and the node's common options.
@@ -57,8 +57,9 @@ class UnknownPlugin(DesignError):
 
 
 class Plugin:
-    """Base of a controller or observer plugin (see the module docstring). Subclasses set
-    ``parameters`` and implement ``configure``.
+    """Base of a controller or observer plugin (see the module docstring).
+
+    Subclasses set ``parameters`` and implement ``configure``.
     """
 
     name: str = ""
@@ -67,7 +68,7 @@ class Plugin:
     design_keys: frozenset[str] | None = None
 
     def schema(self) -> Schema:
-        """The plugin's parameters as a schema, named ``<prefix>.<name>``."""
+        """Return the plugin's parameters as a schema, named ``<prefix>.<name>``."""
         source = self.parameters
         if not source:
             return Schema(self.prefix)
@@ -76,7 +77,7 @@ class Plugin:
         return Schema.from_mapping(source, self.prefix)
 
     def accepted_keys(self) -> frozenset[str]:
-        """The design keys ``controller/configure`` accepts for this plugin."""
+        """Return the design keys ``controller/configure`` accepts for this plugin."""
         if self.design_keys is not None:
             return frozenset(self.design_keys)
         start = len(self.prefix) + 1
@@ -106,7 +107,7 @@ def _entry_points(group: str) -> dict[str, metadata.EntryPoint]:
 
 
 def available(group: str) -> tuple[str, ...]:
-    """The names of the installed plugins of ``group``, sorted."""
+    """Return the names of the installed plugins of ``group``, sorted."""
     return tuple(sorted(_entry_points(group)))
 
 
@@ -123,19 +124,22 @@ def _load(group: str, name: str) -> Plugin:
         cls = ep.load()
         plugin = cls()
     except Exception as exc:  # a broken third-party plugin: say which, keep the rest working
-        raise DesignError(f"{_KIND[group]} plugin {name!r} ({ep.value}) failed to load: {exc}") from exc
+        raise DesignError(f"{_KIND[group]} plugin {name!r} ({ep.value}) failed to load: "
+                          f"{exc}") from exc
     if not isinstance(plugin, Plugin):
-        raise DesignError(f"{_KIND[group]} plugin {name!r} ({ep.value}) is not a pantograph_control.plugins.Plugin")
+        raise DesignError(f"{_KIND[group]} plugin {name!r} ({ep.value}) is not a "
+                          "pantograph_control.plugins.Plugin")
     plugin.name = name
     plugin.prefix = plugin.prefix or name
     return plugin
 
 
 def plugin(group: str, name: Any) -> Plugin:
-    """The plugin ``name`` of ``group``; :class:`UnknownPlugin` listing the installed ones."""
+    """Return the plugin ``name`` of ``group``, or raise :class:`UnknownPlugin` listing them."""
     names = available(group)
     if not isinstance(name, str) or name not in names:
-        raise UnknownPlugin(f"unknown {_KIND[group]} {name!r}; available: {', '.join(names) or 'none installed'}")
+        raise UnknownPlugin(f"unknown {_KIND[group]} {name!r}; "
+                            f"available: {', '.join(names) or 'none installed'}")
     return _load(group, name)
 
 
@@ -148,8 +152,10 @@ def observer_plugin(name: Any) -> ObserverPlugin:
 
 
 def plugin_schemas(group: str, package: str | None = None) -> list[Schema]:
-    """The parameter schemas of every installed plugin of ``group`` (of the Python ``package``
-    only, when given). A plugin that fails to load is left out here; selecting it gives the reason.
+    """Return the parameter schemas of every installed plugin of ``group``.
+
+    Of the Python ``package`` only, when given. A plugin that fails to load is left out here;
+    selecting it gives the reason.
     """
     out = []
     for name, ep in sorted(_entry_points(group).items()):

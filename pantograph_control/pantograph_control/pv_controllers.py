@@ -1,5 +1,4 @@
-"""The P and PV joint controllers (report 5.1, 5.2): gains in V/rad and V s/rad, commands in V.
-"""
+"""The P and PV joint controllers (report 5.1, 5.2): gains in V/rad and V s/rad, commands in V."""
 from __future__ import annotations
 
 from typing import Any, Sequence

@@ -1,5 +1,6 @@
-"""State feedback with integral action (report 6, 6.1-6.3): u = -Kx x - Ki xi, gains in V/rad,
-V s/rad and V/(rad s), the integrator xi in rad s, commands in V.
+"""State feedback with integral action (report 6, 6.1-6.3): u = -Kx x - Ki xi.
+
+Gains in V/rad, V s/rad and V/(rad s), the integrator xi in rad s, commands in V.
 """
 from __future__ import annotations
 
@@ -51,18 +52,21 @@ class StateFeedbackController(_Base):
         if kx_arr.shape == (2,):
             kx_arr = np.vstack([kx_arr, kx_arr])  # same gains on both joints
         if kx_arr.shape != (2, 2) or not np.isfinite(kx_arr).all():
-            raise DesignError(f"kx must be [Kx1, Kx2] or per joint [[..], [..]] (finite), got {kx!r}")
+            raise DesignError("kx must be [Kx1, Kx2] or per joint [[..], [..]] (finite), "
+                              f"got {kx!r}")
         self.kx = _readonly(kx_arr)  # rows: joints; columns: [V/rad, V s/rad]
         self.ki = _readonly(_gain2("ki", ki))
         if np.any(self.ki == 0):
             raise DesignError("ki must be non-zero (use 'p' or 'pv' for no integral action)")
         if reference_mode not in ("integral", "error"):
-            raise DesignError(f"reference_mode must be 'integral' or 'error', got {reference_mode!r}")
+            raise DesignError("reference_mode must be 'integral' or 'error', "
+                              f"got {reference_mode!r}")
         if self.feedforward and reference_mode != "error":
             raise DesignError("feedforward needs reference_mode='error' (with 'integral' the "
                               "reference only enters through the integrator)")
         if anti_windup not in ("conditional", "back_calculation", "none"):
-            raise DesignError(f"anti_windup must be 'conditional', 'back_calculation' or 'none', got {anti_windup!r}")
+            raise DesignError("anti_windup must be 'conditional', 'back_calculation' or 'none', "
+                              f"got {anti_windup!r}")
         self.reference_mode = reference_mode
         self.anti_windup = anti_windup
         self.back_calculation_gain = _num("back_calculation_gain", back_calculation_gain, 0.0)
@@ -109,8 +113,10 @@ class StateFeedbackController(_Base):
 
     def _absorb_reference_jump(self, ref_position: Sequence[float],
                                ref_velocity: Sequence[float]) -> None:
-        """Take a jump of the reference into the integrator (see the class docstring). Inputs that
-        are not two finite numbers each change nothing here (``compute`` refuses them).
+        """Take a jump of the reference into the integrator (see the class docstring).
+
+        Inputs that are not two finite numbers each change nothing here (``compute`` refuses
+        them).
         """
         try:
             r0, r1 = float(ref_position[0]), float(ref_position[1])
