@@ -93,8 +93,9 @@ def make_controller(name: str, params: Mapping[str, Any] | None = None,
     :data:`STICTION_DEFAULTS`.  ``observer`` (or params['observer']) picks the report's defaults
     for the state-feedback designs (default 'kalman').  The designs are checked continuous
     (closed-loop poles) and, unless check_discrete is False, sampled at ``rate`` with the loop
-    delays.  Any problem raises :class:`DesignError` naming it.  The controller node builds them through their plugins
-    (:mod:`pantograph_control.builtin_plugins`), which call the same builders.
+    delays.  Any problem raises :class:`DesignError` naming it.  The controller node builds them
+    through their plugins (:mod:`pantograph_control.builtin_plugins`), which call the same
+    builders.
     """
     if not isinstance(name, str) or name not in CONTROLLER_NAMES:
         raise DesignError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLER_NAMES)}")

@@ -37,7 +37,7 @@ REPORT_RESULTS = dict(zip(COMBINATIONS, (
 
 
 def run_loop(controller, observer, ref_fn, duration, plant=None, start=(0.0, 0.0), on_tick=None):
-    """Returns t, true positions, applied voltages, estimates, controller (possibly switched)."""
+    """Return t, true positions, applied voltages, estimates, controller (possibly switched)."""
     plant = plant or PantographPlant(PlantConfig(), TS)
     plant.reset(start)
     n = int(round(duration / TS))
@@ -114,8 +114,9 @@ def test_print_step_metrics_table(step_results, capsys):
 
 
 def test_anti_windup_limits_overshoot_on_a_saturating_step():
-    """57 deg step with the reference in the proportional path (reference_mode 'error'): the
-    output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %.
+    """57 deg step with the reference in the proportional path (reference_mode 'error').
+
+    The output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %.
     """
     ref = step_ref(1.0, -1.0)
 
@@ -179,7 +180,9 @@ def test_switching_controller_mid_run_is_bumpless():
 
 
 def test_a_set_point_change_while_running_is_answered_without_the_proportional_kick():
-    """State feedback with the reference in the proportional path (the node's default with
+    """A set-point change while running is answered without the proportional kick.
+
+    State feedback with the reference in the proportional path (the node's default with
     feed-forward, reference_mode 'error'): a 25 deg step of a loop that was already holding kicks
     the output by Kx1 times the jump (measured: 12 % overshoot, Luenberger + placement); the jump
     taken into the integrator answers it as the report's structure does.

@@ -1,4 +1,7 @@
-"""Discrete controllers (report 5.1, 5.2, 6): laws, saturation, anti-windup, bumpless reset, factories."""
+"""Discrete controllers (report 5.1, 5.2, 6).
+
+Laws, saturation, anti-windup, bumpless reset, factories.
+"""
 import math
 
 import numpy as np
@@ -235,10 +238,12 @@ def test_factory_refuses_designs_unstable_at_the_rate():
 
 @pytest.mark.parametrize("reference_code", [False, True], ids=["kernel", "python"])
 def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(reference_code):
-    """While the reference moves, the friction compensation has the sign of the reference's velocity
-    when the command acts and the curve's magnitude at the estimated velocity: a joint at rest gets
-    the full static friction (break-away at a velocity reversal, where the curve at rest gives 0 V);
-    at a set point (reference velocity 0) it is the curve at the estimated velocity, as before.
+    """While the reference moves, the friction compensation breaks away in its direction.
+
+    It has the sign of the reference's velocity when the command acts and the curve's magnitude at
+    the estimated velocity: a joint at rest gets the full static friction (break-away at a velocity
+    reversal, where the curve at rest gives 0 V); at a set point (reference velocity 0) it is the
+    curve at the estimated velocity, as before.
     """
     from pantograph_control.controllers import TRACKING_DIRECTION_SMOOTHING
     from pantograph_control.friction import FrictionCompensation
@@ -267,9 +272,11 @@ def test_friction_compensation_breaks_away_in_the_direction_the_reference_moves(
 
 
 def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_while_tracking():
-    """The integrator deadband (0.3 deg, STICTION_DEFAULTS) holds at a set point; while the reference
-    moves it is ``integrator_deadband_tracking``: 0 with the Luenberger observer (the error is
-    integrated in full along a path), the deadband itself with the Kalman and derivative observers.
+    """The integrator deadband holds a set point and follows the observer default while tracking.
+
+    The deadband (0.3 deg, STICTION_DEFAULTS) holds at a set point; while the reference moves it is
+    ``integrator_deadband_tracking``: 0 with the Luenberger observer (the error is integrated in
+    full along a path), the deadband itself with the Kalman and derivative observers.
     """
     from pantograph_control.controllers import STICTION_DEFAULTS
 
@@ -296,7 +303,9 @@ def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_
 
 
 def test_feedforward_leads_the_reference_and_adds_the_friction_at_the_estimated_velocity():
-    """u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
+    """Feed-forward leads the reference and adds the friction at the estimated velocity.
+
+    u_ff = (tau a + v + a lead) / K (the reference velocity when the command acts: one tick of
     computation plus the plant delay), plus the friction curve at the estimated velocity carried
     over the lead (friction.FrictionCompensation, the MPC's).
     """

@@ -27,9 +27,10 @@ class Reference:
 
     def __init__(self, c):
         self.c = c
-        self.kind = "sf" if isinstance(c, StateFeedbackController) else ("pv" if isinstance(c,
-                                                                                            PVController) else "p")
-        self.decay = math.exp(-c.ts / c.bumpless_time_constant) if c.bumpless_time_constant > 0 else 0.0
+        self.kind = ("sf" if isinstance(c, StateFeedbackController)
+                     else ("pv" if isinstance(c, PVController) else "p"))
+        self.decay = (math.exp(-c.ts / c.bumpless_time_constant)
+                      if c.bumpless_time_constant > 0 else 0.0)
         self.pending = None
         self.offset = np.zeros(2)
         self.xi = np.zeros(2)
@@ -177,13 +178,12 @@ def _cases():
     for aw in ("conditional", "back_calculation", "none"):
         for mode, ff in (("integral", False), ("error", False), ("error", True)):
             for db, dbt in ((0.0, None), (0.003, None), (0.003, 0.0), (0.0, 0.002)):
-                yield f"sf {aw} {mode} ff={ff} db={db} dbt={dbt}", lambda aw=aw, mode=mode, ff=ff, db=db, dbt=dbt: \
-                    StateFeedbackController([[117.64, 2.7035], [95.0, 2.1]], [-1170.7,
-                                                                              -900.0], TS, MODELS,
-                                            reference_mode=mode, anti_windup=aw, feedforward=ff,
-                                            integrator_deadband=db,
-                                            integrator_deadband_tracking=dbt,
-                                            dead_zone=0.2, **COMMON)
+                yield (f"sf {aw} {mode} ff={ff} db={db} dbt={dbt}",
+                       lambda aw=aw, mode=mode, ff=ff, db=db, dbt=dbt: StateFeedbackController(
+                           [[117.64, 2.7035], [95.0, 2.1]], [-1170.7, -900.0], TS, MODELS,
+                           reference_mode=mode, anti_windup=aw, feedforward=ff,
+                           integrator_deadband=db, integrator_deadband_tracking=dbt,
+                           dead_zone=0.2, **COMMON))
     # the factory designs as the nodes build them (report defaults, stiction handling on)
     for name in ("state_feedback_place", "state_feedback_lq"):
         yield f"{name} (factory)", lambda name=name: make_controller(

@@ -1,5 +1,6 @@
-"""model.DeadTimePredictor: the state of each joint when the next command acts, from the voltages
-already applied, against the linear plant itself (report 4.3's model, exact ZOH).
+"""model.DeadTimePredictor against the linear plant itself (report 4.3's model, exact ZOH).
+
+The state of each joint when the next command acts, from the voltages already applied.
 """
 import numpy as np
 import pytest
@@ -10,8 +11,9 @@ TS = 0.001
 
 
 def simulate(model: ServoModel, voltages: np.ndarray) -> np.ndarray:
-    """States [theta, omega] at every tick of the delayed linear plant under ``voltages`` (applied
-    at each tick, ZOH), from rest.
+    """Return the states [theta, omega] at every tick of the delayed linear plant, from rest.
+
+    Under ``voltages`` (applied at each tick, ZOH).
     """
     dm = model.delayed(TS, model.delay)
     x = np.zeros(2)

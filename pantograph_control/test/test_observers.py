@@ -13,7 +13,7 @@ TS = 0.001
 
 
 def simulate(u_fn, n, model=ServoModel(), x0=((0.0, 0.0), (0.0, 0.0)), sub=1):
-    """True states of K e^{-ds}/(s(tau s+1)) for the held voltages u_fn(k) (2,) applied at tick k.
+    """Return the true states of K e^{-ds}/(s(tau s+1)) under the voltages u_fn(k) (2,) of tick k.
 
     ZOH by python-control's c2d at ts/sub with the delay as a whole number of those steps:
     independent of the observers' delayed discretisation (which test_model checks against an
@@ -163,7 +163,7 @@ def test_joints_are_independent_and_per_joint_models():
 
 
 def test_dead_zone_rule_removes_the_estimate_bias():
-    """A stuck joint with 0.1 V applied: the linear model would drift; the stiction rule does not."""
+    """A stuck joint under 0.1 V: the linear model would drift, the stiction rule does not."""
     def final(dz):
         obs = KalmanObserver(TS, dead_zone=dz)
         obs.reset((0.2, 0.2))
@@ -231,7 +231,9 @@ def test_factory():
 
 @pytest.mark.parametrize("name", ["kalman", "luenberger"])
 def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
-    """pantograph_sim plant (dead zone 0.25 V, Stribeck friction to 0 at 0.1 rad/s), a P loop on the
+    """The friction in the prediction follows a slowly moving joint.
+
+    pantograph_sim plant (dead zone 0.25 V, Stribeck friction to 0 at 0.1 rad/s), a P loop on the
     encoder dragging the joint along a 0.06 rad/s ramp (it stick-slips inside the Stribeck band, as
     the 2 cm circle's joints do). With the friction taken off the applied voltage (the default)
     the estimate stays closer than with the dead-zone rule alone (friction_stribeck_velocity 0,
@@ -270,9 +272,11 @@ def test_friction_in_the_prediction_follows_a_slowly_moving_joint(name):
 
 
 def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity():
-    """One update from the same state with band_gain on and off: the prediction is the same, the
-    correction differs by (M_band - M) innovation on a joint whose estimated speed is below
-    band_velocity (joint A: 0.05 rad/s) and not at all on the other (joint B: 0.5 rad/s).
+    """One update from the same state with band_gain on and off.
+
+    The prediction is the same, the correction differs by (M_band - M) innovation on a joint whose
+    estimated speed is below band_velocity (joint A: 0.05 rad/s) and not at all on the other (joint
+    B: 0.5 rad/s).
     """
     on = make_observer("kalman", {"band_gain": True}, ServoModel(), 1000.0)
     off = make_observer("kalman", {"band_gain": False}, ServoModel(), 1000.0)
@@ -297,9 +301,11 @@ def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity()
 
 
 def test_kalman_band_gain_follows_a_joint_that_sticks():
-    """A joint stuck at 0 (encoder constant) under 0.1 V while the estimate starts at 0.08 rad/s: the
-    friction model sees the joint moving (hardly any friction at that speed), and with the report's
-    single gain the estimate keeps moving for 50 ms (0.05 rad/s left); with the band gain it stops.
+    """A joint stuck at 0 (encoder constant) under 0.1 V, the estimate starting at 0.08 rad/s.
+
+    The friction model sees the joint moving (hardly any friction at that speed), and with the
+    report's single gain the estimate keeps moving for 50 ms (0.05 rad/s left); with the band gain
+    it stops.
     """
     speeds = {}
     for band in (True, False):

@@ -1,4 +1,4 @@
-"""The observers' per-tick code (Python floats per joint) against the matrix form, and lazy imports.
+"""The observers' per-tick code (Python floats per joint) against the matrix form; lazy imports.
 
 ``observers.*.update`` is hand-written in floats on the 2x2 blocks (BENCHMARKS.md hot spot 4). The
 reference here is the documented matrix form on the interleaved 4-state system, using the
@@ -125,9 +125,9 @@ CASES = {
     "kalman steady state, dead zone, per-joint fractional delay": lambda: (lambda o: (o,
                                                                                       MatrixReference(o)))(
         KalmanObserver(TS, FRACTIONAL, steady_state=True, dead_zone=0.25)),
-    "kalman filterpy, dead zone, per-joint fractional delay": lambda: (lambda o: (o,
-                                                                                  MatrixReference(o, True)))(
-        KalmanObserver(TS, FRACTIONAL, steady_state=False, dead_zone=0.25, q=80.0, r=0.05)),
+    "kalman filterpy, dead zone, per-joint fractional delay":
+        lambda: (lambda o: (o, MatrixReference(o, True)))(
+            KalmanObserver(TS, FRACTIONAL, steady_state=False, dead_zone=0.25, q=80.0, r=0.05)),
 }
 
 
@@ -161,8 +161,10 @@ def test_input_forms_and_errors_of_update():
 
 
 def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(fresh_python):
-    """The observer node's run-time path (configuration -> default Kalman, steady state) stays light:
-    python-control (+ matplotlib), scipy.signal and filterpy are imported only where needed.
+    """The observer node's run-time path (configuration -> default Kalman) stays light.
+
+    Steady state: python-control (+ matplotlib), scipy.signal and filterpy are imported only where
+    needed.
     """
     code = (
         "import sys, json\n"
