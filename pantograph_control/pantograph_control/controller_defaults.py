@@ -22,17 +22,11 @@ DEFAULT_STATE_FEEDBACK_POLES: dict[str, tuple[float, float, float]] = {
 }
 #: Report 6.1.2, 6.2.2, 6.3.2: LQ input weight R per observer (Q = I3).
 DEFAULT_LQ_R: dict[str, float] = {"derivative": 10.0, "luenberger": 1.0, "kalman": 5.0}
-#: Report 6.1.2, 6.2.2, 6.3.2 "cutoff frequency" (rad/s), read as the closed-loop bandwidth r -> y
-#: the LQ design is tuned to (see :func:`pantograph_control.design.design_state_feedback_lq`).
-#: Derivative: 6 rather than the report's 10 rad/s, because with the 50 rad/s derivative filter
-#: and the 11 ms loop delay (10 ms plant + one sample) the 10 rad/s design is unstable
-#: (gain margin 0.89); 6 rad/s keeps GM 1.8, PM 30 deg, like the pole-placement design.
 #: Stiction handling that :func:`make_controller` applies unless told otherwise (set to 0 to get
 #: the report's plain laws): partial dead-zone compensation 0.15 V beyond 0.3 deg of error, and
-#: (state feedback) an integrator that holds within 0.3 deg.  Tuned on the simulator's friction
-#: (0.25 V static, Stribeck): without them the integrating loops with the derivative observer
-#: hunt +/-0.5 deg (stick-slip) and the others stop 0.1-0.35 deg short; with them all seven
-#: combinations of report 6 stop within 0.35 deg of a 25 deg step in < 0.75 s.
+#: (state feedback) an integrator that holds within 0.3 deg. Tuned on the simulator's friction
+#: (0.25 V static, Stribeck), against which the integrating loops otherwise stick-slip about a set
+#: point or stop short of it.
 STICTION_DEFAULTS: dict[str, float] = {
     "dead_zone": 0.15,
     "dead_zone_threshold": math.radians(0.3),
@@ -41,10 +35,10 @@ STICTION_DEFAULTS: dict[str, float] = {
 #: Integrator deadband while the reference moves (``integrator_deadband_tracking``), per observer
 #: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
 #: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
-#: error last fell below it, a stale offset the position error then balances (1-2 mrad on the 2 cm
-#: circle). Luenberger: integrated in full. Kalman: the deadband kept (with the report's single
-#: gain its estimate runs ahead of a joint stuck in the friction, and integrating that error made
-#: the circle worse); derivative: kept (no friction compensation there, not measured).
+#: error last fell below it, a stale offset the position error then balances. Luenberger:
+#: integrated in full. Kalman: the deadband kept (with the report's single gain its estimate runs
+#: ahead of a joint stuck in the friction, and integrating that error adds to the tracking error);
+#: derivative: kept (no friction compensation there).
 TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0,
                                                          "kalman": None}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
@@ -62,25 +56,26 @@ OBSERVER_FRICTION: dict[str, float] = {"dead_zone": OBSERVER_DEAD_ZONE,
                                        "stiction_velocity": 0.02}
 #: The Kalman observer's second gain on the friction's Stribeck branch
 #: (kalman_observer.KalmanObserver ``band_gain``) by default: with the report's single gain (poles
-#: near -22.6 rad/s) the friction-aware prediction's error grows on that branch (+64 rad/s) and the
-#: estimate ran up to 8 mrad and 0.3 rad/s ahead of a joint stuck at the 2 cm circle's velocity
-#: reversals (Kalman + LQ 1.34 mm RMS, the friction feed-forward, which reads the estimated speed,
-#: then too small to break the joint away).
+#: near -22.6 rad/s) the friction-aware prediction's error grows on that branch (+64 rad/s), so the
+#: estimate runs ahead of a joint stuck at a velocity reversal and the friction feed-forward, which
+#: reads the estimated speed, is then too small to break the joint away.
 KALMAN_BAND_GAIN = True
 #: The state-feedback law + observer pairs that act on the state predicted over the loop's dead
 #: time (the controller node's model.DeadTimePredictor, ``delay_compensation``;
 #: configuration.uses_prediction). Not LQ + Luenberger: its design keeps PM 38 deg and 18 ms of
-#: extra delay margin without it (the shipped Luenberger + placement: 50 deg and 16 ms with it),
-#: and on the 2 cm circle the predictor, a linear model fed with the voltage less the friction
-#: feed-forward, runs ahead of a joint that sticks at the reversals (0.32 mm RMS with it, 0.15 mm
-#: without, pure core). Not Kalman: see configuration.uses_prediction.
+#: extra delay margin without it, and the predictor, a linear model fed with the voltage less the
+#: friction feed-forward, runs ahead of a joint that sticks at the reversals of a path. Not
+#: Kalman: see configuration.uses_prediction.
 PREDICTED_PAIRS: frozenset[tuple[str, str]] = frozenset({
     ("state_feedback_place", "derivative"), ("state_feedback_lq", "derivative"),
     ("state_feedback_place", "luenberger")})
-#: Kalman: the report's 13 rad/s. 20 rad/s tracked the 2 cm circle to 0.30 mm in lockstep (13: 1.4
-#: mm, stick-slip with the Kalman filter's slow velocity) but lost it in real time on this machine
-#: (one process, 20-28 % of the ticks missed: 11 mm RMS against 1.25 mm with 13) and overshot 10 %
-#: with commands 3 ticks late.
+#: Report 6.1.2, 6.2.2, 6.3.2 "cutoff frequency" (rad/s), read as the closed-loop bandwidth r -> y
+#: the LQ design is tuned to (see :func:`pantograph_control.design.design_state_feedback_lq`).
+#: Derivative: 6 rather than the report's 10 rad/s, because with the 50 rad/s derivative filter
+#: and the 11 ms loop delay (10 ms plant + one sample) the 10 rad/s design is unstable
+#: (gain margin 0.89); 6 rad/s keeps GM 1.8, PM 30 deg, like the pole-placement design.
+#: Kalman: the report's 13 rad/s (a faster design needs its commands on time, which real time
+#: does not always give).
 DEFAULT_LQ_BANDWIDTH: dict[str, float] = {"derivative": 6.0, "luenberger": 10.0, "kalman": 13.0}
 #: configure / ROS name -> FrictionCompensation field (the MPC's names,
 #: mpc_runtime.FRICTION_PARAMETERS)
@@ -88,6 +83,6 @@ FRICTION_KEYS = {"friction_static": "static_v", "friction_coulomb": "coulomb_v",
                  "friction_stribeck_velocity": "stribeck_velocity",
                  "friction_smoothing": "smoothing_velocity"}
 #: Friction feed-forward of the linear controllers by default (with ``feedforward``): the
-#: simulator's curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s; ``friction_static`` 0
-#: = off).
+#: simulator's curve, as the MPC's (0.25 V at rest falling to 0 at 0.1 rad/s;
+#: ``friction_static`` 0 = off).
 FRICTION_DEFAULTS: dict[str, float] = {"friction_static": report.DEAD_ZONE_V}

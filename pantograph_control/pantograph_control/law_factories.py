@@ -324,8 +324,8 @@ def build_kalman(params: Mapping[str, Any] | None, model=None, rate: float = 100
                       "kalman observer")
     for key, value in OBSERVER_FRICTION.items():
         p.setdefault(key, value)
-    # the filter starts at the steady-state covariance, so propagating P changes nothing
-    # (1.5e-16 rad over a closed-loop run, bench/bench_core.py) and costs 2.5x the update
+    # the filter starts at the steady-state covariance, so propagating P changes nothing (but
+    # rounding) and costs more than the update
     p.setdefault("steady_state", True)
     if "band_gain" not in p:
         p["band_gain"] = (KALMAN_BAND_GAIN and bool(p["steady_state"])

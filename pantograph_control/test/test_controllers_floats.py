@@ -1,11 +1,11 @@
 """The controllers' per-tick code (Python floats per joint) against a plain numpy reference.
 
-``controllers._Base.compute`` and the laws are hand-written in floats for speed (BENCHMARKS.md hot
-spot 4).  The reference here is the vectorised form of the same laws (report 5.1, 5.2, 6), written
-from the documented behaviour: feed-forward, dead-zone compensation, bumpless reset (decaying
-offset or integrator preset), saturation flags and the three anti-windup rules.  Both run on the
-same random input sequence (thousands of ticks, bumpless resets mid-run, often saturated, errors
-around the dead-zone threshold) and must agree to 1e-12.
+``controller_base._Base.compute`` and the laws are hand-written in floats for speed.  The reference
+here is the vectorised form of the same laws (report 5.1, 5.2, 6), written from the documented
+behaviour: feed-forward, dead-zone compensation, bumpless reset (decaying offset or integrator
+preset), saturation flags and the three anti-windup rules.  Both run on the same random input
+sequence (thousands of ticks, bumpless resets mid-run, often saturated, errors around the dead-zone
+threshold) and must agree to 1e-12.
 """
 import array
 import math

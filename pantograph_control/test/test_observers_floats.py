@@ -1,8 +1,8 @@
 """The observers' per-tick code (Python floats per joint) against the matrix form; lazy imports.
 
-``observers.*.update`` is hand-written in floats on the 2x2 blocks (BENCHMARKS.md hot spot 4). The
-reference here is the documented matrix form on the interleaved 4-state system, using the
-observer's own public matrices (report 6.1-6.3):
+The observers' ``update`` is hand-written in floats on the 2x2 blocks, for speed. The reference
+here is the documented matrix form on the interleaved 4-state system, using the observer's own
+public matrices (report 6.1-6.3):
 
 * derivative: v = Cd z + Dd y, z <- Ad z + Bd y (a4, b4, c4, d4);
 * Luenberger / steady-state Kalman: x- = Phi x + Gamma0 u[k-1-n] + Gamma1 u[k-2-n] with the
