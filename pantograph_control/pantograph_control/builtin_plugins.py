@@ -138,8 +138,8 @@ class MPC(ControllerPlugin):
         self.parameters = _schema_text("mpc")
 
     def design(self, values, loop):
-        out = {k: v for k, v in values.items() if k not in ("period", "soft_bounds", "output_min",
-                                                            "output_max")}
+        out = {k: v for k, v in values.items()
+               if k not in ("period", "soft_bounds", "output_min", "output_max")}
         # the solve rate: the loop rate over the whole ticks nearest the period
         if "period" in values:
             out["rate"] = loop.rate / max(1, round(loop.rate * values["period"]))

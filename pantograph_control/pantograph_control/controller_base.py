@@ -251,8 +251,8 @@ class _Base:
     def feedforward_voltage(self, ref_velocity: np.ndarray,
                             ref_acceleration: np.ndarray) -> np.ndarray:
         """u_ff = (tau acc + vel) / K (V), the inverse of K/(s (tau s + 1)) (new array)."""
-        return (self.tau * np.asarray(ref_acceleration, float) + np.asarray(ref_velocity,
-                                                                            float)) / self.gain_k
+        return (self.tau * np.asarray(ref_acceleration, float)
+                + np.asarray(ref_velocity, float)) / self.gain_k
 
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],

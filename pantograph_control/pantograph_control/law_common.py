@@ -57,8 +57,8 @@ def positive_number(name: str, value: Any, error: type[Exception] = ValueError, 
     return v
 
 
-def as_joint_models(model: ServoModel | Sequence[ServoModel] | None) -> tuple[ServoModel,
-                                                                              ServoModel]:
+def as_joint_models(
+        model: ServoModel | Sequence[ServoModel] | None) -> tuple[ServoModel, ServoModel]:
     """One model for both joints, or one per joint (A, B)."""
     if model is None:
         return ServoModel(), ServoModel()

@@ -181,8 +181,8 @@ class _Compiled:
             self._core = None
             del self.update
 
-    def _load_inputs(self, measured_position, applied_voltage) -> tuple[float, float,
-                                                                        float, float]:
+    def _load_inputs(self, measured_position,
+                     applied_voltage) -> tuple[float, float, float, float]:
         """Load unusual inputs for the kernel: the reference's conversion and errors."""
         return _load2(self._in, measured_position, applied_voltage)
 

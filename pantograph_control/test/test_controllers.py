@@ -136,8 +136,8 @@ def test_bumpless_reset_state_feedback():
     assert np.abs(u2 - u).max() < 2.0  # continues smoothly from there (no jump to the fresh law)
 
 
-@pytest.mark.parametrize("make", [lambda: PController(10.0, TS), lambda: PVController(15.46,
-                                                                                      0.535, TS)])
+@pytest.mark.parametrize("make", [lambda: PController(10.0, TS),
+                                  lambda: PVController(15.46, 0.535, TS)])
 def test_bumpless_reset_without_integrator_decays(make):
     c = make()
     c.reset((0.0, 0.0), Z, last_command=(3.0, -3.0))

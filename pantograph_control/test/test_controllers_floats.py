@@ -50,8 +50,8 @@ class Reference:
         if self.kind != "sf" or c.reference_mode != "error" or c.reference_jump <= 0.0:
             return
         jump = r - (prev_r + c.ts * prev_rv)
-        self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump, c.kx[:,
-                                                                           0] * jump / c.ki, 0.0)
+        self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump,
+                                     c.kx[:, 0] * jump / c.ki, 0.0)
 
     def compute(self, r, rv, ra, y, v):
         c = self.c

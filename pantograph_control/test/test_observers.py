@@ -290,12 +290,10 @@ def test_kalman_band_gain_corrects_with_the_band_gain_only_below_band_velocity()
     b = off.update((0.101, -0.099), (1.0, 1.0)).copy()
     np.testing.assert_allclose(a.innovation, b.innovation, rtol=0, atol=1e-15)
     np.testing.assert_allclose(a.position[0] - b.position[0],
-                               (on.gain_band[0, 0] - on.gain_discrete[0,
-                                                                      0]) * a.innovation[0],
+                               (on.gain_band[0, 0] - on.gain_discrete[0, 0]) * a.innovation[0],
                                rtol=1e-9)
     np.testing.assert_allclose(a.velocity[0] - b.velocity[0],
-                               (on.gain_band[1, 0] - on.gain_discrete[1,
-                                                                      0]) * a.innovation[0],
+                               (on.gain_band[1, 0] - on.gain_discrete[1, 0]) * a.innovation[0],
                                rtol=1e-9)
     assert a.position[1] == b.position[1] and a.velocity[1] == b.velocity[1]
 

@@ -113,18 +113,17 @@ def run_against_reference(obs, ref, steps=4000, seed=0):
 
 CASES = {
     "derivative tustin": lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS)),
-    "derivative zoh": lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS, 80.0,
-                                                                                         0.7,
-                                                                                         "zoh")),
+    "derivative zoh":
+        lambda: (lambda o: (o, DerivativeReference(o)))(DerivativeObserver(TS, 80.0, 0.7, "zoh")),
     "luenberger": lambda: (lambda o: (o, MatrixReference(o)))(LuenbergerObserver(TS)),
-    "luenberger dead zone, per-joint fractional delay": lambda: (lambda o: (o,
-                                                                            MatrixReference(o)))(
-        LuenbergerObserver(TS, FRACTIONAL, dead_zone=0.25)),
+    "luenberger dead zone, per-joint fractional delay":
+        lambda: (lambda o: (o, MatrixReference(o)))(
+            LuenbergerObserver(TS, FRACTIONAL, dead_zone=0.25)),
     "kalman steady state, dead zone": lambda: (lambda o: (o, MatrixReference(o)))(
         KalmanObserver(TS, steady_state=True, dead_zone=0.25)),
-    "kalman steady state, dead zone, per-joint fractional delay": lambda: (lambda o: (o,
-                                                                                      MatrixReference(o)))(
-        KalmanObserver(TS, FRACTIONAL, steady_state=True, dead_zone=0.25)),
+    "kalman steady state, dead zone, per-joint fractional delay":
+        lambda: (lambda o: (o, MatrixReference(o)))(
+            KalmanObserver(TS, FRACTIONAL, steady_state=True, dead_zone=0.25)),
     "kalman filterpy, dead zone, per-joint fractional delay":
         lambda: (lambda o: (o, MatrixReference(o, True)))(
             KalmanObserver(TS, FRACTIONAL, steady_state=False, dead_zone=0.25, q=80.0, r=0.05)),
