@@ -1,10 +1,11 @@
-"""The report's controllers (P, PV, state feedback by pole placement and by LQ, MPC) and observers
-(filtered derivative, Luenberger, Kalman) as plugins (:mod:`pantograph_control.plugins`),
-registered in ``setup.py`` like any other package's.
+"""The report's controllers and observers as plugins (:mod:`pantograph_control.plugins`).
+
+The controllers P, PV, state feedback by pole placement and by LQ, MPC, and the observers
+filtered derivative, Luenberger, Kalman, registered in ``setup.cfg`` like any other package's.
 
 Each plugin's parameters are its schema in ``parameters/<name>.yaml`` (generate_parameter_library
 format); :meth:`design` turns their values into the design keys of the pure-core builders
-(:mod:`pantograph_control.controllers`, :mod:`pantograph_control.mpc_runtime`), and
+(:mod:`pantograph_control.law_factories`, :mod:`pantograph_control.mpc_runtime`), and
 :meth:`configure` builds the law for the loop (models, rate, voltage limit, observer). Designs that
 depend on the observer (report 6.1-6.3) have one parameter per observer, named by it
 (``place.kalman.poles``, ``lq.luenberger.r``).
@@ -14,26 +15,31 @@ from __future__ import annotations
 from importlib import resources
 from typing import Any, Mapping
 
-from . import controllers
+from . import controller_defaults, law_factories
 from .plugins import ControllerPlugin, ObserverPlugin
 
 
 def _schema_text(name: str) -> str:
-    return resources.files(__package__).joinpath("parameters", f"{name}.yaml").read_text(encoding="utf-8")
+    return resources.files(__package__).joinpath("parameters",
+                                                 f"{name}.yaml").read_text(encoding="utf-8")
 
 
 #: Design keys ``controller/configure`` accepts per controller (its parameters' and the builders'
 #: other options: given gains, anti-windup, friction compensation, ...).
 _STATE_FEEDBACK_KEYS = {"kx", "ki", "anti_windup", "back_calculation_gain", "integrator_deadband",
                         "integrator_deadband_tracking", "feedforward_lead",
-                        "friction_static", "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing"}
+                        "friction_static", "friction_coulomb", "friction_stribeck_velocity",
+                        "friction_smoothing"}
 
 
 class _LinearPlugin(ControllerPlugin):
-    """P, PV, state feedback: the node's common options (voltage limit, dead-zone compensation,
-    feed-forward) are passed to the builder with the design."""
+    """P, PV, state feedback: the linear laws.
 
-    builder = staticmethod(controllers.build_p)
+    The node's common options (voltage limit, dead-zone compensation, feed-forward) are passed to
+    the builder with the design.
+    """
+
+    builder = staticmethod(law_factories.build_p)
     law = "p"
 
     def __init__(self) -> None:
@@ -63,7 +69,7 @@ class P(_LinearPlugin):
 class PV(_LinearPlugin):
     """Position-velocity control (report 5.2), from the specification or from given gains."""
 
-    builder = staticmethod(controllers.build_pv)
+    builder = staticmethod(law_factories.build_pv)
     law = "pv"
     design_keys = frozenset({"kp", "kv", "peak_time", "overshoot"})
 
@@ -74,11 +80,12 @@ class PV(_LinearPlugin):
 
 
 class _StateFeedback(_LinearPlugin):
-    builder = staticmethod(controllers.build_state_feedback)
+    builder = staticmethod(law_factories.build_state_feedback)
 
     def loop_options(self, params, loop):
         params.setdefault("reference_mode", "error" if loop.feedforward else "integral")
-        if loop.delay_compensation and (self.law, loop.observer) in controllers.PREDICTED_PAIRS:
+        if loop.delay_compensation and (self.law,
+                                        loop.observer) in controller_defaults.PREDICTED_PAIRS:
             # the node hands over the state predicted over the dead time and the reference there
             # (configuration.uses_prediction, model.DeadTimePredictor): the law must not lead again
             params.setdefault("feedforward_lead", 0.0)
@@ -111,12 +118,18 @@ class StateFeedbackLQ(_StateFeedback):
 
 
 class MPC(ControllerPlugin):
-    """Model predictive control (report 7.2) with its offset-free estimator and friction
-    feed-forward (:class:`~pantograph_control.mpc_runtime.MpcRuntime`)."""
+    """Model predictive control (report 7.2).
 
-    design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight", "velocity_weight",
-                             "soft_weight", "output_min", "output_max", "dead_zone_compensation", "friction_static",
-                             "friction_coulomb", "friction_stribeck_velocity", "friction_smoothing", "preview_delay",
+    With its offset-free estimator and friction feed-forward
+    (:class:`~pantograph_control.mpc_runtime.MpcRuntime`).
+    """
+
+    design_keys = frozenset({"horizon", "rate", "solver", "input_rate_weight", "tracking_weight",
+                             "velocity_weight",
+                             "soft_weight", "output_min", "output_max", "dead_zone_compensation",
+                             "friction_static",
+                             "friction_coulomb", "friction_stribeck_velocity",
+                             "friction_smoothing", "preview_delay",
                              "encoder_resolution", "time_budget"})
     #: parameters whose 0 leaves the runtime's own choice (the MPC period)
     _ZERO_FOLLOWS = ("time_budget",)
@@ -125,14 +138,17 @@ class MPC(ControllerPlugin):
         self.parameters = _schema_text("mpc")
 
     def design(self, values, loop):
-        out = {k: v for k, v in values.items() if k not in ("period", "soft_bounds", "output_min", "output_max")}
-        if "period" in values:  # the solve rate: the loop rate over the whole ticks nearest the period
+        out = {k: v for k, v in values.items()
+               if k not in ("period", "soft_bounds", "output_min", "output_max")}
+        # the solve rate: the loop rate over the whole ticks nearest the period
+        if "period" in values:
             out["rate"] = loop.rate / max(1, round(loop.rate * values["period"]))
         for key in self._ZERO_FOLLOWS:
             if out.get(key) == 0:
                 out.pop(key)
         if values.get("soft_bounds"):
-            out["output_min"], out["output_max"] = list(values["output_min"]), list(values["output_max"])
+            out["output_min"] = list(values["output_min"])
+            out["output_max"] = list(values["output_max"])
         return out
 
     def configure(self, design, loop):
@@ -145,7 +161,7 @@ class MPC(ControllerPlugin):
 
 
 class _BuiltinObserver(ObserverPlugin):
-    builder = staticmethod(controllers.build_derivative)
+    builder = staticmethod(law_factories.build_derivative)
     keys: tuple[str, ...] = ()
 
     def __init__(self) -> None:
@@ -169,7 +185,7 @@ class Derivative(_BuiltinObserver):
 class Luenberger(_BuiltinObserver):
     """Luenberger observer of the delayed servo model (report 6.2)."""
 
-    builder = staticmethod(controllers.build_luenberger)
+    builder = staticmethod(law_factories.build_luenberger)
     law = "luenberger"
     keys = ("poles",)
     design_keys = frozenset({"poles", "method", "q", "r"})
@@ -178,7 +194,7 @@ class Luenberger(_BuiltinObserver):
 class Kalman(_BuiltinObserver):
     """Steady-state Kalman observer of the delayed servo model (report 6.3)."""
 
-    builder = staticmethod(controllers.build_kalman)
+    builder = staticmethod(law_factories.build_kalman)
     law = "kalman"
     keys = ("q", "r", "band_gain", "band_velocity")
     design_keys = frozenset(keys)

@@ -24,20 +24,20 @@ T_STEP = 0.02
 DURATION = 1.2
 SPEC = math.radians(0.5)
 
-# report's results (simulation / bench) per combination, for the printed table
-REPORT_RESULTS = {
-    ("pv", "derivative"): "settling ~0.2 s (sim); bench final 24.69/24.52 deg, e_ss < 0.5 deg",
-    ("state_feedback_place", "derivative"): "1 % settling ~0.6 s",
-    ("state_feedback_lq", "derivative"): "1 % settling ~0.45 s",
-    ("state_feedback_place", "luenberger"): "1 % settling ~0.4 s, small oscillations",
-    ("state_feedback_lq", "luenberger"): "1 % settling ~0.4 s, no oscillation",
-    ("state_feedback_place", "kalman"): "1 % settling ~0.4 s",
-    ("state_feedback_lq", "kalman"): "1 % settling ~0.4 s, smoothest",
-}
+# report's results (simulation / bench) per combination, in COMBINATIONS' order, for the table
+REPORT_RESULTS = dict(zip(COMBINATIONS, (
+    "settling ~0.2 s (sim); bench final 24.69/24.52 deg, e_ss < 0.5 deg",  # PV, derivative
+    "1 % settling ~0.6 s",  # derivative: placement, LQ
+    "1 % settling ~0.45 s",
+    "1 % settling ~0.4 s, small oscillations",  # Luenberger: placement, LQ
+    "1 % settling ~0.4 s, no oscillation",
+    "1 % settling ~0.4 s",  # Kalman: placement, LQ
+    "1 % settling ~0.4 s, smoothest",
+), strict=True))
 
 
 def run_loop(controller, observer, ref_fn, duration, plant=None, start=(0.0, 0.0), on_tick=None):
-    """Returns t, true positions, applied voltages, estimates, controller (possibly switched)."""
+    """Return t, true positions, applied voltages, estimates, controller (possibly switched)."""
     plant = plant or PantographPlant(PlantConfig(), TS)
     plant.reset(start)
     n = int(round(duration / TS))
@@ -114,13 +114,16 @@ def test_print_step_metrics_table(step_results, capsys):
 
 
 def test_anti_windup_limits_overshoot_on_a_saturating_step():
-    """57 deg step with the reference in the proportional path (reference_mode 'error'): the
-    output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %."""
+    """57 deg step with the reference in the proportional path (reference_mode 'error').
+
+    The output saturates at 10 V for ~0.2 s; without anti-windup the integrator overshoots ~70 %.
+    """
     ref = step_ref(1.0, -1.0)
 
     def overshoot(anti_windup):
         # the jump through the proportional path (reference_jump off), which is what saturates
-        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup, "reference_mode": "error",
+        ctrl = make_controller("state_feedback_place", {"anti_windup": anti_windup,
+                                                        "reference_mode": "error",
                                                         "reference_jump": 0.0},
                                ServoModel(), RATE, observer="luenberger")
         obs = make_observer("luenberger", {}, ServoModel(), RATE)
@@ -177,12 +180,16 @@ def test_switching_controller_mid_run_is_bumpless():
 
 
 def test_a_set_point_change_while_running_is_answered_without_the_proportional_kick():
-    """State feedback with the reference in the proportional path (the node's default with
+    """A set-point change while running is answered without the proportional kick.
+
+    State feedback with the reference in the proportional path (the node's default with
     feed-forward, reference_mode 'error'): a 25 deg step of a loop that was already holding kicks
     the output by Kx1 times the jump (measured: 12 % overshoot, Luenberger + placement); the jump
-    taken into the integrator answers it as the report's structure does."""
+    taken into the integrator answers it as the report's structure does.
+    """
     def overshoot(jump):
-        ctrl = make_controller("state_feedback_place", {"reference_mode": "error", "feedforward": True,
+        ctrl = make_controller("state_feedback_place", {"reference_mode": "error",
+                                                        "feedforward": True,
                                                         "reference_jump": jump},
                                ServoModel(), RATE, observer="luenberger")
         obs = make_observer("luenberger", {}, ServoModel(), RATE)
