@@ -1,10 +1,12 @@
 """What every pantograph package may depend on: the report's constants (:mod:`.report`), the plant
 model (:mod:`.model`) and the pure closed-loop core (:mod:`.loop`), and the C headers the compiled
-kernels of the other packages share (:func:`get_include`). No ROS import."""
+kernels of the other packages share (:func:`get_include`). No ROS import.
+"""
 import os
 
 
 def get_include() -> str:
     """The folder of the C headers shared by the compiled kernels (``#include
-    <pantograph_common/fast_pair.h>``), as ``numpy.get_include()`` for numpy's."""
+    <pantograph_common/fast_pair.h>``), as ``numpy.get_include()`` for numpy's.
+    """
     return os.path.join(os.path.dirname(os.path.abspath(__file__)), "include")

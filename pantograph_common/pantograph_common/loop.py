@@ -62,7 +62,8 @@ def run_loop(plant: Plant, law: Callable[[int, Any, np.ndarray], Any], ticks: in
 class SubStepped:
     """A plant seen at a slower loop rate: each ``step`` holds the voltage over ``sub`` steps of
     ``plant`` (a controller at 1 / (sub dt) on a plant stepped at dt). ``on_substep(plant)`` is
-    called after each plant step; ``measure`` is ``measure(plant)`` (default ``plant.measure()``)."""
+    called after each plant step; ``measure`` is ``measure(plant)`` (default ``plant.measure()``).
+    """
 
     def __init__(self, plant: Plant, sub: int, on_substep: Callable[[Any], None] | None = None,
                  measure: Callable[[Any], Any] | None = None) -> None:
@@ -88,7 +89,8 @@ def observer_controller_law(observer: Any, controller: Any,
     """The law of the observer and controller nodes: ``observer.update(y, applied)``, then
     ``controller.compute(r, r', r'', position, velocity)`` with ``reference(k)`` = (r, r', r'')
     (a controller with ``uses_measurement`` gets the measured angle as its position). The
-    estimates are appended to ``estimates`` when given."""
+    estimates are appended to ``estimates`` when given.
+    """
     uses_measurement = getattr(controller, "uses_measurement", False)
 
     def law(k: int, y: Any, applied: np.ndarray) -> Any:

@@ -75,7 +75,8 @@ def check_real(name: str, value: Any, *, low: float | None = None, high: float |
 # ------------------------------------------------------------------------------ discretisation
 def state_matrices(a, b) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of x' = A x + B u as float arrays (B as columns), or ValueError: A square, B with
-    as many rows, both finite."""
+    as many rows, both finite.
+    """
     a = np.atleast_2d(np.asarray(a, dtype=float))
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
         raise ValueError(f"A must be square, got shape {a.shape}")
@@ -355,7 +356,8 @@ class JointModel:
                    plant_delay: bool = True) -> DelayedDiscreteModel:
         """:meth:`delayed` with the dead time ``ts`` (the stack's one tick of computation: the
         command computed at tick k is applied at k+1) if ``computation_delay``, plus d if
-        ``plant_delay``."""
+        ``plant_delay``.
+        """
         total = (float(ts) if computation_delay else 0.0) + (self.delay if plant_delay else 0.0)
         return self.delayed(ts, total)
 

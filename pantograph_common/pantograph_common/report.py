@@ -91,7 +91,7 @@ class SRV02Datasheet:
 
     @property
     def time_constant(self) -> float:
-        """tau = J_eq / B_tot [s] (report 4.1: 0.043)."""
+        """Tau = J_eq / B_tot [s] (report 4.1: 0.043)."""
         return self.inertia / self.b_tot
 
 

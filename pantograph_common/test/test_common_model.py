@@ -56,7 +56,8 @@ def test_split_delay_snaps_round_off_and_keeps_fractions():
 @pytest.mark.parametrize("delay", [0.0, 0.004, 0.0123])
 def test_delay_states_equal_python_control_with_the_delay_line(delay):
     """The delay-state system's impulse response is the delayed ZOH model's, computed apart:
-    python-control's c2d of the undelayed plant driven by the delayed, split input."""
+    python-control's c2d of the undelayed plant driven by the delayed, split input.
+    """
     ts = 0.002
     m = JointModel(delay=delay)
     dm = m.delayed(ts, delay)

@@ -30,6 +30,7 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <pantograph_common/fast_pair.h>
+#include <pantograph_common/kernel_type.h>
 
 /* ------------------------------------------------------------------ shared helpers */
 typedef struct {
@@ -142,11 +143,9 @@ static int ObserverCore_clear(ObserverCore *self)
 
 static void ObserverCore_dealloc(ObserverCore *self)
 {
-    PyObject_GC_UnTrack(self);
-    ObserverCore_clear(self);
     PyMem_Free(self->ring_a);
     PyMem_Free(self->ring_b);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+    kernel_dealloc((PyObject *)self);
 }
 
 /* ObserverCore(owner, output, "derivative", (ts, a4, b2, c2, d), (pos, vel, innovation))
@@ -410,19 +409,8 @@ static PyMethodDef ObserverCore_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject ObserverCoreType = {
-    PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "pantograph_control._ccore.ObserverCore",
-    .tp_basicsize = sizeof(ObserverCore),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "Per-tick kernel of an observer (see the C file's header).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)ObserverCore_init,
-    .tp_dealloc = (destructor)ObserverCore_dealloc,
-    .tp_traverse = (traverseproc)ObserverCore_traverse,
-    .tp_clear = (inquiry)ObserverCore_clear,
-    .tp_methods = ObserverCore_methods,
-};
+static PyTypeObject ObserverCoreType = KERNEL_TYPE(ObserverCore, "pantograph_control._ccore.ObserverCore",
+    "Per-tick kernel of an observer (see the C file's header).");
 
 /* ================================================================== controllers */
 #define LAW_P 0
@@ -468,9 +456,7 @@ static int ControllerCore_clear(ControllerCore *self)
 
 static void ControllerCore_dealloc(ControllerCore *self)
 {
-    PyObject_GC_UnTrack(self);
-    ControllerCore_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+    kernel_dealloc((PyObject *)self);
 }
 
 /* ControllerCore(owner, law, base, law_coefficients, (error, unsaturated, saturated, out,
@@ -792,19 +778,8 @@ static PyMethodDef ControllerCore_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject ControllerCoreType = {
-    PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "pantograph_control._ccore.ControllerCore",
-    .tp_basicsize = sizeof(ControllerCore),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "Per-tick kernel of a linear controller (see the C file's header).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)ControllerCore_init,
-    .tp_dealloc = (destructor)ControllerCore_dealloc,
-    .tp_traverse = (traverseproc)ControllerCore_traverse,
-    .tp_clear = (inquiry)ControllerCore_clear,
-    .tp_methods = ControllerCore_methods,
-};
+static PyTypeObject ControllerCoreType = KERNEL_TYPE(ControllerCore, "pantograph_control._ccore.ControllerCore",
+    "Per-tick kernel of a linear controller (see the C file's header).");
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_ccore", "Compiled per-tick kernels of the observers and linear controllers.", -1, NULL,
@@ -812,18 +787,6 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__ccore(void)
 {
-    import_array();
-    if (PyType_Ready(&ObserverCoreType) < 0 || PyType_Ready(&ControllerCoreType) < 0)
-        return NULL;
-    PyObject *m = PyModule_Create(&module);
-    if (!m)
-        return NULL;
-    Py_INCREF(&ObserverCoreType);
-    Py_INCREF(&ControllerCoreType);
-    if (PyModule_AddObject(m, "ObserverCore", (PyObject *)&ObserverCoreType) < 0 ||
-        PyModule_AddObject(m, "ControllerCore", (PyObject *)&ControllerCoreType) < 0) {
-        Py_DECREF(m);
-        return NULL;
-    }
-    return m;
+    PyTypeObject *const types[] = {&ObserverCoreType, &ControllerCoreType};
+    return kernel_module(&module, types, 2);
 }

@@ -23,6 +23,7 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <pantograph_common/fast_pair.h>
+#include <pantograph_common/kernel_type.h>
 
 typedef struct {
     PyObject_HEAD
@@ -58,9 +59,7 @@ static int MpcKernel_clear(MpcKernel *self)
 
 static void MpcKernel_dealloc(MpcKernel *self)
 {
-    PyObject_GC_UnTrack(self);
-    MpcKernel_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+    kernel_dealloc((PyObject *)self);
 }
 
 /* MpcKernel(n, (nb_0, nb_1), m_line, clamp, (w, line, dist, grad, f, k, p_pos, p_vel)) */
@@ -257,19 +256,8 @@ static PyMethodDef MpcKernel_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject MpcKernelType = {
-    PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "pantograph_control._cmpc.MpcKernel",
-    .tp_basicsize = sizeof(MpcKernel),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "Per-solve kernel of the MPC (see the C file's header).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)MpcKernel_init,
-    .tp_dealloc = (destructor)MpcKernel_dealloc,
-    .tp_traverse = (traverseproc)MpcKernel_traverse,
-    .tp_clear = (inquiry)MpcKernel_clear,
-    .tp_methods = MpcKernel_methods,
-};
+static PyTypeObject MpcKernelType = KERNEL_TYPE(MpcKernel, "pantograph_control._cmpc.MpcKernel",
+    "Per-solve kernel of the MPC (see the C file's header).");
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_cmpc", "Compiled per-solve kernel of the MPC.", -1, NULL,
@@ -277,17 +265,6 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__cmpc(void)
 {
-    import_array();
-    if (PyType_Ready(&MpcKernelType) < 0)
-        return NULL;
-    PyObject *m = PyModule_Create(&module);
-    if (!m)
-        return NULL;
-    Py_INCREF(&MpcKernelType);
-    if (PyModule_AddObject(m, "MpcKernel", (PyObject *)&MpcKernelType) < 0) {
-        Py_DECREF(&MpcKernelType);
-        Py_DECREF(m);
-        return NULL;
-    }
-    return m;
+    PyTypeObject *const types[] = {&MpcKernelType};
+    return kernel_module(&module, types, 1);
 }

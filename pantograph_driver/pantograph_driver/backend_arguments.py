@@ -1,5 +1,6 @@
 """The constructor arguments of a servo backend class that the driver declares as parameters
-``<backend>.<argument>`` (pure core, no ROS)."""
+``<backend>.<argument>`` (pure core, no ROS).
+"""
 from __future__ import annotations
 
 import inspect
@@ -14,7 +15,8 @@ def backend_arguments(cls) -> tuple[dict[str, type], list[tuple[str, Any, bool]]
     with a default that is not None nor an empty sequence; the default as a parameter value
     (tuples as lists, their numbers as floats), ``tuple`` whether the constructor takes a tuple.
     The ``period`` argument is listed with the default None: a simulated plant steps at the
-    driver's period."""
+    driver's period.
+    """
     required = dict(getattr(cls, "required_parameters", {}))
     optional: list[tuple[str, Any, bool]] = []
     for arg in inspect.signature(cls).parameters.values():

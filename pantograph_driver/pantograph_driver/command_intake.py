@@ -1,6 +1,7 @@
 """The servo driver's intake of ``cmd_voltage`` commands (pure core, no ROS): to the safety
 layer, or through the timing-fault model when one is set, and the count of the late or
-rejected ones. Stamps in ns, voltages in V."""
+rejected ones. Stamps in ns, voltages in V.
+"""
 from __future__ import annotations
 
 from .safety import SafetyLayer, SafetyState
@@ -10,7 +11,8 @@ from .timing_faults import TimingFaults
 class CommandIntake:
     """Commands of a driver ticking every ``period`` s: ``received``, ``bad`` (late: answering a
     tick older than the last, or rejected while enabled; also undecodable ones, counted by the
-    caller), ``last_ns`` (stamp of the last one, -1 before any)."""
+    caller), ``last_ns`` (stamp of the last one, -1 before any).
+    """
 
     def __init__(self, safety: SafetyLayer, period: float, timing_faults: TimingFaults | None = None) -> None:
         self.safety = safety

@@ -34,7 +34,8 @@ def validate_command(volts: Any, stamp: Any, now: Optional[float], *, state: Saf
     """(v0, v1, stamp) of a valid command, else :class:`CommandRejected`. ``state`` and
     ``inhibited``: the layer's; ``last_now`` [s]: the time of the last tick (the reference when
     ``now`` is None); ``max_age`` [s]: the stale/future window; ``held_stamp`` [s]: the held
-    command's stamp (None without one)."""
+    command's stamp (None without one).
+    """
     if isinstance(volts, (str, bytes, bytearray, dict)):
         raise CommandRejected("rejected_invalid", f"command is not a pair of numbers: {type(volts).__name__}")
     if isinstance(volts, np.ndarray):

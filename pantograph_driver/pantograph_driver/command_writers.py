@@ -81,7 +81,8 @@ class WriterGuard:
 
     def published(self, stamp_ns: int) -> None:
         """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat):
-        one writer answers each publication, so as many answers alike are no evidence."""
+        one writer answers each publication, so as many answers alike are no evidence.
+        """
         publications = self._publications
         publications[stamp_ns] = publications.get(stamp_ns, 0) + 1
         while len(publications) > MEMORY:
@@ -93,7 +94,8 @@ class WriterGuard:
         ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
         already answered (evidence). While a conflict lasts, answers alike beyond one per
         publication of the tick (``published``) are evidence too: two writers in the same state
-        answer alike (two controllers restarted from 0 V on the same tick) and are still two."""
+        answer alike (two controllers restarted from 0 V on the same tick) and are still two.
+        """
         if stamp_ns > newest_ns or (stamp_ns < newest_ns - max_age_ns and not self.active):
             return False  # refused by the safety layer as from the future or stale: cannot act
         answer = tuple(voltage)
@@ -124,7 +126,8 @@ class WriterGuard:
         of cmd_voltage (called only on evidence outside a conflict, at most every
         ``graph_interval``) and ``stamp_ns`` is the evidence's tick (None: a tick of its own).
         Returns ``("conflict", reason)`` when a conflict starts, ``("conflict over", reason)`` when
-        it ends, else None."""
+        it ends, else None.
+        """
         if evidence:
             if self.active:
                 self._last_evidence = now
@@ -160,7 +163,8 @@ class WriterGuard:
 
     def _confirmed(self, stamp_ns: Optional[int]) -> bool:
         """Record a tick with evidence; whether ``CONFIRM_TICKS`` different ticks within
-        ``HISTORY`` of this one had evidence."""
+        ``HISTORY`` of this one had evidence.
+        """
         ticks = self._evidence_ticks
         if stamp_ns is None:  # no stamp given: a tick of its own, after the newest recorded
             stamp_ns = (next(reversed(ticks)) + 1) if ticks else 0

@@ -21,7 +21,8 @@ STATE_LEVELS = {"ENABLED": 0, "DISABLED": 0, "ESTOPPED": 1, "FAULT": 2}
 
 def driver_summary(status: dict[str, Any], verdict, writer_guard) -> tuple[int, str]:
     """(level, message) from the safety layer's ``status()``, the loop-health ``verdict`` and the
-    command ``writer_guard`` (a health warning or a writer conflict is at least WARN)."""
+    command ``writer_guard`` (a health warning or a writer conflict is at least WARN).
+    """
     level = STATE_LEVELS[status["state"]]
     message = f"{status['state']}: {status['reason']}"
     if verdict.warn:
@@ -36,7 +37,8 @@ def driver_summary(status: dict[str, Any], verdict, writer_guard) -> tuple[int, 
 def health_checks(realtime: bool, ticks: int, missed: int, bad_commands: int, commands: int,
                   watchdog_trips: int, detail: str = "") -> list:
     """The loop_health checks of the driver: missed ticks (real time only), late or rejected
-    commands, command watchdog trips (counts since the start)."""
+    commands, command watchdog trips (counts since the start).
+    """
     checks = [Share("missed", "ticks", missed, ticks + missed, detail)] if realtime else []
     return checks + [Share("late or rejected", "commands", bad_commands, commands),
                      Event("command watchdog tripped", watchdog_trips)]

@@ -68,7 +68,8 @@ from .timing_faults import FIELDS as TIMING_FAULT_FIELDS, TimingFaults, driver_t
 
 def driver_node_schema(default_backend: str = "quanser") -> Schema:
     """The driver's parameters (``parameters/driver_node.yaml``), ``backend`` defaulting to
-    ``default_backend`` (the simulator's: ``sim``)."""
+    ``default_backend`` (the simulator's: ``sim``).
+    """
     schema = package_schema(__package__, "driver_node")
     schema.specs["backend"] = dataclasses.replace(schema.specs["backend"], default=default_backend)
     return schema
@@ -174,7 +175,8 @@ class ServoDriverNode(Node):
 
     def _timing_faults(self) -> TimingFaults | None:
         """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing;
-        ValueError (naming the field) when invalid, or set outside lockstep with a simulated backend."""
+        ValueError (naming the field) when invalid, or set outside lockstep with a simulated backend.
+        """
         values = {name: self.get_parameter(f"timing_faults.{name}").value for name in TIMING_FAULT_FIELDS}
         return driver_timing_faults(values, self.period, self.mode, self.simulated, self.backend.name)
 
@@ -234,7 +236,8 @@ class ServoDriverNode(Node):
     @property
     def missed_ticks(self) -> int:
         """Ticks missed: periods beyond the first at a late real-time tick, lockstep ticks advanced
-        without their command."""
+        without their command.
+        """
         return self.clock.missed
 
     @property
@@ -248,7 +251,8 @@ class ServoDriverNode(Node):
 
     def refresh(self) -> None:
         """Read the encoders again and publish this tick's joint_states anew (same stamp, no
-        advance), e.g. after the simulated plant was reset; the safety layer sees the new pose."""
+        advance), e.g. after the simulated plant was reset; the safety layer sees the new pose.
+        """
         now = self._last_stamp_ns * 1e-9 if self._last_stamp_ns >= 0 else self._now()[0]
         positions = self.io.refresh(now)
         if positions is None:
@@ -331,14 +335,16 @@ class ServoDriverNode(Node):
         """Lockstep: while held, the command answering the last tick is taken (the safety layer
         holds it) but no tick follows, and the watch neither repeats nor advances a tick: the loop
         stops between two ticks, and what is in flight can be delivered before nodes are changed
-        (the main job between experiments). Released, the loop goes on at the next answer."""
+        (the main job between experiments). Released, the loop goes on at the next answer.
+        """
         self.clock.hold(held, time.monotonic())
 
     def _lockstep_watch(self) -> None:
         """No answer for lockstep_timeout: publish the same tick again (the observer and the
         controller answer a repeated stamp with their last output, unchanged), and after
         lockstep_retries repeats advance anyway, so a dead controller never stalls the simulation
-        (the command watchdog then brings the motors to 0 V)."""
+        (the command watchdog then brings the motors to 0 V).
+        """
         action = self.clock.watch(time.monotonic())
         if action == "repeat":
             self.joint_states_pub.publish(self._joint_state)
@@ -356,7 +362,8 @@ class ServoDriverNode(Node):
 
     def _log_safety_event(self, kind: str, reason: str) -> None:
         """One log line per safety event (SafetyLayer.on_event): an e-stop or fault latched, an
-        enable refused, the command watchdog's 0 V at WARN with the reason; an acknowledgement at INFO."""
+        enable refused, the command watchdog's 0 V at WARN with the reason; an acknowledgement at INFO.
+        """
         if kind == "acknowledged":
             self.get_logger().info(f"safety: {reason}; motors disabled")
         else:
@@ -406,7 +413,8 @@ class ServoDriverNode(Node):
     # ---------------------------------------------------------------- diagnostics
     def judge_health(self, now: float | None = None):
         """The loop's health over the last second (pantograph_kinematics.loop_health.Verdict);
-        called by publish_diagnostics, which logs it."""
+        called by publish_diagnostics, which logs it.
+        """
         now = time.monotonic() if now is None else now
         new = self.tick_count - self._ticks_at_judge
         self._ticks_at_judge = self.tick_count
@@ -454,7 +462,8 @@ class ServoDriverNode(Node):
 
     def backend_statistics(self) -> dict[str, Any]:
         """The backend's own figures as ``backend.*`` (the card: time of each per-tick call), the
-        card calls per tick since the last report, and the sign check's verdict."""
+        card calls per tick since the last report, and the sign check's verdict.
+        """
         return {**self._io_rate.values(self.backend.diagnostics(), self.tick_count),
                 **sign_check_values(self.sign_check, self._sign_refusal)}
 

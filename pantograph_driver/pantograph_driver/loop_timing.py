@@ -38,7 +38,8 @@ class RealtimeCatchUp:
 
     def due(self, wall: float) -> tuple[int, int, float]:
         """(plant periods to advance at this tick (>= 1), ticks missed, plant time lost [s]): the
-        periods beyond the first are missed, those beyond ``max_catch_up`` are lost (not simulated)."""
+        periods beyond the first are missed, those beyond ``max_catch_up`` are lost (not simulated).
+        """
         due = round((wall - self.origin) / self.period) - self.done
         steps = max(1, due)
         missed, lost_time = 0, 0.0
@@ -68,7 +69,8 @@ class LockstepPacer:
 
     def watch(self, idle: float) -> str | None:
         """After ``idle`` wall seconds without a tick: ``"repeat"`` (publish the same tick again),
-        ``"advance"`` (tick without the command) or None (wait; also while held)."""
+        ``"advance"`` (tick without the command) or None (wait; also while held).
+        """
         if self.held or idle < self.timeout:
             return None
         self.repeats += 1
@@ -78,7 +80,8 @@ class LockstepPacer:
 class TickClock:
     """The wall-clock side of the driver's ticks: the periods between them [s] (``periods``, the
     latest :data:`PERIOD_HISTORY` kept by :func:`period_statistics`), the ticks missed, the plant
-    time lost [s], the real-time catch-up and the lockstep pacing."""
+    time lost [s], the real-time catch-up and the lockstep pacing.
+    """
 
     def __init__(self, period: float, realtime: bool, max_catch_up: int, lockstep_timeout: float,
                  lockstep_retries: int, wall: float) -> None:
@@ -112,7 +115,8 @@ class TickClock:
 
     def watch(self, wall: float) -> str | None:
         """Lockstep, at steady time ``wall`` [s]: ``"repeat"`` the last tick, ``"advance"`` without
-        its command (a missed tick), or None (:class:`LockstepPacer`)."""
+        its command (a missed tick), or None (:class:`LockstepPacer`).
+        """
         action = self.pacer.watch(wall - self.last_tick)
         if action == "repeat":
             self.last_tick = wall
@@ -123,7 +127,8 @@ class TickClock:
 
 class VelocityFilter:
     """Joint velocities [rad/s]: a first-order low-pass (cutoff [rad/s]) of the backward
-    difference of the encoder angles (the observers do the real estimation)."""
+    difference of the encoder angles (the observers do the real estimation).
+    """
 
     def __init__(self, cutoff: float, period: float) -> None:
         self.alpha = 1.0 - math.exp(-cutoff * period)
@@ -153,7 +158,8 @@ class VelocityFilter:
 
 def period_statistics(periods: list[float]) -> dict[str, float]:
     """Median and 99th percentile [s] of the latest :data:`PERIOD_HISTORY` tick periods; drops the
-    older ones from ``periods`` (in place)."""
+    older ones from ``periods`` (in place).
+    """
     window = np.asarray(periods[-PERIOD_HISTORY:]) if periods else np.zeros(1)
     del periods[:-PERIOD_HISTORY]
     return {"period_median_s": float(np.median(window)), "period_p99_s": float(np.percentile(window, 99))}

@@ -56,6 +56,11 @@ __all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIM
            "STOCK_VOLTAGE_SIGNS", "AMPLIFIER_GAIN_HELP"]
 
 
+def _pair_property(attribute: str, kind: type) -> property:
+    """Return a read-only property: the array ``attribute`` as a tuple of two ``kind``."""
+    return property(lambda self: tuple(kind(v) for v in getattr(self, attribute)))
+
+
 class QuanserBackend(ServoBackend):
     """Two SRV02 servos on a Quanser Q2-USB through the HIL API.
 
@@ -161,26 +166,18 @@ class QuanserBackend(ServoBackend):
         self._dac_per_volt = self._volt_sign / gain
         self._volt_per_dac = self._volt_sign * gain
 
-    @property
-    def encoder_signs(self) -> Tuple[float, float]:
-        return tuple(float(s) for s in self._enc_sign)  # type: ignore[return-value]
-
-    @property
-    def voltage_signs(self) -> Tuple[float, float]:
-        return tuple(float(s) for s in self._volt_sign)  # type: ignore[return-value]
+    #: (servo_a, servo_b) encoder and voltage signs, +/-1.0 (read-only)
+    encoder_signs = _pair_property("_enc_sign", float)
+    voltage_signs = _pair_property("_volt_sign", float)
 
     # ------------------------------------------------------------------ #
     @property
     def is_open(self) -> bool:
         return self._card is not None
 
-    @property
-    def encoder_channels(self) -> Tuple[int, int]:
-        return tuple(int(c) for c in self._enc_ch)  # type: ignore[return-value]
-
-    @property
-    def analog_channels(self) -> Tuple[int, int]:
-        return tuple(int(c) for c in self._ao_ch)  # type: ignore[return-value]
+    #: (servo_a, servo_b) encoder and analog-output channels of the card (read-only)
+    encoder_channels = _pair_property("_enc_ch", int)
+    analog_channels = _pair_property("_ao_ch", int)
 
     def _where(self) -> str:
         return f"{self.board_type!r} board {self.board_identifier!r}"
@@ -400,7 +397,8 @@ class QuanserBackend(ServoBackend):
     def exchange(self, volts: np.ndarray) -> np.ndarray:
         """One ``HIL.read_write``: read both encoders, then write the motor volts (as
         :meth:`write_voltages`); returns the joint angles read. One USB round trip for what
-        ``read_encoder`` + ``write_analog`` did in two."""
+        ``read_encoder`` + ``write_analog`` did in two.
+        """
         self._require_open("exchange")
         self._to_dac(volts, "exchange")
         card = self._card
@@ -470,7 +468,8 @@ class QuanserBackend(ServoBackend):
 
     def diagnostics(self) -> Dict[str, Any]:
         """The card's per-tick I/O cost: per call, median / p99 / max in us over the last
-        calls, and the total number of card calls (the driver divides by its ticks)."""
+        calls, and the total number of card calls (the driver divides by its ticks).
+        """
         out: Dict[str, Any] = {"io_calls": self.io_calls, "dac_clamped": self.dac_clamped,
                                "amplifier_gain": self.amplifier_gain,
                                "voltage_signs": list(self.voltage_signs),

@@ -184,7 +184,8 @@ def open_card(hil: type, hil_error: type, board_type: str, board_identifier: str
 
 class CallTimes:
     """Durations [s] of the per-tick card calls, by call (the last :data:`_IO_WINDOW` of each),
-    and the number of calls."""
+    and the number of calls.
+    """
 
     def __init__(self) -> None:
         self.times: Dict[str, Deque[float]] = {}

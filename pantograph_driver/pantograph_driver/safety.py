@@ -86,6 +86,15 @@ _COUNTERS = (
 )
 
 
+def _slew(target: float, previous: float, step: float) -> Tuple[float, bool]:
+    """Move from ``previous`` toward ``target`` by at most ``step`` [V]; and whether it limited."""
+    d = target - previous
+    if d > step:
+        return previous + step, True
+    if d < -step:
+        return previous - step, True
+    return target, False
+
 
 class SafetyLayer:
     """Per-tick safety logic of the servo driver; see the module docstring for the rules.
@@ -112,12 +121,7 @@ class SafetyLayer:
         self._view.flags.writeable = False
         self._o0 = 0.0
         self._o1 = 0.0
-        self._have_cmd = False
-        self._c0 = 0.0
-        self._c1 = 0.0
-        self._cmd_stamp = -math.inf
-        self._ticks_since_cmd = 0
-        self._wd_expired = False
+        self._clear_command()
         self._last_now: Optional[float] = None
         self._pos: Optional[Tuple[float, float]] = None
         self._violations: Tuple[str, ...] = ()
@@ -274,24 +278,9 @@ class SafetyLayer:
                 t1 = min(max(t1, -lim), lim)
                 self.clamped += 1
             step = cfg.slew_rate * dt
-            o0 = self._o0
-            o1 = self._o1
-            limited = False
-            d = t0 - o0
-            if d > step:
-                t0 = o0 + step
-                limited = True
-            elif d < -step:
-                t0 = o0 - step
-                limited = True
-            d = t1 - o1
-            if d > step:
-                t1 = o1 + step
-                limited = True
-            elif d < -step:
-                t1 = o1 - step
-                limited = True
-            if limited:
+            t0, limited0 = _slew(t0, self._o0, step)
+            t1, limited1 = _slew(t1, self._o1, step)
+            if limited0 or limited1:
                 self.slew_limited += 1
             self._o0 = t0
             self._o1 = t1
@@ -320,7 +309,8 @@ class SafetyLayer:
     def _take_pose(self, cfg: SafetyConfig, p0: float, p1: float) -> bool:
         """Record the joint angles just read (lock held) and latch what they call for: FAULT for a
         non-finite pose, ESTOPPED for one outside the joint limits or the workspace guard while
-        ENABLED (a guard that raises latches FAULT). Returns whether the motors may be driven."""
+        ENABLED (a guard that raises latches FAULT). Returns whether the motors may be driven.
+        """
         if not (math.isfinite(p0) and math.isfinite(p1)):
             self._pos = None
             if self._state is not SafetyState.FAULT:

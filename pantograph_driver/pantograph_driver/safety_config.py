@@ -146,7 +146,8 @@ class SafetyConfig:
                         guard: Optional[WorkspaceGuard] = None) -> "SafetyConfig":
         """From the driver's parameters by name (``voltage_limit``, ``slew_rate``,
         ``watchdog_periods``, ``max_command_age``, ``joint_min``, ``joint_max``), its ``period``
-        [s] and the workspace ``guard``."""
+        [s] and the workspace ``guard``.
+        """
         return cls(voltage_limit=float(values["voltage_limit"]), slew_rate=float(values["slew_rate"]),
                    watchdog_periods=int(values["watchdog_periods"]),
                    max_command_age=float(values["max_command_age"]), period=period,
@@ -162,7 +163,8 @@ class SafetyConfig:
 
 def workspace_guard(bar_length: float) -> WorkspaceGuard:
     """The safe-workspace check of pantograph_kinematics for the linkage of bars ``bar_length``
-    [m] as a safety-layer guard (angles -> reasons)."""
+    [m] as a safety-layer guard (angles -> reasons).
+    """
     from pantograph_kinematics.kinematics import Linkage
     from pantograph_kinematics.workspace import Workspace
 
@@ -177,7 +179,8 @@ def workspace_guard(bar_length: float) -> WorkspaceGuard:
 def pose_violations(cfg: SafetyConfig, p0: float, p1: float) -> Tuple[Tuple[str, ...], Optional[Exception]]:
     """The constraints the pose (p0, p1) [rad] violates (joint limits, then the workspace guard's
     messages), and the exception the guard raised (None if it did not: then its message is a
-    violation too)."""
+    violation too).
+    """
     jmin = cfg.joint_min
     jmax = cfg.joint_max
     found = None

@@ -24,7 +24,8 @@ class ServoIO:
     """The backend and the safety layer of one driver. ``hardware_watchdog`` [s]: the card
     watchdog's time (0: not used); ``on_error(exc)`` is told of every backend error, after the
     safety layer latched FAULT and before 0 V is written. ``errors`` counts them; ``applied`` is
-    the voltage of the last tick [V]."""
+    the voltage of the last tick [V].
+    """
 
     def __init__(self, backend: ServoBackend, safety: SafetyLayer, period: float, hardware_watchdog: float,
                  on_error: Callable[[BackendError], None]) -> None:
@@ -54,7 +55,8 @@ class ServoIO:
     def tick(self, now: float, steps: int, first: bool, submit_due: Callable[[], None] | None) -> np.ndarray | None:
         """One tick at time ``now`` [s]: the plant advances ``steps`` periods (one on hardware; none
         at the first tick), ``submit_due`` hands the commands due to the safety layer, then the safe
-        voltage is written and the pose read; the angles [rad], or None after a backend error."""
+        voltage is written and the pose read; the angles [rad], or None after a backend error.
+        """
         try:
             if self.hardware_watchdog and not self.card_watchdog_armed:
                 # the loop starts: arm the card watchdog now, right before the first write (tried
@@ -85,7 +87,8 @@ class ServoIO:
 
     def refresh(self, now: float) -> np.ndarray | None:
         """Read the pose again and write the safe voltage for it at time ``now`` [s], no advance;
-        the angles [rad], or None after a backend error."""
+        the angles [rad], or None after a backend error.
+        """
         try:
             positions, volts = self._read_then_write(now)
         except BackendError as exc:
@@ -108,7 +111,8 @@ class ServoIO:
 
     def show_pose(self, now: float) -> bool:
         """Let the safety layer see the pose at time ``now`` [s] (before an enable); False after a
-        backend error."""
+        backend error.
+        """
         try:
             positions = self.backend.read_positions()
         except BackendError as exc:
@@ -126,7 +130,8 @@ class ServoIO:
 
     def zero_encoders(self) -> str | None:
         """Make the current pose read (0, 0) rad: None when done, else why not (refused while
-        ENABLED, or the backend's error)."""
+        ENABLED, or the backend's error).
+        """
         if self.safety.state is SafetyState.ENABLED:
             return "refused while enabled: disable the motors first (driver/enable false)"
         try:
@@ -138,14 +143,16 @@ class ServoIO:
     def rearm_if_needed(self) -> None:
         """After a backend error the card's own watchdog may have expired: it refuses every write
         (even the 0 V of a disabled driver, which would latch FAULT again) until re-armed. Re-arm
-        it if so (BackendError if that fails; it is tried again at the next call)."""
+        it if so (BackendError if that fails; it is tried again at the next call).
+        """
         if self.rearm_card_watchdog and self.backend.supports_watchdog and self.hardware_watchdog:
             self.backend.arm_watchdog(self.hardware_watchdog)
             self.rearm_card_watchdog = False
 
     def check_signs(self, config: SignCheckConfig) -> SignCheck:
         """The bench check of the signs and the gain before the loop (:mod:`.sign_check`); a
-        simulated plant is advanced in whole periods instead of waiting."""
+        simulated plant is advanced in whole periods instead of waiting.
+        """
         if self.hardware_watchdog:  # the card's watchdog guards the pulses too (reloaded each sample)
             self.backend.arm_watchdog(self.hardware_watchdog)
         try:

@@ -95,7 +95,8 @@ class TimingFaultConfig:
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> "TimingFaultConfig":
         """From ``{field: value}`` (e.g. the driver's parameters without the prefix); ValueError
-        names an unknown field."""
+        names an unknown field.
+        """
         unknown = sorted(set(values) - set(FIELDS))
         if unknown:
             raise ValueError(f"unknown timing_faults field(s) {unknown}; known: {list(FIELDS)}")
@@ -132,7 +133,8 @@ class TimingFaults:
     def restart(self, origin: int) -> None:
         """Start the fault sequence again at tick ``origin`` (a reset plant): the faults of tick
         origin + i are those of tick i of a fresh model (``stall_start`` counts from it too), and
-        the commands still queued are dropped (they answer ticks before the reset). Counters kept."""
+        the commands still queued are dropped (they answer ticks before the reset). Counters kept.
+        """
         if isinstance(origin, bool) or not isinstance(origin, (int, np.integer)) or origin < 0:
             raise ValueError(f"origin must be a tick >= 0, got {origin!r}")
         self._origin = int(origin)
@@ -170,7 +172,8 @@ class TimingFaults:
     # ---------------------------------------------------------------- queue
     def submit(self, k: int, payload: Any) -> int | None:
         """Queue the command answering tick k; returns the tick it will be applied from (None: lost).
-        A repeated command for the same tick shares its fate and is counted once."""
+        A repeated command for the same tick shares its fate and is counted once.
+        """
         at = self.fate(k)
         if k != self._last_answered:
             self._last_answered = k
@@ -215,7 +218,8 @@ def driver_timing_faults(values: dict[str, Any], period: float, mode: str, simul
                          backend: str) -> TimingFaults | None:
     """The fault model of the driver's ``timing_faults.*`` parameters (``values`` by field; whole
     numbers of the real fields taken as floats), None when they inject nothing; ValueError (naming
-    the field) when invalid, or set outside ``mode`` lockstep with a ``simulated`` backend."""
+    the field) when invalid, or set outside ``mode`` lockstep with a ``simulated`` backend.
+    """
     values = dict(values)
     for name in ("loss", "jitter", "stall_start"):
         if isinstance(values[name], int) and not isinstance(values[name], bool):

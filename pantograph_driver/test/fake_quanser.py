@@ -181,7 +181,8 @@ class FakeBoard:
 
     def crashed_process_left_expired_watchdog(self) -> None:
         """The state a card is in after a process died with its watchdog armed: expired, outputs
-        at the expiration state (0 V), the handle gone."""
+        at the expiration state (0 V), the handle gone.
+        """
         self.expiration_state = {ch: 0.0 for ch in range(len(self.analog))}
         self.watchdog_running = True
         self.expire_watchdog()
@@ -191,7 +192,8 @@ class FakeBoard:
                       counts_per_rev: int = 4096) -> None:
         """Encoder j moves at ``speed_per_dac_volt[j]`` rad/s per DAC volt on analog channel j
         beyond ``dead_zone_dac[j]`` (the sign says which way: Quanser's SRV02 example implies
-        negative, a positive voltage decreasing the count). Advanced by :meth:`advance`."""
+        negative, a positive voltage decreasing the count). Advanced by :meth:`advance`.
+        """
         self._motors = {"k": [float(v) for v in speed_per_dac_volt], "dz": [float(v) for v in dead_zone_dac],
                         "cpr": int(counts_per_rev), "angle": [c * 2 * math.pi / counts_per_rev for c in self.counts]}
 
@@ -342,7 +344,8 @@ def make_hil_class(board: FakeBoard) -> type:
             """hil.py's ``HIL.read_write``: 24 arguments, channel arrays then buffers; unused
             kinds as (None, 0) and a None buffer. The fake supports encoder inputs and analog
             outputs; the read comes first, then the write (the SDK: "The write operation occurs
-            immediately following the read operation")."""
+            immediately following the read operation").
+            """
             _none_pair("analog input", analog_input_channels, num_analog_input_channels, analog_input_buffer)
             _none_pair("digital input", digital_input_channels, num_digital_input_channels, digital_input_buffer)
             _none_pair("other input", other_input_channels, num_other_input_channels, other_input_buffer)

@@ -1,5 +1,6 @@
 """One writer of cmd_voltage at a time: the rule (command_writers.WriterGuard) and the safety
-layer's inhibition it drives (issue 18, item 4). Pure core, no ROS."""
+layer's inhibition it drives (issue 18, item 4). Pure core, no ROS.
+"""
 import math
 
 import pytest
@@ -136,7 +137,8 @@ def test_the_graph_is_asked_at_most_every_graph_interval():
 
 def test_a_restarted_writer_answering_the_killed_ones_last_tick_is_no_conflict():
     """The controller restarted after a kill answers the tick its killed predecessor answered
-    last (a lockstep repeat), while the killed one's endpoint still lingers in the graph."""
+    last (a lockstep repeat), while the killed one's endpoint still lingers in the graph.
+    """
     g = WriterGuard(graph_interval=0.0)
     for k in range(10):  # the killed controller's last answers
         assert not g.observe(k * MS, (1.0, 1.0), k * MS, AGE)
@@ -157,7 +159,8 @@ def test_evidence_ticks_further_apart_than_the_history_start_no_conflict():
 
 def test_a_restarted_time_forgets_the_answers_of_the_run_before():
     """After sim/reset the stamps start again from 0: the new run's answers are no evidence
-    against the old run's (the driver calls reset when its time goes back)."""
+    against the old run's (the driver calls reset when its time goes back).
+    """
     g = WriterGuard()
     for k in range(50):
         g.observe(k * MS, (1.0, 1.0), k * MS, AGE)

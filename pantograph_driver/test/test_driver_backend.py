@@ -8,14 +8,8 @@ import numpy as np
 import pytest
 
 from pantograph_driver import backend as backend_mod
-from pantograph_driver.backend import (
-    JOINT_NAMES,
-    BackendError,
-    ServoBackend,
-    available_backends,
-    make_backend,
-    register_backend,
-)
+from pantograph_driver.backend import JOINT_NAMES, BackendError, ServoBackend
+from pantograph_driver.backend import available_backends, make_backend, register_backend
 
 
 class Minimal(ServoBackend):

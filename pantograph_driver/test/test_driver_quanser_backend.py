@@ -152,7 +152,8 @@ def test_missing_sdk_is_reported_before_a_missing_gain(monkeypatch):
 def test_defaults_are_the_stock_srv02_signs(board):
     """Quanser's SRV-02 example applies voltage = -gain * (command - position): a positive DAC
     voltage decreases the count. With the defaults a positive motor voltage of ours raises the
-    angle (K > 0), as every design assumes."""
+    angle (K > 0), as every design assumes.
+    """
     be = QuanserBackend(amplifier_gain=1.0)
     assert be.encoder_signs == (1.0, 1.0) and be.voltage_signs == (-1.0, -1.0)
     board.attach_motors(speed_per_dac_volt=(-1.53, -1.53))  # stock wiring, gain 1
@@ -404,7 +405,8 @@ def test_constructor_validation(kwargs, word):
 def test_fake_watchdog_semantics_follow_the_sdk_documentation(board):
     """What the backend relies on, as documented (hil.py watchdog_* docstrings, QUARC's generated
     start-up code): clear fails when nothing expired; an expiry refuses writes until cleared;
-    stop does not clear it; it survives close/open."""
+    stop does not clear it; it survives close/open.
+    """
     hw = sys.modules["quanser.hardware"]
     ch = np.array([0, 1], dtype=np.uint32)
     card = hw.HIL("q2_usb", "0")
@@ -499,19 +501,28 @@ def test_diagnostics_report_the_cost_of_each_per_tick_call(board, opened):
 
 def stock_motors(board, true_gain: float = 1.0) -> None:
     """Two stock SRV02s behind a VoltPAQ set to ``true_gain``: K 1.53 rad/(V s) at the motor, dead
-    zone 0.25 V, a positive DAC voltage decreasing the count."""
+    zone 0.25 V, a positive DAC voltage decreasing the count.
+    """
     board.attach_motors(speed_per_dac_volt=(-1.53 * true_gain,) * 2, dead_zone_dac=(0.25 / true_gain,) * 2)
 
 
 def check(board, be, **config):
-    return run_sign_check(be, SignCheckConfig(**config), sleep=board.advance, clock=lambda: board.time)
+    return run_sign_check(be, SignCheckConfig(**config), sleep=board.advance,
+                          clock=lambda: board.time)
+
+
+def stock_check(board, true_gain: float = 1.0, **backend):
+    """Run the sign check on stock motors (:func:`stock_motors`) through a backend opened with
+    ``backend`` (amplifier gain 1 unless given); return the backend and the result.
+    """
+    stock_motors(board, true_gain)
+    be = QuanserBackend(**{"amplifier_gain": 1.0, **backend})
+    be.open()
+    return be, check(board, be)
 
 
 def test_sign_check_agrees_with_the_stock_defaults(board):
-    stock_motors(board)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board)
     assert result.agrees and result.refusal() is None
     assert result.implied_voltage_signs == (-1.0, -1.0)
     for joint in result.joints:
@@ -525,10 +536,7 @@ def test_sign_check_agrees_with_the_stock_defaults(board):
 
 
 def test_sign_check_refuses_the_old_plus_one_signs_on_stock_wiring(board):
-    stock_motors(board)
-    be = QuanserBackend(amplifier_gain=1.0, voltage_signs=(1, 1))
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, voltage_signs=(1, 1))
     assert not result.agrees
     assert result.implied_voltage_signs == (-1.0, -1.0)
     assert all(j.moved < 0 for j in result.joints)
@@ -538,10 +546,7 @@ def test_sign_check_refuses_the_old_plus_one_signs_on_stock_wiring(board):
 
 
 def test_sign_check_warns_when_the_gain_switch_is_not_the_configured_gain(board):
-    stock_motors(board, true_gain=3.0)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, true_gain=3.0)
     assert result.agrees  # the signs are right; the gain is not
     for joint in result.joints:
         assert joint.gain_ratio == pytest.approx(3.0, rel=0.05)
@@ -553,10 +558,7 @@ def test_sign_check_warns_when_the_gain_switch_is_not_the_configured_gain(board)
 
 
 def test_sign_check_small_gain_error_is_not_claimed(board):
-    stock_motors(board, true_gain=1.3)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, true_gain=1.3)
     assert result.agrees and result.gain_warnings == []
     be.close()
 

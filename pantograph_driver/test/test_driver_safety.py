@@ -461,7 +461,8 @@ def test_random_garbage_never_exceeds_the_clamp_or_the_slew_limit():
 # --------------------------------------------------------------------------- check_pose
 def test_check_pose_latches_estop_without_counting_a_tick():
     """For a backend whose one call writes the voltage decided on the previous pose and reads the
-    new one: the new pose is checked at once, as output() would check it."""
+    new one: the new pose is checked at once, as output() would check it.
+    """
     layer = SafetyLayer(SafetyConfig(period=0.001, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2)))
     layer.output(0.0, [0.0, 0.0])
     assert layer.enable(True)
@@ -495,7 +496,8 @@ def test_check_pose_guard_that_raises_stops_the_motors():
 # ------------------------------------------------------------------ events (logged once each by the node)
 def test_every_safety_event_is_reported_once_with_its_reason():
     """An e-stop, a limit trip, a refused enable, a watchdog trip and an acknowledgement each reach
-    ``on_event`` exactly once, with the reason (the driver node logs them: issue 3)."""
+    ``on_event`` exactly once, with the reason (the driver node logs them: issue 3).
+    """
     events = []
     s = layer(watchdog_periods=3, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2))
     s.on_event = lambda kind, reason: events.append((kind, reason))

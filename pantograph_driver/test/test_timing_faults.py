@@ -119,7 +119,8 @@ def test_unknown_field_and_bad_period_are_refused():
 
 def test_restart_repeats_the_fault_sequence_from_the_reset_tick():
     """A reset plant restarts the faults (sim/reset): the ticks after ``restart(origin)`` get the
-    faults a fresh model gives from tick 0, stall included, and the queue is dropped."""
+    faults a fresh model gives from tick 0, stall included, and the queue is dropped.
+    """
     config = TimingFaultConfig(latency_ticks=1, loss=0.3, jitter=0.3, jitter_ticks=2, stall_start=0.01,
                                stall_ticks=5, seed=7)
     fresh = TimingFaults(config, 0.001)

@@ -29,6 +29,7 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <pantograph_common/fast_pair.h>
+#include <pantograph_common/kernel_type.h>
 
 #define STUCK 0
 #define BAND 1
@@ -199,20 +200,23 @@ static int as_int(PyObject *o, int *v)
     return 0;
 }
 
-static int load_sines(PyObject *seq, Sine *out, int *n)
+/* each item of seq, a sequence of at most max items, through item(t, out, i), and their count
+ * into *n: 0, or -1 with an exception set (not_seq if seq is not a sequence, too_many if it is
+ * longer) */
+static int load_items(PyObject *seq, Py_ssize_t max, const char *not_seq, const char *too_many,
+                      int (*item)(PyObject *t, void *out, Py_ssize_t i), void *out, int *n)
 {
-    PyObject *fast = PySequence_Fast(seq, "sines must be a sequence");
+    PyObject *fast = PySequence_Fast(seq, not_seq);
     if (!fast)
         return -1;
     Py_ssize_t m = PySequence_Fast_GET_SIZE(fast);
-    if (m > MAX_SINES) {
+    if (m > max) {
         Py_DECREF(fast);
-        PyErr_SetString(PyExc_ValueError, "too many sinusoids for the compiled plant");
+        PyErr_SetString(PyExc_ValueError, too_many);
         return -1;
     }
     for (Py_ssize_t i = 0; i < m; i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(fast, i);
-        if (!PyArg_ParseTuple(t, "ddddd", &out[i].freq, &out[i].aa, &out[i].ab, &out[i].pa, &out[i].pb)) {
+        if (item(PySequence_Fast_GET_ITEM(fast, i), out, i) < 0) {
             Py_DECREF(fast);
             return -1;
         }
@@ -222,41 +226,43 @@ static int load_sines(PyObject *seq, Sine *out, int *n)
     return 0;
 }
 
-/* (s0, h, old_a, old_b, fca or None, fcb or None) tuples into subs */
+/* (freq, aa, ab, pa, pb) into ((Sine *)out)[i] */
+static int sine_item(PyObject *t, void *out, Py_ssize_t i)
+{
+    Sine *s = (Sine *)out + i;
+    return PyArg_ParseTuple(t, "ddddd", &s->freq, &s->aa, &s->ab, &s->pa, &s->pb) ? 0 : -1;
+}
+
+static int load_sines(PyObject *seq, Sine *out, int *n)
+{
+    return load_items(seq, MAX_SINES, "sines must be a sequence", "too many sinusoids for the compiled plant",
+                      sine_item, out, n);
+}
+
+/* (s0, h, old_a, old_b, fca or None, fcb or None) into ((Sub *)out)[i] */
+static int sub_item(PyObject *t, void *out, Py_ssize_t i)
+{
+    Sub *sub = (Sub *)out + i;
+    PyObject *fca, *fcb;
+    int oa, ob;
+    if (!PyArg_ParseTuple(t, "ddppOO", &sub->s0, &sub->h, &oa, &ob, &fca, &fcb))
+        return -1;
+    sub->old_a = oa;
+    sub->old_b = ob;
+    sub->has_fa = fca != Py_None;
+    sub->has_fb = fcb != Py_None;
+    if (sub->has_fa && !PyArg_ParseTuple(fca, "dd", &sub->fa1, &sub->fa2))
+        return -1;
+    if (sub->has_fb && !PyArg_ParseTuple(fcb, "dd", &sub->fb1, &sub->fb2))
+        return -1;
+    return 0;
+}
+
+/* the schedule's tuples into subs */
 static int load_schedule(PyObject *seq, Sub *subs, int *n)
 {
-    PyObject *fast = PySequence_Fast(seq, "schedule must be a sequence");
-    if (!fast)
-        return -1;
-    Py_ssize_t m = PySequence_Fast_GET_SIZE(fast);
-    if (m > MAX_SUB) {
-        Py_DECREF(fast);
-        PyErr_SetString(PyExc_ValueError, "too many sub-steps for the compiled plant");
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < m; i++) {
-        PyObject *t = PySequence_Fast_GET_ITEM(fast, i), *fca, *fcb;
-        int oa, ob;
-        if (!PyArg_ParseTuple(t, "ddppOO", &subs[i].s0, &subs[i].h, &oa, &ob, &fca, &fcb)) {
-            Py_DECREF(fast);
-            return -1;
-        }
-        subs[i].old_a = oa;
-        subs[i].old_b = ob;
-        subs[i].has_fa = fca != Py_None;
-        subs[i].has_fb = fcb != Py_None;
-        if (subs[i].has_fa && !PyArg_ParseTuple(fca, "dd", &subs[i].fa1, &subs[i].fa2)) {
-            Py_DECREF(fast);
-            return -1;
-        }
-        if (subs[i].has_fb && !PyArg_ParseTuple(fcb, "dd", &subs[i].fb1, &subs[i].fb2)) {
-            Py_DECREF(fast);
-            return -1;
-        }
-    }
-    *n = (int)m;
-    Py_DECREF(fast);
-    return 0;
+    return load_items(seq, MAX_SUB, "schedule must be a sequence", "too many sub-steps for the compiled plant",
+                      sub_item, subs, n);
 }
 
 static int load_motor(PyObject *t, Motor *m)
@@ -280,11 +286,9 @@ static int PlantCore_clear(PlantCore *self)
 
 static void PlantCore_dealloc(PlantCore *self)
 {
-    PyObject_GC_UnTrack(self);
-    PlantCore_clear(self);
     PyMem_Free(self->hist_a);
     PyMem_Free(self->hist_b);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+    kernel_dealloc((PyObject *)self);
 }
 
 /* PlantCore(owner, coefficients): coefficients = (dt, lim_a, lim_b, coupling, cfg_tau, tau_r,
@@ -642,19 +646,8 @@ static PyMethodDef PlantCore_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject PlantCoreType = {
-    PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "pantograph_sim._cplant.PlantCore",
-    .tp_basicsize = sizeof(PlantCore),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "Per-tick kernel of PantographPlant (state and coefficients; see the C file's header).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)PlantCore_init,
-    .tp_dealloc = (destructor)PlantCore_dealloc,
-    .tp_traverse = (traverseproc)PlantCore_traverse,
-    .tp_clear = (inquiry)PlantCore_clear,
-    .tp_methods = PlantCore_methods,
-};
+static PyTypeObject PlantCoreType = KERNEL_TYPE(PlantCore, "pantograph_sim._cplant.PlantCore",
+    "Per-tick kernel of PantographPlant (state and coefficients; see the C file's header).");
 
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_cplant", "Compiled per-tick kernel of the pantograph plant.", -1, NULL,
@@ -662,17 +655,6 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__cplant(void)
 {
-    import_array();
-    if (PyType_Ready(&PlantCoreType) < 0)
-        return NULL;
-    PyObject *m = PyModule_Create(&module);
-    if (!m)
-        return NULL;
-    Py_INCREF(&PlantCoreType);
-    if (PyModule_AddObject(m, "PlantCore", (PyObject *)&PlantCoreType) < 0) {
-        Py_DECREF(&PlantCoreType);
-        Py_DECREF(m);
-        return NULL;
-    }
-    return m;
+    PyTypeObject *const types[] = {&PlantCoreType};
+    return kernel_module(&module, types, 1);
 }

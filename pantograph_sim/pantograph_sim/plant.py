@@ -60,7 +60,8 @@ except ImportError:  # a source tree without the build: the reference only
 
 def compiled_core_available() -> bool:
     """Whether the compiled plant kernel is built and not switched off by the environment
-    (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere)."""
+    (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere).
+    """
     return _cplant is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
 
@@ -251,7 +252,8 @@ class PantographPlant:
     @property
     def applied_voltage(self) -> np.ndarray:
         """Voltage reaching each motor at the end of the last step [V]: the command delayed by d
-        and saturated (disturbances excluded). 0 before the first command has arrived."""
+        and saturated (disturbances excluded). 0 before the first command has arrived.
+        """
         self._pull()
         return np.array((self._hist_a[-1 - self._ma], self._hist_b[-1 - self._mb]))
 
@@ -263,7 +265,7 @@ class PantographPlant:
 
     @property
     def time_constants(self) -> np.ndarray:
-        """tau of each motor [s] in the current configuration (Table 3 if enabled)."""
+        """Tau of each motor [s] in the current configuration (Table 3 if enabled)."""
         self._pull()
         return np.array(self._taus())
 
@@ -395,7 +397,8 @@ class PantographPlant:
 
     def _input_dist(self, t: float) -> tuple[float, float]:
         """Input disturbance [V] at plant time t (held over a sub-step at its midpoint: exact for
-        steps, error ~ (w h)^2 / 24 of the amplitude for a sinusoid of w rad/s)."""
+        steps, error ~ (w h)^2 / 24 of the amplitude for a sinusoid of w rad/s).
+        """
         d = self._disturbance
         tr = t - self._dist_t0
         if tr < 0.0:
@@ -432,7 +435,8 @@ class PantographPlant:
         """Encoder angles [rad], shape (2,): the plant output (angle relative to the encoder zero
         plus output disturbance) quantised to 2 pi / encoder_counts (round to nearest count), plus
         measurement sinusoids and Gaussian noise. Repeatable: the same (seed, step) gives the same
-        value, however often it is called."""
+        value, however often it is called.
+        """
         t = self.time
         oa, ob = self._output_dist(t)
         ya = self._tha - self._offset_a + oa

@@ -81,7 +81,8 @@ class SimulatorNode(ServoDriverNode):
         """Motors at rest at ``position`` [rad] within the joint limits; the driver is disabled
         (ValueError if invalid, and nothing changes). The plant restarts as a fresh one (its noise
         from its seed, friction at rest, 0 V in its delay line) and so do the timing faults (their
-        ticks count from this one), so that a run after a reset repeats whatever ran before."""
+        ticks count from this one), so that a run after a reset repeats whatever ran before.
+        """
         position = tuple(float(v) for v in position)
         if len(position) != 2 or not all(math.isfinite(v) for v in position):
             raise ValueError(f"position must be two finite angles [rad], got {plain(position)}")

@@ -2,7 +2,8 @@
 friction modes (Stribeck, classic Coulomb, none), fractional and whole-sample delays, asymmetry,
 coupling, configuration-dependent tau, every kind of disturbance, measurement noise, zeroed encoders
 and resets, and the reference's errors for bad voltages. Only ``PANTOGRAPH_PURE_PYTHON_CORE=1``
-skips it (colcon builds the kernel from setup.py)."""
+skips it (colcon builds the kernel from setup.py).
+"""
 from __future__ import annotations
 
 import math

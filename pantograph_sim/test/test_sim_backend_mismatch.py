@@ -1,5 +1,6 @@
 """The simulated backend's mismatch parameters (issue 14 item 4): Coulomb friction while moving,
-the Stribeck velocity and the pose-dependent tau reach the plant (``sim.*`` parameters)."""
+the Stribeck velocity and the pose-dependent tau reach the plant (``sim.*`` parameters).
+"""
 from __future__ import annotations
 
 import math
