@@ -2,7 +2,8 @@
 
 pantograph_sim/_cplant.c is hand-written C (see its header); the Python code stays the reference.
 Its shared helpers are pantograph_common's C headers (pantograph_common.get_include()).
--ffp-contract=off: no fused multiply-add, so the kernel rounds exactly as the Python reference does.
+-ffp-contract=off: no fused multiply-add, so the kernel rounds exactly as the Python reference
+does.
 """
 import glob
 import os
@@ -12,7 +13,8 @@ import pantograph_common
 from setuptools import Extension, setup
 
 # pantograph_common is a build dependency: colcon built it first and put it on the path
-HEADERS = glob.glob(os.path.join(pantograph_common.get_include(), "pantograph_common", "*.h"))  # a change rebuilds
+# a change rebuilds
+HEADERS = glob.glob(os.path.join(pantograph_common.get_include(), "pantograph_common", "*.h"))
 
 
 setup(ext_modules=[Extension(

@@ -1,6 +1,8 @@
-"""What every pantograph package may depend on: the report's constants (:mod:`.report`), the plant
-model (:mod:`.model`) and the pure closed-loop core (:mod:`.loop`), and the C headers the compiled
-kernels of the other packages share (:func:`get_include`). No ROS import.
+"""What every pantograph package may depend on.
+
+The report's constants (:mod:`.report`), the plant model (:mod:`.model`) and the pure closed-loop
+core (:mod:`.loop`), and the C headers the compiled kernels of the other packages share
+(:func:`get_include`). No ROS import.
 """
 import os
 

@@ -1,4 +1,6 @@
-"""The stack's closed loop on a pure plant, without ROS: plant -> observer -> controller (DESIGN 3).
+"""The stack's closed loop on a pure plant, without ROS.
+
+Plant -> observer -> controller (DESIGN 3).
 
 The servo driver owns the clock. At tick k (k >= 1) the plant has advanced one period under the
 voltage applied at tick k-1; the encoders are read (y_k); the newest command, computed at tick
@@ -60,9 +62,11 @@ def run_loop(plant: Plant, law: Callable[[int, Any, np.ndarray], Any], ticks: in
 
 
 class SubStepped:
-    """A plant seen at a slower loop rate: each ``step`` holds the voltage over ``sub`` steps of
-    ``plant`` (a controller at 1 / (sub dt) on a plant stepped at dt). ``on_substep(plant)`` is
-    called after each plant step; ``measure`` is ``measure(plant)`` (default ``plant.measure()``).
+    """A plant seen at a slower loop rate.
+
+    Each ``step`` holds the voltage over ``sub`` steps of ``plant`` (a controller at 1 / (sub dt)
+    on a plant stepped at dt). ``on_substep(plant)`` is called after each plant step; ``measure``
+    is ``measure(plant)`` (default ``plant.measure()``).
     """
 
     def __init__(self, plant: Plant, sub: int, on_substep: Callable[[Any], None] | None = None,
@@ -85,11 +89,13 @@ class SubStepped:
 
 def observer_controller_law(observer: Any, controller: Any,
                             reference: Callable[[int], tuple[Any, Any, Any]],
-                            estimates: list | None = None) -> Callable[[int, Any, np.ndarray], Any]:
-    """The law of the observer and controller nodes: ``observer.update(y, applied)``, then
-    ``controller.compute(r, r', r'', position, velocity)`` with ``reference(k)`` = (r, r', r'')
-    (a controller with ``uses_measurement`` gets the measured angle as its position). The
-    estimates are appended to ``estimates`` when given.
+                            estimates: list
+                            | None = None) -> Callable[[int, Any, np.ndarray], Any]:
+    """The law of the observer and controller nodes.
+
+    ``observer.update(y, applied)``, then ``controller.compute(r, r', r'', position, velocity)``
+    with ``reference(k)`` = (r, r', r'') (a controller with ``uses_measurement`` gets the measured
+    angle as its position). The estimates are appended to ``estimates`` when given.
     """
     uses_measurement = getattr(controller, "uses_measurement", False)
 
@@ -98,6 +104,7 @@ def observer_controller_law(observer: Any, controller: Any,
         if estimates is not None:
             estimates.append(out)
         rq, rv, ra = reference(k)
-        return controller.compute(rq, rv, ra, y if uses_measurement else out.position, out.velocity)
+        return controller.compute(rq, rv, ra, y if uses_measurement else out.position,
+                                  out.velocity)
 
     return law

@@ -74,8 +74,9 @@ def check_real(name: str, value: Any, *, low: float | None = None, high: float |
 
 # ------------------------------------------------------------------------------ discretisation
 def state_matrices(a, b) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of x' = A x + B u as float arrays (B as columns), or ValueError: A square, B with
-    as many rows, both finite.
+    """(A, B) of x' = A x + B u as float arrays (B as columns), or ValueError.
+
+    A square, B with as many rows, both finite.
     """
     a = np.atleast_2d(np.asarray(a, dtype=float))
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
@@ -102,7 +103,8 @@ def zoh(a, b, h: float) -> tuple[np.ndarray, np.ndarray]:
     blk = np.zeros((n + m, n + m))
     blk[:n, :n] = a * h
     blk[:n, n:] = b * h
-    import scipy.linalg  # lazy: ~0.3 s and ~15 MB, which the simulator with varying tau never needs
+    # lazy: ~0.3 s and ~15 MB, which the simulator with varying tau never needs
+    import scipy.linalg
 
     e = scipy.linalg.expm(blk)
     return e[:n, :n], e[:n, n:]
@@ -255,7 +257,8 @@ class JointModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_datasheet(cls, datasheet: report.SRV02Datasheet | None = None, **overrides: Any) -> "JointModel":
+    def from_datasheet(cls, datasheet: report.SRV02Datasheet | None = None,
+                       **overrides: Any) -> "JointModel":
         """Nominal model of report 4.1: K = A_m / B_tot, tau = J_eq / B_tot; no delay, no friction."""
         ds = datasheet if datasheet is not None else report.SRV02Datasheet()
         kw: dict[str, Any] = dict(gain=ds.gain, time_constant=ds.time_constant, delay=0.0,
@@ -263,9 +266,11 @@ class JointModel:
         kw.update(overrides)
         return cls(**kw)
 
-    def scaled(self, gain: float = 1.0, time_constant: float = 1.0, delay: float = 1.0) -> "JointModel":
+    def scaled(self, gain: float = 1.0, time_constant: float = 1.0,
+               delay: float = 1.0) -> "JointModel":
         """A copy with K, tau and d multiplied by factors (report 4.5.4 sweep)."""
-        return replace(self, gain=self.gain * gain, time_constant=self.time_constant * time_constant,
+        return replace(self, gain=self.gain * gain,
+                       time_constant=self.time_constant * time_constant,
                        delay=self.delay * delay)
 
     def without_delay(self) -> "JointModel":
@@ -329,7 +334,8 @@ class JointModel:
         """G(s) with the delay replaced by its Pade approximation (report 4.5.2)."""
         return self.tf() * self.pade(order)
 
-    def transfer_function(self, with_delay: bool = False, pade_order: int = 1) -> ct.TransferFunction:
+    def transfer_function(self, with_delay: bool = False,
+                          pade_order: int = 1) -> ct.TransferFunction:
         """G(s), times the Pade approximation of e^{-d s} of ``pade_order`` if ``with_delay``."""
         return self.pade_tf(pade_order) if with_delay and self.delay > 0 else self.tf()
 
@@ -362,7 +368,8 @@ class JointModel:
         return self.delayed(ts, total)
 
     def discrete_matrices(self, ts: float, computation_delay: bool = True,
-                          plant_delay: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                          plant_delay: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                             np.ndarray]:
         """(A, B, C, D) of :meth:`discretize` with the delay as delay states (numpy only).
 
         State [theta, omega, u[k-1], ..., u[k-m]], input u[k], output theta.
@@ -391,7 +398,8 @@ class PlantModel:
         if len(joints) != 2 or not all(isinstance(j, JointModel) for j in joints):
             raise ValueError(f"joints must be two JointModel, got {self.joints!r}")
         object.__setattr__(self, "joints", joints)
-        if isinstance(self.encoder_counts, bool) or not isinstance(self.encoder_counts, (int, np.integer)) \
+        if isinstance(self.encoder_counts, bool) or not isinstance(self.encoder_counts,
+                                                                   (int, np.integer)) \
                 or self.encoder_counts < 1:
             raise ValueError(f"encoder_counts must be an integer >= 1, got {self.encoder_counts!r}")
 

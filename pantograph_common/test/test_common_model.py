@@ -19,9 +19,11 @@ def test_defaults_are_the_report_constants():
     assert PlantModel().encoder_resolution == pytest.approx(math.radians(360 / 4096))
 
 
-@pytest.mark.parametrize("kw,word", [(dict(gain=0.0), "gain"), (dict(time_constant=-1.0), "time_constant"),
+@pytest.mark.parametrize("kw,word",
+                         [(dict(gain=0.0), "gain"), (dict(time_constant=-1.0), "time_constant"),
                                      (dict(delay=-1e-3), "delay"), (dict(gain="1.5"), "gain"),
-                                     (dict(delay=True), "delay"), (dict(coulomb_voltage=1.0), "coulomb")])
+                                     (dict(delay=True), "delay"),
+                                     (dict(coulomb_voltage=1.0), "coulomb")])
 def test_bad_joint_is_refused_by_name(kw, word):
     with pytest.raises(ValueError, match=word):
         JointModel(**kw)
@@ -55,8 +57,9 @@ def test_split_delay_snaps_round_off_and_keeps_fractions():
 
 @pytest.mark.parametrize("delay", [0.0, 0.004, 0.0123])
 def test_delay_states_equal_python_control_with_the_delay_line(delay):
-    """The delay-state system's impulse response is the delayed ZOH model's, computed apart:
-    python-control's c2d of the undelayed plant driven by the delayed, split input.
+    """The delay-state system's impulse response is the delayed ZOH model's, computed apart.
+
+    Python-control's c2d of the undelayed plant driven by the delayed, split input.
     """
     ts = 0.002
     m = JointModel(delay=delay)

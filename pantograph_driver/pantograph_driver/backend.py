@@ -90,7 +90,8 @@ class ServoBackend(abc.ABC):
     joint_names: Tuple[str, str] = JOINT_NAMES
     #: True if :meth:`exchange` writes and reads in one device call (the driver then writes the
     #: voltage decided on the previous read and checks the new pose right after; see
-    #: :meth:`exchange`). False: the driver reads, decides, then writes, as a simulated plant needs.
+    #: :meth:`exchange`). False: the driver reads, decides, then writes, as a simulated plant
+    #: needs.
     combined_io: bool = False
     #: Constructor arguments without a default that the driver must still declare as parameters
     #: (``<backend>.<name>``), with their type: a required choice of the user (no silent default).
@@ -137,8 +138,10 @@ class ServoBackend(abc.ABC):
         Default: no device watchdog (the driver's own command watchdog in the
         safety layer still applies). Check :attr:`supports_watchdog`.
         """
-        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s > 0.0):
-            raise ValueError(f"arm_watchdog: timeout_s must be a finite number > 0 s, got {timeout_s!r}")
+        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s)
+                and timeout_s > 0.0):
+            raise ValueError("arm_watchdog: timeout_s must be a finite number > 0 s, got "
+                             f"{timeout_s!r}")
 
     def kick_watchdog(self) -> None:
         """Reload the device watchdog (call once per tick). Default: no-op."""
@@ -209,11 +212,13 @@ def register_backend(name: str, target: Union[str, Type[ServoBackend]]) -> None:
     if isinstance(target, str):
         if target.count(":") != 1 or not all(target.split(":")):
             raise ValueError(
-                f"register_backend: target must look like 'package.module:ClassName', got {target!r}"
+                "register_backend: target must look like 'package.module:ClassName', got "
+                f"{target!r}"
             )
     elif not (isinstance(target, type) and issubclass(target, ServoBackend)):
         raise ValueError(
-            f"register_backend: target must be a dotted path or a ServoBackend subclass, got {target!r}"
+            "register_backend: target must be a dotted path or a ServoBackend subclass, got "
+            f"{target!r}"
         )
     _registry()[name] = target
 
@@ -228,7 +233,8 @@ def _resolve(name: str) -> Type[ServoBackend]:
     except ImportError as exc:  # includes ModuleNotFoundError
         raise BackendError(
             f"backend {name!r} needs module {module_name!r}, which could not be imported "
-            f"({type(exc).__name__}: {exc}). Is the package that provides it installed and sourced?",
+            f"({type(exc).__name__}: {exc}). Is the package that provides it installed and "
+            "sourced?",
             call=f"import {module_name}",
         ) from exc
     cls = getattr(module, class_name, None)

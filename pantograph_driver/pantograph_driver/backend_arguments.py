@@ -22,7 +22,8 @@ def backend_arguments(cls) -> tuple[dict[str, type], list[tuple[str, Any, bool]]
     for arg in inspect.signature(cls).parameters.values():
         if arg.name in required:
             continue
-        if arg.default is inspect.Parameter.empty or arg.kind not in (arg.KEYWORD_ONLY, arg.POSITIONAL_OR_KEYWORD):
+        if arg.default is inspect.Parameter.empty or arg.kind not in (arg.KEYWORD_ONLY,
+                                                                      arg.POSITIONAL_OR_KEYWORD):
             continue
         if arg.name == "period":
             optional.append(("period", None, False))
@@ -31,7 +32,8 @@ def backend_arguments(cls) -> tuple[dict[str, type], list[tuple[str, Any, bool]]
         if default is None or (isinstance(default, list) and not default):
             continue
         if isinstance(default, list):
-            default = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in default]
+            default = [float(v) if isinstance(v, (int, float))
+                       and not isinstance(v, bool) else v for v in default]
         optional.append((arg.name, default, isinstance(arg.default, tuple)))
     return required, optional
 

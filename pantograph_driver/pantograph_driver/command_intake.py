@@ -1,6 +1,7 @@
-"""The servo driver's intake of ``cmd_voltage`` commands (pure core, no ROS): to the safety
-layer, or through the timing-fault model when one is set, and the count of the late or
-rejected ones. Stamps in ns, voltages in V.
+"""The servo driver's intake of ``cmd_voltage`` commands (pure core, no ROS).
+
+To the safety layer, or through the timing-fault model when one is set, and the count of the late
+or rejected ones. Stamps in ns, voltages in V.
 """
 from __future__ import annotations
 
@@ -9,12 +10,15 @@ from .timing_faults import TimingFaults
 
 
 class CommandIntake:
-    """Commands of a driver ticking every ``period`` s: ``received``, ``bad`` (late: answering a
-    tick older than the last, or rejected while enabled; also undecodable ones, counted by the
-    caller), ``last_ns`` (stamp of the last one, -1 before any).
+    """Commands of a driver ticking every ``period`` s.
+
+    ``received``, ``bad`` (late: answering a tick older than the last, or rejected while enabled;
+    also undecodable ones, counted by the caller), ``last_ns`` (stamp of the last one, -1 before
+    any).
     """
 
-    def __init__(self, safety: SafetyLayer, period: float, timing_faults: TimingFaults | None = None) -> None:
+    def __init__(self, safety: SafetyLayer, period: float,
+                 timing_faults: TimingFaults | None = None) -> None:
         self.safety = safety
         self.period = period
         self.timing_faults = timing_faults
@@ -30,7 +34,8 @@ class CommandIntake:
             # through the faulty transport: the command answering tick k, applied when it says
             self.timing_faults.submit(round(ns * 1e-9 / self.period), (list(voltage), ns * 1e-9))
             accepted = True
-        else:  # from the future or negative: the safety layer refuses and counts it as without faults
+        # from the future or negative: the safety layer refuses and counts it as without faults
+        else:
             accepted = self.safety.submit_command(voltage, ns * 1e-9)
         # late: it answers a tick older than the last (a second copy of the held command, the
         # answer to a lockstep repeat, is not)

@@ -70,26 +70,31 @@ class WriterGuard:
         self._last_evidence = -math.inf
         self._last_graph = -math.inf
         self._evidence_ticks: "OrderedDict[int, None]" = OrderedDict()  # stamps [ns] with evidence
-        self._publications: "OrderedDict[int, int]" = OrderedDict()  # times each tick was published
+        # times each tick was published
+        self._publications: "OrderedDict[int, int]" = OrderedDict()
         self.active = False
         self.reason = ""
         self.conflicts = 0  # conflict events (each logged once)
         self.evidence = 0  # second, different answers to a tick seen
         self.unconfirmed = 0  # evidence while the graph listed fewer than two writers
         self.writers: Tuple[str, ...] = ()  # the graph's writers at the last look
-        self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None  # (stamp, first, second)
+        # (stamp, first, second)
+        self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
     def published(self, stamp_ns: int) -> None:
-        """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat):
-        one writer answers each publication, so as many answers alike are no evidence.
+        """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat).
+
+        One writer answers each publication, so as many answers alike are no evidence.
         """
         publications = self._publications
         publications[stamp_ns] = publications.get(stamp_ns, 0) + 1
         while len(publications) > MEMORY:
             publications.popitem(last=False)
 
-    def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int, max_age_ns: int) -> bool:
-        """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``;
+    def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int,
+                max_age_ns: int) -> bool:
+        """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``.
+
         ``newest_ns`` is the newest tick's stamp, ``max_age_ns`` the safety layer's
         ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
         already answered (evidence). While a conflict lasts, answers alike beyond one per
@@ -122,11 +127,12 @@ class WriterGuard:
 
     def update(self, now: float, evidence: bool, writers: Callable[[], Sequence[str]],
                stamp_ns: Optional[int] = None) -> Optional[Tuple[str, str]]:
-        """Advance the rule at steady time ``now`` [s]; ``writers()`` lists the graph's publishers
-        of cmd_voltage (called only on evidence outside a conflict, at most every
-        ``graph_interval``) and ``stamp_ns`` is the evidence's tick (None: a tick of its own).
-        Returns ``("conflict", reason)`` when a conflict starts, ``("conflict over", reason)`` when
-        it ends, else None.
+        """Advance the rule at steady time ``now`` [s].
+
+        ``writers()`` lists the graph's publishers of cmd_voltage (called only on evidence outside
+        a conflict, at most every ``graph_interval``) and ``stamp_ns`` is the evidence's tick
+        (None: a tick of its own). Returns ``("conflict", reason)`` when a conflict starts,
+        ``("conflict over", reason)`` when it ends, else None.
         """
         if evidence:
             if self.active:
@@ -145,8 +151,10 @@ class WriterGuard:
                     if self.last_evidence is not None and self.last_evidence[0] == stamp_ns:
                         first, second = (", ".join(f"{v:.3f}" for v in a) for a in self.last_evidence[1:])
                         tick += f" answered ({first}) V and ({second}) V"
-                    self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) answer the same "
-                                   f"ticks with different voltages (the tick{tick}): motors at 0 V, every command "
+                    self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) "
+                                   "answer the same "
+                                   f"ticks with different voltages (the tick{tick}): motors at 0 "
+                                   "V, every command "
                                    f"refused until only one is left")
                     return "conflict", self.reason
                 self.unconfirmed += 1
@@ -155,15 +163,17 @@ class WriterGuard:
         if self.active and now - self._last_evidence > self.timeout:
             self.active = False
             self._evidence_ticks.clear()  # a new conflict is confirmed afresh
-            over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): commands "
+            over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): "
+                    "commands "
                     f"accepted again (was: {self.reason})")
             self.reason = ""
             return "conflict over", over
         return None
 
     def _confirmed(self, stamp_ns: Optional[int]) -> bool:
-        """Record a tick with evidence; whether ``CONFIRM_TICKS`` different ticks within
-        ``HISTORY`` of this one had evidence.
+        """Record a tick with evidence.
+
+        Whether ``CONFIRM_TICKS`` different ticks within ``HISTORY`` of this one had evidence.
         """
         ticks = self._evidence_ticks
         if stamp_ns is None:  # no stamp given: a tick of its own, after the newest recorded
@@ -183,4 +193,5 @@ class WriterGuard:
     def status(self) -> dict:
         """Diagnostics: ``writer_conflict`` (the reason, empty when none), the counters."""
         return {"writer_conflict": self.reason, "writer_conflicts": self.conflicts,
-                "writer_conflict_evidence": self.evidence, "cmd_voltage_writers": list(self.writers)}
+                "writer_conflict_evidence": self.evidence,
+                "cmd_voltage_writers": list(self.writers)}

@@ -1,6 +1,8 @@
-"""What the servo driver reports on /diagnostics (pure core, no ROS): the level and message of
-its status, the loop-health checks of the last second, the backend's per-tick figures and the
-sign check's verdict. Levels: 0 OK, 1 WARN, 2 ERROR (diagnostic_msgs/DiagnosticStatus).
+"""What the servo driver reports on /diagnostics (pure core, no ROS).
+
+The level and message of its status, the loop-health checks of the last second, the backend's
+per-tick figures and the sign check's verdict. Levels: 0 OK, 1 WARN, 2 ERROR
+(diagnostic_msgs/DiagnosticStatus).
 
 Whether the loop holds its rate (pantograph_kinematics.loop_health): over each second, more than
 1 % of the ticks due missed (real time only), or more than 1 % of the commands received late (the
@@ -36,8 +38,10 @@ def driver_summary(status: dict[str, Any], verdict, writer_guard) -> tuple[int, 
 
 def health_checks(realtime: bool, ticks: int, missed: int, bad_commands: int, commands: int,
                   watchdog_trips: int, detail: str = "") -> list:
-    """The loop_health checks of the driver: missed ticks (real time only), late or rejected
-    commands, command watchdog trips (counts since the start).
+    """The loop_health checks of the driver.
+
+    Missed ticks (real time only), late or rejected commands, command watchdog trips (counts since
+    the start).
     """
     checks = [Share("missed", "ticks", missed, ticks + missed, detail)] if realtime else []
     return checks + [Share("late or rejected", "commands", bad_commands, commands),

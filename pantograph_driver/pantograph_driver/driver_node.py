@@ -13,7 +13,8 @@ as the command answering the current one arrives, time simulated and published o
 The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the combined
 read/write of the Quanser card are :mod:`pantograph_driver.servo_io`'s.
 
-Whether the loop holds its rate, and what /diagnostics show: :mod:`pantograph_driver.driver_diagnostics`.
+Whether the loop holds its rate, and what /diagnostics show:
+:mod:`pantograph_driver.driver_diagnostics`.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
 ``<backend>.<argument>`` (:mod:`pantograph_driver.backend_arguments`; for example
@@ -78,7 +79,8 @@ def driver_node_schema(default_backend: str = "quanser") -> Schema:
 class ServoDriverNode(Node):
     """Owns the servo loop; see the module docstring. ``backend`` defaults to the parameter."""
 
-    def __init__(self, node_name: str = "driver", default_backend: str = "quanser", **kwargs: Any) -> None:
+    def __init__(self, node_name: str = "driver", default_backend: str = "quanser",
+                 **kwargs: Any) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         # the schema's parameters (parameters/driver_node.yaml); ValueError with every reason
         self._schema = driver_node_schema(default_backend)
@@ -88,7 +90,8 @@ class ServoDriverNode(Node):
         self.simulated = bool(getattr(self.backend, "simulated", False))
         self.mode = p["mode"]
         if self.mode == "lockstep" and not self.simulated:
-            raise ValueError("mode 'lockstep' needs a simulated backend; the hardware runs in 'realtime'")
+            raise ValueError("mode 'lockstep' needs a simulated backend; the hardware runs in "
+                             "'realtime'")
         self.timing_faults = self._timing_faults()
         self.safety = SafetyLayer(self._safety_config())
         self.safety.on_event = self._log_safety_event
@@ -97,8 +100,10 @@ class ServoDriverNode(Node):
         # the card's own watchdog: 0 V if the node stops ticking (twice the command watchdog time);
         # armed at the first tick (module docstring)
         hardware_watchdog = (self.get_parameter("watchdog_periods").value * self.period * 2.0
-                             if p["arm_hardware_watchdog"] and self.backend.supports_watchdog else 0.0)
-        self.io = ServoIO(self.backend, self.safety, self.period, hardware_watchdog, self._log_backend_error)
+                             if p["arm_hardware_watchdog"]
+                             and self.backend.supports_watchdog else 0.0)
+        self.io = ServoIO(self.backend, self.safety, self.period, hardware_watchdog,
+                          self._log_backend_error)
         self.sign_check: SignCheck | None = None
         self._sign_refusal: str | None = None
         if p["check_signs"]:
@@ -111,7 +116,8 @@ class ServoDriverNode(Node):
         self.velocity = VelocityFilter(p["velocity_filter_cutoff"], self.period)
         self.tick_count = 0
         self._last_stamp_ns = -1
-        self.clock = TickClock(self.period, self.mode == "realtime", p["max_catch_up_periods"], p["lockstep_timeout"],
+        self.clock = TickClock(self.period, self.mode == "realtime", p["max_catch_up_periods"],
+                               p["lockstep_timeout"],
                                p["lockstep_retries"], time.monotonic())
         self.commands = CommandIntake(self.safety, self.period, self.timing_faults)
         self.health = LoopHealth()
@@ -124,7 +130,8 @@ class ServoDriverNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", STREAM_QOS) if self.mode == "lockstep" else None
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, CONTROL_QOS, raw=True)
+        self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, CONTROL_QOS,
+                                 raw=True)
         self.create_service(SetBool, "driver/enable", self._on_enable)
         self.create_service(Trigger, "driver/estop", self._on_estop)
         self.create_service(Trigger, "driver/zero_encoders", self._on_zero_encoders)
@@ -156,10 +163,13 @@ class ServoDriverNode(Node):
         required, optional = backend_arguments(cls)
         kwargs: dict[str, Any] = {}
         for arg_name, kind in required.items():
-            # no default: declared by type, unset unless the user sets it (the backend says what to do)
-            ptype = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER, str: Parameter.Type.STRING}[kind]
+            # no default: declared by type, unset unless the user sets it (the backend says what to
+            # do)
+            ptype = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
+                     str: Parameter.Type.STRING}[kind]
             self.declare_parameter(f"{name}.{arg_name}", ptype,
-                                   describe(f"{name} backend: {arg_name} (required, no default)", read_only=True))
+                                   describe(f"{name} backend: {arg_name} (required, no default)",
+                                            read_only=True))
             try:
                 kwargs[arg_name] = self.get_parameter(f"{name}.{arg_name}").value
             except ParameterUninitializedException:
@@ -169,16 +179,20 @@ class ServoDriverNode(Node):
                 kwargs["period"] = self.period
                 continue
             value = self.declare_parameter(f"{name}.{arg_name}", default,
-                                           describe(f"{name} backend: {arg_name}", read_only=True)).value
+                                           describe(f"{name} backend: {arg_name}",
+                                                    read_only=True)).value
             kwargs[arg_name] = tuple(value) if as_tuple else value
         return make_backend(name, **kwargs)
 
     def _timing_faults(self) -> TimingFaults | None:
-        """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing;
-        ValueError (naming the field) when invalid, or set outside lockstep with a simulated backend.
+        """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing.
+
+        ValueError (naming the field) when invalid, or set outside lockstep with a simulated
+        backend.
         """
         values = {name: self.get_parameter(f"timing_faults.{name}").value for name in TIMING_FAULT_FIELDS}
-        return driver_timing_faults(values, self.period, self.mode, self.simulated, self.backend.name)
+        return driver_timing_faults(values, self.period, self.mode, self.simulated,
+                                    self.backend.name)
 
     def _safety_config(self, overrides: dict[str, Any] | None = None) -> SafetyConfig:
         values = {name: self.get_parameter(name).value for name in SAFETY_PARAMETERS}
@@ -221,7 +235,8 @@ class ServoDriverNode(Node):
             return
         self.velocity.update(positions)
         self.tick_count += 1
-        if ns < self._last_stamp_ns:  # the time restarted (sim/reset): the answers remembered are another run's
+        # the time restarted (sim/reset): the answers remembered are another run's
+        if ns < self._last_stamp_ns:
             self.writer_guard.reset()
         self._last_stamp_ns = ns
         if self.clock_pub is not None:
@@ -235,8 +250,10 @@ class ServoDriverNode(Node):
 
     @property
     def missed_ticks(self) -> int:
-        """Ticks missed: periods beyond the first at a late real-time tick, lockstep ticks advanced
-        without their command.
+        """Ticks missed.
+
+        Periods beyond the first at a late real-time tick, lockstep ticks advanced without their
+        command.
         """
         return self.clock.missed
 
@@ -262,7 +279,8 @@ class ServoDriverNode(Node):
 
     def _publish_joint_states(self, ns: int, positions: np.ndarray) -> None:
         """Publish (and keep, for a lockstep repeat) this tick's joint_states stamped ``ns``."""
-        self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(), self.velocity.value,
+        self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(),
+                                                          self.velocity.value,
                                                           self.io.applied.tolist())
         self.joint_states_pub.publish(self._joint_state)
         self.writer_guard.published(ns)
@@ -278,14 +296,16 @@ class ServoDriverNode(Node):
         for warning in check.gain_warnings:
             self.get_logger().warning(warning)
         if self._sign_refusal:
-            self.get_logger().error(f"{self._sign_refusal}: driver/enable refused until the parameters are "
+            self.get_logger().error(f"{self._sign_refusal}: driver/enable refused until the "
+                                    "parameters are "
                                     "corrected and the driver restarted")
         else:
             self.get_logger().info("sign check: signs agree with the parameters")
 
     def _log_backend_error(self, exc: BackendError) -> None:
         # a persistent error (card unplugged) fails every tick: one line per second, not 1000
-        self.get_logger().error(f"backend error, outputs to 0 V, FAULT latched: {exc}", throttle_duration_sec=1.0)
+        self.get_logger().error(f"backend error, outputs to 0 V, FAULT latched: {exc}",
+                                throttle_duration_sec=1.0)
 
     @property
     def backend_errors(self) -> int:
@@ -304,7 +324,8 @@ class ServoDriverNode(Node):
         evidence = guard.observe(ns, voltage, self._last_stamp_ns,
                                  round(self.safety.config.max_command_age * 1e9))
         if evidence or guard.active:
-            self._on_writer_event(guard.update(time.monotonic(), evidence, self._cmd_voltage_writers, ns))
+            self._on_writer_event(guard.update(time.monotonic(), evidence,
+                                               self._cmd_voltage_writers, ns))
         self.commands.take(ns, voltage, self._last_stamp_ns)
         if self.mode == "lockstep" and ns == self._last_stamp_ns and not self.clock.pacer.held:
             self.tick()
@@ -340,10 +361,12 @@ class ServoDriverNode(Node):
         self.clock.hold(held, time.monotonic())
 
     def _lockstep_watch(self) -> None:
-        """No answer for lockstep_timeout: publish the same tick again (the observer and the
-        controller answer a repeated stamp with their last output, unchanged), and after
-        lockstep_retries repeats advance anyway, so a dead controller never stalls the simulation
-        (the command watchdog then brings the motors to 0 V).
+        """No answer for lockstep_timeout.
+
+        Publish the same tick again (the observer and the controller answer a repeated stamp with
+        their last output, unchanged), and after lockstep_retries repeats advance anyway, so a dead
+        controller never stalls the simulation (the command watchdog then brings the motors to 0
+        V).
         """
         action = self.clock.watch(time.monotonic())
         if action == "repeat":
@@ -361,14 +384,17 @@ class ServoDriverNode(Node):
             self.safety.enable(True)  # a refusal is logged by _log_safety_event
 
     def _log_safety_event(self, kind: str, reason: str) -> None:
-        """One log line per safety event (SafetyLayer.on_event): an e-stop or fault latched, an
-        enable refused, the command watchdog's 0 V at WARN with the reason; an acknowledgement at INFO.
+        """One log line per safety event (SafetyLayer.on_event).
+
+        An e-stop or fault latched, an enable refused, the command watchdog's 0 V at WARN with the
+        reason; an acknowledgement at INFO.
         """
         if kind == "acknowledged":
             self.get_logger().info(f"safety: {reason}; motors disabled")
         else:
             what = {"watchdog": "command watchdog tripped", "enable refused": "enable refused"}
-            self.get_logger().warning(f"{what.get(kind, f'{kind} latched, motors at 0 V')}: {reason}")
+            self.get_logger().warning(f"{what.get(kind, f'{kind} latched, motors at 0 V')}: "
+                                      f"{reason}")
 
     # ---------------------------------------------------------------- services
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -378,7 +404,8 @@ class ServoDriverNode(Node):
             return response
         response.success = self.safety.enable(bool(request.data))
         if response.success:
-            try:  # the first enable call after a fault (the acknowledgement) re-arms the card watchdog
+            # the first enable call after a fault (the acknowledgement) re-arms the card watchdog
+            try:
                 self.io.rearm_if_needed()
             except BackendError as exc:
                 if request.data:
@@ -386,7 +413,8 @@ class ServoDriverNode(Node):
                     response.success = False
                     response.message = f"refused: re-arming the card watchdog failed: {exc}"
                 else:  # acknowledged (DISABLED, 0 V); enable true will try again and refuse
-                    self.get_logger().error(f"acknowledged, but re-arming the card watchdog failed: {exc}")
+                    self.get_logger().error("acknowledged, but re-arming the card watchdog "
+                                            f"failed: {exc}")
                     response.message = f"safety state DISABLED; re-arming the card watchdog failed: {exc}"
                 return response
         response.message = (f"safety state {self.safety.state.name}" if response.success
@@ -400,7 +428,8 @@ class ServoDriverNode(Node):
         response.message = "ESTOPPED: 0 V; acknowledge with driver/enable false, then enable true"
         return response
 
-    def _on_zero_encoders(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def _on_zero_encoders(self, request: Trigger.Request,
+                          response: Trigger.Response) -> Trigger.Response:
         refusal = self.io.zero_encoders()
         if refusal is not None:
             response.success, response.message = False, refusal
@@ -412,13 +441,15 @@ class ServoDriverNode(Node):
 
     # ---------------------------------------------------------------- diagnostics
     def judge_health(self, now: float | None = None):
-        """The loop's health over the last second (pantograph_kinematics.loop_health.Verdict);
-        called by publish_diagnostics, which logs it.
+        """The loop's health over the last second (pantograph_kinematics.loop_health.Verdict).
+
+        Called by publish_diagnostics, which logs it.
         """
         now = time.monotonic() if now is None else now
         new = self.tick_count - self._ticks_at_judge
         self._ticks_at_judge = self.tick_count
-        checks = health_checks(self.mode == "realtime", self.tick_count, self.missed_ticks, self.commands.bad,
+        checks = health_checks(self.mode == "realtime", self.tick_count, self.missed_ticks,
+                               self.commands.bad,
                                self.commands.received, self.safety.watchdog_trips,
                                period_p99_detail(self._tick_periods, new))
         return self.health.judge(now, checks)
@@ -447,7 +478,8 @@ class ServoDriverNode(Node):
             self.get_logger().warning(line[1])
         elif line is not None:
             self.get_logger().info(line[1])
-        values = {**status, **self.writer_guard.status(), **self.loop_statistics(), **self.fault_statistics(), **self.backend_statistics(),
+        values = {**status, **self.writer_guard.status(), **self.loop_statistics(),
+                  **self.fault_statistics(), **self.backend_statistics(),
                   **self.extra_diagnostics(), "scheduling": scheduling_of(self)}
         diag = DiagnosticStatus(
             level=bytes([level]),
@@ -486,7 +518,8 @@ class ServoDriverNode(Node):
         try:
             self.io.close()
         except BackendError as exc:  # e.g. the card unplugged: nothing more can be done for it
-            self.get_logger().error(f"closing the backend failed (outputs not confirmed at 0 V): {exc}")
+            self.get_logger().error("closing the backend failed (outputs not confirmed at 0 V): "
+                                    f"{exc}")
 
 
 def main(args: list[str] | None = None) -> int:
@@ -499,7 +532,8 @@ def main(args: list[str] | None = None) -> int:
     if check:
         argv.remove("--check-signs")
     overrides = [Parameter("check_signs", value=True)] if check else []
-    return run_node(lambda: ServoDriverNode("driver", default_backend="quanser", parameter_overrides=overrides), argv)
+    return run_node(lambda: ServoDriverNode("driver", default_backend="quanser",
+                                            parameter_overrides=overrides), argv)
 
 
 if __name__ == "__main__":

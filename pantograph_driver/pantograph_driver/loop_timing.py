@@ -1,6 +1,7 @@
-"""The servo driver's clocks and per-tick bookkeeping (pure core, no ROS): the real-time
-catch-up of a simulated plant, the lockstep pacing, the joint velocity filter and the statistics
-of the tick periods. Units: s, rad, rad/s.
+"""The servo driver's clocks and per-tick bookkeeping (pure core, no ROS).
+
+The real-time catch-up of a simulated plant, the lockstep pacing, the joint velocity filter and the
+statistics of the tick periods. Units: s, rad, rad/s.
 
 - Real time: a simulated plant advances by the whole periods elapsed on the steady clock since
   tick 0 (several plant steps under the held voltage, as real motors keep moving when a tick comes
@@ -37,8 +38,10 @@ class RealtimeCatchUp:
         self.origin, self.done = wall, 0
 
     def due(self, wall: float) -> tuple[int, int, float]:
-        """(plant periods to advance at this tick (>= 1), ticks missed, plant time lost [s]): the
-        periods beyond the first are missed, those beyond ``max_catch_up`` are lost (not simulated).
+        """(plant periods to advance at this tick (>= 1), ticks missed, plant time lost [s]).
+
+        The periods beyond the first are missed, those beyond ``max_catch_up`` are lost (not
+        simulated).
         """
         due = round((wall - self.origin) / self.period) - self.done
         steps = max(1, due)
@@ -68,8 +71,10 @@ class LockstepPacer:
         self.repeats = 0
 
     def watch(self, idle: float) -> str | None:
-        """After ``idle`` wall seconds without a tick: ``"repeat"`` (publish the same tick again),
-        ``"advance"`` (tick without the command) or None (wait; also while held).
+        """After ``idle`` wall seconds without a tick.
+
+        ``"repeat"`` (publish the same tick again), ``"advance"`` (tick without the command) or
+        None (wait; also while held).
         """
         if self.held or idle < self.timeout:
             return None
@@ -78,9 +83,11 @@ class LockstepPacer:
 
 
 class TickClock:
-    """The wall-clock side of the driver's ticks: the periods between them [s] (``periods``, the
-    latest :data:`PERIOD_HISTORY` kept by :func:`period_statistics`), the ticks missed, the plant
-    time lost [s], the real-time catch-up and the lockstep pacing.
+    """The wall-clock side of the driver's ticks.
+
+    The periods between them [s] (``periods``, the latest :data:`PERIOD_HISTORY` kept by
+    :func:`period_statistics`), the ticks missed, the plant time lost [s], the real-time catch-up
+    and the lockstep pacing.
     """
 
     def __init__(self, period: float, realtime: bool, max_catch_up: int, lockstep_timeout: float,
@@ -114,8 +121,10 @@ class TickClock:
         self.last_tick = wall
 
     def watch(self, wall: float) -> str | None:
-        """Lockstep, at steady time ``wall`` [s]: ``"repeat"`` the last tick, ``"advance"`` without
-        its command (a missed tick), or None (:class:`LockstepPacer`).
+        """Lockstep, at steady time ``wall`` [s].
+
+        ``"repeat"`` the last tick, ``"advance"`` without its command (a missed tick), or None
+        (:class:`LockstepPacer`).
         """
         action = self.pacer.watch(wall - self.last_tick)
         if action == "repeat":
@@ -126,8 +135,10 @@ class TickClock:
 
 
 class VelocityFilter:
-    """Joint velocities [rad/s]: a first-order low-pass (cutoff [rad/s]) of the backward
-    difference of the encoder angles (the observers do the real estimation).
+    """Joint velocities [rad/s].
+
+    A first-order low-pass (cutoff [rad/s]) of the backward difference of the encoder angles (the
+    observers do the real estimation).
     """
 
     def __init__(self, cutoff: float, period: float) -> None:
@@ -153,16 +164,19 @@ class VelocityFilter:
         if last is None:
             return
         alpha, period, (v0, v1) = self.alpha, self.period, self.value
-        self.value = [v0 + alpha * ((p0 - last[0]) / period - v0), v1 + alpha * ((p1 - last[1]) / period - v1)]
+        self.value = [v0 + alpha * ((p0 - last[0]) / period - v0),
+                      v1 + alpha * ((p1 - last[1]) / period - v1)]
 
 
 def period_statistics(periods: list[float]) -> dict[str, float]:
-    """Median and 99th percentile [s] of the latest :data:`PERIOD_HISTORY` tick periods; drops the
-    older ones from ``periods`` (in place).
+    """Median and 99th percentile [s] of the latest :data:`PERIOD_HISTORY` tick periods.
+
+    Drops the older ones from ``periods`` (in place).
     """
     window = np.asarray(periods[-PERIOD_HISTORY:]) if periods else np.zeros(1)
     del periods[:-PERIOD_HISTORY]
-    return {"period_median_s": float(np.median(window)), "period_p99_s": float(np.percentile(window, 99))}
+    return {"period_median_s": float(np.median(window)),
+            "period_p99_s": float(np.percentile(window, 99))}
 
 
 def period_p99_detail(periods: list[float], new: int) -> str:
@@ -171,5 +185,6 @@ def period_p99_detail(periods: list[float], new: int) -> str:
     return f"period p99 {1e3 * float(np.percentile(window, 99)):.1f} ms" if window else ""
 
 
-__all__ = ["LockstepPacer", "PERIOD_HISTORY", "RealtimeCatchUp", "TickClock", "VelocityFilter", "period_p99_detail",
+__all__ = ["LockstepPacer", "PERIOD_HISTORY", "RealtimeCatchUp", "TickClock", "VelocityFilter",
+           "period_p99_detail",
            "period_statistics"]

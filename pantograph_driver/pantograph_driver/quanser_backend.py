@@ -48,11 +48,14 @@ import numpy as np
 from pantograph_common import report
 
 from .backend import BackendError, ServoBackend
-from .quanser_hil import (_DAC_RANGE, AMPLIFIER_GAIN_HELP, HARD_MOTOR_VOLTAGE_LIMIT, NOT_VERIFIED_ON_HARDWARE,
-                          QERR_HIL_WATCHDOG_CLEAR, STOCK_VOLTAGE_SIGNS, CallTimes, _check_channels, _check_positive,
+from .quanser_hil import (_DAC_RANGE, AMPLIFIER_GAIN_HELP, HARD_MOTOR_VOLTAGE_LIMIT,
+                          NOT_VERIFIED_ON_HARDWARE,
+                          QERR_HIL_WATCHDOG_CLEAR, STOCK_VOLTAGE_SIGNS, CallTimes, _check_channels,
+                          _check_positive,
                           _check_signs, _numeric, _vendor_text, import_hil, open_card)
 
-__all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIMIT", "QERR_HIL_WATCHDOG_CLEAR",
+__all__ = ["QuanserBackend", "NOT_VERIFIED_ON_HARDWARE", "HARD_MOTOR_VOLTAGE_LIMIT",
+           "QERR_HIL_WATCHDOG_CLEAR",
            "STOCK_VOLTAGE_SIGNS", "AMPLIFIER_GAIN_HELP"]
 
 
@@ -110,7 +113,8 @@ class QuanserBackend(ServoBackend):
         if not isinstance(board_type, str) or not board_type:
             raise ValueError(f"board_type must be a non-empty string, got {board_type!r}")
         if not isinstance(board_identifier, str) or not board_identifier:
-            raise ValueError(f"board_identifier must be a non-empty string, got {board_identifier!r}")
+            raise ValueError("board_identifier must be a non-empty string, got "
+                             f"{board_identifier!r}")
         if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, (int, np.integer)) or counts_per_rev <= 0:
             raise ValueError(f"counts_per_rev must be a positive integer, got {counts_per_rev!r}")
         self.board_type = board_type
@@ -184,9 +188,11 @@ class QuanserBackend(ServoBackend):
 
     def _require_open(self, what: str) -> None:
         if self._card is None:
-            raise BackendError(f"{what}: the Quanser card is not open (call open() first)", call=what)
+            raise BackendError(f"{what}: the Quanser card is not open (call open() first)",
+                               call=what)
 
-    def _vendor_error(self, call: str, detail: str, exc: BaseException, extra: str = "") -> BackendError:
+    def _vendor_error(self, call: str, detail: str, exc: BaseException,
+                      extra: str = "") -> BackendError:
         message, code = _vendor_text(exc)
         code_txt = f", error code {code}" if code is not None else ""
         return BackendError(
@@ -253,7 +259,8 @@ class QuanserBackend(ServoBackend):
             return
         HIL, HILError, x4 = import_hil()
         if self.amplifier_gain is None:
-            raise BackendError(f"the amplifier gain is not set: {AMPLIFIER_GAIN_HELP}", call="configuration")
+            raise BackendError(f"the amplifier gain is not set: {AMPLIFIER_GAIN_HELP}",
+                               call="configuration")
         self._hil_error = (HILError,)
         card = open_card(HIL, HILError, self.board_type, self.board_identifier)
         self._card = card
@@ -295,7 +302,8 @@ class QuanserBackend(ServoBackend):
             if _vendor_text(exc)[1] == -QERR_HIL_WATCHDOG_CLEAR:
                 self.stale_watchdog = "none (nothing had expired)"
                 return
-            raise self._vendor_error("HIL.watchdog_clear", "on open, after a possible crash", exc) from exc
+            raise self._vendor_error("HIL.watchdog_clear", "on open, after a possible crash",
+                                     exc) from exc
         self.stale_watchdog = "expired, cleared on open"
 
     def _release_after_failure(self) -> None:
@@ -315,7 +323,8 @@ class QuanserBackend(ServoBackend):
         self._call("HIL.watchdog_set_analog_expiration_state",
                    f"channels {list(self.analog_channels)}, 0 V",
                    lambda: card.watchdog_set_analog_expiration_state(self._ao_ch, 2, self._zeros_f64))
-        self._call("HIL.watchdog_start", f"timeout {timeout_s} s", lambda: card.watchdog_start(timeout_s))
+        self._call("HIL.watchdog_start", f"timeout {timeout_s} s",
+                   lambda: card.watchdog_start(timeout_s))
         self._watchdog_running = True
         self._watchdog_expired = False
 
@@ -369,7 +378,8 @@ class QuanserBackend(ServoBackend):
             zero_failure = self._try_zero_outputs()
             note = "" if zero_failure is None else f" (and 0 V failed: {zero_failure})"
             raise ValueError(
-                f"{what}: need 2 finite motor voltages in V, got {volts!r}; wrote 0 V instead{note}"
+                f"{what}: need 2 finite motor voltages in V, got {volts!r}; wrote 0 V "
+                f"instead{note}"
             )
         np.multiply(v, self._dac_per_volt, out=self._dac)
         if np.any(np.abs(self._dac) > self.dac_clamp):
@@ -395,16 +405,19 @@ class QuanserBackend(ServoBackend):
         self._written()
 
     def exchange(self, volts: np.ndarray) -> np.ndarray:
-        """One ``HIL.read_write``: read both encoders, then write the motor volts (as
-        :meth:`write_voltages`); returns the joint angles read. One USB round trip for what
-        ``read_encoder`` + ``write_analog`` did in two.
+        """One ``HIL.read_write``.
+
+        Read both encoders, then write the motor volts (as :meth:`write_voltages`); returns the
+        joint angles read. One USB round trip for what ``read_encoder`` + ``write_analog`` did in
+        two.
         """
         self._require_open("exchange")
         self._to_dac(volts, "exchange")
         card = self._card
         enc, ao, counts, dac = self._enc_ch, self._ao_ch, self._counts, self._dac
         self._timed("HIL.read_write",
-                    f"encoders {list(self.encoder_channels)} in, analog {list(self.analog_channels)} "
+                    f"encoders {list(self.encoder_channels)} in, analog "
+                    f"{list(self.analog_channels)} "
                     f"out DAC {dac.tolist()} V",
                     lambda: card.read_write(None, 0, enc, 2, None, 0, None, 0,
                                             ao, 2, None, 0, None, 0, None, 0,
@@ -433,7 +446,8 @@ class QuanserBackend(ServoBackend):
             self._call("HIL.watchdog_stop", "", card.watchdog_stop)
             self._watchdog_running = False
         # ask the card too: an expiry may first show as a failed write, not in reload
-        if self._watchdog_expired or self._call("HIL.watchdog_is_expired", "", card.watchdog_is_expired):
+        if self._watchdog_expired or self._call("HIL.watchdog_is_expired", "",
+                                                card.watchdog_is_expired):
             self._call("HIL.watchdog_clear", "", card.watchdog_clear)
             self._watchdog_expired = False
         self._start_watchdog(float(timeout_s))
@@ -467,8 +481,10 @@ class QuanserBackend(ServoBackend):
             )
 
     def diagnostics(self) -> Dict[str, Any]:
-        """The card's per-tick I/O cost: per call, median / p99 / max in us over the last
-        calls, and the total number of card calls (the driver divides by its ticks).
+        """The card's per-tick I/O cost.
+
+        Per call, median / p99 / max in us over the last calls, and the total number of card calls
+        (the driver divides by its ticks).
         """
         out: Dict[str, Any] = {"io_calls": self.io_calls, "dac_clamped": self.dac_clamped,
                                "amplifier_gain": self.amplifier_gain,

@@ -46,7 +46,8 @@ import numpy as np
 
 from .backend import BackendError
 
-__all__ = ["AMPLIFIER_GAIN_HELP", "CallTimes", "HARD_MOTOR_VOLTAGE_LIMIT", "NOT_VERIFIED_ON_HARDWARE",
+__all__ = ["AMPLIFIER_GAIN_HELP", "CallTimes", "HARD_MOTOR_VOLTAGE_LIMIT",
+           "NOT_VERIFIED_ON_HARDWARE",
            "QERR_HIL_WATCHDOG_CLEAR", "STOCK_VOLTAGE_SIGNS", "import_hil", "open_card"]
 
 #: The motors' rated input range (report §4.3: |V| <= 10 V). The backend never
@@ -74,12 +75,16 @@ _IO_WINDOW = 2000
 
 #: For the README: what the fake cannot prove.
 NOT_VERIFIED_ON_HARDWARE: Tuple[str, ...] = (
-    "that the Q2-USB accepts watchdog_set_analog_expiration_state(0 V) and really drives 0 V on expiry",
-    "the error code a write gets after the watchdog expired, and that watchdog_clear on a card that had "
+    "that the Q2-USB accepts watchdog_set_analog_expiration_state(0 V) and really drives 0 V on "
+    "expiry",
+    "the error code a write gets after the watchdog expired, and that watchdog_clear on a card "
+    "that had "
     "not expired gives -QERR_HIL_WATCHDOG_CLEAR (what QUARC's generated code ignores)",
-    "the sign of each encoder and of each motor on the real wiring (the driver's --check-signs measures it)",
+    "the sign of each encoder and of each motor on the real wiring (the driver's --check-signs "
+    "measures it)",
     "the exact vendor error codes/messages for an unplugged card",
-    "the time of read_write and watchdog_reload over USB at 1 kHz (measured on /diagnostics as backend.*)",
+    "the time of read_write and watchdog_reload over USB at 1 kHz (measured on /diagnostics as "
+    "backend.*)",
 )
 
 
@@ -107,7 +112,8 @@ def _check_channels(name: str, channels: Sequence[int]) -> np.ndarray:
         values = [int(c) for c in channels]
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be two non-negative integers, got {channels!r}") from exc
-    if len(values) != 2 or any(c < 0 for c in values) or any(c != float(o) for c, o in zip(values, channels)):
+    if len(values) != 2 or any(c < 0 for c in values) or any(c != float(o) for c,
+                                                             o in zip(values, channels)):
         raise ValueError(f"{name} must be two non-negative integers, got {channels!r}")
     if values[0] == values[1]:
         raise ValueError(f"{name} must name two different channels, got {channels!r}")

@@ -1,5 +1,6 @@
-"""The servo driver's safety layer, identical for every backend (DESIGN §3, §4); its
-configuration is :mod:`pantograph_driver.safety_config`'s.
+"""The servo driver's safety layer, identical for every backend (DESIGN §3, §4).
+
+Its configuration is :mod:`pantograph_driver.safety_config`'s.
 
 Every tick the driver hands the newest command to :meth:`SafetyLayer.submit_command`
 (when one arrives) and asks :meth:`SafetyLayer.output` for the voltage to write.
@@ -15,7 +16,8 @@ for the Quanser card alike:
   ``watchdog_periods``-th tick without a new command the output is 0 V and
   ``watchdog_trips`` counts one trip, and the held command is forgotten (so a
   step back of ROS time cannot leave it blocking newer commands as "out of
-  order"). Not latching: the next valid command resumes control (it is fresh by construction, since stale ones are rejected).
+  order"). Not latching: the next valid command resumes control (it is fresh by construction, since
+  stale ones are rejected).
 * **Clamp** to +/-``voltage_limit`` (<= 10 V, the motors' range, report §4.3),
   counted in ``clamped``.
 * **Slew limit**: the output moves by at most ``slew_rate * dt`` per tick from the
@@ -68,7 +70,8 @@ from typing import Any, Callable, Dict, Optional, Tuple
 import numpy as np
 
 from .command_validation import CommandRejected, validate_command
-from .safety_config import (HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyState, WorkspaceGuard, _pose_pair,
+from .safety_config import (HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyState, WorkspaceGuard,
+                            _pose_pair,
                             pose_violations)
 
 __all__ = [
@@ -81,7 +84,8 @@ __all__ = [
 
 _COUNTERS = (
     "accepted", "rejected_nonfinite", "rejected_wrong_size", "rejected_invalid", "rejected_stale",
-    "rejected_future", "rejected_out_of_order", "rejected_not_enabled", "rejected_conflict", "watchdog_trips",
+    "rejected_future", "rejected_out_of_order", "rejected_not_enabled", "rejected_conflict",
+    "watchdog_trips",
     "clamped", "slew_limited", "limit_trips", "estops", "faults", "enable_refused", "ticks",
 )
 
@@ -186,13 +190,16 @@ class SafetyLayer:
         changes.
         """
         if now is not None:
-            if isinstance(now, bool) or not isinstance(now, (int, float, np.integer, np.floating)) \
+            if isinstance(now, bool) or not isinstance(now,
+                                                       (int, float, np.integer, np.floating)) \
                     or not math.isfinite(now):
                 raise ValueError(f"submit_command: now must be a finite time in s, got {now!r}")
         with self._lock:
             try:
-                v0, v1, s = validate_command(volts, stamp, now, state=self._state, inhibited=self._inhibited,
-                                             last_now=self._last_now, max_age=self._cfg.max_command_age,
+                v0, v1, s = validate_command(volts, stamp, now, state=self._state,
+                                             inhibited=self._inhibited,
+                                             last_now=self._last_now,
+                                             max_age=self._cfg.max_command_age,
                                              held_stamp=self._cmd_stamp if self._have_cmd else None)
             except CommandRejected as rej:
                 counter, message = rej.args
@@ -259,7 +266,8 @@ class SafetyLayer:
             if self._ticks_since_cmd > cfg.watchdog_periods:
                 if not self._wd_expired:
                     self.watchdog_trips += 1
-                    self._events.append(("watchdog", f"no valid command for {cfg.watchdog_periods} ticks: 0 V "
+                    self._events.append(("watchdog",
+                                         f"no valid command for {cfg.watchdog_periods} ticks: 0 V "
                                                       "until the next one"))
                     # forget the held command: if ROS time stepped back, its stamp would make every
                     # new command "older than the held one" and control would never resume
@@ -307,14 +315,17 @@ class SafetyLayer:
             return enabled or not was_enabled
 
     def _take_pose(self, cfg: SafetyConfig, p0: float, p1: float) -> bool:
-        """Record the joint angles just read (lock held) and latch what they call for: FAULT for a
-        non-finite pose, ESTOPPED for one outside the joint limits or the workspace guard while
-        ENABLED (a guard that raises latches FAULT). Returns whether the motors may be driven.
+        """Record the joint angles just read (lock held) and latch what they call for.
+
+        FAULT for a non-finite pose, ESTOPPED for one outside the joint limits or the workspace
+        guard while ENABLED (a guard that raises latches FAULT). Returns whether the motors may be
+        driven.
         """
         if not (math.isfinite(p0) and math.isfinite(p1)):
             self._pos = None
             if self._state is not SafetyState.FAULT:
-                self._latch(SafetyState.FAULT, f"non-finite joint position ({p0}, {p1}) from the backend")
+                self._latch(SafetyState.FAULT,
+                            f"non-finite joint position ({p0}, {p1}) from the backend")
             return False
         self._pos = (p0, p1)
         violations = self._check(cfg, p0, p1)
@@ -327,7 +338,8 @@ class SafetyLayer:
     def _check(self, cfg: SafetyConfig, p0: float, p1: float) -> Tuple[str, ...]:
         violations, error = pose_violations(cfg, p0, p1)
         if error is not None and self._state is not SafetyState.FAULT:
-            self._latch(SafetyState.FAULT, f"workspace guard raised {type(error).__name__}: {error}")
+            self._latch(SafetyState.FAULT,
+                        f"workspace guard raised {type(error).__name__}: {error}")
         return violations
 
     def _zero(self) -> np.ndarray:
@@ -389,7 +401,8 @@ class SafetyLayer:
             if self._state in (SafetyState.ESTOPPED, SafetyState.FAULT):
                 self.enable_refused += 1
                 self.last_refusal = (
-                    f"{self._state.name} is latched ({self._reason}); acknowledge with enable(False) first"
+                    f"{self._state.name} is latched ({self._reason}); acknowledge with "
+                    "enable(False) first"
                 )
                 self._events.append(("enable refused", self.last_refusal))
                 return False

@@ -1,7 +1,8 @@
-"""The configuration of the servo driver's safety layer (:mod:`pantograph_driver.safety`):
-voltage limit, slew rate, command watchdog, command age, joint limits and the workspace guard;
-its states; the check of a pose against the limits. SI units (V, V/s, s, rad). Pure Python,
-no ROS import.
+"""The configuration of the servo driver's safety layer (:mod:`pantograph_driver.safety`).
+
+Voltage limit, slew rate, command watchdog, command age, joint limits and the workspace guard; its
+states; the check of a pose against the limits. SI units (V, V/s, s, rad). Pure Python, no ROS
+import.
 """
 from __future__ import annotations
 
@@ -12,14 +13,16 @@ from typing import Any, Callable, Optional, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ["HARD_VOLTAGE_LIMIT", "SAFETY_PARAMETERS", "SafetyConfig", "SafetyState", "WorkspaceGuard", "pose_violations",
+__all__ = ["HARD_VOLTAGE_LIMIT", "SAFETY_PARAMETERS", "SafetyConfig", "SafetyState",
+           "WorkspaceGuard", "pose_violations",
            "workspace_guard"]
 
 #: The motors' rated range (report §4.3, |V| <= 10 V); no configuration may exceed it.
 HARD_VOLTAGE_LIMIT = 10.0
 
 #: The driver's parameters of a SafetyConfig, which may change at run time.
-SAFETY_PARAMETERS = ("voltage_limit", "slew_rate", "watchdog_periods", "max_command_age", "joint_min", "joint_max")
+SAFETY_PARAMETERS = ("voltage_limit", "slew_rate", "watchdog_periods", "max_command_age",
+                     "joint_min", "joint_max")
 
 #: ``guard(theta_a, theta_b) -> list of violation messages`` (empty = inside), angles in rad.
 WorkspaceGuard = Callable[[float, float], Sequence[str]]
@@ -57,9 +60,11 @@ def _pair(name: str, value: Any) -> Tuple[float, float]:
     try:
         items = tuple(value)
     except TypeError:
-        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got {value!r}") from None
+        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got "
+                         f"{value!r}") from None
     if len(items) != 2:
-        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got {value!r}")
+        raise ValueError(f"SafetyConfig.{name} must be two numbers (servo_a, servo_b) in rad, got "
+                         f"{value!r}")
     return (_finite_number(name, items[0]), _finite_number(name, items[1]))
 
 
@@ -102,13 +107,17 @@ class SafetyConfig:
         limit = _finite_number("voltage_limit", self.voltage_limit)
         if not 0.0 < limit <= HARD_VOLTAGE_LIMIT:
             raise ValueError(
-                f"SafetyConfig.voltage_limit must be in (0, {HARD_VOLTAGE_LIMIT}] V, got {self.voltage_limit!r}"
+                f"SafetyConfig.voltage_limit must be in (0, {HARD_VOLTAGE_LIMIT}] V, got "
+                f"{self.voltage_limit!r}"
             )
-        if isinstance(self.slew_rate, bool) or not isinstance(self.slew_rate, (int, float, np.integer, np.floating)):
-            raise ValueError(f"SafetyConfig.slew_rate must be a number in V/s, got {self.slew_rate!r}")
+        if isinstance(self.slew_rate, bool) or not isinstance(self.slew_rate,
+                                                              (int, float, np.integer, np.floating)):
+            raise ValueError("SafetyConfig.slew_rate must be a number in V/s, got "
+                             f"{self.slew_rate!r}")
         slew = float(self.slew_rate)
         if math.isnan(slew) or slew <= 0.0:
-            raise ValueError(f"SafetyConfig.slew_rate must be > 0 V/s (inf = unlimited), got {self.slew_rate!r}")
+            raise ValueError("SafetyConfig.slew_rate must be > 0 V/s (inf = unlimited), got "
+                             f"{self.slew_rate!r}")
         n = self.watchdog_periods
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"SafetyConfig.watchdog_periods must be an integer >= 1, got {n!r}")
@@ -118,7 +127,8 @@ class SafetyConfig:
         age = _finite_number("max_command_age", self.max_command_age)
         if age < period:
             raise ValueError(
-                f"SafetyConfig.max_command_age must be >= period ({period} s): a command answers the "
+                f"SafetyConfig.max_command_age must be >= period ({period} s): a command answers "
+                "the "
                 f"previous tick, got {self.max_command_age!r}"
             )
         jmin = _pair("joint_min", self.joint_min)
@@ -126,10 +136,12 @@ class SafetyConfig:
         for i, joint in enumerate(("servo_a", "servo_b")):
             if not jmin[i] < jmax[i]:
                 raise ValueError(
-                    f"SafetyConfig.joint_min must be below joint_max for {joint}: {jmin[i]} >= {jmax[i]} rad"
+                    f"SafetyConfig.joint_min must be below joint_max for {joint}: {jmin[i]} >= "
+                    f"{jmax[i]} rad"
                 )
         if self.workspace_guard is not None and not callable(self.workspace_guard):
-            raise ValueError(f"SafetyConfig.workspace_guard must be callable or None, got {self.workspace_guard!r}")
+            raise ValueError("SafetyConfig.workspace_guard must be callable or None, got "
+                             f"{self.workspace_guard!r}")
         for name, value in (
             ("voltage_limit", limit),
             ("slew_rate", slew),
@@ -148,7 +160,8 @@ class SafetyConfig:
         ``watchdog_periods``, ``max_command_age``, ``joint_min``, ``joint_max``), its ``period``
         [s] and the workspace ``guard``.
         """
-        return cls(voltage_limit=float(values["voltage_limit"]), slew_rate=float(values["slew_rate"]),
+        return cls(voltage_limit=float(values["voltage_limit"]),
+                   slew_rate=float(values["slew_rate"]),
                    watchdog_periods=int(values["watchdog_periods"]),
                    max_command_age=float(values["max_command_age"]), period=period,
                    joint_min=tuple(values["joint_min"]), joint_max=tuple(values["joint_max"]),
@@ -176,7 +189,8 @@ def workspace_guard(bar_length: float) -> WorkspaceGuard:
     return guard
 
 
-def pose_violations(cfg: SafetyConfig, p0: float, p1: float) -> Tuple[Tuple[str, ...], Optional[Exception]]:
+def pose_violations(cfg: SafetyConfig, p0: float,
+                    p1: float) -> Tuple[Tuple[str, ...], Optional[Exception]]:
     """The constraints the pose (p0, p1) [rad] violates (joint limits, then the workspace guard's
     messages), and the exception the guard raised (None if it did not: then its message is a
     violation too).

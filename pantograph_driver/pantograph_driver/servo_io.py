@@ -1,5 +1,6 @@
-"""The servo driver's I/O with its backend through the safety layer (pure core, no ROS): one
-tick (advance, read, the safe voltage, write), the card's own watchdog, the bench sign check.
+"""The servo driver's I/O with its backend through the safety layer (pure core, no ROS).
+
+One tick (advance, read, the safe voltage, write), the card's own watchdog, the bench sign check.
 Units: rad, V, s.
 
 The card's own watchdog is armed at the first tick, when the loop starts, not when the driver is
@@ -21,13 +22,15 @@ from .sign_check import SignCheck, SignCheckConfig, run_sign_check
 
 
 class ServoIO:
-    """The backend and the safety layer of one driver. ``hardware_watchdog`` [s]: the card
-    watchdog's time (0: not used); ``on_error(exc)`` is told of every backend error, after the
-    safety layer latched FAULT and before 0 V is written. ``errors`` counts them; ``applied`` is
-    the voltage of the last tick [V].
+    """The backend and the safety layer of one driver.
+
+    ``hardware_watchdog`` [s]: the card watchdog's time (0: not used); ``on_error(exc)`` is told of
+    every backend error, after the safety layer latched FAULT and before 0 V is written. ``errors``
+    counts them; ``applied`` is the voltage of the last tick [V].
     """
 
-    def __init__(self, backend: ServoBackend, safety: SafetyLayer, period: float, hardware_watchdog: float,
+    def __init__(self, backend: ServoBackend, safety: SafetyLayer, period: float,
+                 hardware_watchdog: float,
                  on_error: Callable[[BackendError], None]) -> None:
         self.backend = backend
         self.safety = safety
@@ -52,10 +55,13 @@ class ServoIO:
         except BackendError:
             pass
 
-    def tick(self, now: float, steps: int, first: bool, submit_due: Callable[[], None] | None) -> np.ndarray | None:
-        """One tick at time ``now`` [s]: the plant advances ``steps`` periods (one on hardware; none
-        at the first tick), ``submit_due`` hands the commands due to the safety layer, then the safe
-        voltage is written and the pose read; the angles [rad], or None after a backend error.
+    def tick(self, now: float, steps: int, first: bool,
+             submit_due: Callable[[], None] | None) -> np.ndarray | None:
+        """One tick at time ``now`` [s].
+
+        The plant advances ``steps`` periods (one on hardware; none at the first tick),
+        ``submit_due`` hands the commands due to the safety layer, then the safe voltage is written
+        and the pose read; the angles [rad], or None after a backend error.
         """
         try:
             if self.hardware_watchdog and not self.card_watchdog_armed:
@@ -74,7 +80,8 @@ class ServoIO:
                 # one card call writes the voltage decided on the last pose and reads the new one
                 volts = self.safety.output(now, self.last_read)
                 positions = self.backend.exchange(volts)
-                if not self.safety.check_pose(positions):  # left the safe set: 0 V now, not next tick
+                # left the safe set: 0 V now, not next tick
+                if not self.safety.check_pose(positions):
                     volts = np.zeros(2)
                     self.backend.write_voltages(volts)
             else:
@@ -86,8 +93,9 @@ class ServoIO:
         return self._took(positions, volts)
 
     def refresh(self, now: float) -> np.ndarray | None:
-        """Read the pose again and write the safe voltage for it at time ``now`` [s], no advance;
-        the angles [rad], or None after a backend error.
+        """Read the pose again and write the safe voltage for it at time ``now`` [s], no advance.
+
+        The angles [rad], or None after a backend error.
         """
         try:
             positions, volts = self._read_then_write(now)
@@ -110,8 +118,9 @@ class ServoIO:
         return positions, volts
 
     def show_pose(self, now: float) -> bool:
-        """Let the safety layer see the pose at time ``now`` [s] (before an enable); False after a
-        backend error.
+        """Let the safety layer see the pose at time ``now`` [s] (before an enable).
+
+        False after a backend error.
         """
         try:
             positions = self.backend.read_positions()
@@ -129,8 +138,9 @@ class ServoIO:
             self.failed(exc)
 
     def zero_encoders(self) -> str | None:
-        """Make the current pose read (0, 0) rad: None when done, else why not (refused while
-        ENABLED, or the backend's error).
+        """Make the current pose read (0, 0) rad.
+
+        None when done, else why not (refused while ENABLED, or the backend's error).
         """
         if self.safety.state is SafetyState.ENABLED:
             return "refused while enabled: disable the motors first (driver/enable false)"
@@ -141,19 +151,23 @@ class ServoIO:
         return None
 
     def rearm_if_needed(self) -> None:
-        """After a backend error the card's own watchdog may have expired: it refuses every write
-        (even the 0 V of a disabled driver, which would latch FAULT again) until re-armed. Re-arm
-        it if so (BackendError if that fails; it is tried again at the next call).
+        """After a backend error the card's own watchdog may have expired.
+
+        It refuses every write (even the 0 V of a disabled driver, which would latch FAULT again)
+        until re-armed. Re-arm it if so (BackendError if that fails; it is tried again at the next
+        call).
         """
         if self.rearm_card_watchdog and self.backend.supports_watchdog and self.hardware_watchdog:
             self.backend.arm_watchdog(self.hardware_watchdog)
             self.rearm_card_watchdog = False
 
     def check_signs(self, config: SignCheckConfig) -> SignCheck:
-        """The bench check of the signs and the gain before the loop (:mod:`.sign_check`); a
-        simulated plant is advanced in whole periods instead of waiting.
+        """The bench check of the signs and the gain before the loop (:mod:`.sign_check`).
+
+        A simulated plant is advanced in whole periods instead of waiting.
         """
-        if self.hardware_watchdog:  # the card's watchdog guards the pulses too (reloaded each sample)
+        # the card's watchdog guards the pulses too (reloaded each sample)
+        if self.hardware_watchdog:
             self.backend.arm_watchdog(self.hardware_watchdog)
         try:
             if self.simulated:  # a simulated plant moves only when advanced

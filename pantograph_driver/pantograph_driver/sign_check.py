@@ -43,27 +43,34 @@ GAIN_WARN_RATIO = 2.0
 class SignCheckConfig:
     """The pulse and the nominal plant it is judged against."""
 
-    pulse_voltage: float = 1.0       #: motor volts [V] (well beyond the 0.25 V dead zone, report 4.2.5)
+    #: motor volts [V] (well beyond the 0.25 V dead zone, report 4.2.5)
+    pulse_voltage: float = 1.0
     pulse_time: float = 0.2          #: [s] (about 4.5 time constants of 0.044 s)
-    sample_period: float = 0.002     #: [s] encoder reads (and card watchdog reloads) during the pulse
+    #: [s] encoder reads (and card watchdog reloads) during the pulse
+    sample_period: float = 0.002
     max_excursion: float = 0.2       #: [rad] the pulse ends early past this
     min_excursion: float = 0.005     #: [rad] less than this (5.7 counts) is "did not move"
     nominal_gain: float = report.GAIN       #: K [rad/(V s)] (report 4.3)
     dead_zone: float = report.DEAD_ZONE_V   #: [V] static friction at rest (report 4.2.5)
 
     def __post_init__(self) -> None:
-        for name in ("pulse_voltage", "pulse_time", "sample_period", "max_excursion", "min_excursion",
+        for name in ("pulse_voltage", "pulse_time", "sample_period", "max_excursion",
+                     "min_excursion",
                      "nominal_gain"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"sign check: {name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.dead_zone, (int, float)) and math.isfinite(self.dead_zone) and self.dead_zone >= 0):
-            raise ValueError(f"sign check: dead_zone must be a finite number >= 0 V, got {self.dead_zone!r}")
+        if not (isinstance(self.dead_zone, (int, float)) and math.isfinite(self.dead_zone)
+                and self.dead_zone >= 0):
+            raise ValueError("sign check: dead_zone must be a finite number >= 0 V, got "
+                             f"{self.dead_zone!r}")
         if self.pulse_voltage > 3.0:
-            raise ValueError(f"sign check: pulse_voltage must be at most 3 V (a check, not a move), "
+            raise ValueError("sign check: pulse_voltage must be at most 3 V (a check, not a "
+                             "move), "
                              f"got {self.pulse_voltage!r}")
         if self.pulse_voltage <= self.dead_zone:
-            raise ValueError(f"sign check: pulse_voltage {self.pulse_voltage} V does not exceed the dead zone "
+            raise ValueError(f"sign check: pulse_voltage {self.pulse_voltage} V does not exceed "
+                             "the dead zone "
                              f"{self.dead_zone} V: the joint would not move")
         if self.sample_period >= self.pulse_time:
             raise ValueError("sign check: sample_period must be shorter than pulse_time")
@@ -82,7 +89,8 @@ class JointPulse:
     speed: float                     #: [rad/s] slope over the second half of the samples
     configured_voltage_sign: float
     implied_voltage_sign: Optional[float]   #: None: the joint did not move
-    gain_ratio: Optional[float]      #: estimated true / configured amplifier gain; None if not moved
+    #: estimated true / configured amplifier gain; None if not moved
+    gain_ratio: Optional[float]
 
     @property
     def agrees(self) -> bool:
@@ -113,9 +121,11 @@ class SignCheck:
             r = j.gain_ratio
             if r is not None and (r >= GAIN_WARN_RATIO or r <= 1.0 / GAIN_WARN_RATIO):
                 implied = f"about {self.amplifier_gain * r:.2g} V/V" if self.amplifier_gain else f"{r:.2g} x the configured"
-                out.append(f"{j.joint}: speed {abs(j.speed):.3g} rad/s under {j.volts:g} V implies an amplifier gain "
+                out.append(f"{j.joint}: speed {abs(j.speed):.3g} rad/s under {j.volts:g} V "
+                           "implies an amplifier gain "
                            f"{r:.2g} x amplifier_gain {self.amplifier_gain} ({implied}; nominal K "
-                           f"{self.config.nominal_gain} rad/(V s), dead zone {self.config.dead_zone:g} V): "
+                           f"{self.config.nominal_gain} rad/(V s), dead zone "
+                           f"{self.config.dead_zone:g} V): "
                            "check the VoltPAQ gain switch")
         return out
 
@@ -129,7 +139,8 @@ class SignCheck:
                 parts.append(f"{j.joint} did not move ({j.moved:+.4f} rad under {j.volts:g} V): "
                              "amplifier on and enabled, motor cable in, linkage free?")
             elif not j.agrees:
-                parts.append(f"{j.joint} moved {j.moved:+.4f} rad under {j.volts:+g} V (K < 0 with "
+                parts.append(f"{j.joint} moved {j.moved:+.4f} rad under {j.volts:+g} V (K < 0 "
+                             "with "
                              f"voltage_signs {j.configured_voltage_sign:+g})")
         implied = self.implied_voltage_signs
         if all(s is not None for s in implied):
@@ -138,16 +149,20 @@ class SignCheck:
 
     def report(self) -> str:
         gain = "n/a (simulated plant)" if self.amplifier_gain is None else f"{self.amplifier_gain:g} V/V"
-        lines = [f"sign check: {self.config.pulse_voltage:g} V pulses of at most {self.config.pulse_time:g} s, "
+        lines = [f"sign check: {self.config.pulse_voltage:g} V pulses of at most "
+                 f"{self.config.pulse_time:g} s, "
                  f"amplifier_gain {gain}"]
         for j in self.joints:
             implied = "did not move" if j.implied_voltage_sign is None else f"implies voltage sign {j.implied_voltage_sign:+.0f}"
             ratio = "" if j.gain_ratio is None else f", speed {j.speed:+.3g} rad/s: gain {j.gain_ratio:.2f} x configured"
-            lines.append(f"  {j.joint}: moved {j.moved:+.4f} rad in {j.duration:.3f} s{ratio}; {implied} "
-                         f"(configured {j.configured_voltage_sign:+.0f}): {'agrees' if j.agrees else 'DISAGREES'}")
+            lines.append(f"  {j.joint}: moved {j.moved:+.4f} rad in {j.duration:.3f} s{ratio}; "
+                         f"{implied} "
+                         f"(configured {j.configured_voltage_sign:+.0f}): "
+                         f"{'agrees' if j.agrees else 'DISAGREES'}")
         lines += [f"  WARNING {w}" for w in self.gain_warnings]
         refusal = self.refusal()
-        lines.append(f"  {refusal}; enable refused" if refusal else "  signs agree with the parameters")
+        lines.append(f"  {refusal}; enable refused" if refusal else "  signs agree with the "
+                                                                    "parameters")
         return "\n".join(lines)
 
 

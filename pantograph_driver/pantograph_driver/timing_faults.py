@@ -10,8 +10,8 @@ section 3). With faults, the command answering tick k is handed to the safety la
 * in a burst at the end of a stall: a controller stalled for ``stall_ticks`` ticks from
   ``stall_start`` [s of simulated time] answers every tick of the stall late, all at once, when it
   resumes -- as a real process that was not scheduled works off its queue. The commands answering
-  ticks ks .. ks + n - 1 (ks the first stalled tick) therefore all arrive at tick ks + n + 1 + L, the
-  tick at which the last of them would have arrived anyway; the safety layer sees them in stamp
+  ticks ks .. ks + n - 1 (ks the first stalled tick) therefore all arrive at tick ks + n + 1 + L,
+  the tick at which the last of them would have arrived anyway; the safety layer sees them in stamp
   order (the oldest may be refused as stale, the newest drives the motors). Stalled commands are
   neither lost nor jittered.
 
@@ -48,7 +48,8 @@ def _real(name: str, value: Any, low: float, high: float) -> float:
         raise ValueError(f"timing_faults.{name} must be a real number, got {value!r}")
     v = float(value)
     if not (math.isfinite(v) and low <= v <= high):
-        raise ValueError(f"timing_faults.{name} must be finite and in [{low}, {high}], got {value!r}")
+        raise ValueError(f"timing_faults.{name} must be finite and in [{low}, {high}], got "
+                         f"{value!r}")
     return v
 
 
@@ -57,7 +58,8 @@ class TimingFaultConfig:
     """Timing faults (see the module docstring); the defaults inject nothing.
 
     Attributes:
-        latency_ticks: fixed extra latency L [ticks], 0..100: the command answering tick k is applied
+        latency_ticks: fixed extra latency L [ticks], 0..100: the command answering tick k is
+        applied
             from tick k + 1 + L.
         loss: fraction of commands lost [-], 0 <= loss < 1.
         jitter: fraction of commands with ``jitter_ticks`` of extra latency [-], 0..1.
@@ -76,15 +78,19 @@ class TimingFaultConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "latency_ticks", _integer("latency_ticks", self.latency_ticks, 0, 100))
+        object.__setattr__(self, "latency_ticks",
+                           _integer("latency_ticks", self.latency_ticks, 0, 100))
         loss = _real("loss", self.loss, 0.0, 1.0)
         if loss >= 1.0:
-            raise ValueError(f"timing_faults.loss must be < 1 (every command lost is no loop), got {loss!r}")
+            raise ValueError("timing_faults.loss must be < 1 (every command lost is no loop), "
+                             f"got {loss!r}")
         object.__setattr__(self, "loss", loss)
         object.__setattr__(self, "jitter", _real("jitter", self.jitter, 0.0, 1.0))
-        object.__setattr__(self, "jitter_ticks", _integer("jitter_ticks", self.jitter_ticks, 1, 100))
+        object.__setattr__(self, "jitter_ticks",
+                           _integer("jitter_ticks", self.jitter_ticks, 1, 100))
         object.__setattr__(self, "stall_start", _real("stall_start", self.stall_start, 0.0, 1e9))
-        object.__setattr__(self, "stall_ticks", _integer("stall_ticks", self.stall_ticks, 0, 100000))
+        object.__setattr__(self, "stall_ticks",
+                           _integer("stall_ticks", self.stall_ticks, 0, 100000))
         object.__setattr__(self, "seed", _integer("seed", self.seed, 0, 2**63 - 1))
 
     @property
@@ -94,8 +100,9 @@ class TimingFaultConfig:
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> "TimingFaultConfig":
-        """From ``{field: value}`` (e.g. the driver's parameters without the prefix); ValueError
-        names an unknown field.
+        """From ``{field: value}`` (e.g. the driver's parameters without the prefix).
+
+        ValueError names an unknown field.
         """
         unknown = sorted(set(values) - set(FIELDS))
         if unknown:
@@ -131,9 +138,11 @@ class TimingFaults:
         self.commands = self.lost = self.jittered = self.stalled = self.delayed = self.delivered = 0
 
     def restart(self, origin: int) -> None:
-        """Start the fault sequence again at tick ``origin`` (a reset plant): the faults of tick
-        origin + i are those of tick i of a fresh model (``stall_start`` counts from it too), and
-        the commands still queued are dropped (they answer ticks before the reset). Counters kept.
+        """Start the fault sequence again at tick ``origin`` (a reset plant).
+
+        The faults of tick origin + i are those of tick i of a fresh model (``stall_start`` counts
+        from it too), and the commands still queued are dropped (they answer ticks before the
+        reset). Counters kept.
         """
         if isinstance(origin, bool) or not isinstance(origin, (int, np.integer)) or origin < 0:
             raise ValueError(f"origin must be a tick >= 0, got {origin!r}")
@@ -171,8 +180,10 @@ class TimingFaults:
 
     # ---------------------------------------------------------------- queue
     def submit(self, k: int, payload: Any) -> int | None:
-        """Queue the command answering tick k; returns the tick it will be applied from (None: lost).
-        A repeated command for the same tick shares its fate and is counted once.
+        """Queue the command answering tick k.
+
+        Returns the tick it will be applied from (None: lost). A repeated command for the same tick
+        shares its fate and is counted once.
         """
         at = self.fate(k)
         if k != self._last_answered:

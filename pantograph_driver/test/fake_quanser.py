@@ -63,8 +63,10 @@ import numpy as np
 QERR_OUT_OF_RANGE = 3                 # "A value is outside the valid range."
 QERR_INVALID_ARGUMENT = 4             # "One of the arguments is invalid."
 QERR_INVALID_CARD_HANDLE = 88         # "The given t_card handle is not a valid card. ..."
-QERR_BOARD_NOT_FOUND = 108            # "An operating system specific kernel-level driver for the specified card could not be found. ..."
-QERR_HIL_WATCHDOG_CLEAR = 599         # "The hil_watchdog_clear function is not supported by this particular card."
+# "An operating system specific kernel-level driver for the specified card could not be found. ..."
+QERR_BOARD_NOT_FOUND = 108
+# "The hil_watchdog_clear function is not supported by this particular card."
+QERR_HIL_WATCHDOG_CLEAR = 599
 QERR_DEVICE_NOT_CONNECTED = 1029      # "The device is not connected. ..."
 QERR_BOARD_ALREADY_OPEN = 1073        # "The HIL board is already opened by another process. ..."
 
@@ -81,15 +83,19 @@ ERR_INJECTED = FAKE_ONLY_INJECTED
 ERR_WATCHDOG_EXPIRED = FAKE_ONLY_WRITE_AFTER_EXPIRY
 
 MESSAGES = {
-    ERR_CARD_NOT_FOUND: "An operating system specific kernel-level driver for the specified card could not be found. "
+    ERR_CARD_NOT_FOUND: "An operating system specific kernel-level driver for the specified card "
+                        "could not be found. "
                         "The card or driver may not be installed.",
     ERR_INVALID_CARD_HANDLE: "The given t_card handle is not a valid card.",
-    ERR_DEVICE_REMOVED: "The device is not connected. If the device was connected then somehow that connection "
+    ERR_DEVICE_REMOVED: "The device is not connected. If the device was connected then somehow "
+                        "that connection "
                         "has been lost.",
-    ERR_WATCHDOG_NOT_EXPIRED: "The hil_watchdog_clear function is not supported by this particular card.",
+    ERR_WATCHDOG_NOT_EXPIRED: "The hil_watchdog_clear function is not supported by this "
+                              "particular card.",
     ERR_OUT_OF_RANGE: "A value is outside the valid range.",
     ERR_INVALID_ARGUMENT: "One of the arguments is invalid.",
-    FAKE_ONLY_WRITE_AFTER_EXPIRY: "fake HIL: the watchdog expired; outputs are refused until watchdog_clear.",
+    FAKE_ONLY_WRITE_AFTER_EXPIRY: "fake HIL: the watchdog expired; outputs are refused until "
+                                  "watchdog_clear.",
     FAKE_ONLY_INJECTED: "Injected failure.",
 }
 
@@ -99,7 +105,8 @@ class HILError(Exception):
 
     def __init__(self, error_code: int, message: Optional[str] = None) -> None:
         self.error_code = error_code
-        self._message = message if message is not None else MESSAGES.get(error_code, f"HIL error {error_code}")
+        self._message = message if message is not None else MESSAGES.get(error_code, "HIL error "
+                                                                                     f"{error_code}")
         super().__init__(self._message)
 
     def get_error_message(self) -> str:
@@ -131,9 +138,11 @@ def _as_list(name: str, buf: Any, kind: str) -> List[Any]:
         return buf.tolist()
     if isinstance(buf, array.array):
         if buf.typecode != typecode:
-            raise TypeError(f"fake HIL: {name} must be array('{typecode}'), got array('{buf.typecode}')")
+            raise TypeError(f"fake HIL: {name} must be array('{typecode}'), got "
+                            f"array('{buf.typecode}')")
         return buf.tolist()
-    raise TypeError(f"fake HIL: {name} must be a numpy array or array.array buffer, got {type(buf).__name__}")
+    raise TypeError(f"fake HIL: {name} must be a numpy array or array.array buffer, got "
+                    f"{type(buf).__name__}")
 
 
 class FakeBoard:
@@ -180,22 +189,26 @@ class FakeBoard:
             self.analog[ch] = value
 
     def crashed_process_left_expired_watchdog(self) -> None:
-        """The state a card is in after a process died with its watchdog armed: expired, outputs
-        at the expiration state (0 V), the handle gone.
+        """The state a card is in after a process died with its watchdog armed.
+
+        Expired, outputs at the expiration state (0 V), the handle gone.
         """
         self.expiration_state = {ch: 0.0 for ch in range(len(self.analog))}
         self.watchdog_running = True
         self.expire_watchdog()
         self.is_open = False
 
-    def attach_motors(self, speed_per_dac_volt: Sequence[float], dead_zone_dac: Sequence[float] = (0.0, 0.0),
+    def attach_motors(self, speed_per_dac_volt: Sequence[float],
+                      dead_zone_dac: Sequence[float] = (0.0, 0.0),
                       counts_per_rev: int = 4096) -> None:
         """Encoder j moves at ``speed_per_dac_volt[j]`` rad/s per DAC volt on analog channel j
         beyond ``dead_zone_dac[j]`` (the sign says which way: Quanser's SRV02 example implies
         negative, a positive voltage decreasing the count). Advanced by :meth:`advance`.
         """
-        self._motors = {"k": [float(v) for v in speed_per_dac_volt], "dz": [float(v) for v in dead_zone_dac],
-                        "cpr": int(counts_per_rev), "angle": [c * 2 * math.pi / counts_per_rev for c in self.counts]}
+        self._motors = {"k": [float(v) for v in speed_per_dac_volt],
+                        "dz": [float(v) for v in dead_zone_dac],
+                        "cpr": int(counts_per_rev),
+                        "angle": [c * 2 * math.pi / counts_per_rev for c in self.counts]}
 
     def advance(self, dt: float) -> None:
         """Let ``dt`` seconds pass on the fake's clock (the motors move under the held outputs)."""
@@ -214,7 +227,8 @@ class FakeBoard:
 
     def writes(self) -> List[List[float]]:
         """Every analog buffer written (write_analog and read_write), in order."""
-        return [args["buffer"] for name, args in self.calls if name in ("write_analog", "read_write")]
+        return [args["buffer"] for name,
+                args in self.calls if name in ("write_analog", "read_write")]
 
     # --- internals ------------------------------------------------------ #
     def _enter(self, name: str, **args: Any) -> None:
@@ -244,15 +258,18 @@ def _channels_and_buffer(name: str, channels: Any, num_channels: Any, buffer: An
     if not isinstance(num_channels, (int, np.integer)) or isinstance(num_channels, bool):
         raise TypeError(f"fake HIL: num_channels must be an int, got {num_channels!r}")
     if num_channels != len(ch) or len(buf) != num_channels:
-        raise TypeError(f"fake HIL: num_channels={num_channels} but {len(ch)} channels and {len(buf)} values")
+        raise TypeError(f"fake HIL: num_channels={num_channels} but {len(ch)} channels and "
+                        f"{len(buf)} values")
     if any(c >= limit for c in ch):
-        raise HILError(ERR_OUT_OF_RANGE, f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: channel in {ch})")
+        raise HILError(ERR_OUT_OF_RANGE,
+                       f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: channel in {ch})")
     return ch, buf
 
 
 def _none_pair(name: str, channels: Any, num: Any, buffer: Any) -> None:
     if channels is not None or buffer is not None or num != 0:
-        raise TypeError(f"fake HIL: read_write: the fake supports no {name} channels (None, 0, None expected)")
+        raise TypeError(f"fake HIL: read_write: the fake supports no {name} channels (None, 0, "
+                        "None expected)")
 
 
 def make_hil_class(board: FakeBoard) -> type:
@@ -261,7 +278,8 @@ def make_hil_class(board: FakeBoard) -> type:
     class HIL:
         INFINITE = -1
 
-        def __init__(self, card_type: Optional[str] = None, card_identifier: Optional[str] = None) -> None:
+        def __init__(self, card_type: Optional[str] = None,
+                     card_identifier: Optional[str] = None) -> None:
             self._card = None
             if card_type is not None or card_identifier is not None:
                 self.open(card_type, card_identifier)
@@ -292,20 +310,24 @@ def make_hil_class(board: FakeBoard) -> type:
             return self._card is not None
 
         def read_encoder(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, _ = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32", len(board.counts))
+            ch, _ = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32",
+                                         len(board.counts))
             board._enter("read_encoder", channels=ch)
             self._need_card()
             for i, c in enumerate(ch):
                 buffer[i] = board.counts[c]
 
         def set_encoder_counts(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32", len(board.counts))
+            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32",
+                                           len(board.counts))
             board._enter("set_encoder_counts", channels=ch, buffer=buf)
             self._need_card()
             board._set_counts(ch, buf)
 
-        def set_encoder_quadrature_mode(self, channels: Any, num_channels: int, modes: Any) -> None:
-            ch, buf = _channels_and_buffer("modes", channels, num_channels, modes, "int32", len(board.counts))
+        def set_encoder_quadrature_mode(self, channels: Any, num_channels: int,
+                                        modes: Any) -> None:
+            ch, buf = _channels_and_buffer("modes", channels, num_channels, modes, "int32",
+                                           len(board.counts))
             board._enter("set_encoder_quadrature_mode", channels=ch, modes=buf)
             self._need_card()
             for c, mode in zip(ch, buf):
@@ -318,12 +340,14 @@ def make_hil_class(board: FakeBoard) -> type:
                 raise HILError(FAKE_ONLY_WRITE_AFTER_EXPIRY)
             for value in buf:
                 if not math.isfinite(value) or abs(value) > 10.0:
-                    raise HILError(ERR_OUT_OF_RANGE, f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: analog value {value})")
+                    raise HILError(ERR_OUT_OF_RANGE,
+                                   f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: analog value {value})")
             for c, value in zip(ch, buf):
                 board.analog[c] = value
 
         def write_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "float64", len(board.analog))
+            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "float64",
+                                           len(board.analog))
             board._enter("write_analog", channels=ch, buffer=buf)
             self._need_card()
             self._write(ch, buf)
@@ -341,20 +365,29 @@ def make_hil_class(board: FakeBoard) -> type:
                        digital_input_buffer: Any, other_input_buffer: Any,
                        analog_output_buffer: Any, pwm_output_buffer: Any,
                        digital_output_buffer: Any, other_output_buffer: Any) -> None:
-            """hil.py's ``HIL.read_write``: 24 arguments, channel arrays then buffers; unused
-            kinds as (None, 0) and a None buffer. The fake supports encoder inputs and analog
-            outputs; the read comes first, then the write (the SDK: "The write operation occurs
-            immediately following the read operation").
+            """hil.py's ``HIL.read_write``.
+
+            24 arguments, channel arrays then buffers; unused kinds as (None, 0) and a None buffer.
+            The fake supports encoder inputs and analog outputs; the read comes first, then the
+            write (the SDK: "The write operation occurs immediately following the read operation").
             """
-            _none_pair("analog input", analog_input_channels, num_analog_input_channels, analog_input_buffer)
-            _none_pair("digital input", digital_input_channels, num_digital_input_channels, digital_input_buffer)
-            _none_pair("other input", other_input_channels, num_other_input_channels, other_input_buffer)
-            _none_pair("PWM output", pwm_output_channels, num_pwm_output_channels, pwm_output_buffer)
-            _none_pair("digital output", digital_output_channels, num_digital_output_channels, digital_output_buffer)
-            _none_pair("other output", other_output_channels, num_other_output_channels, other_output_buffer)
-            enc, _ = _channels_and_buffer("encoder_input_buffer", encoder_input_channels, num_encoder_input_channels,
+            _none_pair("analog input", analog_input_channels, num_analog_input_channels,
+                       analog_input_buffer)
+            _none_pair("digital input", digital_input_channels, num_digital_input_channels,
+                       digital_input_buffer)
+            _none_pair("other input", other_input_channels, num_other_input_channels,
+                       other_input_buffer)
+            _none_pair("PWM output", pwm_output_channels, num_pwm_output_channels,
+                       pwm_output_buffer)
+            _none_pair("digital output", digital_output_channels, num_digital_output_channels,
+                       digital_output_buffer)
+            _none_pair("other output", other_output_channels, num_other_output_channels,
+                       other_output_buffer)
+            enc, _ = _channels_and_buffer("encoder_input_buffer", encoder_input_channels,
+                                          num_encoder_input_channels,
                                           encoder_input_buffer, "int32", len(board.counts))
-            ao, buf = _channels_and_buffer("analog_output_buffer", analog_output_channels, num_analog_output_channels,
+            ao, buf = _channels_and_buffer("analog_output_buffer", analog_output_channels,
+                                           num_analog_output_channels,
                                            analog_output_buffer, "float64", len(board.analog))
             board._enter("read_write", channels=ao, buffer=buf, encoder_channels=enc)
             self._need_card()
@@ -362,7 +395,8 @@ def make_hil_class(board: FakeBoard) -> type:
                 encoder_input_buffer[i] = board.counts[c]
             self._write(ao, buf)
 
-        def watchdog_set_analog_expiration_state(self, channels: Any, num_channels: int, voltages: Any) -> None:
+        def watchdog_set_analog_expiration_state(self, channels: Any, num_channels: int,
+                                                 voltages: Any) -> None:
             ch, buf = _channels_and_buffer("voltages", channels, num_channels, voltages, "float64",
                                            len(board.analog))
             board._enter("watchdog_set_analog_expiration_state", channels=ch, voltages=buf)
@@ -373,7 +407,8 @@ def make_hil_class(board: FakeBoard) -> type:
             board._enter("watchdog_start", timeout=timeout)
             self._need_card()
             if not isinstance(timeout, float) or not timeout > 0:
-                raise TypeError(f"fake HIL: watchdog timeout must be a positive float, got {timeout!r}")
+                raise TypeError("fake HIL: watchdog timeout must be a positive float, got "
+                                f"{timeout!r}")
             board.watchdog_timeout = timeout
             board.watchdog_running = True
 

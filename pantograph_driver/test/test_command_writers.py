@@ -1,5 +1,7 @@
-"""One writer of cmd_voltage at a time: the rule (command_writers.WriterGuard) and the safety
-layer's inhibition it drives (issue 18, item 4). Pure core, no ROS.
+"""One writer of cmd_voltage at a time.
+
+The rule (command_writers.WriterGuard) and the safety layer's inhibition it drives (issue 18, item
+4). Pure core, no ROS.
 """
 import math
 
@@ -66,7 +68,8 @@ def test_in_a_conflict_a_late_second_answer_is_evidence_too():
     assert not g.observe(5 * MS, (1.0, 2.0), 5 * MS, AGE)
     assert g.observe(5 * MS, (0.0, 0.0), 5 * MS, AGE)
     confirm(g, 0.0, two_writers)
-    assert g.observe(5 * MS, (3.0, 3.0), 5 * MS + 2 * AGE, AGE)  # 100 ms late: one writer lags, still two
+    # 100 ms late: one writer lags, still two
+    assert g.observe(5 * MS, (3.0, 3.0), 5 * MS + 2 * AGE, AGE)
 
 
 def test_a_second_different_answer_to_a_tick_is_evidence():
@@ -96,7 +99,8 @@ def test_conflict_needs_two_writers_in_the_graph_and_names_them():
     g = WriterGuard(timeout=0.2, graph_interval=0.0)
     assert confirm(g, 0.0, lambda: ["/pantograph/controller"]) is None  # a lingering single writer
     assert not g.active and g.unconfirmed == CONFIRM_TICKS
-    kind, reason = g.update(0.01, True, lambda: ["/pantograph/controller", "/pantograph/open_loop"], 7 * MS)
+    kind, reason = g.update(0.01, True,
+                            lambda: ["/pantograph/controller", "/pantograph/open_loop"], 7 * MS)
     assert kind == "conflict" and g.active and g.conflicts == 1
     assert "2 writers" in reason and "/pantograph/open_loop" in reason and "0 V" in reason
     assert g.status()["writer_conflict"] == reason
@@ -118,7 +122,8 @@ def test_conflict_is_one_event_while_evidence_goes_on_and_ends_after_the_timeout
     kind, reason = g.update(0.099 + 0.21, False, writers)
     assert kind == "conflict over" and not g.active and "one writer" in reason
     assert g.status()["writer_conflict"] == ""
-    assert confirm(g, 0.5, writers, first_tick=500)[0] == "conflict"  # a new conflict is a new event
+    # a new conflict is a new event
+    assert confirm(g, 0.5, writers, first_tick=500)[0] == "conflict"
     assert g.conflicts == 2
 
 
@@ -158,8 +163,10 @@ def test_evidence_ticks_further_apart_than_the_history_start_no_conflict():
 
 
 def test_a_restarted_time_forgets_the_answers_of_the_run_before():
-    """After sim/reset the stamps start again from 0: the new run's answers are no evidence
-    against the old run's (the driver calls reset when its time goes back).
+    """After sim/reset the stamps start again from 0.
+
+    The new run's answers are no evidence against the old run's (the driver calls reset when its
+    time goes back).
     """
     g = WriterGuard()
     for k in range(50):
@@ -189,11 +196,13 @@ def test_inhibit_gives_0V_refuses_commands_and_lifting_it_resumes_with_the_next_
     assert s.submit_command((3.0, -3.0), 0.0)
     assert list(s.output(0.001, (0.0, 0.0))) == [3.0, -3.0]
     s.inhibit("2 writers on cmd_voltage")
-    assert list(s.output(0.002, (0.0, 0.0))) == [0.0, 0.0]  # at once, not slewed, the held command gone
+    # at once, not slewed, the held command gone
+    assert list(s.output(0.002, (0.0, 0.0))) == [0.0, 0.0]
     assert not s.submit_command((3.0, -3.0), 0.002)
     assert s.rejected_conflict == 1 and "2 writers" in s.last_rejection
     assert s.state is SafetyState.ENABLED and s.status()["inhibited"] == "2 writers on cmd_voltage"
-    for k in range(3, 20):  # no watchdog trip while inhibited: the conflict is the reason for the 0 V
+    # no watchdog trip while inhibited: the conflict is the reason for the 0 V
+    for k in range(3, 20):
         assert list(s.output(k * 1e-3, (0.0, 0.0))) == [0.0, 0.0]
     assert s.watchdog_trips == 0
     s.inhibit(None)

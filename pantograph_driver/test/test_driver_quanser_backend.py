@@ -74,7 +74,8 @@ def test_open_call_sequence(board):
     assert board.names() == [
         "open",
         "watchdog_stop",      # a watchdog left by a crashed process: stopped,
-        "watchdog_clear",     # and cleared (nothing had expired here: -QERR_HIL_WATCHDOG_CLEAR, ignored)
+        # and cleared (nothing had expired here: -QERR_HIL_WATCHDOG_CLEAR, ignored)
+        "watchdog_clear",
         "write_analog",
         "set_encoder_quadrature_mode",
         "set_encoder_counts",
@@ -92,9 +93,11 @@ def test_open_call_sequence(board):
 
 def test_arm_watchdog_starts_it_with_0V_expiration_state(board, opened):
     opened.arm_watchdog(0.04)
-    assert board.names() == ["watchdog_is_expired", "watchdog_set_analog_expiration_state", "watchdog_start"]
+    assert board.names() == ["watchdog_is_expired", "watchdog_set_analog_expiration_state",
+                             "watchdog_start"]
     args = dict(board.calls)
-    assert args["watchdog_set_analog_expiration_state"] == {"channels": [0, 1], "voltages": [0.0, 0.0]}
+    assert args["watchdog_set_analog_expiration_state"] == {"channels": [0, 1],
+                                                            "voltages": [0.0, 0.0]}
     assert args["watchdog_start"] == {"timeout": 0.04}
     assert board.watchdog_running
     opened.disarm_watchdog()
@@ -150,9 +153,10 @@ def test_missing_sdk_is_reported_before_a_missing_gain(monkeypatch):
 
 
 def test_defaults_are_the_stock_srv02_signs(board):
-    """Quanser's SRV-02 example applies voltage = -gain * (command - position): a positive DAC
-    voltage decreases the count. With the defaults a positive motor voltage of ours raises the
-    angle (K > 0), as every design assumes.
+    """Quanser's SRV-02 example applies voltage = -gain * (command - position).
+
+    A positive DAC voltage decreases the count. With the defaults a positive motor voltage of ours
+    raises the angle (K > 0), as every design assumes.
     """
     be = QuanserBackend(amplifier_gain=1.0)
     assert be.encoder_signs == (1.0, 1.0) and be.voltage_signs == (-1.0, -1.0)
@@ -170,7 +174,8 @@ def test_open_without_zeroing_and_custom_channels(monkeypatch):
     b = FakeBoard(card_identifier="2", num_encoders=4, num_analog=4)
     fake_quanser.install(monkeypatch, b)
     b.counts = [0, 0, 77, 5]
-    be = make(board_identifier="2", encoder_channels=(3, 2), analog_channels=(2, 1), zero_on_open=False)
+    be = make(board_identifier="2", encoder_channels=(3, 2), analog_channels=(2, 1),
+              zero_on_open=False)
     be.open()
     assert "set_encoder_counts" not in b.names()
     assert dict(b.calls)["set_encoder_quadrature_mode"]["channels"] == [3, 2]
@@ -280,7 +285,8 @@ def test_bad_voltages_never_reach_the_card(board, opened, bad):
     with pytest.raises(ValueError, match="write_voltages"):
         opened.write_voltages(bad)
     assert board.writes()[-1] == [0.0, 0.0]  # 0 V instead
-    assert all(len(w) == 2 and all(math.isfinite(x) and abs(x) <= 10 for x in w) for w in board.writes())
+    assert all(len(w) == 2
+               and all(math.isfinite(x) and abs(x) <= 10 for x in w) for w in board.writes())
 
 
 def test_zero_encoders(board, opened):
@@ -304,7 +310,8 @@ def test_read_failure_translated_and_outputs_zeroed(board, opened):
     assert board.names()[-2:] == ["read_encoder", "write_analog"]
     assert board.analog == [0.0, 0.0]
     board.counts = [4096, 0]
-    np.testing.assert_allclose(opened.read_positions(), [2 * math.pi, 0.0])  # recovers once the card does
+    # recovers once the card does
+    np.testing.assert_allclose(opened.read_positions(), [2 * math.pi, 0.0])
 
 
 def test_write_failure_translated_and_zero_attempted(board, opened):
@@ -500,10 +507,12 @@ def test_diagnostics_report_the_cost_of_each_per_tick_call(board, opened):
 
 
 def stock_motors(board, true_gain: float = 1.0) -> None:
-    """Two stock SRV02s behind a VoltPAQ set to ``true_gain``: K 1.53 rad/(V s) at the motor, dead
-    zone 0.25 V, a positive DAC voltage decreasing the count.
+    """Two stock SRV02s behind a VoltPAQ set to ``true_gain``.
+
+    K 1.53 rad/(V s) at the motor, dead zone 0.25 V, a positive DAC voltage decreasing the count.
     """
-    board.attach_motors(speed_per_dac_volt=(-1.53 * true_gain,) * 2, dead_zone_dac=(0.25 / true_gain,) * 2)
+    board.attach_motors(speed_per_dac_volt=(-1.53 * true_gain,) * 2,
+                        dead_zone_dac=(0.25 / true_gain,) * 2)
 
 
 def check(board, be, **config):
@@ -564,7 +573,8 @@ def test_sign_check_small_gain_error_is_not_claimed(board):
 
 
 def test_sign_check_a_joint_that_does_not_move_refuses(board):
-    board.attach_motors(speed_per_dac_volt=(-1.53, 0.0), dead_zone_dac=(0.25, 0.25))  # B's amplifier off
+    # B's amplifier off
+    board.attach_motors(speed_per_dac_volt=(-1.53, 0.0), dead_zone_dac=(0.25, 0.25))
     be = QuanserBackend(amplifier_gain=1.0)
     be.open()
     result = check(board, be)

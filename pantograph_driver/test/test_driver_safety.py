@@ -151,8 +151,10 @@ def test_slew_uses_measured_dt_capped_at_the_period():
     s.output(0.0, HOME)
     assert s.submit_command([10.0, 10.0], 0.0)
     assert s.output(0.005, HOME)[0] == pytest.approx(0.5)   # half a period: half the step
-    assert s.output(0.5, HOME)[0] == pytest.approx(1.5)     # a late tick never allows more than one period
-    assert s.output(0.5, HOME)[0] == pytest.approx(2.5)     # no time passed: nominal period assumed
+    # a late tick never allows more than one period
+    assert s.output(0.5, HOME)[0] == pytest.approx(1.5)
+    # no time passed: nominal period assumed
+    assert s.output(0.5, HOME)[0] == pytest.approx(2.5)
 
 
 def test_stops_are_immediate_not_slewed():
@@ -493,7 +495,8 @@ def test_check_pose_guard_that_raises_stops_the_motors():
     assert layer.check_pose([0.0, 0.0]) is False and layer.state is SafetyState.FAULT
 
 
-# ------------------------------------------------------------------ events (logged once each by the node)
+# ------------------------------------------------------------------ events (logged once each by
+# the node)
 def test_every_safety_event_is_reported_once_with_its_reason():
     """An e-stop, a limit trip, a refused enable, a watchdog trip and an acknowledgement each reach
     ``on_event`` exactly once, with the reason (the driver node logs them: issue 3).

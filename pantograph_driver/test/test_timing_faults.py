@@ -36,7 +36,8 @@ def test_fixed_latency_applies_the_command_answering_k_at_k_plus_1_plus_l(latenc
 
 
 def test_loss_and_jitter_fractions_and_their_combination_with_latency():
-    faults = TimingFaults(TimingFaultConfig(latency_ticks=2, loss=0.05, jitter=0.10, jitter_ticks=1, seed=3), PERIOD)
+    faults = TimingFaults(TimingFaultConfig(latency_ticks=2, loss=0.05, jitter=0.10,
+                                            jitter_ticks=1, seed=3), PERIOD)
     seen = applied_ticks(faults, 20000)
     lost = [k for k, m in seen.items() if m is None]
     late = [k for k, m in seen.items() if m == k + 4]
@@ -54,7 +55,8 @@ def test_same_seed_same_faults_other_seed_other_faults_independent_of_call_order
     backwards = TimingFaults(config, PERIOD)
     b = [backwards.fate(k) for k in reversed(range(3000))][::-1]
     assert a == b
-    other = [TimingFaults(TimingFaultConfig(loss=0.2, jitter=0.3, jitter_ticks=2, seed=12), PERIOD).fate(k)
+    other = [TimingFaults(TimingFaultConfig(loss=0.2, jitter=0.3, jitter_ticks=2, seed=12),
+                          PERIOD).fate(k)
              for k in range(3000)]
     assert a != other
 
@@ -69,7 +71,8 @@ def test_a_repeated_command_shares_its_fate_and_is_counted_once():
 def test_a_stall_delivers_every_stalled_command_in_one_burst_at_its_end():
     # stalled from 0.010 s (tick 10) for 5 ticks: the answers to ticks 10..14 arrive together at
     # tick 16 (+ latency), where the answer to tick 14 would have arrived anyway
-    faults = TimingFaults(TimingFaultConfig(stall_start=0.010, stall_ticks=5, latency_ticks=1), PERIOD)
+    faults = TimingFaults(TimingFaultConfig(stall_start=0.010, stall_ticks=5, latency_ticks=1),
+                          PERIOD)
     seen = applied_ticks(faults, 40)
     assert [seen[k] for k in range(10, 15)] == [17] * 5
     assert all(seen[k] == k + 2 for k in range(40) if not 10 <= k < 15)
@@ -118,10 +121,13 @@ def test_unknown_field_and_bad_period_are_refused():
 
 
 def test_restart_repeats_the_fault_sequence_from_the_reset_tick():
-    """A reset plant restarts the faults (sim/reset): the ticks after ``restart(origin)`` get the
-    faults a fresh model gives from tick 0, stall included, and the queue is dropped.
+    """A reset plant restarts the faults (sim/reset).
+
+    The ticks after ``restart(origin)`` get the faults a fresh model gives from tick 0, stall
+    included, and the queue is dropped.
     """
-    config = TimingFaultConfig(latency_ticks=1, loss=0.3, jitter=0.3, jitter_ticks=2, stall_start=0.01,
+    config = TimingFaultConfig(latency_ticks=1, loss=0.3, jitter=0.3, jitter_ticks=2,
+                               stall_start=0.01,
                                stall_ticks=5, seed=7)
     fresh = TimingFaults(config, 0.001)
     expected = [fresh.fate(k) for k in range(200)]

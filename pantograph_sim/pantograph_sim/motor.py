@@ -18,7 +18,8 @@ V_f is the friction expressed as an equivalent voltage (4.2.5, 5.4.1):
   ``stribeck_velocity`` and stays at ``coulomb_voltage`` above it (a piecewise-linear Stribeck
   curve). Tables 1-2 found the same K at 0.6, 1 and 1.5 V, so the friction at speed is negligible
   (``coulomb_voltage`` = 0 by default), while closed loops on the bench stop short of the target
-  with a residual voltage below the dead zone (5.1, 5.3, 5.4.1): the low-speed branch produces that.
+  with a residual voltage below the dead zone (5.1, 5.3, 5.4.1): the low-speed branch produces
+  that.
 * when the speed reaches zero inside a step the motor sticks (velocity exactly 0) if |V| <=
   ``dead_zone``; otherwise it reverses. No chattering: the stop time is computed exactly.
 

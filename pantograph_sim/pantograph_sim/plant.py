@@ -52,7 +52,8 @@ __all__ = [
 
 _NOISE_BLOCK = 1024  # measurement-noise samples drawn per block (counter-based, see _noise_at)
 
-try:  # the compiled per-tick kernel (_cplant.c), built by setup.py; the Python code is the reference
+# the compiled per-tick kernel (_cplant.c), built by setup.py; the Python code is the reference
+try:
     from . import _cplant
 except ImportError:  # a source tree without the build: the reference only
     _cplant = None
@@ -115,7 +116,8 @@ class PantographPlant:
             compiled = compiled_core_available()
         if compiled:
             if _cplant is None:
-                raise RuntimeError("the compiled plant kernel (pantograph_sim._cplant) is not built")
+                raise RuntimeError("the compiled plant kernel (pantograph_sim._cplant) is not "
+                                   "built")
             self._attach_core()
 
     # ------------------------------------------------------------------ compiled kernel
@@ -151,7 +153,8 @@ class PantographPlant:
     def _push(self) -> None:
         """Python state -> kernel (after reset / zero_encoders)."""
         if self._core is not None:
-            self._core.set_state(self._tha, self._wa, self._mode_a, self._sg_a, self._thb, self._wb,
+            self._core.set_state(self._tha, self._wa, self._mode_a, self._sg_a, self._thb,
+                                 self._wb,
                                  self._mode_b, self._sg_b, self._k, self._offset_a, self._offset_b,
                                  list(self._hist_a), list(self._hist_b))
 
@@ -168,11 +171,13 @@ class PantographPlant:
             d = self._disturbance
 
             def sines(ss: tuple) -> list:
-                return [(x.frequency, x.amplitude[0], x.amplitude[1], x.phase[0], x.phase[1]) for x in ss]
+                return [(x.frequency, x.amplitude[0], x.amplitude[1], x.phase[0],
+                         x.phase[1]) for x in ss]
 
             self._core.set_disturbance(self._dist_has_input, self._dist_t0, d.input_step_time,
                                        d.input_step[0], d.input_step[1], sines(d.input_sines),
-                                       sines(d.output_sines), sines(d.measurement_sines), self._noise_std)
+                                       sines(d.output_sines), sines(d.measurement_sines),
+                                       self._noise_std)
 
     def _parse_voltage(self, voltage: Any) -> tuple[float, float]:
         """The kernel's slow path for an unusual ``voltage`` (the reference's parser and errors)."""
@@ -251,8 +256,10 @@ class PantographPlant:
 
     @property
     def applied_voltage(self) -> np.ndarray:
-        """Voltage reaching each motor at the end of the last step [V]: the command delayed by d
-        and saturated (disturbances excluded). 0 before the first command has arrived.
+        """Voltage reaching each motor at the end of the last step [V].
+
+        The command delayed by d and saturated (disturbances excluded). 0 before the first command
+        has arrived.
         """
         self._pull()
         return np.array((self._hist_a[-1 - self._ma], self._hist_b[-1 - self._mb]))
@@ -432,10 +439,11 @@ class PantographPlant:
         return self._noise_block[k - j * _NOISE_BLOCK]
 
     def measure(self) -> np.ndarray:
-        """Encoder angles [rad], shape (2,): the plant output (angle relative to the encoder zero
-        plus output disturbance) quantised to 2 pi / encoder_counts (round to nearest count), plus
-        measurement sinusoids and Gaussian noise. Repeatable: the same (seed, step) gives the same
-        value, however often it is called.
+        """Encoder angles [rad], shape (2,).
+
+        The plant output (angle relative to the encoder zero plus output disturbance) quantised to
+        2 pi / encoder_counts (round to nearest count), plus measurement sinusoids and Gaussian
+        noise. Repeatable: the same (seed, step) gives the same value, however often it is called.
         """
         t = self.time
         oa, ob = self._output_dist(t)

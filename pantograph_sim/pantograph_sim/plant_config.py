@@ -1,6 +1,7 @@
-"""The configuration of the simulated two-servo plant (:class:`~pantograph_sim.plant.PantographPlant`):
-each servo's parameters, the encoder, measurement noise, coupling and the configuration-dependent
-time constant of report Table 3; the check of a pair of joint values. Units: rad, rad/s, V, s.
+"""The configuration of the simulated two-servo plant
+(:class:`~pantograph_sim.plant.PantographPlant`): each servo's parameters, the encoder, measurement
+noise, coupling and the configuration-dependent time constant of report Table 3; the check of a
+pair of joint values. Units: rad, rad/s, V, s.
 """
 
 from __future__ import annotations

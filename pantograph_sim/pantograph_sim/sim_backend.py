@@ -23,9 +23,10 @@ class SimBackend(ServoBackend):
     """Both servos simulated by :class:`PantographPlant`; see the module docstring.
 
     Per-motor parameters come as (servo_a, servo_b) pairs: gain [rad/s/V], time_constant [s],
-    delay [s], dead_zone [V] (static friction at rest), asymmetry [-], coulomb_voltage [V] (friction
-    while moving, at most dead_zone), stribeck_velocity [rad/s] (where friction has fallen from
-    dead_zone to coulomb_voltage); see :class:`~pantograph_sim.motor.MotorParameters` (report 4.2.5,
+    delay [s], dead_zone [V] (static friction at rest), asymmetry [-], coulomb_voltage [V]
+    (friction while moving, at most dead_zone), stribeck_velocity [rad/s] (where friction has
+    fallen from dead_zone to coulomb_voltage); see :class:`~pantograph_sim.motor.MotorParameters`
+    (report 4.2.5,
     4.4.2). ``tau_reduction_at_limit`` [-] is the plant's pose-dependent tau (Table 3, used while
     ``configuration_dependent_tau``): tau falls by this fraction at 45 deg from home.
     ``initial_position`` [rad] is the pose at open().
@@ -42,8 +43,10 @@ class SimBackend(ServoBackend):
         delay: tuple[float, float] = (report.DELAY, report.DELAY),
         dead_zone: tuple[float, float] = (report.DEAD_ZONE_V, report.DEAD_ZONE_V),
         asymmetry: tuple[float, float] = (0.0, 0.0),
-        coulomb_voltage: tuple[float, float] = (report.COULOMB_VOLTAGE_V, report.COULOMB_VOLTAGE_V),
-        stribeck_velocity: tuple[float, float] = (report.STRIBECK_VELOCITY, report.STRIBECK_VELOCITY),
+        coulomb_voltage: tuple[float, float] = (report.COULOMB_VOLTAGE_V,
+                                                report.COULOMB_VOLTAGE_V),
+        stribeck_velocity: tuple[float, float] = (report.STRIBECK_VELOCITY,
+                                                  report.STRIBECK_VELOCITY),
         voltage_limit: float = report.VOLTAGE_LIMIT_V,
         encoder_counts: int = report.ENCODER_COUNTS_PER_REV,
         quantise: bool = True,
@@ -56,8 +59,10 @@ class SimBackend(ServoBackend):
     ) -> None:
         motors = [
             MotorParameters(gain=gain[i], time_constant=time_constant[i], delay=delay[i],
-                            dead_zone=dead_zone[i], voltage_limit=voltage_limit, asymmetry=asymmetry[i],
-                            coulomb_voltage=coulomb_voltage[i], stribeck_velocity=stribeck_velocity[i])
+                            dead_zone=dead_zone[i], voltage_limit=voltage_limit,
+                            asymmetry=asymmetry[i],
+                            coulomb_voltage=coulomb_voltage[i],
+                            stribeck_velocity=stribeck_velocity[i])
             for i in range(2)
         ]
         self.config = PlantConfig(

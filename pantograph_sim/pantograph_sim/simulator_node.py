@@ -26,8 +26,10 @@ from .disturbance import Disturbance, Sinusoid
 #: overflow (a 1e300 V step would leave the workspace in one tick and the numbers inf).
 DISTURBANCE_BOUNDS = {
     "input_step": 100.0, "input_sine_amplitude": 100.0,  # [V]
-    "output_sine_amplitude": 2 * math.pi, "noise_sine_amplitude": 2 * math.pi, "noise_std": 2 * math.pi,  # [rad]
-    "input_sine_frequency": 1e4, "output_sine_frequency": 1e4, "noise_sine_frequency": 1e4,  # [rad/s]
+    "output_sine_amplitude": 2 * math.pi, "noise_sine_amplitude": 2 * math.pi,
+    "noise_std": 2 * math.pi,  # [rad]
+    # [rad/s]
+    "input_sine_frequency": 1e4, "output_sine_frequency": 1e4, "noise_sine_frequency": 1e4,
 }
 
 
@@ -78,10 +80,12 @@ class SimulatorNode(ServoDriverNode):
         return {"refused_requests": self.refused_requests}
 
     def reset_plant(self, position) -> None:
-        """Motors at rest at ``position`` [rad] within the joint limits; the driver is disabled
-        (ValueError if invalid, and nothing changes). The plant restarts as a fresh one (its noise
-        from its seed, friction at rest, 0 V in its delay line) and so do the timing faults (their
-        ticks count from this one), so that a run after a reset repeats whatever ran before.
+        """Motors at rest at ``position`` [rad] within the joint limits.
+
+        The driver is disabled (ValueError if invalid, and nothing changes). The plant restarts as
+        a fresh one (its noise from its seed, friction at rest, 0 V in its delay line) and so do
+        the timing faults (their ticks count from this one), so that a run after a reset repeats
+        whatever ran before.
         """
         position = tuple(float(v) for v in position)
         if len(position) != 2 or not all(math.isfinite(v) for v in position):
@@ -89,7 +93,8 @@ class SimulatorNode(ServoDriverNode):
         low, high = self.safety.config.joint_min, self.safety.config.joint_max
         for joint, (v, lo, hi) in enumerate(zip(position, low, high)):
             if not lo <= v <= hi:
-                raise ValueError(f"position[{joint}] = {v} rad is outside the joint limits [{lo}, {hi}] rad")
+                raise ValueError(f"position[{joint}] = {v} rad is outside the joint limits [{lo}, "
+                                 f"{hi}] rad")
         self.safety.enable(False)
         self.backend.reset(position)
         if self.timing_faults is not None:
@@ -107,7 +112,8 @@ class SimulatorNode(ServoDriverNode):
         response.message = f"plant at rest at {plain(request.position)} rad; driver disabled: call driver/enable"
         return response
 
-    def _on_set_disturbance(self, request: SetDisturbance.Request, response: SetDisturbance.Response):
+    def _on_set_disturbance(self, request: SetDisturbance.Request,
+                            response: SetDisturbance.Response):
         try:
             disturbance = disturbance_from_request(request)
             self.backend.set_disturbance(disturbance)

@@ -1,8 +1,8 @@
-"""The compiled plant kernel (``pantograph_sim._cplant``) against the Python reference, bit for bit:
-friction modes (Stribeck, classic Coulomb, none), fractional and whole-sample delays, asymmetry,
-coupling, configuration-dependent tau, every kind of disturbance, measurement noise, zeroed encoders
-and resets, and the reference's errors for bad voltages. Only ``PANTOGRAPH_PURE_PYTHON_CORE=1``
-skips it (colcon builds the kernel from setup.py).
+"""The compiled plant kernel (``pantograph_sim._cplant``) against the Python reference, bit for
+bit: friction modes (Stribeck, classic Coulomb, none), fractional and whole-sample delays,
+asymmetry, coupling, configuration-dependent tau, every kind of disturbance, measurement noise,
+zeroed encoders and resets, and the reference's errors for bad voltages. Only
+``PANTOGRAPH_PURE_PYTHON_CORE=1`` skips it (colcon builds the kernel from setup.py).
 """
 from __future__ import annotations
 
@@ -16,21 +16,26 @@ from pantograph_sim import plant as plant_module
 from pantograph_sim.plant import Disturbance, PantographPlant, PlantConfig, Sinusoid, simulate_open_loop
 
 if os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") not in ("", "0"):
-    pytest.skip("PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off", allow_module_level=True)
+    pytest.skip("PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off",
+                allow_module_level=True)
 
 CASES = {
     "bench": (PlantConfig(), 0.001, None),
     "noise, coupling, every disturbance": (
         PlantConfig(measurement_noise_std=1e-4, coupling=0.02, seed=5), 0.001,
-        Disturbance(input_step=(0.5, -0.3), input_step_time=0.0123, input_sines=(Sinusoid(0.2, 3.0),),
-                    output_sines=(Sinusoid(0.005, 0.5),), measurement_sines=(Sinusoid(0.005, 50.0, 0.3),),
+        Disturbance(input_step=(0.5, -0.3), input_step_time=0.0123,
+                    input_sines=(Sinusoid(0.2, 3.0),),
+                    output_sines=(Sinusoid(0.005, 0.5),),
+                    measurement_sines=(Sinusoid(0.005, 50.0, 0.3),),
                     noise_std=1e-4, start_time=0.2345)),
     "fixed tau, step inside a period": (PlantConfig(configuration_dependent_tau=False), 0.0013,
                                         Disturbance(input_step=(0.2, 0.2), input_step_time=0.5)),
     "Coulomb, asymmetry, fractional delay": (
-        PlantConfig().with_motors(coulomb_voltage=0.1, stribeck_velocity=0.0, asymmetry=0.1, delay=0.0035),
+        PlantConfig().with_motors(coulomb_voltage=0.1, stribeck_velocity=0.0, asymmetry=0.1,
+                                  delay=0.0035),
         0.002, None),
-    "Stribeck to Coulomb": (PlantConfig().with_motors(coulomb_voltage=0.12, stribeck_velocity=0.05), 0.001, None),
+    "Stribeck to Coulomb": (PlantConfig().with_motors(coulomb_voltage=0.12,
+                                                      stribeck_velocity=0.05), 0.001, None),
     "ideal": (PlantConfig.ideal(), 0.001, None),
 }
 
@@ -54,7 +59,8 @@ def _run(cfg, dt, dist, compiled, n=3000, seed=0):
             if dist is not None:
                 pl.set_disturbance(dist)
         pl.step(v)
-        rows.append([*pl.measure(), *pl.position, *pl.velocity, *pl.stuck, *pl.applied_voltage, pl.time, pl.steps,
+        rows.append([*pl.measure(), *pl.position, *pl.velocity, *pl.stuck, *pl.applied_voltage,
+                     pl.time, pl.steps,
                      *pl.output, *pl.time_constants])
     return np.array(rows, dtype=float)
 
@@ -81,7 +87,8 @@ def test_open_loop_helper_and_bad_voltages():
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     ref, fast = PantographPlant(compiled=False), PantographPlant(compiled=True)
-    for bad in ((math.nan, 0.0), np.array([0.0, math.inf]), (1.0, 2.0, 3.0), "ab", np.zeros((2, 2))):
+    for bad in ((math.nan, 0.0), np.array([0.0, math.inf]), (1.0, 2.0, 3.0), "ab",
+                np.zeros((2, 2))):
         msgs = []
         for p in (ref, fast):
             with pytest.raises(ValueError) as info:
