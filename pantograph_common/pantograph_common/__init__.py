@@ -8,7 +8,9 @@ import os
 
 
 def get_include() -> str:
-    """The folder of the C headers shared by the compiled kernels (``#include
-    <pantograph_common/fast_pair.h>``), as ``numpy.get_include()`` for numpy's.
+    """Return the folder of the C headers shared by the compiled kernels.
+
+    ``#include <pantograph_common/fast_pair.h>`` and ``<pantograph_common/kernel_type.h>``, as
+    ``numpy.get_include()`` for numpy's.
     """
     return os.path.join(os.path.dirname(os.path.abspath(__file__)), "include")

@@ -28,7 +28,7 @@ class Plant(Protocol):
 
 
 def clip_to(limit: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """An actuator that applies the newest command clipped to +/- ``limit`` [V]."""
+    """Return an actuator that applies the newest command clipped to +/- ``limit`` [V]."""
     return lambda command, applied: np.clip(command, -limit, limit)
 
 
@@ -91,7 +91,7 @@ def observer_controller_law(observer: Any, controller: Any,
                             reference: Callable[[int], tuple[Any, Any, Any]],
                             estimates: list
                             | None = None) -> Callable[[int, Any, np.ndarray], Any]:
-    """The law of the observer and controller nodes.
+    """Return the law of the observer and controller nodes.
 
     ``observer.update(y, applied)``, then ``controller.compute(r, r', r'', position, velocity)``
     with ``reference(k)`` = (r, r', r'') (a controller with ``uses_measurement`` gets the measured

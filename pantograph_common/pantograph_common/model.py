@@ -59,7 +59,10 @@ DELAY_TOLERANCE = 1e-9
 
 def check_real(name: str, value: Any, *, low: float | None = None, high: float | None = None,
                low_open: bool = False, high_open: bool = False) -> float:
-    """Return ``value`` as a float, or raise ValueError naming ``name`` (bools and strings refused)."""
+    """Return ``value`` as a float, or raise ValueError naming ``name``.
+
+    Bools and strings are refused.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     v = float(value)
@@ -74,7 +77,7 @@ def check_real(name: str, value: Any, *, low: float | None = None, high: float |
 
 # ------------------------------------------------------------------------------ discretisation
 def state_matrices(a, b) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of x' = A x + B u as float arrays (B as columns), or ValueError.
+    """Return (A, B) of x' = A x + B u as float arrays (B as columns), or ValueError.
 
     A square, B with as many rows, both finite.
     """
@@ -167,7 +170,9 @@ class DelayedDiscreteModel:
         return bool(np.any(self.gamma1 != 0.0))
 
     def delay_states(self, min_buffer: int = 0) -> DelayStateModel:
-        """The delay-free form z[k+1] = A z[k] + B u[k], z = [theta, omega, u[k-1], .., u[k-m]].
+        """Return the delay-free form z[k+1] = A z[k] + B u[k].
+
+        z = [theta, omega, u[k-1], .., u[k-m]].
 
         m = n + 1 with a fraction, n without; at least ``min_buffer`` (the MPC keeps u[k-1] for
         its input-rate weight even without delay).
@@ -259,7 +264,10 @@ class JointModel:
     @classmethod
     def from_datasheet(cls, datasheet: report.SRV02Datasheet | None = None,
                        **overrides: Any) -> "JointModel":
-        """Nominal model of report 4.1: K = A_m / B_tot, tau = J_eq / B_tot; no delay, no friction."""
+        """Nominal model of report 4.1: K = A_m / B_tot, tau = J_eq / B_tot.
+
+        No delay, no friction.
+        """
         ds = datasheet if datasheet is not None else report.SRV02Datasheet()
         kw: dict[str, Any] = dict(gain=ds.gain, time_constant=ds.time_constant, delay=0.0,
                                   dead_zone=0.0, coulomb_voltage=0.0)
@@ -268,17 +276,17 @@ class JointModel:
 
     def scaled(self, gain: float = 1.0, time_constant: float = 1.0,
                delay: float = 1.0) -> "JointModel":
-        """A copy with K, tau and d multiplied by factors (report 4.5.4 sweep)."""
+        """Return a copy with K, tau and d multiplied by factors (report 4.5.4 sweep)."""
         return replace(self, gain=self.gain * gain,
                        time_constant=self.time_constant * time_constant,
                        delay=self.delay * delay)
 
     def without_delay(self) -> "JointModel":
-        """The same joint with d = 0."""
+        """Return the same joint with d = 0."""
         return replace(self, delay=0.0)
 
     def without_friction(self) -> "JointModel":
-        """The same joint with dead zone and Coulomb friction switched off."""
+        """Return the same joint with dead zone and Coulomb friction switched off."""
         return replace(self, dead_zone=0.0, coulomb_voltage=0.0)
 
     @property
@@ -293,17 +301,20 @@ class JointModel:
         return -1.0 / self.time_constant
 
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
-        """(A, B) of x' = A x + B u, x = [theta, omega] (report 6), delay-free."""
+        """Return (A, B) of x' = A x + B u, x = [theta, omega] (report 6), delay-free."""
         tau = self.time_constant
         return np.array([[0.0, 1.0], [0.0, -1.0 / tau]]), np.array([[0.0], [self.gain / tau]])
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """A (2x2), B (2x1), C (1x2), D (1x1) of report section 6."""
+        """Return A (2x2), B (2x1), C (1x2), D (1x1) of report section 6."""
         a, b = self.continuous()
         return a, b, np.array([[1.0, 0.0]]), np.zeros((1, 1))
 
     def augmented_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(A_a, B_a) with x_a = [theta, omega, xi], xi' = r - y (report 6, integral action; r = 0)."""
+        """Return (A_a, B_a) with x_a = [theta, omega, xi], xi' = r - y.
+
+        Report 6, integral action; r = 0.
+        """
         a, b, c, _ = self.matrices()
         aa = np.zeros((3, 3))
         aa[:2, :2] = a
@@ -340,7 +351,7 @@ class JointModel:
         return self.pade_tf(pade_order) if with_delay and self.delay > 0 else self.tf()
 
     def state_space(self) -> ct.StateSpace:
-        """(A, B, C, D) with x = [theta, omega] (report 6), delay-free (python-control)."""
+        """Return (A, B, C, D) with x = [theta, omega] (report 6), delay-free (python-control)."""
         import control as ct
         return ct.ss(*self.matrices())
 
@@ -354,15 +365,19 @@ class JointModel:
 
     # ------------------------------------------------------------------ discrete time
     def delayed(self, ts: float, dead_time: float) -> DelayedDiscreteModel:
-        """Phi, Gamma0, Gamma1 at period ``ts`` [s] for a command that acts ``dead_time`` [s] late."""
+        """Return Phi, Gamma0, Gamma1 at period ``ts`` [s].
+
+        For a command that acts ``dead_time`` [s] late.
+        """
         a, b = self.continuous()
         return delayed_zoh(a, b, ts, dead_time)
 
     def discretize(self, ts: float, computation_delay: bool = True,
                    plant_delay: bool = True) -> DelayedDiscreteModel:
-        """:meth:`delayed` with the dead time ``ts`` (the stack's one tick of computation: the
-        command computed at tick k is applied at k+1) if ``computation_delay``, plus d if
-        ``plant_delay``.
+        """Return :meth:`delayed` with the dead time of the stack and the plant.
+
+        The dead time is ``ts`` (the stack's one tick of computation: the command computed at tick
+        k is applied at k+1) if ``computation_delay``, plus d if ``plant_delay``.
         """
         total = (float(ts) if computation_delay else 0.0) + (self.delay if plant_delay else 0.0)
         return self.delayed(ts, total)
@@ -370,7 +385,7 @@ class JointModel:
     def discrete_matrices(self, ts: float, computation_delay: bool = True,
                           plant_delay: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                              np.ndarray]:
-        """(A, B, C, D) of :meth:`discretize` with the delay as delay states (numpy only).
+        """Return (A, B, C, D) of :meth:`discretize` with the delay as delay states (numpy only).
 
         State [theta, omega, u[k-1], ..., u[k-m]], input u[k], output theta.
         """
@@ -401,7 +416,8 @@ class PlantModel:
         if isinstance(self.encoder_counts, bool) or not isinstance(self.encoder_counts,
                                                                    (int, np.integer)) \
                 or self.encoder_counts < 1:
-            raise ValueError(f"encoder_counts must be an integer >= 1, got {self.encoder_counts!r}")
+            raise ValueError("encoder_counts must be an integer >= 1, got "
+                             f"{self.encoder_counts!r}")
 
     @property
     def encoder_resolution(self) -> float:

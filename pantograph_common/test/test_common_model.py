@@ -1,4 +1,7 @@
-"""pantograph_common.model against independent references (SciPy's cont2discrete, python-control)."""
+"""pantograph_common.model against independent references.
+
+SciPy's cont2discrete, python-control.
+"""
 import math
 
 import control as ct

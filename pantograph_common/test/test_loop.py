@@ -1,4 +1,7 @@
-"""pantograph_common.loop: the stack's timing (DESIGN 3) on a plant that records what it is given."""
+"""pantograph_common.loop: the stack's timing (DESIGN 3).
+
+On a plant that records what it is given.
+"""
 import numpy as np
 import pytest
 

@@ -6,8 +6,8 @@
  * each call is ~40 scalar operations with branches (dead zone, stiction, saturation, anti-windup,
  * bumpless start, reference jumps) on 2-vectors; what costs is CPython's interpretation and the
  * argument conversion, not the arithmetic. CasADi's generated functions take and return dense
- * buffers through its own calling convention (another ~1 us of wrapping per call, and no
- * branches on state), Cython is not in requirements.lock; this file needs gcc and the Python and
+ * buffers through its own calling convention (more wrapping per call, and no branches on
+ * state), Cython is not in requirements.lock; this file needs gcc and the Python and
  * numpy headers only, and setuptools builds it from the package's setup.py (colcon's ament_python
  * build runs it).
  *
@@ -781,12 +781,5 @@ static PyMethodDef ControllerCore_methods[] = {
 static PyTypeObject ControllerCoreType = KERNEL_TYPE(ControllerCore, "pantograph_control._ccore.ControllerCore",
     "Per-tick kernel of a linear controller (see the C file's header).");
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_ccore", "Compiled per-tick kernels of the observers and linear controllers.", -1, NULL,
-};
-
-PyMODINIT_FUNC PyInit__ccore(void)
-{
-    PyTypeObject *const types[] = {&ObserverCoreType, &ControllerCoreType};
-    return kernel_module(&module, types, 2);
-}
+KERNEL_MODULE(_ccore, "Compiled per-tick kernels of the observers and linear controllers.",
+              &ObserverCoreType, &ControllerCoreType)

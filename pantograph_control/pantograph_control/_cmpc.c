@@ -259,12 +259,4 @@ static PyMethodDef MpcKernel_methods[] = {
 static PyTypeObject MpcKernelType = KERNEL_TYPE(MpcKernel, "pantograph_control._cmpc.MpcKernel",
     "Per-solve kernel of the MPC (see the C file's header).");
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_cmpc", "Compiled per-solve kernel of the MPC.", -1, NULL,
-};
-
-PyMODINIT_FUNC PyInit__cmpc(void)
-{
-    PyTypeObject *const types[] = {&MpcKernelType};
-    return kernel_module(&module, types, 1);
-}
+KERNEL_MODULE(_cmpc, "Compiled per-solve kernel of the MPC.", &MpcKernelType)

@@ -1,5 +1,6 @@
-"""The constructor arguments of a servo backend class that the driver declares as parameters
-``<backend>.<argument>`` (pure core, no ROS).
+"""The constructor arguments of a servo backend class (pure core, no ROS).
+
+The driver declares them as parameters ``<backend>.<argument>``.
 """
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 
 
 def backend_arguments(cls) -> tuple[dict[str, type], list[tuple[str, Any, bool]]]:
-    """(required, optional) arguments of the backend class ``cls``.
+    """Return the (required, optional) arguments of the backend class ``cls``.
 
     ``required``: ``cls.required_parameters`` (name -> float, int or str), which have no default.
     ``optional``: (name, default, tuple) in the constructor's order for every keyword argument

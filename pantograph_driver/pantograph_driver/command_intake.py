@@ -27,7 +27,10 @@ class CommandIntake:
         self.last_ns = -1
 
     def take(self, ns: int, voltage, last_tick_ns: int) -> None:
-        """The command stamped ``ns`` with ``voltage`` [V, V], the last tick stamped ``last_tick_ns``."""
+        """Take the command stamped ``ns`` with ``voltage`` [V, V].
+
+        The last tick was stamped ``last_tick_ns``.
+        """
         if self.timing_faults is None:
             accepted = self.safety.submit_command(voltage, ns * 1e-9)
         elif ns <= last_tick_ns and ns >= 0:

@@ -4,14 +4,12 @@ Pure Python, no ROS import. Units: V, s.
 
 A command needs exactly two finite numbers and a finite stamp; it is rejected -- and counted with
 its reason -- if it is NaN/inf, the wrong size or type, stale (stamp older than ``max_command_age``
-before the reference time), from the future (newer than the last tick -- a
-command answers a tick that happened -- or, with an explicit ``now``, newer than
-``max_command_age`` after it), older than the command already held, or if the
-layer is not ENABLED.
-The reference time is the ``now`` the caller passes, else the time of the last
-tick, i.e. the stamp of the newest ``joint_states`` the command can answer
-(DESIGN §4: ``cmd_voltage`` carries the stamp of the ``joint_states`` it answers).
-A rejected command changes nothing; the previously held command stays.
+before the reference time), from the future (newer than the last tick -- a command answers a tick
+that happened -- or, with an explicit ``now``, newer than ``max_command_age`` after it), older than
+the command already held, or if the layer is not ENABLED. The reference time is the ``now`` the
+caller passes, else the time of the last tick, i.e. the stamp of the newest ``joint_states`` the
+command can answer (DESIGN §4: ``cmd_voltage`` carries the stamp of the ``joint_states`` it
+answers). A rejected command changes nothing; the previously held command stays.
 """
 from __future__ import annotations
 

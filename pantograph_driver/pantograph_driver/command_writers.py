@@ -1,4 +1,4 @@
-"""One writer of ``cmd_voltage`` at a time (issue 18, item 4): the rule and its bookkeeping.
+"""One writer of ``cmd_voltage`` at a time: the rule and its bookkeeping.
 
 Two controllers (a second one started in another terminal or on another host, the open-loop
 node beside a controller) both answer every ``joint_states``: two loops fight over the motors.
@@ -24,9 +24,9 @@ one the user wants), so it refuses both:
 * **While in conflict** every command is refused and the motors get 0 V (the safety layer's
   ``inhibit``; not a latch, the state stays).
 * **Over** when no second answer (while in conflict: with the same voltages too) came for
-  ``timeout`` seconds (one writer left, or both silent): the
-  next valid command acts again. The controller that is left has seen 0 V applied for longer
-  than its stop detection and restarts from 0 V, so the resumption is bumpless.
+  ``timeout`` seconds (one writer left, or both silent): the next valid command acts again. The
+  controller that is left has seen 0 V applied for longer than its stop detection and restarts from
+  0 V, so the resumption is bumpless.
 
 What counts as a writer: any publisher of ``cmd_voltage`` -- a controller, the ``open_loop``
 node, a test's or a user's script. A command typed with ``ros2 topic pub`` carries a stamp that
@@ -61,8 +61,8 @@ class WriterGuard:
     """
 
     def __init__(self, timeout: float = 0.5, graph_interval: float = 0.05) -> None:
-        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) \
-                or timeout <= 0.0:
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
+                or not math.isfinite(timeout) or timeout <= 0.0:
             raise ValueError(f"WriterGuard.timeout must be a finite time > 0 s, got {timeout!r}")
         self.timeout = float(timeout)
         self.graph_interval = float(graph_interval)
@@ -82,7 +82,9 @@ class WriterGuard:
         self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
     def published(self, stamp_ns: int) -> None:
-        """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat).
+        """Note that the driver published the tick stamped ``stamp_ns``.
+
+        Once more, for a lockstep repeat.
 
         One writer answers each publication, so as many answers alike are no evidence.
         """
@@ -149,7 +151,8 @@ class WriterGuard:
                     self.conflicts += 1
                     tick = "" if stamp_ns is None else f" stamped {stamp_ns * 1e-9:.6f} s"
                     if self.last_evidence is not None and self.last_evidence[0] == stamp_ns:
-                        first, second = (", ".join(f"{v:.3f}" for v in a) for a in self.last_evidence[1:])
+                        first, second = (", ".join(f"{v:.3f}" for v in a)
+                                         for a in self.last_evidence[1:])
                         tick += f" answered ({first}) V and ({second}) V"
                     self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) "
                                    "answer the same "

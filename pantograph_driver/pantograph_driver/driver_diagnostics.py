@@ -22,8 +22,10 @@ STATE_LEVELS = {"ENABLED": 0, "DISABLED": 0, "ESTOPPED": 1, "FAULT": 2}
 
 
 def driver_summary(status: dict[str, Any], verdict, writer_guard) -> tuple[int, str]:
-    """(level, message) from the safety layer's ``status()``, the loop-health ``verdict`` and the
-    command ``writer_guard`` (a health warning or a writer conflict is at least WARN).
+    """Return (level, message) of the driver's diagnostics.
+
+    From the safety layer's ``status()``, the loop-health ``verdict`` and the command
+    ``writer_guard`` (a health warning or a writer conflict is at least WARN).
     """
     level = STATE_LEVELS[status["state"]]
     message = f"{status['state']}: {status['reason']}"
@@ -38,7 +40,7 @@ def driver_summary(status: dict[str, Any], verdict, writer_guard) -> tuple[int, 
 
 def health_checks(realtime: bool, ticks: int, missed: int, bad_commands: int, commands: int,
                   watchdog_trips: int, detail: str = "") -> list:
-    """The loop_health checks of the driver.
+    """Return the loop_health checks of the driver.
 
     Missed ticks (real time only), late or rejected commands, command watchdog trips (counts since
     the start).
@@ -57,7 +59,10 @@ class IoCallRate:
         self.value = float("nan")
 
     def values(self, backend_values: dict[str, Any], tick_count: int) -> dict[str, Any]:
-        """The backend's own figures as ``backend.*``, with the calls per tick where it counts them."""
+        """Return the backend's own figures as ``backend.*``.
+
+        With the calls per tick where it counts them.
+        """
         values = {f"backend.{k}": v for k, v in backend_values.items()}
         calls = values.get("backend.io_calls")
         if calls is not None:
@@ -70,12 +75,13 @@ class IoCallRate:
 
 
 def sign_check_values(check, refusal: str | None) -> dict[str, Any]:
-    """The sign check's verdict (``sign_check.*``), empty when none ran."""
+    """Return the sign check's verdict (``sign_check.*``), empty when none ran."""
     if check is None:
         return {}
     return {"sign_check": "agrees" if refusal is None else refusal,
             "sign_check.implied_voltage_signs": list(check.implied_voltage_signs),
-            "sign_check.gain_ratios": [None if j.gain_ratio is None else round(j.gain_ratio, 3) for j in check.joints]}
+            "sign_check.gain_ratios": [None if j.gain_ratio is None else round(j.gain_ratio, 3)
+                                       for j in check.joints]}
 
 
 __all__ = ["IoCallRate", "STATE_LEVELS", "driver_summary", "health_checks", "sign_check_values"]

@@ -17,7 +17,7 @@ Whether the loop holds its rate, and what /diagnostics show:
 :mod:`pantograph_driver.driver_diagnostics`.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
-``<backend>.<argument>`` (:mod:`pantograph_driver.backend_arguments`; for example
+``<backend>.<argument>`` (:mod:`pantograph_driver.backend_parameters`; for example
 ``sim.dead_zone``, ``quanser.amplifier_gain``); those the backend lists in
 ``required_parameters`` have no default.
 
@@ -41,7 +41,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -49,15 +48,19 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.loop_codec import CdrError, JointStateWriter, decode_voltage_command, encode_clock
+from pantograph_kinematics.loop_codec import CdrError, JointStateWriter
+from pantograph_kinematics.loop_codec import decode_voltage_command, encode_clock
 from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport
-from pantograph_kinematics.node_support import CONTROL_QOS, JOINT_NAMES, NAMESPACE, DEFAULT_QOS, STREAM_QOS, describe, run_node, scheduling_of
-from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
+from pantograph_kinematics.node_support import CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, NAMESPACE
+from pantograph_kinematics.node_support import STREAM_QOS, run_node, scheduling_of
+from pantograph_kinematics.parameter_schema import Schema, package_schema
+from pantograph_kinematics.parameter_schema import declare as declare_schema
 
-from .backend import BackendError, ServoBackend, _resolve, make_backend
-from .backend_arguments import backend_arguments
+from .backend import BackendError, ServoBackend
+from .backend_parameters import declare_backend
 from .command_intake import CommandIntake
 from .command_writers import WriterGuard
+from .driver_services import DriverServices
 from .driver_diagnostics import IoCallRate, driver_summary, health_checks, sign_check_values
 from .safety import SafetyConfig, SafetyLayer
 from .safety_config import SAFETY_PARAMETERS, workspace_guard
@@ -68,15 +71,16 @@ from .timing_faults import FIELDS as TIMING_FAULT_FIELDS, TimingFaults, driver_t
 
 
 def driver_node_schema(default_backend: str = "quanser") -> Schema:
-    """The driver's parameters (``parameters/driver_node.yaml``), ``backend`` defaulting to
-    ``default_backend`` (the simulator's: ``sim``).
+    """Return the driver's parameters (``parameters/driver_node.yaml``).
+
+    ``backend`` defaults to ``default_backend`` (the simulator's: ``sim``).
     """
     schema = package_schema(__package__, "driver_node")
     schema.specs["backend"] = dataclasses.replace(schema.specs["backend"], default=default_backend)
     return schema
 
 
-class ServoDriverNode(Node):
+class ServoDriverNode(DriverServices, Node):
     """Owns the servo loop; see the module docstring. ``backend`` defaults to the parameter."""
 
     def __init__(self, node_name: str = "driver", default_backend: str = "quanser",
@@ -86,7 +90,7 @@ class ServoDriverNode(Node):
         self._schema = driver_node_schema(default_backend)
         p = declare_schema(self, self._schema)
         self.period = 1.0 / p["rate"]
-        self.backend: ServoBackend = self._make_backend(p["backend"])
+        self.backend: ServoBackend = declare_backend(self, p["backend"], self.period)
         self.simulated = bool(getattr(self.backend, "simulated", False))
         self.mode = p["mode"]
         if self.mode == "lockstep" and not self.simulated:
@@ -128,7 +132,8 @@ class ServoDriverNode(Node):
 
         self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", STREAM_QOS) if self.mode == "lockstep" else None
+        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", STREAM_QOS)
+                          if self.mode == "lockstep" else None)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
         self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, CONTROL_QOS,
                                  raw=True)
@@ -155,53 +160,27 @@ class ServoDriverNode(Node):
             self.tick()  # tick 0: the first joint_states, which the controller answers
 
     # ---------------------------------------------------------------- parameters
-    def _make_backend(self, name: str) -> ServoBackend:
-        """Build the backend, its constructor's keyword arguments declared as parameters."""
-        cls = _resolve(name) if name in ("sim", "quanser") else None
-        if cls is None:
-            return make_backend(name)
-        required, optional = backend_arguments(cls)
-        kwargs: dict[str, Any] = {}
-        for arg_name, kind in required.items():
-            # no default: declared by type, unset unless the user sets it (the backend says what to
-            # do)
-            ptype = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
-                     str: Parameter.Type.STRING}[kind]
-            self.declare_parameter(f"{name}.{arg_name}", ptype,
-                                   describe(f"{name} backend: {arg_name} (required, no default)",
-                                            read_only=True))
-            try:
-                kwargs[arg_name] = self.get_parameter(f"{name}.{arg_name}").value
-            except ParameterUninitializedException:
-                kwargs[arg_name] = None
-        for arg_name, default, as_tuple in optional:
-            if arg_name == "period":
-                kwargs["period"] = self.period
-                continue
-            value = self.declare_parameter(f"{name}.{arg_name}", default,
-                                           describe(f"{name} backend: {arg_name}",
-                                                    read_only=True)).value
-            kwargs[arg_name] = tuple(value) if as_tuple else value
-        return make_backend(name, **kwargs)
-
     def _timing_faults(self) -> TimingFaults | None:
-        """The fault model of the ``timing_faults.*`` parameters, None when they inject nothing.
+        """Return the fault model of the ``timing_faults.*`` parameters.
 
-        ValueError (naming the field) when invalid, or set outside lockstep with a simulated
-        backend.
+        None when they inject nothing; ValueError (naming the field) when invalid, or set outside
+        lockstep with a simulated backend.
         """
-        values = {name: self.get_parameter(f"timing_faults.{name}").value for name in TIMING_FAULT_FIELDS}
+        values = {name: self.get_parameter(f"timing_faults.{name}").value
+                  for name in TIMING_FAULT_FIELDS}
         return driver_timing_faults(values, self.period, self.mode, self.simulated,
                                     self.backend.name)
 
     def _safety_config(self, overrides: dict[str, Any] | None = None) -> SafetyConfig:
         values = {name: self.get_parameter(name).value for name in SAFETY_PARAMETERS}
         values.update(overrides or {})
-        guard = workspace_guard(self.get_parameter("bar_length").value) if self.get_parameter("workspace_guard").value else None
+        guard = (workspace_guard(self.get_parameter("bar_length").value)
+                 if self.get_parameter("workspace_guard").value else None)
         return SafetyConfig.from_parameters(values, self.period, guard)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        problems = self._schema.check_all((p.name, p.value) for p in params
+                                          if p.name in self._schema)
         if problems:
             return SetParametersResult(successful=False, reason="; ".join(problems))
         overrides = {p.name: p.value for p in params if p.name in SAFETY_PARAMETERS}
@@ -230,7 +209,8 @@ class ServoDriverNode(Node):
         steps = self.clock.begin_tick(time.monotonic(), self.tick_count == 0)
         now, ns = self._now()
         positions = self.io.tick(now, steps, self.tick_count == 0,
-                                 self._submit_due_commands if self.timing_faults is not None else None)
+                                 (self._submit_due_commands
+                                  if self.timing_faults is not None else None))
         if positions is None:
             return
         self.velocity.update(positions)
@@ -244,7 +224,7 @@ class ServoDriverNode(Node):
         self._publish_joint_states(ns, positions)
 
     def _submit_due_commands(self) -> None:
-        """Timing faults: the commands their model delivers at this tick, to the safety layer."""
+        """Submit the commands the timing-fault model delivers at this tick to the safety layer."""
         for volts, stamp in self.timing_faults.due(self.tick_count):
             self.safety.submit_command(volts, stamp)
 
@@ -267,8 +247,10 @@ class ServoDriverNode(Node):
         return self.clock.periods
 
     def refresh(self) -> None:
-        """Read the encoders again and publish this tick's joint_states anew (same stamp, no
-        advance), e.g. after the simulated plant was reset; the safety layer sees the new pose.
+        """Read the encoders again and publish this tick's joint_states anew.
+
+        Same stamp, no advance, e.g. after the simulated plant was reset; the safety layer sees the
+        new pose.
         """
         now = self._last_stamp_ns * 1e-9 if self._last_stamp_ns >= 0 else self._now()[0]
         positions = self.io.refresh(now)
@@ -286,9 +268,10 @@ class ServoDriverNode(Node):
         self.writer_guard.published(ns)
 
     def _check_signs(self) -> None:
-        """The bench check of the signs and the gain, before the loop (module docstring)."""
-        config = SignCheckConfig(pulse_voltage=float(self.get_parameter("sign_check.pulse_voltage").value),
-                                 pulse_time=float(self.get_parameter("sign_check.pulse_time").value))
+        """Run the bench check of the signs and the gain, before the loop (module docstring)."""
+        config = SignCheckConfig(
+            pulse_voltage=float(self.get_parameter("sign_check.pulse_voltage").value),
+            pulse_time=float(self.get_parameter("sign_check.pulse_time").value))
         check = self.io.check_signs(config)
         self.sign_check = check
         self._sign_refusal = check.refusal()
@@ -313,7 +296,7 @@ class ServoDriverNode(Node):
         return self.io.errors
 
     def _on_command(self, msg: bytes | VoltageCommand) -> None:
-        """A cmd_voltage (CDR bytes from the raw subscription, or a message)."""
+        """Take a cmd_voltage (CDR bytes from the raw subscription, or a message)."""
         self.commands.received += 1
         try:
             ns, voltage = decode_voltage_command(msg)
@@ -331,12 +314,15 @@ class ServoDriverNode(Node):
             self.tick()
 
     def _cmd_voltage_writers(self) -> list[str]:
-        """The graph's publishers of cmd_voltage, by node name."""
+        """Return the graph's publishers of cmd_voltage, by node name."""
         infos = self.get_publishers_info_by_topic(self.resolve_topic_name("cmd_voltage"))
         return sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
 
     def _on_writer_event(self, event: tuple[str, str] | None) -> None:
-        """A conflict of writers starts (0 V, commands refused; WARN) or ends (INFO)."""
+        """Act on a conflict of writers that starts or ends.
+
+        Start: 0 V, commands refused; WARN. End: INFO.
+        """
         if event is None:
             return
         kind, reason = event
@@ -353,10 +339,12 @@ class ServoDriverNode(Node):
         return self.commands.last_ns
 
     def hold_lockstep(self, held: bool) -> None:
-        """Lockstep: while held, the command answering the last tick is taken (the safety layer
-        holds it) but no tick follows, and the watch neither repeats nor advances a tick: the loop
-        stops between two ticks, and what is in flight can be delivered before nodes are changed
-        (the main job between experiments). Released, the loop goes on at the next answer.
+        """Lockstep: hold the loop between two ticks, or release it.
+
+        While held, the command answering the last tick is taken (the safety layer holds it) but no
+        tick follows, and the watch neither repeats nor advances a tick: the loop stops between two
+        ticks, and what is in flight can be delivered before nodes are changed (the main job
+        between experiments). Released, the loop goes on at the next answer.
         """
         self.clock.hold(held, time.monotonic())
 
@@ -396,52 +384,9 @@ class ServoDriverNode(Node):
             self.get_logger().warning(f"{what.get(kind, f'{kind} latched, motors at 0 V')}: "
                                       f"{reason}")
 
-    # ---------------------------------------------------------------- services
-    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
-        if request.data and self._sign_refusal:
-            response.success = False
-            response.message = f"refused: {self._sign_refusal}"
-            return response
-        response.success = self.safety.enable(bool(request.data))
-        if response.success:
-            # the first enable call after a fault (the acknowledgement) re-arms the card watchdog
-            try:
-                self.io.rearm_if_needed()
-            except BackendError as exc:
-                if request.data:
-                    self.io.failed(exc)
-                    response.success = False
-                    response.message = f"refused: re-arming the card watchdog failed: {exc}"
-                else:  # acknowledged (DISABLED, 0 V); enable true will try again and refuse
-                    self.get_logger().error("acknowledged, but re-arming the card watchdog "
-                                            f"failed: {exc}")
-                    response.message = f"safety state DISABLED; re-arming the card watchdog failed: {exc}"
-                return response
-        response.message = (f"safety state {self.safety.state.name}" if response.success
-                            else f"refused: {self.safety.last_refusal}")
-        return response
-
-    def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.safety.estop("e-stop requested on driver/estop")
-        self.io.zero_volts()
-        response.success = True
-        response.message = "ESTOPPED: 0 V; acknowledge with driver/enable false, then enable true"
-        return response
-
-    def _on_zero_encoders(self, request: Trigger.Request,
-                          response: Trigger.Response) -> Trigger.Response:
-        refusal = self.io.zero_encoders()
-        if refusal is not None:
-            response.success, response.message = False, refusal
-            return response
-        self.velocity.forget_pose()
-        response.success = True
-        response.message = "encoders zeroed: the current pose reads (0, 0) rad"
-        return response
-
     # ---------------------------------------------------------------- diagnostics
     def judge_health(self, now: float | None = None):
-        """The loop's health over the last second (pantograph_kinematics.loop_health.Verdict).
+        """Judge the loop's health over the last second (a ``loop_health.Verdict``).
 
         Called by publish_diagnostics, which logs it.
         """
@@ -493,14 +438,19 @@ class ServoDriverNode(Node):
         self.diagnostics_pub.publish(array)
 
     def backend_statistics(self) -> dict[str, Any]:
-        """The backend's own figures as ``backend.*`` (the card: time of each per-tick call), the
-        card calls per tick since the last report, and the sign check's verdict.
+        """Return the backend's own figures as ``backend.*``.
+
+        The card: time of each per-tick call; the card calls per tick since the last report, and
+        the sign check's verdict.
         """
         return {**self._io_rate.values(self.backend.diagnostics(), self.tick_count),
                 **sign_check_values(self.sign_check, self._sign_refusal)}
 
     def fault_statistics(self) -> dict[str, Any]:
-        """The injected timing faults (``timing_faults.*`` counters), empty when none are set."""
+        """Return the injected timing faults (``timing_faults.*`` counters).
+
+        Empty when none are set.
+        """
         if self.timing_faults is None:
             return {}
         return {f"timing_faults.{k}": v for k, v in self.timing_faults.counters().items()}
@@ -510,7 +460,10 @@ class ServoDriverNode(Node):
         return {}
 
     def on_shutdown(self) -> None:
-        """Motors to 0 V and release the backend (run_node calls this before destroying the node)."""
+        """Bring the motors to 0 V and release the backend.
+
+        run_node calls this before destroying the node.
+        """
         if self._closed:
             return
         self._closed = True

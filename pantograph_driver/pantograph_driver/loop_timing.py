@@ -67,7 +67,7 @@ class LockstepPacer:
         self.held = False
 
     def ticked(self) -> None:
-        """A tick ran: no repeat of it yet."""
+        """Note that a tick ran: no repeat of it yet."""
         self.repeats = 0
 
     def watch(self, idle: float) -> str | None:
@@ -101,7 +101,10 @@ class TickClock:
         self.time_lost = 0.0  # [s] beyond max_catch_up_periods, never simulated
 
     def begin_tick(self, wall: float, first: bool) -> int:
-        """A tick starts at steady time ``wall`` [s]: the plant periods it advances (>= 1)."""
+        """Start a tick at steady time ``wall`` [s].
+
+        Return the plant periods it advances (>= 1).
+        """
         steps = 1
         if not first:
             self.periods.append(wall - self.last_tick)
@@ -116,7 +119,10 @@ class TickClock:
         return steps
 
     def hold(self, held: bool, wall: float) -> None:
-        """Lockstep: hold the loop between two ticks (or release it) at steady time ``wall`` [s]."""
+        """Lockstep: hold the loop between two ticks (or release it).
+
+        At steady time ``wall`` [s].
+        """
         self.pacer.held = bool(held)
         self.last_tick = wall
 
@@ -148,7 +154,10 @@ class VelocityFilter:
         self.value = [0.0, 0.0]
 
     def forget_pose(self) -> None:
-        """The next angles start a new difference (the encoders were zeroed or the plant reset)."""
+        """Let the next angles start a new difference.
+
+        The encoders were zeroed or the plant reset.
+        """
         self.last = None
 
     def reset(self) -> None:

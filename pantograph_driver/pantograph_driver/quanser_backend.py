@@ -115,7 +115,8 @@ class QuanserBackend(ServoBackend):
         if not isinstance(board_identifier, str) or not board_identifier:
             raise ValueError("board_identifier must be a non-empty string, got "
                              f"{board_identifier!r}")
-        if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, (int, np.integer)) or counts_per_rev <= 0:
+        if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, (int, np.integer)) \
+                or counts_per_rev <= 0:
             raise ValueError(f"counts_per_rev must be a positive integer, got {counts_per_rev!r}")
         self.board_type = board_type
         self.board_identifier = board_identifier
@@ -322,7 +323,8 @@ class QuanserBackend(ServoBackend):
         card = self._card
         self._call("HIL.watchdog_set_analog_expiration_state",
                    f"channels {list(self.analog_channels)}, 0 V",
-                   lambda: card.watchdog_set_analog_expiration_state(self._ao_ch, 2, self._zeros_f64))
+                   lambda: card.watchdog_set_analog_expiration_state(self._ao_ch, 2,
+                                                                     self._zeros_f64))
         self._call("HIL.watchdog_start", f"timeout {timeout_s} s",
                    lambda: card.watchdog_start(timeout_s))
         self._watchdog_running = True
@@ -481,7 +483,7 @@ class QuanserBackend(ServoBackend):
             )
 
     def diagnostics(self) -> Dict[str, Any]:
-        """The card's per-tick I/O cost.
+        """Return the card's per-tick I/O cost.
 
         Per call, median / p99 / max in us over the last calls, and the total number of card calls
         (the driver divides by its ticks).

@@ -1,6 +1,8 @@
-"""What the Quanser backend (:mod:`pantograph_driver.quanser_backend`) needs of Quanser's Python
-HIL API: its constants, its error text, the opening of a card, the checks of the channel and
-sign arguments, and the timing of the per-tick card calls. Units: V, s.
+"""What the Quanser backend needs of Quanser's Python HIL API.
+
+Its constants, its error text, the opening of a card, the checks of the channel and sign arguments,
+and the timing of the per-tick card calls, for :mod:`pantograph_driver.quanser_backend`.
+Units: V, s.
 
 The vendor module ``quanser.hardware`` ships with the Quanser SDK and is not on
 PyPI (the Q2-USB is supported by the SDK for Windows and by QUARC; the SDK for
@@ -131,7 +133,8 @@ def _check_signs(name: str, signs: Sequence[float]) -> np.ndarray:
 
 
 def _check_positive(name: str, value: float, upper: Optional[float] = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     if upper is not None and value > upper:
         raise ValueError(f"{name} must be <= {upper}, got {value!r}")
@@ -140,7 +143,10 @@ def _check_positive(name: str, value: float, upper: Optional[float] = None) -> f
 
 
 def _numeric(volts: Any) -> bool:
-    """True if ``volts`` can be read as a float array without raising (strings, None cannot)."""
+    """Tell whether ``volts`` can be read as a float array without raising.
+
+    Strings and None cannot.
+    """
     try:
         np.asarray(volts, dtype=np.float64)
     except (TypeError, ValueError):
@@ -171,7 +177,7 @@ def import_hil() -> Tuple[type, type, int]:
 
 
 def open_card(hil: type, hil_error: type, board_type: str, board_identifier: str) -> Any:
-    """The card ``board_type`` ``board_identifier`` opened; BackendError if it cannot be."""
+    """Open the card ``board_type`` ``board_identifier``; BackendError if it cannot be."""
     card = hil()
     try:
         card.open(board_type, board_identifier)
@@ -189,8 +195,9 @@ def open_card(hil: type, hil_error: type, board_type: str, board_identifier: str
 
 
 class CallTimes:
-    """Durations [s] of the per-tick card calls, by call (the last :data:`_IO_WINDOW` of each),
-    and the number of calls.
+    """Durations [s] of the per-tick card calls, by call.
+
+    The last :data:`_IO_WINDOW` of each, and the number of calls.
     """
 
     def __init__(self) -> None:

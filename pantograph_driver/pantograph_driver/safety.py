@@ -11,13 +11,12 @@ for the Quanser card alike:
   needs two finite numbers and a finite stamp, neither stale nor from the future nor older than
   the command held, and an ENABLED layer; a rejected one is counted with its reason and changes
   nothing.
-* **Command watchdog**: the newest valid command is held (zero-order hold) for
-  at most ``watchdog_periods - 1`` ticks without a new one; at the
-  ``watchdog_periods``-th tick without a new command the output is 0 V and
-  ``watchdog_trips`` counts one trip, and the held command is forgotten (so a
-  step back of ROS time cannot leave it blocking newer commands as "out of
-  order"). Not latching: the next valid command resumes control (it is fresh by construction, since
-  stale ones are rejected).
+* **Command watchdog**: the newest valid command is held (zero-order hold) for at most
+  ``watchdog_periods - 1`` ticks without a new one; at the ``watchdog_periods``-th tick without a
+  new command the output is 0 V and ``watchdog_trips`` counts one trip, and the held command is
+  forgotten (so a step back of ROS time cannot leave it blocking newer commands as "out of order").
+  Not latching: the next valid command resumes control (it is fresh by construction, since stale
+  ones are rejected).
 * **Clamp** to +/-``voltage_limit`` (<= 10 V, the motors' range, report §4.3),
   counted in ``clamped``.
 * **Slew limit**: the output moves by at most ``slew_rate * dt`` per tick from the
@@ -74,13 +73,7 @@ from .safety_config import (HARD_VOLTAGE_LIMIT, SafetyConfig, SafetyState, Works
                             _pose_pair,
                             pose_violations)
 
-__all__ = [
-    "HARD_VOLTAGE_LIMIT",
-    "SafetyState",
-    "SafetyConfig",
-    "SafetyLayer",
-    "WorkspaceGuard",
-]
+__all__ = ["HARD_VOLTAGE_LIMIT", "SafetyState", "SafetyConfig", "SafetyLayer", "WorkspaceGuard"]
 
 _COUNTERS = (
     "accepted", "rejected_nonfinite", "rejected_wrong_size", "rejected_invalid", "rejected_stale",
@@ -200,7 +193,8 @@ class SafetyLayer:
                                              inhibited=self._inhibited,
                                              last_now=self._last_now,
                                              max_age=self._cfg.max_command_age,
-                                             held_stamp=self._cmd_stamp if self._have_cmd else None)
+                                             held_stamp=(self._cmd_stamp if self._have_cmd
+                                                         else None))
             except CommandRejected as rej:
                 counter, message = rej.args
                 setattr(self, counter, getattr(self, counter) + 1)
@@ -224,7 +218,10 @@ class SafetyLayer:
         return out
 
     def _emit(self) -> None:
-        """Hand the queued events to ``on_event`` (outside the lock: the listener may call back)."""
+        """Hand the queued events to ``on_event``.
+
+        Outside the lock: the listener may call back.
+        """
         with self._lock:
             events, self._events = self._events, []
         if self.on_event is not None:

@@ -35,7 +35,8 @@ def _pose_pair(caller: str, positions: Any) -> Tuple[float, float]:
             raise ValueError
         return float(positions[0]), float(positions[1])
     except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{caller}: positions must be 2 joint angles in rad, got {positions!r}") from None
+        raise ValueError(f"{caller}: positions must be 2 joint angles in rad, "
+                         f"got {positions!r}") from None
 
 
 class SafetyState(enum.Enum):
@@ -110,8 +111,8 @@ class SafetyConfig:
                 f"SafetyConfig.voltage_limit must be in (0, {HARD_VOLTAGE_LIMIT}] V, got "
                 f"{self.voltage_limit!r}"
             )
-        if isinstance(self.slew_rate, bool) or not isinstance(self.slew_rate,
-                                                              (int, float, np.integer, np.floating)):
+        if isinstance(self.slew_rate, bool) or not isinstance(
+                self.slew_rate, (int, float, np.integer, np.floating)):
             raise ValueError("SafetyConfig.slew_rate must be a number in V/s, got "
                              f"{self.slew_rate!r}")
         slew = float(self.slew_rate)
@@ -156,9 +157,10 @@ class SafetyConfig:
     @classmethod
     def from_parameters(cls, values: dict[str, Any], period: float,
                         guard: Optional[WorkspaceGuard] = None) -> "SafetyConfig":
-        """From the driver's parameters by name (``voltage_limit``, ``slew_rate``,
-        ``watchdog_periods``, ``max_command_age``, ``joint_min``, ``joint_max``), its ``period``
-        [s] and the workspace ``guard``.
+        """Build the configuration from the driver's parameters by name.
+
+        ``voltage_limit``, ``slew_rate``, ``watchdog_periods``, ``max_command_age``, ``joint_min``,
+        ``joint_max``; its ``period`` [s] and the workspace ``guard``.
         """
         return cls(voltage_limit=float(values["voltage_limit"]),
                    slew_rate=float(values["slew_rate"]),
@@ -175,8 +177,9 @@ class SafetyConfig:
 
 
 def workspace_guard(bar_length: float) -> WorkspaceGuard:
-    """The safe-workspace check of pantograph_kinematics for the linkage of bars ``bar_length``
-    [m] as a safety-layer guard (angles -> reasons).
+    """Return the safe-workspace check of pantograph_kinematics as a guard.
+
+    For the linkage of bars ``bar_length`` [m], as a safety-layer guard (angles -> reasons).
     """
     from pantograph_kinematics.kinematics import Linkage
     from pantograph_kinematics.workspace import Workspace
@@ -191,9 +194,10 @@ def workspace_guard(bar_length: float) -> WorkspaceGuard:
 
 def pose_violations(cfg: SafetyConfig, p0: float,
                     p1: float) -> Tuple[Tuple[str, ...], Optional[Exception]]:
-    """The constraints the pose (p0, p1) [rad] violates (joint limits, then the workspace guard's
-    messages), and the exception the guard raised (None if it did not: then its message is a
-    violation too).
+    """Return the constraints the pose (p0, p1) [rad] violates.
+
+    Joint limits, then the workspace guard's messages; and the exception the guard raised (None if
+    it did not: then its message is a violation too).
     """
     jmin = cfg.joint_min
     jmax = cfg.joint_max

@@ -45,7 +45,7 @@ class ServoIO:
         self.errors = 0
 
     def failed(self, exc: BackendError) -> None:
-        """A backend error: FAULT latched, 0 V written where the backend still takes it."""
+        """Handle a backend error: FAULT latched, 0 V written where the backend still takes it."""
         self.errors += 1
         self.rearm_card_watchdog = True
         self.safety.fault(f"backend error: {exc}")
@@ -162,7 +162,7 @@ class ServoIO:
             self.rearm_card_watchdog = False
 
     def check_signs(self, config: SignCheckConfig) -> SignCheck:
-        """The bench check of the signs and the gain before the loop (:mod:`.sign_check`).
+        """Run the bench check of the signs and the gain before the loop (:mod:`.sign_check`).
 
         A simulated plant is advanced in whole periods instead of waiting.
         """

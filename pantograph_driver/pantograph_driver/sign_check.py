@@ -58,7 +58,8 @@ class SignCheckConfig:
                      "min_excursion",
                      "nominal_gain"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"sign check: {name} must be a finite number > 0, got {value!r}")
         if not (isinstance(self.dead_zone, (int, float)) and math.isfinite(self.dead_zone)
                 and self.dead_zone >= 0):
@@ -120,7 +121,8 @@ class SignCheck:
         for j in self.joints:
             r = j.gain_ratio
             if r is not None and (r >= GAIN_WARN_RATIO or r <= 1.0 / GAIN_WARN_RATIO):
-                implied = f"about {self.amplifier_gain * r:.2g} V/V" if self.amplifier_gain else f"{r:.2g} x the configured"
+                implied = (f"about {self.amplifier_gain * r:.2g} V/V" if self.amplifier_gain
+                           else f"{r:.2g} x the configured")
                 out.append(f"{j.joint}: speed {abs(j.speed):.3g} rad/s under {j.volts:g} V "
                            "implies an amplifier gain "
                            f"{r:.2g} x amplifier_gain {self.amplifier_gain} ({implied}; nominal K "
@@ -148,13 +150,16 @@ class SignCheck:
         return "sign check disagrees with the parameters: " + "; ".join(parts)
 
     def report(self) -> str:
-        gain = "n/a (simulated plant)" if self.amplifier_gain is None else f"{self.amplifier_gain:g} V/V"
+        gain = ("n/a (simulated plant)" if self.amplifier_gain is None
+                else f"{self.amplifier_gain:g} V/V")
         lines = [f"sign check: {self.config.pulse_voltage:g} V pulses of at most "
                  f"{self.config.pulse_time:g} s, "
                  f"amplifier_gain {gain}"]
         for j in self.joints:
-            implied = "did not move" if j.implied_voltage_sign is None else f"implies voltage sign {j.implied_voltage_sign:+.0f}"
-            ratio = "" if j.gain_ratio is None else f", speed {j.speed:+.3g} rad/s: gain {j.gain_ratio:.2f} x configured"
+            implied = ("did not move" if j.implied_voltage_sign is None
+                       else f"implies voltage sign {j.implied_voltage_sign:+.0f}")
+            ratio = ("" if j.gain_ratio is None
+                     else f", speed {j.speed:+.3g} rad/s: gain {j.gain_ratio:.2f} x configured")
             lines.append(f"  {j.joint}: moved {j.moved:+.4f} rad in {j.duration:.3f} s{ratio}; "
                          f"{implied} "
                          f"(configured {j.configured_voltage_sign:+.0f}): "

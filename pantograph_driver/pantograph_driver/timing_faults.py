@@ -135,7 +135,8 @@ class TimingFaults:
         self._arrivals = 0
         self._last_answered = -1
         self._origin = 0  # the tick the fault sequence counts from (restart)
-        self.commands = self.lost = self.jittered = self.stalled = self.delayed = self.delivered = 0
+        self.commands = self.lost = self.jittered = 0
+        self.stalled = self.delayed = self.delivered = 0
 
     def restart(self, origin: int) -> None:
         """Start the fault sequence again at tick ``origin`` (a reset plant).
@@ -164,7 +165,7 @@ class TimingFaults:
         return self._stall_first <= k - self._origin < self._stall_end
 
     def fate(self, k: int) -> int | None:
-        """The tick from which the command answering tick k is applied, or None if it is lost."""
+        """Return the tick from which the command answering tick k is applied (None: lost)."""
         if k < 0:
             raise ValueError(f"tick must be >= 0, got {k}")
         c = self.config
@@ -204,7 +205,10 @@ class TimingFaults:
         return at
 
     def due(self, m: int) -> list[Any]:
-        """Payloads to apply before tick m (also any left over from earlier ticks), oldest first."""
+        """Return the payloads to apply before tick m, oldest first.
+
+        Also any left over from earlier ticks.
+        """
         ready = [key for key in self._queue if key <= m]
         if not ready:
             return []
@@ -227,9 +231,11 @@ class TimingFaults:
 
 def driver_timing_faults(values: dict[str, Any], period: float, mode: str, simulated: bool,
                          backend: str) -> TimingFaults | None:
-    """The fault model of the driver's ``timing_faults.*`` parameters (``values`` by field; whole
-    numbers of the real fields taken as floats), None when they inject nothing; ValueError (naming
-    the field) when invalid, or set outside ``mode`` lockstep with a ``simulated`` backend.
+    """Return the fault model of the driver's ``timing_faults.*`` parameters.
+
+    ``values`` by field; whole numbers of the real fields taken as floats. None when they inject
+    nothing; ValueError (naming the field) when invalid, or set outside ``mode`` lockstep with a
+    ``simulated`` backend.
     """
     values = dict(values)
     for name in ("loss", "jitter", "stall_start"):

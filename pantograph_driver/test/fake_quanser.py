@@ -181,7 +181,7 @@ class FakeBoard:
         self.unplugged = True
 
     def expire_watchdog(self) -> None:
-        """What the card does when the watchdog times out."""
+        """Set what the card does when the watchdog times out."""
         if not self.watchdog_running:
             raise AssertionError("fake: watchdog not running")
         self.watchdog_expired = True
@@ -189,7 +189,7 @@ class FakeBoard:
             self.analog[ch] = value
 
     def crashed_process_left_expired_watchdog(self) -> None:
-        """The state a card is in after a process died with its watchdog armed.
+        """Put the card in the state it is in after a process died with its watchdog armed.
 
         Expired, outputs at the expiration state (0 V), the handle gone.
         """
@@ -201,9 +201,11 @@ class FakeBoard:
     def attach_motors(self, speed_per_dac_volt: Sequence[float],
                       dead_zone_dac: Sequence[float] = (0.0, 0.0),
                       counts_per_rev: int = 4096) -> None:
-        """Encoder j moves at ``speed_per_dac_volt[j]`` rad/s per DAC volt on analog channel j
-        beyond ``dead_zone_dac[j]`` (the sign says which way: Quanser's SRV02 example implies
-        negative, a positive voltage decreasing the count). Advanced by :meth:`advance`.
+        """Make encoder j move with the DAC voltage on analog channel j.
+
+        At ``speed_per_dac_volt[j]`` rad/s per DAC volt beyond ``dead_zone_dac[j]`` (the sign says
+        which way: Quanser's SRV02 example implies negative, a positive voltage decreasing the
+        count). Advanced by :meth:`advance`.
         """
         self._motors = {"k": [float(v) for v in speed_per_dac_volt],
                         "dz": [float(v) for v in dead_zone_dac],
@@ -273,7 +275,7 @@ def _none_pair(name: str, channels: Any, num: Any, buffer: Any) -> None:
 
 
 def make_hil_class(board: FakeBoard) -> type:
-    """A ``HIL`` class bound to ``board``."""
+    """Return a ``HIL`` class bound to ``board``."""
 
     class HIL:
         INFINITE = -1
@@ -290,7 +292,8 @@ def make_hil_class(board: FakeBoard) -> type:
 
         def open(self, card_type: str, card_identifier: str) -> None:
             board._enter("open", card_type=card_type, card_identifier=card_identifier)
-            if not board.present or card_type != board.card_type or card_identifier != board.card_identifier:
+            if not board.present or card_type != board.card_type \
+                    or card_identifier != board.card_identifier:
                 raise HILError(ERR_CARD_NOT_FOUND)
             self._card = object()
             board.is_open = True
@@ -309,27 +312,29 @@ def make_hil_class(board: FakeBoard) -> type:
         def is_valid(self) -> bool:
             return self._card is not None
 
-        def read_encoder(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, _ = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32",
-                                         len(board.counts))
-            board._enter("read_encoder", channels=ch)
+        def _take(self, call: str, what: str, channels: Any, num_channels: Any, values: Any,
+                  dtype: str, size: int, record: bool = True) -> tuple:
+            """Check and record the channel arguments of ``call``; the card must be open."""
+            ch, buf = _channels_and_buffer(what, channels, num_channels, values, dtype, size)
+            board._enter(call, channels=ch, **({what: buf} if record else {}))
             self._need_card()
+            return ch, buf
+
+        def read_encoder(self, channels: Any, num_channels: int, buffer: Any) -> None:
+            ch, _ = self._take("read_encoder", "buffer", channels, num_channels, buffer, "int32",
+                               len(board.counts), record=False)
             for i, c in enumerate(ch):
                 buffer[i] = board.counts[c]
 
         def set_encoder_counts(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "int32",
-                                           len(board.counts))
-            board._enter("set_encoder_counts", channels=ch, buffer=buf)
-            self._need_card()
+            ch, buf = self._take("set_encoder_counts", "buffer", channels, num_channels, buffer,
+                                 "int32", len(board.counts))
             board._set_counts(ch, buf)
 
         def set_encoder_quadrature_mode(self, channels: Any, num_channels: int,
                                         modes: Any) -> None:
-            ch, buf = _channels_and_buffer("modes", channels, num_channels, modes, "int32",
-                                           len(board.counts))
-            board._enter("set_encoder_quadrature_mode", channels=ch, modes=buf)
-            self._need_card()
+            ch, buf = self._take("set_encoder_quadrature_mode", "modes", channels, num_channels,
+                                 modes, "int32", len(board.counts))
             for c, mode in zip(ch, buf):
                 if mode not in (0, 1, 2, 4):
                     raise HILError(ERR_INVALID_ARGUMENT)
@@ -340,16 +345,14 @@ def make_hil_class(board: FakeBoard) -> type:
                 raise HILError(FAKE_ONLY_WRITE_AFTER_EXPIRY)
             for value in buf:
                 if not math.isfinite(value) or abs(value) > 10.0:
-                    raise HILError(ERR_OUT_OF_RANGE,
-                                   f"{MESSAGES[ERR_OUT_OF_RANGE]} (fake HIL: analog value {value})")
+                    raise HILError(ERR_OUT_OF_RANGE, f"{MESSAGES[ERR_OUT_OF_RANGE]} "
+                                   f"(fake HIL: analog value {value})")
             for c, value in zip(ch, buf):
                 board.analog[c] = value
 
         def write_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
-            ch, buf = _channels_and_buffer("buffer", channels, num_channels, buffer, "float64",
-                                           len(board.analog))
-            board._enter("write_analog", channels=ch, buffer=buf)
-            self._need_card()
+            ch, buf = self._take("write_analog", "buffer", channels, num_channels, buffer,
+                                 "float64", len(board.analog))
             self._write(ch, buf)
 
         def read_write(self,
@@ -371,18 +374,12 @@ def make_hil_class(board: FakeBoard) -> type:
             The fake supports encoder inputs and analog outputs; the read comes first, then the
             write (the SDK: "The write operation occurs immediately following the read operation").
             """
-            _none_pair("analog input", analog_input_channels, num_analog_input_channels,
-                       analog_input_buffer)
-            _none_pair("digital input", digital_input_channels, num_digital_input_channels,
-                       digital_input_buffer)
-            _none_pair("other input", other_input_channels, num_other_input_channels,
-                       other_input_buffer)
-            _none_pair("PWM output", pwm_output_channels, num_pwm_output_channels,
-                       pwm_output_buffer)
-            _none_pair("digital output", digital_output_channels, num_digital_output_channels,
-                       digital_output_buffer)
-            _none_pair("other output", other_output_channels, num_other_output_channels,
-                       other_output_buffer)
+            given = locals()
+            for kind in ("analog input", "digital input", "other input", "PWM output",
+                         "digital output", "other output"):
+                name = kind.lower().replace(" ", "_")
+                _none_pair(kind, given[f"{name}_channels"], given[f"num_{name}_channels"],
+                           given[f"{name}_buffer"])
             enc, _ = _channels_and_buffer("encoder_input_buffer", encoder_input_channels,
                                           num_encoder_input_channels,
                                           encoder_input_buffer, "int32", len(board.counts))
@@ -397,10 +394,8 @@ def make_hil_class(board: FakeBoard) -> type:
 
         def watchdog_set_analog_expiration_state(self, channels: Any, num_channels: int,
                                                  voltages: Any) -> None:
-            ch, buf = _channels_and_buffer("voltages", channels, num_channels, voltages, "float64",
-                                           len(board.analog))
-            board._enter("watchdog_set_analog_expiration_state", channels=ch, voltages=buf)
-            self._need_card()
+            ch, buf = self._take("watchdog_set_analog_expiration_state", "voltages", channels,
+                                 num_channels, voltages, "float64", len(board.analog))
             board.expiration_state.update(zip(ch, buf))
 
         def watchdog_start(self, timeout: float) -> None:

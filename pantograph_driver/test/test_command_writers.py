@@ -19,7 +19,10 @@ def two_writers():
 
 
 def confirm(g: WriterGuard, now: float, writers, first_tick: int = 0):
-    """Evidence on CONFIRM_TICKS ticks (1 ms apart) at steady time ``now``: the last update's result."""
+    """Give evidence on CONFIRM_TICKS ticks (1 ms apart) at steady time ``now``.
+
+    Return the last update's result.
+    """
     result = None
     for k in range(CONFIRM_TICKS):
         result = g.update(now, True, writers, (first_tick + k) * MS)
@@ -141,8 +144,10 @@ def test_the_graph_is_asked_at_most_every_graph_interval():
 
 
 def test_a_restarted_writer_answering_the_killed_ones_last_tick_is_no_conflict():
-    """The controller restarted after a kill answers the tick its killed predecessor answered
-    last (a lockstep repeat), while the killed one's endpoint still lingers in the graph.
+    """A controller restarted after a kill answers its predecessor's last tick.
+
+    The killed one answered it last (a lockstep repeat), while the killed one's endpoint still
+    lingers in the graph.
     """
     g = WriterGuard(graph_interval=0.0)
     for k in range(10):  # the killed controller's last answers

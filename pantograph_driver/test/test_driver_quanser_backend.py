@@ -27,7 +27,7 @@ def board(monkeypatch):
 
 
 def make(**kwargs) -> QuanserBackend:
-    """A backend with gain 3 and both signs +1 unless given (the gain has no default)."""
+    """Return a backend with gain 3 and both signs +1 unless given (the gain has no default)."""
     kwargs.setdefault("amplifier_gain", 3.0)
     kwargs.setdefault("voltage_signs", (1, 1))
     return QuanserBackend(**kwargs)
@@ -121,7 +121,8 @@ def test_open_fails_on_a_clear_error_other_than_nothing_expired(board):
     be = make()
     with pytest.raises(BackendError) as info:
         be.open()
-    assert "HIL.watchdog_clear" in str(info.value) and info.value.error_code == fake_quanser.ERR_INVALID_CARD_HANDLE
+    assert "HIL.watchdog_clear" in str(info.value)
+    assert info.value.error_code == fake_quanser.ERR_INVALID_CARD_HANDLE
     assert not be.is_open and not board.is_open
 
 
@@ -215,7 +216,8 @@ def test_open_failure_card_absent(board):
     assert "HIL.open('q2_usb', '0')" in msg
     assert fake_quanser.MESSAGES[fake_quanser.ERR_CARD_NOT_FOUND] in msg
     assert str(fake_quanser.ERR_CARD_NOT_FOUND) in msg
-    assert info.value.call == "HIL.open" and info.value.error_code == fake_quanser.ERR_CARD_NOT_FOUND
+    assert info.value.call == "HIL.open"
+    assert info.value.error_code == fake_quanser.ERR_CARD_NOT_FOUND
     assert not be.is_open
 
 
@@ -410,9 +412,11 @@ def test_constructor_validation(kwargs, word):
 
 # --------------------------------------------------------------------------- the fake itself
 def test_fake_watchdog_semantics_follow_the_sdk_documentation(board):
-    """What the backend relies on, as documented (hil.py watchdog_* docstrings, QUARC's generated
-    start-up code): clear fails when nothing expired; an expiry refuses writes until cleared;
-    stop does not clear it; it survives close/open.
+    """What the backend relies on, as documented.
+
+    hil.py watchdog_* docstrings, QUARC's generated start-up code: clear fails when nothing
+    expired; an expiry refuses writes until cleared; stop does not clear it; it survives
+    close/open.
     """
     hw = sys.modules["quanser.hardware"]
     ch = np.array([0, 1], dtype=np.uint32)
@@ -477,7 +481,8 @@ def test_exchange_failure_translated_and_zeroed(board, opened):
     board.fail("read_write", code=fake_quanser.ERR_DEVICE_REMOVED)
     with pytest.raises(BackendError) as info:
         opened.exchange(np.array([6.0, 6.0]))
-    assert "HIL.read_write" in str(info.value) and info.value.error_code == fake_quanser.ERR_DEVICE_REMOVED
+    assert "HIL.read_write" in str(info.value)
+    assert info.value.error_code == fake_quanser.ERR_DEVICE_REMOVED
     assert board.analog == [0.0, 0.0]
 
 
@@ -521,8 +526,10 @@ def check(board, be, **config):
 
 
 def stock_check(board, true_gain: float = 1.0, **backend):
-    """Run the sign check on stock motors (:func:`stock_motors`) through a backend opened with
-    ``backend`` (amplifier gain 1 unless given); return the backend and the result.
+    """Run the sign check on stock motors (:func:`stock_motors`).
+
+    Through a backend opened with ``backend`` (amplifier gain 1 unless given); return the backend
+    and the result.
     """
     stock_motors(board, true_gain)
     be = QuanserBackend(**{"amplifier_gain": 1.0, **backend})

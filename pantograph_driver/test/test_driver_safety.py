@@ -439,9 +439,11 @@ def test_random_garbage_never_exceeds_the_clamp_or_the_slew_limit():
         elif r < 0.03:
             s.enable(bool(rng.integers(0, 2)))
         for _ in range(int(rng.integers(0, 3))):
-            stamp = now - rng.choice([0.0, period, 0.005, 0.05, -0.05]) if rng.random() < 0.95 else np.nan
+            stamp = (now - rng.choice([0.0, period, 0.005, 0.05, -0.05])
+                     if rng.random() < 0.95 else np.nan)
             s.submit_command(_garbage(rng), stamp)
-        pos = rng.uniform(-1.2, 1.2, size=2) if rng.random() < 0.02 else rng.uniform(-0.9, 0.9, size=2)
+        pos = (rng.uniform(-1.2, 1.2, size=2) if rng.random() < 0.02
+               else rng.uniform(-0.9, 0.9, size=2))
         out = s.output(now, pos).copy()
         assert out.shape == (2,) and np.all(np.isfinite(out))
         assert np.all(np.abs(out) <= lim)
@@ -462,8 +464,10 @@ def test_random_garbage_never_exceeds_the_clamp_or_the_slew_limit():
 
 # --------------------------------------------------------------------------- check_pose
 def test_check_pose_latches_estop_without_counting_a_tick():
-    """For a backend whose one call writes the voltage decided on the previous pose and reads the
-    new one: the new pose is checked at once, as output() would check it.
+    """A pose read by the write-and-read call is checked at once.
+
+    For a backend whose one call writes the voltage decided on the previous pose and reads the new
+    one: the new pose is checked at once, as output() would check it.
     """
     layer = SafetyLayer(SafetyConfig(period=0.001, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2)))
     layer.output(0.0, [0.0, 0.0])
@@ -498,8 +502,10 @@ def test_check_pose_guard_that_raises_stops_the_motors():
 # ------------------------------------------------------------------ events (logged once each by
 # the node)
 def test_every_safety_event_is_reported_once_with_its_reason():
-    """An e-stop, a limit trip, a refused enable, a watchdog trip and an acknowledgement each reach
-    ``on_event`` exactly once, with the reason (the driver node logs them: issue 3).
+    """Each safety event reaches ``on_event`` exactly once, with the reason.
+
+    An e-stop, a limit trip, a refused enable, a watchdog trip and an acknowledgement (the driver
+    node logs them).
     """
     events = []
     s = layer(watchdog_periods=3, joint_min=(-1.2, -1.2), joint_max=(1.2, 1.2))

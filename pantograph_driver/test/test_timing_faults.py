@@ -139,6 +139,7 @@ def test_restart_repeats_the_fault_sequence_from_the_reset_tick():
     assert used.pending() == 0
     shifted = [used.fate(1234 + k) for k in range(200)]
     assert shifted == [None if f is None else f + 1234 for f in expected]
-    assert used.fate(1000) is None, "a command answering a tick before the restart is never applied"
+    assert used.fate(1000) is None, \
+        "a command answering a tick before the restart is never applied"
     with pytest.raises(ValueError):
         used.restart(-1)

@@ -1,11 +1,11 @@
-/* Compiled per-tick kernel of pantograph_sim.plant.PantographPlant (issue: "a compiled pure core").
+/* Compiled per-tick kernel of pantograph_sim.plant.PantographPlant.
  *
  * Why hand-written C (CPython C API, METH_FASTCALL) and not CasADi code generation or Cython:
  * the per-tick work is a handful of scalar recurrences with branches (friction modes, event
  * times in closed form, a delay ring, encoder rounding), not a symbolic expression graph, so
  * CasADi's generated code would not cover it; Cython is not in requirements.lock and would add a
  * build dependency on CI. The cost to remove is Python's interpretation and numpy's dispatch on
- * 2-vectors, which a ~400-line C file removes with nothing but gcc and the Python headers (and
+ * 2-vectors, which one C file removes with nothing but gcc and the Python headers (and
  * numpy's, which requirements.lock installs).
  *
  * One model, written once: every coefficient (motor constants, friction curve parameters, the
@@ -649,12 +649,4 @@ static PyMethodDef PlantCore_methods[] = {
 static PyTypeObject PlantCoreType = KERNEL_TYPE(PlantCore, "pantograph_sim._cplant.PlantCore",
     "Per-tick kernel of PantographPlant (state and coefficients; see the C file's header).");
 
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "_cplant", "Compiled per-tick kernel of the pantograph plant.", -1, NULL,
-};
-
-PyMODINIT_FUNC PyInit__cplant(void)
-{
-    PyTypeObject *const types[] = {&PlantCoreType};
-    return kernel_module(&module, types, 1);
-}
+KERNEL_MODULE(_cplant, "Compiled per-tick kernel of the pantograph plant.", &PlantCoreType)

@@ -25,17 +25,17 @@ __all__ = ["Sinusoid", "Disturbance"]
 
 
 def _pair(name: str, value: Any) -> tuple[float, float]:
-    """A per-motor pair of finite floats from a scalar or a 2-sequence."""
+    """Return a per-motor pair of finite floats from a scalar or a 2-sequence."""
     if isinstance(value, np.ndarray) and value.ndim == 0:
         value = value.item()
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         items = [value, value]
     else:
-        if isinstance(value, (str, bytes, dict)) or not isinstance(value, Iterable):
-            raise ValueError(f"{name} must be a number or a pair (servo_a, servo_b), got {value!r}")
-        items = list(value)
-        if len(items) != 2:
-            raise ValueError(f"{name} must be a number or a pair (servo_a, servo_b), got {value!r}")
+        items = None if isinstance(value, (str, bytes, dict)) or not isinstance(value, Iterable) \
+            else list(value)
+        if items is None or len(items) != 2:
+            raise ValueError(f"{name} must be a number or a pair (servo_a, servo_b), "
+                             f"got {value!r}")
     out = []
     for it in items:
         if isinstance(it, bool) or not isinstance(it, (int, float, np.integer, np.floating)):
@@ -154,7 +154,7 @@ class Disturbance:
     @classmethod
     def report_5_4_2(cls, amplitude: float = 0.005, disturbance_frequency: float = 0.5,
                      noise_frequency: float = 50.0, **kwargs: Any) -> "Disturbance":
-        """The experiment of report 5.4.2 / 6.6 on both motors.
+        """Return the experiment of report 5.4.2 / 6.6 on both motors.
 
         A sinusoidal disturbance of ``disturbance_frequency`` [rad/s] at the plant output and a
         sinusoidal "noise" of ``noise_frequency`` [rad/s] on the measurement, both of

@@ -67,7 +67,7 @@ def nominal_motor_parameters(datasheet: report.SRV02Datasheet | None = None,
 
 
 def identified_motor_parameters(motor: str = "final", **overrides: Any) -> JointModel:
-    """Identified parameters of report 4.2-4.3.
+    """Return the identified parameters of report 4.2-4.3.
 
     ``motor``: ``'a'`` (Table 1 averages), ``'b'`` (Table 2 averages) or ``'final'`` (4.3, the
     default); see :mod:`pantograph_common.report`. Dead zone and saturation as on the bench;

@@ -34,6 +34,7 @@ from pantograph_common.model import JointModel, check_real as _check_real, split
 from .disturbance import Disturbance, Sinusoid, sum_sines
 from .motor import (STUCK, MotorConstants, MotorParameters, advance,
                     identified_motor_parameters, initial_mode, nominal_motor_parameters)
+from .open_loop import simulate_open_loop
 from .plant_config import ENCODER_RESOLUTION, TAU_REDUCTION_AT_LIMIT, PlantConfig, _parse_pair
 
 __all__ = [
@@ -60,8 +61,9 @@ except ImportError:  # a source tree without the build: the reference only
 
 
 def compiled_core_available() -> bool:
-    """Whether the compiled plant kernel is built and not switched off by the environment
-    (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere).
+    """Whether the compiled plant kernel is built and not switched off.
+
+    ``PANTOGRAPH_PURE_PYTHON_CORE=1`` in the environment selects the Python reference everywhere.
     """
     return _cplant is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
@@ -144,7 +146,10 @@ class PantographPlant:
         self.measure = core.measure
 
     def use_reference(self) -> None:
-        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        """Detach the compiled kernel (its state carried over).
+
+        From now on the Python reference runs.
+        """
         if self._core is not None:
             self._pull()
             self._core = None
@@ -180,7 +185,10 @@ class PantographPlant:
                                        self._noise_std)
 
     def _parse_voltage(self, voltage: Any) -> tuple[float, float]:
-        """The kernel's slow path for an unusual ``voltage`` (the reference's parser and errors)."""
+        """Take the kernel's slow path for an unusual ``voltage``.
+
+        The reference's parser and errors.
+        """
         return _parse_pair("voltage", voltage)
 
     # ------------------------------------------------------------------ configuration helpers
@@ -403,8 +411,10 @@ class PantographPlant:
         return self._schedule_from_cuts(sorted(cuts))
 
     def _input_dist(self, t: float) -> tuple[float, float]:
-        """Input disturbance [V] at plant time t (held over a sub-step at its midpoint: exact for
-        steps, error ~ (w h)^2 / 24 of the amplitude for a sinusoid of w rad/s).
+        """Return the input disturbance [V] at plant time t.
+
+        Held over a sub-step at its midpoint: exact for steps, error ~ (w h)^2 / 24 of the
+        amplitude for a sinusoid of w rad/s.
         """
         d = self._disturbance
         tr = t - self._dist_t0
@@ -439,7 +449,7 @@ class PantographPlant:
         return self._noise_block[k - j * _NOISE_BLOCK]
 
     def measure(self) -> np.ndarray:
-        """Encoder angles [rad], shape (2,).
+        """Return the encoder angles [rad], shape (2,).
 
         The plant output (angle relative to the encoder zero plus output disturbance) quantised to
         2 pi / encoder_counts (round to nearest count), plus measurement sinusoids and Gaussian
@@ -465,40 +475,3 @@ class PantographPlant:
             ya += self._noise_std * na
             yb += self._noise_std * nb
         return np.array((ya, yb))
-
-
-
-
-def simulate_open_loop(plant: PantographPlant, voltages: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Apply ``voltages`` (N, 2) [V], one row per step, from the plant's current state.
-
-    Returns ``(positions, measurements)``, each (N + 1, 2): row k is the true angle [rad] and the
-    encoder measurement [rad] after k steps (row 0 = before the first command), i.e. row k is what
-    a controller would read when it sends row k of ``voltages``. Raises ValueError before stepping
-    if ``voltages`` is not a finite (N, 2) array.
-    """
-    if not isinstance(plant, PantographPlant):
-        raise ValueError(f"plant must be a PantographPlant, got {plant!r}")
-    try:
-        u = np.asarray(voltages, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("voltages must be a real (N, 2) array") from None
-    if u.ndim != 2 or u.shape[1] != 2:
-        raise ValueError(f"voltages must have shape (N, 2), got {u.shape}")
-    if not np.all(np.isfinite(u)):
-        raise ValueError("voltages must be finite (NaN/inf found)")
-    n = u.shape[0]
-    pos = np.empty((n + 1, 2))
-    meas = np.empty((n + 1, 2))
-    pos[0] = plant.position
-    meas[0] = plant.measure()
-    rows = u.tolist()
-    for k in range(n):
-        plant.step(rows[k])
-        if plant._core is not None:
-            pos[k + 1] = plant.position
-        else:
-            pos[k + 1] = (plant._tha, plant._thb)
-        meas[k + 1] = plant.measure()
-    return pos, meas
-

@@ -1,7 +1,8 @@
-"""The configuration of the simulated two-servo plant
-(:class:`~pantograph_sim.plant.PantographPlant`): each servo's parameters, the encoder, measurement
-noise, coupling and the configuration-dependent time constant of report Table 3; the check of a
-pair of joint values. Units: rad, rad/s, V, s.
+"""The configuration of the simulated two-servo plant.
+
+For :class:`~pantograph_sim.plant.PantographPlant`: each servo's parameters, the encoder,
+measurement noise, coupling and the configuration-dependent time constant of report Table 3; the
+check of a pair of joint values. Units: rad, rad/s, V, s.
 """
 
 from __future__ import annotations
@@ -96,7 +97,9 @@ class PlantConfig:
 
     @classmethod
     def ideal(cls, motor: MotorParameters | None = None, **kwargs: Any) -> "PlantConfig":
-        """The linear model only: no friction, delay, quantisation, coupling or tau variation.
+        """Return the linear model only.
+
+        No friction, delay, quantisation, coupling or tau variation.
 
         ``motor`` (default: the 4.3 model) is used for both servos, with delay and friction
         removed; ``kwargs`` override PlantConfig fields.
@@ -109,7 +112,7 @@ class PlantConfig:
         return cls(**kw)
 
     def with_motors(self, **changes: Any) -> "PlantConfig":
-        """A copy with the same MotorParameters changes applied to both motors."""
+        """Return a copy with the same MotorParameters changes applied to both motors."""
         return replace(self, motor_a=replace(self.motor_a, **changes),
                        motor_b=replace(self.motor_b, **changes))
 

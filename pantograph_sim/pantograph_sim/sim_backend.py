@@ -110,7 +110,10 @@ class SimBackend(ServoBackend):
         self._require_open().reset(position)
 
     def set_disturbance(self, disturbance: Disturbance | None) -> None:
-        """Inject (or clear, with None) disturbances and noise (sim/set_disturbance; report 5.4.2)."""
+        """Inject (or clear, with None) disturbances and noise.
+
+        sim/set_disturbance; report 5.4.2.
+        """
         plant = self._require_open()
         if disturbance is None or disturbance.is_empty:
             plant.clear_disturbance()

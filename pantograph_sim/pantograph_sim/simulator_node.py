@@ -109,7 +109,8 @@ class SimulatorNode(ServoDriverNode):
             response.success, response.message = False, f"refused: {exc}"
             return response
         response.success = True
-        response.message = f"plant at rest at {plain(request.position)} rad; driver disabled: call driver/enable"
+        response.message = (f"plant at rest at {plain(request.position)} rad; driver disabled: "
+                            "call driver/enable")
         return response
 
     def _on_set_disturbance(self, request: SetDisturbance.Request,
@@ -122,7 +123,8 @@ class SimulatorNode(ServoDriverNode):
             response.success, response.message = False, f"refused: {exc}"
             return response
         response.success = True
-        response.message = "disturbance cleared" if disturbance.is_empty else f"disturbance set: {disturbance}"
+        response.message = ("disturbance cleared" if disturbance.is_empty
+                            else f"disturbance set: {disturbance}")
         return response
 
 

@@ -1,7 +1,8 @@
-"""The compiled plant kernel (``pantograph_sim._cplant``) against the Python reference, bit for
-bit: friction modes (Stribeck, classic Coulomb, none), fractional and whole-sample delays,
-asymmetry, coupling, configuration-dependent tau, every kind of disturbance, measurement noise,
-zeroed encoders and resets, and the reference's errors for bad voltages. Only
+"""The compiled plant kernel against the Python reference, bit for bit.
+
+``pantograph_sim._cplant``: friction modes (Stribeck, classic Coulomb, none), fractional and
+whole-sample delays, asymmetry, coupling, configuration-dependent tau, every kind of disturbance,
+measurement noise, zeroed encoders and resets, and the reference's errors for bad voltages. Only
 ``PANTOGRAPH_PURE_PYTHON_CORE=1`` skips it (colcon builds the kernel from setup.py).
 """
 from __future__ import annotations
@@ -13,7 +14,8 @@ import numpy as np
 import pytest
 
 from pantograph_sim import plant as plant_module
-from pantograph_sim.plant import Disturbance, PantographPlant, PlantConfig, Sinusoid, simulate_open_loop
+from pantograph_sim.plant import Disturbance, PantographPlant, PlantConfig
+from pantograph_sim.plant import Sinusoid, simulate_open_loop
 
 if os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") not in ("", "0"):
     pytest.skip("PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off",
@@ -66,7 +68,8 @@ def _run(cfg, dt, dist, compiled, n=3000, seed=0):
 
 
 def test_the_kernel_is_built_and_used_by_default():
-    assert plant_module._cplant is not None, "pantograph_sim._cplant is not built (colcon runs setup.py)"
+    assert plant_module._cplant is not None, \
+        "pantograph_sim._cplant is not built (colcon runs setup.py)"
     assert PantographPlant().compiled
 
 

@@ -1,7 +1,8 @@
 /* The Python type and module boilerplate of the compiled per-tick kernels (pantograph_control's
  * _ccore.c and _cmpc.c, pantograph_sim's _cplant.c): a kernel type is a garbage-collected object
- * made by its __init__, a kernel module holds kernel types and nothing else. Include <Python.h>
- * and <numpy/arrayobject.h> first; the include folder is pantograph_common.get_include().
+ * made by its __init__ (KERNEL_TYPE, kernel_dealloc), a kernel module holds kernel types and
+ * nothing else (KERNEL_MODULE, kernel_module). Include <Python.h> and <numpy/arrayobject.h>
+ * first; the include folder is pantograph_common.get_include().
  */
 #ifndef PANTOGRAPH_COMMON_KERNEL_TYPE_H
 #define PANTOGRAPH_COMMON_KERNEL_TYPE_H
@@ -57,5 +58,15 @@ static inline PyObject *kernel_module(PyModuleDef *def, PyTypeObject *const *typ
     }
     return m;
 }
+
+/* The kernel module `name` (a C identifier, e.g. _cplant) with docstring doc, holding the types
+ * listed after it (pointers to their PyTypeObjects): its PyModuleDef and PyInit_<name>. */
+#define KERNEL_MODULE(name, doc, ...)                                                              \
+    static struct PyModuleDef name##_module = {PyModuleDef_HEAD_INIT, #name, doc, -1, NULL};       \
+    PyMODINIT_FUNC PyInit_##name(void)                                                             \
+    {                                                                                              \
+        PyTypeObject *const types[] = {__VA_ARGS__};                                               \
+        return kernel_module(&name##_module, types, (int)(sizeof types / sizeof types[0]));        \
+    }
 
 #endif /* PANTOGRAPH_COMMON_KERNEL_TYPE_H */
