@@ -125,21 +125,7 @@ typedef struct {
     double *x, *inn;
 } ObserverCore;
 
-static int ObserverCore_traverse(ObserverCore *self, visitproc visit, void *arg)
-{
-    Py_VISIT(self->owner);
-    Py_VISIT(self->output);
-    Py_VISIT(self->arrays);
-    return 0;
-}
-
-static int ObserverCore_clear(ObserverCore *self)
-{
-    Py_CLEAR(self->owner);
-    Py_CLEAR(self->output);
-    Py_CLEAR(self->arrays);
-    return 0;
-}
+KERNEL_REFERENCES(ObserverCore, &self->owner, &self->output, &self->arrays)
 
 static void ObserverCore_dealloc(ObserverCore *self)
 {
@@ -438,21 +424,7 @@ typedef struct {
     double pend[2], off0, off1, prev[4], xi[2];
 } ControllerCore;
 
-static int ControllerCore_traverse(ControllerCore *self, visitproc visit, void *arg)
-{
-    Py_VISIT(self->owner);
-    Py_VISIT(self->out_obj);
-    Py_VISIT(self->arrays);
-    return 0;
-}
-
-static int ControllerCore_clear(ControllerCore *self)
-{
-    Py_CLEAR(self->owner);
-    Py_CLEAR(self->out_obj);
-    Py_CLEAR(self->arrays);
-    return 0;
-}
+KERNEL_REFERENCES(ControllerCore, &self->owner, &self->out_obj, &self->arrays)
 
 static void ControllerCore_dealloc(ControllerCore *self)
 {

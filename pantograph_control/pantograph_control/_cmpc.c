@@ -45,17 +45,7 @@ static double *array_data(PyObject *o, Py_ssize_t n, int writeable)
     return (double *)PyArray_DATA((PyArrayObject *)o);
 }
 
-static int MpcKernel_traverse(MpcKernel *self, visitproc visit, void *arg)
-{
-    Py_VISIT(self->arrays);
-    return 0;
-}
-
-static int MpcKernel_clear(MpcKernel *self)
-{
-    Py_CLEAR(self->arrays);
-    return 0;
-}
+KERNEL_REFERENCES(MpcKernel, &self->arrays)
 
 static void MpcKernel_dealloc(MpcKernel *self)
 {

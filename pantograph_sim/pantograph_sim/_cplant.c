@@ -272,17 +272,7 @@ static int load_motor(PyObject *t, Motor *m)
 }
 
 /* ------------------------------------------------------------------ type */
-static int PlantCore_traverse(PlantCore *self, visitproc visit, void *arg)
-{
-    Py_VISIT(self->owner);
-    return 0;
-}
-
-static int PlantCore_clear(PlantCore *self)
-{
-    Py_CLEAR(self->owner);
-    return 0;
-}
+KERNEL_REFERENCES(PlantCore, &self->owner)
 
 static void PlantCore_dealloc(PlantCore *self)
 {

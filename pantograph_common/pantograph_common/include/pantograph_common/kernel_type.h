@@ -1,6 +1,6 @@
 /* The Python type and module boilerplate of the compiled per-tick kernels (pantograph_control's
  * _ccore.c and _cmpc.c, pantograph_sim's _cplant.c): a kernel type is a garbage-collected object
- * made by its __init__ (KERNEL_TYPE, kernel_dealloc), a kernel module holds kernel types and
+ * made by its __init__ (KERNEL_TYPE, KERNEL_REFERENCES, kernel_dealloc), a kernel module holds kernel types and
  * nothing else (KERNEL_MODULE, kernel_module). Include <Python.h> and <numpy/arrayobject.h>
  * first; the include folder is pantograph_common.get_include().
  */
@@ -24,6 +24,25 @@
         .tp_traverse = (traverseproc)T##_traverse,                                                 \
         .tp_clear = (inquiry)T##_clear,                                                            \
         .tp_methods = T##_methods,                                                                 \
+    }
+
+/* T_traverse and T_clear of kernel type T over its Python references, listed as addresses of
+ * PyObject * members of self (e.g. &self->owner, &self->arrays), visited and cleared in that
+ * order. */
+#define KERNEL_REFERENCES(T, ...)                                                                  \
+    static int T##_traverse(T *self, visitproc visit, void *arg)                                   \
+    {                                                                                              \
+        PyObject **refs[] = {__VA_ARGS__};                                                         \
+        for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++)                                  \
+            Py_VISIT(*refs[i]);                                                                    \
+        return 0;                                                                                  \
+    }                                                                                              \
+    static int T##_clear(T *self)                                                                  \
+    {                                                                                              \
+        PyObject **refs[] = {__VA_ARGS__};                                                         \
+        for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++)                                  \
+            Py_CLEAR(*refs[i]);                                                                    \
+        return 0;                                                                                  \
     }
 
 /* A kernel type's tp_dealloc, once the type's own buffers are freed: the object untracked, its
