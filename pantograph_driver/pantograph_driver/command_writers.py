@@ -1,4 +1,4 @@
-"""One writer of ``cmd_voltage`` at a time (issue 18, item 4): the rule and its bookkeeping.
+"""One writer of ``cmd_voltage`` at a time: the rule and its bookkeeping.
 
 Two controllers (a second one started in another terminal or on another host, the open-loop
 node beside a controller) both answer every ``joint_states``: two loops fight over the motors.
@@ -24,9 +24,9 @@ one the user wants), so it refuses both:
 * **While in conflict** every command is refused and the motors get 0 V (the safety layer's
   ``inhibit``; not a latch, the state stays).
 * **Over** when no second answer (while in conflict: with the same voltages too) came for
-  ``timeout`` seconds (one writer left, or both silent): the
-  next valid command acts again. The controller that is left has seen 0 V applied for longer
-  than its stop detection and restarts from 0 V, so the resumption is bumpless.
+  ``timeout`` seconds (one writer left, or both silent): the next valid command acts again. The
+  controller that is left has seen 0 V applied for longer than its stop detection and restarts from
+  0 V, so the resumption is bumpless.
 
 What counts as a writer: any publisher of ``cmd_voltage`` -- a controller, the ``open_loop``
 node, a test's or a user's script. A command typed with ``ros2 topic pub`` carries a stamp that
@@ -61,8 +61,8 @@ class WriterGuard:
     """
 
     def __init__(self, timeout: float = 0.5, graph_interval: float = 0.05) -> None:
-        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not math.isfinite(timeout) \
-                or timeout <= 0.0:
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
+                or not math.isfinite(timeout) or timeout <= 0.0:
             raise ValueError(f"WriterGuard.timeout must be a finite time > 0 s, got {timeout!r}")
         self.timeout = float(timeout)
         self.graph_interval = float(graph_interval)
@@ -70,30 +70,39 @@ class WriterGuard:
         self._last_evidence = -math.inf
         self._last_graph = -math.inf
         self._evidence_ticks: "OrderedDict[int, None]" = OrderedDict()  # stamps [ns] with evidence
-        self._publications: "OrderedDict[int, int]" = OrderedDict()  # times each tick was published
+        # times each tick was published
+        self._publications: "OrderedDict[int, int]" = OrderedDict()
         self.active = False
         self.reason = ""
         self.conflicts = 0  # conflict events (each logged once)
         self.evidence = 0  # second, different answers to a tick seen
         self.unconfirmed = 0  # evidence while the graph listed fewer than two writers
         self.writers: Tuple[str, ...] = ()  # the graph's writers at the last look
-        self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None  # (stamp, first, second)
+        # (stamp, first, second)
+        self.last_evidence: Optional[Tuple[int, Tuple[float, ...], Tuple[float, ...]]] = None
 
     def published(self, stamp_ns: int) -> None:
-        """The driver published the tick stamped ``stamp_ns`` (once more, for a lockstep repeat):
-        one writer answers each publication, so as many answers alike are no evidence."""
+        """Note that the driver published the tick stamped ``stamp_ns``.
+
+        Once more, for a lockstep repeat.
+
+        One writer answers each publication, so as many answers alike are no evidence.
+        """
         publications = self._publications
         publications[stamp_ns] = publications.get(stamp_ns, 0) + 1
         while len(publications) > MEMORY:
             publications.popitem(last=False)
 
-    def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int, max_age_ns: int) -> bool:
-        """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``;
+    def observe(self, stamp_ns: int, voltage: Sequence[float], newest_ns: int,
+                max_age_ns: int) -> bool:
+        """Record a decoded command (``voltage`` [V]) answering the tick stamped ``stamp_ns``.
+
         ``newest_ns`` is the newest tick's stamp, ``max_age_ns`` the safety layer's
         ``max_command_age``. Returns whether it is a second answer, with other voltages, to a tick
         already answered (evidence). While a conflict lasts, answers alike beyond one per
         publication of the tick (``published``) are evidence too: two writers in the same state
-        answer alike (two controllers restarted from 0 V on the same tick) and are still two."""
+        answer alike (two controllers restarted from 0 V on the same tick) and are still two.
+        """
         if stamp_ns > newest_ns or (stamp_ns < newest_ns - max_age_ns and not self.active):
             return False  # refused by the safety layer as from the future or stale: cannot act
         answer = tuple(voltage)
@@ -120,11 +129,13 @@ class WriterGuard:
 
     def update(self, now: float, evidence: bool, writers: Callable[[], Sequence[str]],
                stamp_ns: Optional[int] = None) -> Optional[Tuple[str, str]]:
-        """Advance the rule at steady time ``now`` [s]; ``writers()`` lists the graph's publishers
-        of cmd_voltage (called only on evidence outside a conflict, at most every
-        ``graph_interval``) and ``stamp_ns`` is the evidence's tick (None: a tick of its own).
-        Returns ``("conflict", reason)`` when a conflict starts, ``("conflict over", reason)`` when
-        it ends, else None."""
+        """Advance the rule at steady time ``now`` [s].
+
+        ``writers()`` lists the graph's publishers of cmd_voltage (called only on evidence outside
+        a conflict, at most every ``graph_interval``) and ``stamp_ns`` is the evidence's tick
+        (None: a tick of its own). Returns ``("conflict", reason)`` when a conflict starts,
+        ``("conflict over", reason)`` when it ends, else None.
+        """
         if evidence:
             if self.active:
                 self._last_evidence = now
@@ -140,10 +151,13 @@ class WriterGuard:
                     self.conflicts += 1
                     tick = "" if stamp_ns is None else f" stamped {stamp_ns * 1e-9:.6f} s"
                     if self.last_evidence is not None and self.last_evidence[0] == stamp_ns:
-                        first, second = (", ".join(f"{v:.3f}" for v in a) for a in self.last_evidence[1:])
+                        first, second = (", ".join(f"{v:.3f}" for v in a)
+                                         for a in self.last_evidence[1:])
                         tick += f" answered ({first}) V and ({second}) V"
-                    self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) answer the same "
-                                   f"ticks with different voltages (the tick{tick}): motors at 0 V, every command "
+                    self.reason = (f"{len(names)} writers on cmd_voltage ({', '.join(names)}) "
+                                   "answer the same "
+                                   f"ticks with different voltages (the tick{tick}): motors at 0 "
+                                   "V, every command "
                                    f"refused until only one is left")
                     return "conflict", self.reason
                 self.unconfirmed += 1
@@ -152,15 +166,18 @@ class WriterGuard:
         if self.active and now - self._last_evidence > self.timeout:
             self.active = False
             self._evidence_ticks.clear()  # a new conflict is confirmed afresh
-            over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): commands "
+            over = (f"one writer on cmd_voltage again (no second answer for {self.timeout:g} s): "
+                    "commands "
                     f"accepted again (was: {self.reason})")
             self.reason = ""
             return "conflict over", over
         return None
 
     def _confirmed(self, stamp_ns: Optional[int]) -> bool:
-        """Record a tick with evidence; whether ``CONFIRM_TICKS`` different ticks within
-        ``HISTORY`` of this one had evidence."""
+        """Record a tick with evidence.
+
+        Whether ``CONFIRM_TICKS`` different ticks within ``HISTORY`` of this one had evidence.
+        """
         ticks = self._evidence_ticks
         if stamp_ns is None:  # no stamp given: a tick of its own, after the newest recorded
             stamp_ns = (next(reversed(ticks)) + 1) if ticks else 0
@@ -179,4 +196,5 @@ class WriterGuard:
     def status(self) -> dict:
         """Diagnostics: ``writer_conflict`` (the reason, empty when none), the counters."""
         return {"writer_conflict": self.reason, "writer_conflicts": self.conflicts,
-                "writer_conflict_evidence": self.evidence, "cmd_voltage_writers": list(self.writers)}
+                "writer_conflict_evidence": self.evidence,
+                "cmd_voltage_writers": list(self.writers)}

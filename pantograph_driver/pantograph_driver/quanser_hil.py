@@ -1,6 +1,8 @@
-"""What the Quanser backend (:mod:`pantograph_driver.quanser_backend`) needs of Quanser's Python
-HIL API: its constants, its error text, the opening of a card, the checks of the channel and
-sign arguments, and the timing of the per-tick card calls. Units: V, s.
+"""What the Quanser backend needs of Quanser's Python HIL API.
+
+Its constants, its error text, the opening of a card, the checks of the channel and sign arguments,
+and the timing of the per-tick card calls, for :mod:`pantograph_driver.quanser_backend`.
+Units: V, s.
 
 The vendor module ``quanser.hardware`` ships with the Quanser SDK and is not on
 PyPI (the Q2-USB is supported by the SDK for Windows and by QUARC; the SDK for
@@ -46,7 +48,8 @@ import numpy as np
 
 from .backend import BackendError
 
-__all__ = ["AMPLIFIER_GAIN_HELP", "CallTimes", "HARD_MOTOR_VOLTAGE_LIMIT", "NOT_VERIFIED_ON_HARDWARE",
+__all__ = ["AMPLIFIER_GAIN_HELP", "CallTimes", "HARD_MOTOR_VOLTAGE_LIMIT",
+           "NOT_VERIFIED_ON_HARDWARE",
            "QERR_HIL_WATCHDOG_CLEAR", "STOCK_VOLTAGE_SIGNS", "import_hil", "open_card"]
 
 #: The motors' rated input range (report §4.3: |V| <= 10 V). The backend never
@@ -74,12 +77,16 @@ _IO_WINDOW = 2000
 
 #: For the README: what the fake cannot prove.
 NOT_VERIFIED_ON_HARDWARE: Tuple[str, ...] = (
-    "that the Q2-USB accepts watchdog_set_analog_expiration_state(0 V) and really drives 0 V on expiry",
-    "the error code a write gets after the watchdog expired, and that watchdog_clear on a card that had "
+    "that the Q2-USB accepts watchdog_set_analog_expiration_state(0 V) and really drives 0 V on "
+    "expiry",
+    "the error code a write gets after the watchdog expired, and that watchdog_clear on a card "
+    "that had "
     "not expired gives -QERR_HIL_WATCHDOG_CLEAR (what QUARC's generated code ignores)",
-    "the sign of each encoder and of each motor on the real wiring (the driver's --check-signs measures it)",
+    "the sign of each encoder and of each motor on the real wiring (the driver's --check-signs "
+    "measures it)",
     "the exact vendor error codes/messages for an unplugged card",
-    "the time of read_write and watchdog_reload over USB at 1 kHz (measured on /diagnostics as backend.*)",
+    "the time of read_write and watchdog_reload over USB at 1 kHz (measured on /diagnostics as "
+    "backend.*)",
 )
 
 
@@ -107,7 +114,8 @@ def _check_channels(name: str, channels: Sequence[int]) -> np.ndarray:
         values = [int(c) for c in channels]
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be two non-negative integers, got {channels!r}") from exc
-    if len(values) != 2 or any(c < 0 for c in values) or any(c != float(o) for c, o in zip(values, channels)):
+    if len(values) != 2 or any(c < 0 for c in values) or any(c != float(o) for c,
+                                                             o in zip(values, channels)):
         raise ValueError(f"{name} must be two non-negative integers, got {channels!r}")
     if values[0] == values[1]:
         raise ValueError(f"{name} must name two different channels, got {channels!r}")
@@ -125,7 +133,8 @@ def _check_signs(name: str, signs: Sequence[float]) -> np.ndarray:
 
 
 def _check_positive(name: str, value: float, upper: Optional[float] = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     if upper is not None and value > upper:
         raise ValueError(f"{name} must be <= {upper}, got {value!r}")
@@ -134,7 +143,10 @@ def _check_positive(name: str, value: float, upper: Optional[float] = None) -> f
 
 
 def _numeric(volts: Any) -> bool:
-    """True if ``volts`` can be read as a float array without raising (strings, None cannot)."""
+    """Tell whether ``volts`` can be read as a float array without raising.
+
+    Strings and None cannot.
+    """
     try:
         np.asarray(volts, dtype=np.float64)
     except (TypeError, ValueError):
@@ -165,7 +177,7 @@ def import_hil() -> Tuple[type, type, int]:
 
 
 def open_card(hil: type, hil_error: type, board_type: str, board_identifier: str) -> Any:
-    """The card ``board_type`` ``board_identifier`` opened; BackendError if it cannot be."""
+    """Open the card ``board_type`` ``board_identifier``; BackendError if it cannot be."""
     card = hil()
     try:
         card.open(board_type, board_identifier)
@@ -183,8 +195,10 @@ def open_card(hil: type, hil_error: type, board_type: str, board_identifier: str
 
 
 class CallTimes:
-    """Durations [s] of the per-tick card calls, by call (the last :data:`_IO_WINDOW` of each),
-    and the number of calls."""
+    """Durations [s] of the per-tick card calls, by call.
+
+    The last :data:`_IO_WINDOW` of each, and the number of calls.
+    """
 
     def __init__(self) -> None:
         self.times: Dict[str, Deque[float]] = {}

@@ -27,7 +27,7 @@ def board(monkeypatch):
 
 
 def make(**kwargs) -> QuanserBackend:
-    """A backend with gain 3 and both signs +1 unless given (the gain has no default)."""
+    """Return a backend with gain 3 and both signs +1 unless given (the gain has no default)."""
     kwargs.setdefault("amplifier_gain", 3.0)
     kwargs.setdefault("voltage_signs", (1, 1))
     return QuanserBackend(**kwargs)
@@ -74,7 +74,8 @@ def test_open_call_sequence(board):
     assert board.names() == [
         "open",
         "watchdog_stop",      # a watchdog left by a crashed process: stopped,
-        "watchdog_clear",     # and cleared (nothing had expired here: -QERR_HIL_WATCHDOG_CLEAR, ignored)
+        # and cleared (nothing had expired here: -QERR_HIL_WATCHDOG_CLEAR, ignored)
+        "watchdog_clear",
         "write_analog",
         "set_encoder_quadrature_mode",
         "set_encoder_counts",
@@ -92,9 +93,11 @@ def test_open_call_sequence(board):
 
 def test_arm_watchdog_starts_it_with_0V_expiration_state(board, opened):
     opened.arm_watchdog(0.04)
-    assert board.names() == ["watchdog_is_expired", "watchdog_set_analog_expiration_state", "watchdog_start"]
+    assert board.names() == ["watchdog_is_expired", "watchdog_set_analog_expiration_state",
+                             "watchdog_start"]
     args = dict(board.calls)
-    assert args["watchdog_set_analog_expiration_state"] == {"channels": [0, 1], "voltages": [0.0, 0.0]}
+    assert args["watchdog_set_analog_expiration_state"] == {"channels": [0, 1],
+                                                            "voltages": [0.0, 0.0]}
     assert args["watchdog_start"] == {"timeout": 0.04}
     assert board.watchdog_running
     opened.disarm_watchdog()
@@ -118,7 +121,8 @@ def test_open_fails_on_a_clear_error_other_than_nothing_expired(board):
     be = make()
     with pytest.raises(BackendError) as info:
         be.open()
-    assert "HIL.watchdog_clear" in str(info.value) and info.value.error_code == fake_quanser.ERR_INVALID_CARD_HANDLE
+    assert "HIL.watchdog_clear" in str(info.value)
+    assert info.value.error_code == fake_quanser.ERR_INVALID_CARD_HANDLE
     assert not be.is_open and not board.is_open
 
 
@@ -150,9 +154,11 @@ def test_missing_sdk_is_reported_before_a_missing_gain(monkeypatch):
 
 
 def test_defaults_are_the_stock_srv02_signs(board):
-    """Quanser's SRV-02 example applies voltage = -gain * (command - position): a positive DAC
-    voltage decreases the count. With the defaults a positive motor voltage of ours raises the
-    angle (K > 0), as every design assumes."""
+    """Quanser's SRV-02 example applies voltage = -gain * (command - position).
+
+    A positive DAC voltage decreases the count. With the defaults a positive motor voltage of ours
+    raises the angle (K > 0), as every design assumes.
+    """
     be = QuanserBackend(amplifier_gain=1.0)
     assert be.encoder_signs == (1.0, 1.0) and be.voltage_signs == (-1.0, -1.0)
     board.attach_motors(speed_per_dac_volt=(-1.53, -1.53))  # stock wiring, gain 1
@@ -169,7 +175,8 @@ def test_open_without_zeroing_and_custom_channels(monkeypatch):
     b = FakeBoard(card_identifier="2", num_encoders=4, num_analog=4)
     fake_quanser.install(monkeypatch, b)
     b.counts = [0, 0, 77, 5]
-    be = make(board_identifier="2", encoder_channels=(3, 2), analog_channels=(2, 1), zero_on_open=False)
+    be = make(board_identifier="2", encoder_channels=(3, 2), analog_channels=(2, 1),
+              zero_on_open=False)
     be.open()
     assert "set_encoder_counts" not in b.names()
     assert dict(b.calls)["set_encoder_quadrature_mode"]["channels"] == [3, 2]
@@ -209,7 +216,8 @@ def test_open_failure_card_absent(board):
     assert "HIL.open('q2_usb', '0')" in msg
     assert fake_quanser.MESSAGES[fake_quanser.ERR_CARD_NOT_FOUND] in msg
     assert str(fake_quanser.ERR_CARD_NOT_FOUND) in msg
-    assert info.value.call == "HIL.open" and info.value.error_code == fake_quanser.ERR_CARD_NOT_FOUND
+    assert info.value.call == "HIL.open"
+    assert info.value.error_code == fake_quanser.ERR_CARD_NOT_FOUND
     assert not be.is_open
 
 
@@ -279,7 +287,8 @@ def test_bad_voltages_never_reach_the_card(board, opened, bad):
     with pytest.raises(ValueError, match="write_voltages"):
         opened.write_voltages(bad)
     assert board.writes()[-1] == [0.0, 0.0]  # 0 V instead
-    assert all(len(w) == 2 and all(math.isfinite(x) and abs(x) <= 10 for x in w) for w in board.writes())
+    assert all(len(w) == 2
+               and all(math.isfinite(x) and abs(x) <= 10 for x in w) for w in board.writes())
 
 
 def test_zero_encoders(board, opened):
@@ -303,7 +312,8 @@ def test_read_failure_translated_and_outputs_zeroed(board, opened):
     assert board.names()[-2:] == ["read_encoder", "write_analog"]
     assert board.analog == [0.0, 0.0]
     board.counts = [4096, 0]
-    np.testing.assert_allclose(opened.read_positions(), [2 * math.pi, 0.0])  # recovers once the card does
+    # recovers once the card does
+    np.testing.assert_allclose(opened.read_positions(), [2 * math.pi, 0.0])
 
 
 def test_write_failure_translated_and_zero_attempted(board, opened):
@@ -402,9 +412,12 @@ def test_constructor_validation(kwargs, word):
 
 # --------------------------------------------------------------------------- the fake itself
 def test_fake_watchdog_semantics_follow_the_sdk_documentation(board):
-    """What the backend relies on, as documented (hil.py watchdog_* docstrings, QUARC's generated
-    start-up code): clear fails when nothing expired; an expiry refuses writes until cleared;
-    stop does not clear it; it survives close/open."""
+    """What the backend relies on, as documented.
+
+    hil.py watchdog_* docstrings, QUARC's generated start-up code: clear fails when nothing
+    expired; an expiry refuses writes until cleared; stop does not clear it; it survives
+    close/open.
+    """
     hw = sys.modules["quanser.hardware"]
     ch = np.array([0, 1], dtype=np.uint32)
     card = hw.HIL("q2_usb", "0")
@@ -468,7 +481,8 @@ def test_exchange_failure_translated_and_zeroed(board, opened):
     board.fail("read_write", code=fake_quanser.ERR_DEVICE_REMOVED)
     with pytest.raises(BackendError) as info:
         opened.exchange(np.array([6.0, 6.0]))
-    assert "HIL.read_write" in str(info.value) and info.value.error_code == fake_quanser.ERR_DEVICE_REMOVED
+    assert "HIL.read_write" in str(info.value)
+    assert info.value.error_code == fake_quanser.ERR_DEVICE_REMOVED
     assert board.analog == [0.0, 0.0]
 
 
@@ -498,20 +512,33 @@ def test_diagnostics_report_the_cost_of_each_per_tick_call(board, opened):
 
 
 def stock_motors(board, true_gain: float = 1.0) -> None:
-    """Two stock SRV02s behind a VoltPAQ set to ``true_gain``: K 1.53 rad/(V s) at the motor, dead
-    zone 0.25 V, a positive DAC voltage decreasing the count."""
-    board.attach_motors(speed_per_dac_volt=(-1.53 * true_gain,) * 2, dead_zone_dac=(0.25 / true_gain,) * 2)
+    """Two stock SRV02s behind a VoltPAQ set to ``true_gain``.
+
+    K 1.53 rad/(V s) at the motor, dead zone 0.25 V, a positive DAC voltage decreasing the count.
+    """
+    board.attach_motors(speed_per_dac_volt=(-1.53 * true_gain,) * 2,
+                        dead_zone_dac=(0.25 / true_gain,) * 2)
 
 
 def check(board, be, **config):
-    return run_sign_check(be, SignCheckConfig(**config), sleep=board.advance, clock=lambda: board.time)
+    return run_sign_check(be, SignCheckConfig(**config), sleep=board.advance,
+                          clock=lambda: board.time)
+
+
+def stock_check(board, true_gain: float = 1.0, **backend):
+    """Run the sign check on stock motors (:func:`stock_motors`).
+
+    Through a backend opened with ``backend`` (amplifier gain 1 unless given); return the backend
+    and the result.
+    """
+    stock_motors(board, true_gain)
+    be = QuanserBackend(**{"amplifier_gain": 1.0, **backend})
+    be.open()
+    return be, check(board, be)
 
 
 def test_sign_check_agrees_with_the_stock_defaults(board):
-    stock_motors(board)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board)
     assert result.agrees and result.refusal() is None
     assert result.implied_voltage_signs == (-1.0, -1.0)
     for joint in result.joints:
@@ -525,10 +552,7 @@ def test_sign_check_agrees_with_the_stock_defaults(board):
 
 
 def test_sign_check_refuses_the_old_plus_one_signs_on_stock_wiring(board):
-    stock_motors(board)
-    be = QuanserBackend(amplifier_gain=1.0, voltage_signs=(1, 1))
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, voltage_signs=(1, 1))
     assert not result.agrees
     assert result.implied_voltage_signs == (-1.0, -1.0)
     assert all(j.moved < 0 for j in result.joints)
@@ -538,10 +562,7 @@ def test_sign_check_refuses_the_old_plus_one_signs_on_stock_wiring(board):
 
 
 def test_sign_check_warns_when_the_gain_switch_is_not_the_configured_gain(board):
-    stock_motors(board, true_gain=3.0)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, true_gain=3.0)
     assert result.agrees  # the signs are right; the gain is not
     for joint in result.joints:
         assert joint.gain_ratio == pytest.approx(3.0, rel=0.05)
@@ -553,16 +574,14 @@ def test_sign_check_warns_when_the_gain_switch_is_not_the_configured_gain(board)
 
 
 def test_sign_check_small_gain_error_is_not_claimed(board):
-    stock_motors(board, true_gain=1.3)
-    be = QuanserBackend(amplifier_gain=1.0)
-    be.open()
-    result = check(board, be)
+    be, result = stock_check(board, true_gain=1.3)
     assert result.agrees and result.gain_warnings == []
     be.close()
 
 
 def test_sign_check_a_joint_that_does_not_move_refuses(board):
-    board.attach_motors(speed_per_dac_volt=(-1.53, 0.0), dead_zone_dac=(0.25, 0.25))  # B's amplifier off
+    # B's amplifier off
+    board.attach_motors(speed_per_dac_volt=(-1.53, 0.0), dead_zone_dac=(0.25, 0.25))
     be = QuanserBackend(amplifier_gain=1.0)
     be.open()
     result = check(board, be)

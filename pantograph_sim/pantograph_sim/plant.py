@@ -34,6 +34,7 @@ from pantograph_common.model import JointModel, check_real as _check_real, split
 from .disturbance import Disturbance, Sinusoid, sum_sines
 from .motor import (STUCK, MotorConstants, MotorParameters, advance,
                     identified_motor_parameters, initial_mode, nominal_motor_parameters)
+from .open_loop import simulate_open_loop
 from .plant_config import ENCODER_RESOLUTION, TAU_REDUCTION_AT_LIMIT, PlantConfig, _parse_pair
 
 __all__ = [
@@ -52,15 +53,18 @@ __all__ = [
 
 _NOISE_BLOCK = 1024  # measurement-noise samples drawn per block (counter-based, see _noise_at)
 
-try:  # the compiled per-tick kernel (_cplant.c), built by setup.py; the Python code is the reference
+# the compiled per-tick kernel (_cplant.c), built by setup.py; the Python code is the reference
+try:
     from . import _cplant
 except ImportError:  # a source tree without the build: the reference only
     _cplant = None
 
 
 def compiled_core_available() -> bool:
-    """Whether the compiled plant kernel is built and not switched off by the environment
-    (``PANTOGRAPH_PURE_PYTHON_CORE=1`` selects the Python reference everywhere)."""
+    """Whether the compiled plant kernel is built and not switched off.
+
+    ``PANTOGRAPH_PURE_PYTHON_CORE=1`` in the environment selects the Python reference everywhere.
+    """
     return _cplant is not None and os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") in ("", "0")
 
 
@@ -114,7 +118,8 @@ class PantographPlant:
             compiled = compiled_core_available()
         if compiled:
             if _cplant is None:
-                raise RuntimeError("the compiled plant kernel (pantograph_sim._cplant) is not built")
+                raise RuntimeError("the compiled plant kernel (pantograph_sim._cplant) is not "
+                                   "built")
             self._attach_core()
 
     # ------------------------------------------------------------------ compiled kernel
@@ -141,7 +146,10 @@ class PantographPlant:
         self.measure = core.measure
 
     def use_reference(self) -> None:
-        """Detach the compiled kernel (its state carried over): from now on the Python reference."""
+        """Detach the compiled kernel (its state carried over).
+
+        From now on the Python reference runs.
+        """
         if self._core is not None:
             self._pull()
             self._core = None
@@ -150,7 +158,8 @@ class PantographPlant:
     def _push(self) -> None:
         """Python state -> kernel (after reset / zero_encoders)."""
         if self._core is not None:
-            self._core.set_state(self._tha, self._wa, self._mode_a, self._sg_a, self._thb, self._wb,
+            self._core.set_state(self._tha, self._wa, self._mode_a, self._sg_a, self._thb,
+                                 self._wb,
                                  self._mode_b, self._sg_b, self._k, self._offset_a, self._offset_b,
                                  list(self._hist_a), list(self._hist_b))
 
@@ -167,14 +176,19 @@ class PantographPlant:
             d = self._disturbance
 
             def sines(ss: tuple) -> list:
-                return [(x.frequency, x.amplitude[0], x.amplitude[1], x.phase[0], x.phase[1]) for x in ss]
+                return [(x.frequency, x.amplitude[0], x.amplitude[1], x.phase[0],
+                         x.phase[1]) for x in ss]
 
             self._core.set_disturbance(self._dist_has_input, self._dist_t0, d.input_step_time,
                                        d.input_step[0], d.input_step[1], sines(d.input_sines),
-                                       sines(d.output_sines), sines(d.measurement_sines), self._noise_std)
+                                       sines(d.output_sines), sines(d.measurement_sines),
+                                       self._noise_std)
 
     def _parse_voltage(self, voltage: Any) -> tuple[float, float]:
-        """The kernel's slow path for an unusual ``voltage`` (the reference's parser and errors)."""
+        """Take the kernel's slow path for an unusual ``voltage``.
+
+        The reference's parser and errors.
+        """
         return _parse_pair("voltage", voltage)
 
     # ------------------------------------------------------------------ configuration helpers
@@ -250,8 +264,11 @@ class PantographPlant:
 
     @property
     def applied_voltage(self) -> np.ndarray:
-        """Voltage reaching each motor at the end of the last step [V]: the command delayed by d
-        and saturated (disturbances excluded). 0 before the first command has arrived."""
+        """Voltage reaching each motor at the end of the last step [V].
+
+        The command delayed by d and saturated (disturbances excluded). 0 before the first command
+        has arrived.
+        """
         self._pull()
         return np.array((self._hist_a[-1 - self._ma], self._hist_b[-1 - self._mb]))
 
@@ -263,7 +280,7 @@ class PantographPlant:
 
     @property
     def time_constants(self) -> np.ndarray:
-        """tau of each motor [s] in the current configuration (Table 3 if enabled)."""
+        """Tau of each motor [s] in the current configuration (Table 3 if enabled)."""
         self._pull()
         return np.array(self._taus())
 
@@ -394,8 +411,11 @@ class PantographPlant:
         return self._schedule_from_cuts(sorted(cuts))
 
     def _input_dist(self, t: float) -> tuple[float, float]:
-        """Input disturbance [V] at plant time t (held over a sub-step at its midpoint: exact for
-        steps, error ~ (w h)^2 / 24 of the amplitude for a sinusoid of w rad/s)."""
+        """Return the input disturbance [V] at plant time t.
+
+        Held over a sub-step at its midpoint: exact for steps, error ~ (w h)^2 / 24 of the
+        amplitude for a sinusoid of w rad/s.
+        """
         d = self._disturbance
         tr = t - self._dist_t0
         if tr < 0.0:
@@ -429,10 +449,12 @@ class PantographPlant:
         return self._noise_block[k - j * _NOISE_BLOCK]
 
     def measure(self) -> np.ndarray:
-        """Encoder angles [rad], shape (2,): the plant output (angle relative to the encoder zero
-        plus output disturbance) quantised to 2 pi / encoder_counts (round to nearest count), plus
-        measurement sinusoids and Gaussian noise. Repeatable: the same (seed, step) gives the same
-        value, however often it is called."""
+        """Return the encoder angles [rad], shape (2,).
+
+        The plant output (angle relative to the encoder zero plus output disturbance) quantised to
+        2 pi / encoder_counts (round to nearest count), plus measurement sinusoids and Gaussian
+        noise. Repeatable: the same (seed, step) gives the same value, however often it is called.
+        """
         t = self.time
         oa, ob = self._output_dist(t)
         ya = self._tha - self._offset_a + oa
@@ -453,40 +475,3 @@ class PantographPlant:
             ya += self._noise_std * na
             yb += self._noise_std * nb
         return np.array((ya, yb))
-
-
-
-
-def simulate_open_loop(plant: PantographPlant, voltages: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Apply ``voltages`` (N, 2) [V], one row per step, from the plant's current state.
-
-    Returns ``(positions, measurements)``, each (N + 1, 2): row k is the true angle [rad] and the
-    encoder measurement [rad] after k steps (row 0 = before the first command), i.e. row k is what
-    a controller would read when it sends row k of ``voltages``. Raises ValueError before stepping
-    if ``voltages`` is not a finite (N, 2) array.
-    """
-    if not isinstance(plant, PantographPlant):
-        raise ValueError(f"plant must be a PantographPlant, got {plant!r}")
-    try:
-        u = np.asarray(voltages, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("voltages must be a real (N, 2) array") from None
-    if u.ndim != 2 or u.shape[1] != 2:
-        raise ValueError(f"voltages must have shape (N, 2), got {u.shape}")
-    if not np.all(np.isfinite(u)):
-        raise ValueError("voltages must be finite (NaN/inf found)")
-    n = u.shape[0]
-    pos = np.empty((n + 1, 2))
-    meas = np.empty((n + 1, 2))
-    pos[0] = plant.position
-    meas[0] = plant.measure()
-    rows = u.tolist()
-    for k in range(n):
-        plant.step(rows[k])
-        if plant._core is not None:
-            pos[k + 1] = plant.position
-        else:
-            pos[k + 1] = (plant._tha, plant._thb)
-        meas[k + 1] = plant.measure()
-    return pos, meas
-
