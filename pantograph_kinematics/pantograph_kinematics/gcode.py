@@ -1,8 +1,10 @@
 """G-code interpreter for the 2-axis pantograph: text -> :class:`~pantograph_kinematics.job.Job`.
 
-Pure Python, no ROS import. Our own, small, fully tested interpreter: it refuses what it does
-not read instead of dropping it. Semantics follow LinuxCNC (RS274/NGC); GRBL's list is the
-ceiling. Lengths in m once read (G20 inches and G21 mm at the input), angles in rad.
+Pure Python, no ROS import. Our own, small, fully tested interpreter, because the libraries
+fall short: ``gcodeparser`` 0.3.0 silently drops modal lines (``X20 Y5`` after a ``G1``) and
+reads ``G91.1`` as ``G91``; ``pygcode`` is GPL-3 and unmaintained since 2018. This one refuses
+what it does not read instead of dropping it. Semantics follow LinuxCNC (RS274/NGC); GRBL's
+list is the ceiling. Lengths in m once read (G20 inches and G21 mm at the input), angles in rad.
 
 The subset, and nothing else (any other word or code is refused with its line and column, and
 no job is returned):
