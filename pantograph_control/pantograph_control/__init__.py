@@ -2,7 +2,8 @@
 
 Pure-Python core (report sections 4.3, 4.5, 5, 6; DESIGN section 5):
 
-* :mod:`.model` - the servo model G(s) = K e^{-ds} / (s (tau s + 1)), state space, Pade, discretisation;
+* :mod:`.model` - the servo model G(s) = K e^{-ds} / (s (tau s + 1)), state space, Pade,
+  discretisation;
 * :mod:`.analysis` - margins, the 4.5.4 parameter sweep, closed loops, S and T;
 * :mod:`.design` - P, PV, state feedback (pole placement, LQ), Luenberger and Kalman gains;
 * :mod:`.observers` / :mod:`.controllers` - discrete runtime cores for both joints, factories;

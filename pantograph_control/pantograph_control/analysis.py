@@ -77,7 +77,8 @@ class Margins:
 
 
 def margins(loop: ct.LTI) -> Margins:
-    """Gain and phase margins of the SISO open loop ``loop`` (python-control ``stability_margins``).
+    """Gain and phase margins of the SISO open loop ``loop`` (python-control
+    ``stability_margins``).
 
     python-control's stability_margins returns inf / nan when a crossover does not exist; those
     are kept.  Only the crossovers are reported (not the stability/Nyquist margin).
@@ -89,7 +90,8 @@ def margins(loop: ct.LTI) -> Margins:
 
 def margins_of(num: Sequence[float], den: Sequence[float]) -> Margins:
     """:class:`Margins` of the loop num(s)/den(s) (numpy polynomials, highest power first) without
-    python-control: :func:`linear_design.margins`, equal to :func:`margins` of the same loop."""
+    python-control: :func:`linear_design.margins`, equal to :func:`margins` of the same loop.
+    """
     num, den = ld.strip_common_origin(num, den)
     return Margins(*ld.margins(num, den))
 
@@ -112,7 +114,8 @@ def sensitivity_functions(loop: ct.LTI) -> tuple[ct.LTI, ct.LTI]:
 def gain_at(sys: ct.LTI, w: float | Sequence[float]) -> np.ndarray | float:
     """|sys(j w)| at frequencies ``w`` (rad/s) (for discrete systems at e^{j w Ts})."""
     w_arr = np.atleast_1d(np.asarray(w, dtype=float))
-    mag = np.abs(np.asarray(sys(1j * w_arr if sys.isctime() else np.exp(1j * w_arr * sys.dt))).ravel())
+    mag = np.abs(np.asarray(sys(1j * w_arr if sys.isctime()
+                                else np.exp(1j * w_arr * sys.dt))).ravel())
     return float(mag[0]) if np.ndim(w) == 0 else mag
 
 
@@ -141,7 +144,8 @@ def pv_open_loop(model: ServoModel, kp: float, kv: float, *, filter_cutoff: floa
     """
     import control as ct  # lazy (see the imports)
     p = model.pade_tf(pade_order) if pade_order else model.tf()
-    d = ct.tf([1.0, 0.0], [1.0]) if filter_cutoff is None else derivative_filter_tf(filter_cutoff, filter_damping)
+    d = ct.tf([1.0, 0.0], [1.0]) if filter_cutoff is None else derivative_filter_tf(filter_cutoff,
+                                                                                    filter_damping)
     loop = kp * ct.feedback(p, kv * d)
     return ct.minreal(loop, verbose=False)
 
@@ -185,7 +189,7 @@ def state_feedback_open_loop(model: ServoModel, kx: Sequence[float], ki: float, 
     return ct.minreal(ct.tf(comp) * plant, verbose=False)
 
 
-# ----------------------------------------------------------------------------- loops as polynomials
+# ---------------------------------------------------------------------------- loops as polynomials
 # The same loops as above as (num, den) numpy polynomials, for the run-time design path (no
 # python-control; module docstring).  Delay-free unless ``pade_order`` is 1 (the only order the
 # designs use).
@@ -205,7 +209,8 @@ def p_loop_polynomials(model: ServoModel, kp: float) -> tuple[np.ndarray, np.nda
     return float(kp) * num, den
 
 
-def pv_loop_polynomials(model: ServoModel, kp: float, kv: float, *, filter_cutoff: float | None = None,
+def pv_loop_polynomials(model: ServoModel, kp: float, kv: float, *,
+                        filter_cutoff: float | None = None,
                         filter_damping: float = 0.9,
                         pade_order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`pv_open_loop` as polynomials: Kp P / (1 + Kv D P), D = s or the filtered derivative."""
@@ -225,8 +230,10 @@ def pv_loop_polynomials(model: ServoModel, kp: float, kv: float, *, filter_cutof
 
 def state_feedback_loop_polynomials(model: ServoModel, kx: Sequence[float],
                                     ki: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`state_feedback_open_loop` with the full state, as polynomials (report 6):
-    Kx (sI - A)^-1 B - Ki K / s^2 / (tau s + 1) = K (Kx2 s^2 + Kx1 s - Ki) / (s^2 (tau s + 1))."""
+    """:func:`state_feedback_open_loop` with the full state, as polynomials (report 6).
+
+    Kx (sI - A)^-1 B - Ki K / s^2 / (tau s + 1) = K (Kx2 s^2 + Kx1 s - Ki) / (s^2 (tau s + 1)).
+    """
     k1, k2 = (float(v) for v in np.asarray(kx, dtype=float).reshape(2))
     num = model.gain * np.array([k2, k1, -float(ki)])
     den = np.array([model.time_constant, 1.0, 0.0, 0.0])
@@ -299,7 +306,8 @@ def analyse_model(model: ServoModel, sweep: bool = True, pade_order: int = 1) ->
 
 
 def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float], ki: float = 0.0,
-                               computation_delay: bool = True, plant_delay: bool = True) -> np.ndarray:
+                               computation_delay: bool = True,
+                               plant_delay: bool = True) -> np.ndarray:
     """Poles (z-plane) of u[k] = -Kx x[k] - Ki xi[k], xi[k+1] = xi[k] + ts (r - y[k]).
 
     The plant is ``model.discrete_ss`` (ZOH at ``ts``, one sample of computation delay and the
@@ -308,7 +316,8 @@ def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float]
     state is dropped (P / PV).
     """
     kx = np.asarray(kx, dtype=float).reshape(2)
-    a, b, _c, _d = model.discrete_matrices(ts, computation_delay, plant_delay)  # (no python-control)
+    # (no python-control)
+    a, b, _c, _d = model.discrete_matrices(ts, computation_delay, plant_delay)
     n = a.shape[0]
     kfull = np.zeros((1, n))
     kfull[0, :2] = kx
@@ -323,7 +332,7 @@ def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float]
     return np.linalg.eigvals(acl)
 
 
-# ----------------------------------------------------------------------------- delay margin (numpy)
+# ---------------------------------------------------------------------------- delay margin (numpy)
 @dataclass(frozen=True)
 class DelayMargin:
     """How much more loop delay a design takes before it is unstable (report 4.5's margins with the
@@ -331,7 +340,8 @@ class DelayMargin:
 
     phase_margin: deg at the gain crossover ``crossover`` (rad/s) of the loop with the delay;
     delay_margin: the extra delay [s] that uses that phase margin up, min over crossovers of
-    PM / w_c (0 when the loop is already unstable, inf without a crossover)."""
+    PM / w_c (0 when the loop is already unstable, inf without a crossover).
+    """
 
     phase_margin: float
     crossover: float
@@ -344,12 +354,14 @@ _MARGIN_GRID = np.logspace(-1.0, 4.0, 4000)
 
 def delay_margin(compensator: Callable[[np.ndarray], np.ndarray], model: ServoModel,
                  loop_delay: float) -> DelayMargin:
-    """The :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K / (s (tau s + 1))
-    without its delay, C the compensator's frequency response (``compensator(w)`` -> complex array,
-    negative-feedback convention), ``loop_delay`` [s] (plant delay + computation delay).
+    """The :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K / (s
+    (tau s + 1)) without its delay, C the compensator's frequency response (``compensator(w)`` ->
+    complex array, negative-feedback convention), ``loop_delay`` [s] (plant delay + computation
+    delay).
 
     Numpy only (the controller node calls it; no python-control). Crossovers are found on a
-    log grid (0.1-10^4 rad/s) and refined linearly in log w."""
+    log grid (0.1-10^4 rad/s) and refined linearly in log w.
+    """
     w = _MARGIN_GRID
     s = 1j * w
     loop = compensator(w) * model.gain / (s * (model.time_constant * s + 1.0)) * np.exp(-s * loop_delay)
@@ -377,10 +389,12 @@ def filtered_derivative_response(w: np.ndarray, cutoff: float, damping: float = 
     return cutoff ** 2 * s / (s * s + 2.0 * damping * cutoff * s + cutoff ** 2)
 
 
-def observer_compensator_response(w: np.ndarray, model: ServoModel, kx: Sequence[float], ki: float | None,
+def observer_compensator_response(w: np.ndarray, model: ServoModel, kx: Sequence[float],
+                                  ki: float | None,
                                   observer_gain: Sequence[float]) -> np.ndarray:
-    """y -> -u of u = -Kx x_hat (- Ki xi, xi' = -y) with x_hat' = A x_hat + B u + L (y - C x_hat)
-    (as :func:`state_feedback_open_loop`; ``ki`` None: no integrator, the PV law on the estimate)."""
+    """Y -> -u of u = -Kx x_hat (- Ki xi, xi' = -y) with x_hat' = A x_hat + B u + L (y - C x_hat)
+    (as :func:`state_feedback_open_loop`; ``ki`` None: no integrator, the PV law on the estimate).
+    """
     a, b, c, _ = model.matrices()
     kx = np.asarray(kx, float).reshape(1, 2)
     lg = np.asarray(observer_gain, float).reshape(2, 1)

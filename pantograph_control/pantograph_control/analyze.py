@@ -1,10 +1,12 @@
-"""Bag analysis and the command ``analyze <bag>`` (report sections 5, 6, 7: the figures and numbers).
+"""Bag analysis and the command ``analyze <bag>`` (report sections 5, 6, 7.
+
+the figures and numbers).
 
 From a bag of the stack's topics (:mod:`pantograph_control.recorder_node`) this computes
 
 * step metrics per joint for every step of the joint reference (rise 10-90 %, peak, 1 % settling
-  time, overshoot, steady-state error; :func:`pantograph_control.metrics.step_metrics`). A *step* is
-  a change between two holds of the reference (each held for at least ``min_hold`` s) that takes
+  time, overshoot, steady-state error; :func:`pantograph_control.metrics.step_metrics`). A *step*
+  is a change between two holds of the reference (each held for at least ``min_hold`` s) that takes
   at most ``max_transition`` s: an instantaneous step as in 5.2-5.3 and 7.2.1, or a short
   point-to-point move from the trajectory generator (5.4); times are measured from the moment the
   reference left its previous value;
@@ -40,7 +42,8 @@ from .analysis_figures import write_figures
 from .bag import TopicData, read_bag
 from .bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
 from .metrics import TrackingMetrics
-from .record_metrics import (Step, StepResult, VoltageUsage, _clean, _tracking, ee_tracking, find_steps,
+from .record_metrics import (Step, StepResult, VoltageUsage, _clean, _tracking, ee_tracking,
+                             find_steps,
                              joint_steps, voltage_usage, zoh)
 
 __all__ = [
@@ -68,14 +71,17 @@ CMD_VOLTAGE = "/pantograph/cmd_voltage"
 CONTROLLER_STATE = "/pantograph/controller/state"
 END_EFFECTOR = "/pantograph/end_effector"
 PATH = "/pantograph/path"
-TOPICS = (JOINT_STATES, REFERENCE_JOINTS, REFERENCE_EE, CMD_VOLTAGE, CONTROLLER_STATE, END_EFFECTOR, PATH)
+TOPICS = (JOINT_STATES, REFERENCE_JOINTS, REFERENCE_EE, CMD_VOLTAGE, CONTROLLER_STATE,
+          END_EFFECTOR, PATH)
 
 # ----------------------------------------------------------------------------- analysis
 @dataclass
 class Analysis:
-    """Everything :func:`analyze_data` found (SI units). ``series`` holds the aligned signals for
-    the figures: t, position (N,2), reference (N,2), voltage_cmd (N,2), voltage_applied (N,2),
-    ee (N,2), ee_ref (N,2), path (M,2)."""
+    """Everything :func:`analyze_data` found (SI units).
+
+    ``series`` holds the aligned signals for the figures: t, position (N,2), reference (N,2),
+    voltage_cmd (N,2), voltage_applied (N,2), ee (N,2), ee_ref (N,2), path (M,2).
+    """
 
     window: tuple[float, float]
     counts: dict[str, int]
@@ -121,7 +127,8 @@ def _sorted(t: np.ndarray, *values: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 
-def analyze_data(data: Mapping[str, TopicData], start: float | None = None, end: float | None = None,
+def analyze_data(data: Mapping[str, TopicData], start: float | None = None,
+                 end: float | None = None,
                  bar_length: float = 0.1524, voltage_limit: float = 10.0, min_step: float = 0.005,
                  min_hold: float = 0.2, max_transition: float = 2.0, band: float = 0.01,
                  time_base: str = "stamp") -> Analysis:
@@ -130,7 +137,8 @@ def analyze_data(data: Mapping[str, TopicData], start: float | None = None, end:
 
     ``time_base``: ``stamp`` (joint_states header stamps) or ``ticks`` (sample index times the
     median period, the plant's own time for the simulator in real-time mode, whose plant advances
-    one period per tick however late the tick runs); other topics follow through their stamps."""
+    one period per tick however late the tick runs); other topics follow through their stamps.
+    """
     if time_base not in TIME_BASES:
         raise ValueError(f"time_base must be one of {TIME_BASES}, got {time_base!r}")
     js = data.get(JOINT_STATES)
@@ -179,7 +187,8 @@ def analyze_data(data: Mapping[str, TopicData], start: float | None = None, end:
     if not np.isfinite(reference).any() and CONTROLLER_STATE in data:
         reference = held(CONTROLLER_STATE, "reference", nj)
     command = held(CMD_VOLTAGE, "voltage", nj)
-    ee_ref = np.column_stack([held(REFERENCE_EE, "point.x", 1)[:, 0], held(REFERENCE_EE, "point.y", 1)[:, 0]])
+    ee_ref = np.column_stack([held(REFERENCE_EE, "point.x", 1)[:, 0], held(REFERENCE_EE, "point.y",
+                                                                           1)[:, 0]])
 
     counts = {topic: len(td) for topic, td in data.items()}
     result = Analysis(window=(float(t[0]), float(t[-1])), counts=counts, joint_names=names)
@@ -236,7 +245,8 @@ def _controller_stats(state: TopicData | None, js: TopicData, lo: float, hi: flo
         out["saturated_share"] = [float(v) for v in sat.mean(axis=0)]
     for key in ("controller", "observer", "mode"):
         if key in state.fields:
-            values, n = np.unique(np.asarray(state[key], dtype=object)[sel].astype(str), return_counts=True)
+            values, n = np.unique(np.asarray(state[key], dtype=object)[sel].astype(str),
+                                  return_counts=True)
             out[key] = {str(v): int(c) for v, c in zip(values, n)}
     return out
 
@@ -259,7 +269,8 @@ def format_table(analysis: Analysis) -> str:
     """The analysis as a printable table (angles in deg, lengths in mm)."""
     deg = 180.0 / math.pi
     lines = [f"window {analysis.window[0]:.3f} .. {analysis.window[1]:.3f} s; messages: "
-             + ", ".join(f"{k.rsplit('/pantograph/', 1)[-1]} {v}" for k, v in sorted(analysis.counts.items()))]
+             + ", ".join(f"{k.rsplit('/pantograph/', 1)[-1]} {v}" for k,
+                         v in sorted(analysis.counts.items()))]
     if analysis.steps:
         t0 = analysis.window[0]
         lines += ["", "steps (t from the window start; rise, peak, 1 % settling from the step)",
@@ -279,7 +290,8 @@ def format_table(analysis: Analysis) -> str:
             lines.append(f"{'end effector [mm]':<22}{tr.rms * 1e3:>9.4f}{tr.max * 1e3:>11.4f}")
     if analysis.voltage_command or analysis.voltage_applied:
         lines += ["", f"{'voltage [V]':<22}{'max|V|':>9}{'RMS':>9}{'mean|V|':>9}{'at limit':>10}"]
-        for label, table in (("cmd", analysis.voltage_command), ("applied", analysis.voltage_applied)):
+        for label, table in (("cmd", analysis.voltage_command), ("applied",
+                                                                 analysis.voltage_applied)):
             for name, u in table.items():
                 lines.append(f"{name + ' ' + label:<22}{u.max_abs:>9.3f}{u.rms:>9.3f}{u.mean_abs:>9.3f}"
                              f"{100 * u.at_limit:>9.2f}%")
@@ -296,13 +308,16 @@ def format_table(analysis: Analysis) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """``analyze <bag> [--out DIR] [--json FILE] [--start S] [--end S]``."""
     parser = bag_argument_parser(
-        "analyze", "Step metrics, tracking errors, voltage use and the report's figures from a bag of the "
+        "analyze",
+        "Step metrics, tracking errors, voltage use and the report's figures from a bag of the "
         "pantograph stack.", "folder for the PNG figures (default: <bag>_analysis)")
-    parser.add_argument("--start", type=float, default=None, help="window start [s, joint_states clock]")
+    parser.add_argument("--start", type=float, default=None,
+                        help="window start [s, joint_states clock]")
     parser.add_argument("--end", type=float, default=None, help="window end [s]")
     parser.add_argument("--bar-length", type=float, default=0.1524, help="L_b [m] for the FK")
     parser.add_argument("--voltage-limit", type=float, default=10.0, help="amplifier limit [V]")
-    parser.add_argument("--min-step", type=float, default=0.005, help="smallest reference step [rad]")
+    parser.add_argument("--min-step", type=float, default=0.005,
+                        help="smallest reference step [rad]")
     add_time_argument(parser)
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -310,7 +325,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     bar = None if args.no_progress else ProgressBar("reading bag")
     started = time.monotonic()
     try:
-        analysis = analyze_bag(args.bag, args.start, args.end, progress=bar, bar_length=args.bar_length,
+        analysis = analyze_bag(args.bag, args.start, args.end, progress=bar,
+                               bar_length=args.bar_length,
                                voltage_limit=args.voltage_limit, min_step=args.min_step,
                                time_base=args.time)
     except ValueError as exc:

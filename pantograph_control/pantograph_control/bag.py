@@ -1,5 +1,7 @@
-"""rosbag2 helpers of the stack (no rclpy import): typestore, writer, reader into numpy arrays
-(:mod:`.bag_types`, :mod:`.bag_writer`, :mod:`.bag_reader`; their names re-exported here).
+"""rosbag2 helpers of the stack (no rclpy import).
+
+typestore, writer, reader into numpy arrays (:mod:`.bag_types`, :mod:`.bag_writer`,
+:mod:`.bag_reader`; their names re-exported here).
 
 DESIGN section 7, "Recording, checked here": bags are written with ``rosbags`` (rosbag2 format
 version 9, MCAP by default, sqlite3 on request). The CDR bytes an rclpy ``raw=True``
@@ -16,7 +18,8 @@ the analysis and identification tools. Times in s, everything else in the messag
 from __future__ import annotations
 
 from .bag_reader import TopicData, bag_summary, read_bag
-from .bag_types import (INTERFACE_PACKAGES, LATCHED_TOPICS, NAMESPACE, STACK_TOPICS, STORAGES, STREAM_DEPTH,
+from .bag_types import (INTERFACE_PACKAGES, LATCHED_TOPICS, NAMESPACE, STACK_TOPICS, STORAGES,
+                        STREAM_DEPTH,
                         contract_qos, interface_share_dir, make_qos, make_typestore, resolve_topic)
 from .bag_writer import BagWriter
 

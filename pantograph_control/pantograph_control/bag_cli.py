@@ -1,5 +1,8 @@
-"""What the bag commands ``analyze`` and ``identify`` share: the progress bar of a long read,
-the time bases of a record, and the arguments every bag command takes."""
+"""What the bag commands ``analyze`` and ``identify`` share.
+
+the progress bar of a long read, the time bases of a record, and the arguments every bag command
+takes.
+"""
 from __future__ import annotations
 
 import argparse
@@ -48,12 +51,15 @@ class ProgressBar:
 
 
 def bag_argument_parser(prog: str, description: str, out_help: str) -> argparse.ArgumentParser:
-    """A parser with the arguments of every bag command: the bag, ``--out`` (``out_help``) and
-    ``--json``."""
+    """A parser with the arguments of every bag command.
+
+    the bag, ``--out`` (``out_help``) and ``--json``.
+    """
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("bag", type=pathlib.Path, help="rosbag2 directory (MCAP or sqlite3)")
     parser.add_argument("--out", type=pathlib.Path, default=None, help=out_help)
-    parser.add_argument("--json", type=pathlib.Path, default=None, help="write the results as JSON")
+    parser.add_argument("--json", type=pathlib.Path, default=None,
+                        help="write the results as JSON")
     return parser
 
 

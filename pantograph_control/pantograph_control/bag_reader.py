@@ -1,7 +1,8 @@
-"""Reading a rosbag2 bag into numpy arrays (no rclpy import): every topic as a
-:class:`TopicData` of receive times, header stamps and each numeric field (arrays of fixed length
-as 2-D columns), for the analysis and identification tools; the bag's summary from its metadata.
-Times in s, everything else in the message's units.
+"""Reading a rosbag2 bag into numpy arrays (no rclpy import).
+
+every topic as a :class:`TopicData` of receive times, header stamps and each numeric field (arrays
+of fixed length as 2-D columns), for the analysis and identification tools; the bag's summary from
+its metadata. Times in s, everything else in the message's units.
 """
 from __future__ import annotations
 
@@ -70,10 +71,10 @@ def _cdr_layout(fielddefs: Mapping[str, Any], msgtype: str, raw: bytes):
 
     Returns (leaves, checks, end): leaves are (dotted name, kind, offset, count) with kind a numpy
     dtype string (count elements; 0 for a scalar, -1 for an empty sequence), ``"str"`` (offset of
-    the characters, length) or ``"strs"`` (a list of (offset, length)); checks are (offset, value) of every length prefix
-    read: messages of the same size whose prefixes have the same values have the same layout
-    (the walk reads nothing else). Sequences and arrays of messages are walked but not flattened.
-    Raises _Unsupported for types the walk does not know (wstring, big endian).
+    the characters, length) or ``"strs"`` (a list of (offset, length)); checks are (offset, value)
+    of every length prefix read: messages of the same size whose prefixes have the same values have
+    the same layout (the walk reads nothing else). Sequences and arrays of messages are walked but
+    not flattened. Raises _Unsupported for types the walk does not know (wstring, big endian).
     """
     from rosbags.interfaces import Nodetype
 
@@ -159,7 +160,8 @@ def _cdr_layout(fielddefs: Mapping[str, Any], msgtype: str, raw: bytes):
                     if emit and spec[0][0] == Nodetype.BASE:
                         typ = spec[0][1][0]
                         kind = "strs" if typ == "string" else _PRIMITIVES.get(typ, ("<f8",))[0]
-                        leaves.append((key, kind, [] if kind == "strs" else pos, 0 if kind == "strs" else -1))
+                        leaves.append((key, kind, [] if kind == "strs" else pos,
+                                       0 if kind == "strs" else -1))
                     continue
                 element(spec[0], key, count, emit)
             else:  # pragma: no cover - no other node type exists
@@ -182,15 +184,18 @@ def _decode_group(leaves, rows: np.ndarray) -> dict[str, np.ndarray]:
             if count == 0:
                 out[key] = np.full(n, "", dtype=object)
             else:
-                chars = np.ascontiguousarray(rows[:, offset:offset + count]).view(f"S{count}")[:, 0]
-                out[key] = np.array([c.decode(errors="replace") for c in chars.tolist()], dtype=object)
+                chars = np.ascontiguousarray(rows[:, offset:offset + count]).view(f"S{count}")[:,
+                                                                                               0]
+                out[key] = np.array([c.decode(errors="replace") for c in chars.tolist()],
+                                    dtype=object)
         elif kind == "strs":
             cols = []
             for off, length in offset:
                 if length == 0:
                     cols.append([""] * n)
                 else:
-                    chars = np.ascontiguousarray(rows[:, off:off + length]).view(f"S{length}")[:, 0]
+                    chars = np.ascontiguousarray(rows[:, off:off + length]).view(f"S{length}")[:,
+                                                                                               0]
                     cols.append([c.decode(errors="replace") for c in chars.tolist()])
             arr = np.empty((n, len(cols)), dtype=object)
             for j, col in enumerate(cols):
@@ -209,7 +214,8 @@ def _decode_group(leaves, rows: np.ndarray) -> dict[str, np.ndarray]:
 
 def _flatten(msg: Any, prefix: str, out: dict[str, Any], fielddefs: Mapping[str, Any]) -> None:
     """Numeric and string leaves of a rosbags message, by dotted name (sequences of messages are
-    skipped: keep the messages for those). The slow path, for what :func:`_cdr_layout` refuses."""
+    skipped: keep the messages for those). The slow path, for what :func:`_cdr_layout` refuses.
+    """
     from rosbags.interfaces import Nodetype
 
     string_elements = (Nodetype.BASE, ("string", 0))

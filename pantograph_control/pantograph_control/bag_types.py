@@ -1,7 +1,8 @@
-"""What a rosbag2 bag of the stack holds (no rclpy import): its topics and their types, the
-ROS 2 Jazzy typestore with our own interfaces registered from their *installed* text
-(``share/pantograph_msgs/msg/*.msg`` and ``srv/*.srv``, so the RIHS01 hashes equal the ones
-rosidl generated), and the contract's QoS of each topic (DESIGN sections 4 and 7).
+"""What a rosbag2 bag of the stack holds (no rclpy import).
+
+its topics and their types, the ROS 2 Jazzy typestore with our own interfaces registered from their
+*installed* text (``share/pantograph_msgs/msg/*.msg`` and ``srv/*.srv``, so the RIHS01 hashes equal
+the ones rosidl generated), and the contract's QoS of each topic (DESIGN sections 4 and 7).
 """
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["INTERFACE_PACKAGES", "LATCHED_TOPICS", "NAMESPACE", "STACK_TOPICS", "STORAGES", "STREAM_DEPTH",
+__all__ = ["INTERFACE_PACKAGES", "LATCHED_TOPICS", "NAMESPACE", "STACK_TOPICS", "STORAGES",
+           "STREAM_DEPTH",
            "contract_qos", "interface_share_dir", "make_qos", "make_typestore", "resolve_topic"]
 
 NAMESPACE = "/pantograph"
@@ -97,7 +99,8 @@ def _interface_types(package: str) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=8)
 def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
-    """A ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages`` registered.
+    """A ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages``
+    registered.
 
     Cached: the same typestore object is returned for the same packages. Raises ValueError when
     an interface package is not installed.
@@ -144,9 +147,11 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 
 
 def contract_qos(topic: str):
-    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4): reliable and volatile,
-    depth :data:`STREAM_DEPTH` on the stack's streams, 10 on ``/diagnostics`` and any other topic;
-    ``path`` transient local, depth 1."""
+    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4).
+
+    reliable and volatile, depth :data:`STREAM_DEPTH` on the stack's streams, 10 on
+    ``/diagnostics`` and any other topic; ``path`` transient local, depth 1.
+    """
     if topic in LATCHED_TOPICS:
         return make_qos(durability="transient_local", depth=1)
     if topic in STACK_TOPICS and topic != "/diagnostics":

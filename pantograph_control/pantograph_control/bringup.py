@@ -6,12 +6,13 @@
 
 The five nodes (servo driver or simulator, observer, controller, ik, trajectory_generator, and
 the recorder with ``--record``) run in one process on one executor (default; in real time the
-recorder in a process of its own beside it), or each in its own process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
-would start them. Ctrl-C (SIGINT) or SIGTERM stops everything cleanly, the motors first (0 V),
-the recorder last (the bag is finalised). If a node process dies, bringup says which, stops the
-others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
-ERROR status it sees (a node that cannot hold its rate, an e-stop, a fault), at most once per
-``DiagnosticsPrinter.interval`` per status unless its level changes, and once when it is OK again.
+recorder in a process of its own beside it), or each in its own process (``--processes``), exactly
+as ``ros2 run <pkg> <node> --ros-args --params-file FILE`` would start them. Ctrl-C (SIGINT) or
+SIGTERM stops everything cleanly, the motors first (0 V), the recorder last (the bag is finalised).
+If a node process dies, bringup says which, stops the others (motors first) and exits non-zero.
+bringup listens to /diagnostics and prints every WARN or ERROR status it sees (a node that cannot
+hold its rate, an e-stop, a fault), at most once per ``DiagnosticsPrinter.interval`` per status
+unless its level changes, and once when it is OK again.
 
 ``--only`` starts one host's share of the stack (README, "Two hosts"): e.g. ``--only
 driver,recorder`` beside the card and ``--only observer,controller,ik,trajectory_generator`` on the
@@ -77,8 +78,10 @@ class BringupOptions:
 
 
 def parse_only(text: str) -> tuple[str, ...]:
-    """``--only`` text (comma-separated roles) -> the roles; ValueError naming an unknown or
-    repeated one, or an empty list."""
+    """``--only`` text (comma-separated roles) -> the roles.
+
+    ValueError naming an unknown or repeated one, or an empty list.
+    """
     roles = tuple(r.strip() for r in text.split(",") if r.strip())
     if not roles:
         raise ValueError(f"--only needs at least one role of {', '.join(ONLY_ROLES)}")
@@ -109,7 +112,8 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
                           factory("pantograph_sim.simulator_node", "SimulatorNode"))
     elif options.plant == "quanser":
         driver = NodeSpec("driver", "pantograph_driver", "driver", "driver",
-                          factory("pantograph_driver.driver_node", "ServoDriverNode"), {"backend": "quanser"})
+                          factory("pantograph_driver.driver_node", "ServoDriverNode"),
+                          {"backend": "quanser"})
         if lockstep:
             raise ValueError("--mode lockstep needs --plant sim")
     else:
@@ -126,10 +130,12 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
         controller.overrides["observer"] = options.observer
     if options.controller:
         controller.overrides["controller"] = options.controller
-    ik = NodeSpec("ik", "pantograph_kinematics", "ik", "ik", factory("pantograph_kinematics.ik_node", "IkNode"))
+    ik = NodeSpec("ik", "pantograph_kinematics", "ik", "ik",
+                  factory("pantograph_kinematics.ik_node", "IkNode"))
     generator = NodeSpec("trajectory_generator", "pantograph_kinematics", "trajectory_generator",
                          "trajectory_generator",
-                         factory("pantograph_kinematics.trajectory_generator_node", "TrajectoryGeneratorNode"),
+                         factory("pantograph_kinematics.trajectory_generator_node",
+                                 "TrajectoryGeneratorNode"),
                          dict(sim_time))
     specs = [driver, observer, controller, ik, generator]
     if options.record is not None or (options.only is not None and "recorder" in options.only):
@@ -137,7 +143,8 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
         if options.record:
             overrides["path"] = options.record
         specs.append(NodeSpec("recorder", "pantograph_control", "recorder", "recorder",
-                              factory("pantograph_control.recorder_node", "RecorderNode"), overrides))
+                              factory("pantograph_control.recorder_node", "RecorderNode"),
+                              overrides))
     if options.only is not None:
         specs = [spec for spec in specs if spec.role in options.only]
     return specs
@@ -145,8 +152,11 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
 
 # ------------------------------------------------------------------------------------ diagnostics
 class DiagnosticsPrinter:
-    """Prints the WARN / ERROR statuses of /diagnostics (see the module docstring); ``attach(node)``
-    subscribes, ``on_status(name, level, message, now)`` decides (returns the line printed or None)."""
+    """Prints the WARN / ERROR statuses of /diagnostics (see the module docstring).
+
+    ``attach(node)`` subscribes, ``on_status(name, level, message, now)`` decides (returns the line
+    printed or None).
+    """
 
     interval = 5.0  # [s] between two prints of the same status at the same level
     LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -161,12 +171,14 @@ class DiagnosticsPrinter:
 
         from pantograph_kinematics.node_support import DEFAULT_QOS
 
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DEFAULT_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                 DEFAULT_QOS)
 
     def _on_diagnostics(self, msg) -> None:
         now = time.monotonic()
         for status in msg.status:
-            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+            level = status.level[0] if isinstance(status.level, (bytes,
+                                                                 bytearray)) else int(status.level)
             self.on_status(status.name, level, status.message, now)
 
     def on_status(self, name: str, level: int, message: str, now: float) -> str | None:
@@ -191,8 +203,9 @@ class InProcessStack:
 
     In real time the recorder runs in a process of its own (``recorder_process``): its bag writes
     and the deliveries to it took a share of the one thread the loop runs on (the one-process
-    stack at 500 Hz missed 8-33 % of its ticks with it, 3-5 % with the recorder beside it: BENCHMARKS.md);
-    in lockstep it stays in, where the loop waits for it anyway."""
+    stack at 500 Hz missed 8-33 % of its ticks with it, 3-5 % with the recorder beside it:
+    BENCHMARKS.md); in lockstep it stays in, where the loop waits for it anyway.
+    """
 
     def __init__(self, options: BringupOptions) -> None:
         from rclpy.parameter import Parameter
@@ -200,18 +213,23 @@ class InProcessStack:
         self.options = options
         self.nodes = {}
         self.recorder_process: subprocess.Popen | None = None
-        self._files = tempfile.TemporaryDirectory(prefix="bringup_")  # the recorder process's parameters
+        # the recorder process's parameters
+        self._files = tempfile.TemporaryDirectory(prefix="bringup_")
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
-        beside = None if options.mode == "lockstep" else next((s for s in specs if s.role == "recorder"), None)
+        beside = None if options.mode == "lockstep" else next((s for s in specs
+                                                               if s.role == "recorder"), None)
         try:
-            if beside is not None:  # the recorder process first: its start overlaps the nodes' designs
-                self.recorder_process = subprocess.Popen(process_argv(beside, options.params, self._files.name))
+            # the recorder process first: its start overlaps the nodes' designs
+            if beside is not None:
+                self.recorder_process = subprocess.Popen(process_argv(beside, options.params,
+                                                                      self._files.name))
             for spec in specs:
                 if spec is beside:
                     continue
                 overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
-                self.nodes[spec.role] = spec.factory(cli_args=cli_args, parameter_overrides=overrides)
+                self.nodes[spec.role] = spec.factory(cli_args=cli_args,
+                                                     parameter_overrides=overrides)
             import rclpy
 
             self.printer = DiagnosticsPrinter()
@@ -230,19 +248,23 @@ class InProcessStack:
         def ended() -> bool:
             return bool(until and until()) or self.recorder_died() is not None
 
-        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop, until=ended)
+        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop,
+                   until=ended)
 
     def recorder_died(self) -> int | None:
         """The exit code of the recorder process if it ended, else None."""
         return None if self.recorder_process is None else self.recorder_process.poll()
 
     def close(self) -> None:
-        """Motors to 0 V first, then every other node; the recorder last (bag finalised). A
-        recorder process gets everything the nodes published before it is stopped (their writers
+        """Motors to 0 V first, then every other node; the recorder last (bag finalised).
+
+        A recorder process gets everything the nodes published before it is stopped (their writers
         wait for its acknowledgements), and the nodes are destroyed after it: a writer destroyed
         first takes what it had not yet delivered with it (CI of f307a17: the bag ended 45 ms
-        before the signal)."""
-        order = ["driver"] + [r for r in self.nodes if r not in ("driver", "recorder")] + ["recorder"]
+        before the signal).
+        """
+        order = ["driver"] + [r for r in self.nodes if r not in ("driver",
+                                                                 "recorder")] + ["recorder"]
         nodes = [self.nodes.pop(role) for role in order if role in self.nodes]
         for node in nodes:
             for hook in ("on_shutdown", "close"):
@@ -258,9 +280,11 @@ class InProcessStack:
 
 
 def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph; the
-    recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
-    if it exits or does not in ``timeout`` [s]."""
+    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph.
+
+    the recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
+    if it exits or does not in ``timeout`` [s].
+    """
     topic = node.resolve_topic_name("joint_states")
     deadline = time.monotonic() + timeout
     while not any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic)):
@@ -274,7 +298,8 @@ def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) ->
 def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
     """Until every reliable reader (a recorder process) has acknowledged what the publishers of
     ``nodes`` sent, at most ``timeout`` [s] in all; the topics whose readers had not by then
-    (sorted; empty: all had)."""
+    (sorted; empty: all had).
+    """
     from rclpy.duration import Duration
 
     deadline = time.monotonic() + timeout
@@ -288,12 +313,15 @@ def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
 
 
 def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
-    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``: the program)
-    naming the topics the recorder had not acknowledged; those topics."""
+    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``.
+
+    the program) naming the topics the recorder had not acknowledged; those topics.
+    """
     missing = wait_for_acknowledgements(nodes, timeout)
     if missing:
         print(f"{who}: WARN: the recorder had not acknowledged everything on {', '.join(missing)} "
-              f"{timeout:g} s after the stop: the bag may lack their last messages", file=sys.stderr, flush=True)
+              f"{timeout:g} s after the stop: the bag may lack their last messages",
+              file=sys.stderr, flush=True)
     return missing
 
 
@@ -309,7 +337,8 @@ def run_in_process(options: BringupOptions) -> int:
     stack = None
     try:
         stack = InProcessStack(options)
-        beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it" if stack.recorder_process is not None
+        beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it"
+                  if stack.recorder_process is not None
                   else "")
         print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor){beside}; "
               "Ctrl-C stops", flush=True)
@@ -341,12 +370,15 @@ def install_prefix() -> pathlib.Path:
     return pathlib.Path(os.environ.get("PANTOGRAPH_INSTALL", "install")).resolve()
 
 
-def process_argv(spec: NodeSpec, params: pathlib.Path, folder: pathlib.Path | str | None = None) -> list[str]:
-    """The command line of one node process: the shared YAML, then the options' overrides as a
-    second, node-specific params file (a ``-p key:=value`` would lose against the YAML's
-    node-specific entries, so ``--mode`` or ``--controller`` would be ignored), written in
-    ``folder`` (whoever starts the processes owns it and removes it; default: the system's
-    temporary folder, left there)."""
+def process_argv(spec: NodeSpec, params: pathlib.Path,
+                 folder: pathlib.Path | str | None = None) -> list[str]:
+    """The command line of one node process.
+
+    the shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
+    key:=value`` would lose against the YAML's node-specific entries, so ``--mode`` or
+    ``--controller`` would be ignored), written in ``folder`` (whoever starts the processes owns it
+    and removes it; default: the system's temporary folder, left there).
+    """
     import json
 
     argv = [str(install_prefix() / spec.package / "lib" / spec.package / spec.executable),
@@ -354,7 +386,8 @@ def process_argv(spec: NodeSpec, params: pathlib.Path, folder: pathlib.Path | st
     if spec.overrides:
         # JSON is YAML: one file per node
         content = {f"/pantograph/{spec.node_name}": {"ros__parameters": dict(spec.overrides)}}
-        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_", suffix=".yaml", delete=False,
+        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_",
+                                             suffix=".yaml", delete=False,
                                              dir=folder)
         with handle:
             json.dump(content, handle)
@@ -419,15 +452,23 @@ def stop_processes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) ->
 
 
 def parse_args(argv: list[str] | None) -> BringupOptions:
-    parser = argparse.ArgumentParser(prog="bringup", description="Start the pantograph stack from one YAML file.")
-    parser.add_argument("--plant", choices=("sim", "quanser"), default="sim", help="simulator or the Quanser card")
-    parser.add_argument("--controller", help="controller (p, pv, state_feedback_place, state_feedback_lq, mpc)")
+    parser = argparse.ArgumentParser(prog="bringup",
+                                     description="Start the pantograph stack from one YAML file.")
+    parser.add_argument("--plant", choices=("sim", "quanser"), default="sim",
+                        help="simulator or the Quanser card")
+    parser.add_argument("--controller",
+                        help="controller (p, pv, state_feedback_place, state_feedback_lq, mpc)")
     parser.add_argument("--observer", help="observer (derivative, luenberger, kalman)")
-    parser.add_argument("--params", type=pathlib.Path, default=None, help="parameter YAML (default: the installed pantograph.yaml)")
-    parser.add_argument("--mode", choices=("realtime", "lockstep"), help="driver clock (lockstep: sim only)")
-    parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
-    parser.add_argument("--record", nargs="?", const="", default=None, metavar="BAG", help="record every topic to a bag")
-    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
+    parser.add_argument("--params", type=pathlib.Path, default=None,
+                        help="parameter YAML (default: the installed pantograph.yaml)")
+    parser.add_argument("--mode", choices=("realtime", "lockstep"),
+                        help="driver clock (lockstep: sim only)")
+    parser.add_argument("--processes", action="store_true",
+                        help="one process per node instead of one executor")
+    parser.add_argument("--record", nargs="?", const="", default=None, metavar="BAG",
+                        help="record every topic to a bag")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                        help="bag storage")
     parser.add_argument("--executor", choices=("events", "single_threaded"), default="events")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--only", metavar="ROLES",
@@ -435,7 +476,8 @@ def parse_args(argv: list[str] | None) -> BringupOptions:
                              "(one host's share: e.g. driver,recorder beside the card)")
     args = parser.parse_args(argv)
     options = BringupOptions(plant=args.plant, controller=args.controller, observer=args.observer,
-                             mode=args.mode, processes=args.processes, record=args.record, storage=args.storage,
+                             mode=args.mode, processes=args.processes, record=args.record,
+                             storage=args.storage,
                              executor=args.executor, duration=args.duration)
     if args.only is not None:
         try:

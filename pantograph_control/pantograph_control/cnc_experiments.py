@@ -1,10 +1,11 @@
-"""The main job's CNC section (issue 17 item 5): jobs of ``pantograph_kinematics/jobs`` drawn
-through the trajectory generator's ``execute_job`` action (pantograph_msgs/ExecuteJob) on the
-stack with its shipped controller, scored by what the action reports: the contour error (distance
-of the end effector to the programmed path while the tool is down) RMS / max, the cycle time
-against the planner's own lower bound, the corner deviation against the blend tolerance, and the
-time in voltage saturation. A figure per job: the programmed path against the drawn one, and the
-contour error over time (``run_job``'s figure).
+"""The main job's CNC section (issue 17 item 5).
+
+jobs of ``pantograph_kinematics/jobs`` drawn through the trajectory generator's ``execute_job``
+action (pantograph_msgs/ExecuteJob) on the stack with its shipped controller, scored by what the
+action reports: the contour error (distance of the end effector to the programmed path while the
+tool is down) RMS / max, the cycle time against the planner's own lower bound, the corner deviation
+against the blend tolerance, and the time in voltage saturation. A figure per job: the programmed
+path against the drawn one, and the contour error over time (``run_job``'s figure).
 """
 from __future__ import annotations
 
@@ -34,7 +35,8 @@ SLACK = 15.0
 
 def jobs_dir() -> pathlib.Path:
     """The job files shipped with pantograph_kinematics (its share/ in the install space, the
-    source tree's jobs/ otherwise)."""
+    source tree's jobs/ otherwise).
+    """
     try:
         from ament_index_python.packages import get_package_share_directory
 
@@ -50,7 +52,8 @@ def jobs_dir() -> pathlib.Path:
 
 def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
     """Draw the job ``file_name`` (in :func:`jobs_dir`) placed by ``fit`` at its programmed feeds,
-    with the stack's shipped controller and observer, starting where the job starts."""
+    with the stack's shipped controller and observer, starting where the job starts.
+    """
     from pantograph_kinematics.job_execution import make_goal, prepare_job
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
 
@@ -67,7 +70,8 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
             return
         if not job.controller_has_reference():
             # hold at the job's start until the loop runs: once, then at most every 10 ms (in one
-            # process each publish queues events for the ik and the recorder: one per call of drive,
+            # process each publish queues events for the ik and the recorder: one per call of
+            # drive,
             # after every event, grew the queue faster than it drained and held the simulator's
             # timer back for 29 s once)
             if first or job.reference_unanswered(now):
@@ -105,35 +109,45 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
         return rows
 
     return Experiment(name, "CNC", prepared.plan.cycle_time + SLACK, start_pose=start_pose,
-                      done=lambda job: result() is not None, drive=drive, measure=measure, uses_generator=True,
+                      done=lambda job: result() is not None, drive=drive, measure=measure,
+                      uses_generator=True,
                       bar_length=linkage.bar_length)
 
 
 def job_rows(name: str, r) -> list[Row]:
-    """The table's rows of one job from its ExecuteJob result ``r`` (None: no result came), each
-    judged against issue 17's target."""
+    """The table's rows of one job from its ExecuteJob result ``r`` (None.
+
+    no result came), each judged against issue 17's target.
+    """
     section = "CNC"
     if r is None or not r.success:
         why = "no result within the experiment" if r is None else r.message
-        return [Row(name, section, f"contour error RMS ({why})", "<= 0.10 (issue 17)", math.nan, "mm", False)]
+        return [Row(name, section, f"contour error RMS ({why})", "<= 0.10 (issue 17)", math.nan,
+                    "mm", False)]
     corner_bound = r.planned_corner_deviation + CORNER_MARGIN
     return [
-        Row(name, section, "contour error RMS", "<= 0.10 (issue 17)", r.contour_error_rms * 1e3, "mm",
+        Row(name, section, "contour error RMS", "<= 0.10 (issue 17)", r.contour_error_rms * 1e3,
+            "mm",
             r.contour_error_rms <= CONTOUR_RMS_TARGET),
-        Row(name, section, "contour error max", "<= 0.30 (issue 17)", r.contour_error_max * 1e3, "mm",
+        Row(name, section, "contour error max", "<= 0.30 (issue 17)", r.contour_error_max * 1e3,
+            "mm",
             r.contour_error_max <= CONTOUR_MAX_TARGET),
         Row(name, section, "cycle time / planner's lower bound", "<= 1.10 (issue 17)",
             r.cycle_time / r.lower_bound if r.lower_bound > 0 else math.nan, "",
             r.lower_bound > 0 and r.cycle_time <= CYCLE_TIME_TARGET * r.lower_bound),
-        Row(name, section, "corner deviation", f"<= P + 0.1 = {corner_bound * 1e3:.2f} (issue 17; P: the plan's)",
+        Row(name, section, "corner deviation",
+            f"<= P + 0.1 = {corner_bound * 1e3:.2f} (issue 17; P: the plan's)",
             r.corner_deviation * 1e3, "mm", r.corner_deviation <= corner_bound),
         Row(name, section, "time in voltage saturation", "", r.saturation_time, "s"),
     ]
 
 
 def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str) -> None:
-    """``run_job``'s figure of one job: the programmed path as the generator placed it (the
-    result's placement) against the end effector the main job received during the job."""
+    """``run_job``'s figure of one job.
+
+    the programmed path as the generator placed it (the result's placement) against the end
+    effector the main job received during the job.
+    """
     from pantograph_kinematics.job import detect_format, read_job_text
     from pantograph_kinematics.job_input import parse_job
     from pantograph_kinematics.planner import contour_error
@@ -147,7 +161,8 @@ def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str)
     out = job.out / "figures"
     out.mkdir(parents=True, exist_ok=True)
     slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
-    write_figure(str(out / f"{slug}_contour.png"), placed, drawn, ee[:, 0] if len(ee) else [], errors,
+    write_figure(str(out / f"{slug}_contour.png"), placed, drawn, ee[:, 0] if len(ee) else [],
+                 errors,
                  f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm (tool down)")
 
 

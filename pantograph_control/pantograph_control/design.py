@@ -1,4 +1,5 @@
-"""Controller and observer designs for one joint (report 5.1, 5.2, 6.1-6.3; DESIGN section 5):
+"""Controller and observer designs for one joint (report 5.1, 5.2, 6.1-6.3; DESIGN section 5).
+
 P and PV (:mod:`.pv_design`), state feedback (:mod:`.state_feedback_design`), observers
 (:mod:`.observer_design`), their shared checks (:mod:`.design_checks`), re-exported here, and the
 values the report prints (:data:`REPORT`).
@@ -28,7 +29,8 @@ import math
 from typing import Any
 
 from .design_checks import DesignError, check_poles, design_number
-from .observer_design import (ObserverDesign, design_kalman, design_luenberger_lq, design_luenberger_place,
+from .observer_design import (ObserverDesign, design_kalman, design_luenberger_lq,
+                              design_luenberger_place,
                               observer_from_gain)
 from .pv_design import PDesign, PVDesign, design_p, design_pv, pv_from_gains, second_order_from_spec
 from .state_feedback_design import (StateFeedbackDesign, alpha_cache_file, closed_loop_bandwidth,
@@ -68,8 +70,10 @@ REPORT: dict[str, dict[str, Any]] = {
     "pv": {"kp": 15.5, "kv": 0.535, "poles": (complex(-20.7, 10.5), complex(-20.7, -10.5)),
            "pm": 73.2, "gm": math.inf, "zeta": None, "wn": None},
     "pv_sensitivity": {"S(0.5)": 0.04, "T(50)": 0.18},
-    "sf_place_derivative": {"kx": (19.2522, 0.6374), "ki": -95.1167, "poles": (-13.0, -15.0, -17.0)},
-    "sf_place_luenberger": {"kx": (117.6362, 2.7032), "ki": -1170.7, "poles": (-17.0, -40.0, -60.0)},
+    "sf_place_derivative": {"kx": (19.2522, 0.6374), "ki": -95.1167, "poles": (-13.0, -15.0,
+                                                                               -17.0)},
+    "sf_place_luenberger": {"kx": (117.6362, 2.7032), "ki": -1170.7, "poles": (-17.0, -40.0,
+                                                                               -60.0)},
     "luenberger_place": {"gain": (477.21, 29127.0), "poles": (-400.0, -100.0)},
     "luenberger_lq": {"gain": (854.9463, 10.7643)},
 }

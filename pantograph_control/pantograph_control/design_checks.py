@@ -1,4 +1,5 @@
-"""The checks shared by the controller and observer designs (:mod:`pantograph_control.design`):
+"""The checks shared by the controller and observer designs (:mod:`pantograph_control.design`).
+
 the designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
 """
 from __future__ import annotations
@@ -25,7 +26,8 @@ class DesignError(ValueError):
 
 def design_number(name: str, value: Any, lo: float | None = None, lo_open: bool = False) -> float:
     """``value`` as a finite float (>= or > ``lo`` when given), or DesignError naming ``name``
-    (the model's ``check_real``, raised as the designs' error)."""
+    (the model's ``check_real``, raised as the designs' error).
+    """
     try:
         return check_real(name, value, low=lo, low_open=lo_open)
     except ValueError as exc:
@@ -37,8 +39,10 @@ def _finite(name: str, value: Any) -> float:
 
 
 def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
-    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``:
-    e.g. `` [V/rad, V s/rad]``)."""
+    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``.
+
+    e.g. `` [V/rad, V s/rad]``).
+    """
     try:
         pair = np.asarray(value, dtype=float).reshape(2)
     except (TypeError, ValueError):

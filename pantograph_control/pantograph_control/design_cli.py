@@ -58,7 +58,8 @@ def _m(m: analysis.Margins) -> str:
 _SF_CACHE: dict[tuple, design.StateFeedbackDesign] = {}
 
 
-def _sf_design(kind: str, observer: str, model: ServoModel, plain: bool = False) -> design.StateFeedbackDesign:
+def _sf_design(kind: str, observer: str, model: ServoModel,
+               plain: bool = False) -> design.StateFeedbackDesign:
     key = (kind, observer, model, plain)
     if key not in _SF_CACHE:
         if len(_SF_CACHE) > 64:
@@ -67,7 +68,8 @@ def _sf_design(kind: str, observer: str, model: ServoModel, plain: bool = False)
     return _SF_CACHE[key]
 
 
-def _sf_design_uncached(kind: str, observer: str, model: ServoModel, plain: bool) -> design.StateFeedbackDesign:
+def _sf_design_uncached(kind: str, observer: str, model: ServoModel,
+                        plain: bool) -> design.StateFeedbackDesign:
     if kind == "state_feedback_place":
         return design.design_state_feedback_place(DEFAULT_STATE_FEEDBACK_POLES[observer], model)
     if plain:
@@ -79,7 +81,8 @@ def _sf_design_uncached(kind: str, observer: str, model: ServoModel, plain: bool
 def _combo_loop(kind: str, observer: str, model: ServoModel, rate: float, pv: design.PVDesign,
                 derivative_cutoff: float, with_delay: bool):
     """Loop gain at the plant input of one combination; with the delay d + 1/rate (Pade 2)."""
-    m = ServoModel(model.gain, model.time_constant, model.delay + 1.0 / rate) if with_delay else model
+    m = ServoModel(model.gain, model.time_constant,
+                   model.delay + 1.0 / rate) if with_delay else model
     order = 2 if with_delay and m.delay > 0 else None
     if kind == "pv":
         # u = -Kp y - Kv H(s) y (r = 0) -> L = (Kp + Kv H) P
@@ -88,7 +91,8 @@ def _combo_loop(kind: str, observer: str, model: ServoModel, rate: float, pv: de
         return (pv.kp + pv.kv * h) * p
     d = _sf_design(kind, observer, model)
     if observer == "derivative":
-        return analysis.state_feedback_open_loop(m, d.kx, d.ki, derivative_cutoff=derivative_cutoff,
+        return analysis.state_feedback_open_loop(m, d.kx, d.ki,
+                                                 derivative_cutoff=derivative_cutoff,
                                                  pade_order=order)
     gain = (design.design_luenberger_place(model=model).gain if observer == "luenberger"
             else design.design_kalman(model=model).gain)
@@ -104,37 +108,45 @@ def design_report(model: ServoModel | None = None, rate: float = 1000.0,
     m = model or ServoModel()
     if not (math.isfinite(rate) and rate > 0):
         raise DesignError(f"rate must be > 0 Hz, got {rate}")
-    out: dict[str, Any] = {"model": {"gain": m.gain, "time_constant": m.time_constant, "delay": m.delay,
+    out: dict[str, Any] = {"model": {"gain": m.gain, "time_constant": m.time_constant,
+                                     "delay": m.delay,
                                      "rate": rate, "derivative_cutoff": derivative_cutoff}}
     ana = analysis.analyse_model(m, sweep=sweep)
     out["analysis"] = {
         "pole": ana.pole, "margins": ana.margins.as_dict(),
-        "pade1": {"num": list(ana.pade_num), "den": list(ana.pade_den), "margins": ana.pade_margins.as_dict()},
+        "pade1": {"num": list(ana.pade_num), "den": list(ana.pade_den),
+                  "margins": ana.pade_margins.as_dict()},
         "sweep": None if ana.sweep is None else {
-            "min_phase_margin": ana.sweep.min_phase_margin, "min_gain_margin": ana.sweep.min_gain_margin,
+            "min_phase_margin": ana.sweep.min_phase_margin,
+            "min_gain_margin": ana.sweep.min_gain_margin,
             "phase_margin_factors": ana.sweep.phase_margin_factors,
             "gain_margin_factors": ana.sweep.gain_margin_factors, "cases": ana.sweep.n_cases},
         "report": {"model": REPORT["model"], "pade1": REPORT["pade1"], "sweep": REPORT["sweep"]},
     }
     out["p"] = [design.design_p(kp, m).as_dict() for kp in (3.0, 10.0, 15.0)]
     pv = design.design_pv(0.3, 0.2, m, filter_cutoff=derivative_cutoff)
-    pv_printed = design.pv_from_gains(REPORT["pv"]["kp"], REPORT["pv"]["kv"], m, filter_cutoff=derivative_cutoff)
+    pv_printed = design.pv_from_gains(REPORT["pv"]["kp"], REPORT["pv"]["kv"], m,
+                                      filter_cutoff=derivative_cutoff)
     sens = {}
     for label, d in (("computed", pv), ("printed", pv_printed)):
         s, t = analysis.sensitivity_functions(analysis.pv_open_loop(m, d.kp, d.kv))
         sens[label] = {"S(0.5j)": analysis.gain_at(s, 0.5), "T(50j)": analysis.gain_at(t, 50.0)}
-    out["pv"] = {"computed": pv.as_dict(), "printed_gains": pv_printed.as_dict(), "sensitivity": sens,
+    out["pv"] = {"computed": pv.as_dict(), "printed_gains": pv_printed.as_dict(),
+                 "sensitivity": sens,
                  "report": {k: (v if not isinstance(v, tuple) else [_c(z) for z in v])
-                            for k, v in REPORT["pv"].items()} | {"sensitivity": REPORT["pv_sensitivity"]}}
+                            for k,
+                            v in REPORT["pv"].items()} | {"sensitivity": REPORT["pv_sensitivity"]}}
     sf: dict[str, Any] = {}
     for obs in ("derivative", "luenberger", "kalman"):
         sf[f"place_{obs}"] = _sf_design("state_feedback_place", obs, m).as_dict()
         lq = _sf_design("state_feedback_lq", obs, m)
-        sf[f"lq_{obs}"] = lq.as_dict() | {"bandwidth": design.closed_loop_bandwidth(lq.kx, lq.ki, m)}
+        sf[f"lq_{obs}"] = lq.as_dict() | {"bandwidth": design.closed_loop_bandwidth(lq.kx, lq.ki,
+                                                                                    m)}
         sf[f"lq_plain_{obs}"] = _sf_design("state_feedback_lq", obs, m, plain=True).as_dict()
     pl = design.design_state_feedback_place((-17.0, -40.0, -60.0), m)
     sf["place_luenberger"]["bandwidth"] = design.closed_loop_bandwidth(pl.kx, pl.ki, m)
-    sf["report"] = {"place_derivative": REPORT["sf_place_derivative"], "place_luenberger": REPORT["sf_place_luenberger"],
+    sf["report"] = {"place_derivative": REPORT["sf_place_derivative"],
+                    "place_luenberger": REPORT["sf_place_luenberger"],
                     "place_luenberger_bandwidth": 14.0}
     out["state_feedback"] = sf
     lp = design.design_luenberger_place(model=m)
@@ -146,7 +158,8 @@ def design_report(model: ServoModel | None = None, rate: float = 1000.0,
         "luenberger_place": lp.as_dict() | {"discrete_gain": ld.gain_discrete[:, 0].tolist()},
         "luenberger_lq": llq.as_dict(),
         "kalman": kal.as_dict() | {"discrete_gain": kd.gain_discrete[:, 0].tolist()},
-        "report": {"luenberger_place": REPORT["luenberger_place"], "luenberger_lq": REPORT["luenberger_lq"]},
+        "report": {"luenberger_place": REPORT["luenberger_place"],
+                   "luenberger_lq": REPORT["luenberger_lq"]},
     }
     loops = []
     for kind, obs in COMBINATIONS:
@@ -197,7 +210,8 @@ def format_report(rep: dict[str, Any]) -> str:
     L.append(f"{'5.4.2 PV |S(0.5j)| / |T(50j)|':44s} {100 * s['printed']['S(0.5j)']:.1f} % / {100 * s['printed']['T(50j)']:.1f} %{'':29s} ~4 % / ~18 %")
     L.append("")
     sf = rep["state_feedback"]
-    for key, label in (("place_derivative", "6.1.1 PP (-13,-15,-17)"), ("place_luenberger", "6.2.1 PP (-17,-40,-60)")):
+    for key, label in (("place_derivative", "6.1.1 PP (-13,-15,-17)"), ("place_luenberger",
+                                                                        "6.2.1 PP (-17,-40,-60)")):
         d = sf[key]
         rv = sf["report"][key]
         L.append(f"{label + ' Kx / Ki':44s} [{d['kx'][0]:.6g}, {d['kx'][1]:.4f}] / {d['ki']:.7g}{'':9s} [{rv['kx'][0]}, {rv['kx'][1]}] / {rv['ki']}")
@@ -257,16 +271,21 @@ def _clean(o: Any) -> Any:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="design", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--gain", type=float, default=report.GAIN, help=f"K [rad/(V s)] (default {report.GAIN})")
-    ap.add_argument("--time-constant", "--tau", dest="tau", type=float, default=report.TIME_CONSTANT,
+    ap.add_argument("--gain", type=float, default=report.GAIN,
+                    help=f"K [rad/(V s)] (default {report.GAIN})")
+    ap.add_argument("--time-constant", "--tau", dest="tau", type=float,
+                    default=report.TIME_CONSTANT,
                     help=f"tau [s] (default {report.TIME_CONSTANT})")
-    ap.add_argument("--delay", type=float, default=report.DELAY, help=f"plant delay d [s] (default {report.DELAY})")
+    ap.add_argument("--delay", type=float, default=report.DELAY,
+                    help=f"plant delay d [s] (default {report.DELAY})")
     ap.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz] (default 1000)")
     ap.add_argument("--derivative-cutoff", type=float, default=50.0,
                     help="derivative filter cutoff [rad/s] (default 50)")
-    ap.add_argument("--json", metavar="PATH", help="also write the numbers as JSON to PATH ('-' for stdout)")
+    ap.add_argument("--json", metavar="PATH",
+                    help="also write the numbers as JSON to PATH ('-' for stdout)")
     ap.add_argument("--quiet", action="store_true", help="no table")
-    ap.add_argument("--no-sweep", action="store_true", help="skip the parameter sweep of 4.5.4 (faster)")
+    ap.add_argument("--no-sweep", action="store_true",
+                    help="skip the parameter sweep of 4.5.4 (faster)")
     args = ap.parse_args(argv)
     try:
         model = ServoModel(args.gain, args.tau, args.delay)

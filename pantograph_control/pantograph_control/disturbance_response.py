@@ -40,7 +40,8 @@ class Attenuation:
 
 def sine_amplitude(t: np.ndarray, x: np.ndarray, omega: float) -> float:
     """Amplitude of the component of ``x`` at ``omega`` [rad/s], least squares with an offset and
-    a trend (the detrending of report 4.4.2); ``t`` should span whole periods."""
+    a trend (the detrending of report 4.4.2); ``t`` should span whole periods.
+    """
     basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), t - t.mean()])
     coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
     return float(math.hypot(coef[0], coef[1]))
@@ -59,12 +60,16 @@ def predicted(controller: str, observer: str, model: ServoModel | None = None) -
         if observer == "derivative":
             loop = analysis.state_feedback_open_loop(model, kx, ki, derivative_cutoff=50.0)
         elif observer == "kalman":
-            loop = analysis.state_feedback_open_loop(model, kx, ki, observer_gain=design.design_kalman(50.0, 0.1, model).gain)
+            loop = analysis.state_feedback_open_loop(model, kx, ki,
+                                                     observer_gain=design.design_kalman(50.0, 0.1,
+                                                                                        model).gain)
         else:
-            loop = analysis.state_feedback_open_loop(model, kx, ki, observer_gain=design.design_luenberger_place(
+            loop = analysis.state_feedback_open_loop(model, kx, ki,
+                                                     observer_gain=design.design_luenberger_place(
                 (-400.0, -100.0), model).gain)
     s, t = analysis.sensitivity_functions(loop)
-    return Attenuation(float(analysis.gain_at(s, DISTURBANCE_FREQUENCY)), float(analysis.gain_at(t, NOISE_FREQUENCY)))
+    return Attenuation(float(analysis.gain_at(s, DISTURBANCE_FREQUENCY)), float(analysis.gain_at(t,
+                                                                                                 NOISE_FREQUENCY)))
 
 
 def measured(controller: str, observer: str, amplitude: float = 0.02, rate: float = 1000.0,
@@ -86,7 +91,8 @@ def measured(controller: str, observer: str, amplitude: float = 0.02, rate: floa
     plant.set_disturbance(Disturbance.report_5_4_2(amplitude=amplitude))
     if observer_params is None:
         observer_params = {"band_gain": False} if observer == "kalman" else {}
-    settings = LoopSettings(controller=controller, observer=observer, rate=rate, dead_zone=dead_zone_compensation,
+    settings = LoopSettings(controller=controller, observer=observer, rate=rate,
+                            dead_zone=dead_zone_compensation,
                             observer_params=dict(observer_params))
     ctrl = build_linear_controller(settings)
     obs = build_observer(settings)

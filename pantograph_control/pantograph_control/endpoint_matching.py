@@ -1,6 +1,8 @@
-"""Whether the publishers and subscriptions of a set of rclpy nodes have matched each other:
+"""Whether the publishers and subscriptions of a set of rclpy nodes have matched each other.
+
 every publisher with every QoS-compatible subscription of those nodes on its topic, and every
-subscription with every compatible publisher (each side of a match learns of it on its own)."""
+subscription with every compatible publisher (each side of a match learns of it on its own).
+"""
 from __future__ import annotations
 
 
@@ -13,7 +15,8 @@ def _matches(endpoint) -> int:
 
 def expected_matches(nodes) -> list:
     """(endpoint, n) for every publisher and subscription of ``nodes`` that n > 0 compatible
-    endpoints of the other side among ``nodes`` share a topic with."""
+    endpoints of the other side among ``nodes`` share a topic with.
+    """
     from rclpy.qos import QoSCompatibility, qos_check_compatible
 
     subscriptions: dict[str, list] = {}
@@ -41,7 +44,8 @@ def expected_matches(nodes) -> list:
 
 def unmatched_endpoints(expected) -> list[str]:
     """The endpoints of ``expected`` (from :func:`expected_matches`) that have not yet matched
-    all they should, as ``"topic (k of n)"``."""
+    all they should, as ``"topic (k of n)"``.
+    """
     return [f"{e.topic_name} ({_matches(e)} of {n})" for e, n in expected if _matches(e) < n]
 
 

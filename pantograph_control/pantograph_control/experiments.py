@@ -1,7 +1,9 @@
-"""The main job's experiments (report sections 4-7, ../shared/reference/experiments.md) as data:
+"""The main job's experiments (report sections 4-7, ../shared/reference/experiments.md) as data.
+
 each an :class:`Experiment` with how to set it up, drive its references and score it in
 :class:`Row` s of the results table; ``experiments()`` is the catalogue in the order the main job
-runs it. The runner is :mod:`pantograph_control.main_job`."""
+runs it. The runner is :mod:`pantograph_control.main_job`.
+"""
 from __future__ import annotations
 
 import math
@@ -40,9 +42,12 @@ def window(rows: list[tuple], t0: float, t1: float) -> np.ndarray:
 
 @dataclass
 class Segment:
-    """One experiment's copies of the loop topics (Recorder.segment): only what arrived while the
-    experiment ran, so that its figures and metrics hold nothing of the experiments around it (the
-    next experiment's sim/reset republishes the last tick's stamp with the new start pose)."""
+    """One experiment's copies of the loop topics (Recorder.segment).
+
+    only what arrived while the experiment ran, so that its figures and metrics hold nothing of the
+    experiments around it (the next experiment's sim/reset republishes the last tick's stamp with
+    the new start pose).
+    """
 
     joint: list = field(default_factory=list)
     state: list = field(default_factory=list)
@@ -102,14 +107,19 @@ def step_rows(job: MainJob, t0: float, t1: float, name: str, section: str, targe
     joint = window(job.segment.joint, t0, t1)
     rows = []
     for j in joints:
-        m = step_metrics(joint[:, 0], joint[:, 1 + j], float(target[j]), t_step=t0, final_window=0.2)
+        m = step_metrics(joint[:, 0], joint[:, 1 + j], float(target[j]), t_step=t0,
+                         final_window=0.2)
         label = "AB"[j]
         rows += [
-            Row(name, section, f"1% settling, joint {label}", report.get("settling", ""), m.settling_time, "s"),
-            Row(name, section, f"overshoot, joint {label}", report.get("overshoot", ""), m.overshoot, "%"),
-            Row(name, section, f"final angle, joint {label}", report.get(f"final_{label}", ""), m.final_value / DEG, "deg"),
+            Row(name, section, f"1% settling, joint {label}", report.get("settling", ""),
+                m.settling_time, "s"),
+            Row(name, section, f"overshoot, joint {label}", report.get("overshoot", ""),
+                m.overshoot, "%"),
+            Row(name, section, f"final angle, joint {label}", report.get(f"final_{label}", ""),
+                m.final_value / DEG, "deg"),
             Row(name, section, f"|e_ss|, joint {label}", report.get("e_ss", "<= 0.5 deg"),
-                abs(m.steady_state_error) / DEG, "deg", abs(m.steady_state_error) / DEG <= report.get("e_ss_max", 0.5)),
+                abs(m.steady_state_error) / DEG, "deg",
+                abs(m.steady_state_error) / DEG <= report.get("e_ss_max", 0.5)),
         ]
     return rows
 
@@ -126,7 +136,8 @@ def joint_step(target_deg: tuple[float, float]):
 
 def command_variation_row(job: MainJob, t0: float, t1: float, name: str, section: str) -> Row:
     """The applied voltage's total variation (joint_states effort, joints A + B) per second over
-    [t0, t1] (issue 14.7: how much the command chatters)."""
+    [t0, t1] (issue 14.7: how much the command chatters).
+    """
     from pantograph_control.metrics import total_variation
 
     joint = window(job.segment.joint, t0, t1)
@@ -147,7 +158,8 @@ def identification(motor: int) -> Experiment:
         fit = identify_square_wave(t, volts, angle)
         gain, tau, delay = fit[0], fit[1], fit[2]
         label = "AB"[motor]
-        reported = tuple(f"{v:g}" for v in (report_numbers.IDENTIFIED_A, report_numbers.IDENTIFIED_B)[motor][:2])
+        reported = tuple(f"{v:g}" for v in (report_numbers.IDENTIFIED_A,
+                                            report_numbers.IDENTIFIED_B)[motor][:2])
         return [
             Row("identification", "4.2", f"K_{label}", reported[0], gain, "rad/(V s)"),
             Row("identification", "4.2", f"tau_{label}", reported[1], tau, "s"),
@@ -155,15 +167,19 @@ def identification(motor: int) -> Experiment:
         ]
 
     return Experiment(f"identification {'AB'[motor]}", "4.2", 2.0, controller=None,
-                      open_loop={"profile": "square", "amplitude": amplitude, "period": [0.5, 0.5], "duration": 2.0},
+                      open_loop={"profile": "square", "amplitude": amplitude, "period": [0.5, 0.5],
+                                 "duration": 2.0},
                       measure=measure)
 
 
 def pv_step() -> Experiment:
     drive, target = joint_step((25.0, 25.0))
-    report = {"settling": "~0.2 (sim)", "final_A": "24.69 (bench)", "final_B": "24.52 (bench)", "overshoot": "0 (bench)"}
-    return Experiment("PV step 25 deg", "5.3", 1.5, controller="pv", observer="derivative", drive=drive,
-                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3", target, report),
+    report = {"settling": "~0.2 (sim)", "final_A": "24.69 (bench)", "final_B": "24.52 (bench)",
+              "overshoot": "0 (bench)"}
+    return Experiment("PV step 25 deg", "5.3", 1.5, controller="pv", observer="derivative",
+                      drive=drive,
+                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3",
+                                                            target, report),
                       set_point="joints")
 
 
@@ -175,7 +191,8 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
     linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
     x, y = inches_to_m(point_in[0]), inches_to_m(point_in[1])
     target = np.array(inverse_kinematics(x, y, linkage))
-    label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)" if params else "")
+    label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)"
+                                                                     if params else "")
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
         if first or job.reference_unanswered(now):
@@ -185,10 +202,12 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
         rows = step_rows(job, t0, t1, label, section, target, report or {"e_ss": "small error"})
         ee = window(job.segment.ee, t1 - 0.2, t1)
         error = float(np.mean(np.hypot(ee[:, 1] - x, ee[:, 2] - y))) if len(ee) else math.nan
-        rows.append(Row(label, section, "end-effector error at the end", "small", error * 1e3, "mm"))
+        rows.append(Row(label, section, "end-effector error at the end", "small", error * 1e3,
+                        "mm"))
         return [r for r in rows if "overshoot" not in r.metric or section != "5.4"]
 
-    return Experiment(label, section, 2.0, controller=controller, observer=observer, drive=drive, measure=measure,
+    return Experiment(label, section, 2.0, controller=controller, observer=observer, drive=drive,
+                      measure=measure,
                       controller_params=dict(params or {}), bar_length=linkage.bar_length,
                       target=(float(target[0]), float(target[1])), set_point="ee")
 
@@ -207,20 +226,25 @@ def state_feedback(controller: str, observer: str, bar_length: float | None = No
     short = {"state_feedback_place": "PP", "state_feedback_lq": "LQ"}[controller]
     name = f"{observer} + {short} to (3, 3) in"
     exp = ee_point((3.0, 3.0), controller, observer, name=name, section="6.1-6.3",
-                   report={"settling": STATE_FEEDBACK_REPORT[(controller, observer)]}, bar_length=bar_length)
+                   report={"settling": STATE_FEEDBACK_REPORT[(controller, observer)]},
+                   bar_length=bar_length)
     inner = exp.measure
-    exp.measure = lambda job, t0, t1: [r for r in inner(job, t0, t1) if "final angle" not in r.metric]
+    exp.measure = lambda job, t0, t1: [r for r in inner(job, t0,
+                                                        t1) if "final angle" not in r.metric]
     return exp
 
 
-def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = "kalman", section: str = "6.7",
-             report: str = "almost perfect", revolutions: float = 2.0, bar_length: float | None = None) -> Experiment:
+def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = "kalman",
+             section: str = "6.7",
+             report: str = "almost perfect", revolutions: float = 2.0,
+             bar_length: float | None = None) -> Experiment:
     """A path from the trajectory generator, started where the path starts (no approach move).
 
     Errors are end-effector distances between reference/ee and end_effector at the reference's
     stamps; the RMS is taken over the second half (after the first revolution / lap), the maximum
     over the whole path. For the MPC's square also the largest error near a corner
-    (:func:`corner_error`)."""
+    (:func:`corner_error`).
+    """
     from pantograph_kinematics import paths
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
     from pantograph_kinematics.path_spec import PathRequest
@@ -270,11 +294,13 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         ex = np.interp(ref[:, 0], ee[:, 0], ee[:, 1])
         ey = np.interp(ref[:, 0], ee[:, 0], ee[:, 2])
         err = np.hypot(ref[:, 1] - ex, ref[:, 2] - ey)
-        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration", 0.0) - SAME_INSTANT
+        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration",
+                                                                              0.0) - SAME_INSTANT
         rms = float(np.sqrt(np.mean(err[second_half] ** 2))) if np.any(second_half) else math.nan
         # issue 6 target for the MPC circle (the square's corners are reported, no target)
         target = 0.2e-3 if controller == "mpc" and shape == "circle" else None
-        rows = [Row(name, section, "RMS error after the first lap", report + (" (target <= 0.2)" if target else ""),
+        rows = [Row(name, section, "RMS error after the first lap",
+                    report + (" (target <= 0.2)" if target else ""),
                     rms * 1e3, "mm", None if target is None else rms <= target),
                 Row(name, section, "max error", report, float(err.max()) * 1e3, "mm")]
         if shape == "square" and controller == "mpc":
@@ -284,8 +310,10 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         return rows
 
     duration = probe.duration * (1.0 if shape == "circle" else revolutions) + 0.4
-    return Experiment(name, section, duration, start_pose=start_pose, controller=controller, observer=observer,
-                      drive=drive, measure=measure, uses_generator=True, bar_length=linkage.bar_length)
+    return Experiment(name, section, duration, start_pose=start_pose, controller=controller,
+                      observer=observer,
+                      drive=drive, measure=measure, uses_generator=True,
+                      bar_length=linkage.bar_length)
 
 
 #: Half-width of the corner zone of the square: errors count as corner errors while the
@@ -293,18 +321,22 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
 CORNER_ZONE = 0.0025
 
 
-def corner_error(reference: np.ndarray, error: np.ndarray, path_xy: np.ndarray, zone: float = CORNER_ZONE) -> float:
-    """Largest end-effector error [m] while the reference (K, 2) is within ``zone`` of a corner of the
-    axis-aligned square spanned by ``path_xy`` (its bounding box); nan when never near one."""
+def corner_error(reference: np.ndarray, error: np.ndarray, path_xy: np.ndarray,
+                 zone: float = CORNER_ZONE) -> float:
+    """Largest end-effector error [m] while the reference (K, 2) is within ``zone`` of a corner of
+    the axis-aligned square spanned by ``path_xy`` (its bounding box); nan when never near one.
+    """
     lo, hi = path_xy.min(axis=0), path_xy.max(axis=0)
     corners = np.array([(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])])
-    near = np.min(np.linalg.norm(reference[:, None, :] - corners[None, :, :], axis=2), axis=1) <= zone
+    near = np.min(np.linalg.norm(reference[:, None, :] - corners[None, :, :], axis=2),
+                  axis=1) <= zone
     return float(error[near].max()) if np.any(near) else math.nan
 
 
 def mpc_step() -> Experiment:
     drive, target = joint_step((23.65, 0.0))
-    report = {"settling": "0.26", "overshoot": "< 0.5", "e_ss": "0.3 % (0.07 deg)", "e_ss_max": 0.1}
+    report = {"settling": "0.26", "overshoot": "< 0.5", "e_ss": "0.3 % (0.07 deg)",
+              "e_ss_max": 0.1}
     name = "MPC step 23.65 deg"
 
     def measure(job: MainJob, t0: float, t1: float) -> list[Row]:
@@ -326,7 +358,8 @@ def mpc_step() -> Experiment:
                             float(np.median(solve)), f"ms (p99 {np.percentile(solve, 99):.3f})"))
         return rows
 
-    return Experiment(name, "7.2.1", 1.0, controller="mpc", observer="kalman", drive=drive, measure=measure,
+    return Experiment(name, "7.2.1", 1.0, controller="mpc", observer="kalman", drive=drive,
+                      measure=measure,
                       set_point="joints")
 
 
@@ -337,7 +370,8 @@ DISTURBANCE_TOLERANCE = 0.03
 NOISE_FACTOR = 2.5
 
 
-def disturbance_rejection(controller: str, observer: str, section: str, report: tuple[str, str]) -> Experiment:
+def disturbance_rejection(controller: str, observer: str, section: str, report: tuple[str,
+                                                                                      str]) -> Experiment:
     """Report 5.4.2 / 6.6 on the pure core (25 s of simulated bench; see disturbance_response)."""
     from pantograph_control import disturbance_response as dr
 
@@ -349,18 +383,24 @@ def disturbance_rejection(controller: str, observer: str, section: str, report: 
         ok_d = abs(meas.disturbance - pred.disturbance) <= DISTURBANCE_TOLERANCE
         ok_n = pred.noise / NOISE_FACTOR <= meas.noise <= pred.noise * NOISE_FACTOR
         return [
-            Row(name, section, "disturbance 0.5 rad/s left, predicted |S|", report[0], 100 * pred.disturbance, "%"),
-            Row(name, section, "disturbance 0.5 rad/s left, measured", report[0], 100 * meas.disturbance, "%", ok_d),
-            Row(name, section, "noise 50 rad/s passed, predicted |T|", report[1], 100 * pred.noise, "%"),
-            Row(name, section, "noise 50 rad/s passed, measured", report[1], 100 * meas.noise, "%", ok_n),
+            Row(name, section, "disturbance 0.5 rad/s left, predicted |S|", report[0],
+                100 * pred.disturbance, "%"),
+            Row(name, section, "disturbance 0.5 rad/s left, measured", report[0],
+                100 * meas.disturbance, "%", ok_d),
+            Row(name, section, "noise 50 rad/s passed, predicted |T|", report[1], 100 * pred.noise,
+                "%"),
+            Row(name, section, "noise 50 rad/s passed, measured", report[1], 100 * meas.noise, "%",
+                ok_n),
         ]
 
     return Experiment(name, section, 0.0, core=core)
 
 
 def experiments(include_mpc: bool = True, bar_length: float | None = None) -> list[Experiment]:
-    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None: the default
-    0.1524 m; the main job passes the params file's, :func:`bar_length_in`)."""
+    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None.
+
+    the default 0.1524 m; the main job passes the params file's, :func:`bar_length_in`).
+    """
     L = bar_length
     runs = [identification(0), identification(1), pv_step()]
     # PV as the report ran it (no dead-zone compensation): on the far points the P action alone
@@ -369,15 +409,19 @@ def experiments(include_mpc: bool = True, bar_length: float | None = None) -> li
     runs += [ee_point(p, bar_length=L) for p in ((5.5, 2.0), (3.0, 3.0), (2.0, 4.0))]
     runs += [state_feedback(c, o, bar_length=L) for o in ("derivative", "luenberger", "kalman")
              for c in ("state_feedback_place", "state_feedback_lq")]
-    runs += [disturbance_rejection("pv", "derivative", "5.4.2", ("4 pred., 5-7.5 meas.", "18 pred., ~1 meas.")),
+    runs += [disturbance_rejection("pv", "derivative", "5.4.2", ("4 pred., 5-7.5 meas.",
+                                                                 "18 pred., ~1 meas.")),
              disturbance_rejection("state_feedback_lq", "kalman", "6.6", ("~4", "< 1"))]
-    runs += [tracking("square", report="corners deviate", bar_length=L), tracking("circle", bar_length=L)]
+    runs += [tracking("square", report="corners deviate", bar_length=L), tracking("circle",
+                                                                                  bar_length=L)]
     if include_mpc:
         runs += [mpc_step(), tracking("circle", controller="mpc", section="7.2.2",
                                       report="start-up oscillation, small errors", bar_length=L),
-                 tracking("square", controller="mpc", section="7.2.2", report="corners deviate (5.5, 6.7)",
+                 tracking("square", controller="mpc", section="7.2.2",
+                          report="corners deviate (5.5, 6.7)",
                           bar_length=L)]
-    from pantograph_control.cnc_experiments import cnc_experiments  # it builds on this module's types
+    # it builds on this module's types
+    from pantograph_control.cnc_experiments import cnc_experiments
 
     runs += cnc_experiments(bar_length=L)
     return runs

@@ -3,14 +3,15 @@
 G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad, V, s, rad/s.
 
 :func:`frequency_point` takes a sine experiment
-(:func:`~pantograph_control.identification_signals.sine`), skips the start-up transient, *cuts bilaterally* to a whole number of periods
-(from the first to the last upward zero crossing of the input that enclose whole periods, so the
-FFT sees no jump at the ends), *detrends* the angle (the dead zone and asymmetric friction make it
-drift), and takes the FFT bin of the input frequency of angle and voltage: gain |Y/U| and phase
-arg(Y/U).  The trend is fitted together with the sine (least squares on 1, t, cos wt, sin wt)
-and only the trend removed: a plain linear detrend of a window of M periods would also remove
-up to 0.61/M^2 of the sine's own amplitude (its correlation with t; 15 % for two periods).  The half-sample delay of the
-zero-order hold is taken out so the point compares with G(jw) directly.
+(:func:`~pantograph_control.identification_signals.sine`), skips the start-up transient, *cuts
+bilaterally* to a whole number of periods (from the first to the last upward zero crossing of the
+input that enclose whole periods, so the FFT sees no jump at the ends), *detrends* the angle (the
+dead zone and asymmetric friction make it drift), and takes the FFT bin of the input frequency of
+angle and voltage: gain |Y/U| and phase arg(Y/U).  The trend is fitted together with the sine
+(least squares on 1, t, cos wt, sin wt) and only the trend removed: a plain linear detrend of a
+window of M periods would also remove up to 0.61/M^2 of the sine's own amplitude (its correlation
+with t; 15 % for two periods).  The half-sample delay of the zero-order hold is taken out so the
+point compares with G(jw) directly.
 """
 from __future__ import annotations
 
@@ -22,13 +23,17 @@ import numpy as np
 from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT
 from pantograph_control.identification_signals import _positive, _signals
 
-__all__ = ["FrequencyPoint", "frequency_point", "frequency_point_detail", "model_phase", "model_response"]
+__all__ = ["FrequencyPoint", "frequency_point", "frequency_point_detail", "model_phase",
+           "model_response"]
 
 
 @dataclass(frozen=True)
 class FrequencyPoint:
-    """One validation point (report 4.4.2): omega [rad/s], gain [rad/V], phase [rad] in
-    (-2 pi, 0], periods used, and the window [t_start, t_end) [s]."""
+    """One validation point (report 4.4.2).
+
+    omega [rad/s], gain [rad/V], phase [rad] in (-2 pi, 0], periods used, and the window [t_start,
+    t_end) [s].
+    """
 
     omega: float
     gain: float
@@ -109,7 +114,8 @@ def frequency_point_detail(t, voltage, angle, omega: float, settle: float = 0.25
 def frequency_point(t, voltage, angle, omega: float) -> tuple[float, float]:
     """(gain [rad/V], phase [rad]) of the voltage-to-angle response at ``omega`` [rad/s] from a
     sine experiment (report 4.4.2: detrend, bilateral cut to whole periods, FFT; see the module
-    docstring). The phase is in (-2 pi, 0]."""
+    docstring). The phase is in (-2 pi, 0].
+    """
     point = frequency_point_detail(t, voltage, angle, omega)
     return point.gain, point.phase
 
@@ -118,7 +124,8 @@ def model_response(omega, gain: float = GAIN, time_constant: float = TIME_CONSTA
                    delay: float = DELAY) -> np.ndarray:
     """G(jw) = K e^{-j w d} / (j w (j w tau + 1)) at ``omega`` [rad/s] (complex array).
 
-    Evaluated directly (exact delay) rather than with python-control's rational Pade form."""
+    Evaluated directly (exact delay) rather than with python-control's rational Pade form.
+    """
     w = np.asarray(omega, dtype=float)
     s = 1j * w
     return gain * np.exp(-s * delay) / (s * (time_constant * s + 1.0))

@@ -31,9 +31,9 @@ def nonneg(name: str, value: Any) -> float:
 
 @dataclass(frozen=True)
 class FrictionCompensation:
-    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report 4.2.5;
-    the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25 V),
-    falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
+    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report
+    4.2.5; the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25
+    V), falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
     velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
     """
 
@@ -59,32 +59,37 @@ class FrictionCompensation:
         w = np.asarray(velocity, dtype=float)
         speed = np.abs(w)
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity,
+                                                                 1.0)
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
         return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
 
     def voltage_at(self, w: float) -> float:
         """:meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V] (a controller's
-        per-tick path: no numpy dispatch)."""
+        per-tick path: no numpy dispatch).
+        """
         return self.toward_at(w, w, self.smoothing_velocity)
 
     def toward(self, velocity: Any, direction: Any, smoothing: float) -> np.ndarray:
         """:meth:`toward_at` of arrays of velocities and directions [rad/s] (V)."""
         speed = np.abs(np.asarray(velocity, dtype=float))
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity,
+                                                                 1.0)
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
-        return (self.static_v - fall) * np.clip(np.asarray(direction, dtype=float) / smoothing, -1.0, 1.0)
+        return (self.static_v - fall) * np.clip(np.asarray(direction, dtype=float) / smoothing,
+                                                -1.0, 1.0)
 
     def toward_at(self, w: float, direction: float, smoothing: float) -> float:
         """The friction a joint at velocity ``w`` [rad/s] must overcome to move in the direction of
-        ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at ``|w|`` (the full
-        ``static_v`` at rest, the break-away), its sign that of ``direction``, smoothed linearly over
-        ``|direction| < smoothing`` [rad/s]. A tracking law's compensation: at a velocity reversal
-        of its reference it drives the joint through the static friction in the new direction at
-        once, where :meth:`voltage_at` of a joint at rest gives 0 V."""
+        ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at ``|w|`` (the
+        full ``static_v`` at rest, the break-away), its sign that of ``direction``, smoothed
+        linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's compensation: at a
+        velocity reversal of its reference it drives the joint through the static friction in the
+        new direction at once, where :meth:`voltage_at` of a joint at rest gives 0 V.
+        """
         speed = abs(w)
         drop = self.static_v - self.coulomb_v
         if self.stribeck_velocity > 0:
@@ -97,10 +102,13 @@ class FrictionCompensation:
 
 
 def without_compensation(applied, sent, current) -> list[float]:
-    """The voltage ``applied`` to each joint (V) less the friction compensation it carries: the
-    friction part of the newest sent command it equals, per joint (``sent``: (command, friction,
-    ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage matches none). What a
-    linear model of the plant is to be fed with (the MPC's estimator, the dead-time predictor)."""
+    """The voltage ``applied`` to each joint (V) less the friction compensation it carries.
+
+    the friction part of the newest sent command it equals, per joint (``sent``: (command,
+    friction, ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage
+    matches none). What a linear model of the plant is to be fed with (the MPC's estimator, the
+    dead-time predictor).
+    """
     out = [float(applied[0]) - float(current[0]), float(applied[1]) - float(current[1])]
     for j in range(2):
         a = float(applied[j])

@@ -20,9 +20,11 @@ import numpy as np
 
 from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT
 from pantograph_control.bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
-from pantograph_control.frequency_response import (FrequencyPoint, frequency_point, frequency_point_detail,
+from pantograph_control.frequency_response import (FrequencyPoint, frequency_point,
+                                                   frequency_point_detail,
                                                    model_phase, model_response)
-from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, sine, sine_amplitude, square_wave,
+from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, sine, sine_amplitude,
+                                                       square_wave,
                                                        window_derivative)
 from pantograph_control.square_wave_fit import SquareWaveFit, fit_square_wave, identify_square_wave
 
@@ -51,9 +53,11 @@ __all__ = [
 # ----------------------------------------------------------------------------- bags
 @dataclass(frozen=True)
 class Experiment:
-    """An open-loop experiment found in a record: kind ``square`` or ``sine``, motor index
-    (0 = servo_a), sample range [start, stop), amplitude [V], omega [rad/s] (sines) or the
-    square-wave period [s]."""
+    """An open-loop experiment found in a record.
+
+    kind ``square`` or ``sine``, motor index (0 = servo_a), sample range [start, stop), amplitude
+    [V], omega [rad/s] (sines) or the square-wave period [s].
+    """
 
     kind: str
     motor: int
@@ -64,7 +68,8 @@ class Experiment:
     period: float = math.nan
 
 
-def _active_windows(v: np.ndarray, t: np.ndarray, gap: float, min_length: float) -> list[tuple[int, int]]:
+def _active_windows(v: np.ndarray, t: np.ndarray, gap: float, min_length: float) -> list[tuple[int,
+                                                                                               int]]:
     active = np.abs(v) > 1e-6
     idx = np.flatnonzero(active)
     if idx.size == 0:
@@ -115,10 +120,13 @@ def _classify(t: np.ndarray, v: np.ndarray) -> tuple[str, float, float, float]:
 
 
 def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> list[Experiment]:
-    """Open-loop experiments in a record: windows in which one motor's voltage is non-zero
-    (separated by more than ``gap`` s of 0 V, at least ``min_length`` s long) and is a clean
-    square wave (two levels +/-A) or a clean sine (RMS deviation from a fitted sine < 2 %).
-    Anything else (closed-loop commands) is left out. ``voltages``: (N, 2) [V]."""
+    """Open-loop experiments in a record.
+
+    windows in which one motor's voltage is non-zero (separated by more than ``gap`` s of 0 V, at
+    least ``min_length`` s long) and is a clean square wave (two levels +/-A) or a clean sine (RMS
+    deviation from a fitted sine < 2 %). Anything else (closed-loop commands) is left out.
+    ``voltages``: (N, 2) [V].
+    """
     ta = np.asarray(t, dtype=float).ravel()
     va = np.asarray(voltages, dtype=float)
     if va.ndim != 2 or va.shape[0] != ta.size:
@@ -133,14 +141,16 @@ def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> 
 
 
 def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp") -> dict:
-    """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied
-    voltage; position = encoder angle), identified. Returns a dict with ``square`` (per
-    experiment: motor, amplitude, K, tau, d, classical), ``sine`` (frequency points), ``models``
-    (mean K, tau, d per motor) and ``joint_names``.
+    """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied voltage.
+
+    position = encoder angle), identified. Returns a dict with ``square`` (per experiment: motor,
+    amplitude, K, tau, d, classical), ``sine`` (frequency points), ``models`` (mean K, tau, d per
+    motor) and ``joint_names``.
 
     ``time_base``: ``stamp`` (the header stamps: the real plant, or the simulator in lockstep) or
     ``ticks`` (sample index times the median period: the simulator in real-time mode, whose plant
-    advances one period per tick however late the tick comes)."""
+    advances one period per tick however late the tick comes).
+    """
     from .bag import read_bag
 
     data = read_bag(path, topics=["/pantograph/joint_states", "/pantograph/controller/state"],
@@ -157,7 +167,8 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
     volts = np.asarray(js["effort"], dtype=float)
     if pos.ndim != 2 or volts.ndim != 2 or volts.shape != pos.shape:
         raise ValueError("joint_states needs position and effort (applied voltage) for every joint")
-    names = list(js["name"][0]) if "name" in js.fields and len(js["name"]) else ["servo_a", "servo_b"]
+    names = list(js["name"][0]) if "name" in js.fields and len(js["name"]) else ["servo_a",
+                                                                                 "servo_b"]
     running = _closed_loop_mask(data.get("/pantograph/controller/state"), js)
     out: dict = {"square": [], "sine": [], "models": {}, "joint_names": names}
     dt = float(np.median(np.diff(t)))
@@ -176,7 +187,8 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
                                   "rms_residual": fit.rms_residual, "edges": fit.edges})
         else:
             try:
-                p = frequency_point_detail(t[sl], volts[sl, exp.motor], pos[sl, exp.motor], exp.omega)
+                p = frequency_point_detail(t[sl], volts[sl, exp.motor], pos[sl, exp.motor],
+                                           exp.omega)
             except ValueError:
                 continue
             out["sine"].append({"motor": names[exp.motor], "amplitude": exp.amplitude,
@@ -184,7 +196,8 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
     for name in names:
         rows = [r for r in out["square"] if r["motor"] == name]
         if rows:
-            out["models"][name] = {k: float(np.mean([r[k] for r in rows])) for k in ("K", "tau", "d")}
+            out["models"][name] = {k: float(np.mean([r[k] for r in rows])) for k in ("K", "tau",
+                                                                                     "d")}
     return out
 
 
@@ -203,10 +216,12 @@ def _closed_loop_mask(state, js) -> np.ndarray | None:
     return mask
 
 
-def plot_bode(points: Sequence[dict], path, gain: float = GAIN, time_constant: float = TIME_CONSTANT,
+def plot_bode(points: Sequence[dict], path, gain: float = GAIN,
+              time_constant: float = TIME_CONSTANT,
               delay: float = DELAY, title: str = "") -> pathlib.Path:
     """PNG of the model's Bode diagram (magnitude dB, phase deg) with the measured ``points``
-    (dicts with omega, gain, phase [rad]) drawn over it (report Fig. 19)."""
+    (dicts with omega, gain, phase [rad]) drawn over it (report Fig. 19).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -217,7 +232,8 @@ def plot_bode(points: Sequence[dict], path, gain: float = GAIN, time_constant: f
     w = np.logspace(math.log10(min(min(oms) / 3, 0.5)), math.log10(max(max(oms) * 3, 100.0)), 400)
     g = model_response(w, gain, time_constant, delay)
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
-    ax_m.semilogx(w, 20 * np.log10(np.abs(g)), label=f"model K={gain:.3f}, tau={time_constant:.4f}, d={delay:.3f}")
+    ax_m.semilogx(w, 20 * np.log10(np.abs(g)),
+                  label=f"model K={gain:.3f}, tau={time_constant:.4f}, d={delay:.3f}")
     ax_p.semilogx(w, np.degrees(model_phase(w, time_constant, delay)))
     if points:
         ax_m.semilogx([p["omega"] for p in points], [20 * math.log10(p["gain"]) for p in points],
@@ -245,7 +261,8 @@ def _progress_printer(label: str):
 def main(argv: Sequence[str] | None = None) -> int:
     """``identify <bag> [--out DIR] [--json FILE]``: K, tau, d per motor and Bode points."""
     parser = bag_argument_parser(
-        "identify", "Identify K, tau, d per motor from open-loop square-wave experiments (report 4.2) and "
+        "identify",
+        "Identify K, tau, d per motor from open-loop square-wave experiments (report 4.2) and "
         "frequency-response points from sine experiments (4.4.2) in a bag.",
         "folder for the Bode figures (default: <bag>_identify)")
     add_time_argument(parser)
@@ -261,7 +278,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if bar is not None:
             bar.close()
     if not result["square"] and not result["sine"]:
-        print("identify: no open-loop square-wave or sine experiment found in the bag", file=sys.stderr)
+        print("identify: no open-loop square-wave or sine experiment found in the bag",
+              file=sys.stderr)
         return 1
     print(_format(result))
     out = args.out or args.bag.with_name(args.bag.name + "_identify")

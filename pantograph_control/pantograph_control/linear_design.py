@@ -194,7 +194,8 @@ def c2d_bilinear(a, b, c, d, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndar
     at ``ts`` (s): with M = I - A ts / 2, Ad = M^-1 (I + A ts / 2), Bd = M^-1 B ts,
     Cd = C M^-1, Dd = D + C Bd / 2 -- scipy.signal's ``cont2discrete(method='bilinear')``
     (generalised bilinear, alpha = 1/2), written out so the observer nodes need not import
-    scipy.signal (~50 MB)."""
+    scipy.signal (~50 MB).
+    """
     a, b = _square(a, b)
     c = np.atleast_2d(np.asarray(c, dtype=float))
     d = np.atleast_2d(np.asarray(d, dtype=float))
@@ -253,7 +254,8 @@ def _real_roots(coeffs: np.ndarray) -> np.ndarray:
 
 
 def margins(num, den) -> tuple[float, float, float, float]:
-    """(gain margin (absolute), phase margin (deg), w_pc, w_gc (rad/s)) of the continuous loop num/den.
+    """(gain margin (absolute), phase margin (deg), w_pc, w_gc (rad/s)) of the continuous loop
+    num/den.
 
     Port of python-control's ``stability_margins(method='poly')`` for a continuous SISO transfer
     function (the default method for one), for the negative-feedback loop L = num/den:

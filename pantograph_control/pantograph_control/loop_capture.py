@@ -9,9 +9,11 @@ from pantograph_control.experiments import Segment, window
 
 
 class Recorder:
-    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
-    the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
-    mode (whether the experiment's controller has a reference)."""
+    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder.
+
+    also the newest joint_states stamp (the time of the real-time modes) and the newest
+    controller/state mode (whether the experiment's controller has a reference).
+    """
 
     def __init__(self, node) -> None:
         from geometry_msgs.msg import PointStamped
@@ -43,12 +45,16 @@ class Recorder:
             self.controller_mode, self.controller_stamp = m.mode, t
             self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
 
-        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)  # loop_codec
+        # loop_codec
+        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)
         node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
-        node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
+        node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m),
+                                                                                         m.point.x,
+                                                                                         m.point.y)),
                                  DEFAULT_QOS)
         node.create_subscription(PointStamped, "reference/ee",
-                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)), DEFAULT_QOS)
+                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)),
+                                 DEFAULT_QOS)
 
     STREAMS = ("joint", "state", "ee", "ref_ee")
 
@@ -59,7 +65,8 @@ class Recorder:
     def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> Segment:
         """The messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
         until = until or self.mark()
-        return Segment(**{name: getattr(self, name)[since[name]:until[name]] for name in self.STREAMS})
+        return Segment(**{name: getattr(self,
+                                        name)[since[name]:until[name]] for name in self.STREAMS})
 
     window = staticmethod(window)
 

@@ -1,5 +1,7 @@
-"""Step-response and tracking metrics (report 5, 6.4, 7.2: 1 % settling, overshoot, e_ss), and
-the total variation of a command (how much a voltage chatters, V/s).
+"""Step-response and tracking metrics (report 5, 6.4, 7.2.
+
+1 % settling, overshoot, e_ss), and the total variation of a command (how much a voltage chatters,
+V/s).
 
 Angles in rad (any consistent unit works), times in s.
 """
@@ -137,8 +139,10 @@ def tracking_metrics(t: Sequence[float], y: Sequence[float], reference: Sequence
 
 
 def total_variation(t: Sequence[float], u, t_start: float | None = None) -> np.ndarray:
-    """Total variation of the command ``u`` per second [V/s]: sum |u[k] - u[k-1]| over the
-    samples with t >= t_start (default all) divided by their time span, per column.
+    """Total variation of the command ``u`` per second [V/s].
+
+    sum |u[k] - u[k-1]| over the samples with t >= t_start (default all) divided by their time
+    span, per column.
 
     ``u``: (N,) or (N, m) voltages [V] sampled at the times ``t`` (N,) [s], e.g. the applied
     voltage of joint_states (``effort``). A constant command gives 0; a command that rises

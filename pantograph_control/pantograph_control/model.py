@@ -1,4 +1,5 @@
-"""The servo model as the control package uses it (report 4.1, 4.3, 4.5, 6), and the dead-time predictor.
+"""The servo model as the control package uses it (report 4.1, 4.3, 4.5, 6), and the dead-time
+predictor.
 
 The model itself is :class:`pantograph_common.model.JointModel` (here ``ServoModel``): K, tau, d,
 friction and limits of one SRV02 joint, its (A, B), python-control forms and the one delayed-ZOH
@@ -35,7 +36,8 @@ class DeadTimePredictor:
     The command computed at tick k is applied from tick k+1 (DESIGN section 3) and reaches the
     motor after the plant delay d = n ts + r: over [t_k, t_{k+1+n}) the motor is driven by voltages
     already applied (joint_states ``effort`` of ticks k-n-1 .. k). From the estimate at t_k,
-    :meth:`predict` propagates each joint exactly (ZOH, :func:`delayed_zoh`) over those 1 + n ticks:
+    :meth:`predict` propagates each joint exactly (ZOH, :func:`delayed_zoh`) over those 1 + n
+    ticks:
 
         x(t_{k+1+n}) = Phi^{n+1} x_k + sum_j M_j u_{k-j},   j = 0 .. n+1
 
@@ -62,7 +64,8 @@ class DeadTimePredictor:
         self.lead = tuple((n + 1) * ts for n in self._n)
         #: per joint, the change of the prediction per volt added to every voltage in the window
         #: (an input disturbance estimate, the MPC's): sum of M_j [rad/V, rad/s/V]
-        self.input_offset_gain = tuple((float(m[0].sum()), float(m[1].sum())) for m in self._m_arrays(models, ts))
+        self.input_offset_gain = tuple((float(m[0].sum()),
+                                        float(m[1].sum())) for m in self._m_arrays(models, ts))
         # applied voltages, newest first (one row more than the prediction reads: the MPC's
         # estimator propagates the tick that just ended from it)
         self._hist = [[0.0, 0.0] for _ in range(max(self._n) + 3)]
@@ -75,7 +78,8 @@ class DeadTimePredictor:
             dm = model.delayed(ts, model.delay)
             n = dm.n_delay
             m = np.zeros((2, n + 2))
-            for i in range(n + 1):  # step i (t_{k+i} -> t_{k+i+1}) is driven by u_{k+i-n}, u_{k+i-n-1}
+            # step i (t_{k+i} -> t_{k+i+1}) is driven by u_{k+i-n}, u_{k+i-n-1}
+            for i in range(n + 1):
                 power = np.linalg.matrix_power(dm.phi, n - i)
                 m[:, n - i] += (power @ dm.gamma0)[:, 0]
                 m[:, n - i + 1] += (power @ dm.gamma1)[:, 0]
@@ -95,7 +99,8 @@ class DeadTimePredictor:
 
     def push(self, applied, ticks: int = 1) -> None:
         """The voltage applied at this tick (V), ``ticks`` driver ticks after the last push (the
-        ticks between took the last voltage held: their joint_states were lost)."""
+        ticks between took the last voltage held: their joint_states were lost).
+        """
         hist = self._hist
         last = hist[0]
         for _ in range(max(1, int(ticks)) - 1):

@@ -1,7 +1,9 @@
-"""The node processes of the main job's ``processes`` mode: one process per node as ``ros2 run``
-starts them (bringup's process machinery, the params file and the overrides as params files),
-each logging to ``<out>/logs/NN_<role>.log``, its parameter overrides beside it
-(``bringup_<node>_*.yaml``)."""
+"""The node processes of the main job's ``processes`` mode.
+
+one process per node as ``ros2 run`` starts them (bringup's process machinery, the params file and
+the overrides as params files), each logging to ``<out>/logs/NN_<role>.log``, its parameter
+overrides beside it (``bringup_<node>_*.yaml``).
+"""
 from __future__ import annotations
 
 import pathlib
@@ -9,15 +11,17 @@ import subprocess
 
 
 class FirstAnswer:
-    """Whether an experiment's node processes answer yet (the processes mode): a cmd_voltage
-    stamped at or after the instant they were launched (``launched``, ROS time [ns]).
+    """Whether an experiment's node processes answer yet (the processes mode).
+
+    a cmd_voltage stamped at or after the instant they were launched (``launched``, ROS time [ns]).
 
     The driver stamps joint_states with ROS time, and the controller and the open-loop node stamp
-    each command with the joint_states (through the estimate) it answers, so a command stamped at or
-    after the launch answers a tick that came after it: it cannot come from the previous
+    each command with the joint_states (through the estimate) it answers, so a command stamped at
+    or after the launch answers a tick that came after it: it cannot come from the previous
     experiment's processes, which had exited before, even when it is taken late (queued while this
     process did not spin); and a publisher seen on the graph is not an answer (a node publishes
-    nothing until it spins). :meth:`command` takes every cmd_voltage stamp [ns]; :attr:`ready`."""
+    nothing until it spins). :meth:`command` takes every cmd_voltage stamp [ns]; :attr:`ready`.
+    """
 
     def __init__(self) -> None:
         self.launched: int | None = None
@@ -40,7 +44,8 @@ class FirstAnswer:
 
 class NodeProcesses:
     """The job's node processes: ``persistent`` ones for the whole job (``procs``) and those of
-    the running experiment (``experiment_procs``), role -> subprocess.Popen."""
+    the running experiment (``experiment_procs``), role -> subprocess.Popen.
+    """
 
     def __init__(self, params: pathlib.Path, logs: pathlib.Path) -> None:
         self.params = params
@@ -62,7 +67,8 @@ class NodeProcesses:
         self.logs.mkdir(parents=True, exist_ok=True)
         self._count += 1
         log = open(self.logs / f"{self._count:02d}_{role}.log", "w")
-        proc = subprocess.Popen(process_argv(spec, self.params, self.logs), stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(process_argv(spec, self.params, self.logs), stdout=log,
+                                stderr=subprocess.STDOUT)
         log.close()
         (self.procs if persistent else self.experiment_procs)[role] = proc
 

@@ -1,6 +1,7 @@
-"""Observer designs for one joint (report 6.2, 6.3; DESIGN section 5): Luenberger by pole
-placement or LQ, and the steady-state Kalman filter. Gains L act as
-x_hat' = A x_hat + B u + L (y - C x_hat); continuous time, x = [theta, omega].
+"""Observer designs for one joint (report 6.2, 6.3; DESIGN section 5).
+
+Luenberger by pole placement or LQ, and the steady-state Kalman filter. Gains L act as x_hat' = A
+x_hat + B u + L (y - C x_hat); continuous time, x = [theta, omega].
 """
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ import numpy as np
 
 from . import linear_design as ld
 from .model import ServoModel
-from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted, _weight_matrix,
+from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted,
+                            _weight_matrix,
                             check_poles, gain_pair)
 
 # No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
@@ -43,7 +45,8 @@ class ObserverDesign:
                 "q": None if self.q is None else np.asarray(self.q).tolist(), "r": self.r}
 
 
-def observer_from_gain(gain: Sequence[float], model: ServoModel | None = None, method: str = "given",
+def observer_from_gain(gain: Sequence[float], model: ServoModel | None = None,
+                       method: str = "given",
                        q: np.ndarray | None = None, r: float | None = None,
                        name: str = "luenberger") -> ObserverDesign:
     m = _model(model)
@@ -55,7 +58,8 @@ def observer_from_gain(gain: Sequence[float], model: ServoModel | None = None, m
 
 
 def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
-                            model: ServoModel | None = None, method: str = "acker") -> ObserverDesign:
+                            model: ServoModel | None = None,
+                            method: str = "acker") -> ObserverDesign:
     """Luenberger observer by pole placement on (A', C') (report 6.2.1).
 
     (-400, -100) -> L = [477.22, 29129.4] with the identified tau of 4.3 (report: [477.21, 29127]).
@@ -80,7 +84,8 @@ def _weights(q: Any, r: Any, q_name: str, r_name: str, r_rule: str) -> tuple[np.
     return _weight_matrix(q, 2, q_name), r
 
 
-def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None = None) -> ObserverDesign:
+def design_luenberger_lq(q: Any = 50.0, r: float = 1.0,
+                         model: ServoModel | None = None) -> ObserverDesign:
     """Luenberger gain by LQ duality: L' = lqr(A', C', Q, R) (report 6.2.2: Q = 50 I, R = 1).
 
     Note: with the report's stated weights this gives L = [7.076, 0.0368] (observer poles -7.08,
@@ -88,7 +93,8 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     this model reproduces, so the runtime default Luenberger observer is the pole-placement one.
     """
     m = _model(model)
-    qm, r = _weights(q, r, "observer LQ weight Q", "observer LQ weight R", "observer LQ weight R must be > 0")
+    qm, r = _weights(q, r, "observer LQ weight Q", "observer LQ weight R",
+                     "observer LQ weight R must be > 0")
     a, _b, c, _d = m.matrices()
     try:
         k = ld.lqr(a.T, c.T, qm, np.array([[r]]))
@@ -97,8 +103,10 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0, model: ServoModel | None
     return observer_from_gain(np.asarray(k, dtype=float).ravel(), m, method="lq", q=qm, r=r)
 
 
-def design_kalman(q: Any = 50.0, r: float = 0.1, model: ServoModel | None = None) -> ObserverDesign:
-    """Continuous (Kalman-Bucy) gain with process noise Q (on both states) and sensor noise R (report 6.3).
+def design_kalman(q: Any = 50.0, r: float = 0.1,
+                  model: ServoModel | None = None) -> ObserverDesign:
+    """Continuous (Kalman-Bucy) gain with process noise Q (on both states) and sensor noise R
+    (report 6.3).
 
     Q = 50 I2, R = 0.1 give L = [22.37, 0.2430] (poles -22.58 +/- 0.45j).  The runtime
     :class:`~pantograph_control.observers.KalmanObserver` uses the discrete filter (filterpy).

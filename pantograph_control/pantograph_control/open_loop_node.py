@@ -26,7 +26,8 @@ from pantograph_kinematics.parameter_schema import declare
 from .node_schemas import open_loop_node_schema
 
 
-def profile_voltage(profile: str, t: float, amplitude: float, period: float, omega: float, duration: float) -> float:
+def profile_voltage(profile: str, t: float, amplitude: float, period: float, omega: float,
+                    duration: float) -> float:
     """Voltage [V] of one joint's profile at time ``t`` [s] since the start."""
     if t < 0 or t >= duration or amplitude == 0.0:
         return 0.0
@@ -53,7 +54,8 @@ class OpenLoopNode(Node):
 
     def voltage(self, t: float) -> list[float]:
         v = self.values
-        return [profile_voltage(v["profile"], t, v["amplitude"][j], v["period"][j], v["omega"][j], v["duration"])
+        return [profile_voltage(v["profile"], t, v["amplitude"][j], v["period"][j], v["omega"][j],
+                                v["duration"])
                 for j in range(2)]
 
     def _on_joint_states(self, msg: JointState) -> None:

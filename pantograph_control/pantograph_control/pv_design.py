@@ -1,5 +1,7 @@
-"""P and PV controller designs for one joint (report 5.1, 5.2; DESIGN section 5): continuous
-time, on the delay-free model x = [theta, omega]. Gains in V/rad and V s/rad, poles in rad/s.
+"""P and PV controller designs for one joint (report 5.1, 5.2; DESIGN section 5).
+
+continuous time, on the delay-free model x = [theta, omega]. Gains in V/rad and V s/rad, poles in
+rad/s.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from .design_checks import (DesignError, _finite, _model, _poles_json, _require_
 # No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
 # importing this module and designing stay light.
 
-__all__ = ["PDesign", "PVDesign", "design_p", "design_pv", "pv_from_gains", "second_order_from_spec"]
+__all__ = ["PDesign", "PVDesign", "design_p", "design_pv", "pv_from_gains",
+           "second_order_from_spec"]
 
 
 @dataclass(frozen=True)
@@ -108,7 +111,8 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
         zeta = (1.0 + m.gain * kv) / (2.0 * m.time_constant * wn)
     try:
         lf = analysis.pv_loop_polynomials(m, kp, kv, filter_cutoff=filter_cutoff,
-                                          filter_damping=filter_damping, pade_order=1 if m.delay > 0 else None)
+                                          filter_damping=filter_damping,
+                                          pade_order=1 if m.delay > 0 else None)
         mf = analysis.margins_of(*lf)
     except ValueError as exc:
         raise DesignError(f"PV design: bad derivative filter: {exc}") from None
@@ -132,6 +136,7 @@ def design_pv(peak_time: float = 0.3, overshoot_percent: float = 0.2,
     kp = wn ** 2 * m.time_constant / m.gain
     kv = (2.0 * zeta * wn * m.time_constant - 1.0) / m.gain
     return pv_from_gains(kp, kv, m, filter_cutoff=filter_cutoff, filter_damping=filter_damping,
-                         zeta=zeta, wn=wn, peak_time=float(peak_time), overshoot=float(overshoot_percent))
+                         zeta=zeta, wn=wn, peak_time=float(peak_time),
+                         overshoot=float(overshoot_percent))
 
 

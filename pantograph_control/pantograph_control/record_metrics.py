@@ -1,6 +1,7 @@
-"""Metrics of a recorded run of the stack (report sections 5, 6, 7): the reference's steps and
-each joint's step response, voltage use, end-effector tracking, and the zero-order hold that
-aligns the signals. Units: rad, m, V, s.
+"""Metrics of a recorded run of the stack (report sections 5, 6, 7).
+
+the reference's steps and each joint's step response, voltage use, end-effector tracking, and the
+zero-order hold that aligns the signals. Units: rad, m, V, s.
 """
 from __future__ import annotations
 
@@ -12,13 +13,15 @@ import numpy as np
 
 from .metrics import StepMetrics, TrackingMetrics, step_metrics, tracking_metrics
 
-__all__ = ["Step", "StepResult", "VoltageUsage", "ee_tracking", "find_steps", "joint_steps", "voltage_usage",
+__all__ = ["Step", "StepResult", "VoltageUsage", "ee_tracking", "find_steps", "joint_steps",
+           "voltage_usage",
            "zoh"]
 
 
 def zoh(t_src, v_src, t_query) -> np.ndarray:
     """Zero-order hold: the last value of ``v_src`` at or before each ``t_query`` (NaN before the
-    first sample). ``v_src`` (N,) or (N, k); ``t_src`` increasing."""
+    first sample). ``v_src`` (N,) or (N, k); ``t_src`` increasing.
+    """
     ts = np.asarray(t_src, dtype=float).ravel()
     vs = np.asarray(v_src, dtype=float)
     tq = np.asarray(t_query, dtype=float).ravel()
@@ -36,7 +39,8 @@ def zoh(t_src, v_src, t_query) -> np.ndarray:
 class Step:
     """One step of a reference: from ``r_from`` to ``r_to`` [rad], starting at ``t_step`` (when
     the reference left r_from) and analysed until ``t_end`` (the end of the hold at r_to) [s];
-    ``t_reached``: when the reference arrived at r_to (= t_step for an instantaneous step)."""
+    ``t_reached``: when the reference arrived at r_to (= t_step for an instantaneous step).
+    """
 
     t_step: float
     t_reached: float
@@ -59,7 +63,8 @@ def find_steps(t, r, min_step: float = 0.005, min_hold: float = 0.2, max_transit
     ra = np.asarray(r, dtype=float).ravel()
     if ta.size != ra.size:
         raise ValueError(f"t and r must have the same length, got {ta.size} and {ra.size}")
-    for name, v in (("min_step", min_step), ("min_hold", min_hold), ("max_transition", max_transition)):
+    for name, v in (("min_step", min_step), ("min_hold", min_hold), ("max_transition",
+                                                                     max_transition)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be > 0, got {v!r}")
     finite = np.isfinite(ra)
@@ -82,7 +87,8 @@ def find_steps(t, r, min_step: float = 0.005, min_hold: float = 0.2, max_transit
             if a == first and y is not None:
                 y0 = float(np.asarray(y, dtype=float).ravel()[a])
                 if math.isfinite(y0) and abs(ra[a] - y0) >= min_step:
-                    steps.append(Step(float(ta[a]), float(ta[a]), float(ta[b - 1]), y0, float(ra[a])))
+                    steps.append(Step(float(ta[a]), float(ta[a]), float(ta[b - 1]), y0,
+                                      float(ra[a])))
         else:
             pa, pb = prev
             leave = pb  # first sample after the previous hold
@@ -148,8 +154,11 @@ def voltage_usage(v, limit: float = 10.0) -> VoltageUsage:
 
 
 def ee_tracking(theta, ref_xy, bar_length: float = 0.1524) -> tuple[np.ndarray, np.ndarray]:
-    """(xy (N, 2) [m], error norm (N,) [m]) of the end effector: FK of the angles ``theta``
-    (N, 2) [rad] against ``ref_xy`` (N, 2) [m] (NaN where either is missing)."""
+    """(xy (N, 2) [m], error norm (N,) [m]) of the end effector.
+
+    FK of the angles ``theta`` (N, 2) [rad] against ``ref_xy`` (N, 2) [m] (NaN where either is
+    missing).
+    """
     from pantograph_kinematics.kinematics import Linkage, forward_kinematics
 
     th = np.asarray(theta, dtype=float)
@@ -159,7 +168,8 @@ def ee_tracking(theta, ref_xy, bar_length: float = 0.1524) -> tuple[np.ndarray, 
     ok = np.all(np.isfinite(th), axis=1)
     xy = np.full(th.shape, np.nan)
     if ok.any():
-        x, y = forward_kinematics(th[ok, 0], th[ok, 1], Linkage(bar_length=bar_length), nan_on_invalid=True)
+        x, y = forward_kinematics(th[ok, 0], th[ok, 1], Linkage(bar_length=bar_length),
+                                  nan_on_invalid=True)
         xy[ok, 0], xy[ok, 1] = x, y
     return xy, np.hypot(ref[:, 0] - xy[:, 0], ref[:, 1] - xy[:, 1])
 

@@ -3,10 +3,10 @@
 The rosbag2 recorder (``ros2 bag record``) is not on PyPI, so this node does its job with
 ``rosbags``: every recorded topic has an rclpy subscription with ``raw=True``, whose CDR bytes go
 unchanged into a :class:`pantograph_control.bag.BagWriter` (rosbag2 format 9, MCAP by default,
-sqlite3 with ``storage:=sqlite3``); nothing is deserialised on the hot path. The bag carries each type's full message definition and RIHS01 hash from a
-Jazzy typestore with our interfaces registered from their installed text, and the QoS the
-publishers offer (read from the graph when a topic's first message arrives), so a real
-``ros2 bag info`` / ``ros2 bag play`` accepts it.
+sqlite3 with ``storage:=sqlite3``); nothing is deserialised on the hot path. The bag carries each
+type's full message definition and RIHS01 hash from a Jazzy typestore with our interfaces
+registered from their installed text, and the QoS the publishers offer (read from the graph when a
+topic's first message arrives), so a real ``ros2 bag info`` / ``ros2 bag play`` accepts it.
 
 Lossless at the control rate: subscriptions are reliable with a deep queue (``depth``, default
 1000 messages = 1 s at 1 kHz), so a slow executor turn never drops a message; at shutdown
@@ -69,7 +69,7 @@ def _message_class(msgtype: str):
 
 
 def _to_bag_qos(profile: Any):
-    """rclpy QoSProfile (as offered by a publisher, from the graph) -> rosbags Qos."""
+    """Rclpy QoSProfile (as offered by a publisher, from the graph) -> rosbags Qos."""
     from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness,
                                     QosReliability, QosTime)
 
@@ -84,7 +84,8 @@ def _to_bag_qos(profile: Any):
     return Qos(enum(QosHistory, profile.history), int(profile.depth),
                enum(QosReliability, profile.reliability), enum(QosDurability, profile.durability),
                duration(profile.deadline), duration(profile.lifespan),
-               enum(QosLiveliness, profile.liveliness), duration(profile.liveliness_lease_duration),
+               enum(QosLiveliness, profile.liveliness),
+               duration(profile.liveliness_lease_duration),
                bool(profile.avoid_ros_namespace_conventions))
 
 
@@ -100,11 +101,13 @@ class RecorderNode(Node):
     def __init__(self, path: str | None = None, topics: Sequence[str] | None = None,
                  storage: str | None = None, record_all: bool | None = None,
                  node_name: str = "recorder", **kwargs: Any) -> None:
-        given = {"path": path, "topics": list(topics) if topics is not None else None, "storage": storage,
+        given = {"path": path, "topics": list(topics) if topics is not None else None,
+                 "storage": storage,
                  "record_all": record_all}
         kinds = {"path": Parameter.Type.STRING, "topics": Parameter.Type.STRING_ARRAY,
                  "storage": Parameter.Type.STRING, "record_all": Parameter.Type.BOOL}
-        overrides = [Parameter(name, kinds[name], value) for name, value in given.items() if value is not None]
+        overrides = [Parameter(name, kinds[name], value) for name,
+                     value in given.items() if value is not None]
         kwargs["parameter_overrides"] = list(kwargs.get("parameter_overrides") or ()) + overrides
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         values = declare_schema(self, recorder_node_schema())  # ValueError with the reasons
@@ -149,7 +152,8 @@ class RecorderNode(Node):
         period = float(param("diagnostics_period").value)
         self._rec_diagnostics = None
         if period > 0.0:
-            self._rec_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
+            self._rec_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                          DEFAULT_QOS)
             self.create_timer(period, self.publish_diagnostics, clock=steady)
         self.get_logger().info(
             f"recording {len(self._recorded_subs)} topic(s)"
@@ -183,8 +187,11 @@ class RecorderNode(Node):
         return self._rec_closed
 
     def publish_diagnostics(self) -> None:
-        """One DiagnosticStatus ``recorder``: per topic the messages written, publishers matched
-        and messages lost; WARN when any was lost."""
+        """One DiagnosticStatus ``recorder``.
+
+        per topic the messages written, publishers matched and messages lost; WARN when any was
+        lost.
+        """
         if self._rec_diagnostics is None or self._rec_closed:
             return
         counts = self.counts
@@ -199,7 +206,8 @@ class RecorderNode(Node):
             status.values.append(KeyValue(key=f"publishers {topic}",
                                           value=str(self._rec_matched.get(topic, 0))))
             if self._rec_lost.get(topic):
-                status.values.append(KeyValue(key=f"lost {topic}", value=str(self._rec_lost[topic])))
+                status.values.append(KeyValue(key=f"lost {topic}",
+                                              value=str(self._rec_lost[topic])))
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._rec_diagnostics.publish(array)
@@ -239,12 +247,16 @@ class RecorderNode(Node):
         return [_to_bag_qos(info.qos_profile) for info in infos]
 
     def _subscription_qos(self, topic: str) -> QoSProfile:
-        """Reliable unless a publisher is best effort; transient local if every publisher is
-        (rosbag2's adaptive choice); the contract QoS when no publisher is known yet."""
+        """Reliable unless a publisher is best effort.
+
+        transient local if every publisher is (rosbag2's adaptive choice); the contract QoS when no
+        publisher is known yet.
+        """
         infos = self.get_publishers_info_by_topic(topic)
         if infos:
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                          for i in infos)
         else:
             c = contract_qos(topic)
             reliable = c.reliability.name == "RELIABLE"
@@ -256,7 +268,8 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str, msgtype: str) -> bool:
         if msgtype not in self.typestore.fielddefs:
-            self._warn_once(topic, f"not recording {topic}: type {msgtype} is unknown to the typestore")
+            self._warn_once(topic,
+                            f"not recording {topic}: type {msgtype} is unknown to the typestore")
             return False
         try:
             cls = _message_class(msgtype)
@@ -336,7 +349,8 @@ class RecorderNode(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self._recorded_subs:
                 continue
-            if topic not in self._rec_pending and not (self.record_all and topic not in IGNORED_WITH_ALL):
+            if topic not in self._rec_pending and not (self.record_all
+                                                       and topic not in IGNORED_WITH_ALL):
                 continue
             if len(types) != 1:
                 self._warn_once(topic, f"not recording {topic}: several types {types}")

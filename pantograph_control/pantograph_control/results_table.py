@@ -1,6 +1,7 @@
 """The main job's output: the results table (one mode, or a column per mode with the ratio to
 lockstep) and each experiment's figure (joint angles, applied voltage, the end effector against its
-reference)."""
+reference).
+"""
 from __future__ import annotations
 
 import math
@@ -33,9 +34,13 @@ def format_table(rows: list[Row]) -> str:
     return aligned(lines)
 
 
-def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], out: pathlib.Path) -> list[pathlib.Path]:
-    """One figure per experiment (name, t0, t1, its Segment): joint angles (and references),
-    voltages; XY for paths. Each shows its own experiment's messages only."""
+def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]],
+                  out: pathlib.Path) -> list[pathlib.Path]:
+    """One figure per experiment (name, t0, t1, its Segment).
+
+    joint angles (and references), voltages; XY for paths. Each shows its own experiment's messages
+    only.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,7 +61,8 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], 
         for j, color in ((0, "tab:blue"), (1, "tab:orange")):
             ax.plot(joint[:, 0] - t0, joint[:, 1 + j] / DEG, color=color, label=f"theta_{'AB'[j]}")
             if len(state):
-                ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7, label=f"ref {'AB'[j]}")
+                ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7,
+                        label=f"ref {'AB'[j]}")
         ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
         ax = axes[1]
         ax.plot(joint[:, 0] - t0, joint[:, 3], label="V_A")
@@ -70,7 +76,8 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], 
             ax.legend(fontsize=7)
         fig.suptitle(name)
         fig.tight_layout()
-        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "").replace("+", "")
+        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",",
+                                                                                       "").replace("+", "")
                       .replace("__", "_") + ".png")
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -85,8 +92,11 @@ def ratio_text(value: float, base: float) -> str:
 
 
 def combined_table(results: dict[str, dict]) -> str:
-    """One table over several modes: a column per mode and, beside each real-time mode, the
-    ratio of its figure to the lockstep one; mode-independent rows (the pure core) show once."""
+    """One table over several modes.
+
+    a column per mode and, beside each real-time mode, the ratio of its figure to the lockstep one;
+    mode-independent rows (the pure core) show once.
+    """
     modes = list(results)
     base_mode = "lockstep" if "lockstep" in results else None
     keyed: dict[tuple[str, str], dict[str, dict]] = {}
@@ -108,7 +118,8 @@ def combined_table(results: dict[str, dict]) -> str:
     for key in order:
         by_mode = keyed[key]
         first = next(iter(by_mode.values()))
-        line = [first["experiment"], first["section"], first["metric"], first["report"], first["unit"]]
+        line = [first["experiment"], first["section"], first["metric"], first["report"],
+                first["unit"]]
         independent = first.get("mode_independent", False)
         specs = []
         for mode in modes:
@@ -120,7 +131,8 @@ def combined_table(results: dict[str, dict]) -> str:
                 line.append("n/a" if row is None or not math.isfinite(value) else f"{value:.4g}")
             if base_mode and mode != base_mode:
                 base = by_mode.get(base_mode)
-                line.append("" if independent or row is None or base is None else ratio_text(value, base["ours"]))
+                line.append("" if independent or row is None or base is None else ratio_text(value,
+                                                                                             base["ours"]))
             if row is not None and row["passed"] is not None:
                 specs.append("ok" if row["passed"] else "FAIL")
             elif row is not None:

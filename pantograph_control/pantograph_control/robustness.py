@@ -3,9 +3,9 @@
 The real nodes in one process on the lockstep simulator, as the main job runs them
 (:class:`~pantograph_control.main_job.MainJob`, deterministic and seeded), at the shipped default
 design (``pantograph.yaml``). For every controller (pv, state_feedback_place, state_feedback_lq,
-mpc) with every observer (derivative, luenberger, kalman): a 25 deg step on both joints (A down, B up) and the
-report's circle (the main job's ``tracking("circle", ...)``, 2 revolutions, RMS end-effector error
-over the second), under each condition of :data:`CONDITIONS`:
+mpc) with every observer (derivative, luenberger, kalman): a 25 deg step on both joints (A down, B
+up) and the report's circle (the main job's ``tracking("circle", ...)``, 2 revolutions, RMS
+end-effector error over the second), under each condition of :data:`CONDITIONS`:
 
 * no fault (the bench of the report 4.3, pantograph_common.report: K, tau, 10 ms delay, dead zone);
 * the issue's fault mix (``timing_faults.*`` of the simulator): commands 1, 2 or 3 ticks late,
@@ -45,7 +45,8 @@ K0, TAU0 = report.GAIN, report.TIME_CONSTANT
 #: Seed of the random timing faults.
 FAULT_SEED = 14
 #: The issue's fault mix besides the fixed latency: 5 % lost, 10 % one extra tick late.
-FAULT_MIX = {"timing_faults.loss": 0.05, "timing_faults.jitter": 0.10, "timing_faults.jitter_ticks": 1,
+FAULT_MIX = {"timing_faults.loss": 0.05, "timing_faults.jitter": 0.10,
+             "timing_faults.jitter_ticks": 1,
              "timing_faults.seed": FAULT_SEED}
 
 #: The 25 deg step, joint A down and joint B up from home: an overshoot of 10 % stays inside the
@@ -65,7 +66,8 @@ def _pair(v: float) -> list[float]:
 #: name -> (kind, simulator parameter overrides). kind: "nominal", "faults" or "mismatch".
 CONDITIONS: dict[str, tuple[str, dict]] = {
     "no fault": ("nominal", {}),
-    **{f"faults L={L}": ("faults", {"timing_faults.latency_ticks": L, **FAULT_MIX}) for L in (1, 2, 3)},
+    **{f"faults L={L}": ("faults", {"timing_faults.latency_ticks": L, **FAULT_MIX}) for L in (1, 2,
+                                                                                              3)},
     "K +20 %": ("mismatch", {"sim.gain": _pair(K0 * 1.2)}),
     "K -20 %": ("mismatch", {"sim.gain": _pair(K0 * 0.8)}),
     "tau -30 %": ("mismatch", {"sim.time_constant": _pair(TAU0 * 0.7)}),
@@ -108,7 +110,9 @@ class Result:
     @property
     def stable(self) -> bool:
         """No e-stop, no limit trip, still enabled."""
-        return self.state == "ENABLED" and self.driver.get("limit_trips", 0) == 0 and self.driver.get("estops", 0) == 0
+        return self.state == "ENABLED" and self.driver.get("limit_trips",
+                                                           0) == 0 and self.driver.get("estops",
+                                                                                       0) == 0
 
     def failures(self) -> list[str]:
         """What misses the criteria (empty: holds)."""
@@ -147,7 +151,8 @@ class RobustnessJob(MainJob):
             if isinstance(node, ControllerNode):
                 self.controller_counters = dict(node.counters)
                 # the MPC's LQ fallback on a solve over its wall-clock budget (load-dependent)
-                self.controller_counters["mpc_fallbacks"] = int(getattr(node.controller, "fallbacks", 0))
+                self.controller_counters["mpc_fallbacks"] = int(getattr(node.controller,
+                                                                        "fallbacks", 0))
         self.end_state = (self.sim.safety.state.name, self.sim.safety.reason)
         super().stop_nodes()
 
@@ -156,15 +161,19 @@ class RobustnessJob(MainJob):
 
 
 def step_experiment(controller: str, observer: str) -> tuple[Experiment, np.ndarray]:
-    """The 25 deg step on both joints from home; the reference is sent again on every tick until the
-    fresh controller has it (a reference published before its subscription matched is lost)."""
+    """The 25 deg step on both joints from home.
+
+    the reference is sent again on every tick until the fresh controller has it (a reference
+    published before its subscription matched is lost).
+    """
     _, target = joint_step(STEP_DEG)
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
         if first or not job.controller_has_reference():
             job.publish_joint_reference(target)
 
-    return Experiment(f"step with {observer} + {controller}", "robustness", STEP_DURATION, controller=controller,
+    return Experiment(f"step with {observer} + {controller}", "robustness", STEP_DURATION,
+                      controller=controller,
                       observer=observer, drive=drive), target
 
 
@@ -173,7 +182,8 @@ def _diff(after: dict, before: dict) -> dict:
             and after[k] - before.get(k, 0)}
 
 
-def run_one(job: RobustnessJob, condition: str, controller: str, observer: str, experiment: str) -> Result:
+def run_one(job: RobustnessJob, condition: str, controller: str, observer: str,
+            experiment: str) -> Result:
     """One experiment on the job's stack; the figures and counters as a Result."""
     from pantograph_control.metrics import step_metrics
 
@@ -190,7 +200,8 @@ def run_one(job: RobustnessJob, condition: str, controller: str, observer: str, 
         os_, ess = [], []
         for j in (0, 1):
             try:
-                m = step_metrics(data[:, 0], data[:, 1 + j], float(target[j]), t_step=t0, final_window=0.2)
+                m = step_metrics(data[:, 0], data[:, 1 + j], float(target[j]), t_step=t0,
+                                 final_window=0.2)
                 os_.append(m.overshoot)
                 ess.append(abs(m.steady_state_error) / DEG)
             except ValueError:
@@ -232,7 +243,8 @@ class Run:
 
 def all_runs(circles: str = "faults") -> list[Run]:
     """Every step; circles under no fault and the fault mix (``circles="faults"``), under every
-    condition (``"all"``) or none (``"none"``)."""
+    condition (``"all"``) or none (``"none"``).
+    """
     runs = []
     for condition, (kind, _) in CONDITIONS.items():
         for c in CONTROLLERS:
@@ -244,8 +256,10 @@ def all_runs(circles: str = "faults") -> list[Run]:
 
 
 def select(runs: list[Run], only: list[str] | None) -> list[Run]:
-    """Runs whose key contains every text of ``only`` (case-insensitive); fault-free circles of the
-    selected combinations are added where a faulted circle needs them."""
+    """Runs whose key contains every text of ``only`` (case-insensitive).
+
+    fault-free circles of the selected combinations are added where a faulted circle needs them.
+    """
     if not only:
         return runs
     keep = [r for r in runs if all(t.lower() in r.key.lower() for t in only)]
@@ -255,10 +269,13 @@ def select(runs: list[Run], only: list[str] | None) -> list[Run]:
 
 
 def run_all(runs: list[Run], rate: float = 1000.0, log=print) -> list[Result]:
-    """Run ``runs``, each on a stack of its own (a fresh MainJob: its simulator parameters are
-    read-only, and a run then does not depend on the ones before it -- a fresh observer after a
-    circle on the same stack got no joint_states for ~30 s of wall time, the simulator advancing
-    without commands meanwhile); the fault-free circle RMS is filled in as each circle's reference."""
+    """Run ``runs``, each on a stack of its own (a fresh MainJob.
+
+    its simulator parameters are read-only, and a run then does not depend on the ones before it --
+    a fresh observer after a circle on the same stack got no joint_states for ~30 s of wall time,
+    the simulator advancing without commands meanwhile); the fault-free circle RMS is filled in as
+    each circle's reference.
+    """
     results: list[Result] = []
     for run in runs:
         job = RobustnessJob(CONDITIONS[run.condition][1], rate=rate)
@@ -282,7 +299,8 @@ def summary(r: Result) -> str:
     else:
         text = f"RMS {r.rms:.3f} mm, max {r.max_error:.2f} mm"
     text += f", {r.state}"
-    extra = {k: r.controller_counters[k] for k in ("restarts_from_0V", "saturated_ticks", "mpc_fallbacks")
+    extra = {k: r.controller_counters[k] for k in ("restarts_from_0V", "saturated_ticks",
+                                                   "mpc_fallbacks")
              if k in r.controller_counters}
     if extra:
         text += ", " + ", ".join(f"{k} {v}" for k, v in extra.items())
@@ -297,7 +315,8 @@ def _cell(r: Result | None) -> str:
         text = f"{r.overshoot:.1f} / {r.e_ss:.2f}"
     else:
         text = f"{r.rms:.2f}" + (f" ({r.rms / r.rms_reference:.2f}x)" if r.condition != "no fault"
-                                 and math.isfinite(r.rms_reference) and r.rms_reference > 0 else "")
+                                 and math.isfinite(r.rms_reference) and r.rms_reference > 0
+                                 else "")
     if r.driver.get("missed_ticks"):
         text += f" ({r.driver['missed_ticks']} missed ticks)"
     if not r.stable:
@@ -309,19 +328,26 @@ def _cell(r: Result | None) -> str:
 
 def markdown(results: list[Result]) -> str:
     """Tables: steps (overshoot % / |e_ss| deg) and circles (RMS mm, ratio to fault-free) per
-    combination and condition, what fails, and the counters of the failing runs."""
+    combination and condition, what fails, and the counters of the failing runs.
+    """
     by = {(r.condition, r.controller, r.observer, r.experiment): r for r in results}
     conditions = [c for c in CONDITIONS if any(r.condition == c for r in results)]
-    combos = [(c, o) for c in CONTROLLERS for o in OBSERVERS if any(r.controller == c and r.observer == o for r in results)]
+    combos = [(c,
+               o) for c in CONTROLLERS for o in OBSERVERS if any(r.controller == c
+                                                                 and r.observer == o
+                                                                 for r in results)]
     out = []
-    for experiment, title in (("step", "25 deg step on both joints: overshoot [%] / |e_ss| [deg] (the worse joint; "
+    for experiment, title in (("step",
+                               "25 deg step on both joints: overshoot [%] / |e_ss| [deg] (the worse joint; "
                                         f"criteria <= {OVERSHOOT_MAX:g} % and <= {E_SS_MAX:g} deg)"),
-                              ("circle", "circle: RMS end-effector error after the first revolution [mm] "
+                              ("circle",
+                               "circle: RMS end-effector error after the first revolution [mm] "
                                          f"(ratio to fault-free; criterion <= {RMS_RATIO_MAX:g}x)")):
         cols = [c for c in conditions if any((c, *k, experiment) in by for k in combos)]
         if not cols:
             continue
-        out += [f"**{title}**", "", "| combination | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        out += [f"**{title}**", "", "| combination | " + " | ".join(cols) + " |",
+                "|---" * (len(cols) + 1) + "|"]
         for c, o in combos:
             cells = [_cell(by.get((cond, c, o, experiment))) for cond in cols]
             if any(cells):
@@ -333,10 +359,12 @@ def markdown(results: list[Result]) -> str:
     if failing:
         out += ["**What fails, and the counters** (driver: safety-layer counters during the run; controller: "
                 "its /diagnostics counters; after an e-stop the controller counts a restart from 0 V on every "
-                "tick, and the driver refuses every command as not enabled)", "", "| run | fails | controller | driver |", "|---|---|---|---|"]
+                "tick, and the driver refuses every command as not enabled)", "",
+                "| run | fails | controller | driver |", "|---|---|---|---|"]
         for r in failing:
             ctrl = ", ".join(f"{k} {v}" for k, v in r.controller_counters.items()
-                             if k in ("restarts_from_0V", "saturated_ticks", "mpc_fallbacks", "restarts", "dropped_references"))
+                             if k in ("restarts_from_0V", "saturated_ticks", "mpc_fallbacks",
+                                      "restarts", "dropped_references"))
             drv = ", ".join(f"{k} {v}" for k, v in r.driver.items()
                             if k not in ("ticks", "accepted") and not k.startswith("slew"))
             fails = "; ".join(r.failures()).replace("|", "\\|")
@@ -348,7 +376,8 @@ def markdown(results: list[Result]) -> str:
 def load_results(path: pathlib.Path) -> list[Result]:
     """Results from a ``--json`` file."""
     names = set(Result.__dataclass_fields__)
-    return [Result(**{k: v for k, v in row.items() if k in names}) for row in json.loads(path.read_text())]
+    return [Result(**{k: v for k,
+                      v in row.items() if k in names}) for row in json.loads(path.read_text())]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -364,7 +393,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, help="write the markdown table here")
     parser.add_argument("--json", type=pathlib.Path, help="write every result here")
     parser.add_argument("--list", action="store_true", help="list the runs and exit")
-    parser.add_argument("--from-json", type=pathlib.Path, help="only print (and --out) the table of a --json file")
+    parser.add_argument("--from-json", type=pathlib.Path,
+                        help="only print (and --out) the table of a --json file")
     args = parser.parse_args(argv)
     if args.from_json:
         table = markdown(load_results(args.from_json))
@@ -398,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         args.out.write_text(table + "\n")
     if args.json:
-        args.json.write_text(json.dumps([{**asdict(r), "holds": r.holds, "failures": r.failures()} for r in results],
+        args.json.write_text(json.dumps([{**asdict(r), "holds": r.holds,
+                                          "failures": r.failures()} for r in results],
                                         indent=1, default=str))
     return 0
 

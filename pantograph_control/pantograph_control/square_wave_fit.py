@@ -3,10 +3,10 @@
 rad/s, V, s.
 
 The experiment is an open-loop voltage square wave
-(:func:`~pantograph_control.identification_signals.square_wave`), one motor at a time, the other at rest.  Every edge of the wave is a voltage
-step, and the speed answers it as a first-order step response delayed by d.  As in the report the
-speed is the approximated derivative over the last 10 samples,
-``w[k] = (theta[k] - theta[k-10]) / (t[k] - t[k-10])``.  :func:`fit_square_wave` then
+(:func:`~pantograph_control.identification_signals.square_wave`), one motor at a time, the other at
+rest.  Every edge of the wave is a voltage step, and the speed answers it as a first-order step
+response delayed by d.  As in the report the speed is the approximated derivative over the last 10
+samples, ``w[k] = (theta[k] - theta[k-10]) / (t[k] - t[k-10])``.  :func:`fit_square_wave` then
 
 1. takes the report's graphical estimates at each edge as the starting point: K from the settled
    speed divided by the voltage, tau from the 63 % crossing of the speed change, d by a coarse
@@ -79,10 +79,12 @@ def _model_angle(t: np.ndarray, t_edges: np.ndarray, du: np.ndarray, gain: float
 
 def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: np.ndarray,
                n: int) -> tuple[float, float, float]:
-    """The report's graphical estimates (4.2.2), (K, t63, d): K = settled speed / voltage, t63 =
-    time from the edge to 63 % of the speed change (less the half-window lag of the 10-sample
-    derivative), d = time from the first edge from rest to the first encoder change. Medians over
-    the edges; NaN where an estimate is not possible."""
+    """The report's graphical estimates (4.2.2), (K, t63, d).
+
+    K = settled speed / voltage, t63 = time from the edge to 63 % of the speed change (less the
+    half-window lag of the 10-sample derivative), d = time from the first edge from rest to the
+    first encoder change. Medians over the edges; NaN where an estimate is not possible.
+    """
     bounds = list(idx) + [t.size]
     gains, t63s = [], []
     for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -119,8 +121,9 @@ def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: 
 
 def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMPLES,
                     max_delay: float = 0.1) -> SquareWaveFit:
-    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2; method
-    in the module docstring).
+    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2.
+
+    method in the module docstring).
 
     t [s] strictly increasing, voltage [V] (sample k held over [t_k, t_{k+1})), angle [rad]
     measured at t_k. The record should start at rest. ``max_delay`` bounds d [s]. Raises

@@ -1,7 +1,8 @@
-"""State feedback with integral action for one joint (report 6.1-6.3; DESIGN section 5): pole
-placement, LQ (with a prescribed closed-loop bandwidth by a shifted LQ, its alpha kept in a
-cache file between processes), the closed-loop bandwidth. Continuous time, on the delay-free
-model x = [theta, omega] augmented with xi' = r - y; u = -Kx x - Ki xi, so Ki < 0.
+"""State feedback with integral action for one joint (report 6.1-6.3; DESIGN section 5).
+
+pole placement, LQ (with a prescribed closed-loop bandwidth by a shifted LQ, its alpha kept in a
+cache file between processes), the closed-loop bandwidth. Continuous time, on the delay-free model
+x = [theta, omega] augmented with xi' = r - y; u = -Kx x - Ki xi, so Ki < 0.
 """
 from __future__ import annotations
 
@@ -21,13 +22,15 @@ from . import analysis
 from . import linear_design as ld
 from .analysis import Margins
 from .model import ServoModel
-from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted, _weight_matrix,
+from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted,
+                            _weight_matrix,
                             check_poles, gain_pair)
 
 # No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
 # importing this module and designing stay light.
 
-__all__ = ["StateFeedbackDesign", "alpha_cache_file", "closed_loop_bandwidth", "design_state_feedback_lq",
+__all__ = ["StateFeedbackDesign", "alpha_cache_file", "closed_loop_bandwidth",
+           "design_state_feedback_lq",
            "design_state_feedback_place", "state_feedback_from_gains"]
 
 
@@ -92,14 +95,16 @@ def design_state_feedback_place(poles: Sequence[complex] = (-13.0, -15.0, -17.0)
         raise DesignError(f"pole placement method must be 'acker' or 'place', got {method!r}")
     aa, ba = m.augmented_matrices()
     try:
-        k = np.asarray(ld.acker(aa, ba, p) if method == "acker" else ld.place(aa, ba, p), dtype=float)
+        k = np.asarray(ld.acker(aa, ba, p) if method == "acker" else ld.place(aa, ba, p),
+                       dtype=float)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"state feedback pole placement failed: {exc}") from None
     k = k.ravel()
     return state_feedback_from_gains(k[:2], k[2], m, method=method)
 
 
-def closed_loop_bandwidth(kx: Sequence[float], ki: float, model: ServoModel | None = None) -> float:
+def closed_loop_bandwidth(kx: Sequence[float], ki: float,
+                          model: ServoModel | None = None) -> float:
     """-3 dB bandwidth (rad/s) of r -> y for u = -Kx x - Ki xi, xi' = r - y (delay-free).
 
     The report's "cutoff frequency" of a closed loop (6.2.1: 14 rad/s for poles (-17, -40, -60);
@@ -137,7 +142,8 @@ def _lq_gain(aa: np.ndarray, ba: np.ndarray, qm: np.ndarray, r: float, alpha: fl
     matters inside the bandwidth root search; scipy's ``solve_continuous_are`` does the work.
     """
     try:
-        p = scipy.linalg.solve_continuous_are(aa + alpha * np.eye(aa.shape[0]), ba, qm, np.array([[r]]))
+        p = scipy.linalg.solve_continuous_are(aa + alpha * np.eye(aa.shape[0]), ba, qm,
+                                              np.array([[r]]))
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise DesignError(f"LQ design failed: {exc}") from None
     k = (ba.T @ p / r).ravel()
@@ -191,10 +197,12 @@ def alpha_cache_file() -> pathlib.Path | None:
     """The file that keeps the LQ bandwidth searches' results between processes (a search takes
     a noticeable part of a node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
     ``${XDG_CACHE_HOME:-~/.cache}/pantograph/lq_bandwidth_alpha.json``; None (no file) when
-    ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty."""
+    ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty.
+    """
     env = os.environ.get("PANTOGRAPH_DESIGN_CACHE")
     if env is not None:
-        return None if env.strip().lower() in ("", "0", "off", "false", "no") else pathlib.Path(env)
+        return None if env.strip().lower() in ("", "0", "off", "false",
+                                               "no") else pathlib.Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return pathlib.Path(base) / "pantograph" / "lq_bandwidth_alpha.json"
 
@@ -224,8 +232,10 @@ def _stored_alpha(key: str) -> float | None:
 
 
 def _store_alpha(key: str, alpha: float) -> None:
-    """Add one result to the file (atomically: a temporary file renamed over it); errors are ignored
-    (a read-only home only costs the search next time)."""
+    """Add one result to the file (atomically: a temporary file renamed over it).
+
+    errors are ignored (a read-only home only costs the search next time).
+    """
     path = alpha_cache_file()
     if path is None:
         return
@@ -252,11 +262,13 @@ def _store_alpha(key: str, alpha: float) -> None:
 
 
 def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFeedbackDesign:
-    """The LQ design whose closed loop has ``target`` bandwidth: the alpha of the root search, kept
-    in this process and in :func:`alpha_cache_file` under a key of every input and the search's
-    version (exact: stored as float.hex), so a stored alpha gives the search's design to the last
-    bit. It is used only when its design's bandwidth is the target within 1e-6 rad/s (a damaged
-    file cannot give another design): otherwise the search runs again."""
+    """The LQ design whose closed loop has ``target`` bandwidth.
+
+    the alpha of the root search, kept in this process and in :func:`alpha_cache_file` under a key
+    of every input and the search's version (exact: stored as float.hex), so a stored alpha gives
+    the search's design to the last bit. It is used only when its design's bandwidth is the target
+    within 1e-6 rad/s (a damaged file cannot give another design): otherwise the search runs again.
+    """
     if target <= 0:
         raise DesignError(f"LQ bandwidth must be > 0 rad/s, got {target}")
     qm = _weight_matrix(q, 3, "LQ weight Q")
@@ -282,7 +294,8 @@ def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFe
     return d
 
 
-def _lq_for_bandwidth_search(r: float, qm: np.ndarray, m: ServoModel, target: float) -> StateFeedbackDesign:
+def _lq_for_bandwidth_search(r: float, qm: np.ndarray, m: ServoModel,
+                             target: float) -> StateFeedbackDesign:
     aa, ba = m.augmented_matrices()
 
     def gap(alpha: float) -> float:

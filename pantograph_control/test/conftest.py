@@ -22,8 +22,11 @@ def context():
 
 @pytest.fixture
 def fresh_python():
-    """Run ``code`` in a fresh interpreter with this package first on the path; return the JSON
-    value its last printed line holds (the import checks: which heavy modules a path loads)."""
+    """Run ``code`` in a fresh interpreter with this package first on the path.
+
+    return the JSON value its last printed line holds (the import checks: which heavy modules a
+    path loads).
+    """
     import json
     import pathlib
     import subprocess
@@ -32,8 +35,10 @@ def fresh_python():
     root = pathlib.Path(__file__).resolve().parents[1]
 
     def run(code: str):
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH",
+                                                                                     "")]))
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                             check=True)
         return json.loads(out.stdout.strip().splitlines()[-1])
 
     return run

@@ -1,5 +1,8 @@
-"""Bag helpers and the analysis: metrics on synthetic signals with known answers, bags written
-with pantograph_control.bag and read back (MCAP and sqlite3), the ``analyze`` command."""
+"""Bag helpers and the analysis.
+
+metrics on synthetic signals with known answers, bags written with pantograph_control.bag and read
+back (MCAP and sqlite3), the ``analyze`` command.
+"""
 from __future__ import annotations
 
 import io
@@ -94,7 +97,9 @@ def test_find_steps_instantaneous_ramped_and_not_a_step():
     # the default 2 s limit on the transition counts the 1.5 s sine segment as a move as well;
     # the 0.001 rad bump is below min_step either way
     third = find_steps(t, piecewise_reference(t))[2:]
-    assert [(s.t_step, s.t_reached, s.r_from, s.r_to) for s in third] == [pytest.approx((3.001, 4.5, 0.1, 0.2))]
+    assert [(s.t_step, s.t_reached, s.r_from, s.r_to) for s in third] == [pytest.approx((3.001,
+                                                                                         4.5, 0.1,
+                                                                                         0.2))]
     with pytest.raises(ValueError, match="min_step"):
         find_steps(t, t, min_step=0)
 
@@ -116,7 +121,7 @@ def first_order(t: np.ndarray, t0: float, r_from: float, r_to: float, tc: float)
 
 
 def test_step_metrics_of_a_first_order_response():
-    """rise 10-90 % = T ln 9, 1 % settling = T ln 100, no overshoot, e_ss = 0."""
+    """Rise 10-90 % = T ln 9, 1 % settling = T ln 100, no overshoot, e_ss = 0."""
     t = np.arange(0, 2.0, DT)
     r = np.where(t >= 0.5, 0.4363, 0.0)
     tc = 0.05
@@ -146,7 +151,8 @@ def test_step_metrics_of_a_second_order_response():
 
 def test_voltage_usage():
     u = voltage_usage([10.0, -10.0, 5.0, 0.0], limit=10.0)
-    assert (u.max_abs, u.rms, u.mean_abs, u.at_limit, u.samples) == pytest.approx((10, 7.5, 6.25, 0.5, 4))
+    assert (u.max_abs, u.rms, u.mean_abs, u.at_limit, u.samples) == pytest.approx((10, 7.5, 6.25,
+                                                                                   0.5, 4))
     with pytest.raises(ValueError):
         voltage_usage([np.nan])
 
@@ -185,7 +191,8 @@ def synthetic_run():
     return t, ref, pos, cmd
 
 
-ALL_TOPICS = ("/pantograph/joint_states", "/pantograph/reference/joints", "/pantograph/cmd_voltage",
+ALL_TOPICS = ("/pantograph/joint_states", "/pantograph/reference/joints",
+              "/pantograph/cmd_voltage",
               "/pantograph/reference/ee", "/pantograph/controller/state", "/pantograph/path")
 
 
@@ -205,7 +212,8 @@ def write_synthetic_bag(path: pathlib.Path, storage: str = "mcap", ref_clock_off
     def header(sec: float):
         sec = wall.get(round(sec - ref_clock_offset, 9), sec - ref_clock_offset) + ref_clock_offset
         ns = int(round(sec * 1e9))
-        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+        return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9,
+                                                                               nanosec=ns % 10**9),
                                         frame_id="")
 
     link = Linkage()
@@ -228,18 +236,24 @@ def write_synthetic_bag(path: pathlib.Path, storage: str = "mcap", ref_clock_off
         for k in range(t.size):
             recv = int(round(wall[round(t[k], 9)] * 1e9)) + 200_000  # 0.2 ms after the stamp
             if k % 10 == 0:  # references at 100 Hz
-                w.write("/pantograph/reference/joints", recv - 100_000, T["pantograph_msgs/msg/JointReference"](
+                w.write("/pantograph/reference/joints", recv - 100_000,
+                        T["pantograph_msgs/msg/JointReference"](
                     header=header(t[k] + ref_clock_offset), position=ref[k].copy(),
                     velocity=np.zeros(2), acceleration=np.zeros(2)))
                 x, y = forward_kinematics(ref[k, 0], ref[k, 1], link)
-                w.write("/pantograph/reference/ee", recv - 100_000, T["geometry_msgs/msg/PointStamped"](
-                    header=header(t[k] + ref_clock_offset), point=T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0)))
+                w.write("/pantograph/reference/ee", recv - 100_000,
+                        T["geometry_msgs/msg/PointStamped"](
+                    header=header(t[k] + ref_clock_offset), point=T["geometry_msgs/msg/Point"](x=x,
+                                                                                               y=y,
+                                                                                               z=0.0)))
             w.write("/pantograph/joint_states", recv, T["sensor_msgs/msg/JointState"](
                 header=header(t[k]), name=["servo_a", "servo_b"], position=pos[k].copy(),
                 velocity=np.zeros(2), effort=cmd[k].copy()))
-            w.write("/pantograph/cmd_voltage", recv + 100_000, T["pantograph_msgs/msg/VoltageCommand"](
+            w.write("/pantograph/cmd_voltage", recv + 100_000,
+                    T["pantograph_msgs/msg/VoltageCommand"](
                 header=header(t[k]), voltage=cmd[k].copy()))
-            w.write("/pantograph/controller/state", recv + 100_000, T["pantograph_msgs/msg/ControllerState"](
+            w.write("/pantograph/controller/state", recv + 100_000,
+                    T["pantograph_msgs/msg/ControllerState"](
                 header=header(t[k]), controller="pv", observer="derivative", mode="running",
                 reference=ref[k].copy(), position=pos[k].copy(), velocity=np.zeros(2),
                 error=(ref[k] - pos[k]).copy(), command=cmd[k].copy(),
@@ -297,7 +311,8 @@ def test_analysis_of_a_bag_recovers_the_known_answers(synthetic_bag):
         assert s.metrics.overshoot == 0.0
     e = ref - pos
     for j, name in enumerate(a.joint_names):
-        assert a.joint_tracking[name].rms == pytest.approx(math.sqrt(np.mean(e[:, j] ** 2)), rel=1e-9)
+        assert a.joint_tracking[name].rms == pytest.approx(math.sqrt(np.mean(e[:, j] ** 2)),
+                                                           rel=1e-9)
         assert a.joint_tracking[name].max == pytest.approx(np.max(np.abs(e[:, j])))
         assert a.voltage_command[name] == voltage_usage(cmd[:, j])
         assert a.voltage_applied[name] == voltage_usage(cmd[:, j])
@@ -318,8 +333,11 @@ def test_analysis_of_a_bag_recovers_the_known_answers(synthetic_bag):
 
 
 def test_references_on_another_clock_are_mapped_through_reception_times(tmp_path):
-    """A reference node not on sim time stamps with another clock: the reception times place its
-    messages on the joint_states clock (to within the 0.1 ms reception offsets)."""
+    """A reference node not on sim time stamps with another clock.
+
+    the reception times place its messages on the joint_states clock (to within the 0.1 ms
+    reception offsets).
+    """
     bag = tmp_path / "run"
     write_synthetic_bag(bag, ref_clock_offset=1.7e9, topics=ALL_TOPICS[:2])
     a = analyze_bag(bag)
@@ -328,8 +346,10 @@ def test_references_on_another_clock_are_mapped_through_reception_times(tmp_path
 
 
 def test_ticks_time_base_for_the_real_time_simulator(tmp_path):
-    """Late ticks stretch the wall-clock stamps (8 %), not the plant's time: on the ticks time base
-    the settling time is the plant's own again."""
+    """Late ticks stretch the wall-clock stamps (8 %), not the plant's time.
+
+    on the ticks time base the settling time is the plant's own again.
+    """
     bag = tmp_path / "rt"
     write_synthetic_bag(bag, topics=ALL_TOPICS[:2], late=True)
     ticks = analyze_bag(bag, time_base="ticks")

@@ -1,12 +1,16 @@
-"""The main job's CNC section (cnc_experiments): its catalogue entries and how a job's ExecuteJob
-result becomes judged rows. The section itself runs on the stack in the main job."""
+"""The main job's CNC section (cnc_experiments).
+
+its catalogue entries and how a job's ExecuteJob result becomes judged rows. The section itself
+runs on the stack in the main job.
+"""
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from pantograph_control.cnc_experiments import (CONTOUR_MAX_TARGET, CONTOUR_RMS_TARGET, cnc_experiments, job_rows,
+from pantograph_control.cnc_experiments import (CONTOUR_MAX_TARGET, CONTOUR_RMS_TARGET,
+                                                cnc_experiments, job_rows,
                                                 jobs_dir)
 from pantograph_control.experiments import experiments
 from pantograph_kinematics.job_execution import make_goal, prepare_job
@@ -14,8 +18,10 @@ from pantograph_kinematics.kinematics import forward_kinematics
 
 
 def result(**changes):
-    good = dict(success=True, message="done", contour_error_rms=0.05e-3, contour_error_max=0.2e-3, cycle_time=10.5,
-                lower_bound=10.0, corner_deviation=0.12e-3, planned_corner_deviation=0.05e-3, saturation_time=0.0)
+    good = dict(success=True, message="done", contour_error_rms=0.05e-3, contour_error_max=0.2e-3,
+                cycle_time=10.5,
+                lower_bound=10.0, corner_deviation=0.12e-3, planned_corner_deviation=0.05e-3,
+                saturation_time=0.0)
     good.update(changes)
     return SimpleNamespace(**good)
 
@@ -57,7 +63,8 @@ def test_a_job_beyond_one_target_fails_that_row_only(field, value, metric):
 
 
 @pytest.mark.parametrize("r, why", [(None, "no result within the experiment"),
-                                    (result(success=False, message="refused: line 3"), "refused: line 3")])
+                                    (result(success=False, message="refused: line 3"),
+                                     "refused: line 3")])
 def test_no_result_or_a_refused_job_is_one_failed_row_saying_why(r, why):
     (row,) = job_rows("j", r)
     assert why in row.metric and row.passed is False and math.isnan(row.ours)

@@ -26,7 +26,8 @@ from pantograph_sim import plant as plant_module
 from pantograph_sim.plant import Disturbance, PantographPlant, PlantConfig, Sinusoid
 
 if os.environ.get("PANTOGRAPH_PURE_PYTHON_CORE", "") not in ("", "0"):
-    pytest.skip("PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off", allow_module_level=True)
+    pytest.skip("PANTOGRAPH_PURE_PYTHON_CORE is set: the compiled core is switched off",
+                allow_module_level=True)
 
 RATE = 1000.0
 
@@ -48,12 +49,15 @@ def _build(obs_name: str, ctrl_name: str, variant: int, compiled: bool):
         params["anti_windup"] = ("conditional", "back_calculation", "none")[variant % 3]
     if variant == 1:
         limit = 4.0  # saturate on the steps
-    settings = LoopSettings(controller=ctrl_name, observer=obs_name, rate=RATE, voltage_limit=limit,
+    settings = LoopSettings(controller=ctrl_name, observer=obs_name, rate=RATE,
+                            voltage_limit=limit,
                             feedforward=variant != 2, dead_zone=0.15 if variant != 2 else 0.0,
                             controller_params=params)
     obs, ctrl = build_observer(settings), build_linear_controller(settings)
-    motors = dict(coulomb_voltage=0.08, stribeck_velocity=(0.1, 0.0, 0.05)[variant % 3], asymmetry=0.05 * variant)
-    cfg = PlantConfig(measurement_noise_std=2e-4, coupling=0.01 * variant, seed=3 + variant).with_motors(**motors)
+    motors = dict(coulomb_voltage=0.08, stribeck_velocity=(0.1, 0.0, 0.05)[variant % 3],
+                  asymmetry=0.05 * variant)
+    cfg = PlantConfig(measurement_noise_std=2e-4, coupling=0.01 * variant,
+                      seed=3 + variant).with_motors(**motors)
     plant = PantographPlant(cfg, 1.0 / RATE)
     if not compiled:
         for part in (obs, ctrl, plant):
@@ -62,12 +66,14 @@ def _build(obs_name: str, ctrl_name: str, variant: int, compiled: bool):
     return obs, ctrl, plant
 
 
-def _closed_loop(obs_name: str, ctrl_name: str, variant: int, compiled: bool, seconds: float = 3.0) -> np.ndarray:
+def _closed_loop(obs_name: str, ctrl_name: str, variant: int, compiled: bool,
+                 seconds: float = 3.0) -> np.ndarray:
     obs, ctrl, plant = _build(obs_name, ctrl_name, variant, compiled)
     plant.reset((0.1, -0.1))
     plant.set_disturbance(Disturbance(input_step=(0.3, -0.2), input_step_time=0.5005,
                                       output_sines=(Sinusoid(0.005, 0.5),),
-                                      measurement_sines=(Sinusoid(0.001, 50.0, 0.2),), start_time=0.2))
+                                      measurement_sines=(Sinusoid(0.001, 50.0, 0.2),),
+                                      start_time=0.2))
     y = plant.measure()
     est = obs.reset(y)
     ctrl.reset(est.position, est.velocity, np.zeros(2))
@@ -83,7 +89,8 @@ def _closed_loop(obs_name: str, ctrl_name: str, variant: int, compiled: bool, se
         y = plant.measure()
         est = obs.update(y, u if k % 3 else tuple(u.tolist()))
         if k % 11 == 5:  # unusual types: lists, an int, a float32 array (the kernels' slow path)
-            out = ctrl.compute(list(ref), tuple(rv), ra.astype(np.float32), est.position.copy(), [0, float(est.velocity[1])])
+            out = ctrl.compute(list(ref), tuple(rv), ra.astype(np.float32), est.position.copy(),
+                               [0, float(est.velocity[1])])
         else:
             out = ctrl.compute(ref, rv, ra, est.position, est.velocity)
         u = out.copy()
@@ -94,8 +101,10 @@ def _closed_loop(obs_name: str, ctrl_name: str, variant: int, compiled: bool, se
             plant.zero_encoders()
             obs.reset(plant.measure())
         integ = getattr(ctrl, "integrator", np.zeros(2))
-        rows.append(np.concatenate([y, plant.position, plant.velocity, est.position, est.velocity, est.innovation,
-                                    u, ctrl.error, ctrl.unsaturated, ctrl.saturated, integ, ctrl.friction_voltage]))
+        rows.append(np.concatenate([y, plant.position, plant.velocity, est.position, est.velocity,
+                                    est.innovation,
+                                    u, ctrl.error, ctrl.unsaturated, ctrl.saturated, integ,
+                                    ctrl.friction_voltage]))
     end = [plant.applied_voltage, np.array(plant.stuck, float), plant.time_constants]
     if hasattr(obs, "delay_line"):
         end.append(obs.delay_line.buf.ravel())
@@ -123,8 +132,10 @@ def test_saturation_and_the_three_anti_windups_agree():
         for mode in ("integral", "error"):
             pair = []
             for compiled in (False, True):
-                c = StateFeedbackController([117.64, 2.7035], -1170.7, 0.001, reference_mode=mode, anti_windup=aw,
-                                            feedforward=mode == "error", voltage_limit=3.0, dead_zone=0.2,
+                c = StateFeedbackController([117.64, 2.7035], -1170.7, 0.001, reference_mode=mode,
+                                            anti_windup=aw,
+                                            feedforward=mode == "error", voltage_limit=3.0,
+                                            dead_zone=0.2,
                                             integrator_deadband=1e-3, compiled=compiled)
                 c.reset((0.0, 0.0), (0.0, 0.0), (1.0, -1.0))
                 rows = []
@@ -139,7 +150,8 @@ def test_saturation_and_the_three_anti_windups_agree():
 
 
 @pytest.mark.parametrize("make", [
-    lambda c: controllers.make_controller("state_feedback_lq", None, None, RATE, observer="kalman"),
+    lambda c: controllers.make_controller("state_feedback_lq", None, None, RATE,
+                                          observer="kalman"),
     lambda c: controllers.make_controller("pv", None, None, RATE),
 ])
 def test_bad_inputs_raise_the_reference_errors_and_change_nothing(make):
@@ -172,14 +184,19 @@ def test_observer_bad_inputs_raise_the_reference_errors():
         for o in (ref, fast):
             o.reset((0.1, -0.1))
             o.update((0.1, -0.1), (0.5, 0.5))
-        for y, u in (((math.nan, 0.0), (0.0, 0.0)), ((0.0, 0.0), (0.0, math.inf)), ((0.0, 0.0, 0.0), (0.0, 0.0))):
+        for y, u in (((math.nan, 0.0), (0.0, 0.0)), ((0.0, 0.0), (0.0, math.inf)), ((0.0, 0.0,
+                                                                                     0.0), (0.0,
+                                                                                            0.0))):
             msgs = []
             for o in (ref, fast):
                 with pytest.raises(ValueError) as info:
                     o.update(y, u)
                 msgs.append(str(info.value))
             assert msgs[0] == msgs[1]
-        for y, u in ((np.array([0.11, -0.1]), 0.3), ([0, 0], np.array([1, 2])), (np.float32([0.1, 0.2]), (1.0, 2.0))):
+        for y, u in ((np.array([0.11, -0.1]), 0.3), ([0, 0], np.array([1, 2])), (np.float32([0.1,
+                                                                                             0.2]),
+                                                                                             (1.0,
+                                                                                              2.0))):
             a, b = ref.update(y, u).copy(), fast.update(y, u).copy()
             for f in ("position", "velocity", "innovation"):
                 np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
@@ -204,7 +221,8 @@ def test_use_reference_carries_the_state_over():
             plant.step(u)
             y = plant.measure()
             est = obs.update(y, u)
-            u = ctrl.compute((0.3, -0.2), (0.0, 0.0), (0.0, 0.0), est.position, est.velocity).copy()
+            u = ctrl.compute((0.3, -0.2), (0.0, 0.0), (0.0, 0.0), est.position,
+                             est.velocity).copy()
             rows.append([*y, *u, *ctrl.integrator, *est.velocity])
         runs.append(np.array(rows))
     np.testing.assert_array_equal(runs[0], runs[1])

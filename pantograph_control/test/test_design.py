@@ -85,7 +85,8 @@ def test_pole_placement_derivative(method):
     assert d.kx[0] == pytest.approx(19.2529, abs=5e-5)
     assert d.ki == pytest.approx(-95.1167, abs=5e-5)
     # report's printed values within 0.05 %
-    assert rel(d.kx[0], 19.2522) < 5e-4 and rel(d.kx[1], 0.6374) < 5e-4 and rel(d.ki, -95.1167) < 5e-4
+    assert rel(d.kx[0], 19.2522) < 5e-4 and rel(d.kx[1], 0.6374) < 5e-4 and rel(d.ki,
+                                                                                -95.1167) < 5e-4
     np.testing.assert_allclose(np.sort(d.poles.real), [-17, -15, -13], atol=1e-6)
 
 
@@ -94,7 +95,8 @@ def test_pole_placement_luenberger():
     assert d.kx[0] == pytest.approx(117.6405, abs=5e-5)
     assert d.kx[1] == pytest.approx(2.7035, abs=5e-5)
     assert d.ki == pytest.approx(-1170.667, abs=5e-4)
-    assert rel(d.kx[0], 117.6362) < 5e-4 and rel(d.kx[1], 2.7032) < 5e-4 and rel(d.ki, -1170.7) < 5e-4
+    assert rel(d.kx[0], 117.6362) < 5e-4 and rel(d.kx[1], 2.7032) < 5e-4 and rel(d.ki,
+                                                                                 -1170.7) < 5e-4
     # report 6.2.1: closed-loop cutoff 14 rad/s
     assert design.closed_loop_bandwidth(d.kx, d.ki) == pytest.approx(14.0, abs=0.1)
 
@@ -104,9 +106,12 @@ def test_pole_placement_complex_poles():
     assert np.allclose(np.sort_complex(d.poles), np.sort_complex([-10 + 5j, -10 - 5j, -20]))
 
 
-@pytest.mark.parametrize("poles, msg", [((-13, -15), "expected 3"), ((-13, -15, 2), "negative real"),
-                                        ((-13, -15, 0), "negative real"), ((-1 + 1j, -2, -3), "conjugate"),
-                                        ((-1, -2, float("nan")), "finite"), (("a", -2, -3), "numbers")])
+@pytest.mark.parametrize("poles, msg", [((-13, -15), "expected 3"), ((-13, -15, 2),
+                                                                     "negative real"),
+                                        ((-13, -15, 0), "negative real"), ((-1 + 1j, -2, -3),
+                                                                           "conjugate"),
+                                        ((-1, -2, float("nan")), "finite"), (("a", -2, -3),
+                                                                             "numbers")])
 def test_pole_placement_refuses_bad_poles(poles, msg):
     with pytest.raises(DesignError, match=msg):
         design.design_state_feedback_place(poles)
@@ -208,8 +213,10 @@ def test_as_dict_is_json():
 
 
 def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypatch):
-    """The bandwidth search's alpha is stored (issue 15: start-up) and gives the same design to the
-    last bit; a damaged entry is not used."""
+    """The bandwidth search's alpha is stored (issue 15.
+
+    start-up) and gives the same design to the last bit; a damaged entry is not used.
+    """
     import json
 
     from pantograph_control import state_feedback_design as dz
@@ -226,7 +233,8 @@ def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypa
     monkeypatch.setattr(dz, "_lq_for_bandwidth_search", lambda *a: calls.append(a) or first)
     again = dz.design_state_feedback_lq(5.0, None, m, bandwidth=13.0)
     assert not calls
-    assert np.array_equal(again.kx, first.kx) and again.ki == first.ki and again.alpha == first.alpha
+    assert np.array_equal(again.kx,
+                          first.kx) and again.ki == first.ki and again.alpha == first.alpha
     # a damaged value (another alpha) is refused: the search runs
     key = next(iter(stored))
     path.write_text(json.dumps({key: (first.alpha * 1.5).hex()}))

@@ -29,7 +29,10 @@ def test_json_reproduces_design_section_5(report_json):
     assert a["sweep"]["min_phase_margin"] == pytest.approx(82.67, abs=0.1)
     assert round(a["sweep"]["min_gain_margin"], 2) == 44.08
     pv = r["pv"]["computed"]
-    assert (sig4(pv["zeta"]), sig4(pv["wn"]), round(pv["kp"], 3), sig4(pv["kv"])) == (0.8924, 23.21, 15.459, 0.5352)
+    assert (sig4(pv["zeta"]), sig4(pv["wn"]), round(pv["kp"], 3), sig4(pv["kv"])) == (0.8924,
+                                                                                      23.21,
+                                                                                      15.459,
+                                                                                      0.5352)
     assert pv["margins"]["phase_margin_deg"] == pytest.approx(73.2, abs=0.1)
     assert r["pv"]["sensitivity"]["printed"]["S(0.5j)"] == pytest.approx(0.04, abs=0.003)
     assert r["pv"]["sensitivity"]["printed"]["T(50j)"] == pytest.approx(0.18, abs=0.01)
@@ -55,7 +58,8 @@ def test_json_has_every_combination(report_json):
 
 def test_table_shows_computed_and_report_values(report_json):
     text = design_cli.format_report(report_json)
-    for needle in ("15.459", "15.5 / 0.535", "[19.2529, 0.6376]", "[19.2522, 0.6374]", "82.67", "44.08",
+    for needle in ("15.459", "15.5 / 0.535", "[19.2529, 0.6376]", "[19.2522, 0.6374]", "82.67",
+                   "44.08",
                    "477.22", "29129.4", "73.2"):
         assert needle in text, needle
     assert len(text.splitlines()) > 30

@@ -1,5 +1,6 @@
 """Report 5.4.2 / 6.6: the measured rejection of the output disturbance and of the measurement
-noise agrees with |S| and |T| of the design within the tolerances the main job states."""
+noise agrees with |S| and |T| of the design within the tolerances the main job states.
+"""
 import math
 
 import numpy as np
@@ -20,7 +21,8 @@ def test_pv_prediction_matches_the_report():
     assert dr.predicted("pv", "derivative").disturbance == pytest.approx(0.04, abs=0.005)
 
 
-@pytest.mark.parametrize("controller,observer", [("pv", "derivative"), ("state_feedback_lq", "kalman")])
+@pytest.mark.parametrize("controller,observer", [("pv", "derivative"), ("state_feedback_lq",
+                                                                        "kalman")])
 def test_measured_rejection_within_tolerance_of_prediction(controller, observer):
     pred = dr.predicted(controller, observer)
     meas = dr.measured(controller, observer, periods=1)

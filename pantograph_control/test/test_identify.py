@@ -21,7 +21,8 @@ DT = 1.0 / RATE
 def run_open_loop(config: PlantConfig, volts_a: np.ndarray, volts_b: np.ndarray | None = None,
                   lead: int = 100) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, voltages (N, 2), encoder angles (N, 2)) of an open-loop run from rest, with ``lead``
-    samples of 0 V first; row k: the angle measured at t_k and the voltage held from t_k."""
+    samples of 0 V first; row k: the angle measured at t_k and the voltage held from t_k.
+    """
     vb = np.zeros_like(volts_a) if volts_b is None else volts_b
     u = np.zeros((lead + volts_a.size, 2))
     u[lead:, 0] = volts_a
@@ -80,8 +81,11 @@ def test_window_derivative_is_the_ten_sample_difference():
 @pytest.mark.parametrize("motor", [0, 1])
 @pytest.mark.parametrize("amplitude", [0.6, 1.0, 1.5])
 def test_square_wave_recovers_the_simulator_model(motor, amplitude):
-    """Report 4.2 on the default (bench-like) simulator: dead zone, Stribeck friction, encoder
-    quantisation and configuration-dependent tau all on. K within 3 %, tau 5 %, d one sample."""
+    """Report 4.2 on the default (bench-like) simulator.
+
+    dead zone, Stribeck friction, encoder quantisation and configuration-dependent tau all on. K
+    within 3 %, tau 5 %, d one sample.
+    """
     config = PlantConfig()
     truth = config.motor_a if motor == 0 else config.motor_b
     _, v = square_wave(amplitude, 0.4, 2.4, RATE)
@@ -112,7 +116,8 @@ def test_square_wave_recovers_other_parameters_and_a_fractional_delay():
 
 def test_square_wave_is_exact_on_the_linear_model():
     motor = replace(MotorParameters(), dead_zone=0.0)
-    config = PlantConfig(motor_a=motor, motor_b=motor, quantise=False, configuration_dependent_tau=False)
+    config = PlantConfig(motor_a=motor, motor_b=motor, quantise=False,
+                         configuration_dependent_tau=False)
     _, v = square_wave(1.0, 0.4, 2.0, RATE)
     t, u, y = run_open_loop(config, v)
     fit = fit_square_wave(t, u[:, 0], y[:, 0])
@@ -140,7 +145,8 @@ LINEAR_WITH_DELAY = PlantConfig(motor_a=replace(MotorParameters(), dead_zone=0.0
                                 quantise=False, configuration_dependent_tau=False)
 
 
-def sine_run(config: PlantConfig, omega: float, angle_amplitude: float = 0.1, min_voltage: float = 0.5):
+def sine_run(config: PlantConfig, omega: float, angle_amplitude: float = 0.1,
+             min_voltage: float = 0.5):
     amp = sine_amplitude(omega, angle_amplitude, min_voltage=min_voltage)
     _, v = sine(amp, omega, max(2.0, 0.3 + 3 * 2 * math.pi / omega), RATE)
     return run_open_loop(config, v, lead=0)
@@ -149,7 +155,8 @@ def sine_run(config: PlantConfig, omega: float, angle_amplitude: float = 0.1, mi
 @pytest.mark.parametrize("omega", [1.5, 6.0, 22.78, 50.0])
 def test_frequency_points_match_the_model(omega):
     """On the linear plant with its 10 ms delay the points fall on G(jw) (gain 0.1 %, phase 0.1
-    deg), across the crossover (1.53 rad/s) and the pole (22.78 rad/s)."""
+    deg), across the crossover (1.53 rad/s) and the pole (22.78 rad/s).
+    """
     t, u, y = sine_run(LINEAR_WITH_DELAY, omega)
     gain, phase = frequency_point(t, u[:, 0], y[:, 0], omega)
     g = model_response(omega, 1.53, 0.0439, 0.01)
@@ -161,7 +168,8 @@ def test_frequency_points_match_the_model(omega):
 @pytest.mark.parametrize("omega", [12.0, 25.0])
 def test_frequency_points_on_the_bench_like_simulator(omega):
     """With dead zone, friction and quantisation the points stay within 3 % and 2 deg of the model
-    away from the lowest frequencies (where the dead zone distorts the response, report 4.4.2)."""
+    away from the lowest frequencies (where the dead zone distorts the response, report 4.4.2).
+    """
     t, u, y = sine_run(PlantConfig(), omega)
     gain, phase = frequency_point(t, u[:, 0], y[:, 0], omega)
     assert gain == pytest.approx(abs(model_response(omega)), rel=0.03)
@@ -169,8 +177,10 @@ def test_frequency_points_on_the_bench_like_simulator(omega):
 
 
 def test_detrending_removes_a_drift_without_biasing_the_point():
-    """A linear drift of the angle (asymmetric dead zone, report Fig. 15) is removed; with only two
-    periods a plain linear detrend would bias the gain by up to 0.61/M^2 = 15 %."""
+    """A linear drift of the angle (asymmetric dead zone, report Fig. 15) is removed.
+
+    with only two periods a plain linear detrend would bias the gain by up to 0.61/M^2 = 15 %.
+    """
     from scipy.signal import detrend
 
     omega = 3.0
@@ -239,8 +249,10 @@ def test_identify_command_on_a_bag(tmp_path, capsys):
 
 
 def test_square_wave_with_dropped_commands_is_still_found_and_identified():
-    """Ticks at 0 V in the middle of the wave (a late command, the driver's watchdog): the wave is
-    still recognised, and the fit uses the voltage as applied."""
+    """Ticks at 0 V in the middle of the wave (a late command, the driver's watchdog).
+
+    the wave is still recognised, and the fit uses the voltage as applied.
+    """
     _, v = square_wave(1.0, 0.4, 2.4, RATE)
     rng = np.random.default_rng(7)
     v[rng.choice(np.arange(150, v.size), size=v.size // 20, replace=False)] = 0.0
@@ -266,7 +278,8 @@ def write_joint_states(path, t, u, y, stamps=None):
         writer.add_topic("/pantograph/joint_states", "sensor_msgs/msg/JointState")
         for k in range(t.size):
             ns = int(round(stamps[k] * 1e9))
-            msg = JointState(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
+            msg = JointState(header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9),
+                                           frame_id=""),
                              name=["servo_a", "servo_b"], position=y[k].copy(),
                              velocity=np.zeros(2), effort=u[k].copy())
             writer.write("/pantograph/joint_states", ns, msg)
@@ -275,7 +288,8 @@ def write_joint_states(path, t, u, y, stamps=None):
 def test_ticks_time_base_for_the_real_time_simulator(tmp_path):
     """The real-time simulator advances its plant one period per tick, but stamps its ticks with
     the wall clock, which runs ahead when ticks are late (here 8 % on average): identified from the
-    stamps, K comes out 8 % low; on the ticks time base it is right."""
+    stamps, K comes out 8 % low; on the ticks time base it is right.
+    """
     from pantograph_control.identify import identify_bag
 
     _, v = square_wave(1.0, 0.4, 2.4, RATE)

@@ -15,7 +15,8 @@ import scipy.optimize
 
 from pantograph_control import analysis, design, state_feedback_design
 from pantograph_control import linear_design as ld
-from pantograph_control.controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R, DEFAULT_STATE_FEEDBACK_POLES,
+from pantograph_control.controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R,
+                                            DEFAULT_STATE_FEEDBACK_POLES,
                                             OBSERVER_NAMES)
 from pantograph_control.design import DesignError
 from pantograph_common.model import zoh
@@ -24,18 +25,21 @@ from pantograph_control.model import IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel
 GAIN_RTOL = 1e-9
 MARGIN_RTOL = 1e-6
 
-MODELS = [IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel(1.2, 0.06, 0.004), ServoModel(2.0, 0.03, 0.02)]
-REPORT_POLES = [(-13.0, -15.0, -17.0), (-17.0, -40.0, -60.0), (-20.0, complex(-20, 8), complex(-20, -8))]
+MODELS = [IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel(1.2, 0.06, 0.004), ServoModel(2.0, 0.03,
+                                                                                    0.02)]
+REPORT_POLES = [(-13.0, -15.0, -17.0), (-17.0, -40.0, -60.0), (-20.0, complex(-20, 8), complex(-20,
+                                                                                               -8))]
 
 
 def _random_models(n, seed):
     rng = np.random.default_rng(seed)
-    return [ServoModel(float(rng.uniform(0.5, 3.0)), float(rng.uniform(0.01, 0.2)), float(rng.uniform(0.0, 0.02)))
+    return [ServoModel(float(rng.uniform(0.5, 3.0)), float(rng.uniform(0.01, 0.2)),
+                       float(rng.uniform(0.0, 0.02)))
             for _ in range(n)]
 
 
 def _random_poles(rng, n):
-    """n stable poles, a conjugate pair in about half of the cases (distinct: place needs it)."""
+    """N stable poles, a conjugate pair in about half of the cases (distinct: place needs it)."""
     if n >= 2 and rng.random() < 0.5:
         re, im = -rng.uniform(1.0, 80.0), rng.uniform(0.5, 30.0)
         rest = list(-rng.uniform(1.0, 80.0, n - 2))
@@ -57,7 +61,8 @@ def _assert_margins(light: analysis.Margins, ref: analysis.Margins):
 @pytest.mark.parametrize("poles", REPORT_POLES)
 def test_acker_and_place_equal_python_control_on_report_designs(model, poles):
     aa, ba = model.augmented_matrices()
-    np.testing.assert_allclose(ld.acker(aa, ba, poles), np.atleast_2d(ct.acker(aa, ba, poles)), rtol=GAIN_RTOL)
+    np.testing.assert_allclose(ld.acker(aa, ba, poles), np.atleast_2d(ct.acker(aa, ba, poles)),
+                               rtol=GAIN_RTOL)
     np.testing.assert_allclose(ld.place(aa, ba, poles), ct.place(aa, ba, poles), rtol=GAIN_RTOL)
     d = design.design_state_feedback_place(poles, model, method="acker")
     k = np.asarray(ct.acker(aa, ba, poles), dtype=float).ravel()
@@ -76,7 +81,8 @@ def test_acker_and_place_equal_python_control_on_random_systems():
         poles = _random_poles(rng, n)
         np.testing.assert_allclose(ld.acker(a, b, poles), np.atleast_2d(ct.acker(a, b, poles)),
                                    rtol=GAIN_RTOL, atol=1e-12)
-        np.testing.assert_allclose(ld.place(a, b, poles), ct.place(a, b, poles), rtol=GAIN_RTOL, atol=1e-12)
+        np.testing.assert_allclose(ld.place(a, b, poles), ct.place(a, b, poles), rtol=GAIN_RTOL,
+                                   atol=1e-12)
     assert unstable > 20  # both kinds were covered
 
 
@@ -86,13 +92,16 @@ def test_luenberger_and_kalman_designs_equal_python_control():
         for poles in [(-400.0, -100.0), (-50.0, -60.0), (complex(-80, 30), complex(-80, -30))]:
             for method, fn in (("acker", ct.acker), ("place", ct.place)):
                 d = design.design_luenberger_place(poles, m, method=method)
-                np.testing.assert_allclose(d.gain, np.asarray(fn(a.T, c.T, poles), float).ravel(), rtol=GAIN_RTOL)
+                np.testing.assert_allclose(d.gain, np.asarray(fn(a.T, c.T, poles), float).ravel(),
+                                           rtol=GAIN_RTOL)
         for q, r in [(50.0, 1.0), (1.0, 0.01), ([3.0, 700.0], 2.0)]:
             qm = np.diag(q) if isinstance(q, list) else q * np.eye(2)
             k, _s, _e = ct.lqr(a.T, c.T, qm, np.array([[r]]))
-            np.testing.assert_allclose(design.design_luenberger_lq(q, r, m).gain, np.ravel(k), rtol=GAIN_RTOL)
+            np.testing.assert_allclose(design.design_luenberger_lq(q, r, m).gain, np.ravel(k),
+                                       rtol=GAIN_RTOL)
             lg, _p, _e = ct.lqe(a, np.eye(2), c, qm, np.array([[r]]))
-            np.testing.assert_allclose(design.design_kalman(q, r, m).gain, np.ravel(lg), rtol=GAIN_RTOL)
+            np.testing.assert_allclose(design.design_kalman(q, r, m).gain, np.ravel(lg),
+                                       rtol=GAIN_RTOL)
 
 
 # ------------------------------------------------------------------ LQ
@@ -116,9 +125,11 @@ def test_lqr_and_lqe_equal_python_control_on_random_systems():
 
 @pytest.mark.parametrize("observer", OBSERVER_NAMES)
 def test_default_lq_designs_equal_python_control(observer):
-    """The node's default LQ designs (R per observer, bandwidth per observer, report 6): the alpha
-    the light Brent finds equals scipy.optimize.brentq's on the same gap, and the gains equal
-    python-control's lqr of (A_a + alpha I, B_a, I3, R)."""
+    """The node's default LQ designs (R per observer, bandwidth per observer, report 6).
+
+    the alpha the light Brent finds equals scipy.optimize.brentq's on the same gap, and the gains
+    equal python-control's lqr of (A_a + alpha I, B_a, I3, R).
+    """
     m = IDENTIFIED_MODEL
     r, bw = DEFAULT_LQ_R[observer], DEFAULT_LQ_BANDWIDTH[observer]
     d = state_feedback_design._lq_for_bandwidth_search(r, np.eye(3), m, bw)
@@ -131,7 +142,8 @@ def test_default_lq_designs_equal_python_control(observer):
         level = abs(np.linalg.solve(-acl, b)[0]) / math.sqrt(2.0)
         grid = np.logspace(-3, 5, 49)
         i = int(np.flatnonzero(np.array([mag(w) for w in grid]) < level)[0])
-        return scipy.optimize.brentq(lambda w: mag(w) - level, grid[i - 1], grid[i], xtol=1e-12, rtol=1e-12)
+        return scipy.optimize.brentq(lambda w: mag(w) - level, grid[i - 1], grid[i], xtol=1e-12,
+                                     rtol=1e-12)
 
     def gap(alpha):
         k = np.ravel(ct.lqr(aa + alpha * np.eye(3), ba, np.eye(3), np.array([[r]]))[0])
@@ -145,7 +157,8 @@ def test_default_lq_designs_equal_python_control(observer):
     k_ref = np.ravel(ct.lqr(aa + d.alpha * np.eye(3), ba, np.eye(3), np.array([[r]]))[0])
     np.testing.assert_allclose([*d.kx, d.ki], k_ref, rtol=GAIN_RTOL)
     assert design.closed_loop_bandwidth(d.kx, d.ki, m) == pytest.approx(bw, abs=1e-8)
-    assert design.closed_loop_bandwidth(d.kx, d.ki, m) == pytest.approx(bandwidth_ref(d.kx, d.ki), rel=1e-11)
+    assert design.closed_loop_bandwidth(d.kx, d.ki, m) == pytest.approx(bandwidth_ref(d.kx, d.ki),
+                                                                        rel=1e-11)
     _assert_margins(d.margins, analysis.margins(analysis.state_feedback_open_loop(m, d.kx, d.ki)))
 
 
@@ -160,8 +173,10 @@ def _loops(m: ServoModel):
         out.append((analysis.pv_loop_polynomials(m, kp, kv), analysis.pv_open_loop(m, kp, kv)))
         for wc, z in ((50.0, 0.9), (200.0, 0.7)):
             pade = 1 if m.delay > 0 else None
-            out.append((analysis.pv_loop_polynomials(m, kp, kv, filter_cutoff=wc, filter_damping=z, pade_order=pade),
-                        analysis.pv_open_loop(m, kp, kv, filter_cutoff=wc, filter_damping=z, pade_order=pade)))
+            out.append((analysis.pv_loop_polynomials(m, kp, kv, filter_cutoff=wc, filter_damping=z,
+                                                     pade_order=pade),
+                        analysis.pv_open_loop(m, kp, kv, filter_cutoff=wc, filter_damping=z,
+                                              pade_order=pade)))
     for poles in REPORT_POLES:
         d = design.design_state_feedback_place(poles, m)
         out.append((analysis.state_feedback_loop_polynomials(m, d.kx, d.ki),
@@ -181,7 +196,9 @@ def test_margins_of_random_loops_equal_python_control():
     finite_gm = 0
     for _ in range(150):
         zeros = rng.normal(-5.0, 20.0, int(rng.integers(0, 3)))
-        poles = list(rng.normal(-10.0, 15.0, int(rng.integers(1, 4)))) + [0.0] * int(rng.integers(0, 3))
+        poles = list(rng.normal(-10.0, 15.0, int(rng.integers(1,
+                                                              4)))) + [0.0] * int(rng.integers(0,
+                                                                                               3))
         if not poles:
             poles = [-1.0]
         k = float(rng.uniform(0.1, 500.0))
@@ -202,9 +219,11 @@ def test_design_margins_equal_python_control():
         d = design.design_pv(0.3, 0.2, m)
         _assert_margins(d.margins, analysis.margins(analysis.pv_open_loop(m, d.kp, d.kv)))
         _assert_margins(d.margins_filtered, analysis.margins(analysis.pv_open_loop(
-            m, d.kp, d.kv, filter_cutoff=50.0, filter_damping=0.9, pade_order=1 if m.delay > 0 else None)))
+            m, d.kp, d.kv, filter_cutoff=50.0, filter_damping=0.9,
+            pade_order=1 if m.delay > 0 else None)))
         d = design.design_state_feedback_lq(5.0, model=m, bandwidth=13.0)
-        _assert_margins(d.margins, analysis.margins(analysis.state_feedback_open_loop(m, d.kx, d.ki)))
+        _assert_margins(d.margins, analysis.margins(analysis.state_feedback_open_loop(m, d.kx,
+                                                                                      d.ki)))
 
 
 def test_report_margins_from_the_light_path():
@@ -233,8 +252,10 @@ def test_c2d_and_discrete_model_equal_python_control():
         for ts in (0.001, 0.002, 0.004, 0.0033):
             for cd in (True, False):
                 for pd in (True, False):
-                    ref = m.discrete_ss(ts, cd, pd) if (cd or pd) else ct.c2d(m.state_space(), ts, "zoh")
-                    for light, r in zip(m.discrete_matrices(ts, cd, pd), (ref.A, ref.B, ref.C, ref.D)):
+                    ref = m.discrete_ss(ts, cd, pd) if (cd or pd) else ct.c2d(m.state_space(), ts,
+                                                                              "zoh")
+                    for light, r in zip(m.discrete_matrices(ts, cd, pd), (ref.A, ref.B, ref.C,
+                                                                          ref.D)):
                         np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
 
 
@@ -256,7 +277,8 @@ def test_c2d_bilinear_equals_scipy_signal_cont2discrete():
 
 def test_observer_designs_equal_their_python_control_and_scipy_signal_versions():
     """The derivative observer's discrete filter (tustin and zoh) and the Luenberger gains equal
-    what scipy.signal.cont2discrete and python-control's acker give (they were built with those)."""
+    what scipy.signal.cont2discrete and python-control's acker give (they were built with those).
+    """
     import scipy.signal
 
     from pantograph_control.observers import DerivativeObserver, LuenbergerObserver
@@ -266,7 +288,8 @@ def test_observer_designs_equal_their_python_control_and_scipy_signal_versions()
         wc = 50.0
         sys_ = (np.array([[0.0, 1.0], [-wc * wc, -1.8 * wc]]), np.array([[0.0], [wc * wc]]),
                 np.array([[0.0, 1.0]]), np.zeros((1, 1)))
-        ref = scipy.signal.cont2discrete(sys_, 0.001, method="bilinear" if method == "tustin" else "zoh")[:4]
+        ref = scipy.signal.cont2discrete(sys_, 0.001,
+                                         method="bilinear" if method == "tustin" else "zoh")[:4]
         for light, r in zip((obs._ad1, obs._bd1, obs._cd1, obs._dd1), ref):
             np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
     obs = LuenbergerObserver(ts=0.001, poles=(-400.0, -100.0))
@@ -286,17 +309,21 @@ def test_discrete_closed_loop_poles_equal_python_control_closed_loop():
     kfull = np.zeros((1, n))
     kfull[0, :2] = d.kx
     acl = np.block([[dss.A - dss.B @ kfull, -dss.B * d.ki], [np.hstack([-ts * dss.C, [[1.0]]])]])
-    np.testing.assert_allclose(np.sort_complex(analysis.discrete_closed_loop_poles(m, ts, d.kx, d.ki)),
+    np.testing.assert_allclose(np.sort_complex(analysis.discrete_closed_loop_poles(m, ts, d.kx,
+                                                                                   d.ki)),
                                np.sort_complex(np.linalg.eigvals(acl)), rtol=1e-12)
 
 
 # ------------------------------------------------------------------ root search
 def test_brentq_port_equals_scipy():
-    cases = [(lambda x: x ** 3 - 2.0 * x - 5.0, 2.0, 3.0), (math.cos, 0.0, 3.0), (lambda x: math.exp(x) - 50.0, 0.0, 10.0),
-             (lambda x: (x - 1e-3) * (x + 7.0), 0.0, 1.0), (lambda x: math.atan(x - 0.3), -100.0, 200.0)]
+    cases = [(lambda x: x ** 3 - 2.0 * x - 5.0, 2.0, 3.0), (math.cos, 0.0, 3.0),
+             (lambda x: math.exp(x) - 50.0, 0.0, 10.0),
+             (lambda x: (x - 1e-3) * (x + 7.0), 0.0, 1.0), (lambda x: math.atan(x - 0.3), -100.0,
+                                                            200.0)]
     for f, a, b in cases:
         for xtol, rtol in ((2e-12, 4 * np.finfo(float).eps), (1e-9, 1e-10), (1e-4, 1e-4)):
-            assert ld.brentq(f, a, b, xtol, rtol) == scipy.optimize.brentq(f, a, b, xtol=xtol, rtol=rtol)
+            assert ld.brentq(f, a, b, xtol, rtol) == scipy.optimize.brentq(f, a, b, xtol=xtol,
+                                                                           rtol=rtol)
     with pytest.raises(ValueError, match="different signs"):
         ld.brentq(lambda x: x * x + 1.0, -1.0, 1.0)
 
@@ -316,11 +343,13 @@ def test_uncontrollable_and_repeated_poles_give_python_controls_errors():
     with pytest.raises(ValueError) as light:
         ld.place(aa, ba, (-10.0, -10.0, -20.0))
     assert str(light.value) == str(ref.value)
-    with pytest.raises(DesignError, match="state feedback pole placement failed: at least one of the requested pole is repeated"):
+    with pytest.raises(DesignError,
+                       match="state feedback pole placement failed: at least one of the requested pole is repeated"):
         design.design_state_feedback_place((-10.0, -10.0, -20.0), method="place")
     # acker takes repeated poles (as python-control's)
     d = design.design_state_feedback_place((-10.0, -10.0, -20.0), method="acker")
-    np.testing.assert_allclose([*d.kx, d.ki], np.ravel(ct.acker(aa, ba, (-10.0, -10.0, -20.0))), rtol=GAIN_RTOL)
+    np.testing.assert_allclose([*d.kx, d.ki], np.ravel(ct.acker(aa, ba, (-10.0, -10.0, -20.0))),
+                               rtol=GAIN_RTOL)
 
 
 @pytest.mark.parametrize("poles, msg", [
@@ -346,11 +375,12 @@ def test_unstable_gains_and_bad_lq_weights_still_refused():
         design.design_state_feedback_lq(1.0, q=[1.0, -1.0, 1.0])
 
 
-# ------------------------------------------------------------------ no heavy imports on the run-time path
+# ----------------------------------------------------------- no heavy imports on the run-time path
 def test_controller_run_time_design_path_does_not_load_python_control(fresh_python):
     """Every linear controller x observer built and summarised as the controller node does
     (start-up and configure), and the node module imported: no python-control, matplotlib,
-    scipy.signal or scipy.optimize in sys.modules."""
+    scipy.signal or scipy.optimize in sys.modules.
+    """
     code = (
         "import sys, json\n"
         "import pantograph_control.controller_node\n"

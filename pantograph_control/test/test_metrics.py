@@ -27,7 +27,8 @@ def test_second_order_overshoot_and_peak():
     t = np.linspace(0, 3, 300001)
     y = 0.3 * (1 - np.exp(-z * wn * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t)))
     m = step_metrics(t, y, 0.3)
-    assert m.overshoot == pytest.approx(100 * math.exp(-math.pi * z / math.sqrt(1 - z * z)), abs=1e-3)
+    assert m.overshoot == pytest.approx(100 * math.exp(-math.pi * z / math.sqrt(1 - z * z)),
+                                        abs=1e-3)
     assert m.peak_time == pytest.approx(math.pi / wd, abs=1e-4)
     assert m.peak == pytest.approx(0.3 * (1 + m.overshoot / 100), rel=1e-6)
     # settling: the envelope bound is an upper bound of the 1 % time

@@ -18,8 +18,10 @@ def test_defaults_are_the_identified_model():
     assert m.pole == pytest.approx(-22.779, abs=1e-3)
 
 
-@pytest.mark.parametrize("kw", [dict(gain=0), dict(gain=-1), dict(time_constant=0), dict(delay=-0.1),
-                                dict(gain=float("nan")), dict(time_constant=float("inf")), dict(gain="x")])
+@pytest.mark.parametrize("kw", [dict(gain=0), dict(gain=-1), dict(time_constant=0),
+                                dict(delay=-0.1),
+                                dict(gain=float("nan")), dict(time_constant=float("inf")),
+                                dict(gain="x")])
 def test_validation(kw):
     with pytest.raises(ValueError):
         ServoModel(**kw)
