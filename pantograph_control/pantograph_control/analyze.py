@@ -187,8 +187,8 @@ def analyze_data(data: Mapping[str, TopicData], start: float | None = None,
     if not np.isfinite(reference).any() and CONTROLLER_STATE in data:
         reference = held(CONTROLLER_STATE, "reference", nj)
     command = held(CMD_VOLTAGE, "voltage", nj)
-    ee_ref = np.column_stack([held(REFERENCE_EE, "point.x", 1)[:, 0], held(REFERENCE_EE, "point.y",
-                                                                           1)[:, 0]])
+    ee_ref = np.column_stack([held(REFERENCE_EE, "point.x", 1)[:, 0],
+                              held(REFERENCE_EE, "point.y", 1)[:, 0]])
 
     counts = {topic: len(td) for topic, td in data.items()}
     result = Analysis(window=(float(t[0]), float(t[-1])), counts=counts, joint_names=names)
@@ -290,8 +290,8 @@ def format_table(analysis: Analysis) -> str:
             lines.append(f"{'end effector [mm]':<22}{tr.rms * 1e3:>9.4f}{tr.max * 1e3:>11.4f}")
     if analysis.voltage_command or analysis.voltage_applied:
         lines += ["", f"{'voltage [V]':<22}{'max|V|':>9}{'RMS':>9}{'mean|V|':>9}{'at limit':>10}"]
-        for label, table in (("cmd", analysis.voltage_command), ("applied",
-                                                                 analysis.voltage_applied)):
+        for label, table in (("cmd", analysis.voltage_command),
+                             ("applied", analysis.voltage_applied)):
             for name, u in table.items():
                 lines.append(f"{name + ' ' + label:<22}{u.max_abs:>9.3f}{u.rms:>9.3f}{u.mean_abs:>9.3f}"
                              f"{100 * u.at_limit:>9.2f}%")
@@ -301,7 +301,8 @@ def format_table(analysis: Analysis) -> str:
                       f"modes {c.get('mode', {})}"]
         if "solve_time_median" in c:
             lines.append(f"solve time median {c['solve_time_median'] * 1e3:.3f} ms, p99 "
-                         f"{c['solve_time_p99'] * 1e3:.3f} ms, max {c['solve_time_max'] * 1e3:.3f} ms")
+                         f"{c['solve_time_p99'] * 1e3:.3f} ms, max "
+                         f"{c['solve_time_max'] * 1e3:.3f} ms")
     return "\n".join(lines)
 
 

@@ -87,7 +87,8 @@ def parse_only(text: str) -> tuple[str, ...]:
         raise ValueError(f"--only needs at least one role of {', '.join(ONLY_ROLES)}")
     for role in roles:
         if role not in ONLY_ROLES:
-            raise ValueError(f"unknown role {role!r} in --only; choose from {', '.join(ONLY_ROLES)}")
+            raise ValueError(f"unknown role {role!r} in --only; choose from "
+                             f"{', '.join(ONLY_ROLES)}")
     repeated = sorted({r for r in roles if roles.count(r) > 1})
     if repeated:
         raise ValueError(f"--only names {', '.join(repeated)} more than once")
@@ -177,8 +178,8 @@ class DiagnosticsPrinter:
     def _on_diagnostics(self, msg) -> None:
         now = time.monotonic()
         for status in msg.status:
-            level = status.level[0] if isinstance(status.level, (bytes,
-                                                                 bytearray)) else int(status.level)
+            level = status.level[0] if isinstance(status.level,
+                                                  (bytes, bytearray)) else int(status.level)
             self.on_status(status.name, level, status.message, now)
 
     def on_status(self, name: str, level: int, message: str, now: float) -> str | None:
@@ -289,9 +290,11 @@ def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) ->
     deadline = time.monotonic() + timeout
     while not any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic)):
         if process.poll() is not None:
-            raise RuntimeError(f"the recorder process exited with {process.returncode} before recording")
+            raise RuntimeError(f"the recorder process exited with {process.returncode} before "
+                               "recording")
         if time.monotonic() > deadline:
-            raise RuntimeError(f"the recorder process did not subscribe to {topic} in {timeout:.0f} s")
+            raise RuntimeError(f"the recorder process did not subscribe to {topic} in "
+                               f"{timeout:.0f} s")
         time.sleep(0.05)
 
 
@@ -340,13 +343,15 @@ def run_in_process(options: BringupOptions) -> int:
         beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it"
                   if stack.recorder_process is not None
                   else "")
-        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor){beside}; "
+        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} "
+              f"executor){beside}; "
               "Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         stack.spin(stop, until=(lambda: time.monotonic() >= deadline) if deadline else None)
         code = stack.recorder_died()
         if code is not None:
-            print(f"bringup: node 'recorder' died (exit code {code}); stopping the others, motors first",
+            print(f"bringup: node 'recorder' died (exit code {code}); stopping the others, motors "
+                  "first",
                   file=sys.stderr, flush=True)
             return 2
         print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
@@ -414,14 +419,16 @@ def run_processes(options: BringupOptions) -> int:
     try:
         for spec in specs:
             procs[spec.role] = subprocess.Popen(process_argv(spec, options.params, files.name))
-        print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; Ctrl-C stops",
+        print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; "
+              "Ctrl-C stops",
               flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             for role, proc in procs.items():
                 code = proc.poll()
                 if code is not None:
-                    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, motors first",
+                    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, "
+                          "motors first",
                           file=sys.stderr, flush=True)
                     return 2
             executor.spin_once(timeout_sec=0.05)

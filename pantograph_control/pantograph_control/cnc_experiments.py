@@ -163,7 +163,8 @@ def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str)
     slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
     write_figure(str(out / f"{slug}_contour.png"), placed, drawn, ee[:, 0] if len(ee) else [],
                  errors,
-                 f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm (tool down)")
+                 f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm "
+                 "(tool down)")
 
 
 def cnc_experiments(bar_length: float | None = None) -> list[Experiment]:

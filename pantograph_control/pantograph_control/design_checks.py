@@ -102,7 +102,8 @@ def _weight_matrix(q: Any, n: int, what: str) -> np.ndarray:
     elif qa.ndim == 1 and qa.size == n:
         qa = np.diag(qa)
     if qa.shape != (n, n):
-        raise DesignError(f"{what} must be a scalar, {n} diagonal entries or {n}x{n}, got shape {qa.shape}")
+        raise DesignError(f"{what} must be a scalar, {n} diagonal entries or {n}x{n}, got shape "
+                          f"{qa.shape}")
     if not np.all(np.isfinite(qa)):
         raise DesignError(f"{what} must be finite")
     if not np.allclose(qa, qa.T):

@@ -179,61 +179,85 @@ def format_report(rep: dict[str, Any]) -> str:
     """Human-readable table of :func:`design_report`."""
     L: list[str] = []
     md = rep["model"]
-    L.append(f"Model: K = {md['gain']:.4g} rad/(V s), tau = {md['time_constant']:.4g} s, d = {md['delay']:.4g} s, "
+    L.append(f"Model: K = {md['gain']:.4g} rad/(V s), tau = {md['time_constant']:.4g} s, d = "
+             f"{md['delay']:.4g} s, "
              f"control rate {md['rate']:g} Hz, derivative filter {md['derivative_cutoff']:g} rad/s")
     L.append("")
     L.append(f"{'item':44s} {'computed':44s} report")
     a = rep["analysis"]
     mg = a["margins"]
     L.append(f"{'4.5 pole -1/tau':44s} {a['pole']:<44.4f} -22.77 (nominal tau 0.043: -23.256)")
-    L.append(f"{'4.5.2 PM / crossover (no delay)':44s} {mg['phase_margin_deg']:.2f} deg @ {mg['w_phase_margin']:.4g} rad/s{'':17s} 86.166 deg @ 1.53 rad/s, GM inf")
+    L.append(f"{'4.5.2 PM / crossover (no delay)':44s} {mg['phase_margin_deg']:.2f} deg @ "
+             f"{mg['w_phase_margin']:.4g} rad/s{'':17s} 86.166 deg @ 1.53 rad/s, GM inf")
     pm = a["pade1"]["margins"]
     num = " ".join(f"{v:.4g}" for v in a["pade1"]["num"])
     den = " ".join(f"{v:.4g}" for v in a["pade1"]["den"])
-    L.append(f"{'4.5.2 Pade(1) num / den':44s} [{num}] / [{den}]{'':4s} [-1.53 306] / [{report.TIME_CONSTANT} 9.78 200 0]")
-    L.append(f"{'4.5.2 Pade(1) PM / GM':44s} {pm['phase_margin_deg']:.2f} deg / {pm['gain_margin']:.2f}{'':27s} 85.292 deg / 68.88")
+    L.append(f"{'4.5.2 Pade(1) num / den':44s} [{num}] / [{den}]{'':4s} [-1.53 306] / "
+             f"[{report.TIME_CONSTANT} 9.78 200 0]")
+    L.append(f"{'4.5.2 Pade(1) PM / GM':44s} {pm['phase_margin_deg']:.2f} deg / "
+             f"{pm['gain_margin']:.2f}{'':27s} 85.292 deg / 68.88")
     sw = a["sweep"]
     if sw is not None:
-        L.append(f"{'4.5.4 sweep worst PM / GM (343 cases)':44s} {sw['min_phase_margin']:.2f} deg / "
-                 f"{sw['min_gain_margin']:.2f} at (K,tau,d) x{tuple(sw['phase_margin_factors'])}   82.67 deg / 44.08")
+        L.append(f"{'4.5.4 sweep worst PM / GM (343 cases)':44s} {sw['min_phase_margin']:.2f} deg "
+                 "/ "
+                 f"{sw['min_gain_margin']:.2f} at (K,tau,d) "
+                 f"x{tuple(sw['phase_margin_factors'])}   82.67 deg / 44.08")
     L.append("")
     for p in rep["p"]:
         mm = p["margins"]
-        L.append(f"{'5.1 P Kp = %g' % p['kp']:44s} poles {_fmt_poles(complex(*z) for z in p['poles'])}; PM {mm['phase_margin_deg']:.1f} deg")
+        L.append(f"{'5.1 P Kp = %g' % p['kp']:44s} poles "
+                 f"{_fmt_poles(complex(*z) for z in p['poles'])}; PM {mm['phase_margin_deg']:.1f} "
+                 "deg")
     pv = rep["pv"]["computed"]
     pvp = rep["pv"]["printed_gains"]
-    L.append(f"{'5.2 PV zeta / wn (t_p 0.3 s, PO 0.2 %)':44s} {pv['zeta']:.4f} / {pv['wn']:.4g} rad/s")
-    L.append(f"{'5.2 PV Kp / Kv':44s} {pv['kp']:.5g} V/rad / {pv['kv']:.4g} V s/rad{'':14s} 15.5 / 0.535")
+    L.append(f"{'5.2 PV zeta / wn (t_p 0.3 s, PO 0.2 %)':44s} {pv['zeta']:.4f} / {pv['wn']:.4g} "
+             "rad/s")
+    L.append(f"{'5.2 PV Kp / Kv':44s} {pv['kp']:.5g} V/rad / {pv['kv']:.4g} V s/rad{'':14s} 15.5 "
+             "/ 0.535")
     L.append(f"{'5.2 PV poles':44s} {_fmt_poles(complex(*z) for z in pv['poles']):44s} -20.7±10.5j")
-    L.append(f"{'5.2 PV PM (eq. 23) computed / printed gains':44s} {pv['margins']['phase_margin_deg']:.2f} / {pvp['margins']['phase_margin_deg']:.2f} deg{'':26s} 73.2 deg, GM inf")
+    L.append(f"{'5.2 PV PM (eq. 23) computed / printed gains':44s} "
+             f"{pv['margins']['phase_margin_deg']:.2f} / {pvp['margins']['phase_margin_deg']:.2f} "
+             f"deg{'':26s} 73.2 deg, GM inf")
     s = rep["pv"]["sensitivity"]
-    L.append(f"{'5.4.2 PV |S(0.5j)| / |T(50j)|':44s} {100 * s['printed']['S(0.5j)']:.1f} % / {100 * s['printed']['T(50j)']:.1f} %{'':29s} ~4 % / ~18 %")
+    L.append(f"{'5.4.2 PV |S(0.5j)| / |T(50j)|':44s} {100 * s['printed']['S(0.5j)']:.1f} % / "
+             f"{100 * s['printed']['T(50j)']:.1f} %{'':29s} ~4 % / ~18 %")
     L.append("")
     sf = rep["state_feedback"]
-    for key, label in (("place_derivative", "6.1.1 PP (-13,-15,-17)"), ("place_luenberger",
-                                                                        "6.2.1 PP (-17,-40,-60)")):
+    for key, label in (("place_derivative", "6.1.1 PP (-13,-15,-17)"),
+                       ("place_luenberger", "6.2.1 PP (-17,-40,-60)")):
         d = sf[key]
         rv = sf["report"][key]
-        L.append(f"{label + ' Kx / Ki':44s} [{d['kx'][0]:.6g}, {d['kx'][1]:.4f}] / {d['ki']:.7g}{'':9s} [{rv['kx'][0]}, {rv['kx'][1]}] / {rv['ki']}")
-    L.append(f"{'6.2.1 PP (-17,-40,-60) closed-loop bandwidth':44s} {sf['place_luenberger']['bandwidth']:.2f} rad/s{'':34s} 14 rad/s")
+        L.append(f"{label + ' Kx / Ki':44s} [{d['kx'][0]:.6g}, {d['kx'][1]:.4f}] / "
+                 f"{d['ki']:.7g}{'':9s} [{rv['kx'][0]}, {rv['kx'][1]}] / {rv['ki']}")
+    L.append(f"{'6.2.1 PP (-17,-40,-60) closed-loop bandwidth':44s} "
+             f"{sf['place_luenberger']['bandwidth']:.2f} rad/s{'':34s} 14 rad/s")
     for obs in ("derivative", "luenberger", "kalman"):
         d = sf[f"lq_{obs}"]
         dp = sf[f"lq_plain_{obs}"]
-        L.append(f"{'6 LQ %s Q=I R=%g plain: Kx / Ki' % (obs, dp['r']):44s} [{dp['kx'][0]:.4g}, {dp['kx'][1]:.4g}] / {dp['ki']:.4g}; poles {_fmt_poles(complex(*z) for z in dp['poles'])}")
+        L.append(f"{'6 LQ %s Q=I R=%g plain: Kx / Ki' % (obs, dp['r']):44s} [{dp['kx'][0]:.4g}, "
+                 f"{dp['kx'][1]:.4g}] / {dp['ki']:.4g}; poles "
+                 f"{_fmt_poles(complex(*z) for z in dp['poles'])}")
         L.append(f"{'   bandwidth %g rad/s (alpha %.3g): Kx / Ki' % (d['bandwidth'], d['alpha']):44s} [{d['kx'][0]:.4g}, {d['kx'][1]:.4g}] / {d['ki']:.4g}; poles {_fmt_poles(complex(*z) for z in d['poles'])}")
     L.append("")
     ob = rep["observers"]
     lp = ob["luenberger_place"]
-    L.append(f"{'6.2.1 Luenberger (-400,-100) L':44s} [{lp['gain'][0]:.5g}, {lp['gain'][1]:.6g}]{'':25s} [477.21, 29127]")
-    L.append(f"{'   discrete (mapped poles) M':44s} [{lp['discrete_gain'][0]:.4g}, {lp['discrete_gain'][1]:.4g}]")
+    L.append(f"{'6.2.1 Luenberger (-400,-100) L':44s} [{lp['gain'][0]:.5g}, "
+             f"{lp['gain'][1]:.6g}]{'':25s} [477.21, 29127]")
+    L.append(f"{'   discrete (mapped poles) M':44s} [{lp['discrete_gain'][0]:.4g}, "
+             f"{lp['discrete_gain'][1]:.4g}]")
     ll = ob["luenberger_lq"]
-    L.append(f"{'6.2.2 Luenberger LQ (Q=50 I, R=1) L':44s} [{ll['gain'][0]:.4g}, {ll['gain'][1]:.4g}] (not the report's){'':6s} [854.9463, 10.7643]")
+    L.append(f"{'6.2.2 Luenberger LQ (Q=50 I, R=1) L':44s} [{ll['gain'][0]:.4g}, "
+             f"{ll['gain'][1]:.4g}] (not the report's){'':6s} [854.9463, 10.7643]")
     kf = ob["kalman"]
-    L.append(f"{'6.3 Kalman (Q=50 I, R=0.1) L / poles':44s} [{kf['gain'][0]:.4g}, {kf['gain'][1]:.4g}] / {_fmt_poles(complex(*z) for z in kf['poles'])}")
-    L.append(f"{'   discrete gain (Qd Van Loan, Rd = R/Ts)':44s} [{kf['discrete_gain'][0]:.4g}, {kf['discrete_gain'][1]:.4g}]")
+    L.append(f"{'6.3 Kalman (Q=50 I, R=0.1) L / poles':44s} [{kf['gain'][0]:.4g}, "
+             f"{kf['gain'][1]:.4g}] / {_fmt_poles(complex(*z) for z in kf['poles'])}")
+    L.append(f"{'   discrete gain (Qd Van Loan, Rd = R/Ts)':44s} [{kf['discrete_gain'][0]:.4g}, "
+             f"{kf['discrete_gain'][1]:.4g}]")
     L.append("")
-    L.append("Loops at the plant input (observer in the loop); 'delay' = plant delay + one sample, Pade(2)")
-    L.append(f"  {'controller':22s} {'observer':11s} {'no delay':40s} {'with delay':40s} |S(0.5j)| |T(50j)|")
+    L.append("Loops at the plant input (observer in the loop); 'delay' = plant delay + one "
+             "sample, Pade(2)")
+    L.append(f"  {'controller':22s} {'observer':11s} {'no delay':40s} {'with delay':40s} "
+             "|S(0.5j)| |T(50j)|")
     for row in rep["loops"]:
         a0 = row["no_delay"]["margins"]
         a1 = row["with_delay"]["margins"]
@@ -244,7 +268,8 @@ def format_report(rep: dict[str, Any]) -> str:
         wd = row["with_delay"]
         L.append(f"  {row['controller']:22s} {row['observer']:11s} {mm(a0):40s} {mm(a1):40s} "
                  f"{100 * wd['S(0.5j)']:6.2f} % {100 * wd['T(50j)']:6.1f} %")
-    L.append("  report: PV S 4 %, T 18 % (5.4.2); Kalman + LQ: disturbance to ~4 %, noise < 1 % (6.6)")
+    L.append("  report: PV S 4 %, T 18 % (5.4.2); Kalman + LQ: disturbance to ~4 %, noise < 1 % "
+             "(6.6)")
     return "\n".join(L)
 
 

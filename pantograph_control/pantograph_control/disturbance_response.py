@@ -68,8 +68,8 @@ def predicted(controller: str, observer: str, model: ServoModel | None = None) -
                                                      observer_gain=design.design_luenberger_place(
                 (-400.0, -100.0), model).gain)
     s, t = analysis.sensitivity_functions(loop)
-    return Attenuation(float(analysis.gain_at(s, DISTURBANCE_FREQUENCY)), float(analysis.gain_at(t,
-                                                                                                 NOISE_FREQUENCY)))
+    return Attenuation(float(analysis.gain_at(s, DISTURBANCE_FREQUENCY)),
+                       float(analysis.gain_at(t, NOISE_FREQUENCY)))
 
 
 def measured(controller: str, observer: str, amplitude: float = 0.02, rate: float = 1000.0,

@@ -178,8 +178,8 @@ def pv_step() -> Experiment:
               "overshoot": "0 (bench)"}
     return Experiment("PV step 25 deg", "5.3", 1.5, controller="pv", observer="derivative",
                       drive=drive,
-                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3",
-                                                            target, report),
+                      measure=lambda job, t0,
+                      t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3", target, report),
                       set_point="joints")
 
 
@@ -370,8 +370,8 @@ DISTURBANCE_TOLERANCE = 0.03
 NOISE_FACTOR = 2.5
 
 
-def disturbance_rejection(controller: str, observer: str, section: str, report: tuple[str,
-                                                                                      str]) -> Experiment:
+def disturbance_rejection(controller: str, observer: str, section: str,
+                          report: tuple[str, str]) -> Experiment:
     """Report 5.4.2 / 6.6 on the pure core (25 s of simulated bench; see disturbance_response)."""
     from pantograph_control import disturbance_response as dr
 
@@ -409,11 +409,11 @@ def experiments(include_mpc: bool = True, bar_length: float | None = None) -> li
     runs += [ee_point(p, bar_length=L) for p in ((5.5, 2.0), (3.0, 3.0), (2.0, 4.0))]
     runs += [state_feedback(c, o, bar_length=L) for o in ("derivative", "luenberger", "kalman")
              for c in ("state_feedback_place", "state_feedback_lq")]
-    runs += [disturbance_rejection("pv", "derivative", "5.4.2", ("4 pred., 5-7.5 meas.",
-                                                                 "18 pred., ~1 meas.")),
+    runs += [disturbance_rejection("pv", "derivative", "5.4.2",
+                                   ("4 pred., 5-7.5 meas.", "18 pred., ~1 meas.")),
              disturbance_rejection("state_feedback_lq", "kalman", "6.6", ("~4", "< 1"))]
-    runs += [tracking("square", report="corners deviate", bar_length=L), tracking("circle",
-                                                                                  bar_length=L)]
+    runs += [tracking("square", report="corners deviate", bar_length=L),
+             tracking("circle", bar_length=L)]
     if include_mpc:
         runs += [mpc_step(), tracking("circle", controller="mpc", section="7.2.2",
                                       report="start-up oscillation, small errors", bar_length=L),

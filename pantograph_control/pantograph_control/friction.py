@@ -46,7 +46,8 @@ class FrictionCompensation:
         for f in fields(self):
             object.__setattr__(self, f.name, nonneg(f.name, getattr(self, f.name)))
         if self.coulomb_v > self.static_v:
-            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v ({self.static_v} V)")
+            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v "
+                             f"({self.static_v} V)")
         if self.smoothing_velocity <= 0:
             raise ValueError(f"smoothing_velocity must be > 0 rad/s, got {self.smoothing_velocity}")
 

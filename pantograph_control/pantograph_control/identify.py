@@ -68,8 +68,8 @@ class Experiment:
     period: float = math.nan
 
 
-def _active_windows(v: np.ndarray, t: np.ndarray, gap: float, min_length: float) -> list[tuple[int,
-                                                                                               int]]:
+def _active_windows(v: np.ndarray, t: np.ndarray, gap: float,
+                    min_length: float) -> list[tuple[int, int]]:
     active = np.abs(v) > 1e-6
     idx = np.flatnonzero(active)
     if idx.size == 0:

@@ -48,9 +48,8 @@ class Recorder:
         # loop_codec
         node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)
         node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
-        node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m),
-                                                                                         m.point.x,
-                                                                                         m.point.y)),
+        node.create_subscription(PointStamped, "end_effector",
+                                 lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
                                  DEFAULT_QOS)
         node.create_subscription(PointStamped, "reference/ee",
                                  lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)),

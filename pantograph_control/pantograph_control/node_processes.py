@@ -76,7 +76,8 @@ class NodeProcesses:
         """Raise RuntimeError if any node process has exited."""
         for role, proc in {**self.procs, **self.experiment_procs}.items():
             if proc.poll() is not None:
-                raise RuntimeError(f"node process {role} exited with {proc.returncode} (logs in {self.logs})")
+                raise RuntimeError(f"node process {role} exited with {proc.returncode} (logs in "
+                                   f"{self.logs})")
 
     def stop_experiment(self) -> None:
         """Stop the running experiment's node processes."""

@@ -46,7 +46,8 @@ def bar_length_in(params: pathlib.Path) -> float:
 
 def bar_length_note(bar_length: float, params: pathlib.Path) -> str:
     """One line naming the bar length the experiments assume (printed with the table)."""
-    return (f"bar length L_b = {bar_length:.4f} m ({bar_length / 0.0254:.2f} in, bar_length in {params.name}): "
+    return (f"bar length L_b = {bar_length:.4f} m ({bar_length / 0.0254:.2f} in, bar_length in "
+            f"{params.name}): "
             "the experiments' IK targets, safe workspace and end-effector errors assume it "
             "(0.1524 m puts the report's test points in the safe set; README 'Bar length')")
 

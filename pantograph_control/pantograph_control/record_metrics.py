@@ -26,7 +26,8 @@ def zoh(t_src, v_src, t_query) -> np.ndarray:
     vs = np.asarray(v_src, dtype=float)
     tq = np.asarray(t_query, dtype=float).ravel()
     if vs.shape[0] != ts.size:
-        raise ValueError(f"t_src and v_src must have the same length, got {ts.size} and {vs.shape[0]}")
+        raise ValueError(f"t_src and v_src must have the same length, got {ts.size} and "
+                         f"{vs.shape[0]}")
     idx = np.searchsorted(ts, tq, side="right") - 1
     out = np.full((tq.size,) + vs.shape[1:], np.nan)
     ok = idx >= 0
@@ -63,8 +64,8 @@ def find_steps(t, r, min_step: float = 0.005, min_hold: float = 0.2, max_transit
     ra = np.asarray(r, dtype=float).ravel()
     if ta.size != ra.size:
         raise ValueError(f"t and r must have the same length, got {ta.size} and {ra.size}")
-    for name, v in (("min_step", min_step), ("min_hold", min_hold), ("max_transition",
-                                                                     max_transition)):
+    for name, v in (("min_step", min_step), ("min_hold", min_hold),
+                    ("max_transition", max_transition)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be > 0, got {v!r}")
     finite = np.isfinite(ra)
@@ -164,7 +165,8 @@ def ee_tracking(theta, ref_xy, bar_length: float = 0.1524) -> tuple[np.ndarray, 
     th = np.asarray(theta, dtype=float)
     ref = np.asarray(ref_xy, dtype=float)
     if th.ndim != 2 or th.shape[1] != 2 or ref.shape != th.shape:
-        raise ValueError(f"theta and ref_xy must both have shape (N, 2), got {th.shape} and {ref.shape}")
+        raise ValueError(f"theta and ref_xy must both have shape (N, 2), got {th.shape} and "
+                         f"{ref.shape}")
     ok = np.all(np.isfinite(th), axis=1)
     xy = np.full(th.shape, np.nan)
     if ok.any():

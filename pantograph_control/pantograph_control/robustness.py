@@ -333,12 +333,12 @@ def markdown(results: list[Result]) -> str:
     by = {(r.condition, r.controller, r.observer, r.experiment): r for r in results}
     conditions = [c for c in CONDITIONS if any(r.condition == c for r in results)]
     combos = [(c,
-               o) for c in CONTROLLERS for o in OBSERVERS if any(r.controller == c
-                                                                 and r.observer == o
-                                                                 for r in results)]
+               o) for c in CONTROLLERS for o in OBSERVERS
+               if any(r.controller == c and r.observer == o for r in results)]
     out = []
     for experiment, title in (("step",
-                               "25 deg step on both joints: overshoot [%] / |e_ss| [deg] (the worse joint; "
+                               "25 deg step on both joints: overshoot [%] / |e_ss| [deg] (the "
+                               "worse joint; "
                                         f"criteria <= {OVERSHOOT_MAX:g} % and <= {E_SS_MAX:g} deg)"),
                               ("circle",
                                "circle: RMS end-effector error after the first revolution [mm] "
@@ -357,8 +357,10 @@ def markdown(results: list[Result]) -> str:
         out += ["", f"{held} of {total} runs hold the criteria.", ""]
     failing = [r for r in results if not r.holds]
     if failing:
-        out += ["**What fails, and the counters** (driver: safety-layer counters during the run; controller: "
-                "its /diagnostics counters; after an e-stop the controller counts a restart from 0 V on every "
+        out += ["**What fails, and the counters** (driver: safety-layer counters during the run; "
+                "controller: "
+                "its /diagnostics counters; after an e-stop the controller counts a restart from "
+                "0 V on every "
                 "tick, and the driver refuses every command as not enabled)", "",
                 "| run | fails | controller | driver |", "|---|---|---|---|"]
         for r in failing:
@@ -383,12 +385,16 @@ def load_results(path: pathlib.Path) -> list[Result]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="robustness", description=__doc__.splitlines()[0])
     parser.add_argument("--only", action="append",
-                        help="run only runs whose 'condition / controller + observer / experiment' contains this "
-                             "text (repeatable: all must match), e.g. --only 'faults L=3' --only step")
+                        help="run only runs whose 'condition / controller + observer / "
+                             "experiment' contains this "
+                             "text (repeatable: all must match), e.g. --only 'faults L=3' --only "
+                             "step")
     parser.add_argument("--run", action="append", metavar="KEY",
-                        help="run exactly this run (repeatable), e.g. 'faults L=3 / MPC + kalman / step' (see --list)")
+                        help="run exactly this run (repeatable), e.g. 'faults L=3 / MPC + kalman "
+                             "/ step' (see --list)")
     parser.add_argument("--circles", choices=("faults", "all", "none"), default="faults",
-                        help="circles under no fault and the fault mix (default), every condition, or none")
+                        help="circles under no fault and the fault mix (default), every "
+                             "condition, or none")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     parser.add_argument("--out", type=pathlib.Path, help="write the markdown table here")
     parser.add_argument("--json", type=pathlib.Path, help="write every result here")

@@ -35,8 +35,8 @@ def fresh_python():
     root = pathlib.Path(__file__).resolve().parents[1]
 
     def run(code: str):
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH",
-                                                                                     "")]))
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root),
+                                                           os.environ.get("PYTHONPATH", "")]))
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                              check=True)
         return json.loads(out.stdout.strip().splitlines()[-1])

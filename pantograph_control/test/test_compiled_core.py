@@ -118,8 +118,10 @@ def test_closed_loop_agrees_bit_for_bit(obs_name, ctrl_name):
         ref, ref_end = _closed_loop(obs_name, ctrl_name, variant, compiled=False)
         fast, fast_end = _closed_loop(obs_name, ctrl_name, variant, compiled=True)
         bad = np.argwhere(ref != fast)
-        assert bad.size == 0, (f"{obs_name} + {ctrl_name} (variant {variant}): first difference at tick "
-                               f"{bad[0][0]}, column {bad[0][1]}: {ref[tuple(bad[0])]!r} vs {fast[tuple(bad[0])]!r}")
+        assert bad.size == 0, (f"{obs_name} + {ctrl_name} (variant {variant}): first difference "
+                               "at tick "
+                               f"{bad[0][0]}, column {bad[0][1]}: {ref[tuple(bad[0])]!r} vs "
+                               f"{fast[tuple(bad[0])]!r}")
         np.testing.assert_array_equal(ref_end, fast_end)
         # the run exercised what it claims to
         assert np.abs(ref[:, 12]).max() > 0.5  # commands
@@ -184,19 +186,16 @@ def test_observer_bad_inputs_raise_the_reference_errors():
         for o in (ref, fast):
             o.reset((0.1, -0.1))
             o.update((0.1, -0.1), (0.5, 0.5))
-        for y, u in (((math.nan, 0.0), (0.0, 0.0)), ((0.0, 0.0), (0.0, math.inf)), ((0.0, 0.0,
-                                                                                     0.0), (0.0,
-                                                                                            0.0))):
+        for y, u in (((math.nan, 0.0), (0.0, 0.0)), ((0.0, 0.0), (0.0, math.inf)),
+                     ((0.0, 0.0, 0.0), (0.0, 0.0))):
             msgs = []
             for o in (ref, fast):
                 with pytest.raises(ValueError) as info:
                     o.update(y, u)
                 msgs.append(str(info.value))
             assert msgs[0] == msgs[1]
-        for y, u in ((np.array([0.11, -0.1]), 0.3), ([0, 0], np.array([1, 2])), (np.float32([0.1,
-                                                                                             0.2]),
-                                                                                             (1.0,
-                                                                                              2.0))):
+        for y, u in ((np.array([0.11, -0.1]), 0.3), ([0, 0], np.array([1, 2])),
+                     (np.float32([0.1, 0.2]), (1.0, 2.0))):
             a, b = ref.update(y, u).copy(), fast.update(y, u).copy()
             for f in ("position", "velocity", "innovation"):
                 np.testing.assert_array_equal(getattr(a, f), getattr(b, f))

@@ -11,8 +11,8 @@ from pantograph_control import analysis, design, design_cli
 from pantograph_control.configuration import LoopSettings, build_linear_controller, loop_delay_margin
 from pantograph_control.model import ServoModel
 
-COMBOS = [("pv", "derivative"), ("state_feedback_place", "derivative"), ("state_feedback_lq",
-                                                                         "derivative"),
+COMBOS = [("pv", "derivative"), ("state_feedback_place", "derivative"),
+          ("state_feedback_lq", "derivative"),
           ("state_feedback_place", "luenberger"), ("state_feedback_lq", "luenberger"),
           ("state_feedback_place", "kalman"), ("state_feedback_lq", "kalman")]
 
@@ -38,8 +38,7 @@ def test_the_delay_margin_is_the_delay_that_closes_the_phase_margin():
     assert dm.phase_margin == pytest.approx(19.1, abs=0.3) and dm.crossover == pytest.approx(54.0,
                                                                                              abs=1.0)
     gain = design.design_luenberger_place(model=model).gain
-    comp = lambda w: analysis.observer_compensator_response(w, model, controller.kx[0],
-                                                            float(controller.ki[0]), gain)  # noqa: E731
+    comp = lambda w: analysis.observer_compensator_response(w, model, controller.kx[0], float(controller.ki[0]), gain)  # noqa: E731
     at_limit = analysis.delay_margin(comp, model, model.delay + 0.001 + dm.delay_margin)
     assert abs(at_limit.phase_margin) < 0.5
     assert math.isinf(analysis.delay_margin(lambda w: np.zeros(len(w), complex), model,

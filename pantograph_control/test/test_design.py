@@ -106,12 +106,12 @@ def test_pole_placement_complex_poles():
     assert np.allclose(np.sort_complex(d.poles), np.sort_complex([-10 + 5j, -10 - 5j, -20]))
 
 
-@pytest.mark.parametrize("poles, msg", [((-13, -15), "expected 3"), ((-13, -15, 2),
-                                                                     "negative real"),
-                                        ((-13, -15, 0), "negative real"), ((-1 + 1j, -2, -3),
-                                                                           "conjugate"),
-                                        ((-1, -2, float("nan")), "finite"), (("a", -2, -3),
-                                                                             "numbers")])
+@pytest.mark.parametrize("poles, msg", [((-13, -15), "expected 3"),
+                                        ((-13, -15, 2), "negative real"),
+                                        ((-13, -15, 0), "negative real"),
+                                        ((-1 + 1j, -2, -3), "conjugate"),
+                                        ((-1, -2, float("nan")), "finite"),
+                                        (("a", -2, -3), "numbers")])
 def test_pole_placement_refuses_bad_poles(poles, msg):
     with pytest.raises(DesignError, match=msg):
         design.design_state_feedback_place(poles)

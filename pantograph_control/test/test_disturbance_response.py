@@ -21,8 +21,8 @@ def test_pv_prediction_matches_the_report():
     assert dr.predicted("pv", "derivative").disturbance == pytest.approx(0.04, abs=0.005)
 
 
-@pytest.mark.parametrize("controller,observer", [("pv", "derivative"), ("state_feedback_lq",
-                                                                        "kalman")])
+@pytest.mark.parametrize("controller,observer",
+                         [("pv", "derivative"), ("state_feedback_lq", "kalman")])
 def test_measured_rejection_within_tolerance_of_prediction(controller, observer):
     pred = dr.predicted(controller, observer)
     meas = dr.measured(controller, observer, periods=1)

@@ -25,10 +25,10 @@ from pantograph_control.model import IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel
 GAIN_RTOL = 1e-9
 MARGIN_RTOL = 1e-6
 
-MODELS = [IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel(1.2, 0.06, 0.004), ServoModel(2.0, 0.03,
-                                                                                    0.02)]
-REPORT_POLES = [(-13.0, -15.0, -17.0), (-17.0, -40.0, -60.0), (-20.0, complex(-20, 8), complex(-20,
-                                                                                               -8))]
+MODELS = [IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel(1.2, 0.06, 0.004),
+          ServoModel(2.0, 0.03, 0.02)]
+REPORT_POLES = [(-13.0, -15.0, -17.0), (-17.0, -40.0, -60.0),
+                (-20.0, complex(-20, 8), complex(-20, -8))]
 
 
 def _random_models(n, seed):
@@ -254,8 +254,8 @@ def test_c2d_and_discrete_model_equal_python_control():
                 for pd in (True, False):
                     ref = m.discrete_ss(ts, cd, pd) if (cd or pd) else ct.c2d(m.state_space(), ts,
                                                                               "zoh")
-                    for light, r in zip(m.discrete_matrices(ts, cd, pd), (ref.A, ref.B, ref.C,
-                                                                          ref.D)):
+                    for light, r in zip(m.discrete_matrices(ts, cd, pd),
+                                        (ref.A, ref.B, ref.C, ref.D)):
                         np.testing.assert_allclose(light, r, rtol=1e-12, atol=1e-14)
 
 
@@ -318,8 +318,8 @@ def test_discrete_closed_loop_poles_equal_python_control_closed_loop():
 def test_brentq_port_equals_scipy():
     cases = [(lambda x: x ** 3 - 2.0 * x - 5.0, 2.0, 3.0), (math.cos, 0.0, 3.0),
              (lambda x: math.exp(x) - 50.0, 0.0, 10.0),
-             (lambda x: (x - 1e-3) * (x + 7.0), 0.0, 1.0), (lambda x: math.atan(x - 0.3), -100.0,
-                                                            200.0)]
+             (lambda x: (x - 1e-3) * (x + 7.0), 0.0, 1.0),
+             (lambda x: math.atan(x - 0.3), -100.0, 200.0)]
     for f, a, b in cases:
         for xtol, rtol in ((2e-12, 4 * np.finfo(float).eps), (1e-9, 1e-10), (1e-4, 1e-4)):
             assert ld.brentq(f, a, b, xtol, rtol) == scipy.optimize.brentq(f, a, b, xtol=xtol,
@@ -344,7 +344,8 @@ def test_uncontrollable_and_repeated_poles_give_python_controls_errors():
         ld.place(aa, ba, (-10.0, -10.0, -20.0))
     assert str(light.value) == str(ref.value)
     with pytest.raises(DesignError,
-                       match="state feedback pole placement failed: at least one of the requested pole is repeated"):
+                       match="state feedback pole placement failed: at least one of the requested "
+                             "pole is repeated"):
         design.design_state_feedback_place((-10.0, -10.0, -20.0), method="place")
     # acker takes repeated poles (as python-control's)
     d = design.design_state_feedback_place((-10.0, -10.0, -20.0), method="acker")
@@ -384,18 +385,22 @@ def test_controller_run_time_design_path_does_not_load_python_control(fresh_pyth
     code = (
         "import sys, json\n"
         "import pantograph_control.controller_node\n"
-        "from pantograph_control.configuration import LoopSettings, build_linear_controller, summarize\n"
+        "from pantograph_control.configuration import LoopSettings, build_linear_controller, "
+        "summarize\n"
         "from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES\n"
         "for c in CONTROLLER_NAMES:\n"
         "    for o in OBSERVER_NAMES:\n"
         "        s = LoopSettings(controller=c, observer=o)\n"
         "        summarize(build_linear_controller(s), s)\n"
-        "s = LoopSettings(controller='state_feedback_place', controller_params={'poles': [-20.0, -30.0, -40.0], 'method': 'place'})\n"
+        "s = LoopSettings(controller='state_feedback_place', controller_params={'poles': [-20.0, "
+        "-30.0, -40.0], 'method': 'place'})\n"
         "summarize(build_linear_controller(s), s)\n"
-        "s = LoopSettings(controller='state_feedback_lq', controller_params={'r': 2.0, 'alpha': 5.0})\n"
+        "s = LoopSettings(controller='state_feedback_lq', controller_params={'r': 2.0, 'alpha': "
+        "5.0})\n"
         "summarize(build_linear_controller(s), s)\n"
         "from pantograph_control.observers import DerivativeObserver, LuenbergerObserver\n"
-        "DerivativeObserver(ts=0.001, method='tustin'); DerivativeObserver(ts=0.001, method='zoh')\n"
+        "DerivativeObserver(ts=0.001, method='tustin'); DerivativeObserver(ts=0.001, "
+        "method='zoh')\n"
         "LuenbergerObserver(ts=0.001, poles=(-400.0, -100.0))\n"
         "heavy = ['control', 'matplotlib', 'scipy.signal', 'scipy.optimize']\n"
         "print(json.dumps([m for m in heavy if m in sys.modules]))\n"
