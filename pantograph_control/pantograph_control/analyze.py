@@ -1,6 +1,5 @@
-"""Bag analysis and the command ``analyze <bag>`` (report sections 5, 6, 7.
-
-the figures and numbers).
+"""Bag analysis and the command ``analyze <bag>`` (report sections 5, 6, 7: the figures and
+numbers).
 
 From a bag of the stack's topics (:mod:`pantograph_control.recorder_node`) this computes
 

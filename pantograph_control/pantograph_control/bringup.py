@@ -281,9 +281,8 @@ class InProcessStack:
 
 
 def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph.
-
-    the recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
+    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph; the
+    recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
     if it exits or does not in ``timeout`` [s].
     """
     topic = node.resolve_topic_name("joint_states")
@@ -316,9 +315,8 @@ def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
 
 
 def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
-    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``.
-
-    the program) naming the topics the recorder had not acknowledged; those topics.
+    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``: the program)
+    naming the topics the recorder had not acknowledged; those topics.
     """
     missing = wait_for_acknowledgements(nodes, timeout)
     if missing:

@@ -115,9 +115,8 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
 
 
 def job_rows(name: str, r) -> list[Row]:
-    """The table's rows of one job from its ExecuteJob result ``r`` (None.
-
-    no result came), each judged against issue 17's target.
+    """The table's rows of one job from its ExecuteJob result ``r`` (None: no result came), each
+    judged against issue 17's target.
     """
     section = "CNC"
     if r is None or not r.success:

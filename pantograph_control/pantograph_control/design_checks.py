@@ -39,8 +39,7 @@ def _finite(name: str, value: Any) -> float:
 
 
 def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
-    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``.
-
+    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``:
     e.g. `` [V/rad, V s/rad]``).
     """
     try:

@@ -397,9 +397,8 @@ def disturbance_rejection(controller: str, observer: str, section: str,
 
 
 def experiments(include_mpc: bool = True, bar_length: float | None = None) -> list[Experiment]:
-    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None.
-
-    the default 0.1524 m; the main job passes the params file's, :func:`bar_length_in`).
+    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None: the default
+    0.1524 m; the main job passes the params file's, :func:`bar_length_in`).
     """
     L = bar_length
     runs = [identification(0), identification(1), pv_step()]

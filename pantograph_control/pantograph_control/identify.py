@@ -141,11 +141,10 @@ def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> 
 
 
 def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp") -> dict:
-    """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied voltage.
-
-    position = encoder angle), identified. Returns a dict with ``square`` (per experiment: motor,
-    amplitude, K, tau, d, classical), ``sine`` (frequency points), ``models`` (mean K, tau, d per
-    motor) and ``joint_names``.
+    """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied
+    voltage; position = encoder angle), identified. Returns a dict with ``square`` (per
+    experiment: motor, amplitude, K, tau, d, classical), ``sine`` (frequency points), ``models``
+    (mean K, tau, d per motor) and ``joint_names``.
 
     ``time_base``: ``stamp`` (the header stamps: the real plant, or the simulator in lockstep) or
     ``ticks`` (sample index times the median period: the simulator in real-time mode, whose plant

@@ -1,7 +1,5 @@
-"""Step-response and tracking metrics (report 5, 6.4, 7.2.
-
-1 % settling, overshoot, e_ss), and the total variation of a command (how much a voltage chatters,
-V/s).
+"""Step-response and tracking metrics (report 5, 6.4, 7.2: 1 % settling, overshoot, e_ss), and
+the total variation of a command (how much a voltage chatters, V/s).
 
 Angles in rad (any consistent unit works), times in s.
 """

@@ -269,12 +269,10 @@ def select(runs: list[Run], only: list[str] | None) -> list[Run]:
 
 
 def run_all(runs: list[Run], rate: float = 1000.0, log=print) -> list[Result]:
-    """Run ``runs``, each on a stack of its own (a fresh MainJob.
-
-    its simulator parameters are read-only, and a run then does not depend on the ones before it --
-    a fresh observer after a circle on the same stack got no joint_states for ~30 s of wall time,
-    the simulator advancing without commands meanwhile); the fault-free circle RMS is filled in as
-    each circle's reference.
+    """Run ``runs``, each on a stack of its own (a fresh MainJob: its simulator parameters are
+    read-only, and a run then does not depend on the ones before it -- a fresh observer after a
+    circle on the same stack got no joint_states for ~30 s of wall time, the simulator advancing
+    without commands meanwhile); the fault-free circle RMS is filled in as each circle's reference.
     """
     results: list[Result] = []
     for run in runs:

@@ -121,9 +121,8 @@ def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: 
 
 def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMPLES,
                     max_delay: float = 0.1) -> SquareWaveFit:
-    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2.
-
-    method in the module docstring).
+    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2; method
+    in the module docstring).
 
     t [s] strictly increasing, voltage [V] (sample k held over [t_k, t_{k+1})), angle [rad]
     measured at t_k. The record should start at rest. ``max_delay`` bounds d [s]. Raises
