@@ -121,7 +121,8 @@ def gain_at(sys: ct.LTI, w: float | Sequence[float]) -> np.ndarray | float:
 
 # ----------------------------------------------------------------------------- loops
 def derivative_filter_tf(cutoff: float = 50.0, damping: float = 0.9) -> ct.TransferFunction:
-    """Filtered derivative H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) (report 5.2 appendix, 6.1).
+    """Return the filtered derivative H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) (report 5.2
+    appendix, 6.1).
 
     ``cutoff`` wc in rad/s (the report says 50 rad/s in 5.4.2 and "50 Hz" in its appendix;
     DESIGN 6 errata: a parameter).
@@ -354,9 +355,9 @@ _MARGIN_GRID = np.logspace(-1.0, 4.0, 4000)
 
 def delay_margin(compensator: Callable[[np.ndarray], np.ndarray], model: ServoModel,
                  loop_delay: float) -> DelayMargin:
-    """The :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K / (s
-    (tau s + 1)) without its delay, C the compensator's frequency response (``compensator(w)`` ->
-    complex array, negative-feedback convention), ``loop_delay`` [s] (plant delay + computation
+    """Return the :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K /
+    (s (tau s + 1)) without its delay, C the compensator's frequency response (``compensator(w)``
+    -> complex array, negative-feedback convention), ``loop_delay`` [s] (plant delay + computation
     delay).
 
     Numpy only (the controller node calls it; no python-control). Crossovers are found on a

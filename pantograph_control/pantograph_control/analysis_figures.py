@@ -26,7 +26,7 @@ def _label(ax, ylabel: str) -> None:
 
 
 def _finish(axes, t0: float, title: str) -> None:
-    """A column of joint axes: the time label under the last, ``title`` over the first."""
+    """Return a column of joint axes: the time label under the last, ``title`` over the first."""
     axes[-1, 0].set_xlabel(f"time [s] from {t0:.3f}")
     axes[0, 0].set_title(title)
 

@@ -108,7 +108,7 @@ class Analysis:
 
 
 def _aligned_time(data: TopicData, js: TopicData) -> np.ndarray:
-    """Times of ``data``'s messages on the joint_states clock (module docstring)."""
+    """Return the times of ``data``'s messages on the joint_states clock (module docstring)."""
     stamps = data.stamp
     js_t = js.time
     if stamps.size and np.all(np.isfinite(stamps)) and js_t.size:
@@ -265,7 +265,7 @@ def _f(v: float | None, fmt: str, scale: float = 1.0) -> str:
 
 
 def format_table(analysis: Analysis) -> str:
-    """The analysis as a printable table (angles in deg, lengths in mm)."""
+    """Return the analysis as a printable table (angles in deg, lengths in mm)."""
     deg = 180.0 / math.pi
     lines = [f"window {analysis.window[0]:.3f} .. {analysis.window[1]:.3f} s; messages: "
              + ", ".join(f"{k.rsplit('/pantograph/', 1)[-1]} {v}" for k,

@@ -51,7 +51,7 @@ class ProgressBar:
 
 
 def bag_argument_parser(prog: str, description: str, out_help: str) -> argparse.ArgumentParser:
-    """A parser with the arguments of every bag command.
+    """Return a parser with the arguments of every bag command.
 
     the bag, ``--out`` (``out_help``) and ``--json``.
     """

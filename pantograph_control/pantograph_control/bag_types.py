@@ -99,7 +99,7 @@ def _interface_types(package: str) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=8)
 def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
-    """A ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages``
+    """Return a ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages``
     registered.
 
     Cached: the same typestore object is returned for the same packages. Raises ValueError when
@@ -120,7 +120,7 @@ def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
 # ----------------------------------------------------------------------------- QoS
 def make_qos(reliability: str = "reliable", durability: str = "volatile", depth: int = 10,
              history: str = "keep_last"):
-    """A rosbags ``Qos`` (offered-QoS metadata of a bag topic) from policy names.
+    """Return a rosbags ``Qos`` (offered-QoS metadata of a bag topic) from policy names.
 
     Names as rclpy / ``ros2 topic info -v`` spell them, case-insensitive: reliability
     ``reliable|best_effort|system_default|unknown``, durability ``volatile|transient_local|...``,
@@ -147,7 +147,7 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 
 
 def contract_qos(topic: str):
-    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4).
+    """Return the QoS the stack's publishers offer on ``topic`` (DESIGN section 4).
 
     reliable and volatile, depth :data:`STREAM_DEPTH` on the stack's streams, 10 on
     ``/diagnostics`` and any other topic; ``path`` transient local, depth 1.

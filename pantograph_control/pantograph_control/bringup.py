@@ -50,7 +50,7 @@ class NodeSpec:
 
 
 def default_params_file() -> pathlib.Path:
-    """The installed pantograph.yaml, or the source tree's when run from a checkout."""
+    """Return the installed pantograph.yaml, or the source tree's when run from a checkout."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
@@ -96,7 +96,7 @@ def parse_only(text: str) -> tuple[str, ...]:
 
 
 def node_specs(options: BringupOptions) -> list[NodeSpec]:
-    """The nodes of the stack for ``options`` (factories import lazily)."""
+    """Return the nodes of the stack for ``options`` (factories import lazily)."""
 
     def factory(module: str, cls: str) -> Callable:
         def make(**kwargs):
@@ -253,7 +253,7 @@ class InProcessStack:
                    until=ended)
 
     def recorder_died(self) -> int | None:
-        """The exit code of the recorder process if it ended, else None."""
+        """Return the exit code of the recorder process if it ended, else None."""
         return None if self.recorder_process is None else self.recorder_process.poll()
 
     def close(self) -> None:
@@ -365,7 +365,7 @@ def run_in_process(options: BringupOptions) -> int:
 
 # ------------------------------------------------------------------------------------ processes
 def install_prefix() -> pathlib.Path:
-    """The colcon install space this package runs from."""
+    """Return the colcon install space this package runs from."""
     here = pathlib.Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "pantograph_control" / "lib" / "pantograph_control").is_dir():
@@ -375,7 +375,7 @@ def install_prefix() -> pathlib.Path:
 
 def process_argv(spec: NodeSpec, params: pathlib.Path,
                  folder: pathlib.Path | str | None = None) -> list[str]:
-    """The command line of one node process.
+    """Return the command line of one node process.
 
     the shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
     key:=value`` would lose against the YAML's node-specific entries, so ``--mode`` or

@@ -34,8 +34,8 @@ SLACK = 15.0
 
 
 def jobs_dir() -> pathlib.Path:
-    """The job files shipped with pantograph_kinematics (its share/ in the install space, the
-    source tree's jobs/ otherwise).
+    """Return the job files shipped with pantograph_kinematics (its share/ in the install space,
+    the source tree's jobs/ otherwise).
     """
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -115,8 +115,8 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
 
 
 def job_rows(name: str, r) -> list[Row]:
-    """The table's rows of one job from its ExecuteJob result ``r`` (None: no result came), each
-    judged against issue 17's target.
+    """Return the table's rows of one job from its ExecuteJob result ``r`` (None: no result came),
+    each judged against issue 17's target.
     """
     section = "CNC"
     if r is None or not r.success:
@@ -167,5 +167,5 @@ def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str)
 
 
 def cnc_experiments(bar_length: float | None = None) -> list[Experiment]:
-    """The CNC section: one G-code drawing and one SVG (issue 17 item 5)."""
+    """Return the CNC section: one G-code drawing and one SVG (issue 17 item 5)."""
     return [cnc_job("star.ngc", bar_length), cnc_job("logo.svg", bar_length)]

@@ -43,8 +43,8 @@ def expected_matches(nodes) -> list:
 
 
 def unmatched_endpoints(expected) -> list[str]:
-    """The endpoints of ``expected`` (from :func:`expected_matches`) that have not yet matched
-    all they should, as ``"topic (k of n)"``.
+    """Return the endpoints of ``expected`` (from :func:`expected_matches`) that have not yet
+    matched all they should, as ``"topic (k of n)"``.
     """
     return [f"{e.topic_name} ({_matches(e)} of {n})" for e, n in expected if _matches(e) < n]
 

@@ -25,7 +25,7 @@ SAME_INSTANT = 1e-7
 
 
 def window(rows: list[tuple], t0: float, t1: float) -> np.ndarray:
-    """The rows (stamp first [s]) after ``t0`` up to ``t1``, one per stamp."""
+    """Return the rows (stamp first [s]) after ``t0`` up to ``t1``, one per stamp."""
     data = np.asarray(rows, dtype=float) if rows else np.zeros((0, 1))
     if data.size == 0:
         return data
@@ -135,8 +135,8 @@ def joint_step(target_deg: tuple[float, float]):
 
 
 def command_variation_row(job: MainJob, t0: float, t1: float, name: str, section: str) -> Row:
-    """The applied voltage's total variation (joint_states effort, joints A + B) per second over
-    [t0, t1] (issue 14.7: how much the command chatters).
+    """Return the applied voltage's total variation (joint_states effort, joints A + B) per second
+    over [t0, t1] (issue 14.7: how much the command chatters).
     """
     from pantograph_control.metrics import total_variation
 
@@ -238,7 +238,8 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
              section: str = "6.7",
              report: str = "almost perfect", revolutions: float = 2.0,
              bar_length: float | None = None) -> Experiment:
-    """A path from the trajectory generator, started where the path starts (no approach move).
+    """Return a path from the trajectory generator, started where the path starts (no approach
+    move).
 
     Errors are end-effector distances between reference/ee and end_effector at the reference's
     stamps; the RMS is taken over the second half (after the first revolution / lap), the maximum
@@ -397,8 +398,10 @@ def disturbance_rejection(controller: str, observer: str, section: str,
 
 
 def experiments(include_mpc: bool = True, bar_length: float | None = None) -> list[Experiment]:
-    """The report's experiments; ``bar_length`` [m] is the L_b they assume (None: the default
-    0.1524 m; the main job passes the params file's, :func:`bar_length_in`).
+    """Return the report's experiments.
+
+    ``bar_length`` [m] is the L_b they assume (None: the default 0.1524 m; the main job passes the
+    params file's, :func:`bar_length_in`).
     """
     L = bar_length
     runs = [identification(0), identification(1), pv_step()]

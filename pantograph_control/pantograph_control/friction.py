@@ -84,12 +84,12 @@ class FrictionCompensation:
                                                 -1.0, 1.0)
 
     def toward_at(self, w: float, direction: float, smoothing: float) -> float:
-        """The friction a joint at velocity ``w`` [rad/s] must overcome to move in the direction of
-        ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at ``|w|`` (the
-        full ``static_v`` at rest, the break-away), its sign that of ``direction``, smoothed
-        linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's compensation: at a
-        velocity reversal of its reference it drives the joint through the static friction in the
-        new direction at once, where :meth:`voltage_at` of a joint at rest gives 0 V.
+        """Return the friction a joint at velocity ``w`` [rad/s] must overcome to move in the
+        direction of ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at
+        ``|w|`` (the full ``static_v`` at rest, the break-away), its sign that of ``direction``,
+        smoothed linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's compensation:
+        at a velocity reversal of its reference it drives the joint through the static friction in
+        the new direction at once, where :meth:`voltage_at` of a joint at rest gives 0 V.
         """
         speed = abs(w)
         drop = self.static_v - self.coulomb_v
@@ -103,7 +103,7 @@ class FrictionCompensation:
 
 
 def without_compensation(applied, sent, current) -> list[float]:
-    """The voltage ``applied`` to each joint (V) less the friction compensation it carries.
+    """Return the voltage ``applied`` to each joint (V) less the friction compensation it carries.
 
     the friction part of the newest sent command it equals, per joint (``sent``: (command,
     friction, ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage

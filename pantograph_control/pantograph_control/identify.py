@@ -201,7 +201,7 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
 
 
 def _closed_loop_mask(state, js) -> np.ndarray | None:
-    """True at joint_states samples while a controller reported mode 'running'."""
+    """Return True at joint_states samples while a controller reported mode 'running'."""
     if state is None or len(state) == 0 or "mode" not in state.fields:
         return None
     running = np.asarray([m == "running" for m in state["mode"]])

@@ -52,7 +52,7 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- pole placement
 def ctrb(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Controllability matrix [B, AB, ..., A^{n-1} B] (python-control ``ctrb``)."""
+    """Return the controllability matrix [B, AB, ..., A^{n-1} B] (python-control ``ctrb``)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float).reshape(a.shape[0], -1)
     n, m = b.shape
@@ -307,7 +307,7 @@ def margins(num, den) -> tuple[float, float, float, float]:
 # ----------------------------------------------------------------------------- root finding
 def brentq(f: Callable[[float], float], xa: float, xb: float, xtol: float = 2e-12,
            rtol: float = 4 * np.finfo(float).eps, maxiter: int = 100) -> float:
-    """A root of f in [xa, xb] (f(xa), f(xb) of opposite signs), Brent's method.
+    """Return a root of f in [xa, xb] (f(xa), f(xb) of opposite signs), Brent's method.
 
     Port of scipy's ``brentq`` (``scipy/optimize/Zeros/brentq.c``, same steps and stopping rule
     |step| < (xtol + rtol |x|) / 2), because importing scipy.optimize costs ~20 MB (module

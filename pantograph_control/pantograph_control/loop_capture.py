@@ -62,7 +62,7 @@ class Recorder:
         return {name: len(getattr(self, name)) for name in self.STREAMS}
 
     def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> Segment:
-        """The messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
+        """Return the messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
         until = until or self.mark()
         return Segment(**{name: getattr(self,
                                         name)[since[name]:until[name]] for name in self.STREAMS})

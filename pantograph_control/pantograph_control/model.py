@@ -98,8 +98,8 @@ class DeadTimePredictor:
             row[0], row[1] = a, b
 
     def push(self, applied, ticks: int = 1) -> None:
-        """The voltage applied at this tick (V), ``ticks`` driver ticks after the last push (the
-        ticks between took the last voltage held: their joint_states were lost).
+        """Record the voltage applied at this tick (V), ``ticks`` driver ticks after the last push
+        (the ticks between took the last voltage held: their joint_states were lost).
         """
         hist = self._hist
         last = hist[0]

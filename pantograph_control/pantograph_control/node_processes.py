@@ -28,11 +28,11 @@ class FirstAnswer:
         self.newest = -1  # stamp of the newest cmd_voltage taken [ns]
 
     def launch(self, now_ns: int) -> None:
-        """The experiment's node processes are being started at ``now_ns`` (ROS time [ns])."""
+        """Note that the experiment's node processes are being started at ``now_ns`` (ROS time [ns])."""
         self.launched = int(now_ns)
 
     def command(self, stamp_ns: int) -> None:
-        """A cmd_voltage stamped ``stamp_ns`` [ns] was taken."""
+        """Note that a cmd_voltage stamped ``stamp_ns`` [ns] was taken."""
         if stamp_ns > self.newest:
             self.newest = stamp_ns
 

@@ -77,7 +77,7 @@ def design_luenberger_place(poles: Sequence[complex] = (-400.0, -100.0),
 
 
 def _weights(q: Any, r: Any, q_name: str, r_name: str, r_rule: str) -> tuple[np.ndarray, float]:
-    """The 2x2 weight Q and the weight R > 0 of an observer design, or DesignError."""
+    """Return the 2x2 weight Q and the weight R > 0 of an observer design, or DesignError."""
     r = _finite(r_name, r)
     if r <= 0:
         raise DesignError(f"{r_rule}, got {r}")

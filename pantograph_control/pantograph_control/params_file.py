@@ -8,8 +8,8 @@ import pathlib
 
 
 def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
-    """The trajectory generator's own rate in the params file (200 Hz in pantograph.yaml; the
-    controller carries each reference forward to the loop's ticks), at most ``loop_rate`` [Hz].
+    """Return the trajectory generator's own rate in the params file (200 Hz in pantograph.yaml;
+    the controller carries each reference forward to the loop's ticks), at most ``loop_rate`` [Hz].
     """
     import yaml
 
@@ -18,8 +18,8 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
 
 
 def loop_rate_in(params: pathlib.Path) -> float:
-    """The loop rate of the driver, observer and controller in the params file (``/**: rate``,
-    500 Hz in pantograph.yaml) [Hz]; 1000 Hz where the file sets none (the nodes' declared
+    """Return the loop rate of the driver, observer and controller in the params file (``/**:
+    rate``, 500 Hz in pantograph.yaml) [Hz]; 1000 Hz where the file sets none (the nodes' declared
     default).
     """
     import yaml
@@ -29,8 +29,8 @@ def loop_rate_in(params: pathlib.Path) -> float:
 
 
 def bar_length_in(params: pathlib.Path) -> float:
-    """The linkage bar length L_b [m] of the params file (``/**: bar_length``, which every node
-    reads): the main job's IK targets, safe workspace and end-effector errors assume it.
+    """Return the linkage bar length L_b [m] of the params file (``/**: bar_length``, which every
+    node reads): the main job's IK targets, safe workspace and end-effector errors assume it.
     """
     import yaml
 

@@ -96,7 +96,7 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
                   filter_cutoff: float = 50.0, filter_damping: float = 0.9,
                   zeta: float | None = None, wn: float | None = None,
                   peak_time: float | None = None, overshoot: float | None = None) -> PVDesign:
-    """A PV design from given gains (checked for closed-loop stability, eq. 24)."""
+    """Return a PV design from given gains (checked for closed-loop stability, eq. 24)."""
     m = _model(model)
     kp = _finite("kp", kp)
     kv = _finite("kv", kv)

@@ -52,7 +52,7 @@ class Step:
 
 def find_steps(t, r, min_step: float = 0.005, min_hold: float = 0.2, max_transition: float = 2.0,
                tol: float = 1e-7, y=None) -> list[Step]:
-    """Steps of the reference ``r`` sampled at ``t`` (see the module docstring).
+    """Return the steps of the reference ``r`` sampled at ``t`` (see the module docstring).
 
     min_step [rad]: smallest change counted as a step; min_hold [s]: how long each level must be
     held; max_transition [s]: longest ramp between the holds still counted as a step; tol [rad]:

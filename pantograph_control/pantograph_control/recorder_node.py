@@ -53,12 +53,12 @@ def default_bag_path() -> str:
 
 
 def recorder_node_schema() -> Schema:
-    """The recorder's parameters (``parameters/recorder_node.yaml``)."""
+    """Return the recorder's parameters (``parameters/recorder_node.yaml``)."""
     return package_schema(__package__, "recorder_node")
 
 
 def _message_class(msgtype: str):
-    """The rclpy message class of ``pkg/msg/Name`` (ValueError when it cannot be imported)."""
+    """Return the rclpy message class of ``pkg/msg/Name`` (ValueError when it cannot be imported)."""
     parts = msgtype.split("/")
     if len(parts) != 3:
         raise ValueError(f"bad message type name {msgtype!r} (expected package/msg/Name)")
@@ -234,7 +234,7 @@ class RecorderNode(Node):
         return counts
 
     def on_shutdown(self) -> None:
-        """Called by ``run_node`` on SIGINT/SIGTERM: finalise the bag."""
+        """Finalise the bag (``run_node`` calls it on SIGINT/SIGTERM)."""
         self.close()
 
     def destroy_node(self) -> None:

@@ -115,7 +115,7 @@ class Result:
                                                                                        0) == 0
 
     def failures(self) -> list[str]:
-        """What misses the criteria (empty: holds)."""
+        """Return what misses the criteria (empty: holds)."""
         reason = self.reason.split("workspace: ")[-1].split(" is above")[0].split(" is below")[0]
         out = [] if self.stable else [f"e-stop ({self.state}: {reason})"]
         if self.experiment == "step":
@@ -161,7 +161,7 @@ class RobustnessJob(MainJob):
 
 
 def step_experiment(controller: str, observer: str) -> tuple[Experiment, np.ndarray]:
-    """The 25 deg step on both joints from home.
+    """Return the 25 deg step on both joints from home.
 
     the reference is sent again on every tick until the fresh controller has it (a reference
     published before its subscription matched is lost).
@@ -256,7 +256,7 @@ def all_runs(circles: str = "faults") -> list[Run]:
 
 
 def select(runs: list[Run], only: list[str] | None) -> list[Run]:
-    """Runs whose key contains every text of ``only`` (case-insensitive).
+    """Return the runs whose key contains every text of ``only`` (case-insensitive).
 
     fault-free circles of the selected combinations are added where a faulted circle needs them.
     """

@@ -54,7 +54,7 @@ class SquareWaveFit:
 
 
 def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(indices, steps) of the voltage changes; the first sample counts as a change from 0 V."""
+    """Return (indices, steps) of the voltage changes; the first sample counts as a change from 0 V."""
     du = np.diff(u, prepend=0.0)
     scale = max(1.0, float(np.max(np.abs(u))))
     idx = np.flatnonzero(np.abs(du) > 1e-9 * scale)
@@ -79,7 +79,7 @@ def _model_angle(t: np.ndarray, t_edges: np.ndarray, du: np.ndarray, gain: float
 
 def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: np.ndarray,
                n: int) -> tuple[float, float, float]:
-    """The report's graphical estimates (4.2.2), (K, t63, d).
+    """Return the report's graphical estimates (4.2.2), (K, t63, d).
 
     K = settled speed / voltage, t63 = time from the edge to 63 % of the speed change (less the
     half-window lag of the 10-sample derivative), d = time from the first edge from rest to the

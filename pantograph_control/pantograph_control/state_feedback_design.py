@@ -194,8 +194,8 @@ _ALPHA_CACHE_VERSION = 1
 
 
 def alpha_cache_file() -> pathlib.Path | None:
-    """The file that keeps the LQ bandwidth searches' results between processes (a search takes
-    a noticeable part of a node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
+    """Return the file that keeps the LQ bandwidth searches' results between processes (a search
+    takes a noticeable part of a node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
     ``${XDG_CACHE_HOME:-~/.cache}/pantograph/lq_bandwidth_alpha.json``; None (no file) when
     ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty.
     """
@@ -262,7 +262,7 @@ def _store_alpha(key: str, alpha: float) -> None:
 
 
 def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFeedbackDesign:
-    """The LQ design whose closed loop has ``target`` bandwidth.
+    """Return the LQ design whose closed loop has ``target`` bandwidth.
 
     the alpha of the root search, kept in this process and in :func:`alpha_cache_file` under a key
     of every input and the search's version (exact: stored as float.hex), so a stored alpha gives

@@ -182,7 +182,7 @@ STEPS = ((0.5, 0.0, 0.4363), (1.5, 0.0, -0.2))  # (t, from, to) per joint
 
 
 def synthetic_run():
-    """A 3 s 'closed loop': each joint answers its reference step as a first-order lag."""
+    """Return a 3 s 'closed loop': each joint answers its reference step as a first-order lag."""
     t = np.arange(0, 3.0, DT)
     ref = np.column_stack([np.where(t >= t0, r1, r0) for t0, r0, r1 in STEPS])
     pos = np.column_stack([first_order(t, t0, r0, r1, tc) for (t0, r0, r1), tc in zip(STEPS, TC)])
@@ -261,7 +261,7 @@ def write_synthetic_bag(path: pathlib.Path, storage: str = "mcap", ref_clock_off
 
 @pytest.fixture(scope="module")
 def synthetic_bag(tmp_path_factory):
-    """The synthetic run in an MCAP bag, written once for the tests below (they only read it)."""
+    """Return the synthetic run in an MCAP bag, written once for the tests below (they only read it)."""
     bag = tmp_path_factory.mktemp("bags") / "run"
     return bag, write_synthetic_bag(bag)
 
