@@ -5,10 +5,10 @@ conventions are: an open loop ``L`` is the loop gain for *negative* unit feedbac
 are absolute (not dB) as the report prints them, phase margins in degrees, frequencies in rad/s.
 
 The run-time design path (controller node start-up and ``configure``) must not import
-python-control (it loads matplotlib, ~30 MB), so the loops it checks also exist
-as numpy polynomials (``*_loop_polynomials``) with :func:`margins_of` (the polynomial margin
-method of python-control, ported in :mod:`.linear_design`); test_linear_design.py checks them
-against the python-control loops and ``stability_margins`` here, which stay the reference.
+python-control (it loads matplotlib), so the loops it checks also exist as numpy polynomials
+(``*_loop_polynomials``) with :func:`margins_of` (the polynomial margin method of python-control,
+ported in :mod:`.linear_design`); test_linear_design.py checks them against the python-control
+loops and ``stability_margins`` here, which stay the reference.
 """
 from __future__ import annotations
 
@@ -19,31 +19,17 @@ from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib, ~30 MB)
+if TYPE_CHECKING:  # python-control is imported where it is used (it loads matplotlib)
     import control as ct
 
 from . import linear_design as ld
 from .model import ServoModel
 
 __all__ = [
-    "TEST_VECTOR",
-    "Margins",
-    "SweepResult",
-    "ModelAnalysis",
-    "margins",
-    "closed_loop_poles",
-    "sensitivity_functions",
-    "gain_at",
-    "sensitivity_sweep",
-    "analyse_model",
-    "pv_open_loop",
-    "derivative_filter_tf",
-    "state_feedback_open_loop",
-    "discrete_closed_loop_poles",
-    "margins_of",
-    "p_loop_polynomials",
-    "pv_loop_polynomials",
-    "state_feedback_loop_polynomials",
+    "TEST_VECTOR", "Margins", "SweepResult", "ModelAnalysis", "margins", "closed_loop_poles",
+    "sensitivity_functions", "gain_at", "sensitivity_sweep", "analyse_model", "pv_open_loop",
+    "derivative_filter_tf", "state_feedback_open_loop", "discrete_closed_loop_poles", "margins_of",
+    "p_loop_polynomials", "pv_loop_polynomials", "state_feedback_loop_polynomials",
 ]
 
 #: Parameter factors of the sensitivity analysis (report 4.5.4).
@@ -77,8 +63,9 @@ class Margins:
 
 
 def margins(loop: ct.LTI) -> Margins:
-    """Gain and phase margins of the SISO open loop ``loop`` (python-control
-    ``stability_margins``).
+    """Return the gain and phase margins of the SISO open loop ``loop``.
+
+    They are python-control's ``stability_margins``.
 
     python-control's stability_margins returns inf / nan when a crossover does not exist; those
     are kept.  Only the crossovers are reported (not the stability/Nyquist margin).
@@ -89,8 +76,10 @@ def margins(loop: ct.LTI) -> Margins:
 
 
 def margins_of(num: Sequence[float], den: Sequence[float]) -> Margins:
-    """:class:`Margins` of the loop num(s)/den(s) (numpy polynomials, highest power first) without
-    python-control: :func:`linear_design.margins`, equal to :func:`margins` of the same loop.
+    """Return the :class:`Margins` of the loop num(s)/den(s) without python-control.
+
+    num and den are numpy polynomials, highest power first; :func:`linear_design.margins`, equal
+    to :func:`margins` of the same loop.
     """
     num, den = ld.strip_common_origin(num, den)
     return Margins(*ld.margins(num, den))
@@ -121,8 +110,9 @@ def gain_at(sys: ct.LTI, w: float | Sequence[float]) -> np.ndarray | float:
 
 # ----------------------------------------------------------------------------- loops
 def derivative_filter_tf(cutoff: float = 50.0, damping: float = 0.9) -> ct.TransferFunction:
-    """Return the filtered derivative H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2) (report 5.2
-    appendix, 6.1).
+    """Return the filtered derivative H(s) = wc^2 s / (s^2 + 2 zeta wc s + wc^2).
+
+    Report 5.2 appendix, 6.1.
 
     ``cutoff`` wc in rad/s (the report says 50 rad/s in 5.4.2 and "50 Hz" in its appendix;
     DESIGN 6 errata: a parameter).
@@ -214,7 +204,10 @@ def pv_loop_polynomials(model: ServoModel, kp: float, kv: float, *,
                         filter_cutoff: float | None = None,
                         filter_damping: float = 0.9,
                         pade_order: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`pv_open_loop` as polynomials: Kp P / (1 + Kv D P), D = s or the filtered derivative."""
+    """Return :func:`pv_open_loop` as polynomials.
+
+    Kp P / (1 + Kv D P), D = s or the filtered derivative.
+    """
     pn, pd = _plant_polynomials(model, pade_order)
     if filter_cutoff is None:
         dn, dd = np.array([1.0, 0.0]), np.array([1.0])
@@ -336,8 +329,10 @@ def discrete_closed_loop_poles(model: ServoModel, ts: float, kx: Sequence[float]
 # ---------------------------------------------------------------------------- delay margin (numpy)
 @dataclass(frozen=True)
 class DelayMargin:
-    """How much more loop delay a design takes before it is unstable (report 4.5's margins with the
-    loop's own delay d + one sample, evaluated with the exact e^{-j w D}).
+    """How much more loop delay a design takes before it is unstable.
+
+    Report 4.5's margins with the loop's own delay d + one sample, evaluated with the exact
+    e^{-j w D}.
 
     phase_margin: deg at the gain crossover ``crossover`` (rad/s) of the loop with the delay;
     delay_margin: the extra delay [s] that uses that phase margin up, min over crossovers of
@@ -355,17 +350,19 @@ _MARGIN_GRID = np.logspace(-1.0, 4.0, 4000)
 
 def delay_margin(compensator: Callable[[np.ndarray], np.ndarray], model: ServoModel,
                  loop_delay: float) -> DelayMargin:
-    """Return the :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}, G = K /
-    (s (tau s + 1)) without its delay, C the compensator's frequency response (``compensator(w)``
-    -> complex array, negative-feedback convention), ``loop_delay`` [s] (plant delay + computation
-    delay).
+    """Return the :class:`DelayMargin` of the loop L(jw) = C(jw) G(jw) e^{-j w loop_delay}.
+
+    G = K / (s (tau s + 1)) without its delay, C the compensator's frequency response
+    (``compensator(w)`` -> complex array, negative-feedback convention), ``loop_delay`` [s] (plant
+    delay + computation delay).
 
     Numpy only (the controller node calls it; no python-control). Crossovers are found on a
     log grid (0.1-10^4 rad/s) and refined linearly in log w.
     """
     w = _MARGIN_GRID
     s = 1j * w
-    loop = compensator(w) * model.gain / (s * (model.time_constant * s + 1.0)) * np.exp(-s * loop_delay)
+    loop = (compensator(w) * model.gain / (s * (model.time_constant * s + 1.0))
+            * np.exp(-s * loop_delay))
     with np.errstate(divide="ignore"):  # a zero compensator: no crossover
         mag = np.log(np.abs(loop))
     cross = np.flatnonzero(np.sign(mag[:-1]) != np.sign(mag[1:]))
@@ -393,8 +390,10 @@ def filtered_derivative_response(w: np.ndarray, cutoff: float, damping: float = 
 def observer_compensator_response(w: np.ndarray, model: ServoModel, kx: Sequence[float],
                                   ki: float | None,
                                   observer_gain: Sequence[float]) -> np.ndarray:
-    """Y -> -u of u = -Kx x_hat (- Ki xi, xi' = -y) with x_hat' = A x_hat + B u + L (y - C x_hat)
-    (as :func:`state_feedback_open_loop`; ``ki`` None: no integrator, the PV law on the estimate).
+    """Return the frequency response Y -> -u of a state feedback on an observer's estimate.
+
+    u = -Kx x_hat (- Ki xi, xi' = -y) with x_hat' = A x_hat + B u + L (y - C x_hat) (as
+    :func:`state_feedback_open_loop`; ``ki`` None: no integrator, the PV law on the estimate).
     """
     a, b, c, _ = model.matrices()
     kx = np.asarray(kx, float).reshape(1, 2)

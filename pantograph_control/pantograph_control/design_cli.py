@@ -134,8 +134,8 @@ def design_report(model: ServoModel | None = None, rate: float = 1000.0,
     out["pv"] = {"computed": pv.as_dict(), "printed_gains": pv_printed.as_dict(),
                  "sensitivity": sens,
                  "report": {k: (v if not isinstance(v, tuple) else [_c(z) for z in v])
-                            for k,
-                            v in REPORT["pv"].items()} | {"sensitivity": REPORT["pv_sensitivity"]}}
+                            for k, v in REPORT["pv"].items()}
+                 | {"sensitivity": REPORT["pv_sensitivity"]}}
     sf: dict[str, Any] = {}
     for obs in ("derivative", "luenberger", "kalman"):
         sf[f"place_{obs}"] = _sf_design("state_feedback_place", obs, m).as_dict()
@@ -199,8 +199,7 @@ def format_report(rep: dict[str, Any]) -> str:
     sw = a["sweep"]
     if sw is not None:
         L.append(f"{'4.5.4 sweep worst PM / GM (343 cases)':44s} {sw['min_phase_margin']:.2f} deg "
-                 "/ "
-                 f"{sw['min_gain_margin']:.2f} at (K,tau,d) "
+                 f"/ {sw['min_gain_margin']:.2f} at (K,tau,d) "
                  f"x{tuple(sw['phase_margin_factors'])}   82.67 deg / 44.08")
     L.append("")
     for p in rep["p"]:

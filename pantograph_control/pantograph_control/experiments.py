@@ -178,8 +178,8 @@ def pv_step() -> Experiment:
               "overshoot": "0 (bench)"}
     return Experiment("PV step 25 deg", "5.3", 1.5, controller="pv", observer="derivative",
                       drive=drive,
-                      measure=lambda job, t0,
-                      t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3", target, report),
+                      measure=lambda job, t0, t1: step_rows(job, t0, t1, "PV step 25 deg", "5.3",
+                                                            target, report),
                       set_point="joints")
 
 

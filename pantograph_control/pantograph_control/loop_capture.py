@@ -62,10 +62,13 @@ class Recorder:
         return {name: len(getattr(self, name)) for name in self.STREAMS}
 
     def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> Segment:
-        """Return the messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
+        """Return the messages received between two marks, as a :class:`Segment`.
+
+        ``until`` None: up to now.
+        """
         until = until or self.mark()
-        return Segment(**{name: getattr(self,
-                                        name)[since[name]:until[name]] for name in self.STREAMS})
+        return Segment(**{name: getattr(self, name)[since[name]:until[name]]
+                          for name in self.STREAMS})
 
     window = staticmethod(window)
 

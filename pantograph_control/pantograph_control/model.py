@@ -64,8 +64,8 @@ class DeadTimePredictor:
         self.lead = tuple((n + 1) * ts for n in self._n)
         #: per joint, the change of the prediction per volt added to every voltage in the window
         #: (an input disturbance estimate, the MPC's): sum of M_j [rad/V, rad/s/V]
-        self.input_offset_gain = tuple((float(m[0].sum()),
-                                        float(m[1].sum())) for m in self._m_arrays(models, ts))
+        self.input_offset_gain = tuple((float(m[0].sum()), float(m[1].sum()))
+                                       for m in self._m_arrays(models, ts))
         # applied voltages, newest first (one row more than the prediction reads: the MPC's
         # estimator propagates the tick that just ended from it)
         self._hist = [[0.0, 0.0] for _ in range(max(self._n) + 3)]

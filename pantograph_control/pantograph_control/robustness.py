@@ -330,17 +330,15 @@ def markdown(results: list[Result]) -> str:
     """
     by = {(r.condition, r.controller, r.observer, r.experiment): r for r in results}
     conditions = [c for c in CONDITIONS if any(r.condition == c for r in results)]
-    combos = [(c,
-               o) for c in CONTROLLERS for o in OBSERVERS
+    combos = [(c, o) for c in CONTROLLERS for o in OBSERVERS
                if any(r.controller == c and r.observer == o for r in results)]
     out = []
-    for experiment, title in (("step",
-                               "25 deg step on both joints: overshoot [%] / |e_ss| [deg] (the "
-                               "worse joint; "
-                                        f"criteria <= {OVERSHOOT_MAX:g} % and <= {E_SS_MAX:g} deg)"),
-                              ("circle",
-                               "circle: RMS end-effector error after the first revolution [mm] "
-                                         f"(ratio to fault-free; criterion <= {RMS_RATIO_MAX:g}x)")):
+    for experiment, title in (("step", "25 deg step on both joints: overshoot [%] / |e_ss| [deg] "
+                               f"(the worse joint; criteria <= {OVERSHOOT_MAX:g} % and <= "
+                               f"{E_SS_MAX:g} deg)"),
+                              ("circle", "circle: RMS end-effector error after the first "
+                               "revolution [mm] (ratio to fault-free; criterion <= "
+                               f"{RMS_RATIO_MAX:g}x)")):
         cols = [c for c in conditions if any((c, *k, experiment) in by for k in combos)]
         if not cols:
             continue
@@ -356,10 +354,9 @@ def markdown(results: list[Result]) -> str:
     failing = [r for r in results if not r.holds]
     if failing:
         out += ["**What fails, and the counters** (driver: safety-layer counters during the run; "
-                "controller: "
-                "its /diagnostics counters; after an e-stop the controller counts a restart from "
-                "0 V on every "
-                "tick, and the driver refuses every command as not enabled)", "",
+                "controller: its /diagnostics counters; after an e-stop the controller counts a "
+                "restart from 0 V on every tick, and the driver refuses every command as not "
+                "enabled)", "",
                 "| run | fails | controller | driver |", "|---|---|---|---|"]
         for r in failing:
             ctrl = ", ".join(f"{k} {v}" for k, v in r.controller_counters.items()
@@ -376,17 +373,16 @@ def markdown(results: list[Result]) -> str:
 def load_results(path: pathlib.Path) -> list[Result]:
     """Results from a ``--json`` file."""
     names = set(Result.__dataclass_fields__)
-    return [Result(**{k: v for k,
-                      v in row.items() if k in names}) for row in json.loads(path.read_text())]
+    return [Result(**{k: v for k, v in row.items() if k in names})
+            for row in json.loads(path.read_text())]
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="robustness", description=__doc__.splitlines()[0])
     parser.add_argument("--only", action="append",
                         help="run only runs whose 'condition / controller + observer / "
-                             "experiment' contains this "
-                             "text (repeatable: all must match), e.g. --only 'faults L=3' --only "
-                             "step")
+                             "experiment' contains this text (repeatable: all must match), e.g. "
+                             "--only 'faults L=3' --only step")
     parser.add_argument("--run", action="append", metavar="KEY",
                         help="run exactly this run (repeatable), e.g. 'faults L=3 / MPC + kalman "
                              "/ step' (see --list)")

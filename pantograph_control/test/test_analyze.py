@@ -97,8 +97,8 @@ def test_find_steps_instantaneous_ramped_and_not_a_step():
     # the default 2 s limit on the transition counts the 1.5 s sine segment as a move as well;
     # the 0.001 rad bump is below min_step either way
     third = find_steps(t, piecewise_reference(t))[2:]
-    assert [(s.t_step, s.t_reached, s.r_from,
-             s.r_to) for s in third] == [pytest.approx((3.001, 4.5, 0.1, 0.2))]
+    assert ([(s.t_step, s.t_reached, s.r_from, s.r_to) for s in third]
+            == [pytest.approx((3.001, 4.5, 0.1, 0.2))])
     with pytest.raises(ValueError, match="min_step"):
         find_steps(t, t, min_step=0)
 
@@ -150,8 +150,8 @@ def test_step_metrics_of_a_second_order_response():
 
 def test_voltage_usage():
     u = voltage_usage([10.0, -10.0, 5.0, 0.0], limit=10.0)
-    assert (u.max_abs, u.rms, u.mean_abs, u.at_limit,
-            u.samples) == pytest.approx((10, 7.5, 6.25, 0.5, 4))
+    assert ((u.max_abs, u.rms, u.mean_abs, u.at_limit, u.samples)
+            == pytest.approx((10, 7.5, 6.25, 0.5, 4)))
     with pytest.raises(ValueError):
         voltage_usage([np.nan])
 

@@ -119,8 +119,7 @@ def test_closed_loop_agrees_bit_for_bit(obs_name, ctrl_name):
         fast, fast_end = _closed_loop(obs_name, ctrl_name, variant, compiled=True)
         bad = np.argwhere(ref != fast)
         assert bad.size == 0, (f"{obs_name} + {ctrl_name} (variant {variant}): first difference "
-                               "at tick "
-                               f"{bad[0][0]}, column {bad[0][1]}: {ref[tuple(bad[0])]!r} vs "
+                               f"at tick {bad[0][0]}, column {bad[0][1]}: {ref[tuple(bad[0])]!r} vs "
                                f"{fast[tuple(bad[0])]!r}")
         np.testing.assert_array_equal(ref_end, fast_end)
         # the run exercised what it claims to

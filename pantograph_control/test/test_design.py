@@ -232,8 +232,8 @@ def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypa
     monkeypatch.setattr(dz, "_lq_for_bandwidth_search", lambda *a: calls.append(a) or first)
     again = dz.design_state_feedback_lq(5.0, None, m, bandwidth=13.0)
     assert not calls
-    assert np.array_equal(again.kx,
-                          first.kx) and again.ki == first.ki and again.alpha == first.alpha
+    assert (np.array_equal(again.kx, first.kx) and again.ki == first.ki
+            and again.alpha == first.alpha)
     # a damaged value (another alpha) is refused: the search runs
     key = next(iter(stored))
     path.write_text(json.dumps({key: (first.alpha * 1.5).hex()}))
