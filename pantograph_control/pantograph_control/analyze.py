@@ -1,5 +1,4 @@
-"""Bag analysis and the command ``analyze <bag>`` (report sections 5, 6, 7: the figures and
-numbers).
+"""Bag analysis and the command ``analyze <bag>``: the figures and numbers of report 5, 6, 7.
 
 From a bag of the stack's topics (:mod:`pantograph_control.recorder_node`) this computes
 
@@ -131,8 +130,10 @@ def analyze_data(data: Mapping[str, TopicData], start: float | None = None,
                  bar_length: float = 0.1524, voltage_limit: float = 10.0, min_step: float = 0.005,
                  min_hold: float = 0.2, max_transition: float = 2.0, band: float = 0.01,
                  time_base: str = "stamp") -> Analysis:
-    """Analyse topics read with :func:`pantograph_control.bag.read_bag` over [start, end] s of the
-    joint_states clock (default: everything). See the module docstring for the definitions.
+    """Analyse topics read with :func:`pantograph_control.bag.read_bag` over [start, end] s.
+
+    Times are on the joint_states clock (default: everything). See the module docstring for the
+    definitions.
 
     ``time_base``: ``stamp`` (joint_states header stamps) or ``ticks`` (sample index times the
     median period, the plant's own time for the simulator in real-time mode, whose plant advances
@@ -277,8 +278,10 @@ def format_table(analysis: Analysis) -> str:
                   f"{'settle':>8}{'OS [%]':>8}{'e_ss [deg]':>11}"]
         for s in analysis.steps:
             m = s.metrics
-            lines.append(f"{s.name:<9}{s.step.t_step - t0:>9.3f}{s.step.r_from * deg:>8.2f}{s.step.r_to * deg:>9.2f}"
-                         f"{_f(m.rise_time, '.3f'):>8}{_f(m.peak_time, '.3f'):>8}{_f(m.settling_time, '.3f'):>8}"
+            lines.append(f"{s.name:<9}{s.step.t_step - t0:>9.3f}{s.step.r_from * deg:>8.2f}"
+                         f"{s.step.r_to * deg:>9.2f}"
+                         f"{_f(m.rise_time, '.3f'):>8}{_f(m.peak_time, '.3f'):>8}"
+                         f"{_f(m.settling_time, '.3f'):>8}"
                          f"{_f(m.overshoot, '.2f'):>8}{_f(m.steady_state_error, '.3f', deg):>11}")
     if analysis.joint_tracking or analysis.ee_tracking:
         lines += ["", "tracking error             RMS        max"]
@@ -292,7 +295,8 @@ def format_table(analysis: Analysis) -> str:
         for label, table in (("cmd", analysis.voltage_command),
                              ("applied", analysis.voltage_applied)):
             for name, u in table.items():
-                lines.append(f"{name + ' ' + label:<22}{u.max_abs:>9.3f}{u.rms:>9.3f}{u.mean_abs:>9.3f}"
+                lines.append(f"{name + ' ' + label:<22}{u.max_abs:>9.3f}{u.rms:>9.3f}"
+                             f"{u.mean_abs:>9.3f}"
                              f"{100 * u.at_limit:>9.2f}%")
     c = analysis.controller
     if c.get("ticks"):

@@ -43,7 +43,8 @@ class TopicData:
         try:
             return self.fields[name]
         except KeyError:
-            raise KeyError(f"{self.topic} has no field {name!r}; fields: {sorted(self.fields)}") from None
+            raise KeyError(f"{self.topic} has no field {name!r}; "
+                           f"fields: {sorted(self.fields)}") from None
 
     @property
     def time(self) -> np.ndarray:
@@ -213,8 +214,10 @@ def _decode_group(leaves, rows: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _flatten(msg: Any, prefix: str, out: dict[str, Any], fielddefs: Mapping[str, Any]) -> None:
-    """Numeric and string leaves of a rosbags message, by dotted name (sequences of messages are
-    skipped: keep the messages for those). The slow path, for what :func:`_cdr_layout` refuses.
+    """Return the numeric and string leaves of a rosbags message, by dotted name.
+
+    Sequences of messages are skipped: keep the messages for those. The slow path, for what
+    :func:`_cdr_layout` refuses.
     """
     from rosbags.interfaces import Nodetype
 

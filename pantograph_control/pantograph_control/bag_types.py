@@ -99,8 +99,9 @@ def _interface_types(package: str) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=8)
 def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
-    """Return a ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages``
-    registered.
+    """Return a ROS 2 Jazzy typestore with ``packages`` registered.
+
+    The base is ``rosbags.typesys.Stores.ROS2_JAZZY``.
 
     Cached: the same typestore object is returned for the same packages. Raises ValueError when
     an interface package is not installed.

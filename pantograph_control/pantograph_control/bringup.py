@@ -54,7 +54,8 @@ def default_params_file() -> pathlib.Path:
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        path = pathlib.Path(get_package_share_directory("pantograph_control")) / "config" / "pantograph.yaml"
+        share = pathlib.Path(get_package_share_directory("pantograph_control"))
+        path = share / "config" / "pantograph.yaml"
         if path.is_file():
             return path
     except (ImportError, LookupError, ValueError):
@@ -281,9 +282,10 @@ class InProcessStack:
 
 
 def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph; the
-    recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
-    if it exits or does not in ``timeout`` [s].
+    """Wait until the recorder ``process`` subscribes to joint_states.
+
+    ``node`` looks at the graph; the recorder takes a topic once its publisher is seen, the others
+    as they appear. RuntimeError if it exits or does not in ``timeout`` [s].
     """
     topic = node.resolve_topic_name("joint_states")
     deadline = time.monotonic() + timeout
@@ -298,9 +300,10 @@ def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) ->
 
 
 def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
-    """Until every reliable reader (a recorder process) has acknowledged what the publishers of
-    ``nodes`` sent, at most ``timeout`` [s] in all; the topics whose readers had not by then
-    (sorted; empty: all had).
+    """Wait until every reliable reader (a recorder process) has acknowledged what was sent.
+
+    What the publishers of ``nodes`` sent, at most ``timeout`` [s] in all; returns the topics
+    whose readers had not by then (sorted; empty: all had).
     """
     from rclpy.duration import Duration
 
@@ -315,8 +318,10 @@ def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
 
 
 def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
-    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``: the program)
-    naming the topics the recorder had not acknowledged; those topics.
+    """Run :func:`wait_for_acknowledgements` at the stop, and warn of what was not acknowledged.
+
+    The WARN goes to stderr (``who``: the program) naming the topics the recorder had not
+    acknowledged; returns those topics.
     """
     missing = wait_for_acknowledgements(nodes, timeout)
     if missing:
@@ -442,7 +447,10 @@ def run_processes(options: BringupOptions) -> int:
 
 
 def stop_processes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> None:
-    """SIGINT the driver and wait for it (0 V), then the others; the recorder last; SIGKILL stragglers."""
+    """SIGINT the driver and wait for it (0 V), then the others, the recorder last.
+
+    Stragglers get SIGKILL.
+    """
     order = ["driver"] + [r for r in procs if r not in ("driver", "recorder")] + ["recorder"]
     for group in (order[:1], order[1:-1], order[-1:]):
         running = [procs[r] for r in group if r in procs and procs[r].poll() is None]

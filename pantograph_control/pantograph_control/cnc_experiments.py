@@ -34,8 +34,9 @@ SLACK = 15.0
 
 
 def jobs_dir() -> pathlib.Path:
-    """Return the job files shipped with pantograph_kinematics (its share/ in the install space,
-    the source tree's jobs/ otherwise).
+    """Return the folder of the job files shipped with pantograph_kinematics.
+
+    Its share/ in the install space, the source tree's jobs/ otherwise.
     """
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -51,8 +52,9 @@ def jobs_dir() -> pathlib.Path:
 
 
 def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
-    """Draw the job ``file_name`` (in :func:`jobs_dir`) placed by ``fit`` at its programmed feeds,
-    with the stack's shipped controller and observer, starting where the job starts.
+    """Draw the job ``file_name`` (in :func:`jobs_dir`) placed by ``fit`` at its programmed feeds.
+
+    With the stack's shipped controller and observer, starting where the job starts.
     """
     from pantograph_kinematics.job_execution import make_goal, prepare_job
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
@@ -115,8 +117,9 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
 
 
 def job_rows(name: str, r) -> list[Row]:
-    """Return the table's rows of one job from its ExecuteJob result ``r`` (None: no result came),
-    each judged against issue 17's target.
+    """Return the table's rows of one job from its ExecuteJob result ``r``.
+
+    ``r`` None: no result came. Each row is judged against issue 17's target.
     """
     section = "CNC"
     if r is None or not r.success:

@@ -32,7 +32,8 @@ from .design_checks import DesignError, check_poles, design_number
 from .observer_design import (ObserverDesign, design_kalman, design_luenberger_lq,
                               design_luenberger_place,
                               observer_from_gain)
-from .pv_design import PDesign, PVDesign, design_p, design_pv, pv_from_gains, second_order_from_spec
+from .pv_design import (PDesign, PVDesign, design_p, design_pv, pv_from_gains,
+                        second_order_from_spec)
 from .state_feedback_design import (StateFeedbackDesign, alpha_cache_file, closed_loop_bandwidth,
                                     design_state_feedback_lq, design_state_feedback_place,
                                     state_feedback_from_gains)

@@ -20,13 +20,17 @@ __all__ = ["DesignError", "check_poles", "design_number"]
 
 
 class DesignError(ValueError):
-    """A design specification is invalid, or the resulting design is unusable (unstable, non-finite)."""
+    """A design specification is invalid, or the resulting design is unusable.
+
+    Unusable: unstable or non-finite.
+    """
 
 
 
 def design_number(name: str, value: Any, lo: float | None = None, lo_open: bool = False) -> float:
-    """``value`` as a finite float (>= or > ``lo`` when given), or DesignError naming ``name``
-    (the model's ``check_real``, raised as the designs' error).
+    """Return ``value`` as a finite float (>= or > ``lo`` when given).
+
+    Else DesignError naming ``name`` (the model's ``check_real``, raised as the designs' error).
     """
     try:
         return check_real(name, value, low=lo, low_open=lo_open)
@@ -39,8 +43,9 @@ def _finite(name: str, value: Any) -> float:
 
 
 def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
-    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``:
-    e.g. `` [V/rad, V s/rad]``).
+    """Return two finite gains as a float array (shape (2,)).
+
+    Else DesignError naming ``name`` (``unit``: e.g. `` [V/rad, V s/rad]``).
     """
     try:
         pair = np.asarray(value, dtype=float).reshape(2)
@@ -52,7 +57,10 @@ def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
 
 
 def check_poles(poles: Sequence[complex] | np.ndarray, n: int, what: str) -> np.ndarray:
-    """Validate a set of desired continuous-time poles: n finite values, Re < 0, conjugate pairs."""
+    """Validate a set of desired continuous-time poles.
+
+    n finite values, Re < 0, conjugate pairs.
+    """
     try:
         p = np.asarray(poles, dtype=complex).ravel()
     except (TypeError, ValueError):

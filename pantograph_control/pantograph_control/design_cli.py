@@ -181,7 +181,8 @@ def format_report(rep: dict[str, Any]) -> str:
     md = rep["model"]
     L.append(f"Model: K = {md['gain']:.4g} rad/(V s), tau = {md['time_constant']:.4g} s, d = "
              f"{md['delay']:.4g} s, "
-             f"control rate {md['rate']:g} Hz, derivative filter {md['derivative_cutoff']:g} rad/s")
+             f"control rate {md['rate']:g} Hz, "
+             f"derivative filter {md['derivative_cutoff']:g} rad/s")
     L.append("")
     L.append(f"{'item':44s} {'computed':44s} report")
     a = rep["analysis"]
@@ -213,7 +214,8 @@ def format_report(rep: dict[str, Any]) -> str:
              "rad/s")
     L.append(f"{'5.2 PV Kp / Kv':44s} {pv['kp']:.5g} V/rad / {pv['kv']:.4g} V s/rad{'':14s} 15.5 "
              "/ 0.535")
-    L.append(f"{'5.2 PV poles':44s} {_fmt_poles(complex(*z) for z in pv['poles']):44s} -20.7±10.5j")
+    L.append(f"{'5.2 PV poles':44s} {_fmt_poles(complex(*z) for z in pv['poles']):44s} "
+             "-20.7±10.5j")
     L.append(f"{'5.2 PV PM (eq. 23) computed / printed gains':44s} "
              f"{pv['margins']['phase_margin_deg']:.2f} / {pvp['margins']['phase_margin_deg']:.2f} "
              f"deg{'':26s} 73.2 deg, GM inf")
@@ -236,7 +238,9 @@ def format_report(rep: dict[str, Any]) -> str:
         L.append(f"{'6 LQ %s Q=I R=%g plain: Kx / Ki' % (obs, dp['r']):44s} [{dp['kx'][0]:.4g}, "
                  f"{dp['kx'][1]:.4g}] / {dp['ki']:.4g}; poles "
                  f"{_fmt_poles(complex(*z) for z in dp['poles'])}")
-        L.append(f"{'   bandwidth %g rad/s (alpha %.3g): Kx / Ki' % (d['bandwidth'], d['alpha']):44s} [{d['kx'][0]:.4g}, {d['kx'][1]:.4g}] / {d['ki']:.4g}; poles {_fmt_poles(complex(*z) for z in d['poles'])}")
+        head = "   bandwidth %g rad/s (alpha %.3g): Kx / Ki" % (d["bandwidth"], d["alpha"])
+        L.append(f"{head:44s} [{d['kx'][0]:.4g}, {d['kx'][1]:.4g}] / {d['ki']:.4g}; "
+                 f"poles {_fmt_poles(complex(*z) for z in d['poles'])}")
     L.append("")
     ob = rep["observers"]
     lp = ob["luenberger_place"]

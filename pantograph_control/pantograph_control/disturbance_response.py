@@ -39,8 +39,10 @@ class Attenuation:
 
 
 def sine_amplitude(t: np.ndarray, x: np.ndarray, omega: float) -> float:
-    """Amplitude of the component of ``x`` at ``omega`` [rad/s], least squares with an offset and
-    a trend (the detrending of report 4.4.2); ``t`` should span whole periods.
+    """Return the amplitude of the component of ``x`` at ``omega`` [rad/s].
+
+    Least squares with an offset and a trend (the detrending of report 4.4.2); ``t`` should span
+    whole periods.
     """
     basis = np.column_stack([np.sin(omega * t), np.cos(omega * t), np.ones_like(t), t - t.mean()])
     coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
@@ -48,7 +50,10 @@ def sine_amplitude(t: np.ndarray, x: np.ndarray, omega: float) -> float:
 
 
 def predicted(controller: str, observer: str, model: ServoModel | None = None) -> Attenuation:
-    """|S(j 0.5)| and |T(j 50)| of the report's continuous design for ``controller`` + ``observer``."""
+    """Return |S(j 0.5)| and |T(j 50)| of the report's continuous design.
+
+    The design of ``controller`` + ``observer``.
+    """
     model = model or ServoModel()
     if controller == "pv":
         d = design.design_pv(0.3, 0.2, model)

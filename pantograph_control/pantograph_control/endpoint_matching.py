@@ -7,15 +7,19 @@ from __future__ import annotations
 
 
 def _matches(endpoint) -> int:
-    """How many endpoints of the other side ``endpoint`` (a publisher or a subscription) has matched."""
+    """Return how many endpoints of the other side ``endpoint`` has matched.
+
+    ``endpoint``: a publisher or a subscription.
+    """
     if hasattr(endpoint, "get_subscription_count"):
         return endpoint.get_subscription_count()
     return endpoint.get_publisher_count()
 
 
 def expected_matches(nodes) -> list:
-    """(endpoint, n) for every publisher and subscription of ``nodes`` that n > 0 compatible
-    endpoints of the other side among ``nodes`` share a topic with.
+    """Return (endpoint, n) for every publisher and subscription of ``nodes`` that should match.
+
+    n > 0: how many compatible endpoints of the other side among ``nodes`` share its topic.
     """
     from rclpy.qos import QoSCompatibility, qos_check_compatible
 
@@ -43,8 +47,9 @@ def expected_matches(nodes) -> list:
 
 
 def unmatched_endpoints(expected) -> list[str]:
-    """Return the endpoints of ``expected`` (from :func:`expected_matches`) that have not yet
-    matched all they should, as ``"topic (k of n)"``.
+    """Return the endpoints of ``expected`` that have not yet matched all they should.
+
+    ``expected`` from :func:`expected_matches`; each as ``"topic (k of n)"``.
     """
     return [f"{e.topic_name} ({_matches(e)} of {n})" for e, n in expected if _matches(e) < n]
 

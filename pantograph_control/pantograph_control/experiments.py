@@ -76,7 +76,10 @@ class Row:
 
 @dataclass
 class Experiment:
-    """A named run: ``setup`` configures nodes, ``drive`` publishes references, ``measure`` scores."""
+    """A named run of the main job.
+
+    ``setup`` configures nodes, ``drive`` publishes references, ``measure`` scores.
+    """
 
     name: str
     section: str
@@ -135,8 +138,9 @@ def joint_step(target_deg: tuple[float, float]):
 
 
 def command_variation_row(job: MainJob, t0: float, t1: float, name: str, section: str) -> Row:
-    """Return the applied voltage's total variation (joint_states effort, joints A + B) per second
-    over [t0, t1] (issue 14.7: how much the command chatters).
+    """Return the row of the applied voltage's total variation per second over [t0, t1].
+
+    The voltage: joint_states effort, joints A + B (issue 14.7: how much the command chatters).
     """
     from pantograph_control.metrics import total_variation
 
@@ -186,7 +190,8 @@ def pv_step() -> Experiment:
 def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: str = "derivative",
              name: str | None = None, report: dict | None = None, section: str = "5.4",
              params: dict | None = None, bar_length: float | None = None) -> Experiment:
-    from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inches_to_m, inverse_kinematics
+    from pantograph_kinematics.kinematics import (DEFAULT_LINKAGE, Linkage, inches_to_m,
+                                                  inverse_kinematics)
 
     linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
     x, y = inches_to_m(point_in[0]), inches_to_m(point_in[1])
@@ -238,8 +243,9 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
              section: str = "6.7",
              report: str = "almost perfect", revolutions: float = 2.0,
              bar_length: float | None = None) -> Experiment:
-    """Return a path from the trajectory generator, started where the path starts (no approach
-    move).
+    """Return a path from the trajectory generator, started where the path starts.
+
+    No approach move.
 
     Errors are end-effector distances between reference/ee and end_effector at the reference's
     stamps; the RMS is taken over the second half (after the first revolution / lap), the maximum
@@ -324,8 +330,10 @@ CORNER_ZONE = 0.0025
 
 def corner_error(reference: np.ndarray, error: np.ndarray, path_xy: np.ndarray,
                  zone: float = CORNER_ZONE) -> float:
-    """Largest end-effector error [m] while the reference (K, 2) is within ``zone`` of a corner of
-    the axis-aligned square spanned by ``path_xy`` (its bounding box); nan when never near one.
+    """Return the largest end-effector error [m] while the reference is near a corner.
+
+    Near: the reference (K, 2) is within ``zone`` of a corner of the axis-aligned square spanned
+    by ``path_xy`` (its bounding box); nan when never near one.
     """
     lo, hi = path_xy.min(axis=0), path_xy.max(axis=0)
     corners = np.array([(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])])
@@ -348,7 +356,8 @@ def mpc_step() -> Experiment:
         # against the design's weights, which met 1.5x the time-optimal bound (127 ms, issue 6)
         for row in rows:
             if row.metric.startswith("1% settling"):
-                row.report, row.passed = "0.26 (target <= 0.26; 0.127 with mpc.velocity_weight 6)", row.ours <= 0.26
+                row.report = "0.26 (target <= 0.26; 0.127 with mpc.velocity_weight 6)"
+                row.passed = row.ours <= 0.26
             elif row.metric.startswith("overshoot"):
                 row.report, row.passed = "< 0.5 (target <= 1)", row.ours <= 1.0
         rows.append(command_variation_row(job, t0, t1, name, "7.2.1"))

@@ -1,5 +1,6 @@
-"""Frequency-response points of one SRV02 servo from open-loop sine experiments (report
-4.4.2), and the model's response to compare them with. Model (report 4.2):
+"""Frequency-response points of one SRV02 servo from open-loop sine experiments (report 4.4.2).
+
+Also the model's response to compare them with. Model (report 4.2):
 G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad, V, s, rad/s.
 
 :func:`frequency_point` takes a sine experiment
@@ -112,9 +113,10 @@ def frequency_point_detail(t, voltage, angle, omega: float, settle: float = 0.25
 
 
 def frequency_point(t, voltage, angle, omega: float) -> tuple[float, float]:
-    """(gain [rad/V], phase [rad]) of the voltage-to-angle response at ``omega`` [rad/s] from a
-    sine experiment (report 4.4.2: detrend, bilateral cut to whole periods, FFT; see the module
-    docstring). The phase is in (-2 pi, 0].
+    """Return (gain [rad/V], phase [rad]) of the voltage-to-angle response at ``omega`` [rad/s].
+
+    From a sine experiment (report 4.4.2: detrend, bilateral cut to whole periods, FFT; see the
+    module docstring). The phase is in (-2 pi, 0].
     """
     point = frequency_point_detail(t, voltage, angle, omega)
     return point.gain, point.phase

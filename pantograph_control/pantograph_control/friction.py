@@ -31,10 +31,12 @@ def nonneg(name: str, value: Any) -> float:
 
 @dataclass(frozen=True)
 class FrictionCompensation:
-    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report
-    4.2.5; the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25
-    V), falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
-    velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
+    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s].
+
+    Report 4.2.5; the simulator's curve, pantograph_sim.motor: ``static_v`` at rest (the dead
+    zone, 0.25 V), falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above;
+    odd in the velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``.
+    ``static_v = 0``: off.
     """
 
     static_v: float = report.DEAD_ZONE_V
@@ -49,7 +51,8 @@ class FrictionCompensation:
             raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v "
                              f"({self.static_v} V)")
         if self.smoothing_velocity <= 0:
-            raise ValueError(f"smoothing_velocity must be > 0 rad/s, got {self.smoothing_velocity}")
+            raise ValueError("smoothing_velocity must be > 0 rad/s, "
+                             f"got {self.smoothing_velocity}")
 
     @property
     def enabled(self) -> bool:
@@ -67,8 +70,9 @@ class FrictionCompensation:
         return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
 
     def voltage_at(self, w: float) -> float:
-        """:meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V] (a controller's
-        per-tick path: no numpy dispatch).
+        """Return :meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V].
+
+        A controller's per-tick path: no numpy dispatch.
         """
         return self.toward_at(w, w, self.smoothing_velocity)
 
@@ -84,12 +88,14 @@ class FrictionCompensation:
                                                 -1.0, 1.0)
 
     def toward_at(self, w: float, direction: float, smoothing: float) -> float:
-        """Return the friction a joint at velocity ``w`` [rad/s] must overcome to move in the
-        direction of ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at
-        ``|w|`` (the full ``static_v`` at rest, the break-away), its sign that of ``direction``,
-        smoothed linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's compensation:
-        at a velocity reversal of its reference it drives the joint through the static friction in
-        the new direction at once, where :meth:`voltage_at` of a joint at rest gives 0 V.
+        """Return the friction [V] a joint at velocity ``w`` [rad/s] must overcome to move on.
+
+        It moves in the direction of ``direction`` [rad/s] (a reference's velocity): the curve's
+        magnitude at ``|w|`` (the full ``static_v`` at rest, the break-away), its sign that of
+        ``direction``, smoothed linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's
+        compensation: at a velocity reversal of its reference it drives the joint through the
+        static friction in the new direction at once, where :meth:`voltage_at` of a joint at rest
+        gives 0 V.
         """
         speed = abs(w)
         drop = self.static_v - self.coulomb_v

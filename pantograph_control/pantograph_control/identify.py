@@ -1,5 +1,6 @@
-"""Model identification of the SRV02 servos (report 4.2 and 4.4.2) from a bag, and its command
-``identify``: the open-loop experiments found in the record, each identified by
+"""Model identification of the SRV02 servos from a bag, and its command ``identify`` (report 4.2).
+
+The open-loop experiments found in the record, each identified by
 :mod:`pantograph_control.square_wave_fit` (K, tau, d from square waves, 4.2.2-4.2.3) or
 :mod:`pantograph_control.frequency_response` (Bode points from sines, 4.4.2); the excitations are
 :mod:`pantograph_control.identification_signals`'. This module re-exports their names.
@@ -19,7 +20,8 @@ from typing import Sequence
 import numpy as np
 
 from pantograph_common.report import DELAY, GAIN, TIME_CONSTANT
-from pantograph_control.bag_cli import TIME_BASES, ProgressBar, add_time_argument, bag_argument_parser
+from pantograph_control.bag_cli import (TIME_BASES, ProgressBar, add_time_argument,
+                                        bag_argument_parser)
 from pantograph_control.frequency_response import (FrequencyPoint, frequency_point,
                                                    frequency_point_detail,
                                                    model_phase, model_response)
@@ -141,8 +143,9 @@ def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> 
 
 
 def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp") -> dict:
-    """Every square-wave and sine experiment of a bag's ``joint_states`` (effort = applied
-    voltage; position = encoder angle), identified. Returns a dict with ``square`` (per
+    """Identify every square-wave and sine experiment of a bag's ``joint_states``.
+
+    Effort = applied voltage; position = encoder angle. Returns a dict with ``square`` (per
     experiment: motor, amplitude, K, tau, d, classical), ``sine`` (frequency points), ``models``
     (mean K, tau, d per motor) and ``joint_names``.
 
@@ -165,7 +168,8 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
     pos = np.asarray(js["position"], dtype=float)
     volts = np.asarray(js["effort"], dtype=float)
     if pos.ndim != 2 or volts.ndim != 2 or volts.shape != pos.shape:
-        raise ValueError("joint_states needs position and effort (applied voltage) for every joint")
+        raise ValueError("joint_states needs position and effort (applied voltage) for every "
+                         "joint")
     names = list(js["name"][0]) if "name" in js.fields and len(js["name"]) else ["servo_a",
                                                                                  "servo_b"]
     running = _closed_loop_mask(data.get("/pantograph/controller/state"), js)
@@ -218,8 +222,10 @@ def _closed_loop_mask(state, js) -> np.ndarray | None:
 def plot_bode(points: Sequence[dict], path, gain: float = GAIN,
               time_constant: float = TIME_CONSTANT,
               delay: float = DELAY, title: str = "") -> pathlib.Path:
-    """PNG of the model's Bode diagram (magnitude dB, phase deg) with the measured ``points``
-    (dicts with omega, gain, phase [rad]) drawn over it (report Fig. 19).
+    """Write a PNG of the model's Bode diagram (magnitude dB, phase deg) and return its path.
+
+    The measured ``points`` (dicts with omega, gain, phase [rad]) are drawn over it (report
+    Fig. 19).
     """
     import matplotlib
 
@@ -310,7 +316,8 @@ def _format(result: dict) -> str:
     if result["sine"]:
         lines.append("")
         lines.append("frequency points (report 4.4.2; detrended, cut to whole periods, FFT)")
-        lines.append(f"{'motor':<10}{'w [rad/s]':>10}{'gain dB':>9}{'model dB':>9}{'phase':>9}{'model':>9}")
+        lines.append(f"{'motor':<10}{'w [rad/s]':>10}{'gain dB':>9}{'model dB':>9}"
+                     f"{'phase':>9}{'model':>9}")
         for p in result["sine"]:
             m = result["models"].get(p["motor"], {"K": GAIN, "tau": TIME_CONSTANT, "d": DELAY})
             g = model_response(p["omega"], m["K"], m["tau"], m["d"])

@@ -192,11 +192,12 @@ def lqe(a, g, c, qn, rn) -> np.ndarray:
 
 
 def c2d_bilinear(a, b, c, d, ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(Ad, Bd, Cd, Dd) of the state-space system (A, B, C, D) by the bilinear (Tustin) transform
-    at ``ts`` (s): with M = I - A ts / 2, Ad = M^-1 (I + A ts / 2), Bd = M^-1 B ts,
-    Cd = C M^-1, Dd = D + C Bd / 2 -- scipy.signal's ``cont2discrete(method='bilinear')``
+    """Return (Ad, Bd, Cd, Dd) of the state-space system (A, B, C, D) by the bilinear transform.
+
+    The Tustin transform at ``ts`` (s): with M = I - A ts / 2, Ad = M^-1 (I + A ts / 2), Bd = M^-1
+    B ts, Cd = C M^-1, Dd = D + C Bd / 2 -- scipy.signal's ``cont2discrete(method='bilinear')``
     (generalised bilinear, alpha = 1/2), written out so the observer nodes need not import
-    scipy.signal (~50 MB).
+    scipy.signal.
     """
     a, b = _square(a, b)
     c = np.atleast_2d(np.asarray(c, dtype=float))
@@ -220,7 +221,10 @@ def _poly(p) -> np.ndarray:
 
 
 def feedback_tf(n1, d1, n2=(1.0,), d2=(1.0,)) -> tuple[np.ndarray, np.ndarray]:
-    """n1/d1 with n2/d2 in negative feedback: n1 d2 / (d1 d2 + n1 n2) (python-control ``feedback``)."""
+    """Return n1/d1 with n2/d2 in negative feedback: n1 d2 / (d1 d2 + n1 n2).
+
+    As python-control's ``feedback``.
+    """
     return (np.polymul(n1, d2), np.polyadd(np.polymul(d1, d2), np.polymul(n1, n2)))
 
 
@@ -256,8 +260,9 @@ def _real_roots(coeffs: np.ndarray) -> np.ndarray:
 
 
 def margins(num, den) -> tuple[float, float, float, float]:
-    """(gain margin (absolute), phase margin (deg), w_pc, w_gc (rad/s)) of the continuous loop
-    num/den.
+    """Return (gain margin, phase margin, w_pc, w_gc) of the continuous loop num/den.
+
+    Gain margin absolute, phase margin in deg, w_pc and w_gc in rad/s.
 
     Port of python-control's ``stability_margins(method='poly')`` for a continuous SISO transfer
     function (the default method for one), for the negative-feedback loop L = num/den:

@@ -1,5 +1,7 @@
-"""In-memory copies of the loop topics that the main job measures its experiments on
-(joint_states, controller/state, end_effector, reference/ee), next to the rosbag recorder.
+"""In-memory copies of the loop topics that the main job measures its experiments on.
+
+The topics joint_states, controller/state, end_effector, reference/ee, copied next to the rosbag
+recorder.
 
 Times in s (message stamps), angles in rad, voltages in V, positions in m.
 """

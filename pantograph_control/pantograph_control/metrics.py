@@ -1,5 +1,7 @@
-"""Step-response and tracking metrics (report 5, 6.4, 7.2: 1 % settling, overshoot, e_ss), and
-the total variation of a command (how much a voltage chatters, V/s).
+"""Step-response and tracking metrics, and the total variation of a command (report 5, 6.4, 7.2).
+
+The step metrics: 1 % settling, overshoot, e_ss; the total variation: how much a voltage chatters
+(V/s).
 
 Angles in rad (any consistent unit works), times in s.
 """

@@ -1,5 +1,4 @@
-"""The servo model as the control package uses it (report 4.1, 4.3, 4.5, 6), and the dead-time
-predictor.
+"""The servo model as the control package uses it, and the dead-time predictor (report 4.1-4.5, 6).
 
 The model itself is :class:`pantograph_common.model.JointModel` (here ``ServoModel``): K, tau, d,
 friction and limits of one SRV02 joint, its (A, B), python-control forms and the one delayed-ZOH
@@ -30,8 +29,9 @@ IDENTIFIED_MODEL = IDENTIFIED
 
 
 class DeadTimePredictor:
-    """The state of both joints when the next command starts to act on the motors (a Smith
-    predictor on the measured voltage history; report 4.3's model).
+    """The state of both joints when the next command starts to act on the motors.
+
+    A Smith predictor on the measured voltage history; report 4.3's model.
 
     The command computed at tick k is applied from tick k+1 (DESIGN section 3) and reaches the
     motor after the plant delay d = n ts + r: over [t_k, t_{k+1+n}) the motor is driven by voltages
@@ -98,8 +98,9 @@ class DeadTimePredictor:
             row[0], row[1] = a, b
 
     def push(self, applied, ticks: int = 1) -> None:
-        """Record the voltage applied at this tick (V), ``ticks`` driver ticks after the last push
-        (the ticks between took the last voltage held: their joint_states were lost).
+        """Record the voltage applied at this tick (V), ``ticks`` driver ticks after the last push.
+
+        The ticks between took the last voltage held: their joint_states were lost.
         """
         hist = self._hist
         last = hist[0]

@@ -28,7 +28,10 @@ class FirstAnswer:
         self.newest = -1  # stamp of the newest cmd_voltage taken [ns]
 
     def launch(self, now_ns: int) -> None:
-        """Note that the experiment's node processes are being started at ``now_ns`` (ROS time [ns])."""
+        """Note that the experiment's node processes are being started at ``now_ns``.
+
+        ``now_ns``: ROS time [ns].
+        """
         self.launched = int(now_ns)
 
     def command(self, stamp_ns: int) -> None:
@@ -43,8 +46,10 @@ class FirstAnswer:
 
 
 class NodeProcesses:
-    """The job's node processes: ``persistent`` ones for the whole job (``procs``) and those of
-    the running experiment (``experiment_procs``), role -> subprocess.Popen.
+    """The job's node processes, role -> subprocess.Popen.
+
+    The ``persistent`` ones for the whole job (``procs``) and those of the running experiment
+    (``experiment_procs``).
     """
 
     def __init__(self, params: pathlib.Path, logs: pathlib.Path) -> None:
@@ -55,7 +60,10 @@ class NodeProcesses:
         self._count = 0
 
     def start(self, role: str, overrides: dict, persistent: bool = False) -> None:
-        """Start the node of ``role`` (a bringup role, ``open_loop`` or ``recorder``) with ``overrides``."""
+        """Start the node of ``role`` with ``overrides``.
+
+        ``role``: a bringup role, ``open_loop`` or ``recorder``.
+        """
         from pantograph_control.bringup import BringupOptions, NodeSpec, node_specs, process_argv
 
         if role in ("open_loop", "recorder"):

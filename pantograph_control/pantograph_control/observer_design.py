@@ -105,8 +105,9 @@ def design_luenberger_lq(q: Any = 50.0, r: float = 1.0,
 
 def design_kalman(q: Any = 50.0, r: float = 0.1,
                   model: ServoModel | None = None) -> ObserverDesign:
-    """Continuous (Kalman-Bucy) gain with process noise Q (on both states) and sensor noise R
-    (report 6.3).
+    """Return the continuous (Kalman-Bucy) gain with process noise Q and sensor noise R.
+
+    Report 6.3; Q on both states.
 
     Q = 50 I2, R = 0.1 give L = [22.37, 0.2430] (poles -22.58 +/- 0.45j).  The runtime
     :class:`~pantograph_control.observers.KalmanObserver` uses the discrete filter (filterpy).

@@ -8,8 +8,9 @@ import pathlib
 
 
 def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
-    """Return the trajectory generator's own rate in the params file (200 Hz in pantograph.yaml;
-    the controller carries each reference forward to the loop's ticks), at most ``loop_rate`` [Hz].
+    """Return the trajectory generator's own rate in the params file, at most ``loop_rate`` [Hz].
+
+    200 Hz in pantograph.yaml; the controller carries each reference forward to the loop's ticks.
     """
     import yaml
 
@@ -18,8 +19,9 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
 
 
 def loop_rate_in(params: pathlib.Path) -> float:
-    """Return the loop rate of the driver, observer and controller in the params file (``/**:
-    rate``, 500 Hz in pantograph.yaml) [Hz]; 1000 Hz where the file sets none (the nodes' declared
+    """Return the loop rate [Hz] of the driver, observer and controller in the params file.
+
+    ``/**: rate``, 500 Hz in pantograph.yaml; 1000 Hz where the file sets none (the nodes' declared
     default).
     """
     import yaml
@@ -29,8 +31,10 @@ def loop_rate_in(params: pathlib.Path) -> float:
 
 
 def bar_length_in(params: pathlib.Path) -> float:
-    """Return the linkage bar length L_b [m] of the params file (``/**: bar_length``, which every
-    node reads): the main job's IK targets, safe workspace and end-effector errors assume it.
+    """Return the linkage bar length L_b [m] of the params file.
+
+    ``/**: bar_length``, which every node reads: the main job's IK targets, safe workspace and
+    end-effector errors assume it.
     """
     import yaml
 

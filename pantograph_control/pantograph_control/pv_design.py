@@ -67,7 +67,10 @@ class PVDesign:
 
 
 def second_order_from_spec(peak_time: float, overshoot_percent: float) -> tuple[float, float]:
-    """(zeta, wn) from PO = 100 exp(-pi zeta / sqrt(1 - zeta^2)), t_p = pi / (wn sqrt(1 - zeta^2)) (eq. 20)."""
+    """Return (zeta, wn) from the overshoot PO and the peak time t_p (eq. 20).
+
+    PO = 100 exp(-pi zeta / sqrt(1 - zeta^2)), t_p = pi / (wn sqrt(1 - zeta^2)).
+    """
     tp = _finite("peak_time t_p", peak_time)
     po = _finite("overshoot PO", overshoot_percent)
     if tp <= 0:

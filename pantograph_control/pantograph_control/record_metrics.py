@@ -19,8 +19,10 @@ __all__ = ["Step", "StepResult", "VoltageUsage", "ee_tracking", "find_steps", "j
 
 
 def zoh(t_src, v_src, t_query) -> np.ndarray:
-    """Zero-order hold: the last value of ``v_src`` at or before each ``t_query`` (NaN before the
-    first sample). ``v_src`` (N,) or (N, k); ``t_src`` increasing.
+    """Return the zero-order hold of ``v_src`` at each ``t_query``.
+
+    The last value at or before each ``t_query`` (NaN before the first sample). ``v_src`` (N,) or
+    (N, k); ``t_src`` increasing.
     """
     ts = np.asarray(t_src, dtype=float).ravel()
     vs = np.asarray(v_src, dtype=float)
@@ -38,8 +40,10 @@ def zoh(t_src, v_src, t_query) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Step:
-    """One step of a reference: from ``r_from`` to ``r_to`` [rad], starting at ``t_step`` (when
-    the reference left r_from) and analysed until ``t_end`` (the end of the hold at r_to) [s];
+    """One step of a reference: from ``r_from`` to ``r_to`` [rad], starting at ``t_step`` [s].
+
+    ``t_step``: when the reference left r_from; the step is analysed until ``t_end`` (the end of
+    the hold at r_to) [s];
     ``t_reached``: when the reference arrived at r_to (= t_step for an instantaneous step).
     """
 
@@ -132,7 +136,10 @@ def joint_steps(t, y, r, joint: int = 0, name: str = "", band: float = 0.01,
 
 @dataclass(frozen=True)
 class VoltageUsage:
-    """Voltage use of one joint [V]: max |V|, RMS, mean |V|, share of samples at the limit (0..1)."""
+    """Voltage use of one joint [V].
+
+    max |V|, RMS, mean |V|, share of samples at the limit (0..1).
+    """
 
     max_abs: float
     rms: float

@@ -35,7 +35,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pantograph_kinematics.node_support import DEFAULT_QOS, NAMESPACE, run_node
-from pantograph_kinematics.parameter_schema import Schema, declare as declare_schema, package_schema
+from pantograph_kinematics.parameter_schema import (Schema, declare as declare_schema,
+                                                    package_schema)
 
 from .bag import STACK_TOPICS, BagWriter, contract_qos, make_typestore, resolve_topic
 
@@ -58,7 +59,10 @@ def recorder_node_schema() -> Schema:
 
 
 def _message_class(msgtype: str):
-    """Return the rclpy message class of ``pkg/msg/Name`` (ValueError when it cannot be imported)."""
+    """Return the rclpy message class of ``pkg/msg/Name``.
+
+    ValueError when it cannot be imported.
+    """
     parts = msgtype.split("/")
     if len(parts) != 3:
         raise ValueError(f"bad message type name {msgtype!r} (expected package/msg/Name)")
@@ -213,7 +217,10 @@ class RecorderNode(Node):
         self._rec_diagnostics.publish(array)
 
     def close(self) -> dict[str, int]:
-        """Take what the middleware still queues, finalise the bag, return the counts (idempotent)."""
+        """Take what the middleware still queues, finalise the bag, return the counts.
+
+        Idempotent.
+        """
         with self._rec_lock:
             if self._rec_closed:
                 return dict(self.writer.counts)

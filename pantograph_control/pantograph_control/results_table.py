@@ -1,6 +1,7 @@
-"""The main job's output: the results table (one mode, or a column per mode with the ratio to
-lockstep) and each experiment's figure (joint angles, applied voltage, the end effector against its
-reference).
+"""The main job's output: the results table and each experiment's figure.
+
+The table has one mode, or a column per mode with the ratio to lockstep; the figure (joint angles,
+applied voltage, the end effector against its reference).
 """
 from __future__ import annotations
 
@@ -17,7 +18,10 @@ if TYPE_CHECKING:
 
 
 def aligned(lines: list) -> str:
-    """Rows of cells (the first the header) as left-aligned text columns, a rule under the header."""
+    """Return rows of cells (the first the header) as left-aligned text columns.
+
+    A rule goes under the header.
+    """
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(lines[0]))]
     out = []
     for k, line in enumerate(lines):
@@ -63,22 +67,24 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]],
             if len(state):
                 ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7,
                         label=f"ref {'AB'[j]}")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+        ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]")
+        ax.grid(alpha=0.3), ax.legend(fontsize=7)
         ax = axes[1]
         ax.plot(joint[:, 0] - t0, joint[:, 3], label="V_A")
         ax.plot(joint[:, 0] - t0, joint[:, 4], label="V_B")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+        ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]")
+        ax.grid(alpha=0.3), ax.legend(fontsize=7)
         if panels == 3:
             ax = axes[2]
             ax.plot(ref_ee[:, 1] * 100, ref_ee[:, 2] * 100, "k--", label="reference")
             ax.plot(ee[:, 1] * 100, ee[:, 2] * 100, label="end effector")
-            ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]"), ax.grid(alpha=0.3)
+            ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]")
+            ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
         fig.suptitle(name)
         fig.tight_layout()
-        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",",
-                                                                                       "").replace("+", "")
-                      .replace("__", "_") + ".png")
+        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+                      .replace("+", "").replace("__", "_") + ".png")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)

@@ -137,7 +137,10 @@ class Result:
 
 
 class RobustnessJob(MainJob):
-    """The main job's stack with a mismatched plant or timing faults; keeps the counters of each run."""
+    """The main job's stack with a mismatched plant or timing faults.
+
+    It keeps the counters of each run.
+    """
 
     def __init__(self, sim_overrides: dict, rate: float = 1000.0) -> None:
         super().__init__(pathlib.Path("."), rate=rate, record=False, sim_overrides=sim_overrides)
@@ -242,8 +245,10 @@ class Run:
 
 
 def all_runs(circles: str = "faults") -> list[Run]:
-    """Every step; circles under no fault and the fault mix (``circles="faults"``), under every
-    condition (``"all"``) or none (``"none"``).
+    """Return every step run, and the circle runs ``circles`` asks for.
+
+    Circles under no fault and the fault mix (``circles="faults"``), under every condition
+    (``"all"``) or none (``"none"``).
     """
     runs = []
     for condition, (kind, _) in CONDITIONS.items():
@@ -269,10 +274,11 @@ def select(runs: list[Run], only: list[str] | None) -> list[Run]:
 
 
 def run_all(runs: list[Run], rate: float = 1000.0, log=print) -> list[Result]:
-    """Run ``runs``, each on a stack of its own (a fresh MainJob: its simulator parameters are
-    read-only, and a run then does not depend on the ones before it -- a fresh observer after a
-    circle on the same stack got no joint_states for ~30 s of wall time, the simulator advancing
-    without commands meanwhile); the fault-free circle RMS is filled in as each circle's reference.
+    """Run ``runs``, each on a stack of its own.
+
+    A fresh MainJob per run: its simulator parameters are read-only, and a run then does not
+    depend on the ones before it. The fault-free circle RMS is filled in as each circle's
+    reference.
     """
     results: list[Result] = []
     for run in runs:
@@ -325,8 +331,10 @@ def _cell(r: Result | None) -> str:
 
 
 def markdown(results: list[Result]) -> str:
-    """Tables: steps (overshoot % / |e_ss| deg) and circles (RMS mm, ratio to fault-free) per
-    combination and condition, what fails, and the counters of the failing runs.
+    """Return the markdown tables of ``results``.
+
+    Steps (overshoot % / |e_ss| deg) and circles (RMS mm, ratio to fault-free) per combination and
+    condition, what fails, and the counters of the failing runs.
     """
     by = {(r.condition, r.controller, r.observer, r.experiment): r for r in results}
     conditions = [c for c in CONDITIONS if any(r.condition == c for r in results)]

@@ -1,6 +1,7 @@
-"""Identification of K, tau and d of one SRV02 servo from an open-loop voltage square wave
-(report 4.2.2-4.2.3). Model (report 4.2): G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad,
-rad/s, V, s.
+"""Identification of K, tau and d of one SRV02 servo from an open-loop voltage square wave.
+
+Report 4.2.2-4.2.3. Model (report 4.2): G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad, rad/s,
+V, s.
 
 The experiment is an open-loop voltage square wave
 (:func:`~pantograph_control.identification_signals.square_wave`), one motor at a time, the other at
@@ -27,7 +28,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from pantograph_control.identification_signals import DERIVATIVE_SAMPLES, _signals, window_derivative
+from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, _signals,
+                                                        window_derivative)
 
 __all__ = ["SquareWaveFit", "fit_square_wave", "identify_square_wave"]
 
@@ -54,7 +56,10 @@ class SquareWaveFit:
 
 
 def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return (indices, steps) of the voltage changes; the first sample counts as a change from 0 V."""
+    """Return (indices, steps) of the voltage changes.
+
+    The first sample counts as a change from 0 V.
+    """
     du = np.diff(u, prepend=0.0)
     scale = max(1.0, float(np.max(np.abs(u))))
     idx = np.flatnonzero(np.abs(du) > 1e-9 * scale)
@@ -62,7 +67,10 @@ def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _h_integral(s: np.ndarray, tau: float) -> np.ndarray:
-    """H(s) = integral of the unit first-order step response: s - tau (1 - e^{-s/tau}), 0 for s<0."""
+    """Return H(s), the integral of the unit first-order step response.
+
+    H(s) = s - tau (1 - e^{-s/tau}), 0 for s<0.
+    """
     sp = np.maximum(s, 0.0)
     return sp + tau * np.expm1(-sp / tau)
 
@@ -121,8 +129,9 @@ def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: 
 
 def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMPLES,
                     max_delay: float = 0.1) -> SquareWaveFit:
-    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2; method
-    in the module docstring).
+    """Identify K, tau, d from an open-loop voltage square-wave experiment.
+
+    Report 4.2; the method is in the module docstring.
 
     t [s] strictly increasing, voltage [V] (sample k held over [t_k, t_{k+1})), angle [rad]
     measured at t_k. The record should start at rest. ``max_delay`` bounds d [s]. Raises
@@ -170,7 +179,10 @@ def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMP
 
 
 def identify_square_wave(t, voltage, angle) -> tuple[float, float, float]:
-    """(K [rad/(V s)], tau [s], d [s]) from a square-wave experiment (see :func:`fit_square_wave`)."""
+    """Return (K [rad/(V s)], tau [s], d [s]) from a square-wave experiment.
+
+    See :func:`fit_square_wave`.
+    """
     fit = fit_square_wave(t, voltage, angle)
     return fit.gain, fit.time_constant, fit.delay
 

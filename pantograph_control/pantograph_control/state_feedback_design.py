@@ -194,8 +194,10 @@ _ALPHA_CACHE_VERSION = 1
 
 
 def alpha_cache_file() -> pathlib.Path | None:
-    """Return the file that keeps the LQ bandwidth searches' results between processes (a search
-    takes a noticeable part of a node's start-up): ``$PANTOGRAPH_DESIGN_CACHE``, or
+    """Return the file that keeps the LQ bandwidth searches' results between processes.
+
+    A search takes a noticeable part of a node's start-up. The file is
+    ``$PANTOGRAPH_DESIGN_CACHE``, or
     ``${XDG_CACHE_HOME:-~/.cache}/pantograph/lq_bandwidth_alpha.json``; None (no file) when
     ``PANTOGRAPH_DESIGN_CACHE`` is ``0``, ``off`` or empty.
     """

@@ -64,7 +64,10 @@ def test_closed_loop_poles_sorted_and_stable():
 
 
 def test_state_feedback_loop_full_state_matches_return_difference():
-    """Full-state loop at the plant input: 1 + L(s) = det(sI - A_cl) / det(sI - A_ol) (augmented)."""
+    """Full-state loop at the plant input: 1 + L(s) = det(sI - A_cl) / det(sI - A_ol).
+
+    A augmented with the integrator.
+    """
     m = ServoModel()
     kx, ki = np.array([19.2529, 0.6376]), -95.1167
     loop = analysis.state_feedback_open_loop(m, kx, ki)
@@ -76,7 +79,10 @@ def test_state_feedback_loop_full_state_matches_return_difference():
 
 
 def test_observer_loop_has_controller_and_observer_poles():
-    """Separation principle: closed loop with a Luenberger observer = controller poles + observer poles."""
+    """Separation principle: the closed loop with a Luenberger observer.
+
+    Its poles are the controller poles and the observer poles.
+    """
     m = ServoModel()
     kx, ki = np.array([117.6405, 2.7035]), -1170.667
     lg = np.array([477.22, 29129.4])

@@ -142,8 +142,8 @@ def test_step_metrics_of_a_second_order_response():
     y = -0.2 * (1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta * wn / wd * np.sin(wd * s)))
     r = np.where(t >= 0.3, -0.2, 0.0)
     (res,) = joint_steps(t, y, r)
-    assert res.metrics.overshoot == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)),
-                                                  rel=1e-3)
+    assert res.metrics.overshoot == pytest.approx(
+        100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)), rel=1e-3)
     assert res.metrics.peak_time == pytest.approx(math.pi / wd, abs=DT)
     assert res.metrics.peak == pytest.approx(-0.2 * (1 + res.metrics.overshoot / 100), rel=1e-6)
 
@@ -261,7 +261,10 @@ def write_synthetic_bag(path: pathlib.Path, storage: str = "mcap", ref_clock_off
 
 @pytest.fixture(scope="module")
 def synthetic_bag(tmp_path_factory):
-    """Return the synthetic run in an MCAP bag, written once for the tests below (they only read it)."""
+    """Return the synthetic run in an MCAP bag.
+
+    Written once for the tests below (they only read it).
+    """
     bag = tmp_path_factory.mktemp("bags") / "run"
     return bag, write_synthetic_bag(bag)
 
@@ -271,7 +274,8 @@ def test_bag_round_trip(synthetic_bag):
     summary = bag_summary(bag)
     assert summary["/pantograph/joint_states"]["count"] == t.size
     assert summary["/pantograph/reference/joints"]["count"] == t.size // 10
-    assert summary["/pantograph/joint_states"]["hash"] == make_typestore().hash_rihs01("sensor_msgs/msg/JointState")
+    assert (summary["/pantograph/joint_states"]["hash"]
+            == make_typestore().hash_rihs01("sensor_msgs/msg/JointState"))
     data = read_bag(bag, keep_messages=["/pantograph/path"])
     js = data["/pantograph/joint_states"]
     assert np.allclose(js.stamp, t) and np.allclose(js.t, t + 2e-4)

@@ -1,5 +1,6 @@
-"""The compiled pure core (``pantograph_control._ccore``, ``pantograph_sim._cplant``) against the
-Python reference, bit for bit.
+"""The compiled pure core against the Python reference, bit for bit.
+
+The core: ``pantograph_control._ccore`` and ``pantograph_sim._cplant``.
 
 Each observer x each linear controller closes the loop for a few seconds twice on the same inputs:
 once with the compiled kernels (plant, observer, controller) and once with the Python reference
@@ -21,7 +22,8 @@ import pytest
 
 from pantograph_control import controllers, observers
 from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
-from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES, StateFeedbackController
+from pantograph_control.controllers import (CONTROLLER_NAMES, OBSERVER_NAMES,
+                                            StateFeedbackController)
 from pantograph_sim import plant as plant_module
 from pantograph_sim.plant import Disturbance, PantographPlant, PlantConfig, Sinusoid
 
@@ -33,7 +35,8 @@ RATE = 1000.0
 
 
 def test_the_compiled_core_is_built_and_selected_by_default():
-    assert observers._ccore is not None, "pantograph_control._ccore is not built (colcon build runs setup.py)"
+    assert observers._ccore is not None, ("pantograph_control._ccore is not built "
+                                          "(colcon build runs setup.py)")
     assert plant_module._cplant is not None, "pantograph_sim._cplant is not built"
     settings = LoopSettings()
     assert build_observer(settings).compiled and build_linear_controller(settings).compiled
@@ -119,7 +122,8 @@ def test_closed_loop_agrees_bit_for_bit(obs_name, ctrl_name):
         fast, fast_end = _closed_loop(obs_name, ctrl_name, variant, compiled=True)
         bad = np.argwhere(ref != fast)
         assert bad.size == 0, (f"{obs_name} + {ctrl_name} (variant {variant}): first difference "
-                               f"at tick {bad[0][0]}, column {bad[0][1]}: {ref[tuple(bad[0])]!r} vs "
+                               f"at tick {bad[0][0]}, column {bad[0][1]}: "
+                               f"{ref[tuple(bad[0])]!r} vs "
                                f"{fast[tuple(bad[0])]!r}")
         np.testing.assert_array_equal(ref_end, fast_end)
         # the run exercised what it claims to

@@ -1,6 +1,8 @@
-"""analysis.delay_margin (numpy, exact delay) against python-control's margins of the design
-report's loops with the delay as a 2nd-order Pade (design_cli._combo_loop), and its meaning:
-that much more delay brings the loop to the stability limit.
+"""analysis.delay_margin (numpy, exact delay) against python-control's margins.
+
+The margins of the design report's loops with the delay as a 2nd-order Pade
+(design_cli._combo_loop), and its meaning: that much more delay brings the loop to the stability
+limit.
 """
 import math
 
@@ -8,7 +10,8 @@ import numpy as np
 import pytest
 
 from pantograph_control import analysis, design, design_cli
-from pantograph_control.configuration import LoopSettings, build_linear_controller, loop_delay_margin
+from pantograph_control.configuration import (LoopSettings, build_linear_controller,
+                                              loop_delay_margin)
 from pantograph_control.model import ServoModel
 
 COMBOS = [("pv", "derivative"), ("state_feedback_place", "derivative"),
@@ -35,10 +38,11 @@ def test_the_delay_margin_is_the_delay_that_closes_the_phase_margin():
                             delay_compensation=False)
     controller = build_linear_controller(settings)
     dm = loop_delay_margin(controller, settings)
-    assert dm.phase_margin == pytest.approx(19.1, abs=0.3) and dm.crossover == pytest.approx(54.0,
-                                                                                             abs=1.0)
+    assert (dm.phase_margin == pytest.approx(19.1, abs=0.3)
+            and dm.crossover == pytest.approx(54.0, abs=1.0))
     gain = design.design_luenberger_place(model=model).gain
-    comp = lambda w: analysis.observer_compensator_response(w, model, controller.kx[0], float(controller.ki[0]), gain)  # noqa: E731
+    comp = lambda w: analysis.observer_compensator_response(  # noqa: E731
+        w, model, controller.kx[0], float(controller.ki[0]), gain)
     at_limit = analysis.delay_margin(comp, model, model.delay + 0.001 + dm.delay_margin)
     assert abs(at_limit.phase_margin) < 0.5
     assert math.isinf(analysis.delay_margin(lambda w: np.zeros(len(w), complex), model,

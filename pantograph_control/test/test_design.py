@@ -213,8 +213,9 @@ def test_as_dict_is_json():
 
 
 def test_lq_bandwidth_alpha_is_kept_between_processes_exactly(tmp_path, monkeypatch):
-    """The bandwidth search's alpha is stored (issue 15: start-up) and gives the same design to the
-    last bit; a damaged entry is not used.
+    """The bandwidth search's alpha is stored and gives the same design to the last bit.
+
+    Stored for the start-up (issue 15); a damaged entry is not used.
     """
     import json
 

@@ -53,7 +53,8 @@ def test_json_has_every_combination(report_json):
         for tag in ("no_delay", "with_delay"):
             pm = x[tag]["margins"]["phase_margin_deg"]
             assert pm is not None and pm > 0  # every default combination is stable with its delays
-        assert x["with_delay"]["margins"]["phase_margin_deg"] < x["no_delay"]["margins"]["phase_margin_deg"]
+        assert (x["with_delay"]["margins"]["phase_margin_deg"]
+                < x["no_delay"]["margins"]["phase_margin_deg"])
 
 
 def test_table_shows_computed_and_report_values(report_json):

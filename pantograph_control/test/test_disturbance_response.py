@@ -1,5 +1,7 @@
-"""Report 5.4.2 / 6.6: the measured rejection of the output disturbance and of the measurement
-noise agrees with |S| and |T| of the design within the tolerances the main job states.
+"""Report 5.4.2 / 6.6: the measured disturbance and noise rejection agrees with |S| and |T|.
+
+The measured rejection of the output disturbance and of the measurement noise agrees with |S| and
+|T| of the design within the tolerances the main job states.
 """
 import math
 

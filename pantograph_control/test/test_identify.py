@@ -20,8 +20,9 @@ DT = 1.0 / RATE
 
 def run_open_loop(config: PlantConfig, volts_a: np.ndarray, volts_b: np.ndarray | None = None,
                   lead: int = 100) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, voltages (N, 2), encoder angles (N, 2)) of an open-loop run from rest, with ``lead``
-    samples of 0 V first; row k: the angle measured at t_k and the voltage held from t_k.
+    """Return (t, voltages (N, 2), encoder angles (N, 2)) of an open-loop run from rest.
+
+    ``lead`` samples of 0 V first; row k: the angle measured at t_k and the voltage held from t_k.
     """
     vb = np.zeros_like(volts_a) if volts_b is None else volts_b
     u = np.zeros((lead + volts_a.size, 2))
@@ -154,8 +155,9 @@ def sine_run(config: PlantConfig, omega: float, angle_amplitude: float = 0.1,
 
 @pytest.mark.parametrize("omega", [1.5, 6.0, 22.78, 50.0])
 def test_frequency_points_match_the_model(omega):
-    """On the linear plant with its 10 ms delay the points fall on G(jw) (gain 0.1 %, phase 0.1
-    deg), across the crossover (1.53 rad/s) and the pole (22.78 rad/s).
+    """On the linear plant with its 10 ms delay the points fall on G(jw).
+
+    Within gain 0.1 %, phase 0.1 deg, across the crossover (1.53 rad/s) and the pole (22.78 rad/s).
     """
     t, u, y = sine_run(LINEAR_WITH_DELAY, omega)
     gain, phase = frequency_point(t, u[:, 0], y[:, 0], omega)
@@ -167,8 +169,9 @@ def test_frequency_points_match_the_model(omega):
 
 @pytest.mark.parametrize("omega", [12.0, 25.0])
 def test_frequency_points_on_the_bench_like_simulator(omega):
-    """With dead zone, friction and quantisation the points stay within 3 % and 2 deg of the model
-    away from the lowest frequencies (where the dead zone distorts the response, report 4.4.2).
+    """With dead zone, friction and quantisation the points stay within 3 % and 2 deg of the model.
+
+    Away from the lowest frequencies (where the dead zone distorts the response, report 4.4.2).
     """
     t, u, y = sine_run(PlantConfig(), omega)
     gain, phase = frequency_point(t, u[:, 0], y[:, 0], omega)
@@ -286,8 +289,10 @@ def write_joint_states(path, t, u, y, stamps=None):
 
 
 def test_ticks_time_base_for_the_real_time_simulator(tmp_path):
-    """The real-time simulator advances its plant one period per tick, but stamps its ticks with
-    the wall clock, which runs ahead when ticks are late (here 8 % on average): identified from the
+    """The real-time simulator's K is right on the ticks time base, 8 % low from the stamps.
+
+    The simulator advances its plant one period per tick, but stamps its ticks with the wall
+    clock, which runs ahead when ticks are late (here 8 % on average): identified from the
     stamps, K comes out 8 % low; on the ticks time base it is right.
     """
     from pantograph_control.identify import identify_bag

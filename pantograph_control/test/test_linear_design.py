@@ -276,8 +276,10 @@ def test_c2d_bilinear_equals_scipy_signal_cont2discrete():
 
 
 def test_observer_designs_equal_their_python_control_and_scipy_signal_versions():
-    """The derivative observer's discrete filter (tustin and zoh) and the Luenberger gains equal
-    what scipy.signal.cont2discrete and python-control's acker give (they were built with those).
+    """The derivative observer's filter and the Luenberger gains equal scipy's and control's.
+
+    The discrete filter (tustin and zoh) and the Luenberger gains equal what
+    scipy.signal.cont2discrete and python-control's acker give (they were built with those).
     """
     import scipy.signal
 
@@ -378,8 +380,10 @@ def test_unstable_gains_and_bad_lq_weights_still_refused():
 
 # ----------------------------------------------------------- no heavy imports on the run-time path
 def test_controller_run_time_design_path_does_not_load_python_control(fresh_python):
-    """Every linear controller x observer built and summarised as the controller node does
-    (start-up and configure), and the node module imported: no python-control, matplotlib,
+    """The run-time design path loads no python-control, matplotlib or scipy.signal/optimize.
+
+    Every linear controller x observer built and summarised as the controller node does (start-up
+    and configure), and the node module imported: no python-control, matplotlib,
     scipy.signal or scipy.optimize in sys.modules.
     """
     code = (

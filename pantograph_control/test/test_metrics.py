@@ -25,7 +25,8 @@ def test_second_order_overshoot_and_peak():
     z, wn = 0.5, 10.0
     wd = wn * math.sqrt(1 - z * z)
     t = np.linspace(0, 3, 300001)
-    y = 0.3 * (1 - np.exp(-z * wn * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t)))
+    y = 0.3 * (1 - np.exp(-z * wn * t)
+               * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t)))
     m = step_metrics(t, y, 0.3)
     assert m.overshoot == pytest.approx(100 * math.exp(-math.pi * z / math.sqrt(1 - z * z)),
                                         abs=1e-3)

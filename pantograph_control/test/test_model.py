@@ -118,7 +118,10 @@ def test_delayed_zoh_matches_continuous_simulation(delay):
 
 
 def test_discrete_ss_delay_states_give_the_loop_delay():
-    """Impulse of the command at tick 0 reaches theta after 1 (computation) + 10 (plant) samples."""
+    """Impulse of the command at tick 0 reaches theta after 1 + 10 samples.
+
+    1 sample of computation delay, 10 of plant delay.
+    """
     m = ServoModel()
     sys = m.discrete_ss(0.001)
     assert sys.nstates == 2 + 11
