@@ -1,6 +1,7 @@
 """The figures of a bag analysis (report sections 5, 6, 7; PNG, matplotlib Agg).
 
-joint angles vs reference, the end-effector path vs reference, motor voltages, tracking errors.
+Joint angles vs reference, the end-effector path vs reference, motor voltages, tracking errors.
+Angles in deg, end-effector positions and errors in mm, voltages in V, times in s.
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ def _finish(axes, t0: float, title: str) -> None:
 def write_figures(analysis: Analysis, out_dir, prefix: str = "") -> list[pathlib.Path]:
     """PNG figures of the report's kinds in ``out_dir``.
 
-    joints (angles vs reference), xy (path vs reference), voltages, errors. Returns the files
+    Joints (angles vs reference), xy (path vs reference), voltages, errors. Returns the files
     written.
     """
     import matplotlib

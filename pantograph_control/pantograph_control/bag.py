@@ -1,6 +1,6 @@
 """rosbag2 helpers of the stack (no rclpy import).
 
-typestore, writer, reader into numpy arrays (:mod:`.bag_types`, :mod:`.bag_writer`,
+Typestore, writer, reader into numpy arrays (:mod:`.bag_types`, :mod:`.bag_writer`,
 :mod:`.bag_reader`; their names re-exported here).
 
 DESIGN section 7, "Recording, checked here": bags are written with ``rosbags`` (rosbag2 format

@@ -1,6 +1,6 @@
 """What the bag commands ``analyze`` and ``identify`` share.
 
-the progress bar of a long read, the time bases of a record, and the arguments every bag command
+The progress bar of a long read, the time bases of a record, and the arguments every bag command
 takes.
 """
 from __future__ import annotations
@@ -53,7 +53,7 @@ class ProgressBar:
 def bag_argument_parser(prog: str, description: str, out_help: str) -> argparse.ArgumentParser:
     """Return a parser with the arguments of every bag command.
 
-    the bag, ``--out`` (``out_help``) and ``--json``.
+    The bag, ``--out`` (``out_help``) and ``--json``.
     """
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("bag", type=pathlib.Path, help="rosbag2 directory (MCAP or sqlite3)")

@@ -1,6 +1,6 @@
 """Reading a rosbag2 bag into numpy arrays (no rclpy import).
 
-every topic as a :class:`TopicData` of receive times, header stamps and each numeric field (arrays
+Every topic as a :class:`TopicData` of receive times, header stamps and each numeric field (arrays
 of fixed length as 2-D columns), for the analysis and identification tools; the bag's summary from
 its metadata. Times in s, everything else in the message's units.
 """

@@ -1,6 +1,6 @@
 """What a rosbag2 bag of the stack holds (no rclpy import).
 
-its topics and their types, the ROS 2 Jazzy typestore with our own interfaces registered from their
+Its topics and their types, the ROS 2 Jazzy typestore with our own interfaces registered from their
 *installed* text (``share/pantograph_msgs/msg/*.msg`` and ``srv/*.srv``, so the RIHS01 hashes equal
 the ones rosidl generated), and the contract's QoS of each topic (DESIGN sections 4 and 7).
 """
@@ -150,7 +150,7 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 def contract_qos(topic: str):
     """Return the QoS the stack's publishers offer on ``topic`` (DESIGN section 4).
 
-    reliable and volatile, depth :data:`STREAM_DEPTH` on the stack's streams, 10 on
+    Reliable and volatile, depth :data:`STREAM_DEPTH` on the stack's streams, 10 on
     ``/diagnostics`` and any other topic; ``path`` transient local, depth 1.
     """
     if topic in LATCHED_TOPICS:

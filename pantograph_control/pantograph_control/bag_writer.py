@@ -1,6 +1,6 @@
 """Writing a rosbag2 bag of the stack with ``rosbags`` (no rclpy import; DESIGN section 7).
 
-format version 9, MCAP by default, sqlite3 on request. The CDR bytes an rclpy ``raw=True``
+Format version 9, MCAP by default, sqlite3 on request. The CDR bytes an rclpy ``raw=True``
 subscription hands over go into the bag unchanged; message definitions and type hashes come from
 :func:`~pantograph_control.bag_types.make_typestore`, so a real ``ros2 bag info`` / ``ros2 bag
 play`` accepts the bag. Timestamps in integer ns.

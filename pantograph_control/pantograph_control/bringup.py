@@ -17,7 +17,7 @@ unless its level changes, and once when it is OK again.
 ``--only`` starts one host's share of the stack (README, "Two hosts"): e.g. ``--only
 driver,recorder`` beside the card and ``--only observer,controller,ik,trajectory_generator`` on the
 other machine (the roles of :data:`ROLES` and ``recorder``; ``recorder`` in it records without
-``--record``). An unknown role is refused with the list of the known ones.
+``--record``). An unknown role is refused with the list of the known ones. Times in s.
 """
 from __future__ import annotations
 
@@ -31,6 +31,9 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Callable
+
+from .recorder_handshake import report_unacknowledged, wait_for_recorder
+from .recorder_handshake import wait_for_acknowledgements as wait_for_acknowledgements
 
 ROLES = ("driver", "observer", "controller", "ik", "trajectory_generator")
 #: What ``--only`` accepts: the stack's roles and the recorder.
@@ -204,9 +207,8 @@ class InProcessStack:
     """All nodes in this process, on one executor; ``close()`` stops the motors first.
 
     In real time the recorder runs in a process of its own (``recorder_process``): its bag writes
-    and the deliveries to it took a share of the one thread the loop runs on (the one-process
-    stack at 500 Hz missed 8-33 % of its ticks with it, 3-5 % with the recorder beside it:
-    BENCHMARKS.md); in lockstep it stays in, where the loop waits for it anyway.
+    and the deliveries to it would take a share of the one thread the loop runs on; in lockstep it
+    stays in, where the loop waits for it anyway.
     """
 
     def __init__(self, options: BringupOptions) -> None:
@@ -219,8 +221,8 @@ class InProcessStack:
         self._files = tempfile.TemporaryDirectory(prefix="bringup_")
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
-        beside = None if options.mode == "lockstep" else next((s for s in specs
-                                                               if s.role == "recorder"), None)
+        beside = (None if options.mode == "lockstep"
+                  else next((s for s in specs if s.role == "recorder"), None))
         try:
             # the recorder process first: its start overlaps the nodes' designs
             if beside is not None:
@@ -262,11 +264,10 @@ class InProcessStack:
 
         A recorder process gets everything the nodes published before it is stopped (their writers
         wait for its acknowledgements), and the nodes are destroyed after it: a writer destroyed
-        first takes what it had not yet delivered with it (CI of f307a17: the bag ended 45 ms
-        before the signal).
+        first takes what it had not yet delivered with it.
         """
-        order = ["driver"] + [r for r in self.nodes if r not in ("driver",
-                                                                 "recorder")] + ["recorder"]
+        order = (["driver"] + [r for r in self.nodes if r not in ("driver", "recorder")]
+                 + ["recorder"])
         nodes = [self.nodes.pop(role) for role in order if role in self.nodes]
         for node in nodes:
             for hook in ("on_shutdown", "close"):
@@ -279,56 +280,6 @@ class InProcessStack:
         for node in nodes:
             node.destroy_node()
         self._files.cleanup()
-
-
-def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Wait until the recorder ``process`` subscribes to joint_states.
-
-    ``node`` looks at the graph; the recorder takes a topic once its publisher is seen, the others
-    as they appear. RuntimeError if it exits or does not in ``timeout`` [s].
-    """
-    topic = node.resolve_topic_name("joint_states")
-    deadline = time.monotonic() + timeout
-    while not any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic)):
-        if process.poll() is not None:
-            raise RuntimeError(f"the recorder process exited with {process.returncode} before "
-                               "recording")
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"the recorder process did not subscribe to {topic} in "
-                               f"{timeout:.0f} s")
-        time.sleep(0.05)
-
-
-def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
-    """Wait until every reliable reader (a recorder process) has acknowledged what was sent.
-
-    What the publishers of ``nodes`` sent, at most ``timeout`` [s] in all; returns the topics
-    whose readers had not by then (sorted; empty: all had).
-    """
-    from rclpy.duration import Duration
-
-    deadline = time.monotonic() + timeout
-    missing = set()
-    for node in nodes:
-        for publisher in list(node.publishers):
-            left = max(deadline - time.monotonic(), 0.0)
-            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                missing.add(publisher.topic_name)
-    return sorted(missing)
-
-
-def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
-    """Run :func:`wait_for_acknowledgements` at the stop, and warn of what was not acknowledged.
-
-    The WARN goes to stderr (``who``: the program) naming the topics the recorder had not
-    acknowledged; returns those topics.
-    """
-    missing = wait_for_acknowledgements(nodes, timeout)
-    if missing:
-        print(f"{who}: WARN: the recorder had not acknowledged everything on {', '.join(missing)} "
-              f"{timeout:g} s after the stop: the bag may lack their last messages",
-              file=sys.stderr, flush=True)
-    return missing
 
 
 def run_in_process(options: BringupOptions) -> int:
@@ -382,7 +333,7 @@ def process_argv(spec: NodeSpec, params: pathlib.Path,
                  folder: pathlib.Path | str | None = None) -> list[str]:
     """Return the command line of one node process.
 
-    the shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
+    The shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
     key:=value`` would lose against the YAML's node-specific entries, so ``--mode`` or
     ``--controller`` would be ignored), written in ``folder`` (whoever starts the processes owns it
     and removes it; default: the system's temporary folder, left there).

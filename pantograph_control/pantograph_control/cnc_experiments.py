@@ -1,11 +1,13 @@
 """The main job's CNC section (issue 17 item 5).
 
-jobs of ``pantograph_kinematics/jobs`` drawn through the trajectory generator's ``execute_job``
+Jobs of ``pantograph_kinematics/jobs`` drawn through the trajectory generator's ``execute_job``
 action (pantograph_msgs/ExecuteJob) on the stack with its shipped controller, scored by what the
 action reports: the contour error (distance of the end effector to the programmed path while the
 tool is down) RMS / max, the cycle time against the planner's own lower bound, the corner deviation
 against the blend tolerance, and the time in voltage saturation. A figure per job: the programmed
 path against the drawn one, and the contour error over time (``run_job``'s figure).
+
+Units: m and s in the results, mm and s in the table.
 """
 from __future__ import annotations
 
@@ -147,7 +149,7 @@ def job_rows(name: str, r) -> list[Row]:
 def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str) -> None:
     """``run_job``'s figure of one job.
 
-    the programmed path as the generator placed it (the result's placement) against the end
+    The programmed path as the generator placed it (the result's placement) against the end
     effector the main job received during the job.
     """
     from pantograph_kinematics.job import detect_format, read_job_text

@@ -10,11 +10,10 @@ the discrete runtime cores (``observers``, ``controllers``) discretise them at t
 Numerics: these designs run in the controller node at start-up and on every run-time
 ``configure``, so they use :mod:`.linear_design` (numpy + scipy.linalg: Ackermann / the
 eigenvector ``place``, the Riccati ``lqr`` / ``lqe``, the polynomial margins, Brent's root
-search) and never import python-control (it loads matplotlib and scipy.signal, +80 MB) or
-scipy.optimize (~20 MB).  python-control stays the
-reference: the python-control loops and ``stability_margins`` of :mod:`.analysis`, and
-test_linear_design.py checks these designs against ``acker`` / ``place`` / ``lqr`` / ``lqe`` /
-``stability_margins`` (gains 1e-9 relative).
+search) and never import python-control (it loads matplotlib and scipy.signal) or
+scipy.optimize.  python-control stays the reference: the python-control loops and
+``stability_margins`` of :mod:`.analysis`, and test_linear_design.py checks these designs against
+``acker`` / ``place`` / ``lqr`` / ``lqe`` / ``stability_margins`` (gains 1e-9 relative).
 
 Sign conventions (report 6): the state feedback is u = -Kx x - Ki xi with xi' = r - y, so Ki < 0
 (the report prints Ki = -95.1167 for poles (-13, -15, -17)).  Observer gains L act as
@@ -22,6 +21,8 @@ x_hat' = A x_hat + B u + L (y - C x_hat).
 
 Every design returns a frozen dataclass; a design that would be unstable or whose specification
 is invalid raises :class:`DesignError` (a ``ValueError``) naming the problem.
+
+Units: rad, rad/s, V, s; gains in V/rad and V s/rad; poles in rad/s.
 """
 from __future__ import annotations
 

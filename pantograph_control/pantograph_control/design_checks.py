@@ -1,6 +1,6 @@
 """The checks shared by the controller and observer designs (:mod:`pantograph_control.design`).
 
-the designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
+The designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
 """
 from __future__ import annotations
 

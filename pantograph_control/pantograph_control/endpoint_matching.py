@@ -1,6 +1,6 @@
 """Whether the publishers and subscriptions of a set of rclpy nodes have matched each other.
 
-every publisher with every QoS-compatible subscription of those nodes on its topic, and every
+Every publisher with every QoS-compatible subscription of those nodes on its topic, and every
 subscription with every compatible publisher (each side of a match learns of it on its own).
 """
 from __future__ import annotations

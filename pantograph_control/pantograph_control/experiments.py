@@ -1,8 +1,10 @@
 """The main job's experiments (report sections 4-7, ../shared/reference/experiments.md) as data.
 
-each an :class:`Experiment` with how to set it up, drive its references and score it in
+Each an :class:`Experiment` with how to set it up, drive its references and score it in
 :class:`Row` s of the results table; ``experiments()`` is the catalogue in the order the main job
 runs it. The runner is :mod:`pantograph_control.main_job`.
+
+Units: rad, m, V, s in the measurements; the rows in the units the report prints (deg, mm, s, %).
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ def window(rows: list[tuple], t0: float, t1: float) -> np.ndarray:
 class Segment:
     """One experiment's copies of the loop topics (Recorder.segment).
 
-    only what arrived while the experiment ran, so that its figures and metrics hold nothing of the
+    Only what arrived while the experiment ran, so that its figures and metrics hold nothing of the
     experiments around it (the next experiment's sim/reset republishes the last tick's stamp with
     the new start pose).
     """

@@ -111,7 +111,7 @@ class FrictionCompensation:
 def without_compensation(applied, sent, current) -> list[float]:
     """Return the voltage ``applied`` to each joint (V) less the friction compensation it carries.
 
-    the friction part of the newest sent command it equals, per joint (``sent``: (command,
+    The friction part of the newest sent command it equals, per joint (``sent``: (command,
     friction, ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage
     matches none). What a linear model of the plant is to be fed with (the MPC's estimator, the
     dead-time predictor).

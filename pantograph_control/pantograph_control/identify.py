@@ -124,7 +124,7 @@ def _classify(t: np.ndarray, v: np.ndarray) -> tuple[str, float, float, float]:
 def find_experiments(t, voltages, gap: float = 0.3, min_length: float = 0.5) -> list[Experiment]:
     """Open-loop experiments in a record.
 
-    windows in which one motor's voltage is non-zero (separated by more than ``gap`` s of 0 V, at
+    Windows in which one motor's voltage is non-zero (separated by more than ``gap`` s of 0 V, at
     least ``min_length`` s long) and is a clean square wave (two levels +/-A) or a clean sine (RMS
     deviation from a fitted sine < 2 %). Anything else (closed-loop commands) is left out.
     ``voltages``: (N, 2) [V].

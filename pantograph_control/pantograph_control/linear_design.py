@@ -1,13 +1,13 @@
 """Light linear-design numerics: numpy + scipy.linalg only (no python-control, no scipy.signal).
 
-Why this module exists (memory: each node alone stays under 120 MB): the
-controller node designs its controller at start-up and on every run-time ``configure`` /
-parameter change.  python-control imports matplotlib and scipy.signal (+80 MB together) and
-scipy.optimize costs another ~20 MB; ``scipy.linalg`` (Riccati solvers, ``expm``) is already
-loaded by every node.  So the run-time design path (:mod:`pantograph_control.design`) uses the
-functions here, and python-control stays the reference for analysis and offline use
-(:mod:`pantograph_control.analysis`, ``design_cli``, the main job) and in the tests
-(``test_linear_design.py`` checks every function here against it, gains to 1e-9 relative).
+Why this module exists (memory: each node alone stays small): the controller node designs its
+controller at start-up and on every run-time ``configure`` / parameter change.  python-control
+imports matplotlib and scipy.signal, and scipy.optimize is large too; ``scipy.linalg`` (Riccati
+solvers, ``expm``) is already loaded by every node.  So the run-time design path
+(:mod:`pantograph_control.design`) uses the functions here, and python-control stays the reference
+for analysis and offline use (:mod:`pantograph_control.analysis`, ``design_cli``, the main job) and
+in the tests (``test_linear_design.py`` checks every function here against it, gains to 1e-9
+relative).
 
 What is library numerics and what is hand-written (and why):
 
@@ -105,7 +105,7 @@ def place(a, b, poles) -> np.ndarray:
     control's ``place`` calls; with one input the Tits-Yang iteration has nothing to optimise),
     with its checks: conjugate pairs, n poles, no pole repeated more than rank(B) = 1 times, and
     "The poles you've chosen can't be placed" when the eigenvector matrix is singular (an
-    uncontrollable pair).  Hand-written because scipy.signal costs ~50 MB (module docstring).
+    uncontrollable pair).  Hand-written to avoid importing scipy.signal (module docstring).
     """
     a, b = _square(a, b)
     if b.shape[1] != 1:
@@ -315,7 +315,7 @@ def brentq(f: Callable[[float], float], xa: float, xb: float, xtol: float = 2e-1
     """Return a root of f in [xa, xb] (f(xa), f(xb) of opposite signs), Brent's method.
 
     Port of scipy's ``brentq`` (``scipy/optimize/Zeros/brentq.c``, same steps and stopping rule
-    |step| < (xtol + rtol |x|) / 2), because importing scipy.optimize costs ~20 MB (module
+    |step| < (xtol + rtol |x|) / 2), to avoid importing scipy.optimize (module
     docstring).  ValueError when the bracket has no sign change or the iteration does not converge.
     """
     xpre, xcur = float(xa), float(xb)

@@ -13,7 +13,7 @@ from pantograph_control.experiments import Segment, window
 class Recorder:
     """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder.
 
-    also the newest joint_states stamp (the time of the real-time modes) and the newest
+    Also the newest joint_states stamp (the time of the real-time modes) and the newest
     controller/state mode (whether the experiment's controller has a reference).
     """
 

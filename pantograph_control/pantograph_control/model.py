@@ -43,7 +43,7 @@ class DeadTimePredictor:
 
     so that a state-feedback law acts on the state its command will meet, and the loop's delay
     is only the tick of computation: the report's designs were made for the delay-free plant
-    (6.1-6.3) and lose their margin to the 10 ms (issue 14: Luenberger + placement 6.2 ms left).
+    (6.1-6.3) and lose much of their delay margin to the 10 ms.
     :attr:`lead` [s] is how far ahead each joint is predicted (the reference is to be read there).
     The voltages are the ones really applied, so a command that came late or not at all is
     accounted for. Pure numpy; ``push`` and ``predict`` are hand-written in Python floats (numpy's

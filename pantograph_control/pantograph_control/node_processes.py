@@ -1,6 +1,6 @@
 """The node processes of the main job's ``processes`` mode.
 
-one process per node as ``ros2 run`` starts them (bringup's process machinery, the params file and
+One process per node as ``ros2 run`` starts them (bringup's process machinery, the params file and
 the overrides as params files), each logging to ``<out>/logs/NN_<role>.log``, its parameter
 overrides beside it (``bringup_<node>_*.yaml``).
 """
@@ -13,7 +13,7 @@ import subprocess
 class FirstAnswer:
     """Whether an experiment's node processes answer yet (the processes mode).
 
-    a cmd_voltage stamped at or after the instant they were launched (``launched``, ROS time [ns]).
+    A cmd_voltage stamped at or after the instant they were launched (``launched``, ROS time [ns]).
 
     The driver stamps joint_states with ROS time, and the controller and the open-loop node stamp
     each command with the joint_states (through the estimate) it answers, so a command stamped at

@@ -1,6 +1,6 @@
 """Values the main job and the benches read from the stack's params file (pantograph.yaml).
 
-the trajectory generator's rate [Hz] and the linkage bar length L_b [m].
+The trajectory generator's rate [Hz] and the linkage bar length L_b [m].
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Metrics of a recorded run of the stack (report sections 5, 6, 7).
 
-the reference's steps and each joint's step response, voltage use, end-effector tracking, and the
+The reference's steps and each joint's step response, voltage use, end-effector tracking, and the
 zero-order hold that aligns the signals. Units: rad, m, V, s.
 """
 from __future__ import annotations

@@ -193,7 +193,7 @@ class RecorderNode(Node):
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus ``recorder``.
 
-        per topic the messages written, publishers matched and messages lost; WARN when any was
+        Per topic the messages written, publishers matched and messages lost; WARN when any was
         lost.
         """
         if self._rec_diagnostics is None or self._rec_closed:
@@ -256,7 +256,7 @@ class RecorderNode(Node):
     def _subscription_qos(self, topic: str) -> QoSProfile:
         """Reliable unless a publisher is best effort.
 
-        transient local if every publisher is (rosbag2's adaptive choice); the contract QoS when no
+        Transient local if every publisher is (rosbag2's adaptive choice); the contract QoS when no
         publisher is known yet.
         """
         infos = self.get_publishers_info_by_topic(topic)

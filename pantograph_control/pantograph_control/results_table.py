@@ -1,7 +1,8 @@
 """The main job's output: the results table and each experiment's figure.
 
-The table has one mode, or a column per mode with the ratio to lockstep; the figure (joint angles,
-applied voltage, the end effector against its reference).
+The table has one mode, or a column per mode with the ratio to lockstep; each figure shows the
+joint angles, the applied voltage and the end effector against its reference (deg, V, cm; time in
+s). The rows carry their own units.
 """
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]],
                   out: pathlib.Path) -> list[pathlib.Path]:
     """One figure per experiment (name, t0, t1, its Segment).
 
-    joint angles (and references), voltages; XY for paths. Each shows its own experiment's messages
+    Joint angles (and references), voltages; XY for paths. Each shows its own experiment's messages
     only.
     """
     import matplotlib
@@ -100,7 +101,7 @@ def ratio_text(value: float, base: float) -> str:
 def combined_table(results: dict[str, dict]) -> str:
     """One table over several modes.
 
-    a column per mode and, beside each real-time mode, the ratio of its figure to the lockstep one;
+    A column per mode and, beside each real-time mode, the ratio of its figure to the lockstep one;
     mode-independent rows (the pure core) show once.
     """
     modes = list(results)

@@ -166,7 +166,7 @@ class RobustnessJob(MainJob):
 def step_experiment(controller: str, observer: str) -> tuple[Experiment, np.ndarray]:
     """Return the 25 deg step on both joints from home.
 
-    the reference is sent again on every tick until the fresh controller has it (a reference
+    The reference is sent again on every tick until the fresh controller has it (a reference
     published before its subscription matched is lost).
     """
     _, target = joint_step(STEP_DEG)
@@ -263,7 +263,7 @@ def all_runs(circles: str = "faults") -> list[Run]:
 def select(runs: list[Run], only: list[str] | None) -> list[Run]:
     """Return the runs whose key contains every text of ``only`` (case-insensitive).
 
-    fault-free circles of the selected combinations are added where a faulted circle needs them.
+    Fault-free circles of the selected combinations are added where a faulted circle needs them.
     """
     if not only:
         return runs

@@ -1,6 +1,6 @@
 """State feedback with integral action for one joint (report 6.1-6.3; DESIGN section 5).
 
-pole placement, LQ (with a prescribed closed-loop bandwidth by a shifted LQ, its alpha kept in a
+Pole placement, LQ (with a prescribed closed-loop bandwidth by a shifted LQ, its alpha kept in a
 cache file between processes), the closed-loop bandwidth. Continuous time, on the delay-free model
 x = [theta, omega] augmented with xi' = r - y; u = -Kx x - Ki xi, so Ki < 0.
 """
@@ -236,7 +236,7 @@ def _stored_alpha(key: str) -> float | None:
 def _store_alpha(key: str, alpha: float) -> None:
     """Add one result to the file (atomically: a temporary file renamed over it).
 
-    errors are ignored (a read-only home only costs the search next time).
+    Errors are ignored (a read-only home only costs the search next time).
     """
     path = alpha_cache_file()
     if path is None:
@@ -266,7 +266,7 @@ def _store_alpha(key: str, alpha: float) -> None:
 def _lq_for_bandwidth(r: float, q: Any, m: ServoModel, target: float) -> StateFeedbackDesign:
     """Return the LQ design whose closed loop has ``target`` bandwidth.
 
-    the alpha of the root search, kept in this process and in :func:`alpha_cache_file` under a key
+    The alpha of the root search, kept in this process and in :func:`alpha_cache_file` under a key
     of every input and the search's version (exact: stored as float.hex), so a stored alpha gives
     the search's design to the last bit. It is used only when its design's bandwidth is the target
     within 1e-6 rad/s (a damaged file cannot give another design): otherwise the search runs again.

@@ -24,7 +24,7 @@ def context():
 def fresh_python():
     """Run ``code`` in a fresh interpreter with this package first on the path.
 
-    return the JSON value its last printed line holds (the import checks: which heavy modules a
+    Return the JSON value its last printed line holds (the import checks: which heavy modules a
     path loads).
     """
     import json

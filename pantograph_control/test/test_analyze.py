@@ -1,6 +1,6 @@
 """Bag helpers and the analysis.
 
-metrics on synthetic signals with known answers, bags written with pantograph_control.bag and read
+Metrics on synthetic signals with known answers, bags written with pantograph_control.bag and read
 back (MCAP and sqlite3), the ``analyze`` command.
 """
 from __future__ import annotations
@@ -337,7 +337,7 @@ def test_analysis_of_a_bag_recovers_the_known_answers(synthetic_bag):
 def test_references_on_another_clock_are_mapped_through_reception_times(tmp_path):
     """A reference node not on sim time stamps with another clock.
 
-    the reception times place its messages on the joint_states clock (to within the 0.1 ms
+    The reception times place its messages on the joint_states clock (to within the 0.1 ms
     reception offsets).
     """
     bag = tmp_path / "run"
@@ -350,7 +350,7 @@ def test_references_on_another_clock_are_mapped_through_reception_times(tmp_path
 def test_ticks_time_base_for_the_real_time_simulator(tmp_path):
     """Late ticks stretch the wall-clock stamps (8 %), not the plant's time.
 
-    on the ticks time base the settling time is the plant's own again.
+    On the ticks time base the settling time is the plant's own again.
     """
     bag = tmp_path / "rt"
     write_synthetic_bag(bag, topics=ALL_TOPICS[:2], late=True)

@@ -1,6 +1,6 @@
 """The main job's CNC section (cnc_experiments).
 
-its catalogue entries and how a job's ExecuteJob result becomes judged rows. The section itself
+Its catalogue entries and how a job's ExecuteJob result becomes judged rows. The section itself
 runs on the stack in the main job.
 """
 import math

@@ -84,7 +84,7 @@ def test_window_derivative_is_the_ten_sample_difference():
 def test_square_wave_recovers_the_simulator_model(motor, amplitude):
     """Report 4.2 on the default (bench-like) simulator.
 
-    dead zone, Stribeck friction, encoder quantisation and configuration-dependent tau all on. K
+    Dead zone, Stribeck friction, encoder quantisation and configuration-dependent tau all on. K
     within 3 %, tau 5 %, d one sample.
     """
     config = PlantConfig()
@@ -182,7 +182,7 @@ def test_frequency_points_on_the_bench_like_simulator(omega):
 def test_detrending_removes_a_drift_without_biasing_the_point():
     """A linear drift of the angle (asymmetric dead zone, report Fig. 15) is removed.
 
-    with only two periods a plain linear detrend would bias the gain by up to 0.61/M^2 = 15 %.
+    With only two periods a plain linear detrend would bias the gain by up to 0.61/M^2 = 15 %.
     """
     from scipy.signal import detrend
 
@@ -254,7 +254,7 @@ def test_identify_command_on_a_bag(tmp_path, capsys):
 def test_square_wave_with_dropped_commands_is_still_found_and_identified():
     """Ticks at 0 V in the middle of the wave (a late command, the driver's watchdog).
 
-    the wave is still recognised, and the fit uses the voltage as applied.
+    The wave is still recognised, and the fit uses the voltage as applied.
     """
     _, v = square_wave(1.0, 0.4, 2.4, RATE)
     rng = np.random.default_rng(7)

@@ -127,7 +127,7 @@ def test_lqr_and_lqe_equal_python_control_on_random_systems():
 def test_default_lq_designs_equal_python_control(observer):
     """The node's default LQ designs (R per observer, bandwidth per observer, report 6).
 
-    the alpha the light Brent finds equals scipy.optimize.brentq's on the same gap, and the gains
+    The alpha the light Brent finds equals scipy.optimize.brentq's on the same gap, and the gains
     equal python-control's lqr of (A_a + alpha I, B_a, I3, R).
     """
     m = IDENTIFIED_MODEL
