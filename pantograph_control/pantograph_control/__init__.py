@@ -4,10 +4,15 @@ Pure-Python core (report sections 4.3, 4.5, 5, 6; DESIGN section 5):
 
 * :mod:`.model` - the servo model G(s) = K e^{-ds} / (s (tau s + 1)), state space, Pade,
   discretisation;
-* :mod:`.analysis` - margins, the 4.5.4 parameter sweep, closed loops, S and T;
-* :mod:`.design` - P, PV, state feedback (pole placement, LQ), Luenberger and Kalman gains;
+* :mod:`.loop_analysis` - margins, the 4.5.4 parameter sweep, closed loops, S and T;
+* :mod:`.joint_designs` - P, PV, state feedback (pole placement, LQ), Luenberger and Kalman gains,
+  on the light numerics of :mod:`.design_numerics`;
 * :mod:`.observers` / :mod:`.controllers` - discrete runtime cores for both joints, factories;
-* :mod:`.metrics` - step and tracking metrics; :mod:`.design_cli` - the ``design`` command.
+* :mod:`.metrics` - step and tracking metrics; :mod:`.design_cli` - the ``design`` command;
+* :mod:`.bag_analysis` - the metrics and figures of a recorded bag, the ``analyze`` command.
+
+The old module names ``analysis``, ``design``, ``linear_design`` and ``analyze`` still import (as
+the same modules).
 
 Node modules (ROS) live in their own modules and are not imported here.
 """
@@ -18,7 +23,7 @@ def __getattr__(name: str):
     # lazy: python-control and scipy.signal cost seconds to import, which every node of this
     # package (recorder, open_loop) would pay at start-up otherwise
     if name == "DesignError":
-        from .design import DesignError
+        from .joint_designs import DesignError
 
         return DesignError
     if name == "ServoModel":

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .analyze import Analysis
+    from .bag_analysis import Analysis
 
 __all__ = ["write_figures"]
 

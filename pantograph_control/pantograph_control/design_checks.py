@@ -1,4 +1,4 @@
-"""The checks shared by the controller and observer designs (:mod:`pantograph_control.design`).
+"""The checks shared by the controller and observer designs (:mod:`.joint_designs`).
 
 The designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
 """
@@ -13,7 +13,7 @@ from pantograph_kinematics.text import plain
 
 from .model import ServoModel
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (the joint_designs docstring):
 # importing this module and designing stay light.
 
 __all__ = ["DesignError", "check_poles", "design_number"]

@@ -18,10 +18,10 @@ import numpy as np
 
 from pantograph_common import report
 
-from . import analysis, design
+from . import joint_designs as design, loop_analysis as analysis
 from .controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R, DEFAULT_STATE_FEEDBACK_POLES,
                           make_observer)
-from .design import REPORT, DesignError
+from .joint_designs import REPORT, DesignError
 from .model import ServoModel
 
 __all__ = ["design_report", "format_report", "main", "COMBINATIONS"]

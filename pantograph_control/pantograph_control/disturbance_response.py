@@ -22,7 +22,7 @@ import numpy as np
 
 from pantograph_common.loop import observer_controller_law, run_loop
 
-from . import analysis, design
+from . import joint_designs as design, loop_analysis as analysis
 from .configuration import LoopSettings, build_linear_controller, build_observer
 from .model import ServoModel
 

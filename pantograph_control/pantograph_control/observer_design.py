@@ -11,13 +11,13 @@ from typing import Any, Sequence
 import numpy as np
 
 
-from . import linear_design as ld
+from . import design_numerics as ld
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted,
                             _weight_matrix,
                             check_poles, gain_pair)
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (the joint_designs docstring):
 # importing this module and designing stay light.
 
 __all__ = ["ObserverDesign", "design_kalman", "design_luenberger_lq", "design_luenberger_place",

@@ -11,13 +11,13 @@ from dataclasses import dataclass
 import numpy as np
 
 
-from . import analysis
-from . import linear_design as ld
-from .analysis import Margins
+from . import loop_analysis as analysis
+from . import design_numerics as ld
+from .loop_analysis import Margins
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted)
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (the joint_designs docstring):
 # importing this module and designing stay light.
 
 __all__ = ["PDesign", "PVDesign", "design_p", "design_pv", "pv_from_gains",

@@ -18,15 +18,16 @@ import numpy as np
 import scipy.linalg
 
 
-from . import analysis
-from . import linear_design as ld
-from .analysis import Margins
+from . import loop_analysis as analysis
+from . import design_numerics as ld
+from .loop_analysis import Margins
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted,
                             _weight_matrix,
                             check_poles, gain_pair)
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (pantograph_control.joint_designs'
+# docstring):
 # importing this module and designing stay light.
 
 __all__ = ["StateFeedbackDesign", "alpha_cache_file", "closed_loop_bandwidth",
@@ -87,7 +88,7 @@ def design_state_feedback_place(poles: Sequence[complex] = (-13.0, -15.0, -17.0)
     (-13, -15, -17) -> Kx = [19.2529, 0.6376], Ki = -95.1167;
     (-17, -40, -60) -> Kx = [117.6405, 2.7035], Ki = -1170.667 (the identified model of 4.3).
     ``method`` 'acker' (any multiplicities) or 'place' (the eigenvector method of python-control's
-    ``place`` / scipy's ``place_poles``, distinct poles); both from :mod:`.linear_design`.
+    ``place`` / scipy's ``place_poles``, distinct poles); both from :mod:`.design_numerics`.
     """
     m = _model(model)
     p = check_poles(poles, 3, "state feedback poles")
@@ -110,7 +111,7 @@ def closed_loop_bandwidth(kx: Sequence[float], ki: float,
     The report's "cutoff frequency" of a closed loop (6.2.1: 14 rad/s for poles (-17, -40, -60);
     this gives 14.06).  Same definition as python-control's ``bandwidth`` (first frequency where
     |T| falls 3 dB below |T(0)|), evaluated directly (hand-written: it runs inside a root search;
-    the bracketed root by :func:`linear_design.brentq`, scipy's Brent without scipy.optimize).
+    the bracketed root by :func:`design_numerics.brentq`, scipy's Brent without scipy.optimize).
     """
     m = _model(model)
     aa, ba = m.augmented_matrices()
