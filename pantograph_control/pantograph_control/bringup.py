@@ -282,6 +282,19 @@ class InProcessStack:
         self._files.cleanup()
 
 
+def say_died(role: str, code: int) -> int:
+    """Say on stderr that the node of ``role`` died (exit ``code``); return exit code 2."""
+    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, motors first",
+          file=sys.stderr, flush=True)
+    return 2
+
+
+def say_stopping(stop) -> int:
+    """Say that bringup stops on ``stop``'s signal (or done), motors first; return exit code 0."""
+    print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
+    return 0
+
+
 def run_in_process(options: BringupOptions) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -298,18 +311,13 @@ def run_in_process(options: BringupOptions) -> int:
                   if stack.recorder_process is not None
                   else "")
         print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} "
-              f"executor){beside}; "
-              "Ctrl-C stops", flush=True)
+              f"executor){beside}; Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         stack.spin(stop, until=(lambda: time.monotonic() >= deadline) if deadline else None)
         code = stack.recorder_died()
         if code is not None:
-            print(f"bringup: node 'recorder' died (exit code {code}); stopping the others, motors "
-                  "first",
-                  file=sys.stderr, flush=True)
-            return 2
-        print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
-        return 0
+            return say_died("recorder", code)
+        return say_stopping(stop)
     except (ValueError, RuntimeError) as exc:
         print(f"bringup: error: {exc}", file=sys.stderr)
         return 1
@@ -374,20 +382,15 @@ def run_processes(options: BringupOptions) -> int:
         for spec in specs:
             procs[spec.role] = subprocess.Popen(process_argv(spec, options.params, files.name))
         print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; "
-              "Ctrl-C stops",
-              flush=True)
+              "Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             for role, proc in procs.items():
                 code = proc.poll()
                 if code is not None:
-                    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, "
-                          "motors first",
-                          file=sys.stderr, flush=True)
-                    return 2
+                    return say_died(role, code)
             executor.spin_once(timeout_sec=0.05)
-        print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
-        return 0
+        return say_stopping(stop)
     finally:
         stop_processes(procs)
         files.cleanup()
