@@ -185,8 +185,8 @@ def _decode_group(leaves, rows: np.ndarray) -> dict[str, np.ndarray]:
             if count == 0:
                 out[key] = np.full(n, "", dtype=object)
             else:
-                chars = np.ascontiguousarray(rows[:, offset:offset + count]).view(f"S{count}")[:,
-                                                                                               0]
+                chars = np.ascontiguousarray(
+                    rows[:, offset:offset + count]).view(f"S{count}")[:, 0]
                 out[key] = np.array([c.decode(errors="replace") for c in chars.tolist()],
                                     dtype=object)
         elif kind == "strs":
@@ -195,8 +195,8 @@ def _decode_group(leaves, rows: np.ndarray) -> dict[str, np.ndarray]:
                 if length == 0:
                     cols.append([""] * n)
                 else:
-                    chars = np.ascontiguousarray(rows[:, off:off + length]).view(f"S{length}")[:,
-                                                                                               0]
+                    chars = np.ascontiguousarray(
+                        rows[:, off:off + length]).view(f"S{length}")[:, 0]
                     cols.append([c.decode(errors="replace") for c in chars.tolist()])
             arr = np.empty((n, len(cols)), dtype=object)
             for j, col in enumerate(cols):

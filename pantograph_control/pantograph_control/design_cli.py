@@ -140,8 +140,8 @@ def design_report(model: ServoModel | None = None, rate: float = 1000.0,
     for obs in ("derivative", "luenberger", "kalman"):
         sf[f"place_{obs}"] = _sf_design("state_feedback_place", obs, m).as_dict()
         lq = _sf_design("state_feedback_lq", obs, m)
-        sf[f"lq_{obs}"] = lq.as_dict() | {"bandwidth": design.closed_loop_bandwidth(lq.kx, lq.ki,
-                                                                                    m)}
+        sf[f"lq_{obs}"] = lq.as_dict() | {
+            "bandwidth": design.closed_loop_bandwidth(lq.kx, lq.ki, m)}
         sf[f"lq_plain_{obs}"] = _sf_design("state_feedback_lq", obs, m, plain=True).as_dict()
     pl = design.design_state_feedback_place((-17.0, -40.0, -60.0), m)
     sf["place_luenberger"]["bandwidth"] = design.closed_loop_bandwidth(pl.kx, pl.ki, m)

@@ -65,13 +65,11 @@ def predicted(controller: str, observer: str, model: ServoModel | None = None) -
         if observer == "derivative":
             loop = analysis.state_feedback_open_loop(model, kx, ki, derivative_cutoff=50.0)
         elif observer == "kalman":
-            loop = analysis.state_feedback_open_loop(model, kx, ki,
-                                                     observer_gain=design.design_kalman(50.0, 0.1,
-                                                                                        model).gain)
+            gain = design.design_kalman(50.0, 0.1, model).gain
+            loop = analysis.state_feedback_open_loop(model, kx, ki, observer_gain=gain)
         else:
-            loop = analysis.state_feedback_open_loop(model, kx, ki,
-                                                     observer_gain=design.design_luenberger_place(
-                (-400.0, -100.0), model).gain)
+            gain = design.design_luenberger_place((-400.0, -100.0), model).gain
+            loop = analysis.state_feedback_open_loop(model, kx, ki, observer_gain=gain)
     s, t = analysis.sensitivity_functions(loop)
     return Attenuation(float(analysis.gain_at(s, DISTURBANCE_FREQUENCY)),
                        float(analysis.gain_at(t, NOISE_FREQUENCY)))

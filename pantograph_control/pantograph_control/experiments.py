@@ -198,8 +198,8 @@ def ee_point(point_in: tuple[float, float], controller: str = "pv", observer: st
     linkage = DEFAULT_LINKAGE if bar_length is None else Linkage(bar_length=bar_length)
     x, y = inches_to_m(point_in[0]), inches_to_m(point_in[1])
     target = np.array(inverse_kinematics(x, y, linkage))
-    label = name or f"EE point ({point_in[0]}, {point_in[1]}) in" + (" (dead-zone comp.)"
-                                                                     if params else "")
+    label = name or (f"EE point ({point_in[0]}, {point_in[1]}) in"
+                     + (" (dead-zone comp.)" if params else ""))
 
     def drive(job: MainJob, t0: float, now: float | None = None, first: bool = False) -> None:
         if first or job.reference_unanswered(now):
@@ -303,8 +303,8 @@ def tracking(shape: str, controller: str = "state_feedback_lq", observer: str = 
         ex = np.interp(ref[:, 0], ee[:, 0], ee[:, 1])
         ey = np.interp(ref[:, 0], ee[:, 0], ee[:, 2])
         err = np.hypot(ref[:, 1] - ex, ref[:, 2] - ey)
-        second_half = ref[:, 0] >= holder.get("start", t0) + 0.5 * holder.get("duration",
-                                                                              0.0) - SAME_INSTANT
+        second_half = (ref[:, 0] >= holder.get("start", t0)
+                       + 0.5 * holder.get("duration", 0.0) - SAME_INSTANT)
         rms = float(np.sqrt(np.mean(err[second_half] ** 2))) if np.any(second_half) else math.nan
         # issue 6 target for the MPC circle (the square's corners are reported, no target)
         target = 0.2e-3 if controller == "mpc" and shape == "circle" else None

@@ -63,8 +63,8 @@ class FrictionCompensation:
         w = np.asarray(velocity, dtype=float)
         speed = np.abs(w)
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity,
-                                                                 1.0)
+            fall = ((self.static_v - self.coulomb_v)
+                    * np.minimum(speed / self.stribeck_velocity, 1.0))
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
         return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
@@ -80,12 +80,12 @@ class FrictionCompensation:
         """:meth:`toward_at` of arrays of velocities and directions [rad/s] (V)."""
         speed = np.abs(np.asarray(velocity, dtype=float))
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity,
-                                                                 1.0)
+            fall = ((self.static_v - self.coulomb_v)
+                    * np.minimum(speed / self.stribeck_velocity, 1.0))
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
-        return (self.static_v - fall) * np.clip(np.asarray(direction, dtype=float) / smoothing,
-                                                -1.0, 1.0)
+        return ((self.static_v - fall)
+                * np.clip(np.asarray(direction, dtype=float) / smoothing, -1.0, 1.0))
 
     def toward_at(self, w: float, direction: float, smoothing: float) -> float:
         """Return the friction [V] a joint at velocity ``w`` [rad/s] must overcome to move on.

@@ -170,8 +170,8 @@ def identify_bag(path, lead: float = 0.1, progress=None, time_base: str = "stamp
     if pos.ndim != 2 or volts.ndim != 2 or volts.shape != pos.shape:
         raise ValueError("joint_states needs position and effort (applied voltage) for every "
                          "joint")
-    names = list(js["name"][0]) if "name" in js.fields and len(js["name"]) else ["servo_a",
-                                                                                 "servo_b"]
+    names = (list(js["name"][0]) if "name" in js.fields and len(js["name"])
+             else ["servo_a", "servo_b"])
     running = _closed_loop_mask(data.get("/pantograph/controller/state"), js)
     out: dict = {"square": [], "sine": [], "models": {}, "joint_names": names}
     dt = float(np.median(np.diff(t)))

@@ -135,8 +135,8 @@ def pv_open_loop(model: ServoModel, kp: float, kv: float, *, filter_cutoff: floa
     """
     import control as ct  # lazy (see the imports)
     p = model.pade_tf(pade_order) if pade_order else model.tf()
-    d = ct.tf([1.0, 0.0], [1.0]) if filter_cutoff is None else derivative_filter_tf(filter_cutoff,
-                                                                                    filter_damping)
+    d = (ct.tf([1.0, 0.0], [1.0]) if filter_cutoff is None
+         else derivative_filter_tf(filter_cutoff, filter_damping))
     loop = kp * ct.feedback(p, kv * d)
     return ct.minreal(loop, verbose=False)
 

@@ -138,8 +138,8 @@ def combined_table(results: dict[str, dict]) -> str:
                 line.append("n/a" if row is None or not math.isfinite(value) else f"{value:.4g}")
             if base_mode and mode != base_mode:
                 base = by_mode.get(base_mode)
-                line.append("" if independent or row is None or base is None else ratio_text(value,
-                                                                                             base["ours"]))
+                line.append("" if independent or row is None or base is None
+                            else ratio_text(value, base["ours"]))
             if row is not None and row["passed"] is not None:
                 specs.append("ok" if row["passed"] else "FAIL")
             elif row is not None:

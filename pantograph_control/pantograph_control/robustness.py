@@ -66,8 +66,8 @@ def _pair(v: float) -> list[float]:
 #: name -> (kind, simulator parameter overrides). kind: "nominal", "faults" or "mismatch".
 CONDITIONS: dict[str, tuple[str, dict]] = {
     "no fault": ("nominal", {}),
-    **{f"faults L={L}": ("faults", {"timing_faults.latency_ticks": L, **FAULT_MIX}) for L in (1, 2,
-                                                                                              3)},
+    **{f"faults L={L}": ("faults", {"timing_faults.latency_ticks": L, **FAULT_MIX})
+       for L in (1, 2, 3)},
     "K +20 %": ("mismatch", {"sim.gain": _pair(K0 * 1.2)}),
     "K -20 %": ("mismatch", {"sim.gain": _pair(K0 * 0.8)}),
     "tau -30 %": ("mismatch", {"sim.time_constant": _pair(TAU0 * 0.7)}),
@@ -110,9 +110,8 @@ class Result:
     @property
     def stable(self) -> bool:
         """No e-stop, no limit trip, still enabled."""
-        return self.state == "ENABLED" and self.driver.get("limit_trips",
-                                                           0) == 0 and self.driver.get("estops",
-                                                                                       0) == 0
+        return (self.state == "ENABLED" and self.driver.get("limit_trips", 0) == 0
+                and self.driver.get("estops", 0) == 0)
 
     def failures(self) -> list[str]:
         """Return what misses the criteria (empty: holds)."""
@@ -154,8 +153,8 @@ class RobustnessJob(MainJob):
             if isinstance(node, ControllerNode):
                 self.controller_counters = dict(node.counters)
                 # the MPC's LQ fallback on a solve over its wall-clock budget (load-dependent)
-                self.controller_counters["mpc_fallbacks"] = int(getattr(node.controller,
-                                                                        "fallbacks", 0))
+                self.controller_counters["mpc_fallbacks"] = int(
+                    getattr(node.controller, "fallbacks", 0))
         self.end_state = (self.sim.safety.state.name, self.sim.safety.reason)
         super().stop_nodes()
 
@@ -176,8 +175,7 @@ def step_experiment(controller: str, observer: str) -> tuple[Experiment, np.ndar
             job.publish_joint_reference(target)
 
     return Experiment(f"step with {observer} + {controller}", "robustness", STEP_DURATION,
-                      controller=controller,
-                      observer=observer, drive=drive), target
+                      controller=controller, observer=observer, drive=drive), target
 
 
 def _diff(after: dict, before: dict) -> dict:
@@ -318,9 +316,9 @@ def _cell(r: Result | None) -> str:
     if r.experiment == "step":
         text = f"{r.overshoot:.1f} / {r.e_ss:.2f}"
     else:
-        text = f"{r.rms:.2f}" + (f" ({r.rms / r.rms_reference:.2f}x)" if r.condition != "no fault"
-                                 and math.isfinite(r.rms_reference) and r.rms_reference > 0
-                                 else "")
+        text = f"{r.rms:.2f}" + (f" ({r.rms / r.rms_reference:.2f}x)"
+                                 if r.condition != "no fault" and math.isfinite(r.rms_reference)
+                                 and r.rms_reference > 0 else "")
     if r.driver.get("missed_ticks"):
         text += f" ({r.driver['missed_ticks']} missed ticks)"
     if not r.stable:

@@ -29,10 +29,8 @@ def test_json_reproduces_design_section_5(report_json):
     assert a["sweep"]["min_phase_margin"] == pytest.approx(82.67, abs=0.1)
     assert round(a["sweep"]["min_gain_margin"], 2) == 44.08
     pv = r["pv"]["computed"]
-    assert (sig4(pv["zeta"]), sig4(pv["wn"]), round(pv["kp"], 3), sig4(pv["kv"])) == (0.8924,
-                                                                                      23.21,
-                                                                                      15.459,
-                                                                                      0.5352)
+    assert ((sig4(pv["zeta"]), sig4(pv["wn"]), round(pv["kp"], 3), sig4(pv["kv"]))
+            == (0.8924, 23.21, 15.459, 0.5352))
     assert pv["margins"]["phase_margin_deg"] == pytest.approx(73.2, abs=0.1)
     assert r["pv"]["sensitivity"]["printed"]["S(0.5j)"] == pytest.approx(0.04, abs=0.003)
     assert r["pv"]["sensitivity"]["printed"]["T(50j)"] == pytest.approx(0.18, abs=0.01)

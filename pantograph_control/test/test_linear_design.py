@@ -196,9 +196,8 @@ def test_margins_of_random_loops_equal_python_control():
     finite_gm = 0
     for _ in range(150):
         zeros = rng.normal(-5.0, 20.0, int(rng.integers(0, 3)))
-        poles = list(rng.normal(-10.0, 15.0, int(rng.integers(1,
-                                                              4)))) + [0.0] * int(rng.integers(0,
-                                                                                               3))
+        poles = (list(rng.normal(-10.0, 15.0, int(rng.integers(1, 4))))
+                 + [0.0] * int(rng.integers(0, 3)))
         if not poles:
             poles = [-1.0]
         k = float(rng.uniform(0.1, 500.0))
