@@ -206,14 +206,14 @@ def format_report(rep: dict[str, Any]) -> str:
     for p in rep["p"]:
         mm = p["margins"]
         L.append(f"{'5.1 P Kp = %g' % p['kp']:44s} poles "
-                 f"{_fmt_poles(complex(*z) for z in p['poles'])}; PM {mm['phase_margin_deg']:.1f} "
-                 "deg")
+                 f"{_fmt_poles(complex(*z) for z in p['poles'])}; "
+                 f"PM {mm['phase_margin_deg']:.1f} deg")
     pv = rep["pv"]["computed"]
     pvp = rep["pv"]["printed_gains"]
-    L.append(f"{'5.2 PV zeta / wn (t_p 0.3 s, PO 0.2 %)':44s} {pv['zeta']:.4f} / {pv['wn']:.4g} "
-             "rad/s")
-    L.append(f"{'5.2 PV Kp / Kv':44s} {pv['kp']:.5g} V/rad / {pv['kv']:.4g} V s/rad{'':14s} 15.5 "
-             "/ 0.535")
+    L.append(f"{'5.2 PV zeta / wn (t_p 0.3 s, PO 0.2 %)':44s} "
+             f"{pv['zeta']:.4f} / {pv['wn']:.4g} rad/s")
+    L.append(f"{'5.2 PV Kp / Kv':44s} {pv['kp']:.5g} V/rad / {pv['kv']:.4g} V s/rad{'':14s} "
+             "15.5 / 0.535")
     L.append(f"{'5.2 PV poles':44s} {_fmt_poles(complex(*z) for z in pv['poles']):44s} "
              "-20.7±10.5j")
     L.append(f"{'5.2 PV PM (eq. 23) computed / printed gains':44s} "
@@ -271,8 +271,8 @@ def format_report(rep: dict[str, Any]) -> str:
         wd = row["with_delay"]
         L.append(f"  {row['controller']:22s} {row['observer']:11s} {mm(a0):40s} {mm(a1):40s} "
                  f"{100 * wd['S(0.5j)']:6.2f} % {100 * wd['T(50j)']:6.1f} %")
-    L.append("  report: PV S 4 %, T 18 % (5.4.2); Kalman + LQ: disturbance to ~4 %, noise < 1 % "
-             "(6.6)")
+    L.append("  report: PV S 4 %, T 18 % (5.4.2); "
+             "Kalman + LQ: disturbance to ~4 %, noise < 1 % (6.6)")
     return "\n".join(L)
 
 

@@ -120,8 +120,8 @@ def place(a, b, poles) -> np.ndarray:
     rank_b = np.linalg.matrix_rank(b)
     for p in poles:
         if sum(p == poles) > rank_b:
-            raise ValueError("at least one of the requested pole is repeated more than rank(B) "
-                             "times")
+            raise ValueError("at least one of the requested pole is repeated more than "
+                             "rank(B) times")
     if rank_b != 1:
         raise ValueError("B is zero: nothing to place with")
     u, z = scipy.linalg.qr(b, mode="full")
@@ -158,8 +158,7 @@ def place(a, b, poles) -> np.ndarray:
         gain = np.linalg.solve(z, u0.T @ (m - a))
     except np.linalg.LinAlgError as exc:
         raise ValueError("The poles you've chosen can't be placed. Check the controllability "
-                         "matrix "
-                         "and try another set of poles") from exc
+                         "matrix and try another set of poles") from exc
     return np.real(-gain).reshape(1, -1)
 
 
