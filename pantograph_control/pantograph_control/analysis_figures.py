@@ -1,5 +1,8 @@
-"""The figures of a bag analysis (report sections 5, 6, 7; PNG, matplotlib Agg): joint angles
-vs reference, the end-effector path vs reference, motor voltages, tracking errors."""
+"""The figures of a bag analysis (report sections 5, 6, 7; PNG, matplotlib Agg).
+
+Joint angles vs reference, the end-effector path vs reference, motor voltages, tracking errors.
+Angles in deg, end-effector positions and errors in mm, voltages in V, times in s.
+"""
 from __future__ import annotations
 
 import pathlib
@@ -8,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from .analyze import Analysis
+    from .bag_analysis import Analysis
 
 __all__ = ["write_figures"]
 
@@ -24,14 +27,17 @@ def _label(ax, ylabel: str) -> None:
 
 
 def _finish(axes, t0: float, title: str) -> None:
-    """A column of joint axes: the time label under the last, ``title`` over the first."""
+    """Return a column of joint axes: the time label under the last, ``title`` over the first."""
     axes[-1, 0].set_xlabel(f"time [s] from {t0:.3f}")
     axes[0, 0].set_title(title)
 
 
 def write_figures(analysis: Analysis, out_dir, prefix: str = "") -> list[pathlib.Path]:
-    """PNG figures of the report's kinds in ``out_dir``: joints (angles vs reference), xy (path vs
-    reference), voltages, errors. Returns the files written."""
+    """PNG figures of the report's kinds in ``out_dir``.
+
+    Joints (angles vs reference), xy (path vs reference), voltages, errors. Returns the files
+    written.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

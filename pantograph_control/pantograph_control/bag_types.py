@@ -1,7 +1,8 @@
-"""What a rosbag2 bag of the stack holds (no rclpy import): its topics and their types, the
-ROS 2 Jazzy typestore with our own interfaces registered from their *installed* text
-(``share/pantograph_msgs/msg/*.msg`` and ``srv/*.srv``, so the RIHS01 hashes equal the ones
-rosidl generated), and the contract's QoS of each topic (DESIGN sections 4 and 7).
+"""What a rosbag2 bag of the stack holds (no rclpy import).
+
+Its topics and their types, the ROS 2 Jazzy typestore with our own interfaces registered from their
+*installed* text (``share/pantograph_msgs/msg/*.msg`` and ``srv/*.srv``, so the RIHS01 hashes equal
+the ones rosidl generated), and the contract's QoS of each topic (DESIGN sections 4 and 7).
 """
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["INTERFACE_PACKAGES", "LATCHED_TOPICS", "NAMESPACE", "STACK_TOPICS", "STORAGES", "STREAM_DEPTH",
+__all__ = ["INTERFACE_PACKAGES", "LATCHED_TOPICS", "NAMESPACE", "STACK_TOPICS", "STORAGES",
+           "STREAM_DEPTH",
            "contract_qos", "interface_share_dir", "make_qos", "make_typestore", "resolve_topic"]
 
 NAMESPACE = "/pantograph"
@@ -97,7 +99,9 @@ def _interface_types(package: str) -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=8)
 def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
-    """A ROS 2 Jazzy typestore (``rosbags.typesys.Stores.ROS2_JAZZY``) with ``packages`` registered.
+    """Return a ROS 2 Jazzy typestore with ``packages`` registered.
+
+    The base is ``rosbags.typesys.Stores.ROS2_JAZZY``.
 
     Cached: the same typestore object is returned for the same packages. Raises ValueError when
     an interface package is not installed.
@@ -117,7 +121,7 @@ def make_typestore(packages: tuple[str, ...] = INTERFACE_PACKAGES):
 # ----------------------------------------------------------------------------- QoS
 def make_qos(reliability: str = "reliable", durability: str = "volatile", depth: int = 10,
              history: str = "keep_last"):
-    """A rosbags ``Qos`` (offered-QoS metadata of a bag topic) from policy names.
+    """Return a rosbags ``Qos`` (offered-QoS metadata of a bag topic) from policy names.
 
     Names as rclpy / ``ros2 topic info -v`` spell them, case-insensitive: reliability
     ``reliable|best_effort|system_default|unknown``, durability ``volatile|transient_local|...``,
@@ -144,9 +148,11 @@ def make_qos(reliability: str = "reliable", durability: str = "volatile", depth:
 
 
 def contract_qos(topic: str):
-    """The QoS the stack's publishers offer on ``topic`` (DESIGN section 4): reliable and volatile,
-    depth :data:`STREAM_DEPTH` on the stack's streams, 10 on ``/diagnostics`` and any other topic;
-    ``path`` transient local, depth 1."""
+    """Return the QoS the stack's publishers offer on ``topic`` (DESIGN section 4).
+
+    Reliable and volatile, depth :data:`STREAM_DEPTH` on the stack's streams, 10 on
+    ``/diagnostics`` and any other topic; ``path`` transient local, depth 1.
+    """
     if topic in LATCHED_TOPICS:
         return make_qos(durability="transient_local", depth=1)
     if topic in STACK_TOPICS and topic != "/diagnostics":

@@ -6,17 +6,18 @@
 
 The five nodes (servo driver or simulator, observer, controller, ik, trajectory_generator, and
 the recorder with ``--record``) run in one process on one executor (default; in real time the
-recorder in a process of its own beside it), or each in its own process (``--processes``), exactly as ``ros2 run <pkg> <node> --ros-args --params-file FILE``
-would start them. Ctrl-C (SIGINT) or SIGTERM stops everything cleanly, the motors first (0 V),
-the recorder last (the bag is finalised). If a node process dies, bringup says which, stops the
-others (motors first) and exits non-zero. bringup listens to /diagnostics and prints every WARN or
-ERROR status it sees (a node that cannot hold its rate, an e-stop, a fault), at most once per
-``DiagnosticsPrinter.interval`` per status unless its level changes, and once when it is OK again.
+recorder in a process of its own beside it), or each in its own process (``--processes``), exactly
+as ``ros2 run <pkg> <node> --ros-args --params-file FILE`` would start them. Ctrl-C (SIGINT) or
+SIGTERM stops everything cleanly, the motors first (0 V), the recorder last (the bag is finalised).
+If a node process dies, bringup says which, stops the others (motors first) and exits non-zero.
+bringup listens to /diagnostics and prints every WARN or ERROR status it sees (a node that cannot
+hold its rate, an e-stop, a fault), at most once per ``DiagnosticsPrinter.interval`` per status
+unless its level changes, and once when it is OK again.
 
 ``--only`` starts one host's share of the stack (README, "Two hosts"): e.g. ``--only
 driver,recorder`` beside the card and ``--only observer,controller,ik,trajectory_generator`` on the
 other machine (the roles of :data:`ROLES` and ``recorder``; ``recorder`` in it records without
-``--record``). An unknown role is refused with the list of the known ones.
+``--record``). An unknown role is refused with the list of the known ones. Times in s.
 """
 from __future__ import annotations
 
@@ -30,6 +31,9 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Callable
+
+from .recorder_handshake import report_unacknowledged, wait_for_recorder
+from .recorder_handshake import wait_for_acknowledgements as wait_for_acknowledgements
 
 ROLES = ("driver", "observer", "controller", "ik", "trajectory_generator")
 #: What ``--only`` accepts: the stack's roles and the recorder.
@@ -49,11 +53,12 @@ class NodeSpec:
 
 
 def default_params_file() -> pathlib.Path:
-    """The installed pantograph.yaml, or the source tree's when run from a checkout."""
+    """Return the installed pantograph.yaml, or the source tree's when run from a checkout."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        path = pathlib.Path(get_package_share_directory("pantograph_control")) / "config" / "pantograph.yaml"
+        share = pathlib.Path(get_package_share_directory("pantograph_control"))
+        path = share / "config" / "pantograph.yaml"
         if path.is_file():
             return path
     except (ImportError, LookupError, ValueError):
@@ -77,14 +82,17 @@ class BringupOptions:
 
 
 def parse_only(text: str) -> tuple[str, ...]:
-    """``--only`` text (comma-separated roles) -> the roles; ValueError naming an unknown or
-    repeated one, or an empty list."""
+    """``--only`` text (comma-separated roles) -> the roles.
+
+    ValueError naming an unknown or repeated one, or an empty list.
+    """
     roles = tuple(r.strip() for r in text.split(",") if r.strip())
     if not roles:
         raise ValueError(f"--only needs at least one role of {', '.join(ONLY_ROLES)}")
     for role in roles:
         if role not in ONLY_ROLES:
-            raise ValueError(f"unknown role {role!r} in --only; choose from {', '.join(ONLY_ROLES)}")
+            raise ValueError(f"unknown role {role!r} in --only; choose from "
+                             f"{', '.join(ONLY_ROLES)}")
     repeated = sorted({r for r in roles if roles.count(r) > 1})
     if repeated:
         raise ValueError(f"--only names {', '.join(repeated)} more than once")
@@ -92,7 +100,7 @@ def parse_only(text: str) -> tuple[str, ...]:
 
 
 def node_specs(options: BringupOptions) -> list[NodeSpec]:
-    """The nodes of the stack for ``options`` (factories import lazily)."""
+    """Return the nodes of the stack for ``options`` (factories import lazily)."""
 
     def factory(module: str, cls: str) -> Callable:
         def make(**kwargs):
@@ -109,7 +117,8 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
                           factory("pantograph_sim.simulator_node", "SimulatorNode"))
     elif options.plant == "quanser":
         driver = NodeSpec("driver", "pantograph_driver", "driver", "driver",
-                          factory("pantograph_driver.driver_node", "ServoDriverNode"), {"backend": "quanser"})
+                          factory("pantograph_driver.driver_node", "ServoDriverNode"),
+                          {"backend": "quanser"})
         if lockstep:
             raise ValueError("--mode lockstep needs --plant sim")
     else:
@@ -126,10 +135,12 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
         controller.overrides["observer"] = options.observer
     if options.controller:
         controller.overrides["controller"] = options.controller
-    ik = NodeSpec("ik", "pantograph_kinematics", "ik", "ik", factory("pantograph_kinematics.ik_node", "IkNode"))
+    ik = NodeSpec("ik", "pantograph_kinematics", "ik", "ik",
+                  factory("pantograph_kinematics.ik_node", "IkNode"))
     generator = NodeSpec("trajectory_generator", "pantograph_kinematics", "trajectory_generator",
                          "trajectory_generator",
-                         factory("pantograph_kinematics.trajectory_generator_node", "TrajectoryGeneratorNode"),
+                         factory("pantograph_kinematics.trajectory_generator_node",
+                                 "TrajectoryGeneratorNode"),
                          dict(sim_time))
     specs = [driver, observer, controller, ik, generator]
     if options.record is not None or (options.only is not None and "recorder" in options.only):
@@ -137,7 +148,8 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
         if options.record:
             overrides["path"] = options.record
         specs.append(NodeSpec("recorder", "pantograph_control", "recorder", "recorder",
-                              factory("pantograph_control.recorder_node", "RecorderNode"), overrides))
+                              factory("pantograph_control.recorder_node", "RecorderNode"),
+                              overrides))
     if options.only is not None:
         specs = [spec for spec in specs if spec.role in options.only]
     return specs
@@ -145,8 +157,11 @@ def node_specs(options: BringupOptions) -> list[NodeSpec]:
 
 # ------------------------------------------------------------------------------------ diagnostics
 class DiagnosticsPrinter:
-    """Prints the WARN / ERROR statuses of /diagnostics (see the module docstring); ``attach(node)``
-    subscribes, ``on_status(name, level, message, now)`` decides (returns the line printed or None)."""
+    """Prints the WARN / ERROR statuses of /diagnostics (see the module docstring).
+
+    ``attach(node)`` subscribes, ``on_status(name, level, message, now)`` decides (returns the line
+    printed or None).
+    """
 
     interval = 5.0  # [s] between two prints of the same status at the same level
     LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -161,12 +176,14 @@ class DiagnosticsPrinter:
 
         from pantograph_kinematics.node_support import DEFAULT_QOS
 
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DEFAULT_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                 DEFAULT_QOS)
 
     def _on_diagnostics(self, msg) -> None:
         now = time.monotonic()
         for status in msg.status:
-            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+            level = status.level[0] if isinstance(status.level,
+                                                  (bytes, bytearray)) else int(status.level)
             self.on_status(status.name, level, status.message, now)
 
     def on_status(self, name: str, level: int, message: str, now: float) -> str | None:
@@ -190,9 +207,9 @@ class InProcessStack:
     """All nodes in this process, on one executor; ``close()`` stops the motors first.
 
     In real time the recorder runs in a process of its own (``recorder_process``): its bag writes
-    and the deliveries to it took a share of the one thread the loop runs on (the one-process
-    stack at 500 Hz missed 8-33 % of its ticks with it, 3-5 % with the recorder beside it: BENCHMARKS.md);
-    in lockstep it stays in, where the loop waits for it anyway."""
+    and the deliveries to it would take a share of the one thread the loop runs on; in lockstep it
+    stays in, where the loop waits for it anyway.
+    """
 
     def __init__(self, options: BringupOptions) -> None:
         from rclpy.parameter import Parameter
@@ -200,18 +217,23 @@ class InProcessStack:
         self.options = options
         self.nodes = {}
         self.recorder_process: subprocess.Popen | None = None
-        self._files = tempfile.TemporaryDirectory(prefix="bringup_")  # the recorder process's parameters
+        # the recorder process's parameters
+        self._files = tempfile.TemporaryDirectory(prefix="bringup_")
         cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
-        beside = None if options.mode == "lockstep" else next((s for s in specs if s.role == "recorder"), None)
+        beside = (None if options.mode == "lockstep"
+                  else next((s for s in specs if s.role == "recorder"), None))
         try:
-            if beside is not None:  # the recorder process first: its start overlaps the nodes' designs
-                self.recorder_process = subprocess.Popen(process_argv(beside, options.params, self._files.name))
+            # the recorder process first: its start overlaps the nodes' designs
+            if beside is not None:
+                self.recorder_process = subprocess.Popen(process_argv(beside, options.params,
+                                                                      self._files.name))
             for spec in specs:
                 if spec is beside:
                     continue
                 overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
-                self.nodes[spec.role] = spec.factory(cli_args=cli_args, parameter_overrides=overrides)
+                self.nodes[spec.role] = spec.factory(cli_args=cli_args,
+                                                     parameter_overrides=overrides)
             import rclpy
 
             self.printer = DiagnosticsPrinter()
@@ -230,19 +252,22 @@ class InProcessStack:
         def ended() -> bool:
             return bool(until and until()) or self.recorder_died() is not None
 
-        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop, until=ended)
+        spin_nodes(list(self.nodes.values()), executor=self.options.executor, stop=stop,
+                   until=ended)
 
     def recorder_died(self) -> int | None:
-        """The exit code of the recorder process if it ended, else None."""
+        """Return the exit code of the recorder process if it ended, else None."""
         return None if self.recorder_process is None else self.recorder_process.poll()
 
     def close(self) -> None:
-        """Motors to 0 V first, then every other node; the recorder last (bag finalised). A
-        recorder process gets everything the nodes published before it is stopped (their writers
+        """Motors to 0 V first, then every other node; the recorder last (bag finalised).
+
+        A recorder process gets everything the nodes published before it is stopped (their writers
         wait for its acknowledgements), and the nodes are destroyed after it: a writer destroyed
-        first takes what it had not yet delivered with it (CI of f307a17: the bag ended 45 ms
-        before the signal)."""
-        order = ["driver"] + [r for r in self.nodes if r not in ("driver", "recorder")] + ["recorder"]
+        first takes what it had not yet delivered with it.
+        """
+        order = (["driver"] + [r for r in self.nodes if r not in ("driver", "recorder")]
+                 + ["recorder"])
         nodes = [self.nodes.pop(role) for role in order if role in self.nodes]
         for node in nodes:
             for hook in ("on_shutdown", "close"):
@@ -257,44 +282,17 @@ class InProcessStack:
         self._files.cleanup()
 
 
-def wait_for_recorder(node, process: subprocess.Popen, timeout: float = 60.0) -> None:
-    """Until the recorder ``process`` subscribes to joint_states (``node`` looks at the graph; the
-    recorder takes a topic once its publisher is seen, the others as they appear). RuntimeError
-    if it exits or does not in ``timeout`` [s]."""
-    topic = node.resolve_topic_name("joint_states")
-    deadline = time.monotonic() + timeout
-    while not any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic)):
-        if process.poll() is not None:
-            raise RuntimeError(f"the recorder process exited with {process.returncode} before recording")
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"the recorder process did not subscribe to {topic} in {timeout:.0f} s")
-        time.sleep(0.05)
+def say_died(role: str, code: int) -> int:
+    """Say on stderr that the node of ``role`` died (exit ``code``); return exit code 2."""
+    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, motors first",
+          file=sys.stderr, flush=True)
+    return 2
 
 
-def wait_for_acknowledgements(nodes, timeout: float = 2.0) -> list[str]:
-    """Until every reliable reader (a recorder process) has acknowledged what the publishers of
-    ``nodes`` sent, at most ``timeout`` [s] in all; the topics whose readers had not by then
-    (sorted; empty: all had)."""
-    from rclpy.duration import Duration
-
-    deadline = time.monotonic() + timeout
-    missing = set()
-    for node in nodes:
-        for publisher in list(node.publishers):
-            left = max(deadline - time.monotonic(), 0.0)
-            if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                missing.add(publisher.topic_name)
-    return sorted(missing)
-
-
-def report_unacknowledged(who: str, nodes, timeout: float = 2.0) -> list[str]:
-    """:func:`wait_for_acknowledgements` at the stop, and a WARN on stderr (``who``: the program)
-    naming the topics the recorder had not acknowledged; those topics."""
-    missing = wait_for_acknowledgements(nodes, timeout)
-    if missing:
-        print(f"{who}: WARN: the recorder had not acknowledged everything on {', '.join(missing)} "
-              f"{timeout:g} s after the stop: the bag may lack their last messages", file=sys.stderr, flush=True)
-    return missing
+def say_stopping(stop) -> int:
+    """Say that bringup stops on ``stop``'s signal (or done), motors first; return exit code 0."""
+    print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
+    return 0
 
 
 def run_in_process(options: BringupOptions) -> int:
@@ -309,19 +307,17 @@ def run_in_process(options: BringupOptions) -> int:
     stack = None
     try:
         stack = InProcessStack(options)
-        beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it" if stack.recorder_process is not None
+        beside = (f"; recorder (pid {stack.recorder_process.pid}) beside it"
+                  if stack.recorder_process is not None
                   else "")
-        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} executor){beside}; "
-              "Ctrl-C stops", flush=True)
+        print(f"bringup: {', '.join(stack.nodes)} running in one process ({options.executor} "
+              f"executor){beside}; Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         stack.spin(stop, until=(lambda: time.monotonic() >= deadline) if deadline else None)
         code = stack.recorder_died()
         if code is not None:
-            print(f"bringup: node 'recorder' died (exit code {code}); stopping the others, motors first",
-                  file=sys.stderr, flush=True)
-            return 2
-        print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
-        return 0
+            return say_died("recorder", code)
+        return say_stopping(stop)
     except (ValueError, RuntimeError) as exc:
         print(f"bringup: error: {exc}", file=sys.stderr)
         return 1
@@ -333,7 +329,7 @@ def run_in_process(options: BringupOptions) -> int:
 
 # ------------------------------------------------------------------------------------ processes
 def install_prefix() -> pathlib.Path:
-    """The colcon install space this package runs from."""
+    """Return the colcon install space this package runs from."""
     here = pathlib.Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "pantograph_control" / "lib" / "pantograph_control").is_dir():
@@ -341,12 +337,15 @@ def install_prefix() -> pathlib.Path:
     return pathlib.Path(os.environ.get("PANTOGRAPH_INSTALL", "install")).resolve()
 
 
-def process_argv(spec: NodeSpec, params: pathlib.Path, folder: pathlib.Path | str | None = None) -> list[str]:
-    """The command line of one node process: the shared YAML, then the options' overrides as a
-    second, node-specific params file (a ``-p key:=value`` would lose against the YAML's
-    node-specific entries, so ``--mode`` or ``--controller`` would be ignored), written in
-    ``folder`` (whoever starts the processes owns it and removes it; default: the system's
-    temporary folder, left there)."""
+def process_argv(spec: NodeSpec, params: pathlib.Path,
+                 folder: pathlib.Path | str | None = None) -> list[str]:
+    """Return the command line of one node process.
+
+    The shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
+    key:=value`` would lose against the YAML's node-specific entries, so ``--mode`` or
+    ``--controller`` would be ignored), written in ``folder`` (whoever starts the processes owns it
+    and removes it; default: the system's temporary folder, left there).
+    """
     import json
 
     argv = [str(install_prefix() / spec.package / "lib" / spec.package / spec.executable),
@@ -354,7 +353,8 @@ def process_argv(spec: NodeSpec, params: pathlib.Path, folder: pathlib.Path | st
     if spec.overrides:
         # JSON is YAML: one file per node
         content = {f"/pantograph/{spec.node_name}": {"ros__parameters": dict(spec.overrides)}}
-        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_", suffix=".yaml", delete=False,
+        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_",
+                                             suffix=".yaml", delete=False,
                                              dir=folder)
         with handle:
             json.dump(content, handle)
@@ -381,19 +381,16 @@ def run_processes(options: BringupOptions) -> int:
     try:
         for spec in specs:
             procs[spec.role] = subprocess.Popen(process_argv(spec, options.params, files.name))
-        print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; Ctrl-C stops",
-              flush=True)
+        print(f"bringup: {', '.join(f'{r} (pid {p.pid})' for r, p in procs.items())} running; "
+              "Ctrl-C stops", flush=True)
         deadline = None if options.duration is None else time.monotonic() + options.duration
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             for role, proc in procs.items():
                 code = proc.poll()
                 if code is not None:
-                    print(f"bringup: node '{role}' died (exit code {code}); stopping the others, motors first",
-                          file=sys.stderr, flush=True)
-                    return 2
+                    return say_died(role, code)
             executor.spin_once(timeout_sec=0.05)
-        print(f"bringup: stopping ({stop.signal_name or 'done'}): motors to 0 V first", flush=True)
-        return 0
+        return say_stopping(stop)
     finally:
         stop_processes(procs)
         files.cleanup()
@@ -404,7 +401,10 @@ def run_processes(options: BringupOptions) -> int:
 
 
 def stop_processes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) -> None:
-    """SIGINT the driver and wait for it (0 V), then the others; the recorder last; SIGKILL stragglers."""
+    """SIGINT the driver and wait for it (0 V), then the others, the recorder last.
+
+    Stragglers get SIGKILL.
+    """
     order = ["driver"] + [r for r in procs if r not in ("driver", "recorder")] + ["recorder"]
     for group in (order[:1], order[1:-1], order[-1:]):
         running = [procs[r] for r in group if r in procs and procs[r].poll() is None]
@@ -419,15 +419,23 @@ def stop_processes(procs: dict[str, subprocess.Popen], timeout: float = 10.0) ->
 
 
 def parse_args(argv: list[str] | None) -> BringupOptions:
-    parser = argparse.ArgumentParser(prog="bringup", description="Start the pantograph stack from one YAML file.")
-    parser.add_argument("--plant", choices=("sim", "quanser"), default="sim", help="simulator or the Quanser card")
-    parser.add_argument("--controller", help="controller (p, pv, state_feedback_place, state_feedback_lq, mpc)")
+    parser = argparse.ArgumentParser(prog="bringup",
+                                     description="Start the pantograph stack from one YAML file.")
+    parser.add_argument("--plant", choices=("sim", "quanser"), default="sim",
+                        help="simulator or the Quanser card")
+    parser.add_argument("--controller",
+                        help="controller (p, pv, state_feedback_place, state_feedback_lq, mpc)")
     parser.add_argument("--observer", help="observer (derivative, luenberger, kalman)")
-    parser.add_argument("--params", type=pathlib.Path, default=None, help="parameter YAML (default: the installed pantograph.yaml)")
-    parser.add_argument("--mode", choices=("realtime", "lockstep"), help="driver clock (lockstep: sim only)")
-    parser.add_argument("--processes", action="store_true", help="one process per node instead of one executor")
-    parser.add_argument("--record", nargs="?", const="", default=None, metavar="BAG", help="record every topic to a bag")
-    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
+    parser.add_argument("--params", type=pathlib.Path, default=None,
+                        help="parameter YAML (default: the installed pantograph.yaml)")
+    parser.add_argument("--mode", choices=("realtime", "lockstep"),
+                        help="driver clock (lockstep: sim only)")
+    parser.add_argument("--processes", action="store_true",
+                        help="one process per node instead of one executor")
+    parser.add_argument("--record", nargs="?", const="", default=None, metavar="BAG",
+                        help="record every topic to a bag")
+    parser.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                        help="bag storage")
     parser.add_argument("--executor", choices=("events", "single_threaded"), default="events")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--only", metavar="ROLES",
@@ -435,7 +443,8 @@ def parse_args(argv: list[str] | None) -> BringupOptions:
                              "(one host's share: e.g. driver,recorder beside the card)")
     args = parser.parse_args(argv)
     options = BringupOptions(plant=args.plant, controller=args.controller, observer=args.observer,
-                             mode=args.mode, processes=args.processes, record=args.record, storage=args.storage,
+                             mode=args.mode, processes=args.processes, record=args.record,
+                             storage=args.storage,
                              executor=args.executor, duration=args.duration)
     if args.only is not None:
         try:

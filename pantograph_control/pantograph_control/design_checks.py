@@ -1,5 +1,6 @@
-"""The checks shared by the controller and observer designs (:mod:`pantograph_control.design`):
-the designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
+"""The checks shared by the controller and observer designs (:mod:`.joint_designs`).
+
+The designs' error, numbers, pole sets, weight matrices, the model argument. Units: SI.
 """
 from __future__ import annotations
 
@@ -12,20 +13,25 @@ from pantograph_kinematics.text import plain
 
 from .model import ServoModel
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (the joint_designs docstring):
 # importing this module and designing stay light.
 
 __all__ = ["DesignError", "check_poles", "design_number"]
 
 
 class DesignError(ValueError):
-    """A design specification is invalid, or the resulting design is unusable (unstable, non-finite)."""
+    """A design specification is invalid, or the resulting design is unusable.
+
+    Unusable: unstable or non-finite.
+    """
 
 
 
 def design_number(name: str, value: Any, lo: float | None = None, lo_open: bool = False) -> float:
-    """``value`` as a finite float (>= or > ``lo`` when given), or DesignError naming ``name``
-    (the model's ``check_real``, raised as the designs' error)."""
+    """Return ``value`` as a finite float (>= or > ``lo`` when given).
+
+    Else DesignError naming ``name`` (the model's ``check_real``, raised as the designs' error).
+    """
     try:
         return check_real(name, value, low=lo, low_open=lo_open)
     except ValueError as exc:
@@ -37,8 +43,10 @@ def _finite(name: str, value: Any) -> float:
 
 
 def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
-    """Two finite gains as a float array (shape (2,)), or DesignError naming ``name`` (``unit``:
-    e.g. `` [V/rad, V s/rad]``)."""
+    """Return two finite gains as a float array (shape (2,)).
+
+    Else DesignError naming ``name`` (``unit``: e.g. `` [V/rad, V s/rad]``).
+    """
     try:
         pair = np.asarray(value, dtype=float).reshape(2)
     except (TypeError, ValueError):
@@ -49,7 +57,10 @@ def gain_pair(name: str, value: Any, unit: str = "") -> np.ndarray:
 
 
 def check_poles(poles: Sequence[complex] | np.ndarray, n: int, what: str) -> np.ndarray:
-    """Validate a set of desired continuous-time poles: n finite values, Re < 0, conjugate pairs."""
+    """Validate a set of desired continuous-time poles.
+
+    n finite values, Re < 0, conjugate pairs.
+    """
     try:
         p = np.asarray(poles, dtype=complex).ravel()
     except (TypeError, ValueError):
@@ -98,7 +109,8 @@ def _weight_matrix(q: Any, n: int, what: str) -> np.ndarray:
     elif qa.ndim == 1 and qa.size == n:
         qa = np.diag(qa)
     if qa.shape != (n, n):
-        raise DesignError(f"{what} must be a scalar, {n} diagonal entries or {n}x{n}, got shape {qa.shape}")
+        raise DesignError(f"{what} must be a scalar, {n} diagonal entries or {n}x{n}, got shape "
+                          f"{qa.shape}")
     if not np.all(np.isfinite(qa)):
         raise DesignError(f"{what} must be finite")
     if not np.allclose(qa, qa.T):

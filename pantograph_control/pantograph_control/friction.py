@@ -31,10 +31,12 @@ def nonneg(name: str, value: Any) -> float:
 
 @dataclass(frozen=True)
 class FrictionCompensation:
-    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s] (report 4.2.5;
-    the simulator's curve, pantograph_sim.motor): ``static_v`` at rest (the dead zone, 0.25 V),
-    falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above; odd in the
-    velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``. ``static_v = 0``: off.
+    """Friction of one joint as an equivalent voltage [V] versus its velocity [rad/s].
+
+    Report 4.2.5; the simulator's curve, pantograph_sim.motor: ``static_v`` at rest (the dead
+    zone, 0.25 V), falling linearly to ``coulomb_v`` at ``stribeck_velocity`` and constant above;
+    odd in the velocity, its sign smoothed linearly over |w| < ``smoothing_velocity``.
+    ``static_v = 0``: off.
     """
 
     static_v: float = report.DEAD_ZONE_V
@@ -46,9 +48,11 @@ class FrictionCompensation:
         for f in fields(self):
             object.__setattr__(self, f.name, nonneg(f.name, getattr(self, f.name)))
         if self.coulomb_v > self.static_v:
-            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v ({self.static_v} V)")
+            raise ValueError(f"coulomb_v ({self.coulomb_v} V) must not exceed static_v "
+                             f"({self.static_v} V)")
         if self.smoothing_velocity <= 0:
-            raise ValueError(f"smoothing_velocity must be > 0 rad/s, got {self.smoothing_velocity}")
+            raise ValueError("smoothing_velocity must be > 0 rad/s, "
+                             f"got {self.smoothing_velocity}")
 
     @property
     def enabled(self) -> bool:
@@ -59,32 +63,40 @@ class FrictionCompensation:
         w = np.asarray(velocity, dtype=float)
         speed = np.abs(w)
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+            fall = ((self.static_v - self.coulomb_v)
+                    * np.minimum(speed / self.stribeck_velocity, 1.0))
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
         return (self.static_v - fall) * np.clip(w / self.smoothing_velocity, -1.0, 1.0)
 
     def voltage_at(self, w: float) -> float:
-        """:meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V] (a controller's
-        per-tick path: no numpy dispatch)."""
+        """Return :meth:`voltage` of one velocity ``w`` [rad/s] in Python floats [V].
+
+        A controller's per-tick path: no numpy dispatch.
+        """
         return self.toward_at(w, w, self.smoothing_velocity)
 
     def toward(self, velocity: Any, direction: Any, smoothing: float) -> np.ndarray:
         """:meth:`toward_at` of arrays of velocities and directions [rad/s] (V)."""
         speed = np.abs(np.asarray(velocity, dtype=float))
         if self.stribeck_velocity > 0:
-            fall = (self.static_v - self.coulomb_v) * np.minimum(speed / self.stribeck_velocity, 1.0)
+            fall = ((self.static_v - self.coulomb_v)
+                    * np.minimum(speed / self.stribeck_velocity, 1.0))
         else:
             fall = np.full_like(speed, self.static_v - self.coulomb_v)
-        return (self.static_v - fall) * np.clip(np.asarray(direction, dtype=float) / smoothing, -1.0, 1.0)
+        return ((self.static_v - fall)
+                * np.clip(np.asarray(direction, dtype=float) / smoothing, -1.0, 1.0))
 
     def toward_at(self, w: float, direction: float, smoothing: float) -> float:
-        """The friction a joint at velocity ``w`` [rad/s] must overcome to move in the direction of
-        ``direction`` [rad/s] (a reference's velocity) [V]: the curve's magnitude at ``|w|`` (the full
-        ``static_v`` at rest, the break-away), its sign that of ``direction``, smoothed linearly over
-        ``|direction| < smoothing`` [rad/s]. A tracking law's compensation: at a velocity reversal
-        of its reference it drives the joint through the static friction in the new direction at
-        once, where :meth:`voltage_at` of a joint at rest gives 0 V."""
+        """Return the friction [V] a joint at velocity ``w`` [rad/s] must overcome to move on.
+
+        It moves in the direction of ``direction`` [rad/s] (a reference's velocity): the curve's
+        magnitude at ``|w|`` (the full ``static_v`` at rest, the break-away), its sign that of
+        ``direction``, smoothed linearly over ``|direction| < smoothing`` [rad/s]. A tracking law's
+        compensation: at a velocity reversal of its reference it drives the joint through the
+        static friction in the new direction at once, where :meth:`voltage_at` of a joint at rest
+        gives 0 V.
+        """
         speed = abs(w)
         drop = self.static_v - self.coulomb_v
         if self.stribeck_velocity > 0:
@@ -97,10 +109,13 @@ class FrictionCompensation:
 
 
 def without_compensation(applied, sent, current) -> list[float]:
-    """The voltage ``applied`` to each joint (V) less the friction compensation it carries: the
-    friction part of the newest sent command it equals, per joint (``sent``: (command, friction,
-    ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage matches none). What a
-    linear model of the plant is to be fed with (the MPC's estimator, the dead-time predictor)."""
+    """Return the voltage ``applied`` to each joint (V) less the friction compensation it carries.
+
+    The friction part of the newest sent command it equals, per joint (``sent``: (command,
+    friction, ...) tuples, oldest first), else ``current`` (a slew-limited or clamped voltage
+    matches none). What a linear model of the plant is to be fed with (the MPC's estimator, the
+    dead-time predictor).
+    """
     out = [float(applied[0]) - float(current[0]), float(applied[1]) - float(current[1])]
     for j in range(2):
         a = float(applied[j])

@@ -1,5 +1,7 @@
-"""In-memory copies of the loop topics that the main job measures its experiments on
-(joint_states, controller/state, end_effector, reference/ee), next to the rosbag recorder.
+"""In-memory copies of the loop topics that the main job measures its experiments on.
+
+The topics joint_states, controller/state, end_effector, reference/ee, copied next to the rosbag
+recorder.
 
 Times in s (message stamps), angles in rad, voltages in V, positions in m.
 """
@@ -9,9 +11,11 @@ from pantograph_control.experiments import Segment, window
 
 
 class Recorder:
-    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder; also
-    the newest joint_states stamp (the time of the real-time modes) and the newest controller/state
-    mode (whether the experiment's controller has a reference)."""
+    """In-memory copies of the loop topics (for the metrics), next to the rosbag recorder.
+
+    Also the newest joint_states stamp (the time of the real-time modes) and the newest
+    controller/state mode (whether the experiment's controller has a reference).
+    """
 
     def __init__(self, node) -> None:
         from geometry_msgs.msg import PointStamped
@@ -43,12 +47,15 @@ class Recorder:
             self.controller_mode, self.controller_stamp = m.mode, t
             self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
 
-        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)  # loop_codec
+        # loop_codec
+        node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)
         node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
-        node.create_subscription(PointStamped, "end_effector", lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
+        node.create_subscription(PointStamped, "end_effector",
+                                 lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
                                  DEFAULT_QOS)
         node.create_subscription(PointStamped, "reference/ee",
-                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)), DEFAULT_QOS)
+                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)),
+                                 DEFAULT_QOS)
 
     STREAMS = ("joint", "state", "ee", "ref_ee")
 
@@ -57,9 +64,13 @@ class Recorder:
         return {name: len(getattr(self, name)) for name in self.STREAMS}
 
     def segment(self, since: dict[str, int], until: dict[str, int] | None = None) -> Segment:
-        """The messages received between two marks (``until`` None: up to now), as a :class:`Segment`."""
+        """Return the messages received between two marks, as a :class:`Segment`.
+
+        ``until`` None: up to now.
+        """
         until = until or self.mark()
-        return Segment(**{name: getattr(self, name)[since[name]:until[name]] for name in self.STREAMS})
+        return Segment(**{name: getattr(self, name)[since[name]:until[name]]
+                          for name in self.STREAMS})
 
     window = staticmethod(window)
 

@@ -1,13 +1,17 @@
-"""Values the main job and the benches read from the stack's params file (pantograph.yaml):
-the trajectory generator's rate [Hz] and the linkage bar length L_b [m]."""
+"""Values the main job and the benches read from the stack's params file (pantograph.yaml).
+
+The trajectory generator's rate [Hz] and the linkage bar length L_b [m].
+"""
 from __future__ import annotations
 
 import pathlib
 
 
 def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
-    """The trajectory generator's own rate in the params file (200 Hz in pantograph.yaml; the
-    controller carries each reference forward to the loop's ticks), at most ``loop_rate`` [Hz]."""
+    """Return the trajectory generator's own rate in the params file, at most ``loop_rate`` [Hz].
+
+    200 Hz in pantograph.yaml; the controller carries each reference forward to the loop's ticks.
+    """
     import yaml
 
     own = yaml.safe_load(params.read_text()).get("/pantograph/trajectory_generator", {})
@@ -15,8 +19,11 @@ def generator_rate_in(params: pathlib.Path, loop_rate: float) -> float:
 
 
 def loop_rate_in(params: pathlib.Path) -> float:
-    """The loop rate of the driver, observer and controller in the params file (``/**: rate``,
-    500 Hz in pantograph.yaml) [Hz]; 1000 Hz where the file sets none (the nodes' declared default)."""
+    """Return the loop rate [Hz] of the driver, observer and controller in the params file.
+
+    ``/**: rate``, 500 Hz in pantograph.yaml; 1000 Hz where the file sets none (the nodes' declared
+    default).
+    """
     import yaml
 
     common = yaml.safe_load(params.read_text()).get("/**", {}).get("ros__parameters", {})
@@ -24,8 +31,11 @@ def loop_rate_in(params: pathlib.Path) -> float:
 
 
 def bar_length_in(params: pathlib.Path) -> float:
-    """The linkage bar length L_b [m] of the params file (``/**: bar_length``, which every node
-    reads): the main job's IK targets, safe workspace and end-effector errors assume it."""
+    """Return the linkage bar length L_b [m] of the params file.
+
+    ``/**: bar_length``, which every node reads: the main job's IK targets, safe workspace and
+    end-effector errors assume it.
+    """
     import yaml
 
     common = yaml.safe_load(params.read_text()).get("/**", {}).get("ros__parameters", {})
@@ -36,7 +46,8 @@ def bar_length_in(params: pathlib.Path) -> float:
 
 def bar_length_note(bar_length: float, params: pathlib.Path) -> str:
     """One line naming the bar length the experiments assume (printed with the table)."""
-    return (f"bar length L_b = {bar_length:.4f} m ({bar_length / 0.0254:.2f} in, bar_length in {params.name}): "
+    return (f"bar length L_b = {bar_length:.4f} m ({bar_length / 0.0254:.2f} in, bar_length in "
+            f"{params.name}): "
             "the experiments' IK targets, safe workspace and end-effector errors assume it "
             "(0.1524 m puts the report's test points in the safe set; README 'Bar length')")
 

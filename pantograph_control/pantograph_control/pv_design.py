@@ -1,5 +1,7 @@
-"""P and PV controller designs for one joint (report 5.1, 5.2; DESIGN section 5): continuous
-time, on the delay-free model x = [theta, omega]. Gains in V/rad and V s/rad, poles in rad/s.
+"""P and PV controller designs for one joint (report 5.1, 5.2; DESIGN section 5).
+
+continuous time, on the delay-free model x = [theta, omega]. Gains in V/rad and V s/rad, poles in
+rad/s.
 """
 from __future__ import annotations
 
@@ -9,16 +11,17 @@ from dataclasses import dataclass
 import numpy as np
 
 
-from . import analysis
-from . import linear_design as ld
-from .analysis import Margins
+from . import loop_analysis as analysis
+from . import design_numerics as ld
+from .loop_analysis import Margins
 from .model import ServoModel
 from .design_checks import (DesignError, _finite, _model, _poles_json, _require_stable, _sorted)
 
-# No python-control, scipy.signal or scipy.optimize here (pantograph_control.design's docstring):
+# No python-control, scipy.signal or scipy.optimize here (the joint_designs docstring):
 # importing this module and designing stay light.
 
-__all__ = ["PDesign", "PVDesign", "design_p", "design_pv", "pv_from_gains", "second_order_from_spec"]
+__all__ = ["PDesign", "PVDesign", "design_p", "design_pv", "pv_from_gains",
+           "second_order_from_spec"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,10 @@ class PVDesign:
 
 
 def second_order_from_spec(peak_time: float, overshoot_percent: float) -> tuple[float, float]:
-    """(zeta, wn) from PO = 100 exp(-pi zeta / sqrt(1 - zeta^2)), t_p = pi / (wn sqrt(1 - zeta^2)) (eq. 20)."""
+    """Return (zeta, wn) from the overshoot PO and the peak time t_p (eq. 20).
+
+    PO = 100 exp(-pi zeta / sqrt(1 - zeta^2)), t_p = pi / (wn sqrt(1 - zeta^2)).
+    """
     tp = _finite("peak_time t_p", peak_time)
     po = _finite("overshoot PO", overshoot_percent)
     if tp <= 0:
@@ -93,7 +99,7 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
                   filter_cutoff: float = 50.0, filter_damping: float = 0.9,
                   zeta: float | None = None, wn: float | None = None,
                   peak_time: float | None = None, overshoot: float | None = None) -> PVDesign:
-    """A PV design from given gains (checked for closed-loop stability, eq. 24)."""
+    """Return a PV design from given gains (checked for closed-loop stability, eq. 24)."""
     m = _model(model)
     kp = _finite("kp", kp)
     kv = _finite("kv", kv)
@@ -108,7 +114,8 @@ def pv_from_gains(kp: float, kv: float, model: ServoModel | None = None, *,
         zeta = (1.0 + m.gain * kv) / (2.0 * m.time_constant * wn)
     try:
         lf = analysis.pv_loop_polynomials(m, kp, kv, filter_cutoff=filter_cutoff,
-                                          filter_damping=filter_damping, pade_order=1 if m.delay > 0 else None)
+                                          filter_damping=filter_damping,
+                                          pade_order=1 if m.delay > 0 else None)
         mf = analysis.margins_of(*lf)
     except ValueError as exc:
         raise DesignError(f"PV design: bad derivative filter: {exc}") from None
@@ -132,6 +139,7 @@ def design_pv(peak_time: float = 0.3, overshoot_percent: float = 0.2,
     kp = wn ** 2 * m.time_constant / m.gain
     kv = (2.0 * zeta * wn * m.time_constant - 1.0) / m.gain
     return pv_from_gains(kp, kv, m, filter_cutoff=filter_cutoff, filter_damping=filter_damping,
-                         zeta=zeta, wn=wn, peak_time=float(peak_time), overshoot=float(overshoot_percent))
+                         zeta=zeta, wn=wn, peak_time=float(peak_time),
+                         overshoot=float(overshoot_percent))
 
 

@@ -1,6 +1,9 @@
-"""The main job's output: the results table (one mode, or a column per mode with the ratio to
-lockstep) and each experiment's figure (joint angles, applied voltage, the end effector against its
-reference)."""
+"""The main job's output: the results table and each experiment's figure.
+
+The table has one mode, or a column per mode with the ratio to lockstep; each figure shows the
+joint angles, the applied voltage and the end effector against its reference (deg, V, cm; time in
+s). The rows carry their own units.
+"""
 from __future__ import annotations
 
 import math
@@ -16,7 +19,10 @@ if TYPE_CHECKING:
 
 
 def aligned(lines: list) -> str:
-    """Rows of cells (the first the header) as left-aligned text columns, a rule under the header."""
+    """Return rows of cells (the first the header) as left-aligned text columns.
+
+    A rule goes under the header.
+    """
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(lines[0]))]
     out = []
     for k, line in enumerate(lines):
@@ -33,9 +39,13 @@ def format_table(rows: list[Row]) -> str:
     return aligned(lines)
 
 
-def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], out: pathlib.Path) -> list[pathlib.Path]:
-    """One figure per experiment (name, t0, t1, its Segment): joint angles (and references),
-    voltages; XY for paths. Each shows its own experiment's messages only."""
+def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]],
+                  out: pathlib.Path) -> list[pathlib.Path]:
+    """One figure per experiment (name, t0, t1, its Segment).
+
+    Joint angles (and references), voltages; XY for paths. Each shows its own experiment's messages
+    only.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,22 +66,26 @@ def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]], 
         for j, color in ((0, "tab:blue"), (1, "tab:orange")):
             ax.plot(joint[:, 0] - t0, joint[:, 1 + j] / DEG, color=color, label=f"theta_{'AB'[j]}")
             if len(state):
-                ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7, label=f"ref {'AB'[j]}")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+                ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7,
+                        label=f"ref {'AB'[j]}")
+        ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]")
+        ax.grid(alpha=0.3), ax.legend(fontsize=7)
         ax = axes[1]
         ax.plot(joint[:, 0] - t0, joint[:, 3], label="V_A")
         ax.plot(joint[:, 0] - t0, joint[:, 4], label="V_B")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]"), ax.grid(alpha=0.3), ax.legend(fontsize=7)
+        ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]")
+        ax.grid(alpha=0.3), ax.legend(fontsize=7)
         if panels == 3:
             ax = axes[2]
             ax.plot(ref_ee[:, 1] * 100, ref_ee[:, 2] * 100, "k--", label="reference")
             ax.plot(ee[:, 1] * 100, ee[:, 2] * 100, label="end effector")
-            ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]"), ax.grid(alpha=0.3)
+            ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]")
+            ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
         fig.suptitle(name)
         fig.tight_layout()
-        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "").replace("+", "")
-                      .replace("__", "_") + ".png")
+        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+                      .replace("+", "").replace("__", "_") + ".png")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)
@@ -85,8 +99,11 @@ def ratio_text(value: float, base: float) -> str:
 
 
 def combined_table(results: dict[str, dict]) -> str:
-    """One table over several modes: a column per mode and, beside each real-time mode, the
-    ratio of its figure to the lockstep one; mode-independent rows (the pure core) show once."""
+    """One table over several modes.
+
+    A column per mode and, beside each real-time mode, the ratio of its figure to the lockstep one;
+    mode-independent rows (the pure core) show once.
+    """
     modes = list(results)
     base_mode = "lockstep" if "lockstep" in results else None
     keyed: dict[tuple[str, str], dict[str, dict]] = {}
@@ -108,7 +125,8 @@ def combined_table(results: dict[str, dict]) -> str:
     for key in order:
         by_mode = keyed[key]
         first = next(iter(by_mode.values()))
-        line = [first["experiment"], first["section"], first["metric"], first["report"], first["unit"]]
+        line = [first["experiment"], first["section"], first["metric"], first["report"],
+                first["unit"]]
         independent = first.get("mode_independent", False)
         specs = []
         for mode in modes:
@@ -120,7 +138,8 @@ def combined_table(results: dict[str, dict]) -> str:
                 line.append("n/a" if row is None or not math.isfinite(value) else f"{value:.4g}")
             if base_mode and mode != base_mode:
                 base = by_mode.get(base_mode)
-                line.append("" if independent or row is None or base is None else ratio_text(value, base["ours"]))
+                line.append("" if independent or row is None or base is None
+                            else ratio_text(value, base["ours"]))
             if row is not None and row["passed"] is not None:
                 specs.append("ok" if row["passed"] else "FAIL")
             elif row is not None:

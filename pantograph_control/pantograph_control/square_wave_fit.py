@@ -1,12 +1,13 @@
-"""Identification of K, tau and d of one SRV02 servo from an open-loop voltage square wave
-(report 4.2.2-4.2.3). Model (report 4.2): G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad,
-rad/s, V, s.
+"""Identification of K, tau and d of one SRV02 servo from an open-loop voltage square wave.
+
+Report 4.2.2-4.2.3. Model (report 4.2): G(s) = K e^{-d s} / (s (tau s + 1)). Units: rad, rad/s,
+V, s.
 
 The experiment is an open-loop voltage square wave
-(:func:`~pantograph_control.identification_signals.square_wave`), one motor at a time, the other at rest.  Every edge of the wave is a voltage
-step, and the speed answers it as a first-order step response delayed by d.  As in the report the
-speed is the approximated derivative over the last 10 samples,
-``w[k] = (theta[k] - theta[k-10]) / (t[k] - t[k-10])``.  :func:`fit_square_wave` then
+(:func:`~pantograph_control.identification_signals.square_wave`), one motor at a time, the other at
+rest.  Every edge of the wave is a voltage step, and the speed answers it as a first-order step
+response delayed by d.  As in the report the speed is the approximated derivative over the last 10
+samples, ``w[k] = (theta[k] - theta[k-10]) / (t[k] - t[k-10])``.  :func:`fit_square_wave` then
 
 1. takes the report's graphical estimates at each edge as the starting point: K from the settled
    speed divided by the voltage, tau from the 63 % crossing of the speed change, d by a coarse
@@ -27,7 +28,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from pantograph_control.identification_signals import DERIVATIVE_SAMPLES, _signals, window_derivative
+from pantograph_control.identification_signals import (DERIVATIVE_SAMPLES, _signals,
+                                                        window_derivative)
 
 __all__ = ["SquareWaveFit", "fit_square_wave", "identify_square_wave"]
 
@@ -54,7 +56,10 @@ class SquareWaveFit:
 
 
 def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(indices, steps) of the voltage changes; the first sample counts as a change from 0 V."""
+    """Return (indices, steps) of the voltage changes.
+
+    The first sample counts as a change from 0 V.
+    """
     du = np.diff(u, prepend=0.0)
     scale = max(1.0, float(np.max(np.abs(u))))
     idx = np.flatnonzero(np.abs(du) > 1e-9 * scale)
@@ -62,7 +67,10 @@ def _edges(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _h_integral(s: np.ndarray, tau: float) -> np.ndarray:
-    """H(s) = integral of the unit first-order step response: s - tau (1 - e^{-s/tau}), 0 for s<0."""
+    """Return H(s), the integral of the unit first-order step response.
+
+    H(s) = s - tau (1 - e^{-s/tau}), 0 for s<0.
+    """
     sp = np.maximum(s, 0.0)
     return sp + tau * np.expm1(-sp / tau)
 
@@ -79,10 +87,12 @@ def _model_angle(t: np.ndarray, t_edges: np.ndarray, du: np.ndarray, gain: float
 
 def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: np.ndarray,
                n: int) -> tuple[float, float, float]:
-    """The report's graphical estimates (4.2.2), (K, t63, d): K = settled speed / voltage, t63 =
-    time from the edge to 63 % of the speed change (less the half-window lag of the 10-sample
-    derivative), d = time from the first edge from rest to the first encoder change. Medians over
-    the edges; NaN where an estimate is not possible."""
+    """Return the report's graphical estimates (4.2.2), (K, t63, d).
+
+    K = settled speed / voltage, t63 = time from the edge to 63 % of the speed change (less the
+    half-window lag of the 10-sample derivative), d = time from the first edge from rest to the
+    first encoder change. Medians over the edges; NaN where an estimate is not possible.
+    """
     bounds = list(idx) + [t.size]
     gains, t63s = [], []
     for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
@@ -119,8 +129,9 @@ def _classical(t: np.ndarray, u: np.ndarray, y: np.ndarray, w: np.ndarray, idx: 
 
 def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMPLES,
                     max_delay: float = 0.1) -> SquareWaveFit:
-    """Identify K, tau, d from an open-loop voltage square-wave experiment (report 4.2; method
-    in the module docstring).
+    """Identify K, tau, d from an open-loop voltage square-wave experiment.
+
+    Report 4.2; the method is in the module docstring.
 
     t [s] strictly increasing, voltage [V] (sample k held over [t_k, t_{k+1})), angle [rad]
     measured at t_k. The record should start at rest. ``max_delay`` bounds d [s]. Raises
@@ -168,7 +179,10 @@ def fit_square_wave(t, voltage, angle, derivative_samples: int = DERIVATIVE_SAMP
 
 
 def identify_square_wave(t, voltage, angle) -> tuple[float, float, float]:
-    """(K [rad/(V s)], tau [s], d [s]) from a square-wave experiment (see :func:`fit_square_wave`)."""
+    """Return (K [rad/(V s)], tau [s], d [s]) from a square-wave experiment.
+
+    See :func:`fit_square_wave`.
+    """
     fit = fit_square_wave(t, voltage, angle)
     return fit.gain, fit.time_constant, fit.delay
 

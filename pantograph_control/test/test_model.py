@@ -18,8 +18,10 @@ def test_defaults_are_the_identified_model():
     assert m.pole == pytest.approx(-22.779, abs=1e-3)
 
 
-@pytest.mark.parametrize("kw", [dict(gain=0), dict(gain=-1), dict(time_constant=0), dict(delay=-0.1),
-                                dict(gain=float("nan")), dict(time_constant=float("inf")), dict(gain="x")])
+@pytest.mark.parametrize("kw", [dict(gain=0), dict(gain=-1), dict(time_constant=0),
+                                dict(delay=-0.1),
+                                dict(gain=float("nan")), dict(time_constant=float("inf")),
+                                dict(gain="x")])
 def test_validation(kw):
     with pytest.raises(ValueError):
         ServoModel(**kw)
@@ -116,7 +118,10 @@ def test_delayed_zoh_matches_continuous_simulation(delay):
 
 
 def test_discrete_ss_delay_states_give_the_loop_delay():
-    """Impulse of the command at tick 0 reaches theta after 1 (computation) + 10 (plant) samples."""
+    """Impulse of the command at tick 0 reaches theta after 1 + 10 samples.
+
+    1 sample of computation delay, 10 of plant delay.
+    """
     m = ServoModel()
     sys = m.discrete_ss(0.001)
     assert sys.nstates == 2 + 11
