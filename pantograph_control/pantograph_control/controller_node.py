@@ -1,5 +1,9 @@
 """``controller`` node: state_estimate + reference/joints -> cmd_voltage and controller/state.
 
+Wiring (parameters, topics, services) around the pure loop logic of
+:mod:`pantograph_control.controller_loop` and the laws of :mod:`pantograph_control.plugins`
+(report section 6). Stamps in ns, voltages in V, angles in rad.
+
 Each state_estimate (stamp t_k) is answered with a VoltageCommand stamped t_k, which the driver
 applies at tick k+1 (DESIGN section 3). The controller (a plugin, :mod:`pantograph_control.plugins`:
 ours are ``p``, ``pv``, ``state_feedback_place``, ``state_feedback_lq``, ``mpc``) and the observer
@@ -43,56 +47,53 @@ driving the plant to a point set before the gap.
 published at ``state_publish_rate`` (default 100 Hz, as ros2_control's controllers publish their
 state at a monitoring rate) by the state_estimate stamps (so lockstep runs stay deterministic;
 every 10th tick of a 1 kHz loop), and also whenever the mode changes (idle / running / fallback):
-one message less per tick on the hot path (BENCHMARKS.md fix 5c; lockstep at 1 kHz 1.9x -> 2.3x).
+one message less per tick on the hot path.
 ``state_publish_rate`` 0 publishes it on every tick (the main job does, for its step metrics and
 MPC solve-time statistics). cmd_voltage is published on every tick regardless; the counters
 (saturated ticks, ...) on /diagnostics count every tick.
 """
 from __future__ import annotations
 
-import collections
 import math
 import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterEvent
-from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
+from rcl_interfaces.msg import ParameterEvent, SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
-from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory, decode_state_estimate,
-                                              encode_voltage_command)
+from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory,
+                                              decode_state_estimate, encode_voltage_command)
 from pantograph_msgs.srv import ConfigureController
 from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, run_node, scheduling_of, stamp_ns)
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, NAMESPACE,
+                                                STREAM_QOS, StampSequence, count_unordered,
+                                                log_report, node_main, parameter_values,
+                                                publish_diagnostics, scheduling_of, stamp_ns)
 from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
-from .configuration import (LoopSettings, as_settings_update, build_linear_controller, build_observer,
-                            check_names, loop_delay_margin, observer_in_parameter_event, split_design_parameters,
-                            summarize, uses_prediction)
+from .configuration import (LoopSettings, as_settings_update, build_linear_controller,
+                            build_observer, check_names, loop_delay_margin,
+                            split_design_parameters, summarize)
+from .controller_loop import (ESTIMATE_GAP, FALLBACK_SHARE, LATENCY_HISTORY,  # noqa: F401
+                              LATENCY_MARGIN_SHARE, MAX_EXTRAPOLATION, MAX_PREDICTOR_GAP,
+                              MAX_STATE_PUBLISH_RATE, MAX_VELOCITY, MONITORING_PARAMETERS,
+                              STOP_DETECTION_NS, STOP_DETECTION_TIME, CommandLatency, Prediction,
+                              StateSchedule, StopDetector, fallback_problem, latency_problems,
+                              plausible, reference_ahead, reference_at, state_period_ns)
 from .design import DesignError
-from .friction import without_compensation
-from .model import DeadTimePredictor
-from .node_schemas import RENAMED_CONTROLLER, controller_node_schema, declare_renamed, plugin_values, refusals
+from .node_schemas import (RENAMED_CONTROLLER, controller_node_schema, declare_renamed,
+                           plugin_values, refusals)
+from .controller_observer_link import ObserverLink, parameter_msg, rclpy_parameter  # noqa: F401
 from .observer_node import model_from_parameters
 
-#: Largest plausible joint velocity in an estimate / reference [rad/s] (the joints stay below
-#: ~60 rad/s at 10 V); angles: node_support.MAX_JOINT_ANGLE.
-MAX_VELOCITY = 1e3
 
-#: Parameters applied without rebuilding the controller (no design depends on them).
-MONITORING_PARAMETERS = ("state_publish_rate",)
-#: Upper bound of ``state_publish_rate`` [Hz] (the ``rate`` parameter's).
-MAX_STATE_PUBLISH_RATE = 2000.0
-
-class ControllerNode(Node):
+class ControllerNode(ObserverLink, Node):
     """See the module docstring."""
 
     def __init__(self, node_name: str = "controller", **kwargs) -> None:
@@ -103,9 +104,7 @@ class ControllerNode(Node):
         declare(self, self.schema)
         declare_renamed(self, RENAMED_CONTROLLER)
 
-        self._state_period_ns = state_period_ns(self.get_parameter("state_publish_rate").value)
-        self._last_state_ns: int | None = None  # stamp of the last controller/state published
-        self._last_state_mode = ""
+        self._schedule = StateSchedule(state_period_ns(self.get_parameter("state_publish_rate").value))
         self.settings = self._settings()
         self.controller = build_linear_controller(self.settings)
         self.summary = summarize(self.controller, self.settings)
@@ -118,7 +117,8 @@ class ControllerNode(Node):
         self.state_pub = self.create_publisher(ControllerState, "controller/state", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL_QOS, raw=True)
+        self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL_QOS,
+                                 raw=True)
         self.create_subscription(JointReference, "reference/joints", self._on_reference, LOOP_QOS)
         self._preview_sub = None
         self._subscribe_preview_if_needed()
@@ -127,8 +127,10 @@ class ControllerNode(Node):
         self._observer_client = self.create_client(SetParameters, f"{observer_node}/set_parameters")
         self._observer_fqn = f"{self.get_namespace().rstrip('/')}/{observer_node}"
         self._following_observer = False  # a change that follows the observer node: not sent back
-        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event, DEFAULT_QOS)
-        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event,
+                                 DEFAULT_QOS)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._reference = None  # (position, velocity, acceleration) arrays
         self._reference_stamp = 0  # its stamp [ns]
@@ -138,26 +140,31 @@ class ControllerNode(Node):
         self._stamps = StampSequence()
         self._last_u = np.zeros(2)
         self._started = False
-        self._zero_since: int | None = None  # stamp [ns] since which 0 V is applied while commanding
         self._answered_ns: int | None = None  # stamp of the last estimate answered with a command
-        self._stopped = False  # a stop of the motors is being ridden out (counted once)
-        self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_estimates": 0,
-                         "dropped_references": 0, "saturated_ticks": 0, "restarts_from_0V": 0, "restarts": 0,
-                         "stale_references": 0, "switches": 0, "refused_configurations": 0}
-        # the last commands: ((u_A, u_B), the friction feed-forward they carry, stamp ns) -- the latency
-        # measurement and the predictor's linear part (friction.without_compensation) read them
-        self._sent: collections.deque = collections.deque(maxlen=LATENCY_HISTORY)
-        self._last_applied = (0.0, 0.0)
-        self._latencies: list[int] = []  # extra command latency [ns] measured since the last diagnostics
+        self.counters = {"commands": 0, "repeated_stamps": 0, "dropped_old_stamps": 0,
+                         "dropped_estimates": 0, "dropped_references": 0, "saturated_ticks": 0,
+                         "restarts_from_0V": 0, "restarts": 0, "stale_references": 0,
+                         "switches": 0, "refused_configurations": 0}
+        self._stops = StopDetector(self.counters)
+        self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
+        self._latency = CommandLatency(self._period_ns)
+        self._sent = self._latency.sent  # the last commands (CommandLatency)
         self._window_counters = dict(self.counters)  # the counters at the last diagnostics
         self._health = LoopHealth()  # estimates out of order, motor stops: over the last second
         self._health_log = ThrottledReport(f"{self.get_name()} (controller)")
-        self._verdict = Verdict(warn=False)  # the last judgement (the latency and MPC checks included)
+        self._verdict = Verdict(warn=False)  # the last judgement (latency and MPC checks included)
         self._last_solves = (0, 0)  # MPC (solves, fallbacks) at the last diagnostics
-        self._period_ns = round(1e9 / self.settings.rate)  # the loop's tick [ns]
-        self._pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
-        self._make_predictor()
+        self._prediction = Prediction(self.controller, self.settings)
         self.get_logger().info(f"controller up: {self.summary.text}")
+
+    @property
+    def _state_period_ns(self) -> int:
+        """The controller/state period [ns] (0: every tick)."""
+        return self._schedule.period_ns
+
+    @_state_period_ns.setter
+    def _state_period_ns(self, period: int) -> None:
+        self._schedule.period_ns = period
 
     # ------------------------------------------------------------ configuration
     def _values(self, overrides: dict | None = None) -> dict:
@@ -249,84 +256,28 @@ class ControllerNode(Node):
         response.phase_margin = summary.phase_margin
         return response
 
-    def _on_parameter_event(self, event: ParameterEvent) -> None:
-        """The observer node switched its observer (``ros2 param set`` on it, or our request): the
-        controller's design follows it (one source of truth for which observer runs)."""
-        observer = observer_in_parameter_event(event, self._observer_fqn)
-        if observer is None or observer == self.get_parameter("observer").value:
-            return
-        self._following_observer = True
-        try:
-            result = self.set_parameters([rclpy_parameter("observer", observer)])[0]
-        finally:
-            self._following_observer = False
-        if result.successful:
-            self.get_logger().info(f"the observer node runs {observer}: controller redesigned for it")
-        else:
-            self.get_logger().error(f"the observer node runs {observer}, but the controller cannot be designed for it "
-                                    f"(it stays designed for {self.get_parameter('observer').value}): {result.reason}")
-
-    def _request_observer(self, observer: str, params: dict, previous: str | None = None) -> None:
-        """Ask the observer node (asynchronously) to switch; its own validation has the last word
-        (refused, and ``previous`` given: the controller goes back to ``previous``)."""
-        try:
-            prefix = plugins.observer_plugin(observer).prefix
-        except DesignError:
-            prefix = observer
-        request = SetParameters.Request()
-        request.parameters = [parameter_msg("observer", observer)] + [
-            parameter_msg(f"{prefix}.{key}", value) for key, value in params.items()]
-        if not self._observer_client.service_is_ready():
-            self.get_logger().warning("observer node not reachable: its observer was not switched")
-            return
-        future = self._observer_client.call_async(request)
-        future.add_done_callback(lambda done: self._observer_switched(done, previous))
-
-    def _observer_switched(self, future, previous: str | None = None) -> None:
-        results = future.result().results if future.result() else []
-        refused = [r.reason for r in results if not r.successful]
-        if refused:
-            back = f"; the controller goes back to {previous}" if previous else ""
-            self.get_logger().error(f"observer node refused the switch: {'; '.join(refused)}{back}")
-            if previous:
-                self._following_observer = True
-                try:
-                    self.set_parameters([rclpy_parameter("observer", previous)])
-                finally:
-                    self._following_observer = False
-
     # ------------------------------------------------------------ loop
     def _on_reference(self, msg: JointReference) -> None:
         values = (*msg.position, *msg.velocity, *msg.acceleration)
-        if len(values) != 6 or not all(math.isfinite(v) for v in values) or not plausible(msg.position, msg.velocity):
+        if (len(values) != 6 or not all(math.isfinite(v) for v in values)
+                or not plausible(msg.position, msg.velocity)):
             self.counters["dropped_references"] += 1
             return
         self._reference = (np.array(msg.position, float), np.array(msg.velocity, float),
                            np.array(msg.acceleration, float))
         self._reference_stamp = stamp_ns(msg.header.stamp)
 
-    def _reference_at(self, stamp: int) -> tuple:
-        """The reference carried forward to the estimate's stamp ``stamp`` [ns]: the trajectory
-        generator publishes at its own rate (200 Hz) below the loop's, so between two references
-        the position goes on with its velocity and acceleration (q + v dt + a dt^2 / 2, v + a dt).
-        A reference older than MAX_EXTRAPOLATION, newer than the estimate or unstamped (a user's
-        set-point) is used as it is."""
-        position, velocity, acceleration = self._reference
-        dt = (stamp - self._reference_stamp) * 1e-9
-        if not 0.0 < dt <= MAX_EXTRAPOLATION or self._reference_stamp <= 0:
-            return position, velocity, acceleration
-        return position + dt * (velocity + (0.5 * dt) * acceleration), velocity + dt * acceleration, acceleration
-
     def _subscribe_preview_if_needed(self) -> None:
-        """reference/preview only while the controller in charge takes a preview (the MPC's
-        ``set_preview``): deserialising the 20-point JointTrajectory costs ~270 us a message
-        (BENCHMARKS.md hot spot 5b), for nothing with the linear controllers."""
+        """Subscribe to reference/preview only while the controller in charge takes a preview (the
+        MPC's ``set_preview``): deserialising the 20-point JointTrajectory costs more than a linear
+        controller's whole tick, for nothing with the linear controllers.
+        """
         # created once and kept after a switch away from the MPC: destroying a subscription under
         # the EventsExecutor has been reported to crash (rclpy issue 1644), and switches are rare
         if self._preview_sub is None and getattr(self.controller, "set_preview", None) is not None:
             # raw: decoded by loop_codec
-            self._preview_sub = self.create_subscription(JointTrajectory, "reference/preview", self._on_preview,
-                                                         DEFAULT_QOS, raw=True)
+            self._preview_sub = self.create_subscription(JointTrajectory, "reference/preview",
+                                                         self._on_preview, DEFAULT_QOS, raw=True)
 
     def _on_preview(self, msg: bytes | JointTrajectory) -> None:
         """A reference/preview (CDR bytes from the raw subscription, or a message)."""
@@ -345,6 +296,7 @@ class ControllerNode(Node):
         except ValueError:
             self.counters["dropped_references"] += 1
 
+
     def _on_estimate(self, msg: bytes | StateEstimate) -> None:
         """A state_estimate (CDR bytes from the raw subscription, or a message)."""
         started = time.perf_counter()
@@ -355,15 +307,12 @@ class ControllerNode(Node):
             return
         stamp = est.stamp_ns
         order = self._stamps.classify(stamp)
-        if order == "repeat":
-            self.counters["repeated_stamps"] += 1
-            self.command_pub.publish(self._command)
-            return
-        if order == "invalid":
-            self.counters["dropped_old_stamps"] += 1
+        if order == "repeat" or order == "invalid":  # answered again / dropped
+            count_unordered(order, self.counters, self.command_pub.publish, self._command)
             return
         position, velocity = est.position, est.velocity  # checked as floats, then arrays for the laws
-        if not (all(math.isfinite(v) for v in (*position, *velocity)) and plausible(position, velocity)):
+        if not (all(math.isfinite(v) for v in (*position, *velocity))
+                and plausible(position, velocity)):
             self.counters["dropped_estimates"] += 1
             return
         position, velocity = np.array(position), np.array(velocity)
@@ -374,18 +323,22 @@ class ControllerNode(Node):
         if order == "restart" and self._started:
             self.counters["restarts"] += 1
             self._restart_from_0V()
-        if previous is not None and stamp - previous > ESTIMATE_GAP * 1e9 and self._reference is not None:
+        if (previous is not None and stamp - previous > ESTIMATE_GAP * 1e9
+                and self._reference is not None):
             # also a gap long enough to count as a restart (a partition of more than 1 s): the
             # reference from before it is stale either way
             self.counters["stale_references"] += 1
             self._reference = (position.copy(), np.zeros(2), np.zeros(2))
             self._reference_stamp = 0  # held as it is
             self._restart_from_0V()
-        elif order != "restart" and has_measurement and self._started and self._motors_stopped(stamp, est.applied_voltage):
+        elif (order != "restart" and has_measurement and self._started
+              and self._stops.check(stamp, est.applied_voltage, self._last_u, self._answered_ns)):
             self._restart_from_0V()
         if has_measurement:
-            self._measure_latency(stamp, est.applied_voltage)
-        self._push_applied(stamp, applied if has_measurement else self._last_u)
+            self._latency.observe(stamp, est.applied_voltage)
+        if self._prediction.predictor is not None:
+            self._prediction.push(stamp, applied if has_measurement else self._last_u,
+                                  self.controller, self._sent, self._period_ns)
         if self._pending is not None:
             self._switch(position, velocity)
         state = self._state
@@ -394,22 +347,28 @@ class ControllerNode(Node):
             state.mode = ControllerState.MODE_IDLE
             reference = np.asarray(position, float)
         else:
-            reference, ref_velocity, ref_acceleration = self._reference_at(stamp)
+            reference, ref_velocity, ref_acceleration = reference_at(self._reference,
+                                                                     self._reference_stamp, stamp)
             if not self._started:
                 self.controller.reset(position, velocity, self._last_u)
                 self._started = True
             feedback = position
             if has_measurement and getattr(self.controller, "uses_measurement", False):
                 feedback = np.array(est.measured_position)
-            if self._preview_sub is not None and hasattr(self.controller, "set_preview"):  # the MPC ages its preview
-                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity,
-                                            stamp=stamp * 1e-9,
+            predictor = self._prediction.predictor
+            # the MPC ages its preview
+            if self._preview_sub is not None and hasattr(self.controller, "set_preview"):
+                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
+                                            velocity, stamp=stamp * 1e-9,
                                             applied_voltage=applied if has_measurement else None)
-            elif self._predictor is not None:  # the state and the reference when the command acts
-                predicted_position, predicted_velocity = self._predictor.predict(position, velocity)
-                u = self.controller.compute(*self._reference_ahead(stamp), predicted_position, predicted_velocity)
+            elif predictor is not None:  # the state and the reference when the command acts
+                predicted_position, predicted_velocity = predictor.predict(position, velocity)
+                u = self.controller.compute(*reference_ahead(self._reference, self._reference_stamp,
+                                                             stamp, self._prediction.lead_ns),
+                                            predicted_position, predicted_velocity)
             else:
-                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback, velocity)
+                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
+                                            velocity)
             state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
                           else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
@@ -421,10 +380,11 @@ class ControllerNode(Node):
         self._sent.append(((voltage[0], voltage[1]),
                            (0.0, 0.0) if friction is None else (friction[0], friction[1]), stamp))
         self.counters["commands"] += 1
-        saturated = [bool(s) for s in getattr(self.controller, "saturated", (False, False))] if self._started else [False, False]
+        saturated = ([bool(s) for s in getattr(self.controller, "saturated", (False, False))]
+                     if self._started else [False, False])
         if any(saturated):
             self.counters["saturated_ticks"] += 1
-        if not self._state_due(stamp, state.mode):
+        if not self._schedule.due(stamp, state.mode, self.settings.rate):
             return
         state.header.stamp.sec, state.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         state.controller = self.settings.controller
@@ -438,21 +398,6 @@ class ControllerNode(Node):
         state.solve_time = getattr(self.controller, "solve_time", time.perf_counter() - started)
         self.state_pub.publish(state)
 
-    def _state_due(self, stamp: int, mode: str) -> bool:
-        """Whether the tick stamped ``stamp`` [ns] publishes controller/state: always with
-        ``state_publish_rate`` 0; else one period since the last published stamp, less half the
-        tick spacing (1 kHz and 100 Hz give exactly every 10th tick), a mode change, or a stamp
-        older than the last (a restarted clock).  Records the tick when it is due."""
-        period = self._state_period_ns
-        last = self._last_state_ns
-        if period and last is not None and mode == self._last_state_mode and stamp >= last:
-            spacing = round(1e9 / self.settings.rate)
-            if stamp - last < period - min(spacing, period) // 2:
-                return False
-        self._last_state_ns = stamp
-        self._last_state_mode = mode
-        return True
-
     @property
     def has_reference(self) -> bool:
         """Whether a reference/joints has been received (before it, the controller commands 0 V)."""
@@ -465,94 +410,12 @@ class ControllerNode(Node):
         self.settings, self.controller, self.summary = settings, controller, summary
         self.margin = loop_delay_margin(controller, settings)
         self._last_solves = (0, 0)
-        self._make_predictor()
+        self._prediction = Prediction(controller, settings, self._prediction)
         self._subscribe_preview_if_needed()
         self._started = self._reference is not None
         self.counters["switches"] += 1
         self.get_logger().info(f"controller switched: {summary.text}")
 
-    def _motors_stopped(self, stamp: int, applied) -> bool:
-        """Whether the driver has stopped powering the motors (disabled, e-stopped, command
-        watchdog) although this controller commands a voltage: 0 V applied on both joints for at
-        least STOP_DETECTION_TIME by the estimates' stamps (counted from the last command sent,
-        when the estimates stopped meanwhile) while the last command was not 0 V.
-        A shorter run of 0 V is the applied voltage lagging the command (a late or lost command,
-        the restart's own first 0 V still on its way): restarting then would reset the controller
-        on every tick the lag lasts. Counts one ``restarts_from_0V`` per stop; while the stop
-        lasts the controller is restarted again every STOP_DETECTION_TIME (no wind-up)."""
-        if applied[0] != 0.0 or applied[1] != 0.0:
-            self._zero_since = None
-            self._stopped = False
-            return False
-        last_u = self._last_u
-        if last_u[0] == 0.0 and last_u[1] == 0.0:
-            return False
-        if self._zero_since is None or stamp < self._zero_since:
-            # 0 V may have been applied since the last command this controller sent (estimates
-            # that stopped for a while: a restarted observer, a stalled process)
-            self._zero_since = min(stamp, self._answered_ns) if self._answered_ns is not None else stamp
-        if stamp - self._zero_since < STOP_DETECTION_NS:
-            return False
-        self._zero_since = stamp
-        if not self._stopped:
-            self._stopped = True
-            self.counters["restarts_from_0V"] += 1
-        return True
-
-    def _measure_latency(self, stamp: int, applied) -> None:
-        """The loop's command latency, measured end to end: when the applied voltage (joint_states
-        ``effort``) changes to a value this controller sent, at the first tick that value was sent
-        (a change point of the commands, so that a held command is not matched late), the time from
-        that command's stamp to this tick, less the one tick the designs assume (DESIGN section 3),
-        is the extra latency [ns]. Slew-limited or clamped voltages match no command: not measured."""
-        a0, a1 = applied[0], applied[1]
-        if (a0, a1) == self._last_applied:
-            return
-        self._last_applied = (a0, a1)
-        sent = self._sent
-        for i in range(len(sent) - 1, 0, -1):
-            u, _, s_ns = sent[i]
-            if u == (a0, a1):
-                if sent[i - 1][0] != u:
-                    self._latencies.append(stamp - s_ns - self._period_ns)
-                return
-
-    def _make_predictor(self) -> None:
-        """The dead-time predictor of the laws that take one (configuration.uses_prediction), its
-        history of applied voltages carried over from the last one."""
-        old = getattr(self, "_predictor", None)
-        self._predictor = None
-        self._lead_ns = (0, 0)
-        if not uses_prediction(self.controller, self.settings):
-            return
-        self._predictor = DeadTimePredictor(self.settings.models, 1.0 / self.settings.rate)
-        self._lead_ns = tuple(round(lead * 1e9) for lead in self._predictor.lead)
-        if old is not None:
-            self._predictor._hist = old._hist
-
-    def _reference_ahead(self, stamp: int) -> tuple:
-        """The reference (position, velocity, acceleration) each joint is to be at when the command
-        computed now acts on it: carried forward to ``stamp`` + the predictor's lead."""
-        lead_a, lead_b = self._lead_ns
-        ahead = self._reference_at(stamp + lead_a)
-        if lead_b == lead_a:
-            return ahead
-        other = self._reference_at(stamp + lead_b)
-        return tuple(np.array([a[0], b[1]]) for a, b in zip(ahead, other))
-
-    def _push_applied(self, stamp: int, applied) -> None:
-        """The voltage the driver applied at this tick into the predictor's history (the ticks
-        since the last estimate by the stamps: a lost estimate held the voltage before it)."""
-        if self._predictor is None:
-            return
-        last, self._pushed_ns = self._pushed_ns, stamp
-        ticks = 1 if last is None or stamp <= last else min(round((stamp - last) / self._period_ns), MAX_PREDICTOR_GAP)
-        # the linear model sees the voltage less the friction feed-forward it carries (the law
-        # adds that to cancel the friction the model lacks)
-        friction = getattr(self.controller, "friction_voltage", None)
-        if friction is not None and self._sent:
-            applied = without_compensation(applied, self._sent, friction)
-        self._predictor.push(applied, ticks)
 
     def _restart_from_0V(self) -> None:
         """The driver applies 0 V (or the loop restarted): forget the state the controller built
@@ -570,37 +433,19 @@ class ControllerNode(Node):
         c = self.counters
         now = time.monotonic() if now is None else now
         verdict = self._health.judge(now, [
-            Share("out of order", "estimates", c["dropped_old_stamps"], c["commands"] + c["dropped_old_stamps"]),
+            Share("out of order", "estimates", c["dropped_old_stamps"],
+                  c["commands"] + c["dropped_old_stamps"]),
             Event("the driver stopped the motors while commanding", c["restarts_from_0V"])])
         problems = list(verdict.problems)
-        latencies, self._latencies = self._latencies, []
+        latencies = self._latency.take()
         figures: dict = {"latency_samples": len(latencies)}
-        if latencies:
-            p99 = float(np.percentile(latencies, 99)) * 1e-9
-            figures["latency_extra_median_ms"] = round(float(np.median(latencies)) * 1e-6, 3)
-            figures["latency_extra_p99_ms"] = round(p99 * 1e3, 3)
-            margin = self.margin
-            if margin is not None:
-                figures["delay_margin_ms"] = round(margin.delay_margin * 1e3, 3)
-                if p99 >= LATENCY_MARGIN_SHARE * margin.delay_margin:
-                    problems.append(f"command latency p99 {p99 * 1e3:.1f} ms beyond the designed one tick uses "
-                                    f"{100 * p99 / margin.delay_margin:.0f} % of the design's delay margin "
-                                    f"{margin.delay_margin * 1e3:.1f} ms (PM {margin.phase_margin:.1f} deg at "
-                                    f"{margin.crossover:.0f} rad/s)")
-            elif hasattr(self.controller, "mpc") and p99 >= self.controller.config.Ts:
-                problems.append(f"command latency p99 {p99 * 1e3:.1f} ms beyond the designed one tick exceeds "
-                                f"the MPC period {self.controller.config.Ts * 1e3:.1f} ms")
-        fallbacks = getattr(self.controller, "fallbacks", None)
-        if fallbacks is not None:
-            solves = self.controller.solves
-            prev_solves, prev_fallbacks = self._last_solves
-            self._last_solves = (solves, fallbacks)
-            n, f = solves - prev_solves, fallbacks - prev_fallbacks
-            if n > 0 and f > FALLBACK_SHARE * n:
-                problems.append(f"MPC fell back to its LQ law on {f} of {n} solves "
-                                f"({self.controller.last_status})")
+        problems += latency_problems(latencies, self.margin, self.controller, figures)
+        fallback, self._last_solves = fallback_problem(self.controller, self._last_solves)
+        if fallback:
+            problems.append(fallback)
         warn = bool(problems)
-        self._verdict = Verdict(warn=warn, problems=problems, window=verdict.window, changed=warn != self._verdict.warn)
+        self._verdict = Verdict(warn=warn, problems=problems, window=verdict.window,
+                                changed=warn != self._verdict.warn)
         return self._verdict.message, figures
 
     def _publish_diagnostics(self) -> None:
@@ -608,92 +453,16 @@ class ControllerNode(Node):
         # lasts and an INFO when it is over (pantograph_kinematics.loop_health, as every node)
         now = time.monotonic()
         warning, figures = self.loop_health(now)
-        line = self._health_log.report(now, self._verdict)
-        # one call site per severity: rclpy refuses another severity from the same line
-        if line is not None and line[0] == "warn":
-            self.get_logger().warning(line[1])
-        elif line is not None:
-            self.get_logger().info(line[1])
-        status = DiagnosticStatus(
+        log_report(self.get_logger(), self._health_log.report(now, self._verdict))
+        values = {**self.counters, **figures, "scheduling": scheduling_of(self)}
+        publish_diagnostics(self, self.diagnostics_pub, DiagnosticStatus(
             level=DiagnosticStatus.WARN if warning else DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: controller",
             message=self.summary.text + (f"; {warning}" if warning else ""),
-            values=[KeyValue(key=k, value=str(v)) for k, v in {**self.counters, **figures,
-                                                              "scheduling": scheduling_of(self)}.items()],
-        )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+        ))
 
-
-def state_period_ns(rate) -> int:
-    """controller/state period [ns] from ``state_publish_rate`` [Hz]; 0 = every tick.
-
-    ValueError naming the parameter for a non-number, NaN, a negative or a rate above
-    MAX_STATE_PUBLISH_RATE (the descriptor's range, checked again here: a NaN passes a range)."""
-    try:
-        value = float(rate)
-    except (TypeError, ValueError):
-        raise ValueError(f"state_publish_rate must be a number [Hz], got {rate!r}") from None
-    if not (math.isfinite(value) and 0.0 <= value <= MAX_STATE_PUBLISH_RATE):
-        raise ValueError(f"state_publish_rate must be in [0, {MAX_STATE_PUBLISH_RATE:g}] Hz (0 = every tick), "
-                         f"got {value}")
-    return round(1e9 / value) if value > 0.0 else 0
-
-
-#: How long 0 V must be applied on both joints, while the controller commands a voltage, before
-#: the controller takes the motors as stopped by the driver and restarts from 0 V [s]: longer than
-#: the command latency real time brings (a late command shows as the previous 0 V for a few ticks),
-#: shorter than the driver's command watchdog (20 ms) so that a stop is not ridden out wound up.
-STOP_DETECTION_TIME = 0.01
-STOP_DETECTION_NS = round(STOP_DETECTION_TIME * 1e9)
-
-#: Most driver ticks one estimate may stand for in the predictor's history (a longer gap of the
-#: stamps is a stall: the whole history is then the last voltage).
-MAX_PREDICTOR_GAP = 100
-
-#: Commands remembered to match the applied voltage with the command it came from (the latency
-#: measurement): 50 ticks, more than the driver's command age limit at 1 kHz.
-LATENCY_HISTORY = 50
-#: Share of the design's delay margin the measured extra latency (p99 over a diagnostics period)
-#: may take before the controller warns.
-LATENCY_MARGIN_SHARE = 0.5
-#: Share of MPC solves falling back to the LQ law (per diagnostics period) before it warns.
-FALLBACK_SHARE = 0.01
-
-#: Longest time a reference is carried forward with its velocity and acceleration [s]: 4 periods of
-#: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not extrapolated).
-MAX_EXTRAPOLATION = 0.02
-#: A gap between two estimates [s] after which the reference held from before is stale (module docstring).
-ESTIMATE_GAP = 0.25
-
-
-def plausible(position, velocity) -> bool:
-    """Angles and velocities within what the linkage can do (MAX_JOINT_ANGLE, MAX_VELOCITY)."""
-    return (abs(position[0]) <= MAX_JOINT_ANGLE and abs(position[1]) <= MAX_JOINT_ANGLE
-            and abs(velocity[0]) <= MAX_VELOCITY and abs(velocity[1]) <= MAX_VELOCITY)
-
-
-def rclpy_parameter(name: str, value):
-    from rclpy.parameter import Parameter
-
-    return Parameter(name, value=value)
-
-
-def parameter_msg(name: str, value) -> ParameterMsg:
-    """An rcl_interfaces Parameter message for a string, number or list of numbers."""
-    pv = ParameterValue()
-    if isinstance(value, str):
-        pv.type, pv.string_value = ParameterType.PARAMETER_STRING, value
-    elif isinstance(value, (list, tuple)):
-        pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, [float(v) for v in value]
-    else:
-        pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-    return ParameterMsg(name=name, value=pv)
-
-
-def main(args: list[str] | None = None) -> int:
-    return run_node(ControllerNode, args)
+main = node_main(ControllerNode)
 
 
 if __name__ == "__main__":

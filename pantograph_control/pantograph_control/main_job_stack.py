@@ -11,9 +11,9 @@ import sys
 import time
 from typing import Callable
 
-from pantograph_control.endpoint_matching import expected_matches, unmatched_endpoints
-from pantograph_control.experiments import SAME_INSTANT, Experiment, Row, Segment
+from pantograph_control.experiments import Experiment, Row, Segment
 from pantograph_control.loop_capture import Recorder
+from pantograph_control.main_job_plumbing import StackPlumbing
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
 from pantograph_kinematics.text import plain
@@ -29,7 +29,7 @@ SPIN_SLICE = 0.001
 REPEAT_INTERVAL = 0.01
 
 
-class MainJob:
+class MainJob(StackPlumbing):
     """The stack for one mode; :meth:`run` runs one experiment.
 
     - ``lockstep`` (default): every node in this process on one EventsExecutor, the simulator in
@@ -185,22 +185,6 @@ class MainJob:
         absolute times (so what happens at it would depend on what ran before)."""
         return self.now >= (t - 0.5 * self.period if self.lockstep else t)
 
-    # ------------------------------------------------------------------ processes
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for {what}")
-            self.node_procs.check()
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def call(self, client, request, what: str, timeout: float = 20.0):
-        """A service call, spinning this process's executor until the answer."""
-        self.wait_for(client.service_is_ready, timeout, f"service {client.srv_name}")
-        future = client.call_async(request)
-        self.wait_for(future.done, timeout, f"the answer of {client.srv_name} ({what})")
-        return future.result()
-
     # ------------------------------------------------------------------ experiment plumbing
     def reset_plant(self, pose: tuple[float, float]) -> None:
         if self.lockstep:
@@ -291,22 +275,6 @@ class MainJob:
         self.reset_plant(experiment.start_pose)
         return t0
 
-    def wait_until_set_points_reach(self, experiment: Experiment, timeout: float = 30.0) -> None:
-        """Processes mode, a set-point experiment: wait until this process's reference/joints writer has
-        matched the experiment's fresh controller (one more matched subscription than before its
-        nodes started), then 50 ms more for the other side of the match and the ik's writer. A
-        controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
-        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
-        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
-        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
-        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %)."""
-        if not self.processes or experiment.set_point is None or experiment.controller is None:
-            return
-        self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > self._set_point_readers, timeout,
-                      f"the controller of {experiment.name} to match the set points' writer")
-        settle = time.monotonic() + 0.05
-        self.wait_for(lambda: time.monotonic() >= settle, timeout, "the match's other side")
-
     def open_loop_params(self, experiment: Experiment) -> dict:
         params = dict(experiment.open_loop)
         if not self.lockstep:
@@ -314,38 +282,6 @@ class MainJob:
             # enabled: long enough to cover the experiment's window whatever the start-up took
             params["duration"] = float(params.get("duration", experiment.duration)) + 60.0
         return params
-
-    def _start_experiment_processes(self, experiment: Experiment) -> None:
-        ns = "/pantograph/"
-        # the previous experiment's node processes gone from the graph first (what they sent has
-        # been taken meanwhile), then its controller/state forgotten: the readiness below must be
-        # the new controller's answer, not a late one of the old (a fresh controller whose estimates
-        # never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at load 15)
-        writers = ("cmd_voltage", "controller/state", "state_estimate")
-        self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
-                      "the previous experiment's node processes to leave the graph")
-        self.data.controller_mode, self.data.controller_stamp = "", 0.0
-        self._set_point_readers = self.joint_ref_pub.get_subscription_count()
-        # ready at the first command of the new processes: one stamped at or after their launch (ROS
-        # time, as the driver stamps its ticks; the controller answers 0 V, idle, once the observer's
-        # estimates reach it). A controller/state stamped after the newest joint_states taken here is
-        # no such answer (the old controller's last ones, queued while stop_experiment blocked, are
-        # newer than that), nor is a cmd_voltage publisher on the graph (a node has one before it
-        # answers a tick).
-        self.first_answer.launch(self.probe.get_clock().now().nanoseconds)
-        if experiment.open_loop is not None:
-            self.node_procs.start("open_loop", self.open_loop_params(experiment))
-        else:
-            self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
-            self.node_procs.start("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
-                                               "controller": experiment.controller, "observer": experiment.observer,
-                                               **experiment.controller_params})
-        ready = lambda: self.first_answer.ready  # noqa: E731
-        if experiment.uses_generator:
-            self.node_procs.start("trajectory_generator", {"rate": self.generator_rate})
-            ready_loop = ready
-            ready = lambda: ready_loop() and self.start_client.service_is_ready()  # noqa: E731
-        self.wait_for(ready, 60.0, f"the node processes of {experiment.name}")
 
     def stop_nodes(self) -> None:
         if self.processes:
@@ -372,29 +308,6 @@ class MainJob:
         for node in self.experiment_nodes:
             node.destroy_node()
         self.experiment_nodes = []
-
-    def drain(self, timeout: float = 2.0) -> None:
-        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
-        has been delivered: its joint_states and end_effector here, the command answering it at the
-        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
-        A message still in flight when the executor is shut down stays unread in its reader, and a
-        reader with a queue (the ik's joint_states, this process's recorder) then lags one message
-        behind for the rest of the job: the recorded data of each later experiment lost its last
-        ticks, one more per experiment."""
-        self.sim.hold_lockstep(True)
-        last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
-        answered = bool(self.experiment_nodes)
-        deadline = time.monotonic() + timeout
-        idle = 0
-        while time.monotonic() < deadline:
-            started = time.monotonic()
-            self.executor.spin_once(timeout_sec=0.01)
-            idle = idle + 1 if time.monotonic() - started >= 0.009 else 0
-            delivered = (self.data.last_joint_ns >= last and self.data.ee
-                         and self.data.ee[-1][0] >= last * 1e-9 - SAME_INSTANT
-                         and (not answered or self.sim.last_command_ns >= last))
-            if delivered and idle >= 2:
-                return
 
     def controller_has_reference(self) -> bool:
         """Whether the experiment's controller has received a reference/joints (lockstep: the
@@ -498,49 +411,9 @@ class MainJob:
             self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=self.P(
                 use_sim_time=self.lockstep, rate=self.generator_rate))
 
-    def wait_until_matched(self, timeout: float = 30.0) -> None:
-        """Lockstep: wait (without spinning: no tick runs) until the endpoints of this process's
-        nodes have matched each other (:func:`~pantograph_control.endpoint_matching.expected_matches`).
-        A fresh node's endpoints match asynchronously, and a reference published before the
-        controller's subscription matched is lost."""
-        expected = expected_matches(self.persistent_nodes() + self.experiment_nodes)
-        deadline = time.monotonic() + timeout
-        while True:
-            missing = unmatched_endpoints(expected)
-            if not missing:
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's topics: "
-                                   + ", ".join(missing))
-            time.sleep(0.002)
-
     _t0 = 0.0
     _t1 = 0.0
     segment = Segment()
-
-    # ------------------------------------------------------------------ references
-    def stamp(self):
-        """The time of the last tick as a message stamp (the stamps of joint_states)."""
-        from builtin_interfaces.msg import Time
-
-        ns = round(self.now * 1e9) if self.lockstep else self.data.last_joint_ns
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def publish_joint_reference(self, position: tuple[float, float]) -> None:
-        from pantograph_msgs.msg import JointReference
-
-        msg = JointReference()
-        msg.header.stamp = self.stamp()
-        msg.position = [float(position[0]), float(position[1])]
-        self.joint_ref_pub.publish(msg)
-
-    def publish_ee_reference(self, x: float, y: float) -> None:
-        from geometry_msgs.msg import PointStamped
-
-        msg = PointStamped()
-        msg.header.stamp = self.stamp()
-        msg.point.x, msg.point.y = float(x), float(y)
-        self.ee_ref_pub.publish(msg)
 
     def close(self) -> dict:
         import rclpy

@@ -39,24 +39,16 @@ from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
 from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, run_node, scheduling_of)
+                                                parameter_values, node_main, publish_diagnostics, scheduling_of,
+                                                count_unordered, log_report)
 from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
 from .configuration import LoopSettings, build_observer, models_from
 from .design import DesignError
 from .node_schemas import observer_node_schema, plugin_values, refusals
-#: Largest plausible applied voltage [V]: beyond the amplifier's reach a message is corrupted.
-MAX_VOLTAGE = 100.0
-#: The voltage [V] whose no-load speed (gain x V), doubled, bounds how far a joint can move between
-#: two samples: the amplifier's +/-10 V. A measured jump beyond it (plus JUMP_MARGIN [rad]) is the
-#: plant moved or the encoders re-zeroed, not motion: the observer starts again at the new angles.
-VOLTAGE_FOR_SPEED_BOUND = 10.0
-JUMP_MARGIN = 0.02
-#: A gap between two joint_states beyond which the observer starts again at the new angles [s]
-#: (longer than the driver's command watchdog at the stack's rates: 20 ms at 1 kHz, 80 ms at 250 Hz).
-MEASUREMENT_GAP = 0.25
-
+from .observer_checks import (JUMP_MARGIN, MAX_VOLTAGE, MEASUREMENT_GAP,  # noqa: F401
+                              VOLTAGE_FOR_SPEED_BOUND, impossible_jump)
 
 def model_from_parameters(node: Node, overrides: dict | None = None):
     values = {name: node.get_parameter(name).value for name in ("model.gain", "model.time_constant", "model.delay")}
@@ -132,14 +124,12 @@ class ObserverNode(Node):
             self.counters["dropped_malformed"] += 1
             return
         order = self._stamps.classify(stamp)
-        if order == "repeat" and (self._measured is None or tuple(position) == self._measured):
-            self.counters["repeated_stamps"] += 1
-            self.publisher.publish(self._estimate)
-            return
-        # a repeated stamp with other angles is the driver reading its encoders again after the plant
-        # was moved (sim/reset) or re-zeroed (``refresh``): the observer starts again there, below
-        if order == "invalid":
-            self.counters["dropped_old_stamps"] += 1
+        # a repeated stamp with other angles is the driver reading its encoders again after the
+        # plant was moved (sim/reset) or re-zeroed (``refresh``): the observer starts again there,
+        # below; the same angles again are answered with the last estimate
+        if order == "invalid" or (order == "repeat" and (self._measured is None
+                                                         or tuple(position) == self._measured)):
+            count_unordered(order, self.counters, self.publisher.publish, self._estimate)
             return
         if len(position) != 2 or len(effort) != 2:
             self.counters["dropped_malformed"] += 1
@@ -164,7 +154,9 @@ class ObserverNode(Node):
         if not self._initialised:
             out = self.observer.reset(position)
             self._initialised = True
-        elif (order == "repeat" or self._impossible_jump(stamp, p0, p1)
+        elif (order == "repeat"
+              or impossible_jump(stamp, p0, p1, self._measured, last, self._period_ns,
+                                 self._estimated[1], self._measured_speed, self.settings.models)
               or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9)):
             # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or the
             # measurements stopped for longer than the watchdog: start again there, at rest, instead
@@ -187,27 +179,6 @@ class ObserverNode(Node):
                                                True, position, effort)
         self.publisher.publish(self._estimate)
 
-    def _impossible_jump(self, stamp: int, p0: float, p1: float) -> bool:
-        """Whether the angles moved further since the last sample than the motors can, each joint
-        from its speed |v| (the estimate's, or the last two samples' where larger): twice the lesser of the no-load speed (gain K x
-        VOLTAGE_FOR_SPEED_BOUND) over the time dt between the stamps and what the first-order motor
-        (report 4.3) reaches from |v| at that voltage, |v| dt + (K V + |v|) dt^2 / (2 tau); plus
-        JUMP_MARGIN for quantisation and noise. From rest the second bound is the one that counts
-        over a few missed ticks: a plant moved by sim/reset while the observer missed joint_states
-        (a starved process) is not read as motion."""
-        last, last_ns = self._measured, self._stamps.last_ns
-        if last is None or last_ns is None:
-            return False
-        dt = max(stamp - last_ns, self._period_ns) * 1e-9
-        # the estimate's speed, or the measured one where it is larger (an estimate fed voltages
-        # that do not explain the motion lags it)
-        speeds = [max(abs(e), d) for e, d in zip(self._estimated[1], self._measured_speed)]
-        for moved, speed, m in zip((p0 - last[0], p1 - last[1]), speeds, self.settings.models):
-            reach = speed * dt + 0.5 * (m.gain * VOLTAGE_FOR_SPEED_BOUND + speed) / m.time_constant * dt * dt
-            if abs(moved) > 2.0 * min(m.gain * VOLTAGE_FOR_SPEED_BOUND * dt, reach) + JUMP_MARGIN:
-                return True
-        return False
-
     def _switch(self) -> None:
         settings, observer = self._pending_switch
         self._pending_switch = None
@@ -224,12 +195,7 @@ class ObserverNode(Node):
         verdict = self.health.judge(now, [Share("missing", "joint_states", c["missing_samples"], seen),
                                           Share("out of order", "joint_states", c["dropped_old_stamps"],
                                                 c["updates"] + c["dropped_old_stamps"])])
-        line = self._health_log.report(now, verdict)
-        # one call site per severity: rclpy refuses another severity from the same line
-        if line is not None and line[0] == "warn":
-            self.get_logger().warning(line[1])
-        elif line is not None:
-            self.get_logger().info(line[1])
+        log_report(self.get_logger(), self._health_log.report(now, verdict))
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if self._initialised and not verdict.warn else DiagnosticStatus.WARN,
             name=f"{self.get_fully_qualified_name()}: observer",
@@ -238,13 +204,10 @@ class ObserverNode(Node):
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**self.counters, "scheduling": scheduling_of(self)}.items()],
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        publish_diagnostics(self, self.diagnostics_pub, status)
 
 
-def main(args: list[str] | None = None) -> int:
-    return run_node(ObserverNode, args)
+main = node_main(ObserverNode)
 
 
 if __name__ == "__main__":

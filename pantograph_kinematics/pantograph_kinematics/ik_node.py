@@ -42,7 +42,7 @@ from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
 from .path_codec import decode_path
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS,
-                           run_node, stamp_ns)
+                           node_main, publish_diagnostics, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
@@ -315,13 +315,10 @@ class IkNode(Node):
             message=self.last_refusal or "ok",
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()],
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        publish_diagnostics(self, self.diagnostics_pub, status)
 
 
-def main(args: list[str] | None = None) -> int:
-    return run_node(IkNode, args)
+main = node_main(IkNode)
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepar
 from .job_run import JobRun
 from .kinematics import Linkage
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, WATCH_QOS,
-                           PolledSubscription, in_thread, run_node, sleep_for, stamp_ns)
+                           PolledSubscription, in_thread, node_main, publish_diagnostics, sleep_for, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .loop_codec import CdrError
 from .path_codec import decode_path, encode_path
@@ -491,13 +491,10 @@ class TrajectoryGeneratorNode(Node):
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
             + [KeyValue(key="last_refusal", value=self.last_refusal)],
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        publish_diagnostics(self, self.diagnostics_pub, status)
 
 
-def main(args: list[str] | None = None) -> int:
-    return run_node(TrajectoryGeneratorNode, args)
+main = node_main(TrajectoryGeneratorNode)
 
 
 if __name__ == "__main__":
