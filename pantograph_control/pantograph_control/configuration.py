@@ -27,12 +27,12 @@ MPC_NAME = "mpc"
 
 
 def controller_names() -> tuple[str, ...]:
-    """The installed controller plugins (entry-point group ``pantograph.controllers``)."""
+    """Return the installed controller plugins (entry-point group ``pantograph.controllers``)."""
     return plugins.available(plugins.CONTROLLER_GROUP)
 
 
 def observer_names() -> tuple[str, ...]:
-    """The installed observer plugins (entry-point group ``pantograph.observers``)."""
+    """Return the installed observer plugins (entry-point group ``pantograph.observers``)."""
     return plugins.available(plugins.OBSERVER_GROUP)
 
 
@@ -58,7 +58,8 @@ class LoopSettings:
     models: tuple[ServoModel, ServoModel] = (ServoModel(), ServoModel())
     voltage_limit: float = report.VOLTAGE_LIMIT_V
     feedforward: bool = True
-    delay_compensation: bool = True  # the node's dead-time predictor for the linear laws (model.DeadTimePredictor)
+    # the node's dead-time predictor for the linear laws (model.DeadTimePredictor)
+    delay_compensation: bool = True
     dead_zone: float = 0.15
     dead_zone_threshold: float = math.radians(0.3)
     controller_params: dict[str, Any] = field(default_factory=dict)
@@ -104,21 +105,24 @@ def split_design_parameters(
 
 def check_names(controller: str, observer: str) -> None:
     """DesignError (:class:`~pantograph_control.plugins.UnknownPlugin`) naming the installed
-    plugins when ``controller`` or ``observer`` is none of them."""
+    plugins when ``controller`` or ``observer`` is none of them.
+    """
     plugins.controller_plugin(controller)
     plugins.observer_plugin(observer)
 
 
 def build_linear_controller(settings: LoopSettings):
-    """The controller of ``settings`` from its plugin, with ``settings.controller_params`` as its
-    design (DesignError when invalid or unknown)."""
+    """Return the controller of ``settings`` from its plugin, with ``settings.controller_params``
+    as its design (DesignError when invalid or unknown).
+    """
     return plugins.controller_plugin(settings.controller).configure(dict(settings.controller_params), settings)
 
 
 def build_observer(settings: LoopSettings):
-    """The observer of ``settings`` from its plugin, with ``settings.observer_params`` as its design."""
+    """Return the observer of ``settings`` from its plugin, with ``settings.observer_params`` as its design."""
     check_names(settings.controller, settings.observer)
-    return plugins.observer_plugin(settings.observer).configure(dict(settings.observer_params), settings)
+    return plugins.observer_plugin(settings.observer).configure(dict(settings.observer_params),
+                                                                settings)
 
 
 def summarize(controller, settings: LoopSettings) -> DesignSummary:
@@ -155,35 +159,38 @@ def summarize(controller, settings: LoopSettings) -> DesignSummary:
 
 
 def as_settings_update(settings: LoopSettings, **changes: Any) -> LoopSettings:
-    """A copy of ``settings`` with ``changes`` (the running settings are never mutated)."""
+    """Return a copy of ``settings`` with ``changes`` (the running settings are never mutated)."""
     data = {**settings.__dict__, **changes}
     data["controller_params"] = dict(data["controller_params"])
     data["observer_params"] = dict(data["observer_params"])
     return LoopSettings(**data)
 
 
-def models_from(gain: Sequence[float], time_constant: Sequence[float], delay: Sequence[float]) -> tuple[ServoModel, ServoModel]:
+def models_from(gain: Sequence[float], time_constant: Sequence[float],
+                delay: Sequence[float]) -> tuple[ServoModel, ServoModel]:
     """Per-joint models from parameter pairs (ValueError naming a bad value)."""
     for name, pair in (("gain", gain), ("time_constant", time_constant), ("delay", delay)):
         if len(pair) != 2:
             raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got {plain(pair)}")
-    return tuple(ServoModel(float(gain[i]), float(time_constant[i]), float(delay[i])) for i in range(2))  # type: ignore[return-value]
+    return tuple(ServoModel(float(gain[i]), float(time_constant[i]),
+                            float(delay[i])) for i in range(2))  # type: ignore[return-value]
 
 
 def uses_prediction(controller, settings: LoopSettings) -> bool:
     """Whether the controller node runs ``controller`` on the state predicted over the loop's dead
-    time (model.DeadTimePredictor, ``delay_compensation``): state feedback (report 6's designs, made
-    for the delay-free plant, with integral action) with the derivative observer, and placement
-    with the Luenberger observer (controllers.PREDICTED_PAIRS: not LQ + Luenberger, whose design keeps
-    its margin without it and tracks the circle better so).
+    time (model.DeadTimePredictor, ``delay_compensation``): state feedback (report 6's designs,
+    made for the delay-free plant, with integral action) with the derivative observer, and
+    placement with the Luenberger observer (controllers.PREDICTED_PAIRS: not LQ + Luenberger, whose
+    design keeps its margin without it and tracks the circle better so).
 
     Not P and PV (report 5: without an integrator their final error is where the static friction
     stops them, and the report's bench figures are for the current estimate), not the MPC (it
     predicts on its own), and not with the Kalman observer: with the report's single gain
     (``kalman.band_gain`` false) its velocity is barely corrected (gain 0.24 s^-2), its estimate
-    runs ahead of a joint stuck in the dead zone, and predicted on over 11 ms that keeps the command
-    below break-away; with the band gain the law tracks the 2 cm circle as well or better without
-    the prediction."""
+    runs ahead of a joint stuck in the dead zone, and predicted on over 11 ms that keeps the
+    command below break-away; with the band gain the law tracks the 2 cm circle as well or better
+    without the prediction.
+    """
     from .controllers import PREDICTED_PAIRS
 
     return (settings.delay_compensation and hasattr(controller, "integrator")
@@ -192,16 +199,20 @@ def uses_prediction(controller, settings: LoopSettings) -> bool:
 
 def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,
                       derivative_damping: float = 0.9):
-    """The :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one sample of
-    computation delay, DESIGN section 3, plus the model's delay d unless the dead-time predictor
-    takes it out: ``delay_compensation``), or None for a controller without a linear loop (the MPC). The observer is the controller's design observer with its default gains
-    (the observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of
-    the derivative observer (report 5.4.2)."""
+    """Return the :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one
+    sample of computation delay, DESIGN section 3, plus the model's delay d unless the dead-time
+    predictor takes it out: ``delay_compensation``), or None for a controller without a linear loop
+    (the MPC). The observer is the controller's design observer with its default gains (the
+    observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of the
+    derivative observer (report 5.4.2).
+    """
     from . import analysis
 
     model = settings.models[0]
-    # with the dead-time predictor the law sees the plant as delay-free, one tick of computation left
-    loop_delay = 1.0 / settings.rate + (0.0 if uses_prediction(controller, settings) else model.delay)
+    # with the dead-time predictor the law sees the plant as delay-free, one tick of computation
+    # left
+    loop_delay = 1.0 / settings.rate + (0.0 if uses_prediction(controller,
+                                                               settings) else model.delay)
     if hasattr(controller, "kx"):
         kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
     elif hasattr(controller, "kv"):
@@ -220,9 +231,11 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
     else:
         params = settings.observer_params
         if observer == "luenberger":
-            gain = design.design_luenberger_place(params.get("poles", (-400.0, -100.0)), model=model).gain
+            gain = design.design_luenberger_place(params.get("poles", (-400.0, -100.0)),
+                                                  model=model).gain
         else:
-            gain = design.design_kalman(params.get("q", 50.0), params.get("r", 0.1), model=model).gain
+            gain = design.design_kalman(params.get("q", 50.0), params.get("r", 0.1),
+                                        model=model).gain
 
         def compensator(w):
             return analysis.observer_compensator_response(w, model, kx, ki, gain)
@@ -230,13 +243,16 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
 
 
 def observer_in_parameter_event(event, node_name: str) -> str | None:
-    """The ``observer`` value that a /parameter_events message (rcl_interfaces/ParameterEvent, read
-    by its fields) reports for the node ``node_name`` (fully qualified), or None when the event is
-    about another node or does not set that parameter to a string. The controller follows the
-    observer node with it: one source of truth for which observer runs."""
+    """Return the ``observer`` value that a /parameter_events message
+    (rcl_interfaces/ParameterEvent, read by its fields) reports for the node ``node_name`` (fully
+    qualified), or None when the event is about another node or does not set that parameter to a
+    string. The controller follows the observer node with it: one source of truth for which
+    observer runs.
+    """
     if getattr(event, "node", None) != node_name:
         return None
     for parameter in list(event.new_parameters) + list(event.changed_parameters):
-        if parameter.name == "observer" and parameter.value.type == 4:  # ParameterType.PARAMETER_STRING
+        # ParameterType.PARAMETER_STRING
+        if parameter.name == "observer" and parameter.value.type == 4:
             return parameter.value.string_value
     return None

@@ -1,6 +1,8 @@
-"""The controller node's pure loop logic: plausibility, reference extrapolation, motor-stop
-detection, command latency, the dead-time predictor's input, the controller/state schedule and
-the loop-health judgement of the latency and the MPC (DESIGN section 3; no ROS import).
+"""The controller node's pure loop logic.
+
+Plausibility, reference extrapolation, motor-stop detection, command latency, the dead-time
+predictor's input, the controller/state schedule and the loop-health judgement of the latency and
+the MPC (DESIGN section 3; no ROS import).
 
 Stamps and periods in ns unless named otherwise, times in s, angles in rad, velocities in rad/s,
 voltages in V. :mod:`pantograph_control.controller_node` is the wiring around it.
@@ -122,7 +124,8 @@ class StopDetector:
 
     def __init__(self, counters: dict) -> None:
         self.counters = counters
-        self.zero_since: int | None = None  # stamp [ns] since which 0 V is applied while commanding
+        # stamp [ns] since which 0 V is applied while commanding
+        self.zero_since: int | None = None
         self.stopped = False  # a stop of the motors is being ridden out (counted once)
 
     def check(self, stamp: int, applied, last_u, answered_ns: int | None) -> bool:
@@ -219,9 +222,11 @@ class Prediction:
 
 
 class StateSchedule:
-    """When a tick publishes controller/state: always with a period of 0 (``period_ns``); else one
-    period since the last published stamp, less half the tick spacing (1 kHz and 100 Hz give
-    exactly every 10th tick), a mode change, or a stamp older than the last (a restarted clock).
+    """When a tick publishes controller/state: always with a period of 0 (``period_ns``).
+
+    Else one period since the last published stamp, less half the tick spacing (1 kHz and 100 Hz
+    give exactly every 10th tick), a mode change, or a stamp older than the last (a restarted
+    clock).
     """
 
     def __init__(self, period_ns: int) -> None:
@@ -230,8 +235,9 @@ class StateSchedule:
         self.last_mode = ""
 
     def due(self, stamp: int, mode: str, rate: float) -> bool:
-        """Return whether the tick stamped ``stamp`` [ns] of a ``rate`` [Hz] loop publishes;
-        records the tick when it is due.
+        """Return whether the tick stamped ``stamp`` [ns] of a ``rate`` [Hz] loop publishes.
+
+        Records the tick when it is due.
         """
         period = self.period_ns
         last = self.last_ns

@@ -5,17 +5,18 @@ Wiring (parameters, topics, services) around the pure loop logic of
 (report section 6). Stamps in ns, voltages in V, angles in rad.
 
 Each state_estimate (stamp t_k) is answered with a VoltageCommand stamped t_k, which the driver
-applies at tick k+1 (DESIGN section 3). The controller (a plugin, :mod:`pantograph_control.plugins`:
-ours are ``p``, ``pv``, ``state_feedback_place``, ``state_feedback_lq``, ``mpc``) and the observer
-whose defaults it designs for are parameters; they change at run time with ``ros2 param set`` or the
-``controller/configure`` service. Every parameter is declared from the schemas
-(:mod:`pantograph_control.node_schemas`: the node's, the model's, each installed controller
-plugin's under its prefix), and a value that fails them is refused with the reason. Which observer
-runs has one source of truth, the observer node: a change of the controller's ``observer`` (by
-either way) asks the observer node to switch (refused there: the controller goes back to the one it
-runs, with an ERROR), and a change of the observer node's ``observer`` (``ros2 param set
-/pantograph/observer observer ...``, seen on /parameter_events) redesigns the controller for it. A design that is invalid or unstable is refused with the reason and
-the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
+applies at tick k+1 (DESIGN section 3). The controller (a plugin,
+:mod:`pantograph_control.plugins`: ours are ``p``, ``pv``, ``state_feedback_place``,
+``state_feedback_lq``, ``mpc``) and the observer whose defaults it designs for are parameters; they
+change at run time with ``ros2 param set`` or the ``controller/configure`` service. Every parameter
+is declared from the schemas (:mod:`pantograph_control.node_schemas`: the node's, the model's, each
+installed controller plugin's under its prefix), and a value that fails them is refused with the
+reason. Which observer runs has one source of truth, the observer node: a change of the
+controller's ``observer`` (by either way) asks the observer node to switch (refused there: the
+controller goes back to the one it runs, with an ERROR), and a change of the observer node's
+``observer`` (``ros2 param set /pantograph/observer observer ...``, seen on /parameter_events)
+redesigns the controller for it. A design that is invalid or unstable is refused with the reason
+and the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
 (it starts from the last command).
 
 Between two references (the trajectory generator runs at its own rate, 200 Hz, below the loop's)
@@ -29,19 +30,21 @@ repeated estimate stamp (the lockstep simulator asking again) is answered with t
 unchanged.
 
 No wind-up while the driver does not apply the commands. The estimate passes on the voltage the
-driver applied (``applied_voltage``, from joint_states): 0 V on both joints for ``STOP_DETECTION_TIME``
-(10 ms) while the controller commands a voltage means the motors are stopped (disabled, e-stopped,
-command watchdog), so the controller restarts from 0 V (``restarts_from_0V`` counts the stops) and
-resumes bumplessly when the driver powers the motors again. A shorter 0 V is a command that is late
-(real time: the applied voltage lags the command by a tick or more) and changes nothing. A stamp more than 1 s before or after the last one (a restarted simulator, a clock step, a
-stall) restarts it the same way (``restarts``).
+driver applied (``applied_voltage``, from joint_states): 0 V on both joints for
+``STOP_DETECTION_TIME`` (10 ms) while the controller commands a voltage means the motors are
+stopped (disabled, e-stopped, command watchdog), so the controller restarts from 0 V
+(``restarts_from_0V`` counts the stops) and resumes bumplessly when the driver powers the motors
+again. A shorter 0 V is a command that is late (real time: the applied voltage lags the command by
+a tick or more) and changes nothing. A stamp more than 1 s before or after the last one (a
+restarted simulator, a clock step, a stall) restarts it the same way (``restarts``).
 
 After a gap in the estimates of more than ``ESTIMATE_GAP`` (0.25 s: the measurements stopped, say
 the network to the driver was down, and the driver applied 0 V meanwhile; also a gap beyond 1 s,
-which counts as a restart as well) the reference held from before is stale: the controller holds where the joints are (``stale_references``) until the next
-reference arrives (at once while a path runs; the trajectory generator sets one where the end
-effector is when the measurements come back after it stopped a path for their loss), instead of
-driving the plant to a point set before the gap.
+which counts as a restart as well) the reference held from before is stale: the controller holds
+where the joints are (``stale_references``) until the next reference arrives (at once while a path
+runs; the trajectory generator sets one where the end effector is when the measurements come back
+after it stopped a path for their loss), instead of driving the plant to a point set before the
+gap.
 
 ``controller/state`` (monitoring: reference, estimate, error, command, saturation, solve time) is
 published at ``state_publish_rate`` (default 100 Hz, as ros2_control's controllers publish their
@@ -124,7 +127,8 @@ class ControllerNode(ObserverLink, Node):
         self._subscribe_preview_if_needed()
         self.create_service(ConfigureController, "controller/configure", self._on_configure)
         observer_node = self.get_parameter("observer_node").value
-        self._observer_client = self.create_client(SetParameters, f"{observer_node}/set_parameters")
+        self._observer_client = self.create_client(SetParameters,
+                                                   f"{observer_node}/set_parameters")
         self._observer_fqn = f"{self.get_namespace().rstrip('/')}/{observer_node}"
         self._following_observer = False  # a change that follows the observer node: not sent back
         self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event,
@@ -171,21 +175,27 @@ class ControllerNode(ObserverLink, Node):
         return {**parameter_values(self), **(overrides or {})}
 
     def _settings(self, overrides: dict | None = None, design: dict | None = None) -> LoopSettings:
-        """The loop settings of the parameters (with ``overrides``); the design is the controller
-        plugin's from its parameters, or ``design`` (a configure request's)."""
+        """Return the loop settings of the parameters (with ``overrides``).
+
+        The design is the controller plugin's from its parameters, or ``design`` (a configure
+        request's).
+        """
         values = self._values(overrides)
         controller, observer = values["controller"], values["observer"]
         check_names(controller, observer)
         settings = LoopSettings(
             controller=controller, observer=observer, rate=float(values["rate"]),
-            models=model_from_parameters(self, overrides), voltage_limit=float(values["voltage_limit"]),
-            feedforward=bool(values["feedforward"]), delay_compensation=bool(values["delay_compensation"]),
+            models=model_from_parameters(self, overrides),
+            voltage_limit=float(values["voltage_limit"]),
+            feedforward=bool(values["feedforward"]),
+            delay_compensation=bool(values["delay_compensation"]),
             dead_zone=float(values["dead_zone_compensation"]),
             dead_zone_threshold=float(values["dead_zone_threshold"]),
         )
         plugin = plugins.controller_plugin(controller)
         settings.controller_params = (dict(design) if design is not None
-                                      else plugin.design(plugin_values(values, plugin.prefix), settings))
+                                      else plugin.design(plugin_values(values, plugin.prefix),
+                                                         settings))
         return settings
 
     def _build(self, settings: LoopSettings):
@@ -223,7 +233,8 @@ class ControllerNode(ObserverLink, Node):
             self._request_observer(observer, {}, previous=self.get_parameter("observer").value)
         return SetParametersResult(successful=True)
 
-    def _on_configure(self, request: ConfigureController.Request, response: ConfigureController.Response):
+    def _on_configure(self, request: ConfigureController.Request,
+                      response: ConfigureController.Response):
         name = request.controller or self.settings.controller
         observer = request.observer or self.settings.observer
         try:
@@ -245,7 +256,8 @@ class ControllerNode(ObserverLink, Node):
             self._request_observer(observer, observer_params)
         self._syncing_parameters = True
         try:
-            self.set_parameters([rclpy_parameter("controller", name), rclpy_parameter("observer", observer)])
+            self.set_parameters([rclpy_parameter("controller", name),
+                                 rclpy_parameter("observer", observer)])
         finally:
             self._syncing_parameters = False
         response.success = True
@@ -280,7 +292,7 @@ class ControllerNode(ObserverLink, Node):
                                                          self._on_preview, DEFAULT_QOS, raw=True)
 
     def _on_preview(self, msg: bytes | JointTrajectory) -> None:
-        """A reference/preview (CDR bytes from the raw subscription, or a message)."""
+        """Handle a reference/preview (CDR bytes from the raw subscription, or a message)."""
         try:
             preview = decode_joint_trajectory(msg)
         except CdrError:
@@ -298,7 +310,7 @@ class ControllerNode(ObserverLink, Node):
 
 
     def _on_estimate(self, msg: bytes | StateEstimate) -> None:
-        """A state_estimate (CDR bytes from the raw subscription, or a message)."""
+        """Handle a state_estimate (CDR bytes from the raw subscription, or a message)."""
         started = time.perf_counter()
         try:
             est = decode_state_estimate(msg)
@@ -310,7 +322,8 @@ class ControllerNode(ObserverLink, Node):
         if order == "repeat" or order == "invalid":  # answered again / dropped
             count_unordered(order, self.counters, self.command_pub.publish, self._command)
             return
-        position, velocity = est.position, est.velocity  # checked as floats, then arrays for the laws
+        # checked as floats, then arrays for the laws
+        position, velocity = est.position, est.velocity
         if not (all(math.isfinite(v) for v in (*position, *velocity))
                 and plausible(position, velocity)):
             self.counters["dropped_estimates"] += 1
@@ -363,13 +376,15 @@ class ControllerNode(ObserverLink, Node):
                                             applied_voltage=applied if has_measurement else None)
             elif predictor is not None:  # the state and the reference when the command acts
                 predicted_position, predicted_velocity = predictor.predict(position, velocity)
-                u = self.controller.compute(*reference_ahead(self._reference, self._reference_stamp,
+                u = self.controller.compute(*reference_ahead(self._reference,
+                                                             self._reference_stamp,
                                                              stamp, self._prediction.lead_ns),
                                             predicted_position, predicted_velocity)
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
                                             velocity)
-            state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
+            state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback",
+                                                                   False)
                           else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
         voltage = self._last_u.tolist()
@@ -418,18 +433,20 @@ class ControllerNode(ObserverLink, Node):
 
 
     def _restart_from_0V(self) -> None:
-        """The driver applies 0 V (or the loop restarted): forget the state the controller built
-        up, so the next computation starts bumplessly from the 0 V really applied."""
+        """Forget, when the driver applies 0 V (or the loop restarted), the state the controller
+        built up, so the next computation starts bumplessly from the 0 V really applied.
+        """
         self._started = False
         self._last_u[:] = 0.0
 
     def loop_health(self, now: float | None = None) -> tuple[str, dict]:
-        """What went wrong over the last diagnostics period (about a second) as a WARN text ("" when
-        nothing did) and the figures behind it: estimates out of order (more than 1 %), stops of the
-        motors by the driver, the command latency the loop measured against the design's delay
-        margin (PM / crossover of the loop with its own delay; the MPC: against its period), MPC
-        fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s] (default the
-        clock's). Each call starts the next period."""
+        """Return what went wrong over the last diagnostics period (about a second) as a WARN text
+        ("" when nothing did) and the figures behind it: estimates out of order (more than 1 %),
+        stops of the motors by the driver, the command latency the loop measured against the
+        design's delay margin (PM / crossover of the loop with its own delay; the MPC: against its
+        period), MPC fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s]
+        (default the clock's). Each call starts the next period.
+        """
         c = self.counters
         now = time.monotonic() if now is None else now
         verdict = self._health.judge(now, [

@@ -22,8 +22,9 @@ class ObserverLink:
     """The observer-following half of the controller node (module docstring)."""
 
     def _on_parameter_event(self, event: ParameterEvent) -> None:
-        """The observer node switched its observer (``ros2 param set`` on it, or our request): the
-        controller's design follows it (one source of truth for which observer runs)."""
+        """Follow the observer node's switch of its observer (``ros2 param set`` on it, or our
+        request): the controller's design follows it (one source of truth for which observer runs).
+        """
         observer = observer_in_parameter_event(event, self._observer_fqn)
         if observer is None or observer == self.get_parameter("observer").value:
             return
@@ -39,8 +40,11 @@ class ObserverLink:
                                     f"(it stays designed for {self.get_parameter('observer').value}): {result.reason}")
 
     def _request_observer(self, observer: str, params: dict, previous: str | None = None) -> None:
-        """Ask the observer node (asynchronously) to switch; its own validation has the last word
-        (refused, and ``previous`` given: the controller goes back to ``previous``)."""
+        """Ask the observer node (asynchronously) to switch.
+
+        Its own validation has the last word (refused, and ``previous`` given: the controller goes
+        back to ``previous``).
+        """
         try:
             prefix = plugins.observer_plugin(observer).prefix
         except DesignError:
@@ -75,7 +79,7 @@ def rclpy_parameter(name: str, value):
 
 
 def parameter_msg(name: str, value) -> ParameterMsg:
-    """An rcl_interfaces Parameter message for a string, number or list of numbers."""
+    """Return an rcl_interfaces Parameter message for a string, number or list of numbers."""
     pv = ParameterValue()
     if isinstance(value, str):
         pv.type, pv.string_value = ParameterType.PARAMETER_STRING, value

@@ -19,7 +19,8 @@ experiment was. References go over the real topics (reference/joints, reference/
 through the trajectory generator; in real time the plant is reset with ``sim/reset`` and
 ``driver/enable`` and paths start over ``trajectory_generator/start``. Every experiment is measured
 on its own stamp window. At the end: one table (experiment, metric, the report's value, ours), a
-bag of every topic, results.json and figures in the output folder (``OUT/<mode>/`` with ``--modes``).
+bag of every topic, results.json and figures in the output folder (``OUT/<mode>/`` with
+``--modes``).
 
 Experiments (../shared/reference/experiments.md): identification square waves (4.2), PV 25 deg
 step (5.3), the three end-effector points with PV (5.4), the six state-feedback + observer
@@ -43,7 +44,8 @@ from pantograph_control.main_job_stack import MODES, MainJob
 from pantograph_control.params_file import bar_length_in, bar_length_note, generator_rate_in, loop_rate_in
 from pantograph_control.results_table import combined_table, format_table, write_figures
 
-__all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in", "main",
+__all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in",
+           "main",
            "mode_name", "run_mode", "run_modes", "selected"]
 
 
@@ -54,8 +56,9 @@ def mode_name(mode: str, processes: bool) -> str:
 
 def selected(runs: list[Experiment], only: list[str] | None, skip: list[str] | None,
              no_core: bool = False) -> list[Experiment]:
-    """The experiments whose name contains one of ``only`` (all when none) and none of ``skip``,
-    in the main job's order."""
+    """Return the experiments whose name contains one of ``only`` (all when none) and none of
+    ``skip``, in the main job's order.
+    """
     return [e for e in runs if (not only or any(text in e.name for text in only))
             and not any(text in e.name for text in skip or ()) and not (no_core and e.core is not None)]
 
@@ -81,7 +84,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     try:
         for k, experiment in enumerate(runs, 1):
             t_wall = time.monotonic()
-            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
+            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...",
+                  end="", flush=True)
             try:
                 new_rows = job.run(experiment)
             except (RuntimeError, ValueError) as exc:
@@ -107,7 +111,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     print(format_table(rows))
     figures = write_figures(job, spans, args.out / "figures")
     simulated = sum(t1 - t0 for _, t0, t1, _ in spans)
-    summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length, "rows": [asdict(r) for r in rows],
+    summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length,
+               "rows": [asdict(r) for r in rows],
                "bag": str(args.out / "bag") if not args.no_bag else None,
                "bag_counts": counts, "figures": [str(p) for p in figures],
                "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,
@@ -129,7 +134,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
 
 def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> int:
     """Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
-    one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``."""
+    one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``.
+    """
     import shutil
     import subprocess
 
@@ -149,7 +155,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     for k, mode in enumerate(modes):
         driver_mode, processes = MODES[mode]
         child = [sys.executable, "-m", "pantograph_control.main_job", "--mode", driver_mode,
-                 *(["--processes"] if processes else []), "--out", str(args.out / mode), *passthrough] + (["--no-core"] if k > 0 or args.no_core else [])
+                 *(["--processes"] if processes else []), "--out", str(args.out / mode),
+                 *passthrough] + (["--no-core"] if k > 0 or args.no_core else [])
         env = dict(os.environ)
         if domains:
             env["ROS_DOMAIN_ID"] = str(domains[k])
@@ -169,27 +176,33 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
               f"{'/'.join(f'{v:.2f}' for v in r['load_start'])} at start, "
               f"{'/'.join(f'{v:.2f}' for v in r['load_end'])} at the end; "
               f"{len(r['diagnostics_warnings'])} WARN/ERROR diagnostics lines")
-    (args.out / "results.json").write_text(json.dumps({"modes": results, "exit_codes": codes}, indent=2, default=str))
+    (args.out / "results.json").write_text(json.dumps({"modes": results, "exit_codes": codes},
+                                                      indent=2, default=str))
     return 0 if all(c == 0 for c in codes.values()) else 1
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="main_job", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"), help="output folder (replaced)")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"),
+                        help="output folder (replaced)")
     parser.add_argument("--rate", type=float, default=None,
                         help="control rate [Hz] (default: the params file's rate, 500 Hz in pantograph.yaml)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                         help="lockstep (deterministic, default) or realtime (the simulator on its timer)")
-    parser.add_argument("--processes", action="store_true", help="with --mode realtime: one process per node")
-    parser.add_argument("--modes", help="several modes in one run, comma-separated, of " + ", ".join(MODES)
+    parser.add_argument("--processes", action="store_true",
+                        help="with --mode realtime: one process per node")
+    parser.add_argument("--modes",
+                        help="several modes in one run, comma-separated, of " + ", ".join(MODES)
                         + ": one table with a column per mode and the ratios to lockstep; OUT/<mode>/ each")
-    parser.add_argument("--domain-ids", help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
+    parser.add_argument("--domain-ids",
+                        help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
     parser.add_argument("--only", action="append", metavar="TEXT",
                         help="run only experiments whose name contains this text (repeatable: any of them)")
     parser.add_argument("--skip", action="append", metavar="TEXT",
                         help="skip experiments whose name contains this text (repeatable)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
-    parser.add_argument("--no-core", action="store_true", help="skip the pure-core experiments (mode independent)")
+    parser.add_argument("--no-core", action="store_true",
+                        help="skip the pure-core experiments (mode independent)")
     args = parser.parse_args(argv)
     if args.rate is None:
         from pantograph_control.bringup import default_params_file

@@ -1,6 +1,8 @@
-"""The main job stack's plumbing: waiting with the executor, service calls, the processes mode's
-node processes per experiment, lockstep's endpoint matching and draining, and the references the
-main job publishes (:class:`StackPlumbing`, a base of :class:`~pantograph_control.main_job_stack.MainJob`).
+"""The main job stack's plumbing.
+
+Waiting with the executor, service calls, the processes mode's node processes per experiment,
+lockstep's endpoint matching and draining, and the references the main job publishes
+(:class:`StackPlumbing`, a base of :class:`~pantograph_control.main_job_stack.MainJob`).
 
 Times in s (stamps in ns where named so), angles in rad, positions in m.
 """
@@ -28,21 +30,23 @@ class StackPlumbing:
             self.executor.spin_once(timeout_sec=0.05)
 
     def call(self, client, request, what: str, timeout: float = 20.0):
-        """A service call, spinning this process's executor until the answer."""
+        """Make a service call, spinning this process's executor until the answer."""
         self.wait_for(client.service_is_ready, timeout, f"service {client.srv_name}")
         future = client.call_async(request)
         self.wait_for(future.done, timeout, f"the answer of {client.srv_name} ({what})")
         return future.result()
 
     def wait_until_set_points_reach(self, experiment: Experiment, timeout: float = 30.0) -> None:
-        """Processes mode, a set-point experiment: wait until this process's reference/joints writer has
-        matched the experiment's fresh controller (one more matched subscription than before its
-        nodes started), then 50 ms more for the other side of the match and the ik's writer. A
-        controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
-        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
-        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
-        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
-        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %)."""
+        """Wait (processes mode, a set-point experiment) until this process's reference/joints
+        writer has matched the experiment's fresh controller (one more matched subscription than
+        before its nodes started), then 50 ms more for the other side of the match and the ik's
+        writer. A controller (process) matches the publishers some 0.1-0.7 s after it starts, and a
+        set point published before is lost (volatile QoS): the MPC step's settling counted 0.64 s
+        of that in processes mode (0.78 s against 0.142 s in lockstep). The first reference the
+        controller sees stays the experiment's own, as in lockstep (a held start pose before it
+        made the PV step a jump of the reference instead of its first one: 3.4 % overshoot instead
+        of 1.25 %).
+        """
         if not self.processes or experiment.set_point is None or experiment.controller is None:
             return
         self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > self._set_point_readers, timeout,
@@ -54,26 +58,29 @@ class StackPlumbing:
         ns = "/pantograph/"
         # the previous experiment's node processes gone from the graph first (what they sent has
         # been taken meanwhile), then its controller/state forgotten: the readiness below must be
-        # the new controller's answer, not a late one of the old (a fresh controller whose estimates
-        # never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at load 15)
+        # the new controller's answer, not a late one of the old (a fresh controller whose
+        # estimates never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at
+        # load 15)
         writers = ("cmd_voltage", "controller/state", "state_estimate")
         self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
                       "the previous experiment's node processes to leave the graph")
         self.data.controller_mode, self.data.controller_stamp = "", 0.0
         self._set_point_readers = self.joint_ref_pub.get_subscription_count()
-        # ready at the first command of the new processes: one stamped at or after their launch (ROS
-        # time, as the driver stamps its ticks; the controller answers 0 V, idle, once the observer's
-        # estimates reach it). A controller/state stamped after the newest joint_states taken here is
-        # no such answer (the old controller's last ones, queued while stop_experiment blocked, are
-        # newer than that), nor is a cmd_voltage publisher on the graph (a node has one before it
-        # answers a tick).
+        # ready at the first command of the new processes: one stamped at or after their launch
+        # (ROS time, as the driver stamps its ticks; the controller answers 0 V, idle, once the
+        # observer's estimates reach it). A controller/state stamped after the newest joint_states
+        # taken here is no such answer (the old controller's last ones, queued while
+        # stop_experiment blocked, are newer than that), nor is a cmd_voltage publisher on the
+        # graph (a node has one before it answers a tick).
         self.first_answer.launch(self.probe.get_clock().now().nanoseconds)
         if experiment.open_loop is not None:
             self.node_procs.start("open_loop", self.open_loop_params(experiment))
         else:
             self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
-            self.node_procs.start("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
-                                               "controller": experiment.controller, "observer": experiment.observer,
+            self.node_procs.start("controller",
+                                  {"rate": self.rate, **self.monitoring("state_publish_rate"),
+                                               "controller": experiment.controller,
+                                   "observer": experiment.observer,
                                                **experiment.controller_params})
         ready = lambda: self.first_answer.ready  # noqa: E731
         if experiment.uses_generator:
@@ -83,13 +90,16 @@ class StackPlumbing:
         self.wait_for(ready, 60.0, f"the node processes of {experiment.name}")
 
     def drain(self, timeout: float = 2.0) -> None:
-        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
-        has been delivered: its joint_states and end_effector here, the command answering it at the
-        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
-        A message still in flight when the executor is shut down stays unread in its reader, and a
+        """Lockstep.
+
+        Hold the simulator (no further tick) and spin until what the last tick set off has been
+        delivered: its joint_states and end_effector here, the command answering it at the
+        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do. A
+        message still in flight when the executor is shut down stays unread in its reader, and a
         reader with a queue (the ik's joint_states, this process's recorder) then lags one message
         behind for the rest of the job: the recorded data of each later experiment lost its last
-        ticks, one more per experiment."""
+        ticks, one more per experiment.
+        """
         self.sim.hold_lockstep(True)
         last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
         answered = bool(self.experiment_nodes)
@@ -106,10 +116,13 @@ class StackPlumbing:
                 return
 
     def wait_until_matched(self, timeout: float = 30.0) -> None:
-        """Lockstep: wait (without spinning: no tick runs) until the endpoints of this process's
-        nodes have matched each other (:func:`~pantograph_control.endpoint_matching.expected_matches`).
-        A fresh node's endpoints match asynchronously, and a reference published before the
-        controller's subscription matched is lost."""
+        """Lockstep.
+
+        Wait (without spinning: no tick runs) until the endpoints of this process's nodes have
+        matched each other (:func:`~pantograph_control.endpoint_matching.expected_matches`). A
+        fresh node's endpoints match asynchronously, and a reference published before the
+        controller's subscription matched is lost.
+        """
         expected = expected_matches(self.persistent_nodes() + self.experiment_nodes)
         deadline = time.monotonic() + timeout
         while True:
@@ -123,7 +136,7 @@ class StackPlumbing:
 
     # ------------------------------------------------------------------ references
     def stamp(self):
-        """The time of the last tick as a message stamp (the stamps of joint_states)."""
+        """Return the time of the last tick as a message stamp (the stamps of joint_states)."""
         from builtin_interfaces.msg import Time
 
         ns = round(self.now * 1e9) if self.lockstep else self.data.last_joint_ns

@@ -20,12 +20,13 @@ from pantograph_kinematics.text import plain
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
-MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
-#: Real time: wall time [s] the main job's spin loop runs events between two checks of the experiment
-#: (half a tick at the default 500 Hz).
+MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False),
+         "processes": ("realtime", True)}
+#: Real time: wall time [s] the main job's spin loop runs events between two checks of the
+#: experiment (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
-#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a set-point
-#: until the controller answers, a path start until the generator accepts it).
+#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a
+#: set-point until the controller answers, a path start until the generator accepts it).
 REPEAT_INTERVAL = 0.01
 
 
@@ -48,10 +49,14 @@ class MainJob(StackPlumbing):
     the stack, as bringup runs it (its writes took a share of the one-process loop's thread).
     """
 
-    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True, mode: str = "lockstep",
+    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True,
+                 mode: str = "lockstep",
                  sim_overrides: dict | None = None) -> None:
-        """``sim_overrides``: further parameters of the simulator node by name (e.g. ``sim.gain``,
-        ``timing_faults.latency_ticks``): a mismatched plant or timing faults for every experiment."""
+        """``sim_overrides``: further parameters of the simulator node by name (e.g.
+
+        ``sim.gain``, ``timing_faults.latency_ticks``): a mismatched plant or timing faults for
+        every experiment.
+        """
         import rclpy
         from geometry_msgs.msg import PointStamped
         from rclpy.parameter import Parameter
@@ -86,28 +91,33 @@ class MainJob(StackPlumbing):
 
             if self.lockstep:
                 # a tick whose command does not come is asked for again every 20 ms for up to 200 s
-                # before the plant advances without it: a tick advanced without its command changes the
-                # figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in 0.502
-                # s instead of 0.486 s), a slow delivery only costs wall time
+                # before the plant advances without it: a tick advanced without its command changes
+                # the figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in
+                # 0.502 s instead of 0.486 s), a slow delivery only costs wall time
                 sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
             else:
                 sim = dict(mode="realtime")
-            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
+            self.sim = SimulatorNode(cli_args=self.cli,
+                                     parameter_overrides=P(rate=rate, auto_enable=True, **sim,
                                                                                **(sim_overrides or {})))
             if self.lockstep:
                 self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
-            self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
+            self.ik = IkNode(cli_args=self.cli,
+                             parameter_overrides=P(**self.monitoring("end_effector_rate")))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
             self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(
                 use_sim_time=self.lockstep, rate=self.generator_rate))
         else:
-            self.node_procs.start("driver", {"rate": rate, "mode": "realtime", "auto_enable": True, **(sim_overrides or {})},
+            self.node_procs.start("driver",
+                                  {"rate": rate, "mode": "realtime", "auto_enable": True,
+                                   **(sim_overrides or {})},
                                 persistent=True)
             self.node_procs.start("ik", self.monitoring("end_effector_rate"), persistent=True)
         self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
         self.data = Recorder(self.probe)
-        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", STREAM_QOS)
+        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints",
+                                                         STREAM_QOS)
         self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         if not self.lockstep:
             from std_srvs.srv import SetBool
@@ -117,14 +127,16 @@ class MainJob(StackPlumbing):
 
             self.reset_client = self.probe.create_client(ResetSimulation, "sim/reset")
             self.enable_client = self.probe.create_client(SetBool, "driver/enable")
-            self.start_client = self.probe.create_client(StartTrajectory, "trajectory_generator/start")
+            self.start_client = self.probe.create_client(StartTrajectory,
+                                                         "trajectory_generator/start")
 
             def keep(line: str) -> None:
                 self.warnings.append(line)
                 print(line, file=sys.stderr, flush=True)
 
             DiagnosticsPrinter(out=keep, prefix="main_job").attach(self.probe)
-        self.first_answer = FirstAnswer()  # processes mode: whether the experiment's processes answer
+        # processes mode: whether the experiment's processes answer
+        self.first_answer = FirstAnswer()
         if self.processes:
             from pantograph_msgs.msg import VoltageCommand
             from pantograph_kinematics.loop_codec import decode_voltage_command
@@ -147,7 +159,8 @@ class MainJob(StackPlumbing):
         self.executor = None
         self.experiment_nodes: list = []
         self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
-        self._set_point_readers = 0  # processes mode: reference/joints readers matched before an experiment's nodes
+        # processes mode: reference/joints readers matched before an experiment's nodes
+        self._set_point_readers = 0
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
             self.executor = make_executor("events")
@@ -159,13 +172,15 @@ class MainJob(StackPlumbing):
     def monitoring(self, name: str) -> dict:
         """In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
         monitoring): the tracking errors, step metrics and solve-time statistics read every tick.
-        In real time the YAML's rates, so that the stack measured is the stack users run."""
+        In real time the YAML's rates, so that the stack measured is the stack users run.
+        """
         return {name: 0.0} if self.lockstep else {}
 
     def solve_budget(self) -> dict:
         """In lockstep the MPC's solves have all the wall time they need (time waits for them: a
         busy machine must not turn solves into LQ fallbacks and change the figures); in real time
-        the shipped budget, the MPC period."""
+        the shipped budget, the MPC period.
+        """
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
 
     def persistent_nodes(self) -> list:
@@ -180,9 +195,12 @@ class MainJob(StackPlumbing):
         return self.data.last_joint_ns * 1e-9
 
     def reached(self, t: float) -> bool:
-        """Whether the last tick is at or after ``t`` [s]. In lockstep half a period early counts:
-        time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
-        absolute times (so what happens at it would depend on what ran before)."""
+        """Whether the last tick is at or after ``t`` [s].
+
+        In lockstep half a period early counts: time is whole ticks, and a sum such as ``t0 +
+        0.05`` rounds below the tick it means at some absolute times (so what happens at it would
+        depend on what ran before).
+        """
         return self.now >= (t - 0.5 * self.period if self.lockstep else t)
 
     # ------------------------------------------------------------------ experiment plumbing
@@ -196,7 +214,8 @@ class MainJob(StackPlumbing):
 
         from pantograph_msgs.srv import ResetSimulation
 
-        answer = self.call(self.reset_client, ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
+        answer = self.call(self.reset_client,
+                           ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
         if not answer.success:
             raise RuntimeError(f"sim/reset refused {plain(pose)}: {answer.message}")
         answer = self.call(self.enable_client, SetBool.Request(data=True), "enable")
@@ -204,11 +223,15 @@ class MainJob(StackPlumbing):
             raise RuntimeError(f"driver/enable refused at {plain(pose)}: {answer.message}")
         # the experiment starts with the first tick after the enable
         enabled_after = self.data.last_joint_ns
-        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0, "a tick after driver/enable")
+        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0,
+                      "a tick after driver/enable")
 
     def disable_plant(self) -> None:
-        """Real time: motors off at the end of an experiment (before its controller stops, so the
-        command watchdog does not trip)."""
+        """Real time.
+
+        Motors off at the end of an experiment (before its controller stops, so the command
+        watchdog does not trip).
+        """
         from std_srvs.srv import SetBool
 
         if not self.lockstep:
@@ -224,11 +247,13 @@ class MainJob(StackPlumbing):
 
         P = self.P
         if experiment.open_loop is not None:
-            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep, **self.open_loop_params(experiment)))]
+            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep,
+                                                        **self.open_loop_params(experiment)))]
         else:
             params = dict(experiment.controller_params)
             nodes = [
-                ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
+                ObserverNode(cli_args=self.cli,
+                             parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
                 ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
                                                                          **self.monitoring("state_publish_rate"),
                                                                          **self.solve_budget(),
@@ -244,20 +269,24 @@ class MainJob(StackPlumbing):
             self.executor.add_node(node)
         self.experiment_nodes = nodes
         freeze_garbage_collector()
-        if self.scheduling is None:  # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
+        # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
+        if self.scheduling is None:
             self.scheduling = apply_thread_priority(self.persistent_nodes() + nodes)
         else:
             self.scheduling.adopt(nodes)
 
     def start_loop(self, experiment: Experiment) -> float:
-        """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
+        """Reset the plant at the experiment's start pose and start its loop.
+
+        The experiment's t0 [s].
 
         Lockstep: the first reference is published and delivered to the experiment's controller
-        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the last
-        one can run), then the simulator is released, the plant is reset and its tick goes out. Topics give
-        no order between two streams: with the reference published after the reset's tick, the fresh
-        controller could take it before or after that tick's estimate, and the experiment started a
-        tick earlier or later."""
+        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the
+        last one can run), then the simulator is released, the plant is reset and its tick goes
+        out. Topics give no order between two streams: with the reference published after the
+        reset's tick, the fresh controller could take it before or after that tick's estimate, and
+        the experiment started a tick earlier or later.
+        """
         if not self.lockstep:
             self.reset_plant(experiment.start_pose)
             self.wait_until_set_points_reach(experiment)
@@ -311,17 +340,23 @@ class MainJob(StackPlumbing):
 
     def controller_has_reference(self) -> bool:
         """Whether the experiment's controller has received a reference/joints (lockstep: the
-        node's own flag; real time: its controller/state says it runs)."""
+        node's own flag; real time: its controller/state says it runs).
+        """
         if self.lockstep:
             from pantograph_control.controller_node import ControllerNode
 
-            return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
-        return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
+            return any(node.has_reference for node in self.experiment_nodes if isinstance(node,
+                                                                                          ControllerNode))
+        return self.data.controller_mode not in ("",
+                                                 "idle") and self.data.controller_stamp >= self._t0
 
     def reference_unanswered(self, now: float | None) -> bool:
-        """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
-        controller does not run yet (a fresh process may not have matched the publisher when the
-        first one went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never."""
+        """Real time.
+
+        Whether a set-point should go out again at ``now`` [s] because the experiment's controller
+        does not run yet (a fresh process may not have matched the publisher when the first one
+        went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never.
+        """
         if self.lockstep or now is None or self.controller_has_reference():
             return False
         return self.repeat_due("set-point", now)
@@ -329,7 +364,8 @@ class MainJob(StackPlumbing):
     def repeat_due(self, what: str, now: float) -> bool:
         """Whether a request repeated until it is answered (``what``: a set-point, a path start)
         may go out again at ``now`` [s]: always in lockstep, at most every REPEAT_INTERVAL in real
-        time (once per spin slice, each a publish or a service round trip, took the loop's CPU)."""
+        time (once per spin slice, each a publish or a service round trip, took the loop's CPU).
+        """
         if self.lockstep:
             return True
         if now - self._last_repeat.get(what, -math.inf) < REPEAT_INTERVAL:
@@ -338,8 +374,11 @@ class MainJob(StackPlumbing):
         return True
 
     def start_path(self, request) -> tuple[bool, str, float]:
-        """Start a path on the trajectory generator: a direct call in lockstep, the
-        ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
+        """Start a path on the trajectory generator.
+
+        A direct call in lockstep, the ``trajectory_generator/start`` service in real time
+        (accepted, message, duration [s]).
+        """
         if self.lockstep:
             return self.generator.start(request)
         from pantograph_msgs.msg import PathSpec
@@ -349,11 +388,14 @@ class MainJob(StackPlumbing):
         answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
         return answer.success, answer.message, answer.duration
 
-    def spin_until(self, t_end: float, drive: Callable | None = None, done: Callable | None = None) -> None:
-        """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events: in
-        lockstep after every event (its runs are deterministic by that order), in real time after
-        the events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
-        lock, the clock, the set-points) took an eighth of the one-process stack's thread."""
+    def spin_until(self, t_end: float, drive: Callable | None = None,
+                   done: Callable | None = None) -> None:
+        """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events.
+
+        In lockstep after every event (its runs are deterministic by that order), in real time
+        after the events of each SPIN_SLICE -- the experiment's checks after every event (a goal
+        future's lock, the clock, the set-points) took an eighth of the one-process stack's thread.
+        """
         while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
             if not self.lockstep:
@@ -368,24 +410,30 @@ class MainJob(StackPlumbing):
                 self.node_procs.check()
 
     def run(self, experiment: Experiment) -> list[Row]:
-        """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
-        reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
-        matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
-        then the first reference reaches the controller and the plant is reset (:meth:`start_loop`);
-        the experiment starts at that tick. Its data are the messages
-        received while it ran (``self.segment``), within its stamps [t0, t1]."""
+        """One experiment from the same state whatever ran before (issue 6).
+
+        The persistent nodes are reset (:meth:`reset_persistent_nodes`); in lockstep the
+        experiment's fresh nodes are first matched with every node they talk to
+        (:meth:`wait_until_matched`, no tick runs meanwhile), then the first reference reaches the
+        controller and the plant is reset (:meth:`start_loop`); the experiment starts at that tick.
+        Its data are the messages received while it ran (``self.segment``), within its stamps [t0,
+        t1].
+        """
         if experiment.core is not None:
             return experiment.core()
         self.reset_persistent_nodes()
         self._last_repeat.clear()  # each experiment's requests from its start
-        self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
+        # real time: the nodes first (building a design takes a while)
+        self.start_nodes(experiment)
         since = self.data.mark()
         try:
             if self.lockstep:
                 self.wait_until_matched()
             t0 = self._t0 = self.start_loop(experiment)
             self.spin_until(t0 + experiment.duration,
-                            drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None,
+                            drive=(lambda job,
+                                   now: experiment.drive(job, t0,
+                                                         now=now)) if experiment.drive else None,
                             done=experiment.done)
             t1 = self._t1 = self.now
             self.disable_plant()
@@ -397,11 +445,14 @@ class MainJob(StackPlumbing):
         return experiment.measure(self, t0, t1) if experiment.measure else []
 
     def reset_persistent_nodes(self) -> None:
-        """The nodes that live for the whole job back to a fresh node's state: the ik (no path, no
-        feed-forward history, decimators restarted) and the trajectory generator (a fresh node once
-        it has published: a kept generator whose reference/ee writer's history is full slows the
-        whole process's loop; with --processes each path experiment has a generator process of its
-        own). The simulator's plant, its noise and its timing faults restart with reset_plant."""
+        """Reset the nodes that live for the whole job to a fresh node's state.
+
+        The ik (no path, no feed-forward history, decimators restarted) and the trajectory
+        generator (a fresh node once it has published: a kept generator whose reference/ee writer's
+        history is full slows the whole process's loop; with --processes each path experiment has a
+        generator process of its own). The simulator's plant, its noise and its timing faults
+        restart with reset_plant.
+        """
         if self.ik is not None:
             self.ik.reset()
         if self.generator is not None and self.generator.counters["published"]:
@@ -422,10 +473,12 @@ class MainJob(StackPlumbing):
             self.stop_nodes()
         finally:
             if self.scheduling is not None:
-                self.scheduling.release()  # what follows the experiments (tables, plots) runs at normal priority
+                # what follows the experiments (tables, plots) runs at normal priority
+                self.scheduling.release()
             if self.sim is not None:
                 self.sim.on_shutdown()
-            if self.bag is not None and self.bag_recorder is None:  # the recorder process has it all
+            # the recorder process has it all
+            if self.bag is not None and self.bag_recorder is None:
                 from pantograph_control.bringup import report_unacknowledged
 
                 report_unacknowledged("main_job", self.persistent_nodes())
@@ -438,7 +491,8 @@ class MainJob(StackPlumbing):
         counts = {}
         if self.bag_recorder is not None:
             counts = self.bag_recorder.close()
-        elif self.bag is not None and (self.bag / "metadata.yaml").exists():  # the recorder process's
+        # the recorder process's
+        elif self.bag is not None and (self.bag / "metadata.yaml").exists():
             from pantograph_control.bag_reader import bag_summary
 
             counts = {topic: entry["count"] for topic, entry in bag_summary(self.bag).items()}

@@ -4,7 +4,8 @@ Each node's parameters are its own schema (``parameters/controller_node.yaml``,
 ``parameters/observer_node.yaml``), the servo model's (``parameters/model.yaml``, both nodes) and
 those of every installed plugin of its kind, under each plugin's prefix
 (:mod:`pantograph_control.plugins`). Names that were renamed are declared as stubs that refuse a
-value with the new name (``RENAMED``), so an old params file or ``ros2 param set`` says what to use.
+value with the new name (``RENAMED``), so an old params file or ``ros2 param set`` says what to
+use.
 """
 from __future__ import annotations
 
@@ -28,30 +29,38 @@ def _own(name: str, prefix: str = "") -> Schema:
 
 
 def controller_node_schema(package: str | None = None) -> Schema:
-    """The controller node's parameters: its own, the model's, every controller plugin's (those of
-    the Python ``package`` only, when given)."""
-    return _own("controller_node").merged(_own("model"), *plugins.plugin_schemas(plugins.CONTROLLER_GROUP, package))
+    """Return the controller node's parameters.
+
+    Its own, the model's, every controller plugin's (those of the Python ``package`` only, when
+    given).
+    """
+    return _own("controller_node").merged(_own("model"),
+                                          *plugins.plugin_schemas(plugins.CONTROLLER_GROUP,
+                                                                  package))
 
 
 def observer_node_schema(package: str | None = None) -> Schema:
-    """The observer node's parameters: its own, the model's, every observer plugin's."""
-    return _own("observer_node").merged(_own("model"), *plugins.plugin_schemas(plugins.OBSERVER_GROUP, package))
+    """Return the observer node's parameters: its own, the model's, every observer plugin's."""
+    return _own("observer_node").merged(_own("model"),
+                                        *plugins.plugin_schemas(plugins.OBSERVER_GROUP, package))
 
 
 def open_loop_node_schema() -> Schema:
-    """The open_loop node's parameters."""
+    """Return the open_loop node's parameters."""
     return _own("open_loop_node")
 
 
 def plugin_values(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
-    """The values named ``<prefix>.<key>``, by ``key``."""
+    """Return the values named ``<prefix>.<key>``, by ``key``."""
     start = len(prefix) + 1
     return {name[start:]: value for name, value in values.items() if name.startswith(prefix + ".")}
 
 
-def refusals(schema: Schema, changes: Iterable[tuple[str, Any]], renamed: Mapping[str, str] | None = None) -> list[str]:
+def refusals(schema: Schema, changes: Iterable[tuple[str, Any]],
+             renamed: Mapping[str, str] | None = None) -> list[str]:
     """Why each of the ``changes`` (name, value) is refused by ``schema`` or names a renamed
-    parameter; names the schema does not know (rclpy's own, ``use_sim_time``) are left to rclpy."""
+    parameter; names the schema does not know (rclpy's own, ``use_sim_time``) are left to rclpy.
+    """
     out = []
     for name, value in changes:
         if renamed and name in renamed:
@@ -64,8 +73,11 @@ def refusals(schema: Schema, changes: Iterable[tuple[str, Any]], renamed: Mappin
 
 
 def declare_renamed(node, renamed: Mapping[str, str]) -> None:
-    """Declare each old name as an untyped stub; ValueError naming the new parameter when a params
-    file or the command line gives it a value (the node does not start on a silently ignored one)."""
+    """Declare each old name as an untyped stub.
+
+    ValueError naming the new parameter when a params file or the command line gives it a value
+    (the node does not start on a silently ignored one).
+    """
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
 
@@ -79,8 +91,8 @@ def declare_renamed(node, renamed: Mapping[str, str]) -> None:
         raise ValueError(f"{node.get_name()}: {'; '.join(given)}")
 
 
-#: The README's parameter tables: (marker, schema) -- generated between
-#: ``<!-- parameters: NAME -->`` and ``<!-- /parameters -->`` (``python -m pantograph_control.node_schemas README.md``
+#: The README's parameter tables: (marker, schema) -- generated between ``<!-- parameters: NAME
+#: -->`` and ``<!-- /parameters -->`` (``python -m pantograph_control.node_schemas README.md``
 #: rewrites them; tests/test_parameter_schemas.py checks them).
 def readme_tables() -> dict[str, str]:
     from pantograph_driver.driver_node import driver_node_schema

@@ -1,5 +1,7 @@
-"""The observer node's pure checks of its measurements: plausibility bounds and the test for a
-jump of the angles no motion explains (report section 4.3, the first-order motor; no ROS import).
+"""The observer node's pure checks of its measurements.
+
+Plausibility bounds and the test for a jump of the angles no motion explains (report section 4.3,
+the first-order motor; no ROS import).
 
 Angles in rad, speeds in rad/s, voltages in V, times in s, stamps in ns.
 :mod:`pantograph_control.observer_node` is the wiring around it.

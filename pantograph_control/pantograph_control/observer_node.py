@@ -4,19 +4,20 @@ Each joint_states message (stamp t_k; position = encoder angle, effort = the vol
 t_k on) updates the selected observer, and the estimate is published with the same stamp. The
 observer is chosen by the ``observer`` parameter (a plugin, :mod:`pantograph_control.plugins`: ours
 are ``derivative``, ``luenberger``, ``kalman``; the parameters are declared and validated from the
-schemas of :mod:`pantograph_control.node_schemas`) and can be switched at run time (``ros2 param set``, or the controller's ``controller/configure``); the new
-one starts from the current estimate. An invalid design is refused and the running one stays.
+schemas of :mod:`pantograph_control.node_schemas`) and can be switched at run time (``ros2 param
+set``, or the controller's ``controller/configure``); the new one starts from the current estimate.
+An invalid design is refused and the running one stays.
 
 A repeated stamp (the lockstep simulator asking again) is answered with the last estimate,
 unchanged; a negative or older stamp, a non-finite or implausible measurement (|angle| > pi rad,
 |voltage| > 100 V) is dropped and counted on /diagnostics. A stamp more than 1 s before or after
 the last one means the clock restarted (a new simulator, ROS time stepped) or the loop stalled: the
-observer re-initialises from that measurement (``restarts``). A gap of more than ``MEASUREMENT_GAP``
-(0.25 s: the link to the driver was down, longer than the driver's command watchdog, so the
-motors had 0 V meanwhile) re-initialises it too, at the new angles and at rest
-(``reinitialised``): the filter would otherwise take the gap for one tick and keep the velocity
-the joints had before it. Each estimate passes on the encoder
-angle and the applied voltage of its joint_states (``measured_position``, ``applied_voltage``).
+observer re-initialises from that measurement (``restarts``). A gap of more than
+``MEASUREMENT_GAP`` (0.25 s: the link to the driver was down, longer than the driver's command
+watchdog, so the motors had 0 V meanwhile) re-initialises it too, at the new angles and at rest
+(``reinitialised``): the filter would otherwise take the gap for one tick and keep the velocity the
+joints had before it. Each estimate passes on the encoder angle and the applied voltage of its
+joint_states (``measured_position``, ``applied_voltage``).
 
 Whether it sees the driver's rate (pantograph_kinematics.loop_health): a stamp more than 1.5
 periods after the last counts the ticks in between as missing (``missing_samples``; the driver
@@ -38,8 +39,10 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, node_main, publish_diagnostics, scheduling_of,
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS,
+                                                MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
+                                                parameter_values, node_main, publish_diagnostics,
+                                                scheduling_of,
                                                 count_unordered, log_report)
 from pantograph_kinematics.parameter_schema import declare
 
@@ -51,7 +54,9 @@ from .observer_checks import (JUMP_MARGIN, MAX_VOLTAGE, MEASUREMENT_GAP,  # noqa
                               VOLTAGE_FOR_SPEED_BOUND, impossible_jump)
 
 def model_from_parameters(node: Node, overrides: dict | None = None):
-    values = {name: node.get_parameter(name).value for name in ("model.gain", "model.time_constant", "model.delay")}
+    values = {name: node.get_parameter(name).value for name in ("model.gain",
+                                                                "model.time_constant",
+                                                                "model.delay")}
     values.update({k: v for k, v in (overrides or {}).items() if k.startswith("model.")})
     return models_from(values["model.gain"], values["model.time_constant"], values["model.delay"])
 
@@ -73,18 +78,23 @@ class ObserverNode(Node):
         self.publisher = self.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
-        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS,
+                                 raw=True)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._estimate = b""  # the last state_estimate published (CDR), answered again to a repeat
         self._estimated = ((0.0, 0.0), (0.0, 0.0))  # its position [rad] and velocity [rad/s]
         self._stamps = StampSequence()
         self._initialised = False
         self._pending_switch = None
-        self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_nonfinite": 0,
-                         "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
+        self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0,
+                         "dropped_nonfinite": 0,
+                         "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0,
+                         "switches": 0,
                          "refused_configurations": 0, "missing_samples": 0, "reinitialised": 0}
         self._measured: tuple[float, float] | None = None  # the last angles taken [rad]
-        self._measured_speed = (0.0, 0.0)  # |difference| of the last two angles taken / their dt [rad/s]
+        # |difference| of the last two angles taken / their dt [rad/s]
+        self._measured_speed = (0.0, 0.0)
         self._gap_ns = round(1.5e9 / self.settings.rate)
         self._period_ns = round(1e9 / self.settings.rate)
         self.health = LoopHealth()
@@ -117,7 +127,7 @@ class ObserverNode(Node):
 
     # ------------------------------------------------------------ loop
     def _on_joint_states(self, msg: bytes | JointState) -> None:
-        """A joint_states (CDR bytes from the raw subscription, or a message)."""
+        """Handle a joint_states (CDR bytes from the raw subscription, or a message)."""
         try:
             stamp, position, _velocity, effort = decode_joint_state(msg)
         except CdrError:
@@ -158,9 +168,9 @@ class ObserverNode(Node):
               or impossible_jump(stamp, p0, p1, self._measured, last, self._period_ns,
                                  self._estimated[1], self._measured_speed, self.settings.models)
               or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9)):
-            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or the
-            # measurements stopped for longer than the watchdog: start again there, at rest, instead
-            # of reading the jump as a velocity or the gap as one tick
+            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or
+            # the measurements stopped for longer than the watchdog: start again there, at rest,
+            # instead of reading the jump as a velocity or the gap as one tick
             self.counters["reinitialised"] += 1
             out = self.observer.reset(position)
         else:
@@ -168,14 +178,16 @@ class ObserverNode(Node):
             reinit = False
         if not reinit and self._measured is not None and last is not None and stamp > last:
             dt = (stamp - last) * 1e-9
-            self._measured_speed = (abs(p0 - self._measured[0]) / dt, abs(p1 - self._measured[1]) / dt)
+            self._measured_speed = (abs(p0 - self._measured[0]) / dt,
+                                    abs(p1 - self._measured[1]) / dt)
         else:
             self._measured_speed = (0.0, 0.0)
         self._measured = (p0, p1)
         self._stamps.accept(stamp)
         self.counters["updates"] += 1
         self._estimated = (out.position.tolist(), out.velocity.tolist())
-        self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(), self.settings.observer,
+        self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(),
+                                               self.settings.observer,
                                                True, position, effort)
         self.publisher.publish(self._estimate)
 
@@ -192,8 +204,10 @@ class ObserverNode(Node):
         c = self.counters
         now = time.monotonic()
         seen = c["updates"] + c["missing_samples"]
-        verdict = self.health.judge(now, [Share("missing", "joint_states", c["missing_samples"], seen),
-                                          Share("out of order", "joint_states", c["dropped_old_stamps"],
+        verdict = self.health.judge(now,
+                                    [Share("missing", "joint_states", c["missing_samples"], seen),
+                                          Share("out of order", "joint_states",
+                                                c["dropped_old_stamps"],
                                                 c["updates"] + c["dropped_old_stamps"])])
         log_report(self.get_logger(), self._health_log.report(now, verdict))
         status = DiagnosticStatus(

@@ -41,7 +41,8 @@ from pantograph_msgs.srv import ComputeIK
 from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
 from .path_codec import decode_path
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS,
+from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE,
+                           NAMESPACE, STREAM_QOS,
                            node_main, publish_diagnostics, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .streams import JointFeedForward, StampDecimator, TimedPath
@@ -50,7 +51,8 @@ from .trajectory_generator_node import declare_workspace_parameters
 FRAME = "pantograph_base"
 
 #: Parameters read on the hot paths, cached in the node (see ``IkNode._cache_parameters``).
-CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed", "end_effector_rate")
+CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed",
+                     "end_effector_rate")
 
 
 @functools.lru_cache(maxsize=8)
@@ -60,7 +62,7 @@ def preview_times_ns(n: int, period: float) -> tuple[int, ...]:
 
 
 def ik_node_schema() -> Schema:
-    """The ik's parameters: its own (``parameters/ik_node.yaml``) and the workspace's."""
+    """Return the ik's parameters: its own (``parameters/ik_node.yaml``) and the workspace's."""
     return package_schema(__package__, "ik_node").merged(package_schema(__package__, "workspace"))
 
 
@@ -70,7 +72,8 @@ class IkNode(Node):
     def __init__(self, node_name: str = "ik", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         self._schema = ik_node_schema()
-        declare_schema(self, package_schema(__package__, "ik_node"))  # its own, then the workspace's
+        # its own, then the workspace's
+        declare_schema(self, package_schema(__package__, "ik_node"))
         self.workspace = declare_workspace_parameters(self)
         self.linkage = self.workspace.linkage
         self.joints_pub = self.create_publisher(JointReference, "reference/joints", STREAM_QOS)
@@ -80,7 +83,8 @@ class IkNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_subscription(PointStamped, "reference/ee", self._on_reference, DEFAULT_QOS)
         # raw: joint_states is decoded by loop_codec, no Python message per tick
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS,
+                                 raw=True)
         self.create_subscription(Path, "path", self._on_path, LATCHED_QOS, raw=True)
         self.create_service(ComputeIK, "ik/compute", self._on_compute)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -93,21 +97,26 @@ class IkNode(Node):
         self._path_t: np.ndarray | None = None
         self._path_xy: np.ndarray | None = None
         self._timed_path: TimedPath | None = None  # the same path, for the feed-forward
-        self._measured: tuple[float, float] | None = None  # the last usable joint_states angles [rad]
+        # the last usable joint_states angles [rad]
+        self._measured: tuple[float, float] | None = None
         self._reference = JointReference()
         self._cache_parameters()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(lambda _params: self._cache_parameters())
         self._ee = PointStamped()
         self._ee.header.frame_id = FRAME
-        self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0, "dropped_joint_states": 0,
+        self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0,
+                         "dropped_joint_states": 0,
                          "refused_compute": 0}
         self.last_refusal = ""
 
     def reset(self) -> None:
-        """Back to a fresh node's state (counters kept): no path, no feed-forward history, the
-        decimators restarted, nothing measured; the main job calls it before each experiment, so
-        that what one does does not depend on the paths before it."""
+        """Back to a fresh node's state (counters kept).
+
+        No path, no feed-forward history, the decimators restarted, nothing measured; the main job
+        calls it before each experiment, so that what one does does not depend on the paths before
+        it.
+        """
         self._feedforward = JointFeedForward()
         self._preview_due = StampDecimator()
         self._end_effector_due = StampDecimator()
@@ -132,8 +141,10 @@ class IkNode(Node):
     def _check_parameters(self, params) -> SetParametersResult:
         """Validate a change of the cached parameters before rclpy applies it (the descriptors'
         ranges and types are checked before this): the new values must configure the stream
-        helpers (finite, > 0); on a refusal nothing changes."""
-        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        helpers (finite, > 0); on a refusal nothing changes.
+        """
+        problems = self._schema.check_all((p.name,
+                                           p.value) for p in params if p.name in self._schema)
         if problems:
             return SetParametersResult(successful=False, reason="; ".join(problems))
         values = {name: self.get_parameter(name).value for name in CACHED_PARAMETERS}
@@ -147,7 +158,9 @@ class IkNode(Node):
             horizon, period, rate = values["preview_horizon"], values["preview_period"], values["end_effector_rate"]
             if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
                 raise ValueError(f"preview_horizon must be an integer >= 1, got {horizon!r}")
-            if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate < 0:
+            if isinstance(rate, bool) or not isinstance(rate,
+                                                        (int,
+                                                         float)) or not math.isfinite(rate) or rate < 0:
                 raise ValueError(f"end_effector_rate must be a finite rate >= 0 Hz, got {rate!r}")
             JointFeedForward(values["max_step_gap"], values["max_joint_speed"])
             StampDecimator(period)
@@ -187,7 +200,8 @@ class IkNode(Node):
         t = stamp_ns(msg.header.stamp) * 1e-9
         qa, qb = q
         va, vb, aa, ab = self._feedforward.update(t, qa, qb)  # streams.JointFeedForward
-        if self._timed_path is not None and self._feedforward.continuing:  # on the generator's path: centred differences
+        # on the generator's path: centred differences
+        if self._timed_path is not None and self._feedforward.continuing:
             along = self._timed_path.feedforward(t, x, y)
             if along is not None:
                 va, vb, aa, ab = along
@@ -213,17 +227,21 @@ class IkNode(Node):
         self._path_t = path.stamps_ns * 1e-9
         self._path_xy = path.xy
         try:
-            self._timed_path = TimedPath(self._path_t.tolist(), self._path_xy.tolist(), self.linkage)
-        except ValueError:  # fewer than 2 poses, or stamps not increasing: the stream's differences only
+            self._timed_path = TimedPath(self._path_t.tolist(), self._path_xy.tolist(),
+                                         self.linkage)
+        # fewer than 2 poses, or stamps not increasing: the stream's differences only
+        except ValueError:
             self._timed_path = None
 
-    def _publish_preview(self, stamp, t: float, q: tuple[float, float], x: float, y: float) -> None:
-        """The coming joint references, once per preview_period (the MPC's rate), as CDR bytes
-        (loop_codec; this runs per reference): the path's, while the reference (x, y) m stamped
-        ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q`` held. A path
-        whose start came late is stamped ahead of the reference stream until the generator
-        republishes it: previewing it then showed the MPC a reference up to the lateness ahead (in
-        real time on a starved machine, +/-10 V at the path's start and at its first corner).
+    def _publish_preview(self, stamp, t: float, q: tuple[float, float], x: float,
+                         y: float) -> None:
+        """Publish the coming joint references, once per preview_period (the MPC's rate), as CDR
+        bytes (loop_codec; this runs per reference): the path's, while the reference (x, y) m
+        stamped ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q``
+        held. A path whose start came late is stamped ahead of the reference stream until the
+        generator republishes it: previewing it then showed the MPC a reference up to the lateness
+        ahead (in real time on a starved machine, +/-10 V at the path's start and at its first
+        corner).
 
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
@@ -232,7 +250,8 @@ class IkNode(Node):
 
         Nothing is computed while no one subscribes (the MPC controller and a recorder do): the 20
         IK solutions and the 20-point message cost a good part of a 1 kHz tick on every
-        reference. The matched count is the middleware's (no graph query)."""
+        reference. The matched count is the middleware's (no graph query).
+        """
         if not self.preview_pub.get_subscription_count() or not self._preview_due.due(t):
             return
         n, period = self._preview_horizon, self._preview_period
@@ -247,15 +266,17 @@ class IkNode(Node):
             if not np.all(np.isfinite(future)):
                 future = None
         rows = [[q[0], q[1]]] * n if future is None else future.tolist()
-        # CDR bytes (loop_codec): the 20-point message through rclpy's objects cost ~0.2 ms a preview
-        self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES, preview_times_ns(n, period),
+        # CDR bytes (loop_codec): the 20-point message through rclpy's objects cost ~0.2 ms a
+        # preview
+        self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES,
+                                                         preview_times_ns(n, period),
                                                          rows))
         self.counters["previews"] += 1
 
 
     # ------------------------------------------------------------ measured side
     def _on_joint_states(self, msg: bytes | JointState) -> None:
-        """A joint_states (CDR bytes from the raw subscription, or a message)."""
+        """Handle a joint_states (CDR bytes from the raw subscription, or a message)."""
         try:
             stamp, position, _velocity, _effort = decode_joint_state(msg)
         except CdrError:
@@ -292,7 +313,8 @@ class IkNode(Node):
         marker.scale.x = 0.004
         marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.1, 0.4, 0.9, 1.0
         marker.pose.orientation.w = 1.0
-        a, b, c, dd, e = (np.asarray(p, float) for p in (points.A, points.B, points.C, points.D, points.E))
+        a, b, c, dd, e = (np.asarray(p, float) for p in (points.A, points.B, points.C, points.D,
+                                                         points.E))
         for p, q in ((a, c), (c, e), (b, dd), (dd, e)):
             marker.points.append(Point(x=float(p[0]), y=float(p[1])))
             marker.points.append(Point(x=float(q[0]), y=float(q[1])))

@@ -22,8 +22,9 @@ MAX_JOINT_ANGLE = math.pi
 
 
 def keep_last(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
-    """Return a keep-last profile of ``depth`` messages: reliable or best effort, volatile or
-    transient local (``latched``).
+    """Return a keep-last profile of ``depth`` messages.
+
+    Reliable or best effort, volatile or transient local (``latched``).
     """
     return QoSProfile(
         depth=depth,
@@ -33,12 +34,12 @@ def keep_last(depth: int, reliable: bool = True, latched: bool = False) -> QoSPr
     )
 
 
-#: Publishers of every recorded stream: joint_states, state_estimate, cmd_voltage, reference/joints,
-#: controller/state, /clock, end_effector, reference/ee, reference/preview. A reliable writer
-#: repairs a subscriber's gap only from its history, so the history bounds how long the recorder
-#: (or any subscriber) may be starved -- its whole process stopped by a busy machine, middleware
-#: threads included -- without losing a message: depth 1000 = 1 s at 1 kHz, 4 s at 250 Hz.
-#: Keep-last never blocks the publisher.
+#: Publishers of every recorded stream: joint_states, state_estimate, cmd_voltage,
+#: reference/joints, controller/state, /clock, end_effector, reference/ee, reference/preview. A
+#: reliable writer repairs a subscriber's gap only from its history, so the history bounds how long
+#: the recorder (or any subscriber) may be starved -- its whole process stopped by a busy machine,
+#: middleware threads included -- without losing a message: depth 1000 = 1 s at 1 kHz, 4 s at 250
+#: Hz. Keep-last never blocks the publisher.
 STREAM_QOS = keep_last(1000)
 #: Subscriptions to the loop topics (joint_states, state_estimate, cmd_voltage, reference/joints,
 #: controller/state): depth 100 (0.1 s at 1 kHz) of queue in the subscriber.

@@ -44,7 +44,8 @@ def freeze_garbage_collector() -> None:
     (its control loop) for tens of milliseconds at a random tick.
     Called once the nodes are built, before they spin: later collections only walk what the loop
     allocates since. Objects alive now are still freed by reference counting when released; only
-    reference cycles among them stay (``gc.freeze``)."""
+    reference cycles among them stay (``gc.freeze``).
+    """
     gc.collect()
     gc.freeze()
 
@@ -56,16 +57,18 @@ def on_simulated_time(node: Node) -> bool:
 
 
 def scheduling_of(node: Node) -> str:
-    """What :func:`apply_thread_priority` gave ``node``'s process, for its /diagnostics."""
+    """Return what :func:`apply_thread_priority` gave ``node``'s process, for its /diagnostics."""
     return getattr(node, "scheduling", "normal")
 
 
 class ProcessScheduling:
-    """This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch on
-    the kernel's real-time budget (:class:`~pantograph_kinematics.realtime_scheduling.BudgetWatch`):
-    the spin loops call :meth:`poll`; once the process takes too much CPU for SCHED_FIFO it goes back
-    to the normal scheduler, with a WARN and the figure, for good. Every node that asked keeps the
-    current outcome's text in ``scheduling`` (its /diagnostics show it)."""
+    """This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch
+    on the kernel's real-time budget
+    (:class:`~pantograph_kinematics.realtime_scheduling.BudgetWatch`): the spin loops call
+    :meth:`poll`; once the process takes too much CPU for SCHED_FIFO it goes back to the normal
+    scheduler, with a WARN and the figure, for good. Every node that asked keeps the current
+    outcome's text in ``scheduling`` (its /diagnostics show it).
+    """
 
     def __init__(self, result: Scheduling, nodes: Sequence[Node]) -> None:
         self.result = result
@@ -85,7 +88,8 @@ class ProcessScheduling:
 
     def adopt(self, nodes: Sequence[Node]) -> None:
         """Nodes built later in this process show the outcome too (the main job's, per experiment:
-        those of the experiment before are gone)."""
+        those of the experiment before are gone).
+        """
         self.nodes = self._first + list(nodes)
         self._show()
 
@@ -110,19 +114,21 @@ class ProcessScheduling:
             self.nodes[0].get_logger().warning(f"real-time scheduling: {self.result.text}")
 
     def release(self) -> None:
-        """The normal scheduler again (what follows runs without real-time priority)."""
+        """Return to the normal scheduler (what follows runs without real-time priority)."""
         if self.result.applied:
             set_normal()
         self._watch = None
 
 
 def apply_thread_priority(nodes: Sequence[Node]) -> ProcessScheduling | None:
-    """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`):
-    the highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for
-    it, or where one runs on simulated time (lockstep runs as fast as it can: at SCHED_FIFO it would
-    take the CPU from everything else, its recorder among them). Logged by the first node that
-    asks (INFO, or WARN with the remedy when refused); the spin loop keeps polling the result
-    (:meth:`ProcessScheduling.poll`)."""
+    """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`).
+
+    The highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for
+    it, or where one runs on simulated time (lockstep runs as fast as it can: at SCHED_FIFO it
+    would take the CPU from everything else, its recorder among them). Logged by the first node
+    that asks (INFO, or WARN with the remedy when refused); the spin loop keeps polling the result
+    (:meth:`ProcessScheduling.poll`).
+    """
     asking = [n for n in nodes if n.has_parameter("thread_priority") and n.get_parameter("thread_priority").value]
     if not asking or any(on_simulated_time(n) for n in nodes):
         return None
@@ -150,9 +156,10 @@ class StopFlag:
         return self._event.is_set()
 
     def install_signal_handlers(self) -> None:
-        """Make SIGINT and SIGTERM (and on Windows SIGBREAK, Ctrl-Break) set the flag (only possible
-        from the main thread). Python accepts SIGINT and SIGTERM on Windows too, so a driver host
-        on Windows (the Q2-USB's SDK) stops the same way."""
+        """Make SIGINT and SIGTERM (and on Windows SIGBREAK, Ctrl-Break) set the flag (only
+        possible from the main thread). Python accepts SIGINT and SIGTERM on Windows too, so a
+        driver host on Windows (the Q2-USB's SDK) stops the same way.
+        """
         if threading.current_thread() is not threading.main_thread():
             return
         for name in ("SIGINT", "SIGTERM", "SIGBREAK"):
@@ -171,7 +178,8 @@ class SliceSpinner:
     it: the EventsExecutor looks at the deadline only when its queue is empty (rclpy 7.1,
     ``EventsQueue::RunUntil``), and a queue that never empties (lockstep; real time beyond the CPU)
     would keep it forever. So a steady-clock timer on ``node`` completes each slice's future: the
-    executor stops after the event at hand. Call :meth:`destroy` before the node goes."""
+    executor stops after the event at hand. Call :meth:`destroy` before the node goes.
+    """
 
     def __init__(self, executor, node: Node, period: float) -> None:
         from rclpy.clock import Clock, ClockType
@@ -180,7 +188,8 @@ class SliceSpinner:
         self.period = float(period)
         self._node = node
         self._future = Future()
-        self._timer = node.create_timer(self.period, self._end_slice, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = node.create_timer(self.period, self._end_slice,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _end_slice(self) -> None:
         if not self._future.done():
@@ -202,8 +211,8 @@ def spin_nodes(
     until: Callable[[], bool] | None = None,
     period: float = 0.05,
 ) -> None:
-    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down
-    (checked every ``period`` s).
+    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts
+    down (checked every ``period`` s).
 
     A timeout on every spin avoids the EventsExecutor ``spin()`` trap (module docstring).
     """

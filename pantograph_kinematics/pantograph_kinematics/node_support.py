@@ -38,7 +38,8 @@ class PolledSubscription:
     ``Subscription::take``), so this makes rclpy's own subscription handle and takes raw CDR with
     the call its executors use (``Executor._take_subscription``); the subscription is not in the
     node's list, so no executor sees it. With :data:`WATCH_QOS` (keep-last, depth 1) the reader
-    holds at most the newest sample between takes. Destroy it before its node (:meth:`destroy`)."""
+    holds at most the newest sample between takes. Destroy it before its node (:meth:`destroy`).
+    """
 
     def __init__(self, node: Node, msg_type, topic: str, qos: QoSProfile) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -47,7 +48,8 @@ class PolledSubscription:
         check_is_valid_msg_type(msg_type)  # imports the type support
         self.msg_type = msg_type
         with node.handle:
-            self._handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+            self._handle = _rclpy.Subscription(node.handle, msg_type, topic,
+                                               qos.get_c_qos_profile())
         self.topic_name = self._handle.get_topic_name()
 
     def take_all(self) -> int:
@@ -79,7 +81,8 @@ async def sleep_for(node: Node, seconds: float) -> None:
 
 async def in_thread(node: Node, function: Callable[[], object], poll: float, name: str = "worker"):
     """Run ``function`` in a thread while the executor goes on (polled every ``poll`` s of node
-    time); its result, or its exception raised here."""
+    time); its result, or its exception raised here.
+    """
     out: dict = {}
 
     def work() -> None:
@@ -109,13 +112,14 @@ def describe(
     read_only: bool = False,
     additional_constraints: str = "",
 ) -> ParameterDescriptor:
-    """A ParameterDescriptor with an optional numeric range (so ``ros2 param set`` is validated)."""
+    """Return a ParameterDescriptor with an optional numeric range (so ``ros2 param set`` is validated)."""
     descriptor = ParameterDescriptor(
         description=description, read_only=read_only, additional_constraints=additional_constraints
     )
     if low is not None and high is not None:
         if integer:
-            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                     step=1)]
         else:
             descriptor.floating_point_range = [float_range(low, high)]
     return descriptor
@@ -131,7 +135,7 @@ def all_finite(values: Iterable[float]) -> bool:
 
 
 def stamp_ns(stamp) -> int:
-    """A ``builtin_interfaces/Time`` as integer nanoseconds.
+    """Return a ``builtin_interfaces/Time`` as integer nanoseconds.
 
     ``rclpy.time.Time.from_msg`` raises for ``sec < 0`` (a valid int32 on the wire), which would
     take a callback -- and in one process the whole stack -- down; this cannot raise, and the

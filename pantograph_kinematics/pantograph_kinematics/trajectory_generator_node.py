@@ -1,4 +1,6 @@
-"""``trajectory_generator`` node: Cartesian paths -> reference/ee at a fixed rate (report 5.5, 6.7).
+"""``trajectory_generator`` node.
+
+Cartesian paths -> reference/ee at a fixed rate (report 5.5, 6.7).
 
 Wiring of the pure core: :mod:`~pantograph_kinematics.path_spec` builds and validates a path,
 :mod:`~pantograph_kinematics.path_following` streams it (start point, t0, hold, interruptions,
@@ -35,7 +37,6 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -43,17 +44,17 @@ from std_srvs.srv import SetBool, Trigger
 from pantograph_common.model import PlantModel
 
 from pantograph_msgs.action import ExecuteJob, FollowPath
-from pantograph_msgs.msg import ControllerState, PathSpec
+from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
-from .job import JobError
-from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepare_job
 from .job_run import JobRun
 from .kinematics import Linkage
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, WATCH_QOS,
-                           PolledSubscription, in_thread, node_main, publish_diagnostics, sleep_for, stamp_ns)
+                           PolledSubscription, node_main, publish_diagnostics,
+                           sleep_for, stamp_ns)
 from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .loop_codec import CdrError
+from .trajectory_generator_jobs import CncJobs
 from .path_codec import decode_path, encode_path
 from .path_following import ErrorStats, PathFollower
 from .path_spec import PathRequest, build_trajectory
@@ -65,7 +66,8 @@ FRAME = "pantograph_base"
 
 def declare_workspace_parameters(node: Node) -> Workspace:
     """Bar length and safe-workspace limits as parameters (report 3, DESIGN 6; the schema
-    ``parameters/workspace.yaml``); the Workspace."""
+    ``parameters/workspace.yaml``); the Workspace.
+    """
     v = declare_schema(node, package_schema(__package__, "workspace"))
     limits = WorkspaceLimits(
         lambda_a_min=v["lambda_min"], lambda_a_max=v["lambda_max"], lambda_b_min=v["lambda_min"],
@@ -75,41 +77,52 @@ def declare_workspace_parameters(node: Node) -> Workspace:
 
 
 def trajectory_generator_node_schema() -> Schema:
-    """The generator's parameters: its own (``parameters/trajectory_generator_node.yaml``) and the
-    workspace's."""
-    return package_schema(__package__, "trajectory_generator_node").merged(package_schema(__package__, "workspace"))
+    """Return the generator's parameters.
+
+    Its own (``parameters/trajectory_generator_node.yaml``) and the workspace's.
+    """
+    return package_schema(__package__,
+                          "trajectory_generator_node").merged(package_schema(__package__,
+                                                                             "workspace"))
 
 
 def request_from_spec(spec: PathSpec) -> PathRequest:
     """Copy a PathSpec message into the pure PathRequest."""
     path = spec.path
     return PathRequest(
-        shape=spec.shape, waypoints=[(p.x, p.y) for p in spec.waypoints], center=(spec.center.x, spec.center.y),
+        shape=spec.shape, waypoints=[(p.x, p.y) for p in spec.waypoints],
+        center=(spec.center.x, spec.center.y),
         size=spec.size, angular_rate=spec.angular_rate, revolutions=spec.revolutions,
-        max_velocity=spec.max_velocity, max_acceleration=spec.max_acceleration, stop_at_corners=spec.stop_at_corners,
+        max_velocity=spec.max_velocity, max_acceleration=spec.max_acceleration,
+        stop_at_corners=spec.stop_at_corners,
         path_times=[stamp_ns(p.header.stamp) * 1e-9 for p in path.poses],
         path_xy=[(p.pose.position.x, p.pose.position.y) for p in path.poses])
 
 
 def path_bytes(trajectory: Trajectory, t0: float) -> bytes:
-    """The ``path`` message of ``trajectory`` as CDR bytes, stamped t0 (s), each pose with the time
-    it is due (t0 + t); built by :mod:`.path_codec` (rclpy's pose objects cost ~0.1 s a path)."""
+    """Return the ``path`` message of ``trajectory`` as CDR bytes, stamped t0 (s), each pose with
+    the time it is due (t0 + t); built by :mod:`.path_codec` (rclpy's pose objects cost ~0.1 s a
+    path).
+    """
     t0_ns = round(t0 * 1e9)
-    return encode_path(t0_ns, t0_ns + np.round(trajectory.t * 1e9).astype(np.int64), trajectory.xy, FRAME)
+    return encode_path(t0_ns, t0_ns + np.round(trajectory.t * 1e9).astype(np.int64), trajectory.xy,
+                       FRAME)
 
 
-class TrajectoryGeneratorNode(Node):
+class TrajectoryGeneratorNode(CncJobs, Node):
     """See the module docstring."""
 
     def __init__(self, node_name: str = "trajectory_generator", **kwargs) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         self._schema = trajectory_generator_node_schema()
         own = package_schema(__package__, "trajectory_generator_node")
-        self._values = declare_schema(self, own)  # read where they are used (kept by _on_parameters_set)
+        # read where they are used (kept by _on_parameters_set)
+        self._values = declare_schema(self, own)
         self.workspace = declare_workspace_parameters(self)
         self.follower = PathFollower(self.workspace)
         self._lock = threading.Lock()
-        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0, "clock_jumps": 0,
+        self.counters = {"accepted": 0, "refused": 0, "published": 0, "stopped": 0,
+                         "clock_jumps": 0,
                          "measurement_losses": 0}
         self.last_refusal = ""
         self._reference_msg = PointStamped()
@@ -117,21 +130,25 @@ class TrajectoryGeneratorNode(Node):
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        # best effort, as the loop nodes take the per-tick streams: only the newest one counts, and a
-        # reliable reader created while the ik's writer (history 1000) publishes got nothing until
-        # that history had turned over once (node_support.CONTROL_QOS)
+        # best effort, as the loop nodes take the per-tick streams: only the newest one counts, and
+        # a reliable reader created while the ik's writer (history 1000) publishes got nothing
+        # until that history had turned over once (node_support.CONTROL_QOS)
         self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS)
         # whether the measurements still come: taken at the reference's rate, never dispatched (a
         # callback per joint_states, at the loop's rate, cost more than the generator's own work)
         self._joint_states = PolledSubscription(self, JointState, "joint_states", WATCH_QOS)
-        # raw: a user's path is read by path_codec (rclpy's pose objects cost ~60-90 ms a 1000-pose path)
-        self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in, DEFAULT_QOS, raw=True)
+        # raw: a user's path is read by path_codec (rclpy's pose objects cost ~60-90 ms a 1000-pose
+        # path)
+        self.create_subscription(Path, "trajectory_generator/path_in", self._on_path_in,
+                                 DEFAULT_QOS, raw=True)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
         self.create_service(Trigger, "trajectory_generator/stop", self._on_stop)
-        self._action = ActionServer(self, FollowPath, "follow_path", execute_callback=self._execute,
+        self._action = ActionServer(self, FollowPath, "follow_path",
+                                    execute_callback=self._execute,
                                     goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _goal: CancelResponse.ACCEPT)
-        self._reference_timer = self.create_timer(1.0 / self._values["rate"], self._publish_reference)
+        self._reference_timer = self.create_timer(1.0 / self._values["rate"],
+                                                  self._publish_reference)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -146,7 +163,8 @@ class TrajectoryGeneratorNode(Node):
         # whether the command was saturated: subscribed (raw) once a job runs (_set_job)
         self._saturation_sub = None
         self.create_service(SetBool, "execute_job/pause", self._on_pause)
-        self._job_action = ActionServer(self, ExecuteJob, "execute_job", execute_callback=self._execute_job,
+        self._job_action = ActionServer(self, ExecuteJob, "execute_job",
+                                        execute_callback=self._execute_job,
                                         goal_callback=lambda _goal: GoalResponse.ACCEPT,
                                         cancel_callback=lambda _goal: CancelResponse.ACCEPT)
 
@@ -158,11 +176,12 @@ class TrajectoryGeneratorNode(Node):
     # ------------------------------------------------------------ parameters
     def _check_parameters(self, params) -> SetParametersResult:
         """Refuse a change the schema refuses, with the reason (nothing changes)."""
-        problems = self._schema.check_all((p.name, p.value) for p in params if p.name in self._schema)
+        problems = self._schema.check_all((p.name,
+                                           p.value) for p in params if p.name in self._schema)
         return SetParametersResult(successful=not problems, reason="; ".join(problems))
 
     def _on_parameters_set(self, params) -> None:
-        """An accepted change applies from the next path, job, tick or check."""
+        """Apply an accepted change from the next path, job, tick or check."""
         self._values.update({p.name: p.value for p in params if p.name in self._values})
 
     def _now(self) -> float:
@@ -193,7 +212,8 @@ class TrajectoryGeneratorNode(Node):
             trajectory = build_trajectory(request, start, self.workspace, self._limits(),
                                           self._values["path_sample_period"])
         except (ValueError, MemoryError) as exc:
-            reason = str(exc) if isinstance(exc, ValueError) else "path too long: out of memory while sampling it"
+            reason = str(exc) if isinstance(exc,
+                                            ValueError) else "path too long: out of memory while sampling it"
             self.counters["refused"] += 1
             self.last_refusal = reason
             self.get_logger().error(f"path refused: {reason}")
@@ -203,8 +223,10 @@ class TrajectoryGeneratorNode(Node):
                 f"({start[0]:.4f}, {start[1]:.4f}) m", trajectory.duration)
 
     def _run(self, trajectory: Trajectory, splice_t0: float | None = None) -> None:
-        """Follow ``trajectory`` (validated) from now on, published once on ``path``;
-        ``splice_t0`` (node time, s): its time 0 is that instant, exactly (no lead)."""
+        """Follow ``trajectory`` (validated) from now on, published once on ``path``.
+
+        ``splice_t0`` (node time, s): its time 0 is that instant, exactly (no lead).
+        """
         begin = self._now()
         if splice_t0 is None:  # the stream's instants from the request on (begin + k / rate)
             self._reference_timer.reset()
@@ -213,7 +235,8 @@ class TrajectoryGeneratorNode(Node):
             t0 = splice_t0
         path = path_bytes(trajectory, t0)
         with self._lock:
-            self.follower.begin(trajectory, t0, self._values["hold_time"], splice=splice_t0 is not None)
+            self.follower.begin(trajectory, t0, self._values["hold_time"],
+                                splice=splice_t0 is not None)
         self.path_pub.publish(path)
         self.follower.learn_pose_cost(len(trajectory.t), self._now() - begin)
         self.counters["accepted"] += 1
@@ -243,13 +266,15 @@ class TrajectoryGeneratorNode(Node):
             self.last_refusal = f"path_in unreadable: {exc}"
             self.get_logger().error(f"path refused: {self.last_refusal}")
             return
-        self.start(PathRequest(shape=PathSpec.SHAPE_PATH, path_times=(path.stamps_ns * 1e-9).tolist(),
+        self.start(PathRequest(shape=PathSpec.SHAPE_PATH,
+                               path_times=(path.stamps_ns * 1e-9).tolist(),
                                path_xy=path.xy.tolist()))
 
     def _on_end_effector(self, msg: PointStamped) -> None:
         x, y = msg.point.x, msg.point.y
         with self._lock:
-            held, t = self.follower.on_end_effector(x, y, stamp_ns(msg.header.stamp) * 1e-9, self._now(),
+            held, t = self.follower.on_end_effector(x, y, stamp_ns(msg.header.stamp) * 1e-9,
+                                                    self._now(),
                                                     self._values["hold_time"])
             job = self._job
             if t is not None and job is not None:
@@ -283,7 +308,8 @@ class TrajectoryGeneratorNode(Node):
         if tick.jumped:
             self.counters["clock_jumps"] += 1
             self.get_logger().warning(self.follower.interrupted[1] + f" ({tick.xy[0]:.4f}, {tick.xy[1]:.4f}) m")
-        if tick.late > 0.0:  # the path's stamps must agree with the reference stream (the MPC preview)
+        # the path's stamps must agree with the reference stream (the MPC preview)
+        if tick.late > 0.0:
             self.get_logger().warning(f"path started {tick.late * 1e3:.1f} ms after its planned time: republishing it")
             self.path_pub.publish(path_bytes(tick.trajectory, self.follower.t0))
 
@@ -305,20 +331,23 @@ class TrajectoryGeneratorNode(Node):
                 errors = follower.errors
             interrupted = follower.interrupted
             if interrupted is not None and interrupted[0] is mine:
-                return self._path_result(goal_handle.abort, result, False, interrupted[1], errors, t)
+                return self._path_result(goal_handle.abort, result, False, interrupted[1], errors,
+                                         t)
             if goal_handle.is_cancel_requested:
                 self.stop()
                 return self._path_result(goal_handle.canceled, result, False,
                                          "cancelled: holding where the reference was", errors, t)
             if replaced:
-                return self._path_result(goal_handle.abort, result, False, "aborted: another path replaced this one",
+                return self._path_result(goal_handle.abort, result, False,
+                                         "aborted: another path replaced this one",
                                          errors, t)
             feedback.progress = mine.progress(t)
             feedback.tracking_error = errors.last
             feedback.reference.x, feedback.reference.y = mine.position_xy(t)
             goal_handle.publish_feedback(feedback)
             if follower.finished.is_set() and t > duration:
-                return self._path_result(goal_handle.succeed, result, True, f"followed {mine.kind} in {t:.3f} s",
+                return self._path_result(goal_handle.succeed, result, True,
+                                         f"followed {mine.kind} in {t:.3f} s",
                                          errors, t)
 
     @staticmethod
@@ -328,159 +357,9 @@ class TrajectoryGeneratorNode(Node):
         end_goal()
         return result
 
-    # ------------------------------------------------------------ CNC jobs (execute_job)
-    def _publish_tool(self, output: str, on: bool) -> None:
-        """Publish a tool output (``spindle``: M3 on / M5 off on ``tool``; ``pen``: down / up on
-        ``tool/pen``) when it changes."""
-        if self._tool_state.get(output) is on:
-            return
-        self._tool_state[output] = on
-        (self.tool_pub if output == "spindle" else self.pen_pub).publish(Bool(data=bool(on)))
-
-    def _set_job(self, job: JobRun | None) -> None:
-        """The running job (None: none); controller/state is subscribed from the first job on
-        (kept after it, as the controller keeps its preview subscription: destroying a subscription
-        under the EventsExecutor has been reported to crash, rclpy issue 1644)."""
-        self._job = job
-        if job is not None and self._saturation_sub is None:
-            self._saturation_sub = self.create_subscription(ControllerState, "controller/state",
-                                                            self._on_controller_state, CONTROL_QOS, raw=True)
-
     def destroy_node(self) -> None:
         self._joint_states.destroy()
         super().destroy_node()
-
-    def _on_controller_state(self, raw: bytes) -> None:
-        job = self._job
-        if job is None or not job.wants_saturation():
-            return
-        msg = deserialize_message(raw, ControllerState)
-        job.saturation.append((stamp_ns(msg.header.stamp) * 1e-9, bool(msg.saturated[0] or msg.saturated[1])))
-
-    def _start_phase(self, job: JobRun, phase: Phase, splice_t0: float | None = None) -> None:
-        """Run ``phase`` (a splice continues the moving reference at ``splice_t0``)."""
-        self._run(phase.trajectory, splice_t0)
-        with self._lock:
-            job.began(phase, self.follower.t0)
-
-    def _stop_job_phase(self, job: JobRun, state: str) -> str:
-        """Decelerate the running phase along its path (re-planned from where it is now)."""
-        with self._lock:
-            now = self._now()
-        stop = job.stop(now, state)
-        self._start_phase(job, stop, splice_t0=now)
-        return f"stopping along the path within {stop.trajectory.duration:.3f} s"
-
-    def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
-        job = self._job
-        response.success = False
-        if job is None:
-            response.message = "no job running"
-        elif request.data:
-            if job.state == "running" and job.phase is not None and job.phase.is_job:
-                response.success, response.message = True, "pausing: " + self._stop_job_phase(job, "pausing")
-            else:
-                response.message = f"cannot pause while {job.state}"
-        elif job.state == "paused":
-            self._start_phase(job, job.resume())
-            response.success, response.message = True, f"resumed at {job.execution.progress(job.stop_tau):.1%}"
-        else:
-            response.message = f"not paused ({job.state})"
-        return response
-
-    def _job_result(self, goal_end, job: JobRun, result, success: bool, message: str, end: float):
-        goal_end()
-        for name, value in job.outcome(end).items():
-            if name == "offset":
-                result.offset.x, result.offset.y = value
-            else:
-                setattr(result, name, value)
-        result.success, result.message = success, message
-        if not success:  # the tool off and up when the job does not end as programmed
-            self._publish_tool("spindle", False)
-            self._publish_tool("pen", False)
-        if self._job is job:
-            self._set_job(None)
-        return result
-
-    async def _prepare_job(self, req):
-        """The goal parsed, placed and planned, and the approach to it (JobError when refused)."""
-        sample_period = self._values["path_sample_period"]
-        goal = make_goal(req.text, req.file, req.format, req.placement, req.scale, req.rotation,
-                         (req.offset.x, req.offset.y), req.margin, req.feed_override, req.path_tolerance)
-        # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
-        prepared = await in_thread(self, lambda: prepare_job(goal, self.workspace, self._model, sample_period),
-                                   self._values["job.feedback_period"], "execute_job planner")
-        if self._no_clock():
-            raise JobError(None, "no /clock received yet (use_sim_time is true): send the job once time runs")
-        try:
-            start = self._start_point()
-        except ValueError as exc:
-            raise JobError(None, str(exc)) from exc
-        approach = approach_plan(start, prepared.job.start, self.workspace, self._model, sample_period)
-        return JobExecution(prepared, approach, self._model, sample_period)
-
-    async def _execute_job(self, goal_handle):
-        result = ExecuteJob.Result()
-        try:
-            execution = await self._prepare_job(goal_handle.request)
-        except (JobError, ValueError, MemoryError) as exc:
-            source = getattr(exc, "source", None)
-            reason = str(exc) if not isinstance(exc, MemoryError) else "job too large: out of memory"
-            result.success, result.message = False, f"refused: {reason}"
-            if source is not None:
-                result.error_line, result.error_column = source.line or 0, source.column or 0
-                result.error_element = source.element or ""
-            self.counters["refused"] += 1
-            self.last_refusal = reason
-            self.get_logger().error(f"job refused: {reason}")
-            goal_handle.abort()
-            return result
-        job = JobRun(execution)
-        self._set_job(job)  # a job running before sees its path replaced and aborts
-        first = execution.first_phase()
-        job.state = "approach" if not first.is_job else "running"
-        self._start_phase(job, first)
-        plan = execution.plan
-        self.get_logger().info(f"job {execution.job.name}: {len(execution.job.motions)} motions, planned "
-                               f"{plan.cycle_time:.3f} s (lower bound {plan.lower_bound:.3f} s)")
-        feedback = ExecuteJob.Feedback()
-        v = self._values
-        while True:
-            await sleep_for(self, v["job.feedback_period"])
-            with self._lock:
-                now = self._now()
-                replaced = self._job is not job or self.follower.trajectory is not job.trajectory
-            interrupted = self.follower.interrupted
-            if interrupted is not None and interrupted[0] is job.trajectory:
-                return self._job_result(goal_handle.abort, job, result, False, interrupted[1], now)
-            if replaced:
-                return self._job_result(goal_handle.abort, job, result, False, "aborted: another path, another "
-                                        "job or trajectory_generator/stop took over", now)
-            if goal_handle.is_cancel_requested and not job.cancelling:
-                job.cancelling = True
-                if job.state == "paused":
-                    return self._job_result(goal_handle.canceled, job, result, False,
-                                            "cancelled while paused (at rest on the path)", now)
-                self._stop_job_phase(job, "stopping")
-                continue
-            step = job.advance(now, self.follower.measured, v["job.approach_tolerance"], v["job.approach_timeout"])
-            for event in step.events:
-                self._publish_tool(event.output, event.on)
-            if step.kind == "start":
-                self._start_phase(job, step.phase)
-                continue
-            if step.kind in ("done", "canceled"):
-                end_goal = goal_handle.succeed if step.kind == "done" else goal_handle.canceled
-                return self._job_result(end_goal, job, result, step.kind == "done", step.message, step.end)
-            if step.log:
-                self.get_logger().info(step.log)
-            for name, value in job.feedback(now).items():
-                if name == "reference":
-                    feedback.reference.x, feedback.reference.y = value
-                else:
-                    setattr(feedback, name, value)
-            goal_handle.publish_feedback(feedback)
 
     def _publish_diagnostics(self) -> None:
         trajectory = self.follower.trajectory
