@@ -92,37 +92,44 @@ def split_design_parameters(
             keys = plugins.observer_plugin(observer).accepted_keys()
             if key not in keys:
                 accepted = ", ".join(sorted("observer_" + k for k in keys))
-                raise DesignError(f"unknown parameter {name!r} for observer {observer!r}; accepted: {accepted}")
+                raise DesignError(f"unknown parameter {name!r} for observer {observer!r}; "
+                                  f"accepted: {accepted}")
             obs[key] = _value(values)
         else:
             keys = plugins.controller_plugin(controller).accepted_keys()
             if name not in keys:
                 accepted = ", ".join(sorted(keys))
-                raise DesignError(f"unknown parameter {name!r} for controller {controller!r}; accepted: {accepted}")
+                raise DesignError(f"unknown parameter {name!r} for controller {controller!r}; "
+                                  f"accepted: {accepted}")
             ctrl[name] = _value(values)
     return ctrl, obs
 
 
 def check_names(controller: str, observer: str) -> None:
-    """DesignError (:class:`~pantograph_control.plugins.UnknownPlugin`) naming the installed
-    plugins when ``controller`` or ``observer`` is none of them.
+    """Raise DesignError when a controller or observer name is not installed.
+
+    DesignError (:class:`~pantograph_control.plugins.UnknownPlugin`) naming the installed plugins
+    when ``controller`` or ``observer`` is none of them.
     """
     plugins.controller_plugin(controller)
     plugins.observer_plugin(observer)
 
 
 def build_linear_controller(settings: LoopSettings):
-    """Return the controller of ``settings`` from its plugin, with ``settings.controller_params``
-    as its design (DesignError when invalid or unknown).
+    """Return the controller of ``settings`` from its plugin.
+
+    Return the controller of ``settings`` from its plugin, with ``settings.controller_params`` as
+    its design (DesignError when invalid or unknown).
     """
-    return plugins.controller_plugin(settings.controller).configure(dict(settings.controller_params), settings)
+    return plugins.controller_plugin(settings.controller).configure(
+        dict(settings.controller_params), settings)
 
 
 def build_observer(settings: LoopSettings):
-    """Return the observer of ``settings`` from its plugin, with ``settings.observer_params`` as its design."""
+    """Return the observer of ``settings`` from its plugin (``settings.observer_params``)."""
     check_names(settings.controller, settings.observer)
-    return plugins.observer_plugin(settings.observer).configure(dict(settings.observer_params),
-                                                                settings)
+    return plugins.observer_plugin(settings.observer).configure(
+        dict(settings.observer_params), settings)
 
 
 def summarize(controller, settings: LoopSettings) -> DesignSummary:
@@ -147,15 +154,19 @@ def summarize(controller, settings: LoopSettings) -> DesignSummary:
     elif hasattr(controller, "mpc"):
         cfg = controller.config
         return DesignSummary(name, settings.observer, [], np.zeros(0), math.nan,
-                             f"mpc + {settings.observer}: N = {cfg.N} at {1.0 / cfg.Ts:.0f} Hz ({cfg.solver}), "
-                             f"|u| <= {cfg.clamp} V, soft box {cfg.position_lower}..{cfg.position_upper} rad")
+                             f"mpc + {settings.observer}: N = {cfg.N} at {1.0 / cfg.Ts:.0f} Hz "
+                             f"({cfg.solver}), "
+                             f"|u| <= {cfg.clamp} V, soft box "
+                             f"{cfg.position_lower}..{cfg.position_upper} rad")
     else:
         return DesignSummary(name, settings.observer, [], np.zeros(0), math.nan, f"{name}")
     pm = float(d.margins.phase_margin)
     poles = np.asarray(d.poles, dtype=complex)
-    pole_text = ", ".join(f"{p.real:.2f}{p.imag:+.2f}j" if abs(p.imag) > 1e-9 else f"{p.real:.2f}" for p in poles)
+    pole_text = ", ".join(f"{p.real:.2f}{p.imag:+.2f}j" if abs(p.imag) > 1e-9 else f"{p.real:.2f}"
+                          for p in poles)
     return DesignSummary(name, settings.observer, gains, poles, pm,
-                         f"{name} + {settings.observer}: {text}; poles {pole_text}; PM {pm:.1f} deg")
+                         f"{name} + {settings.observer}: {text}; poles {pole_text}; PM {pm:.1f} "
+                         f"deg")
 
 
 def as_settings_update(settings: LoopSettings, **changes: Any) -> LoopSettings:
@@ -171,13 +182,16 @@ def models_from(gain: Sequence[float], time_constant: Sequence[float],
     """Per-joint models from parameter pairs (ValueError naming a bad value)."""
     for name, pair in (("gain", gain), ("time_constant", time_constant), ("delay", delay)):
         if len(pair) != 2:
-            raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got {plain(pair)}")
+            raise DesignError(f"model.{name} needs two values (servo_a, servo_b), got "
+                              f"{plain(pair)}")
     return tuple(ServoModel(float(gain[i]), float(time_constant[i]),
                             float(delay[i])) for i in range(2))  # type: ignore[return-value]
 
 
 def uses_prediction(controller, settings: LoopSettings) -> bool:
-    """Whether the controller node runs ``controller`` on the state predicted over the loop's dead
+    """Return whether the node predicts the state over the loop's dead time.
+
+    Whether the controller node runs ``controller`` on the state predicted over the loop's dead
     time (model.DeadTimePredictor, ``delay_compensation``): state feedback (report 6's designs,
     made for the delay-free plant, with integral action) with the derivative observer, and
     placement with the Luenberger observer (controllers.PREDICTED_PAIRS: not LQ + Luenberger, whose
@@ -199,20 +213,22 @@ def uses_prediction(controller, settings: LoopSettings) -> bool:
 
 def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: float = 50.0,
                       derivative_damping: float = 0.9):
-    """Return the :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one
-    sample of computation delay, DESIGN section 3, plus the model's delay d unless the dead-time
-    predictor takes it out: ``delay_compensation``), or None for a controller without a linear loop
-    (the MPC). The observer is the controller's design observer with its default gains (the
-    observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of the
-    derivative observer (report 5.4.2).
+    """Return the delay margin of joint A's loop, or None.
+
+    Return the :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one sample
+    of computation delay, DESIGN section 3, plus the model's delay d unless the dead-time predictor
+    takes it out: ``delay_compensation``), or None for a controller without a linear loop (the
+    MPC). The observer is the controller's design observer with its default gains (the observer
+    node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of the derivative
+    observer (report 5.4.2).
     """
     from . import analysis
 
     model = settings.models[0]
     # with the dead-time predictor the law sees the plant as delay-free, one tick of computation
     # left
-    loop_delay = 1.0 / settings.rate + (0.0 if uses_prediction(controller,
-                                                               settings) else model.delay)
+    loop_delay = 1.0 / settings.rate + (0.0 if uses_prediction(controller, settings)
+                                        else model.delay)
     if hasattr(controller, "kx"):
         kx, ki = np.asarray(controller.kx[0], float), float(controller.ki[0])
     elif hasattr(controller, "kv"):
@@ -243,11 +259,12 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
 
 
 def observer_in_parameter_event(event, node_name: str) -> str | None:
-    """Return the ``observer`` value that a /parameter_events message
-    (rcl_interfaces/ParameterEvent, read by its fields) reports for the node ``node_name`` (fully
-    qualified), or None when the event is about another node or does not set that parameter to a
-    string. The controller follows the observer node with it: one source of truth for which
-    observer runs.
+    """Return the ``observer`` value a /parameter_events message reports, or None.
+
+    Return the ``observer`` value that a /parameter_events message (rcl_interfaces/ParameterEvent,
+    read by its fields) reports for the node ``node_name`` (fully qualified), or None when the
+    event is about another node or does not set that parameter to a string. The controller follows
+    the observer node with it: one source of truth for which observer runs.
     """
     if getattr(event, "node", None) != node_name:
         return None

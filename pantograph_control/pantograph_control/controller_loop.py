@@ -75,7 +75,9 @@ def state_period_ns(rate) -> int:
 
 
 def plausible(position, velocity) -> bool:
-    """Whether angles and velocities are within what the linkage can do (MAX_JOINT_ANGLE,
+    """Return whether angles and velocities are plausible.
+
+    Whether angles and velocities are within what the linkage can do (MAX_JOINT_ANGLE,
     MAX_VELOCITY).
     """
     return (abs(position[0]) <= MAX_JOINT_ANGLE and abs(position[1]) <= MAX_JOINT_ANGLE
@@ -99,8 +101,10 @@ def reference_at(reference: tuple, reference_stamp: int, stamp: int) -> tuple:
 
 
 def reference_ahead(reference: tuple, reference_stamp: int, stamp: int, lead_ns: tuple) -> tuple:
-    """Return the reference (position, velocity, acceleration) each joint is to be at when the
-    command computed now acts on it: carried forward to ``stamp`` + the predictor's lead [ns].
+    """Return the reference at the time the command computed now acts.
+
+    Return the reference (position, velocity, acceleration) each joint is to be at when the command
+    computed now acts on it: carried forward to ``stamp`` + the predictor's lead [ns].
     """
     lead_a, lead_b = lead_ns
     ahead = reference_at(reference, reference_stamp, stamp + lead_a)
@@ -111,10 +115,12 @@ def reference_ahead(reference: tuple, reference_stamp: int, stamp: int, lead_ns:
 
 
 class StopDetector:
-    """Whether the driver has stopped powering the motors (disabled, e-stopped, command
-    watchdog) although the controller commands a voltage: 0 V applied on both joints for at
-    least STOP_DETECTION_TIME by the estimates' stamps (counted from the last command sent,
-    when the estimates stopped meanwhile) while the last command was not 0 V.
+    """Detect a stop of the motors by the driver while the controller commands a voltage.
+
+    Whether the driver has stopped powering the motors (disabled, e-stopped, command watchdog)
+    although the controller commands a voltage: 0 V applied on both joints for at least
+    STOP_DETECTION_TIME by the estimates' stamps (counted from the last command sent, when the
+    estimates stopped meanwhile) while the last command was not 0 V.
 
     A shorter run of 0 V is the applied voltage lagging the command (a late or lost command,
     the restart's own first 0 V still on its way): restarting then would reset the controller
@@ -129,8 +135,10 @@ class StopDetector:
         self.stopped = False  # a stop of the motors is being ridden out (counted once)
 
     def check(self, stamp: int, applied, last_u, answered_ns: int | None) -> bool:
-        """Return whether the motors are stopped at ``stamp`` [ns] (``applied``: the applied
-        voltage, ``last_u``: the last command, ``answered_ns``: its stamp).
+        """Return whether the motors are stopped at ``stamp`` [ns].
+
+        Return whether the motors are stopped at ``stamp`` [ns] (``applied``: the applied voltage,
+        ``last_u``: the last command, ``answered_ns``: its stamp).
         """
         if applied[0] != 0.0 or applied[1] != 0.0:
             self.zero_since = None
@@ -189,7 +197,9 @@ class CommandLatency:
 
 
 class Prediction:
-    """The dead-time predictor of the laws that take one (configuration.uses_prediction) and the
+    """Hold the dead-time predictor and the applied voltages it is fed.
+
+    The dead-time predictor of the laws that take one (configuration.uses_prediction) and the
     history of applied voltages it is fed, carried over from the one before (``old``).
     """
 
@@ -207,8 +217,10 @@ class Prediction:
             self.predictor._hist = old.predictor._hist
 
     def push(self, stamp: int, applied, controller, sent, period_ns: int) -> None:
-        """Push the voltage the driver applied at this tick into the predictor's history (the
-        ticks since the last estimate by the stamps: a lost estimate held the voltage before it).
+        """Push the voltage the driver applied at this tick into the predictor's history.
+
+        Push the voltage the driver applied at this tick into the predictor's history (the ticks
+        since the last estimate by the stamps: a lost estimate held the voltage before it).
         """
         last, self.pushed_ns = self.pushed_ns, stamp
         ticks = (1 if last is None or stamp <= last
@@ -251,8 +263,10 @@ class StateSchedule:
 
 
 def latency_problems(latencies: list[int], margin, controller, figures: dict) -> list[str]:
-    """Return the problems of the extra command ``latencies`` [ns] of a diagnostics period (their
-    p99 against the design's delay ``margin``, or the MPC's period) and put their figures in
+    """Return the problems of the extra command latencies of a diagnostics period.
+
+    Return the problems of the extra command ``latencies`` [ns] of a diagnostics period (their p99
+    against the design's delay ``margin``, or the MPC's period) and put their figures in
     ``figures``.
     """
     problems: list[str] = []
@@ -275,9 +289,11 @@ def latency_problems(latencies: list[int], margin, controller, figures: dict) ->
 
 
 def fallback_problem(controller, last_solves: tuple[int, int]) -> tuple[str, tuple[int, int]]:
-    """Return the MPC's fallbacks to its LQ law since ``last_solves`` (solves, fallbacks) as a
-    problem ("" below FALLBACK_SHARE of the solves, or for a controller without fallbacks) and
-    the new (solves, fallbacks).
+    """Return the MPC's fallbacks to its LQ law as a problem, and the new counts.
+
+    Return the MPC's fallbacks to its LQ law since ``last_solves`` (solves, fallbacks) as a problem
+    ("" below FALLBACK_SHARE of the solves, or for a controller without fallbacks) and the new
+    (solves, fallbacks).
     """
     fallbacks = getattr(controller, "fallbacks", None)
     if fallbacks is None:

@@ -107,7 +107,8 @@ class ControllerNode(ObserverLink, Node):
         declare(self, self.schema)
         declare_renamed(self, RENAMED_CONTROLLER)
 
-        self._schedule = StateSchedule(state_period_ns(self.get_parameter("state_publish_rate").value))
+        self._schedule = StateSchedule(
+            state_period_ns(self.get_parameter("state_publish_rate").value))
         self.settings = self._settings()
         self.controller = build_linear_controller(self.settings)
         self.summary = summarize(self.controller, self.settings)
@@ -193,9 +194,9 @@ class ControllerNode(ObserverLink, Node):
             dead_zone_threshold=float(values["dead_zone_threshold"]),
         )
         plugin = plugins.controller_plugin(controller)
-        settings.controller_params = (dict(design) if design is not None
-                                      else plugin.design(plugin_values(values, plugin.prefix),
-                                                         settings))
+        settings.controller_params = (
+            dict(design) if design is not None
+            else plugin.design(plugin_values(values, plugin.prefix), settings))
         return settings
 
     def _build(self, settings: LoopSettings):
@@ -211,7 +212,8 @@ class ControllerNode(ObserverLink, Node):
             return SetParametersResult(successful=False, reason="; ".join(refused))
         monitoring = {p.name: p.value for p in params if p.name in MONITORING_PARAMETERS}
         try:
-            period = state_period_ns(monitoring["state_publish_rate"]) if "state_publish_rate" in monitoring else None
+            period = (state_period_ns(monitoring["state_publish_rate"])
+                      if "state_publish_rate" in monitoring else None)
         except ValueError as exc:
             self.counters["refused_configurations"] += 1
             return SetParametersResult(successful=False, reason=str(exc))
@@ -229,7 +231,8 @@ class ControllerNode(ObserverLink, Node):
         if period is not None:
             self._state_period_ns = period
         observer = next((p.value for p in params if p.name == "observer"), None)
-        if observer is not None and not self._following_observer and observer != self.get_parameter("observer").value:
+        if (observer is not None and not self._following_observer
+                and observer != self.get_parameter("observer").value):
             self._request_observer(observer, {}, previous=self.get_parameter("observer").value)
         return SetParametersResult(successful=True)
 
@@ -248,7 +251,8 @@ class ControllerNode(ObserverLink, Node):
         except (DesignError, ValueError) as exc:
             self.counters["refused_configurations"] += 1
             response.success = False
-            response.message = f"refused, {self.settings.controller} + {self.settings.observer} stays in charge: {exc}"
+            response.message = (f"refused, {self.settings.controller} + {self.settings.observer} "
+                                f"stays in charge: {exc}")
             response.phase_margin = math.nan
             return response
         self._pending = (settings, controller, summary)
@@ -280,7 +284,9 @@ class ControllerNode(ObserverLink, Node):
         self._reference_stamp = stamp_ns(msg.header.stamp)
 
     def _subscribe_preview_if_needed(self) -> None:
-        """Subscribe to reference/preview only while the controller in charge takes a preview (the
+        """Subscribe to reference/preview while the controller in charge takes a preview.
+
+        Subscribe to reference/preview only while the controller in charge takes a preview (the
         MPC's ``set_preview``): deserialising the 20-point JointTrajectory costs more than a linear
         controller's whole tick, for nothing with the linear controllers.
         """
@@ -383,8 +389,8 @@ class ControllerNode(ObserverLink, Node):
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
                                             velocity)
-            state.mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback",
-                                                                   False)
+            state.mode = (ControllerState.MODE_FALLBACK
+                          if getattr(self.controller, "fallback", False)
                           else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
         voltage = self._last_u.tolist()
@@ -415,7 +421,7 @@ class ControllerNode(ObserverLink, Node):
 
     @property
     def has_reference(self) -> bool:
-        """Whether a reference/joints has been received (before it, the controller commands 0 V)."""
+        """Whether a reference/joints has come (before it, the controller commands 0 V)."""
         return self._reference is not None
 
     def _switch(self, position, velocity) -> None:
@@ -433,19 +439,23 @@ class ControllerNode(ObserverLink, Node):
 
 
     def _restart_from_0V(self) -> None:
-        """Forget, when the driver applies 0 V (or the loop restarted), the state the controller
-        built up, so the next computation starts bumplessly from the 0 V really applied.
+        """Forget the state the controller built up (the driver applies 0 V, or a restart).
+
+        Forget, when the driver applies 0 V (or the loop restarted), the state the controller built
+        up, so the next computation starts bumplessly from the 0 V really applied.
         """
         self._started = False
         self._last_u[:] = 0.0
 
     def loop_health(self, now: float | None = None) -> tuple[str, dict]:
-        """Return what went wrong over the last diagnostics period (about a second) as a WARN text
-        ("" when nothing did) and the figures behind it: estimates out of order (more than 1 %),
-        stops of the motors by the driver, the command latency the loop measured against the
-        design's delay margin (PM / crossover of the loop with its own delay; the MPC: against its
-        period), MPC fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s]
-        (default the clock's). Each call starts the next period.
+        """Return what went wrong over the last diagnostics period, and the figures.
+
+        Return what went wrong over the last diagnostics period (about a second) as a WARN text (""
+        when nothing did) and the figures behind it: estimates out of order (more than 1 %), stops
+        of the motors by the driver, the command latency the loop measured against the design's
+        delay margin (PM / crossover of the loop with its own delay; the MPC: against its period),
+        MPC fallbacks (more than 1 % of the solves). ``now``: a monotonic time [s] (default the
+        clock's). Each call starts the next period.
         """
         c = self.counters
         now = time.monotonic() if now is None else now

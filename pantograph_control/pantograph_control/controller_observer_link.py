@@ -22,7 +22,9 @@ class ObserverLink:
     """The observer-following half of the controller node (module docstring)."""
 
     def _on_parameter_event(self, event: ParameterEvent) -> None:
-        """Follow the observer node's switch of its observer (``ros2 param set`` on it, or our
+        """Follow the observer node's switch of its observer.
+
+        Follow the observer node's switch of its observer (``ros2 param set`` on it, or our
         request): the controller's design follows it (one source of truth for which observer runs).
         """
         observer = observer_in_parameter_event(event, self._observer_fqn)
@@ -34,10 +36,13 @@ class ObserverLink:
         finally:
             self._following_observer = False
         if result.successful:
-            self.get_logger().info(f"the observer node runs {observer}: controller redesigned for it")
+            self.get_logger().info(f"the observer node runs {observer}: controller redesigned for "
+                                   f"it")
         else:
-            self.get_logger().error(f"the observer node runs {observer}, but the controller cannot be designed for it "
-                                    f"(it stays designed for {self.get_parameter('observer').value}): {result.reason}")
+            self.get_logger().error(f"the observer node runs {observer}, but the controller "
+                                    f"cannot be designed for it "
+                                    f"(it stays designed for "
+                                    f"{self.get_parameter('observer').value}): {result.reason}")
 
     def _request_observer(self, observer: str, params: dict, previous: str | None = None) -> None:
         """Ask the observer node (asynchronously) to switch.
@@ -63,7 +68,8 @@ class ObserverLink:
         refused = [r.reason for r in results if not r.successful]
         if refused:
             back = f"; the controller goes back to {previous}" if previous else ""
-            self.get_logger().error(f"observer node refused the switch: {'; '.join(refused)}{back}")
+            self.get_logger().error(
+                f"observer node refused the switch: {'; '.join(refused)}{back}")
             if previous:
                 self._following_observer = True
                 try:
@@ -84,7 +90,8 @@ def parameter_msg(name: str, value) -> ParameterMsg:
     if isinstance(value, str):
         pv.type, pv.string_value = ParameterType.PARAMETER_STRING, value
     elif isinstance(value, (list, tuple)):
-        pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, [float(v) for v in value]
+        pv.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        pv.double_array_value = [float(v) for v in value]
     else:
         pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
     return ParameterMsg(name=name, value=pv)

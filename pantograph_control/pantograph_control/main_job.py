@@ -41,7 +41,8 @@ from dataclasses import asdict
 from pantograph_control.experiments import Experiment, Row, experiments
 from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_stack import MODES, MainJob
-from pantograph_control.params_file import bar_length_in, bar_length_note, generator_rate_in, loop_rate_in
+from pantograph_control.params_file import (bar_length_in, bar_length_note, generator_rate_in,
+                                            loop_rate_in)
 from pantograph_control.results_table import combined_table, format_table, write_figures
 
 __all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in",
@@ -56,11 +57,14 @@ def mode_name(mode: str, processes: bool) -> str:
 
 def selected(runs: list[Experiment], only: list[str] | None, skip: list[str] | None,
              no_core: bool = False) -> list[Experiment]:
-    """Return the experiments whose name contains one of ``only`` (all when none) and none of
+    """Return the experiments selected by ``only`` and ``skip``, in the main job's order.
+
+    Return the experiments whose name contains one of ``only`` (all when none) and none of
     ``skip``, in the main job's order.
     """
     return [e for e in runs if (not only or any(text in e.name for text in only))
-            and not any(text in e.name for text in skip or ()) and not (no_core and e.core is not None)]
+            and not any(text in e.name for text in skip or ())
+            and not (no_core and e.core is not None)]
 
 
 def run_mode(args: argparse.Namespace, mode: str) -> int:
@@ -123,9 +127,11 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
           f"bag {summary['bag']} ({sum(counts.values()) if counts else 0} messages); "
-          f"{len(figures)} figures in {args.out / 'figures'}; load {'/'.join(f'{v:.2f}' for v in os.getloadavg())}")
+          f"{len(figures)} figures in {args.out / 'figures'}; load "
+          f"{'/'.join(f'{v:.2f}' for v in os.getloadavg())}")
     if job.warnings:
-        print(f"{len(job.warnings)} WARN/ERROR line(s) from /diagnostics (results.json: diagnostics_warnings)")
+        print(f"{len(job.warnings)} WARN/ERROR line(s) from /diagnostics (results.json: "
+              f"diagnostics_warnings)")
     failed = [r for r in rows if r.passed is False]
     if failed:
         print(f"{len(failed)} result(s) outside the report's spec", file=sys.stderr)
@@ -133,7 +139,9 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
 
 
 def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> int:
-    """Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
+    """Run each mode in a child process of its own, then one table over all of them.
+
+    Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
     one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``.
     """
     import shutil
@@ -144,7 +152,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     args.out.mkdir(parents=True)
     domains = [int(d) for d in args.domain_ids.split(",")] if args.domain_ids else []
     if domains and len(domains) != len(modes):
-        raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got {args.domain_ids}")
+        raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got "
+                         f"{args.domain_ids}")
     passthrough = []
     for flag in ("only", "skip"):
         for text in getattr(args, flag) or ():
@@ -172,7 +181,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     print(combined_table(results))
     print()
     for mode, r in results.items():
-        print(f"- {mode}: {r['experiment_time_s']:.1f} s of experiments in {r['wall_time_s']:.1f} s wall, load "
+        print(f"- {mode}: {r['experiment_time_s']:.1f} s of experiments in {r['wall_time_s']:.1f} "
+              f"s wall, load "
               f"{'/'.join(f'{v:.2f}' for v in r['load_start'])} at start, "
               f"{'/'.join(f'{v:.2f}' for v in r['load_end'])} at the end; "
               f"{len(r['diagnostics_warnings'])} WARN/ERROR diagnostics lines")
@@ -186,18 +196,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"),
                         help="output folder (replaced)")
     parser.add_argument("--rate", type=float, default=None,
-                        help="control rate [Hz] (default: the params file's rate, 500 Hz in pantograph.yaml)")
+                        help="control rate [Hz] (default: the params file's rate, 500 Hz in "
+                             "pantograph.yaml)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
-                        help="lockstep (deterministic, default) or realtime (the simulator on its timer)")
+                        help="lockstep (deterministic, default) or realtime (the simulator on its "
+                             "timer)")
     parser.add_argument("--processes", action="store_true",
                         help="with --mode realtime: one process per node")
     parser.add_argument("--modes",
                         help="several modes in one run, comma-separated, of " + ", ".join(MODES)
-                        + ": one table with a column per mode and the ratios to lockstep; OUT/<mode>/ each")
+                        + ": one table with a column per mode and the ratios to lockstep; "
+                        "OUT/<mode>/ each")
     parser.add_argument("--domain-ids",
                         help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
     parser.add_argument("--only", action="append", metavar="TEXT",
-                        help="run only experiments whose name contains this text (repeatable: any of them)")
+                        help="run only experiments whose name contains this text (repeatable: any "
+                             "of them)")
     parser.add_argument("--skip", action="append", metavar="TEXT",
                         help="skip experiments whose name contains this text (repeatable)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")

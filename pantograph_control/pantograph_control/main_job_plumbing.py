@@ -8,16 +8,23 @@ Times in s (stamps in ns where named so), angles in rad, positions in m.
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable
 
 from pantograph_control.endpoint_matching import expected_matches, unmatched_endpoints
 from pantograph_control.experiments import SAME_INSTANT, Experiment
 
+#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a
+#: set-point until the controller answers, a path start until the generator accepts it).
+REPEAT_INTERVAL = 0.01
+
 
 class StackPlumbing:
-    """What :class:`~pantograph_control.main_job_stack.MainJob` does besides running experiments
-    (it holds the attributes these methods use: ``executor``, ``probe``, ``data``, ``sim``, ...).
+    """What MainJob does besides running experiments.
+
+    What :class:`~pantograph_control.main_job_stack.MainJob` does besides running experiments (it
+    holds the attributes these methods use: ``executor``, ``probe``, ``data``, ``sim``, ...).
     """
 
     # ------------------------------------------------------------------ processes
@@ -37,19 +44,21 @@ class StackPlumbing:
         return future.result()
 
     def wait_until_set_points_reach(self, experiment: Experiment, timeout: float = 30.0) -> None:
-        """Wait (processes mode, a set-point experiment) until this process's reference/joints
-        writer has matched the experiment's fresh controller (one more matched subscription than
-        before its nodes started), then 50 ms more for the other side of the match and the ik's
-        writer. A controller (process) matches the publishers some 0.1-0.7 s after it starts, and a
-        set point published before is lost (volatile QoS): the MPC step's settling counted 0.64 s
-        of that in processes mode (0.78 s against 0.142 s in lockstep). The first reference the
-        controller sees stays the experiment's own, as in lockstep (a held start pose before it
-        made the PV step a jump of the reference instead of its first one: 3.4 % overshoot instead
-        of 1.25 %).
+        """Wait until the set points' writer has matched the experiment's fresh controller.
+
+        Wait (processes mode, a set-point experiment) until this process's reference/joints writer
+        has matched the experiment's fresh controller (one more matched subscription than before
+        its nodes started), then 50 ms more for the other side of the match and the ik's writer. A
+        controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
+        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
+        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
+        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
+        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %).
         """
         if not self.processes or experiment.set_point is None or experiment.controller is None:
             return
-        self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > self._set_point_readers, timeout,
+        readers = self._set_point_readers
+        self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > readers, timeout,
                       f"the controller of {experiment.name} to match the set points' writer")
         settle = time.monotonic() + 0.05
         self.wait_for(lambda: time.monotonic() >= settle, timeout, "the match's other side")
@@ -130,7 +139,8 @@ class StackPlumbing:
             if not missing:
                 return
             if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's topics: "
+                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's "
+                                   f"topics: "
                                    + ", ".join(missing))
             time.sleep(0.002)
 
@@ -157,3 +167,57 @@ class StackPlumbing:
         msg.header.stamp = self.stamp()
         msg.point.x, msg.point.y = float(x), float(y)
         self.ee_ref_pub.publish(msg)
+
+    def controller_has_reference(self) -> bool:
+        """Return whether the experiment's controller has received a reference/joints.
+
+        Whether the experiment's controller has received a reference/joints (lockstep: the node's
+        own flag; real time: its controller/state says it runs).
+        """
+        if self.lockstep:
+            from pantograph_control.controller_node import ControllerNode
+
+            return any(node.has_reference for node in self.experiment_nodes
+                       if isinstance(node, ControllerNode))
+        return (self.data.controller_mode not in ("", "idle")
+                and self.data.controller_stamp >= self._t0)
+
+    def reference_unanswered(self, now: float | None) -> bool:
+        """Real time.
+
+        Whether a set-point should go out again at ``now`` [s] because the experiment's controller
+        does not run yet (a fresh process may not have matched the publisher when the first one
+        went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never.
+        """
+        if self.lockstep or now is None or self.controller_has_reference():
+            return False
+        return self.repeat_due("set-point", now)
+
+    def repeat_due(self, what: str, now: float) -> bool:
+        """Return whether a request repeated until it is answered may go out again.
+
+        Whether a request repeated until it is answered (``what``: a set-point, a path start) may
+        go out again at ``now`` [s]: always in lockstep, at most every REPEAT_INTERVAL in real time
+        (once per spin slice, each a publish or a service round trip, took the loop's CPU).
+        """
+        if self.lockstep:
+            return True
+        if now - self._last_repeat.get(what, -math.inf) < REPEAT_INTERVAL:
+            return False
+        self._last_repeat[what] = now
+        return True
+
+    def start_path(self, request) -> tuple[bool, str, float]:
+        """Start a path on the trajectory generator.
+
+        A direct call in lockstep, the ``trajectory_generator/start`` service in real time
+        (accepted, message, duration [s]).
+        """
+        if self.lockstep:
+            return self.generator.start(request)
+        from pantograph_msgs.msg import PathSpec
+        from pantograph_msgs.srv import StartTrajectory
+
+        spec = PathSpec(shape=request.shape, revolutions=float(request.revolutions))
+        answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
+        return answer.success, answer.message, answer.duration

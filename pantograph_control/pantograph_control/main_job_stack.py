@@ -1,11 +1,12 @@
-"""The main job's stack for one mode (lockstep, realtime, processes) and the running of one
-experiment on it: :class:`MainJob` (:mod:`pantograph_control.main_job` is its command line).
+"""The main job's stack for one mode and the running of one experiment on it.
+
+The main job's stack for one mode (lockstep, realtime, processes) and the running of one experiment
+on it: :class:`MainJob` (:mod:`pantograph_control.main_job` is its command line).
 
 Times in s, angles in rad, voltages in V, positions in m.
 """
 from __future__ import annotations
 
-import math
 import pathlib
 import sys
 import time
@@ -13,7 +14,7 @@ from typing import Callable
 
 from pantograph_control.experiments import Experiment, Row, Segment
 from pantograph_control.loop_capture import Recorder
-from pantograph_control.main_job_plumbing import StackPlumbing
+from pantograph_control.main_job_plumbing import REPEAT_INTERVAL, StackPlumbing  # noqa: F401
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
 from pantograph_kinematics.text import plain
@@ -25,9 +26,6 @@ MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False),
 #: Real time: wall time [s] the main job's spin loop runs events between two checks of the
 #: experiment (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
-#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a
-#: set-point until the controller answers, a path start until the generator accepts it).
-REPEAT_INTERVAL = 0.01
 
 
 class MainJob(StackPlumbing):
@@ -97,9 +95,8 @@ class MainJob(StackPlumbing):
                 sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
             else:
                 sim = dict(mode="realtime")
-            self.sim = SimulatorNode(cli_args=self.cli,
-                                     parameter_overrides=P(rate=rate, auto_enable=True, **sim,
-                                                                               **(sim_overrides or {})))
+            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(
+                rate=rate, auto_enable=True, **sim, **(sim_overrides or {})))
             if self.lockstep:
                 self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
             self.ik = IkNode(cli_args=self.cli,
@@ -142,9 +139,10 @@ class MainJob(StackPlumbing):
             from pantograph_kinematics.loop_codec import decode_voltage_command
             from pantograph_kinematics.node_support import CONTROL_QOS
 
-            self.probe.create_subscription(VoltageCommand, "cmd_voltage",
-                                           lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
-                                           CONTROL_QOS, raw=True)
+            self.probe.create_subscription(
+                VoltageCommand, "cmd_voltage",
+                lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
+                CONTROL_QOS, raw=True)
         self.bag_recorder = None  # lockstep: the recorder node in this process
         self.bag = out / "bag" if record else None
         if record and self.lockstep:
@@ -166,20 +164,25 @@ class MainJob(StackPlumbing):
             self.executor = make_executor("events")
             for node in self.persistent_nodes():
                 self.executor.add_node(node)
-            self.wait_for(lambda: self.reset_client.service_is_ready() and self.enable_client.service_is_ready()
-                          and self.data.last_joint_ns > 0, 60.0, "the simulator process")
+            self.wait_for(lambda: (self.reset_client.service_is_ready()
+                                   and self.enable_client.service_is_ready()
+                                   and self.data.last_joint_ns > 0), 60.0, "the simulator process")
 
     def monitoring(self, name: str) -> dict:
-        """In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
+        """Return the monitoring rate overrides of ``name`` for this mode.
+
+        In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
         monitoring): the tracking errors, step metrics and solve-time statistics read every tick.
         In real time the YAML's rates, so that the stack measured is the stack users run.
         """
         return {name: 0.0} if self.lockstep else {}
 
     def solve_budget(self) -> dict:
-        """In lockstep the MPC's solves have all the wall time they need (time waits for them: a
-        busy machine must not turn solves into LQ fallbacks and change the figures); in real time
-        the shipped budget, the MPC period.
+        """Return the MPC solve budget overrides for this mode.
+
+        In lockstep the MPC's solves have all the wall time they need (time waits for them: a busy
+        machine must not turn solves into LQ fallbacks and change the figures); in real time the
+        shipped budget, the MPC period.
         """
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
 
@@ -208,7 +211,8 @@ class MainJob(StackPlumbing):
         if self.lockstep:
             self.sim.reset_plant(pose)
             if not self.sim.safety.enable(True):
-                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: {self.sim.safety.last_refusal}")
+                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: "
+                                   f"{self.sim.safety.last_refusal}")
             return
         from std_srvs.srv import SetBool
 
@@ -254,15 +258,14 @@ class MainJob(StackPlumbing):
             nodes = [
                 ObserverNode(cli_args=self.cli,
                              parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
-                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
-                                                                         **self.monitoring("state_publish_rate"),
-                                                                         **self.solve_budget(),
-                                                                         controller=experiment.controller,
-                                                                         observer=experiment.observer, **params)),
+                ControllerNode(cli_args=self.cli, parameter_overrides=P(
+                    rate=self.rate, **self.monitoring("state_publish_rate"), **self.solve_budget(),
+                    controller=experiment.controller, observer=experiment.observer, **params)),
             ]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import apply_thread_priority, freeze_garbage_collector, make_executor
+        from pantograph_kinematics.node_support import (apply_thread_priority,
+                                                        freeze_garbage_collector, make_executor)
 
         self.executor = make_executor("events")
         for node in self.persistent_nodes() + nodes:
@@ -337,56 +340,6 @@ class MainJob(StackPlumbing):
         for node in self.experiment_nodes:
             node.destroy_node()
         self.experiment_nodes = []
-
-    def controller_has_reference(self) -> bool:
-        """Whether the experiment's controller has received a reference/joints (lockstep: the
-        node's own flag; real time: its controller/state says it runs).
-        """
-        if self.lockstep:
-            from pantograph_control.controller_node import ControllerNode
-
-            return any(node.has_reference for node in self.experiment_nodes if isinstance(node,
-                                                                                          ControllerNode))
-        return self.data.controller_mode not in ("",
-                                                 "idle") and self.data.controller_stamp >= self._t0
-
-    def reference_unanswered(self, now: float | None) -> bool:
-        """Real time.
-
-        Whether a set-point should go out again at ``now`` [s] because the experiment's controller
-        does not run yet (a fresh process may not have matched the publisher when the first one
-        went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never.
-        """
-        if self.lockstep or now is None or self.controller_has_reference():
-            return False
-        return self.repeat_due("set-point", now)
-
-    def repeat_due(self, what: str, now: float) -> bool:
-        """Whether a request repeated until it is answered (``what``: a set-point, a path start)
-        may go out again at ``now`` [s]: always in lockstep, at most every REPEAT_INTERVAL in real
-        time (once per spin slice, each a publish or a service round trip, took the loop's CPU).
-        """
-        if self.lockstep:
-            return True
-        if now - self._last_repeat.get(what, -math.inf) < REPEAT_INTERVAL:
-            return False
-        self._last_repeat[what] = now
-        return True
-
-    def start_path(self, request) -> tuple[bool, str, float]:
-        """Start a path on the trajectory generator.
-
-        A direct call in lockstep, the ``trajectory_generator/start`` service in real time
-        (accepted, message, duration [s]).
-        """
-        if self.lockstep:
-            return self.generator.start(request)
-        from pantograph_msgs.msg import PathSpec
-        from pantograph_msgs.srv import StartTrajectory
-
-        spec = PathSpec(shape=request.shape, revolutions=float(request.revolutions))
-        answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
-        return answer.success, answer.message, answer.duration
 
     def spin_until(self, t_end: float, drive: Callable | None = None,
                    done: Callable | None = None) -> None:

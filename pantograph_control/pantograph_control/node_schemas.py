@@ -17,10 +17,12 @@ from . import plugins
 
 #: Old parameter name -> what replaced it (a value given for the old name is refused with this).
 RENAMED_CONTROLLER: dict[str, str] = {
-    "lq.r": "lq.<observer>.r (lq.derivative.r, lq.luenberger.r, lq.kalman.r: the report's R per observer)",
+    "lq.r": "lq.<observer>.r (lq.derivative.r, lq.luenberger.r, lq.kalman.r: the report's R per "
+            "observer)",
     "place.poles": ("place.<observer>.poles (place.derivative.poles, place.luenberger.poles, "
                     "place.kalman.poles: the report's poles per observer)"),
-    "mpc.rate": "mpc.period (the solve period [s], rounded to whole ticks of the loop; 0.005 = 200 Hz at 1 kHz)",
+    "mpc.rate": "mpc.period (the solve period [s], rounded to whole ticks of the loop; 0.005 = "
+                "200 Hz at 1 kHz)",
 }
 
 
@@ -34,9 +36,8 @@ def controller_node_schema(package: str | None = None) -> Schema:
     Its own, the model's, every controller plugin's (those of the Python ``package`` only, when
     given).
     """
-    return _own("controller_node").merged(_own("model"),
-                                          *plugins.plugin_schemas(plugins.CONTROLLER_GROUP,
-                                                                  package))
+    return _own("controller_node").merged(
+        _own("model"), *plugins.plugin_schemas(plugins.CONTROLLER_GROUP, package))
 
 
 def observer_node_schema(package: str | None = None) -> Schema:
@@ -58,7 +59,9 @@ def plugin_values(values: Mapping[str, Any], prefix: str) -> dict[str, Any]:
 
 def refusals(schema: Schema, changes: Iterable[tuple[str, Any]],
              renamed: Mapping[str, str] | None = None) -> list[str]:
-    """Why each of the ``changes`` (name, value) is refused by ``schema`` or names a renamed
+    """Return why each of the ``changes`` (name, value) is refused.
+
+    Why each of the ``changes`` (name, value) is refused by ``schema`` or names a renamed
     parameter; names the schema does not know (rclpy's own, ``use_sim_time``) are left to rclpy.
     """
     out = []
@@ -111,7 +114,10 @@ def readme_tables() -> dict[str, str]:
 
 
 def render_readme(text: str, tables: Mapping[str, str]) -> str:
-    """``text`` with each marked table replaced by ``tables[name]`` (ValueError for a missing marker)."""
+    """Return ``text`` with each marked table replaced by ``tables[name]``.
+
+    ValueError for a missing marker.
+    """
     for name, table in tables.items():
         start, end = f"<!-- parameters: {name} -->", "<!-- /parameters -->"
         a = text.find(start)
@@ -127,7 +133,8 @@ def render_readme(text: str, tables: Mapping[str, str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    parser = argparse.ArgumentParser(description="Rewrite the README's parameter tables from the schemas.")
+    parser = argparse.ArgumentParser(description="Rewrite the README's parameter tables from the "
+                                                 "schemas.")
     parser.add_argument("readme")
     args = parser.parse_args(argv)
     with open(args.readme, encoding="utf-8") as f:

@@ -23,7 +23,9 @@ MEASUREMENT_GAP = 0.25
 
 def impossible_jump(stamp: int, p0: float, p1: float, last, last_ns: int | None, period_ns: int,
                     estimated_velocity, measured_speed, models) -> bool:
-    """Return whether the angles (``p0``, ``p1``) moved further since the last sample (``last``,
+    """Return whether the angles moved further since the last sample than the motors can.
+
+    Return whether the angles (``p0``, ``p1``) moved further since the last sample (``last``,
     stamped ``last_ns``) than the motors (``models``) can.
 
     Each joint from its speed |v| (the estimate's, or the last two samples' where larger): twice

@@ -99,7 +99,8 @@ class ObserverNode(Node):
         self._period_ns = round(1e9 / self.settings.rate)
         self.health = LoopHealth()
         self._health_log = ThrottledReport(f"{self.get_name()} (observer)")
-        self.get_logger().info(f"observer up: {self.settings.observer} at {self.settings.rate:.0f} Hz")
+        self.get_logger().info(f"observer up: {self.settings.observer} at "
+                               f"{self.settings.rate:.0f} Hz")
 
     # ------------------------------------------------------------ parameters
     def _settings(self, overrides: dict | None = None) -> LoopSettings:
@@ -149,12 +150,14 @@ class ObserverNode(Node):
         if not all(math.isfinite(v) for v in (p0, p1, e0, e1)):
             self.counters["dropped_nonfinite"] += 1
             return
-        if abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
+        if (abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE
+                or abs(e1) > MAX_VOLTAGE):
             self.counters["dropped_implausible"] += 1
             return
         last = self._stamps.last_ns
         if order == "next" and last is not None and stamp - last > self._gap_ns:
-            self.counters["missing_samples"] += (stamp - last + self._period_ns // 2) // self._period_ns - 1
+            self.counters["missing_samples"] += ((stamp - last + self._period_ns // 2)
+                                                 // self._period_ns - 1)
         if order == "restart" and self._initialised:
             self.counters["restarts"] += 1
             self._initialised = False
@@ -211,9 +214,11 @@ class ObserverNode(Node):
                                                 c["updates"] + c["dropped_old_stamps"])])
         log_report(self.get_logger(), self._health_log.report(now, verdict))
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self._initialised and not verdict.warn else DiagnosticStatus.WARN,
+            level=(DiagnosticStatus.OK if self._initialised and not verdict.warn
+                   else DiagnosticStatus.WARN),
             name=f"{self.get_fully_qualified_name()}: observer",
-            message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)")
+            message=f"{self.settings.observer}"
+            + ("" if self._initialised else " (no joint_states yet)")
             + (f"; {verdict.message}" if verdict.warn else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**self.counters, "scheduling": scheduling_of(self)}.items()],

@@ -139,12 +139,14 @@ class IkNode(Node):
         self._end_effector_due.configure(self._ee_period_ns)
 
     def _check_parameters(self, params) -> SetParametersResult:
-        """Validate a change of the cached parameters before rclpy applies it (the descriptors'
-        ranges and types are checked before this): the new values must configure the stream
-        helpers (finite, > 0); on a refusal nothing changes.
+        """Validate a change of the cached parameters before rclpy applies it.
+
+        Validate a change of the cached parameters before rclpy applies it (the descriptors' ranges
+        and types are checked before this): the new values must configure the stream helpers
+        (finite, > 0); on a refusal nothing changes.
         """
-        problems = self._schema.check_all((p.name,
-                                           p.value) for p in params if p.name in self._schema)
+        problems = self._schema.check_all((p.name, p.value) for p in params
+                                          if p.name in self._schema)
         if problems:
             return SetParametersResult(successful=False, reason="; ".join(problems))
         values = {name: self.get_parameter(name).value for name in CACHED_PARAMETERS}
@@ -155,12 +157,12 @@ class IkNode(Node):
         if not changed:
             return SetParametersResult(successful=True)
         try:
-            horizon, period, rate = values["preview_horizon"], values["preview_period"], values["end_effector_rate"]
+            horizon, period = values["preview_horizon"], values["preview_period"]
+            rate = values["end_effector_rate"]
             if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
                 raise ValueError(f"preview_horizon must be an integer >= 1, got {horizon!r}")
-            if isinstance(rate, bool) or not isinstance(rate,
-                                                        (int,
-                                                         float)) or not math.isfinite(rate) or rate < 0:
+            if (isinstance(rate, bool) or not isinstance(rate, (int, float))
+                    or not math.isfinite(rate) or rate < 0):
                 raise ValueError(f"end_effector_rate must be a finite rate >= 0 Hz, got {rate!r}")
             JointFeedForward(values["max_step_gap"], values["max_joint_speed"])
             StampDecimator(period)
@@ -194,7 +196,8 @@ class IkNode(Node):
         if q is None:
             self.counters["refused"] += 1
             self.last_refusal = message
-            self.get_logger().error(f"reference ({x:.4f}, {y:.4f}) m refused [{constraint}]: {message}",
+            self.get_logger().error(f"reference ({x:.4f}, {y:.4f}) m refused [{constraint}]: "
+                                    f"{message}",
                                     throttle_duration_sec=1.0)
             return
         t = stamp_ns(msg.header.stamp) * 1e-9
@@ -235,13 +238,14 @@ class IkNode(Node):
 
     def _publish_preview(self, stamp, t: float, q: tuple[float, float], x: float,
                          y: float) -> None:
-        """Publish the coming joint references, once per preview_period (the MPC's rate), as CDR
-        bytes (loop_codec; this runs per reference): the path's, while the reference (x, y) m
-        stamped ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q``
-        held. A path whose start came late is stamped ahead of the reference stream until the
-        generator republishes it: previewing it then showed the MPC a reference up to the lateness
-        ahead (in real time on a starved machine, +/-10 V at the path's start and at its first
-        corner).
+        """Publish the coming joint references, once per preview_period, as CDR bytes.
+
+        Publish the coming joint references, once per preview_period (the MPC's rate), as CDR bytes
+        (loop_codec; this runs per reference): the path's, while the reference (x, y) m stamped
+        ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q`` held. A path
+        whose start came late is stamped ahead of the reference stream until the generator
+        republishes it: previewing it then showed the MPC a reference up to the lateness ahead (in
+        real time on a starved machine, +/-10 V at the path's start and at its first corner).
 
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
@@ -257,7 +261,8 @@ class IkNode(Node):
         n, period = self._preview_horizon, self._preview_period
         times = t + self._preview_steps
         future = None
-        if (self._path_t is not None and len(self._path_t) > 1 and self._path_t[0] <= t <= self._path_t[-1] + period * n
+        if (self._path_t is not None and len(self._path_t) > 1
+                and self._path_t[0] <= t <= self._path_t[-1] + period * n
                 and self._timed_path is not None and self._timed_path.follows(t, x, y)):
             xs = np.interp(times, self._path_t, self._path_xy[:, 0])
             ys = np.interp(times, self._path_t, self._path_xy[:, 1])
@@ -309,7 +314,8 @@ class IkNode(Node):
         marker = Marker()
         marker.header.frame_id = FRAME
         marker.header.stamp = self.get_clock().now().to_msg()
-        marker.ns, marker.id, marker.type, marker.action = "linkage", 0, Marker.LINE_LIST, Marker.ADD
+        marker.ns, marker.id = "linkage", 0
+        marker.type, marker.action = Marker.LINE_LIST, Marker.ADD
         marker.scale.x = 0.004
         marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.1, 0.4, 0.9, 1.0
         marker.pose.orientation.w = 1.0

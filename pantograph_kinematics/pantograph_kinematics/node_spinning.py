@@ -26,7 +26,7 @@ EXECUTORS = ("events", "single_threaded")
 
 
 def make_executor(kind: str = "events"):
-    """Return an executor by name: ``events`` (default, the lighter per tick) or ``single_threaded``."""
+    """Return an executor by name: ``events`` (default, lighter) or ``single_threaded``."""
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
@@ -62,8 +62,10 @@ def scheduling_of(node: Node) -> str:
 
 
 class ProcessScheduling:
-    """This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch
-    on the kernel's real-time budget
+    """This process's real-time scheduling and its watch on the real-time budget.
+
+    This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch on
+    the kernel's real-time budget
     (:class:`~pantograph_kinematics.realtime_scheduling.BudgetWatch`): the spin loops call
     :meth:`poll`; once the process takes too much CPU for SCHED_FIFO it goes back to the normal
     scheduler, with a WARN and the figure, for good. Every node that asked keeps the current
@@ -87,7 +89,9 @@ class ProcessScheduling:
         return self.result.text
 
     def adopt(self, nodes: Sequence[Node]) -> None:
-        """Nodes built later in this process show the outcome too (the main job's, per experiment:
+        """Show the outcome on nodes built later in this process too.
+
+        Nodes built later in this process show the outcome too (the main job's, per experiment:
         those of the experiment before are gone).
         """
         self.nodes = self._first + list(nodes)
@@ -129,7 +133,8 @@ def apply_thread_priority(nodes: Sequence[Node]) -> ProcessScheduling | None:
     that asks (INFO, or WARN with the remedy when refused); the spin loop keeps polling the result
     (:meth:`ProcessScheduling.poll`).
     """
-    asking = [n for n in nodes if n.has_parameter("thread_priority") and n.get_parameter("thread_priority").value]
+    asking = [n for n in nodes
+              if n.has_parameter("thread_priority") and n.get_parameter("thread_priority").value]
     if not asking or any(on_simulated_time(n) for n in nodes):
         return None
     result = set_fifo_priority(max(int(n.get_parameter("thread_priority").value) for n in asking))
@@ -137,7 +142,8 @@ def apply_thread_priority(nodes: Sequence[Node]) -> ProcessScheduling | None:
     if result.applied:
         logger.info(f"real-time scheduling: {result.text}")
     else:
-        logger.warning(f"real-time scheduling: {result.text}; the loop competes with every other process for the CPU")
+        logger.warning(f"real-time scheduling: {result.text}; the loop competes with every other "
+                       f"process for the CPU")
     return ProcessScheduling(result, asking)
 
 
@@ -156,9 +162,11 @@ class StopFlag:
         return self._event.is_set()
 
     def install_signal_handlers(self) -> None:
-        """Make SIGINT and SIGTERM (and on Windows SIGBREAK, Ctrl-Break) set the flag (only
-        possible from the main thread). Python accepts SIGINT and SIGTERM on Windows too, so a
-        driver host on Windows (the Q2-USB's SDK) stops the same way.
+        """Make SIGINT and SIGTERM (and on Windows SIGBREAK) set the flag.
+
+        Make SIGINT and SIGTERM (and on Windows SIGBREAK, Ctrl-Break) set the flag (only possible
+        from the main thread). Python accepts SIGINT and SIGTERM on Windows too, so a driver host
+        on Windows (the Q2-USB's SDK) stops the same way.
         """
         if threading.current_thread() is not threading.main_thread():
             return
@@ -169,8 +177,10 @@ class StopFlag:
 
 
 class SliceSpinner:
-    """Spins an executor a slice of ``period`` seconds at a time, every event of the slice in one
-    call (:meth:`spin`).
+    """Spin an executor a slice of ``period`` seconds at a time.
+
+    Spins an executor a slice of ``period`` seconds at a time, every event of the slice in one call
+    (:meth:`spin`).
 
     ``spin_once`` returns after each event, and the Python around each return (the caller's checks,
     rclpy's ``Context.ok``) costs more per event than a small callback.
@@ -211,8 +221,10 @@ def spin_nodes(
     until: Callable[[], bool] | None = None,
     period: float = 0.05,
 ) -> None:
-    """Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts
-    down (checked every ``period`` s).
+    """Spin ``nodes`` in one executor until told to stop.
+
+    Spin ``nodes`` in one executor until ``stop`` is set, ``until()`` is true or rclpy shuts down
+    (checked every ``period`` s).
 
     A timeout on every spin avoids the EventsExecutor ``spin()`` trap (module docstring).
     """

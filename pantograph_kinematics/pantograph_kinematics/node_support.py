@@ -69,7 +69,7 @@ class PolledSubscription:
 
 
 async def sleep_for(node: Node, seconds: float) -> None:
-    """Await ``seconds`` of ``node``'s time without blocking the executor (in an action's coroutine)."""
+    """Await ``seconds`` of ``node``'s time without blocking the executor (in a coroutine)."""
     future = Future()
     timer = node.create_timer(seconds, lambda: future.done() or future.set_result(True))
     try:
@@ -80,8 +80,10 @@ async def sleep_for(node: Node, seconds: float) -> None:
 
 
 async def in_thread(node: Node, function: Callable[[], object], poll: float, name: str = "worker"):
-    """Run ``function`` in a thread while the executor goes on (polled every ``poll`` s of node
-    time); its result, or its exception raised here.
+    """Run ``function`` in a thread while the executor goes on.
+
+    Run ``function`` in a thread while the executor goes on (polled every ``poll`` s of node time);
+    its result, or its exception raised here.
     """
     out: dict = {}
 
@@ -112,7 +114,7 @@ def describe(
     read_only: bool = False,
     additional_constraints: str = "",
 ) -> ParameterDescriptor:
-    """Return a ParameterDescriptor with an optional numeric range (so ``ros2 param set`` is validated)."""
+    """Return a ParameterDescriptor with an optional numeric range (checked by rclpy)."""
     descriptor = ParameterDescriptor(
         description=description, read_only=read_only, additional_constraints=additional_constraints
     )
@@ -145,8 +147,10 @@ def stamp_ns(stamp) -> int:
 
 
 class StampSequence:
-    """Orders the stamps of one input stream (joint_states for the observer, state_estimate for
-    the controller): each stamp is classified against the last accepted one.
+    """Order the stamps of one input stream.
+
+    Orders the stamps of one input stream (joint_states for the observer, state_estimate for the
+    controller): each stamp is classified against the last accepted one.
 
     - ``"repeat"``: the same stamp again (the lockstep simulator asking again);
     - ``"invalid"``: negative, or older than the last (out of order): drop it;
@@ -209,7 +213,9 @@ def log_report(logger, line: tuple[str, str] | None) -> None:
 
 
 def count_unordered(order: str, counters: dict, publish: Callable, last) -> None:
-    """Count an input whose stamp :class:`StampSequence` did not take (``order`` "repeat" or
+    """Count an input whose stamp :class:`StampSequence` did not take.
+
+    Count an input whose stamp :class:`StampSequence` did not take (``order`` "repeat" or
     "invalid"): a repeat is answered with ``last`` (``publish(last)``), an invalid one dropped.
     """
     if order == "repeat":

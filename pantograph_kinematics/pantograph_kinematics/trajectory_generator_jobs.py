@@ -1,4 +1,6 @@
-"""The trajectory generator node's CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob): the
+"""The trajectory generator node's CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob).
+
+The trajectory generator node's CNC jobs (``execute_job``, pantograph_msgs/ExecuteJob): the
 action's callbacks around the pure :mod:`~pantograph_kinematics.job_execution` (plan) and
 :mod:`~pantograph_kinematics.job_run` (phases), the tool outputs and the pause service.
 
@@ -26,7 +28,9 @@ class CncJobs:
 
     # ------------------------------------------------------------ CNC jobs (execute_job)
     def _publish_tool(self, output: str, on: bool) -> None:
-        """Publish a tool output (``spindle``: M3 on / M5 off on ``tool``; ``pen``: down / up on
+        """Publish a tool output when it changes.
+
+        Publish a tool output (``spindle``: M3 on / M5 off on ``tool``; ``pen``: down / up on
         ``tool/pen``) when it changes.
         """
         if self._tool_state.get(output) is on:
@@ -76,13 +80,14 @@ class CncJobs:
             response.message = "no job running"
         elif request.data:
             if job.state == "running" and job.phase is not None and job.phase.is_job:
-                response.success, response.message = True, "pausing: " + self._stop_job_phase(job,
-                                                                                              "pausing")
+                response.success = True
+                response.message = "pausing: " + self._stop_job_phase(job, "pausing")
             else:
                 response.message = f"cannot pause while {job.state}"
         elif job.state == "paused":
             self._start_phase(job, job.resume())
-            response.success, response.message = True, f"resumed at {job.execution.progress(job.stop_tau):.1%}"
+            response.success = True
+            response.message = f"resumed at {job.execution.progress(job.stop_tau):.1%}"
         else:
             response.message = f"not paused ({job.state})"
         return response
@@ -103,19 +108,21 @@ class CncJobs:
         return result
 
     async def _prepare_job(self, req):
-        """Return the goal parsed, placed and planned, and the approach to it (JobError when refused)."""
+        """Return the goal parsed, placed and planned, and the approach to it.
+
+        JobError when refused.
+        """
         sample_period = self._values["path_sample_period"]
         goal = make_goal(req.text, req.file, req.format, req.placement, req.scale, req.rotation,
                          (req.offset.x, req.offset.y), req.margin, req.feed_override,
                          req.path_tolerance)
         # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
-        prepared = await in_thread(self,
-                                   lambda: prepare_job(goal, self.workspace, self._model,
-                                                       sample_period),
-                                   self._values["job.feedback_period"], "execute_job planner")
+        prepared = await in_thread(
+            self, lambda: prepare_job(goal, self.workspace, self._model, sample_period),
+            self._values["job.feedback_period"], "execute_job planner")
         if self._no_clock():
-            raise JobError(None,
-                           "no /clock received yet (use_sim_time is true): send the job once time runs")
+            raise JobError(None, "no /clock received yet (use_sim_time is true): "
+                                 "send the job once time runs")
         try:
             start = self._start_point()
         except ValueError as exc:
@@ -130,8 +137,8 @@ class CncJobs:
             execution = await self._prepare_job(goal_handle.request)
         except (JobError, ValueError, MemoryError) as exc:
             source = getattr(exc, "source", None)
-            reason = str(exc) if not isinstance(exc,
-                                                MemoryError) else "job too large: out of memory"
+            reason = (str(exc) if not isinstance(exc, MemoryError)
+                      else "job too large: out of memory")
             result.success, result.message = False, f"refused: {reason}"
             if source is not None:
                 result.error_line, result.error_column = source.line or 0, source.column or 0
@@ -147,7 +154,8 @@ class CncJobs:
         job.state = "approach" if not first.is_job else "running"
         self._start_phase(job, first)
         plan = execution.plan
-        self.get_logger().info(f"job {execution.job.name}: {len(execution.job.motions)} motions, planned "
+        self.get_logger().info(f"job {execution.job.name}: {len(execution.job.motions)} motions, "
+                               f"planned "
                                f"{plan.cycle_time:.3f} s (lower bound {plan.lower_bound:.3f} s)")
         feedback = ExecuteJob.Feedback()
         v = self._values

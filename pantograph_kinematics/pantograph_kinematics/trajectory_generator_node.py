@@ -65,7 +65,9 @@ FRAME = "pantograph_base"
 
 
 def declare_workspace_parameters(node: Node) -> Workspace:
-    """Bar length and safe-workspace limits as parameters (report 3, DESIGN 6; the schema
+    """Declare the bar length and safe-workspace limits as parameters; return the Workspace.
+
+    Bar length and safe-workspace limits as parameters (report 3, DESIGN 6; the schema
     ``parameters/workspace.yaml``); the Workspace.
     """
     v = declare_schema(node, package_schema(__package__, "workspace"))
@@ -81,9 +83,8 @@ def trajectory_generator_node_schema() -> Schema:
 
     Its own (``parameters/trajectory_generator_node.yaml``) and the workspace's.
     """
-    return package_schema(__package__,
-                          "trajectory_generator_node").merged(package_schema(__package__,
-                                                                             "workspace"))
+    return package_schema(__package__, "trajectory_generator_node").merged(
+        package_schema(__package__, "workspace"))
 
 
 def request_from_spec(spec: PathSpec) -> PathRequest:
@@ -100,9 +101,10 @@ def request_from_spec(spec: PathSpec) -> PathRequest:
 
 
 def path_bytes(trajectory: Trajectory, t0: float) -> bytes:
-    """Return the ``path`` message of ``trajectory`` as CDR bytes, stamped t0 (s), each pose with
-    the time it is due (t0 + t); built by :mod:`.path_codec` (rclpy's pose objects cost ~0.1 s a
-    path).
+    """Return the ``path`` message of ``trajectory`` as CDR bytes.
+
+    Return the ``path`` message of ``trajectory`` as CDR bytes, stamped t0 (s), each pose with the
+    time it is due (t0 + t); built by :mod:`.path_codec` (rclpy's pose objects cost ~0.1 s a path).
     """
     t0_ns = round(t0 * 1e9)
     return encode_path(t0_ns, t0_ns + np.round(trajectory.t * 1e9).astype(np.int64), trajectory.xy,
@@ -176,8 +178,8 @@ class TrajectoryGeneratorNode(CncJobs, Node):
     # ------------------------------------------------------------ parameters
     def _check_parameters(self, params) -> SetParametersResult:
         """Refuse a change the schema refuses, with the reason (nothing changes)."""
-        problems = self._schema.check_all((p.name,
-                                           p.value) for p in params if p.name in self._schema)
+        problems = self._schema.check_all((p.name, p.value) for p in params
+                                          if p.name in self._schema)
         return SetParametersResult(successful=not problems, reason="; ".join(problems))
 
     def _on_parameters_set(self, params) -> None:
@@ -207,13 +209,15 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         """Validate and start a path; (accepted, message, duration). Refused: nothing changes."""
         try:
             if self._no_clock():
-                raise ValueError("no /clock received yet (use_sim_time is true): start the path once time runs")
+                raise ValueError(
+                    "no /clock received yet (use_sim_time is true): start the path once time runs"
+                )
             start = self._start_point()
             trajectory = build_trajectory(request, start, self.workspace, self._limits(),
                                           self._values["path_sample_period"])
         except (ValueError, MemoryError) as exc:
-            reason = str(exc) if isinstance(exc,
-                                            ValueError) else "path too long: out of memory while sampling it"
+            reason = (str(exc) if isinstance(exc, ValueError)
+                      else "path too long: out of memory while sampling it")
             self.counters["refused"] += 1
             self.last_refusal = reason
             self.get_logger().error(f"path refused: {reason}")
@@ -251,7 +255,9 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         return f"stopped; holding ({here[0]:.4f}, {here[1]:.4f}) m"
 
     def _on_start(self, request: StartTrajectory.Request, response: StartTrajectory.Response):
-        response.success, response.message, response.duration = self.start(request_from_spec(request.spec))
+        response.success, response.message, response.duration = self.start(
+            request_from_spec(request.spec)
+        )
         return response
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response):
@@ -280,7 +286,10 @@ class TrajectoryGeneratorNode(CncJobs, Node):
             if t is not None and job is not None:
                 job.add_sample(self.follower.trajectory, t, x, y)
         if held:
-            self.get_logger().info(f"measurements back: holding ({held[0]:.4f}, {held[1]:.4f}) m, measured ({x:.4f}, {y:.4f}) m")
+            self.get_logger().info(
+                f"measurements back: holding ({held[0]:.4f}, {held[1]:.4f}) m, measured ({x:.4f}, "
+                f"{y:.4f}) m"
+            )
 
     def _publish_reference(self) -> None:
         if self._joint_states.take_all():
@@ -307,10 +316,14 @@ class TrajectoryGeneratorNode(CncJobs, Node):
             self.get_logger().warning(self.follower.interrupted[1])
         if tick.jumped:
             self.counters["clock_jumps"] += 1
-            self.get_logger().warning(self.follower.interrupted[1] + f" ({tick.xy[0]:.4f}, {tick.xy[1]:.4f}) m")
+            self.get_logger().warning(
+                self.follower.interrupted[1] + f" ({tick.xy[0]:.4f}, {tick.xy[1]:.4f}) m"
+            )
         # the path's stamps must agree with the reference stream (the MPC preview)
         if tick.late > 0.0:
-            self.get_logger().warning(f"path started {tick.late * 1e3:.1f} ms after its planned time: republishing it")
+            self.get_logger().warning(
+                f"path started {tick.late * 1e3:.1f} ms after its planned time: republishing it"
+            )
             self.path_pub.publish(path_bytes(tick.trajectory, self.follower.t0))
 
     async def _execute(self, goal_handle):
@@ -366,7 +379,11 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name()}: trajectory generator",
-            message=("idle" if trajectory is None or self.follower.quiet else "following " + trajectory.kind),
+            message=(
+                "idle"
+                if trajectory is None or self.follower.quiet
+                else "following " + trajectory.kind
+            ),
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()]
             + [KeyValue(key="last_refusal", value=self.last_refusal)],
         )
