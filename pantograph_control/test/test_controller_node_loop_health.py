@@ -1,8 +1,11 @@
-"""controller node: the command latency it measures from the applied voltage, the WARN when that
+"""controller node: the command latency it measures and the stops of the motors it detects.
+
+controller node: the command latency it measures from the applied voltage, the WARN when that
 latency eats the design's delay margin, and the rule that tells a stop of the motors (0 V applied
 for STOP_DETECTION_TIME while commanding) from a command that is only late. The node's callbacks
 are called directly with estimates whose applied voltage is the node's own commands delayed by a
-chosen number of ticks, as a driver with that latency would report them."""
+chosen number of ticks, as a driver with that latency would report them.
+"""
 
 import pytest
 from rclpy.parameter import Parameter
@@ -22,7 +25,8 @@ class Capture:
         self.messages.append(msg)
 
 
-def make_node(context, controller="state_feedback_place", observer="luenberger", delay_compensation=True):
+def make_node(context, controller="state_feedback_place", observer="luenberger",
+              delay_compensation=True):
     n = ControllerNode(context=context, parameter_overrides=[
         Parameter("controller", value=controller), Parameter("observer", value=observer),
         Parameter("delay_compensation", value=delay_compensation)])
@@ -35,10 +39,15 @@ def stamped(msg, ns: int):
     return msg
 
 
-def run(node, ticks: int, latency: int, start: int = 0, zero_from: int | None = None, zero_ticks: int = 0):
-    """``ticks`` estimates at rest at 0 rad with a 0.01 rad reference (the command ramps without
+def run(node, ticks: int, latency: int, start: int = 0, zero_from: int | None = None,
+        zero_ticks: int = 0):
+    """Run ``ticks`` estimates through ``node``, the applied voltages from its own commands.
+
+    ``ticks`` estimates at rest at 0 rad with a 0.01 rad reference (the command ramps without
     saturating); the applied voltage of tick k is the command answering tick k - 1 - latency (0 V
-    before), or 0 V on ticks [zero_from, zero_from + zero_ticks) (a driver that stopped the motors)."""
+    before), or 0 V on ticks [zero_from, zero_from + zero_ticks) (a driver that stopped the
+    motors).
+    """
     if node._reference is None:
         node._on_reference(stamped(JointReference(position=[0.01, -0.01], velocity=[0.0, 0.0],
                                                   acceleration=[0.0, 0.0]), 0))
@@ -51,7 +60,8 @@ def run(node, ticks: int, latency: int, start: int = 0, zero_from: int | None = 
         msg = StateEstimate(position=[0.0, 0.0], velocity=[0.0, 0.0], measured_position=[0.0, 0.0],
                             applied_voltage=applied, has_measurement=True)
         node._on_estimate(stamped(msg, (k + 1) * TICK_NS))
-        commands[k] = list(decode_voltage_command(node.command_pub.messages[-1]).voltage)  # CDR bytes
+        # CDR bytes
+        commands[k] = list(decode_voltage_command(node.command_pub.messages[-1]).voltage)
 
 
 @pytest.fixture
@@ -72,7 +82,8 @@ def test_commands_applied_on_time_measure_no_extra_latency_and_no_warning(node):
 
 def test_latency_beyond_half_the_delay_margin_warns_with_both_figures(context):
     # pole placement (-17, -40, -60) with the Luenberger observer (-400, -100) on the current
-    # estimate: PM 19.1 deg at 54 rad/s with the loop's own 11 ms, a delay margin of 6.2 ms (issue 14)
+    # estimate: PM 19.1 deg at 54 rad/s with the loop's own 11 ms, a delay margin of 6.2 ms (issue
+    # 14)
     node = make_node(context, delay_compensation=False)
     assert node.margin.delay_margin == pytest.approx(0.0062, abs=0.0003)
     run(node, 300, latency=4)
@@ -82,7 +93,8 @@ def test_latency_beyond_half_the_delay_margin_warns_with_both_figures(context):
     assert status.level == status.WARN
     assert float(values["latency_extra_p99_ms"]) == pytest.approx(4.0)
     assert float(values["delay_margin_ms"]) == pytest.approx(6.2, abs=0.3)
-    assert "4.0 ms" in status.message and "delay margin 6.2 ms" in status.message and "19.1 deg" in status.message
+    assert ("4.0 ms" in status.message and "delay margin 6.2 ms" in status.message
+            and "19.1 deg" in status.message)
     # a late command is not a stop: the loop was never restarted
     assert node.counters["restarts_from_0V"] == 0
     # the next period without latency is healthy again

@@ -1,7 +1,7 @@
 """controller node: reference/preview is subscribed only once an MPC (set_preview) takes charge.
 
-BENCHMARKS.md hot spot 5b: deserialising the 20-point preview costs ~270 us a message, for nothing
-with the linear controllers.  Needs rclpy and the message packages (source scripts/env.sh).
+Deserialising the 20-point preview costs more than a linear controller's tick, for nothing with
+the linear controllers.  Needs rclpy and the message packages (source scripts/env.sh).
 """
 import time
 
@@ -40,7 +40,8 @@ def test_preview_subscription_follows_the_controller_in_charge(context):
         executor.add_node(node)
         executor.add_node(pub_node)
         pub = pub_node.create_publisher(JointTrajectory, "reference/preview", 10)
-        msg = JointTrajectory(points=[JointTrajectoryPoint(positions=[0.01 * i, -0.01 * i]) for i in range(20)])
+        msg = JointTrajectory(points=[JointTrajectoryPoint(positions=[0.01 * i, -0.01 * i])
+                                      for i in range(20)])
         for i, p in enumerate(msg.points):
             p.time_from_start.nanosec = 5_000_000 * (i + 1)
         deadline = time.monotonic() + 20.0
@@ -63,7 +64,8 @@ def test_preview_subscription_follows_the_controller_in_charge(context):
 
 
 def test_mpc_at_start_up_subscribes_the_preview(context):
-    node = ControllerNode(context=context, parameter_overrides=[Parameter("controller", value="mpc")])
+    node = ControllerNode(context=context,
+                          parameter_overrides=[Parameter("controller", value="mpc")])
     try:
         assert hasattr(node.controller, "set_preview") and preview_subscribed(node)
     finally:

@@ -1,9 +1,12 @@
-"""controller node: ``state_publish_rate`` (controller/state at a monitoring rate, BENCHMARKS.md fix 5c).
+"""controller node: ``state_publish_rate``, controller/state at a monitoring rate.
 
-Default 100 Hz, 0 = every tick (the main job sets it: its solve-time statistics need every tick);
-> 0 Hz publishes by the state_estimate stamps and on mode changes, cmd_voltage still every tick; a change is applied
-without rebuilding the controller, and a bad value is refused with the reason.  Needs rclpy and
-the message packages (source scripts/env.sh).
+controller node: ``state_publish_rate`` (controller/state at a monitoring rate: one message less
+per tick on the hot path).
+
+Default 100 Hz, 0 = every tick (the main job sets it: its solve-time statistics need every tick); >
+0 Hz publishes by the state_estimate stamps and on mode changes, cmd_voltage still every tick; a
+change is applied without rebuilding the controller, and a bad value is refused with the reason.
+Needs rclpy and the message packages (source scripts/env.sh).
 """
 import math
 
@@ -24,12 +27,15 @@ class Capture:
         if isinstance(msg, bytes):  # cmd_voltage goes out as CDR bytes
             self.messages.append((decode_voltage_command(msg).stamp_ns, ""))
             return
-        self.messages.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, getattr(msg, "mode", "")))
+        self.messages.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                              getattr(msg, "mode", "")))
 
 
 
 def make_node(context, **overrides):
-    node = ControllerNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    node = ControllerNode(context=context,
+                          parameter_overrides=[Parameter(k, value=v) for k,
+                                               v in overrides.items()])
     node.state_pub, node.command_pub = Capture(), Capture()
     return node
 
@@ -44,7 +50,8 @@ def tick(node, k: int, period_ns: int = 1_000_000) -> None:
 
 
 def reference(node) -> None:
-    node._on_reference(JointReference(position=[0.01, 0.0], velocity=[0.0, 0.0], acceleration=[0.0, 0.0]))
+    node._on_reference(JointReference(position=[0.01, 0.0], velocity=[0.0, 0.0],
+                                      acceleration=[0.0, 0.0]))
 
 
 def test_default_is_100_hz_and_rate_0_publishes_controller_state_every_tick(context):
@@ -68,12 +75,14 @@ def test_rate_by_stamps_and_mode_changes_commands_every_tick(context):
         for k in range(20):  # idle (no reference yet): 0, 10
             tick(node, k)
         reference(node)
-        for k in range(20, 120):  # running from 20 on: published at once (mode change), then every 10th
+        # running from 20 on: published at once (mode change), then every 10th
+        for k in range(20, 120):
             tick(node, k)
         stamps = [(s - 1_000_000_000) // 1_000_000 for s, _mode in node.state_pub.messages]
         modes = [m for _s, m in node.state_pub.messages]
         assert stamps == [0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 110]
-        assert modes[:2] == [ControllerState.MODE_IDLE] * 2 and set(modes[2:]) == {ControllerState.MODE_RUNNING}
+        assert modes[:2] == [ControllerState.MODE_IDLE] * 2
+        assert set(modes[2:]) == {ControllerState.MODE_RUNNING}
         assert len(node.command_pub.messages) == 120
         # at 500 Hz ticks (2 ms) and 100 Hz: every 5th tick
         node.state_pub.messages.clear()
@@ -95,12 +104,14 @@ def test_runtime_change_applies_without_rebuilding_and_bad_values_are_refused(co
         for k in range(100):
             tick(node, k)
         assert node.counters["switches"] == switches
-        # first tick (idle -> running happens at once: the reference came before it), then every 20 ms
+        # first tick (idle -> running happens at once: the reference came before it), then every 20
+        # ms
         assert len(node.state_pub.messages) == 5
         for bad in (-1.0, 5000.0, math.nan, math.inf):
             result = node.set_parameters([Parameter("state_publish_rate", value=bad)])[0]
             assert not result.successful
-        # (rclpy checks the descriptor's range first; the callback checks the schema and names the rule)
+        # (rclpy checks the descriptor's range first; the callback checks the schema and names the
+        # rule)
         result = node._on_set_parameters([Parameter("state_publish_rate", value=math.nan)])
         assert not result.successful and "state_publish_rate must be finite" in result.reason
         result = node._on_set_parameters([Parameter("state_publish_rate", value=5000.0)])
@@ -115,7 +126,8 @@ def test_runtime_change_applies_without_rebuilding_and_bad_values_are_refused(co
         # together with a design change: both applied
         result = node.set_parameters_atomically([Parameter("state_publish_rate", value=100.0),
                                                  Parameter("controller", value="pv")])
-        assert result.successful and node._pending is not None and node._state_period_ns == 10_000_000
+        assert result.successful and node._pending is not None
+        assert node._state_period_ns == 10_000_000
     finally:
         node.destroy_node()
 

@@ -1,9 +1,9 @@
 """The main job names the bar length its experiments assume (issue: the Quanser path, item 8).
 
 L_b is not in the report: 0.1524 m (6 in) is the smallest half-inch value that puts the report's
-three test points of 5.4 in the safe set; a public Simscape model of this Quanser robot, built
-from its CAD, has 0.127 m (5 in), with which (5.5, 2) in violates alpha_min. The main job reads
-L_b from the params file every node reads, aims its IK targets with it and prints it with the table.
+three test points of 5.4 in the safe set; a public Simscape model of this Quanser robot, built from
+its CAD, has 0.127 m (5 in), with which (5.5, 2) in violates alpha_min. The main job reads L_b from
+the params file every node reads, aims its IK targets with it and prints it with the table.
 """
 import pathlib
 

@@ -15,10 +15,10 @@
   (default 100 Hz, monitoring; 0 = on every joint_states) by the joint_states stamps, every
   message still checked and counted when unusable; and, at ``marker_rate``, the linkage as
   visualization_msgs markers on ``linkage_markers`` (for RViz).
+- service ``ik/compute``: a point -> angles, or success=false with the violated constraint.
 
 The parameters read on the hot paths are cached; the parameter callbacks validate a change and
 update the cache.
-- service ``ik/compute``: a point -> angles, or success=false with the violated constraint.
 """
 from __future__ import annotations
 
