@@ -22,7 +22,6 @@ update the cache.
 """
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -39,7 +38,8 @@ from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
 from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
-from .kinematics import forward_kinematics, inverse_kinematics_nan, linkage_points
+from .ik_core import preview_rows, preview_times_ns, solve_xy
+from .kinematics import forward_kinematics, linkage_points
 from .path_codec import decode_path
 from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE,
                            NAMESPACE, STREAM_QOS,
@@ -53,12 +53,6 @@ FRAME = "pantograph_base"
 #: Parameters read on the hot paths, cached in the node (see ``IkNode._cache_parameters``).
 CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed",
                      "end_effector_rate")
-
-
-@functools.lru_cache(maxsize=8)
-def preview_times_ns(n: int, period: float) -> tuple[int, ...]:
-    """``time_from_start`` of reference/preview's ``n`` points [ns]: (i + 1) periods [s], i < n."""
-    return tuple(round(period * (i + 1) * 1e9) for i in range(n))
 
 
 def ik_node_schema() -> Schema:
@@ -173,26 +167,14 @@ class IkNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ IK with the workspace check
-    def _solve_xy(self, x: float, y: float) -> tuple[tuple[float, float] | None, str, str]:
-        """((theta_a, theta_b) in rad as floats, constraint, message): angles None when refused."""
-        violations = self.workspace.check_point(x, y)
-        if violations:
-            first = violations[0]
-            return None, first.constraint, "; ".join(v.message for v in violations)
-        ta, tb = inverse_kinematics_nan(x, y, self.linkage)
-        ta, tb = float(ta), float(tb)
-        if not (math.isfinite(ta) and math.isfinite(tb)):
-            return None, "unreachable", f"({x}, {y}) m is out of reach"
-        return (ta, tb), "", ""
-
     def solve(self, x: float, y: float) -> tuple[np.ndarray | None, str, str]:
         """(angles, constraint, message): angles (2,) rad, None when refused."""
-        q, constraint, message = self._solve_xy(x, y)
+        q, constraint, message = solve_xy(self.workspace, self.linkage, x, y)
         return (None if q is None else np.array(q)), constraint, message
 
     def _on_reference(self, msg: PointStamped) -> None:
         x, y = msg.point.x, msg.point.y
-        q, constraint, message = self._solve_xy(x, y)
+        q, constraint, message = solve_xy(self.workspace, self.linkage, x, y)
         if q is None:
             self.counters["refused"] += 1
             self.last_refusal = message
@@ -259,25 +241,14 @@ class IkNode(Node):
         if not self.preview_pub.get_subscription_count() or not self._preview_due.due(t):
             return
         n, period = self._preview_horizon, self._preview_period
-        times = t + self._preview_steps
-        future = None
-        if (self._path_t is not None and len(self._path_t) > 1
-                and self._path_t[0] <= t <= self._path_t[-1] + period * n
-                and self._timed_path is not None and self._timed_path.follows(t, x, y)):
-            xs = np.interp(times, self._path_t, self._path_xy[:, 0])
-            ys = np.interp(times, self._path_t, self._path_xy[:, 1])
-            ta, tb = inverse_kinematics_nan(xs, ys, self.linkage)
-            future = np.column_stack([ta, tb])
-            if not np.all(np.isfinite(future)):
-                future = None
-        rows = [[q[0], q[1]]] * n if future is None else future.tolist()
+        rows = preview_rows(t, t + self._preview_steps, n, period, q, x, y, self._path_t,
+                            self._path_xy, self._timed_path, self.linkage)
         # CDR bytes (loop_codec): the 20-point message through rclpy's objects cost ~0.2 ms a
         # preview
         self.preview_pub.publish(encode_joint_trajectory(stamp_ns(stamp), JOINT_NAMES,
                                                          preview_times_ns(n, period),
                                                          rows))
         self.counters["previews"] += 1
-
 
     # ------------------------------------------------------------ measured side
     def _on_joint_states(self, msg: bytes | JointState) -> None:
