@@ -50,10 +50,9 @@ class StackPlumbing:
         has matched the experiment's fresh controller (one more matched subscription than before
         its nodes started), then 50 ms more for the other side of the match and the ik's writer. A
         controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
-        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
-        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
-        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
-        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %).
+        published before is lost (volatile QoS), and the settling time with it. The first
+        reference the controller sees stays the experiment's own, as in lockstep (a held start pose
+        before it would make a step a jump of the reference instead of its first one).
         """
         if not self.processes or experiment.set_point is None or experiment.controller is None:
             return
@@ -68,8 +67,7 @@ class StackPlumbing:
         # the previous experiment's node processes gone from the graph first (what they sent has
         # been taken meanwhile), then its controller/state forgotten: the readiness below must be
         # the new controller's answer, not a late one of the old (a fresh controller whose
-        # estimates never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at
-        # load 15)
+        # estimates never came would run a whole step at 0 V)
         writers = ("cmd_voltage", "controller/state", "state_estimate")
         self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
                       "the previous experiment's node processes to leave the graph")

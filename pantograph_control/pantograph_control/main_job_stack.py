@@ -90,8 +90,7 @@ class MainJob(StackPlumbing):
             if self.lockstep:
                 # a tick whose command does not come is asked for again every 20 ms for up to 200 s
                 # before the plant advances without it: a tick advanced without its command changes
-                # the figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in
-                # 0.502 s instead of 0.486 s), a slow delivery only costs wall time
+                # the figures, a slow delivery only costs wall time
                 sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
             else:
                 sim = dict(mode="realtime")
@@ -324,8 +323,7 @@ class MainJob(StackPlumbing):
             # (the generator's last references, in the ik's subscription): an EventsExecutor only
             # learns of data that arrived while it spins, so the next experiment's executor would
             # deliver them late, and its fresh controller would take the ik's answer as its first
-            # reference -- a jump back to this path (seen: 5-7 V and 13-21 mm at the start of the
-            # LQ circle, 4 mm at the MPC square's)
+            # reference -- a jump back to this path
             self.generator.clear()
             t_end = self.now + 5 * self.period
             deadline = time.monotonic() + 2.0
@@ -363,7 +361,7 @@ class MainJob(StackPlumbing):
                 self.node_procs.check()
 
     def run(self, experiment: Experiment) -> list[Row]:
-        """One experiment from the same state whatever ran before (issue 6).
+        """One experiment from the same state whatever ran before.
 
         The persistent nodes are reset (:meth:`reset_persistent_nodes`); in lockstep the
         experiment's fresh nodes are first matched with every node they talk to

@@ -226,8 +226,8 @@ class IkNode(Node):
         (loop_codec; this runs per reference): the path's, while the reference (x, y) m stamped
         ``t`` s is on it (:meth:`streams.TimedPath.follows`), else the reference ``q`` held. A path
         whose start came late is stamped ahead of the reference stream until the generator
-        republishes it: previewing it then showed the MPC a reference up to the lateness ahead (in
-        real time on a starved machine, +/-10 V at the path's start and at its first corner).
+        republishes it: previewing it then would show the MPC a reference up to the lateness
+        ahead.
 
         Due (streams.StampDecimator) when ``preview_period`` has passed since the last preview,
         less half the spacing of the references: a stream at or below the MPC's rate (the
