@@ -24,6 +24,11 @@ class Capture:
         self.estimates.append(decode_state_estimate(raw))
 
 
+def make_node(context, observer: str) -> ObserverNode:
+    return ObserverNode(context=context,
+                        parameter_overrides=[Parameter("observer", value=observer)])
+
+
 def feed(node, angles, first_tick=1):
     for k, (a, b) in enumerate(angles, first_tick):
         node._on_joint_states(WRITER.pack(k * TICK_NS, (a, b), (0.0, 0.0), (0.0, 0.0)))
@@ -31,8 +36,7 @@ def feed(node, angles, first_tick=1):
 
 @pytest.mark.parametrize("observer", ["derivative", "luenberger", "kalman"])
 def test_a_jump_no_motor_can_make_restarts_the_observer_at_rest(context, observer):
-    node = ObserverNode(context=context,
-                        parameter_overrides=[Parameter("observer", value=observer)])
+    node = make_node(context, observer)
     try:
         node.publisher = Capture()
         feed(node, [(0.1, -0.1)] * 200)
@@ -46,12 +50,11 @@ def test_a_jump_no_motor_can_make_restarts_the_observer_at_rest(context, observe
 
 
 def test_fast_real_motion_and_a_gap_in_the_stamps_are_not_a_jump(context):
-    node = ObserverNode(context=context,
-                        parameter_overrides=[Parameter("observer", value="kalman")])
+    node = make_node(context, "kalman")
     try:
         node.publisher = Capture()
-        # 0.4 sin(50 t): up to 20 rad/s, above the no-load speed at 10 V (15.3 rad/s), within twice
-        # it
+        # 0.4 sin(50 t): up to 20 rad/s, above the no-load speed at 10 V (15.3 rad/s),
+        # within twice it
         angle = [0.4 * math.sin(50.0 * k * 1e-3) for k in range(1, 401)]
         feed(node, [(a, 0.0) for a in angle])
         # then 30 ticks lost (a stalled process): 0.5 rad over 31 ms is 16 rad/s
@@ -72,8 +75,7 @@ def test_a_plant_moved_while_samples_were_missed_restarts_the_observer(context, 
     plant moved by sim/reset, not motion (real time under a CPU quota, the main job's circle: the
     Kalman estimate ran at -2.5 rad/s towards the new pose and the MPC answered with +/-10 V).
     """
-    node = ObserverNode(context=context,
-                        parameter_overrides=[Parameter("observer", value=observer)])
+    node = make_node(context, observer)
     try:
         node.publisher = Capture()
         feed(node, [(0.0, 0.0)] * 200)
@@ -93,8 +95,7 @@ def test_the_same_tick_read_again_with_other_angles_restarts_the_observer_there(
     joint_states again with the new angles: the observer starts there at once (a lockstep repeat,
     the same angles, is answered with the last estimate).
     """
-    node = ObserverNode(context=context,
-                        parameter_overrides=[Parameter("observer", value="kalman")])
+    node = make_node(context, "kalman")
     try:
         node.publisher = Capture()
         feed(node, [(0.0, 0.0)] * 200)
