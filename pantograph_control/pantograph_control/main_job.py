@@ -19,7 +19,8 @@ experiment was. References go over the real topics (reference/joints, reference/
 through the trajectory generator; in real time the plant is reset with ``sim/reset`` and
 ``driver/enable`` and paths start over ``trajectory_generator/start``. Every experiment is measured
 on its own stamp window. At the end: one table (experiment, metric, the report's value, ours), a
-bag of every topic, results.json and figures in the output folder (``OUT/<mode>/`` with ``--modes``).
+bag of every topic, results.json and figures in the output folder (``OUT/<mode>/`` with
+``--modes``).
 
 Experiments (../shared/reference/experiments.md): identification square waves (4.2), PV 25 deg
 step (5.3), the three end-effector points with PV (5.4), the six state-feedback + observer
@@ -40,10 +41,12 @@ from dataclasses import asdict
 from pantograph_control.experiments import Experiment, Row, experiments
 from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_stack import MODES, MainJob
-from pantograph_control.params_file import bar_length_in, bar_length_note, generator_rate_in, loop_rate_in
+from pantograph_control.params_file import (bar_length_in, bar_length_note, generator_rate_in,
+                                            loop_rate_in)
 from pantograph_control.results_table import combined_table, format_table, write_figures
 
-__all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in", "main",
+__all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in",
+           "main",
            "mode_name", "run_mode", "run_modes", "selected"]
 
 
@@ -54,10 +57,14 @@ def mode_name(mode: str, processes: bool) -> str:
 
 def selected(runs: list[Experiment], only: list[str] | None, skip: list[str] | None,
              no_core: bool = False) -> list[Experiment]:
-    """The experiments whose name contains one of ``only`` (all when none) and none of ``skip``,
-    in the main job's order."""
+    """Return the experiments selected by ``only`` and ``skip``, in the main job's order.
+
+    Return the experiments whose name contains one of ``only`` (all when none) and none of
+    ``skip``, in the main job's order.
+    """
     return [e for e in runs if (not only or any(text in e.name for text in only))
-            and not any(text in e.name for text in skip or ()) and not (no_core and e.core is not None)]
+            and not any(text in e.name for text in skip or ())
+            and not (no_core and e.core is not None)]
 
 
 def run_mode(args: argparse.Namespace, mode: str) -> int:
@@ -81,7 +88,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     try:
         for k, experiment in enumerate(runs, 1):
             t_wall = time.monotonic()
-            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...", end="", flush=True)
+            print(f"[{k}/{len(runs)}] {experiment.name} (report {experiment.section}, {mode}) ...",
+                  end="", flush=True)
             try:
                 new_rows = job.run(experiment)
             except (RuntimeError, ValueError) as exc:
@@ -107,7 +115,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     print(format_table(rows))
     figures = write_figures(job, spans, args.out / "figures")
     simulated = sum(t1 - t0 for _, t0, t1, _ in spans)
-    summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length, "rows": [asdict(r) for r in rows],
+    summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length,
+               "rows": [asdict(r) for r in rows],
                "bag": str(args.out / "bag") if not args.no_bag else None,
                "bag_counts": counts, "figures": [str(p) for p in figures],
                "wall_time_s": time.monotonic() - started, "experiment_time_s": simulated,
@@ -118,9 +127,11 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     (args.out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     print(f"\n{mode}: {simulated:.1f} s of experiments in {summary['wall_time_s']:.1f} s wall; "
           f"bag {summary['bag']} ({sum(counts.values()) if counts else 0} messages); "
-          f"{len(figures)} figures in {args.out / 'figures'}; load {'/'.join(f'{v:.2f}' for v in os.getloadavg())}")
+          f"{len(figures)} figures in {args.out / 'figures'}; load "
+          f"{'/'.join(f'{v:.2f}' for v in os.getloadavg())}")
     if job.warnings:
-        print(f"{len(job.warnings)} WARN/ERROR line(s) from /diagnostics (results.json: diagnostics_warnings)")
+        print(f"{len(job.warnings)} WARN/ERROR line(s) from /diagnostics (results.json: "
+              f"diagnostics_warnings)")
     failed = [r for r in rows if r.passed is False]
     if failed:
         print(f"{len(failed)} result(s) outside the report's spec", file=sys.stderr)
@@ -128,8 +139,11 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
 
 
 def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> int:
-    """Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
-    one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``."""
+    """Run each mode in a child process of its own, then one table over all of them.
+
+    Each mode in a child process of its own (own ROS_DOMAIN_ID from ``--domain-ids``, else this
+    one's), its results in ``OUT/<mode>``; then one table over all of them in ``OUT/results.json``.
+    """
     import shutil
     import subprocess
 
@@ -138,7 +152,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     args.out.mkdir(parents=True)
     domains = [int(d) for d in args.domain_ids.split(",")] if args.domain_ids else []
     if domains and len(domains) != len(modes):
-        raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got {args.domain_ids}")
+        raise SystemExit(f"--domain-ids needs one id per mode ({len(modes)}), got "
+                         f"{args.domain_ids}")
     passthrough = []
     for flag in ("only", "skip"):
         for text in getattr(args, flag) or ():
@@ -149,7 +164,8 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     for k, mode in enumerate(modes):
         driver_mode, processes = MODES[mode]
         child = [sys.executable, "-m", "pantograph_control.main_job", "--mode", driver_mode,
-                 *(["--processes"] if processes else []), "--out", str(args.out / mode), *passthrough] + (["--no-core"] if k > 0 or args.no_core else [])
+                 *(["--processes"] if processes else []), "--out", str(args.out / mode),
+                 *passthrough] + (["--no-core"] if k > 0 or args.no_core else [])
         env = dict(os.environ)
         if domains:
             env["ROS_DOMAIN_ID"] = str(domains[k])
@@ -165,31 +181,42 @@ def run_modes(args: argparse.Namespace, modes: list[str], argv: list[str]) -> in
     print(combined_table(results))
     print()
     for mode, r in results.items():
-        print(f"- {mode}: {r['experiment_time_s']:.1f} s of experiments in {r['wall_time_s']:.1f} s wall, load "
+        print(f"- {mode}: {r['experiment_time_s']:.1f} s of experiments in {r['wall_time_s']:.1f} "
+              f"s wall, load "
               f"{'/'.join(f'{v:.2f}' for v in r['load_start'])} at start, "
               f"{'/'.join(f'{v:.2f}' for v in r['load_end'])} at the end; "
               f"{len(r['diagnostics_warnings'])} WARN/ERROR diagnostics lines")
-    (args.out / "results.json").write_text(json.dumps({"modes": results, "exit_codes": codes}, indent=2, default=str))
+    (args.out / "results.json").write_text(json.dumps({"modes": results, "exit_codes": codes},
+                                                      indent=2, default=str))
     return 0 if all(c == 0 for c in codes.values()) else 1
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="main_job", description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"), help="output folder (replaced)")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results"),
+                        help="output folder (replaced)")
     parser.add_argument("--rate", type=float, default=None,
-                        help="control rate [Hz] (default: the params file's rate, 500 Hz in pantograph.yaml)")
+                        help="control rate [Hz] (default: the params file's rate, 500 Hz in "
+                             "pantograph.yaml)")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
-                        help="lockstep (deterministic, default) or realtime (the simulator on its timer)")
-    parser.add_argument("--processes", action="store_true", help="with --mode realtime: one process per node")
-    parser.add_argument("--modes", help="several modes in one run, comma-separated, of " + ", ".join(MODES)
-                        + ": one table with a column per mode and the ratios to lockstep; OUT/<mode>/ each")
-    parser.add_argument("--domain-ids", help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
+                        help="lockstep (deterministic, default) or realtime (the simulator on its "
+                             "timer)")
+    parser.add_argument("--processes", action="store_true",
+                        help="with --mode realtime: one process per node")
+    parser.add_argument("--modes",
+                        help="several modes in one run, comma-separated, of " + ", ".join(MODES)
+                        + ": one table with a column per mode and the ratios to lockstep; "
+                        "OUT/<mode>/ each")
+    parser.add_argument("--domain-ids",
+                        help="with --modes: the ROS_DOMAIN_ID of each mode's run, comma-separated")
     parser.add_argument("--only", action="append", metavar="TEXT",
-                        help="run only experiments whose name contains this text (repeatable: any of them)")
+                        help="run only experiments whose name contains this text (repeatable: any "
+                             "of them)")
     parser.add_argument("--skip", action="append", metavar="TEXT",
                         help="skip experiments whose name contains this text (repeatable)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag")
-    parser.add_argument("--no-core", action="store_true", help="skip the pure-core experiments (mode independent)")
+    parser.add_argument("--no-core", action="store_true",
+                        help="skip the pure-core experiments (mode independent)")
     args = parser.parse_args(argv)
     if args.rate is None:
         from pantograph_control.bringup import default_params_file

@@ -1,35 +1,34 @@
-"""The main job's stack for one mode (lockstep, realtime, processes) and the running of one
-experiment on it: :class:`MainJob` (:mod:`pantograph_control.main_job` is its command line).
+"""The main job's stack for one mode and the running of one experiment on it.
+
+The main job's stack for one mode (lockstep, realtime, processes) and the running of one experiment
+on it: :class:`MainJob` (:mod:`pantograph_control.main_job` is its command line).
 
 Times in s, angles in rad, voltages in V, positions in m.
 """
 from __future__ import annotations
 
-import math
 import pathlib
 import sys
 import time
 from typing import Callable
 
-from pantograph_control.endpoint_matching import expected_matches, unmatched_endpoints
-from pantograph_control.experiments import SAME_INSTANT, Experiment, Row, Segment
+from pantograph_control.experiments import Experiment, Row, Segment
 from pantograph_control.loop_capture import Recorder
+from pantograph_control.main_job_plumbing import REPEAT_INTERVAL, StackPlumbing  # noqa: F401
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
 from pantograph_kinematics.text import plain
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
-MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False), "processes": ("realtime", True)}
-#: Real time: wall time [s] the main job's spin loop runs events between two checks of the experiment
-#: (half a tick at the default 500 Hz).
+MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False),
+         "processes": ("realtime", True)}
+#: Real time: wall time [s] the main job's spin loop runs events between two checks of the
+#: experiment (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
-#: Real time: the shortest interval [s] between two of the experiments' repeated requests (a set-point
-#: until the controller answers, a path start until the generator accepts it).
-REPEAT_INTERVAL = 0.01
 
 
-class MainJob:
+class MainJob(StackPlumbing):
     """The stack for one mode; :meth:`run` runs one experiment.
 
     - ``lockstep`` (default): every node in this process on one EventsExecutor, the simulator in
@@ -48,10 +47,14 @@ class MainJob:
     the stack, as bringup runs it (its writes took a share of the one-process loop's thread).
     """
 
-    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True, mode: str = "lockstep",
+    def __init__(self, out: pathlib.Path, rate: float = 1000.0, record: bool = True,
+                 mode: str = "lockstep",
                  sim_overrides: dict | None = None) -> None:
-        """``sim_overrides``: further parameters of the simulator node by name (e.g. ``sim.gain``,
-        ``timing_faults.latency_ticks``): a mismatched plant or timing faults for every experiment."""
+        """``sim_overrides``: further parameters of the simulator node by name (e.g.
+
+        ``sim.gain``, ``timing_faults.latency_ticks``): a mismatched plant or timing faults for
+        every experiment.
+        """
         import rclpy
         from geometry_msgs.msg import PointStamped
         from rclpy.parameter import Parameter
@@ -86,28 +89,31 @@ class MainJob:
 
             if self.lockstep:
                 # a tick whose command does not come is asked for again every 20 ms for up to 200 s
-                # before the plant advances without it: a tick advanced without its command changes the
-                # figures (issue 6: the PV step after the LQ circle, 19 such ticks, settled in 0.502
-                # s instead of 0.486 s), a slow delivery only costs wall time
+                # before the plant advances without it: a tick advanced without its command changes
+                # the figures, a slow delivery only costs wall time
                 sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
             else:
                 sim = dict(mode="realtime")
-            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(rate=rate, auto_enable=True, **sim,
-                                                                               **(sim_overrides or {})))
+            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(
+                rate=rate, auto_enable=True, **sim, **(sim_overrides or {})))
             if self.lockstep:
                 self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
-            self.ik = IkNode(cli_args=self.cli, parameter_overrides=P(**self.monitoring("end_effector_rate")))
+            self.ik = IkNode(cli_args=self.cli,
+                             parameter_overrides=P(**self.monitoring("end_effector_rate")))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
             self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(
                 use_sim_time=self.lockstep, rate=self.generator_rate))
         else:
-            self.node_procs.start("driver", {"rate": rate, "mode": "realtime", "auto_enable": True, **(sim_overrides or {})},
+            self.node_procs.start("driver",
+                                  {"rate": rate, "mode": "realtime", "auto_enable": True,
+                                   **(sim_overrides or {})},
                                 persistent=True)
             self.node_procs.start("ik", self.monitoring("end_effector_rate"), persistent=True)
         self.probe = rclpy.create_node("main_job", namespace=NAMESPACE)
         self.data = Recorder(self.probe)
-        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints", STREAM_QOS)
+        self.joint_ref_pub = self.probe.create_publisher(JointReference, "reference/joints",
+                                                         STREAM_QOS)
         self.ee_ref_pub = self.probe.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         if not self.lockstep:
             from std_srvs.srv import SetBool
@@ -117,22 +123,25 @@ class MainJob:
 
             self.reset_client = self.probe.create_client(ResetSimulation, "sim/reset")
             self.enable_client = self.probe.create_client(SetBool, "driver/enable")
-            self.start_client = self.probe.create_client(StartTrajectory, "trajectory_generator/start")
+            self.start_client = self.probe.create_client(StartTrajectory,
+                                                         "trajectory_generator/start")
 
             def keep(line: str) -> None:
                 self.warnings.append(line)
                 print(line, file=sys.stderr, flush=True)
 
             DiagnosticsPrinter(out=keep, prefix="main_job").attach(self.probe)
-        self.first_answer = FirstAnswer()  # processes mode: whether the experiment's processes answer
+        # processes mode: whether the experiment's processes answer
+        self.first_answer = FirstAnswer()
         if self.processes:
             from pantograph_msgs.msg import VoltageCommand
             from pantograph_kinematics.loop_codec import decode_voltage_command
             from pantograph_kinematics.node_support import CONTROL_QOS
 
-            self.probe.create_subscription(VoltageCommand, "cmd_voltage",
-                                           lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
-                                           CONTROL_QOS, raw=True)
+            self.probe.create_subscription(
+                VoltageCommand, "cmd_voltage",
+                lambda raw: self.first_answer.command(decode_voltage_command(raw).stamp_ns),
+                CONTROL_QOS, raw=True)
         self.bag_recorder = None  # lockstep: the recorder node in this process
         self.bag = out / "bag" if record else None
         if record and self.lockstep:
@@ -147,25 +156,33 @@ class MainJob:
         self.executor = None
         self.experiment_nodes: list = []
         self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
-        self._set_point_readers = 0  # processes mode: reference/joints readers matched before an experiment's nodes
+        # processes mode: reference/joints readers matched before an experiment's nodes
+        self._set_point_readers = 0
         if self.processes:
             # no node of this process is ever destroyed before the end: one executor for the job
             self.executor = make_executor("events")
             for node in self.persistent_nodes():
                 self.executor.add_node(node)
-            self.wait_for(lambda: self.reset_client.service_is_ready() and self.enable_client.service_is_ready()
-                          and self.data.last_joint_ns > 0, 60.0, "the simulator process")
+            self.wait_for(lambda: (self.reset_client.service_is_ready()
+                                   and self.enable_client.service_is_ready()
+                                   and self.data.last_joint_ns > 0), 60.0, "the simulator process")
 
     def monitoring(self, name: str) -> dict:
-        """In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
+        """Return the monitoring rate overrides of ``name`` for this mode.
+
+        In lockstep end_effector and controller/state on every tick (the YAML's 100 Hz is for
         monitoring): the tracking errors, step metrics and solve-time statistics read every tick.
-        In real time the YAML's rates, so that the stack measured is the stack users run."""
+        In real time the YAML's rates, so that the stack measured is the stack users run.
+        """
         return {name: 0.0} if self.lockstep else {}
 
     def solve_budget(self) -> dict:
-        """In lockstep the MPC's solves have all the wall time they need (time waits for them: a
-        busy machine must not turn solves into LQ fallbacks and change the figures); in real time
-        the shipped budget, the MPC period."""
+        """Return the MPC solve budget overrides for this mode.
+
+        In lockstep the MPC's solves have all the wall time they need (time waits for them: a busy
+        machine must not turn solves into LQ fallbacks and change the figures); in real time the
+        shipped budget, the MPC period.
+        """
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
 
     def persistent_nodes(self) -> list:
@@ -180,39 +197,28 @@ class MainJob:
         return self.data.last_joint_ns * 1e-9
 
     def reached(self, t: float) -> bool:
-        """Whether the last tick is at or after ``t`` [s]. In lockstep half a period early counts:
-        time is whole ticks, and a sum such as ``t0 + 0.05`` rounds below the tick it means at some
-        absolute times (so what happens at it would depend on what ran before)."""
+        """Whether the last tick is at or after ``t`` [s].
+
+        In lockstep half a period early counts: time is whole ticks, and a sum such as ``t0 +
+        0.05`` rounds below the tick it means at some absolute times (so what happens at it would
+        depend on what ran before).
+        """
         return self.now >= (t - 0.5 * self.period if self.lockstep else t)
-
-    # ------------------------------------------------------------------ processes
-    def wait_for(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s waiting for {what}")
-            self.node_procs.check()
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def call(self, client, request, what: str, timeout: float = 20.0):
-        """A service call, spinning this process's executor until the answer."""
-        self.wait_for(client.service_is_ready, timeout, f"service {client.srv_name}")
-        future = client.call_async(request)
-        self.wait_for(future.done, timeout, f"the answer of {client.srv_name} ({what})")
-        return future.result()
 
     # ------------------------------------------------------------------ experiment plumbing
     def reset_plant(self, pose: tuple[float, float]) -> None:
         if self.lockstep:
             self.sim.reset_plant(pose)
             if not self.sim.safety.enable(True):
-                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: {self.sim.safety.last_refusal}")
+                raise RuntimeError(f"simulator refused to enable at {plain(pose)}: "
+                                   f"{self.sim.safety.last_refusal}")
             return
         from std_srvs.srv import SetBool
 
         from pantograph_msgs.srv import ResetSimulation
 
-        answer = self.call(self.reset_client, ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
+        answer = self.call(self.reset_client,
+                           ResetSimulation.Request(position=[float(v) for v in pose]), "reset")
         if not answer.success:
             raise RuntimeError(f"sim/reset refused {plain(pose)}: {answer.message}")
         answer = self.call(self.enable_client, SetBool.Request(data=True), "enable")
@@ -220,11 +226,15 @@ class MainJob:
             raise RuntimeError(f"driver/enable refused at {plain(pose)}: {answer.message}")
         # the experiment starts with the first tick after the enable
         enabled_after = self.data.last_joint_ns
-        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0, "a tick after driver/enable")
+        self.wait_for(lambda: self.data.last_joint_ns > enabled_after, 10.0,
+                      "a tick after driver/enable")
 
     def disable_plant(self) -> None:
-        """Real time: motors off at the end of an experiment (before its controller stops, so the
-        command watchdog does not trip)."""
+        """Real time.
+
+        Motors off at the end of an experiment (before its controller stops, so the command
+        watchdog does not trip).
+        """
         from std_srvs.srv import SetBool
 
         if not self.lockstep:
@@ -240,40 +250,45 @@ class MainJob:
 
         P = self.P
         if experiment.open_loop is not None:
-            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep, **self.open_loop_params(experiment)))]
+            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep,
+                                                        **self.open_loop_params(experiment)))]
         else:
             params = dict(experiment.controller_params)
             nodes = [
-                ObserverNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
-                ControllerNode(cli_args=self.cli, parameter_overrides=P(rate=self.rate,
-                                                                         **self.monitoring("state_publish_rate"),
-                                                                         **self.solve_budget(),
-                                                                         controller=experiment.controller,
-                                                                         observer=experiment.observer, **params)),
+                ObserverNode(cli_args=self.cli,
+                             parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
+                ControllerNode(cli_args=self.cli, parameter_overrides=P(
+                    rate=self.rate, **self.monitoring("state_publish_rate"), **self.solve_budget(),
+                    controller=experiment.controller, observer=experiment.observer, **params)),
             ]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import apply_thread_priority, freeze_garbage_collector, make_executor
+        from pantograph_kinematics.node_support import (apply_thread_priority,
+                                                        freeze_garbage_collector, make_executor)
 
         self.executor = make_executor("events")
         for node in self.persistent_nodes() + nodes:
             self.executor.add_node(node)
         self.experiment_nodes = nodes
         freeze_garbage_collector()
-        if self.scheduling is None:  # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
+        # real time: SCHED_FIFO for this process, once (its nodes' thread_priority)
+        if self.scheduling is None:
             self.scheduling = apply_thread_priority(self.persistent_nodes() + nodes)
         else:
             self.scheduling.adopt(nodes)
 
     def start_loop(self, experiment: Experiment) -> float:
-        """Reset the plant at the experiment's start pose and start its loop; the experiment's t0 [s].
+        """Reset the plant at the experiment's start pose and start its loop.
+
+        The experiment's t0 [s].
 
         Lockstep: the first reference is published and delivered to the experiment's controller
-        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the last
-        one can run), then the simulator is released, the plant is reset and its tick goes out. Topics give
-        no order between two streams: with the reference published after the reset's tick, the fresh
-        controller could take it before or after that tick's estimate, and the experiment started a
-        tick earlier or later."""
+        first, while the simulator is held (``hold_lockstep``: no tick, no lockstep repeat of the
+        last one can run), then the simulator is released, the plant is reset and its tick goes
+        out. Topics give no order between two streams: with the reference published after the
+        reset's tick, the fresh controller could take it before or after that tick's estimate, and
+        the experiment started a tick earlier or later.
+        """
         if not self.lockstep:
             self.reset_plant(experiment.start_pose)
             self.wait_until_set_points_reach(experiment)
@@ -291,22 +306,6 @@ class MainJob:
         self.reset_plant(experiment.start_pose)
         return t0
 
-    def wait_until_set_points_reach(self, experiment: Experiment, timeout: float = 30.0) -> None:
-        """Processes mode, a set-point experiment: wait until this process's reference/joints writer has
-        matched the experiment's fresh controller (one more matched subscription than before its
-        nodes started), then 50 ms more for the other side of the match and the ik's writer. A
-        controller (process) matches the publishers some 0.1-0.7 s after it starts, and a set point
-        published before is lost (volatile QoS): the MPC step's settling counted 0.64 s of that in
-        processes mode (0.78 s against 0.142 s in lockstep). The first reference the controller
-        sees stays the experiment's own, as in lockstep (a held start pose before it made the PV
-        step a jump of the reference instead of its first one: 3.4 % overshoot instead of 1.25 %)."""
-        if not self.processes or experiment.set_point is None or experiment.controller is None:
-            return
-        self.wait_for(lambda: self.joint_ref_pub.get_subscription_count() > self._set_point_readers, timeout,
-                      f"the controller of {experiment.name} to match the set points' writer")
-        settle = time.monotonic() + 0.05
-        self.wait_for(lambda: time.monotonic() >= settle, timeout, "the match's other side")
-
     def open_loop_params(self, experiment: Experiment) -> dict:
         params = dict(experiment.open_loop)
         if not self.lockstep:
@@ -314,38 +313,6 @@ class MainJob:
             # enabled: long enough to cover the experiment's window whatever the start-up took
             params["duration"] = float(params.get("duration", experiment.duration)) + 60.0
         return params
-
-    def _start_experiment_processes(self, experiment: Experiment) -> None:
-        ns = "/pantograph/"
-        # the previous experiment's node processes gone from the graph first (what they sent has
-        # been taken meanwhile), then its controller/state forgotten: the readiness below must be
-        # the new controller's answer, not a late one of the old (a fresh controller whose estimates
-        # never came ran a whole step at 0 V, seen as "107.8 mm" in processes runs at load 15)
-        writers = ("cmd_voltage", "controller/state", "state_estimate")
-        self.wait_for(lambda: all(self.probe.count_publishers(ns + t) == 0 for t in writers), 10.0,
-                      "the previous experiment's node processes to leave the graph")
-        self.data.controller_mode, self.data.controller_stamp = "", 0.0
-        self._set_point_readers = self.joint_ref_pub.get_subscription_count()
-        # ready at the first command of the new processes: one stamped at or after their launch (ROS
-        # time, as the driver stamps its ticks; the controller answers 0 V, idle, once the observer's
-        # estimates reach it). A controller/state stamped after the newest joint_states taken here is
-        # no such answer (the old controller's last ones, queued while stop_experiment blocked, are
-        # newer than that), nor is a cmd_voltage publisher on the graph (a node has one before it
-        # answers a tick).
-        self.first_answer.launch(self.probe.get_clock().now().nanoseconds)
-        if experiment.open_loop is not None:
-            self.node_procs.start("open_loop", self.open_loop_params(experiment))
-        else:
-            self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
-            self.node_procs.start("controller", {"rate": self.rate, **self.monitoring("state_publish_rate"),
-                                               "controller": experiment.controller, "observer": experiment.observer,
-                                               **experiment.controller_params})
-        ready = lambda: self.first_answer.ready  # noqa: E731
-        if experiment.uses_generator:
-            self.node_procs.start("trajectory_generator", {"rate": self.generator_rate})
-            ready_loop = ready
-            ready = lambda: ready_loop() and self.start_client.service_is_ready()  # noqa: E731
-        self.wait_for(ready, 60.0, f"the node processes of {experiment.name}")
 
     def stop_nodes(self) -> None:
         if self.processes:
@@ -356,8 +323,7 @@ class MainJob:
             # (the generator's last references, in the ik's subscription): an EventsExecutor only
             # learns of data that arrived while it spins, so the next experiment's executor would
             # deliver them late, and its fresh controller would take the ik's answer as its first
-            # reference -- a jump back to this path (seen: 5-7 V and 13-21 mm at the start of the
-            # LQ circle, 4 mm at the MPC square's)
+            # reference -- a jump back to this path
             self.generator.clear()
             t_end = self.now + 5 * self.period
             deadline = time.monotonic() + 2.0
@@ -373,74 +339,14 @@ class MainJob:
             node.destroy_node()
         self.experiment_nodes = []
 
-    def drain(self, timeout: float = 2.0) -> None:
-        """Lockstep: hold the simulator (no further tick) and spin until what the last tick set off
-        has been delivered: its joint_states and end_effector here, the command answering it at the
-        simulator (when the experiment's nodes answer ticks), then two spins with nothing to do.
-        A message still in flight when the executor is shut down stays unread in its reader, and a
-        reader with a queue (the ik's joint_states, this process's recorder) then lags one message
-        behind for the rest of the job: the recorded data of each later experiment lost its last
-        ticks, one more per experiment."""
-        self.sim.hold_lockstep(True)
-        last = round((self.sim.tick_count - 1) * self.sim.period * 1e9)
-        answered = bool(self.experiment_nodes)
-        deadline = time.monotonic() + timeout
-        idle = 0
-        while time.monotonic() < deadline:
-            started = time.monotonic()
-            self.executor.spin_once(timeout_sec=0.01)
-            idle = idle + 1 if time.monotonic() - started >= 0.009 else 0
-            delivered = (self.data.last_joint_ns >= last and self.data.ee
-                         and self.data.ee[-1][0] >= last * 1e-9 - SAME_INSTANT
-                         and (not answered or self.sim.last_command_ns >= last))
-            if delivered and idle >= 2:
-                return
+    def spin_until(self, t_end: float, drive: Callable | None = None,
+                   done: Callable | None = None) -> None:
+        """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events.
 
-    def controller_has_reference(self) -> bool:
-        """Whether the experiment's controller has received a reference/joints (lockstep: the
-        node's own flag; real time: its controller/state says it runs)."""
-        if self.lockstep:
-            from pantograph_control.controller_node import ControllerNode
-
-            return any(node.has_reference for node in self.experiment_nodes if isinstance(node, ControllerNode))
-        return self.data.controller_mode not in ("", "idle") and self.data.controller_stamp >= self._t0
-
-    def reference_unanswered(self, now: float | None) -> bool:
-        """Real time: whether a set-point should go out again at ``now`` [s] because the experiment's
-        controller does not run yet (a fresh process may not have matched the publisher when the
-        first one went out: volatile QoS loses it); at most every REPEAT_INTERVAL. Lockstep: never."""
-        if self.lockstep or now is None or self.controller_has_reference():
-            return False
-        return self.repeat_due("set-point", now)
-
-    def repeat_due(self, what: str, now: float) -> bool:
-        """Whether a request repeated until it is answered (``what``: a set-point, a path start)
-        may go out again at ``now`` [s]: always in lockstep, at most every REPEAT_INTERVAL in real
-        time (once per spin slice, each a publish or a service round trip, took the loop's CPU)."""
-        if self.lockstep:
-            return True
-        if now - self._last_repeat.get(what, -math.inf) < REPEAT_INTERVAL:
-            return False
-        self._last_repeat[what] = now
-        return True
-
-    def start_path(self, request) -> tuple[bool, str, float]:
-        """Start a path on the trajectory generator: a direct call in lockstep, the
-        ``trajectory_generator/start`` service in real time (accepted, message, duration [s])."""
-        if self.lockstep:
-            return self.generator.start(request)
-        from pantograph_msgs.msg import PathSpec
-        from pantograph_msgs.srv import StartTrajectory
-
-        spec = PathSpec(shape=request.shape, revolutions=float(request.revolutions))
-        answer = self.call(self.start_client, StartTrajectory.Request(spec=spec), "start a path")
-        return answer.success, answer.message, answer.duration
-
-    def spin_until(self, t_end: float, drive: Callable | None = None, done: Callable | None = None) -> None:
-        """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events: in
-        lockstep after every event (its runs are deterministic by that order), in real time after
-        the events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
-        lock, the clock, the set-points) took an eighth of the one-process stack's thread."""
+        In lockstep after every event (its runs are deterministic by that order), in real time
+        after the events of each SPIN_SLICE -- the experiment's checks after every event (a goal
+        future's lock, the clock, the set-points) took an eighth of the one-process stack's thread.
+        """
         while not self.reached(t_end) and not (done is not None and done(self)):
             self.executor.spin_once(timeout_sec=0.05)
             if not self.lockstep:
@@ -455,24 +361,30 @@ class MainJob:
                 self.node_procs.check()
 
     def run(self, experiment: Experiment) -> list[Row]:
-        """One experiment from the same state whatever ran before (issue 6): the persistent nodes are
-        reset (:meth:`reset_persistent_nodes`); in lockstep the experiment's fresh nodes are first
-        matched with every node they talk to (:meth:`wait_until_matched`, no tick runs meanwhile),
-        then the first reference reaches the controller and the plant is reset (:meth:`start_loop`);
-        the experiment starts at that tick. Its data are the messages
-        received while it ran (``self.segment``), within its stamps [t0, t1]."""
+        """One experiment from the same state whatever ran before.
+
+        The persistent nodes are reset (:meth:`reset_persistent_nodes`); in lockstep the
+        experiment's fresh nodes are first matched with every node they talk to
+        (:meth:`wait_until_matched`, no tick runs meanwhile), then the first reference reaches the
+        controller and the plant is reset (:meth:`start_loop`); the experiment starts at that tick.
+        Its data are the messages received while it ran (``self.segment``), within its stamps [t0,
+        t1].
+        """
         if experiment.core is not None:
             return experiment.core()
         self.reset_persistent_nodes()
         self._last_repeat.clear()  # each experiment's requests from its start
-        self.start_nodes(experiment)  # real time: the nodes first (building a design takes a while)
+        # real time: the nodes first (building a design takes a while)
+        self.start_nodes(experiment)
         since = self.data.mark()
         try:
             if self.lockstep:
                 self.wait_until_matched()
             t0 = self._t0 = self.start_loop(experiment)
             self.spin_until(t0 + experiment.duration,
-                            drive=(lambda job, now: experiment.drive(job, t0, now=now)) if experiment.drive else None,
+                            drive=(lambda job,
+                                   now: experiment.drive(job, t0,
+                                                         now=now)) if experiment.drive else None,
                             done=experiment.done)
             t1 = self._t1 = self.now
             self.disable_plant()
@@ -484,11 +396,14 @@ class MainJob:
         return experiment.measure(self, t0, t1) if experiment.measure else []
 
     def reset_persistent_nodes(self) -> None:
-        """The nodes that live for the whole job back to a fresh node's state: the ik (no path, no
-        feed-forward history, decimators restarted) and the trajectory generator (a fresh node once
-        it has published: a kept generator whose reference/ee writer's history is full slows the
-        whole process's loop; with --processes each path experiment has a generator process of its
-        own). The simulator's plant, its noise and its timing faults restart with reset_plant."""
+        """Reset the nodes that live for the whole job to a fresh node's state.
+
+        The ik (no path, no feed-forward history, decimators restarted) and the trajectory
+        generator (a fresh node once it has published: a kept generator whose reference/ee writer's
+        history is full slows the whole process's loop; with --processes each path experiment has a
+        generator process of its own). The simulator's plant, its noise and its timing faults
+        restart with reset_plant.
+        """
         if self.ik is not None:
             self.ik.reset()
         if self.generator is not None and self.generator.counters["published"]:
@@ -498,49 +413,9 @@ class MainJob:
             self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=self.P(
                 use_sim_time=self.lockstep, rate=self.generator_rate))
 
-    def wait_until_matched(self, timeout: float = 30.0) -> None:
-        """Lockstep: wait (without spinning: no tick runs) until the endpoints of this process's
-        nodes have matched each other (:func:`~pantograph_control.endpoint_matching.expected_matches`).
-        A fresh node's endpoints match asynchronously, and a reference published before the
-        controller's subscription matched is lost."""
-        expected = expected_matches(self.persistent_nodes() + self.experiment_nodes)
-        deadline = time.monotonic() + timeout
-        while True:
-            missing = unmatched_endpoints(expected)
-            if not missing:
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out after {timeout:.0f} s matching the experiment's topics: "
-                                   + ", ".join(missing))
-            time.sleep(0.002)
-
     _t0 = 0.0
     _t1 = 0.0
     segment = Segment()
-
-    # ------------------------------------------------------------------ references
-    def stamp(self):
-        """The time of the last tick as a message stamp (the stamps of joint_states)."""
-        from builtin_interfaces.msg import Time
-
-        ns = round(self.now * 1e9) if self.lockstep else self.data.last_joint_ns
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def publish_joint_reference(self, position: tuple[float, float]) -> None:
-        from pantograph_msgs.msg import JointReference
-
-        msg = JointReference()
-        msg.header.stamp = self.stamp()
-        msg.position = [float(position[0]), float(position[1])]
-        self.joint_ref_pub.publish(msg)
-
-    def publish_ee_reference(self, x: float, y: float) -> None:
-        from geometry_msgs.msg import PointStamped
-
-        msg = PointStamped()
-        msg.header.stamp = self.stamp()
-        msg.point.x, msg.point.y = float(x), float(y)
-        self.ee_ref_pub.publish(msg)
 
     def close(self) -> dict:
         import rclpy
@@ -549,10 +424,12 @@ class MainJob:
             self.stop_nodes()
         finally:
             if self.scheduling is not None:
-                self.scheduling.release()  # what follows the experiments (tables, plots) runs at normal priority
+                # what follows the experiments (tables, plots) runs at normal priority
+                self.scheduling.release()
             if self.sim is not None:
                 self.sim.on_shutdown()
-            if self.bag is not None and self.bag_recorder is None:  # the recorder process has it all
+            # the recorder process has it all
+            if self.bag is not None and self.bag_recorder is None:
                 from pantograph_control.bringup import report_unacknowledged
 
                 report_unacknowledged("main_job", self.persistent_nodes())
@@ -565,7 +442,8 @@ class MainJob:
         counts = {}
         if self.bag_recorder is not None:
             counts = self.bag_recorder.close()
-        elif self.bag is not None and (self.bag / "metadata.yaml").exists():  # the recorder process's
+        # the recorder process's
+        elif self.bag is not None and (self.bag / "metadata.yaml").exists():
             from pantograph_control.bag_reader import bag_summary
 
             counts = {topic: entry["count"] for topic, entry in bag_summary(self.bag).items()}

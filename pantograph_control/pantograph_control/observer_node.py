@@ -4,19 +4,20 @@ Each joint_states message (stamp t_k; position = encoder angle, effort = the vol
 t_k on) updates the selected observer, and the estimate is published with the same stamp. The
 observer is chosen by the ``observer`` parameter (a plugin, :mod:`pantograph_control.plugins`: ours
 are ``derivative``, ``luenberger``, ``kalman``; the parameters are declared and validated from the
-schemas of :mod:`pantograph_control.node_schemas`) and can be switched at run time (``ros2 param set``, or the controller's ``controller/configure``); the new
-one starts from the current estimate. An invalid design is refused and the running one stays.
+schemas of :mod:`pantograph_control.node_schemas`) and can be switched at run time (``ros2 param
+set``, or the controller's ``controller/configure``); the new one starts from the current estimate.
+An invalid design is refused and the running one stays.
 
 A repeated stamp (the lockstep simulator asking again) is answered with the last estimate,
 unchanged; a negative or older stamp, a non-finite or implausible measurement (|angle| > pi rad,
 |voltage| > 100 V) is dropped and counted on /diagnostics. A stamp more than 1 s before or after
 the last one means the clock restarted (a new simulator, ROS time stepped) or the loop stalled: the
-observer re-initialises from that measurement (``restarts``). A gap of more than ``MEASUREMENT_GAP``
-(0.25 s: the link to the driver was down, longer than the driver's command watchdog, so the
-motors had 0 V meanwhile) re-initialises it too, at the new angles and at rest
-(``reinitialised``): the filter would otherwise take the gap for one tick and keep the velocity
-the joints had before it. Each estimate passes on the encoder
-angle and the applied voltage of its joint_states (``measured_position``, ``applied_voltage``).
+observer re-initialises from that measurement (``restarts``). A gap of more than
+``MEASUREMENT_GAP`` (0.25 s: the link to the driver was down, longer than the driver's command
+watchdog, so the motors had 0 V meanwhile) re-initialises it too, at the new angles and at rest
+(``reinitialised``): the filter would otherwise take the gap for one tick and keep the velocity the
+joints had before it. Each estimate passes on the encoder angle and the applied voltage of its
+joint_states (``measured_position``, ``applied_voltage``).
 
 Whether it sees the driver's rate (pantograph_kinematics.loop_health): a stamp more than 1.5
 periods after the last counts the ticks in between as missing (``missing_samples``; the driver
@@ -38,28 +39,24 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import StateEstimate
 from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
 from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS, MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
-                                                parameter_values, run_node, scheduling_of)
+from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS,
+                                                MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
+                                                parameter_values, node_main, publish_diagnostics,
+                                                scheduling_of,
+                                                count_unordered, log_report)
 from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
 from .configuration import LoopSettings, build_observer, models_from
 from .design import DesignError
 from .node_schemas import observer_node_schema, plugin_values, refusals
-#: Largest plausible applied voltage [V]: beyond the amplifier's reach a message is corrupted.
-MAX_VOLTAGE = 100.0
-#: The voltage [V] whose no-load speed (gain x V), doubled, bounds how far a joint can move between
-#: two samples: the amplifier's +/-10 V. A measured jump beyond it (plus JUMP_MARGIN [rad]) is the
-#: plant moved or the encoders re-zeroed, not motion: the observer starts again at the new angles.
-VOLTAGE_FOR_SPEED_BOUND = 10.0
-JUMP_MARGIN = 0.02
-#: A gap between two joint_states beyond which the observer starts again at the new angles [s]
-#: (longer than the driver's command watchdog at the stack's rates: 20 ms at 1 kHz, 80 ms at 250 Hz).
-MEASUREMENT_GAP = 0.25
-
+from .observer_checks import (JUMP_MARGIN, MAX_VOLTAGE, MEASUREMENT_GAP,  # noqa: F401
+                              VOLTAGE_FOR_SPEED_BOUND, impossible_jump)
 
 def model_from_parameters(node: Node, overrides: dict | None = None):
-    values = {name: node.get_parameter(name).value for name in ("model.gain", "model.time_constant", "model.delay")}
+    values = {name: node.get_parameter(name).value for name in ("model.gain",
+                                                                "model.time_constant",
+                                                                "model.delay")}
     values.update({k: v for k, v in (overrides or {}).items() if k.startswith("model.")})
     return models_from(values["model.gain"], values["model.time_constant"], values["model.delay"])
 
@@ -81,23 +78,29 @@ class ObserverNode(Node):
         self.publisher = self.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS, raw=True)
-        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROL_QOS,
+                                 raw=True)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._estimate = b""  # the last state_estimate published (CDR), answered again to a repeat
         self._estimated = ((0.0, 0.0), (0.0, 0.0))  # its position [rad] and velocity [rad/s]
         self._stamps = StampSequence()
         self._initialised = False
         self._pending_switch = None
-        self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0, "dropped_nonfinite": 0,
-                         "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0, "switches": 0,
+        self.counters = {"updates": 0, "repeated_stamps": 0, "dropped_old_stamps": 0,
+                         "dropped_nonfinite": 0,
+                         "dropped_malformed": 0, "dropped_implausible": 0, "restarts": 0,
+                         "switches": 0,
                          "refused_configurations": 0, "missing_samples": 0, "reinitialised": 0}
         self._measured: tuple[float, float] | None = None  # the last angles taken [rad]
-        self._measured_speed = (0.0, 0.0)  # |difference| of the last two angles taken / their dt [rad/s]
+        # |difference| of the last two angles taken / their dt [rad/s]
+        self._measured_speed = (0.0, 0.0)
         self._gap_ns = round(1.5e9 / self.settings.rate)
         self._period_ns = round(1e9 / self.settings.rate)
         self.health = LoopHealth()
         self._health_log = ThrottledReport(f"{self.get_name()} (observer)")
-        self.get_logger().info(f"observer up: {self.settings.observer} at {self.settings.rate:.0f} Hz")
+        self.get_logger().info(f"observer up: {self.settings.observer} at "
+                               f"{self.settings.rate:.0f} Hz")
 
     # ------------------------------------------------------------ parameters
     def _settings(self, overrides: dict | None = None) -> LoopSettings:
@@ -125,21 +128,19 @@ class ObserverNode(Node):
 
     # ------------------------------------------------------------ loop
     def _on_joint_states(self, msg: bytes | JointState) -> None:
-        """A joint_states (CDR bytes from the raw subscription, or a message)."""
+        """Handle a joint_states (CDR bytes from the raw subscription, or a message)."""
         try:
             stamp, position, _velocity, effort = decode_joint_state(msg)
         except CdrError:
             self.counters["dropped_malformed"] += 1
             return
         order = self._stamps.classify(stamp)
-        if order == "repeat" and (self._measured is None or tuple(position) == self._measured):
-            self.counters["repeated_stamps"] += 1
-            self.publisher.publish(self._estimate)
-            return
-        # a repeated stamp with other angles is the driver reading its encoders again after the plant
-        # was moved (sim/reset) or re-zeroed (``refresh``): the observer starts again there, below
-        if order == "invalid":
-            self.counters["dropped_old_stamps"] += 1
+        # a repeated stamp with other angles is the driver reading its encoders again after the
+        # plant was moved (sim/reset) or re-zeroed (``refresh``): the observer starts again there,
+        # below; the same angles again are answered with the last estimate
+        if order == "invalid" or (order == "repeat" and (self._measured is None
+                                                         or tuple(position) == self._measured)):
+            count_unordered(order, self.counters, self.publisher.publish, self._estimate)
             return
         if len(position) != 2 or len(effort) != 2:
             self.counters["dropped_malformed"] += 1
@@ -149,12 +150,14 @@ class ObserverNode(Node):
         if not all(math.isfinite(v) for v in (p0, p1, e0, e1)):
             self.counters["dropped_nonfinite"] += 1
             return
-        if abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE or abs(e1) > MAX_VOLTAGE:
+        if (abs(p0) > MAX_JOINT_ANGLE or abs(p1) > MAX_JOINT_ANGLE or abs(e0) > MAX_VOLTAGE
+                or abs(e1) > MAX_VOLTAGE):
             self.counters["dropped_implausible"] += 1
             return
         last = self._stamps.last_ns
         if order == "next" and last is not None and stamp - last > self._gap_ns:
-            self.counters["missing_samples"] += (stamp - last + self._period_ns // 2) // self._period_ns - 1
+            self.counters["missing_samples"] += ((stamp - last + self._period_ns // 2)
+                                                 // self._period_ns - 1)
         if order == "restart" and self._initialised:
             self.counters["restarts"] += 1
             self._initialised = False
@@ -164,11 +167,13 @@ class ObserverNode(Node):
         if not self._initialised:
             out = self.observer.reset(position)
             self._initialised = True
-        elif (order == "repeat" or self._impossible_jump(stamp, p0, p1)
+        elif (order == "repeat"
+              or impossible_jump(stamp, p0, p1, self._measured, last, self._period_ns,
+                                 self._estimated[1], self._measured_speed, self.settings.models)
               or (last is not None and stamp - last > MEASUREMENT_GAP * 1e9)):
-            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or the
-            # measurements stopped for longer than the watchdog: start again there, at rest, instead
-            # of reading the jump as a velocity or the gap as one tick
+            # the plant was moved (sim/reset) or the encoders re-zeroed (driver/zero_encoders), or
+            # the measurements stopped for longer than the watchdog: start again there, at rest,
+            # instead of reading the jump as a velocity or the gap as one tick
             self.counters["reinitialised"] += 1
             out = self.observer.reset(position)
         else:
@@ -176,37 +181,18 @@ class ObserverNode(Node):
             reinit = False
         if not reinit and self._measured is not None and last is not None and stamp > last:
             dt = (stamp - last) * 1e-9
-            self._measured_speed = (abs(p0 - self._measured[0]) / dt, abs(p1 - self._measured[1]) / dt)
+            self._measured_speed = (abs(p0 - self._measured[0]) / dt,
+                                    abs(p1 - self._measured[1]) / dt)
         else:
             self._measured_speed = (0.0, 0.0)
         self._measured = (p0, p1)
         self._stamps.accept(stamp)
         self.counters["updates"] += 1
         self._estimated = (out.position.tolist(), out.velocity.tolist())
-        self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(), self.settings.observer,
+        self._estimate = encode_state_estimate(stamp, *self._estimated, out.innovation.tolist(),
+                                               self.settings.observer,
                                                True, position, effort)
         self.publisher.publish(self._estimate)
-
-    def _impossible_jump(self, stamp: int, p0: float, p1: float) -> bool:
-        """Whether the angles moved further since the last sample than the motors can, each joint
-        from its speed |v| (the estimate's, or the last two samples' where larger): twice the lesser of the no-load speed (gain K x
-        VOLTAGE_FOR_SPEED_BOUND) over the time dt between the stamps and what the first-order motor
-        (report 4.3) reaches from |v| at that voltage, |v| dt + (K V + |v|) dt^2 / (2 tau); plus
-        JUMP_MARGIN for quantisation and noise. From rest the second bound is the one that counts
-        over a few missed ticks: a plant moved by sim/reset while the observer missed joint_states
-        (a starved process) is not read as motion."""
-        last, last_ns = self._measured, self._stamps.last_ns
-        if last is None or last_ns is None:
-            return False
-        dt = max(stamp - last_ns, self._period_ns) * 1e-9
-        # the estimate's speed, or the measured one where it is larger (an estimate fed voltages
-        # that do not explain the motion lags it)
-        speeds = [max(abs(e), d) for e, d in zip(self._estimated[1], self._measured_speed)]
-        for moved, speed, m in zip((p0 - last[0], p1 - last[1]), speeds, self.settings.models):
-            reach = speed * dt + 0.5 * (m.gain * VOLTAGE_FOR_SPEED_BOUND + speed) / m.time_constant * dt * dt
-            if abs(moved) > 2.0 * min(m.gain * VOLTAGE_FOR_SPEED_BOUND * dt, reach) + JUMP_MARGIN:
-                return True
-        return False
 
     def _switch(self) -> None:
         settings, observer = self._pending_switch
@@ -221,30 +207,26 @@ class ObserverNode(Node):
         c = self.counters
         now = time.monotonic()
         seen = c["updates"] + c["missing_samples"]
-        verdict = self.health.judge(now, [Share("missing", "joint_states", c["missing_samples"], seen),
-                                          Share("out of order", "joint_states", c["dropped_old_stamps"],
+        verdict = self.health.judge(now,
+                                    [Share("missing", "joint_states", c["missing_samples"], seen),
+                                          Share("out of order", "joint_states",
+                                                c["dropped_old_stamps"],
                                                 c["updates"] + c["dropped_old_stamps"])])
-        line = self._health_log.report(now, verdict)
-        # one call site per severity: rclpy refuses another severity from the same line
-        if line is not None and line[0] == "warn":
-            self.get_logger().warning(line[1])
-        elif line is not None:
-            self.get_logger().info(line[1])
+        log_report(self.get_logger(), self._health_log.report(now, verdict))
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self._initialised and not verdict.warn else DiagnosticStatus.WARN,
+            level=(DiagnosticStatus.OK if self._initialised and not verdict.warn
+                   else DiagnosticStatus.WARN),
             name=f"{self.get_fully_qualified_name()}: observer",
-            message=f"{self.settings.observer}" + ("" if self._initialised else " (no joint_states yet)")
+            message=f"{self.settings.observer}"
+            + ("" if self._initialised else " (no joint_states yet)")
             + (f"; {verdict.message}" if verdict.warn else ""),
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**self.counters, "scheduling": scheduling_of(self)}.items()],
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        publish_diagnostics(self, self.diagnostics_pub, status)
 
 
-def main(args: list[str] | None = None) -> int:
-    return run_node(ObserverNode, args)
+main = node_main(ObserverNode)
 
 
 if __name__ == "__main__":
