@@ -3,7 +3,8 @@
 pantograph_control/_ccore.c (observers, linear laws) and _cmpc.c (the MPC's per-solve vector
 part) are hand-written C (see their headers); the Python code stays the reference. Their shared
 helpers are pantograph_common's C headers (pantograph_common.get_include()).
--ffp-contract=off: no fused multiply-add, so the kernels round exactly as the Python reference does.
+-ffp-contract=off: no fused multiply-add, so the kernels round exactly as the Python reference
+does.
 """
 import glob
 import os
@@ -12,8 +13,9 @@ import numpy
 import pantograph_common
 from setuptools import Extension, setup
 
-# pantograph_common is a build dependency: colcon built it first and put it on the path
-HEADERS = glob.glob(os.path.join(pantograph_common.get_include(), "pantograph_common", "*.h"))  # a change rebuilds
+# pantograph_common is a build dependency: colcon built it first and put it on the path;
+# a change of a shared header rebuilds the kernels
+HEADERS = glob.glob(os.path.join(pantograph_common.get_include(), "pantograph_common", "*.h"))
 
 
 FLAGS = ["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"]
