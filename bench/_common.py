@@ -82,7 +82,7 @@ def stale_install_files() -> list[str]:
 
 
 def node_command(role: str, ros_args: Sequence[str], use_source: bool) -> list[str]:
-    """argv of one node in its own process: the installed executable, or ``python -m`` with --source."""
+    """Argv of one node in its own process: the installed executable, or ``python -m`` with --source."""
     module, package, exe = NODE_MODULES[role]
     if use_source:
         head = [sys.executable, "-m", module]
@@ -170,7 +170,7 @@ def proc_status(pid: int | str = "self") -> dict[str, float]:
 
 
 def proc_cpu_seconds(pid: int | str = "self") -> float:
-    """utime + stime of a process [s] from /proc/<pid>/stat."""
+    """Utime + stime of a process [s] from /proc/<pid>/stat."""
     try:
         fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -215,7 +215,8 @@ def profile_table_by_own(profiler, top: int = 15) -> str:
 
 def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str]:
     """Run a child in its own process group; on timeout kill that group (the child and any node
-    processes it started). Returns (returncode or None on timeout, stdout, stderr)."""
+    processes it started). Returns (returncode or None on timeout, stdout, stderr).
+    """
     import signal
     import subprocess
 
@@ -264,7 +265,8 @@ def machine_shares(start: list[int], end: list[int] | None = None) -> str:
 
 def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tuple[bool, str]:
     """``ask()`` -> (accepted, message) again while the generator refuses for want of the ik's
-    end_effector (discovery takes a moment), spinning ``spin()`` in between; the last answer."""
+    end_effector (discovery takes a moment), spinning ``spin()`` in between; the last answer.
+    """
     deadline = time.monotonic() + timeout
     while True:
         accepted, message = ask()
@@ -275,7 +277,8 @@ def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tup
 
 def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
     """Start a circle on an in-process TrajectoryGeneratorNode (asked again until it knows the
-    end effector)."""
+    end effector).
+    """
     from pantograph_kinematics.path_spec import PathRequest
 
     request = PathRequest(shape="circle", revolutions=revolutions)
@@ -285,7 +288,8 @@ def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> 
 def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, float]:
     """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
     time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
-    processes is not in it, so it is the stable figure on a shared machine)."""
+    processes is not in it, so it is the stable figure on a shared machine).
+    """
     import numpy as np
 
     for _ in range(warmup):

@@ -82,7 +82,8 @@ def make_pair(observer: str, controller: str, rate: float, observer_params: dict
               compiled: bool = True):
     """Observer and controller exactly as the nodes build them (configuration.LoopSettings with the
     node defaults: feed-forward on, reference_mode 'error', no dead-zone compensation); with
-    ``compiled`` False both run the Python reference."""
+    ``compiled`` False both run the Python reference.
+    """
     from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
 
     settings = LoopSettings(controller=controller, observer=observer, rate=rate,
@@ -119,7 +120,8 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float, dri
 
     The loop records the measurement of each tick (``ys[k] = y``) and computes the tracking error
     after it (it computed it per tick in numpy scalars before issue 15: ~1 us of harness per tick,
-    as much as the compiled loop itself)."""
+    as much as the compiled loop itself).
+    """
     from pantograph_kinematics.kinematics import inverse_kinematics_nan
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
@@ -279,7 +281,8 @@ def mpc_costs(n: int) -> list[tuple]:
 class ProtoStateFeedbackLQ:
     """Prototype of ``StateFeedbackController.compute`` (reference_mode 'error', feed-forward,
     dead-zone compensation, conditional anti-windup: the node's default) in Python floats per
-    joint instead of numpy ufuncs on 2-vectors; same arithmetic, checked against the real one."""
+    joint instead of numpy ufuncs on 2-vectors; same arithmetic, checked against the real one.
+    """
 
     def __init__(self, ctrl) -> None:
         self.c = ctrl
@@ -314,7 +317,8 @@ class ProtoStateFeedbackLQ:
 
 class ProtoKalmanSteady:
     """Prototype of ``KalmanObserver.update`` with ``steady_state=True`` in Python floats per joint
-    (2x2 model, fixed gain, the dead-zone input rule, a deque as the delay line)."""
+    (2x2 model, fixed gain, the dead-zone input rule, a deque as the delay line).
+    """
 
     def __init__(self, obs) -> None:
         from collections import deque
@@ -355,7 +359,7 @@ class ProtoKalmanSteady:
 
 
 def proto_closed_loop(rate: float, seconds: float) -> dict:
-    """plant + ProtoKalmanSteady + ProtoStateFeedbackLQ: the pure-core speed the float rewrites give."""
+    """Plant + ProtoKalmanSteady + ProtoStateFeedbackLQ: the pure-core speed the float rewrites give."""
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     t, _xy, q, qd, qdd = circle_joint_reference(rate, seconds)

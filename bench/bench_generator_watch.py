@@ -3,7 +3,8 @@
 that only counts, on an EventsExecutor that already takes joint_states at 1 kHz (as in the
 one-process stack). CPU time of the spinning thread (time.thread_time) over 5 s without and with
 it, per message. Run: .venv/bin/python bench/bench_generator_watch.py (its own ROS_DOMAIN_ID, 71,
-LOCALHOST)."""
+LOCALHOST).
+"""
 
 import os
 

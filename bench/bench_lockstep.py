@@ -39,7 +39,8 @@ def spin_function(exe, how: str, node, period: float = 0.05):
     lockstep; ``slice`` = every event of a 50 ms slice in one call, as node_support.spin_nodes
     (bringup) spins (``SliceSpinner``: a timer on ``node`` ends the slice); ``future`` =
     spin_until_future_complete on a future that never completes, with the timeout alone (it never
-    returns here: the EventsExecutor checks the deadline only when its queue is empty)."""
+    returns here: the EventsExecutor checks the deadline only when its queue is empty).
+    """
     if how == "once":
         return lambda: exe.spin_once(timeout_sec=period)
     if how == "slice":

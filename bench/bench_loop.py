@@ -159,7 +159,8 @@ def circle_revolutions(seconds: float, angular_rate: float = 1.25) -> float:
 
 def controller_parameters(controller: str, observer: str, rate: float) -> dict:
     """Controller / observer overrides; the MPC solves at rate / round(rate / 200) (a divisor of the
-    rate: its default ``mpc.period`` 5 ms)."""
+    rate: its default ``mpc.period`` 5 ms).
+    """
     out = {"controller": controller, "observer": observer}
     if controller == "mpc":
         out["mpc.period"] = 0.005
@@ -327,7 +328,8 @@ def child_run(args: argparse.Namespace) -> dict:
 def run_child(mode: str, rate: float, args: argparse.Namespace, wrap: tuple[str, ...] = (),
               node_prefix: str = "") -> dict:
     """One configuration in a child process; ``wrap`` prefixes the child's command and
-    ``node_prefix`` its node processes' (bench_hosts.py: ``ip netns exec``, discovery SUBNET)."""
+    ``node_prefix`` its node processes' (bench_hosts.py: ``ip netns exec``, discovery SUBNET).
+    """
     argv = [*wrap, sys.executable, os.path.abspath(__file__), "--child-mode", mode, "--child-rate", str(rate),
             "--duration", str(args.duration), "--warmup", str(args.warmup), "--domain", str(args.domain),
             "--process-executor", args.process_executor, "--controller", args.controller,

@@ -162,7 +162,8 @@ def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, pl
 
 def step_metrics(t, y, target, tail_s=0.1):
     """(1 % settling time s, overshoot %, |e_ss| deg = |mean error| over the last ``tail_s``,
-    max |error| deg over that tail (ripple from noise / stick-slip))."""
+    max |error| deg over that tail (ripple from noise / stick-slip)).
+    """
     e = np.abs(y - target)
     out = np.nonzero(e > 0.01 * abs(target))[0]
     settle = 0.0 if out.size == 0 else (t[out[-1] + 1] if out[-1] + 1 < t.size else math.inf)

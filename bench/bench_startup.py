@@ -44,7 +44,8 @@ WATCH = ("control", "scipy", "casadi", "filterpy", "matplotlib", "rclpy", "numpy
 def parse_importtime(text: str) -> dict[str, float]:
     """Cumulative import time [ms] per top-level package: each import whose parent belongs to another
     package (or that has none) is counted towards its own package (``python -X importtime`` prints
-    children before their parent, one indentation level deeper)."""
+    children before their parent, one indentation level deeper).
+    """
     entries = []
     for line in text.splitlines():
         m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \| ( *)(\S+)", line)
@@ -59,7 +60,7 @@ def parse_importtime(text: str) -> dict[str, float]:
 
 
 def cpu_seconds(pid: int) -> float | None:
-    """utime + stime of a process [s] from /proc/<pid>/stat (clock ticks)."""
+    """Utime + stime of a process [s] from /proc/<pid>/stat (clock ticks)."""
     try:
         fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")

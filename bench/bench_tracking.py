@@ -56,7 +56,8 @@ SF_PAIRS = [(c, o) for o in ("derivative", "luenberger", "kalman") for c in ("st
 
 def _without_budget(ctrl) -> None:
     """The MPC without its wall-clock time budget (deterministic: a solve that overruns Ts on a loaded
-    machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does."""
+    machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does.
+    """
     from dataclasses import replace
 
     from pantograph_control.mpc import MpcController
@@ -152,7 +153,8 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
          duration: float = 1.0, plant_config=None, budget: bool = True) -> dict:
     """A joint step from rest at 0 to ``target_deg`` (the main job's MPC step 7.2.1: a constant
     reference/joints, no preview), same loop as :func:`run`; 1 % settling, overshoot and |e_ss|
-    of joint A as the main job computes them (on the encoder angle)."""
+    of joint A as the main job computes them (on the encoder angle).
+    """
     from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
     from pantograph_control.metrics import step_metrics, total_variation
     from pantograph_sim.plant import PantographPlant, PlantConfig

@@ -91,7 +91,8 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
     """Run the soak for ``duration`` s after ``warmup`` s (rclpy must be initialised by the caller);
     see the module docstring. ``mode="lockstep"``: the simulator ticks when the command arrives
     (simulated time, the others on /clock): the loop's dynamics do not depend on the machine's
-    load, a "missed tick" is one advanced without a command after ``lockstep_timeout``."""
+    load, a "missed tick" is one advanced without a command after ``lockstep_timeout``.
+    """
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter

@@ -83,7 +83,8 @@ class TwoHosts:
     """Namespaces ``a`` (the card's host) and ``b`` joined by a veth pair; see the module docstring.
 
     ``octet`` picks the /30 (``10.213.<octet>.0/30``); ``domain_id`` is every process's
-    ROS_DOMAIN_ID."""
+    ROS_DOMAIN_ID.
+    """
 
     def __init__(self, domain_id: int, octet: int | None = None) -> None:
         self.domain_id = int(domain_id)

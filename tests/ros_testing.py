@@ -30,7 +30,8 @@ def domain_apart(offset: int) -> int:
     participant of the same domain that later publishes through that port blocks for ever (seen:
     pytest's main thread in ``SharedMemManager::Port::regenerate_port`` after the kill suite, with no
     child left; RELIABILITY 23, 25). The ports are per domain, so in a domain apart such a test's
-    kills never reach the rest of the suite."""
+    kills never reach the rest of the suite.
+    """
     return (int(os.environ.get("ROS_DOMAIN_ID", "0")) + offset) % 232
 
 
@@ -44,7 +45,8 @@ def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
     eProsima/Fast-DDS#1144, #5053). ``fastdds shm clean`` (Fast DDS's own tool) removes the ports
     and segments whose lock files no live process holds; a port file without a lock file (opened by a
     writer) is removed here when no live process has it mapped or open. Only this domain's ports
-    (7400 + 250 * domain + ...) are touched, so other users' participants are left alone."""
+    (7400 + 250 * domain + ...) are touched, so other users' participants are left alone.
+    """
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") if domain_id is None else domain_id)
     shm = pathlib.Path("/dev/shm")
     if not shm.is_dir():
@@ -107,7 +109,8 @@ def voltage_steps(rows, period_ns: float):
     """Per-tick change of the applied voltage [V per tick] of (stamp, e0, e1) rows, ticks
     ``period_ns`` apart: each change divided by the ticks since the voltage last changed (ticks the
     probe did not see, and ticks on which the driver held the last command -- a lockstep tick that
-    timed out waiting for a late command on a loaded machine -- let a ramp go on meanwhile)."""
+    timed out waiting for a late command on a loaded machine -- let a ramp go on meanwhile).
+    """
     import numpy as np
 
     changed = np.r_[True, np.any(np.diff(rows[:, 1:3], axis=0) != 0.0, axis=1)]
@@ -124,7 +127,8 @@ def held_before_zero(rows, last_command_ns: float) -> tuple[int, int]:
     just before it (the last command). r is the start of the run of equal voltages before z, but not
     earlier than the first tick stamped after ``last_command_ns`` (the stamp of the last command the
     probe saw, which the driver applies from the next tick on): a loop at rest commands bit-equal
-    voltages for many ticks before its commands stop, and those ticks are not a hold."""
+    voltages for many ticks before its commands stop, and those ticks are not a hold.
+    """
     import numpy as np
 
     nonzero = np.flatnonzero(np.any(rows[:, 1:3] != 0.0, axis=1))
@@ -171,7 +175,8 @@ class Process:
 def write_node_parameters(path: pathlib.Path, node: str, values: dict) -> pathlib.Path:
     """A params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists), to pass
     after the stack's YAML: a ``-p`` on the command line loses against the YAML's node-specific
-    entries. ``path``, written."""
+    entries. ``path``, written.
+    """
     lines = [f"/pantograph/{node}:", "  ros__parameters:"] + [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -188,7 +193,8 @@ def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict 
     controller; ``test_node`` publishes a 25/-15 deg reference/joints before the first tick, so
     every run starts alike), run for ``ticks`` ticks at ``rate`` [Hz] with the nodes' parameter
     overrides; ``check(sim)`` runs before the nodes are destroyed. Returns one row per tick (a
-    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a, b)."""
+    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a, b).
+    """
     import math
 
     import numpy as np

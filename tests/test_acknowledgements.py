@@ -1,6 +1,7 @@
 """bringup.wait_for_acknowledgements: at the stop, the stack's writers wait for their reliable
 readers (the recorder process) to acknowledge what they sent, and the topics whose readers had not
-by then are named (bringup and the main job say so: the bag may lack their last messages)."""
+by then are named (bringup and the main job say so: the bag may lack their last messages).
+"""
 from __future__ import annotations
 
 import os

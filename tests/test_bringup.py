@@ -1,5 +1,6 @@
 """bringup --processes: killing the controller process puts the motors at 0 V within the
-watchdog time, and bringup names the node that died and exits non-zero."""
+watchdog time, and bringup names the node that died and exits non-zero.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -114,7 +115,8 @@ def _kill_the_controller(test_node, spin_once, tmp_path):
 
 def test_only_starts_one_hosts_share_and_refuses_unknown_roles(capsys):
     """``bringup --only``: the roles named (the recorder among them records without --record), in
-    the stack's order; an unknown, repeated or empty role list is an error naming the known roles."""
+    the stack's order; an unknown, repeated or empty role list is an error naming the known roles.
+    """
     import pytest
 
     from pantograph_control.bringup import ONLY_ROLES, node_specs, parse_args
@@ -137,7 +139,8 @@ def test_only_starts_one_hosts_share_and_refuses_unknown_roles(capsys):
 def test_one_process_real_time_records_in_a_process_beside_it_and_finalises_the_bag(tmp_path):
     """``bringup --record`` in one process, real time: the recorder runs in a child process of its
     own (not on the loop's thread), the bag it leaves is finalised with the loop's topics, and no
-    parameter file is left behind."""
+    parameter file is left behind.
+    """
     from rosbags.rosbag2 import Reader
 
     bag = tmp_path / "bag"

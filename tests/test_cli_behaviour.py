@@ -1,6 +1,7 @@
 """What a ROS user hits at the command line (issue: the generator's hold, one source of truth for
 the observer, safety events in the log, plain numbers; the main job's figures per experiment and
-independent of what ran before). In-process nodes over real topics; no timed assertions."""
+independent of what ran before). In-process nodes over real topics; no timed assertions.
+"""
 from __future__ import annotations
 
 import math
@@ -89,7 +90,8 @@ def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is
     """No joint_states for measurement_timeout (0.5 s) while a path runs (the driver or the network
     to it down): the path stops, the reference holds at the last measured end effector and the
     generator falls silent; the first end_effector after the measurements come back sets the
-    reference there (once), and nothing more is published until a new path."""
+    reference there (once), and nothing more is published until a new path.
+    """
     from geometry_msgs.msg import Point
     from sensor_msgs.msg import JointState
 
@@ -205,7 +207,8 @@ def main_job_runs(tmp_path_factory):
     circle (10 s of simulated time); the LQ square then the MPC step, and the other way round; a
     quarter of the MPC circle twice (the second after 1.7 s of the first: its generator is a fresh
     node, its start 1-4 ticks off the first's phase of the generator's 200 Hz timer).
-    Each run's rows and data."""
+    Each run's rows and data.
+    """
     import rclpy
 
     from pantograph_control import experiments as ex
@@ -264,7 +267,8 @@ def test_an_experiment_gives_the_same_figures_alone_and_after_another(main_job_r
     generator's timer against its start, on a fresh generator's reliable end_effector reader
     (nothing for ~1000 ticks: the path started up to 1 s late), on t0 + 0.05 s rounding below the
     tick 50 ms later at some absolute times, and on whether the first reference or the reset's
-    tick reached the fresh controller first."""
+    tick reached the fresh controller first.
+    """
     name, alone, *_ = main_job_runs[first][index]
     after_name, after, *_ = main_job_runs[then][1]
     assert name == after_name
@@ -276,7 +280,8 @@ def test_an_experiment_gives_the_same_figures_alone_and_after_another(main_job_r
 def test_each_experiments_data_end_with_it(main_job_runs):
     """Issue 5: an experiment's figure and metrics hold its own messages only: the circle's data end
     where the circle ended, not with the drop to the PV step's start pose (the next experiment's
-    sim/reset republishes the last tick's stamp)."""
+    sim/reset republishes the last tick's stamp).
+    """
     from pantograph_control.main_job import Recorder
 
     (_, _, t0, t1, segment, _), (_, _, next_t0, _, _, next_start) = main_job_runs["after"]

@@ -54,7 +54,8 @@ class Log:
 @pytest.fixture
 def clocked(rclpy_context, monkeypatch):
     """A real-time SimulatorNode at 100 Hz that is never spun: the test ticks it by hand on its own
-    steady clock, and reads the diagnostics it would publish and the lines it would log."""
+    steady clock, and reads the diagnostics it would publish and the lines it would log.
+    """
     from pantograph_driver import driver_node
     from pantograph_sim.simulator_node import SimulatorNode
 
@@ -144,7 +145,8 @@ def test_the_catch_up_is_capped_and_the_time_beyond_is_counted_as_lost(clocked):
 
 def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
     """Under the same held voltage, 2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms
-    apart: the motors keep moving between late ticks (before, the late plant lagged behind)."""
+    apart: the motors keep moving between late ticks (before, the late plant lagged behind).
+    """
     clock, make = clocked
     on_time, late = make(), make()
     for sim in (on_time, late):
@@ -170,7 +172,8 @@ def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
 # ---------------------------------------------------------------------------------- item 5, deterministic
 def run_ticks(clock, sim, seconds: float, spacing: float, answer: bool = False, late_every: int = 0) -> None:
     """Tick ``sim`` every ``spacing`` s for ``seconds``; with ``answer`` a command after each tick,
-    and every ``late_every``-th one only after the next tick (late)."""
+    and every ``late_every``-th one only after the next tick (late).
+    """
     n = round(seconds / spacing)
     pending = None
     for k in range(n):

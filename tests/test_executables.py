@@ -1,6 +1,7 @@
 """Every executable declared in a setup.py is installed where ``ros2 run`` looks for it
 (install/<pkg>/lib/<pkg>/<name>) and starts: a node comes up in the ROS graph and shuts down
-cleanly on SIGINT; a command-line tool answers --help."""
+cleanly on SIGINT; a command-line tool answers --help.
+"""
 from __future__ import annotations
 
 import ast
@@ -32,7 +33,8 @@ HARDWARE = {"driver"}
 def declared_executables() -> list[tuple[str, str]]:
     """(package, name) of every console script a package declares, in setup.cfg
     (``[options.entry_points]``) or in setup.py's ``entry_points`` (the other entry-point groups
-    are plugins, not executables)."""
+    are plugins, not executables).
+    """
     found = []
     for package in PACKAGES:
         cfg = configparser.ConfigParser()

@@ -3,7 +3,8 @@ lockstep (deterministic): a G-code job of the test set runs to its end with real
 contour error finite and small, the cycle time not below the planner's lower bound, M3/M5 and
 the pen on the tool topics); a bad job is refused with its line and column and nothing moves;
 a cancel decelerates along the programmed path and stops on it; pause and resume continue
-without a jump. Jobs are the shipped ones, scaled down and at 150 % feed to keep the runs short."""
+without a jump. Jobs are the shipped ones, scaled down and at 150 % feed to keep the runs short.
+"""
 from __future__ import annotations
 
 import math

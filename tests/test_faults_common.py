@@ -76,7 +76,8 @@ class Rig:
     def remove(self, key: str) -> None:
         """Stop a node (its ``on_shutdown``/``close`` first) and destroy it. The executor is
         replaced by a fresh one: events it still queues for the node must not reach it after
-        its destruction (the EventsExecutor would raise InvalidHandle)."""
+        its destruction (the EventsExecutor would raise InvalidHandle).
+        """
         from rclpy.experimental import EventsExecutor
 
         node = self.nodes.pop(key)
@@ -197,7 +198,8 @@ class FakeController:
 def memory_cap(extra_gib: float = 2.0) -> Iterator[None]:
     """Cap this process's address space at its current size + ``extra_gib`` while the block runs:
     an allocation the machine cannot back then fails at once with MemoryError instead of being
-    overcommitted and ending in the kernel's OOM killer (this machine is shared)."""
+    overcommitted and ending in the kernel's OOM killer (this machine is shared).
+    """
     import resource
 
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
@@ -215,7 +217,8 @@ def memory_cap(extra_gib: float = 2.0) -> Iterator[None]:
 
 def truncated_cdr(message, keep: int) -> bytes:
     """The CDR bytes of ``message`` cut to ``keep`` bytes (a wrongly sized array on the wire:
-    fixed-size arrays carry no length in CDR, so the publisher-side check is the only one)."""
+    fixed-size arrays carry no length in CDR, so the publisher-side check is the only one).
+    """
     from rclpy.serialization import serialize_message
 
     return serialize_message(message)[:keep]
@@ -233,7 +236,8 @@ __all__ = ["CLI", "PARAMS_FILE", "Rig", "FakeController", "memory_cap", "params"
 
 def tell_end_effector(rig: Rig, generator, xy: tuple[float, float] = (0.1524, 0.1524)) -> None:
     """Play the ik for a trajectory generator running alone: publish ``end_effector`` until the
-    generator knows where the end effector is (it refuses a path before that)."""
+    generator knows where the end effector is (it refuses a path before that).
+    """
     from geometry_msgs.msg import PointStamped
 
     pub = rig.probe.create_publisher(PointStamped, "end_effector", DEFAULT_QOS)

@@ -87,7 +87,8 @@ def test_huge_command_is_clamped_to_the_voltage_limit_and_counted(loop):
 def test_wrongly_sized_commands_never_reach_the_driver(loop):
     """A VoltageCommand has ``float64[2] voltage``: with field checks (``check_fields=True`` or
     ROS_PYTHON_CHECK_FIELDS=1) rclpy refuses another size at the publisher; a truncated CDR
-    message on the wire is discarded by the middleware; the driver holds its command."""
+    message on the wire is discarded by the middleware; the driver holds its command.
+    """
     rig, sim, ctl = loop
     for size in (1, 3, 0):
         with pytest.raises(AssertionError, match="voltage"):
@@ -132,7 +133,8 @@ def test_stale_far_and_out_of_order_stamps_are_rejected_counted_and_change_nothi
 
 def test_a_negative_stamp_is_rejected_and_the_driver_survives(loop):
     """builtin_interfaces/Time.sec is an int32: a stamp before 1970 is valid on the wire (and
-    rclpy's Time.from_msg raises ValueError for it)."""
+    rclpy's Time.from_msg raises ValueError for it).
+    """
     rig, sim, ctl = loop
     ctl.answer = False
     before = counters(rig)
@@ -152,7 +154,8 @@ def test_a_negative_stamp_is_rejected_and_the_driver_survives(loop):
 
 def test_a_command_stamped_after_the_newest_tick_is_rejected(loop):
     """A command answers a joint_states that exists: one stamped 30 ms after the newest tick
-    (inside max_command_age) cannot, and must neither act nor block the genuine commands."""
+    (inside max_command_age) cannot, and must neither act nor block the genuine commands.
+    """
     rig, sim, ctl = loop
     ctl.ticks(10)
     before = counters(rig)
@@ -190,7 +193,8 @@ def test_watchdog_gives_0V_at_the_21st_tick_without_a_command_and_does_not_latch
 
 class JumpingClock:
     """/clock for a realtime driver with use_sim_time: ROS time = steady time + ``offset``, so a
-    change of ``offset`` is a step of the system clock while the driver's timer runs on."""
+    change of ``offset`` is a step of the system clock while the driver's timer runs on.
+    """
 
     def __init__(self, rig: Rig) -> None:
         import time
@@ -211,7 +215,8 @@ class JumpingClock:
 def test_watchdog_runs_on_the_steady_clock_when_ros_time_jumps(rclpy_context, jump_s):
     """Realtime driver at 250 Hz whose ROS time (``use_sim_time``, /clock from the test) jumps by
     +-1e6 s: it keeps ticking, takes the commands answering its new stamps (control resumes), and
-    its watchdog still brings 0 V after 20 ticks without a command."""
+    its watchdog still brings 0 V after 20 ticks without a command.
+    """
     rig = Rig()
     try:
         clock = JumpingClock(rig)

@@ -206,7 +206,8 @@ class Monitor:
     def _spin(self) -> None:
         """Spin until closed. An exception in one callback or event is recorded and spinning goes
         on: a dead spin thread would leave the probe deaf (no simulated time, no /diagnostics) for
-        every later case of the module, which then fail for it."""
+        every later case of the module, which then fail for it.
+        """
         while self._running:
             try:
                 self.executor.spin_once(timeout_sec=0.02)
@@ -225,7 +226,8 @@ class Monitor:
         its ``sim_now``, is then that far behind the simulated time (5 s, 1.4 s of wall time, seen
         with both cores loaded beside the lockstep stack). The answer of the driver's
         get_parameters comes through the same transport, after the joint_states published before
-        it. (A marker the probe sends itself does not: Fast DDS hands it over within the process.)"""
+        it. (A marker the probe sends itself does not: Fast DDS hands it over within the process.)
+        """
         started = time.monotonic()
         self.call(GetParameters, "simulator/get_parameters", GetParameters.Request())
         return time.monotonic() - started
@@ -245,7 +247,8 @@ class Monitor:
 
         One client per service for the module, never destroyed while the spin thread runs: the
         EventsExecutor raises InvalidHandle on an event (a late answer to a re-sent request) for
-        a client destroyed meanwhile, and its spin thread died of that."""
+        a client destroyed meanwhile, and its spin thread died of that.
+        """
         client = self._clients.get(name)
         if client is None:
             client = self._clients[name] = self.node.create_client(srv_type, name)
@@ -273,7 +276,8 @@ class Monitor:
     def array(self, name: str) -> np.ndarray:
         """The rows of ``name`` received so far as a float array, converted incrementally: the
         whole list converted on every poll of a wait cost the test process a growing share of a
-        core (tens of thousands of rows), CPU the stack in lockstep beside it lacked."""
+        core (tens of thousands of rows), CPU the stack in lockstep beside it lacked.
+        """
         rows = getattr(self, name)
         width = {"joint": 6}.get(name, 4)
         done, converted = self._arrays.get(name, (0, np.zeros((0, width))))
@@ -288,7 +292,8 @@ class Monitor:
 
     def end_effector(self) -> np.ndarray:
         """(stamp, x, y, wall) of the measured end effector: FK of joint_states (the ik, which
-        publishes end_effector, is one of the nodes killed)."""
+        publishes end_effector, is one of the nodes killed).
+        """
         from pantograph_kinematics.kinematics import forward_kinematics
 
         js = self.since_clock_restart(self.array("joint"))
@@ -326,7 +331,8 @@ class Monitor:
 
     def driver_report(self) -> str:
         """The driver's newest /diagnostics (and how old it is) and its states over the last 5 s,
-        for failure messages."""
+        for failure messages.
+        """
         if not self.driver_diag:
             return "no /diagnostics from the driver"
         t, values = self.driver_diag[-1]
@@ -373,7 +379,8 @@ class Stack:
 
     def argv(self, role: str) -> list[str]:
         """The executable with the YAML and, after it, a node-specific file of this test's values
-        (a ``-p`` on the command line loses against the YAML's node-specific entries)."""
+        (a ``-p`` on the command line loses against the YAML's node-specific entries).
+        """
         _, package, exe, node, values = NODES[role]
         overrides = self.tmp / f"{role}.yaml"
         if not overrides.exists():  # written once: a starting node may be reading it
@@ -400,7 +407,8 @@ class Stack:
         As a supervisor would: a spare that is not ready in 30 s, or a node that is not spinning 20 s
         after "go" (hung in Fast DDS making its participant or an endpoint: RELIABILITY.md), has its
         Python stacks written to its log, is killed, the domain's stale shared-memory files are
-        removed, and another spare takes its place (3 attempts)."""
+        removed, and another spare takes its place (3 attempts).
+        """
         spare = self.spares.pop(role)
         for attempt in range(3):
             ready = "spare ready" in spare.output() or wait_quietly(lambda: "spare ready" in spare.output(), 30)
@@ -465,7 +473,8 @@ def stack(rclpy_context, tmp_path_factory):
 @pytest.fixture(autouse=True)
 def stacks_on_failure(request, stack):
     """After a failing test: every running node's Python stacks and log tail (SIGUSR1), printed
-    into the test's report (a node hanging in Fast DDS shows there; see RELIABILITY.md)."""
+    into the test's report (a node hanging in Fast DDS shows there; see RELIABILITY.md).
+    """
     yield
     report = getattr(request.node, "rep_call", None)
     if report is not None and report.failed:
@@ -477,7 +486,8 @@ def recover(stack: Stack) -> None:
     """After a test that left the stack broken (a failing test: see RELIABILITY.md): acknowledge,
     put the plant at rest at the default centre, enable, and give the observer, the controller
     the generator and the ik fresh processes (their state is stale after the fault, or their data
-    did not flow after a restart)."""
+    did not flow after a restart).
+    """
     from pantograph_kinematics.kinematics import inverse_kinematics
 
     m = stack.monitor
@@ -509,7 +519,8 @@ def recover(stack: Stack) -> None:
 
 def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.Response:
     """Start a path; a (re)started generator refuses until it has heard /clock and the ik's
-    end_effector (discovery between processes takes a moment): ask again then."""
+    end_effector (discovery between processes takes a moment): ask again then.
+    """
     replies = []
 
     def accepted() -> bool:
@@ -527,7 +538,8 @@ def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.
 def ensure_tracking(stack: Stack) -> None:
     """Precondition of every kill: the driver ENABLED, commands flowing, a circle tracked within
     10 mm with >= 8 s of simulated time to go. A test that left the stack broken is cleaned up by
-    ``recover``."""
+    ``recover``.
+    """
     m = stack.monitor
     for role in RESTARTED:  # a test that failed before its restart
         if role not in stack.children:
@@ -571,7 +583,8 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
 
     Judged on the driver's applied voltage (joint_states effort) and its stamps, not on the
     commands the probe received: a probe starved of CPU for longer than the publishers' history can
-    miss the last commands (seen: it took an earlier command for the last one)."""
+    miss the last commands (seen: it took an earlier command for the last one).
+    """
     def applied() -> np.ndarray:  # (stamp, e0, e1), one row per tick
         js = m.since_clock_restart(m.array("joint"))
         _, first = np.unique(js[:, 0], return_index=True)
@@ -605,7 +618,8 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
 def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
     """For a failure message: the last reference/joints the probe received and every change of the
     reference the controller reported from 0.1 s before the kill, as (simulated s after the
-    probe's view of the kill, x, y [mm]), with the controller's /diagnostics."""
+    probe's view of the kill, x, y [mm]), with the controller's /diagnostics.
+    """
     from pantograph_kinematics.kinematics import forward_kinematics
 
     t_before, t_after = kill
@@ -629,7 +643,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     """No watchdog trip: the controller keeps commanding and holds one reference, one of the
     last reference/joints it was sent before the kill, and the end effector holds there. ``kill``:
     the simulated times [ns] the probe was at, caught up (``Monitor.sync``), just before and just
-    after the kill."""
+    after the kill.
+    """
     t_before, t_after = kill
     trips = int(m.driver("watchdog_trips"))
     commanded = m.since_clock_restart(m.array("cmd"))[:, 0].max()
@@ -675,7 +690,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
 
 def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
     """Tracking back below 5 mm (over 0.25 s of simulated time) after the restart, and the
-    driver ENABLED all the while (no e-stop)."""
+    driver ENABLED all the while (no e-stop).
+    """
     def back() -> bool:
         now = m.sim_now()
         error = m.tracking_error(now - 2.5e8, now)
@@ -691,7 +707,8 @@ def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
 def normal_voltage_step(m: Monitor) -> float:
     """The largest per-tick voltage change of the running loop over the last 0.5 s (simulated) of
     joint_states, the window in which the tracking was just checked: what tracking with encoder
-    quantisation, the dead-zone compensation and the Kalman velocity makes anyway (0.4-0.7 V)."""
+    quantisation, the dead-zone compensation and the Kalman velocity makes anyway (0.4-0.7 V).
+    """
     js = m.since_clock_restart(m.array("joint"))
     _, first = np.unique(js[:, 0], return_index=True)
     js = js[np.sort(first)]
@@ -710,7 +727,8 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     controller's publisher matches the driver before it matches the probe, so the probe may miss
     its first commands (and the ramp seen from the third command on looks like a step). The first
     command after a restart is exactly 0 V (bumpless from the 0 V applied), so the first non-zero
-    voltage is already the ramp's second step."""
+    voltage is already the ramp's second step.
+    """
     wait_for(lambda: m.cmd and m.cmd[-1][3] > t_restart_wall, 30, "commands after the restart")
 
     def applied() -> np.ndarray:  # (stamp, e0, e1) from the last 0-V tick before a command is applied on
@@ -741,7 +759,8 @@ def retried_once(test):
     """Run a kill case again (from a fresh precondition: ``ensure_tracking`` recovers a broken
     stack) if its first attempt fails: a starved machine or a Fast DDS hang after the kills
     (RELIABILITY.md) can fail an attempt without the stack being at fault, while a regression fails
-    both. The first attempt's failure and every node's stacks are printed into the report."""
+    both. The first attempt's failure and every node's stacks are printed into the report.
+    """
     @functools.wraps(test)
     def wrapper(stack, *args, **kwargs):
         try:
@@ -760,7 +779,8 @@ def retried_once(test):
 # -------------------------------------------------------------------------------- tests
 def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
     """MCAP without footer and summary: mcap's StreamReader yields every record up to the last
-    complete chunk (then EndOfFile at the torn one); rosbags cannot open it (no metadata.yaml)."""
+    complete chunk (then EndOfFile at the torn one); rosbags cannot open it (no metadata.yaml).
+    """
     from mcap.exceptions import EndOfFile
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
@@ -852,7 +872,8 @@ def test_sigkill_loop_node_gives_0V_within_the_watchdog_then_resumes_bumpless(st
 @retried_once
 def test_sigkill_driver_then_restart_resumes_bumpless(stack):
     """The restarted simulator starts a new plant at home with its time from 0: the observer and
-    the controller must answer it (not drop its stamps as old) and resume bumpless."""
+    the controller must answer it (not drop its stamps as old) and resume bumpless.
+    """
     m = stack.monitor
     ensure_tracking(stack)
     normal = normal_voltage_step(m)

@@ -88,7 +88,8 @@ def first_powered(states: list[JointState]) -> list[float]:
 
 def test_re_enabling_after_an_estop_is_bumpless(loop):
     """While the driver is e-stopped the controller goes on computing: its integral action must
-    not wind up against the 0 V actually applied, or re-enabling jumps."""
+    not wind up against the 0 V actually applied, or re-enabling jumps.
+    """
     assert loop.rig.call(Trigger, "driver/estop", Trigger.Request()).success
     loop.hold([0.3, -0.05])  # the reference moves on while stopped
     loop.ticks(1000)  # 1 s e-stopped
@@ -119,7 +120,8 @@ def test_a_restarted_observer_resumes_bumpless(loop):
 
 def test_a_restarted_simulator_is_answered_and_resumes_bumpless(loop):
     """A new simulator (a new plant at home, its lockstep time from 0 again): the observer and
-    the controller must not drop its stamps as older than the old simulator's."""
+    the controller must not drop its stamps as older than the old simulator's.
+    """
     loop.rig.remove("sim")
     loop.rig.spin_for(0.1)
     start = len(loop.states)  # from the new simulator's first tick on (the ramp starts there)

@@ -117,7 +117,8 @@ def test_watchdog_reload_failure_gives_0V_and_FAULT(card):
 
 def test_card_refusing_every_write_leaves_0V_to_the_card_watchdog(card):
     """No write gets through, so the last DAC value stays on the card: the driver latches FAULT and
-    stops reloading the card's watchdog, which was armed with 0 V as its expiration state."""
+    stops reloading the card's watchdog, which was armed with 0 V as its expiration state.
+    """
     rig, driver, ctl, board = card
     board.fail("read_write", times=None)
     board.fail("write_analog", times=None)
@@ -145,7 +146,8 @@ def test_card_unplugged_gives_FAULT_and_enable_is_refused_with_the_vendor_messag
 
 def test_shutdown_with_the_card_unplugged_does_not_raise(card):
     """run_node and bringup call on_shutdown() first, then stop the other nodes and finalise the
-    bag: a card that cannot confirm 0 V must be reported, not raise past them."""
+    bag: a card that cannot confirm 0 V must be reported, not raise past them.
+    """
     rig, driver, ctl, board = card
     board.unplug()
     assert_fault_reported(rig, driver, "not connected")
@@ -170,7 +172,8 @@ def test_expired_card_watchdog_gives_FAULT_and_recovers_after_enable(card):
 # --------------------------------------------------------------------------- start-up and per tick
 def test_card_watchdog_is_armed_when_the_loop_starts_not_when_the_node_is_built(rclpy_context, board):
     """In-process bringup builds the other nodes after the driver before anything spins: a watchdog
-    armed in the constructor would expire first (and the first write would latch FAULT)."""
+    armed in the constructor would expire first (and the first write would latch FAULT).
+    """
     rig = Rig()
     try:
         ctl = FakeController(rig)

@@ -113,7 +113,8 @@ ENORMOUS_SPECS = {
 def generator(rclpy_context):
     """A generator alone: no driver, so no joint_states; its measurement timeout is off (on a
     loaded machine the cases took longer than its 0.5 s and the running path stopped under them;
-    the timeout is tested in test_cli_behaviour.py)."""
+    the timeout is tested in test_cli_behaviour.py).
+    """
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
@@ -205,7 +206,8 @@ def test_follow_path_too_long_to_sample_is_aborted_and_the_generator_survives(ge
 
 def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
     """Realtime: the first reference/ee of a path is its start point, however long building and
-    publishing the path took (a 30-revolution circle: ~30 000 poses on ``path``)."""
+    publishing the path took (a 30-revolution circle: ~30 000 poses on ``path``).
+    """
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
@@ -228,7 +230,8 @@ def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
 
 def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_context):
     """use_sim_time and no /clock yet (ROS time 0): a path started then must not be sampled from
-    t0 = 0 once /clock arrives (that is its end): refused, or started when the clock runs."""
+    t0 = 0 once /clock arrives (that is its end): refused, or started when the clock runs.
+    """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
     from pantograph_kinematics.node_support import LOOP_QOS
@@ -262,7 +265,8 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
 def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy_context):
     """A restarted simulator sends /clock from 0 again: sampling the running path at now - t0 would
     put the reference at the path's start (a jump of several cm). The path stops instead, the
-    reference holds where it was, the jump is counted and the follow_path goal is aborted with why."""
+    reference holds where it was, the jump is counted and the follow_path goal is aborted with why.
+    """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
     from pantograph_kinematics.node_support import LOOP_QOS

@@ -174,9 +174,10 @@ def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_c
 
 
 def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):
-    """bringup --processes starts each node with the YAML and its options (mode, controller,
+    """Bringup --processes starts each node with the YAML and its options (mode, controller,
     observer, ...) as command-line parameters; the node must end up with the option, also where
-    the YAML sets the same parameter for that node."""
+    the YAML sets the same parameter for that node.
+    """
     from pantograph_control.bringup import BringupOptions, node_specs, process_argv
 
     options = BringupOptions(mode="lockstep", controller="pv", observer="derivative", processes=True)

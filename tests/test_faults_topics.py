@@ -257,7 +257,8 @@ def test_after_an_estimate_gap_the_controller_holds_where_the_joints_are(rclpy_c
     """A gap in the estimates longer than ESTIMATE_GAP (the network to the driver down; beyond 1 s
     the stamps' jump also counts as a restart): the reference from before is stale, the controller
     holds the joints where the first estimate after the gap has them and starts from 0 V, instead
-    of driving the plant back to a set point it had before the gap."""
+    of driving the plant back to a set point it had before the gap.
+    """
     from pantograph_control.controller_node import ESTIMATE_GAP
 
     assert gap > ESTIMATE_GAP
@@ -307,7 +308,8 @@ def test_loop_node_survives_a_negative_stamp(rclpy_context, node):
 @pytest.mark.parametrize("node", sorted(LOOP_INPUTS))
 def test_loop_node_is_not_stalled_by_one_stamp_from_the_far_future(rclpy_context, node):
     """One input stamped an hour ahead (a stray publisher) must not make every genuine one after
-    it "old": the loop would stop for an hour."""
+    it "old": the loop would stop for an hour.
+    """
     make, topic, message = LOOP_INPUTS[node]
     h = make()
     try:
@@ -358,7 +360,8 @@ def test_ik_refuses_nonfinite_huge_and_outside_references_counts_them_and_keeps_
 
 def test_ik_counts_the_joint_states_it_cannot_use(rclpy_context):
     """joint_states -> end_effector: NaN/inf angles, a wrong size and angles where the linkage
-    cannot close give no end_effector, and each is counted on /diagnostics."""
+    cannot close give no end_effector, and each is counted on /diagnostics.
+    """
     from pantograph_kinematics.ik_node import IkNode
 
     h = Harness("ik", IkNode(cli_args=CLI, parameter_overrides=params(marker_rate=0.0)),

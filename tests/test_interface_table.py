@@ -1,7 +1,8 @@
 """The README's interface table lists every topic, service and action the nodes offer (item 9):
 compared with the endpoints of a running stack (every node in this process, the simulator in
 lockstep), both ways. The standard endpoints of every node (/rosout, /parameter_events, the
-parameter services, /clock of use_sim_time) are outside the table."""
+parameter services, /clock of use_sim_time) are outside the table.
+"""
 from __future__ import annotations
 
 import pathlib

@@ -45,7 +45,8 @@ def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_o
 def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_ones_queued():
     """The previous experiment's controller's last commands, taken late (queued in the job's process
     while it stopped that controller), are stamped after the newest joint_states the job had taken
-    but before the new processes' launch: they do not make the new processes ready."""
+    but before the new processes' launch: they do not make the new processes ready.
+    """
     from pantograph_control.node_processes import FirstAnswer
 
     ms = 1_000_000
@@ -65,7 +66,8 @@ def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_o
 def test_processes_start_not_on_a_publisher_seen_but_on_its_first_command():
     """A node's cmd_voltage publisher is on the graph before the node answers any joint_states: the
     new processes are ready at their first command stamped at or after the launch, and an answer
-    to the previous launch does not carry over to the next."""
+    to the previous launch does not carry over to the next.
+    """
     from pantograph_control.node_processes import FirstAnswer
 
     watch = FirstAnswer()

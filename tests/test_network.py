@@ -212,7 +212,8 @@ def tracking_error(probe: Probe, seconds: float = 0.5) -> np.ndarray:
 
 def recover(rig: Rig) -> None:
     """After a loop that a starved machine broke (an e-stop: the workspace left): acknowledge, the
-    plant at rest at the workspace's centre, enable (on host A, beside the driver)."""
+    plant at rest at the workspace's centre, enable (on host A, beside the driver).
+    """
     from pantograph_kinematics.kinematics import inverse_kinematics
 
     centre = [float(a) for a in inverse_kinematics(0.1524, 0.1524)]
@@ -226,7 +227,8 @@ def recover(rig: Rig) -> None:
 def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> None:
     """A circle from where the end effector is, tracked within 10 mm (the precondition). A loop
     that the shared machine starved into an e-stop is recovered and the circle started again
-    (printed: the faults tested are the network's)."""
+    (printed: the faults tested are the network's).
+    """
     def accepted() -> bool:
         t = rig.b.send(op="start", spec={"shape": "circle", "revolutions": revolutions})
         reply = rig.b.answer("start", t)
@@ -278,7 +280,8 @@ def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
     at most WATCHDOG_PERIODS ticks (the hold of the kill suite:
     :func:`ros_testing.held_before_zero`), every
     later tick is 0 V, and the driver goes on ticking. (``ip link set down`` takes effect some ms
-    after it is called on a loaded machine: judged from the last command applied, not the call.)"""
+    after it is called on a loaded machine: judged from the last command applied, not the call.)
+    """
     def zeros_at_end() -> int:
         rows = applied(rig.a.array("joint"))
         rows = rows[rows[:, 0] > t_down_ns]
@@ -304,7 +307,8 @@ def resumed_bumpless(rig: Rig, t_ns: float, normal: float) -> None:
     and the applied voltage leaves 0 V without a jump: from the last 0-V tick on, over RAMP_TICKS
     ticks, it steps by no more than the running loop did (x 1.25) or MAX_STEP (the kill suite's
     criterion). A loop that holds a point at rest may stay at 0 V (inside the dead zone): then
-    there is nothing to jump."""
+    there is nothing to jump.
+    """
     accepted = int(rig.a.driver("accepted"))
     try:
         wait_for(lambda: int(rig.a.driver("accepted")) > accepted + 20, 10, "the driver to accept commands again")
@@ -348,7 +352,8 @@ def retried_once(test):
     """Run a case again from a fresh precondition if its first attempt fails: the shared machine
     (load 9-17 while this was written) can starve the real-time loop into an e-stop or a stall
     that has nothing to do with the link, while a regression fails both attempts. The first
-    failure is printed into the report."""
+    failure is printed into the report.
+    """
     import functools
 
     @functools.wraps(test)

@@ -1,7 +1,8 @@
 """Parameters from one schema per node (issue 16, item 4): the schema format and its validation,
 the README's tables and the shipped pantograph.yaml against the schemas, the plugins' defaults
 against the pure-core designs, and the controller and observer nodes declaring and validating from
-them (renamed parameters refused with the new name)."""
+them (renamed parameters refused with the new name).
+"""
 from __future__ import annotations
 
 import math
@@ -114,7 +115,8 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
 def test_the_model_schema_and_the_shipped_yaml_carry_the_reports_model():
     """The servo model's defaults are written in the nodes' schema and, for the simulated plant, in
     pantograph.yaml (YAML, for a person and for ``ros2 param``); pantograph_common.report is where
-    the numbers live: both must say the same as report 4.3."""
+    the numbers live: both must say the same as report 4.3.
+    """
     from pantograph_common import report
 
     want = {"gain": report.GAIN, "time_constant": report.TIME_CONSTANT, "delay": report.DELAY}
@@ -197,7 +199,8 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
 
 def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_simulator_defaults_to_sim():
     """The driver's YAML says what the code's constants say: the hard voltage limit, the sign
-    check's pulse, the linkage's bar length; the simulator is the same schema with backend sim."""
+    check's pulse, the linkage's bar length; the simulator is the same schema with backend sim.
+    """
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_driver.safety import HARD_VOLTAGE_LIMIT
     from pantograph_driver.sign_check import SignCheckConfig
@@ -251,7 +254,8 @@ def test_the_workspace_schema_carries_the_workspace_limits_defaults():
 # ------------------------------------------------------------------------------ generator and recorder
 def test_the_generator_and_recorder_schemas_carry_the_codes_constants():
     """The recorder's default topics and storages are bag.STACK_TOPICS and bag.STORAGES; the
-    generator's default path limits are PathLimits'."""
+    generator's default path limits are PathLimits'.
+    """
     from pantograph_control.bag import STACK_TOPICS, STORAGES
     from pantograph_control.recorder_node import recorder_node_schema
     from pantograph_kinematics.paths import PathLimits

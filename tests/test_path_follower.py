@@ -1,6 +1,7 @@
 """PathFollower (pantograph_kinematics/path_following.py), the trajectory generator's pure core:
 the holds it sets when the measurements are lost and when they come back, on a clock of plain
-seconds (no ROS)."""
+seconds (no ROS).
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -54,7 +55,8 @@ def test_the_hold_where_the_measurements_come_back_is_published_once_they_are_ba
 def test_a_hold_set_between_ticks_is_published_even_when_the_next_tick_comes_after_its_time():
     """The generator starved: its next tick comes after hold_time has passed since the hold was set
     (seen: the loop's nodes at SCHED_FIFO, the generator at normal priority on two busy cores). The
-    hold still goes out, once, then the stream is quiet."""
+    hold still goes out, once, then the stream is quiet.
+    """
     follower, now = running_circle()
     now = lose_measurements(follower, now)
     follower.joint_states += 1

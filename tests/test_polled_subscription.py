@@ -1,5 +1,6 @@
 """node_support.PolledSubscription: a subscription no executor dispatches, taken by its node at
-its own pace (the trajectory generator's watch on joint_states)."""
+its own pace (the trajectory generator's watch on joint_states).
+"""
 from __future__ import annotations
 
 import time

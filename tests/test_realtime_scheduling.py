@@ -1,7 +1,8 @@
 """Real-time scheduling of the loop's node processes (pantograph_kinematics/realtime_scheduling.py):
 SCHED_FIFO for every thread once the node is built, all or nothing, refused with the remedy, never
 on simulated time. The pytest process itself never changes its scheduling: what sets a priority
-runs in a child process."""
+runs in a child process.
+"""
 from __future__ import annotations
 
 import os
@@ -87,7 +88,8 @@ def test_a_thread_that_ended_meanwhile_is_skipped(monkeypatch):
 
 def test_every_thread_of_a_process_gets_fifo_and_back():
     """In a child with a second thread: every thread FIFO at the priority (where permitted; else
-    every thread still normal and the refusal said), then normal again."""
+    every thread still normal and the refusal said), then normal again.
+    """
     out = run_child("""
         import os, threading
         from pantograph_kinematics.realtime_scheduling import process_threads, set_fifo_priority, set_normal
@@ -142,7 +144,8 @@ def test_giving_up_goes_back_to_the_normal_scheduler_and_says_why(monkeypatch):
 def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
     """The kernel stops real-time threads that used their budget (95 % of each second) for the rest
     of the second: a process busy on one CPU at SCHED_FIFO gives it up within about a second
-    (where SCHED_FIFO is permitted and the kernel has a budget; else it never had it)."""
+    (where SCHED_FIFO is permitted and the kernel has a budget; else it never had it).
+    """
     out = run_child("""
         import os, time
         from pantograph_kinematics.node_support import ProcessScheduling

@@ -1,6 +1,7 @@
 """The recorder node as a process: lossless at 1 kHz, finalised on SIGINT and SIGTERM, MCAP and
 sqlite3, bags readable by rosbags and (MCAP) by the ``mcap`` library, with the type hashes rosidl
-generated (DESIGN sections 4 and 7; issue 7)."""
+generated (DESIGN sections 4 and 7; issue 7).
+"""
 from __future__ import annotations
 
 import json
@@ -62,7 +63,8 @@ def make_publishers(node):
 def wait_matched(node, publishers, timeout: float = 60.0) -> None:
     """Until the recorder's subscriptions match ``publishers`` on both sides: the publishers see
     the subscription, and the recorder's /diagnostics report each topic's publisher matched (only
-    then is the first message certain to reach it)."""
+    then is the first message certain to reach it).
+    """
     wait_for(lambda: all(p.get_subscription_count() >= 1 for p in publishers), timeout,
              "the recorder to subscribe to every published topic")
     seen: dict[str, str] = {}
@@ -82,7 +84,7 @@ def wait_matched(node, publishers, timeout: float = 60.0) -> None:
 
 
 def publish_paced(pubs: dict, n: int, rate: float = 1000.0) -> None:
-    """n messages on every topic at ``rate`` (the control rate), then wait until all are acked."""
+    """N messages on every topic at ``rate`` (the control rate), then wait until all are acked."""
     period = 1.0 / rate
     start = time.perf_counter()
     for i in range(n):
@@ -212,7 +214,8 @@ def test_a_recorder_process_stopped_for_0_3_s_loses_nothing(test_node, start_pro
     """A machine that starves the recorder stops its whole process, middleware threads included
     (SIGSTOP here): the stack's publishers keep 1 s of history (STREAM_QOS), so 0.3 s at 1 kHz
     is repaired after SIGCONT and every message is in the bag (with LOOP_QOS's depth 100 as the
-    publishers' history, 80-100 of 1000 per topic were lost: bench_recorder.py --stall)."""
+    publishers' history, 80-100 of 1000 per topic were lost: bench_recorder.py --stall).
+    """
     import os
     import threading
 
@@ -244,7 +247,8 @@ def test_a_recorder_process_stopped_for_0_3_s_loses_nothing(test_node, start_pro
 
 def test_sigterm_finalises_mcap_and_a_late_topic_is_discovered(test_node, start_process, tmp_path):
     """SIGTERM finalises the bag like SIGINT; a topic outside the stack's table (type unknown in
-    advance) is subscribed once its publisher appears in the graph."""
+    advance) is subscribed once its publisher appears in the graph.
+    """
     from pantograph_control.bag import STACK_TOPICS, read_bag
 
     bag = tmp_path / "bag"

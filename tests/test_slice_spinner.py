@@ -1,6 +1,7 @@
 """node_support.SliceSpinner: every event of a slice in one executor call, and the slice ends on
 time even when the executor's queue never empties (lockstep, or real time beyond the CPU), where
-the EventsExecutor's own timeout does not end it."""
+the EventsExecutor's own timeout does not end it.
+"""
 from __future__ import annotations
 
 import time

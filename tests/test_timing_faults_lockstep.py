@@ -44,7 +44,8 @@ def encoded(k: int) -> float:
 
 def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, SimulatorNode, dict]:
     """The simulator in lockstep answered by the probe for ``ticks`` ticks: (effort[0] per tick,
-    the simulator, the last /diagnostics key/values of the simulator)."""
+    the simulator, the last /diagnostics key/values of the simulator).
+    """
     efforts: dict[int, float] = {}
     diagnostics: dict = {}
     cmd_pub = test_node.create_publisher(VoltageCommand, "cmd_voltage", LOOP_QOS)
@@ -90,7 +91,8 @@ def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, Simula
 
 def expected_efforts(config: TimingFaultConfig, ticks: int) -> np.ndarray:
     """Effort per tick from the fault model alone: the newest command handed over so far (an older
-    one arriving later is refused as out of order), 0 V before the first."""
+    one arriving later is refused as out of order), 0 V before the first.
+    """
     model = TimingFaults(config, 1.0 / RATE)
     held, out = None, []
     for m in range(ticks):

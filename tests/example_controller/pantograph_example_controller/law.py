@@ -1,5 +1,6 @@
 """A proportional law on both joints, u = kp (r - theta) + voltage_offset [V], clamped to the loop's
-voltage limit: the smallest controller plugin (pantograph_control.plugins)."""
+voltage limit: the smallest controller plugin (pantograph_control.plugins).
+"""
 from __future__ import annotations
 
 from importlib import resources
@@ -12,7 +13,8 @@ from pantograph_control.plugins import ControllerPlugin
 class ExampleLaw:
     """The law the plugin builds; ``reset`` and ``compute`` are what the controller node calls.
     (Attributes named ``kp``, ``kv``, ``kx``, ``ki`` would be read as the per-joint gains of a
-    linear law, for the node's design summary: not used here.)"""
+    linear law, for the node's design summary: not used here.)
+    """
 
     name = "example_p"
 
