@@ -35,7 +35,8 @@ NODE_MODULES = {
     "observer": ("pantograph_control.observer_node", "pantograph_control", "observer"),
     "controller": ("pantograph_control.controller_node", "pantograph_control", "controller"),
     "ik": ("pantograph_kinematics.ik_node", "pantograph_kinematics", "ik"),
-    "trajectory_generator": ("pantograph_kinematics.trajectory_generator_node", "pantograph_kinematics",
+    "trajectory_generator": ("pantograph_kinematics.trajectory_generator_node",
+                             "pantograph_kinematics",
                              "trajectory_generator"),
     "recorder": ("pantograph_control.recorder_node", "pantograph_control", "recorder"),
 }
@@ -60,11 +61,13 @@ def setup_environment(args: argparse.Namespace) -> None:
         for d in reversed(dirs):
             if d not in sys.path:
                 sys.path.insert(0, d)
-        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p
+                                                           for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     try:
         import pantograph_msgs.msg  # noqa: F401
     except ImportError as exc:
-        raise SystemExit(f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first "
+        raise SystemExit(
+            f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first "
                          "(and scripts/bootstrap once)") from None
 
 
@@ -82,7 +85,10 @@ def stale_install_files() -> list[str]:
 
 
 def node_command(role: str, ros_args: Sequence[str], use_source: bool) -> list[str]:
-    """Argv of one node in its own process: the installed executable, or ``python -m`` with --source."""
+    """Argv of one node in its own process.
+
+    The installed executable, or ``python -m`` with --source.
+    """
     module, package, exe = NODE_MODULES[role]
     if use_source:
         head = [sys.executable, "-m", module]
@@ -122,7 +128,8 @@ def load() -> str:
 
 def header(title: str, ros: bool = True) -> str:
     m = machine()
-    cmd = " ".join(shlex.quote(a) for a in [os.path.relpath(sys.argv[0], os.getcwd())] + sys.argv[1:])
+    cmd = " ".join(shlex.quote(a) for a in [os.path.relpath(sys.argv[0], os.getcwd())]
+                   + sys.argv[1:])
     return (f"## {title}\n\n"
             f"- command: `.venv/bin/python {cmd}`\n"
             f"- machine: {m['nproc']} CPUs, {m['cpu']}, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
@@ -202,20 +209,24 @@ def profile_table_by_own(profiler, top: int = 15) -> str:
     import pstats
 
     stats = pstats.Stats(profiler)
-    entries = sorted(((tt, ct, nc, func) for func, (cc, nc, tt, ct, _c) in stats.stats.items()), reverse=True)
+    entries = sorted(((tt, ct, nc, func) for func, (cc, nc, tt, ct, _c) in stats.stats.items()),
+                     reverse=True)
     rows = []
     for tt, ct, nc, (filename, line, name) in entries[:top]:
         short = filename
         for marker in ("site-packages/", "/work/main/"):
             if marker in short:
                 short = short.split(marker, 1)[1]
-        rows.append((f"`{short}:{line}({name})`", nc, f"{tt:.3f}", f"{ct:.3f}", f"{1e6 * tt / max(nc, 1):.1f}"))
+        rows.append((f"`{short}:{line}({name})`", nc, f"{tt:.3f}", f"{ct:.3f}",
+                     f"{1e6 * tt / max(nc, 1):.1f}"))
     return table(("function", "calls", "own [s]", "cumulative [s]", "own per call [us]"), rows)
 
 
 def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str]:
-    """Run a child in its own process group; on timeout kill that group (the child and any node
-    processes it started). Returns (returncode or None on timeout, stdout, stderr).
+    """Run a child in its own process group.
+
+    On timeout kill that group (the child and any node processes it started). Returns (returncode
+    or None on timeout, stdout, stderr).
     """
     import signal
     import subprocess
@@ -246,12 +257,16 @@ def cpu_snapshot() -> list[int]:
 
 
 def machine_state(start: list[int], end: list[int] | None = None) -> str:
-    """How busy the whole machine was between two snapshots: busy / steal / idle shares of all CPUs."""
+    """How busy the whole machine was between two snapshots.
+
+    Busy / steal / idle shares of all CPUs.
+    """
     end = end or cpu_snapshot()
     d = [b - a for a, b in zip(start, end)]
     total = sum(d) or 1
     busy = d[0] + d[1] + d[2] + d[5] + d[6]
-    return (f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} % stolen by "
+    return (
+        f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} % stolen by "
             f"the hypervisor, {100 * (d[3] + d[4]) / total:.0f} % idle (all {os.cpu_count()} CPUs); load {load()}")
 
 
@@ -286,9 +301,10 @@ def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> 
 
 
 def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, float]:
-    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
-    time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
-    processes is not in it, so it is the stable figure on a shared machine).
+    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls.
+
+    And the mean CPU time per call (thread CPU clock over all ``n`` calls: time the scheduler gave
+    to other processes is not in it, so it is the stable figure on a shared machine).
     """
     import numpy as np
 

@@ -64,13 +64,16 @@ def main(argv: list[str] | None = None) -> int:
     rate = args.rate
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime", auto_enable=True))
+    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime",
+                                                            auto_enable=True))
     obs = ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate))
     ctrl = ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate))
     ik = IkNode(cli_args=cli)
     from pantograph_control.main_job import generator_rate_in
 
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE, rate)))
+    gen = TrajectoryGeneratorNode(cli_args=cli,
+                                  parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE,
+                                                                               rate)))
     nodes = [sim, obs, ctrl, ik, gen]
     exe = make_executor("events")
     for node in nodes:
@@ -108,37 +111,45 @@ def main(argv: list[str] | None = None) -> int:
 
     run("driver", "ServoDriverNode.tick (1 tick, publishes joint_states)", driver_tick)
     if sim.safety.state.name != "ENABLED":
-        print(f"- warning: the driver left ENABLED during the tick timing ({sim.safety.state.name}: "
+        print(
+            f"- warning: the driver left ENABLED during the tick timing ({sim.safety.state.name}: "
               f"{sim.safety.status().get('reason')}); its figure includes the violation path\n")
     # ---- observer: fed CDR bytes, as its raw subscription delivers them (encoded beforehand)
     stamp = {"ns": time.time_ns()}
 
     def stamped_bytes(encode, *fields):
-        """An iterator of messages (CDR, as the raw subscriptions get them) 1 ms apart, from now on."""
+        """An iterator of messages (CDR, as the raw subscriptions get them) 1 ms apart.
+
+        From now on.
+        """
         first = stamp["ns"]
         count = n + 200 + (min(n, 1000) if args.profile else 0)  # the profiled calls come first
         stamp["ns"] += 1_000_000 * count
         return iter([encode(first + k * 1_000_000, *fields) for k in range(count)])
 
-    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0], [0.3, -0.2])
+    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0],
+                                 [0.3, -0.2])
 
     def observer_cb():
         obs._on_joint_states(next(joint_states))
 
-    run("observer", "ObserverNode._on_joint_states (kalman, publishes state_estimate)", observer_cb)
+    run("observer", "ObserverNode._on_joint_states (kalman, publishes state_estimate)",
+        observer_cb)
     # ---- controller (with a reference)
     from pantograph_msgs.msg import JointReference
 
     ref = JointReference()
     ref.position, ref.velocity, ref.acceleration = [0.02, -0.02], [0.1, 0.1], [0.0, 0.0]
     ctrl._on_reference(ref)
-    estimates = stamped_bytes(encode_state_estimate, [0.01, -0.01], [0.0, 0.0], [0.0, 0.0], "kalman", True,
+    estimates = stamped_bytes(encode_state_estimate, [0.01, -0.01], [0.0, 0.0], [0.0, 0.0],
+                              "kalman", True,
                               [0.01, -0.01], [0.3, -0.2])
 
     def controller_cb():
         ctrl._on_estimate(next(estimates))
 
-    run("controller", "ControllerNode._on_estimate (LQ, publishes cmd_voltage + controller/state)", controller_cb)
+    run("controller", "ControllerNode._on_estimate (LQ, publishes cmd_voltage + controller/state)",
+        controller_cb)
     run("controller", "ControllerNode._on_reference", lambda: ctrl._on_reference(ref))
     # ---- ik
     cx, cy = DEFAULT_LINKAGE.home
@@ -155,8 +166,10 @@ def main(argv: list[str] | None = None) -> int:
         ik._on_reference(pt)
 
     run("ik", "IkNode._on_reference (IK, publishes reference/joints + reference/preview)", ik_ref)
-    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0], [0.3, -0.2])
-    run("ik", "IkNode._on_joint_states (FK, publishes end_effector)", lambda: ik._on_joint_states(next(joint_states)))
+    joint_states = stamped_bytes(encode_joint_state, JOINT_NAMES, [0.01, -0.01], [0.0, 0.0],
+                                 [0.3, -0.2])
+    run("ik", "IkNode._on_joint_states (FK, publishes end_effector)",
+        lambda: ik._on_joint_states(next(joint_states)))
     # ---- trajectory generator with a running circle
     gen._on_end_effector(pt)  # play the ik: the generator starts a path where the end effector is
     accepted, message, _ = gen.start(PathRequest(shape="circle", revolutions=3.0))
@@ -175,29 +188,36 @@ def main(argv: list[str] | None = None) -> int:
         tnow["t"] += 1.0 / rate
         traj._cartesian(np.array([tnow["t"] % traj.duration]))
 
-    run("trajectory_generator", "Trajectory.sample(t) (all fields, incl. joint_references)", sample_full)
-    run("prototype", "Trajectory._cartesian([t]) (position only: what _publish_reference needs)", sample_xy)
+    run("trajectory_generator", "Trajectory.sample(t) (all fields, incl. joint_references)",
+        sample_full)
+    run("prototype", "Trajectory._cartesian([t]) (position only: what _publish_reference needs)",
+        sample_xy)
     # ---- publish costs and message conversion: rclpy's message objects against the loop codec
     from rclpy.serialization import deserialize_message, serialize_message
 
     from pantograph_kinematics import loop_codec
     from pantograph_msgs.msg import VoltageCommand
 
-    js = JointState(name=list(JOINT_NAMES), position=[0.01, -0.01], velocity=[0.0, 0.0], effort=[0.3, -0.2])
+    js = JointState(name=list(JOINT_NAMES), position=[0.01, -0.01], velocity=[0.0, 0.0],
+                    effort=[0.3, -0.2])
     js.header.stamp = Time(nanoseconds=stamp["ns"]).to_msg()
     est = deserialize_message(obs._estimate, StateEstimate)
     cmd = deserialize_message(ctrl._command, VoltageCommand)
     pub_js = sim.joint_states_pub
     for name, msg, pub, decode in (("JointState", js, pub_js, loop_codec.decode_joint_state),
-                                   ("StateEstimate", est, obs.publisher, loop_codec.decode_state_estimate),
-                                   ("VoltageCommand", cmd, ctrl.command_pub, loop_codec.decode_voltage_command)):
+                                   ("StateEstimate", est, obs.publisher,
+                                    loop_codec.decode_state_estimate),
+                                   ("VoltageCommand", cmd, ctrl.command_pub,
+                                    loop_codec.decode_voltage_command)):
         raw = serialize_message(msg)
-        run("rclpy", f"publish {name} (a message object; subscribers in-process)", lambda: pub.publish(msg))
+        run("rclpy", f"publish {name} (a message object; subscribers in-process)",
+            lambda: pub.publish(msg))
         run("codec", f"publish {name} (CDR bytes, as the nodes do)", lambda: pub.publish(raw))
         run("rclpy", f"deserialize_message({name})", lambda: deserialize_message(raw, type(msg)))
         run("codec", f"loop_codec decode {name}", lambda: decode(raw))
     run("rclpy", "publish ControllerState", lambda: ctrl.state_pub.publish(ctrl._state))
-    run("rclpy", "Time.from_msg(stamp).nanoseconds", lambda: Time.from_msg(js.header.stamp).nanoseconds)
+    run("rclpy", "Time.from_msg(stamp).nanoseconds",
+        lambda: Time.from_msg(js.header.stamp).nanoseconds)
     run("rclpy", "Time(nanoseconds=ns).to_msg()", lambda: Time(nanoseconds=stamp["ns"]).to_msg())
     run("rclpy", "Node.get_parameter(name).value", lambda: ik.get_parameter("max_step_gap").value)
     run("rclpy", "Node.get_clock().now()", lambda: gen.get_clock().now())
@@ -217,9 +237,11 @@ def main(argv: list[str] | None = None) -> int:
             msg.points.append(point)
         return msg
 
-    run("ik", f"build reference/preview as _publish_preview does ({horizon} points)", build_preview)
+    run("ik", f"build reference/preview as _publish_preview does ({horizon} points)",
+        build_preview)
     preview = build_preview()
-    run("rclpy", f"publish JointTrajectory ({horizon} points)", lambda: ik.preview_pub.publish(preview))
+    run("rclpy", f"publish JointTrajectory ({horizon} points)",
+        lambda: ik.preview_pub.publish(preview))
     cached = build_preview()
 
     def cached_preview():
@@ -228,13 +250,16 @@ def main(argv: list[str] | None = None) -> int:
             point.positions = row
         ik.preview_pub.publish(cached)
 
-    run("prototype", "reference/preview from a cached message (positions only) + publish", cached_preview)
+    run("prototype", "reference/preview from a cached message (positions only) + publish",
+        cached_preview)
     from pantograph_kinematics.ik_node import preview_times_ns
 
     times_ns = preview_times_ns(horizon, period)
     rows_future = future.tolist()
-    run("codec", f"reference/preview as CDR bytes, as the ik does ({horizon} points): encode + publish",
-        lambda: ik.preview_pub.publish(loop_codec.encode_joint_trajectory(stamp["ns"], JOINT_NAMES, times_ns,
+    run("codec",
+        f"reference/preview as CDR bytes, as the ik does ({horizon} points): encode + publish",
+        lambda: ik.preview_pub.publish(loop_codec.encode_joint_trajectory(stamp["ns"], JOINT_NAMES,
+                                                                          times_ns,
                                                                           rows_future)))
     raw_preview = serialize_message(preview)
     run("rclpy", f"deserialize_message(JointTrajectory) ({horizon} points)",
@@ -242,10 +267,13 @@ def main(argv: list[str] | None = None) -> int:
     run("codec", f"loop_codec decode JointTrajectory ({horizon} points)",
         lambda: loop_codec.decode_joint_trajectory(raw_preview))
 
-    print(f"- rate {rate:g} Hz (budget per tick {1e3 / rate:.2f} ms on one core); {n} calls each; {C.machine_state(_snap)}\n")
-    print(C.table(("node", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]", "wall max [us]"),
+    print(
+        f"- rate {rate:g} Hz (budget per tick {1e3 / rate:.2f} ms on one core); {n} calls each; {C.machine_state(_snap)}\n")
+    print(C.table(("node", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]",
+                   "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in rows]))
-    chain = [r for r in rows if r[0] in ("driver", "observer", "controller", "ik", "trajectory_generator")
+    chain = [r for r in rows if r[0] in ("driver", "observer", "controller", "ik",
+                                         "trajectory_generator")
              and ("tick" in r[1] or "_on_joint_states" in r[1] or "_on_estimate" in r[1]
                   or "IkNode._on_reference" in r[1] or "_publish_reference" in r[1])]
     total = sum(r[5] for r in chain)

@@ -42,16 +42,19 @@ import numpy as np  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # The install space (source scripts/env.sh: it holds the compiled kernels, built by colcon) unless
 # --source is given or the packages are not importable from it; the source tree has no compiled
-# kernels unless built in place (python setup.py build_ext --inplace), so it measures the reference.
+# kernels unless built in place (python setup.py build_ext --inplace), so it measures the
+# reference.
 _SOURCE = "--source" in sys.argv
 try:
     import importlib.util as _ilu
 
-    _installed = _ilu.find_spec("pantograph_sim") is not None and _ilu.find_spec("pantograph_control") is not None
+    _installed = _ilu.find_spec("pantograph_sim") is not None and _ilu.find_spec(
+        "pantograph_control") is not None
 except (ImportError, ValueError):
     _installed = False
 if _SOURCE or not _installed:
-    for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics", "pantograph_driver"):
+    for _pkg in ("pantograph_control", "pantograph_sim", "pantograph_kinematics",
+                 "pantograph_driver"):
         _p = str(ROOT / _pkg)
         if _p not in sys.path:
             sys.path.insert(0, _p)
@@ -114,7 +117,8 @@ def make_safety(rate: float):
 
 
 # ----------------------------------------------------------------------------- closed loop
-def closed_loop(observer: str, controller: str, rate: float, seconds: float, driver_side: bool = False,
+def closed_loop(observer: str, controller: str, rate: float, seconds: float,
+                driver_side: bool = False,
                 observer_params: dict | None = None, profiler=None, compiled: bool = True) -> dict:
     """Simulate ``seconds`` of the loop; returns sim/wall speed and the tracking error.
 
@@ -181,7 +185,8 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float, dri
 
 # ----------------------------------------------------------------------------- components
 def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
-    """Per-call costs of the parts with a compiled kernel, for each of ``cores`` (True = compiled)."""
+    """Per-call costs of the parts with a compiled kernel, for each of ``cores`` (True = compiled).
+    """
     from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_observer
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
@@ -192,8 +197,10 @@ def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
         tag = "compiled" if compiled else "Python reference"
         plant = PantographPlant(PlantConfig(), 1.0 / rate, compiled=compiled)
         plant.reset((0.1, -0.1))
-        rows.append(("plant", f"step (2 motors, delay, dead zone) [{tag}]", *C.time_calls(lambda: plant.step(volts), n)))
-        rows.append(("plant", f"measure (encoder quantisation) [{tag}]", *C.time_calls(plant.measure, n)))
+        rows.append(("plant", f"step (2 motors, delay, dead zone) [{tag}]",
+                     *C.time_calls(lambda: plant.step(volts), n)))
+        rows.append(("plant", f"measure (encoder quantisation) [{tag}]",
+                     *C.time_calls(plant.measure, n)))
         for name in OBSERVER_NAMES:
             obs = make_observer(name, None, None, rate)
             if not compiled:
@@ -207,7 +214,8 @@ def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
 
             rows.append(("observer", f"{name}.update [{tag}]", *C.time_calls(upd, n)))
         for name in CONTROLLER_NAMES:
-            _o, ctrl = make_pair("kalman", name, rate, compiled=compiled)  # as the controller node builds it
+            # as the controller node builds it
+            _o, ctrl = make_pair("kalman", name, rate, compiled=compiled)
             ctrl.reset(y, (0.0, 0.0), np.zeros(2))
             ref, rv, ra = np.array([0.12, -0.08]), np.array([0.1, 0.1]), np.zeros(2)
             vel = np.array([0.05, -0.02])
@@ -223,16 +231,20 @@ def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)
     rows = core_costs(rate, n, cores)
     y = np.array([0.1, -0.1])
     volts = np.array([1.5, -1.2])
-    rows.append(("kinematics", "inverse_kinematics (scalar)", *C.time_calls(lambda: inverse_kinematics(0.16, 0.15), n)))
+    rows.append(("kinematics", "inverse_kinematics (scalar)",
+                 *C.time_calls(lambda: inverse_kinematics(0.16, 0.15), n)))
     rows.append(("kinematics", "inverse_kinematics_nan (scalar, ik node)",
                  *C.time_calls(lambda: inverse_kinematics_nan(0.16, 0.15), n)))
-    rows.append(("kinematics", "forward_kinematics (scalar)", *C.time_calls(lambda: forward_kinematics(0.1, -0.1), n)))
+    rows.append(("kinematics", "forward_kinematics (scalar)",
+                 *C.time_calls(lambda: forward_kinematics(0.1, -0.1), n)))
     xs = np.linspace(0.14, 0.17, 20)
     rows.append(("kinematics", "inverse_kinematics_nan (20-point preview)",
                  *C.time_calls(lambda: inverse_kinematics_nan(xs, xs * 0 + 0.15), n)))
     ws = Workspace()
-    rows.append(("workspace", "check_point (ik node, inside)", *C.time_calls(lambda: ws.check_point(0.16, 0.15), n)))
-    rows.append(("workspace", "check_joints (driver guard, inside)", *C.time_calls(lambda: ws.check_joints(0.1, -0.1), n)))
+    rows.append(("workspace", "check_point (ik node, inside)",
+                 *C.time_calls(lambda: ws.check_point(0.16, 0.15), n)))
+    rows.append(("workspace", "check_joints (driver guard, inside)",
+                 *C.time_calls(lambda: ws.check_joints(0.1, -0.1), n)))
     safety = make_safety(rate)
     safety.output(0.0, y)
     safety.enable(True)
@@ -243,7 +255,8 @@ def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)
         safety.submit_command(volts, clock["t"])
         safety.output(clock["t"], y)
 
-    rows.append(("driver", "safety submit_command + output (with workspace guard)", *C.time_calls(safe_tick, n)))
+    rows.append(("driver", "safety submit_command + output (with workspace guard)",
+                 *C.time_calls(safe_tick, n)))
     rows += mpc_costs(max(200, n // 10))
     return rows
 
@@ -268,11 +281,13 @@ def mpc_costs(n: int) -> list[tuple]:
             state["k"] += 1
             k = state["k"]
             phase = 0.005 * (np.arange(horizon)[:, None] + k) * 1.25
-            preview = np.column_stack([0.1 + 0.05 * np.sin(phase[:, 0]), -0.1 + 0.05 * np.cos(phase[:, 0])])
+            preview = np.column_stack([0.1 + 0.05 * np.sin(phase[:, 0]), -0.1 + 0.05
+                                       * np.cos(phase[:, 0])])
             res = mpc.solve(x0, state["u"], preview)
             state["u"] = np.asarray(res.u, dtype=float)
 
-        rows.append(("mpc", f"MpcController.solve N={horizon} ({mpc.config.solver}, Ts={mpc.config.Ts * 1e3:g} ms)",
+        rows.append(("mpc",
+                     f"MpcController.solve N={horizon} ({mpc.config.solver}, Ts={mpc.config.Ts * 1e3:g} ms)",
                      *C.time_calls(solve, n, warmup=50)))
     return rows
 
@@ -302,7 +317,8 @@ class ProtoStateFeedbackLQ:
             e = float(r[j]) - float(y[j])
             if not math.isfinite(e):
                 raise ValueError("non-finite input")
-            u = self.k1[j] * e + self.k2[j] * (float(rv[j]) - float(v[j])) - self.ki[j] * self.xi[j]
+            u = self.k1[j] * e + self.k2[j] * (float(rv[j])
+                                               - float(v[j])) - self.ki[j] * self.xi[j]
             u += (self.tau[j] * float(ra[j]) + float(rv[j])) / self.k[j]
             if dz > 0.0 and abs(e) > thr:
                 u += math.copysign(dz, u) if u != 0.0 else 0.0
@@ -333,7 +349,8 @@ class ProtoKalmanSteady:
         self.dz, self.vs = obs.dead_zone, obs.stiction_velocity
         self.th = [float(v) for v in obs._x[:2]]
         self.om = [float(v) for v in obs._x[2:]]
-        self.hist = deque([tuple(float(v) for v in obs.delay_line.buf[0])] * (self.n + 2), maxlen=self.n + 2)
+        self.hist = deque([tuple(float(v) for v in obs.delay_line.buf[0])] * (self.n + 2),
+                          maxlen=self.n + 2)
         self.innovation = [0.0, 0.0]
 
     def update(self, y, u):
@@ -359,7 +376,10 @@ class ProtoKalmanSteady:
 
 
 def proto_closed_loop(rate: float, seconds: float) -> dict:
-    """Plant + ProtoKalmanSteady + ProtoStateFeedbackLQ: the pure-core speed the float rewrites give."""
+    """Plant + ProtoKalmanSteady + ProtoStateFeedbackLQ.
+
+    The pure-core speed the float rewrites give.
+    """
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     t, _xy, q, qd, qdd = circle_joint_reference(rate, seconds)
@@ -423,10 +443,12 @@ def prototype_rows(rate: float, n: int) -> list[tuple]:
     ctrl.reset((0.1, -0.1), (0.0, 0.0), np.zeros(2))
     proto = ProtoStateFeedbackLQ(ctrl)
     ref, rv, ra, y, vel = (0.12, -0.08), (0.1, 0.1), (0.0, 0.0), (0.1, -0.1), (0.05, -0.02)
-    rows.append(("prototype", "state_feedback_lq.compute in Python floats (bench: ProtoStateFeedbackLQ)",
+    rows.append(("prototype",
+                 "state_feedback_lq.compute in Python floats (bench: ProtoStateFeedbackLQ)",
                  *C.time_calls(lambda: proto.compute(ref, rv, ra, y, vel), n)))
     pk = ProtoKalmanSteady(obs)
-    rows.append(("prototype", "kalman steady-state update in Python floats (bench: ProtoKalmanSteady)",
+    rows.append(("prototype",
+                 "kalman steady-state update in Python floats (bench: ProtoKalmanSteady)",
                  *C.time_calls(lambda: pk.update(y, (1.5, -1.2)), n)))
     return rows
 
@@ -453,7 +475,8 @@ def kalman_steady_state_difference(rate: float, seconds: float = 2.0) -> float:
         y = plant.measure()
         a = full.update(y, u)
         b = fixed.update(y, u)
-        worst = max(worst, float(np.max(np.abs(np.concatenate([a.position - b.position, a.velocity - b.velocity])))))
+        worst = max(worst, float(np.max(np.abs(np.concatenate([a.position - b.position,
+                                                               a.velocity - b.velocity])))))
         u = ctrl.compute(q[k], qd[k], qdd[k], a.position, a.velocity)
     return worst
 
@@ -485,12 +508,15 @@ def controller_proto_difference(rate: float, seconds: float = 2.0) -> float:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz]")
-    parser.add_argument("--duration", type=float, default=3.0, help="simulated seconds per closed-loop run")
+    parser.add_argument("--duration", type=float, default=3.0,
+                        help="simulated seconds per closed-loop run")
     parser.add_argument("--calls", type=int, default=5000, help="calls per component timing")
-    parser.add_argument("--profile", action="store_true", help="cProfile the kalman + LQ (+ driver side) loop")
+    parser.add_argument("--profile", action="store_true",
+                        help="cProfile the kalman + LQ (+ driver side) loop")
     parser.add_argument("--core", choices=("both", "compiled", "python"), default="both",
                         help="the compiled kernels, the Python reference, or both (default) in this run")
-    parser.add_argument("--source", action="store_true", help="measure the source tree instead of install/")
+    parser.add_argument("--source", action="store_true",
+                        help="measure the source tree instead of install/")
     args = parser.parse_args(argv)
     cores = {"both": (True, False), "compiled": (True,), "python": (False,)}[args.core]
     from pantograph_control.observers import compiled_core_available
@@ -498,53 +524,70 @@ def main(argv: list[str] | None = None) -> int:
 
     note = ""
     if True in cores and not (compiled_core_available() and _plant.compiled_core_available()):
-        note = ("- the compiled kernels are not built here (or PANTOGRAPH_PURE_PYTHON_CORE is set): "
+        note = (
+            "- the compiled kernels are not built here (or PANTOGRAPH_PURE_PYTHON_CORE is set): "
                 "Python reference only\n")
         cores = (False,)
     _snap = C.cpu_snapshot()
     print(C.header("Pure core (no ROS)", ros=False))
-    print(f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)")
+    print(
+        f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)")
     import pantograph_sim
 
     print(f"- code measured: {pathlib.Path(pantograph_sim.__file__).parents[1]}\n{note}")
     rows = []
     runs = [("kalman", "state_feedback_lq", False, None, "plant + observer + controller"),
-            ("kalman", "state_feedback_lq", False, {"steady_state": True}, "same, Kalman steady_state=True"),
+            ("kalman", "state_feedback_lq", False, {"steady_state": True},
+             "same, Kalman steady_state=True"),
             ("luenberger", "state_feedback_place", False, None, "plant + observer + controller"),
             ("derivative", "pv", False, None, "plant + observer + controller"),
             ("derivative", "p", False, None, "plant + observer + controller"),
-            ("kalman", "state_feedback_lq", True, None, "+ driver safety layer (workspace guard) + IK per tick")]
+            ("kalman", "state_feedback_lq", True, None,
+             "+ driver safety layer (workspace guard) + IK per tick")]
     agreement = []
     for observer, controller, driver_side, oparams, what in runs:
         results = {}
         for compiled in cores:
-            r = closed_loop(observer, controller, args.rate, args.duration, driver_side, oparams, compiled=compiled)
+            r = closed_loop(observer, controller, args.rate, args.duration, driver_side, oparams,
+                            compiled=compiled)
             results[compiled] = r
-            rows.append((f"{observer} + {controller}", what, "compiled" if r["compiled"] else "Python",
+            rows.append((f"{observer} + {controller}", what, "compiled" if r["compiled"]
+                         else "Python",
                          f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x",
-                         f"{r['speed']:.1f}x", f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", f"{r['final_err_deg']:.3f}"))
+                         f"{r['speed']:.1f}x", f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}",
+                         f"{r['final_err_deg']:.3f}"))
         if len(results) == 2:
             a, b = results[True], results[False]
-            agreement.append((f"{observer} + {controller}" + (" (driver side)" if driver_side else ""),
-                              float(max(np.abs(a["ys"] - b["ys"]).max(), np.abs(a["us"] - b["us"]).max()))))
+            agreement.append((f"{observer} + {controller}" + (" (driver side)" if driver_side
+                                                              else ""),
+                              float(max(np.abs(a["ys"] - b["ys"]).max(),
+                                        np.abs(a["us"] - b["us"]).max()))))
     r = proto_closed_loop(args.rate, args.duration)
-    rows.append(("prototype kalman + LQ", "plant + float Kalman (steady state) + float LQ (bench prototypes)",
-                 r["plant"], f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x", f"{r['speed']:.1f}x",
+    rows.append(("prototype kalman + LQ",
+                 "plant + float Kalman (steady state) + float LQ (bench prototypes)",
+                 r["plant"], f"{r['cpu_us_per_tick']:.1f}", f"{r['cpu_speed']:.1f}x",
+                 f"{r['speed']:.1f}x",
                  f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", "-"))
-    print(f"### Closed loop at {args.rate:g} Hz, {args.duration:g} simulated s per run (2 cm circle)\n")
-    print("CPU = process CPU time (what an idle core would give); wall = elapsed, includes time the scheduler "
+    print(
+        f"### Closed loop at {args.rate:g} Hz, {args.duration:g} simulated s per run (2 cm circle)\n")
+    print(
+        "CPU = process CPU time (what an idle core would give); wall = elapsed, includes time the scheduler "
           "gave to other processes on this shared machine.\n")
-    print(C.table(("pair", "what runs per tick", "core", "CPU us per tick", "sim s / CPU s", "sim s / wall s",
+    print(C.table(("pair", "what runs per tick", "core", "CPU us per tick", "sim s / CPU s",
+                   "sim s / wall s",
                    "CPU speed / target 200x", "mean joint |e| last 1 s [deg]"), rows))
     if agreement:
-        print("\ncompiled vs Python reference, same run, max |difference| of every tick's measurement and command: "
+        print(
+            "\ncompiled vs Python reference, same run, max |difference| of every tick's measurement and command: "
               + "; ".join(f"{name} {d:.1e}" for name, d in agreement))
     print()
     print(f"### Per-call cost ({args.calls} calls each; MPC fewer), microseconds\n")
     comp = component_costs(args.rate, args.calls, cores) + prototype_rows(args.rate, args.calls)
-    print(C.table(("part", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]", "wall max [us]"),
+    print(C.table(("part", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]",
+                   "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in comp]))
-    print(f"\nprototype checks: Kalman steady_state=True vs filterpy propagation: max state difference "
+    print(
+        f"\nprototype checks: Kalman steady_state=True vs filterpy propagation: max state difference "
           f"{kalman_steady_state_difference(args.rate):.2e} over a 2 s closed-loop circle; float LQ prototype vs "
           f"StateFeedbackController: max command difference {controller_proto_difference(args.rate):.2e} V; float Kalman "
           f"prototype vs KalmanObserver(steady_state=True): max state difference {kalman_proto_difference(args.rate):.2e}")
@@ -553,8 +596,10 @@ def main(argv: list[str] | None = None) -> int:
         import cProfile
 
         prof = cProfile.Profile()
-        closed_loop("kalman", "state_feedback_lq", args.rate, args.duration, True, None, profiler=prof)
-        print("\n### cProfile: kalman + LQ + driver safety + IK loop (construction excluded), top by cumulative time\n")
+        closed_loop("kalman", "state_feedback_lq", args.rate, args.duration, True, None,
+                    profiler=prof)
+        print(
+            "\n### cProfile: kalman + LQ + driver safety + IK loop (construction excluded), top by cumulative time\n")
         print(C.profile_table(prof, 22))
         print("\n### cProfile: top by own time\n")
         print(C.profile_table_by_own(prof, 15))

@@ -3,8 +3,8 @@
 
 Three nodes relay the stack's own message types with nothing else: a steady-clock timer in node
 ``tick`` publishes a JointState stamped t_k; node ``relay_a`` answers each with a StateEstimate,
-``relay_b`` each StateEstimate with a VoltageCommand (same stamp), which returns to ``tick``. That is
-the driver -> observer -> controller -> driver path with zero computation, so it shows what the
+``relay_b`` each StateEstimate with a VoltageCommand (same stamp), which returns to ``tick``. That
+is the driver -> observer -> controller -> driver path with zero computation, so it shows what the
 executor and the middleware alone cost and allow on this machine. Same metrics and method as
 bench_loop.py (timestamps with time.perf_counter_ns at tick start, before the publish, at arrival).
 
@@ -49,7 +49,8 @@ def make_nodes(which: tuple[str, ...], rate: float):
                 self.msg.name = ["servo_a", "servo_b"]
                 self.on = False
                 self.ticks, self.pub_t, self.pub_stamp, self.cmd_t, self.cmd_stamp = [], [], [], [], []
-                self.create_timer(1.0 / rate, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+                self.create_timer(1.0 / rate, self.tick,
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
 
             def tick(self) -> None:
                 t = time.perf_counter_ns()
@@ -68,7 +69,8 @@ def make_nodes(which: tuple[str, ...], rate: float):
             def on_cmd(self, msg) -> None:
                 if self.on:
                     self.cmd_t.append(time.perf_counter_ns())
-                    self.cmd_stamp.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                    self.cmd_stamp.append(msg.header.stamp.sec * 1_000_000_000
+                                          + msg.header.stamp.nanosec)
 
         nodes.append(Tick())
     if "relay_a" in which:
@@ -125,7 +127,8 @@ def stats(node, period: float) -> dict:
         in_time += t < ticks[nxt[i]]
     periods = np.diff(ticks) * 1e-6
     span = (ticks[-1] - ticks[0]) * 1e-9
-    return {"rate_achieved": (len(ticks) - 1) / span, "period": C.summary(periods), "latency": C.summary(lat),
+    return {"rate_achieved": (len(ticks) - 1) / span, "period": C.summary(periods),
+            "latency": C.summary(lat),
             "in_time_fraction": in_time / judged if judged else float("nan"), "missing": missing,
             "long_periods": int((periods > 1.5e3 * period).sum())}
 
@@ -155,12 +158,14 @@ def child(args: argparse.Namespace) -> dict:
             return {}
         if mode == "processes":
             for relay in ("relay_a", "relay_b"):
-                procs.append(subprocess.Popen([sys.executable, os.path.abspath(__file__), "--child-mode", mode,
+                procs.append(subprocess.Popen([sys.executable, os.path.abspath(__file__),
+                                               "--child-mode", mode,
                                                "--child-rate", str(rate), "--child-nodes", relay,
                                                "--domain", str(args.domain)]))
         tick = nodes[0]
         deadline = time.monotonic() + 30
-        while not (tick.count_subscribers("/pantograph/joint_states") and tick.count_publishers("/pantograph/cmd_voltage")):
+        while not (tick.count_subscribers("/pantograph/joint_states")
+                   and tick.count_publishers("/pantograph/cmd_voltage")):
             spin()
             if time.monotonic() > deadline:
                 raise RuntimeError("relays not connected within 30 s")
@@ -175,7 +180,8 @@ def child(args: argparse.Namespace) -> dict:
             spin()
         tick.on = False
         out = stats(tick, 1.0 / rate)
-        out.update({"mode": mode, "rate": rate, "cpu": (time.process_time() - cpu0) / args.duration,
+        out.update({"mode": mode, "rate": rate, "cpu": (time.process_time() - cpu0)
+                    / args.duration,
                     "machine": C.machine_shares(snap)})
         return out
     finally:
@@ -214,19 +220,24 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for mode in args.modes.split(","):
         for rate in [float(r) for r in args.rates.split(",")]:
-            code, out, err = C.run_child([sys.executable, os.path.abspath(__file__), "--child-mode", mode,
-                                          "--child-rate", str(rate), "--duration", str(args.duration),
+            code, out, err = C.run_child([sys.executable, os.path.abspath(__file__),
+                                          "--child-mode", mode,
+                                          "--child-rate", str(rate), "--duration",
+                                          str(args.duration),
                                           "--domain", str(args.domain)], args.duration + 90)
             line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
             if line is None:
-                rows.append((mode, f"{rate:g}", "error: " + (err or "timeout")[-200:].replace("\n", " "), *[""] * 6))
+                rows.append((mode, f"{rate:g}", "error: "
+                             + (err or "timeout")[-200:].replace("\n", " "), *[""] * 6))
                 continue
             r = json.loads(line[7:])
             p, lat = r["period"], r["latency"]
-            rows.append((mode, f"{rate:g}", f"{r['rate_achieved']:.1f}", " / ".join(C.fmt(v) for v in p),
+            rows.append((mode, f"{rate:g}", f"{r['rate_achieved']:.1f}", " / ".join(C.fmt(v)
+                                                                                    for v in p),
                          str(r["long_periods"]), " / ".join(C.fmt(v) for v in lat),
                          f"{100 * r['in_time_fraction']:.2f} %", f"{r['cpu']:.2f}", r["machine"]))
-    print(C.table(("mode", "rate [Hz]", "achieved [Hz]", "period median / p99 / max [ms]", "periods > 1.5 T",
+    print(C.table(("mode", "rate [Hz]", "achieved [Hz]", "period median / p99 / max [ms]",
+                   "periods > 1.5 T",
                    "latency median / p99 / max [ms]", "in time", "CPU of the tick process [cores]",
                    "machine busy / steal [%]"), rows))
     print(f"\n{C.machine_state(_snap)}")

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""CPU cost of the trajectory generator's joint_states watch (issue 18): one more raw subscription
-that only counts, on an EventsExecutor that already takes joint_states at 1 kHz (as in the
-one-process stack). CPU time of the spinning thread (time.thread_time) over 5 s without and with
-it, per message. Run: .venv/bin/python bench/bench_generator_watch.py (its own ROS_DOMAIN_ID, 71,
-LOCALHOST).
+"""CPU cost of the trajectory generator's joint_states watch (issue 18).
+
+One more raw subscription that only counts, on an EventsExecutor that already takes joint_states at
+1 kHz (as in the one-process stack). CPU time of the spinning thread (time.thread_time) over 5 s
+without and with it, per message. Run: .venv/bin/python bench/bench_generator_watch.py (its own
+ROS_DOMAIN_ID, 71, LOCALHOST).
 """
 
 import os

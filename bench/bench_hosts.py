@@ -12,8 +12,8 @@ k+1), bench_loop.py's definitions. Processes inside the namespaces use
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``; the namespaces are removed at the end.
 
 Run (root, ``ip``):
-    .venv/bin/python bench/bench_hosts.py                     # 3 rates x 2 placements x 5 s, ~2 min
-    .venv/bin/python bench/bench_hosts.py --rates 500 --duration 20
+    .venv/bin/python bench/bench_hosts.py                     # 3 rates x 2 placements x 5 s, ~2
+    min .venv/bin/python bench/bench_hosts.py --rates 500 --duration 20
 """
 from __future__ import annotations
 
@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     C.add_common_arguments(parser, default_domain=72)
     parser.add_argument("--rates", default="250,500,1000")
-    parser.add_argument("--duration", type=float, default=5.0, help="measured seconds per configuration")
+    parser.add_argument("--duration", type=float, default=5.0,
+                        help="measured seconds per configuration")
     parser.add_argument("--warmup", type=float, default=2.0)
     parser.add_argument("--placements", default="one host,two hosts")
     parser.add_argument("--json", type=pathlib.Path)
@@ -54,10 +55,12 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"bench_hosts: {why}")
     C.setup_environment(args)
     child = argparse.Namespace(duration=args.duration, warmup=args.warmup, domain=args.domain,
-                               process_executor="events", controller="state_feedback_lq", observer="kalman",
+                               process_executor="events", controller="state_feedback_lq",
+                               observer="kalman",
                                generator_rate=0.0, source=args.source, profile=False)
     print(C.header("The loop over two hosts (network namespaces) beside one host"))
-    print(f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; Kalman + LQ, "
+    print(
+        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; Kalman + LQ, "
           "2 cm circle; every node in its own process (events executor); two hosts: driver in namespace A, "
           "the four other nodes in namespace B, a veth pair between, discovery SUBNET\n")
     remove_leftovers()
@@ -71,15 +74,18 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 hosts = TwoHosts(args.domain)
                 try:
-                    r = bench_loop.run_child("processes", rate, child, wrap=tuple(hosts.command("a", [])),
+                    r = bench_loop.run_child("processes", rate, child,
+                                             wrap=tuple(hosts.command("a", [])),
                                              node_prefix=" ".join(hosts.command("b", [])))
                 finally:
                     hosts.close()
             r["placement"] = placement
             results.append(r)
             rows.append(row(placement, r))
-            print(f"<!-- {placement} {rate:g} Hz: {r.get('in_time_fraction', float('nan')):.4f} in time -->", flush=True)
-    print(C.table(("placement", "rate [Hz]", "achieved [Hz]", "latency median / p99 [ms]", "commands in time",
+            print(
+                f"<!-- {placement} {rate:g} Hz: {r.get('in_time_fraction', float('nan')):.4f} in time -->", flush=True)
+    print(C.table(("placement", "rate [Hz]", "achieved [Hz]", "latency median / p99 [ms]",
+                   "commands in time",
                    "late / missing", "CPU [cores]", "load (1/5/15 min)"), rows))
     for r in results:
         if "error" in r:

@@ -16,7 +16,8 @@ re-published or forced (``missed_ticks``: a lockstep timeout; should be 0).
 
 Run:
     .venv/bin/python bench/bench_lockstep.py                 # 500 and 1000 Hz x 2 executors, ~40 s
-    .venv/bin/python bench/bench_lockstep.py --duration 30 --rates 1000 --executors events --profile
+    .venv/bin/python bench/bench_lockstep.py --duration 30 --rates 1000 --executors events
+    --profile
 """
 from __future__ import annotations
 
@@ -35,11 +36,13 @@ TARGET_SPEED = 2.0  # x real time at 1 kHz (issue 8)
 
 
 def spin_function(exe, how: str, node, period: float = 0.05):
-    """One turn of the executor loop: ``once`` = spin_once(timeout), as the main job spins in
-    lockstep; ``slice`` = every event of a 50 ms slice in one call, as node_support.spin_nodes
-    (bringup) spins (``SliceSpinner``: a timer on ``node`` ends the slice); ``future`` =
-    spin_until_future_complete on a future that never completes, with the timeout alone (it never
-    returns here: the EventsExecutor checks the deadline only when its queue is empty).
+    """One turn of the executor loop.
+
+    ``once`` = spin_once(timeout), as the main job spins in lockstep; ``slice`` = every event of a
+    50 ms slice in one call, as node_support.spin_nodes (bringup) spins (``SliceSpinner``: a timer
+    on ``node`` ends the slice); ``future`` = spin_until_future_complete on a future that never
+    completes, with the timeout alone (it never returns here: the EventsExecutor checks the
+    deadline only when its queue is empty).
     """
     if how == "once":
         return lambda: exe.spin_once(timeout_sec=period)
@@ -71,25 +74,32 @@ def child_run(args: argparse.Namespace) -> dict:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="lockstep", auto_enable=True,
-                                                            lockstep_timeout=0.02, lockstep_retries=50))
+    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="lockstep",
+                                                            auto_enable=True,
+                                                            lockstep_timeout=0.02,
+                                                            lockstep_retries=50))
     from pantograph_control.main_job import generator_rate_in
 
-    monitor = lambda name: {name: args.monitor_rate} if args.monitor_rate is not None else {}  # noqa: E731
+    monitor = lambda name: {
+        name: args.monitor_rate} if args.monitor_rate is not None else {}  # noqa: E731
 
-    # the generator at its own rate from the YAML (200 Hz), at most the loop's: as the main job runs it
+    # the generator at its own rate from the YAML (200 Hz), at most the loop's: as the main job
+    # runs it
     generator_rate = args.generator_rate or generator_rate_in(C.PARAMS_FILE, rate)
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(use_sim_time=True, rate=generator_rate))
+    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(use_sim_time=True,
+                                                                      rate=generator_rate))
     # as bringup / main job: only the generator runs on /clock (the others work on message stamps)
     nodes = [sim,
              ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate, **monitor("state_publish_rate"))),
+             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate,
+                                                                **monitor("state_publish_rate"))),
              IkNode(cli_args=cli, parameter_overrides=P(**monitor("end_effector_rate"))),
              gen]
     exe = make_executor(kind)
     for node in nodes:
         exe.add_node(node)
-    result: dict = {"rate": rate, "executor": kind, "spin": args.spin, "generator_rate": generator_rate,
+    result: dict = {"rate": rate, "executor": kind, "spin": args.spin,
+                    "generator_rate": generator_rate,
                     "monitor_rate": nodes[2].get_parameter("state_publish_rate").value}
     spin = spin_function(exe, args.spin, sim)
     try:
@@ -121,8 +131,10 @@ def child_run(args: argparse.Namespace) -> dict:
         ticks = sim.tick_count - ticks0
         simulated = ticks / rate
         result.update({"ticks": ticks, "simulated_s": simulated, "wall_s": wall, "cpu_s": cpu,
-                       "speed": simulated / wall, "cpu_speed": simulated / cpu if cpu > 0 else math.nan,
-                       "us_per_tick": 1e6 * wall / max(ticks, 1), "missed": sim.missed_ticks - missed0,
+                       "speed": simulated / wall, "cpu_speed": simulated / cpu if cpu > 0
+                       else math.nan,
+                       "us_per_tick": 1e6 * wall / max(ticks, 1), "missed": sim.missed_ticks
+                       - missed0,
                        "controller_commands": nodes[2].counters["commands"],
                        "repeated": nodes[2].counters["repeated_stamps"], "load": C.load(),
                        "machine": C.machine_shares(snap)})
@@ -145,10 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     C.add_common_arguments(parser, default_domain=182)
     parser.add_argument("--rates", default="500,1000")
     parser.add_argument("--executors", default="events,single_threaded")
-    parser.add_argument("--duration", type=float, default=6.0, help="measured wall seconds per configuration")
+    parser.add_argument("--duration", type=float, default=6.0,
+                        help="measured wall seconds per configuration")
     parser.add_argument("--warmup", type=float, default=1.5)
     parser.add_argument("--profile", action="store_true")
-    parser.add_argument("--spin", default="once", help="executor loop: once (spin_once(0.05), as the main job), "
+    parser.add_argument("--spin", default="once",
+                        help="executor loop: once (spin_once(0.05), as the main job), "
                         "slice (50 ms slices, as spin_nodes), future (spin_until_future_complete(never, 0.05): "
                         "never returns with the EventsExecutor); comma-separated for several")
     parser.add_argument("--generator-rate", type=float, default=None,
@@ -167,39 +181,50 @@ def main(argv: list[str] | None = None) -> int:
     _snap = C.cpu_snapshot()
     print(C.header("Lockstep pipeline (full stack over topics, one process)"))
     if not args.source and C.stale_install_files():
-        print(f"- warning: install/ differs from the source tree in {', '.join(C.stale_install_files())}\n")
+        print(
+            f"- warning: install/ differs from the source tree in {', '.join(C.stale_install_files())}\n")
     results = []
     for spin in [s for s in args.spin.split(",") if s]:
         for kind in [k for k in args.executors.split(",") if k]:
             for rate in [float(r) for r in args.rates.split(",") if r]:
                 argv_child = [sys.executable, os.path.abspath(__file__), "--child-rate", str(rate),
-                              "--child-executor", kind, "--duration", str(args.duration), "--warmup",
+                              "--child-executor", kind, "--duration", str(args.duration),
+                              "--warmup",
                               str(args.warmup), "--domain", str(args.domain), "--spin", spin] \
-                    + (["--source"] if args.source else []) + (["--profile"] if args.profile else []) \
-                    + (["--generator-rate", str(args.generator_rate)] if args.generator_rate else []) \
-                    + (["--monitor-rate", str(args.monitor_rate)] if args.monitor_rate is not None else [])
+                    + (["--source"] if args.source else []) + (["--profile"] if args.profile
+                                                               else []) \
+                    + (["--generator-rate", str(args.generator_rate)] if args.generator_rate
+                       else []) \
+                    + (["--monitor-rate", str(args.monitor_rate)]
+                       if args.monitor_rate is not None else [])
                 code, out, err = C.run_child(argv_child, args.duration + 60)
                 line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
                 why = f"no result within {args.duration + 60:.0f} s (child killed)\n" if code is None else ""
                 results.append(json.loads(line[7:]) if line else
-                               {"rate": rate, "executor": kind, "spin": spin, "error": why + (err or out)[-2000:]})
+                               {"rate": rate, "executor": kind, "spin": spin, "error": why
+                                + (err or out)[-2000:]})
     rows = []
     for r in results:
         if "error" in r:
-            rows.append((r["executor"], r["spin"], f"{r['rate']:g}", "", "", "error", "", "", "", "", "", ""))
+            rows.append((r["executor"], r["spin"], f"{r['rate']:g}", "", "", "error", "", "", "",
+                         "", "", ""))
             continue
         target = f"{r['speed'] / TARGET_SPEED:.2f}" if r["rate"] == 1000 else "-"
         rows.append((r["executor"], r["spin"], f"{r['rate']:g}", f"{r['generator_rate']:g}",
-                     f"{r['monitor_rate']:g}" if r["monitor_rate"] else "every tick", f"{r['speed']:.2f}x", target, f"{r['cpu_speed']:.2f}x",
+                     f"{r['monitor_rate']:g}" if r["monitor_rate"] else "every tick",
+                     f"{r['speed']:.2f}x", target, f"{r['cpu_speed']:.2f}x",
                      f"{r['us_per_tick']:.0f}", f"{r['simulated_s']:.2f} s in {r['wall_s']:.1f} s",
                      str(r["missed"]), r["machine"]))
-    print(C.table(("executor", "spin", "rate [Hz]", "generator [Hz]", "controller/state, end_effector [Hz]", "sim s / wall s", "vs 2x (1 kHz)", "sim s / CPU s", "wall us per tick",
+    print(C.table(("executor", "spin", "rate [Hz]", "generator [Hz]",
+                   "controller/state, end_effector [Hz]", "sim s / wall s", "vs 2x (1 kHz)",
+                   "sim s / CPU s", "wall us per tick",
                    "simulated", "lockstep timeouts", "machine busy / steal [%]"), rows))
     for r in results:
         if "error" in r:
             print(f"\n{r['executor']} {r['rate']:g} Hz failed:\n```\n{r['error']}\n```")
         if "profile_cumulative" in r:
-            print(f"\n### cProfile, lockstep {r['executor']} {r['rate']:g} Hz, top by cumulative time\n")
+            print(
+                f"\n### cProfile, lockstep {r['executor']} {r['rate']:g} Hz, top by cumulative time\n")
             print(r["profile_cumulative"])
             print("\ntop by own time\n")
             print(r["profile_own"])

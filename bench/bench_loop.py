@@ -98,11 +98,13 @@ def make_bench_driver_class():
         def _on_command(self, msg) -> None:
             if self.bench_on:
                 self.bench_cmd_t.append(time.perf_counter_ns())
-                self.bench_cmd_stamp.append(decode_voltage_command(msg).stamp_ns)  # CDR bytes (raw)
+                # CDR bytes (raw)
+                self.bench_cmd_stamp.append(decode_voltage_command(msg).stamp_ns)
             super()._on_command(msg)
 
         def bench_start(self) -> None:
-            for lst in (self.bench_tick_t, self.bench_pub_stamp, self.bench_pub_t, self.bench_cmd_stamp,
+            for lst in (self.bench_tick_t, self.bench_pub_stamp, self.bench_pub_t,
+                        self.bench_cmd_stamp,
                         self.bench_cmd_t):
                 lst.clear()
             self.bench_missed0 = self.missed_ticks
@@ -140,8 +142,10 @@ def make_bench_driver_class():
             pm, p99, px = C.summary(periods)
             lm, l99, lx = C.summary(lat)
             return {
-                "ticks": int(len(ticks)), "expected_ticks": int(round(span / period)) + 1 if span == span else 0,
-                "rate_achieved": (len(ticks) - 1) / span if span and span == span else float("nan"),
+                "ticks": int(len(ticks)), "expected_ticks": int(round(span / period)) + 1 if span
+                    == span else 0,
+                "rate_achieved": (len(ticks) - 1) / span if span and span == span
+                    else float("nan"),
                 "period_median_ms": pm, "period_p99_ms": p99, "period_max_ms": px,
                 "long_periods": int(np.count_nonzero(periods > 1.5 * period * 1e3)),
                 "latency_median_ms": lm, "latency_p99_ms": l99, "latency_max_ms": lx,
@@ -158,8 +162,10 @@ def circle_revolutions(seconds: float, angular_rate: float = 1.25) -> float:
 
 
 def controller_parameters(controller: str, observer: str, rate: float) -> dict:
-    """Controller / observer overrides; the MPC solves at rate / round(rate / 200) (a divisor of the
-    rate: its default ``mpc.period`` 5 ms).
+    """Controller / observer overrides.
+
+    The MPC solves at rate / round(rate / 200) (a divisor of the rate: its default ``mpc.period`` 5
+    ms).
     """
     out = {"controller": controller, "observer": observer}
     if controller == "mpc":
@@ -195,7 +201,8 @@ def child_run(args: argparse.Namespace) -> dict:
     revolutions = circle_revolutions(args.warmup + args.duration)
     from pantograph_control.main_job import generator_rate_in
 
-    # the generator at its own rate from the YAML (200 Hz), at most the loop's, as the stack runs it
+    # the generator at its own rate from the YAML (200 Hz), at most the loop's, as the stack runs
+    # it
     generator_rate = args.generator_rate or generator_rate_in(C.PARAMS_FILE, rate)
     result["generator_rate"] = generator_rate
     try:
@@ -209,15 +216,20 @@ def child_run(args: argparse.Namespace) -> dict:
             for role in ROLES:
                 extra = []
                 if role == "trajectory_generator":
-                    extra = ["-p", f"rate:={generator_rate}"]  # after the loop's rate:= below: wins
+                    # after the loop's rate:= below: wins
+                    extra = ["-p", f"rate:={generator_rate}"]
                 if role == "controller":
                     extra = [a for k, v in ctrl.items() for a in ("-p", f"{k}:={v}")]
                 elif role == "observer":
                     extra = ["-p", f"observer:={args.observer}"]
-                argv = C.node_command(role, ["--params-file", str(C.PARAMS_FILE), "-p", f"rate:={rate}",
-                                             "-p", f"executor:={args.process_executor}", *extra], args.source)
-                argv = args.node_prefix.split() + argv  # bench_hosts.py: the nodes on the other host
-                procs[role] = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                argv = C.node_command(role, ["--params-file", str(C.PARAMS_FILE), "-p",
+                                             f"rate:={rate}",
+                                             "-p", f"executor:={args.process_executor}", *extra],
+                                      args.source)
+                # bench_hosts.py: the nodes on the other host
+                argv = args.node_prefix.split() + argv
+                procs[role] = subprocess.Popen(argv, stdout=subprocess.DEVNULL,
+                                               stderr=subprocess.PIPE)
             from pantograph_msgs.msg import PathSpec
             from pantograph_msgs.srv import StartTrajectory
 
@@ -231,14 +243,18 @@ def child_run(args: argparse.Namespace) -> dict:
             from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
             ctrl = controller_parameters(args.controller, args.observer, rate)
-            nodes += [ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate, observer=args.observer)),
-                      ControllerNode(cli_args=cli, parameter_overrides=[Parameter("rate", value=rate)] + [
+            nodes += [ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate,
+                                                                       observer=args.observer)),
+                      ControllerNode(cli_args=cli, parameter_overrides=[Parameter("rate",
+                                                                                  value=rate)] + [
                           Parameter(k, value=v) for k, v in ctrl.items()]),
                       IkNode(cli_args=cli),
-                      TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate))]
+                      TrajectoryGeneratorNode(cli_args=cli,
+                                              parameter_overrides=P(rate=generator_rate))]
         for node in nodes:
             exe.add_node(node)
-        freeze_garbage_collector()  # as node_support.spin_nodes does once a process's nodes are built
+        # as node_support.spin_nodes does once a process's nodes are built
+        freeze_garbage_collector()
         spin = SliceSpinner(exe, driver, 0.05).spin
         ns = "/pantograph/"
         wait_for(lambda: (driver.count_publishers(ns + "cmd_voltage") >= 1
@@ -327,11 +343,15 @@ def child_run(args: argparse.Namespace) -> dict:
 # =============================================================================== parent side
 def run_child(mode: str, rate: float, args: argparse.Namespace, wrap: tuple[str, ...] = (),
               node_prefix: str = "") -> dict:
-    """One configuration in a child process; ``wrap`` prefixes the child's command and
-    ``node_prefix`` its node processes' (bench_hosts.py: ``ip netns exec``, discovery SUBNET).
+    """One configuration in a child process.
+
+    ``wrap`` prefixes the child's command and ``node_prefix`` its node processes' (bench_hosts.py:
+    ``ip netns exec``, discovery SUBNET).
     """
-    argv = [*wrap, sys.executable, os.path.abspath(__file__), "--child-mode", mode, "--child-rate", str(rate),
-            "--duration", str(args.duration), "--warmup", str(args.warmup), "--domain", str(args.domain),
+    argv = [*wrap, sys.executable, os.path.abspath(__file__), "--child-mode", mode, "--child-rate",
+            str(rate),
+            "--duration", str(args.duration), "--warmup", str(args.warmup), "--domain",
+            str(args.domain),
             "--process-executor", args.process_executor, "--controller", args.controller,
             "--observer", args.observer, "--generator-rate", str(args.generator_rate)]
     argv += ["--source"] if args.source else []
@@ -354,7 +374,8 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
             rows.append((label, f"{r['rate']:g}", "error", *([""] * 8)))
             continue
         cpu = r["cpu_cores"]
-        cpu_text = f"{sum(cpu.values()):.2f}" + (f" (driver {cpu['self']:.2f})" if len(cpu) > 1 else "")
+        cpu_text = f"{sum(cpu.values()):.2f}" + (f" (driver {cpu['self']:.2f})" if len(cpu) > 1
+                                                 else "")
         in_time = r["in_time_fraction"]
         target = TARGET_IN_TIME
         rows.append((
@@ -366,7 +387,8 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
             f"{in_time / target:.3f}", cpu_text, r.get("machine", "")))
     print(C.table(("mode", "rate [Hz]", "achieved [Hz]", "tick period median / p99 / max [ms]",
                    "periods > 1.5 T", "latency median / p99 / max [ms]", "commands in time",
-                   "late / missing", "in time / 99.9 %", "CPU [cores]", "machine busy / steal [%]"), rows))
+                   "late / missing", "in time / 99.9 %", "CPU [cores]",
+                   "machine busy / steal [%]"), rows))
     print()
     for r in results:
         cpu = r.get("cpu_cores", {})
@@ -380,7 +402,8 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
             print(f"- {r['mode']} {r['rate']:g} Hz failed:\n```\n{r['error']}\n```")
     for r in results:
         if "profile_cumulative" in r:
-            print(f"\n### cProfile, {r['mode']} at {r['rate']:g} Hz ({args.duration:g} s), top by cumulative time\n")
+            print(
+                f"\n### cProfile, {r['mode']} at {r['rate']:g} Hz ({args.duration:g} s), top by cumulative time\n")
             print(r["profile_cumulative"])
             print("\ntop by own time\n")
             print(r["profile_own"])
@@ -391,11 +414,15 @@ def main(argv: list[str] | None = None) -> int:
     C.add_common_arguments(parser, default_domain=181)
     parser.add_argument("--rates", default="250,500,1000", help="comma-separated tick rates [Hz]")
     parser.add_argument("--modes", default=",".join(MODES), help=f"comma-separated, of {MODES}")
-    parser.add_argument("--duration", type=float, default=5.0, help="measured seconds per configuration")
-    parser.add_argument("--warmup", type=float, default=1.5, help="seconds after the circle starts, not measured")
-    parser.add_argument("--process-executor", default="events", choices=("events", "single_threaded"),
+    parser.add_argument("--duration", type=float, default=5.0,
+                        help="measured seconds per configuration")
+    parser.add_argument("--warmup", type=float, default=1.5,
+                        help="seconds after the circle starts, not measured")
+    parser.add_argument("--process-executor", default="events", choices=("events",
+                                                                         "single_threaded"),
                         help="executor of the node processes in mode 'processes'")
-    parser.add_argument("--profile", action="store_true", help="cProfile the in-process runs (slows them)")
+    parser.add_argument("--profile", action="store_true",
+                        help="cProfile the in-process runs (slows them)")
     parser.add_argument("--controller", default="state_feedback_lq",
                         help="controller of the loop (mpc: solved at rate / round(rate / 200))")
     parser.add_argument("--observer", default="kalman")
@@ -425,8 +452,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.source:
         stale = C.stale_install_files()
         if stale:
-            print(f"- warning: install/ differs from the source tree in {', '.join(stale)} (rebuild, or --source)\n")
-    print(f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; observer {args.observer}, "
+            print(
+                f"- warning: install/ differs from the source tree in {', '.join(stale)} (rebuild, or --source)\n")
+    print(
+        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; observer {args.observer}, "
           f"controller {args.controller}, 2 cm circle at 1.25 rad/s"
           f", trajectory generator at {f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, "
           f"p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
@@ -436,7 +465,8 @@ def main(argv: list[str] | None = None) -> int:
             r = run_child(mode, rate, args)
             results.append(r)
             if "error" not in r:
-                print(f"<!-- {mode} {rate:g} Hz: {100 * r['in_time_fraction']:.2f} % in time -->", flush=True)
+                print(f"<!-- {mode} {rate:g} Hz: {100 * r['in_time_fraction']:.2f} % in time -->",
+                      flush=True)
     print()
     print_tables(results, args)
     print(f"\n{C.machine_state(_snap)}")

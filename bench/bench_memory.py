@@ -9,13 +9,15 @@ Measured from /proc/<pid>/status: VmHWM (peak resident set) and VmRSS (current),
    ``stack+recorder``: the same plus the recorder (MCAP to a temporary bag). RSS is sampled every
    ``--sample`` s by this (parent) process; growth = least-squares slope of the samples after the
    first (MB/min), next to the sizes of the stack's growing Python lists, read in the child.
-3. ``processes``: every node (and the recorder, MCAP to a temporary bag) in its own process (installed executables, or ``python -m`` with
-   --source), the circle started over ``trajectory_generator/start``; peak and current RSS per
-   process after ``--duration`` s (target: each under 120 MB).
+3. ``processes``: every node (and the recorder, MCAP to a temporary bag) in its own process
+   (installed executables, or ``python -m`` with --source), the circle started over
+   ``trajectory_generator/start``; peak and current RSS per process after ``--duration`` s (target:
+   each under 120 MB).
 
 Run:
     .venv/bin/python bench/bench_memory.py                             # 25 s per run, ~2 min
-    .venv/bin/python bench/bench_memory.py --duration 600 --sample 60 --only stack   # 10 min at 1 kHz
+    .venv/bin/python bench/bench_memory.py --duration 600 --sample 60 --only stack   # 10 min at 1
+    kHz
 """
 from __future__ import annotations
 
@@ -71,12 +73,16 @@ def child_stack(args: argparse.Namespace) -> dict:
     cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
     P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     after_import = C.proc_status()
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime", auto_enable=True))
+    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime",
+                                                            auto_enable=True))
     from pantograph_control.main_job import generator_rate_in
 
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE, rate)))
+    gen = TrajectoryGeneratorNode(cli_args=cli,
+                                  parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE,
+                                                                               rate)))
     nodes = [sim, ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate)), IkNode(cli_args=cli), gen]
+             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate)), IkNode(cli_args=cli),
+             gen]
     recorder = None
     tmp = None
     if args.child == "stack+recorder":
@@ -131,8 +137,10 @@ def slope_mb_per_min(samples: list[tuple[float, float]]) -> float:
 
 def run_stack(kind: str, args: argparse.Namespace) -> dict:
     argv = [sys.executable, os.path.abspath(__file__), "--child", kind, "--rate", str(args.rate),
-            "--duration", str(args.duration), "--domain", str(args.domain)] + (["--source"] if args.source else [])
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+            "--duration", str(args.duration), "--domain",
+            str(args.domain)] + (["--source"] if args.source else [])
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     samples: list[tuple[float, float]] = []
     ready = threading.Event()
     lines: list[str] = []
@@ -183,7 +191,8 @@ def run_processes(args: argparse.Namespace) -> dict:
                                                  if role == "driver" else [])
         if role == "recorder":
             extra = ["-p", f"path:={tmp / 'bag'}"]
-        procs[role] = subprocess.Popen(C.node_command(role, ["--params-file", str(C.PARAMS_FILE), *extra],
+        procs[role] = subprocess.Popen(C.node_command(role, ["--params-file", str(C.PARAMS_FILE),
+                                                             *extra],
                                                       args.source),
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     samples: dict[str, list[float]] = {r: [] for r in procs}
@@ -197,14 +206,16 @@ def run_processes(args: argparse.Namespace) -> dict:
         # joint_states subscribers (observer, ik, recorder) are in the graph
         deadline = time.monotonic() + 60
         ns = "/pantograph/"
-        while not (node.count_publishers(ns + "cmd_voltage") >= 1 and node.count_publishers(ns + "state_estimate") >= 1
+        while not (node.count_publishers(ns + "cmd_voltage") >= 1
+                   and node.count_publishers(ns + "state_estimate") >= 1
                    and node.count_subscribers(ns + "joint_states") >= 3):
             if time.monotonic() > deadline:
                 raise RuntimeError("the node processes did not all come up within 60 s")
             rclpy.spin_once(node, timeout_sec=0.1)
         time.sleep(2.0)
         request = StartTrajectory.Request()
-        request.spec = PathSpec(shape="circle", revolutions=float(int(args.duration * 1.25 / 6.28) + 3))
+        request.spec = PathSpec(shape="circle", revolutions=float(int(args.duration * 1.25
+                                                                      / 6.28) + 3))
         future = client.call_async(request)
         rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
         t0 = time.monotonic()
@@ -239,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--duration", type=float, default=25.0, help="seconds per run")
     parser.add_argument("--sample", type=float, default=5.0, help="RSS sampling period [s]")
-    parser.add_argument("--only", help="comma-separated subset of baseline,stack,stack+recorder,processes")
+    parser.add_argument("--only",
+                        help="comma-separated subset of baseline,stack,stack+recorder,processes")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     C.setup_environment(args)
@@ -252,16 +264,19 @@ def main(argv: list[str] | None = None) -> int:
     runs = (args.only or "baseline,stack,stack+recorder,processes").split(",")
     _snap = C.cpu_snapshot()
     print(C.header("Resident memory"))
-    print(f"- stack at {args.rate:g} Hz (realtime simulator), {args.duration:g} s per run, RSS sampled every "
+    print(
+        f"- stack at {args.rate:g} Hz (realtime simulator), {args.duration:g} s per run, RSS sampled every "
           f"{args.sample:g} s; targets: whole stack < {TARGET_STACK_MB:.0f} MB peak, each node alone < "
           f"{TARGET_NODE_MB:.0f} MB, no growth\n")
     rows = []
     growth_rows = []
     if "baseline" in runs:
-        code, out, err = C.run_child([sys.executable, os.path.abspath(__file__), "--child", "baseline",
+        code, out, err = C.run_child([sys.executable, os.path.abspath(__file__), "--child",
+                                      "baseline",
                                       "--domain", str(args.domain)], 60)
         r = next((json.loads(s[7:]) for s in out.splitlines() if s.startswith("RESULT ")), {})
-        rows.append(("baseline: Python + rclpy + 1 empty node", "1", C.fmt(r.get("VmHWM")), C.fmt(r.get("VmRSS")),
+        rows.append(("baseline: Python + rclpy + 1 empty node", "1", C.fmt(r.get("VmHWM")),
+                     C.fmt(r.get("VmRSS")),
                      "-", "-"))
     for kind in ("stack", "stack+recorder"):
         if kind not in runs:
@@ -271,13 +286,16 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((kind, "1", "error", "", "", r["error"][-300:].replace("\n", " ")))
             continue
         hwm, rss = r["end"]["VmHWM"], r["end"]["VmRSS"]
-        rows.append((f"{kind}: {'6' if 'recorder' in kind else '5'} nodes in one process", "1", C.fmt(hwm),
+        rows.append((f"{kind}: {'6' if 'recorder' in kind else '5'} nodes in one process", "1",
+                     C.fmt(hwm),
                      C.fmt(rss), f"{hwm / TARGET_STACK_MB:.2f} of {TARGET_STACK_MB:.0f} MB",
                      f"after imports {C.fmt(r['after_import'].get('VmRSS'))} MB, after building the nodes "
                      f"{C.fmt(r['after_nodes'].get('VmRSS'))} MB; {r['ticks']} ticks"))
         samples = r["samples"]
-        growth_rows.append((kind, f"{args.duration:g} s", " ".join(f"{m:.0f}" for _t, m in samples),
-                            f"{samples[-1][1] - samples[0][1]:+.1f}" if samples else "n/a", C.fmt(r["slope"]),
+        growth_rows.append((kind, f"{args.duration:g} s", " ".join(f"{m:.0f}" for _t,
+                                                                   m in samples),
+                            f"{samples[-1][1] - samples[0][1]:+.1f}" if samples else "n/a",
+                            C.fmt(r["slope"]),
                             f"generator._errors: running sums over {r['generator_errors_count']} errors; "
                             f"driver._tick_periods "
                             f"{r['driver_tick_periods_len']}; ik feed-forward history {r['ik_history_len']}"))
@@ -285,16 +303,20 @@ def main(argv: list[str] | None = None) -> int:
         procs = run_processes(args)
         for role, st in procs.items():
             hwm = st.get("VmHWM", float("nan"))
-            rows.append((f"{role} alone (own process, stack running)", "1", C.fmt(hwm), C.fmt(st.get("VmRSS")),
+            rows.append((f"{role} alone (own process, stack running)", "1", C.fmt(hwm),
+                         C.fmt(st.get("VmRSS")),
                          f"{hwm / TARGET_NODE_MB:.2f} of {TARGET_NODE_MB:.0f} MB",
                          "" if st["alive"] else "process had exited"))
             s = st["samples"]
-            growth_rows.append((f"{role} (process)", f"{args.duration:g} s", " ".join(f"{m:.0f}" for m in s),
+            growth_rows.append((f"{role} (process)", f"{args.duration:g} s", " ".join(f"{m:.0f}"
+                                                                                      for m in s),
                                 f"{s[-1] - s[0]:+.1f}" if s else "n/a", "-", ""))
-    print(C.table(("what", "processes", "peak VmHWM [MB]", "VmRSS at end [MB]", "vs target", "notes"), rows))
+    print(C.table(("what", "processes", "peak VmHWM [MB]", "VmRSS at end [MB]", "vs target",
+                   "notes"), rows))
     if growth_rows:
         print(f"\n### Growth (RSS samples every {args.sample:g} s, MB)\n")
-        print(C.table(("run", "length", "VmRSS samples [MB]", "last - first [MB]", "slope after the first [MB/min]",
+        print(C.table(("run", "length", "VmRSS samples [MB]", "last - first [MB]",
+                       "slope after the first [MB/min]",
                        "growing state at the end"), growth_rows))
     print(f"\n{C.machine_state(_snap)}")
     return 0

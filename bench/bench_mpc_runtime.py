@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """CPU cost of the MPC on the controller node's per-tick path (issue 14 item 5), pure core, no ROS.
 
-``pantograph_control.mpc_runtime.MpcRuntime`` as the controller node builds it (1 kHz driver, MPC at
-200 Hz, the node's declared MPC weights and friction compensation), in closed loop with
+``pantograph_control.mpc_runtime.MpcRuntime`` as the controller node builds it (1 kHz driver, MPC
+at 200 Hz, the node's declared MPC weights and friction compensation), in closed loop with
 ``pantograph_sim.plant`` (the simulator's plant: dead zone, 10 ms delay, 4096-count encoder) along
 the 2 cm circle's joint motion with a 20-row preview every 5 ms, as in the lockstep stack. Measured
 per call as thread CPU time (``time.thread_time_ns``, independent of the machine's other load):
@@ -11,7 +11,8 @@ per call as thread CPU time (``time.thread_time_ns``, independent of the machine
 ``--save FILE`` writes every tick's command (``.npy``); ``--compare FILE`` reports the largest
 difference from such a file (the same law must give the same commands).
 
-Run:  .venv/bin/python bench/bench_mpc_runtime.py [--seconds 6] [--save /tmp/ref.npy | --compare /tmp/ref.npy]
+Run:  .venv/bin/python bench/bench_mpc_runtime.py [--seconds 6] [--save /tmp/ref.npy | --compare
+/tmp/ref.npy]
 """
 
 from __future__ import annotations
@@ -40,13 +41,15 @@ CENTER = (0.1, -0.1)  # rad
 AMPLITUDE, OMEGA = 0.13, 1.25  # the 2 cm circle's joint motion
 #: the controller node's declared MPC parameters (controller_node.py)
 NODE_PARAMS = {"input_rate_weight": 0.5, "velocity_weight": 30.0, "friction_static": 0.25,
-               "friction_coulomb": 0.0, "friction_stribeck_velocity": 0.1, "friction_smoothing": 0.02,
+               "friction_coulomb": 0.0, "friction_stribeck_velocity": 0.1,
+               "friction_smoothing": 0.02,
                "time_budget": 10.0}
 
 
 def circle_joints(t):
     t = np.asarray(t, dtype=float)
-    return np.stack([CENTER[0] + AMPLITUDE * np.cos(OMEGA * t), CENTER[1] + AMPLITUDE * np.sin(OMEGA * t)], -1)
+    return np.stack([CENTER[0] + AMPLITUDE * np.cos(OMEGA * t), CENTER[1] + AMPLITUDE
+                     * np.sin(OMEGA * t)], -1)
 
 
 def run(seconds: float) -> dict:
@@ -81,7 +84,8 @@ def run(seconds: float) -> dict:
         n_before = rt.solves
         reference = circle_joints(t_ref)
         s = time.thread_time_ns()
-        u = rt.compute(reference, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=stamp, applied_voltage=written)
+        u = rt.compute(reference, (0.0, 0.0), (0.0, 0.0), y, (0.0, 0.0), stamp=stamp,
+                       applied_voltage=written)
         el = time.thread_time_ns() - s
         (solve_tick_ns if rt.solves > n_before else hold_tick_ns).append(el)
         cmd = np.array(u)
@@ -103,15 +107,21 @@ def main(argv=None) -> int:
     r = run(args.seconds)
     cpu = time.process_time() - c0
     warm = 50
-    st, ht, sv = r["solve_tick_us"][warm // 5:], r["hold_tick_us"][warm:], r["solve_us"][warm // 5:]
+    st, ht, sv = r["solve_tick_us"][warm // 5:], r["hold_tick_us"][warm:], r["solve_us"][
+        warm // 5:]
     per_tick = (st.sum() + ht.sum()) / (st.size + ht.size)
-    print(f"{args.seconds:g} s at 1 kHz, MPC at 200 Hz; load {os.getloadavg()[0]:.2f}; process CPU {cpu:.2f} s")
-    for name, a in (("compute, solving tick", st), ("compute, holding tick", ht), ("MpcController.solve", sv)):
-        print(f"  {name:24s} mean {a.mean():7.1f} us  median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}"
+    print(
+        f"{args.seconds:g} s at 1 kHz, MPC at 200 Hz; load {os.getloadavg()[0]:.2f}; process CPU {cpu:.2f} s")
+    for name, a in (("compute, solving tick", st), ("compute, holding tick", ht),
+                    ("MpcController.solve", sv)):
+        print(
+            f"  {name:24s} mean {a.mean():7.1f} us  median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}"
               f"  ({a.size} calls)")
-    print(f"  compute, mean per tick   {per_tick:7.1f} us  (= {per_tick / 1e3:.3f} of a core at 1 kHz)")
+    print(
+        f"  compute, mean per tick   {per_tick:7.1f} us  (= {per_tick / 1e3:.3f} of a core at 1 kHz)")
     e = r["joint_error"][int(2 * np.pi / OMEGA / DT):]
-    print(f"  joint RMS error after the first lap {1e3 * np.sqrt((e ** 2).mean()):.4f} mrad; fallbacks {r['fallbacks']}")
+    print(
+        f"  joint RMS error after the first lap {1e3 * np.sqrt((e ** 2).mean()):.4f} mrad; fallbacks {r['fallbacks']}")
     du = np.abs(np.diff(r["commands"], axis=0)).sum() / (args.seconds - DT)
     print(f"  command total variation (A + B) {du:.2f} V/s")
     if args.save:
@@ -119,7 +129,8 @@ def main(argv=None) -> int:
     if args.compare:
         ref = np.load(args.compare)
         n = min(len(ref), len(r["commands"]))
-        print(f"  max |command - reference| over {n} ticks: {np.abs(ref[:n] - r['commands'][:n]).max():.3e} V")
+        print(
+            f"  max |command - reference| over {n} ticks: {np.abs(ref[:n] - r['commands'][:n]).max():.3e} V")
     return 0
 
 

@@ -13,7 +13,8 @@ Pure core, no ROS: ``pantograph_control.mpc`` in closed loop with ``pantograph_s
    overshoot, |e_ss|), 2 cm circle at 1.25 rad/s (RMS end-effector error after the first
    revolution), 2.5 cm square (max corner error), soft box (violation).
 
-Run:  .venv/bin/python bench/bench_mpc_solvers.py            (~3 min on a quiet 2-core machine; 10 under load)
+Run:  .venv/bin/python bench/bench_mpc_solvers.py            (~3 min on a quiet 2-core machine; 10
+under load)
       .venv/bin/python bench/bench_mpc_solvers.py --quick    (fewer solves, a smoke test)
 """
 
@@ -60,7 +61,8 @@ def circle_reference(radius=0.02, omega=1.25, center=CIRCLE_CENTER_JOINTS):
 def square_reference(side=0.025, period=2 * math.pi / 1.25, center=CIRCLE_CENTER_JOINTS):
     cx, cy = forward_kinematics(*center)
     h = side / 2
-    corners = np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h], [cx - h, cy - h]])
+    corners = np.array([[cx - h, cy - h], [cx + h, cy - h], [cx + h, cy + h], [cx - h, cy + h],
+                        [cx - h, cy - h]])
 
     def ref(t):
         s = (np.asarray(t, dtype=float) % period) / period * 4.0
@@ -101,9 +103,13 @@ def timing_reference(t):
 
 
 # --------------------------------------------------------------------------- closed loop
-def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, plant_dt=None, x_init=(0.0, 0.0),
+def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, plant_dt=None,
+                x_init=(0.0, 0.0),
                 preview=True):
-    """Run MPC + estimator + plant; returns dict of arrays (t, true position, u, solve times, fails)."""
+    """Run MPC + estimator + plant.
+
+    Returns dict of arrays (t, true position, u, solve times, fails).
+    """
     ts, n = cfg.Ts, cfg.N
     pdt = plant_dt or ts
     sub = int(round(ts / pdt))
@@ -111,10 +117,12 @@ def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, pl
     plant.reset(x_init)
     mpc = MpcController(cfg)
     if estimator == "offset-free":
-        est = OffsetFreeEstimator(OffsetFreeEstimatorConfig(Ts=ts, computation_delay_s=cfg.computation_delay_s))
+        est = OffsetFreeEstimator(OffsetFreeEstimatorConfig(
+            Ts=ts, computation_delay_s=cfg.computation_delay_s))
         est.reset(x_init)
     elif estimator == "kalman":
-        from pantograph_control.observers import KalmanObserver  # the observer node's filter (report 6.3)
+        # the observer node's filter (report 6.3)
+        from pantograph_control.observers import KalmanObserver
 
         est = KalmanObserver(ts)
         est.reset(x_init)
@@ -187,7 +195,8 @@ def solver_table(solvers, horizons, n_solves, layouts):
                 rows.append((solver, n, "2 x per joint" if split else "1 x joint", np.median(tt),
                              np.percentile(tt, 99), tt.max(), np.median(cc), np.percentile(cc, 99),
                              run["fails"], run["statuses"]))
-                print(f"  {solver:8s} N={n:2d} {'split' if split else 'joint'}: wall median {rows[-1][3]:.3f} ms"
+                print(
+                    f"  {solver:8s} N={n:2d} {'split' if split else 'joint'}: wall median {rows[-1][3]:.3f} ms"
                       f" p99 {rows[-1][4]:.3f} ms max {rows[-1][5]:.3f} ms; cpu median {rows[-1][6]:.3f} ms"
                       f" p99 {rows[-1][7]:.3f} ms; fails {run['fails']}", flush=True)
     return rows
@@ -218,7 +227,8 @@ def main(argv=None):
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s, n, lay, med, p99, mx, cmed, cp99, fails, _ in rows:
-        lines.append(f"| {s} | {n} | {lay} | {med:.3f} | {p99:.3f} | {mx:.3f} | {p99 / period_ms * 100:.1f} % "
+        lines.append(
+            f"| {s} | {n} | {lay} | {med:.3f} | {p99:.3f} | {mx:.3f} | {p99 / period_ms * 100:.1f} % "
                      f"| {cmed:.3f} | {cp99:.3f} | {fails} |")
     table = "\n".join(lines)
     print(f"load average at end of table: {os.getloadavg()[0]:.2f}")
@@ -241,9 +251,11 @@ def main(argv=None):
             run = closed_loop(cfg, step_ref, 1.0, estimator=est, noise=noise, plant_dt=0.001)
             ma = step_metrics(run["sub_t"], run["sub_pos"][:, 0], STEP)
             mb = step_metrics(run["sub_t"], -run["sub_pos"][:, 1], STEP)
-            res = (f"A: settle {ma[0] * 1e3:.0f} ms, overshoot {ma[1]:.2f} %, e_ss {ma[2]:.3f} deg "
+            res = (
+                f"A: settle {ma[0] * 1e3:.0f} ms, overshoot {ma[1]:.2f} %, e_ss {ma[2]:.3f} deg "
                    f"(tail max {ma[3]:.3f}); B: {mb[0] * 1e3:.0f} ms, {mb[1]:.2f} %, {mb[2]:.3f} deg ({mb[3]:.3f})")
-            perf.append(f"| 25 deg step | {est} | {'encoder + %.1g rad' % noise if noise else 'encoder'} | {res} |")
+            perf.append(
+                f"| 25 deg step | {est} | {'encoder + %.1g rad' % noise if noise else 'encoder'} | {res} |")
             print("  " + perf[-1], flush=True)
     period = 2 * math.pi / 1.25
     for name, (rf, corners) in (("circle 2 cm, 1.25 rad/s", (circle_reference(), None)),
@@ -251,25 +263,32 @@ def main(argv=None):
         for est in ("offset-free", "true state"):
             for prev in (True, False):
                 x0 = tuple(rf(np.array([0.0]))[0][0])
-                run = closed_loop(cfg, lambda t: rf(t)[0], 2 * period, estimator=est, plant_dt=0.001,
+                run = closed_loop(cfg, lambda t: rf(t)[0], 2 * period, estimator=est,
+                                  plant_dt=0.001,
                                   x_init=x0, preview=prev)
-                ee = np.column_stack(forward_kinematics(run["sub_pos"][:, 0], run["sub_pos"][:, 1]))
+                ee = np.column_stack(forward_kinematics(run["sub_pos"][:, 0], run["sub_pos"][:,
+                                                                                             1]))
                 want = rf(run["sub_t"])[1]
                 err = np.linalg.norm(ee - want, axis=1)
                 late = run["sub_t"] >= period
                 if corners is None:
-                    res = (f"RMS {np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm, max {err[late].max() * 1e3:.3f} mm "
+                    res = (
+                        f"RMS {np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm, max {err[late].max() * 1e3:.3f} mm "
                            f"(first revolution max {err[~late].max() * 1e3:.3f} mm)")
                 else:
                     dev = dist_to_polyline(ee, corners)
-                    res = (f"max path deviation (corners) {dev[late].max() * 1e3:.3f} mm, RMS tracking "
+                    res = (
+                        f"max path deviation (corners) {dev[late].max() * 1e3:.3f} mm, RMS tracking "
                            f"{np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm")
-                perf.append(f"| {name}, {'preview' if prev else 'constant ref'} | {est} | encoder | {res} |")
+                perf.append(
+                    f"| {name}, {'preview' if prev else 'constant ref'} | {est} | encoder | {res} |")
                 print("  " + perf[-1], flush=True)
-    run = closed_loop(cfg, lambda t: np.tile([0.7, -0.7], (np.size(t), 1)), 1.0, estimator="offset-free",
+    run = closed_loop(cfg, lambda t: np.tile([0.7, -0.7], (np.size(t), 1)), 1.0,
+                      estimator="offset-free",
                       plant_dt=0.001)
     viol = max(run["sub_pos"][:, 0].max() - 0.5, -0.5 - run["sub_pos"][:, 1].min())
-    perf.append(f"| reference (0.7, -0.7) rad outside the box (0.5, -0.5) | offset-free | encoder | "
+    perf.append(
+        f"| reference (0.7, -0.7) rad outside the box (0.5, -0.5) | offset-free | encoder | "
                 f"max violation {viol * 1e3:.2f} mrad ({math.degrees(viol):.3f} deg) |")
     print("  " + perf[-1])
     print("\n" + "\n".join(perf))

@@ -27,9 +27,11 @@ _SOURCE = "--source" in sys.argv
 try:
     import importlib.util as _ilu
 
-    _spec = _ilu.find_spec("pantograph_kinematics")  # not the submodule: that would import the package
+    # not the submodule: that would import the package
+    _spec = _ilu.find_spec("pantograph_kinematics")
     _installed = _spec is not None and any(
-        (pathlib.Path(d) / "planner.py").exists() for d in (_spec.submodule_search_locations or []))
+        (pathlib.Path(d) / "planner.py").exists() for d in (_spec.submodule_search_locations
+                                                            or []))
 except (ImportError, ValueError):
     _installed = False
 if _SOURCE or not _installed:
@@ -86,7 +88,8 @@ def main() -> int:
     ap.add_argument("--arc-every", type=int, default=10)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--profile", action="store_true")
-    ap.add_argument("--source", action="store_true", help="measure the source tree instead of install/")
+    ap.add_argument("--source", action="store_true",
+                    help="measure the source tree instead of install/")
     args = ap.parse_args()
 
     from pantograph_kinematics.job_input import parse_job
@@ -95,7 +98,8 @@ def main() -> int:
     print(C.header("CNC job planner: CPU time of plan_job", ros=False))
     cpu0 = C.cpu_snapshot()
     rows = []
-    job = place_job(parse_job(wavy_ring_gcode(args.segments, args.arc_every), "gcode", "wavy ring")).job
+    job = place_job(parse_job(wavy_ring_gcode(args.segments, args.arc_every), "gcode",
+                              "wavy ring")).job
     jobs = [(f"wavy ring, {len(job.motions)} motions", job)]
     for path in sorted((ROOT / "pantograph_kinematics" / "jobs").glob("*")):
         from pantograph_kinematics.job_input import load_placed_job
@@ -109,9 +113,11 @@ def main() -> int:
                      C.fmt(plan.cycle_time / plan.lower_bound, 4)])
     print(C.table(["job", "motions", "planned curves", "grid nodes", "CPU s median", "CPU s max",
                    "cycle s", "lower bound s", "cycle / bound"], rows))
-    print(f"\nmachine during the runs: {C.machine_state(cpu0)}; load average at the end {C.load()}")
+    print(
+        f"\nmachine during the runs: {C.machine_state(cpu0)}; load average at the end {C.load()}")
     med = float(rows[0][4])
-    print(f"target: {args.segments}-segment job in < {TARGET_S} s CPU: {'met' if med < TARGET_S else 'NOT met'} "
+    print(
+        f"target: {args.segments}-segment job in < {TARGET_S} s CPU: {'met' if med < TARGET_S else 'NOT met'} "
           f"({med} s median)")
     if args.profile:
         import cProfile

@@ -14,7 +14,8 @@ the middleware still queues and closes the bag). The bag's metadata (rosbags Rea
 the recorded count per topic, compared with the published count: zero loss = every row equal.
 The recorder runs with ``diagnostics_period:=0`` (else it would record its own /diagnostics too).
 
-``--inprocess``: publisher (one 1/rate timer) and RecorderNode in one process on one EventsExecutor.
+``--inprocess``: publisher (one 1/rate timer) and RecorderNode in one process on one
+EventsExecutor.
 
 Run:
     .venv/bin/python bench/bench_recorder.py                  # 10 s, ~30 s in all
@@ -60,7 +61,8 @@ def build_messages(depth: int | None = None):
         elif name in ("VoltageCommand",):
             msg.voltage = [1.5, -1.0]
         elif name == "StateEstimate":
-            msg.position, msg.velocity, msg.innovation, msg.observer = [0.1, -0.1], [0.2, 0.3], [0.0, 0.0], "kalman"
+            msg.position, msg.velocity, msg.innovation, msg.observer = [0.1, -0.1], [0.2, 0.3], [
+                0.0, 0.0], "kalman"
         elif name == "JointReference":
             msg.position, msg.velocity, msg.acceleration = [0.1, -0.1], [0.2, 0.3], [0.0, 0.0]
         elif name == "JointTrajectory":
@@ -75,8 +77,10 @@ def build_messages(depth: int | None = None):
             msg.reference = msg.position = msg.velocity = msg.error = msg.command = [0.1, -0.1]
             msg.saturated = [False, False]
         elif name == "DiagnosticArray":
-            msg.status = [DiagnosticStatus(name="/pantograph/simulator: servo driver (sim)", message="ENABLED: ok",
-                                           values=[KeyValue(key=f"key{i}", value=str(i * 1.5)) for i in range(10)])]
+            msg.status = [DiagnosticStatus(name="/pantograph/simulator: servo driver (sim)",
+                                           message="ENABLED: ok",
+                                           values=[KeyValue(key=f"key{i}", value=str(i * 1.5))
+                                                   for i in range(10)])]
         elif name == "Path":
             msg.header.frame_id = "pantograph_base"
             for i in range(1000):
@@ -87,7 +91,8 @@ def build_messages(depth: int | None = None):
         elif name == "PointStamped":
             msg.header.frame_id = "pantograph_base"
             msg.point.x, msg.point.y = 0.15, 0.16
-        qos = LATCHED_QOS if topic == "/pantograph/path" else (STREAM_QOS if "diagnostics" not in topic else DEFAULT_QOS)
+        qos = LATCHED_QOS if topic == "/pantograph/path" else (
+            STREAM_QOS if "diagnostics" not in topic else DEFAULT_QOS)
         if depth is not None and topic != "/pantograph/path":
             from rclpy.qos import QoSProfile
 
@@ -106,11 +111,13 @@ class Publisher:
                  diagnostics_rate: float | None = None) -> None:
         self.node = node
         self.msgs = build_messages(depth)
-        self.pubs = {t: node.create_publisher(cls, t, qos) for t, (cls, _m, qos) in self.msgs.items()}
+        self.pubs = {t: node.create_publisher(cls, t, qos) for t, (cls, _m,
+                                                                   qos) in self.msgs.items()}
         self.counts = {t: 0 for t in self.msgs}
         every = lambda r: max(1, int(round(rate / r))) if r > 0 else 0  # noqa: E731
         self.every = {"/pantograph/path": every(path_rate),
-                      "/diagnostics": every(diagnostics_rate) if diagnostics_rate is not None else 1}
+                      "/diagnostics": every(diagnostics_rate) if diagnostics_rate is not None
+                      else 1}
         self.k = 0
 
     def matched(self) -> bool:
@@ -166,7 +173,8 @@ def child_publisher(args: argparse.Namespace) -> dict:
     time.sleep(0.5)  # let reliable retransmissions finish before the writers go away
     node.destroy_node()
     rclpy.try_shutdown()
-    return {"counts": pub.counts, "ticks": n, "wall": wall, "cpu": cpu, "late_ticks": late, "t_start": t_start,
+    return {"counts": pub.counts, "ticks": n, "wall": wall, "cpu": cpu, "late_ticks": late,
+            "t_start": t_start,
             "t_end": t_end}
 
 
@@ -176,8 +184,10 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     # diagnostics_period 0: the recorder would otherwise record its own /diagnostics too
     rec_argv = C.node_command("recorder", ["-p", f"path:={bag}", "-p", f"storage:={args.storage}",
                                            "-p", "diagnostics_period:=0.0"]
-                              + (["-p", f"depth:={args.recorder_depth}"] if args.recorder_depth else []), args.source)
-    recorder = subprocess.Popen(rec_argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                              + (["-p", f"depth:={args.recorder_depth}"] if args.recorder_depth
+                                 else []), args.source)
+    recorder = subprocess.Popen(rec_argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
     samples: list[tuple[float, float, float]] = []  # (monotonic, recorder CPU s, RSS MB)
     done = threading.Event()
 
@@ -204,11 +214,16 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     if args.stall > 0:
         threading.Thread(target=stall, daemon=True).start()
     try:
-        pub_argv = [sys.executable, os.path.abspath(__file__), "--child-publisher", "--rate", str(args.rate),
+        pub_argv = [sys.executable, os.path.abspath(__file__), "--child-publisher", "--rate",
+                    str(args.rate),
                     "--duration", str(args.duration), "--path-rate", str(args.path_rate),
-                    "--diagnostics-rate", str(args.diagnostics_rate if args.diagnostics_rate is not None else args.rate),
-                    "--domain", str(args.domain)] + (["--publisher-depth", str(args.publisher_depth)]
-                                                     if args.publisher_depth else []) + (["--source"] if args.source else [])
+                    "--diagnostics-rate", str(args.diagnostics_rate
+                                              if args.diagnostics_rate is not None else args.rate),
+                    "--domain", str(args.domain)] + (["--publisher-depth",
+                                                      str(args.publisher_depth)]
+                                                     if args.publisher_depth
+                                                     else []) + (["--source"] if args.source
+                                                                 else [])
         code, out, err = C.run_child(pub_argv, args.duration + 90)
         line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
         if line is None:
@@ -253,7 +268,8 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     recorder = RecorderNode(path=str(bag), storage=args.storage,
                             parameter_overrides=[Parameter("diagnostics_period", value=0.0)]
-                            + ([Parameter("depth", value=args.recorder_depth)] if args.recorder_depth else []))
+                            + ([Parameter("depth", value=args.recorder_depth)]
+                               if args.recorder_depth else []))
     node = rclpy.create_node("bench_recorder_publisher", namespace="/pantograph")
     pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth, args.diagnostics_rate)
     exe = make_executor("events")
@@ -295,23 +311,29 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     recorder.destroy_node()
     node.destroy_node()
     rclpy.try_shutdown()
-    out = {"counts": pub.counts, "ticks": state["k"], "wall": wall, "cpu": cpu, "late_ticks": n - state["k"],
+    out = {"counts": pub.counts, "ticks": state["k"], "wall": wall, "cpu": cpu, "late_ticks": n
+           - state["k"],
            "recorder_rss_mb": C.proc_status().get("VmHWM", float("nan"))}
     if profiler is not None:
-        out["profile"] = C.profile_table(profiler, 20) + "\n\ntop by own time\n\n" + C.profile_table_by_own(profiler, 12)
+        out["profile"] = C.profile_table(profiler,
+                                         20) + "\n\ntop by own time\n\n" + C.profile_table_by_own(
+                                             profiler, 12)
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     C.add_common_arguments(parser, default_domain=183)
-    parser.add_argument("--rate", type=float, default=1000.0, help="publish rate of every topic [Hz]")
+    parser.add_argument("--rate", type=float, default=1000.0,
+                        help="publish rate of every topic [Hz]")
     parser.add_argument("--duration", type=float, default=10.0, help="publishing time [s]")
-    parser.add_argument("--path-rate", type=float, default=1.0, help="rate of the 1000-pose path topic [Hz]")
+    parser.add_argument("--path-rate", type=float, default=1.0,
+                        help="rate of the 1000-pose path topic [Hz]")
     parser.add_argument("--diagnostics-rate", type=float, default=None,
                         help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send ~1 Hz, depth 10)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
-    parser.add_argument("--inprocess", action="store_true", help="publisher and recorder in one process")
+    parser.add_argument("--inprocess", action="store_true",
+                        help="publisher and recorder in one process")
     parser.add_argument("--recorder-depth", type=int, default=None,
                         help="the recorder's subscription depth (its parameter depth; default 1000)")
     parser.add_argument("--publisher-depth", type=int, default=None,
@@ -340,7 +362,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             summary = bag_summary(bag)
         except (OSError, ValueError) as exc:
-            print(f"**the bag could not be read** ({exc}); recorder exit code {result.get('recorder_returncode')}, "
+            print(
+                f"**the bag could not be read** ({exc}); recorder exit code {result.get('recorder_returncode')}, "
                   f"log tail:\n```\n{result.get('recorder_log', '')}\n```")
             return 1
         size_mb = sum(f.stat().st_size for f in bag.rglob("*") if f.is_file()) / 1e6
@@ -371,13 +394,15 @@ def main(argv: list[str] | None = None) -> int:
             print("- **the stall did not happen** (the run ended first)")
         if "recorder_cpu_s" in result:
             recorded = sum(summary.get(t, {}).get("count", 0) for t in result["counts"])
-            print(f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "
+            print(
+                f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "
                   f"{result['recorder_wall_s']:.1f} s = {result['recorder_cpu_s'] / result['recorder_wall_s']:.2f} cores, "
                   f"{1e6 * result['recorder_cpu_s'] / max(recorded, 1):.0f} CPU us per recorded message; peak RSS "
                   f"{result['recorder_rss_mb']:.0f} MB; publisher {result['cpu'] / result['wall']:.2f} cores; "
                   f"SIGINT to closed bag {result['recorder_close_s']:.1f} s")
         else:
-            print(f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS {result['recorder_rss_mb']:.0f} MB")
+            print(
+                f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS {result['recorder_rss_mb']:.0f} MB")
         print()
         print(C.table(("topic", "published", "recorded", "lost", ""), rows))
         print(f"\n**{'zero loss' if lost_total == 0 else f'{lost_total} messages lost'}** "

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Start-up of the whole stack in one process (issue 15, item 4): time to the first command,
-peak RSS, and what the imports cost.
+"""Start-up of the whole stack in one process (issue 15, item 4).
+
+Time to the first command, peak RSS, and what the imports cost.
 
 1. ``first command``: a listener node (this process) subscribes to ``/pantograph/cmd_voltage``;
    then ``bringup`` (one process, the YAML's defaults, or ``--controller``/``--observer``) is
@@ -37,20 +38,24 @@ import _common as C  # noqa: E402
 
 TARGET_S = 3.0
 TARGET_MB = 125.0
-WATCH = ("control", "scipy", "casadi", "filterpy", "matplotlib", "rclpy", "numpy", "pantograph_control",
+WATCH = ("control", "scipy", "casadi", "filterpy", "matplotlib", "rclpy", "numpy",
+         "pantograph_control",
          "pantograph_sim", "pantograph_kinematics", "pantograph_driver", "pantograph_msgs", "yaml")
 
 
 def parse_importtime(text: str) -> dict[str, float]:
-    """Cumulative import time [ms] per top-level package: each import whose parent belongs to another
-    package (or that has none) is counted towards its own package (``python -X importtime`` prints
-    children before their parent, one indentation level deeper).
+    """Cumulative import time [ms] per top-level package.
+
+    Each import whose parent belongs to another package (or that has none) is counted towards its
+    own package (``python -X importtime`` prints children before their parent, one indentation
+    level deeper).
     """
     entries = []
     for line in text.splitlines():
         m = re.match(r"import time:\s+(\d+) \|\s+(\d+) \| ( *)(\S+)", line)
         if m:
-            entries.append((len(m.group(3)) // 2, m.group(4).split(".")[0], int(m.group(2)) / 1000.0))
+            entries.append((len(m.group(3)) // 2, m.group(4).split(".")[0], int(m.group(2))
+                            / 1000.0))
     out: dict[str, float] = {}
     for i, (depth, root, cum) in enumerate(entries):
         parent = next((e for e in entries[i + 1:] if e[0] < depth), None)
@@ -71,14 +76,16 @@ def cpu_seconds(pid: int) -> float | None:
 def one_run(args: argparse.Namespace, listener) -> dict:
     node, got = listener
     got.clear()
-    cmd = [sys.executable, "-X", "importtime", "-m", "pantograph_control.bringup", "--duration", str(args.hold)]
+    cmd = [sys.executable, "-X", "importtime", "-m", "pantograph_control.bringup", "--duration",
+           str(args.hold)]
     if args.controller:
         cmd += ["--controller", args.controller]
     if args.observer:
         cmd += ["--observer", args.observer]
     env = dict(os.environ)
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
     err_chunks: list[str] = []
     reader = threading.Thread(target=lambda: err_chunks.append(proc.stderr.read()), daemon=True)
     reader.start()
@@ -94,14 +101,16 @@ def one_run(args: argparse.Namespace, listener) -> dict:
     reader.join(timeout=5)
     if first is None and got:
         first = got[0] - t0
-    return {"first_command_s": first, "cpu_s": cpu_first, "peak_mb": peak, "imports": parse_importtime("".join(err_chunks)),
+    return {"first_command_s": first, "cpu_s": cpu_first, "peak_mb": peak,
+            "imports": parse_importtime("".join(err_chunks)),
             "rc": proc.returncode}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--hold", type=float, default=4.0, help="seconds bringup runs (--duration) per run")
+    parser.add_argument("--hold", type=float, default=4.0,
+                        help="seconds bringup runs (--duration) per run")
     parser.add_argument("--controller", default=None)
     parser.add_argument("--observer", default=None)
     C.add_common_arguments(parser, default_domain=187)
@@ -122,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     stop = threading.Event()
-    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02) for _ in iter(stop.is_set, True)],
+    spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.02)
+                                               for _ in iter(stop.is_set, True)],
                                daemon=True)
     spinner.start()
     time.sleep(1.0)
@@ -132,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         runs.append(r)
         fc = "none" if r["first_command_s"] is None else f"{r['first_command_s']:.2f} s"
         cpu = "-" if r["cpu_s"] is None else f"{r['cpu_s']:.2f} s"
-        print(f"- run {i + 1}: first command after {fc} (bringup's CPU time by then {cpu}), peak RSS "
+        print(
+            f"- run {i + 1}: first command after {fc} (bringup's CPU time by then {cpu}), peak RSS "
               f"{r['peak_mb']:.1f} MB, exit {r['rc']}")
     stop.set()
     spinner.join(timeout=2)
@@ -144,16 +155,19 @@ def main(argv: list[str] | None = None) -> int:
     print()
     what = f"bringup{' --controller ' + args.controller if args.controller else ''}" \
            f"{' --observer ' + args.observer if args.observer else ''}"
-    rows = [(what, f"{statistics.median(firsts):.2f} s ({min(firsts):.2f}-{max(firsts):.2f})" if firsts else "none",
+    rows = [(what, f"{statistics.median(firsts):.2f} s ({min(firsts):.2f}-{max(firsts):.2f})"
+             if firsts else "none",
              f"{statistics.median(firsts) / TARGET_S:.2f}" if firsts else "-",
              f"{statistics.median(cpus):.2f} s" if cpus else "-",
              f"{statistics.median(peaks):.1f} MB ({min(peaks):.1f}-{max(peaks):.1f})",
              f"{statistics.median(peaks) / TARGET_MB:.2f}")]
-    print(C.table(("stack", "first command (median, range)", "/ target 3 s", "CPU s by then (median)",
+    print(C.table(("stack", "first command (median, range)", "/ target 3 s",
+                   "CPU s by then (median)",
                    "peak RSS (median, range)",
                    "/ 125 MB"), rows))
     imports = {k: statistics.median([r["imports"].get(k, 0.0) for r in runs]) for k in WATCH}
-    print("\nCumulative import time per package (python -X importtime, median over the runs; a package's figure "
+    print(
+        "\nCumulative import time per package (python -X importtime, median over the runs; a package's figure "
           "includes what it imports of other packages, e.g. numpy inside scipy when scipy imports it first):\n")
     print(C.table(("package", "ms"), [(k, f"{v:.0f}" if v else "not imported") for k, v in
                                      sorted(imports.items(), key=lambda kv: -kv[1])]))

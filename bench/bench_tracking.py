@@ -20,8 +20,9 @@ over all of it. TV: the applied voltage's total variation per second, both joint
 
     .venv/bin/python bench/bench_tracking.py                          # the six SF pairs + MPC
     .venv/bin/python bench/bench_tracking.py --pairs state_feedback_lq:kalman mpc:kalman
-    .venv/bin/python bench/bench_tracking.py --params '{"feedforward_lead": 0}'   # controller overrides
-    .venv/bin/python bench/bench_tracking.py --pairs mpc:kalman --no-budget --step  # deterministic MPC
+    .venv/bin/python bench/bench_tracking.py --params '{"feedforward_lead": 0}'   # controller
+    overrides .venv/bin/python bench/bench_tracking.py --pairs mpc:kalman --no-budget --step  #
+    deterministic MPC
 """
 from __future__ import annotations
 
@@ -51,12 +52,13 @@ GENERATOR_RATE = 200.0
 PREVIEW_POINTS, PREVIEW_PERIOD = 20, 0.005
 SLEW = 5.0  # V per tick (simulator slew_rate 5000 V/s at 1 kHz)
 MAX_EXTRAPOLATION = 0.02
-SF_PAIRS = [(c, o) for o in ("derivative", "luenberger", "kalman") for c in ("state_feedback_place", "state_feedback_lq")]
+SF_PAIRS = [(c, o) for o in ("derivative", "luenberger", "kalman")
+            for c in ("state_feedback_place", "state_feedback_lq")]
 
 
 def _without_budget(ctrl) -> None:
-    """The MPC without its wall-clock time budget (deterministic: a solve that overruns Ts on a loaded
-    machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does.
+    """The MPC without its wall-clock time budget (deterministic: a solve that overruns Ts on a
+    loaded machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does.
     """
     from dataclasses import replace
 
@@ -159,7 +161,8 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
     from pantograph_control.metrics import step_metrics, total_variation
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
-    settings = LoopSettings(controller=controller, observer=observer, rate=RATE, controller_params=dict(params or {}))
+    settings = LoopSettings(controller=controller, observer=observer, rate=RATE,
+                            controller_params=dict(params or {}))
     ctrl = build_linear_controller(settings)
     if not budget:
         _without_budget(ctrl)
@@ -184,19 +187,24 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
     t = np.arange(n) * ts
     m = step_metrics(t, meas[:, 0], float(target[0]), t_step=0.0, final_window=0.2)
     return {"settling_s": m.settling_time, "overshoot_pct": m.overshoot,
-            "e_ss_deg": abs(math.degrees(m.steady_state_error)), "tv": float(total_variation(t, volts).sum())}
+            "e_ss_deg": abs(math.degrees(m.steady_state_error)),
+            "tv": float(total_variation(t, volts).sum())}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", nargs="*", help="controller:observer pairs (default: the six SF pairs + mpc:kalman)")
+    ap.add_argument("--pairs", nargs="*",
+                    help="controller:observer pairs (default: the six SF pairs + mpc:kalman)")
     ap.add_argument("--params", default="{}", help="controller parameters (JSON) for every pair")
     ap.add_argument("--revolutions", type=float, default=2.0)
     ap.add_argument("--shape", default="circle", choices=("circle", "square"))
-    ap.add_argument("--no-budget", action="store_true", help="MPC without its time budget (deterministic)")
-    ap.add_argument("--step", action="store_true", help="also the 23.65 deg joint-A step of each pair")
+    ap.add_argument("--no-budget", action="store_true",
+                    help="MPC without its time budget (deterministic)")
+    ap.add_argument("--step", action="store_true",
+                    help="also the 23.65 deg joint-A step of each pair")
     args = ap.parse_args(argv)
-    pairs = [tuple(p.split(":")) for p in args.pairs] if args.pairs else SF_PAIRS + [("mpc", "kalman")]
+    pairs = [tuple(p.split(":")) for p in args.pairs] if args.pairs else SF_PAIRS + [("mpc",
+                                                                                      "kalman")]
     params = json.loads(args.params)
     print(f"{'controller':22s} {'observer':11s} {'RMS mm':>7s} {'max mm':>7s} {'TV V/s':>8s}")
     for c, o in pairs:

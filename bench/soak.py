@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
-"""Soak of the stack at the control rate (issue 9; RELIABILITY.md): memory, deadline misses, end state.
+"""Soak of the stack at the control rate (issue 9; RELIABILITY.md).
 
-The five nodes (simulator in realtime mode -- a steady-clock timer at ``rate`` -- observer, controller,
-ik, trajectory_generator) run in this process on one EventsExecutor, with the stack's parameter
-file, while the trajectory generator follows one long circle (as many revolutions as the run
-needs, so the state of a path that runs for the whole soak is what is measured). Every
+Memory, deadline misses, end state.
+
+The five nodes (simulator in realtime mode -- a steady-clock timer at ``rate`` -- observer,
+controller, ik, trajectory_generator) run in this process on one EventsExecutor, with the stack's
+parameter file, while the trajectory generator follows one long circle (as many revolutions as the
+run needs, so the state of a path that runs for the whole soak is what is measured). Every
 ``--interval`` seconds the script samples:
 
 - memory: the memory blocks Python holds (``sys.getallocatedblocks()``: one per small object, no
@@ -27,9 +29,10 @@ tick periods (bounded by design, one float per tick) is left out of the block co
   ``2 x + 0.2 mrad`` of the first interval's, and the driver is still ENABLED.
 
 Run (10 minutes, the issue's soak):  python bench/soak.py --duration 600
-The CI form (tests/test_faults_soak.py) runs ``soak(duration=5, interval=1, warmup=3, mode="lockstep")``:
-lockstep, so that the others' load on the shared CI machine cannot move the loop's dynamics.
-Exit code 0 when every verdict holds. ``--json FILE`` writes the samples and the verdicts.
+The CI form (tests/test_faults_soak.py) runs ``soak(duration=5, interval=1, warmup=3,
+mode="lockstep")``: lockstep, so that the others' load on the shared CI machine cannot move the
+loop's dynamics. Exit code 0 when every verdict holds. ``--json FILE`` writes the samples and the
+verdicts.
 """
 from __future__ import annotations
 
@@ -50,7 +53,8 @@ PARAMS_FILE = ROOT / "pantograph_control" / "config" / "pantograph.yaml"
 class Sample:
     t: float  # s since the start
     rss: int  # bytes
-    blocks: int  # memory blocks Python holds (sys.getallocatedblocks(): no overhead, one per small object)
+    # memory blocks Python holds (sys.getallocatedblocks(): no overhead, one per small object)
+    blocks: int
     ticks: int
     missed: int
     period_p99: float  # s
@@ -86,12 +90,14 @@ def _slope(xs: list[float], ys: list[float]) -> float:
     return float(np.polyfit(np.asarray(xs), np.asarray(ys, dtype=float), 1)[0])
 
 
-def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, warmup: float = 20.0,
-         max_growth: float = 100.0, miss_tolerance: float = 0.05, mode: str = "realtime", log=print) -> Result:
-    """Run the soak for ``duration`` s after ``warmup`` s (rclpy must be initialised by the caller);
-    see the module docstring. ``mode="lockstep"``: the simulator ticks when the command arrives
-    (simulated time, the others on /clock): the loop's dynamics do not depend on the machine's
-    load, a "missed tick" is one advanced without a command after ``lockstep_timeout``.
+def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0,
+         warmup: float = 20.0,
+         max_growth: float = 100.0, miss_tolerance: float = 0.05, mode: str = "realtime",
+         log=print) -> Result:
+    """Run the soak for ``duration`` s after ``warmup`` s (rclpy must be initialised by the
+    caller); see the module docstring. ``mode="lockstep"``: the simulator ticks when the command
+    arrives (simulated time, the others on /clock): the loop's dynamics do not depend on the
+    machine's load, a "missed tick" is one advanced without a command after ``lockstep_timeout``.
     """
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -121,7 +127,9 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
         ObserverNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
         ControllerNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
         IkNode(cli_args=cli, parameter_overrides=p(marker_rate=0.0, **others)),
-        TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=p(rate=generator_rate_in(PARAMS_FILE, rate), **others)),
+        TrajectoryGeneratorNode(cli_args=cli,
+                                parameter_overrides=p(rate=generator_rate_in(PARAMS_FILE, rate),
+                                                      **others)),
     ]
     sim, generator = nodes[0], nodes[4]
     probe = rclpy.create_node(f"soak_probe_{os.getpid()}", namespace="/pantograph")
@@ -139,7 +147,8 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
                 executor.spin_once(timeout_sec=0.01)
 
         spin(1.0)  # discovery; the loop holds the home pose
-        revolutions = max(1.0, math.ceil((duration + warmup + 5.0) / 5.0))  # >= the wall time (lockstep: slower or faster)
+        # >= the wall time (lockstep: slower or faster)
+        revolutions = max(1.0, math.ceil((duration + warmup + 5.0) / 5.0))
         if mode == "lockstep":
             revolutions *= 4
         accepted, message, _ = generator.start(PathRequest("circle", revolutions=revolutions))
@@ -155,11 +164,13 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0, 
             e = errors or [math.nan]
             sample = Sample(
                 t=time.monotonic() - t0, rss=_rss(),
-                # the driver's window of the last 5000 tick periods (bounded by design) fills during
-                # the first seconds at the control rate: its floats are not counted as growth
+                # the driver's window of the last 5000 tick periods (bounded by design) fills
+                # during the first seconds at the control rate: its floats are not counted as
+                # growth
                 blocks=sys.getallocatedblocks() - len(getattr(sim, "_tick_periods", ())),
                 ticks=sim.tick_count - ticks, missed=sim.missed_ticks - missed,
-                period_p99=stats["period_p99_s"], error_rms=math.sqrt(sum(x * x for x in e) / len(e)),
+                period_p99=stats["period_p99_s"], error_rms=math.sqrt(sum(x * x for x in e)
+                                                                      / len(e)),
                 error_max=max(e), state=sim.safety.state.name)
             ticks, missed = sim.tick_count, sim.missed_ticks
             result.samples.append(sample)
@@ -185,8 +196,10 @@ def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Re
     t = [x.t for x in s]
     result.memory_slope = _slope(t, [x.blocks for x in s])
     rss_slope = _slope(t, [x.rss for x in s])
-    result.verdicts["memory does not grow"] = result.memory_slope < max_growth and rss_slope < 2 ** 20 / 60
-    result.reasons["memory does not grow"] = (f"{result.memory_slope:.0f} blocks/s (limit {max_growth:.0f}), "
+    result.verdicts[
+        "memory does not grow"] = result.memory_slope < max_growth and rss_slope < 2 ** 20 / 60
+    result.reasons["memory does not grow"] = (
+        f"{result.memory_slope:.0f} blocks/s (limit {max_growth:.0f}), "
                                               f"resident {rss_slope * 60 / 2**20:.2f} MiB/min (limit 1)")
     third = max(1, len(s) // 3)
 
@@ -209,25 +222,31 @@ def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Re
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--duration", type=float, default=600.0, help="seconds of soak (default 600)")
+    parser.add_argument("--duration", type=float, default=600.0,
+                        help="seconds of soak (default 600)")
     parser.add_argument("--interval", type=float, default=10.0, help="seconds between samples")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
                         help="driver clock (default realtime: the control rate on the steady clock)")
-    parser.add_argument("--warmup", type=float, default=20.0, help="seconds on the circle before the first sample")
-    parser.add_argument("--max-growth", type=float, default=100.0, help="limit of the held-blocks slope [1/s]")
-    parser.add_argument("--miss-tolerance", type=float, default=0.05, help="limit of the miss-fraction trend")
+    parser.add_argument("--warmup", type=float, default=20.0,
+                        help="seconds on the circle before the first sample")
+    parser.add_argument("--max-growth", type=float, default=100.0,
+                        help="limit of the held-blocks slope [1/s]")
+    parser.add_argument("--miss-tolerance", type=float, default=0.05,
+                        help="limit of the miss-fraction trend")
     parser.add_argument("--domain", type=int, default=189, help="ROS_DOMAIN_ID (default 189)")
     parser.add_argument("--json", type=pathlib.Path, help="write samples and verdicts here")
     args = parser.parse_args(argv)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # DESIGN section 7: never the network
+    # DESIGN section 7: never the network
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     try:
-        result = soak(args.duration, args.interval, args.rate, args.warmup, args.max_growth, args.miss_tolerance,
+        result = soak(args.duration, args.interval, args.rate, args.warmup, args.max_growth,
+                      args.miss_tolerance,
                       args.mode)
     finally:
         rclpy.try_shutdown()
@@ -235,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'PASS' if ok else 'FAIL'}  {name}: {result.reasons[name]}")
     if args.json:
         args.json.write_text(json.dumps({"samples": [asdict(x) for x in result.samples],
-                                         "verdicts": result.verdicts, "reasons": result.reasons}, indent=1))
+                                         "verdicts": result.verdicts, "reasons": result.reasons},
+                                        indent=1))
     return 0 if result.ok else 1
 
 

@@ -29,7 +29,8 @@ def local_replacements() -> dict[str, str]:
 
 
 def repair(venv: pathlib.Path) -> int:
-    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return the number of files changed."""
+    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return the number of files changed.
+    """
     replacements = local_replacements()
     changed = 0
     for path in (venv / "share").rglob("*.cmake"):
@@ -40,7 +41,8 @@ def repair(venv: pathlib.Path) -> int:
         for old, local in replacements.items():
             new = new.replace(old, local)
         if BUILD_HOST_PREFIX in new:
-            raise SystemExit(f"{path}: unknown build-host path left after repair; update {__file__}")
+            raise SystemExit(
+                f"{path}: unknown build-host path left after repair; update {__file__}")
         path.write_text(new)
         changed += 1
     return changed

@@ -45,8 +45,10 @@ def start_process(tmp_path) -> Iterator[Callable[..., Process]]:
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
-    """Keep each phase's report on the test item (``item.rep_call``), for fixtures that add
-    context after a failure (test_faults_kill.py prints the nodes' Python stacks).
+    """Keep each phase's report on the test item (``item.rep_call``).
+
+    For fixtures that add context after a failure (test_faults_kill.py prints the nodes' Python
+    stacks).
     """
     outcome = yield
     report = outcome.get_result()

@@ -25,8 +25,9 @@ and takes commands on stdin, one JSON object a line:
     {"op": "enable", "data": bool}     driver/enable
     {"op": "reset", "position": [a, b]} sim/reset (the plant at rest at these angles [rad])
     {"op": "late", "delay": s, "count": n, "voltage": [v0, v1]}
-                                       for the next n joint_states, a cmd_voltage answering the tick
-                                       received ``delay`` s before (older than max_command_age)
+                                       for the next n joint_states, a cmd_voltage answering the
+                                       tick received ``delay`` s before (older than
+                                       max_command_age)
 """
 from __future__ import annotations
 
@@ -70,7 +71,8 @@ def main() -> int:
         flush(time.monotonic())
 
     rclpy.init()
-    node = rclpy.create_node(f"netns_probe_{sys.argv[1].split('/')[-1].split('.')[0]}", namespace="/pantograph")
+    node = rclpy.create_node(f"netns_probe_{sys.argv[1].split('/')[-1].split('.')[0]}",
+                             namespace="/pantograph")
     best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     joint_qos = (QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
                  if "--reliable-joint-states" in sys.argv[2:] else best_effort)  # module docstring
@@ -82,7 +84,8 @@ def main() -> int:
 
     def on_joint(m: JointState) -> None:
         stamp = ns(m.header.stamp)
-        write(f"J {stamp} {float(m.position[0])!r} {float(m.position[1])!r} {float(m.effort[0])!r} {float(m.effort[1])!r} {time.time_ns()}")
+        write(
+            f"J {stamp} {float(m.position[0])!r} {float(m.position[1])!r} {float(m.effort[0])!r} {float(m.effort[1])!r} {time.time_ns()}")
         now = time.monotonic()
         recent.append((stamp, now))
         del recent[:-2000]
@@ -100,20 +103,24 @@ def main() -> int:
     def on_diag(m: DiagnosticArray) -> None:
         for status in m.status:
             if "servo driver" in status.name:
-                level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(status.level)
+                level = status.level[0] if isinstance(status.level,
+                                                      (bytes, bytearray)) else int(status.level)
                 values = {kv.key: kv.value for kv in status.values}
                 values["_message"] = status.message
                 write(f"D {time.time_ns()} {level} " + json.dumps(values))
 
     node.create_subscription(JointState, "joint_states", on_joint, joint_qos)
     node.create_subscription(VoltageCommand, "cmd_voltage",
-                             lambda m: write(f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} {float(m.voltage[1])!r} {time.time_ns()}"),
+                             lambda m: write(
+                                 f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} {float(m.voltage[1])!r} {time.time_ns()}"),
                              best_effort)
     node.create_subscription(PointStamped, "reference/ee",
-                             lambda m: write(f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
+                             lambda m: write(
+                                 f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
                              reliable)
     node.create_subscription(PointStamped, "end_effector",
-                             lambda m: write(f"E {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
+                             lambda m: write(
+                                 f"E {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
                              reliable)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable)
     start_client = node.create_client(StartTrajectory, "trajectory_generator/start")
@@ -139,7 +146,8 @@ def main() -> int:
             if not start_client.wait_for_service(timeout_sec=10.0):
                 answer({"op": op, "success": False, "message": "service not available"})
                 return
-            future = start_client.call_async(StartTrajectory.Request(spec=spec_of(request["spec"])))
+            future = start_client.call_async(StartTrajectory.Request(spec=spec_of(request[
+                "spec"])))
             future.add_done_callback(lambda f: answer({"op": op, "success": f.result().success,
                                                        "message": f.result().message,
                                                        "duration": f.result().duration}))
@@ -163,14 +171,17 @@ def main() -> int:
         elif op in ("enable", "reset"):
             client = enable_client if op == "enable" else reset_client
             request_ = (SetBool.Request(data=bool(request["data"])) if op == "enable"
-                        else ResetSimulation.Request(position=[float(a) for a in request["position"]]))
+                        else ResetSimulation.Request(position=[float(a)
+                                                               for a in request["position"]]))
             if not client.wait_for_service(timeout_sec=10.0):
                 answer({"op": op, "success": False, "message": "service not available"})
                 return
             client.call_async(request_).add_done_callback(
-                lambda f: answer({"op": op, "success": f.result().success, "message": f.result().message}))
+                lambda f: answer({"op": op, "success": f.result().success,
+                                  "message": f.result().message}))
         elif op == "late":
-            late.update(delay=float(request["delay"]), voltage=request["voltage"], left=int(request["count"]))
+            late.update(delay=float(request["delay"]), voltage=request["voltage"],
+                        left=int(request["count"]))
         else:
             answer({"op": op, "error": "unknown op"})
 

@@ -80,7 +80,9 @@ def remove_leftovers() -> list[str]:
 
 
 class TwoHosts:
-    """Namespaces ``a`` (the card's host) and ``b`` joined by a veth pair; see the module docstring.
+    """Namespaces ``a`` (the card's host) and ``b`` joined by a veth pair.
+
+    See the module docstring.
 
     ``octet`` picks the /30 (``10.213.<octet>.0/30``); ``domain_id`` is every process's
     ROS_DOMAIN_ID.
@@ -102,7 +104,8 @@ class TwoHosts:
             _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
             for host in ("a", "b"):
                 _ip("link", "set", self.dev[host], "netns", self.ns[host])
-                _ip("-n", self.ns[host], "addr", "add", f"{self.address[host]}/30", "dev", self.dev[host])
+                _ip("-n", self.ns[host], "addr", "add", f"{self.address[host]}/30", "dev",
+                    self.dev[host])
                 _ip("-n", self.ns[host], "link", "set", "lo", "up")
                 _ip("-n", self.ns[host], "link", "set", self.dev[host], "up")
         except Exception:
@@ -122,7 +125,8 @@ class TwoHosts:
 
     def start(self, host: str, argv: list[str], log, **kwargs) -> subprocess.Popen:
         """Run ``argv`` on ``host`` (``ip netns exec`` execs it: the pid is the program's)."""
-        proc = subprocess.Popen(self.command(host, argv), stdout=log, stderr=subprocess.STDOUT, env=self.env(),
+        proc = subprocess.Popen(self.command(host, argv), stdout=log, stderr=subprocess.STDOUT,
+                                env=self.env(),
                                 start_new_session=True, **kwargs)
         self.processes.append(proc)
         return proc

@@ -17,20 +17,23 @@ from typing import Callable
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 INSTALL = ROOT / "install"
-PACKAGES = ("pantograph_common", "pantograph_kinematics", "pantograph_sim", "pantograph_driver", "pantograph_control")
+PACKAGES = ("pantograph_common", "pantograph_kinematics", "pantograph_sim", "pantograph_driver",
+            "pantograph_control")
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(110 + os.getpid() % 90))
 
 
 def domain_apart(offset: int) -> int:
-    """A ROS domain of its own for a test that SIGKILLs nodes: the run's ROS_DOMAIN_ID + ``offset``.
+    """A ROS domain of its own for a test that SIGKILLs nodes.
+
+    The run's ROS_DOMAIN_ID + ``offset``.
 
     A node SIGKILLed while it held a Fast DDS shared-memory port's mutex leaves it locked, and a
     participant of the same domain that later publishes through that port blocks for ever (seen:
-    pytest's main thread in ``SharedMemManager::Port::regenerate_port`` after the kill suite, with no
-    child left; RELIABILITY 23, 25). The ports are per domain, so in a domain apart such a test's
-    kills never reach the rest of the suite.
+    pytest's main thread in ``SharedMemManager::Port::regenerate_port`` after the kill suite, with
+    no child left; RELIABILITY 23, 25). The ports are per domain, so in a domain apart such a
+    test's kills never reach the rest of the suite.
     """
     return (int(os.environ.get("ROS_DOMAIN_ID", "0")) + offset) % 232
 
@@ -43,8 +46,8 @@ def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
     participant created later that opens one of them may wait forever in Fast DDS (seen: a node
     hanging in ``SharedMemGlobal::open_port_internal`` before its first log line;
     eProsima/Fast-DDS#1144, #5053). ``fastdds shm clean`` (Fast DDS's own tool) removes the ports
-    and segments whose lock files no live process holds; a port file without a lock file (opened by a
-    writer) is removed here when no live process has it mapped or open. Only this domain's ports
+    and segments whose lock files no live process holds; a port file without a lock file (opened by
+    a writer) is removed here when no live process has it mapped or open. Only this domain's ports
     (7400 + 250 * domain + ...) are touched, so other users' participants are left alone.
     """
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") if domain_id is None else domain_id)
@@ -53,14 +56,16 @@ def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
         return []
     tool = pathlib.Path(sys.executable).parent / "fastdds"
     if tool.exists():
-        subprocess.run([str(tool), "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=60,
+        subprocess.run([str(tool), "shm", "clean"], stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL, timeout=60,
                        check=False)
     in_use: set[str] = set()
     for proc in pathlib.Path("/proc").iterdir():
         if not proc.name.isdigit():
             continue
         try:
-            in_use.update(line.split()[-1] for line in (proc / "maps").read_text().splitlines() if "/dev/shm/" in line)
+            in_use.update(line.split()[-1] for line in (proc / "maps").read_text().splitlines()
+                          if "/dev/shm/" in line)
             in_use.update(os.readlink(fd) for fd in (proc / "fd").iterdir())
         except OSError:  # gone, or not ours to read
             continue
@@ -68,9 +73,11 @@ def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
     removed = []
     for path in shm.glob("fastrtps_port*"):
         digits = path.name[len("fastrtps_port"):].split("_")[0]
-        if not digits.isdigit() or not low <= int(digits) < high or path.name.endswith(("_el", "_sl")):
+        if not digits.isdigit() or not low <= int(digits) < high or path.name.endswith(("_el",
+                                                                                        "_sl")):
             continue
-        group = [path, shm / f"{path.name}_el", shm / f"{path.name}_sl", shm / f"sem.{path.name}_mutex"]
+        group = [path, shm / f"{path.name}_el", shm / f"{path.name}_sl", shm
+                 / f"sem.{path.name}_mutex"]
         if any(str(f) in in_use for f in group):
             continue
         for f in group:
@@ -82,7 +89,8 @@ def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
     return removed
 
 
-def wait_for(condition: Callable[[], bool], timeout: float, what: str, spin: Callable[[], None] | None = None) -> None:
+def wait_for(condition: Callable[[], bool], timeout: float, what: str, spin: Callable[[], None]
+             | None = None) -> None:
     """Poll ``condition`` (spinning ``spin`` between polls) until true; fail naming ``what``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -106,10 +114,12 @@ def wait_quietly(condition: Callable[[], bool], timeout: float) -> bool:
 
 
 def voltage_steps(rows, period_ns: float):
-    """Per-tick change of the applied voltage [V per tick] of (stamp, e0, e1) rows, ticks
-    ``period_ns`` apart: each change divided by the ticks since the voltage last changed (ticks the
-    probe did not see, and ticks on which the driver held the last command -- a lockstep tick that
-    timed out waiting for a late command on a loaded machine -- let a ramp go on meanwhile).
+    """Per-tick change of the applied voltage [V per tick] of (stamp, e0, e1) rows.
+
+    Ticks ``period_ns`` apart: each change divided by the ticks since the voltage last changed
+    (ticks the probe did not see, and ticks on which the driver held the last command -- a lockstep
+    tick that timed out waiting for a late command on a loaded machine -- let a ramp go on
+    meanwhile).
     """
     import numpy as np
 
@@ -122,12 +132,13 @@ def voltage_steps(rows, period_ns: float):
 
 
 def held_before_zero(rows, last_command_ns: float) -> tuple[int, int]:
-    """(r, z) of (stamp, e0, e1) rows, one per driver tick in order, that end in a run of 0 V: z
-    is the first tick of that run, r the first tick on which the driver held the voltage it applied
-    just before it (the last command). r is the start of the run of equal voltages before z, but not
-    earlier than the first tick stamped after ``last_command_ns`` (the stamp of the last command the
-    probe saw, which the driver applies from the next tick on): a loop at rest commands bit-equal
-    voltages for many ticks before its commands stop, and those ticks are not a hold.
+    """(r, z) of (stamp, e0, e1) rows, one per driver tick in order, that end in a run of 0 V.
+
+    Z is the first tick of that run, r the first tick on which the driver held the voltage it
+    applied just before it (the last command). r is the start of the run of equal voltages before
+    z, but not earlier than the first tick stamped after ``last_command_ns`` (the stamp of the last
+    command the probe saw, which the driver applies from the next tick on): a loop at rest commands
+    bit-equal voltages for many ticks before its commands stop, and those ticks are not a hold.
     """
     import numpy as np
 
@@ -150,7 +161,8 @@ class Process:
         self.argv = argv
         self.log_path = log_path
         self._log = open(log_path, "wb")
-        self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, env=os.environ.copy(), start_new_session=True)
+        self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                      env=os.environ.copy(), start_new_session=True)
 
     def output(self) -> str:
         if not self._log.closed:
@@ -173,11 +185,13 @@ class Process:
 
 
 def write_node_parameters(path: pathlib.Path, node: str, values: dict) -> pathlib.Path:
-    """A params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists), to pass
-    after the stack's YAML: a ``-p`` on the command line loses against the YAML's node-specific
-    entries. ``path``, written.
+    """A params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists).
+
+    To pass after the stack's YAML: a ``-p`` on the command line loses against the YAML's
+    node-specific entries. ``path``, written.
     """
-    lines = [f"/pantograph/{node}:", "  ros__parameters:"] + [f"    {k}: {json.dumps(v)}" for k, v in values.items()]
+    lines = [f"/pantograph/{node}:", "  ros__parameters:"] + [f"    {k}: {json.dumps(v)}" for k,
+                                                              v in values.items()]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -188,12 +202,14 @@ def executable(package: str, name: str) -> pathlib.Path:
 
 
 def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict | None = None,
-                           observer: dict | None = None, simulator: dict | None = None, check=None):
+                           observer: dict | None = None, simulator: dict | None = None,
+                           check=None):
     """The closed loop over real topics in one process (simulator in lockstep, observer,
     controller; ``test_node`` publishes a 25/-15 deg reference/joints before the first tick, so
     every run starts alike), run for ``ticks`` ticks at ``rate`` [Hz] with the nodes' parameter
     overrides; ``check(sim)`` runs before the nodes are destroyed. Returns one row per tick (a
-    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a, b).
+    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a,
+    b).
     """
     import math
 
@@ -215,7 +231,8 @@ def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict 
     samples: list[tuple] = []
     sub = test_node.create_subscription(
         JointState, "joint_states",
-        lambda m: samples.append((m.header.stamp.sec, m.header.stamp.nanosec, *m.position, *m.velocity, *m.effort)),
+        lambda m: samples.append((m.header.stamp.sec, m.header.stamp.nanosec, *m.position,
+                                  *m.velocity, *m.effort)),
         LOOP_QOS)
     pub = test_node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
     executor = make_executor("events")
@@ -227,19 +244,24 @@ def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict 
 
     sim = None
     try:
-        wait_for(lambda: pub.get_subscription_count() > 0, 10.0, "controller subscription", spin=spin)
+        wait_for(lambda: pub.get_subscription_count() > 0, 10.0, "controller subscription",
+                 spin=spin)
         pub.publish(JointReference(position=[math.radians(25.0), math.radians(-15.0)]))
-        wait_for(lambda: controller_node._reference is not None, 10.0, "the reference at the controller", spin=spin)
-        sim = SimulatorNode(parameter_overrides=P(rate=rate, mode="lockstep", auto_enable=True, lockstep_timeout=0.05,
+        wait_for(lambda: controller_node._reference is not None, 10.0,
+                 "the reference at the controller", spin=spin)
+        sim = SimulatorNode(parameter_overrides=P(rate=rate, mode="lockstep", auto_enable=True,
+                                                  lockstep_timeout=0.05,
                                                   lockstep_retries=1000, **(simulator or {})))
         executor.add_node(sim)
-        wait_for(lambda: sim.tick_count >= ticks + 5 and len(samples) >= ticks + 5, 120.0, f"{ticks} lockstep ticks",
+        wait_for(lambda: sim.tick_count >= ticks + 5 and len(samples) >= ticks + 5, 120.0,
+                 f"{ticks} lockstep ticks",
                  spin=spin)
         assert sim.missed_ticks == 0, "a tick advanced without its command: the run is not lockstep"
         if check is not None:
             check(sim)
     finally:
-        for node in (controller_node, observer_node, test_node) + ((sim,) if sim is not None else ()):
+        for node in (controller_node, observer_node, test_node) + ((sim,) if sim is not None
+                                                                   else ()):
             executor.remove_node(node)
         executor.shutdown()
         test_node.destroy_subscription(sub)

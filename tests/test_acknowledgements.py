@@ -1,6 +1,8 @@
-"""bringup.wait_for_acknowledgements: at the stop, the stack's writers wait for their reliable
-readers (the recorder process) to acknowledge what they sent, and the topics whose readers had not
-by then are named (bringup and the main job say so: the bag may lack their last messages).
+"""bringup.wait_for_acknowledgements.
+
+At the stop, the stack's writers wait for their reliable readers (the recorder process) to
+acknowledge what they sent, and the topics whose readers had not by then are named (bringup and the
+main job say so: the bag may lack their last messages).
 """
 from __future__ import annotations
 
@@ -35,9 +37,11 @@ while rclpy.ok():
 @pytest.fixture
 def reader_process():
     topic = f"/pantograph/ack_{uuid.uuid4().hex[:8]}"
-    proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(READER), topic, uuid.uuid4().hex[:8]])
+    proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(READER), topic,
+                             uuid.uuid4().hex[:8]])
     yield topic, proc
-    if proc.poll() is None:  # a clean exit: a killed participant can leave Fast DDS's shared memory half-made
+    # a clean exit: a killed participant can leave Fast DDS's shared memory half-made
+    if proc.poll() is None:
         os.kill(proc.pid, signal.SIGCONT)
         proc.send_signal(signal.SIGINT)
         try:
@@ -47,11 +51,13 @@ def reader_process():
             proc.wait(timeout=10)
 
 
-def test_a_reader_that_stops_acknowledging_is_named_and_one_that_keeps_up_is_not(test_node, reader_process, capsys):
+def test_a_reader_that_stops_acknowledging_is_named_and_one_that_keeps_up_is_not(
+        test_node, reader_process, capsys):
     topic, proc = reader_process
     publisher = test_node.create_publisher(Float64, topic, STREAM_QOS)
     try:
-        wait_for(lambda: publisher.get_subscription_count() == 1, 30.0, "the reader process to subscribe")
+        wait_for(lambda: publisher.get_subscription_count() == 1, 30.0,
+                 "the reader process to subscribe")
         for k in range(5):
             publisher.publish(Float64(data=float(k)))
         assert topic not in wait_for_acknowledgements([test_node], timeout=10.0)

@@ -1,5 +1,7 @@
-"""Controllers as plugins (issue 16, item 3): a controller of another package, found through its
-entry point, selected at run time on a running controller node with a parameter change.
+"""Controllers as plugins (issue 16, item 3).
+
+A controller of another package, found through its entry point, selected at run time on a running
+controller node with a parameter change.
 
 The other package is ``tests/example_controller`` (``pantograph_example_controller``, built into
 install/ by scripts/bootstrap like every package of the tree): plugin ``example_p``, the law
@@ -46,9 +48,12 @@ def loop(rclpy_context):
     rig.probe.create_subscription(VoltageCommand, "cmd_voltage", commands.append, LOOP_QOS)
     estimates = rig.probe.create_publisher(StateEstimate, "state_estimate", STREAM_QOS)
     references = rig.probe.create_publisher(JointReference, "reference/joints", LOOP_QOS)
-    rig.spin_until(lambda: estimates.get_subscription_count() >= 1 and references.get_subscription_count() >= 1
-                   and rig.probe.count_publishers("/pantograph/cmd_voltage") >= 1, 20.0, "the controller's endpoints")
-    references.publish(JointReference(position=list(REFERENCE), velocity=[0.0, 0.0], acceleration=[0.0, 0.0]))
+    rig.spin_until(lambda: estimates.get_subscription_count() >= 1
+                   and references.get_subscription_count() >= 1
+                   and rig.probe.count_publishers("/pantograph/cmd_voltage") >= 1, 20.0,
+                   "the controller's endpoints")
+    references.publish(JointReference(position=list(REFERENCE), velocity=[0.0, 0.0],
+                                      acceleration=[0.0, 0.0]))
     rig.spin_until(lambda: node.has_reference, 10.0, "the reference")
     ticks = [0]
 
@@ -56,12 +61,14 @@ def loop(rclpy_context):
         """One estimate at the next 1 ms stamp; the command that answers it [V]."""
         ticks[0] += 1
         stamp = 1_000_000_000 + ticks[0] * 1_000_000
-        est = StateEstimate(position=list(POSITION), velocity=[0.0, 0.0], innovation=[0.0, 0.0], observer="kalman",
+        est = StateEstimate(position=list(POSITION), velocity=[0.0, 0.0], innovation=[0.0, 0.0],
+                            observer="kalman",
                             has_measurement=True, measured_position=list(POSITION),
                             applied_voltage=list(commands[-1].voltage) if commands else [0.0, 0.0])
         est.header.stamp.sec, est.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         estimates.publish(est)
-        rig.spin_until(lambda: commands and commands[-1].header.stamp.nanosec == stamp % 1_000_000_000,
+        rig.spin_until(lambda: commands and commands[-1].header.stamp.nanosec == stamp
+                       % 1_000_000_000,
                        10.0, f"the command answering stamp {stamp}")
         return list(commands[-1].voltage)
 
@@ -98,7 +105,8 @@ def test_a_controller_of_another_package_is_selected_by_a_parameter_change(loop)
 
     # controller/configure takes its design keys too
     reply = rig.call(ConfigureController, "controller/configure", ConfigureController.Request(
-        controller="example_p", parameters=[DesignParameter(name="voltage_offset", values=[0.25])]))
+        controller="example_p", parameters=[DesignParameter(name="voltage_offset",
+                                                            values=[0.25])]))
     assert reply.success, reply.message
     assert tick() == pytest.approx(example_law(5.0, 0.25))
 

@@ -20,7 +20,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from test_faults_common import CLI, Rig, params
 
-WARN = DiagnosticStatus.WARN[0] if isinstance(DiagnosticStatus.WARN, bytes) else DiagnosticStatus.WARN
+WARN = DiagnosticStatus.WARN[0] if isinstance(DiagnosticStatus.WARN,
+                                              bytes) else DiagnosticStatus.WARN
 OK = 0
 
 
@@ -53,8 +54,10 @@ class Log:
 
 @pytest.fixture
 def clocked(rclpy_context, monkeypatch):
-    """A real-time SimulatorNode at 100 Hz that is never spun: the test ticks it by hand on its own
-    steady clock, and reads the diagnostics it would publish and the lines it would log.
+    """A real-time SimulatorNode at 100 Hz that is never spun.
+
+    The test ticks it by hand on its own steady clock, and reads the diagnostics it would publish
+    and the lines it would log.
     """
     from pantograph_driver import driver_node
     from pantograph_sim.simulator_node import SimulatorNode
@@ -64,11 +67,14 @@ def clocked(rclpy_context, monkeypatch):
     made = []
 
     def make(**overrides):
-        # the slew limit off: the safety layer measures its dt on ROS time, which the test does not move
-        values = dict(rate=100.0, mode="realtime", auto_enable=True, watchdog_periods=10000, max_command_age=10.0,
+        # the slew limit off: the safety layer measures its dt on ROS time, which the test does not
+        # move
+        values = dict(rate=100.0, mode="realtime", auto_enable=True, watchdog_periods=10000,
+                      max_command_age=10.0,
                       slew_rate=1e6)
         values.update(overrides)
-        sim = SimulatorNode(node_name=f"timing_sim_{len(made)}", cli_args=CLI, parameter_overrides=params(**values))
+        sim = SimulatorNode(node_name=f"timing_sim_{len(made)}", cli_args=CLI,
+                            parameter_overrides=params(**values))
         log = Log()
         sim.get_logger = lambda: log
         sim.published = []
@@ -101,7 +107,8 @@ def command(sim, volts) -> None:
     from builtin_interfaces.msg import Time
 
     ns = sim._last_stamp_ns
-    sim._on_command(VoltageCommand(header=_header(Time(sec=ns // 10**9, nanosec=ns % 10**9)), voltage=list(volts)))
+    sim._on_command(VoltageCommand(header=_header(Time(sec=ns // 10**9, nanosec=ns % 10**9)),
+                                   voltage=list(volts)))
 
 
 def _header(stamp):
@@ -144,8 +151,10 @@ def test_the_catch_up_is_capped_and_the_time_beyond_is_counted_as_lost(clocked):
 
 
 def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
-    """Under the same held voltage, 2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms
-    apart: the motors keep moving between late ticks (before, the late plant lagged behind).
+    """Under the same held voltage.
+
+    2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms apart: the motors keep moving
+    between late ticks (before, the late plant lagged behind).
     """
     clock, make = clocked
     on_time, late = make(), make()
@@ -169,10 +178,14 @@ def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
     assert late.missed_ticks == 8 and on_time.missed_ticks == 0
 
 
-# ---------------------------------------------------------------------------------- item 5, deterministic
-def run_ticks(clock, sim, seconds: float, spacing: float, answer: bool = False, late_every: int = 0) -> None:
-    """Tick ``sim`` every ``spacing`` s for ``seconds``; with ``answer`` a command after each tick,
-    and every ``late_every``-th one only after the next tick (late).
+# ---------------------------------------------------------------------------------- item 5,
+# deterministic
+def run_ticks(clock, sim, seconds: float, spacing: float, answer: bool = False,
+              late_every: int = 0) -> None:
+    """Tick ``sim`` every ``spacing`` s for ``seconds``.
+
+    With ``answer`` a command after each tick, and every ``late_every``-th one only after the next
+    tick (late).
     """
     n = round(seconds / spacing)
     pending = None
@@ -187,7 +200,8 @@ def run_ticks(clock, sim, seconds: float, spacing: float, answer: bool = False, 
             from builtin_interfaces.msg import Time
 
             ns = sim._last_stamp_ns
-            msg = VoltageCommand(header=_header(Time(sec=ns // 10**9, nanosec=ns % 10**9)), voltage=[0.0, 0.0])
+            msg = VoltageCommand(header=_header(Time(sec=ns // 10**9, nanosec=ns % 10**9)),
+                                 voltage=[0.0, 0.0])
             if late_every and k % late_every == 0:
                 pending = msg
             else:
@@ -241,7 +255,8 @@ def test_late_commands_above_one_percent_give_warn(clocked):
     run_ticks(clock, sim, 1.0, 0.010, answer=True)
     sim.publish_diagnostics()
     assert sim.published[-1].level[0] == OK, sim.published[-1].message
-    run_ticks(clock, sim, 1.0, 0.010, answer=True, late_every=10)  # 10 % arrive after the next tick
+    # 10 % arrive after the next tick
+    run_ticks(clock, sim, 1.0, 0.010, answer=True, late_every=10)
     sim.publish_diagnostics()
     status = sim.published[-1]
     assert status.level[0] == WARN
@@ -257,7 +272,8 @@ def test_a_watchdog_trip_gives_warn(clocked):
     run_ticks(clock, sim, 0.5, 0.010)  # the controller went quiet
     sim.publish_diagnostics()
     status = sim.published[-1]
-    assert status.level[0] == WARN and "command watchdog tripped 1 time in the last" in status.message
+    assert status.level[
+        0] == WARN and "command watchdog tripped 1 time in the last" in status.message
 
 
 def test_lockstep_judges_commands_but_not_the_wall_clock(clocked):
@@ -279,12 +295,17 @@ def test_bringup_prints_warn_statuses_throttled_per_node_and_the_recovery():
     lines: list[str] = []
     printer = DiagnosticsPrinter(out=lines.append)
     assert printer.on_status("/pantograph/observer: observer", 0, "kalman", 0.0) is None
-    printer.on_status("/pantograph/simulator: servo driver (sim)", 1, "ENABLED: enabled; missed 27 % of 1000 ticks", 0.0)
-    printer.on_status("/pantograph/simulator: servo driver (sim)", 1, "ENABLED: enabled; missed 30 % of 1000 ticks", 1.0)
-    printer.on_status("/pantograph/controller: controller", 1, "restarted from 0 V 5 % of 1000 commands", 1.0)
+    printer.on_status("/pantograph/simulator: servo driver (sim)", 1,
+                      "ENABLED: enabled; missed 27 % of 1000 ticks", 0.0)
+    printer.on_status("/pantograph/simulator: servo driver (sim)", 1,
+                      "ENABLED: enabled; missed 30 % of 1000 ticks", 1.0)
+    printer.on_status("/pantograph/controller: controller", 1,
+                      "restarted from 0 V 5 % of 1000 commands", 1.0)
     printer.on_status("/pantograph/simulator: servo driver (sim)", 2, "FAULT: backend error", 2.0)
-    printer.on_status("/pantograph/simulator: servo driver (sim)", 0, "DISABLED: acknowledged", 3.0)
-    printer.on_status("/pantograph/simulator: servo driver (sim)", 0, "DISABLED: acknowledged", 4.0)
+    printer.on_status("/pantograph/simulator: servo driver (sim)", 0, "DISABLED: acknowledged",
+                      3.0)
+    printer.on_status("/pantograph/simulator: servo driver (sim)", 0, "DISABLED: acknowledged",
+                      4.0)
     assert lines == [
         "bringup: WARN: /pantograph/simulator: servo driver (sim): ENABLED: enabled; missed 27 % of 1000 ticks",
         "bringup: WARN: /pantograph/controller: controller: restarted from 0 V 5 % of 1000 commands",
@@ -295,7 +316,8 @@ def test_bringup_prints_warn_statuses_throttled_per_node_and_the_recovery():
     assert lines[-1] == "bringup: WARN: /pantograph/controller: controller: still"
 
 
-# ---------------------------------------------------------------------------------- over topics, real time
+# ---------------------------------------------------------------------------------- over topics,
+# real time
 def driver_statuses(rig: Rig, node_name: str) -> list[DiagnosticStatus]:
     return [s for s in rig.all_statuses if s.name.startswith(f"/pantograph/{node_name}:")]
 
@@ -304,7 +326,8 @@ def driver_statuses(rig: Rig, node_name: str) -> list[DiagnosticStatus]:
 def rig(rclpy_context):
     rig = Rig()
     rig.all_statuses = []
-    rig.probe.create_subscription(DiagnosticArray, "/diagnostics", lambda m: rig.all_statuses.extend(m.status), 10)
+    rig.probe.create_subscription(DiagnosticArray, "/diagnostics",
+                                  lambda m: rig.all_statuses.extend(m.status), 10)
     yield rig
     rig.close()
 
@@ -343,7 +366,8 @@ def test_a_healthy_real_time_driver_stays_ok(rig):
     assert all(s.level[0] == OK for s in statuses), [s.message for s in statuses]
 
 
-# ---------------------------------------------------------------------------------- observer, controller
+# ---------------------------------------------------------------------------------- observer,
+# controller
 def stamp_of(ns: int):
     from builtin_interfaces.msg import Time
 
@@ -375,7 +399,8 @@ def test_the_observer_warns_about_missing_joint_states_with_the_figure(rclpy_con
             for _ in range(round(seconds / spacing)):
                 ns[0] += round(spacing * 1e9)
                 clock.t += spacing
-                node._on_joint_states(JointState(header=_header(stamp_of(ns[0])), position=[0.0, 0.0],
+                node._on_joint_states(JointState(header=_header(stamp_of(ns[0])), position=[0.0,
+                                                                                            0.0],
                                                  effort=[0.0, 0.0]))
 
         feed(0.1, 0.010)
@@ -401,11 +426,13 @@ def test_the_controller_warns_when_its_commands_are_not_applied(rclpy_context, m
 
     from pantograph_control import controller_node
 
-    node = controller_node.ControllerNode(node_name="timing_controller", cli_args=CLI, parameter_overrides=params(
+    node = controller_node.ControllerNode(node_name="timing_controller", cli_args=CLI,
+                                          parameter_overrides=params(
         rate=100.0, controller="pv", observer="derivative"))
     try:
         clock, log = capture(node, monkeypatch, controller_node)
-        node._on_reference(JointReference(position=[0.3, 0.3], velocity=[0.0, 0.0], acceleration=[0.0, 0.0]))
+        node._on_reference(JointReference(position=[0.3, 0.3], velocity=[0.0, 0.0],
+                                          acceleration=[0.0, 0.0]))
         ns = [10**9]
 
         def feed(seconds: float, applied: bool) -> None:
@@ -413,9 +440,11 @@ def test_the_controller_warns_when_its_commands_are_not_applied(rclpy_context, m
                 ns[0] += 10**7
                 clock.t += 0.010
                 volts = list(node._last_u) if applied else [0.0, 0.0]
-                node._on_estimate(StateEstimate(header=_header(stamp_of(ns[0])), position=[0.0, 0.0],
+                node._on_estimate(StateEstimate(header=_header(stamp_of(ns[0])), position=[0.0,
+                                                                                           0.0],
                                                 velocity=[0.0, 0.0], has_measurement=True,
-                                                measured_position=[0.0, 0.0], applied_voltage=volts))
+                                                measured_position=[0.0, 0.0],
+                                                applied_voltage=volts))
 
         node._publish_diagnostics()
         feed(1.0, applied=True)

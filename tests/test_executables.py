@@ -21,26 +21,30 @@ NODES = {
     "trajectory_generator": ("/pantograph/trajectory_generator", []),
     "observer": ("/pantograph/observer", []),
     "controller": ("/pantograph/controller", []),
-    "recorder": ("/pantograph/recorder", ["-p", f"path:={tempfile.mkdtemp(prefix='pantograph_test_')}/bag"]),
+    "recorder": ("/pantograph/recorder", ["-p",
+                                          f"path:={tempfile.mkdtemp(prefix='pantograph_test_')}/bag"]),
     "open_loop": ("/pantograph/open_loop", []),
 }
 #: Command-line tools (not nodes): they must answer --help with exit code 0.
-TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job", "robustness", "run_job"}
+TOOLS = {"design", "workspace_map", "analyze", "identify", "bringup", "main_job", "robustness",
+         "run_job"}
 #: The hardware driver: without the Quanser SDK it must refuse to start with a clear message.
 HARDWARE = {"driver"}
 
 
 def declared_executables() -> list[tuple[str, str]]:
-    """(package, name) of every console script a package declares, in setup.cfg
-    (``[options.entry_points]``) or in setup.py's ``entry_points`` (the other entry-point groups
-    are plugins, not executables).
+    """(package, name) of every console script a package declares.
+
+    In setup.cfg (``[options.entry_points]``) or in setup.py's ``entry_points`` (the other
+    entry-point groups are plugins, not executables).
     """
     found = []
     for package in PACKAGES:
         cfg = configparser.ConfigParser()
         cfg.read(ROOT / package / "setup.cfg")
         scripts = cfg.get("options.entry_points", "console_scripts", fallback="")
-        found += [(package, line.split("=")[0].strip()) for line in scripts.splitlines() if "=" in line]
+        found += [(package, line.split("=")[0].strip()) for line in scripts.splitlines()
+                  if "=" in line]
         tree = ast.parse((ROOT / package / "setup.py").read_text())
         for node in ast.walk(tree):
             if not isinstance(node, ast.Dict):
@@ -48,7 +52,9 @@ def declared_executables() -> list[tuple[str, str]]:
             for key, value in zip(node.keys, node.values):
                 if isinstance(key, ast.Constant) and key.value == "console_scripts":
                     for item in ast.walk(value):
-                        if isinstance(item, ast.Constant) and isinstance(item.value, str) and " = " in item.value:
+                        if isinstance(item,
+                                      ast.Constant) and isinstance(item.value,
+                                                                   str) and " = " in item.value:
                             found.append((package, item.value.split(" = ")[0].strip()))
     return found
 
@@ -83,7 +89,8 @@ def test_node_starts_and_stops_on_sigint(package, name, test_node, start_process
     # SIGINT reached the trajectory generator while it was still importing rclpy.action
     unique = f"{node_name.rsplit('/', 1)[1]}_{uuid.uuid4().hex[:8]}"
     node_name = f"{node_name.rsplit('/', 1)[0]}/{unique}"
-    proc = start_process(str(executable(package, name)), "--ros-args", *extra, "-r", f"__node:={unique}")
+    proc = start_process(str(executable(package, name)), "--ros-args", *extra, "-r",
+                         f"__node:={unique}")
 
     def node_listed() -> bool:
         assert proc.popen.poll() is None, f"{name} exited early:\n{proc.output()}"
@@ -99,13 +106,15 @@ TOOL_CASES = [(p, n) for p, n in DECLARED if n in TOOLS]
 
 @pytest.mark.parametrize("package,name", TOOL_CASES, ids=[n for _, n in TOOL_CASES])
 def test_tool_answers_help(package, name):
-    done = subprocess.run([str(executable(package, name)), "--help"], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([str(executable(package, name)), "--help"], capture_output=True,
+                          text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert "usage" in done.stdout.lower()
 
 
 @pytest.mark.parametrize("package,name", [(p, n) for p, n in DECLARED if n in HARDWARE])
 def test_hardware_driver_without_sdk_fails_clearly(package, name):
-    done = subprocess.run([str(executable(package, name))], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([str(executable(package, name))], capture_output=True, text=True,
+                          timeout=60)
     assert done.returncode != 0
     assert "Quanser" in done.stderr and "not installed" in done.stderr, done.stderr

@@ -1,8 +1,9 @@
-"""The execute_job action (issue 17 items 3, 4) on the whole stack in one process, the simulator in
-lockstep (deterministic): a G-code job of the test set runs to its end with real figures (the
-contour error finite and small, the cycle time not below the planner's lower bound, M3/M5 and
-the pen on the tool topics); a bad job is refused with its line and column and nothing moves;
-a cancel decelerates along the programmed path and stops on it; pause and resume continue
+"""The execute_job action (issue 17 items 3, 4) on the whole stack in one process.
+
+The simulator in lockstep (deterministic): a G-code job of the test set runs to its end with real
+figures (the contour error finite and small, the cycle time not below the planner's lower bound,
+M3/M5 and the pen on the tool topics); a bad job is refused with its line and column and nothing
+moves; a cancel decelerates along the programmed path and stops on it; pause and resume continue
 without a jump. Jobs are the shipped ones, scaled down and at 150 % feed to keep the runs short.
 """
 from __future__ import annotations
@@ -45,11 +46,15 @@ class JobHarness:
         self.tool: list[bool] = []
         self.tool_at: list[int] = []  # len(end_effector) when each tool message came
         self.pen: list[bool] = []
-        self.node.create_subscription(JointState, "joint_states", self.joint_states.append, LOOP_QOS)
-        self.node.create_subscription(PointStamped, "reference/ee", self.references.append, LOOP_QOS)
-        self.node.create_subscription(PointStamped, "end_effector", self.end_effector.append, CONTROL_QOS)
+        self.node.create_subscription(JointState, "joint_states", self.joint_states.append,
+                                      LOOP_QOS)
+        self.node.create_subscription(PointStamped, "reference/ee", self.references.append,
+                                      LOOP_QOS)
+        self.node.create_subscription(PointStamped, "end_effector", self.end_effector.append,
+                                      CONTROL_QOS)
         self.node.create_subscription(Bool, "tool", self._on_tool, LATCHED_QOS)
-        self.node.create_subscription(Bool, "tool/pen", lambda m: self.pen.append(m.data), LATCHED_QOS)
+        self.node.create_subscription(Bool, "tool/pen", lambda m: self.pen.append(m.data),
+                                      LATCHED_QOS)
         self.client = ActionClient(self.node, ExecuteJob, "execute_job")
         wait_for(self.client.server_is_ready, 20.0, "execute_job server", spin=self.spin)
         self.spin_ticks(50)
@@ -63,10 +68,13 @@ class JobHarness:
 
     def spin_ticks(self, ticks: int) -> None:
         target = self.sim.tick_count + ticks
-        wait_for(lambda: self.sim.tick_count >= target, 120.0, f"{ticks} simulator ticks", spin=self.spin)
+        wait_for(lambda: self.sim.tick_count >= target, 120.0, f"{ticks} simulator ticks",
+                 spin=self.spin)
 
     def send(self, goal: ExecuteJob.Goal, feedback: list | None = None):
-        sent = self.client.send_goal_async(goal, feedback_callback=(lambda f: feedback.append(f.feedback))
+        sent = self.client.send_goal_async(goal,
+                                           feedback_callback=(lambda f: feedback.append(
+                                               f.feedback))
                                            if feedback is not None else None)
         wait_for(sent.done, 20.0, "goal acceptance", spin=self.spin)
         return sent.result()
@@ -119,7 +127,8 @@ def test_a_bad_job_is_refused_with_line_and_column_and_nothing_moves(harness):
     h.spin_ticks(100)
     refs, paths_accepted = len(h.references), h.generator.counters["accepted"]
     before = np.array(h.joint_states[-1].position)
-    bad = ExecuteJob.Goal(text="G21 G90\nG1 X10 Y10 F600\nG2 X20 Y0 R3\n", format="gcode")  # R too small
+    # R too small
+    bad = ExecuteJob.Goal(text="G21 G90\nG1 X10 Y10 F600\nG2 X20 Y0 R3\n", format="gcode")
     outcome = h.result(h.send(bad), 60.0)
     r = outcome.result
     assert outcome.status == 6  # GoalStatus.STATUS_ABORTED
@@ -149,12 +158,14 @@ def test_a_gcode_job_runs_to_its_end_with_real_figures(harness):
     assert r.samples > 100
     # the figures are real: finite, small, and equal to the distance of the measured end effector
     # to the programmed path taken here independently
-    for value in (r.contour_error_rms, r.contour_error_p95, r.contour_error_max, r.corner_deviation):
+    for value in (r.contour_error_rms, r.contour_error_p95, r.contour_error_max,
+                  r.corner_deviation):
         assert math.isfinite(value)
     assert 0.0 < r.contour_error_rms <= r.contour_error_p95 <= r.contour_error_max
     # small: a few encoder counts (0.23 mm at the tip) at 37.5 mm/s with the shipped controller
     # (issue 17 item 5 sets the targets; this checks the measurement, not the tuning)
-    assert r.contour_error_rms < 1.5e-3 and r.contour_error_max < 5e-3, (r.contour_error_rms, r.contour_error_max)
+    assert r.contour_error_rms < 1.5e-3 and r.contour_error_max < 5e-3, (r.contour_error_rms,
+                                                                         r.contour_error_max)
     assert r.corner_deviation < 3e-3
     planned = prepared("star.ngc", **SMALL_FAST)
     job = planned.job
@@ -184,7 +195,8 @@ def test_cancel_decelerates_along_the_path_and_stops_on_it(harness):
     feedback: list = []
     fields = dict(SMALL_FAST)
     handle = h.send(goal("arcs.ngc", **fields), feedback)
-    wait_for(lambda: any(f.phase == "running" and f.progress > 0.3 for f in feedback), 300.0, "30 % of the job",
+    wait_for(lambda: any(f.phase == "running" and f.progress > 0.3 for f in feedback), 300.0,
+             "30 % of the job",
              spin=h.spin)
     first_ref = len(h.references)
     cancel = handle.cancel_goal_async()
@@ -218,7 +230,8 @@ def test_pause_and_resume_continue_without_a_jump(harness):
     pause = h.node.create_client(SetBool, "execute_job/pause")
     feedback: list = []
     handle = h.send(goal("star.ngc", **SMALL_FAST), feedback)
-    wait_for(lambda: any(f.phase == "running" and f.progress > 0.4 for f in feedback), 300.0, "40 % of the job",
+    wait_for(lambda: any(f.phase == "running" and f.progress > 0.4 for f in feedback), 300.0,
+             "40 % of the job",
              spin=h.spin)
 
     def call(data: bool):

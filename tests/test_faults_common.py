@@ -64,7 +64,8 @@ class Rig:
         self._diagnostics: dict[str, dict[str, str]] = {}
         self._levels: dict[str, int] = {}
         self._messages: dict[str, str] = {}
-        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, DEFAULT_QOS)
+        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                       DEFAULT_QOS)
         self._clients: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ nodes
@@ -74,9 +75,10 @@ class Rig:
         return node
 
     def remove(self, key: str) -> None:
-        """Stop a node (its ``on_shutdown``/``close`` first) and destroy it. The executor is
-        replaced by a fresh one: events it still queues for the node must not reach it after
-        its destruction (the EventsExecutor would raise InvalidHandle).
+        """Stop a node (its ``on_shutdown``/``close`` first) and destroy it.
+
+        The executor is replaced by a fresh one: events it still queues for the node must not reach
+        it after its destruction (the EventsExecutor would raise InvalidHandle).
         """
         from rclpy.experimental import EventsExecutor
 
@@ -137,7 +139,9 @@ class Rig:
         for status in msg.status:
             self._diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
             level = status.level
-            self._levels[status.name] = int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
+            self._levels[status.name] = int.from_bytes(level,
+                                                       "little") if isinstance(
+                                                           level, bytes) else int(level)
             self._messages[status.name] = status.message
 
     def diagnostics(self, key: str) -> tuple[dict[str, str], int, str]:
@@ -146,7 +150,8 @@ class Rig:
         prefix = node.get_fully_qualified_name() if key != "recorder" else node.get_name()
         for name in [n for n in self._diagnostics if n.startswith(prefix)]:
             del self._diagnostics[name]
-        publish = getattr(node, "publish_diagnostics", None) or getattr(node, "_publish_diagnostics")
+        publish = getattr(node, "publish_diagnostics", None) or getattr(node,
+                                                                        "_publish_diagnostics")
         publish()
         found: list[str] = []
 
@@ -196,8 +201,9 @@ class FakeController:
 
 @contextlib.contextmanager
 def memory_cap(extra_gib: float = 2.0) -> Iterator[None]:
-    """Cap this process's address space at its current size + ``extra_gib`` while the block runs:
-    an allocation the machine cannot back then fails at once with MemoryError instead of being
+    """Cap this process's address space at its current size + ``extra_gib`` while the block runs.
+
+    An allocation the machine cannot back then fails at once with MemoryError instead of being
     overcommitted and ending in the kernel's OOM killer (this machine is shared).
     """
     import resource
@@ -230,13 +236,16 @@ def stamp_msg(ns: int):
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-__all__ = ["CLI", "PARAMS_FILE", "Rig", "FakeController", "memory_cap", "params", "refusal_total", "truncated_cdr",
+__all__ = ["CLI", "PARAMS_FILE", "Rig", "FakeController", "memory_cap", "params", "refusal_total",
+           "truncated_cdr",
            "stamp_msg", "LOOP_QOS", "DEFAULT_QOS"]
 
 
 def tell_end_effector(rig: Rig, generator, xy: tuple[float, float] = (0.1524, 0.1524)) -> None:
-    """Play the ik for a trajectory generator running alone: publish ``end_effector`` until the
-    generator knows where the end effector is (it refuses a path before that).
+    """Play the ik for a trajectory generator running alone.
+
+    Publish ``end_effector`` until the generator knows where the end effector is (it refuses a path
+    before that).
     """
     from geometry_msgs.msg import PointStamped
 

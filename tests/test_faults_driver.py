@@ -1,5 +1,7 @@
-"""Bad input to the servo driver (simulator): cmd_voltage values and stamps, the command watchdog
-on a steady clock, driver/enable, sim/reset and sim/set_disturbance (issue 9; RELIABILITY.md).
+"""Bad input to the servo driver (simulator).
+
+cmd_voltage values and stamps, the command watchdog on a steady clock, driver/enable, sim/reset and
+sim/set_disturbance (issue 9; RELIABILITY.md).
 
 The simulator runs in lockstep in this process and the test plays the controller: it answers
 every ``joint_states`` with a ``cmd_voltage`` stamped like it, so the driver ticks once per answer
@@ -33,7 +35,8 @@ def make_simulator(rig: Rig, **overrides):
 
     # lockstep: a tick nobody answered is published again every 50 ms and never advanced without
     # a command (retries without end); the tests advance time without commands with sim.tick()
-    values = dict(rate=RATE, mode="lockstep", auto_enable=True, lockstep_timeout=0.05, lockstep_retries=10000,
+    values = dict(rate=RATE, mode="lockstep", auto_enable=True, lockstep_timeout=0.05,
+                  lockstep_retries=10000,
                   voltage_limit=LIMIT, watchdog_periods=WATCHDOG, **{"sim.dead_zone": [5.0, 5.0]})
     values.update(overrides)
     return rig.add("sim", SimulatorNode(cli_args=CLI, parameter_overrides=params(**values)))
@@ -85,9 +88,11 @@ def test_huge_command_is_clamped_to_the_voltage_limit_and_counted(loop):
 
 
 def test_wrongly_sized_commands_never_reach_the_driver(loop):
-    """A VoltageCommand has ``float64[2] voltage``: with field checks (``check_fields=True`` or
-    ROS_PYTHON_CHECK_FIELDS=1) rclpy refuses another size at the publisher; a truncated CDR
-    message on the wire is discarded by the middleware; the driver holds its command.
+    """A VoltageCommand has ``float64[2] voltage``.
+
+    With field checks (``check_fields=True`` or ROS_PYTHON_CHECK_FIELDS=1) rclpy refuses another
+    size at the publisher; a truncated CDR message on the wire is discarded by the middleware; the
+    driver holds its command.
     """
     rig, sim, ctl = loop
     for size in (1, 3, 0):
@@ -132,8 +137,9 @@ def test_stale_far_and_out_of_order_stamps_are_rejected_counted_and_change_nothi
 
 
 def test_a_negative_stamp_is_rejected_and_the_driver_survives(loop):
-    """builtin_interfaces/Time.sec is an int32: a stamp before 1970 is valid on the wire (and
-    rclpy's Time.from_msg raises ValueError for it).
+    """builtin_interfaces/Time.sec is an int32.
+
+    A stamp before 1970 is valid on the wire (and rclpy's Time.from_msg raises ValueError for it).
     """
     rig, sim, ctl = loop
     ctl.answer = False
@@ -153,8 +159,10 @@ def test_a_negative_stamp_is_rejected_and_the_driver_survives(loop):
 
 
 def test_a_command_stamped_after_the_newest_tick_is_rejected(loop):
-    """A command answers a joint_states that exists: one stamped 30 ms after the newest tick
-    (inside max_command_age) cannot, and must neither act nor block the genuine commands.
+    """A command answers a joint_states that exists.
+
+    One stamped 30 ms after the newest tick (inside max_command_age) cannot, and must neither act
+    nor block the genuine commands.
     """
     rig, sim, ctl = loop
     ctl.ticks(10)
@@ -168,7 +176,8 @@ def test_a_command_stamped_after_the_newest_tick_is_rejected(loop):
     ctl.send(ctl.voltage, ctl.last.header.stamp)
     applied = efforts(ctl.ticks(30))
     after = counters(rig)
-    assert after["rejected_future"] - before["rejected_future"] == 1, "the future command was accepted"
+    assert after["rejected_future"] - before[
+        "rejected_future"] == 1, "the future command was accepted"
     assert after["rejected_out_of_order"] == before["rejected_out_of_order"]
     assert after["watchdog_trips"] == before["watchdog_trips"]
     assert applied.tolist() == [[2.0, -2.0]] * 30
@@ -192,8 +201,10 @@ def test_watchdog_gives_0V_at_the_21st_tick_without_a_command_and_does_not_latch
 
 
 class JumpingClock:
-    """/clock for a realtime driver with use_sim_time: ROS time = steady time + ``offset``, so a
-    change of ``offset`` is a step of the system clock while the driver's timer runs on.
+    """/clock for a realtime driver with use_sim_time.
+
+    ROS time = steady time + ``offset``, so a change of ``offset`` is a step of the system clock
+    while the driver's timer runs on.
     """
 
     def __init__(self, rig: Rig) -> None:
@@ -325,7 +336,8 @@ def test_sim_set_disturbance_huge_values_are_refused(loop):
 def test_refused_sim_requests_are_counted_on_diagnostics(loop):
     rig, sim, ctl = loop
     before = refusal_total(rig.diagnostics("sim")[0])
-    assert not rig.call(ResetSimulation, "sim/reset", ResetSimulation.Request(position=[math.nan, 0.0])).success
+    assert not rig.call(ResetSimulation, "sim/reset",
+                        ResetSimulation.Request(position=[math.nan, 0.0])).success
     assert not rig.call(SetDisturbance, "sim/set_disturbance",
                         disturbance_request("input_step", [math.nan, 0.0])).success
     after = refusal_total(rig.diagnostics("sim")[0])

@@ -26,8 +26,8 @@ so every restarted node has a *warm spare*: a process started with the stack tha
 executable's console-script entry point (the ``main`` the installed script calls, with its module
 imports) and then blocks on stdin; the restart is one line on its stdin, after which it runs
 ``main()`` with the executable's argv. A spare makes its ROS context and DDS participant before
-that line (with a hidden node that keeps it): a participant created right after SIGKILLs can hang in
-Fast DDS's shared memory (RELIABILITY.md), and a spare that is not ready in time is replaced.
+that line (with a hidden node that keeps it): a participant created right after SIGKILLs can hang
+in Fast DDS's shared memory (RELIABILITY.md), and a spare that is not ready in time is replaced.
 """
 from __future__ import annotations
 
@@ -56,7 +56,8 @@ from std_srvs.srv import SetBool
 from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
-from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, held_before_zero, voltage_steps, wait_for,
+from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, held_before_zero,
+                         voltage_steps, wait_for,
                          wait_quietly, write_node_parameters)
 from test_faults_common import PARAMS_FILE
 
@@ -70,12 +71,14 @@ SIM = {"use_sim_time": True}
 NODES = {
     "recorder": ("pantograph-control", "pantograph_control", "recorder", "recorder", SIM),
     "driver": ("pantograph-sim", "pantograph_sim", "simulator", "simulator",
-               {"mode": "lockstep", "lockstep_timeout": 0.05, "lockstep_retries": 0, "diagnostics_rate": 20.0}),
+               {"mode": "lockstep", "lockstep_timeout": 0.05, "lockstep_retries": 0,
+                "diagnostics_rate": 20.0}),
     "observer": ("pantograph-control", "pantograph_control", "observer", "observer", SIM),
     "controller": ("pantograph-control", "pantograph_control", "controller", "controller", SIM),
     "ik": ("pantograph-kinematics", "pantograph_kinematics", "ik", "ik", SIM),
     # path_sample_period 50 ms (the YAML: 5 ms): a `path` message 10x smaller, published 10x faster
-    "trajectory_generator": ("pantograph-kinematics", "pantograph_kinematics", "trajectory_generator",
+    "trajectory_generator": ("pantograph-kinematics", "pantograph_kinematics",
+                             "trajectory_generator",
                              "trajectory_generator", {**SIM, "path_sample_period": 0.05}),
 }
 #: Roles restarted after their kill (the recorder is not: its bag is what is checked).
@@ -84,9 +87,9 @@ RESTARTED = ("driver", "observer", "controller", "ik", "trajectory_generator")
 #: driver ticks on its own within lockstep_timeout when no command comes)
 DRIVER_SILENCE_NS = 2_000_000_000
 #: How every node process is started: the executable's console-script entry point (the ``main`` the
-#: installed script calls), run at once ("now") or, for a warm spare, after "go" on its stdin (its ROS
-#: context and DDS participant made beforehand, with a hidden node that keeps it); SIGUSR1 prints every
-#: thread's Python stack to its log (for a node that hangs).
+#: installed script calls), run at once ("now") or, for a warm spare, after "go" on its stdin (its
+#: ROS context and DDS participant made beforehand, with a hidden node that keeps it); SIGUSR1
+#: prints every thread's Python stack to its log (for a node that hangs).
 LAUNCHER = r"""
 import faulthandler, signal
 faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -117,10 +120,12 @@ sys.exit(main())
 """
 MAX_TRACKING_ERROR = 0.01  # [m]: the precondition of a kill (on the circle, after its approach)
 RESUMED_ERROR = 0.005  # [m]: tracking is back after a restart when it stays below this for 0.25 s
-MAX_STEP = 1.0  # [V per tick]: the least bound on the resumed voltage's steps (a jump would be the full
-#                 state feedback at once, several V for the error the path built up while the loop was down)
-RAMP_TICKS = 10  # the ticks after a restart the ramp is checked over (where a restart's jump would be;
-#                   later the error the outage built up is being corrected, with larger steps)
+# [V per tick]: the least bound on the resumed voltage's steps (a jump would be the full state
+# feedback at once, several V for the error the path built up while the loop was down)
+MAX_STEP = 1.0
+# the ticks after a restart the ramp is checked over (where a restart's jump would be; later the
+# error the outage built up is being corrected, with larger steps)
+RAMP_TICKS = 10
 HOLD = 0.005  # [m]: end effector to the last reference while the reference stream is dead
 
 
@@ -137,7 +142,8 @@ class Child:
         self._log = open(log, "ab")
         self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
                                       env={**os.environ, "ROS_DOMAIN_ID": str(KILL_DOMAIN)},
-                                      stdin=subprocess.PIPE if stdin else None, start_new_session=True)
+                                      stdin=subprocess.PIPE if stdin else None,
+                                      start_new_session=True)
 
     def output(self) -> str:
         self._log.flush()
@@ -170,29 +176,36 @@ class Monitor:
     def __init__(self) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=KILL_DOMAIN)
-        self.node = rclpy.create_node(f"kill_probe_{os.getpid()}", namespace="/pantograph", context=self.context)
+        self.node = rclpy.create_node(f"kill_probe_{os.getpid()}", namespace="/pantograph",
+                                      context=self.context)
         deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.joint: list[tuple] = []  # (stamp ns, p0, p1, e0, e1, wall ns)
         self.cmd: list[tuple] = []  # (stamp ns, v0, v1, wall ns)
         self.ref: list[tuple] = []  # (stamp ns, x, y, wall ns)
         self.driver_diag: list[tuple] = []  # (wall ns, values)
-        self.generator_diag: list[int] = []  # wall ns of the generator's statuses (its ROS-time timer)
+        # wall ns of the generator's statuses (its ROS-time timer)
+        self.generator_diag: list[int] = []
         sub = self.node.create_subscription
         sub(JointState, "joint_states",
-            lambda m: self.joint.append((ns(m.header.stamp), *m.position, *m.effort, time.time_ns())), deep)
+            lambda m: self.joint.append((ns(m.header.stamp), *m.position, *m.effort,
+                                         time.time_ns())), deep)
         sub(VoltageCommand, "cmd_voltage",
             lambda m: self.cmd.append((ns(m.header.stamp), *m.voltage, time.time_ns())), deep)
         sub(PointStamped, "reference/ee",
-            lambda m: self.ref.append((ns(m.header.stamp), m.point.x, m.point.y, time.time_ns())), deep)
+            lambda m: self.ref.append((ns(m.header.stamp), m.point.x, m.point.y, time.time_ns())),
+            deep)
         self.controller_diag: dict[str, str] = {}  # the newest controller /diagnostics values
         self.joint_ref: list[int] = []  # wall ns of each reference/joints
-        self.joint_refs: list[tuple] = []  # (stamp ns, angle a, angle b [rad]) of each reference/joints
+        # (stamp ns, angle a, angle b [rad]) of each reference/joints
+        self.joint_refs: list[tuple] = []
         sub(JointReference, "reference/joints", self._on_joint_ref, deep)
-        self.held: list[tuple] = []  # (stamp ns, reference a, reference b [rad]) from controller/state
+        # (stamp ns, reference a, reference b [rad]) from controller/state
+        self.held: list[tuple] = []
         sub(ControllerState, "controller/state",
             lambda m: self.held.append((ns(m.header.stamp), *m.reference)), deep)
         self._clients: dict[str, object] = {}  # one per service, kept (see call)
-        self._arrays: dict[str, tuple[int, np.ndarray]] = {}  # name -> (rows converted, array): see array
+        # name -> (rows converted, array): see array
+        self._arrays: dict[str, tuple[int, np.ndarray]] = {}
         self.spin_errors: list[str] = []  # what the spin thread caught (printed with a failure)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep)
         from rclpy.experimental import EventsExecutor
@@ -204,9 +217,11 @@ class Monitor:
         self._thread.start()
 
     def _spin(self) -> None:
-        """Spin until closed. An exception in one callback or event is recorded and spinning goes
-        on: a dead spin thread would leave the probe deaf (no simulated time, no /diagnostics) for
-        every later case of the module, which then fail for it.
+        """Spin until closed.
+
+        An exception in one callback or event is recorded and spinning goes on: a dead spin thread
+        would leave the probe deaf (no simulated time, no /diagnostics) for every later case of the
+        module, which then fail for it.
         """
         while self._running:
             try:
@@ -235,7 +250,8 @@ class Monitor:
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if "servo driver" in status.name:
-                self.driver_diag.append((time.time_ns(), {kv.key: kv.value for kv in status.values}))
+                self.driver_diag.append((time.time_ns(), {kv.key: kv.value
+                                                          for kv in status.values}))
             elif "trajectory generator" in status.name:
                 self.generator_diag.append(time.time_ns())
             elif status.name.endswith(": controller"):
@@ -257,7 +273,8 @@ class Monitor:
             wait_for(client.service_is_ready, timeout, f"service {name}")
             future = client.call_async(request)
             try:
-                wait_for(future.done, min(3.0, max(deadline - time.monotonic(), 0.1)), f"the answer of {name}")
+                wait_for(future.done, min(3.0, max(deadline - time.monotonic(), 0.1)),
+                         f"the answer of {name}")
                 return future.result()
             except AssertionError:
                 client.remove_pending_request(future)
@@ -274,8 +291,9 @@ class Monitor:
 
     # ---------------------------------------------------------------- views
     def array(self, name: str) -> np.ndarray:
-        """The rows of ``name`` received so far as a float array, converted incrementally: the
-        whole list converted on every poll of a wait cost the test process a growing share of a
+        """The rows of ``name`` received so far as a float array, converted incrementally.
+
+        The whole list converted on every poll of a wait cost the test process a growing share of a
         core (tens of thousands of rows), CPU the stack in lockstep beside it lacked.
         """
         rows = getattr(self, name)
@@ -285,14 +303,16 @@ class Monitor:
         if n < done:  # the list was replaced
             done, converted = 0, np.zeros((0, width))
         if n > done:
-            converted = np.concatenate([converted, np.array(rows[done:n], dtype=float).reshape(-1, width)])
+            converted = np.concatenate([converted, np.array(rows[done:n],
+                                                            dtype=float).reshape(-1, width)])
             converted.flags.writeable = False  # shared by the callers: none may change it
             self._arrays[name] = (n, converted)
         return converted
 
     def end_effector(self) -> np.ndarray:
-        """(stamp, x, y, wall) of the measured end effector: FK of joint_states (the ik, which
-        publishes end_effector, is one of the nodes killed).
+        """(stamp, x, y, wall) of the measured end effector.
+
+        FK of joint_states (the ik, which publishes end_effector, is one of the nodes killed).
         """
         from pantograph_kinematics.kinematics import forward_kinematics
 
@@ -330,15 +350,18 @@ class Monitor:
         return self.driver_diag[-1][1].get(key) if self.driver_diag else None
 
     def driver_report(self) -> str:
-        """The driver's newest /diagnostics (and how old it is) and its states over the last 5 s,
-        for failure messages.
+        """The driver's newest /diagnostics (and how old it is) and its states over the last 5 s.
+
+        For failure messages.
         """
         if not self.driver_diag:
             return "no /diagnostics from the driver"
         t, values = self.driver_diag[-1]
-        states = [(round((tt - t) * 1e-9, 2), v.get("state")) for tt, v in list(self.driver_diag) if tt > t - 5e9]
+        states = [(round((tt - t) * 1e-9, 2), v.get("state")) for tt, v in list(self.driver_diag)
+                  if tt > t - 5e9]
         changes = [s for i, s in enumerate(states) if i == 0 or s[1] != states[i - 1][1]]
-        return (f"newest {(time.time_ns() - t) * 1e-9:.2f} s ago: {values}; states over the 5 s before it "
+        return (
+            f"newest {(time.time_ns() - t) * 1e-9:.2f} s ago: {values}; states over the 5 s before it "
                 f"(s, state): {changes}; newest joint_states (stamp s, effort V): "
                 f"{[(round(j[0] * 1e-9, 3), j[3], j[4]) for j in self.joint[-3:]]}")
 
@@ -356,7 +379,8 @@ class Stack:
         self.children: dict[str, Child] = {}
         self.dead: dict[str, Child] = {}
         self.spares: dict[str, Child] = {}
-        self.generation = {role: 1 for role in NODES}  # the first process of each role logs to <role>.1.log
+        # the first process of each role logs to <role>.1.log
+        self.generation = {role: 1 for role in NODES}
         self.monitor = Monitor()
 
     def start_nodes(self) -> None:
@@ -374,24 +398,30 @@ class Stack:
                 os.kill(child.popen.pid, signal.SIGUSR1)
         time.sleep(1.0)
         errors = self.monitor.spin_errors
-        probe = f"--- the probe's spin thread caught {len(errors)} exceptions" + (f", the last:\n{errors[-1]}" if errors else "")
-        return "\n".join([*(f"--- {role}:\n{child.output()[-4000:]}" for role, child in self.children.items()), probe])
+        probe = f"--- the probe's spin thread caught {len(errors)} exceptions" + (
+            f", the last:\n{errors[-1]}" if errors else "")
+        return "\n".join([*(f"--- {role}:\n{child.output()[-4000:]}" for role,
+                            child in self.children.items()), probe])
 
     def argv(self, role: str) -> list[str]:
-        """The executable with the YAML and, after it, a node-specific file of this test's values
-        (a ``-p`` on the command line loses against the YAML's node-specific entries).
+        """The executable with the YAML and, after it.
+
+        A node-specific file of this test's values (a ``-p`` on the command line loses against the
+        YAML's node-specific entries).
         """
         _, package, exe, node, values = NODES[role]
         overrides = self.tmp / f"{role}.yaml"
         if not overrides.exists():  # written once: a starting node may be reading it
-            values = {"rate": RATE, **values, **({"path": str(self.bag)} if role == "recorder" else {})}
+            values = {"rate": RATE, **values, **({"path": str(self.bag)} if role == "recorder"
+                                                 else {})}
             write_node_parameters(overrides, node, values)
         return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
                 "--params-file", str(overrides)]
 
     def _spare(self, role: str) -> Child:
         self.generation[role] += 1
-        return Child(self.launcher(role, "spare"), self.tmp / f"{role}.{self.generation[role]}.log", stdin=True)
+        return Child(self.launcher(role, "spare"), self.tmp
+                     / f"{role}.{self.generation[role]}.log", stdin=True)
 
     def start_spares(self) -> None:
         for role in RESTARTED:
@@ -404,14 +434,15 @@ class Stack:
     def restart(self, role: str) -> None:
         """The warm spare becomes the node (its main() runs now); a new spare is started.
 
-        As a supervisor would: a spare that is not ready in 30 s, or a node that is not spinning 20 s
-        after "go" (hung in Fast DDS making its participant or an endpoint: RELIABILITY.md), has its
-        Python stacks written to its log, is killed, the domain's stale shared-memory files are
+        As a supervisor would: a spare that is not ready in 30 s, or a node that is not spinning 20
+        s after "go" (hung in Fast DDS making its participant or an endpoint: RELIABILITY.md), has
+        its Python stacks written to its log, is killed, the domain's stale shared-memory files are
         removed, and another spare takes its place (3 attempts).
         """
         spare = self.spares.pop(role)
         for attempt in range(3):
-            ready = "spare ready" in spare.output() or wait_quietly(lambda: "spare ready" in spare.output(), 30)
+            ready = "spare ready" in spare.output() or wait_quietly(
+                lambda: "spare ready" in spare.output(), 30)
             if ready:
                 spare.popen.stdin.write(b"go\n")
                 spare.popen.stdin.flush()
@@ -419,7 +450,8 @@ class Stack:
                 if wait_quietly(lambda: "node spinning" in spare.output(), 20):
                     break
             if attempt == 2:
-                raise AssertionError(f"the {role} did not come up in 3 attempts:\n{spare.output()[-4000:]}")
+                raise AssertionError(
+                    f"the {role} did not come up in 3 attempts:\n{spare.output()[-4000:]}")
             os.kill(spare.popen.pid, signal.SIGUSR1)
             time.sleep(1.0)
             spare.kill()
@@ -442,17 +474,20 @@ class Stack:
                 spare.popen.stdin.close()
         if "driver" in self.children:  # the driver first (0 V), then the others together
             self.children["driver"].stop()
-        for child in [c for r, c in self.children.items() if r != "driver"] + list(self.dead.values()):
+        for child in [c for r, c in self.children.items() if r
+                      != "driver"] + list(self.dead.values()):
             if child.popen.poll() is None:
                 child.popen.send_signal(signal.SIGINT)
-        for child in [c for r, c in self.children.items() if r != "driver"] + list(self.dead.values()) \
+        for child in [c for r, c in self.children.items() if r
+                      != "driver"] + list(self.dead.values()) \
                 + list(self.spares.values()):
             child.stop()
 
 
 @pytest.fixture(scope="module")
 def stack(rclpy_context, tmp_path_factory):
-    clean_stale_fastdds_shm(KILL_DOMAIN)  # what earlier kills of this domain left (none on a fresh machine)
+    # what earlier kills of this domain left (none on a fresh machine)
+    clean_stale_fastdds_shm(KILL_DOMAIN)
     s = Stack(tmp_path_factory.mktemp("kill"))
     try:
         # the spares first: their imports and participants load both cores for seconds, and a
@@ -472,8 +507,9 @@ def stack(rclpy_context, tmp_path_factory):
 
 @pytest.fixture(autouse=True)
 def stacks_on_failure(request, stack):
-    """After a failing test: every running node's Python stacks and log tail (SIGUSR1), printed
-    into the test's report (a node hanging in Fast DDS shows there; see RELIABILITY.md).
+    """After a failing test: every running node's Python stacks and log tail (SIGUSR1).
+
+    Printed into the test's report (a node hanging in Fast DDS shows there; see RELIABILITY.md).
     """
     yield
     report = getattr(request.node, "rep_call", None)
@@ -483,10 +519,11 @@ def stacks_on_failure(request, stack):
 
 # -------------------------------------------------------------------------------- helpers
 def recover(stack: Stack) -> None:
-    """After a test that left the stack broken (a failing test: see RELIABILITY.md): acknowledge,
-    put the plant at rest at the default centre, enable, and give the observer, the controller
-    the generator and the ik fresh processes (their state is stale after the fault, or their data
-    did not flow after a restart).
+    """After a test that left the stack broken (a failing test: see RELIABILITY.md).
+
+    Acknowledge, put the plant at rest at the default centre, enable, and give the observer, the
+    controller the generator and the ik fresh processes (their state is stale after the fault, or
+    their data did not flow after a restart).
     """
     from pantograph_kinematics.kinematics import inverse_kinematics
 
@@ -495,14 +532,17 @@ def recover(stack: Stack) -> None:
     # a SIGKILLed node held: RELIABILITY 25; CI at 1a24c3c, its stacks in publisher.publish): it
     # cannot answer the services below, so it gets a fresh process first
     if not m.joint or m.joint[-1][5] < time.time_ns() - DRIVER_SILENCE_NS:
-        print(f"recover: no joint_states for {(time.time_ns() - (m.joint[-1][5] if m.joint else 0)) * 1e-9:.1f} s: "
+        print(
+            f"recover: no joint_states for {(time.time_ns() - (m.joint[-1][5] if m.joint else 0)) * 1e-9:.1f} s: "
               f"a fresh driver process\n{stack.stacks()}")
         if "driver" in stack.children:
             stack.kill("driver")
         stack.restart("driver")
         t_restart = time.time_ns()
-        wait_for(lambda: m.joint and m.joint[-1][5] > t_restart, 60, "joint_states from the fresh driver")
-    reset = ResetSimulation.Request(position=[float(a) for a in inverse_kinematics(0.1524, 0.1524)])
+        wait_for(lambda: m.joint and m.joint[-1][5] > t_restart, 60,
+                 "joint_states from the fresh driver")
+    reset = ResetSimulation.Request(position=[float(a) for a in inverse_kinematics(0.1524,
+                                                                                   0.1524)])
     for srv, name, request in ((SetBool, "driver/enable", SetBool.Request(data=False)),
                                (ResetSimulation, "sim/reset", reset),
                                (SetBool, "driver/enable", SetBool.Request(data=True))):
@@ -514,7 +554,8 @@ def recover(stack: Stack) -> None:
             stack.kill(role)
         stack.restart(role)
     wait_for(lambda: m.cmd and m.cmd[-1][3] > t_wall, 60, "commands from the fresh controller")
-    wait_for(lambda: m.generator_diag and m.generator_diag[-1] > t_wall, 60, "the fresh generator's clock")
+    wait_for(lambda: m.generator_diag and m.generator_diag[-1] > t_wall, 60,
+             "the fresh generator's clock")
 
 
 def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.Response:
@@ -525,7 +566,8 @@ def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.
 
     def accepted() -> bool:
         replies.append(m.call(StartTrajectory, "trajectory_generator/start", request))
-        if not replies[-1].success and ("end_effector" in replies[-1].message or "/clock" in replies[-1].message):
+        if not replies[-1].success and ("end_effector" in replies[-1].message
+                                        or "/clock" in replies[-1].message):
             time.sleep(0.1)
             return False
         return True
@@ -536,9 +578,10 @@ def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.
 
 
 def ensure_tracking(stack: Stack) -> None:
-    """Precondition of every kill: the driver ENABLED, commands flowing, a circle tracked within
-    10 mm with >= 8 s of simulated time to go. A test that left the stack broken is cleaned up by
-    ``recover``.
+    """Precondition of every kill.
+
+    The driver ENABLED, commands flowing, a circle tracked within 10 mm with >= 8 s of simulated
+    time to go. A test that left the stack broken is cleaned up by ``recover``.
     """
     m = stack.monitor
     for role in RESTARTED:  # a test that failed before its restart
@@ -549,7 +592,8 @@ def ensure_tracking(stack: Stack) -> None:
     error = m.tracking_error(now - 5e8, now)
     tracked = len(error) > 0 and error.max() <= MAX_TRACKING_ERROR
     commanding = bool(m.cmd) and m.cmd[-1][3] > time.time_ns() - 5e8
-    broken = m.driver("state") != "ENABLED" or (stack.path_end > 0 and not (tracked and commanding))
+    broken = m.driver("state") != "ENABLED" or (stack.path_end > 0 and not (tracked
+                                                                            and commanding))
     if broken:
         recover(stack)
     if broken or stack.path_end < m.sim_now() + 8e9:
@@ -562,7 +606,8 @@ def ensure_tracking(stack: Stack) -> None:
     def tracking() -> bool:  # the approach to the circle done, the circle tracked
         now = m.sim_now()
         error = m.tracking_error(now - 5e8, now)
-        return len(error) > 20 and error.max() < MAX_TRACKING_ERROR and m.driver("state") == "ENABLED"
+        return len(error) > 20 and error.max() < MAX_TRACKING_ERROR and m.driver(
+            "state") == "ENABLED"
 
     try:
         wait_for(tracking, 30, "the stack to track the circle")
@@ -576,10 +621,12 @@ def ensure_tracking(stack: Stack) -> None:
 
 
 def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
-    """The commands stopped at the kill: the driver held the last one for at most
-    ``watchdog_periods`` ticks, then applied 0 V on every tick, went on ticking and counted a
-    watchdog trip. The hold starts at the tick after the last command the probe saw, or later where
-    the applied voltage changed after it (:func:`ros_testing.held_before_zero`).
+    """The commands stopped at the kill.
+
+    The driver held the last one for at most ``watchdog_periods`` ticks, then applied 0 V on every
+    tick, went on ticking and counted a watchdog trip. The hold starts at the tick after the last
+    command the probe saw, or later where the applied voltage changed after it
+    (:func:`ros_testing.held_before_zero`).
 
     Judged on the driver's applied voltage (joint_states effort) and its stamps, not on the
     commands the probe received: a probe starved of CPU for longer than the publishers' history can
@@ -596,7 +643,8 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
 
     seen: dict[str, np.ndarray] = {}
 
-    def ten_zero_ticks() -> bool:  # the rows judged are the ones that met it (ticks go on arriving)
+    # the rows judged are the ones that met it (ticks go on arriving)
+    def ten_zero_ticks() -> bool:
         seen["rows"] = applied()
         return zeros_at_end(seen["rows"]) >= 10
 
@@ -610,9 +658,11 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
         f"(the watchdog allows {WATCHDOG_PERIODS}); applied {rows[max(r - 3, 0):z + 3].round(3).tolist()}")
     # (the zero-order hold tick by tick is checked in test_faults_driver.py)
     try:
-        wait_for(lambda: int(m.driver("watchdog_trips")) > trips_before, 15, "a watchdog trip on /diagnostics")
+        wait_for(lambda: int(m.driver("watchdog_trips")) > trips_before, 15,
+                 "a watchdog trip on /diagnostics")
     except AssertionError:
-        raise AssertionError(f"no watchdog trip on /diagnostics within 15 s: {m.driver_report()}") from None
+        raise AssertionError(
+            f"no watchdog trip on /diagnostics within 15 s: {m.driver_report()}") from None
 
 
 def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
@@ -632,7 +682,8 @@ def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
     refs = rows("joint_refs")
     held = rows("held")
     held = held[held[:, 0] > -0.1]
-    changes = held[np.r_[True, np.hypot(*np.diff(held[:, 1:], axis=0).T) > 1e-3]] if len(held) else held
+    changes = held[np.r_[True, np.hypot(*np.diff(held[:, 1:], axis=0).T)
+                         > 1e-3]] if len(held) else held
     return (f"killed between {(t_after - t_before) * 1e-9:.3f} s of simulated time, the probe now "
             f"{(m.sim_now() - t_before) * 1e-9:.3f} s after; last reference/joints {refs[-3:].tolist()}; "
             f"controller/state reference changes {changes[:12].tolist()} ({len(changes)}); "
@@ -640,10 +691,11 @@ def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
 
 
 def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
-    """No watchdog trip: the controller keeps commanding and holds one reference, one of the
-    last reference/joints it was sent before the kill, and the end effector holds there. ``kill``:
-    the simulated times [ns] the probe was at, caught up (``Monitor.sync``), just before and just
-    after the kill.
+    """No watchdog trip: the controller keeps commanding and holds one reference.
+
+    One of the last reference/joints it was sent before the kill, and the end effector holds there.
+    ``kill``: the simulated times [ns] the probe was at, caught up (``Monitor.sync``), just before
+    and just after the kill.
     """
     t_before, t_after = kill
     trips = int(m.driver("watchdog_trips"))
@@ -651,7 +703,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     m.wait_sim(0.6)
     m.sync()  # the window below by the simulated time now, not by a lagging view of it
     # lockstep: the simulated time runs on only while commands answer the ticks
-    assert m.since_clock_restart(m.array("cmd"))[:, 0].max() >= commanded + 5e8, "the controller stopped commanding"
+    assert m.since_clock_restart(m.array("cmd"))[:,
+                                                 0].max() >= commanded + 5e8, "the controller stopped commanding"
     assert int(m.driver("watchdog_trips")) == trips
     from pantograph_kinematics.kinematics import forward_kinematics
 
@@ -665,7 +718,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     assert len(held) > 10, f"{len(held)} controller/state in the last 0.2 s of simulated time"
     held_xy = np.column_stack(forward_kinematics(held[:, 1], held[:, 2]))
     spread = np.hypot(*(held_xy - held_xy[0]).T).max()
-    assert spread < 1e-4, (f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead; "
+    assert spread < 1e-4, (
+        f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead; "
                            f"{reference_timeline(m, kill)}")
     # what the controller was following before the kill: the reference/joints the probe received
     # and the references the controller reported on controller/state (carried forward by at most
@@ -676,10 +730,12 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
         rows = m.since_clock_restart(np.array(list(rows), dtype=float).reshape(-1, 3))
         before.append(rows[(rows[:, 0] > t_before - 1e9) & (rows[:, 0] <= t_after + 1e8)])
     before = np.concatenate(before)
-    assert len(before), "neither reference/joints nor controller/state in the simulated second before the kill"
+    assert len(
+        before), "neither reference/joints nor controller/state in the simulated second before the kill"
     before_xy = np.column_stack(forward_kinematics(before[:, 1], before[:, 2]))
     apart = np.hypot(*(before_xy - held_xy[0]).T).min()
-    assert apart < 1e-3, (f"the held reference is {apart * 1e3:.2f} mm from every reference followed before the "
+    assert apart < 1e-3, (
+        f"the held reference is {apart * 1e3:.2f} mm from every reference followed before the "
                           f"kill; {reference_timeline(m, kill)}")
     ee = m.end_effector()
     ee = ee[ee[:, 0] > window, 1:3]
@@ -689,8 +745,9 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
 
 
 def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
-    """Tracking back below 5 mm (over 0.25 s of simulated time) after the restart, and the
-    driver ENABLED all the while (no e-stop).
+    """Tracking back below 5 mm (over 0.25 s of simulated time) after the restart.
+
+    And the driver ENABLED all the while (no e-stop).
     """
     def back() -> bool:
         now = m.sim_now()
@@ -699,9 +756,11 @@ def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
 
     wait_for(back, 15, "the tracking error to come back below 5 mm")
     # the driver's /diagnostics (20 Hz) since the restart: at least one, all ENABLED
-    wait_for(lambda: m.driver_states_since(t_restart_wall), 10, "the driver's /diagnostics after the restart")
+    wait_for(lambda: m.driver_states_since(t_restart_wall), 10,
+             "the driver's /diagnostics after the restart")
     states = m.driver_states_since(t_restart_wall)
-    assert states == {"ENABLED"}, f"driver states after the restart: {states}: {m.driver('reason')}"
+    assert states == {
+        "ENABLED"}, f"driver states after the restart: {states}: {m.driver('reason')}"
 
 
 def normal_voltage_step(m: Monitor) -> float:
@@ -731,7 +790,8 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     """
     wait_for(lambda: m.cmd and m.cmd[-1][3] > t_restart_wall, 30, "commands after the restart")
 
-    def applied() -> np.ndarray:  # (stamp, e0, e1) from the last 0-V tick before a command is applied on
+    # (stamp, e0, e1) from the last 0-V tick before a command is applied on
+    def applied() -> np.ndarray:
         js = m.since_clock_restart(m.array("joint"))
         js = js[js[:, 5] > t_restart_wall]
         _, first = np.unique(js[:, 0], return_index=True)  # a repeated lockstep tick counts once
@@ -739,7 +799,8 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
         on = np.nonzero(np.any(js[:, 3:5] != 0.0, axis=1))[0]
         return js[max(on[0] - 1, 0):, [0, 3, 4]] if len(on) else np.zeros((0, 3))
 
-    wait_for(lambda: len(applied()) > RAMP_TICKS, 15, f"{RAMP_TICKS} ticks of applied voltage after the restart")
+    wait_for(lambda: len(applied()) > RAMP_TICKS, 15,
+             f"{RAMP_TICKS} ticks of applied voltage after the restart")
     volts = applied()[:RAMP_TICKS + 1]
     if np.any(volts[0, 1:3] != 0.0):  # the probe saw no 0-V tick first (a restarted driver's early
         # ticks missed): the ramp went on for the ticks before the first one seen
@@ -747,7 +808,8 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     steps = voltage_steps(volts, PERIOD_NS)
     bound = max(MAX_STEP, 1.25 * normal_step)
     cmd = m.array("cmd")
-    context = (f"applied {volts[:5].round(3).tolist()}; steps {steps.round(2).tolist()}; the running loop's "
+    context = (
+        f"applied {volts[:5].round(3).tolist()}; steps {steps.round(2).tolist()}; the running loop's "
                f"largest step before the kill {normal_step:.2f} V; commands after the restart "
                f"{cmd[cmd[:, 3] > t_restart_wall][:3, :3].round(3).tolist()}; controller {m.controller_diag}")
     assert steps.max() <= bound, (
@@ -778,8 +840,10 @@ def retried_once(test):
 
 # -------------------------------------------------------------------------------- tests
 def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
-    """MCAP without footer and summary: mcap's StreamReader yields every record up to the last
-    complete chunk (then EndOfFile at the torn one); rosbags cannot open it (no metadata.yaml).
+    """MCAP without footer and summary.
+
+    Mcap's StreamReader yields every record up to the last complete chunk (then EndOfFile at the
+    torn one); rosbags cannot open it (no metadata.yaml).
     """
     from mcap.exceptions import EndOfFile
     from mcap.records import Channel, Message
@@ -804,9 +868,12 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
             for record in StreamReader(f).records:
                 if isinstance(record, Channel):
                     channels[record.id] = record.topic
-                elif isinstance(record, Message) and channels.get(record.channel_id) == "/pantograph/joint_states":
+                elif isinstance(record,
+                                Message) and channels.get(
+                                        record.channel_id) == "/pantograph/joint_states":
                     stamps.append(ns(deserialize_message(record.data, JointState).header.stamp))
-        except (EndOfFile, struct.error):  # the torn end: inside a record header or inside its body
+        # the torn end: inside a record header or inside its body
+        except (EndOfFile, struct.error):
             torn = True
     assert torn, "the killed recorder's MCAP file has a footer"
     recovered = np.unique(stamps)  # lockstep: a repeated tick is republished with its stamp
@@ -821,7 +888,8 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
     # 1896 in CI; since the stream publishers keep STREAM_QOS's 1000 (4 s at 250 Hz) the stall
     # must be ten times longer (RELIABILITY.md; test_recorder.py stops a recorder 0.3 s at 1 kHz
     # and loses nothing). Recovery after the kill is what is checked here: up to 1 % in stalls.
-    stalls = np.split(missing, np.nonzero(np.diff(missing) > 1.5 * PERIOD_NS)[0] + 1) if len(missing) else []
+    stalls = np.split(missing, np.nonzero(np.diff(missing) > 1.5 * PERIOD_NS)[0]
+                      + 1) if len(missing) else []
     assert len(missing) <= 0.01 * len(window), (
         f"{len(missing)} of {len(window)} joint_states the probe saw are missing from the recovered bag, in "
         f"{len(stalls)} runs of {[len(r) for r in stalls]} ticks")
@@ -851,7 +919,8 @@ def test_sigkill_ik_holds_then_resumes(stack):
     kill_and_hold(stack, "ik")
     t_restart = time.time_ns()
     stack.restart("ik")
-    wait_for(lambda: m.joint_ref and m.joint_ref[-1] > t_restart, 30, "reference/joints from the restarted ik")
+    wait_for(lambda: m.joint_ref and m.joint_ref[-1] > t_restart, 30,
+             "reference/joints from the restarted ik")
     assert_tracking_resumes(m, t_restart)
 
 
@@ -871,8 +940,10 @@ def test_sigkill_loop_node_gives_0V_within_the_watchdog_then_resumes_bumpless(st
 
 @retried_once
 def test_sigkill_driver_then_restart_resumes_bumpless(stack):
-    """The restarted simulator starts a new plant at home with its time from 0: the observer and
-    the controller must answer it (not drop its stamps as old) and resume bumpless.
+    """The restarted simulator starts a new plant at home with its time from 0.
+
+    The observer and the controller must answer it (not drop its stamps as old) and resume
+    bumpless.
     """
     m = stack.monitor
     ensure_tracking(stack)
@@ -885,7 +956,8 @@ def test_sigkill_driver_then_restart_resumes_bumpless(stack):
     in_flight = len(m.cmd)
     time.sleep(0.5)
     assert len(m.cmd) == in_flight, f"{len(m.cmd) - in_flight} commands without a driver"
-    assert m.array("cmd")[:, 0].max() <= m.array("joint")[:, 0].max() + 5 * PERIOD_NS, "commands without a driver"
+    assert m.array("cmd")[:, 0].max() <= m.array("joint")[:,
+                                                          0].max() + 5 * PERIOD_NS, "commands without a driver"
     t_restart = time.time_ns()
     stack.restart("driver")
     try:
@@ -931,7 +1003,9 @@ def test_sigkill_trajectory_generator_holds_then_a_new_path_starts_where_it_is(s
     wait_for(lambda: m.ref[-1][3] > t_new, 10, "the new path's references")
     ref = m.array("ref")
     first = ref[ref[:, 3] > t_new][0, 1:3]
-    planned = np.array([float(v) for v in reply.message.split("from (")[1].split(")")[0].split(",")])
+    planned = np.array([float(v)
+                        for v in reply.message.split("from (")[1].split(")")[0].split(",")])
     assert np.hypot(*(first - planned)) < 1e-3, (
         f"the first reference is {np.hypot(*(first - planned)) * 1e3:.1f} mm from the start the path was planned from")
-    assert np.hypot(*(first - here)) < HOLD, "the new path does not start where the end effector is"
+    assert np.hypot(*(first
+                      - here)) < HOLD, "the new path does not start where the end effector is"

@@ -1,7 +1,9 @@
-"""The closed loop after an interruption, in this process, deterministic (issue 9; RELIABILITY.md):
-re-enabling after an e-stop, a restarted observer and a restarted simulator. The same faults as
-process kills are in test_faults_kill.py; here the simulator is in lockstep on one executor with
-the observer and the controller, the test holding a joint reference.
+"""The closed loop after an interruption, in this process.
+
+Deterministic (issue 9; RELIABILITY.md): re-enabling after an e-stop, a restarted observer and a
+restarted simulator. The same faults as process kills are in test_faults_kill.py; here the
+simulator is in lockstep on one executor with the observer and the controller, the test holding a
+joint reference.
 
 Bumpless means: the first voltage the driver applies once control resumes starts from the 0 V it
 applied while stopped (|V| <= 0.5 V: the dead-zone compensation adds 0.15 V), and the linkage
@@ -46,8 +48,10 @@ class Loop:
     def __init__(self) -> None:
         self.rig = Rig()
         self.states: list[JointState] = []
-        self.rig.probe.create_subscription(JointState, "joint_states", self.states.append, LOOP_QOS)
-        self.ref_pub = self.rig.probe.create_publisher(JointReference, "reference/joints", LOOP_QOS)
+        self.rig.probe.create_subscription(JointState, "joint_states", self.states.append,
+                                           LOOP_QOS)
+        self.ref_pub = self.rig.probe.create_publisher(JointReference, "reference/joints",
+                                                       LOOP_QOS)
         self.observer = self.rig.add("observer", make_observer())
         self.controller = self.rig.add("controller", make_controller())
         self.sim = self.rig.add("sim", make_simulator())
@@ -64,7 +68,8 @@ class Loop:
         self.rig.spin_until(lambda: self.controller.counters["commands"] > 10, 10.0, "the loop")
         self.hold(TARGET)
         self.ticks(800)
-        assert np.allclose(self.states[-1].position, TARGET, atol=0.01), "the loop does not reach the reference"
+        assert np.allclose(self.states[-1].position, TARGET,
+                           atol=0.01), "the loop does not reach the reference"
         assert self.sim.safety.state.name == "ENABLED"
 
     def close(self) -> None:
@@ -87,8 +92,9 @@ def first_powered(states: list[JointState]) -> list[float]:
 
 
 def test_re_enabling_after_an_estop_is_bumpless(loop):
-    """While the driver is e-stopped the controller goes on computing: its integral action must
-    not wind up against the 0 V actually applied, or re-enabling jumps.
+    """While the driver is e-stopped the controller goes on computing.
+
+    Its integral action must not wind up against the 0 V actually applied, or re-enabling jumps.
     """
     assert loop.rig.call(Trigger, "driver/estop", Trigger.Request()).success
     loop.hold([0.3, -0.05])  # the reference moves on while stopped
@@ -110,17 +116,20 @@ def test_a_restarted_observer_resumes_bumpless(loop):
     loop.observer = loop.rig.add("observer", make_observer())
     # 500 ticks with the loop closed again: until the new observer has matched the driver, the
     # lockstep driver ticks on without commands (how long that takes depends on the machine's load)
-    loop.rig.spin_until(lambda: loop.observer.counters["updates"] >= 500, 30.0, "500 ticks of the restarted observer")
+    loop.rig.spin_until(lambda: loop.observer.counters["updates"] >= 500, 30.0,
+                        "500 ticks of the restarted observer")
     after = loop.states[start:]
     volts = first_powered(after)
-    assert max(abs(v) for v in volts) <= BUMPLESS, f"first voltage after the observer's restart: {volts} V"
+    assert max(abs(v)
+               for v in volts) <= BUMPLESS, f"first voltage after the observer's restart: {volts} V"
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason
     assert np.allclose(after[-1].position, [0.3, -0.05], atol=0.02)
 
 
 def test_a_restarted_simulator_is_answered_and_resumes_bumpless(loop):
-    """A new simulator (a new plant at home, its lockstep time from 0 again): the observer and
-    the controller must not drop its stamps as older than the old simulator's.
+    """A new simulator (a new plant at home, its lockstep time from 0 again).
+
+    The observer and the controller must not drop its stamps as older than the old simulator's.
     """
     loop.rig.remove("sim")
     loop.rig.spin_for(0.1)
@@ -134,5 +143,6 @@ def test_a_restarted_simulator_is_answered_and_resumes_bumpless(loop):
         f"the controller does not answer the restarted simulator: {loop.controller.counters}, "
         f"observer {loop.observer.counters}")
     volts = first_powered(loop.states[start:])
-    assert max(abs(v) for v in volts) <= BUMPLESS, f"first voltage after the simulator's restart: {volts} V"
+    assert max(abs(v)
+               for v in volts) <= BUMPLESS, f"first voltage after the simulator's restart: {volts} V"
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason

@@ -26,7 +26,8 @@ from test_faults_common import CLI, FakeController, Rig, params
 
 import fake_quanser  # the recording fake of quanser.hardware (pantograph_driver/test, pytest.ini)
 
-GAIN = 3.0  # amplifier gain [V/V] given to the driver (pantograph.yaml has none: a required choice)
+# amplifier gain [V/V] given to the driver (pantograph.yaml has none: a required choice)
+GAIN = 3.0
 SIGN = -1.0  # stock voltage_signs (pantograph.yaml): DAC = -motor volts / gain
 VOLTS = [1.5, -1.5]
 DAC = [SIGN * v / GAIN for v in VOLTS]
@@ -40,7 +41,8 @@ def make_driver(rig: Rig, **overrides):
     plain.setdefault("rate", 250.0)
     return rig.add("driver", ServoDriverNode(
         "driver", default_backend="quanser", cli_args=CLI,
-        parameter_overrides=[*params(**plain), Parameter("quanser.amplifier_gain", value=GAIN), *extra]))
+        parameter_overrides=[*params(**plain), Parameter("quanser.amplifier_gain", value=GAIN),
+                             *extra]))
 
 
 @pytest.fixture
@@ -116,8 +118,10 @@ def test_watchdog_reload_failure_gives_0V_and_FAULT(card):
 
 
 def test_card_refusing_every_write_leaves_0V_to_the_card_watchdog(card):
-    """No write gets through, so the last DAC value stays on the card: the driver latches FAULT and
-    stops reloading the card's watchdog, which was armed with 0 V as its expiration state.
+    """No write gets through, so the last DAC value stays on the card.
+
+    The driver latches FAULT and stops reloading the card's watchdog, which was armed with 0 V as
+    its expiration state.
     """
     rig, driver, ctl, board = card
     board.fail("read_write", times=None)
@@ -125,7 +129,8 @@ def test_card_refusing_every_write_leaves_0V_to_the_card_watchdog(card):
     assert_fault_reported(rig, driver, "read_write")
     calls = len(board.calls)
     rig.spin_for(0.3)  # 75 ticks
-    assert "watchdog_reload" not in board.names()[calls:], "the driver still reloads the card watchdog"
+    assert "watchdog_reload" not in board.names()[
+        calls:], "the driver still reloads the card watchdog"
     assert board.expiration_state == {0: 0.0, 1: 0.0}
     board.expire_watchdog()  # what the card does when its watchdog times out
     assert board.analog == [0.0, 0.0]
@@ -145,8 +150,10 @@ def test_card_unplugged_gives_FAULT_and_enable_is_refused_with_the_vendor_messag
 
 
 def test_shutdown_with_the_card_unplugged_does_not_raise(card):
-    """run_node and bringup call on_shutdown() first, then stop the other nodes and finalise the
-    bag: a card that cannot confirm 0 V must be reported, not raise past them.
+    """run_node and bringup call on_shutdown() first.
+
+    Then stop the other nodes and finalise the bag: a card that cannot confirm 0 V must be
+    reported, not raise past them.
     """
     rig, driver, ctl, board = card
     board.unplug()
@@ -170,9 +177,11 @@ def test_expired_card_watchdog_gives_FAULT_and_recovers_after_enable(card):
 
 
 # --------------------------------------------------------------------------- start-up and per tick
-def test_card_watchdog_is_armed_when_the_loop_starts_not_when_the_node_is_built(rclpy_context, board):
-    """In-process bringup builds the other nodes after the driver before anything spins: a watchdog
-    armed in the constructor would expire first (and the first write would latch FAULT).
+def test_card_watchdog_is_armed_when_the_loop_starts_not_when_the_node_is_built(rclpy_context,
+                                                                                board):
+    """In-process bringup builds the other nodes after the driver before anything spins.
+
+    A watchdog armed in the constructor would expire first (and the first write would latch FAULT).
     """
     rig = Rig()
     try:
@@ -183,7 +192,8 @@ def test_card_watchdog_is_armed_when_the_loop_starts_not_when_the_node_is_built(
         ctl.ticks(5)
         names = board.names()
         assert names.count("watchdog_start") == 1
-        assert names.index("watchdog_start") < names.index("read_write")  # armed before the first tick's write
+        # armed before the first tick's write
+        assert names.index("watchdog_start") < names.index("read_write")
         assert driver.safety.state.name == "ENABLED"
     finally:
         rig.close()
@@ -233,15 +243,19 @@ def test_two_card_calls_per_tick_and_their_cost_on_diagnostics(card):
     values, level, _ = rig.diagnostics("driver")
     assert float(values["backend.io_calls_per_tick"]) == pytest.approx(2.0)
     for call in ("io_read_write", "io_watchdog_reload"):
-        assert float(values[f"backend.{call}_us_median"]) <= float(values[f"backend.{call}_us_p99"])
-    assert values["backend.amplifier_gain"] == "3.0" and values["backend.voltage_signs"] == "[-1.0, -1.0]"
+        assert float(values[f"backend.{call}_us_median"]) <= float(values[
+            f"backend.{call}_us_p99"])
+    assert values["backend.amplifier_gain"] == "3.0" and values[
+        "backend.voltage_signs"] == "[-1.0, -1.0]"
 
 
 def test_a_pose_outside_the_safe_set_gets_0V_in_the_same_tick(card):
-    """read_write writes the voltage decided on the previous pose; the new pose is checked at once."""
+    """read_write writes the voltage decided on the previous pose; the new pose is checked at once.
+    """
     rig, driver, ctl, board = card
     start = len(board.calls)
-    board.counts = [round(1.3 / (2 * 3.141592653589793) * 4096), 0]  # servo_a past joint_max 1.2 rad
+    # servo_a past joint_max 1.2 rad
+    board.counts = [round(1.3 / (2 * 3.141592653589793) * 4096), 0]
     rig.spin_until(lambda: driver.safety.state.name == "ESTOPPED", 5.0, "ESTOPPED")
     after = board.calls[start:]
     first = next(i for i, (name, _) in enumerate(after) if name == "read_write")
@@ -260,13 +274,15 @@ def _fake_bench_clock(monkeypatch, board) -> None:
 
 def test_check_signs_refuses_enable_when_the_signs_disagree(rclpy_context, board, monkeypatch):
     _fake_bench_clock(monkeypatch, board)
-    board.attach_motors(speed_per_dac_volt=(-1.53 * GAIN,) * 2, dead_zone_dac=(0.25 / GAIN,) * 2)  # stock wiring
+    # stock wiring
+    board.attach_motors(speed_per_dac_volt=(-1.53 * GAIN,) * 2, dead_zone_dac=(0.25 / GAIN,) * 2)
     rig = Rig()
     try:
         driver = make_driver(rig, check_signs=True, quanser__voltage_signs=[1.0, 1.0])
         printed = driver.sign_check.report()  # what the driver printed
         assert "servo_a" in printed and "DISAGREES" in printed and "voltage_signs: [-1.0, -1.0]" in printed
-        assert board.analog == [0.0, 0.0] and not board.watchdog_running  # armed for the pulses only
+        # armed for the pulses only
+        assert board.analog == [0.0, 0.0] and not board.watchdog_running
         reply = rig.call(SetBool, "driver/enable", SetBool.Request(data=True))
         assert not reply.success and "sign check disagrees" in reply.message, reply.message
         assert driver.safety.state.name == "DISABLED"

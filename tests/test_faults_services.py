@@ -1,7 +1,8 @@
-"""Bad values in every field of ik/compute, trajectory_generator/start, follow_path and
-controller/configure (and the observer/controller parameters), unknown names, unstable designs,
-malformed paths (issue 9; RELIABILITY.md). The driver's and the simulator's services are in
-test_faults_driver.py.
+"""Bad values in every field of ik/compute, trajectory_generator/start.
+
+follow_path and controller/configure (and the observer/controller parameters), unknown names,
+unstable designs, malformed paths (issue 9; RELIABILITY.md). The driver's and the simulator's
+services are in test_faults_driver.py.
 
 Each refusal must be a clear error (success false, a message naming the field or constraint), be
 counted on the node's /diagnostics, and change nothing (the running path / design stays).
@@ -30,7 +31,8 @@ C = 0.1524  # the default centre [m]
 
 
 # ------------------------------------------------------------------------------ ik/compute
-def test_ik_compute_refuses_nonfinite_and_huge_points_names_the_constraint_and_counts(rclpy_context):
+def test_ik_compute_refuses_nonfinite_and_huge_points_names_the_constraint_and_counts(
+        rclpy_context):
     from pantograph_kinematics.ik_node import IkNode
 
     rig = Rig()
@@ -44,12 +46,14 @@ def test_ik_compute_refuses_nonfinite_and_huge_points_names_the_constraint_and_c
             reply = rig.call(ComputeIK, "ik/compute", ComputeIK.Request(point=Point(x=x, y=y)))
             assert not reply.success and reply.violated_constraint and reply.message, (x, y)
             assert list(reply.position) == [0.0, 0.0]
-        assert refusal_total(rig.diagnostics("ik")[0]) == before + len(bad), "refused ik/compute calls are not counted"
+        assert refusal_total(rig.diagnostics("ik")[0]) == before + len(
+            bad), "refused ik/compute calls are not counted"
     finally:
         rig.close()
 
 
-# ------------------------------------------------------------------------------ trajectory_generator/start
+# ------------------------------------------------------------------------------
+# trajectory_generator/start
 def spec(shape: str = "circle", **fields) -> PathSpec:
     s = PathSpec(shape=shape)
     for name, value in fields.items():
@@ -74,8 +78,10 @@ BAD_SPECS = {
     "point without waypoint": (spec("point"), ("waypoint",)),
     "nan waypoint": (spec("point", waypoints=[(NAN, C)]), ("waypoint", "goal", "finite")),
     "inf waypoint": (spec("polyline", waypoints=[(C, C), (INF, C)]), ("waypoint", "finite")),
-    "huge waypoint": (spec("point", waypoints=[(1e300, C)]), ("waypoint", "goal", "workspace", "reach")),
-    "outside waypoint": (spec("point", waypoints=[(0.0, 0.02)]), ("workspace", "lambda", "alpha", "theta", "reach")),
+    "huge waypoint": (spec("point", waypoints=[(1e300, C)]), ("waypoint", "goal", "workspace",
+                                                              "reach")),
+    "outside waypoint": (spec("point", waypoints=[(0.0, 0.02)]), ("workspace", "lambda", "alpha",
+                                                                  "theta", "reach")),
     "nan center": (spec(center=(NAN, C)), ("center",)),
     "inf center": (spec(center=(C, INF)), ("center",)),
     "huge center": (spec(center=(1e300, C)), ("center", "workspace", "reach")),
@@ -92,11 +98,14 @@ BAD_SPECS = {
     "nan max_velocity": (spec(max_velocity=NAN), ("max_velocity",)),
     "negative max_velocity": (spec(max_velocity=-0.1), ("max_velocity",)),
     "huge max_velocity": (spec(max_velocity=1e300), ("max_velocity",)),
-    "inf max_acceleration": (spec(max_acceleration=INF), ("max_acceleration", "max_velocity/max_acceleration")),
+    "inf max_acceleration": (spec(max_acceleration=INF), ("max_acceleration",
+                                                          "max_velocity/max_acceleration")),
     "huge max_acceleration": (spec(max_acceleration=1e300), ("max_acceleration",)),
     "empty path": (spec("path"), ("path", "pose")),
-    "unordered path": (spec("path", poses=[(1.0, C, C), (3.0, C + 0.01, C), (2.0, C + 0.02, C)]), ("stamp",)),
-    "duplicate stamps": (spec("path", poses=[(1.0, C, C), (2.0, C + 0.01, C), (2.0, C + 0.015, C)]), ("stamp",)),
+    "unordered path": (spec("path", poses=[(1.0, C, C), (3.0, C + 0.01, C), (2.0, C + 0.02, C)]),
+                       ("stamp",)),
+    "duplicate stamps": (spec("path", poses=[(1.0, C, C), (2.0, C + 0.01, C), (2.0, C + 0.015,
+                                                                               C)]), ("stamp",)),
     "path outside": (spec("path", poses=[(1.0, C, C), (30.0, 0.0, 0.02)]),
                      ("workspace", "lambda", "alpha", "theta", "reach")),
     "nan path pose": (spec("path", poses=[(1.0, C, C), (2.0, NAN, C)]), ("finite", "xy")),
@@ -111,31 +120,37 @@ ENORMOUS_SPECS = {
 
 @pytest.fixture
 def generator(rclpy_context):
-    """A generator alone: no driver, so no joint_states; its measurement timeout is off (on a
-    loaded machine the cases took longer than its 0.5 s and the running path stopped under them;
-    the timeout is tested in test_cli_behaviour.py).
+    """A generator alone: no driver, so no joint_states.
+
+    Its measurement timeout is off (on a loaded machine the cases took longer than its 0.5 s and
+    the running path stopped under them; the timeout is tested in test_cli_behaviour.py).
     """
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
-    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0, measurement_timeout=0.0)))
+    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI,
+                                                        parameter_overrides=params(
+                                                            rate=250.0, measurement_timeout=0.0)))
     tell_end_effector(rig, node)
     refs: list[PointStamped] = []
     rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
-    reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=spec(revolutions=3.0)))
+    reply = rig.call(StartTrajectory, "trajectory_generator/start",
+                     StartTrajectory.Request(spec=spec(revolutions=3.0)))
     assert reply.success, reply.message
     rig.spin_until(lambda: len(refs) > 5, 5.0, "the running circle")
     yield rig, node, refs
     rig.close()
 
 
-def test_start_refuses_every_bad_field_with_a_clear_message_counts_it_and_the_path_goes_on(generator):
+def test_start_refuses_every_bad_field_with_a_clear_message_counts_it_and_the_path_goes_on(
+        generator):
     rig, node, refs = generator
     running = node.trajectory
     before = refusal_total(rig.diagnostics("generator")[0])
     problems = []
     for case, (bad, words) in BAD_SPECS.items():
-        reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=bad))
+        reply = rig.call(StartTrajectory, "trajectory_generator/start",
+                         StartTrajectory.Request(spec=bad))
         if reply.success:
             problems.append(f"{case}: accepted ({reply.message})")
         elif not any(w in reply.message for w in words):
@@ -179,14 +194,16 @@ def follow(rig: Rig, bad: PathSpec):
 
 
 @pytest.mark.parametrize("case", ["nan size", "empty path", "unordered path", "path outside"])
-def test_follow_path_with_a_bad_spec_is_aborted_with_the_reason_counted_and_the_path_goes_on(generator, case):
+def test_follow_path_with_a_bad_spec_is_aborted_with_the_reason_counted_and_the_path_goes_on(
+        generator, case):
     rig, node, refs = generator
     running = node.trajectory
     before = refusal_total(rig.diagnostics("generator")[0])
     bad, words = BAD_SPECS[case]
     answer = follow(rig, bad)
     assert answer.status == GoalStatus.STATUS_ABORTED
-    assert not answer.result.success and any(w in answer.result.message for w in words), answer.result.message
+    assert not answer.result.success and any(w in answer.result.message
+                                             for w in words), answer.result.message
     assert node.trajectory is running
     assert refusal_total(rig.diagnostics("generator")[0]) == before + 1
 
@@ -205,14 +222,19 @@ def test_follow_path_too_long_to_sample_is_aborted_and_the_generator_survives(ge
 
 
 def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
-    """Realtime: the first reference/ee of a path is its start point, however long building and
-    publishing the path took (a 30-revolution circle: ~30 000 poses on ``path``).
+    """Realtime: the first reference/ee of a path is its start point.
+
+    However long building and publishing the path took (a 30-revolution circle: ~30 000 poses on
+    ``path``).
     """
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
     try:
-        node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=250.0, measurement_timeout=0.0)))
+        node = rig.add("generator",
+                       TrajectoryGeneratorNode(cli_args=CLI,
+                                               parameter_overrides=params(
+                                                   rate=250.0, measurement_timeout=0.0)))
         tell_end_effector(rig, node)
         refs: list[PointStamped] = []
         rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
@@ -229,8 +251,10 @@ def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
 
 
 def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_context):
-    """use_sim_time and no /clock yet (ROS time 0): a path started then must not be sampled from
-    t0 = 0 once /clock arrives (that is its end): refused, or started when the clock runs.
+    """use_sim_time and no /clock yet (ROS time 0).
+
+    A path started then must not be sampled from t0 = 0 once /clock arrives (that is its end):
+    refused, or started when the clock runs.
     """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -245,7 +269,8 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
         refs: list[PointStamped] = []
         rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
         clock = rig.probe.create_publisher(ClockMsg, "/clock", LOOP_QOS)
-        reply = rig.call(StartTrajectory, "trajectory_generator/start", StartTrajectory.Request(spec=spec()))
+        reply = rig.call(StartTrajectory, "trajectory_generator/start",
+                         StartTrajectory.Request(spec=spec()))
         t = 20.0
         for _ in range(50):
             clock.publish(ClockMsg(clock=stamp_msg(int(t * 1e9))))
@@ -263,9 +288,11 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
 
 
 def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy_context):
-    """A restarted simulator sends /clock from 0 again: sampling the running path at now - t0 would
-    put the reference at the path's start (a jump of several cm). The path stops instead, the
-    reference holds where it was, the jump is counted and the follow_path goal is aborted with why.
+    """A restarted simulator sends /clock from 0 again.
+
+    Sampling the running path at now - t0 would put the reference at the path's start (a jump of
+    several cm). The path stops instead, the reference holds where it was, the jump is counted and
+    the follow_path goal is aborted with why.
     """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -290,7 +317,8 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
                 return condition()
             return check
 
-        rig.spin_until(ticking(lambda: node.get_clock().now().nanoseconds > 0), 5.0, "/clock to reach the generator")
+        rig.spin_until(ticking(lambda: node.get_clock().now().nanoseconds > 0), 5.0,
+                       "/clock to reach the generator")
         tell_end_effector(rig, node)
         rig.spin_until(ticking(client.server_is_ready), 5.0, "follow_path")
         sent = client.send_goal_async(FollowPath.Goal(spec=spec()))
@@ -298,7 +326,8 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
         assert sent.result().accepted
         result = sent.result().get_result_async()
         start = node.trajectory.xy[0]
-        rig.spin_until(ticking(lambda: refs and np.hypot(refs[-1].point.x - start[0], refs[-1].point.y - start[1]) > 5e-3),
+        rig.spin_until(ticking(lambda: refs and np.hypot(refs[-1].point.x - start[0],
+                                                         refs[-1].point.y - start[1]) > 5e-3),
                        20.0, "the path to move 5 mm from its start")
         before = np.array([refs[-1].point.x, refs[-1].point.y])
         n = len(refs)
@@ -318,7 +347,8 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
         rig.close()
 
 
-# ------------------------------------------------------------------------------ controller/configure
+# ------------------------------------------------------------------------------
+# controller/configure
 @pytest.fixture
 def loop_nodes(rclpy_context):
     from pantograph_control.controller_node import ControllerNode
@@ -351,18 +381,21 @@ BAD_CONFIGURATIONS = {
     "negative kp": ("p", "", design(kp=[-5.0])),
     "huge kp": ("p", "", design(kp=[1e300])),
     "pv kp without kv": ("pv", "", design(kp=[15.5])),
-    "unstable observer poles": ("state_feedback_lq", "luenberger", design(observer_poles=[400.0, -100.0])),
+    "unstable observer poles": ("state_feedback_lq", "luenberger",
+                                design(observer_poles=[400.0, -100.0])),
     "nan observer q": ("state_feedback_lq", "kalman", design(observer_q=[NAN])),
     "negative peak time": ("pv", "", design(peak_time=[-0.3])),
 }
 
 
 def configure(rig: Rig, controller: str, observer: str, parameters):
-    request = ConfigureController.Request(controller=controller, observer=observer, parameters=parameters)
+    request = ConfigureController.Request(controller=controller, observer=observer,
+                                          parameters=parameters)
     return rig.call(ConfigureController, "controller/configure", request)
 
 
-def test_configure_refuses_unknown_names_invalid_and_unstable_designs_and_the_running_one_stays(loop_nodes):
+def test_configure_refuses_unknown_names_invalid_and_unstable_designs_and_the_running_one_stays(
+        loop_nodes):
     rig, controller, observer = loop_nodes
     running, settings, obs = controller.controller, controller.settings, observer.observer
     before = refusal_total(rig.diagnostics("controller")[0])
@@ -400,7 +433,8 @@ def set_parameter(rig: Rig, node: str, name: str, value) -> list:
 BAD_PARAMETERS = [
     ("controller", "controller", "pid", {}),
     ("controller", "observer", "particle_filter", {}),
-    ("controller", "place.kalman.poles", [13.0, -15.0, -17.0], {"controller": "state_feedback_place"}),
+    ("controller", "place.kalman.poles", [13.0, -15.0, -17.0],
+     {"controller": "state_feedback_place"}),
     ("controller", "place.kalman.poles", [-13.0, -15.0], {"controller": "state_feedback_place"}),
     ("observer", "observer", "particle_filter", {}),
     ("observer", "luenberger.poles", [400.0, -100.0], {"observer": "luenberger"}),
@@ -410,7 +444,8 @@ BAD_PARAMETERS = [
 
 @pytest.mark.parametrize("node,name,value,first", BAD_PARAMETERS,
                          ids=[f"{n}-{p}-{v}" for n, p, v, _ in BAD_PARAMETERS])
-def test_bad_parameters_in_use_are_refused_counted_and_change_nothing(loop_nodes, node, name, value, first):
+def test_bad_parameters_in_use_are_refused_counted_and_change_nothing(loop_nodes, node, name,
+                                                                      value, first):
     rig, controller, observer = loop_nodes
     target = controller if node == "controller" else observer
     for key, good in first.items():
@@ -423,8 +458,10 @@ def test_bad_parameters_in_use_are_refused_counted_and_change_nothing(loop_nodes
     assert refusal_total(rig.diagnostics(node)[0]) == before + 1
 
 
-@pytest.mark.parametrize("node,name", [("controller", "lq.kalman.r"), ("controller", "pv.peak_time"), ("controller", "p.kp"),
-                                       ("observer", "kalman.q"), ("observer", "derivative.cutoff")])
+@pytest.mark.parametrize("node,name", [("controller", "lq.kalman.r"),
+                                       ("controller", "pv.peak_time"), ("controller", "p.kp"),
+                                       ("observer", "kalman.q"), ("observer",
+                                                                  "derivative.cutoff")])
 def test_nonfinite_parameters_are_refused_by_their_range(loop_nodes, node, name):
     """Refused by rclpy's descriptor range before the node sees them (so not counted by it)."""
     rig, controller, observer = loop_nodes

@@ -1,6 +1,7 @@
-"""SIGINT and SIGTERM of bringup (one process, the default) while a path runs: the motors at 0 V
-first, the bag finalised with nothing lost (issue 9; RELIABILITY.md). And bringup --processes
-passing its options to the nodes (the separate-process stack is killed node by node in
+"""SIGINT and SIGTERM of bringup (one process, the default) while a path runs.
+
+The motors at 0 V first, the bag finalised with nothing lost (issue 9; RELIABILITY.md). And bringup
+--processes passing its options to the nodes (the separate-process stack is killed node by node in
 test_faults_kill.py).
 
 bringup runs ``--plant quanser`` against the recording fake of the Quanser HIL API, put on the
@@ -63,7 +64,8 @@ def fake_card(tmp_path, monkeypatch):
     (shim / "__init__.py").write_text("")
     (shim / "hardware.py").write_text(SHIM)
     log = tmp_path / "card"
-    monkeypatch.setenv("PYTHONPATH", f"{shim.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    monkeypatch.setenv("PYTHONPATH",
+                       f"{shim.parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     monkeypatch.setenv("FAKE_QUANSER_DIR", str(ROOT / "pantograph_driver" / "test"))
     monkeypatch.setenv("FAKE_QUANSER_LOG", str(log))
     return log
@@ -89,7 +91,8 @@ def read_bag(bag: pathlib.Path):
             if conn.topic == "/pantograph/joint_states":
                 s = deserialize_message(raw, JointState).header.stamp
                 stamps.append(s.sec * 10 ** 9 + s.nanosec)
-    assert read == {t: n for t, n in counts.items() if n}, "the bag's index and its messages differ"
+    assert read == {t: n for t, n in counts.items()
+                    if n}, "the bag's index and its messages differ"
     return counts, np.array(stamps)
 
 
@@ -98,7 +101,8 @@ def params_with_gain(tmp_path: pathlib.Path, gain: float = 1.0) -> pathlib.Path:
     import yaml
 
     params = yaml.safe_load(PARAMS_FILE.read_text())
-    params["/pantograph/driver"]["ros__parameters"].setdefault("quanser", {})["amplifier_gain"] = gain
+    params["/pantograph/driver"]["ros__parameters"].setdefault("quanser",
+                                                               {})["amplifier_gain"] = gain
     path = tmp_path / "pantograph_with_gain.yaml"
     path.write_text(yaml.safe_dump(params))
     return path
@@ -107,7 +111,8 @@ def params_with_gain(tmp_path: pathlib.Path, gain: float = 1.0) -> pathlib.Path:
 def run_bringup_and_stop(start_process, tmp_path, sig: int, *options: str):
     bag = tmp_path / "bag"
     proc = start_process(str(executable("pantograph_control", "bringup")), "--plant", "quanser",
-                         "--params", str(params_with_gain(tmp_path)), "--record", str(bag), *options)
+                         "--params", str(params_with_gain(tmp_path)), "--record", str(bag),
+                         *options)
     rig = Rig()
     seen: list[int] = []
     powered: list[bool] = []
@@ -127,7 +132,8 @@ def run_bringup_and_stop(start_process, tmp_path, sig: int, *options: str):
         request = StartTrajectory.Request(spec=PathSpec(shape="circle"))
         assert rig.call(StartTrajectory, "trajectory_generator/start", request, timeout=30).success
         # the loop drives the (unmoving) fake card: non-zero voltages for a while
-        rig.spin_until(lambda: sum(powered[-200:]) == 200, 30.0, "the motors powered for 200 ticks")
+        rig.spin_until(lambda: sum(powered[-200:]) == 200, 30.0,
+                       "the motors powered for 200 ticks")
         t_signal = time.time_ns()
         proc.popen.send_signal(sig)
         code = proc.popen.wait(timeout=60)
@@ -137,10 +143,12 @@ def run_bringup_and_stop(start_process, tmp_path, sig: int, *options: str):
     return proc, code, bag, t_signal, np.array(seen)
 
 
-def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, seen: np.ndarray, output: str) -> None:
+def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, seen: np.ndarray,
+                         output: str) -> None:
     card = card_log(log)
     writes = [(t, buf) for t, name, buf in card["calls"] if name in ("write_analog", "read_write")]
-    assert any(any(v != 0.0 for v in buf) for t, buf in writes if t < t_signal), "the motors were never powered"
+    assert any(any(v != 0.0 for v in buf) for t, buf in writes if t
+               < t_signal), "the motors were never powered"
     t_zero, last = writes[-1]
     assert last == [0.0, 0.0] and card["analog"] == [0.0, 0.0], f"the card's last write is {last}"
     assert t_zero > t_signal
@@ -159,14 +167,16 @@ def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, se
     assert "lost" not in output.split("closed", 1)[-1], output[-2000:]
 
 
-def test_sigint_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context, start_process, tmp_path,
+def test_sigint_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context,
+                                                                        start_process, tmp_path,
                                                                       fake_card):
     proc, code, bag, t_signal, seen = run_bringup_and_stop(start_process, tmp_path, signal.SIGINT)
     assert code == 0, proc.output()[-3000:]
     check_stopped_safely(fake_card, bag, t_signal, seen, proc.output())
 
 
-def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context, start_process, tmp_path,
+def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context,
+                                                                         start_process, tmp_path,
                                                                        fake_card):
     proc, code, bag, t_signal, seen = run_bringup_and_stop(start_process, tmp_path, signal.SIGTERM)
     assert code == 0, proc.output()[-3000:]
@@ -180,8 +190,10 @@ def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):
     """
     from pantograph_control.bringup import BringupOptions, node_specs, process_argv
 
-    options = BringupOptions(mode="lockstep", controller="pv", observer="derivative", processes=True)
-    wanted = {"driver": {"mode": "lockstep"}, "controller": {"controller": "pv", "observer": "derivative"},
+    options = BringupOptions(mode="lockstep", controller="pv", observer="derivative",
+                             processes=True)
+    wanted = {"driver": {"mode": "lockstep"}, "controller": {"controller": "pv",
+                                                             "observer": "derivative"},
               "observer": {"observer": "derivative"},
               "trajectory_generator": {"use_sim_time": True}}  # the one timer that needs /clock
     for spec in node_specs(options):
@@ -195,4 +207,5 @@ def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
             node.destroy_node()
-        assert got == wanted[spec.role], f"{spec.role} started with {got}, bringup asked for {wanted[spec.role]}"
+        assert got == wanted[
+            spec.role], f"{spec.role} started with {got}, bringup asked for {wanted[spec.role]}"

@@ -1,7 +1,8 @@
-"""The shortened soak of bench/soak.py (issue 9; RELIABILITY.md): the stack at the control rate
-(1 kHz, simulator in lockstep) following one long circle, 3 s of warm-up then 5 s sampled every
-second: the memory Python holds does not grow, ticks advanced without a command show no trend, the
-end state (tracking error, driver state) equals the start's.
+"""The shortened soak of bench/soak.py (issue 9; RELIABILITY.md).
+
+The stack at the control rate (1 kHz, simulator in lockstep) following one long circle, 3 s of
+warm-up then 5 s sampled every second: the memory Python holds does not grow, ticks advanced
+without a command show no trend, the end state (tracking error, driver state) equals the start's.
 The 10-minute soak is ``python bench/soak.py --duration 600``.
 """
 from __future__ import annotations

@@ -1,6 +1,7 @@
-"""Bad values and stamps on the input topics of the observer (joint_states), the controller
-(state_estimate, reference/joints), the ik (reference/ee, joint_states) and the trajectory
-generator (path_in) (issue 9; RELIABILITY.md). cmd_voltage, the driver's input, is in
+"""Bad values and stamps on the input topics of the observer (joint_states).
+
+The controller (state_estimate, reference/joints), the ik (reference/ee, joint_states) and the
+trajectory generator (path_in) (issue 9; RELIABILITY.md). cmd_voltage, the driver's input, is in
 test_faults_driver.py.
 
 Each node runs alone in this process. "Changes nothing" is checked against a twin: the same node,
@@ -21,7 +22,8 @@ from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import JointReference, StateEstimate, VoltageCommand
 
-from test_faults_common import (CLI, DEFAULT_QOS, LOOP_QOS, Rig, memory_cap, params, refusal_total, stamp_msg,
+from test_faults_common import (CLI, DEFAULT_QOS, LOOP_QOS, Rig, memory_cap, params, refusal_total,
+                                stamp_msg,
                                tell_end_effector)
 
 RATE = 250.0
@@ -38,7 +40,8 @@ def ns_of(stamp) -> int:
 def joint_states(k: int, position=None, effort=None) -> JointState:
     msg = JointState(name=["servo_a", "servo_b"])
     msg.header.stamp = stamp_msg(T0_NS + k * PERIOD_NS)
-    msg.position = position if position is not None else [0.3 + 0.01 * math.sin(0.3 * k), 0.2 - 0.001 * k]
+    msg.position = position if position is not None else [0.3 + 0.01 * math.sin(0.3 * k), 0.2
+                                                          - 0.001 * k]
     msg.velocity = [0.0, 0.0]
     msg.effort = effort if effort is not None else [math.cos(0.3 * k), -0.5]
     return msg
@@ -52,10 +55,12 @@ def estimate(k: int, position=None, velocity=None) -> StateEstimate:
     return msg
 
 
-def reference(position=(0.35, 0.15), velocity=(0.0, 0.0), acceleration=(0.0, 0.0)) -> JointReference:
+def reference(position=(0.35, 0.15), velocity=(0.0, 0.0), acceleration=(0.0,
+                                                                        0.0)) -> JointReference:
     msg = JointReference()
     msg.header.stamp = stamp_msg(T0_NS)
-    msg.position, msg.velocity, msg.acceleration = list(position), list(velocity), list(acceleration)
+    msg.position, msg.velocity, msg.acceleration = list(position), list(velocity), list(
+        acceleration)
     return msg
 
 
@@ -130,7 +135,8 @@ def observer_run(messages: list) -> tuple[dict, int]:
 
 def same_estimates(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(
-        list(a[k].position) == list(b[k].position) and list(a[k].velocity) == list(b[k].velocity) for k in a)
+        list(a[k].position) == list(b[k].position) and list(a[k].velocity) == list(b[k].velocity)
+                                        for k in a)
 
 
 OBSERVER_BAD = {
@@ -168,7 +174,8 @@ def test_observer_refuses_a_huge_position(rclpy_context):
     sequence = valid[:4] + [joint_states(4, position=[1e300, 0.2])] + valid[5:]
     outputs, refusals = observer_run(sequence)
     assert T0_NS + 4 * PERIOD_NS not in outputs, "an estimate was published for an angle of 1e300 rad"
-    assert all(np.all(np.abs(v.position) < 10.0) and np.all(np.isfinite(v.velocity)) for v in outputs.values())
+    assert all(np.all(np.abs(v.position) < 10.0) and np.all(np.isfinite(v.velocity))
+               for v in outputs.values())
     assert refusals == 1
 
 
@@ -176,7 +183,8 @@ def test_observer_refuses_a_huge_position(rclpy_context):
 def make_controller():
     from pantograph_control.controller_node import ControllerNode
 
-    return Harness("controller", ControllerNode(cli_args=CLI, parameter_overrides=params(rate=RATE)),
+    return Harness("controller", ControllerNode(cli_args=CLI,
+                                                parameter_overrides=params(rate=RATE)),
                    VoltageCommand, "cmd_voltage")
 
 
@@ -188,8 +196,10 @@ def controller_run(sequence: list) -> tuple[dict, int]:
             if isinstance(msg, JointReference):
                 dropped = h.node.counters["dropped_references"]
                 # a valid reference is only stored (no counter): wait until the node holds it
-                h.feed("reference/joints", [msg], until=lambda: h.node.counters["dropped_references"] > dropped
-                       or (h.node._reference is not None and list(h.node._reference[0]) == list(msg.position)))
+                h.feed("reference/joints", [msg],
+                       until=lambda: h.node.counters["dropped_references"] > dropped
+                       or (h.node._reference is not None and list(h.node._reference[0])
+                           == list(msg.position)))
             else:
                 h.feed("state_estimate", [msg])
         h.drain()
@@ -212,7 +222,8 @@ CONTROLLER_BAD = {
 }
 
 
-def test_controller_refuses_nonfinite_estimates_and_references_counts_them_and_changes_nothing(rclpy_context):
+def test_controller_refuses_nonfinite_estimates_and_references_counts_them_and_changes_nothing(
+        rclpy_context):
     valid = [reference()] + [estimate(k) for k in range(len(CONTROLLER_BAD) + 3)]
     twin, _ = controller_run(valid)
     sequence = [valid[0]]
@@ -269,14 +280,16 @@ def test_after_an_estimate_gap_the_controller_holds_where_the_joints_are(rclpy_c
         rest = [0.30, 0.25]
         before = [estimate(k, position=rest, velocity=[0.0, 0.0]) for k in range(5)]
         after_k = 5 + round(gap / (PERIOD_NS * 1e-9))
-        after = [estimate(k, position=rest, velocity=[0.0, 0.0]) for k in range(after_k, after_k + 5)]
+        after = [estimate(k, position=rest, velocity=[0.0, 0.0]) for k in range(after_k, after_k
+                                                                                + 5)]
         h.feed("state_estimate", before + after)
         h.drain()
         ticks = sorted(h.outputs)
         pushing = np.abs(h.outputs[ticks[4]].voltage).max()
         held = [np.abs(h.outputs[t].voltage).max() for t in ticks[5:]]
         assert pushing > 0.5, "the set point before the gap should drive the joints"
-        assert list(h.node._reference[0]) == rest, "the reference from before the gap is still in force"
+        assert list(h.node._reference[
+            0]) == rest, "the reference from before the gap is still in force"
         assert h.node.counters["stale_references"] == 1
         assert max(held) < 0.2, f"after the gap the controller still drives the joints: {held} V"
     finally:
@@ -337,13 +350,15 @@ def point(k: int, x: float, y: float) -> PointStamped:
     return msg
 
 
-def test_ik_refuses_nonfinite_huge_and_outside_references_counts_them_and_keeps_the_last(rclpy_context):
+def test_ik_refuses_nonfinite_huge_and_outside_references_counts_them_and_keeps_the_last(
+        rclpy_context):
     h = make_ik()
     try:
         good = [point(k, 0.1524 + 0.0002 * k, 0.1524) for k in range(4)]
         h.feed("reference/ee", good[:2], qos=DEFAULT_QOS)
         before = h.refusals()
-        bad = [point(2, NAN, 0.15), point(2, 0.15, INF), point(2, -INF, NAN), point(2, 1e300, 0.15),
+        bad = [point(2, NAN, 0.15), point(2, 0.15, INF), point(2, -INF, NAN), point(2, 1e300,
+                                                                                    0.15),
                point(2, 0.0, 0.0), point(2, 0.6, 0.6)]
         h.feed("reference/ee", bad, qos=DEFAULT_QOS)
         h.drain()
@@ -353,14 +368,17 @@ def test_ik_refuses_nonfinite_huge_and_outside_references_counts_them_and_keeps_
         h.drain()
         assert len(h.outputs) == 4
         ref = h.outputs[T0_NS + 2 * PERIOD_NS]
-        assert np.all(np.isfinite(ref.velocity)) and np.abs(ref.velocity).max() < 1.0  # the refused left no gap
+        # the refused left no gap
+        assert np.all(np.isfinite(ref.velocity)) and np.abs(ref.velocity).max() < 1.0
     finally:
         h.close()
 
 
 def test_ik_counts_the_joint_states_it_cannot_use(rclpy_context):
-    """joint_states -> end_effector: NaN/inf angles, a wrong size and angles where the linkage
-    cannot close give no end_effector, and each is counted on /diagnostics.
+    """joint_states -> end_effector.
+
+    NaN/inf angles, a wrong size and angles where the linkage cannot close give no end_effector,
+    and each is counted on /diagnostics.
     """
     from pantograph_kinematics.ik_node import IkNode
 
@@ -387,7 +405,8 @@ def test_ik_survives_a_negative_reference_stamp(rclpy_context):
     try:
         msg = point(0, 0.1524, 0.1524)
         msg.header.stamp.sec = -1
-        h.pubs["reference/ee"] = h.rig.probe.create_publisher(PointStamped, "reference/ee", DEFAULT_QOS)
+        h.pubs["reference/ee"] = h.rig.probe.create_publisher(PointStamped, "reference/ee",
+                                                              DEFAULT_QOS)
         survives(h, "reference/ee", msg, "reference/ee stamped sec=-1")
         h.feed("reference/ee", [point(1, 0.1524, 0.1524)], qos=DEFAULT_QOS)
         h.drain()
@@ -396,12 +415,15 @@ def test_ik_survives_a_negative_reference_stamp(rclpy_context):
         h.close()
 
 
-# ------------------------------------------------------------------------------ trajectory_generator/path_in
+# ------------------------------------------------------------------------------
+# trajectory_generator/path_in
 def make_generator():
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     # alone, no joint_states: the measurement timeout off (tested in test_cli_behaviour.py)
-    return Harness("generator", TrajectoryGeneratorNode(cli_args=CLI, parameter_overrides=params(rate=RATE, measurement_timeout=0.0)),
+    return Harness("generator", TrajectoryGeneratorNode(cli_args=CLI,
+                                                        parameter_overrides=params(
+                                                            rate=RATE, measurement_timeout=0.0)),
                    PointStamped, "reference/ee", DEFAULT_QOS)
 
 
@@ -452,7 +474,8 @@ def refused_path(h: Harness, poses) -> None:
     running = h.node.trajectory
     before = h.node.counters["refused"]
     h.publish("trajectory_generator/path_in", nav_path(poses), qos=DEFAULT_QOS)
-    h.rig.spin_until(lambda: h.node.counters["refused"] > before or h.node.trajectory is not running, 5.0,
+    h.rig.spin_until(lambda: h.node.counters["refused"] > before
+                     or h.node.trajectory is not running, 5.0,
                      "the generator to decide")
     assert h.node.trajectory is running, f"the path was accepted: {h.node.trajectory.kind}"
     assert "refused" not in h.node.last_refusal or h.node.last_refusal, "no reason given"
@@ -471,18 +494,21 @@ def test_path_in_malformed_paths_are_refused_counted_and_the_running_path_goes_o
 
 def test_path_in_with_negative_stamps_is_refused_and_the_generator_survives(generator):
     h = generator
-    h.publish("trajectory_generator/path_in", nav_path([(0.0, C, C), (-1.0, C + 0.01, C)]), qos=DEFAULT_QOS)
+    h.publish("trajectory_generator/path_in", nav_path([(0.0, C, C), (-1.0, C + 0.01, C)]),
+              qos=DEFAULT_QOS)
     try:
         h.rig.spin_for(0.3)
     except Exception as exc:  # noqa: BLE001 - the failure under test
-        pytest.fail(f"a path_in with a pose stamped sec=-5 raised out of the generator's callback: {exc!r}")
+        pytest.fail(
+            f"a path_in with a pose stamped sec=-5 raised out of the generator's callback: {exc!r}")
     assert h.node.counters["refused"] == 1
 
 
 def test_path_in_spanning_years_is_refused_and_the_generator_survives(generator):
     """Pose stamps 10 years apart: a trajectory of 3e8 s sampled at 5 ms does not fit in memory."""
     h = generator
-    h.publish("trajectory_generator/path_in", nav_path([(0.0, C, C), (3e8, C + 0.01, C)]), qos=DEFAULT_QOS)
+    h.publish("trajectory_generator/path_in", nav_path([(0.0, C, C), (3e8, C + 0.01, C)]),
+              qos=DEFAULT_QOS)
     try:
         with memory_cap():
             h.rig.spin_for(0.5)

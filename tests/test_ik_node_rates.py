@@ -40,7 +40,8 @@ def joint_states(node, ticks: int, period_ns: int = 1_000_000, position=(0.05, -
 
 
 def test_end_effector_at_100_hz_by_default_and_on_every_joint_states_at_rate_0(ik):
-    assert ik.get_parameter("end_effector_rate").value == 100.0  # the YAML's and the declared default
+    # the YAML's and the declared default
+    assert ik.get_parameter("end_effector_rate").value == 100.0
     joint_states(ik, 100)  # 1 kHz stamps: every 10th
     gaps = {b - a for a, b in zip(ik.ee_pub.messages, ik.ee_pub.messages[1:])}
     assert len(ik.ee_pub.messages) == 10 and gaps == {10_000_000}
@@ -80,7 +81,8 @@ def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
     def reference(k: int) -> None:
         msg = PointStamped()
         msg.point.x, msg.point.y = 0.1524, 0.1524 + 1e-4 * k
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 5_000_000, 10**9)  # 200 Hz
+        # 200 Hz
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 5_000_000, 10**9)
         ik._on_reference(msg)
 
     for k in range(5):
@@ -88,13 +90,15 @@ def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
     assert ik.counters["references"] == 5 and ik.counters["previews"] == 0
     received = []
     test_node.create_subscription(JointTrajectory, "reference/preview", received.append, 10)
-    wait_for(lambda: ik.preview_pub.get_subscription_count() > 0, 10.0, "the preview subscription to match")
+    wait_for(lambda: ik.preview_pub.get_subscription_count() > 0, 10.0,
+             "the preview subscription to match")
     for k in range(5, 10):
         reference(k)
     assert ik.counters["previews"] == 5
     import rclpy
 
-    wait_for(lambda: len(received) == 5, 10.0, "5 previews", spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
+    wait_for(lambda: len(received) == 5, 10.0, "5 previews",
+             spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
     assert all(len(m.points) == ik.get_parameter("preview_horizon").value for m in received)
 
 

@@ -1,5 +1,6 @@
-"""The README's interface table lists every topic, service and action the nodes offer (item 9):
-compared with the endpoints of a running stack (every node in this process, the simulator in
+"""The README's interface table lists every topic, service and action the nodes offer (item 9).
+
+Compared with the endpoints of a running stack (every node in this process, the simulator in
 lockstep), both ways. The standard endpoints of every node (/rosout, /parameter_events, the
 parameter services, /clock of use_sim_time) are outside the table.
 """
@@ -13,7 +14,8 @@ from rclpy.action.graph import get_action_server_names_and_types_by_node
 from test_faults_common import CLI, Rig, params
 
 README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
-STANDARD = re.compile(r"^/rosout$|^/parameter_events$|^/clock$|/(get|set|list|describe)_parameters(_atomically)?$"
+STANDARD = re.compile(
+    r"^/rosout$|^/parameter_events$|^/clock$|/(get|set|list|describe)_parameters(_atomically)?$"
                       r"|/get_parameter_types$|/get_type_description$")
 
 
@@ -44,7 +46,8 @@ def stack_names(rig: Rig) -> set[str]:
         names.update(node.resolve_service_name(srv.srv_name) for srv in node.services)
     # actions: rclpy keeps no name on its ActionServer; the graph has them by node
     for node in rig.nodes.values():
-        for name, _types in get_action_server_names_and_types_by_node(rig.probe, node.get_name(), node.get_namespace()):
+        for name, _types in get_action_server_names_and_types_by_node(rig.probe, node.get_name(),
+                                                                      node.get_namespace()):
             names.add(name)
     return {n for n in names if not STANDARD.search(n)}
 
@@ -60,10 +63,12 @@ def test_the_readme_table_lists_every_endpoint_of_the_running_stack(rclpy_contex
     try:
         rig.add("sim", SimulatorNode(cli_args=CLI, parameter_overrides=params(mode="lockstep")))
         rig.add("observer", ObserverNode(cli_args=CLI))
-        rig.add("controller", ControllerNode(cli_args=CLI, parameter_overrides=params(controller="mpc")))
+        rig.add("controller", ControllerNode(cli_args=CLI,
+                                             parameter_overrides=params(controller="mpc")))
         rig.add("ik", IkNode(cli_args=CLI))
         rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI))
-        rig.spin_until(lambda: get_action_server_names_and_types_by_node(rig.probe, "trajectory_generator", "/pantograph"),
+        rig.spin_until(lambda: get_action_server_names_and_types_by_node(
+            rig.probe, "trajectory_generator", "/pantograph"),
                        10.0, "the follow_path action in the graph")
         offered = stack_names(rig)
     finally:

@@ -76,7 +76,8 @@ def all_message_classes():
     return classes
 
 
-@pytest.mark.parametrize("cls", all_message_classes(), ids=lambda c: c.__qualname__ if hasattr(c, "__qualname__") else str(c))
+@pytest.mark.parametrize("cls", all_message_classes(), ids=lambda c: c.__qualname__
+                         if hasattr(c, "__qualname__") else str(c))
 def test_round_trip(cls):
     original = fill(cls(), seed=3)
     data = serialize_message(original)
@@ -116,7 +117,8 @@ def test_message_crosses_processes(test_node, start_process):
     from pantograph_msgs.msg import VoltageCommand
 
     received = []
-    test_node.create_subscription(VoltageCommand, "/pantograph/test_cross_process", received.append, 10)
+    test_node.create_subscription(VoltageCommand, "/pantograph/test_cross_process",
+                                  received.append, 10)
     proc = start_process(sys.executable, "-c", PUBLISHER)
     wait_for(lambda: len(received) >= 5, 20.0, "5 messages from the other process",
              spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))

@@ -1,4 +1,5 @@
-"""The loop's hand-written CDR codec against rclpy's serialisation, both ways, on random contents."""
+"""The loop's hand-written CDR codec against rclpy's serialisation, both ways, on random contents.
+"""
 from __future__ import annotations
 
 import math
@@ -17,7 +18,8 @@ TEXTS = ["", "a", "ab", "abc", "abcd", "servo_a", "base_link_frame", "ünï"]
 
 
 def _floats(n: int) -> list[float]:
-    return [RNG.choice([0.0, -0.0, 1e-300, -2.5, math.pi, 1e300, RNG.uniform(-10, 10)]) for _ in range(n)]
+    return [RNG.choice([0.0, -0.0, 1e-300, -2.5, math.pi, 1e300, RNG.uniform(-10, 10)])
+            for _ in range(n)]
 
 
 def _stamp() -> int:
@@ -35,10 +37,12 @@ def test_joint_state_matches_rclpy_both_ways(case):
     names = RNG.sample(TEXTS, RNG.randrange(0, 4))
     n = [RNG.randrange(0, 4) for _ in range(3)]
     if case < 3:  # the driver's own shape, and the empty edge cases
-        names, n = (["servo_a", "servo_b"], [2, 2, 2]) if case == 0 else ([], [0, 0, 0] if case == 1 else [0, 1, 0])
+        names, n = (["servo_a", "servo_b"], [2, 2, 2]) if case == 0 else ([], [0, 0, 0] if case
+                                                                          == 1 else [0, 1, 0])
     values = [_floats(k) for k in n]
     stamp, frame = _stamp(), RNG.choice(TEXTS)
-    msg = _header(JointState(name=names, position=values[0], velocity=values[1], effort=values[2]), stamp, frame)
+    msg = _header(JointState(name=names, position=values[0], velocity=values[1], effort=values[2]),
+                  stamp, frame)
 
     ours = codec.encode_joint_state(stamp, names, *values, frame_id=frame)
     assert deserialize_message(ours, JointState) == msg
@@ -50,14 +54,18 @@ def test_joint_state_matches_rclpy_both_ways(case):
 
 @pytest.mark.parametrize("case", range(30))
 def test_state_estimate_matches_rclpy_both_ways(case):
-    stamp, frame, observer = _stamp(), RNG.choice(TEXTS), RNG.choice(TEXTS + ["kalman", "luenberger"])
-    fields = dict(position=_floats(2), velocity=_floats(2), innovation=_floats(2), observer=observer,
-                  has_measurement=RNG.random() < 0.5, measured_position=_floats(2), applied_voltage=_floats(2))
+    stamp, frame, observer = _stamp(), RNG.choice(TEXTS), RNG.choice(TEXTS + ["kalman",
+                                                                              "luenberger"])
+    fields = dict(position=_floats(2), velocity=_floats(2), innovation=_floats(2),
+                  observer=observer,
+                  has_measurement=RNG.random() < 0.5, measured_position=_floats(2),
+                  applied_voltage=_floats(2))
     msg = _header(StateEstimate(**fields), stamp, frame)
 
     ours = codec.encode_state_estimate(stamp, frame_id=frame, **fields)
     assert deserialize_message(ours, StateEstimate) == msg
-    expected = codec.EstimateSample(stamp, *(tuple(v) if isinstance(v, list) else v for v in fields.values()))
+    expected = codec.EstimateSample(stamp, *(tuple(v) if isinstance(v, list) else v
+                                             for v in fields.values()))
     assert codec.decode_state_estimate(serialize_message(msg)) == expected
     assert codec.decode_state_estimate(ours) == expected
     assert codec.decode_state_estimate(msg) == expected
@@ -78,15 +86,19 @@ def test_voltage_command_and_clock_match_rclpy(frame):
 def test_other_encodings_go_through_rclpy():
     """A big-endian writer (encapsulation 00 00): rclpy's deserialiser reads it."""
     msg = _header(VoltageCommand(voltage=[1.5, -2.0]), 3 * 10**9 + 5, "")
-    big_endian = (b"\x00\x00\x00\x00" + (3).to_bytes(4, "big") + (5).to_bytes(4, "big") + (1).to_bytes(4, "big")
-                  + b"\x00\x00\x00\x00" + bytes.fromhex("3ff8000000000000") + bytes.fromhex("c000000000000000"))
+    big_endian = (b"\x00\x00\x00\x00" + (3).to_bytes(4, "big") + (5).to_bytes(4, "big")
+                  + (1).to_bytes(4, "big")
+                  + b"\x00\x00\x00\x00" + bytes.fromhex("3ff8000000000000")
+                  + bytes.fromhex("c000000000000000"))
     assert deserialize_message(big_endian, VoltageCommand) == msg
     assert codec.decode_voltage_command(big_endian) == (3 * 10**9 + 5, (1.5, -2.0))
 
 
 @pytest.mark.parametrize("decode,good", [
-    (codec.decode_joint_state, codec.encode_joint_state(1, ["a", "b"], [1.0, 2.0], [0.0, 0.0], [0.5, 0.5])),
-    (codec.decode_state_estimate, codec.encode_state_estimate(1, [0, 0], [0, 0], [0, 0], "kalman", True, [0, 0], [0, 0])),
+    (codec.decode_joint_state, codec.encode_joint_state(1, ["a", "b"], [1.0, 2.0], [0.0, 0.0],
+                                                        [0.5, 0.5])),
+    (codec.decode_state_estimate, codec.encode_state_estimate(1, [0, 0], [0, 0], [0, 0], "kalman",
+                                                              True, [0, 0], [0, 0])),
     (codec.decode_voltage_command, codec.encode_voltage_command(1, [1.0, 2.0])),
 ])
 def test_truncated_or_corrupt_bytes_are_refused(decode, good):
@@ -112,19 +124,22 @@ def test_joint_trajectory_matches_rclpy_both_ways(case):
     msg = _header(JointTrajectory(joint_names=names), stamp, frame)
     for t_ns, row in zip(times_ns, rows):
         sec, nsec = divmod(t_ns, 10**9)
-        msg.points.append(JointTrajectoryPoint(positions=row, time_from_start=Duration(sec=sec, nanosec=nsec)))
+        msg.points.append(JointTrajectoryPoint(positions=row,
+                                               time_from_start=Duration(sec=sec, nanosec=nsec)))
 
     ours = codec.encode_joint_trajectory(stamp, names, times_ns, rows, frame_id=frame)
     assert deserialize_message(ours, JointTrajectory) == msg
     expected = (stamp, tuple(names), tuple(t * 1e-9 for t in times_ns), tuple(map(tuple, rows)))
     decoded = codec.decode_joint_trajectory(ours)
-    assert decoded.stamp_ns == stamp and decoded.joint_names == tuple(names) and decoded.positions == expected[3]
+    assert decoded.stamp_ns == stamp and decoded.joint_names == tuple(
+        names) and decoded.positions == expected[3]
     assert decoded.times == pytest.approx(expected[2], abs=1e-12)
     # a writer that also fills velocities, accelerations and effort: skipped, positions read
     for point in msg.points:
         point.velocities, point.accelerations, point.effort = _floats(n_pos), _floats(1), []
     assert codec.decode_joint_trajectory(serialize_message(msg)) == decoded
     assert codec.decode_joint_trajectory(msg) == decoded
-    if n_points:  # our bytes end with the last point's time_from_start (rclpy's buffer may be longer)
+    # our bytes end with the last point's time_from_start (rclpy's buffer may be longer)
+    if n_points:
         with pytest.raises(codec.CdrError):
             codec.decode_joint_trajectory(ours[:-1])

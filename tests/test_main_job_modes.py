@@ -1,5 +1,7 @@
-"""The main job's modes (issue 14 item 1): lockstep, realtime (one process) and processes, and
-the one table over several modes with the ratios to lockstep.
+"""The main job's modes (issue 14 item 1).
+
+Lockstep, realtime (one process) and processes, and the one table over several modes with the
+ratios to lockstep.
 
 The run is short (the PV step only) and judged on what it must hold whatever the machine's load:
 every mode writes its table, each experiment is measured on its own stamp window (simulated time
@@ -21,18 +23,21 @@ def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_o
     from pantograph_control.results_table import combined_table
 
     def row(experiment, metric, ours, passed=None, core=False):
-        return {"experiment": experiment, "section": "5.3", "metric": metric, "report": "r", "ours": ours,
+        return {"experiment": experiment, "section": "5.3", "metric": metric, "report": "r",
+                "ours": ours,
                 "unit": "s", "passed": passed, "mode_independent": core}
 
     results = {
         "lockstep": {"rows": [row("step", "settling", 0.5, True), row("step", "overshoot", 0.0),
                               row("noise", "measured", 2.0, True, core=True)]},
         "realtime": {"rows": [row("step", "settling", 0.6, True), row("step", "overshoot", 3.0)]},
-        "processes": {"rows": [row("step", "settling", 1.0, False), row("step", "overshoot", math.nan)]},
+        "processes": {"rows": [row("step", "settling", 1.0, False), row("step", "overshoot",
+                                                                        math.nan)]},
     }
     lines = combined_table(results).splitlines()
     header = lines[0].split()
-    assert header[5:10] == ["lockstep", "realtime", "realtime/lockstep", "processes", "processes/lockstep"]
+    assert header[5:10] == ["lockstep", "realtime", "realtime/lockstep", "processes",
+                            "processes/lockstep"]
     settling = lines[2].split()
     assert settling[5:10] == ["0.5", "0.6", "1.20", "1", "2.00"]
     assert settling[-3:] == ["ok", "ok", "FAIL"]
@@ -43,9 +48,11 @@ def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_o
 
 
 def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_ones_queued():
-    """The previous experiment's controller's last commands, taken late (queued in the job's process
-    while it stopped that controller), are stamped after the newest joint_states the job had taken
-    but before the new processes' launch: they do not make the new processes ready.
+    """The previous experiment's controller's last commands.
+
+    Taken late (queued in the job's process while it stopped that controller), are stamped after
+    the newest joint_states the job had taken but before the new processes' launch: they do not
+    make the new processes ready.
     """
     from pantograph_control.node_processes import FirstAnswer
 
@@ -64,9 +71,10 @@ def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_o
 
 
 def test_processes_start_not_on_a_publisher_seen_but_on_its_first_command():
-    """A node's cmd_voltage publisher is on the graph before the node answers any joint_states: the
-    new processes are ready at their first command stamped at or after the launch, and an answer
-    to the previous launch does not carry over to the next.
+    """A node's cmd_voltage publisher is on the graph before the node answers any joint_states.
+
+    The new processes are ready at their first command stamped at or after the launch, and an
+    answer to the previous launch does not carry over to the next.
     """
     from pantograph_control.node_processes import FirstAnswer
 
@@ -92,10 +100,13 @@ def test_processes_start_not_on_a_publisher_seen_but_on_its_first_command():
 def test_every_mode_runs_the_experiment_on_its_own_stamp_window(tmp_path, modes):
     out = tmp_path / "results"
     env = dict(os.environ, MPLBACKEND="Agg")
-    domain = int(os.environ.get("PANTOGRAPH_TEST_DOMAIN_ID", os.environ.get("ROS_DOMAIN_ID", "63")))
+    domain = int(os.environ.get("PANTOGRAPH_TEST_DOMAIN_ID", os.environ.get("ROS_DOMAIN_ID",
+                                                                            "63")))
     ids = ",".join(str((domain + 100 * k) % 232) for k in range(3))
-    proc = subprocess.run([sys.executable, "-m", "pantograph_control.main_job", "--modes", modes, "--domain-ids", ids,
-                           "--only", "PV step", "--no-bag", "--out", str(out)], env=env, capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "pantograph_control.main_job", "--modes", modes,
+                           "--domain-ids", ids,
+                           "--only", "PV step", "--no-bag", "--out", str(out)], env=env,
+                          capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     combined = json.loads((out / "results.json").read_text())

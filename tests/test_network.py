@@ -43,12 +43,14 @@ HOLD = 0.005  # [m]
 PROBE = pathlib.Path(__file__).resolve().parent / "netns_probe.py"
 #: role -> (host, package, executable, node name, parameters over the YAML's)
 NODES = {
-    "driver": ("a", "pantograph_sim", "simulator", "simulator", {"mode": "realtime", "diagnostics_rate": 10.0}),
+    "driver": ("a", "pantograph_sim", "simulator", "simulator", {"mode": "realtime",
+                                                                 "diagnostics_rate": 10.0}),
     "recorder": ("a", "pantograph_control", "recorder", "recorder", {}),
     "observer": ("b", "pantograph_control", "observer", "observer", {}),
     "controller": ("b", "pantograph_control", "controller", "controller", {}),
     "ik": ("b", "pantograph_kinematics", "ik", "ik", {}),
-    "trajectory_generator": ("b", "pantograph_kinematics", "trajectory_generator", "trajectory_generator",
+    "trajectory_generator": ("b", "pantograph_kinematics", "trajectory_generator",
+                             "trajectory_generator",
                              {"path_sample_period": 0.05}),
 }
 
@@ -60,7 +62,9 @@ class Probe:
         self.path = tmp / f"probe_{host}.txt"
         self.path.touch()
         self.log = open(tmp / f"probe_{host}.log", "wb")
-        argv = [sys.executable, str(PROBE), str(self.path)] + (["--reliable-joint-states"] if host == NODES["driver"][0] else [])
+        argv = [sys.executable, str(PROBE),
+                str(self.path)] + (["--reliable-joint-states"] if host == NODES["driver"][0]
+                                   else [])
         self.proc = hosts.start(host, argv, self.log, stdin=subprocess.PIPE)
         self._offset = 0
         self.joint: list[tuple] = []  # (stamp, p0, p1, e0, e1, wall)
@@ -137,10 +141,12 @@ class Rig:
         return [str(executable(package, exe)), "--ros-args", "--params-file", str(PARAMS_FILE),
                 "--params-file", str(overrides)]
 
-    def start(self, role: str, name: str | None = None, host: str | None = None) -> subprocess.Popen:
+    def start(self, role: str, name: str | None = None, host: str
+              | None = None) -> subprocess.Popen:
         name = name or role
         self.logs[name] = open(self.tmp / f"{name}.log", "wb")
-        self.procs[name] = self.hosts.start(host or NODES[role][0], self.argv(role), self.logs[name])
+        self.procs[name] = self.hosts.start(host or NODES[role][0], self.argv(role),
+                                            self.logs[name])
         return self.procs[name]
 
     def log(self, name: str) -> str:
@@ -183,8 +189,10 @@ def rig(tmp_path_factory):
         r.b = Probe(r.hosts, "b", r.tmp)
         for role in NODES:
             r.start(role)
-        wait_for(lambda: r.a.array("cmd").shape[0] > 50, 120, "the loop to run across the link (cmd_voltage on host A)")
-        wait_for(lambda: r.a.driver("state") is not None, 30, "the driver's /diagnostics on host A")
+        wait_for(lambda: r.a.array("cmd").shape[0] > 50, 120,
+                 "the loop to run across the link (cmd_voltage on host A)")
+        wait_for(lambda: r.a.driver("state") is not None, 30,
+                 "the driver's /diagnostics on host A")
         yield r
     finally:
         r.close()
@@ -200,7 +208,8 @@ def end_effector(rows: np.ndarray) -> np.ndarray:
 
 
 def tracking_error(probe: Probe, seconds: float = 0.5) -> np.ndarray:
-    """|end effector - reference| [m] over the last ``seconds`` of joint_states seen by ``probe``."""
+    """|end effector - reference| [m] over the last ``seconds`` of joint_states seen by ``probe``.
+    """
     js, ref = probe.array("joint"), probe.array("ref")
     if len(js) < 10 or len(ref) < 2:
         return np.zeros(0)
@@ -211,13 +220,16 @@ def tracking_error(probe: Probe, seconds: float = 0.5) -> np.ndarray:
 
 
 def recover(rig: Rig) -> None:
-    """After a loop that a starved machine broke (an e-stop: the workspace left): acknowledge, the
-    plant at rest at the workspace's centre, enable (on host A, beside the driver).
+    """After a loop that a starved machine broke (an e-stop: the workspace left).
+
+    Acknowledge, the plant at rest at the workspace's centre, enable (on host A, beside the
+    driver).
     """
     from pantograph_kinematics.kinematics import inverse_kinematics
 
     centre = [float(a) for a in inverse_kinematics(0.1524, 0.1524)]
-    for op, fields in (("enable", {"data": False}), ("reset", {"position": centre}), ("enable", {"data": True})):
+    for op, fields in (("enable", {"data": False}), ("reset", {"position": centre}),
+                       ("enable", {"data": True})):
         t = rig.a.send(op=op, **fields)
         reply = rig.a.answer(op, t)
         assert reply["success"], reply
@@ -225,14 +237,16 @@ def recover(rig: Rig) -> None:
 
 
 def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> None:
-    """A circle from where the end effector is, tracked within 10 mm (the precondition). A loop
-    that the shared machine starved into an e-stop is recovered and the circle started again
+    """A circle from where the end effector is, tracked within 10 mm (the precondition).
+
+    A loop that the shared machine starved into an e-stop is recovered and the circle started again
     (printed: the faults tested are the network's).
     """
     def accepted() -> bool:
         t = rig.b.send(op="start", spec={"shape": "circle", "revolutions": revolutions})
         reply = rig.b.answer("start", t)
-        if not reply["success"] and ("end_effector" in reply["message"] or reply["message"] == "service not available"):
+        if not reply["success"] and ("end_effector" in reply["message"] or reply["message"]
+                                     == "service not available"):
             # the generator has not heard the ik yet, or the probe's client has not (re)discovered
             # the service: a loaded machine after a recovery (CI); a generator that is gone fails
             # the wait below
@@ -252,7 +266,8 @@ def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> N
 
     for attempt in range(3):
         if rig.a.driver("state") != "ENABLED":
-            print(f"precondition: the driver is {rig.a.driver('state')} ({rig.a.driver('reason')}): recovered")
+            print(
+                f"precondition: the driver is {rig.a.driver('state')} ({rig.a.driver('reason')}): recovered")
             recover(rig)
         wait_for(accepted, 30, "the generator to accept a circle")
         try:
@@ -276,11 +291,12 @@ def normal_step(rig: Rig) -> float:
 
 
 def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
-    """After the link went down at ``t_down_ns``: the last command that crossed it is held for
-    at most WATCHDOG_PERIODS ticks (the hold of the kill suite:
-    :func:`ros_testing.held_before_zero`), every
-    later tick is 0 V, and the driver goes on ticking. (``ip link set down`` takes effect some ms
-    after it is called on a loaded machine: judged from the last command applied, not the call.)
+    """After the link went down at ``t_down_ns``.
+
+    The last command that crossed it is held for at most WATCHDOG_PERIODS ticks (the hold of the
+    kill suite: :func:`ros_testing.held_before_zero`), every later tick is 0 V, and the driver goes
+    on ticking. (``ip link set down`` takes effect some ms after it is called on a loaded machine:
+    judged from the last command applied, not the call.)
     """
     def zeros_at_end() -> int:
         rows = applied(rig.a.array("joint"))
@@ -295,7 +311,8 @@ def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
     if z == 0 or rows[z - 1, 0] <= t_down_ns:
         return  # 0 V on every tick since the link went down
     held = rows[z - 1, 1:3]
-    # the driver's ticks (joint_states), not periods: on a starved machine a late tick skips periods
+    # the driver's ticks (joint_states), not periods: on a starved machine a late tick skips
+    # periods
     hold_ticks = z - r
     assert hold_ticks <= WATCHDOG_PERIODS + 1, (
         f"the last command {held.round(3).tolist()} V was held for {hold_ticks} ticks before 0 V")
@@ -303,16 +320,19 @@ def zero_within_watchdog(rig: Rig, t_down_ns: float) -> None:
 
 
 def resumed_bumpless(rig: Rig, t_ns: float, normal: float) -> None:
-    """After ``t_ns`` (the link back, the second writer gone) the driver accepts commands again,
-    and the applied voltage leaves 0 V without a jump: from the last 0-V tick on, over RAMP_TICKS
+    """After ``t_ns`` (the link back, the second writer gone) the driver accepts commands again.
+
+    And the applied voltage leaves 0 V without a jump: from the last 0-V tick on, over RAMP_TICKS
     ticks, it steps by no more than the running loop did (x 1.25) or MAX_STEP (the kill suite's
     criterion). A loop that holds a point at rest may stay at 0 V (inside the dead zone): then
     there is nothing to jump.
     """
     accepted = int(rig.a.driver("accepted"))
     try:
-        wait_for(lambda: int(rig.a.driver("accepted")) > accepted + 20, 10, "the driver to accept commands again")
-    except AssertionError as exc:  # what the driver says of the commands it refuses (RELIABILITY 26)
+        wait_for(lambda: int(rig.a.driver("accepted")) > accepted + 20, 10,
+                 "the driver to accept commands again")
+    # what the driver says of the commands it refuses (RELIABILITY 26)
+    except AssertionError as exc:
         raise AssertionError(f"{exc}; the driver's last status: {rig.a.driver()}") from None
 
     def ramp() -> np.ndarray:
@@ -338,7 +358,8 @@ def commands_back(rig: Rig, t_up_ns: float) -> float:
 
 
 def wait_stamp(probe: Probe, t_ns: float, timeout: float = 20.0) -> None:
-    """Until ``probe`` has seen joint_states stamped after ``t_ns`` (a probe starved of CPU lags)."""
+    """Until ``probe`` has seen joint_states stamped after ``t_ns`` (a probe starved of CPU lags).
+    """
     wait_for(lambda: len(probe.array("joint")) and probe.array("joint")[-1, 0] > t_ns, timeout,
              f"joint_states stamped {(t_ns - time.time_ns()) * 1e-9:+.1f} s from now on host {probe.path.stem[-1]}")
 
@@ -349,10 +370,11 @@ def diag_since(rig: Rig, wall_ns: float) -> list[dict]:
 
 
 def retried_once(test):
-    """Run a case again from a fresh precondition if its first attempt fails: the shared machine
-    (load 9-17 while this was written) can starve the real-time loop into an e-stop or a stall
-    that has nothing to do with the link, while a regression fails both attempts. The first
-    failure is printed into the report.
+    """Run a case again from a fresh precondition if its first attempt fails.
+
+    The shared machine (load 9-17 while this was written) can starve the real-time loop into an
+    e-stop or a stall that has nothing to do with the link, while a regression fails both attempts.
+    The first failure is printed into the report.
     """
     import functools
 
@@ -384,7 +406,8 @@ def test_link_down_gives_0V_within_the_watchdog_and_the_loop_resumes_bumpless(ri
     t_down = time.time_ns()
     rig.hosts.link(False)
     zero_within_watchdog(rig, t_down)
-    wait_for(lambda: int(rig.a.driver("watchdog_trips")) > trips, 5, "a watchdog trip on /diagnostics")
+    wait_for(lambda: int(rig.a.driver("watchdog_trips")) > trips, 5,
+             "a watchdog trip on /diagnostics")
     warned = [v for v in diag_since(rig, t_down) if "command watchdog" in v["_message"]]
     time.sleep(max(0.0, 1.0 - (time.time_ns() - t_down) * 1e-9))  # 1 s down
     t_up = time.time_ns()
@@ -394,7 +417,8 @@ def test_link_down_gives_0V_within_the_watchdog_and_the_loop_resumes_bumpless(ri
     resumed_bumpless(rig, t_up, normal)
     states = {v["state"] for v in diag_since(rig, t_down)}
     assert states == {"ENABLED"}, f"driver states {states}: latched something"
-    assert warned or rig.log("driver").count("command watchdog tripped") >= 1, "the loss was not reported"
+    assert warned or rig.log("driver").count(
+        "command watchdog tripped") >= 1, "the loss was not reported"
     rig.alive()
 
 
@@ -466,7 +490,8 @@ def test_partition_longer_than_the_path_aborts_the_goal_and_nothing_moves_after(
     ref = rig.b.array("ref")
     later = ref[ref[:, 0] > t_abort + 0.3e9]  # after the abort's hold (hold_time 0.05 s)
     assert len(later) and np.all(later[:, 0] > t_up), "references published during the partition"
-    assert np.hypot(*(later[:, 1:3] - rest).T).max() < HOLD, "the reference after the partition is not where it rests"
+    assert np.hypot(*(later[:, 1:3]
+                      - rest).T).max() < HOLD, "the reference after the partition is not where it rests"
     assert later[-1, 0] < t_up + 1.0e9, "the generator still publishes after the hold"
     rig.alive()
 
@@ -478,9 +503,11 @@ def test_a_late_command_is_never_applied(rig):
     marker = [9.25, -9.25]
     t = rig.b.send(op="late", delay=2 * MAX_COMMAND_AGE, count=50, voltage=marker)
     rig.b.answer("late", t, timeout=20)
-    wait_for(lambda: int(rig.a.driver("rejected_stale")) >= stale + 45, 5, "the late commands counted as stale")
+    wait_for(lambda: int(rig.a.driver("rejected_stale")) >= stale + 45, 5,
+             "the late commands counted as stale")
     js = rig.a.array("joint")
-    assert not np.any(np.isclose(js[js[:, 5] > t][:, 3:5], marker).all(axis=1)), "a late command was applied"
+    assert not np.any(np.isclose(js[js[:, 5] > t][:, 3:5],
+                                 marker).all(axis=1)), "a late command was applied"
     assert rig.a.driver("writer_conflict") == "", "stale commands taken for a second writer"
 
 
@@ -490,7 +517,8 @@ def test_a_second_controller_is_refused_until_it_is_gone(rig):
     conflicts = int(rig.a.driver("writer_conflicts"))
     warns = rig.log("driver").count("command writers:")
     normal = normal_step(rig)
-    rig.start("controller", name="controller_2", host="a")  # another terminal, on the driver's host
+    # another terminal, on the driver's host
+    rig.start("controller", name="controller_2", host="a")
     wait_for(lambda: rig.a.driver("writer_conflict"), 60, "the driver to report two writers")
     t_conflict = time.time_ns()
     reason = rig.a.driver("writer_conflict")
@@ -499,15 +527,19 @@ def test_a_second_controller_is_refused_until_it_is_gone(rig):
     wait_stamp(rig.a, t_conflict + 0.6e9)
     rows = applied(rig.a.array("joint"))
     during = rows[(rows[:, 0] > t_conflict + 0.1e9) & (rows[:, 0] < t_conflict + 0.6e9)]
-    assert len(during) > 20 and np.all(during[:, 1:3] == 0.0), "voltage applied while two controllers write"
-    assert [lv for _, lv, v in rig.a.diag if v.get("writer_conflict")][-1] == 1, "not WARN on /diagnostics"
+    assert len(during) > 20 and np.all(during[:, 1:3]
+                                       == 0.0), "voltage applied while two controllers write"
+    assert [lv for _, lv, v in rig.a.diag
+            if v.get("writer_conflict")][-1] == 1, "not WARN on /diagnostics"
     t_stop = time.time_ns()
     rig.stop("controller_2")
-    wait_for(lambda: rig.a.driver("writer_conflict") == "", 10, "the conflict to end once the second is gone")
+    wait_for(lambda: rig.a.driver("writer_conflict") == "", 10,
+             "the conflict to end once the second is gone")
     resumed_bumpless(rig, t_stop, normal)
     assert int(rig.a.driver("writer_conflicts")) == conflicts + 1, "more than one conflict event"
     log = rig.log("driver")
-    assert log.count("command writers:") - warns == 2, log[-3000:]  # the WARN once, the INFO when over
+    # the WARN once, the INFO when over
+    assert log.count("command writers:") - warns == 2, log[-3000:]
     rig.alive()
 
 
@@ -525,4 +557,5 @@ def test_the_recorder_on_the_drivers_host_kept_every_joint_states(rig):
     recorded = np.unique(stamps)
     window = seen[(seen >= recorded[0]) & (seen <= recorded[-1])]
     missing = np.setdiff1d(window, recorded)
-    assert len(window) > 10 * RATE and len(missing) == 0, f"{len(missing)} of {len(window)} joint_states not in the bag"
+    assert len(window) > 10 * RATE and len(
+        missing) == 0, f"{len(missing)} of {len(window)} joint_states not in the bag"

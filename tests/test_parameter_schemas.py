@@ -1,7 +1,8 @@
-"""Parameters from one schema per node (issue 16, item 4): the schema format and its validation,
-the README's tables and the shipped pantograph.yaml against the schemas, the plugins' defaults
-against the pure-core designs, and the controller and observer nodes declaring and validating from
-them (renamed parameters refused with the new name).
+"""Parameters from one schema per node (issue 16, item 4).
+
+The schema format and its validation, the README's tables and the shipped pantograph.yaml against
+the schemas, the plugins' defaults against the pure-core designs, and the controller and observer
+nodes declaring and validating from them (renamed parameters refused with the new name).
 """
 from __future__ import annotations
 
@@ -59,8 +60,10 @@ node:
 
 def test_a_schema_names_its_parameters_by_their_path_and_validates_each_rule():
     schema = Schema.from_yaml(SCHEMA, "plugin")
-    assert [s.name for s in schema] == ["plugin.gain", "plugin.mode", "plugin.pair", "plugin.group.count"]
-    assert schema.defaults()["plugin.group.count"] == 3 and schema.specs["plugin.group.count"].read_only
+    assert [s.name for s in schema] == ["plugin.gain", "plugin.mode", "plugin.pair",
+                                        "plugin.group.count"]
+    assert schema.defaults()["plugin.group.count"] == 3 and schema.specs[
+        "plugin.group.count"].read_only
     assert schema.check("plugin.gain", 1.5) is None
     bad = {"plugin.gain": (2.5, "must be in [0, 2]"), "plugin.mode": ("c", "must be one of a, b"),
            "plugin.pair": ([1.0], "must have 2 values"), "plugin.group.count": (0, "must be >= 1")}
@@ -75,8 +78,10 @@ def test_a_schema_names_its_parameters_by_their_path_and_validates_each_rule():
 @pytest.mark.parametrize("text,reason", [
     ("n: {x: {type: float, default_value: 1.0}}", "type must be one of"),
     ("n: {x: {type: double}}", "default_value is required"),
-    ("n: {x: {type: double, default_value: 1.0, validation: {between<>: [0, 1]}}}", "unknown validator"),
-    ("n: {x: {type: double, default_value: 5.0, validation: {bounds<>: [0, 1]}}}", "default_value of x must be in"),
+    ("n: {x: {type: double, default_value: 1.0, validation: {between<>: [0, 1]}}}",
+     "unknown validator"),
+    ("n: {x: {type: double, default_value: 5.0, validation: {bounds<>: [0, 1]}}}",
+     "default_value of x must be in"),
     ("n: {x: {type: double, default_value: 1.0, color: red}}", "unknown keys"),
 ])
 def test_a_malformed_schema_is_refused_when_loaded(text, reason):
@@ -94,7 +99,9 @@ def test_the_readme_tables_are_the_schemas():
 
 
 def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
-    shipped = yaml.safe_load((ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
+    shipped = yaml.safe_load((ROOT
+                              / "pantograph_control/config/pantograph.yaml").read_text(
+                                  encoding="utf-8"))
     by_node = schemas()
     checked = 0
     for node, schema in by_node.items():
@@ -109,20 +116,25 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
             if name in schema:
                 assert schema.check(name, value) is None, schema.check(name, value)
     assert checked >= 10
-    assert {"rate", "max_velocity"} <= set(dict(_flatten(shipped["/pantograph/trajectory_generator"]["ros__parameters"])))
+    assert {"rate",
+            "max_velocity"} <= set(dict(_flatten(shipped["/pantograph/trajectory_generator"][
+                "ros__parameters"])))
 
 
 def test_the_model_schema_and_the_shipped_yaml_carry_the_reports_model():
-    """The servo model's defaults are written in the nodes' schema and, for the simulated plant, in
-    pantograph.yaml (YAML, for a person and for ``ros2 param``); pantograph_common.report is where
-    the numbers live: both must say the same as report 4.3.
+    """The servo model's defaults are written in the nodes' schema and, for the simulated plant.
+
+    In pantograph.yaml (YAML, for a person and for ``ros2 param``); pantograph_common.report is
+    where the numbers live: both must say the same as report 4.3.
     """
     from pantograph_common import report
 
     want = {"gain": report.GAIN, "time_constant": report.TIME_CONSTANT, "delay": report.DELAY}
     model = yaml.safe_load((ROOT / "pantograph_control/pantograph_control/parameters/model.yaml")
                            .read_text(encoding="utf-8"))["model"]["model"]
-    shipped = yaml.safe_load((ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
+    shipped = yaml.safe_load((ROOT
+                              / "pantograph_control/config/pantograph.yaml").read_text(
+                                  encoding="utf-8"))
     simulated = shipped["/pantograph/simulator"]["ros__parameters"]["sim"]  # the simulated plant
     for key, value in want.items():
         assert model[key]["default_value"] == [value, value], key
@@ -134,13 +146,15 @@ def test_the_reports_controllers_and_observers_are_plugins_whose_defaults_are_th
     from pantograph_control import controllers, plugins
     from pantograph_control.mpc import MpcConfig
 
-    assert {"p", "pv", "state_feedback_place", "state_feedback_lq", "mpc"} <= set(plugins.available(plugins.CONTROLLER_GROUP))
+    assert {"p", "pv", "state_feedback_place", "state_feedback_lq",
+            "mpc"} <= set(plugins.available(plugins.CONTROLLER_GROUP))
     assert {"derivative", "luenberger", "kalman"} <= set(plugins.available(plugins.OBSERVER_GROUP))
     d = schemas()["/pantograph/controller"].defaults()
     for obs in controllers.OBSERVER_NAMES:
         assert d[f"lq.{obs}.r"] == controllers.DEFAULT_LQ_R[obs]
         assert tuple(d[f"place.{obs}.poles"]) == controllers.DEFAULT_STATE_FEEDBACK_POLES[obs]
-    assert MpcConfig().q_position == (d["mpc.tracking_weight"],) * 2 and d["mpc.solver"] == MpcConfig().solver
+    assert MpcConfig().q_position == (d["mpc.tracking_weight"],
+                                      ) * 2 and d["mpc.solver"] == MpcConfig().solver
     with pytest.raises(plugins.UnknownPlugin, match="available: .*kalman"):
         plugins.observer_plugin("particle_filter")
 
@@ -151,7 +165,8 @@ def test_the_nodes_declare_every_schema_parameter_with_its_description_and_range
     from pantograph_control.observer_node import ObserverNode
     from pantograph_control.open_loop_node import OpenLoopNode
 
-    for node_type, key in ((ControllerNode, "/pantograph/controller"), (ObserverNode, "/pantograph/observer"),
+    for node_type, key in ((ControllerNode, "/pantograph/controller"), (ObserverNode,
+                                                                        "/pantograph/observer"),
                            (OpenLoopNode, "/pantograph/open_loop")):
         node = node_type()
         try:
@@ -165,19 +180,22 @@ def test_the_nodes_declare_every_schema_parameter_with_its_description_and_range
             node.destroy_node()
 
 
-@pytest.mark.parametrize("old,new", [("lq.r", "lq.kalman.r"), ("place.poles", "place.kalman.poles")])
+@pytest.mark.parametrize("old,new", [("lq.r", "lq.kalman.r"), ("place.poles",
+                                                               "place.kalman.poles")])
 def test_a_renamed_parameter_is_refused_with_its_new_name(rclpy_context, old, new):
     from rclpy.parameter import Parameter
 
     from pantograph_control.controller_node import ControllerNode
 
     with pytest.raises(ValueError, match=f"{old} was renamed: use .*{new}"):
-        ControllerNode(parameter_overrides=[Parameter(old, value=5.0 if old == "lq.r" else [-1.0, -2.0, -3.0])])
+        ControllerNode(parameter_overrides=[Parameter(old, value=5.0 if old == "lq.r"
+                                                      else [-1.0, -2.0, -3.0])])
     node = ControllerNode()
     try:
         result = node.set_parameters([Parameter(old, value=3.0)])[0]
         assert not result.successful and new in result.reason
-        assert node.set_parameters([Parameter(new, value=node.get_parameter(new).value)])[0].successful
+        assert node.set_parameters([Parameter(new,
+                                              value=node.get_parameter(new).value)])[0].successful
     finally:
         node.destroy_node()
 
@@ -190,7 +208,8 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
     from pantograph_control.open_loop_node import OpenLoopNode
 
     with pytest.raises(ValueError, match="luenberger.poles must have 2 values"):
-        ObserverNode(parameter_overrides=[Parameter("luenberger.poles", value=[-400.0, -100.0, -50.0])])
+        ObserverNode(parameter_overrides=[Parameter("luenberger.poles", value=[-400.0, -100.0,
+                                                                               -50.0])])
     with pytest.raises(ValueError, match=r"amplitude values must be in \[-10, 10\]"):
         OpenLoopNode(parameter_overrides=[Parameter("amplitude", value=[12.0, 0.0])])
     with pytest.raises(ValueError, match="profile must be one of square, sine, zero"):
@@ -198,8 +217,10 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
 
 
 def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_simulator_defaults_to_sim():
-    """The driver's YAML says what the code's constants say: the hard voltage limit, the sign
-    check's pulse, the linkage's bar length; the simulator is the same schema with backend sim.
+    """The driver's YAML says what the code's constants say.
+
+    The hard voltage limit, the sign check's pulse, the linkage's bar length; the simulator is the
+    same schema with backend sim.
     """
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_driver.safety import HARD_VOLTAGE_LIMIT
@@ -209,13 +230,15 @@ def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_s
     d = driver_node_schema().defaults()
     assert d["voltage_limit"] == HARD_VOLTAGE_LIMIT
     assert driver_node_schema().specs["voltage_limit"].bounds() == (0.1, HARD_VOLTAGE_LIMIT)
-    assert (d["sign_check.pulse_voltage"], d["sign_check.pulse_time"]) == (SignCheckConfig.pulse_voltage,
+    assert (d["sign_check.pulse_voltage"],
+            d["sign_check.pulse_time"]) == (SignCheckConfig.pulse_voltage,
                                                                             SignCheckConfig.pulse_time)
     assert d["bar_length"] == Linkage().bar_length
     assert d["backend"] == "quanser" and driver_node_schema("sim").defaults()["backend"] == "sim"
 
 
-def test_the_driver_refuses_a_bad_parameter_set_with_the_schemas_reason_and_keeps_the_value(rclpy_context):
+def test_the_driver_refuses_a_bad_parameter_set_with_the_schemas_reason_and_keeps_the_value(
+        rclpy_context):
     from rclpy.parameter import Parameter
 
     from pantograph_sim.simulator_node import SimulatorNode
@@ -232,7 +255,8 @@ def test_the_driver_refuses_a_bad_parameter_set_with_the_schemas_reason_and_keep
         assert node.set_parameters([Parameter("voltage_limit", value=6.0)])[0].successful
         assert node.safety.config.voltage_limit == 6.0
         with pytest.raises(ValueError, match="mode"):
-            SimulatorNode(node_name="simulator_bad", parameter_overrides=[Parameter("mode", value="fast")])
+            SimulatorNode(node_name="simulator_bad", parameter_overrides=[Parameter("mode",
+                                                                                    value="fast")])
     finally:
         node.destroy_node()
 
@@ -244,17 +268,20 @@ def test_the_workspace_schema_carries_the_workspace_limits_defaults():
 
     d, limits = ik_node_schema().defaults(), WorkspaceLimits()
     assert d["bar_length"] == Linkage().bar_length
-    want = {"lambda_min": limits.lambda_a_min, "lambda_max": limits.lambda_a_max, "alpha_min": limits.alpha_min,
+    want = {"lambda_min": limits.lambda_a_min, "lambda_max": limits.lambda_a_max,
+            "alpha_min": limits.alpha_min,
             "theta_a_min": limits.theta_a_min, "theta_a_max": limits.theta_a_max,
             "theta_b_min": limits.theta_b_min, "theta_b_max": limits.theta_b_max}
     for name, value in want.items():
         assert d[name] == pytest.approx(value, rel=1e-15), name
 
 
-# ------------------------------------------------------------------------------ generator and recorder
+# ------------------------------------------------------------------------------ generator and
+# recorder
 def test_the_generator_and_recorder_schemas_carry_the_codes_constants():
-    """The recorder's default topics and storages are bag.STACK_TOPICS and bag.STORAGES; the
-    generator's default path limits are PathLimits'.
+    """The recorder's default topics and storages are bag.STACK_TOPICS and bag.STORAGES.
+
+    The generator's default path limits are PathLimits'.
     """
     from pantograph_control.bag import STACK_TOPICS, STORAGES
     from pantograph_control.recorder_node import recorder_node_schema
@@ -266,7 +293,8 @@ def test_the_generator_and_recorder_schemas_carry_the_codes_constants():
     assert dict(recorder.specs["storage"].validation)["one_of"] == (list(STORAGES),)
     assert all(spec.read_only for spec in recorder)  # read once, when the bag is opened
     d = trajectory_generator_node_schema().defaults()
-    assert (d["max_velocity"], d["max_acceleration"]) == (PathLimits().max_velocity, PathLimits().max_acceleration)
+    assert (d["max_velocity"], d["max_acceleration"]) == (PathLimits().max_velocity,
+                                                          PathLimits().max_acceleration)
 
 
 def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason(rclpy_context):
@@ -283,7 +311,8 @@ def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason
             descriptor = node.describe_parameter(spec.name)
             assert descriptor.description == spec.description and descriptor.read_only == spec.read_only, spec.name
             assert node.get_parameter(spec.name).value == spec.default, spec.name
-        before = {name: node.get_parameter(name).value for name in ("max_velocity", "hold_time", "job.approach_tolerance")}
+        before = {name: node.get_parameter(name).value for name in ("max_velocity", "hold_time",
+                                                                    "job.approach_tolerance")}
         bad = [("max_velocity", math.nan, "max_velocity"),
                ("max_velocity", 5.0, "max_velocity"),
                ("hold_time", -1.0, "hold_time"),
@@ -303,7 +332,8 @@ def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason
         assert node._limits().max_velocity == 0.2  # read where it is used: the next path's limit
     finally:
         node.destroy_node()
-    from rclpy.exceptions import InvalidParameterValueException  # rclpy's range, from the schema's bounds
+    # rclpy's range, from the schema's bounds
+    from rclpy.exceptions import InvalidParameterValueException
 
     with pytest.raises(InvalidParameterValueException, match="measurement_timeout out of range"):
         TrajectoryGeneratorNode(parameter_overrides=[Parameter("measurement_timeout", value=-1.0)])
@@ -311,7 +341,8 @@ def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason
         TrajectoryGeneratorNode(parameter_overrides=[Parameter("executor", value="multi")])
 
 
-def test_the_recorder_declares_its_schema_and_refuses_bad_values_with_the_reason(rclpy_context, tmp_path):
+def test_the_recorder_declares_its_schema_and_refuses_bad_values_with_the_reason(rclpy_context,
+                                                                                 tmp_path):
     from rclpy.parameter import Parameter
 
     from rclpy.exceptions import InvalidParameterValueException
@@ -334,8 +365,10 @@ def test_the_recorder_declares_its_schema_and_refuses_bad_values_with_the_reason
     finally:
         node.destroy_node()
     for kwargs, reason in (({"storage": "zip"}, "storage must be one of mcap, sqlite3"),
-                           ({"parameter_overrides": [Parameter("depth", value=0)]}, "depth out of range"),
-                           ({"parameter_overrides": [Parameter("discovery_period", value=math.nan)]},
+                           ({"parameter_overrides": [Parameter("depth", value=0)]},
+                            "depth out of range"),
+                           ({"parameter_overrides": [Parameter("discovery_period",
+                                                               value=math.nan)]},
                             "discovery_period out of range")):
         with pytest.raises((ValueError, InvalidParameterValueException), match=reason):
             RecorderNode(path=str(tmp_path / "refused"), **kwargs)

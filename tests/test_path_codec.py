@@ -43,12 +43,14 @@ def test_path_matches_rclpy_both_ways(case):
     frame = RNG.choice(TEXTS)
     stamp = _stamp()
     stamps = sorted(_stamp() for _ in range(n))
-    xy = np.array([[RNG.uniform(-0.3, 0.3), RNG.uniform(-0.3, 0.3)] for _ in range(n)]).reshape(-1, 2)
+    xy = np.array([[RNG.uniform(-0.3, 0.3), RNG.uniform(-0.3, 0.3)] for _ in range(n)]).reshape(-1,
+                                                                                                2)
     msg = _message(stamp, stamps, xy, [frame] * n, frame)
 
     ours = encode_path(stamp, stamps, xy, frame)
     assert deserialize_message(ours, Path) == msg
-    for source in (ours, serialize_message(msg), msg):  # bytes, and a message object (tests and tools)
+    # bytes, and a message object (tests and tools)
+    for source in (ours, serialize_message(msg), msg):
         decoded = decode_path(source)
         assert decoded.stamp_ns == stamp and decoded.frame_id == frame
         assert decoded.stamps_ns.dtype == np.int64 and decoded.stamps_ns.tolist() == stamps

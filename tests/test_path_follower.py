@@ -1,5 +1,6 @@
-"""PathFollower (pantograph_kinematics/path_following.py), the trajectory generator's pure core:
-the holds it sets when the measurements are lost and when they come back, on a clock of plain
+"""PathFollower (pantograph_kinematics/path_following.py), the trajectory generator's pure core.
+
+The holds it sets when the measurements are lost and when they come back, on a clock of plain
 seconds (no ROS).
 """
 from __future__ import annotations
@@ -36,7 +37,8 @@ def lose_measurements(follower: PathFollower, now: float) -> float:
         if tick is not None and tick.lost:
             lost = tick
         now += PERIOD
-    assert np.allclose(lost.xy, (0.17, 0.15)), "the abort holds where the end effector was last measured"
+    assert np.allclose(lost.xy, (0.17,
+                                 0.15)), "the abort holds where the end effector was last measured"
     while follower.tick(now, TIMEOUT, HOLD_TIME) is not None:
         now += PERIOD
     return now + 3.0  # a long partition
@@ -63,6 +65,8 @@ def test_a_hold_set_between_ticks_is_published_even_when_the_next_tick_comes_aft
     held, _ = follower.on_end_effector(0.171, 0.153, now, now, HOLD_TIME)
     late = now + 4 * HOLD_TIME
     tick = follower.tick(late, TIMEOUT, HOLD_TIME)
-    assert tick is not None and np.allclose(tick.xy, held), "the hold where the end effector is never went out"
-    assert follower.tick(late + PERIOD, TIMEOUT, HOLD_TIME) is None, "a hold past its time goes out only once"
+    assert tick is not None and np.allclose(tick.xy,
+                                            held), "the hold where the end effector is never went out"
+    assert follower.tick(late + PERIOD, TIMEOUT,
+                         HOLD_TIME) is None, "a hold past its time goes out only once"
     assert not follower.active

@@ -1,5 +1,7 @@
-"""node_support.PolledSubscription: a subscription no executor dispatches, taken by its node at
-its own pace (the trajectory generator's watch on joint_states).
+"""node_support.PolledSubscription.
+
+A subscription no executor dispatches, taken by its node at its own pace (the trajectory
+generator's watch on joint_states).
 """
 from __future__ import annotations
 
@@ -28,7 +30,8 @@ def watcher(rclpy_context):
 def test_it_counts_what_came_since_the_last_take_and_no_executor_takes_it(watcher, test_node):
     node, polled, topic = watcher
     publisher = test_node.create_publisher(JointState, topic, STREAM_QOS)
-    wait_for(lambda: polled.get_publisher_count() == 1, 10.0, "the polled reader to match the publisher")
+    wait_for(lambda: polled.get_publisher_count() == 1, 10.0,
+             "the polled reader to match the publisher")
     assert polled.take_all() == 0, "nothing was published yet"
     executor = make_executor("events")
     executor.add_node(node)

@@ -1,7 +1,7 @@
-"""Real-time scheduling of the loop's node processes (pantograph_kinematics/realtime_scheduling.py):
-SCHED_FIFO for every thread once the node is built, all or nothing, refused with the remedy, never
-on simulated time. The pytest process itself never changes its scheduling: what sets a priority
-runs in a child process.
+"""Real-time scheduling of the loop's node processes
+(pantograph_kinematics/realtime_scheduling.py): SCHED_FIFO for every thread once the node is built,
+all or nothing, refused with the remedy, never on simulated time. The pytest process itself never
+changes its scheduling: what sets a priority runs in a child process.
 """
 from __future__ import annotations
 
@@ -17,12 +17,14 @@ from pantograph_kinematics import realtime_scheduling as rs
 from ros_testing import Process, executable, wait_for, write_node_parameters
 from test_faults_common import PARAMS_FILE
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="SCHED_FIFO is Linux's")
+pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"),
+                                reason="SCHED_FIFO is Linux's")
 
 
 def run_child(code: str) -> str:
     """``code`` in a fresh interpreter with this environment; its stdout."""
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                         text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     return out.stdout
 
@@ -87,8 +89,10 @@ def test_a_thread_that_ended_meanwhile_is_skipped(monkeypatch):
 
 
 def test_every_thread_of_a_process_gets_fifo_and_back():
-    """In a child with a second thread: every thread FIFO at the priority (where permitted; else
-    every thread still normal and the refusal said), then normal again.
+    """In a child with a second thread.
+
+    Every thread FIFO at the priority (where permitted; else every thread still normal and the
+    refusal said), then normal again.
     """
     out = run_child("""
         import os, threading
@@ -107,7 +111,8 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
         assert int(threads) == int(n)
         assert rest.startswith(f"[({os.SCHED_FIFO}, 7)] [{os.SCHED_OTHER}]"), out
     else:
-        assert rest.startswith(f"[({os.SCHED_OTHER}, 0)] [{os.SCHED_OTHER}]") and "thread_priority 0" in rest, out
+        assert rest.startswith(
+            f"[({os.SCHED_OTHER}, 0)] [{os.SCHED_OTHER}]") and "thread_priority 0" in rest, out
 
 
 def test_the_realtime_budget_is_read_from_the_kernel_settings(tmp_path):
@@ -137,7 +142,8 @@ def test_giving_up_goes_back_to_the_normal_scheduler_and_says_why(monkeypatch):
     given_up = fifo.give_up(0.97, 0.95)
     assert calls and set(calls) == {os.SCHED_OTHER}
     assert not given_up.applied
-    assert given_up.text.startswith("normal: SCHED_FIFO 50 given up (the process took 0.97 of a CPU over 1 s")
+    assert given_up.text.startswith(
+        "normal: SCHED_FIFO 50 given up (the process took 0.97 of a CPU over 1 s")
     assert "95% of each CPU" in given_up.text and "bringup --processes" in given_up.text
 
 
@@ -172,7 +178,8 @@ def start_simulator(tmp_path, name: str, **values) -> Process:
     """The simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
     overrides = write_node_parameters(tmp_path / f"{name}.yaml", "simulator",
                                       {"rate": 100.0, "auto_enable": False, **values})
-    argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file", str(PARAMS_FILE),
+    argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file",
+            str(PARAMS_FILE),
             "--params-file", str(overrides)]
     return Process(argv, tmp_path / f"{name}.log")
 
@@ -182,7 +189,8 @@ def test_the_realtime_simulator_runs_fifo_on_every_thread_and_lockstep_stays_nor
     realtime = start_simulator(tmp_path, "realtime", mode="realtime", thread_priority=11)
     lockstep = start_simulator(tmp_path, "lockstep", mode="lockstep")
     try:
-        wait_for(lambda: "real-time scheduling:" in realtime.output(), 60, "the real-time simulator's scheduling line")
+        wait_for(lambda: "real-time scheduling:" in realtime.output(), 60,
+                 "the real-time simulator's scheduling line")
         wait_for(lambda: "servo driver up" in lockstep.output(), 60, "the lockstep simulator up")
         assert "mode lockstep" in lockstep.output()
         time.sleep(1.0)  # the lockstep node spins by now (its scheduling would have been set)

@@ -1,6 +1,8 @@
-"""The recorder node as a process: lossless at 1 kHz, finalised on SIGINT and SIGTERM, MCAP and
-sqlite3, bags readable by rosbags and (MCAP) by the ``mcap`` library, with the type hashes rosidl
-generated (DESIGN sections 4 and 7; issue 7).
+"""The recorder node as a process.
+
+Lossless at 1 kHz, finalised on SIGINT and SIGTERM, MCAP and sqlite3, bags readable by rosbags and
+(MCAP) by the ``mcap`` library, with the type hashes rosidl generated (DESIGN sections 4 and 7;
+issue 7).
 """
 from __future__ import annotations
 
@@ -39,7 +41,8 @@ STREAMS = {
     "/pantograph/cmd_voltage": (VoltageCommand, "pantograph_msgs/msg/VoltageCommand",
                                 lambda i: VoltageCommand(voltage=[0.001 * i, 1.0])),
     "/pantograph/state_estimate": (StateEstimate, "pantograph_msgs/msg/StateEstimate",
-                                   lambda i: StateEstimate(position=[float(i), 0.0], observer="kalman")),
+                                   lambda i: StateEstimate(position=[float(i), 0.0],
+                                                           observer="kalman")),
     "/pantograph/controller/state": (ControllerState, "pantograph_msgs/msg/ControllerState",
                                      lambda i: ControllerState(controller="pv", mode="running",
                                                                solve_time=1e-5 * i)),
@@ -55,15 +58,17 @@ def installed_hash(msgtype: str) -> str:
 
 
 def make_publishers(node):
-    pubs = {topic: node.create_publisher(cls, topic, LOOP) for topic, (cls, _, _) in STREAMS.items()}
+    pubs = {topic: node.create_publisher(cls, topic, LOOP) for topic, (cls, _,
+                                                                       _) in STREAMS.items()}
     path_pub = node.create_publisher(Path, "/pantograph/path", LATCHED)
     return pubs, path_pub
 
 
 def wait_matched(node, publishers, timeout: float = 60.0) -> None:
-    """Until the recorder's subscriptions match ``publishers`` on both sides: the publishers see
-    the subscription, and the recorder's /diagnostics report each topic's publisher matched (only
-    then is the first message certain to reach it).
+    """Until the recorder's subscriptions match ``publishers`` on both sides.
+
+    The publishers see the subscription, and the recorder's /diagnostics report each topic's
+    publisher matched (only then is the first message certain to reach it).
     """
     wait_for(lambda: all(p.get_subscription_count() >= 1 for p in publishers), timeout,
              "the recorder to subscribe to every published topic")
@@ -76,7 +81,8 @@ def wait_matched(node, publishers, timeout: float = 60.0) -> None:
 
     sub = node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     try:
-        wait_for(lambda: all(int(seen.get(f"publishers {p.topic_name}", "0")) >= 1 for p in publishers),
+        wait_for(lambda: all(int(seen.get(f"publishers {p.topic_name}", "0")) >= 1
+                             for p in publishers),
                  timeout, "the recorder's diagnostics to report every publisher matched",
                  spin=lambda: rclpy.spin_once(node, timeout_sec=0.05))
     finally:
@@ -122,7 +128,8 @@ def rosbags_counts(bag: pathlib.Path) -> tuple[dict, dict, dict]:
     return counts, types, hashes
 
 
-def check_bag(bag: pathlib.Path, n: int, storage: str, log: str = "", extra: dict | None = None) -> None:
+def check_bag(bag: pathlib.Path, n: int, storage: str, log: str = "", extra: dict
+              | None = None) -> None:
     counts, types, hashes = rosbags_counts(bag)
     expected = {topic: n for topic in STREAMS}
     expected["/pantograph/path"] = 1
@@ -134,9 +141,11 @@ def check_bag(bag: pathlib.Path, n: int, storage: str, log: str = "", extra: dic
         assert hashes[topic] == installed_hash(msgtype), topic
     from ruamel.yaml import YAML  # rosbags' own YAML library
 
-    meta = YAML(typ="safe").load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = YAML(typ="safe").load((bag
+                                  / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == storage
-    assert meta["message_count"] == sum(e["message_count"] for e in meta["topics_with_message_count"])
+    assert meta["message_count"] == sum(e["message_count"]
+                                        for e in meta["topics_with_message_count"])
     for entry in meta["topics_with_message_count"]:
         topic = entry["topic_metadata"]
         if topic["name"] == "/diagnostics":
@@ -152,7 +161,8 @@ def check_bag(bag: pathlib.Path, n: int, storage: str, log: str = "", extra: dic
     from pantograph_control.bag import read_bag
 
     data = read_bag(bag, topics=["/pantograph/joint_states", "/pantograph/path"])
-    assert data["/pantograph/joint_states"]["position"][:, 0].tolist() == [float(i) for i in range(n)]
+    assert data["/pantograph/joint_states"]["position"][:, 0].tolist() == [float(i)
+                                                                           for i in range(n)]
     assert data["/pantograph/path"].fields["header.frame_id"].tolist() == ["map"]
 
 
@@ -211,10 +221,12 @@ def test_recorded_counts_equal_published(test_node, start_process, tmp_path, sto
 
 
 def test_a_recorder_process_stopped_for_0_3_s_loses_nothing(test_node, start_process, tmp_path):
-    """A machine that starves the recorder stops its whole process, middleware threads included
-    (SIGSTOP here): the stack's publishers keep 1 s of history (STREAM_QOS), so 0.3 s at 1 kHz
-    is repaired after SIGCONT and every message is in the bag (with LOOP_QOS's depth 100 as the
-    publishers' history, 80-100 of 1000 per topic were lost: bench_recorder.py --stall).
+    """A machine that starves the recorder stops its whole process.
+
+    Middleware threads included (SIGSTOP here): the stack's publishers keep 1 s of history
+    (STREAM_QOS), so 0.3 s at 1 kHz is repaired after SIGCONT and every message is in the bag (with
+    LOOP_QOS's depth 100 as the publishers' history, 80-100 of 1000 per topic were lost:
+    bench_recorder.py --stall).
     """
     import os
     import threading
@@ -246,8 +258,10 @@ def test_a_recorder_process_stopped_for_0_3_s_loses_nothing(test_node, start_pro
 
 
 def test_sigterm_finalises_mcap_and_a_late_topic_is_discovered(test_node, start_process, tmp_path):
-    """SIGTERM finalises the bag like SIGINT; a topic outside the stack's table (type unknown in
-    advance) is subscribed once its publisher appears in the graph.
+    """SIGTERM finalises the bag like SIGINT.
+
+    A topic outside the stack's table (type unknown in advance) is subscribed once its publisher
+    appears in the graph.
     """
     from pantograph_control.bag import STACK_TOPICS, read_bag
 

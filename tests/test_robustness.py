@@ -8,8 +8,8 @@ ENABLED, no limit trip), 25 deg step on both joints (A down, B up) |e_ss| <= 0.5
 at the shipped designs are listed in ``KNOWN_MISSES`` with their figures (strict xfail: each must
 still miss, so that a fix shows).
 
-What CI runs (25 steps of ~2.5 s and two circles of ~16 s, each on a fresh stack: 3 min of wall time
-measured on the shared 2-core machine at load average 8; not measured on a quiet one):
+What CI runs (25 steps of ~2.5 s and two circles of ~16 s, each on a fresh stack: 3 min of wall
+time measured on the shared 2-core machine at load average 8; not measured on a quiet one):
 
 - the step of every controller + observer (12) under the issue's fault mix at its worst latency:
   commands 3 ticks late, 5 % lost, 10 % one more tick late (seed 14);
@@ -33,12 +33,14 @@ import pytest
 from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, load_results, summary
 
 FAULT_STEPS = [Run("faults L=3", c, o, "step") for c in CONTROLLERS for o in OBSERVERS]
-MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms", "Coulomb 0.15 V") for c in CONTROLLERS]
+MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms",
+                                                        "Coulomb 0.15 V") for c in CONTROLLERS]
 CIRCLES = [Run("faults L=3", "mpc", "kalman", "circle")]
 CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
 
 #: Runs known to miss the criteria at the shipped designs, with what was measured (the README's
-#: table has every figure): each must still fail (strict), so that a fix shows and the list shrinks.
+#: table has every figure): each must still fail (strict), so that a fix shows and the list
+#: shrinks.
 KNOWN_MISSES = {
     "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman filter takes no "
                                        "dead-time prediction (configuration.uses_prediction)",
@@ -56,7 +58,8 @@ def marked(runs: list[Run]) -> list:
 
 
 def run_id(run: Run) -> str:
-    return f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}".replace(" ", "").replace("%", "pc")
+    return f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}".replace(
+        " ", "").replace("%", "pc")
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +77,8 @@ def results(tmp_path_factory) -> dict[str, Result]:
 def check(results: dict[str, Result], run: Run) -> None:
     assert run.key in results, f"{run.key} was not run"
     r = results[run.key]
-    assert not r.failures(), (f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
+    assert not r.failures(), (
+        f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
                               f"driver {r.driver}; faults {r.faults})")
 
 

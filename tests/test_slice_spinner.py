@@ -1,6 +1,8 @@
-"""node_support.SliceSpinner: every event of a slice in one executor call, and the slice ends on
-time even when the executor's queue never empties (lockstep, or real time beyond the CPU), where
-the EventsExecutor's own timeout does not end it.
+"""node_support.SliceSpinner.
+
+Every event of a slice in one executor call, and the slice ends on time even when the executor's
+queue never empties (lockstep, or real time beyond the CPU), where the EventsExecutor's own timeout
+does not end it.
 """
 from __future__ import annotations
 
@@ -59,7 +61,8 @@ def test_a_slice_ends_on_time_while_events_keep_coming(ping_pong, kind):
             spinner.spin()
             slices.append(time.monotonic() - started)
         assert count["a"] > 50 and count["b"] > 50, f"the events did not run: {count}"
-        assert max(slices) < 1.0, f"a slice of 0.05 s ran {max(slices):.2f} s while the queue stayed busy"
+        assert max(
+            slices) < 1.0, f"a slice of 0.05 s ran {max(slices):.2f} s while the queue stayed busy"
     finally:
         spinner.destroy()
         executor.remove_node(a)

@@ -47,9 +47,11 @@ class Harness:
                  spin=lambda: self.executor.spin_once(timeout_sec=0.05))
 
     def call(self, client, request, what: str):
-        wait_for(client.service_is_ready, 10.0, f"{what} service", spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        wait_for(client.service_is_ready, 10.0, f"{what} service",
+                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
         future = client.call_async(request)
-        wait_for(future.done, 20.0, f"{what} response", spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        wait_for(future.done, 20.0, f"{what} response",
+                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
         return future.result()
 
     def close(self) -> None:
@@ -92,7 +94,8 @@ def test_controller_switch_is_bumpless_and_a_refusal_changes_nothing(harness):
     h.reference_pub.publish(JointReference(position=[0.3, 0.2]))
     h.spin_ticks(150)  # mid-move
     before = len(h.commands)
-    response = h.call(client, ConfigureController.Request(controller="state_feedback_place", observer="kalman"), "configure")
+    response = h.call(client, ConfigureController.Request(controller="state_feedback_place",
+                                                          observer="kalman"), "configure")
     assert response.success, response.message
     assert len(response.gains) == 3 and math.isfinite(response.phase_margin)
     h.spin_ticks(50)
@@ -101,7 +104,8 @@ def test_controller_switch_is_bumpless_and_a_refusal_changes_nothing(harness):
     assert h.states[-1].controller == "state_feedback_place"
 
     unstable = ConfigureController.Request(controller="state_feedback_place",
-                                           parameters=[DesignParameter(name="poles", values=[5.0, -15.0, -17.0])])
+                                           parameters=[DesignParameter(name="poles", values=[
+                                               5.0, -15.0, -17.0])])
     response = h.call(client, unstable, "configure")
     assert not response.success and "stays in charge" in response.message
     h.spin_ticks(20)
@@ -129,23 +133,29 @@ def test_follow_path_gives_feedback_and_a_result(harness):
     h = harness
     h.spin_ticks(20)
     client = ActionClient(h.node, FollowPath, "follow_path")
-    wait_for(client.server_is_ready, 10.0, "follow_path server", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    wait_for(client.server_is_ready, 10.0, "follow_path server",
+             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     feedback = []
     goal = FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_SQUARE, size=0.02))
     sent = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
-    wait_for(sent.done, 10.0, "goal acceptance", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    wait_for(sent.done, 10.0, "goal acceptance",
+             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     result_future = sent.result().get_result_async()
-    wait_for(result_future.done, 120.0, "follow_path result", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    wait_for(result_future.done, 120.0, "follow_path result",
+             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     result = result_future.result().result
     assert result.success, result.message
     assert 0.0 < result.rms_error < 0.002 and result.max_error < 0.005
     assert feedback and feedback[-1].progress > 0.9
     assert all(f.progress <= 1.0 for f in feedback)
 
-    refused = client.send_goal_async(FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_CIRCLE, size=0.2)))
-    wait_for(refused.done, 10.0, "goal acceptance", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    refused = client.send_goal_async(FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_CIRCLE,
+                                                                   size=0.2)))
+    wait_for(refused.done, 10.0, "goal acceptance",
+             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     refused_result = refused.result().get_result_async()
-    wait_for(refused_result.done, 20.0, "refusal", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    wait_for(refused_result.done, 20.0, "refusal",
+             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     outcome = refused_result.result().result
     assert not outcome.success and "refused" in outcome.message
 
@@ -168,7 +178,8 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     h.spin_ticks(500)
     stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in references])
     generator = h.stack.nodes["trajectory_generator"]
-    rate = min(generator.get_parameter("rate").value, RATE)  # the generator's own rate (the YAML: 200 Hz)
+    # the generator's own rate (the YAML: 200 Hz)
+    rate = min(generator.get_parameter("rate").value, RATE)
     assert len(stamps) > 0.8 * 500 * rate / RATE, "no reference stream"
     periods = np.diff(stamps)
     assert np.median(periods) == pytest.approx(1.0 / rate, rel=0.05)
@@ -183,7 +194,8 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     wait_for(lambda: generator.counters["refused"] > refused_before, 10.0, "the refusal",
              spin=lambda: h.executor.spin_once(timeout_sec=0.05))
     assert generator.trajectory is running, "a refused path replaced the running one"
-    assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha", "theta")), \
+    assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha",
+                                                           "theta")), \
         generator.last_refusal
 
 
@@ -206,5 +218,7 @@ def test_every_stack_publisher_offers_the_contract_qos(harness):
             assert (qos.depth, qos.reliability.name, qos.durability.name) == (
                 contract.depth, contract.reliability.name, contract.durability.name), f"{name} on {topic}"
             seen.setdefault(topic, []).append(name)
-    # every recorded topic has a publisher in the stack (the main job itself publishes nothing here)
-    assert set(seen) == set(STACK_TOPICS), f"not published by the stack: {set(STACK_TOPICS) - set(seen)}"
+    # every recorded topic has a publisher in the stack (the main job itself publishes nothing
+    # here)
+    assert set(seen) == set(
+        STACK_TOPICS), f"not published by the stack: {set(STACK_TOPICS) - set(seen)}"

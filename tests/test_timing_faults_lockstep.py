@@ -1,4 +1,6 @@
-"""Timing faults injected by the lockstep simulator (``timing_faults.*``, issue 14 item 2), over topics.
+"""Timing faults injected by the lockstep simulator (``timing_faults.*``, issue 14 item 2).
+
+Over topics.
 
 - The applied voltage (joint_states ``effort``) is, tick by tick, what the fault model says: a
   probe answers each joint_states with a command that encodes the tick it answers, so a latency of
@@ -43,8 +45,9 @@ def encoded(k: int) -> float:
 
 
 def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, SimulatorNode, dict]:
-    """The simulator in lockstep answered by the probe for ``ticks`` ticks: (effort[0] per tick,
-    the simulator, the last /diagnostics key/values of the simulator).
+    """The simulator in lockstep answered by the probe for ``ticks`` ticks.
+
+    (effort[0] per tick, the simulator, the last /diagnostics key/values of the simulator).
     """
     efforts: dict[int, float] = {}
     diagnostics: dict = {}
@@ -64,10 +67,12 @@ def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, Simula
                 diagnostics.update({kv.key: kv.value for kv in status.values})
 
     subs = [test_node.create_subscription(JointState, "joint_states", on_joint_states, LOOP_QOS),
-            test_node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, DEFAULT_QOS)]
+            test_node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics,
+                                          DEFAULT_QOS)]
     executor = make_executor("events")
     executor.add_node(test_node)
-    sim = SimulatorNode(parameter_overrides=P(rate=RATE, mode="lockstep", auto_enable=True, lockstep_timeout=0.05,
+    sim = SimulatorNode(parameter_overrides=P(rate=RATE, mode="lockstep", auto_enable=True,
+                                              lockstep_timeout=0.05,
                                               lockstep_retries=1000, **faults(**fault_params)))
     executor.add_node(sim)
     try:
@@ -90,8 +95,10 @@ def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, Simula
 
 
 def expected_efforts(config: TimingFaultConfig, ticks: int) -> np.ndarray:
-    """Effort per tick from the fault model alone: the newest command handed over so far (an older
-    one arriving later is refused as out of order), 0 V before the first.
+    """Effort per tick from the fault model alone.
+
+    The newest command handed over so far (an older one arriving later is refused as out of order),
+    0 V before the first.
     """
     model = TimingFaults(config, 1.0 / RATE)
     held, out = None, []
@@ -118,10 +125,12 @@ def test_a_latency_of_l_ticks_shows_in_the_applied_voltage_l_ticks_later(test_no
 
 
 def test_lost_jittered_and_stalled_commands_leave_the_older_command_held(test_node):
-    fault_params = dict(latency_ticks=2, loss=0.1, jitter=0.2, jitter_ticks=1, seed=5, stall_start=0.2, stall_ticks=12)
+    fault_params = dict(latency_ticks=2, loss=0.1, jitter=0.2, jitter_ticks=1, seed=5,
+                        stall_start=0.2, stall_ticks=12)
     ticks = 400
     effort, _, diagnostics = run_probe(test_node, ticks, **fault_params)
-    np.testing.assert_allclose(effort, expected_efforts(TimingFaultConfig(**fault_params), ticks), atol=1e-12)
+    np.testing.assert_allclose(effort, expected_efforts(TimingFaultConfig(**fault_params), ticks),
+                               atol=1e-12)
     assert int(diagnostics["timing_faults.lost"]) > 20
     assert int(diagnostics["timing_faults.jittered"]) > 40
     assert int(diagnostics["timing_faults.stalled"]) == 12
@@ -131,8 +140,11 @@ def closed_loop(test_node, ticks: int, fault_params: dict) -> np.ndarray:
     def faults_acted(sim) -> None:
         assert sim.timing_faults.lost > 0 and sim.timing_faults.jittered > 0
 
-    return lockstep_step_response(test_node, RATE, ticks, controller=dict(controller="state_feedback_lq", observer="kalman"),
-                                  observer=dict(observer="kalman"), simulator=faults(**fault_params), check=faults_acted)
+    return lockstep_step_response(test_node, RATE, ticks,
+                                  controller=dict(controller="state_feedback_lq",
+                                                  observer="kalman"),
+                                  observer=dict(observer="kalman"),
+                                  simulator=faults(**fault_params), check=faults_acted)
 
 
 def test_closed_loop_with_faults_is_reproducible_for_a_seed(test_node):
@@ -140,16 +152,20 @@ def test_closed_loop_with_faults_is_reproducible_for_a_seed(test_node):
     first = closed_loop(test_node, 800, fault_params)
     second = closed_loop(test_node, 800, fault_params)
     assert len(first) == len(second) == 800
-    assert np.abs(first[:, 2]).max() > math.radians(20.0), "the joints did not move: nothing was compared"
+    assert np.abs(first[:,
+                        2]).max() > math.radians(
+                            20.0), "the joints did not move: nothing was compared"
     assert np.array_equal(first, second), "two lockstep runs with the same faults and seed differ"
     other = closed_loop(test_node, 800, {**fault_params, "seed": 15})
-    assert not np.array_equal(first, other), "another seed gave the same run: the faults did not act"
+    assert not np.array_equal(first,
+                              other), "another seed gave the same run: the faults did not act"
 
 
 def test_timing_faults_are_refused_in_realtime_and_on_the_hardware_driver(rclpy_context):
     with pytest.raises(ValueError, match="timing_faults.*lockstep"):
         SimulatorNode(parameter_overrides=P(mode="realtime", **faults(latency_ticks=1)))
     with pytest.raises(ValueError, match="timing_faults.*lockstep.*quanser"):
-        ServoDriverNode("driver", default_backend="quanser", parameter_overrides=P(**faults(loss=0.05)))
+        ServoDriverNode("driver", default_backend="quanser",
+                        parameter_overrides=P(**faults(loss=0.05)))
     with pytest.raises(ValueError, match="timing_faults.loss must be < 1"):
         SimulatorNode(parameter_overrides=P(mode="lockstep", **faults(loss=1.0)))

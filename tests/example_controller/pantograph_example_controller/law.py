@@ -1,5 +1,6 @@
-"""A proportional law on both joints, u = kp (r - theta) + voltage_offset [V], clamped to the loop's
-voltage limit: the smallest controller plugin (pantograph_control.plugins).
+"""A proportional law on both joints, u = kp (r - theta) + voltage_offset [V].
+
+Clamped to the loop's voltage limit: the smallest controller plugin (pantograph_control.plugins).
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pantograph_control.plugins import ControllerPlugin
 
 class ExampleLaw:
     """The law the plugin builds; ``reset`` and ``compute`` are what the controller node calls.
+
     (Attributes named ``kp``, ``kv``, ``kx``, ``ki`` would be read as the per-joint gains of a
     linear law, for the node's design summary: not used here.)
     """
@@ -25,8 +27,10 @@ class ExampleLaw:
     def reset(self, position, velocity, last_command) -> None:
         """Nothing to reset (no state)."""
 
-    def compute(self, ref_position, ref_velocity, ref_acceleration, position, velocity) -> np.ndarray:
-        u = self.gain * (np.asarray(ref_position, float) - np.asarray(position, float)) + self.offset
+    def compute(self, ref_position, ref_velocity, ref_acceleration, position,
+                velocity) -> np.ndarray:
+        u = self.gain * (np.asarray(ref_position, float) - np.asarray(position,
+                                                                      float)) + self.offset
         self.saturated = np.abs(u) >= self.limit
         return np.clip(u, -self.limit, self.limit)
 
@@ -34,7 +38,8 @@ class ExampleLaw:
 class ExampleP(ControllerPlugin):
     """Registered in setup.py under ``pantograph.controllers`` as ``example_p``."""
 
-    parameters = resources.files(__package__).joinpath("parameters.yaml").read_text(encoding="utf-8")
+    parameters = resources.files(__package__).joinpath("parameters.yaml").read_text(
+        encoding="utf-8")
 
     def configure(self, design, loop) -> ExampleLaw:
         # design: this plugin's parameters (prefix taken off), or a controller/configure request's
