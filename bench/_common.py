@@ -16,6 +16,7 @@ from ``install/``).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import platform
@@ -185,6 +186,15 @@ def proc_cpu_seconds(pid: int | str = "self") -> float:
         return float("nan")
 
 
+def _where(filename: str, line: int, name: str) -> str:
+    """``file:line(function)`` of a profile entry, the file relative to site-packages/ or the repo."""
+    short = filename
+    for marker in ("site-packages/", "/work/main/"):
+        if marker in short:
+            short = short.split(marker, 1)[1]
+    return f"`{short}:{line}({name})`"
+
+
 def profile_table(profiler, top: int = 20) -> str:
     """Top functions of a cProfile run by cumulative time, as a markdown table."""
     import pstats
@@ -195,13 +205,8 @@ def profile_table(profiler, top: int = 20) -> str:
     for func, (cc, nc, tt, ct, _callers) in stats.stats.items():
         entries.append((ct, tt, nc, func))
     entries.sort(reverse=True)
-    for ct, tt, nc, (filename, line, name) in entries[:top]:
-        short = filename
-        for marker in ("site-packages/", "/work/main/"):
-            if marker in short:
-                short = short.split(marker, 1)[1]
-        rows.append((f"`{short}:{line}({name})`", nc, f"{ct:.3f}", f"{tt:.3f}",
-                     f"{1e6 * ct / max(nc, 1):.1f}"))
+    for ct, tt, nc, where in entries[:top]:
+        rows.append((_where(*where), nc, f"{ct:.3f}", f"{tt:.3f}", f"{1e6 * ct / max(nc, 1):.1f}"))
     return table(("function", "calls", "cumulative [s]", "own [s]", "per call [us]"), rows)
 
 
@@ -212,13 +217,8 @@ def profile_table_by_own(profiler, top: int = 15) -> str:
     entries = sorted(((tt, ct, nc, func) for func, (cc, nc, tt, ct, _c) in stats.stats.items()),
                      reverse=True)
     rows = []
-    for tt, ct, nc, (filename, line, name) in entries[:top]:
-        short = filename
-        for marker in ("site-packages/", "/work/main/"):
-            if marker in short:
-                short = short.split(marker, 1)[1]
-        rows.append((f"`{short}:{line}({name})`", nc, f"{tt:.3f}", f"{ct:.3f}",
-                     f"{1e6 * tt / max(nc, 1):.1f}"))
+    for tt, ct, nc, where in entries[:top]:
+        rows.append((_where(*where), nc, f"{tt:.3f}", f"{ct:.3f}", f"{1e6 * tt / max(nc, 1):.1f}"))
     return table(("function", "calls", "own [s]", "cumulative [s]", "own per call [us]"), rows)
 
 
@@ -243,6 +243,45 @@ def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str
             pass
         out, err = proc.communicate()
         return None, out, err
+
+
+def make_profiler(enabled: bool):
+    """A cProfile.Profile when ``enabled`` (the --profile option), else None."""
+    if not enabled:
+        return None
+    import cProfile
+
+    return cProfile.Profile()
+
+
+def spin_until(spin, t_end: float, profiler=None) -> None:
+    """Call ``spin()`` until time.monotonic() reaches ``t_end``, under ``profiler`` if given."""
+    if profiler is not None:
+        profiler.enable()
+    while time.monotonic() < t_end:
+        spin()
+    if profiler is not None:
+        profiler.disable()
+
+
+def parse_arguments(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """Parse ``argv`` and set the environment up from it (see setup_environment)."""
+    args = parser.parse_args(argv)
+    setup_environment(args)
+    return args
+
+
+def print_child_result(result: object) -> int:
+    """Print a child run's result as the ``RESULT <json>`` line the parent reads; return 0."""
+    print("RESULT " + json.dumps(result), flush=True)
+    return 0
+
+
+def write_json(path: pathlib.Path | None, results: object) -> int:
+    """Write ``results`` as JSON to ``path`` (the --json option) when one is given; return 0."""
+    if path:
+        path.write_text(json.dumps(results, indent=1))
+    return 0
 
 
 def cpu_snapshot() -> list[int]:

@@ -34,8 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--calls", type=int, default=3000)
     parser.add_argument("--profile", action="store_true", help="cProfile each callback run")
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
 
     import numpy as np
     import rclpy

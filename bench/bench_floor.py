@@ -73,34 +73,34 @@ def make_nodes(which: tuple[str, ...], rate: float):
                                           + msg.header.stamp.nanosec)
 
         nodes.append(Tick())
+    class Relay(Node):
+        """Republish each message it receives, with its stamp, as one of ``out_type``."""
+
+        def __init__(self, name: str, in_type, in_topic: str, out_type, out_topic: str,
+                     fill) -> None:
+            super().__init__(name, namespace="/pantograph")
+            self.pub = self.create_publisher(out_type, out_topic, LOOP_QOS)
+            self.create_subscription(in_type, in_topic, self.cb, LOOP_QOS)
+            self.out = out_type()
+            self.fill = fill
+
+        def cb(self, msg) -> None:
+            self.out.header.stamp = msg.header.stamp
+            self.fill(self.out, msg)
+            self.pub.publish(self.out)
+
     if "relay_a" in which:
-        class RelayA(Node):
-            def __init__(self) -> None:
-                super().__init__("floor_relay_a", namespace="/pantograph")
-                self.pub = self.create_publisher(StateEstimate, "state_estimate", LOOP_QOS)
-                self.create_subscription(JointState, "joint_states", self.cb, LOOP_QOS)
-                self.out = StateEstimate()
+        def position(out, msg) -> None:
+            out.position = msg.position
 
-            def cb(self, msg) -> None:
-                self.out.header.stamp = msg.header.stamp
-                self.out.position = msg.position
-                self.pub.publish(self.out)
-
-        nodes.append(RelayA())
+        nodes.append(Relay("floor_relay_a", JointState, "joint_states", StateEstimate,
+                           "state_estimate", position))
     if "relay_b" in which:
-        class RelayB(Node):
-            def __init__(self) -> None:
-                super().__init__("floor_relay_b", namespace="/pantograph")
-                self.pub = self.create_publisher(VoltageCommand, "cmd_voltage", LOOP_QOS)
-                self.create_subscription(StateEstimate, "state_estimate", self.cb, LOOP_QOS)
-                self.out = VoltageCommand()
+        def voltage(out, msg) -> None:
+            out.voltage = [0.5, -0.5]
 
-            def cb(self, msg) -> None:
-                self.out.header.stamp = msg.header.stamp
-                self.out.voltage = [0.5, -0.5]
-                self.pub.publish(self.out)
-
-        nodes.append(RelayB())
+        nodes.append(Relay("floor_relay_b", StateEstimate, "state_estimate", VoltageCommand,
+                           "cmd_voltage", voltage))
     del rclpy
     return nodes
 
@@ -206,14 +206,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--child-mode", help=argparse.SUPPRESS)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
     parser.add_argument("--child-nodes", default="tick,relay_a,relay_b", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.child_mode:
         if args.child_mode == "processes" and args.child_nodes == "tick,relay_a,relay_b":
             args.child_nodes = "tick"
         r = child(args)
         if r:
-            print("RESULT " + json.dumps(r))
+            C.print_child_result(r)
         return 0
     _snap = C.cpu_snapshot()
     print(C.header("rclpy floor: the 3-hop loop with no work"))

@@ -18,7 +18,6 @@ Run (root, ``ip``):
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -90,9 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in results:
         if "error" in r:
             print(f"\n- {r['placement']} {r['rate']:g} Hz failed:\n```\n{r['error'][-2000:]}\n```")
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1))
-    return 0
+    return C.write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -80,8 +80,8 @@ def child_run(args: argparse.Namespace) -> dict:
                                                             lockstep_retries=50))
     from pantograph_control.main_job import generator_rate_in
 
-    monitor = lambda name: {
-        name: args.monitor_rate} if args.monitor_rate is not None else {}  # noqa: E731
+    def monitor(name: str) -> dict:
+        return {name: args.monitor_rate} if args.monitor_rate is not None else {}
 
     # the generator at its own rate from the YAML (200 Hz), at most the loop's: as the main job
     # runs it
@@ -112,21 +112,11 @@ def child_run(args: argparse.Namespace) -> dict:
         t_end = time.monotonic() + args.warmup
         while time.monotonic() < t_end:
             spin()
-        profiler = None
-        if args.profile:
-            import cProfile
-
-            profiler = cProfile.Profile()
+        profiler = C.make_profiler(args.profile)
         ticks0, missed0 = sim.tick_count, sim.missed_ticks
         snap = C.cpu_snapshot()
         cpu0, wall0 = time.process_time(), time.monotonic()
-        if profiler is not None:
-            profiler.enable()
-        t_end = wall0 + args.duration
-        while time.monotonic() < t_end:
-            spin()
-        if profiler is not None:
-            profiler.disable()
+        C.spin_until(spin, wall0 + args.duration, profiler)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         ticks = sim.tick_count - ticks0
         simulated = ticks / rate
@@ -173,11 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=pathlib.Path)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
     parser.add_argument("--child-executor", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.child_rate:
-        print("RESULT " + json.dumps(child_run(args)))
-        return 0
+        return C.print_child_result(child_run(args))
     _snap = C.cpu_snapshot()
     print(C.header("Lockstep pipeline (full stack over topics, one process)"))
     if not args.source and C.stale_install_files():
@@ -229,9 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             print("\ntop by own time\n")
             print(r["profile_own"])
     print(f"\n{C.machine_state(_snap)}")
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1))
-    return 0
+    return C.write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,6 @@ import json
 import math
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import time
@@ -199,6 +198,7 @@ def child_run(args: argparse.Namespace) -> dict:
     nodes = []
     result: dict = {"mode": mode, "rate": rate}
     revolutions = circle_revolutions(args.warmup + args.duration)
+    from pantograph_control.bringup import stop_processes
     from pantograph_control.main_job import generator_rate_in
 
     # the generator at its own rate from the YAML (200 Hz), at most the loop's, as the stack runs
@@ -288,23 +288,13 @@ def child_run(args: argparse.Namespace) -> dict:
         t_end = time.monotonic() + args.warmup
         while time.monotonic() < t_end:
             spin()
-        profiler = None
-        if args.profile and mode != "processes":
-            import cProfile
-
-            profiler = cProfile.Profile()
+        profiler = C.make_profiler(args.profile and mode != "processes")
         cpu0 = {role: C.proc_cpu_seconds(p.pid) for role, p in procs.items()}
         cpu0["self"] = time.process_time()
         snap = C.cpu_snapshot()
         driver.bench_start()
         wall0 = time.monotonic()
-        if profiler is not None:
-            profiler.enable()
-        t_end = wall0 + args.duration
-        while time.monotonic() < t_end:
-            spin()
-        if profiler is not None:
-            profiler.disable()
+        C.spin_until(spin, wall0 + args.duration, profiler)
         wall = time.monotonic() - wall0
         cpu = {"self": (time.process_time() - cpu0["self"]) / wall}
         for role, p in procs.items():
@@ -325,15 +315,7 @@ def child_run(args: argparse.Namespace) -> dict:
         for node in nodes:
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_processes(procs)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -434,14 +416,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--node-prefix", default="", help=argparse.SUPPRESS)
     parser.add_argument("--subnet", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.subnet:  # bench_hosts.py: inside its own network namespaces only
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
     if args.child_mode:
         result = child_run(args)
-        print("RESULT " + json.dumps(result))
-        return 0
+        return C.print_child_result(result)
     modes = [m for m in args.modes.split(",") if m]
     for m in modes:
         if m not in MODES:
@@ -470,9 +450,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print_tables(results, args)
     print(f"\n{C.machine_state(_snap)}")
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1))
-    return 0
+    return C.write_json(args.json, results)
 
 
 if __name__ == "__main__":

@@ -181,6 +181,7 @@ def run_processes(args: argparse.Namespace) -> dict:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    from pantograph_control.bringup import stop_processes
     from pantograph_msgs.msg import PathSpec
     from pantograph_msgs.srv import StartTrajectory
 
@@ -231,15 +232,7 @@ def run_processes(args: argparse.Namespace) -> dict:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs)
         shutil.rmtree(tmp, ignore_errors=True)
     return out
 
@@ -253,13 +246,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only",
                         help="comma-separated subset of baseline,stack,stack+recorder,processes")
     parser.add_argument("--child", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.child == "baseline":
-        print("RESULT " + json.dumps(child_baseline()))
-        return 0
+        return C.print_child_result(child_baseline())
     if args.child:
-        print("RESULT " + json.dumps(child_stack(args)), flush=True)
+        C.print_child_result(child_stack(args))
         return 0
     runs = (args.only or "baseline,stack,stack+recorder,processes").split(",")
     _snap = C.cpu_snapshot()

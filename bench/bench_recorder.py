@@ -289,11 +289,8 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     from rclpy.clock import Clock, ClockType
 
     node.create_timer(1.0 / args.rate, on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
-    profiler = None
-    if args.profile:
-        import cProfile
-
-        profiler = cProfile.Profile()
+    profiler = C.make_profiler(args.profile)
+    if profiler is not None:
         profiler.enable()
     t0, cpu0 = time.monotonic(), time.process_time()
     while state["k"] < n and time.monotonic() < t0 + args.duration * 3 + 10:
@@ -346,11 +343,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", action="store_true", help="keep the bag (printed path)")
     parser.add_argument("--profile", action="store_true", help="cProfile (with --inprocess)")
     parser.add_argument("--child-publisher", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.child_publisher:
-        print("RESULT " + json.dumps(child_publisher(args)))
-        return 0
+        return C.print_child_result(child_publisher(args))
     _snap = C.cpu_snapshot()
     print(C.header("Recorder throughput"))
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_recorder_"))

@@ -114,8 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", default=None)
     parser.add_argument("--observer", default=None)
     C.add_common_arguments(parser, default_domain=187)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     snap = C.cpu_snapshot()
     print(C.header("Start-up of the stack in one process (bringup)"))
     import rclpy

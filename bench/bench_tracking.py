@@ -74,21 +74,29 @@ def _slew_limited(command, applied):
     return applied + np.clip(np.clip(command, -10.0, 10.0) - applied, -SLEW, SLEW)
 
 
+def _controller_and_observer(controller: str, observer: str, params: dict | None,
+                             budget: bool) -> tuple:
+    """The loop's controller (without its voltage budget unless ``budget``) and observer."""
+    from pantograph_control.configuration import (LoopSettings, build_linear_controller,
+                                                  build_observer)
+
+    settings = LoopSettings(controller=controller, observer=observer, rate=RATE,
+                            controller_params=dict(params or {}))
+    ctrl = build_linear_controller(settings)
+    if not budget:
+        _without_budget(ctrl)
+    return ctrl, build_observer(settings)
+
+
 def run(controller: str, observer: str, params: dict | None = None, revolutions: float = 2.0,
         plant_config=None, shape: str = "circle", budget: bool = True) -> dict:
-    from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
     from pantograph_control.metrics import total_variation
     from pantograph_kinematics import paths
     from pantograph_kinematics.kinematics import forward_kinematics
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
     traj = paths.circle(revolutions=revolutions) if shape == "circle" else paths.square()
-    settings = LoopSettings(controller=controller, observer=observer, rate=RATE,
-                            controller_params=dict(params or {}))
-    ctrl = build_linear_controller(settings)
-    if not budget:
-        _without_budget(ctrl)
-    obs = build_observer(settings)
+    ctrl, obs = _controller_and_observer(controller, observer, params, budget)
     ts = 1.0 / RATE
     hold = 0.2  # s at the start pose before the path starts, as the main job's hold
     duration = traj.duration + hold + 0.4
@@ -157,16 +165,10 @@ def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict |
     reference/joints, no preview), same loop as :func:`run`; 1 % settling, overshoot and |e_ss|
     of joint A as the main job computes them (on the encoder angle).
     """
-    from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
     from pantograph_control.metrics import step_metrics, total_variation
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
-    settings = LoopSettings(controller=controller, observer=observer, rate=RATE,
-                            controller_params=dict(params or {}))
-    ctrl = build_linear_controller(settings)
-    if not budget:
-        _without_budget(ctrl)
-    obs = build_observer(settings)
+    ctrl, obs = _controller_and_observer(controller, observer, params, budget)
     ts = 1.0 / RATE
     n = int(round(duration * RATE))
     target = np.radians(target_deg)

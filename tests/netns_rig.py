@@ -51,6 +51,16 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _delete_namespace(name: str) -> None:
+    """SIGKILL every process in the network namespace ``name``, then delete it."""
+    for pid in _ip("netns", "pids", name, check=False).stdout.split():
+        try:
+            os.kill(int(pid), signal.SIGKILL)
+        except (ProcessLookupError, ValueError):
+            pass
+    _ip("netns", "del", name, check=False)
+
+
 def remove_leftovers() -> list[str]:
     """Delete the namespaces (and so their veth ends) of earlier runs whose process is gone."""
     removed = []
@@ -61,12 +71,7 @@ def remove_leftovers() -> list[str]:
             continue
         digits = "".join(ch for ch in name[len(PREFIX):] if ch.isdigit())
         if digits and not _alive(int(digits)):
-            for pid in _ip("netns", "pids", name, check=False).stdout.split():
-                try:
-                    os.kill(int(pid), signal.SIGKILL)
-                except (ProcessLookupError, ValueError):
-                    pass
-            _ip("netns", "del", name, check=False)
+            _delete_namespace(name)
             removed.append(name)
     for line in _ip("-o", "link", "show", check=False).stdout.splitlines():
         parts = line.split(":")
@@ -151,11 +156,6 @@ class TwoHosts:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=5)
         for name in self._made:
-            for pid in _ip("netns", "pids", name, check=False).stdout.split():
-                try:
-                    os.kill(int(pid), signal.SIGKILL)
-                except (ProcessLookupError, ValueError):
-                    pass
-            _ip("netns", "del", name, check=False)
+            _delete_namespace(name)
         self._made = []
         _ip("link", "del", self.dev["a"], check=False)  # if it never moved into a namespace

@@ -103,6 +103,49 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str, spin: Cal
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def interrupt_group(proc: subprocess.Popen, timeout: float) -> None:
+    """SIGINT the process group of ``proc`` if it still runs; SIGKILL it after ``timeout`` s."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def close_stack(executor, stack, node) -> None:
+    """Take the stack's nodes and ``node`` off ``executor``, shut it down, close the stack."""
+    for n in list(stack.nodes.values()) + [node]:
+        executor.remove_node(n)
+    executor.shutdown()
+    stack.close()
+
+
+def retried_once(prepare: Callable[[object], None],
+                 describe: Callable[[object], str] | None = None) -> Callable:
+    """Make a decorator that runs a case again if its first attempt fails.
+
+    The case's first argument is its fixture: ``prepare(fixture)`` makes a fresh precondition
+    before the second attempt. The first failure (and ``describe(fixture)``) is printed into the
+    report.
+    """
+    import functools
+
+    def decorate(test):
+        @functools.wraps(test)
+        def wrapper(fixture, *args, **kwargs):
+            try:
+                return test(fixture, *args, **kwargs)
+            except AssertionError as first:
+                more = f"\n{describe(fixture)}" if describe is not None else ""
+                print(f"first attempt failed, retried once:\n{first}{more}")
+                prepare(fixture)
+                return test(fixture, *args, **kwargs)
+        return wrapper
+    return decorate
+
+
 def wait_quietly(condition: Callable[[], bool], timeout: float) -> bool:
     """Poll ``condition`` for up to ``timeout`` s; whether it became true (no failure)."""
     deadline = time.monotonic() + timeout

@@ -17,7 +17,8 @@ from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import JointReference
 from pantograph_kinematics.node_support import LOOP_QOS
-from ros_testing import clean_stale_fastdds_shm, domain_apart, executable, wait_for
+from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, interrupt_group,
+                         wait_for)
 
 WATCHDOG_PERIODS = 20  # pantograph.yaml
 REFERENCE_AMPLITUDE = 0.25  # [rad]: joints (a, -a) within the driver's safe set
@@ -114,12 +115,7 @@ def _kill_the_controller(test_node, spin_once, tmp_path):
             assert np.all(after[nonzero[-1] + 1:, 1:3] == 0.0)
             assert nonzero[-1] < WATCHDOG_PERIODS + in_flight
     finally:
-        if bringup.poll() is None:
-            os.killpg(bringup.pid, signal.SIGINT)
-            try:
-                bringup.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(bringup.pid, signal.SIGKILL)
+        interrupt_group(bringup, 30)
         log.close()
 
 
@@ -178,9 +174,8 @@ def test_one_process_real_time_records_in_a_process_beside_it_and_finalises_the_
         recorder = int(match.group(1))
         assert recorder != bringup.pid
         with open(f"/proc/{recorder}/stat") as f:
-            assert int(f.read().rsplit(")",
-                                       1)[1].split()[
-                                           1]) == bringup.pid, "the recorder is not bringup's child"
+            parent = int(f.read().rsplit(")", 1)[1].split()[1])
+        assert parent == bringup.pid, "the recorder is not bringup's child"
         assert bringup.wait(timeout=60) == 0, open(log.name).read()[-3000:]
     finally:
         if bringup.poll() is None:

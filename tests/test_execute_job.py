@@ -22,7 +22,7 @@ from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.job_execution import make_goal, prepare_job
 from pantograph_kinematics.node_support import CONTROL_QOS, LATCHED_QOS, LOOP_QOS, make_executor
 from pantograph_kinematics.planner import contour_error
-from ros_testing import wait_for
+from ros_testing import close_stack, wait_for
 
 JOBS = pathlib.Path(__file__).resolve().parents[1] / "pantograph_kinematics" / "jobs"
 SMALL_FAST = dict(placement="center", scale=0.5, feed_override=150.0)
@@ -85,10 +85,7 @@ class JobHarness:
         return future.result()
 
     def close(self) -> None:
-        for n in list(self.stack.nodes.values()) + [self.node]:
-            self.executor.remove_node(n)
-        self.executor.shutdown()
-        self.stack.close()
+        close_stack(self.executor, self.stack, self.node)
         self.node.destroy_node()
 
 

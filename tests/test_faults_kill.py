@@ -31,7 +31,6 @@ in Fast DDS's shared memory (RELIABILITY.md), and a spare that is not ready in t
 """
 from __future__ import annotations
 
-import functools
 import math
 import os
 import pathlib
@@ -56,9 +55,9 @@ from std_srvs.srv import SetBool
 from pantograph_msgs.msg import ControllerState, JointReference, VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, StartTrajectory
 
+import ros_testing
 from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, held_before_zero,
-                         voltage_steps, wait_for,
-                         wait_quietly, write_node_parameters)
+                         voltage_steps, wait_for, wait_quietly, write_node_parameters)
 from test_faults_common import PARAMS_FILE
 
 RATE = 250.0
@@ -817,25 +816,22 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     assert_tracking_resumes(m, t_restart_wall)
 
 
-def retried_once(test):
-    """Run a kill case again (from a fresh precondition: ``ensure_tracking`` recovers a broken
-    stack) if its first attempt fails: a starved machine or a Fast DDS hang after the kills
-    (RELIABILITY.md) can fail an attempt without the stack being at fault, while a regression fails
-    both. The first attempt's failure and every node's stacks are printed into the report.
+def fresh_precondition(stack: Stack) -> None:
+    """Fresh processes for every node but the driver, and a new path.
+
+    A restarted node whose data never flowed passed ensure_tracking's checks once, as the driver
+    stayed ENABLED, and failed the second attempt the same way.
     """
-    @functools.wraps(test)
-    def wrapper(stack, *args, **kwargs):
-        try:
-            return test(stack, *args, **kwargs)
-        except AssertionError as first:
-            print(f"first attempt failed, retried once:\n{first}\nthe nodes:\n{stack.stacks()}")
-            # a fresh precondition: fresh processes for every node but the driver, a new path (a
-            # restarted node whose data never flowed passed ensure_tracking's checks once, as the
-            # driver stayed ENABLED, and failed the second attempt the same way: CI, 3b6a64d)
-            recover(stack)
-            stack.path_end = 0
-            return test(stack, *args, **kwargs)
-    return wrapper
+    recover(stack)
+    stack.path_end = 0
+
+
+#: Run a kill case again (from a fresh precondition: ``ensure_tracking`` recovers a broken stack)
+#: if its first attempt fails: a starved machine or a Fast DDS hang after the kills
+#: (RELIABILITY.md) can fail an attempt without the stack being at fault, while a regression fails
+#: both. The first attempt's failure and every node's stacks are printed into the report.
+retried_once = ros_testing.retried_once(fresh_precondition,
+                                        lambda stack: f"the nodes:\n{stack.stacks()}")
 
 
 # -------------------------------------------------------------------------------- tests

@@ -118,6 +118,21 @@ ENORMOUS_SPECS = {
 }
 
 
+def add_generator(rig: Rig) -> tuple:
+    """A generator (250 Hz, no measurement timeout) told the end effector, and its reference/ee.
+
+    Return the node and the list the probe appends every reference/ee to.
+    """
+    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+
+    node = rig.add("generator", TrajectoryGeneratorNode(
+        cli_args=CLI, parameter_overrides=params(rate=250.0, measurement_timeout=0.0)))
+    tell_end_effector(rig, node)
+    refs: list[PointStamped] = []
+    rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
+    return node, refs
+
+
 @pytest.fixture
 def generator(rclpy_context):
     """A generator alone: no driver, so no joint_states.
@@ -125,15 +140,8 @@ def generator(rclpy_context):
     Its measurement timeout is off (on a loaded machine the cases took longer than its 0.5 s and
     the running path stopped under them; the timeout is tested in test_cli_behaviour.py).
     """
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-
     rig = Rig()
-    node = rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI,
-                                                        parameter_overrides=params(
-                                                            rate=250.0, measurement_timeout=0.0)))
-    tell_end_effector(rig, node)
-    refs: list[PointStamped] = []
-    rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
+    node, refs = add_generator(rig)
     reply = rig.call(StartTrajectory, "trajectory_generator/start",
                      StartTrajectory.Request(spec=spec(revolutions=3.0)))
     assert reply.success, reply.message
@@ -227,17 +235,9 @@ def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
     However long building and publishing the path took (a 30-revolution circle: ~30 000 poses on
     ``path``).
     """
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-
     rig = Rig()
     try:
-        node = rig.add("generator",
-                       TrajectoryGeneratorNode(cli_args=CLI,
-                                               parameter_overrides=params(
-                                                   rate=250.0, measurement_timeout=0.0)))
-        tell_end_effector(rig, node)
-        refs: list[PointStamped] = []
-        rig.probe.create_subscription(PointStamped, "reference/ee", refs.append, DEFAULT_QOS)
+        node, refs = add_generator(rig)
         reply = rig.call(StartTrajectory, "trajectory_generator/start",
                          StartTrajectory.Request(spec=spec(revolutions=30.0)), timeout=60.0)
         assert reply.success, reply.message

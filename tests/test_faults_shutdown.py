@@ -147,8 +147,8 @@ def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, se
                          output: str) -> None:
     card = card_log(log)
     writes = [(t, buf) for t, name, buf in card["calls"] if name in ("write_analog", "read_write")]
-    assert any(any(v != 0.0 for v in buf) for t, buf in writes if t
-               < t_signal), "the motors were never powered"
+    assert any(any(v != 0.0 for v in buf) for t, buf in writes if t < t_signal), (
+        "the motors were never powered")
     t_zero, last = writes[-1]
     assert last == [0.0, 0.0] and card["analog"] == [0.0, 0.0], f"the card's last write is {last}"
     assert t_zero > t_signal
@@ -167,20 +167,20 @@ def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, se
     assert "lost" not in output.split("closed", 1)[-1], output[-2000:]
 
 
-def test_sigint_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context,
-                                                                        start_process, tmp_path,
-                                                                      fake_card):
-    proc, code, bag, t_signal, seen = run_bringup_and_stop(start_process, tmp_path, signal.SIGINT)
+def bringup_stops_safely(start_process, tmp_path, fake_card, signum: int) -> None:
+    proc, code, bag, t_signal, seen = run_bringup_and_stop(start_process, tmp_path, signum)
     assert code == 0, proc.output()[-3000:]
     check_stopped_safely(fake_card, bag, t_signal, seen, proc.output())
 
 
-def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(rclpy_context,
-                                                                         start_process, tmp_path,
-                                                                       fake_card):
-    proc, code, bag, t_signal, seen = run_bringup_and_stop(start_process, tmp_path, signal.SIGTERM)
-    assert code == 0, proc.output()[-3000:]
-    check_stopped_safely(fake_card, bag, t_signal, seen, proc.output())
+def test_sigint_of_bringup_stops_the_motors_first_and_finalises_the_bag(
+        rclpy_context, start_process, tmp_path, fake_card):
+    bringup_stops_safely(start_process, tmp_path, fake_card, signal.SIGINT)
+
+
+def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(
+        rclpy_context, start_process, tmp_path, fake_card):
+    bringup_stops_safely(start_process, tmp_path, fake_card, signal.SIGTERM)
 
 
 def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):

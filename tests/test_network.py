@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import time
@@ -26,7 +25,9 @@ import numpy as np
 import pytest
 
 from netns_rig import TwoHosts, remove_leftovers, unavailable
-from ros_testing import executable, held_before_zero, voltage_steps, wait_for, wait_quietly, write_node_parameters
+import ros_testing
+from ros_testing import (executable, held_before_zero, interrupt_group, voltage_steps, wait_for,
+                         wait_quietly, write_node_parameters)
 from test_faults_common import PARAMS_FILE
 
 pytestmark = pytest.mark.network
@@ -158,14 +159,7 @@ class Rig:
             assert proc.poll() is None, f"{name} exited ({proc.returncode}):\n{self.log(name)[-3000:]}"
 
     def stop(self, name: str) -> None:
-        proc = self.procs.pop(name)
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        interrupt_group(self.procs.pop(name), 20)
 
     def close(self) -> None:
         self.hosts.link(True)
@@ -369,26 +363,17 @@ def diag_since(rig: Rig, wall_ns: float) -> list[dict]:
     return [v for t, _, v in rig.a.diag if t >= wall_ns]
 
 
-def retried_once(test):
-    """Run a case again from a fresh precondition if its first attempt fails.
+def fresh_link(rig: Rig) -> None:
+    """The link up again, and the stack recovered unless its driver is still ENABLED."""
+    rig.hosts.link(True)
+    if rig.a.driver("state") != "ENABLED":
+        recover(rig)
 
-    The shared machine (load 9-17 while this was written) can starve the real-time loop into an
-    e-stop or a stall that has nothing to do with the link, while a regression fails both attempts.
-    The first failure is printed into the report.
-    """
-    import functools
 
-    @functools.wraps(test)
-    def wrapper(rig, *args, **kwargs):
-        try:
-            return test(rig, *args, **kwargs)
-        except AssertionError as first:
-            print(f"first attempt failed, retried once:\n{first}")
-            rig.hosts.link(True)
-            if rig.a.driver("state") != "ENABLED":
-                recover(rig)
-            return test(rig, *args, **kwargs)
-    return wrapper
+#: Run a case again from a fresh precondition if its first attempt fails: the shared machine can
+#: starve the real-time loop into an e-stop or a stall that has nothing to do with the link, while
+#: a regression fails both attempts. The first failure is printed into the report.
+retried_once = ros_testing.retried_once(fresh_link)
 
 
 # ------------------------------------------------------------------------------------ tests

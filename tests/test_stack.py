@@ -20,7 +20,7 @@ from pantograph_msgs.srv import ComputeIK, ConfigureController
 from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.kinematics import inches_to_m, inverse_kinematics
 from pantograph_kinematics.node_support import LOOP_QOS, make_executor
-from ros_testing import wait_for
+from ros_testing import close_stack, wait_for
 
 RATE = 1000.0
 
@@ -41,24 +41,24 @@ class Harness:
         node.create_subscription(ControllerState, "controller/state", self.states.append, LOOP_QOS)
         self.reference_pub = node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
 
+    def spin(self) -> None:
+        self.executor.spin_once(timeout_sec=0.05)
+
+    def wait(self, condition, timeout: float, what: str) -> None:
+        wait_for(condition, timeout, what, spin=self.spin)
+
     def spin_ticks(self, ticks: int) -> None:
         target = self.sim.tick_count + ticks
-        wait_for(lambda: self.sim.tick_count >= target, 60.0, f"{ticks} simulator ticks",
-                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(lambda: self.sim.tick_count >= target, 60.0, f"{ticks} simulator ticks")
 
     def call(self, client, request, what: str):
-        wait_for(client.service_is_ready, 10.0, f"{what} service",
-                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(client.service_is_ready, 10.0, f"{what} service")
         future = client.call_async(request)
-        wait_for(future.done, 20.0, f"{what} response",
-                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(future.done, 20.0, f"{what} response")
         return future.result()
 
     def close(self) -> None:
-        for n in list(self.stack.nodes.values()) + [self.node]:
-            self.executor.remove_node(n)
-        self.executor.shutdown()
-        self.stack.close()
+        close_stack(self.executor, self.stack, self.node)
 
 
 @pytest.fixture
@@ -133,16 +133,13 @@ def test_follow_path_gives_feedback_and_a_result(harness):
     h = harness
     h.spin_ticks(20)
     client = ActionClient(h.node, FollowPath, "follow_path")
-    wait_for(client.server_is_ready, 10.0, "follow_path server",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(client.server_is_ready, 10.0, "follow_path server")
     feedback = []
     goal = FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_SQUARE, size=0.02))
     sent = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
-    wait_for(sent.done, 10.0, "goal acceptance",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(sent.done, 10.0, "goal acceptance")
     result_future = sent.result().get_result_async()
-    wait_for(result_future.done, 120.0, "follow_path result",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(result_future.done, 120.0, "follow_path result")
     result = result_future.result().result
     assert result.success, result.message
     assert 0.0 < result.rms_error < 0.002 and result.max_error < 0.005
@@ -151,11 +148,9 @@ def test_follow_path_gives_feedback_and_a_result(harness):
 
     refused = client.send_goal_async(FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_CIRCLE,
                                                                    size=0.2)))
-    wait_for(refused.done, 10.0, "goal acceptance",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(refused.done, 10.0, "goal acceptance")
     refused_result = refused.result().get_result_async()
-    wait_for(refused_result.done, 20.0, "refusal",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(refused_result.done, 20.0, "refusal")
     outcome = refused_result.result().result
     assert not outcome.success and "refused" in outcome.message
 
@@ -172,8 +167,7 @@ def test_path_in_produces_the_joint_reference_stream(harness):
         pose.header.stamp.sec = k  # one second apart
         pose.pose.position.x, pose.pose.position.y = x, y
         path.poses.append(pose)
-    wait_for(lambda: path_pub.get_subscription_count() > 0, 10.0, "path_in subscriber",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(lambda: path_pub.get_subscription_count() > 0, 10.0, "path_in subscriber")
     path_pub.publish(path)
     h.spin_ticks(500)
     stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in references])
@@ -191,8 +185,7 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     pose.pose.position.x, pose.pose.position.y = 0.5, 0.5
     bad.poses.append(pose)
     path_pub.publish(bad)
-    wait_for(lambda: generator.counters["refused"] > refused_before, 10.0, "the refusal",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(lambda: generator.counters["refused"] > refused_before, 10.0, "the refusal")
     assert generator.trajectory is running, "a refused path replaced the running one"
     assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha",
                                                            "theta")), \
