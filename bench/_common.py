@@ -45,9 +45,11 @@ NODE_MODULES = {
 
 def add_common_arguments(parser: argparse.ArgumentParser, default_domain: int) -> None:
     parser.add_argument("--domain", type=int, default=default_domain,
-                        help=f"ROS_DOMAIN_ID of this benchmark (default {default_domain}; use 181-189)")
+                        help=f"ROS_DOMAIN_ID of this benchmark (default {default_domain}; use "
+                             "181-189)")
     parser.add_argument("--source", action="store_true",
-                        help="measure the source tree (package dirs first on sys.path / PYTHONPATH) instead of install/")
+                        help="measure the source tree (package dirs first on sys.path / "
+                             "PYTHONPATH) instead of install/")
 
 
 def setup_environment(args: argparse.Namespace) -> None:
@@ -68,8 +70,8 @@ def setup_environment(args: argparse.Namespace) -> None:
         import pantograph_msgs.msg  # noqa: F401
     except ImportError as exc:
         raise SystemExit(
-            f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first "
-                         "(and scripts/bootstrap once)") from None
+            f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first (and "
+            "scripts/bootstrap once)") from None
 
 
 def stale_install_files() -> list[str]:
@@ -131,11 +133,9 @@ def header(title: str, ros: bool = True) -> str:
     m = machine()
     cmd = " ".join(shlex.quote(a) for a in [os.path.relpath(sys.argv[0], os.getcwd())]
                    + sys.argv[1:])
-    return (f"## {title}\n\n"
-            f"- command: `.venv/bin/python {cmd}`\n"
-            f"- machine: {m['nproc']} CPUs, {m['cpu']}, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
-            f"kernel {m['kernel']}\n"
-            f"- load average at start (1/5/15 min): {load()}"
+    return (f"## {title}\n\n- command: `.venv/bin/python {cmd}`\n- machine: {m['nproc']} CPUs, "
+            f"{m['cpu']}, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), kernel "
+            f"{m['kernel']}\n- load average at start (1/5/15 min): {load()}"
             + (f"; ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID')}, ROS_AUTOMATIC_DISCOVERY_RANGE "
                f"{os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}" if ros else "; no ROS") + "\n"
             f"- started {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
@@ -305,8 +305,9 @@ def machine_state(start: list[int], end: list[int] | None = None) -> str:
     total = sum(d) or 1
     busy = d[0] + d[1] + d[2] + d[5] + d[6]
     return (
-        f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} % stolen by "
-            f"the hypervisor, {100 * (d[3] + d[4]) / total:.0f} % idle (all {os.cpu_count()} CPUs); load {load()}")
+        f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} "
+        f"% stolen by the hypervisor, {100 * (d[3] + d[4]) / total:.0f} % idle (all "
+        f"{os.cpu_count()} CPUs); load {load()}")
 
 
 def machine_shares(start: list[int], end: list[int] | None = None) -> str:

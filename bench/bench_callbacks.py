@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     if sim.safety.state.name != "ENABLED":
         print(
             f"- warning: the driver left ENABLED during the tick timing ({sim.safety.state.name}: "
-              f"{sim.safety.status().get('reason')}); its figure includes the violation path\n")
+            f"{sim.safety.status().get('reason')}); its figure includes the violation path\n")
     # ---- observer: fed CDR bytes, as its raw subscription delivers them (encoded beforehand)
     stamp = {"ns": time.time_ns()}
 
@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
         lambda: loop_codec.decode_joint_trajectory(raw_preview))
 
     print(
-        f"- rate {rate:g} Hz (budget per tick {1e3 / rate:.2f} ms on one core); {n} calls each; {C.machine_state(_snap)}\n")
+        f"- rate {rate:g} Hz (budget per tick {1e3 / rate:.2f} ms on one core); {n} calls each; "
+        f"{C.machine_state(_snap)}\n")
     print(C.table(("node", "call", "CPU per call [us]", "wall median [us]", "wall p99 [us]",
                    "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in rows]))
@@ -277,10 +278,10 @@ def main(argv: list[str] | None = None) -> int:
                   or "IkNode._on_reference" in r[1] or "_publish_reference" in r[1])]
     total = sum(r[5] for r in chain)
     total_wall = sum(r[2] for r in chain)
-    print(f"\nSum over the callbacks that run once per tick at the stack rate "
-          f"({', '.join(r[1].split(' ')[0] for r in chain)}): {total:.0f} us CPU ({total_wall:.0f} us by the wall "
-          f"medians) = {100 * total * rate / 1e6:.0f} % of one core at {rate:g} Hz, before executor and "
-          f"middleware overhead.")
+    print("\nSum over the callbacks that run once per tick at the stack rate "
+          f"({', '.join(r[1].split(' ')[0] for r in chain)}): {total:.0f} us CPU "
+          f"({total_wall:.0f} us by the wall medians) = {100 * total * rate / 1e6:.0f} % of one "
+          f"core at {rate:g} Hz, before executor and middleware overhead.")
     for title, prof in profiles:
         print(f"\n### cProfile: {title}\n")
         print(C.profile_table(prof, 12))

@@ -287,7 +287,8 @@ def mpc_costs(n: int) -> list[tuple]:
             state["u"] = np.asarray(res.u, dtype=float)
 
         rows.append(("mpc",
-                     f"MpcController.solve N={horizon} ({mpc.config.solver}, Ts={mpc.config.Ts * 1e3:g} ms)",
+                     f"MpcController.solve N={horizon} ({mpc.config.solver}, "
+                     f"Ts={mpc.config.Ts * 1e3:g} ms)",
                      *C.time_calls(solve, n, warmup=50)))
     return rows
 
@@ -514,7 +515,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", action="store_true",
                         help="cProfile the kalman + LQ (+ driver side) loop")
     parser.add_argument("--core", choices=("both", "compiled", "python"), default="both",
-                        help="the compiled kernels, the Python reference, or both (default) in this run")
+                        help="the compiled kernels, the Python reference, or both (default) in "
+                             "this run")
     parser.add_argument("--source", action="store_true",
                         help="measure the source tree instead of install/")
     args = parser.parse_args(argv)
@@ -526,12 +528,13 @@ def main(argv: list[str] | None = None) -> int:
     if True in cores and not (compiled_core_available() and _plant.compiled_core_available()):
         note = (
             "- the compiled kernels are not built here (or PANTOGRAPH_PURE_PYTHON_CORE is set): "
-                "Python reference only\n")
+            "Python reference only\n")
         cores = (False,)
     _snap = C.cpu_snapshot()
     print(C.header("Pure core (no ROS)", ros=False))
     print(
-        f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is single-threaded)")
+        f"- OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')} (the loop is "
+        "single-threaded)")
     import pantograph_sim
 
     print(f"- code measured: {pathlib.Path(pantograph_sim.__file__).parents[1]}\n{note}")
@@ -569,16 +572,18 @@ def main(argv: list[str] | None = None) -> int:
                  f"{r['speed']:.1f}x",
                  f"{r['cpu_speed'] / TARGET_CORE_SPEED:.3f}", "-"))
     print(
-        f"### Closed loop at {args.rate:g} Hz, {args.duration:g} simulated s per run (2 cm circle)\n")
+        f"### Closed loop at {args.rate:g} Hz, {args.duration:g} simulated s per run (2 cm "
+        "circle)\n")
     print(
-        "CPU = process CPU time (what an idle core would give); wall = elapsed, includes time the scheduler "
-          "gave to other processes on this shared machine.\n")
+        "CPU = process CPU time (what an idle core would give); wall = elapsed, includes time the "
+        "scheduler gave to other processes on this shared machine.\n")
     print(C.table(("pair", "what runs per tick", "core", "CPU us per tick", "sim s / CPU s",
                    "sim s / wall s",
                    "CPU speed / target 200x", "mean joint |e| last 1 s [deg]"), rows))
     if agreement:
         print(
-            "\ncompiled vs Python reference, same run, max |difference| of every tick's measurement and command: "
+            "\ncompiled vs Python reference, same run, max |difference| of every tick's "
+            "measurement and command: "
               + "; ".join(f"{name} {d:.1e}" for name, d in agreement))
     print()
     print(f"### Per-call cost ({args.calls} calls each; MPC fewer), microseconds\n")
@@ -587,10 +592,12 @@ def main(argv: list[str] | None = None) -> int:
                    "wall max [us]"),
                   [(a, b, C.fmt(c), C.fmt(m), C.fmt(p), C.fmt(x)) for a, b, m, p, x, c in comp]))
     print(
-        f"\nprototype checks: Kalman steady_state=True vs filterpy propagation: max state difference "
-          f"{kalman_steady_state_difference(args.rate):.2e} over a 2 s closed-loop circle; float LQ prototype vs "
-          f"StateFeedbackController: max command difference {controller_proto_difference(args.rate):.2e} V; float Kalman "
-          f"prototype vs KalmanObserver(steady_state=True): max state difference {kalman_proto_difference(args.rate):.2e}")
+        "\nprototype checks: Kalman steady_state=True vs filterpy propagation: max state "
+        f"difference {kalman_steady_state_difference(args.rate):.2e} over a 2 s closed-loop "
+        "circle; float LQ prototype vs StateFeedbackController: max command difference "
+        f"{controller_proto_difference(args.rate):.2e} V; float Kalman prototype vs "
+        "KalmanObserver(steady_state=True): max state difference "
+        f"{kalman_proto_difference(args.rate):.2e}")
     print(f"\n{C.machine_state(_snap)}")
     if args.profile:
         import cProfile
@@ -599,7 +606,8 @@ def main(argv: list[str] | None = None) -> int:
         closed_loop("kalman", "state_feedback_lq", args.rate, args.duration, True, None,
                     profiler=prof)
         print(
-            "\n### cProfile: kalman + LQ + driver safety + IK loop (construction excluded), top by cumulative time\n")
+            "\n### cProfile: kalman + LQ + driver safety + IK loop (construction excluded), top "
+            "by cumulative time\n")
         print(C.profile_table(prof, 22))
         print("\n### cProfile: top by own time\n")
         print(C.profile_table_by_own(prof, 15))

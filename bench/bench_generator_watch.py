@@ -68,5 +68,6 @@ sub_node.create_subscription(JointState, "/pantograph/joint_states", cb, CONTROL
 time.sleep(0.5)
 with_sub, n = measure(5)
 print(
-    f"spinning thread CPU over 5 s: with one raw subscription already {base:.3f} s, with {with_sub:.3f} s, {n} messages: {(with_sub - base) / max(n,1) * 1e6:.1f} us per message"
+    f"spinning thread CPU over 5 s: with one raw subscription already {base:.3f} s, with "
+    f"{with_sub:.3f} s, {n} messages: {(with_sub - base) / max(n,1) * 1e6:.1f} us per message"
 )

@@ -59,9 +59,10 @@ def main(argv: list[str] | None = None) -> int:
                                generator_rate=0.0, source=args.source, profile=False)
     print(C.header("The loop over two hosts (network namespaces) beside one host"))
     print(
-        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; Kalman + LQ, "
-          "2 cm circle; every node in its own process (events executor); two hosts: driver in namespace A, "
-          "the four other nodes in namespace B, a veth pair between, discovery SUBNET\n")
+        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; "
+        "Kalman + LQ, 2 cm circle; every node in its own process (events executor); two hosts: "
+        "driver in namespace A, the four other nodes in namespace B, a veth pair between, "
+        "discovery SUBNET\n")
     remove_leftovers()
     results = []
     rows = []
@@ -82,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
             results.append(r)
             rows.append(row(placement, r))
             print(
-                f"<!-- {placement} {rate:g} Hz: {r.get('in_time_fraction', float('nan')):.4f} in time -->", flush=True)
+                f"<!-- {placement} {rate:g} Hz: {r.get('in_time_fraction', float('nan')):.4f} in "
+                "time -->", flush=True)
     print(C.table(("placement", "rate [Hz]", "achieved [Hz]", "latency median / p99 [ms]",
                    "commands in time",
                    "late / missing", "CPU [cores]", "load (1/5/15 min)"), rows))

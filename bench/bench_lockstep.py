@@ -152,14 +152,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=float, default=1.5)
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--spin", default="once",
-                        help="executor loop: once (spin_once(0.05), as the main job), "
-                        "slice (50 ms slices, as spin_nodes), future (spin_until_future_complete(never, 0.05): "
-                        "never returns with the EventsExecutor); comma-separated for several")
+                        help="executor loop: once (spin_once(0.05), as the main job), slice (50 "
+                             "ms slices, as spin_nodes), future "
+                             "(spin_until_future_complete(never, 0.05): never returns with the "
+                             "EventsExecutor); comma-separated for several")
     parser.add_argument("--generator-rate", type=float, default=None,
-                        help="the trajectory generator's rate [Hz] (default: its own in the YAML, at most the loop's)")
+                        help="the trajectory generator's rate [Hz] (default: its own in the YAML, "
+                             "at most the loop's)")
     parser.add_argument("--monitor-rate", type=float, default=None,
-                        help="the controller's state_publish_rate and the ik's end_effector_rate [Hz] "
-                             "(default: the YAML's, 100 Hz; 0 = every tick, as the main job runs)")
+                        help="the controller's state_publish_rate and the ik's end_effector_rate "
+                             "[Hz] (default: the YAML's, 100 Hz; 0 = every tick, as the main job "
+                             "runs)")
     parser.add_argument("--json", type=pathlib.Path)
     parser.add_argument("--child-rate", help=argparse.SUPPRESS)
     parser.add_argument("--child-executor", help=argparse.SUPPRESS)
@@ -170,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     print(C.header("Lockstep pipeline (full stack over topics, one process)"))
     if not args.source and C.stale_install_files():
         print(
-            f"- warning: install/ differs from the source tree in {', '.join(C.stale_install_files())}\n")
+            "- warning: install/ differs from the source tree in "
+            f"{', '.join(C.stale_install_files())}\n")
     results = []
     for spin in [s for s in args.spin.split(",") if s]:
         for kind in [k for k in args.executors.split(",") if k]:
@@ -212,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"\n{r['executor']} {r['rate']:g} Hz failed:\n```\n{r['error']}\n```")
         if "profile_cumulative" in r:
             print(
-                f"\n### cProfile, lockstep {r['executor']} {r['rate']:g} Hz, top by cumulative time\n")
+                f"\n### cProfile, lockstep {r['executor']} {r['rate']:g} Hz, top by cumulative "
+                "time\n")
             print(r["profile_cumulative"])
             print("\ntop by own time\n")
             print(r["profile_own"])

@@ -362,9 +362,11 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
         target = TARGET_IN_TIME
         rows.append((
             label, f"{r['rate']:g}", f"{r['rate_achieved']:.1f}",
-            f"{C.fmt(r['period_median_ms'])} / {C.fmt(r['period_p99_ms'])} / {C.fmt(r['period_max_ms'])}",
+            f"{C.fmt(r['period_median_ms'])} / {C.fmt(r['period_p99_ms'])} / "
+            f"{C.fmt(r['period_max_ms'])}",
             f"{r['long_periods']}",
-            f"{C.fmt(r['latency_median_ms'])} / {C.fmt(r['latency_p99_ms'])} / {C.fmt(r['latency_max_ms'])}",
+            f"{C.fmt(r['latency_median_ms'])} / {C.fmt(r['latency_p99_ms'])} / "
+            f"{C.fmt(r['latency_max_ms'])}",
             f"{100 * in_time:.2f} %", f"{r['late']} / {r['missing']}",
             f"{in_time / target:.3f}", cpu_text, r.get("machine", "")))
     print(C.table(("mode", "rate [Hz]", "achieved [Hz]", "tick period median / p99 / max [ms]",
@@ -385,7 +387,8 @@ def print_tables(results: list[dict], args: argparse.Namespace) -> None:
     for r in results:
         if "profile_cumulative" in r:
             print(
-                f"\n### cProfile, {r['mode']} at {r['rate']:g} Hz ({args.duration:g} s), top by cumulative time\n")
+                f"\n### cProfile, {r['mode']} at {r['rate']:g} Hz ({args.duration:g} s), top by "
+                "cumulative time\n")
             print(r["profile_cumulative"])
             print("\ntop by own time\n")
             print(r["profile_own"])
@@ -409,8 +412,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="controller of the loop (mpc: solved at rate / round(rate / 200))")
     parser.add_argument("--observer", default="kalman")
     parser.add_argument("--generator-rate", type=float, default=0.0,
-                        help="rate of the trajectory generator (reference/ee, hence ik's reference/joints) [Hz]; "
-                             "default: its own in the YAML (200 Hz), at most the tick rate, as the stack runs it")
+                        help="rate of the trajectory generator (reference/ee, hence ik's "
+                             "reference/joints) [Hz]; default: its own in the YAML (200 Hz), at "
+                             "most the tick rate, as the stack runs it")
     parser.add_argument("--json", type=pathlib.Path, help="also write the results here")
     parser.add_argument("--child-mode", help=argparse.SUPPRESS)
     parser.add_argument("--node-prefix", default="", help=argparse.SUPPRESS)
@@ -433,12 +437,13 @@ def main(argv: list[str] | None = None) -> int:
         stale = C.stale_install_files()
         if stale:
             print(
-                f"- warning: install/ differs from the source tree in {', '.join(stale)} (rebuild, or --source)\n")
+                f"- warning: install/ differs from the source tree in {', '.join(stale)} "
+                "(rebuild, or --source)\n")
     print(
-        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; observer {args.observer}, "
-          f"controller {args.controller}, 2 cm circle at 1.25 rad/s"
-          f", trajectory generator at {f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, "
-          f"p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
+        f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; "
+        f"observer {args.observer}, controller {args.controller}, 2 cm circle at 1.25 rad/s, "
+        "trajectory generator at "
+        f"{f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
     results = []
     for mode in modes:
         for rate in rates:

@@ -256,9 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     _snap = C.cpu_snapshot()
     print(C.header("Resident memory"))
     print(
-        f"- stack at {args.rate:g} Hz (realtime simulator), {args.duration:g} s per run, RSS sampled every "
-          f"{args.sample:g} s; targets: whole stack < {TARGET_STACK_MB:.0f} MB peak, each node alone < "
-          f"{TARGET_NODE_MB:.0f} MB, no growth\n")
+        f"- stack at {args.rate:g} Hz (realtime simulator), {args.duration:g} s per run, RSS "
+        f"sampled every {args.sample:g} s; targets: whole stack < {TARGET_STACK_MB:.0f} MB peak, "
+        f"each node alone < {TARGET_NODE_MB:.0f} MB, no growth\n")
     rows = []
     growth_rows = []
     if "baseline" in runs:
@@ -280,16 +280,16 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((f"{kind}: {'6' if 'recorder' in kind else '5'} nodes in one process", "1",
                      C.fmt(hwm),
                      C.fmt(rss), f"{hwm / TARGET_STACK_MB:.2f} of {TARGET_STACK_MB:.0f} MB",
-                     f"after imports {C.fmt(r['after_import'].get('VmRSS'))} MB, after building the nodes "
-                     f"{C.fmt(r['after_nodes'].get('VmRSS'))} MB; {r['ticks']} ticks"))
+                     f"after imports {C.fmt(r['after_import'].get('VmRSS'))} MB, after building "
+                     f"the nodes {C.fmt(r['after_nodes'].get('VmRSS'))} MB; {r['ticks']} ticks"))
         samples = r["samples"]
         growth_rows.append((kind, f"{args.duration:g} s", " ".join(f"{m:.0f}" for _t,
                                                                    m in samples),
                             f"{samples[-1][1] - samples[0][1]:+.1f}" if samples else "n/a",
                             C.fmt(r["slope"]),
-                            f"generator._errors: running sums over {r['generator_errors_count']} errors; "
-                            f"driver._tick_periods "
-                            f"{r['driver_tick_periods_len']}; ik feed-forward history {r['ik_history_len']}"))
+                            f"generator._errors: running sums over {r['generator_errors_count']} "
+                            f"errors; driver._tick_periods {r['driver_tick_periods_len']}; ik "
+                            f"feed-forward history {r['ik_history_len']}"))
     if "processes" in runs:
         procs = run_processes(args)
         for role, st in procs.items():

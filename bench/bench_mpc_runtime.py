@@ -111,17 +111,20 @@ def main(argv=None) -> int:
         warm // 5:]
     per_tick = (st.sum() + ht.sum()) / (st.size + ht.size)
     print(
-        f"{args.seconds:g} s at 1 kHz, MPC at 200 Hz; load {os.getloadavg()[0]:.2f}; process CPU {cpu:.2f} s")
+        f"{args.seconds:g} s at 1 kHz, MPC at 200 Hz; load {os.getloadavg()[0]:.2f}; process CPU "
+        f"{cpu:.2f} s")
     for name, a in (("compute, solving tick", st), ("compute, holding tick", ht),
                     ("MpcController.solve", sv)):
         print(
-            f"  {name:24s} mean {a.mean():7.1f} us  median {np.median(a):7.1f}  p99 {np.percentile(a, 99):7.1f}"
-              f"  ({a.size} calls)")
+            f"  {name:24s} mean {a.mean():7.1f} us  median {np.median(a):7.1f}  p99 "
+            f"{np.percentile(a, 99):7.1f}  ({a.size} calls)")
     print(
-        f"  compute, mean per tick   {per_tick:7.1f} us  (= {per_tick / 1e3:.3f} of a core at 1 kHz)")
+        f"  compute, mean per tick   {per_tick:7.1f} us  (= {per_tick / 1e3:.3f} of a core at 1 "
+        "kHz)")
     e = r["joint_error"][int(2 * np.pi / OMEGA / DT):]
     print(
-        f"  joint RMS error after the first lap {1e3 * np.sqrt((e ** 2).mean()):.4f} mrad; fallbacks {r['fallbacks']}")
+        f"  joint RMS error after the first lap {1e3 * np.sqrt((e ** 2).mean()):.4f} mrad; "
+        f"fallbacks {r['fallbacks']}")
     du = np.abs(np.diff(r["commands"], axis=0)).sum() / (args.seconds - DT)
     print(f"  command total variation (A + B) {du:.2f} V/s")
     if args.save:
@@ -130,7 +133,8 @@ def main(argv=None) -> int:
         ref = np.load(args.compare)
         n = min(len(ref), len(r["commands"]))
         print(
-            f"  max |command - reference| over {n} ticks: {np.abs(ref[:n] - r['commands'][:n]).max():.3e} V")
+            f"  max |command - reference| over {n} ticks: "
+            f"{np.abs(ref[:n] - r['commands'][:n]).max():.3e} V")
     return 0
 
 

@@ -196,8 +196,10 @@ def solver_table(solvers, horizons, n_solves, layouts):
                              np.percentile(tt, 99), tt.max(), np.median(cc), np.percentile(cc, 99),
                              run["fails"], run["statuses"]))
                 print(
-                    f"  {solver:8s} N={n:2d} {'split' if split else 'joint'}: wall median {rows[-1][3]:.3f} ms"
-                      f" p99 {rows[-1][4]:.3f} ms max {rows[-1][5]:.3f} ms; cpu median {rows[-1][6]:.3f} ms"
+                    f"  {solver:8s} N={n:2d} {'split' if split else 'joint'}: wall median "
+                    f"{rows[-1][3]:.3f} ms"
+                      f" p99 {rows[-1][4]:.3f} ms max {rows[-1][5]:.3f} ms; cpu median "
+                      f"{rows[-1][6]:.3f} ms"
                       f" p99 {rows[-1][7]:.3f} ms; fails {run['fails']}", flush=True)
     return rows
 
@@ -215,21 +217,21 @@ def main(argv=None):
     solvers = args.solvers or [s for s in available_solvers() if s != "qrqp"]
     print(f"command: {' '.join([os.path.relpath(sys.executable, _ROOT)] + sys.argv)}")
     print(f"solvers that load: {', '.join(available_solvers())}")
-    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
-          "(wall-time tails include scheduling by other processes; CPU = thread time in solve())\n")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (wall-time "
+          "tails include scheduling by other processes; CPU = thread time in solve())\n")
 
     print("1) solve time over a closed-loop run (Ts = 5 ms, dead zone, delay, quantisation)")
     rows = solver_table(solvers, horizons, n_solves, (True, False))
     period_ms = 5.0
     lines = [
-        f"| solver | N | QP layout | wall median ms | wall p99 ms | wall max ms | wall p99 / period "
-        f"| CPU median ms | CPU p99 ms | failures / {n_solves} |",
+        "| solver | N | QP layout | wall median ms | wall p99 ms | wall max ms | wall p99 / "
+        f"period | CPU median ms | CPU p99 ms | failures / {n_solves} |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s, n, lay, med, p99, mx, cmed, cp99, fails, _ in rows:
         lines.append(
-            f"| {s} | {n} | {lay} | {med:.3f} | {p99:.3f} | {mx:.3f} | {p99 / period_ms * 100:.1f} % "
-                     f"| {cmed:.3f} | {cp99:.3f} | {fails} |")
+            f"| {s} | {n} | {lay} | {med:.3f} | {p99:.3f} | {mx:.3f} | "
+            f"{p99 / period_ms * 100:.1f} % | {cmed:.3f} | {cp99:.3f} | {fails} |")
     table = "\n".join(lines)
     print(f"load average at end of table: {os.getloadavg()[0]:.2f}")
     print("\n" + table + "\n")
@@ -239,8 +241,8 @@ def main(argv=None):
         for f in fail_notes:
             print("  " + f)
 
-    print("\n2) performance, default MpcConfig (N = 20, Ts = 5 ms, solver "
-          f"{MpcConfig().solver}), plant dt = 1 ms")
+    print(f"\n2) performance, default MpcConfig (N = 20, Ts = 5 ms, solver {MpcConfig().solver}), "
+          "plant dt = 1 ms")
     cfg = MpcConfig(time_budget_s=1.0)
     perf = ["| scenario | estimate | noise | result |", "|---|---|---|---|"]
     step_ref = lambda t: np.tile([STEP, -STEP], (np.size(t), 1))  # noqa: E731
@@ -253,9 +255,11 @@ def main(argv=None):
             mb = step_metrics(run["sub_t"], -run["sub_pos"][:, 1], STEP)
             res = (
                 f"A: settle {ma[0] * 1e3:.0f} ms, overshoot {ma[1]:.2f} %, e_ss {ma[2]:.3f} deg "
-                   f"(tail max {ma[3]:.3f}); B: {mb[0] * 1e3:.0f} ms, {mb[1]:.2f} %, {mb[2]:.3f} deg ({mb[3]:.3f})")
+                f"(tail max {ma[3]:.3f}); B: {mb[0] * 1e3:.0f} ms, {mb[1]:.2f} %, {mb[2]:.3f} deg "
+                f"({mb[3]:.3f})")
             perf.append(
-                f"| 25 deg step | {est} | {'encoder + %.1g rad' % noise if noise else 'encoder'} | {res} |")
+                f"| 25 deg step | {est} | {'encoder + %.1g rad' % noise if noise else 'encoder'} "
+                f"| {res} |")
             print("  " + perf[-1], flush=True)
     period = 2 * math.pi / 1.25
     for name, (rf, corners) in (("circle 2 cm, 1.25 rad/s", (circle_reference(), None)),
@@ -273,23 +277,25 @@ def main(argv=None):
                 late = run["sub_t"] >= period
                 if corners is None:
                     res = (
-                        f"RMS {np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm, max {err[late].max() * 1e3:.3f} mm "
-                           f"(first revolution max {err[~late].max() * 1e3:.3f} mm)")
+                        f"RMS {np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm, max "
+                        f"{err[late].max() * 1e3:.3f} mm (first revolution max "
+                        f"{err[~late].max() * 1e3:.3f} mm)")
                 else:
                     dev = dist_to_polyline(ee, corners)
                     res = (
-                        f"max path deviation (corners) {dev[late].max() * 1e3:.3f} mm, RMS tracking "
-                           f"{np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm")
+                        f"max path deviation (corners) {dev[late].max() * 1e3:.3f} mm, RMS "
+                        f"tracking {np.sqrt(np.mean(err[late] ** 2)) * 1e3:.3f} mm")
                 perf.append(
-                    f"| {name}, {'preview' if prev else 'constant ref'} | {est} | encoder | {res} |")
+                    f"| {name}, {'preview' if prev else 'constant ref'} | {est} | encoder | {res} "
+                    "|")
                 print("  " + perf[-1], flush=True)
     run = closed_loop(cfg, lambda t: np.tile([0.7, -0.7], (np.size(t), 1)), 1.0,
                       estimator="offset-free",
                       plant_dt=0.001)
     viol = max(run["sub_pos"][:, 0].max() - 0.5, -0.5 - run["sub_pos"][:, 1].min())
     perf.append(
-        f"| reference (0.7, -0.7) rad outside the box (0.5, -0.5) | offset-free | encoder | "
-                f"max violation {viol * 1e3:.2f} mrad ({math.degrees(viol):.3f} deg) |")
+        "| reference (0.7, -0.7) rad outside the box (0.5, -0.5) | offset-free | encoder | max "
+        f"violation {viol * 1e3:.2f} mrad ({math.degrees(viol):.3f} deg) |")
     print("  " + perf[-1])
     print("\n" + "\n".join(perf))
 

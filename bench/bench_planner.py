@@ -117,8 +117,8 @@ def main() -> int:
         f"\nmachine during the runs: {C.machine_state(cpu0)}; load average at the end {C.load()}")
     med = float(rows[0][4])
     print(
-        f"target: {args.segments}-segment job in < {TARGET_S} s CPU: {'met' if med < TARGET_S else 'NOT met'} "
-          f"({med} s median)")
+        f"target: {args.segments}-segment job in < {TARGET_S} s CPU: "
+        f"{'met' if med < TARGET_S else 'NOT met'} ({med} s median)")
     if args.profile:
         import cProfile
 

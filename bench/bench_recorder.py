@@ -327,17 +327,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--path-rate", type=float, default=1.0,
                         help="rate of the 1000-pose path topic [Hz]")
     parser.add_argument("--diagnostics-rate", type=float, default=None,
-                        help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send ~1 Hz, depth 10)")
+                        help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send "
+                             "~1 Hz, depth 10)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
     parser.add_argument("--inprocess", action="store_true",
                         help="publisher and recorder in one process")
     parser.add_argument("--recorder-depth", type=int, default=None,
-                        help="the recorder's subscription depth (its parameter depth; default 1000)")
+                        help="the recorder's subscription depth (its parameter depth; default "
+                             "1000)")
     parser.add_argument("--publisher-depth", type=int, default=None,
-                        help="history depth of the bench publishers but path's (default: the stack's, node_support.STREAM_QOS"
-                             " and DEFAULT_QOS)")
+                        help="history depth of the bench publishers but path's (default: the "
+                             "stack's, node_support.STREAM_QOS and DEFAULT_QOS)")
     parser.add_argument("--stall", type=float, default=0.0,
-                        help="SIGSTOP the recorder process for this long [s] (starvation), then SIGCONT")
+                        help="SIGSTOP the recorder process for this long [s] (starvation), then "
+                             "SIGCONT")
     parser.add_argument("--stall-after", type=float, default=5.0,
                         help="when the stall starts, after the publisher process started [s]")
     parser.add_argument("--keep", action="store_true", help="keep the bag (printed path)")
@@ -358,8 +361,9 @@ def main(argv: list[str] | None = None) -> int:
             summary = bag_summary(bag)
         except (OSError, ValueError) as exc:
             print(
-                f"**the bag could not be read** ({exc}); recorder exit code {result.get('recorder_returncode')}, "
-                  f"log tail:\n```\n{result.get('recorder_log', '')}\n```")
+                f"**the bag could not be read** ({exc}); recorder exit code "
+                f"{result.get('recorder_returncode')}, log "
+                f"tail:\n```\n{result.get('recorder_log', '')}\n```")
             return 1
         size_mb = sum(f.stat().st_size for f in bag.rglob("*") if f.is_file()) / 1e6
         rows = []
@@ -376,12 +380,10 @@ def main(argv: list[str] | None = None) -> int:
 
         depth = (f"{args.publisher_depth}" if args.publisher_depth else
                  f"{STREAM_QOS.depth} ({DEFAULT_QOS.depth} on /diagnostics: the stack's QoS)")
-        print(f"- {mode}; {args.storage}; publisher depth {depth}, "
-              f"recorder depth {args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path {args.path_rate:g} Hz"
-              f"{'' if args.diagnostics_rate is None else f', diagnostics {args.diagnostics_rate:g} Hz'}) for "
-              f"{args.duration:g} s: publisher ticks {result['ticks']} in {result['wall']:.2f} s "
-              f"(achieved {result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 period late), "
-              f"{total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag {size_mb:.1f} MB")
+        print(f"- {mode}; {args.storage}; publisher depth {depth}, recorder depth "
+              f"{args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path "
+              f"{args.path_rate:g} "
+              f"Hz{'' if args.diagnostics_rate is None else f', diagnostics {args.diagnostics_rate:g} Hz'}) for {args.duration:g} s: publisher ticks {result['ticks']} in {result['wall']:.2f} s (achieved {result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 period late), {total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag {size_mb:.1f} MB")
         if result.get("stalls"):
             print(f"- the recorder process was stopped (SIGSTOP) for {result['stalls'][0]:.2f} s, "
                   f"{args.stall_after:g} s after the publisher started")
@@ -391,13 +393,16 @@ def main(argv: list[str] | None = None) -> int:
             recorded = sum(summary.get(t, {}).get("count", 0) for t in result["counts"])
             print(
                 f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "
-                  f"{result['recorder_wall_s']:.1f} s = {result['recorder_cpu_s'] / result['recorder_wall_s']:.2f} cores, "
-                  f"{1e6 * result['recorder_cpu_s'] / max(recorded, 1):.0f} CPU us per recorded message; peak RSS "
-                  f"{result['recorder_rss_mb']:.0f} MB; publisher {result['cpu'] / result['wall']:.2f} cores; "
-                  f"SIGINT to closed bag {result['recorder_close_s']:.1f} s")
+                f"{result['recorder_wall_s']:.1f} s = "
+                f"{result['recorder_cpu_s'] / result['recorder_wall_s']:.2f} cores, "
+                f"{1e6 * result['recorder_cpu_s'] / max(recorded, 1):.0f} CPU us per recorded "
+                f"message; peak RSS {result['recorder_rss_mb']:.0f} MB; publisher "
+                f"{result['cpu'] / result['wall']:.2f} cores; SIGINT to closed bag "
+                f"{result['recorder_close_s']:.1f} s")
         else:
             print(
-                f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS {result['recorder_rss_mb']:.0f} MB")
+                f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS "
+                f"{result['recorder_rss_mb']:.0f} MB")
         print()
         print(C.table(("topic", "published", "recorded", "lost", ""), rows))
         print(f"\n**{'zero loss' if lost_total == 0 else f'{lost_total} messages lost'}** "

@@ -142,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         fc = "none" if r["first_command_s"] is None else f"{r['first_command_s']:.2f} s"
         cpu = "-" if r["cpu_s"] is None else f"{r['cpu_s']:.2f} s"
         print(
-            f"- run {i + 1}: first command after {fc} (bringup's CPU time by then {cpu}), peak RSS "
-              f"{r['peak_mb']:.1f} MB, exit {r['rc']}")
+            f"- run {i + 1}: first command after {fc} (bringup's CPU time by then {cpu}), peak "
+            f"RSS {r['peak_mb']:.1f} MB, exit {r['rc']}")
     stop.set()
     spinner.join(timeout=2)
     node.destroy_node()
@@ -166,8 +166,9 @@ def main(argv: list[str] | None = None) -> int:
                    "/ 125 MB"), rows))
     imports = {k: statistics.median([r["imports"].get(k, 0.0) for r in runs]) for k in WATCH}
     print(
-        "\nCumulative import time per package (python -X importtime, median over the runs; a package's figure "
-          "includes what it imports of other packages, e.g. numpy inside scipy when scipy imports it first):\n")
+        "\nCumulative import time per package (python -X importtime, median over the runs; a "
+        "package's figure includes what it imports of other packages, e.g. numpy inside scipy "
+        "when scipy imports it first):\n")
     print(C.table(("package", "ms"), [(k, f"{v:.0f}" if v else "not imported") for k, v in
                                      sorted(imports.items(), key=lambda kv: -kv[1])]))
     print(f"\n{C.machine_state(snap)}")

@@ -175,8 +175,8 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0,
             ticks, missed = sim.tick_count, sim.missed_ticks
             result.samples.append(sample)
             log(f"t={sample.t:7.1f} s  rss={sample.rss / 2**20:7.1f} MiB  blocks={sample.blocks}  "
-                f"ticks={sample.ticks} missed={sample.missed}  p99={sample.period_p99 * 1e3:.2f} ms  "
-                f"error rms={sample.error_rms * 1e3:.3f} mrad  {sample.state}")
+                f"ticks={sample.ticks} missed={sample.missed}  p99={sample.period_p99 * 1e3:.2f} "
+                f"ms  error rms={sample.error_rms * 1e3:.3f} mrad  {sample.state}")
     finally:
         for node in (*nodes, probe):
             executor.remove_node(node)
@@ -199,8 +199,8 @@ def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Re
     result.verdicts[
         "memory does not grow"] = result.memory_slope < max_growth and rss_slope < 2 ** 20 / 60
     result.reasons["memory does not grow"] = (
-        f"{result.memory_slope:.0f} blocks/s (limit {max_growth:.0f}), "
-                                              f"resident {rss_slope * 60 / 2**20:.2f} MiB/min (limit 1)")
+        f"{result.memory_slope:.0f} blocks/s (limit {max_growth:.0f}), resident "
+        f"{rss_slope * 60 / 2**20:.2f} MiB/min (limit 1)")
     third = max(1, len(s) // 3)
 
     def miss_fraction(rows: list[Sample]) -> float:
@@ -216,7 +216,8 @@ def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Re
     same = last.error_rms <= 2 * first.error_rms + 2e-4 and last.state == "ENABLED"
     result.verdicts["end state equals a short run's"] = same
     result.reasons["end state equals a short run's"] = (
-        f"tracking error rms {first.error_rms * 1e3:.3f} -> {last.error_rms * 1e3:.3f} mrad, driver {last.state}")
+        f"tracking error rms {first.error_rms * 1e3:.3f} -> {last.error_rms * 1e3:.3f} mrad, "
+        f"driver {last.state}")
     return result
 
 
@@ -227,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--interval", type=float, default=10.0, help="seconds between samples")
     parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime",
-                        help="driver clock (default realtime: the control rate on the steady clock)")
+                        help="driver clock (default realtime: the control rate on the steady "
+                             "clock)")
     parser.add_argument("--warmup", type=float, default=20.0,
                         help="seconds on the circle before the first sample")
     parser.add_argument("--max-growth", type=float, default=100.0,

@@ -85,7 +85,8 @@ def main() -> int:
     def on_joint(m: JointState) -> None:
         stamp = ns(m.header.stamp)
         write(
-            f"J {stamp} {float(m.position[0])!r} {float(m.position[1])!r} {float(m.effort[0])!r} {float(m.effort[1])!r} {time.time_ns()}")
+            f"J {stamp} {float(m.position[0])!r} {float(m.position[1])!r} {float(m.effort[0])!r} "
+            f"{float(m.effort[1])!r} {time.time_ns()}")
         now = time.monotonic()
         recent.append((stamp, now))
         del recent[:-2000]
@@ -112,15 +113,18 @@ def main() -> int:
     node.create_subscription(JointState, "joint_states", on_joint, joint_qos)
     node.create_subscription(VoltageCommand, "cmd_voltage",
                              lambda m: write(
-                                 f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} {float(m.voltage[1])!r} {time.time_ns()}"),
+                                 f"C {ns(m.header.stamp)} {float(m.voltage[0])!r} "
+                                 f"{float(m.voltage[1])!r} {time.time_ns()}"),
                              best_effort)
     node.create_subscription(PointStamped, "reference/ee",
                              lambda m: write(
-                                 f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
+                                 f"R {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} "
+                                 f"{time.time_ns()}"),
                              reliable)
     node.create_subscription(PointStamped, "end_effector",
                              lambda m: write(
-                                 f"E {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} {time.time_ns()}"),
+                                 f"E {ns(m.header.stamp)} {m.point.x!r} {m.point.y!r} "
+                                 f"{time.time_ns()}"),
                              reliable)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, reliable)
     start_client = node.create_client(StartTrajectory, "trajectory_generator/start")

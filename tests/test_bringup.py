@@ -92,8 +92,8 @@ def _kill_the_controller(test_node, spin_once, tmp_path):
         # what the stack said (a loop that cannot hold its rate says so)
         except AssertionError as exc:
             raise AssertionError(
-                f"{exc}; last joint_states efforts {efforts[-3:]}; bringup's output:\n"
-                                 f"{open(log.name).read()[-6000:]}") from None
+                f"{exc}; last joint_states efforts {efforts[-3:]}; bringup's "
+                f"output:\n{open(log.name).read()[-6000:]}") from None
         os.kill(pid, signal.SIGKILL)
         killed = time.time()  # joint_states stamps are ROS (system) time in realtime mode
         wait_for(lambda: bringup.poll() is not None, 60.0, "bringup to exit", spin=spin)

@@ -307,8 +307,10 @@ def test_bringup_prints_warn_statuses_throttled_per_node_and_the_recovery():
     printer.on_status("/pantograph/simulator: servo driver (sim)", 0, "DISABLED: acknowledged",
                       4.0)
     assert lines == [
-        "bringup: WARN: /pantograph/simulator: servo driver (sim): ENABLED: enabled; missed 27 % of 1000 ticks",
-        "bringup: WARN: /pantograph/controller: controller: restarted from 0 V 5 % of 1000 commands",
+        "bringup: WARN: /pantograph/simulator: servo driver (sim): ENABLED: enabled; missed 27 % "
+        "of 1000 ticks",
+        "bringup: WARN: /pantograph/controller: controller: restarted from 0 V 5 % of 1000 "
+        "commands",
         "bringup: ERROR: /pantograph/simulator: servo driver (sim): FAULT: backend error",
         "bringup: OK again: /pantograph/simulator: servo driver (sim): DISABLED: acknowledged",
     ]

@@ -360,9 +360,9 @@ class Monitor:
                   if tt > t - 5e9]
         changes = [s for i, s in enumerate(states) if i == 0 or s[1] != states[i - 1][1]]
         return (
-            f"newest {(time.time_ns() - t) * 1e-9:.2f} s ago: {values}; states over the 5 s before it "
-                f"(s, state): {changes}; newest joint_states (stamp s, effort V): "
-                f"{[(round(j[0] * 1e-9, 3), j[3], j[4]) for j in self.joint[-3:]]}")
+            f"newest {(time.time_ns() - t) * 1e-9:.2f} s ago: {values}; states over the 5 s "
+            f"before it (s, state): {changes}; newest joint_states (stamp s, effort V): "
+            f"{[(round(j[0] * 1e-9, 3), j[3], j[4]) for j in self.joint[-3:]]}")
 
     def driver_states_since(self, wall_ns: float) -> set[str]:
         return {values["state"] for t, values in list(self.driver_diag) if t >= wall_ns}
@@ -532,8 +532,9 @@ def recover(stack: Stack) -> None:
     # cannot answer the services below, so it gets a fresh process first
     if not m.joint or m.joint[-1][5] < time.time_ns() - DRIVER_SILENCE_NS:
         print(
-            f"recover: no joint_states for {(time.time_ns() - (m.joint[-1][5] if m.joint else 0)) * 1e-9:.1f} s: "
-              f"a fresh driver process\n{stack.stacks()}")
+            "recover: no joint_states for "
+            f"{(time.time_ns() - (m.joint[-1][5] if m.joint else 0)) * 1e-9:.1f} s: a fresh "
+            f"driver process\n{stack.stacks()}")
         if "driver" in stack.children:
             stack.kill("driver")
         stack.restart("driver")
@@ -614,8 +615,8 @@ def ensure_tracking(stack: Stack) -> None:
         now = m.sim_now()
         error = m.tracking_error(now - 5e8, now)
         raise AssertionError(
-            "precondition: the stack does not track the circle before the kill "
-            f"(max error {error.max() if len(error) else math.nan:.4f} m, driver {m.driver('state')}: "
+            "precondition: the stack does not track the circle before the kill (max error "
+            f"{error.max() if len(error) else math.nan:.4f} m, driver {m.driver('state')}: "
             f"{m.driver_diag[-1][1] if m.driver_diag else None})") from None
 
 
@@ -654,7 +655,8 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
     hold_ticks = int(round((rows[z, 0] - rows[r, 0]) / PERIOD_NS))
     assert hold_ticks <= WATCHDOG_PERIODS + 1, (
         f"the last command {held.round(3).tolist()} V was held for {hold_ticks} ticks before 0 V "
-        f"(the watchdog allows {WATCHDOG_PERIODS}); applied {rows[max(r - 3, 0):z + 3].round(3).tolist()}")
+        f"(the watchdog allows {WATCHDOG_PERIODS}); applied "
+        f"{rows[max(r - 3, 0):z + 3].round(3).tolist()}")
     # (the zero-order hold tick by tick is checked in test_faults_driver.py)
     try:
         wait_for(lambda: int(m.driver("watchdog_trips")) > trips_before, 15,
@@ -684,9 +686,9 @@ def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
     changes = held[np.r_[True, np.hypot(*np.diff(held[:, 1:], axis=0).T)
                          > 1e-3]] if len(held) else held
     return (f"killed between {(t_after - t_before) * 1e-9:.3f} s of simulated time, the probe now "
-            f"{(m.sim_now() - t_before) * 1e-9:.3f} s after; last reference/joints {refs[-3:].tolist()}; "
-            f"controller/state reference changes {changes[:12].tolist()} ({len(changes)}); "
-            f"controller {m.controller_diag}")
+            f"{(m.sim_now() - t_before) * 1e-9:.3f} s after; last reference/joints "
+            f"{refs[-3:].tolist()}; controller/state reference changes {changes[:12].tolist()} "
+            f"({len(changes)}); controller {m.controller_diag}")
 
 
 def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
@@ -719,7 +721,7 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     spread = np.hypot(*(held_xy - held_xy[0]).T).max()
     assert spread < 1e-4, (
         f"the controller's reference moves by {spread * 1e3:.2f} mm while the stream is dead; "
-                           f"{reference_timeline(m, kill)}")
+        f"{reference_timeline(m, kill)}")
     # what the controller was following before the kill: the reference/joints the probe received
     # and the references the controller reported on controller/state (carried forward by at most
     # MAX_EXTRAPOLATION, 20 ms: 0.5 mm on the circle), stamped in the simulated second before it
@@ -735,7 +737,7 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     apart = np.hypot(*(before_xy - held_xy[0]).T).min()
     assert apart < 1e-3, (
         f"the held reference is {apart * 1e3:.2f} mm from every reference followed before the "
-                          f"kill; {reference_timeline(m, kill)}")
+        f"kill; {reference_timeline(m, kill)}")
     ee = m.end_effector()
     ee = ee[ee[:, 0] > window, 1:3]
     assert len(ee) > 10
@@ -808,11 +810,13 @@ def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float)
     bound = max(MAX_STEP, 1.25 * normal_step)
     cmd = m.array("cmd")
     context = (
-        f"applied {volts[:5].round(3).tolist()}; steps {steps.round(2).tolist()}; the running loop's "
-               f"largest step before the kill {normal_step:.2f} V; commands after the restart "
-               f"{cmd[cmd[:, 3] > t_restart_wall][:3, :3].round(3).tolist()}; controller {m.controller_diag}")
+        f"applied {volts[:5].round(3).tolist()}; steps {steps.round(2).tolist()}; the running "
+        f"loop's largest step before the kill {normal_step:.2f} V; commands after the restart "
+        f"{cmd[cmd[:, 3] > t_restart_wall][:3, :3].round(3).tolist()}; controller "
+        f"{m.controller_diag}")
     assert steps.max() <= bound, (
-        f"the applied voltage steps by {steps.max():.2f} V in one tick after the restart ({context})")
+        f"the applied voltage steps by {steps.max():.2f} V in one tick after the restart "
+        f"({context})")
     assert_tracking_resumes(m, t_restart_wall)
 
 
@@ -887,8 +891,8 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
     stalls = np.split(missing, np.nonzero(np.diff(missing) > 1.5 * PERIOD_NS)[0]
                       + 1) if len(missing) else []
     assert len(missing) <= 0.01 * len(window), (
-        f"{len(missing)} of {len(window)} joint_states the probe saw are missing from the recovered bag, in "
-        f"{len(stalls)} runs of {[len(r) for r in stalls]} ticks")
+        f"{len(missing)} of {len(window)} joint_states the probe saw are missing from the "
+        f"recovered bag, in {len(stalls)} runs of {[len(r) for r in stalls]} ticks")
     # the torn tail is at most about one chunk (rosbags closes a chunk at 1 MiB) of recording
     seconds_per_byte = (t_kill - min(seen[0], recovered[0])) / size
     assert recovered[-1] >= t_kill - 1.5 * 2 ** 20 * seconds_per_byte, "more than one chunk lost"
@@ -1002,6 +1006,7 @@ def test_sigkill_trajectory_generator_holds_then_a_new_path_starts_where_it_is(s
     planned = np.array([float(v)
                         for v in reply.message.split("from (")[1].split(")")[0].split(",")])
     assert np.hypot(*(first - planned)) < 1e-3, (
-        f"the first reference is {np.hypot(*(first - planned)) * 1e3:.1f} mm from the start the path was planned from")
+        f"the first reference is {np.hypot(*(first - planned)) * 1e3:.1f} mm from the start the "
+        "path was planned from")
     assert np.hypot(*(first
                       - here)) < HOLD, "the new path does not start where the end effector is"

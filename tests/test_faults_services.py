@@ -245,7 +245,8 @@ def test_a_new_path_starts_at_the_point_it_was_planned_from(rclpy_context):
         first = np.array([refs[0].point.x, refs[0].point.y])
         start = node.trajectory.xy[0]
         assert np.hypot(*(first - start)) < 1e-3, (
-            f"the first reference is {np.hypot(*(first - start)) * 1e3:.1f} mm past the path's start")
+            f"the first reference is {np.hypot(*(first - start)) * 1e3:.1f} mm past the path's "
+            "start")
     finally:
         rig.close()
 
@@ -280,7 +281,8 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
             rig.spin_until(lambda: refs, 5.0, "a reference")
             first = np.array([refs[0].point.x, refs[0].point.y])
             assert np.hypot(*(first - node.trajectory.xy[0])) < 1e-3, (
-                f"the reference jumped {np.hypot(*(first - node.trajectory.xy[0])) * 1e3:.1f} mm into the path")
+                f"the reference jumped {np.hypot(*(first - node.trajectory.xy[0])) * 1e3:.1f} mm "
+                "into the path")
         else:
             assert not refs and "clock" in reply.message
     finally:

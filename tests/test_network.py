@@ -261,7 +261,8 @@ def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> N
     for attempt in range(3):
         if rig.a.driver("state") != "ENABLED":
             print(
-                f"precondition: the driver is {rig.a.driver('state')} ({rig.a.driver('reason')}): recovered")
+                f"precondition: the driver is {rig.a.driver('state')} ({rig.a.driver('reason')}): "
+                "recovered")
             recover(rig)
         wait_for(accepted, 30, "the generator to accept a circle")
         try:
@@ -355,7 +356,8 @@ def wait_stamp(probe: Probe, t_ns: float, timeout: float = 20.0) -> None:
     """Until ``probe`` has seen joint_states stamped after ``t_ns`` (a probe starved of CPU lags).
     """
     wait_for(lambda: len(probe.array("joint")) and probe.array("joint")[-1, 0] > t_ns, timeout,
-             f"joint_states stamped {(t_ns - time.time_ns()) * 1e-9:+.1f} s from now on host {probe.path.stem[-1]}")
+             f"joint_states stamped {(t_ns - time.time_ns()) * 1e-9:+.1f} s from now on host "
+             f"{probe.path.stem[-1]}")
 
 
 def diag_since(rig: Rig, wall_ns: float) -> list[dict]:

@@ -42,13 +42,17 @@ CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
 #: table has every figure): each must still fail (strict), so that a fix shows and the list
 #: shrinks.
 KNOWN_MISSES = {
-    "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman filter takes no "
-                                       "dead-time prediction (configuration.uses_prediction)",
-    "Coulomb 0.15 V / LQ + kalman / step": "|e_ss| 0.83 deg: the report's Kalman filter's estimate runs ahead of a "
-                                           "joint held by Coulomb friction",
-    "delay 20 ms / MPC + kalman / step": "overshoot 15.7 %: a plant delay twice the model's; mpc.velocity_weight 60 "
-                                         "holds it (7.9 %, pure core) at 0.23 mm on the circle",
-    "Coulomb 0.15 V / PV + kalman / step": "|e_ss| 0.65 deg: PV has no integral action against the Coulomb friction",
+    "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman "
+                                       "filter takes no dead-time prediction "
+                                       "(configuration.uses_prediction)",
+    "Coulomb 0.15 V / LQ + kalman / step": "|e_ss| 0.83 deg: the report's Kalman filter's "
+                                           "estimate runs ahead of a joint held by Coulomb "
+                                           "friction",
+    "delay 20 ms / MPC + kalman / step": "overshoot 15.7 %: a plant delay twice the model's; "
+                                         "mpc.velocity_weight 60 holds it (7.9 %, pure core) at "
+                                         "0.23 mm on the circle",
+    "Coulomb 0.15 V / PV + kalman / step": "|e_ss| 0.65 deg: PV has no integral action against "
+                                           "the Coulomb friction",
 }
 
 
@@ -79,7 +83,7 @@ def check(results: dict[str, Result], run: Run) -> None:
     r = results[run.key]
     assert not r.failures(), (
         f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
-                              f"driver {r.driver}; faults {r.faults})")
+        f"driver {r.driver}; faults {r.faults})")
 
 
 @pytest.mark.parametrize("run", marked(FAULT_STEPS), ids=run_id)
