@@ -87,7 +87,8 @@ def make_pair(observer: str, controller: str, rate: float, observer_params: dict
     node defaults: feed-forward on, reference_mode 'error', no dead-zone compensation); with
     ``compiled`` False both run the Python reference.
     """
-    from pantograph_control.configuration import LoopSettings, build_linear_controller, build_observer
+    from pantograph_control.configuration import (LoopSettings, build_linear_controller,
+                                                  build_observer)
 
     settings = LoopSettings(controller=controller, observer=observer, rate=rate,
                             observer_params=dict(observer_params or {}))
@@ -225,7 +226,8 @@ def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
 
 
 def component_costs(rate: float, n: int, cores: tuple[bool, ...] = (True, False)) -> list[tuple]:
-    from pantograph_kinematics.kinematics import forward_kinematics, inverse_kinematics, inverse_kinematics_nan
+    from pantograph_kinematics.kinematics import (forward_kinematics, inverse_kinematics,
+                                                  inverse_kinematics_nan)
     from pantograph_kinematics.workspace import Workspace
 
     rows = core_costs(rate, n, cores)

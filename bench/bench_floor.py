@@ -137,7 +137,8 @@ def child(args: argparse.Namespace) -> dict:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import SliceSpinner, freeze_garbage_collector, make_executor
+    from pantograph_kinematics.node_support import (SliceSpinner, freeze_garbage_collector,
+                                                    make_executor)
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     rate, mode = float(args.child_rate), args.child_mode

@@ -186,7 +186,8 @@ def child_run(args: argparse.Namespace) -> dict:
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import SliceSpinner, freeze_garbage_collector, make_executor
+    from pantograph_kinematics.node_support import (SliceSpinner, freeze_garbage_collector,
+                                                    make_executor)
 
     mode, rate = args.child_mode, float(args.child_rate)
     period = 1.0 / rate

@@ -299,7 +299,8 @@ def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict 
         wait_for(lambda: sim.tick_count >= ticks + 5 and len(samples) >= ticks + 5, 120.0,
                  f"{ticks} lockstep ticks",
                  spin=spin)
-        assert sim.missed_ticks == 0, "a tick advanced without its command: the run is not lockstep"
+        assert sim.missed_ticks == 0, (
+            "a tick advanced without its command: the run is not lockstep")
         if check is not None:
             check(sim)
     finally:

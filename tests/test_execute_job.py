@@ -132,7 +132,8 @@ def test_a_bad_job_is_refused_with_line_and_column_and_nothing_moves(harness):
     assert not r.success and r.message.startswith("refused: line 3"), r.message
     assert r.error_line == 3 and r.error_column >= 1
     unknown = h.result(h.send(ExecuteJob.Goal(text="G21\nG1 X1 Y1 F100\nG5 X2\n")), 60.0).result
-    assert not unknown.success and unknown.error_line == 3 and "G5" in unknown.message, unknown.message
+    assert not unknown.success and unknown.error_line == 3 and "G5" in unknown.message, (
+        unknown.message)
     too_big = h.result(h.send(goal("star.ngc", placement="explicit", scale=5.0)), 60.0).result
     assert not too_big.success and "safe workspace" in too_big.message, too_big.message
     h.spin_ticks(200)

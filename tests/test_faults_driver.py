@@ -22,7 +22,8 @@ from std_srvs.srv import SetBool, Trigger
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_msgs.srv import ResetSimulation, SetDisturbance
 
-from test_faults_common import CLI, LOOP_QOS, FakeController, Rig, params, refusal_total, stamp_msg, truncated_cdr
+from test_faults_common import (CLI, LOOP_QOS, FakeController, Rig, params, refusal_total,
+                                stamp_msg, truncated_cdr)
 
 RATE = 250.0
 PERIOD_NS = int(1e9 / RATE)
@@ -341,4 +342,5 @@ def test_refused_sim_requests_are_counted_on_diagnostics(loop):
     assert not rig.call(SetDisturbance, "sim/set_disturbance",
                         disturbance_request("input_step", [math.nan, 0.0])).success
     after = refusal_total(rig.diagnostics("sim")[0])
-    assert after == before + 2, "refused sim/reset and sim/set_disturbance requests are not counted on /diagnostics"
+    assert after == before + 2, (
+        "refused sim/reset and sim/set_disturbance requests are not counted on /diagnostics")

@@ -24,7 +24,8 @@ from pantograph_msgs.action import FollowPath
 from pantograph_msgs.msg import DesignParameter, PathSpec
 from pantograph_msgs.srv import ComputeIK, ConfigureController, StartTrajectory
 
-from test_faults_common import CLI, DEFAULT_QOS, Rig, memory_cap, params, refusal_total, stamp_msg, tell_end_effector
+from test_faults_common import (CLI, DEFAULT_QOS, Rig, memory_cap, params, refusal_total,
+                                stamp_msg, tell_end_effector)
 
 NAN, INF = math.nan, math.inf
 C = 0.1524  # the default centre [m]
@@ -225,7 +226,8 @@ def test_follow_path_too_long_to_sample_is_aborted_and_the_generator_survives(ge
     except MemoryError as exc:
         pytest.fail(f"follow_path raised out of the generator: {exc!r}")
     assert answer.status == GoalStatus.STATUS_ABORTED and not answer.result.success
-    assert "revolutions" in answer.result.message or "long" in answer.result.message, answer.result.message
+    assert "revolutions" in answer.result.message or "long" in answer.result.message, (
+        answer.result.message)
     assert node.trajectory is running
 
 
@@ -343,7 +345,8 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
         rig.spin_until(ticking(result.done), 10.0, "the follow_path result")
         answer = result.result()
         assert answer.status == GoalStatus.STATUS_ABORTED, answer.status
-        assert not answer.result.success and "jumped back" in answer.result.message, answer.result.message
+        assert not answer.result.success and "jumped back" in answer.result.message, (
+            answer.result.message)
     finally:
         client.destroy()
         rig.close()

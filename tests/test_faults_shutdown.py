@@ -157,7 +157,8 @@ def check_stopped_safely(log: pathlib.Path, bag: pathlib.Path, t_signal: int, se
     # the bag: finalised after the motors were at 0 V, readable, nothing the probe saw missing
     metadata = bag / "metadata.yaml"
     assert metadata.exists(), output[-3000:]
-    assert metadata.stat().st_mtime_ns >= t_zero, "the bag was finalised before the motors were at 0 V"
+    assert metadata.stat().st_mtime_ns >= t_zero, (
+        "the bag was finalised before the motors were at 0 V")
     counts, stamps = read_bag(bag)
     assert counts.get("/pantograph/joint_states", 0) > 100
     window = seen[(seen >= stamps.min()) & (seen <= stamps.max())]

@@ -173,7 +173,8 @@ def test_observer_refuses_a_huge_position(rclpy_context):
     valid = [joint_states(k) for k in range(8)]
     sequence = valid[:4] + [joint_states(4, position=[1e300, 0.2])] + valid[5:]
     outputs, refusals = observer_run(sequence)
-    assert T0_NS + 4 * PERIOD_NS not in outputs, "an estimate was published for an angle of 1e300 rad"
+    assert T0_NS + 4 * PERIOD_NS not in outputs, (
+        "an estimate was published for an angle of 1e300 rad")
     assert all(np.all(np.abs(v.position) < 10.0) and np.all(np.isfinite(v.velocity))
                for v in outputs.values())
     assert refusals == 1

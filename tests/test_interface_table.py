@@ -75,5 +75,7 @@ def test_the_readme_table_lists_every_endpoint_of_the_running_stack(rclpy_contex
         rig.close()
     listed = table_names()
     assert "/pantograph/ik/compute" in listed and "/pantograph/trajectory_generator/stop" in listed, listed
-    assert offered - listed == set(), f"offered by the nodes, missing from the README's table: {sorted(offered - listed)}"
-    assert listed - offered == set(), f"in the README's table, offered by no node: {sorted(listed - offered)}"
+    assert offered - listed == set(), (
+        f"offered by the nodes, missing from the README's table: {sorted(offered - listed)}")
+    assert listed - offered == set(), (
+        f"in the README's table, offered by no node: {sorted(listed - offered)}")

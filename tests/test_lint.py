@@ -13,4 +13,5 @@ def test_the_tree_passes_the_linter():
     done = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "--output-format",
                            "concise", "."],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, f"ruff check found problems (fix them, or `ruff check --fix`):\n{done.stdout}{done.stderr}"
+    assert done.returncode == 0, (
+        f"ruff check found problems (fix them, or `ruff check --fix`):\n{done.stdout}{done.stderr}")

@@ -156,7 +156,8 @@ class Rig:
 
     def alive(self) -> None:
         for name, proc in self.procs.items():
-            assert proc.poll() is None, f"{name} exited ({proc.returncode}):\n{self.log(name)[-3000:]}"
+            assert proc.poll() is None, (
+                f"{name} exited ({proc.returncode}):\n{self.log(name)[-3000:]}")
 
     def stop(self, name: str) -> None:
         interrupt_group(self.procs.pop(name), 20)
@@ -341,7 +342,8 @@ def resumed_bumpless(rig: Rig, t_ns: float, normal: float) -> None:
     volts = ramp()[:RAMP_TICKS + 1]
     steps = voltage_steps(volts, PERIOD_NS)
     bound = max(MAX_STEP, 1.25 * normal)
-    assert steps.max() <= bound, f"the applied voltage jumps by {steps.max():.2f} V ({volts[:5].round(3).tolist()})"
+    assert steps.max() <= bound, (
+        f"the applied voltage jumps by {steps.max():.2f} V ({volts[:5].round(3).tolist()})")
 
 
 def commands_back(rig: Rig, t_up_ns: float) -> float:
@@ -442,7 +444,8 @@ def test_link_flapping_no_estop_storm_no_stuck_node_memory_flat(rig):
     if latches:
         print(f"one latch during the flapping (printed, tolerated): {values['reason']}")
     warns = rig.log("driver").count("[WARN]") - warns_before
-    assert warns <= 25, f"{warns} WARN lines from the driver in 10 s of flapping:\n{rig.log('driver')[-3000:]}"
+    assert warns <= 25, (
+        f"{warns} WARN lines from the driver in 10 s of flapping:\n{rig.log('driver')[-3000:]}")
     grown = {n: after[n] - before[n] for n in after}
     assert max(grown.values()) < 20_000, f"RSS grew [kB]: {grown}"
     print(f"RSS growth over 10 s of flapping [kB]: {grown}; driver WARN lines {warns}")
@@ -470,7 +473,8 @@ def test_partition_longer_than_the_path_aborts_the_goal_and_nothing_moves_after(
     js = rig.a.array("joint")
     ee = end_effector(js[js[:, 0] > t_up])
     moved = np.hypot(*(ee[:, 1:3] - rest).T).max()
-    assert moved < HOLD, f"the end effector moved {moved * 1e3:.1f} mm after the link came back, without a goal"
+    assert moved < HOLD, (
+        f"the end effector moved {moved * 1e3:.1f} mm after the link came back, without a goal")
     # after the abort's hold the generator is quiet but for one hold where the end effector is when
     # the measurements are back (hold_time long), until a new goal
     rig.b.poll()

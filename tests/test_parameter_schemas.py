@@ -27,7 +27,8 @@ def _flatten(mapping, prefix=""):
 
 
 def schemas():
-    from pantograph_control.node_schemas import controller_node_schema, observer_node_schema, open_loop_node_schema
+    from pantograph_control.node_schemas import (controller_node_schema, observer_node_schema,
+                                                 open_loop_node_schema)
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_control.recorder_node import recorder_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema

@@ -96,7 +96,8 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
     """
     out = run_child("""
         import os, threading
-        from pantograph_kinematics.realtime_scheduling import process_threads, set_fifo_priority, set_normal
+        from pantograph_kinematics.realtime_scheduling import (process_threads, set_fifo_priority,
+                                                               set_normal)
         stop = threading.Event()
         threading.Thread(target=stop.wait, daemon=True).start()
         tids = process_threads()

@@ -30,7 +30,8 @@ import sys
 
 import pytest
 
-from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, load_results, summary
+from pantograph_control.robustness import (CONTROLLERS, OBSERVERS, SHORT, Result, Run,
+                                           load_results, summary)
 
 FAULT_STEPS = [Run("faults L=3", c, o, "step") for c in CONTROLLERS for o in OBSERVERS]
 MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms",
@@ -74,7 +75,8 @@ def results(tmp_path_factory) -> dict[str, Result]:
         argv += ["--run", run.key]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0 and out.exists(), f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}"
+    assert done.returncode == 0 and out.exists(), (
+        f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")
     return {r.key: r for r in load_results(out)}
 
 
@@ -99,5 +101,6 @@ def test_step_on_a_mismatched_plant(results, run):
 @pytest.mark.parametrize("run", CIRCLES, ids=run_id)
 def test_circle_under_the_fault_mix(results, run):
     reference = results[f"no fault / {SHORT[run.controller]} + {run.observer} / circle"]
-    assert reference.stable and reference.rms > 0, f"the fault-free circle failed: {summary(reference)}"
+    assert reference.stable and reference.rms > 0, (
+        f"the fault-free circle failed: {summary(reference)}")
     check(results, run)

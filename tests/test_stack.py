@@ -15,7 +15,8 @@ from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.action import FollowPath
-from pantograph_msgs.msg import ControllerState, DesignParameter, JointReference, PathSpec, VoltageCommand
+from pantograph_msgs.msg import (ControllerState, DesignParameter, JointReference, PathSpec,
+                                 VoltageCommand)
 from pantograph_msgs.srv import ComputeIK, ConfigureController
 from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.kinematics import inches_to_m, inverse_kinematics

@@ -78,7 +78,8 @@ def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, Simula
     try:
         wait_for(lambda: sim.tick_count >= ticks + 2, 120.0, f"{ticks} lockstep ticks",
                  spin=lambda: executor.spin_once(timeout_sec=0.05))
-        assert sim.missed_ticks == 0, "a tick advanced without its command: the run is not lockstep"
+        assert sim.missed_ticks == 0, (
+            "a tick advanced without its command: the run is not lockstep")
         sim.publish_diagnostics()
         wait_for(lambda: "ticks" in diagnostics, 10.0, "the simulator's /diagnostics",
                  spin=lambda: executor.spin_once(timeout_sec=0.05))
