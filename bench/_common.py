@@ -64,8 +64,8 @@ def setup_environment(args: argparse.Namespace) -> None:
         for d in reversed(dirs):
             if d not in sys.path:
                 sys.path.insert(0, d)
-        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p
-                                                           for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+        inherited = os.environ.get("PYTHONPATH", "").split(os.pathsep)
+        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p for p in inherited if p])
     try:
         import pantograph_msgs.msg  # noqa: F401
     except ImportError as exc:
@@ -79,7 +79,8 @@ def stale_install_files() -> list[str]:
     stale = []
     for pkg in PACKAGES:
         src = ROOT / pkg / pkg
-        inst = ROOT / "install" / pkg / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages" / pkg
+        python = f"python{sys.version_info.major}.{sys.version_info.minor}"
+        inst = ROOT / "install" / pkg / "lib" / python / "site-packages" / pkg
         for f in sorted(src.glob("*.py")):
             other = inst / f.name
             if not other.is_file() or other.read_bytes() != f.read_bytes():
@@ -187,7 +188,7 @@ def proc_cpu_seconds(pid: int | str = "self") -> float:
 
 
 def _where(filename: str, line: int, name: str) -> str:
-    """``file:line(function)`` of a profile entry, the file relative to site-packages/ or the repo."""
+    """Return ``file:line(function)`` of a profile entry, from site-packages/ or the repo."""
     short = filename
     for marker in ("site-packages/", "/work/main/"):
         if marker in short:
@@ -285,7 +286,10 @@ def write_json(path: pathlib.Path | None, results: object) -> int:
 
 
 def cpu_snapshot() -> list[int]:
-    """The aggregate ``cpu`` line of /proc/stat (jiffies: user nice system idle iowait irq softirq steal)."""
+    """Return the aggregate ``cpu`` line of /proc/stat.
+
+    In jiffies: user nice system idle iowait irq softirq steal.
+    """
     try:
         for line in pathlib.Path("/proc/stat").read_text().splitlines():
             if line.startswith("cpu "):

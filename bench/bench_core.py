@@ -314,7 +314,8 @@ class ProtoStateFeedbackLQ:
 
     def compute(self, r, rv, ra, y, v):
         c = self.c
-        lim, dz, thr, db, ts = c.voltage_limit, c.dead_zone, c.dead_zone_threshold, c.integrator_deadband, c.ts
+        lim, dz, thr = c.voltage_limit, c.dead_zone, c.dead_zone_threshold
+        db, ts = c.integrator_deadband, c.ts
         out = self.u
         for j in (0, 1):
             e = float(r[j]) - float(y[j])

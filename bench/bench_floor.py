@@ -48,7 +48,8 @@ def make_nodes(which: tuple[str, ...], rate: float):
                 self.msg = JointState()
                 self.msg.name = ["servo_a", "servo_b"]
                 self.on = False
-                self.ticks, self.pub_t, self.pub_stamp, self.cmd_t, self.cmd_stamp = [], [], [], [], []
+                self.ticks, self.pub_t, self.pub_stamp = [], [], []
+                self.cmd_t, self.cmd_stamp = [], []
                 self.create_timer(1.0 / rate, self.tick,
                                   clock=Clock(clock_type=ClockType.STEADY_TIME))
 

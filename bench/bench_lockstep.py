@@ -191,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                        if args.monitor_rate is not None else [])
                 code, out, err = C.run_child(argv_child, args.duration + 60)
                 line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
-                why = f"no result within {args.duration + 60:.0f} s (child killed)\n" if code is None else ""
+                why = (f"no result within {args.duration + 60:.0f} s (child killed)\n"
+                       if code is None else "")
                 results.append(json.loads(line[7:]) if line else
                                {"rate": rate, "executor": kind, "spin": spin, "error": why
                                 + (err or out)[-2000:]})

@@ -440,11 +440,13 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"- warning: install/ differs from the source tree in {', '.join(stale)} "
                 "(rebuild, or --source)\n")
+    generator = (f"{args.generator_rate:g} Hz" if args.generator_rate
+                 else "its own rate (the YAML: 200 Hz, at most the loop rate)")
     print(
         f"- {args.duration:g} s measured per configuration after {args.warmup:g} s warm-up; "
         f"observer {args.observer}, controller {args.controller}, 2 cm circle at 1.25 rad/s, "
-        "trajectory generator at "
-        f"{f'{args.generator_rate:g} Hz' if args.generator_rate else 'its own rate (the YAML: 200 Hz, at most the loop rate)'}; targets: >= 99.9 % in time, p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
+        f"trajectory generator at {generator}; targets: >= 99.9 % in time, "
+        f"p99 latency <= {TARGET_P99_LATENCY_MS} ms (1 kHz in one process)\n")
     results = []
     for mode in modes:
         for rate in rates:

@@ -248,7 +248,8 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
         except subprocess.TimeoutExpired:
             recorder.kill()
             log, _ = recorder.communicate()
-            log += f"\n[bench] recorder killed: not closed {60 + 3 * args.duration:.0f} s after SIGINT"
+            log += (f"\n[bench] recorder killed: not closed {60 + 3 * args.duration:.0f} s "
+                    "after SIGINT")
     published["stalls"] = stalls
     published["recorder_log"] = log[-1500:]
     published["recorder_close_s"] = time.monotonic() - t_close
@@ -380,10 +381,15 @@ def main(argv: list[str] | None = None) -> int:
 
         depth = (f"{args.publisher_depth}" if args.publisher_depth else
                  f"{STREAM_QOS.depth} ({DEFAULT_QOS.depth} on /diagnostics: the stack's QoS)")
+        diagnostics = ("" if args.diagnostics_rate is None
+                       else f", diagnostics {args.diagnostics_rate:g} Hz")
         print(f"- {mode}; {args.storage}; publisher depth {depth}, recorder depth "
               f"{args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path "
-              f"{args.path_rate:g} "
-              f"Hz{'' if args.diagnostics_rate is None else f', diagnostics {args.diagnostics_rate:g} Hz'}) for {args.duration:g} s: publisher ticks {result['ticks']} in {result['wall']:.2f} s (achieved {result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 period late), {total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag {size_mb:.1f} MB")
+              f"{args.path_rate:g} Hz{diagnostics}) for {args.duration:g} s: publisher ticks "
+              f"{result['ticks']} in {result['wall']:.2f} s (achieved "
+              f"{result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 "
+              f"period late), {total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag "
+              f"{size_mb:.1f} MB")
         if result.get("stalls"):
             print(f"- the recorder process was stopped (SIGSTOP) for {result['stalls'][0]:.2f} s, "
                   f"{args.stall_after:g} s after the publisher started")

@@ -22,8 +22,9 @@ def local_replacements() -> dict[str, str]:
     import numpy
 
     version = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    site = f"{BUILD_HOST_PREFIX}/lib/{version}/site-packages"
     return {
-        f"{BUILD_HOST_PREFIX}/lib/{version}/site-packages/numpy/_core/include": numpy.get_include(),
+        f"{site}/numpy/_core/include": numpy.get_include(),
         f"{BUILD_HOST_PREFIX}/include/{version}": sysconfig.get_paths()["include"],
     }
 

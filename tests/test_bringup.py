@@ -109,8 +109,8 @@ def _kill_the_controller(test_node, spin_once, tmp_path):
         # may stop the driver sooner, which also writes 0 V)
         nonzero = np.flatnonzero(np.any(after[:, 1:3] != 0.0, axis=1))
         in_flight = 5
-        assert len(
-            nonzero) <= WATCHDOG_PERIODS + in_flight, f"{len(nonzero)} ticks kept a command after the kill"
+        assert len(nonzero) <= WATCHDOG_PERIODS + in_flight, (
+            f"{len(nonzero)} ticks kept a command after the kill")
         if len(nonzero):
             assert np.all(after[nonzero[-1] + 1:, 1:3] == 0.0)
             assert nonzero[-1] < WATCHDOG_PERIODS + in_flight

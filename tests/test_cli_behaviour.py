@@ -58,8 +58,8 @@ def test_after_a_path_ends_the_generator_publishes_nothing_and_a_hand_published_
     assert reply.success, reply.message
     silent_after(rig, node, refs)
     last = refs[-1].point
-    assert abs(last.x - (C + 0.005)) < 1e-9 and abs(last.y
-                                                    - C) < 1e-9, "the last reference is not the path's end"
+    assert abs(last.x - (C + 0.005)) < 1e-9 and abs(last.y - C) < 1e-9, (
+        "the last reference is not the path's end")
     # the path's end was published at rest for hold_time: several samples of the end point
     end = [r for r in refs if abs(r.point.x - last.x) < 1e-12 and abs(r.point.y - last.y) < 1e-12]
     assert len(end) >= 5, len(end)
@@ -71,8 +71,8 @@ def test_after_a_path_ends_the_generator_publishes_nothing_and_a_hand_published_
                    "the hand-published point")
     n = len(refs)
     rig.spin_for(0.3)
-    assert len(refs) == n and abs(refs[-1].point.x - (C
-                                                      - 0.01)) < 1e-12, "the hand-published point was overwritten"
+    assert len(refs) == n and abs(refs[-1].point.x - (C - 0.01)) < 1e-12, (
+        "the hand-published point was overwritten")
 
 
 def test_after_stop_the_generator_holds_briefly_then_publishes_nothing(generator):
@@ -95,7 +95,8 @@ def test_after_stop_the_generator_holds_briefly_then_publishes_nothing(generator
 
 # ------------------------------------------------------------------ issue 18: the measurements
 # stop
-def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is_when_they_are_back(generator):
+def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is_when_they_are_back(  # noqa: E501
+        generator):
     """No joint_states for measurement_timeout (0.5 s) while a path runs (the driver or the network
     to it down): the path stops, the reference holds at the last measured end effector and the
     generator falls silent; the first end_effector after the measurements come back sets the
@@ -130,8 +131,8 @@ def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is
                    "the generator to notice the loss")
     assert "no joint_states" in node.follower.interrupted[1]
     silent_after(rig, node, refs)
-    assert (refs[-1].point.x, refs[-1].point.y) == (C,
-                                                    C), "not held at the last measured end effector"
+    assert (refs[-1].point.x, refs[-1].point.y) == (C, C), (
+        "not held at the last measured end effector")
     # the measurements come back elsewhere (the plant went on for the watchdog time)
     here = PointStamped(point=Point(x=C + 0.004, y=C - 0.003))
     n = len(refs)
@@ -204,9 +205,10 @@ def test_estop_refused_enable_and_acknowledgement_are_logged_once_each(rclpy_con
     try:
         rig.add("sim", SimulatorNode(cli_args=CLI, parameter_overrides=params(rate=200.0,
                                                                               auto_enable=True)))
-        reply = rig.call(ResetSimulation, "sim/reset", ResetSimulation.Request(position=[0.1,
-                                                                                         0.1]))
-        assert reply.success and "[0.1, 0.1] rad" in reply.message and "np." not in reply.message, reply.message
+        reply = rig.call(ResetSimulation, "sim/reset",
+                         ResetSimulation.Request(position=[0.1, 0.1]))
+        assert reply.success and "[0.1, 0.1] rad" in reply.message, reply.message
+        assert "np." not in reply.message, reply.message
         capfd.readouterr()
         assert rig.call(Trigger, "driver/estop", Trigger.Request()).success
         refused = rig.call(SetBool, "driver/enable", SetBool.Request(data=True))

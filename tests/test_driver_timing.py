@@ -349,7 +349,8 @@ def test_a_stalled_real_time_driver_reports_warn_with_the_figure(rig):
         warned = [s for s in driver_statuses(rig, "stalled_sim") if s.level[0] == WARN]
     assert warned, [s.message for s in driver_statuses(rig, "stalled_sim")]
     message = warned[0].message
-    assert "missed" in message and "% of" in message and "ticks in the last" in message and "period p99" in message
+    assert "missed" in message and "% of" in message
+    assert "ticks in the last" in message and "period p99" in message
     values = {kv.key: kv.value for kv in warned[0].values}
     assert int(values["missed_ticks"]) > 0
 
@@ -457,7 +458,8 @@ def test_the_controller_warns_when_its_commands_are_not_applied(rclpy_context, m
         status = node.published[-1]
         assert status.level[0] == WARN
         # one stop of the motors (0 V applied for 10 ms and more while commanding), counted once
-        assert "the driver stopped the motors while commanding 1 time in the last 1.0 s" in status.message
+        assert ("the driver stopped the motors while commanding 1 time in the last 1.0 s"
+                in status.message)
         assert log.lines[-1][0] == "warn"
     finally:
         node.destroy_node()

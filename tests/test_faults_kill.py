@@ -94,7 +94,8 @@ import faulthandler, signal
 faulthandler.register(signal.SIGUSR1, all_threads=True)
 import importlib.metadata as md, sys
 dist, name, when = sys.argv[1], sys.argv[2], sys.argv[3]
-entry = next(e for e in md.distribution(dist).entry_points if e.group == "console_scripts" and e.name == name)
+entry = next(e for e in md.distribution(dist).entry_points
+             if e.group == "console_scripts" and e.name == name)
 main = entry.load()
 if when == "spare":
     # the spare's DDS participant now, at the stack's start, not at the restart after a kill: a
@@ -103,7 +104,8 @@ if when == "spare":
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=sys.argv[4:], signal_handler_options=SignalHandlerOptions.NO)
-    keeper = rclpy.create_node(f"_spare_{name}", start_parameter_services=False, enable_rosout=False)
+    keeper = rclpy.create_node(f"_spare_{name}", start_parameter_services=False,
+                               enable_rosout=False)
     rclpy.init = lambda *args, **kwargs: None
     print("spare ready", flush=True)
     if sys.stdin.readline().strip() != "go":
@@ -704,8 +706,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
     m.wait_sim(0.6)
     m.sync()  # the window below by the simulated time now, not by a lagging view of it
     # lockstep: the simulated time runs on only while commands answer the ticks
-    assert m.since_clock_restart(m.array("cmd"))[:,
-                                                 0].max() >= commanded + 5e8, "the controller stopped commanding"
+    assert m.since_clock_restart(m.array("cmd"))[:, 0].max() >= commanded + 5e8, (
+        "the controller stopped commanding")
     assert int(m.driver("watchdog_trips")) == trips
     from pantograph_kinematics.kinematics import forward_kinematics
 
@@ -731,8 +733,8 @@ def assert_holds_last_reference(m: Monitor, kill: tuple[int, int]) -> None:
         rows = m.since_clock_restart(np.array(list(rows), dtype=float).reshape(-1, 3))
         before.append(rows[(rows[:, 0] > t_before - 1e9) & (rows[:, 0] <= t_after + 1e8)])
     before = np.concatenate(before)
-    assert len(
-        before), "neither reference/joints nor controller/state in the simulated second before the kill"
+    assert len(before), (
+        "neither reference/joints nor controller/state in the simulated second before the kill")
     before_xy = np.column_stack(forward_kinematics(before[:, 1], before[:, 2]))
     apart = np.hypot(*(before_xy - held_xy[0]).T).min()
     assert apart < 1e-3, (
@@ -956,8 +958,8 @@ def test_sigkill_driver_then_restart_resumes_bumpless(stack):
     in_flight = len(m.cmd)
     time.sleep(0.5)
     assert len(m.cmd) == in_flight, f"{len(m.cmd) - in_flight} commands without a driver"
-    assert m.array("cmd")[:, 0].max() <= m.array("joint")[:,
-                                                          0].max() + 5 * PERIOD_NS, "commands without a driver"
+    assert m.array("cmd")[:, 0].max() <= m.array("joint")[:, 0].max() + 5 * PERIOD_NS, (
+        "commands without a driver")
     t_restart = time.time_ns()
     stack.restart("driver")
     try:

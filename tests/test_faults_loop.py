@@ -120,8 +120,8 @@ def test_a_restarted_observer_resumes_bumpless(loop):
                         "500 ticks of the restarted observer")
     after = loop.states[start:]
     volts = first_powered(after)
-    assert max(abs(v)
-               for v in volts) <= BUMPLESS, f"first voltage after the observer's restart: {volts} V"
+    assert max(abs(v) for v in volts) <= BUMPLESS, (
+        f"first voltage after the observer's restart: {volts} V")
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason
     assert np.allclose(after[-1].position, [0.3, -0.05], atol=0.02)
 
@@ -143,6 +143,6 @@ def test_a_restarted_simulator_is_answered_and_resumes_bumpless(loop):
         f"the controller does not answer the restarted simulator: {loop.controller.counters}, "
         f"observer {loop.observer.counters}")
     volts = first_powered(loop.states[start:])
-    assert max(abs(v)
-               for v in volts) <= BUMPLESS, f"first voltage after the simulator's restart: {volts} V"
+    assert max(abs(v) for v in volts) <= BUMPLESS, (
+        f"first voltage after the simulator's restart: {volts} V")
     assert loop.sim.safety.state.name == "ENABLED", loop.sim.safety.reason

@@ -280,7 +280,8 @@ def test_check_signs_refuses_enable_when_the_signs_disagree(rclpy_context, board
     try:
         driver = make_driver(rig, check_signs=True, quanser__voltage_signs=[1.0, 1.0])
         printed = driver.sign_check.report()  # what the driver printed
-        assert "servo_a" in printed and "DISAGREES" in printed and "voltage_signs: [-1.0, -1.0]" in printed
+        assert "servo_a" in printed and "DISAGREES" in printed
+        assert "voltage_signs: [-1.0, -1.0]" in printed
         # armed for the pulses only
         assert board.analog == [0.0, 0.0] and not board.watchdog_running
         reply = rig.call(SetBool, "driver/enable", SetBool.Request(data=True))

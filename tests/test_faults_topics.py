@@ -155,7 +155,7 @@ def bad_joint_states(k: int, case) -> JointState:
     return joint_states(k - 3) if case == "old" else joint_states(k, **case)
 
 
-def test_observer_refuses_nonfinite_wrongly_sized_and_old_joint_states_counts_them_and_changes_nothing(
+def test_observer_refuses_nonfinite_wrongly_sized_and_old_joint_states_counts_them_and_changes_nothing(  # noqa: E501
         rclpy_context):
     valid = [joint_states(k) for k in range(len(OBSERVER_BAD) + 4)]
     twin, _ = observer_run(valid)
@@ -500,8 +500,8 @@ def test_path_in_with_negative_stamps_is_refused_and_the_generator_survives(gene
     try:
         h.rig.spin_for(0.3)
     except Exception as exc:  # noqa: BLE001 - the failure under test
-        pytest.fail(
-            f"a path_in with a pose stamped sec=-5 raised out of the generator's callback: {exc!r}")
+        pytest.fail("a path_in with a pose stamped sec=-5 raised out of the generator's "
+                    f"callback: {exc!r}")
     assert h.node.counters["refused"] == 1
 
 

@@ -139,7 +139,10 @@ def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(i
     ik._on_path(path)
 
     def preview_at(t: float, late: float) -> tuple:
-        """The preview answering the reference stamped t0 + t of a stream ``late`` s behind the path."""
+        """Return the preview answering the reference stamped t0 + t.
+
+        Of a stream ``late`` s behind the path.
+        """
         msg = PointStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round((t0 + t) * 1e9), 10**9)
         msg.point.x, msg.point.y = (float(v) for v in trajectory.position_xy(max(t - late, 0.0)))

@@ -74,7 +74,8 @@ def test_the_readme_table_lists_every_endpoint_of_the_running_stack(rclpy_contex
     finally:
         rig.close()
     listed = table_names()
-    assert "/pantograph/ik/compute" in listed and "/pantograph/trajectory_generator/stop" in listed, listed
+    assert "/pantograph/ik/compute" in listed, listed
+    assert "/pantograph/trajectory_generator/stop" in listed, listed
     assert offered - listed == set(), (
         f"offered by the nodes, missing from the README's table: {sorted(offered - listed)}")
     assert listed - offered == set(), (

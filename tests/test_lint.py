@@ -14,4 +14,5 @@ def test_the_tree_passes_the_linter():
                            "concise", "."],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, (
-        f"ruff check found problems (fix them, or `ruff check --fix`):\n{done.stdout}{done.stderr}")
+        "ruff check found problems (fix them, or `ruff check --fix`):\n"
+        f"{done.stdout}{done.stderr}")

@@ -481,8 +481,8 @@ def test_partition_longer_than_the_path_aborts_the_goal_and_nothing_moves_after(
     ref = rig.b.array("ref")
     later = ref[ref[:, 0] > t_abort + 0.3e9]  # after the abort's hold (hold_time 0.05 s)
     assert len(later) and np.all(later[:, 0] > t_up), "references published during the partition"
-    assert np.hypot(*(later[:, 1:3]
-                      - rest).T).max() < HOLD, "the reference after the partition is not where it rests"
+    assert np.hypot(*(later[:, 1:3] - rest).T).max() < HOLD, (
+        "the reference after the partition is not where it rests")
     assert later[-1, 0] < t_up + 1.0e9, "the generator still publishes after the hold"
     rig.alive()
 

@@ -51,9 +51,11 @@ BACKEND_PREFIXES = {"/pantograph/driver": ("quanser.",), "/pantograph/simulator"
 # ------------------------------------------------------------------------------ the format
 SCHEMA = """
 node:
-  gain: {type: double, default_value: 1.0, description: "a gain", validation: {bounds<>: [0.0, 2.0]}}
+  gain: {type: double, default_value: 1.0, description: "a gain",
+         validation: {bounds<>: [0.0, 2.0]}}
   mode: {type: string, default_value: a, validation: {one_of<>: [[a, b]]}}
-  pair: {type: double_array, default_value: [1.0, 2.0], validation: {fixed_size<>: [2], element_bounds<>: [0.0, 5.0]}}
+  pair: {type: double_array, default_value: [1.0, 2.0],
+         validation: {fixed_size<>: [2], element_bounds<>: [0.0, 5.0]}}
   group:
     count: {type: int, default_value: 3, read_only: true, validation: {gt_eq<>: [1]}}
 """
@@ -95,8 +97,9 @@ def test_the_readme_tables_are_the_schemas():
     from pantograph_control.node_schemas import readme_tables, render_readme
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert render_readme(text, readme_tables()) == text, \
-        "README parameter tables differ from the schemas: python -m pantograph_control.node_schemas README.md"
+    assert render_readme(text, readme_tables()) == text, (
+        "README parameter tables differ from the schemas: "
+        "python -m pantograph_control.node_schemas README.md")
 
 
 def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
@@ -174,7 +177,8 @@ def test_the_nodes_declare_every_schema_parameter_with_its_description_and_range
             for spec in schemas()[key]:
                 assert node.has_parameter(spec.name), spec.name
                 descriptor = node.describe_parameter(spec.name)
-                assert descriptor.description == spec.description and descriptor.read_only == spec.read_only
+                assert descriptor.description == spec.description
+                assert descriptor.read_only == spec.read_only
                 if spec.bounds() and spec.type == "double":
                     assert descriptor.floating_point_range[0].to_value == spec.bounds()[1]
         finally:
@@ -217,7 +221,7 @@ def test_an_invalid_override_stops_the_node_with_the_reason(rclpy_context):
         OpenLoopNode(parameter_overrides=[Parameter("profile", value="triangle")])
 
 
-def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_simulator_defaults_to_sim():
+def test_the_driver_schema_carries_the_safety_and_sign_check_constants_and_the_simulator_defaults_to_sim():  # noqa: E501
     """The driver's YAML says what the code's constants say.
 
     The hard voltage limit, the sign check's pulse, the linkage's bar length; the simulator is the
@@ -310,7 +314,8 @@ def test_the_generator_declares_its_schema_and_refuses_a_bad_set_with_the_reason
             "max_velocity must be finite, got nan"  # the schema's check, behind rclpy's range
         for spec in trajectory_generator_node_schema():
             descriptor = node.describe_parameter(spec.name)
-            assert descriptor.description == spec.description and descriptor.read_only == spec.read_only, spec.name
+            assert descriptor.description == spec.description, spec.name
+            assert descriptor.read_only == spec.read_only, spec.name
             assert node.get_parameter(spec.name).value == spec.default, spec.name
         before = {name: node.get_parameter(name).value for name in ("max_velocity", "hold_time",
                                                                     "job.approach_tolerance")}

@@ -65,8 +65,8 @@ def test_a_hold_set_between_ticks_is_published_even_when_the_next_tick_comes_aft
     held, _ = follower.on_end_effector(0.171, 0.153, now, now, HOLD_TIME)
     late = now + 4 * HOLD_TIME
     tick = follower.tick(late, TIMEOUT, HOLD_TIME)
-    assert tick is not None and np.allclose(tick.xy,
-                                            held), "the hold where the end effector is never went out"
+    assert tick is not None and np.allclose(tick.xy, held), (
+        "the hold where the end effector is never went out")
     assert follower.tick(late + PERIOD, TIMEOUT,
                          HOLD_TIME) is None, "a hold past its time goes out only once"
     assert not follower.active

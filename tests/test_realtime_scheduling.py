@@ -102,7 +102,8 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
         threading.Thread(target=stop.wait, daemon=True).start()
         tids = process_threads()
         result = set_fifo_priority(7)
-        during = sorted({(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in tids})
+        during = sorted({(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+                         for t in tids})
         set_normal()
         after = sorted({os.sched_getscheduler(t) for t in tids})
         print(len(tids), result.applied, result.threads, during, after, result.reason)""")
@@ -163,7 +164,8 @@ def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
         while time.monotonic() < end and scheduling.applied:
             sum(range(1000))
             scheduling.poll()
-        print(before, os.sched_getscheduler(0), realtime_budget() is not None, time.monotonic() < end)
+        print(before, os.sched_getscheduler(0), realtime_budget() is not None,
+              time.monotonic() < end)
         print(scheduling.text)""")
     first, text = out.strip().split("\n")
     before, after, budgeted, early = first.split()

@@ -210,7 +210,8 @@ def test_every_stack_publisher_offers_the_contract_qos(harness):
             contract = contract_qos(topic)
             qos = pub.qos_profile
             assert (qos.depth, qos.reliability.name, qos.durability.name) == (
-                contract.depth, contract.reliability.name, contract.durability.name), f"{name} on {topic}"
+                contract.depth, contract.reliability.name, contract.durability.name), (
+                f"{name} on {topic}")
             seen.setdefault(topic, []).append(name)
     # every recorded topic has a publisher in the stack (the main job itself publishes nothing
     # here)
