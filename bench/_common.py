@@ -247,7 +247,7 @@ def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str
 
 
 def make_profiler(enabled: bool):
-    """A cProfile.Profile when ``enabled`` (the --profile option), else None."""
+    """Return a cProfile.Profile when ``enabled`` (the --profile option), else None."""
     if not enabled:
         return None
     import cProfile
@@ -323,8 +323,10 @@ def machine_shares(start: list[int], end: list[int] | None = None) -> str:
 
 
 def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tuple[bool, str]:
-    """``ask()`` -> (accepted, message) again while the generator refuses for want of the ik's
-    end_effector (discovery takes a moment), spinning ``spin()`` in between; the last answer.
+    """Call ``ask()`` -> (accepted, message) until the generator knows the ik's end effector.
+
+    Asked again while the generator refuses for want of the ik's end_effector (discovery takes a
+    moment), spinning ``spin()`` in between; return the last answer.
     """
     deadline = time.monotonic() + timeout
     while True:
@@ -335,8 +337,9 @@ def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tup
 
 
 def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
-    """Start a circle on an in-process TrajectoryGeneratorNode (asked again until it knows the
-    end effector).
+    """Start a circle on an in-process TrajectoryGeneratorNode.
+
+    Asked again until it knows the end effector.
     """
     from pantograph_kinematics.path_spec import PathRequest
 

@@ -117,9 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     stamp = {"ns": time.time_ns()}
 
     def stamped_bytes(encode, *fields):
-        """An iterator of messages (CDR, as the raw subscriptions get them) 1 ms apart.
+        """Return an iterator of messages 1 ms apart from now on.
 
-        From now on.
+        CDR, as the raw subscriptions get them.
         """
         first = stamp["ns"]
         count = n + 200 + (min(n, 1000) if args.profile else 0)  # the profiled calls come first

@@ -83,9 +83,10 @@ def circle_joint_reference(rate: float, seconds: float, radius: float = 0.02, om
 
 def make_pair(observer: str, controller: str, rate: float, observer_params: dict | None = None,
               compiled: bool = True):
-    """Observer and controller exactly as the nodes build them (configuration.LoopSettings with the
-    node defaults: feed-forward on, reference_mode 'error', no dead-zone compensation); with
-    ``compiled`` False both run the Python reference.
+    """Build the observer and controller exactly as the nodes build them.
+
+    configuration.LoopSettings with the node defaults: feed-forward on, reference_mode 'error', no
+    dead-zone compensation; with ``compiled`` False both run the Python reference.
     """
     from pantograph_control.configuration import (LoopSettings, build_linear_controller,
                                                   build_observer)
@@ -186,8 +187,7 @@ def closed_loop(observer: str, controller: str, rate: float, seconds: float,
 
 # ----------------------------------------------------------------------------- components
 def core_costs(rate: float, n: int, cores: tuple[bool, ...]) -> list[tuple]:
-    """Per-call costs of the parts with a compiled kernel, for each of ``cores`` (True = compiled).
-    """
+    """Time the parts with a compiled kernel per call, for each of ``cores`` (True = compiled)."""
     from pantograph_control.controllers import CONTROLLER_NAMES, OBSERVER_NAMES, make_observer
     from pantograph_sim.plant import PantographPlant, PlantConfig
 
@@ -297,9 +297,11 @@ def mpc_costs(n: int) -> list[tuple]:
 
 # ----------------------------------------------------------------------------- prototypes
 class ProtoStateFeedbackLQ:
-    """Prototype of ``StateFeedbackController.compute`` (reference_mode 'error', feed-forward,
-    dead-zone compensation, conditional anti-windup: the node's default) in Python floats per
-    joint instead of numpy ufuncs on 2-vectors; same arithmetic, checked against the real one.
+    """Prototype of ``StateFeedbackController.compute`` in Python floats per joint.
+
+    reference_mode 'error', feed-forward, dead-zone compensation, conditional anti-windup (the
+    node's default), in Python floats per joint instead of numpy ufuncs on 2-vectors; same
+    arithmetic, checked against the real one.
     """
 
     def __init__(self, ctrl) -> None:
@@ -336,8 +338,9 @@ class ProtoStateFeedbackLQ:
 
 
 class ProtoKalmanSteady:
-    """Prototype of ``KalmanObserver.update`` with ``steady_state=True`` in Python floats per joint
-    (2x2 model, fixed gain, the dead-zone input rule, a deque as the delay line).
+    """Prototype of ``KalmanObserver.update`` with ``steady_state=True`` in Python floats.
+
+    Per joint: 2x2 model, fixed gain, the dead-zone input rule, a deque as the delay line.
     """
 
     def __init__(self, obs) -> None:
@@ -435,7 +438,7 @@ def kalman_proto_difference(rate: float, seconds: float = 2.0) -> float:
 
 
 def prototype_rows(rate: float, n: int) -> list[tuple]:
-    """Timings of the prototypes next to the code they would replace."""
+    """Time the prototypes next to the code they would replace."""
     from pantograph_control.controllers import make_observer
     rows = []
     obs = make_observer("kalman", {"steady_state": True}, None, rate)

@@ -161,7 +161,7 @@ def circle_revolutions(seconds: float, angular_rate: float = 1.25) -> float:
 
 
 def controller_parameters(controller: str, observer: str, rate: float) -> dict:
-    """Controller / observer overrides.
+    """Return the controller / observer overrides.
 
     The MPC solves at rate / round(rate / 200) (a divisor of the rate: its default ``mpc.period`` 5
     ms).

@@ -169,8 +169,10 @@ def closed_loop(cfg, ref_fn, duration, *, estimator="offset-free", noise=0.0, pl
 
 
 def step_metrics(t, y, target, tail_s=0.1):
-    """(1 % settling time s, overshoot %, |e_ss| deg = |mean error| over the last ``tail_s``,
-    max |error| deg over that tail (ripple from noise / stick-slip)).
+    """Return the step's metrics.
+
+    (1 % settling time s, overshoot %, |e_ss| deg = |mean error| over the last ``tail_s``, max
+    |error| deg over that tail (ripple from noise / stick-slip)).
     """
     e = np.abs(y - target)
     out = np.nonzero(e > 0.01 * abs(target))[0]

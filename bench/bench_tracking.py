@@ -57,8 +57,10 @@ SF_PAIRS = [(c, o) for o in ("derivative", "luenberger", "kalman")
 
 
 def _without_budget(ctrl) -> None:
-    """The MPC without its wall-clock time budget (deterministic: a solve that overruns Ts on a
-    loaded machine would otherwise hand that tick to the LQ fallback), as test_mpc_runtime does.
+    """Take the MPC's wall-clock time budget away, as test_mpc_runtime does.
+
+    Deterministic: a solve that overruns Ts on a loaded machine would otherwise hand that tick to
+    the LQ fallback.
     """
     from dataclasses import replace
 
@@ -70,13 +72,13 @@ def _without_budget(ctrl) -> None:
 
 
 def _slew_limited(command, applied):
-    """The driver's output: the newest command within +/- 10 V, moved at most SLEW per tick."""
+    """Return the driver's output: the newest command within +/- 10 V, at most SLEW per tick."""
     return applied + np.clip(np.clip(command, -10.0, 10.0) - applied, -SLEW, SLEW)
 
 
 def _controller_and_observer(controller: str, observer: str, params: dict | None,
                              budget: bool) -> tuple:
-    """The loop's controller (without its voltage budget unless ``budget``) and observer."""
+    """Return the loop's controller (without its voltage budget unless ``budget``), observer."""
     from pantograph_control.configuration import (LoopSettings, build_linear_controller,
                                                   build_observer)
 
@@ -161,9 +163,10 @@ def run(controller: str, observer: str, params: dict | None = None, revolutions:
 
 def step(controller: str, observer: str, target_deg=(23.65, 0.0), params: dict | None = None,
          duration: float = 1.0, plant_config=None, budget: bool = True) -> dict:
-    """A joint step from rest at 0 to ``target_deg`` (the main job's MPC step 7.2.1: a constant
-    reference/joints, no preview), same loop as :func:`run`; 1 % settling, overshoot and |e_ss|
-    of joint A as the main job computes them (on the encoder angle).
+    """Run a joint step from rest at 0 to ``target_deg``, same loop as :func:`run`.
+
+    The main job's MPC step 7.2.1: a constant reference/joints, no preview; 1 % settling,
+    overshoot and |e_ss| of joint A as the main job computes them (on the encoder angle).
     """
     from pantograph_control.metrics import step_metrics, total_variation
     from pantograph_sim.plant import PantographPlant, PlantConfig

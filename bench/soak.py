@@ -94,10 +94,12 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0,
          warmup: float = 20.0,
          max_growth: float = 100.0, miss_tolerance: float = 0.05, mode: str = "realtime",
          log=print) -> Result:
-    """Run the soak for ``duration`` s after ``warmup`` s (rclpy must be initialised by the
-    caller); see the module docstring. ``mode="lockstep"``: the simulator ticks when the command
-    arrives (simulated time, the others on /clock): the loop's dynamics do not depend on the
-    machine's load, a "missed tick" is one advanced without a command after ``lockstep_timeout``.
+    """Run the soak for ``duration`` s after ``warmup`` s; see the module docstring.
+
+    rclpy must be initialised by the caller. ``mode="lockstep"``: the simulator ticks when the
+    command arrives (simulated time, the others on /clock): the loop's dynamics do not depend on
+    the machine's load, a "missed tick" is one advanced without a command after
+    ``lockstep_timeout``.
     """
     import rclpy
     from rclpy.experimental import EventsExecutor

@@ -30,8 +30,7 @@ def local_replacements() -> dict[str, str]:
 
 
 def repair(venv: pathlib.Path) -> int:
-    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return the number of files changed.
-    """
+    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return how many files changed."""
     replacements = local_replacements()
     changed = 0
     for path in (venv / "share").rglob("*.cmake"):

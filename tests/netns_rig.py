@@ -118,7 +118,7 @@ class TwoHosts:
             raise
 
     def env(self) -> dict[str, str]:
-        """The environment of a process on either host."""
+        """Return the environment of a process on either host."""
         env = os.environ.copy()
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
         env["ROS_DOMAIN_ID"] = str(self.domain_id)

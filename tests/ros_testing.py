@@ -25,7 +25,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(110 + os.getpid() % 90))
 
 
 def domain_apart(offset: int) -> int:
-    """A ROS domain of its own for a test that SIGKILLs nodes.
+    """Return a ROS domain of its own for a test that SIGKILLs nodes.
 
     The run's ROS_DOMAIN_ID + ``offset``.
 
@@ -39,8 +39,9 @@ def domain_apart(offset: int) -> int:
 
 
 def clean_stale_fastdds_shm(domain_id: int | None = None) -> list[str]:
-    """Remove the shared-memory files that SIGKILLed Fast DDS participants of this ROS domain
-    left in /dev/shm; return their names.
+    """Remove what SIGKILLed Fast DDS participants of this domain left in /dev/shm.
+
+    Return the names of the files removed.
 
     A participant killed while it held a shared-memory port leaves the port's files behind, and a
     participant created later that opens one of them may wait forever in Fast DDS (seen: a node
@@ -228,7 +229,7 @@ class Process:
 
 
 def write_node_parameters(path: pathlib.Path, node: str, values: dict) -> pathlib.Path:
-    """A params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists).
+    """Write a params file giving ``/pantograph/<node>`` ``values`` (JSON scalars and lists).
 
     To pass after the stack's YAML: a ``-p`` on the command line loses against the YAML's
     node-specific entries. ``path``, written.
@@ -247,12 +248,13 @@ def executable(package: str, name: str) -> pathlib.Path:
 def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict | None = None,
                            observer: dict | None = None, simulator: dict | None = None,
                            check=None):
-    """The closed loop over real topics in one process (simulator in lockstep, observer,
-    controller; ``test_node`` publishes a 25/-15 deg reference/joints before the first tick, so
-    every run starts alike), run for ``ticks`` ticks at ``rate`` [Hz] with the nodes' parameter
-    overrides; ``check(sim)`` runs before the nodes are destroyed. Returns one row per tick (a
-    repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b, effort a,
-    b).
+    """Run the closed loop over real topics in one process for ``ticks`` ticks at ``rate`` [Hz].
+
+    Simulator in lockstep, observer, controller; ``test_node`` publishes a 25/-15 deg
+    reference/joints before the first tick, so every run starts alike; the nodes take their
+    parameter overrides; ``check(sim)`` runs before the nodes are destroyed. Return one row per
+    tick (a repeated tick keeps its last message): (sec, nanosec, position a, b, velocity a, b,
+    effort a, b).
     """
     import math
 

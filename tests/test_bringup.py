@@ -1,5 +1,7 @@
-"""bringup --processes: killing the controller process puts the motors at 0 V within the
-watchdog time, and bringup names the node that died and exits non-zero.
+"""Bringup --processes when the controller process is killed.
+
+Killing it puts the motors at 0 V within the watchdog time, and bringup names the node that died
+and exits non-zero.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ KILL_DOMAIN = domain_apart(103)
 
 @contextlib.contextmanager
 def probe_in_kill_domain():
-    """A node on an rclpy context of its own in KILL_DOMAIN, and a function spinning it once."""
+    """Return a node on an rclpy context of its own in KILL_DOMAIN, and a function spinning it."""
     from rclpy.executors import SingleThreadedExecutor
 
     context = rclpy.Context()

@@ -1,6 +1,8 @@
-"""What a ROS user hits at the command line (issue: the generator's hold, one source of truth for
-the observer, safety events in the log, plain numbers; the main job's figures per experiment and
-independent of what ran before). In-process nodes over real topics; no timed assertions.
+"""What a ROS user hits at the command line.
+
+The generator's hold, one source of truth for the observer, safety events in the log, plain
+numbers; the main job's figures per experiment and independent of what ran before. In-process
+nodes over real topics; no timed assertions.
 """
 from __future__ import annotations
 
@@ -97,10 +99,12 @@ def test_after_stop_the_generator_holds_briefly_then_publishes_nothing(generator
 # stop
 def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is_when_they_are_back(  # noqa: E501
         generator):
-    """No joint_states for measurement_timeout (0.5 s) while a path runs (the driver or the network
-    to it down): the path stops, the reference holds at the last measured end effector and the
-    generator falls silent; the first end_effector after the measurements come back sets the
-    reference there (once), and nothing more is published until a new path.
+    """No joint_states for measurement_timeout (0.5 s) while a path runs: the path stops.
+
+    The driver or the network to it is down. The reference holds at the last
+    measured end effector and the generator falls silent; the first end_effector after the
+    measurements come back sets the reference there (once), and nothing more is published until a
+    new path.
     """
     from geometry_msgs.msg import Point
     from sensor_msgs.msg import JointState
@@ -160,14 +164,14 @@ def loop_nodes(rclpy_context):
 
 
 def param_set(rig: Rig, node: str, name: str, value: str):
-    """What ``ros2 param set /pantograph/<node> <name> <value>`` does."""
+    """Do what ``ros2 param set /pantograph/<node> <name> <value>`` does."""
     request = SetParameters.Request(parameters=[ParameterMsg(
         name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))])
     return rig.call(SetParameters, f"{node}/set_parameters", request).results[0]
 
 
 def running(controller) -> str:
-    """The observer the controller's design is for once a pending design took over (next tick)."""
+    """Return the observer the controller's design is for once a pending design took over."""
     return controller._pending[
         0].observer if controller._pending is not None else controller.settings.observer
 

@@ -54,7 +54,7 @@ class Log:
 
 @pytest.fixture
 def clocked(rclpy_context, monkeypatch):
-    """A real-time SimulatorNode at 100 Hz that is never spun.
+    """Make a real-time SimulatorNode at 100 Hz that is never spun.
 
     The test ticks it by hand on its own steady clock, and reads the diagnostics it would publish
     and the lines it would log.

@@ -1,6 +1,7 @@
-"""Every executable declared in a setup.py is installed where ``ros2 run`` looks for it
-(install/<pkg>/lib/<pkg>/<name>) and starts: a node comes up in the ROS graph and shuts down
-cleanly on SIGINT; a command-line tool answers --help.
+"""Every executable declared in a setup.py is installed where ``ros2 run`` looks for it.
+
+That is install/<pkg>/lib/<pkg>/<name>, and it starts: a node comes up in the ROS graph and shuts
+down cleanly on SIGINT; a command-line tool answers --help.
 """
 from __future__ import annotations
 

@@ -104,7 +104,7 @@ def goal(name: str, **fields) -> ExecuteJob.Goal:
 
 
 def prepared(name: str, **fields):
-    """The job as the generator places and plans it (the same pure core, default workspace)."""
+    """Return the job as the generator places and plans it (same pure core, default workspace)."""
     return prepare_job(make_goal(text=(JOBS / name).read_text(), format="gcode", **fields))
 
 

@@ -222,8 +222,10 @@ def memory_cap(extra_gib: float = 2.0) -> Iterator[None]:
 
 
 def truncated_cdr(message, keep: int) -> bytes:
-    """The CDR bytes of ``message`` cut to ``keep`` bytes (a wrongly sized array on the wire:
-    fixed-size arrays carry no length in CDR, so the publisher-side check is the only one).
+    """Return the CDR bytes of ``message`` cut to ``keep`` bytes.
+
+    A wrongly sized array on the wire: fixed-size arrays carry no length in CDR, so the
+    publisher-side check is the only one.
     """
     from rclpy.serialization import serialize_message
 

@@ -225,9 +225,11 @@ class JumpingClock:
 
 @pytest.mark.parametrize("jump_s", [1e6, -1e6], ids=["forward", "backward"])
 def test_watchdog_runs_on_the_steady_clock_when_ros_time_jumps(rclpy_context, jump_s):
-    """Realtime driver at 250 Hz whose ROS time (``use_sim_time``, /clock from the test) jumps by
-    +-1e6 s: it keeps ticking, takes the commands answering its new stamps (control resumes), and
-    its watchdog still brings 0 V after 20 ticks without a command.
+    """Realtime driver at 250 Hz whose ROS time jumps by +-1e6 s keeps ticking.
+
+    Its ROS time is ``use_sim_time``, /clock from the test. It takes the commands
+    answering its new stamps (control resumes), and its watchdog still brings 0 V after 20 ticks
+    without a command.
     """
     rig = Rig()
     try:

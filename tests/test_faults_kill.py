@@ -236,8 +236,10 @@ class Monitor:
         self.joint_ref.append(time.time_ns())
 
     def sync(self) -> float:
-        """Wait until the probe has taken every joint_states the driver published before it answers
-        a request; the wall time it took [s]. A starved probe's spin thread lags the stack (a
+        """Wait until the probe has taken every joint_states the driver published; return [s].
+
+        Every joint_states published before the driver answers a request; return the wall time it
+        took [s]. A starved probe's spin thread lags the stack (a
         backlog of the loop's topics, which its depth-5000 readers keep): its newest joint_states,
         its ``sim_now``, is then that far behind the simulated time (5 s, 1.4 s of wall time, seen
         with both cores loaded beside the lockstep stack). The answer of the driver's
@@ -259,8 +261,10 @@ class Monitor:
                 self.controller_diag = {kv.key: kv.value for kv in status.values}
 
     def call(self, srv_type, name: str, request, timeout: float = 30.0):
-        """Call a service; re-send every 3 s (a killed server stays in the graph for a while,
-        and a request sent before the client matched the restarted one is not delivered).
+        """Call a service; re-send every 3 s.
+
+        A killed server stays in the graph for a while, and a request sent before the client
+        matched the restarted one is not delivered.
 
         One client per service for the module, never destroyed while the spin thread runs: the
         EventsExecutor raises InvalidHandle on an event (a late answer to a re-sent request) for
@@ -292,7 +296,7 @@ class Monitor:
 
     # ---------------------------------------------------------------- views
     def array(self, name: str) -> np.ndarray:
-        """The rows of ``name`` received so far as a float array, converted incrementally.
+        """Return the rows of ``name`` received so far as a float array, converted incrementally.
 
         The whole list converted on every poll of a wait cost the test process a growing share of a
         core (tens of thousands of rows), CPU the stack in lockstep beside it lacked.
@@ -322,12 +326,12 @@ class Monitor:
         return np.column_stack([js[:, 0], x, y, js[:, 5]])
 
     def sim_now(self) -> int:
-        """Simulated time of the newest joint_states [ns]."""
+        """Return the simulated time of the newest joint_states [ns]."""
         return int(self.joint[-1][0]) if self.joint else 0
 
     @staticmethod
     def since_clock_restart(rows: np.ndarray) -> np.ndarray:
-        """The rows after the last backward jump of the stamps (a restarted simulator)."""
+        """Return the rows after the last backward jump of the stamps (a restarted simulator)."""
         back = np.nonzero(np.diff(rows[:, 0]) < -1e9)[0]
         return rows[back[-1] + 1:] if len(back) else rows
 
@@ -351,7 +355,7 @@ class Monitor:
         return self.driver_diag[-1][1].get(key) if self.driver_diag else None
 
     def driver_report(self) -> str:
-        """The driver's newest /diagnostics (and how old it is) and its states over the last 5 s.
+        """Describe the driver's newest /diagnostics, its age and its states over the last 5 s.
 
         For failure messages.
         """
@@ -405,7 +409,7 @@ class Stack:
                             child in self.children.items()), probe])
 
     def argv(self, role: str) -> list[str]:
-        """The executable with the YAML and, after it.
+        """Return the executable with the YAML and, after it.
 
         A node-specific file of this test's values (a ``-p`` on the command line loses against the
         YAML's node-specific entries).
@@ -433,7 +437,7 @@ class Stack:
         self.dead[role] = self.children.pop(role)
 
     def restart(self, role: str) -> None:
-        """The warm spare becomes the node (its main() runs now); a new spare is started.
+        """Make the warm spare the node (its main() runs now) and start a new spare.
 
         As a supervisor would: a spare that is not ready in 30 s, or a node that is not spinning 20
         s after "go" (hung in Fast DDS making its participant or an endpoint: RELIABILITY.md), has
@@ -561,8 +565,10 @@ def recover(stack: Stack) -> None:
 
 
 def start_path(m: Monitor, request: StartTrajectory.Request) -> StartTrajectory.Response:
-    """Start a path; a (re)started generator refuses until it has heard /clock and the ik's
-    end_effector (discovery between processes takes a moment): ask again then.
+    """Start a path, asking again while a (re)started generator refuses.
+
+    It refuses until it has heard /clock and the ik's end_effector (discovery between processes
+    takes a moment).
     """
     replies = []
 
@@ -623,7 +629,7 @@ def ensure_tracking(stack: Stack) -> None:
 
 
 def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
-    """The commands stopped at the kill.
+    """Check the commands stopped at the kill.
 
     The driver held the last one for at most ``watchdog_periods`` ticks, then applied 0 V on every
     tick, went on ticking and counted a watchdog trip. The hold starts at the tick after the last
@@ -669,8 +675,10 @@ def assert_zero_volts_within_watchdog(m: Monitor, trips_before: int) -> None:
 
 
 def reference_timeline(m: Monitor, kill: tuple[int, int]) -> str:
-    """For a failure message: the last reference/joints the probe received and every change of the
-    reference the controller reported from 0.1 s before the kill, as (simulated s after the
+    """Describe the references around the kill, for a failure message.
+
+    The last reference/joints the probe received and every change of the reference the
+    controller reported from 0.1 s before the kill, as (simulated s after the
     probe's view of the kill, x, y [mm]), with the controller's /diagnostics.
     """
     from pantograph_kinematics.kinematics import forward_kinematics
@@ -767,9 +775,11 @@ def assert_tracking_resumes(m: Monitor, t_restart_wall: int) -> None:
 
 
 def normal_voltage_step(m: Monitor) -> float:
-    """The largest per-tick voltage change of the running loop over the last 0.5 s (simulated) of
-    joint_states, the window in which the tracking was just checked: what tracking with encoder
-    quantisation, the dead-zone compensation and the Kalman velocity makes anyway (0.4-0.7 V).
+    """Return the largest per-tick voltage change of the running loop.
+
+    Over the last 0.5 s (simulated) of joint_states, the window in which the tracking was just
+    checked: what tracking with encoder quantisation, the dead-zone compensation and the Kalman
+    velocity makes anyway (0.4-0.7 V).
     """
     js = m.since_clock_restart(m.array("joint"))
     _, first = np.unique(js[:, 0], return_index=True)
@@ -779,11 +789,13 @@ def normal_voltage_step(m: Monitor) -> float:
 
 
 def assert_resumes_bumpless(m: Monitor, t_restart_wall: int, normal_step: float) -> None:
-    """Commands again; the voltage the driver applies (joint_states effort) resumes from the 0 V it
-    applied while the loop was down without a jump: from the last 0-V tick on, over RAMP_TICKS
-    ticks, it changes per tick by no more than the running loop did before the kill (x 1.25) or
-    MAX_STEP, whichever is larger (a jump is the full state feedback of the error the path built up
-    while the loop was down: several volts at once); no e-stop; tracking back within 5 mm.
+    """Commands again; the voltage the driver applies resumes without a jump.
+
+    The voltage (joint_states effort) resumes from the 0 V it applied while the loop was down: from
+    the last 0-V tick on, over RAMP_TICKS ticks, it changes per tick by no more than the running
+    loop did before the kill (x 1.25) or MAX_STEP, whichever is larger (a jump is the full state
+    feedback of the error the path built up while the loop was down: several volts at once); no
+    e-stop; tracking back within 5 mm.
 
     Judged on the driver's applied voltage, not on the commands the probe receives: a restarted
     controller's publisher matches the driver before it matches the probe, so the probe may miss

@@ -250,8 +250,7 @@ def test_two_card_calls_per_tick_and_their_cost_on_diagnostics(card):
 
 
 def test_a_pose_outside_the_safe_set_gets_0V_in_the_same_tick(card):
-    """read_write writes the voltage decided on the previous pose; the new pose is checked at once.
-    """
+    """Check the new pose at once; read_write writes the voltage decided on the previous one."""
     rig, driver, ctl, board = card
     start = len(board.calls)
     # servo_a past joint_max 1.2 rad

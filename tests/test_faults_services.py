@@ -120,7 +120,7 @@ ENORMOUS_SPECS = {
 
 
 def add_generator(rig: Rig) -> tuple:
-    """A generator (250 Hz, no measurement timeout) told the end effector, and its reference/ee.
+    """Add a generator (250 Hz, no measurement timeout) told the end effector.
 
     Return the node and the list the probe appends every reference/ee to.
     """
@@ -136,7 +136,7 @@ def add_generator(rig: Rig) -> tuple:
 
 @pytest.fixture
 def generator(rclpy_context):
-    """A generator alone: no driver, so no joint_states.
+    """Run a generator alone: no driver, so no joint_states.
 
     Its measurement timeout is off (on a loaded machine the cases took longer than its 0.5 s and
     the running path stopped under them; the timeout is tested in test_cli_behaviour.py).

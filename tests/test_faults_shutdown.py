@@ -78,7 +78,7 @@ def card_log(log: pathlib.Path) -> dict:
 
 
 def read_bag(bag: pathlib.Path):
-    """(counts per topic from the index, joint_states stamps read) via rosbags."""
+    """Return (counts per topic from the index, joint_states stamps read) via rosbags."""
     from rclpy.serialization import deserialize_message
     from rosbags.rosbag2 import Reader
 
@@ -185,9 +185,10 @@ def test_sigterm_of_bringup_stops_the_motors_first_and_finalises_the_bag(
 
 
 def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):
-    """Bringup --processes starts each node with the YAML and its options (mode, controller,
-    observer, ...) as command-line parameters; the node must end up with the option, also where
-    the YAML sets the same parameter for that node.
+    """Bringup --processes starts each node with the YAML and its options.
+
+    The options (mode, controller, observer, ...) as command-line parameters; the node must end up
+    with the option, also where the YAML sets the same parameter for that node.
     """
     from pantograph_control.bringup import BringupOptions, node_specs, process_argv
 

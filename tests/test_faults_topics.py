@@ -266,8 +266,10 @@ def test_controller_refuses_huge_values(rclpy_context, bad):
 
 @pytest.mark.parametrize("gap", [0.5, 3.0], ids=["0.5s", "3s-counted-as-a-restart"])
 def test_after_an_estimate_gap_the_controller_holds_where_the_joints_are(rclpy_context, gap):
-    """A gap in the estimates longer than ESTIMATE_GAP (the network to the driver down; beyond 1 s
-    the stamps' jump also counts as a restart): the reference from before is stale, the controller
+    """A gap in the estimates longer than ESTIMATE_GAP: the reference from before is stale.
+
+    The network to the driver down; beyond 1 s the stamps' jump also counts as a restart. The
+    reference from before is stale, the controller
     holds the joints where the first estimate after the gap has them and starts from 0 V, instead
     of driving the plant back to a set point it had before the gap.
     """
@@ -321,8 +323,9 @@ def test_loop_node_survives_a_negative_stamp(rclpy_context, node):
 
 @pytest.mark.parametrize("node", sorted(LOOP_INPUTS))
 def test_loop_node_is_not_stalled_by_one_stamp_from_the_far_future(rclpy_context, node):
-    """One input stamped an hour ahead (a stray publisher) must not make every genuine one after
-    it "old": the loop would stop for an hour.
+    """One input stamped an hour ahead (a stray publisher) must not make the later ones "old".
+
+    Every genuine one after it "old": the loop would stop for an hour.
     """
     make, topic, message = LOOP_INPUTS[node]
     h = make()

@@ -1,6 +1,8 @@
-"""ik node: ``end_effector_rate`` (end_effector at a monitoring rate by the joint_states stamps,
-every message still checked) and the cached hot-path parameters (changed at run time with
-validation; a refused change keeps the old values). Callbacks are called directly.
+"""The ik node's ``end_effector_rate`` and its cached hot-path parameters.
+
+``end_effector_rate``: end_effector at a monitoring rate by the joint_states stamps, every message
+still checked. The cached hot-path parameters: changed at run time with validation; a refused
+change keeps the old values. Callbacks are called directly.
 """
 from __future__ import annotations
 
@@ -70,8 +72,10 @@ def test_a_bad_hot_path_parameter_is_refused_and_the_cached_value_stays(ik, name
 
 
 def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
-    """reference/preview (20 IK solutions and a 20-point message per reference) is skipped while
-    no one subscribes (the MPC controller and a recorder do); a subscriber gets it at once.
+    """Skip reference/preview while no one subscribes; a subscriber gets it at once.
+
+    The preview is 20 IK solutions and a 20-point message per reference (the MPC controller and a
+    recorder subscribe).
     """
     from geometry_msgs.msg import PointStamped
     from trajectory_msgs.msg import JointTrajectory
@@ -116,8 +120,10 @@ class PreviewCapture:
 
 
 def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(ik):
-    """A path whose start came late (the generator republishes it with its true start right after)
-    is stamped ahead of the reference stream meanwhile: previewing it showed the MPC a reference up
+    """Preview the hold, not the path, of a path whose start came late.
+
+    The generator republishes such a path with its true start right after; it is stamped ahead of
+    the reference stream meanwhile: previewing it showed the MPC a reference up
     to the lateness ahead (+/-10 V at a path's start in real time on a starved machine). Off the
     path, the preview holds the reference; on it, it previews the path.
     """

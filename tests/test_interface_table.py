@@ -20,7 +20,7 @@ STANDARD = re.compile(
 
 
 def table_names() -> set[str]:
-    """The names in the first column of the README's interface table, fully qualified."""
+    """Return the names in the first column of the README's interface table, fully qualified."""
     text = README.read_text()
     section = text[text.index("## Interface"):]
     section = section[:section.index("\n## ", 5)]

@@ -1,5 +1,6 @@
-"""Every message, service and action of pantograph_msgs imports and round-trips through rclpy
-serialisation; a message published in one process is received in another.
+"""Every message, service and action of pantograph_msgs imports and round-trips.
+
+Through rclpy serialisation; a message published in one process is received in another.
 """
 from __future__ import annotations
 

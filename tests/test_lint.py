@@ -1,5 +1,6 @@
-"""The whole tree passes the linter (ruff with ruff.toml: pycodestyle + pyflakes, as ament_flake8
-checks ROS 2 Python packages).
+"""The whole tree passes the linter.
+
+Ruff with ruff.toml: pycodestyle + pyflakes, as ament_flake8 checks ROS 2 Python packages.
 """
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""The loop's hand-written CDR codec against rclpy's serialisation, both ways, on random contents.
-"""
+"""The loop's hand-written CDR codec against rclpy's serialisation, both ways, random contents."""
 from __future__ import annotations
 
 import math

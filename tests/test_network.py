@@ -203,8 +203,7 @@ def end_effector(rows: np.ndarray) -> np.ndarray:
 
 
 def tracking_error(probe: Probe, seconds: float = 0.5) -> np.ndarray:
-    """|end effector - reference| [m] over the last ``seconds`` of joint_states seen by ``probe``.
-    """
+    """Return |end effector - reference| [m] over the last ``seconds`` of joint_states seen."""
     js, ref = probe.array("joint"), probe.array("ref")
     if len(js) < 10 or len(ref) < 2:
         return np.zeros(0)
@@ -232,7 +231,7 @@ def recover(rig: Rig) -> None:
 
 
 def start_circle(rig: Rig, revolutions: float = 20.0, tracked: bool = True) -> None:
-    """A circle from where the end effector is, tracked within 10 mm (the precondition).
+    """Start a circle from where the end effector is, tracked within 10 mm (the precondition).
 
     A loop that the shared machine starved into an e-stop is recovered and the circle started again
     (printed: the faults tested are the network's).
@@ -355,8 +354,7 @@ def commands_back(rig: Rig, t_up_ns: float) -> float:
 
 
 def wait_stamp(probe: Probe, t_ns: float, timeout: float = 20.0) -> None:
-    """Until ``probe`` has seen joint_states stamped after ``t_ns`` (a probe starved of CPU lags).
-    """
+    """Wait until ``probe`` has seen joint_states stamped after ``t_ns`` (a starved probe lags)."""
     wait_for(lambda: len(probe.array("joint")) and probe.array("joint")[-1, 0] > t_ns, timeout,
              f"joint_states stamped {(t_ns - time.time_ns()) * 1e-9:+.1f} s from now on host "
              f"{probe.path.stem[-1]}")
@@ -368,7 +366,7 @@ def diag_since(rig: Rig, wall_ns: float) -> list[dict]:
 
 
 def fresh_link(rig: Rig) -> None:
-    """The link up again, and the stack recovered unless its driver is still ENABLED."""
+    """Bring the link up again, and recover the stack unless its driver is still ENABLED."""
     rig.hosts.link(True)
     if rig.a.driver("state") != "ENABLED":
         recover(rig)

@@ -17,7 +17,7 @@ PERIOD = 0.005  # the generator's 200 Hz
 
 
 def running_circle() -> tuple[PathFollower, float]:
-    """A follower 1 s into a 20-revolution circle with joint_states coming; (follower, now)."""
+    """Return (follower, now): a follower 1 s into a 20-revolution circle, joint_states coming."""
     follower = PathFollower(Workspace())
     follower.begin(circle(center=(0.1524, 0.1524), revolutions=20.0), 0.0, HOLD_TIME)
     now = 0.0
@@ -55,8 +55,9 @@ def test_the_hold_where_the_measurements_come_back_is_published_once_they_are_ba
 
 
 def test_a_hold_set_between_ticks_is_published_even_when_the_next_tick_comes_after_its_time():
-    """The generator starved: its next tick comes after hold_time has passed since the hold was set
-    (seen: the loop's nodes at SCHED_FIFO, the generator at normal priority on two busy cores). The
+    """The generator starved: its next tick comes after hold_time passed since the hold was set.
+
+    (Seen: the loop's nodes at SCHED_FIFO, the generator at normal priority on two busy cores). The
     hold still goes out, once, then the stream is quiet.
     """
     follower, now = running_circle()

@@ -1,7 +1,8 @@
-"""Real-time scheduling of the loop's node processes
-(pantograph_kinematics/realtime_scheduling.py): SCHED_FIFO for every thread once the node is built,
-all or nothing, refused with the remedy, never on simulated time. The pytest process itself never
-changes its scheduling: what sets a priority runs in a child process.
+"""Real-time scheduling of the loop's node processes.
+
+The module pantograph_kinematics/realtime_scheduling.py: SCHED_FIFO for every thread once the node
+is built, all or nothing, refused with the remedy, never on simulated time. The pytest process
+itself never changes its scheduling: what sets a priority runs in a child process.
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ def run_child(code: str) -> str:
 
 
 def fifo_permitted() -> bool:
-    """Whether this machine lets a process of this user take SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
+    """Return whether a process of this user may take SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
     return run_child("""
         from pantograph_kinematics.realtime_scheduling import set_fifo_priority
         print(set_fifo_priority(1).applied)""").strip() == "True"
@@ -150,9 +151,11 @@ def test_giving_up_goes_back_to_the_normal_scheduler_and_says_why(monkeypatch):
 
 
 def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
-    """The kernel stops real-time threads that used their budget (95 % of each second) for the rest
-    of the second: a process busy on one CPU at SCHED_FIFO gives it up within about a second
-    (where SCHED_FIFO is permitted and the kernel has a budget; else it never had it).
+    """The kernel stops real-time threads that used their budget for the rest of the second.
+
+    The budget is 95 % of each second: a process busy on one CPU at SCHED_FIFO gives it up within
+    about a second (where SCHED_FIFO is permitted and the kernel has a budget; else it never had
+    it).
     """
     out = run_child("""
         import os, time
@@ -178,7 +181,7 @@ def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
 
 # ------------------------------------------------------------------------------------ nodes
 def start_simulator(tmp_path, name: str, **values) -> Process:
-    """The simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
+    """Start the simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
     overrides = write_node_parameters(tmp_path / f"{name}.yaml", "simulator",
                                       {"rate": 100.0, "auto_enable": False, **values})
     argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file",

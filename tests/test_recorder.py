@@ -50,7 +50,7 @@ STREAMS = {
 
 
 def installed_hash(msgtype: str) -> str:
-    """The RIHS01 hash rosidl generated for ``msgtype`` (share/<pkg>/msg/<Type>.json)."""
+    """Return the RIHS01 hash rosidl generated for ``msgtype`` (share/<pkg>/msg/<Type>.json)."""
     package, _, name = msgtype.split("/")
     path = pathlib.Path(get_package_share_directory(package)) / "msg" / f"{name}.json"
     hashes = json.loads(path.read_text())["type_hashes"]

@@ -194,8 +194,9 @@ def test_path_in_produces_the_joint_reference_stream(harness):
 
 
 def test_every_stack_publisher_offers_the_contract_qos(harness):
-    """Each node's publisher on a recorded topic has the QoS bag.contract_qos names (its history is
-    what lets a starved recorder lose nothing: node_support.STREAM_QOS).
+    """Each node's publisher on a recorded topic has the QoS bag.contract_qos names.
+
+    Its history is what lets a starved recorder lose nothing: node_support.STREAM_QOS.
     """
     from pantograph_control.bag import STACK_TOPICS, STREAM_DEPTH, contract_qos
     from pantograph_kinematics.node_support import STREAM_QOS

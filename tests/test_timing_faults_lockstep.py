@@ -40,12 +40,12 @@ def faults(**kw) -> dict:
 
 
 def encoded(k: int) -> float:
-    """The probe's command answering tick k [V]: below the dead zone, so the linkage stays home."""
+    """Return the probe's command answering tick k [V]: below the dead zone (the linkage stays)."""
     return 0.001 * (1 + k % 200)
 
 
 def run_probe(test_node, ticks: int, **fault_params) -> tuple[np.ndarray, SimulatorNode, dict]:
-    """The simulator in lockstep answered by the probe for ``ticks`` ticks.
+    """Run the simulator in lockstep answered by the probe for ``ticks`` ticks.
 
     (effort[0] per tick, the simulator, the last /diagnostics key/values of the simulator).
     """
