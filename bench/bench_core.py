@@ -48,8 +48,8 @@ _SOURCE = "--source" in sys.argv
 try:
     import importlib.util as _ilu
 
-    _installed = _ilu.find_spec("pantograph_sim") is not None and _ilu.find_spec(
-        "pantograph_control") is not None
+    _installed = (_ilu.find_spec("pantograph_sim") is not None
+                  and _ilu.find_spec("pantograph_control") is not None)
 except (ImportError, ValueError):
     _installed = False
 if _SOURCE or not _installed:

@@ -107,8 +107,8 @@ def main(argv=None) -> int:
     r = run(args.seconds)
     cpu = time.process_time() - c0
     warm = 50
-    st, ht, sv = r["solve_tick_us"][warm // 5:], r["hold_tick_us"][warm:], r["solve_us"][
-        warm // 5:]
+    st, ht = r["solve_tick_us"][warm // 5:], r["hold_tick_us"][warm:]
+    sv = r["solve_us"][warm // 5:]
     per_tick = (st.sum() + ht.sum()) / (st.size + ht.size)
     print(
         f"{args.seconds:g} s at 1 kHz, MPC at 200 Hz; load {os.getloadavg()[0]:.2f}; process CPU "

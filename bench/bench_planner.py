@@ -30,8 +30,8 @@ try:
     # not the submodule: that would import the package
     _spec = _ilu.find_spec("pantograph_kinematics")
     _installed = _spec is not None and any(
-        (pathlib.Path(d) / "planner.py").exists() for d in (_spec.submodule_search_locations
-                                                            or []))
+        (pathlib.Path(d) / "planner.py").exists()
+        for d in (_spec.submodule_search_locations or []))
 except (ImportError, ValueError):
     _installed = False
 if _SOURCE or not _installed:

@@ -313,9 +313,8 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
            - state["k"],
            "recorder_rss_mb": C.proc_status().get("VmHWM", float("nan"))}
     if profiler is not None:
-        out["profile"] = C.profile_table(profiler,
-                                         20) + "\n\ntop by own time\n\n" + C.profile_table_by_own(
-                                             profiler, 12)
+        out["profile"] = (C.profile_table(profiler, 20) + "\n\ntop by own time\n\n"
+                          + C.profile_table_by_own(profiler, 12))
     return out
 
 

@@ -198,8 +198,8 @@ def judge(result: Result, max_growth: float, miss_tolerance: float = 0.05) -> Re
     t = [x.t for x in s]
     result.memory_slope = _slope(t, [x.blocks for x in s])
     rss_slope = _slope(t, [x.rss for x in s])
-    result.verdicts[
-        "memory does not grow"] = result.memory_slope < max_growth and rss_slope < 2 ** 20 / 60
+    grows = result.memory_slope < max_growth and rss_slope < 2 ** 20 / 60
+    result.verdicts["memory does not grow"] = grows
     result.reasons["memory does not grow"] = (
         f"{result.memory_slope:.0f} blocks/s (limit {max_growth:.0f}), resident "
         f"{rss_slope * 60 / 2**20:.2f} MiB/min (limit 1)")

@@ -150,8 +150,8 @@ def main() -> int:
             if not start_client.wait_for_service(timeout_sec=10.0):
                 answer({"op": op, "success": False, "message": "service not available"})
                 return
-            future = start_client.call_async(StartTrajectory.Request(spec=spec_of(request[
-                "spec"])))
+            future = start_client.call_async(
+                StartTrajectory.Request(spec=spec_of(request["spec"])))
             future.add_done_callback(lambda f: answer({"op": op, "success": f.result().success,
                                                        "message": f.result().message,
                                                        "duration": f.result().duration}))

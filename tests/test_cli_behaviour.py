@@ -172,8 +172,9 @@ def param_set(rig: Rig, node: str, name: str, value: str):
 
 def running(controller) -> str:
     """Return the observer the controller's design is for once a pending design took over."""
-    return controller._pending[
-        0].observer if controller._pending is not None else controller.settings.observer
+    if controller._pending is not None:
+        return controller._pending[0].observer
+    return controller.settings.observer
 
 
 @pytest.mark.parametrize("target", ["luenberger", "derivative"])

@@ -151,9 +151,10 @@ def test_the_catch_up_is_capped_and_the_time_beyond_is_counted_as_lost(clocked):
 
 
 def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
-    """Under the same held voltage.
+    """Late ticks move the plant exactly as on-time ticks do.
 
-    2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms apart: the motors keep moving
+    Under the same held voltage, 2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms
+    apart: the motors keep moving
     between late ticks (before, the late plant lagged behind).
     """
     clock, make = clocked
@@ -272,8 +273,8 @@ def test_a_watchdog_trip_gives_warn(clocked):
     run_ticks(clock, sim, 0.5, 0.010)  # the controller went quiet
     sim.publish_diagnostics()
     status = sim.published[-1]
-    assert status.level[
-        0] == WARN and "command watchdog tripped 1 time in the last" in status.message
+    assert status.level[0] == WARN
+    assert "command watchdog tripped 1 time in the last" in status.message
 
 
 def test_lockstep_judges_commands_but_not_the_wall_clock(clocked):

@@ -72,10 +72,8 @@ class JobHarness:
                  spin=self.spin)
 
     def send(self, goal: ExecuteJob.Goal, feedback: list | None = None):
-        sent = self.client.send_goal_async(goal,
-                                           feedback_callback=(lambda f: feedback.append(
-                                               f.feedback))
-                                           if feedback is not None else None)
+        on_feedback = (lambda f: feedback.append(f.feedback)) if feedback is not None else None
+        sent = self.client.send_goal_async(goal, feedback_callback=on_feedback)
         wait_for(sent.done, 20.0, "goal acceptance", spin=self.spin)
         return sent.result()
 

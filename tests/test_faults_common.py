@@ -139,9 +139,8 @@ class Rig:
         for status in msg.status:
             self._diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
             level = status.level
-            self._levels[status.name] = int.from_bytes(level,
-                                                       "little") if isinstance(
-                                                           level, bytes) else int(level)
+            self._levels[status.name] = (int.from_bytes(level, "little")
+                                         if isinstance(level, bytes) else int(level))
             self._messages[status.name] = status.message
 
     def diagnostics(self, key: str) -> tuple[dict[str, str], int, str]:

@@ -177,8 +177,8 @@ def test_a_command_stamped_after_the_newest_tick_is_rejected(loop):
     ctl.send(ctl.voltage, ctl.last.header.stamp)
     applied = efforts(ctl.ticks(30))
     after = counters(rig)
-    assert after["rejected_future"] - before[
-        "rejected_future"] == 1, "the future command was accepted"
+    assert after["rejected_future"] - before["rejected_future"] == 1, (
+        "the future command was accepted")
     assert after["rejected_out_of_order"] == before["rejected_out_of_order"]
     assert after["watchdog_trips"] == before["watchdog_trips"]
     assert applied.tolist() == [[2.0, -2.0]] * 30

@@ -446,8 +446,8 @@ class Stack:
         """
         spare = self.spares.pop(role)
         for attempt in range(3):
-            ready = "spare ready" in spare.output() or wait_quietly(
-                lambda: "spare ready" in spare.output(), 30)
+            ready = ("spare ready" in spare.output()
+                     or wait_quietly(lambda: "spare ready" in spare.output(), 30))
             if ready:
                 spare.popen.stdin.write(b"go\n")
                 spare.popen.stdin.flush()
@@ -614,8 +614,8 @@ def ensure_tracking(stack: Stack) -> None:
     def tracking() -> bool:  # the approach to the circle done, the circle tracked
         now = m.sim_now()
         error = m.tracking_error(now - 5e8, now)
-        return len(error) > 20 and error.max() < MAX_TRACKING_ERROR and m.driver(
-            "state") == "ENABLED"
+        return (len(error) > 20 and error.max() < MAX_TRACKING_ERROR
+                and m.driver("state") == "ENABLED")
 
     try:
         wait_for(tracking, 30, "the stack to track the circle")
@@ -882,9 +882,8 @@ def test_sigkill_recorder_bag_recovers_up_to_the_last_chunk(stack):
             for record in StreamReader(f).records:
                 if isinstance(record, Channel):
                     channels[record.id] = record.topic
-                elif isinstance(record,
-                                Message) and channels.get(
-                                        record.channel_id) == "/pantograph/joint_states":
+                elif (isinstance(record, Message)
+                      and channels.get(record.channel_id) == "/pantograph/joint_states"):
                     stamps.append(ns(deserialize_message(record.data, JointState).header.stamp))
         # the torn end: inside a record header or inside its body
         except (EndOfFile, struct.error):

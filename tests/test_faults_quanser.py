@@ -243,10 +243,10 @@ def test_two_card_calls_per_tick_and_their_cost_on_diagnostics(card):
     values, level, _ = rig.diagnostics("driver")
     assert float(values["backend.io_calls_per_tick"]) == pytest.approx(2.0)
     for call in ("io_read_write", "io_watchdog_reload"):
-        assert float(values[f"backend.{call}_us_median"]) <= float(values[
-            f"backend.{call}_us_p99"])
-    assert values["backend.amplifier_gain"] == "3.0" and values[
-        "backend.voltage_signs"] == "[-1.0, -1.0]"
+        assert (float(values[f"backend.{call}_us_median"])
+                <= float(values[f"backend.{call}_us_p99"]))
+    assert values["backend.amplifier_gain"] == "3.0"
+    assert values["backend.voltage_signs"] == "[-1.0, -1.0]"
 
 
 def test_a_pose_outside_the_safe_set_gets_0V_in_the_same_tick(card):

@@ -1,8 +1,8 @@
-"""Bad values in every field of ik/compute, trajectory_generator/start.
+"""Bad values in every field of the services and actions.
 
-follow_path and controller/configure (and the observer/controller parameters), unknown names,
-unstable designs, malformed paths (issue 9; RELIABILITY.md). The driver's and the simulator's
-services are in test_faults_driver.py.
+Those of ik/compute, trajectory_generator/start, follow_path and controller/configure (and the
+observer/controller parameters), unknown names, unstable designs, malformed paths (issue 9;
+RELIABILITY.md). The driver's and the simulator's services are in test_faults_driver.py.
 
 Each refusal must be a clear error (success false, a message naming the field or constraint), be
 counted on the node's /diagnostics, and change nothing (the running path / design stays).
@@ -47,8 +47,8 @@ def test_ik_compute_refuses_nonfinite_and_huge_points_names_the_constraint_and_c
             reply = rig.call(ComputeIK, "ik/compute", ComputeIK.Request(point=Point(x=x, y=y)))
             assert not reply.success and reply.violated_constraint and reply.message, (x, y)
             assert list(reply.position) == [0.0, 0.0]
-        assert refusal_total(rig.diagnostics("ik")[0]) == before + len(
-            bad), "refused ik/compute calls are not counted"
+        assert refusal_total(rig.diagnostics("ik")[0]) == before + len(bad), (
+            "refused ik/compute calls are not counted")
     finally:
         rig.close()
 

@@ -209,5 +209,5 @@ def test_bringup_processes_passes_its_options_to_the_nodes(rclpy_context):
             if hasattr(node, "on_shutdown"):
                 node.on_shutdown()
             node.destroy_node()
-        assert got == wanted[
-            spec.role], f"{spec.role} started with {got}, bringup asked for {wanted[spec.role]}"
+        assert got == wanted[spec.role], (
+            f"{spec.role} started with {got}, bringup asked for {wanted[spec.role]}")

@@ -1,8 +1,8 @@
-"""Bad values and stamps on the input topics of the observer (joint_states).
+"""Bad values and stamps on the input topics of the nodes.
 
-The controller (state_estimate, reference/joints), the ik (reference/ee, joint_states) and the
-trajectory generator (path_in) (issue 9; RELIABILITY.md). cmd_voltage, the driver's input, is in
-test_faults_driver.py.
+Those of the observer (joint_states), the controller (state_estimate, reference/joints), the ik
+(reference/ee, joint_states) and the trajectory generator (path_in) (issue 9; RELIABILITY.md).
+cmd_voltage, the driver's input, is in test_faults_driver.py.
 
 Each node runs alone in this process. "Changes nothing" is checked against a twin: the same node,
 freshly made, fed only the valid messages of the same sequence; its outputs for them must be
@@ -59,8 +59,8 @@ def reference(position=(0.35, 0.15), velocity=(0.0, 0.0), acceleration=(0.0,
                                                                         0.0)) -> JointReference:
     msg = JointReference()
     msg.header.stamp = stamp_msg(T0_NS)
-    msg.position, msg.velocity, msg.acceleration = list(position), list(velocity), list(
-        acceleration)
+    msg.position, msg.velocity = list(position), list(velocity)
+    msg.acceleration = list(acceleration)
     return msg
 
 
@@ -136,7 +136,7 @@ def observer_run(messages: list) -> tuple[dict, int]:
 def same_estimates(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(
         list(a[k].position) == list(b[k].position) and list(a[k].velocity) == list(b[k].velocity)
-                                        for k in a)
+        for k in a)
 
 
 OBSERVER_BAD = {
@@ -291,8 +291,8 @@ def test_after_an_estimate_gap_the_controller_holds_where_the_joints_are(rclpy_c
         pushing = np.abs(h.outputs[ticks[4]].voltage).max()
         held = [np.abs(h.outputs[t].voltage).max() for t in ticks[5:]]
         assert pushing > 0.5, "the set point before the gap should drive the joints"
-        assert list(h.node._reference[
-            0]) == rest, "the reference from before the gap is still in force"
+        assert list(h.node._reference[0]) == rest, (
+            "the reference from before the gap is still in force")
         assert h.node.counters["stale_references"] == 1
         assert max(held) < 0.2, f"after the gap the controller still drives the joints: {held} V"
     finally:

@@ -69,7 +69,7 @@ def test_the_readme_table_lists_every_endpoint_of_the_running_stack(rclpy_contex
         rig.add("generator", TrajectoryGeneratorNode(cli_args=CLI))
         rig.spin_until(lambda: get_action_server_names_and_types_by_node(
             rig.probe, "trajectory_generator", "/pantograph"),
-                       10.0, "the follow_path action in the graph")
+            10.0, "the follow_path action in the graph")
         offered = stack_names(rig)
     finally:
         rig.close()

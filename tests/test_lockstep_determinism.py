@@ -24,7 +24,6 @@ def test_lockstep_closed_loop_is_reproducible(test_node):
     first = run_once(test_node)
     second = run_once(test_node)
     assert len(first) == TICKS and len(second) == TICKS
-    assert np.abs(first[:,
-                        2]).max() > math.radians(
-                            20.0), "the joints did not move: nothing was compared"
+    assert np.abs(first[:, 2]).max() > math.radians(20.0), (
+        "the joints did not move: nothing was compared")
     assert np.array_equal(first, second), "two lockstep runs differ"

@@ -48,11 +48,11 @@ def test_combined_table_has_a_column_per_mode_ratios_to_lockstep_and_core_rows_o
 
 
 def test_processes_start_only_on_a_command_of_the_new_processes_not_on_the_old_ones_queued():
-    """The previous experiment's controller's last commands.
+    """The previous controller's last commands, taken late, do not make the new processes ready.
 
-    Taken late (queued in the job's process while it stopped that controller), are stamped after
-    the newest joint_states the job had taken but before the new processes' launch: they do not
-    make the new processes ready.
+    The previous experiment's controller's last commands, taken late (queued in the job's process
+    while it stopped that controller), are stamped after the newest joint_states the job had taken
+    but before the new processes' launch: they do not make the new processes ready.
     """
     from pantograph_control.node_processes import FirstAnswer
 

@@ -404,8 +404,8 @@ def test_link_down_gives_0V_within_the_watchdog_and_the_loop_resumes_bumpless(ri
     resumed_bumpless(rig, t_up, normal)
     states = {v["state"] for v in diag_since(rig, t_down)}
     assert states == {"ENABLED"}, f"driver states {states}: latched something"
-    assert warned or rig.log("driver").count(
-        "command watchdog tripped") >= 1, "the loss was not reported"
+    assert warned or rig.log("driver").count("command watchdog tripped") >= 1, (
+        "the loss was not reported")
     rig.alive()
 
 
@@ -546,5 +546,5 @@ def test_the_recorder_on_the_drivers_host_kept_every_joint_states(rig):
     recorded = np.unique(stamps)
     window = seen[(seen >= recorded[0]) & (seen <= recorded[-1])]
     missing = np.setdiff1d(window, recorded)
-    assert len(window) > 10 * RATE and len(
-        missing) == 0, f"{len(missing)} of {len(window)} joint_states not in the bag"
+    assert len(window) > 10 * RATE and len(missing) == 0, (
+        f"{len(missing)} of {len(window)} joint_states not in the bag")

@@ -65,8 +65,8 @@ def test_a_schema_names_its_parameters_by_their_path_and_validates_each_rule():
     schema = Schema.from_yaml(SCHEMA, "plugin")
     assert [s.name for s in schema] == ["plugin.gain", "plugin.mode", "plugin.pair",
                                         "plugin.group.count"]
-    assert schema.defaults()["plugin.group.count"] == 3 and schema.specs[
-        "plugin.group.count"].read_only
+    assert schema.defaults()["plugin.group.count"] == 3
+    assert schema.specs["plugin.group.count"].read_only
     assert schema.check("plugin.gain", 1.5) is None
     bad = {"plugin.gain": (2.5, "must be in [0, 2]"), "plugin.mode": ("c", "must be one of a, b"),
            "plugin.pair": ([1.0], "must have 2 values"), "plugin.group.count": (0, "must be >= 1")}
@@ -103,9 +103,8 @@ def test_the_readme_tables_are_the_schemas():
 
 
 def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
-    shipped = yaml.safe_load((ROOT
-                              / "pantograph_control/config/pantograph.yaml").read_text(
-                                  encoding="utf-8"))
+    shipped = yaml.safe_load(
+        (ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
     by_node = schemas()
     checked = 0
     for node, schema in by_node.items():
@@ -120,25 +119,24 @@ def test_every_key_of_the_shipped_yaml_is_in_a_schema_and_valid():
             if name in schema:
                 assert schema.check(name, value) is None, schema.check(name, value)
     assert checked >= 10
-    assert {"rate",
-            "max_velocity"} <= set(dict(_flatten(shipped["/pantograph/trajectory_generator"][
-                "ros__parameters"])))
+    generator = shipped["/pantograph/trajectory_generator"]["ros__parameters"]
+    assert {"rate", "max_velocity"} <= set(dict(_flatten(generator)))
 
 
 def test_the_model_schema_and_the_shipped_yaml_carry_the_reports_model():
-    """The servo model's defaults are written in the nodes' schema and, for the simulated plant.
+    """The servo model's defaults are written in the nodes' schema and in pantograph.yaml.
 
-    In pantograph.yaml (YAML, for a person and for ``ros2 param``); pantograph_common.report is
-    where the numbers live: both must say the same as report 4.3.
+    In the nodes' schema and, for the simulated plant, in pantograph.yaml (YAML, for a person and
+    for ``ros2 param``); pantograph_common.report is where the numbers live: both must say the same
+    as report 4.3.
     """
     from pantograph_common import report
 
     want = {"gain": report.GAIN, "time_constant": report.TIME_CONSTANT, "delay": report.DELAY}
     model = yaml.safe_load((ROOT / "pantograph_control/pantograph_control/parameters/model.yaml")
                            .read_text(encoding="utf-8"))["model"]["model"]
-    shipped = yaml.safe_load((ROOT
-                              / "pantograph_control/config/pantograph.yaml").read_text(
-                                  encoding="utf-8"))
+    shipped = yaml.safe_load(
+        (ROOT / "pantograph_control/config/pantograph.yaml").read_text(encoding="utf-8"))
     simulated = shipped["/pantograph/simulator"]["ros__parameters"]["sim"]  # the simulated plant
     for key, value in want.items():
         assert model[key]["default_value"] == [value, value], key

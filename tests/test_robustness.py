@@ -63,8 +63,8 @@ def marked(runs: list[Run]) -> list:
 
 
 def run_id(run: Run) -> str:
-    return f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}".replace(
-        " ", "").replace("%", "pc")
+    name = f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}"
+    return name.replace(" ", "").replace("%", "pc")
 
 
 @pytest.fixture(scope="module")

@@ -153,9 +153,8 @@ def test_closed_loop_with_faults_is_reproducible_for_a_seed(test_node):
     first = closed_loop(test_node, 800, fault_params)
     second = closed_loop(test_node, 800, fault_params)
     assert len(first) == len(second) == 800
-    assert np.abs(first[:,
-                        2]).max() > math.radians(
-                            20.0), "the joints did not move: nothing was compared"
+    assert np.abs(first[:, 2]).max() > math.radians(20.0), (
+        "the joints did not move: nothing was compared")
     assert np.array_equal(first, second), "two lockstep runs with the same faults and seed differ"
     other = closed_loop(test_node, 800, {**fault_params, "seed": 15})
     assert not np.array_equal(first,
