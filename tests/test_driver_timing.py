@@ -154,8 +154,7 @@ def test_late_ticks_leave_the_plant_where_on_time_ticks_leave_it(clocked):
     """Late ticks move the plant exactly as on-time ticks do.
 
     Under the same held voltage, 2 ticks 50 ms apart move the plant exactly as 10 ticks 10 ms
-    apart: the motors keep moving
-    between late ticks (before, the late plant lagged behind).
+    apart: the motors keep moving between late ticks (before, the late plant lagged behind).
     """
     clock, make = clocked
     on_time, late = make(), make()
