@@ -248,6 +248,14 @@ def test_one_missed_tick_in_a_second_stays_ok(clocked):
     assert sim.log.lines == []
 
 
+def assert_warns(sim, text: str) -> None:
+    """Publish the diagnostics: the driver's status is WARN and says ``text``."""
+    sim.publish_diagnostics()
+    status = sim.published[-1]
+    assert status.level[0] == WARN
+    assert text in status.message
+
+
 def test_late_commands_above_one_percent_give_warn(clocked):
     clock, make = clocked
     sim = make()
@@ -257,10 +265,7 @@ def test_late_commands_above_one_percent_give_warn(clocked):
     assert sim.published[-1].level[0] == OK, sim.published[-1].message
     # 10 % arrive after the next tick
     run_ticks(clock, sim, 1.0, 0.010, answer=True, late_every=10)
-    sim.publish_diagnostics()
-    status = sim.published[-1]
-    assert status.level[0] == WARN
-    assert "late or rejected 10 % of 100 commands in the last 1.0 s" in status.message
+    assert_warns(sim, "late or rejected 10 % of 100 commands in the last 1.0 s")
 
 
 def test_a_watchdog_trip_gives_warn(clocked):
@@ -270,10 +275,7 @@ def test_a_watchdog_trip_gives_warn(clocked):
     run_ticks(clock, sim, 0.5, 0.010, answer=True)
     sim.publish_diagnostics()
     run_ticks(clock, sim, 0.5, 0.010)  # the controller went quiet
-    sim.publish_diagnostics()
-    status = sim.published[-1]
-    assert status.level[0] == WARN
-    assert "command watchdog tripped 1 time in the last" in status.message
+    assert_warns(sim, "command watchdog tripped 1 time in the last")
 
 
 def test_lockstep_judges_commands_but_not_the_wall_clock(clocked):
