@@ -132,17 +132,21 @@ def retried_once(prepare: Callable[[object], None],
     report.
     """
     import functools
+    import inspect
 
     def decorate(test):
+        name = next(iter(inspect.signature(test).parameters))  # pytest passes fixtures by name
+
         @functools.wraps(test)
-        def wrapper(fixture, *args, **kwargs):
+        def wrapper(*args, **kwargs):
+            fixture = args[0] if args else kwargs[name]
             try:
-                return test(fixture, *args, **kwargs)
+                return test(*args, **kwargs)
             except AssertionError as first:
                 more = f"\n{describe(fixture)}" if describe is not None else ""
                 print(f"first attempt failed, retried once:\n{first}{more}")
                 prepare(fixture)
-                return test(fixture, *args, **kwargs)
+                return test(*args, **kwargs)
         return wrapper
     return decorate
 
