@@ -16,6 +16,7 @@ from ``install/``).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import platform
@@ -35,7 +36,8 @@ NODE_MODULES = {
     "observer": ("pantograph_control.observer_node", "pantograph_control", "observer"),
     "controller": ("pantograph_control.controller_node", "pantograph_control", "controller"),
     "ik": ("pantograph_kinematics.ik_node", "pantograph_kinematics", "ik"),
-    "trajectory_generator": ("pantograph_kinematics.trajectory_generator_node", "pantograph_kinematics",
+    "trajectory_generator": ("pantograph_kinematics.trajectory_generator_node",
+                             "pantograph_kinematics",
                              "trajectory_generator"),
     "recorder": ("pantograph_control.recorder_node", "pantograph_control", "recorder"),
 }
@@ -43,9 +45,11 @@ NODE_MODULES = {
 
 def add_common_arguments(parser: argparse.ArgumentParser, default_domain: int) -> None:
     parser.add_argument("--domain", type=int, default=default_domain,
-                        help=f"ROS_DOMAIN_ID of this benchmark (default {default_domain}; use 181-189)")
+                        help=f"ROS_DOMAIN_ID of this benchmark (default {default_domain}; use "
+                             "181-189)")
     parser.add_argument("--source", action="store_true",
-                        help="measure the source tree (package dirs first on sys.path / PYTHONPATH) instead of install/")
+                        help="measure the source tree (package dirs first on sys.path / "
+                             "PYTHONPATH) instead of install/")
 
 
 def setup_environment(args: argparse.Namespace) -> None:
@@ -60,12 +64,14 @@ def setup_environment(args: argparse.Namespace) -> None:
         for d in reversed(dirs):
             if d not in sys.path:
                 sys.path.insert(0, d)
-        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+        inherited = os.environ.get("PYTHONPATH", "").split(os.pathsep)
+        os.environ["PYTHONPATH"] = os.pathsep.join(dirs + [p for p in inherited if p])
     try:
         import pantograph_msgs.msg  # noqa: F401
     except ImportError as exc:
-        raise SystemExit(f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first "
-                         "(and scripts/bootstrap once)") from None
+        raise SystemExit(
+            f"cannot import pantograph_msgs ({exc}): run `source scripts/env.sh` first (and "
+            "scripts/bootstrap once)") from None
 
 
 def stale_install_files() -> list[str]:
@@ -73,7 +79,8 @@ def stale_install_files() -> list[str]:
     stale = []
     for pkg in PACKAGES:
         src = ROOT / pkg / pkg
-        inst = ROOT / "install" / pkg / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages" / pkg
+        python = f"python{sys.version_info.major}.{sys.version_info.minor}"
+        inst = ROOT / "install" / pkg / "lib" / python / "site-packages" / pkg
         for f in sorted(src.glob("*.py")):
             other = inst / f.name
             if not other.is_file() or other.read_bytes() != f.read_bytes():
@@ -82,7 +89,10 @@ def stale_install_files() -> list[str]:
 
 
 def node_command(role: str, ros_args: Sequence[str], use_source: bool) -> list[str]:
-    """argv of one node in its own process: the installed executable, or ``python -m`` with --source."""
+    """Argv of one node in its own process.
+
+    The installed executable, or ``python -m`` with --source.
+    """
     module, package, exe = NODE_MODULES[role]
     if use_source:
         head = [sys.executable, "-m", module]
@@ -122,12 +132,11 @@ def load() -> str:
 
 def header(title: str, ros: bool = True) -> str:
     m = machine()
-    cmd = " ".join(shlex.quote(a) for a in [os.path.relpath(sys.argv[0], os.getcwd())] + sys.argv[1:])
-    return (f"## {title}\n\n"
-            f"- command: `.venv/bin/python {cmd}`\n"
-            f"- machine: {m['nproc']} CPUs, {m['cpu']}, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
-            f"kernel {m['kernel']}\n"
-            f"- load average at start (1/5/15 min): {load()}"
+    cmd = " ".join(shlex.quote(a) for a in [os.path.relpath(sys.argv[0], os.getcwd())]
+                   + sys.argv[1:])
+    return (f"## {title}\n\n- command: `.venv/bin/python {cmd}`\n- machine: {m['nproc']} CPUs, "
+            f"{m['cpu']}, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), kernel "
+            f"{m['kernel']}\n- load average at start (1/5/15 min): {load()}"
             + (f"; ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID')}, ROS_AUTOMATIC_DISCOVERY_RANGE "
                f"{os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}" if ros else "; no ROS") + "\n"
             f"- started {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
@@ -170,12 +179,21 @@ def proc_status(pid: int | str = "self") -> dict[str, float]:
 
 
 def proc_cpu_seconds(pid: int | str = "self") -> float:
-    """utime + stime of a process [s] from /proc/<pid>/stat."""
+    """Utime + stime of a process [s] from /proc/<pid>/stat."""
     try:
         fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return float("nan")
+
+
+def _where(filename: str, line: int, name: str) -> str:
+    """Return ``file:line(function)`` of a profile entry, from site-packages/ or the repo."""
+    short = filename
+    for marker in ("site-packages/", "/work/main/"):
+        if marker in short:
+            short = short.split(marker, 1)[1]
+    return f"`{short}:{line}({name})`"
 
 
 def profile_table(profiler, top: int = 20) -> str:
@@ -188,13 +206,8 @@ def profile_table(profiler, top: int = 20) -> str:
     for func, (cc, nc, tt, ct, _callers) in stats.stats.items():
         entries.append((ct, tt, nc, func))
     entries.sort(reverse=True)
-    for ct, tt, nc, (filename, line, name) in entries[:top]:
-        short = filename
-        for marker in ("site-packages/", "/work/main/"):
-            if marker in short:
-                short = short.split(marker, 1)[1]
-        rows.append((f"`{short}:{line}({name})`", nc, f"{ct:.3f}", f"{tt:.3f}",
-                     f"{1e6 * ct / max(nc, 1):.1f}"))
+    for ct, tt, nc, where in entries[:top]:
+        rows.append((_where(*where), nc, f"{ct:.3f}", f"{tt:.3f}", f"{1e6 * ct / max(nc, 1):.1f}"))
     return table(("function", "calls", "cumulative [s]", "own [s]", "per call [us]"), rows)
 
 
@@ -202,20 +215,20 @@ def profile_table_by_own(profiler, top: int = 15) -> str:
     import pstats
 
     stats = pstats.Stats(profiler)
-    entries = sorted(((tt, ct, nc, func) for func, (cc, nc, tt, ct, _c) in stats.stats.items()), reverse=True)
+    entries = sorted(((tt, ct, nc, func) for func, (cc, nc, tt, ct, _c) in stats.stats.items()),
+                     reverse=True)
     rows = []
-    for tt, ct, nc, (filename, line, name) in entries[:top]:
-        short = filename
-        for marker in ("site-packages/", "/work/main/"):
-            if marker in short:
-                short = short.split(marker, 1)[1]
-        rows.append((f"`{short}:{line}({name})`", nc, f"{tt:.3f}", f"{ct:.3f}", f"{1e6 * tt / max(nc, 1):.1f}"))
+    for tt, ct, nc, where in entries[:top]:
+        rows.append((_where(*where), nc, f"{tt:.3f}", f"{ct:.3f}", f"{1e6 * tt / max(nc, 1):.1f}"))
     return table(("function", "calls", "own [s]", "cumulative [s]", "own per call [us]"), rows)
 
 
 def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str]:
-    """Run a child in its own process group; on timeout kill that group (the child and any node
-    processes it started). Returns (returncode or None on timeout, stdout, stderr)."""
+    """Run a child in its own process group.
+
+    On timeout kill that group (the child and any node processes it started). Returns (returncode
+    or None on timeout, stdout, stderr).
+    """
     import signal
     import subprocess
 
@@ -233,8 +246,50 @@ def run_child(argv: Sequence[str], timeout: float) -> tuple[int | None, str, str
         return None, out, err
 
 
+def make_profiler(enabled: bool):
+    """Return a cProfile.Profile when ``enabled`` (the --profile option), else None."""
+    if not enabled:
+        return None
+    import cProfile
+
+    return cProfile.Profile()
+
+
+def spin_until(spin, t_end: float, profiler=None) -> None:
+    """Call ``spin()`` until time.monotonic() reaches ``t_end``, under ``profiler`` if given."""
+    if profiler is not None:
+        profiler.enable()
+    while time.monotonic() < t_end:
+        spin()
+    if profiler is not None:
+        profiler.disable()
+
+
+def parse_arguments(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """Parse ``argv`` and set the environment up from it (see setup_environment)."""
+    args = parser.parse_args(argv)
+    setup_environment(args)
+    return args
+
+
+def print_child_result(result: object) -> int:
+    """Print a child run's result as the ``RESULT <json>`` line the parent reads; return 0."""
+    print("RESULT " + json.dumps(result), flush=True)
+    return 0
+
+
+def write_json(path: pathlib.Path | None, results: object) -> int:
+    """Write ``results`` as JSON to ``path`` (the --json option) when one is given; return 0."""
+    if path:
+        path.write_text(json.dumps(results, indent=1))
+    return 0
+
+
 def cpu_snapshot() -> list[int]:
-    """The aggregate ``cpu`` line of /proc/stat (jiffies: user nice system idle iowait irq softirq steal)."""
+    """Return the aggregate ``cpu`` line of /proc/stat.
+
+    In jiffies: user nice system idle iowait irq softirq steal.
+    """
     try:
         for line in pathlib.Path("/proc/stat").read_text().splitlines():
             if line.startswith("cpu "):
@@ -245,13 +300,18 @@ def cpu_snapshot() -> list[int]:
 
 
 def machine_state(start: list[int], end: list[int] | None = None) -> str:
-    """How busy the whole machine was between two snapshots: busy / steal / idle shares of all CPUs."""
+    """How busy the whole machine was between two snapshots.
+
+    Busy / steal / idle shares of all CPUs.
+    """
     end = end or cpu_snapshot()
     d = [b - a for a, b in zip(start, end)]
     total = sum(d) or 1
     busy = d[0] + d[1] + d[2] + d[5] + d[6]
-    return (f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} % stolen by "
-            f"the hypervisor, {100 * (d[3] + d[4]) / total:.0f} % idle (all {os.cpu_count()} CPUs); load {load()}")
+    return (
+        f"whole machine during the run: {100 * busy / total:.0f} % busy, {100 * d[7] / total:.0f} "
+        f"% stolen by the hypervisor, {100 * (d[3] + d[4]) / total:.0f} % idle (all "
+        f"{os.cpu_count()} CPUs); load {load()}")
 
 
 def machine_shares(start: list[int], end: list[int] | None = None) -> str:
@@ -263,8 +323,11 @@ def machine_shares(start: list[int], end: list[int] | None = None) -> str:
 
 
 def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tuple[bool, str]:
-    """``ask()`` -> (accepted, message) again while the generator refuses for want of the ik's
-    end_effector (discovery takes a moment), spinning ``spin()`` in between; the last answer."""
+    """Call ``ask()`` -> (accepted, message) until the generator knows the ik's end effector.
+
+    Asked again while the generator refuses for want of the ik's end_effector (discovery takes a
+    moment), spinning ``spin()`` in between; return the last answer.
+    """
     deadline = time.monotonic() + timeout
     while True:
         accepted, message = ask()
@@ -274,8 +337,10 @@ def ask_until_it_knows_the_end_effector(ask, spin, timeout: float = 20.0) -> tup
 
 
 def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> tuple[bool, str]:
-    """Start a circle on an in-process TrajectoryGeneratorNode (asked again until it knows the
-    end effector)."""
+    """Start a circle on an in-process TrajectoryGeneratorNode.
+
+    Asked again until it knows the end effector.
+    """
     from pantograph_kinematics.path_spec import PathRequest
 
     request = PathRequest(shape="circle", revolutions=revolutions)
@@ -283,9 +348,11 @@ def start_circle(generator, spin, revolutions: float, timeout: float = 20.0) -> 
 
 
 def time_calls(fn, n: int, warmup: int = 200) -> tuple[float, float, float, float]:
-    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls, and the mean CPU
-    time per call (thread CPU clock over all ``n`` calls: time the scheduler gave to other
-    processes is not in it, so it is the stable figure on a shared machine)."""
+    """(median, p99, max) wall time of ``fn()`` in microseconds over ``n`` calls.
+
+    And the mean CPU time per call (thread CPU clock over all ``n`` calls: time the scheduler gave
+    to other processes is not in it, so it is the stable figure on a shared machine).
+    """
     import numpy as np
 
     for _ in range(warmup):

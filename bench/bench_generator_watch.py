@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
-"""CPU cost of the trajectory generator's joint_states watch (issue 18): one more raw subscription
-that only counts, on an EventsExecutor that already takes joint_states at 1 kHz (as in the
-one-process stack). CPU time of the spinning thread (time.thread_time) over 5 s without and with
-it, per message. Run: .venv/bin/python bench/bench_generator_watch.py (its own ROS_DOMAIN_ID, 71,
-LOCALHOST)."""
+"""CPU cost of the trajectory generator's joint_states watch (issue 18).
+
+One more raw subscription that only counts, on an EventsExecutor that already takes joint_states at
+1 kHz (as in the one-process stack). CPU time of the spinning thread (time.thread_time) over 5 s
+without and with it, per message. Run: .venv/bin/python bench/bench_generator_watch.py (its own
+ROS_DOMAIN_ID, 71, LOCALHOST).
+"""
 
 import os
 
@@ -66,5 +68,6 @@ sub_node.create_subscription(JointState, "/pantograph/joint_states", cb, CONTROL
 time.sleep(0.5)
 with_sub, n = measure(5)
 print(
-    f"spinning thread CPU over 5 s: with one raw subscription already {base:.3f} s, with {with_sub:.3f} s, {n} messages: {(with_sub - base) / max(n,1) * 1e6:.1f} us per message"
+    f"spinning thread CPU over 5 s: with one raw subscription already {base:.3f} s, with "
+    f"{with_sub:.3f} s, {n} messages: {(with_sub - base) / max(n,1) * 1e6:.1f} us per message"
 )

@@ -14,7 +14,8 @@ the middleware still queues and closes the bag). The bag's metadata (rosbags Rea
 the recorded count per topic, compared with the published count: zero loss = every row equal.
 The recorder runs with ``diagnostics_period:=0`` (else it would record its own /diagnostics too).
 
-``--inprocess``: publisher (one 1/rate timer) and RecorderNode in one process on one EventsExecutor.
+``--inprocess``: publisher (one 1/rate timer) and RecorderNode in one process on one
+EventsExecutor.
 
 Run:
     .venv/bin/python bench/bench_recorder.py                  # 10 s, ~30 s in all
@@ -60,7 +61,8 @@ def build_messages(depth: int | None = None):
         elif name in ("VoltageCommand",):
             msg.voltage = [1.5, -1.0]
         elif name == "StateEstimate":
-            msg.position, msg.velocity, msg.innovation, msg.observer = [0.1, -0.1], [0.2, 0.3], [0.0, 0.0], "kalman"
+            msg.position, msg.velocity, msg.innovation, msg.observer = [0.1, -0.1], [0.2, 0.3], [
+                0.0, 0.0], "kalman"
         elif name == "JointReference":
             msg.position, msg.velocity, msg.acceleration = [0.1, -0.1], [0.2, 0.3], [0.0, 0.0]
         elif name == "JointTrajectory":
@@ -75,8 +77,10 @@ def build_messages(depth: int | None = None):
             msg.reference = msg.position = msg.velocity = msg.error = msg.command = [0.1, -0.1]
             msg.saturated = [False, False]
         elif name == "DiagnosticArray":
-            msg.status = [DiagnosticStatus(name="/pantograph/simulator: servo driver (sim)", message="ENABLED: ok",
-                                           values=[KeyValue(key=f"key{i}", value=str(i * 1.5)) for i in range(10)])]
+            msg.status = [DiagnosticStatus(name="/pantograph/simulator: servo driver (sim)",
+                                           message="ENABLED: ok",
+                                           values=[KeyValue(key=f"key{i}", value=str(i * 1.5))
+                                                   for i in range(10)])]
         elif name == "Path":
             msg.header.frame_id = "pantograph_base"
             for i in range(1000):
@@ -87,7 +91,8 @@ def build_messages(depth: int | None = None):
         elif name == "PointStamped":
             msg.header.frame_id = "pantograph_base"
             msg.point.x, msg.point.y = 0.15, 0.16
-        qos = LATCHED_QOS if topic == "/pantograph/path" else (STREAM_QOS if "diagnostics" not in topic else DEFAULT_QOS)
+        qos = LATCHED_QOS if topic == "/pantograph/path" else (
+            STREAM_QOS if "diagnostics" not in topic else DEFAULT_QOS)
         if depth is not None and topic != "/pantograph/path":
             from rclpy.qos import QoSProfile
 
@@ -106,11 +111,13 @@ class Publisher:
                  diagnostics_rate: float | None = None) -> None:
         self.node = node
         self.msgs = build_messages(depth)
-        self.pubs = {t: node.create_publisher(cls, t, qos) for t, (cls, _m, qos) in self.msgs.items()}
+        self.pubs = {t: node.create_publisher(cls, t, qos) for t, (cls, _m,
+                                                                   qos) in self.msgs.items()}
         self.counts = {t: 0 for t in self.msgs}
         every = lambda r: max(1, int(round(rate / r))) if r > 0 else 0  # noqa: E731
         self.every = {"/pantograph/path": every(path_rate),
-                      "/diagnostics": every(diagnostics_rate) if diagnostics_rate is not None else 1}
+                      "/diagnostics": every(diagnostics_rate) if diagnostics_rate is not None
+                      else 1}
         self.k = 0
 
     def matched(self) -> bool:
@@ -166,7 +173,8 @@ def child_publisher(args: argparse.Namespace) -> dict:
     time.sleep(0.5)  # let reliable retransmissions finish before the writers go away
     node.destroy_node()
     rclpy.try_shutdown()
-    return {"counts": pub.counts, "ticks": n, "wall": wall, "cpu": cpu, "late_ticks": late, "t_start": t_start,
+    return {"counts": pub.counts, "ticks": n, "wall": wall, "cpu": cpu, "late_ticks": late,
+            "t_start": t_start,
             "t_end": t_end}
 
 
@@ -176,8 +184,10 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     # diagnostics_period 0: the recorder would otherwise record its own /diagnostics too
     rec_argv = C.node_command("recorder", ["-p", f"path:={bag}", "-p", f"storage:={args.storage}",
                                            "-p", "diagnostics_period:=0.0"]
-                              + (["-p", f"depth:={args.recorder_depth}"] if args.recorder_depth else []), args.source)
-    recorder = subprocess.Popen(rec_argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                              + (["-p", f"depth:={args.recorder_depth}"] if args.recorder_depth
+                                 else []), args.source)
+    recorder = subprocess.Popen(rec_argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
     samples: list[tuple[float, float, float]] = []  # (monotonic, recorder CPU s, RSS MB)
     done = threading.Event()
 
@@ -204,11 +214,16 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     if args.stall > 0:
         threading.Thread(target=stall, daemon=True).start()
     try:
-        pub_argv = [sys.executable, os.path.abspath(__file__), "--child-publisher", "--rate", str(args.rate),
+        pub_argv = [sys.executable, os.path.abspath(__file__), "--child-publisher", "--rate",
+                    str(args.rate),
                     "--duration", str(args.duration), "--path-rate", str(args.path_rate),
-                    "--diagnostics-rate", str(args.diagnostics_rate if args.diagnostics_rate is not None else args.rate),
-                    "--domain", str(args.domain)] + (["--publisher-depth", str(args.publisher_depth)]
-                                                     if args.publisher_depth else []) + (["--source"] if args.source else [])
+                    "--diagnostics-rate", str(args.diagnostics_rate
+                                              if args.diagnostics_rate is not None else args.rate),
+                    "--domain", str(args.domain)] + (["--publisher-depth",
+                                                      str(args.publisher_depth)]
+                                                     if args.publisher_depth
+                                                     else []) + (["--source"] if args.source
+                                                                 else [])
         code, out, err = C.run_child(pub_argv, args.duration + 90)
         line = next((s for s in out.splitlines() if s.startswith("RESULT ")), None)
         if line is None:
@@ -233,7 +248,8 @@ def run_processes(args: argparse.Namespace, bag: pathlib.Path) -> dict:
         except subprocess.TimeoutExpired:
             recorder.kill()
             log, _ = recorder.communicate()
-            log += f"\n[bench] recorder killed: not closed {60 + 3 * args.duration:.0f} s after SIGINT"
+            log += (f"\n[bench] recorder killed: not closed {60 + 3 * args.duration:.0f} s "
+                    "after SIGINT")
     published["stalls"] = stalls
     published["recorder_log"] = log[-1500:]
     published["recorder_close_s"] = time.monotonic() - t_close
@@ -253,7 +269,8 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     recorder = RecorderNode(path=str(bag), storage=args.storage,
                             parameter_overrides=[Parameter("diagnostics_period", value=0.0)]
-                            + ([Parameter("depth", value=args.recorder_depth)] if args.recorder_depth else []))
+                            + ([Parameter("depth", value=args.recorder_depth)]
+                               if args.recorder_depth else []))
     node = rclpy.create_node("bench_recorder_publisher", namespace="/pantograph")
     pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth, args.diagnostics_rate)
     exe = make_executor("events")
@@ -273,11 +290,8 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     from rclpy.clock import Clock, ClockType
 
     node.create_timer(1.0 / args.rate, on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
-    profiler = None
-    if args.profile:
-        import cProfile
-
-        profiler = cProfile.Profile()
+    profiler = C.make_profiler(args.profile)
+    if profiler is not None:
         profiler.enable()
     t0, cpu0 = time.monotonic(), time.process_time()
     while state["k"] < n and time.monotonic() < t0 + args.duration * 3 + 10:
@@ -295,40 +309,46 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     recorder.destroy_node()
     node.destroy_node()
     rclpy.try_shutdown()
-    out = {"counts": pub.counts, "ticks": state["k"], "wall": wall, "cpu": cpu, "late_ticks": n - state["k"],
+    out = {"counts": pub.counts, "ticks": state["k"], "wall": wall, "cpu": cpu, "late_ticks": n
+           - state["k"],
            "recorder_rss_mb": C.proc_status().get("VmHWM", float("nan"))}
     if profiler is not None:
-        out["profile"] = C.profile_table(profiler, 20) + "\n\ntop by own time\n\n" + C.profile_table_by_own(profiler, 12)
+        out["profile"] = (C.profile_table(profiler, 20) + "\n\ntop by own time\n\n"
+                          + C.profile_table_by_own(profiler, 12))
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     C.add_common_arguments(parser, default_domain=183)
-    parser.add_argument("--rate", type=float, default=1000.0, help="publish rate of every topic [Hz]")
+    parser.add_argument("--rate", type=float, default=1000.0,
+                        help="publish rate of every topic [Hz]")
     parser.add_argument("--duration", type=float, default=10.0, help="publishing time [s]")
-    parser.add_argument("--path-rate", type=float, default=1.0, help="rate of the 1000-pose path topic [Hz]")
+    parser.add_argument("--path-rate", type=float, default=1.0,
+                        help="rate of the 1000-pose path topic [Hz]")
     parser.add_argument("--diagnostics-rate", type=float, default=None,
-                        help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send ~1 Hz, depth 10)")
+                        help="rate of /diagnostics [Hz] (default --rate; the stack's nodes send "
+                             "~1 Hz, depth 10)")
     parser.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"))
-    parser.add_argument("--inprocess", action="store_true", help="publisher and recorder in one process")
+    parser.add_argument("--inprocess", action="store_true",
+                        help="publisher and recorder in one process")
     parser.add_argument("--recorder-depth", type=int, default=None,
-                        help="the recorder's subscription depth (its parameter depth; default 1000)")
+                        help="the recorder's subscription depth (its parameter depth; default "
+                             "1000)")
     parser.add_argument("--publisher-depth", type=int, default=None,
-                        help="history depth of the bench publishers but path's (default: the stack's, node_support.STREAM_QOS"
-                             " and DEFAULT_QOS)")
+                        help="history depth of the bench publishers but path's (default: the "
+                             "stack's, node_support.STREAM_QOS and DEFAULT_QOS)")
     parser.add_argument("--stall", type=float, default=0.0,
-                        help="SIGSTOP the recorder process for this long [s] (starvation), then SIGCONT")
+                        help="SIGSTOP the recorder process for this long [s] (starvation), then "
+                             "SIGCONT")
     parser.add_argument("--stall-after", type=float, default=5.0,
                         help="when the stall starts, after the publisher process started [s]")
     parser.add_argument("--keep", action="store_true", help="keep the bag (printed path)")
     parser.add_argument("--profile", action="store_true", help="cProfile (with --inprocess)")
     parser.add_argument("--child-publisher", action="store_true", help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    C.setup_environment(args)
+    args = C.parse_arguments(parser, argv)
     if args.child_publisher:
-        print("RESULT " + json.dumps(child_publisher(args)))
-        return 0
+        return C.print_child_result(child_publisher(args))
     _snap = C.cpu_snapshot()
     print(C.header("Recorder throughput"))
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_recorder_"))
@@ -340,8 +360,10 @@ def main(argv: list[str] | None = None) -> int:
         try:
             summary = bag_summary(bag)
         except (OSError, ValueError) as exc:
-            print(f"**the bag could not be read** ({exc}); recorder exit code {result.get('recorder_returncode')}, "
-                  f"log tail:\n```\n{result.get('recorder_log', '')}\n```")
+            print(
+                f"**the bag could not be read** ({exc}); recorder exit code "
+                f"{result.get('recorder_returncode')}, log "
+                f"tail:\n```\n{result.get('recorder_log', '')}\n```")
             return 1
         size_mb = sum(f.stat().st_size for f in bag.rglob("*") if f.is_file()) / 1e6
         rows = []
@@ -358,12 +380,15 @@ def main(argv: list[str] | None = None) -> int:
 
         depth = (f"{args.publisher_depth}" if args.publisher_depth else
                  f"{STREAM_QOS.depth} ({DEFAULT_QOS.depth} on /diagnostics: the stack's QoS)")
-        print(f"- {mode}; {args.storage}; publisher depth {depth}, "
-              f"recorder depth {args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path {args.path_rate:g} Hz"
-              f"{'' if args.diagnostics_rate is None else f', diagnostics {args.diagnostics_rate:g} Hz'}) for "
-              f"{args.duration:g} s: publisher ticks {result['ticks']} in {result['wall']:.2f} s "
-              f"(achieved {result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 period late), "
-              f"{total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag {size_mb:.1f} MB")
+        diagnostics = ("" if args.diagnostics_rate is None
+                       else f", diagnostics {args.diagnostics_rate:g} Hz")
+        print(f"- {mode}; {args.storage}; publisher depth {depth}, recorder depth "
+              f"{args.recorder_depth or 1000}; every topic at {args.rate:g} Hz (path "
+              f"{args.path_rate:g} Hz{diagnostics}) for {args.duration:g} s: publisher ticks "
+              f"{result['ticks']} in {result['wall']:.2f} s (achieved "
+              f"{result['ticks'] / result['wall']:.0f} Hz, {result['late_ticks']} ticks > 1 "
+              f"period late), {total_pub} messages = {total_pub / result['wall']:.0f} msg/s; bag "
+              f"{size_mb:.1f} MB")
         if result.get("stalls"):
             print(f"- the recorder process was stopped (SIGSTOP) for {result['stalls'][0]:.2f} s, "
                   f"{args.stall_after:g} s after the publisher started")
@@ -371,13 +396,18 @@ def main(argv: list[str] | None = None) -> int:
             print("- **the stall did not happen** (the run ended first)")
         if "recorder_cpu_s" in result:
             recorded = sum(summary.get(t, {}).get("count", 0) for t in result["counts"])
-            print(f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "
-                  f"{result['recorder_wall_s']:.1f} s = {result['recorder_cpu_s'] / result['recorder_wall_s']:.2f} cores, "
-                  f"{1e6 * result['recorder_cpu_s'] / max(recorded, 1):.0f} CPU us per recorded message; peak RSS "
-                  f"{result['recorder_rss_mb']:.0f} MB; publisher {result['cpu'] / result['wall']:.2f} cores; "
-                  f"SIGINT to closed bag {result['recorder_close_s']:.1f} s")
+            print(
+                f"- recorder process while publishing: {result['recorder_cpu_s']:.1f} CPU s over "
+                f"{result['recorder_wall_s']:.1f} s = "
+                f"{result['recorder_cpu_s'] / result['recorder_wall_s']:.2f} cores, "
+                f"{1e6 * result['recorder_cpu_s'] / max(recorded, 1):.0f} CPU us per recorded "
+                f"message; peak RSS {result['recorder_rss_mb']:.0f} MB; publisher "
+                f"{result['cpu'] / result['wall']:.2f} cores; SIGINT to closed bag "
+                f"{result['recorder_close_s']:.1f} s")
         else:
-            print(f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS {result['recorder_rss_mb']:.0f} MB")
+            print(
+                f"- process CPU {result['cpu'] / result['wall']:.2f} cores; peak RSS "
+                f"{result['recorder_rss_mb']:.0f} MB")
         print()
         print(C.table(("topic", "published", "recorded", "lost", ""), rows))
         print(f"\n**{'zero loss' if lost_total == 0 else f'{lost_total} messages lost'}** "

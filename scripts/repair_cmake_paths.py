@@ -22,14 +22,15 @@ def local_replacements() -> dict[str, str]:
     import numpy
 
     version = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    site = f"{BUILD_HOST_PREFIX}/lib/{version}/site-packages"
     return {
-        f"{BUILD_HOST_PREFIX}/lib/{version}/site-packages/numpy/_core/include": numpy.get_include(),
+        f"{site}/numpy/_core/include": numpy.get_include(),
         f"{BUILD_HOST_PREFIX}/include/{version}": sysconfig.get_paths()["include"],
     }
 
 
 def repair(venv: pathlib.Path) -> int:
-    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return the number of files changed."""
+    """Rewrite build-host paths in ``venv/share/**/*.cmake``; return how many files changed."""
     replacements = local_replacements()
     changed = 0
     for path in (venv / "share").rglob("*.cmake"):
@@ -40,7 +41,8 @@ def repair(venv: pathlib.Path) -> int:
         for old, local in replacements.items():
             new = new.replace(old, local)
         if BUILD_HOST_PREFIX in new:
-            raise SystemExit(f"{path}: unknown build-host path left after repair; update {__file__}")
+            raise SystemExit(
+                f"{path}: unknown build-host path left after repair; update {__file__}")
         path.write_text(new)
         changed += 1
     return changed

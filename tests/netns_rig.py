@@ -51,6 +51,16 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _delete_namespace(name: str) -> None:
+    """SIGKILL every process in the network namespace ``name``, then delete it."""
+    for pid in _ip("netns", "pids", name, check=False).stdout.split():
+        try:
+            os.kill(int(pid), signal.SIGKILL)
+        except (ProcessLookupError, ValueError):
+            pass
+    _ip("netns", "del", name, check=False)
+
+
 def remove_leftovers() -> list[str]:
     """Delete the namespaces (and so their veth ends) of earlier runs whose process is gone."""
     removed = []
@@ -61,12 +71,7 @@ def remove_leftovers() -> list[str]:
             continue
         digits = "".join(ch for ch in name[len(PREFIX):] if ch.isdigit())
         if digits and not _alive(int(digits)):
-            for pid in _ip("netns", "pids", name, check=False).stdout.split():
-                try:
-                    os.kill(int(pid), signal.SIGKILL)
-                except (ProcessLookupError, ValueError):
-                    pass
-            _ip("netns", "del", name, check=False)
+            _delete_namespace(name)
             removed.append(name)
     for line in _ip("-o", "link", "show", check=False).stdout.splitlines():
         parts = line.split(":")
@@ -80,10 +85,13 @@ def remove_leftovers() -> list[str]:
 
 
 class TwoHosts:
-    """Namespaces ``a`` (the card's host) and ``b`` joined by a veth pair; see the module docstring.
+    """Namespaces ``a`` (the card's host) and ``b`` joined by a veth pair.
+
+    See the module docstring.
 
     ``octet`` picks the /30 (``10.213.<octet>.0/30``); ``domain_id`` is every process's
-    ROS_DOMAIN_ID."""
+    ROS_DOMAIN_ID.
+    """
 
     def __init__(self, domain_id: int, octet: int | None = None) -> None:
         self.domain_id = int(domain_id)
@@ -101,7 +109,8 @@ class TwoHosts:
             _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
             for host in ("a", "b"):
                 _ip("link", "set", self.dev[host], "netns", self.ns[host])
-                _ip("-n", self.ns[host], "addr", "add", f"{self.address[host]}/30", "dev", self.dev[host])
+                _ip("-n", self.ns[host], "addr", "add", f"{self.address[host]}/30", "dev",
+                    self.dev[host])
                 _ip("-n", self.ns[host], "link", "set", "lo", "up")
                 _ip("-n", self.ns[host], "link", "set", self.dev[host], "up")
         except Exception:
@@ -109,7 +118,7 @@ class TwoHosts:
             raise
 
     def env(self) -> dict[str, str]:
-        """The environment of a process on either host."""
+        """Return the environment of a process on either host."""
         env = os.environ.copy()
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
         env["ROS_DOMAIN_ID"] = str(self.domain_id)
@@ -121,7 +130,8 @@ class TwoHosts:
 
     def start(self, host: str, argv: list[str], log, **kwargs) -> subprocess.Popen:
         """Run ``argv`` on ``host`` (``ip netns exec`` execs it: the pid is the program's)."""
-        proc = subprocess.Popen(self.command(host, argv), stdout=log, stderr=subprocess.STDOUT, env=self.env(),
+        proc = subprocess.Popen(self.command(host, argv), stdout=log, stderr=subprocess.STDOUT,
+                                env=self.env(),
                                 start_new_session=True, **kwargs)
         self.processes.append(proc)
         return proc
@@ -146,11 +156,6 @@ class TwoHosts:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=5)
         for name in self._made:
-            for pid in _ip("netns", "pids", name, check=False).stdout.split():
-                try:
-                    os.kill(int(pid), signal.SIGKILL)
-                except (ProcessLookupError, ValueError):
-                    pass
-            _ip("netns", "del", name, check=False)
+            _delete_namespace(name)
         self._made = []
         _ip("link", "del", self.dev["a"], check=False)  # if it never moved into a namespace

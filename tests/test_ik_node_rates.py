@@ -1,6 +1,9 @@
-"""ik node: ``end_effector_rate`` (end_effector at a monitoring rate by the joint_states stamps,
-every message still checked) and the cached hot-path parameters (changed at run time with
-validation; a refused change keeps the old values). Callbacks are called directly."""
+"""The ik node's ``end_effector_rate`` and its cached hot-path parameters.
+
+``end_effector_rate``: end_effector at a monitoring rate by the joint_states stamps, every message
+still checked. The cached hot-path parameters: changed at run time with validation; a refused
+change keeps the old values. Callbacks are called directly.
+"""
 from __future__ import annotations
 
 import math
@@ -39,7 +42,8 @@ def joint_states(node, ticks: int, period_ns: int = 1_000_000, position=(0.05, -
 
 
 def test_end_effector_at_100_hz_by_default_and_on_every_joint_states_at_rate_0(ik):
-    assert ik.get_parameter("end_effector_rate").value == 100.0  # the YAML's and the declared default
+    # the YAML's and the declared default
+    assert ik.get_parameter("end_effector_rate").value == 100.0
     joint_states(ik, 100)  # 1 kHz stamps: every 10th
     gaps = {b - a for a, b in zip(ik.ee_pub.messages, ik.ee_pub.messages[1:])}
     assert len(ik.ee_pub.messages) == 10 and gaps == {10_000_000}
@@ -68,8 +72,11 @@ def test_a_bad_hot_path_parameter_is_refused_and_the_cached_value_stays(ik, name
 
 
 def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
-    """reference/preview (20 IK solutions and a 20-point message per reference) is skipped while
-    no one subscribes (the MPC controller and a recorder do); a subscriber gets it at once."""
+    """Skip reference/preview while no one subscribes; a subscriber gets it at once.
+
+    The preview is 20 IK solutions and a 20-point message per reference (the MPC controller and a
+    recorder subscribe).
+    """
     from geometry_msgs.msg import PointStamped
     from trajectory_msgs.msg import JointTrajectory
 
@@ -78,7 +85,8 @@ def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
     def reference(k: int) -> None:
         msg = PointStamped()
         msg.point.x, msg.point.y = 0.1524, 0.1524 + 1e-4 * k
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 5_000_000, 10**9)  # 200 Hz
+        # 200 Hz
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 5_000_000, 10**9)
         ik._on_reference(msg)
 
     for k in range(5):
@@ -86,13 +94,15 @@ def test_the_preview_is_computed_only_while_someone_subscribes(ik, test_node):
     assert ik.counters["references"] == 5 and ik.counters["previews"] == 0
     received = []
     test_node.create_subscription(JointTrajectory, "reference/preview", received.append, 10)
-    wait_for(lambda: ik.preview_pub.get_subscription_count() > 0, 10.0, "the preview subscription to match")
+    wait_for(lambda: ik.preview_pub.get_subscription_count() > 0, 10.0,
+             "the preview subscription to match")
     for k in range(5, 10):
         reference(k)
     assert ik.counters["previews"] == 5
     import rclpy
 
-    wait_for(lambda: len(received) == 5, 10.0, "5 previews", spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
+    wait_for(lambda: len(received) == 5, 10.0, "5 previews",
+             spin=lambda: rclpy.spin_once(test_node, timeout_sec=0.05))
     assert all(len(m.points) == ik.get_parameter("preview_horizon").value for m in received)
 
 
@@ -110,10 +120,13 @@ class PreviewCapture:
 
 
 def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(ik):
-    """A path whose start came late (the generator republishes it with its true start right after)
-    is stamped ahead of the reference stream meanwhile: previewing it showed the MPC a reference up
+    """Preview the hold, not the path, of a path whose start came late.
+
+    The generator republishes such a path with its true start right after; it is stamped ahead of
+    the reference stream meanwhile: previewing it showed the MPC a reference up
     to the lateness ahead (+/-10 V at a path's start in real time on a starved machine). Off the
-    path, the preview holds the reference; on it, it previews the path."""
+    path, the preview holds the reference; on it, it previews the path.
+    """
     from geometry_msgs.msg import PointStamped, PoseStamped
     from nav_msgs.msg import Path
 
@@ -132,7 +145,10 @@ def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(i
     ik._on_path(path)
 
     def preview_at(t: float, late: float) -> tuple:
-        """The preview answering the reference stamped t0 + t of a stream ``late`` s behind the path."""
+        """Return the preview answering the reference stamped t0 + t.
+
+        Of a stream ``late`` s behind the path.
+        """
         msg = PointStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round((t0 + t) * 1e9), 10**9)
         msg.point.x, msg.point.y = (float(v) for v in trajectory.position_xy(max(t - late, 0.0)))

@@ -1,5 +1,7 @@
-"""The whole tree passes the linter (ruff with ruff.toml: pycodestyle + pyflakes, as ament_flake8
-checks ROS 2 Python packages)."""
+"""The whole tree passes the linter.
+
+Ruff with ruff.toml: pycodestyle + pyflakes, as ament_flake8 checks ROS 2 Python packages.
+"""
 from __future__ import annotations
 
 import subprocess
@@ -9,6 +11,9 @@ from ros_testing import ROOT
 
 
 def test_the_tree_passes_the_linter():
-    done = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "--output-format", "concise", "."],
+    done = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "--output-format",
+                           "concise", "."],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, f"ruff check found problems (fix them, or `ruff check --fix`):\n{done.stdout}{done.stderr}"
+    assert done.returncode == 0, (
+        "ruff check found problems (fix them, or `ruff check --fix`):\n"
+        f"{done.stdout}{done.stderr}")

@@ -1,7 +1,9 @@
-"""Real-time scheduling of the loop's node processes (pantograph_kinematics/realtime_scheduling.py):
-SCHED_FIFO for every thread once the node is built, all or nothing, refused with the remedy, never
-on simulated time. The pytest process itself never changes its scheduling: what sets a priority
-runs in a child process."""
+"""Real-time scheduling of the loop's node processes.
+
+The module pantograph_kinematics/realtime_scheduling.py: SCHED_FIFO for every thread once the node
+is built, all or nothing, refused with the remedy, never on simulated time. The pytest process
+itself never changes its scheduling: what sets a priority runs in a child process.
+"""
 from __future__ import annotations
 
 import os
@@ -16,18 +18,20 @@ from pantograph_kinematics import realtime_scheduling as rs
 from ros_testing import Process, executable, wait_for, write_node_parameters
 from test_faults_common import PARAMS_FILE
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="SCHED_FIFO is Linux's")
+pytestmark = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"),
+                                reason="SCHED_FIFO is Linux's")
 
 
 def run_child(code: str) -> str:
     """``code`` in a fresh interpreter with this environment; its stdout."""
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                         text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     return out.stdout
 
 
 def fifo_permitted() -> bool:
-    """Whether this machine lets a process of this user take SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
+    """Return whether a process of this user may take SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
     return run_child("""
         from pantograph_kinematics.realtime_scheduling import set_fifo_priority
         print(set_fifo_priority(1).applied)""").strip() == "True"
@@ -86,16 +90,21 @@ def test_a_thread_that_ended_meanwhile_is_skipped(monkeypatch):
 
 
 def test_every_thread_of_a_process_gets_fifo_and_back():
-    """In a child with a second thread: every thread FIFO at the priority (where permitted; else
-    every thread still normal and the refusal said), then normal again."""
+    """In a child with a second thread.
+
+    Every thread FIFO at the priority (where permitted; else every thread still normal and the
+    refusal said), then normal again.
+    """
     out = run_child("""
         import os, threading
-        from pantograph_kinematics.realtime_scheduling import process_threads, set_fifo_priority, set_normal
+        from pantograph_kinematics.realtime_scheduling import (process_threads, set_fifo_priority,
+                                                               set_normal)
         stop = threading.Event()
         threading.Thread(target=stop.wait, daemon=True).start()
         tids = process_threads()
         result = set_fifo_priority(7)
-        during = sorted({(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in tids})
+        during = sorted({(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+                         for t in tids})
         set_normal()
         after = sorted({os.sched_getscheduler(t) for t in tids})
         print(len(tids), result.applied, result.threads, during, after, result.reason)""")
@@ -105,7 +114,8 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
         assert int(threads) == int(n)
         assert rest.startswith(f"[({os.SCHED_FIFO}, 7)] [{os.SCHED_OTHER}]"), out
     else:
-        assert rest.startswith(f"[({os.SCHED_OTHER}, 0)] [{os.SCHED_OTHER}]") and "thread_priority 0" in rest, out
+        assert rest.startswith(
+            f"[({os.SCHED_OTHER}, 0)] [{os.SCHED_OTHER}]") and "thread_priority 0" in rest, out
 
 
 def test_the_realtime_budget_is_read_from_the_kernel_settings(tmp_path):
@@ -135,14 +145,18 @@ def test_giving_up_goes_back_to_the_normal_scheduler_and_says_why(monkeypatch):
     given_up = fifo.give_up(0.97, 0.95)
     assert calls and set(calls) == {os.SCHED_OTHER}
     assert not given_up.applied
-    assert given_up.text.startswith("normal: SCHED_FIFO 50 given up (the process took 0.97 of a CPU over 1 s")
+    assert given_up.text.startswith(
+        "normal: SCHED_FIFO 50 given up (the process took 0.97 of a CPU over 1 s")
     assert "95% of each CPU" in given_up.text and "bringup --processes" in given_up.text
 
 
 def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
-    """The kernel stops real-time threads that used their budget (95 % of each second) for the rest
-    of the second: a process busy on one CPU at SCHED_FIFO gives it up within about a second
-    (where SCHED_FIFO is permitted and the kernel has a budget; else it never had it)."""
+    """The kernel stops real-time threads that used their budget for the rest of the second.
+
+    The budget is 95 % of each second: a process busy on one CPU at SCHED_FIFO gives it up within
+    about a second (where SCHED_FIFO is permitted and the kernel has a budget; else it never had
+    it).
+    """
     out = run_child("""
         import os, time
         from pantograph_kinematics.node_support import ProcessScheduling
@@ -153,7 +167,8 @@ def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
         while time.monotonic() < end and scheduling.applied:
             sum(range(1000))
             scheduling.poll()
-        print(before, os.sched_getscheduler(0), realtime_budget() is not None, time.monotonic() < end)
+        print(before, os.sched_getscheduler(0), realtime_budget() is not None,
+              time.monotonic() < end)
         print(scheduling.text)""")
     first, text = out.strip().split("\n")
     before, after, budgeted, early = first.split()
@@ -166,10 +181,11 @@ def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
 
 # ------------------------------------------------------------------------------------ nodes
 def start_simulator(tmp_path, name: str, **values) -> Process:
-    """The simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
+    """Start the simulator alone at 100 Hz, not enabled, with ``values`` over the stack's YAML."""
     overrides = write_node_parameters(tmp_path / f"{name}.yaml", "simulator",
                                       {"rate": 100.0, "auto_enable": False, **values})
-    argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file", str(PARAMS_FILE),
+    argv = [str(executable("pantograph_sim", "simulator")), "--ros-args", "--params-file",
+            str(PARAMS_FILE),
             "--params-file", str(overrides)]
     return Process(argv, tmp_path / f"{name}.log")
 
@@ -179,7 +195,8 @@ def test_the_realtime_simulator_runs_fifo_on_every_thread_and_lockstep_stays_nor
     realtime = start_simulator(tmp_path, "realtime", mode="realtime", thread_priority=11)
     lockstep = start_simulator(tmp_path, "lockstep", mode="lockstep")
     try:
-        wait_for(lambda: "real-time scheduling:" in realtime.output(), 60, "the real-time simulator's scheduling line")
+        wait_for(lambda: "real-time scheduling:" in realtime.output(), 60,
+                 "the real-time simulator's scheduling line")
         wait_for(lambda: "servo driver up" in lockstep.output(), 60, "the lockstep simulator up")
         assert "mode lockstep" in lockstep.output()
         time.sleep(1.0)  # the lockstep node spins by now (its scheduling would have been set)

@@ -8,8 +8,8 @@ ENABLED, no limit trip), 25 deg step on both joints (A down, B up) |e_ss| <= 0.5
 at the shipped designs are listed in ``KNOWN_MISSES`` with their figures (strict xfail: each must
 still miss, so that a fix shows).
 
-What CI runs (25 steps of ~2.5 s and two circles of ~16 s, each on a fresh stack: 3 min of wall time
-measured on the shared 2-core machine at load average 8; not measured on a quiet one):
+What CI runs (25 steps of ~2.5 s and two circles of ~16 s, each on a fresh stack: 3 min of wall
+time measured on the shared 2-core machine at load average 8; not measured on a quiet one):
 
 - the step of every controller + observer (12) under the issue's fault mix at its worst latency:
   commands 3 ticks late, 5 % lost, 10 % one more tick late (seed 14);
@@ -30,23 +30,30 @@ import sys
 
 import pytest
 
-from pantograph_control.robustness import CONTROLLERS, OBSERVERS, SHORT, Result, Run, load_results, summary
+from pantograph_control.robustness import (CONTROLLERS, OBSERVERS, SHORT, Result, Run,
+                                           load_results, summary)
 
 FAULT_STEPS = [Run("faults L=3", c, o, "step") for c in CONTROLLERS for o in OBSERVERS]
-MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms", "Coulomb 0.15 V") for c in CONTROLLERS]
+MISMATCH_STEPS = [Run(m, c, "kalman", "step") for m in ("K -20 %", "delay 20 ms",
+                                                        "Coulomb 0.15 V") for c in CONTROLLERS]
 CIRCLES = [Run("faults L=3", "mpc", "kalman", "circle")]
 CI_RUNS = FAULT_STEPS + MISMATCH_STEPS + CIRCLES
 
 #: Runs known to miss the criteria at the shipped designs, with what was measured (the README's
-#: table has every figure): each must still fail (strict), so that a fix shows and the list shrinks.
+#: table has every figure): each must still fail (strict), so that a fix shows and the list
+#: shrinks.
 KNOWN_MISSES = {
-    "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman filter takes no "
-                                       "dead-time prediction (configuration.uses_prediction)",
-    "Coulomb 0.15 V / LQ + kalman / step": "|e_ss| 0.83 deg: the report's Kalman filter's estimate runs ahead of a "
-                                           "joint held by Coulomb friction",
-    "delay 20 ms / MPC + kalman / step": "overshoot 15.7 %: a plant delay twice the model's; mpc.velocity_weight 60 "
-                                         "holds it (7.9 %, pure core) at 0.23 mm on the circle",
-    "Coulomb 0.15 V / PV + kalman / step": "|e_ss| 0.65 deg: PV has no integral action against the Coulomb friction",
+    "faults L=3 / PP + kalman / step": "|e_ss| 0.52 deg (overshoot 9.0 %): the report's Kalman "
+                                       "filter takes no dead-time prediction "
+                                       "(configuration.uses_prediction)",
+    "Coulomb 0.15 V / LQ + kalman / step": "|e_ss| 0.83 deg: the report's Kalman filter's "
+                                           "estimate runs ahead of a joint held by Coulomb "
+                                           "friction",
+    "delay 20 ms / MPC + kalman / step": "overshoot 15.7 %: a plant delay twice the model's; "
+                                         "mpc.velocity_weight 60 holds it (7.9 %, pure core) at "
+                                         "0.23 mm on the circle",
+    "Coulomb 0.15 V / PV + kalman / step": "|e_ss| 0.65 deg: PV has no integral action against "
+                                           "the Coulomb friction",
 }
 
 
@@ -56,7 +63,8 @@ def marked(runs: list[Run]) -> list:
 
 
 def run_id(run: Run) -> str:
-    return f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}".replace(" ", "").replace("%", "pc")
+    name = f"{run.condition}-{SHORT[run.controller]}-{run.observer}-{run.experiment}"
+    return name.replace(" ", "").replace("%", "pc")
 
 
 @pytest.fixture(scope="module")
@@ -67,15 +75,17 @@ def results(tmp_path_factory) -> dict[str, Result]:
         argv += ["--run", run.key]
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0 and out.exists(), f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}"
+    assert done.returncode == 0 and out.exists(), (
+        f"robustness failed ({done.returncode}):\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")
     return {r.key: r for r in load_results(out)}
 
 
 def check(results: dict[str, Result], run: Run) -> None:
     assert run.key in results, f"{run.key} was not run"
     r = results[run.key]
-    assert not r.failures(), (f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
-                              f"driver {r.driver}; faults {r.faults})")
+    assert not r.failures(), (
+        f"{run.key}: {'; '.join(r.failures())} ({summary(r)}; controller {r.controller_counters}; "
+        f"driver {r.driver}; faults {r.faults})")
 
 
 @pytest.mark.parametrize("run", marked(FAULT_STEPS), ids=run_id)
@@ -91,5 +101,6 @@ def test_step_on_a_mismatched_plant(results, run):
 @pytest.mark.parametrize("run", CIRCLES, ids=run_id)
 def test_circle_under_the_fault_mix(results, run):
     reference = results[f"no fault / {SHORT[run.controller]} + {run.observer} / circle"]
-    assert reference.stable and reference.rms > 0, f"the fault-free circle failed: {summary(reference)}"
+    assert reference.stable and reference.rms > 0, (
+        f"the fault-free circle failed: {summary(reference)}")
     check(results, run)

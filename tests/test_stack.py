@@ -15,12 +15,13 @@ from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.action import FollowPath
-from pantograph_msgs.msg import ControllerState, DesignParameter, JointReference, PathSpec, VoltageCommand
+from pantograph_msgs.msg import (ControllerState, DesignParameter, JointReference, PathSpec,
+                                 VoltageCommand)
 from pantograph_msgs.srv import ComputeIK, ConfigureController
 from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.kinematics import inches_to_m, inverse_kinematics
 from pantograph_kinematics.node_support import LOOP_QOS, make_executor
-from ros_testing import wait_for
+from ros_testing import close_stack, wait_for
 
 RATE = 1000.0
 
@@ -41,22 +42,24 @@ class Harness:
         node.create_subscription(ControllerState, "controller/state", self.states.append, LOOP_QOS)
         self.reference_pub = node.create_publisher(JointReference, "reference/joints", LOOP_QOS)
 
+    def spin(self) -> None:
+        self.executor.spin_once(timeout_sec=0.05)
+
+    def wait(self, condition, timeout: float, what: str) -> None:
+        wait_for(condition, timeout, what, spin=self.spin)
+
     def spin_ticks(self, ticks: int) -> None:
         target = self.sim.tick_count + ticks
-        wait_for(lambda: self.sim.tick_count >= target, 60.0, f"{ticks} simulator ticks",
-                 spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(lambda: self.sim.tick_count >= target, 60.0, f"{ticks} simulator ticks")
 
     def call(self, client, request, what: str):
-        wait_for(client.service_is_ready, 10.0, f"{what} service", spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(client.service_is_ready, 10.0, f"{what} service")
         future = client.call_async(request)
-        wait_for(future.done, 20.0, f"{what} response", spin=lambda: self.executor.spin_once(timeout_sec=0.05))
+        self.wait(future.done, 20.0, f"{what} response")
         return future.result()
 
     def close(self) -> None:
-        for n in list(self.stack.nodes.values()) + [self.node]:
-            self.executor.remove_node(n)
-        self.executor.shutdown()
-        self.stack.close()
+        close_stack(self.executor, self.stack, self.node)
 
 
 @pytest.fixture
@@ -92,7 +95,8 @@ def test_controller_switch_is_bumpless_and_a_refusal_changes_nothing(harness):
     h.reference_pub.publish(JointReference(position=[0.3, 0.2]))
     h.spin_ticks(150)  # mid-move
     before = len(h.commands)
-    response = h.call(client, ConfigureController.Request(controller="state_feedback_place", observer="kalman"), "configure")
+    response = h.call(client, ConfigureController.Request(controller="state_feedback_place",
+                                                          observer="kalman"), "configure")
     assert response.success, response.message
     assert len(response.gains) == 3 and math.isfinite(response.phase_margin)
     h.spin_ticks(50)
@@ -101,7 +105,8 @@ def test_controller_switch_is_bumpless_and_a_refusal_changes_nothing(harness):
     assert h.states[-1].controller == "state_feedback_place"
 
     unstable = ConfigureController.Request(controller="state_feedback_place",
-                                           parameters=[DesignParameter(name="poles", values=[5.0, -15.0, -17.0])])
+                                           parameters=[DesignParameter(name="poles", values=[
+                                               5.0, -15.0, -17.0])])
     response = h.call(client, unstable, "configure")
     assert not response.success and "stays in charge" in response.message
     h.spin_ticks(20)
@@ -129,23 +134,24 @@ def test_follow_path_gives_feedback_and_a_result(harness):
     h = harness
     h.spin_ticks(20)
     client = ActionClient(h.node, FollowPath, "follow_path")
-    wait_for(client.server_is_ready, 10.0, "follow_path server", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(client.server_is_ready, 10.0, "follow_path server")
     feedback = []
     goal = FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_SQUARE, size=0.02))
     sent = client.send_goal_async(goal, feedback_callback=lambda f: feedback.append(f.feedback))
-    wait_for(sent.done, 10.0, "goal acceptance", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(sent.done, 10.0, "goal acceptance")
     result_future = sent.result().get_result_async()
-    wait_for(result_future.done, 120.0, "follow_path result", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(result_future.done, 120.0, "follow_path result")
     result = result_future.result().result
     assert result.success, result.message
     assert 0.0 < result.rms_error < 0.002 and result.max_error < 0.005
     assert feedback and feedback[-1].progress > 0.9
     assert all(f.progress <= 1.0 for f in feedback)
 
-    refused = client.send_goal_async(FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_CIRCLE, size=0.2)))
-    wait_for(refused.done, 10.0, "goal acceptance", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    refused = client.send_goal_async(FollowPath.Goal(spec=PathSpec(shape=PathSpec.SHAPE_CIRCLE,
+                                                                   size=0.2)))
+    h.wait(refused.done, 10.0, "goal acceptance")
     refused_result = refused.result().get_result_async()
-    wait_for(refused_result.done, 20.0, "refusal", spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(refused_result.done, 20.0, "refusal")
     outcome = refused_result.result().result
     assert not outcome.success and "refused" in outcome.message
 
@@ -162,13 +168,13 @@ def test_path_in_produces_the_joint_reference_stream(harness):
         pose.header.stamp.sec = k  # one second apart
         pose.pose.position.x, pose.pose.position.y = x, y
         path.poses.append(pose)
-    wait_for(lambda: path_pub.get_subscription_count() > 0, 10.0, "path_in subscriber",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(lambda: path_pub.get_subscription_count() > 0, 10.0, "path_in subscriber")
     path_pub.publish(path)
     h.spin_ticks(500)
     stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in references])
     generator = h.stack.nodes["trajectory_generator"]
-    rate = min(generator.get_parameter("rate").value, RATE)  # the generator's own rate (the YAML: 200 Hz)
+    # the generator's own rate (the YAML: 200 Hz)
+    rate = min(generator.get_parameter("rate").value, RATE)
     assert len(stamps) > 0.8 * 500 * rate / RATE, "no reference stream"
     periods = np.diff(stamps)
     assert np.median(periods) == pytest.approx(1.0 / rate, rel=0.05)
@@ -180,16 +186,18 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     pose.pose.position.x, pose.pose.position.y = 0.5, 0.5
     bad.poses.append(pose)
     path_pub.publish(bad)
-    wait_for(lambda: generator.counters["refused"] > refused_before, 10.0, "the refusal",
-             spin=lambda: h.executor.spin_once(timeout_sec=0.05))
+    h.wait(lambda: generator.counters["refused"] > refused_before, 10.0, "the refusal")
     assert generator.trajectory is running, "a refused path replaced the running one"
-    assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha", "theta")), \
+    assert any(name in generator.last_refusal for name in ("unreachable", "lambda", "alpha",
+                                                           "theta")), \
         generator.last_refusal
 
 
 def test_every_stack_publisher_offers_the_contract_qos(harness):
-    """Each node's publisher on a recorded topic has the QoS bag.contract_qos names (its history is
-    what lets a starved recorder lose nothing: node_support.STREAM_QOS)."""
+    """Each node's publisher on a recorded topic has the QoS bag.contract_qos names.
+
+    Its history is what lets a starved recorder lose nothing: node_support.STREAM_QOS.
+    """
     from pantograph_control.bag import STACK_TOPICS, STREAM_DEPTH, contract_qos
     from pantograph_kinematics.node_support import STREAM_QOS
 
@@ -203,7 +211,10 @@ def test_every_stack_publisher_offers_the_contract_qos(harness):
             contract = contract_qos(topic)
             qos = pub.qos_profile
             assert (qos.depth, qos.reliability.name, qos.durability.name) == (
-                contract.depth, contract.reliability.name, contract.durability.name), f"{name} on {topic}"
+                contract.depth, contract.reliability.name, contract.durability.name), (
+                f"{name} on {topic}")
             seen.setdefault(topic, []).append(name)
-    # every recorded topic has a publisher in the stack (the main job itself publishes nothing here)
-    assert set(seen) == set(STACK_TOPICS), f"not published by the stack: {set(STACK_TOPICS) - set(seen)}"
+    # every recorded topic has a publisher in the stack (the main job itself publishes nothing
+    # here)
+    assert set(seen) == set(
+        STACK_TOPICS), f"not published by the stack: {set(STACK_TOPICS) - set(seen)}"
