@@ -1,6 +1,7 @@
 """The whole tree passes the linter.
 
-Ruff with ruff.toml: pycodestyle + pyflakes, as ament_flake8 checks ROS 2 Python packages.
+Ruff with ruff.toml: pycodestyle + pyflakes at 99 columns and pep257 docstrings, as ament_flake8
+and ament_pep257 check ROS 2 Python packages.
 """
 from __future__ import annotations
 
