@@ -110,12 +110,13 @@ if when == "spare":
     print("spare ready", flush=True)
     if sys.stdin.readline().strip() != "go":
         sys.exit(0)
-import pantograph_kinematics.node_support as support
-spin_nodes = support.spin_nodes
+# every node's main spins through node_spinning.run_node, which looks spin_nodes up there
+import pantograph_kinematics.node_spinning as spinning_module
+spin_nodes = spinning_module.spin_nodes
 def spinning(*args, **kwargs):
     print("node spinning", flush=True)  # the node is built: its participant and endpoints exist
     return spin_nodes(*args, **kwargs)
-support.spin_nodes = spinning
+spinning_module.spin_nodes = spinning
 sys.argv = sys.argv[4:]
 sys.exit(main())
 """
