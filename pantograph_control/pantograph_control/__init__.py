@@ -11,9 +11,6 @@ Pure-Python core (report sections 4.3, 4.5, 5, 6; DESIGN section 5):
 * :mod:`.metrics` - step and tracking metrics; :mod:`.design_cli` - the ``design`` command;
 * :mod:`.bag_analysis` - the metrics and figures of a recorded bag, the ``analyze`` command.
 
-The old module names ``analysis``, ``design``, ``linear_design`` and ``analyze`` still import (as
-the same modules).
-
 Node modules (ROS) live in their own modules and are not imported here.
 """
 __all__ = ["DesignError", "ServoModel"]

@@ -18,9 +18,9 @@ import numpy as np
 from pantograph_common import report
 from pantograph_kinematics.text import plain
 
-from . import design
+from . import joint_designs as design
 from . import plugins
-from .design import DesignError
+from .joint_designs import DesignError
 from .model import ServoModel
 
 MPC_NAME = "mpc"
@@ -215,14 +215,14 @@ def loop_delay_margin(controller, settings: LoopSettings, derivative_cutoff: flo
                       derivative_damping: float = 0.9):
     """Return the delay margin of joint A's loop, or None.
 
-    Return the :class:`~pantograph_control.analysis.DelayMargin` of joint A's loop (the one sample
-    of computation delay, DESIGN section 3, plus the model's delay d unless the dead-time predictor
-    takes it out: ``delay_compensation``), or None for a controller without a linear loop (the
-    MPC). The observer is the controller's design observer with its default gains (the observer
-    node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of the derivative
-    observer (report 5.4.2).
+    Return the :class:`~pantograph_control.loop_analysis.DelayMargin` of joint A's loop (the one
+    sample of computation delay, DESIGN section 3, plus the model's delay d unless the dead-time
+    predictor takes it out: ``delay_compensation``), or None for a controller without a linear loop
+    (the MPC). The observer is the controller's design observer with its default gains (the
+    observer node's own parameters are not known here), ``derivative_cutoff`` [rad/s] that of the
+    derivative observer (report 5.4.2).
     """
-    from . import analysis
+    from . import loop_analysis as analysis
 
     model = settings.models[0]
     # with the dead-time predictor the law sees the plant as delay-free, one tick of computation

@@ -36,9 +36,9 @@ import numpy as np
 
 from pantograph_common import report
 
-from . import design
+from . import joint_designs as design
 from .controller_defaults import TRACKING_DIRECTION_SMOOTHING
-from .design import DesignError
+from .joint_designs import DesignError
 from .friction import FrictionCompensation
 from .law_common import _PLAIN, _ccore, _vec2, _want_compiled, as_joint_models, stored_pair
 from .model import ServoModel

@@ -70,7 +70,8 @@ PREDICTED_PAIRS: frozenset[tuple[str, str]] = frozenset({
     ("state_feedback_place", "derivative"), ("state_feedback_lq", "derivative"),
     ("state_feedback_place", "luenberger")})
 #: Report 6.1.2, 6.2.2, 6.3.2 "cutoff frequency" (rad/s), read as the closed-loop bandwidth r -> y
-#: the LQ design is tuned to (see :func:`pantograph_control.design.design_state_feedback_lq`).
+#: the LQ design is tuned to (see
+#: :func:`pantograph_control.joint_designs.design_state_feedback_lq`).
 #: Derivative: 6 rather than the report's 10 rad/s, because with the 50 rad/s derivative filter
 #: and the 11 ms loop delay (10 ms plant + one sample) the 10 rad/s design is unstable
 #: (gain margin 0.89); 6 rad/s keeps GM 1.8, PM 30 deg, like the pole-placement design.

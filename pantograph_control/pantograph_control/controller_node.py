@@ -89,7 +89,7 @@ from .controller_loop import (ESTIMATE_GAP, FALLBACK_SHARE, LATENCY_HISTORY,  # 
                               STOP_DETECTION_NS, STOP_DETECTION_TIME, CommandLatency, Prediction,
                               StateSchedule, StopDetector, fallback_problem, latency_problems,
                               plausible, reference_ahead, reference_at, state_period_ns)
-from .design import DesignError
+from .joint_designs import DesignError
 from .node_schemas import (RENAMED_CONTROLLER, controller_node_schema, declare_renamed,
                            plugin_values, refusals)
 from .controller_observer_link import ObserverLink, parameter_msg, rclpy_parameter  # noqa: F401

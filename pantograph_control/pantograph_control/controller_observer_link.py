@@ -15,7 +15,7 @@ from rcl_interfaces.srv import SetParameters
 
 from . import plugins
 from .configuration import observer_in_parameter_event
-from .design import DesignError
+from .joint_designs import DesignError
 
 
 class ObserverLink:

@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .design import DesignError
+from .joint_designs import DesignError
 from .law_common import _check_ts, _load2, _vec2, _want_compiled
 from .observer_base import ObserverOutput, _Compiled, _interleave
 
@@ -49,7 +49,8 @@ class DerivativeObserver(_Compiled):
                               f"ts = {self.ts} s")
         from pantograph_common.model import zoh
 
-        from .linear_design import c2d_bilinear  # numpy + scipy.linalg (not scipy.signal, ~50 MB)
+        # numpy + scipy.linalg (not scipy.signal, ~50 MB)
+        from .design_numerics import c2d_bilinear
 
         self.cutoff, self.damping, self.method = cutoff, damping, method
         wc = cutoff

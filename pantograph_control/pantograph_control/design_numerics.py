@@ -6,7 +6,7 @@ imports matplotlib and scipy.signal, and scipy.optimize is large too; ``scipy.li
 solvers, ``expm``) is already loaded by every node.  So the run-time design path
 (:mod:`pantograph_control.joint_designs`) uses the functions here, and python-control stays the
 reference for analysis and offline use (:mod:`pantograph_control.loop_analysis`, ``design_cli``,
-the main job) and in the tests (``test_linear_design.py`` checks every function here against it,
+the main job) and in the tests (``test_design_numerics.py`` checks every function here against it,
 gains to 1e-9 relative).
 
 What is library numerics and what is hand-written (and why):

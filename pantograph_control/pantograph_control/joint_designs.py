@@ -12,7 +12,7 @@ Numerics: these designs run in the controller node at start-up and on every run-
 eigenvector ``place``, the Riccati ``lqr`` / ``lqe``, the polynomial margins, Brent's root
 search) and never import python-control (it loads matplotlib and scipy.signal) or
 scipy.optimize.  python-control stays the reference: the python-control loops and
-``stability_margins`` of :mod:`.loop_analysis`, and test_linear_design.py checks these designs
+``stability_margins`` of :mod:`.loop_analysis`, and test_design_numerics.py checks these designs
 against ``acker`` / ``place`` / ``lqr`` / ``lqe`` / ``stability_margins`` (gains 1e-9 relative).
 
 Sign conventions (report 6): the state feedback is u = -Kx x - Ki xi with xi' = r - y, so Ki < 0

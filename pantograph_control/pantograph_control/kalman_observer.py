@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 import scipy.linalg
 
-from .design import DesignError, design_number
+from .joint_designs import DesignError, design_number
 from .law_common import _load2, _want_compiled, positive_number
 from .model import ServoModel
 from .observer_base import ObserverOutput, _interleave, _ModelBased

@@ -10,14 +10,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import analysis, design
+from . import loop_analysis as analysis, joint_designs as design
 from .controller_base import _gain2, _num
 from .controller_defaults import (CONTROLLER_NAMES, DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R,
                                   DEFAULT_STATE_FEEDBACK_POLES, FRICTION_DEFAULTS, FRICTION_KEYS,
                                   KALMAN_BAND_GAIN, OBSERVER_FRICTION, OBSERVER_NAMES,
                                   STICTION_DEFAULTS, TRACKING_INTEGRATOR_DEADBAND)
 from .derivative_observer import DerivativeObserver
-from .design import DesignError
+from .joint_designs import DesignError
 from .friction import FrictionCompensation
 from .kalman_observer import KalmanObserver
 from .law_common import as_joint_models

@@ -7,7 +7,7 @@ are absolute (not dB) as the report prints them, phase margins in degrees, frequ
 The run-time design path (controller node start-up and ``configure``) must not import
 python-control (it loads matplotlib), so the loops it checks also exist as numpy polynomials
 (``*_loop_polynomials``) with :func:`margins_of` (the polynomial margin method of python-control,
-ported in :mod:`.design_numerics`); test_linear_design.py checks them against the python-control
+ported in :mod:`.design_numerics`); test_design_numerics.py checks them against the python-control
 loops and ``stability_margins`` here, which stay the reference.
 """
 from __future__ import annotations

@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .design import DesignError, check_poles
+from .joint_designs import DesignError, check_poles
 from .law_common import _load2, _want_compiled
 from .model import ServoModel
 from .observer_base import ObserverOutput, _interleave, _ModelBased
@@ -40,7 +40,7 @@ class LuenbergerObserver(_ModelBased):
                  stiction_velocity: float = 0.2, friction_stribeck_velocity: float = 0.0,
                  compiled: bool | None = None) -> None:
         # python-control's acker, without its import (matplotlib, ~30 MB)
-        from .linear_design import acker
+        from .design_numerics import acker
 
         super().__init__(model, ts, delay_compensation, dead_zone, stiction_velocity,
                          friction_stribeck_velocity)

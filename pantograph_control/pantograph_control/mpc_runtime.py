@@ -53,7 +53,7 @@ import numpy as np
 
 from pantograph_common import report
 
-from .design import DesignError
+from .joint_designs import DesignError
 from .friction import FrictionCompensation, nonneg as _nonneg, without_compensation
 from .model import ServoModel
 from .mpc import MpcConfig, MpcController

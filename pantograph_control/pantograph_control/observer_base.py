@@ -33,7 +33,7 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from .design import DesignError
+from .joint_designs import DesignError
 from .friction import FrictionCompensation
 from .law_common import _ccore, _check_ts, _load2, _vec2, as_joint_models
 from .model import DelayedDiscreteModel

@@ -48,7 +48,7 @@ from pantograph_kinematics.parameter_schema import declare
 
 from . import plugins
 from .configuration import LoopSettings, build_observer, models_from
-from .design import DesignError
+from .joint_designs import DesignError
 from .node_schemas import observer_node_schema, plugin_values, refusals
 from .observer_checks import (JUMP_MARGIN, MAX_VOLTAGE, MEASUREMENT_GAP,  # noqa: F401
                               VOLTAGE_FOR_SPEED_BOUND, impossible_jump)

@@ -7,9 +7,9 @@ model-based base are in :mod:`~pantograph_control.observer_base`, what they shar
 controllers in :mod:`~pantograph_control.law_common`. Estimates in rad and rad/s, voltages in V,
 periods in s.
 
-Imports stay light: the designs use ``linear_design`` (numpy + scipy.linalg), so no observer loads
-python-control (and matplotlib) or ``scipy.signal``; filterpy is imported only by the propagated
-Kalman filter (``steady_state=False``).
+Imports stay light: the designs use ``design_numerics`` (numpy + scipy.linalg), so no observer
+loads python-control (and matplotlib) or ``scipy.signal``; filterpy is imported only by the
+propagated Kalman filter (``steady_state=False``).
 """
 from __future__ import annotations
 

@@ -45,7 +45,7 @@ from typing import Any, Mapping
 
 from pantograph_kinematics.parameter_schema import Schema
 
-from .design import DesignError
+from .joint_designs import DesignError
 
 CONTROLLER_GROUP = "pantograph.controllers"
 OBSERVER_GROUP = "pantograph.observers"

@@ -10,7 +10,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .controller_base import _Base, _floats, _gain2, _num, _readonly
-from .design import DesignError
+from .joint_designs import DesignError
 
 __all__ = ["StateFeedbackController"]
 

@@ -10,7 +10,7 @@ import pytest
 from pantograph_control.controllers import (CONTROLLER_NAMES, DEFAULT_LQ_BANDWIDTH, OBSERVER_NAMES,
                                             STICTION_DEFAULTS, Controller, PController,
                                             PVController, StateFeedbackController, make_controller)
-from pantograph_control.design import DesignError, closed_loop_bandwidth
+from pantograph_control.joint_designs import DesignError, closed_loop_bandwidth
 from pantograph_control.model import ServoModel
 
 TS = 0.001

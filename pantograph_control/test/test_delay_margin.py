@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control import analysis, design, design_cli
+from pantograph_control import loop_analysis as analysis, joint_designs as design, design_cli
 from pantograph_control.configuration import (LoopSettings, build_linear_controller,
                                               loop_delay_margin)
 from pantograph_control.model import ServoModel

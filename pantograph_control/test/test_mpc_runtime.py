@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pantograph_common.loop import run_loop
-from pantograph_control.design import DesignError
+from pantograph_control.joint_designs import DesignError
 from pantograph_control.model import ServoModel
 from pantograph_control.mpc import MpcController
 from pantograph_control.mpc_runtime import FrictionCompensation, MpcRuntime

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pantograph_control.controllers import make_observer
-from pantograph_control.design import DesignError, design_kalman
+from pantograph_control.joint_designs import DesignError, design_kalman
 from pantograph_control.model import ServoModel
 from pantograph_control.observers import (DerivativeObserver, KalmanObserver, LuenbergerObserver,
                                           Observer)

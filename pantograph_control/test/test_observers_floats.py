@@ -178,7 +178,7 @@ def test_default_observer_does_not_load_python_control_scipy_signal_or_filterpy(
     )
     loaded = fresh_python(code)
     assert loaded["default"] == []
-    # the derivative observer discretises with linear_design (no scipy.signal any more); filterpy
+    # the derivative observer discretises with design_numerics (no scipy.signal any more); filterpy
     # is imported where it is needed, by the propagated Kalman filter
     assert "scipy.signal" not in loaded["after"] and "control" not in loaded["after"]
     assert "filterpy" in loaded["after"]

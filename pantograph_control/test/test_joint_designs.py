@@ -6,8 +6,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from pantograph_control import design
-from pantograph_control.design import DesignError
+from pantograph_control import joint_designs as design
+from pantograph_control.joint_designs import DesignError
 from pantograph_control.model import ServoModel
 
 

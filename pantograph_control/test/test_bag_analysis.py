@@ -13,7 +13,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from pantograph_control.analyze import (ProgressBar, analyze_bag, analyze_data, ee_tracking,
+from pantograph_control.bag_analysis import (ProgressBar, analyze_bag, analyze_data, ee_tracking,
                                         find_steps, format_table, joint_steps, main,
                                         voltage_usage, zoh)
 from pantograph_control.bag import (STACK_TOPICS, BagWriter, bag_summary, interface_share_dir,

@@ -1,10 +1,10 @@
-"""The light design path (linear_design, no python-control) against python-control, the reference.
+"""The light design path (design_numerics, no python-control) against python-control.
 
-The controller node designs with :mod:`pantograph_control.linear_design` (numpy + scipy.linalg) so
-that it does not load python-control / matplotlib / scipy.signal / scipy.optimize (BENCHMARKS.md,
-memory target).  Here every light function is compared with python-control (and scipy.optimize
-for the root search): gains to 1e-9 relative, margins to 1e-6, over the report's designs and
-seeded random stable and unstable cases.
+The controller node designs with :mod:`pantograph_control.design_numerics` (numpy + scipy.linalg)
+so that it does not load python-control / matplotlib / scipy.signal / scipy.optimize
+(BENCHMARKS.md, memory target).  Here every light function is compared with python-control (and
+scipy.optimize for the root search): gains to 1e-9 relative, margins to 1e-6, over the report's
+designs and seeded random stable and unstable cases.
 """
 import math
 
@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from pantograph_control import analysis, design, state_feedback_design
-from pantograph_control import linear_design as ld
+from pantograph_control import joint_designs as design
+from pantograph_control import loop_analysis as analysis
+from pantograph_control import state_feedback_design
+from pantograph_control import design_numerics as ld
 from pantograph_control.controllers import (DEFAULT_LQ_BANDWIDTH, DEFAULT_LQ_R,
                                             DEFAULT_STATE_FEEDBACK_POLES,
                                             OBSERVER_NAMES)
-from pantograph_control.design import DesignError
+from pantograph_control.joint_designs import DesignError
 from pantograph_common.model import zoh
 from pantograph_control.model import IDENTIFIED_MODEL, NOMINAL_MODEL, ServoModel
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from pantograph_control import analysis
+from pantograph_control import loop_analysis as analysis
 from pantograph_control.model import NOMINAL_MODEL, ServoModel
 
 
