@@ -50,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE
-    from pantograph_kinematics.loop_codec import encode_joint_state, encode_state_estimate
-    from pantograph_kinematics.node_support import JOINT_NAMES, make_executor
+    from pantograph_common.loop_codec import encode_joint_state, encode_state_estimate
+    from pantograph_common.node_support import JOINT_NAMES, make_executor
     from pantograph_kinematics.path_spec import PathRequest
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_msgs.msg import StateEstimate
@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     # ---- publish costs and message conversion: rclpy's message objects against the loop codec
     from rclpy.serialization import deserialize_message, serialize_message
 
-    from pantograph_kinematics import loop_codec
+    from pantograph_common import loop_codec
     from pantograph_msgs.msg import VoltageCommand
 
     js = JointState(name=list(JOINT_NAMES), position=[0.01, -0.01], velocity=[0.0, 0.0],

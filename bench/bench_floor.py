@@ -35,7 +35,7 @@ def make_nodes(which: tuple[str, ...], rate: float):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from pantograph_kinematics.node_support import LOOP_QOS
+    from pantograph_common.node_support import LOOP_QOS
     from pantograph_msgs.msg import StateEstimate, VoltageCommand
 
     nodes = []
@@ -138,7 +138,7 @@ def child(args: argparse.Namespace) -> dict:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import (SliceSpinner, freeze_garbage_collector,
+    from pantograph_common.node_support import (SliceSpinner, freeze_garbage_collector,
                                                     make_executor)
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

@@ -16,8 +16,8 @@ import threading
 import rclpy
 from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
-from pantograph_kinematics.node_support import CONTROL_QOS, STREAM_QOS
-from pantograph_kinematics.loop_codec import JointStateWriter
+from pantograph_common.node_support import CONTROL_QOS, STREAM_QOS
+from pantograph_common.loop_codec import JointStateWriter
 
 rclpy.init()
 pub_node = rclpy.create_node("cost_pub")

@@ -47,7 +47,7 @@ def spin_function(exe, how: str, node, period: float = 0.05):
     if how == "once":
         return lambda: exe.spin_once(timeout_sec=period)
     if how == "slice":
-        from pantograph_kinematics.node_support import SliceSpinner
+        from pantograph_common.node_support import SliceSpinner
 
         return SliceSpinner(exe, node, period).spin
     if how == "future":
@@ -66,7 +66,7 @@ def child_run(args: argparse.Namespace) -> dict:
     from pantograph_control.controller_node import ControllerNode
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
-    from pantograph_kinematics.node_support import make_executor
+    from pantograph_common.node_support import make_executor
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_sim.simulator_node import SimulatorNode
 

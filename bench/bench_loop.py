@@ -56,7 +56,7 @@ TARGET_P99_LATENCY_MS = 0.5
 def make_bench_driver_class():
     import numpy as np
 
-    from pantograph_kinematics.loop_codec import decode_voltage_command
+    from pantograph_common.loop_codec import decode_voltage_command
     from pantograph_sim.simulator_node import SimulatorNode
 
     class TimedPublisher:
@@ -186,7 +186,7 @@ def child_run(args: argparse.Namespace) -> dict:
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import (SliceSpinner, freeze_garbage_collector,
+    from pantograph_common.node_support import (SliceSpinner, freeze_garbage_collector,
                                                     make_executor)
 
     mode, rate = args.child_mode, float(args.child_rate)

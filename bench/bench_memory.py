@@ -62,7 +62,7 @@ def child_stack(args: argparse.Namespace) -> dict:
     from pantograph_control.controller_node import ControllerNode
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
-    from pantograph_kinematics.node_support import StopFlag, make_executor
+    from pantograph_common.node_support import StopFlag, make_executor
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_sim.simulator_node import SimulatorNode
 

@@ -48,7 +48,7 @@ def build_messages(depth: int | None = None):
     from trajectory_msgs.msg import JointTrajectoryPoint
 
     from pantograph_control.bag import STACK_TOPICS
-    from pantograph_kinematics.node_support import DEFAULT_QOS, LATCHED_QOS, STREAM_QOS
+    from pantograph_common.node_support import DEFAULT_QOS, LATCHED_QOS, STREAM_QOS
 
     out = {}
     for topic, msgtype in STACK_TOPICS.items():
@@ -262,7 +262,7 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     from rclpy.signals import SignalHandlerOptions
 
     from pantograph_control.recorder_node import RecorderNode
-    from pantograph_kinematics.node_support import make_executor
+    from pantograph_common.node_support import make_executor
 
     from rclpy.parameter import Parameter
 
@@ -376,7 +376,7 @@ def main(argv: list[str] | None = None) -> int:
         total_pub = sum(result["counts"].values())
         mode = "publisher and recorder in one process (events)" if args.inprocess else \
             "publisher process -> recorder process (events)"
-        from pantograph_kinematics.node_support import DEFAULT_QOS, STREAM_QOS
+        from pantograph_common.node_support import DEFAULT_QOS, STREAM_QOS
 
         depth = (f"{args.publisher_depth}" if args.publisher_depth else
                  f"{STREAM_QOS.depth} ({DEFAULT_QOS.depth} on /diagnostics: the stack's QoS)")

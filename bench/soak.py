@@ -109,7 +109,7 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0,
     from pantograph_control.main_job import generator_rate_in
     from pantograph_control.observer_node import ObserverNode
     from pantograph_kinematics.ik_node import IkNode
-    from pantograph_kinematics.node_support import LOOP_QOS
+    from pantograph_common.node_support import LOOP_QOS
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_kinematics.path_spec import PathRequest
     from pantograph_msgs.msg import ControllerState

@@ -268,7 +268,7 @@ def lockstep_step_response(test_node, rate: float, ticks: int, controller: dict 
 
     from pantograph_control.controller_node import ControllerNode
     from pantograph_control.observer_node import ObserverNode
-    from pantograph_kinematics.node_support import LOOP_QOS, make_executor
+    from pantograph_common.node_support import LOOP_QOS, make_executor
     from pantograph_msgs.msg import JointReference
     from pantograph_sim.simulator_node import SimulatorNode
 

@@ -17,13 +17,13 @@ import pytest
 from std_msgs.msg import Float64
 
 from pantograph_control.bringup import report_unacknowledged, wait_for_acknowledgements
-from pantograph_kinematics.node_support import STREAM_QOS
+from pantograph_common.node_support import STREAM_QOS
 from ros_testing import wait_for
 
 READER = """
 import rclpy, sys
 from std_msgs.msg import Float64
-from pantograph_kinematics.node_support import STREAM_QOS, make_executor
+from pantograph_common.node_support import STREAM_QOS, make_executor
 rclpy.init()
 node = rclpy.create_node("ack_reader_" + sys.argv[2])
 node.create_subscription(Float64, sys.argv[1], lambda msg: None, STREAM_QOS)

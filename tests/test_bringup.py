@@ -18,7 +18,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import JointReference
-from pantograph_kinematics.node_support import LOOP_QOS
+from pantograph_common.node_support import LOOP_QOS
 from ros_testing import (clean_stale_fastdds_shm, domain_apart, executable, interrupt_group,
                          wait_for)
 

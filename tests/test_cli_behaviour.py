@@ -109,7 +109,7 @@ def test_a_path_stops_when_joint_states_stop_and_holds_where_the_end_effector_is
     from geometry_msgs.msg import Point
     from sensor_msgs.msg import JointState
 
-    from pantograph_kinematics.node_support import CONTROL_QOS
+    from pantograph_common.node_support import CONTROL_QOS
 
     rig, node, refs = generator
     joint_pub = rig.probe.create_publisher(JointState, "joint_states", CONTROL_QOS)

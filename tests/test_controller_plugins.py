@@ -19,7 +19,7 @@ from rcl_interfaces.srv import SetParameters
 
 from pantograph_msgs.msg import DesignParameter, JointReference, StateEstimate, VoltageCommand
 from pantograph_msgs.srv import ConfigureController
-from pantograph_kinematics.node_support import LOOP_QOS, STREAM_QOS
+from pantograph_common.node_support import LOOP_QOS, STREAM_QOS
 
 from test_faults_common import CLI, Rig
 

@@ -20,7 +20,7 @@ from std_msgs.msg import Bool
 from pantograph_msgs.action import ExecuteJob
 from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.job_execution import make_goal, prepare_job
-from pantograph_kinematics.node_support import CONTROL_QOS, LATCHED_QOS, LOOP_QOS, make_executor
+from pantograph_common.node_support import CONTROL_QOS, LATCHED_QOS, LOOP_QOS, make_executor
 from pantograph_kinematics.planner import contour_error
 from ros_testing import close_stack, wait_for
 

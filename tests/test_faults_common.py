@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from pantograph_msgs.msg import VoltageCommand
 
 from pantograph_control.bringup import default_params_file
-from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS, NAMESPACE
+from pantograph_common.node_support import DEFAULT_QOS, LOOP_QOS, NAMESPACE
 
 PARAMS_FILE = default_params_file()
 CLI = ["--ros-args", "--params-file", str(PARAMS_FILE)]

@@ -111,7 +111,7 @@ if when == "spare":
     if sys.stdin.readline().strip() != "go":
         sys.exit(0)
 # every node's main spins through node_spinning.run_node, which looks spin_nodes up there
-import pantograph_kinematics.node_spinning as spinning_module
+import pantograph_common.node_spinning as spinning_module
 spin_nodes = spinning_module.spin_nodes
 def spinning(*args, **kwargs):
     print("node spinning", flush=True)  # the node is built: its participant and endpoints exist

@@ -261,7 +261,7 @@ def test_a_path_requested_before_the_first_clock_message_does_not_jump(rclpy_con
     """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
-    from pantograph_kinematics.node_support import LOOP_QOS
+    from pantograph_common.node_support import LOOP_QOS
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()
@@ -300,7 +300,7 @@ def test_ros_time_jumping_back_stops_the_path_and_holds_the_last_reference(rclpy
     """
     from rosgraph_msgs.msg import Clock as ClockMsg
 
-    from pantograph_kinematics.node_support import LOOP_QOS
+    from pantograph_common.node_support import LOOP_QOS
     from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
 
     rig = Rig()

@@ -131,7 +131,7 @@ def test_the_preview_follows_the_path_only_while_the_reference_stream_is_on_it(i
     from nav_msgs.msg import Path
 
     from pantograph_kinematics import paths
-    from pantograph_kinematics.loop_codec import decode_joint_trajectory
+    from pantograph_common.loop_codec import decode_joint_trajectory
 
     ik.preview_pub = PreviewCapture()
     trajectory = paths.circle(revolutions=1.0, sample_period=0.005)

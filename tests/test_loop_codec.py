@@ -9,7 +9,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from pantograph_kinematics import loop_codec as codec
+from pantograph_common import loop_codec as codec
 from pantograph_msgs.msg import StateEstimate, VoltageCommand
 
 RNG = random.Random(20261220)

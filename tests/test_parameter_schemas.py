@@ -12,7 +12,7 @@ import pathlib
 import pytest
 import yaml
 
-from pantograph_kinematics.parameter_schema import Schema, SchemaError
+from pantograph_common.parameter_schema import Schema, SchemaError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -9,8 +9,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
 
-from pantograph_kinematics.loop_codec import CdrError
-from pantograph_kinematics.path_codec import decode_path, encode_path
+from pantograph_common.loop_codec import CdrError
+from pantograph_common.path_codec import decode_path, encode_path
 
 RNG = random.Random(20261221)
 TEXTS = ["", "a", "ab", "abc", "abcd", "base", "pantograph_base", "ünï"]

@@ -11,7 +11,7 @@ import uuid
 import pytest
 from sensor_msgs.msg import JointState
 
-from pantograph_kinematics.node_support import (STREAM_QOS, WATCH_QOS, PolledSubscription,
+from pantograph_common.node_support import (STREAM_QOS, WATCH_QOS, PolledSubscription,
                                                 make_executor)
 from ros_testing import wait_for
 

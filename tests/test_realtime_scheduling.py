@@ -1,6 +1,6 @@
 """Real-time scheduling of the loop's node processes.
 
-The module pantograph_kinematics/realtime_scheduling.py: SCHED_FIFO for every thread once the node
+The module pantograph_common/realtime_scheduling.py: SCHED_FIFO for every thread once the node
 is built, all or nothing, refused with the remedy, never on simulated time. The pytest process
 itself never changes its scheduling: what sets a priority runs in a child process.
 """
@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from pantograph_kinematics import realtime_scheduling as rs
+from pantograph_common import realtime_scheduling as rs
 from ros_testing import Process, executable, wait_for, write_node_parameters
 from test_faults_common import PARAMS_FILE
 
@@ -33,7 +33,7 @@ def run_child(code: str) -> str:
 def fifo_permitted() -> bool:
     """Return whether a process of this user may take SCHED_FIFO (root, CAP_SYS_NICE, rtprio)."""
     return run_child("""
-        from pantograph_kinematics.realtime_scheduling import set_fifo_priority
+        from pantograph_common.realtime_scheduling import set_fifo_priority
         print(set_fifo_priority(1).applied)""").strip() == "True"
 
 
@@ -97,7 +97,7 @@ def test_every_thread_of_a_process_gets_fifo_and_back():
     """
     out = run_child("""
         import os, threading
-        from pantograph_kinematics.realtime_scheduling import (process_threads, set_fifo_priority,
+        from pantograph_common.realtime_scheduling import (process_threads, set_fifo_priority,
                                                                set_normal)
         stop = threading.Event()
         threading.Thread(target=stop.wait, daemon=True).start()
@@ -159,8 +159,8 @@ def test_a_fifo_process_that_takes_a_whole_cpu_goes_back_to_normal():
     """
     out = run_child("""
         import os, time
-        from pantograph_kinematics.node_support import ProcessScheduling
-        from pantograph_kinematics.realtime_scheduling import realtime_budget, set_fifo_priority
+        from pantograph_common.node_support import ProcessScheduling
+        from pantograph_common.realtime_scheduling import realtime_budget, set_fifo_priority
         scheduling = ProcessScheduling(set_fifo_priority(1), [])
         before = os.sched_getscheduler(0)
         end = time.monotonic() + 3.0

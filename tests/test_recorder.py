@@ -22,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from pantograph_kinematics.node_support import STREAM_QOS
+from pantograph_common.node_support import STREAM_QOS
 from ros_testing import executable, wait_for
 
 RECORDER = str(executable("pantograph_control", "recorder"))

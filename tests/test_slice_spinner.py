@@ -12,7 +12,7 @@ import uuid
 import pytest
 from std_msgs.msg import Float64
 
-from pantograph_kinematics.node_support import CONTROL_QOS, SliceSpinner, make_executor
+from pantograph_common.node_support import CONTROL_QOS, SliceSpinner, make_executor
 
 
 @pytest.fixture

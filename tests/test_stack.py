@@ -20,7 +20,7 @@ from pantograph_msgs.msg import (ControllerState, DesignParameter, JointReferenc
 from pantograph_msgs.srv import ComputeIK, ConfigureController
 from pantograph_control.bringup import BringupOptions, InProcessStack
 from pantograph_kinematics.kinematics import inches_to_m, inverse_kinematics
-from pantograph_kinematics.node_support import LOOP_QOS, make_executor
+from pantograph_common.node_support import LOOP_QOS, make_executor
 from ros_testing import close_stack, wait_for
 
 RATE = 1000.0
@@ -199,7 +199,7 @@ def test_every_stack_publisher_offers_the_contract_qos(harness):
     Its history is what lets a starved recorder lose nothing: node_support.STREAM_QOS.
     """
     from pantograph_control.bag import STACK_TOPICS, STREAM_DEPTH, contract_qos
-    from pantograph_kinematics.node_support import STREAM_QOS
+    from pantograph_common.node_support import STREAM_QOS
 
     assert STREAM_DEPTH == STREAM_QOS.depth
     seen: dict[str, list[str]] = {}

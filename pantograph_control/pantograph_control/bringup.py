@@ -174,7 +174,7 @@ class DiagnosticsPrinter:
     def attach(self, node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from pantograph_kinematics.node_support import DEFAULT_QOS
+        from pantograph_common.node_support import DEFAULT_QOS
 
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
                                  DEFAULT_QOS)
@@ -247,7 +247,7 @@ class InProcessStack:
 
     def spin(self, stop, until: Callable[[], bool] | None = None) -> None:
         """Spin until ``stop``, ``until()`` or the recorder process dies (``recorder_died``)."""
-        from pantograph_kinematics.node_support import spin_nodes
+        from pantograph_common.node_support import spin_nodes
 
         def ended() -> bool:
             return bool(until and until()) or self.recorder_died() is not None
@@ -299,7 +299,7 @@ def run_in_process(options: BringupOptions) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import StopFlag
+    from pantograph_common.node_support import StopFlag
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
@@ -366,7 +366,7 @@ def run_processes(options: BringupOptions) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_kinematics.node_support import StopFlag, make_executor
+    from pantograph_common.node_support import StopFlag, make_executor
 
     stop = StopFlag()
     stop.install_signal_handlers()

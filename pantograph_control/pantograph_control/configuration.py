@@ -16,7 +16,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from pantograph_common import report
-from pantograph_kinematics.text import plain
+from pantograph_common.text import plain
 
 from . import joint_designs as design
 from . import plugins

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from pantograph_kinematics.node_qos import MAX_JOINT_ANGLE
+from pantograph_common.node_qos import MAX_JOINT_ANGLE
 
 from .configuration import uses_prediction
 from .friction import without_compensation

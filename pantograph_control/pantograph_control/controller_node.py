@@ -69,15 +69,15 @@ from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, VoltageCommand
-from pantograph_kinematics.loop_codec import (CdrError, decode_joint_trajectory,
+from pantograph_common.loop_codec import (CdrError, decode_joint_trajectory,
                                               decode_state_estimate, encode_voltage_command)
 from pantograph_msgs.srv import ConfigureController
-from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, NAMESPACE,
+from pantograph_common.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
+from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, NAMESPACE,
                                                 STREAM_QOS, StampSequence, count_unordered,
                                                 log_report, node_main, parameter_values,
                                                 publish_diagnostics, scheduling_of, stamp_ns)
-from pantograph_kinematics.parameter_schema import declare
+from pantograph_common.parameter_schema import declare
 
 from . import plugins
 from .configuration import (LoopSettings, as_settings_update, build_linear_controller,
@@ -477,7 +477,7 @@ class ControllerNode(ObserverLink, Node):
 
     def _publish_diagnostics(self) -> None:
         # WARN on /diagnostics with the figures, and a log line at most once per second while it
-        # lasts and an INFO when it is over (pantograph_kinematics.loop_health, as every node)
+        # lasts and an INFO when it is over (pantograph_common.loop_health, as every node)
         now = time.monotonic()
         warning, figures = self.loop_health(now)
         log_report(self.get_logger(), self._health_log.report(now, self._verdict))

@@ -9,7 +9,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from pantograph_common.model import check_real
-from pantograph_kinematics.text import plain
+from pantograph_common.text import plain
 
 from .model import ServoModel
 

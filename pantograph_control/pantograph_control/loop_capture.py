@@ -22,8 +22,8 @@ class Recorder:
         from sensor_msgs.msg import JointState
 
         from pantograph_msgs.msg import ControllerState
-        from pantograph_kinematics.loop_codec import decode_joint_state
-        from pantograph_kinematics.node_support import DEFAULT_QOS, LOOP_QOS
+        from pantograph_common.loop_codec import decode_joint_state
+        from pantograph_common.node_support import DEFAULT_QOS, LOOP_QOS
 
         self.joint: list[tuple] = []
         self.state: list[tuple] = []

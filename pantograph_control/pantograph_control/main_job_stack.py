@@ -17,7 +17,7 @@ from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_plumbing import REPEAT_INTERVAL, StackPlumbing  # noqa: F401
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
-from pantograph_kinematics.text import plain
+from pantograph_common.text import plain
 
 
 #: The main job's modes: name -> (driver mode, one process per node)
@@ -62,7 +62,7 @@ class MainJob(StackPlumbing):
 
         from pantograph_msgs.msg import JointReference
         from pantograph_control.bringup import default_params_file
-        from pantograph_kinematics.node_support import NAMESPACE, STREAM_QOS, make_executor
+        from pantograph_common.node_support import NAMESPACE, STREAM_QOS, make_executor
 
         if mode not in MODES:
             raise ValueError(f"mode must be one of {tuple(MODES)}, got {mode!r}")
@@ -135,8 +135,8 @@ class MainJob(StackPlumbing):
         self.first_answer = FirstAnswer()
         if self.processes:
             from pantograph_msgs.msg import VoltageCommand
-            from pantograph_kinematics.loop_codec import decode_voltage_command
-            from pantograph_kinematics.node_support import CONTROL_QOS
+            from pantograph_common.loop_codec import decode_voltage_command
+            from pantograph_common.node_support import CONTROL_QOS
 
             self.probe.create_subscription(
                 VoltageCommand, "cmd_voltage",
@@ -263,7 +263,7 @@ class MainJob(StackPlumbing):
             ]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
-        from pantograph_kinematics.node_support import (apply_thread_priority,
+        from pantograph_common.node_support import (apply_thread_priority,
                                                         freeze_garbage_collector, make_executor)
 
         self.executor = make_executor("events")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Mapping
 
-from pantograph_kinematics.parameter_schema import Schema, package_schema
+from pantograph_common.parameter_schema import Schema, package_schema
 
 from . import plugins
 

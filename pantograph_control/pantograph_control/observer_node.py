@@ -19,7 +19,7 @@ watchdog, so the motors had 0 V meanwhile) re-initialises it too, at the new ang
 joints had before it. Each estimate passes on the encoder angle and the applied voltage of its
 joint_states (``measured_position``, ``applied_voltage``).
 
-Whether it sees the driver's rate (pantograph_kinematics.loop_health): a stamp more than 1.5
+Whether it sees the driver's rate (pantograph_common.loop_health): a stamp more than 1.5
 periods after the last counts the ticks in between as missing (``missing_samples``; the driver
 missed them or they were lost); over each second, more than 1 % missing or out of order puts
 /diagnostics at WARN with the figure, logged at most once per second, and an INFO when it is over.
@@ -37,14 +37,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import StateEstimate
-from pantograph_kinematics.loop_codec import CdrError, decode_joint_state, encode_state_estimate
-from pantograph_kinematics.loop_health import LoopHealth, Share, ThrottledReport
-from pantograph_kinematics.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS,
+from pantograph_common.loop_codec import CdrError, decode_joint_state, encode_state_estimate
+from pantograph_common.loop_health import LoopHealth, Share, ThrottledReport
+from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, STREAM_QOS,
                                                 MAX_JOINT_ANGLE, NAMESPACE, StampSequence,
                                                 parameter_values, node_main, publish_diagnostics,
                                                 scheduling_of,
                                                 count_unordered, log_report)
-from pantograph_kinematics.parameter_schema import declare
+from pantograph_common.parameter_schema import declare
 
 from . import plugins
 from .configuration import LoopSettings, build_observer, models_from

@@ -20,8 +20,8 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.node_support import CONTROL_QOS, NAMESPACE, STREAM_QOS, run_node
-from pantograph_kinematics.parameter_schema import declare
+from pantograph_common.node_support import CONTROL_QOS, NAMESPACE, STREAM_QOS, run_node
+from pantograph_common.parameter_schema import declare
 
 from .node_schemas import open_loop_node_schema
 

@@ -16,7 +16,7 @@ A plugin class has:
 
 * ``prefix`` (str): the namespace of its ROS parameters (default: its entry-point name);
 * ``parameters`` (str or mapping): its parameters in generate_parameter_library's YAML format
-  (:mod:`pantograph_kinematics.parameter_schema`), names relative to ``prefix``; the node declares
+  (:mod:`pantograph_common.parameter_schema`), names relative to ``prefix``; the node declares
   them under ``<prefix>.`` at start-up and validates every set against them;
 * ``design_keys`` (set of str): the keys ``controller/configure`` accepts (default: the parameters'
   names);
@@ -43,7 +43,7 @@ import functools
 from importlib import metadata
 from typing import Any, Mapping
 
-from pantograph_kinematics.parameter_schema import Schema
+from pantograph_common.parameter_schema import Schema
 
 from .joint_designs import DesignError
 

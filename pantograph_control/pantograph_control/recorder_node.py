@@ -34,8 +34,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from pantograph_kinematics.node_support import DEFAULT_QOS, NAMESPACE, run_node
-from pantograph_kinematics.parameter_schema import (Schema, declare as declare_schema,
+from pantograph_common.node_support import DEFAULT_QOS, NAMESPACE, run_node
+from pantograph_common.parameter_schema import (Schema, declare as declare_schema,
                                                     package_schema)
 
 from .bag import STACK_TOPICS, BagWriter, contract_qos, make_typestore, resolve_topic

@@ -11,7 +11,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import STOP_DETECTION_TIME, ControllerNode
-from pantograph_kinematics.loop_codec import decode_voltage_command
+from pantograph_common.loop_codec import decode_voltage_command
 from pantograph_msgs.msg import JointReference, StateEstimate
 
 TICK_NS = 1_000_000  # 1 kHz

@@ -14,7 +14,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import ControllerNode, state_period_ns
-from pantograph_kinematics.loop_codec import decode_voltage_command
+from pantograph_common.loop_codec import decode_voltage_command
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate
 
 

@@ -10,7 +10,7 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.observer_node import ObserverNode
-from pantograph_kinematics.loop_codec import JointStateWriter, decode_state_estimate
+from pantograph_common.loop_codec import JointStateWriter, decode_state_estimate
 
 TICK_NS = 1_000_000  # 1 kHz
 WRITER = JointStateWriter(("servo_a", "servo_b"))

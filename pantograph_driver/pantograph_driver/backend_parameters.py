@@ -13,7 +13,7 @@ from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from pantograph_kinematics.node_support import describe
+from pantograph_common.node_support import describe
 
 from .backend import ServoBackend, _resolve, make_backend
 from .backend_arguments import backend_arguments

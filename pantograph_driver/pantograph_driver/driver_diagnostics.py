@@ -4,7 +4,7 @@ The level and message of its status, the loop-health checks of the last second, 
 per-tick figures and the sign check's verdict. Levels: 0 OK, 1 WARN, 2 ERROR
 (diagnostic_msgs/DiagnosticStatus).
 
-Whether the loop holds its rate (pantograph_kinematics.loop_health): over each second, more than
+Whether the loop holds its rate (pantograph_common.loop_health): over each second, more than
 1 % of the ticks due missed (real time only), or more than 1 % of the commands received late (the
 command answering tick k arriving after tick k+1 ran) or rejected while enabled, or any command
 watchdog trip, puts /diagnostics at WARN with the figures (e.g. ``missed 27 % of 1000 ticks in the
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pantograph_kinematics.loop_health import Event, Share
+from pantograph_common.loop_health import Event, Share
 
 #: Diagnostic level of each safety state.
 STATE_LEVELS = {"ENABLED": 0, "DISABLED": 0, "ESTOPPED": 1, "FAULT": 2}

@@ -48,13 +48,13 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
-from pantograph_kinematics.loop_codec import CdrError, JointStateWriter
-from pantograph_kinematics.loop_codec import decode_voltage_command, encode_clock
-from pantograph_kinematics.loop_health import LoopHealth, ThrottledReport
-from pantograph_kinematics.node_support import CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, NAMESPACE
-from pantograph_kinematics.node_support import STREAM_QOS, run_node, scheduling_of
-from pantograph_kinematics.parameter_schema import Schema, package_schema
-from pantograph_kinematics.parameter_schema import declare as declare_schema
+from pantograph_common.loop_codec import CdrError, JointStateWriter
+from pantograph_common.loop_codec import decode_voltage_command, encode_clock
+from pantograph_common.loop_health import LoopHealth, ThrottledReport
+from pantograph_common.node_support import CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, NAMESPACE
+from pantograph_common.node_support import STREAM_QOS, run_node, scheduling_of
+from pantograph_common.parameter_schema import Schema, package_schema
+from pantograph_common.parameter_schema import declare as declare_schema
 
 from .backend import BackendError, ServoBackend
 from .backend_parameters import declare_backend

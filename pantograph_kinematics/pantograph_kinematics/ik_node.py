@@ -34,17 +34,17 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
+from pantograph_common.loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
+from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS,
+                                            MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, node_main,
+                                            publish_diagnostics, stamp_ns)
+from pantograph_common.parameter_schema import Schema, declare as declare_schema, package_schema
+from pantograph_common.path_codec import decode_path
 from pantograph_msgs.msg import JointReference
 from pantograph_msgs.srv import ComputeIK
 
-from .loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
 from .ik_core import preview_rows, preview_times_ns, solve_xy
 from .kinematics import forward_kinematics, linkage_points
-from .path_codec import decode_path
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, MAX_JOINT_ANGLE,
-                           NAMESPACE, STREAM_QOS,
-                           node_main, publish_diagnostics, stamp_ns)
-from .parameter_schema import Schema, declare as declare_schema, package_schema
 from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
 

@@ -114,10 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     from geometry_msgs.msg import PointStamped
     from rclpy.action import ActionClient
 
+    from pantograph_common.node_support import CONTROL_QOS, NAMESPACE
     from pantograph_msgs.action import ExecuteJob
 
     from .job_input import parse_job
-    from .node_support import CONTROL_QOS, NAMESPACE
     from .planner import contour_error
 
     from rclpy.signals import SignalHandlerOptions

@@ -14,13 +14,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
+from pantograph_common.node_support import CONTROL_QOS, in_thread, sleep_for, stamp_ns
 from pantograph_msgs.action import ExecuteJob
 from pantograph_msgs.msg import ControllerState
 
 from .job import JobError
 from .job_execution import JobExecution, Phase, approach_plan, make_goal, prepare_job
 from .job_run import JobRun
-from .node_support import CONTROL_QOS, in_thread, sleep_for, stamp_ns
 
 
 class CncJobs:

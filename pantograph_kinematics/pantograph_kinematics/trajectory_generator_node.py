@@ -41,21 +41,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
+from pantograph_common.loop_codec import CdrError
 from pantograph_common.model import PlantModel
-
+from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE,
+                                            STREAM_QOS, WATCH_QOS, PolledSubscription, node_main,
+                                            publish_diagnostics, sleep_for, stamp_ns)
+from pantograph_common.parameter_schema import Schema, declare as declare_schema, package_schema
+from pantograph_common.path_codec import decode_path, encode_path
 from pantograph_msgs.action import ExecuteJob, FollowPath
 from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
 
 from .job_run import JobRun
 from .kinematics import Linkage
-from .node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE, STREAM_QOS, WATCH_QOS,
-                           PolledSubscription, node_main, publish_diagnostics,
-                           sleep_for, stamp_ns)
-from .parameter_schema import Schema, declare as declare_schema, package_schema
-from .loop_codec import CdrError
 from .trajectory_generator_jobs import CncJobs
-from .path_codec import decode_path, encode_path
 from .path_following import ErrorStats, PathFollower
 from .path_spec import PathRequest, build_trajectory
 from .paths import PathLimits, Trajectory

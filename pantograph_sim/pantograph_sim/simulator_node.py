@@ -17,7 +17,7 @@ import math
 
 from pantograph_msgs.srv import ResetSimulation, SetDisturbance
 from pantograph_driver.driver_node import ServoDriverNode
-from pantograph_kinematics.node_support import plain, run_node
+from pantograph_common.node_support import plain, run_node
 
 from .disturbance import Disturbance, Sinusoid
 

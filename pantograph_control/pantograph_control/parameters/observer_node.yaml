@@ -1,5 +1,5 @@
 # Parameters of the observer node (pantograph_control/observer_node.py), in
-# generate_parameter_library's format (pantograph_kinematics/parameter_schema.py). The observers'
+# generate_parameter_library's format (pantograph_common/parameter_schema.py). The observers'
 # own parameters are in their plugins' schemas (derivative.yaml, luenberger.yaml, kalman.yaml);
 # model.* is model.yaml, shared with the controller node.
 observer_node:
@@ -17,7 +17,7 @@ observer_node:
   thread_priority:
     type: int
     default_value: 50
-    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
+    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_common/realtime_scheduling.py)"
     read_only: true
     validation:
       bounds<>: [0, 99]

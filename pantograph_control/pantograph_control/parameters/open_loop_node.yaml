@@ -1,5 +1,5 @@
 # Parameters of the open_loop node (pantograph_control/open_loop_node.py), in
-# generate_parameter_library's format (pantograph_kinematics/parameter_schema.py). Per joint:
+# generate_parameter_library's format (pantograph_common/parameter_schema.py). Per joint:
 # [servo_a, servo_b]. All fixed for the experiment (read-only).
 open_loop_node:
   profile:
@@ -42,7 +42,7 @@ open_loop_node:
   thread_priority:
     type: int
     default_value: 50
-    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
+    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_common/realtime_scheduling.py)"
     read_only: true
     validation:
       bounds<>: [0, 99]

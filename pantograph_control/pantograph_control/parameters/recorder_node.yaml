@@ -1,5 +1,5 @@
 # Parameters of the recorder node (pantograph_control/recorder_node.py), in
-# generate_parameter_library's format (pantograph_kinematics/parameter_schema.py). All are read once,
+# generate_parameter_library's format (pantograph_common/parameter_schema.py). All are read once,
 # when the bag is opened: read-only.
 recorder_node:
   path:

@@ -1,6 +1,6 @@
 # Parameters of the servo driver node and of the simulator (pantograph_driver/driver_node.py,
 # pantograph_sim/simulator_node.py: the same node with the simulated backend), in
-# generate_parameter_library's format (pantograph_kinematics/parameter_schema.py). The backend's
+# generate_parameter_library's format (pantograph_common/parameter_schema.py). The backend's
 # own parameters (`sim.*`, `quanser.*`) are declared from its constructor. Per joint: [servo_a, servo_b].
 driver_node:
   backend:
@@ -92,7 +92,7 @@ driver_node:
   thread_priority:
     type: int
     default_value: 50
-    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_kinematics/realtime_scheduling.py)"
+    description: "real time: SCHED_FIFO priority of the node's process once built (1-99, ros2_control's 50; 0 = the normal scheduler); refused, or the process beyond 80 % of the kernel's real-time budget: a WARN, normal scheduling (pantograph_common/realtime_scheduling.py)"
     read_only: true
     validation:
       bounds<>: [0, 99]

@@ -1,5 +1,5 @@
 # Parameters of the ik node (pantograph_kinematics/ik_node.py), in generate_parameter_library's
-# format (pantograph_kinematics/parameter_schema.py); the node also declares the linkage and
+# format (pantograph_common/parameter_schema.py); the node also declares the linkage and
 # workspace parameters (workspace.yaml).
 ik_node:
   preview_horizon:

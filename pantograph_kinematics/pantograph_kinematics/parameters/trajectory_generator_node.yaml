@@ -1,5 +1,5 @@
 # Parameters of the trajectory generator node (pantograph_kinematics/trajectory_generator_node.py),
-# in generate_parameter_library's format (pantograph_kinematics/parameter_schema.py); the node also
+# in generate_parameter_library's format (pantograph_common/parameter_schema.py); the node also
 # declares the linkage and workspace parameters (workspace.yaml). The limits, the sample period, the
 # hold time, the measurement timeout and the job.* values are read when they are used (a change
 # applies to the next path or job, or the next check).

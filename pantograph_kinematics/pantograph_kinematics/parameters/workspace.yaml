@@ -1,6 +1,6 @@
 # The linkage and its safe workspace (report section 3, DESIGN section 6), declared by the ik and
 # the trajectory generator (pantograph_kinematics), in generate_parameter_library's format
-# (pantograph_kinematics/parameter_schema.py). Angles in rad: lambda in [10, 150] deg,
+# (pantograph_common/parameter_schema.py). Angles in rad: lambda in [10, 150] deg,
 # alpha >= 20 deg, theta in [-90, 90] deg (WorkspaceLimits' defaults).
 workspace:
   bar_length:

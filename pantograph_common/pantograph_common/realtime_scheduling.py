@@ -21,7 +21,7 @@ to the normal scheduler, with a WARN, when it comes within ``BUDGET_MARGIN`` of 
 remedy). On a PREEMPT_RT kernel the same priority bounds the latency; on a generic kernel it
 orders the loop before normal processes, which is what a shared machine needs.
 
-No ROS import: the node side is :func:`pantograph_kinematics.node_support.apply_thread_priority`.
+No ROS import: the node side is :func:`pantograph_common.node_support.apply_thread_priority`.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ import array
 
 import numpy as np
 
-from pantograph_kinematics.text import plain
+from pantograph_common.text import plain
 
 
 def test_numpy_values_read_as_plain_numbers():

@@ -4,9 +4,9 @@ It lives in ``pantograph_kinematics`` because that package is the root of the st
 graph (DESIGN section 2: every other package of ours depends on it). This module holds the
 polled subscription, the coroutine helpers, parameter descriptors, stamp ordering (stamps in ns)
 and the /diagnostics helpers; it re-exports the QoS profiles and constants of
-:mod:`~pantograph_kinematics.node_qos` (DESIGN section 4) and the executor loop of
-:mod:`~pantograph_kinematics.node_spinning` (DESIGN section 7), so that
-``from pantograph_kinematics.node_support import X`` serves every node.
+:mod:`~pantograph_common.node_qos` (DESIGN section 4) and the executor loop of
+:mod:`~pantograph_common.node_spinning` (DESIGN section 7), so that
+``from pantograph_common.node_support import X`` serves every node.
 """
 from __future__ import annotations
 
@@ -204,7 +204,7 @@ def publish_diagnostics(node: Node, publisher, status) -> None:
 
 
 def log_report(logger, line: tuple[str, str] | None) -> None:
-    """Log a :class:`~pantograph_kinematics.loop_health.ThrottledReport` line: WARN or INFO."""
+    """Log a :class:`~pantograph_common.loop_health.ThrottledReport` line: WARN or INFO."""
     # one call site per severity: rclpy refuses another severity from the same line
     if line is not None and line[0] == "warn":
         logger.warning(line[1])

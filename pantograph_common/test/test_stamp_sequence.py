@@ -5,7 +5,7 @@ RELIABILITY.md bugs 1 and 2).
 """
 from builtin_interfaces.msg import Time
 
-from pantograph_kinematics.node_support import StampSequence, stamp_ns
+from pantograph_common.node_support import StampSequence, stamp_ns
 
 MS = 1_000_000
 

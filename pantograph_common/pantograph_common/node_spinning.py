@@ -66,7 +66,7 @@ class ProcessScheduling:
 
     This process's real-time scheduling, as :func:`apply_thread_priority` set it, and its watch on
     the kernel's real-time budget
-    (:class:`~pantograph_kinematics.realtime_scheduling.BudgetWatch`): the spin loops call
+    (:class:`~pantograph_common.realtime_scheduling.BudgetWatch`): the spin loops call
     :meth:`poll`; once the process takes too much CPU for SCHED_FIFO it goes back to the normal
     scheduler, with a WARN and the figure, for good. Every node that asked keeps the current
     outcome's text in ``scheduling`` (its /diagnostics show it).
@@ -125,7 +125,7 @@ class ProcessScheduling:
 
 
 def apply_thread_priority(nodes: Sequence[Node]) -> ProcessScheduling | None:
-    """Real-time scheduling for this process (:mod:`pantograph_kinematics.realtime_scheduling`).
+    """Real-time scheduling for this process (:mod:`pantograph_common.realtime_scheduling`).
 
     The highest ``thread_priority`` of ``nodes``, once they are built. None where no node asks for
     it, or where one runs on simulated time (lockstep runs as fast as it can: at SCHED_FIFO it

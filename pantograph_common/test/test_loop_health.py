@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from pantograph_kinematics.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
+from pantograph_common.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 
 
 def test_a_share_above_the_threshold_over_the_last_window_warns_with_the_figure():
