@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_driver.driver_node import ServoDriverNode
-from pantograph_driver.timing_faults import TimingFaultConfig, TimingFaults
+from pantograph_sim.timing_faults import TimingFaultConfig, TimingFaults
 from pantograph_common.node_support import DEFAULT_QOS, LOOP_QOS, make_executor
 from pantograph_sim.simulator_node import SimulatorNode
 from ros_testing import lockstep_step_response, wait_for

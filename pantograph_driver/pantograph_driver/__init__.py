@@ -1,7 +1,8 @@
 """pantograph_driver: the servo driver's pure core (no ROS import).
 
 * :mod:`pantograph_driver.backend` -- :class:`ServoBackend` interface, :class:`BackendError`,
-  :func:`make_backend` factory (``'sim'``, ``'quanser'``; implementations imported lazily).
+  :func:`make_backend` factory (the backends registered as ``pantograph.backends`` entry points;
+  implementations imported lazily).
 * :mod:`pantograph_driver.safety` -- :class:`SafetyLayer`, identical for every backend.
 * :mod:`pantograph_driver.quanser_backend` -- Quanser Q2-USB through the HIL API
   (the vendor SDK is imported only when the backend is opened).

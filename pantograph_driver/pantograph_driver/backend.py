@@ -1,8 +1,9 @@
 """Servo backend interface and factory (DESIGN §2, §3).
 
-The servo driver node owns the loop clock and talks to exactly one backend: the
-simulated plant (``pantograph_sim``) or the Quanser Q2-USB card (``quanser``).
-Both implement :class:`ServoBackend`, so topics, services, parameters and the
+The servo driver node owns the loop clock and talks to exactly one backend, registered
+through the ``pantograph.backends`` entry points: the Quanser Q2-USB card (``quanser``)
+here, a simulated plant from the package that provides it. Each implements
+:class:`ServoBackend`, so topics, services, parameters and the
 safety layer are identical and the rest of the stack cannot tell them apart.
 
 Units are SI: angles in rad, voltages in V (at the motor, i.e. after the
@@ -82,7 +83,7 @@ class ServoBackend(abc.ABC):
       1 kHz).
     """
 
-    #: Short backend name ("sim", "quanser", ...), used in diagnostics.
+    #: Short backend name ("quanser", ...), used in diagnostics.
     name: str = "abstract"
     #: True if :meth:`arm_watchdog` / :meth:`kick_watchdog` do something real.
     supports_watchdog: bool = False
@@ -93,6 +94,9 @@ class ServoBackend(abc.ABC):
     #: :meth:`exchange`). False: the driver reads, decides, then writes, as a simulated plant
     #: needs.
     combined_io: bool = False
+    #: True if the backend's time is its own: :meth:`advance` integrates a model, which moves
+    #: only when advanced (a late real-time tick advances it once per period that passed).
+    simulated: bool = False
     #: Constructor arguments without a default that the driver must still declare as parameters
     #: (``<backend>.<name>``), with their type: a required choice of the user (no silent default).
     required_parameters: Dict[str, type] = {}
@@ -125,8 +129,8 @@ class ServoBackend(abc.ABC):
     def advance(self, dt: float) -> None:
         """Let one period of ``dt`` seconds pass.
 
-        A simulated plant integrates its model over ``dt`` here (lockstep and
-        real-time modes both call it once per tick). On hardware time passes by
+        A simulated plant integrates its model over ``dt`` here (whatever the node's
+        clock, once per plant period). On hardware time passes by
         itself, so the default does nothing beyond checking ``dt``.
         """
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
@@ -163,7 +167,7 @@ class ServoBackend(abc.ABC):
         """Key/values for /diagnostics (e.g. the device's per-tick I/O cost). Default: none."""
         return {}
 
-    # Context-manager sugar: ``with make_backend("sim") as b: ...``
+    # Context-manager sugar: ``with make_backend(name) as b: ...``
     def __enter__(self) -> "ServoBackend":
         self.open()
         return self
@@ -178,7 +182,7 @@ class ServoBackend(abc.ABC):
 
 #: The entry-point group through which packages register backends (our pluginlib): an entry
 #: ``name = package.module:ClassName`` in a package's setup.py; the driver package registers
-#: ``quanser``, the simulator package ``sim``.
+#: ``quanser``, other packages their own.
 ENTRY_POINT_GROUP = "pantograph.backends"
 
 # name -> "dotted.module:ClassName" (imported lazily) or an already imported class; filled from
@@ -255,9 +259,9 @@ def make_backend(name: str, **params: Any) -> ServoBackend:
     """Build the backend called ``name`` with keyword ``params`` (not opened).
 
     The names are the installed ``pantograph.backends`` entry points (``quanser``
-    from this package, ``sim`` from pantograph_sim) and those given to
+    from this package, the others from theirs) and those given to
     :func:`register_backend`. The implementation module is imported only here,
-    so the driver package never needs the simulator or the Quanser SDK unless
+    so the driver package never needs another package or the Quanser SDK unless
     that backend is chosen.
 
     Raises

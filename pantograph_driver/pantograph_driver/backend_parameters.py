@@ -15,18 +15,20 @@ from rclpy.parameter import Parameter
 
 from pantograph_common.node_support import describe
 
-from .backend import ServoBackend, _resolve, make_backend
+from .backend import ServoBackend, _resolve, available_backends, make_backend
 from .backend_arguments import backend_arguments
 
 
 def declare_backend(node: Node, name: str, period: float) -> ServoBackend:
     """Build the backend ``name``, its constructor's keyword arguments declared on ``node``.
 
-    A simulated plant steps at the driver's ``period`` [s].
+    A simulated plant steps at the driver's ``period`` [s]. Any registered backend
+    (:data:`pantograph_driver.backend.ENTRY_POINT_GROUP`); an unknown name is make_backend's
+    ValueError.
     """
-    cls = _resolve(name) if name in ("sim", "quanser") else None
-    if cls is None:
+    if name not in available_backends():
         return make_backend(name)
+    cls = _resolve(name)
     required, optional = backend_arguments(cls)
     kwargs: dict[str, Any] = {}
     for arg_name, kind in required.items():

@@ -1,16 +1,19 @@
 """The servo driver node: the one node that owns servo I/O (DESIGN sections 3 and 4).
 
-Each tick k of its rate it lets the backend advance one period (the simulator integrates; on
+Each tick k of its rate it lets the backend advance one period (a simulated plant integrates; on
 hardware time passes by itself), reads the encoders, asks the safety layer for the voltage to
 apply (the newest valid ``cmd_voltage``, clamped, slew-limited, 0 V on watchdog, e-stop or a
 joint-limit/workspace violation), writes it, and publishes ``joint_states`` stamped t_k with
 position = encoder angle [rad], velocity = filtered difference [rad/s], effort = applied voltage
 [V]. The controller answers with a command stamped t_k, applied at tick k+1.
 
-Two clocks (:mod:`pantograph_driver.loop_timing`): ``mode: realtime``, a timer on the steady
-clock, stamps in ROS time; ``mode: lockstep`` (simulated backends only), the next tick as soon
-as the command answering the current one arrives, time simulated and published on ``/clock``.
-The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the combined
+The loop runs in real time (:mod:`pantograph_driver.loop_timing`): a timer on the steady clock,
+stamps in ROS time; the simulator's parameters of simulated time (``mode: lockstep``,
+``lockstep_*``, ``timing_faults.*``) are refused. The hooks a node of another clock overrides (the
+simulator's lockstep, pantograph_sim): :meth:`ServoDriverNode.node_schema`, ``_check_overrides``,
+``_configure_time`` (the tick's time ``_now``, the commands' ``command_transport``, the
+``before_output``, ``on_stamp`` and ``on_answer`` callbacks), ``_tick_clock``, ``_start_ticking``
+and ``_started``. The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the combined
 read/write of the Quanser card are :mod:`pantograph_driver.servo_io`'s.
 
 Whether the loop holds its rate, and what /diagnostics show:
@@ -18,16 +21,14 @@ Whether the loop holds its rate, and what /diagnostics show:
 
 Backend parameters are declared from the backend constructor's keyword arguments as
 ``<backend>.<argument>`` (:mod:`pantograph_driver.backend_parameters`; for example
-``sim.dead_zone``, ``quanser.amplifier_gain``); those the backend lists in
+``quanser.amplifier_gain``); those the backend lists in
 ``required_parameters`` have no default.
 
 ``--check-signs`` (parameter ``check_signs``): before the loop starts, the bench check of the
 signs and the amplifier gain (:mod:`pantograph_driver.sign_check`); if the signs disagree with
 the parameters ``driver/enable`` is refused for the life of the node.
 
-Timing faults (``timing_faults.*``, :mod:`pantograph_driver.timing_faults`) are a test tool of
-``mode: lockstep`` with a simulated backend, refused otherwise; counted on /diagnostics. One
-writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): while two writers
+One writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): while two writers
 answer the same ticks with different voltages, every command is refused and the motors get 0 V;
 logged at WARN once per conflict (INFO when over), on /diagnostics at WARN.
 """
@@ -35,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -43,13 +44,12 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pantograph_msgs.msg import VoltageCommand
 from pantograph_common.loop_codec import CdrError, JointStateWriter
-from pantograph_common.loop_codec import decode_voltage_command, encode_clock
+from pantograph_common.loop_codec import decode_voltage_command
 from pantograph_common.loop_health import LoopHealth, ThrottledReport
 from pantograph_common.node_support import CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, NAMESPACE
 from pantograph_common.node_support import STREAM_QOS, run_node, scheduling_of
@@ -65,15 +65,15 @@ from .driver_diagnostics import IoCallRate, driver_summary, health_checks, sign_
 from .safety import SafetyConfig, SafetyLayer
 from .safety_config import SAFETY_PARAMETERS, workspace_guard
 from .loop_timing import TickClock, VelocityFilter, period_p99_detail, period_statistics
+from .loop_timing import refuse_simulated_time
 from .servo_io import ServoIO
 from .sign_check import SignCheck, SignCheckConfig
-from .timing_faults import FIELDS as TIMING_FAULT_FIELDS, TimingFaults, driver_timing_faults
 
 
 def driver_node_schema(default_backend: str = "quanser") -> Schema:
     """Return the driver's parameters (``parameters/driver_node.yaml``).
 
-    ``backend`` defaults to ``default_backend`` (the simulator's: ``sim``).
+    ``backend`` defaults to ``default_backend``.
     """
     schema = package_schema(__package__, "driver_node")
     schema.specs["backend"] = dataclasses.replace(schema.specs["backend"], default=default_backend)
@@ -87,16 +87,21 @@ class ServoDriverNode(DriverServices, Node):
                  **kwargs: Any) -> None:
         super().__init__(node_name, namespace=NAMESPACE, **kwargs)
         # the schema's parameters (parameters/driver_node.yaml); ValueError with every reason
-        self._schema = driver_node_schema(default_backend)
+        self._schema = self.node_schema(default_backend)
+        overrides = {name: param.value for name, param in self._parameter_overrides.items()}
+        self._check_overrides(overrides, overrides.get("backend", default_backend))
         p = declare_schema(self, self._schema)
         self.period = 1.0 / p["rate"]
         self.backend: ServoBackend = declare_backend(self, p["backend"], self.period)
         self.simulated = bool(getattr(self.backend, "simulated", False))
         self.mode = p["mode"]
-        if self.mode == "lockstep" and not self.simulated:
-            raise ValueError("mode 'lockstep' needs a simulated backend; the hardware runs in "
-                             "'realtime'")
-        self.timing_faults = self._timing_faults()
+        # the clock's hooks (module docstring): real time here
+        self._now: Callable[[], tuple[float, int]] = self._ros_time
+        self.command_transport: Any = None
+        self.before_output: Callable[[], None] | None = None
+        self.on_stamp: Callable[[int], None] | None = None
+        self.on_answer: Callable[[int], None] | None = None
+        self._configure_time(p)
         self.safety = SafetyLayer(self._safety_config())
         self.safety.on_event = self._log_safety_event
         self.writer_guard = WriterGuard(timeout=float(self.get_parameter("writer_timeout").value))
@@ -120,10 +125,8 @@ class ServoDriverNode(DriverServices, Node):
         self.velocity = VelocityFilter(p["velocity_filter_cutoff"], self.period)
         self.tick_count = 0
         self._last_stamp_ns = -1
-        self.clock = TickClock(self.period, self.mode == "realtime", p["max_catch_up_periods"],
-                               p["lockstep_timeout"],
-                               p["lockstep_retries"], time.monotonic())
-        self.commands = CommandIntake(self.safety, self.period, self.timing_faults)
+        self.clock = self._tick_clock(p, time.monotonic())
+        self.commands = CommandIntake(self.safety, self.period, self.command_transport)
         self.health = LoopHealth()
         self._health_log = ThrottledReport(f"{self.get_name()} (servo driver)")
         self._ticks_at_judge = 0
@@ -132,8 +135,6 @@ class ServoDriverNode(DriverServices, Node):
 
         self.joint_states_pub = self.create_publisher(JointState, "joint_states", STREAM_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.clock_pub = (self.create_publisher(ClockMsg, "/clock", STREAM_QOS)
-                          if self.mode == "lockstep" else None)
         # raw: the loop's messages are (de)coded by loop_codec, no Python message per tick
         self.create_subscription(VoltageCommand, "cmd_voltage", self._on_command, CONTROL_QOS,
                                  raw=True)
@@ -145,10 +146,7 @@ class ServoDriverNode(DriverServices, Node):
         self._joint_state_writer = JointStateWriter(JOINT_NAMES)
         self._joint_state = self._joint_state_writer.pack(0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.mode == "realtime":
-            self.create_timer(self.period, self.tick, clock=steady)
-        else:
-            self.create_timer(min(p["lockstep_timeout"], 0.05), self._lockstep_watch, clock=steady)
+        self._start_ticking(p, steady)
         self.create_timer(1.0 / p["diagnostics_rate"], self.publish_diagnostics, clock=steady)
         if p["auto_enable"]:
             self._first_read_then_enable()
@@ -156,20 +154,31 @@ class ServoDriverNode(DriverServices, Node):
             f"servo driver up: backend {self.backend.name}, {p['rate']:.0f} Hz, mode {self.mode}, "
             f"safety {self.safety.state.name}"
         )
-        if self.mode == "lockstep":
-            self.tick()  # tick 0: the first joint_states, which the controller answers
+        self._started()
 
-    # ---------------------------------------------------------------- parameters
-    def _timing_faults(self) -> TimingFaults | None:
-        """Return the fault model of the ``timing_faults.*`` parameters.
+    # ---------------------------------------------------------------- the clock's hooks
+    @classmethod
+    def node_schema(cls, default_backend: str) -> Schema:
+        """Return the node's parameters, ``backend`` defaulting to ``default_backend``."""
+        return driver_node_schema(default_backend)
 
-        None when they inject nothing; ValueError (naming the field) when invalid, or set outside
-        lockstep with a simulated backend.
-        """
-        values = {name: self.get_parameter(f"timing_faults.{name}").value
-                  for name in TIMING_FAULT_FIELDS}
-        return driver_timing_faults(values, self.period, self.mode, self.simulated,
-                                    self.backend.name)
+    def _check_overrides(self, overrides: dict[str, Any], backend: str) -> None:
+        """Refuse the overrides (name -> value) this node does not run with (ValueError)."""
+        refuse_simulated_time(overrides, backend)
+
+    def _configure_time(self, p: dict[str, Any]) -> None:
+        """Set the clock's hooks from the parameters ``p`` (module docstring): none here."""
+
+    def _tick_clock(self, p: dict[str, Any], wall: float) -> TickClock:
+        """Return the tick clock, built at steady time ``wall`` [s]: real time."""
+        return TickClock(self.period, p["max_catch_up_periods"], wall)
+
+    def _start_ticking(self, p: dict[str, Any], steady: Clock) -> None:
+        """Create what triggers the ticks: a timer of the period on the ``steady`` clock."""
+        self.create_timer(self.period, self.tick, clock=steady)
+
+    def _started(self) -> None:
+        """Run once the node is built (nothing here: the timer ticks)."""
 
     def _safety_config(self, overrides: dict[str, Any] | None = None) -> SafetyConfig:
         values = {name: self.get_parameter(name).value for name in SAFETY_PARAMETERS}
@@ -194,11 +203,8 @@ class ServoDriverNode(DriverServices, Node):
         return SetParametersResult(successful=True)
 
     # ---------------------------------------------------------------- loop
-    def _now(self) -> tuple[float, int]:
-        """Time of this tick: simulated in lockstep, ROS time otherwise (s, ns)."""
-        if self.mode == "lockstep":
-            ns = round(self.tick_count * self.period * 1e9)
-            return ns * 1e-9, ns
+    def _ros_time(self) -> tuple[float, int]:
+        """Time of this tick: ROS time (s, ns)."""
         ns = self.get_clock().now().nanoseconds
         return ns * 1e-9, ns
 
@@ -208,32 +214,25 @@ class ServoDriverNode(DriverServices, Node):
             return
         steps = self.clock.begin_tick(time.monotonic(), self.tick_count == 0)
         now, ns = self._now()
-        positions = self.io.tick(now, steps, self.tick_count == 0,
-                                 (self._submit_due_commands
-                                  if self.timing_faults is not None else None))
+        positions = self.io.tick(now, steps, self.tick_count == 0, self.before_output)
         if positions is None:
             return
         self.velocity.update(positions)
         self.tick_count += 1
-        # the time restarted (sim/reset): the answers remembered are another run's
+        # the time restarted (a plant reset): the answers remembered are another run's
         if ns < self._last_stamp_ns:
             self.writer_guard.reset()
         self._last_stamp_ns = ns
-        if self.clock_pub is not None:
-            self.clock_pub.publish(encode_clock(ns))
+        if self.on_stamp is not None:
+            self.on_stamp(ns)
         self._publish_joint_states(ns, positions)
-
-    def _submit_due_commands(self) -> None:
-        """Submit the commands the timing-fault model delivers at this tick to the safety layer."""
-        for volts, stamp in self.timing_faults.due(self.tick_count):
-            self.safety.submit_command(volts, stamp)
 
     @property
     def missed_ticks(self) -> int:
         """Ticks missed.
 
-        Periods beyond the first at a late real-time tick, lockstep ticks advanced without their
-        command.
+        Periods beyond the first at a late real-time tick (another clock counts its own: the
+        simulator's lockstep, ticks advanced without their command).
         """
         return self.clock.missed
 
@@ -249,8 +248,7 @@ class ServoDriverNode(DriverServices, Node):
     def refresh(self) -> None:
         """Read the encoders again and publish this tick's joint_states anew.
 
-        Same stamp, no advance, e.g. after the simulated plant was reset; the safety layer sees the
-        new pose.
+        Same stamp, no advance, e.g. after the plant was reset; the safety layer sees the new pose.
         """
         now = self._last_stamp_ns * 1e-9 if self._last_stamp_ns >= 0 else self._now()[0]
         positions = self.io.refresh(now)
@@ -260,7 +258,7 @@ class ServoDriverNode(DriverServices, Node):
         self._publish_joint_states(max(self._last_stamp_ns, 0), positions)
 
     def _publish_joint_states(self, ns: int, positions: np.ndarray) -> None:
-        """Publish (and keep, for a lockstep repeat) this tick's joint_states stamped ``ns``."""
+        """Publish (and keep, for a repeat) this tick's joint_states stamped ``ns``."""
         self._joint_state = self._joint_state_writer.pack(ns, positions.tolist(),
                                                           self.velocity.value,
                                                           self.io.applied.tolist())
@@ -310,8 +308,8 @@ class ServoDriverNode(DriverServices, Node):
             self._on_writer_event(guard.update(time.monotonic(), evidence,
                                                self._cmd_voltage_writers, ns))
         self.commands.take(ns, voltage, self._last_stamp_ns)
-        if self.mode == "lockstep" and ns == self._last_stamp_ns and not self.clock.pacer.held:
-            self.tick()
+        if self.on_answer is not None:
+            self.on_answer(ns)
 
     def _cmd_voltage_writers(self) -> list[str]:
         """Return the graph's publishers of cmd_voltage, by node name."""
@@ -337,31 +335,6 @@ class ServoDriverNode(DriverServices, Node):
     def last_command_ns(self) -> int:
         """Stamp of the last cmd_voltage received [ns] (-1 before any)."""
         return self.commands.last_ns
-
-    def hold_lockstep(self, held: bool) -> None:
-        """Lockstep: hold the loop between two ticks, or release it.
-
-        While held, the command answering the last tick is taken (the safety layer holds it) but no
-        tick follows, and the watch neither repeats nor advances a tick: the loop stops between two
-        ticks, and what is in flight can be delivered before nodes are changed (the main job
-        between experiments). Released, the loop goes on at the next answer.
-        """
-        self.clock.hold(held, time.monotonic())
-
-    def _lockstep_watch(self) -> None:
-        """No answer for lockstep_timeout.
-
-        Publish the same tick again (the observer and the controller answer a repeated stamp with
-        their last output, unchanged), and after lockstep_retries repeats advance anyway, so a dead
-        controller never stalls the simulation (the command watchdog then brings the motors to 0
-        V).
-        """
-        action = self.clock.watch(time.monotonic())
-        if action == "repeat":
-            self.joint_states_pub.publish(self._joint_state)
-            self.writer_guard.published(self._last_stamp_ns)
-        elif action == "advance":
-            self.tick()
 
     def _first_read_then_enable(self) -> None:
         if not self.io.show_pose(self._now()[0]):  # so enable() sees the pose
@@ -447,13 +420,8 @@ class ServoDriverNode(DriverServices, Node):
                 **sign_check_values(self.sign_check, self._sign_refusal)}
 
     def fault_statistics(self) -> dict[str, Any]:
-        """Return the injected timing faults (``timing_faults.*`` counters).
-
-        Empty when none are set.
-        """
-        if self.timing_faults is None:
-            return {}
-        return {f"timing_faults.{k}": v for k, v in self.timing_faults.counters().items()}
+        """Return the counters of the faults a subclass injects (none here)."""
+        return {}
 
     def extra_diagnostics(self) -> dict[str, Any]:
         """Key/values a subclass adds to /diagnostics (the simulator: its refused requests)."""

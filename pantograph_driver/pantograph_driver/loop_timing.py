@@ -1,27 +1,28 @@
-"""The servo driver's clocks and per-tick bookkeeping (pure core, no ROS).
+"""The servo driver's real-time clock and per-tick bookkeeping (pure core, no ROS).
 
-The real-time catch-up of a simulated plant, the lockstep pacing, the joint velocity filter and the
-statistics of the tick periods. Units: s, rad, rad/s.
+The real-time catch-up of a simulated plant, the joint velocity filter, the statistics of the tick
+periods, and the refusal of the simulator's own parameters (the driver runs in real time; the
+simulator's lockstep clock is :mod:`pantograph_sim.lockstep`). Units: s, rad, rad/s.
 
-- Real time: a simulated plant advances by the whole periods elapsed on the steady clock since
-  tick 0 (several plant steps under the held voltage, as real motors keep moving when a tick comes
-  late; at most ``max_catch_up_periods``, the time beyond is lost), so a late tick does not slow
-  the simulated plant down against the wall clock the references and stamps follow. Each period
-  beyond the first is a missed tick.
-- Lockstep: the next tick runs as soon as the command answering the current tick arrives; after
-  ``lockstep_timeout`` wall seconds without one the same tick is published again (the observer and
-  the controller answer a repeated stamp with their last output, unchanged), and after
-  ``lockstep_retries`` repeats the tick advances anyway, so a dead controller never stalls the
-  simulation (the command watchdog then brings the motors to 0 V).
+In real time a simulated plant advances by the whole periods elapsed on the steady clock since
+tick 0 (several plant steps under the held voltage, as real motors keep moving when a tick comes
+late; at most ``max_catch_up_periods``, the time beyond is lost), so a late tick does not slow the
+simulated plant down against the wall clock the references and stamps follow. Each period beyond
+the first is a missed tick.
 """
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
 #: How many of the latest tick periods the statistics keep.
 PERIOD_HISTORY = 5000
+
+#: The simulator's parameters of its lockstep clock, refused by the driver (with ``mode: lockstep``
+#: and ``timing_faults.*``).
+SIMULATOR_PARAMETERS = ("lockstep_timeout", "lockstep_retries")
 
 
 class RealtimeCatchUp:
@@ -57,45 +58,18 @@ class RealtimeCatchUp:
         return steps, missed, lost_time
 
 
-class LockstepPacer:
-    """Lockstep: whether an unanswered tick is published again or advanced without its command."""
-
-    def __init__(self, timeout: float, retries: int) -> None:
-        self.timeout = timeout
-        self.retries = retries
-        self.repeats = 0
-        self.held = False
-
-    def ticked(self) -> None:
-        """Note that a tick ran: no repeat of it yet."""
-        self.repeats = 0
-
-    def watch(self, idle: float) -> str | None:
-        """After ``idle`` wall seconds without a tick.
-
-        ``"repeat"`` (publish the same tick again), ``"advance"`` (tick without the command) or
-        None (wait; also while held).
-        """
-        if self.held or idle < self.timeout:
-            return None
-        self.repeats += 1
-        return "repeat" if self.repeats <= self.retries else "advance"
-
-
 class TickClock:
-    """The wall-clock side of the driver's ticks.
+    """The wall-clock side of the driver's ticks, in real time.
 
     The periods between them [s] (``periods``, the latest :data:`PERIOD_HISTORY` kept by
-    :func:`period_statistics`), the ticks missed, the plant time lost [s], the real-time catch-up
-    and the lockstep pacing.
+    :func:`period_statistics`), the ticks missed, the plant time lost [s] and the real-time
+    catch-up. A clock of another kind (the simulator's lockstep) subclasses it and overrides
+    :meth:`begin_tick`.
     """
 
-    def __init__(self, period: float, realtime: bool, max_catch_up: int, lockstep_timeout: float,
-                 lockstep_retries: int, wall: float) -> None:
-        self.realtime = realtime
+    def __init__(self, period: float, max_catch_up: int, wall: float) -> None:
         self.catch_up = RealtimeCatchUp(period, max_catch_up)
-        self.pacer = LockstepPacer(lockstep_timeout, lockstep_retries)
-        self.last_tick = wall  # steady time of the last tick (or of the last repeat or hold) [s]
+        self.last_tick = wall  # steady time of the last tick [s]
         self.periods: list[float] = []
         self.missed = 0
         self.time_lost = 0.0  # [s] beyond max_catch_up_periods, never simulated
@@ -108,36 +82,34 @@ class TickClock:
         steps = 1
         if not first:
             self.periods.append(wall - self.last_tick)
-            if self.realtime:
-                steps, missed, lost = self.catch_up.due(wall)
-                self.missed += missed
-                self.time_lost += lost
-        elif self.realtime:
+            steps, missed, lost = self.catch_up.due(wall)
+            self.missed += missed
+            self.time_lost += lost
+        else:
             self.catch_up.start(wall)
         self.last_tick = wall
-        self.pacer.ticked()
         return steps
 
-    def hold(self, held: bool, wall: float) -> None:
-        """Lockstep: hold the loop between two ticks (or release it).
 
-        At steady time ``wall`` [s].
-        """
-        self.pacer.held = bool(held)
-        self.last_tick = wall
+def refuse_simulated_time(overrides: dict[str, Any], backend: str) -> None:
+    """Refuse the simulator's own parameters given to the real-time driver (ValueError).
 
-    def watch(self, wall: float) -> str | None:
-        """Lockstep, at steady time ``wall`` [s].
-
-        ``"repeat"`` the last tick, ``"advance"`` without its command (a missed tick), or None
-        (:class:`LockstepPacer`).
-        """
-        action = self.pacer.watch(wall - self.last_tick)
-        if action == "repeat":
-            self.last_tick = wall
-        elif action == "advance":
-            self.missed += 1
-        return action
+    ``overrides``: the node's parameter overrides, name -> value; ``backend``: its backend's name.
+    Simulated time (``mode: lockstep``, ``lockstep_*``) and the timing faults injected in it
+    (``timing_faults.*``) are the simulator node's (pantograph_sim).
+    """
+    if overrides.get("mode") == "lockstep":
+        raise ValueError(
+            "mode 'lockstep' (simulated time: a tick per answered command, /clock) is the "
+            "simulator's: ros2 run pantograph_sim simulator; the servo driver (backend "
+            f"{backend!r}) runs in 'realtime'")
+    given = sorted(name for name in overrides
+                   if name in SIMULATOR_PARAMETERS or name.startswith("timing_faults."))
+    if given:
+        raise ValueError(
+            f"{', '.join(given)}: parameters of the simulator (its mode 'lockstep' and the timing "
+            "faults injected in it: ros2 run pantograph_sim simulator); the servo driver (backend "
+            f"{backend!r}) runs in real time: unset them")
 
 
 class VelocityFilter:
@@ -194,6 +166,5 @@ def period_p99_detail(periods: list[float], new: int) -> str:
     return f"period p99 {1e3 * float(np.percentile(window, 99)):.1f} ms" if window else ""
 
 
-__all__ = ["LockstepPacer", "PERIOD_HISTORY", "RealtimeCatchUp", "TickClock", "VelocityFilter",
-           "period_p99_detail",
-           "period_statistics"]
+__all__ = ["PERIOD_HISTORY", "RealtimeCatchUp", "SIMULATOR_PARAMETERS", "TickClock",
+           "VelocityFilter", "period_p99_detail", "period_statistics", "refuse_simulated_time"]

@@ -164,7 +164,7 @@ def import_hil() -> Tuple[type, type, int]:
             f"{exc}. Install the Quanser SDK and its Python packages "
             "(the Q2-USB needs the Quanser SDK for Windows or QUARC: "
             "https://github.com/quanser/quanser_sdk_win64), "
-            "or run the driver with backend 'sim'.",
+            "or run the simulator instead (ros2 run pantograph_sim simulator).",
             call="import quanser.hardware",
         ) from exc
     try:

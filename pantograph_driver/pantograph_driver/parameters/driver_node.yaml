@@ -1,12 +1,13 @@
-# Parameters of the servo driver node and of the simulator (pantograph_driver/driver_node.py,
-# pantograph_sim/simulator_node.py: the same node with the simulated backend), in
-# generate_parameter_library's format (pantograph_common/parameter_schema.py). The backend's
-# own parameters (`sim.*`, `quanser.*`) are declared from its constructor. Per joint: [servo_a, servo_b].
+# Parameters of the servo driver node (pantograph_driver/driver_node.py; the simulator,
+# pantograph_sim/simulator_node.py, adds its clock's: pantograph_sim/parameters/simulator_node.yaml),
+# in generate_parameter_library's format (pantograph_common/parameter_schema.py). The backend's own
+# parameters (`<backend>.*`, e.g. `quanser.*`) are declared from its constructor. Per joint:
+# [servo_a, servo_b].
 driver_node:
   backend:
     type: string
     default_value: quanser
-    description: "servo backend: 'sim' or 'quanser', or an installed pantograph.backends entry point (the simulator: sim)"
+    description: "servo backend: an installed pantograph.backends entry point ('quanser': the Quanser Q2-USB)"
     read_only: true
     validation:
       not_empty<>: []
@@ -20,24 +21,10 @@ driver_node:
   mode:
     type: string
     default_value: realtime
-    description: "'realtime' (steady-clock timer) or 'lockstep' (simulated backend only: a tick per answered command)"
+    description: "'realtime' (steady-clock timer); 'lockstep' is the simulator's"
     read_only: true
     validation:
-      one_of<>: [[realtime, lockstep]]
-  lockstep_timeout:
-    type: double
-    default_value: 0.2
-    description: "lockstep: repeat (or advance) a tick after this many wall seconds without a command [s]"
-    read_only: true
-    validation:
-      bounds<>: [0.001, 10.0]
-  lockstep_retries:
-    type: int
-    default_value: 10
-    description: "lockstep: repeats of an unanswered tick before advancing without a command"
-    read_only: true
-    validation:
-      bounds<>: [0, 10000]
+      one_of<>: [[realtime]]
   auto_enable:
     type: bool
     default_value: false
@@ -158,51 +145,3 @@ driver_node:
     read_only: true
     validation:
       bounds<>: [0.01, 1.0]
-  timing_faults:
-    latency_ticks:
-      type: int
-      default_value: 0
-      description: "timing fault (lockstep with a simulated backend only): extra latency of every command [ticks]"
-      read_only: true
-      validation:
-        bounds<>: [0, 100]
-    loss:
-      type: double
-      default_value: 0.0
-      description: "timing fault: fraction of commands lost"
-      read_only: true
-      validation:
-        bounds<>: [0.0, 1.0]
-    jitter:
-      type: double
-      default_value: 0.0
-      description: "timing fault: fraction of commands jitter_ticks late"
-      read_only: true
-      validation:
-        bounds<>: [0.0, 1.0]
-    jitter_ticks:
-      type: int
-      default_value: 1
-      description: "timing fault: extra latency of a jittered command [ticks]"
-      read_only: true
-      validation:
-        bounds<>: [1, 100]
-    stall_start:
-      type: double
-      default_value: 0.0
-      description: "timing fault: simulated time the controller stalls at [s]"
-      read_only: true
-      validation:
-        bounds<>: [0.0, 1000000000.0]
-    stall_ticks:
-      type: int
-      default_value: 0
-      description: "timing fault: length of the stall [ticks] (0: none)"
-      read_only: true
-      validation:
-        bounds<>: [0, 100000]
-    seed:
-      type: int
-      default_value: 0
-      description: "timing fault: seed of loss and jitter"
-      read_only: true

@@ -1,9 +1,9 @@
-"""The timing-fault model of the lockstep simulator (pantograph_driver.timing_faults, issue 14)."""
+"""The timing-fault model of the lockstep simulator (pantograph_sim.timing_faults, issue 14)."""
 from __future__ import annotations
 
 import pytest
 
-from pantograph_driver.timing_faults import TimingFaultConfig, TimingFaults
+from pantograph_sim.timing_faults import TimingFaultConfig, TimingFaults
 
 PERIOD = 0.001
 

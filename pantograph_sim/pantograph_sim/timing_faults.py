@@ -1,7 +1,7 @@
 """Seeded, deterministic timing faults between the controller and the driver (pure core, no ROS).
 
-A test tool for the lockstep simulator: it models how the commands reach the
-driver. Normally the command answering tick k (stamped t_k) is applied from tick k + 1 (DESIGN
+A test tool of the lockstep simulator (its ``timing_faults.*`` parameters): it models how the
+commands reach the driver. Normally the command answering tick k (stamped t_k) is applied from tick k + 1 (DESIGN
 section 3). With faults, the command answering tick k is handed to the safety layer at
 
 * tick k + 1 + ``latency_ticks`` (a fixed extra latency of L ticks), plus
@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TimingFaultConfig", "TimingFaults", "FIELDS", "driver_timing_faults"]
+__all__ = ["TimingFaultConfig", "TimingFaults", "FIELDS", "simulator_timing_faults"]
 
-#: The configuration fields, in the order of the driver's ``timing_faults.*`` parameters.
+#: The configuration fields, in the order of the simulator's ``timing_faults.*`` parameters.
 FIELDS = ("latency_ticks", "loss", "jitter", "jitter_ticks", "stall_start", "stall_ticks", "seed")
 
 _BLOCK = 1024  # fates drawn per block of ticks
@@ -100,7 +100,7 @@ class TimingFaultConfig:
 
     @classmethod
     def from_mapping(cls, values: dict[str, Any]) -> "TimingFaultConfig":
-        """From ``{field: value}`` (e.g. the driver's parameters without the prefix).
+        """From ``{field: value}`` (e.g. the simulator's parameters without the prefix).
 
         ValueError names an unknown field.
         """
@@ -229,13 +229,12 @@ class TimingFaults:
                 "pending": self.pending()}
 
 
-def driver_timing_faults(values: dict[str, Any], period: float, mode: str, simulated: bool,
-                         backend: str) -> TimingFaults | None:
-    """Return the fault model of the driver's ``timing_faults.*`` parameters.
+def simulator_timing_faults(values: dict[str, Any], period: float,
+                            mode: str) -> TimingFaults | None:
+    """Return the fault model of the simulator's ``timing_faults.*`` parameters.
 
     ``values`` by field; whole numbers of the real fields taken as floats. None when they inject
-    nothing; ValueError (naming the field) when invalid, or set outside ``mode`` lockstep with a
-    ``simulated`` backend.
+    nothing; ValueError (naming the field) when invalid, or set outside ``mode`` lockstep.
     """
     values = dict(values)
     for name in ("loss", "jitter", "stall_start"):
@@ -244,9 +243,9 @@ def driver_timing_faults(values: dict[str, Any], period: float, mode: str, simul
     config = TimingFaultConfig.from_mapping(values)
     if not config.active:
         return None
-    if mode != "lockstep" or not simulated:
+    if mode != "lockstep":
         raise ValueError(
-            "timing_faults.* are a test tool of mode 'lockstep' with a simulated backend "
-            f"(here mode {mode!r}, backend {backend!r}): the real machine brings its own; "
+            "timing_faults.* are a test tool of the simulator's mode 'lockstep' "
+            f"(here mode {mode!r}): the real machine brings its own; "
             f"unset them ({', '.join(f'{k}={v}' for k, v in values.items())})")
     return TimingFaults(config, period)
