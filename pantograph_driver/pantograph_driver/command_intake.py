@@ -38,7 +38,7 @@ class CommandIntake:
             # through the modelled transport: the command answering tick k, applied when it says
             self.transport.submit(round(ns * 1e-9 / self.period), (list(voltage), ns * 1e-9))
             accepted = True
-        # from the future or negative: the safety layer refuses and counts it as without a transport
+        # from the future or negative: the safety layer refuses and counts it as without one
         else:
             accepted = self.safety.submit_command(voltage, ns * 1e-9)
         # late: it answers a tick older than the last (a second copy of the held command, the

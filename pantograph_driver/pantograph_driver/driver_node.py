@@ -13,24 +13,23 @@ stamps in ROS time; the simulator's parameters of simulated time (``mode: lockst
 simulator's lockstep, pantograph_sim): :meth:`ServoDriverNode.node_schema`, ``_check_overrides``,
 ``_configure_time`` (the tick's time ``_now``, the commands' ``command_transport``, the
 ``before_output``, ``on_stamp`` and ``on_answer`` callbacks), ``_tick_clock``, ``_start_ticking``
-and ``_started``. The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the combined
-read/write of the Quanser card are :mod:`pantograph_driver.servo_io`'s.
+and ``_started``. The I/O of a tick, the card's own watchdog (``arm_hardware_watchdog``) and the
+combined read/write of the Quanser card are :mod:`pantograph_driver.servo_io`'s.
 
 Whether the loop holds its rate, and what /diagnostics show:
 :mod:`pantograph_driver.driver_diagnostics`.
 
 Backend parameters are declared from the backend constructor's keyword arguments as
 ``<backend>.<argument>`` (:mod:`pantograph_driver.backend_parameters`; for example
-``quanser.amplifier_gain``); those the backend lists in
-``required_parameters`` have no default.
+``quanser.amplifier_gain``); those the backend lists in ``required_parameters`` have no default.
 
 ``--check-signs`` (parameter ``check_signs``): before the loop starts, the bench check of the
 signs and the amplifier gain (:mod:`pantograph_driver.sign_check`); if the signs disagree with
 the parameters ``driver/enable`` is refused for the life of the node.
 
-One writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): while two writers
-answer the same ticks with different voltages, every command is refused and the motors get 0 V;
-logged at WARN once per conflict (INFO when over), on /diagnostics at WARN.
+One writer of ``cmd_voltage`` at a time (:mod:`pantograph_driver.command_writers`): while two
+writers answer the same ticks with different voltages, every command is refused and the motors get
+0 V; logged at WARN once per conflict (INFO when over), on /diagnostics at WARN.
 """
 from __future__ import annotations
 

@@ -115,7 +115,7 @@ class SimulatorNode(ServoDriverNode):
         """Take every override: the simulator's parameters are its own."""
 
     def _configure_time(self, p: dict[str, Any]) -> None:
-        """The timing faults and, in lockstep, simulated time on /clock (ValueError if invalid)."""
+        """Set the timing faults and, in lockstep, simulated time on /clock (ValueError if bad)."""
         if not self.simulated:
             raise ValueError("the simulator node needs backend 'sim'; run the driver for hardware")
         self.timing_faults = simulator_timing_faults(

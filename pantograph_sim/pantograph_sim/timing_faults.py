@@ -1,8 +1,9 @@
 """Seeded, deterministic timing faults between the controller and the driver (pure core, no ROS).
 
 A test tool of the lockstep simulator (its ``timing_faults.*`` parameters): it models how the
-commands reach the driver. Normally the command answering tick k (stamped t_k) is applied from tick k + 1 (DESIGN
-section 3). With faults, the command answering tick k is handed to the safety layer at
+commands reach the driver. Normally the command answering tick k (stamped t_k) is applied from
+tick k + 1 (DESIGN section 3). With faults, the command answering tick k is handed to the safety
+layer at
 
 * tick k + 1 + ``latency_ticks`` (a fixed extra latency of L ticks), plus
 * ``jitter_ticks`` more for a fraction ``jitter`` of the commands (random extra latency), or
