@@ -33,12 +33,13 @@ def schemas():
     from pantograph_control.recorder_node import recorder_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema
     from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
+    from pantograph_sim.simulator_node import simulator_node_schema
 
     return {"/pantograph/controller": controller_node_schema("pantograph_control"),
             "/pantograph/observer": observer_node_schema("pantograph_control"),
             "/pantograph/open_loop": open_loop_node_schema(),
             "/pantograph/driver": driver_node_schema(),
-            "/pantograph/simulator": driver_node_schema("sim"),
+            "/pantograph/simulator": simulator_node_schema(),
             "/pantograph/ik": ik_node_schema(),
             "/pantograph/trajectory_generator": trajectory_generator_node_schema(),
             "/pantograph/recorder": recorder_node_schema()}

@@ -101,6 +101,7 @@ def readme_tables() -> dict[str, str]:
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema
     from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
+    from pantograph_common.parameter_schema import package_schema
 
     from .recorder_node import recorder_node_schema
 
@@ -108,6 +109,8 @@ def readme_tables() -> dict[str, str]:
             "observer": observer_node_schema(__package__).markdown_table(),
             "open_loop": open_loop_node_schema().markdown_table(),
             "driver": driver_node_schema().markdown_table(),
+            # the simulator's own rows (the driver's others apply to it as well)
+            "simulator": package_schema("pantograph_sim", "simulator_node").markdown_table(),
             "ik": ik_node_schema().markdown_table(),
             "trajectory_generator": trajectory_generator_node_schema().markdown_table(),
             "recorder": recorder_node_schema().markdown_table()}
