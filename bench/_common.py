@@ -30,17 +30,6 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = ("pantograph_kinematics", "pantograph_sim", "pantograph_driver", "pantograph_control")
 PARAMS_FILE = ROOT / "pantograph_control" / "config" / "pantograph.yaml"
-#: node module and (package, executable) of every role, for separate processes
-NODE_MODULES = {
-    "driver": ("pantograph_sim.simulator_node", "pantograph_sim", "simulator"),
-    "observer": ("pantograph_control.observer_node", "pantograph_control", "observer"),
-    "controller": ("pantograph_control.controller_node", "pantograph_control", "controller"),
-    "ik": ("pantograph_kinematics.ik_node", "pantograph_kinematics", "ik"),
-    "trajectory_generator": ("pantograph_kinematics.trajectory_generator_node",
-                             "pantograph_kinematics",
-                             "trajectory_generator"),
-    "recorder": ("pantograph_control.recorder_node", "pantograph_control", "recorder"),
-}
 
 
 def add_common_arguments(parser: argparse.ArgumentParser, default_domain: int) -> None:
@@ -91,13 +80,16 @@ def stale_install_files() -> list[str]:
 def node_command(role: str, ros_args: Sequence[str], use_source: bool) -> list[str]:
     """Argv of one node in its own process.
 
-    The installed executable, or ``python -m`` with --source.
+    The installed executable, or ``python -m`` with --source (the stack assembly's role table:
+    after :func:`setup_environment`).
     """
-    module, package, exe = NODE_MODULES[role]
+    from pantograph_control.stack_assembly import executable_path, node_spec
+
+    spec = node_spec(role)
     if use_source:
-        head = [sys.executable, "-m", module]
+        head = [sys.executable, "-m", spec.module]
     else:
-        head = [str(ROOT / "install" / package / "lib" / package / exe)]
+        head = [str(executable_path(spec, ROOT / "install"))]
     return head + ["--ros-args", *ros_args]
 
 

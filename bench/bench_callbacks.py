@@ -40,40 +40,26 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from builtin_interfaces.msg import Duration
     from geometry_msgs.msg import PointStamped
-    from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
     from rclpy.time import Time
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from pantograph_control.controller_node import ControllerNode
-    from pantograph_control.observer_node import ObserverNode
-    from pantograph_kinematics.ik_node import IkNode
+    from pantograph_control.stack_assembly import stack_specs
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE
     from pantograph_common.loop_codec import encode_joint_state, encode_state_estimate
     from pantograph_common.node_support import JOINT_NAMES, make_executor
     from pantograph_kinematics.path_spec import PathRequest
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
     from pantograph_msgs.msg import StateEstimate
-    from pantograph_sim.simulator_node import SimulatorNode
 
     _snap = C.cpu_snapshot()
     print(C.header("Hot callbacks called directly (no executor)"))
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     rate = args.rate
-    cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
-    P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime",
-                                                            auto_enable=True))
-    obs = ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate))
-    ctrl = ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate))
-    ik = IkNode(cli_args=cli)
-    from pantograph_control.main_job import generator_rate_in
-
-    gen = TrajectoryGeneratorNode(cli_args=cli,
-                                  parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE,
-                                                                               rate)))
-    nodes = [sim, obs, ctrl, ik, gen]
+    specs = stack_specs(mode="realtime", rate=rate, params=C.PARAMS_FILE)
+    nodes = [spec.build(C.PARAMS_FILE, **({"auto_enable": True} if spec.role == "driver" else {}))
+             for spec in specs]
+    sim, obs, ctrl, ik, gen = nodes
     exe = make_executor("events")
     for node in nodes:
         exe.add_node(node)

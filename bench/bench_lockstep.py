@@ -60,40 +60,32 @@ def spin_function(exe, how: str, node, period: float = 0.05):
 
 def child_run(args: argparse.Namespace) -> dict:
     import rclpy
-    from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_control.controller_node import ControllerNode
-    from pantograph_control.observer_node import ObserverNode
-    from pantograph_kinematics.ik_node import IkNode
     from pantograph_common.node_support import make_executor
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-    from pantograph_sim.simulator_node import SimulatorNode
+    from pantograph_control.stack_assembly import stack_specs
 
     rate, kind = float(args.child_rate), args.child_executor
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
-    P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="lockstep",
-                                                            auto_enable=True,
-                                                            lockstep_timeout=0.02,
-                                                            lockstep_retries=50))
-    from pantograph_control.main_job import generator_rate_in
+    specs = {s.role: s for s in stack_specs(mode="lockstep", rate=rate, params=C.PARAMS_FILE)}
+    sim = specs["driver"].build(C.PARAMS_FILE, auto_enable=True, lockstep_timeout=0.02,
+                                lockstep_retries=50)
 
     def monitor(name: str) -> dict:
         return {name: args.monitor_rate} if args.monitor_rate is not None else {}
 
     # the generator at its own rate from the YAML (200 Hz), at most the loop's: as the main job
     # runs it
-    generator_rate = args.generator_rate or generator_rate_in(C.PARAMS_FILE, rate)
-    gen = TrajectoryGeneratorNode(cli_args=cli, parameter_overrides=P(use_sim_time=True,
-                                                                      rate=generator_rate))
+    generator = specs["trajectory_generator"]
+    if args.generator_rate:
+        generator.overrides["rate"] = args.generator_rate
+    generator_rate = generator.overrides["rate"]
+    gen = generator.build(C.PARAMS_FILE)
     # as bringup / main job: only the generator runs on /clock (the others work on message stamps)
     nodes = [sim,
-             ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate,
-                                                                **monitor("state_publish_rate"))),
-             IkNode(cli_args=cli, parameter_overrides=P(**monitor("end_effector_rate"))),
+             specs["observer"].build(C.PARAMS_FILE),
+             specs["controller"].build(C.PARAMS_FILE, **monitor("state_publish_rate")),
+             specs["ik"].build(C.PARAMS_FILE, **monitor("end_effector_rate")),
              gen]
     exe = make_executor(kind)
     for node in nodes:

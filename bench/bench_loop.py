@@ -238,20 +238,13 @@ def child_run(args: argparse.Namespace) -> dict:
             nodes.append(client_node)
             start_client = client_node.create_client(StartTrajectory, "trajectory_generator/start")
         else:
-            from pantograph_control.controller_node import ControllerNode
-            from pantograph_control.observer_node import ObserverNode
-            from pantograph_kinematics.ik_node import IkNode
-            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+            from pantograph_control.stack_assembly import node_spec
 
             ctrl = controller_parameters(args.controller, args.observer, rate)
-            nodes += [ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate,
-                                                                       observer=args.observer)),
-                      ControllerNode(cli_args=cli, parameter_overrides=[Parameter("rate",
-                                                                                  value=rate)] + [
-                          Parameter(k, value=v) for k, v in ctrl.items()]),
-                      IkNode(cli_args=cli),
-                      TrajectoryGeneratorNode(cli_args=cli,
-                                              parameter_overrides=P(rate=generator_rate))]
+            specs = [node_spec("observer", rate=rate, observer=args.observer),
+                     node_spec("controller", rate=rate, **ctrl), node_spec("ik"),
+                     node_spec("trajectory_generator", rate=generator_rate)]
+            nodes += [spec.build(C.PARAMS_FILE) for spec in specs]
         for node in nodes:
             exe.add_node(node)
         # as node_support.spin_nodes does once a process's nodes are built

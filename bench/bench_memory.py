@@ -56,40 +56,26 @@ def child_baseline() -> dict:
 
 def child_stack(args: argparse.Namespace) -> dict:
     import rclpy
-    from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_control.controller_node import ControllerNode
-    from pantograph_control.observer_node import ObserverNode
-    from pantograph_kinematics.ik_node import IkNode
     from pantograph_common.node_support import StopFlag, make_executor
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-    from pantograph_sim.simulator_node import SimulatorNode
+    from pantograph_control.stack_assembly import node_spec, stack_specs
 
     rate = args.rate
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = StopFlag()
     stop.install_signal_handlers()
-    cli = ["--ros-args", "--params-file", str(C.PARAMS_FILE)]
-    P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     after_import = C.proc_status()
-    sim = SimulatorNode(cli_args=cli, parameter_overrides=P(rate=rate, mode="realtime",
-                                                            auto_enable=True))
-    from pantograph_control.main_job import generator_rate_in
-
-    gen = TrajectoryGeneratorNode(cli_args=cli,
-                                  parameter_overrides=P(rate=generator_rate_in(C.PARAMS_FILE,
-                                                                               rate)))
-    nodes = [sim, ObserverNode(cli_args=cli, parameter_overrides=P(rate=rate)),
-             ControllerNode(cli_args=cli, parameter_overrides=P(rate=rate)), IkNode(cli_args=cli),
-             gen]
+    specs = {s.role: s for s in stack_specs(mode="realtime", rate=rate, params=C.PARAMS_FILE)}
+    sim = specs["driver"].build(C.PARAMS_FILE, auto_enable=True)
+    gen = specs["trajectory_generator"].build(C.PARAMS_FILE)
+    nodes = [sim, specs["observer"].build(C.PARAMS_FILE), specs["controller"].build(C.PARAMS_FILE),
+             specs["ik"].build(C.PARAMS_FILE), gen]
     recorder = None
     tmp = None
     if args.child == "stack+recorder":
-        from pantograph_control.recorder_node import RecorderNode
-
         tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_memory_"))
-        recorder = RecorderNode(path=str(tmp / "bag"))
+        recorder = node_spec("recorder").build(path=str(tmp / "bag"))
         nodes.append(recorder)
     after_nodes = C.proc_status()
     exe = make_executor("events")

@@ -103,36 +103,23 @@ def soak(duration: float = 600.0, interval: float = 10.0, rate: float = 1000.0,
     """
     import rclpy
     from rclpy.experimental import EventsExecutor
-    from rclpy.parameter import Parameter
 
-    from pantograph_control.controller_node import ControllerNode
-    from pantograph_control.main_job import generator_rate_in
-    from pantograph_control.observer_node import ObserverNode
-    from pantograph_kinematics.ik_node import IkNode
     from pantograph_common.node_support import LOOP_QOS
-    from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
+    from pantograph_control.stack_assembly import stack_specs
     from pantograph_kinematics.path_spec import PathRequest
     from pantograph_msgs.msg import ControllerState
-    from pantograph_sim.simulator_node import SimulatorNode
 
-    cli = ["--ros-args", "--params-file", str(PARAMS_FILE)]
-    p = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
     if mode not in ("realtime", "lockstep"):
         raise ValueError(f"mode must be realtime or lockstep, got {mode!r}")
-    driver = dict(rate=rate, mode=mode, auto_enable=True)
+    driver = dict(auto_enable=True)
     others: dict = {}
     if mode == "lockstep":
         driver.update(lockstep_timeout=0.05, lockstep_retries=0)
         others = {"use_sim_time": True}
-    nodes = [
-        SimulatorNode(cli_args=cli, parameter_overrides=p(**driver)),
-        ObserverNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
-        ControllerNode(cli_args=cli, parameter_overrides=p(rate=rate, **others)),
-        IkNode(cli_args=cli, parameter_overrides=p(marker_rate=0.0, **others)),
-        TrajectoryGeneratorNode(cli_args=cli,
-                                parameter_overrides=p(rate=generator_rate_in(PARAMS_FILE, rate),
-                                                      **others)),
-    ]
+    specs = stack_specs(mode=mode, rate=rate, params=PARAMS_FILE)
+    extra = {"driver": driver, "observer": others, "controller": others,
+             "ik": dict(marker_rate=0.0, **others), "trajectory_generator": others}
+    nodes = [spec.build(PARAMS_FILE, **extra[spec.role]) for spec in specs]
     sim, generator = nodes[0], nodes[4]
     probe = rclpy.create_node(f"soak_probe_{os.getpid()}", namespace="/pantograph")
     errors: list[float] = []

@@ -22,7 +22,6 @@ other machine (the roles of :data:`ROLES` and ``recorder``; ``recorder`` in it r
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import signal
 import subprocess
@@ -34,22 +33,12 @@ from typing import Callable
 
 from .recorder_handshake import report_unacknowledged, wait_for_recorder
 from .recorder_handshake import wait_for_acknowledgements as wait_for_acknowledgements
+from .stack_assembly import ROLES, NodeSpec, stack_specs
+from .stack_assembly import install_prefix as install_prefix
+from .stack_assembly import process_argv as process_argv
 
-ROLES = ("driver", "observer", "controller", "ik", "trajectory_generator")
 #: What ``--only`` accepts: the stack's roles and the recorder.
 ONLY_ROLES = ROLES + ("recorder",)
-
-
-@dataclass
-class NodeSpec:
-    """How to start one role: (package, executable) for a process, a factory for in-process."""
-
-    role: str
-    package: str
-    executable: str
-    node_name: str
-    factory: Callable
-    overrides: dict = field(default_factory=dict)
 
 
 def default_params_file() -> pathlib.Path:
@@ -101,58 +90,12 @@ def parse_only(text: str) -> tuple[str, ...]:
 
 def node_specs(options: BringupOptions) -> list[NodeSpec]:
     """Return the nodes of the stack for ``options`` (factories import lazily)."""
-
-    def factory(module: str, cls: str) -> Callable:
-        def make(**kwargs):
-            import importlib
-
-            return getattr(importlib.import_module(module), cls)(**kwargs)
-
-        return make
-
-    lockstep = options.mode == "lockstep"
-    sim_time = {"use_sim_time": True} if lockstep else {}
-    if options.plant == "sim":
-        driver = NodeSpec("driver", "pantograph_sim", "simulator", "simulator",
-                          factory("pantograph_sim.simulator_node", "SimulatorNode"))
-    elif options.plant == "quanser":
-        driver = NodeSpec("driver", "pantograph_driver", "driver", "driver",
-                          factory("pantograph_driver.driver_node", "ServoDriverNode"),
-                          {"backend": "quanser"})
-        if lockstep:
-            raise ValueError("--mode lockstep needs --plant sim")
-    else:
-        raise ValueError(f"unknown plant {options.plant!r}; choose sim or quanser")
-    if options.mode:
-        driver.overrides["mode"] = options.mode
-    # observer, controller and ik work on message stamps: only the generator's timer needs /clock
-    observer = NodeSpec("observer", "pantograph_control", "observer", "observer",
-                        factory("pantograph_control.observer_node", "ObserverNode"))
-    controller = NodeSpec("controller", "pantograph_control", "controller", "controller",
-                          factory("pantograph_control.controller_node", "ControllerNode"))
-    if options.observer:
-        observer.overrides["observer"] = options.observer
-        controller.overrides["observer"] = options.observer
-    if options.controller:
-        controller.overrides["controller"] = options.controller
-    ik = NodeSpec("ik", "pantograph_kinematics", "ik", "ik",
-                  factory("pantograph_kinematics.ik_node", "IkNode"))
-    generator = NodeSpec("trajectory_generator", "pantograph_kinematics", "trajectory_generator",
-                         "trajectory_generator",
-                         factory("pantograph_kinematics.trajectory_generator_node",
-                                 "TrajectoryGeneratorNode"),
-                         dict(sim_time))
-    specs = [driver, observer, controller, ik, generator]
-    if options.record is not None or (options.only is not None and "recorder" in options.only):
-        overrides = {"storage": options.storage, **sim_time}
-        if options.record:
-            overrides["path"] = options.record
-        specs.append(NodeSpec("recorder", "pantograph_control", "recorder", "recorder",
-                              factory("pantograph_control.recorder_node", "RecorderNode"),
-                              overrides))
-    if options.only is not None:
-        specs = [spec for spec in specs if spec.role in options.only]
-    return specs
+    roles = options.only
+    if roles is None:
+        roles = ROLES + (("recorder",) if options.record is not None else ())
+    return stack_specs(options.plant, options.mode, observer=options.observer,
+                       controller=options.controller, record=options.record,
+                       storage=options.storage, roles=roles)
 
 
 # ------------------------------------------------------------------------------------ diagnostics
@@ -212,14 +155,11 @@ class InProcessStack:
     """
 
     def __init__(self, options: BringupOptions) -> None:
-        from rclpy.parameter import Parameter
-
         self.options = options
         self.nodes = {}
         self.recorder_process: subprocess.Popen | None = None
         # the recorder process's parameters
         self._files = tempfile.TemporaryDirectory(prefix="bringup_")
-        cli_args = ["--ros-args", "--params-file", str(options.params)]
         specs = node_specs(options)
         beside = (None if options.mode == "lockstep"
                   else next((s for s in specs if s.role == "recorder"), None))
@@ -231,9 +171,7 @@ class InProcessStack:
             for spec in specs:
                 if spec is beside:
                     continue
-                overrides = [Parameter(k, value=v) for k, v in spec.overrides.items()]
-                self.nodes[spec.role] = spec.factory(cli_args=cli_args,
-                                                     parameter_overrides=overrides)
+                self.nodes[spec.role] = spec.build(options.params)
             import rclpy
 
             self.printer = DiagnosticsPrinter()
@@ -328,40 +266,6 @@ def run_in_process(options: BringupOptions) -> int:
 
 
 # ------------------------------------------------------------------------------------ processes
-def install_prefix() -> pathlib.Path:
-    """Return the colcon install space this package runs from."""
-    here = pathlib.Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "pantograph_control" / "lib" / "pantograph_control").is_dir():
-            return parent
-    return pathlib.Path(os.environ.get("PANTOGRAPH_INSTALL", "install")).resolve()
-
-
-def process_argv(spec: NodeSpec, params: pathlib.Path,
-                 folder: pathlib.Path | str | None = None) -> list[str]:
-    """Return the command line of one node process.
-
-    The shared YAML, then the options' overrides as a second, node-specific params file (a ``-p
-    key:=value`` would lose against the YAML's node-specific entries, so ``--mode`` or
-    ``--controller`` would be ignored), written in ``folder`` (whoever starts the processes owns it
-    and removes it; default: the system's temporary folder, left there).
-    """
-    import json
-
-    argv = [str(install_prefix() / spec.package / "lib" / spec.package / spec.executable),
-            "--ros-args", "--params-file", str(params)]
-    if spec.overrides:
-        # JSON is YAML: one file per node
-        content = {f"/pantograph/{spec.node_name}": {"ros__parameters": dict(spec.overrides)}}
-        handle = tempfile.NamedTemporaryFile("w", prefix=f"bringup_{spec.node_name}_",
-                                             suffix=".yaml", delete=False,
-                                             dir=folder)
-        with handle:
-            json.dump(content, handle)
-        argv += ["--params-file", handle.name]
-    return argv
-
-
 def run_processes(options: BringupOptions) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions

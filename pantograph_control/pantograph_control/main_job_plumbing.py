@@ -83,12 +83,8 @@ class StackPlumbing:
         if experiment.open_loop is not None:
             self.node_procs.start("open_loop", self.open_loop_params(experiment))
         else:
-            self.node_procs.start("observer", {"rate": self.rate, "observer": experiment.observer})
-            self.node_procs.start("controller",
-                                  {"rate": self.rate, **self.monitoring("state_publish_rate"),
-                                               "controller": experiment.controller,
-                                   "observer": experiment.observer,
-                                               **experiment.controller_params})
+            for spec in self.loop_specs(experiment):
+                self.node_procs.start(spec.role, spec.overrides)
         ready = lambda: self.first_answer.ready  # noqa: E731
         if experiment.uses_generator:
             self.node_procs.start("trajectory_generator", {"rate": self.generator_rate})

@@ -17,6 +17,7 @@ from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_plumbing import REPEAT_INTERVAL, StackPlumbing  # noqa: F401
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
 from pantograph_control.params_file import generator_rate_in
+from pantograph_control.stack_assembly import node_spec, stack_specs
 from pantograph_common.text import plain
 
 
@@ -57,7 +58,6 @@ class MainJob(StackPlumbing):
         """
         import rclpy
         from geometry_msgs.msg import PointStamped
-        from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
         from pantograph_msgs.msg import JointReference
@@ -73,9 +73,6 @@ class MainJob(StackPlumbing):
         self.rate = rate
         self.period = 1.0 / rate
         self.params = default_params_file()
-        self.cli = ["--ros-args", "--params-file", str(self.params)]
-        P = lambda **kw: [Parameter(k, value=v) for k, v in kw.items()]  # noqa: E731
-        self.P = P
         self.generator_rate = generator_rate_in(self.params, rate)
         self.node_procs = NodeProcesses(self.params, out / "logs")  # processes mode
         self.warnings: list[str] = []
@@ -83,27 +80,25 @@ class MainJob(StackPlumbing):
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.sim = self.ik = self.generator = None
         if not self.processes:
-            from pantograph_kinematics.ik_node import IkNode
-            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-            from pantograph_sim.simulator_node import SimulatorNode
-
+            # the persistent nodes, built in this order: the simulator, the ik, the generator
+            self.specs = {spec.role: spec for spec in stack_specs(
+                mode=MODES[mode][0], rate=rate, params=self.params,
+                roles=("driver", "ik", "trajectory_generator"))}
             if self.lockstep:
                 # a tick whose command does not come is asked for again every 20 ms for up to 200 s
                 # before the plant advances without it: a tick advanced without its command changes
                 # the figures, a slow delivery only costs wall time
-                sim = dict(mode="lockstep", lockstep_timeout=0.02, lockstep_retries=10000)
+                sim = dict(lockstep_timeout=0.02, lockstep_retries=10000)
             else:
-                sim = dict(mode="realtime")
-            self.sim = SimulatorNode(cli_args=self.cli, parameter_overrides=P(
-                rate=rate, auto_enable=True, **sim, **(sim_overrides or {})))
+                sim = {}
+            self.sim = self.specs["driver"].build(self.params, auto_enable=True, **sim,
+                                                  **(sim_overrides or {}))
             if self.lockstep:
                 self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
-            self.ik = IkNode(cli_args=self.cli,
-                             parameter_overrides=P(**self.monitoring("end_effector_rate")))
+            self.ik = self.specs["ik"].build(self.params, **self.monitoring("end_effector_rate"))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
-            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=P(
-                use_sim_time=self.lockstep, rate=self.generator_rate))
+            self.generator = self.specs["trajectory_generator"].build(self.params)
         else:
             self.node_procs.start("driver",
                                   {"rate": rate, "mode": "realtime", "auto_enable": True,
@@ -145,9 +140,7 @@ class MainJob(StackPlumbing):
         self.bag_recorder = None  # lockstep: the recorder node in this process
         self.bag = out / "bag" if record else None
         if record and self.lockstep:
-            from pantograph_control.recorder_node import RecorderNode
-
-            self.bag_recorder = RecorderNode(path=str(self.bag))
+            self.bag_recorder = node_spec("recorder").build(path=str(self.bag))
         elif record:  # real time: beside the stack, as bringup records (InProcessStack)
             from pantograph_control.bringup import wait_for_recorder
 
@@ -184,6 +177,15 @@ class MainJob(StackPlumbing):
         shipped budget, the MPC period.
         """
         return {"mpc.time_budget": 10.0} if self.lockstep else {}
+
+    def loop_specs(self, experiment: Experiment) -> list:
+        """Return the observer's and the controller's specs for ``experiment``, in that order."""
+        observer, controller = stack_specs(rate=self.rate, observer=experiment.observer,
+                                           controller=experiment.controller,
+                                           roles=("observer", "controller"))
+        controller.overrides.update(**self.monitoring("state_publish_rate"),
+                                    **self.solve_budget(), **experiment.controller_params)
+        return [observer, controller]
 
     def persistent_nodes(self) -> list:
         nodes = [n for n in (self.sim, self.ik, self.generator) if n is not None] + [self.probe]
@@ -244,23 +246,11 @@ class MainJob(StackPlumbing):
         if self.processes:
             self._start_experiment_processes(experiment)
             return
-        from pantograph_control.controller_node import ControllerNode
-        from pantograph_control.observer_node import ObserverNode
-        from pantograph_control.open_loop_node import OpenLoopNode
-
-        P = self.P
         if experiment.open_loop is not None:
-            nodes = [OpenLoopNode(parameter_overrides=P(use_sim_time=self.lockstep,
-                                                        **self.open_loop_params(experiment)))]
+            nodes = [node_spec("open_loop").build(use_sim_time=self.lockstep,
+                                                  **self.open_loop_params(experiment))]
         else:
-            params = dict(experiment.controller_params)
-            nodes = [
-                ObserverNode(cli_args=self.cli,
-                             parameter_overrides=P(rate=self.rate, observer=experiment.observer)),
-                ControllerNode(cli_args=self.cli, parameter_overrides=P(
-                    rate=self.rate, **self.monitoring("state_publish_rate"), **self.solve_budget(),
-                    controller=experiment.controller, observer=experiment.observer, **params)),
-            ]
+            nodes = [spec.build(self.params) for spec in self.loop_specs(experiment)]
         # a fresh executor per experiment: events queued for the previous experiment's nodes die
         # with their executor instead of reaching destroyed nodes
         from pantograph_common.node_support import (apply_thread_priority,
@@ -407,11 +397,8 @@ class MainJob(StackPlumbing):
         if self.ik is not None:
             self.ik.reset()
         if self.generator is not None and self.generator.counters["published"]:
-            from pantograph_kinematics.trajectory_generator_node import TrajectoryGeneratorNode
-
             self.generator.destroy_node()
-            self.generator = TrajectoryGeneratorNode(cli_args=self.cli, parameter_overrides=self.P(
-                use_sim_time=self.lockstep, rate=self.generator_rate))
+            self.generator = self.specs["trajectory_generator"].build(self.params)
 
     _t0 = 0.0
     _t1 = 0.0
