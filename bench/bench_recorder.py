@@ -261,16 +261,13 @@ def run_inprocess(args: argparse.Namespace, bag: pathlib.Path) -> dict:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pantograph_control.recorder_node import RecorderNode
     from pantograph_common.node_support import make_executor
-
-    from rclpy.parameter import Parameter
+    from pantograph_control.stack_assembly import node_spec
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    recorder = RecorderNode(path=str(bag), storage=args.storage,
-                            parameter_overrides=[Parameter("diagnostics_period", value=0.0)]
-                            + ([Parameter("depth", value=args.recorder_depth)]
-                               if args.recorder_depth else []))
+    depth = {"depth": args.recorder_depth} if args.recorder_depth else {}
+    recorder = node_spec("recorder").build(path=str(bag), storage=args.storage,
+                                           diagnostics_period=0.0, **depth)
     node = rclpy.create_node("bench_recorder_publisher", namespace="/pantograph")
     pub = Publisher(node, args.rate, args.path_rate, args.publisher_depth, args.diagnostics_rate)
     exe = make_executor("events")
