@@ -64,14 +64,9 @@ class NodeProcesses:
 
         ``role``: a bringup role, ``open_loop`` or ``recorder``.
         """
-        from pantograph_control.bringup import BringupOptions, NodeSpec, node_specs, process_argv
+        from pantograph_control.stack_assembly import node_spec, process_argv
 
-        if role in ("open_loop", "recorder"):
-            spec = NodeSpec(role, "pantograph_control", role, role, None)
-        else:
-            spec = {s.role: s for s in node_specs(BringupOptions(mode="realtime"))}[role]
-            spec.overrides = {k: v for k, v in spec.overrides.items() if k != "mode"}
-        spec.overrides.update(overrides)
+        spec = node_spec(role, **overrides)
         self.logs.mkdir(parents=True, exist_ok=True)
         self._count += 1
         log = open(self.logs / f"{self._count:02d}_{role}.log", "w")
