@@ -116,10 +116,18 @@ class CncJobs:
         goal = make_goal(req.text, req.file, req.format, req.placement, req.scale, req.rotation,
                          (req.offset.x, req.offset.y), req.margin, req.feed_override,
                          req.path_tolerance)
-        # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
-        prepared = await in_thread(
-            self, lambda: prepare_job(goal, self.workspace, self._model, sample_period),
-            self._values["job.feedback_period"], "execute_job planner")
+        def plan():
+            return prepare_job(goal, self.workspace, self._model, sample_period)
+
+        if self.get_parameter("use_sim_time").value:
+            # simulated time (lockstep): planned at once, so that the job starts at a simulated
+            # time that does not depend on how long the planner took in wall time (in a thread,
+            # the ticks while it ran would be as many as the machine's speed gave)
+            prepared = plan()
+        else:
+            # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
+            prepared = await in_thread(self, plan, self._values["job.feedback_period"],
+                                       "execute_job planner")
         if self._no_clock():
             raise JobError(None, "no /clock received yet (use_sim_time is true): "
                                  "send the job once time runs")
