@@ -250,3 +250,34 @@ def test_pause_and_resume_continue_without_a_jump(harness):
     assert np.max(reference_speeds(h.references[first_ref:])) < 1.2 * np.max(planned.plan.sd)
     assert r.contour_error_max < 5e-3
     assert r.cycle_time > r.planned_cycle_time  # the ramps of the stop and the resume take time
+
+
+def test_in_lockstep_planning_takes_no_simulated_time(harness, monkeypatch):
+    """A planner slow in wall time starts the job at the same simulated time as a fast one.
+
+    In lockstep the job's simulated start must not depend on the machine's speed (the planner ran
+    in a thread once, polled in simulated time: the ticks it took were as many as the machine
+    gave, and the lockstep main job's CNC figures varied with the load).
+    """
+    import time
+
+    from pantograph_kinematics import trajectory_generator_jobs as jobs
+
+    h = harness
+    plan = jobs.prepare_job
+    ticks_while_planning = []
+
+    def slow_plan(*args, **kwargs):
+        before = h.sim.tick_count
+        time.sleep(0.5)  # a slow machine
+        prepared = plan(*args, **kwargs)
+        ticks_while_planning.append(h.sim.tick_count - before)
+        return prepared
+
+    monkeypatch.setattr(jobs, "prepare_job", slow_plan)
+    handle = h.send(goal("star.ngc", **SMALL_FAST))
+    assert handle.accepted
+    cancel = handle.cancel_goal_async()
+    wait_for(cancel.done, 20.0, "cancel response", spin=h.spin)
+    h.result(handle, 120.0)
+    assert ticks_while_planning == [0], ticks_while_planning
