@@ -51,7 +51,7 @@ from pantograph_common.loop_codec import CdrError, JointStateWriter
 from pantograph_common.loop_codec import decode_voltage_command
 from pantograph_common.loop_health import LoopHealth, ThrottledReport
 from pantograph_common.node_support import CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, NAMESPACE
-from pantograph_common.node_support import STREAM_QOS, run_node, scheduling_of
+from pantograph_common.node_support import STREAM_QOS, log_report, run_node, scheduling_of
 from pantograph_common.parameter_schema import Schema, package_schema
 from pantograph_common.parameter_schema import declare as declare_schema
 
@@ -389,12 +389,7 @@ class ServoDriverNode(DriverServices, Node):
         verdict = self.judge_health(now)
         status = self.safety.status()
         level, message = driver_summary(status, verdict, self.writer_guard)
-        line = self._health_log.report(now, verdict)
-        # one call site per severity: rclpy refuses another severity from the same line
-        if line is not None and line[0] == "warn":
-            self.get_logger().warning(line[1])
-        elif line is not None:
-            self.get_logger().info(line[1])
+        log_report(self.get_logger(), self._health_log.report(now, verdict))
         values = {**status, **self.writer_guard.status(), **self.loop_statistics(),
                   **self.fault_statistics(), **self.backend_statistics(),
                   **self.extra_diagnostics(), "scheduling": scheduling_of(self)}

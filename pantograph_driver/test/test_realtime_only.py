@@ -44,10 +44,12 @@ def test_the_driver_node_refuses_lockstep_naming_the_simulator():
 
     from pantograph_driver.driver_node import ServoDriverNode
 
-    rclpy.init()
+    # a context of its own: the process's default one may be another test module's
+    context = rclpy.Context()
+    context.init()
     try:
         with pytest.raises(ValueError, match="lockstep.*simulator"):
-            ServoDriverNode("driver_lockstep_refused", default_backend="quanser",
+            ServoDriverNode("driver_lockstep_refused", default_backend="quanser", context=context,
                             parameter_overrides=[Parameter("mode", value="lockstep")])
     finally:
-        rclpy.try_shutdown()
+        context.try_shutdown()
