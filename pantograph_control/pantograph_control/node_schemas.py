@@ -101,7 +101,6 @@ def readme_tables() -> dict[str, str]:
     from pantograph_driver.driver_node import driver_node_schema
     from pantograph_kinematics.ik_node import ik_node_schema
     from pantograph_kinematics.trajectory_generator_node import trajectory_generator_node_schema
-    from pantograph_common.parameter_schema import package_schema
 
     from .recorder_node import recorder_node_schema
 
