@@ -11,14 +11,12 @@ and the /diagnostics helpers; it re-exports the QoS profiles and constants of
 from __future__ import annotations
 
 import math
-import threading
 from typing import Callable, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.task import Future
 
 from .node_qos import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS, LOOP_QOS,  # noqa: F401
                        MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, WATCH_QOS, keep_last)
@@ -66,40 +64,6 @@ class PolledSubscription:
 
     def destroy(self) -> None:
         self._handle.destroy_when_not_in_use()
-
-
-async def sleep_for(node: Node, seconds: float) -> None:
-    """Await ``seconds`` of ``node``'s time without blocking the executor (in a coroutine)."""
-    future = Future()
-    timer = node.create_timer(seconds, lambda: future.done() or future.set_result(True))
-    try:
-        await future
-    finally:
-        timer.cancel()
-        node.destroy_timer(timer)
-
-
-async def in_thread(node: Node, function: Callable[[], object], poll: float, name: str = "worker"):
-    """Run ``function`` in a thread while the executor goes on.
-
-    Run ``function`` in a thread while the executor goes on (polled every ``poll`` s of node time);
-    its result, or its exception raised here.
-    """
-    out: dict = {}
-
-    def work() -> None:
-        try:
-            out["value"] = function()
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller
-            out["error"] = exc
-
-    worker = threading.Thread(target=work, name=name, daemon=True)
-    worker.start()
-    while worker.is_alive():
-        await sleep_for(node, poll)
-    if "error" in out:
-        raise out["error"]
-    return out["value"]
 
 
 def float_range(low: float, high: float, step: float = 0.0) -> FloatingPointRange:

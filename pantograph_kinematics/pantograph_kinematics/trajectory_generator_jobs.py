@@ -14,7 +14,8 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
-from pantograph_common.node_support import CONTROL_QOS, in_thread, sleep_for, stamp_ns
+from pantograph_common.node_support import CONTROL_QOS, stamp_ns
+from pantograph_common.stepped_action import in_thread
 from pantograph_msgs.action import ExecuteJob
 from pantograph_msgs.msg import ControllerState
 
@@ -107,10 +108,11 @@ class CncJobs:
             self._set_job(None)
         return result
 
-    async def _prepare_job(self, req):
+    def _prepare_job(self, req):
         """Return the goal parsed, placed and planned, and the approach to it.
 
-        JobError when refused.
+        A generator of the goal's run (:mod:`pantograph_common.stepped_action`): it yields while
+        the planner's thread runs. JobError when refused.
         """
         sample_period = self._values["path_sample_period"]
         goal = make_goal(req.text, req.file, req.format, req.placement, req.scale, req.rotation,
@@ -126,8 +128,8 @@ class CncJobs:
             prepared = plan()
         else:
             # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
-            prepared = await in_thread(self, plan, self._values["job.feedback_period"],
-                                       "execute_job planner")
+            prepared = yield from in_thread(plan, self._values["job.feedback_period"],
+                                            "execute_job planner")
         if self._no_clock():
             raise JobError(None, "no /clock received yet (use_sim_time is true): "
                                  "send the job once time runs")
@@ -139,10 +141,11 @@ class CncJobs:
                                  sample_period)
         return JobExecution(prepared, approach, self._model, sample_period)
 
-    async def _execute_job(self, goal_handle):
+    def _execute_job(self, goal_handle):
+        """Run one goal of ``execute_job``: a generator (stepped_action.SteppedActionServer)."""
         result = ExecuteJob.Result()
         try:
-            execution = await self._prepare_job(goal_handle.request)
+            execution = yield from self._prepare_job(goal_handle.request)
         except (JobError, ValueError, MemoryError) as exc:
             source = getattr(exc, "source", None)
             reason = (str(exc) if not isinstance(exc, MemoryError)
@@ -168,7 +171,7 @@ class CncJobs:
         feedback = ExecuteJob.Feedback()
         v = self._values
         while True:
-            await sleep_for(self, v["job.feedback_period"])
+            yield v["job.feedback_period"]
             with self._lock:
                 now = self._now()
                 replaced = self._job is not job or self.follower.trajectory is not job.trajectory

@@ -35,7 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import CancelResponse, GoalResponse
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -45,9 +45,10 @@ from pantograph_common.loop_codec import CdrError
 from pantograph_common.model import PlantModel
 from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE,
                                             STREAM_QOS, WATCH_QOS, PolledSubscription, node_main,
-                                            publish_diagnostics, sleep_for, stamp_ns)
+                                            publish_diagnostics, stamp_ns)
 from pantograph_common.parameter_schema import Schema, declare as declare_schema, package_schema
 from pantograph_common.path_codec import decode_path, encode_path
+from pantograph_common.stepped_action import SteppedActionServer
 from pantograph_msgs.action import ExecuteJob, FollowPath
 from pantograph_msgs.msg import PathSpec
 from pantograph_msgs.srv import StartTrajectory
@@ -144,10 +145,9 @@ class TrajectoryGeneratorNode(CncJobs, Node):
                                  DEFAULT_QOS, raw=True)
         self.create_service(StartTrajectory, "trajectory_generator/start", self._on_start)
         self.create_service(Trigger, "trajectory_generator/stop", self._on_stop)
-        self._action = ActionServer(self, FollowPath, "follow_path",
-                                    execute_callback=self._execute,
-                                    goal_callback=lambda _goal: GoalResponse.ACCEPT,
-                                    cancel_callback=lambda _goal: CancelResponse.ACCEPT)
+        self._action = SteppedActionServer(self, FollowPath, "follow_path", self._execute,
+                                           goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                           cancel_callback=lambda _goal: CancelResponse.ACCEPT)
         self._reference_timer = self.create_timer(1.0 / self._values["rate"],
                                                   self._publish_reference)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -164,10 +164,9 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         # whether the command was saturated: subscribed (raw) once a job runs (_set_job)
         self._saturation_sub = None
         self.create_service(SetBool, "execute_job/pause", self._on_pause)
-        self._job_action = ActionServer(self, ExecuteJob, "execute_job",
-                                        execute_callback=self._execute_job,
-                                        goal_callback=lambda _goal: GoalResponse.ACCEPT,
-                                        cancel_callback=lambda _goal: CancelResponse.ACCEPT)
+        self._job_action = SteppedActionServer(self, ExecuteJob, "execute_job", self._execute_job,
+                                               goal_callback=lambda _goal: GoalResponse.ACCEPT,
+                                               cancel_callback=lambda _goal: CancelResponse.ACCEPT)
 
     # the follower's state, as the node's (tests, the main job)
     trajectory = property(lambda self: self.follower.trajectory)
@@ -325,7 +324,8 @@ class TrajectoryGeneratorNode(CncJobs, Node):
             )
             self.path_pub.publish(path_bytes(tick.trajectory, self.follower.t0))
 
-    async def _execute(self, goal_handle):
+    def _execute(self, goal_handle):
+        """Run one goal of ``follow_path``: a generator (stepped_action.SteppedActionServer)."""
         result = FollowPath.Result()
         accepted, message, duration = self.start(request_from_spec(goal_handle.request.spec))
         if not accepted:
@@ -336,7 +336,7 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         mine = follower.trajectory
         feedback = FollowPath.Feedback()
         while True:
-            await sleep_for(self, 0.1)
+            yield 0.1
             with self._lock:
                 replaced = follower.trajectory is not mine and not follower.finished.is_set()
                 t = self._now() - follower.t0
