@@ -23,6 +23,7 @@ class Recorder:
 
         from pantograph_msgs.msg import ControllerState
         from pantograph_common.loop_codec import decode_joint_state
+        from pantograph_common.monitor_codec import decode_controller_state, decode_point_stamped
         from pantograph_common.node_support import DEFAULT_QOS, LOOP_QOS
 
         self.joint: list[tuple] = []
@@ -33,8 +34,9 @@ class Recorder:
         self.controller_mode = ""  # mode of the newest controller/state
         self.controller_stamp = 0.0  # its stamp [s]
 
-        def stamp(msg) -> float:
-            return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        def seconds(ns: int) -> float:  # as sec + nanosec * 1e-9 of the message's stamp
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            return sec + nanosec * 1e-9
 
         def on_joint(raw: bytes) -> None:
             ns, position, _velocity, effort = decode_joint_state(raw)
@@ -42,20 +44,26 @@ class Recorder:
                 self.last_joint_ns = ns
             self.joint.append((ns * 1e-9, *position, *effort))
 
-        def on_state(m) -> None:
-            t = stamp(m)
+        def on_state(raw: bytes) -> None:
+            m = decode_controller_state(raw)
+            t = seconds(m.stamp_ns)
             self.controller_mode, self.controller_stamp = m.mode, t
             self.state.append((t, *m.reference, *m.position, *m.command, m.solve_time))
 
-        # loop_codec
+        def points(into: list):
+            def on_point(raw: bytes) -> None:
+                ns, x, y, _z = decode_point_stamped(raw)
+                into.append((seconds(ns), x, y))
+            return on_point
+
+        # raw, decoded by loop_codec / monitor_codec
         node.create_subscription(JointState, "joint_states", on_joint, LOOP_QOS, raw=True)
-        node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS)
-        node.create_subscription(PointStamped, "end_effector",
-                                 lambda m: self.ee.append((stamp(m), m.point.x, m.point.y)),
-                                 DEFAULT_QOS)
-        node.create_subscription(PointStamped, "reference/ee",
-                                 lambda m: self.ref_ee.append((stamp(m), m.point.x, m.point.y)),
-                                 DEFAULT_QOS)
+        node.create_subscription(ControllerState, "controller/state", on_state, LOOP_QOS,
+                                 raw=True)
+        node.create_subscription(PointStamped, "end_effector", points(self.ee), DEFAULT_QOS,
+                                 raw=True)
+        node.create_subscription(PointStamped, "reference/ee", points(self.ref_ee), DEFAULT_QOS,
+                                 raw=True)
 
     STREAMS = ("joint", "state", "ee", "ref_ee")
 

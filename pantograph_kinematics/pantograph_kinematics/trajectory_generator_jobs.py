@@ -10,11 +10,11 @@ node's publishers, lock, follower and ``_run``). Times in s, positions in m.
 """
 from __future__ import annotations
 
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
-from pantograph_common.node_support import CONTROL_QOS, stamp_ns
+from pantograph_common.monitor_codec import decode_controller_state
+from pantograph_common.node_support import CONTROL_QOS
 from pantograph_common.stepped_action import in_thread
 from pantograph_msgs.action import ExecuteJob
 from pantograph_msgs.msg import ControllerState
@@ -56,9 +56,8 @@ class CncJobs:
         job = self._job
         if job is None or not job.wants_saturation():
             return
-        msg = deserialize_message(raw, ControllerState)
-        job.saturation.append((stamp_ns(msg.header.stamp) * 1e-9,
-                               bool(msg.saturated[0] or msg.saturated[1])))
+        state = decode_controller_state(raw)
+        job.saturation.append((state.stamp_ns * 1e-9, state.saturated[0] or state.saturated[1]))
 
     def _start_phase(self, job: JobRun, phase: Phase, splice_t0: float | None = None) -> None:
         """Run ``phase`` (a splice continues the moving reference at ``splice_t0``)."""

@@ -43,6 +43,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from pantograph_common.loop_codec import CdrError
 from pantograph_common.model import PlantModel
+from pantograph_common.monitor_codec import decode_point_stamped
 from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE,
                                             STREAM_QOS, WATCH_QOS, PolledSubscription, node_main,
                                             publish_diagnostics, stamp_ns)
@@ -135,7 +136,8 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         # best effort, as the loop nodes take the per-tick streams: only the newest one counts, and
         # a reliable reader created while the ik's writer (history 1000) publishes got nothing
         # until that history had turned over once (node_support.CONTROL_QOS)
-        self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS)
+        self.create_subscription(PointStamped, "end_effector", self._on_end_effector, CONTROL_QOS,
+                                 raw=True)  # monitor_codec
         # whether the measurements still come: taken at the reference's rate, never dispatched (a
         # callback per joint_states, at the loop's rate, cost more than the generator's own work)
         self._joint_states = PolledSubscription(self, JointState, "joint_states", WATCH_QOS)
@@ -274,10 +276,14 @@ class TrajectoryGeneratorNode(CncJobs, Node):
                                path_times=(path.stamps_ns * 1e-9).tolist(),
                                path_xy=path.xy.tolist()))
 
-    def _on_end_effector(self, msg: PointStamped) -> None:
-        x, y = msg.point.x, msg.point.y
+    def _on_end_effector(self, raw: bytes) -> None:
+        try:
+            ns, x, y, _z = decode_point_stamped(raw)
+        except CdrError as exc:
+            self.get_logger().error(f"end_effector unreadable: {exc}", throttle_duration_sec=1.0)
+            return
         with self._lock:
-            held, t = self.follower.on_end_effector(x, y, stamp_ns(msg.header.stamp) * 1e-9,
+            held, t = self.follower.on_end_effector(x, y, ns * 1e-9,
                                                     self._now(),
                                                     self._values["hold_time"])
             job = self._job
