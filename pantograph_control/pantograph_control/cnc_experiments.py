@@ -147,28 +147,39 @@ def job_rows(name: str, r) -> list[Row]:
 
 
 def write_contour_figure(job: MainJob, goal, r, t0: float, t1: float, name: str) -> None:
-    """``run_job``'s figure of one job.
+    """``run_job``'s figure of one job, drawn by the job's figure worker.
 
     The programmed path as the generator placed it (the result's placement) against the end
     effector the main job received during the job.
+    """
+    out = job.out / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
+    title = (f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm "
+             "(tool down)")
+    job.figure_worker.submit(contour_figure, out / f"{slug}_contour.png", goal.file,
+                             (r.scale, r.rotation, r.offset.x, r.offset.y),
+                             window(job.segment.ee, t0, t1), title)
+
+
+def contour_figure(path: pathlib.Path, file: str, placement: tuple[float, float, float, float],
+                   ee: np.ndarray, title: str) -> pathlib.Path:
+    """Draw the job ``file`` placed by (scale, rotation, offset x, y) against ``ee``; return path.
+
+    ``ee``: the end_effector samples (t, x, y) [s, m]; the contour error of each is computed here.
     """
     from pantograph_kinematics.job import detect_format, read_job_text
     from pantograph_kinematics.job_input import parse_job
     from pantograph_kinematics.planner import contour_error
     from pantograph_kinematics.run_job import write_figure
 
-    placed = parse_job(read_job_text(goal.file), detect_format(goal.file), name=goal.file)
-    placed = placed.transformed(r.scale, r.rotation, (r.offset.x, r.offset.y))
-    ee = window(job.segment.ee, t0, t1)
+    scale, rotation, x, y = placement
+    placed = parse_job(read_job_text(file), detect_format(file), name=file)
+    placed = placed.transformed(scale, rotation, (x, y))
     drawn = ee[:, 1:3] if len(ee) else np.zeros((0, 2))
     errors = contour_error(drawn, placed) if len(drawn) else np.zeros(0)
-    out = job.out / "figures"
-    out.mkdir(parents=True, exist_ok=True)
-    slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
-    write_figure(str(out / f"{slug}_contour.png"), placed, drawn, ee[:, 0] if len(ee) else [],
-                 errors,
-                 f"{name}: {r.cycle_time:.2f} s, contour RMS {r.contour_error_rms * 1e3:.3f} mm "
-                 "(tool down)")
+    write_figure(str(path), placed, drawn, ee[:, 0] if len(ee) else [], errors, title)
+    return path
 
 
 def cnc_experiments(bar_length: float | None = None) -> list[Experiment]:

@@ -43,6 +43,7 @@ from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_stack import MODES, MainJob
 from pantograph_control.params_file import (bar_length_in, bar_length_note, generator_rate_in,
                                             loop_rate_in)
+from pantograph_control.figure_worker import FigureWorker
 from pantograph_control.results_table import combined_table, format_table, write_figures
 
 __all__ = ["MODES", "MainJob", "Recorder", "bar_length_in", "bar_length_note", "generator_rate_in",
@@ -82,6 +83,8 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     started = time.monotonic()
     load_start = os.getloadavg()
     job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
+    # lockstep: each experiment's figure drawn in a second process while the next one runs
+    figures = job.figure_worker = FigureWorker(background=mode == "lockstep")
     rows: list[Row] = []
     spans = []
     failures: list[str] = []
@@ -107,13 +110,20 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
             rows += new_rows
             if experiment.core is None:
                 spans.append((experiment.name, job._t0, job._t1, job.segment))
+                if figures.background:
+                    write_figures(spans[-1:], args.out / "figures", figures)
             print(f" {time.monotonic() - t_wall:.1f} s", flush=True)
+    except BaseException:
+        figures.close()
+        raise
     finally:
         counts = job.close()
     print()
     print(bar_length_note(bar_length, params_file))
     print(format_table(rows))
-    figures = write_figures(job, spans, args.out / "figures")
+    if not figures.background:  # real time: drawn once the stack is stopped
+        write_figures(spans, args.out / "figures", figures)
+    figures = figures.finish()
     simulated = sum(t1 - t0 for _, t0, t1, _ in spans)
     summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length,
                "rows": [asdict(r) for r in rows],

@@ -13,6 +13,7 @@ import time
 from typing import Callable
 
 from pantograph_control.experiments import Experiment, Row, Segment
+from pantograph_control.figure_worker import FigureWorker
 from pantograph_control.loop_capture import Recorder
 from pantograph_control.main_job_plumbing import REPEAT_INTERVAL, StackPlumbing  # noqa: F401
 from pantograph_control.node_processes import FirstAnswer, NodeProcesses
@@ -27,6 +28,40 @@ MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False),
 #: Real time: wall time [s] the main job's spin loop runs events between two checks of the
 #: experiment (half a tick at the default 500 Hz).
 SPIN_SLICE = 0.001
+
+
+class TickFuture:
+    """Futures completed at the lockstep simulator's next tick (its ``on_stamp`` hook).
+
+    The hook the simulator's clock uses, wrapped: its clock first, then the armed future. Only an
+    armed future is completed: one that an executor gave up waiting for and completed later would
+    schedule its executor's done callback as an event of its own, and move the events after it.
+    """
+
+    def __init__(self, sim) -> None:
+        from rclpy.task import Future
+
+        self._future_type = Future
+        self._armed = None
+        clock = sim.on_stamp
+
+        def on_stamp(ns: int) -> None:
+            if clock is not None:
+                clock(ns)
+            future, self._armed = self._armed, None
+            if future is not None:
+                future.set_result(ns)
+
+        sim.on_stamp = on_stamp
+
+    def arm(self):
+        """Return a fresh future that the next tick completes (the one armed before, never)."""
+        self._armed = self._future_type()
+        return self._armed
+
+    def disarm(self) -> None:
+        """Complete no future at the next tick."""
+        self._armed = None
 
 
 class MainJob(StackPlumbing):
@@ -70,6 +105,7 @@ class MainJob(StackPlumbing):
         self.lockstep = mode == "lockstep"
         self.processes = MODES[mode][1]
         self.out = out
+        self.figure_worker = FigureWorker(background=False)  # the main job sets its own
         self.rate = rate
         self.period = 1.0 / rate
         self.params = default_params_file()
@@ -95,6 +131,7 @@ class MainJob(StackPlumbing):
                                                   **(sim_overrides or {}))
             if self.lockstep:
                 self.sim.hold_lockstep(True)  # until the first experiment starts (start_loop)
+                self._ticked = TickFuture(self.sim)
             self.ik = self.specs["ik"].build(self.params, **self.monitoring("end_effector_rate"))
             # in lockstep only the trajectory generator needs simulated time (its timer): the other
             # nodes work on message stamps, and each /clock subscription costs a callback per tick
@@ -333,13 +370,24 @@ class MainJob(StackPlumbing):
                    done: Callable | None = None) -> None:
         """Spin until ``t_end`` [s] or ``done(self)``, calling ``drive(self, now)`` between events.
 
-        In lockstep after every event (its runs are deterministic by that order), in real time
-        after the events of each SPIN_SLICE -- the experiment's checks after every event (a goal
-        future's lock, the clock, the set-points) took an eighth of the one-process stack's thread.
+        In lockstep once per tick, as soon as the simulator has ticked and before any node has the
+        tick's messages (one executor call per tick, not one per event: time only moves at a tick,
+        so this is where a call after every event first saw each new time), in real time after the
+        events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
+        lock, the clock, the set-points) took an eighth of the one-process stack's thread.
         """
+        try:
+            self._spin_until(t_end, drive, done)
+        finally:
+            if self.lockstep:
+                self._ticked.disarm()
+
+    def _spin_until(self, t_end: float, drive: Callable | None, done: Callable | None) -> None:
         while not self.reached(t_end) and not (done is not None and done(self)):
-            self.executor.spin_once(timeout_sec=0.05)
-            if not self.lockstep:
+            if self.lockstep:
+                self.executor.spin_until_future_complete(self._ticked.arm(), timeout_sec=0.05)
+            else:
+                self.executor.spin_once(timeout_sec=0.05)
                 slice_end = time.monotonic() + SPIN_SLICE
                 while (left := slice_end - time.monotonic()) > 0:
                     self.executor.spin_once(timeout_sec=left)

@@ -10,12 +10,11 @@ import math
 import pathlib
 from typing import TYPE_CHECKING
 
-
 from pantograph_control.experiments import DEG, Row, window
 
 if TYPE_CHECKING:
     from pantograph_control.experiments import Segment
-    from pantograph_control.main_job import MainJob
+    from pantograph_control.figure_worker import FigureWorker
 
 
 def aligned(lines: list) -> str:
@@ -39,57 +38,59 @@ def format_table(rows: list[Row]) -> str:
     return aligned(lines)
 
 
-def write_figures(job: MainJob, spans: list[tuple[str, float, float, Segment]],
-                  out: pathlib.Path) -> list[pathlib.Path]:
-    """One figure per experiment (name, t0, t1, its Segment).
+def write_figures(spans: list[tuple[str, float, float, Segment]], out: pathlib.Path,
+                  worker: FigureWorker) -> None:
+    """One figure per experiment (name, t0, t1, its Segment), drawn by ``worker``.
 
     Joint angles (and references), voltages; XY for paths. Each shows its own experiment's messages
-    only.
+    only (an experiment without joint_states gets none).
     """
+    out.mkdir(parents=True, exist_ok=True)
+    for name, t0, t1, data in spans:
+        joint = window(data.joint, t0, t1)
+        if len(joint) == 0:
+            continue
+        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+                      .replace("+", "").replace("__", "_") + ".png")
+        worker.submit(experiment_figure, path, name, t0, joint, window(data.state, t0, t1),
+                      window(data.ref_ee, t0, t1), window(data.ee, t0, t1))
+
+
+def experiment_figure(path: pathlib.Path, name: str, t0: float, joint, state, ref_ee,
+                      ee) -> pathlib.Path:
+    """Draw one experiment's figure (its Segment's windows as arrays) to ``path``; return it."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, t0, t1, data in spans:
-        joint = window(data.joint, t0, t1)
-        state = window(data.state, t0, t1)
-        ref_ee = window(data.ref_ee, t0, t1)
-        ee = window(data.ee, t0, t1)
-        if len(joint) == 0:
-            continue
-        panels = 3 if len(ref_ee) > 10 else 2
-        fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 3.8))
-        ax = axes[0]
-        for j, color in ((0, "tab:blue"), (1, "tab:orange")):
-            ax.plot(joint[:, 0] - t0, joint[:, 1 + j] / DEG, color=color, label=f"theta_{'AB'[j]}")
-            if len(state):
-                ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7,
-                        label=f"ref {'AB'[j]}")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]")
-        ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        ax = axes[1]
-        ax.plot(joint[:, 0] - t0, joint[:, 3], label="V_A")
-        ax.plot(joint[:, 0] - t0, joint[:, 4], label="V_B")
-        ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]")
-        ax.grid(alpha=0.3), ax.legend(fontsize=7)
-        if panels == 3:
-            ax = axes[2]
-            ax.plot(ref_ee[:, 1] * 100, ref_ee[:, 2] * 100, "k--", label="reference")
-            ax.plot(ee[:, 1] * 100, ee[:, 2] * 100, label="end effector")
-            ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
-        fig.suptitle(name)
-        fig.tight_layout()
-        path = out / (name.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
-                      .replace("+", "").replace("__", "_") + ".png")
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    return written
+    panels = 3 if len(ref_ee) > 10 else 2
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 3.8))
+    ax = axes[0]
+    for j, color in ((0, "tab:blue"), (1, "tab:orange")):
+        ax.plot(joint[:, 0] - t0, joint[:, 1 + j] / DEG, color=color, label=f"theta_{'AB'[j]}")
+        if len(state):
+            ax.plot(state[:, 0] - t0, state[:, 1 + j] / DEG, "--", color=color, alpha=0.7,
+                    label=f"ref {'AB'[j]}")
+    ax.set_xlabel("t [s]"), ax.set_ylabel("angle [deg]")
+    ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    ax = axes[1]
+    ax.plot(joint[:, 0] - t0, joint[:, 3], label="V_A")
+    ax.plot(joint[:, 0] - t0, joint[:, 4], label="V_B")
+    ax.set_xlabel("t [s]"), ax.set_ylabel("applied voltage [V]")
+    ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    if panels == 3:
+        ax = axes[2]
+        ax.plot(ref_ee[:, 1] * 100, ref_ee[:, 2] * 100, "k--", label="reference")
+        ax.plot(ee[:, 1] * 100, ee[:, 2] * 100, label="end effector")
+        ax.set_aspect("equal"), ax.set_xlabel("x [cm]"), ax.set_ylabel("y [cm]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(name)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def ratio_text(value: float, base: float) -> str:
