@@ -15,13 +15,15 @@ from sensor_msgs.msg import JointState
 
 from test_faults_common import CLI
 
+from pantograph_common.monitor_codec import decode_point_stamped
+
 
 class Capture:
     def __init__(self) -> None:
         self.messages = []
 
-    def publish(self, msg) -> None:
-        self.messages.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+    def publish(self, raw: bytes) -> None:  # end_effector's CDR bytes (monitor_codec)
+        self.messages.append(decode_point_stamped(raw).stamp_ns)
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""monitor_codec: ControllerState and PointStamped decoded by hand against rclpy (random)."""
+"""monitor_codec: ControllerState and PointStamped by hand against rclpy, both ways (random)."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import random
 
 import pytest
 from geometry_msgs.msg import PointStamped
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from pantograph_common import monitor_codec as codec
 from pantograph_common.cdr import CdrError
@@ -39,18 +39,23 @@ def test_controller_state_matches_rclpy(case):
                   error=_floats(2), command=_floats(2),
                   saturated=[RNG.random() < 0.5, RNG.random() < 0.5],
                   solve_time=_floats(1)[0])
-    msg = _header(ControllerState(**fields), stamp, RNG.choice(TEXTS))
+    frame = RNG.choice(TEXTS)
+    msg = _header(ControllerState(**fields), stamp, frame)
     expected = codec.ControllerSample(stamp, *(tuple(v) if isinstance(v, list) else v
                                                for v in fields.values()))
+    ours = codec.encode_controller_state(stamp, frame_id=frame, **fields)
+    assert deserialize_message(ours, ControllerState) == msg  # rclpy reads ours as the message
     assert codec.decode_controller_state(serialize_message(msg)) == expected
     assert codec.decode_controller_state(msg) == expected  # a message object reads the same
 
 
 @pytest.mark.parametrize("case", range(20))
 def test_point_stamped_matches_rclpy(case):
-    stamp, (x, y, z) = _stamp(), _floats(3)
-    msg = _header(PointStamped(), stamp, RNG.choice(TEXTS))
+    stamp, (x, y, z), frame = _stamp(), _floats(3), RNG.choice(TEXTS)
+    msg = _header(PointStamped(), stamp, frame)
     msg.point.x, msg.point.y, msg.point.z = x, y, z
+    ours = codec.encode_point_stamped(stamp, x, y, z, frame_id=frame)
+    assert deserialize_message(ours, PointStamped) == msg
     assert codec.decode_point_stamped(serialize_message(msg)) == (stamp, x, y, z)
     assert codec.decode_point_stamped(msg) == (stamp, x, y, z)
 

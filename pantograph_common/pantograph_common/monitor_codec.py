@@ -1,21 +1,25 @@
-"""CDR decoding of the monitoring topics' messages, for raw subscriptions.
+"""CDR encoding and decoding of the monitoring topics' messages, for raw publishers and readers.
 
 ``pantograph_msgs/ControllerState`` (controller/state) and ``geometry_msgs/PointStamped``
-(end_effector, reference/ee): what the trajectory generator (a CNC job's saturation time and
-contour error) and the main job's recorder read of every message, without building rclpy's Python
-message (a ControllerState costs ~50 us that way, more than the reader's own work). Same rules and
-fallback as :mod:`.loop_codec` (plain little-endian CDR unpacked here, other encodings through
-rclpy's deserialiser, a message object accepted too); tests compare with ``rclpy.serialization``.
+(end_effector, reference/ee): what the controller, the ik and the trajectory generator publish and
+the generator (a CNC job's saturation time and contour error) and the main job's recorder read,
+without rclpy's Python message (a ControllerState costs ~50 us each way, more than the node's own
+work). Same rules and fallback as :mod:`.loop_codec` (plain little-endian CDR packed and unpacked
+here, other encodings through rclpy's deserialiser, a message object accepted by the decoders);
+tests compare with ``rclpy.serialization``.
 
 Stamps in integer ns; angles [rad], velocities [rad/s], voltages [V], positions [m], solve time
 [s].
 """
 from __future__ import annotations
 
+import functools
 import struct
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
-from .cdr import _NS, _STAMP, _after_string, _decode, _pad, _read_doubles, _read_string, _stamp_of
+from .cdr import (_CDR_LE, _NS, _STAMP, _after_string, _decode, _doubles_field, _header_field,
+                  _pad, _read_doubles, _read_string, _stamp_of, _stamp_split, _string_field,
+                  _text_args)
 
 _TWO_BOOLS = struct.Struct("<??")
 _DOUBLE = struct.Struct("<d")
@@ -89,3 +93,44 @@ def decode_point_stamped(raw: bytes | Any) -> PointSample:
     return _decode(raw, _parse_point_stamped,
                    lambda msg: PointSample(_stamp_of(msg), msg.point.x, msg.point.y, msg.point.z),
                    "geometry_msgs.msg", "PointStamped")
+
+
+# ------------------------------------------------------------------------------------- encoders
+@functools.lru_cache(maxsize=32)
+def _controller_state_struct(frame_id: str, controller: str, observer: str,
+                             mode: str) -> struct.Struct:
+    fmt, off = _header_field(frame_id)
+    for text in (controller, observer, mode):
+        part, off = _string_field(text, off)
+        fmt += part
+    part, off = _doubles_field(10, off, sequence=False)  # reference .. command, 2 each
+    fmt, off = fmt + part + "??", off + 2
+    part, off = _doubles_field(1, off, sequence=False)
+    return struct.Struct(fmt + part)
+
+
+def encode_controller_state(stamp_ns: int, controller: str, observer: str, mode: str,
+                            reference: Sequence[float], position: Sequence[float],
+                            velocity: Sequence[float], error: Sequence[float],
+                            command: Sequence[float], saturated: Sequence[bool],
+                            solve_time: float, frame_id: str = "") -> bytes:
+    """CDR bytes of a ``pantograph_msgs/ControllerState`` (each array exactly 2 long)."""
+    return _controller_state_struct(frame_id, controller, observer, mode).pack(
+        _CDR_LE, *_stamp_split(stamp_ns), *_text_args(frame_id), *_text_args(controller),
+        *_text_args(observer), *_text_args(mode), *reference, *position, *velocity, *error,
+        *command, bool(saturated[0]), bool(saturated[1]), float(solve_time),
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _point_stamped_struct(frame_id: str) -> struct.Struct:
+    fmt, off = _header_field(frame_id)
+    part, _off = _doubles_field(3, off, sequence=False)
+    return struct.Struct(fmt + part)
+
+
+def encode_point_stamped(stamp_ns: int, x: float, y: float, z: float = 0.0,
+                         frame_id: str = "") -> bytes:
+    """CDR bytes of a ``geometry_msgs/PointStamped`` [m]."""
+    return _point_stamped_struct(frame_id).pack(_CDR_LE, *_stamp_split(stamp_ns),
+                                                *_text_args(frame_id), x, y, z)

@@ -72,6 +72,7 @@ from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate, 
 from pantograph_common.loop_codec import (CdrError, decode_joint_trajectory,
                                               decode_state_estimate, encode_voltage_command)
 from pantograph_msgs.srv import ConfigureController
+from pantograph_common.monitor_codec import encode_controller_state
 from pantograph_common.loop_health import Event, LoopHealth, Share, ThrottledReport, Verdict
 from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LOOP_QOS, NAMESPACE,
                                                 STREAM_QOS, StampSequence, count_unordered,
@@ -141,7 +142,6 @@ class ControllerNode(ObserverLink, Node):
         self._reference_stamp = 0  # its stamp [ns]
         self.preview = None  # latest reference/preview (for MPC)
         self._command = b""  # the last cmd_voltage published (CDR), answered again to a repeat
-        self._state = ControllerState()
         self._stamps = StampSequence()
         self._last_u = np.zeros(2)
         self._started = False
@@ -360,10 +360,9 @@ class ControllerNode(ObserverLink, Node):
                                   self.controller, self._sent, self._period_ns)
         if self._pending is not None:
             self._switch(position, velocity)
-        state = self._state
         if self._reference is None:
             u = np.zeros(2)
-            state.mode = ControllerState.MODE_IDLE
+            mode = ControllerState.MODE_IDLE
             reference = np.asarray(position, float)
         else:
             reference, ref_velocity, ref_acceleration = reference_at(self._reference,
@@ -389,9 +388,8 @@ class ControllerNode(ObserverLink, Node):
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
                                             velocity)
-            state.mode = (ControllerState.MODE_FALLBACK
-                          if getattr(self.controller, "fallback", False)
-                          else ControllerState.MODE_RUNNING)
+            mode = (ControllerState.MODE_FALLBACK if getattr(self.controller, "fallback", False)
+                    else ControllerState.MODE_RUNNING)
         self._last_u[:] = u
         voltage = self._last_u.tolist()
         self._command = encode_voltage_command(stamp, voltage)
@@ -405,19 +403,13 @@ class ControllerNode(ObserverLink, Node):
                      if self._started else [False, False])
         if any(saturated):
             self.counters["saturated_ticks"] += 1
-        if not self._schedule.due(stamp, state.mode, self.settings.rate):
+        if not self._schedule.due(stamp, mode, self.settings.rate):
             return
-        state.header.stamp.sec, state.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        state.controller = self.settings.controller
-        state.observer = est.observer or self.settings.observer
-        state.reference = reference.tolist()
-        state.position = list(position)
-        state.velocity = list(velocity)
-        state.error = (reference - np.asarray(position)).tolist()
-        state.command = voltage
-        state.saturated = saturated
-        state.solve_time = getattr(self.controller, "solve_time", time.perf_counter() - started)
-        self.state_pub.publish(state)
+        self.state_pub.publish(encode_controller_state(
+            stamp, self.settings.controller, est.observer or self.settings.observer, mode,
+            reference.tolist(), position, velocity, (reference - np.asarray(position)).tolist(),
+            voltage, saturated,
+            getattr(self.controller, "solve_time", time.perf_counter() - started)))
 
     @property
     def has_reference(self) -> bool:

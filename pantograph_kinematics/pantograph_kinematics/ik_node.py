@@ -35,6 +35,7 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pantograph_common.loop_codec import CdrError, decode_joint_state, encode_joint_trajectory
+from pantograph_common.monitor_codec import encode_point_stamped
 from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, JOINT_NAMES, LATCHED_QOS,
                                             MAX_JOINT_ANGLE, NAMESPACE, STREAM_QOS, node_main,
                                             publish_diagnostics, stamp_ns)
@@ -97,8 +98,6 @@ class IkNode(Node):
         self._cache_parameters()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(lambda _params: self._cache_parameters())
-        self._ee = PointStamped()
-        self._ee.header.frame_id = FRAME
         self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0,
                          "dropped_joint_states": 0,
                          "refused_compute": 0}
@@ -272,10 +271,7 @@ class IkNode(Node):
         self._measured = (ta, tb)
         if self._ee_period_ns and not self._end_effector_due.due(stamp):
             return  # not due at end_effector_rate (streams.StampDecimator)
-        ee = self._ee
-        ee.header.stamp.sec, ee.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        ee.point.x, ee.point.y = float(x), float(y)
-        self.ee_pub.publish(ee)
+        self.ee_pub.publish(encode_point_stamped(stamp, float(x), float(y), frame_id=FRAME))
         self.counters["end_effector"] += 1
 
     def _publish_markers(self) -> None:

@@ -43,7 +43,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from pantograph_common.loop_codec import CdrError
 from pantograph_common.model import PlantModel
-from pantograph_common.monitor_codec import decode_point_stamped
+from pantograph_common.monitor_codec import decode_point_stamped, encode_point_stamped
 from pantograph_common.node_support import (CONTROL_QOS, DEFAULT_QOS, LATCHED_QOS, NAMESPACE,
                                             STREAM_QOS, WATCH_QOS, PolledSubscription, node_main,
                                             publish_diagnostics, stamp_ns)
@@ -128,8 +128,6 @@ class TrajectoryGeneratorNode(CncJobs, Node):
                          "clock_jumps": 0,
                          "measurement_losses": 0}
         self.last_refusal = ""
-        self._reference_msg = PointStamped()
-        self._reference_msg.header.frame_id = FRAME
         self.reference_pub = self.create_publisher(PointStamped, "reference/ee", STREAM_QOS)
         self.path_pub = self.create_publisher(Path, "path", LATCHED_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
@@ -310,10 +308,7 @@ class TrajectoryGeneratorNode(CncJobs, Node):
         if job is not None and tick.trajectory is job.trajectory:
             for event in job.due_events(tick.t):
                 self._publish_tool(event.output, event.on)
-        msg = self._reference_msg
-        msg.header.stamp = now.to_msg()
-        msg.point.x, msg.point.y = tick.xy
-        self.reference_pub.publish(msg)
+        self.reference_pub.publish(encode_point_stamped(now.nanoseconds, *tick.xy, frame_id=FRAME))
         self.counters["published"] += 1
         if tick.lost:
             self.counters["measurement_losses"] += 1
