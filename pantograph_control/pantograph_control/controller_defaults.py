@@ -35,12 +35,15 @@ STICTION_DEFAULTS: dict[str, float] = {
 #: Integrator deadband while the reference moves (``integrator_deadband_tracking``), per observer
 #: [rad]; the deadband (STICTION_DEFAULTS) is for holding a set point, where a stuck joint would
 #: otherwise hunt. While a path runs a deadband freezes the integrator at whatever it held when the
-#: error last fell below it, a stale offset the position error then balances. Luenberger:
-#: integrated in full. Kalman: the deadband kept (with the report's single gain its estimate runs
-#: ahead of a joint stuck in the friction, and integrating that error adds to the tracking error);
-#: derivative: kept (no friction compensation there).
+#: error last fell below it, a stale offset the position error then balances: on a joint ramp at
+#: 0.2 rad/s after the break-away, 1.8 mrad (0.3 mm at the tip) held for the whole line.
+#: Luenberger and Kalman: integrated in full (the Kalman observer's band gain, KALMAN_BAND_GAIN,
+#: keeps its estimate on a joint stuck in the friction; with ``kalman.band_gain`` false the
+#: estimate runs ahead of it and integrating that error adds to the tracking error: give
+#: ``integrator_deadband_tracking`` the deadband then); derivative: kept (no friction compensation
+#: there).
 TRACKING_INTEGRATOR_DEADBAND: dict[str, float | None] = {"derivative": None, "luenberger": 0.0,
-                                                         "kalman": None}
+                                                         "kalman": 0.0}
 #: Velocity [rad/s] over which the friction compensation of a moving reference turns with the
 #: reference's direction (:meth:`FrictionCompensation.toward_at`): at the 2 cm circle's reversals
 #: (0.2 rad/s^2) 25 ms.

@@ -275,14 +275,14 @@ def test_integrator_deadband_holds_a_set_point_and_follows_the_observer_default_
     """The integrator deadband holds a set point and follows the observer default while tracking.
 
     The deadband (0.3 deg, STICTION_DEFAULTS) holds at a set point; while the reference moves it is
-    ``integrator_deadband_tracking``: 0 with the Luenberger observer (the error is integrated in
-    full along a path), the deadband itself with the Kalman and derivative observers.
+    ``integrator_deadband_tracking``: 0 with the Luenberger and Kalman observers (the error is
+    integrated in full along a path), the deadband itself with the derivative observer.
     """
     from pantograph_control.controllers import STICTION_DEFAULTS
 
     small = 0.5 * STICTION_DEFAULTS["integrator_deadband"]
     zero = (0.0, 0.0)
-    for observer, integrates in (("luenberger", True), ("kalman", False), ("derivative", False)):
+    for observer, integrates in (("luenberger", True), ("kalman", True), ("derivative", False)):
         c = make_controller("state_feedback_lq", {"feedforward": True, "reference_mode": "error"},
                             ServoModel(), 1000.0, observer=observer)
         assert c.integrator_deadband == pytest.approx(STICTION_DEFAULTS["integrator_deadband"])
