@@ -6,7 +6,8 @@ Plant core (pantograph_sim.plant: 0.25 V static friction on its Stribeck branch,
 Each joint ramps at a constant speed above the friction's Stribeck velocity (0.1 rad/s), after a
 0.1 s start from rest: the break-away leaves an error there, which the integrator must remove
 while the reference moves (``integrator_deadband_tracking``); a deadband frozen integrator kept it
-for the whole line (1.8 mrad RMS, 0.3 mm at the tip).
+for the whole line (1.8 mrad RMS, 0.3 mm at the tip). Below the Stribeck velocity the loop
+stick-slips (a known limit, strict xfail: it shows when fixed).
 """
 import numpy as np
 import pytest
@@ -63,3 +64,14 @@ def test_kalman_lq_ramp_leaves_no_offset(speed):
     """Above the Stribeck branch the ramp is tracked to a few hundredths of a count."""
     rms = _tracking_error((speed, -speed))
     assert np.all(rms < 0.2e-3), rms  # rad (one count: 1.53 mrad)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "on the friction's falling branch (below 0.1 rad/s, open-loop pole (K slope - 1) / tau = "
+    "+64 rad/s) the joint stick-slips at the encoder's count rate: 0.8-0.9 mrad RMS at 0.03-0.1 "
+    "rad/s; with the true state and the state predicted over the 12 ms dead time it is 0"))
+@pytest.mark.parametrize("speed", [0.06])
+def test_kalman_lq_ramp_on_the_stribeck_branch(speed):
+    """A ramp on the Stribeck branch is not tracked to a fraction of a count (a known limit)."""
+    rms = _tracking_error((speed, -speed))
+    assert np.all(rms < 0.3e-3), rms
