@@ -144,14 +144,22 @@ def test_a_run_that_raises_aborts_its_goal_with_an_empty_result(rig, where):
 def test_in_thread_yields_until_the_function_returns_or_raises():
     import threading
 
+    import sys
+
+    from pantograph_common.stepped_action import WORKER_SWITCH_INTERVAL
+
+    before = sys.getswitchinterval()
     release = threading.Event()
     steps = in_thread(lambda: release.wait(5.0) and 42, 0.01)
     assert next(steps) == 0.01  # the thread is waiting: the run yields its period
+    # the node's thread gets the GIL back within the short interval while the worker computes
+    assert sys.getswitchinterval() == pytest.approx(min(before, WORKER_SWITCH_INTERVAL))
     release.set()
     with pytest.raises(StopIteration) as done:
         while True:
             next(steps)
     assert done.value.value == 42
+    assert sys.getswitchinterval() == before
 
     def fail():
         raise RuntimeError("planner failed")

@@ -13,6 +13,7 @@ runs (RELIABILITY 31). No library offers a stepped action server; this is the sm
 """
 from __future__ import annotations
 
+import sys
 import threading
 import traceback
 from typing import Any, Callable, Generator
@@ -94,10 +95,17 @@ class SteppedActionServer(ActionServer):
         super().destroy()
 
 
+#: Python's GIL switch interval while a worker thread runs [s]: the thread that waits for the GIL
+#: (the executor's, the node's loop) gets it within this instead of the default 5 ms, which at a
+#: 2 ms loop period made a planning thread cost whole ticks.
+WORKER_SWITCH_INTERVAL = 0.0005
+
+
 def in_thread(function: Callable[[], Any], period: float, name: str = "worker") -> GoalRun:
     """Run ``function`` in a thread, yielding ``period`` [s] until it ends (in a goal's run).
 
-    ``result = yield from in_thread(...)``: its return value, or its exception raised there.
+    ``result = yield from in_thread(...)``: its return value, or its exception raised there. While
+    the thread runs, the process's GIL switch interval is WORKER_SWITCH_INTERVAL at most.
     """
     out: dict = {}
 
@@ -108,9 +116,14 @@ def in_thread(function: Callable[[], Any], period: float, name: str = "worker") 
             out["error"] = exc
 
     worker = threading.Thread(target=work, name=name, daemon=True)
-    worker.start()
-    while worker.is_alive():
-        yield period
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(interval, WORKER_SWITCH_INTERVAL))
+    try:
+        worker.start()
+        while worker.is_alive():
+            yield period
+    finally:
+        sys.setswitchinterval(interval)
     if "error" in out:
         raise out["error"]
     return out["value"]

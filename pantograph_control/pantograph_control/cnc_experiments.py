@@ -29,10 +29,11 @@ CONTOUR_MAX_TARGET = 0.30e-3
 CYCLE_TIME_TARGET = 1.10
 #: Corner deviation at most the blend tolerance plus this [m].
 CORNER_MARGIN = 0.1e-3
-#: Simulated time the experiment gives the job at most beyond its planned cycle time (the goal's
-#: planning, which the generator does while the clock runs, the settling in position before the
-#: tool goes down, the result); the experiment ends when the result comes [s].
-SLACK = 15.0
+#: Time the experiment gives the job at most beyond its planned cycle time (the goal's planning,
+#: which the generator does while the clock runs in real time -- the logo took 13 s of it under
+#: slow_cpu --cores 0.7 --, the settling in position before the tool goes down, the result); the
+#: experiment ends when the result comes [s].
+SLACK = 30.0
 
 
 def jobs_dir() -> pathlib.Path:
