@@ -11,16 +11,18 @@ import pytest
 from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import MAX_EXTRAPOLATION, ControllerNode
+from pantograph_common.monitor_codec import decode_controller_state
 from pantograph_msgs.msg import JointReference, StateEstimate
 
 
 
 class Capture:
-    def __init__(self):
+    def __init__(self, decode=None):
         self.messages = []
+        self.decode = decode  # the publisher's CDR bytes read back (controller/state), or kept
 
     def publish(self, msg):
-        self.messages.append(msg)
+        self.messages.append(msg if self.decode is None else self.decode(msg))
 
 
 @pytest.fixture
@@ -28,7 +30,7 @@ def node(context):
     # controller/state on every tick (the default is 100 Hz): each estimate's reference is read
     n = ControllerNode(context=context,
                        parameter_overrides=[Parameter("state_publish_rate", value=0.0)])
-    n.state_pub, n.command_pub = Capture(), Capture()
+    n.state_pub, n.command_pub = Capture(decode_controller_state), Capture()
     yield n
     n.destroy_node()
 

@@ -15,20 +15,22 @@ from rclpy.parameter import Parameter
 
 from pantograph_control.controller_node import ControllerNode, state_period_ns
 from pantograph_common.loop_codec import decode_voltage_command
+from pantograph_common.monitor_codec import decode_controller_state
 from pantograph_msgs.msg import ControllerState, JointReference, StateEstimate
 
 
 
 class Capture:
-    def __init__(self):
+    def __init__(self, state: bool = False):
         self.messages = []
+        self.state = state  # controller/state (else cmd_voltage); both go out as CDR bytes
 
     def publish(self, msg):
-        if isinstance(msg, bytes):  # cmd_voltage goes out as CDR bytes
+        if not self.state:
             self.messages.append((decode_voltage_command(msg).stamp_ns, ""))
             return
-        self.messages.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
-                              getattr(msg, "mode", "")))
+        sample = decode_controller_state(msg)
+        self.messages.append((sample.stamp_ns, sample.mode))
 
 
 
@@ -36,7 +38,7 @@ def make_node(context, **overrides):
     node = ControllerNode(context=context,
                           parameter_overrides=[Parameter(k, value=v) for k,
                                                v in overrides.items()])
-    node.state_pub, node.command_pub = Capture(), Capture()
+    node.state_pub, node.command_pub = Capture(state=True), Capture()
     return node
 
 
