@@ -496,6 +496,26 @@ def test_path_in_malformed_paths_are_refused_counted_and_the_running_path_goes_o
     assert h.refusals() == before + 1
 
 
+def test_unreadable_end_effector_and_controller_state_bytes_are_dropped_and_the_path_goes_on(
+        generator):
+    """Bytes that are not the message (a truncated CDR): logged and dropped, nothing changes."""
+    from types import SimpleNamespace
+
+    h = generator
+    measured = None if h.node.measured is None else tuple(h.node.measured)
+    job = h.node._job = SimpleNamespace(wants_saturation=lambda: True, saturation=[])
+    try:
+        h.node._on_end_effector(b"\x00\x01\x00\x00\x05")
+        h.node._on_controller_state(b"\x00\x01\x00\x00\x05")
+    finally:
+        h.node._job = None
+    assert (None if h.node.measured is None else tuple(h.node.measured)) == measured
+    assert job.saturation == []
+    n = len(h.outputs)
+    h.rig.spin_for(0.1)
+    assert len(h.outputs) > n, "the running path stopped streaming"
+
+
 def test_path_in_with_negative_stamps_is_refused_and_the_generator_survives(generator):
     h = generator
     h.publish("trajectory_generator/path_in", nav_path([(0.0, C, C), (-1.0, C + 0.01, C)]),

@@ -67,7 +67,7 @@ class SteppedActionServer(ActionServer):
             self._stop_timer(key)
             self._failed(goal_handle)
             return
-        if wanted == period and key in self._timers:
+        if wanted == period:  # stepped by its timer, which already has this period
             return
         self._stop_timer(key)
         self._timers[key] = self._node.create_timer(

@@ -84,7 +84,7 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
     load_start = os.getloadavg()
     job = MainJob(args.out, rate=args.rate, record=not args.no_bag, mode=mode)
     # lockstep: each experiment's figure drawn in a second process while the next one runs
-    figures = job.figure_worker = FigureWorker(background=mode == "lockstep")
+    worker = job.figure_worker = FigureWorker(background=mode == "lockstep")
     rows: list[Row] = []
     spans = []
     failures: list[str] = []
@@ -110,20 +110,20 @@ def run_mode(args: argparse.Namespace, mode: str) -> int:
             rows += new_rows
             if experiment.core is None:
                 spans.append((experiment.name, job._t0, job._t1, job.segment))
-                if figures.background:
-                    write_figures(spans[-1:], args.out / "figures", figures)
+                if worker.background:
+                    write_figures(spans[-1:], args.out / "figures", worker)
             print(f" {time.monotonic() - t_wall:.1f} s", flush=True)
     except BaseException:
-        figures.close()
+        worker.close()
         raise
     finally:
         counts = job.close()
     print()
     print(bar_length_note(bar_length, params_file))
     print(format_table(rows))
-    if not figures.background:  # real time: drawn once the stack is stopped
-        write_figures(spans, args.out / "figures", figures)
-    figures = figures.finish()
+    if not worker.background:  # real time: drawn once the stack is stopped
+        write_figures(spans, args.out / "figures", worker)
+    figures = worker.finish()
     simulated = sum(t1 - t0 for _, t0, t1, _ in spans)
     summary = {"mode": mode, "rate": args.rate, "bar_length_m": bar_length,
                "rows": [asdict(r) for r in rows],

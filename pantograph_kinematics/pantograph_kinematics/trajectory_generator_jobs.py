@@ -13,6 +13,7 @@ from __future__ import annotations
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
+from pantograph_common.loop_codec import CdrError
 from pantograph_common.monitor_codec import decode_controller_state
 from pantograph_common.node_support import CONTROL_QOS
 from pantograph_common.stepped_action import in_thread
@@ -56,7 +57,12 @@ class CncJobs:
         job = self._job
         if job is None or not job.wants_saturation():
             return
-        state = decode_controller_state(raw)
+        try:
+            state = decode_controller_state(raw)
+        except CdrError as exc:  # as the generator's end_effector reader
+            self.get_logger().error(f"controller/state unreadable: {exc}",
+                                    throttle_duration_sec=1.0)
+            return
         job.saturation.append((state.stamp_ns * 1e-9, state.saturated[0] or state.saturated[1]))
 
     def _start_phase(self, job: JobRun, phase: Phase, splice_t0: float | None = None) -> None:
