@@ -53,7 +53,8 @@ from .job_phases import (
     RAMP_CHECK_POINTS, RAMP_TIMES, RAMP_VOLTAGE_TOLERANCE, Phase, TimeMap, resume_phase, run_phase,
     stop_phase,
 )
-from .planner import TANGENT_TOLERANCE, JobPlan, contour_error
+from .plan_evaluation import ContourMeasure
+from .planner import TANGENT_TOLERANCE, JobPlan
 
 #: Turn (rad) above which a junction of two drawn motions counts as a corner for the corner
 #: deviation.
@@ -103,7 +104,7 @@ class JobExecution:
         self.prepared = prepared
         self.plan = prepared.plan
         self.job = prepared.job
-        self.approach = approach
+        self.approach = approach  # the tool-up rapid to the start (None: there), before first_phase
         self.model = model
         self.sample_period = sample_period
         stops = sorted(
@@ -127,6 +128,12 @@ class JobExecution:
         self.tool_events = [e for e in self.plan.events if e.kind == "tool"]
         self._next_event = 0
         self._iv_starts = [iv.t_start for iv in self.plan.intervals]
+        items = self.job.items
+        self._iv_tool_down = np.array(  # whether each plan interval draws (tool down)
+            [bool(getattr(items[iv.item], "tool_down", False)) for iv in self.plan.intervals],
+            dtype=bool)
+        self._contour = ContourMeasure(self.job)
+        self._chunk_phases: dict = {}  # chunk -> its run phase, built ahead (build_phases)
         self.tau_reached = 0.0
         # measurements
         self._xy: List[np.ndarray] = []
@@ -150,11 +157,26 @@ class JobExecution:
             )
         return self._run_chunk()
 
-    def _run_chunk(self) -> Phase:
+    def _chunk_phase(self, chunk: int) -> Phase:
         return run_phase(
-            self.plan, self.breaks[self.chunk], self.breaks[self.chunk + 1], True,
-            self.sample_period,
+            self.plan, self.breaks[chunk], self.breaks[chunk + 1], True, self.sample_period,
         )
+
+    def build_phases(self) -> None:
+        """Build every run phase of the plan now, for :meth:`first_phase`, :meth:`next_phase`
+        and :meth:`resume` to take.
+
+        A run phase samples its part of the plan every ``sample_period`` (tens of ms for a part
+        of a few seconds): a node builds them with the plan, in its planner's thread, so that
+        starting the next part costs its executor no tick. Without this each is built when its
+        part starts, the same phase.
+        """
+        for chunk in range(len(self.breaks) - 1):
+            self._chunk_phases[chunk] = self._chunk_phase(chunk)
+
+    def _run_chunk(self) -> Phase:
+        phase = self._chunk_phases.pop(self.chunk, None)  # once: a second run builds anew
+        return phase if phase is not None else self._chunk_phase(self.chunk)
 
     def next_phase(self, ended: Phase) -> Tuple[Optional[Phase], str]:
         """After ``ended`` came to its end.
@@ -232,10 +254,7 @@ class JobExecution:
         k = np.clip(
             np.searchsorted(self._iv_starts, tau, side="right") - 1, 0, len(self._iv_starts) - 1
         )
-        items = np.array([iv.item for iv in self.plan.intervals])[k]
-        return np.array(
-            [bool(getattr(self.job.items[i], "tool_down", False)) for i in items.tolist()]
-        )
+        return self._iv_tool_down[k]
 
     # measurements
     def add_samples(self, xy: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -246,7 +265,7 @@ class JobExecution:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         if xy.shape[0] == 0:
             return np.zeros(0)
-        err = contour_error(xy, self.job)
+        err = self._contour(xy)
         self._xy.append(xy)
         self._err.append(err)
         self._down.append(self._tool_down(np.asarray(tau, dtype=float)))

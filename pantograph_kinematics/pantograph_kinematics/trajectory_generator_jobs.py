@@ -114,7 +114,7 @@ class CncJobs:
         return result
 
     def _prepare_job(self, req):
-        """Return the goal parsed, placed and planned, and the approach to it.
+        """Return the goal's JobExecution: parsed, placed, planned, its phases built, the approach.
 
         A generator of the goal's run (:mod:`pantograph_common.stepped_action`): it yields while
         the planner's thread runs. JobError when refused.
@@ -124,17 +124,21 @@ class CncJobs:
                          (req.offset.x, req.offset.y), req.margin, req.feed_override,
                          req.path_tolerance)
         def plan():
-            return prepare_job(goal, self.workspace, self._model, sample_period)
+            execution = JobExecution(prepare_job(goal, self.workspace, self._model,
+                                                 sample_period),
+                                     None, self._model, sample_period)
+            execution.build_phases()  # its parts' trajectories too: none is built on a tick
+            return execution
 
         if self.get_parameter("use_sim_time").value:
             # simulated time (lockstep): planned at once, so that the job starts at a simulated
             # time that does not depend on how long the planner took in wall time (in a thread,
             # the ticks while it ran would be as many as the machine's speed gave)
-            prepared = plan()
+            execution = plan()
         else:
             # planning takes ~1 s per 1000 motions: in a thread, the executor goes on
-            prepared = yield from in_thread(plan, self._values["job.feedback_period"],
-                                            "execute_job planner")
+            execution = yield from in_thread(plan, self._values["job.feedback_period"],
+                                             "execute_job planner")
         if self._no_clock():
             raise JobError(None, "no /clock received yet (use_sim_time is true): "
                                  "send the job once time runs")
@@ -142,9 +146,9 @@ class CncJobs:
             start = self._start_point()
         except ValueError as exc:
             raise JobError(None, str(exc)) from exc
-        approach = approach_plan(start, prepared.job.start, self.workspace, self._model,
-                                 sample_period)
-        return JobExecution(prepared, approach, self._model, sample_period)
+        execution.approach = approach_plan(start, execution.job.start, self.workspace,
+                                           self._model, sample_period)
+        return execution
 
     def _execute_job(self, goal_handle):
         """Run one goal of ``execute_job``: a generator (stepped_action.SteppedActionServer)."""

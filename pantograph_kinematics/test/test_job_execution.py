@@ -185,3 +185,28 @@ def test_the_tool_goes_down_only_after_an_in_position_wait():
     assert second.kind == "run" and second.tmap.tau_min == down[1]
     assert [(e.output, e.on) for e in ex.due_events(down[1])] == [("pen", True)]
     assert ex.next_phase(second) == (None, "done")
+
+
+def _same_phase(a, b):
+    return (a.kind == b.kind and a.tmap.tau_min == b.tmap.tau_min
+            and a.tmap.tau_max == b.tmap.tau_max
+            and np.array_equal(a.trajectory.t, b.trajectory.t)
+            and np.array_equal(a.trajectory.xy, b.trajectory.xy))
+
+
+def test_phases_built_with_the_plan_are_the_ones_built_when_their_part_starts():
+    text = ("G21 G90\nG0 X0 Y0\nG1 Z-1 F600\nG1 X10 F1200\nG0 Z1\n"
+            "G0 X0 Y10\nG1 Z-1\nG1 X10\nG0 Z1\nM2\n")
+    prep = prepare_job(make_goal(text=text, **SMALL))
+    ahead, late = JobExecution(prep, None), JobExecution(prep, None)
+    ahead.build_phases()
+    built = dict(ahead._chunk_phases)
+    assert sorted(built) == [0, 1]
+    first = ahead.first_phase()
+    assert first is built[0] and _same_phase(first, late.first_phase())
+    assert ahead.next_phase(first) == late.next_phase(late.first_phase()) == (None, "settle")
+    second = ahead.resume(ahead.breaks[1])
+    assert second is built[1] and _same_phase(second, late.resume(late.breaks[1]))
+    assert ahead._chunk_phases == {}
+    again = ahead.resume(ahead.breaks[1])  # a part started again (a pause at its start) anew
+    assert again is not second and _same_phase(again, second)

@@ -17,6 +17,7 @@ from pantograph_kinematics.job import (
     make_arc,
 )
 from pantograph_kinematics.job_input import load_placed_job
+from pantograph_kinematics.plan_evaluation import ContourMeasure
 from pantograph_kinematics.planner import contour_error, joint_voltages, plan_job
 
 JOBS = sorted((pathlib.Path(__file__).resolve().parents[1] / "jobs").glob("*"))
@@ -338,6 +339,20 @@ def test_contour_error_tool_down_only_and_bad_input():
     assert contour_error(q, job, tool_down_only=True)[0] == pytest.approx(0.005)
     with pytest.raises(ValueError, match="shape"):
         contour_error(np.zeros(3), job)
+
+
+def test_one_contour_measure_serves_many_calls_as_contour_error_does():
+    job = _random_job(11)
+    rng = np.random.default_rng(7)
+    lo, hi = np.array(job.bounds()[:2]), np.array(job.bounds()[2:])
+    measure, drawn = ContourMeasure(job), ContourMeasure(job, tool_down_only=True)
+    for n in (1, 3, 400):  # a running job's few samples per feedback period, and many
+        pts = rng.uniform(lo - 0.005, hi + 0.005, (n, 2))
+        assert np.array_equal(measure(pts), contour_error(pts, job))
+        assert np.array_equal(drawn(pts), contour_error(pts, job, tool_down_only=True))
+    assert np.array_equal(measure(pts, chunk=7), measure(pts))
+    with pytest.raises(ValueError, match="shape"):
+        measure(np.zeros(3))
 
 
 def test_bad_arguments_are_refused():
