@@ -104,7 +104,7 @@ class JobExecution:
         self.prepared = prepared
         self.plan = prepared.plan
         self.job = prepared.job
-        self.approach = approach  # the tool-up rapid to the start (None: there), before first_phase
+        self.approach = approach  # the tool-up rapid to the start (None: there)
         self.model = model
         self.sample_period = sample_period
         stops = sorted(
@@ -163,8 +163,7 @@ class JobExecution:
         )
 
     def build_phases(self) -> None:
-        """Build every run phase of the plan now, for :meth:`first_phase`, :meth:`next_phase`
-        and :meth:`resume` to take.
+        """Build every run phase of the plan now (:meth:`first_phase`, :meth:`resume` take them).
 
         A run phase samples its part of the plan every ``sample_period`` (tens of ms for a part
         of a few seconds): a node builds them with the plan, in its planner's thread, so that
