@@ -26,8 +26,9 @@ from pantograph_common.text import plain
 MODES = {"lockstep": ("lockstep", False), "realtime": ("realtime", False),
          "processes": ("realtime", True)}
 #: Real time: wall time [s] the main job's spin loop runs events between two checks of the
-#: experiment (half a tick at the default 500 Hz).
-SPIN_SLICE = 0.001
+#: experiment, in one executor call (node_support.SliceSpinner; a drive's finest step: a path
+#: starts, a reference is asked again, an experiment ends within it).
+SPIN_SLICE = 0.005
 
 
 class TickFuture:
@@ -184,6 +185,7 @@ class MainJob(StackPlumbing):
             self.node_procs.start("recorder", {"path": str(self.bag)}, persistent=True)
             wait_for_recorder(self.probe, self.node_procs.procs["recorder"])
         self.executor = None
+        self._slices = None  # real time: the SliceSpinner of _spin_until, on the probe node
         self.experiment_nodes: list = []
         self.scheduling = None  # one process, real time: the SCHED_FIFO of apply_thread_priority
         # processes mode: reference/joints readers matched before an experiment's nodes
@@ -373,8 +375,9 @@ class MainJob(StackPlumbing):
         In lockstep once per tick, as soon as the simulator has ticked and before any node has the
         tick's messages (one executor call per tick, not one per event: time only moves at a tick,
         so this is where a call after every event first saw each new time), in real time after the
-        events of each SPIN_SLICE -- the experiment's checks after every event (a goal future's
-        lock, the clock, the set-points) took an eighth of the one-process stack's thread.
+        events of each SPIN_SLICE (:meth:`_slice_spinner`) -- the experiment's checks after every
+        event (a goal future's lock, the clock, the set-points) took an eighth of the one-process
+        stack's thread.
         """
         try:
             self._spin_until(t_end, drive, done)
@@ -387,16 +390,27 @@ class MainJob(StackPlumbing):
             if self.lockstep:
                 self.executor.spin_until_future_complete(self._ticked.arm(), timeout_sec=0.05)
             else:
-                self.executor.spin_once(timeout_sec=0.05)
-                slice_end = time.monotonic() + SPIN_SLICE
-                while (left := slice_end - time.monotonic()) > 0:
-                    self.executor.spin_once(timeout_sec=left)
+                self._slice_spinner().spin()
             if self.scheduling is not None:
                 self.scheduling.poll()
             if drive is not None:
                 drive(self, self.now)
             if self.processes and not self.lockstep:
                 self.node_procs.check()
+
+    def _slice_spinner(self):
+        """Return the real-time SliceSpinner, on the executor of the moment (one per experiment).
+
+        Its steady timer on the probe node ends each slice: the events of SPIN_SLICE in one
+        executor call, as bringup spins (``spin_once`` returns to Python after every event, about
+        a dozen per tick, each with rclpy's ``Context.ok`` and this loop's checks).
+        """
+        if self._slices is None:
+            from pantograph_common.node_support import SliceSpinner
+
+            self._slices = SliceSpinner(self.executor, self.probe, SPIN_SLICE)
+        self._slices.executor = self.executor
+        return self._slices
 
     def run(self, experiment: Experiment) -> list[Row]:
         """One experiment from the same state whatever ran before.
