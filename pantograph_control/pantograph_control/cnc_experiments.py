@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,9 +23,22 @@ from pantograph_control.experiments import Experiment, Row, window
 if TYPE_CHECKING:
     from pantograph_control.main_job import MainJob
 
-#: Targets at F1500 (25 mm/s, the report's circle speed; issue 17 item 5) [m].
-CONTOUR_RMS_TARGET = 0.10e-3
-CONTOUR_MAX_TARGET = 0.30e-3
+
+@dataclass(frozen=True)
+class ContourTargets:
+    """Issue 17's contour targets at one feed: RMS and max [m] (max None: none at that feed)."""
+
+    feed: str
+    rms: float
+    max: float | None
+
+
+#: At F1500 (25 mm/s, the report's circle speed) and F6000 (100 mm/s, where the plan allows that
+#: feed; issue 17 item 5).
+F1500 = ContourTargets("F1500", 0.10e-3, 0.30e-3)
+F6000 = ContourTargets("F6000", 0.25e-3, None)
+CONTOUR_RMS_TARGET = F1500.rms
+CONTOUR_MAX_TARGET = F1500.max
 #: Cycle time at most this times the planner's own lower bound.
 CYCLE_TIME_TARGET = 1.10
 #: Corner deviation at most the blend tolerance plus this [m].
@@ -54,10 +68,12 @@ def jobs_dir() -> pathlib.Path:
     return pathlib.Path(pantograph_kinematics.__file__).resolve().parent.parent / "jobs"
 
 
-def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
+def cnc_job(file_name: str, bar_length: float | None = None,
+            targets: ContourTargets = F1500) -> Experiment:
     """Draw the job ``file_name`` (in :func:`jobs_dir`) placed by ``fit`` at its programmed feeds.
 
-    With the stack's shipped controller and observer, starting where the job starts.
+    With the stack's shipped controller and observer, starting where the job starts; judged
+    against ``targets``.
     """
     from pantograph_kinematics.job_execution import make_goal, prepare_job
     from pantograph_kinematics.kinematics import DEFAULT_LINKAGE, Linkage, inverse_kinematics
@@ -108,7 +124,7 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
         client = state.pop("client", None)
         if client is not None:
             client.destroy()
-        rows = job_rows(name, r)
+        rows = job_rows(name, r, targets)
         if r is not None and r.success:
             write_contour_figure(job, prepared.goal, r, t0, t1, name)
         return rows
@@ -119,24 +135,27 @@ def cnc_job(file_name: str, bar_length: float | None = None) -> Experiment:
                       bar_length=linkage.bar_length)
 
 
-def job_rows(name: str, r) -> list[Row]:
+def job_rows(name: str, r, targets: ContourTargets = F1500) -> list[Row]:
     """Return the table's rows of one job from its ExecuteJob result ``r``.
 
-    ``r`` None: no result came. Each row is judged against issue 17's target.
+    ``r`` None: no result came. Each row is judged against issue 17's target (``targets``: the
+    contour's at the job's feed).
     """
     section = "CNC"
+    feed = "" if targets is F1500 else f" at {targets.feed}"
+    rms_spec = f"<= {targets.rms * 1e3:.2f}{feed} (issue 17)"
     if r is None or not r.success:
         why = "no result within the experiment" if r is None else r.message
-        return [Row(name, section, f"contour error RMS ({why})", "<= 0.10 (issue 17)", math.nan,
-                    "mm", False)]
+        return [Row(name, section, f"contour error RMS ({why})", rms_spec, math.nan, "mm", False)]
     corner_bound = r.planned_corner_deviation + CORNER_MARGIN
+    has_max = targets.max is not None
     return [
-        Row(name, section, "contour error RMS", "<= 0.10 (issue 17)", r.contour_error_rms * 1e3,
-            "mm",
-            r.contour_error_rms <= CONTOUR_RMS_TARGET),
-        Row(name, section, "contour error max", "<= 0.30 (issue 17)", r.contour_error_max * 1e3,
-            "mm",
-            r.contour_error_max <= CONTOUR_MAX_TARGET),
+        Row(name, section, "contour error RMS", rms_spec, r.contour_error_rms * 1e3, "mm",
+            r.contour_error_rms <= targets.rms),
+        Row(name, section, "contour error max",
+            f"<= {targets.max * 1e3:.2f} (issue 17)" if has_max else "",
+            r.contour_error_max * 1e3, "mm",
+            r.contour_error_max <= targets.max if has_max else None),
         Row(name, section, "cycle time / planner's lower bound", "<= 1.10 (issue 17)",
             r.cycle_time / r.lower_bound if r.lower_bound > 0 else math.nan, "",
             r.lower_bound > 0 and r.cycle_time <= CYCLE_TIME_TARGET * r.lower_bound),
@@ -184,5 +203,6 @@ def contour_figure(path: pathlib.Path, file: str, placement: tuple[float, float,
 
 
 def cnc_experiments(bar_length: float | None = None) -> list[Experiment]:
-    """Return the CNC section: one G-code drawing and one SVG (issue 17 item 5)."""
-    return [cnc_job("star.ngc", bar_length), cnc_job("logo.svg", bar_length)]
+    """Return the CNC section: a G-code drawing at F1500 and at F6000, and an SVG (issue 17)."""
+    return [cnc_job("star.ngc", bar_length), cnc_job("star_f6000.ngc", bar_length, F6000),
+            cnc_job("logo.svg", bar_length)]

@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pantograph_control.cnc_experiments import (CONTOUR_MAX_TARGET, CONTOUR_RMS_TARGET,
+from pantograph_control.cnc_experiments import (CONTOUR_MAX_TARGET, CONTOUR_RMS_TARGET, F6000,
                                                 cnc_experiments, job_rows,
                                                 jobs_dir)
 from pantograph_control.experiments import experiments
@@ -30,11 +30,12 @@ def by_metric(rows):
     return {r.metric: r for r in rows}
 
 
-def test_the_catalogue_ends_with_a_gcode_and_an_svg_job_starting_where_each_starts():
+def test_the_catalogue_ends_with_gcode_jobs_at_two_feeds_and_an_svg_starting_where_each_starts():
     runs = experiments()
     cnc = [e for e in runs if e.section == "CNC"]
-    assert [e.name for e in cnc] == ["CNC job star.ngc", "CNC job logo.svg"]
-    assert [e.name for e in runs[-2:]] == [e.name for e in cnc]
+    assert [e.name for e in cnc] == ["CNC job star.ngc", "CNC job star_f6000.ngc",
+                                     "CNC job logo.svg"]
+    assert [e.name for e in runs[-3:]] == [e.name for e in cnc]
     for e in cnc:
         prepared = prepare_job(make_goal(file=str(jobs_dir() / e.name.split()[-1])))
         assert e.duration > prepared.plan.cycle_time  # room for the planning and the settling
@@ -60,6 +61,17 @@ def test_a_job_beyond_one_target_fails_that_row_only(field, value, metric):
     rows = by_metric(job_rows("j", result(**{field: value})))
     assert rows[metric].passed is False
     assert all(r.passed for m, r in rows.items() if m != metric and r.passed is not None)
+
+
+def test_at_f6000_the_rms_is_judged_against_its_own_target_and_the_max_is_not_judged():
+    rows = by_metric(job_rows("j", result(contour_error_rms=0.2e-3, contour_error_max=0.9e-3),
+                              F6000))
+    assert rows["contour error RMS"].passed is True and "F6000" in rows["contour error RMS"].report
+    assert rows["contour error max"].passed is None and rows["contour error max"].report == ""
+    assert by_metric(job_rows("j", result(contour_error_rms=0.26e-3), F6000))[
+        "contour error RMS"].passed is False
+    (row,) = job_rows("j", None, F6000)
+    assert row.passed is False and "0.25" in row.report
 
 
 @pytest.mark.parametrize("r, why", [(None, "no result within the experiment"),

@@ -33,7 +33,8 @@ def drawn(job):
     return [m for m in job.motions if m.tool_down]
 
 
-@pytest.mark.parametrize("name", ["star.ngc", "arcs.ngc", "text.ngc", "logo.svg", "part.dxf"])
+@pytest.mark.parametrize("name", ["star.ngc", "star_f6000.ngc", "arcs.ngc", "text.ngc", "logo.svg",
+                                  "part.dxf"])
 def test_every_job_parses_places_and_fits(name):
     job = load_job(str(JOBS / name))
     placed = load_placed_job(str(JOBS / name), workspace=WS)
@@ -46,6 +47,13 @@ def test_every_job_parses_places_and_fits(name):
     # every drawn figure is bracketed by pen events
     pen = [it.on for it in job.items if isinstance(it, ToolEvent) and it.output == "pen"]
     assert pen[0] is True and pen[-1] is False and all(a != b for a, b in zip(pen, pen[1:]))
+
+
+def test_star_f6000_is_the_star_at_a_hundred_millimetres_a_second():
+    slow, fast = (drawn(load_job(str(JOBS / name))) for name in ("star.ngc", "star_f6000.ngc"))
+    assert [(m.start, m.end) for m in fast] == [(m.start, m.end) for m in slow]
+    assert [m.feed for m in slow] == pytest.approx([0.025] * len(slow))  # m/s
+    assert [m.feed for m in fast] == pytest.approx([0.1] * len(fast))
 
 
 def test_star():
