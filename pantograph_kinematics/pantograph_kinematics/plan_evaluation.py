@@ -39,6 +39,14 @@ def joint_voltages(
     return (tau * smp.qdd + smp.qd) / K + np.sign(smp.qd) * f
 
 
+def _as_points(points) -> np.ndarray:
+    """Return ``points`` as a float array (N, 2) [m]; ValueError naming any other shape."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must have shape (N, 2), got {pts.shape}")
+    return pts
+
+
 class ContourMeasure:
     """The distance (m) from points to the programmed path of one job, its arrays built once.
 
@@ -70,9 +78,9 @@ class ContourMeasure:
 
     def __call__(self, points, chunk: int = 4096) -> np.ndarray:
         """Distance (m), shape (N,), from each point (N, 2) m; memory O(chunk)."""
-        pts = np.asarray(points, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2:
-            raise ValueError(f"points must have shape (N, 2), got {pts.shape}")
+        return self._distances(_as_points(points), chunk)
+
+    def _distances(self, pts: np.ndarray, chunk: int) -> np.ndarray:
         out = np.empty(pts.shape[0])
         step = max(1, int(chunk // max(1, self.size) or 1))
         for i in range(0, pts.shape[0], step):
@@ -118,10 +126,8 @@ def contour_error(
     The nearest point on any of its lines and exact arcs (``tool_down_only``: the drawn motions
     only). Vectorised over points; memory O(chunk). (:class:`ContourMeasure` for many calls.)
     """
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"points must have shape (N, 2), got {pts.shape}")
-    return ContourMeasure(job, tool_down_only=tool_down_only)(pts, chunk)
+    pts = _as_points(points)  # before the job's check: a bad shape is named first
+    return ContourMeasure(job, tool_down_only=tool_down_only)._distances(pts, chunk)
 
 
 __all__ = ["ContourMeasure", "contour_error", "joint_voltages"]
