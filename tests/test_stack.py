@@ -176,8 +176,12 @@ def test_path_in_produces_the_joint_reference_stream(harness):
     # the generator's own rate (the YAML: 200 Hz)
     rate = min(generator.get_parameter("rate").value, RATE)
     assert len(stamps) > 0.8 * 500 * rate / RATE, "no reference stream"
-    periods = np.diff(stamps)
-    assert np.median(periods) == pytest.approx(1.0 / rate, rel=0.05)
+    # the mean period (the generator's 5 ms on the loop's 2 ms ticks: 4 and 6 ms in turn), from the
+    # second reference: the ik sends the first of a stream at its own stamp, the rest of it on the
+    # path reference_lead ahead
+    assert (stamps[-1] - stamps[1]) / (len(stamps) - 2) == pytest.approx(1.0 / rate, rel=0.05)
+    assert stamps[1] - stamps[0] == pytest.approx(
+        1.0 / rate + h.stack.nodes["ik"].get_parameter("reference_lead").value, abs=1.5e-3)
     # a refused path (outside the workspace) publishes nothing new
     refused_before = generator.counters["refused"]
     running = generator.trajectory

@@ -75,6 +75,8 @@
   ros__parameters:
     preview_horizon: 20
     preview_period: 0.005
+    reference_lead: 0.025    # [s] on the generator's timed path, reference/joints is the path's reference this
+                             # long ahead, stamped then: the controller interpolates at the time its command acts
     max_step_gap: 0.025      # [s] a reference later than this after the previous one starts afresh
                              # (no feed-forward): 5 periods of the generator's 200 Hz
     end_effector_rate: 100.0 # [Hz] end_effector publishing rate by the joint_states stamps

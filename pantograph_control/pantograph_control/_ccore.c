@@ -542,10 +542,10 @@ static PyObject *compute_reference(ControllerCore *self, PyObject *const *args, 
     PyObject *name = PyUnicode_FromString("_compute_reference");
     if (!name)
         return NULL;
-    PyObject *stack[6];
-    if (nargs > 5) {
+    PyObject *stack[8];
+    if (nargs > 7) {
         Py_DECREF(name);
-        PyErr_SetString(PyExc_TypeError, "compute() takes 5 arguments");
+        PyErr_SetString(PyExc_TypeError, "compute() takes 5 or 7 arguments");
         return NULL;
     }
     stack[0] = self->owner;
@@ -558,13 +558,13 @@ static PyObject *compute_reference(ControllerCore *self, PyObject *const *args, 
 
 static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    double in[10];
-    int fast = nargs == 5;
-    for (int i = 0; fast && i < 5; i++)
+    double in[14];
+    int fast = nargs == 5 || nargs == 7;
+    for (int i = 0; fast && i < nargs; i++)
         fast = fast_pair_or_scalar(args[i], &in[2 * i], &in[2 * i + 1]);
     if (fast) {
         double total = 0.0; /* (a finite sum proves every value finite, as in the reference) */
-        for (int i = 0; i < 10; i++)
+        for (int i = 0; i < 2 * nargs; i++)
             total += in[i];
         fast = isfinite(total);
     }
@@ -572,6 +572,23 @@ static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *a
         return compute_reference(self, args, nargs);
     double r0 = in[0], r1 = in[1], rv0 = in[2], rv1 = in[3], ra0 = in[4], ra1 = in[5];
     double y0 = in[6], y1 = in[7], v0 = in[8], v1 = in[9];
+    /* the reference when this command acts (t + lead): velocity w, acceleration b, d = w - rv */
+    double w0, w1, b0, b1, d0, d1;
+    if (nargs == 7) {
+        w0 = in[10];
+        w1 = in[11];
+        b0 = in[12];
+        b1 = in[13];
+        d0 = w0 - rv0;
+        d1 = w1 - rv1;
+    } else {
+        d0 = ra0 * self->lead[0];
+        d1 = ra1 * self->lead[1];
+        w0 = rv0 + d0;
+        w1 = rv1 + d1;
+        b0 = ra0;
+        b1 = ra1;
+    }
     double *xi = self->xi;
     /* StateFeedbackController.compute: _absorb_reference_jump */
     if (self->law == LAW_SF && !self->integral_mode && self->ref_jump > 0.0) {
@@ -624,14 +641,12 @@ static PyObject *ControllerCore_compute(ControllerCore *self, PyObject *const *a
         }
     }
     if (self->feedforward) {
-        const double *tau = self->tau, *gk = self->gk, *lead = self->lead;
-        double w0 = rv0 + ra0 * lead[0];
-        double w1 = rv1 + ra1 * lead[1];
-        u0 += (tau[0] * ra0 + w0) / gk[0];
-        u1 += (tau[1] * ra1 + w1) / gk[1];
+        const double *tau = self->tau, *gk = self->gk;
+        u0 += (tau[0] * b0 + w0) / gk[0];
+        u1 += (tau[1] * b1 + w1) / gk[1];
         if (self->fr.on) {
-            double q0 = v0 + ra0 * lead[0];
-            double q1 = v1 + ra1 * lead[1];
+            double q0 = v0 + d0;
+            double q1 = v1 + d1;
             double sm = self->track_smoothing;
             double f0 = w0 == 0.0 ? friction_at(&self->fr, q0) : friction_toward(&self->fr, q0, w0, sm);
             double f1 = w1 == 0.0 ? friction_at(&self->fr, q1) : friction_toward(&self->fr, q1, w1, sm);

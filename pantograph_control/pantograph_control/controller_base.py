@@ -4,6 +4,7 @@ Common interface :class:`Controller`::
 
     ctrl.reset(position, velocity, last_command)          # bumpless start / switch
     u = ctrl.compute(ref_position, ref_velocity, ref_acceleration, position, velocity)  # V, (2,)
+    u = ctrl.compute(..., velocity, lead_velocity, lead_acceleration)  # the reference at t + lead
 
 ``compute`` is called once per tick with the reference (rad, rad/s, rad/s^2) and the state
 estimate (rad, rad/s) of both joints; the voltage it returns is applied at the next tick
@@ -19,7 +20,11 @@ Shared features (:class:`_Base`):
   whose |ref_position - position| exceeds ``dead_zone_threshold`` (rad) (report 4.2.5, 5.1:
   the servos do not move for |V| < 0.25 V at rest);
 * optional feed-forward from the reference (``feedforward=True``): u_ff = (tau acc + vel) / K,
-  the inverse of K / (s (tau s + 1)), and the velocity error uses the reference velocity;
+  the inverse of K / (s (tau s + 1)), and the velocity error uses the reference velocity. The
+  feed-forward is for the time the command acts, ``feedforward_lead`` (s) on: the reference's
+  velocity and acceleration then (``lead_velocity``, ``lead_acceleration``: the controller node
+  has them from the references either side of that time), or without them the velocity carried
+  forward over the lead with the acceleration now;
 * bumpless reset: controllers with an integrator initialise it so the first output equals
   ``last_command``; those without one (P, PV) add an offset equal to the first-step jump that
   decays with time constant ``bumpless_time_constant`` (s).
@@ -73,7 +78,8 @@ def _gain2(name: str, value: Any) -> np.ndarray:
 _num = design.design_number
 
 
-_INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", "velocity")
+_INPUT_NAMES = ("ref_position", "ref_velocity", "ref_acceleration", "position", "velocity",
+                "lead_velocity", "lead_acceleration")
 
 # _PLAIN (law_common): element types whose float() is exactly what storing them in a float64
 # array gives: the per-tick fast path of the input check; anything else takes the numpy path.
@@ -256,30 +262,45 @@ class _Base:
 
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],
-                velocity: Sequence[float]) -> np.ndarray:
-        r0, r1, rv0, rv1, ra0, ra1, y0, y1, v0, v1 = self._inputs(
-            ref_position, ref_velocity, ref_acceleration, position, velocity)
+                velocity: Sequence[float], lead_velocity: Sequence[float] | None = None,
+                lead_acceleration: Sequence[float] | None = None) -> np.ndarray:
+        if lead_velocity is None and lead_acceleration is None:
+            r0, r1, rv0, rv1, ra0, ra1, y0, y1, v0, v1 = self._inputs(
+                ref_position, ref_velocity, ref_acceleration, position, velocity)
+            lead = self._lead
+            # the reference velocity when this command acts on the motor (t + lead), d0, d1 its
+            # change over the lead
+            d0 = ra0 * lead[0]
+            d1 = ra1 * lead[1]
+            w0 = rv0 + d0
+            w1 = rv1 + d1
+            b0, b1 = ra0, ra1
+        else:
+            r0, r1, rv0, rv1, ra0, ra1, y0, y1, v0, v1, w0, w1, b0, b1 = self._inputs(
+                ref_position, ref_velocity, ref_acceleration, position, velocity, lead_velocity,
+                lead_acceleration)
+            d0 = w0 - rv0
+            d1 = w1 - rv1
         e0 = r0 - y0
         e1 = r1 - y1
         self._moving = (rv0 != 0.0 or ra0 != 0.0, rv1 != 0.0 or ra1 != 0.0)
         u0, u1 = self._law(e0, e1, rv0, rv1, y0, y1, v0, v1)
         if self.feedforward:
-            tau, gk, lead = self._tau, self._gk, self._lead
-            # the reference velocity when this command acts on the motor (t + lead)
-            w0 = rv0 + ra0 * lead[0]
-            w1 = rv1 + ra1 * lead[1]
-            u0 += (tau[0] * ra0 + w0) / gk[0]
-            u1 += (tau[1] * ra1 + w1) / gk[1]
+            tau, gk = self._tau, self._gk
+            # the reference when this command acts on the motor (t + lead): w, b its velocity and
+            # acceleration
+            u0 += (tau[0] * b0 + w0) / gk[0]
+            u1 += (tau[1] * b1 + w1) / gk[1]
             fr = self.friction
             if fr is not None:
                 # friction where the joint will be then: the estimated velocity carried over the
-                # lead with the reference's acceleration (not the reference velocity: a joint that
-                # sticks does not move at it, and the friction's falling branch is negative
+                # lead by the reference's change of velocity (not the reference velocity: a joint
+                # that sticks does not move at it, and the friction's falling branch is negative
                 # damping). While the reference moves, in the direction it moves (w0, w1 above: its
                 # velocity then), the full static friction when the joint is at rest (break-away at
                 # reversals)
-                q0 = v0 + ra0 * lead[0]
-                q1 = v1 + ra1 * lead[1]
+                q0 = v0 + d0
+                q1 = v1 + d1
                 sm = TRACKING_DIRECTION_SMOOTHING
                 f0 = fr.voltage_at(q0) if w0 == 0.0 else fr.toward_at(q0, w0, sm)
                 f1 = fr.voltage_at(q1) if w1 == 0.0 else fr.toward_at(q1, w1, sm)
@@ -345,7 +366,7 @@ class _Base:
         return out
 
     def _inputs(self, *values: Any) -> tuple[float, ...]:
-        """Return the five (2,) inputs as ten Python floats (A, B of each), checked.
+        """Return the (2,) inputs (five or seven) as Python floats (A, B of each), checked.
 
         Raises ValueError naming the bad input (shape, then non-finite, in argument order); no
         state is touched.
@@ -380,7 +401,7 @@ class _Base:
             i += 1
         total = sum(out)
         if not math.isfinite(total):  # (a finite sum proves every value finite)
-            for i in range(5):
+            for i in range(len(values)):
                 a, b = out[2 * i], out[2 * i + 1]
                 if not (math.isfinite(a) and math.isfinite(b)):
                     raise ValueError(f"{_INPUT_NAMES[i]} must be finite, got {[a, b]}")

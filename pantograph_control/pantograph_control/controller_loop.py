@@ -9,6 +9,7 @@ voltages in V. :mod:`pantograph_control.controller_node` is the wiring around it
 """
 from __future__ import annotations
 
+import bisect
 import collections
 import math
 
@@ -53,6 +54,10 @@ FALLBACK_SHARE = 0.01
 #: the trajectory generator's 200 Hz (a reference stream that stopped is then held, not
 #: extrapolated).
 MAX_EXTRAPOLATION = 0.02
+#: Longest time between two references the loop interpolates across [ns] (longer: the first
+#: carried forward, :func:`reference_at`): a reference the ik could not send ahead (off its timed
+#: path for a moment) comes ``reference_lead`` before the next one, 30 ms at its default.
+MAX_INTERPOLATION_NS = 50_000_000
 #: A gap between two estimates [s] after which the reference held from before is stale
 #: (controller_node's module docstring).
 ESTIMATE_GAP = 0.25
@@ -112,6 +117,96 @@ def reference_ahead(reference: tuple, reference_stamp: int, stamp: int, lead_ns:
         return ahead
     other = reference_at(reference, reference_stamp, stamp + lead_b)
     return tuple(np.array([a[0], b[1]]) for a, b in zip(ahead, other))
+
+
+#: References a :class:`ReferenceTrack` keeps: the ik's ``reference_lead`` (25 ms) at the
+#: generator's 200 Hz and the loop's own lead (a tick and the model's delay) with room to spare.
+REFERENCE_HISTORY = 10
+
+
+class ReferenceTrack:
+    """The joint references received, by the stamps they are valid for; the reference at a time.
+
+    The ik stamps a reference on the generator's timed path ahead of the loop (its
+    ``reference_lead``), so the controller has the references either side of the time its command
+    acts: between two of them (at most MAX_INTERPOLATION apart) the cubic Hermite through both
+    positions and velocities, the acceleration linear between them -- a corner comes from the
+    references on both sides of it instead of from the one before it carried forward across it.
+    After the newest, the newest carried forward (:func:`reference_at`); before the oldest kept,
+    the oldest as it is. A reference replaces those stamped at or after it (a path stopped or left:
+    what was sent ahead no longer holds); an unstamped one (0: a user's set point, held as it is)
+    replaces them all.
+    """
+
+    def __init__(self) -> None:
+        self._stamps: collections.deque = collections.deque(maxlen=REFERENCE_HISTORY)
+        self._references: collections.deque = collections.deque(maxlen=REFERENCE_HISTORY)
+
+    @property
+    def latest(self) -> tuple | None:
+        """The newest reference (position, velocity, acceleration), None before the first."""
+        return self._references[-1] if self._references else None
+
+    @property
+    def latest_stamp(self) -> int:
+        """The newest reference's stamp [ns] (0: none, or unstamped)."""
+        return self._stamps[-1] if self._stamps else 0
+
+    def add(self, stamp: int, reference: tuple) -> None:
+        """Take ``reference`` (position, velocity, acceleration arrays) valid at ``stamp`` [ns]."""
+        stamps, references = self._stamps, self._references
+        if stamp <= 0:
+            stamps.clear()
+            references.clear()
+        while stamps and stamps[-1] >= stamp:
+            stamps.pop()
+            references.pop()
+        self._stamps.append(stamp)
+        self._references.append(reference)
+
+    def hold(self, position: np.ndarray) -> None:
+        """Start afresh, holding ``position`` (unstamped, at rest)."""
+        self.add(0, (np.array(position, float), np.zeros(2), np.zeros(2)))
+
+    def at(self, stamp: int) -> tuple:
+        """Return the reference (position, velocity, acceleration) at ``stamp`` [ns]."""
+        stamps = self._stamps
+        i = bisect.bisect_right(stamps, stamp) - 1
+        if i < 0:
+            return self._references[0]
+        if i + 1 == len(stamps) or stamps[i] <= 0:
+            return reference_at(self._references[i], stamps[i], stamp)
+        t0, t1 = stamps[i], stamps[i + 1]
+        if t1 - t0 > MAX_INTERPOLATION_NS:
+            return reference_at(self._references[i], t0, stamp)
+        return hermite(self._references[i], self._references[i + 1], (t1 - t0) * 1e-9,
+                       (stamp - t0) / (t1 - t0))
+
+    def ahead(self, stamp: int, lead_ns: tuple) -> tuple:
+        """Return the reference at ``stamp`` + each joint's lead [ns] (:func:`reference_ahead`)."""
+        lead_a, lead_b = lead_ns
+        ahead = self.at(stamp + lead_a)
+        if lead_b == lead_a:
+            return ahead
+        other = self.at(stamp + lead_b)
+        return tuple(np.array([a[0], b[1]]) for a, b in zip(ahead, other))
+
+
+def hermite(first: tuple, second: tuple, h: float, f: float) -> tuple:
+    """Return the reference the fraction ``f`` of the way from ``first`` to ``second`` (h s on).
+
+    Cubic Hermite interpolation of the positions with the velocities as slopes; the acceleration
+    linear between the two. Each reference is (position, velocity, acceleration).
+    """
+    q0, v0, a0 = first
+    q1, v1, a1 = second
+    f2 = f * f
+    f3 = f2 * f
+    h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
+    d00, d10, d01, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 6 * f - 6 * f2, 3 * f2 - 2 * f
+    position = h00 * q0 + (h10 * h) * v0 + h01 * q1 + (h11 * h) * v1
+    velocity = (d00 * q0 + d01 * q1) / h + d10 * v0 + d11 * v1
+    return position, velocity, a0 + f * (a1 - a0)
 
 
 class StopDetector:
@@ -196,11 +291,24 @@ class CommandLatency:
         return samples
 
 
+def feedforward_lead_ns(controller) -> tuple[int, int] | None:
+    """Return the lead [ns] of each joint at which ``controller`` wants its feed-forward reference.
+
+    None for a law without feed-forward or without a lead (then ``compute`` takes the reference
+    now only).
+    """
+    lead = getattr(controller, "feedforward_lead", None)
+    if not getattr(controller, "feedforward", False) or lead is None or not np.any(lead > 0.0):
+        return None
+    return round(float(lead[0]) * 1e9), round(float(lead[1]) * 1e9)
+
+
 class Prediction:
     """Hold the dead-time predictor and the applied voltages it is fed.
 
     The dead-time predictor of the laws that take one (configuration.uses_prediction) and the
-    history of applied voltages it is fed, carried over from the one before (``old``).
+    history of applied voltages it is fed, carried over from the one before (``old``); and the
+    lead of the law's own feed-forward (:func:`feedforward_lead_ns`).
     """
 
     def __init__(self, controller, settings, old: Prediction | None = None) -> None:
@@ -209,6 +317,7 @@ class Prediction:
         self.pushed_ns: int | None = None  # stamp of the last voltage pushed into the predictor
         if old is not None:
             self.pushed_ns = old.pushed_ns
+        self.feedforward_lead_ns = feedforward_lead_ns(controller)
         if not uses_prediction(controller, settings):
             return
         self.predictor = DeadTimePredictor(settings.models, 1.0 / settings.rate)

@@ -19,9 +19,14 @@ redesigns the controller for it. A design that is invalid or unstable is refused
 and the running controller stays in charge; an accepted one takes over at the next tick, bumplessly
 (it starts from the last command).
 
-Between two references (the trajectory generator runs at its own rate, 200 Hz, below the loop's)
-the reference is carried forward to each estimate's stamp with its velocity and acceleration, for
-at most ``MAX_EXTRAPOLATION`` (20 ms); an older or unstamped reference is held as it is.
+The references are kept by the stamps they are valid for (controller_loop.ReferenceTrack; the
+trajectory generator runs at its own rate, 200 Hz, below the loop's, and on its timed path the ik
+sends each reference ``reference_lead`` ahead). The reference at an estimate's stamp is the cubic
+Hermite between the references either side of it; after the newest, the newest carried forward with
+its velocity and acceleration, for at most ``MAX_EXTRAPOLATION`` (20 ms); an older or unstamped
+reference is held as it is. A law with a feed-forward lead (``feedforward_lead``: the tick and the
+model's delay, until its command acts) takes its feed-forward from the reference at that time, so
+it brakes and turns for a corner when its command reaches the motor, not a lead too late.
 
 Until a reference arrives the node answers with 0 V (mode ``idle``). A non-finite, malformed or
 implausible (|angle| > pi rad, |velocity| > 1e3 rad/s) reference or estimate is dropped (the last
@@ -88,8 +93,9 @@ from .controller_loop import (ESTIMATE_GAP, FALLBACK_SHARE, LATENCY_HISTORY,  # 
                               LATENCY_MARGIN_SHARE, MAX_EXTRAPOLATION, MAX_PREDICTOR_GAP,
                               MAX_STATE_PUBLISH_RATE, MAX_VELOCITY, MONITORING_PARAMETERS,
                               STOP_DETECTION_NS, STOP_DETECTION_TIME, CommandLatency, Prediction,
-                              StateSchedule, StopDetector, fallback_problem, latency_problems,
-                              plausible, reference_ahead, reference_at, state_period_ns)
+                              ReferenceTrack, StateSchedule, StopDetector, fallback_problem,
+                              latency_problems, plausible, reference_ahead, reference_at,
+                              state_period_ns)
 from .joint_designs import DesignError
 from .node_schemas import (RENAMED_CONTROLLER, controller_node_schema, declare_renamed,
                            plugin_values, refusals)
@@ -138,8 +144,7 @@ class ControllerNode(ObserverLink, Node):
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        self._reference = None  # (position, velocity, acceleration) arrays
-        self._reference_stamp = 0  # its stamp [ns]
+        self._references = ReferenceTrack()  # the references/joints by their stamps
         self.preview = None  # latest reference/preview (for MPC)
         self._command = b""  # the last cmd_voltage published (CDR), answered again to a repeat
         self._stamps = StampSequence()
@@ -279,9 +284,9 @@ class ControllerNode(ObserverLink, Node):
                 or not plausible(msg.position, msg.velocity)):
             self.counters["dropped_references"] += 1
             return
-        self._reference = (np.array(msg.position, float), np.array(msg.velocity, float),
-                           np.array(msg.acceleration, float))
-        self._reference_stamp = stamp_ns(msg.header.stamp)
+        self._references.add(stamp_ns(msg.header.stamp),
+                             (np.array(msg.position, float), np.array(msg.velocity, float),
+                              np.array(msg.acceleration, float)))
 
     def _subscribe_preview_if_needed(self) -> None:
         """Subscribe to reference/preview while the controller in charge takes a preview.
@@ -347,8 +352,7 @@ class ControllerNode(ObserverLink, Node):
             # also a gap long enough to count as a restart (a partition of more than 1 s): the
             # reference from before it is stale either way
             self.counters["stale_references"] += 1
-            self._reference = (position.copy(), np.zeros(2), np.zeros(2))
-            self._reference_stamp = 0  # held as it is
+            self._references.hold(position)
             self._restart_from_0V()
         elif (order != "restart" and has_measurement and self._started
               and self._stops.check(stamp, est.applied_voltage, self._last_u, self._answered_ns)):
@@ -365,8 +369,7 @@ class ControllerNode(ObserverLink, Node):
             mode = ControllerState.MODE_IDLE
             reference = np.asarray(position, float)
         else:
-            reference, ref_velocity, ref_acceleration = reference_at(self._reference,
-                                                                     self._reference_stamp, stamp)
+            reference, ref_velocity, ref_acceleration = self._references.at(stamp)
             if not self._started:
                 self.controller.reset(position, velocity, self._last_u)
                 self._started = True
@@ -381,10 +384,15 @@ class ControllerNode(ObserverLink, Node):
                                             applied_voltage=applied if has_measurement else None)
             elif predictor is not None:  # the state and the reference when the command acts
                 predicted_position, predicted_velocity = predictor.predict(position, velocity)
-                u = self.controller.compute(*reference_ahead(self._reference,
-                                                             self._reference_stamp,
-                                                             stamp, self._prediction.lead_ns),
+                u = self.controller.compute(*self._references.ahead(stamp,
+                                                                    self._prediction.lead_ns),
                                             predicted_position, predicted_velocity)
+            elif self._prediction.feedforward_lead_ns is not None:
+                # the feed-forward from the reference when the command acts
+                _, lead_velocity, lead_acceleration = self._references.ahead(
+                    stamp, self._prediction.feedforward_lead_ns)
+                u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
+                                            velocity, lead_velocity, lead_acceleration)
             else:
                 u = self.controller.compute(reference, ref_velocity, ref_acceleration, feedback,
                                             velocity)
@@ -410,6 +418,11 @@ class ControllerNode(ObserverLink, Node):
             reference.tolist(), position, velocity, (reference - np.asarray(position)).tolist(),
             voltage, saturated,
             getattr(self.controller, "solve_time", time.perf_counter() - started)))
+
+    @property
+    def _reference(self) -> tuple | None:
+        """The newest reference/joints (position, velocity, acceleration); None before one."""
+        return self._references.latest
 
     @property
     def has_reference(self) -> bool:

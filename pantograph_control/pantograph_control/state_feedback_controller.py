@@ -106,10 +106,12 @@ class StateFeedbackController(_Base):
 
     def compute(self, ref_position: Sequence[float], ref_velocity: Sequence[float],
                 ref_acceleration: Sequence[float], position: Sequence[float],
-                velocity: Sequence[float]) -> np.ndarray:
+                velocity: Sequence[float], lead_velocity: Sequence[float] | None = None,
+                lead_acceleration: Sequence[float] | None = None) -> np.ndarray:
         if self.reference_mode == "error" and self.reference_jump > 0.0:
             self._absorb_reference_jump(ref_position, ref_velocity)
-        return super().compute(ref_position, ref_velocity, ref_acceleration, position, velocity)
+        return super().compute(ref_position, ref_velocity, ref_acceleration, position, velocity,
+                               lead_velocity, lead_acceleration)
 
     def _absorb_reference_jump(self, ref_position: Sequence[float],
                                ref_velocity: Sequence[float]) -> None:

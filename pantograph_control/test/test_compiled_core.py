@@ -94,6 +94,15 @@ def _closed_loop(obs_name: str, ctrl_name: str, variant: int, compiled: bool,
         if k % 11 == 5:  # unusual types: lists, an int, a float32 array (the kernels' slow path)
             out = ctrl.compute(list(ref), tuple(rv), ra.astype(np.float32), est.position.copy(),
                                [0, float(est.velocity[1])])
+        elif k % 4 == 1:  # the reference when the command acts, from the caller (the node's)
+            lead_velocity = np.array([0.15 * math.cos(3 * t + 0.036), 0.02 * (k % 3)])
+            lead_acceleration = np.array([-0.45 * math.sin(3 * t + 0.036), 0.0])
+            if k % 13 == 1:
+                out = ctrl.compute(ref, rv, ra, est.position, est.velocity,
+                                   lead_velocity.tolist(), lead_acceleration.astype(np.float32))
+            else:
+                out = ctrl.compute(ref, rv, ra, est.position, est.velocity, lead_velocity,
+                                   lead_acceleration)
         else:
             out = ctrl.compute(ref, rv, ra, est.position, est.velocity)
         u = out.copy()
@@ -169,7 +178,12 @@ def test_bad_inputs_raise_the_reference_errors_and_change_nothing(make):
     for bad in ([(math.nan, 0.0), (0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.0)],
                 [(0.2, 0.0), (0.0, 0.0), (0.0, 0.0), (0.1, math.inf), (0.0, 0.0)],
                 [(0.2, 0.0, 1.0), (0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.0)],
-                [(0.2, 0.0), "xy", (0.0, 0.0), (0.1, 0.0), (0.0, 0.0)]):
+                [(0.2, 0.0), "xy", (0.0, 0.0), (0.1, 0.0), (0.0, 0.0)],
+                [(0.2, 0.0), (0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.0), (0.1, math.nan),
+                 (0.0, 0.0)],
+                [(0.2, 0.0), (0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.0), (0.1, 0.0), None],
+                [(0.2, 0.0), (0.0, 0.0), (0.0, 0.0), (0.1, 0.0), (0.0, 0.0), (0.1, 0.0, 0.0),
+                 (0.0, 0.0)]):
         errors = []
         for c in (ref, fast):
             with pytest.raises(ValueError) as info:

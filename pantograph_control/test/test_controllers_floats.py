@@ -53,7 +53,12 @@ class Reference:
         self.xi = self.xi + np.where(np.abs(jump) > c.reference_jump,
                                      c.kx[:, 0] * jump / c.ki, 0.0)
 
-    def compute(self, r, rv, ra, y, v):
+    def compute(self, r, rv, ra, y, v, lv=None, la=None):
+        """Return the law's outputs on numpy arrays.
+
+        ``lv``, ``la``: the reference's velocity and acceleration when the command acts (None:
+        carried forward over the lead from now).
+        """
         c = self.c
         r, rv, ra, y, v = (np.asarray(a, float) for a in (r, rv, ra, y, v))
         self.absorb_jump(r, rv)
@@ -69,12 +74,15 @@ class Reference:
             u = (c.kx[:, 0] * e + vel_term * c.kx[:, 1]) - c.ki * self.xi
         if c.feedforward:
             lead = c.feedforward_lead
-            u = u + (c.tau * ra + (rv + ra * lead)) / c.gain_k
+            if lv is None:
+                lv, la = rv + ra * lead, ra
+            lv, la = np.asarray(lv, float), np.asarray(la, float)
+            u = u + (c.tau * la + lv) / c.gain_k
             if c.friction is not None:  # friction at the estimated velocity carried over the lead,
                 # in the direction of the reference's velocity then while that is not 0
                 from pantograph_control.controllers import TRACKING_DIRECTION_SMOOTHING
 
-                w, q = v + ra * lead, rv + ra * lead
+                w, q = v + (lv - rv), lv
                 u = u + np.where(q == 0.0, c.friction.voltage(w),
                                  c.friction.toward(w, q, TRACKING_DIRECTION_SMOOTHING))
         dz = c.dead_zone
@@ -138,8 +146,13 @@ def run_against_reference(ctrl, steps=2000, seed=0):
             rv[:], ra[:] = 0.0, 0.0
         elif k % 7 == 1:
             rv[0], ra[0] = 0.0, 0.0
-        u = ctrl.compute(r, rv, ra, y, v)
-        u_ref, sat_ref, unsat_ref, e_ref = ref.compute(r, rv, ra, y, v)
+        lead = ()
+        if k % 4 == 2:  # the reference when the command acts, from the caller
+            lead = (rng.normal(0.0, 2.0, 2), rng.normal(0.0, 20.0, 2))
+            if k % 8 == 2:
+                lead[0][1] = 0.0  # at rest then (the friction's static branch)
+        u = ctrl.compute(r, rv, ra, y, v, *lead)
+        u_ref, sat_ref, unsat_ref, e_ref = ref.compute(r, rv, ra, y, v, *lead)
         np.testing.assert_array_equal(ctrl.saturated, sat_ref)
         n_sat += int(sat_ref.any())
         diffs = [np.abs(u - u_ref).max(), np.abs(ctrl.unsaturated - unsat_ref).max(),

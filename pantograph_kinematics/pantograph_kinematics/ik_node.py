@@ -5,7 +5,11 @@
   quadratic through the last three references; with two, the backward difference; while the
   reference lies on the timed ``path``, centred differences along the path instead, which do not
   lag at the generator's 200 Hz: streams.TimedPath; a jump or a gap in the stream counts as a new
-  set point, with zero feed-forward). A point outside the safe
+  set point, with zero feed-forward). While the stream is on the timed path, the reference sent is
+  the path's ``reference_lead`` (default 25 ms) later, stamped with that time (the stamp is the
+  time a reference is valid for): the controller then has the references on both sides of the
+  time its command acts, and interpolates between them (controller_loop.ReferenceTrack) instead
+  of carrying the last one forward across a corner. A point outside the safe
   workspace (or NaN/inf) is refused with the violated constraint logged and counted, nothing is
   published, and the last safe reference stays in force.
 - ``reference/preview`` (JointTrajectory): the coming joint references for the MPC, sampled every
@@ -25,6 +29,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped
 from nav_msgs.msg import Path
@@ -50,10 +55,15 @@ from .streams import JointFeedForward, StampDecimator, TimedPath
 from .trajectory_generator_node import declare_workspace_parameters
 
 FRAME = "pantograph_base"
+#: How close a reference must stay to the timed path at its stamp, once it was on it (within the
+#: path's own tolerance), for the ik to go on sending the path's reference ``reference_lead``
+#: ahead [m, each axis]: the generator samples its exact trajectory, which at a corner is off the
+#: path's straight lines between poses by more than the feed-forward's 20 um.
+LEAD_TOLERANCE = 5e-4
 
 #: Parameters read on the hot paths, cached in the node (see ``IkNode._cache_parameters``).
 CACHED_PARAMETERS = ("preview_horizon", "preview_period", "max_step_gap", "max_joint_speed",
-                     "end_effector_rate")
+                     "end_effector_rate", "reference_lead")
 
 
 def ik_node_schema() -> Schema:
@@ -92,6 +102,7 @@ class IkNode(Node):
         self._path_t: np.ndarray | None = None
         self._path_xy: np.ndarray | None = None
         self._timed_path: TimedPath | None = None  # the same path, for the feed-forward
+        self._leading = False  # the reference stream is on the timed path: reference_lead ahead
         # the last usable joint_states angles [rad]
         self._measured: tuple[float, float] | None = None
         self._reference = JointReference()
@@ -115,6 +126,7 @@ class IkNode(Node):
         self._end_effector_due = StampDecimator()
         self._path_t = self._path_xy = None
         self._timed_path = None
+        self._leading = False
         self._measured = None
         self._cache_parameters()
 
@@ -123,6 +135,7 @@ class IkNode(Node):
         """Read the hot paths' parameters once (after every accepted change)."""
         get = self.get_parameter
         self._preview_horizon = int(get("preview_horizon").value)
+        self._reference_lead = float(get("reference_lead").value)
         self._preview_period = float(get("preview_period").value)
         self._preview_steps = self._preview_period * np.arange(1, self._preview_horizon + 1)
         self._preview_due.configure(self._preview_period)
@@ -184,13 +197,18 @@ class IkNode(Node):
         t = stamp_ns(msg.header.stamp) * 1e-9
         qa, qb = q
         va, vb, aa, ab = self._feedforward.update(t, qa, qb)  # streams.JointFeedForward
-        # on the generator's path: centred differences
+        ref = self._reference
+        ref.header.stamp = msg.header.stamp
+        # on the generator's path: centred differences, and the reference reference_lead ahead
+        ahead = None
         if self._timed_path is not None and self._feedforward.continuing:
             along = self._timed_path.feedforward(t, x, y)
             if along is not None:
                 va, vb, aa, ab = along
-        ref = self._reference
-        ref.header.stamp = msg.header.stamp
+            ahead = self._ahead(t, x, y, along is not None)
+            if ahead is not None:
+                (qa, qb, va, vb, aa, ab), ref.header.stamp = ahead
+        self._leading = ahead is not None
         ref.position = [qa, qb]
         ref.velocity = [va, vb]
         ref.acceleration = [aa, ab]
@@ -198,8 +216,31 @@ class IkNode(Node):
         self.counters["references"] += 1
         self._publish_preview(msg.header.stamp, t, q, x, y)
 
+    def _ahead(self, t: float, x: float, y: float, on_path: bool):
+        """Return the joint reference on the timed path ``reference_lead`` after ``t`` s, stamped.
+
+        Once the reference (x, y) m stamped ``t`` is on the path (``on_path``: within the path's
+        own tolerance), as long as it stays within LEAD_TOLERANCE of it. A path whose start came
+        late (stamped ahead of the stream until the generator republishes it) is never on it: its
+        reference would be the lateness ahead. None when the lead is 0, the reference is not (or no
+        longer) on the path or the path's point then is refused: the reference at ``t`` goes out
+        instead.
+        """
+        lead = self._reference_lead
+        if not lead > 0.0 or not (on_path or (self._leading and self._timed_path.follows(
+                t, x, y, LEAD_TOLERANCE))):
+            return None
+        ahead = t + lead
+        sample = self._timed_path.sample(ahead)
+        if sample is None or solve_xy(self.workspace, self.linkage,
+                                      *self._timed_path.position(ahead))[0] is None:
+            return None
+        ns = round(ahead * 1e9)
+        return sample, Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
     def _on_path(self, msg: bytes | Path) -> None:
         self._timed_path = None
+        self._leading = False
         try:
             path = decode_path(msg)
         except CdrError as exc:

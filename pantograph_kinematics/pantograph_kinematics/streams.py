@@ -156,14 +156,16 @@ class TimedPath:
             self.y[i + 1] - self.y[i]
         )
 
-    def follows(self, t: float, x: float, y: float) -> bool:
+    def follows(self, t: float, x: float, y: float, tolerance: Optional[float] = None) -> bool:
         """Return whether the reference (x, y) m stamped t s is where the path is at t.
 
-        Within ``tolerance`` on each axis: a path whose start came late (its stamps ahead of the
-        stream until the generator republishes it) or a reference held elsewhere does not.
+        Within ``tolerance`` m on each axis (None: the path's own): a path whose start came late
+        (its stamps ahead of the stream until the generator republishes it) or a reference held
+        elsewhere does not.
         """
         px, py = self.position(t)
-        return abs(px - x) <= self.tolerance and abs(py - y) <= self.tolerance
+        tol = self.tolerance if tolerance is None else tolerance
+        return abs(px - x) <= tol and abs(py - y) <= tol
 
     def feedforward(
         self, t: float, x: float, y: float
@@ -174,7 +176,23 @@ class TimedPath:
         """
         if not self.follows(t, x, y):
             return None
+        return self._differences(t, *self.position(t))
+
+    def sample(self, t: float) -> Optional[Tuple[float, float, float, float, float, float]]:
+        """(qa, qb, va, vb, aa, ab) rad, rad/s, rad/s^2: the joint reference on the path at t s.
+
+        None when the IK fails near it.
+        """
         px, py = self.position(t)
+        qa, qb = inverse_kinematics_nan(px, py, self.linkage)
+        along = self._differences(t, px, py)
+        if along is None or not (math.isfinite(qa) and math.isfinite(qb)):
+            return None
+        return (qa, qb, *along)
+
+    def _differences(self, t: float, px: float,
+                     py: float) -> Optional[Tuple[float, float, float, float]]:
+        """Return the central differences at t s, the path at (px, py) m then (None: no IK)."""
         h = self.h
         linkage = self.linkage
         qa0, qb0 = inverse_kinematics_nan(px, py, linkage)

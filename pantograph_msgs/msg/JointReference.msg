@@ -1,6 +1,8 @@
 # Joint-space reference for the controller (ik -> controller).
 #
-# header.stamp: the time the reference is valid for.
+# header.stamp: the time the reference is valid for. The ik stamps a reference on the trajectory
+# generator's timed path ahead of the loop (its reference_lead): the controller interpolates between
+# the references it holds.
 std_msgs/Header header
 
 # Reference joint angles [rad], index 0 = servo_a, 1 = servo_b.

@@ -14,6 +14,12 @@ ik_node:
     description: "reference/preview spacing [s] (the MPC period)"
     validation:
       bounds<>: [0.0001, 1.0]
+  reference_lead:
+    type: double
+    default_value: 0.025
+    description: "on the generator's timed path, reference/joints is the path's reference this long after the reference/ee, stamped then [s]: the controller interpolates between references at the time its command acts (a tick and the model's delay on, 12 ms at 500 Hz, after a reference up to a generator period and the topics' latency old) instead of carrying the last one forward across a corner (0 = at the reference/ee's time)"
+    validation:
+      bounds<>: [0.0, 0.1]
   max_step_gap:
     type: double
     default_value: 0.01
