@@ -196,17 +196,25 @@ def hermite(first: tuple, second: tuple, h: float, f: float) -> tuple:
     """Return the reference the fraction ``f`` of the way from ``first`` to ``second`` (h s on).
 
     Cubic Hermite interpolation of the positions with the velocities as slopes; the acceleration
-    linear between the two. Each reference is (position, velocity, acceleration).
+    linear between the two. Each reference is (position, velocity, acceleration), (2,) each; so is
+    the result (new arrays). Written in Python floats per joint: numpy's dispatch on (2,) arrays
+    cost three times the arithmetic (16 against 5 us a call), twice a tick.
     """
-    q0, v0, a0 = first
-    q1, v1, a1 = second
     f2 = f * f
     f3 = f2 * f
-    h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, 3 * f2 - 2 * f3, f3 - f2
-    d00, d10, d01, d11 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 6 * f - 6 * f2, 3 * f2 - 2 * f
-    position = h00 * q0 + (h10 * h) * v0 + h01 * q1 + (h11 * h) * v1
-    velocity = (d00 * q0 + d01 * q1) / h + d10 * v0 + d11 * v1
-    return position, velocity, a0 + f * (a1 - a0)
+    h00, h10, h01, h11 = 2 * f3 - 3 * f2 + 1, (f3 - 2 * f2 + f) * h, 3 * f2 - 2 * f3, (f3 - f2) * h
+    d00, d10, d11 = (6 * f2 - 6 * f) / h, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
+    qa0, qb0 = first[0].tolist()
+    va0, vb0 = first[1].tolist()
+    aa0, ab0 = first[2].tolist()
+    qa1, qb1 = second[0].tolist()
+    va1, vb1 = second[1].tolist()
+    aa1, ab1 = second[2].tolist()
+    return (np.array((h00 * qa0 + h10 * va0 + h01 * qa1 + h11 * va1,
+                      h00 * qb0 + h10 * vb0 + h01 * qb1 + h11 * vb1)),
+            np.array((d00 * (qa0 - qa1) + d10 * va0 + d11 * va1,
+                      d00 * (qb0 - qb1) + d10 * vb0 + d11 * vb1)),
+            np.array((aa0 + f * (aa1 - aa0), ab0 + f * (ab1 - ab0))))
 
 
 class StopDetector:
