@@ -4,7 +4,8 @@ The simulator in lockstep (deterministic): a G-code job of the test set runs to 
 figures (the contour error finite and small, the cycle time not below the planner's lower bound,
 M3/M5 and the pen on the tool topics); a bad job is refused with its line and column and nothing
 moves; a cancel decelerates along the programmed path and stops on it; pause and resume continue
-without a jump. Jobs are the shipped ones, scaled down and at 150 % feed to keep the runs short.
+without a jump; the star at F6000 draws within issue 17's 0.25 mm RMS. Jobs are the shipped ones,
+scaled down and at 150 % feed to keep the runs short (the F6000 star as the main job places it).
 """
 from __future__ import annotations
 
@@ -184,6 +185,22 @@ def test_a_gcode_job_runs_to_its_end_with_real_figures(harness):
     assert all(math.isfinite(f.contour_error) and f.contour_error < 5e-3 for f in running[5:])
     # M3 ... M5 on tool, the pen down and up (Z) on tool/pen
     assert h.tool[-2:] == [True, False] and h.pen[-2:] == [True, False], (h.tool, h.pen)
+
+
+def test_the_star_at_f6000_turns_its_corners_when_the_command_acts(harness):
+    """Issue 17's fast job: the star at 100 mm/s where the plan allows it, placed by fit.
+
+    At every corner the plan brakes and turns within a few ms. The controller takes its
+    feed-forward from the reference at the time its command acts (the ik sends the references
+    ahead on the timed path, the controller interpolates): 0.095 mm RMS in lockstep. Carried
+    forward from the reference at hand instead, the command braked a lead late and the tool
+    overshot every corner by 1.3-1.9 mm (0.376 mm RMS). The bound is issue 17's target.
+    """
+    h = harness
+    r = h.result(h.send(goal("star_f6000.ngc", placement="fit"))).result
+    assert r.success, r.message
+    assert r.contour_error_rms <= 0.25e-3, r.contour_error_rms
+    assert r.contour_error_max < 1.0e-3, r.contour_error_max
 
 
 def test_cancel_decelerates_along_the_path_and_stops_on_it(harness):
