@@ -82,7 +82,11 @@ def test_on_the_path_each_reference_is_the_path_s_a_lead_later(ik, circle):
     assert lead == pytest.approx(0.025)
     publish_path(ik, circle)
     times = np.arange(1.0, 1.1, 0.005)
+    before = dict(ik.counters)
     sent = stream(ik, circle, times)
+    # counted on /diagnostics: every reference, and those sent ahead
+    assert ik.counters["references"] - before["references"] == len(times)
+    assert ik.counters["references_ahead"] - before["references_ahead"] == len(times) - 1
     ahead = circle.sample_many(times + lead)
     np.testing.assert_allclose([s[0] for s in sent[1:]], T0 + times[1:] + lead, atol=1e-9)
     np.testing.assert_allclose([s[1] for s in sent[1:]], ahead.q[1:], atol=1e-9)

@@ -9,7 +9,8 @@
   the path's ``reference_lead`` (default 25 ms) later, stamped with that time (the stamp is the
   time a reference is valid for): the controller then has the references on both sides of the
   time its command acts, and interpolates between them (controller_loop.ReferenceTrack) instead
-  of carrying the last one forward across a corner. A point outside the safe
+  of carrying the last one forward across a corner (``references_ahead`` on /diagnostics counts
+  them). A point outside the safe
   workspace (or NaN/inf) is refused with the violated constraint logged and counted, nothing is
   published, and the last safe reference stays in force.
 - ``reference/preview`` (JointTrajectory): the coming joint references for the MPC, sampled every
@@ -109,7 +110,8 @@ class IkNode(Node):
         self._cache_parameters()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(lambda _params: self._cache_parameters())
-        self.counters = {"references": 0, "refused": 0, "end_effector": 0, "previews": 0,
+        self.counters = {"references": 0, "references_ahead": 0, "refused": 0,
+                         "end_effector": 0, "previews": 0,
                          "dropped_joint_states": 0,
                          "refused_compute": 0}
         self.last_refusal = ""
@@ -208,6 +210,7 @@ class IkNode(Node):
             ahead = self._ahead(t, x, y, along is not None)
             if ahead is not None:
                 (qa, qb, va, vb, aa, ab), ref.header.stamp = ahead
+                self.counters["references_ahead"] += 1
         self._leading = ahead is not None
         ref.position = [qa, qb]
         ref.velocity = [va, vb]
