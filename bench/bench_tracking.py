@@ -6,7 +6,9 @@ dead zone 0.25 V with Stribeck friction, 4096-count encoders, pose-dependent tau
 controller at 1 kHz, deterministic (the lockstep stack without ROS). The timing is the stack's:
 
 * the trajectory generator samples the path at 200 Hz and the controller carries the newest
-  sample forward to its tick with its velocity and acceleration (controller_node._reference_at);
+  sample forward to its tick with its velocity and acceleration (controller_loop.reference_at;
+  the stack before the ik's ``reference_lead``, which sends the samples ahead on a timed path for
+  the controller to interpolate, controller_loop.ReferenceTrack: not modelled here);
 * the MPC gets the ik's 20-point preview (5 ms apart) stamped with the generator's sample;
 * the command computed at tick k is applied at tick k+1 (through the driver's 5 V/tick slew
   limit) and reaches the motor after the plant's 10 ms delay;

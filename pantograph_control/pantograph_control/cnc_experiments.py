@@ -37,8 +37,6 @@ class ContourTargets:
 #: feed; issue 17 item 5).
 F1500 = ContourTargets("F1500", 0.10e-3, 0.30e-3)
 F6000 = ContourTargets("F6000", 0.25e-3, None)
-CONTOUR_RMS_TARGET = F1500.rms
-CONTOUR_MAX_TARGET = F1500.max
 #: Cycle time at most this times the planner's own lower bound.
 CYCLE_TIME_TARGET = 1.10
 #: Corner deviation at most the blend tolerance plus this [m].

@@ -105,20 +105,6 @@ def reference_at(reference: tuple, reference_stamp: int, stamp: int) -> tuple:
             acceleration)
 
 
-def reference_ahead(reference: tuple, reference_stamp: int, stamp: int, lead_ns: tuple) -> tuple:
-    """Return the reference at the time the command computed now acts.
-
-    Return the reference (position, velocity, acceleration) each joint is to be at when the command
-    computed now acts on it: carried forward to ``stamp`` + the predictor's lead [ns].
-    """
-    lead_a, lead_b = lead_ns
-    ahead = reference_at(reference, reference_stamp, stamp + lead_a)
-    if lead_b == lead_a:
-        return ahead
-    other = reference_at(reference, reference_stamp, stamp + lead_b)
-    return tuple(np.array([a[0], b[1]]) for a, b in zip(ahead, other))
-
-
 #: References a :class:`ReferenceTrack` keeps: the ik's ``reference_lead`` (25 ms) at the
 #: generator's 200 Hz and the loop's own lead (a tick and the model's delay) with room to spare.
 REFERENCE_HISTORY = 10
@@ -161,8 +147,8 @@ class ReferenceTrack:
         while stamps and stamps[-1] >= stamp:
             stamps.pop()
             references.pop()
-        self._stamps.append(stamp)
-        self._references.append(reference)
+        stamps.append(stamp)
+        references.append(reference)
 
     def hold(self, position: np.ndarray) -> None:
         """Start afresh, holding ``position`` (unstamped, at rest)."""
@@ -183,7 +169,11 @@ class ReferenceTrack:
                        (stamp - t0) / (t1 - t0))
 
     def ahead(self, stamp: int, lead_ns: tuple) -> tuple:
-        """Return the reference at ``stamp`` + each joint's lead [ns] (:func:`reference_ahead`)."""
+        """Return the reference each joint is to be at when the command computed now acts on it.
+
+        At ``stamp`` + that joint's lead [ns] (the dead-time predictor's, or the law's
+        feed-forward lead).
+        """
         lead_a, lead_b = lead_ns
         ahead = self.at(stamp + lead_a)
         if lead_b == lead_a:

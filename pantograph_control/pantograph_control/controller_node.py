@@ -94,8 +94,7 @@ from .controller_loop import (ESTIMATE_GAP, FALLBACK_SHARE, LATENCY_HISTORY,  # 
                               MAX_STATE_PUBLISH_RATE, MAX_VELOCITY, MONITORING_PARAMETERS,
                               STOP_DETECTION_NS, STOP_DETECTION_TIME, CommandLatency, Prediction,
                               ReferenceTrack, StateSchedule, StopDetector, fallback_problem,
-                              latency_problems, plausible, reference_ahead, reference_at,
-                              state_period_ns)
+                              latency_problems, plausible, state_period_ns)
 from .joint_designs import DesignError
 from .node_schemas import (RENAMED_CONTROLLER, controller_node_schema, declare_renamed,
                            plugin_values, refusals)

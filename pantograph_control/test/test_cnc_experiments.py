@@ -9,8 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pantograph_control.cnc_experiments import (CONTOUR_MAX_TARGET, CONTOUR_RMS_TARGET, F6000,
-                                                cnc_experiments, job_rows,
+from pantograph_control.cnc_experiments import (F1500, F6000, cnc_experiments, job_rows,
                                                 jobs_dir)
 from pantograph_control.experiments import experiments
 from pantograph_kinematics.job_execution import make_goal, prepare_job
@@ -51,8 +50,8 @@ def test_a_job_within_every_target_passes_every_row():
 
 
 @pytest.mark.parametrize("field, value, metric", [
-    ("contour_error_rms", CONTOUR_RMS_TARGET * 1.01, "contour error RMS"),
-    ("contour_error_max", CONTOUR_MAX_TARGET * 1.01, "contour error max"),
+    ("contour_error_rms", F1500.rms * 1.01, "contour error RMS"),
+    ("contour_error_max", F1500.max * 1.01, "contour error max"),
     ("cycle_time", 11.01, "cycle time / planner's lower bound"),
     ("corner_deviation", 0.151e-3, "corner deviation"),
     ("lower_bound", 0.0, "cycle time / planner's lower bound"),

@@ -234,9 +234,8 @@ class IkNode(Node):
                 t, x, y, LEAD_TOLERANCE))):
             return None
         ahead = t + lead
-        sample = self._timed_path.sample(ahead)
-        if sample is None or solve_xy(self.workspace, self.linkage,
-                                      *self._timed_path.position(ahead))[0] is None:
+        sample = self._timed_path.sample(ahead)  # None: out of reach
+        if sample is None or self.workspace.check_point(*self._timed_path.position(ahead)):
             return None
         ns = round(ahead * 1e9)
         return sample, Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)

@@ -176,33 +176,24 @@ class TimedPath:
         """
         if not self.follows(t, x, y):
             return None
-        return self._differences(t, *self.position(t))
+        along = self.sample(t)
+        return None if along is None else along[2:]
 
     def sample(self, t: float) -> Optional[Tuple[float, float, float, float, float, float]]:
         """(qa, qb, va, vb, aa, ab) rad, rad/s, rad/s^2: the joint reference on the path at t s.
 
-        None when the IK fails near it.
+        The velocity and acceleration by the central differences. None when the IK fails near it.
         """
-        px, py = self.position(t)
-        qa, qb = inverse_kinematics_nan(px, py, self.linkage)
-        along = self._differences(t, px, py)
-        if along is None or not (math.isfinite(qa) and math.isfinite(qb)):
-            return None
-        return (qa, qb, *along)
-
-    def _differences(self, t: float, px: float,
-                     py: float) -> Optional[Tuple[float, float, float, float]]:
-        """Return the central differences at t s, the path at (px, py) m then (None: no IK)."""
         h = self.h
         linkage = self.linkage
-        qa0, qb0 = inverse_kinematics_nan(px, py, linkage)
+        qa0, qb0 = inverse_kinematics_nan(*self.position(t), linkage)
         qam, qbm = inverse_kinematics_nan(*self.position(t - h), linkage)
         qap, qbp = inverse_kinematics_nan(*self.position(t + h), linkage)
         values = (qa0, qb0, qam, qbm, qap, qbp)
         if not all(math.isfinite(v) for v in values):
             return None
         inv2h, invh2 = 0.5 / h, 1.0 / (h * h)
-        return ((qap - qam) * inv2h, (qbp - qbm) * inv2h,
+        return (qa0, qb0, (qap - qam) * inv2h, (qbp - qbm) * inv2h,
                 (qap - 2.0 * qa0 + qam) * invh2, (qbp - 2.0 * qb0 + qbm) * invh2)
 
 
